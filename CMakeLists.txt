@@ -1,0 +1,40 @@
+cmake_minimum_required(VERSION 3.25)
+project(spheremap VERSION 0.1.0 LANGUAGES CXX)
+
+# spheremap: a map database service for visual localisation.
+# Every dependency is a Debian 12 package (scripts/install-deps.sh); nothing is downloaded.
+
+option(SPHEREMAP_BUILD_TESTS "Build the unit and end-to-end tests" ON)
+option(SPHEREMAP_BUILD_BENCHMARKS "Build the Google Benchmark cases" ON)
+option(SPHEREMAP_WERROR "Treat warnings as errors" OFF)
+option(SPHEREMAP_ASAN "Build with AddressSanitizer" OFF)
+option(SPHEREMAP_UBSAN "Build with UndefinedBehaviorSanitizer" OFF)
+option(SPHEREMAP_TSAN "Build with ThreadSanitizer" OFF)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+
+list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
+include(SpheremapHelpers)
+include(SpheremapDependencies)
+
+if(SPHEREMAP_BUILD_TESTS)
+  enable_testing()
+endif()
+
+add_subdirectory(mapstore)
+add_subdirectory(localizer)
+add_subdirectory(client)
+if(SPHEREMAP_BUILD_TESTS)
+  add_subdirectory(tests)
+endif()
+if(SPHEREMAP_BUILD_BENCHMARKS)
+  add_subdirectory(bench)
+endif()

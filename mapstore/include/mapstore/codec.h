@@ -1,0 +1,78 @@
+#pragma once
+// Channel codecs: each channel of a sphere is compressed on its own into a self-describing blob
+// (mapstore/blob.h). Decoders verify the header and checksum first; a corrupt or truncated blob
+// gives DataLoss, a blob of another channel InvalidArgument, never garbage pixels.
+// Thread-safety: all functions are reentrant.
+
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "mapstore/blob.h"
+#include "mapstore/status.h"
+#include "mapstore/types.h"
+
+namespace spheremap::mapstore {
+
+// ---- Depth --------------------------------------------------------------------------------
+// Pixel predictor of the lossless depth and filtered-image codecs (stored in the payload).
+enum class Predictor : uint8_t {
+  kLeft = 0,  // previous pixel of the row (horizontal delta)
+  kMed = 1,   // LOCO-I median edge detector over left, up and up-left
+};
+
+struct DepthCodecOptions {
+  // kDepthLosslessMm: range quantised to 1 mm (exact for any depth that is a whole number of mm).
+  // kDepthInverse: noise-matched; inverse depth quantised at `inverse_step`, so that
+  //   |1/d - 1/d'| <= inverse_step / 2, i.e. |d - d'| <~ d^2 * inverse_step / 2.
+  // Default: kDepthLosslessMm.
+  Codec codec = Codec::kDepthLosslessMm;
+  // Step of the inverse depth, in 1/m. Default 1e-4 (1.25 mm at 5 m, 5 cm at 32 m, ≈ stereo noise).
+  double inverse_step = 1e-4;
+  // Default kMed: measured smaller than kLeft on synthetic and real spheres (docs/PERFORMANCE.md).
+  Predictor predictor = Predictor::kMed;
+  int zstd_level = 3;
+};
+// Depth in metres, 0 (or non-finite, negative) = unknown.
+Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& options = {});
+Result<ImageF> DecodeDepth(std::string_view blob);
+// Largest absolute error the blob's codec may introduce at depth `d` (0 for lossless mm data).
+double DepthErrorBound(const BlobHeader& header, double d);
+
+// ---- Intensity / RGB ------------------------------------------------------------------------
+struct ImageCodecOptions {
+  // Lossless: kImageZstdFiltered (default: smallest and fastest of the three lossless codecs
+  // measured, docs/PERFORMANCE.md), kImagePng, kImageWebpLossless. Lossy: kImageJpeg, kImageWebp.
+  Codec codec = Codec::kImageZstdFiltered;
+  int quality = 90;  // lossy codecs only, 1..100
+  int zstd_level = 3;
+};
+// 1 channel = intensity, 3 channels = RGB (R, G, B byte order).
+Result<std::string> EncodeImage(const ImageU8& image, const ImageCodecOptions& options = {});
+Result<ImageU8> DecodeImage(std::string_view blob);
+
+// ---- Saliency ---------------------------------------------------------------------------------
+// The saliency channel stores pixel indices (y * width + x) ordered from most to least salient.
+// For compactness the order is kept exactly between chunks of kSaliencyChunk indices and
+// raster-sorted within each chunk: the first k * kSaliencyChunk entries are exactly the most
+// salient ones, and a client taking the first N gets the right set to within one chunk.
+constexpr size_t kSaliencyChunk = 8192;
+// The form an order takes after a round trip through the codec.
+std::vector<uint32_t> CanonicalSaliencyOrder(std::vector<uint32_t> order);
+Result<std::string> EncodeSaliency(const std::vector<uint32_t>& order, int width, int height,
+                                   int zstd_level = 3);
+// `max_count` (0 = all) decodes only a prefix.
+Result<std::vector<uint32_t>> DecodeSaliency(std::string_view blob, size_t max_count = 0);
+
+// ---- Salient-only level of detail ------------------------------------------------------------
+// Indices are chunk-sorted as above (intensity and depth follow their pixel); depth is stored as
+// inverse depth at `inverse_step` (1/m), error bound as for kDepthInverse.
+Result<std::string> EncodeSalientPoints(const SalientPoints& points, double inverse_step = 5e-5,
+                                        int zstd_level = 9);
+Result<SalientPoints> DecodeSalientPoints(std::string_view blob);
+SalientPoints CanonicalSalientPoints(const SalientPoints& points);
+
+// Reads only the header of a blob (checksum verified).
+Result<BlobHeader> InspectBlob(std::string_view blob);
+
+}  // namespace spheremap::mapstore

@@ -1,0 +1,176 @@
+#pragma once
+// MapStore: the map database, one SQLite file per map (docs/MAPSTORE.md).
+//
+//   auto store = MapStore::Open(options, "city.db");       // Result<std::unique_ptr<MapStore>>
+//   WriteBatch batch; batch.PutSphere(header, blobs);       // blobs from mapstore/codec.h
+//   auto written = (*store)->Write(batch);                 // all or nothing
+//   auto near = (*store)->Nearest(position, 4);
+//
+// Thread-safety: a MapStore may be used from many threads at once. Reads run concurrently on a
+// pool of reader connections (WAL mode); writes are serialised on one writer connection. Every
+// method returns a Status: NotFound for unknown ids, InvalidArgument for malformed input (NaN
+// poses, bad blobs, unknown edge ends), DataLoss for corrupt or truncated files and blobs,
+// FailedPrecondition for a database of another schema version.
+
+#include <filesystem>
+#include <limits>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "mapstore/status.h"
+#include "mapstore/types.h"
+
+namespace spheremap::mapstore {
+
+// Path that opens a private in-memory map (tests, scratch maps).
+inline constexpr char kInMemoryPath[] = ":memory:";
+// Schema version written into PRAGMA user_version; Open migrates older files forward.
+inline constexpr int kSchemaVersion = 1;
+
+struct Options {
+  // Create the map when the file does not exist. Default: true.
+  bool create_if_missing = true;
+  // Fail with AlreadyExists when the file exists. Default: false.
+  bool error_if_exists = false;
+  // Open without write access; Write() then fails with FailedPrecondition. Default: false.
+  bool read_only = false;
+  // Name of a new map. Default: the file's stem ("map" for in-memory).
+  std::string map_name;
+  // Tile size of a new map in metres (ignored for existing maps). Default: 50.
+  double tile_size = 50.0;
+  // Optional geodetic origin of a new map's local frame.
+  bool has_geodetic_origin = false;
+  double origin_lat_deg = 0, origin_lon_deg = 0, origin_alt_m = 0;
+  // Recorded as the map's creator. Default: "spheremap".
+  std::string creator = "spheremap";
+  // Upper bound of concurrent reader connections. Default: 8.
+  int max_readers = 8;
+
+  Status Validate() const;
+};
+
+// A channel blob as produced by the codecs (header + payload, see mapstore/blob.h).
+struct EncodedBlob {
+  Channel channel = Channel::kIntensity;
+  int level = 0;
+  std::string bytes;
+};
+
+// An atomic group of changes: Write() applies all of it or none of it.
+class WriteBatch {
+ public:
+  // Adds or replaces a sphere with its blobs. header.id == 0 lets the store assign the id
+  // (reported in WriteResult::sphere_ids, in call order). Replacing a sphere replaces all its blobs.
+  void PutSphere(SphereHeader header, std::vector<EncodedBlob> blobs);
+  // Removes a sphere, its blobs and its edges. Unknown ids make the batch fail with NotFound.
+  void DeleteSphere(SphereId id);
+  // Adds an edge (edge.id == 0: assigned). Both ends must exist after the batch's sphere puts.
+  void PutEdge(const Edge& edge);
+  void Clear();
+  bool empty() const { return puts_.empty() && deletes_.empty() && edges_.empty(); }
+  size_t ApproximateBytes() const;
+
+  struct Put {
+    SphereHeader header;
+    std::vector<EncodedBlob> blobs;
+  };
+  const std::vector<Put>& puts() const { return puts_; }
+  const std::vector<SphereId>& deletes() const { return deletes_; }
+  const std::vector<Edge>& edges() const { return edges_; }
+
+ private:
+  std::vector<Put> puts_;
+  std::vector<SphereId> deletes_;
+  std::vector<Edge> edges_;
+};
+
+struct WriteResult {
+  Revision revision = 0;             // the map's revision after the batch
+  std::vector<SphereId> sphere_ids;  // one per PutSphere, in order
+  std::vector<EdgeId> edge_ids;      // one per PutEdge, in order
+};
+
+struct Neighbor {
+  SphereHeader header;
+  double distance = 0;  // metres, from the query position
+};
+
+struct Graph {
+  std::vector<SphereHeader> spheres;
+  std::vector<Edge> edges;  // edges with at least one end among `spheres`
+};
+
+// Iterates spheres in ascending id order (leveldb iterator contract). Each step reads the
+// database afresh: writes committed meanwhile may or may not be seen. Not thread-safe.
+class SphereIterator {
+ public:
+  virtual ~SphereIterator() = default;
+  virtual bool Valid() const = 0;
+  virtual void SeekToFirst() = 0;
+  // Positions at the first sphere with id >= `id`.
+  virtual void Seek(SphereId id) = 0;
+  // REQUIRES: Valid().
+  virtual void Next() = 0;
+  // REQUIRES: Valid(). The reference is valid until the next move.
+  virtual const SphereHeader& header() const = 0;
+  // The first error met; Valid() is false after an error.
+  virtual Status status() const = 0;
+};
+
+class MapStore {
+ public:
+  // Opens (or creates, see Options) the map at `path` (or kInMemoryPath).
+  static Result<std::unique_ptr<MapStore>> Open(const Options& options, const std::filesystem::path& path);
+
+  MapStore() = default;
+  MapStore(const MapStore&) = delete;
+  MapStore& operator=(const MapStore&) = delete;
+  virtual ~MapStore() = default;
+
+  // Map metadata with counts and the bounds of sphere positions.
+  virtual Result<MapInfo> GetMapInfo() = 0;
+  // Renames the map and/or sets its geodetic origin (a write: bumps the revision).
+  virtual Status UpdateMapInfo(const std::string& name, bool has_origin, double lat_deg, double lon_deg,
+                               double alt_m) = 0;
+
+  // Applies the batch atomically. An invalid input anywhere fails the whole batch.
+  virtual Result<WriteResult> Write(const WriteBatch& batch) = 0;
+
+  virtual Result<SphereHeader> GetSphereHeader(SphereId id) = 0;
+  // The blob of one channel and level exactly as stored (no decode).
+  virtual Result<std::string> GetBlob(SphereId id, Channel channel, int level) = 0;
+
+  // The k spheres nearest to `position` (map frame) within `radius` metres, nearest first.
+  virtual Result<std::vector<Neighbor>> Nearest(const Eigen::Vector3d& position, int k,
+                                                double radius = std::numeric_limits<double>::infinity()) = 0;
+  virtual Result<std::vector<SphereHeader>> SpheresInBox(const Box3& box) = 0;
+  // Tiles whose cell overlaps the box in x-y (z ignored); the default box lists all tiles.
+  virtual Result<std::vector<TileInfo>> TilesInBox(const Box3& box = Box3()) = 0;
+  virtual Result<TileInfo> GetTile(TileKey key) = 0;
+  virtual Result<std::vector<SphereHeader>> SpheresOfTile(TileKey key) = 0;
+  // Tiles changed by revisions after `since` (tiles that lost all their spheres included).
+  virtual Result<std::vector<TileInfo>> TilesChangedSince(Revision since) = 0;
+
+  virtual Result<Edge> GetEdge(EdgeId id) = 0;
+  // Edges with `id` at either end.
+  virtual Result<std::vector<Edge>> EdgesOf(SphereId id) = 0;
+  virtual Result<Graph> GraphInBox(const Box3& box) = 0;
+
+  virtual std::unique_ptr<SphereIterator> NewSphereIterator() = 0;
+
+  // The tile size of this map and the tile holding a map-frame position.
+  virtual double tile_size() const = 0;
+  TileKey TileOf(const Eigen::Vector3d& p) const;
+};
+
+// Tile holding a position: (floor(x / size), floor(y / size)).
+TileKey TileOfPosition(const Eigen::Vector3d& p, double tile_size);
+
+// Decode helpers over GetBlob + mapstore/codec.h.
+Result<ImageU8> ReadImage(MapStore& store, SphereId id, Channel channel, int level = 0);
+Result<ImageF> ReadDepth(MapStore& store, SphereId id, int level = 0);
+Result<std::vector<uint32_t>> ReadSaliency(MapStore& store, SphereId id, int level = 0, size_t max_count = 0);
+Result<SalientPoints> ReadSalientPoints(MapStore& store, SphereId id, int level = 0);
+
+}  // namespace spheremap::mapstore

@@ -1,0 +1,191 @@
+#include "mapstore/codec.h"
+
+#include <random>
+
+#include "matchers.h"
+
+namespace spheremap::mapstore {
+namespace {
+
+using ::spheremap::testing::StatusIs;
+
+ImageF SmoothDepth(int w, int h, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> U(0, 1);
+  ImageF d(w, h);
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      float v = 2.0f + 10.0f * (0.5f + 0.5f * std::sin(x * 0.02f)) + 0.01f * y;
+      if (U(rng) < 0.05f) v = 0.f;  // holes
+      d.at(x, y) = std::round(v * 1000.f) / 1000.f;
+    }
+  }
+  return d;
+}
+
+ImageU8 Texture(int w, int h, int c, uint32_t seed) {
+  std::mt19937 rng(seed);
+  ImageU8 img(w, h, c);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      for (int k = 0; k < c; ++k) img.at(x, y, k) = uint8_t((x * (k + 1) + y * 3 + (rng() % 7)) & 0xff);
+  return img;
+}
+
+class DepthLossless : public ::testing::TestWithParam<Predictor> {};
+
+TEST_P(DepthLossless, RoundTripIsExactAtMillimetres) {
+  const ImageF d = SmoothDepth(257, 131, 1);
+  DepthCodecOptions o;
+  o.predictor = GetParam();
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeDepth(d, o));
+  ASSERT_OK_AND_ASSIGN(ImageF back, DecodeDepth(blob));
+  ASSERT_EQ(back.width, d.width);
+  ASSERT_EQ(back.height, d.height);
+  for (size_t i = 0; i < d.data.size(); ++i) ASSERT_NEAR(back.data[i], d.data[i], 1e-6) << i;
+}
+INSTANTIATE_TEST_SUITE_P(Predictors, DepthLossless, ::testing::Values(Predictor::kLeft, Predictor::kMed));
+
+TEST(DepthCodec, InverseDepthStaysWithinItsStatedBound) {
+  const ImageF d = SmoothDepth(300, 100, 2);
+  DepthCodecOptions o;
+  o.codec = Codec::kDepthInverse;
+  o.inverse_step = 2e-4;
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeDepth(d, o));
+  ASSERT_OK_AND_ASSIGN(BlobHeader h, InspectBlob(blob));
+  EXPECT_EQ(h.param, 2e-4);
+  ASSERT_OK_AND_ASSIGN(ImageF back, DecodeDepth(blob));
+  for (size_t i = 0; i < d.data.size(); ++i) {
+    if (d.data[i] == 0) {
+      EXPECT_EQ(back.data[i], 0);
+      continue;
+    }
+    EXPECT_LE(std::abs(back.data[i] - d.data[i]), DepthErrorBound(h, d.data[i]) * 1.0001 + 1e-6) << d.data[i];
+    EXPECT_LE(std::abs(1.0 / back.data[i] - 1.0 / d.data[i]), 1e-4 * 1.0001);
+  }
+}
+
+TEST(DepthCodec, RejectsBadInput) {
+  EXPECT_THAT(EncodeDepth(ImageF()), StatusIs(absl::StatusCode::kInvalidArgument, "non-empty"));
+  DepthCodecOptions o;
+  o.codec = Codec::kImagePng;
+  EXPECT_THAT(EncodeDepth(SmoothDepth(4, 4, 1), o), StatusIs(absl::StatusCode::kInvalidArgument, "not a depth"));
+}
+
+class ImageLossless : public ::testing::TestWithParam<std::tuple<Codec, int>> {};
+
+TEST_P(ImageLossless, RoundTripIsBitExact) {
+  const auto [codec, channels] = GetParam();
+  const ImageU8 img = Texture(123, 77, channels, 5);
+  ImageCodecOptions o;
+  o.codec = codec;
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeImage(img, o));
+  ASSERT_OK_AND_ASSIGN(ImageU8 back, DecodeImage(blob));
+  EXPECT_TRUE(back == img);
+}
+INSTANTIATE_TEST_SUITE_P(Codecs, ImageLossless,
+                         ::testing::Combine(::testing::Values(Codec::kImageZstdFiltered, Codec::kImagePng,
+                                                              Codec::kImageWebpLossless),
+                                            ::testing::Values(1, 3)));
+
+TEST(ImageCodec, LossyJpegIsClose) {
+  ImageU8 img(64, 64, 3);
+  for (int y = 0; y < 64; ++y)
+    for (int x = 0; x < 64; ++x)
+      for (int k = 0; k < 3; ++k) img.at(x, y, k) = uint8_t(100 + 50 * std::sin(x * 0.1 + k) + 30 * std::cos(y * 0.07));
+  ImageCodecOptions o;
+  o.codec = Codec::kImageJpeg;
+  o.quality = 95;
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeImage(img, o));
+  ASSERT_OK_AND_ASSIGN(ImageU8 back, DecodeImage(blob));
+  double err = 0;
+  for (size_t i = 0; i < img.data.size(); ++i) err += std::abs(int(back.data[i]) - int(img.data[i]));
+  EXPECT_LT(err / img.data.size(), 3.0);
+}
+
+TEST(Saliency, RoundTripKeepsTheChunkedOrder) {
+  std::mt19937 rng(9);
+  std::vector<uint32_t> order(100000);
+  std::iota(order.begin(), order.end(), 0u);
+  std::shuffle(order.begin(), order.end(), rng);
+  order.resize(30000);
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeSaliency(order, 1000, 100));
+  ASSERT_OK_AND_ASSIGN(std::vector<uint32_t> back, DecodeSaliency(blob));
+  EXPECT_EQ(back, CanonicalSaliencyOrder(order));
+  // The first whole chunk holds exactly the most salient pixels.
+  std::vector<uint32_t> head(order.begin(), order.begin() + kSaliencyChunk), got(back.begin(), back.begin() + kSaliencyChunk);
+  std::sort(head.begin(), head.end());
+  EXPECT_EQ(head, got);
+  ASSERT_OK_AND_ASSIGN(std::vector<uint32_t> prefix, DecodeSaliency(blob, 10));
+  EXPECT_EQ(prefix.size(), 10u);
+}
+
+TEST(Saliency, RejectsDuplicatesAndOutOfRange) {
+  EXPECT_THAT(EncodeSaliency({1, 2, 2}, 10, 10), StatusIs(absl::StatusCode::kInvalidArgument, "twice"));
+  EXPECT_THAT(EncodeSaliency({1, 200}, 10, 10), StatusIs(absl::StatusCode::kInvalidArgument, "out of"));
+}
+
+TEST(SalientPoints, RoundTripWithinTheDepthBound) {
+  std::mt19937 rng(4);
+  SalientPoints p;
+  p.level = 0;
+  p.width = 512;
+  p.height = 256;
+  std::vector<uint32_t> idx(p.width * p.height);
+  std::iota(idx.begin(), idx.end(), 0u);
+  std::shuffle(idx.begin(), idx.end(), rng);
+  for (int i = 0; i < 20000; ++i) {
+    p.index.push_back(idx[i]);
+    p.intensity.push_back(uint8_t(rng()));
+    p.depth.push_back(i % 50 == 0 ? 0.f : 1.f + float(rng() % 40000) / 1000.f);
+  }
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeSalientPoints(p, 5e-5));
+  ASSERT_OK_AND_ASSIGN(SalientPoints back, DecodeSalientPoints(blob));
+  const SalientPoints c = CanonicalSalientPoints(p);
+  EXPECT_EQ(back.index, c.index);
+  EXPECT_EQ(back.intensity, c.intensity);
+  for (size_t i = 0; i < c.size(); ++i) {
+    if (c.depth[i] == 0) {
+      EXPECT_EQ(back.depth[i], 0);
+    } else {
+      EXPECT_LE(std::abs(1.0 / back.depth[i] - 1.0 / c.depth[i]), 2.5e-5 * 1.001 + 1e-9);
+    }
+  }
+}
+
+TEST(Blob, CorruptTruncatedAndUnknownCodecAreClearErrors) {
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeDepth(SmoothDepth(64, 32, 3)));
+  std::string flipped = blob;
+  flipped[blob.size() / 2] ^= 0x40;
+  EXPECT_THAT(DecodeDepth(flipped), StatusIs(absl::StatusCode::kDataLoss, "checksum"));
+  EXPECT_THAT(DecodeDepth(blob.substr(0, blob.size() - 3)), StatusIs(absl::StatusCode::kDataLoss, "truncated"));
+  EXPECT_THAT(DecodeDepth(blob.substr(0, 10)), StatusIs(absl::StatusCode::kDataLoss, "truncated"));
+  std::string magic = blob;
+  magic[0] = 'X';
+  EXPECT_THAT(DecodeDepth(magic), StatusIs(absl::StatusCode::kDataLoss, "magic"));
+  // A valid blob with an unknown codec id: rebuild the checksum so only the codec is wrong.
+  BlobHeader h;
+  std::string_view payload;
+  ASSERT_OK(ParseBlob(blob, &h, &payload));
+  std::string unknown = AssembleBlob(h, payload);
+  unknown[5] = char(200);
+  const uint32_t crc = Crc32(std::string_view(unknown).substr(kBlobHeaderSize),
+                             Crc32(std::string_view(unknown).substr(0, kBlobHeaderSize - 4)));
+  for (int i = 0; i < 4; ++i) unknown[36 + i] = char((crc >> (8 * i)) & 0xff);
+  EXPECT_THAT(DecodeDepth(unknown), StatusIs(absl::StatusCode::kUnimplemented, "unknown codec"));
+  // A blob of another channel.
+  ASSERT_OK_AND_ASSIGN(std::string rgb, EncodeImage(Texture(8, 8, 3, 1)));
+  EXPECT_THAT(DecodeDepth(rgb), StatusIs(absl::StatusCode::kInvalidArgument, "channel"));
+}
+
+TEST(Blob, EveryFlippedByteIsDetected) {
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeImage(Texture(16, 16, 1, 2)));
+  for (size_t i = 0; i < blob.size(); ++i) {
+    std::string b = blob;
+    b[i] ^= 0x01;
+    EXPECT_FALSE(DecodeImage(b).ok()) << "byte " << i;
+  }
+}
+
+}  // namespace
+}  // namespace spheremap::mapstore

@@ -1,0 +1,388 @@
+#include "mapstore/map_store.h"
+
+#include <fstream>
+#include <random>
+#include <thread>
+
+#include <sqlite3.h>
+
+#include "mapstore/codec.h"
+#include "matchers.h"
+
+namespace spheremap::mapstore {
+namespace {
+
+using ::spheremap::testing::StatusIs;
+using ::spheremap::testing::TempDir;
+
+SphereHeader MakeHeader(const Eigen::Vector3d& p, SphereId id = 0) {
+  SphereHeader h;
+  h.id = id;
+  h.pose.translation = p;
+  h.camera = CameraModel::Equirectangular(64, 32);
+  h.provenance = "test";
+  return h;
+}
+
+std::vector<EncodedBlob> MakeBlobs(uint8_t seed) {
+  ImageU8 img(64, 32, 1);
+  for (size_t i = 0; i < img.data.size(); ++i) img.data[i] = uint8_t(i * 7 + seed);
+  ImageF d(64, 32, 1, 3.25f);
+  std::vector<EncodedBlob> out;
+  out.push_back({Channel::kIntensity, 0, *EncodeImage(img)});
+  out.push_back({Channel::kDepth, 0, *EncodeDepth(d)});
+  return out;
+}
+
+// Every test runs on an in-memory map and on a file map (COLMAP database_test style).
+class MapStoreTest : public ::testing::TestWithParam<bool> {
+ protected:
+  void SetUp() override {
+    path_ = GetParam() ? std::filesystem::path(kInMemoryPath) : dir_.path() / "test.db";
+    ASSERT_OK_AND_ASSIGN(store_, MapStore::Open(Options(), path_));
+  }
+  TempDir dir_;
+  std::filesystem::path path_;
+  std::unique_ptr<MapStore> store_;
+};
+
+TEST_P(MapStoreTest, NewMapHasInfoAndNoSpheres) {
+  ASSERT_OK_AND_ASSIGN(MapInfo info, store_->GetMapInfo());
+  EXPECT_EQ(info.revision, 0);
+  EXPECT_EQ(info.sphere_count, 0);
+  EXPECT_EQ(info.tile_size, 50.0);
+  EXPECT_EQ(info.uuid.size(), 36u);
+  ASSERT_OK_AND_ASSIGN(auto near, store_->Nearest({0, 0, 0}, 4));
+  EXPECT_TRUE(near.empty());
+}
+
+TEST_P(MapStoreTest, PutGetRoundTripBlobsExactlyAsStored) {
+  WriteBatch b;
+  const auto blobs = MakeBlobs(1);
+  b.PutSphere(MakeHeader({10.5, -3.25, 1.0}), blobs);
+  ASSERT_OK_AND_ASSIGN(WriteResult r, store_->Write(b));
+  ASSERT_EQ(r.sphere_ids.size(), 1u);
+  EXPECT_EQ(r.revision, 1);
+  ASSERT_OK_AND_ASSIGN(SphereHeader h, store_->GetSphereHeader(r.sphere_ids[0]));
+  EXPECT_EQ(h.pose.translation, Eigen::Vector3d(10.5, -3.25, 1.0));
+  EXPECT_EQ(h.tile.tx, 0);
+  EXPECT_EQ(h.tile.ty, -1);
+  EXPECT_EQ(h.blobs.size(), 2u);
+  EXPECT_EQ(h.revision, 1);
+  ASSERT_OK_AND_ASSIGN(std::string depth, store_->GetBlob(h.id, Channel::kDepth, 0));
+  EXPECT_EQ(depth, blobs[1].bytes);
+  ASSERT_OK_AND_ASSIGN(ImageF d, ReadDepth(*store_, h.id));
+  EXPECT_FLOAT_EQ(d.at(3, 3), 3.25f);
+}
+
+TEST_P(MapStoreTest, UnknownIdsAreNotFound) {
+  EXPECT_THAT(store_->GetSphereHeader(42), StatusIs(absl::StatusCode::kNotFound, "unknown sphere 42"));
+  EXPECT_THAT(store_->GetBlob(42, Channel::kRgb, 0), StatusIs(absl::StatusCode::kNotFound, "unknown sphere 42"));
+  WriteBatch b;
+  b.PutSphere(MakeHeader({0, 0, 0}), MakeBlobs(0));
+  ASSERT_OK_AND_ASSIGN(WriteResult r, store_->Write(b));
+  EXPECT_THAT(store_->GetBlob(r.sphere_ids[0], Channel::kRgb, 0), StatusIs(absl::StatusCode::kNotFound, "no rgb blob"));
+  EXPECT_THAT(store_->GetEdge(7), StatusIs(absl::StatusCode::kNotFound, "unknown edge"));
+  EXPECT_THAT(store_->SpheresOfTile({99, 99}), StatusIs(absl::StatusCode::kNotFound, "no tile"));
+  WriteBatch del;
+  del.DeleteSphere(12345);
+  EXPECT_THAT(store_->Write(del), StatusIs(absl::StatusCode::kNotFound, "unknown sphere"));
+}
+
+TEST_P(MapStoreTest, NanPoseAndBadBlobsAreRejectedAndTheBatchLeavesNothing) {
+  WriteBatch b;
+  b.PutSphere(MakeHeader({1, 1, 1}), MakeBlobs(0));
+  SphereHeader bad = MakeHeader({2, 2, 2});
+  bad.pose.translation.y() = std::nan("");
+  b.PutSphere(bad, MakeBlobs(0));
+  EXPECT_THAT(store_->Write(b), StatusIs(absl::StatusCode::kInvalidArgument, "pose"));
+
+  WriteBatch c;
+  auto blobs = MakeBlobs(0);
+  blobs[0].bytes[50] ^= 1;
+  c.PutSphere(MakeHeader({1, 1, 1}), blobs);
+  EXPECT_THAT(store_->Write(c), StatusIs(absl::StatusCode::kInvalidArgument, "checksum"));
+
+  ASSERT_OK_AND_ASSIGN(MapInfo info, store_->GetMapInfo());
+  EXPECT_EQ(info.sphere_count, 0);
+  EXPECT_EQ(info.revision, 0);
+}
+
+TEST_P(MapStoreTest, FailedBatchIsRolledBack) {
+  // The second half of this batch fails inside the transaction (edge to an unknown sphere): the
+  // spheres of the first half must not be there afterwards.
+  WriteBatch b;
+  for (int i = 0; i < 5; ++i) b.PutSphere(MakeHeader({double(i), 0, 0}), MakeBlobs(i));
+  Edge e;
+  e.from = 1;
+  e.to = 999;
+  b.PutEdge(e);
+  EXPECT_THAT(store_->Write(b), StatusIs(absl::StatusCode::kInvalidArgument, "unknown sphere"));
+  ASSERT_OK_AND_ASSIGN(MapInfo info, store_->GetMapInfo());
+  EXPECT_EQ(info.sphere_count, 0);
+  EXPECT_EQ(info.revision, 0);
+  ASSERT_OK_AND_ASSIGN(auto tiles, store_->TilesInBox());
+  EXPECT_TRUE(tiles.empty());
+}
+
+TEST_P(MapStoreTest, EdgesAndGraph) {
+  WriteBatch b;
+  for (int i = 1; i <= 3; ++i) b.PutSphere(MakeHeader({double(i) * 2, 0, 0}, i), MakeBlobs(i));
+  Edge e;
+  e.from = 1;
+  e.to = 2;
+  e.from_T_to.translation = {2, 0, 0};
+  e.information(0, 0) = 100;
+  b.PutEdge(e);
+  e.from = 2;
+  e.to = 3;
+  e.kind = EdgeKind::kLoopClosure;
+  b.PutEdge(e);
+  ASSERT_OK_AND_ASSIGN(WriteResult r, store_->Write(b));
+  ASSERT_EQ(r.edge_ids.size(), 2u);
+  ASSERT_OK_AND_ASSIGN(Edge got, store_->GetEdge(r.edge_ids[0]));
+  EXPECT_EQ(got.information(0, 0), 100);
+  EXPECT_EQ(got.from_T_to.translation.x(), 2);
+  ASSERT_OK_AND_ASSIGN(auto of2, store_->EdgesOf(2));
+  EXPECT_EQ(of2.size(), 2u);
+  Box3 box;
+  box.min = {0, -1, -1};
+  box.max = {4.5, 1, 1};
+  ASSERT_OK_AND_ASSIGN(Graph g, store_->GraphInBox(box));
+  EXPECT_EQ(g.spheres.size(), 2u);
+  EXPECT_EQ(g.edges.size(), 2u);
+  // Replacing a sphere keeps its edges; deleting it removes them.
+  WriteBatch rep;
+  rep.PutSphere(MakeHeader({4.1, 0, 0}, 2), MakeBlobs(9));
+  ASSERT_OK(store_->Write(rep));
+  ASSERT_OK_AND_ASSIGN(of2, store_->EdgesOf(2));
+  EXPECT_EQ(of2.size(), 2u);
+  WriteBatch del;
+  del.DeleteSphere(2);
+  ASSERT_OK(store_->Write(del));
+  ASSERT_OK_AND_ASSIGN(of2, store_->EdgesOf(2));
+  EXPECT_TRUE(of2.empty());
+  ASSERT_OK_AND_ASSIGN(MapInfo info, store_->GetMapInfo());
+  EXPECT_EQ(info.edge_count, 0);
+  EXPECT_EQ(info.sphere_count, 2);
+}
+
+TEST_P(MapStoreTest, NearestAndBoxAgreeWithBruteForce) {
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<double> U(-300, 300);
+  std::vector<Eigen::Vector3d> pts;
+  WriteBatch b;
+  for (int i = 0; i < 600; ++i) {
+    pts.emplace_back(U(rng), U(rng), U(rng) * 0.01);
+    b.PutSphere(MakeHeader(pts.back(), i + 1), {});
+  }
+  ASSERT_OK(store_->Write(b));
+  for (int q = 0; q < 60; ++q) {
+    const Eigen::Vector3d p(U(rng) * 1.2, U(rng) * 1.2, 0);
+    const int k = 1 + q % 6;
+    const double radius = q % 3 == 0 ? 40.0 : std::numeric_limits<double>::infinity();
+    std::vector<std::pair<double, int>> brute;
+    for (size_t i = 0; i < pts.size(); ++i) {
+      const double d = (pts[i] - p).norm();
+      if (d <= radius) brute.push_back({d, int(i) + 1});
+    }
+    std::sort(brute.begin(), brute.end());
+    brute.resize(std::min<size_t>(brute.size(), k));
+    ASSERT_OK_AND_ASSIGN(auto got, store_->Nearest(p, k, radius));
+    ASSERT_EQ(got.size(), brute.size());
+    for (size_t i = 0; i < got.size(); ++i) {
+      EXPECT_EQ(got[i].header.id, brute[i].second);
+      EXPECT_NEAR(got[i].distance, brute[i].first, 1e-9);
+    }
+    Box3 box;
+    box.min = p + Eigen::Vector3d(-70, -30, -10);
+    box.max = p + Eigen::Vector3d(50, 90, 10);
+    std::vector<SphereId> want;
+    for (size_t i = 0; i < pts.size(); ++i)
+      if (box.Contains(pts[i])) want.push_back(int(i) + 1);
+    ASSERT_OK_AND_ASSIGN(auto in_box, store_->SpheresInBox(box));
+    std::vector<SphereId> ids;
+    for (auto& h : in_box) ids.push_back(h.id);
+    EXPECT_EQ(ids, want);
+  }
+}
+
+TEST_P(MapStoreTest, FarFromOriginPositionsStayExact) {
+  // float32 resolves only ~6 cm at 1e6 m: the index is tile-relative, the row keeps doubles.
+  WriteBatch b;
+  b.PutSphere(MakeHeader({1e6 + 0.01, 2e6 + 0.02, 5}, 1), {});
+  b.PutSphere(MakeHeader({1e6 + 0.03, 2e6 + 0.02, 5}, 2), {});
+  ASSERT_OK(store_->Write(b));
+  ASSERT_OK_AND_ASSIGN(auto got, store_->Nearest({1e6 + 0.029, 2e6 + 0.02, 5}, 1));
+  ASSERT_EQ(got.size(), 1u);
+  EXPECT_EQ(got[0].header.id, 2);
+  EXPECT_EQ(got[0].header.pose.translation.x(), 1e6 + 0.03);
+}
+
+TEST_P(MapStoreTest, TilesTrackRevisionsAndContent) {
+  WriteBatch b;
+  b.PutSphere(MakeHeader({10, 10, 0}, 1), MakeBlobs(1));
+  b.PutSphere(MakeHeader({60, 10, 0}, 2), MakeBlobs(2));
+  ASSERT_OK(store_->Write(b));
+  ASSERT_OK_AND_ASSIGN(auto tiles, store_->TilesInBox());
+  ASSERT_EQ(tiles.size(), 2u);
+  ASSERT_OK_AND_ASSIGN(TileInfo t0, store_->GetTile({0, 0}));
+  EXPECT_EQ(t0.sphere_count, 1);
+  EXPECT_EQ(t0.revision, 1);
+  WriteBatch c;
+  c.PutSphere(MakeHeader({12, 10, 0}, 3), MakeBlobs(3));
+  ASSERT_OK(store_->Write(c));
+  ASSERT_OK_AND_ASSIGN(auto changed, store_->TilesChangedSince(1));
+  ASSERT_EQ(changed.size(), 1u);
+  EXPECT_TRUE(changed[0].key == TileKey({0, 0}));
+  ASSERT_OK_AND_ASSIGN(TileInfo t0b, store_->GetTile({0, 0}));
+  EXPECT_NE(t0b.content_hash, t0.content_hash);
+  // Removing the new sphere brings the content hash back (order-independent hash).
+  WriteBatch d;
+  d.DeleteSphere(3);
+  ASSERT_OK(store_->Write(d));
+  ASSERT_OK_AND_ASSIGN(TileInfo t0c, store_->GetTile({0, 0}));
+  EXPECT_EQ(t0c.content_hash, t0.content_hash);
+  EXPECT_EQ(t0c.revision, 3);
+  ASSERT_OK_AND_ASSIGN(auto of_tile, store_->SpheresOfTile({1, 0}));
+  ASSERT_EQ(of_tile.size(), 1u);
+  EXPECT_EQ(of_tile[0].id, 2);
+}
+
+TEST_P(MapStoreTest, IteratorVisitsAllInOrder) {
+  WriteBatch b;
+  for (int i = 0; i < 700; ++i) b.PutSphere(MakeHeader({double(i), 0, 0}, 3 * i + 1), {});
+  ASSERT_OK(store_->Write(b));
+  auto it = store_->NewSphereIterator();
+  int n = 0;
+  SphereId last = 0;
+  for (it->SeekToFirst(); it->Valid(); it->Next()) {
+    EXPECT_GT(it->header().id, last);
+    last = it->header().id;
+    ++n;
+  }
+  EXPECT_OK(it->status());
+  EXPECT_EQ(n, 700);
+  it->Seek(301);
+  ASSERT_TRUE(it->Valid());
+  EXPECT_EQ(it->header().id, 301);
+}
+
+TEST_P(MapStoreTest, BadQueriesAreInvalidArgument) {
+  EXPECT_THAT(store_->Nearest({std::nan(""), 0, 0}, 1), StatusIs(absl::StatusCode::kInvalidArgument, "finite"));
+  EXPECT_THAT(store_->Nearest({0, 0, 0}, 0), StatusIs(absl::StatusCode::kInvalidArgument, "k must"));
+  Box3 box;
+  box.min = {1, 1, 1};
+  box.max = {0, 0, 0};
+  EXPECT_THAT(store_->SpheresInBox(box), StatusIs(absl::StatusCode::kInvalidArgument, "min > max"));
+}
+
+INSTANTIATE_TEST_SUITE_P(Backends, MapStoreTest, ::testing::Values(true, false),
+                         [](const auto& info) { return info.param ? "memory" : "file"; });
+
+TEST(MapStoreFile, ReopenKeepsDataAndReadOnlyRefusesWrites) {
+  TempDir dir;
+  const auto path = dir.path() / "m.db";
+  {
+    ASSERT_OK_AND_ASSIGN(auto s, MapStore::Open(Options(), path));
+    WriteBatch b;
+    b.PutSphere(MakeHeader({1, 2, 3}, 5), MakeBlobs(1));
+    ASSERT_OK(s->Write(b));
+  }
+  Options ro;
+  ro.read_only = true;
+  ASSERT_OK_AND_ASSIGN(auto s, MapStore::Open(ro, path));
+  ASSERT_OK_AND_ASSIGN(SphereHeader h, s->GetSphereHeader(5));
+  EXPECT_EQ(h.pose.translation.z(), 3);
+  WriteBatch b;
+  b.PutSphere(MakeHeader({1, 2, 3}), {});
+  EXPECT_THAT(s->Write(b), StatusIs(absl::StatusCode::kFailedPrecondition, "read-only"));
+  Options ex;
+  ex.error_if_exists = true;
+  EXPECT_THAT(MapStore::Open(ex, path), StatusIs(absl::StatusCode::kAlreadyExists, "exists"));
+  Options no_create;
+  no_create.create_if_missing = false;
+  EXPECT_THAT(MapStore::Open(no_create, dir.path() / "none.db"), StatusIs(absl::StatusCode::kNotFound, "no map"));
+}
+
+TEST(MapStoreFile, TruncatedFileIsDataLoss) {
+  TempDir dir;
+  const auto path = dir.path() / "m.db";
+  {
+    ASSERT_OK_AND_ASSIGN(auto s, MapStore::Open(Options(), path));
+    WriteBatch b;
+    for (int i = 0; i < 50; ++i) b.PutSphere(MakeHeader({double(i), 0, 0}), MakeBlobs(i));
+    ASSERT_OK(s->Write(b));
+  }  // closing checkpoints the WAL into the main file
+  const auto size = std::filesystem::file_size(path);
+  std::filesystem::resize_file(path, size / 2);
+  EXPECT_THAT(MapStore::Open(Options(), path), StatusIs(absl::StatusCode::kDataLoss, "truncated"));
+  std::ofstream(path, std::ios::trunc) << "this is not a database at all, just some text of a hundred bytes or more to pass the size check.....";
+  EXPECT_THAT(MapStore::Open(Options(), path), StatusIs(absl::StatusCode::kDataLoss, "not a SQLite"));
+}
+
+TEST(MapStoreFile, WrongSchemaVersionAndForeignDatabase) {
+  TempDir dir;
+  const auto path = dir.path() / "m.db";
+  { ASSERT_OK(MapStore::Open(Options(), path)); }
+  sqlite3* db;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "PRAGMA user_version = 99", nullptr, nullptr, nullptr), SQLITE_OK);
+  sqlite3_close(db);
+  EXPECT_THAT(MapStore::Open(Options(), path), StatusIs(absl::StatusCode::kFailedPrecondition, "schema version 99"));
+  const auto other = dir.path() / "other.db";
+  ASSERT_EQ(sqlite3_open(other.c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "CREATE TABLE x(a)", nullptr, nullptr, nullptr), SQLITE_OK);
+  sqlite3_close(db);
+  EXPECT_THAT(MapStore::Open(Options(), other), StatusIs(absl::StatusCode::kFailedPrecondition, "not a spheremap"));
+}
+
+TEST(MapStoreFile, CorruptStoredBlobIsDataLossForThatSphereOnly) {
+  TempDir dir;
+  const auto path = dir.path() / "m.db";
+  ASSERT_OK_AND_ASSIGN(auto s, MapStore::Open(Options(), path));
+  WriteBatch b;
+  b.PutSphere(MakeHeader({0, 0, 0}, 1), MakeBlobs(1));
+  b.PutSphere(MakeHeader({1, 0, 0}, 2), MakeBlobs(2));
+  ASSERT_OK(s->Write(b));
+  sqlite3* db;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "UPDATE blobs SET data = substr(data, 1, 60) || x'00' || substr(data, 62) "
+                             "WHERE sphere_id = 1 AND channel = 3", nullptr, nullptr, nullptr), SQLITE_OK);
+  sqlite3_close(db);
+  EXPECT_THAT(ReadDepth(*s, 1), StatusIs(absl::StatusCode::kDataLoss, "checksum"));
+  EXPECT_OK(ReadDepth(*s, 2));
+  EXPECT_OK(ReadImage(*s, 1, Channel::kIntensity));
+}
+
+TEST(MapStoreFile, ConcurrentReadersWithOneWriter) {
+  TempDir dir;
+  ASSERT_OK_AND_ASSIGN(auto s, MapStore::Open(Options(), dir.path() / "m.db"));
+  std::atomic<bool> stop{false};
+  std::atomic<int> errors{0}, reads{0};
+  std::vector<std::thread> readers;
+  for (int t = 0; t < 3; ++t) {
+    readers.emplace_back([&] {
+      while (!stop) {
+        auto r = s->Nearest({0, 0, 0}, 4);
+        if (!r.ok()) ++errors;
+        ++reads;
+      }
+    });
+  }
+  for (int i = 0; i < 40; ++i) {
+    WriteBatch b;
+    b.PutSphere(MakeHeader({double(i), 1, 0}), MakeBlobs(i));
+    ASSERT_OK(s->Write(b));
+  }
+  stop = true;
+  for (auto& t : readers) t.join();
+  EXPECT_EQ(errors, 0);
+  EXPECT_GT(reads, 0);
+  ASSERT_OK_AND_ASSIGN(MapInfo info, s->GetMapInfo());
+  EXPECT_EQ(info.sphere_count, 40);
+  EXPECT_EQ(info.revision, 40);
+}
+
+}  // namespace
+}  // namespace spheremap::mapstore

@@ -1,0 +1,4 @@
+add_library(spheremap_testing STATIC testing/testing.cc testing/gtest_main.cc)
+add_library(spheremap::testing ALIAS spheremap_testing)
+target_include_directories(spheremap_testing PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/testing)
+target_link_libraries(spheremap_testing PUBLIC GTest::gtest GTest::gmock spheremap::mapstore)
