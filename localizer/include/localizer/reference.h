@@ -1,0 +1,63 @@
+#pragma once
+// Reference preparation (done once, at map-build time, and stored in the map): the Gaussian
+// pyramid of intensity and depth, and the saliency order of Meilland et al. 2015, section 3.6
+// (after Meilland, Comport & Rives 2010): each pixel's photometric Jacobian with respect to the
+// six pose parameters J = dI/dp * dp/dP * dP/dxi; the pixels are ranked per degree of freedom by
+// |J_i| and taken round-robin over the six DoF, so that every prefix of the order conditions all
+// six DoF. A client takes the first N for its budget.
+// Thread-safety: free functions, reentrant.
+
+#include <vector>
+
+#include "mapstore/codec.h"
+#include "mapstore/map_store.h"
+#include "mapstore/types.h"
+
+namespace spheremap::localizer {
+
+struct ReferenceOptions {
+  int levels = 3;                    // pyramid levels (level 0 = full resolution). Default 3.
+  size_t max_salient = 120000;       // saliency order length per level. Default 120,000.
+  size_t salient_points = 60000;     // size of the salient-only level of detail. Default 60,000.
+  bool keep_rgb = true;              // store level-0 RGB too (view synthesis, viewers)
+  double min_depth = 0.1;            // metres; closer depth is treated as unknown
+};
+
+struct ReferenceLevel {
+  CameraModel camera;
+  ImageU8 intensity;
+  ImageF depth;
+  std::vector<uint32_t> saliency;  // pixel indices, most salient first
+};
+
+struct PreparedSphere {
+  ImageU8 rgb;  // level 0 (empty unless keep_rgb)
+  std::vector<ReferenceLevel> levels;
+  SalientPoints salient;  // first `salient_points` of level 0's order, with intensity and depth
+};
+
+// Halves an image with a 4x4 binomial kernel centred between pixels (level-l+1 pixel (x, y) sits
+// at level-l coordinates (2x + 0.5, 2y + 0.5)). Equirectangular images wrap horizontally.
+ImageU8 Downsample(const ImageU8& img, bool wrap);
+// Halves a depth map taking, per 2x2 block, the median of its valid values (never mixing
+// surfaces across a depth edge).
+ImageF DownsampleDepth(const ImageF& depth);
+
+// Ranks the pixels of one level (see the header comment). Pixels without depth or gradient are
+// left out; at most `max_count` indices are returned.
+std::vector<uint32_t> SaliencyOrder(const ImageU8& intensity, const ImageF& depth, const CameraModel& camera,
+                                    size_t max_count);
+
+// Builds the pyramid, saliency orders and salient points of one sphere or key-frame.
+Result<PreparedSphere> PrepareReference(const ImageU8& rgb_or_grey, const ImageF& depth, const CameraModel& camera,
+                                        const ReferenceOptions& options = {});
+
+struct EncodeOptions {
+  mapstore::ImageCodecOptions image;
+  mapstore::DepthCodecOptions depth;
+  double salient_inverse_step = 5e-5;
+};
+// The blobs of a prepared sphere, ready for WriteBatch::PutSphere.
+Result<std::vector<mapstore::EncodedBlob>> EncodeReference(const PreparedSphere& sphere, const EncodeOptions& options = {});
+
+}  // namespace spheremap::localizer

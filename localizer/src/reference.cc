@@ -1,0 +1,194 @@
+#include "localizer/reference.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include "localizer/camera.h"
+#include "localizer/run_io.h"
+#include "localizer/se3.h"
+
+namespace spheremap::localizer {
+
+ImageU8 Downsample(const ImageU8& img, bool wrap) {
+  const int w = img.width, h = img.height, c = img.channels;
+  const int w2 = w / 2, h2 = h / 2;
+  ImageU8 out(w2, h2, c);
+  // Kernel [1 3 3 1] / 8 on each axis, taps at 2x-1 .. 2x+2.
+  static constexpr int k[4] = {1, 3, 3, 1};
+  auto col = [&](int x) { return wrap ? (x % w + w) % w : std::clamp(x, 0, w - 1); };
+  std::vector<int> tmp(size_t(w2) * h * c);
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w2; ++x) {
+      for (int ch = 0; ch < c; ++ch) {
+        int s = 0;
+        for (int t = 0; t < 4; ++t) s += k[t] * img.at(col(2 * x - 1 + t), y, ch);
+        tmp[(size_t(y) * w2 + x) * c + ch] = s;
+      }
+    }
+  }
+  for (int y = 0; y < h2; ++y) {
+    for (int x = 0; x < w2; ++x) {
+      for (int ch = 0; ch < c; ++ch) {
+        int s = 0;
+        for (int t = 0; t < 4; ++t) s += k[t] * tmp[(size_t(std::clamp(2 * y - 1 + t, 0, h - 1)) * w2 + x) * c + ch];
+        out.at(x, y, ch) = uint8_t((s + 32) / 64);
+      }
+    }
+  }
+  return out;
+}
+
+ImageF DownsampleDepth(const ImageF& d) {
+  const int w2 = d.width / 2, h2 = d.height / 2;
+  ImageF out(w2, h2, 1);
+  for (int y = 0; y < h2; ++y) {
+    for (int x = 0; x < w2; ++x) {
+      float v[4];
+      int n = 0;
+      for (int dy = 0; dy < 2; ++dy)
+        for (int dx = 0; dx < 2; ++dx) {
+          const float z = d.at(2 * x + dx, 2 * y + dy);
+          if (z > 0) v[n++] = z;
+        }
+      if (n == 0) continue;
+      std::sort(v, v + n);
+      out.at(x, y) = v[(n - 1) / 2];
+    }
+  }
+  return out;
+}
+
+std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const CameraModel& cam, size_t max_count) {
+  const int w = I.width, h = I.height;
+  const bool wrap = cam.kind == CameraKind::kEquirectangular;
+  // |J_k| for each candidate pixel, k = 0..5 (structure of arrays).
+  std::vector<uint32_t> idx;
+  std::vector<float> jac[6];
+  idx.reserve(I.pixels());
+  for (auto& j : jac) j.reserve(I.pixels());
+  for (int y = 1; y < h - 1; ++y) {
+    for (int x = 0; x < w; ++x) {
+      if (!wrap && (x == 0 || x == w - 1)) continue;
+      const float z = D.at(x, y);
+      if (!(z > 0)) continue;
+      const int xl = x == 0 ? w - 1 : x - 1, xr = x == w - 1 ? 0 : x + 1;
+      const double gu = 0.5 * (int(I.at(xr, y)) - int(I.at(xl, y)));
+      const double gv = 0.5 * (int(I.at(x, y + 1)) - int(I.at(x, y - 1)));
+      if (gu == 0 && gv == 0) continue;
+      const Eigen::Vector3d P = cam.Unproject(x, y, z);
+      if (cam.kind == CameraKind::kEquirectangular && std::hypot(P.x(), P.z()) < 1e-6) continue;
+      // dI/dxi for the right-perturbed reference point P -> exp(xi) P: dP/dxi = [I | -hat(P)].
+      const Eigen::RowVector2d g(gu, gv);
+      const Eigen::RowVector3d gP = g * ProjectionJacobian(cam, P);
+      Eigen::Matrix<double, 1, 6> J;
+      J.head<3>() = gP;
+      J.tail<3>() = -gP * SE3d::hat(P);
+      idx.push_back(uint32_t(y) * w + x);
+      for (int k = 0; k < 6; ++k) jac[k].push_back(float(std::abs(J[k])));
+    }
+  }
+  const size_t n = idx.size(), want = std::min(max_count, n);
+  if (want == 0) return {};
+  // Per DoF, the candidates ranked by |J_k|; only the head of each list can ever be taken.
+  const size_t head = std::min(n, want);
+  std::vector<uint32_t> ranked[6];
+  for (int k = 0; k < 6; ++k) {
+    ranked[k].resize(n);
+    std::iota(ranked[k].begin(), ranked[k].end(), 0u);
+    const auto& jk = jac[k];
+    auto greater = [&](uint32_t a, uint32_t b) { return jk[a] != jk[b] ? jk[a] > jk[b] : a < b; };
+    std::partial_sort(ranked[k].begin(), ranked[k].begin() + head, ranked[k].end(), greater);
+    ranked[k].resize(head);
+  }
+  std::vector<uint8_t> taken(n, 0);
+  std::vector<uint32_t> order;
+  order.reserve(want);
+  size_t pos[6] = {0, 0, 0, 0, 0, 0};
+  while (order.size() < want) {
+    bool progressed = false;
+    for (int k = 0; k < 6 && order.size() < want; ++k) {
+      while (pos[k] < ranked[k].size() && taken[ranked[k][pos[k]]]) ++pos[k];
+      if (pos[k] == ranked[k].size()) continue;
+      const uint32_t c = ranked[k][pos[k]++];
+      taken[c] = 1;
+      order.push_back(idx[c]);
+      progressed = true;
+    }
+    if (!progressed) break;
+  }
+  return order;
+}
+
+Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& depth, const CameraModel& camera,
+                                        const ReferenceOptions& o) {
+  if (!camera.IsValid()) return absl::InvalidArgumentError("PrepareReference: invalid camera model");
+  if (image.width != camera.width || image.height != camera.height || depth.width != camera.width ||
+      depth.height != camera.height) {
+    return absl::InvalidArgumentError("PrepareReference: image, depth and camera sizes differ (" +
+                                      std::to_string(image.width) + "x" + std::to_string(image.height) + ", " +
+                                      std::to_string(depth.width) + "x" + std::to_string(depth.height) + ", " +
+                                      std::to_string(camera.width) + "x" + std::to_string(camera.height) + ")");
+  }
+  if (o.levels < 1 || o.levels > 8) return absl::InvalidArgumentError("PrepareReference: levels must be in 1..8");
+  if ((camera.width >> (o.levels - 1)) < 8 || (camera.height >> (o.levels - 1)) < 4) {
+    return absl::InvalidArgumentError("PrepareReference: too many levels for the image size");
+  }
+  PreparedSphere out;
+  if (o.keep_rgb && image.channels == 3) out.rgb = image;
+  const bool wrap = camera.kind == CameraKind::kEquirectangular;
+  ReferenceLevel l0;
+  l0.camera = camera;
+  l0.intensity = ToGrey(image);
+  l0.depth = depth;
+  for (float& z : l0.depth.data) {
+    if (!(z >= o.min_depth) || !std::isfinite(z)) z = 0.f;
+  }
+  out.levels.push_back(std::move(l0));
+  for (int l = 1; l < o.levels; ++l) {
+    const ReferenceLevel& prev = out.levels.back();
+    ReferenceLevel next;
+    next.camera = camera.AtLevel(l);
+    next.intensity = Downsample(prev.intensity, wrap);
+    next.depth = DownsampleDepth(prev.depth);
+    out.levels.push_back(std::move(next));
+  }
+  for (auto& lv : out.levels) lv.saliency = SaliencyOrder(lv.intensity, lv.depth, lv.camera, o.max_salient);
+  const ReferenceLevel& l0r = out.levels[0];
+  SalientPoints& sp = out.salient;
+  sp.level = 0;
+  sp.width = l0r.camera.width;
+  sp.height = l0r.camera.height;
+  const size_t n = std::min(o.salient_points, l0r.saliency.size());
+  sp.index.assign(l0r.saliency.begin(), l0r.saliency.begin() + n);
+  for (uint32_t i : sp.index) {
+    sp.intensity.push_back(l0r.intensity.data[i]);
+    sp.depth.push_back(l0r.depth.data[i]);
+  }
+  return out;
+}
+
+Result<std::vector<mapstore::EncodedBlob>> EncodeReference(const PreparedSphere& s, const EncodeOptions& o) {
+  std::vector<mapstore::EncodedBlob> blobs;
+  if (!s.rgb.empty()) {
+    SM_ASSIGN_OR_RETURN(std::string b, mapstore::EncodeImage(s.rgb, o.image));
+    blobs.push_back({Channel::kRgb, 0, std::move(b)});
+  }
+  for (size_t l = 0; l < s.levels.size(); ++l) {
+    const ReferenceLevel& lv = s.levels[l];
+    const int level = static_cast<int>(l);
+    SM_ASSIGN_OR_RETURN(std::string gi, mapstore::EncodeImage(lv.intensity, o.image));
+    blobs.push_back({Channel::kIntensity, level, std::move(gi)});
+    SM_ASSIGN_OR_RETURN(std::string gd, mapstore::EncodeDepth(lv.depth, o.depth));
+    blobs.push_back({Channel::kDepth, level, std::move(gd)});
+    SM_ASSIGN_OR_RETURN(std::string gs, mapstore::EncodeSaliency(lv.saliency, lv.camera.width, lv.camera.height));
+    blobs.push_back({Channel::kSaliency, level, std::move(gs)});
+  }
+  if (s.salient.size() > 0) {
+    SM_ASSIGN_OR_RETURN(std::string sp, mapstore::EncodeSalientPoints(s.salient, o.salient_inverse_step));
+    blobs.push_back({Channel::kSalientPoints, 0, std::move(sp)});
+  }
+  return blobs;
+}
+
+}  // namespace spheremap::localizer

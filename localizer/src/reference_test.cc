@@ -1,0 +1,113 @@
+#include "localizer/reference.h"
+
+#include <random>
+
+#include <Eigen/Eigenvalues>
+
+#include "localizer/camera.h"
+#include "localizer/run_io.h"
+#include "localizer/se3.h"
+#include "localizer/synth/world.h"
+#include "matchers.h"
+
+namespace spheremap::localizer {
+namespace {
+
+TEST(Pyramid, DownsampleKeepsPixelCentres) {
+  // A horizontal ramp I = 2x: level-1 pixel x sits at level-0 coordinate 2x + 0.5, value 4x + 1.
+  ImageU8 img(32, 8, 1);
+  for (int y = 0; y < 8; ++y)
+    for (int x = 0; x < 32; ++x) img.at(x, y) = uint8_t(2 * x);
+  const ImageU8 half = Downsample(img, false);
+  ASSERT_EQ(half.width, 16);
+  for (int x = 1; x < 15; ++x) EXPECT_NEAR(half.at(x, 3), 4 * x + 1, 1) << x;
+}
+
+TEST(Pyramid, DepthDownsampleNeverMixesSurfaces) {
+  ImageF d(4, 2, 1);
+  d.data = {1.f, 1.f, 5.f, 0.f, 1.f, 9.f, 5.f, 5.f};
+  const ImageF h = DownsampleDepth(d);
+  EXPECT_EQ(h.at(0, 0), 1.f);  // median of {1, 1, 1, 9}
+  EXPECT_EQ(h.at(1, 0), 5.f);  // the hole is ignored
+}
+
+Eigen::Matrix<double, 6, 6> Hessian(const std::vector<uint32_t>& pixels, const ImageU8& I, const ImageF& D,
+                                    const CameraModel& cam) {
+  Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+  for (uint32_t i : pixels) {
+    const int x = i % cam.width, y = i / cam.width;
+    const int xl = (x + cam.width - 1) % cam.width, xr = (x + 1) % cam.width;
+    const Eigen::RowVector2d g(0.5 * (I.at(xr, y) - I.at(xl, y)), 0.5 * (I.at(x, y + 1) - I.at(x, y - 1)));
+    const Eigen::Vector3d P = cam.Unproject(x, y, D.at(x, y));
+    const Eigen::RowVector3d gP = g * ProjectionJacobian(cam, P);
+    Eigen::Matrix<double, 1, 6> J;
+    J.head<3>() = gP;
+    J.tail<3>() = -gP * SE3d::hat(P);
+    H += J.transpose() * J;
+  }
+  return H;
+}
+
+TEST(Saliency, PrefixConditionsAllSixDofBetterThanRandomPixels) {
+  const auto world = synth::World::Generate({});
+  const CameraModel cam = CameraModel::Equirectangular(512, 256);
+  const synth::Rendered r = world->Render(world->VehiclePose(35, 3, 2.2), cam, {});
+  const ImageU8 grey = ToGrey(r.rgb);
+  const std::vector<uint32_t> order = SaliencyOrder(grey, r.depth, cam, 20000);
+  ASSERT_EQ(order.size(), 20000u);
+  std::vector<uint8_t> seen(cam.width * cam.height, 0);
+  for (uint32_t i : order) {
+    ASSERT_LT(i, seen.size());
+    ASSERT_EQ(seen[i]++, 0) << "pixel listed twice";
+    ASSERT_GT(r.depth.data[i], 0.f);
+  }
+  // Same count of random valid pixels.
+  std::vector<uint32_t> valid;
+  for (int y = 1; y < cam.height - 1; ++y)
+    for (int x = 0; x < cam.width; ++x)
+      if (r.depth.at(x, y) > 0) valid.push_back(y * cam.width + x);
+  std::mt19937 rng(1);
+  std::shuffle(valid.begin(), valid.end(), rng);
+  const size_t n = 2000;
+  const std::vector<uint32_t> prefix(order.begin(), order.begin() + n), random(valid.begin(), valid.begin() + n);
+  // Scale-free comparison: each DoF's information (the Hessian's diagonal) must be higher for the
+  // salient prefix than for random pixels, and so must the smallest eigenvalue.
+  const auto Hs = Hessian(prefix, grey, r.depth, cam), Hr = Hessian(random, grey, r.depth, cam);
+  for (int k = 0; k < 6; ++k) EXPECT_GT(Hs(k, k), 2.0 * Hr(k, k)) << "DoF " << k;
+  const double ls = Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>>(Hs).eigenvalues()[0];
+  const double lr = Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>>(Hr).eigenvalues()[0];
+  EXPECT_GT(ls, 2.0 * lr);
+}
+
+TEST(Reference, PrepareAndEncodeRoundTripThroughTheStore) {
+  const auto world = synth::World::Generate({});
+  const CameraModel cam = CameraModel::Equirectangular(256, 128);
+  const synth::Rendered r = world->Render(world->VehiclePose(15, 3, 2.2), cam, {});
+  ReferenceOptions o;
+  o.salient_points = 5000;
+  ASSERT_OK_AND_ASSIGN(PreparedSphere p, PrepareReference(r.rgb, r.depth, cam, o));
+  ASSERT_EQ(p.levels.size(), 3u);
+  EXPECT_EQ(p.levels[2].intensity.width, 64);
+  EXPECT_EQ(p.salient.size(), 5000u);
+  ASSERT_OK_AND_ASSIGN(auto blobs, EncodeReference(p));
+  EXPECT_EQ(blobs.size(), 1u + 3 * 3 + 1);
+  ASSERT_OK_AND_ASSIGN(auto store, mapstore::MapStore::Open({}, mapstore::kInMemoryPath));
+  mapstore::WriteBatch b;
+  SphereHeader h;
+  h.camera = cam;
+  h.num_levels = 3;
+  b.PutSphere(h, blobs);
+  ASSERT_OK_AND_ASSIGN(auto w, store->Write(b));
+  const SphereId id = w.sphere_ids[0];
+  ASSERT_OK_AND_ASSIGN(ImageU8 i1, mapstore::ReadImage(*store, id, Channel::kIntensity, 1));
+  EXPECT_TRUE(i1 == p.levels[1].intensity);
+  ASSERT_OK_AND_ASSIGN(auto sal, mapstore::ReadSaliency(*store, id, 2));
+  EXPECT_EQ(sal, mapstore::CanonicalSaliencyOrder(p.levels[2].saliency));
+  ASSERT_OK_AND_ASSIGN(SalientPoints sp, mapstore::ReadSalientPoints(*store, id));
+  EXPECT_EQ(sp.index, mapstore::CanonicalSalientPoints(p.salient).index);
+  EXPECT_THAT(PrepareReference(r.rgb, ImageF(3, 3), cam, o),
+              ::spheremap::testing::StatusIs(absl::StatusCode::kInvalidArgument, "sizes differ"));
+}
+
+}  // namespace
+}  // namespace spheremap::localizer

@@ -1,0 +1,93 @@
+#include "localizer/run_io.h"
+
+#include <fstream>
+
+#include "matchers.h"
+
+namespace spheremap::localizer {
+namespace {
+
+using ::spheremap::testing::StatusIs;
+using ::spheremap::testing::TempDir;
+
+TEST(Tum, TrajectoryRoundTrips) {
+  TempDir dir;
+  std::vector<TimedPose> poses;
+  for (int i = 0; i < 5; ++i) {
+    TimedPose p;
+    p.stamp = 1.5 + i * 0.1;
+    p.pose.translation = {i * 1.25, -2.0 * i, 0.125};
+    p.pose.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.1 * i, Eigen::Vector3d(1, 2, 3).normalized()));
+    poses.push_back(p);
+  }
+  ASSERT_OK(WriteTumTrajectory(dir.path() / "t.txt", poses));
+  ASSERT_OK_AND_ASSIGN(auto back, ReadTumTrajectory(dir.path() / "t.txt"));
+  ASSERT_EQ(back.size(), poses.size());
+  for (size_t i = 0; i < poses.size(); ++i) {
+    EXPECT_NEAR(back[i].stamp, poses[i].stamp, 1e-6);
+    EXPECT_LT((back[i].pose.translation - poses[i].pose.translation).norm(), 1e-8);
+    EXPECT_LT(back[i].pose.rotation.angularDistance(poses[i].pose.rotation), 1e-8);
+  }
+}
+
+TEST(Tum, MalformedAndNanLinesAreErrorsWithLineNumbers) {
+  TempDir dir;
+  std::ofstream(dir.path() / "a.txt") << "# comment\n1 2 3\n";
+  EXPECT_THAT(ReadTumTrajectory(dir.path() / "a.txt"), StatusIs(absl::StatusCode::kInvalidArgument, "a.txt:2"));
+  std::ofstream(dir.path() / "b.txt") << "1 nan 0 0 0 0 0 1\n";
+  EXPECT_THAT(ReadTumTrajectory(dir.path() / "b.txt"), StatusIs(absl::StatusCode::kInvalidArgument, "not finite"));
+  std::ofstream(dir.path() / "c.txt") << "1 0 0 0 0 0 0 3\n";
+  EXPECT_THAT(ReadTumTrajectory(dir.path() / "c.txt"), StatusIs(absl::StatusCode::kInvalidArgument, "unit"));
+  EXPECT_THAT(ReadTumTrajectory(dir.path() / "none.txt"), StatusIs(absl::StatusCode::kNotFound, "cannot open"));
+}
+
+TEST(Intrinsics, BothFormsParse) {
+  TempDir dir;
+  std::ofstream(dir.path() / "p.txt") << "# fx fy cx cy w h scale\n525 525 319.5 239.5 640 480 5000\n";
+  ASSERT_OK_AND_ASSIGN(RunIntrinsics p, ReadIntrinsics(dir.path() / "p.txt"));
+  EXPECT_EQ(p.camera.kind, CameraKind::kPinhole);
+  EXPECT_EQ(p.camera.cx, 319.5);
+  EXPECT_EQ(p.depth_scale, 5000);
+  std::ofstream(dir.path() / "e.txt") << "equirectangular 1024 512 1 # comment\n";
+  ASSERT_OK_AND_ASSIGN(RunIntrinsics e, ReadIntrinsics(dir.path() / "e.txt"));
+  EXPECT_EQ(e.camera.kind, CameraKind::kEquirectangular);
+  EXPECT_EQ(e.camera.width, 1024);
+  std::ofstream(dir.path() / "bad.txt") << "equirectangular 1024\n";
+  EXPECT_THAT(ReadIntrinsics(dir.path() / "bad.txt"), StatusIs(absl::StatusCode::kInvalidArgument, "expected"));
+  // Writing and reading back.
+  ASSERT_OK(WriteIntrinsics(dir.path() / "w.txt", p));
+  ASSERT_OK_AND_ASSIGN(RunIntrinsics w, ReadIntrinsics(dir.path() / "w.txt"));
+  EXPECT_TRUE(w.camera == p.camera);
+}
+
+TEST(RunIo, AssociatesFramesAndLoadsDepth) {
+  TempDir dir;
+  const auto& d = dir.path();
+  std::filesystem::create_directories(d / "rgb");
+  std::filesystem::create_directories(d / "depth");
+  ImageU8 rgb(8, 6, 3, 100);
+  rgb.at(1, 1, 0) = 200;
+  ImageF depth(8, 6, 1, 1.5f);
+  depth.at(2, 2) = 0;
+  ASSERT_OK(SaveRgbPng(d / "rgb/0.png", rgb));
+  ASSERT_OK(SaveDepthPng(d / "depth/0.png", depth, 5000));
+  std::ofstream(d / "rgb.txt") << "# ts file\n0.000 rgb/0.png\n";
+  std::ofstream(d / "depth.txt") << "0.010 depth/0.png\n";
+  std::ofstream(d / "groundtruth.txt") << "0.005 1 2 3 0 0 0 1\n";
+  std::ofstream(d / "intrinsics.txt") << "10 10 3.5 2.5 8 6 5000\n";
+  ASSERT_OK_AND_ASSIGN(localizer::Run run, OpenRun(d));
+  ASSERT_EQ(run.frames.size(), 1u);
+  EXPECT_TRUE(run.has_ground_truth);
+  ASSERT_TRUE(run.frames[0].ground_truth.has_value());
+  EXPECT_EQ(run.frames[0].ground_truth->translation.y(), 2);
+  ASSERT_OK_AND_ASSIGN(ImageU8 back, LoadRgb(run.frames[0].rgb));
+  EXPECT_TRUE(back == rgb);
+  ASSERT_OK_AND_ASSIGN(ImageF dback, LoadDepth(run.frames[0].depth, run.intrinsics.depth_scale));
+  EXPECT_FLOAT_EQ(dback.at(0, 0), 1.5f);
+  EXPECT_EQ(dback.at(2, 2), 0.f);
+  EXPECT_THAT(OpenRun(d / "nope"), StatusIs(absl::StatusCode::kNotFound, "no run"));
+  EXPECT_THAT(LoadRgb(d / "missing.png"), StatusIs(absl::StatusCode::kNotFound, "cannot read"));
+}
+
+}  // namespace
+}  // namespace spheremap::localizer
