@@ -8,7 +8,7 @@ PKGS=(
   build-essential cmake pkg-config ninja-build
   libgrpc++-dev libgrpc-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
   libeigen3-dev libopencv-dev libsqlite3-dev libzstd-dev libdraco-dev
-  libcli11-dev libspdlog-dev libfmt-dev libgtest-dev libgmock-dev libbenchmark-dev
+  libcli11-dev libspdlog-dev libfmt-dev nlohmann-json3-dev libgtest-dev libgmock-dev libbenchmark-dev
   libceres-dev libgoogle-glog-dev zlib1g-dev libopenexr-dev
 )
 missing=()

@@ -208,6 +208,7 @@ class SqliteMapStore final : public MapStore {
   Result<std::vector<Edge>> EdgesOf(SphereId id) override;
   Result<Graph> GraphInBox(const Box3& box) override;
   std::unique_ptr<SphereIterator> NewSphereIterator() override;
+  Result<MapStats> GetStats() override;
 
   // Up to `limit` headers with id >= `from`, ascending (used by the iterator).
   Result<std::vector<SphereHeader>> ScanFrom(SphereId from, int limit);
@@ -563,14 +564,6 @@ Status SqliteMapStore::ApplyPut(Connection& c, const WriteBatch::Put& put, Revis
     sqlite3_bind_blob64(s, 6, b.bytes.data(), b.bytes.size(), SQLITE_STATIC);
     SQL_CALL(c.db(), sqlite3_step(s));
   }
-  {
-    SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
-                        c.Prepare("UPDATE map_info SET min_x = min(min_x, ?1), min_y = min(min_y, ?2), min_z = min(min_z, ?3),"
-                                  " max_x = max(max_x, ?1), max_y = max(max_y, ?2), max_z = max(max_z, ?3)"));
-    StatementReset reset(s);
-    for (int i = 0; i < 3; ++i) sqlite3_bind_double(s, 1 + i, h.pose.translation[i]);
-    SQL_CALL(c.db(), sqlite3_step(s));
-  }
   *id_out = id;
   return absl::OkStatus();
 }
@@ -594,10 +587,26 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
       result.revision = sqlite3_column_int64(s, 0);
     }
     for (SphereId id : batch.deletes()) SM_RETURN_IF_ERROR(RemoveSphere(*c, id, result.revision));
+    Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300), hi = Eigen::Vector3d::Constant(-1e300);
     for (const auto& put : batch.puts()) {
       SphereId id = 0;
       SM_RETURN_IF_ERROR(ApplyPut(*c, put, result.revision, &id));
       result.sphere_ids.push_back(id);
+      lo = lo.cwiseMin(put.header.pose.translation);
+      hi = hi.cwiseMax(put.header.pose.translation);
+    }
+    if (!batch.puts().empty()) {
+      // Bounds only grow (deletes leave them conservative, which Nearest tolerates).
+      SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
+                          c->Prepare("UPDATE map_info SET min_x = min(min_x, ?1), min_y = min(min_y, ?2),"
+                                     " min_z = min(min_z, ?3), max_x = max(max_x, ?4), max_y = max(max_y, ?5),"
+                                     " max_z = max(max_z, ?6)"));
+      StatementReset reset(s);
+      for (int i = 0; i < 3; ++i) {
+        sqlite3_bind_double(s, 1 + i, lo[i]);
+        sqlite3_bind_double(s, 4 + i, hi[i]);
+      }
+      SQL_CALL(c->db(), sqlite3_step(s));
     }
     for (const Edge& e : batch.edges()) {
       SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
@@ -955,6 +964,44 @@ class SqliteIterator final : public SphereIterator {
   size_t pos_ = 0;
   Status status_;
 };
+
+Result<MapStats> SqliteMapStore::GetStats() {
+  SM_ASSIGN_OR_RETURN(Lease c, Reader());
+  MapStats stats;
+  {
+    SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("SELECT channel, level, codec, count(*), sum(size) FROM blobs"
+                                                     " GROUP BY channel, level, codec ORDER BY channel, level, codec"));
+    StatementReset reset(s);
+    int rc;
+    while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
+      ChannelStat cs;
+      cs.channel = static_cast<Channel>(sqlite3_column_int(s, 0));
+      cs.level = sqlite3_column_int(s, 1);
+      cs.codec = static_cast<uint8_t>(sqlite3_column_int(s, 2));
+      cs.blobs = sqlite3_column_int64(s, 3);
+      cs.bytes = sqlite3_column_int64(s, 4);
+      stats.channels.push_back(cs);
+    }
+    if (rc != SQLITE_DONE) return SqliteStatus(c->db(), rc, "channel stats", __FILE__, __LINE__);
+  }
+  {
+    SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("SELECT kind, count(*) FROM edges GROUP BY kind"));
+    StatementReset reset(s);
+    int rc;
+    while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
+      const int kind = sqlite3_column_int(s, 0);
+      if (kind >= 1 && kind <= 3) stats.edges_by_kind[kind] = sqlite3_column_int64(s, 1);
+    }
+    if (rc != SQLITE_DONE) return SqliteStatus(c->db(), rc, "edge stats", __FILE__, __LINE__);
+  }
+  if (!in_memory_) {
+    std::error_code ec;
+    stats.file_bytes = static_cast<int64_t>(std::filesystem::file_size(path_, ec));
+    const auto wal = std::filesystem::file_size(path_ + "-wal", ec);
+    if (!ec) stats.file_bytes += static_cast<int64_t>(wal);
+  }
+  return stats;
+}
 
 std::unique_ptr<SphereIterator> SqliteMapStore::NewSphereIterator() { return std::make_unique<SqliteIterator>(this); }
 

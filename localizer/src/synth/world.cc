@@ -306,7 +306,7 @@ Eigen::Vector3f FacadeAlbedo(const Hit& h, float fw) {
                       OctaveWeight(0.25f, fw);
     wall = Lerp(base * (1.f + var), Eigen::Vector3f(0.72f, 0.70f, 0.66f), mortar);
   } else {
-    wall *= 1.f + Fbm(s, z, h.seed, 0.6f, 3, fw);
+    wall *= 1.f + 0.5f * Fbm(s, z, h.seed, 0.6f, 4, fw);
   }
   wall *= 1.f + 0.6f * Fbm(s, z, h.seed + 7, 4.0f, 2, fw);  // weathering
   // Windows and frames.
@@ -362,6 +362,13 @@ Eigen::Vector3f GroundAlbedo(const Hit& h, float fw, float pitch, float half_roa
   return Lerp(asphalt, Eigen::Vector3f(0.85f, 0.85f, 0.8f), paint * 0.9f);
 }
 
+// Paint of a parked car (static boxes carry no colour of their own).
+Eigen::Vector3f CarPaint(const Hit& h) {
+  if (h.colour.squaredNorm() > 0) return h.colour;
+  Rng rng(h.seed * 31u + 7u);
+  return {float(rng.Uniform(0.1, 0.85)), float(rng.Uniform(0.1, 0.85)), float(rng.Uniform(0.1, 0.85))};
+}
+
 Eigen::Vector3f Albedo(const Hit& h, float fw, float pitch, float half_road) {
   switch (h.material) {
     case kGround: return GroundAlbedo(h, fw, pitch, half_road);
@@ -382,9 +389,9 @@ Eigen::Vector3f Albedo(const Hit& h, float fw, float pitch, float half_road) {
     }
     case kCarBody: {
       const float stripe = FilteredPulse(h.local.z() - 0.55f, 10.f, 0.05f / 10.f, fw);
-      return Lerp(h.colour, Eigen::Vector3f(0.1f, 0.1f, 0.1f), stripe);
+      return Lerp(CarPaint(h), Eigen::Vector3f(0.1f, 0.1f, 0.1f), stripe);
     }
-    case kCarCabin: return h.n.z() > 0.5f ? h.colour : Eigen::Vector3f(0.12f, 0.14f, 0.17f);
+    case kCarCabin: return h.n.z() > 0.5f ? CarPaint(h) : Eigen::Vector3f(0.12f, 0.14f, 0.17f);
     case kPole: return Eigen::Vector3f(0.38f, 0.4f, 0.42f) * (1.f + Fbm(h.local.x(), h.local.z(), 8, 0.5f, 2, fw));
     case kTrunk: return Eigen::Vector3f(0.3f, 0.2f, 0.12f) * (1.f + Fbm(h.local.x() * 3.f, h.local.z(), 9, 0.2f, 3, fw));
     case kCrown: {

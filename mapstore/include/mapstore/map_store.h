@@ -96,6 +96,20 @@ struct Neighbor {
   double distance = 0;  // metres, from the query position
 };
 
+// Storage statistics of a map (for `spheremap inspect`).
+struct ChannelStat {
+  Channel channel = Channel::kIntensity;
+  int level = 0;
+  uint8_t codec = 0;
+  int64_t blobs = 0;
+  int64_t bytes = 0;
+};
+struct MapStats {
+  std::vector<ChannelStat> channels;  // grouped by channel, level and codec
+  int64_t edges_by_kind[4] = {0, 0, 0, 0};  // indexed by EdgeKind value
+  int64_t file_bytes = 0;  // size of the database file (0 in memory)
+};
+
 struct Graph {
   std::vector<SphereHeader> spheres;
   std::vector<Edge> edges;  // edges with at least one end among `spheres`
@@ -158,6 +172,8 @@ class MapStore {
   virtual Result<Graph> GraphInBox(const Box3& box) = 0;
 
   virtual std::unique_ptr<SphereIterator> NewSphereIterator() = 0;
+
+  virtual Result<MapStats> GetStats() = 0;
 
   // The tile size of this map and the tile holding a map-frame position.
   virtual double tile_size() const = 0;

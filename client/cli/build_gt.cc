@@ -1,0 +1,87 @@
+// spheremap build-gt --input RUN_DIR --out MAP.db
+
+#include <CLI/CLI.hpp>
+#include <spdlog/spdlog.h>
+
+#include <filesystem>
+
+#include "cli_util.h"
+#include "commands.h"
+#include "localizer/mapping/build_gt.h"
+
+namespace spheremap::cli {
+
+int RunBuildGt(int argc, char** argv) {
+  CLI::App app{"Make a map from a run with known poses (groundtruth.txt): one sphere per frame with its\n"
+               "pyramid, saliency order and salient-only level, odometry edges with the known relative poses.\n"
+               "INPUT may be a run or a `spheremap synth` output directory (its mapping/ run is used)."};
+  app.name("spheremap build-gt");
+  std::string input, out, name, image_codec = "zstd", depth_codec = "lossless";
+  localizer::BuildGtOptions o;
+  double tile_size = 50;
+  bool json = false, verbose = false, quiet = false, overwrite = false;
+  app.add_option("--input", input, "run directory (TUM layout) or synth output")->required();
+  app.add_option("--out", out, "map database to create")->required();
+  app.add_option("--name", name, "map name (default: the file stem)");
+  app.add_option("--tile-size", tile_size, "tile size (m)")->capture_default_str();
+  app.add_option("--levels", o.reference.levels, "pyramid levels")->capture_default_str();
+  app.add_option("--max-salient", o.reference.max_salient, "saliency order length per level")->capture_default_str();
+  app.add_option("--salient-points", o.reference.salient_points, "size of the salient-only level")->capture_default_str();
+  app.add_option("--stride", o.stride, "use every N-th frame")->capture_default_str();
+  app.add_option("--min-spacing", o.min_spacing, "skip frames closer than this to the last sphere (m)")->capture_default_str();
+  app.add_option("--image-codec", image_codec, "zstd | png | webp | jpeg | webp-lossy")->capture_default_str();
+  app.add_option("--depth-codec", depth_codec, "lossless | inverse")->capture_default_str();
+  app.add_option("--inverse-step", o.encode.depth.inverse_step, "inverse-depth step (1/m) of --depth-codec inverse")
+      ->capture_default_str();
+  app.add_option("--threads", o.threads, "frames prepared in parallel")->capture_default_str();
+  app.add_flag("--overwrite", overwrite, "replace an existing map file");
+  app.add_flag("--json", json, "print a JSON summary on stdout");
+  app.add_flag("-v,--verbose", verbose);
+  app.add_flag("-q,--quiet", quiet);
+  SPHEREMAP_PARSE(app, argc, argv);
+  SetupLogging(verbose, quiet);
+
+  const std::map<std::string, mapstore::Codec> image_codecs = {
+      {"zstd", mapstore::Codec::kImageZstdFiltered}, {"png", mapstore::Codec::kImagePng},
+      {"webp", mapstore::Codec::kImageWebpLossless}, {"jpeg", mapstore::Codec::kImageJpeg},
+      {"webp-lossy", mapstore::Codec::kImageWebp}};
+  if (!image_codecs.count(image_codec)) return Fail(absl::InvalidArgumentError("unknown --image-codec " + image_codec), "build-gt");
+  o.encode.image.codec = image_codecs.at(image_codec);
+  if (depth_codec == "lossless") {
+    o.encode.depth.codec = mapstore::Codec::kDepthLosslessMm;
+  } else if (depth_codec == "inverse") {
+    o.encode.depth.codec = mapstore::Codec::kDepthInverse;
+  } else {
+    return Fail(absl::InvalidArgumentError("unknown --depth-codec " + depth_codec), "build-gt");
+  }
+  std::filesystem::path run_dir = input;
+  if (!std::filesystem::exists(run_dir / "rgb.txt") && std::filesystem::exists(run_dir / "mapping" / "rgb.txt")) {
+    run_dir /= "mapping";
+  }
+  auto run = localizer::OpenRun(run_dir);
+  if (!run.ok()) return Fail(run.status(), "build-gt");
+  if (std::filesystem::exists(out)) {
+    if (!overwrite) return Fail(absl::AlreadyExistsError(out + " exists (pass --overwrite to replace it)"), "build-gt");
+    for (const char* suffix : {"", "-wal", "-shm"}) std::filesystem::remove(out + suffix);
+  }
+  mapstore::Options so;
+  so.map_name = name;
+  so.tile_size = tile_size;
+  so.creator = "spheremap build-gt";
+  so.error_if_exists = true;
+  auto store = mapstore::MapStore::Open(so, out);
+  if (!store.ok()) return Fail(store.status(), "build-gt");
+  spdlog::info("build-gt: {} frames from {}", run->frames.size(), run_dir.string());
+  ProgressBar bar(!quiet);
+  auto summary = localizer::BuildMapFromGroundTruth(*run, **store, o, [&](const std::string& s, int d, int t) { bar.Update(s, d, t); });
+  if (!summary.ok()) return Fail(summary.status(), "build-gt");
+  spdlog::info("build-gt: {} spheres, {} edges, {:.1f} MB of blobs in {:.1f} s -> {}", summary->spheres, summary->edges,
+               summary->bytes / 1e6, summary->seconds, out);
+  if (json) {
+    PrintJson({{"spheres", summary->spheres}, {"edges", summary->edges}, {"blob_bytes", summary->bytes},
+               {"seconds", summary->seconds}, {"out", out}});
+  }
+  return 0;
+}
+
+}  // namespace spheremap::cli

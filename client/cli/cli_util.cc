@@ -1,0 +1,57 @@
+#include "cli_util.h"
+
+#include <unistd.h>
+
+#include <cstdio>
+#include <iostream>
+
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+namespace spheremap::cli {
+
+void SetupLogging(bool verbose, bool quiet) {
+  auto logger = spdlog::stderr_color_mt("spheremap");
+  spdlog::set_default_logger(logger);
+  spdlog::set_pattern("%^[%H:%M:%S.%e %l]%$ %v");
+  spdlog::set_level(quiet ? spdlog::level::err : verbose ? spdlog::level::debug : spdlog::level::info);
+}
+
+int Fail(const Status& status, const std::string& what) {
+  spdlog::error("{}: {}", what, status.ToString());
+  return absl::IsInvalidArgument(status) ? 2 : 1;
+}
+
+ProgressBar::~ProgressBar() {
+  if (drawn_) std::fputc('\n', stderr);
+}
+
+void ProgressBar::Update(const std::string& stage, int done, int total) {
+  if (!enabled_ || total <= 0) return;
+  if (stage != stage_) {
+    if (drawn_) std::fputc('\n', stderr);
+    drawn_ = false;
+    stage_ = stage;
+    last_decile_ = -1;
+    start_ = std::chrono::steady_clock::now();
+  }
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  const double eta = done > 0 ? elapsed * (total - done) / done : 0;
+  if (isatty(fileno(stderr))) {
+    const int width = 30, filled = width * done / total;
+    std::fprintf(stderr, "\r%-10s [%s%s] %d/%d  %.0fs, %.0fs left ", stage.c_str(), std::string(filled, '#').c_str(),
+                 std::string(width - filled, '.').c_str(), done, total, elapsed, eta);
+    std::fflush(stderr);
+    drawn_ = true;
+  } else {
+    const int decile = 10 * done / total;
+    if (decile != last_decile_) {
+      last_decile_ = decile;
+      spdlog::info("{}: {}/{} ({}%), {:.1f} s", stage, done, total, 100 * done / total, elapsed);
+    }
+  }
+}
+
+void PrintJson(const nlohmann::json& j) { std::cout << j.dump(2) << std::endl; }
+
+}  // namespace spheremap::cli

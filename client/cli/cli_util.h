@@ -1,0 +1,48 @@
+#pragma once
+// Shared pieces of the CLI: logging set-up, progress display, status reporting, JSON output.
+
+#include <chrono>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "mapstore/status.h"
+
+namespace spheremap::cli {
+
+// Logs to stderr; `verbose` adds debug messages, `quiet` keeps only errors.
+void SetupLogging(bool verbose, bool quiet);
+
+// Reports a failed status on stderr and returns the exit code for it (1; 2 for bad arguments).
+int Fail(const Status& status, const std::string& what);
+
+// A progress bar on stderr when it is a terminal, else a log line every 10%.
+class ProgressBar {
+ public:
+  explicit ProgressBar(bool enabled = true) : enabled_(enabled) {}
+  ~ProgressBar();
+  void Update(const std::string& stage, int done, int total);
+
+ private:
+  bool enabled_;
+  std::string stage_;
+  int last_decile_ = -1;
+  bool drawn_ = false;
+  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
+};
+
+// Prints `j` pretty to stdout followed by a newline.
+void PrintJson(const nlohmann::json& j);
+
+}  // namespace spheremap::cli
+
+// Parses CLI11 options; on --help or a bad argument prints what CLI11 says and returns from the
+// calling Run<Name> with 0 or 2.
+#define SPHEREMAP_PARSE(app, argc, argv)     \
+  do {                                       \
+    try {                                    \
+      (app).parse((argc), (argv));           \
+    } catch (const CLI::ParseError& e) {     \
+      return (app).exit(e) == 0 ? 0 : 2;     \
+    }                                        \
+  } while (false)

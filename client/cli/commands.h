@@ -1,0 +1,13 @@
+#pragma once
+// The `spheremap` subcommands: each is Run<Name>(argc, argv) over the libraries (COLMAP style);
+// argv[0] is the subcommand name. Each returns the process exit code.
+
+namespace spheremap::cli {
+
+int RunSynth(int argc, char** argv);
+int RunBuildGt(int argc, char** argv);
+int RunInspect(int argc, char** argv);
+int RunExportCloud(int argc, char** argv);
+int RunBenchStore(int argc, char** argv);
+
+}  // namespace spheremap::cli

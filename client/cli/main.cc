@@ -1,0 +1,45 @@
+// spheremap: the command-line tool. A table of subcommands, each a thin Run<Name> over the
+// libraries (client/cli/*.cc).
+
+#include <cstdio>
+#include <cstring>
+#include <string>
+
+#include "commands.h"
+
+namespace {
+
+struct Command {
+  const char* name;
+  int (*run)(int, char**);
+  const char* help;
+};
+
+constexpr Command kCommands[] = {
+    {"synth", spheremap::cli::RunSynth, "generate the synthetic city: a mapping run and query runs"},
+    {"build-gt", spheremap::cli::RunBuildGt, "make a map from a run with known (ground-truth) poses"},
+    {"inspect", spheremap::cli::RunInspect, "map info, tiles, sphere counts, sizes per channel, edges"},
+    {"export-cloud", spheremap::cli::RunExportCloud, "the map's 3-D points as a Draco (.drc) or PLY point cloud"},
+    {"bench-store", spheremap::cli::RunBenchStore, "benchmark the map store: queries, open, codecs, ingest"},
+};
+
+void Usage() {
+  std::printf("spheremap — map database and localiser for augmented spheres\n\nusage: spheremap <command> [options]\n\n");
+  for (const Command& c : kCommands) std::printf("  %-14s %s\n", c.name, c.help);
+  std::printf("\n'spheremap <command> --help' describes a command's options.\n");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h") || !std::strcmp(argv[1], "help")) {
+    Usage();
+    return argc < 2 ? 2 : 0;
+  }
+  for (const Command& c : kCommands) {
+    if (std::string(argv[1]) == c.name) return c.run(argc - 1, argv + 1);
+  }
+  std::fprintf(stderr, "spheremap: unknown command '%s'\n\n", argv[1]);
+  Usage();
+  return 2;
+}

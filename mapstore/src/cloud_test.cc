@@ -1,0 +1,75 @@
+#include "mapstore/cloud.h"
+
+#include <fstream>
+
+#include "mapstore/codec.h"
+#include "matchers.h"
+
+namespace spheremap::mapstore {
+namespace {
+
+TEST(Cloud, SpherePointsLandWhereTheDepthSays) {
+  ASSERT_OK_AND_ASSIGN(auto store, MapStore::Open({}, kInMemoryPath));
+  SphereHeader h;
+  h.camera = CameraModel::Equirectangular(64, 32);
+  h.num_levels = 1;
+  h.pose.translation = {100, 200, 2};
+  h.pose.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.7, Eigen::Vector3d::UnitY()));
+  ImageF depth(64, 32, 1, 5.0f);
+  depth.at(3, 3) = 0;
+  ImageU8 grey(64, 32, 1, 77);
+  WriteBatch b;
+  b.PutSphere(h, {{Channel::kDepth, 0, *EncodeDepth(depth)}, {Channel::kIntensity, 0, *EncodeImage(grey)}});
+  ASSERT_OK_AND_ASSIGN(auto w, store->Write(b));
+  PointCloud cloud;
+  CloudOptions o;
+  o.level = 0;
+  const Eigen::Vector3d origin(100, 200, 0);
+  ASSERT_OK(AppendSpherePoints(*store, w.sphere_ids[0], o, origin, &cloud));
+  ASSERT_EQ(cloud.size(), 64u * 32 - 1);
+  for (const auto& p : cloud.points) EXPECT_NEAR((p.cast<double>() + origin - h.pose.translation).norm(), 5.0, 1e-4);
+  EXPECT_EQ(cloud.colours[0][1], 77);
+  o.level = 2;
+  EXPECT_THAT(AppendSpherePoints(*store, w.sphere_ids[0], o, origin, &cloud),
+              ::spheremap::testing::StatusIs(absl::StatusCode::kInvalidArgument, "levels"));
+}
+
+TEST(Cloud, DracoRoundTripWithinTheStatedBound) {
+  PointCloud c;
+  for (int i = 0; i < 5000; ++i) {
+    c.points.emplace_back(float(i % 100) * 0.37f, float(i / 100) * 0.21f, std::sin(i * 0.01f) * 3.f);
+    c.colours.push_back({uint8_t(i), uint8_t(i * 3), uint8_t(i * 7)});
+  }
+  DracoOptions o;
+  o.position_bits = 14;
+  ASSERT_OK_AND_ASSIGN(DracoResult r, EncodeDraco(c, o));
+  EXPECT_GT(r.max_position_error, 0);
+  ASSERT_OK_AND_ASSIGN(PointCloud back, DecodeDraco(r.bytes));
+  ASSERT_EQ(back.size(), c.size());
+  // Draco may reorder points: compare as multisets by matching each decoded point to its nearest.
+  double worst = 0;
+  for (size_t i = 0; i < back.size(); i += 97) {
+    double best = 1e9;
+    for (const auto& p : c.points) best = std::min(best, double((p - back.points[i]).cwiseAbs().maxCoeff()));
+    worst = std::max(worst, best);
+  }
+  EXPECT_LE(worst, r.max_position_error * 1.01 + 1e-6);
+  EXPECT_THAT(DecodeDraco("garbage"), ::spheremap::testing::StatusIs(absl::StatusCode::kDataLoss, "draco"));
+}
+
+TEST(Cloud, PlyHasHeaderAndBinaryBody) {
+  ::spheremap::testing::TempDir dir;
+  PointCloud c;
+  c.points = {{1, 2, 3}, {4, 5, 6}};
+  c.colours = {{{1, 2, 3}}, {{4, 5, 6}}};
+  ASSERT_OK(WritePly(dir.path() / "c.ply", c));
+  std::ifstream in(dir.path() / "c.ply", std::ios::binary);
+  std::string content((std::istreambuf_iterator<char>(in)), {});
+  const auto end = content.find("end_header\n");
+  ASSERT_NE(end, std::string::npos);
+  EXPECT_NE(content.find("element vertex 2"), std::string::npos);
+  EXPECT_EQ(content.size() - end - 11, 2u * 15);
+}
+
+}  // namespace
+}  // namespace spheremap::mapstore
