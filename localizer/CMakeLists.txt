@@ -1,5 +1,5 @@
 spheremap_add_library(NAME localizer
-  SRCS src/camera.cc src/run_io.cc src/reference.cc src/mapping/build_gt.cc
+  SRCS src/camera.cc src/range_check.cc src/run_io.cc src/reference.cc src/mapping/build_gt.cc
        src/synth/route.cc src/synth/world.cc src/synth/runs.cc
   PUBLIC_LINK spheremap::mapstore Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv OpenEXR::OpenEXR Threads::Threads)

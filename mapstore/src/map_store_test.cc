@@ -268,6 +268,16 @@ TEST_P(MapStoreTest, IteratorVisitsAllInOrder) {
   EXPECT_EQ(it->header().id, 301);
 }
 
+TEST_P(MapStoreTest, HugeBoxesListEverything) {
+  WriteBatch b;
+  for (int i = 0; i < 5; ++i) b.PutSphere(MakeHeader({i * 1e5 - 2e5, -i * 3e4, 0}, i + 1), {});
+  ASSERT_OK(store_->Write(b));
+  ASSERT_OK_AND_ASSIGN(auto all, store_->SpheresInBox(Box3()));
+  EXPECT_EQ(all.size(), 5u);
+  ASSERT_OK_AND_ASSIGN(auto tiles, store_->TilesInBox(Box3()));
+  EXPECT_EQ(tiles.size(), 5u);
+}
+
 TEST_P(MapStoreTest, BadQueriesAreInvalidArgument) {
   EXPECT_THAT(store_->Nearest({std::nan(""), 0, 0}, 1), StatusIs(absl::StatusCode::kInvalidArgument, "finite"));
   EXPECT_THAT(store_->Nearest({0, 0, 0}, 0), StatusIs(absl::StatusCode::kInvalidArgument, "k must"));

@@ -699,8 +699,16 @@ Result<std::string> SqliteMapStore::GetBlob(SphereId id, Channel channel, int le
                              std::to_string(level));
 }
 
+// Tile keys of a box's corners, clamped to the representable tile range (boxes may be huge).
+std::pair<TileKey, TileKey> TileRange(const Box3& box, double tile_size) {
+  const double lim = 2e9 * tile_size;
+  const Eigen::Vector3d lo = box.min.cwiseMax(Eigen::Vector3d::Constant(-lim));
+  const Eigen::Vector3d hi = box.max.cwiseMin(Eigen::Vector3d::Constant(lim));
+  return {TileOfPosition(lo, tile_size), TileOfPosition(hi, tile_size)};
+}
+
 Status SqliteMapStore::SpheresInBoxOn(Connection& c, const Box3& box, std::vector<SphereHeader>* out) {
-  const TileKey lo = TileOfPosition(box.min, tile_size_), hi = TileOfPosition(box.max, tile_size_);
+  const auto [lo, hi] = TileRange(box, tile_size_);
   // Existing tiles in the range first, so that a huge box costs what the map holds, not its area.
   std::vector<TileKey> tiles;
   {
@@ -815,9 +823,7 @@ Result<std::vector<TileInfo>> SqliteMapStore::TileQuery(Connection& c, const cha
 
 Result<std::vector<TileInfo>> SqliteMapStore::TilesInBox(const Box3& box) {
   if (!box.IsValid()) return absl::InvalidArgumentError("box is not finite or has min > max");
-  const double lim = 2e9;
-  const TileKey lo = TileOfPosition(box.min.cwiseMax(Eigen::Vector3d::Constant(-lim * tile_size_)), tile_size_);
-  const TileKey hi = TileOfPosition(box.max.cwiseMin(Eigen::Vector3d::Constant(lim * tile_size_)), tile_size_);
+  const auto [lo, hi] = TileRange(box, tile_size_);
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
   return TileQuery(*c,
                    "SELECT tx, ty, revision, content_hash, sphere_count FROM tiles WHERE tx BETWEEN ? AND ?"

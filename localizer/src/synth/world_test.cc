@@ -2,10 +2,14 @@
 
 #include <gtest/gtest.h>
 
+#include "localizer/range_check.h"
 #include "localizer/synth/runs.h"
 
 namespace spheremap::localizer::synth {
 namespace {
+
+using localizer::CheckRangeAgreement;
+using localizer::RangeAgreement;
 
 std::shared_ptr<const World> TestWorld() {
   WorldOptions o;
@@ -84,24 +88,12 @@ TEST(SynthWorld, APointSeenByOneSphereProjectsIntoAnotherAtItsRenderedRange) {
   RenderOptions ro;
   const Pose a = w->VehiclePose(50, 3, 2.2), b = w->VehiclePose(53, 3, 2.2);
   const Rendered ra = w->Render(a, cam, ro), rb = w->Render(b, cam, ro);
-  int both = 0, agree = 0;
-  for (int v = 0; v < 256; v += 2) {
-    for (int u = 0; u < 512; u += 2) {
-      const float d = ra.depth.at(u, v);
-      if (d <= 0) continue;
-      const Eigen::Vector3d p_world = a * cam.Unproject(u, v, d);
-      const Eigen::Vector3d p_b = b.Inverse() * p_world;
-      double ub, vb;
-      ASSERT_TRUE(cam.Project(p_b, &ub, &vb));
-      const int iu = int(std::lround(ub)) % 512, iv = std::clamp(int(std::lround(vb)), 0, 255);
-      const float db = rb.depth.at(iu, iv);
-      if (db <= 0) continue;
-      ++both;
-      if (std::abs(db - p_b.norm()) < 0.05 * p_b.norm()) ++agree;
-    }
-  }
-  EXPECT_GT(both, 5000);
-  EXPECT_GT(double(agree) / both, 0.95);
+  const RangeAgreement r = CheckRangeAgreement(ra.depth, a, cam, rb.depth, b, cam, 0.05, 2);
+  EXPECT_GT(r.both, 5000);
+  EXPECT_GT(r.fraction(), 0.95);
+  // A wrong pose direction (T_sphere_world instead of T_world_sphere) breaks it.
+  const RangeAgreement wrong = CheckRangeAgreement(ra.depth, a.Inverse(), cam, rb.depth, b.Inverse(), cam, 0.05, 2);
+  EXPECT_LT(wrong.fraction(), 0.8);
 }
 
 TEST(SynthWorld, LightingAndTrafficChangeTheImage) {

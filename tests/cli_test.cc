@@ -1,0 +1,133 @@
+// End-to-end: the `spheremap` binary on a small synthetic world — synth, build-gt, inspect,
+// export-cloud — and its answers to bad input.
+
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+
+#include <nlohmann/json.hpp>
+
+#include "matchers.h"
+
+namespace spheremap {
+namespace {
+
+namespace fs = std::filesystem;
+
+struct CommandResult {
+  int exit_code = -1;
+  std::string out, err;
+};
+
+std::string Binary() {
+  const char* dir = std::getenv("SPHEREMAP_BIN_DIR");
+  return (fs::path(dir ? dir : ".") / "bin" / "spheremap").string();
+}
+
+CommandResult RunCli(const std::string& args, const fs::path& tmp) {
+  const fs::path out = tmp / "stdout.txt", err = tmp / "stderr.txt";
+  const std::string cmd = Binary() + " " + args + " >" + out.string() + " 2>" + err.string();
+  CommandResult r;
+  const int status = std::system(cmd.c_str());
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  std::ifstream o(out), e(err);
+  r.out.assign(std::istreambuf_iterator<char>(o), {});
+  r.err.assign(std::istreambuf_iterator<char>(e), {});
+  return r;
+}
+
+class CliTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new testing::TempDir();
+    const auto r = RunCli("synth --out " + (dir_->path() / "world").string() +
+                           " --blocks-x 1 --blocks-y 1 --sphere-width 256 --spacing 12 --overlap 0"
+                           " --query-length 20 --query-fps 2 --json -q",
+                       dir_->path());
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    synth_ = nlohmann::json::parse(r.out);
+  }
+  static void TearDownTestSuite() { delete dir_; }
+  static testing::TempDir* dir_;
+  static nlohmann::json synth_;
+};
+testing::TempDir* CliTest::dir_ = nullptr;
+nlohmann::json CliTest::synth_;
+
+TEST_F(CliTest, SynthWritesTheRunsOfTheConventions) {
+  const fs::path w = dir_->path() / "world";
+  EXPECT_GT(synth_["spheres"].get<int>(), 20);
+  EXPECT_EQ(synth_["query_frames"].get<int>(), 5);
+  for (const char* f : {"mapping/rgb.txt", "mapping/depth.txt", "mapping/groundtruth.txt", "mapping/intrinsics.txt",
+                        "query0/rgb.txt", "query0/right.txt", "query0/stereo.txt", "query0/groundtruth.txt"}) {
+    EXPECT_TRUE(fs::exists(w / f)) << f;
+  }
+  std::ifstream intr(w / "mapping/intrinsics.txt");
+  std::string content((std::istreambuf_iterator<char>(intr)), {});
+  EXPECT_NE(content.find("equirectangular 256 128"), std::string::npos);
+}
+
+TEST_F(CliTest, BuildGtInspectAndExportCloud) {
+  const fs::path map = dir_->path() / "map.db";
+  auto r = RunCli("build-gt --input " + (dir_->path() / "world").string() + " --out " + map.string() +
+                   " --salient-points 2000 --json -q",
+               dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const int spheres = synth_["spheres"].get<int>();
+  EXPECT_EQ(nlohmann::json::parse(r.out)["spheres"].get<int>(), spheres);
+  r = RunCli("inspect " + map.string() + " --json --tiles", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto info = nlohmann::json::parse(r.out);
+  EXPECT_EQ(info["spheres"].get<int>(), spheres);
+  EXPECT_EQ(info["edges"].get<int>(), spheres - 1);
+  EXPECT_EQ(info["edges_by_kind"]["odometry"].get<int>(), spheres - 1);
+  bool salient = false;
+  int64_t tile_spheres = 0;
+  for (const auto& c : info["channels"]) salient |= c["channel"] == "salient_points";
+  for (const auto& t : info["tile_list"]) tile_spheres += t["spheres"].get<int64_t>();
+  EXPECT_TRUE(salient);
+  EXPECT_EQ(tile_spheres, spheres);
+  // The text form too.
+  r = RunCli("inspect " + map.string(), dir_->path());
+  ASSERT_EQ(r.exit_code, 0);
+  EXPECT_NE(r.out.find("salient_points"), std::string::npos);
+
+  r = RunCli("export-cloud " + map.string() + " --out " + (dir_->path() / "c.drc").string() + " --json -q", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto cloud = nlohmann::json::parse(r.out);
+  EXPECT_GT(cloud["points"].get<int>(), 1000);
+  EXPECT_GT(cloud["max_position_error_m"].get<double>(), 0);
+  EXPECT_GT(fs::file_size(dir_->path() / "c.drc"), 1000u);
+  r = RunCli("export-cloud " + map.string() + " --box -1000 -1000 -10 1000 1000 10 --out " +
+              (dir_->path() / "c.ply").string() + " -q",
+          dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_GT(fs::file_size(dir_->path() / "c.ply"), 15000u);
+  // An existing map is not overwritten by accident.
+  r = RunCli("build-gt --input " + (dir_->path() / "world").string() + " --out " + map.string() + " -q", dir_->path());
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("--overwrite"), std::string::npos);
+}
+
+TEST_F(CliTest, BadInputGetsClearErrors) {
+  auto r = RunCli("inspect " + (dir_->path() / "nope.db").string(), dir_->path());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("no map file"), std::string::npos) << r.err;
+  const fs::path bad = dir_->path() / "bad.db";
+  std::ofstream(bad) << std::string(4096, 'x');
+  r = RunCli("inspect " + bad.string(), dir_->path());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("DATA_LOSS"), std::string::npos) << r.err;
+  r = RunCli("build-gt --input " + dir_->path().string() + " --out " + (dir_->path() / "x.db").string(), dir_->path());
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("intrinsics.txt"), std::string::npos) << r.err;
+  r = RunCli("frobnicate", dir_->path());
+  EXPECT_EQ(r.exit_code, 2);
+  r = RunCli("synth", dir_->path());  // --out is required
+  EXPECT_EQ(r.exit_code, 2);
+  r = RunCli("export-cloud " + (dir_->path() / "nope.db").string() + " --out x.txt", dir_->path());
+  EXPECT_EQ(r.exit_code, 2);
+}
+
+}  // namespace
+}  // namespace spheremap
