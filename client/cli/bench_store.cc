@@ -258,13 +258,14 @@ int RunBenchStore(int argc, char** argv) {
   int64_t spheres = 1000000;
   int queries = 20000, width = 2048;
   std::string work, data = "../shared/data";
-  bool json_out = false, verbose = false, quiet = false, keep = false;
+  bool json_out = false, verbose = false, quiet = false, keep = false, reuse = false;
   app.add_option("--spheres", spheres, "spheres in the query benchmark map")->capture_default_str();
   app.add_option("--queries", queries, "measured queries per k")->capture_default_str();
   app.add_option("--sphere-width", width, "width of the codec benchmark sphere")->capture_default_str();
   app.add_option("--work", work, "scratch directory (default: a temp dir)");
   app.add_option("--data", data, "shared data root (skipped when absent)")->capture_default_str();
   app.add_flag("--keep", keep, "keep the scratch map");
+  app.add_flag("--reuse", reuse, "reuse the map a previous --keep run left in --work (must hold --spheres)");
   app.add_flag("--json", json_out, "print JSON on stdout");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
@@ -274,19 +275,21 @@ int RunBenchStore(int argc, char** argv) {
   const fs::path dir = work.empty() ? fs::temp_directory_path() / ("spheremap_bench_" + std::to_string(::getpid())) : fs::path(work);
   fs::create_directories(dir);
   const fs::path map = dir / "bench.db";
-  for (const char* s : {"", "-wal", "-shm"}) fs::remove(map.string() + s);
   json j;
   j["spheres"] = spheres;
   j["queries"] = queries;
-  spdlog::info("bench-store: building a map of {} sphere headers in {}", spheres, map.string());
-  if (Status st = BuildHeaderMap(map, spheres, &j); !st.ok()) return Fail(st, "bench-store");
+  if (!(reuse && fs::exists(map))) {
+    for (const char* s : {"", "-wal", "-shm"}) fs::remove(map.string() + s);
+    spdlog::info("bench-store: building a map of {} sphere headers in {}", spheres, map.string());
+    if (Status st = BuildHeaderMap(map, spheres, &j); !st.ok()) return Fail(st, "bench-store");
+  }
   spdlog::info("bench-store: queries");
   if (Status st = BenchQueries(map, spheres, queries, &j); !st.ok()) return Fail(st, "bench-store");
   {
     std::error_code ec;
     j["map_file_mb"] = fs::file_size(map, ec) / 1e6;
   }
-  if (!keep) fs::remove_all(dir);
+  if (!keep && !reuse) fs::remove_all(dir);
 
   // Synthetic sphere.
   spdlog::info("bench-store: codecs on a synthetic {}x{} sphere", width, width / 2);

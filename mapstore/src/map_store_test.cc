@@ -165,6 +165,8 @@ TEST_P(MapStoreTest, EdgesAndGraph) {
   ASSERT_OK_AND_ASSIGN(MapInfo info, store_->GetMapInfo());
   EXPECT_EQ(info.edge_count, 0);
   EXPECT_EQ(info.sphere_count, 2);
+  ASSERT_OK_AND_ASSIGN(MapStats stats, store_->GetStats());
+  EXPECT_EQ(stats.edges_by_kind[1] + stats.edges_by_kind[2], 0);
 }
 
 TEST_P(MapStoreTest, NearestAndBoxAgreeWithBruteForce) {

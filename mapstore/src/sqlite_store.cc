@@ -4,8 +4,11 @@
 //   spheres   pose (exact doubles), camera, levels, provenance, revision, content hash
 //   blobs     (sphere, channel, level) -> codec, size, bytes exactly as encoded
 //   edges     from, to, kind, relative pose, 6x6 information
-//   sphere_index  R*Tree over (tile x, tile y, position relative to the tile origin): float32
-//                 boxes stay precise far from the map origin; exact filtering uses the doubles.
+//   sphere_index  R*Tree over (tile origin x, tile origin y, position relative to the tile
+//                 origin): float32 boxes stay precise far from the map origin (the tile origin
+//                 only has to tell tiles apart), and the tile-origin dimensions, in metres like
+//                 the rest, keep the tree's nodes spatially coherent. Exact filtering uses the
+//                 doubles of the sphere rows.
 
 #include <fstream>
 #include <mutex>
@@ -22,7 +25,8 @@ constexpr const char* kSchemaV1[] = {
     "CREATE TABLE map_info(singleton INTEGER PRIMARY KEY CHECK (singleton = 1), name TEXT NOT NULL,"
     " uuid TEXT NOT NULL, revision INTEGER NOT NULL, tile_size REAL NOT NULL, has_origin INTEGER NOT NULL,"
     " origin_lat REAL, origin_lon REAL, origin_alt REAL, created_unix INTEGER NOT NULL, creator TEXT NOT NULL,"
-    " min_x REAL, min_y REAL, min_z REAL, max_x REAL, max_y REAL, max_z REAL)",
+    " min_x REAL, min_y REAL, min_z REAL, max_x REAL, max_y REAL, max_z REAL,"
+    " sphere_count INTEGER NOT NULL DEFAULT 0, edge_count INTEGER NOT NULL DEFAULT 0)",
     "CREATE TABLE tiles(id INTEGER PRIMARY KEY, tx INTEGER NOT NULL, ty INTEGER NOT NULL,"
     " revision INTEGER NOT NULL, content_hash INTEGER NOT NULL, sphere_count INTEGER NOT NULL, UNIQUE(tx, ty))",
     "CREATE INDEX tiles_by_revision ON tiles(revision)",
@@ -41,7 +45,7 @@ constexpr const char* kSchemaV1[] = {
     " qw REAL NOT NULL, information BLOB NOT NULL)",
     "CREATE INDEX edges_by_from ON edges(from_id)",
     "CREATE INDEX edges_by_to ON edges(to_id)",
-    "CREATE VIRTUAL TABLE sphere_index USING rtree(id, tx0, tx1, ty0, ty1, x0, x1, y0, y1, z0, z1)",
+    "CREATE VIRTUAL TABLE sphere_index USING rtree(id, ox0, ox1, oy0, oy1, x0, x1, y0, y1, z0, z1)",
 };
 
 // Columns of a sphere row, in the order every SELECT of spheres uses.
@@ -186,6 +190,21 @@ class Lease {
 
 class SqliteIterator;
 
+// One read transaction over several statements: a consistent snapshot (WAL), and one lock
+// acquisition instead of one per statement (measured: the per-statement fcntl/fstat calls were
+// a fifth of a nearest query's time). Ends on destruction.
+class ReadTransaction {
+ public:
+  explicit ReadTransaction(Connection& c) : c_(c), ok_(c.Exec("BEGIN").ok()) {}
+  ~ReadTransaction() {
+    if (ok_) (void)c_.Exec("COMMIT");
+  }
+
+ private:
+  Connection& c_;
+  bool ok_;
+};
+
 class SqliteMapStore final : public MapStore {
  public:
   SqliteMapStore(const Options& o, std::string path) : options_(o), path_(std::move(path)) {}
@@ -222,6 +241,9 @@ class SqliteMapStore final : public MapStore {
   Status CreateSchema(Connection& c);
   Status Migrate(Connection& c, int from_version);
   Status SpheresInBoxOn(Connection& c, const Box3& box, std::vector<SphereHeader>* out);
+  // (approximate distance to p, id) of indexed spheres in the box within max_dist of p.
+  Status IndexCandidatesOn(Connection& c, const Box3& box, const Eigen::Vector3d& p, double max_dist,
+                           std::vector<std::pair<double, SphereId>>* out);
   Status FillBlobInfo(Connection& c, SphereHeader* h);
   Result<std::vector<TileInfo>> TileQuery(Connection& c, const char* sql, const std::function<void(sqlite3_stmt*)>& bind);
   Status ApplyPut(Connection& c, const WriteBatch::Put& put, Revision rev, SphereId* id);
@@ -235,6 +257,8 @@ class SqliteMapStore final : public MapStore {
   double tile_size_ = 50.0;
 
   std::mutex writer_mu_;
+  int64_t batch_spheres_delta_ = 0;  // guarded by writer_mu_: count changes of the batch in flight
+  int64_t batch_edges_delta_ = 0;
   std::unique_ptr<Connection> writer_;
   std::mutex pool_mu_;
   std::vector<std::unique_ptr<Connection>> idle_readers_;
@@ -252,6 +276,12 @@ Status SqliteMapStore::OpenConnection(Connection* c, bool writer) {
   SM_RETURN_IF_ERROR(c->Open(path_, flags));
   SQL_CALL(c->db(), sqlite3_busy_timeout(c->db(), 5000));
   SM_RETURN_IF_ERROR(c->Exec("PRAGMA foreign_keys = ON"));
+  if (!in_memory_) {
+    // Memory-mapped reads avoid a read() per page on the query path, and a larger page cache
+    // keeps the R*Tree's upper levels resident (measured: docs/PERFORMANCE.md).
+    SM_RETURN_IF_ERROR(c->Exec("PRAGMA mmap_size = " + std::to_string(options_.mmap_bytes)));
+    SM_RETURN_IF_ERROR(c->Exec("PRAGMA cache_size = -" + std::to_string(options_.cache_kib_per_connection)));
+  }
   if (!in_memory_ && writer && !options_.read_only) {
     SM_RETURN_IF_ERROR(c->Exec("PRAGMA journal_mode = WAL"));
     SM_RETURN_IF_ERROR(c->Exec("PRAGMA synchronous = NORMAL"));
@@ -396,7 +426,7 @@ Result<MapInfo> SqliteMapStore::GetMapInfo() {
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
                       c->Prepare("SELECT name, uuid, revision, tile_size, has_origin, origin_lat, origin_lon, origin_alt,"
                                  " created_unix, creator, min_x, min_y, min_z, max_x, max_y, max_z,"
-                                 " (SELECT count(*) FROM spheres), (SELECT count(*) FROM edges),"
+                                 " sphere_count, edge_count,"
                                  " (SELECT count(*) FROM tiles WHERE sphere_count > 0) FROM map_info"));
   StatementReset reset(s);
   const int rc = sqlite3_step(s);
@@ -488,6 +518,14 @@ Status SqliteMapStore::RemoveSphere(Connection& c, SphereId id, Revision rev) {
   bool found = false;
   SM_RETURN_IF_ERROR(DetachSphere(c, id, rev, &found));
   if (!found) return absl::NotFoundError("unknown sphere " + std::to_string(id));
+  {
+    SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c.Prepare("SELECT count(*) FROM edges WHERE from_id = ?1 OR to_id = ?1"));
+    StatementReset reset(s);
+    sqlite3_bind_int64(s, 1, id);
+    SQL_CALL(c.db(), sqlite3_step(s));
+    batch_edges_delta_ -= sqlite3_column_int64(s, 0);
+  }
+  --batch_spheres_delta_;
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c.Prepare("DELETE FROM spheres WHERE id = ?"));  // cascades to edges
   StatementReset reset(s);
   sqlite3_bind_int64(s, 1, id);
@@ -502,6 +540,9 @@ Status SqliteMapStore::ApplyPut(Connection& c, const WriteBatch::Put& put, Revis
     // so that the sphere's edges survive.
     bool found = false;
     SM_RETURN_IF_ERROR(DetachSphere(c, h.id, rev, &found));
+    if (!found) ++batch_spheres_delta_;
+  } else {
+    ++batch_spheres_delta_;
   }
   const TileKey key = TileOfPosition(h.pose.translation, tile_size_);
   const uint64_t hash = SphereHash(put);
@@ -546,7 +587,8 @@ Status SqliteMapStore::ApplyPut(Connection& c, const WriteBatch::Put& put, Revis
     StatementReset reset(s);
     const double lx = h.pose.translation.x() - key.tx * tile_size_;
     const double ly = h.pose.translation.y() - key.ty * tile_size_;
-    const double vals[10] = {double(key.tx), double(key.tx), double(key.ty), double(key.ty), lx, lx, ly, ly,
+    const double ox = key.tx * tile_size_, oy = key.ty * tile_size_;
+    const double vals[10] = {ox, ox, oy, oy, lx, lx, ly, ly,
                              h.pose.translation.z(), h.pose.translation.z()};
     sqlite3_bind_int64(s, 1, id);
     for (int i = 0; i < 10; ++i) sqlite3_bind_double(s, 2 + i, vals[i]);
@@ -579,6 +621,8 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
   SM_ASSIGN_OR_RETURN(Lease c, Writer());
   SM_RETURN_IF_ERROR(c->Exec("BEGIN IMMEDIATE"));
   WriteResult result;
+  batch_spheres_delta_ = 0;
+  batch_edges_delta_ = 0;
   auto run = [&]() -> Status {
     {
       SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("UPDATE map_info SET revision = revision + 1 RETURNING revision"));
@@ -629,7 +673,15 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
       }
       if (rc != SQLITE_DONE) return SqliteStatus(c->db(), rc, "insert edge", __FILE__, __LINE__);
       result.edge_ids.push_back(sqlite3_last_insert_rowid(c->db()));
+      ++batch_edges_delta_;
     }
+    // Exact counts, kept in map_info so that GetMapInfo never scans the tables.
+    SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
+                        c->Prepare("UPDATE map_info SET sphere_count = sphere_count + ?, edge_count = edge_count + ?"));
+    StatementReset reset(s);
+    sqlite3_bind_int64(s, 1, batch_spheres_delta_);
+    sqlite3_bind_int64(s, 2, batch_edges_delta_);
+    SQL_CALL(c->db(), sqlite3_step(s));
     return absl::OkStatus();
   };
   Status st = run();
@@ -662,6 +714,7 @@ Status SqliteMapStore::FillBlobInfo(Connection& c, SphereHeader* h) {
 
 Result<SphereHeader> SqliteMapStore::GetSphereHeader(SphereId id) {
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
+  ReadTransaction txn(*c);
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
                       c->Prepare("SELECT " SPHERE_COLUMNS " FROM spheres s JOIN tiles t ON t.id = s.tile_id WHERE s.id = ?"));
   SphereHeader h;
@@ -679,6 +732,7 @@ Result<SphereHeader> SqliteMapStore::GetSphereHeader(SphereId id) {
 
 Result<std::string> SqliteMapStore::GetBlob(SphereId id, Channel channel, int level) {
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
+  ReadTransaction txn(*c);
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
                       c->Prepare("SELECT data FROM blobs WHERE sphere_id = ? AND channel = ? AND level = ?"));
   StatementReset reset(s);
@@ -726,15 +780,17 @@ Status SqliteMapStore::SpheresInBoxOn(Connection& c, const Box3& box, std::vecto
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
                       c.Prepare("SELECT " SPHERE_COLUMNS " FROM sphere_index r JOIN spheres s ON s.id = r.id"
                                 " JOIN tiles t ON t.id = s.tile_id"
-                                " WHERE r.tx0 = ?1 AND r.ty0 = ?2 AND r.x1 >= ?3 AND r.x0 <= ?4 AND r.y1 >= ?5"
+                                " WHERE r.ox0 >= ?1 - ?9 AND r.ox1 <= ?1 + ?9 AND r.oy0 >= ?2 - ?9 AND r.oy1 <= ?2 + ?9"
+                                " AND r.x1 >= ?3 AND r.x0 <= ?4 AND r.y1 >= ?5"
                                 " AND r.y0 <= ?6 AND r.z1 >= ?7 AND r.z0 <= ?8"));
   for (const TileKey& k : tiles) {
     StatementReset reset(s);
     const double ox = k.tx * tile_size_, oy = k.ty * tile_size_;
     // Clamp to the tile (plus a margin for float32 rounding) to keep the bound values small.
     const double m = 1.0;
-    sqlite3_bind_double(s, 1, k.tx);
-    sqlite3_bind_double(s, 2, k.ty);
+    sqlite3_bind_double(s, 1, ox);
+    sqlite3_bind_double(s, 2, oy);
+    sqlite3_bind_double(s, 9, tile_size_ * 0.5);
     sqlite3_bind_double(s, 3, std::max(box.min.x() - ox, -m));
     sqlite3_bind_double(s, 4, std::min(box.max.x() - ox, tile_size_ + m));
     sqlite3_bind_double(s, 5, std::max(box.min.y() - oy, -m));
@@ -754,6 +810,7 @@ Status SqliteMapStore::SpheresInBoxOn(Connection& c, const Box3& box, std::vecto
 Result<std::vector<SphereHeader>> SqliteMapStore::SpheresInBox(const Box3& box) {
   if (!box.IsValid()) return absl::InvalidArgumentError("box is not finite or has min > max");
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
+  ReadTransaction txn(*c);
   std::vector<SphereHeader> out;
   SM_RETURN_IF_ERROR(SpheresInBoxOn(*c, box, &out));
   std::sort(out.begin(), out.end(), [](const SphereHeader& a, const SphereHeader& b) { return a.id < b.id; });
@@ -765,6 +822,7 @@ Result<std::vector<Neighbor>> SqliteMapStore::Nearest(const Eigen::Vector3d& p, 
   if (k <= 0) return absl::InvalidArgumentError("k must be positive");
   if (!(radius > 0)) return absl::InvalidArgumentError("radius must be positive");
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
+  ReadTransaction txn(*c);
   // Farthest distance at which a sphere can exist: from the map bounds.
   double reach = 0;
   {
@@ -777,28 +835,79 @@ Result<std::vector<Neighbor>> SqliteMapStore::Nearest(const Eigen::Vector3d& p, 
     reach = (p.cwiseMax(mx) - p.cwiseMin(mn)).norm() + 1e-6;
   }
   const double limit = std::min(radius, reach);
+  // Candidates come from the index alone (id and float32 box, no row reads); only the final k
+  // rows are read. kEps bounds the float32 error of an indexed position (tile-relative x and y,
+  // absolute z), so that the exact order is decided on the exact doubles.
+  constexpr double kEps = 1e-3;
   double r = std::min(limit, tile_size_ * 0.25);
-  std::vector<SphereHeader> found;
-  std::vector<Neighbor> hits;
+  std::vector<std::pair<double, SphereId>> cand;
   while (true) {
-    found.clear();
-    hits.clear();
+    cand.clear();
     Box3 box;
     box.min = p.array() - r;
     box.max = p.array() + r;
-    SM_RETURN_IF_ERROR(SpheresInBoxOn(*c, box, &found));
-    for (auto& h : found) {
-      const double d = (h.pose.translation - p).norm();
-      if (d <= r) hits.push_back({std::move(h), d});
-    }
-    if (static_cast<int>(hits.size()) >= k || r >= limit) break;
+    SM_RETURN_IF_ERROR(IndexCandidatesOn(*c, box, p, r + kEps, &cand));
+    int64_t sure = 0;
+    for (const auto& cd : cand) sure += cd.first <= r - kEps;
+    if (sure >= k || r >= limit) break;
     r = std::min(limit, r * 4.0);
+  }
+  std::sort(cand.begin(), cand.end());
+  std::vector<Neighbor> hits;
+  SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
+                      c->Prepare("SELECT " SPHERE_COLUMNS " FROM spheres s JOIN tiles t ON t.id = s.tile_id WHERE s.id = ?"));
+  const double cutoff = cand.size() > size_t(k) ? cand[k - 1].first + 2 * kEps : 1e300;
+  for (const auto& [approx, id] : cand) {
+    if (approx > cutoff) break;
+    StatementReset reset(s);
+    sqlite3_bind_int64(s, 1, id);
+    const int rc = sqlite3_step(s);
+    if (rc != SQLITE_ROW) return SqliteStatus(c->db(), rc == SQLITE_DONE ? SQLITE_CORRUPT : rc, "index entry without sphere", __FILE__, __LINE__);
+    SphereHeader h = ReadSphereRow(s);
+    const double d = (h.pose.translation - p).norm();
+    if (d <= r && d <= radius) hits.push_back({std::move(h), d});
   }
   std::sort(hits.begin(), hits.end(), [](const Neighbor& a, const Neighbor& b) {
     return a.distance != b.distance ? a.distance < b.distance : a.header.id < b.header.id;
   });
   if (static_cast<int>(hits.size()) > k) hits.resize(k);
   return hits;
+}
+
+Status SqliteMapStore::IndexCandidatesOn(Connection& c, const Box3& box, const Eigen::Vector3d& p, double max_dist,
+                                         std::vector<std::pair<double, SphereId>>* out) {
+  const auto [lo, hi] = TileRange(box, tile_size_);
+  SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
+                      c.Prepare("SELECT id, x0, x1, y0, y1, z0, z1 FROM sphere_index"
+                                " WHERE ox0 >= ?1 - ?9 AND ox1 <= ?1 + ?9 AND oy0 >= ?2 - ?9 AND oy1 <= ?2 + ?9"
+                                " AND x1 >= ?3 AND x0 <= ?4 AND y1 >= ?5"
+                                " AND y0 <= ?6 AND z1 >= ?7 AND z0 <= ?8"));
+  const double m = 1.0;
+  for (int32_t tx = lo.tx; tx <= hi.tx; ++tx) {
+    for (int32_t ty = lo.ty; ty <= hi.ty; ++ty) {
+      StatementReset reset(s);
+      const double ox = tx * tile_size_, oy = ty * tile_size_;
+      sqlite3_bind_double(s, 1, ox);
+      sqlite3_bind_double(s, 2, oy);
+      sqlite3_bind_double(s, 9, tile_size_ * 0.5);
+      sqlite3_bind_double(s, 3, std::max(box.min.x() - ox, -m));
+      sqlite3_bind_double(s, 4, std::min(box.max.x() - ox, tile_size_ + m));
+      sqlite3_bind_double(s, 5, std::max(box.min.y() - oy, -m));
+      sqlite3_bind_double(s, 6, std::min(box.max.y() - oy, tile_size_ + m));
+      sqlite3_bind_double(s, 7, std::max(box.min.z(), -3e38));
+      sqlite3_bind_double(s, 8, std::min(box.max.z(), 3e38));
+      int rc;
+      while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
+        const Eigen::Vector3d q(ox + 0.5 * (sqlite3_column_double(s, 1) + sqlite3_column_double(s, 2)),
+                                oy + 0.5 * (sqlite3_column_double(s, 3) + sqlite3_column_double(s, 4)),
+                                0.5 * (sqlite3_column_double(s, 5) + sqlite3_column_double(s, 6)));
+        const double d = (q - p).norm();
+        if (d <= max_dist) out->push_back({d, sqlite3_column_int64(s, 0)});
+      }
+      if (rc != SQLITE_DONE) return SqliteStatus(c.db(), rc, "index candidates", __FILE__, __LINE__);
+    }
+  }
+  return absl::OkStatus();
 }
 
 Result<std::vector<TileInfo>> SqliteMapStore::TileQuery(Connection& c, const char* sql,
@@ -904,6 +1013,7 @@ Result<std::vector<Edge>> SqliteMapStore::EdgesOf(SphereId id) {
 Result<Graph> SqliteMapStore::GraphInBox(const Box3& box) {
   if (!box.IsValid()) return absl::InvalidArgumentError("box is not finite or has min > max");
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
+  ReadTransaction txn(*c);
   Graph g;
   SM_RETURN_IF_ERROR(SpheresInBoxOn(*c, box, &g.spheres));
   std::sort(g.spheres.begin(), g.spheres.end(), [](const auto& a, const auto& b) { return a.id < b.id; });
@@ -926,6 +1036,7 @@ Result<Graph> SqliteMapStore::GraphInBox(const Box3& box) {
 
 Result<std::vector<SphereHeader>> SqliteMapStore::ScanFrom(SphereId from, int limit) {
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
+  ReadTransaction txn(*c);
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("SELECT " SPHERE_COLUMNS " FROM spheres s JOIN tiles t ON t.id = s.tile_id"
                                                    " WHERE s.id >= ? ORDER BY s.id LIMIT ?"));
   std::vector<SphereHeader> out;
@@ -973,6 +1084,7 @@ class SqliteIterator final : public SphereIterator {
 
 Result<MapStats> SqliteMapStore::GetStats() {
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
+  ReadTransaction txn(*c);
   MapStats stats;
   {
     SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("SELECT channel, level, codec, count(*), sum(size) FROM blobs"

@@ -44,8 +44,12 @@ struct Options {
   double origin_lat_deg = 0, origin_lon_deg = 0, origin_alt_m = 0;
   // Recorded as the map's creator. Default: "spheremap".
   std::string creator = "spheremap";
-  // Upper bound of concurrent reader connections. Default: 8.
+  // Upper bound of idle reader connections kept open. Default: 8.
   int max_readers = 8;
+  // Bytes of the file each connection memory-maps for reads (0 = none). Default: 1 GiB.
+  int64_t mmap_bytes = int64_t(1) << 30;
+  // SQLite page cache per connection, KiB. Default: 32768 (32 MiB).
+  int cache_kib_per_connection = 32768;
 
   Status Validate() const;
 };

@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# Installs the Debian packages, builds, and runs the whole test suite with CTest (2 in parallel).
+# Tests that need ../shared/data say SKIPPED when it is absent.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/install-deps.sh
+bash scripts/build.sh
+cd build
+ctest -j "${SPHEREMAP_JOBS:-2}" --output-on-failure --timeout 900
