@@ -6,3 +6,8 @@ target_link_libraries(spheremap_testing PUBLIC GTest::gtest GTest::gmock spherem
 spheremap_add_test(NAME tests/conventions_test SRCS conventions_test.cc LINK spheremap::localizer)
 find_package(nlohmann_json REQUIRED)
 spheremap_add_test(NAME tests/cli_test SRCS cli_test.cc LINK spheremap::localizer nlohmann_json::nlohmann_json)
+
+if(SPHEREMAP_BUILD_BENCHMARKS)
+  add_executable(store_benchmark benchmarks/store_benchmark.cc)
+  target_link_libraries(store_benchmark PRIVATE spheremap::localizer spheremap::mapstore spheremap::opencv benchmark::benchmark)
+endif()

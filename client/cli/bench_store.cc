@@ -123,7 +123,7 @@ Status BenchQueries(const fs::path& path, int64_t n, int queries, json* out) {
   return absl::OkStatus();
 }
 
-std::string Png16(const ImageF& depth_m, double* decode_ms) {
+std::string Png16(const ImageF& depth_m, double* decode_ms, double* to_metres_ms = nullptr) {
   cv::Mat m(depth_m.height, depth_m.width, CV_16UC1);
   for (int y = 0; y < depth_m.height; ++y)
     for (int x = 0; x < depth_m.width; ++x) {
@@ -132,7 +132,13 @@ std::string Png16(const ImageF& depth_m, double* decode_ms) {
     }
   std::vector<uint8_t> buf;
   cv::imencode(".png", m, buf, {cv::IMWRITE_PNG_COMPRESSION, 9});
-  *decode_ms = TimeMs(5, [&] { cv::Mat d = cv::imdecode(buf, cv::IMREAD_UNCHANGED); });
+  *decode_ms = TimeMs(9, [&] { cv::Mat d = cv::imdecode(buf, cv::IMREAD_UNCHANGED); });
+  if (to_metres_ms) {
+    *to_metres_ms = TimeMs(9, [&] {
+      cv::Mat d = cv::imdecode(buf, cv::IMREAD_UNCHANGED), f;
+      d.convertTo(f, CV_32F, 0.001);
+    });
+  }
   return std::string(buf.begin(), buf.end());
 }
 
@@ -148,26 +154,31 @@ ImageF ClipForPng16(ImageF d) {
 Result<json> BenchDepth(const ImageF& depth_in) {
   const ImageF depth = ClipForPng16(depth_in);
   json j;
-  double png_dec = 0;
-  const std::string png = Png16(depth, &png_dec);
+  double png_dec = 0, png_metres = 0;
+  const std::string png = Png16(depth, &png_dec, &png_metres);
   j["png16_bytes"] = png.size();
   j["png16_decode_ms"] = png_dec;
+  j["png16_decode_to_metres_ms"] = png_metres;
   struct Variant {
     const char* name;
     mapstore::DepthCodecOptions o;
   };
-  mapstore::DepthCodecOptions med, left, inv;
+  mapstore::DepthCodecOptions med, left, planar, inv, lossless;
+  med.predictor = mapstore::Predictor::kMed;
+  planar.predictor = mapstore::Predictor::kPlanar;
   left.predictor = mapstore::Predictor::kLeft;
   inv.codec = mapstore::Codec::kDepthInverse;
-  for (const Variant& v : {Variant{"lossless_med", med}, Variant{"lossless_left", left}, Variant{"inverse_1e-4", inv}}) {
+  for (const Variant& v : {Variant{"lossless", lossless}, Variant{"lossless_med", med}, Variant{"lossless_left", left}, Variant{"lossless_planar", planar},
+                          Variant{"inverse_1e-4", inv}}) {
     std::string blob;
     const double enc = TimeMs(3, [&] { blob = *mapstore::EncodeDepth(depth, v.o); });
-    const double dec = TimeMs(5, [&] { auto d = mapstore::DecodeDepth(blob); });
+    const double dec = TimeMs(9, [&] { auto d = mapstore::DecodeDepth(blob); });
     SM_ASSIGN_OR_RETURN(ImageF back, mapstore::DecodeDepth(blob));
     double max_err = 0;
     for (size_t i = 0; i < depth.data.size(); ++i) max_err = std::max(max_err, double(std::abs(back.data[i] - depth.data[i])));
     j[v.name] = {{"bytes", blob.size()}, {"vs_png16_size", double(blob.size()) / png.size()}, {"encode_ms", enc},
-                 {"decode_ms", dec}, {"decode_speedup_vs_png16", png_dec / dec}, {"max_abs_error_m", max_err}};
+                 {"decode_ms", dec}, {"decode_speedup_vs_png16", png_dec / dec},
+                 {"decode_speedup_vs_png16_to_metres", png_metres / dec}, {"max_abs_error_m", max_err}};
   }
   return j;
 }
@@ -257,13 +268,13 @@ int RunBenchStore(int argc, char** argv) {
   app.name("spheremap bench-store");
   int64_t spheres = 1000000;
   int queries = 20000, width = 2048;
-  std::string work, data = "../shared/data";
+  std::string work, data;
   bool json_out = false, verbose = false, quiet = false, keep = false, reuse = false;
   app.add_option("--spheres", spheres, "spheres in the query benchmark map")->capture_default_str();
   app.add_option("--queries", queries, "measured queries per k")->capture_default_str();
   app.add_option("--sphere-width", width, "width of the codec benchmark sphere")->capture_default_str();
   app.add_option("--work", work, "scratch directory (default: a temp dir)");
-  app.add_option("--data", data, "shared data root (skipped when absent)")->capture_default_str();
+  app.add_option("--data", data, "shared data root (default: $SPHEREMAP_SHARED_DATA, ../shared/data, ../../shared/data)");
   app.add_flag("--keep", keep, "keep the scratch map");
   app.add_flag("--reuse", reuse, "reuse the map a previous --keep run left in --work (must hold --spheres)");
   app.add_flag("--json", json_out, "print JSON on stdout");
@@ -271,6 +282,15 @@ int RunBenchStore(int argc, char** argv) {
   app.add_flag("-q,--quiet", quiet);
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(verbose, quiet);
+  if (data.empty()) {
+    const char* env = std::getenv("SPHEREMAP_SHARED_DATA");
+    for (const std::string c : {std::string(env ? env : ""), std::string("../shared/data"), std::string("../../shared/data")}) {
+      if (!c.empty() && fs::is_directory(c)) {
+        data = c;
+        break;
+      }
+    }
+  }
   if (spheres < 100 || queries < 10) return Fail(absl::InvalidArgumentError("--spheres >= 100, --queries >= 10"), "bench-store");
   const fs::path dir = work.empty() ? fs::temp_directory_path() / ("spheremap_bench_" + std::to_string(::getpid())) : fs::path(work);
   fs::create_directories(dir);
@@ -304,8 +324,8 @@ int RunBenchStore(int argc, char** argv) {
     if (!s->ok()) return Fail(s->status(), "bench-store");
   }
   j["synthetic"] = {{"size", {width, width / 2}}, {"depth", *depth}, {"rgb", *image}, {"intensity", *grey}, {"reference", *ref}};
-  j["depth_lossless_vs_png_size"] = (*depth)["lossless_med"]["vs_png16_size"];
-  j["depth_lossless_vs_png_decode_speedup"] = (*depth)["lossless_med"]["decode_speedup_vs_png16"];
+  j["depth_lossless_vs_png_size"] = (*depth)["lossless"]["vs_png16_size"];
+  j["depth_lossless_vs_png_decode_speedup"] = (*depth)["lossless"]["decode_speedup_vs_png16"];
   j["depth_inverse_vs_png_size"] = (*depth)["inverse_1e-4"]["vs_png16_size"];
   j["salient_level_kb"] = (*ref)["salient_level_kb"];
   j["ingest_spheres_per_s"] = (*ref)["ingest_spheres_per_s"];
@@ -336,8 +356,8 @@ int RunBenchStore(int argc, char** argv) {
     if (!rd.ok() || !ri.ok() || !rr.ok()) return Fail(!rd.ok() ? rd.status() : !ri.ok() ? ri.status() : rr.status(), name);
     real[name] = {{"size", {rgb->width, rgb->height}}, {"depth", *rd}, {"rgb", *ri}, {"reference", *rr}};
     spdlog::info("bench-store: {}: lossless depth {:.3f} x PNG-16, decode {:.1f} x faster", name,
-                 (*rd)["lossless_med"]["vs_png16_size"].get<double>(),
-                 (*rd)["lossless_med"]["decode_speedup_vs_png16"].get<double>());
+                 (*rd)["lossless"]["vs_png16_size"].get<double>(),
+                 (*rd)["lossless"]["decode_speedup_vs_png16"].get<double>());
   }
   j["real_data"] = real;
   spdlog::info("bench-store: nearest k=4 p50 {:.1f} us, p99 {:.1f} us over {} spheres; open {:.1f} ms",

@@ -98,7 +98,9 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
     std::iota(ranked[k].begin(), ranked[k].end(), 0u);
     const auto& jk = jac[k];
     auto greater = [&](uint32_t a, uint32_t b) { return jk[a] != jk[b] ? jk[a] > jk[b] : a < b; };
-    std::partial_sort(ranked[k].begin(), ranked[k].begin() + head, ranked[k].end(), greater);
+    // Top `head` by nth_element (linear), then sorted: O(n + head log head) per DoF.
+    if (head < n) std::nth_element(ranked[k].begin(), ranked[k].begin() + head, ranked[k].end(), greater);
+    std::sort(ranked[k].begin(), ranked[k].begin() + head, greater);
     ranked[k].resize(head);
   }
   std::vector<uint8_t> taken(n, 0);

@@ -1,8 +1,14 @@
-// Depth codecs: quantise (1 mm range, or inverse depth at a stated step), predict each pixel
-// from its neighbours, zig-zag the residuals, split them into byte planes and zstd them.
+// Depth codecs: quantise (1 mm range, or inverse depth at a stated step), predict each pixel from
+// its neighbours, zig-zag the residuals and store them as 16-bit values split into a low and a
+// high byte plane (residuals that do not fit, at depth edges, go to an exception list), then zstd.
+//
+// Payload: u8 predictor, u8 layout (1 = u16 planes + exceptions), u32 exception count,
+//          zstd(low plane[n] | high plane[n] | exceptions[count] as u32 LE).
+// The decoder is one pass over the planes, writing floats directly (measured in PERFORMANCE.md).
 
 #include <cmath>
 #include <limits>
+#include <memory>
 
 #include "bytes.h"
 #include "mapstore/codec.h"
@@ -12,31 +18,39 @@
 namespace spheremap::mapstore {
 namespace {
 
-int BytesFor(uint32_t max_value) {
-  if (max_value < (1u << 8)) return 1;
-  if (max_value < (1u << 16)) return 2;
-  if (max_value < (1u << 24)) return 3;
-  return 4;
-}
+constexpr uint8_t kLayoutU16Exceptions = 1;
+constexpr uint32_t kEscape = 0xFFFF;
 
-uint32_t QuantiseMm(float d) {
+inline uint32_t QuantiseMm(float d) {
   if (!(d > 0.f) || !std::isfinite(d)) return 0;
   const double q = std::round(double(d) * 1000.0);
   return q >= 4294967295.0 ? 4294967295u : static_cast<uint32_t>(q);
 }
 
-uint32_t QuantiseInverse(float d, double step) {
+inline uint32_t QuantiseInverse(float d, double step) {
   if (!(d > 0.f) || !std::isfinite(d)) return 0;
   const double q = std::round(1.0 / (double(d) * step));
   if (q < 1.0) return 1;  // farther than 1/step metres: clamped to the farthest code
   return q >= 4294967295.0 ? 4294967295u : static_cast<uint32_t>(q);
 }
 
+// MED on quantised values, in 64-bit to avoid overflow.
+inline uint32_t Med(uint32_t a, uint32_t b, uint32_t c) {
+  return static_cast<uint32_t>(MedPredict<int64_t>(a, b, c));
+}
+
 }  // namespace
 
 Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& options) {
-  if (depth.channels != 1 || depth.width <= 0 || depth.height <= 0 ||
-      depth.data.size() != depth.pixels()) {
+  if (options.predictor == Predictor::kAuto) {
+    DepthCodecOptions left = options, planar = options;
+    left.predictor = Predictor::kLeft;
+    planar.predictor = Predictor::kPlanar;
+    SM_ASSIGN_OR_RETURN(std::string a, EncodeDepth(depth, left));
+    SM_ASSIGN_OR_RETURN(std::string b, EncodeDepth(depth, planar));
+    return a.size() <= b.size() ? a : b;
+  }
+  if (depth.channels != 1 || depth.width <= 0 || depth.height <= 0 || depth.data.size() != depth.pixels()) {
     return absl::InvalidArgumentError("EncodeDepth: need a non-empty single-channel image");
   }
   const bool inverse = options.codec == Codec::kDepthInverse;
@@ -49,28 +63,39 @@ Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& op
   }
   const int w = depth.width, h = depth.height;
   const size_t n = depth.pixels();
-  std::vector<uint32_t> q(n);
-  for (size_t i = 0; i < n; ++i) {
-    q[i] = inverse ? QuantiseInverse(depth.data[i], options.inverse_step) : QuantiseMm(depth.data[i]);
-  }
-  const bool med = options.predictor == Predictor::kMed;
-  std::vector<uint32_t> res(n);
-  uint32_t max_res = 0;
+  const Predictor predictor = options.predictor;
+  std::string raw(2 * n, '\0');
+  char* lo = raw.data();
+  char* hi = raw.data() + n;
+  std::vector<uint32_t> exceptions;
+  std::vector<uint32_t> prev_row(w, 0), row(w, 0);
   for (int y = 0; y < h; ++y) {
+    const float* src = &depth.data[size_t(y) * w];
+    for (int x = 0; x < w; ++x) row[x] = inverse ? QuantiseInverse(src[x], options.inverse_step) : QuantiseMm(src[x]);
     for (int x = 0; x < w; ++x) {
+      uint32_t pred;
+      if (x == 0) pred = y == 0 ? 0 : prev_row[0];
+      else if (predictor == Predictor::kLeft || y == 0) pred = row[x - 1];
+      else if (predictor == Predictor::kMed) pred = Med(row[x - 1], prev_row[x], prev_row[x - 1]);
+      else pred = row[x - 1] + prev_row[x] - prev_row[x - 1];
+      uint32_t r = ZigZag(static_cast<int32_t>(row[x] - pred));
+      if (r >= kEscape) {
+        exceptions.push_back(r);
+        r = kEscape;
+      }
       const size_t i = size_t(y) * w + x;
-      const int64_t pred = Predict<uint32_t, int64_t>(q.data(), w, x, y, med);
-      const uint32_t r = ZigZag(static_cast<int32_t>(static_cast<uint32_t>(int64_t(q[i]) - pred)));
-      res[i] = r;
-      max_res = std::max(max_res, r);
+      lo[i] = static_cast<char>(r & 0xff);
+      hi[i] = static_cast<char>(r >> 8);
     }
+    std::swap(row, prev_row);
   }
-  const int bytes_per = BytesFor(max_res);
+  for (uint32_t e : exceptions) PutU32(&raw, e);
   std::string packed;
-  SM_RETURN_IF_ERROR(CompressU32(res, bytes_per, options.zstd_level, &packed));
+  SM_RETURN_IF_ERROR(ZstdCompress(raw, options.zstd_level, &packed));
   std::string payload;
   PutU8(&payload, static_cast<uint8_t>(options.predictor));
-  PutU8(&payload, static_cast<uint8_t>(bytes_per));
+  PutU8(&payload, kLayoutU16Exceptions);
+  PutU32(&payload, static_cast<uint32_t>(exceptions.size()));
   payload += packed;
   BlobHeader header;
   header.codec = options.codec;
@@ -88,39 +113,73 @@ Result<ImageF> DecodeDepth(std::string_view blob) {
   std::string_view payload;
   SM_RETURN_IF_ERROR(ParseBlob(blob, &h, &payload));
   if (h.channel != Channel::kDepth) {
-    return absl::InvalidArgumentError(std::string("DecodeDepth: blob holds channel ") +
-                                      ChannelName(h.channel));
+    return absl::InvalidArgumentError(std::string("DecodeDepth: blob holds channel ") + ChannelName(h.channel));
   }
   if (h.codec != Codec::kDepthLosslessMm && h.codec != Codec::kDepthInverse) {
     return absl::UnimplementedError(std::string("DecodeDepth: codec ") + CodecName(h.codec));
   }
   const size_t n = size_t(h.width) * h.height;
-  if (h.width == 0 || h.height == 0 || h.raw_size != n * sizeof(float) || payload.size() < 2) {
+  if (h.width == 0 || h.height == 0 || h.raw_size != n * sizeof(float) || payload.size() < 6) {
     return absl::DataLossError("DecodeDepth: inconsistent header");
   }
-  const auto predictor = static_cast<uint8_t>(payload[0]);
-  const int bytes_per = static_cast<uint8_t>(payload[1]);
-  if (predictor > 1 || bytes_per < 1 || bytes_per > 4) return absl::DataLossError("DecodeDepth: bad payload");
+  ByteReader r(payload);
+  const uint8_t predictor = r.U8(), layout = r.U8();
+  const uint32_t n_exc = r.U32();
+  if (predictor > 2 || layout != kLayoutU16Exceptions || n_exc > n) return absl::DataLossError("DecodeDepth: bad payload");
   const bool inverse = h.codec == Codec::kDepthInverse;
   if (inverse && !(h.param > 0)) return absl::DataLossError("DecodeDepth: bad inverse step");
-  std::vector<uint32_t> q;
-  SM_RETURN_IF_ERROR(DecompressU32(payload.substr(2), n, bytes_per, &q));
+  const size_t raw_size = 2 * n + 4 * size_t(n_exc);
+  // Scratch kept per thread: a decode thread reuses it instead of faulting in fresh pages.
+  thread_local std::vector<uint8_t> scratch;
+  if (scratch.size() < raw_size) scratch.resize(raw_size);
+  SM_RETURN_IF_ERROR(ZstdDecompressInto(payload.substr(6), reinterpret_cast<char*>(scratch.data()), raw_size));
+  const uint8_t* lo = scratch.data();
+  const uint8_t* hi = lo + n;
+  const uint8_t* exc = lo + 2 * n;
+  uint32_t next_exc = 0;
   const int w = h.width, hh = h.height;
-  const bool med = predictor == 1;
-  for (int y = 0; y < hh; ++y) {
-    for (int x = 0; x < w; ++x) {
-      const size_t i = size_t(y) * w + x;
-      const int64_t pred = Predict<uint32_t, int64_t>(q.data(), w, x, y, med);
-      q[i] = static_cast<uint32_t>(pred + UnZigZag(q[i]));
+  ImageF out;
+  out.width = w;
+  out.height = hh;
+  out.channels = 1;
+  out.data.resize(n);
+  std::vector<uint32_t> prev_row(w, 0), row(w, 0);
+  const float scale = 0.001f;
+  const float inv_step = static_cast<float>(1.0 / h.param);
+  bool exceptions_ok = true;
+  auto residual = [&](size_t i) -> int32_t {
+    uint32_t res = uint32_t(lo[i]) | (uint32_t(hi[i]) << 8);
+    if (__builtin_expect(res == kEscape, 0)) {
+      if (next_exc >= n_exc) {
+        exceptions_ok = false;
+        return 0;
+      }
+      const uint8_t* e = exc + 4 * size_t(next_exc++);
+      res = uint32_t(e[0]) | (uint32_t(e[1]) << 8) | (uint32_t(e[2]) << 16) | (uint32_t(e[3]) << 24);
     }
+    return UnZigZag(res);
+  };
+  for (int y = 0; y < hh; ++y) {
+    const size_t base = size_t(y) * w;
+    uint32_t v = (y == 0 ? 0 : prev_row[0]) + static_cast<uint32_t>(residual(base));
+    row[0] = v;
+    if (predictor == 0 || y == 0) {
+      for (int x = 1; x < w; ++x) row[x] = v += static_cast<uint32_t>(residual(base + x));
+    } else if (predictor == 1) {
+      for (int x = 1; x < w; ++x) row[x] = v = Med(v, prev_row[x], prev_row[x - 1]) + static_cast<uint32_t>(residual(base + x));
+    } else {
+      for (int x = 1; x < w; ++x) row[x] = v = v + prev_row[x] - prev_row[x - 1] + static_cast<uint32_t>(residual(base + x));
+    }
+    float* dst = &out.data[base];
+    if (inverse) {
+      for (int x = 0; x < w; ++x) dst[x] = row[x] == 0 ? 0.f : inv_step / static_cast<float>(row[x]);
+    } else {
+      for (int x = 0; x < w; ++x) dst[x] = static_cast<float>(row[x]) * scale;
+    }
+    std::swap(row, prev_row);
   }
-  ImageF out(w, hh, 1);
-  if (inverse) {
-    const double step = h.param;
-    for (size_t i = 0; i < n; ++i) out.data[i] = q[i] == 0 ? 0.f : static_cast<float>(1.0 / (q[i] * step));
-  } else {
-    for (size_t i = 0; i < n; ++i) out.data[i] = static_cast<float>(q[i] * 0.001);
-  }
+  if (!exceptions_ok) return absl::DataLossError("DecodeDepth: exception list too short (corrupt payload)");
+  if (next_exc != n_exc) return absl::DataLossError("DecodeDepth: unused exceptions (corrupt payload)");
   return out;
 }
 

@@ -5,6 +5,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <memory>
+
 #include "bytes.h"
 #include "mapstore/codec.h"
 #include "predict.h"
@@ -55,50 +57,77 @@ Status DecodeWithOpenCv(std::string_view payload, ImageU8* img) {
   }
 }
 
-// Planar residuals of the reversible colour transform and MED prediction (mod 256).
+inline int Med8(int a, int b, int c) {
+  const int mx = a > b ? a : b, mn = a > b ? b : a;
+  return c >= mx ? mn : (c <= mn ? mx : a + b - c);
+}
+
+// Plane k of the reversible colour transform: G, R - G, B - G (mod 256); grey is its own plane.
+inline uint8_t PlaneValue(const uint8_t* p, int c, int k) {
+  if (c == 1) return p[0];
+  return k == 0 ? p[1] : static_cast<uint8_t>(p[k == 1 ? 0 : 2] - p[1]);
+}
+
+// Planar residuals of the colour transform and MED prediction (mod 256), plane after plane.
 std::string FilterPlanes(const ImageU8& img) {
   const int w = img.width, h = img.height, c = img.channels;
   const size_t n = img.pixels();
-  std::vector<uint8_t> plane(n);
   std::string out(n * c, '\0');
+  std::vector<uint8_t> up(w), cur(w);
   for (int k = 0; k < c; ++k) {
-    for (size_t i = 0; i < n; ++i) {
-      const uint8_t* p = &img.data[i * c];
-      plane[i] = c == 3 ? (k == 0 ? p[1] : static_cast<uint8_t>(p[k == 1 ? 0 : 2] - p[1])) : p[0];
-    }
-    char* dst = out.data() + size_t(k) * n;
+    auto* dst = reinterpret_cast<uint8_t*>(out.data()) + size_t(k) * n;
     for (int y = 0; y < h; ++y) {
-      for (int x = 0; x < w; ++x) {
-        const size_t i = size_t(y) * w + x;
-        const int pred = Predict<uint8_t, int>(plane.data(), w, x, y, true);
-        dst[i] = static_cast<char>(static_cast<uint8_t>(plane[i] - pred));
+      const uint8_t* src = &img.data[size_t(y) * w * c];
+      for (int x = 0; x < w; ++x) cur[x] = PlaneValue(src + size_t(x) * c, c, k);
+      uint8_t* d = dst + size_t(y) * w;
+      d[0] = static_cast<uint8_t>(cur[0] - (y == 0 ? 0 : up[0]));
+      if (y == 0) {
+        for (int x = 1; x < w; ++x) d[x] = static_cast<uint8_t>(cur[x] - cur[x - 1]);
+      } else {
+        for (int x = 1; x < w; ++x) d[x] = static_cast<uint8_t>(cur[x] - Med8(cur[x - 1], up[x], up[x - 1]));
       }
+      std::swap(up, cur);
     }
   }
   return out;
 }
 
-void UnfilterPlanes(std::string_view res, ImageU8* img) {
+// Inverse of FilterPlanes, writing the interleaved image.
+void UnfilterPlanes(const uint8_t* res, ImageU8* img) {
   const int w = img->width, h = img->height, c = img->channels;
   const size_t n = img->pixels();
-  std::vector<uint8_t> plane(n);
+  std::vector<uint8_t> planes(n * c);
   for (int k = 0; k < c; ++k) {
-    const auto* src = reinterpret_cast<const uint8_t*>(res.data()) + size_t(k) * n;
+    const uint8_t* src = res + size_t(k) * n;
+    uint8_t* pl = planes.data() + size_t(k) * n;
     for (int y = 0; y < h; ++y) {
-      for (int x = 0; x < w; ++x) {
-        const size_t i = size_t(y) * w + x;
-        const int pred = Predict<uint8_t, int>(plane.data(), w, x, y, true);
-        plane[i] = static_cast<uint8_t>(src[i] + pred);
+      const uint8_t* r = src + size_t(y) * w;
+      uint8_t* cur = pl + size_t(y) * w;
+      const uint8_t* up = cur - w;
+      if (y == 0) {
+        int v = r[0];
+        cur[0] = static_cast<uint8_t>(v);
+        for (int x = 1; x < w; ++x) cur[x] = static_cast<uint8_t>(v = (v + r[x]) & 0xff);
+      } else {
+        int left = static_cast<uint8_t>(r[0] + up[0]);
+        cur[0] = static_cast<uint8_t>(left);
+        for (int x = 1; x < w; ++x) {
+          left = (r[x] + Med8(left, up[x], up[x - 1])) & 0xff;
+          cur[x] = static_cast<uint8_t>(left);
+        }
       }
     }
-    for (size_t i = 0; i < n; ++i) img->data[i * c + (c == 3 ? (k == 0 ? 1 : (k == 1 ? 0 : 2)) : 0)] = plane[i];
   }
-  if (c == 3) {
-    for (size_t i = 0; i < n; ++i) {
-      uint8_t* p = &img->data[i * 3];
-      p[0] = static_cast<uint8_t>(p[0] + p[1]);
-      p[2] = static_cast<uint8_t>(p[2] + p[1]);
-    }
+  uint8_t* out = img->data.data();
+  if (c == 1) {
+    std::copy(planes.begin(), planes.end(), out);
+    return;
+  }
+  const uint8_t *g = planes.data(), *rg = g + n, *bg = g + 2 * n;
+  for (size_t i = 0; i < n; ++i) {
+    out[3 * i] = static_cast<uint8_t>(rg[i] + g[i]);
+    out[3 * i + 1] = g[i];
+    out[3 * i + 2] = static_cast<uint8_t>(bg[i] + g[i]);
   }
 }
 
@@ -148,9 +177,9 @@ Result<ImageU8> DecodeImage(std::string_view blob) {
   ImageU8 img(h.width, h.height, c);
   switch (h.codec) {
     case Codec::kImageZstdFiltered: {
-      std::string res;
-      SM_RETURN_IF_ERROR(ZstdDecompress(payload, img.data.size(), &res));
-      UnfilterPlanes(res, &img);
+      std::unique_ptr<uint8_t[]> res(new uint8_t[img.data.size()]);
+      SM_RETURN_IF_ERROR(ZstdDecompressInto(payload, reinterpret_cast<char*>(res.get()), img.data.size()));
+      UnfilterPlanes(res.get(), &img);
       break;
     }
     case Codec::kImagePng: case Codec::kImageWebpLossless: case Codec::kImageJpeg: case Codec::kImageWebp:

@@ -44,7 +44,22 @@ TEST_P(DepthLossless, RoundTripIsExactAtMillimetres) {
   ASSERT_EQ(back.height, d.height);
   for (size_t i = 0; i < d.data.size(); ++i) ASSERT_NEAR(back.data[i], d.data[i], 1e-6) << i;
 }
-INSTANTIATE_TEST_SUITE_P(Predictors, DepthLossless, ::testing::Values(Predictor::kLeft, Predictor::kMed));
+INSTANTIATE_TEST_SUITE_P(Predictors, DepthLossless, ::testing::Values(Predictor::kLeft, Predictor::kMed, Predictor::kPlanar));
+
+TEST(DepthCodec, DepthEdgesBeyond32MetresRoundTrip) {
+  // Residuals that do not fit 16 bits (a facade at 2 m beside the sky at 300 m) take the
+  // exception path.
+  ImageF d(64, 16);
+  for (int y = 0; y < 16; ++y)
+    for (int x = 0; x < 64; ++x) d.at(x, y) = ((x / 3 + y) % 2) ? 2.0f + 0.001f * x : 300.0f + 0.5f * y;
+  for (Predictor p : {Predictor::kLeft, Predictor::kMed, Predictor::kPlanar}) {
+    DepthCodecOptions o;
+    o.predictor = p;
+    ASSERT_OK_AND_ASSIGN(std::string blob, EncodeDepth(d, o));
+    ASSERT_OK_AND_ASSIGN(ImageF back, DecodeDepth(blob));
+    for (size_t i = 0; i < d.data.size(); ++i) ASSERT_NEAR(back.data[i], d.data[i], 6e-4) << i;
+  }
+}
 
 TEST(DepthCodec, InverseDepthStaysWithinItsStatedBound) {
   const ImageF d = SmoothDepth(300, 100, 2);

@@ -26,6 +26,18 @@ Status ZstdDecompress(std::string_view in, size_t expected_size, std::string* ou
   return absl::OkStatus();
 }
 
+Status ZstdDecompressInto(std::string_view in, char* dst, size_t size) {
+  const unsigned long long frame = ZSTD_getFrameContentSize(in.data(), in.size());
+  if (frame == ZSTD_CONTENTSIZE_ERROR) return absl::DataLossError("zstd: not a zstd frame");
+  if (frame != ZSTD_CONTENTSIZE_UNKNOWN && frame != size) {
+    return absl::DataLossError("zstd: frame holds " + std::to_string(frame) + " bytes, expected " + std::to_string(size));
+  }
+  const size_t n = ZSTD_decompress(dst, size, in.data(), in.size());
+  if (ZSTD_isError(n)) return absl::DataLossError(std::string("zstd decompress: ") + ZSTD_getErrorName(n));
+  if (n != size) return absl::DataLossError("zstd: short decompressed payload");
+  return absl::OkStatus();
+}
+
 void SplitBytePlanes(const uint32_t* values, size_t n, int bytes_per, std::string* out) {
   out->resize(n * bytes_per);
   char* dst = out->data();

@@ -357,10 +357,16 @@ TEST(MapStoreFile, CorruptStoredBlobIsDataLossForThatSphereOnly) {
   b.PutSphere(MakeHeader({0, 0, 0}, 1), MakeBlobs(1));
   b.PutSphere(MakeHeader({1, 0, 0}, 2), MakeBlobs(2));
   ASSERT_OK(s->Write(b));
+  // Flip one payload bit of sphere 1's depth blob behind the store's back.
+  ASSERT_OK_AND_ASSIGN(std::string blob, s->GetBlob(1, Channel::kDepth, 0));
+  blob[blob.size() - 3] ^= 0x10;
   sqlite3* db;
   ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
-  ASSERT_EQ(sqlite3_exec(db, "UPDATE blobs SET data = substr(data, 1, 60) || x'00' || substr(data, 62) "
-                             "WHERE sphere_id = 1 AND channel = 3", nullptr, nullptr, nullptr), SQLITE_OK);
+  sqlite3_stmt* st;
+  ASSERT_EQ(sqlite3_prepare_v2(db, "UPDATE blobs SET data = ? WHERE sphere_id = 1 AND channel = 3", -1, &st, nullptr), SQLITE_OK);
+  sqlite3_bind_blob(st, 1, blob.data(), int(blob.size()), SQLITE_TRANSIENT);
+  ASSERT_EQ(sqlite3_step(st), SQLITE_DONE);
+  sqlite3_finalize(st);
   sqlite3_close(db);
   EXPECT_THAT(ReadDepth(*s, 1), StatusIs(absl::StatusCode::kDataLoss, "checksum"));
   EXPECT_OK(ReadDepth(*s, 2));

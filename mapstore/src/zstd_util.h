@@ -13,6 +13,8 @@ namespace spheremap::mapstore {
 Status ZstdCompress(std::string_view in, int level, std::string* out);
 // Decompresses exactly `expected_size` bytes; any other size is DataLoss.
 Status ZstdDecompress(std::string_view in, size_t expected_size, std::string* out);
+// The same into caller memory of exactly `size` bytes (no zero-fill of a fresh buffer).
+Status ZstdDecompressInto(std::string_view in, char* dst, size_t size);
 
 // Splits n values of `bytes_per` bytes each into byte planes (all low bytes, then the next, ...),
 // which groups the near-constant high bytes of small residuals for the entropy coder.

@@ -19,6 +19,8 @@ namespace spheremap::mapstore {
 enum class Predictor : uint8_t {
   kLeft = 0,  // previous pixel of the row (horizontal delta)
   kMed = 1,   // LOCO-I median edge detector over left, up and up-left
+  kPlanar = 2,  // left + up - up-left: exact on planes (walls, ground) in a pinhole depth map
+  kAuto = 255,  // encoder only: tries kLeft and kPlanar and keeps the smaller blob
 };
 
 struct DepthCodecOptions {
@@ -29,9 +31,12 @@ struct DepthCodecOptions {
   Codec codec = Codec::kDepthLosslessMm;
   // Step of the inverse depth, in 1/m. Default 1e-4 (1.25 mm at 5 m, 5 cm at 32 m, ≈ stereo noise).
   double inverse_step = 1e-4;
-  // Default kMed: measured smaller than kLeft on synthetic and real spheres (docs/PERFORMANCE.md).
-  Predictor predictor = Predictor::kMed;
-  int zstd_level = 3;
+  // Default kAuto: kPlanar wins on smooth (rendered, spherical) depth, kLeft on noisy sensor
+  // depth; both decode at the same speed. kMed is no smaller than kPlanar and decodes ~1.7x slower.
+  // Measured in docs/PERFORMANCE.md.
+  Predictor predictor = Predictor::kAuto;
+  // zstd level 9: 10-25% smaller than level 3 for the same decode speed (encode is map-build time).
+  int zstd_level = 9;
 };
 // Depth in metres, 0 (or non-finite, negative) = unknown.
 Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& options = {});
