@@ -11,10 +11,12 @@ function(spheremap_add_library)
   spheremap_set_warnings(spheremap_${ARG_NAME})
 endfunction()
 
-# spheremap_add_test(NAME <module/name> SRCS ... [LINK ...])
+# spheremap_add_test(NAME <module/name> SRCS ... [LINK ...] [NEEDS_SHARED_DATA])
 #   One gtest executable per test file, registered with ctest as <module>/<name>.
+#   NEEDS_SHARED_DATA: every case needs ../shared/data; ctest reports the test as skipped when
+#   the data is absent (the cases print "SKIPPED: ../shared/data/...").
 function(spheremap_add_test)
-  cmake_parse_arguments(ARG "" "NAME" "SRCS;LINK" ${ARGN})
+  cmake_parse_arguments(ARG "NEEDS_SHARED_DATA" "NAME" "SRCS;LINK" ${ARGN})
   if(NOT SPHEREMAP_BUILD_TESTS)
     return()
   endif()
@@ -26,6 +28,9 @@ function(spheremap_add_test)
   set_tests_properties(${ARG_NAME} PROPERTIES
     ENVIRONMENT "SPHEREMAP_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;SPHEREMAP_BIN_DIR=${CMAKE_BINARY_DIR}"
     TIMEOUT 600)
+  if(ARG_NEEDS_SHARED_DATA)
+    set_tests_properties(${ARG_NAME} PROPERTIES SKIP_REGULAR_EXPRESSION "SKIPPED: ../shared/data")
+  endif()
 endfunction()
 
 function(spheremap_set_warnings target)

@@ -3,7 +3,7 @@ add_library(spheremap::testing ALIAS spheremap_testing)
 target_include_directories(spheremap_testing PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/testing)
 target_link_libraries(spheremap_testing PUBLIC GTest::gtest GTest::gmock spheremap::mapstore)
 
-spheremap_add_test(NAME tests/conventions_test SRCS conventions_test.cc LINK spheremap::localizer)
+spheremap_add_test(NAME tests/conventions_test SRCS conventions_test.cc LINK spheremap::localizer NEEDS_SHARED_DATA)
 find_package(nlohmann_json REQUIRED)
 spheremap_add_test(NAME tests/cli_test SRCS cli_test.cc LINK spheremap::localizer nlohmann_json::nlohmann_json)
 

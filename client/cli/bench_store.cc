@@ -163,13 +163,17 @@ Result<json> BenchDepth(const ImageF& depth_in) {
     const char* name;
     mapstore::DepthCodecOptions o;
   };
-  mapstore::DepthCodecOptions med, left, planar, inv, lossless;
+  mapstore::DepthCodecOptions med, left, planar, inv, inv_rgbd, lossless;
+  // Structured-light RGB-D noise is about 1.5e-3 1/m in inverse depth (sigma_z ~ 1.5 mm * z^2):
+  // the step a noise-matched encoding of such data would use.
+  inv_rgbd.codec = mapstore::Codec::kDepthInverse;
+  inv_rgbd.inverse_step = 1e-3;
   med.predictor = mapstore::Predictor::kMed;
   planar.predictor = mapstore::Predictor::kPlanar;
   left.predictor = mapstore::Predictor::kLeft;
   inv.codec = mapstore::Codec::kDepthInverse;
   for (const Variant& v : {Variant{"lossless", lossless}, Variant{"lossless_med", med}, Variant{"lossless_left", left}, Variant{"lossless_planar", planar},
-                          Variant{"inverse_1e-4", inv}}) {
+                          Variant{"inverse_1e-4", inv}, Variant{"inverse_1e-3", inv_rgbd}}) {
     std::string blob;
     const double enc = TimeMs(3, [&] { blob = *mapstore::EncodeDepth(depth, v.o); });
     const double dec = TimeMs(9, [&] { auto d = mapstore::DecodeDepth(blob); });

@@ -3,10 +3,28 @@
 #include "zstd_util.h"
 
 namespace spheremap::mapstore {
+namespace {
+
+// One compression and one decompression context per thread, reused across calls (creating a
+// context per call costs its workspace allocation and initialisation every time).
+struct Contexts {
+  ZSTD_CCtx* c = ZSTD_createCCtx();
+  ZSTD_DCtx* d = ZSTD_createDCtx();
+  ~Contexts() {
+    ZSTD_freeCCtx(c);
+    ZSTD_freeDCtx(d);
+  }
+};
+Contexts& ThreadContexts() {
+  thread_local Contexts contexts;
+  return contexts;
+}
+
+}  // namespace
 
 Status ZstdCompress(std::string_view in, int level, std::string* out) {
   out->resize(ZSTD_compressBound(in.size()));
-  const size_t n = ZSTD_compress(out->data(), out->size(), in.data(), in.size(), level);
+  const size_t n = ZSTD_compressCCtx(ThreadContexts().c, out->data(), out->size(), in.data(), in.size(), level);
   if (ZSTD_isError(n)) return absl::InternalError(std::string("zstd compress: ") + ZSTD_getErrorName(n));
   out->resize(n);
   return absl::OkStatus();
@@ -20,7 +38,7 @@ Status ZstdDecompress(std::string_view in, size_t expected_size, std::string* ou
                                std::to_string(expected_size));
   }
   out->resize(expected_size);
-  const size_t n = ZSTD_decompress(out->data(), out->size(), in.data(), in.size());
+  const size_t n = ZSTD_decompressDCtx(ThreadContexts().d, out->data(), out->size(), in.data(), in.size());
   if (ZSTD_isError(n)) return absl::DataLossError(std::string("zstd decompress: ") + ZSTD_getErrorName(n));
   if (n != expected_size) return absl::DataLossError("zstd: short decompressed payload");
   return absl::OkStatus();
@@ -32,7 +50,7 @@ Status ZstdDecompressInto(std::string_view in, char* dst, size_t size) {
   if (frame != ZSTD_CONTENTSIZE_UNKNOWN && frame != size) {
     return absl::DataLossError("zstd: frame holds " + std::to_string(frame) + " bytes, expected " + std::to_string(size));
   }
-  const size_t n = ZSTD_decompress(dst, size, in.data(), in.size());
+  const size_t n = ZSTD_decompressDCtx(ThreadContexts().d, dst, size, in.data(), in.size());
   if (ZSTD_isError(n)) return absl::DataLossError(std::string("zstd decompress: ") + ZSTD_getErrorName(n));
   if (n != size) return absl::DataLossError("zstd: short decompressed payload");
   return absl::OkStatus();
