@@ -53,6 +53,12 @@ constexpr const char* kSchemaV1[] = {
   "s.id, s.x, s.y, s.z, s.qx, s.qy, s.qz, s.qw, s.stamp, s.camera_kind, s.width, s.height, s.fx, " \
   "s.fy, s.cx, s.cy, s.num_levels, s.provenance, s.revision, t.tx, t.ty"
 
+// R*Tree constraint selecting one tile (by its origin, ?1 ?2, half a tile ?9 of slack) and a
+// tile-relative box (?3..?8); bound by BindTileBox.
+#define TILE_BOX_WHERE(r)                                                                          \
+  r "ox0 >= ?1 - ?9 AND " r "ox1 <= ?1 + ?9 AND " r "oy0 >= ?2 - ?9 AND " r "oy1 <= ?2 + ?9 AND " r \
+  "x1 >= ?3 AND " r "x0 <= ?4 AND " r "y1 >= ?5 AND " r "y0 <= ?6 AND " r "z1 >= ?7 AND " r "z0 <= ?8"
+
 uint64_t Fnv1a(const void* data, size_t n, uint64_t h = 1469598103934665603ull) {
   const auto* p = static_cast<const uint8_t*>(data);
   for (size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 1099511628211ull;
@@ -241,6 +247,8 @@ class SqliteMapStore final : public MapStore {
   Status CreateSchema(Connection& c);
   Status Migrate(Connection& c, int from_version);
   Status SpheresInBoxOn(Connection& c, const Box3& box, std::vector<SphereHeader>* out);
+  // Binds the parameters of TILE_BOX_WHERE for tile `k` and the map-frame `box`.
+  void BindTileBox(sqlite3_stmt* s, TileKey k, const Box3& box) const;
   // (approximate distance to p, id) of indexed spheres in the box within max_dist of p.
   Status IndexCandidatesOn(Connection& c, const Box3& box, const Eigen::Vector3d& p, double max_dist,
                            std::vector<std::pair<double, SphereId>>* out);
@@ -761,6 +769,21 @@ std::pair<TileKey, TileKey> TileRange(const Box3& box, double tile_size) {
   return {TileOfPosition(lo, tile_size), TileOfPosition(hi, tile_size)};
 }
 
+void SqliteMapStore::BindTileBox(sqlite3_stmt* s, TileKey k, const Box3& box) const {
+  const double ox = k.tx * tile_size_, oy = k.ty * tile_size_;
+  // Clamp to the tile (plus a margin for float32 rounding) to keep the bound values small.
+  const double m = 1.0;
+  sqlite3_bind_double(s, 1, ox);
+  sqlite3_bind_double(s, 2, oy);
+  sqlite3_bind_double(s, 3, std::max(box.min.x() - ox, -m));
+  sqlite3_bind_double(s, 4, std::min(box.max.x() - ox, tile_size_ + m));
+  sqlite3_bind_double(s, 5, std::max(box.min.y() - oy, -m));
+  sqlite3_bind_double(s, 6, std::min(box.max.y() - oy, tile_size_ + m));
+  sqlite3_bind_double(s, 7, std::max(box.min.z(), -3e38));
+  sqlite3_bind_double(s, 8, std::min(box.max.z(), 3e38));
+  sqlite3_bind_double(s, 9, tile_size_ * 0.5);
+}
+
 Status SqliteMapStore::SpheresInBoxOn(Connection& c, const Box3& box, std::vector<SphereHeader>* out) {
   const auto [lo, hi] = TileRange(box, tile_size_);
   // Existing tiles in the range first, so that a huge box costs what the map holds, not its area.
@@ -780,23 +803,10 @@ Status SqliteMapStore::SpheresInBoxOn(Connection& c, const Box3& box, std::vecto
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
                       c.Prepare("SELECT " SPHERE_COLUMNS " FROM sphere_index r JOIN spheres s ON s.id = r.id"
                                 " JOIN tiles t ON t.id = s.tile_id"
-                                " WHERE r.ox0 >= ?1 - ?9 AND r.ox1 <= ?1 + ?9 AND r.oy0 >= ?2 - ?9 AND r.oy1 <= ?2 + ?9"
-                                " AND r.x1 >= ?3 AND r.x0 <= ?4 AND r.y1 >= ?5"
-                                " AND r.y0 <= ?6 AND r.z1 >= ?7 AND r.z0 <= ?8"));
+                                " WHERE " TILE_BOX_WHERE("r.")));
   for (const TileKey& k : tiles) {
     StatementReset reset(s);
-    const double ox = k.tx * tile_size_, oy = k.ty * tile_size_;
-    // Clamp to the tile (plus a margin for float32 rounding) to keep the bound values small.
-    const double m = 1.0;
-    sqlite3_bind_double(s, 1, ox);
-    sqlite3_bind_double(s, 2, oy);
-    sqlite3_bind_double(s, 9, tile_size_ * 0.5);
-    sqlite3_bind_double(s, 3, std::max(box.min.x() - ox, -m));
-    sqlite3_bind_double(s, 4, std::min(box.max.x() - ox, tile_size_ + m));
-    sqlite3_bind_double(s, 5, std::max(box.min.y() - oy, -m));
-    sqlite3_bind_double(s, 6, std::min(box.max.y() - oy, tile_size_ + m));
-    sqlite3_bind_double(s, 7, std::max(box.min.z(), -3e38));
-    sqlite3_bind_double(s, 8, std::min(box.max.z(), 3e38));
+    BindTileBox(s, k, box);
     int rc;
     while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
       SphereHeader h = ReadSphereRow(s);
@@ -878,24 +888,12 @@ Status SqliteMapStore::IndexCandidatesOn(Connection& c, const Box3& box, const E
                                          std::vector<std::pair<double, SphereId>>* out) {
   const auto [lo, hi] = TileRange(box, tile_size_);
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
-                      c.Prepare("SELECT id, x0, x1, y0, y1, z0, z1 FROM sphere_index"
-                                " WHERE ox0 >= ?1 - ?9 AND ox1 <= ?1 + ?9 AND oy0 >= ?2 - ?9 AND oy1 <= ?2 + ?9"
-                                " AND x1 >= ?3 AND x0 <= ?4 AND y1 >= ?5"
-                                " AND y0 <= ?6 AND z1 >= ?7 AND z0 <= ?8"));
-  const double m = 1.0;
+                      c.Prepare("SELECT id, x0, x1, y0, y1, z0, z1 FROM sphere_index r WHERE " TILE_BOX_WHERE("r.")));
   for (int32_t tx = lo.tx; tx <= hi.tx; ++tx) {
     for (int32_t ty = lo.ty; ty <= hi.ty; ++ty) {
       StatementReset reset(s);
       const double ox = tx * tile_size_, oy = ty * tile_size_;
-      sqlite3_bind_double(s, 1, ox);
-      sqlite3_bind_double(s, 2, oy);
-      sqlite3_bind_double(s, 9, tile_size_ * 0.5);
-      sqlite3_bind_double(s, 3, std::max(box.min.x() - ox, -m));
-      sqlite3_bind_double(s, 4, std::min(box.max.x() - ox, tile_size_ + m));
-      sqlite3_bind_double(s, 5, std::max(box.min.y() - oy, -m));
-      sqlite3_bind_double(s, 6, std::min(box.max.y() - oy, tile_size_ + m));
-      sqlite3_bind_double(s, 7, std::max(box.min.z(), -3e38));
-      sqlite3_bind_double(s, 8, std::min(box.max.z(), 3e38));
+      BindTileBox(s, {tx, ty}, box);
       int rc;
       while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
         const Eigen::Vector3d q(ox + 0.5 * (sqlite3_column_double(s, 1) + sqlite3_column_double(s, 2)),
