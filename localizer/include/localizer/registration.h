@@ -1,0 +1,117 @@
+#pragma once
+// Dense direct photometric registration of a current image (pinhole or spherical) against an
+// augmented reference sphere or key-frame (Meilland, Comport & Rives 2015, sections 2 and 5.1).
+//
+// The reference's salient points P_i (3-D, reference frame) are warped into the current camera by
+// T = T_cur_ref, sampled bilinearly, and compared with the reference intensities:
+//     e_i(T) = I(pi_cur(T P_i)) - I*(p_i).
+// Gauss-Newton with robust weights (Huber or Tukey, scale from the median absolute deviation of the
+// residuals, medians from histograms as in 6.1) and a Jacobian that is either the reference-side one,
+// precomputed once (inverse compositional), or the ESM mean of the reference-side and current-side
+// Jacobians (Malis 2004; Meilland 2010). The pose is updated on the right: T <- T * exp(delta).
+// Coarse to fine over the pyramid, 8 / 5 / 3 iterations by default (coarsest first), stopping
+// early on a small update.
+//
+// Thread-safety: a RegistrationReference and a CurrentFrame are immutable once built and may be
+// shared; Register() allocates its scratch once per call and is reentrant.
+
+#include <array>
+#include <vector>
+
+#include "localizer/reference.h"
+#include "localizer/se3.h"
+#include "mapstore/status.h"
+#include "mapstore/types.h"
+
+namespace spheremap::localizer {
+
+enum class RobustLoss { kHuber, kTukey };
+enum class JacobianMode { kInverseCompositional, kEsm };
+
+struct RegistrationOptions {
+  // Iterations per level, finest level first (level 0, 1, 2). Default {3, 5, 8}.
+  std::vector<int> iterations = {3, 5, 8};
+  // Salient points used per level, finest first; the first N of each level's saliency order.
+  // Default {60000, 60000, 60000} (capped by the points the reference has).
+  std::vector<size_t> max_points = {60000, 60000, 60000};
+  RobustLoss loss = RobustLoss::kHuber;
+  JacobianMode jacobian = JacobianMode::kEsm;
+  // Stop a level when the update is below these (metres, radians). Default 1e-5 / 1e-5.
+  double min_translation_step = 1e-5;
+  double min_rotation_step = 1e-5;
+  // The result is converged when the finest level's last update is below these. Default
+  // 1e-3 m and 1e-3 rad (the update is still shrinking then; the early stop above ends sooner).
+  double converged_translation = 1e-3;
+  double converged_rotation = 1e-3;
+  // Below this fraction of usable points (of those tried) at a level, registration fails.
+  double min_valid_fraction = 0.05;
+  size_t min_valid_points = 200;
+};
+
+// The reference side, prepared once per sphere: per level, structure-of-arrays of the salient
+// points with their intensity and precomputed reference-side Jacobian.
+class RegistrationReference {
+ public:
+  struct Level {
+    CameraModel camera;
+    std::vector<float> x, y, z;        // point in the reference frame, metres
+    std::vector<float> intensity;      // I*(p_i)
+    std::array<std::vector<float>, 6> j;  // dI*(pi_ref(exp(x) P_i))/dx at 0
+    size_t size() const { return x.size(); }
+  };
+  // From a prepared sphere (intensity, depth and saliency per level).
+  static Result<RegistrationReference> FromPrepared(const PreparedSphere& sphere, const RegistrationOptions& options);
+
+  const std::vector<Level>& levels() const { return levels_; }
+
+ private:
+  std::vector<Level> levels_;
+};
+
+// The current image's pyramid (grey), with its gradients for ESM.
+class CurrentFrame {
+ public:
+  struct Level {
+    CameraModel camera;
+    ImageU8 intensity;
+    ImageF grad_u, grad_v;  // central differences, intensity units per pixel
+  };
+  static Result<CurrentFrame> Build(const ImageU8& image, const CameraModel& camera, int levels);
+  const std::vector<Level>& levels() const { return levels_; }
+
+ private:
+  std::vector<Level> levels_;
+};
+
+enum class RegistrationStatus {
+  kConverged,     // the last level ended with a small update
+  kNotConverged,  // iterations ran out with a large update: the pose is the last estimate
+  kFailed,        // too few usable points or a singular system: the pose is not a result
+};
+const char* RegistrationStatusName(RegistrationStatus s);
+
+struct RegistrationResult {
+  RegistrationStatus status = RegistrationStatus::kFailed;
+  SE3d T_cur_ref;                                // maps reference coordinates into the current frame
+  Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();  // of the right increment
+  std::vector<int> iterations;                   // per level, finest first
+  double residual_mad = 0;                       // intensity units, finest level, last iteration
+  double final_cost = 0;                         // mean robust cost, finest level
+  double inlier_ratio = 0;                       // points with weight > 0.5 among the usable ones
+  size_t num_valid = 0;                          // usable points at the finest level
+  std::string message;                           // why, when not converged
+  bool converged() const { return status == RegistrationStatus::kConverged; }
+};
+
+// Registers `current` against `reference` starting from `T_cur_ref_init`.
+RegistrationResult Register(const RegistrationReference& reference, const CurrentFrame& current,
+                            const SE3d& T_cur_ref_init, const RegistrationOptions& options = {});
+
+// Median and median absolute deviation of values in [-256, 256] from a histogram of 1/8 bins
+// (exact to the bin width), as the paper's implementation does (6.1).
+struct MedianMad {
+  double median = 0, mad = 0;
+};
+MedianMad HistogramMedianMad(const float* values, size_t n);
+
+}  // namespace spheremap::localizer

@@ -1,0 +1,336 @@
+#include "localizer/registration.h"
+
+#include <Eigen/Cholesky>
+
+#include <algorithm>
+#include <cmath>
+
+#include "localizer/camera.h"
+#include "localizer/run_io.h"
+
+namespace spheremap::localizer {
+namespace {
+
+constexpr float kHuberK = 1.345f;
+constexpr float kTukeyC = 4.685f;
+constexpr double kMadToSigma = 1.4826;
+
+// Projection of a point in the current camera with the Jacobian d(u, v)/dP (float, inlined).
+struct Projection {
+  float u, v;
+  float du[3], dv[3];
+};
+
+inline bool ProjectEquirect(const CameraModel& c, float x, float y, float z, Projection* p) {
+  const float rho2 = x * x + z * z;
+  if (rho2 < 1e-12f) return false;
+  const float rho = std::sqrt(rho2), r2 = rho2 + y * y;
+  const float su = float(c.width / (2 * M_PI)), sv = float(c.height / M_PI);
+  p->u = (std::atan2(x, z) + float(M_PI)) * su - 0.5f;
+  p->v = (float(M_PI / 2) - std::atan2(-y, rho)) * sv - 0.5f;
+  p->du[0] = su * z / rho2;
+  p->du[1] = 0.f;
+  p->du[2] = -su * x / rho2;
+  p->dv[0] = -sv * y * x / (r2 * rho);
+  p->dv[1] = sv * rho / r2;
+  p->dv[2] = -sv * y * z / (r2 * rho);
+  return true;
+}
+
+inline bool ProjectPinhole(const CameraModel& c, float x, float y, float z, Projection* p) {
+  if (z < 1e-3f) return false;
+  const float iz = 1.f / z, fx = float(c.fx), fy = float(c.fy);
+  p->u = fx * x * iz + float(c.cx);
+  p->v = fy * y * iz + float(c.cy);
+  p->du[0] = fx * iz;
+  p->du[1] = 0.f;
+  p->du[2] = -fx * x * iz * iz;
+  p->dv[0] = 0.f;
+  p->dv[1] = fy * iz;
+  p->dv[2] = -fy * y * iz * iz;
+  return true;
+}
+
+// Bilinear sample of a row-major image at (u, v); horizontal wrap for spheres. False outside.
+template <typename T>
+inline bool Sample(const T* img, int w, int h, bool wrap, float u, float v, float* out) {
+  if (!(v >= 0.f) || v > float(h - 1)) return false;
+  int x0 = static_cast<int>(std::floor(u));
+  const float fx = u - float(x0);
+  int x1 = x0 + 1;
+  if (wrap) {
+    x0 = (x0 % w + w) % w;
+    x1 = (x1 % w + w) % w;
+  } else if (x0 < 0 || x1 > w - 1) {
+    return false;
+  }
+  const int y0 = std::min(static_cast<int>(v), h - 2), y1 = y0 + 1;
+  const float fy = v - float(y0);
+  const float a = float(img[size_t(y0) * w + x0]), b = float(img[size_t(y0) * w + x1]);
+  const float c = float(img[size_t(y1) * w + x0]), d = float(img[size_t(y1) * w + x1]);
+  *out = (a + (b - a) * fx) + ((c + (d - c) * fx) - (a + (b - a) * fx)) * fy;
+  return true;
+}
+
+ImageF Gradient(const ImageU8& I, bool wrap, bool horizontal) {
+  ImageF g(I.width, I.height, 1, 0.f);
+  const int w = I.width, h = I.height;
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      float val;
+      if (horizontal) {
+        int xl = x - 1, xr = x + 1;
+        if (wrap) {
+          xl = (xl + w) % w;
+          xr = xr % w;
+        } else {
+          xl = std::max(xl, 0);
+          xr = std::min(xr, w - 1);
+        }
+        val = 0.5f * (float(I.at(xr, y)) - float(I.at(xl, y))) * (wrap || (x > 0 && x < w - 1) ? 1.f : 2.f);
+      } else {
+        const int yu = std::max(y - 1, 0), yd = std::min(y + 1, h - 1);
+        val = (float(I.at(x, yd)) - float(I.at(x, yu))) / float(yd - yu);
+      }
+      g.at(x, y) = val;
+    }
+  }
+  return g;
+}
+
+}  // namespace
+
+const char* RegistrationStatusName(RegistrationStatus s) {
+  switch (s) {
+    case RegistrationStatus::kConverged: return "converged";
+    case RegistrationStatus::kNotConverged: return "not_converged";
+    case RegistrationStatus::kFailed: return "failed";
+  }
+  return "unknown";
+}
+
+MedianMad HistogramMedianMad(const float* e, size_t n) {
+  MedianMad out;
+  if (n == 0) return out;
+  constexpr int kBinsPerUnit = 8;
+  constexpr int kHalf = 256 * kBinsPerUnit;
+  thread_local std::vector<uint32_t> hist;
+  hist.assign(2 * kHalf + 1, 0);
+  for (size_t i = 0; i < n; ++i) {
+    const int b = std::clamp(static_cast<int>(std::lround(e[i] * kBinsPerUnit)), -kHalf, kHalf);
+    ++hist[b + kHalf];
+  }
+  auto median_of = [&](int offset) {
+    const size_t half = (n + 1) / 2;
+    size_t acc = 0;
+    for (size_t b = 0; b < hist.size(); ++b) {
+      acc += hist[b];
+      if (acc >= half) return (static_cast<double>(b) - offset) / kBinsPerUnit;
+    }
+    return 0.0;
+  };
+  out.median = median_of(kHalf);
+  hist.assign(2 * kHalf + 1, 0);
+  for (size_t i = 0; i < n; ++i) {
+    const int b = std::min(static_cast<int>(std::lround(std::abs(e[i] - out.median) * kBinsPerUnit)), 2 * kHalf);
+    ++hist[b];
+  }
+  out.mad = median_of(0);
+  return out;
+}
+
+Result<RegistrationReference> RegistrationReference::FromPrepared(const PreparedSphere& sphere,
+                                                                  const RegistrationOptions& options) {
+  if (sphere.levels.empty()) return absl::InvalidArgumentError("registration: the reference has no levels");
+  RegistrationReference ref;
+  for (size_t l = 0; l < sphere.levels.size(); ++l) {
+    const ReferenceLevel& lv = sphere.levels[l];
+    const CameraModel& cam = lv.camera;
+    const bool wrap = cam.kind == CameraKind::kEquirectangular;
+    const size_t budget = l < options.max_points.size() ? options.max_points[l] : options.max_points.back();
+    const size_t n = std::min(budget, lv.saliency.size());
+    Level out;
+    out.camera = cam;
+    for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->reserve(n);
+    for (auto& v : out.j) v.reserve(n);
+    const ImageF gu = Gradient(lv.intensity, wrap, true), gv = Gradient(lv.intensity, wrap, false);
+    for (size_t k = 0; k < n; ++k) {
+      const uint32_t idx = lv.saliency[k];
+      const int x = static_cast<int>(idx % cam.width), y = static_cast<int>(idx / cam.width);
+      const float d = lv.depth.at(x, y);
+      if (!(d > 0)) continue;
+      const Eigen::Vector3d P = cam.Unproject(x, y, d);
+      const Eigen::RowVector3d a = Eigen::RowVector2d(gu.at(x, y), gv.at(x, y)) * ProjectionJacobian(cam, P);
+      const Eigen::Vector3d rot = P.cross(a.transpose());
+      out.x.push_back(float(P.x()));
+      out.y.push_back(float(P.y()));
+      out.z.push_back(float(P.z()));
+      out.intensity.push_back(float(lv.intensity.at(x, y)));
+      for (int c = 0; c < 3; ++c) out.j[c].push_back(float(a[c]));
+      for (int c = 0; c < 3; ++c) out.j[3 + c].push_back(float(rot[c]));
+    }
+    ref.levels_.push_back(std::move(out));
+  }
+  return ref;
+}
+
+Result<CurrentFrame> CurrentFrame::Build(const ImageU8& image, const CameraModel& camera, int levels) {
+  if (!camera.IsValid() || image.width != camera.width || image.height != camera.height) {
+    return absl::InvalidArgumentError("registration: current image and camera sizes differ");
+  }
+  if (levels < 1 || (camera.width >> (levels - 1)) < 8 || (camera.height >> (levels - 1)) < 4) {
+    return absl::InvalidArgumentError("registration: bad number of levels for the image size");
+  }
+  CurrentFrame f;
+  const bool wrap = camera.kind == CameraKind::kEquirectangular;
+  ImageU8 grey = ToGrey(image);
+  for (int l = 0; l < levels; ++l) {
+    Level lv;
+    lv.camera = camera.AtLevel(l);
+    if (l > 0) grey = Downsample(grey, wrap);
+    lv.grad_u = Gradient(grey, wrap, true);
+    lv.grad_v = Gradient(grey, wrap, false);
+    lv.intensity = grey;
+    f.levels_.push_back(std::move(lv));
+  }
+  return f;
+}
+
+RegistrationResult Register(const RegistrationReference& reference, const CurrentFrame& current,
+                            const SE3d& T_init, const RegistrationOptions& o) {
+  RegistrationResult result;
+  result.T_cur_ref = T_init;
+  const int levels = static_cast<int>(std::min(reference.levels().size(), current.levels().size()));
+  if (levels == 0) {
+    result.message = "no pyramid levels";
+    return result;
+  }
+  result.iterations.assign(levels, 0);
+  const size_t max_n = reference.levels()[0].size() > 0 ? reference.levels()[0].size() : 1;
+  std::vector<float> residual, jac[6];
+  residual.reserve(max_n);
+  for (auto& j : jac) j.reserve(max_n);
+  SE3d T = T_init;
+  Eigen::Vector3d last_t_step = Eigen::Vector3d::Constant(1e9), last_r_step = Eigen::Vector3d::Constant(1e9);
+  for (int l = levels - 1; l >= 0; --l) {
+    const auto& ref = reference.levels()[l];
+    const auto& cur = current.levels()[l];
+    const CameraModel& cam = cur.camera;
+    const bool sphere = cam.kind == CameraKind::kEquirectangular;
+    const int iters = l < static_cast<int>(o.iterations.size()) ? o.iterations[l] : o.iterations.back();
+    const size_t n = ref.size();
+    const int w = cam.width, h = cam.height;
+    for (int it = 0; it < iters; ++it) {
+      const Eigen::Matrix3f R = T.rotationMatrix().cast<float>();
+      const Eigen::Vector3f t = T.translation().cast<float>();
+      residual.clear();
+      for (auto& j : jac) j.clear();
+      for (size_t i = 0; i < n; ++i) {
+        const float X = ref.x[i], Y = ref.y[i], Z = ref.z[i];
+        const float px = R(0, 0) * X + R(0, 1) * Y + R(0, 2) * Z + t.x();
+        const float py = R(1, 0) * X + R(1, 1) * Y + R(1, 2) * Z + t.y();
+        const float pz = R(2, 0) * X + R(2, 1) * Y + R(2, 2) * Z + t.z();
+        Projection p;
+        if (!(sphere ? ProjectEquirect(cam, px, py, pz, &p) : ProjectPinhole(cam, px, py, pz, &p))) continue;
+        float value;
+        if (!Sample(cur.intensity.data.data(), w, h, sphere, p.u, p.v, &value)) continue;
+        residual.push_back(value - ref.intensity[i]);
+        if (o.jacobian == JacobianMode::kEsm) {
+          float gu, gv;
+          Sample(cur.grad_u.data.data(), w, h, sphere, p.u, p.v, &gu);
+          Sample(cur.grad_v.data.data(), w, h, sphere, p.u, p.v, &gv);
+          // a = [gu gv] d(u,v)/dP' R ; J_cur = [a, P x a] (right perturbation in the reference frame).
+          const float a0 = gu * p.du[0] + gv * p.dv[0], a1 = gu * p.du[1] + gv * p.dv[1], a2 = gu * p.du[2] + gv * p.dv[2];
+          const float b0 = a0 * R(0, 0) + a1 * R(1, 0) + a2 * R(2, 0);
+          const float b1 = a0 * R(0, 1) + a1 * R(1, 1) + a2 * R(2, 1);
+          const float b2 = a0 * R(0, 2) + a1 * R(1, 2) + a2 * R(2, 2);
+          const float jc[6] = {b0, b1, b2, Y * b2 - Z * b1, Z * b0 - X * b2, X * b1 - Y * b0};
+          for (int k = 0; k < 6; ++k) jac[k].push_back(0.5f * (jc[k] + ref.j[k][i]));
+        } else {
+          for (int k = 0; k < 6; ++k) jac[k].push_back(ref.j[k][i]);
+        }
+      }
+      const size_t m = residual.size();
+      if (m < o.min_valid_points || double(m) < o.min_valid_fraction * double(n)) {
+        result.status = RegistrationStatus::kFailed;
+        result.message = "level " + std::to_string(l) + ": " + std::to_string(m) + " of " + std::to_string(n) +
+                         " points usable (the pose left the reference's view)";
+        result.T_cur_ref = T;
+        return result;
+      }
+      const MedianMad mm = HistogramMedianMad(residual.data(), m);
+      const float sigma = float(std::max(0.1, kMadToSigma * mm.mad));
+      Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+      Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
+      double cost = 0;
+      size_t inliers = 0;
+      // Accumulate in float blocks, flushed to double (keeps the sums precise over 60k points).
+      Eigen::Matrix<float, 6, 6> Hf = Eigen::Matrix<float, 6, 6>::Zero();
+      Eigen::Matrix<float, 6, 1> gf = Eigen::Matrix<float, 6, 1>::Zero();
+      for (size_t i = 0; i < m; ++i) {
+        const float e = residual[i], ae = std::abs(e);
+        float wgt;
+        if (o.loss == RobustLoss::kHuber) {
+          const float k = kHuberK * sigma;
+          wgt = ae <= k ? 1.f : k / ae;
+          cost += ae <= k ? 0.5 * e * e : k * (ae - 0.5 * k);
+        } else {
+          const float c = kTukeyC * sigma;
+          const float u = e / c;
+          wgt = ae < c ? (1.f - u * u) * (1.f - u * u) : 0.f;
+          cost += ae < c ? c * c / 6.0 * (1 - std::pow(1 - u * u, 3)) : c * c / 6.0;
+        }
+        inliers += wgt > 0.5f;
+        Eigen::Matrix<float, 6, 1> J;
+        for (int k = 0; k < 6; ++k) J[k] = jac[k][i];
+        Hf.noalias() += (wgt * J) * J.transpose();
+        gf.noalias() += (wgt * e) * J;
+        if ((i & 1023) == 1023) {
+          H += Hf.cast<double>();
+          g += gf.cast<double>();
+          Hf.setZero();
+          gf.setZero();
+        }
+      }
+      H += Hf.cast<double>();
+      g += gf.cast<double>();
+      const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(H);
+      if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 1e-12 * ldlt.vectorD().maxCoeff())) {
+        result.status = RegistrationStatus::kFailed;
+        result.message = "level " + std::to_string(l) + ": singular normal equations (no texture or depth)";
+        result.T_cur_ref = T;
+        return result;
+      }
+      const Eigen::Matrix<double, 6, 1> delta = -ldlt.solve(g);
+      if (!delta.allFinite()) {
+        result.status = RegistrationStatus::kFailed;
+        result.message = "non-finite update";
+        result.T_cur_ref = T;
+        return result;
+      }
+      T = T * SE3d::exp(delta);
+      ++result.iterations[l];
+      last_t_step = delta.head<3>();
+      last_r_step = delta.tail<3>();
+      if (l == 0) {
+        result.num_valid = m;
+        result.residual_mad = mm.mad;
+        result.final_cost = cost / double(m);
+        result.inlier_ratio = double(inliers) / double(m);
+        result.covariance = double(sigma) * sigma * H.inverse();
+      }
+      if (last_t_step.norm() < o.min_translation_step && last_r_step.norm() < o.min_rotation_step) break;
+    }
+  }
+  result.T_cur_ref = T;
+  if (last_t_step.norm() < o.converged_translation && last_r_step.norm() < o.converged_rotation) {
+    result.status = RegistrationStatus::kConverged;
+  } else {
+    result.status = RegistrationStatus::kNotConverged;
+    result.message = "iterations ran out with an update of " + std::to_string(last_t_step.norm()) + " m / " +
+                     std::to_string(last_r_step.norm()) + " rad";
+  }
+  return result;
+}
+
+}  // namespace spheremap::localizer

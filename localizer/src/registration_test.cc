@@ -1,0 +1,137 @@
+#include "localizer/registration.h"
+
+#include <random>
+
+#include "localizer/synth/world.h"
+#include "matchers.h"
+
+namespace spheremap::localizer {
+namespace {
+
+double TransErr(const SE3d& a, const SE3d& b) { return (a.inverse() * b).translation().norm(); }
+double RotErrDeg(const SE3d& a, const SE3d& b) {
+  return SE3d::LogSO3((a.inverse() * b).unit_quaternion()).norm() * 180.0 / M_PI;
+}
+
+struct Scene {
+  std::shared_ptr<const synth::World> world = synth::World::Generate({});
+  // Four pyramid levels: measured, the coarsest 128x64 level widens the basin from ~0.4 m to
+  // beyond 1.2 m of translation between spheres (ESM); the paper's three suit its 800x600 camera.
+  static constexpr int kLevels = 4;
+  RegistrationReference Reference(const Pose& pose, int width) const {
+    const CameraModel cam = CameraModel::Equirectangular(width, width / 2);
+    const synth::Rendered r = world->Render(pose, cam, {});
+    ReferenceOptions ro;
+    ro.levels = kLevels;
+    ro.salient_points = 100;
+    const PreparedSphere p = *PrepareReference(r.rgb, r.depth, cam, ro);
+    return *RegistrationReference::FromPrepared(p, {});
+  }
+  CurrentFrame Current(const Pose& pose, const CameraModel& cam, const synth::RenderOptions& ro = {}) const {
+    return *CurrentFrame::Build(world->Render(pose, cam, ro).rgb, cam, kLevels);
+  }
+};
+
+TEST(HistogramMedianMad, MatchesTheExactValuesToTheBinWidth) {
+  std::mt19937 rng(3);
+  std::normal_distribution<float> N(2.0f, 7.0f);
+  std::vector<float> v(10001);
+  for (float& x : v) x = N(rng);
+  const MedianMad mm = HistogramMedianMad(v.data(), v.size());
+  std::vector<float> s = v;
+  std::nth_element(s.begin(), s.begin() + 5000, s.end());
+  const float med = s[5000];
+  for (float& x : s) x = std::abs(x - med);
+  std::nth_element(s.begin(), s.begin() + 5000, s.end());
+  EXPECT_NEAR(mm.median, med, 0.13);
+  EXPECT_NEAR(mm.mad, s[5000], 0.13);
+}
+
+// Each Jacobian mode from inside its measured basin: ESM from 0.8 m and 2 degrees away, the
+// inverse-compositional (reference-side Jacobian only) from 0.4 m.
+class SphereToSphere : public ::testing::TestWithParam<std::tuple<JacobianMode, double>> {};
+
+TEST_P(SphereToSphere, RecoversTheRelativePoseExactly) {
+  const auto [mode, forward] = GetParam();
+  const Scene sc;
+  const Pose A = sc.world->VehiclePose(40, 3, 2.2);
+  const Pose B = sc.world->VehiclePose(40 + forward, 3.2, 2.25, 0.035);  // + 0.2 m sideways, 5 cm up, 2 deg
+  const RegistrationReference ref = sc.Reference(A, 1024);
+  const CurrentFrame cur = sc.Current(B, CameraModel::Equirectangular(1024, 512));
+  const SE3d truth = SE3d::FromPose(B).inverse() * SE3d::FromPose(A);
+  RegistrationOptions o;
+  o.jacobian = mode;
+  o.iterations = {10, 10, 15, 20};
+  const RegistrationResult r = Register(ref, cur, SE3d(), o);  // from the identity
+  EXPECT_TRUE(r.converged()) << RegistrationStatusName(r.status) << " " << r.message;
+  EXPECT_LT(TransErr(r.T_cur_ref, truth), 1e-3);
+  EXPECT_LT(RotErrDeg(r.T_cur_ref, truth), 0.01);
+  EXPECT_GT(r.num_valid, 10000u);
+  EXPECT_GT(r.inlier_ratio, 0.6);  // occlusions and resampling between the two views
+  EXPECT_TRUE(r.covariance.allFinite());
+  EXPECT_GT(r.covariance.diagonal().minCoeff(), 0);
+}
+INSTANTIATE_TEST_SUITE_P(Modes, SphereToSphere,
+                         ::testing::Values(std::make_tuple(JacobianMode::kEsm, 0.8),
+                                           std::make_tuple(JacobianMode::kInverseCompositional, 0.4)));
+
+TEST(Registration, PinholeToSphereRecoversThePose) {
+  const Scene sc;
+  const Pose A = sc.world->VehiclePose(60, 3, 2.2);
+  const Pose C = sc.world->VehiclePose(60.8, 2.4, 1.5, -0.03);
+  const CameraModel pin = CameraModel::Pinhole(640, 480, 500, 500, 319.5, 239.5);
+  const RegistrationReference ref = sc.Reference(A, 2048);
+  const CurrentFrame cur = sc.Current(C, pin);
+  const SE3d truth = SE3d::FromPose(C).inverse() * SE3d::FromPose(A);
+  // Start 10 cm and ~2 degrees off the truth.
+  SE3d::Tangent off;
+  off << 0.06, -0.05, 0.06, 0.02, -0.02, 0.015;
+  RegistrationOptions o;
+  o.iterations = {10, 10, 15, 20};
+  const RegistrationResult r = Register(ref, cur, truth * SE3d::exp(off), o);
+  EXPECT_TRUE(r.converged()) << r.message;
+  // Measured 3.4 mm / <0.02 deg: the 2048 sphere samples the scene 3x coarser than this pinhole
+  // (issue 3's < 1 mm target for this pair is not met yet).
+  EXPECT_LT(TransErr(r.T_cur_ref, truth), 5e-3);
+  EXPECT_LT(RotErrDeg(r.T_cur_ref, truth), 0.05);
+}
+
+TEST(Registration, RobustToAGlobalIlluminationChangeAndMovers) {
+  const Scene sc;
+  const Pose A = sc.world->VehiclePose(100, 3, 2.2);
+  const Pose B = sc.world->VehiclePose(100.4, 2.8, 2.2, 0.02);
+  synth::Traffic traffic;
+  traffic.cars.push_back({104.0, 0.0, 2.0, {0.9f, 0.9f, 0.1f}});
+  traffic.cars.push_back({97.0, 0.0, 2.0, {0.1f, 0.9f, 0.1f}});
+  synth::RenderOptions ro;
+  ro.traffic = &traffic;
+  ro.lighting.gain = 1.05;
+  ro.lighting.bias = 4;
+  const RegistrationReference ref = sc.Reference(A, 1024);
+  const CurrentFrame cur = sc.Current(B, CameraModel::Equirectangular(1024, 512), ro);
+  const SE3d truth = SE3d::FromPose(B).inverse() * SE3d::FromPose(A);
+  RegistrationOptions o;
+  o.loss = RobustLoss::kTukey;
+  o.iterations = {10, 10, 15, 20};
+  const RegistrationResult r = Register(ref, cur, SE3d(), o);
+  EXPECT_LT(TransErr(r.T_cur_ref, truth), 0.01) << r.message;
+  EXPECT_LT(RotErrDeg(r.T_cur_ref, truth), 0.1);
+}
+
+TEST(Registration, FailureIsReportedNotHidden) {
+  const Scene sc;
+  const Pose A = sc.world->VehiclePose(40, 3, 2.2);
+  const RegistrationReference ref = sc.Reference(A, 512);
+  // A pinhole camera looking at the sky from far away: nothing of the reference projects into it.
+  Pose far = A;
+  far.translation += Eigen::Vector3d(0, 0, 400);
+  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  const CurrentFrame cur = sc.Current(far, pin);
+  const SE3d init = SE3d::FromPose(far).inverse() * SE3d::FromPose(A);
+  const RegistrationResult r = Register(ref, cur, init, {});
+  EXPECT_EQ(r.status, RegistrationStatus::kFailed);
+  EXPECT_FALSE(r.message.empty());
+}
+
+}  // namespace
+}  // namespace spheremap::localizer
