@@ -17,3 +17,4 @@ if(SPHEREMAP_BUILD_BENCHMARKS)
 endif()
 spheremap_add_test(NAME tests/courtyard_registration_test SRCS courtyard_registration_test.cc
                    LINK spheremap::localizer NEEDS_SHARED_DATA)
+spheremap_add_test(NAME tests/rgbd_odometry_test SRCS rgbd_odometry_test.cc LINK spheremap::localizer NEEDS_SHARED_DATA)

@@ -42,7 +42,7 @@ class CliTest : public ::testing::Test {
     dir_ = new testing::TempDir();
     const auto r = RunCli("synth --out " + (dir_->path() / "world").string() +
                            " --blocks-x 1 --blocks-y 1 --sphere-width 256 --spacing 12 --overlap 0"
-                           " --query-length 20 --query-fps 2 --json -q",
+                           " --query-length 10 --query-fps 30 --json -q",
                        dir_->path());
     ASSERT_EQ(r.exit_code, 0) << r.err;
     synth_ = nlohmann::json::parse(r.out);
@@ -57,7 +57,7 @@ nlohmann::json CliTest::synth_;
 TEST_F(CliTest, SynthWritesTheRunsOfTheConventions) {
   const fs::path w = dir_->path() / "world";
   EXPECT_GT(synth_["spheres"].get<int>(), 20);
-  EXPECT_EQ(synth_["query_frames"].get<int>(), 5);
+  EXPECT_EQ(synth_["query_frames"].get<int>(), 31);
   for (const char* f : {"mapping/rgb.txt", "mapping/depth.txt", "mapping/groundtruth.txt", "mapping/intrinsics.txt",
                         "query0/rgb.txt", "query0/right.txt", "query0/stereo.txt", "query0/groundtruth.txt"}) {
     EXPECT_TRUE(fs::exists(w / f)) << f;
@@ -107,6 +107,26 @@ TEST_F(CliTest, BuildGtInspectAndExportCloud) {
   r = RunCli("build-gt --input " + (dir_->path() / "world").string() + " --out " + map.string() + " -q", dir_->path());
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("--overwrite"), std::string::npos);
+}
+
+TEST_F(CliTest, OdometryAndEvalOnTheSyntheticQueryRun) {
+  const fs::path q = dir_->path() / "world" / "query0";
+  auto r = RunCli("odometry --input " + q.string() + " --out " + (dir_->path() / "vo.txt").string() + " --json -q",
+                  dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto vo = nlohmann::json::parse(r.out);
+  EXPECT_EQ(vo["frames"].get<int>(), 31);
+  EXPECT_EQ(vo["failures"].get<int>(), 0);
+  r = RunCli("eval --gt " + (q / "groundtruth.txt").string() + " --est " + (dir_->path() / "vo.txt").string() + " --json",
+             dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto e = nlohmann::json::parse(r.out);
+  EXPECT_EQ(e["matched"].get<int>(), 31);
+  // 33 cm steps (10 m/s at 30 Hz) in the synthetic street, moving cars and lighting noise.
+  EXPECT_LT(e["rpe_trans_rmse_m"].get<double>(), 0.005);  // measured 0.7 mm
+  for (const char* key : {"ate_rmse_m", "rpe_trans_rmse_m", "rpe_rot_rmse_deg", "matched"}) EXPECT_TRUE(e.contains(key));
+  r = RunCli("eval --gt " + (q / "groundtruth.txt").string() + " --est " + (q / "rgb.txt").string(), dir_->path());
+  EXPECT_NE(r.exit_code, 0);
 }
 
 TEST_F(CliTest, BadInputGetsClearErrors) {

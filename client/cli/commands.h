@@ -9,5 +9,7 @@ int RunBuildGt(int argc, char** argv);
 int RunInspect(int argc, char** argv);
 int RunExportCloud(int argc, char** argv);
 int RunBenchStore(int argc, char** argv);
+int RunOdometry(int argc, char** argv);
+int RunEval(int argc, char** argv);
 
 }  // namespace spheremap::cli

@@ -20,6 +20,8 @@ constexpr Command kCommands[] = {
     {"build-gt", spheremap::cli::RunBuildGt, "make a map from a run with known (ground-truth) poses"},
     {"inspect", spheremap::cli::RunInspect, "map info, tiles, sphere counts, sizes per channel, edges"},
     {"export-cloud", spheremap::cli::RunExportCloud, "the map's 3-D points as a Draco (.drc) or PLY point cloud"},
+    {"odometry", spheremap::cli::RunOdometry, "dense RGB-D odometry over a pinhole run, TUM trajectory out"},
+    {"eval", spheremap::cli::RunEval, "ATE and RPE of a trajectory against ground truth (TUM definitions)"},
     {"bench-store", spheremap::cli::RunBenchStore, "benchmark the map store: queries, open, codecs, ingest"},
 };
 

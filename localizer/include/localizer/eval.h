@@ -1,0 +1,45 @@
+#pragma once
+// Trajectory accuracy as the TUM RGB-D benchmark defines it (Sturm et al. 2012, evaluate_ate.py
+// and evaluate_rpe.py): estimated poses are associated with ground-truth poses by nearest time
+// stamp; ATE is the RMSE of positions after the rigid alignment (Horn 1987, no scale) of the
+// estimate onto the ground truth; RPE compares relative motions over a fixed frame delta,
+// E_i = (Q_i^-1 Q_{i+d})^-1 (P_i^-1 P_{i+d}), Q ground truth, P estimate.
+
+#include <vector>
+
+#include "localizer/run_io.h"
+#include "localizer/se3.h"
+#include "mapstore/status.h"
+
+namespace spheremap::localizer {
+
+struct EvalOptions {
+  double max_time_difference = 0.02;  // seconds, association (TUM default)
+  int delta = 1;                      // RPE frame delta (in associated pairs). Default 1.
+  bool align = true;                  // ATE after rigid alignment (TUM). Default true.
+};
+
+struct ErrorStats {
+  double rmse = 0, mean = 0, median = 0, max = 0;
+  size_t count = 0;
+};
+
+struct TrajectoryErrors {
+  size_t matched = 0;         // associated pose pairs
+  ErrorStats ate_m;           // position error after alignment
+  ErrorStats ate_rot_deg;     // orientation error after alignment
+  ErrorStats rpe_trans_m;
+  ErrorStats rpe_rot_deg;
+  SE3d alignment;             // T_gt_est applied to the estimate
+};
+
+// Errors of `estimate` against `ground_truth`; InvalidArgument with fewer than 2 matches.
+Result<TrajectoryErrors> EvaluateTrajectory(const std::vector<TimedPose>& ground_truth,
+                                            const std::vector<TimedPose>& estimate, const EvalOptions& options = {});
+
+// The rigid transform T minimising sum |a_i - T b_i|^2 (Horn 1987 / Umeyama 1991 without scale).
+SE3d AlignRigid(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b);
+
+ErrorStats Stats(std::vector<double> values);
+
+}  // namespace spheremap::localizer

@@ -1,0 +1,98 @@
+#include "localizer/eval.h"
+
+#include <Eigen/SVD>
+
+#include <algorithm>
+#include <cmath>
+
+namespace spheremap::localizer {
+
+ErrorStats Stats(std::vector<double> v) {
+  ErrorStats s;
+  s.count = v.size();
+  if (v.empty()) return s;
+  double sum = 0, sq = 0;
+  for (double x : v) {
+    sum += x;
+    sq += x * x;
+    s.max = std::max(s.max, x);
+  }
+  s.mean = sum / v.size();
+  s.rmse = std::sqrt(sq / v.size());
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  s.median = v[v.size() / 2];
+  return s;
+}
+
+SE3d AlignRigid(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
+  Eigen::Vector3d ca = Eigen::Vector3d::Zero(), cb = Eigen::Vector3d::Zero();
+  for (size_t i = 0; i < a.size(); ++i) {
+    ca += a[i];
+    cb += b[i];
+  }
+  ca /= double(a.size());
+  cb /= double(b.size());
+  Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+  for (size_t i = 0; i < a.size(); ++i) C += (a[i] - ca) * (b[i] - cb).transpose();
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(C, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d S = Eigen::Matrix3d::Identity();
+  if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < 0) S(2, 2) = -1;
+  const Eigen::Matrix3d R = svd.matrixU() * S * svd.matrixV().transpose();
+  return SE3d(R, ca - R * cb);
+}
+
+Result<TrajectoryErrors> EvaluateTrajectory(const std::vector<TimedPose>& gt, const std::vector<TimedPose>& est,
+                                            const EvalOptions& o) {
+  if (o.delta < 1) return absl::InvalidArgumentError("eval: delta must be >= 1");
+  // Association: each estimate to the nearest ground truth within max_time_difference.
+  std::vector<TimedPose> g = gt;
+  std::sort(g.begin(), g.end(), [](const TimedPose& a, const TimedPose& b) { return a.stamp < b.stamp; });
+  std::vector<std::pair<SE3d, SE3d>> pairs;  // (gt, est)
+  for (const TimedPose& e : est) {
+    auto it = std::lower_bound(g.begin(), g.end(), e.stamp, [](const TimedPose& a, double t) { return a.stamp < t; });
+    const TimedPose* best = nullptr;
+    double best_dt = o.max_time_difference;
+    for (auto c : {it, it == g.begin() ? it : it - 1}) {
+      if (c == g.end()) continue;
+      const double dt = std::abs(c->stamp - e.stamp);
+      if (dt <= best_dt) {
+        best_dt = dt;
+        best = &*c;
+      }
+    }
+    if (best) pairs.emplace_back(SE3d::FromPose(best->pose), SE3d::FromPose(e.pose));
+  }
+  if (pairs.size() < 2) {
+    return absl::InvalidArgumentError("eval: " + std::to_string(pairs.size()) +
+                                      " poses associated (need 2; check the time stamps)");
+  }
+  TrajectoryErrors r;
+  r.matched = pairs.size();
+  std::vector<Eigen::Vector3d> a, b;
+  for (const auto& [q, p] : pairs) {
+    a.push_back(q.translation());
+    b.push_back(p.translation());
+  }
+  r.alignment = o.align ? AlignRigid(a, b) : SE3d();
+  std::vector<double> te, re;
+  for (const auto& [q, p] : pairs) {
+    const SE3d err = q.inverse() * (r.alignment * p);
+    te.push_back(err.translation().norm());
+    re.push_back(SE3d::LogSO3(err.unit_quaternion()).norm() * 180.0 / M_PI);
+  }
+  r.ate_m = Stats(te);
+  r.ate_rot_deg = Stats(re);
+  std::vector<double> rt, rr;
+  for (size_t i = 0; i + o.delta < pairs.size(); ++i) {
+    const SE3d dq = pairs[i].first.inverse() * pairs[i + o.delta].first;
+    const SE3d dp = pairs[i].second.inverse() * pairs[i + o.delta].second;
+    const SE3d e = dq.inverse() * dp;
+    rt.push_back(e.translation().norm());
+    rr.push_back(SE3d::LogSO3(e.unit_quaternion()).norm() * 180.0 / M_PI);
+  }
+  r.rpe_trans_m = Stats(rt);
+  r.rpe_rot_deg = Stats(rr);
+  return r;
+}
+
+}  // namespace spheremap::localizer
