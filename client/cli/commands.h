@@ -11,5 +11,6 @@ int RunExportCloud(int argc, char** argv);
 int RunBenchStore(int argc, char** argv);
 int RunOdometry(int argc, char** argv);
 int RunEval(int argc, char** argv);
+int RunBenchRegister(int argc, char** argv);
 
 }  // namespace spheremap::cli

@@ -23,6 +23,7 @@ constexpr Command kCommands[] = {
     {"odometry", spheremap::cli::RunOdometry, "dense RGB-D odometry over a pinhole run, TUM trajectory out"},
     {"eval", spheremap::cli::RunEval, "ATE and RPE of a trajectory against ground truth (TUM definitions)"},
     {"bench-store", spheremap::cli::RunBenchStore, "benchmark the map store: queries, open, codecs, ingest"},
+    {"bench-register", spheremap::cli::RunBenchRegister, "speed of one registration in the paper's configuration"},
 };
 
 void Usage() {

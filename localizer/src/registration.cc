@@ -3,6 +3,7 @@
 #include <Eigen/Cholesky>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 
 #include "localizer/camera.h"
@@ -70,6 +71,52 @@ inline bool Sample(const T* img, int w, int h, bool wrap, float u, float v, floa
   const float c = float(img[size_t(y1) * w + x0]), d = float(img[size_t(y1) * w + x1]);
   *out = (a + (b - a) * fx) + ((c + (d - c) * fx) - (a + (b - a) * fx)) * fy;
   return true;
+}
+
+// Bilinear sample of the interleaved (I, gu, gv) image; horizontal wrap for spheres.
+inline bool Sample3(const float* igg, int w, int h, bool wrap, float u, float v, float out[3]) {
+  if (!(v >= 0.f) || v > float(h - 1)) return false;
+  int x0 = static_cast<int>(std::floor(u));
+  const float fx = u - float(x0);
+  int x1 = x0 + 1;
+  if (wrap) {
+    if (x0 < 0) x0 += w;
+    if (x1 >= w) x1 -= w;
+    if (x0 < 0 || x0 >= w || x1 < 0 || x1 >= w) return false;
+  } else if (x0 < 0 || x1 > w - 1) {
+    return false;
+  }
+  const int y0 = std::min(static_cast<int>(v), h - 2);
+  const float fy = v - float(y0);
+  const float* r0 = igg + size_t(y0) * w * 3;
+  const float* r1 = r0 + size_t(w) * 3;
+  const float w00 = (1 - fx) * (1 - fy), w01 = fx * (1 - fy), w10 = (1 - fx) * fy, w11 = fx * fy;
+  for (int k = 0; k < 3; ++k) out[k] = w00 * r0[3 * x0 + k] + w01 * r0[3 * x1 + k] + w10 * r1[3 * x0 + k] + w11 * r1[3 * x1 + k];
+  return true;
+}
+
+// (I, dI/du, dI/dv) per pixel in one pass: central differences, one-sided at the borders
+// (wrapping horizontally for spheres).
+std::vector<float> InterleavedWithGradient(const ImageU8& I, bool wrap) {
+  const int w = I.width, h = I.height;
+  std::vector<float> out(size_t(w) * h * 3);
+  for (int y = 0; y < h; ++y) {
+    const uint8_t* row = &I.data[size_t(y) * w];
+    const uint8_t* up = &I.data[size_t(std::max(y - 1, 0)) * w];
+    const uint8_t* dn = &I.data[size_t(std::min(y + 1, h - 1)) * w];
+    const float vs = (y == 0 || y == h - 1) ? 1.f : 0.5f;
+    float* o = &out[size_t(y) * w * 3];
+    for (int x = 0; x < w; ++x) {
+      float gu;
+      if (x > 0 && x < w - 1) gu = 0.5f * (float(row[x + 1]) - float(row[x - 1]));
+      else if (wrap) gu = 0.5f * (float(row[(x + 1) % w]) - float(row[(x + w - 1) % w]));
+      else gu = x == 0 ? float(row[1]) - float(row[0]) : float(row[w - 1]) - float(row[w - 2]);
+      o[3 * x] = float(row[x]);
+      o[3 * x + 1] = gu;
+      o[3 * x + 2] = vs * (float(dn[x]) - float(up[x]));
+    }
+  }
+  return out;
 }
 
 ImageF Gradient(const ImageU8& I, bool wrap, bool horizontal) {
@@ -154,8 +201,12 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
     for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->reserve(n);
     for (auto& v : out.j) v.reserve(n);
     const ImageF gu = Gradient(lv.intensity, wrap, true), gv = Gradient(lv.intensity, wrap, false);
+    // The first n of the saliency order, in raster order: the sum does not care about the order,
+    // and warped neighbours then read neighbouring memory of the current image (measured).
+    std::vector<uint32_t> chosen(lv.saliency.begin(), lv.saliency.begin() + n);
+    std::sort(chosen.begin(), chosen.end());
     for (size_t k = 0; k < n; ++k) {
-      const uint32_t idx = lv.saliency[k];
+      const uint32_t idx = chosen[k];
       const int x = static_cast<int>(idx % cam.width), y = static_cast<int>(idx / cam.width);
       const float d = lv.depth.at(x, y);
       if (!(d > 0)) continue;
@@ -188,9 +239,7 @@ Result<CurrentFrame> CurrentFrame::Build(const ImageU8& image, const CameraModel
     Level lv;
     lv.camera = camera.AtLevel(l);
     if (l > 0) grey = Downsample(grey, wrap);
-    lv.grad_u = Gradient(grey, wrap, true);
-    lv.grad_v = Gradient(grey, wrap, false);
-    lv.intensity = grey;
+    lv.igg = InterleavedWithGradient(grey, wrap);
     f.levels_.push_back(std::move(lv));
   }
   return f;
@@ -221,10 +270,16 @@ RegistrationResult Register(const RegistrationReference& reference, const Curren
     const size_t n = ref.size();
     const int w = cam.width, h = cam.height;
     for (int it = 0; it < iters; ++it) {
+      using Clock = std::chrono::steady_clock;
+      auto ms_since = [](Clock::time_point a) { return std::chrono::duration<double, std::milli>(Clock::now() - a).count(); };
+      auto t_phase = Clock::now();
       const Eigen::Matrix3f R = T.rotationMatrix().cast<float>();
       const Eigen::Vector3f t = T.translation().cast<float>();
-      residual.clear();
-      for (auto& j : jac) j.clear();
+      residual.resize(n);
+      for (auto& j : jac) j.resize(n);
+      size_t m = 0;
+      const bool esm = o.jacobian == JacobianMode::kEsm;
+      const float* igg = cur.igg.data();
       for (size_t i = 0; i < n; ++i) {
         const float X = ref.x[i], Y = ref.y[i], Z = ref.z[i];
         const float px = R(0, 0) * X + R(0, 1) * Y + R(0, 2) * Z + t.x();
@@ -232,25 +287,23 @@ RegistrationResult Register(const RegistrationReference& reference, const Curren
         const float pz = R(2, 0) * X + R(2, 1) * Y + R(2, 2) * Z + t.z();
         Projection p;
         if (!(sphere ? ProjectEquirect(cam, px, py, pz, &p) : ProjectPinhole(cam, px, py, pz, &p))) continue;
-        float value;
-        if (!Sample(cur.intensity.data.data(), w, h, sphere, p.u, p.v, &value)) continue;
-        residual.push_back(value - ref.intensity[i]);
-        if (o.jacobian == JacobianMode::kEsm) {
-          float gu, gv;
-          Sample(cur.grad_u.data.data(), w, h, sphere, p.u, p.v, &gu);
-          Sample(cur.grad_v.data.data(), w, h, sphere, p.u, p.v, &gv);
+        float s3[3];
+        if (!Sample3(igg, w, h, sphere, p.u, p.v, s3)) continue;
+        residual[m] = s3[0] - ref.intensity[i];
+        if (esm) {
+          const float gu = s3[1], gv = s3[2];
           // a = [gu gv] d(u,v)/dP' R ; J_cur = [a, P x a] (right perturbation in the reference frame).
           const float a0 = gu * p.du[0] + gv * p.dv[0], a1 = gu * p.du[1] + gv * p.dv[1], a2 = gu * p.du[2] + gv * p.dv[2];
           const float b0 = a0 * R(0, 0) + a1 * R(1, 0) + a2 * R(2, 0);
           const float b1 = a0 * R(0, 1) + a1 * R(1, 1) + a2 * R(2, 1);
           const float b2 = a0 * R(0, 2) + a1 * R(1, 2) + a2 * R(2, 2);
           const float jc[6] = {b0, b1, b2, Y * b2 - Z * b1, Z * b0 - X * b2, X * b1 - Y * b0};
-          for (int k = 0; k < 6; ++k) jac[k].push_back(0.5f * (jc[k] + ref.j[k][i]));
+          for (int k = 0; k < 6; ++k) jac[k][m] = 0.5f * (jc[k] + ref.j[k][i]);
         } else {
-          for (int k = 0; k < 6; ++k) jac[k].push_back(ref.j[k][i]);
+          for (int k = 0; k < 6; ++k) jac[k][m] = ref.j[k][i];
         }
+        ++m;
       }
-      const size_t m = residual.size();
       if (m < o.min_valid_points || double(m) < o.min_valid_fraction * double(n)) {
         result.status = RegistrationStatus::kFailed;
         result.message = "level " + std::to_string(l) + ": " + std::to_string(m) + " of " + std::to_string(n) +
@@ -258,7 +311,11 @@ RegistrationResult Register(const RegistrationReference& reference, const Curren
         result.T_cur_ref = T;
         return result;
       }
+      result.warp_ms += ms_since(t_phase);
+      t_phase = Clock::now();
       const MedianMad mm = HistogramMedianMad(residual.data(), m);
+      result.robust_ms += ms_since(t_phase);
+      t_phase = Clock::now();
       const float sigma = float(std::max(0.1, kMadToSigma * mm.mad));
       Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
       Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
@@ -294,6 +351,8 @@ RegistrationResult Register(const RegistrationReference& reference, const Curren
       }
       H += Hf.cast<double>();
       g += gf.cast<double>();
+      result.accumulate_ms += ms_since(t_phase);
+      t_phase = Clock::now();
       const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(H);
       if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 1e-12 * ldlt.vectorD().maxCoeff())) {
         result.status = RegistrationStatus::kFailed;
@@ -309,6 +368,7 @@ RegistrationResult Register(const RegistrationReference& reference, const Curren
         return result;
       }
       T = T * SE3d::exp(delta);
+      result.solve_ms += ms_since(t_phase);
       ++result.iterations[l];
       last_t_step = delta.head<3>();
       last_r_step = delta.tail<3>();

@@ -73,8 +73,9 @@ class CurrentFrame {
  public:
   struct Level {
     CameraModel camera;
-    ImageU8 intensity;
-    ImageF grad_u, grad_v;  // central differences, intensity units per pixel
+    // Interleaved (I, dI/du, dI/dv) per pixel, row-major: one bilinear lookup gives the
+    // intensity and its gradient (central differences, intensity units per pixel).
+    std::vector<float> igg;
   };
   static Result<CurrentFrame> Build(const ImageU8& image, const CameraModel& camera, int levels);
   const std::vector<Level>& levels() const { return levels_; }
@@ -100,6 +101,11 @@ struct RegistrationResult {
   double inlier_ratio = 0;                       // points with weight > 0.5 among the usable ones
   size_t num_valid = 0;                          // usable points at the finest level
   std::string message;                           // why, when not converged
+  // Where the time went (milliseconds, summed over levels and iterations).
+  double warp_ms = 0;        // transform, project, sample, residual and Jacobian per point
+  double robust_ms = 0;      // median / MAD histograms
+  double accumulate_ms = 0;  // weights and the 6x6 normal equations
+  double solve_ms = 0;       // Cholesky (LDLT) solve and pose update
   bool converged() const { return status == RegistrationStatus::kConverged; }
 };
 

@@ -1,0 +1,87 @@
+// spheremap bench-register: the online loop's speed in the paper's configuration (6.1, 6.3.3): an
+// 800x600 pinhole current image against a 2048x1024 sphere, 60,000 salient pixels, 3 levels,
+// 3/5/8 iterations (finest first). Reported per registration including the current image's
+// pyramid, with the time split.
+
+#include <CLI/CLI.hpp>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+
+#include "cli_util.h"
+#include "commands.h"
+#include "localizer/registration.h"
+#include "localizer/synth/world.h"
+
+namespace spheremap::cli {
+
+int RunBenchRegister(int argc, char** argv) {
+  CLI::App app{"Speed of one registration in the paper's configuration: 800x600 pinhole against a 2048x1024\n"
+               "sphere, 60,000 salient pixels, 3 levels, 3/5/8 iterations."};
+  app.name("spheremap bench-register");
+  int reps = 30, sphere_width = 2048, points = 60000;
+  bool json = false, verbose = false, quiet = false;
+  app.add_option("--reps", reps, "registrations measured")->capture_default_str();
+  app.add_option("--sphere-width", sphere_width, "reference sphere width")->capture_default_str();
+  app.add_option("--points", points, "salient pixels per level")->capture_default_str();
+  app.add_flag("--json", json, "print JSON on stdout");
+  app.add_flag("-v,--verbose", verbose);
+  app.add_flag("-q,--quiet", quiet);
+  SPHEREMAP_PARSE(app, argc, argv);
+  SetupLogging(verbose, quiet);
+  using Clock = std::chrono::steady_clock;
+  const auto world = localizer::synth::World::Generate({});
+  const Pose sphere_pose = world->VehiclePose(60, 3, 2.2);
+  const Pose cam_pose = world->VehiclePose(60.5, 2.5, 1.5, 0.02);
+  const CameraModel sphere = CameraModel::Equirectangular(sphere_width, sphere_width / 2);
+  const CameraModel pin = CameraModel::Pinhole(800, 600, 600, 600, 399.5, 299.5);
+  const auto rs = world->Render(sphere_pose, sphere, {});
+  const auto rc = world->Render(cam_pose, pin, {});
+  localizer::ReferenceOptions ro;
+  ro.max_salient = static_cast<size_t>(points);
+  ro.salient_points = 0;
+  auto prepared = localizer::PrepareReference(rs.rgb, rs.depth, sphere, ro);
+  if (!prepared.ok()) return Fail(prepared.status(), "bench-register");
+  localizer::RegistrationOptions o;
+  o.max_points = {size_t(points)};
+  auto ref = localizer::RegistrationReference::FromPrepared(*prepared, o);
+  if (!ref.ok()) return Fail(ref.status(), "bench-register");
+  const localizer::SE3d truth = localizer::SE3d::FromPose(cam_pose).inverse() * localizer::SE3d::FromPose(sphere_pose);
+  const localizer::SE3d init = truth * localizer::SE3d::exp((localizer::SE3d::Tangent() << 0.03, -0.02, 0.04, 0.01, -0.008, 0.01).finished());
+  double total = 0, pyramid = 0, warp = 0, robust = 0, acc = 0, solve = 0, err_t = 0;
+  int iterations = 0, converged = 0;
+  for (int i = 0; i < reps; ++i) {
+    const auto t0 = Clock::now();
+    auto cur = localizer::CurrentFrame::Build(rc.rgb, pin, 3);
+    const auto t1 = Clock::now();
+    const auto r = localizer::Register(*ref, *cur, init, o);
+    const auto t2 = Clock::now();
+    pyramid += std::chrono::duration<double, std::milli>(t1 - t0).count();
+    total += std::chrono::duration<double, std::milli>(t2 - t0).count();
+    warp += r.warp_ms;
+    robust += r.robust_ms;
+    acc += r.accumulate_ms;
+    solve += r.solve_ms;
+    for (int n : r.iterations) iterations += n;
+    converged += r.converged();
+    err_t = (r.T_cur_ref.inverse() * truth).translation().norm();
+  }
+  const double ms = total / reps;
+  nlohmann::json j = {{"pixels", ref->levels()[0].size()},
+                      {"levels", 3},
+                      {"reps", reps},
+                      {"ms_1thread", ms},
+                      {"hz_1thread", 1000.0 / ms},
+                      {"hz_2threads", nullptr},
+                      {"split_ms", {{"pyramid_and_gradients", pyramid / reps}, {"warp", warp / reps},
+                                    {"median_mad", robust / reps}, {"accumulate", acc / reps}, {"solve", solve / reps}}},
+                      {"iterations", double(iterations) / reps},
+                      {"converged", converged},
+                      {"final_translation_error_m", err_t}};
+  spdlog::info("bench-register: {:.2f} ms per registration ({:.0f} Hz, 1 thread), {} points", ms, 1000.0 / ms,
+               ref->levels()[0].size());
+  if (json) PrintJson(j);
+  return 0;
+}
+
+}  // namespace spheremap::cli
