@@ -1,6 +1,7 @@
 # All third-party dependencies, found once, wrapped in spheremap::third_party_* targets
 # so that component CMakeLists never name a vendor target directly.
 find_package(Threads REQUIRED)
+find_package(OpenMP REQUIRED)
 find_package(PkgConfig REQUIRED)
 find_package(absl REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)

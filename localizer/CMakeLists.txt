@@ -2,7 +2,7 @@ spheremap_add_library(NAME localizer
   SRCS src/camera.cc src/eval.cc src/range_check.cc src/run_io.cc src/odometry.cc src/reference.cc src/registration.cc src/mapping/build_gt.cc
        src/synth/route.cc src/synth/world.cc src/synth/runs.cc
   PUBLIC_LINK spheremap::mapstore Eigen3::Eigen
-  PRIVATE_LINK spheremap::opencv PkgConfig::OpenEXR Threads::Threads)
+  PRIVATE_LINK spheremap::opencv PkgConfig::OpenEXR OpenMP::OpenMP_CXX Threads::Threads)
 
 spheremap_add_test(NAME localizer/se3_test SRCS src/se3_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/camera_test SRCS src/camera_test.cc LINK spheremap::localizer)

@@ -48,36 +48,49 @@ int RunBenchRegister(int argc, char** argv) {
   if (!ref.ok()) return Fail(ref.status(), "bench-register");
   const localizer::SE3d truth = localizer::SE3d::FromPose(cam_pose).inverse() * localizer::SE3d::FromPose(sphere_pose);
   const localizer::SE3d init = truth * localizer::SE3d::exp((localizer::SE3d::Tangent() << 0.03, -0.02, 0.04, 0.01, -0.008, 0.01).finished());
-  double total = 0, pyramid = 0, warp = 0, robust = 0, acc = 0, solve = 0, err_t = 0;
-  int iterations = 0, converged = 0;
-  for (int i = 0; i < reps; ++i) {
-    const auto t0 = Clock::now();
-    auto cur = localizer::CurrentFrame::Build(rc.rgb, pin, 3);
-    const auto t1 = Clock::now();
-    const auto r = localizer::Register(*ref, *cur, init, o);
-    const auto t2 = Clock::now();
-    pyramid += std::chrono::duration<double, std::milli>(t1 - t0).count();
-    total += std::chrono::duration<double, std::milli>(t2 - t0).count();
-    warp += r.warp_ms;
-    robust += r.robust_ms;
-    acc += r.accumulate_ms;
-    solve += r.solve_ms;
-    for (int n : r.iterations) iterations += n;
-    converged += r.converged();
-    err_t = (r.T_cur_ref.inverse() * truth).translation().norm();
-  }
-  const double ms = total / reps;
+  struct Run {
+    double ms = 0, pyramid = 0, warp = 0, robust = 0, acc = 0, solve = 0, err_t = 0, iterations = 0;
+    int converged = 0;
+  };
+  auto measure = [&](int threads) {
+    Run out;
+    o.threads = threads;
+    for (int i = 0; i < reps; ++i) {
+      const auto t0 = Clock::now();
+      auto cur = localizer::CurrentFrame::Build(rc.rgb, pin, 3);
+      const auto t1 = Clock::now();
+      const auto r = localizer::Register(*ref, *cur, init, o);
+      const auto t2 = Clock::now();
+      out.pyramid += std::chrono::duration<double, std::milli>(t1 - t0).count() / reps;
+      out.ms += std::chrono::duration<double, std::milli>(t2 - t0).count() / reps;
+      out.warp += r.warp_ms / reps;
+      out.robust += r.robust_ms / reps;
+      out.acc += r.accumulate_ms / reps;
+      out.solve += r.solve_ms / reps;
+      for (int n : r.iterations) out.iterations += double(n) / reps;
+      out.converged += r.converged();
+      out.err_t = (r.T_cur_ref.inverse() * truth).translation().norm();
+    }
+    return out;
+  };
+  const Run one = measure(1), two = measure(2);
+  auto split = [](const Run& r) {
+    return nlohmann::json{{"pyramid_and_gradients", r.pyramid}, {"warp", r.warp}, {"median_mad", r.robust},
+                          {"accumulate", r.acc}, {"solve", r.solve}};
+  };
   nlohmann::json j = {{"pixels", ref->levels()[0].size()},
                       {"levels", 3},
                       {"reps", reps},
-                      {"ms_1thread", ms},
-                      {"hz_1thread", 1000.0 / ms},
-                      {"hz_2threads", nullptr},
-                      {"split_ms", {{"pyramid_and_gradients", pyramid / reps}, {"warp", warp / reps},
-                                    {"median_mad", robust / reps}, {"accumulate", acc / reps}, {"solve", solve / reps}}},
-                      {"iterations", double(iterations) / reps},
-                      {"converged", converged},
-                      {"final_translation_error_m", err_t}};
+                      {"ms_1thread", one.ms},
+                      {"hz_1thread", 1000.0 / one.ms},
+                      {"ms_2threads", two.ms},
+                      {"hz_2threads", 1000.0 / two.ms},
+                      {"split_ms_1thread", split(one)},
+                      {"split_ms_2threads", split(two)},
+                      {"iterations", one.iterations},
+                      {"converged", one.converged + two.converged},
+                      {"final_translation_error_m", one.err_t}};
+  const double ms = one.ms;
   spdlog::info("bench-register: {:.2f} ms per registration ({:.0f} Hz, 1 thread), {} points", ms, 1000.0 / ms,
                ref->levels()[0].size());
   if (json) PrintJson(j);

@@ -145,6 +145,99 @@ ImageF Gradient(const ImageU8& I, bool wrap, bool horizontal) {
   return g;
 }
 
+
+// Everything the warp of one block of points reads and writes.
+struct WarpContext {
+  const RegistrationReference::Level& ref;
+  const CurrentFrame::Level& cur;
+  Eigen::Matrix3f R;
+  Eigen::Vector3f t;
+  bool esm;
+  float* residual;
+  float* jac[6];
+};
+
+// Warps points [begin, end) of the reference into the current image; writes residuals and
+// Jacobians of the usable ones from index `begin` on and returns how many there are.
+size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
+  const CameraModel& cam = c.cur.camera;
+  const bool sphere = cam.kind == CameraKind::kEquirectangular;
+  const int w = cam.width, h = cam.height;
+  const float* igg = c.cur.igg.data();
+  const auto& ref = c.ref;
+  const Eigen::Matrix3f& R = c.R;
+  const Eigen::Vector3f& t = c.t;
+  size_t m = begin;
+  for (size_t i = begin; i < end; ++i) {
+    const float X = ref.x[i], Y = ref.y[i], Z = ref.z[i];
+    const float px = R(0, 0) * X + R(0, 1) * Y + R(0, 2) * Z + t.x();
+    const float py = R(1, 0) * X + R(1, 1) * Y + R(1, 2) * Z + t.y();
+    const float pz = R(2, 0) * X + R(2, 1) * Y + R(2, 2) * Z + t.z();
+    Projection p;
+    if (!(sphere ? ProjectEquirect(cam, px, py, pz, &p) : ProjectPinhole(cam, px, py, pz, &p))) continue;
+    float s3[3];
+    if (!Sample3(igg, w, h, sphere, p.u, p.v, s3)) continue;
+    c.residual[m] = s3[0] - ref.intensity[i];
+    if (c.esm) {
+      const float gu = s3[1], gv = s3[2];
+      // a = [gu gv] d(u,v)/dP' R ; J_cur = [a, P x a] (right perturbation in the reference frame).
+      const float a0 = gu * p.du[0] + gv * p.dv[0], a1 = gu * p.du[1] + gv * p.dv[1], a2 = gu * p.du[2] + gv * p.dv[2];
+      const float b0 = a0 * R(0, 0) + a1 * R(1, 0) + a2 * R(2, 0);
+      const float b1 = a0 * R(0, 1) + a1 * R(1, 1) + a2 * R(2, 1);
+      const float b2 = a0 * R(0, 2) + a1 * R(1, 2) + a2 * R(2, 2);
+      const float jc[6] = {b0, b1, b2, Y * b2 - Z * b1, Z * b0 - X * b2, X * b1 - Y * b0};
+      for (int k = 0; k < 6; ++k) c.jac[k][m] = 0.5f * (jc[k] + ref.j[k][i]);
+    } else {
+      for (int k = 0; k < 6; ++k) c.jac[k][m] = ref.j[k][i];
+    }
+    ++m;
+  }
+  return m - begin;
+}
+
+// Weighted normal equations of points [begin, end).
+struct Normal {
+  Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
+  double cost = 0;
+  size_t inliers = 0;
+};
+
+Normal Accumulate(const float* residual, float* const jac[6], size_t begin, size_t end, float sigma, RobustLoss loss) {
+  Normal out;
+  // Accumulate in float blocks, flushed to double (keeps the sums precise over 60k points).
+  Eigen::Matrix<float, 6, 6> Hf = Eigen::Matrix<float, 6, 6>::Zero();
+  Eigen::Matrix<float, 6, 1> gf = Eigen::Matrix<float, 6, 1>::Zero();
+  for (size_t i = begin; i < end; ++i) {
+    const float e = residual[i], ae = std::abs(e);
+    float wgt;
+    if (loss == RobustLoss::kHuber) {
+      const float k = kHuberK * sigma;
+      wgt = ae <= k ? 1.f : k / ae;
+      out.cost += ae <= k ? 0.5 * e * e : k * (ae - 0.5 * k);
+    } else {
+      const float c = kTukeyC * sigma;
+      const float u = e / c;
+      wgt = ae < c ? (1.f - u * u) * (1.f - u * u) : 0.f;
+      out.cost += ae < c ? c * c / 6.0 * (1 - std::pow(1 - u * u, 3)) : c * c / 6.0;
+    }
+    out.inliers += wgt > 0.5f;
+    Eigen::Matrix<float, 6, 1> J;
+    for (int k = 0; k < 6; ++k) J[k] = jac[k][i];
+    Hf.noalias() += (wgt * J) * J.transpose();
+    gf.noalias() += (wgt * e) * J;
+    if (((i - begin) & 1023) == 1023) {
+      out.H += Hf.cast<double>();
+      out.g += gf.cast<double>();
+      Hf.setZero();
+      gf.setZero();
+    }
+  }
+  out.H += Hf.cast<double>();
+  out.g += gf.cast<double>();
+  return out;
+}
+
 }  // namespace
 
 const char* RegistrationStatusName(RegistrationStatus s) {
@@ -156,16 +249,22 @@ const char* RegistrationStatusName(RegistrationStatus s) {
   return "unknown";
 }
 
-MedianMad HistogramMedianMad(const float* e, size_t n) {
+MedianMad HistogramMedianMad(const float* e, size_t n) { return HistogramMedianMad({{e, n}}); }
+
+MedianMad HistogramMedianMad(const std::vector<std::pair<const float*, size_t>>& spans) {
   MedianMad out;
+  size_t n = 0;
+  for (const auto& sp : spans) n += sp.second;
   if (n == 0) return out;
   constexpr int kBinsPerUnit = 8;
   constexpr int kHalf = 256 * kBinsPerUnit;
   thread_local std::vector<uint32_t> hist;
   hist.assign(2 * kHalf + 1, 0);
-  for (size_t i = 0; i < n; ++i) {
-    const int b = std::clamp(static_cast<int>(std::lround(e[i] * kBinsPerUnit)), -kHalf, kHalf);
-    ++hist[b + kHalf];
+  for (const auto& [e, len] : spans) {
+    for (size_t i = 0; i < len; ++i) {
+      const int b = std::clamp(static_cast<int>(std::lround(e[i] * kBinsPerUnit)), -kHalf, kHalf);
+      ++hist[b + kHalf];
+    }
   }
   auto median_of = [&](int offset) {
     const size_t half = (n + 1) / 2;
@@ -178,9 +277,11 @@ MedianMad HistogramMedianMad(const float* e, size_t n) {
   };
   out.median = median_of(kHalf);
   hist.assign(2 * kHalf + 1, 0);
-  for (size_t i = 0; i < n; ++i) {
-    const int b = std::min(static_cast<int>(std::lround(std::abs(e[i] - out.median) * kBinsPerUnit)), 2 * kHalf);
-    ++hist[b];
+  for (const auto& [e, len] : spans) {
+    for (size_t i = 0; i < len; ++i) {
+      const int b = std::min(static_cast<int>(std::lround(std::abs(e[i] - out.median) * kBinsPerUnit)), 2 * kHalf);
+      ++hist[b];
+    }
   }
   out.mad = median_of(0);
   return out;
@@ -264,11 +365,8 @@ RegistrationResult Register(const RegistrationReference& reference, const Curren
   for (int l = levels - 1; l >= 0; --l) {
     const auto& ref = reference.levels()[l];
     const auto& cur = current.levels()[l];
-    const CameraModel& cam = cur.camera;
-    const bool sphere = cam.kind == CameraKind::kEquirectangular;
     const int iters = l < static_cast<int>(o.iterations.size()) ? o.iterations[l] : o.iterations.back();
     const size_t n = ref.size();
-    const int w = cam.width, h = cam.height;
     for (int it = 0; it < iters; ++it) {
       using Clock = std::chrono::steady_clock;
       auto ms_since = [](Clock::time_point a) { return std::chrono::duration<double, std::milli>(Clock::now() - a).count(); };
@@ -277,32 +375,19 @@ RegistrationResult Register(const RegistrationReference& reference, const Curren
       const Eigen::Vector3f t = T.translation().cast<float>();
       residual.resize(n);
       for (auto& j : jac) j.resize(n);
+      // Blocks of points, one per thread: block b writes its usable points at [begin_b, begin_b + m_b).
+      const int blocks = std::max(1, std::min<int>(o.threads, int(n / 4096) + 1));
+      std::vector<size_t> begin(blocks + 1), count(blocks);
+      for (int b = 0; b <= blocks; ++b) begin[b] = n * size_t(b) / size_t(blocks);
+      WarpContext wc{ref, cur, R, t, o.jacobian == JacobianMode::kEsm, residual.data(), {}};
+      for (int k = 0; k < 6; ++k) wc.jac[k] = jac[k].data();
+#pragma omp parallel for num_threads(blocks) schedule(static, 1) if (blocks > 1)
+      for (int b = 0; b < blocks; ++b) count[b] = WarpBlock(wc, begin[b], begin[b + 1]);
       size_t m = 0;
-      const bool esm = o.jacobian == JacobianMode::kEsm;
-      const float* igg = cur.igg.data();
-      for (size_t i = 0; i < n; ++i) {
-        const float X = ref.x[i], Y = ref.y[i], Z = ref.z[i];
-        const float px = R(0, 0) * X + R(0, 1) * Y + R(0, 2) * Z + t.x();
-        const float py = R(1, 0) * X + R(1, 1) * Y + R(1, 2) * Z + t.y();
-        const float pz = R(2, 0) * X + R(2, 1) * Y + R(2, 2) * Z + t.z();
-        Projection p;
-        if (!(sphere ? ProjectEquirect(cam, px, py, pz, &p) : ProjectPinhole(cam, px, py, pz, &p))) continue;
-        float s3[3];
-        if (!Sample3(igg, w, h, sphere, p.u, p.v, s3)) continue;
-        residual[m] = s3[0] - ref.intensity[i];
-        if (esm) {
-          const float gu = s3[1], gv = s3[2];
-          // a = [gu gv] d(u,v)/dP' R ; J_cur = [a, P x a] (right perturbation in the reference frame).
-          const float a0 = gu * p.du[0] + gv * p.dv[0], a1 = gu * p.du[1] + gv * p.dv[1], a2 = gu * p.du[2] + gv * p.dv[2];
-          const float b0 = a0 * R(0, 0) + a1 * R(1, 0) + a2 * R(2, 0);
-          const float b1 = a0 * R(0, 1) + a1 * R(1, 1) + a2 * R(2, 1);
-          const float b2 = a0 * R(0, 2) + a1 * R(1, 2) + a2 * R(2, 2);
-          const float jc[6] = {b0, b1, b2, Y * b2 - Z * b1, Z * b0 - X * b2, X * b1 - Y * b0};
-          for (int k = 0; k < 6; ++k) jac[k][m] = 0.5f * (jc[k] + ref.j[k][i]);
-        } else {
-          for (int k = 0; k < 6; ++k) jac[k][m] = ref.j[k][i];
-        }
-        ++m;
+      std::vector<std::pair<const float*, size_t>> spans;
+      for (int b = 0; b < blocks; ++b) {
+        m += count[b];
+        spans.push_back({residual.data() + begin[b], count[b]});
       }
       if (m < o.min_valid_points || double(m) < o.min_valid_fraction * double(n)) {
         result.status = RegistrationStatus::kFailed;
@@ -313,44 +398,25 @@ RegistrationResult Register(const RegistrationReference& reference, const Curren
       }
       result.warp_ms += ms_since(t_phase);
       t_phase = Clock::now();
-      const MedianMad mm = HistogramMedianMad(residual.data(), m);
+      const MedianMad mm = HistogramMedianMad(spans);
       result.robust_ms += ms_since(t_phase);
       t_phase = Clock::now();
       const float sigma = float(std::max(0.1, kMadToSigma * mm.mad));
+      std::vector<Normal> normals(blocks);
+#pragma omp parallel for num_threads(blocks) schedule(static, 1) if (blocks > 1)
+      for (int b = 0; b < blocks; ++b) {
+        normals[b] = Accumulate(residual.data(), wc.jac, begin[b], begin[b] + count[b], sigma, o.loss);
+      }
       Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
       Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
       double cost = 0;
       size_t inliers = 0;
-      // Accumulate in float blocks, flushed to double (keeps the sums precise over 60k points).
-      Eigen::Matrix<float, 6, 6> Hf = Eigen::Matrix<float, 6, 6>::Zero();
-      Eigen::Matrix<float, 6, 1> gf = Eigen::Matrix<float, 6, 1>::Zero();
-      for (size_t i = 0; i < m; ++i) {
-        const float e = residual[i], ae = std::abs(e);
-        float wgt;
-        if (o.loss == RobustLoss::kHuber) {
-          const float k = kHuberK * sigma;
-          wgt = ae <= k ? 1.f : k / ae;
-          cost += ae <= k ? 0.5 * e * e : k * (ae - 0.5 * k);
-        } else {
-          const float c = kTukeyC * sigma;
-          const float u = e / c;
-          wgt = ae < c ? (1.f - u * u) * (1.f - u * u) : 0.f;
-          cost += ae < c ? c * c / 6.0 * (1 - std::pow(1 - u * u, 3)) : c * c / 6.0;
-        }
-        inliers += wgt > 0.5f;
-        Eigen::Matrix<float, 6, 1> J;
-        for (int k = 0; k < 6; ++k) J[k] = jac[k][i];
-        Hf.noalias() += (wgt * J) * J.transpose();
-        gf.noalias() += (wgt * e) * J;
-        if ((i & 1023) == 1023) {
-          H += Hf.cast<double>();
-          g += gf.cast<double>();
-          Hf.setZero();
-          gf.setZero();
-        }
+      for (const Normal& nb : normals) {
+        H += nb.H;
+        g += nb.g;
+        cost += nb.cost;
+        inliers += nb.inliers;
       }
-      H += Hf.cast<double>();
-      g += gf.cast<double>();
       result.accumulate_ms += ms_since(t_phase);
       t_phase = Clock::now();
       const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(H);

@@ -46,6 +46,8 @@ struct RegistrationOptions {
   // Below this fraction of usable points (of those tried) at a level, registration fails.
   double min_valid_fraction = 0.05;
   size_t min_valid_points = 200;
+  // Threads over blocks of points (OpenMP). Default 1: the online loop owns one core.
+  int threads = 1;
 };
 
 // The reference side, prepared once per sphere: per level, structure-of-arrays of the salient
@@ -119,5 +121,7 @@ struct MedianMad {
   double median = 0, mad = 0;
 };
 MedianMad HistogramMedianMad(const float* values, size_t n);
+// The same over several spans of values.
+MedianMad HistogramMedianMad(const std::vector<std::pair<const float*, size_t>>& spans);
 
 }  // namespace spheremap::localizer
