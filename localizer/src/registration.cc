@@ -155,6 +155,7 @@ struct WarpContext {
   bool esm;
   float* residual;
   float* jac[6];
+  size_t offset;  // global index of the reference's first point in residual / jac
 };
 
 // Warps points [begin, end) of the reference into the current image; writes residuals and
@@ -168,7 +169,8 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
   const Eigen::Matrix3f& R = c.R;
   const Eigen::Vector3f& t = c.t;
   size_t m = begin;
-  for (size_t i = begin; i < end; ++i) {
+  for (size_t gi = begin; gi < end; ++gi) {
+    const size_t i = gi - c.offset;
     const float X = ref.x[i], Y = ref.y[i], Z = ref.z[i];
     const float px = R(0, 0) * X + R(0, 1) * Y + R(0, 2) * Z + t.x();
     const float py = R(1, 0) * X + R(1, 1) * Y + R(1, 2) * Z + t.y();
@@ -348,46 +350,89 @@ Result<CurrentFrame> CurrentFrame::Build(const ImageU8& image, const CameraModel
 
 RegistrationResult Register(const RegistrationReference& reference, const CurrentFrame& current,
                             const SE3d& T_init, const RegistrationOptions& o) {
+  return RegisterMulti({{&reference, SE3d()}}, {{&current, SE3d()}}, T_init, o);
+}
+
+RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, const std::vector<CameraInput>& cameras,
+                                 const SE3d& T_init, const RegistrationOptions& o) {
   RegistrationResult result;
   result.T_cur_ref = T_init;
-  const int levels = static_cast<int>(std::min(reference.levels().size(), current.levels().size()));
+  if (references.empty() || cameras.empty()) {
+    result.message = "no reference or no camera";
+    return result;
+  }
+  size_t levels_sz = SIZE_MAX;
+  for (const auto& r : references) levels_sz = std::min(levels_sz, r.reference->levels().size());
+  for (const auto& c : cameras) levels_sz = std::min(levels_sz, c.frame->levels().size());
+  const int levels = static_cast<int>(levels_sz);
   if (levels == 0) {
     result.message = "no pyramid levels";
     return result;
   }
   result.iterations.assign(levels, 0);
-  const size_t max_n = reference.levels()[0].size() > 0 ? reference.levels()[0].size() : 1;
+  // Pairs (reference k, camera c): the reference's points are warped by T_c_rig * T * T_first_k.
+  struct Pair {
+    const RegistrationReference::Level* ref;
+    const CurrentFrame::Level* cur;
+    SE3d T_cam_rig, T_first_ref;
+    Eigen::Matrix<double, 6, 6> adj;  // maps the update on T into the reference's own parameters
+    size_t offset = 0;
+  };
   std::vector<float> residual, jac[6];
-  residual.reserve(max_n);
-  for (auto& j : jac) j.reserve(max_n);
   SE3d T = T_init;
   Eigen::Vector3d last_t_step = Eigen::Vector3d::Constant(1e9), last_r_step = Eigen::Vector3d::Constant(1e9);
   for (int l = levels - 1; l >= 0; --l) {
-    const auto& ref = reference.levels()[l];
-    const auto& cur = current.levels()[l];
+    std::vector<Pair> pairs;
+    size_t n = 0;
+    for (const auto& r : references) {
+      for (const auto& c : cameras) {
+        Pair p{&r.reference->levels()[l], &c.frame->levels()[l], c.T_cam_rig, r.T_first_ref,
+               r.T_first_ref.inverse().Adj(), n};
+        n += p.ref->size();
+        pairs.push_back(p);
+      }
+    }
     const int iters = l < static_cast<int>(o.iterations.size()) ? o.iterations[l] : o.iterations.back();
-    const size_t n = ref.size();
+    residual.resize(n);
+    for (auto& j : jac) j.resize(n);
     for (int it = 0; it < iters; ++it) {
       using Clock = std::chrono::steady_clock;
       auto ms_since = [](Clock::time_point a) { return std::chrono::duration<double, std::milli>(Clock::now() - a).count(); };
       auto t_phase = Clock::now();
-      const Eigen::Matrix3f R = T.rotationMatrix().cast<float>();
-      const Eigen::Vector3f t = T.translation().cast<float>();
-      residual.resize(n);
-      for (auto& j : jac) j.resize(n);
-      // Blocks of points, one per thread: block b writes its usable points at [begin_b, begin_b + m_b).
-      const int blocks = std::max(1, std::min<int>(o.threads, int(n / 4096) + 1));
-      std::vector<size_t> begin(blocks + 1), count(blocks);
-      for (int b = 0; b <= blocks; ++b) begin[b] = n * size_t(b) / size_t(blocks);
-      WarpContext wc{ref, cur, R, t, o.jacobian == JacobianMode::kEsm, residual.data(), {}};
-      for (int k = 0; k < 6; ++k) wc.jac[k] = jac[k].data();
-#pragma omp parallel for num_threads(blocks) schedule(static, 1) if (blocks > 1)
-      for (int b = 0; b < blocks; ++b) count[b] = WarpBlock(wc, begin[b], begin[b + 1]);
+      // Blocks of points: per pair, split among the threads. Block b writes its usable points
+      // at [begin_b, begin_b + count_b).
+      struct Block {
+        size_t pair, begin, end, count = 0;
+      };
+      std::vector<Block> blocks;
+      const int per_pair = std::max(1, o.threads);
+      for (size_t pi = 0; pi < pairs.size(); ++pi) {
+        const size_t np = pairs[pi].ref->size();
+        const int nb = std::max(1, std::min<int>(per_pair, int(np / 4096) + 1));
+        for (int b = 0; b < nb; ++b) {
+          blocks.push_back({pi, pairs[pi].offset + np * size_t(b) / size_t(nb), pairs[pi].offset + np * size_t(b + 1) / size_t(nb)});
+        }
+      }
+      std::vector<WarpContext> contexts;
+      contexts.reserve(pairs.size());
+      for (const Pair& p : pairs) {
+        const SE3d Tp = p.T_cam_rig * T * p.T_first_ref;
+        WarpContext wc{*p.ref, *p.cur, Tp.rotationMatrix().cast<float>(), Tp.translation().cast<float>(),
+                       o.jacobian == JacobianMode::kEsm, residual.data(), {}, p.offset};
+        for (int k = 0; k < 6; ++k) wc.jac[k] = jac[k].data();
+        contexts.push_back(wc);
+      }
+      const int nblocks = static_cast<int>(blocks.size());
+      const int threads = std::max(1, std::min(o.threads, nblocks));
+#pragma omp parallel for num_threads(threads) schedule(static, 1) if (threads > 1)
+      for (int b = 0; b < nblocks; ++b) {
+        blocks[b].count = WarpBlock(contexts[blocks[b].pair], blocks[b].begin, blocks[b].end);
+      }
       size_t m = 0;
       std::vector<std::pair<const float*, size_t>> spans;
-      for (int b = 0; b < blocks; ++b) {
-        m += count[b];
-        spans.push_back({residual.data() + begin[b], count[b]});
+      for (const Block& b : blocks) {
+        m += b.count;
+        spans.push_back({residual.data() + b.begin, b.count});
       }
       if (m < o.min_valid_points || double(m) < o.min_valid_fraction * double(n)) {
         result.status = RegistrationStatus::kFailed;
@@ -402,18 +447,23 @@ RegistrationResult Register(const RegistrationReference& reference, const Curren
       result.robust_ms += ms_since(t_phase);
       t_phase = Clock::now();
       const float sigma = float(std::max(0.1, kMadToSigma * mm.mad));
-      std::vector<Normal> normals(blocks);
-#pragma omp parallel for num_threads(blocks) schedule(static, 1) if (blocks > 1)
-      for (int b = 0; b < blocks; ++b) {
-        normals[b] = Accumulate(residual.data(), wc.jac, begin[b], begin[b] + count[b], sigma, o.loss);
+      std::vector<Normal> normals(blocks.size());
+#pragma omp parallel for num_threads(threads) schedule(static, 1) if (threads > 1)
+      for (int b = 0; b < nblocks; ++b) {
+        normals[b] = Accumulate(residual.data(), contexts[0].jac, blocks[b].begin, blocks[b].begin + blocks[b].count,
+                                sigma, o.loss);
       }
       Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
       Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
       double cost = 0;
       size_t inliers = 0;
-      for (const Normal& nb : normals) {
-        H += nb.H;
-        g += nb.g;
+      for (size_t b = 0; b < blocks.size(); ++b) {
+        // The Jacobians are with respect to each reference's own right perturbation x_k; the
+        // update is on T: T exp(d) T_first_k = T T_first_k exp(Adj(T_first_k^-1) d).
+        const Pair& p = pairs[blocks[b].pair];
+        const Normal& nb = normals[b];
+        H += p.adj.transpose() * nb.H * p.adj;
+        g += p.adj.transpose() * nb.g;
         cost += nb.cost;
         inliers += nb.inliers;
       }

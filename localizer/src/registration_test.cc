@@ -118,6 +118,50 @@ TEST(Registration, RobustToAGlobalIlluminationChangeAndMovers) {
   EXPECT_LT(RotErrDeg(r.T_cur_ref, truth), 0.1);
 }
 
+TEST(Registration, TwoSphereSmoothLocalisationStacksBothSpheres) {
+  const Scene sc;
+  const Pose A = sc.world->VehiclePose(40, 3, 2.2), B = sc.world->VehiclePose(42, 3, 2.2);
+  const Pose C = sc.world->VehiclePose(41.1, 2.8, 2.2, 0.02);  // between the two spheres
+  const RegistrationReference ra = sc.Reference(A, 1024), rb = sc.Reference(B, 1024);
+  const CurrentFrame cur = sc.Current(C, CameraModel::Equirectangular(1024, 512));
+  const SE3d TA = SE3d::FromPose(A), TB = SE3d::FromPose(B), TC = SE3d::FromPose(C);
+  const SE3d truth = TC.inverse() * TA;  // T_cur_first
+  RegistrationOptions o;
+  o.iterations = {10, 10, 15, 20};
+  const RegistrationResult single = Register(ra, cur, SE3d(), o);
+  const RegistrationResult both = RegisterMulti({{&ra, SE3d()}, {&rb, TA.inverse() * TB}}, {{&cur, SE3d()}}, SE3d(), o);
+  EXPECT_TRUE(both.converged()) << both.message;
+  EXPECT_LT(TransErr(both.T_cur_ref, truth), 1e-3);
+  EXPECT_LT(RotErrDeg(both.T_cur_ref, truth), 0.01);
+  EXPECT_GT(both.num_valid, single.num_valid * 3 / 2);  // the points of both spheres
+}
+
+TEST(Registration, StereoRigAgainstASphereInOneSystem) {
+  const Scene sc;
+  const Pose A = sc.world->VehiclePose(60, 3, 2.2);
+  const Pose left = sc.world->VehiclePose(60.6, 2.5, 1.5, -0.02);
+  const double baseline = 0.5;
+  Pose right = left;
+  right.translation += left.rotation * Eigen::Vector3d(baseline, 0, 0);
+  const CameraModel pin = CameraModel::Pinhole(640, 480, 500, 500, 319.5, 239.5);
+  const RegistrationReference ref = sc.Reference(A, 2048);
+  const CurrentFrame cl = sc.Current(left, pin), cr = sc.Current(right, pin);
+  SE3d T_right_rig;  // the rig frame is the left camera; the right camera sits at +baseline along x
+  T_right_rig.translation() = Eigen::Vector3d(-baseline, 0, 0);
+  const SE3d truth = SE3d::FromPose(left).inverse() * SE3d::FromPose(A);
+  SE3d::Tangent off;
+  off << 0.06, -0.05, 0.06, 0.02, -0.02, 0.015;
+  RegistrationOptions o;
+  o.iterations = {10, 10, 15, 20};
+  const RegistrationResult r = RegisterMulti({{&ref, SE3d()}}, {{&cl, SE3d()}, {&cr, T_right_rig}}, truth * SE3d::exp(off), o);
+  EXPECT_TRUE(r.converged()) << r.message;
+  EXPECT_LT(TransErr(r.T_cur_ref, truth), 5e-3);
+  EXPECT_LT(RotErrDeg(r.T_cur_ref, truth), 0.05);
+  // Wrong extrinsics (the right camera taken for the left one) do not fit as well.
+  const RegistrationResult bad = RegisterMulti({{&ref, SE3d()}}, {{&cl, SE3d()}, {&cr, SE3d()}}, truth * SE3d::exp(off), o);
+  EXPECT_GT(bad.residual_mad, r.residual_mad);
+}
+
 TEST(Registration, FailureIsReportedNotHidden) {
   const Scene sc;
   const Pose A = sc.world->VehiclePose(40, 3, 2.2);

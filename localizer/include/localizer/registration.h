@@ -115,6 +115,23 @@ struct RegistrationResult {
 RegistrationResult Register(const RegistrationReference& reference, const CurrentFrame& current,
                             const SE3d& T_cur_ref_init, const RegistrationOptions& options = {});
 
+// One reference of a multi-reference registration, with its pose in the first reference's frame
+// (from the map's graph): the two-sphere smooth localisation of 5.1.3 stacks the residuals of the
+// two nearest spheres.
+struct ReferenceInput {
+  const RegistrationReference* reference = nullptr;  // not owned
+  SE3d T_first_ref;                                   // identity for the first reference
+};
+// One camera of a rig (stereo pair, multi-camera rig), with its extrinsics T_cam_rig.
+struct CameraInput {
+  const CurrentFrame* frame = nullptr;  // not owned
+  SE3d T_cam_rig;
+};
+// All references against all cameras in one system: the result's T_cur_ref is T_rig_first (the
+// rig's frame from the first reference's frame). The robust scale is shared by all residuals.
+RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, const std::vector<CameraInput>& cameras,
+                                 const SE3d& T_rig_first_init, const RegistrationOptions& options = {});
+
 // Median and median absolute deviation of values in [-256, 256] from a histogram of 1/8 bins
 // (exact to the bin width), as the paper's implementation does (6.1).
 struct MedianMad {
