@@ -392,7 +392,9 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
         pairs.push_back(p);
       }
     }
-    const int iters = l < static_cast<int>(o.iterations.size()) ? o.iterations[l] : o.iterations.back();
+    const int full_iters = l < static_cast<int>(o.iterations.size()) ? o.iterations[l] : o.iterations.back();
+    const int rot_iters = l == levels - 1 ? std::max(0, o.rotation_iterations) : 0;
+    const int iters = full_iters + rot_iters;
     residual.resize(n);
     for (auto& j : jac) j.resize(n);
     for (int it = 0; it < iters; ++it) {
@@ -469,6 +471,22 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       }
       result.accumulate_ms += ms_since(t_phase);
       t_phase = Clock::now();
+      if (it < rot_iters) {
+        // Rotation only, about the current camera's centre: the left perturbation
+        // T <- exp([0, w]) T, whose normal equations are those of the right one mapped by
+        // Adj(T^-1), restricted to the rotation block.
+        const Eigen::Matrix<double, 6, 6> A = T.inverse().Adj();
+        const Eigen::Matrix3d Hr = (A.transpose() * H * A).bottomRightCorner<3, 3>();
+        const Eigen::Vector3d gr = (A.transpose() * g).tail<3>();
+        const Eigen::LDLT<Eigen::Matrix3d> lr(Hr);
+        if (lr.info() == Eigen::Success && lr.vectorD().minCoeff() > 0) {
+          SE3d::Tangent d = SE3d::Tangent::Zero();
+          d.tail<3>() = -lr.solve(gr);
+          if (d.allFinite()) T = SE3d::exp(d) * T;
+        }
+        result.solve_ms += ms_since(t_phase);
+        continue;
+      }
       const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(H);
       if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 1e-12 * ldlt.vectorD().maxCoeff())) {
         result.status = RegistrationStatus::kFailed;

@@ -1,5 +1,6 @@
 #include "localizer/registration.h"
 
+#include <cstdio>
 #include <random>
 
 #include "localizer/synth/world.h"
@@ -175,6 +176,63 @@ TEST(Registration, FailureIsReportedNotHidden) {
   const RegistrationResult r = Register(ref, cur, init, {});
   EXPECT_EQ(r.status, RegistrationStatus::kFailed);
   EXPECT_FALSE(r.message.empty());
+}
+
+}  // namespace
+}  // namespace spheremap::localizer
+
+namespace spheremap::localizer {
+namespace {
+
+// Success rate over random initial errors (uniform up to 0.3 m and 10 degrees, random axes).
+double Basin(const RegistrationReference& ref, const CurrentFrame& cur, const SE3d& truth, const RegistrationOptions& o,
+             int trials, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> N(0, 1);
+  std::uniform_real_distribution<double> U(0, 1);
+  int ok = 0;
+  for (int i = 0; i < trials; ++i) {
+    Eigen::Vector3d dt(N(rng), N(rng), N(rng)), dr(N(rng), N(rng), N(rng));
+    dt = dt.normalized() * 0.3 * U(rng);
+    dr = dr.normalized() * (10.0 * M_PI / 180) * U(rng);
+    SE3d::Tangent off;
+    off << dt, dr;
+    const RegistrationResult r = Register(ref, cur, SE3d::exp(off) * truth, o);
+    ok += r.converged() && TransErr(r.T_cur_ref, truth) < 0.01 && RotErrDeg(r.T_cur_ref, truth) < 0.1;
+  }
+  return double(ok) / trials;
+}
+
+TEST(RegistrationBasin, SphereToSphereFromUpTo30cmAnd10Degrees) {
+  const Scene sc;
+  const Pose A = sc.world->VehiclePose(40, 3, 2.2), B = sc.world->VehiclePose(40.5, 3.1, 2.2, 0.02);
+  const RegistrationReference ref = sc.Reference(A, 512);
+  const CurrentFrame cur = sc.Current(B, CameraModel::Equirectangular(512, 256));
+  const SE3d truth = SE3d::FromPose(B).inverse() * SE3d::FromPose(A);
+  RegistrationOptions o;
+  o.iterations = {10, 10, 15, 20};
+  const double with_rotation_init = Basin(ref, cur, truth, o, 200, 1);
+  o.rotation_iterations = 0;
+  const double without = Basin(ref, cur, truth, o, 50, 1);
+  std::printf("sphere-to-sphere basin: %.1f%% with rotation initialisation, %.1f%% without\n",
+              100 * with_rotation_init, 100 * without);
+  EXPECT_GE(with_rotation_init, 0.95);
+}
+
+TEST(RegistrationBasin, PinholeToSphereFromUpTo30cmAnd10Degrees) {
+  const Scene sc;
+  const Pose A = sc.world->VehiclePose(60, 3, 2.2), C = sc.world->VehiclePose(60.5, 2.5, 1.5, -0.03);
+  const RegistrationReference ref = sc.Reference(A, 1024);
+  const CurrentFrame cur = sc.Current(C, CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5));
+  const SE3d truth = SE3d::FromPose(C).inverse() * SE3d::FromPose(A);
+  RegistrationOptions o;
+  o.iterations = {10, 10, 15, 20};
+  const double with_rotation_init = Basin(ref, cur, truth, o, 200, 2);
+  o.rotation_iterations = 0;
+  const double without = Basin(ref, cur, truth, o, 50, 2);
+  std::printf("pinhole-to-sphere basin: %.1f%% with rotation initialisation, %.1f%% without\n",
+              100 * with_rotation_init, 100 * without);
+  EXPECT_GE(with_rotation_init, 0.90);
 }
 
 }  // namespace

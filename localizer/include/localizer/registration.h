@@ -48,6 +48,10 @@ struct RegistrationOptions {
   size_t min_valid_points = 200;
   // Threads over blocks of points (OpenMP). Default 1: the online loop owns one core.
   int threads = 1;
+  // Rotation initialisation (5.2): rotation-only iterations at the coarsest level before the full
+  // pose (rotation about the current camera's centre: at that resolution the pixel motion of a
+  // rotation dominates and does not depend on the scene's depth). Default 4.
+  int rotation_iterations = 4;
 };
 
 // The reference side, prepared once per sphere: per level, structure-of-arrays of the salient
