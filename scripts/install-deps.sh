@@ -11,6 +11,8 @@ PKGS=(
   libcli11-dev libspdlog-dev libfmt-dev nlohmann-json3-dev libgtest-dev libgmock-dev libbenchmark-dev
   libceres-dev libgoogle-glog-dev zlib1g-dev libopenexr-dev
 )
+# --peers adds the optional peers of `spheremap bench-peers` (Open3D).
+if [ "${1:-}" = "--peers" ]; then PKGS+=(libopen3d-dev); fi
 missing=()
 for p in "${PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

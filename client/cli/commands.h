@@ -12,5 +12,6 @@ int RunBenchStore(int argc, char** argv);
 int RunOdometry(int argc, char** argv);
 int RunEval(int argc, char** argv);
 int RunBenchRegister(int argc, char** argv);
+int RunBenchPeers(int argc, char** argv);
 
 }  // namespace spheremap::cli

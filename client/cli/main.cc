@@ -24,6 +24,7 @@ constexpr Command kCommands[] = {
     {"eval", spheremap::cli::RunEval, "ATE and RPE of a trajectory against ground truth (TUM definitions)"},
     {"bench-store", spheremap::cli::RunBenchStore, "benchmark the map store: queries, open, codecs, ingest"},
     {"bench-register", spheremap::cli::RunBenchRegister, "speed of one registration in the paper's configuration"},
+    {"bench-peers", spheremap::cli::RunBenchPeers, "relative-pose accuracy and speed against OpenCV and Open3D"},
 };
 
 void Usage() {

@@ -156,6 +156,8 @@ struct WarpContext {
   float* residual;
   float* jac[6];
   size_t offset;  // global index of the reference's first point in residual / jac
+  float* sample;  // the sampled current intensity of each usable point
+  float gain = 1, bias = 0;  // affine brightness model: residual = gain * I + bias - I*
 };
 
 // Warps points [begin, end) of the reference into the current image; writes residuals and
@@ -179,9 +181,10 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
     if (!(sphere ? ProjectEquirect(cam, px, py, pz, &p) : ProjectPinhole(cam, px, py, pz, &p))) continue;
     float s3[3];
     if (!Sample3(igg, w, h, sphere, p.u, p.v, s3)) continue;
-    c.residual[m] = s3[0] - ref.intensity[i];
+    c.sample[m] = s3[0];
+    c.residual[m] = c.gain * s3[0] + c.bias - ref.intensity[i];
     if (c.esm) {
-      const float gu = s3[1], gv = s3[2];
+      const float gu = c.gain * s3[1], gv = c.gain * s3[2];
       // a = [gu gv] d(u,v)/dP' R ; J_cur = [a, P x a] (right perturbation in the reference frame).
       const float a0 = gu * p.du[0] + gv * p.dv[0], a1 = gu * p.du[1] + gv * p.dv[1], a2 = gu * p.du[2] + gv * p.dv[2];
       const float b0 = a0 * R(0, 0) + a1 * R(1, 0) + a2 * R(2, 0);
@@ -378,8 +381,9 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
     Eigen::Matrix<double, 6, 6> adj;  // maps the update on T into the reference's own parameters
     size_t offset = 0;
   };
-  std::vector<float> residual, jac[6];
+  std::vector<float> residual, sample, jac[6];
   SE3d T = T_init;
+  float gain = 1.f, bias = 0.f;
   Eigen::Vector3d last_t_step = Eigen::Vector3d::Constant(1e9), last_r_step = Eigen::Vector3d::Constant(1e9);
   for (int l = levels - 1; l >= 0; --l) {
     std::vector<Pair> pairs;
@@ -396,6 +400,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
     const int rot_iters = l == levels - 1 ? std::max(0, o.rotation_iterations) : 0;
     const int iters = full_iters + rot_iters;
     residual.resize(n);
+    sample.resize(n);
     for (auto& j : jac) j.resize(n);
     for (int it = 0; it < iters; ++it) {
       using Clock = std::chrono::steady_clock;
@@ -420,7 +425,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       for (const Pair& p : pairs) {
         const SE3d Tp = p.T_cam_rig * T * p.T_first_ref;
         WarpContext wc{*p.ref, *p.cur, Tp.rotationMatrix().cast<float>(), Tp.translation().cast<float>(),
-                       o.jacobian == JacobianMode::kEsm, residual.data(), {}, p.offset};
+                       o.jacobian == JacobianMode::kEsm, residual.data(), {}, p.offset, sample.data(), gain, bias};
         for (int k = 0; k < 6; ++k) wc.jac[k] = jac[k].data();
         contexts.push_back(wc);
       }
@@ -449,6 +454,35 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       result.robust_ms += ms_since(t_phase);
       t_phase = Clock::now();
       const float sigma = float(std::max(0.1, kMadToSigma * mm.mad));
+      if (o.affine_brightness) {
+        // Gain and bias by matching the (Huber-weighted) mean and spread of I* and of the sampled I,
+        // for the next iteration. Not the regression slope of I* on I: far from alignment the two
+        // decorrelate and the slope shrinks towards 0 (measured: it then locks onto a flat image).
+        // I* is recovered from the stored residual: I* = gain I + bias - e.
+        double sw = 0, sx = 0, sy = 0, sxx = 0, syy = 0;
+        const float k = kHuberK * sigma;
+        for (const Block& b : blocks) {
+          for (size_t i = b.begin; i < b.begin + b.count; ++i) {
+            const float e = residual[i], ae = std::abs(e);
+            const double wgt = ae <= k ? 1.0 : k / ae;
+            const double x = sample[i], y = double(gain) * x + bias - e;
+            sw += wgt;
+            sx += wgt * x;
+            sy += wgt * y;
+            sxx += wgt * x * x;
+            syy += wgt * y * y;
+          }
+        }
+        const double mx = sx / sw, my = sy / sw;
+        const double vx = sxx / sw - mx * mx, vy = syy / sw - my * my;
+        if (vx > 1e-6 && vy > 1e-6) {
+          const double a = std::sqrt(vy / vx);
+          if (a > 0.2 && a < 5.0) {  // a plausible exposure change; else keep the last model
+            gain = float(a);
+            bias = float(my - a * mx);
+          }
+        }
+      }
       std::vector<Normal> normals(blocks.size());
 #pragma omp parallel for num_threads(threads) schedule(static, 1) if (threads > 1)
       for (int b = 0; b < nblocks; ++b) {
@@ -512,6 +546,8 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
         result.final_cost = cost / double(m);
         result.inlier_ratio = double(inliers) / double(m);
         result.covariance = double(sigma) * sigma * H.inverse();
+        result.gain = gain;
+        result.bias = bias;
       }
       if (last_t_step.norm() < o.min_translation_step && last_r_step.norm() < o.min_rotation_step) break;
     }

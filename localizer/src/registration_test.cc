@@ -119,6 +119,28 @@ TEST(Registration, RobustToAGlobalIlluminationChangeAndMovers) {
   EXPECT_LT(RotErrDeg(r.T_cur_ref, truth), 0.1);
 }
 
+TEST(Registration, AffineBrightnessAbsorbsAnExposureChange) {
+  const Scene sc;
+  const Pose A = sc.world->VehiclePose(40, 3, 2.2);
+  const Pose B = sc.world->VehiclePose(40.5, 3.1, 2.2, 0.02);
+  synth::RenderOptions dark;
+  dark.lighting.gain = 0.6;
+  dark.lighting.bias = 25;
+  const RegistrationReference ref = sc.Reference(A, 1024);
+  const CurrentFrame cur = sc.Current(B, CameraModel::Equirectangular(1024, 512), dark);
+  const SE3d truth = SE3d::FromPose(B).inverse() * SE3d::FromPose(A);
+  RegistrationOptions o;
+  o.iterations = {10, 10, 15, 20};
+  o.affine_brightness = true;
+  const RegistrationResult with = Register(ref, cur, SE3d(), o);
+  EXPECT_TRUE(with.converged()) << with.message;
+  EXPECT_LT(TransErr(with.T_cur_ref, truth), 2e-3);
+  EXPECT_NEAR(with.gain, 1 / 0.6, 0.1);  // I* ~ I / 0.6 - 25 / 0.6
+  o.affine_brightness = false;
+  const RegistrationResult without = Register(ref, cur, SE3d(), o);
+  EXPECT_GT(TransErr(without.T_cur_ref, truth), TransErr(with.T_cur_ref, truth));
+}
+
 TEST(Registration, TwoSphereSmoothLocalisationStacksBothSpheres) {
   const Scene sc;
   const Pose A = sc.world->VehiclePose(40, 3, 2.2), B = sc.world->VehiclePose(42, 3, 2.2);

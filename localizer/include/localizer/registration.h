@@ -52,6 +52,12 @@ struct RegistrationOptions {
   // pose (rotation about the current camera's centre: at that resolution the pixel motion of a
   // rotation dominates and does not depend on the scene's depth). Default 4.
   int rotation_iterations = 4;
+  // Affine brightness model (gain, bias) of the current image against the reference, re-fitted
+  // after every warp by matching robust means and spreads: global illumination and exposure
+  // changes (a 0.6x gain is absorbed; without it the pose is worse). Default false: measured on
+  // the courtyard spheres (4 m apart, occlusions), fitting it at the coarse levels can pull one
+  // of four pairs off; fitting it only once aligned is the next step.
+  bool affine_brightness = false;
 };
 
 // The reference side, prepared once per sphere: per level, structure-of-arrays of the salient
@@ -106,6 +112,7 @@ struct RegistrationResult {
   double final_cost = 0;                         // mean robust cost, finest level
   double inlier_ratio = 0;                       // points with weight > 0.5 among the usable ones
   size_t num_valid = 0;                          // usable points at the finest level
+  double gain = 1, bias = 0;                     // brightness model: gain * I_cur + bias ~ I*
   std::string message;                           // why, when not converged
   // Where the time went (milliseconds, summed over levels and iterations).
   double warp_ms = 0;        // transform, project, sample, residual and Jacobian per point
