@@ -3,7 +3,7 @@ find_package(nlohmann_json REQUIRED)
 
 add_executable(spheremap
   cli/main.cc cli/cli_util.cc cli/synth.cc cli/build_gt.cc cli/inspect.cc cli/export_cloud.cc cli/bench_store.cc
-  cli/odometry.cc cli/eval.cc cli/bench_register.cc cli/bench_peers.cc)
+  cli/odometry.cc cli/eval.cc cli/bench_register.cc cli/bench_peers.cc cli/register.cc)
 target_link_libraries(spheremap PRIVATE spheremap::localizer spheremap::mapstore spheremap::opencv CLI11::CLI11
                       spdlog::spdlog nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX)
 spheremap_set_warnings(spheremap)

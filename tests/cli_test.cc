@@ -129,6 +129,37 @@ TEST_F(CliTest, OdometryAndEvalOnTheSyntheticQueryRun) {
   EXPECT_NE(r.exit_code, 0);
 }
 
+TEST_F(CliTest, RegisterFramesAndMapSpheres) {
+  const fs::path q = dir_->path() / "world" / "query0";
+  auto r = RunCli("register --ref " + q.string() + ":0 --cur " + q.string() + ":1 --json", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["status"], "converged");
+  EXPECT_LT(j["error_translation_m"].get<double>(), 5e-3);
+  // A sphere of a map (built by the test above or here) against a query frame, from the known poses.
+  const fs::path map = dir_->path() / "register_map.db";
+  r = RunCli("build-gt --input " + (dir_->path() / "world").string() + " --out " + map.string() + " -q", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  // A stored sphere against itself: decoded exactly as prepared, so the identity is the answer.
+  r = RunCli("register --ref " + map.string() + ":2 --cur " + map.string() + ":2 --json", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["status"], "converged");
+  EXPECT_LT(j["error_translation_m"].get<double>(), 1e-4);
+  // A stored (256x128) sphere against a pinhole query frame 2.3 m away, from the known poses: runs
+  // and reports its error (the tiny test sphere is too coarse for an accurate pose).
+  r = RunCli("register --ref " + map.string() + ":2 --cur " + q.string() + ":0 --init-gt --json", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  j = nlohmann::json::parse(r.out);
+  EXPECT_TRUE(j.contains("error_translation_m"));
+  EXPECT_GT(j["num_valid"].get<int>(), 0);
+  r = RunCli("register --ref " + map.string() + ":999 --cur " + q.string() + ":0", dir_->path());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("unknown sphere 999"), std::string::npos) << r.err;
+  r = RunCli("register --ref " + q.string() + " --cur " + q.string() + ":0", dir_->path());
+  EXPECT_EQ(r.exit_code, 2);
+}
+
 TEST_F(CliTest, BadInputGetsClearErrors) {
   auto r = RunCli("inspect " + (dir_->path() / "nope.db").string(), dir_->path());
   EXPECT_EQ(r.exit_code, 1);

@@ -13,5 +13,6 @@ int RunOdometry(int argc, char** argv);
 int RunEval(int argc, char** argv);
 int RunBenchRegister(int argc, char** argv);
 int RunBenchPeers(int argc, char** argv);
+int RunRegister(int argc, char** argv);
 
 }  // namespace spheremap::cli

@@ -21,6 +21,7 @@ constexpr Command kCommands[] = {
     {"inspect", spheremap::cli::RunInspect, "map info, tiles, sphere counts, sizes per channel, edges"},
     {"export-cloud", spheremap::cli::RunExportCloud, "the map's 3-D points as a Draco (.drc) or PLY point cloud"},
     {"odometry", spheremap::cli::RunOdometry, "dense RGB-D odometry over a pinhole run, TUM trajectory out"},
+    {"register", spheremap::cli::RunRegister, "one registration of a frame or sphere against a sphere or key-frame"},
     {"eval", spheremap::cli::RunEval, "ATE and RPE of a trajectory against ground truth (TUM definitions)"},
     {"bench-store", spheremap::cli::RunBenchStore, "benchmark the map store: queries, open, codecs, ingest"},
     {"bench-register", spheremap::cli::RunBenchRegister, "speed of one registration in the paper's configuration"},

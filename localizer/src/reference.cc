@@ -186,6 +186,31 @@ Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& dept
   return out;
 }
 
+Result<PreparedSphere> ReadPreparedSphere(mapstore::MapStore& store, SphereId id) {
+  SM_ASSIGN_OR_RETURN(SphereHeader h, store.GetSphereHeader(id));
+  PreparedSphere out;
+  auto rgb = mapstore::ReadImage(store, id, Channel::kRgb, 0);
+  if (rgb.ok()) {
+    out.rgb = std::move(*rgb);
+  } else if (!absl::IsNotFound(rgb.status())) {
+    return rgb.status();
+  }
+  for (int l = 0; l < h.num_levels; ++l) {
+    ReferenceLevel lv;
+    lv.camera = h.camera.AtLevel(l);
+    SM_ASSIGN_OR_RETURN(lv.intensity, mapstore::ReadImage(store, id, Channel::kIntensity, l));
+    SM_ASSIGN_OR_RETURN(lv.depth, mapstore::ReadDepth(store, id, l));
+    SM_ASSIGN_OR_RETURN(lv.saliency, mapstore::ReadSaliency(store, id, l));
+    if (lv.intensity.width != lv.camera.width || lv.depth.width != lv.camera.width ||
+        lv.intensity.height != lv.camera.height || lv.depth.height != lv.camera.height) {
+      return absl::DataLossError("sphere " + std::to_string(id) + " level " + std::to_string(l) +
+                                 ": stored images do not match the camera model");
+    }
+    out.levels.push_back(std::move(lv));
+  }
+  return out;
+}
+
 Result<std::vector<mapstore::EncodedBlob>> EncodeReference(const PreparedSphere& s, const EncodeOptions& o) {
   std::vector<mapstore::EncodedBlob> blobs;
   if (!s.rgb.empty()) {

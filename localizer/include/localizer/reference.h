@@ -57,6 +57,10 @@ struct EncodeOptions {
   mapstore::DepthCodecOptions depth;
   double salient_inverse_step = 5e-5;
 };
+// The prepared sphere stored in a map (the inverse of EncodeReference + PutSphere): intensity,
+// depth and saliency of every level, RGB when stored; the salient-only level is not read.
+Result<PreparedSphere> ReadPreparedSphere(mapstore::MapStore& store, SphereId id);
+
 // The blobs of a prepared sphere, ready for WriteBatch::PutSphere.
 Result<std::vector<mapstore::EncodedBlob>> EncodeReference(const PreparedSphere& sphere, const EncodeOptions& options = {});
 

@@ -1,0 +1,156 @@
+// spheremap register --ref A --cur B [--init POSE | --init-gt] [--json]
+// A and B name a frame of a run (RUN_DIR:INDEX) or a sphere of a map (MAP.db:ID).
+
+#include <CLI/CLI.hpp>
+#include <spdlog/spdlog.h>
+
+#include <sstream>
+
+#include "cli_util.h"
+#include "commands.h"
+#include "localizer/registration.h"
+#include "localizer/run_io.h"
+#include "mapstore/map_store.h"
+
+namespace spheremap::cli {
+namespace {
+
+using localizer::SE3d;
+
+struct Source {
+  localizer::PreparedSphere prepared;  // the reference side (built or read)
+  ImageU8 image;                       // the current side
+  CameraModel camera;
+  std::optional<Pose> pose;            // T_world_frame when known
+};
+
+Result<Source> LoadSource(const std::string& spec, int levels) {
+  const auto colon = spec.rfind(':');
+  if (colon == std::string::npos) return absl::InvalidArgumentError("'" + spec + "': expected RUN_DIR:INDEX or MAP.db:ID");
+  const std::string path = spec.substr(0, colon);
+  long index = -1;
+  try {
+    index = std::stol(spec.substr(colon + 1));
+  } catch (...) {
+    return absl::InvalidArgumentError("'" + spec + "': the part after ':' must be a number");
+  }
+  Source s;
+  if (std::filesystem::is_regular_file(path)) {
+    mapstore::Options o;
+    o.read_only = true;
+    o.create_if_missing = false;
+    SM_ASSIGN_OR_RETURN(auto store, mapstore::MapStore::Open(o, path));
+    SM_ASSIGN_OR_RETURN(SphereHeader h, store->GetSphereHeader(index));
+    SM_ASSIGN_OR_RETURN(s.prepared, localizer::ReadPreparedSphere(*store, index));
+    s.image = s.prepared.levels[0].intensity;
+    s.camera = h.camera;
+    s.pose = h.pose;
+    return s;
+  }
+  SM_ASSIGN_OR_RETURN(localizer::Run run, localizer::OpenRun(path));
+  if (index < 0 || index >= static_cast<long>(run.frames.size())) {
+    return absl::InvalidArgumentError("'" + spec + "': the run has " + std::to_string(run.frames.size()) + " frames");
+  }
+  const auto& f = run.frames[index];
+  SM_ASSIGN_OR_RETURN(s.image, localizer::LoadRgb(f.rgb));
+  s.camera = run.intrinsics.camera;
+  s.pose = f.ground_truth;
+  if (!f.depth.empty()) {
+    SM_ASSIGN_OR_RETURN(ImageF depth, localizer::LoadDepth(f.depth, run.intrinsics.depth_scale));
+    localizer::ReferenceOptions ro;
+    ro.levels = levels;
+    ro.salient_points = 0;
+    SM_ASSIGN_OR_RETURN(s.prepared, localizer::PrepareReference(s.image, depth, s.camera, ro));
+  }
+  return s;
+}
+
+}  // namespace
+
+int RunRegister(int argc, char** argv) {
+  CLI::App app{"One registration of a current image or sphere (--cur) against a reference sphere or key-frame\n"
+               "(--ref), each given as RUN_DIR:INDEX (a frame of a run) or MAP.db:ID (a sphere of a map).\n"
+               "Prints the status, T_cur_ref and the residual statistics; with both poses known, the error."};
+  app.name("spheremap register");
+  std::string ref_spec, cur_spec, init_str;
+  int levels = 3;
+  bool init_gt = false, json = false, verbose = false, quiet = false;
+  localizer::RegistrationOptions o;
+  app.add_option("--ref", ref_spec, "reference: RUN_DIR:INDEX or MAP.db:ID")->required();
+  app.add_option("--cur", cur_spec, "current: RUN_DIR:INDEX or MAP.db:ID")->required();
+  app.add_option("--init", init_str, "initial T_cur_ref as 'tx ty tz qx qy qz qw' (default: identity)");
+  app.add_flag("--init-gt", init_gt, "start from the known poses (for debugging a map)");
+  app.add_option("--levels", levels, "pyramid levels of a reference built from a run frame")->capture_default_str();
+  app.add_flag("--affine", o.affine_brightness, "fit a brightness gain and bias");
+  app.add_option("--threads", o.threads, "threads")->capture_default_str();
+  app.add_flag("--json", json, "print JSON on stdout");
+  app.add_flag("-v,--verbose", verbose);
+  app.add_flag("-q,--quiet", quiet);
+  SPHEREMAP_PARSE(app, argc, argv);
+  SetupLogging(verbose, quiet);
+  auto ref = LoadSource(ref_spec, levels);
+  if (!ref.ok()) return Fail(ref.status(), "register --ref");
+  if (ref->prepared.levels.empty()) return Fail(absl::InvalidArgumentError("the reference has no depth"), "register");
+  auto cur = LoadSource(cur_spec, levels);
+  if (!cur.ok()) return Fail(cur.status(), "register --cur");
+  std::optional<SE3d> truth;
+  if (ref->pose && cur->pose) truth = SE3d::FromPose(*cur->pose).inverse() * SE3d::FromPose(*ref->pose);
+  SE3d init;
+  if (!init_str.empty()) {
+    std::istringstream in(init_str);
+    double v[7];
+    for (double& x : v) {
+      if (!(in >> x)) return Fail(absl::InvalidArgumentError("--init needs 'tx ty tz qx qy qz qw'"), "register");
+    }
+    Pose p;
+    p.translation = {v[0], v[1], v[2]};
+    p.rotation = Eigen::Quaterniond(v[6], v[3], v[4], v[5]);
+    if (!p.translation.allFinite() || std::abs(p.rotation.norm() - 1) > 1e-3) {
+      return Fail(absl::InvalidArgumentError("--init: not finite or not a unit quaternion"), "register");
+    }
+    init = SE3d::FromPose(p);
+  } else if (init_gt) {
+    if (!truth) return Fail(absl::InvalidArgumentError("--init-gt: a pose of --ref or --cur is unknown"), "register");
+    init = *truth;
+  }
+  const int nlev = static_cast<int>(ref->prepared.levels.size());
+  auto ref_reg = localizer::RegistrationReference::FromPrepared(ref->prepared, o);
+  if (!ref_reg.ok()) return Fail(ref_reg.status(), "register");
+  auto frame = localizer::CurrentFrame::Build(cur->image, cur->camera, nlev);
+  if (!frame.ok()) return Fail(frame.status(), "register");
+  const auto r = localizer::Register(*ref_reg, *frame, init, o);
+  const Pose T = r.T_cur_ref.ToPose();
+  nlohmann::json j = {{"status", localizer::RegistrationStatusName(r.status)},
+                      {"message", r.message},
+                      {"T_cur_ref", {T.translation.x(), T.translation.y(), T.translation.z(), T.rotation.x(),
+                                     T.rotation.y(), T.rotation.z(), T.rotation.w()}},
+                      {"iterations", r.iterations},
+                      {"num_valid", r.num_valid},
+                      {"residual_mad", r.residual_mad},
+                      {"inlier_ratio", r.inlier_ratio},
+                      {"sigma_translation_m", std::sqrt(r.covariance.diagonal().head<3>().sum())},
+                      {"gain", r.gain},
+                      {"bias", r.bias}};
+  if (truth) {
+    const SE3d err = r.T_cur_ref.inverse() * *truth;
+    j["error_translation_m"] = err.translation().norm();
+    j["error_rotation_deg"] = SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI;
+  }
+  if (json) {
+    PrintJson(j);
+  } else {
+    std::printf("status       %s%s%s\n", j["status"].get<std::string>().c_str(), r.message.empty() ? "" : ": ",
+                r.message.c_str());
+    std::printf("T_cur_ref    %.6f %.6f %.6f  %.6f %.6f %.6f %.6f\n", T.translation.x(), T.translation.y(),
+                T.translation.z(), T.rotation.x(), T.rotation.y(), T.rotation.z(), T.rotation.w());
+    std::printf("points       %zu usable, inliers %.1f%%, residual MAD %.2f\n", r.num_valid, 100 * r.inlier_ratio,
+                r.residual_mad);
+    if (truth) {
+      std::printf("error        %.4f m, %.4f deg (against the known poses)\n", j["error_translation_m"].get<double>(),
+                  j["error_rotation_deg"].get<double>());
+    }
+  }
+  return r.status == localizer::RegistrationStatus::kFailed ? 1 : 0;
+}
+
+}  // namespace spheremap::cli
