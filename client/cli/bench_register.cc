@@ -20,10 +20,14 @@ int RunBenchRegister(int argc, char** argv) {
                "sphere, 60,000 salient pixels, 3 levels, 3/5/8 iterations."};
   app.name("spheremap bench-register");
   int reps = 30, sphere_width = 2048, points = 60000;
+  std::vector<size_t> per_level;
+  size_t candidates = 0;
   bool json = false, verbose = false, quiet = false;
   app.add_option("--reps", reps, "registrations measured")->capture_default_str();
   app.add_option("--sphere-width", sphere_width, "reference sphere width")->capture_default_str();
-  app.add_option("--points", points, "salient pixels per level")->capture_default_str();
+  app.add_option("--points", points, "salient pixels at full resolution")->capture_default_str();
+  app.add_option("--candidates", candidates, "length of the sphere's saliency order (default 8 x --points)");
+  app.add_option("--points-per-level", per_level, "salient pixels per level, finest first (default: the library's)");
   app.add_flag("--json", json, "print JSON on stdout");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
@@ -38,18 +42,27 @@ int RunBenchRegister(int argc, char** argv) {
   const auto rs = world->Render(sphere_pose, sphere, {});
   const auto rc = world->Render(cam_pose, pin, {});
   localizer::ReferenceOptions ro;
-  ro.max_salient = static_cast<size_t>(points);
+  // The sphere keeps a long saliency order, so that the pinhole's view (a sixth of the sphere)
+  // still holds `points` salient pixels to choose from.
+  ro.max_salient = candidates > 0 ? candidates : size_t(points) * 8;
   ro.salient_points = 0;
   auto prepared = localizer::PrepareReference(rs.rgb, rs.depth, sphere, ro);
   if (!prepared.ok()) return Fail(prepared.status(), "bench-register");
   localizer::RegistrationOptions o;
-  o.max_points = {size_t(points)};
+  if (!per_level.empty()) {
+    o.max_points = per_level;
+  } else {
+    // The library's per-level budget, scaled so that level 0 holds --points.
+    const double f = double(points) / double(o.max_points[0]);
+    for (size_t& m : o.max_points) m = size_t(std::lround(m * f));
+  }
   auto ref = localizer::RegistrationReference::FromPrepared(*prepared, o);
   if (!ref.ok()) return Fail(ref.status(), "bench-register");
   const localizer::SE3d truth = localizer::SE3d::FromPose(cam_pose).inverse() * localizer::SE3d::FromPose(sphere_pose);
   const localizer::SE3d init = truth * localizer::SE3d::exp((localizer::SE3d::Tangent() << 0.03, -0.02, 0.04, 0.01, -0.008, 0.01).finished());
   struct Run {
     double ms = 0, pyramid = 0, warp = 0, robust = 0, acc = 0, solve = 0, err_t = 0, iterations = 0;
+    size_t used = 0;
     int converged = 0;
   };
   auto measure = [&](int threads) {
@@ -70,6 +83,7 @@ int RunBenchRegister(int argc, char** argv) {
       for (int n : r.iterations) out.iterations += double(n) / reps;
       out.converged += r.converged();
       out.err_t = (r.T_cur_ref.inverse() * truth).translation().norm();
+      out.used = r.num_valid;
     }
     return out;
   };
@@ -78,7 +92,8 @@ int RunBenchRegister(int argc, char** argv) {
     return nlohmann::json{{"pyramid_and_gradients", r.pyramid}, {"warp", r.warp}, {"median_mad", r.robust},
                           {"accumulate", r.acc}, {"solve", r.solve}};
   };
-  nlohmann::json j = {{"pixels", ref->levels()[0].size()},
+  nlohmann::json j = {{"pixels", one.used},
+                      {"salient_candidates_per_level", {ref->levels()[0].size(), ref->levels()[1].size(), ref->levels()[2].size()}},
                       {"levels", 3},
                       {"reps", reps},
                       {"ms_1thread", one.ms},
@@ -91,8 +106,8 @@ int RunBenchRegister(int argc, char** argv) {
                       {"converged", one.converged + two.converged},
                       {"final_translation_error_m", one.err_t}};
   const double ms = one.ms;
-  spdlog::info("bench-register: {:.2f} ms per registration ({:.0f} Hz, 1 thread), {} points", ms, 1000.0 / ms,
-               ref->levels()[0].size());
+  spdlog::info("bench-register: {:.2f} ms per registration ({:.0f} Hz, 1 thread), {} points used at full resolution",
+               ms, 1000.0 / ms, one.used);
   if (json) PrintJson(j);
   return 0;
 }

@@ -155,7 +155,8 @@ struct WarpContext {
   bool esm;
   float* residual;
   float* jac[6];
-  size_t offset;  // global index of the reference's first point in residual / jac
+  size_t offset;  // global index of the pair's first active point in residual / jac
+  const uint32_t* active;  // the reference points this level uses
   float* sample;  // the sampled current intensity of each usable point
   float gain = 1, bias = 0;  // affine brightness model: residual = gain * I + bias - I*
 };
@@ -172,7 +173,7 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
   const Eigen::Vector3f& t = c.t;
   size_t m = begin;
   for (size_t gi = begin; gi < end; ++gi) {
-    const size_t i = gi - c.offset;
+    const size_t i = c.active[gi - c.offset];
     const float X = ref.x[i], Y = ref.y[i], Z = ref.z[i];
     const float px = R(0, 0) * X + R(0, 1) * Y + R(0, 2) * Z + t.x();
     const float py = R(1, 0) * X + R(1, 1) * Y + R(1, 2) * Z + t.y();
@@ -243,6 +244,33 @@ Normal Accumulate(const float* residual, float* const jac[6], size_t begin, size
   return out;
 }
 
+// The at most `budget` most salient points of `ref` that project into `cam` at pose T (with a
+// margin of 10% of the image), in raster order.
+void SelectVisible(const RegistrationReference::Level& ref, const CameraModel& cam, const SE3d& T, size_t budget,
+                   std::vector<uint32_t>* out) {
+  out->clear();
+  const Eigen::Matrix3f R = T.rotationMatrix().cast<float>();
+  const Eigen::Vector3f t = T.translation().cast<float>();
+  const bool sphere = cam.kind == CameraKind::kEquirectangular;
+  const float mu = 0.1f * cam.width, mv = 0.1f * cam.height;
+  for (size_t i = 0; i < ref.size(); ++i) {
+    const Eigen::Vector3f p = R * Eigen::Vector3f(ref.x[i], ref.y[i], ref.z[i]) + t;
+    if (sphere) {
+      if (p.squaredNorm() > 1e-12f) out->push_back(uint32_t(i));
+      continue;
+    }
+    if (p.z() < 1e-3f) continue;
+    const float u = float(cam.fx) * p.x() / p.z() + float(cam.cx), v = float(cam.fy) * p.y() / p.z() + float(cam.cy);
+    if (u >= -mu && u <= cam.width - 1 + mu && v >= -mv && v <= cam.height - 1 + mv) out->push_back(uint32_t(i));
+  }
+  if (out->size() > budget) {
+    std::nth_element(out->begin(), out->begin() + budget, out->end(),
+                     [&](uint32_t a, uint32_t b) { return ref.rank[a] < ref.rank[b]; });
+    out->resize(budget);
+    std::sort(out->begin(), out->end());
+  }
+}
+
 }  // namespace
 
 const char* RegistrationStatusName(RegistrationStatus s) {
@@ -300,19 +328,19 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
     const ReferenceLevel& lv = sphere.levels[l];
     const CameraModel& cam = lv.camera;
     const bool wrap = cam.kind == CameraKind::kEquirectangular;
-    const size_t budget = l < options.max_points.size() ? options.max_points[l] : options.max_points.back();
-    const size_t n = std::min(budget, lv.saliency.size());
+    const size_t n = lv.saliency.size();
     Level out;
     out.camera = cam;
     for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->reserve(n);
     for (auto& v : out.j) v.reserve(n);
     const ImageF gu = Gradient(lv.intensity, wrap, true), gv = Gradient(lv.intensity, wrap, false);
-    // The first n of the saliency order, in raster order: the sum does not care about the order,
-    // and warped neighbours then read neighbouring memory of the current image (measured).
-    std::vector<uint32_t> chosen(lv.saliency.begin(), lv.saliency.begin() + n);
+    // In raster order: the sum does not care about the order, and warped neighbours then read
+    // neighbouring memory of the current image (measured: warp 13.8 -> 5.8 ms).
+    std::vector<std::pair<uint32_t, uint32_t>> chosen(n);  // (pixel, rank)
+    for (size_t k = 0; k < n; ++k) chosen[k] = {lv.saliency[k], uint32_t(k)};
     std::sort(chosen.begin(), chosen.end());
     for (size_t k = 0; k < n; ++k) {
-      const uint32_t idx = chosen[k];
+      const uint32_t idx = chosen[k].first;
       const int x = static_cast<int>(idx % cam.width), y = static_cast<int>(idx / cam.width);
       const float d = lv.depth.at(x, y);
       if (!(d > 0)) continue;
@@ -323,6 +351,7 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
       out.y.push_back(float(P.y()));
       out.z.push_back(float(P.z()));
       out.intensity.push_back(float(lv.intensity.at(x, y)));
+      out.rank.push_back(chosen[k].second);
       for (int c = 0; c < 3; ++c) out.j[c].push_back(float(a[c]));
       for (int c = 0; c < 3; ++c) out.j[3 + c].push_back(float(rot[c]));
     }
@@ -380,6 +409,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
     SE3d T_cam_rig, T_first_ref;
     Eigen::Matrix<double, 6, 6> adj;  // maps the update on T into the reference's own parameters
     size_t offset = 0;
+    std::vector<uint32_t> active;     // selected reference points, raster order
   };
   std::vector<float> residual, sample, jac[6];
   SE3d T = T_init;
@@ -388,12 +418,14 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
   for (int l = levels - 1; l >= 0; --l) {
     std::vector<Pair> pairs;
     size_t n = 0;
+    const size_t budget = l < static_cast<int>(o.max_points.size()) ? o.max_points[l] : o.max_points.back();
     for (const auto& r : references) {
       for (const auto& c : cameras) {
         Pair p{&r.reference->levels()[l], &c.frame->levels()[l], c.T_cam_rig, r.T_first_ref,
-               r.T_first_ref.inverse().Adj(), n};
-        n += p.ref->size();
-        pairs.push_back(p);
+               r.T_first_ref.inverse().Adj(), n, {}};
+        SelectVisible(*p.ref, p.cur->camera, p.T_cam_rig * T * p.T_first_ref, budget, &p.active);
+        n += p.active.size();
+        pairs.push_back(std::move(p));
       }
     }
     const int full_iters = l < static_cast<int>(o.iterations.size()) ? o.iterations[l] : o.iterations.back();
@@ -414,7 +446,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       std::vector<Block> blocks;
       const int per_pair = std::max(1, o.threads);
       for (size_t pi = 0; pi < pairs.size(); ++pi) {
-        const size_t np = pairs[pi].ref->size();
+        const size_t np = pairs[pi].active.size();
         const int nb = std::max(1, std::min<int>(per_pair, int(np / 4096) + 1));
         for (int b = 0; b < nb; ++b) {
           blocks.push_back({pi, pairs[pi].offset + np * size_t(b) / size_t(nb), pairs[pi].offset + np * size_t(b + 1) / size_t(nb)});
@@ -425,7 +457,8 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       for (const Pair& p : pairs) {
         const SE3d Tp = p.T_cam_rig * T * p.T_first_ref;
         WarpContext wc{*p.ref, *p.cur, Tp.rotationMatrix().cast<float>(), Tp.translation().cast<float>(),
-                       o.jacobian == JacobianMode::kEsm, residual.data(), {}, p.offset, sample.data(), gain, bias};
+                       o.jacobian == JacobianMode::kEsm, residual.data(), {}, p.offset, p.active.data(),
+                       sample.data(), gain, bias};
         for (int k = 0; k < 6; ++k) wc.jac[k] = jac[k].data();
         contexts.push_back(wc);
       }

@@ -31,9 +31,11 @@ enum class JacobianMode { kInverseCompositional, kEsm };
 struct RegistrationOptions {
   // Iterations per level, finest level first (level 0, 1, 2). Default {3, 5, 8}.
   std::vector<int> iterations = {3, 5, 8};
-  // Salient points used per level, finest first; the first N of each level's saliency order.
-  // Default {60000, 60000, 60000} (capped by the points the reference has).
-  std::vector<size_t> max_points = {60000, 60000, 60000};
+  // Salient points used per level, finest first: the N most salient of the reference's points
+  // that project into the current camera at the pose the level starts from (with a margin of
+  // 10% of the image), so that a pinhole camera that sees a sixth of a sphere still gets N useful
+  // points. Levels beyond the list use its last value. Default 60,000 on every level (the paper).
+  std::vector<size_t> max_points = {60000};
   RobustLoss loss = RobustLoss::kHuber;
   JacobianMode jacobian = JacobianMode::kEsm;
   // Stop a level when the update is below these (metres, radians). Default 1e-5 / 1e-5.
@@ -69,10 +71,12 @@ class RegistrationReference {
     std::vector<float> x, y, z;        // point in the reference frame, metres
     std::vector<float> intensity;      // I*(p_i)
     std::array<std::vector<float>, 6> j;  // dI*(pi_ref(exp(x) P_i))/dx at 0
+    std::vector<uint32_t> rank;        // position in the saliency order (0 = most salient)
     size_t size() const { return x.size(); }
   };
-  // From a prepared sphere (intensity, depth and saliency per level).
-  static Result<RegistrationReference> FromPrepared(const PreparedSphere& sphere, const RegistrationOptions& options);
+  // From a prepared sphere (intensity, depth and saliency per level): every point of each level's
+  // saliency order, kept in raster order (warped neighbours then read neighbouring memory).
+  static Result<RegistrationReference> FromPrepared(const PreparedSphere& sphere, const RegistrationOptions& options = {});
 
   const std::vector<Level>& levels() const { return levels_; }
 
