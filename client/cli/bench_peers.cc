@@ -138,16 +138,9 @@ int RunBenchPeers(int argc, char** argv) {
   if (!run.ok()) return Fail(run.status(), "bench-peers");
   const CameraModel cam = run->intrinsics.camera;
   if (cam.kind != CameraKind::kPinhole) return Fail(absl::InvalidArgumentError("bench-peers needs a pinhole run"), "bench-peers");
-  std::vector<localizer::TimedPose> gt;
-  if (!gt_path.empty()) {
-    auto g = localizer::ReadTumTrajectory(gt_path);
-    if (!g.ok()) return Fail(g.status(), "bench-peers --gt");
-    gt = std::move(*g);
-  } else if (run->has_ground_truth) {
-    auto g = localizer::ReadTumTrajectory(run->dir / "groundtruth.txt");
-    if (!g.ok()) return Fail(g.status(), "bench-peers");
-    gt = std::move(*g);
-  }
+  auto gt_or = localizer::GroundTruthFor(*run, gt_path);
+  if (!gt_or.ok()) return Fail(gt_or.status(), "bench-peers ground truth");
+  const std::vector<localizer::TimedPose> gt = std::move(*gt_or);
   auto gt_at = [&](double t) -> std::optional<SE3d> {
     for (const auto& p : gt)
       if (std::abs(p.stamp - t) <= 0.02) return SE3d::FromPose(p.pose);
@@ -161,15 +154,16 @@ int RunBenchPeers(int argc, char** argv) {
     double ms = 0;
   };
   std::vector<Entry> methods;
-  methods.push_back({"spheremap", [&](const Frame& a, const Frame& b) { return Spheremap(cam, a, b); }});
+  auto add = [&](const char* name, Method m) { methods.push_back(Entry{name, std::move(m), {}, {}, 0, 0.0}); };
+  add("spheremap", [&](const Frame& a, const Frame& b) { return Spheremap(cam, a, b); });
 #if SPHEREMAP_HAVE_OPENCV_RGBD
-  methods.push_back({"opencv_rgbd_odometry", [&](const Frame& a, const Frame& b) { return OpenCvRgbd(cam, a, b); }});
+  add("opencv_rgbd_odometry", [&](const Frame& a, const Frame& b) { return OpenCvRgbd(cam, a, b); });
 #else
   spdlog::warn("bench-peers: SKIPPED OpenCV RgbdOdometry (opencv2/rgbd.hpp was not found at build time)");
 #endif
 #if SPHEREMAP_HAVE_OPEN3D
   const double scale = run->intrinsics.depth_scale;
-  methods.push_back({"open3d_rgbd_odometry", [&](const Frame& a, const Frame& b) { return Open3d(cam, scale, a, b); }});
+  add("open3d_rgbd_odometry", [&](const Frame& a, const Frame& b) { return Open3d(cam, scale, a, b); });
 #else
   spdlog::warn("bench-peers: SKIPPED Open3D (libopen3d-dev was not found at build time: scripts/install-deps.sh --peers)");
 #endif

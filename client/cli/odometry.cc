@@ -81,17 +81,10 @@ int RunOdometry(int argc, char** argv) {
                       {"not_converged", not_converged},
                       {"ms_per_frame", frames > 1 ? ms / (frames - 1) : 0.0},
                       {"out", out}};
-  std::vector<localizer::TimedPose> gt;
-  if (!gt_path.empty()) {
-    auto g = localizer::ReadTumTrajectory(gt_path);
-    if (!g.ok()) return Fail(g.status(), "odometry --gt");
-    gt = std::move(*g);
-  } else if (run->has_ground_truth) {
-    auto g = localizer::ReadTumTrajectory(run->dir / "groundtruth.txt");
-    if (g.ok()) gt = std::move(*g);
-  }
-  if (!gt.empty()) {
-    auto e = localizer::EvaluateTrajectory(gt, traj);
+  auto gt = localizer::GroundTruthFor(*run, gt_path);
+  if (!gt.ok()) return Fail(gt.status(), "odometry ground truth");
+  if (!gt->empty()) {
+    auto e = localizer::EvaluateTrajectory(*gt, traj);
     if (e.ok()) j["eval"] = ErrorsJson(*e);
   }
   spdlog::info("odometry: {} frames, {} failed, {} not converged, {:.1f} ms per frame -> {}", frames, failures,

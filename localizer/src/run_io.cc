@@ -225,6 +225,12 @@ Result<Run> OpenRun(const fs::path& dir, const RunOptions& options) {
   return run;
 }
 
+Result<std::vector<TimedPose>> GroundTruthFor(const Run& run, const fs::path& override_path) {
+  if (!override_path.empty()) return ReadTumTrajectory(override_path);
+  if (run.has_ground_truth) return ReadTumTrajectory(run.dir / "groundtruth.txt");
+  return std::vector<TimedPose>{};
+}
+
 Result<ImageU8> LoadRgb(const fs::path& path) {
   try {
     cv::Mat m = cv::imread(path.string(), cv::IMREAD_COLOR);

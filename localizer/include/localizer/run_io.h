@@ -63,6 +63,10 @@ struct RunOptions {
 };
 Result<Run> OpenRun(const std::filesystem::path& dir, const RunOptions& options = {});
 
+// The ground truth to score a run against: the TUM trajectory at `override_path` when it is not
+// empty, else the run's groundtruth.txt, else an empty list.
+Result<std::vector<TimedPose>> GroundTruthFor(const Run& run, const std::filesystem::path& override_path = {});
+
 // Image loading. RGB (3 channels, R G B) from any format OpenCV reads.
 Result<ImageU8> LoadRgb(const std::filesystem::path& path);
 // Depth in metres: PNG16 / depth_scale, or EXR float as is; unknown -> 0.
