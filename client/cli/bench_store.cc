@@ -288,7 +288,7 @@ int RunBenchStore(int argc, char** argv) {
   SetupLogging(verbose, quiet);
   if (data.empty()) {
     const char* env = std::getenv("SPHEREMAP_SHARED_DATA");
-    for (const std::string c : {std::string(env ? env : ""), std::string("../shared/data"), std::string("../../shared/data")}) {
+    for (const std::string& c : {std::string(env ? env : ""), std::string("../shared/data"), std::string("../../shared/data")}) {
       if (!c.empty() && fs::is_directory(c)) {
         data = c;
         break;
