@@ -416,6 +416,10 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
   float gain = 1.f, bias = 0.f;
   Eigen::Vector3d last_t_step = Eigen::Vector3d::Constant(1e9), last_r_step = Eigen::Vector3d::Constant(1e9);
   for (int l = levels - 1; l >= 0; --l) {
+    if ((l < static_cast<int>(o.iterations.size()) ? o.iterations[l] : o.iterations.back()) == 0 &&
+        !(l == levels - 1 && o.rotation_iterations > 0)) {
+      continue;  // a level without iterations (e.g. a coarse-only registration)
+    }
     std::vector<Pair> pairs;
     size_t n = 0;
     const size_t budget = l < static_cast<int>(o.max_points.size()) ? o.max_points[l] : o.max_points.back();
@@ -573,7 +577,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       ++result.iterations[l];
       last_t_step = delta.head<3>();
       last_r_step = delta.tail<3>();
-      if (l == 0) {
+      {  // statistics of the last iteration run (the finest level registered)
         result.num_valid = m;
         result.residual_mad = mm.mad;
         result.final_cost = cost / double(m);

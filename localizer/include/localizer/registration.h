@@ -112,10 +112,11 @@ struct RegistrationResult {
   SE3d T_cur_ref;                                // maps reference coordinates into the current frame
   Eigen::Matrix<double, 6, 6> covariance = Eigen::Matrix<double, 6, 6>::Zero();  // of the right increment
   std::vector<int> iterations;                   // per level, finest first
-  double residual_mad = 0;                       // intensity units, finest level, last iteration
-  double final_cost = 0;                         // mean robust cost, finest level
+  // Statistics of the last iteration, at the finest level that was registered:
+  double residual_mad = 0;                       // intensity units
+  double final_cost = 0;                         // mean robust cost
   double inlier_ratio = 0;                       // points with weight > 0.5 among the usable ones
-  size_t num_valid = 0;                          // usable points at the finest level
+  size_t num_valid = 0;                          // usable points
   double gain = 1, bias = 0;                     // brightness model: gain * I_cur + bias ~ I*
   std::string message;                           // why, when not converged
   // Where the time went (milliseconds, summed over levels and iterations).

@@ -1,0 +1,51 @@
+#pragma once
+// Initialisation and recovery from tracking failure (Meilland et al. 2015, 5.4): with no usable
+// prior, the current image is registered against every candidate sphere at the coarsest pyramid
+// level only (the paper: < 30 ms per sphere), from several headings for a camera that may look any
+// way; the best-scoring candidate (lowest residual MAD among those that did not fail) is then
+// refined at full resolution. Learned place recognition (issue 6) shortens the candidate list;
+// this is the brute-force step it verifies with.
+
+#include <vector>
+
+#include "localizer/registration.h"
+
+namespace spheremap::localizer {
+
+struct RelocaliseCandidate {
+  const RegistrationReference* reference = nullptr;  // not owned
+  SE3d T_world_ref;
+};
+
+struct RelocaliseOptions {
+  RegistrationOptions coarse = [] {
+    RegistrationOptions o;
+    o.iterations = {0, 0, 10, 15};  // coarsest levels only
+    o.min_valid_points = 30;        // a coarse level holds few points
+    return o;
+  }();
+  // The refinement continues from the coarse pose below the coarsest level.
+  RegistrationOptions fine = [] {
+    RegistrationOptions o;
+    o.iterations = {20, 10, 15, 0};
+    o.rotation_iterations = 0;
+    return o;
+  }();
+  // Headings tried about the reference's vertical axis (sphere frame y, down). Default 8 (45 deg).
+  int headings = 8;
+  // A candidate whose coarse registration kept fewer points than this is not scored. Default 100.
+  size_t min_points = 100;
+};
+
+struct RelocaliseResult {
+  int best = -1;                   // index into the candidates, -1 when none registered
+  RegistrationResult registration;  // the full-resolution registration of the best candidate
+  SE3d T_world_cur;
+  std::vector<double> scores;      // per candidate: best coarse residual MAD (infinity: failed)
+  bool ok() const { return best >= 0 && registration.converged(); }
+};
+
+RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, const CurrentFrame& current,
+                            const RelocaliseOptions& options = {});
+
+}  // namespace spheremap::localizer

@@ -1,0 +1,45 @@
+#include "localizer/relocalise.h"
+
+#include <limits>
+
+namespace spheremap::localizer {
+
+RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, const CurrentFrame& current,
+                            const RelocaliseOptions& o) {
+  RelocaliseResult out;
+  out.scores.assign(candidates.size(), std::numeric_limits<double>::infinity());
+  std::vector<SE3d> coarse_pose(candidates.size());
+  const int headings = std::max(1, o.headings);
+  for (size_t k = 0; k < candidates.size(); ++k) {
+    for (int h = 0; h < headings; ++h) {
+      // T_cur_ref: the camera at the sphere's centre, turned by the heading about the sphere's y.
+      SE3d::Tangent x = SE3d::Tangent::Zero();
+      x[4] = 2 * M_PI * h / headings;
+      const RegistrationResult r = Register(*candidates[k].reference, current, SE3d::exp(x), o.coarse);
+      if (r.status == RegistrationStatus::kFailed || r.num_valid < o.min_points) continue;
+      // Residual MAD at the coarse level: lowest for the sphere (and heading) that explains the
+      // image; a wrong sphere leaves large residuals everywhere.
+      const double score = r.residual_mad;
+      if (score < out.scores[k]) {
+        out.scores[k] = score;
+        coarse_pose[k] = r.T_cur_ref;
+      }
+    }
+  }
+  double best = std::numeric_limits<double>::infinity();
+  for (size_t k = 0; k < candidates.size(); ++k) {
+    if (out.scores[k] < best) {
+      best = out.scores[k];
+      out.best = static_cast<int>(k);
+    }
+  }
+  if (out.best < 0) {
+    out.registration.message = "no candidate sphere registered at the coarsest level";
+    return out;
+  }
+  out.registration = Register(*candidates[out.best].reference, current, coarse_pose[out.best], o.fine);
+  out.T_world_cur = candidates[out.best].T_world_ref * out.registration.T_cur_ref.inverse();
+  return out;
+}
+
+}  // namespace spheremap::localizer
