@@ -259,3 +259,45 @@ TEST(RegistrationBasin, PinholeToSphereFromUpTo30cmAnd10Degrees) {
 
 }  // namespace
 }  // namespace spheremap::localizer
+
+namespace spheremap::localizer {
+namespace {
+
+// Dynamic environments (5.3): the model error (against the sphere) and the odometry error (against
+// the last registered image, which shares the current lighting and movers) in one system, through
+// RegisterMulti with the previous RGB-D frame as a second reference at its known pose.
+TEST(Registration, ModelPlusOdometryErrorTracksThroughAStrongLightingChange) {
+  const Scene sc;
+  const Pose S = sc.world->VehiclePose(60, 3, 2.2);
+  const Pose prev = sc.world->VehiclePose(60.3, 2.5, 1.5, 0.01), now = sc.world->VehiclePose(60.6, 2.5, 1.5, 0.02);
+  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  synth::RenderOptions evening;
+  evening.lighting.gain = 0.45;
+  evening.lighting.bias = 10;
+  evening.lighting.sun_azimuth_deg = 300;
+  evening.lighting.cloud_shadow = 0.8;
+  const RegistrationReference sphere = sc.Reference(S, 1024);
+  // The previous frame, registered before (its pose is known), as a second reference.
+  const synth::Rendered rp = sc.world->Render(prev, pin, evening);
+  ReferenceOptions ro;
+  ro.levels = Scene::kLevels;
+  ro.salient_points = 0;
+  const RegistrationReference last = *RegistrationReference::FromPrepared(*PrepareReference(rp.rgb, rp.depth, pin, ro));
+  const CurrentFrame cur = sc.Current(now, pin, evening);
+  const SE3d TS = SE3d::FromPose(S), Tp = SE3d::FromPose(prev), Tn = SE3d::FromPose(now);
+  const SE3d truth = Tn.inverse() * TS;
+  const SE3d init = Tp.inverse() * TS;  // the previous pose as the prior
+  RegistrationOptions o;
+  o.iterations = {10, 10, 15, 20};
+  o.loss = RobustLoss::kTukey;
+  const RegistrationResult model_only = Register(sphere, cur, init, o);
+  const RegistrationResult both = RegisterMulti({{&sphere, SE3d()}, {&last, TS.inverse() * Tp}}, {{&cur, SE3d()}}, init, o);
+  std::printf("model only: %.4f m, model + odometry: %.4f m\n", TransErr(model_only.T_cur_ref, truth),
+              TransErr(both.T_cur_ref, truth));
+  EXPECT_TRUE(both.converged()) << both.message;
+  EXPECT_LT(TransErr(both.T_cur_ref, truth), 0.01);   // measured 1.3 mm
+  EXPECT_GT(TransErr(model_only.T_cur_ref, truth), 0.05);  // measured 3 m: the sphere alone is lost
+}
+
+}  // namespace
+}  // namespace spheremap::localizer
