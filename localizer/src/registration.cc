@@ -119,6 +119,28 @@ std::vector<float> InterleavedWithGradient(const ImageU8& I, bool wrap) {
   return out;
 }
 
+// (D, dD/du, dD/dv) per pixel; pixels next to unknown depth or a depth edge (> 5%) get D = 0, so
+// that sampling never blends two surfaces.
+std::vector<float> DepthWithGradient(const ImageF& D, bool wrap) {
+  const int w = D.width, h = D.height;
+  std::vector<float> out(size_t(w) * h * 3, 0.f);
+  for (int y = 1; y < h - 1; ++y) {
+    for (int x = 0; x < w; ++x) {
+      if (!wrap && (x == 0 || x == w - 1)) continue;
+      const int xl = (x + w - 1) % w, xr = (x + 1) % w;
+      const float c = D.at(x, y), l = D.at(xl, y), r = D.at(xr, y), u = D.at(x, y - 1), dn = D.at(x, y + 1);
+      if (!(c > 0 && l > 0 && r > 0 && u > 0 && dn > 0)) continue;
+      const float lim = 0.05f * c;
+      if (std::abs(r - l) > 2 * lim || std::abs(dn - u) > 2 * lim) continue;
+      float* o = &out[(size_t(y) * w + x) * 3];
+      o[0] = c;
+      o[1] = 0.5f * (r - l);
+      o[2] = 0.5f * (dn - u);
+    }
+  }
+  return out;
+}
+
 ImageF Gradient(const ImageU8& I, bool wrap, bool horizontal) {
   ImageF g(I.width, I.height, 1, 0.f);
   const int w = I.width, h = I.height;
@@ -159,6 +181,12 @@ struct WarpContext {
   const uint32_t* active;  // the reference points this level uses
   float* sample;  // the sampled current intensity of each usable point
   float gain = 1, bias = 0;  // affine brightness model: residual = gain * I + bias - I*
+  // Geometric residual (when the current frame has depth and it is enabled): written at the same
+  // index as the photometric one; geo_valid[m] = 0 where the depth could not be sampled.
+  bool geometric = false;
+  float* geo_residual = nullptr;
+  float* geo_jac[6] = {};
+  uint8_t* geo_valid = nullptr;
 };
 
 // Warps points [begin, end) of the reference into the current image; writes residuals and
@@ -196,6 +224,32 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
     } else {
       for (int k = 0; k < 6; ++k) c.jac[k][m] = ref.j[k][i];
     }
+    if (c.geometric) {
+      // e_d = D(p') - depth(P');  de/dP' = [dD/du dD/dv] d(u,v)/dP' - d depth/dP' (z, or the range).
+      float d3[3];
+      c.geo_valid[m] = 0;
+      if (Sample3(c.cur.dgg.data(), w, h, sphere, p.u, p.v, d3)) {
+        // All four taps must hold depth: a zero among them pulls the bilinear value down.
+        const int x0 = static_cast<int>(std::floor(p.u)), y0 = std::min(static_cast<int>(p.v), h - 2);
+        const float* dg = c.cur.dgg.data();
+        auto at = [&](int x, int y) { return dg[(size_t(y) * w + ((x % w + w) % w)) * 3]; };
+        if (at(x0, y0) > 0 && at(x0 + 1, y0) > 0 && at(x0, y0 + 1) > 0 && at(x0 + 1, y0 + 1) > 0) {
+          const float range = std::sqrt(px * px + py * py + pz * pz);
+          const float pred = sphere ? range : pz;
+          const float dd0 = sphere ? px / range : 0.f, dd1 = sphere ? py / range : 0.f, dd2 = sphere ? pz / range : 1.f;
+          const float a0 = d3[1] * p.du[0] + d3[2] * p.dv[0] - dd0;
+          const float a1 = d3[1] * p.du[1] + d3[2] * p.dv[1] - dd1;
+          const float a2 = d3[1] * p.du[2] + d3[2] * p.dv[2] - dd2;
+          const float b0 = a0 * R(0, 0) + a1 * R(1, 0) + a2 * R(2, 0);
+          const float b1 = a0 * R(0, 1) + a1 * R(1, 1) + a2 * R(2, 1);
+          const float b2 = a0 * R(0, 2) + a1 * R(1, 2) + a2 * R(2, 2);
+          const float jg[6] = {b0, b1, b2, Y * b2 - Z * b1, Z * b0 - X * b2, X * b1 - Y * b0};
+          c.geo_residual[m] = d3[0] - pred;
+          for (int k = 0; k < 6; ++k) c.geo_jac[k][m] = jg[k];
+          c.geo_valid[m] = 1;
+        }
+      }
+    }
     ++m;
   }
   return m - begin;
@@ -209,12 +263,14 @@ struct Normal {
   size_t inliers = 0;
 };
 
-Normal Accumulate(const float* residual, float* const jac[6], size_t begin, size_t end, float sigma, RobustLoss loss) {
+Normal Accumulate(const float* residual, float* const jac[6], size_t begin, size_t end, float sigma, RobustLoss loss,
+                  const uint8_t* valid = nullptr) {
   Normal out;
   // Accumulate in float blocks, flushed to double (keeps the sums precise over 60k points).
   Eigen::Matrix<float, 6, 6> Hf = Eigen::Matrix<float, 6, 6>::Zero();
   Eigen::Matrix<float, 6, 1> gf = Eigen::Matrix<float, 6, 1>::Zero();
   for (size_t i = begin; i < end; ++i) {
+    if (valid && !valid[i]) continue;
     const float e = residual[i], ae = std::abs(e);
     float wgt;
     if (loss == RobustLoss::kHuber) {
@@ -360,9 +416,13 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
   return ref;
 }
 
-Result<CurrentFrame> CurrentFrame::Build(const ImageU8& image, const CameraModel& camera, int levels) {
+Result<CurrentFrame> CurrentFrame::Build(const ImageU8& image, const CameraModel& camera, int levels,
+                                         const ImageF* depth) {
   if (!camera.IsValid() || image.width != camera.width || image.height != camera.height) {
     return absl::InvalidArgumentError("registration: current image and camera sizes differ");
+  }
+  if (depth && (depth->width != camera.width || depth->height != camera.height)) {
+    return absl::InvalidArgumentError("registration: current depth and camera sizes differ");
   }
   if (levels < 1 || (camera.width >> (levels - 1)) < 8 || (camera.height >> (levels - 1)) < 4) {
     return absl::InvalidArgumentError("registration: bad number of levels for the image size");
@@ -370,11 +430,16 @@ Result<CurrentFrame> CurrentFrame::Build(const ImageU8& image, const CameraModel
   CurrentFrame f;
   const bool wrap = camera.kind == CameraKind::kEquirectangular;
   ImageU8 grey = ToGrey(image);
+  ImageF d = depth ? *depth : ImageF();
   for (int l = 0; l < levels; ++l) {
     Level lv;
     lv.camera = camera.AtLevel(l);
     if (l > 0) grey = Downsample(grey, wrap);
     lv.igg = InterleavedWithGradient(grey, wrap);
+    if (depth) {
+      if (l > 0) d = DownsampleDepth(d);
+      lv.dgg = DepthWithGradient(d, wrap);
+    }
     f.levels_.push_back(std::move(lv));
   }
   return f;
@@ -411,7 +476,14 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
     size_t offset = 0;
     std::vector<uint32_t> active;     // selected reference points, raster order
   };
-  std::vector<float> residual, sample, jac[6];
+  std::vector<float> residual, sample, jac[6], geo_residual, geo_jac[6];
+  std::vector<uint8_t> geo_valid;
+  bool geometric = o.geometric_weight > 0;
+  for (const auto& c : cameras) geometric = geometric && !c.frame->levels().empty() && !c.frame->levels()[0].dgg.empty();
+  if (o.geometric_weight > 0 && !geometric) {
+    result.message = "geometric_weight needs current frames built with depth";
+    return result;
+  }
   SE3d T = T_init;
   float gain = 1.f, bias = 0.f;
   Eigen::Vector3d last_t_step = Eigen::Vector3d::Constant(1e9), last_r_step = Eigen::Vector3d::Constant(1e9);
@@ -438,6 +510,11 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
     residual.resize(n);
     sample.resize(n);
     for (auto& j : jac) j.resize(n);
+    if (geometric) {
+      geo_residual.resize(n);
+      geo_valid.assign(n, 0);
+      for (auto& j : geo_jac) j.resize(n);
+    }
     for (int it = 0; it < iters; ++it) {
       using Clock = std::chrono::steady_clock;
       auto ms_since = [](Clock::time_point a) { return std::chrono::duration<double, std::milli>(Clock::now() - a).count(); };
@@ -464,6 +541,12 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
                        o.jacobian == JacobianMode::kEsm, residual.data(), {}, p.offset, p.active.data(),
                        sample.data(), gain, bias};
         for (int k = 0; k < 6; ++k) wc.jac[k] = jac[k].data();
+        if (geometric) {
+          wc.geometric = true;
+          wc.geo_residual = geo_residual.data();
+          wc.geo_valid = geo_valid.data();
+          for (int k = 0; k < 6; ++k) wc.geo_jac[k] = geo_jac[k].data();
+        }
         contexts.push_back(wc);
       }
       const int nblocks = static_cast<int>(blocks.size());
@@ -520,12 +603,31 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
           }
         }
       }
-      std::vector<Normal> normals(blocks.size());
+      // The geometric residuals' own robust scale (MAD in millimetres).
+      float sigma_g = 1.f;
+      if (geometric) {
+        thread_local std::vector<float> mm_values;
+        mm_values.clear();
+        for (const Block& b : blocks)
+          for (size_t i = b.begin; i < b.begin + b.count; ++i)
+            if (geo_valid[i]) mm_values.push_back(1000.f * geo_residual[i]);
+        const MedianMad gm = HistogramMedianMad(mm_values.data(), mm_values.size());
+        sigma_g = float(std::max(1e-4, kMadToSigma * gm.mad / 1000.0));
+      }
+      std::vector<Normal> normals(blocks.size()), geo_normals(geometric ? blocks.size() : 0);
 #pragma omp parallel for num_threads(threads) schedule(static, 1) if (threads > 1)
       for (int b = 0; b < nblocks; ++b) {
         normals[b] = Accumulate(residual.data(), contexts[0].jac, blocks[b].begin, blocks[b].begin + blocks[b].count,
                                 sigma, o.loss);
+        if (geometric) {
+          geo_normals[b] = Accumulate(geo_residual.data(), contexts[0].geo_jac, blocks[b].begin,
+                                      blocks[b].begin + blocks[b].count, sigma_g, o.loss, geo_valid.data());
+        }
       }
+      // Joint cost: each kind of residual normalised by its own variance (photometric alone
+      // needs no normalisation: the solution does not depend on the scale).
+      const double wp = geometric ? o.photometric_weight / (double(sigma) * sigma) : 1.0;
+      const double wg = geometric ? o.geometric_weight / (double(sigma_g) * sigma_g) : 0.0;
       Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
       Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
       double cost = 0;
@@ -535,8 +637,12 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
         // update is on T: T exp(d) T_first_k = T T_first_k exp(Adj(T_first_k^-1) d).
         const Pair& p = pairs[blocks[b].pair];
         const Normal& nb = normals[b];
-        H += p.adj.transpose() * nb.H * p.adj;
-        g += p.adj.transpose() * nb.g;
+        H += wp * (p.adj.transpose() * nb.H * p.adj);
+        g += wp * (p.adj.transpose() * nb.g);
+        if (geometric) {
+          H += wg * (p.adj.transpose() * geo_normals[b].H * p.adj);
+          g += wg * (p.adj.transpose() * geo_normals[b].g);
+        }
         cost += nb.cost;
         inliers += nb.inliers;
       }
@@ -582,7 +688,8 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
         result.residual_mad = mm.mad;
         result.final_cost = cost / double(m);
         result.inlier_ratio = double(inliers) / double(m);
-        result.covariance = double(sigma) * sigma * H.inverse();
+        // Photometric only: H is unnormalised, the covariance is sigma^2 H^-1; joint: H^-1.
+        result.covariance = geometric ? Eigen::Matrix<double, 6, 6>(H.inverse()) : Eigen::Matrix<double, 6, 6>(double(sigma) * sigma * H.inverse());
         result.gain = gain;
         result.bias = bias;
       }

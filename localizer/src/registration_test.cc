@@ -301,3 +301,39 @@ TEST(Registration, ModelPlusOdometryErrorTracksThroughAStrongLightingChange) {
 
 }  // namespace
 }  // namespace spheremap::localizer
+
+namespace spheremap::localizer {
+namespace {
+
+// The geometric (depth) residual: pinhole RGB-D key-frame to pinhole RGB-D frame on depth alone
+// (which checks its Jacobian end to end), and jointly with the photometric residual.
+TEST(Registration, GeometricResidualAloneAndJointly) {
+  const Scene sc;
+  const Pose K = sc.world->VehiclePose(80, 2.5, 1.5), C = sc.world->VehiclePose(80.4, 2.4, 1.55, 0.03);
+  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  const synth::Rendered rk = sc.world->Render(K, pin, {}), rc = sc.world->Render(C, pin, {});
+  ReferenceOptions ro;
+  ro.levels = Scene::kLevels;
+  ro.salient_points = 0;
+  const RegistrationReference ref = *RegistrationReference::FromPrepared(*PrepareReference(rk.rgb, rk.depth, pin, ro));
+  const CurrentFrame cur = *CurrentFrame::Build(rc.rgb, pin, Scene::kLevels, &rc.depth);
+  const SE3d truth = SE3d::FromPose(C).inverse() * SE3d::FromPose(K);
+  RegistrationOptions o;
+  o.iterations = {10, 10, 15, 20};
+  o.geometric_weight = 1;
+  o.photometric_weight = 0;
+  const RegistrationResult depth_only = Register(ref, cur, SE3d(), o);
+  EXPECT_TRUE(depth_only.converged()) << depth_only.message;
+  EXPECT_LT(TransErr(depth_only.T_cur_ref, truth), 5e-3);
+  EXPECT_LT(RotErrDeg(depth_only.T_cur_ref, truth), 0.1);
+  o.photometric_weight = 1;
+  const RegistrationResult joint = Register(ref, cur, SE3d(), o);
+  EXPECT_TRUE(joint.converged()) << joint.message;
+  EXPECT_LT(TransErr(joint.T_cur_ref, truth), 2e-3);
+  // Without depth in the current frame the option is refused, not ignored.
+  const CurrentFrame no_depth = *CurrentFrame::Build(rc.rgb, pin, Scene::kLevels);
+  EXPECT_EQ(Register(ref, no_depth, SE3d(), o).status, RegistrationStatus::kFailed);
+}
+
+}  // namespace
+}  // namespace spheremap::localizer

@@ -60,6 +60,13 @@ struct RegistrationOptions {
   // the courtyard spheres (4 m apart, occlusions), fitting it at the coarse levels can pull one
   // of four pairs off; fitting it only once aligned is the next step.
   bool affine_brightness = false;
+  // Weight of the geometric (depth) residual D_cur(p') - depth(P') beside the photometric one
+  // (DVO-style joint cost; each residual is normalised by its own robust scale). Needs a current
+  // frame built with depth. 0 = photometric only. Default 0.
+  double geometric_weight = 0;
+  // Weight of the photometric residual in the joint cost (with geometric_weight > 0). Default 1;
+  // 0 registers on depth alone (textureless scenes, checks).
+  double photometric_weight = 1;
 };
 
 // The reference side, prepared once per sphere: per level, structure-of-arrays of the salient
@@ -92,8 +99,13 @@ class CurrentFrame {
     // Interleaved (I, dI/du, dI/dv) per pixel, row-major: one bilinear lookup gives the
     // intensity and its gradient (central differences, intensity units per pixel).
     std::vector<float> igg;
+    // Interleaved (D, dD/du, dD/dv) of the current depth (metres; range for spheres, z for
+    // pinholes), empty without depth. D = 0 marks unknown depth and depth edges (> 5% jumps).
+    std::vector<float> dgg;
   };
-  static Result<CurrentFrame> Build(const ImageU8& image, const CameraModel& camera, int levels);
+  // `depth` (optional, same size) enables the geometric residual.
+  static Result<CurrentFrame> Build(const ImageU8& image, const CameraModel& camera, int levels,
+                                    const ImageF* depth = nullptr);
   const std::vector<Level>& levels() const { return levels_; }
 
  private:
