@@ -1,5 +1,5 @@
 spheremap_add_library(NAME localizer
-  SRCS src/camera.cc src/eval.cc src/range_check.cc src/run_io.cc src/odometry.cc src/reference.cc src/registration.cc src/relocalise.cc src/mapping/build_gt.cc
+  SRCS src/camera.cc src/eval.cc src/range_check.cc src/run_io.cc src/odometry.cc src/reference.cc src/registration.cc src/relocalise.cc src/undistort.cc src/mapping/build_gt.cc
        src/synth/route.cc src/synth/world.cc src/synth/runs.cc
   PUBLIC_LINK spheremap::mapstore Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv PkgConfig::OpenEXR OpenMP::OpenMP_CXX Threads::Threads)
@@ -11,4 +11,5 @@ spheremap_add_test(NAME localizer/run_io_test SRCS src/run_io_test.cc LINK spher
 spheremap_add_test(NAME localizer/reference_test SRCS src/reference_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/registration_test SRCS src/registration_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/relocalise_test SRCS src/relocalise_test.cc LINK spheremap::localizer)
+spheremap_add_test(NAME localizer/undistort_test SRCS src/undistort_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/synth_world_test SRCS src/synth/world_test.cc LINK spheremap::localizer)
