@@ -52,27 +52,6 @@ inline bool ProjectPinhole(const CameraModel& c, float x, float y, float z, Proj
   return true;
 }
 
-// Bilinear sample of a row-major image at (u, v); horizontal wrap for spheres. False outside.
-template <typename T>
-inline bool Sample(const T* img, int w, int h, bool wrap, float u, float v, float* out) {
-  if (!(v >= 0.f) || v > float(h - 1)) return false;
-  int x0 = static_cast<int>(std::floor(u));
-  const float fx = u - float(x0);
-  int x1 = x0 + 1;
-  if (wrap) {
-    x0 = (x0 % w + w) % w;
-    x1 = (x1 % w + w) % w;
-  } else if (x0 < 0 || x1 > w - 1) {
-    return false;
-  }
-  const int y0 = std::min(static_cast<int>(v), h - 2), y1 = y0 + 1;
-  const float fy = v - float(y0);
-  const float a = float(img[size_t(y0) * w + x0]), b = float(img[size_t(y0) * w + x1]);
-  const float c = float(img[size_t(y1) * w + x0]), d = float(img[size_t(y1) * w + x1]);
-  *out = (a + (b - a) * fx) + ((c + (d - c) * fx) - (a + (b - a) * fx)) * fy;
-  return true;
-}
-
 // Bilinear sample of the interleaved (I, gu, gv) image; horizontal wrap for spheres.
 inline bool Sample3(const float* igg, int w, int h, bool wrap, float u, float v, float out[3]) {
   if (!(v >= 0.f) || v > float(h - 1)) return false;
