@@ -168,41 +168,56 @@ struct WarpContext {
   uint8_t* geo_valid = nullptr;
 };
 
+// Warps reference point i into the current image: its residual, Jacobian (ESM or reference-side)
+// and the projection; false when it falls outside the image.
+inline bool WarpPoint(const WarpContext& c, size_t i, bool sphere, int w, int h, float* residual, float J[6],
+                      float* sampled, Projection* p, float pc[3]) {
+  const auto& ref = c.ref;
+  const Eigen::Matrix3f& R = c.R;
+  const Eigen::Vector3f& t = c.t;
+  const float X = ref.x[i], Y = ref.y[i], Z = ref.z[i];
+  pc[0] = R(0, 0) * X + R(0, 1) * Y + R(0, 2) * Z + t.x();
+  pc[1] = R(1, 0) * X + R(1, 1) * Y + R(1, 2) * Z + t.y();
+  pc[2] = R(2, 0) * X + R(2, 1) * Y + R(2, 2) * Z + t.z();
+  if (!(sphere ? ProjectEquirect(c.cur.camera, pc[0], pc[1], pc[2], p) : ProjectPinhole(c.cur.camera, pc[0], pc[1], pc[2], p))) {
+    return false;
+  }
+  float s3[3];
+  if (!Sample3(c.cur.igg.data(), w, h, sphere, p->u, p->v, s3)) return false;
+  *sampled = s3[0];
+  *residual = c.gain * s3[0] + c.bias - ref.intensity[i];
+  if (c.esm) {
+    const float gu = c.gain * s3[1], gv = c.gain * s3[2];
+    // a = [gu gv] d(u,v)/dP' R ; J_cur = [a, P x a] (right perturbation in the reference frame).
+    const float a0 = gu * p->du[0] + gv * p->dv[0], a1 = gu * p->du[1] + gv * p->dv[1], a2 = gu * p->du[2] + gv * p->dv[2];
+    const float b0 = a0 * R(0, 0) + a1 * R(1, 0) + a2 * R(2, 0);
+    const float b1 = a0 * R(0, 1) + a1 * R(1, 1) + a2 * R(2, 1);
+    const float b2 = a0 * R(0, 2) + a1 * R(1, 2) + a2 * R(2, 2);
+    const float jc[6] = {b0, b1, b2, Y * b2 - Z * b1, Z * b0 - X * b2, X * b1 - Y * b0};
+    for (int k = 0; k < 6; ++k) J[k] = 0.5f * (jc[k] + ref.j[k][i]);
+  } else {
+    for (int k = 0; k < 6; ++k) J[k] = ref.j[k][i];
+  }
+  return true;
+}
+
 // Warps points [begin, end) of the reference into the current image; writes residuals and
 // Jacobians of the usable ones from index `begin` on and returns how many there are.
 size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
   const CameraModel& cam = c.cur.camera;
   const bool sphere = cam.kind == CameraKind::kEquirectangular;
   const int w = cam.width, h = cam.height;
-  const float* igg = c.cur.igg.data();
   const auto& ref = c.ref;
   const Eigen::Matrix3f& R = c.R;
-  const Eigen::Vector3f& t = c.t;
   size_t m = begin;
   for (size_t gi = begin; gi < end; ++gi) {
     const size_t i = c.active[gi - c.offset];
-    const float X = ref.x[i], Y = ref.y[i], Z = ref.z[i];
-    const float px = R(0, 0) * X + R(0, 1) * Y + R(0, 2) * Z + t.x();
-    const float py = R(1, 0) * X + R(1, 1) * Y + R(1, 2) * Z + t.y();
-    const float pz = R(2, 0) * X + R(2, 1) * Y + R(2, 2) * Z + t.z();
+    float J[6], pc[3];
     Projection p;
-    if (!(sphere ? ProjectEquirect(cam, px, py, pz, &p) : ProjectPinhole(cam, px, py, pz, &p))) continue;
-    float s3[3];
-    if (!Sample3(igg, w, h, sphere, p.u, p.v, s3)) continue;
-    c.sample[m] = s3[0];
-    c.residual[m] = c.gain * s3[0] + c.bias - ref.intensity[i];
-    if (c.esm) {
-      const float gu = c.gain * s3[1], gv = c.gain * s3[2];
-      // a = [gu gv] d(u,v)/dP' R ; J_cur = [a, P x a] (right perturbation in the reference frame).
-      const float a0 = gu * p.du[0] + gv * p.dv[0], a1 = gu * p.du[1] + gv * p.dv[1], a2 = gu * p.du[2] + gv * p.dv[2];
-      const float b0 = a0 * R(0, 0) + a1 * R(1, 0) + a2 * R(2, 0);
-      const float b1 = a0 * R(0, 1) + a1 * R(1, 1) + a2 * R(2, 1);
-      const float b2 = a0 * R(0, 2) + a1 * R(1, 2) + a2 * R(2, 2);
-      const float jc[6] = {b0, b1, b2, Y * b2 - Z * b1, Z * b0 - X * b2, X * b1 - Y * b0};
-      for (int k = 0; k < 6; ++k) c.jac[k][m] = 0.5f * (jc[k] + ref.j[k][i]);
-    } else {
-      for (int k = 0; k < 6; ++k) c.jac[k][m] = ref.j[k][i];
-    }
+    if (!WarpPoint(c, i, sphere, w, h, &c.residual[m], J, &c.sample[m], &p, pc)) continue;
+    for (int k = 0; k < 6; ++k) c.jac[k][m] = J[k];
+    const float X = ref.x[i], Y = ref.y[i], Z = ref.z[i];
+    const float px = pc[0], py = pc[1], pz = pc[2];
     if (c.geometric) {
       // e_d = D(p') - depth(P');  de/dP' = [dD/du dD/dv] d(u,v)/dP' - d depth/dP' (z, or the range).
       float d3[3];
