@@ -18,8 +18,13 @@
 namespace spheremap::mapstore {
 namespace {
 
-constexpr uint8_t kLayoutU16Exceptions = 1;
+constexpr uint8_t kLayoutU16Exceptions = 1;  // residuals as 16 bits in two byte planes
+constexpr uint8_t kLayoutU8Exceptions = 2;   // residuals as 8 bits in one byte plane
 constexpr uint32_t kEscape = 0xFFFF;
+constexpr uint32_t kEscape8 = 0xFF;
+// The one-plane layout is used when at most this fraction of residuals needs an exception
+// (smooth depth): it halves what zstd has to produce and the decoder has to read.
+constexpr double kU8MaxExceptionFraction = 0.03;
 
 inline uint32_t QuantiseMm(float d) {
   if (!(d > 0.f) || !std::isfinite(d)) return 0;
@@ -64,10 +69,8 @@ Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& op
   const int w = depth.width, h = depth.height;
   const size_t n = depth.pixels();
   const Predictor predictor = options.predictor;
-  std::string raw(2 * n, '\0');
-  char* lo = raw.data();
-  char* hi = raw.data() + n;
-  std::vector<uint32_t> exceptions;
+  std::vector<uint32_t> res(n);
+  size_t beyond8 = 0;
   std::vector<uint32_t> prev_row(w, 0), row(w, 0);
   for (int y = 0; y < h; ++y) {
     const float* src = &depth.data[size_t(y) * w];
@@ -78,23 +81,33 @@ Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& op
       else if (predictor == Predictor::kLeft || y == 0) pred = row[x - 1];
       else if (predictor == Predictor::kMed) pred = Med(row[x - 1], prev_row[x], prev_row[x - 1]);
       else pred = row[x - 1] + prev_row[x] - prev_row[x - 1];
-      uint32_t r = ZigZag(static_cast<int32_t>(row[x] - pred));
-      if (r >= kEscape) {
-        exceptions.push_back(r);
-        r = kEscape;
-      }
-      const size_t i = size_t(y) * w + x;
-      lo[i] = static_cast<char>(r & 0xff);
-      hi[i] = static_cast<char>(r >> 8);
+      const uint32_t r = ZigZag(static_cast<int32_t>(row[x] - pred));
+      res[size_t(y) * w + x] = r;
+      beyond8 += r >= kEscape8;
     }
     std::swap(row, prev_row);
   }
+  const uint8_t layout = beyond8 <= kU8MaxExceptionFraction * n ? kLayoutU8Exceptions : kLayoutU16Exceptions;
+  const uint32_t escape = layout == kLayoutU8Exceptions ? kEscape8 : kEscape;
+  const int planes = layout == kLayoutU8Exceptions ? 1 : 2;
+  std::string raw(planes * n, '\0');
+  std::vector<uint32_t> exceptions;
+  for (size_t i = 0; i < n; ++i) {
+    uint32_t r = res[i];
+    if (r >= escape) {
+      exceptions.push_back(r);
+      r = escape;
+    }
+    raw[i] = static_cast<char>(r & 0xff);
+    if (planes == 2) raw[n + i] = static_cast<char>(r >> 8);
+  }
   for (uint32_t e : exceptions) PutU32(&raw, e);
   std::string packed;
-  SM_RETURN_IF_ERROR(ZstdCompress(raw, options.zstd_level, &packed));
+  const int level = options.zstd_level != 0 ? options.zstd_level : (n <= 400000 ? 19 : 9);
+  SM_RETURN_IF_ERROR(ZstdCompress(raw, level, &packed));
   std::string payload;
   PutU8(&payload, static_cast<uint8_t>(options.predictor));
-  PutU8(&payload, kLayoutU16Exceptions);
+  PutU8(&payload, layout);
   PutU32(&payload, static_cast<uint32_t>(exceptions.size()));
   payload += packed;
   BlobHeader header;
@@ -125,17 +138,21 @@ Result<ImageF> DecodeDepth(std::string_view blob) {
   ByteReader r(payload);
   const uint8_t predictor = r.U8(), layout = r.U8();
   const uint32_t n_exc = r.U32();
-  if (predictor > 2 || layout != kLayoutU16Exceptions || n_exc > n) return absl::DataLossError("DecodeDepth: bad payload");
+  if (predictor > 2 || (layout != kLayoutU16Exceptions && layout != kLayoutU8Exceptions) || n_exc > n) {
+    return absl::DataLossError("DecodeDepth: bad payload");
+  }
+  const int planes = layout == kLayoutU8Exceptions ? 1 : 2;
+  const uint32_t escape = layout == kLayoutU8Exceptions ? kEscape8 : kEscape;
   const bool inverse = h.codec == Codec::kDepthInverse;
   if (inverse && !(h.param > 0)) return absl::DataLossError("DecodeDepth: bad inverse step");
-  const size_t raw_size = 2 * n + 4 * size_t(n_exc);
+  const size_t raw_size = planes * n + 4 * size_t(n_exc);
   // Scratch kept per thread: a decode thread reuses it instead of faulting in fresh pages.
   thread_local std::vector<uint8_t> scratch;
   if (scratch.size() < raw_size) scratch.resize(raw_size);
   SM_RETURN_IF_ERROR(ZstdDecompressInto(payload.substr(6), reinterpret_cast<char*>(scratch.data()), raw_size));
   const uint8_t* lo = scratch.data();
-  const uint8_t* hi = lo + n;
-  const uint8_t* exc = lo + 2 * n;
+  const uint8_t* hi = lo + n;  // only read with two planes
+  const uint8_t* exc = lo + planes * n;
   uint32_t next_exc = 0;
   const int w = h.width, hh = h.height;
   ImageF out;
@@ -148,8 +165,8 @@ Result<ImageF> DecodeDepth(std::string_view blob) {
   const float inv_step = static_cast<float>(1.0 / h.param);
   bool exceptions_ok = true;
   auto residual = [&](size_t i) -> int32_t {
-    uint32_t res = uint32_t(lo[i]) | (uint32_t(hi[i]) << 8);
-    if (__builtin_expect(res == kEscape, 0)) {
+    uint32_t res = planes == 1 ? uint32_t(lo[i]) : (uint32_t(lo[i]) | (uint32_t(hi[i]) << 8));
+    if (__builtin_expect(res == escape, 0)) {
       if (next_exc >= n_exc) {
         exceptions_ok = false;
         return 0;

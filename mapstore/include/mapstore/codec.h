@@ -35,8 +35,9 @@ struct DepthCodecOptions {
   // depth; both decode at the same speed. kMed is no smaller than kPlanar and decodes ~1.7x slower.
   // Measured in docs/PERFORMANCE.md.
   Predictor predictor = Predictor::kAuto;
-  // zstd level 9: 10-25% smaller than level 3 for the same decode speed (encode is map-build time).
-  int zstd_level = 9;
+  // zstd level; 0 = automatic: 19 up to 400,000 pixels (640x480 key-frames: 25-30% smaller than level 9
+  // at the same decode speed, encode ~0.25 s), 9 above (spheres: 10-25% smaller than level 3, fast encode).
+  int zstd_level = 0;
 };
 // Depth in metres, 0 (or non-finite, negative) = unknown.
 Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& options = {});
