@@ -156,6 +156,13 @@ Result<json> BenchDepth(const ImageF& depth_in) {
   json j;
   double png_dec = 0, png_metres = 0;
   const std::string png = Png16(depth, &png_dec, &png_metres);
+  double png_reuse = 0;
+  {
+    const std::vector<uint8_t> buf(png.begin(), png.end());
+    cv::Mat dst;
+    png_reuse = TimeMs(9, [&] { cv::imdecode(buf, cv::IMREAD_UNCHANGED, &dst); });
+  }
+  j["png16_decode_reused_ms"] = png_reuse;
   j["png16_bytes"] = png.size();
   j["png16_decode_ms"] = png_dec;
   j["png16_decode_to_metres_ms"] = png_metres;
@@ -177,12 +184,16 @@ Result<json> BenchDepth(const ImageF& depth_in) {
     std::string blob;
     const double enc = TimeMs(3, [&] { blob = *mapstore::EncodeDepth(depth, v.o); });
     const double dec = TimeMs(9, [&] { auto d = mapstore::DecodeDepth(blob); });
+    // Into a reused image, against PNG into a reused cv::Mat (what a decode thread does).
+    ImageF reused;
+    const double dec_reuse = TimeMs(9, [&] { (void)mapstore::DecodeDepthInto(blob, &reused); });
     SM_ASSIGN_OR_RETURN(ImageF back, mapstore::DecodeDepth(blob));
     double max_err = 0;
     for (size_t i = 0; i < depth.data.size(); ++i) max_err = std::max(max_err, double(std::abs(back.data[i] - depth.data[i])));
     j[v.name] = {{"bytes", blob.size()}, {"vs_png16_size", double(blob.size()) / png.size()}, {"encode_ms", enc},
                  {"decode_ms", dec}, {"decode_speedup_vs_png16", png_dec / dec},
-                 {"decode_speedup_vs_png16_to_metres", png_metres / dec}, {"max_abs_error_m", max_err}};
+                 {"decode_speedup_vs_png16_to_metres", png_metres / dec}, {"max_abs_error_m", max_err},
+                 {"decode_reused_ms", dec_reuse}, {"decode_reused_speedup_vs_png16_reused", png_reuse / dec_reuse}};
   }
   return j;
 }

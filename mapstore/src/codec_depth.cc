@@ -122,6 +122,13 @@ Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& op
 }
 
 Result<ImageF> DecodeDepth(std::string_view blob) {
+  ImageF out;
+  SM_RETURN_IF_ERROR(DecodeDepthInto(blob, &out));
+  return out;
+}
+
+Status DecodeDepthInto(std::string_view blob, ImageF* out_ptr) {
+  ImageF& out = *out_ptr;
   BlobHeader h;
   std::string_view payload;
   SM_RETURN_IF_ERROR(ParseBlob(blob, &h, &payload));
@@ -155,11 +162,10 @@ Result<ImageF> DecodeDepth(std::string_view blob) {
   const uint8_t* exc = lo + planes * n;
   uint32_t next_exc = 0;
   const int w = h.width, hh = h.height;
-  ImageF out;
   out.width = w;
   out.height = hh;
   out.channels = 1;
-  out.data.resize(n);
+  out.data.resize(n);  // keeps the capacity of a reused image: no fresh pages per frame
   std::vector<uint32_t> prev_row(w, 0), row(w, 0);
   const float scale = 0.001f;
   const float inv_step = static_cast<float>(1.0 / h.param);
@@ -197,7 +203,7 @@ Result<ImageF> DecodeDepth(std::string_view blob) {
   }
   if (!exceptions_ok) return absl::DataLossError("DecodeDepth: exception list too short (corrupt payload)");
   if (next_exc != n_exc) return absl::DataLossError("DecodeDepth: unused exceptions (corrupt payload)");
-  return out;
+  return absl::OkStatus();
 }
 
 double DepthErrorBound(const BlobHeader& header, double d) {

@@ -42,6 +42,9 @@ struct DepthCodecOptions {
 // Depth in metres, 0 (or non-finite, negative) = unknown.
 Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& options = {});
 Result<ImageF> DecodeDepth(std::string_view blob);
+// The same into `out`, reusing its memory (a decode thread's buffers stay warm). On error `out`
+// holds no valid image.
+Status DecodeDepthInto(std::string_view blob, ImageF* out);
 // Largest absolute error the blob's codec may introduce at depth `d` (0 for lossless mm data).
 double DepthErrorBound(const BlobHeader& header, double d);
 
