@@ -26,7 +26,7 @@ TEST(CourtyardRegistration, CentreSphereAgainstItsNeighbours) {
   ASSERT_OK_AND_ASSIGN(ImageU8 rgb_c, localizer::LoadRgb(run.frames[centre].rgb));
   ASSERT_OK_AND_ASSIGN(ImageF depth_c, localizer::LoadDepth(run.frames[centre].depth, run.intrinsics.depth_scale));
   ASSERT_OK_AND_ASSIGN(auto prepared, localizer::PrepareReference(rgb_c, depth_c, cam, ro));
-  ASSERT_OK_AND_ASSIGN(auto ref, localizer::RegistrationReference::FromPrepared(prepared, o));
+  ASSERT_OK_AND_ASSIGN(auto ref, localizer::RegistrationReference::FromPrepared(prepared));
   int pairs = 0;
   for (size_t b = 0; b < run.frames.size(); ++b) {
     const Pose& Ta = *run.frames[centre].ground_truth;

@@ -55,7 +55,7 @@ std::optional<SE3d> Spheremap(const CameraModel& cam, const Frame& src, const Fr
   o.max_points = {40000};
   auto prepared = localizer::PrepareReference(src.rgb, src.depth, cam, ro);
   if (!prepared.ok()) return std::nullopt;
-  auto ref = localizer::RegistrationReference::FromPrepared(*prepared, o);
+  auto ref = localizer::RegistrationReference::FromPrepared(*prepared);
   auto cur = localizer::CurrentFrame::Build(dst.rgb, cam, ro.levels);
   if (!ref.ok() || !cur.ok()) return std::nullopt;
   const auto r = localizer::Register(*ref, *cur, SE3d(), o);

@@ -56,7 +56,7 @@ int RunBenchRegister(int argc, char** argv) {
     const double f = double(points) / double(o.max_points[0]);
     for (size_t& m : o.max_points) m = size_t(std::lround(m * f));
   }
-  auto ref = localizer::RegistrationReference::FromPrepared(*prepared, o);
+  auto ref = localizer::RegistrationReference::FromPrepared(*prepared);
   if (!ref.ok()) return Fail(ref.status(), "bench-register");
   const localizer::SE3d truth = localizer::SE3d::FromPose(cam_pose).inverse() * localizer::SE3d::FromPose(sphere_pose);
   const localizer::SE3d init = truth * localizer::SE3d::exp((localizer::SE3d::Tangent() << 0.03, -0.02, 0.04, 0.01, -0.008, 0.01).finished());

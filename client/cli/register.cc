@@ -114,7 +114,7 @@ int RunRegister(int argc, char** argv) {
     init = *truth;
   }
   const int nlev = static_cast<int>(ref->prepared.levels.size());
-  auto ref_reg = localizer::RegistrationReference::FromPrepared(ref->prepared, o);
+  auto ref_reg = localizer::RegistrationReference::FromPrepared(ref->prepared);
   if (!ref_reg.ok()) return Fail(ref_reg.status(), "register");
   auto frame = localizer::CurrentFrame::Build(cur->image, cur->camera, nlev);
   if (!frame.ok()) return Fail(frame.status(), "register");

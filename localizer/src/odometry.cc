@@ -22,7 +22,7 @@ Result<OdometryStep> RgbdOdometry::Track(const ImageU8& rgb, const ImageF& depth
     T_prev_prevprev_ = T_cur_prev;
     T_world_prev_ = step.T_world_cur;
   }
-  SM_ASSIGN_OR_RETURN(RegistrationReference ref, RegistrationReference::FromPrepared(prepared, options_.registration));
+  SM_ASSIGN_OR_RETURN(RegistrationReference ref, RegistrationReference::FromPrepared(prepared));
   reference_ = std::move(ref);
   return step;
 }

@@ -120,31 +120,6 @@ std::vector<float> DepthWithGradient(const ImageF& D, bool wrap) {
   return out;
 }
 
-ImageF Gradient(const ImageU8& I, bool wrap, bool horizontal) {
-  ImageF g(I.width, I.height, 1, 0.f);
-  const int w = I.width, h = I.height;
-  for (int y = 0; y < h; ++y) {
-    for (int x = 0; x < w; ++x) {
-      float val;
-      if (horizontal) {
-        int xl = x - 1, xr = x + 1;
-        if (wrap) {
-          xl = (xl + w) % w;
-          xr = xr % w;
-        } else {
-          xl = std::max(xl, 0);
-          xr = std::min(xr, w - 1);
-        }
-        val = 0.5f * (float(I.at(xr, y)) - float(I.at(xl, y))) * (wrap || (x > 0 && x < w - 1) ? 1.f : 2.f);
-      } else {
-        const int yu = std::max(y - 1, 0), yd = std::min(y + 1, h - 1);
-        val = (float(I.at(x, yd)) - float(I.at(x, yu))) / float(yd - yu);
-      }
-      g.at(x, y) = val;
-    }
-  }
-  return g;
-}
 
 
 // Everything the warp of one block of points reads and writes.
@@ -370,8 +345,7 @@ MedianMad HistogramMedianMad(const std::vector<std::pair<const float*, size_t>>&
   return out;
 }
 
-Result<RegistrationReference> RegistrationReference::FromPrepared(const PreparedSphere& sphere,
-                                                                  const RegistrationOptions& options) {
+Result<RegistrationReference> RegistrationReference::FromPrepared(const PreparedSphere& sphere) {
   if (sphere.levels.empty()) return absl::InvalidArgumentError("registration: the reference has no levels");
   RegistrationReference ref;
   for (size_t l = 0; l < sphere.levels.size(); ++l) {
@@ -383,7 +357,7 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
     out.camera = cam;
     for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->reserve(n);
     for (auto& v : out.j) v.reserve(n);
-    const ImageF gu = Gradient(lv.intensity, wrap, true), gv = Gradient(lv.intensity, wrap, false);
+    const std::vector<float> igg = InterleavedWithGradient(lv.intensity, wrap);  // (I, dI/du, dI/dv)
     // In raster order: the sum does not care about the order, and warped neighbours then read
     // neighbouring memory of the current image (measured: warp 13.8 -> 5.8 ms).
     std::vector<std::pair<uint32_t, uint32_t>> chosen(n);  // (pixel, rank)
@@ -395,7 +369,7 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
       const float d = lv.depth.at(x, y);
       if (!(d > 0)) continue;
       const Eigen::Vector3d P = cam.Unproject(x, y, d);
-      const Eigen::RowVector3d a = Eigen::RowVector2d(gu.at(x, y), gv.at(x, y)) * ProjectionJacobian(cam, P);
+      const Eigen::RowVector3d a = Eigen::RowVector2d(igg[3 * idx + 1], igg[3 * idx + 2]) * ProjectionJacobian(cam, P);
       const Eigen::Vector3d rot = P.cross(a.transpose());
       out.x.push_back(float(P.x()));
       out.y.push_back(float(P.y()));

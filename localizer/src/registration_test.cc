@@ -26,7 +26,7 @@ struct Scene {
     ro.levels = kLevels;
     ro.salient_points = 100;
     const PreparedSphere p = *PrepareReference(r.rgb, r.depth, cam, ro);
-    return *RegistrationReference::FromPrepared(p, {});
+    return *RegistrationReference::FromPrepared(p);
   }
   CurrentFrame Current(const Pose& pose, const CameraModel& cam, const synth::RenderOptions& ro = {}) const {
     return *CurrentFrame::Build(world->Render(pose, cam, ro).rgb, cam, kLevels);

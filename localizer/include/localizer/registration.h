@@ -83,7 +83,7 @@ class RegistrationReference {
   };
   // From a prepared sphere (intensity, depth and saliency per level): every point of each level's
   // saliency order, kept in raster order (warped neighbours then read neighbouring memory).
-  static Result<RegistrationReference> FromPrepared(const PreparedSphere& sphere, const RegistrationOptions& options = {});
+  static Result<RegistrationReference> FromPrepared(const PreparedSphere& sphere);
 
   const std::vector<Level>& levels() const { return levels_; }
 
