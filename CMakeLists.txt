@@ -31,6 +31,8 @@ endif()
 
 add_subdirectory(mapstore)
 add_subdirectory(localizer)
+add_subdirectory(proto)
+add_subdirectory(server)
 add_subdirectory(client)
 if(SPHEREMAP_BUILD_TESTS)
   add_subdirectory(tests)

@@ -110,6 +110,19 @@ Result<std::vector<uint32_t>> DecodeSaliency(std::string_view blob, size_t max_c
   return v;
 }
 
+Result<std::string> TruncateSaliency(std::string_view blob, size_t max_count) {
+  BlobHeader h;
+  std::string_view payload;
+  SM_RETURN_IF_ERROR(ParseBlob(blob, &h, &payload));
+  if (h.channel != Channel::kSaliency || h.codec != Codec::kSaliencyChunked) {
+    return absl::InvalidArgumentError("TruncateSaliency: not a saliency blob");
+  }
+  const size_t keep = (max_count + kSaliencyChunk - 1) / kSaliencyChunk * kSaliencyChunk;
+  if (max_count == 0 || keep * sizeof(uint32_t) >= h.raw_size) return std::string(blob);
+  SM_ASSIGN_OR_RETURN(std::vector<uint32_t> order, DecodeSaliency(blob, keep));
+  return EncodeSaliency(order, static_cast<int>(h.width), static_cast<int>(h.height));
+}
+
 SalientPoints CanonicalSalientPoints(const SalientPoints& p) {
   SalientPoints out = p;
   const std::vector<size_t> perm = ChunkSortPermutation(p.index);

@@ -135,6 +135,26 @@ TEST(Saliency, RoundTripKeepsTheChunkedOrder) {
   EXPECT_EQ(prefix.size(), 10u);
 }
 
+TEST(Saliency, TruncateKeepsWholeChunksOfThePrefix) {
+  std::mt19937 rng(4);
+  std::vector<uint32_t> order(100000);
+  std::iota(order.begin(), order.end(), 0u);
+  std::shuffle(order.begin(), order.end(), rng);
+  order.resize(40000);
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeSaliency(order, 1000, 100));
+  ASSERT_OK_AND_ASSIGN(std::string cut, TruncateSaliency(blob, 10000));  // -> 2 chunks
+  EXPECT_LT(cut.size(), blob.size());
+  ASSERT_OK_AND_ASSIGN(std::vector<uint32_t> back, DecodeSaliency(cut));
+  ASSERT_EQ(back.size(), 2 * kSaliencyChunk);
+  ASSERT_OK_AND_ASSIGN(std::vector<uint32_t> full, DecodeSaliency(blob));
+  EXPECT_TRUE(std::equal(back.begin(), back.end(), full.begin()));
+  ASSERT_OK_AND_ASSIGN(std::string same, TruncateSaliency(blob, 50000));
+  EXPECT_EQ(same, blob);
+  std::string bad = blob;
+  bad[bad.size() / 2] ^= 0x55;
+  EXPECT_THAT(TruncateSaliency(bad, 10).status(), StatusIs(absl::StatusCode::kDataLoss, ""));
+}
+
 TEST(Saliency, RejectsDuplicatesAndOutOfRange) {
   EXPECT_THAT(EncodeSaliency({1, 2, 2}, 10, 10), StatusIs(absl::StatusCode::kInvalidArgument, "twice"));
   EXPECT_THAT(EncodeSaliency({1, 200}, 10, 10), StatusIs(absl::StatusCode::kInvalidArgument, "out of"));

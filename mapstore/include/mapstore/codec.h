@@ -72,6 +72,9 @@ Result<std::string> EncodeSaliency(const std::vector<uint32_t>& order, int width
                                    int zstd_level = 3);
 // `max_count` (0 = all) decodes only a prefix.
 Result<std::vector<uint32_t>> DecodeSaliency(std::string_view blob, size_t max_count = 0);
+// A saliency blob cut to its first `max_count` entries rounded up to whole chunks (what a server
+// sends for a client's saliency budget). A blob already within the budget is returned as it is.
+Result<std::string> TruncateSaliency(std::string_view blob, size_t max_count);
 
 // ---- Salient-only level of detail ------------------------------------------------------------
 // Indices are chunk-sorted as above (intensity and depth follow their pixel); depth is stored as

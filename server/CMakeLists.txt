@@ -1,0 +1,13 @@
+# server/: spheremapd, the gRPC map server (library spheremap::server + a thin main).
+spheremap_add_library(NAME server
+  SRCS src/map_registry.cc src/stream_planner.cc src/worker_pool.cc src/sphere_payload.cc src/map_service.cc
+       src/stream_spheres.cc src/ingest.cc src/map_server.cc
+  PUBLIC_LINK spheremap::mapstore
+  PRIVATE_LINK spheremap::proto spheremap::grpc_server Threads::Threads)
+
+add_executable(spheremapd main.cc)
+target_link_libraries(spheremapd PRIVATE spheremap::server CLI11::CLI11 spdlog::spdlog)
+spheremap_set_warnings(spheremapd)
+set_target_properties(spheremapd PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+
+spheremap_add_test(NAME server/stream_planner_test SRCS src/stream_planner_test.cc LINK spheremap::server)

@@ -1,0 +1,53 @@
+#pragma once
+// MapRegistry: the maps a server serves, one `NAME.db` file each in one directory. A file that
+// fails to open (not a spheremap database, newer schema, truncated) is kept in the list with its
+// error and the other maps are served. Maps are shared: a reader keeps its map alive while a
+// concurrent DeleteMap unlinks the file.
+// Thread-safety: every method may be called from any thread.
+
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "mapstore/map_store.h"
+#include "mapstore/status.h"
+
+namespace spheremap::server {
+
+class MapRegistry {
+ public:
+  struct Entry {
+    std::string name;
+    std::filesystem::path path;
+    std::shared_ptr<mapstore::MapStore> store;  // null when the map failed to open
+    Status open_status;
+  };
+
+  // Opens every `*.db` in `dir` (which must exist). `options` apply to every map.
+  static Result<std::unique_ptr<MapRegistry>> Open(const std::filesystem::path& dir,
+                                                   const mapstore::Options& options = {});
+
+  std::vector<Entry> List() const;
+  // NotFound for an unknown name, Unavailable for a map that failed to open.
+  Result<std::shared_ptr<mapstore::MapStore>> Get(const std::string& name) const;
+  // Get, or create `NAME.db` with the given tile size (ingest of a new map).
+  Result<std::shared_ptr<mapstore::MapStore>> GetOrCreate(const std::string& name, double tile_size);
+  // Forgets the map and removes its file (and WAL side files). Readers holding it finish.
+  Status Delete(const std::string& name);
+
+  // Names are 1-128 characters of [A-Za-z0-9_.-], not starting with '.'.
+  static Status ValidateName(const std::string& name);
+
+ private:
+  MapRegistry(std::filesystem::path dir, mapstore::Options options) : dir_(std::move(dir)), options_(std::move(options)) {}
+
+  const std::filesystem::path dir_;
+  const mapstore::Options options_;
+  mutable std::mutex mu_;
+  std::map<std::string, Entry> maps_;
+};
+
+}  // namespace spheremap::server

@@ -1,0 +1,83 @@
+#pragma once
+// MapServer: spheremapd's gRPC server in a library, so that tests and benchmarks run it in-process.
+//
+//   ServerOptions o;  o.maps_dir = "maps";  o.listen = "127.0.0.1:0";
+//   auto server = MapServer::Start(o);         // Result<std::unique_ptr<MapServer>>
+//   int port = (*server)->port();
+//   (*server)->Shutdown(std::chrono::seconds(5));  // drains streams, then closes the maps
+//
+// The service (spheremap.v1.MapService, proto/spheremap/v1/map_service.proto) runs on gRPC's
+// callback API; its database work runs on a bounded pool of worker threads. Standard health
+// checking (grpc.health.v1) and server reflection are enabled.
+// Thread-safety: Start/Shutdown from one thread; the server itself serves many clients at once.
+
+#include <chrono>
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <string>
+
+#include "mapstore/status.h"
+#include "server/map_registry.h"
+
+namespace spheremap::server {
+
+// Request limits; a request over one is answered with the status code named.
+struct ServiceLimits {
+  int max_k = 64;                        // QueryNearest k (OUT_OF_RANGE above). Default 64.
+  double max_box_area_m2 = 4e6;          // ListTiles/GetGraph box x-y area (OUT_OF_RANGE). Default 4 km^2.
+  int64_t max_ingest_batch_bytes = int64_t(512) << 20;  // one ingest batch (RESOURCE_EXHAUSTED). 512 MiB.
+  size_t chunk_bytes = 1000000;          // blob bytes per streamed message (messages stay <= 1 MiB)
+  double max_stream_updates_per_s = 100; // client state messages per stream (RESOURCE_EXHAUSTED). Default 100.
+  size_t max_stream_candidates = 4096;   // spheres considered per stream plan. Default 4096.
+  size_t max_graph_nodes = 200000;       // GetGraph (OUT_OF_RANGE above). Default 200,000.
+};
+
+// One finished RPC, for the binary's structured log (libraries never print).
+struct RequestRecord {
+  std::string method;
+  std::string map;
+  std::string peer;
+  int code = 0;  // grpc::StatusCode
+  std::string message;
+  double duration_ms = 0;
+  int64_t bytes_out = 0;
+};
+
+struct ServerOptions {
+  std::filesystem::path maps_dir;
+  std::string listen = "127.0.0.1:50051";  // port 0 picks a free port (see MapServer::port)
+  int worker_threads = 4;                  // the bounded pool for database work. Default 4.
+  size_t max_queued = 4096;                // queued requests before RESOURCE_EXHAUSTED "busy"
+  int max_receive_message_bytes = 4 << 20; // larger messages are RESOURCE_EXHAUSTED. Default 4 MiB.
+  int max_send_message_bytes = 4 << 20;
+  bool reflection = true;
+  ServiceLimits limits;
+  mapstore::Options store;                 // applied to every map file
+  std::function<void(const RequestRecord&)> on_request;  // optional, called from worker threads
+};
+
+class MapServer {
+ public:
+  static Result<std::unique_ptr<MapServer>> Start(const ServerOptions& options);
+  ~MapServer();  // Shutdown(0) if still running
+
+  int port() const { return port_; }
+  MapRegistry& registry() { return *registry_; }
+  // Stops accepting, lets streams finish their current sphere and RPCs complete within `drain`,
+  // cancels what remains, then closes every map.
+  void Shutdown(std::chrono::milliseconds drain);
+  // Blocks until a Shutdown (from another thread) has completed.
+  void Wait();
+
+  struct Impl;
+
+ private:
+  MapServer() = default;
+  std::unique_ptr<Impl> impl_;
+  std::unique_ptr<MapRegistry> registry_;
+  int port_ = 0;
+};
+
+}  // namespace spheremap::server

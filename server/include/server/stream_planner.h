@@ -1,0 +1,71 @@
+#pragma once
+// The plan of StreamSpheres: which spheres a moving client will need next, in which order and at
+// which level of detail, and which of its cached spheres to drop.
+//
+// The client's path is predicted at constant velocity over `horizon_s`: p(t) = p0 + v t. A sphere
+// at c is needed from the time the path enters the disc of `radius` around it,
+//     t_need = max(0, t* - sqrt(radius^2 - d^2) / |v|),  t* = clamp((c - p0).v / |v|^2, 0, horizon),
+// where d = |p(t*) - c| is its distance from the path; spheres farther than `radius` from the
+// predicted path are not needed. (A stationary client needs every sphere within `radius`, nearest
+// first.) Pushes are ordered by their time of need: the salient-only level of a sphere at
+// t_need, its full level at t_need + full_lag_s, so that the next seconds of the route become usable
+// at once and full detail follows. Pushes stop when the client's budget would be exceeded by what
+// it must keep (needed spheres it holds) plus what is pushed. Held spheres that are not needed,
+// or whose revision is stale, are dropped (stale ones are pushed again).
+// Thread-safety: a pure function.
+
+#include <cstdint>
+#include <unordered_map>
+#include <vector>
+
+#include "mapstore/types.h"
+
+namespace spheremap::server {
+
+enum class Lod : int { kNone = 0, kSalient = 1, kFull = 2 };
+
+struct HeldState {
+  Revision revision = 0;
+  Lod lod = Lod::kNone;
+};
+
+struct StreamClientState {
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();
+  Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
+  int64_t budget_bytes = int64_t(64) << 20;
+  double horizon_s = 3.0;
+  double radius = 30.0;
+  std::unordered_map<SphereId, HeldState> held;
+};
+
+struct StreamCandidate {
+  SphereHeader header;
+  int64_t salient_bytes = 0;  // 0: the sphere has no salient-only level
+  int64_t full_bytes = 0;     // bytes of the channels a full push sends
+};
+
+struct PlannedPush {
+  SphereId id = kInvalidSphereId;
+  Lod lod = Lod::kFull;
+  double need_s = 0;  // predicted time until the client needs it
+  int64_t bytes = 0;
+};
+
+struct StreamPlan {
+  std::vector<PlannedPush> pushes;  // in order
+  std::vector<SphereId> drops;
+  int64_t kept_bytes = 0;  // bytes of needed spheres the client already holds
+};
+
+struct PlannerOptions {
+  double full_lag_s = 1.0;  // see the header comment. Default 1 s.
+  double min_speed = 0.2;   // m/s; slower counts as stationary
+};
+
+StreamPlan PlanStream(const StreamClientState& state, const std::vector<StreamCandidate>& candidates,
+                      const PlannerOptions& options = {});
+
+// The bounding box of the predicted path grown by the radius (where candidates are looked up).
+Box3 PredictionBox(const StreamClientState& state);
+
+}  // namespace spheremap::server

@@ -1,0 +1,103 @@
+#include "server/map_registry.h"
+
+#include <system_error>
+
+namespace spheremap::server {
+
+Status MapRegistry::ValidateName(const std::string& name) {
+  if (name.empty() || name.size() > 128 || name[0] == '.') {
+    return absl::InvalidArgumentError("map name must be 1-128 characters and not start with '.'");
+  }
+  for (char c : name) {
+    const bool ok = (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_' ||
+                    c == '-' || c == '.';
+    if (!ok) return absl::InvalidArgumentError("map name '" + name + "' has characters outside [A-Za-z0-9_.-]");
+  }
+  return absl::OkStatus();
+}
+
+Result<std::unique_ptr<MapRegistry>> MapRegistry::Open(const std::filesystem::path& dir,
+                                                       const mapstore::Options& options) {
+  std::error_code ec;
+  if (!std::filesystem::is_directory(dir, ec)) {
+    return absl::NotFoundError("maps directory " + dir.string() + " does not exist");
+  }
+  std::unique_ptr<MapRegistry> reg(new MapRegistry(dir, options));
+  for (const auto& de : std::filesystem::directory_iterator(dir, ec)) {
+    if (!de.is_regular_file() || de.path().extension() != ".db") continue;
+    Entry e;
+    e.name = de.path().stem().string();
+    e.path = de.path();
+    if (Status st = ValidateName(e.name); !st.ok()) continue;
+    mapstore::Options o = options;
+    o.create_if_missing = false;
+    auto store = mapstore::MapStore::Open(o, e.path);
+    if (store.ok()) {
+      e.store = std::move(*store);
+    } else {
+      e.open_status = store.status();
+    }
+    reg->maps_[e.name] = std::move(e);
+  }
+  if (ec) return absl::UnavailableError("cannot list " + dir.string() + ": " + ec.message());
+  return reg;
+}
+
+std::vector<MapRegistry::Entry> MapRegistry::List() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  std::vector<Entry> out;
+  for (const auto& [name, e] : maps_) out.push_back(e);
+  return out;
+}
+
+Result<std::shared_ptr<mapstore::MapStore>> MapRegistry::Get(const std::string& name) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = maps_.find(name);
+  if (it == maps_.end()) return absl::NotFoundError("unknown map '" + name + "'");
+  if (!it->second.store) {
+    return absl::UnavailableError("map '" + name + "' failed to open: " + std::string(it->second.open_status.message()));
+  }
+  return it->second.store;
+}
+
+Result<std::shared_ptr<mapstore::MapStore>> MapRegistry::GetOrCreate(const std::string& name, double tile_size) {
+  SM_RETURN_IF_ERROR(ValidateName(name));
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = maps_.find(name);
+  if (it != maps_.end()) {
+    if (!it->second.store) {
+      return absl::UnavailableError("map '" + name + "' failed to open: " +
+                                    std::string(it->second.open_status.message()));
+    }
+    return it->second.store;
+  }
+  mapstore::Options o = options_;
+  o.create_if_missing = true;
+  o.error_if_exists = true;
+  o.map_name = name;
+  if (tile_size > 0) o.tile_size = tile_size;
+  Entry e;
+  e.name = name;
+  e.path = dir_ / (name + ".db");
+  SM_ASSIGN_OR_RETURN(std::unique_ptr<mapstore::MapStore> store, mapstore::MapStore::Open(o, e.path));
+  e.store = std::move(store);
+  auto shared = e.store;
+  maps_[name] = std::move(e);
+  return shared;
+}
+
+Status MapRegistry::Delete(const std::string& name) {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = maps_.find(name);
+  if (it == maps_.end()) return absl::NotFoundError("unknown map '" + name + "'");
+  const std::filesystem::path path = it->second.path;
+  maps_.erase(it);
+  std::error_code ec;
+  std::filesystem::remove(path, ec);
+  if (ec) return absl::UnavailableError("cannot remove " + path.string() + ": " + ec.message());
+  std::filesystem::remove(path.string() + "-wal", ec);
+  std::filesystem::remove(path.string() + "-shm", ec);
+  return absl::OkStatus();
+}
+
+}  // namespace spheremap::server

@@ -1,0 +1,355 @@
+#include "map_service.h"
+
+#include <cmath>
+
+#include "mapstore/cloud.h"
+#include "proto/convert.h"
+#include "server_writer.h"
+#include "sphere_payload.h"
+
+namespace spheremap::server {
+namespace {
+
+using mapstore::MapStore;
+
+Result<BlobSelection> SelectionFrom(const google::protobuf::RepeatedField<int>& channels, int level,
+                                    uint32_t saliency_budget) {
+  BlobSelection sel;
+  for (int c : channels) {
+    SM_ASSIGN_OR_RETURN(Channel ch, proto::FromProto(static_cast<v1::Channel>(c)));
+    sel.channels.push_back(ch);
+  }
+  if (level < -1 || level > 15) return absl::InvalidArgumentError("level must be -1 (all) or 0..15");
+  sel.level = level;
+  sel.saliency_budget = saliency_budget;
+  return sel;
+}
+
+// Heading of a sphere's forward (z) axis in the map x-y plane.
+double HeadingOf(const Pose& pose) {
+  const Eigen::Vector3d f = pose.rotation * Eigen::Vector3d::UnitZ();
+  return std::atan2(f.y(), f.x());
+}
+
+double AngleDiff(double a, double b) {
+  double d = std::fmod(std::abs(a - b), 2 * M_PI);
+  return d > M_PI ? 2 * M_PI - d : d;
+}
+
+class SphereSource final : public MessageSource<v1::GetSphereResponse> {
+ public:
+  SphereSource(SpherePayload payload, size_t chunk) : payload_(std::move(payload)), cursor_(&payload_, chunk) {}
+  Result<bool> Next(v1::GetSphereResponse* out) override {
+    if (first_) {
+      proto::ToProto(payload_.header, out->mutable_header());
+      first_ = false;
+      cursor_.Next(out->mutable_chunk());
+      return true;
+    }
+    return cursor_.Next(out->mutable_chunk());
+  }
+
+ private:
+  SpherePayload payload_;
+  ChunkCursor cursor_;
+  bool first_ = true;
+};
+
+class TileSource final : public MessageSource<v1::GetTileResponse> {
+ public:
+  TileSource(std::shared_ptr<MapStore> store, TileInfo tile, std::vector<SphereHeader> headers, bool with_blobs,
+             BlobSelection sel, size_t chunk)
+      : store_(std::move(store)), tile_(tile), headers_(std::move(headers)), with_blobs_(with_blobs),
+        sel_(std::move(sel)), chunk_(chunk) {}
+  Result<bool> Next(v1::GetTileResponse* out) override {
+    if (first_) {
+      first_ = false;
+      proto::ToProto(tile_, out->mutable_tile());
+      for (const auto& h : headers_) proto::ToProto(h, out->add_headers());
+      return true;
+    }
+    if (!with_blobs_) return false;
+    for (;;) {
+      if (loaded_ && cursor_.Next(out->mutable_chunk())) return true;
+      if (next_ >= headers_.size()) return false;
+      SM_ASSIGN_OR_RETURN(payload_, LoadSphere(*store_, headers_[next_++].id, sel_));
+      cursor_ = ChunkCursor(&payload_, chunk_);
+      loaded_ = true;
+    }
+  }
+
+ private:
+  std::shared_ptr<MapStore> store_;
+  TileInfo tile_;
+  std::vector<SphereHeader> headers_;
+  bool with_blobs_;
+  BlobSelection sel_;
+  size_t chunk_;
+  bool first_ = true;
+  bool loaded_ = false;
+  size_t next_ = 0;
+  SpherePayload payload_;
+  ChunkCursor cursor_;
+};
+
+class BytesSource final : public MessageSource<v1::GetTileCloudResponse> {
+ public:
+  BytesSource(std::string bytes, int64_t points, size_t chunk) : bytes_(std::move(bytes)), points_(points), chunk_(chunk) {}
+  Result<bool> Next(v1::GetTileCloudResponse* out) override {
+    if (offset_ >= bytes_.size() && !first_) return false;
+    if (first_) {
+      out->set_points(points_);
+      out->set_total_size(bytes_.size());
+      first_ = false;
+    }
+    const size_t n = std::min(chunk_, bytes_.size() - offset_);
+    out->set_data(bytes_.data() + offset_, n);
+    offset_ += n;
+    return true;
+  }
+
+ private:
+  std::string bytes_;
+  int64_t points_;
+  size_t chunk_;
+  size_t offset_ = 0;
+  bool first_ = true;
+};
+
+}  // namespace
+
+Status CheckBoxArea(const Box3& box, const ServiceLimits& limits) {
+  const double area = (box.max.x() - box.min.x()) * (box.max.y() - box.min.y());
+  if (area > limits.max_box_area_m2) {
+    return absl::OutOfRangeError("box area " + std::to_string(area) + " m^2 is over the server limit " +
+                                 std::to_string(limits.max_box_area_m2) + " m^2");
+  }
+  return absl::OkStatus();
+}
+
+grpc::Status MapServiceImpl::CheckAlive(grpc::CallbackServerContext* ctx) {
+  if (ctx->IsCancelled()) return grpc::Status(grpc::StatusCode::CANCELLED, "cancelled by the client");
+  if (std::chrono::system_clock::now() > ctx->deadline()) {
+    return grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "deadline passed before the work started");
+  }
+  return grpc::Status::OK;
+}
+
+void MapServiceImpl::Log(const char* method, const std::string& map, grpc::CallbackServerContext* ctx,
+                         const grpc::Status& st, std::chrono::steady_clock::time_point start, int64_t bytes_out) {
+  if (!options_.on_request) return;
+  RequestRecord r;
+  r.method = method;
+  r.map = map;
+  r.peer = ctx->peer();
+  r.code = static_cast<int>(st.error_code());
+  r.message = st.error_message();
+  r.duration_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  r.bytes_out = bytes_out;
+  options_.on_request(r);
+}
+
+template <typename Fn>
+grpc::ServerUnaryReactor* MapServiceImpl::Unary(const char* method, const std::string& map,
+                                                grpc::CallbackServerContext* ctx, Fn fn) {
+  grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
+  const auto start = std::chrono::steady_clock::now();
+  const bool queued = pool_->TrySubmit([this, reactor, ctx, method, map, start, fn = std::move(fn)]() mutable {
+    grpc::Status st = CheckAlive(ctx);
+    if (st.ok()) st = proto::ToGrpc(fn());
+    Log(method, map, ctx, st, start, 0);
+    reactor->Finish(st);
+  });
+  if (!queued) {
+    grpc::Status busy(grpc::StatusCode::RESOURCE_EXHAUSTED, "server busy: worker queue full");
+    Log(method, map, ctx, busy, start, 0);
+    reactor->Finish(busy);
+  }
+  return reactor;
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::ListMaps(grpc::CallbackServerContext* ctx, const v1::ListMapsRequest*,
+                                                   v1::ListMapsResponse* resp) {
+  return Unary("ListMaps", "", ctx, [this, resp]() -> Status {
+    for (const MapRegistry::Entry& e : registry_->List()) {
+      v1::MapEntry* m = resp->add_maps();
+      m->set_name(e.name);
+      m->set_available(e.store != nullptr);
+      if (!e.store) {
+        m->set_error(std::string(e.open_status.message()));
+        continue;
+      }
+      auto info = e.store->GetMapInfo();
+      if (info.ok()) {
+        proto::ToProto(*info, m->mutable_info());
+      } else {
+        m->set_available(false);
+        m->set_error(std::string(info.status().message()));
+      }
+    }
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::GetMapInfo(grpc::CallbackServerContext* ctx, const v1::GetMapInfoRequest* req,
+                                                     v1::MapInfo* resp) {
+  return Unary("GetMapInfo", req->map(), ctx, [this, req, resp]() -> Status {
+    SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
+    SM_ASSIGN_OR_RETURN(MapInfo info, store->GetMapInfo());
+    proto::ToProto(info, resp);
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::QueryNearest(grpc::CallbackServerContext* ctx,
+                                                       const v1::QueryNearestRequest* req,
+                                                       v1::QueryNearestResponse* resp) {
+  return Unary("QueryNearest", req->map(), ctx, [this, req, resp]() -> Status {
+    if (req->k() <= 0) return absl::InvalidArgumentError("k must be positive");
+    if (req->k() > limits().max_k) {
+      return absl::OutOfRangeError("k " + std::to_string(req->k()) + " is over the server limit " +
+                                   std::to_string(limits().max_k));
+    }
+    if (!std::isfinite(req->radius()) || req->radius() < 0) {
+      return absl::InvalidArgumentError("radius must be finite and >= 0 (0 = unlimited)");
+    }
+    Eigen::Vector3d position;
+    if (req->has_position()) {
+      SM_ASSIGN_OR_RETURN(position, proto::FromProto(req->position()));
+    } else if (req->has_pose()) {
+      SM_ASSIGN_OR_RETURN(Pose pose, proto::FromProto(req->pose()));
+      position = pose.translation;
+    } else {
+      return absl::InvalidArgumentError("QueryNearest needs a position or a pose");
+    }
+    const bool by_heading = req->has_heading();
+    if (by_heading && !std::isfinite(req->heading())) return absl::InvalidArgumentError("heading is not finite");
+    const double max_diff = req->max_heading_difference() > 0 ? req->max_heading_difference() : M_PI / 2;
+    SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
+    const double radius = req->radius() > 0 ? req->radius() : std::numeric_limits<double>::infinity();
+    // With a heading filter, look further down the list (up to 8x) for k matching spheres.
+    const int fetch = by_heading ? std::min(req->k() * 8, limits().max_k * 8) : req->k();
+    SM_ASSIGN_OR_RETURN(auto near, store->Nearest(position, fetch, radius));
+    for (const mapstore::Neighbor& n : near) {
+      if (resp->neighbors_size() >= req->k()) break;
+      if (by_heading && n.header.camera.kind == CameraKind::kPinhole &&
+          AngleDiff(HeadingOf(n.header.pose), req->heading()) > max_diff) {
+        continue;
+      }
+      v1::Neighbor* out = resp->add_neighbors();
+      proto::ToProto(n.header, out->mutable_header());
+      out->set_distance(n.distance);
+    }
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerWriteReactor<v1::GetSphereResponse>* MapServiceImpl::GetSphere(grpc::CallbackServerContext* ctx,
+                                                                          const v1::GetSphereRequest* req) {
+  return new ServerWriter<v1::GetSphereResponse>(
+      this, ctx, "GetSphere", req->map(),
+      [this, req]() -> Result<std::unique_ptr<MessageSource<v1::GetSphereResponse>>> {
+        SM_ASSIGN_OR_RETURN(BlobSelection sel, SelectionFrom(req->channels(), req->level(), req->saliency_budget()));
+        SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
+        SM_ASSIGN_OR_RETURN(SpherePayload payload, LoadSphere(*store, req->id(), sel));
+        return std::unique_ptr<MessageSource<v1::GetSphereResponse>>(
+            new SphereSource(std::move(payload), limits().chunk_bytes));
+      });
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::ListTiles(grpc::CallbackServerContext* ctx, const v1::ListTilesRequest* req,
+                                                    v1::ListTilesResponse* resp) {
+  return Unary("ListTiles", req->map(), ctx, [this, req, resp]() -> Status {
+    Box3 box;
+    if (req->has_box()) {
+      SM_ASSIGN_OR_RETURN(box, proto::FromProto(req->box()));
+    }
+    SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
+    SM_ASSIGN_OR_RETURN(auto tiles, store->TilesInBox(box));
+    for (const TileInfo& t : tiles) proto::ToProto(t, resp->add_tiles());
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerWriteReactor<v1::GetTileResponse>* MapServiceImpl::GetTile(grpc::CallbackServerContext* ctx,
+                                                                      const v1::GetTileRequest* req) {
+  return new ServerWriter<v1::GetTileResponse>(
+      this, ctx, "GetTile", req->map(), [this, req]() -> Result<std::unique_ptr<MessageSource<v1::GetTileResponse>>> {
+        SM_ASSIGN_OR_RETURN(BlobSelection sel, SelectionFrom(req->channels(), req->level(), 0));
+        SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
+        const TileKey key = proto::FromProto(req->key());
+        SM_ASSIGN_OR_RETURN(TileInfo tile, store->GetTile(key));
+        SM_ASSIGN_OR_RETURN(auto headers, store->SpheresOfTile(key));
+        return std::unique_ptr<MessageSource<v1::GetTileResponse>>(
+            new TileSource(store, tile, std::move(headers), req->with_blobs(), std::move(sel), limits().chunk_bytes));
+      });
+}
+
+grpc::ServerWriteReactor<v1::GetTileCloudResponse>* MapServiceImpl::GetTileCloud(grpc::CallbackServerContext* ctx,
+                                                                                const v1::GetTileCloudRequest* req) {
+  return new ServerWriter<v1::GetTileCloudResponse>(
+      this, ctx, "GetTileCloud", req->map(),
+      [this, req, ctx]() -> Result<std::unique_ptr<MessageSource<v1::GetTileCloudResponse>>> {
+        if (req->level() < 0 || req->level() > 15 || req->stride() < 0 || req->stride() > 64) {
+          return absl::InvalidArgumentError("level must be 0..15 and stride 0..64");
+        }
+        SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
+        const TileKey key = proto::FromProto(req->key());
+        SM_ASSIGN_OR_RETURN(TileInfo tile, store->GetTile(key));
+        SM_ASSIGN_OR_RETURN(auto headers, store->SpheresOfTile(key));
+        mapstore::CloudOptions co;
+        co.level = req->level();
+        co.stride = req->stride() > 0 ? req->stride() : 4;
+        mapstore::PointCloud cloud;
+        const Eigen::Vector3d origin(tile.origin.x(), tile.origin.y(), 0);
+        for (const SphereHeader& h : headers) {
+          if (ctx->IsCancelled()) return absl::CancelledError("cancelled by the client");
+          SM_RETURN_IF_ERROR(mapstore::AppendSpherePoints(*store, h.id, co, origin, &cloud));
+        }
+        std::string bytes;
+        if (cloud.size() > 0) {
+          SM_ASSIGN_OR_RETURN(mapstore::DracoResult d, mapstore::EncodeDraco(cloud));
+          bytes = std::move(d.bytes);
+        }
+        return std::unique_ptr<MessageSource<v1::GetTileCloudResponse>>(
+            new BytesSource(std::move(bytes), static_cast<int64_t>(cloud.size()), limits().chunk_bytes));
+      });
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::GetGraph(grpc::CallbackServerContext* ctx, const v1::GetGraphRequest* req,
+                                                   v1::GetGraphResponse* resp) {
+  return Unary("GetGraph", req->map(), ctx, [this, req, resp]() -> Status {
+    if (!req->has_box()) return absl::InvalidArgumentError("GetGraph needs a box");
+    SM_ASSIGN_OR_RETURN(Box3 box, proto::FromProto(req->box()));
+    SM_RETURN_IF_ERROR(CheckBoxArea(box, limits()));
+    SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
+    SM_ASSIGN_OR_RETURN(mapstore::Graph g, store->GraphInBox(box));
+    if (g.spheres.size() > limits().max_graph_nodes) {
+      return absl::OutOfRangeError("box holds " + std::to_string(g.spheres.size()) + " spheres, over the limit " +
+                                   std::to_string(limits().max_graph_nodes) + ": ask for a smaller box");
+    }
+    for (const auto& h : g.spheres) proto::ToProto(h, resp->add_nodes());
+    for (const auto& e : g.edges) proto::ToProto(e, resp->add_edges());
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::GetChanges(grpc::CallbackServerContext* ctx, const v1::GetChangesRequest* req,
+                                                     v1::GetChangesResponse* resp) {
+  return Unary("GetChanges", req->map(), ctx, [this, req, resp]() -> Status {
+    if (req->since_revision() < 0) return absl::InvalidArgumentError("since_revision must be >= 0");
+    SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
+    SM_ASSIGN_OR_RETURN(MapInfo info, store->GetMapInfo());
+    SM_ASSIGN_OR_RETURN(auto tiles, store->TilesChangedSince(req->since_revision()));
+    resp->set_revision(info.revision);
+    for (const TileInfo& t : tiles) proto::ToProto(t, resp->add_changed_tiles());
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::DeleteMap(grpc::CallbackServerContext* ctx, const v1::DeleteMapRequest* req,
+                                                    v1::DeleteMapResponse*) {
+  return Unary("DeleteMap", req->map(), ctx, [this, req]() -> Status { return registry_->Delete(req->map()); });
+}
+
+}  // namespace spheremap::server

@@ -1,0 +1,78 @@
+#pragma once
+// MapServiceImpl: spheremap.v1.MapService on gRPC's callback API. Every RPC's database work is
+// handed to the WorkerPool; gRPC's threads only move messages. Streaming reactors live in their
+// own files (server_writer.h, stream_spheres.cc, ingest.cc).
+
+#include <atomic>
+#include <chrono>
+#include <string>
+
+#include <grpcpp/grpcpp.h>
+
+#include "server/map_registry.h"
+#include "server/map_server.h"
+#include "spheremap/v1/map_service.grpc.pb.h"
+#include "worker_pool.h"
+
+namespace spheremap::server {
+
+namespace v1 = ::spheremap::v1;
+
+class MapServiceImpl final : public v1::MapService::CallbackService {
+ public:
+  MapServiceImpl(MapRegistry* registry, WorkerPool* pool, const ServerOptions& options)
+      : registry_(registry), pool_(pool), options_(options) {}
+
+  grpc::ServerUnaryReactor* ListMaps(grpc::CallbackServerContext* ctx, const v1::ListMapsRequest* req,
+                                     v1::ListMapsResponse* resp) override;
+  grpc::ServerUnaryReactor* GetMapInfo(grpc::CallbackServerContext* ctx, const v1::GetMapInfoRequest* req,
+                                       v1::MapInfo* resp) override;
+  grpc::ServerUnaryReactor* QueryNearest(grpc::CallbackServerContext* ctx, const v1::QueryNearestRequest* req,
+                                         v1::QueryNearestResponse* resp) override;
+  grpc::ServerWriteReactor<v1::GetSphereResponse>* GetSphere(grpc::CallbackServerContext* ctx,
+                                                            const v1::GetSphereRequest* req) override;
+  grpc::ServerBidiReactor<v1::StreamSpheresRequest, v1::StreamSpheresResponse>* StreamSpheres(
+      grpc::CallbackServerContext* ctx) override;
+  grpc::ServerUnaryReactor* ListTiles(grpc::CallbackServerContext* ctx, const v1::ListTilesRequest* req,
+                                      v1::ListTilesResponse* resp) override;
+  grpc::ServerWriteReactor<v1::GetTileResponse>* GetTile(grpc::CallbackServerContext* ctx,
+                                                        const v1::GetTileRequest* req) override;
+  grpc::ServerWriteReactor<v1::GetTileCloudResponse>* GetTileCloud(grpc::CallbackServerContext* ctx,
+                                                                  const v1::GetTileCloudRequest* req) override;
+  grpc::ServerUnaryReactor* GetGraph(grpc::CallbackServerContext* ctx, const v1::GetGraphRequest* req,
+                                     v1::GetGraphResponse* resp) override;
+  grpc::ServerUnaryReactor* GetChanges(grpc::CallbackServerContext* ctx, const v1::GetChangesRequest* req,
+                                       v1::GetChangesResponse* resp) override;
+  grpc::ServerReadReactor<v1::IngestSpheresRequest>* IngestSpheres(grpc::CallbackServerContext* ctx,
+                                                                  v1::IngestSpheresResponse* resp) override;
+  grpc::ServerUnaryReactor* DeleteMap(grpc::CallbackServerContext* ctx, const v1::DeleteMapRequest* req,
+                                      v1::DeleteMapResponse* resp) override;
+
+  // Streams end after their current sphere; new streams are refused with UNAVAILABLE.
+  void StartDraining() { draining_ = true; }
+  bool draining() const { return draining_; }
+
+  MapRegistry& registry() { return *registry_; }
+  WorkerPool& pool() { return *pool_; }
+  const ServiceLimits& limits() const { return options_.limits; }
+  void Log(const char* method, const std::string& map, grpc::CallbackServerContext* ctx, const grpc::Status& st,
+           std::chrono::steady_clock::time_point start, int64_t bytes_out);
+
+  // CANCELLED or DEADLINE_EXCEEDED when the call should stop, OK otherwise.
+  static grpc::Status CheckAlive(grpc::CallbackServerContext* ctx);
+
+ private:
+  template <typename Fn>
+  grpc::ServerUnaryReactor* Unary(const char* method, const std::string& map, grpc::CallbackServerContext* ctx,
+                                  Fn fn);
+
+  MapRegistry* registry_;
+  WorkerPool* pool_;
+  const ServerOptions& options_;
+  std::atomic<bool> draining_{false};
+};
+
+// Box area check shared by ListTiles and GetGraph.
+Status CheckBoxArea(const Box3& box, const ServiceLimits& limits);
+
+}  // namespace spheremap::server

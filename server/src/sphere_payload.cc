@@ -1,0 +1,75 @@
+#include "sphere_payload.h"
+
+#include <algorithm>
+
+#include "mapstore/blob.h"
+#include "mapstore/codec.h"
+#include "proto/convert.h"
+
+namespace spheremap::server {
+
+bool BlobSelection::Wants(Channel c, int l) const {
+  if (level >= 0 && l != level) return false;
+  return channels.empty() || std::find(channels.begin(), channels.end(), c) != channels.end();
+}
+
+int64_t SpherePayload::bytes() const {
+  int64_t n = 0;
+  for (const auto& b : blobs) n += static_cast<int64_t>(b.bytes.size());
+  return n;
+}
+
+int64_t SelectedBytes(const SphereHeader& header, const BlobSelection& selection) {
+  int64_t n = 0;
+  for (const BlobInfo& b : header.blobs) {
+    if (selection.Wants(b.channel, b.level)) n += b.bytes;
+  }
+  return n;
+}
+
+Result<SpherePayload> LoadSphere(mapstore::MapStore& store, SphereId id, const BlobSelection& selection) {
+  SpherePayload out;
+  SM_ASSIGN_OR_RETURN(out.header, store.GetSphereHeader(id));
+  for (const BlobInfo& info : out.header.blobs) {
+    if (!selection.Wants(info.channel, info.level)) continue;
+    SM_ASSIGN_OR_RETURN(std::string bytes, store.GetBlob(id, info.channel, info.level));
+    mapstore::BlobHeader bh;
+    std::string_view payload;
+    if (Status st = mapstore::ParseBlob(bytes, &bh, &payload); !st.ok()) {
+      return absl::DataLossError("sphere " + std::to_string(id) + " " + ChannelName(info.channel) + " level " +
+                                 std::to_string(info.level) + ": " + std::string(st.message()));
+    }
+    if (info.channel == Channel::kSaliency && selection.saliency_budget > 0) {
+      SM_ASSIGN_OR_RETURN(bytes, mapstore::TruncateSaliency(bytes, selection.saliency_budget));
+    }
+    out.blobs.push_back({info.channel, info.level, std::move(bytes)});
+  }
+  return out;
+}
+
+bool ChunkCursor::Next(v1::BlobChunk* out) {
+  while (payload_ && blob_ < payload_->blobs.size()) {
+    const mapstore::EncodedBlob& b = payload_->blobs[blob_];
+    if (offset_ >= b.bytes.size() && !(b.bytes.empty() && offset_ == 0)) {
+      ++blob_;
+      offset_ = 0;
+      continue;
+    }
+    const size_t n = std::min(chunk_bytes_, b.bytes.size() - offset_);
+    out->set_sphere_id(payload_->header.id);
+    out->set_channel(proto::ToProto(b.channel));
+    out->set_level(b.level);
+    out->set_offset(offset_);
+    out->set_total_size(b.bytes.size());
+    out->set_data(b.bytes.data() + offset_, n);
+    offset_ += n;
+    if (n == 0) {  // an empty blob still gets one message
+      ++blob_;
+      offset_ = 0;
+    }
+    return true;
+  }
+  return false;
+}
+
+}  // namespace spheremap::server

@@ -1,0 +1,84 @@
+#include "server/stream_planner.h"
+
+#include <algorithm>
+#include <cmath>
+#include <unordered_set>
+
+namespace spheremap::server {
+
+Box3 PredictionBox(const StreamClientState& s) {
+  const Eigen::Vector3d end = s.position + s.velocity * s.horizon_s;
+  Box3 b;
+  b.min = s.position.cwiseMin(end).array() - s.radius;
+  b.max = s.position.cwiseMax(end).array() + s.radius;
+  return b;
+}
+
+StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandidate>& candidates,
+                      const PlannerOptions& o) {
+  struct Need {
+    const StreamCandidate* c;
+    double need_s;
+    double distance;
+  };
+  const double speed = s.velocity.norm();
+  const bool moving = speed >= o.min_speed;
+  std::vector<Need> needed;
+  needed.reserve(candidates.size());
+  for (const StreamCandidate& c : candidates) {
+    const Eigen::Vector3d rel = c.header.pose.translation - s.position;
+    double t_need = 0, d = rel.norm();
+    if (moving) {
+      const double t_star = std::clamp(rel.dot(s.velocity) / (speed * speed), 0.0, s.horizon_s);
+      d = (s.position + s.velocity * t_star - c.header.pose.translation).norm();
+      if (d > s.radius) continue;
+      t_need = std::max(0.0, t_star - std::sqrt(std::max(0.0, s.radius * s.radius - d * d)) / speed);
+    } else if (d > s.radius) {
+      continue;
+    }
+    needed.push_back({&c, t_need, rel.norm()});
+  }
+  std::sort(needed.begin(), needed.end(), [](const Need& a, const Need& b) {
+    return a.need_s != b.need_s ? a.need_s < b.need_s : a.distance < b.distance;
+  });
+
+  StreamPlan plan;
+  std::unordered_set<SphereId> keep;
+  std::vector<PlannedPush> pushes;
+  std::unordered_map<SphereId, int64_t> salient_bytes;
+  for (const Need& n : needed) {
+    const SphereHeader& h = n.c->header;
+    auto it = s.held.find(h.id);
+    const bool fresh = it != s.held.end() && it->second.revision == h.revision;
+    const Lod held = fresh ? it->second.lod : Lod::kNone;
+    if (held != Lod::kNone) {
+      keep.insert(h.id);
+      plan.kept_bytes += held == Lod::kFull ? n.c->full_bytes : n.c->salient_bytes;
+    }
+    if (held < Lod::kSalient && n.c->salient_bytes > 0) {
+      pushes.push_back({h.id, Lod::kSalient, n.need_s, n.c->salient_bytes});
+      salient_bytes[h.id] = n.c->salient_bytes;
+    }
+    if (held < Lod::kFull) pushes.push_back({h.id, Lod::kFull, n.need_s + o.full_lag_s, n.c->full_bytes});
+  }
+  std::stable_sort(pushes.begin(), pushes.end(),
+                   [](const PlannedPush& a, const PlannedPush& b) { return a.need_s < b.need_s; });
+  // A full push replaces the salient level in the cache: count the larger of the two per sphere.
+  int64_t used = plan.kept_bytes;
+  std::unordered_set<SphereId> salient_pushed;
+  for (const PlannedPush& p : pushes) {
+    int64_t cost = p.bytes;
+    if (p.lod == Lod::kFull && salient_pushed.count(p.id)) cost -= salient_bytes[p.id];
+    if (used + cost > s.budget_bytes) break;
+    used += cost;
+    if (p.lod == Lod::kSalient) salient_pushed.insert(p.id);
+    plan.pushes.push_back(p);
+  }
+  for (const auto& [id, h] : s.held) {
+    if (!keep.count(id)) plan.drops.push_back(id);
+  }
+  std::sort(plan.drops.begin(), plan.drops.end());
+  return plan;
+}
+
+}  // namespace spheremap::server

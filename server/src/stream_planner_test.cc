@@ -1,0 +1,97 @@
+#include "server/stream_planner.h"
+
+#include <gtest/gtest.h>
+
+namespace spheremap::server {
+namespace {
+
+// Spheres every 2 m along +x from x = -40 to 200, each 100 KB salient and 4 MB full.
+std::vector<StreamCandidate> Road() {
+  std::vector<StreamCandidate> c;
+  SphereId id = 1;
+  for (double x = -40; x <= 200; x += 2) {
+    StreamCandidate s;
+    s.header.id = id++;
+    s.header.revision = 1;
+    s.header.pose.translation = Eigen::Vector3d(x, 0, 0);
+    s.salient_bytes = 100000;
+    s.full_bytes = 4000000;
+    c.push_back(s);
+  }
+  return c;
+}
+
+SphereId IdAt(double x) { return static_cast<SphereId>((x + 40) / 2) + 1; }
+
+TEST(StreamPlanner, MovingClientGetsTheRouteAheadInOrderSalientFirst) {
+  StreamClientState s;
+  s.position = Eigen::Vector3d(0, 1, 0);
+  s.velocity = Eigen::Vector3d(20, 0, 0);
+  s.horizon_s = 3;
+  s.radius = 10;
+  s.budget_bytes = int64_t(64) << 20;
+  const StreamPlan plan = PlanStream(s, Road());
+  ASSERT_FALSE(plan.pushes.empty());
+  // Everything within 10 m of the path to x = 60 is needed; nothing behind beyond 10 m.
+  for (const PlannedPush& p : plan.pushes) {
+    EXPECT_GE(p.id, IdAt(-10));
+    EXPECT_LE(p.id, IdAt(70));
+  }
+  // Times of need never decrease, the first push is a salient level of a sphere needed now.
+  for (size_t i = 1; i < plan.pushes.size(); ++i) EXPECT_LE(plan.pushes[i - 1].need_s, plan.pushes[i].need_s);
+  EXPECT_EQ(plan.pushes.front().lod, Lod::kSalient);
+  EXPECT_EQ(plan.pushes.front().need_s, 0);
+  // A sphere 40 m ahead is needed about (40 - 10) / 20 = 1.5 s from now.
+  for (const PlannedPush& p : plan.pushes) {
+    if (p.id == IdAt(40) && p.lod == Lod::kSalient) EXPECT_NEAR(p.need_s, 1.5, 0.05);
+  }
+  // The budget holds: 64 MiB allows 16 full spheres at most.
+  int64_t bytes = 0;
+  for (const PlannedPush& p : plan.pushes) bytes += p.bytes;
+  EXPECT_LE(bytes, s.budget_bytes + 16 * 100000);
+}
+
+TEST(StreamPlanner, HeldSpheresAreKeptOrDroppedAndStaleOnesResent) {
+  StreamClientState s;
+  s.position = Eigen::Vector3d(100, 0, 0);
+  s.velocity = Eigen::Vector3d(10, 0, 0);
+  s.radius = 10;
+  s.held[IdAt(100)] = {1, Lod::kFull};   // needed, fresh: kept, not pushed
+  s.held[IdAt(102)] = {0, Lod::kFull};   // needed, stale revision: dropped and pushed again
+  s.held[IdAt(20)] = {1, Lod::kFull};    // far behind: dropped
+  const StreamPlan plan = PlanStream(s, Road());
+  auto dropped = [&](SphereId id) { return std::count(plan.drops.begin(), plan.drops.end(), id) > 0; };
+  auto pushed = [&](SphereId id) {
+    return std::any_of(plan.pushes.begin(), plan.pushes.end(), [&](const PlannedPush& p) { return p.id == id; });
+  };
+  EXPECT_FALSE(dropped(IdAt(100)));
+  EXPECT_FALSE(pushed(IdAt(100)));
+  EXPECT_TRUE(dropped(IdAt(102)));
+  EXPECT_TRUE(pushed(IdAt(102)));
+  EXPECT_TRUE(dropped(IdAt(20)));
+  EXPECT_EQ(plan.kept_bytes, 4000000);
+}
+
+TEST(StreamPlanner, StationaryClientGetsItsSurroundingsNearestFirst) {
+  StreamClientState s;
+  s.position = Eigen::Vector3d(50.5, 0, 0);
+  s.radius = 5;
+  const StreamPlan plan = PlanStream(s, Road());
+  ASSERT_FALSE(plan.pushes.empty());
+  EXPECT_EQ(plan.pushes[0].id, IdAt(50));  // 0.5 m away
+  EXPECT_EQ(plan.pushes[1].id, IdAt(52));
+  for (const PlannedPush& p : plan.pushes) EXPECT_LE(std::abs(p.id - IdAt(50)), 3);
+}
+
+TEST(StreamPlanner, TinyBudgetStillSendsTheMostUrgentSalientLevels) {
+  StreamClientState s;
+  s.velocity = Eigen::Vector3d(20, 0, 0);
+  s.radius = 10;
+  s.budget_bytes = 350000;
+  const StreamPlan plan = PlanStream(s, Road());
+  ASSERT_EQ(plan.pushes.size(), 3u);
+  for (const PlannedPush& p : plan.pushes) EXPECT_EQ(p.lod, Lod::kSalient);
+}
+
+}  // namespace
+}  // namespace spheremap::server

@@ -1,0 +1,301 @@
+// StreamSpheres: the bidirectional predictive stream (see server/stream_planner.h for the plan).
+//
+// Reads: each client message replaces the client state (pose, velocity, held spheres, budget).
+// Work: one task at a time on the worker pool re-plans when the state changed and loads the next
+// planned sphere into the outbox (header message, chunk messages, completion message).
+// Writes: one in flight, from the outbox. The stream ends when the client half-closes, cancels or
+// goes away, on an invalid message, over the update-rate limit, or when the server drains (after
+// the sphere being sent).
+
+#include <algorithm>
+#include <cmath>
+#include <deque>
+#include <mutex>
+#include <unordered_map>
+
+#include "map_service.h"
+#include "proto/convert.h"
+#include "server/stream_planner.h"
+#include "sphere_payload.h"
+
+namespace spheremap::server {
+namespace {
+
+using Req = v1::StreamSpheresRequest;
+using Resp = v1::StreamSpheresResponse;
+using Clock = std::chrono::steady_clock;
+
+class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp> {
+ public:
+  StreamSpheresReactor(MapServiceImpl* service, grpc::CallbackServerContext* ctx)
+      : service_(service), ctx_(ctx), start_(Clock::now()) {
+    if (service_->draining()) {
+      std::unique_lock<std::mutex> lock(mu_);
+      fail_ = grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down");
+      reads_done_ = true;
+      Pump(lock);
+      return;
+    }
+    StartRead(&req_);
+  }
+
+  void OnReadDone(bool ok) override {
+    std::unique_lock<std::mutex> lock(mu_);
+    if (!ok) {
+      reads_done_ = true;
+      Pump(lock);
+      return;
+    }
+    const auto now = Clock::now();
+    if (now - window_start_ > std::chrono::seconds(1)) {
+      window_start_ = now;
+      window_updates_ = 0;
+    }
+    if (++window_updates_ > service_->limits().max_stream_updates_per_s) {
+      fail_ = grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                           "stream update rate over the server limit of " +
+                               std::to_string(service_->limits().max_stream_updates_per_s) + " per second");
+      reads_done_ = true;
+      Pump(lock);
+      return;
+    }
+    if (Status st = Apply(req_); !st.ok()) {
+      fail_ = proto::ToGrpc(st);
+      reads_done_ = true;
+      Pump(lock);
+      return;
+    }
+    state_changed_ = true;
+    StartRead(&req_);
+    Pump(lock);
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::unique_lock<std::mutex> lock(mu_);
+    write_in_flight_ = false;
+    if (!ok) gone_ = true;
+    Pump(lock);
+  }
+
+  void OnCancel() override {
+    std::unique_lock<std::mutex> lock(mu_);
+    gone_ = true;
+    Pump(lock);
+  }
+
+  void OnDone() override { delete this; }
+
+ private:
+  // Validates and applies a client message. REQUIRES: mu_ held.
+  Status Apply(const Req& r) {
+    if (!store_) {
+      if (r.map().empty()) return absl::InvalidArgumentError("the first StreamSpheres message must name the map");
+      map_ = r.map();
+      SM_ASSIGN_OR_RETURN(store_, service_->registry().Get(r.map()));
+      for (int c : r.channels()) {
+        SM_ASSIGN_OR_RETURN(Channel ch, proto::FromProto(static_cast<v1::Channel>(c)));
+        full_.channels.push_back(ch);
+      }
+    } else if (!r.map().empty() && r.map() != map_) {
+      return absl::InvalidArgumentError("a stream serves one map");
+    }
+    SM_ASSIGN_OR_RETURN(Pose pose, proto::FromProto(r.pose()));
+    SM_ASSIGN_OR_RETURN(Eigen::Vector3d v, proto::FromProto(r.velocity()));
+    if (v.norm() > 200) return absl::InvalidArgumentError("velocity over 200 m/s");
+    if (r.budget_bytes() < 0) return absl::InvalidArgumentError("budget_bytes must be >= 0");
+    if (!std::isfinite(r.horizon_s()) || r.horizon_s() < 0 || r.horizon_s() > 60) {
+      return absl::InvalidArgumentError("horizon_s must be in [0, 60] (0 = 3 s)");
+    }
+    if (!std::isfinite(r.radius()) || r.radius() < 0 || r.radius() > 1000) {
+      return absl::InvalidArgumentError("radius must be in [0, 1000] m (0 = 30 m)");
+    }
+    state_.position = pose.translation;
+    state_.velocity = v;
+    state_.budget_bytes = r.budget_bytes() > 0 ? r.budget_bytes() : int64_t(64) << 20;
+    state_.horizon_s = r.horizon_s() > 0 ? r.horizon_s() : 3.0;
+    state_.radius = r.radius() > 0 ? r.radius() : 30.0;
+    state_.held.clear();
+    for (const v1::HeldSphere& h : r.held()) {
+      state_.held[h.id()] = HeldState{h.revision(), static_cast<Lod>(std::clamp(static_cast<int>(h.lod()), 0, 2))};
+    }
+    // Pushes the client confirms are no longer ours to remember; ones it never reported after a
+    // while it has evicted.
+    const auto now = Clock::now();
+    for (auto it = sent_.begin(); it != sent_.end();) {
+      const bool reported = state_.held.count(it->first) > 0;
+      if (reported || now - it->second.when > std::chrono::seconds(2)) {
+        it = sent_.erase(it);
+      } else {
+        ++it;
+      }
+    }
+    return absl::OkStatus();
+  }
+
+  bool Stopping() const { return gone_ || !fail_.ok() || reads_done_ || service_->draining(); }
+  bool HaveWork() const { return state_changed_ || !pending_.empty(); }
+
+  // Moves the stream forward. REQUIRES: mu_ held (through `lock`).
+  void Pump(std::unique_lock<std::mutex>& lock) {
+    if (finished_) return;
+    if (!gone_ && !write_in_flight_ && !outbox_.empty()) {
+      current_ = std::move(outbox_.front());
+      outbox_.pop_front();
+      write_in_flight_ = true;
+      bytes_out_ += static_cast<int64_t>(current_.ByteSizeLong());
+      StartWrite(&current_);
+    }
+    if (Stopping()) {
+      // Finish once nothing is in flight: after a failure or cancellation at once, otherwise after
+      // the sphere being sent (the outbox) has gone out.
+      const bool drained = outbox_.empty() || gone_ || !fail_.ok();
+      if (!task_running_ && !write_in_flight_ && drained) {
+        finished_ = true;
+        grpc::Status st = !fail_.ok() ? fail_
+                          : gone_     ? grpc::Status(grpc::StatusCode::CANCELLED, "client went away")
+                                      : grpc::Status::OK;
+        service_->Log("StreamSpheres", map_, ctx_, st, start_, bytes_out_);
+        lock.unlock();
+        Finish(st);
+      }
+      return;
+    }
+    if (!task_running_ && outbox_.empty() && HaveWork() && store_) {
+      task_running_ = true;
+      service_->pool().Submit([this] { Step(); });
+    }
+  }
+
+  // One unit of work on the pool: re-plan if needed, then load the next sphere into the outbox.
+  void Step() {
+    std::unique_lock<std::mutex> lock(mu_);
+    if (state_changed_) {
+      state_changed_ = false;
+      StreamClientState s = state_;
+      for (const auto& [id, sent] : sent_) s.held[id] = sent.held;  // in flight counts as held
+      lock.unlock();
+      std::vector<SphereId> drops;
+      std::deque<PlannedPush> pending;
+      Status st = Replan(s, &drops, &pending);
+      lock.lock();
+      if (!st.ok()) {
+        fail_ = proto::ToGrpc(st);
+      } else {
+        pending_ = std::move(pending);
+        if (!drops.empty()) {
+          Resp msg;
+          for (SphereId id : drops) {
+            msg.add_drop(id);
+            sent_.erase(id);
+          }
+          outbox_.push_back(std::move(msg));
+        }
+      }
+    }
+    if (fail_.ok() && !pending_.empty() && !gone_) {
+      const PlannedPush push = pending_.front();
+      pending_.pop_front();
+      lock.unlock();
+      std::deque<Resp> msgs;
+      LoadPush(push, &msgs);
+      lock.lock();
+      for (auto& m : msgs) outbox_.push_back(std::move(m));
+    }
+    task_running_ = false;
+    Pump(lock);
+  }
+
+  Status Replan(const StreamClientState& s, std::vector<SphereId>* drops, std::deque<PlannedPush>* pending) {
+    SM_ASSIGN_OR_RETURN(std::vector<SphereHeader> near, store_->SpheresInBox(PredictionBox(s)));
+    if (near.size() > service_->limits().max_stream_candidates) {
+      std::nth_element(near.begin(), near.begin() + service_->limits().max_stream_candidates, near.end(),
+                       [&](const SphereHeader& a, const SphereHeader& b) {
+                         return (a.pose.translation - s.position).squaredNorm() <
+                                (b.pose.translation - s.position).squaredNorm();
+                       });
+      near.resize(service_->limits().max_stream_candidates);
+    }
+    std::vector<StreamCandidate> candidates;
+    candidates.reserve(near.size());
+    BlobSelection salient;
+    salient.channels = {Channel::kSalientPoints};
+    for (SphereHeader& h : near) {
+      StreamCandidate c;
+      c.salient_bytes = SelectedBytes(h, salient);
+      c.full_bytes = SelectedBytes(h, full_);
+      c.header = std::move(h);
+      candidates.push_back(std::move(c));
+    }
+    StreamPlan plan = PlanStream(s, candidates);
+    *drops = std::move(plan.drops);
+    pending->assign(plan.pushes.begin(), plan.pushes.end());
+    return absl::OkStatus();
+  }
+
+  // Loads one planned push into messages. A sphere deleted meanwhile is skipped; a corrupt one is
+  // skipped and counted (DATA_LOSS affects that sphere only; the stream goes on).
+  void LoadPush(const PlannedPush& push, std::deque<Resp>* msgs) {
+    BlobSelection sel = full_;
+    if (push.lod == Lod::kSalient) sel.channels = {Channel::kSalientPoints};
+    auto payload = LoadSphere(*store_, push.id, sel);
+    if (!payload.ok()) {
+      if (!absl::IsNotFound(payload.status())) ++corrupt_;
+      return;
+    }
+    Resp head;
+    proto::ToProto(payload->header, head.mutable_header());
+    head.set_lod(push.lod == Lod::kSalient ? v1::LOD_SALIENT : v1::LOD_FULL);
+    head.set_predicted_need_s(push.need_s);
+    msgs->push_back(std::move(head));
+    ChunkCursor cursor(&*payload, service_->limits().chunk_bytes);
+    for (;;) {
+      Resp m;
+      if (!cursor.Next(m.mutable_chunk())) break;
+      msgs->push_back(std::move(m));
+    }
+    Resp done;
+    done.set_sphere_complete(true);
+    msgs->push_back(std::move(done));
+    std::lock_guard<std::mutex> lock(mu_);
+    sent_[push.id] = Sent{HeldState{payload->header.revision, push.lod}, Clock::now()};
+  }
+
+  struct Sent {
+    HeldState held;
+    Clock::time_point when;
+  };
+
+  MapServiceImpl* service_;
+  grpc::CallbackServerContext* ctx_;
+  const Clock::time_point start_;
+  std::mutex mu_;
+  Req req_;
+  Resp current_;
+  std::string map_;
+  std::shared_ptr<mapstore::MapStore> store_;
+  BlobSelection full_;
+  StreamClientState state_;
+  bool state_changed_ = false;
+  std::unordered_map<SphereId, Sent> sent_;
+  std::deque<PlannedPush> pending_;
+  std::deque<Resp> outbox_;
+  bool write_in_flight_ = false;
+  bool task_running_ = false;
+  bool reads_done_ = false;
+  bool gone_ = false;
+  bool finished_ = false;
+  grpc::Status fail_;
+  Clock::time_point window_start_ = Clock::now();
+  int window_updates_ = 0;
+  int64_t bytes_out_ = 0;
+  int64_t corrupt_ = 0;
+};
+
+}  // namespace
+
+grpc::ServerBidiReactor<v1::StreamSpheresRequest, v1::StreamSpheresResponse>* MapServiceImpl::StreamSpheres(
+    grpc::CallbackServerContext* ctx) {
+  return new StreamSpheresReactor(this, ctx);
+}
+
+}  // namespace spheremap::server

@@ -1,0 +1,40 @@
+#pragma once
+// A fixed pool of threads with a bounded queue: the server's database work runs here, never on
+// gRPC's own callback threads. TrySubmit refuses (returns false) when the queue is full, so an
+// overloaded server answers RESOURCE_EXHAUSTED at once instead of queueing without bound.
+// Thread-safety: every method may be called from any thread.
+
+#include <condition_variable>
+#include <deque>
+#include <functional>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+namespace spheremap::server {
+
+class WorkerPool {
+ public:
+  WorkerPool(int threads, size_t max_queue);
+  ~WorkerPool();  // runs what is queued, then joins
+  WorkerPool(const WorkerPool&) = delete;
+  WorkerPool& operator=(const WorkerPool&) = delete;
+
+  bool TrySubmit(std::function<void()> task);
+  // Submits even past the queue bound (work that must not be dropped: a stream's next step).
+  void Submit(std::function<void()> task);
+  size_t queued() const;
+  int threads() const { return static_cast<int>(threads_.size()); }
+
+ private:
+  void Loop();
+
+  mutable std::mutex mu_;
+  std::condition_variable cv_;
+  std::deque<std::function<void()>> queue_;
+  size_t max_queue_;
+  bool stop_ = false;
+  std::vector<std::thread> threads_;
+};
+
+}  // namespace spheremap::server
