@@ -11,6 +11,7 @@
 #include <iostream>
 
 #include <CLI/CLI.hpp>
+#include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
 #include "server/map_server.h"
@@ -53,6 +54,7 @@ int main(int argc, char** argv) {
   o.maps_dir = maps_dir;
   o.max_receive_message_bytes = max_message_mib << 20;
   o.max_send_message_bytes = max_message_mib << 20;
+  spdlog::set_default_logger(spdlog::stderr_color_mt("spheremapd"));
   spdlog::set_level(spdlog::level::from_str(log_level));
   if (log_json) {
     spdlog::set_pattern(R"({"time":"%Y-%m-%dT%H:%M:%S.%e%z","level":"%l",%v})");

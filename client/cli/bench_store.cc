@@ -16,6 +16,7 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "bench_util.h"
 #include "cli_util.h"
 #include "commands.h"
 #include "localizer/reference.h"
@@ -31,61 +32,6 @@ namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 using nlohmann::json;
 
-double Ms(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
-
-// Median wall time (ms) of `reps` calls of f.
-template <typename F>
-double TimeMs(int reps, F&& f) {
-  std::vector<double> t;
-  for (int i = 0; i < reps; ++i) {
-    const auto a = Clock::now();
-    f();
-    t.push_back(Ms(a, Clock::now()));
-  }
-  std::sort(t.begin(), t.end());
-  return t[t.size() / 2];
-}
-
-double Percentile(std::vector<double> v, double p) {
-  std::sort(v.begin(), v.end());
-  return v[std::min(v.size() - 1, static_cast<size_t>(p * v.size()))];
-}
-
-// Positions along a street grid (100 m blocks, one sphere every 2 m), like a mapped city.
-Eigen::Vector3d StreetPosition(int64_t i, int64_t streets_per_axis) {
-  const int64_t per_street = 50 * streets_per_axis;  // 2 m spacing over 100 m per block
-  const int64_t street = i / per_street, along = i % per_street;
-  const bool x_street = street % 2 == 0;
-  const double fixed = 100.0 * (street / 2), run = 2.0 * along;
-  return x_street ? Eigen::Vector3d(run, fixed + 3.0, 2.2) : Eigen::Vector3d(fixed + 3.0, run + 1.0, 2.2);
-}
-
-Status BuildHeaderMap(const fs::path& path, int64_t n, json* out) {
-  mapstore::Options o;
-  o.error_if_exists = true;
-  SM_ASSIGN_OR_RETURN(auto store, mapstore::MapStore::Open(o, path));
-  const int64_t streets = std::max<int64_t>(2, static_cast<int64_t>(std::ceil(std::sqrt(n / 100.0))) * 2);
-  const auto t0 = Clock::now();
-  const int64_t batch_size = 20000;
-  for (int64_t start = 0; start < n; start += batch_size) {
-    mapstore::WriteBatch b;
-    for (int64_t i = start; i < std::min(n, start + batch_size); ++i) {
-      SphereHeader h;
-      h.id = i + 1;
-      h.pose.translation = StreetPosition(i, streets);
-      h.camera = CameraModel::Equirectangular(2048, 1024);
-      h.num_levels = 3;
-      h.provenance = "bench";
-      b.PutSphere(std::move(h), {});
-    }
-    SM_RETURN_IF_ERROR(store->Write(b).status());
-  }
-  const double s = Ms(t0, Clock::now()) / 1000.0;
-  (*out)["ingest_headers_per_s"] = n / s;
-  (*out)["build_s"] = s;
-  return absl::OkStatus();
-}
-
 Status BenchQueries(const fs::path& path, int64_t n, int queries, json* out) {
   mapstore::Options o;
   o.read_only = true;
@@ -99,7 +45,7 @@ Status BenchQueries(const fs::path& path, int64_t n, int queries, json* out) {
   }
   (*out)["open_ms"] = Percentile(open_ms, 0.5);
   SM_ASSIGN_OR_RETURN(auto store, mapstore::MapStore::Open(o, path));
-  const int64_t streets = std::max<int64_t>(2, static_cast<int64_t>(std::ceil(std::sqrt(n / 100.0))) * 2);
+  const int64_t streets = StreetsFor(n);
   std::mt19937_64 rng(42);
   std::uniform_int_distribution<int64_t> pick(0, n - 1);
   std::uniform_real_distribution<double> jitter(-6, 6);

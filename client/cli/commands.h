@@ -14,5 +14,8 @@ int RunEval(int argc, char** argv);
 int RunBenchRegister(int argc, char** argv);
 int RunBenchPeers(int argc, char** argv);
 int RunRegister(int argc, char** argv);
+int RunLocalize(int argc, char** argv);
+int RunIngest(int argc, char** argv);
+int RunBenchServer(int argc, char** argv);
 
 }  // namespace spheremap::cli

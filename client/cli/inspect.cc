@@ -1,11 +1,15 @@
 // spheremap inspect MAP.db [--json] [--tiles]
+// spheremap inspect --server ADDR --map NAME [--json] [--tiles]
 
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
 
 #include <cstdio>
+#include <map>
+#include <tuple>
 
 #include "cli_util.h"
+#include "client/map_client.h"
 #include "commands.h"
 #include "mapstore/blob.h"
 #include "mapstore/map_store.h"
@@ -15,26 +19,66 @@ namespace spheremap::cli {
 int RunInspect(int argc, char** argv) {
   CLI::App app{"Map info, tiles, sphere counts, sizes per channel and level, edges."};
   app.name("spheremap inspect");
-  std::string path;
+  std::string path, server, map_name;
   bool json = false, tiles = false, verbose = false, quiet = false;
-  app.add_option("map", path, "map database")->required();
+  app.add_option("map", path, "map database (or --server and --map)");
+  app.add_option("--server", server, "inspect a map served by spheremapd at this address");
+  app.add_option("--map", map_name, "with --server: the map's name");
   app.add_flag("--tiles", tiles, "list every tile");
   app.add_flag("--json", json, "print JSON on stdout");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(verbose, quiet);
-  mapstore::Options o;
-  o.read_only = true;
-  o.create_if_missing = false;
-  auto store = mapstore::MapStore::Open(o, path);
-  if (!store.ok()) return Fail(store.status(), "inspect " + path);
-  auto info = (*store)->GetMapInfo();
-  if (!info.ok()) return Fail(info.status(), "inspect");
-  auto stats = (*store)->GetStats();
-  if (!stats.ok()) return Fail(stats.status(), "inspect");
-  auto tile_list = (*store)->TilesInBox();
-  if (!tile_list.ok()) return Fail(tile_list.status(), "inspect");
+  if (path.empty() == server.empty() || server.empty() != map_name.empty()) {
+    return Fail(absl::InvalidArgumentError("give a map file, or --server and --map"), "inspect");
+  }
+  Result<MapInfo> info;
+  Result<mapstore::MapStats> stats;
+  Result<std::vector<TileInfo>> tile_list;
+  bool remote = !server.empty();
+  if (remote) {
+    // Over the wire: the map's info and tiles, and the per-channel sizes summed from the headers.
+    client::ClientOptions co;
+    co.address = server;
+    co.map = map_name;
+    auto c = client::MapClient::Connect(co);
+    if (!c.ok()) return Fail(c.status(), "inspect --server");
+    info = (*c)->GetMapInfo();
+    if (!info.ok()) return Fail(info.status(), "inspect: map '" + map_name + "' at " + server);
+    tile_list = (*c)->ListTiles();
+    if (!tile_list.ok()) return Fail(tile_list.status(), "inspect");
+    mapstore::MapStats st;
+    std::map<std::tuple<int, int, int>, mapstore::ChannelStat> by;
+    for (const TileInfo& t : *tile_list) {
+      auto tile = (*c)->GetTile(t.key);
+      if (!tile.ok()) return Fail(tile.status(), "inspect");
+      for (const SphereHeader& h : tile->second) {
+        for (const BlobInfo& b : h.blobs) {
+          auto& cs = by[{static_cast<int>(b.channel), b.level, b.codec}];
+          cs.channel = b.channel;
+          cs.level = b.level;
+          cs.codec = b.codec;
+          ++cs.blobs;
+          cs.bytes += b.bytes;
+        }
+      }
+    }
+    for (auto& [k, cs] : by) st.channels.push_back(cs);
+    stats = st;
+  } else {
+    mapstore::Options o;
+    o.read_only = true;
+    o.create_if_missing = false;
+    auto store = mapstore::MapStore::Open(o, path);
+    if (!store.ok()) return Fail(store.status(), "inspect " + path);
+    info = (*store)->GetMapInfo();
+    if (!info.ok()) return Fail(info.status(), "inspect");
+    stats = (*store)->GetStats();
+    if (!stats.ok()) return Fail(stats.status(), "inspect");
+    tile_list = (*store)->TilesInBox();
+    if (!tile_list.ok()) return Fail(tile_list.status(), "inspect");
+  }
 
   nlohmann::json j;
   j["name"] = info->name;
@@ -49,14 +93,17 @@ int RunInspect(int argc, char** argv) {
   j["spheres"] = info->sphere_count;
   j["edges"] = info->edge_count;
   j["tiles"] = info->tile_count;
-  j["file_bytes"] = stats->file_bytes;
+  if (!remote) j["file_bytes"] = stats->file_bytes;
+  if (remote) j["server"] = server;
   if (info->sphere_count > 0) {
     j["bounds"] = {{"min", {info->bounds.min.x(), info->bounds.min.y(), info->bounds.min.z()}},
                    {"max", {info->bounds.max.x(), info->bounds.max.y(), info->bounds.max.z()}}};
   }
-  j["edges_by_kind"] = {{"odometry", stats->edges_by_kind[1]},
-                        {"loop_closure", stats->edges_by_kind[2]},
-                        {"external", stats->edges_by_kind[3]}};
+  if (!remote) {
+    j["edges_by_kind"] = {{"odometry", stats->edges_by_kind[1]},
+                          {"loop_closure", stats->edges_by_kind[2]},
+                          {"external", stats->edges_by_kind[3]}};
+  }
   int64_t total = 0;
   nlohmann::json channels = nlohmann::json::array();
   for (const auto& c : stats->channels) {

@@ -18,13 +18,16 @@ struct Command {
 constexpr Command kCommands[] = {
     {"synth", spheremap::cli::RunSynth, "generate the synthetic city: a mapping run and query runs"},
     {"build-gt", spheremap::cli::RunBuildGt, "make a map from a run with known (ground-truth) poses"},
-    {"inspect", spheremap::cli::RunInspect, "map info, tiles, sphere counts, sizes per channel, edges"},
+    {"inspect", spheremap::cli::RunInspect, "map info, tiles, sphere counts, sizes per channel, edges (file or server)"},
     {"export-cloud", spheremap::cli::RunExportCloud, "the map's 3-D points as a Draco (.drc) or PLY point cloud"},
     {"odometry", spheremap::cli::RunOdometry, "dense RGB-D odometry over a pinhole run, TUM trajectory out"},
     {"register", spheremap::cli::RunRegister, "one registration of a frame or sphere against a sphere or key-frame"},
+    {"localize", spheremap::cli::RunLocalize, "localise a pinhole or stereo run against a map served by spheremapd"},
+    {"ingest", spheremap::cli::RunIngest, "upload a local map into a map served by spheremapd"},
     {"eval", spheremap::cli::RunEval, "ATE and RPE of a trajectory against ground truth (TUM definitions)"},
     {"bench-store", spheremap::cli::RunBenchStore, "benchmark the map store: queries, open, codecs, ingest"},
     {"bench-register", spheremap::cli::RunBenchRegister, "speed of one registration in the paper's configuration"},
+    {"bench-server", spheremap::cli::RunBenchServer, "map server throughput and latency against bare gRPC"},
     {"bench-peers", spheremap::cli::RunBenchPeers, "relative-pose accuracy and speed against OpenCV and Open3D"},
 };
 

@@ -188,22 +188,46 @@ Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& dept
 
 Result<PreparedSphere> ReadPreparedSphere(mapstore::MapStore& store, SphereId id) {
   SM_ASSIGN_OR_RETURN(SphereHeader h, store.GetSphereHeader(id));
+  std::vector<mapstore::EncodedBlob> blobs;
+  for (const BlobInfo& b : h.blobs) {
+    if (b.channel == Channel::kSalientPoints) continue;
+    SM_ASSIGN_OR_RETURN(std::string bytes, store.GetBlob(id, b.channel, b.level));
+    blobs.push_back({b.channel, b.level, std::move(bytes)});
+  }
+  return DecodePreparedSphere(h, blobs);
+}
+
+Result<PreparedSphere> DecodePreparedSphere(const SphereHeader& h, const std::vector<mapstore::EncodedBlob>& blobs) {
+  auto find = [&](Channel c, int level) -> const mapstore::EncodedBlob* {
+    for (const auto& b : blobs) {
+      if (b.channel == c && b.level == level) return &b;
+    }
+    return nullptr;
+  };
+  auto need = [&](Channel c, int level) -> Result<const mapstore::EncodedBlob*> {
+    const mapstore::EncodedBlob* b = find(c, level);
+    if (!b) {
+      return absl::NotFoundError("sphere " + std::to_string(h.id) + ": no " + ChannelName(c) + " blob at level " +
+                                 std::to_string(level));
+    }
+    return b;
+  };
   PreparedSphere out;
-  auto rgb = mapstore::ReadImage(store, id, Channel::kRgb, 0);
-  if (rgb.ok()) {
-    out.rgb = std::move(*rgb);
-  } else if (!absl::IsNotFound(rgb.status())) {
-    return rgb.status();
+  if (const auto* rgb = find(Channel::kRgb, 0)) {
+    SM_ASSIGN_OR_RETURN(out.rgb, mapstore::DecodeImage(rgb->bytes));
   }
   for (int l = 0; l < h.num_levels; ++l) {
     ReferenceLevel lv;
     lv.camera = h.camera.AtLevel(l);
-    SM_ASSIGN_OR_RETURN(lv.intensity, mapstore::ReadImage(store, id, Channel::kIntensity, l));
-    SM_ASSIGN_OR_RETURN(lv.depth, mapstore::ReadDepth(store, id, l));
-    SM_ASSIGN_OR_RETURN(lv.saliency, mapstore::ReadSaliency(store, id, l));
+    SM_ASSIGN_OR_RETURN(const mapstore::EncodedBlob* gi, need(Channel::kIntensity, l));
+    SM_ASSIGN_OR_RETURN(const mapstore::EncodedBlob* gd, need(Channel::kDepth, l));
+    SM_ASSIGN_OR_RETURN(const mapstore::EncodedBlob* gs, need(Channel::kSaliency, l));
+    SM_ASSIGN_OR_RETURN(lv.intensity, mapstore::DecodeImage(gi->bytes));
+    SM_ASSIGN_OR_RETURN(lv.depth, mapstore::DecodeDepth(gd->bytes));
+    SM_ASSIGN_OR_RETURN(lv.saliency, mapstore::DecodeSaliency(gs->bytes));
     if (lv.intensity.width != lv.camera.width || lv.depth.width != lv.camera.width ||
         lv.intensity.height != lv.camera.height || lv.depth.height != lv.camera.height) {
-      return absl::DataLossError("sphere " + std::to_string(id) + " level " + std::to_string(l) +
+      return absl::DataLossError("sphere " + std::to_string(h.id) + " level " + std::to_string(l) +
                                  ": stored images do not match the camera model");
     }
     out.levels.push_back(std::move(lv));

@@ -443,6 +443,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
     Eigen::Matrix<double, 6, 6> adj;  // maps the update on T into the reference's own parameters
     size_t offset = 0;
     std::vector<uint32_t> active;     // selected reference points, raster order
+    size_t ref_index = 0;             // which of `references`
   };
   std::vector<float> residual, sample, jac[6], geo_residual, geo_jac[6];
   std::vector<uint8_t> geo_valid;
@@ -453,7 +454,17 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
     return result;
   }
   SE3d T = T_init;
-  float gain = 1.f, bias = 0.f;
+  // Brightness model and robust scale per reference (a previous frame shares the camera's light,
+  // a sphere of the map does not), or one for all (per_reference_statistics = false).
+  const size_t nrefs = references.size();
+  const bool per_ref = o.per_reference_statistics && nrefs > 1;
+  std::vector<float> gains(nrefs, 1.f), biases(nrefs, 0.f), sigmas(nrefs, 1.f);
+  for (const auto& r : references) {
+    if (!(r.weight >= 0) || !std::isfinite(r.weight)) {
+      result.message = "reference weights must be finite and >= 0";
+      return result;
+    }
+  }
   Eigen::Vector3d last_t_step = Eigen::Vector3d::Constant(1e9), last_r_step = Eigen::Vector3d::Constant(1e9);
   for (int l = levels - 1; l >= 0; --l) {
     if ((l < static_cast<int>(o.iterations.size()) ? o.iterations[l] : o.iterations.back()) == 0 &&
@@ -463,10 +474,11 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
     std::vector<Pair> pairs;
     size_t n = 0;
     const size_t budget = l < static_cast<int>(o.max_points.size()) ? o.max_points[l] : o.max_points.back();
-    for (const auto& r : references) {
+    for (size_t ri = 0; ri < references.size(); ++ri) {
+      const auto& r = references[ri];
       for (const auto& c : cameras) {
         Pair p{&r.reference->levels()[l], &c.frame->levels()[l], c.T_cam_rig, r.T_first_ref,
-               r.T_first_ref.inverse().Adj(), n, {}};
+               r.T_first_ref.inverse().Adj(), n, {}, ri};
         SelectVisible(*p.ref, p.cur->camera, p.T_cam_rig * T * p.T_first_ref, budget, &p.active);
         n += p.active.size();
         pairs.push_back(std::move(p));
@@ -507,7 +519,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
         const SE3d Tp = p.T_cam_rig * T * p.T_first_ref;
         WarpContext wc{*p.ref, *p.cur, Tp.rotationMatrix().cast<float>(), Tp.translation().cast<float>(),
                        o.jacobian == JacobianMode::kEsm, residual.data(), {}, p.offset, p.active.data(),
-                       sample.data(), gain, bias};
+                       sample.data(), gains[per_ref ? p.ref_index : 0], biases[per_ref ? p.ref_index : 0]};
         for (int k = 0; k < 6; ++k) wc.jac[k] = jac[k].data();
         if (geometric) {
           wc.geometric = true;
@@ -539,35 +551,51 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       result.warp_ms += ms_since(t_phase);
       t_phase = Clock::now();
       const MedianMad mm = HistogramMedianMad(spans);
+      // Per-reference statistics: each reference's residual spans.
+      std::vector<MedianMad> mms(nrefs, mm);
+      if (per_ref) {
+        for (size_t ri = 0; ri < nrefs; ++ri) {
+          std::vector<std::pair<const float*, size_t>> rs;
+          for (const Block& b : blocks) {
+            if (pairs[b.pair].ref_index == ri && b.count > 0) rs.push_back({residual.data() + b.begin, b.count});
+          }
+          if (!rs.empty()) mms[ri] = HistogramMedianMad(rs);
+        }
+      }
       result.robust_ms += ms_since(t_phase);
       t_phase = Clock::now();
       const float sigma = float(std::max(0.1, kMadToSigma * mm.mad));
+      for (size_t ri = 0; ri < nrefs; ++ri) sigmas[ri] = per_ref ? float(std::max(0.1, kMadToSigma * mms[ri].mad)) : sigma;
       if (o.affine_brightness) {
         // Gain and bias by matching the (Huber-weighted) mean and spread of I* and of the sampled I,
         // for the next iteration. Not the regression slope of I* on I: far from alignment the two
         // decorrelate and the slope shrinks towards 0 (measured: it then locks onto a flat image).
         // I* is recovered from the stored residual: I* = gain I + bias - e.
-        double sw = 0, sx = 0, sy = 0, sxx = 0, syy = 0;
-        const float k = kHuberK * sigma;
-        for (const Block& b : blocks) {
-          for (size_t i = b.begin; i < b.begin + b.count; ++i) {
-            const float e = residual[i], ae = std::abs(e);
-            const double wgt = ae <= k ? 1.0 : k / ae;
-            const double x = sample[i], y = double(gain) * x + bias - e;
-            sw += wgt;
-            sx += wgt * x;
-            sy += wgt * y;
-            sxx += wgt * x * x;
-            syy += wgt * y * y;
+        for (size_t ri = 0; ri < (per_ref ? nrefs : 1); ++ri) {
+          double sw = 0, sx = 0, sy = 0, sxx = 0, syy = 0;
+          const float k = kHuberK * sigmas[ri];
+          for (const Block& b : blocks) {
+            if (per_ref && pairs[b.pair].ref_index != ri) continue;
+            for (size_t i = b.begin; i < b.begin + b.count; ++i) {
+              const float e = residual[i], ae = std::abs(e);
+              const double wgt = ae <= k ? 1.0 : k / ae;
+              const double x = sample[i], y = double(gains[ri]) * x + biases[ri] - e;
+              sw += wgt;
+              sx += wgt * x;
+              sy += wgt * y;
+              sxx += wgt * x * x;
+              syy += wgt * y * y;
+            }
           }
-        }
-        const double mx = sx / sw, my = sy / sw;
-        const double vx = sxx / sw - mx * mx, vy = syy / sw - my * my;
-        if (vx > 1e-6 && vy > 1e-6) {
-          const double a = std::sqrt(vy / vx);
-          if (a > 0.2 && a < 5.0) {  // a plausible exposure change; else keep the last model
-            gain = float(a);
-            bias = float(my - a * mx);
+          if (sw <= 0) continue;
+          const double mx = sx / sw, my = sy / sw;
+          const double vx = sxx / sw - mx * mx, vy = syy / sw - my * my;
+          if (vx > 1e-6 && vy > 1e-6) {
+            const double a = std::sqrt(vy / vx);
+            if (a > 0.2 && a < 5.0) {  // a plausible exposure change; else keep the last model
+              gains[ri] = float(a);
+              biases[ri] = float(my - a * mx);
+            }
           }
         }
       }
@@ -586,7 +614,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
 #pragma omp parallel for num_threads(threads) schedule(static, 1) if (threads > 1)
       for (int b = 0; b < nblocks; ++b) {
         normals[b] = Accumulate(residual.data(), contexts[0].jac, blocks[b].begin, blocks[b].begin + blocks[b].count,
-                                sigma, o.loss);
+                                sigmas[pairs[blocks[b].pair].ref_index], o.loss);
         if (geometric) {
           geo_normals[b] = Accumulate(geo_residual.data(), contexts[0].geo_jac, blocks[b].begin,
                                       blocks[b].begin + blocks[b].count, sigma_g, o.loss, geo_valid.data());
@@ -594,7 +622,9 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       }
       // Joint cost: each kind of residual normalised by its own variance (photometric alone
       // needs no normalisation: the solution does not depend on the scale).
-      const double wp = geometric ? o.photometric_weight / (double(sigma) * sigma) : 1.0;
+      // With per-reference statistics each reference's residuals are normalised by their own
+      // variance, then weighted by the reference's weight.
+      const bool normalise = geometric || per_ref;
       const double wg = geometric ? o.geometric_weight / (double(sigma_g) * sigma_g) : 0.0;
       Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
       Eigen::Matrix<double, 6, 1> g = Eigen::Matrix<double, 6, 1>::Zero();
@@ -605,6 +635,8 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
         // update is on T: T exp(d) T_first_k = T T_first_k exp(Adj(T_first_k^-1) d).
         const Pair& p = pairs[blocks[b].pair];
         const Normal& nb = normals[b];
+        const double sr = sigmas[p.ref_index];
+        const double wp = references[p.ref_index].weight * (normalise ? o.photometric_weight / (sr * sr) : 1.0);
         H += wp * (p.adj.transpose() * nb.H * p.adj);
         g += wp * (p.adj.transpose() * nb.g);
         if (geometric) {
@@ -657,9 +689,10 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
         result.final_cost = cost / double(m);
         result.inlier_ratio = double(inliers) / double(m);
         // Photometric only: H is unnormalised, the covariance is sigma^2 H^-1; joint: H^-1.
-        result.covariance = geometric ? Eigen::Matrix<double, 6, 6>(H.inverse()) : Eigen::Matrix<double, 6, 6>(double(sigma) * sigma * H.inverse());
-        result.gain = gain;
-        result.bias = bias;
+        result.covariance = normalise ? Eigen::Matrix<double, 6, 6>(H.inverse())
+                                      : Eigen::Matrix<double, 6, 6>(double(sigma) * sigma * H.inverse());
+        result.gain = gains[0];
+        result.bias = biases[0];
       }
       if (last_t_step.norm() < o.min_translation_step && last_r_step.norm() < o.min_rotation_step) break;
     }

@@ -249,6 +249,10 @@ TEST_P(MapStoreTest, TilesTrackRevisionsAndContent) {
   ASSERT_OK_AND_ASSIGN(auto of_tile, store_->SpheresOfTile({1, 0}));
   ASSERT_EQ(of_tile.size(), 1u);
   EXPECT_EQ(of_tile[0].id, 2);
+  // Listings carry each sphere's blob list (what a server needs to plan a stream).
+  EXPECT_EQ(of_tile[0].blobs.size(), MakeBlobs(2).size());
+  ASSERT_OK_AND_ASSIGN(auto in_box, store_->SpheresInBox(Box3()));
+  for (const auto& h : in_box) EXPECT_EQ(h.blobs.size(), MakeBlobs(1).size());
 }
 
 TEST_P(MapStoreTest, IteratorVisitsAllInOrder) {

@@ -824,6 +824,7 @@ Result<std::vector<SphereHeader>> SqliteMapStore::SpheresInBox(const Box3& box) 
   std::vector<SphereHeader> out;
   SM_RETURN_IF_ERROR(SpheresInBoxOn(*c, box, &out));
   std::sort(out.begin(), out.end(), [](const SphereHeader& a, const SphereHeader& b) { return a.id < b.id; });
+  for (auto& h : out) SM_RETURN_IF_ERROR(FillBlobInfo(*c, &h));
   return out;
 }
 
@@ -968,6 +969,7 @@ Result<std::vector<TileInfo>> SqliteMapStore::TilesChangedSince(Revision since) 
 
 Result<std::vector<SphereHeader>> SqliteMapStore::SpheresOfTile(TileKey key) {
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
+  ReadTransaction txn(*c);
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("SELECT " SPHERE_COLUMNS " FROM tiles t JOIN spheres s ON s.tile_id = t.id"
                                                    " WHERE t.tx = ? AND t.ty = ? ORDER BY s.id"));
   StatementReset reset(s);
@@ -980,6 +982,7 @@ Result<std::vector<SphereHeader>> SqliteMapStore::SpheresOfTile(TileKey key) {
   if (out.empty()) {
     return absl::NotFoundError("no tile (" + std::to_string(key.tx) + ", " + std::to_string(key.ty) + ")");
   }
+  for (auto& h : out) SM_RETURN_IF_ERROR(FillBlobInfo(*c, &h));
   return out;
 }
 
@@ -1015,6 +1018,7 @@ Result<Graph> SqliteMapStore::GraphInBox(const Box3& box) {
   Graph g;
   SM_RETURN_IF_ERROR(SpheresInBoxOn(*c, box, &g.spheres));
   std::sort(g.spheres.begin(), g.spheres.end(), [](const auto& a, const auto& b) { return a.id < b.id; });
+  for (auto& h : g.spheres) SM_RETURN_IF_ERROR(FillBlobInfo(*c, &h));
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("SELECT id, from_id, to_id, kind, x, y, z, qx, qy, qz, qw, information"
                                                    " FROM edges WHERE from_id = ?1 OR to_id = ?1"));
   std::vector<Edge> edges;

@@ -60,6 +60,9 @@ struct EncodeOptions {
 // The prepared sphere stored in a map (the inverse of EncodeReference + PutSphere): intensity,
 // depth and saliency of every level, RGB when stored; the salient-only level is not read.
 Result<PreparedSphere> ReadPreparedSphere(mapstore::MapStore& store, SphereId id);
+// The same from blobs received over the wire (a client's cache): intensity, depth and saliency of
+// every level of `header` must be among `blobs`; RGB is decoded when present.
+Result<PreparedSphere> DecodePreparedSphere(const SphereHeader& header, const std::vector<mapstore::EncodedBlob>& blobs);
 
 // The blobs of a prepared sphere, ready for WriteBatch::PutSphere.
 Result<std::vector<mapstore::EncodedBlob>> EncodeReference(const PreparedSphere& sphere, const EncodeOptions& options = {});

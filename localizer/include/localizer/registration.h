@@ -67,6 +67,12 @@ struct RegistrationOptions {
   // Weight of the photometric residual in the joint cost (with geometric_weight > 0). Default 1;
   // 0 registers on depth alone (textureless scenes, checks).
   double photometric_weight = 1;
+  // RegisterMulti with several references: a robust scale and (with affine_brightness) a
+  // brightness model per reference, each reference's residuals normalised by its own variance.
+  // A previous frame (model + odometry, 5.3) shares the camera's light and noise, a map sphere
+  // does not: with one scale for all, the sphere's larger residuals are weighted as outliers and
+  // the estimate drifts with the odometry. Default true; false shares one of each.
+  bool per_reference_statistics = true;
 };
 
 // The reference side, prepared once per sphere: per level, structure-of-arrays of the salient
@@ -149,6 +155,7 @@ RegistrationResult Register(const RegistrationReference& reference, const Curren
 struct ReferenceInput {
   const RegistrationReference* reference = nullptr;  // not owned
   SE3d T_first_ref;                                   // identity for the first reference
+  double weight = 1.0;                                // scales this reference's normal equations
 };
 // One camera of a rig (stereo pair, multi-camera rig), with its extrinsics T_cam_rig.
 struct CameraInput {
@@ -156,7 +163,8 @@ struct CameraInput {
   SE3d T_cam_rig;
 };
 // All references against all cameras in one system: the result's T_cur_ref is T_rig_first (the
-// rig's frame from the first reference's frame). The robust scale is shared by all residuals.
+// rig's frame from the first reference's frame). Robust scale and brightness model: per reference
+// (RegistrationOptions::per_reference_statistics); the result's gain and bias are the first's.
 RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, const std::vector<CameraInput>& cameras,
                                  const SE3d& T_rig_first_init, const RegistrationOptions& options = {});
 

@@ -159,7 +159,8 @@ class MapStore {
   // The blob of one channel and level exactly as stored (no decode).
   virtual Result<std::string> GetBlob(SphereId id, Channel channel, int level) = 0;
 
-  // The k spheres nearest to `position` (map frame) within `radius` metres, nearest first.
+  // The k spheres nearest to `position` (map frame) within `radius` metres, nearest first. The
+  // headers carry no blob list (GetSphereHeader has it); every other read fills it.
   virtual Result<std::vector<Neighbor>> Nearest(const Eigen::Vector3d& position, int k,
                                                 double radius = std::numeric_limits<double>::infinity()) = 0;
   virtual Result<std::vector<SphereHeader>> SpheresInBox(const Box3& box) = 0;

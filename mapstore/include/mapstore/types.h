@@ -161,7 +161,7 @@ struct SphereHeader {
   std::string provenance;    // free text: run, frame, builder
   TileKey tile;              // filled by the store
   Revision revision = 0;     // map revision that last wrote this sphere; filled by the store
-  std::vector<BlobInfo> blobs;  // filled by the store on read
+  std::vector<BlobInfo> blobs;  // filled by the store on read (not by Nearest, the fast path)
 };
 
 struct Box3 {

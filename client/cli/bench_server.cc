@@ -1,0 +1,422 @@
+// spheremap bench-server: the map server's figures (docs/PERFORMANCE.md), each against bare gRPC
+// measured in the same run on the same machine:
+//   * QueryNearest (k = 4) on a map of N header-only spheres (default 1,000,000) with C concurrent
+//     clients (default 16, one channel each) on loopback: QPS, p50, p99; against a bare echo RPC
+//     with the same request and response sizes.
+//   * GetSphere of full 2048x1024 spheres (every channel): MB/s; against a bare server stream of
+//     the same bytes in the same chunk size.
+//   * StreamSpheres: a client moving at 20 m/s along a synthetic city map (spheres every 2 m) with
+//     a 64 MiB cache, localiser ticks at 30 Hz: stalls, bytes per metre.
+
+#include <CLI/CLI.hpp>
+#include <spdlog/spdlog.h>
+
+#include <atomic>
+#include <random>
+#include <thread>
+
+#include <grpcpp/grpcpp.h>
+
+#include "bench_util.h"
+#include "cli_util.h"
+#include "client/map_client.h"
+#include "client/sphere_streamer.h"
+#include "commands.h"
+#include "localizer/mapping/build_gt.h"
+#include "localizer/reference.h"
+#include "localizer/synth/runs.h"
+#include "localizer/synth/world.h"
+#include "mapstore/map_store.h"
+#include "server/map_server.h"
+#include "spheremap/v1/map_service.grpc.pb.h"
+
+namespace spheremap::cli {
+namespace {
+
+namespace fs = std::filesystem;
+namespace v1 = ::spheremap::v1;
+using nlohmann::json;
+
+// The bare baseline: echo replies inline on gRPC's callback threads, no database, no pool.
+class EchoImpl final : public v1::EchoService::CallbackService {
+ public:
+  grpc::ServerUnaryReactor* Echo(grpc::CallbackServerContext* ctx, const v1::EchoRequest* req,
+                                 v1::EchoResponse* resp) override {
+    resp->mutable_payload()->assign(static_cast<size_t>(req->response_bytes()), 'x');
+    auto* r = ctx->DefaultReactor();
+    r->Finish(grpc::Status::OK);
+    return r;
+  }
+  grpc::ServerWriteReactor<v1::EchoResponse>* Stream(grpc::CallbackServerContext*, const v1::EchoRequest* req) override {
+    class Writer : public grpc::ServerWriteReactor<v1::EchoResponse> {
+     public:
+      explicit Writer(const v1::EchoRequest* req) : left_(req->stream_messages()) {
+        msg_.mutable_payload()->assign(static_cast<size_t>(req->response_bytes()), 'x');
+        Next();
+      }
+      void OnWriteDone(bool ok) override {
+        if (!ok) {
+          Finish(grpc::Status::CANCELLED);
+          return;
+        }
+        Next();
+      }
+      void OnDone() override { delete this; }
+
+     private:
+      void Next() {
+        if (left_-- <= 0) {
+          Finish(grpc::Status::OK);
+          return;
+        }
+        StartWrite(&msg_);
+      }
+      int left_;
+      v1::EchoResponse msg_;
+    };
+    return new Writer(req);
+  }
+};
+
+std::shared_ptr<grpc::Channel> NewChannel(int port, int id) {
+  grpc::ChannelArguments args;
+  args.SetInt("spheremap.bench.channel", id);  // distinct arguments: a connection per client
+  args.SetMaxReceiveMessageSize(8 << 20);
+  return grpc::CreateCustomChannel("127.0.0.1:" + std::to_string(port), grpc::InsecureChannelCredentials(), args);
+}
+
+struct LoadResult {
+  double qps = 0, p50_ms = 0, p99_ms = 0;
+  int64_t calls = 0, errors = 0;
+};
+
+// Runs `call` from `clients` threads for `seconds`, each with its own channel.
+template <typename Call>
+LoadResult RunLoad(int port, int clients, double seconds, Call call) {
+  std::vector<std::vector<double>> lat(clients);
+  std::atomic<int64_t> errors{0};
+  std::vector<std::thread> threads;
+  const auto end = BenchClock::now() + std::chrono::microseconds(static_cast<int64_t>(seconds * 1e6));
+  const auto t0 = BenchClock::now();
+  for (int c = 0; c < clients; ++c) {
+    threads.emplace_back([&, c] {
+      auto channel = NewChannel(port, c);
+      std::mt19937_64 rng(c + 1);
+      while (BenchClock::now() < end) {
+        const auto a = BenchClock::now();
+        if (!call(channel, rng)) ++errors;
+        lat[c].push_back(Ms(a, BenchClock::now()));
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  const double wall = Ms(t0, BenchClock::now()) / 1000.0;
+  std::vector<double> all;
+  for (auto& l : lat) all.insert(all.end(), l.begin(), l.end());
+  LoadResult r;
+  r.calls = static_cast<int64_t>(all.size());
+  r.errors = errors;
+  r.qps = all.size() / wall;
+  r.p50_ms = Percentile(all, 0.5);
+  r.p99_ms = Percentile(all, 0.99);
+  return r;
+}
+
+// A map of full spheres rendered in the synthetic city (2048x1024 by default).
+Status BuildSphereMap(const fs::path& path, int count, int width) {
+  auto world = localizer::synth::World::Generate({});
+  mapstore::Options o;
+  o.error_if_exists = true;
+  SM_ASSIGN_OR_RETURN(auto store, mapstore::MapStore::Open(o, path));
+  const CameraModel cam = CameraModel::Equirectangular(width, width / 2);
+  for (int i = 0; i < count; ++i) {
+    const Pose pose = world->VehiclePose(20.0 + 2.0 * i, 3.0, 2.2);
+    localizer::synth::RenderOptions ro;
+    auto img = world->Render(pose, cam, ro);
+    SM_ASSIGN_OR_RETURN(auto prepared, localizer::PrepareReference(img.rgb, img.depth, cam));
+    SM_ASSIGN_OR_RETURN(auto blobs, localizer::EncodeReference(prepared));
+    SphereHeader h;
+    h.pose = pose;
+    h.camera = cam;
+    h.num_levels = static_cast<int>(prepared.levels.size());
+    h.provenance = "bench-server";
+    mapstore::WriteBatch b;
+    b.PutSphere(h, std::move(blobs));
+    SM_RETURN_IF_ERROR(store->Write(b).status());
+  }
+  return absl::OkStatus();
+}
+
+// The synthetic city's mapping run made into a map (spheres every 2 m along the route).
+Status BuildCityMap(const fs::path& work, const fs::path& path, int width) {
+  localizer::synth::SynthOptions so;
+  so.world.route_blocks_x = 1;
+  so.world.route_blocks_y = 1;
+  so.mapping.width = width;
+  so.mapping.height = width / 2;
+  so.mapping.overlap = 0;
+  so.query_runs = 0;
+  SM_RETURN_IF_ERROR(localizer::synth::WriteSynthRuns(so, work / "city").status());
+  SM_ASSIGN_OR_RETURN(localizer::Run run, localizer::OpenRun(work / "city" / "mapping"));
+  mapstore::Options o;
+  o.error_if_exists = true;
+  SM_ASSIGN_OR_RETURN(auto store, mapstore::MapStore::Open(o, path));
+  return localizer::BuildMapFromGroundTruth(run, *store, {}).status();
+}
+
+}  // namespace
+
+int RunBenchServer(int argc, char** argv) {
+  CLI::App app{"Map server figures against bare gRPC in the same run: QueryNearest QPS and latency with concurrent\n"
+               "clients, GetSphere MB/s, and predictive streaming to a client moving at 20 m/s."};
+  app.name("spheremap bench-server");
+  std::string work = "bench-server-work";
+  int64_t spheres = 1000000;
+  int clients = 16, full_spheres = 4, full_width = 2048, city_width = 1024, threads = 4;
+  double seconds = 5, speed = 20, cache_mib = 64;
+  bool json_out = false, verbose = false, quiet = false, skip_stream = false;
+  app.add_option("--work", work, "directory for the benchmark maps (kept and reused)")->capture_default_str();
+  app.add_option("--spheres", spheres, "spheres of the QueryNearest map")->capture_default_str();
+  app.add_option("--clients", clients, "concurrent QueryNearest clients")->capture_default_str();
+  app.add_option("--seconds", seconds, "duration of each load phase")->capture_default_str();
+  app.add_option("--full-spheres", full_spheres, "full spheres for GetSphere")->capture_default_str();
+  app.add_option("--full-width", full_width, "their width (height = width / 2)")->capture_default_str();
+  app.add_option("--city-width", city_width, "sphere width of the streaming map")->capture_default_str();
+  app.add_option("--speed", speed, "streaming client speed (m/s)")->capture_default_str();
+  app.add_option("--cache-mib", cache_mib, "streaming client cache (MiB)")->capture_default_str();
+  app.add_option("--threads", threads, "server worker threads")->capture_default_str();
+  app.add_flag("--skip-stream", skip_stream, "leave out the streaming phase (it builds a city map first)");
+  app.add_flag("--json", json_out, "print JSON on stdout");
+  app.add_flag("-v,--verbose", verbose);
+  app.add_flag("-q,--quiet", quiet);
+  SPHEREMAP_PARSE(app, argc, argv);
+  SetupLogging(verbose, quiet);
+  const fs::path maps = fs::path(work) / "maps";
+  fs::create_directories(maps);
+  json j;
+  j["machine_cores"] = std::thread::hardware_concurrency();
+  j["clients"] = clients;
+  j["spheres"] = spheres;
+
+  // ---- maps (built once, reused) ----
+  const fs::path nearest_map = maps / ("nearest" + std::to_string(spheres) + ".db");
+  if (!fs::exists(nearest_map)) {
+    spdlog::info("building a {}-sphere header map", spheres);
+    json b;
+    if (Status st = BuildHeaderMap(nearest_map, spheres, &b); !st.ok()) return Fail(st, "bench-server");
+  }
+  const fs::path full_map = maps / ("full" + std::to_string(full_width) + ".db");
+  if (!fs::exists(full_map)) {
+    spdlog::info("rendering {} spheres of {}x{}", full_spheres, full_width, full_width / 2);
+    if (Status st = BuildSphereMap(full_map, full_spheres, full_width); !st.ok()) return Fail(st, "bench-server");
+  }
+  const fs::path city_map = maps / ("city" + std::to_string(city_width) + ".db");
+  if (!skip_stream && !fs::exists(city_map)) {
+    spdlog::info("building the synthetic city map ({}x{} spheres every 2 m)", city_width, city_width / 2);
+    if (Status st = BuildCityMap(work, city_map, city_width); !st.ok()) return Fail(st, "bench-server");
+  }
+
+  server::ServerOptions so;
+  so.maps_dir = maps;
+  so.listen = "127.0.0.1:0";
+  so.worker_threads = threads;
+  auto srv = server::MapServer::Start(so);
+  if (!srv.ok()) return Fail(srv.status(), "bench-server");
+  EchoImpl echo;
+  grpc::ServerBuilder eb;
+  int echo_port = 0;
+  eb.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &echo_port);
+  eb.RegisterService(&echo);
+  eb.SetMaxSendMessageSize(8 << 20);
+  auto echo_server = eb.BuildAndStart();
+  if (!echo_server) return Fail(absl::UnavailableError("echo server did not start"), "bench-server");
+  const int port = (*srv)->port();
+
+  // ---- QueryNearest vs echo ----
+  const std::string nearest_name = nearest_map.stem().string();
+  const int64_t streets = StreetsFor(spheres);
+  auto make_query = [&](std::mt19937_64& rng) {
+    std::uniform_int_distribution<int64_t> pick(0, spheres - 1);
+    std::uniform_real_distribution<double> jitter(-6, 6);
+    const Eigen::Vector3d q = StreetPosition(pick(rng), streets) + Eigen::Vector3d(jitter(rng), jitter(rng), 0);
+    v1::QueryNearestRequest req;
+    req.set_map(nearest_name);
+    req.mutable_position()->set_x(q.x());
+    req.mutable_position()->set_y(q.y());
+    req.mutable_position()->set_z(q.z());
+    req.set_k(4);
+    return req;
+  };
+  // Message sizes for the echo, from real calls.
+  size_t req_bytes = 0, resp_bytes = 0;
+  {
+    auto stub = v1::MapService::NewStub(NewChannel(port, 1000));
+    std::mt19937_64 rng(7);
+    for (int i = 0; i < 50; ++i) {
+      grpc::ClientContext ctx;
+      v1::QueryNearestResponse resp;
+      const auto req = make_query(rng);
+      grpc::Status st = stub->QueryNearest(&ctx, req, &resp);
+      if (!st.ok()) return Fail(absl::UnavailableError(st.error_message()), "bench-server: QueryNearest");
+      req_bytes += req.ByteSizeLong();
+      resp_bytes += resp.ByteSizeLong();
+    }
+    req_bytes /= 50;
+    resp_bytes /= 50;
+  }
+  spdlog::info("QueryNearest: {} clients for {} s", clients, seconds);
+  const LoadResult nearest = RunLoad(port, clients, seconds, [&](const std::shared_ptr<grpc::Channel>& ch, std::mt19937_64& rng) {
+    thread_local std::unique_ptr<v1::MapService::Stub> stub;
+    thread_local grpc::Channel* stub_channel = nullptr;
+    if (stub_channel != ch.get()) {
+      stub = v1::MapService::NewStub(ch);
+      stub_channel = ch.get();
+    }
+    grpc::ClientContext ctx;
+    v1::QueryNearestResponse resp;
+    return stub->QueryNearest(&ctx, make_query(rng), &resp).ok() && resp.neighbors_size() == 4;
+  });
+  spdlog::info("echo: {} clients for {} s", clients, seconds);
+  const LoadResult bare = RunLoad(echo_port, clients, seconds, [&](const std::shared_ptr<grpc::Channel>& ch, std::mt19937_64&) {
+    thread_local std::unique_ptr<v1::EchoService::Stub> stub;
+    thread_local grpc::Channel* stub_channel = nullptr;
+    if (stub_channel != ch.get()) {
+      stub = v1::EchoService::NewStub(ch);
+      stub_channel = ch.get();
+    }
+    grpc::ClientContext ctx;
+    v1::EchoRequest req;
+    req.mutable_payload()->assign(req_bytes > 4 ? req_bytes - 4 : 1, 'q');
+    req.set_response_bytes(static_cast<int>(resp_bytes > 3 ? resp_bytes - 3 : 1));
+    v1::EchoResponse resp;
+    return stub->Echo(&ctx, req, &resp).ok();
+  });
+  j["request_bytes"] = req_bytes;
+  j["response_bytes"] = resp_bytes;
+  j["nearest_qps"] = nearest.qps;
+  j["nearest_p50_ms"] = nearest.p50_ms;
+  j["nearest_p99_ms"] = nearest.p99_ms;
+  j["nearest_errors"] = nearest.errors;
+  j["echo_qps"] = bare.qps;
+  j["echo_p50_ms"] = bare.p50_ms;
+  j["echo_p99_ms"] = bare.p99_ms;
+  j["nearest_vs_echo"] = bare.qps > 0 ? nearest.qps / bare.qps : 0;
+
+  // ---- GetSphere vs a bare stream of the same bytes ----
+  {
+    client::ClientOptions co;
+    co.address = "127.0.0.1:" + std::to_string(port);
+    co.map = full_map.stem().string();
+    auto c = client::MapClient::Connect(co);
+    if (!c.ok()) return Fail(c.status(), "bench-server");
+    auto near = (*c)->QueryNearest(Eigen::Vector3d::Zero(), 64);
+    if (!near.ok() || near->empty()) return Fail(near.ok() ? absl::NotFoundError("no spheres") : near.status(), "bench-server");
+    int64_t bytes = 0, fetched = 0;
+    const auto t0 = BenchClock::now();
+    while (Ms(t0, BenchClock::now()) < seconds * 1000) {
+      for (const auto& n : *near) {
+        auto s = (*c)->GetSphere(n.header.id);
+        if (!s.ok()) return Fail(s.status(), "bench-server: GetSphere");
+        bytes += s->bytes();
+        ++fetched;
+      }
+    }
+    const double s = Ms(t0, BenchClock::now()) / 1000.0;
+    const int64_t per_sphere = bytes / std::max<int64_t>(1, fetched);
+    j["getsphere_mbps"] = bytes / 1e6 / s;
+    j["getsphere_sphere_bytes"] = per_sphere;
+    j["getsphere_ms"] = 1000.0 * s / fetched;
+    auto stub = v1::EchoService::NewStub(NewChannel(echo_port, 2000));
+    const int chunk = 1000000;
+    v1::EchoRequest req;
+    req.set_response_bytes(chunk);
+    req.set_stream_messages(static_cast<int>((per_sphere + chunk - 1) / chunk));
+    int64_t bare_bytes = 0;
+    const auto t1 = BenchClock::now();
+    while (Ms(t1, BenchClock::now()) < seconds * 1000) {
+      grpc::ClientContext ctx;
+      auto reader = stub->Stream(&ctx, req);
+      v1::EchoResponse m;
+      int64_t got = 0;
+      while (reader->Read(&m)) got += static_cast<int64_t>(m.payload().size());
+      if (!reader->Finish().ok()) return Fail(absl::UnavailableError("bare stream failed"), "bench-server");
+      // Count what GetSphere would have counted for this sphere: the sphere's bytes.
+      bare_bytes += std::min<int64_t>(got, per_sphere);
+    }
+    j["bare_stream_mbps"] = bare_bytes / 1e6 / (Ms(t1, BenchClock::now()) / 1000.0);
+    j["getsphere_vs_bare"] = j["getsphere_mbps"].get<double>() / j["bare_stream_mbps"].get<double>();
+  }
+
+  // ---- streaming to a moving client ----
+  if (!skip_stream) {
+    mapstore::Options ro;
+    ro.read_only = true;
+    ro.create_if_missing = false;
+    auto local = mapstore::MapStore::Open(ro, city_map);
+    if (!local.ok()) return Fail(local.status(), "bench-server");
+    std::vector<Eigen::Vector3d> path;
+    auto it = (*local)->NewSphereIterator();
+    for (it->SeekToFirst(); it->Valid(); it->Next()) path.push_back(it->header().pose.translation);
+    local->reset();
+    client::ClientOptions co;
+    co.address = "127.0.0.1:" + std::to_string(port);
+    co.map = city_map.stem().string();
+    auto c = client::MapClient::Connect(co);
+    if (!c.ok()) return Fail(c.status(), "bench-server");
+    client::StreamerOptions sto;
+    sto.cache_bytes = static_cast<int64_t>(cache_mib * (1 << 20));
+    auto streamer = client::SphereStreamer::Start(**c, sto);
+    if (!streamer.ok()) return Fail(streamer.status(), "bench-server");
+    // Arc length along the spheres' path.
+    std::vector<double> s_at(path.size(), 0);
+    for (size_t i = 1; i < path.size(); ++i) s_at[i] = s_at[i - 1] + (path[i] - path[i - 1]).norm();
+    auto at = [&](double s, Eigen::Vector3d* dir) {
+      size_t i = std::upper_bound(s_at.begin(), s_at.end(), s) - s_at.begin();
+      i = std::clamp<size_t>(i, 1, path.size() - 1);
+      const double f = std::clamp((s - s_at[i - 1]) / std::max(1e-9, s_at[i] - s_at[i - 1]), 0.0, 1.0);
+      *dir = (path[i] - path[i - 1]).normalized();
+      return Eigen::Vector3d(path[i - 1] + f * (path[i] - path[i - 1]));
+    };
+    Eigen::Vector3d dir;
+    (*streamer)->UpdatePose(at(0, &dir), dir * speed);
+    (*streamer)->WaitUntilReady(path.front(), 3.0, 30);
+    const client::StreamerCounters start = (*streamer)->counters();
+    const double length = s_at.back();
+    const double tick = 1.0 / 30;
+    int ticks = 0;
+    const auto t0 = BenchClock::now();
+    for (;;) {
+      const double t = Ms(t0, BenchClock::now()) / 1000.0;
+      const double s = t * speed;
+      if (s >= length) break;
+      const Eigen::Vector3d p = at(s, &dir);
+      (*streamer)->UpdatePose(p, dir * speed);
+      (*streamer)->Nearest(p, 2, 3.0);  // a usable sphere within 1.5 sphere spacings
+      ++ticks;
+      std::this_thread::sleep_until(t0 + std::chrono::microseconds(static_cast<int64_t>(ticks * tick * 1e6)));
+    }
+    const client::StreamerCounters c1 = (*streamer)->counters();
+    j["stream_length_m"] = length;
+    j["stream_speed_mps"] = speed;
+    j["stream_ticks"] = ticks;
+    j["stream_stalls"] = c1.stalls - start.stalls;
+    j["stream_misses"] = c1.misses - start.misses;
+    j["stream_bytes_per_m"] = (c1.bytes_received) / length;
+    j["stream_full_spheres"] = c1.spheres_received;
+    j["stream_salient_spheres"] = c1.salient_received;
+    j["stream_decode_ms_mean"] = c1.decoded ? c1.decode_ms / c1.decoded : 0;
+    j["stream_evictions"] = c1.evictions;
+    j["stream_drops"] = c1.drops;
+    j["stream_error"] = std::string((*streamer)->status().message());
+  }
+  echo_server->Shutdown();
+  (*srv)->Shutdown(std::chrono::seconds(2));
+  if (json_out) {
+    PrintJson(j);
+  } else {
+    std::printf("%s\n", j.dump(2).c_str());
+  }
+  return 0;
+}
+
+}  // namespace spheremap::cli

@@ -1,0 +1,60 @@
+// spheremap ingest --server ADDR --map NAME MAP.db [--batch N] [--no-create] [--json]
+// Streams a local map (every sphere with its blobs and ids, every edge) into a served map, one
+// transaction per batch of spheres.
+
+#include <CLI/CLI.hpp>
+#include <spdlog/spdlog.h>
+
+#include "cli_util.h"
+#include "client/map_client.h"
+#include "commands.h"
+#include "mapstore/map_store.h"
+
+namespace spheremap::cli {
+
+int RunIngest(int argc, char** argv) {
+  CLI::App app{"Upload a local map into a map served by spheremapd (created when missing)."};
+  app.name("spheremap ingest");
+  client::ClientOptions co;
+  client::IngestOptions io;
+  std::string path;
+  bool no_create = false, json = false, verbose = false, quiet = false;
+  app.add_option("map_file", path, "local map database")->required()->check(CLI::ExistingFile);
+  app.add_option("--server", co.address, "spheremapd address")->required();
+  app.add_option("--map", co.map, "name of the map on the server")->required();
+  app.add_option("--batch", io.spheres_per_batch, "spheres per transaction")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_flag("--no-create", no_create, "fail when the map does not exist on the server");
+  app.add_flag("--json", json, "print a JSON summary on stdout");
+  app.add_flag("-v,--verbose", verbose);
+  app.add_flag("-q,--quiet", quiet);
+  SPHEREMAP_PARSE(app, argc, argv);
+  SetupLogging(verbose, quiet);
+  io.create_if_missing = !no_create;
+  mapstore::Options o;
+  o.read_only = true;
+  o.create_if_missing = false;
+  auto store = mapstore::MapStore::Open(o, path);
+  if (!store.ok()) return Fail(store.status(), "ingest " + path);
+  auto client = client::MapClient::Connect(co);
+  if (!client.ok()) return Fail(client.status(), "ingest --server");
+  ProgressBar progress(!quiet);
+  io.progress = [&](int done, int total) { progress.Update("ingest", done, total); };
+  const auto t0 = std::chrono::steady_clock::now();
+  auto report = (*client)->Ingest(**store, io);
+  if (!report.ok()) return Fail(report.status(), "ingest into '" + co.map + "' at " + co.address);
+  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  nlohmann::json j = {{"map", co.map},          {"spheres", report->spheres}, {"edges", report->edges},
+                      {"batches", report->batches}, {"bytes", report->bytes},   {"revision", report->revision},
+                      {"seconds", s},            {"mb_per_s", report->bytes / 1e6 / std::max(s, 1e-9)}};
+  if (json) {
+    PrintJson(j);
+  } else {
+    std::printf("ingested %lld spheres and %lld edges (%.1f MB in %lld batches, %.1f MB/s) into '%s', revision %lld\n",
+                static_cast<long long>(report->spheres), static_cast<long long>(report->edges), report->bytes / 1e6,
+                static_cast<long long>(report->batches), j["mb_per_s"].get<double>(), co.map.c_str(),
+                static_cast<long long>(report->revision));
+  }
+  return 0;
+}
+
+}  // namespace spheremap::cli

@@ -1,0 +1,97 @@
+#pragma once
+// MapClient: a connection to one map of a spheremapd server (spheremap.v1.MapService), with the
+// RPCs as plain calls returning Status/Result (gRPC codes map to absl codes one to one). Blobs
+// arrive exactly as the server stores them and are verified (checksum) when decoded.
+//
+//   auto client = MapClient::Connect({.address = "127.0.0.1:50051", .map = "city"});
+//   auto near = (*client)->QueryNearest(position, 4);
+//   auto sphere = (*client)->GetSphere(near->front().header.id);
+//
+// Thread-safety: a MapClient may be used from many threads at once (each call is one RPC).
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "mapstore/map_store.h"
+#include "mapstore/status.h"
+#include "mapstore/types.h"
+
+namespace spheremap::client {
+
+struct ClientOptions {
+  std::string address = "127.0.0.1:50051";
+  std::string map;                       // the map the calls address
+  double timeout_s = 30;                 // deadline of each call (streams excepted). Default 30 s.
+  int max_message_bytes = 8 << 20;       // largest message accepted. Default 8 MiB.
+};
+
+struct RemoteMap {
+  std::string name;
+  bool available = false;
+  std::string error;  // why a map is not available
+  MapInfo info;
+};
+
+struct SphereSelection {
+  std::vector<Channel> channels;  // empty = all
+  int level = -1;                 // -1 = every level
+  uint32_t saliency_budget = 0;   // saliency entries per level (0 = all)
+};
+
+struct RemoteSphere {
+  SphereHeader header;
+  std::vector<mapstore::EncodedBlob> blobs;
+  int64_t bytes() const;
+};
+
+struct Changes {
+  Revision revision = 0;
+  std::vector<TileInfo> tiles;  // changed after the revision asked for
+};
+
+struct IngestOptions {
+  bool create_if_missing = true;
+  int spheres_per_batch = 8;  // one transaction per batch. Default 8.
+  std::function<void(int done, int total)> progress;
+};
+
+struct IngestReport {
+  Revision revision = 0;
+  int64_t spheres = 0, edges = 0, batches = 0, bytes = 0;
+};
+
+class MapClient {
+ public:
+  // Creates the channel; no RPC is made (so a map that does not exist yet can be ingested).
+  static Result<std::unique_ptr<MapClient>> Connect(const ClientOptions& options);
+  ~MapClient();
+
+  const ClientOptions& options() const;
+
+  Result<std::vector<RemoteMap>> ListMaps();
+  Result<MapInfo> GetMapInfo();
+  // Nearest first; radius 0 = unlimited.
+  Result<std::vector<mapstore::Neighbor>> QueryNearest(const Eigen::Vector3d& position, int k, double radius = 0);
+  Result<RemoteSphere> GetSphere(SphereId id, const SphereSelection& selection = {});
+  Result<std::vector<TileInfo>> ListTiles(const Box3* box = nullptr);
+  Result<std::pair<TileInfo, std::vector<SphereHeader>>> GetTile(TileKey key);
+  // The tile's Draco point cloud (map frame minus the tile origin (origin_x, origin_y, 0)).
+  Result<std::string> GetTileCloud(TileKey key, int level, int stride, int64_t* points = nullptr);
+  Result<mapstore::Graph> GetGraph(const Box3& box);
+  Result<Changes> GetChanges(Revision since);
+  // Streams every sphere (with its blobs, ids kept) and edge of `source` into the map.
+  Result<IngestReport> Ingest(mapstore::MapStore& source, const IngestOptions& options = {});
+  Status DeleteMap();
+
+  struct Impl;
+  Impl& impl() { return *impl_; }
+
+ private:
+  MapClient() = default;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace spheremap::client

@@ -1,0 +1,85 @@
+#pragma once
+// SphereStreamer: the client side of StreamSpheres (Meilland et al. 2015, 6.2: "a parallel thread
+// streams out the farthest spheres and streams in new ones with respect to the current camera
+// pose").
+//
+// A reader thread receives what the server pushes (salient-only level first, full level after,
+// in order of predicted need) into a cache of encoded spheres bounded in bytes (farthest from the
+// client evicted first; the server's drop lists are applied too). A control thread sends the
+// client's pose, velocity and cache contents to the server (at most `update_hz`) and decodes the
+// spheres nearest the client's predicted position into registration references, so that the
+// localisation thread never decodes and never waits on the network: Nearest() returns what is
+// decoded now.
+//
+//   auto streamer = SphereStreamer::Start(client, {});
+//   streamer->UpdatePose(position, velocity);        // every frame, non-blocking
+//   auto refs = streamer->Nearest(position, 2, 10);  // decoded references, nearest first
+//
+// Memory: `cache_bytes` of encoded spheres plus `decoded_spheres` decoded references (about
+// 40 bytes per salient point: ~15 MB for a 2048x1024 sphere with 3 levels of 120,000 points).
+// Thread-safety: every method may be called from any thread.
+
+#include <memory>
+#include <vector>
+
+#include "client/map_client.h"
+#include "localizer/registration.h"
+
+namespace spheremap::client {
+
+struct StreamerOptions {
+  int64_t cache_bytes = int64_t(64) << 20;  // encoded spheres held. Default 64 MiB.
+  double horizon_s = 3.0;                  // how far ahead the server predicts. Default 3 s.
+  double radius = 30.0;                    // metres around the predicted path. Default 30 m.
+  int decoded_spheres = 4;                 // references kept decoded. Default 4.
+  double decode_lookahead_s = 0.5;         // decode for where the client will be. Default 0.5 s.
+  double update_hz = 10;                   // state messages per second at most. Default 10.
+  std::vector<Channel> channels = {Channel::kIntensity, Channel::kDepth, Channel::kSaliency};
+};
+
+struct StreamerCounters {
+  int64_t hits = 0;        // Nearest(): the nearest held sphere was decoded
+  int64_t misses = 0;      // Nearest(): a nearer sphere was held but not decoded yet (a farther one served)
+  int64_t stalls = 0;      // Nearest(): nothing usable within the distance asked
+  int64_t bytes_received = 0;
+  int64_t spheres_received = 0;   // full level
+  int64_t salient_received = 0;   // salient-only level
+  int64_t drops = 0;              // evicted on the server's word
+  int64_t evictions = 0;          // evicted for the byte budget
+  int64_t decoded = 0;
+  int64_t decode_errors = 0;
+  double decode_ms = 0;           // total time spent decoding (control thread)
+  int64_t cache_bytes = 0;        // encoded bytes held now
+  int64_t cached_spheres = 0;
+  int64_t state_messages = 0;
+};
+
+struct ReadySphere {
+  SphereHeader header;
+  localizer::RegistrationReference reference;
+};
+
+class SphereStreamer {
+ public:
+  // Opens the stream on `client`'s map; `client` must outlive the streamer.
+  static Result<std::unique_ptr<SphereStreamer>> Start(MapClient& client, const StreamerOptions& options = {});
+  ~SphereStreamer();  // cancels the stream and joins its threads
+
+  void UpdatePose(const Eigen::Vector3d& position, const Eigen::Vector3d& velocity);
+  // Decoded references nearest `position` within `max_distance` (nearest first, at most k).
+  std::vector<std::shared_ptr<const ReadySphere>> Nearest(const Eigen::Vector3d& position, int k, double max_distance);
+  // Blocks until Nearest(position, 1, max_distance) would return a sphere, or the timeout.
+  bool WaitUntilReady(const Eigen::Vector3d& position, double max_distance, double timeout_s);
+
+  StreamerCounters counters() const;
+  // The stream's error, OK while it runs.
+  Status status() const;
+
+  struct Impl;
+
+ private:
+  SphereStreamer() = default;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace spheremap::client

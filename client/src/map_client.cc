@@ -1,0 +1,344 @@
+#include "client/map_client.h"
+
+#include <algorithm>
+
+#include "client_impl.h"
+#include "proto/convert.h"
+
+namespace spheremap::client {
+
+using proto::FromGrpc;
+
+int64_t RemoteSphere::bytes() const {
+  int64_t n = 0;
+  for (const auto& b : blobs) n += static_cast<int64_t>(b.bytes.size());
+  return n;
+}
+
+void MapClient::Impl::Prepare(grpc::ClientContext* ctx) const {
+  ctx->set_deadline(std::chrono::system_clock::now() +
+                    std::chrono::microseconds(static_cast<int64_t>(options.timeout_s * 1e6)));
+}
+
+Status BlobAssembler::Add(const v1::BlobChunk& c) {
+  SM_ASSIGN_OR_RETURN(Channel ch, proto::FromProto(c.channel()));
+  if (open_ && (blobs_.back().channel != ch || blobs_.back().level != c.level())) {
+    return absl::DataLossError("blob chunks interleaved: a blob ended early");
+  }
+  if (!open_) {
+    if (c.offset() != 0) return absl::DataLossError("a blob's first chunk is not at offset 0");
+    blobs_.push_back({ch, c.level(), {}});
+    blobs_.back().bytes.reserve(c.total_size());
+    total_ = c.total_size();
+    open_ = true;
+  }
+  mapstore::EncodedBlob& b = blobs_.back();
+  if (c.offset() != b.bytes.size() || c.offset() + c.data().size() > total_) {
+    return absl::DataLossError("blob chunks out of order or past their total size");
+  }
+  b.bytes += c.data();
+  bytes_ += static_cast<int64_t>(c.data().size());
+  if (b.bytes.size() == total_) open_ = false;
+  return absl::OkStatus();
+}
+
+Result<std::vector<mapstore::EncodedBlob>> BlobAssembler::Take() {
+  if (open_) return absl::DataLossError("the stream ended inside a blob");
+  bytes_ = 0;
+  return std::move(blobs_);
+}
+
+Result<std::unique_ptr<MapClient>> MapClient::Connect(const ClientOptions& options) {
+  if (options.address.empty()) return absl::InvalidArgumentError("server address is empty");
+  if (!(options.timeout_s > 0)) return absl::InvalidArgumentError("timeout must be positive");
+  std::unique_ptr<MapClient> c(new MapClient());
+  c->impl_ = std::make_unique<Impl>();
+  c->impl_->options = options;
+  grpc::ChannelArguments args;
+  args.SetMaxReceiveMessageSize(options.max_message_bytes);
+  args.SetMaxSendMessageSize(options.max_message_bytes);
+  c->impl_->channel = grpc::CreateCustomChannel(options.address, grpc::InsecureChannelCredentials(), args);
+  c->impl_->stub = v1::MapService::NewStub(c->impl_->channel);
+  return c;
+}
+
+MapClient::~MapClient() = default;
+
+const ClientOptions& MapClient::options() const { return impl_->options; }
+
+Result<std::vector<RemoteMap>> MapClient::ListMaps() {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::ListMapsResponse resp;
+  SM_RETURN_IF_ERROR(FromGrpc(impl_->stub->ListMaps(&ctx, v1::ListMapsRequest(), &resp)));
+  std::vector<RemoteMap> out;
+  for (const auto& m : resp.maps()) {
+    RemoteMap r;
+    r.name = m.name();
+    r.available = m.available();
+    r.error = m.error();
+    r.info = proto::FromProto(m.info());
+    out.push_back(std::move(r));
+  }
+  return out;
+}
+
+Result<MapInfo> MapClient::GetMapInfo() {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::GetMapInfoRequest req;
+  req.set_map(impl_->options.map);
+  v1::MapInfo resp;
+  SM_RETURN_IF_ERROR(FromGrpc(impl_->stub->GetMapInfo(&ctx, req, &resp)));
+  return proto::FromProto(resp);
+}
+
+Result<std::vector<mapstore::Neighbor>> MapClient::QueryNearest(const Eigen::Vector3d& position, int k, double radius) {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::QueryNearestRequest req;
+  req.set_map(impl_->options.map);
+  proto::ToProto(position, req.mutable_position());
+  req.set_k(k);
+  req.set_radius(radius);
+  v1::QueryNearestResponse resp;
+  SM_RETURN_IF_ERROR(FromGrpc(impl_->stub->QueryNearest(&ctx, req, &resp)));
+  std::vector<mapstore::Neighbor> out;
+  for (const auto& n : resp.neighbors()) {
+    mapstore::Neighbor nb;
+    SM_ASSIGN_OR_RETURN(nb.header, proto::FromProto(n.header()));
+    nb.distance = n.distance();
+    out.push_back(std::move(nb));
+  }
+  return out;
+}
+
+Result<RemoteSphere> MapClient::GetSphere(SphereId id, const SphereSelection& sel) {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::GetSphereRequest req;
+  req.set_map(impl_->options.map);
+  req.set_id(id);
+  for (Channel c : sel.channels) req.add_channels(proto::ToProto(c));
+  req.set_level(sel.level);
+  req.set_saliency_budget(sel.saliency_budget);
+  auto reader = impl_->stub->GetSphere(&ctx, req);
+  v1::GetSphereResponse msg;
+  RemoteSphere out;
+  BlobAssembler blobs;
+  bool have_header = false;
+  Status bad;
+  while (reader->Read(&msg)) {
+    if (!bad.ok()) continue;  // drain so that Finish reports the server's status
+    if (msg.has_header()) {
+      auto h = proto::FromProto(msg.header());
+      if (!h.ok()) {
+        bad = h.status();
+        continue;
+      }
+      out.header = std::move(*h);
+      have_header = true;
+    }
+    if (msg.has_chunk()) bad = blobs.Add(msg.chunk());
+  }
+  SM_RETURN_IF_ERROR(FromGrpc(reader->Finish()));
+  SM_RETURN_IF_ERROR(bad);
+  if (!have_header) return absl::DataLossError("GetSphere: the server sent no header");
+  SM_ASSIGN_OR_RETURN(out.blobs, blobs.Take());
+  return out;
+}
+
+Result<std::vector<TileInfo>> MapClient::ListTiles(const Box3* box) {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::ListTilesRequest req;
+  req.set_map(impl_->options.map);
+  if (box) proto::ToProto(*box, req.mutable_box());
+  v1::ListTilesResponse resp;
+  SM_RETURN_IF_ERROR(FromGrpc(impl_->stub->ListTiles(&ctx, req, &resp)));
+  std::vector<TileInfo> out;
+  for (const auto& t : resp.tiles()) out.push_back(proto::FromProto(t));
+  return out;
+}
+
+Result<std::pair<TileInfo, std::vector<SphereHeader>>> MapClient::GetTile(TileKey key) {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::GetTileRequest req;
+  req.set_map(impl_->options.map);
+  proto::ToProto(key, req.mutable_key());
+  auto reader = impl_->stub->GetTile(&ctx, req);
+  v1::GetTileResponse msg;
+  std::pair<TileInfo, std::vector<SphereHeader>> out;
+  Status bad;
+  while (reader->Read(&msg)) {
+    if (msg.has_tile()) out.first = proto::FromProto(msg.tile());
+    for (const auto& h : msg.headers()) {
+      auto hh = proto::FromProto(h);
+      if (!hh.ok()) {
+        bad = hh.status();
+        continue;
+      }
+      out.second.push_back(std::move(*hh));
+    }
+  }
+  SM_RETURN_IF_ERROR(FromGrpc(reader->Finish()));
+  SM_RETURN_IF_ERROR(bad);
+  return out;
+}
+
+Result<std::string> MapClient::GetTileCloud(TileKey key, int level, int stride, int64_t* points) {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::GetTileCloudRequest req;
+  req.set_map(impl_->options.map);
+  proto::ToProto(key, req.mutable_key());
+  req.set_level(level);
+  req.set_stride(stride);
+  auto reader = impl_->stub->GetTileCloud(&ctx, req);
+  v1::GetTileCloudResponse msg;
+  std::string bytes;
+  uint64_t total = 0;
+  while (reader->Read(&msg)) {
+    if (msg.total_size() > 0) {
+      total = msg.total_size();
+      bytes.reserve(total);
+      if (points) *points = msg.points();
+    }
+    bytes += msg.data();
+  }
+  SM_RETURN_IF_ERROR(FromGrpc(reader->Finish()));
+  if (bytes.size() != total) return absl::DataLossError("GetTileCloud: the cloud arrived short");
+  return bytes;
+}
+
+Result<mapstore::Graph> MapClient::GetGraph(const Box3& box) {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::GetGraphRequest req;
+  req.set_map(impl_->options.map);
+  proto::ToProto(box, req.mutable_box());
+  v1::GetGraphResponse resp;
+  SM_RETURN_IF_ERROR(FromGrpc(impl_->stub->GetGraph(&ctx, req, &resp)));
+  mapstore::Graph g;
+  for (const auto& n : resp.nodes()) {
+    SM_ASSIGN_OR_RETURN(SphereHeader h, proto::FromProto(n));
+    g.spheres.push_back(std::move(h));
+  }
+  for (const auto& e : resp.edges()) {
+    SM_ASSIGN_OR_RETURN(Edge ed, proto::FromProto(e));
+    g.edges.push_back(ed);
+  }
+  return g;
+}
+
+Result<Changes> MapClient::GetChanges(Revision since) {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::GetChangesRequest req;
+  req.set_map(impl_->options.map);
+  req.set_since_revision(since);
+  v1::GetChangesResponse resp;
+  SM_RETURN_IF_ERROR(FromGrpc(impl_->stub->GetChanges(&ctx, req, &resp)));
+  Changes out;
+  out.revision = resp.revision();
+  for (const auto& t : resp.changed_tiles()) out.tiles.push_back(proto::FromProto(t));
+  return out;
+}
+
+Result<IngestReport> MapClient::Ingest(mapstore::MapStore& source, const IngestOptions& o) {
+  if (o.spheres_per_batch < 1) return absl::InvalidArgumentError("spheres_per_batch must be >= 1");
+  SM_ASSIGN_OR_RETURN(MapInfo info, source.GetMapInfo());
+  grpc::ClientContext ctx;  // no deadline: an ingest takes as long as the map is large
+  v1::IngestSpheresResponse resp;
+  auto writer = impl_->stub->IngestSpheres(&ctx, &resp);
+  IngestReport report;
+  v1::IngestSpheresRequest msg;
+  msg.set_map(impl_->options.map);
+  msg.set_create_if_missing(o.create_if_missing);
+  msg.set_tile_size(info.tile_size);
+  bool stream_ok = writer->Write(msg);
+  const size_t chunk = 1000000;
+  int in_batch = 0;
+  int done = 0;
+  Status local;
+  std::vector<SphereId> ids;
+  auto it = source.NewSphereIterator();
+  for (it->SeekToFirst(); stream_ok && it->Valid(); it->Next()) ids.push_back(it->header().id);
+  SM_RETURN_IF_ERROR(it->status());
+  for (SphereId id : ids) {
+    if (!stream_ok) break;
+    auto h = source.GetSphereHeader(id);
+    if (!h.ok()) {
+      local = h.status();
+      break;
+    }
+    msg.Clear();
+    proto::ToProto(*h, msg.mutable_header());
+    stream_ok = writer->Write(msg);
+    for (const BlobInfo& b : h->blobs) {
+      auto bytes = source.GetBlob(id, b.channel, b.level);
+      if (!bytes.ok()) {
+        local = bytes.status();
+        break;
+      }
+      for (size_t off = 0; stream_ok && (off < bytes->size() || off == 0); off += chunk) {
+        msg.Clear();
+        v1::BlobChunk* c = msg.mutable_chunk();
+        c->set_sphere_id(id);
+        c->set_channel(proto::ToProto(b.channel));
+        c->set_level(b.level);
+        c->set_offset(off);
+        c->set_total_size(bytes->size());
+        c->set_data(bytes->data() + off, std::min(chunk, bytes->size() - off));
+        stream_ok = writer->Write(msg);
+        if (bytes->empty()) break;
+      }
+      report.bytes += static_cast<int64_t>(bytes->size());
+    }
+    if (!local.ok()) break;
+    ++report.spheres;
+    if (++in_batch == o.spheres_per_batch) {
+      msg.Clear();
+      msg.set_commit(true);
+      stream_ok = stream_ok && writer->Write(msg);
+      in_batch = 0;
+    }
+    if (o.progress) o.progress(++done, static_cast<int>(ids.size()));
+  }
+  if (local.ok() && stream_ok) {
+    // Edges last: both ends exist by then.
+    auto graph = source.GraphInBox(Box3());
+    if (!graph.ok()) {
+      local = graph.status();
+    } else {
+      for (const Edge& e : graph->edges) {
+        msg.Clear();
+        proto::ToProto(e, msg.mutable_edge());
+        if (!(stream_ok = writer->Write(msg))) break;
+        ++report.edges;
+      }
+    }
+  }
+  if (!local.ok()) {
+    ctx.TryCancel();  // the open batch is not written
+    writer->Finish();
+    return local;
+  }
+  writer->WritesDone();
+  SM_RETURN_IF_ERROR(FromGrpc(writer->Finish()));
+  report.revision = resp.revision();
+  report.batches = resp.batches();
+  return report;
+}
+
+Status MapClient::DeleteMap() {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::DeleteMapRequest req;
+  req.set_map(impl_->options.map);
+  v1::DeleteMapResponse resp;
+  return FromGrpc(impl_->stub->DeleteMap(&ctx, req, &resp));
+}
+
+}  // namespace spheremap::client

@@ -1,0 +1,345 @@
+#include "client/sphere_streamer.h"
+
+#include <algorithm>
+#include <atomic>
+#include <condition_variable>
+#include <map>
+#include <mutex>
+#include <thread>
+
+#include "client_impl.h"
+#include "localizer/reference.h"
+#include "proto/convert.h"
+
+namespace spheremap::client {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+struct Entry {
+  SphereHeader header;
+  int lod = 0;  // v1::Lod
+  std::vector<mapstore::EncodedBlob> blobs;
+  int64_t bytes = 0;
+};
+
+}  // namespace
+
+struct SphereStreamer::Impl {
+  MapClient* client = nullptr;
+  StreamerOptions options;
+  grpc::ClientContext ctx;
+  std::unique_ptr<grpc::ClientReaderWriter<v1::StreamSpheresRequest, v1::StreamSpheresResponse>> stream;
+
+  mutable std::mutex mu;
+  std::condition_variable cv;        // control thread: new pose, new sphere, stop
+  std::condition_variable ready_cv;  // WaitUntilReady
+  bool stop = false;
+  Status status;
+  bool have_pose = false;
+  bool pose_dirty = false;
+  Eigen::Vector3d position = Eigen::Vector3d::Zero(), velocity = Eigen::Vector3d::Zero();
+  std::map<SphereId, Entry> cache;
+  int64_t cache_bytes = 0;
+  bool cache_dirty = false;
+  std::map<SphereId, std::shared_ptr<const ReadySphere>> decoded;
+  StreamerCounters counters;
+
+  std::thread reader, control;
+
+  void ReaderLoop();
+  void ControlLoop();
+  void Insert(Entry e);           // REQUIRES: mu held
+  void EvictOverBudget();         // REQUIRES: mu held
+  bool SendState();               // control thread only
+  void DecodeNearest();           // control thread only
+};
+
+void SphereStreamer::Impl::Insert(Entry e) {
+  auto it = cache.find(e.header.id);
+  if (it != cache.end()) {
+    if (it->second.lod > e.lod && it->second.header.revision == e.header.revision) return;  // keep the full one
+    cache_bytes -= it->second.bytes;
+    cache.erase(it);
+  }
+  if (e.lod == v1::LOD_FULL) {
+    ++counters.spheres_received;
+  } else {
+    ++counters.salient_received;
+  }
+  decoded.erase(e.header.id);  // a new revision replaces a decoded one
+  cache_bytes += e.bytes;
+  const SphereId id = e.header.id;
+  cache.emplace(id, std::move(e));
+  cache_dirty = true;
+  EvictOverBudget();
+}
+
+void SphereStreamer::Impl::EvictOverBudget() {
+  while (cache_bytes > options.cache_bytes && !cache.empty()) {
+    auto far = cache.begin();
+    double far_d = -1;
+    for (auto it = cache.begin(); it != cache.end(); ++it) {
+      const double d = (it->second.header.pose.translation - position).squaredNorm();
+      if (d > far_d) {
+        far_d = d;
+        far = it;
+      }
+    }
+    cache_bytes -= far->second.bytes;
+    decoded.erase(far->first);
+    cache.erase(far);
+    ++counters.evictions;
+  }
+}
+
+void SphereStreamer::Impl::ReaderLoop() {
+  v1::StreamSpheresResponse msg;
+  Entry current;
+  bool in_sphere = false;
+  BlobAssembler blobs;
+  Status bad;
+  while (stream->Read(&msg)) {
+    std::unique_lock<std::mutex> lock(mu);
+    counters.bytes_received += static_cast<int64_t>(msg.ByteSizeLong());
+    for (int64_t id : msg.drop()) {
+      auto it = cache.find(id);
+      if (it == cache.end()) continue;
+      cache_bytes -= it->second.bytes;
+      cache.erase(it);
+      decoded.erase(id);
+      ++counters.drops;
+      cache_dirty = true;
+    }
+    lock.unlock();
+    if (msg.has_header()) {
+      auto h = proto::FromProto(msg.header());
+      if (!h.ok()) {
+        bad = h.status();
+        break;
+      }
+      current = Entry();
+      current.header = std::move(*h);
+      current.lod = msg.lod();
+      in_sphere = true;
+    }
+    if (msg.has_chunk()) {
+      if (!in_sphere) {
+        bad = absl::DataLossError("StreamSpheres: a chunk outside a sphere");
+        break;
+      }
+      if (Status st = blobs.Add(msg.chunk()); !st.ok()) {
+        bad = st;
+        break;
+      }
+    }
+    if (msg.sphere_complete() && in_sphere) {
+      current.bytes = blobs.bytes();
+      auto taken = blobs.Take();
+      if (!taken.ok()) {
+        bad = taken.status();
+        break;
+      }
+      current.blobs = std::move(*taken);
+      in_sphere = false;
+      lock.lock();
+      Insert(std::move(current));
+      lock.unlock();
+      cv.notify_all();
+    }
+  }
+  if (!bad.ok()) ctx.TryCancel();
+  grpc::Status st = stream->Finish();
+  std::lock_guard<std::mutex> lock(mu);
+  if (!stop) status = bad.ok() ? (st.ok() ? absl::UnavailableError("StreamSpheres ended by the server")
+                                          : proto::FromGrpc(st))
+                                : bad;
+  cv.notify_all();
+  ready_cv.notify_all();
+}
+
+bool SphereStreamer::Impl::SendState() {
+  v1::StreamSpheresRequest req;
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    if (counters.state_messages == 0) {
+      req.set_map(client->options().map);
+      for (Channel c : options.channels) req.add_channels(proto::ToProto(c));
+    }
+    Pose pose;
+    pose.translation = position;
+    proto::ToProto(pose, req.mutable_pose());
+    proto::ToProto(velocity, req.mutable_velocity());
+    for (const auto& [id, e] : cache) {
+      v1::HeldSphere* h = req.add_held();
+      h->set_id(id);
+      h->set_revision(e.header.revision);
+      h->set_lod(static_cast<v1::Lod>(e.lod));
+    }
+    req.set_budget_bytes(options.cache_bytes);
+    req.set_horizon_s(options.horizon_s);
+    req.set_radius(options.radius);
+    pose_dirty = false;
+    cache_dirty = false;
+    ++counters.state_messages;
+  }
+  return stream->Write(req);
+}
+
+void SphereStreamer::Impl::DecodeNearest() {
+  std::vector<std::pair<double, SphereId>> order;
+  std::vector<std::pair<SphereHeader, std::vector<mapstore::EncodedBlob>>> todo;
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    const Eigen::Vector3d ahead = position + velocity * options.decode_lookahead_s;
+    for (const auto& [id, e] : cache) {
+      if (e.lod != v1::LOD_FULL) continue;
+      const Eigen::Vector3d& c = e.header.pose.translation;
+      order.push_back({std::min((c - position).norm(), (c - ahead).norm()), id});
+    }
+    std::sort(order.begin(), order.end());
+    if (order.size() > static_cast<size_t>(options.decoded_spheres)) order.resize(options.decoded_spheres);
+    for (auto it = decoded.begin(); it != decoded.end();) {
+      const bool wanted = std::any_of(order.begin(), order.end(), [&](const auto& o) { return o.second == it->first; });
+      it = wanted ? std::next(it) : decoded.erase(it);
+    }
+    for (const auto& [d, id] : order) {
+      if (decoded.count(id)) continue;
+      const Entry& e = cache.at(id);
+      todo.push_back({e.header, e.blobs});  // copy: decoding runs unlocked
+    }
+  }
+  for (auto& [header, blobs] : todo) {
+    const auto t0 = Clock::now();
+    auto prepared = localizer::DecodePreparedSphere(header, blobs);
+    Result<localizer::RegistrationReference> ref =
+        prepared.ok() ? localizer::RegistrationReference::FromPrepared(*prepared)
+                      : Result<localizer::RegistrationReference>(prepared.status());
+    const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+    std::lock_guard<std::mutex> lock(mu);
+    counters.decode_ms += ms;
+    if (!ref.ok()) {
+      ++counters.decode_errors;
+      cache_bytes -= cache.count(header.id) ? cache.at(header.id).bytes : 0;
+      cache.erase(header.id);  // a corrupt sphere is not kept (nor asked for again this stream)
+      continue;
+    }
+    if (!cache.count(header.id)) continue;  // dropped meanwhile
+    auto ready = std::make_shared<ReadySphere>();
+    ready->header = header;
+    ready->reference = std::move(*ref);
+    decoded[header.id] = std::move(ready);
+    ++counters.decoded;
+    ready_cv.notify_all();
+  }
+}
+
+void SphereStreamer::Impl::ControlLoop() {
+  const auto period = std::chrono::microseconds(static_cast<int64_t>(1e6 / std::max(0.1, options.update_hz)));
+  auto last_send = Clock::now() - period;
+  for (;;) {
+    bool send = false;
+    {
+      std::unique_lock<std::mutex> lock(mu);
+      cv.wait_for(lock, period, [&] { return stop || pose_dirty || cache_dirty; });
+      if (stop || !status.ok()) return;
+      send = have_pose && (pose_dirty || cache_dirty) && Clock::now() - last_send >= period;
+    }
+    if (send) {
+      last_send = Clock::now();
+      if (!SendState()) return;  // the stream broke; the reader reports why
+    }
+    DecodeNearest();
+    if (!send) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+}
+
+Result<std::unique_ptr<SphereStreamer>> SphereStreamer::Start(MapClient& client, const StreamerOptions& options) {
+  if (options.cache_bytes <= 0 || options.decoded_spheres < 1 || !(options.update_hz > 0)) {
+    return absl::InvalidArgumentError("StreamerOptions: cache_bytes, decoded_spheres and update_hz must be positive");
+  }
+  std::unique_ptr<SphereStreamer> s(new SphereStreamer());
+  s->impl_ = std::make_unique<Impl>();
+  Impl& impl = *s->impl_;
+  impl.client = &client;
+  impl.options = options;
+  impl.stream = client.impl().stub->StreamSpheres(&impl.ctx);
+  impl.reader = std::thread([&impl] { impl.ReaderLoop(); });
+  impl.control = std::thread([&impl] { impl.ControlLoop(); });
+  return s;
+}
+
+SphereStreamer::~SphereStreamer() {
+  {
+    std::lock_guard<std::mutex> lock(impl_->mu);
+    impl_->stop = true;
+  }
+  impl_->cv.notify_all();
+  impl_->control.join();
+  impl_->ctx.TryCancel();
+  impl_->reader.join();
+}
+
+void SphereStreamer::UpdatePose(const Eigen::Vector3d& position, const Eigen::Vector3d& velocity) {
+  {
+    std::lock_guard<std::mutex> lock(impl_->mu);
+    impl_->position = position;
+    impl_->velocity = velocity;
+    impl_->have_pose = true;
+    impl_->pose_dirty = true;
+  }
+  impl_->cv.notify_all();
+}
+
+std::vector<std::shared_ptr<const ReadySphere>> SphereStreamer::Nearest(const Eigen::Vector3d& position, int k,
+                                                                        double max_distance) {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  std::vector<std::pair<double, std::shared_ptr<const ReadySphere>>> ready;
+  for (const auto& [id, r] : impl_->decoded) {
+    const double d = (r->header.pose.translation - position).norm();
+    if (d <= max_distance) ready.push_back({d, r});
+  }
+  std::sort(ready.begin(), ready.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  if (ready.empty()) {
+    ++impl_->counters.stalls;
+    return {};
+  }
+  double nearest_held = ready.front().first;
+  for (const auto& [id, e] : impl_->cache) {
+    if (e.lod == v1::LOD_FULL) nearest_held = std::min(nearest_held, (e.header.pose.translation - position).norm());
+  }
+  if (nearest_held < ready.front().first) {
+    ++impl_->counters.misses;
+  } else {
+    ++impl_->counters.hits;
+  }
+  std::vector<std::shared_ptr<const ReadySphere>> out;
+  for (size_t i = 0; i < ready.size() && static_cast<int>(i) < k; ++i) out.push_back(ready[i].second);
+  return out;
+}
+
+bool SphereStreamer::WaitUntilReady(const Eigen::Vector3d& position, double max_distance, double timeout_s) {
+  std::unique_lock<std::mutex> lock(impl_->mu);
+  return impl_->ready_cv.wait_for(lock, std::chrono::microseconds(static_cast<int64_t>(timeout_s * 1e6)), [&] {
+    if (!impl_->status.ok()) return true;
+    for (const auto& [id, r] : impl_->decoded) {
+      if ((r->header.pose.translation - position).norm() <= max_distance) return true;
+    }
+    return false;
+  }) && impl_->status.ok();
+}
+
+StreamerCounters SphereStreamer::counters() const {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  StreamerCounters c = impl_->counters;
+  c.cache_bytes = impl_->cache_bytes;
+  c.cached_spheres = static_cast<int64_t>(impl_->cache.size());
+  return c;
+}
+
+Status SphereStreamer::status() const {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  return impl_->status;
+}
+
+}  // namespace spheremap::client
