@@ -24,6 +24,8 @@ int RunSynth(int argc, char** argv) {
   app.add_option("--sphere-width", o.mapping.width, "sphere width (height = width / 2)")->capture_default_str();
   app.add_option("--spacing", o.mapping.spacing, "metres between spheres")->capture_default_str();
   app.add_option("--overlap", o.mapping.overlap, "metres driven past the start (loop closure)")->capture_default_str();
+  app.add_option("--mapping-length", o.mapping.length, "metres mapped from the start (0 = the loop + overlap)")
+      ->capture_default_str();
   app.add_flag("--mapping-traffic", o.mapping.traffic, "moving cars and pedestrians in the mapping run too");
   app.add_option("--query-runs", o.query_runs, "number of query runs")->capture_default_str();
   app.add_option("--query-fps", o.query.fps, "query frame rate (Hz)")->capture_default_str();

@@ -145,6 +145,18 @@ TEST_P(MapStoreTest, EdgesAndGraph) {
   EXPECT_EQ(got.from_T_to.translation.x(), 2);
   ASSERT_OK_AND_ASSIGN(auto of2, store_->EdgesOf(2));
   EXPECT_EQ(of2.size(), 2u);
+  {
+    // The same id again replaces the edge; the count stays.
+    WriteBatch again;
+    Edge e2 = got;
+    e2.information(0, 0) = 7;
+    again.PutEdge(e2);
+    ASSERT_OK(store_->Write(again));
+    ASSERT_OK_AND_ASSIGN(Edge replaced, store_->GetEdge(r.edge_ids[0]));
+    EXPECT_EQ(replaced.information(0, 0), 7);
+    ASSERT_OK_AND_ASSIGN(MapInfo info, store_->GetMapInfo());
+    EXPECT_EQ(info.edge_count, 2);
+  }
   Box3 box;
   box.min = {0, -1, -1};
   box.max = {4.5, 1, 1};

@@ -661,6 +661,15 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
       SQL_CALL(c->db(), sqlite3_step(s));
     }
     for (const Edge& e : batch.edges()) {
+      // An edge with the id of an existing one replaces it (re-uploading a map is idempotent).
+      bool replaced = false;
+      if (e.id != kInvalidEdgeId) {
+        SM_ASSIGN_OR_RETURN(sqlite3_stmt * del, c->Prepare("DELETE FROM edges WHERE id = ?"));
+        StatementReset reset_del(del);
+        sqlite3_bind_int64(del, 1, e.id);
+        SQL_CALL(c->db(), sqlite3_step(del));
+        replaced = sqlite3_changes(c->db()) > 0;
+      }
       SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
                           c->Prepare("INSERT INTO edges(id, from_id, to_id, kind, x, y, z, qx, qy, qz, qw, information)"
                                      " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"));
@@ -677,11 +686,11 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
       const int rc = sqlite3_step(s);
       if (rc == SQLITE_CONSTRAINT_FOREIGNKEY || (rc & 0xff) == SQLITE_CONSTRAINT) {
         return absl::InvalidArgumentError("edge " + std::to_string(e.from) + " -> " + std::to_string(e.to) +
-                                          " refers to an unknown sphere or reuses an edge id");
+                                          " refers to an unknown sphere");
       }
       if (rc != SQLITE_DONE) return SqliteStatus(c->db(), rc, "insert edge", __FILE__, __LINE__);
       result.edge_ids.push_back(sqlite3_last_insert_rowid(c->db()));
-      ++batch_edges_delta_;
+      if (!replaced) ++batch_edges_delta_;
     }
     // Exact counts, kept in map_info so that GetMapInfo never scans the tables.
     SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,

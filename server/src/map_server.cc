@@ -80,6 +80,15 @@ void MapServer::Shutdown(std::chrono::milliseconds drain) {
   impl_->cv.notify_all();
 }
 
+MapServer::Stats MapServer::stats() const {
+  Stats s;
+  if (impl_ && impl_->service) {
+    s.stream_spheres_loaded = impl_->service->stream_spheres_loaded;
+    s.active_streams = impl_->service->active_streams;
+  }
+  return s;
+}
+
 void MapServer::Wait() {
   std::unique_lock<std::mutex> lock(impl_->mu);
   impl_->cv.wait(lock, [&] { return impl_->done; });

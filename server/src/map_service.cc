@@ -121,10 +121,26 @@ class BytesSource final : public MessageSource<v1::GetTileCloudResponse> {
 Status CheckBoxArea(const Box3& box, const ServiceLimits& limits) {
   const double area = (box.max.x() - box.min.x()) * (box.max.y() - box.min.y());
   if (area > limits.max_box_area_m2) {
-    return absl::OutOfRangeError("box area " + std::to_string(area) + " m^2 is over the server limit " +
+    return absl::InvalidArgumentError("box area " + std::to_string(area) + " m^2 is over the server limit " +
                                  std::to_string(limits.max_box_area_m2) + " m^2");
   }
   return absl::OkStatus();
+}
+
+void MapServiceImpl::StartDraining() {
+  draining_ = true;
+  std::lock_guard<std::mutex> lock(streams_mu_);
+  for (Drainable* s : streams_) s->Drain();
+}
+
+void MapServiceImpl::AddStream(Drainable* s) {
+  std::lock_guard<std::mutex> lock(streams_mu_);
+  streams_.insert(s);
+}
+
+void MapServiceImpl::RemoveStream(Drainable* s) {
+  std::lock_guard<std::mutex> lock(streams_mu_);
+  streams_.erase(s);
 }
 
 grpc::Status MapServiceImpl::CheckAlive(grpc::CallbackServerContext* ctx) {
@@ -207,7 +223,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::QueryNearest(grpc::CallbackServerConte
   return Unary("QueryNearest", req->map(), ctx, [this, req, resp]() -> Status {
     if (req->k() <= 0) return absl::InvalidArgumentError("k must be positive");
     if (req->k() > limits().max_k) {
-      return absl::OutOfRangeError("k " + std::to_string(req->k()) + " is over the server limit " +
+      return absl::InvalidArgumentError("k " + std::to_string(req->k()) + " is over the server limit " +
                                    std::to_string(limits().max_k));
     }
     if (!std::isfinite(req->radius()) || req->radius() < 0) {
@@ -325,7 +341,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetGraph(grpc::CallbackServerContext* 
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     SM_ASSIGN_OR_RETURN(mapstore::Graph g, store->GraphInBox(box));
     if (g.spheres.size() > limits().max_graph_nodes) {
-      return absl::OutOfRangeError("box holds " + std::to_string(g.spheres.size()) + " spheres, over the limit " +
+      return absl::ResourceExhaustedError("box holds " + std::to_string(g.spheres.size()) + " spheres, over the limit " +
                                    std::to_string(limits().max_graph_nodes) + ": ask for a smaller box");
     }
     for (const auto& h : g.spheres) proto::ToProto(h, resp->add_nodes());

@@ -4,6 +4,8 @@
 // own files (server_writer.h, stream_spheres.cc, ingest.cc).
 
 #include <atomic>
+#include <mutex>
+#include <set>
 #include <chrono>
 #include <string>
 
@@ -17,6 +19,13 @@
 namespace spheremap::server {
 
 namespace v1 = ::spheremap::v1;
+
+// A stream the server tells when it starts draining.
+class Drainable {
+ public:
+  virtual ~Drainable() = default;
+  virtual void Drain() = 0;
+};
 
 class MapServiceImpl final : public v1::MapService::CallbackService {
  public:
@@ -49,10 +58,14 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
                                       v1::DeleteMapResponse* resp) override;
 
   // Streams end after their current sphere; new streams are refused with UNAVAILABLE.
-  void StartDraining() { draining_ = true; }
+  void StartDraining();
+  void AddStream(Drainable* s);
+  void RemoveStream(Drainable* s);
   bool draining() const { return draining_; }
 
   MapRegistry& registry() { return *registry_; }
+  std::atomic<int64_t> stream_spheres_loaded{0};
+  std::atomic<int64_t> active_streams{0};
   WorkerPool& pool() { return *pool_; }
   const ServiceLimits& limits() const { return options_.limits; }
   void Log(const char* method, const std::string& map, grpc::CallbackServerContext* ctx, const grpc::Status& st,
@@ -70,6 +83,8 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
   WorkerPool* pool_;
   const ServerOptions& options_;
   std::atomic<bool> draining_{false};
+  std::mutex streams_mu_;
+  std::set<Drainable*> streams_;
 };
 
 // Box area check shared by ListTiles and GetGraph.

@@ -25,10 +25,12 @@ using Req = v1::StreamSpheresRequest;
 using Resp = v1::StreamSpheresResponse;
 using Clock = std::chrono::steady_clock;
 
-class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp> {
+class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, public Drainable {
  public:
   StreamSpheresReactor(MapServiceImpl* service, grpc::CallbackServerContext* ctx)
       : service_(service), ctx_(ctx), start_(Clock::now()) {
+    ++service_->active_streams;
+    service_->AddStream(this);
     if (service_->draining()) {
       std::unique_lock<std::mutex> lock(mu_);
       fail_ = grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down");
@@ -83,7 +85,16 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp> {
     Pump(lock);
   }
 
-  void OnDone() override { delete this; }
+  void OnDone() override {
+    service_->RemoveStream(this);
+    --service_->active_streams;
+    delete this;
+  }
+
+  void Drain() override {
+    std::unique_lock<std::mutex> lock(mu_);
+    Pump(lock);
+  }
 
  private:
   // Validates and applies a client message. REQUIRES: mu_ held.
@@ -238,6 +249,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp> {
     BlobSelection sel = full_;
     if (push.lod == Lod::kSalient) sel.channels = {Channel::kSalientPoints};
     auto payload = LoadSphere(*store_, push.id, sel);
+    ++service_->stream_spheres_loaded;
     if (!payload.ok()) {
       if (!absl::IsNotFound(payload.status())) ++corrupt_;
       return;

@@ -110,7 +110,8 @@ Result<SynthSummary> WriteSynthRuns(const SynthOptions& o, const fs::path& out, 
     fs::create_directories(dir / "rgb");
     fs::create_directories(dir / "depth");
     const CameraModel cam = CameraModel::Equirectangular(o.mapping.width, o.mapping.height);
-    const double total = summary.route_length_m + o.mapping.overlap;
+    const double total = o.mapping.length > 0 ? std::min(o.mapping.length, summary.route_length_m + o.mapping.overlap)
+                                              : summary.route_length_m + o.mapping.overlap;
     const int n = static_cast<int>(std::floor(total / o.mapping.spacing)) + 1;
     Traffic traffic;
     if (o.mapping.traffic) {

@@ -69,7 +69,8 @@ class WriteBatch {
   void PutSphere(SphereHeader header, std::vector<EncodedBlob> blobs);
   // Removes a sphere, its blobs and its edges. Unknown ids make the batch fail with NotFound.
   void DeleteSphere(SphereId id);
-  // Adds an edge (edge.id == 0: assigned). Both ends must exist after the batch's sphere puts.
+  // Adds an edge (edge.id == 0: assigned), or replaces the edge of that id. Both ends must exist
+  // after the batch's sphere puts.
   void PutEdge(const Edge& edge);
   void Clear();
   bool empty() const { return puts_.empty() && deletes_.empty() && edges_.empty(); }

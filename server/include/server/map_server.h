@@ -25,13 +25,13 @@ namespace spheremap::server {
 
 // Request limits; a request over one is answered with the status code named.
 struct ServiceLimits {
-  int max_k = 64;                        // QueryNearest k (OUT_OF_RANGE above). Default 64.
-  double max_box_area_m2 = 4e6;          // ListTiles/GetGraph box x-y area (OUT_OF_RANGE). Default 4 km^2.
+  int max_k = 64;                        // QueryNearest k (INVALID_ARGUMENT above). Default 64.
+  double max_box_area_m2 = 4e6;          // GetGraph box x-y area (INVALID_ARGUMENT above). Default 4 km^2.
   int64_t max_ingest_batch_bytes = int64_t(512) << 20;  // one ingest batch (RESOURCE_EXHAUSTED). 512 MiB.
   size_t chunk_bytes = 1000000;          // blob bytes per streamed message (messages stay <= 1 MiB)
   double max_stream_updates_per_s = 100; // client state messages per stream (RESOURCE_EXHAUSTED). Default 100.
   size_t max_stream_candidates = 4096;   // spheres considered per stream plan. Default 4096.
-  size_t max_graph_nodes = 200000;       // GetGraph (OUT_OF_RANGE above). Default 200,000.
+  size_t max_graph_nodes = 200000;       // GetGraph (RESOURCE_EXHAUSTED above). Default 200,000.
 };
 
 // One finished RPC, for the binary's structured log (libraries never print).
@@ -70,6 +70,13 @@ class MapServer {
   void Shutdown(std::chrono::milliseconds drain);
   // Blocks until a Shutdown (from another thread) has completed.
   void Wait();
+
+  // Counters for tests and monitoring.
+  struct Stats {
+    int64_t stream_spheres_loaded = 0;  // spheres read from the maps for StreamSpheres pushes
+    int64_t active_streams = 0;
+  };
+  Stats stats() const;
 
   struct Impl;
 

@@ -23,6 +23,7 @@ struct MappingRunOptions {
   double offset = 3.0;             // lateral offset right of the centreline (metres)
   double height_m = 2.2;           // rig height
   double overlap = 40.0;           // metres driven past the start
+  double length = 0;               // metres mapped from the start; 0 = the loop plus the overlap
   double speed = 8.0;              // m/s, sets the time stamps
   double depth_scale = 500.0;      // PNG value per metre: 2 mm steps, up to 131 m
   bool traffic = false;            // moving objects in the mapping run
