@@ -18,3 +18,15 @@ endif()
 spheremap_add_test(NAME tests/courtyard_registration_test SRCS courtyard_registration_test.cc
                    LINK spheremap::localizer NEEDS_SHARED_DATA)
 spheremap_add_test(NAME tests/rgbd_odometry_test SRCS rgbd_odometry_test.cc LINK spheremap::localizer NEEDS_SHARED_DATA)
+
+# Python tests (Debian's python3-grpcio and python3-protobuf): the wire API from another
+# language, the deploy/ unit and config, and the end-to-end localisation against a served map.
+# Debian's interpreter, where python3-grpcio is installed (not one earlier on PATH).
+find_program(SPHEREMAP_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
+find_program(SPHEREMAP_GRPC_PYTHON_PLUGIN grpc_python_plugin REQUIRED)
+foreach(py interop deploy e2e_localize)
+  add_test(NAME python/${py} COMMAND ${SPHEREMAP_PYTHON} -m unittest -v test_${py}
+           WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/python)
+  set_tests_properties(python/${py} PROPERTIES TIMEOUT 900
+    ENVIRONMENT "SPHEREMAP_BIN_DIR=${CMAKE_BINARY_DIR};SPHEREMAP_SOURCE_DIR=${CMAKE_SOURCE_DIR};SPHEREMAP_PROTOC=${SPHEREMAP_PROTOC};SPHEREMAP_GRPC_PYTHON_PLUGIN=${SPHEREMAP_GRPC_PYTHON_PLUGIN};PYTHONDONTWRITEBYTECODE=1")
+endforeach()

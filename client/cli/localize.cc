@@ -188,20 +188,31 @@ int RunLocalize(int argc, char** argv) {
       // Without a motion prior (the first step, or after a failure) the camera may have moved up
       // to `max_step` metres: try forward offsets and keep the best converged one.
       // Yaw (about the camera's y axis, which points down) is tried too: a turning vehicle.
-      std::vector<std::pair<double, double>> offsets = {{0.0, 0.0}};
-      if (!have_velocity) {
+      std::vector<SE3d> hypotheses = {predicted};
+      bool first_converged_wins = true;
+      if (have_velocity) {
+        // The constant-velocity prior overshoots when a turn ends: then the translation alone
+        // (previous orientation), then the previous pose.
+        hypotheses.push_back(SE3d(T_world_cam.unit_quaternion(), predicted.translation()));
+        hypotheses.push_back(T_world_cam);
+      } else {
+        first_converged_wins = false;
         for (double d = 0; d <= max_step + 1e-9; d += cold_step) {
           for (double yaw : {0.0, -cold_yaw, cold_yaw}) {
-            if (d > 0 || yaw != 0) offsets.push_back({d, yaw});
+            if (d > 0 || yaw != 0) {
+              hypotheses.push_back(predicted *
+                                   SE3d(Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY())),
+                                        Eigen::Vector3d(0, 0, d)));
+            }
           }
         }
       }
       localizer::RegistrationResult r;
-      for (const auto& [d, yaw] : offsets) {
-        const SE3d hypothesis =
-            predicted * SE3d(Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY())), Eigen::Vector3d(0, 0, d));
+      int tried = 0;
+      for (const SE3d& hypothesis : hypotheses) {
         auto h = localizer::RegisterMulti(inputs, cams, hypothesis.inverse() * T_world_first, ro);
-        spdlog::debug("frame {} hypothesis {:.2f} m {:.3f} rad: {} mad {:.2f} inliers {:.2f}{}", i, d, yaw,
+        ++tried;
+        spdlog::debug("frame {} hypothesis {}: {} mad {:.2f} inliers {:.2f}{}", i, tried,
                       localizer::RegistrationStatusName(h.status), h.residual_mad, h.inlier_ratio,
                       f.ground_truth ? fmt::format(" error {:.3f} m", ((T_world_first * h.T_cur_ref.inverse()).translation() -
                                                                         f.ground_truth->translation).norm())
@@ -211,8 +222,9 @@ int RunLocalize(int argc, char** argv) {
                             (h.converged() == r.converged() && h.status != localizer::RegistrationStatus::kFailed &&
                              h.residual_mad < r.residual_mad);
         if (better) r = std::move(h);
+        if (first_converged_wins && r.converged()) break;
       }
-      if (offsets.size() > 1) fj["hypotheses"] = offsets.size();
+      if (tried > 1) fj["hypotheses"] = tried;
       fj["status"] = localizer::RegistrationStatusName(r.status);
       fj["spheres"] = ids;
       fj["residual_mad"] = r.residual_mad;
@@ -255,6 +267,7 @@ int RunLocalize(int argc, char** argv) {
     total_ms += ms;
     fj["ms"] = ms;
     if (f.ground_truth) {
+      fj["prior_error_m"] = (predicted.translation() - f.ground_truth->translation).norm();
       // Against the ground truth: position error, and its components in the camera frame (x right,
       // y down, z forward), and the rotation error.
       const SE3d gt = SE3d::FromPose(*f.ground_truth);

@@ -72,12 +72,15 @@ int RunRegister(int argc, char** argv) {
                "(--ref), each given as RUN_DIR:INDEX (a frame of a run) or MAP.db:ID (a sphere of a map).\n"
                "Prints the status, T_cur_ref and the residual statistics; with both poses known, the error."};
   app.name("spheremap register");
-  std::string ref_spec, cur_spec, init_str;
+  std::string ref_spec, ref2_spec, cur_spec, init_str;
   int levels = 3;
   bool init_gt = false, json = false, verbose = false, quiet = false;
   localizer::RegistrationOptions o;
   app.add_option("--ref", ref_spec, "reference: RUN_DIR:INDEX or MAP.db:ID")->required();
   app.add_option("--cur", cur_spec, "current: RUN_DIR:INDEX or MAP.db:ID")->required();
+  app.add_option("--ref2", ref2_spec, "a second reference with a known pose (two-sphere mode, 5.1.3)");
+  bool shared_statistics = false;
+  app.add_flag("--shared-statistics", shared_statistics, "one robust scale and brightness model for all references");
   app.add_option("--init", init_str, "initial T_cur_ref as 'tx ty tz qx qy qz qw' (default: identity)");
   app.add_flag("--init-gt", init_gt, "start from the known poses (for debugging a map)");
   app.add_option("--levels", levels, "pyramid levels of a reference built from a run frame")->capture_default_str();
@@ -88,6 +91,7 @@ int RunRegister(int argc, char** argv) {
   app.add_flag("-q,--quiet", quiet);
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(verbose, quiet);
+  o.per_reference_statistics = !shared_statistics;
   auto ref = LoadSource(ref_spec, levels);
   if (!ref.ok()) return Fail(ref.status(), "register --ref");
   if (ref->prepared.levels.empty()) return Fail(absl::InvalidArgumentError("the reference has no depth"), "register");
@@ -118,7 +122,21 @@ int RunRegister(int argc, char** argv) {
   if (!ref_reg.ok()) return Fail(ref_reg.status(), "register");
   auto frame = localizer::CurrentFrame::Build(cur->image, cur->camera, nlev);
   if (!frame.ok()) return Fail(frame.status(), "register");
-  const auto r = localizer::Register(*ref_reg, *frame, init, o);
+  std::optional<Source> ref2;
+  std::optional<localizer::RegistrationReference> ref2_reg;
+  if (!ref2_spec.empty()) {
+    auto r2 = LoadSource(ref2_spec, levels);
+    if (!r2.ok()) return Fail(r2.status(), "register --ref2");
+    if (!r2->pose || !ref->pose) return Fail(absl::InvalidArgumentError("--ref2 needs both references' poses"), "register");
+    auto reg2 = localizer::RegistrationReference::FromPrepared(r2->prepared);
+    if (!reg2.ok()) return Fail(reg2.status(), "register --ref2");
+    ref2 = std::move(*r2);
+    ref2_reg = std::move(*reg2);
+  }
+  const auto r = ref2_reg ? localizer::RegisterMulti({{&*ref_reg, SE3d()},
+                                                      {&*ref2_reg, SE3d::FromPose(*ref->pose).inverse() * SE3d::FromPose(*ref2->pose)}},
+                                                     {{&*frame, SE3d()}}, init, o)
+                          : localizer::Register(*ref_reg, *frame, init, o);
   const Pose T = r.T_cur_ref.ToPose();
   nlohmann::json j = {{"status", localizer::RegistrationStatusName(r.status)},
                       {"message", r.message},

@@ -1,0 +1,23 @@
+# Container recipe for spheremapd, built from Debian 12 packages only (no other downloads).
+#   docker build -f deploy/Dockerfile -t spheremapd .
+#   docker run -p 50051:50051 -v /srv/maps:/var/lib/spheremap/maps spheremapd
+FROM debian:12 AS build
+COPY . /src
+WORKDIR /src
+RUN bash scripts/install-deps.sh && \
+    cmake -S . -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release -DSPHEREMAP_BUILD_TESTS=OFF -DSPHEREMAP_BUILD_BENCHMARKS=OFF && \
+    cmake --build /build --target spheremapd spheremap -j2
+
+FROM debian:12
+RUN apt-get update && apt-get install -y --no-install-recommends \
+      libgrpc++1.51 libprotobuf32 libsqlite3-0 libzstd1 libdraco7 libopencv-core406 libopencv-imgproc406 \
+      libopencv-imgcodecs406 libopencv-calib3d406 libspdlog1.10 libfmt9 libabsl20220623 libgomp1 libopenexr-3-1-30 && \
+    rm -rf /var/lib/apt/lists/* && \
+    useradd --system --home /var/lib/spheremap spheremap && install -d -o spheremap /var/lib/spheremap/maps
+COPY --from=build /build/bin/spheremapd /build/bin/spheremap /usr/local/bin/
+COPY deploy/spheremapd.toml /etc/spheremap/spheremapd.toml
+USER spheremap
+EXPOSE 50051
+STOPSIGNAL SIGTERM
+# Inside a container the server must listen on all interfaces.
+CMD ["spheremapd", "--config", "/etc/spheremap/spheremapd.toml", "--listen", "0.0.0.0:50051"]

@@ -1,0 +1,63 @@
+"""End to end: synth -> build-gt -> spheremapd -> localize -> eval on the synthetic city.
+
+A 1024x512 sphere every 2 m over 70 m of street; a pinhole RGB-D query run (640x480, 10 Hz,
+10 m/s, another lane and height, other light, oncoming traffic) localised against the served map
+from its first ground-truth pose. Bounds recorded from measured runs (docs/PERFORMANCE.md).
+"""
+import json
+import os
+import shutil
+import sys
+import unittest
+
+sys.path.insert(0, os.path.dirname(__file__))
+import spheremap_testing as st  # noqa: E402
+
+ATE_BOUND_M = 0.025  # measured 7.2 mm rmse (17 mm max)
+
+
+class EndToEndTest(unittest.TestCase):
+    def test_localise_a_query_run_against_the_served_map(self):
+        tmp = st.tempdir("spheremap_e2e_")
+        try:
+            world, maps = os.path.join(tmp, "world"), os.path.join(tmp, "maps")
+            os.makedirs(maps)
+            code, _, err = st.run_cli("synth", "--out", world, "--blocks-x", 1, "--blocks-y", 1, "--sphere-width", 1024,
+                                      "--spacing", 2, "--overlap", 0, "--mapping-length", 70, "--query-length", 40,
+                                      "--baseline", 0, "-q")
+            self.assertEqual(code, 0, err)
+            code, _, err = st.run_cli("build-gt", "--input", world, "--out", os.path.join(maps, "street.db"), "-q")
+            self.assertEqual(code, 0, err)
+            server = st.Server(["--maps", maps, "--listen", "127.0.0.1:0", "--no-request-log"])
+            try:
+                traj = os.path.join(tmp, "traj.txt")
+                frames = os.path.join(tmp, "frames.jsonl")
+                code, out, err = st.run_cli("localize", "--server", server.address, "--map", "street", "--input",
+                                            os.path.join(world, "query0"), "--out", traj, "--init-from-gt",
+                                            "--frames-out", frames, "--json", "-q")
+                self.assertEqual(code, 0, err)
+            finally:
+                self.assertEqual(server.stop(), 0)
+            summary = json.loads(out)
+            print("localize:", json.dumps(summary))
+            self.assertEqual(summary["frames"], 41)
+            self.assertEqual(summary["converged"], summary["frames"])
+            self.assertEqual(summary["stalls"], 0)
+            with open(frames) as f:
+                lines = [json.loads(l) for l in f]
+            self.assertEqual(len(lines), 41)
+            for key in ("status", "spheres", "residual_mad", "inlier_ratio"):
+                self.assertIn(key, lines[-1])
+            code, out, err = st.run_cli("eval", "--gt", os.path.join(world, "query0", "groundtruth.txt"), "--est", traj,
+                                        "--no-align", "--json")
+            self.assertEqual(code, 0, err)
+            ev = json.loads(out)
+            print("eval:", json.dumps(ev))
+            self.assertEqual(ev["matched"], 41)
+            self.assertLess(ev["ate_rmse_m"], ATE_BOUND_M)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    unittest.main()
