@@ -174,7 +174,7 @@ int RunBenchServer(int argc, char** argv) {
   int64_t spheres = 1000000;
   int clients = 16, full_spheres = 4, full_width = 2048, city_width = 1024, threads = 4;
   double seconds = 5, speed = 20, cache_mib = 64;
-  bool json_out = false, verbose = false, quiet = false, skip_stream = false;
+  bool json_out = false, verbose = false, quiet = false, skip_stream = false, no_inline = false;
   app.add_option("--work", work, "directory for the benchmark maps (kept and reused)")->capture_default_str();
   app.add_option("--spheres", spheres, "spheres of the QueryNearest map")->capture_default_str();
   app.add_option("--clients", clients, "concurrent QueryNearest clients")->capture_default_str();
@@ -185,6 +185,7 @@ int RunBenchServer(int argc, char** argv) {
   app.add_option("--speed", speed, "streaming client speed (m/s)")->capture_default_str();
   app.add_option("--cache-mib", cache_mib, "streaming client cache (MiB)")->capture_default_str();
   app.add_option("--threads", threads, "server worker threads")->capture_default_str();
+  app.add_flag("--no-inline", no_inline, "run QueryNearest on the worker pool too (ServerOptions::inline_queries)");
   app.add_flag("--skip-stream", skip_stream, "leave out the streaming phase (it builds a city map first)");
   app.add_flag("--json", json_out, "print JSON on stdout");
   app.add_flag("-v,--verbose", verbose);
@@ -220,6 +221,7 @@ int RunBenchServer(int argc, char** argv) {
   so.maps_dir = maps;
   so.listen = "127.0.0.1:0";
   so.worker_threads = threads;
+  so.inline_queries = !no_inline;
   auto srv = server::MapServer::Start(so);
   if (!srv.ok()) return Fail(srv.status(), "bench-server");
   EchoImpl echo;
@@ -345,6 +347,20 @@ int RunBenchServer(int argc, char** argv) {
     }
     j["bare_stream_mbps"] = bare_bytes / 1e6 / (Ms(t1, BenchClock::now()) / 1000.0);
     j["getsphere_vs_bare"] = j["getsphere_mbps"].get<double>() / j["bare_stream_mbps"].get<double>();
+    // The store's share: reading the same blobs from the map file in this process.
+    {
+      mapstore::Options ro;
+      ro.read_only = true;
+      ro.create_if_missing = false;
+      auto local = mapstore::MapStore::Open(ro, full_map);
+      if (!local.ok()) return Fail(local.status(), "bench-server");
+      const SphereHeader& h = near->front().header;
+      auto full = (*local)->GetSphereHeader(h.id);
+      if (!full.ok()) return Fail(full.status(), "bench-server");
+      j["getsphere_store_read_ms"] = TimeMs(9, [&] {
+        for (const BlobInfo& b : full->blobs) (void)(*local)->GetBlob(h.id, b.channel, b.level);
+      });
+    }
   }
 
   // ---- streaming to a moving client ----
@@ -377,8 +393,9 @@ int RunBenchServer(int argc, char** argv) {
       *dir = (path[i] - path[i - 1]).normalized();
       return Eigen::Vector3d(path[i - 1] + f * (path[i] - path[i - 1]));
     };
-    Eigen::Vector3d dir;
-    (*streamer)->UpdatePose(at(0, &dir), dir * speed);
+    Eigen::Vector3d dir = Eigen::Vector3d::UnitX();
+    const Eigen::Vector3d start_position = at(0, &dir);
+    (*streamer)->UpdatePose(start_position, dir * speed);
     (*streamer)->WaitUntilReady(path.front(), 3.0, 30);
     const client::StreamerCounters start = (*streamer)->counters();
     const double length = s_at.back();

@@ -21,7 +21,8 @@ struct MapClient::Impl {
 // Reassembles blobs from BlobChunk messages (in order, one blob at a time per sphere).
 class BlobAssembler {
  public:
-  Status Add(const v1::BlobChunk& chunk);
+  // Takes the chunk's data (a blob in one chunk is moved, not copied).
+  Status Add(v1::BlobChunk* chunk);
   // The blobs so far; fails when one is incomplete.
   Result<std::vector<mapstore::EncodedBlob>> Take();
   int64_t bytes() const { return bytes_; }

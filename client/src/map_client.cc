@@ -20,13 +20,19 @@ void MapClient::Impl::Prepare(grpc::ClientContext* ctx) const {
                     std::chrono::microseconds(static_cast<int64_t>(options.timeout_s * 1e6)));
 }
 
-Status BlobAssembler::Add(const v1::BlobChunk& c) {
+Status BlobAssembler::Add(v1::BlobChunk* chunk) {
+  const v1::BlobChunk& c = *chunk;
   SM_ASSIGN_OR_RETURN(Channel ch, proto::FromProto(c.channel()));
   if (open_ && (blobs_.back().channel != ch || blobs_.back().level != c.level())) {
     return absl::DataLossError("blob chunks interleaved: a blob ended early");
   }
   if (!open_) {
     if (c.offset() != 0) return absl::DataLossError("a blob's first chunk is not at offset 0");
+    if (c.data().size() == c.total_size()) {  // the whole blob: no copy
+      blobs_.push_back({ch, c.level(), std::move(*chunk->mutable_data())});
+      bytes_ += static_cast<int64_t>(blobs_.back().bytes.size());
+      return absl::OkStatus();
+    }
     blobs_.push_back({ch, c.level(), {}});
     blobs_.back().bytes.reserve(c.total_size());
     total_ = c.total_size();
@@ -139,7 +145,7 @@ Result<RemoteSphere> MapClient::GetSphere(SphereId id, const SphereSelection& se
       out.header = std::move(*h);
       have_header = true;
     }
-    if (msg.has_chunk()) bad = blobs.Add(msg.chunk());
+    if (msg.has_chunk()) bad = blobs.Add(msg.mutable_chunk());
   }
   SM_RETURN_IF_ERROR(FromGrpc(reader->Finish()));
   SM_RETURN_IF_ERROR(bad);

@@ -128,7 +128,7 @@ void SphereStreamer::Impl::ReaderLoop() {
         bad = absl::DataLossError("StreamSpheres: a chunk outside a sphere");
         break;
       }
-      if (Status st = blobs.Add(msg.chunk()); !st.ok()) {
+      if (Status st = blobs.Add(msg.mutable_chunk()); !st.ok()) {
         bad = st;
         break;
       }

@@ -38,7 +38,7 @@ double AngleDiff(double a, double b) {
 
 class SphereSource final : public MessageSource<v1::GetSphereResponse> {
  public:
-  SphereSource(SpherePayload payload, size_t chunk) : payload_(std::move(payload)), cursor_(&payload_, chunk) {}
+  SphereSource(SpherePayload payload, size_t chunk) : payload_(std::move(payload)), cursor_(&payload_, chunk, true) {}
   Result<bool> Next(v1::GetSphereResponse* out) override {
     if (first_) {
       proto::ToProto(payload_.header, out->mutable_header());
@@ -48,6 +48,7 @@ class SphereSource final : public MessageSource<v1::GetSphereResponse> {
     }
     return cursor_.Next(out->mutable_chunk());
   }
+  bool InMemory() const override { return true; }
 
  private:
   SpherePayload payload_;
@@ -58,9 +59,9 @@ class SphereSource final : public MessageSource<v1::GetSphereResponse> {
 class TileSource final : public MessageSource<v1::GetTileResponse> {
  public:
   TileSource(std::shared_ptr<MapStore> store, TileInfo tile, std::vector<SphereHeader> headers, bool with_blobs,
-             BlobSelection sel, size_t chunk)
+             BlobSelection sel, size_t chunk, VerifiedBlobs* verified)
       : store_(std::move(store)), tile_(tile), headers_(std::move(headers)), with_blobs_(with_blobs),
-        sel_(std::move(sel)), chunk_(chunk) {}
+        sel_(std::move(sel)), chunk_(chunk), verified_(verified) {}
   Result<bool> Next(v1::GetTileResponse* out) override {
     if (first_) {
       first_ = false;
@@ -72,7 +73,7 @@ class TileSource final : public MessageSource<v1::GetTileResponse> {
     for (;;) {
       if (loaded_ && cursor_.Next(out->mutable_chunk())) return true;
       if (next_ >= headers_.size()) return false;
-      SM_ASSIGN_OR_RETURN(payload_, LoadSphere(*store_, headers_[next_++].id, sel_));
+      SM_ASSIGN_OR_RETURN(payload_, LoadSphere(*store_, headers_[next_++].id, sel_, verified_));
       cursor_ = ChunkCursor(&payload_, chunk_);
       loaded_ = true;
     }
@@ -85,6 +86,7 @@ class TileSource final : public MessageSource<v1::GetTileResponse> {
   bool with_blobs_;
   BlobSelection sel_;
   size_t chunk_;
+  VerifiedBlobs* verified_;
   bool first_ = true;
   bool loaded_ = false;
   size_t next_ = 0;
@@ -107,6 +109,7 @@ class BytesSource final : public MessageSource<v1::GetTileCloudResponse> {
     offset_ += n;
     return true;
   }
+  bool InMemory() const override { return true; }
 
  private:
   std::string bytes_;
@@ -167,9 +170,16 @@ void MapServiceImpl::Log(const char* method, const std::string& map, grpc::Callb
 
 template <typename Fn>
 grpc::ServerUnaryReactor* MapServiceImpl::Unary(const char* method, const std::string& map,
-                                                grpc::CallbackServerContext* ctx, Fn fn) {
+                                                grpc::CallbackServerContext* ctx, Fn fn, bool short_query) {
   grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
   const auto start = std::chrono::steady_clock::now();
+  if (short_query && options_.inline_queries) {
+    grpc::Status st = CheckAlive(ctx);
+    if (st.ok()) st = proto::ToGrpc(fn());
+    Log(method, map, ctx, st, start, 0);
+    reactor->Finish(st);
+    return reactor;
+  }
   const bool queued = pool_->TrySubmit([this, reactor, ctx, method, map, start, fn = std::move(fn)]() mutable {
     grpc::Status st = CheckAlive(ctx);
     if (st.ok()) st = proto::ToGrpc(fn());
@@ -214,7 +224,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetMapInfo(grpc::CallbackServerContext
     SM_ASSIGN_OR_RETURN(MapInfo info, store->GetMapInfo());
     proto::ToProto(info, resp);
     return absl::OkStatus();
-  });
+  }, /*short_query=*/true);
 }
 
 grpc::ServerUnaryReactor* MapServiceImpl::QueryNearest(grpc::CallbackServerContext* ctx,
@@ -257,7 +267,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::QueryNearest(grpc::CallbackServerConte
       out->set_distance(n.distance);
     }
     return absl::OkStatus();
-  });
+  }, /*short_query=*/true);
 }
 
 grpc::ServerWriteReactor<v1::GetSphereResponse>* MapServiceImpl::GetSphere(grpc::CallbackServerContext* ctx,
@@ -267,7 +277,7 @@ grpc::ServerWriteReactor<v1::GetSphereResponse>* MapServiceImpl::GetSphere(grpc:
       [this, req]() -> Result<std::unique_ptr<MessageSource<v1::GetSphereResponse>>> {
         SM_ASSIGN_OR_RETURN(BlobSelection sel, SelectionFrom(req->channels(), req->level(), req->saliency_budget()));
         SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
-        SM_ASSIGN_OR_RETURN(SpherePayload payload, LoadSphere(*store, req->id(), sel));
+        SM_ASSIGN_OR_RETURN(SpherePayload payload, LoadSphere(*store, req->id(), sel, &verified_blobs));
         return std::unique_ptr<MessageSource<v1::GetSphereResponse>>(
             new SphereSource(std::move(payload), limits().chunk_bytes));
       });
@@ -297,7 +307,7 @@ grpc::ServerWriteReactor<v1::GetTileResponse>* MapServiceImpl::GetTile(grpc::Cal
         SM_ASSIGN_OR_RETURN(TileInfo tile, store->GetTile(key));
         SM_ASSIGN_OR_RETURN(auto headers, store->SpheresOfTile(key));
         return std::unique_ptr<MessageSource<v1::GetTileResponse>>(
-            new TileSource(store, tile, std::move(headers), req->with_blobs(), std::move(sel), limits().chunk_bytes));
+            new TileSource(store, tile, std::move(headers), req->with_blobs(), std::move(sel), limits().chunk_bytes, &verified_blobs));
       });
 }
 

@@ -14,6 +14,7 @@
 #include "server/map_registry.h"
 #include "server/map_server.h"
 #include "spheremap/v1/map_service.grpc.pb.h"
+#include "sphere_payload.h"
 #include "worker_pool.h"
 
 namespace spheremap::server {
@@ -65,6 +66,7 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
 
   MapRegistry& registry() { return *registry_; }
   std::atomic<int64_t> stream_spheres_loaded{0};
+  VerifiedBlobs verified_blobs;
   std::atomic<int64_t> active_streams{0};
   WorkerPool& pool() { return *pool_; }
   const ServiceLimits& limits() const { return options_.limits; }
@@ -75,9 +77,11 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
   static grpc::Status CheckAlive(grpc::CallbackServerContext* ctx);
 
  private:
+  // Runs fn on the pool, or inline on gRPC's callback thread for short bounded queries when
+  // ServerOptions::inline_queries.
   template <typename Fn>
   grpc::ServerUnaryReactor* Unary(const char* method, const std::string& map, grpc::CallbackServerContext* ctx,
-                                  Fn fn);
+                                  Fn fn, bool short_query = false);
 
   MapRegistry* registry_;
   WorkerPool* pool_;

@@ -20,6 +20,9 @@ class MessageSource {
   virtual ~MessageSource() = default;
   // Fills the next message (may read the database); false at the end; an error ends the call.
   virtual Result<bool> Next(Resp* out) = 0;
+  // True when Next only copies from memory: the next message is then made on gRPC's thread
+  // without a hand-off to the pool.
+  virtual bool InMemory() const { return false; }
 };
 
 template <typename Resp>
@@ -40,7 +43,11 @@ class ServerWriter final : public grpc::ServerWriteReactor<Resp> {
       Done(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
       return;
     }
-    service_->pool().Submit([this] { WriteNext(); });
+    if (source_->InMemory()) {
+      WriteNext();
+    } else {
+      service_->pool().Submit([this] { WriteNext(); });
+    }
   }
   void OnDone() override { delete this; }
 

@@ -27,17 +27,42 @@ int64_t SelectedBytes(const SphereHeader& header, const BlobSelection& selection
   return n;
 }
 
-Result<SpherePayload> LoadSphere(mapstore::MapStore& store, SphereId id, const BlobSelection& selection) {
+uint64_t VerifiedBlobs::Key(const void* store, SphereId id, Channel c, int level, Revision rev) {
+  uint64_t h = 0x9e3779b97f4a7c15ull ^ reinterpret_cast<uintptr_t>(store);
+  for (uint64_t v : {uint64_t(id), uint64_t(c), uint64_t(level), uint64_t(rev)}) {
+    h ^= v + 0x9e3779b97f4a7c15ull + (h << 6) + (h >> 2);
+    h *= 0xbf58476d1ce4e5b9ull;
+  }
+  return h;
+}
+
+bool VerifiedBlobs::Contains(const void* store, SphereId id, Channel c, int level, Revision rev) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return set_.count(Key(store, id, c, level, rev)) > 0;
+}
+
+void VerifiedBlobs::Insert(const void* store, SphereId id, Channel c, int level, Revision rev) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (set_.size() >= max_) set_.clear();
+  set_.insert(Key(store, id, c, level, rev));
+}
+
+Result<SpherePayload> LoadSphere(mapstore::MapStore& store, SphereId id, const BlobSelection& selection,
+                                 VerifiedBlobs* verified) {
   SpherePayload out;
   SM_ASSIGN_OR_RETURN(out.header, store.GetSphereHeader(id));
   for (const BlobInfo& info : out.header.blobs) {
     if (!selection.Wants(info.channel, info.level)) continue;
     SM_ASSIGN_OR_RETURN(std::string bytes, store.GetBlob(id, info.channel, info.level));
-    mapstore::BlobHeader bh;
-    std::string_view payload;
-    if (Status st = mapstore::ParseBlob(bytes, &bh, &payload); !st.ok()) {
-      return absl::DataLossError("sphere " + std::to_string(id) + " " + ChannelName(info.channel) + " level " +
-                                 std::to_string(info.level) + ": " + std::string(st.message()));
+    const bool known = verified && verified->Contains(&store, id, info.channel, info.level, out.header.revision);
+    if (!known) {
+      mapstore::BlobHeader bh;
+      std::string_view payload;
+      if (Status st = mapstore::ParseBlob(bytes, &bh, &payload); !st.ok()) {
+        return absl::DataLossError("sphere " + std::to_string(id) + " " + ChannelName(info.channel) + " level " +
+                                   std::to_string(info.level) + ": " + std::string(st.message()));
+      }
+      if (verified) verified->Insert(&store, id, info.channel, info.level, out.header.revision);
     }
     if (info.channel == Channel::kSaliency && selection.saliency_budget > 0) {
       SM_ASSIGN_OR_RETURN(bytes, mapstore::TruncateSaliency(bytes, selection.saliency_budget));
@@ -61,6 +86,11 @@ bool ChunkCursor::Next(v1::BlobChunk* out) {
     out->set_level(b.level);
     out->set_offset(offset_);
     out->set_total_size(b.bytes.size());
+    if (mutable_ && offset_ == 0 && n == b.bytes.size() && n > 0) {
+      out->set_data(std::move(mutable_->blobs[blob_].bytes));  // one chunk: moved, not copied
+      ++blob_;
+      return true;
+    }
     out->set_data(b.bytes.data() + offset_, n);
     offset_ += n;
     if (n == 0) {  // an empty blob still gets one message

@@ -18,7 +18,8 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
                       const PlannerOptions& o) {
   struct Need {
     const StreamCandidate* c;
-    double need_s;
+    double need_s;     // entry into the sphere's disc: the salient level is due
+    double closest_s;  // closest approach: the full level is due full_lead_s before
     double distance;
   };
   const double speed = s.velocity.norm();
@@ -27,16 +28,16 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
   needed.reserve(candidates.size());
   for (const StreamCandidate& c : candidates) {
     const Eigen::Vector3d rel = c.header.pose.translation - s.position;
-    double t_need = 0, d = rel.norm();
+    double t_need = 0, t_star = 0, d = rel.norm();
     if (moving) {
-      const double t_star = std::clamp(rel.dot(s.velocity) / (speed * speed), 0.0, s.horizon_s);
+      t_star = std::clamp(rel.dot(s.velocity) / (speed * speed), 0.0, s.horizon_s);
       d = (s.position + s.velocity * t_star - c.header.pose.translation).norm();
       if (d > s.radius) continue;
       t_need = std::max(0.0, t_star - std::sqrt(std::max(0.0, s.radius * s.radius - d * d)) / speed);
     } else if (d > s.radius) {
       continue;
     }
-    needed.push_back({&c, t_need, rel.norm()});
+    needed.push_back({&c, t_need, t_star, rel.norm()});
   }
   std::sort(needed.begin(), needed.end(), [](const Need& a, const Need& b) {
     return a.need_s != b.need_s ? a.need_s < b.need_s : a.distance < b.distance;
@@ -59,7 +60,10 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
       pushes.push_back({h.id, Lod::kSalient, n.need_s, n.c->salient_bytes});
       salient_bytes[h.id] = n.c->salient_bytes;
     }
-    if (held < Lod::kFull) pushes.push_back({h.id, Lod::kFull, n.need_s + o.full_lag_s, n.c->full_bytes});
+    if (held < Lod::kFull) {
+      const double due = std::max(n.need_s, n.closest_s - o.full_lead_s);
+      pushes.push_back({h.id, Lod::kFull, due, n.c->full_bytes});
+    }
   }
   std::stable_sort(pushes.begin(), pushes.end(),
                    [](const PlannedPush& a, const PlannedPush& b) { return a.need_s < b.need_s; });
@@ -69,7 +73,7 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
   for (const PlannedPush& p : pushes) {
     int64_t cost = p.bytes;
     if (p.lod == Lod::kFull && salient_pushed.count(p.id)) cost -= salient_bytes[p.id];
-    if (used + cost > s.budget_bytes) break;
+    if (used + cost > s.budget_bytes) continue;  // does not fit: smaller, later pushes may
     used += cost;
     if (p.lod == Lod::kSalient) salient_pushed.insert(p.id);
     plan.pushes.push_back(p);

@@ -41,9 +41,13 @@ TEST(StreamPlanner, MovingClientGetsTheRouteAheadInOrderSalientFirst) {
   for (size_t i = 1; i < plan.pushes.size(); ++i) EXPECT_LE(plan.pushes[i - 1].need_s, plan.pushes[i].need_s);
   EXPECT_EQ(plan.pushes.front().lod, Lod::kSalient);
   EXPECT_EQ(plan.pushes.front().need_s, 0);
-  // A sphere 40 m ahead is needed about (40 - 10) / 20 = 1.5 s from now.
+  // A sphere 40 m ahead is needed about (40 - 10) / 20 = 1.5 s from now; its full level is due
+  // 1.5 s before the closest approach at 2 s.
   for (const PlannedPush& p : plan.pushes) {
     if (p.id == IdAt(40) && p.lod == Lod::kSalient) EXPECT_NEAR(p.need_s, 1.5, 0.05);
+    if (p.id == IdAt(40) && p.lod == Lod::kFull) EXPECT_NEAR(p.need_s, 1.5, 0.05);
+    // 20 m ahead: needed at ~0.5 s, closest at 1 s: both levels are due at 0.5 s.
+    if (p.id == IdAt(20) && p.lod == Lod::kFull) EXPECT_NEAR(p.need_s, 0.5, 0.05);
   }
   // The budget holds: 64 MiB allows 16 full spheres at most.
   int64_t bytes = 0;
@@ -78,8 +82,11 @@ TEST(StreamPlanner, StationaryClientGetsItsSurroundingsNearestFirst) {
   s.radius = 5;
   const StreamPlan plan = PlanStream(s, Road());
   ASSERT_FALSE(plan.pushes.empty());
-  EXPECT_EQ(plan.pushes[0].id, IdAt(50));  // 0.5 m away
-  EXPECT_EQ(plan.pushes[1].id, IdAt(52));
+  EXPECT_EQ(plan.pushes[0].id, IdAt(50));  // 0.5 m away: its salient level, then its full level
+  EXPECT_EQ(plan.pushes[0].lod, Lod::kSalient);
+  EXPECT_EQ(plan.pushes[1].id, IdAt(50));
+  EXPECT_EQ(plan.pushes[1].lod, Lod::kFull);
+  EXPECT_EQ(plan.pushes[2].id, IdAt(52));
   for (const PlannedPush& p : plan.pushes) EXPECT_LE(std::abs(p.id - IdAt(50)), 3);
 }
 
@@ -89,7 +96,7 @@ TEST(StreamPlanner, TinyBudgetStillSendsTheMostUrgentSalientLevels) {
   s.radius = 10;
   s.budget_bytes = 350000;
   const StreamPlan plan = PlanStream(s, Road());
-  ASSERT_EQ(plan.pushes.size(), 3u);
+  ASSERT_EQ(plan.pushes.size(), 3u);  // no full level fits; the three most urgent salient ones do
   for (const PlannedPush& p : plan.pushes) EXPECT_EQ(p.lod, Lod::kSalient);
 }
 

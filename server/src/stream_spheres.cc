@@ -248,7 +248,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
   void LoadPush(const PlannedPush& push, std::deque<Resp>* msgs) {
     BlobSelection sel = full_;
     if (push.lod == Lod::kSalient) sel.channels = {Channel::kSalientPoints};
-    auto payload = LoadSphere(*store_, push.id, sel);
+    auto payload = LoadSphere(*store_, push.id, sel, &service_->verified_blobs);
     ++service_->stream_spheres_loaded;
     if (!payload.ok()) {
       if (!absl::IsNotFound(payload.status())) ++corrupt_;
@@ -259,7 +259,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     head.set_lod(push.lod == Lod::kSalient ? v1::LOD_SALIENT : v1::LOD_FULL);
     head.set_predicted_need_s(push.need_s);
     msgs->push_back(std::move(head));
-    ChunkCursor cursor(&*payload, service_->limits().chunk_bytes);
+    ChunkCursor cursor(&*payload, service_->limits().chunk_bytes, /*consume=*/true);
     for (;;) {
       Resp m;
       if (!cursor.Next(m.mutable_chunk())) break;

@@ -53,6 +53,9 @@ struct ServerOptions {
   int max_receive_message_bytes = 4 << 20; // larger messages are RESOURCE_EXHAUSTED. Default 4 MiB.
   int max_send_message_bytes = 4 << 20;
   bool reflection = true;
+  // Short bounded queries (QueryNearest, GetMapInfo: an index lookup, k <= max_k) run on gRPC's
+  // callback threads instead of the pool: two thread hand-offs fewer per call. Default true.
+  bool inline_queries = true;
   ServiceLimits limits;
   mapstore::Options store;                 // applied to every map file
   std::function<void(const RequestRecord&)> on_request;  // optional, called from worker threads

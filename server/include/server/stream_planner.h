@@ -7,9 +7,10 @@
 //     t_need = max(0, t* - sqrt(radius^2 - d^2) / |v|),  t* = clamp((c - p0).v / |v|^2, 0, horizon),
 // where d = |p(t*) - c| is its distance from the path; spheres farther than `radius` from the
 // predicted path are not needed. (A stationary client needs every sphere within `radius`, nearest
-// first.) Pushes are ordered by their time of need: the salient-only level of a sphere at
-// t_need, its full level at t_need + full_lag_s, so that the next seconds of the route become usable
-// at once and full detail follows. Pushes stop when the client's budget would be exceeded by what
+// first.) Pushes are ordered by when they are due: the salient-only level of a sphere at t_need,
+// its full level full_lead_s before the closest approach t* (and not before t_need), so that the
+// next seconds of the route become usable at once and full detail arrives in time for the
+// sphere's turn as the localiser's nearest. Pushes stop when the client's budget would be exceeded by what
 // it must keep (needed spheres it holds) plus what is pushed. Held spheres that are not needed,
 // or whose revision is stale, are dropped (stale ones are pushed again).
 // Thread-safety: a pure function.
@@ -58,7 +59,7 @@ struct StreamPlan {
 };
 
 struct PlannerOptions {
-  double full_lag_s = 1.0;  // see the header comment. Default 1 s.
+  double full_lead_s = 1.5;  // see the header comment. Default 1.5 s.
   double min_speed = 0.2;   // m/s; slower counts as stationary
 };
 
