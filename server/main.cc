@@ -14,9 +14,11 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include "mapstore/malloc_tuning.h"
 #include "server/map_server.h"
 
 int main(int argc, char** argv) {
+  spheremap::mapstore::TuneMallocForLargeBuffers();
   using spheremap::server::MapServer;
   using spheremap::server::RequestRecord;
   using spheremap::server::ServerOptions;

@@ -325,6 +325,26 @@ int RunBenchServer(int argc, char** argv) {
     }
     const double s = Ms(t0, BenchClock::now()) / 1000.0;
     const int64_t per_sphere = bytes / std::max<int64_t>(1, fetched);
+    // The same RPC on a raw stub (no reassembly): the client library's share.
+    {
+      auto raw = v1::MapService::NewStub(NewChannel(port, 3000));
+      std::vector<double> ms;
+      for (int rep = 0; rep < 20; ++rep) {
+        const auto a = BenchClock::now();
+        grpc::ClientContext ctx;
+        v1::GetSphereRequest req;
+        req.set_map(co.map);
+        req.set_id(near->front().header.id);
+        req.set_level(-1);
+        auto reader = raw->GetSphere(&ctx, req);
+        v1::GetSphereResponse m;
+        while (reader->Read(&m)) {
+        }
+        if (!reader->Finish().ok()) return Fail(absl::UnavailableError("raw GetSphere failed"), "bench-server");
+        ms.push_back(Ms(a, BenchClock::now()));
+      }
+      j["getsphere_raw_ms"] = Percentile(ms, 0.5);
+    }
     j["getsphere_mbps"] = bytes / 1e6 / s;
     j["getsphere_sphere_bytes"] = per_sphere;
     j["getsphere_ms"] = 1000.0 * s / fetched;

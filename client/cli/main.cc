@@ -6,6 +6,7 @@
 #include <string>
 
 #include "commands.h"
+#include "mapstore/malloc_tuning.h"
 
 namespace {
 
@@ -40,6 +41,7 @@ void Usage() {
 }  // namespace
 
 int main(int argc, char** argv) {
+  spheremap::mapstore::TuneMallocForLargeBuffers();
   if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h") || !std::strcmp(argv[1], "help")) {
     Usage();
     return argc < 2 ? 2 : 0;

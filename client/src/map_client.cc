@@ -145,7 +145,9 @@ Result<RemoteSphere> MapClient::GetSphere(SphereId id, const SphereSelection& se
       out.header = std::move(*h);
       have_header = true;
     }
-    if (msg.has_chunk()) bad = blobs.Add(msg.mutable_chunk());
+    for (auto& c : *msg.mutable_chunks()) {
+      if (bad.ok()) bad = blobs.Add(&c);
+    }
   }
   SM_RETURN_IF_ERROR(FromGrpc(reader->Finish()));
   SM_RETURN_IF_ERROR(bad);

@@ -123,16 +123,17 @@ void SphereStreamer::Impl::ReaderLoop() {
       current.lod = msg.lod();
       in_sphere = true;
     }
-    if (msg.has_chunk()) {
-      if (!in_sphere) {
-        bad = absl::DataLossError("StreamSpheres: a chunk outside a sphere");
-        break;
-      }
-      if (Status st = blobs.Add(msg.mutable_chunk()); !st.ok()) {
+    if (msg.chunks_size() > 0 && !in_sphere) {
+      bad = absl::DataLossError("StreamSpheres: a chunk outside a sphere");
+      break;
+    }
+    for (auto& c : *msg.mutable_chunks()) {
+      if (Status st = blobs.Add(&c); !st.ok()) {
         bad = st;
         break;
       }
     }
+    if (!bad.ok()) break;
     if (msg.sphere_complete() && in_sphere) {
       current.bytes = blobs.bytes();
       auto taken = blobs.Take();

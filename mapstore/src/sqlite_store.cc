@@ -199,11 +199,20 @@ class SqliteIterator;
 // One read transaction over several statements: a consistent snapshot (WAL), and one lock
 // acquisition instead of one per statement (measured: the per-statement fcntl/fstat calls were
 // a fifth of a nearest query's time). Ends on destruction.
+// One snapshot for the statements of a read. BEGIN and COMMIT are prepared once per connection
+// (sqlite3_exec would parse them on every query: measurable at thousands of queries a second).
 class ReadTransaction {
  public:
-  explicit ReadTransaction(Connection& c) : c_(c), ok_(c.Exec("BEGIN").ok()) {}
+  explicit ReadTransaction(Connection& c) : c_(c), ok_(Step("BEGIN")) {}
   ~ReadTransaction() {
-    if (ok_) (void)c_.Exec("COMMIT");
+    if (ok_) (void)Step("COMMIT");
+  }
+  bool Step(const char* sql) {
+    auto s = c_.Prepare(sql);
+    if (!s.ok()) return false;
+    const int rc = sqlite3_step(*s);
+    sqlite3_reset(*s);
+    return rc == SQLITE_DONE;
   }
 
  private:
@@ -843,23 +852,24 @@ Result<std::vector<Neighbor>> SqliteMapStore::Nearest(const Eigen::Vector3d& p, 
   if (!(radius > 0)) return absl::InvalidArgumentError("radius must be positive");
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
   ReadTransaction txn(*c);
-  // Farthest distance at which a sphere can exist: from the map bounds.
-  double reach = 0;
-  {
+  // Farthest distance at which a sphere can exist, from the map bounds: read only when the
+  // first search box does not already hold k spheres (most queries in a mapped area).
+  auto reach_of_map = [&]() -> Result<double> {
     SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("SELECT min_x, min_y, min_z, max_x, max_y, max_z FROM map_info"));
     StatementReset reset(s);
     if (sqlite3_step(s) != SQLITE_ROW) return absl::DataLossError("map_info row is missing");
     const Eigen::Vector3d mn(sqlite3_column_double(s, 0), sqlite3_column_double(s, 1), sqlite3_column_double(s, 2));
     const Eigen::Vector3d mx(sqlite3_column_double(s, 3), sqlite3_column_double(s, 4), sqlite3_column_double(s, 5));
-    if ((mn.array() > mx.array()).any()) return std::vector<Neighbor>{};  // empty map
-    reach = (p.cwiseMax(mx) - p.cwiseMin(mn)).norm() + 1e-6;
-  }
-  const double limit = std::min(radius, reach);
+    if ((mn.array() > mx.array()).any()) return -1.0;  // empty map
+    return (p.cwiseMax(mx) - p.cwiseMin(mn)).norm() + 1e-6;
+  };
+  double limit = radius;
+  bool limit_known = false;
   // Candidates come from the index alone (id and float32 box, no row reads); only the final k
   // rows are read. kEps bounds the float32 error of an indexed position (tile-relative x and y,
   // absolute z), so that the exact order is decided on the exact doubles.
   constexpr double kEps = 1e-3;
-  double r = std::min(limit, tile_size_ * 0.25);
+  double r = std::min(radius, tile_size_ * 0.25);
   std::vector<std::pair<double, SphereId>> cand;
   while (true) {
     cand.clear();
@@ -870,6 +880,13 @@ Result<std::vector<Neighbor>> SqliteMapStore::Nearest(const Eigen::Vector3d& p, 
     int64_t sure = 0;
     for (const auto& cd : cand) sure += cd.first <= r - kEps;
     if (sure >= k || r >= limit) break;
+    if (!limit_known) {
+      SM_ASSIGN_OR_RETURN(const double reach, reach_of_map());
+      if (reach < 0) return std::vector<Neighbor>{};
+      limit = std::min(radius, reach);
+      limit_known = true;
+      if (r >= limit) break;
+    }
     r = std::min(limit, r * 4.0);
   }
   std::sort(cand.begin(), cand.end());

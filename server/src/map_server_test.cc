@@ -272,7 +272,9 @@ TEST_F(MapServerTest, GetSphereSendsTheBlobsExactlyAsStoredInChunks) {
     ++messages;
   }
   EXPECT_TRUE(reader->Finish().ok());
-  EXPECT_GT(messages, static_cast<int>(s.blobs.size()));
+  // Small blobs share messages, large ones span several: about total / chunk size messages.
+  EXPECT_GE(messages, static_cast<int>(s.bytes() / (4 * 1024)));
+  EXPECT_LE(messages, static_cast<int>(s.bytes() / (4 * 1024)) + static_cast<int>(s.blobs.size()) + 1);
 }
 
 TEST_F(MapServerTest, GetSphereSelectsChannelsLevelsAndSaliencyBudget) {

@@ -43,10 +43,10 @@ class SphereSource final : public MessageSource<v1::GetSphereResponse> {
     if (first_) {
       proto::ToProto(payload_.header, out->mutable_header());
       first_ = false;
-      cursor_.Next(out->mutable_chunk());
+      cursor_.Fill(out->mutable_chunks());
       return true;
     }
-    return cursor_.Next(out->mutable_chunk());
+    return cursor_.Fill(out->mutable_chunks());
   }
   bool InMemory() const override { return true; }
 
@@ -71,7 +71,7 @@ class TileSource final : public MessageSource<v1::GetTileResponse> {
     }
     if (!with_blobs_) return false;
     for (;;) {
-      if (loaded_ && cursor_.Next(out->mutable_chunk())) return true;
+      if (loaded_ && cursor_.Fill(out->mutable_chunks())) return true;
       if (next_ >= headers_.size()) return false;
       SM_ASSIGN_OR_RETURN(payload_, LoadSphere(*store_, headers_[next_++].id, sel_, verified_));
       cursor_ = ChunkCursor(&payload_, chunk_);

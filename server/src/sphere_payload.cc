@@ -80,7 +80,7 @@ bool ChunkCursor::Next(v1::BlobChunk* out) {
       offset_ = 0;
       continue;
     }
-    const size_t n = std::min(chunk_bytes_, b.bytes.size() - offset_);
+    const size_t n = std::min(limit_ > 0 ? limit_ : chunk_bytes_, b.bytes.size() - offset_);
     out->set_sphere_id(payload_->header.id);
     out->set_channel(proto::ToProto(b.channel));
     out->set_level(b.level);
@@ -100,6 +100,23 @@ bool ChunkCursor::Next(v1::BlobChunk* out) {
     return true;
   }
   return false;
+}
+
+bool ChunkCursor::Fill(google::protobuf::RepeatedPtrField<v1::BlobChunk>* out) {
+  size_t used = 0;
+  bool any = false;
+  while (!done() && used < chunk_bytes_) {
+    limit_ = chunk_bytes_ - used;
+    v1::BlobChunk* c = out->Add();
+    if (!Next(c)) {
+      out->RemoveLast();
+      break;
+    }
+    used += c->data().size() + 64;  // the piece's own fields count too
+    any = true;
+  }
+  limit_ = 0;
+  return any;
 }
 
 }  // namespace spheremap::server

@@ -61,6 +61,9 @@ class ChunkCursor {
       : payload_(payload), mutable_(consume ? payload : nullptr), chunk_bytes_(chunk_bytes) {}
   // Fills the next chunk; false when every blob has been sent.
   bool Next(v1::BlobChunk* out);
+  // Adds chunks to `out` until about chunk_bytes of data are in it; false when nothing was left.
+  bool Fill(google::protobuf::RepeatedPtrField<v1::BlobChunk>* out);
+  bool done() const { return !payload_ || blob_ >= payload_->blobs.size(); }
 
  private:
   const SpherePayload* payload_ = nullptr;
@@ -68,6 +71,7 @@ class ChunkCursor {
   size_t chunk_bytes_ = 1 << 20;
   size_t blob_ = 0;
   size_t offset_ = 0;
+  size_t limit_ = 0;  // Next's size limit within Fill (0 = chunk_bytes_)
 };
 
 }  // namespace spheremap::server

@@ -254,20 +254,19 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
       if (!absl::IsNotFound(payload.status())) ++corrupt_;
       return;
     }
+    ChunkCursor cursor(&*payload, service_->limits().chunk_bytes, /*consume=*/true);
     Resp head;
     proto::ToProto(payload->header, head.mutable_header());
     head.set_lod(push.lod == Lod::kSalient ? v1::LOD_SALIENT : v1::LOD_FULL);
     head.set_predicted_need_s(push.need_s);
+    cursor.Fill(head.mutable_chunks());
     msgs->push_back(std::move(head));
-    ChunkCursor cursor(&*payload, service_->limits().chunk_bytes, /*consume=*/true);
-    for (;;) {
+    while (!cursor.done()) {
       Resp m;
-      if (!cursor.Next(m.mutable_chunk())) break;
+      if (!cursor.Fill(m.mutable_chunks())) break;
       msgs->push_back(std::move(m));
     }
-    Resp done;
-    done.set_sphere_complete(true);
-    msgs->push_back(std::move(done));
+    msgs->back().set_sphere_complete(true);
     std::lock_guard<std::mutex> lock(mu_);
     sent_[push.id] = Sent{HeldState{payload->header.revision, push.lod}, Clock::now()};
   }

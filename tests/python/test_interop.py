@@ -64,12 +64,12 @@ class InteropTest(unittest.TestCase):
         for msg in self.stub.GetSphere(self.pb.GetSphereRequest(map="town", id=near[0].header.id, level=-1), timeout=30):
             if msg.HasField("header"):
                 header = msg.header
-            c = msg.chunk
-            if c.offset == 0:
-                current = bytearray()
-                blobs.append((c.channel, c.level, current))
-            self.assertEqual(c.offset, len(current))
-            current.extend(c.data)
+            for c in msg.chunks:
+                if c.offset == 0:
+                    current = bytearray()
+                    blobs.append((c.channel, c.level, current))
+                self.assertEqual(c.offset, len(current))
+                current.extend(c.data)
         self.assertIsNotNone(header)
         self.assertEqual(len(blobs), len(header.blobs))
         for channel, level, blob in blobs:

@@ -18,6 +18,7 @@
 #include <memory>
 #include <string>
 
+#include "mapstore/map_store.h"
 #include "mapstore/status.h"
 #include "server/map_registry.h"
 
@@ -57,7 +58,13 @@ struct ServerOptions {
   // callback threads instead of the pool: two thread hand-offs fewer per call. Default true.
   bool inline_queries = true;
   ServiceLimits limits;
-  mapstore::Options store;                 // applied to every map file
+  // Applied to every map file. Default: mapstore's, with 64 idle reader connections kept (one
+  // per concurrent query: beyond the idle limit a reader is opened and closed per query).
+  mapstore::Options store = [] {
+    mapstore::Options o;
+    o.max_readers = 64;
+    return o;
+  }();
   std::function<void(const RequestRecord&)> on_request;  // optional, called from worker threads
 };
 

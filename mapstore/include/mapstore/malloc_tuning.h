@@ -1,0 +1,18 @@
+#pragma once
+// Process-wide allocator policy for binaries (libraries never call this): serve large buffers
+// (blobs, images, gRPC messages of a megabyte) from the reused heap instead of fresh mmap()
+// regions. Measured on the project VM (docs/PERFORMANCE.md): every fresh mmap'd buffer costs a
+// page fault per 4 KiB, which made a 2.3 MB GetSphere take 25 ms instead of 1.6 ms and a bare
+// gRPC stream run at 250 MB/s instead of 2 GB/s. Call once at the start of main().
+
+#include <malloc.h>
+
+namespace spheremap::mapstore {
+
+inline void TuneMallocForLargeBuffers() {
+  mallopt(M_MMAP_THRESHOLD, 64 << 20);  // allocations below 64 MiB come from the heap
+  mallopt(M_TRIM_THRESHOLD, 512 << 20); // keep up to 512 MiB of freed heap for reuse
+  mallopt(M_TOP_PAD, 64 << 20);         // grow the heap in 64 MiB steps
+}
+
+}  // namespace spheremap::mapstore
