@@ -12,6 +12,9 @@
 #include <spdlog/spdlog.h>
 
 #include <atomic>
+#include <condition_variable>
+#include <functional>
+#include <mutex>
 #include <random>
 #include <thread>
 
@@ -122,6 +125,59 @@ LoadResult RunLoad(int port, int clients, double seconds, Call call) {
   return r;
 }
 
+// The same load with gRPC's callback client API: each client (its own channel) keeps one call in
+// flight and issues the next from the completion, so no thread blocks per client and the cores
+// go to gRPC and the server. `issue(client, done)` starts one call and calls done(ok) at its end.
+template <typename Service, typename Issue>
+LoadResult RunAsyncLoad(int port, int clients, double seconds, Issue issue) {
+  struct Client {
+    std::unique_ptr<typename Service::Stub> stub;
+    std::mt19937_64 rng;
+    std::vector<double> lat;
+    int64_t errors = 0;
+  };
+  std::vector<Client> cs(clients);
+  std::mutex mu;
+  std::condition_variable cv;
+  int active = clients;
+  const auto end = BenchClock::now() + std::chrono::microseconds(static_cast<int64_t>(seconds * 1e6));
+  std::function<void(int)> next = [&](int i) {
+    if (BenchClock::now() >= end) {
+      std::lock_guard<std::mutex> lock(mu);
+      if (--active == 0) cv.notify_all();
+      return;
+    }
+    const auto t0 = BenchClock::now();
+    issue(*cs[i].stub, cs[i].rng, [&, i, t0](bool ok) {
+      cs[i].lat.push_back(Ms(t0, BenchClock::now()));
+      if (!ok) ++cs[i].errors;
+      next(i);
+    });
+  };
+  for (int i = 0; i < clients; ++i) {
+    cs[i].stub = Service::NewStub(NewChannel(port, 100 + i));
+    cs[i].rng.seed(i + 1);
+  }
+  const auto t0 = BenchClock::now();
+  for (int i = 0; i < clients; ++i) next(i);
+  {
+    std::unique_lock<std::mutex> lock(mu);
+    cv.wait(lock, [&] { return active == 0; });
+  }
+  const double wall = Ms(t0, BenchClock::now()) / 1000.0;
+  std::vector<double> all;
+  LoadResult r;
+  for (auto& c : cs) {
+    all.insert(all.end(), c.lat.begin(), c.lat.end());
+    r.errors += c.errors;
+  }
+  r.calls = static_cast<int64_t>(all.size());
+  r.qps = all.size() / wall;
+  r.p50_ms = Percentile(all, 0.5);
+  r.p99_ms = Percentile(all, 0.99);
+  return r;
+}
+
 // A map of full spheres rendered in the synthetic city (2048x1024 by default).
 Status BuildSphereMap(const fs::path& path, int count, int width) {
   auto world = localizer::synth::World::Generate({});
@@ -174,7 +230,7 @@ int RunBenchServer(int argc, char** argv) {
   int64_t spheres = 1000000;
   int clients = 16, full_spheres = 4, full_width = 2048, city_width = 1024, threads = 4;
   double seconds = 5, speed = 20, cache_mib = 64;
-  bool json_out = false, verbose = false, quiet = false, skip_stream = false, no_inline = false;
+  bool json_out = false, verbose = false, quiet = false, skip_stream = false, no_inline = false, blocking_clients = false;
   app.add_option("--work", work, "directory for the benchmark maps (kept and reused)")->capture_default_str();
   app.add_option("--spheres", spheres, "spheres of the QueryNearest map")->capture_default_str();
   app.add_option("--clients", clients, "concurrent QueryNearest clients")->capture_default_str();
@@ -185,6 +241,7 @@ int RunBenchServer(int argc, char** argv) {
   app.add_option("--speed", speed, "streaming client speed (m/s)")->capture_default_str();
   app.add_option("--cache-mib", cache_mib, "streaming client cache (MiB)")->capture_default_str();
   app.add_option("--threads", threads, "server worker threads")->capture_default_str();
+  app.add_flag("--blocking-clients", blocking_clients, "one blocking client thread per connection instead of the callback API");
   app.add_flag("--no-inline", no_inline, "run QueryNearest on the worker pool too (ServerOptions::inline_queries)");
   app.add_flag("--skip-stream", skip_stream, "leave out the streaming phase (it builds a city map first)");
   app.add_flag("--json", json_out, "print JSON on stdout");
@@ -267,7 +324,38 @@ int RunBenchServer(int argc, char** argv) {
     resp_bytes /= 50;
   }
   spdlog::info("QueryNearest: {} clients for {} s", clients, seconds);
-  const LoadResult nearest = RunLoad(port, clients, seconds, [&](const std::shared_ptr<grpc::Channel>& ch, std::mt19937_64& rng) {
+  struct NearestCall {
+    grpc::ClientContext ctx;
+    v1::QueryNearestRequest req;
+    v1::QueryNearestResponse resp;
+  };
+  struct EchoCall {
+    grpc::ClientContext ctx;
+    v1::EchoRequest req;
+    v1::EchoResponse resp;
+  };
+  v1::EchoRequest echo_req;
+  echo_req.mutable_payload()->assign(req_bytes > 4 ? req_bytes - 4 : 1, 'q');
+  echo_req.set_response_bytes(static_cast<int>(resp_bytes > 3 ? resp_bytes - 3 : 1));
+  LoadResult nearest, bare;
+  if (!blocking_clients) {
+    nearest = RunAsyncLoad<v1::MapService>(port, clients, seconds, [&](v1::MapService::Stub& stub, std::mt19937_64& rng,
+                                                              std::function<void(bool)> done) {
+      auto call = std::make_shared<NearestCall>();
+      call->req = make_query(rng);
+      stub.async()->QueryNearest(&call->ctx, &call->req, &call->resp, [call, done](grpc::Status st) {
+        done(st.ok() && call->resp.neighbors_size() == 4);
+      });
+    });
+    spdlog::info("echo: {} clients for {} s", clients, seconds);
+    bare = RunAsyncLoad<v1::EchoService>(echo_port, clients, seconds, [&](v1::EchoService::Stub& stub, std::mt19937_64&,
+                                                               std::function<void(bool)> done) {
+      auto call = std::make_shared<EchoCall>();
+      call->req = echo_req;
+      stub.async()->Echo(&call->ctx, &call->req, &call->resp, [call, done](grpc::Status st) { done(st.ok()); });
+    });
+  } else {
+  nearest = RunLoad(port, clients, seconds, [&](const std::shared_ptr<grpc::Channel>& ch, std::mt19937_64& rng) {
     thread_local std::unique_ptr<v1::MapService::Stub> stub;
     thread_local grpc::Channel* stub_channel = nullptr;
     if (stub_channel != ch.get()) {
@@ -279,7 +367,7 @@ int RunBenchServer(int argc, char** argv) {
     return stub->QueryNearest(&ctx, make_query(rng), &resp).ok() && resp.neighbors_size() == 4;
   });
   spdlog::info("echo: {} clients for {} s", clients, seconds);
-  const LoadResult bare = RunLoad(echo_port, clients, seconds, [&](const std::shared_ptr<grpc::Channel>& ch, std::mt19937_64&) {
+  bare = RunLoad(echo_port, clients, seconds, [&](const std::shared_ptr<grpc::Channel>& ch, std::mt19937_64&) {
     thread_local std::unique_ptr<v1::EchoService::Stub> stub;
     thread_local grpc::Channel* stub_channel = nullptr;
     if (stub_channel != ch.get()) {
@@ -293,6 +381,8 @@ int RunBenchServer(int argc, char** argv) {
     v1::EchoResponse resp;
     return stub->Echo(&ctx, req, &resp).ok();
   });
+  }
+  j["load_generator"] = blocking_clients ? "one blocking thread per client" : "callback API, one call in flight per client";
   j["request_bytes"] = req_bytes;
   j["response_bytes"] = resp_bytes;
   j["nearest_qps"] = nearest.qps;

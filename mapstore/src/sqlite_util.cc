@@ -1,5 +1,7 @@
 #include "sqlite_util.h"
 
+#include <mutex>
+
 namespace spheremap::mapstore {
 
 Status SqliteStatus(sqlite3* db, int rc, const char* what, const char* file, int line) {
@@ -34,6 +36,11 @@ Connection::~Connection() {
 }
 
 Status Connection::Open(const std::string& path, int flags) {
+  // SQLite's allocation statistics take a process-wide mutex on every malloc; nothing here reads
+  // them, and with many concurrent readers that mutex is contended. Off before SQLite initialises
+  // (a no-op, SQLITE_MISUSE, if the process initialised it already).
+  static std::once_flag once;
+  std::call_once(once, [] { sqlite3_config(SQLITE_CONFIG_MEMSTATUS, 0); });
   const int rc = sqlite3_open_v2(path.c_str(), &db_, flags | SQLITE_OPEN_NOMUTEX, nullptr);
   if (rc != SQLITE_OK) return SqliteStatus(db_, rc, "sqlite3_open_v2", __FILE__, __LINE__);
   sqlite3_extended_result_codes(db_, 1);

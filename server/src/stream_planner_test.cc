@@ -44,10 +44,16 @@ TEST(StreamPlanner, MovingClientGetsTheRouteAheadInOrderSalientFirst) {
   // A sphere 40 m ahead is needed about (40 - 10) / 20 = 1.5 s from now; its full level is due
   // 1.5 s before the closest approach at 2 s.
   for (const PlannedPush& p : plan.pushes) {
-    if (p.id == IdAt(40) && p.lod == Lod::kSalient) EXPECT_NEAR(p.need_s, 1.5, 0.05);
-    if (p.id == IdAt(40) && p.lod == Lod::kFull) EXPECT_NEAR(p.need_s, 1.5, 0.05);
+    if (p.id == IdAt(40) && p.lod == Lod::kSalient) {
+      EXPECT_NEAR(p.need_s, 1.5, 0.05);
+    }
+    if (p.id == IdAt(40) && p.lod == Lod::kFull) {
+      EXPECT_NEAR(p.need_s, 1.5, 0.05);
+    }
     // 20 m ahead: needed at ~0.5 s, closest at 1 s: both levels are due at 0.5 s.
-    if (p.id == IdAt(20) && p.lod == Lod::kFull) EXPECT_NEAR(p.need_s, 0.5, 0.05);
+    if (p.id == IdAt(20) && p.lod == Lod::kFull) {
+      EXPECT_NEAR(p.need_s, 0.5, 0.05);
+    }
   }
   // The budget holds: 64 MiB allows 16 full spheres at most.
   int64_t bytes = 0;

@@ -2,7 +2,7 @@
 
 A 1024x512 sphere every 2 m over 70 m of street; a pinhole RGB-D query run (640x480, 10 Hz,
 10 m/s, another lane and height, other light, oncoming traffic) localised against the served map
-from its first ground-truth pose. Bounds recorded from measured runs (docs/PERFORMANCE.md).
+from its first ground-truth pose, with the left camera and with the stereo pair. Bounds recorded from measured runs (docs/PERFORMANCE.md).
 """
 import json
 import os
@@ -24,7 +24,7 @@ class EndToEndTest(unittest.TestCase):
             os.makedirs(maps)
             code, _, err = st.run_cli("synth", "--out", world, "--blocks-x", 1, "--blocks-y", 1, "--sphere-width", 1024,
                                       "--spacing", 2, "--overlap", 0, "--mapping-length", 70, "--query-length", 40,
-                                      "--baseline", 0, "-q")
+                                      "-q")
             self.assertEqual(code, 0, err)
             code, _, err = st.run_cli("build-gt", "--input", world, "--out", os.path.join(maps, "street.db"), "-q")
             self.assertEqual(code, 0, err)
@@ -36,8 +36,18 @@ class EndToEndTest(unittest.TestCase):
                                             os.path.join(world, "query0"), "--out", traj, "--init-from-gt",
                                             "--frames-out", frames, "--json", "-q")
                 self.assertEqual(code, 0, err)
+                # The stereo pair (0.5 m baseline) in one system with the spheres.
+                stereo_traj = os.path.join(tmp, "stereo.txt")
+                code, stereo_out, err = st.run_cli("localize", "--server", server.address, "--map", "street", "--input",
+                                                   os.path.join(world, "query0"), "--out", stereo_traj,
+                                                   "--init-from-gt", "--stereo", "--json", "-q")
+                self.assertEqual(code, 0, err)
             finally:
                 self.assertEqual(server.stop(), 0)
+            stereo = json.loads(stereo_out)
+            print("localize --stereo:", json.dumps(stereo))
+            self.assertEqual(stereo["converged"], stereo["frames"])
+            self.assertLess(stereo["ate_rmse_m"], ATE_BOUND_M)
             summary = json.loads(out)
             print("localize:", json.dumps(summary))
             self.assertEqual(summary["frames"], 41)
