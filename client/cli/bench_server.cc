@@ -315,7 +315,10 @@ int RunBenchServer(int argc, char** argv) {
       grpc::ClientContext ctx;
       v1::QueryNearestResponse resp;
       const auto req = make_query(rng);
+      const auto t_first = BenchClock::now();
       grpc::Status st = stub->QueryNearest(&ctx, req, &resp);
+      // The first query builds the map's in-memory position index (once per server start).
+      if (i == 0) j["nearest_first_query_ms"] = Ms(t_first, BenchClock::now());
       if (!st.ok()) return Fail(absl::UnavailableError(st.error_message()), "bench-server: QueryNearest");
       req_bytes += req.ByteSizeLong();
       resp_bytes += resp.ByteSizeLong();

@@ -35,11 +35,14 @@ std::vector<EncodedBlob> MakeBlobs(uint8_t seed) {
 }
 
 // Every test runs on an in-memory map and on a file map (COLMAP database_test style).
-class MapStoreTest : public ::testing::TestWithParam<bool> {
+// Backends: 0 in memory, 1 a file, 2 a file with the in-memory position index for Nearest.
+class MapStoreTest : public ::testing::TestWithParam<int> {
  protected:
   void SetUp() override {
-    path_ = GetParam() ? std::filesystem::path(kInMemoryPath) : dir_.path() / "test.db";
-    ASSERT_OK_AND_ASSIGN(store_, MapStore::Open(Options(), path_));
+    path_ = GetParam() == 0 ? std::filesystem::path(kInMemoryPath) : dir_.path() / "test.db";
+    Options o;
+    o.memory_index = GetParam() == 2;
+    ASSERT_OK_AND_ASSIGN(store_, MapStore::Open(o, path_));
   }
   TempDir dir_;
   std::filesystem::path path_;
@@ -221,6 +224,33 @@ TEST_P(MapStoreTest, NearestAndBoxAgreeWithBruteForce) {
   }
 }
 
+TEST_P(MapStoreTest, NearestFollowsWritesAfterTheFirstQuery) {
+  WriteBatch b;
+  for (int i = 0; i < 50; ++i) b.PutSphere(MakeHeader({2.0 * i, 0, 0}, i + 1), {});
+  ASSERT_OK(store_->Write(b));
+  ASSERT_OK_AND_ASSIGN(auto first, store_->Nearest({10.1, 0, 0}, 1));  // builds the index if any
+  ASSERT_EQ(first.size(), 1u);
+  EXPECT_EQ(first[0].header.id, 6);
+  WriteBatch c;
+  c.PutSphere(MakeHeader({500, 500, 0}, 6), {});  // moved far away
+  c.DeleteSphere(7);
+  c.PutSphere(MakeHeader({10.2, 0.1, 0}, 100), {});  // new
+  ASSERT_OK(store_->Write(c));
+  ASSERT_OK_AND_ASSIGN(auto after, store_->Nearest({10.1, 0, 0}, 3));
+  ASSERT_EQ(after.size(), 3u);
+  EXPECT_EQ(after[0].header.id, 100);
+  ASSERT_OK_AND_ASSIGN(SphereHeader h100, store_->GetSphereHeader(100));
+  EXPECT_EQ(after[0].header.tile, h100.tile);
+  EXPECT_EQ(after[0].header.revision, h100.revision);
+  EXPECT_EQ(after[1].header.id, 5);  // x = 8, 2.1 m away (6 moved, 7 deleted)
+  EXPECT_EQ(after[2].header.id, 8);  // x = 14, 3.9 m away
+  ASSERT_OK_AND_ASSIGN(auto far, store_->Nearest({600, 600, 0}, 1));
+  ASSERT_EQ(far.size(), 1u);
+  EXPECT_EQ(far[0].header.id, 6);
+  ASSERT_OK_AND_ASSIGN(auto none, store_->Nearest({-1e5, 0, 0}, 2, 10.0));
+  EXPECT_TRUE(none.empty());
+}
+
 TEST_P(MapStoreTest, FarFromOriginPositionsStayExact) {
   // float32 resolves only ~6 cm at 1e6 m: the index is tile-relative, the row keeps doubles.
   WriteBatch b;
@@ -305,8 +335,9 @@ TEST_P(MapStoreTest, BadQueriesAreInvalidArgument) {
   EXPECT_THAT(store_->SpheresInBox(box), StatusIs(absl::StatusCode::kInvalidArgument, "min > max"));
 }
 
-INSTANTIATE_TEST_SUITE_P(Backends, MapStoreTest, ::testing::Values(true, false),
-                         [](const auto& info) { return info.param ? "memory" : "file"; });
+INSTANTIATE_TEST_SUITE_P(Backends, MapStoreTest, ::testing::Values(0, 1, 2), [](const auto& info) {
+  return info.param == 0 ? "memory" : info.param == 1 ? "file" : "file_with_position_index";
+});
 
 TEST(MapStoreFile, ReopenKeepsDataAndReadOnlyRefusesWrites) {
   TempDir dir;

@@ -10,12 +10,14 @@
 //                 the rest, keep the tree's nodes spatially coherent. Exact filtering uses the
 //                 doubles of the sphere rows.
 
+#include <atomic>
 #include <fstream>
 #include <mutex>
 #include <random>
 
 #include "mapstore/blob.h"
 #include "mapstore/map_store.h"
+#include "position_index.h"
 #include "sqlite_util.h"
 
 namespace spheremap::mapstore {
@@ -272,6 +274,12 @@ class SqliteMapStore final : public MapStore {
   const std::string path_;
   const bool in_memory_ = path_ == kInMemoryPath;
   double tile_size_ = 50.0;
+  // Options::memory_index: built on the first Nearest, then kept up to date by Write.
+  Status EnsureIndex();
+  std::unique_ptr<PositionIndex> index_;
+  std::once_flag index_once_;
+  Status index_status_;
+  std::atomic<bool> index_ready_{false};
 
   std::mutex writer_mu_;
   int64_t batch_spheres_delta_ = 0;  // guarded by writer_mu_: count changes of the batch in flight
@@ -716,7 +724,39 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
     return st;
   }
   SM_RETURN_IF_ERROR(c->Exec("COMMIT"));
+  if (index_ready_) {
+    for (SphereId id : batch.deletes()) index_->Erase(id);
+    for (size_t i = 0; i < batch.puts().size() && i < result.sphere_ids.size(); ++i) {
+      index_->Upsert(result.sphere_ids[i], batch.puts()[i].header.pose.translation);
+    }
+  }
   return result;
+}
+
+Status SqliteMapStore::EnsureIndex() {
+  std::call_once(index_once_, [this] {
+    auto build = [this]() -> Status {
+      // Built under the writer lease (no write can slip between the scan and the index taking
+      // over), or on a reader for a read-only map.
+      SM_ASSIGN_OR_RETURN(Lease c, options_.read_only ? Reader() : Writer());
+      ReadTransaction txn(*c);
+      auto index = std::make_unique<PositionIndex>(tile_size_ / 4);
+      SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("SELECT id, x, y, z FROM spheres"));
+      StatementReset reset(s);
+      int rc;
+      while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
+        index->Upsert(sqlite3_column_int64(s, 0), Eigen::Vector3d(sqlite3_column_double(s, 1),
+                                                                  sqlite3_column_double(s, 2),
+                                                                  sqlite3_column_double(s, 3)));
+      }
+      if (rc != SQLITE_DONE) return SqliteStatus(c->db(), rc, "build position index", __FILE__, __LINE__);
+      index_ = std::move(index);
+      index_ready_ = true;
+      return absl::OkStatus();
+    };
+    index_status_ = build();
+  });
+  return index_status_;
 }
 
 Status SqliteMapStore::FillBlobInfo(Connection& c, SphereHeader* h) {
@@ -850,6 +890,33 @@ Result<std::vector<Neighbor>> SqliteMapStore::Nearest(const Eigen::Vector3d& p, 
   if (!p.allFinite()) return absl::InvalidArgumentError("query position is not finite");
   if (k <= 0) return absl::InvalidArgumentError("k must be positive");
   if (!(radius > 0)) return absl::InvalidArgumentError("radius must be positive");
+  if (options_.memory_index && !in_memory_) {
+    SM_RETURN_IF_ERROR(EnsureIndex());
+    const auto cand = index_->Nearest(p, k, radius);
+    std::vector<Neighbor> hits;
+    if (cand.empty()) return hits;
+    // One read transaction for the k rows (without it SQLite opens one per row: slower; one
+    // statement with "id IN (...)" measured slower than k point lookups). The sphere row alone:
+    // its tile follows from its position (as Write assigns it), so no join.
+    SM_ASSIGN_OR_RETURN(Lease c, Reader());
+    ReadTransaction txn(*c);
+    SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
+                        c->Prepare("SELECT s.id, s.x, s.y, s.z, s.qx, s.qy, s.qz, s.qw, s.stamp, s.camera_kind, s.width,"
+                                   " s.height, s.fx, s.fy, s.cx, s.cy, s.num_levels, s.provenance, s.revision, 0, 0"
+                                   " FROM spheres s WHERE s.id = ?"));
+    for (const auto& [d, id] : cand) {
+      StatementReset reset(s);
+      sqlite3_bind_int64(s, 1, id);
+      const int rc = sqlite3_step(s);
+      if (rc == SQLITE_DONE) continue;  // deleted since the index answered
+      if (rc != SQLITE_ROW) return SqliteStatus(c->db(), rc, "nearest row", __FILE__, __LINE__);
+      SphereHeader h = ReadSphereRow(s);
+      h.tile = TileOfPosition(h.pose.translation, tile_size_);
+      const double dist = (h.pose.translation - p).norm();
+      hits.push_back({std::move(h), dist});
+    }
+    return hits;
+  }
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
   ReadTransaction txn(*c);
   // Farthest distance at which a sphere can exist, from the map bounds: read only when the

@@ -59,10 +59,12 @@ struct ServerOptions {
   bool inline_queries = true;
   ServiceLimits limits;
   // Applied to every map file. Default: mapstore's, with 64 idle reader connections kept (one
-  // per concurrent query: beyond the idle limit a reader is opened and closed per query).
+  // per concurrent query: beyond the idle limit a reader is opened and closed per query) and the
+  // in-memory position index for Nearest (the server is the maps' only writer).
   mapstore::Options store = [] {
     mapstore::Options o;
     o.max_readers = 64;
+    o.memory_index = true;
     return o;
   }();
   std::function<void(const RequestRecord&)> on_request;  // optional, called from worker threads
