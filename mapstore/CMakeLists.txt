@@ -2,7 +2,7 @@ spheremap_add_library(NAME mapstore
   SRCS src/types.cc src/blob.cc src/codec_zstd.cc src/codec_depth.cc src/codec_image.cc
        src/codec_saliency.cc src/sqlite_util.cc src/sqlite_store.cc src/map_store.cc
        src/cloud.cc src/codec_draco.cc src/position_index.cc
-  PUBLIC_LINK absl::status absl::statusor Eigen3::Eigen
+  PUBLIC_LINK absl::status absl::statusor absl::synchronization Eigen3::Eigen
   PRIVATE_LINK SQLite::SQLite3 spheremap::zstd spheremap::opencv ZLIB::ZLIB spheremap::draco Threads::Threads)
 
 spheremap_add_test(NAME mapstore/types_test SRCS src/types_test.cc LINK spheremap::mapstore)

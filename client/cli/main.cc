@@ -6,7 +6,7 @@
 #include <string>
 
 #include "commands.h"
-#include "mapstore/malloc_tuning.h"
+#include "mapstore/process_tuning.h"
 
 namespace {
 
@@ -42,6 +42,7 @@ void Usage() {
 
 int main(int argc, char** argv) {
   spheremap::mapstore::TuneMallocForLargeBuffers();
+  spheremap::mapstore::TuneMutexesForProduction();
   if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h") || !std::strcmp(argv[1], "help")) {
     Usage();
     return argc < 2 ? 2 : 0;

@@ -1,11 +1,13 @@
 #pragma once
-// Process-wide allocator policy for binaries (libraries never call this): serve large buffers
+// Process-wide policies for binaries (libraries never call this): serve large buffers
 // (blobs, images, gRPC messages of a megabyte) from the reused heap instead of fresh mmap()
 // regions. Measured on the project VM (docs/PERFORMANCE.md): every fresh mmap'd buffer costs a
 // page fault per 4 KiB, which made a 2.3 MB GetSphere take 25 ms instead of 1.6 ms and a bare
 // gRPC stream run at 250 MB/s instead of 2 GB/s. Call once at the start of main().
 
 #include <malloc.h>
+
+#include <absl/synchronization/mutex.h>
 
 namespace spheremap::mapstore {
 
@@ -14,5 +16,9 @@ inline void TuneMallocForLargeBuffers() {
   mallopt(M_TRIM_THRESHOLD, 512 << 20); // keep up to 512 MiB of freed heap for reuse
   mallopt(M_TOP_PAD, 64 << 20);         // grow the heap in 64 MiB steps
 }
+
+// absl::Mutex (gRPC's locks) tracks lock order for deadlock detection in Debian's build: a debug
+// aid that cost ~6% of a loaded server's cycles (perf, docs/PERFORMANCE.md). Off for binaries.
+inline void TuneMutexesForProduction() { absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore); }
 
 }  // namespace spheremap::mapstore
