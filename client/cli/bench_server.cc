@@ -93,8 +93,8 @@ struct LoadResult {
   int64_t calls = 0, errors = 0;
 };
 
-// Runs `call` from `clients` threads for `seconds`, each with its own channel.
-template <typename Call>
+// Runs `call(stub, rng)` from `clients` threads for `seconds`, each with its own channel.
+template <typename Service, typename Call>
 LoadResult RunLoad(int port, int clients, double seconds, Call call) {
   std::vector<std::vector<double>> lat(clients);
   std::atomic<int64_t> errors{0};
@@ -103,11 +103,11 @@ LoadResult RunLoad(int port, int clients, double seconds, Call call) {
   const auto t0 = BenchClock::now();
   for (int c = 0; c < clients; ++c) {
     threads.emplace_back([&, c] {
-      auto channel = NewChannel(port, c);
+      auto stub = Service::NewStub(NewChannel(port, c));
       std::mt19937_64 rng(c + 1);
       while (BenchClock::now() < end) {
         const auto a = BenchClock::now();
-        if (!call(channel, rng)) ++errors;
+        if (!call(*stub, rng)) ++errors;
         lat[c].push_back(Ms(a, BenchClock::now()));
       }
     });
@@ -358,32 +358,17 @@ int RunBenchServer(int argc, char** argv) {
       stub.async()->Echo(&call->ctx, &call->req, &call->resp, [call, done](grpc::Status st) { done(st.ok()); });
     });
   } else {
-  nearest = RunLoad(port, clients, seconds, [&](const std::shared_ptr<grpc::Channel>& ch, std::mt19937_64& rng) {
-    thread_local std::unique_ptr<v1::MapService::Stub> stub;
-    thread_local grpc::Channel* stub_channel = nullptr;
-    if (stub_channel != ch.get()) {
-      stub = v1::MapService::NewStub(ch);
-      stub_channel = ch.get();
-    }
-    grpc::ClientContext ctx;
-    v1::QueryNearestResponse resp;
-    return stub->QueryNearest(&ctx, make_query(rng), &resp).ok() && resp.neighbors_size() == 4;
-  });
-  spdlog::info("echo: {} clients for {} s", clients, seconds);
-  bare = RunLoad(echo_port, clients, seconds, [&](const std::shared_ptr<grpc::Channel>& ch, std::mt19937_64&) {
-    thread_local std::unique_ptr<v1::EchoService::Stub> stub;
-    thread_local grpc::Channel* stub_channel = nullptr;
-    if (stub_channel != ch.get()) {
-      stub = v1::EchoService::NewStub(ch);
-      stub_channel = ch.get();
-    }
-    grpc::ClientContext ctx;
-    v1::EchoRequest req;
-    req.mutable_payload()->assign(req_bytes > 4 ? req_bytes - 4 : 1, 'q');
-    req.set_response_bytes(static_cast<int>(resp_bytes > 3 ? resp_bytes - 3 : 1));
-    v1::EchoResponse resp;
-    return stub->Echo(&ctx, req, &resp).ok();
-  });
+    nearest = RunLoad<v1::MapService>(port, clients, seconds, [&](v1::MapService::Stub& stub, std::mt19937_64& rng) {
+      grpc::ClientContext ctx;
+      v1::QueryNearestResponse resp;
+      return stub.QueryNearest(&ctx, make_query(rng), &resp).ok() && resp.neighbors_size() == 4;
+    });
+    spdlog::info("echo: {} clients for {} s", clients, seconds);
+    bare = RunLoad<v1::EchoService>(echo_port, clients, seconds, [&](v1::EchoService::Stub& stub, std::mt19937_64&) {
+      grpc::ClientContext ctx;
+      v1::EchoResponse resp;
+      return stub.Echo(&ctx, echo_req, &resp).ok();
+    });
   }
   j["load_generator"] = blocking_clients ? "one blocking thread per client" : "callback API, one call in flight per client";
   j["request_bytes"] = req_bytes;

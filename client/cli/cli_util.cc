@@ -1,5 +1,7 @@
 #include "cli_util.h"
 
+#include <sstream>
+
 #include <unistd.h>
 
 #include <cstdio>
@@ -53,5 +55,21 @@ void ProgressBar::Update(const std::string& stage, int done, int total) {
 }
 
 void PrintJson(const nlohmann::json& j) { std::cout << j.dump(2) << std::endl; }
+
+Result<Pose> ParsePoseArg(const std::string& text, const std::string& flag) {
+  std::istringstream in(text);
+  double v[7];
+  for (double& x : v) {
+    if (!(in >> x)) return absl::InvalidArgumentError(flag + " needs 'tx ty tz qx qy qz qw'");
+  }
+  Pose p;
+  p.translation = {v[0], v[1], v[2]};
+  p.rotation = Eigen::Quaterniond(v[6], v[3], v[4], v[5]);
+  if (!p.translation.allFinite() || !p.rotation.coeffs().allFinite() || std::abs(p.rotation.norm() - 1) > 1e-3) {
+    return absl::InvalidArgumentError(flag + ": not finite or not a unit quaternion");
+  }
+  p.rotation.normalize();
+  return p;
+}
 
 }  // namespace spheremap::cli

@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "mapstore/status.h"
+#include "mapstore/types.h"
 
 namespace spheremap::cli {
 
@@ -30,6 +31,9 @@ class ProgressBar {
   bool drawn_ = false;
   std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
 };
+
+// Parses a pose argument 'tx ty tz qx qy qz qw' (TUM order); `flag` names it in errors.
+Result<Pose> ParsePoseArg(const std::string& text, const std::string& flag);
 
 // Prints `j` pretty to stdout followed by a newline.
 void PrintJson(const nlohmann::json& j);

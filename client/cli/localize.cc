@@ -23,22 +23,6 @@ namespace {
 
 using localizer::SE3d;
 
-Result<Pose> ParsePose(const std::string& s) {
-  std::istringstream in(s);
-  double v[7];
-  for (double& x : v) {
-    if (!(in >> x)) return absl::InvalidArgumentError("--init needs 'tx ty tz qx qy qz qw'");
-  }
-  Pose p;
-  p.translation = {v[0], v[1], v[2]};
-  p.rotation = Eigen::Quaterniond(v[6], v[3], v[4], v[5]);
-  if (!p.translation.allFinite() || std::abs(p.rotation.norm() - 1) > 1e-3) {
-    return absl::InvalidArgumentError("--init: not finite or not a unit quaternion");
-  }
-  p.rotation.normalize();
-  return p;
-}
-
 }  // namespace
 
 int RunLocalize(int argc, char** argv) {
@@ -100,7 +84,7 @@ int RunLocalize(int argc, char** argv) {
     }
     init = *run->frames[0].ground_truth;
   } else {
-    auto p = ParsePose(init_str);
+    auto p = ParsePoseArg(init_str, "--init");
     if (!p.ok()) return Fail(p.status(), "localize");
     init = *p;
   }

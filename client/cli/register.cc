@@ -101,18 +101,9 @@ int RunRegister(int argc, char** argv) {
   if (ref->pose && cur->pose) truth = SE3d::FromPose(*cur->pose).inverse() * SE3d::FromPose(*ref->pose);
   SE3d init;
   if (!init_str.empty()) {
-    std::istringstream in(init_str);
-    double v[7];
-    for (double& x : v) {
-      if (!(in >> x)) return Fail(absl::InvalidArgumentError("--init needs 'tx ty tz qx qy qz qw'"), "register");
-    }
-    Pose p;
-    p.translation = {v[0], v[1], v[2]};
-    p.rotation = Eigen::Quaterniond(v[6], v[3], v[4], v[5]);
-    if (!p.translation.allFinite() || std::abs(p.rotation.norm() - 1) > 1e-3) {
-      return Fail(absl::InvalidArgumentError("--init: not finite or not a unit quaternion"), "register");
-    }
-    init = SE3d::FromPose(p);
+    auto p = ParsePoseArg(init_str, "--init");
+    if (!p.ok()) return Fail(p.status(), "register");
+    init = SE3d::FromPose(*p);
   } else if (init_gt) {
     if (!truth) return Fail(absl::InvalidArgumentError("--init-gt: a pose of --ref or --cur is unknown"), "register");
     init = *truth;
