@@ -174,8 +174,11 @@ grpc::ServerUnaryReactor* MapServiceImpl::Unary(const char* method, const std::s
   grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
   const auto start = std::chrono::steady_clock::now();
   if (short_query && options_.inline_queries) {
-    grpc::Status st = CheckAlive(ctx);
-    if (st.ok()) st = proto::ToGrpc(fn());
+    // Runs as the request arrives: only the deadline can have passed (a cancellation is seen by
+    // gRPC itself when the reply goes out).
+    grpc::Status st = std::chrono::system_clock::now() > ctx->deadline()
+                          ? grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "deadline passed before the work started")
+                          : proto::ToGrpc(fn());
     Log(method, map, ctx, st, start, 0);
     reactor->Finish(st);
     return reactor;
