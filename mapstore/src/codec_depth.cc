@@ -121,6 +121,69 @@ Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& op
   return AssembleBlob(header, payload);
 }
 
+namespace {
+
+// The decoder's inner loop over residual planes, exceptions and predictors.
+struct RowDecoder {
+  const uint8_t* lo;
+  const uint8_t* hi;
+  const uint8_t* exc;
+  uint32_t n_exc;
+  uint32_t escape;
+  int w, h;
+  float scale, inv_step;
+  float* out;
+  uint32_t next_exc = 0;
+  std::vector<uint32_t> rows;  // two rows of quantised values
+
+  template <int Planes, int Predictor, bool Inverse>
+  bool Run() {
+    rows.assign(2 * size_t(w), 0);
+    uint32_t* prev = rows.data();
+    uint32_t* row = prev + w;
+    bool ok = true;
+    for (int y = 0; y < h; ++y) {
+      const size_t base = size_t(y) * w;
+      const uint8_t* l = lo + base;
+      const uint8_t* hh = hi + base;
+      float* dst = out + base;
+      uint32_t v = 0;
+      for (int x = 0; x < w; ++x) {
+        uint32_t res = Planes == 1 ? uint32_t(l[x]) : (uint32_t(l[x]) | (uint32_t(hh[x]) << 8));
+        if (__builtin_expect(res == escape, 0)) {
+          if (next_exc >= n_exc) {
+            ok = false;
+            res = 0;
+          } else {
+            const uint8_t* e = exc + 4 * size_t(next_exc++);
+            res = uint32_t(e[0]) | (uint32_t(e[1]) << 8) | (uint32_t(e[2]) << 16) | (uint32_t(e[3]) << 24);
+          }
+        }
+        const uint32_t r = static_cast<uint32_t>(UnZigZag(res));
+        if (x == 0) {
+          v = (y == 0 ? 0 : prev[0]) + r;
+        } else if (Predictor == 0 || y == 0) {
+          v += r;
+        } else if (Predictor == 1) {
+          v = Med(v, prev[x], prev[x - 1]) + r;
+        } else {
+          v = v + prev[x] - prev[x - 1] + r;
+        }
+        row[x] = v;
+        if (Inverse) {
+          dst[x] = v == 0 ? 0.f : inv_step / static_cast<float>(v);
+        } else {
+          dst[x] = static_cast<float>(v) * scale;
+        }
+      }
+      std::swap(row, prev);
+    }
+    return ok;
+  }
+};
+
+}  // namespace
+
 Result<ImageF> DecodeDepth(std::string_view blob) {
   ImageF out;
   SM_RETURN_IF_ERROR(DecodeDepthInto(blob, &out));
@@ -160,47 +223,27 @@ Status DecodeDepthInto(std::string_view blob, ImageF* out_ptr) {
   const uint8_t* lo = scratch.data();
   const uint8_t* hi = lo + n;  // only read with two planes
   const uint8_t* exc = lo + planes * n;
-  uint32_t next_exc = 0;
   const int w = h.width, hh = h.height;
   out.width = w;
   out.height = hh;
   out.channels = 1;
   out.data.resize(n);  // keeps the capacity of a reused image: no fresh pages per frame
-  std::vector<uint32_t> prev_row(w, 0), row(w, 0);
   const float scale = 0.001f;
   const float inv_step = static_cast<float>(1.0 / h.param);
-  bool exceptions_ok = true;
-  auto residual = [&](size_t i) -> int32_t {
-    uint32_t res = planes == 1 ? uint32_t(lo[i]) : (uint32_t(lo[i]) | (uint32_t(hi[i]) << 8));
-    if (__builtin_expect(res == escape, 0)) {
-      if (next_exc >= n_exc) {
-        exceptions_ok = false;
-        return 0;
-      }
-      const uint8_t* e = exc + 4 * size_t(next_exc++);
-      res = uint32_t(e[0]) | (uint32_t(e[1]) << 8) | (uint32_t(e[2]) << 16) | (uint32_t(e[3]) << 24);
-    }
-    return UnZigZag(res);
-  };
-  for (int y = 0; y < hh; ++y) {
-    const size_t base = size_t(y) * w;
-    uint32_t v = (y == 0 ? 0 : prev_row[0]) + static_cast<uint32_t>(residual(base));
-    row[0] = v;
-    if (predictor == 0 || y == 0) {
-      for (int x = 1; x < w; ++x) row[x] = v += static_cast<uint32_t>(residual(base + x));
-    } else if (predictor == 1) {
-      for (int x = 1; x < w; ++x) row[x] = v = Med(v, prev_row[x], prev_row[x - 1]) + static_cast<uint32_t>(residual(base + x));
-    } else {
-      for (int x = 1; x < w; ++x) row[x] = v = v + prev_row[x] - prev_row[x - 1] + static_cast<uint32_t>(residual(base + x));
-    }
-    float* dst = &out.data[base];
-    if (inverse) {
-      for (int x = 0; x < w; ++x) dst[x] = row[x] == 0 ? 0.f : inv_step / static_cast<float>(row[x]);
-    } else {
-      for (int x = 0; x < w; ++x) dst[x] = static_cast<float>(row[x]) * scale;
-    }
-    std::swap(row, prev_row);
+  RowDecoder d{lo, hi, exc, n_exc, escape, w, hh, scale, inv_step, out.data.data()};
+  bool exceptions_ok;
+  // One specialised loop per (planes, predictor, codec): no per-pixel branch on them, and the
+  // float conversion fused into the prediction pass.
+  if (planes == 1) {
+    exceptions_ok = predictor == 0   ? (inverse ? d.Run<1, 0, true>() : d.Run<1, 0, false>())
+                    : predictor == 1 ? (inverse ? d.Run<1, 1, true>() : d.Run<1, 1, false>())
+                                     : (inverse ? d.Run<1, 2, true>() : d.Run<1, 2, false>());
+  } else {
+    exceptions_ok = predictor == 0   ? (inverse ? d.Run<2, 0, true>() : d.Run<2, 0, false>())
+                    : predictor == 1 ? (inverse ? d.Run<2, 1, true>() : d.Run<2, 1, false>())
+                                     : (inverse ? d.Run<2, 2, true>() : d.Run<2, 2, false>());
   }
+  const uint32_t next_exc = d.next_exc;
   if (!exceptions_ok) return absl::DataLossError("DecodeDepth: exception list too short (corrupt payload)");
   if (next_exc != n_exc) return absl::DataLossError("DecodeDepth: unused exceptions (corrupt payload)");
   return absl::OkStatus();
