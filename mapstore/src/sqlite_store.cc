@@ -12,6 +12,8 @@
 
 #include <atomic>
 #include <fstream>
+#include <shared_mutex>
+#include <unordered_map>
 #include <mutex>
 #include <random>
 
@@ -280,6 +282,9 @@ class SqliteMapStore final : public MapStore {
   std::once_flag index_once_;
   Status index_status_;
   std::atomic<bool> index_ready_{false};
+  // With the index: every sphere's header (no blob list) as stored, so Nearest reads no SQLite.
+  mutable std::shared_mutex headers_mu_;
+  std::unordered_map<SphereId, SphereHeader> headers_;
 
   std::mutex writer_mu_;
   int64_t batch_spheres_delta_ = 0;  // guarded by writer_mu_: count changes of the batch in flight
@@ -725,9 +730,24 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
   }
   SM_RETURN_IF_ERROR(c->Exec("COMMIT"));
   if (index_ready_) {
-    for (SphereId id : batch.deletes()) index_->Erase(id);
-    for (size_t i = 0; i < batch.puts().size() && i < result.sphere_ids.size(); ++i) {
-      index_->Upsert(result.sphere_ids[i], batch.puts()[i].header.pose.translation);
+    // Still under the writer lease: the headers are read back as stored (exactly what a read
+    // returns), then the index and the header cache take them over.
+    std::vector<SphereHeader> written;
+    SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
+                        c->Prepare("SELECT " SPHERE_COLUMNS " FROM spheres s JOIN tiles t ON t.id = s.tile_id WHERE s.id = ?"));
+    for (SphereId id : result.sphere_ids) {
+      StatementReset reset(s);
+      sqlite3_bind_int64(s, 1, id);
+      if (sqlite3_step(s) == SQLITE_ROW) written.push_back(ReadSphereRow(s));
+    }
+    std::unique_lock<std::shared_mutex> lock(headers_mu_);
+    for (SphereId id : batch.deletes()) {
+      index_->Erase(id);
+      headers_.erase(id);
+    }
+    for (SphereHeader& h : written) {
+      index_->Upsert(h.id, h.pose.translation);
+      headers_[h.id] = std::move(h);
     }
   }
   return result;
@@ -741,15 +761,21 @@ Status SqliteMapStore::EnsureIndex() {
       SM_ASSIGN_OR_RETURN(Lease c, options_.read_only ? Reader() : Writer());
       ReadTransaction txn(*c);
       auto index = std::make_unique<PositionIndex>(tile_size_ / 4);
-      SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("SELECT id, x, y, z FROM spheres"));
+      SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
+                          c->Prepare("SELECT " SPHERE_COLUMNS " FROM spheres s JOIN tiles t ON t.id = s.tile_id"));
       StatementReset reset(s);
+      std::unordered_map<SphereId, SphereHeader> headers;
       int rc;
       while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
-        index->Upsert(sqlite3_column_int64(s, 0), Eigen::Vector3d(sqlite3_column_double(s, 1),
-                                                                  sqlite3_column_double(s, 2),
-                                                                  sqlite3_column_double(s, 3)));
+        SphereHeader h = ReadSphereRow(s);
+        index->Upsert(h.id, h.pose.translation);
+        headers.emplace(h.id, std::move(h));
       }
       if (rc != SQLITE_DONE) return SqliteStatus(c->db(), rc, "build position index", __FILE__, __LINE__);
+      {
+        std::unique_lock<std::shared_mutex> lock(headers_mu_);
+        headers_ = std::move(headers);
+      }
       index_ = std::move(index);
       index_ready_ = true;
       return absl::OkStatus();
@@ -895,25 +921,11 @@ Result<std::vector<Neighbor>> SqliteMapStore::Nearest(const Eigen::Vector3d& p, 
     const auto cand = index_->Nearest(p, k, radius);
     std::vector<Neighbor> hits;
     if (cand.empty()) return hits;
-    // One read transaction for the k rows (without it SQLite opens one per row: slower; one
-    // statement with "id IN (...)" measured slower than k point lookups). The sphere row alone:
-    // its tile follows from its position (as Write assigns it), so no join.
-    SM_ASSIGN_OR_RETURN(Lease c, Reader());
-    ReadTransaction txn(*c);
-    SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
-                        c->Prepare("SELECT s.id, s.x, s.y, s.z, s.qx, s.qy, s.qz, s.qw, s.stamp, s.camera_kind, s.width,"
-                                   " s.height, s.fx, s.fy, s.cx, s.cy, s.num_levels, s.provenance, s.revision, 0, 0"
-                                   " FROM spheres s WHERE s.id = ?"));
+    std::shared_lock<std::shared_mutex> lock(headers_mu_);
     for (const auto& [d, id] : cand) {
-      StatementReset reset(s);
-      sqlite3_bind_int64(s, 1, id);
-      const int rc = sqlite3_step(s);
-      if (rc == SQLITE_DONE) continue;  // deleted since the index answered
-      if (rc != SQLITE_ROW) return SqliteStatus(c->db(), rc, "nearest row", __FILE__, __LINE__);
-      SphereHeader h = ReadSphereRow(s);
-      h.tile = TileOfPosition(h.pose.translation, tile_size_);
-      const double dist = (h.pose.translation - p).norm();
-      hits.push_back({std::move(h), dist});
+      auto it = headers_.find(id);
+      if (it == headers_.end()) continue;  // deleted since the index answered
+      hits.push_back({it->second, d});
     }
     return hits;
   }

@@ -50,6 +50,14 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerOptions& options
   if (!impl.server || s->port_ == 0) {
     return absl::UnavailableError("cannot listen on " + options.listen + " (address in use or invalid)");
   }
+  // Build every map's in-memory index in the background now, not on its first query.
+  if (options.store.memory_index) {
+    for (const MapRegistry::Entry& e : s->registry_->List()) {
+      if (!e.store) continue;
+      auto store = e.store;
+      impl.pool->Submit([store] { (void)store->Nearest(Eigen::Vector3d::Zero(), 1); });
+    }
+  }
   auto* health = impl.server->GetHealthCheckService();
   if (health) {
     health->SetServingStatus(true);

@@ -50,10 +50,10 @@ struct Options {
   int64_t mmap_bytes = int64_t(1) << 30;
   // SQLite page cache per connection, KiB. Default: 32768 (32 MiB).
   int cache_kib_per_connection = 32768;
-  // Nearest() from an in-memory grid of the sphere positions (32 bytes per sphere, built on the
-  // first Nearest, kept up to date by this store's writes) instead of the R*Tree: for a server
-  // answering many queries. Writes to the file by another process are not seen by the index.
-  // Default: false.
+  // Nearest() from memory instead of the R*Tree and SQLite: a grid of the sphere positions and
+  // every sphere's header (~250 bytes per sphere; built on the first Nearest from one scan, kept up
+  // to date by this store's writes). For a server answering many queries. Writes to the file by
+  // another process are not seen. Default: false.
   bool memory_index = false;
 
   Status Validate() const;
