@@ -2,7 +2,8 @@
 
 A 1024x512 sphere every 2 m over 70 m of street; a pinhole RGB-D query run (640x480, 10 Hz,
 10 m/s, another lane and height, other light, oncoming traffic) localised against the served map
-from its first ground-truth pose, with the left camera and with the stereo pair. Bounds recorded from measured runs (docs/PERFORMANCE.md).
+from its first ground-truth pose, with the left camera and with the stereo pair; the map is also
+uploaded under another name (`spheremap ingest`) and both are inspected through the server. Bounds recorded from measured runs (docs/PERFORMANCE.md).
 """
 import json
 import os
@@ -42,6 +43,23 @@ class EndToEndTest(unittest.TestCase):
                                                    os.path.join(world, "query0"), "--out", stereo_traj,
                                                    "--init-from-gt", "--stereo", "--json", "-q")
                 self.assertEqual(code, 0, err)
+                # Upload the map under another name, then inspect both through the server.
+                code, out_ingest, err = st.run_cli("ingest", "--server", server.address, "--map", "copy",
+                                                   os.path.join(maps, "street.db"), "--json", "-q")
+                self.assertEqual(code, 0, err)
+                ingest = json.loads(out_ingest)
+                code, out_a, err = st.run_cli("inspect", "--server", server.address, "--map", "street", "--json")
+                self.assertEqual(code, 0, err)
+                code, out_b, err = st.run_cli("inspect", "--server", server.address, "--map", "copy", "--json")
+                self.assertEqual(code, 0, err)
+                served, copied = json.loads(out_a), json.loads(out_b)
+                self.assertEqual(ingest["spheres"], served["spheres"])
+                self.assertEqual(copied["spheres"], served["spheres"])
+                self.assertEqual(copied["edges"], served["edges"])
+                self.assertEqual(copied["blob_bytes"], served["blob_bytes"])
+                code, _, err = st.run_cli("inspect", "--server", server.address, "--map", "nowhere")
+                self.assertNotEqual(code, 0)
+                self.assertIn("NOT_FOUND", err)
             finally:
                 self.assertEqual(server.stop(), 0)
             stereo = json.loads(stereo_out)
