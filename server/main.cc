@@ -38,7 +38,7 @@ int main(int argc, char** argv) {
   app.add_option("--threads", o.worker_threads, "worker threads for database work")->capture_default_str()->check(CLI::Range(1, 256));
   app.add_option("--max-queued", o.max_queued, "queued requests before RESOURCE_EXHAUSTED")->capture_default_str();
   app.add_option("--max-k", o.limits.max_k, "QueryNearest k limit")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--max-box-area", o.limits.max_box_area_m2, "box area limit of ListTiles/GetGraph, m^2")->capture_default_str();
+  app.add_option("--max-box-area", o.limits.max_box_area_m2, "box area limit of GetGraph, m^2")->capture_default_str();
   app.add_option("--max-ingest-mib", o.limits.max_ingest_batch_bytes, "ingest batch limit")
       ->capture_default_str()
       ->transform([](std::string s) { return std::to_string(std::stoll(s) << 20); });
