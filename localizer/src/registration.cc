@@ -249,8 +249,9 @@ Normal Accumulate(const float* residual, float* const jac[6], size_t begin, size
     } else {
       const float c = kTukeyC * sigma;
       const float u = e / c;
-      wgt = ae < c ? (1.f - u * u) * (1.f - u * u) : 0.f;
-      out.cost += ae < c ? c * c / 6.0 * (1 - std::pow(1 - u * u, 3)) : c * c / 6.0;
+      const float t = 1.f - u * u;  // (std::pow here was 10% of a localiser's time)
+      wgt = ae < c ? t * t : 0.f;
+      out.cost += ae < c ? c * c / 6.0f * (1.f - t * t * t) : c * c / 6.0f;
     }
     out.inliers += wgt > 0.5f;
     Eigen::Matrix<float, 6, 1> J;
