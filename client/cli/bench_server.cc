@@ -93,6 +93,19 @@ struct LoadResult {
   int64_t calls = 0, errors = 0;
 };
 
+// QPS and latency percentiles of per-client latency lists over `wall_s`.
+LoadResult Summarise(const std::vector<std::vector<double>>& latencies, int64_t errors, double wall_s) {
+  std::vector<double> all;
+  for (const auto& l : latencies) all.insert(all.end(), l.begin(), l.end());
+  LoadResult r;
+  r.calls = static_cast<int64_t>(all.size());
+  r.errors = errors;
+  r.qps = all.size() / wall_s;
+  r.p50_ms = Percentile(all, 0.5);
+  r.p99_ms = Percentile(all, 0.99);
+  return r;
+}
+
 // Runs `call(stub, rng)` from `clients` threads for `seconds`, each with its own channel.
 template <typename Service, typename Call>
 LoadResult RunLoad(int port, int clients, double seconds, Call call) {
@@ -113,16 +126,7 @@ LoadResult RunLoad(int port, int clients, double seconds, Call call) {
     });
   }
   for (auto& t : threads) t.join();
-  const double wall = Ms(t0, BenchClock::now()) / 1000.0;
-  std::vector<double> all;
-  for (auto& l : lat) all.insert(all.end(), l.begin(), l.end());
-  LoadResult r;
-  r.calls = static_cast<int64_t>(all.size());
-  r.errors = errors;
-  r.qps = all.size() / wall;
-  r.p50_ms = Percentile(all, 0.5);
-  r.p99_ms = Percentile(all, 0.99);
-  return r;
+  return Summarise(lat, errors, Ms(t0, BenchClock::now()) / 1000.0);
 }
 
 // The same load with gRPC's callback client API: each client (its own channel) keeps one call in
@@ -165,17 +169,13 @@ LoadResult RunAsyncLoad(int port, int clients, double seconds, Issue issue) {
     cv.wait(lock, [&] { return active == 0; });
   }
   const double wall = Ms(t0, BenchClock::now()) / 1000.0;
-  std::vector<double> all;
-  LoadResult r;
+  std::vector<std::vector<double>> lat;
+  int64_t errors = 0;
   for (auto& c : cs) {
-    all.insert(all.end(), c.lat.begin(), c.lat.end());
-    r.errors += c.errors;
+    lat.push_back(std::move(c.lat));
+    errors += c.errors;
   }
-  r.calls = static_cast<int64_t>(all.size());
-  r.qps = all.size() / wall;
-  r.p50_ms = Percentile(all, 0.5);
-  r.p99_ms = Percentile(all, 0.99);
-  return r;
+  return Summarise(lat, errors, wall);
 }
 
 // A map of full spheres rendered in the synthetic city (2048x1024 by default).

@@ -19,7 +19,8 @@ using Clock = std::chrono::steady_clock;
 struct Entry {
   SphereHeader header;
   int lod = 0;  // v1::Lod
-  std::vector<mapstore::EncodedBlob> blobs;
+  // Shared, not copied, with the decoder (which reads it unlocked).
+  std::shared_ptr<const std::vector<mapstore::EncodedBlob>> blobs;
   int64_t bytes = 0;
 };
 
@@ -141,7 +142,7 @@ void SphereStreamer::Impl::ReaderLoop() {
         bad = taken.status();
         break;
       }
-      current.blobs = std::move(*taken);
+      current.blobs = std::make_shared<const std::vector<mapstore::EncodedBlob>>(std::move(*taken));
       in_sphere = false;
       lock.lock();
       Insert(std::move(current));
@@ -189,7 +190,7 @@ bool SphereStreamer::Impl::SendState() {
 
 void SphereStreamer::Impl::DecodeNearest() {
   std::vector<std::pair<double, SphereId>> order;
-  std::vector<std::pair<SphereHeader, std::vector<mapstore::EncodedBlob>>> todo;
+  std::vector<std::pair<SphereHeader, std::shared_ptr<const std::vector<mapstore::EncodedBlob>>>> todo;
   {
     std::lock_guard<std::mutex> lock(mu);
     const Eigen::Vector3d ahead = position + velocity * options.decode_lookahead_s;
@@ -207,12 +208,12 @@ void SphereStreamer::Impl::DecodeNearest() {
     for (const auto& [d, id] : order) {
       if (decoded.count(id)) continue;
       const Entry& e = cache.at(id);
-      todo.push_back({e.header, e.blobs});  // copy: decoding runs unlocked
+      todo.push_back({e.header, e.blobs});  // the blobs are shared: decoding runs unlocked
     }
   }
   for (auto& [header, blobs] : todo) {
     const auto t0 = Clock::now();
-    auto prepared = localizer::DecodePreparedSphere(header, blobs);
+    auto prepared = localizer::DecodePreparedSphere(header, *blobs);
     Result<localizer::RegistrationReference> ref =
         prepared.ok() ? localizer::RegistrationReference::FromPrepared(*prepared)
                       : Result<localizer::RegistrationReference>(prepared.status());

@@ -140,7 +140,9 @@ Result<SphereHeader> FromProto(const v1::SphereHeader& h) {
   if (h.id() < 0) return absl::InvalidArgumentError("sphere id is negative");
   out.id = h.id();
   auto pose = FromProto(h.pose());
-  if (!pose.ok()) return absl::InvalidArgumentError("sphere " + std::to_string(h.id()) + ": " + pose.status().message().data());
+  if (!pose.ok()) {
+    return absl::InvalidArgumentError("sphere " + std::to_string(h.id()) + ": " + std::string(pose.status().message()));
+  }
   out.pose = *pose;
   SM_RETURN_IF_ERROR(Finite(h.stamp(), "sphere stamp"));
   out.stamp = h.stamp();

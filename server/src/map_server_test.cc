@@ -568,7 +568,9 @@ TEST_F(MapServerTest, StreamSpheresRejectsBadMessages) {
   EXPECT_EQ(stream->Finish().error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
 }
 
-TEST_F(MapServerTest, DeadlinesAreHonoured) {
+// An expired deadline fails at once. (gRPC fails it on the client side before the server sees
+// it: the server's own check before queued work starts, CheckAlive, is not exercised here.)
+TEST_F(MapServerTest, ExpiredDeadlinesFailAtOnce) {
   auto stub = Stub();
   v1::QueryNearestRequest req;
   req.set_map("city");

@@ -93,11 +93,11 @@ class InteropTest(unittest.TestCase):
         for msg in stream:
             if msg.HasField("header"):
                 lods.append(msg.lod)
-            if len(lods) >= 4:
+            if self.pb.LOD_FULL in lods or len(lods) >= 40:
                 stream.cancel()
                 break
         self.assertEqual(lods[0], self.pb.LOD_SALIENT)
-        self.assertIn(self.pb.LOD_FULL, lods + [self.pb.LOD_FULL])
+        self.assertIn(self.pb.LOD_FULL, lods)
 
     def test_changes_tiles_and_graph(self):
         ch = self.stub.GetChanges(self.pb.GetChangesRequest(map="town", since_revision=0), timeout=10)
