@@ -1,8 +1,8 @@
 spheremap_add_library(NAME localizer
-  SRCS src/camera.cc src/eval.cc src/range_check.cc src/run_io.cc src/odometry.cc src/reference.cc src/registration.cc src/relocalise.cc src/undistort.cc src/mapping/build_gt.cc
+  SRCS src/camera.cc src/eval.cc src/range_check.cc src/run_io.cc src/odometry.cc src/reference.cc src/registration.cc src/relocalise.cc src/undistort.cc src/mapping/build_gt.cc src/mapping/pose_graph.cc src/geometry/absolute_orientation.cc
        src/synth/route.cc src/synth/world.cc src/synth/runs.cc
   PUBLIC_LINK spheremap::mapstore Eigen3::Eigen
-  PRIVATE_LINK spheremap::opencv PkgConfig::OpenEXR OpenMP::OpenMP_CXX Threads::Threads)
+  PRIVATE_LINK spheremap::opencv spheremap::ceres PkgConfig::OpenEXR OpenMP::OpenMP_CXX Threads::Threads)
 
 spheremap_add_test(NAME localizer/se3_test SRCS src/se3_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/camera_test SRCS src/camera_test.cc LINK spheremap::localizer)
@@ -13,3 +13,5 @@ spheremap_add_test(NAME localizer/registration_test SRCS src/registration_test.c
 spheremap_add_test(NAME localizer/relocalise_test SRCS src/relocalise_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/undistort_test SRCS src/undistort_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/synth_world_test SRCS src/synth/world_test.cc LINK spheremap::localizer)
+spheremap_add_test(NAME localizer/absolute_orientation_test SRCS src/geometry/absolute_orientation_test.cc LINK spheremap::localizer)
+spheremap_add_test(NAME localizer/pose_graph_test SRCS src/mapping/pose_graph_test.cc LINK spheremap::localizer)

@@ -1,0 +1,47 @@
+#pragma once
+// Absolute orientation: the rigid motion that best maps one set of 3-D points onto another,
+// by Horn's closed form with unit quaternions (Horn 1987, "Closed-form solution of absolute
+// orientation using unit quaternions", JOSA A 4(4)), and a RANSAC wrapper for correspondences
+// with outliers. Used by loop-closure verification (3-D points of matched SIFT features) and by
+// stereo visual odometry (triangulated features at t-1 and t).
+// Thread-safety: free functions, reentrant; RANSAC draws from the caller's seed.
+
+#include <cstdint>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "localizer/se3.h"
+#include "mapstore/status.h"
+
+namespace spheremap::localizer {
+
+// T minimising sum_i w_i |dst_i - T src_i|^2 (w empty = all 1). Needs 3 non-collinear points with
+// positive weight; InvalidArgument otherwise (sizes differ, degenerate configuration, NaN).
+Result<SE3d> HornAbsoluteOrientation(const std::vector<Eigen::Vector3d>& src, const std::vector<Eigen::Vector3d>& dst,
+                                     const std::vector<double>& weights = {});
+
+struct RansacOptions {
+  int iterations = 200;          // minimal-subset draws. Default 200.
+  int sample_size = 3;           // points per draw (3 is minimal). Default 3.
+  double inlier_threshold = 0.1; // |dst - T src| below this is an inlier (metres). Default 0.1.
+  // Threshold relative to the point's range (|dst|): inlier when the error is below
+  // inlier_threshold + relative_threshold * |dst| (triangulated depth error grows with range).
+  double relative_threshold = 0;
+  int min_inliers = 6;
+  uint32_t seed = 1;
+};
+
+struct RansacResult {
+  SE3d T_dst_src;                // refined on all inliers
+  std::vector<uint8_t> inlier;   // per correspondence
+  int inliers = 0;
+  double rmse = 0;               // over the inliers, metres
+};
+
+// RANSAC over minimal subsets, then Horn on all inliers of the best subset (re-scored once).
+// NotFound when no subset reaches min_inliers.
+Result<RansacResult> RansacAbsoluteOrientation(const std::vector<Eigen::Vector3d>& src,
+                                               const std::vector<Eigen::Vector3d>& dst, const RansacOptions& options = {});
+
+}  // namespace spheremap::localizer
