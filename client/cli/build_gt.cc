@@ -41,29 +41,11 @@ int RunBuildGt(int argc, char** argv) {
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(verbose, quiet);
 
-  const std::map<std::string, mapstore::Codec> image_codecs = {
-      {"zstd", mapstore::Codec::kImageZstdFiltered}, {"png", mapstore::Codec::kImagePng},
-      {"webp", mapstore::Codec::kImageWebpLossless}, {"jpeg", mapstore::Codec::kImageJpeg},
-      {"webp-lossy", mapstore::Codec::kImageWebp}};
-  if (!image_codecs.count(image_codec)) return Fail(absl::InvalidArgumentError("unknown --image-codec " + image_codec), "build-gt");
-  o.encode.image.codec = image_codecs.at(image_codec);
-  if (depth_codec == "lossless") {
-    o.encode.depth.codec = mapstore::Codec::kDepthLosslessMm;
-  } else if (depth_codec == "inverse") {
-    o.encode.depth.codec = mapstore::Codec::kDepthInverse;
-  } else {
-    return Fail(absl::InvalidArgumentError("unknown --depth-codec " + depth_codec), "build-gt");
-  }
-  std::filesystem::path run_dir = input;
-  if (!std::filesystem::exists(run_dir / "rgb.txt") && std::filesystem::exists(run_dir / "mapping" / "rgb.txt")) {
-    run_dir /= "mapping";
-  }
+  if (Status st = ApplyCodecNames(image_codec, depth_codec, &o.encode); !st.ok()) return Fail(st, "build-gt");
+  const std::filesystem::path run_dir = MappingRunDir(input);
   auto run = localizer::OpenRun(run_dir);
   if (!run.ok()) return Fail(run.status(), "build-gt");
-  if (std::filesystem::exists(out)) {
-    if (!overwrite) return Fail(absl::AlreadyExistsError(out + " exists (pass --overwrite to replace it)"), "build-gt");
-    for (const char* suffix : {"", "-wal", "-shm"}) std::filesystem::remove(out + suffix);
-  }
+  if (Status st = PrepareOutputMap(out, overwrite); !st.ok()) return Fail(st, "build-gt");
   mapstore::Options so;
   so.map_name = name;
   so.tile_size = tile_size;

@@ -1,5 +1,6 @@
 #include "cli_util.h"
 
+#include <map>
 #include <sstream>
 
 #include <unistd.h>
@@ -70,6 +71,42 @@ Result<Pose> ParsePoseArg(const std::string& text, const std::string& flag) {
   }
   p.rotation.normalize();
   return p;
+}
+
+}  // namespace spheremap::cli
+
+namespace spheremap::cli {
+
+Status ApplyCodecNames(const std::string& image_codec, const std::string& depth_codec, localizer::EncodeOptions* encode) {
+  const std::map<std::string, mapstore::Codec> image_codecs = {
+      {"zstd", mapstore::Codec::kImageZstdFiltered}, {"png", mapstore::Codec::kImagePng},
+      {"webp", mapstore::Codec::kImageWebpLossless}, {"jpeg", mapstore::Codec::kImageJpeg},
+      {"webp-lossy", mapstore::Codec::kImageWebp}};
+  auto it = image_codecs.find(image_codec);
+  if (it == image_codecs.end()) return absl::InvalidArgumentError("unknown --image-codec " + image_codec);
+  encode->image.codec = it->second;
+  if (depth_codec == "lossless") {
+    encode->depth.codec = mapstore::Codec::kDepthLosslessMm;
+  } else if (depth_codec == "inverse") {
+    encode->depth.codec = mapstore::Codec::kDepthInverse;
+  } else {
+    return absl::InvalidArgumentError("unknown --depth-codec " + depth_codec);
+  }
+  return absl::OkStatus();
+}
+
+std::filesystem::path MappingRunDir(const std::filesystem::path& input) {
+  if (!std::filesystem::exists(input / "rgb.txt") && std::filesystem::exists(input / "mapping" / "rgb.txt")) {
+    return input / "mapping";
+  }
+  return input;
+}
+
+Status PrepareOutputMap(const std::string& path, bool overwrite) {
+  if (!std::filesystem::exists(path)) return absl::OkStatus();
+  if (!overwrite) return absl::AlreadyExistsError(path + " exists (pass --overwrite to replace it)");
+  for (const char* suffix : {"", "-wal", "-shm"}) std::filesystem::remove(path + suffix);
+  return absl::OkStatus();
 }
 
 }  // namespace spheremap::cli

@@ -2,10 +2,12 @@
 // Shared pieces of the CLI: logging set-up, progress display, status reporting, JSON output.
 
 #include <chrono>
+#include <filesystem>
 #include <string>
 
 #include <nlohmann/json.hpp>
 
+#include "localizer/reference.h"
 #include "mapstore/status.h"
 #include "mapstore/types.h"
 
@@ -34,6 +36,14 @@ class ProgressBar {
 
 // Parses a pose argument 'tx ty tz qx qy qz qw' (TUM order); `flag` names it in errors.
 Result<Pose> ParsePoseArg(const std::string& text, const std::string& flag);
+
+// Sets the codecs of `encode` from the CLI names (--image-codec zstd|png|webp|jpeg|webp-lossy,
+// --depth-codec lossless|inverse).
+Status ApplyCodecNames(const std::string& image_codec, const std::string& depth_codec, localizer::EncodeOptions* encode);
+// A run directory, or a `spheremap synth` output directory whose mapping/ run is meant.
+std::filesystem::path MappingRunDir(const std::filesystem::path& input);
+// Removes an existing map file (and its -wal/-shm) when `overwrite`, else AlreadyExists.
+Status PrepareOutputMap(const std::string& path, bool overwrite);
 
 // Prints `j` pretty to stdout followed by a newline.
 void PrintJson(const nlohmann::json& j);

@@ -6,6 +6,8 @@ namespace spheremap::cli {
 
 int RunSynth(int argc, char** argv);
 int RunBuildGt(int argc, char** argv);
+int RunBuild(int argc, char** argv);
+int RunExportTrajectory(int argc, char** argv);
 int RunInspect(int argc, char** argv);
 int RunExportCloud(int argc, char** argv);
 int RunBenchStore(int argc, char** argv);

@@ -85,11 +85,17 @@ int RunRegister(int argc, char** argv) {
   app.add_flag("--init-gt", init_gt, "start from the known poses (for debugging a map)");
   app.add_option("--levels", levels, "pyramid levels of a reference built from a run frame")->capture_default_str();
   app.add_flag("--affine", o.affine_brightness, "fit a brightness gain and bias");
+  app.add_option("--iterations", o.iterations, "iterations per level, finest first")->capture_default_str();
+  app.add_option("--rotation-iterations", o.rotation_iterations, "rotation-only iterations at the coarsest level")
+      ->capture_default_str();
+  bool tukey = false;
+  app.add_flag("--tukey", tukey, "Tukey loss (default Huber)");
   app.add_option("--threads", o.threads, "threads")->capture_default_str();
   app.add_flag("--json", json, "print JSON on stdout");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
   SPHEREMAP_PARSE(app, argc, argv);
+  if (tukey) o.loss = localizer::RobustLoss::kTukey;
   SetupLogging(verbose, quiet);
   o.per_reference_statistics = !shared_statistics;
   auto ref = LoadSource(ref_spec, levels);
