@@ -385,6 +385,7 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
   }
   if (keys_.empty()) return absl::InvalidArgumentError(run_.dir.string() + ": no frame could be read");
   s_.key_spheres = static_cast<int>(keys_.size());
+  for (const Key& k : keys_) s_.key_frames.push_back(k.frame);
   s_.path_length_m = keys_.back().path;
   keys_.back().reference.reset();
 

@@ -123,6 +123,7 @@ struct BuildSummary {
   double ate_before_rmse_m = 0;  // the same for the odometry poses
   std::vector<TimedPose> keys_before, keys_after;  // estimated key poses (map frame)
   std::vector<FrameReport> frame_reports;
+  std::vector<int> key_frames;   // run frame index of each key sphere, in order
 };
 
 Result<BuildSummary> BuildMap(const Run& run, mapstore::MapStore& store, const BuildOptions& options = {},
