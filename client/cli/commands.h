@@ -18,6 +18,8 @@ int RunBenchPeers(int argc, char** argv);
 int RunRegister(int argc, char** argv);
 int RunLocalize(int argc, char** argv);
 int RunIngest(int argc, char** argv);
+int RunDemo(int argc, char** argv);
+int RunRender(int argc, char** argv);
 int RunBenchServer(int argc, char** argv);
 
 }  // namespace spheremap::cli

@@ -17,6 +17,7 @@ struct Command {
 };
 
 constexpr Command kCommands[] = {
+    {"demo", spheremap::cli::RunDemo, "end to end on the synthetic city: synth, build, serve, localise, figures"},
     {"synth", spheremap::cli::RunSynth, "generate the synthetic city: a mapping run and query runs"},
     {"build", spheremap::cli::RunBuild, "build a map from an RGB-D run: odometry, key spheres, loop closure, pose graph"},
     {"export-trajectory", spheremap::cli::RunExportTrajectory, "the spheres' poses of a map as a TUM trajectory"},
@@ -25,6 +26,7 @@ constexpr Command kCommands[] = {
     {"export-cloud", spheremap::cli::RunExportCloud, "the map's 3-D points as a Draco (.drc) or PLY point cloud"},
     {"odometry", spheremap::cli::RunOdometry, "dense RGB-D odometry over a pinhole run, TUM trajectory out"},
     {"register", spheremap::cli::RunRegister, "one registration of a frame or sphere against a sphere or key-frame"},
+    {"render", spheremap::cli::RunRender, "synthesise a camera view at any pose from the nearest spheres (file or server)"},
     {"localize", spheremap::cli::RunLocalize, "localise a pinhole or stereo run against a map served by spheremapd"},
     {"ingest", spheremap::cli::RunIngest, "upload a local map into a map served by spheremapd"},
     {"eval", spheremap::cli::RunEval, "ATE and RPE of a trajectory against ground truth (TUM definitions)"},

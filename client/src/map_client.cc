@@ -220,6 +220,25 @@ Result<std::string> MapClient::GetTileCloud(TileKey key, int level, int stride, 
   return bytes;
 }
 
+Result<MapClient::RenderedPng> MapClient::RenderView(const Pose& T_world_camera, const CameraModel& camera, int spheres,
+                                                   double max_distance) {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::RenderViewRequest req;
+  req.set_map(impl_->options.map);
+  proto::ToProto(T_world_camera, req.mutable_pose());
+  proto::ToProto(camera, req.mutable_camera());
+  req.set_spheres(spheres);
+  req.set_max_distance(max_distance);
+  v1::RenderViewResponse resp;
+  SM_RETURN_IF_ERROR(FromGrpc(impl_->stub->RenderView(&ctx, req, &resp)));
+  RenderedPng out;
+  out.png = std::move(*resp.mutable_png());
+  out.coverage = resp.coverage();
+  for (int64_t id : resp.sphere_ids()) out.spheres.push_back(id);
+  return out;
+}
+
 Result<mapstore::Graph> MapClient::GetGraph(const Box3& box) {
   grpc::ClientContext ctx;
   impl_->Prepare(&ctx);

@@ -79,4 +79,27 @@ Result<RenderedView> RenderView(const std::vector<ViewSource>& sources, const Ca
   return out;
 }
 
+Result<RenderedView> RenderViewFromMap(mapstore::MapStore& store, const CameraModel& camera, const SE3d& T_world_camera,
+                                       int spheres, double max_distance, std::vector<SphereId>* used,
+                                       const RenderViewOptions& options) {
+  if (spheres < 1 || spheres > 8) return absl::InvalidArgumentError("render: spheres must be in 1..8");
+  if (!T_world_camera.translation().allFinite() || !T_world_camera.unit_quaternion().coeffs().allFinite()) {
+    return absl::InvalidArgumentError("render: non-finite pose");
+  }
+  SM_ASSIGN_OR_RETURN(auto near, store.Nearest(T_world_camera.translation(), spheres, max_distance));
+  if (near.empty()) {
+    return absl::NotFoundError("render: no sphere within " + std::to_string(max_distance) + " m of the camera");
+  }
+  std::vector<PreparedSphere> prepared;
+  std::vector<ViewSource> sources;
+  prepared.reserve(near.size());
+  for (const auto& n : near) {
+    SM_ASSIGN_OR_RETURN(PreparedSphere p, ReadPreparedSphere(store, n.header.id));
+    prepared.push_back(std::move(p));
+    sources.push_back({&prepared.back(), SE3d::FromPose(n.header.pose)});
+    if (used) used->push_back(n.header.id);
+  }
+  return RenderView(sources, camera, T_world_camera, options);
+}
+
 }  // namespace spheremap::localizer

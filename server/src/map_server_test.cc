@@ -22,6 +22,8 @@
 #include "mapstore/cloud.h"
 #include "mapstore/map_store.h"
 #include "matchers.h"
+#include "localizer/view_synthesis.h"
+#include "mapstore/codec.h"
 #include "proto/convert.h"
 #include "spheremap/v1/map_service.grpc.pb.h"
 
@@ -351,6 +353,49 @@ TEST_F(MapServerTest, TilesGraphAndCloud) {
   huge.max = Eigen::Vector3d(1000, 1000, 10);
   EXPECT_THAT(c->GetGraph(huge).status(), StatusIs(StatusCode::kInvalidArgument, "over the server limit"));
   EXPECT_THAT(c->ListTiles(&inverted).status(), StatusIs(StatusCode::kInvalidArgument, ""));
+}
+
+TEST_F(MapServerTest, RenderViewMatchesTheLocalRenderAndRejectsBadRequests) {
+  auto c = Client("city");
+  auto world = localizer::synth::World::Generate({});
+  const Pose cam_pose = world->VehiclePose(31.0, 2.0, 1.5, 0.2);  // between spheres 10 and 11
+  const CameraModel cam = CameraModel::Pinhole(160, 120, 120, 120, 79.5, 59.5);
+  ASSERT_OK_AND_ASSIGN(auto r, c->RenderView(cam_pose, cam, 2, 10));
+  ASSERT_EQ(r.spheres.size(), 2u);
+  EXPECT_GT(r.coverage, 0.5);
+  ASSERT_OK_AND_ASSIGN(ImageU8 served, mapstore::DecodeImage(r.png));
+  std::vector<SphereId> used;
+  ASSERT_OK_AND_ASSIGN(localizer::RenderedView local,
+                       localizer::RenderViewFromMap(Local(), cam, localizer::SE3d::FromPose(cam_pose), 2, 10, &used));
+  EXPECT_EQ(used, r.spheres);
+  EXPECT_EQ(served.width, cam.width);
+  EXPECT_EQ(served.channels, 3);
+  EXPECT_TRUE(served == local.rgb) << "the RPC renders what the library renders";
+  // Against the world's exact render: close where both have content.
+  localizer::synth::RenderOptions ro;
+  const auto truth = world->Render(cam_pose, cam, ro);
+  double err = 0;
+  int n = 0;
+  for (size_t i = 0; i < local.depth.data.size(); ++i) {
+    if (local.depth.data[i] > 0 && truth.depth.data[i] > 0) {
+      for (int ch = 0; ch < 3; ++ch) err += std::abs(int(served.data[i * 3 + ch]) - int(truth.rgb.data[i * 3 + ch]));
+      n += 3;
+    }
+  }
+  ASSERT_GT(n, 0);
+  EXPECT_LT(err / n, 25.0);
+  // Bad requests.
+  EXPECT_THAT(c->RenderView(cam_pose, CameraModel(), 2, 10).status(), StatusIs(StatusCode::kInvalidArgument, "camera"));
+  EXPECT_THAT(c->RenderView(cam_pose, cam, 9, 10).status(), StatusIs(StatusCode::kInvalidArgument, "spheres"));
+  EXPECT_THAT(c->RenderView(cam_pose, CameraModel::Pinhole(5000, 100, 100, 100, 50, 50), 2, 10).status(),
+              StatusIs(StatusCode::kInvalidArgument, "4096"));
+  Pose far = cam_pose;
+  far.translation.x() += 5000;
+  EXPECT_THAT(c->RenderView(far, cam, 2, 10).status(), StatusIs(StatusCode::kNotFound, "no sphere"));
+  Pose nan = cam_pose;
+  nan.translation.y() = std::nan("");
+  EXPECT_THAT(c->RenderView(nan, cam, 2, 10).status(), StatusIs(StatusCode::kInvalidArgument, ""));
+  EXPECT_THAT(Client("nosuchmap")->RenderView(cam_pose, cam, 2, 10).status(), StatusIs(StatusCode::kNotFound, "nosuchmap"));
 }
 
 TEST_F(MapServerTest, IngestThenGetChangesThenDelete) {

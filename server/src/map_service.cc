@@ -2,7 +2,9 @@
 
 #include <cmath>
 
+#include "localizer/view_synthesis.h"
 #include "mapstore/cloud.h"
+#include "mapstore/codec.h"
 #include "proto/convert.h"
 #include "server_writer.h"
 #include "sphere_payload.h"
@@ -359,6 +361,35 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetGraph(grpc::CallbackServerContext* 
     }
     for (const auto& h : g.spheres) proto::ToProto(h, resp->add_nodes());
     for (const auto& e : g.edges) proto::ToProto(e, resp->add_edges());
+    return absl::OkStatus();
+  });
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::RenderView(grpc::CallbackServerContext* ctx, const v1::RenderViewRequest* req,
+                                                     v1::RenderViewResponse* resp) {
+  return Unary("RenderView", req->map(), ctx, [this, req, resp]() -> Status {
+    if (!req->has_pose() || !req->has_camera()) return absl::InvalidArgumentError("RenderView needs a pose and a camera");
+    SM_ASSIGN_OR_RETURN(Pose pose, proto::FromProto(req->pose()));
+    SM_ASSIGN_OR_RETURN(CameraModel camera, proto::FromProto(req->camera()));
+    if (camera.width > 4096 || camera.height > 4096) {
+      return absl::InvalidArgumentError("RenderView: the camera is larger than 4096 x 4096");
+    }
+    if (req->spheres() < 0 || req->spheres() > 8) return absl::InvalidArgumentError("RenderView: spheres must be in 0..8");
+    if (!(req->max_distance() >= 0) || !std::isfinite(req->max_distance())) {
+      return absl::InvalidArgumentError("RenderView: max_distance must be a finite value >= 0");
+    }
+    SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
+    std::vector<SphereId> used;
+    SM_ASSIGN_OR_RETURN(localizer::RenderedView v,
+                        localizer::RenderViewFromMap(*store, camera, localizer::SE3d::FromPose(pose),
+                                                     req->spheres() == 0 ? 2 : req->spheres(),
+                                                     req->max_distance() == 0 ? 20.0 : req->max_distance(), &used));
+    mapstore::ImageCodecOptions png;
+    png.codec = mapstore::Codec::kImagePng;
+    SM_ASSIGN_OR_RETURN(std::string bytes, mapstore::EncodeImage(v.rgb, png));
+    resp->set_png(std::move(bytes));
+    resp->set_coverage(v.coverage);
+    for (SphereId id : used) resp->add_sphere_ids(id);
     return absl::OkStatus();
   });
 }

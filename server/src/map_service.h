@@ -49,6 +49,8 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
                                                         const v1::GetTileRequest* req) override;
   grpc::ServerWriteReactor<v1::GetTileCloudResponse>* GetTileCloud(grpc::CallbackServerContext* ctx,
                                                                   const v1::GetTileCloudRequest* req) override;
+  grpc::ServerUnaryReactor* RenderView(grpc::CallbackServerContext* ctx, const v1::RenderViewRequest* req,
+                                       v1::RenderViewResponse* resp) override;
   grpc::ServerUnaryReactor* GetGraph(grpc::CallbackServerContext* ctx, const v1::GetGraphRequest* req,
                                      v1::GetGraphResponse* resp) override;
   grpc::ServerUnaryReactor* GetChanges(grpc::CallbackServerContext* ctx, const v1::GetChangesRequest* req,

@@ -81,6 +81,15 @@ class MapClient {
   // The tile's Draco point cloud (map frame minus the tile origin (origin_x, origin_y, 0)).
   Result<std::string> GetTileCloud(TileKey key, int level, int stride, int64_t* points = nullptr);
   Result<mapstore::Graph> GetGraph(const Box3& box);
+  // A synthesised view at T_world_camera (RenderView): the RGB PNG bytes, the fraction of pixels
+  // drawn and the spheres used.
+  struct RenderedPng {
+    std::string png;
+    double coverage = 0;
+    std::vector<SphereId> spheres;
+  };
+  Result<RenderedPng> RenderView(const Pose& T_world_camera, const CameraModel& camera, int spheres = 2,
+                                 double max_distance = 20);
   Result<Changes> GetChanges(Revision since);
   // Streams every sphere (with its blobs, ids kept) and edge of `source` into the map.
   Result<IngestReport> Ingest(mapstore::MapStore& source, const IngestOptions& options = {});

@@ -10,6 +10,7 @@
 
 #include "localizer/reference.h"
 #include "localizer/se3.h"
+#include "mapstore/map_store.h"
 #include "mapstore/status.h"
 
 namespace spheremap::localizer {
@@ -37,5 +38,12 @@ struct RenderedView {
 // source without RGB or depth, or an invalid camera.
 Result<RenderedView> RenderView(const std::vector<ViewSource>& sources, const CameraModel& camera,
                                 const SE3d& T_world_camera, const RenderViewOptions& options = {});
+
+// The same from a map: the `spheres` nearest spheres within `max_distance` of the camera (decoded
+// from the store), nearest first. NotFound when no sphere is that near. `used` (optional) gets the
+// ids of the spheres drawn.
+Result<RenderedView> RenderViewFromMap(mapstore::MapStore& store, const CameraModel& camera, const SE3d& T_world_camera,
+                                       int spheres = 2, double max_distance = 20.0,
+                                       std::vector<SphereId>* used = nullptr, const RenderViewOptions& options = {});
 
 }  // namespace spheremap::localizer

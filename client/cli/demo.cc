@@ -1,0 +1,263 @@
+// spheremap demo [--out DIR] [--json]
+// The end-to-end demo on the built-in synthetic city: generates the city (a ~465 m loop mapped
+// once, plus 40 m past the start), builds the map with the real builder (dense spherical odometry,
+// MAD key spheres, loop closure, pose graph: no ground-truth poses), serves it with spheremapd's
+// server library on loopback, and localises a pinhole RGB-D camera that drives another path (lane
+// offset, an overtaking manoeuvre, other light, moving cars) through the server with streaming.
+// Prints the figures, writes a picture of the map graph with the trajectories and synthesised
+// views beside the real ones.
+
+#include <CLI/CLI.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <filesystem>
+
+#include "cli_util.h"
+#include "client/map_client.h"
+#include "client/run_localizer.h"
+#include "client/sphere_streamer.h"
+#include "commands.h"
+#include "localizer/eval.h"
+#include "localizer/mapping/builder.h"
+#include "localizer/synth/runs.h"
+#include "localizer/view_synthesis.h"
+#include "server/map_server.h"
+
+namespace spheremap::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using localizer::SE3d;
+
+// Top view of the map: graph edges (grey, loop closures orange), spheres, the ground truth (green)
+// and the estimate (red) of the query.
+Status DrawMapPicture(mapstore::MapStore& store, const std::vector<localizer::TimedPose>& gt,
+                      const std::vector<localizer::TimedPose>& est, const fs::path& out) {
+  SM_ASSIGN_OR_RETURN(mapstore::Graph g, store.GraphInBox(Box3()));
+  Eigen::Vector2d lo(1e300, 1e300), hi(-1e300, -1e300);
+  auto grow = [&](const Eigen::Vector3d& p) {
+    lo = lo.cwiseMin(p.head<2>());
+    hi = hi.cwiseMax(p.head<2>());
+  };
+  for (const auto& s : g.spheres) grow(s.pose.translation);
+  for (const auto& p : gt) grow(p.pose.translation);
+  const double margin = 10, size = 1400;
+  const double scale = size / std::max(hi.x() - lo.x() + 2 * margin, hi.y() - lo.y() + 2 * margin);
+  const int W = static_cast<int>((hi.x() - lo.x() + 2 * margin) * scale), H = static_cast<int>((hi.y() - lo.y() + 2 * margin) * scale);
+  cv::Mat img(H, W, CV_8UC3, cv::Scalar(255, 255, 255));
+  auto px = [&](const Eigen::Vector3d& p) {
+    return cv::Point(static_cast<int>((p.x() - lo.x() + margin) * scale), static_cast<int>(H - (p.y() - lo.y() + margin) * scale));
+  };
+  std::map<SphereId, Eigen::Vector3d> where;
+  for (const auto& s : g.spheres) where[s.id] = s.pose.translation;
+  for (const auto& e : g.edges) {
+    if (!where.count(e.from) || !where.count(e.to)) continue;
+    const bool loop = e.kind == EdgeKind::kLoopClosure;
+    cv::line(img, px(where[e.from]), px(where[e.to]), loop ? cv::Scalar(0, 140, 255) : cv::Scalar(150, 150, 150), loop ? 2 : 1,
+             cv::LINE_AA);
+  }
+  for (const auto& s : g.spheres) cv::circle(img, px(s.pose.translation), 3, cv::Scalar(90, 90, 90), -1, cv::LINE_AA);
+  for (size_t i = 1; i < gt.size(); ++i) {
+    cv::line(img, px(gt[i - 1].pose.translation), px(gt[i].pose.translation), cv::Scalar(0, 170, 0), 3, cv::LINE_AA);
+  }
+  for (size_t i = 1; i < est.size(); ++i) {
+    cv::line(img, px(est[i - 1].pose.translation), px(est[i].pose.translation), cv::Scalar(0, 0, 230), 1, cv::LINE_AA);
+  }
+  cv::putText(img, "spheres and graph (grey), loop closures (orange), query ground truth (green), estimate (red)",
+              cv::Point(10, 25), cv::FONT_HERSHEY_SIMPLEX, 0.6, cv::Scalar(0, 0, 0), 1, cv::LINE_AA);
+  if (!cv::imwrite(out.string(), img)) return absl::UnavailableError("cannot write " + out.string());
+  return absl::OkStatus();
+}
+
+// Real query images (top) and the views synthesised from the two nearest map spheres at the
+// estimated poses (bottom).
+Status DrawViews(mapstore::MapStore& store, const localizer::Run& query, const std::vector<localizer::TimedPose>& est,
+                 const fs::path& out, double* mean_error) {
+  std::vector<cv::Mat> columns;
+  double err_sum = 0;
+  int err_n = 0;
+  for (double q : {0.15, 0.5, 0.85}) {
+    const size_t i = std::min(est.size() - 1, static_cast<size_t>(q * est.size()));
+    const SE3d T = SE3d::FromPose(est[i].pose);
+    SM_ASSIGN_OR_RETURN(localizer::RenderedView v, localizer::RenderViewFromMap(store, query.intrinsics.camera, T));
+    SM_ASSIGN_OR_RETURN(ImageU8 real, localizer::LoadRgb(query.frames[i].rgb));
+    for (size_t p = 0; p < v.depth.data.size(); ++p) {
+      if (v.depth.data[p] > 0) {
+        for (int c = 0; c < 3; ++c) err_sum += std::abs(int(v.rgb.data[p * 3 + c]) - int(real.data[p * 3 + c]));
+        err_n += 3;
+      }
+    }
+    cv::Mat a(real.height, real.width, CV_8UC3, real.data.data()), b(v.rgb.height, v.rgb.width, CV_8UC3, v.rgb.data.data());
+    cv::Mat col;
+    cv::vconcat(a, b, col);
+    cv::cvtColor(col, col, cv::COLOR_RGB2BGR);
+    columns.push_back(col.clone());
+  }
+  cv::Mat all;
+  cv::hconcat(columns, all);
+  *mean_error = err_n ? err_sum / err_n : 0;
+  if (!cv::imwrite(out.string(), all)) return absl::UnavailableError("cannot write " + out.string());
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+int RunDemo(int argc, char** argv) {
+  CLI::App app{"The end-to-end demo on the synthetic city: synth -> build (real builder) -> spheremapd on loopback\n"
+               "-> streaming localisation of a pinhole camera on another path -> figures and pictures."};
+  app.name("spheremap demo");
+  std::string out = "out/demo";
+  double query_length = 200;
+  bool json = false, verbose = false, quiet = false;
+  app.add_option("--out", out, "output directory (the world, the map, the trajectories, the pictures)")->capture_default_str();
+  app.add_option("--query-length", query_length, "metres the localised camera drives")->capture_default_str();
+  app.add_flag("--json", json, "print the figures as JSON on stdout");
+  app.add_flag("-v,--verbose", verbose);
+  app.add_flag("-q,--quiet", quiet);
+  SPHEREMAP_PARSE(app, argc, argv);
+  SetupLogging(verbose, quiet);
+  const auto t_start = std::chrono::steady_clock::now();
+  auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count(); };
+  ProgressBar bar(!quiet);
+  auto progress = [&](const std::string& s, int d, int t) { bar.Update(s, d, t); };
+  const fs::path dir = out;
+  std::error_code ec;
+  fs::remove_all(dir / "world", ec);
+  fs::remove_all(dir / "maps", ec);
+  fs::create_directories(dir / "maps");
+
+  // 1. The synthetic city.
+  localizer::synth::SynthOptions so;
+  so.query.length = query_length;
+  spdlog::info("demo: generating the synthetic city");
+  auto synth = localizer::synth::WriteSynthRuns(so, dir / "world", progress);
+  if (!synth.ok()) return Fail(synth.status(), "demo: synth");
+
+  // 2. The map, built by the real builder. The first sphere's pose is the run's first ground-truth
+  // pose (a surveyed origin), so that the map frame is the world frame; every other pose is estimated.
+  auto mapping = localizer::OpenRun(dir / "world" / "mapping");
+  if (!mapping.ok()) return Fail(mapping.status(), "demo");
+  localizer::BuildOptions bo;
+  bo.origin = *mapping->frames[0].ground_truth;
+  const fs::path map_path = dir / "maps" / "city.db";
+  {
+    mapstore::Options mo;
+    mo.map_name = "city";
+    mo.creator = "spheremap demo";
+    mo.error_if_exists = true;
+    auto store = mapstore::MapStore::Open(mo, map_path);
+    if (!store.ok()) return Fail(store.status(), "demo");
+    spdlog::info("demo: building the map from {} spheres", mapping->frames.size());
+    auto built = localizer::BuildMap(*mapping, **store, bo, progress);
+    if (!built.ok()) return Fail(built.status(), "demo: build");
+    nlohmann::json bj = {{"spheres", built->spheres}, {"edges", built->edges}, {"loop_closures", built->loop_closures}};
+    spdlog::info("demo: map of {} spheres, {} edges, {} loop closures; drift {:.3f}% -> {:.3f}%", built->spheres,
+                 built->edges, built->loop_closures, built->drift_before_pct, built->drift_after_pct);
+    // Keep the figures for the summary.
+    std::ofstream(dir / "build.json") << nlohmann::json({{"spheres", built->spheres}, {"edges", built->edges},
+                                                         {"loop_closures", built->loop_closures},
+                                                         {"drift_before_pct", built->drift_before_pct},
+                                                         {"drift_after_pct", built->drift_after_pct},
+                                                         {"map_ate_rmse_m", built->ate_rmse_m},
+                                                         {"build_s", built->seconds}})
+                                             .dump();
+  }
+  nlohmann::json figures = nlohmann::json::parse(std::ifstream(dir / "build.json"));
+
+  // 3. spheremapd on loopback.
+  server::ServerOptions sopt;
+  sopt.maps_dir = dir / "maps";
+  sopt.listen = "127.0.0.1:0";
+  auto srv = server::MapServer::Start(sopt);
+  if (!srv.ok()) return Fail(srv.status(), "demo: server");
+  const std::string address = "127.0.0.1:" + std::to_string((*srv)->port());
+  spdlog::info("demo: spheremapd serving {} on {}", map_path.string(), address);
+
+  // 4. Localise the query run through the server, streaming.
+  auto query = localizer::OpenRun(dir / "world" / "query0");
+  if (!query.ok()) return Fail(query.status(), "demo");
+  client::ClientOptions co;
+  co.address = address;
+  co.map = "city";
+  auto client = client::MapClient::Connect(co);
+  if (!client.ok()) return Fail(client.status(), "demo: client");
+  auto info = (*client)->GetMapInfo();
+  if (!info.ok()) return Fail(info.status(), "demo: map info");
+  auto streamer = client::SphereStreamer::Start(**client, client::StreamerOptions());
+  if (!streamer.ok()) return Fail(streamer.status(), "demo: streamer");
+  client::LocalizeOptions lo;
+  // The first pose from the ground truth: global relocalisation without a prior is issue 6's.
+  auto loc = client::LocalizeRun(*query, **streamer, *query->frames[0].ground_truth, lo,
+                                 [&](const client::FrameResult& f) {
+                                   bar.Update("localize", static_cast<int>(f.index + 1), static_cast<int>(query->frames.size()));
+                                 });
+  if (!loc.ok()) return Fail(loc.status(), "demo: localise");
+  const client::StreamerCounters counters = (*streamer)->counters();
+  streamer->reset();
+  client->reset();
+  (*srv)->Shutdown(std::chrono::milliseconds(2000));
+  (*srv)->Wait();
+
+  // 5. Figures.
+  auto gt = localizer::GroundTruthFor(*query);
+  if (!gt.ok()) return Fail(gt.status(), "demo");
+  localizer::EvalOptions eo;
+  eo.align = false;  // the map frame is the world frame
+  auto err = localizer::EvaluateTrajectory(*gt, loc->trajectory, eo);
+  if (!err.ok()) return Fail(err.status(), "demo: eval");
+  if (Status st = localizer::WriteTumTrajectory(dir / "localized.txt", loc->trajectory); !st.ok()) return Fail(st, "demo");
+  const int frames = static_cast<int>(loc->trajectory.size());
+  const int lost = frames - loc->converged;
+  figures["map_bytes"] = static_cast<int64_t>(fs::file_size(map_path));
+  figures["frames"] = frames;
+  figures["lost_frames"] = lost;
+  figures["ate_rmse_m"] = err->ate_m.rmse;
+  figures["ate_max_m"] = err->ate_m.max;
+  figures["ate_rot_rmse_deg"] = err->ate_rot_deg.rmse;
+  figures["rpe_trans_rmse_m"] = err->rpe_trans_m.rmse;
+  figures["rpe_rot_rmse_deg"] = err->rpe_rot_deg.rmse;
+  figures["hz"] = frames / std::max(1e-9, loc->wall_s);
+  figures["ms_per_frame"] = loc->total_ms / std::max(1, frames);
+  figures["bytes_streamed"] = counters.bytes_received;
+  figures["spheres_streamed"] = counters.spheres_received;
+  figures["stalls"] = counters.stalls;
+
+  // 6. Pictures.
+  {
+    mapstore::Options mo;
+    mo.read_only = true;
+    mo.create_if_missing = false;
+    auto store = mapstore::MapStore::Open(mo, map_path);
+    if (!store.ok()) return Fail(store.status(), "demo");
+    if (Status st = DrawMapPicture(**store, *gt, loc->trajectory, dir / "map.png"); !st.ok()) return Fail(st, "demo: map.png");
+    double view_error = 0;
+    if (Status st = DrawViews(**store, *query, loc->trajectory, dir / "views.png", &view_error); !st.ok()) {
+      return Fail(st, "demo: views.png");
+    }
+    figures["synthesised_view_mean_abs_error"] = view_error;
+  }
+  figures["total_s"] = elapsed();
+  figures["out"] = dir.string();
+  if (json) {
+    PrintJson(figures);
+  } else {
+    std::printf("map:          %d spheres, %d edges, %d loop closures, %.1f MB\n", figures["spheres"].get<int>(),
+                figures["edges"].get<int>(), figures["loop_closures"].get<int>(), figures["map_bytes"].get<int64_t>() / 1e6);
+    std::printf("mapping:      drift %.3f%% of distance before loop closure, %.3f%% after\n",
+                figures["drift_before_pct"].get<double>(), figures["drift_after_pct"].get<double>());
+    std::printf("localisation: %d frames, %d lost, ATE %.3f m / %.3f deg, RPE %.3f m / %.3f deg per frame\n", frames, lost,
+                err->ate_m.rmse, err->ate_rot_deg.rmse, err->rpe_trans_m.rmse, err->rpe_rot_deg.rmse);
+    std::printf("rate:         %.1f Hz end to end (%.0f ms per frame), %.1f MB streamed in %lld spheres\n",
+                figures["hz"].get<double>(), figures["ms_per_frame"].get<double>(), counters.bytes_received / 1e6,
+                static_cast<long long>(counters.spheres_received));
+    std::printf("pictures:     %s (map graph and trajectories), %s (real | synthesised views)\n",
+                (dir / "map.png").c_str(), (dir / "views.png").c_str());
+    std::printf("total:        %.0f s\n", elapsed());
+  }
+  return 0;
+}
+
+}  // namespace spheremap::cli

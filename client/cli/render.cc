@@ -1,0 +1,100 @@
+// spheremap render --map MAP.db --pose POSE --camera INTRINSICS --out view.png
+// spheremap render --server ADDR --map NAME --pose POSE --camera INTRINSICS --out view.png
+// A synthesised view (Meilland et al. 6.3.2) at any pose from the nearest spheres of a local map
+// file, or from a served map through the RenderView RPC.
+
+#include <CLI/CLI.hpp>
+#include <spdlog/spdlog.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+
+#include "cli_util.h"
+#include "client/map_client.h"
+#include "commands.h"
+#include "localizer/run_io.h"
+#include "localizer/view_synthesis.h"
+#include "mapstore/map_store.h"
+
+namespace spheremap::cli {
+namespace {
+
+// "fx fy cx cy width height" or a path to an intrinsics.txt (either form of the conventions).
+Result<CameraModel> ParseCamera(const std::string& text) {
+  if (std::filesystem::is_regular_file(text)) {
+    SM_ASSIGN_OR_RETURN(localizer::RunIntrinsics intr, localizer::ReadIntrinsics(text));
+    return intr.camera;
+  }
+  std::istringstream in(text);
+  double fx, fy, cx, cy;
+  int w, h;
+  if (!(in >> fx >> fy >> cx >> cy >> w >> h)) {
+    return absl::InvalidArgumentError("--camera: expected 'fx fy cx cy width height' or an intrinsics.txt, got '" + text + "'");
+  }
+  const CameraModel c = CameraModel::Pinhole(w, h, fx, fy, cx, cy);
+  if (!c.IsValid() || w > 4096 || h > 4096) return absl::InvalidArgumentError("--camera: not a valid pinhole up to 4096 x 4096");
+  return c;
+}
+
+}  // namespace
+
+int RunRender(int argc, char** argv) {
+  CLI::App app{"Synthesise the view of a camera at any pose from the nearest spheres of a map (local file, or a\n"
+               "served map with --server). Holes of the nearest sphere are filled from the next ones."};
+  app.name("spheremap render");
+  std::string map, server, pose_str, camera_str, out;
+  int spheres = 2;
+  double max_distance = 20;
+  bool verbose = false, quiet = false, json = false;
+  app.add_option("--map", map, "map database, or the map's name on --server")->required();
+  app.add_option("--server", server, "spheremapd address: render on the server (RenderView)");
+  app.add_option("--pose", pose_str, "T_world_camera 'tx ty tz qx qy qz qw' (map frame)")->required();
+  app.add_option("--camera", camera_str, "'fx fy cx cy width height' or an intrinsics.txt")->required();
+  app.add_option("--out", out, "PNG to write")->required();
+  app.add_option("--spheres", spheres, "nearest spheres drawn")->capture_default_str()->check(CLI::Range(1, 8));
+  app.add_option("--max-distance", max_distance, "use spheres within this distance (m)")->capture_default_str();
+  app.add_flag("--json", json, "print coverage and spheres as JSON");
+  app.add_flag("-v,--verbose", verbose);
+  app.add_flag("-q,--quiet", quiet);
+  SPHEREMAP_PARSE(app, argc, argv);
+  SetupLogging(verbose, quiet);
+  auto pose = ParsePoseArg(pose_str, "--pose");
+  if (!pose.ok()) return Fail(pose.status(), "render");
+  auto camera = ParseCamera(camera_str);
+  if (!camera.ok()) return Fail(camera.status(), "render");
+  double coverage = 0;
+  std::vector<SphereId> used;
+  if (!server.empty()) {
+    client::ClientOptions co;
+    co.address = server;
+    co.map = map;
+    auto c = client::MapClient::Connect(co);
+    if (!c.ok()) return Fail(c.status(), "render --server");
+    auto r = (*c)->RenderView(*pose, *camera, spheres, max_distance);
+    if (!r.ok()) return Fail(r.status(), "render: RenderView on " + server);
+    std::ofstream f(out, std::ios::binary);
+    f << r->png;
+    if (!f) return Fail(absl::UnavailableError("cannot write " + out), "render");
+    coverage = r->coverage;
+    used = r->spheres;
+  } else {
+    mapstore::Options o;
+    o.read_only = true;
+    o.create_if_missing = false;
+    auto store = mapstore::MapStore::Open(o, map);
+    if (!store.ok()) return Fail(store.status(), "render " + map);
+    auto v = localizer::RenderViewFromMap(**store, *camera, localizer::SE3d::FromPose(*pose), spheres, max_distance, &used);
+    if (!v.ok()) return Fail(v.status(), "render");
+    if (Status st = localizer::SaveRgbPng(out, v->rgb); !st.ok()) return Fail(st, "render --out");
+    coverage = v->coverage;
+  }
+  if (json) {
+    PrintJson({{"out", out}, {"coverage", coverage}, {"spheres", used}});
+  } else {
+    spdlog::info("render: {} ({:.1f}% of the pixels drawn from {} sphere(s))", out, 100 * coverage, used.size());
+  }
+  return 0;
+}
+
+}  // namespace spheremap::cli

@@ -1,0 +1,69 @@
+#pragma once
+// Localises a run (pinhole or stereo, TUM layout) against a served map, frame by frame: the
+// streamer brings the spheres around the camera, each frame is registered against the nearest
+// decoded spheres (two-sphere mode, Meilland et al. 5.1.3) from a constant-velocity motion prior,
+// with the previous RGB-D frame as a third, lightly weighted reference (model + odometry error,
+// 5.3). Used by `spheremap localize` and `spheremap demo`.
+// Thread-safety: one call per streamer at a time.
+
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "client/sphere_streamer.h"
+#include "localizer/registration.h"
+#include "localizer/run_io.h"
+
+namespace spheremap::client {
+
+struct LocalizeOptions {
+  int spheres = 2;             // spheres registered at once (1, or 2 for the two-sphere mode)
+  double max_distance = 15;    // metres: spheres farther than this are not used
+  double max_step = 2.0;       // metres the camera may move between frames without a motion prior
+  double cold_step = 0.5;      // forward steps tried without a prior (metres)
+  double cold_yaw = 0.06;      // yaw tried either side without a prior (radians)
+  double odometry_weight = 0.05;  // weight of the previous-frame reference against the map's
+  bool odometry = true;        // register against the previous RGB-D frame too (runs with depth)
+  bool stereo = false;         // register the right images too
+  int max_frames = 0;          // 0 = all
+  double wait_s = 20;          // for the first spheres
+  int levels = 3;              // pyramid levels of the current frame
+  localizer::RegistrationOptions registration = [] {
+    localizer::RegistrationOptions r;
+    r.iterations = {10, 10, 15};
+    r.loss = localizer::RobustLoss::kTukey;
+    r.affine_brightness = true;  // the map was captured under other light
+    return r;
+  }();
+};
+
+struct FrameResult {
+  size_t index = 0;
+  double stamp = 0;
+  std::string status;          // converged | not_converged | failed | no_sphere
+  std::vector<int64_t> spheres;
+  double residual_mad = 0, inlier_ratio = 0;
+  size_t points = 0;
+  std::vector<int> iterations;
+  int hypotheses = 1;
+  std::string rejected;        // why a registration's pose was not taken
+  bool odometry = false;       // the previous frame was a reference
+  double ms = 0;
+  localizer::SE3d predicted, estimate;  // T_world_camera
+  bool tracked() const { return status == "converged"; }
+};
+
+struct LocalizeSummary {
+  std::vector<localizer::TimedPose> trajectory;
+  int converged = 0, failed = 0, no_sphere = 0;
+  double total_ms = 0;  // registration loop, summed over frames
+  double wall_s = 0;
+};
+
+// `init` is the first frame's T_world_camera. `on_frame` (may be empty) sees every frame.
+Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& stream, const Pose& init,
+                                    const LocalizeOptions& options,
+                                    const std::function<void(const FrameResult&)>& on_frame = nullptr);
+
+}  // namespace spheremap::client

@@ -1,0 +1,164 @@
+#include "client/run_localizer.h"
+
+#include <chrono>
+
+#include "localizer/reference.h"
+
+namespace spheremap::client {
+
+using localizer::SE3d;
+
+Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& stream, const Pose& init,
+                                    const LocalizeOptions& o, const std::function<void(const FrameResult&)>& on_frame) {
+  if (run.frames.empty()) return absl::InvalidArgumentError("the run has no frames");
+  if (o.stereo && (run.stereo_baseline <= 0 || run.frames[0].right.empty())) {
+    return absl::InvalidArgumentError("stereo: the run has no right images or no baseline");
+  }
+  if (!init.IsValid()) return absl::InvalidArgumentError("the initial pose is not a valid pose");
+  const CameraModel& cam = run.intrinsics.camera;
+  SE3d T_world_cam = SE3d::FromPose(init);
+  SE3d velocity_delta;  // T_prev^-1 T_cur of the last step, the motion prior
+  bool have_velocity = false, last_tracked = false;
+  Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
+  stream.UpdatePose(init.translation, velocity);
+  if (!stream.WaitUntilReady(init.translation, o.max_distance, o.wait_s)) {
+    const Status st = stream.status();
+    return st.ok() ? absl::DeadlineExceededError("no sphere within " + std::to_string(o.max_distance) +
+                                                 " m of the first pose arrived in " + std::to_string(o.wait_s) + " s")
+                   : st;
+  }
+  const bool odometry = o.odometry && !run.frames[0].depth.empty();
+  std::optional<localizer::RegistrationReference> last_frame;
+  SE3d T_world_last;
+  localizer::ReferenceOptions last_options;
+  last_options.levels = o.levels;
+  last_options.salient_points = 0;
+  last_options.max_salient = 30000;
+  last_options.keep_rgb = false;
+  LocalizeSummary summary;
+  double prev_stamp = run.frames[0].stamp;
+  const auto t_start = std::chrono::steady_clock::now();
+  const size_t frames = o.max_frames > 0 ? std::min<size_t>(o.max_frames, run.frames.size()) : run.frames.size();
+  for (size_t i = 0; i < frames; ++i) {
+    const localizer::RunFrame& f = run.frames[i];
+    const auto t0 = std::chrono::steady_clock::now();
+    auto where = [&](const Status& st, const std::string& what) {
+      return Status(st.code(), what + " of frame " + std::to_string(i) + ": " + std::string(st.message()));
+    };
+    auto rgb = localizer::LoadRgb(f.rgb);
+    if (!rgb.ok()) return where(rgb.status(), "image");
+    auto frame = localizer::CurrentFrame::Build(localizer::ToGrey(*rgb), cam, o.levels);
+    if (!frame.ok()) return where(frame.status(), "pyramid");
+    std::optional<localizer::CurrentFrame> right;
+    if (o.stereo) {
+      auto r = localizer::LoadRgb(f.right);
+      if (!r.ok()) return where(r.status(), "right image");
+      auto rf = localizer::CurrentFrame::Build(localizer::ToGrey(*r), cam, o.levels);
+      if (!rf.ok()) return where(rf.status(), "right pyramid");
+      right = std::move(*rf);
+    }
+    FrameResult fr;
+    fr.index = i;
+    fr.stamp = f.stamp;
+    const SE3d predicted = i == 0 ? T_world_cam : T_world_cam * velocity_delta;
+    fr.predicted = predicted;
+    const double dt = std::max(1e-3, f.stamp - prev_stamp);
+    stream.UpdatePose(predicted.translation(), velocity);
+    auto refs = stream.Nearest(predicted.translation(), o.spheres, o.max_distance);
+    SE3d estimate = predicted;
+    if (refs.empty()) {
+      ++summary.no_sphere;
+      fr.status = "no_sphere";
+    } else {
+      const SE3d T_world_first = SE3d::FromPose(refs[0]->header.pose);
+      std::vector<localizer::ReferenceInput> inputs;
+      for (const auto& r : refs) {
+        inputs.push_back({&r->reference, T_world_first.inverse() * SE3d::FromPose(r->header.pose)});
+        fr.spheres.push_back(r->header.id);
+      }
+      if (last_frame) inputs.push_back({&*last_frame, T_world_first.inverse() * T_world_last, o.odometry_weight});
+      std::vector<localizer::CameraInput> cams = {{&*frame, SE3d()}};
+      if (right) cams.push_back({&*right, SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(-run.stereo_baseline, 0, 0))});
+      // Without a motion prior (the first step, or after a failure) the camera may have moved up
+      // to `max_step` metres: try forward offsets and yaws (a turning vehicle; yaw is about the
+      // camera's y axis, which points down) and keep the best converged one.
+      std::vector<SE3d> hypotheses = {predicted};
+      bool first_converged_wins = true;
+      if (have_velocity) {
+        // The constant-velocity prior overshoots when a turn ends: then the translation alone
+        // (previous orientation), then the previous pose.
+        hypotheses.push_back(SE3d(T_world_cam.unit_quaternion(), predicted.translation()));
+        hypotheses.push_back(T_world_cam);
+      } else {
+        first_converged_wins = false;
+        for (double d = 0; d <= o.max_step + 1e-9; d += o.cold_step) {
+          for (double yaw : {0.0, -o.cold_yaw, o.cold_yaw}) {
+            if (d > 0 || yaw != 0) {
+              hypotheses.push_back(predicted * SE3d(Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY())),
+                                                    Eigen::Vector3d(0, 0, d)));
+            }
+          }
+        }
+      }
+      localizer::RegistrationResult r;
+      int tried = 0;
+      for (const SE3d& hypothesis : hypotheses) {
+        auto h = localizer::RegisterMulti(inputs, cams, hypothesis.inverse() * T_world_first, o.registration);
+        ++tried;
+        const bool better = r.status == localizer::RegistrationStatus::kFailed ||
+                            (h.converged() && !r.converged()) ||
+                            (h.converged() == r.converged() && h.status != localizer::RegistrationStatus::kFailed &&
+                             h.residual_mad < r.residual_mad);
+        if (better) r = std::move(h);
+        if (first_converged_wins && r.converged()) break;
+      }
+      fr.hypotheses = tried;
+      fr.status = localizer::RegistrationStatusName(r.status);
+      fr.residual_mad = r.residual_mad;
+      fr.inlier_ratio = r.inlier_ratio;
+      fr.points = r.num_valid;
+      fr.iterations = r.iterations;
+      const SE3d candidate = T_world_first * r.T_cur_ref.inverse();
+      const double jump = (candidate.translation() - predicted.translation()).norm();
+      if (r.status != localizer::RegistrationStatus::kFailed && jump < o.max_step + 1.0) {
+        estimate = candidate;
+        if (r.converged()) ++summary.converged;
+      } else {
+        ++summary.failed;
+        if (r.status != localizer::RegistrationStatus::kFailed) fr.rejected = "jump " + std::to_string(jump) + " m";
+        if (!fr.rejected.empty()) fr.status = "rejected";
+      }
+    }
+    fr.odometry = last_frame.has_value();
+    if (odometry) {
+      // This frame becomes the odometry reference of the next one.
+      last_frame.reset();
+      auto depth = localizer::LoadDepth(f.depth, run.intrinsics.depth_scale);
+      if (!depth.ok()) return where(depth.status(), "depth");
+      auto prepared = localizer::PrepareReference(*rgb, *depth, cam, last_options);
+      if (prepared.ok()) {
+        auto ref = localizer::RegistrationReference::FromPrepared(*prepared);
+        if (ref.ok()) {
+          last_frame = std::move(*ref);
+          T_world_last = estimate;
+        }
+      }
+    }
+    const bool tracked = fr.tracked();
+    have_velocity = i > 0 && tracked && last_tracked;
+    last_tracked = tracked;
+    velocity_delta = have_velocity ? T_world_cam.inverse() * estimate : SE3d();
+    if (i > 0) velocity = (estimate.translation() - T_world_cam.translation()) / dt;
+    T_world_cam = estimate;
+    prev_stamp = f.stamp;
+    fr.estimate = estimate;
+    fr.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    summary.total_ms += fr.ms;
+    summary.trajectory.push_back({f.stamp, estimate.ToPose()});
+    if (on_frame) on_frame(fr);
+  }
+  summary.wall_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  return summary;
+}
+
+}  // namespace spheremap::client
