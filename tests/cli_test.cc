@@ -109,6 +109,61 @@ TEST_F(CliTest, BuildGtInspectAndExportCloud) {
   EXPECT_NE(r.err.find("--overwrite"), std::string::npos);
 }
 
+// The demo on a one-block city (a ~185 m loop, 512x256 spheres): the real builder closes the loop,
+// the served map localises the query, the pictures are written; then the map is scored with
+// export-trajectory + eval and rendered from with `render`.
+TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
+  testing::TempDir tmp;
+  const fs::path out = tmp.path() / "demo";
+  auto r = RunCli("demo --out " + out.string() + " --blocks-x 1 --blocks-y 1 --block-pitch 50 --sphere-width 512"
+                  " --query-length 40 --json -q",
+                  tmp.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  for (const char* key : {"ate_rmse_m", "ate_rot_rmse_deg", "hz", "lost_frames", "drift_before_pct", "drift_after_pct",
+                          "bytes_streamed", "spheres", "edges", "loop_closures"}) {
+    EXPECT_TRUE(j.contains(key)) << key;
+  }
+  EXPECT_GE(j["loop_closures"].get<int>(), 1);
+  EXPECT_LT(j["drift_after_pct"].get<double>(), j["drift_before_pct"].get<double>());
+  EXPECT_EQ(j["lost_frames"].get<int>(), 0);
+  EXPECT_LT(j["ate_rmse_m"].get<double>(), 0.3);
+  EXPECT_GT(j["bytes_streamed"].get<int64_t>(), 1000000);
+  EXPECT_GT(fs::file_size(out / "map.png"), 10000u);
+  EXPECT_GT(fs::file_size(out / "views.png"), 10000u);
+
+  const fs::path map = out / "maps" / "city.db", poses = tmp.path() / "poses.txt";
+  r = RunCli("export-trajectory " + map.string() + " --out " + poses.string() + " -q", tmp.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = RunCli("eval --gt " + (out / "world" / "mapping" / "groundtruth.txt").string() + " --est " + poses.string() +
+                 " --json",
+             tmp.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto e = nlohmann::json::parse(r.out);
+  EXPECT_EQ(e["matched"].get<int>(), j["spheres"].get<int>());
+  EXPECT_LT(e["ate_rmse_m"].get<double>(), 0.3);
+
+  // A view from the map at the first query pose.
+  std::ifstream gt(out / "world" / "query0" / "groundtruth.txt");
+  std::string line;
+  while (std::getline(gt, line) && line[0] == '#') {
+  }
+  const std::string pose = line.substr(line.find(' ') + 1);
+  r = RunCli("render --map " + map.string() + " --pose \"" + pose + "\" --camera \"500 500 319.5 239.5 640 480\" --out " +
+                 (tmp.path() / "view.png").string() + " --json -q",
+             tmp.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_GT(nlohmann::json::parse(r.out)["coverage"].get<double>(), 0.5);
+  EXPECT_GT(fs::file_size(tmp.path() / "view.png"), 10000u);
+  r = RunCli("render --map " + map.string() + " --pose \"1e6 0 0 0 0 0 1\" --camera \"500 500 319.5 239.5 640 480\" --out " +
+                 (tmp.path() / "far.png").string() + " -q",
+             tmp.path());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("no sphere"), std::string::npos) << r.err;
+  r = RunCli("render --map " + map.string() + " --pose \"0 0 0 0 0 0 1\" --camera \"500 500\" --out x.png -q", tmp.path());
+  EXPECT_EQ(r.exit_code, 2);
+}
+
 TEST_F(CliTest, OdometryAndEvalOnTheSyntheticQueryRun) {
   const fs::path q = dir_->path() / "world" / "query0";
   auto r = RunCli("odometry --input " + q.string() + " --out " + (dir_->path() / "vo.txt").string() + " --json -q",

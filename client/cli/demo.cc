@@ -111,9 +111,15 @@ int RunDemo(int argc, char** argv) {
   app.name("spheremap demo");
   std::string out = "out/demo";
   double query_length = 200;
+  localizer::synth::SynthOptions so;
   bool json = false, verbose = false, quiet = false;
   app.add_option("--out", out, "output directory (the world, the map, the trajectories, the pictures)")->capture_default_str();
   app.add_option("--query-length", query_length, "metres the localised camera drives")->capture_default_str();
+  app.add_option("--blocks-x", so.world.route_blocks_x, "city blocks inside the loop along x (a smaller demo: 1)")
+      ->capture_default_str();
+  app.add_option("--blocks-y", so.world.route_blocks_y, "city blocks inside the loop along y")->capture_default_str();
+  app.add_option("--block-pitch", so.world.block_pitch, "street spacing (m)")->capture_default_str();
+  app.add_option("--sphere-width", so.mapping.width, "sphere width (height = width / 2)")->capture_default_str();
   app.add_flag("--json", json, "print the figures as JSON on stdout");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
@@ -130,7 +136,7 @@ int RunDemo(int argc, char** argv) {
   fs::create_directories(dir / "maps");
 
   // 1. The synthetic city.
-  localizer::synth::SynthOptions so;
+  so.mapping.height = so.mapping.width / 2;
   so.query.length = query_length;
   spdlog::info("demo: generating the synthetic city");
   auto synth = localizer::synth::WriteSynthRuns(so, dir / "world", progress);

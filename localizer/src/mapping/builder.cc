@@ -230,9 +230,18 @@ void Builder::Score(const std::vector<SE3d>& before, const std::vector<SE3d>& af
   for (size_t i = 1; i < keys_.size(); ++i) {
     gt_path += (keys_[i].ground_truth->translation - keys_[i - 1].ground_truth->translation).norm();
   }
-  const Eigen::Vector3d gt_end = keys_.back().ground_truth->translation;
-  s_.drift_before_pct = 100.0 * ((anchor * before.back()).translation() - gt_end).norm() / std::max(1e-9, gt_path);
-  s_.drift_after_pct = 100.0 * ((anchor * after.back()).translation() - gt_end).norm() / std::max(1e-9, gt_path);
+  // Drift: the largest position error of any key sphere (first key anchored, no alignment) as a
+  // percentage of the distance driven. Before loop closure it is the end-point error of dead
+  // reckoning; after, what the optimised graph still has wrong anywhere.
+  auto worst = [&](const std::vector<SE3d>& poses) {
+    double m = 0;
+    for (size_t i = 0; i < keys_.size(); ++i) {
+      m = std::max(m, ((anchor * poses[i]).translation() - keys_[i].ground_truth->translation).norm());
+    }
+    return 100.0 * m / std::max(1e-9, gt_path);
+  };
+  s_.drift_before_pct = worst(before);
+  s_.drift_after_pct = worst(after);
   std::vector<TimedPose> gt;
   for (const Key& k : keys_) gt.push_back({k.stamp, *k.ground_truth});
   EvalOptions eo;

@@ -117,7 +117,7 @@ struct BuildSummary {
   double ms_per_key = 0;
   // With ground truth in the run (scoring only; the first key is anchored to its ground truth):
   bool has_ground_truth = false;
-  double drift_before_pct = 0;   // end-point position error / distance, odometry only
+  double drift_before_pct = 0;   // largest key position error / distance driven, odometry only
   double drift_after_pct = 0;    // the same after loop closure and optimisation
   double ate_rmse_m = 0;         // key spheres after optimisation, rigidly aligned (TUM ATE)
   double ate_before_rmse_m = 0;  // the same for the odometry poses
