@@ -30,8 +30,8 @@ int RunBuild(int argc, char** argv) {
   app.add_option("--name", name, "map name (default: the file stem)");
   app.add_option("--keysphere-mad", o.keysphere_mad,
                  "lambda of the MAD criterion: a new key sphere when the photometric MAD against the current one "
-                 "exceeds it (intensity units; smaller = denser)")
-      ->capture_default_str()->check(CLI::PositiveNumber);
+                 "exceeds it (intensity units; smaller = denser; 0 = 10 for spheres, 5 for pinhole key-frames)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--max-key-distance", o.max_key_distance, "a new key sphere at the latest after this distance (m, 0 = none)")
       ->capture_default_str();
   app.add_flag("--no-loops", no_loops, "no loop closure (odometry only)");

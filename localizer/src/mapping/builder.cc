@@ -95,6 +95,7 @@ class Builder {
   BuildSummary s_;
   std::vector<Key> keys_;
   std::vector<GraphEdge> edges_;
+  double lambda_ = 10;  // the MAD threshold in force
 };
 
 Result<std::optional<FrameData>> Builder::Load(int index) {
@@ -200,7 +201,7 @@ void Builder::DetectLoops(int k, const CurrentFrame& cur) {
     if (!ref.ok()) continue;
     const SE3d T_j_k = c.match.ransac.T_dst_src;
     const RegistrationResult r = Register(*ref, cur, T_j_k.inverse(), o_.odometry);
-    if (!r.converged() || r.residual_mad > o_.loop_max_mad_factor * o_.keysphere_mad ||
+    if (!r.converged() || r.residual_mad > o_.loop_max_mad_factor * lambda_ ||
         r.inlier_ratio < o_.loop_min_inlier_ratio) {
       continue;
     }
@@ -317,7 +318,9 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
   const auto t0 = std::chrono::steady_clock::now();
   const int n = static_cast<int>(run_.frames.size());
   if (n == 0) return absl::InvalidArgumentError(run_.dir.string() + ": the run has no frames");
-  if (!(o_.keysphere_mad > 0)) return absl::InvalidArgumentError("keysphere_mad must be > 0");
+  if (!(o_.keysphere_mad >= 0)) return absl::InvalidArgumentError("keysphere_mad must be >= 0 (0 = the camera's default)");
+  lambda_ = o_.keysphere_mad > 0 ? o_.keysphere_mad
+                                 : run_.intrinsics.camera.kind == CameraKind::kPinhole ? 5.0 : 10.0;
   std::optional<FrameData> prev;
   SE3d velocity;  // per-frame motion T_prev^-1 T_cur
   bool have_velocity = false;
@@ -338,7 +341,7 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
     const SE3d step = SE3d::exp(velocity.log() * static_cast<double>(gap));
     const SE3d predicted = prev->T_world * step;
     RegistrationResult r = RegisterToKey(keys_.back(), *f.current, predicted, prev->T_world, !have_velocity);
-    if ((!Tracked(r) || r.residual_mad > o_.keysphere_mad) && prev->index != keys_.back().frame) {
+    if ((!Tracked(r) || r.residual_mad > lambda_) && prev->index != keys_.back().frame) {
       // The MAD passed lambda (eq. 12), or the key is too far to register against: the previous
       // frame, the last one within lambda, becomes the new key sphere and this frame is
       // registered against it (a frame that passes lambda may also be a wrong minimum, as where a
@@ -379,7 +382,7 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
     have_velocity = true;
     ++s_.tracked;
     const double from_key = (f.T_world.translation() - keys_.back().T_world.translation()).norm();
-    if (r.residual_mad > o_.keysphere_mad || (o_.max_key_distance > 0 && from_key > o_.max_key_distance)) {
+    if (r.residual_mad > lambda_ || (o_.max_key_distance > 0 && from_key > o_.max_key_distance)) {
       GraphEdge e;
       e.edge.from = static_cast<int>(keys_.size()) - 1;
       e.edge.to = e.edge.from + 1;

@@ -158,7 +158,7 @@ TEST_F(BuilderTest, BadInputsAreErrors) {
   localizer::Run run = OpenMapping();
   auto store = NewStore();
   BuildOptions o;
-  o.keysphere_mad = 0;
+  o.keysphere_mad = -1;
   EXPECT_EQ(BuildMap(run, *store, o).status().code(), absl::StatusCode::kInvalidArgument);
   localizer::Run empty = run;
   empty.frames.clear();

@@ -49,9 +49,11 @@ struct BuildOptions {
     return r;
   }();
   // lambda of eq. (12), intensity units: a new key sphere when the frame's residual MAD against
-  // the current key exceeds it. Smaller = denser map. Default 10 (measured on the synthetic city:
-  // MAD ~4-5 at 2 m from a key, ~10 at 4.7 m).
-  double keysphere_mad = 10.0;
+  // the current key exceeds it. Smaller = denser map. 0 (default) = the camera's default: 10 for
+  // spheres (measured on the synthetic city: MAD ~4-5 at 2 m from a key, ~10 at 4.7 m; 14 halves
+  // the spheres and the map's ATE grows 5x), 5 for pinhole key-frames (livingroom1_micro: 10
+  // key-frames over 211 frames; 10 leaves 3).
+  double keysphere_mad = 0;
   // A registration that converged with a larger MAD is a wrong minimum: the frame is not tracked.
   // Default 20.
   double max_tracking_mad = 20.0;
@@ -67,7 +69,7 @@ struct BuildOptions {
   double loop_gate_m = 10.0;          // spatial gate: candidates within gate + gate_fraction * path
   double loop_gate_fraction = 0.05;
   int loop_candidates = 3;            // best-matching candidates verified per key
-  double loop_max_mad_factor = 1.5;   // verified when the dense MAD < factor * keysphere_mad
+  double loop_max_mad_factor = 1.5;   // verified when the dense MAD < factor * lambda
   double loop_min_inlier_ratio = 0.5;
   double loop_max_disagreement = 0.5; // metres between the RANSAC and the dense pose
   PoseGraphOptions graph;
