@@ -1,7 +1,7 @@
 spheremap_add_library(NAME mapstore
   SRCS src/types.cc src/blob.cc src/codec_zstd.cc src/codec_depth.cc src/codec_image.cc
        src/codec_saliency.cc src/sqlite_util.cc src/sqlite_store.cc src/map_store.cc
-       src/cloud.cc src/codec_draco.cc src/position_index.cc
+       src/cloud.cc src/codec_draco.cc src/position_index.cc src/map_diff.cc
   PUBLIC_LINK absl::status absl::statusor absl::synchronization Eigen3::Eigen
   PRIVATE_LINK SQLite::SQLite3 spheremap::zstd spheremap::opencv ZLIB::ZLIB spheremap::draco Threads::Threads)
 
@@ -9,3 +9,4 @@ spheremap_add_test(NAME mapstore/types_test SRCS src/types_test.cc LINK spherema
 spheremap_add_test(NAME mapstore/codec_test SRCS src/codec_test.cc LINK spheremap::mapstore)
 spheremap_add_test(NAME mapstore/map_store_test SRCS src/map_store_test.cc LINK spheremap::mapstore)
 spheremap_add_test(NAME mapstore/cloud_test SRCS src/cloud_test.cc LINK spheremap::mapstore)
+spheremap_add_test(NAME mapstore/map_diff_test SRCS src/map_diff_test.cc LINK spheremap::mapstore)

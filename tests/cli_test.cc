@@ -143,6 +143,14 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   EXPECT_EQ(e["matched"].get<int>(), j["spheres"].get<int>());
   EXPECT_LT(e["ate_rmse_m"].get<double>(), 0.3);
 
+  // A map compared with itself: every tile the same; --apply then writes nothing.
+  fs::copy_file(map, tmp.path() / "copy.db");
+  r = RunCli("map-diff " + (tmp.path() / "copy.db").string() + " " + map.string() + " --apply --json -q", tmp.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto d = nlohmann::json::parse(r.out);
+  EXPECT_EQ(d["counts"]["same"].get<int>(), static_cast<int>(d["tiles"].size()));
+  EXPECT_EQ(d["applied"]["tiles"].get<int>(), 0);
+
   // A view from the map at the first query pose.
   std::ifstream gt(out / "world" / "query0" / "groundtruth.txt");
   std::string line;

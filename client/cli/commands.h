@@ -20,6 +20,7 @@ int RunLocalize(int argc, char** argv);
 int RunIngest(int argc, char** argv);
 int RunDemo(int argc, char** argv);
 int RunRender(int argc, char** argv);
+int RunMapDiff(int argc, char** argv);
 int RunBenchServer(int argc, char** argv);
 
 }  // namespace spheremap::cli

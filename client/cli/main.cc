@@ -21,6 +21,7 @@ constexpr Command kCommands[] = {
     {"synth", spheremap::cli::RunSynth, "generate the synthetic city: a mapping run and query runs"},
     {"build", spheremap::cli::RunBuild, "build a map from an RGB-D run: odometry, key spheres, loop closure, pose graph"},
     {"export-trajectory", spheremap::cli::RunExportTrajectory, "the spheres' poses of a map as a TUM trajectory"},
+    {"map-diff", spheremap::cli::RunMapDiff, "compare a re-mapped area with a map tile by tile; --apply as a new revision"},
     {"build-gt", spheremap::cli::RunBuildGt, "make a map from a run with known (ground-truth) poses"},
     {"inspect", spheremap::cli::RunInspect, "map info, tiles, sphere counts, sizes per channel, edges (file or server)"},
     {"export-cloud", spheremap::cli::RunExportCloud, "the map's 3-D points as a Draco (.drc) or PLY point cloud"},
