@@ -11,11 +11,13 @@
 #include "client/map_client.h"
 #include "commands.h"
 #include "localizer/mapping/builder.h"
+#include "localizer/mapping/rig_stitch.h"
 
 namespace spheremap::cli {
 
 int RunBuild(int argc, char** argv) {
-  CLI::App app{"Build a map from an RGB-D run (equirectangular spheres or a pinhole camera in the TUM layout):\n"
+  CLI::App app{"Build a map from an RGB-D run (equirectangular spheres, a pinhole camera in the TUM layout, or a\n"
+               "multi-camera rig directory with rig.txt, stitched onto spheres first):\n"
                "poses by dense visual odometry, key spheres by the MAD criterion, loops closed and the pose\n"
                "graph optimised. Ground truth in the run is used only to score the result.\n"
                "INPUT may be a run or a `spheremap synth` output directory (its mapping/ run is used)."};
@@ -59,7 +61,18 @@ int RunBuild(int argc, char** argv) {
     if (!p.ok()) return Fail(p.status(), "build");
     o.origin = *p;
   }
-  const std::filesystem::path run_dir = MappingRunDir(input);
+  std::filesystem::path run_dir = MappingRunDir(input);
+  if (std::filesystem::exists(run_dir / "rig.txt")) {
+    // A multi-camera rig: stitched onto spheres first (4.3), beside the map file.
+    const std::filesystem::path stitched = out + ".stitched";
+    std::error_code ec;
+    std::filesystem::remove_all(stitched, ec);
+    ProgressBar sbar(!quiet);
+    auto n = localizer::StitchRigRun(run_dir, stitched, {}, [&](const std::string& st, int d, int t) { sbar.Update(st, d, t); });
+    if (!n.ok()) return Fail(n.status(), "build: stitching the rig");
+    spdlog::info("build: stitched {} rig frames into {}", *n, stitched.string());
+    run_dir = stitched;
+  }
   auto run = localizer::OpenRun(run_dir);
   if (!run.ok()) return Fail(run.status(), "build");
   if (max_frames > 0 && static_cast<size_t>(max_frames) < run->frames.size()) run->frames.resize(max_frames);
