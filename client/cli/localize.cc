@@ -56,6 +56,11 @@ int RunLocalize(int argc, char** argv) {
   app.add_flag("--no-odometry", no_odometry, "register against the map alone (not with the previous RGB-D frame)");
   app.add_option("--max-frames", lo.max_frames, "localise only the first N frames (0 = all)");
   app.add_flag("--stereo", lo.stereo, "register the right images too (runs with right.txt and stereo.txt)");
+  app.add_option("--iterations", lo.registration.iterations, "iterations per level, finest first")->capture_default_str();
+  app.add_option("--points", lo.registration.max_points, "salient points per reference and level, finest first")
+      ->capture_default_str();
+  app.add_option("--odometry-points", lo.odometry_points, "salient points of the previous-frame reference")
+      ->capture_default_str();
   app.add_option("--threads", lo.registration.threads, "registration threads")->capture_default_str();
   app.add_flag("--json", json, "print a JSON summary on stdout");
   app.add_flag("-v,--verbose", verbose);
@@ -144,6 +149,9 @@ int RunLocalize(int argc, char** argv) {
                       {"failed", failed},
                       {"no_sphere", no_sphere},
                       {"ms_per_frame", total_ms / trajectory.size()},
+                      {"load_ms_per_frame", result->load_ms / trajectory.size()},
+                      {"register_ms_per_frame", result->register_ms / trajectory.size()},
+                      {"odometry_ms_per_frame", result->odometry_ms / trajectory.size()},
                       {"wall_s", wall_s},
                       {"cache_hits", c.hits},
                       {"cache_misses", c.misses},

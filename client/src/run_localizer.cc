@@ -1,6 +1,7 @@
 #include "client/run_localizer.h"
 
 #include <chrono>
+#include <future>
 
 #include "localizer/reference.h"
 
@@ -33,15 +34,21 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
   localizer::ReferenceOptions last_options;
   last_options.levels = o.levels;
   last_options.salient_points = 0;
-  last_options.max_salient = 30000;
+  last_options.max_salient = o.odometry_points;
   last_options.keep_rgb = false;
   LocalizeSummary summary;
   double prev_stamp = run.frames[0].stamp;
   const auto t_start = std::chrono::steady_clock::now();
   const size_t frames = o.max_frames > 0 ? std::min<size_t>(o.max_frames, run.frames.size()) : run.frames.size();
-  for (size_t i = 0; i < frames; ++i) {
+  // Images of one frame, loaded (and their pyramids built) ahead of its registration.
+  struct Loaded {
+    Status status;
+    ImageU8 rgb;
+    ImageF depth;
+    std::optional<localizer::CurrentFrame> frame, right;
+  };
+  auto load_into = [&](size_t i, Loaded* l) -> Status {
     const localizer::RunFrame& f = run.frames[i];
-    const auto t0 = std::chrono::steady_clock::now();
     auto where = [&](const Status& st, const std::string& what) {
       return Status(st.code(), what + " of frame " + std::to_string(i) + ": " + std::string(st.message()));
     };
@@ -49,15 +56,59 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     if (!rgb.ok()) return where(rgb.status(), "image");
     auto frame = localizer::CurrentFrame::Build(localizer::ToGrey(*rgb), cam, o.levels);
     if (!frame.ok()) return where(frame.status(), "pyramid");
-    std::optional<localizer::CurrentFrame> right;
+    l->frame = std::move(*frame);
     if (o.stereo) {
       auto r = localizer::LoadRgb(f.right);
       if (!r.ok()) return where(r.status(), "right image");
       auto rf = localizer::CurrentFrame::Build(localizer::ToGrey(*r), cam, o.levels);
       if (!rf.ok()) return where(rf.status(), "right pyramid");
-      right = std::move(*rf);
+      l->right = std::move(*rf);
     }
+    if (odometry) {
+      auto depth = localizer::LoadDepth(f.depth, run.intrinsics.depth_scale);
+      if (!depth.ok()) return where(depth.status(), "depth");
+      l->depth = std::move(*depth);
+    }
+    l->rgb = std::move(*rgb);
+    return absl::OkStatus();
+  };
+  auto load = [&](size_t i) {
+    Loaded l;
+    l.status = load_into(i, &l);
+    return l;
+  };
+  // The second core's share of a frame, run while the first registers it: preparing the frame as
+  // the next frame's odometry reference (pyramid, saliency order, reference Jacobians), then
+  // loading the next frame.
+  struct Ahead {
+    std::optional<localizer::RegistrationReference> reference;
+    Loaded next;
+  };
+  Loaded current = load(0);
+  for (size_t i = 0; i < frames; ++i) {
+    const localizer::RunFrame& f = run.frames[i];
+    const auto t0 = std::chrono::steady_clock::now();
+    if (!current.status.ok()) return current.status;
+    std::future<Ahead> ahead = std::async(std::launch::async, [&, i]() {
+      Ahead a;
+      if (odometry) {
+        auto prepared = localizer::PrepareReference(current.rgb, current.depth, cam, last_options);
+        if (prepared.ok()) {
+          auto ref = localizer::RegistrationReference::FromPrepared(*prepared);
+          if (ref.ok()) a.reference = std::move(*ref);
+        }
+      }
+      if (i + 1 < frames) a.next = load(i + 1);
+      return a;
+    });
+    std::optional<localizer::CurrentFrame>& frame = current.frame;
+    std::optional<localizer::CurrentFrame>& right = current.right;
     FrameResult fr;
+    auto since = [](std::chrono::steady_clock::time_point t) {
+      return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
+    };
+    fr.load_ms = since(t0);
+    const auto t_register = std::chrono::steady_clock::now();
     fr.index = i;
     fr.stamp = f.stamp;
     const SE3d predicted = i == 0 ? T_world_cam : T_world_cam * velocity_delta;
@@ -130,20 +181,14 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
       }
     }
     fr.odometry = last_frame.has_value();
-    if (odometry) {
-      // This frame becomes the odometry reference of the next one.
-      last_frame.reset();
-      auto depth = localizer::LoadDepth(f.depth, run.intrinsics.depth_scale);
-      if (!depth.ok()) return where(depth.status(), "depth");
-      auto prepared = localizer::PrepareReference(*rgb, *depth, cam, last_options);
-      if (prepared.ok()) {
-        auto ref = localizer::RegistrationReference::FromPrepared(*prepared);
-        if (ref.ok()) {
-          last_frame = std::move(*ref);
-          T_world_last = estimate;
-        }
-      }
-    }
+    fr.register_ms = since(t_register);
+    const auto t_odometry = std::chrono::steady_clock::now();
+    // This frame becomes the odometry reference of the next one.
+    Ahead a = ahead.get();
+    last_frame = std::move(a.reference);
+    if (last_frame) T_world_last = estimate;
+    current = std::move(a.next);
+    fr.odometry_ms = since(t_odometry);
     const bool tracked = fr.tracked();
     have_velocity = i > 0 && tracked && last_tracked;
     last_tracked = tracked;
@@ -154,6 +199,9 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     fr.estimate = estimate;
     fr.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     summary.total_ms += fr.ms;
+    summary.load_ms += fr.load_ms;
+    summary.register_ms += fr.register_ms;
+    summary.odometry_ms += fr.odometry_ms;
     summary.trajectory.push_back({f.stamp, estimate.ToPose()});
     if (on_frame) on_frame(fr);
   }

@@ -24,6 +24,7 @@ struct LocalizeOptions {
   double cold_step = 0.5;      // forward steps tried without a prior (metres)
   double cold_yaw = 0.06;      // yaw tried either side without a prior (radians)
   double odometry_weight = 0.05;  // weight of the previous-frame reference against the map's
+  size_t odometry_points = 30000;  // saliency order length of the previous-frame reference
   bool odometry = true;        // register against the previous RGB-D frame too (runs with depth)
   bool stereo = false;         // register the right images too
   int max_frames = 0;          // 0 = all
@@ -50,6 +51,9 @@ struct FrameResult {
   std::string rejected;        // why a registration's pose was not taken
   bool odometry = false;       // the previous frame was a reference
   double ms = 0;
+  // Where the frame's time went: images and pyramid, registration (all hypotheses), preparing the
+  // frame as the next odometry reference.
+  double load_ms = 0, register_ms = 0, odometry_ms = 0;
   localizer::SE3d predicted, estimate;  // T_world_camera
   bool tracked() const { return status == "converged"; }
 };
@@ -58,6 +62,7 @@ struct LocalizeSummary {
   std::vector<localizer::TimedPose> trajectory;
   int converged = 0, failed = 0, no_sphere = 0;
   double total_ms = 0;  // registration loop, summed over frames
+  double load_ms = 0, register_ms = 0, odometry_ms = 0;  // summed over frames
   double wall_s = 0;
 };
 
