@@ -22,7 +22,7 @@ int RunBuild(int argc, char** argv) {
                "graph optimised. Ground truth in the run is used only to score the result.\n"
                "INPUT may be a run or a `spheremap synth` output directory (its mapping/ run is used)."};
   app.name("spheremap build");
-  std::string frames_out, input, out, name, image_codec = "zstd", depth_codec = "lossless", origin_str, server;
+  std::string priors_path, frames_out, input, out, name, image_codec = "zstd", depth_codec = "lossless", origin_str, server;
   localizer::BuildOptions o;
   double tile_size = 50;
   int max_frames = 0;
@@ -37,10 +37,21 @@ int RunBuild(int argc, char** argv) {
   app.add_option("--max-key-distance", o.max_key_distance, "a new key sphere at the latest after this distance (m, 0 = none)")
       ->capture_default_str();
   app.add_flag("--no-loops", no_loops, "no loop closure (odometry only)");
+  app.add_option("--odometry-points", o.odometry.max_points, "salient points per level of the frame-to-key registration")
+      ->capture_default_str();
+  app.add_option("--odometry-iterations", o.odometry.iterations, "iterations per level (finest first) of the frame-to-key registration")
+      ->capture_default_str();
   app.add_option("--redundant-distance", o.redundant_distance,
                  "drop a key sphere this close to an older one it closed a loop with (m, 0 keeps all)")
       ->capture_default_str();
   app.add_option("--origin", origin_str, "pose of the first sphere in the map frame 'tx ty tz qx qy qz qw' (a surveyed origin)");
+  double tilt_sigma_deg = 0;
+  app.add_option("--priors", priors_path, "prior poses (GNSS / INS) as a TUM trajectory in the map frame (needs --origin "
+                                          "unless positions are used)");
+  app.add_option("--prior-position-sigma", o.prior_position_sigma, "use the priors' positions with this sigma (m, 0 = not)")
+      ->capture_default_str();
+  app.add_option("--prior-tilt-sigma-deg", tilt_sigma_deg, "use the priors' roll and pitch with this sigma (deg, 0 = not)")
+      ->capture_default_str();
   app.add_option("--frames-out", frames_out, "one JSON line per frame: key, status, residual MAD, pose, error");
   app.add_option("--max-frames", max_frames, "use only the first N frames (0 = all)");
   app.add_option("--tile-size", tile_size, "tile size (m)")->capture_default_str();
@@ -55,6 +66,12 @@ int RunBuild(int argc, char** argv) {
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(verbose, quiet);
   o.close_loops = !no_loops;
+  o.prior_tilt_sigma = tilt_sigma_deg * M_PI / 180;
+  if (!priors_path.empty()) {
+    auto p = localizer::ReadTumTrajectory(priors_path);
+    if (!p.ok()) return Fail(p.status(), "build --priors");
+    o.priors = std::move(*p);
+  }
   if (Status st = ApplyCodecNames(image_codec, depth_codec, &o.encode); !st.ok()) return Fail(st, "build");
   if (!origin_str.empty()) {
     auto p = ParsePoseArg(origin_str, "--origin");
@@ -110,6 +127,7 @@ int RunBuild(int argc, char** argv) {
                       {"loop_candidates_verified", s->loop_candidates_verified},
                       {"loops_rejected_by_graph", s->loops_rejected_by_graph},
                       {"redundant_dropped", s->redundant_dropped},
+                      {"priors_used", s->priors_used},
                       {"path_length_m", s->path_length_m},
                       {"blob_bytes", s->bytes},
                       {"seconds", s->seconds},

@@ -13,6 +13,7 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <random>
 #include <filesystem>
 
 #include "cli_util.h"
@@ -110,7 +111,7 @@ int RunDemo(int argc, char** argv) {
                "-> streaming localisation of a pinhole camera on another path -> figures and pictures."};
   app.name("spheremap demo");
   std::string out = "out/demo";
-  double query_length = 200;
+  double query_length = 200, ins_tilt_deg = 0.05;
   localizer::synth::SynthOptions so;
   bool json = false, verbose = false, quiet = false;
   app.add_option("--out", out, "output directory (the world, the map, the trajectories, the pictures)")->capture_default_str();
@@ -120,6 +121,8 @@ int RunDemo(int argc, char** argv) {
   app.add_option("--blocks-y", so.world.route_blocks_y, "city blocks inside the loop along y")->capture_default_str();
   app.add_option("--block-pitch", so.world.block_pitch, "street spacing (m)")->capture_default_str();
   app.add_option("--sphere-width", so.mapping.width, "sphere width (height = width / 2)")->capture_default_str();
+  app.add_option("--ins-tilt-deg", ins_tilt_deg, "noise of the mapping rig's INS roll/pitch priors (deg; 0 = no priors)")
+      ->capture_default_str();
   app.add_flag("--json", json, "print the figures as JSON on stdout");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
@@ -148,6 +151,19 @@ int RunDemo(int argc, char** argv) {
   if (!mapping.ok()) return Fail(mapping.status(), "demo");
   localizer::BuildOptions bo;
   bo.origin = *mapping->frames[0].ground_truth;
+  // The rig's INS gives roll and pitch (gravity): the ground-truth orientations with 0.05 deg of
+  // noise stand in for it, as tilt-only priors (positions and heading stay the builder's own).
+  if (ins_tilt_deg > 0) {
+    std::mt19937 rng(7);
+    std::normal_distribution<double> noise(0, ins_tilt_deg * M_PI / 180);
+    for (const auto& f : mapping->frames) {
+      if (!f.ground_truth) continue;
+      Pose p = *f.ground_truth;
+      p.rotation = (p.rotation * SE3d::ExpSO3(Eigen::Vector3d(noise(rng), noise(rng), noise(rng)))).normalized();
+      bo.priors.push_back({f.stamp, p});
+    }
+    bo.prior_tilt_sigma = 2 * ins_tilt_deg * M_PI / 180;
+  }
   const fs::path map_path = dir / "maps" / "city.db";
   {
     mapstore::Options mo;

@@ -30,6 +30,7 @@ struct Key {
   int frame = 0;
   double stamp = 0;
   std::optional<Pose> ground_truth;
+  std::optional<Pose> prior;  // GNSS / INS prior at this key's time
   SE3d T_world;  // odometry estimate
   double path = 0;  // metres driven from the first key (estimated)
   PreparedSphere prepared;
@@ -163,6 +164,12 @@ Status Builder::MakeKey(FrameData& f, const std::optional<GraphEdge>& edge) {
   key.ground_truth = f.ground_truth;
   key.T_world = f.T_world;
   if (!keys_.empty()) key.path = keys_.back().path + (f.T_world.translation() - keys_.back().T_world.translation()).norm();
+  for (const TimedPose& p : o_.priors) {
+    if (std::abs(p.stamp - f.stamp) < 0.02) {
+      key.prior = p.pose;
+      break;
+    }
+  }
   SM_ASSIGN_OR_RETURN(key.prepared, PrepareReference(f.rgb, f.depth, run_.intrinsics.camera, o_.reference));
   SM_ASSIGN_OR_RETURN(RegistrationReference ref, RegistrationReference::FromPrepared(key.prepared));
   key.reference = std::move(ref);
@@ -318,6 +325,11 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
   const auto t0 = std::chrono::steady_clock::now();
   const int n = static_cast<int>(run_.frames.size());
   if (n == 0) return absl::InvalidArgumentError(run_.dir.string() + ": the run has no frames");
+  const bool use_priors = !o_.priors.empty() && (o_.prior_position_sigma > 0 || o_.prior_tilt_sigma > 0);
+  if (use_priors && o_.prior_position_sigma <= 0 && !o_.origin) {
+    return absl::InvalidArgumentError("tilt priors are in the priors' frame: give the origin in that frame too");
+  }
+  if (o_.prior_position_sigma < 0 || o_.prior_tilt_sigma < 0) return absl::InvalidArgumentError("prior sigmas must be >= 0");
   if (!(o_.keysphere_mad >= 0)) return absl::InvalidArgumentError("keysphere_mad must be >= 0 (0 = the camera's default)");
   lambda_ = o_.keysphere_mad > 0 ? o_.keysphere_mad
                                  : run_.intrinsics.camera.kind == CameraKind::kPinhole ? 5.0 : 10.0;
@@ -407,11 +419,33 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
   std::vector<bool> rejected(edges_.size(), false);
   bool any_loop = false;
   for (const auto& e : edges_) any_loop = any_loop || e.edge.robust;
-  if (any_loop) {
+  std::vector<PoseGraphPrior> priors;
+  if (use_priors) {
+    for (size_t i = 0; i < keys_.size(); ++i) {
+      if (!keys_[i].prior) continue;
+      PoseGraphPrior p;
+      p.node = static_cast<int>(i);
+      p.T_world_node = SE3d::FromPose(*keys_[i].prior);
+      p.information.setZero();
+      if (o_.prior_position_sigma > 0) {
+        // Position in the world frame, expressed in the node frame of the residual.
+        const Eigen::Matrix3d R = p.T_world_node.unit_quaternion().toRotationMatrix();
+        p.information.topLeftCorner<3, 3>() = R.transpose() * R / (o_.prior_position_sigma * o_.prior_position_sigma);
+      }
+      if (o_.prior_tilt_sigma > 0) {
+        const Eigen::Vector3d up = p.T_world_node.unit_quaternion().conjugate() * Eigen::Vector3d::UnitZ();
+        p.information += TiltPriorInformation(up, o_.prior_tilt_sigma);
+      }
+      priors.push_back(p);
+    }
+    s_.priors_used = static_cast<int>(priors.size());
+  }
+  if (any_loop || !priors.empty()) {
     if (progress_) progress_("optimise", 0, 1);
     std::vector<PoseGraphEdge> pg;
     for (const auto& e : edges_) pg.push_back(e.edge);
-    SM_ASSIGN_OR_RETURN(PoseGraphResult g, OptimizePoseGraph(before, pg, 0, o_.graph));
+    const int fixed = o_.prior_position_sigma > 0 && !priors.empty() ? -1 : 0;
+    SM_ASSIGN_OR_RETURN(PoseGraphResult g, OptimizePoseGraph(before, pg, fixed, o_.graph, priors));
     after = g.poses;
     rejected = g.rejected;
     if (progress_) progress_("optimise", 1, 1);

@@ -3,6 +3,7 @@
 #include <ceres/ceres.h>
 
 #include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
 
 namespace spheremap::localizer {
 namespace {
@@ -37,15 +38,54 @@ struct RelativePoseCost {
   Mat6 L;
 };
 
-Result<Mat6> SqrtInformation(const Mat6& info) {
+// Residual sqrt_info * [t_err; 2 vec(q_err)] of E = T_prior^-1 * T.
+struct PriorCost {
+  PriorCost(const SE3d& prior, const Mat6& sqrt_info) : q_prior(prior.unit_quaternion()), t_prior(prior.translation()), L(sqrt_info) {}
+
+  template <typename T>
+  bool operator()(const T* q_p, const T* t_p, T* r_p) const {
+    Eigen::Map<const Eigen::Quaternion<T>> q(q_p);
+    Eigen::Map<const Eigen::Matrix<T, 3, 1>> t(t_p);
+    const Eigen::Quaternion<T> qp_inv = q_prior.conjugate().template cast<T>();
+    Eigen::Quaternion<T> q_err = qp_inv * q;
+    if (q_err.w() < T(0)) q_err.coeffs() = -q_err.coeffs();
+    Eigen::Matrix<T, 6, 1> e;
+    e.template head<3>() = qp_inv * (t - t_prior.template cast<T>());
+    e.template tail<3>() = T(2.0) * q_err.vec();
+    Eigen::Map<Eigen::Matrix<T, 6, 1>> r(r_p);
+    r = L.template cast<T>() * e;
+    return true;
+  }
+
+  Eigen::Quaterniond q_prior;
+  Eigen::Vector3d t_prior;
+  Mat6 L;
+};
+
+Result<Mat6> SqrtInformation(const Mat6& info, bool semidefinite = false) {
   if (!info.allFinite()) return absl::InvalidArgumentError("pose graph: non-finite information matrix");
   const Mat6 sym = 0.5 * (info + info.transpose());
+  if (semidefinite) {
+    // Priors may leave directions free: the symmetric square root of a PSD matrix.
+    Eigen::SelfAdjointEigenSolver<Mat6> eig(sym);
+    if (eig.eigenvalues().minCoeff() < -1e-9 * std::max(1.0, eig.eigenvalues().maxCoeff())) {
+      return absl::InvalidArgumentError("pose graph: prior information matrix is not positive semidefinite");
+    }
+    return Mat6(eig.eigenvectors() * eig.eigenvalues().cwiseMax(0).cwiseSqrt().asDiagonal() * eig.eigenvectors().transpose());
+  }
   Eigen::LLT<Mat6> llt(sym);
   if (llt.info() != Eigen::Success) return absl::InvalidArgumentError("pose graph: information matrix is not positive definite");
   return Mat6(llt.matrixU());  // U^T U = info, so |U e|^2 = e^T info e
 }
 
 }  // namespace
+
+Mat6 TiltPriorInformation(const Eigen::Vector3d& up_in_node, double sigma_rad) {
+  const Eigen::Vector3d d = up_in_node.normalized();
+  Mat6 info = Mat6::Zero();
+  info.bottomRightCorner<3, 3>() = (Eigen::Matrix3d::Identity() - d * d.transpose()) / (sigma_rad * sigma_rad);
+  return info;
+}
 
 double EdgeChi2(const SE3d& a, const SE3d& b, const PoseGraphEdge& edge) {
   const SE3d E = edge.T_from_to.inverse() * a.inverse() * b;
@@ -57,10 +97,17 @@ double EdgeChi2(const SE3d& a, const SE3d& b, const PoseGraphEdge& edge) {
 }
 
 Result<PoseGraphResult> OptimizePoseGraph(const std::vector<SE3d>& initial, const std::vector<PoseGraphEdge>& edges,
-                                          int fixed, const PoseGraphOptions& o) {
+                                          int fixed, const PoseGraphOptions& o, const std::vector<PoseGraphPrior>& priors) {
   const int n = static_cast<int>(initial.size());
   if (n == 0) return absl::InvalidArgumentError("pose graph: no nodes");
-  if (fixed < 0 || fixed >= n) return absl::InvalidArgumentError("pose graph: fixed node out of range");
+  if (fixed >= n || fixed < -1 || (fixed == -1 && priors.empty())) {
+    return absl::InvalidArgumentError("pose graph: fixed node out of range (-1 needs priors)");
+  }
+  std::vector<Mat6> prior_sqrt(priors.size());
+  for (size_t i = 0; i < priors.size(); ++i) {
+    if (priors[i].node < 0 || priors[i].node >= n) return absl::InvalidArgumentError("pose graph: prior names a missing node");
+    SM_ASSIGN_OR_RETURN(prior_sqrt[i], SqrtInformation(priors[i].information, true));
+  }
   std::vector<Mat6> sqrt_info(edges.size());
   for (size_t i = 0; i < edges.size(); ++i) {
     const auto& e = edges[i];
@@ -103,11 +150,16 @@ Result<PoseGraphResult> OptimizePoseGraph(const std::vector<SE3d>& initial, cons
       ceres::LossFunction* loss = (e.robust && robust_pass) ? &cauchy : nullptr;
       problem.AddResidualBlock(cost, loss, q[e.from].coeffs().data(), t[e.from].data(), q[e.to].coeffs().data(), t[e.to].data());
     }
+    for (size_t i = 0; i < priors.size(); ++i) {
+      const int k = priors[i].node;
+      auto* cost = new ceres::AutoDiffCostFunction<PriorCost, 6, 4, 3>(new PriorCost(priors[i].T_world_node, prior_sqrt[i]));
+      problem.AddResidualBlock(cost, nullptr, q[k].coeffs().data(), t[k].data());
+    }
     for (int i = 0; i < n; ++i) {
       if (!problem.HasParameterBlock(q[i].coeffs().data())) continue;  // an isolated node keeps its pose
       problem.SetManifold(q[i].coeffs().data(), &quaternion_manifold);
     }
-    if (problem.HasParameterBlock(q[fixed].coeffs().data())) {
+    if (fixed >= 0 && problem.HasParameterBlock(q[fixed].coeffs().data())) {
       problem.SetParameterBlockConstant(q[fixed].coeffs().data());
       problem.SetParameterBlockConstant(t[fixed].data());
     }

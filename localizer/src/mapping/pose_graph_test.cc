@@ -88,6 +88,40 @@ TEST(PoseGraphTest, PlantedFalseLoopIsRejected) {
   EXPECT_LT(MaxError(r->poses, rc->poses), 1e-3);  // as if the false loop were never there
 }
 
+TEST(PoseGraphTest, TiltPriorsRemoveAPitchDriftButLeaveYawFree) {
+  // 50 nodes 4 m apart along x; the odometry pitches 0.002 rad per step (the height drifts) and
+  // yaws 0.001 rad per step (the priors must not touch that).
+  const int n = 50;
+  std::vector<SE3d> gt, odo;
+  std::vector<PoseGraphEdge> edges;
+  const SE3d step_true(Eigen::Quaterniond::Identity(), Eigen::Vector3d(4, 0, 0));
+  const SE3d step_meas(Eigen::Quaterniond(Eigen::AngleAxisd(0.002, Eigen::Vector3d::UnitY()) *
+                                          Eigen::AngleAxisd(0.001, Eigen::Vector3d::UnitZ())),
+                       Eigen::Vector3d(4, 0, 0));
+  for (int i = 0; i < n; ++i) {
+    gt.push_back(i == 0 ? SE3d() : gt.back() * step_true);
+    odo.push_back(i == 0 ? SE3d() : odo.back() * step_meas);
+    if (i > 0) edges.push_back({i - 1, i, step_meas, Info(0.01, 0.01), false});
+  }
+  std::vector<PoseGraphPrior> priors;
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d up = gt[i].unit_quaternion().conjugate() * Eigen::Vector3d::UnitZ();
+    priors.push_back({i, gt[i], TiltPriorInformation(up, 0.0005)});
+  }
+  auto r = OptimizePoseGraph(odo, edges, 0, PoseGraphOptions(), priors);
+  ASSERT_TRUE(r.ok()) << r.status();
+  EXPECT_GT(std::abs(odo.back().translation().z()), 3.0);
+  EXPECT_LT(std::abs(r->poses.back().translation().z()), 0.3);
+  // Yaw is not the priors' business: the end still turns by the odometry's yaw.
+  const double yaw_end = std::atan2(r->poses.back().unit_quaternion().toRotationMatrix()(1, 0),
+                                    r->poses.back().unit_quaternion().toRotationMatrix()(0, 0));
+  EXPECT_NEAR(yaw_end, 0.001 * (n - 1), 0.01);
+  // A prior naming a missing node, and no fixed node without priors.
+  priors[0].node = n;
+  EXPECT_EQ(OptimizePoseGraph(odo, edges, 0, PoseGraphOptions(), priors).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(OptimizePoseGraph(odo, edges, -1).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(PoseGraphTest, RejectsBadGraphs) {
   Graph g = MakeGraph(10, 0);
   auto bad = g.edges;

@@ -82,6 +82,12 @@ struct BuildOptions {
   double redundant_distance = 3.0;
   // Pose of the first key sphere in the map frame (a surveyed origin); identity when unset.
   std::optional<Pose> origin;
+  // Prior poses T_world_frame (GNSS / INS), matched to the key spheres by time stamp (0.02 s) and
+  // added to the pose graph as unary priors; never required. Their frame is the map frame, so
+  // they need `origin` (or position priors). Sigmas of 0 leave that part unused.
+  std::vector<TimedPose> priors;
+  double prior_position_sigma = 0;  // metres (GNSS)
+  double prior_tilt_sigma = 0;      // radians, roll and pitch (an INS's gravity; ~0.001)
   std::string provenance = "spheremap build";
 };
 
@@ -113,6 +119,7 @@ struct BuildSummary {
   int loop_candidates_verified = 0;
   int loops_rejected_by_graph = 0;
   int redundant_dropped = 0;
+  int priors_used = 0;           // key spheres with a GNSS / INS prior
   double path_length_m = 0;      // distance driven between key spheres (estimated)
   int64_t bytes = 0;             // encoded blob bytes written
   double seconds = 0;

@@ -23,6 +23,16 @@ struct PoseGraphEdge {
   bool robust = false;   // loop closures: Cauchy loss, may be rejected
 };
 
+// A unary prior on one node (GNSS position, INS roll and pitch, a surveyed pose): the residual is
+// the right perturbation T_prior^-1 * T_world_node, (v, w) ordered, weighted by `information`
+// (zero rows leave those directions free: an INS tilt prior constrains only the rotation about
+// the node's horizontal axes).
+struct PoseGraphPrior {
+  int node = 0;
+  SE3d T_world_node;
+  Eigen::Matrix<double, 6, 6> information = Eigen::Matrix<double, 6, 6>::Identity();
+};
+
 struct PoseGraphOptions {
   // Cauchy scale on the whitened residual (sigmas). Default 3.
   double cauchy_scale = 3.0;
@@ -43,8 +53,14 @@ struct PoseGraphResult {
 
 // Optimises `initial` (T_world_node) under `edges`, holding node `fixed` (the map's origin) constant.
 // InvalidArgument for an edge naming a missing node, a self edge, or a non-finite input.
+// `priors` (may be empty) are never robust. With priors, `fixed` may be -1 (no node held).
 Result<PoseGraphResult> OptimizePoseGraph(const std::vector<SE3d>& initial, const std::vector<PoseGraphEdge>& edges,
-                                          int fixed = 0, const PoseGraphOptions& options = {});
+                                          int fixed = 0, const PoseGraphOptions& options = {},
+                                          const std::vector<PoseGraphPrior>& priors = {});
+
+// The information of an INS tilt prior (roll and pitch, sigma in radians) on a node whose
+// world-frame up axis is `up_in_node` (the node frame's coordinates of world +z).
+Eigen::Matrix<double, 6, 6> TiltPriorInformation(const Eigen::Vector3d& up_in_node, double sigma_rad);
 
 // Whitened-residual chi-square of one edge at the given poses (the quantity the solver minimises).
 double EdgeChi2(const SE3d& T_world_from, const SE3d& T_world_to, const PoseGraphEdge& edge);
