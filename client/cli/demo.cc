@@ -226,10 +226,14 @@ int RunDemo(int argc, char** argv) {
   // 5. Figures.
   auto gt = localizer::GroundTruthFor(*query);
   if (!gt.ok()) return Fail(gt.status(), "demo");
-  localizer::EvalOptions eo;
-  eo.align = false;  // the map frame is the world frame
-  auto err = localizer::EvaluateTrajectory(*gt, loc->trajectory, eo);
+  // ATE as the TUM benchmark defines it (after rigid alignment), and in the world frame as it is
+  // (the map frame is the world frame through the surveyed origin).
+  auto err = localizer::EvaluateTrajectory(*gt, loc->trajectory);
   if (!err.ok()) return Fail(err.status(), "demo: eval");
+  localizer::EvalOptions world_frame;
+  world_frame.align = false;
+  auto werr = localizer::EvaluateTrajectory(*gt, loc->trajectory, world_frame);
+  if (!werr.ok()) return Fail(werr.status(), "demo: eval");
   if (Status st = localizer::WriteTumTrajectory(dir / "localized.txt", loc->trajectory); !st.ok()) return Fail(st, "demo");
   const int frames = static_cast<int>(loc->trajectory.size());
   const int lost = frames - loc->converged;
@@ -239,6 +243,8 @@ int RunDemo(int argc, char** argv) {
   figures["ate_rmse_m"] = err->ate_m.rmse;
   figures["ate_max_m"] = err->ate_m.max;
   figures["ate_rot_rmse_deg"] = err->ate_rot_deg.rmse;
+  figures["ate_world_rmse_m"] = werr->ate_m.rmse;
+  figures["ate_world_rot_rmse_deg"] = werr->ate_rot_deg.rmse;
   figures["rpe_trans_rmse_m"] = err->rpe_trans_m.rmse;
   figures["rpe_rot_rmse_deg"] = err->rpe_rot_deg.rmse;
   figures["hz"] = frames / std::max(1e-9, loc->wall_s);
@@ -270,8 +276,10 @@ int RunDemo(int argc, char** argv) {
                 figures["edges"].get<int>(), figures["loop_closures"].get<int>(), figures["map_bytes"].get<int64_t>() / 1e6);
     std::printf("mapping:      drift %.3f%% of distance before loop closure, %.3f%% after\n",
                 figures["drift_before_pct"].get<double>(), figures["drift_after_pct"].get<double>());
-    std::printf("localisation: %d frames, %d lost, ATE %.3f m / %.3f deg, RPE %.3f m / %.3f deg per frame\n", frames, lost,
-                err->ate_m.rmse, err->ate_rot_deg.rmse, err->rpe_trans_m.rmse, err->rpe_rot_deg.rmse);
+    std::printf("localisation: %d frames, %d lost, ATE %.3f m / %.3f deg (in the world frame, unaligned: %.3f m), "
+                "RPE %.4f m / %.3f deg per frame\n",
+                frames, lost, err->ate_m.rmse, err->ate_rot_deg.rmse, werr->ate_m.rmse, err->rpe_trans_m.rmse,
+                err->rpe_rot_deg.rmse);
     std::printf("rate:         %.1f Hz end to end (%.0f ms per frame), %.1f MB streamed in %lld spheres\n",
                 figures["hz"].get<double>(), figures["ms_per_frame"].get<double>(), counters.bytes_received / 1e6,
                 static_cast<long long>(counters.spheres_received));

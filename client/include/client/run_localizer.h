@@ -35,6 +35,9 @@ struct LocalizeOptions {
     r.iterations = {10, 10, 15};
     r.loss = localizer::RobustLoss::kTukey;
     r.affine_brightness = true;  // the map was captured under other light
+    // Converged when the last update is below 2 mm (the default 1 mm declared one frame of the
+    // demo's 201 not converged while its pose was as good as its neighbours').
+    r.converged_translation = 2e-3;
     return r;
   }();
 };
