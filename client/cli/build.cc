@@ -93,13 +93,7 @@ int RunBuild(int argc, char** argv) {
   auto run = localizer::OpenRun(run_dir);
   if (!run.ok()) return Fail(run.status(), "build");
   if (max_frames > 0 && static_cast<size_t>(max_frames) < run->frames.size()) run->frames.resize(max_frames);
-  if (Status st = PrepareOutputMap(out, overwrite); !st.ok()) return Fail(st, "build");
-  mapstore::Options so;
-  so.map_name = name;
-  so.tile_size = tile_size;
-  so.creator = "spheremap build";
-  so.error_if_exists = true;
-  auto store = mapstore::MapStore::Open(so, out);
+  auto store = CreateOutputMap(out, overwrite, name, tile_size, "spheremap build");
   if (!store.ok()) return Fail(store.status(), "build");
   spdlog::info("build: {} frames from {}", run->frames.size(), run_dir.string());
   ProgressBar bar(!quiet);

@@ -45,13 +45,7 @@ int RunBuildGt(int argc, char** argv) {
   const std::filesystem::path run_dir = MappingRunDir(input);
   auto run = localizer::OpenRun(run_dir);
   if (!run.ok()) return Fail(run.status(), "build-gt");
-  if (Status st = PrepareOutputMap(out, overwrite); !st.ok()) return Fail(st, "build-gt");
-  mapstore::Options so;
-  so.map_name = name;
-  so.tile_size = tile_size;
-  so.creator = "spheremap build-gt";
-  so.error_if_exists = true;
-  auto store = mapstore::MapStore::Open(so, out);
+  auto store = CreateOutputMap(out, overwrite, name, tile_size, "spheremap build-gt");
   if (!store.ok()) return Fail(store.status(), "build-gt");
   spdlog::info("build-gt: {} frames from {}", run->frames.size(), run_dir.string());
   ProgressBar bar(!quiet);

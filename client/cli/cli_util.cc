@@ -109,4 +109,22 @@ Status PrepareOutputMap(const std::string& path, bool overwrite) {
   return absl::OkStatus();
 }
 
+Result<std::unique_ptr<mapstore::MapStore>> CreateOutputMap(const std::string& path, bool overwrite, const std::string& name,
+                                                           double tile_size, const std::string& creator) {
+  SM_RETURN_IF_ERROR(PrepareOutputMap(path, overwrite));
+  mapstore::Options o;
+  o.map_name = name;
+  o.tile_size = tile_size;
+  o.creator = creator;
+  o.error_if_exists = true;
+  return mapstore::MapStore::Open(o, path);
+}
+
+Result<std::unique_ptr<mapstore::MapStore>> OpenExistingMap(const std::string& path, bool writable) {
+  mapstore::Options o;
+  o.read_only = !writable;
+  o.create_if_missing = false;
+  return mapstore::MapStore::Open(o, path);
+}
+
 }  // namespace spheremap::cli

@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "localizer/reference.h"
+#include "mapstore/map_store.h"
 #include "mapstore/status.h"
 #include "mapstore/types.h"
 
@@ -44,6 +45,13 @@ Status ApplyCodecNames(const std::string& image_codec, const std::string& depth_
 std::filesystem::path MappingRunDir(const std::filesystem::path& input);
 // Removes an existing map file (and its -wal/-shm) when `overwrite`, else AlreadyExists.
 Status PrepareOutputMap(const std::string& path, bool overwrite);
+
+// Creates a new map file at `path` (PrepareOutputMap first): name (empty = the file stem), tile
+// size and the creating command.
+Result<std::unique_ptr<mapstore::MapStore>> CreateOutputMap(const std::string& path, bool overwrite, const std::string& name,
+                                                           double tile_size, const std::string& creator);
+// Opens an existing map file (never creates one), read-only unless `writable`.
+Result<std::unique_ptr<mapstore::MapStore>> OpenExistingMap(const std::string& path, bool writable = false);
 
 // Prints `j` pretty to stdout followed by a newline.
 void PrintJson(const nlohmann::json& j);

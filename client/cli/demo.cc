@@ -255,10 +255,7 @@ int RunDemo(int argc, char** argv) {
 
   // 6. Pictures.
   {
-    mapstore::Options mo;
-    mo.read_only = true;
-    mo.create_if_missing = false;
-    auto store = mapstore::MapStore::Open(mo, map_path);
+    auto store = OpenExistingMap(map_path.string());
     if (!store.ok()) return Fail(store.status(), "demo");
     if (Status st = DrawMapPicture(**store, *gt, loc->trajectory, dir / "map.png"); !st.ok()) return Fail(st, "demo: map.png");
     double view_error = 0;

@@ -38,10 +38,7 @@ int RunExportCloud(int argc, char** argv) {
   const std::string ext = std::filesystem::path(out).extension().string();
   if (ext != ".drc" && ext != ".ply") return Fail(absl::InvalidArgumentError("--out must end in .drc or .ply"), "export-cloud");
   if (!box.empty() && !tile.empty()) return Fail(absl::InvalidArgumentError("give --box or --tile, not both"), "export-cloud");
-  mapstore::Options o;
-  o.read_only = true;
-  o.create_if_missing = false;
-  auto store = mapstore::MapStore::Open(o, path);
+  auto store = OpenExistingMap(path);
   if (!store.ok()) return Fail(store.status(), "export-cloud " + path);
   Result<std::vector<SphereHeader>> spheres = absl::InternalError("unset");
   if (!tile.empty()) {

@@ -25,10 +25,7 @@ int RunExportTrajectory(int argc, char** argv) {
   app.add_flag("-q,--quiet", quiet);
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(verbose, quiet);
-  mapstore::Options o;
-  o.read_only = true;
-  o.create_if_missing = false;
-  auto store = mapstore::MapStore::Open(o, path);
+  auto store = OpenExistingMap(path);
   if (!store.ok()) return Fail(store.status(), "export-trajectory " + path);
   auto headers = (*store)->SpheresInBox(Box3());
   if (!headers.ok()) return Fail(headers.status(), "export-trajectory");

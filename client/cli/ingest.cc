@@ -30,10 +30,7 @@ int RunIngest(int argc, char** argv) {
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(verbose, quiet);
   io.create_if_missing = !no_create;
-  mapstore::Options o;
-  o.read_only = true;
-  o.create_if_missing = false;
-  auto store = mapstore::MapStore::Open(o, path);
+  auto store = OpenExistingMap(path);
   if (!store.ok()) return Fail(store.status(), "ingest " + path);
   auto client = client::MapClient::Connect(co);
   if (!client.ok()) return Fail(client.status(), "ingest --server");

@@ -67,10 +67,7 @@ int RunInspect(int argc, char** argv) {
     for (auto& [k, cs] : by) st.channels.push_back(cs);
     stats = st;
   } else {
-    mapstore::Options o;
-    o.read_only = true;
-    o.create_if_missing = false;
-    auto store = mapstore::MapStore::Open(o, path);
+    auto store = OpenExistingMap(path);
     if (!store.ok()) return Fail(store.status(), "inspect " + path);
     info = (*store)->GetMapInfo();
     if (!info.ok()) return Fail(info.status(), "inspect");

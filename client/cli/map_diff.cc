@@ -27,15 +27,9 @@ int RunMapDiff(int argc, char** argv) {
   app.add_flag("-q,--quiet", quiet);
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(verbose, quiet);
-  mapstore::Options oo;
-  oo.create_if_missing = false;
-  oo.read_only = !apply;
-  auto old_map = mapstore::MapStore::Open(oo, old_path);
+  auto old_map = OpenExistingMap(old_path, apply);
   if (!old_map.ok()) return Fail(old_map.status(), "map-diff " + old_path);
-  mapstore::Options no;
-  no.create_if_missing = false;
-  no.read_only = true;
-  auto new_map = mapstore::MapStore::Open(no, new_path);
+  auto new_map = OpenExistingMap(new_path);
   if (!new_map.ok()) return Fail(new_map.status(), "map-diff " + new_path);
   auto diff = mapstore::DiffMaps(**old_map, **new_map);
   if (!diff.ok()) return Fail(diff.status(), "map-diff");

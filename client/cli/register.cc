@@ -36,10 +36,7 @@ Result<Source> LoadSource(const std::string& spec, int levels) {
   }
   Source s;
   if (std::filesystem::is_regular_file(path)) {
-    mapstore::Options o;
-    o.read_only = true;
-    o.create_if_missing = false;
-    SM_ASSIGN_OR_RETURN(auto store, mapstore::MapStore::Open(o, path));
+    SM_ASSIGN_OR_RETURN(auto store, OpenExistingMap(path));
     SM_ASSIGN_OR_RETURN(SphereHeader h, store->GetSphereHeader(index));
     SM_ASSIGN_OR_RETURN(s.prepared, localizer::ReadPreparedSphere(*store, index));
     s.image = s.prepared.levels[0].intensity;

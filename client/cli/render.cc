@@ -79,10 +79,7 @@ int RunRender(int argc, char** argv) {
     coverage = r->coverage;
     used = r->spheres;
   } else {
-    mapstore::Options o;
-    o.read_only = true;
-    o.create_if_missing = false;
-    auto store = mapstore::MapStore::Open(o, map);
+    auto store = OpenExistingMap(map);
     if (!store.ok()) return Fail(store.status(), "render " + map);
     auto v = localizer::RenderViewFromMap(**store, *camera, localizer::SE3d::FromPose(*pose), spheres, max_distance, &used);
     if (!v.ok()) return Fail(v.status(), "render");
