@@ -1,5 +1,5 @@
 spheremap_add_library(NAME localizer
-  SRCS src/camera.cc src/eval.cc src/range_check.cc src/run_io.cc src/odometry.cc src/reference.cc src/registration.cc src/relocalise.cc src/undistort.cc src/view_synthesis.cc src/mapping/build_gt.cc src/mapping/pose_graph.cc src/mapping/loop_detector.cc src/mapping/builder.cc src/mapping/rig_stitch.cc src/geometry/absolute_orientation.cc
+  SRCS src/camera.cc src/eval.cc src/range_check.cc src/run_io.cc src/odometry.cc src/reference.cc src/registration.cc src/relocalise.cc src/undistort.cc src/view_synthesis.cc src/mapping/build_gt.cc src/mapping/pose_graph.cc src/mapping/loop_detector.cc src/mapping/builder.cc src/mapping/rig_stitch.cc src/vo/stereo_vo.cc src/geometry/absolute_orientation.cc
        src/synth/route.cc src/synth/world.cc src/synth/runs.cc
   PUBLIC_LINK spheremap::mapstore Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv spheremap::ceres PkgConfig::OpenEXR OpenMP::OpenMP_CXX Threads::Threads)
@@ -18,3 +18,5 @@ spheremap_add_test(NAME localizer/pose_graph_test SRCS src/mapping/pose_graph_te
 spheremap_add_test(NAME localizer/builder_test SRCS src/mapping/builder_test.cc LINK spheremap::localizer spheremap::testing)
 spheremap_add_test(NAME localizer/view_synthesis_test SRCS src/view_synthesis_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/rig_stitch_test SRCS src/mapping/rig_stitch_test.cc LINK spheremap::localizer spheremap::testing)
+spheremap_add_test(NAME localizer/stereo_vo_test SRCS src/vo/stereo_vo_test.cc LINK spheremap::localizer spheremap::testing)
+set_tests_properties(localizer/builder_test PROPERTIES PROCESSORS 2)

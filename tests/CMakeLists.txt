@@ -30,3 +30,7 @@ foreach(py interop deploy e2e_localize)
   set_tests_properties(python/${py} PROPERTIES TIMEOUT 900
     ENVIRONMENT "SPHEREMAP_BIN_DIR=${CMAKE_BINARY_DIR};SPHEREMAP_SOURCE_DIR=${CMAKE_SOURCE_DIR};SPHEREMAP_PROTOC=${SPHEREMAP_PROTOC};SPHEREMAP_GRPC_PYTHON_PLUGIN=${SPHEREMAP_GRPC_PYTHON_PLUGIN};PYTHONDONTWRITEBYTECODE=1")
 endforeach()
+
+# Heavy tests take both cores, so that the timing-sensitive streaming tests (a sphere decoded in
+# time or not) never run beside them: ctest -j2 runs a PROCESSORS 2 test alone.
+set_tests_properties(tests/cli_test python/e2e_localize python/interop PROPERTIES PROCESSORS 2)

@@ -71,7 +71,12 @@ Result<RansacResult> RansacAbsoluteOrientation(const std::vector<Eigen::Vector3d
   std::uniform_int_distribution<size_t> pick(0, n - 1);
   std::vector<Eigen::Vector3d> s(o.sample_size), d(o.sample_size);
   std::vector<size_t> idx(o.sample_size);
-  auto threshold = [&](size_t i) { return o.inlier_threshold + o.relative_threshold * dst[i].norm(); };
+  if ((o.point_thresholds && o.point_thresholds->size() != n) || (o.weights && o.weights->size() != n)) {
+    return absl::InvalidArgumentError("RANSAC: one threshold and one weight per correspondence");
+  }
+  auto threshold = [&](size_t i) {
+    return o.point_thresholds ? (*o.point_thresholds)[i] : o.inlier_threshold + o.relative_threshold * dst[i].norm();
+  };
   auto count = [&](const SE3d& T, std::vector<uint8_t>* mask) {
     int c = 0;
     for (size_t i = 0; i < n; ++i) {
@@ -113,13 +118,15 @@ Result<RansacResult> RansacAbsoluteOrientation(const std::vector<Eigen::Vector3d
   for (int pass = 0; pass < 2; ++pass) {
     count(T, &r.inlier);
     std::vector<Eigen::Vector3d> si, di;
+    std::vector<double> wi;
     for (size_t i = 0; i < n; ++i) {
       if (r.inlier[i]) {
         si.push_back(src[i]);
         di.push_back(dst[i]);
+        if (o.weights) wi.push_back((*o.weights)[i]);
       }
     }
-    auto refined = HornAbsoluteOrientation(si, di);
+    auto refined = HornAbsoluteOrientation(si, di, wi);
     if (!refined.ok()) break;
     T = *refined;
   }

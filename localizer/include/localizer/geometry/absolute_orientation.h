@@ -30,6 +30,11 @@ struct RansacOptions {
   double relative_threshold = 0;
   int min_inliers = 6;
   uint32_t seed = 1;
+  // Optional, one per correspondence (not owned): an inlier threshold replacing the two above
+  // (stereo points: the error grows with depth squared), and weights of the refinement on the
+  // inliers (Horn weighted).
+  const std::vector<double>* point_thresholds = nullptr;
+  const std::vector<double>* weights = nullptr;
 };
 
 struct RansacResult {
