@@ -7,7 +7,7 @@ spheremap_add_library(NAME client
   PRIVATE_LINK spheremap::proto Threads::Threads)
 
 add_executable(spheremap
-  cli/main.cc cli/cli_util.cc cli/synth.cc cli/build.cc cli/export_trajectory.cc cli/demo.cc cli/render.cc cli/map_diff.cc cli/build_gt.cc cli/inspect.cc cli/export_cloud.cc cli/bench_store.cc
+  cli/main.cc cli/cli_util.cc cli/synth.cc cli/build.cc cli/export_trajectory.cc cli/demo.cc cli/render.cc cli/map_diff.cc cli/bench_stereo.cc cli/build_gt.cc cli/inspect.cc cli/export_cloud.cc cli/bench_store.cc
   cli/odometry.cc cli/eval.cc cli/bench_register.cc cli/bench_peers.cc cli/register.cc
   cli/localize.cc cli/ingest.cc cli/bench_server.cc cli/bench_util.cc)
 target_link_libraries(spheremap PRIVATE spheremap::client spheremap::server spheremap::proto spheremap::localizer spheremap::mapstore spheremap::opencv

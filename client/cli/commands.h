@@ -21,6 +21,7 @@ int RunIngest(int argc, char** argv);
 int RunDemo(int argc, char** argv);
 int RunRender(int argc, char** argv);
 int RunMapDiff(int argc, char** argv);
+int RunBenchStereo(int argc, char** argv);
 int RunBenchServer(int argc, char** argv);
 
 }  // namespace spheremap::cli

@@ -34,6 +34,7 @@ constexpr Command kCommands[] = {
     {"bench-store", spheremap::cli::RunBenchStore, "benchmark the map store: queries, open, codecs, ingest"},
     {"bench-register", spheremap::cli::RunBenchRegister, "speed of one registration in the paper's configuration"},
     {"bench-server", spheremap::cli::RunBenchServer, "map server throughput and latency against bare gRPC"},
+    {"bench-stereo", spheremap::cli::RunBenchStereo, "stereo visual odometry over a rectified sequence: rate, drift"},
     {"bench-peers", spheremap::cli::RunBenchPeers, "relative-pose accuracy and speed against OpenCV and Open3D"},
 };
 
