@@ -172,6 +172,18 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   EXPECT_EQ(r.exit_code, 2);
 }
 
+TEST_F(CliTest, BenchStereoOnTheSyntheticQueryRun) {
+  auto r = RunCli("bench-stereo --input " + (dir_->path() / "world" / "query0").string() + " --json -q", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["ok"].get<int>(), j["frames"].get<int>());
+  EXPECT_GT(j["hz"].get<double>(), 0);
+  ASSERT_TRUE(j.contains("drift_pct"));
+  EXPECT_LT(j["drift_pct"].get<double>(), 10.0);  // 10 m at 30 Hz
+  r = RunCli("bench-stereo --input " + (dir_->path() / "world" / "mapping").string() + " -q", dir_->path());
+  EXPECT_NE(r.exit_code, 0);  // spheres, no stereo pair
+}
+
 TEST_F(CliTest, OdometryAndEvalOnTheSyntheticQueryRun) {
   const fs::path q = dir_->path() / "world" / "query0";
   auto r = RunCli("odometry --input " + q.string() + " --out " + (dir_->path() / "vo.txt").string() + " --json -q",
