@@ -7,6 +7,7 @@ import os
 import shutil
 import struct
 import sys
+import threading
 import unittest
 import zlib
 
@@ -85,17 +86,25 @@ class InteropTest(unittest.TestCase):
                 self.assertEqual(width, header.camera.width >> level)
 
     def test_stream_spheres_pushes_salient_first_then_full(self):
+        # A moving client keeps its request stream open (the server ends the stream after the
+        # current sphere once the client half-closes): the generator waits until the test is done.
+        done = threading.Event()
+
         def requests():
             yield self.pb.StreamSpheresRequest(map="town", pose=self.pb.Pose(translation=self.pb.Vec3(x=5)),
                                                velocity=self.pb.Vec3(x=10), radius=20)
+            done.wait(30)
         lods = []
         stream = self.stub.StreamSpheres(requests(), timeout=30)
-        for msg in stream:
-            if msg.HasField("header"):
-                lods.append(msg.lod)
-            if self.pb.LOD_FULL in lods or len(lods) >= 40:
-                stream.cancel()
-                break
+        try:
+            for msg in stream:
+                if msg.HasField("header"):
+                    lods.append(msg.lod)
+                if self.pb.LOD_FULL in lods or len(lods) >= 40:
+                    stream.cancel()
+                    break
+        finally:
+            done.set()
         self.assertEqual(lods[0], self.pb.LOD_SALIENT)
         self.assertIn(self.pb.LOD_FULL, lods)
 
