@@ -165,6 +165,7 @@ int RunDemo(int argc, char** argv) {
     bo.prior_tilt_sigma = 2 * ins_tilt_deg * M_PI / 180;
   }
   const fs::path map_path = dir / "maps" / "city.db";
+  nlohmann::json figures;
   {
     mapstore::Options mo;
     mo.map_name = "city";
@@ -175,19 +176,16 @@ int RunDemo(int argc, char** argv) {
     spdlog::info("demo: building the map from {} spheres", mapping->frames.size());
     auto built = localizer::BuildMap(*mapping, **store, bo, progress);
     if (!built.ok()) return Fail(built.status(), "demo: build");
-    nlohmann::json bj = {{"spheres", built->spheres}, {"edges", built->edges}, {"loop_closures", built->loop_closures}};
     spdlog::info("demo: map of {} spheres, {} edges, {} loop closures; drift {:.3f}% -> {:.3f}%", built->spheres,
                  built->edges, built->loop_closures, built->drift_before_pct, built->drift_after_pct);
-    // Keep the figures for the summary.
-    std::ofstream(dir / "build.json") << nlohmann::json({{"spheres", built->spheres}, {"edges", built->edges},
-                                                         {"loop_closures", built->loop_closures},
-                                                         {"drift_before_pct", built->drift_before_pct},
-                                                         {"drift_after_pct", built->drift_after_pct},
-                                                         {"map_ate_rmse_m", built->ate_rmse_m},
-                                                         {"build_s", built->seconds}})
-                                             .dump();
+    figures = {{"spheres", built->spheres},
+               {"edges", built->edges},
+               {"loop_closures", built->loop_closures},
+               {"drift_before_pct", built->drift_before_pct},
+               {"drift_after_pct", built->drift_after_pct},
+               {"map_ate_rmse_m", built->ate_rmse_m},
+               {"build_s", built->seconds}};
   }
-  nlohmann::json figures = nlohmann::json::parse(std::ifstream(dir / "build.json"));
 
   // 3. spheremapd on loopback.
   server::ServerOptions sopt;

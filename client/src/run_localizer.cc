@@ -83,6 +83,10 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
   struct Ahead {
     std::optional<localizer::RegistrationReference> reference;
     Loaded next;
+    double odometry_ms = 0, load_ms = 0;
+  };
+  auto since = [](std::chrono::steady_clock::time_point t) {
+    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
   };
   Loaded current = load(0);
   for (size_t i = 0; i < frames; ++i) {
@@ -91,6 +95,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     if (!current.status.ok()) return current.status;
     std::future<Ahead> ahead = std::async(std::launch::async, [&, i]() {
       Ahead a;
+      const auto t_prepare = std::chrono::steady_clock::now();
       if (odometry) {
         auto prepared = localizer::PrepareReference(current.rgb, current.depth, cam, last_options);
         if (prepared.ok()) {
@@ -98,16 +103,15 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
           if (ref.ok()) a.reference = std::move(*ref);
         }
       }
+      a.odometry_ms = since(t_prepare);
+      const auto t_load = std::chrono::steady_clock::now();
       if (i + 1 < frames) a.next = load(i + 1);
+      a.load_ms = since(t_load);
       return a;
     });
     std::optional<localizer::CurrentFrame>& frame = current.frame;
     std::optional<localizer::CurrentFrame>& right = current.right;
     FrameResult fr;
-    auto since = [](std::chrono::steady_clock::time_point t) {
-      return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
-    };
-    fr.load_ms = since(t0);
     const auto t_register = std::chrono::steady_clock::now();
     fr.index = i;
     fr.stamp = f.stamp;
@@ -182,13 +186,15 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     }
     fr.odometry = last_frame.has_value();
     fr.register_ms = since(t_register);
-    const auto t_odometry = std::chrono::steady_clock::now();
+    const auto t_wait = std::chrono::steady_clock::now();
     // This frame becomes the odometry reference of the next one.
     Ahead a = ahead.get();
+    fr.wait_ms = since(t_wait);
+    fr.odometry_ms = a.odometry_ms;
+    fr.load_next_ms = a.load_ms;
     last_frame = std::move(a.reference);
     if (last_frame) T_world_last = estimate;
     current = std::move(a.next);
-    fr.odometry_ms = since(t_odometry);
     const bool tracked = fr.tracked();
     have_velocity = i > 0 && tracked && last_tracked;
     last_tracked = tracked;
@@ -197,11 +203,12 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     T_world_cam = estimate;
     prev_stamp = f.stamp;
     fr.estimate = estimate;
-    fr.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    fr.ms = since(t0);
     summary.total_ms += fr.ms;
-    summary.load_ms += fr.load_ms;
     summary.register_ms += fr.register_ms;
+    summary.wait_ms += fr.wait_ms;
     summary.odometry_ms += fr.odometry_ms;
+    summary.load_next_ms += fr.load_next_ms;
     summary.trajectory.push_back({f.stamp, estimate.ToPose()});
     if (on_frame) on_frame(fr);
   }

@@ -24,20 +24,17 @@ Result<std::vector<TileDiff>> DiffMaps(MapStore& old_map, MapStore& new_map) {
   SM_ASSIGN_OR_RETURN(std::vector<TileInfo> a, old_map.TilesInBox());
   SM_ASSIGN_OR_RETURN(std::vector<TileInfo> b, new_map.TilesInBox());
   std::map<TileKey, TileDiff> all;
-  for (const TileInfo& t : a) {
-    if (t.sphere_count == 0) continue;
-    TileDiff& d = all[t.key];
-    d.key = t.key;
-    d.old_spheres = t.sphere_count;
-    d.old_hash = t.content_hash;
-  }
-  for (const TileInfo& t : b) {
-    if (t.sphere_count == 0) continue;
-    TileDiff& d = all[t.key];
-    d.key = t.key;
-    d.new_spheres = t.sphere_count;
-    d.new_hash = t.content_hash;
-  }
+  auto add = [&](const std::vector<TileInfo>& tiles, int64_t TileDiff::*count, uint64_t TileDiff::*hash) {
+    for (const TileInfo& t : tiles) {
+      if (t.sphere_count == 0) continue;  // a tile that lost all its spheres
+      TileDiff& d = all[t.key];
+      d.key = t.key;
+      d.*count = t.sphere_count;
+      d.*hash = t.content_hash;
+    }
+  };
+  add(a, &TileDiff::old_spheres, &TileDiff::old_hash);
+  add(b, &TileDiff::new_spheres, &TileDiff::new_hash);
   std::vector<TileDiff> out;
   for (auto& [key, d] : all) {
     if (d.old_spheres == 0) {

@@ -54,9 +54,11 @@ struct FrameResult {
   std::string rejected;        // why a registration's pose was not taken
   bool odometry = false;       // the previous frame was a reference
   double ms = 0;
-  // Where the frame's time went: images and pyramid, registration (all hypotheses), preparing the
-  // frame as the next odometry reference.
-  double load_ms = 0, register_ms = 0, odometry_ms = 0;
+  // Where the frame's time went. First core: registration (all hypotheses), then waiting for the
+  // second core. Second core, meanwhile: preparing this frame as the next odometry reference, and
+  // loading the next frame (images, pyramids).
+  double register_ms = 0, wait_ms = 0;
+  double odometry_ms = 0, load_next_ms = 0;
   localizer::SE3d predicted, estimate;  // T_world_camera
   bool tracked() const { return status == "converged"; }
 };
@@ -65,7 +67,7 @@ struct LocalizeSummary {
   std::vector<localizer::TimedPose> trajectory;
   int converged = 0, failed = 0, no_sphere = 0;
   double total_ms = 0;  // registration loop, summed over frames
-  double load_ms = 0, register_ms = 0, odometry_ms = 0;  // summed over frames
+  double register_ms = 0, wait_ms = 0, odometry_ms = 0, load_next_ms = 0;  // summed over frames
   double wall_s = 0;
 };
 

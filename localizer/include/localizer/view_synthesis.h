@@ -23,7 +23,8 @@ struct ViewSource {
 struct RenderViewOptions {
   // Largest splat half-width in pixels (a sphere pixel seen from close covers many). Default 3.
   int max_splat_radius = 3;
-  // A farther sample replaces a nearer one only when it is nearer by this fraction. Default 2%.
+  // A splat replaces what a pixel holds only when it is nearer by this fraction (a sample's own
+  // centre pixel: when it is nearer at all), so footprints do not eat into nearer edges. Default 2%.
   double depth_tolerance = 0.02;
 };
 

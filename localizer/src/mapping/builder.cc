@@ -271,12 +271,8 @@ Status Builder::Write(mapstore::MapStore& store, const std::vector<SE3d>& poses,
   // Encode the kept spheres (two threads).
   std::vector<Result<std::vector<mapstore::EncodedBlob>>> blobs(kept.size(), absl::UnknownError("not encoded"));
   std::atomic<size_t> next{0};
-  std::atomic<int> done{0};
   auto work = [&] {
-    for (size_t i = next++; i < kept.size(); i = next++) {
-      blobs[i] = EncodeReference(keys_[kept[i]].prepared, o_.encode);
-      ++done;
-    }
+    for (size_t i = next++; i < kept.size(); i = next++) blobs[i] = EncodeReference(keys_[kept[i]].prepared, o_.encode);
   };
   std::thread helper(work);
   work();

@@ -211,8 +211,6 @@ Result<StereoVoStep> StereoVo::Track(const ImageU8& left, const ImageU8& right) 
     kept.push_back(std::move(f));
   }
   step.tracked = static_cast<int>(kept.size());
-  // The previous points, needed for the consistency residuals below.
-  std::vector<Eigen::Vector3d> prev_points = dst;
   SE3d motion = last_motion_;
   // Stereo points are uncertain along depth as Z^2 / (f B): inlier thresholds grow with Z^2, and
   // the refinement weighs each point by the inverse of its depth variance (relative to 5 m) times
@@ -258,7 +256,7 @@ Result<StereoVoStep> StereoVo::Track(const ImageU8& left, const ImageU8& right) 
   // Motion consistency: each feature's residual under the motion, over the last frames.
   for (size_t k = 0; k < src.size(); ++k) {
     Feature& f = kept[which[k]];
-    const double r = (prev_points[k] - motion * src[k]).norm() / Threshold(o_, prev_points[k]);
+    const double r = (dst[k] - motion * src[k]).norm() / thresholds[k];
     f.residuals.push_back(r);
     if (static_cast<int>(f.residuals.size()) > o_.history) f.residuals.pop_front();
     const double mean = std::accumulate(f.residuals.begin(), f.residuals.end(), 0.0) / f.residuals.size();

@@ -26,7 +26,7 @@ struct SphereFeatures {
   size_t size() const { return points.size(); }
 };
 
-// SIFT on the grey image, keeping features with valid depth (3x3 median-free: the pixel's own value).
+// SIFT on the grey image, keeping the features whose pixel has a depth in [min_depth, max_depth].
 Result<SphereFeatures> ExtractFeatures(const ImageU8& grey, const ImageF& depth, const CameraModel& camera,
                                        const FeatureOptions& options = {});
 
