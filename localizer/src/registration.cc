@@ -5,9 +5,12 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
+#include <string>
 
 #include "localizer/camera.h"
 #include "localizer/run_io.h"
+#include "registration_kernels.h"
 
 namespace spheremap::localizer {
 namespace {
@@ -122,32 +125,55 @@ std::vector<float> DepthWithGradient(const ImageF& D, bool wrap) {
 
 
 
-// Everything the warp of one block of points reads and writes.
+// The points a level registers, all pairs' selections one after the other (structure of arrays,
+// contiguous: the warp reads them in order).
+struct LevelPoints {
+  std::vector<float> x, y, z, intensity;
+  std::array<std::vector<float>, 6> j;
+  void resize(size_t n) {
+    for (auto* v : {&x, &y, &z, &intensity}) v->resize(n);
+    for (auto& v : j) v.resize(n);
+  }
+  // Copies reference points `sel` of `ref` to [offset, offset + sel.size()).
+  void CopyFrom(const RegistrationReference::Level& ref, const std::vector<uint32_t>& sel, size_t offset) {
+    for (size_t k = 0; k < sel.size(); ++k) {
+      const uint32_t i = sel[k];
+      x[offset + k] = ref.x[i];
+      y[offset + k] = ref.y[i];
+      z[offset + k] = ref.z[i];
+      intensity[offset + k] = ref.intensity[i];
+      for (int c = 0; c < 6; ++c) j[c][offset + k] = ref.j[c][i];
+    }
+  }
+};
+
+// Everything the warp of one block of points reads and writes. Every index of a block is written;
+// valid[i] = 0 (and residual, Jacobian 0) where point i could not be used.
 struct WarpContext {
-  const RegistrationReference::Level& ref;
+  const LevelPoints& pts;
   const CurrentFrame::Level& cur;
   Eigen::Matrix3f R;
   Eigen::Vector3f t;
   bool esm;
   float* residual;
   float* jac[6];
-  size_t offset;  // global index of the pair's first active point in residual / jac
-  const uint32_t* active;  // the reference points this level uses
   float* sample;  // the sampled current intensity of each usable point
+  uint8_t* valid;
   float gain = 1, bias = 0;  // affine brightness model: residual = gain * I + bias - I*
+  bool simd = false;         // the AVX2 kernel for pinhole cameras (without geometric residual)
   // Geometric residual (when the current frame has depth and it is enabled): written at the same
-  // index as the photometric one; geo_valid[m] = 0 where the depth could not be sampled.
+  // index as the photometric one; geo_valid[i] = 0 where the depth could not be sampled.
   bool geometric = false;
   float* geo_residual = nullptr;
   float* geo_jac[6] = {};
   uint8_t* geo_valid = nullptr;
 };
 
-// Warps reference point i into the current image: its residual, Jacobian (ESM or reference-side)
-// and the projection; false when it falls outside the image.
+// Warps point i into the current image: its residual, Jacobian (ESM or reference-side) and the
+// projection; false when it falls outside the image.
 inline bool WarpPoint(const WarpContext& c, size_t i, bool sphere, int w, int h, float* residual, float J[6],
                       float* sampled, Projection* p, float pc[3]) {
-  const auto& ref = c.ref;
+  const auto& ref = c.pts;
   const Eigen::Matrix3f& R = c.R;
   const Eigen::Vector3f& t = c.t;
   const float X = ref.x[i], Y = ref.y[i], Z = ref.z[i];
@@ -176,27 +202,60 @@ inline bool WarpPoint(const WarpContext& c, size_t i, bool sphere, int w, int h,
   return true;
 }
 
-// Warps points [begin, end) of the reference into the current image; writes residuals and
-// Jacobians of the usable ones from index `begin` on and returns how many there are.
+// Warps points [begin, end) into the current image and returns how many are usable.
 size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
   const CameraModel& cam = c.cur.camera;
   const bool sphere = cam.kind == CameraKind::kEquirectangular;
   const int w = cam.width, h = cam.height;
-  const auto& ref = c.ref;
+  if (c.simd && !sphere && !c.geometric) {
+    kernels::PinholeWarp k;
+    k.x = c.pts.x.data();
+    k.y = c.pts.y.data();
+    k.z = c.pts.z.data();
+    k.intensity = c.pts.intensity.data();
+    for (int q = 0; q < 6; ++q) k.jref[q] = c.pts.j[q].data();
+    k.igg = c.cur.igg.data();
+    k.width = w;
+    k.height = h;
+    k.fx = float(cam.fx);
+    k.fy = float(cam.fy);
+    k.cx = float(cam.cx);
+    k.cy = float(cam.cy);
+    for (int r = 0; r < 3; ++r) {
+      for (int q = 0; q < 3; ++q) k.R[3 * r + q] = c.R(r, q);
+      k.t[r] = c.t[r];
+    }
+    k.gain = c.gain;
+    k.bias = c.bias;
+    k.esm = c.esm;
+    k.residual = c.residual;
+    for (int q = 0; q < 6; ++q) k.jac[q] = c.jac[q];
+    k.sample = c.sample;
+    k.valid = c.valid;
+    return kernels::WarpPinholeAvx2(k, begin, end);
+  }
+  const auto& ref = c.pts;
   const Eigen::Matrix3f& R = c.R;
-  size_t m = begin;
-  for (size_t gi = begin; gi < end; ++gi) {
-    const size_t i = c.active[gi - c.offset];
+  size_t m = 0;
+  for (size_t i = begin; i < end; ++i) {
     float J[6], pc[3];
     Projection p;
-    if (!WarpPoint(c, i, sphere, w, h, &c.residual[m], J, &c.sample[m], &p, pc)) continue;
-    for (int k = 0; k < 6; ++k) c.jac[k][m] = J[k];
-    const float X = ref.x[i], Y = ref.y[i], Z = ref.z[i];
-    const float px = pc[0], py = pc[1], pz = pc[2];
+    c.valid[i] = 0;
+    if (c.geometric) c.geo_valid[i] = 0;
+    if (!WarpPoint(c, i, sphere, w, h, &c.residual[i], J, &c.sample[i], &p, pc)) {
+      c.residual[i] = 0.f;
+      c.sample[i] = 0.f;
+      for (int k = 0; k < 6; ++k) c.jac[k][i] = 0.f;
+      continue;
+    }
+    c.valid[i] = 1;
+    ++m;
+    for (int k = 0; k < 6; ++k) c.jac[k][i] = J[k];
     if (c.geometric) {
+      const float X = ref.x[i], Y = ref.y[i], Z = ref.z[i];
+      const float px = pc[0], py = pc[1], pz = pc[2];
       // e_d = D(p') - depth(P');  de/dP' = [dD/du dD/dv] d(u,v)/dP' - d depth/dP' (z, or the range).
       float d3[3];
-      c.geo_valid[m] = 0;
       if (Sample3(c.cur.dgg.data(), w, h, sphere, p.u, p.v, d3)) {
         // All four taps must hold depth: a zero among them pulls the bilinear value down.
         const int x0 = static_cast<int>(std::floor(p.u)), y0 = std::min(static_cast<int>(p.v), h - 2);
@@ -213,15 +272,14 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
           const float b1 = a0 * R(0, 1) + a1 * R(1, 1) + a2 * R(2, 1);
           const float b2 = a0 * R(0, 2) + a1 * R(1, 2) + a2 * R(2, 2);
           const float jg[6] = {b0, b1, b2, Y * b2 - Z * b1, Z * b0 - X * b2, X * b1 - Y * b0};
-          c.geo_residual[m] = d3[0] - pred;
-          for (int k = 0; k < 6; ++k) c.geo_jac[k][m] = jg[k];
-          c.geo_valid[m] = 1;
+          c.geo_residual[i] = d3[0] - pred;
+          for (int k = 0; k < 6; ++k) c.geo_jac[k][i] = jg[k];
+          c.geo_valid[i] = 1;
         }
       }
     }
-    ++m;
   }
-  return m - begin;
+  return m;
 }
 
 // Weighted normal equations of points [begin, end).
@@ -232,14 +290,26 @@ struct Normal {
   size_t inliers = 0;
 };
 
-Normal Accumulate(const float* residual, float* const jac[6], size_t begin, size_t end, float sigma, RobustLoss loss,
-                  const uint8_t* valid = nullptr) {
+// Points with valid[i] != 0 only.
+Normal Accumulate(const float* residual, float* const jac[6], const uint8_t* valid, size_t begin, size_t end,
+                  float sigma, RobustLoss loss, bool simd) {
   Normal out;
+  if (simd) {
+    kernels::NormalSums sums;
+    kernels::AccumulateAvx2(residual, jac, valid, begin, end, sigma, loss == RobustLoss::kTukey, &sums);
+    for (int a = 0; a < 6; ++a) {
+      for (int b = a; b < 6; ++b) out.H(a, b) = out.H(b, a) = sums.H[6 * a + b];
+      out.g[a] = sums.g[a];
+    }
+    out.cost = sums.cost;
+    out.inliers = sums.inliers;
+    return out;
+  }
   // Accumulate in float blocks, flushed to double (keeps the sums precise over 60k points).
   Eigen::Matrix<float, 6, 6> Hf = Eigen::Matrix<float, 6, 6>::Zero();
   Eigen::Matrix<float, 6, 1> gf = Eigen::Matrix<float, 6, 1>::Zero();
   for (size_t i = begin; i < end; ++i) {
-    if (valid && !valid[i]) continue;
+    if (!valid[i]) continue;
     const float e = residual[i], ae = std::abs(e);
     float wgt;
     if (loss == RobustLoss::kHuber) {
@@ -297,7 +367,69 @@ void SelectVisible(const RegistrationReference::Level& ref, const CameraModel& c
   }
 }
 
+// Median and MAD from histograms of 1/8 bins over [-256, 256] (6.1). One pass over the values:
+// the median is a bin centre, so the histogram of |e - median| is the first one folded about the
+// median's bin (exact but for values at a bin's rounding tie).
+class ResidualHistogram {
+ public:
+  static constexpr int kBinsPerUnit = 8;
+  static constexpr int kHalf = 256 * kBinsPerUnit;
+  ResidualHistogram() : counts_(2 * kHalf + 1, 0) {}
+  // Values with valid[i] != 0 (all when valid is null).
+  void Add(const float* e, const uint8_t* valid, size_t len) {
+    uint32_t* c = counts_.data();
+    for (size_t i = 0; i < len; ++i) {
+      if (valid && !valid[i]) continue;
+      // Round half away from zero (as lround), clamped first (NaN goes to the lowest bin).
+      const float x = std::fmin(std::fmax(e[i] * kBinsPerUnit, float(-kHalf)), float(kHalf));
+      ++c[static_cast<int>(x + (x >= 0.f ? 0.5f : -0.5f)) + kHalf];
+    }
+    for (size_t i = 0; i < len; ++i) n_ += !valid || valid[i];
+  }
+  void Merge(const ResidualHistogram& o) {
+    for (size_t b = 0; b < counts_.size(); ++b) counts_[b] += o.counts_[b];
+    n_ += o.n_;
+  }
+  size_t size() const { return n_; }
+  MedianMad Get() const {
+    MedianMad out;
+    if (n_ == 0) return out;
+    const int bm = MedianBin(counts_);
+    out.median = double(bm - kHalf) / kBinsPerUnit;
+    thread_local std::vector<uint32_t> folded;
+    folded.assign(counts_.size(), 0);
+    for (int b = 0; b < int(counts_.size()); ++b) folded[std::abs(b - bm)] += counts_[b];
+    out.mad = double(MedianBin(folded)) / kBinsPerUnit;
+    return out;
+  }
+
+ private:
+  int MedianBin(const std::vector<uint32_t>& h) const {
+    const size_t half = (n_ + 1) / 2;
+    size_t acc = 0;
+    for (size_t b = 0; b < h.size(); ++b) {
+      acc += h[b];
+      if (acc >= half) return int(b);
+    }
+    return 0;
+  }
+  std::vector<uint32_t> counts_;
+  size_t n_ = 0;
+};
+
 }  // namespace
+
+namespace kernels {
+bool Avx2Available() {
+  static const bool available = [] {
+    const char* off = std::getenv("SPHEREMAP_NO_SIMD");
+    if (off && *off && std::string(off) != "0") return false;
+    __builtin_cpu_init();
+    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  }();
+  return available;
+}
+}  // namespace kernels
 
 const char* RegistrationStatusName(RegistrationStatus s) {
   switch (s) {
@@ -311,39 +443,9 @@ const char* RegistrationStatusName(RegistrationStatus s) {
 MedianMad HistogramMedianMad(const float* e, size_t n) { return HistogramMedianMad({{e, n}}); }
 
 MedianMad HistogramMedianMad(const std::vector<std::pair<const float*, size_t>>& spans) {
-  MedianMad out;
-  size_t n = 0;
-  for (const auto& sp : spans) n += sp.second;
-  if (n == 0) return out;
-  constexpr int kBinsPerUnit = 8;
-  constexpr int kHalf = 256 * kBinsPerUnit;
-  thread_local std::vector<uint32_t> hist;
-  hist.assign(2 * kHalf + 1, 0);
-  for (const auto& [e, len] : spans) {
-    for (size_t i = 0; i < len; ++i) {
-      const int b = std::clamp(static_cast<int>(std::lround(e[i] * kBinsPerUnit)), -kHalf, kHalf);
-      ++hist[b + kHalf];
-    }
-  }
-  auto median_of = [&](int offset) {
-    const size_t half = (n + 1) / 2;
-    size_t acc = 0;
-    for (size_t b = 0; b < hist.size(); ++b) {
-      acc += hist[b];
-      if (acc >= half) return (static_cast<double>(b) - offset) / kBinsPerUnit;
-    }
-    return 0.0;
-  };
-  out.median = median_of(kHalf);
-  hist.assign(2 * kHalf + 1, 0);
-  for (const auto& [e, len] : spans) {
-    for (size_t i = 0; i < len; ++i) {
-      const int b = std::min(static_cast<int>(std::lround(std::abs(e[i] - out.median) * kBinsPerUnit)), 2 * kHalf);
-      ++hist[b];
-    }
-  }
-  out.mad = median_of(0);
-  return out;
+  ResidualHistogram h;
+  for (const auto& [e, len] : spans) h.Add(e, nullptr, len);
+  return h.Get();
 }
 
 Result<RegistrationReference> RegistrationReference::FromPrepared(const PreparedSphere& sphere) {
@@ -447,7 +549,9 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
     size_t ref_index = 0;             // which of `references`
   };
   std::vector<float> residual, sample, jac[6], geo_residual, geo_jac[6];
-  std::vector<uint8_t> geo_valid;
+  std::vector<uint8_t> valid, geo_valid;
+  LevelPoints points;
+  const bool simd = o.simd && kernels::Avx2Available();
   bool geometric = o.geometric_weight > 0;
   for (const auto& c : cameras) geometric = geometric && !c.frame->levels().empty() && !c.frame->levels()[0].dgg.empty();
   if (o.geometric_weight > 0 && !geometric) {
@@ -485,11 +589,14 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
         pairs.push_back(std::move(p));
       }
     }
+    points.resize(n);
+    for (const Pair& p : pairs) points.CopyFrom(*p.ref, p.active, p.offset);
     const int full_iters = l < static_cast<int>(o.iterations.size()) ? o.iterations[l] : o.iterations.back();
     const int rot_iters = l == levels - 1 ? std::max(0, o.rotation_iterations) : 0;
     const int iters = full_iters + rot_iters;
     residual.resize(n);
     sample.resize(n);
+    valid.resize(n);
     for (auto& j : jac) j.resize(n);
     if (geometric) {
       geo_residual.resize(n);
@@ -518,9 +625,9 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       contexts.reserve(pairs.size());
       for (const Pair& p : pairs) {
         const SE3d Tp = p.T_cam_rig * T * p.T_first_ref;
-        WarpContext wc{*p.ref, *p.cur, Tp.rotationMatrix().cast<float>(), Tp.translation().cast<float>(),
-                       o.jacobian == JacobianMode::kEsm, residual.data(), {}, p.offset, p.active.data(),
-                       sample.data(), gains[per_ref ? p.ref_index : 0], biases[per_ref ? p.ref_index : 0]};
+        WarpContext wc{points, *p.cur, Tp.rotationMatrix().cast<float>(), Tp.translation().cast<float>(),
+                       o.jacobian == JacobianMode::kEsm, residual.data(), {}, sample.data(), valid.data(),
+                       gains[per_ref ? p.ref_index : 0], biases[per_ref ? p.ref_index : 0], simd};
         for (int k = 0; k < 6; ++k) wc.jac[k] = jac[k].data();
         if (geometric) {
           wc.geometric = true;
@@ -537,11 +644,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
         blocks[b].count = WarpBlock(contexts[blocks[b].pair], blocks[b].begin, blocks[b].end);
       }
       size_t m = 0;
-      std::vector<std::pair<const float*, size_t>> spans;
-      for (const Block& b : blocks) {
-        m += b.count;
-        spans.push_back({residual.data() + b.begin, b.count});
-      }
+      for (const Block& b : blocks) m += b.count;
       if (m < o.min_valid_points || double(m) < o.min_valid_fraction * double(n)) {
         result.status = RegistrationStatus::kFailed;
         result.message = "level " + std::to_string(l) + ": " + std::to_string(m) + " of " + std::to_string(n) +
@@ -551,16 +654,18 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       }
       result.warp_ms += ms_since(t_phase);
       t_phase = Clock::now();
-      const MedianMad mm = HistogramMedianMad(spans);
-      // Per-reference statistics: each reference's residual spans.
+      // One histogram per reference (per-reference statistics), merged for the shared scale.
+      std::vector<ResidualHistogram> hists(per_ref ? nrefs : 1);
+      for (const Block& b : blocks) {
+        hists[per_ref ? pairs[b.pair].ref_index : 0].Add(residual.data() + b.begin, valid.data() + b.begin, b.end - b.begin);
+      }
+      ResidualHistogram all = hists[0];
+      for (size_t ri = 1; ri < hists.size(); ++ri) all.Merge(hists[ri]);
+      const MedianMad mm = all.Get();
       std::vector<MedianMad> mms(nrefs, mm);
       if (per_ref) {
         for (size_t ri = 0; ri < nrefs; ++ri) {
-          std::vector<std::pair<const float*, size_t>> rs;
-          for (const Block& b : blocks) {
-            if (pairs[b.pair].ref_index == ri && b.count > 0) rs.push_back({residual.data() + b.begin, b.count});
-          }
-          if (!rs.empty()) mms[ri] = HistogramMedianMad(rs);
+          if (hists[ri].size() > 0) mms[ri] = hists[ri].Get();
         }
       }
       result.robust_ms += ms_since(t_phase);
@@ -577,7 +682,8 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
           const float k = kHuberK * sigmas[ri];
           for (const Block& b : blocks) {
             if (per_ref && pairs[b.pair].ref_index != ri) continue;
-            for (size_t i = b.begin; i < b.begin + b.count; ++i) {
+            for (size_t i = b.begin; i < b.end; ++i) {
+              if (!valid[i]) continue;
               const float e = residual[i], ae = std::abs(e);
               const double wgt = ae <= k ? 1.0 : k / ae;
               const double x = sample[i], y = double(gains[ri]) * x + biases[ri] - e;
@@ -606,7 +712,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
         thread_local std::vector<float> mm_values;
         mm_values.clear();
         for (const Block& b : blocks)
-          for (size_t i = b.begin; i < b.begin + b.count; ++i)
+          for (size_t i = b.begin; i < b.end; ++i)
             if (geo_valid[i]) mm_values.push_back(1000.f * geo_residual[i]);
         const MedianMad gm = HistogramMedianMad(mm_values.data(), mm_values.size());
         sigma_g = float(std::max(1e-4, kMadToSigma * gm.mad / 1000.0));
@@ -614,11 +720,11 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       std::vector<Normal> normals(blocks.size()), geo_normals(geometric ? blocks.size() : 0);
 #pragma omp parallel for num_threads(threads) schedule(static, 1) if (threads > 1)
       for (int b = 0; b < nblocks; ++b) {
-        normals[b] = Accumulate(residual.data(), contexts[0].jac, blocks[b].begin, blocks[b].begin + blocks[b].count,
-                                sigmas[pairs[blocks[b].pair].ref_index], o.loss);
+        normals[b] = Accumulate(residual.data(), contexts[0].jac, valid.data(), blocks[b].begin, blocks[b].end,
+                                sigmas[pairs[blocks[b].pair].ref_index], o.loss, simd);
         if (geometric) {
-          geo_normals[b] = Accumulate(geo_residual.data(), contexts[0].geo_jac, blocks[b].begin,
-                                      blocks[b].begin + blocks[b].count, sigma_g, o.loss, geo_valid.data());
+          geo_normals[b] = Accumulate(geo_residual.data(), contexts[0].geo_jac, geo_valid.data(), blocks[b].begin,
+                                      blocks[b].end, sigma_g, o.loss, simd);
         }
       }
       // Joint cost: each kind of residual normalised by its own variance (photometric alone

@@ -1,0 +1,54 @@
+#pragma once
+// The registration's inner loops, vectorised (AVX2 + FMA, 8 points at a time), beside the scalar
+// loops of registration.cc that define them. Internal to the localizer.
+//
+// registration_kernels_avx2.cc is the only file compiled with -mavx2 -mfma; it includes nothing
+// but <immintrin.h> and this header (plain C types), so that no inline function or template of
+// another library is emitted there with AVX2 instructions and then picked by the linker for a
+// caller on a CPU without them. Callers test Avx2Available() first.
+
+#include <cstddef>
+#include <cstdint>
+
+namespace spheremap::localizer::kernels {
+
+// True when the CPU runs AVX2 and FMA (checked once) and SPHEREMAP_NO_SIMD is not set.
+bool Avx2Available();
+
+// Points [begin, end) of contiguous structure-of-arrays reference data warped into a pinhole
+// image: every index is written (nothing compacted), valid[i] = 0 where the point falls outside
+// the image or behind the camera, and then residual, Jacobian and sample are 0.
+struct PinholeWarp {
+  // Reference points (reference frame), intensity and reference-side Jacobian.
+  const float *x, *y, *z, *intensity;
+  const float* jref[6];
+  // Current image level: interleaved (I, dI/du, dI/dv), width, height, intrinsics.
+  const float* igg;
+  int width, height;
+  float fx, fy, cx, cy;
+  // Pose reference -> camera (row-major R) and the brightness model gain * I + bias.
+  float R[9], t[3];
+  float gain, bias;
+  bool esm;  // ESM mean of both Jacobians, else the reference-side one
+  // Outputs.
+  float* residual;
+  float* jac[6];
+  float* sample;
+  uint8_t* valid;
+};
+// Returns the number of valid points.
+size_t WarpPinholeAvx2(const PinholeWarp& w, size_t begin, size_t end);
+
+// Robust normal equations of points [begin, end) with valid[i] != 0: H (upper triangle of the
+// row-major 6x6, the lower left untouched), g, the summed robust cost and the number of points
+// with weight > 0.5. Huber (k = 1.345 sigma) or Tukey (c = 4.685 sigma).
+struct NormalSums {
+  double H[36];
+  double g[6];
+  double cost;
+  size_t inliers;
+};
+void AccumulateAvx2(const float* residual, const float* const jac[6], const uint8_t* valid, size_t begin, size_t end,
+                    float sigma, bool tukey, NormalSums* out);
+
+}  // namespace spheremap::localizer::kernels

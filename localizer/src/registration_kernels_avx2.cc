@@ -1,0 +1,187 @@
+// AVX2 + FMA versions of the registration's inner loops (see registration_kernels.h). They compute
+// what the scalar loops of registration.cc compute, 8 points at a time; the last partial group of
+// 8 is masked. Compiled with -mavx2 -mfma; called only after Avx2Available().
+
+#include <immintrin.h>
+
+#include "registration_kernels.h"
+
+namespace spheremap::localizer::kernels {
+namespace {
+
+inline __m256 Load(const float* p, __m256i lanes, bool full) {
+  return full ? _mm256_loadu_ps(p) : _mm256_maskload_ps(p, lanes);
+}
+inline void Store(float* p, __m256 v, __m256i lanes, bool full) {
+  if (full) {
+    _mm256_storeu_ps(p, v);
+  } else {
+    _mm256_maskstore_ps(p, lanes, v);
+  }
+}
+// Lanes [0, n) set.
+inline __m256i FirstLanes(size_t n) {
+  const __m256i idx = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  return _mm256_cmpgt_epi32(_mm256_set1_epi32(static_cast<int>(n)), idx);
+}
+inline double HorizontalSum(__m256 v) {
+  const __m128 lo = _mm256_castps256_ps128(v), hi = _mm256_extractf128_ps(v, 1);
+  const __m256d d = _mm256_add_pd(_mm256_cvtps_pd(lo), _mm256_cvtps_pd(hi));
+  const __m128d s = _mm_add_pd(_mm256_castpd256_pd128(d), _mm256_extractf128_pd(d, 1));
+  return _mm_cvtsd_f64(_mm_add_sd(s, _mm_unpackhi_pd(s, s)));
+}
+
+}  // namespace
+
+size_t WarpPinholeAvx2(const PinholeWarp& w, size_t begin, size_t end) {
+  const __m256 r00 = _mm256_set1_ps(w.R[0]), r01 = _mm256_set1_ps(w.R[1]), r02 = _mm256_set1_ps(w.R[2]);
+  const __m256 r10 = _mm256_set1_ps(w.R[3]), r11 = _mm256_set1_ps(w.R[4]), r12 = _mm256_set1_ps(w.R[5]);
+  const __m256 r20 = _mm256_set1_ps(w.R[6]), r21 = _mm256_set1_ps(w.R[7]), r22 = _mm256_set1_ps(w.R[8]);
+  const __m256 t0 = _mm256_set1_ps(w.t[0]), t1 = _mm256_set1_ps(w.t[1]), t2 = _mm256_set1_ps(w.t[2]);
+  const __m256 fx = _mm256_set1_ps(w.fx), fy = _mm256_set1_ps(w.fy), cx = _mm256_set1_ps(w.cx), cy = _mm256_set1_ps(w.cy);
+  const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.f), half = _mm256_set1_ps(0.5f);
+  const __m256 zmin = _mm256_set1_ps(1e-3f);
+  const __m256 umax = _mm256_set1_ps(float(w.width - 1)), vmax = _mm256_set1_ps(float(w.height - 1));
+  const __m256 y0max = _mm256_set1_ps(float(w.height - 2));
+  const __m256 gain = _mm256_set1_ps(w.gain), bias = _mm256_set1_ps(w.bias);
+  const __m256i stride = _mm256_set1_epi32(3 * w.width), three = _mm256_set1_epi32(3);
+  const float* I = w.igg;
+  size_t count = 0;
+  for (size_t i = begin; i < end; i += 8) {
+    const bool full = i + 8 <= end;
+    const __m256i lanes = full ? _mm256_set1_epi32(-1) : FirstLanes(end - i);
+    const __m256 X = Load(w.x + i, lanes, full), Y = Load(w.y + i, lanes, full), Z = Load(w.z + i, lanes, full);
+    const __m256 px = _mm256_fmadd_ps(r00, X, _mm256_fmadd_ps(r01, Y, _mm256_fmadd_ps(r02, Z, t0)));
+    const __m256 py = _mm256_fmadd_ps(r10, X, _mm256_fmadd_ps(r11, Y, _mm256_fmadd_ps(r12, Z, t1)));
+    const __m256 pz = _mm256_fmadd_ps(r20, X, _mm256_fmadd_ps(r21, Y, _mm256_fmadd_ps(r22, Z, t2)));
+    const __m256 iz = _mm256_div_ps(one, pz);
+    const __m256 xz = _mm256_mul_ps(px, iz), yz = _mm256_mul_ps(py, iz);
+    const __m256 u = _mm256_fmadd_ps(fx, xz, cx), v = _mm256_fmadd_ps(fy, yz, cy);
+    // Inside when z > 1 mm, 0 <= u < w - 1 (both columns of the bilinear tap) and 0 <= v <= h - 1;
+    // NaN compares false.
+    __m256 in = _mm256_and_ps(_mm256_cmp_ps(pz, zmin, _CMP_GT_OQ), _mm256_castsi256_ps(lanes));
+    in = _mm256_and_ps(in, _mm256_and_ps(_mm256_cmp_ps(u, zero, _CMP_GE_OQ), _mm256_cmp_ps(u, umax, _CMP_LT_OQ)));
+    in = _mm256_and_ps(in, _mm256_and_ps(_mm256_cmp_ps(v, zero, _CMP_GE_OQ), _mm256_cmp_ps(v, vmax, _CMP_LE_OQ)));
+    const __m256 us = _mm256_and_ps(in, u), vs = _mm256_and_ps(in, v);  // 0 outside: a safe address
+    const __m256 x0f = _mm256_floor_ps(us), y0f = _mm256_min_ps(_mm256_floor_ps(vs), y0max);
+    const __m256 ax = _mm256_sub_ps(us, x0f), ay = _mm256_sub_ps(vs, y0f);
+    const __m256i idx = _mm256_add_epi32(_mm256_mullo_epi32(_mm256_cvttps_epi32(y0f), stride),
+                                         _mm256_mullo_epi32(_mm256_cvttps_epi32(x0f), three));
+    const __m256i idx10 = _mm256_add_epi32(idx, stride);
+    const __m256 w11 = _mm256_mul_ps(ax, ay), w01 = _mm256_sub_ps(ax, w11), w10 = _mm256_sub_ps(ay, w11);
+    const __m256 w00 = _mm256_sub_ps(_mm256_sub_ps(one, ax), w10);
+    auto tap = [&](int k) {
+      const __m256 a = _mm256_i32gather_ps(I + k, idx, 4), b = _mm256_i32gather_ps(I + 3 + k, idx, 4);
+      const __m256 c = _mm256_i32gather_ps(I + k, idx10, 4), d = _mm256_i32gather_ps(I + 3 + k, idx10, 4);
+      return _mm256_fmadd_ps(w00, a, _mm256_fmadd_ps(w01, b, _mm256_fmadd_ps(w10, c, _mm256_mul_ps(w11, d))));
+    };
+    const __m256 s = _mm256_and_ps(in, tap(0));
+    const __m256 Iref = Load(w.intensity + i, lanes, full);
+    const __m256 e = _mm256_and_ps(in, _mm256_sub_ps(_mm256_fmadd_ps(gain, s, bias), Iref));
+    Store(w.residual + i, e, lanes, full);
+    Store(w.sample + i, s, lanes, full);
+    if (w.esm) {
+      const __m256 gu = _mm256_mul_ps(gain, tap(1)), gv = _mm256_mul_ps(gain, tap(2));
+      // a = [gu gv] d(u,v)/dP' with du/dP' = fx/z (1, 0, -x/z), dv/dP' = fy/z (0, 1, -y/z).
+      const __m256 fgu = _mm256_mul_ps(_mm256_mul_ps(fx, iz), gu), fgv = _mm256_mul_ps(_mm256_mul_ps(fy, iz), gv);
+      const __m256 a0 = fgu, a1 = fgv;
+      const __m256 a2 = _mm256_sub_ps(zero, _mm256_fmadd_ps(fgu, xz, _mm256_mul_ps(fgv, yz)));
+      // b = a R (the current-side Jacobian in the reference frame), J_cur = [b, P x b].
+      const __m256 b0 = _mm256_fmadd_ps(a0, r00, _mm256_fmadd_ps(a1, r10, _mm256_mul_ps(a2, r20)));
+      const __m256 b1 = _mm256_fmadd_ps(a0, r01, _mm256_fmadd_ps(a1, r11, _mm256_mul_ps(a2, r21)));
+      const __m256 b2 = _mm256_fmadd_ps(a0, r02, _mm256_fmadd_ps(a1, r12, _mm256_mul_ps(a2, r22)));
+      const __m256 jc[6] = {b0, b1, b2, _mm256_fmsub_ps(Y, b2, _mm256_mul_ps(Z, b1)),
+                            _mm256_fmsub_ps(Z, b0, _mm256_mul_ps(X, b2)), _mm256_fmsub_ps(X, b1, _mm256_mul_ps(Y, b0))};
+      for (int k = 0; k < 6; ++k) {
+        const __m256 j = _mm256_mul_ps(half, _mm256_add_ps(jc[k], Load(w.jref[k] + i, lanes, full)));
+        Store(w.jac[k] + i, _mm256_and_ps(in, j), lanes, full);
+      }
+    } else {
+      for (int k = 0; k < 6; ++k) Store(w.jac[k] + i, _mm256_and_ps(in, Load(w.jref[k] + i, lanes, full)), lanes, full);
+    }
+    const int bits = _mm256_movemask_ps(in);
+    count += static_cast<size_t>(__builtin_popcount(bits));
+    const size_t n = full ? 8 : end - i;
+    for (size_t k = 0; k < n; ++k) w.valid[i + k] = static_cast<uint8_t>((bits >> k) & 1);
+  }
+  return count;
+}
+
+void AccumulateAvx2(const float* residual, const float* const jac[6], const uint8_t* valid, size_t begin, size_t end,
+                    float sigma, bool tukey, NormalSums* out) {
+  for (double& h : out->H) h = 0;
+  for (double& g : out->g) g = 0;
+  out->cost = 0;
+  out->inliers = 0;
+  const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.f), halfv = _mm256_set1_ps(0.5f);
+  const __m256 sign = _mm256_set1_ps(-0.f);
+  const float k = 1.345f * sigma, c = 4.685f * sigma;
+  const __m256 kv = _mm256_set1_ps(k), khalf = _mm256_set1_ps(0.5f * k), cv = _mm256_set1_ps(c), icv = _mm256_set1_ps(1.f / c);
+  const __m256 c26 = _mm256_set1_ps(c * c / 6.f);
+  // Float sums per lane, flushed to double every 1,024 points (precise over 60k points).
+  __m256 H[21], g[6], cost;
+  auto clear = [&] {
+    for (auto& h : H) h = zero;
+    for (auto& x : g) x = zero;
+    cost = zero;
+  };
+  auto flush = [&] {
+    int q = 0;
+    for (int a = 0; a < 6; ++a)
+      for (int b = a; b < 6; ++b) out->H[6 * a + b] += HorizontalSum(H[q++]);
+    for (int a = 0; a < 6; ++a) out->g[a] += HorizontalSum(g[a]);
+    out->cost += HorizontalSum(cost);
+    clear();
+  };
+  clear();
+  size_t since_flush = 0;
+  for (size_t i = begin; i < end; i += 8) {
+    const bool full = i + 8 <= end;
+    const __m256i lanes = full ? _mm256_set1_epi32(-1) : FirstLanes(end - i);
+    // valid bytes -> lane mask
+    __m128i vb;
+    if (full) {
+      vb = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(valid + i));
+    } else {
+      alignas(16) uint8_t tmp[16] = {};
+      for (size_t q = 0; q < end - i; ++q) tmp[q] = valid[i + q];
+      vb = _mm_load_si128(reinterpret_cast<const __m128i*>(tmp));
+    }
+    const __m256 ok = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_cvtepu8_epi32(vb), _mm256_setzero_si256()));
+    const __m256 e = _mm256_and_ps(ok, Load(residual + i, lanes, full));
+    const __m256 ae = _mm256_andnot_ps(sign, e);
+    __m256 wgt, cst;
+    if (!tukey) {
+      const __m256 inner = _mm256_cmp_ps(ae, kv, _CMP_LE_OQ);
+      wgt = _mm256_blendv_ps(_mm256_div_ps(kv, ae), one, inner);
+      cst = _mm256_blendv_ps(_mm256_mul_ps(kv, _mm256_sub_ps(ae, khalf)), _mm256_mul_ps(halfv, _mm256_mul_ps(e, e)), inner);
+    } else {
+      const __m256 inner = _mm256_cmp_ps(ae, cv, _CMP_LT_OQ);
+      const __m256 uu = _mm256_mul_ps(e, icv);
+      const __m256 t = _mm256_fnmadd_ps(uu, uu, one);
+      const __m256 t2 = _mm256_mul_ps(t, t);
+      wgt = _mm256_and_ps(inner, t2);
+      cst = _mm256_blendv_ps(c26, _mm256_mul_ps(c26, _mm256_fnmadd_ps(t2, t, one)), inner);
+    }
+    wgt = _mm256_and_ps(ok, wgt);
+    cost = _mm256_add_ps(cost, _mm256_and_ps(ok, cst));
+    out->inliers += static_cast<size_t>(__builtin_popcount(_mm256_movemask_ps(_mm256_cmp_ps(wgt, halfv, _CMP_GT_OQ))));
+    __m256 J[6], wJ[6];
+    for (int a = 0; a < 6; ++a) {
+      J[a] = _mm256_and_ps(ok, Load(jac[a] + i, lanes, full));
+      wJ[a] = _mm256_mul_ps(wgt, J[a]);
+      g[a] = _mm256_fmadd_ps(wJ[a], e, g[a]);
+    }
+    int q = 0;
+    for (int a = 0; a < 6; ++a)
+      for (int b = a; b < 6; ++b, ++q) H[q] = _mm256_fmadd_ps(wJ[a], J[b], H[q]);
+    since_flush += 8;
+    if (since_flush >= 1024) {
+      flush();
+      since_flush = 0;
+    }
+  }
+  flush();
+}
+
+}  // namespace spheremap::localizer::kernels
