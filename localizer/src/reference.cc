@@ -15,36 +15,36 @@ ImageU8 Downsample(const ImageU8& img, bool wrap) {
   const int w = img.width, h = img.height, c = img.channels;
   const int w2 = w / 2, h2 = h / 2;
   ImageU8 out(w2, h2, c);
-  // Kernel [1 3 3 1] / 8 on each axis, taps at 2x-1 .. 2x+2: horizontal pass into 16-bit sums,
-  // then vertical. Interior columns and rows need no bounds handling.
+  // Kernel [1 3 3 1] / 8 on each axis, taps at 2x-1 .. 2x+2: vertical pass into 16-bit sums of
+  // whole rows (contiguous, vectorised), then horizontal. The sums are exact integers, so the
+  // order of the passes does not change the result.
+  const size_t stride = size_t(w) * c;
   auto col = [&](int x) { return wrap ? (x % w + w) % w : std::clamp(x, 0, w - 1); };
-  std::vector<uint16_t> tmp(size_t(w2) * h * c);
-  for (int y = 0; y < h; ++y) {
-    const uint8_t* src = &img.data[size_t(y) * w * c];
-    uint16_t* dst = &tmp[size_t(y) * w2 * c];
-    for (int x = 0; x < w2; ++x) {
-      const bool interior = x >= 1 && 2 * x + 2 < w;
-      for (int ch = 0; ch < c; ++ch) {
-        uint16_t sum;
-        if (interior) {
-          const uint8_t* p = src + size_t(2 * x - 1) * c + ch;
-          sum = uint16_t(p[0] + 3 * p[c] + 3 * p[2 * c] + p[3 * c]);
-        } else {
-          sum = uint16_t(src[size_t(col(2 * x - 1)) * c + ch] + 3 * src[size_t(col(2 * x)) * c + ch] +
-                         3 * src[size_t(col(2 * x + 1)) * c + ch] + src[size_t(col(2 * x + 2)) * c + ch]);
-        }
-        dst[size_t(x) * c + ch] = sum;
-      }
-    }
-  }
-  const size_t stride = size_t(w2) * c;
+  std::vector<uint16_t> tmp(stride);
   for (int y = 0; y < h2; ++y) {
-    const uint16_t* r0 = &tmp[size_t(std::max(2 * y - 1, 0)) * stride];
-    const uint16_t* r1 = &tmp[size_t(2 * y) * stride];
-    const uint16_t* r2 = &tmp[size_t(std::min(2 * y + 1, h - 1)) * stride];
-    const uint16_t* r3 = &tmp[size_t(std::min(2 * y + 2, h - 1)) * stride];
-    uint8_t* dst = &out.data[size_t(y) * stride];
-    for (size_t i = 0; i < stride; ++i) dst[i] = uint8_t((r0[i] + 3 * r1[i] + 3 * r2[i] + r3[i] + 32) / 64);
+    const uint8_t* r0 = &img.data[size_t(std::max(2 * y - 1, 0)) * stride];
+    const uint8_t* r1 = &img.data[size_t(2 * y) * stride];
+    const uint8_t* r2 = &img.data[size_t(std::min(2 * y + 1, h - 1)) * stride];
+    const uint8_t* r3 = &img.data[size_t(std::min(2 * y + 2, h - 1)) * stride];
+    uint16_t* t = tmp.data();
+    for (size_t i = 0; i < stride; ++i) t[i] = uint16_t(r0[i] + 3 * r1[i] + 3 * r2[i] + r3[i]);
+    uint8_t* dst = &out.data[size_t(y) * w2 * c];
+    auto put = [&](int x, int ch, int a, int b, int cc, int d) {
+      dst[size_t(x) * c + ch] = uint8_t((t[size_t(a) * c + ch] + 3 * t[size_t(b) * c + ch] + 3 * t[size_t(cc) * c + ch] +
+                                         t[size_t(d) * c + ch] + 32) / 64);
+    };
+    if (c == 1) {
+      for (int x = 1; 2 * x + 2 < w; ++x) {
+        dst[x] = uint8_t((t[2 * x - 1] + 3 * t[2 * x] + 3 * t[2 * x + 1] + t[2 * x + 2] + 32) / 64);
+      }
+    } else {
+      for (int x = 1; 2 * x + 2 < w; ++x)
+        for (int ch = 0; ch < c; ++ch) put(x, ch, 2 * x - 1, 2 * x, 2 * x + 1, 2 * x + 2);
+    }
+    for (int x = 0; x < w2; ++x) {
+      if (x >= 1 && 2 * x + 2 < w) continue;  // interior, done above
+      for (int ch = 0; ch < c; ++ch) put(x, ch, col(2 * x - 1), col(2 * x), col(2 * x + 1), col(2 * x + 2));
+    }
   }
   return out;
 }

@@ -78,20 +78,27 @@ inline bool Sample3(const float* igg, int w, int h, bool wrap, float u, float v,
 }
 
 // (I, dI/du, dI/dv) per pixel in one pass: central differences, one-sided at the borders
-// (wrapping horizontally for spheres).
+// (wrapping horizontally for spheres). The interior of each row has no branch.
 std::vector<float> InterleavedWithGradient(const ImageU8& I, bool wrap) {
   const int w = I.width, h = I.height;
-  std::vector<float> out(size_t(w) * h * 3);
+  std::vector<float> out;
+  out.reserve(size_t(w) * h * 3);
+  out.resize(size_t(w) * h * 3);
   for (int y = 0; y < h; ++y) {
     const uint8_t* row = &I.data[size_t(y) * w];
     const uint8_t* up = &I.data[size_t(std::max(y - 1, 0)) * w];
     const uint8_t* dn = &I.data[size_t(std::min(y + 1, h - 1)) * w];
     const float vs = (y == 0 || y == h - 1) ? 1.f : 0.5f;
     float* o = &out[size_t(y) * w * 3];
-    for (int x = 0; x < w; ++x) {
+    const int x_simd = kernels::Avx2Available() ? kernels::InterleaveGradientRowAvx2(row, up, dn, w, vs, o) : 1;
+    for (int x = x_simd; x < w - 1; ++x) {
+      o[3 * x] = float(row[x]);
+      o[3 * x + 1] = 0.5f * (float(row[x + 1]) - float(row[x - 1]));
+      o[3 * x + 2] = vs * (float(dn[x]) - float(up[x]));
+    }
+    for (int x : {0, w - 1}) {
       float gu;
-      if (x > 0 && x < w - 1) gu = 0.5f * (float(row[x + 1]) - float(row[x - 1]));
-      else if (wrap) gu = 0.5f * (float(row[(x + 1) % w]) - float(row[(x + w - 1) % w]));
+      if (wrap) gu = 0.5f * (float(row[(x + 1) % w]) - float(row[(x + w - 1) % w]));
       else gu = x == 0 ? float(row[1]) - float(row[0]) : float(row[w - 1]) - float(row[w - 2]);
       o[3 * x] = float(row[x]);
       o[3 * x + 1] = gu;
@@ -308,6 +315,7 @@ Normal Accumulate(const float* residual, float* const jac[6], const uint8_t* val
   // Accumulate in float blocks, flushed to double (keeps the sums precise over 60k points).
   Eigen::Matrix<float, 6, 6> Hf = Eigen::Matrix<float, 6, 6>::Zero();
   Eigen::Matrix<float, 6, 1> gf = Eigen::Matrix<float, 6, 1>::Zero();
+  size_t used = 0;
   for (size_t i = begin; i < end; ++i) {
     if (!valid[i]) continue;
     const float e = residual[i], ae = std::abs(e);
@@ -328,7 +336,7 @@ Normal Accumulate(const float* residual, float* const jac[6], const uint8_t* val
     for (int k = 0; k < 6; ++k) J[k] = jac[k][i];
     Hf.noalias() += (wgt * J) * J.transpose();
     gf.noalias() += (wgt * e) * J;
-    if (((i - begin) & 1023) == 1023) {
+    if ((used++ & 1023) == 1023) {
       out.H += Hf.cast<double>();
       out.g += gf.cast<double>();
       Hf.setZero();
@@ -341,42 +349,75 @@ Normal Accumulate(const float* residual, float* const jac[6], const uint8_t* val
 }
 
 // The at most `budget` most salient points of `ref` that project into `cam` at pose T (with a
-// margin of 10% of the image), in raster order.
+// margin of 10% of the image), in raster order. Over budget, the rank threshold that keeps
+// `budget` of them is found by marking the visible ranks (linear; no sort).
 void SelectVisible(const RegistrationReference::Level& ref, const CameraModel& cam, const SE3d& T, size_t budget,
-                   std::vector<uint32_t>* out) {
+                   bool simd, std::vector<uint32_t>* out) {
   out->clear();
+  const size_t n = ref.size();
   const Eigen::Matrix3f R = T.rotationMatrix().cast<float>();
   const Eigen::Vector3f t = T.translation().cast<float>();
   const bool sphere = cam.kind == CameraKind::kEquirectangular;
   const float mu = 0.1f * cam.width, mv = 0.1f * cam.height;
-  for (size_t i = 0; i < ref.size(); ++i) {
-    const Eigen::Vector3f p = R * Eigen::Vector3f(ref.x[i], ref.y[i], ref.z[i]) + t;
-    if (sphere) {
-      if (p.squaredNorm() > 1e-12f) out->push_back(uint32_t(i));
-      continue;
+  if (!sphere && simd) {
+    kernels::PinholeView v;
+    for (int r = 0; r < 3; ++r) {
+      for (int q = 0; q < 3; ++q) v.R[3 * r + q] = R(r, q);
+      v.t[r] = t[r];
     }
-    if (p.z() < 1e-3f) continue;
-    const float u = float(cam.fx) * p.x() / p.z() + float(cam.cx), v = float(cam.fy) * p.y() / p.z() + float(cam.cy);
-    if (u >= -mu && u <= cam.width - 1 + mu && v >= -mv && v <= cam.height - 1 + mv) out->push_back(uint32_t(i));
+    v.fx = float(cam.fx);
+    v.fy = float(cam.fy);
+    v.cx = float(cam.cx);
+    v.cy = float(cam.cy);
+    v.umin = -mu;
+    v.umax = cam.width - 1 + mu;
+    v.vmin = -mv;
+    v.vmax = cam.height - 1 + mv;
+    out->resize(n);
+    out->resize(kernels::VisiblePinholeAvx2(v, ref.x.data(), ref.y.data(), ref.z.data(), n, out->data()));
+  } else {
+    for (size_t i = 0; i < n; ++i) {
+      const Eigen::Vector3f p = R * Eigen::Vector3f(ref.x[i], ref.y[i], ref.z[i]) + t;
+      if (sphere) {
+        if (p.squaredNorm() > 1e-12f) out->push_back(uint32_t(i));
+        continue;
+      }
+      if (p.z() < 1e-3f) continue;
+      const float u = float(cam.fx) * p.x() / p.z() + float(cam.cx), v = float(cam.fy) * p.y() / p.z() + float(cam.cy);
+      if (u >= -mu && u <= cam.width - 1 + mu && v >= -mv && v <= cam.height - 1 + mv) out->push_back(uint32_t(i));
+    }
   }
   if (out->size() > budget) {
-    std::nth_element(out->begin(), out->begin() + budget, out->end(),
-                     [&](uint32_t a, uint32_t b) { return ref.rank[a] < ref.rank[b]; });
-    out->resize(budget);
-    std::sort(out->begin(), out->end());
+    // Ranks are the positions in the level's saliency order: distinct and below n.
+    thread_local std::vector<uint8_t> seen;
+    seen.assign(n, 0);
+    for (uint32_t i : *out) seen[ref.rank[i]] = 1;
+    size_t kept = 0, threshold = 0;
+    while (threshold < n && kept < budget) kept += seen[threshold++];
+    size_t m = 0;
+    for (uint32_t i : *out) {
+      if (ref.rank[i] < threshold) (*out)[m++] = i;
+    }
+    out->resize(m);
   }
 }
 
 // Median and MAD from histograms of 1/8 bins over [-256, 256] (6.1). One pass over the values:
 // the median is a bin centre, so the histogram of |e - median| is the first one folded about the
-// median's bin (exact but for values at a bin's rounding tie).
+// median's bin (exact but for values at a bin's rounding tie, and for values beyond +-256, which
+// count at the clamped distance: right for intensity residuals, whose MAD is far inside the range;
+// HistogramMedianMad makes a second pass for residuals of any range).
 class ResidualHistogram {
  public:
   static constexpr int kBinsPerUnit = 8;
   static constexpr int kHalf = 256 * kBinsPerUnit;
   ResidualHistogram() : counts_(2 * kHalf + 1, 0) {}
   // Values with valid[i] != 0 (all when valid is null).
-  void Add(const float* e, const uint8_t* valid, size_t len) {
+  void Add(const float* e, const uint8_t* valid, size_t len, bool simd = false) {
+    if (simd) {
+      n_ += kernels::HistogramAvx2(e, valid, len, kBinsPerUnit, kHalf, counts_.data());
+      return;
+    }
     uint32_t* c = counts_.data();
     for (size_t i = 0; i < len; ++i) {
       if (valid && !valid[i]) continue;
@@ -443,9 +484,32 @@ const char* RegistrationStatusName(RegistrationStatus s) {
 MedianMad HistogramMedianMad(const float* e, size_t n) { return HistogramMedianMad({{e, n}}); }
 
 MedianMad HistogramMedianMad(const std::vector<std::pair<const float*, size_t>>& spans) {
+  // Two passes: the second histogram is of |e - median| itself (up to 512), so that values beyond
+  // the first histogram's range count at their distance (depth residuals in mm far from the
+  // solution). The registration's photometric statistics fold the first histogram instead.
   ResidualHistogram h;
   for (const auto& [e, len] : spans) h.Add(e, nullptr, len);
-  return h.Get();
+  MedianMad out = h.Get();
+  if (h.size() == 0) return out;
+  constexpr int kBins = ResidualHistogram::kBinsPerUnit, kHalf = ResidualHistogram::kHalf;
+  thread_local std::vector<uint32_t> dev;
+  dev.assign(2 * kHalf + 1, 0);
+  for (const auto& [e, len] : spans) {
+    for (size_t i = 0; i < len; ++i) {
+      const float d = std::fmin(std::abs(e[i] - float(out.median)) * kBins, float(2 * kHalf));
+      ++dev[static_cast<int>(d + 0.5f)];
+    }
+  }
+  const size_t half = (h.size() + 1) / 2;
+  size_t acc = 0;
+  for (size_t b = 0; b < dev.size(); ++b) {
+    acc += dev[b];
+    if (acc >= half) {
+      out.mad = double(b) / kBins;
+      break;
+    }
+  }
+  return out;
 }
 
 Result<RegistrationReference> RegistrationReference::FromPrepared(const PreparedSphere& sphere) {
@@ -584,7 +648,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       for (const auto& c : cameras) {
         Pair p{&r.reference->levels()[l], &c.frame->levels()[l], c.T_cam_rig, r.T_first_ref,
                r.T_first_ref.inverse().Adj(), n, {}, ri};
-        SelectVisible(*p.ref, p.cur->camera, p.T_cam_rig * T * p.T_first_ref, budget, &p.active);
+        SelectVisible(*p.ref, p.cur->camera, p.T_cam_rig * T * p.T_first_ref, budget, simd, &p.active);
         n += p.active.size();
         pairs.push_back(std::move(p));
       }
@@ -657,7 +721,8 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       // One histogram per reference (per-reference statistics), merged for the shared scale.
       std::vector<ResidualHistogram> hists(per_ref ? nrefs : 1);
       for (const Block& b : blocks) {
-        hists[per_ref ? pairs[b.pair].ref_index : 0].Add(residual.data() + b.begin, valid.data() + b.begin, b.end - b.begin);
+        hists[per_ref ? pairs[b.pair].ref_index : 0].Add(residual.data() + b.begin, valid.data() + b.begin, b.end - b.begin,
+                                                         simd);
       }
       ResidualHistogram all = hists[0];
       for (size_t ri = 1; ri < hists.size(); ++ri) all.Merge(hists[ri]);

@@ -51,4 +51,23 @@ struct NormalSums {
 void AccumulateAvx2(const float* residual, const float* const jac[6], const uint8_t* valid, size_t begin, size_t end,
                     float sigma, bool tukey, NormalSums* out);
 
+// Indices i of points [0, n) whose projection (u, v) = (fx x/z + cx, fy y/z + cy) at pose (R, t)
+// lies in [umin, umax] x [vmin, vmax] with z >= 1 mm, written to `out` in order; returns how many.
+struct PinholeView {
+  float R[9], t[3];
+  float fx, fy, cx, cy;
+  float umin, umax, vmin, vmax;
+};
+size_t VisiblePinholeAvx2(const PinholeView& v, const float* x, const float* y, const float* z, size_t n, uint32_t* out);
+
+// Adds the values e[i] with valid[i] != 0 (all when valid is null) to a histogram of
+// 2 half + 1 bins of width 1/bins_per_unit centred on 0: bin round(e bins_per_unit) + half,
+// rounded half away from zero, clamped to the ends (NaN to the first). Returns how many it added.
+size_t HistogramAvx2(const float* e, const uint8_t* valid, size_t n, int bins_per_unit, int half, uint32_t* counts);
+
+// One row of the interleaved (I, dI/du, dI/dv) image for x in [1, 1 + 8 k) (the largest k with
+// 1 + 8 k <= w - 1): I = row[x], dI/du = (row[x+1] - row[x-1]) / 2, dI/dv = vs (dn[x] - up[x]).
+// Returns the first x not written.
+int InterleaveGradientRowAvx2(const uint8_t* row, const uint8_t* up, const uint8_t* dn, int w, float vs, float* out);
+
 }  // namespace spheremap::localizer::kernels

@@ -184,4 +184,93 @@ void AccumulateAvx2(const float* residual, const float* const jac[6], const uint
   flush();
 }
 
+size_t VisiblePinholeAvx2(const PinholeView& v, const float* x, const float* y, const float* z, size_t n, uint32_t* out) {
+  const __m256 r00 = _mm256_set1_ps(v.R[0]), r01 = _mm256_set1_ps(v.R[1]), r02 = _mm256_set1_ps(v.R[2]);
+  const __m256 r10 = _mm256_set1_ps(v.R[3]), r11 = _mm256_set1_ps(v.R[4]), r12 = _mm256_set1_ps(v.R[5]);
+  const __m256 r20 = _mm256_set1_ps(v.R[6]), r21 = _mm256_set1_ps(v.R[7]), r22 = _mm256_set1_ps(v.R[8]);
+  const __m256 t0 = _mm256_set1_ps(v.t[0]), t1 = _mm256_set1_ps(v.t[1]), t2 = _mm256_set1_ps(v.t[2]);
+  const __m256 fx = _mm256_set1_ps(v.fx), fy = _mm256_set1_ps(v.fy), cx = _mm256_set1_ps(v.cx), cy = _mm256_set1_ps(v.cy);
+  const __m256 umin = _mm256_set1_ps(v.umin), umax = _mm256_set1_ps(v.umax);
+  const __m256 vmin = _mm256_set1_ps(v.vmin), vmax = _mm256_set1_ps(v.vmax);
+  const __m256 zmin = _mm256_set1_ps(1e-3f);
+  size_t m = 0;
+  for (size_t i = 0; i < n; i += 8) {
+    const bool full = i + 8 <= n;
+    const __m256i lanes = full ? _mm256_set1_epi32(-1) : FirstLanes(n - i);
+    const __m256 X = Load(x + i, lanes, full), Y = Load(y + i, lanes, full), Z = Load(z + i, lanes, full);
+    const __m256 px = _mm256_fmadd_ps(r00, X, _mm256_fmadd_ps(r01, Y, _mm256_fmadd_ps(r02, Z, t0)));
+    const __m256 py = _mm256_fmadd_ps(r10, X, _mm256_fmadd_ps(r11, Y, _mm256_fmadd_ps(r12, Z, t1)));
+    const __m256 pz = _mm256_fmadd_ps(r20, X, _mm256_fmadd_ps(r21, Y, _mm256_fmadd_ps(r22, Z, t2)));
+    const __m256 u = _mm256_add_ps(_mm256_div_ps(_mm256_mul_ps(fx, px), pz), cx);
+    const __m256 vv = _mm256_add_ps(_mm256_div_ps(_mm256_mul_ps(fy, py), pz), cy);
+    __m256 in = _mm256_and_ps(_mm256_cmp_ps(pz, zmin, _CMP_GE_OQ), _mm256_castsi256_ps(lanes));
+    in = _mm256_and_ps(in, _mm256_and_ps(_mm256_cmp_ps(u, umin, _CMP_GE_OQ), _mm256_cmp_ps(u, umax, _CMP_LE_OQ)));
+    in = _mm256_and_ps(in, _mm256_and_ps(_mm256_cmp_ps(vv, vmin, _CMP_GE_OQ), _mm256_cmp_ps(vv, vmax, _CMP_LE_OQ)));
+    int bits = _mm256_movemask_ps(in);
+    while (bits) {
+      const int k = __builtin_ctz(bits);
+      out[m++] = static_cast<uint32_t>(i + k);
+      bits &= bits - 1;
+    }
+  }
+  return m;
+}
+
+size_t HistogramAvx2(const float* e, const uint8_t* valid, size_t n, int bins_per_unit, int half, uint32_t* counts) {
+  const __m256 scale = _mm256_set1_ps(float(bins_per_unit));
+  const __m256 lo = _mm256_set1_ps(float(-half)), hi = _mm256_set1_ps(float(half));
+  const __m256 halfv = _mm256_set1_ps(0.5f), sign = _mm256_set1_ps(-0.f);
+  const __m256i offset = _mm256_set1_epi32(half);
+  size_t added = 0;
+  alignas(32) int32_t bins[8];
+  for (size_t i = 0; i < n; i += 8) {
+    const bool full = i + 8 <= n;
+    const size_t len = full ? 8 : n - i;
+    const __m256i lanes = full ? _mm256_set1_epi32(-1) : FirstLanes(len);
+    // max/min with the constant second return it for NaN: NaN goes to the first bin.
+    const __m256 x = _mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(Load(e + i, lanes, full), scale), lo), hi);
+    // round half away from zero: trunc(x + copysign(0.5, x))
+    const __m256 r = _mm256_add_ps(x, _mm256_or_ps(halfv, _mm256_and_ps(sign, x)));
+    _mm256_store_si256(reinterpret_cast<__m256i*>(bins), _mm256_add_epi32(_mm256_cvttps_epi32(r), offset));
+    for (size_t k = 0; k < len; ++k) {
+      if (valid && !valid[i + k]) continue;
+      ++counts[bins[k]];
+      ++added;
+    }
+  }
+  return added;
+}
+
+int InterleaveGradientRowAvx2(const uint8_t* row, const uint8_t* up, const uint8_t* dn, int w, float vs, float* out) {
+  auto load8 = [](const uint8_t* p) {
+    return _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))));
+  };
+  const __m256 halfv = _mm256_set1_ps(0.5f), vsv = _mm256_set1_ps(vs);
+  // (a, b, c) x 8 -> a0 b0 c0 a1 b1 c1 ... a7 b7 c7: three permutes and two blends per output.
+  const __m256i pa0 = _mm256_setr_epi32(0, 0, 0, 1, 0, 0, 2, 0), pb0 = _mm256_setr_epi32(0, 0, 0, 0, 1, 0, 0, 2);
+  const __m256i pc0 = _mm256_setr_epi32(0, 0, 0, 0, 0, 1, 0, 0);
+  const __m256i pa1 = _mm256_setr_epi32(0, 3, 0, 0, 4, 0, 0, 5), pb1 = _mm256_setr_epi32(0, 0, 3, 0, 0, 4, 0, 0);
+  const __m256i pc1 = _mm256_setr_epi32(2, 0, 0, 3, 0, 0, 4, 0);
+  const __m256i pa2 = _mm256_setr_epi32(0, 0, 6, 0, 0, 7, 0, 0), pb2 = _mm256_setr_epi32(5, 0, 0, 6, 0, 0, 7, 0);
+  const __m256i pc2 = _mm256_setr_epi32(0, 5, 0, 0, 6, 0, 0, 7);
+  int x = 1;
+  // The loads read row[x + 1 .. x + 8]: stop while x + 8 <= w - 1.
+  for (; x + 8 <= w - 1; x += 8) {
+    const __m256 a = load8(row + x);
+    const __m256 b = _mm256_mul_ps(halfv, _mm256_sub_ps(load8(row + x + 1), load8(row + x - 1)));
+    const __m256 c = _mm256_mul_ps(vsv, _mm256_sub_ps(load8(dn + x), load8(up + x)));
+    float* o = out + 3 * size_t(x);
+    const __m256 o0 = _mm256_blend_ps(_mm256_blend_ps(_mm256_permutevar8x32_ps(a, pa0), _mm256_permutevar8x32_ps(b, pb0), 0x92),
+                                      _mm256_permutevar8x32_ps(c, pc0), 0x24);
+    const __m256 o1 = _mm256_blend_ps(_mm256_blend_ps(_mm256_permutevar8x32_ps(a, pa1), _mm256_permutevar8x32_ps(b, pb1), 0x24),
+                                      _mm256_permutevar8x32_ps(c, pc1), 0x49);
+    const __m256 o2 = _mm256_blend_ps(_mm256_blend_ps(_mm256_permutevar8x32_ps(a, pa2), _mm256_permutevar8x32_ps(b, pb2), 0x49),
+                                      _mm256_permutevar8x32_ps(c, pc2), 0x92);
+    _mm256_storeu_ps(o, o0);
+    _mm256_storeu_ps(o + 8, o1);
+    _mm256_storeu_ps(o + 16, o2);
+  }
+  return x;
+}
+
 }  // namespace spheremap::localizer::kernels

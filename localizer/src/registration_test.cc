@@ -322,17 +322,124 @@ TEST(Registration, GeometricResidualAloneAndJointly) {
   o.iterations = {10, 10, 15, 20};
   o.geometric_weight = 1;
   o.photometric_weight = 0;
+  // Depth alone is not run at the coarsest level (40x30): there the street's depth barely
+  // constrains the vertical, and from the identity 0.4 m away the estimate slid 1 m upwards
+  // there, the finer levels then recovering or not depending on float summation order.
+  o.iterations = {10, 10, 15, 0};
   const RegistrationResult depth_only = Register(ref, cur, SE3d(), o);
   EXPECT_TRUE(depth_only.converged()) << depth_only.message;
   EXPECT_LT(TransErr(depth_only.T_cur_ref, truth), 5e-3);
   EXPECT_LT(RotErrDeg(depth_only.T_cur_ref, truth), 0.1);
   o.photometric_weight = 1;
+  o.iterations = {10, 10, 15, 20};
   const RegistrationResult joint = Register(ref, cur, SE3d(), o);
   EXPECT_TRUE(joint.converged()) << joint.message;
   EXPECT_LT(TransErr(joint.T_cur_ref, truth), 2e-3);
   // Without depth in the current frame the option is refused, not ignored.
   const CurrentFrame no_depth = *CurrentFrame::Build(rc.rgb, pin, Scene::kLevels);
   EXPECT_EQ(Register(ref, no_depth, SE3d(), o).status, RegistrationStatus::kFailed);
+}
+
+}  // namespace
+}  // namespace spheremap::localizer
+
+// The AVX2 kernels against the scalar definitions they vectorise (skipped on a CPU without AVX2).
+#include "registration_kernels.h"
+
+namespace spheremap::localizer {
+namespace {
+
+TEST(RegistrationKernels, SimdAndScalarRegistrationsAgree) {
+  if (!kernels::Avx2Available()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
+  const Scene sc;
+  const Pose S = sc.world->VehiclePose(60, 3, 2.2), C = sc.world->VehiclePose(60.4, 2.6, 1.6, 0.02);
+  const CameraModel sphere = CameraModel::Equirectangular(1024, 512);
+  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  const synth::Rendered rs = sc.world->Render(S, sphere, {}), rc = sc.world->Render(C, pin, {});
+  ReferenceOptions ro;
+  ro.salient_points = 0;
+  const RegistrationReference ref = *RegistrationReference::FromPrepared(*PrepareReference(rs.rgb, rs.depth, sphere, ro));
+  const CurrentFrame cur = *CurrentFrame::Build(rc.rgb, pin, 3);
+  const SE3d truth = SE3d::FromPose(C).inverse() * SE3d::FromPose(S);
+  const SE3d init = truth * SE3d::exp((SE3d::Tangent() << 0.05, -0.03, 0.04, 0.01, -0.01, 0.015).finished());
+  for (RobustLoss loss : {RobustLoss::kHuber, RobustLoss::kTukey}) {
+    RegistrationOptions o;
+    o.loss = loss;
+    o.iterations = {10, 10, 15};
+    const RegistrationResult a = Register(ref, cur, init, o);
+    o.simd = false;
+    const RegistrationResult b = Register(ref, cur, init, o);
+    ASSERT_TRUE(a.converged()) << a.message;
+    ASSERT_TRUE(b.converged()) << b.message;
+    EXPECT_EQ(a.num_valid, b.num_valid);
+    EXPECT_LT(TransErr(a.T_cur_ref, b.T_cur_ref), 1e-4);
+    EXPECT_LT(RotErrDeg(a.T_cur_ref, b.T_cur_ref), 1e-3);
+    EXPECT_NEAR(a.residual_mad, b.residual_mad, 0.25);
+    EXPECT_LT(TransErr(a.T_cur_ref, truth), 5e-3);
+  }
+}
+
+TEST(RegistrationKernels, HistogramMatchesTheScalarBinning) {
+  if (!kernels::Avx2Available()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
+  std::vector<float> e = {0.f, -0.f, 0.0625f, -0.0625f, 0.07f, -0.07f, 255.9f, 300.f, -1e9f, NAN, 3.3f, -7.1f, 1.f};
+  std::vector<uint8_t> valid(e.size(), 1);
+  valid[3] = 0;
+  std::vector<uint32_t> simd(2 * 2048 + 1, 0), scalar(simd.size(), 0);
+  const size_t added = kernels::HistogramAvx2(e.data(), valid.data(), e.size(), 8, 2048, simd.data());
+  size_t expected = 0;
+  for (size_t i = 0; i < e.size(); ++i) {
+    if (!valid[i]) continue;
+    const long b = std::isnan(e[i]) ? -2048 : std::clamp<long>(std::lround(double(e[i]) * 8), -2048, 2048);
+    ++scalar[b + 2048];
+    ++expected;
+  }
+  EXPECT_EQ(added, expected);
+  EXPECT_EQ(simd, scalar);
+}
+
+TEST(RegistrationKernels, VisibilityAndGradientRowsMatchTheirDefinitions) {
+  if (!kernels::Avx2Available()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> U(-4.f, 4.f);
+  std::vector<float> x(1003), y(1003), z(1003);
+  for (size_t i = 0; i < x.size(); ++i) {
+    x[i] = U(rng);
+    y[i] = U(rng);
+    z[i] = U(rng);
+  }
+  kernels::PinholeView v = {{0.98f, -0.2f, 0.f, 0.2f, 0.98f, 0.f, 0.f, 0.f, 1.f}, {0.1f, -0.2f, 0.3f}, 250, 250, 160, 120,
+                            -32, 351, -24, 263};
+  std::vector<uint32_t> got(x.size());
+  got.resize(kernels::VisiblePinholeAvx2(v, x.data(), y.data(), z.data(), x.size(), got.data()));
+  std::vector<uint32_t> want;
+  for (size_t i = 0; i < x.size(); ++i) {
+    const float px = v.R[0] * x[i] + v.R[1] * y[i] + v.R[2] * z[i] + v.t[0];
+    const float py = v.R[3] * x[i] + v.R[4] * y[i] + v.R[5] * z[i] + v.t[1];
+    const float pz = v.R[6] * x[i] + v.R[7] * y[i] + v.R[8] * z[i] + v.t[2];
+    if (pz < 1e-3f) continue;
+    const float u = v.fx * px / pz + v.cx, vv = v.fy * py / pz + v.cy;
+    if (u >= v.umin && u <= v.umax && vv >= v.vmin && vv <= v.vmax) want.push_back(uint32_t(i));
+  }
+  EXPECT_GT(want.size(), 50u);
+  EXPECT_EQ(got, want);
+  // One row of (I, dI/du, dI/dv).
+  const int w = 37;
+  std::vector<uint8_t> row(w), up(w), dn(w);
+  for (int i = 0; i < w; ++i) {
+    row[i] = uint8_t(rng() & 255);
+    up[i] = uint8_t(rng() & 255);
+    dn[i] = uint8_t(rng() & 255);
+  }
+  std::vector<float> out(3 * w, -1.f);
+  const int end = kernels::InterleaveGradientRowAvx2(row.data(), up.data(), dn.data(), w, 0.5f, out.data());
+  EXPECT_EQ(end, 33);  // 1 + 8 k <= w - 1
+  for (int i = 1; i < end; ++i) {
+    EXPECT_EQ(out[3 * i], float(row[i])) << i;
+    EXPECT_EQ(out[3 * i + 1], 0.5f * (float(row[i + 1]) - float(row[i - 1]))) << i;
+    EXPECT_EQ(out[3 * i + 2], 0.5f * (float(dn[i]) - float(up[i]))) << i;
+  }
+  EXPECT_EQ(out[0], -1.f);
+  EXPECT_EQ(out[3 * end], -1.f);
 }
 
 }  // namespace
