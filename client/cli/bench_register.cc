@@ -1,6 +1,7 @@
 // spheremap bench-register: the online loop's speed in the paper's configuration (6.1, 6.3.3): an
 // 800x600 pinhole current image against a 2048x1024 sphere, 60,000 salient pixels, 3 levels,
-// 3/5/8 iterations (finest first). Reported per registration including the current image's
+// 3/5/8 iterations from coarse to fine (the library defaults: 60,000 / 15,000 / 3,750 points per
+// level, early stop on a small update). Reported per registration including the current image's
 // pyramid, with the time split.
 
 #include <CLI/CLI.hpp>
@@ -17,10 +18,11 @@ namespace spheremap::cli {
 
 int RunBenchRegister(int argc, char** argv) {
   CLI::App app{"Speed of one registration in the paper's configuration: 800x600 pinhole against a 2048x1024\n"
-               "sphere, 60,000 salient pixels, 3 levels, 3/5/8 iterations."};
+               "sphere, 60,000 salient pixels, 3 levels, 3/5/8 iterations from coarse to fine."};
   app.name("spheremap bench-register");
   int reps = 30, sphere_width = 2048, points = 60000;
   std::vector<size_t> per_level;
+  std::vector<int> iterations;
   size_t candidates = 0;
   bool json = false, verbose = false, quiet = false;
   app.add_option("--reps", reps, "registrations measured")->capture_default_str();
@@ -28,6 +30,7 @@ int RunBenchRegister(int argc, char** argv) {
   app.add_option("--points", points, "salient pixels at full resolution")->capture_default_str();
   app.add_option("--candidates", candidates, "length of the sphere's saliency order (default 8 x --points)");
   app.add_option("--points-per-level", per_level, "salient pixels per level, finest first (default: the library's)");
+  app.add_option("--iterations", iterations, "iterations per level, finest first (default: the library's, the paper's 3/5/8 coarse to fine)");
   app.add_flag("--json", json, "print JSON on stdout");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
@@ -56,6 +59,7 @@ int RunBenchRegister(int argc, char** argv) {
     const double f = double(points) / double(o.max_points[0]);
     for (size_t& m : o.max_points) m = size_t(std::lround(m * f));
   }
+  if (!iterations.empty()) o.iterations = iterations;
   auto ref = localizer::RegistrationReference::FromPrepared(*prepared);
   if (!ref.ok()) return Fail(ref.status(), "bench-register");
   const localizer::SE3d truth = localizer::SE3d::FromPose(cam_pose).inverse() * localizer::SE3d::FromPose(sphere_pose);

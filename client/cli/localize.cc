@@ -53,6 +53,9 @@ int RunLocalize(int argc, char** argv) {
   app.add_flag("--no-affine", no_affine, "no brightness gain and bias between the camera and the map");
   app.add_option("--odometry-weight", lo.odometry_weight, "weight of the previous-frame term against the map's")
       ->capture_default_str();
+  app.add_option("--nearest-wait", lo.nearest_wait_s,
+                 "seconds a frame waits for the nearest sphere's decoding when only farther ones are ready (0 = never)")
+      ->capture_default_str();
   app.add_flag("--no-odometry", no_odometry, "register against the map alone (not with the previous RGB-D frame)");
   app.add_option("--max-frames", lo.max_frames, "localise only the first N frames (0 = all)");
   app.add_flag("--stereo", lo.stereo, "register the right images too (runs with right.txt and stereo.txt)");
@@ -122,6 +125,7 @@ int RunLocalize(int argc, char** argv) {
       }
       if (fr.hypotheses > 1) fj["hypotheses"] = fr.hypotheses;
       if (!fr.rejected.empty()) fj["rejected"] = fr.rejected;
+      if (!fr.fallback.empty()) fj["fallback"] = fr.fallback;
       if (f.ground_truth) {
         // Against the ground truth: position error, its components in the camera frame (x right,
         // y down, z forward), and the rotation error.
@@ -151,6 +155,8 @@ int RunLocalize(int argc, char** argv) {
                       {"ms_per_frame", total_ms / trajectory.size()},
                       {"register_ms_per_frame", result->register_ms / trajectory.size()},
                       {"wait_ms_per_frame", result->wait_ms / trajectory.size()},
+                      {"sphere_wait_ms_per_frame", result->sphere_wait_ms / trajectory.size()},
+                      {"nearest_waits", c.nearest_waits},
                       {"odometry_prepare_ms_per_frame", result->odometry_ms / trajectory.size()},
                       {"load_next_ms_per_frame", result->load_next_ms / trajectory.size()},
                       {"wall_s", wall_s},

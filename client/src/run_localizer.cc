@@ -20,6 +20,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
   SE3d T_world_cam = SE3d::FromPose(init);
   SE3d velocity_delta;  // T_prev^-1 T_cur of the last step, the motion prior
   bool have_velocity = false, last_tracked = false;
+  double typical_mad = 0;  // running mean of the accepted frames' residual MAD
   Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
   stream.UpdatePose(init.translation, velocity);
   if (!stream.WaitUntilReady(init.translation, o.max_distance, o.wait_s)) {
@@ -119,6 +120,11 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     fr.predicted = predicted;
     const double dt = std::max(1e-3, f.stamp - prev_stamp);
     stream.UpdatePose(predicted.translation(), velocity);
+    if (o.nearest_wait_s > 0) {
+      const auto t_sphere = std::chrono::steady_clock::now();
+      stream.WaitForNearest(predicted.translation(), o.max_distance, o.nearest_wait_s);
+      fr.sphere_wait_ms = since(t_sphere);
+    }
     auto refs = stream.Nearest(predicted.translation(), o.spheres, o.max_distance);
     SE3d estimate = predicted;
     if (refs.empty()) {
@@ -165,7 +171,29 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
                             (h.converged() == r.converged() && h.status != localizer::RegistrationStatus::kFailed &&
                              h.residual_mad < r.residual_mad);
         if (better) r = std::move(h);
-        if (first_converged_wins && r.converged()) break;
+        // A converged registration whose residual MAD is far above the recent frames' is a
+        // wrong minimum more often than not (5.4's divergence test): try the other hypotheses
+        // and keep the best.
+        const bool plausible = typical_mad <= 0 || r.residual_mad <= o.mad_gate * typical_mad;
+        if (first_converged_wins && r.converged() && plausible) break;
+      }
+      // Still no plausible result with two spheres: the map's two spheres may disagree there (a
+      // map error of a few centimetres tears the stacked residuals apart). Each sphere alone,
+      // from the prediction; the lowest MAD wins.
+      const auto implausible = [&](const localizer::RegistrationResult& x) {
+        return !x.converged() || (typical_mad > 0 && x.residual_mad > o.mad_gate * typical_mad);
+      };
+      if (refs.size() > 1 && implausible(r)) {
+        for (size_t k = 0; k < refs.size(); ++k) {
+          std::vector<localizer::ReferenceInput> one = {inputs[k]};
+          if (last_frame) one.push_back(inputs.back());
+          auto h = localizer::RegisterMulti(one, cams, predicted.inverse() * T_world_first, o.registration);
+          ++tried;
+          if (h.converged() && (!r.converged() || h.residual_mad < r.residual_mad)) {
+            r = std::move(h);
+            fr.fallback = "sphere " + std::to_string(refs[k]->header.id) + " alone";
+          }
+        }
       }
       fr.hypotheses = tried;
       fr.status = localizer::RegistrationStatusName(r.status);
@@ -185,7 +213,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
       }
     }
     fr.odometry = last_frame.has_value();
-    fr.register_ms = since(t_register);
+    fr.register_ms = since(t_register) - fr.sphere_wait_ms;
     const auto t_wait = std::chrono::steady_clock::now();
     // This frame becomes the odometry reference of the next one.
     Ahead a = ahead.get();
@@ -196,6 +224,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     if (last_frame) T_world_last = estimate;
     current = std::move(a.next);
     const bool tracked = fr.tracked();
+    if (tracked) typical_mad = typical_mad <= 0 ? fr.residual_mad : 0.8 * typical_mad + 0.2 * fr.residual_mad;
     have_velocity = i > 0 && tracked && last_tracked;
     last_tracked = tracked;
     velocity_delta = have_velocity ? T_world_cam.inverse() * estimate : SE3d();
@@ -206,6 +235,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     fr.ms = since(t0);
     summary.total_ms += fr.ms;
     summary.register_ms += fr.register_ms;
+    summary.sphere_wait_ms += fr.sphere_wait_ms;
     summary.wait_ms += fr.wait_ms;
     summary.odometry_ms += fr.odometry_ms;
     summary.load_next_ms += fr.load_next_ms;

@@ -1,5 +1,7 @@
 #include "client/sphere_streamer.h"
 
+#include <limits>
+
 #include <algorithm>
 #include <atomic>
 #include <condition_variable>
@@ -318,6 +320,32 @@ std::vector<std::shared_ptr<const ReadySphere>> SphereStreamer::Nearest(const Ei
   std::vector<std::shared_ptr<const ReadySphere>> out;
   for (size_t i = 0; i < ready.size() && static_cast<int>(i) < k; ++i) out.push_back(ready[i].second);
   return out;
+}
+
+bool SphereStreamer::WaitForNearest(const Eigen::Vector3d& position, double max_distance, double timeout_s) {
+  std::unique_lock<std::mutex> lock(impl_->mu);
+  auto nearest_decoded = [&] {
+    if (!impl_->status.ok()) return true;
+    double held = max_distance, decoded = std::numeric_limits<double>::infinity();
+    SphereId held_id = -1;
+    for (const auto& [id, e] : impl_->cache) {
+      const double d = (e.header.pose.translation - position).norm();
+      if (e.lod == v1::LOD_FULL && d <= held) {
+        held = d;
+        held_id = id;
+      }
+    }
+    if (held_id < 0) return true;  // nothing held within reach: nothing to wait for
+    for (const auto& [id, r] : impl_->decoded) decoded = std::min(decoded, (r->header.pose.translation - position).norm());
+    return impl_->decoded.count(held_id) > 0 || decoded <= held;
+  };
+  if (nearest_decoded()) return true;
+  const auto t0 = Clock::now();
+  const bool ok = impl_->ready_cv.wait_for(lock, std::chrono::microseconds(static_cast<int64_t>(timeout_s * 1e6)),
+                                           nearest_decoded);
+  ++impl_->counters.nearest_waits;
+  impl_->counters.nearest_wait_ms += std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+  return ok;
 }
 
 bool SphereStreamer::WaitUntilReady(const Eigen::Vector3d& position, double max_distance, double timeout_s) {

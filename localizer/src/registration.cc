@@ -77,6 +77,28 @@ inline bool Sample3(const float* igg, int w, int h, bool wrap, float u, float v,
   return true;
 }
 
+// (I, dI/du, dI/dv) at (u, v) of a grey image: central differences at the four bilinear taps,
+// then bilinear weights (the same values as Sample3 on InterleavedWithGradient's interior), read
+// from the 4x4 neighbourhood. Interior only: 1 <= floor(u) <= w - 3 and 1 <= floor(v) <= h - 3.
+// A pinhole level of 800x600 is 480 KB of bytes instead of 5.8 MB of floats: it stays in cache.
+inline bool SampleGrey3(const uint8_t* img, int w, int h, float u, float v, float out[3]) {
+  if (!(u >= 1.f) || !(u < float(w - 2)) || !(v >= 1.f) || !(v < float(h - 2))) return false;
+  const int x0 = static_cast<int>(u), y0 = static_cast<int>(v);
+  const float ax = u - float(x0), ay = v - float(y0);
+  const uint8_t* r0 = img + size_t(y0 - 1) * w + x0;  // row y0 - 1, column x0
+  const uint8_t* r1 = r0 + w;
+  const uint8_t* r2 = r1 + w;
+  const uint8_t* r3 = r2 + w;
+  const float w11 = ax * ay, w01 = ax - w11, w10 = ay - w11, w00 = 1.f - ax - w10;
+  auto f = [](uint8_t b) { return float(b); };
+  out[0] = w00 * f(r1[0]) + w01 * f(r1[1]) + w10 * f(r2[0]) + w11 * f(r2[1]);
+  out[1] = 0.5f * (w00 * (f(r1[1]) - f(r1[-1])) + w01 * (f(r1[2]) - f(r1[0])) + w10 * (f(r2[1]) - f(r2[-1])) +
+                   w11 * (f(r2[2]) - f(r2[0])));
+  out[2] = 0.5f * (w00 * (f(r2[0]) - f(r0[0])) + w01 * (f(r2[1]) - f(r0[1])) + w10 * (f(r3[0]) - f(r1[0])) +
+                   w11 * (f(r3[1]) - f(r1[1])));
+  return true;
+}
+
 // (I, dI/du, dI/dv) per pixel in one pass: central differences, one-sided at the borders
 // (wrapping horizontally for spheres). The interior of each row has no branch.
 std::vector<float> InterleavedWithGradient(const ImageU8& I, bool wrap) {
@@ -191,7 +213,10 @@ inline bool WarpPoint(const WarpContext& c, size_t i, bool sphere, int w, int h,
     return false;
   }
   float s3[3];
-  if (!Sample3(c.cur.igg.data(), w, h, sphere, p->u, p->v, s3)) return false;
+  if (!(sphere ? Sample3(c.cur.igg.data(), w, h, true, p->u, p->v, s3)
+               : SampleGrey3(c.cur.grey.data.data(), w, h, p->u, p->v, s3))) {
+    return false;
+  }
   *sampled = s3[0];
   *residual = c.gain * s3[0] + c.bias - ref.intensity[i];
   if (c.esm) {
@@ -221,7 +246,7 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
     k.z = c.pts.z.data();
     k.intensity = c.pts.intensity.data();
     for (int q = 0; q < 6; ++q) k.jref[q] = c.pts.j[q].data();
-    k.igg = c.cur.igg.data();
+    k.grey = c.cur.grey.data.data();
     k.width = w;
     k.height = h;
     k.fx = float(cam.fx);
@@ -388,12 +413,15 @@ void SelectVisible(const RegistrationReference::Level& ref, const CameraModel& c
     }
   }
   if (out->size() > budget) {
-    // Ranks are the positions in the level's saliency order: distinct and below n.
+    // Ranks are the positions in the level's saliency order: distinct, but not below n (the
+    // order's pixels without depth are not among the points).
+    uint32_t max_rank = 0;
+    for (uint32_t i : *out) max_rank = std::max(max_rank, ref.rank[i]);
     thread_local std::vector<uint8_t> seen;
-    seen.assign(n, 0);
+    seen.assign(size_t(max_rank) + 1, 0);
     for (uint32_t i : *out) seen[ref.rank[i]] = 1;
     size_t kept = 0, threshold = 0;
-    while (threshold < n && kept < budget) kept += seen[threshold++];
+    while (threshold < seen.size() && kept < budget) kept += seen[threshold++];
     size_t m = 0;
     for (uint32_t i : *out) {
       if (ref.rank[i] < threshold) (*out)[m++] = i;
@@ -570,7 +598,9 @@ Result<CurrentFrame> CurrentFrame::Build(const ImageU8& image, const CameraModel
     Level lv;
     lv.camera = camera.AtLevel(l);
     if (l > 0) grey = Downsample(grey, wrap);
-    lv.igg = InterleavedWithGradient(grey, wrap);
+    // Spheres sample a float (I, dI/du, dI/dv) image (wrapping); pinholes the grey level itself.
+    if (wrap) lv.igg = InterleavedWithGradient(grey, wrap);
+    lv.grey = grey;
     if (depth) {
       if (l > 0) d = DownsampleDepth(d);
       lv.dgg = DepthWithGradient(d, wrap);
@@ -612,9 +642,14 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
     std::vector<uint32_t> active;     // selected reference points, raster order
     size_t ref_index = 0;             // which of `references`
   };
-  std::vector<float> residual, sample, jac[6], geo_residual, geo_jac[6];
-  std::vector<uint8_t> valid, geo_valid;
-  LevelPoints points;
+  // Scratch kept per thread across calls (no allocation per registration once warm).
+  struct Scratch {
+    std::vector<float> residual, sample, jac[6], geo_residual, geo_jac[6];
+    std::vector<uint8_t> valid, geo_valid;
+    LevelPoints points;
+  };
+  thread_local Scratch scratch;
+  auto& [residual, sample, jac, geo_residual, geo_jac, valid, geo_valid, points] = scratch;
   const bool simd = o.simd && kernels::Avx2Available();
   bool geometric = o.geometric_weight > 0;
   for (const auto& c : cameras) geometric = geometric && !c.frame->levels().empty() && !c.frame->levels()[0].dgg.empty();

@@ -22,8 +22,9 @@ struct PinholeWarp {
   // Reference points (reference frame), intensity and reference-side Jacobian.
   const float *x, *y, *z, *intensity;
   const float* jref[6];
-  // Current image level: interleaved (I, dI/du, dI/dv), width, height, intrinsics.
-  const float* igg;
+  // Current image level: grey bytes (row-major), width, height, intrinsics. Sampled as
+  // SampleGrey3 in registration.cc does (interior only).
+  const uint8_t* grey;
   int width, height;
   float fx, fy, cx, cy;
   // Pose reference -> camera (row-major R) and the brightness model gain * I + bias.

@@ -41,11 +41,11 @@ size_t WarpPinholeAvx2(const PinholeWarp& w, size_t begin, size_t end) {
   const __m256 fx = _mm256_set1_ps(w.fx), fy = _mm256_set1_ps(w.fy), cx = _mm256_set1_ps(w.cx), cy = _mm256_set1_ps(w.cy);
   const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.f), half = _mm256_set1_ps(0.5f);
   const __m256 zmin = _mm256_set1_ps(1e-3f);
-  const __m256 umax = _mm256_set1_ps(float(w.width - 1)), vmax = _mm256_set1_ps(float(w.height - 1));
-  const __m256 y0max = _mm256_set1_ps(float(w.height - 2));
+  // Interior taps only: 1 <= u < w - 2, 1 <= v < h - 2 (the 4x4 neighbourhood inside the image).
+  const __m256 lo = one, umax = _mm256_set1_ps(float(w.width - 2)), vmax = _mm256_set1_ps(float(w.height - 2));
   const __m256 gain = _mm256_set1_ps(w.gain), bias = _mm256_set1_ps(w.bias);
-  const __m256i stride = _mm256_set1_epi32(3 * w.width), three = _mm256_set1_epi32(3);
-  const float* I = w.igg;
+  const __m256i stride = _mm256_set1_epi32(w.width), bytemask = _mm256_set1_epi32(0xFF);
+  const int* img = reinterpret_cast<const int*>(w.grey);
   size_t count = 0;
   for (size_t i = begin; i < end; i += 8) {
     const bool full = i + 8 <= end;
@@ -57,31 +57,44 @@ size_t WarpPinholeAvx2(const PinholeWarp& w, size_t begin, size_t end) {
     const __m256 iz = _mm256_div_ps(one, pz);
     const __m256 xz = _mm256_mul_ps(px, iz), yz = _mm256_mul_ps(py, iz);
     const __m256 u = _mm256_fmadd_ps(fx, xz, cx), v = _mm256_fmadd_ps(fy, yz, cy);
-    // Inside when z > 1 mm, 0 <= u < w - 1 (both columns of the bilinear tap) and 0 <= v <= h - 1;
     // NaN compares false.
     __m256 in = _mm256_and_ps(_mm256_cmp_ps(pz, zmin, _CMP_GT_OQ), _mm256_castsi256_ps(lanes));
-    in = _mm256_and_ps(in, _mm256_and_ps(_mm256_cmp_ps(u, zero, _CMP_GE_OQ), _mm256_cmp_ps(u, umax, _CMP_LT_OQ)));
-    in = _mm256_and_ps(in, _mm256_and_ps(_mm256_cmp_ps(v, zero, _CMP_GE_OQ), _mm256_cmp_ps(v, vmax, _CMP_LE_OQ)));
-    const __m256 us = _mm256_and_ps(in, u), vs = _mm256_and_ps(in, v);  // 0 outside: a safe address
-    const __m256 x0f = _mm256_floor_ps(us), y0f = _mm256_min_ps(_mm256_floor_ps(vs), y0max);
+    in = _mm256_and_ps(in, _mm256_and_ps(_mm256_cmp_ps(u, lo, _CMP_GE_OQ), _mm256_cmp_ps(u, umax, _CMP_LT_OQ)));
+    in = _mm256_and_ps(in, _mm256_and_ps(_mm256_cmp_ps(v, lo, _CMP_GE_OQ), _mm256_cmp_ps(v, vmax, _CMP_LT_OQ)));
+    const __m256 us = _mm256_blendv_ps(one, u, in), vs = _mm256_blendv_ps(one, v, in);  // (1, 1) outside: safe
+    const __m256 x0f = _mm256_floor_ps(us), y0f = _mm256_floor_ps(vs);
     const __m256 ax = _mm256_sub_ps(us, x0f), ay = _mm256_sub_ps(vs, y0f);
-    const __m256i idx = _mm256_add_epi32(_mm256_mullo_epi32(_mm256_cvttps_epi32(y0f), stride),
-                                         _mm256_mullo_epi32(_mm256_cvttps_epi32(x0f), three));
-    const __m256i idx10 = _mm256_add_epi32(idx, stride);
+    // Byte offset of (x0 - 1, y0 - 1); four rows of four bytes each.
+    const __m256i base = _mm256_add_epi32(_mm256_mullo_epi32(_mm256_sub_epi32(_mm256_cvttps_epi32(y0f), _mm256_set1_epi32(1)), stride),
+                                          _mm256_sub_epi32(_mm256_cvttps_epi32(x0f), _mm256_set1_epi32(1)));
+    const __m256i g0 = _mm256_i32gather_epi32(img, base, 1);
+    const __m256i g1 = _mm256_i32gather_epi32(img, _mm256_add_epi32(base, stride), 1);
+    const __m256i g2 = _mm256_i32gather_epi32(img, _mm256_add_epi32(base, _mm256_add_epi32(stride, stride)), 1);
+    const __m256i g3 = _mm256_i32gather_epi32(img, _mm256_add_epi32(base, _mm256_mullo_epi32(stride, _mm256_set1_epi32(3))), 1);
+    auto byte = [&](__m256i g, int k) {
+      return _mm256_cvtepi32_ps(_mm256_and_si256(k == 0 ? g : _mm256_srli_epi32(g, 8 * k), bytemask));
+    };
+    // p_rc: row y0 - 1 + r, column x0 - 1 + c.
+    const __m256 p01 = byte(g0, 1), p02 = byte(g0, 2);
+    const __m256 p10 = byte(g1, 0), p11 = byte(g1, 1), p12 = byte(g1, 2), p13 = byte(g1, 3);
+    const __m256 p20 = byte(g2, 0), p21 = byte(g2, 1), p22 = byte(g2, 2), p23 = byte(g2, 3);
+    const __m256 p31 = byte(g3, 1), p32 = byte(g3, 2);
     const __m256 w11 = _mm256_mul_ps(ax, ay), w01 = _mm256_sub_ps(ax, w11), w10 = _mm256_sub_ps(ay, w11);
     const __m256 w00 = _mm256_sub_ps(_mm256_sub_ps(one, ax), w10);
-    auto tap = [&](int k) {
-      const __m256 a = _mm256_i32gather_ps(I + k, idx, 4), b = _mm256_i32gather_ps(I + 3 + k, idx, 4);
-      const __m256 c = _mm256_i32gather_ps(I + k, idx10, 4), d = _mm256_i32gather_ps(I + 3 + k, idx10, 4);
+    auto blend = [&](__m256 a, __m256 b, __m256 c, __m256 d) {
       return _mm256_fmadd_ps(w00, a, _mm256_fmadd_ps(w01, b, _mm256_fmadd_ps(w10, c, _mm256_mul_ps(w11, d))));
     };
-    const __m256 s = _mm256_and_ps(in, tap(0));
+    const __m256 s = _mm256_and_ps(in, blend(p11, p12, p21, p22));
     const __m256 Iref = Load(w.intensity + i, lanes, full);
     const __m256 e = _mm256_and_ps(in, _mm256_sub_ps(_mm256_fmadd_ps(gain, s, bias), Iref));
     Store(w.residual + i, e, lanes, full);
     Store(w.sample + i, s, lanes, full);
     if (w.esm) {
-      const __m256 gu = _mm256_mul_ps(gain, tap(1)), gv = _mm256_mul_ps(gain, tap(2));
+      const __m256 hg = _mm256_mul_ps(half, gain);
+      const __m256 gu = _mm256_mul_ps(hg, blend(_mm256_sub_ps(p12, p10), _mm256_sub_ps(p13, p11), _mm256_sub_ps(p22, p20),
+                                                _mm256_sub_ps(p23, p21)));
+      const __m256 gv = _mm256_mul_ps(hg, blend(_mm256_sub_ps(p21, p01), _mm256_sub_ps(p22, p02), _mm256_sub_ps(p31, p11),
+                                                _mm256_sub_ps(p32, p12)));
       // a = [gu gv] d(u,v)/dP' with du/dP' = fx/z (1, 0, -x/z), dv/dP' = fy/z (0, 1, -y/z).
       const __m256 fgu = _mm256_mul_ps(_mm256_mul_ps(fx, iz), gu), fgv = _mm256_mul_ps(_mm256_mul_ps(fy, iz), gv);
       const __m256 a0 = fgu, a1 = fgv;

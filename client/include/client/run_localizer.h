@@ -29,6 +29,13 @@ struct LocalizeOptions {
   bool stereo = false;         // register the right images too
   int max_frames = 0;          // 0 = all
   double wait_s = 20;          // for the first spheres
+  // How long a frame waits for the nearest sphere's decoding when only farther ones are ready
+  // (SphereStreamer::WaitForNearest). Default 0.1 s; 0 never waits.
+  double nearest_wait_s = 0.1;
+  // A converged registration with a residual MAD above mad_gate x the running mean of the
+  // tracked frames' is not taken at once: the other motion hypotheses are tried and the lowest
+  // MAD kept. Default 2 (a wrong minimum measured at 18 against a typical 6-8).
+  double mad_gate = 2.0;
   int levels = 3;              // pyramid levels of the current frame
   localizer::RegistrationOptions registration = [] {
     localizer::RegistrationOptions r;
@@ -52,6 +59,7 @@ struct FrameResult {
   std::vector<int> iterations;
   int hypotheses = 1;
   std::string rejected;        // why a registration's pose was not taken
+  std::string fallback;        // which fallback gave the pose (e.g. one sphere alone), if any
   bool odometry = false;       // the previous frame was a reference
   double ms = 0;
   // Where the frame's time went. First core: registration (all hypotheses), then waiting for the
@@ -59,6 +67,7 @@ struct FrameResult {
   // loading the next frame (images, pyramids).
   double register_ms = 0, wait_ms = 0;
   double odometry_ms = 0, load_next_ms = 0;
+  double sphere_wait_ms = 0;  // waiting for the nearest sphere's decoding (before registration)
   localizer::SE3d predicted, estimate;  // T_world_camera
   bool tracked() const { return status == "converged"; }
 };
@@ -68,6 +77,7 @@ struct LocalizeSummary {
   int converged = 0, failed = 0, no_sphere = 0;
   double total_ms = 0;  // registration loop, summed over frames
   double register_ms = 0, wait_ms = 0, odometry_ms = 0, load_next_ms = 0;  // summed over frames
+  double sphere_wait_ms = 0;                                               // summed over frames
   double wall_s = 0;
 };
 

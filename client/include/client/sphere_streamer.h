@@ -41,6 +41,8 @@ struct StreamerCounters {
   int64_t hits = 0;        // Nearest(): the nearest held sphere was decoded
   int64_t misses = 0;      // Nearest(): a nearer sphere was held but not decoded yet (a farther one served)
   int64_t stalls = 0;      // Nearest(): nothing usable within the distance asked
+  int64_t nearest_waits = 0;      // WaitForNearest() calls that had to wait
+  double nearest_wait_ms = 0;     // time spent in them
   int64_t bytes_received = 0;
   int64_t spheres_received = 0;   // full level
   int64_t salient_received = 0;   // salient-only level
@@ -70,6 +72,11 @@ class SphereStreamer {
   std::vector<std::shared_ptr<const ReadySphere>> Nearest(const Eigen::Vector3d& position, int k, double max_distance);
   // Blocks until Nearest(position, 1, max_distance) would return a sphere, or the timeout.
   bool WaitUntilReady(const Eigen::Vector3d& position, double max_distance, double timeout_s);
+  // Blocks while the nearest sphere held (full level, within max_distance) is not decoded yet
+  // but a farther one is, at most timeout_s: registering against a farther sphere because the
+  // decoder is a sphere behind costs accuracy (measured: 0.4 m jumps when the localiser ran
+  // ahead of the decoder). Returns true when the nearest held sphere is decoded or none is held.
+  bool WaitForNearest(const Eigen::Vector3d& position, double max_distance, double timeout_s);
 
   StreamerCounters counters() const;
   // The stream's error, OK while it runs.

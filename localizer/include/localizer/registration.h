@@ -9,11 +9,12 @@
 // residuals, medians from histograms as in 6.1) and a Jacobian that is either the reference-side one,
 // precomputed once (inverse compositional), or the ESM mean of the reference-side and current-side
 // Jacobians (Malis 2004; Meilland 2010). The pose is updated on the right: T <- T * exp(delta).
-// Coarse to fine over the pyramid, 8 / 5 / 3 iterations by default (coarsest first), stopping
-// early on a small update.
+// Coarse to fine over the pyramid, 3 / 5 / 8 iterations by default (coarsest first, as in the
+// paper), stopping early on a small update.
 //
 // Thread-safety: a RegistrationReference and a CurrentFrame are immutable once built and may be
-// shared; Register() allocates its scratch once per call and is reentrant.
+// shared; Register() is reentrant and keeps its scratch buffers per thread (no allocation per
+// call once warm).
 
 #include <array>
 #include <vector>
@@ -29,18 +30,25 @@ enum class RobustLoss { kHuber, kTukey };
 enum class JacobianMode { kInverseCompositional, kEsm };
 
 struct RegistrationOptions {
-  // Iterations per level, finest level first (level 0, 1, 2). Default {3, 5, 8}.
-  std::vector<int> iterations = {3, 5, 8};
+  // Iterations per level, finest level first (level 0, 1, 2); levels beyond the list use its last
+  // value. Default {8, 5, 3}: the paper's "3, 5, 8 iterations ... (from coarse to fine)" (6.3.3).
+  std::vector<int> iterations = {8, 5, 3};
   // Salient points used per level, finest first: the N most salient of the reference's points
   // that project into the current camera at the pose the level starts from (with a margin of
   // 10% of the image), so that a pinhole camera that sees a sixth of a sphere still gets N useful
-  // points. Levels beyond the list use its last value. Default 60,000 on every level (the paper).
-  std::vector<size_t> max_points = {60000};
+  // points. Levels beyond the list use its last value. Default {60000, 15000, 3750}: the paper's
+  // 60,000 salient pixels at full resolution, the same fraction of each coarser level's pixels
+  // (a level has a quarter of the pixels of the one below; more reference points than the
+  // current level has pixels add cost, not information).
+  std::vector<size_t> max_points = {60000, 15000, 3750};
   RobustLoss loss = RobustLoss::kHuber;
   JacobianMode jacobian = JacobianMode::kEsm;
-  // Stop a level when the update is below these (metres, radians). Default 1e-5 / 1e-5.
-  double min_translation_step = 1e-5;
-  double min_rotation_step = 1e-5;
+  // Stop a level when the update is below these (metres, radians). Default 2e-4 m / 2e-5 rad:
+  // about a hundredth of a pixel at f = 600 px and 10 m. Near the solution the robust reweighting
+  // (IRLS) converges linearly, about 0.6x per iteration on the paper's configuration, so the steps
+  // go on shrinking below the registration's accuracy (~1 mm there) without changing it.
+  double min_translation_step = 2e-4;
+  double min_rotation_step = 2e-5;
   // The result is converged when the finest level's last update is below these. Default
   // 1e-3 m and 1e-3 rad (the update is still shrinking then; the early stop above ends sooner).
   double converged_translation = 1e-3;
@@ -107,8 +115,12 @@ class CurrentFrame {
  public:
   struct Level {
     CameraModel camera;
-    // Interleaved (I, dI/du, dI/dv) per pixel, row-major: one bilinear lookup gives the
-    // intensity and its gradient (central differences, intensity units per pixel).
+    ImageU8 grey;  // the level's intensity
+    // Spheres only: interleaved (I, dI/du, dI/dv) per pixel, row-major, so that one bilinear
+    // lookup gives the intensity and its gradient (central differences, intensity units per
+    // pixel) with the horizontal wrap. Pinholes compute the same from `grey`'s 4x4 neighbourhood
+    // of the tap (a byte per pixel stays in cache; twelve bytes did not), and use only the
+    // interior (a pixel from the border).
     std::vector<float> igg;
     // Interleaved (D, dD/du, dD/dv) of the current depth (metres; range for spheres, z for
     // pinholes), empty without depth. D = 0 marks unknown depth and depth edges (> 5% jumps).

@@ -46,6 +46,10 @@ struct BuildOptions {
     // still move by ~1 mm after 10 iterations at full resolution).
     r.converged_translation = 5e-3;
     r.converged_rotation = 2e-3;
+    // Iterate to 10 um / 1e-5 rad: the map's accuracy is worth the time (the localiser's
+    // default stops at 0.2 mm).
+    r.min_translation_step = 1e-5;
+    r.min_rotation_step = 1e-5;
     return r;
   }();
   // lambda of eq. (12), intensity units: a new key sphere when the frame's residual MAD against
