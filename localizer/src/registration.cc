@@ -415,13 +415,19 @@ void SelectVisible(const RegistrationReference::Level& ref, const CameraModel& c
   if (out->size() > budget) {
     // Ranks are the positions in the level's saliency order: distinct, but not below n (the
     // order's pixels without depth are not among the points).
+    // One bit per rank; the threshold is where the count of set bits reaches the budget.
     uint32_t max_rank = 0;
     for (uint32_t i : *out) max_rank = std::max(max_rank, ref.rank[i]);
-    thread_local std::vector<uint8_t> seen;
-    seen.assign(size_t(max_rank) + 1, 0);
-    for (uint32_t i : *out) seen[ref.rank[i]] = 1;
-    size_t kept = 0, threshold = 0;
-    while (threshold < seen.size() && kept < budget) kept += seen[threshold++];
+    thread_local std::vector<uint64_t> seen;
+    seen.assign(size_t(max_rank) / 64 + 1, 0);
+    for (uint32_t i : *out) seen[ref.rank[i] >> 6] |= uint64_t(1) << (ref.rank[i] & 63);
+    size_t kept = 0, word = 0;
+    while (word < seen.size() && kept + size_t(__builtin_popcountll(seen[word])) < budget) kept += __builtin_popcountll(seen[word++]);
+    size_t threshold = 64 * word;  // ranks below: `kept` points
+    for (uint64_t bits = word < seen.size() ? seen[word] : 0; bits && kept < budget; bits &= bits - 1) {
+      threshold = 64 * word + size_t(__builtin_ctzll(bits)) + 1;
+      ++kept;
+    }
     size_t m = 0;
     for (uint32_t i : *out) {
       if (ref.rank[i] < threshold) (*out)[m++] = i;

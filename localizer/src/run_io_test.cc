@@ -10,6 +10,23 @@ namespace {
 using ::spheremap::testing::StatusIs;
 using ::spheremap::testing::TempDir;
 
+// ToGrey is OpenCV's RGB2GRAY: BT.601 weights in fixed point, within one grey level of
+// (4899 R + 9617 G + 1868 B + 8192) >> 14 (OpenCV's vector path rounds its own way).
+TEST(RunIo, ToGreyIsTheFixedPointFormula) {
+  ImageU8 rgb(67, 31, 3);
+  uint32_t state = 12345;
+  for (auto& b : rgb.data) {
+    state = state * 1664525u + 1013904223u;
+    b = uint8_t(state >> 24);
+  }
+  const ImageU8 g = ToGrey(rgb);
+  ASSERT_EQ(g.channels, 1);
+  for (size_t i = 0; i < g.data.size(); ++i) {
+    const uint8_t* p = &rgb.data[3 * i];
+    ASSERT_NEAR(int(g.data[i]), (p[0] * 4899 + p[1] * 9617 + p[2] * 1868 + 8192) >> 14, 1) << i;
+  }
+}
+
 TEST(Tum, TrajectoryRoundTrips) {
   TempDir dir;
   std::vector<TimedPose> poses;
