@@ -77,47 +77,70 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
   std::vector<float> jac[6];
   idx.reserve(I.pixels());
   for (auto& j : jac) j.reserve(I.pixels());
+  // dI/dxi for the right-perturbed reference point P -> exp(xi) P, dP/dxi = [I | -hat(P)]:
+  // J = [gP, P x gP] with gP = [gu gv] d(u, v)/dP.
+  auto push = [&](int x, int y, float gpx, float gpy, float gpz, float X, float Y, float Z) {
+    idx.push_back(uint32_t(y) * w + x);
+    jac[0].push_back(std::abs(gpx));
+    jac[1].push_back(std::abs(gpy));
+    jac[2].push_back(std::abs(gpz));
+    jac[3].push_back(std::abs(Y * gpz - Z * gpy));
+    jac[4].push_back(std::abs(Z * gpx - X * gpz));
+    jac[5].push_back(std::abs(X * gpy - Y * gpx));
+  };
+  const float fx = float(cam.fx), fy = float(cam.fy), cx = float(cam.cx), cy = float(cam.cy);
   for (int y = 1; y < h - 1; ++y) {
+    const uint8_t* row = &I.data[size_t(y) * w];
+    const uint8_t* up = row - w;
+    const uint8_t* dn = row + w;
+    const float* drow = &D.data[size_t(y) * w];
     for (int x = 0; x < w; ++x) {
       if (!wrap && (x == 0 || x == w - 1)) continue;
-      const float z = D.at(x, y);
+      const float z = drow[x];
       if (!(z > 0)) continue;
       const int xl = x == 0 ? w - 1 : x - 1, xr = x == w - 1 ? 0 : x + 1;
-      const double gu = 0.5 * (int(I.at(xr, y)) - int(I.at(xl, y)));
-      const double gv = 0.5 * (int(I.at(x, y + 1)) - int(I.at(x, y - 1)));
+      const float gu = 0.5f * float(int(row[xr]) - int(row[xl]));
+      const float gv = 0.5f * float(int(dn[x]) - int(up[x]));
       if (gu == 0 && gv == 0) continue;
+      if (!wrap) {
+        // Pinhole: P = z ((x - cx) / fx, (y - cy) / fy, 1), du/dP = fx / z (1, 0, -X / z), ...
+        const float X = (float(x) - cx) / fx * z, Y = (float(y) - cy) / fy * z, iz = 1.f / z;
+        const float a = gu * fx * iz, b = gv * fy * iz;
+        push(x, y, a, b, -(a * X + b * Y) * iz, X, Y, z);
+        continue;
+      }
       const Eigen::Vector3d P = cam.Unproject(x, y, z);
-      if (cam.kind == CameraKind::kEquirectangular && std::hypot(P.x(), P.z()) < 1e-6) continue;
-      // dI/dxi for the right-perturbed reference point P -> exp(xi) P: dP/dxi = [I | -hat(P)].
-      const Eigen::RowVector2d g(gu, gv);
-      const Eigen::RowVector3d gP = g * ProjectionJacobian(cam, P);
-      Eigen::Matrix<double, 1, 6> J;
-      J.head<3>() = gP;
-      J.tail<3>() = -gP * SE3d::hat(P);
-      idx.push_back(uint32_t(y) * w + x);
-      for (int k = 0; k < 6; ++k) jac[k].push_back(float(std::abs(J[k])));
+      if (std::hypot(P.x(), P.z()) < 1e-6) continue;
+      const Eigen::RowVector3d gP = Eigen::RowVector2d(gu, gv) * ProjectionJacobian(cam, P);
+      push(x, y, float(gP[0]), float(gP[1]), float(gP[2]), float(P.x()), float(P.y()), float(P.z()));
     }
   }
   const size_t n = idx.size(), want = std::min(max_count, n);
   if (want == 0) return {};
-  // Per DoF, the candidates ranked by |J_k|; only the head of each list can ever be taken.
-  // Keys are (inverted float bits of |J_k|) << 32 | candidate: sorting the 64-bit keys ascending
-  // ranks by |J_k| descending with ties by position, on contiguous integers (measured ~4x faster
-  // than an indirect comparator).
-  const size_t head = std::min(n, want);
+  // Per DoF, the candidates ranked by |J_k| (descending; ties by position) with a counting sort
+  // on the top 16 bits of the float (sign, exponent and 7 mantissa bits: |J| >= 0, so the bits
+  // order like the values), which ranks exactly but within buckets of under 1% of the value.
+  // Linear in the candidates; only the first `want` of each list can ever be taken. (Measured on
+  // 640x480 RGB-D frames: nth_element + sort of 64-bit keys took most of the frame's 58 ms.)
+  constexpr size_t kBuckets = 1 << 16;
   std::vector<uint32_t> ranked[6];
-  std::vector<uint64_t> keys(n);
+  std::vector<uint32_t> start(kBuckets + 1);
+  std::vector<uint16_t> bucket(n);
   for (int k = 0; k < 6; ++k) {
     const auto& jk = jac[k];
+    std::fill(start.begin(), start.end(), 0);
     for (size_t c = 0; c < n; ++c) {
       uint32_t bits;
-      std::memcpy(&bits, &jk[c], 4);  // |J| >= 0: the float bits order like the values
-      keys[c] = (uint64_t(~bits) << 32) | c;
+      std::memcpy(&bits, &jk[c], 4);
+      bucket[c] = static_cast<uint16_t>(0xFFFFu - (bits >> 16));  // larger |J| first
+      ++start[bucket[c] + 1];
     }
-    if (head < n) std::nth_element(keys.begin(), keys.begin() + head, keys.end());
-    std::sort(keys.begin(), keys.begin() + head);
-    ranked[k].resize(head);
-    for (size_t c = 0; c < head; ++c) ranked[k][c] = static_cast<uint32_t>(keys[c] & 0xffffffffu);
+    for (size_t b = 1; b <= kBuckets; ++b) start[b] += start[b - 1];
+    ranked[k].resize(want);
+    for (size_t c = 0; c < n; ++c) {
+      const uint32_t pos = start[bucket[c]]++;
+      if (pos < want) ranked[k][pos] = static_cast<uint32_t>(c);
+    }
   }
   std::vector<uint8_t> taken(n, 0);
   std::vector<uint32_t> order;

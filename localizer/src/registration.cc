@@ -561,10 +561,27 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
     const std::vector<float> igg = InterleavedWithGradient(lv.intensity, wrap);  // (I, dI/du, dI/dv)
     // In raster order: the sum does not care about the order, and warped neighbours then read
     // neighbouring memory of the current image (measured: warp 13.8 -> 5.8 ms).
-    std::vector<std::pair<uint32_t, uint32_t>> chosen(n);  // (pixel, rank)
-    for (size_t k = 0; k < n; ++k) chosen[k] = {lv.saliency[k], uint32_t(k)};
-    std::sort(chosen.begin(), chosen.end());
+    // Raster order from a bitmap of the chosen pixels (linear; no sort), ranks kept per pixel.
+    const size_t npix = size_t(cam.width) * cam.height;
+    thread_local std::vector<uint64_t> bits;
+    thread_local std::vector<uint32_t> rank_of;
+    bits.assign(npix / 64 + 1, 0);
+    rank_of.resize(npix);
     for (size_t k = 0; k < n; ++k) {
+      const uint32_t p = lv.saliency[k];
+      if (p >= npix) return absl::InvalidArgumentError("registration: a saliency index is outside its level");
+      bits[p >> 6] |= uint64_t(1) << (p & 63);
+      rank_of[p] = uint32_t(k);
+    }
+    std::vector<std::pair<uint32_t, uint32_t>> chosen;  // (pixel, rank) in raster order
+    chosen.reserve(n);
+    for (size_t wd = 0; wd < bits.size(); ++wd) {
+      for (uint64_t b = bits[wd]; b; b &= b - 1) {
+        const uint32_t p = uint32_t(64 * wd + size_t(__builtin_ctzll(b)));
+        chosen.push_back({p, rank_of[p]});
+      }
+    }
+    for (size_t k = 0; k < chosen.size(); ++k) {
       const uint32_t idx = chosen[k].first;
       const int x = static_cast<int>(idx % cam.width), y = static_cast<int>(idx / cam.width);
       const float d = lv.depth.at(x, y);
