@@ -130,6 +130,20 @@ std::vector<float> InterleavedWithGradient(const ImageU8& I, bool wrap) {
   return out;
 }
 
+// (dI/du, dI/dv) at one pixel: the value InterleavedWithGradient gives there.
+Eigen::RowVector2d PixelGradient(const ImageU8& I, int x, int y, bool wrap) {
+  const int w = I.width, h = I.height;
+  const uint8_t* row = &I.data[size_t(y) * w];
+  const uint8_t* up = &I.data[size_t(std::max(y - 1, 0)) * w];
+  const uint8_t* dn = &I.data[size_t(std::min(y + 1, h - 1)) * w];
+  const float vs = (y == 0 || y == h - 1) ? 1.f : 0.5f;
+  float gu;
+  if (x > 0 && x < w - 1) gu = 0.5f * (float(row[x + 1]) - float(row[x - 1]));
+  else if (wrap) gu = 0.5f * (float(row[(x + 1) % w]) - float(row[(x + w - 1) % w]));
+  else gu = x == 0 ? float(row[1]) - float(row[0]) : float(row[w - 1]) - float(row[w - 2]);
+  return Eigen::RowVector2d(gu, vs * (float(dn[x]) - float(up[x])));
+}
+
 // (D, dD/du, dD/dv) per pixel; pixels next to unknown depth or a depth edge (> 5%) get D = 0, so
 // that sampling never blends two surfaces.
 std::vector<float> DepthWithGradient(const ImageF& D, bool wrap) {
@@ -558,7 +572,6 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
     out.camera = cam;
     for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->reserve(n);
     for (auto& v : out.j) v.reserve(n);
-    const std::vector<float> igg = InterleavedWithGradient(lv.intensity, wrap);  // (I, dI/du, dI/dv)
     // In raster order: the sum does not care about the order, and warped neighbours then read
     // neighbouring memory of the current image (measured: warp 13.8 -> 5.8 ms).
     // Raster order from a bitmap of the chosen pixels (linear; no sort), ranks kept per pixel.
@@ -587,7 +600,10 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
       const float d = lv.depth.at(x, y);
       if (!(d > 0)) continue;
       const Eigen::Vector3d P = cam.Unproject(x, y, d);
-      const Eigen::RowVector3d a = Eigen::RowVector2d(igg[3 * idx + 1], igg[3 * idx + 2]) * ProjectionJacobian(cam, P);
+      // The gradient at the pixel alone, as InterleavedWithGradient defines it (computing the
+      // whole level's gradient image cost more than the salient points: 25 MB at 2048x1024).
+      const Eigen::RowVector2d grad = PixelGradient(lv.intensity, x, y, wrap);
+      const Eigen::RowVector3d a = grad * ProjectionJacobian(cam, P);
       const Eigen::Vector3d rot = P.cross(a.transpose());
       out.x.push_back(float(P.x()));
       out.y.push_back(float(P.y()));

@@ -39,7 +39,10 @@ struct LocalizeOptions {
   int levels = 3;              // pyramid levels of the current frame
   localizer::RegistrationOptions registration = [] {
     localizer::RegistrationOptions r;
-    r.iterations = {10, 10, 15};
+    // Finest first: 10 at the coarsest level (1 m steps between 10 Hz frames at 10 m/s need
+    // them; the paper's 3 there lost the demo), 5 and 5 above (the demo's ATE as with 10/10/15,
+    // registration 17 -> 13.5 ms per frame).
+    r.iterations = {5, 5, 10};
     r.loss = localizer::RobustLoss::kTukey;
     r.affine_brightness = true;  // the map was captured under other light
     // Converged when the last update is below 2 mm (the default 1 mm declared one frame of the
