@@ -39,10 +39,11 @@ struct LocalizeOptions {
   int levels = 3;              // pyramid levels of the current frame
   localizer::RegistrationOptions registration = [] {
     localizer::RegistrationOptions r;
-    // Finest first: 10 at the coarsest level (1 m steps between 10 Hz frames at 10 m/s need
-    // them; the paper's 3 there lost the demo), 5 and 5 above (the demo's ATE as with 10/10/15,
-    // registration 17 -> 13.5 ms per frame).
-    r.iterations = {5, 5, 10};
+    // Finest first. The paper's 3/5/8 (coarse to fine) assumes a high frame rate: with 1 m steps
+    // between 10 Hz frames it lost the demo. 5/5/10 keeps the big demo's ATE (registration 17 ->
+    // 13.5 ms per frame) but lost frames of the small CLI demo, whose map is 19 cm off; 10/10/15
+    // held on every run measured.
+    r.iterations = {10, 10, 15};
     r.loss = localizer::RobustLoss::kTukey;
     r.affine_brightness = true;  // the map was captured under other light
     // Converged when the last update is below 2 mm (the default 1 mm declared one frame of the
