@@ -136,8 +136,11 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
       ++start[bucket[c] + 1];
     }
     for (size_t b = 1; b <= kBuckets; ++b) start[b] += start[b - 1];
+    // Buckets past the one that completes `want` are never placed (most candidates).
+    const uint16_t last = static_cast<uint16_t>(std::upper_bound(start.begin(), start.end(), uint32_t(want - 1)) - start.begin() - 1);
     ranked[k].resize(want);
     for (size_t c = 0; c < n; ++c) {
+      if (bucket[c] > last) continue;
       const uint32_t pos = start[bucket[c]]++;
       if (pos < want) ranked[k][pos] = static_cast<uint32_t>(c);
     }

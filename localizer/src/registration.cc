@@ -594,12 +594,33 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
         chosen.push_back({p, rank_of[p]});
       }
     }
+    // Spheres: the ray's sines and cosines per column and row, as CameraModel::Ray computes them
+    // (the same values; sincos per point was a tenth of a sphere's decode).
+    thread_local std::vector<double> sin_lon, cos_lon, sin_lat, cos_lat;
+    if (wrap) {
+      sin_lon.resize(cam.width);
+      cos_lon.resize(cam.width);
+      sin_lat.resize(cam.height);
+      cos_lat.resize(cam.height);
+      for (int u = 0; u < cam.width; ++u) {
+        const double lon = 2.0 * M_PI * (u + 0.5) / cam.width - M_PI;
+        sin_lon[u] = std::sin(lon);
+        cos_lon[u] = std::cos(lon);
+      }
+      for (int v = 0; v < cam.height; ++v) {
+        const double lat = M_PI / 2.0 - M_PI * (v + 0.5) / cam.height;
+        sin_lat[v] = std::sin(lat);
+        cos_lat[v] = std::cos(lat);
+      }
+    }
     for (size_t k = 0; k < chosen.size(); ++k) {
       const uint32_t idx = chosen[k].first;
       const int x = static_cast<int>(idx % cam.width), y = static_cast<int>(idx / cam.width);
       const float d = lv.depth.at(x, y);
       if (!(d > 0)) continue;
-      const Eigen::Vector3d P = cam.Unproject(x, y, d);
+      const Eigen::Vector3d P =
+          wrap ? Eigen::Vector3d(cos_lat[y] * sin_lon[x], -sin_lat[y], cos_lat[y] * cos_lon[x]) * double(d)
+               : cam.Unproject(x, y, d);
       // The gradient at the pixel alone, as InterleavedWithGradient defines it (computing the
       // whole level's gradient image cost more than the salient points: 25 MB at 2048x1024).
       const Eigen::RowVector2d grad = PixelGradient(lv.intensity, x, y, wrap);
