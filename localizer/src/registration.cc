@@ -657,10 +657,9 @@ Result<CurrentFrame> CurrentFrame::Build(const ImageU8& image, const CameraModel
   for (int l = 0; l < levels; ++l) {
     Level lv;
     lv.camera = camera.AtLevel(l);
-    if (l > 0) grey = Downsample(grey, wrap);
     // Spheres sample a float (I, dI/du, dI/dv) image (wrapping); pinholes the grey level itself.
-    if (wrap) lv.igg = InterleavedWithGradient(grey, wrap);
-    lv.grey = grey;
+    lv.grey = l == 0 ? std::move(grey) : Downsample(f.levels_.back().grey, wrap);
+    if (wrap) lv.igg = InterleavedWithGradient(lv.grey, wrap);
     if (depth) {
       if (l > 0) d = DownsampleDepth(d);
       lv.dgg = DepthWithGradient(d, wrap);
