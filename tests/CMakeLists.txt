@@ -18,6 +18,7 @@ endif()
 spheremap_add_test(NAME tests/courtyard_registration_test SRCS courtyard_registration_test.cc
                    LINK spheremap::localizer NEEDS_SHARED_DATA)
 spheremap_add_test(NAME tests/rgbd_odometry_test SRCS rgbd_odometry_test.cc LINK spheremap::localizer NEEDS_SHARED_DATA)
+spheremap_add_test(NAME tests/courtyard_mapping_test SRCS courtyard_mapping_test.cc LINK spheremap::localizer NEEDS_SHARED_DATA)
 
 # Python tests (Debian's python3-grpcio and python3-protobuf): the wire API from another
 # language, the deploy/ unit and config, and the end-to-end localisation against a served map.

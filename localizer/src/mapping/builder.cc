@@ -36,6 +36,7 @@ struct Key {
   PreparedSphere prepared;
   std::optional<RegistrationReference> reference;  // kept for the current key only
   SphereFeatures features;
+  bool features_done = false;  // features computed (at key creation with loops on, else when needed)
 };
 
 struct GraphEdge {
@@ -80,8 +81,10 @@ class Builder {
 
  private:
   Result<std::optional<FrameData>> Load(int index);
-  RegistrationResult RegisterToKey(const Key& key, const CurrentFrame& cur, const SE3d& T_world_pred,
-                                   const SE3d& T_world_prev, bool cold) const;
+  RegistrationResult RegisterToKey(Key& key, const FrameData& f, const SE3d& T_world_pred, const SE3d& T_world_prev,
+                                   bool cold);
+  // The key's SIFT features (computed once, when first needed).
+  const SphereFeatures& KeyFeatures(Key& key) const;
   // Converged with a residual MAD a correct registration has (a wrong local minimum converges too).
   bool Tracked(const RegistrationResult& r) const { return r.converged() && r.residual_mad <= o_.max_tracking_mad; }
   Status MakeKey(FrameData& f, const std::optional<GraphEdge>& edge);
@@ -97,6 +100,7 @@ class Builder {
   std::vector<Key> keys_;
   std::vector<GraphEdge> edges_;
   double lambda_ = 10;  // the MAD threshold in force
+  double typical_mad_ = 0;  // running mean of the tracked frames' residual MAD
 };
 
 Result<std::optional<FrameData>> Builder::Load(int index) {
@@ -129,8 +133,19 @@ Result<std::optional<FrameData>> Builder::Load(int index) {
   return std::optional<FrameData>(std::move(f));
 }
 
-RegistrationResult Builder::RegisterToKey(const Key& key, const CurrentFrame& cur, const SE3d& T_world_pred,
-                                          const SE3d& T_world_prev, bool cold) const {
+const SphereFeatures& Builder::KeyFeatures(Key& key) const {
+  if (!key.features_done) {
+    const ReferenceLevel& l0 = key.prepared.levels.at(0);
+    auto feats = ExtractFeatures(l0.intensity, l0.depth, run_.intrinsics.camera, o_.features);
+    if (feats.ok()) key.features = std::move(*feats);
+    key.features_done = true;
+  }
+  return key.features;
+}
+
+RegistrationResult Builder::RegisterToKey(Key& key, const FrameData& f, const SE3d& T_world_pred,
+                                          const SE3d& T_world_prev, bool cold) {
+  const CurrentFrame& cur = *f.current;
   std::vector<SE3d> hypotheses;
   if (cold) {
     // No motion prior: the vehicle moved forward (the sphere's z) by up to cold_start_max_step.
@@ -152,7 +167,24 @@ RegistrationResult Builder::RegisterToKey(const Key& key, const CurrentFrame& cu
   for (const SE3d& T_world_h : hypotheses) {
     RegistrationResult h = Register(*key.reference, cur, T_world_h.inverse() * key.T_world, o_.odometry);
     if (Better(h, best)) best = std::move(h);
-    if (!cold && Tracked(best)) break;
+    if (!cold && Tracked(best) && !(typical_mad_ > 0 && best.residual_mad > o_.mad_gate * typical_mad_)) break;
+  }
+  // No motion hypothesis gave a plausible registration (lost, or a MAD far above the recent
+  // frames': a wrong minimum converges too): the appearance gives one that assumes no motion
+  // model. SIFT of the frame against the key's, RANSAC + Horn on their 3-D points (as the loop
+  // candidates), then dense registration from there. A run that steps sideways without turning
+  // (courtyard_equirect_rgbd9's serpentine) needs it.
+  const bool implausible = !Tracked(best) || (typical_mad_ > 0 && best.residual_mad > o_.mad_gate * typical_mad_);
+  if (implausible && o_.appearance_hypothesis) {
+    auto frame_features = ExtractFeatures(f.grey, f.depth, run_.intrinsics.camera, o_.features);
+    if (frame_features.ok()) {
+      auto m = MatchFeatures(*frame_features, KeyFeatures(key), o_.loop_match);
+      if (m.ok()) {
+        // T_dst_src = T_key_frame; the registration wants T_frame_key.
+        RegistrationResult h = Register(*key.reference, cur, m->ransac.T_dst_src.inverse(), o_.odometry);
+        if (Better(h, best)) best = std::move(h);
+      }
+    }
   }
   return best;
 }
@@ -176,6 +208,7 @@ Status Builder::MakeKey(FrameData& f, const std::optional<GraphEdge>& edge) {
   if (o_.close_loops) {
     auto feats = ExtractFeatures(f.grey, f.depth, run_.intrinsics.camera, o_.features);
     if (feats.ok()) key.features = std::move(*feats);
+    key.features_done = true;
   }
   if (!keys_.empty()) keys_.back().reference.reset();  // only the current key is registered against
   keys_.push_back(std::move(key));
@@ -348,7 +381,7 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
     const int gap = f.index - prev->index;
     const SE3d step = SE3d::exp(velocity.log() * static_cast<double>(gap));
     const SE3d predicted = prev->T_world * step;
-    RegistrationResult r = RegisterToKey(keys_.back(), *f.current, predicted, prev->T_world, !have_velocity);
+    RegistrationResult r = RegisterToKey(keys_.back(), f, predicted, prev->T_world, !have_velocity);
     if ((!Tracked(r) || r.residual_mad > lambda_) && prev->index != keys_.back().frame) {
       // The MAD passed lambda (eq. 12), or the key is too far to register against: the previous
       // frame, the last one within lambda, becomes the new key sphere and this frame is
@@ -361,7 +394,7 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
       e.edge.information = EdgeInformation(EdgeCovariance(prev->against_key), e.edge.T_from_to.translation().norm(),
                                            o_.drift_translation, o_.drift_rotation);
       SM_RETURN_IF_ERROR(MakeKey(*prev, e));
-      r = RegisterToKey(keys_.back(), *f.current, predicted, prev->T_world, false);
+      r = RegisterToKey(keys_.back(), f, predicted, prev->T_world, false);
     }
     auto report = [&](const RegistrationResult& rr, const SE3d& T, bool key) {
       FrameReport fr;
@@ -386,6 +419,7 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
     }
     f.T_world = keys_.back().T_world * r.T_cur_ref.inverse();
     f.against_key = r;
+    typical_mad_ = typical_mad_ <= 0 ? r.residual_mad : 0.8 * typical_mad_ + 0.2 * r.residual_mad;
     velocity = SE3d::exp((prev->T_world.inverse() * f.T_world).log() / static_cast<double>(gap));
     have_velocity = true;
     ++s_.tracked;

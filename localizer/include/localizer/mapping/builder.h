@@ -61,6 +61,13 @@ struct BuildOptions {
   // A registration that converged with a larger MAD is a wrong minimum: the frame is not tracked.
   // Default 20.
   double max_tracking_mad = 20.0;
+  // A registration whose MAD is above mad_gate x the running mean of the tracked frames' is
+  // treated as a wrong minimum: the other hypotheses are tried, then (appearance_hypothesis) one
+  // from SIFT matches between the frame and the key (RANSAC + Horn), and the lowest MAD kept.
+  // Default 1.5 and true (courtyard_equirect_rgbd9: wrong minima at MAD 17 after 6-8 and at
+  // 13.75 after 8-10).
+  double mad_gate = 1.5;
+  bool appearance_hypothesis = true;
   // A new key sphere at the latest after this distance from the current one (metres; 0 = none).
   double max_key_distance = 0;
   // Without a motion prior (the first pair) the camera may have moved this far forward (metres).
