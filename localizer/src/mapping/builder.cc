@@ -81,8 +81,9 @@ class Builder {
 
  private:
   Result<std::optional<FrameData>> Load(int index);
+  // `appearance`: the appearance hypothesis may be tried (not while a nearer key can still be made).
   RegistrationResult RegisterToKey(Key& key, const FrameData& f, const SE3d& T_world_pred, const SE3d& T_world_prev,
-                                   bool cold);
+                                   bool cold, bool appearance);
   // The key's SIFT features (computed once, when first needed).
   const SphereFeatures& KeyFeatures(Key& key) const;
   // Converged with a residual MAD a correct registration has (a wrong local minimum converges too).
@@ -144,7 +145,7 @@ const SphereFeatures& Builder::KeyFeatures(Key& key) const {
 }
 
 RegistrationResult Builder::RegisterToKey(Key& key, const FrameData& f, const SE3d& T_world_pred,
-                                          const SE3d& T_world_prev, bool cold) {
+                                          const SE3d& T_world_prev, bool cold, bool appearance) {
   const CurrentFrame& cur = *f.current;
   std::vector<SE3d> hypotheses;
   if (cold) {
@@ -167,15 +168,15 @@ RegistrationResult Builder::RegisterToKey(Key& key, const FrameData& f, const SE
   for (const SE3d& T_world_h : hypotheses) {
     RegistrationResult h = Register(*key.reference, cur, T_world_h.inverse() * key.T_world, o_.odometry);
     if (Better(h, best)) best = std::move(h);
-    if (!cold && Tracked(best) && !(typical_mad_ > 0 && best.residual_mad > o_.mad_gate * typical_mad_)) break;
+    if (!cold && Tracked(best)) break;
   }
   // No motion hypothesis gave a plausible registration (lost, or a MAD far above the recent
-  // frames': a wrong minimum converges too): the appearance gives one that assumes no motion
-  // model. SIFT of the frame against the key's, RANSAC + Horn on their 3-D points (as the loop
+  // frames': a wrong minimum converges too), and no nearer key is left to try: the appearance
+  // gives a hypothesis that assumes no motion model. SIFT of the frame against the key's, RANSAC + Horn on their 3-D points (as the loop
   // candidates), then dense registration from there. A run that steps sideways without turning
   // (courtyard_equirect_rgbd9's serpentine) needs it.
   const bool implausible = !Tracked(best) || (typical_mad_ > 0 && best.residual_mad > o_.mad_gate * typical_mad_);
-  if (implausible && o_.appearance_hypothesis) {
+  if (implausible && appearance && o_.appearance_hypothesis) {
     auto frame_features = ExtractFeatures(f.grey, f.depth, run_.intrinsics.camera, o_.features);
     if (frame_features.ok()) {
       auto m = MatchFeatures(*frame_features, KeyFeatures(key), o_.loop_match);
@@ -381,7 +382,8 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
     const int gap = f.index - prev->index;
     const SE3d step = SE3d::exp(velocity.log() * static_cast<double>(gap));
     const SE3d predicted = prev->T_world * step;
-    RegistrationResult r = RegisterToKey(keys_.back(), f, predicted, prev->T_world, !have_velocity);
+    RegistrationResult r =
+        RegisterToKey(keys_.back(), f, predicted, prev->T_world, !have_velocity, prev->index == keys_.back().frame);
     if ((!Tracked(r) || r.residual_mad > lambda_) && prev->index != keys_.back().frame) {
       // The MAD passed lambda (eq. 12), or the key is too far to register against: the previous
       // frame, the last one within lambda, becomes the new key sphere and this frame is
@@ -394,7 +396,7 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
       e.edge.information = EdgeInformation(EdgeCovariance(prev->against_key), e.edge.T_from_to.translation().norm(),
                                            o_.drift_translation, o_.drift_rotation);
       SM_RETURN_IF_ERROR(MakeKey(*prev, e));
-      r = RegisterToKey(keys_.back(), f, predicted, prev->T_world, false);
+      r = RegisterToKey(keys_.back(), f, predicted, prev->T_world, false, true);
     }
     auto report = [&](const RegistrationResult& rr, const SE3d& T, bool key) {
       FrameReport fr;

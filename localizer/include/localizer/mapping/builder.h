@@ -62,8 +62,9 @@ struct BuildOptions {
   // Default 20.
   double max_tracking_mad = 20.0;
   // A registration whose MAD is above mad_gate x the running mean of the tracked frames' is
-  // treated as a wrong minimum: the other hypotheses are tried, then (appearance_hypothesis) one
-  // from SIFT matches between the frame and the key (RANSAC + Horn), and the lowest MAD kept.
+  // treated as a wrong minimum: once no nearer key can be made (eq. 12's re-registration against
+  // the previous frame came first), a hypothesis from SIFT matches between the frame and the key
+  // (RANSAC + Horn) is registered too (appearance_hypothesis) and the lower MAD kept.
   // Default 1.5 and true (courtyard_equirect_rgbd9: wrong minima at MAD 17 after 6-8 and at
   // 13.75 after 8-10).
   double mad_gate = 1.5;
