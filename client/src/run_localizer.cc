@@ -161,6 +161,11 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
           }
         }
       }
+      // A converged registration whose residual MAD is far above the recent frames' is a wrong
+      // minimum more often than not (5.4's divergence test).
+      const auto implausible = [&](const localizer::RegistrationResult& x) {
+        return !x.converged() || (typical_mad > 0 && x.residual_mad > o.mad_gate * typical_mad);
+      };
       localizer::RegistrationResult r;
       int tried = 0;
       for (const SE3d& hypothesis : hypotheses) {
@@ -171,18 +176,11 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
                             (h.converged() == r.converged() && h.status != localizer::RegistrationStatus::kFailed &&
                              h.residual_mad < r.residual_mad);
         if (better) r = std::move(h);
-        // A converged registration whose residual MAD is far above the recent frames' is a
-        // wrong minimum more often than not (5.4's divergence test): try the other hypotheses
-        // and keep the best.
-        const bool plausible = typical_mad <= 0 || r.residual_mad <= o.mad_gate * typical_mad;
-        if (first_converged_wins && r.converged() && plausible) break;
+        if (first_converged_wins && !implausible(r)) break;  // else the other hypotheses, the best kept
       }
       // Still no plausible result with two spheres: the map's two spheres may disagree there (a
       // map error of a few centimetres tears the stacked residuals apart). Each sphere alone,
       // from the prediction; the lowest MAD wins.
-      const auto implausible = [&](const localizer::RegistrationResult& x) {
-        return !x.converged() || (typical_mad > 0 && x.residual_mad > o.mad_gate * typical_mad);
-      };
       if (refs.size() > 1 && implausible(r)) {
         for (size_t k = 0; k < refs.size(); ++k) {
           std::vector<localizer::ReferenceInput> one = {inputs[k]};

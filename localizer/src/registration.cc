@@ -99,13 +99,26 @@ inline bool SampleGrey3(const uint8_t* img, int w, int h, float u, float v, floa
   return true;
 }
 
+// (dI/du, dI/dv) at one pixel: central differences, one-sided at the borders (wrapping
+// horizontally for spheres). InterleavedWithGradient gives the same values for every pixel.
+Eigen::RowVector2d PixelGradient(const ImageU8& I, int x, int y, bool wrap) {
+  const int w = I.width, h = I.height;
+  const uint8_t* row = &I.data[size_t(y) * w];
+  const uint8_t* up = &I.data[size_t(std::max(y - 1, 0)) * w];
+  const uint8_t* dn = &I.data[size_t(std::min(y + 1, h - 1)) * w];
+  const float vs = (y == 0 || y == h - 1) ? 1.f : 0.5f;
+  float gu;
+  if (x > 0 && x < w - 1) gu = 0.5f * (float(row[x + 1]) - float(row[x - 1]));
+  else if (wrap) gu = 0.5f * (float(row[(x + 1) % w]) - float(row[(x + w - 1) % w]));
+  else gu = x == 0 ? float(row[1]) - float(row[0]) : float(row[w - 1]) - float(row[w - 2]);
+  return Eigen::RowVector2d(gu, vs * (float(dn[x]) - float(up[x])));
+}
+
 // (I, dI/du, dI/dv) per pixel in one pass: central differences, one-sided at the borders
 // (wrapping horizontally for spheres). The interior of each row has no branch.
 std::vector<float> InterleavedWithGradient(const ImageU8& I, bool wrap) {
   const int w = I.width, h = I.height;
-  std::vector<float> out;
-  out.reserve(size_t(w) * h * 3);
-  out.resize(size_t(w) * h * 3);
+  std::vector<float> out(size_t(w) * h * 3);
   for (int y = 0; y < h; ++y) {
     const uint8_t* row = &I.data[size_t(y) * w];
     const uint8_t* up = &I.data[size_t(std::max(y - 1, 0)) * w];
@@ -119,29 +132,13 @@ std::vector<float> InterleavedWithGradient(const ImageU8& I, bool wrap) {
       o[3 * x + 2] = vs * (float(dn[x]) - float(up[x]));
     }
     for (int x : {0, w - 1}) {
-      float gu;
-      if (wrap) gu = 0.5f * (float(row[(x + 1) % w]) - float(row[(x + w - 1) % w]));
-      else gu = x == 0 ? float(row[1]) - float(row[0]) : float(row[w - 1]) - float(row[w - 2]);
+      const Eigen::RowVector2d g = PixelGradient(I, x, y, wrap);
       o[3 * x] = float(row[x]);
-      o[3 * x + 1] = gu;
-      o[3 * x + 2] = vs * (float(dn[x]) - float(up[x]));
+      o[3 * x + 1] = float(g[0]);
+      o[3 * x + 2] = float(g[1]);
     }
   }
   return out;
-}
-
-// (dI/du, dI/dv) at one pixel: the value InterleavedWithGradient gives there.
-Eigen::RowVector2d PixelGradient(const ImageU8& I, int x, int y, bool wrap) {
-  const int w = I.width, h = I.height;
-  const uint8_t* row = &I.data[size_t(y) * w];
-  const uint8_t* up = &I.data[size_t(std::max(y - 1, 0)) * w];
-  const uint8_t* dn = &I.data[size_t(std::min(y + 1, h - 1)) * w];
-  const float vs = (y == 0 || y == h - 1) ? 1.f : 0.5f;
-  float gu;
-  if (x > 0 && x < w - 1) gu = 0.5f * (float(row[x + 1]) - float(row[x - 1]));
-  else if (wrap) gu = 0.5f * (float(row[(x + 1) % w]) - float(row[(x + w - 1) % w]));
-  else gu = x == 0 ? float(row[1]) - float(row[0]) : float(row[w - 1]) - float(row[w - 2]);
-  return Eigen::RowVector2d(gu, vs * (float(dn[x]) - float(up[x])));
 }
 
 // (D, dD/du, dD/dv) per pixel; pixels next to unknown depth or a depth edge (> 5%) get D = 0, so
@@ -472,14 +469,15 @@ class ResidualHistogram {
       // Round half away from zero (as lround), clamped first (NaN goes to the lowest bin).
       const float x = std::fmin(std::fmax(e[i] * kBinsPerUnit, float(-kHalf)), float(kHalf));
       ++c[static_cast<int>(x + (x >= 0.f ? 0.5f : -0.5f)) + kHalf];
+      ++n_;
     }
-    for (size_t i = 0; i < len; ++i) n_ += !valid || valid[i];
   }
   void Merge(const ResidualHistogram& o) {
     for (size_t b = 0; b < counts_.size(); ++b) counts_[b] += o.counts_[b];
     n_ += o.n_;
   }
   size_t size() const { return n_; }
+  double Median() const { return n_ == 0 ? 0.0 : double(MedianBin(counts_) - kHalf) / kBinsPerUnit; }
   MedianMad Get() const {
     MedianMad out;
     if (n_ == 0) return out;
@@ -537,8 +535,9 @@ MedianMad HistogramMedianMad(const std::vector<std::pair<const float*, size_t>>&
   // solution). The registration's photometric statistics fold the first histogram instead.
   ResidualHistogram h;
   for (const auto& [e, len] : spans) h.Add(e, nullptr, len);
-  MedianMad out = h.Get();
+  MedianMad out;
   if (h.size() == 0) return out;
+  out.median = h.Median();
   constexpr int kBins = ResidualHistogram::kBinsPerUnit, kHalf = ResidualHistogram::kHalf;
   thread_local std::vector<uint32_t> dev;
   dev.assign(2 * kHalf + 1, 0);

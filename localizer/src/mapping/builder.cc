@@ -172,9 +172,10 @@ RegistrationResult Builder::RegisterToKey(Key& key, const FrameData& f, const SE
   }
   // No motion hypothesis gave a plausible registration (lost, or a MAD far above the recent
   // frames': a wrong minimum converges too), and no nearer key is left to try: the appearance
-  // gives a hypothesis that assumes no motion model. SIFT of the frame against the key's, RANSAC + Horn on their 3-D points (as the loop
-  // candidates), then dense registration from there. A run that steps sideways without turning
-  // (courtyard_equirect_rgbd9's serpentine) needs it.
+  // gives a hypothesis that assumes no motion model. SIFT of the frame against the key's,
+  // RANSAC + Horn on their 3-D points (as the loop candidates), then dense registration from
+  // there. A run that steps sideways without turning (courtyard_equirect_rgbd9's serpentine)
+  // needs it.
   const bool implausible = !Tracked(best) || (typical_mad_ > 0 && best.residual_mad > o_.mad_gate * typical_mad_);
   if (implausible && appearance && o_.appearance_hypothesis) {
     auto frame_features = ExtractFeatures(f.grey, f.depth, run_.intrinsics.camera, o_.features);
