@@ -449,5 +449,70 @@ TEST(MapStoreFile, ConcurrentReadersWithOneWriter) {
   EXPECT_EQ(info.revision, 40);
 }
 
+
+TEST_P(MapStoreTest, ArtifactsPutGetListDeleteAndKeepTheMapRevision) {
+  MapStore& s = *store_;
+  WriteBatch b;
+  b.PutSphere(MakeHeader({0, 0, 0}, 1), MakeBlobs(1));
+  ASSERT_OK(s.Write(b));
+  ASSERT_OK_AND_ASSIGN(MapInfo before, s.GetMapInfo());
+  EXPECT_THAT(s.GetArtifact("places/0/model"), StatusIs(absl::StatusCode::kNotFound, "no artifact"));
+  std::string big(300000, '\0');
+  for (size_t i = 0; i < big.size(); ++i) big[i] = static_cast<char>(i * 7919 >> 3);
+  ASSERT_OK(s.PutArtifact("places/0/model", big));
+  ASSERT_OK(s.PutArtifact("places/1/model", "one"));
+  ASSERT_OK(s.PutArtifact("other", "x"));
+  ASSERT_OK(s.PutArtifact("places/1/model", "replaced"));
+  ArtifactInfo info;
+  ASSERT_OK_AND_ASSIGN(std::string got, s.GetArtifact("places/0/model", &info));
+  EXPECT_EQ(got, big);
+  EXPECT_EQ(info.bytes, static_cast<int64_t>(big.size()));
+  EXPECT_EQ(info.map_revision, before.revision);
+  ASSERT_OK_AND_ASSIGN(got, s.GetArtifact("places/1/model"));
+  EXPECT_EQ(got, "replaced");
+  ASSERT_OK_AND_ASSIGN(MapInfo after, s.GetMapInfo());
+  EXPECT_EQ(after.revision, before.revision);  // derived data does not make a new map revision
+  ASSERT_OK_AND_ASSIGN(auto list, s.ListArtifacts("places/"));
+  ASSERT_EQ(list.size(), 2u);
+  EXPECT_EQ(list[0].name, "places/0/model");
+  EXPECT_EQ(list[1].bytes, 8);
+  ASSERT_OK_AND_ASSIGN(auto all, s.ListArtifacts());
+  EXPECT_EQ(all.size(), 3u);
+  EXPECT_THAT(s.PutArtifact("", "x"), StatusIs(absl::StatusCode::kInvalidArgument, "artifact name"));
+  ASSERT_OK_AND_ASSIGN(int deleted, s.DeleteArtifacts("places/"));
+  EXPECT_EQ(deleted, 2);
+  ASSERT_OK_AND_ASSIGN(all, s.ListArtifacts());
+  ASSERT_EQ(all.size(), 1u);
+  EXPECT_EQ(all[0].name, "other");
+}
+
+TEST(MapStoreFile, DamagedArtifactIsDataLossAndVersionOneMapsMigrate) {
+  TempDir dir;
+  const auto path = dir.path() / "m.db";
+  {
+    ASSERT_OK_AND_ASSIGN(auto s, MapStore::Open(Options(), path));
+    ASSERT_OK(s->PutArtifact("a", "some model bytes"));
+  }
+  sqlite3* db;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "UPDATE artifacts SET data = X'00112233'", nullptr, nullptr, nullptr), SQLITE_OK);
+  sqlite3_close(db);
+  {
+    ASSERT_OK_AND_ASSIGN(auto s, MapStore::Open(Options(), path));
+    EXPECT_THAT(s->GetArtifact("a"), StatusIs(absl::StatusCode::kDataLoss, "checksum"));
+  }
+  // A map written before artifacts existed (schema 1) opens writable and gains the table.
+  ASSERT_EQ(sqlite3_open(path.c_str(), &db), SQLITE_OK);
+  ASSERT_EQ(sqlite3_exec(db, "DROP TABLE artifacts; PRAGMA user_version = 1", nullptr, nullptr, nullptr), SQLITE_OK);
+  sqlite3_close(db);
+  Options ro;
+  ro.read_only = true;
+  EXPECT_THAT(MapStore::Open(ro, path), StatusIs(absl::StatusCode::kFailedPrecondition, "migration"));
+  ASSERT_OK_AND_ASSIGN(auto s, MapStore::Open(Options(), path));
+  ASSERT_OK(s->PutArtifact("b", "after migration"));
+  ASSERT_OK_AND_ASSIGN(std::string got, s->GetArtifact("b"));
+  EXPECT_EQ(got, "after migration");
+}
+
 }  // namespace
 }  // namespace spheremap::mapstore

@@ -52,6 +52,12 @@ constexpr const char* kSchemaV1[] = {
     "CREATE VIRTUAL TABLE sphere_index USING rtree(id, ox0, ox1, oy0, oy1, x0, x1, y0, y1, z0, z1)",
 };
 
+// Added by schema version 2 (Migrate applies it to a version-1 map).
+constexpr const char* kSchemaV2[] = {
+    "CREATE TABLE artifacts(name TEXT PRIMARY KEY, map_revision INTEGER NOT NULL, crc INTEGER NOT NULL,"
+    " data BLOB NOT NULL)",
+};
+
 // Columns of a sphere row, in the order every SELECT of spheres uses.
 #define SPHERE_COLUMNS                                                                          \
   "s.id, s.x, s.y, s.z, s.qx, s.qy, s.qz, s.qw, s.stamp, s.camera_kind, s.width, s.height, s.fx, " \
@@ -247,6 +253,10 @@ class SqliteMapStore final : public MapStore {
   Result<Graph> GraphInBox(const Box3& box) override;
   std::unique_ptr<SphereIterator> NewSphereIterator() override;
   Result<MapStats> GetStats() override;
+  Status PutArtifact(const std::string& name, std::string_view data) override;
+  Result<std::string> GetArtifact(const std::string& name, ArtifactInfo* info) override;
+  Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& prefix) override;
+  Result<int> DeleteArtifacts(const std::string& prefix) override;
 
   // Up to `limit` headers with id >= `from`, ascending (used by the iterator).
   Result<std::vector<SphereHeader>> ScanFrom(SphereId from, int limit);
@@ -376,6 +386,10 @@ Status SqliteMapStore::CreateSchema(Connection& c) {
     Status st = c.Exec(sql);
     if (!st.ok()) return fail(st);
   }
+  for (const char* sql : kSchemaV2) {
+    Status st = c.Exec(sql);
+    if (!st.ok()) return fail(st);
+  }
   auto s_or = c.Prepare(
       "INSERT INTO map_info(singleton, name, uuid, revision, tile_size, has_origin, origin_lat, origin_lon,"
       " origin_alt, created_unix, creator, min_x, min_y, min_z, max_x, max_y, max_z)"
@@ -405,9 +419,24 @@ Status SqliteMapStore::CreateSchema(Connection& c) {
 }
 
 Status SqliteMapStore::Migrate(Connection& c, int from_version) {
-  // Forward migrations go here, one step per version (from_version -> from_version + 1), each in
-  // its own transaction. Version 1 is the first schema, so there is nothing older to migrate.
-  return absl::FailedPreconditionError("no migration from schema version " + std::to_string(from_version));
+  // Forward migrations, one step per version (from_version -> from_version + 1), each in its own
+  // transaction.
+  for (int v = from_version; v < kSchemaVersion; ++v) {
+    if (v != 1) return absl::FailedPreconditionError("no migration from schema version " + std::to_string(v));
+    SM_RETURN_IF_ERROR(c.Exec("BEGIN IMMEDIATE"));
+    Status st;
+    for (const char* sql : kSchemaV2) {
+      st = c.Exec(sql);
+      if (!st.ok()) break;
+    }
+    if (st.ok()) st = c.Exec("PRAGMA user_version = 2");
+    if (!st.ok()) {
+      (void)c.Exec("ROLLBACK");
+      return st;
+    }
+    SM_RETURN_IF_ERROR(c.Exec("COMMIT"));
+  }
+  return absl::OkStatus();
 }
 
 Result<Lease> SqliteMapStore::Writer() {
@@ -1226,6 +1255,87 @@ Result<MapStats> SqliteMapStore::GetStats() {
     if (!ec) stats.file_bytes += static_cast<int64_t>(wal);
   }
   return stats;
+}
+
+Status CheckArtifactName(const std::string& name) {
+  if (name.empty() || name.size() > 256) return absl::InvalidArgumentError("artifact name must be 1 to 256 bytes");
+  return absl::OkStatus();
+}
+
+// LIKE-free prefix match: names in [prefix, prefix + U+10FFFF).
+std::string PrefixEnd(const std::string& prefix) { return prefix + "\xF4\x8F\xBF\xBF"; }
+
+Status SqliteMapStore::PutArtifact(const std::string& name, std::string_view data) {
+  if (options_.read_only) return absl::FailedPreconditionError("map opened read-only");
+  SM_RETURN_IF_ERROR(CheckArtifactName(name));
+  if (data.size() > 1'000'000'000) return absl::InvalidArgumentError("artifact larger than 1 GB");
+  SM_ASSIGN_OR_RETURN(Lease c, Writer());
+  SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
+                      c->Prepare("INSERT OR REPLACE INTO artifacts(name, map_revision, crc, data)"
+                                 " SELECT ?, revision, ?, ? FROM map_info WHERE singleton = 1"));
+  StatementReset reset(s);
+  sqlite3_bind_text(s, 1, name.c_str(), -1, SQLITE_TRANSIENT);
+  sqlite3_bind_int64(s, 2, Crc32(data));
+  sqlite3_bind_blob64(s, 3, data.data(), data.size(), SQLITE_STATIC);
+  SQL_CALL(c->db(), sqlite3_step(s));
+  return absl::OkStatus();
+}
+
+Result<std::string> SqliteMapStore::GetArtifact(const std::string& name, ArtifactInfo* info) {
+  SM_RETURN_IF_ERROR(CheckArtifactName(name));
+  SM_ASSIGN_OR_RETURN(Lease c, Reader());
+  ReadTransaction txn(*c);
+  SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("SELECT map_revision, crc, data FROM artifacts WHERE name = ?"));
+  StatementReset reset(s);
+  sqlite3_bind_text(s, 1, name.c_str(), -1, SQLITE_TRANSIENT);
+  const int rc = sqlite3_step(s);
+  if (rc == SQLITE_DONE) return absl::NotFoundError("no artifact '" + name + "' in the map");
+  if (rc != SQLITE_ROW) return SqliteStatus(c->db(), rc, "get artifact", __FILE__, __LINE__);
+  const auto* p = static_cast<const char*>(sqlite3_column_blob(s, 2));
+  std::string data(p ? p : "", sqlite3_column_bytes(s, 2));
+  if (Crc32(data) != static_cast<uint32_t>(sqlite3_column_int64(s, 1))) {
+    return absl::DataLossError("artifact '" + name + "' fails its checksum");
+  }
+  if (info) {
+    info->name = name;
+    info->map_revision = sqlite3_column_int64(s, 0);
+    info->bytes = static_cast<int64_t>(data.size());
+  }
+  return data;
+}
+
+Result<std::vector<ArtifactInfo>> SqliteMapStore::ListArtifacts(const std::string& prefix) {
+  SM_ASSIGN_OR_RETURN(Lease c, Reader());
+  ReadTransaction txn(*c);
+  SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("SELECT name, map_revision, length(data) FROM artifacts"
+                                                   " WHERE name >= ? AND name < ? ORDER BY name"));
+  StatementReset reset(s);
+  const std::string end = PrefixEnd(prefix);
+  sqlite3_bind_text(s, 1, prefix.c_str(), -1, SQLITE_TRANSIENT);
+  sqlite3_bind_text(s, 2, end.c_str(), -1, SQLITE_TRANSIENT);
+  std::vector<ArtifactInfo> out;
+  int rc;
+  while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
+    ArtifactInfo a;
+    a.name = reinterpret_cast<const char*>(sqlite3_column_text(s, 0));
+    a.map_revision = sqlite3_column_int64(s, 1);
+    a.bytes = sqlite3_column_int64(s, 2);
+    out.push_back(std::move(a));
+  }
+  if (rc != SQLITE_DONE) return SqliteStatus(c->db(), rc, "list artifacts", __FILE__, __LINE__);
+  return out;
+}
+
+Result<int> SqliteMapStore::DeleteArtifacts(const std::string& prefix) {
+  if (options_.read_only) return absl::FailedPreconditionError("map opened read-only");
+  SM_ASSIGN_OR_RETURN(Lease c, Writer());
+  SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c->Prepare("DELETE FROM artifacts WHERE name >= ? AND name < ?"));
+  StatementReset reset(s);
+  const std::string end = PrefixEnd(prefix);
+  sqlite3_bind_text(s, 1, prefix.c_str(), -1, SQLITE_TRANSIENT);
+  sqlite3_bind_text(s, 2, end.c_str(), -1, SQLITE_TRANSIENT);
+  SQL_CALL(c->db(), sqlite3_step(s));
+  return sqlite3_changes(c->db());
 }
 
 std::unique_ptr<SphereIterator> SqliteMapStore::NewSphereIterator() { return std::make_unique<SqliteIterator>(this); }

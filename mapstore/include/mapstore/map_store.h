@@ -16,6 +16,7 @@
 #include <limits>
 #include <memory>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "mapstore/status.h"
@@ -26,7 +27,7 @@ namespace spheremap::mapstore {
 // Path that opens a private in-memory map (tests, scratch maps).
 inline constexpr char kInMemoryPath[] = ":memory:";
 // Schema version written into PRAGMA user_version; Open migrates older files forward.
-inline constexpr int kSchemaVersion = 1;
+inline constexpr int kSchemaVersion = 2;  // 2: artifacts
 
 struct Options {
   // Create the map when the file does not exist. Default: true.
@@ -120,6 +121,14 @@ struct MapStats {
   int64_t file_bytes = 0;  // size of the database file (0 in memory)
 };
 
+// A named artifact of the map: data derived from its spheres (a place-recognition model, its
+// descriptors), kept with the map so that it travels and is backed up with it.
+struct ArtifactInfo {
+  std::string name;
+  Revision map_revision = 0;  // the map's revision when the artifact was written
+  int64_t bytes = 0;
+};
+
 struct Graph {
   std::vector<SphereHeader> spheres;
   std::vector<Edge> edges;  // edges with at least one end among `spheres`
@@ -185,6 +194,16 @@ class MapStore {
   virtual std::unique_ptr<SphereIterator> NewSphereIterator() = 0;
 
   virtual Result<MapStats> GetStats() = 0;
+
+  // Artifacts (see ArtifactInfo). Names are non-empty, at most 256 bytes. Put replaces an artifact
+  // of the same name atomically and does not change the map's revision; the data is checksummed
+  // (Get of a damaged artifact is DataLoss). Get of an unknown name is NotFound.
+  virtual Status PutArtifact(const std::string& name, std::string_view data) = 0;
+  virtual Result<std::string> GetArtifact(const std::string& name, ArtifactInfo* info = nullptr) = 0;
+  // Artifacts whose name starts with `prefix`, by name.
+  virtual Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& prefix = "") = 0;
+  // Deletes the artifacts whose name starts with `prefix` (in one transaction); returns how many.
+  virtual Result<int> DeleteArtifacts(const std::string& prefix) = 0;
 
   // The tile size of this map and the tile holding a map-frame position.
   virtual double tile_size() const = 0;
