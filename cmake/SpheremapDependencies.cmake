@@ -59,3 +59,10 @@ add_library(spheremap::grpc ALIAS spheremap_third_party_grpc)
 add_library(spheremap_third_party_grpc_server INTERFACE)
 target_link_libraries(spheremap_third_party_grpc_server INTERFACE gRPC::grpc++ gRPC::grpc++_reflection)
 add_library(spheremap::grpc_server ALIAS spheremap_third_party_grpc_server)
+
+# libtorch (libtorch-dev): the place-recognition network (localizer/places), trained and run on
+# the CPU. Only localizer/src/places/place_model.cc includes it.
+find_package(Torch REQUIRED)
+add_library(spheremap_third_party_torch INTERFACE)
+target_link_libraries(spheremap_third_party_torch INTERFACE ${TORCH_LIBRARIES})
+add_library(spheremap::torch ALIAS spheremap_third_party_torch)

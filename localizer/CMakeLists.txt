@@ -4,6 +4,13 @@ spheremap_add_library(NAME localizer
   PUBLIC_LINK spheremap::mapstore Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv spheremap::ceres PkgConfig::OpenEXR OpenMP::OpenMP_CXX Threads::Threads)
 
+# Learned place recognition (Bag et al.): its own library, so that only what uses it links libtorch.
+spheremap_add_library(NAME places
+  SRCS src/places/place_views.cc src/places/place_model.cc src/places/place_index.cc src/places/place_training.cc
+       src/places/place_recognizer.cc src/places/map_relocaliser.cc
+  PUBLIC_LINK spheremap::localizer spheremap::mapstore Eigen3::Eigen
+  PRIVATE_LINK spheremap::opencv spheremap::torch OpenMP::OpenMP_CXX)
+
 # The one file built for AVX2 + FMA; its functions run only after a CPU check (registration_kernels.h).
 set_source_files_properties(src/registration_kernels_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
 
@@ -23,3 +30,5 @@ spheremap_add_test(NAME localizer/view_synthesis_test SRCS src/view_synthesis_te
 spheremap_add_test(NAME localizer/rig_stitch_test SRCS src/mapping/rig_stitch_test.cc LINK spheremap::localizer spheremap::testing)
 spheremap_add_test(NAME localizer/stereo_vo_test SRCS src/vo/stereo_vo_test.cc LINK spheremap::localizer spheremap::testing)
 set_tests_properties(localizer/builder_test PROPERTIES PROCESSORS 2)
+spheremap_add_test(NAME localizer/places_test SRCS src/places/places_test.cc LINK spheremap::places)
+set_tests_properties(localizer/places_test PROPERTIES PROCESSORS 2)

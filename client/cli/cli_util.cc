@@ -1,5 +1,7 @@
 #include "cli_util.h"
 
+#include "localizer/run_io.h"
+
 #include <map>
 #include <sstream>
 
@@ -126,5 +128,22 @@ Result<std::unique_ptr<mapstore::MapStore>> OpenExistingMap(const std::string& p
   o.create_if_missing = false;
   return mapstore::MapStore::Open(o, path);
 }
+
+Result<CameraModel> ParseCamera(const std::string& text) {
+  if (std::filesystem::is_regular_file(text)) {
+    SM_ASSIGN_OR_RETURN(localizer::RunIntrinsics intr, localizer::ReadIntrinsics(text));
+    return intr.camera;
+  }
+  std::istringstream in(text);
+  double fx, fy, cx, cy;
+  int w, h;
+  if (!(in >> fx >> fy >> cx >> cy >> w >> h)) {
+    return absl::InvalidArgumentError("--camera: expected 'fx fy cx cy width height' or an intrinsics.txt, got '" + text + "'");
+  }
+  const CameraModel c = CameraModel::Pinhole(w, h, fx, fy, cx, cy);
+  if (!c.IsValid() || w > 4096 || h > 4096) return absl::InvalidArgumentError("--camera: not a valid pinhole up to 4096 x 4096");
+  return c;
+}
+
 
 }  // namespace spheremap::cli

@@ -35,6 +35,10 @@ class ProgressBar {
   std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
 };
 
+// A --camera argument: "fx fy cx cy width height" or a path to an intrinsics.txt (either form of
+// docs/CONVENTIONS.md). InvalidArgument otherwise.
+Result<CameraModel> ParseCamera(const std::string& text);
+
 // Parses a pose argument 'tx ty tz qx qy qz qw' (TUM order); `flag` names it in errors.
 Result<Pose> ParsePoseArg(const std::string& text, const std::string& flag);
 

@@ -23,5 +23,8 @@ int RunRender(int argc, char** argv);
 int RunMapDiff(int argc, char** argv);
 int RunBenchStereo(int argc, char** argv);
 int RunBenchServer(int argc, char** argv);
+int RunTrainPlaces(int argc, char** argv);
+int RunBenchPlaces(int argc, char** argv);
+int RunRelocalise(int argc, char** argv);
 
 }  // namespace spheremap::cli

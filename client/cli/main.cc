@@ -22,6 +22,8 @@ constexpr Command kCommands[] = {
     {"build", spheremap::cli::RunBuild, "build a map from an RGB-D run: odometry, key spheres, loop closure, pose graph"},
     {"export-trajectory", spheremap::cli::RunExportTrajectory, "the spheres' poses of a map as a TUM trajectory"},
     {"map-diff", spheremap::cli::RunMapDiff, "compare a re-mapped area with a map tile by tile; --apply as a new revision"},
+    {"train-places", spheremap::cli::RunTrainPlaces, "train the map's place recognition (a CNN per tile group) into the map"},
+    {"relocalise", spheremap::cli::RunRelocalise, "a pose from one image without a prior: place candidates + dense registration"},
     {"build-gt", spheremap::cli::RunBuildGt, "make a map from a run with known (ground-truth) poses"},
     {"inspect", spheremap::cli::RunInspect, "map info, tiles, sphere counts, sizes per channel, edges (file or server)"},
     {"export-cloud", spheremap::cli::RunExportCloud, "the map's 3-D points as a Draco (.drc) or PLY point cloud"},
@@ -35,6 +37,7 @@ constexpr Command kCommands[] = {
     {"bench-register", spheremap::cli::RunBenchRegister, "speed of one registration in the paper's configuration"},
     {"bench-server", spheremap::cli::RunBenchServer, "map server throughput and latency against bare gRPC"},
     {"bench-stereo", spheremap::cli::RunBenchStereo, "stereo visual odometry over a rectified sequence: rate, drift"},
+    {"bench-places", spheremap::cli::RunBenchPlaces, "place recognition and relocalisation without a prior on a query run"},
     {"bench-peers", spheremap::cli::RunBenchPeers, "relative-pose accuracy and speed against OpenCV and Open3D"},
 };
 

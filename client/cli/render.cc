@@ -18,26 +18,6 @@
 #include "mapstore/map_store.h"
 
 namespace spheremap::cli {
-namespace {
-
-// "fx fy cx cy width height" or a path to an intrinsics.txt (either form of the conventions).
-Result<CameraModel> ParseCamera(const std::string& text) {
-  if (std::filesystem::is_regular_file(text)) {
-    SM_ASSIGN_OR_RETURN(localizer::RunIntrinsics intr, localizer::ReadIntrinsics(text));
-    return intr.camera;
-  }
-  std::istringstream in(text);
-  double fx, fy, cx, cy;
-  int w, h;
-  if (!(in >> fx >> fy >> cx >> cy >> w >> h)) {
-    return absl::InvalidArgumentError("--camera: expected 'fx fy cx cy width height' or an intrinsics.txt, got '" + text + "'");
-  }
-  const CameraModel c = CameraModel::Pinhole(w, h, fx, fy, cx, cy);
-  if (!c.IsValid() || w > 4096 || h > 4096) return absl::InvalidArgumentError("--camera: not a valid pinhole up to 4096 x 4096");
-  return c;
-}
-
-}  // namespace
 
 int RunRender(int argc, char** argv) {
   CLI::App app{"Synthesise the view of a camera at any pose from the nearest spheres of a map (local file, or a\n"

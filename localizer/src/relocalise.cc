@@ -11,10 +11,13 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
   std::vector<SE3d> coarse_pose(candidates.size());
   const int headings = std::max(1, o.headings);
   for (size_t k = 0; k < candidates.size(); ++k) {
-    for (int h = 0; h < headings; ++h) {
-      // T_cur_ref: the camera at the sphere's centre, turned by the heading about the sphere's y.
+    const auto& yaws = candidates[k].yaws;
+    const int tries = yaws.empty() ? headings : static_cast<int>(yaws.size());
+    for (int h = 0; h < tries; ++h) {
+      // T_cur_ref: the camera at the sphere's centre, turned by the heading about the sphere's y
+      // (R_cur_ref = R_ref_cur^T, so a yaw of the camera in the reference is -yaw here).
       SE3d::Tangent x = SE3d::Tangent::Zero();
-      x[4] = 2 * M_PI * h / headings;
+      x[4] = yaws.empty() ? 2 * M_PI * h / headings : -yaws[h];
       const RegistrationResult r = Register(*candidates[k].reference, current, SE3d::exp(x), o.coarse);
       if (r.status == RegistrationStatus::kFailed || r.num_valid < o.min_points) continue;
       // Residual MAD at the coarse level: lowest for the sphere (and heading) that explains the
@@ -40,6 +43,18 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
   out.registration = Register(*candidates[out.best].reference, current, coarse_pose[out.best], o.fine);
   out.T_world_cur = candidates[out.best].T_world_ref * out.registration.T_cur_ref.inverse();
   return out;
+}
+
+RelocaliseOptions RelocaliseOptionsForLevels(int levels) {
+  RelocaliseOptions o;
+  levels = std::max(2, levels);
+  o.coarse.iterations.assign(levels, 0);
+  o.coarse.iterations[levels - 1] = 15;
+  o.coarse.iterations[levels - 2] = 10;
+  o.fine.iterations.assign(levels, 0);
+  const int fine[] = {20, 10, 15};
+  for (int l = 0; l < levels - 1; ++l) o.fine.iterations[l] = fine[std::min(l, 2)];
+  return o;
 }
 
 }  // namespace spheremap::localizer

@@ -15,6 +15,9 @@ namespace spheremap::localizer {
 struct RelocaliseCandidate {
   const RegistrationReference* reference = nullptr;  // not owned
   SE3d T_world_ref;
+  // Yaws to start from (R_ref_cur = rotation by yaw about the reference's y axis, as
+  // places::ViewRotation), e.g. from place recognition; empty: the `headings` sweep.
+  std::vector<double> yaws;
 };
 
 struct RelocaliseOptions {
@@ -31,7 +34,8 @@ struct RelocaliseOptions {
     o.rotation_iterations = 0;
     return o;
   }();
-  // Headings tried about the reference's vertical axis (sphere frame y, down). Default 8 (45 deg).
+  // Headings tried about the reference's vertical axis (sphere frame y, down) for a candidate
+  // without yaws. Default 8 (45 deg).
   int headings = 8;
   // A candidate whose coarse registration kept fewer points than this is not scored. Default 100.
   size_t min_points = 100;
@@ -47,5 +51,9 @@ struct RelocaliseResult {
 
 RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, const CurrentFrame& current,
                             const RelocaliseOptions& options = {});
+
+// Options for references of `levels` pyramid levels: the coarse step on the two coarsest levels,
+// the refinement on the others.
+RelocaliseOptions RelocaliseOptionsForLevels(int levels);
 
 }  // namespace spheremap::localizer

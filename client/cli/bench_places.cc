@@ -1,0 +1,155 @@
+// spheremap bench-places --map MAP.db --queries RUN_DIR [--every N] [--k 5] [--json]
+// Place recognition and relocalisation from no prior, scored against a query run's ground truth:
+// top-1 / top-5 (a candidate sphere within --place-m of the query camera: the right place; also
+// the strict rate at which the best candidate is the very nearest sphere), the distance of the
+// best candidate, and relocalisation (place candidates verified and refined by dense
+// registration) success and time per query.
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <chrono>
+
+#include "bench_util.h"
+#include "cli_util.h"
+#include "commands.h"
+#include "localizer/places/map_relocaliser.h"
+#include "localizer/places/place_recognizer.h"
+#include "localizer/run_io.h"
+#include "localizer/se3.h"
+
+namespace spheremap::cli {
+namespace {
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
+}  // namespace
+
+int RunBenchPlaces(int argc, char** argv) {
+  CLI::App app{"Score place recognition and relocalisation from no prior on a query run with ground truth."};
+  app.name("spheremap bench-places");
+  std::string map_path, queries;
+  int every = 5, k = 5, limit = 0;
+  double success_m = 0.5, success_deg = 2.0, place_m = 5.0;
+  bool json = false, no_reloc = false, verbose = false, quiet = false;
+  app.add_option("--map", map_path, "map database with place models (spheremap train-places)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  app.add_option("--queries", queries, "query run (TUM layout, pinhole, with groundtruth.txt)")->required();
+  app.add_option("--every", every, "use every N-th frame")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--limit", limit, "at most this many queries (0: all)")->capture_default_str();
+  app.add_option("--k", k, "candidates verified by relocalisation")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--success-m", success_m, "relocalisation success: position error below (metres)")->capture_default_str();
+  app.add_option("--success-deg", success_deg, "... and rotation error below (degrees)")->capture_default_str();
+  app.add_option("--place-m", place_m, "a candidate within this distance of the query is the right place")
+      ->capture_default_str();
+  app.add_flag("--no-reloc", no_reloc, "place recognition only");
+  app.add_flag("--json", json, "print the figures as JSON");
+  app.add_flag("-v,--verbose", verbose);
+  app.add_flag("-q,--quiet", quiet);
+  SPHEREMAP_PARSE(app, argc, argv);
+  SetupLogging(verbose, quiet || json);
+  auto store = OpenExistingMap(map_path);
+  if (!store.ok()) return Fail(store.status(), "bench-places --map");
+  auto t_load = std::chrono::steady_clock::now();
+  auto rec = localizer::places::PlaceRecognizer::Load(**store);
+  if (!rec.ok()) return Fail(rec.status(), "bench-places");
+  const double load_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_load).count();
+  auto run = localizer::OpenRun(queries);
+  if (!run.ok()) return Fail(run.status(), "bench-places --queries");
+  if (!run->has_ground_truth) return Fail(absl::FailedPreconditionError("the query run has no ground truth"), "bench-places");
+  localizer::places::MapRelocaliser reloc(**store, *rec);
+  localizer::places::MapRelocaliseOptions ro;
+  ro.query.k = k;
+  int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0;
+  std::vector<double> best_err_m, place_ms, reloc_ms, reloc_pos_err, reloc_rot_err;
+  ProgressBar bar(!quiet && !json);
+  const int total = static_cast<int>((run->frames.size() + every - 1) / every);
+  for (size_t i = 0; i < run->frames.size(); i += every) {
+    if (limit > 0 && n >= limit) break;
+    const auto& f = run->frames[i];
+    if (!f.ground_truth) continue;
+    auto rgb = localizer::LoadRgb(f.rgb);
+    if (!rgb.ok()) return Fail(rgb.status(), "bench-places: " + f.rgb.string());
+    const Eigen::Vector3d p = f.ground_truth->translation;
+    auto nearest = (*store)->Nearest(p, 1);
+    if (!nearest.ok() || nearest->empty()) return Fail(nearest.status(), "bench-places: nearest sphere");
+    const SphereId truth = (*nearest)[0].header.id;
+    ++n;
+    auto t0 = std::chrono::steady_clock::now();
+    localizer::places::PlaceQueryOptions q;
+    q.k = 5;
+    auto c = rec->Query(*rgb, q);
+    place_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    if (!c.ok()) return Fail(c.status(), "bench-places: query");
+    if (!c->empty()) {
+      auto dist = [&](const localizer::places::PlaceCandidate& x) { return (x.position.cast<double>() - p).norm(); };
+      top1_nearest += (*c)[0].sphere == truth;
+      top1 += dist((*c)[0]) <= place_m;
+      bool any = false;
+      for (const auto& x : *c) any = any || dist(x) <= place_m;
+      top5 += any;
+      best_err_m.push_back(dist((*c)[0]));
+    }
+    if (!no_reloc) {
+      t0 = std::chrono::steady_clock::now();
+      auto r = reloc.Relocalise(*rgb, run->intrinsics.camera, ro);
+      reloc_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+      if (!r.ok()) return Fail(r.status(), "bench-places: relocalise");
+      // Time without the first decode of a sphere (a map server keeps its spheres decoded).
+      reloc_ms.back() -= r->load_ms;
+      reloc_reported_ok += r->ok;
+      if (r->ok) {
+        const localizer::SE3d err = localizer::SE3d::FromPose(*f.ground_truth).inverse() * r->T_world_camera;
+        const double em = err.translation().norm();
+        const double ed = localizer::SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI;
+        reloc_pos_err.push_back(em);
+        reloc_rot_err.push_back(ed);
+        reloc_ok += em < success_m && ed < success_deg;
+      }
+    }
+    bar.Update("queries", n, total);
+  }
+  if (n == 0) return Fail(absl::FailedPreconditionError("no query frame with ground truth"), "bench-places");
+  nlohmann::json j;
+  j["queries"] = n;
+  j["map_spheres"] = rec->spheres();
+  j["place_groups"] = rec->group_names().size();
+  j["top1"] = double(top1) / n;
+  j["top5"] = double(top5) / n;
+  j["top1_nearest_sphere"] = double(top1_nearest) / n;
+  j["place_m"] = place_m;
+  j["best_candidate_error_m_median"] = Median(best_err_m);
+  j["place_ms_median"] = Median(place_ms);
+  j["load_ms"] = load_ms;
+  if (!no_reloc) {
+    j["reloc_success"] = double(reloc_ok) / n;
+    j["reloc_reported_ok"] = double(reloc_reported_ok) / n;
+    j["reloc_ms_median"] = Median(reloc_ms);
+    j["reloc_position_error_m_median"] = Median(reloc_pos_err);
+    j["reloc_rotation_error_deg_median"] = Median(reloc_rot_err);
+    j["reloc_success_definition"] = fmt::format("position < {} m and rotation < {} deg", success_m, success_deg);
+  }
+  if (json) {
+    PrintJson(j);
+  } else {
+    spdlog::info("bench-places: {} queries against {} spheres: top-1 {:.1f}%, top-5 {:.1f}%, best candidate {:.2f} m "
+                 "(median), {:.1f} ms per place query",
+                 n, rec->spheres(), 100.0 * top1 / n, 100.0 * top5 / n, Median(best_err_m), Median(place_ms));
+    if (!no_reloc) {
+      spdlog::info("relocalisation: {:.1f}% within {} m / {} deg ({:.1f}% reported converged), median {:.1f} ms, "
+                   "errors {:.3f} m / {:.2f} deg (median of the converged)",
+                   100.0 * reloc_ok / n, success_m, success_deg, 100.0 * reloc_reported_ok / n, Median(reloc_ms),
+                   Median(reloc_pos_err), Median(reloc_rot_err));
+    }
+  }
+  return 0;
+}
+
+}  // namespace spheremap::cli

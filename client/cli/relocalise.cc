@@ -1,0 +1,76 @@
+// spheremap relocalise --map MAP.db --image IMG --camera INTRINSICS [--json]
+// A pose from one image and no prior: place candidates from the map's learned place recognition,
+// verified and refined by dense registration (localizer/places/map_relocaliser.h).
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "cli_util.h"
+#include "commands.h"
+#include "localizer/places/map_relocaliser.h"
+#include "localizer/run_io.h"
+
+namespace spheremap::cli {
+
+int RunRelocalise(int argc, char** argv) {
+  CLI::App app{"Relocalise one image against a map without a prior: learned place candidates, verified and\n"
+               "refined by dense registration. Prints T_world_camera."};
+  app.name("spheremap relocalise");
+  std::string map, image_path, camera_str;
+  int k = 5;
+  bool json = false, verbose = false, quiet = false;
+  app.add_option("--map", map, "map database with place models (spheremap train-places)")->required()->check(CLI::ExistingFile);
+  app.add_option("--image", image_path, "query image (any format OpenCV reads)")->required()->check(CLI::ExistingFile);
+  app.add_option("--camera", camera_str, "'fx fy cx cy width height' or an intrinsics.txt")->required();
+  app.add_option("--k", k, "place candidates verified")->capture_default_str()->check(CLI::Range(1, 50));
+  app.add_flag("--json", json, "print the result as JSON");
+  app.add_flag("-v,--verbose", verbose);
+  app.add_flag("-q,--quiet", quiet);
+  SPHEREMAP_PARSE(app, argc, argv);
+  SetupLogging(verbose, quiet || json);
+  auto camera = ParseCamera(camera_str);
+  if (!camera.ok()) return Fail(camera.status(), "relocalise");
+  auto image = localizer::LoadRgb(image_path);
+  if (!image.ok()) return Fail(image.status(), "relocalise --image");
+  auto store = OpenExistingMap(map);
+  if (!store.ok()) return Fail(store.status(), "relocalise --map");
+  auto places = localizer::places::PlaceRecognizer::Load(**store);
+  if (!places.ok()) return Fail(places.status(), "relocalise");
+  localizer::places::MapRelocaliser reloc(**store, *places);
+  localizer::places::MapRelocaliseOptions o;
+  o.query.k = k;
+  auto r = reloc.Relocalise(*image, *camera, o);
+  if (!r.ok()) return Fail(r.status(), "relocalise");
+  const Pose p = r->T_world_camera.ToPose();
+  nlohmann::json j;
+  j["ok"] = r->ok;
+  if (!r->ok) j["message"] = r->message;
+  for (const auto& c : r->candidates) {
+    j["candidates"].push_back({{"sphere", c.sphere}, {"score", c.score}, {"yaw_deg", c.yaw * 180 / M_PI}, {"group", c.group}});
+  }
+  if (r->best >= 0) {
+    j["sphere"] = r->sphere;
+    j["pose"] = {p.translation.x(), p.translation.y(), p.translation.z(),
+                 p.rotation.x(),    p.rotation.y(),    p.rotation.z(), p.rotation.w()};
+    j["residual_mad"] = r->registration.residual_mad;
+    j["inlier_ratio"] = r->registration.inlier_ratio;
+  }
+  j["place_ms"] = r->place_ms;
+  j["load_ms"] = r->load_ms;
+  j["verify_ms"] = r->verify_ms;
+  if (json) {
+    PrintJson(j);
+  } else if (r->ok) {
+    const std::string line = localizer::FormatTumLine({0.0, p});
+    std::printf("%s\n", line.substr(line.find(' ') + 1).c_str());  // the pose without a time stamp
+    spdlog::info("relocalise: sphere {} (candidate {} of {}), inliers {:.0f}%, {:.1f} ms places + {:.1f} ms registration",
+                 r->sphere, r->best + 1, r->candidates.size(), 100 * r->registration.inlier_ratio, r->place_ms,
+                 r->verify_ms);
+  } else {
+    spdlog::error("relocalise: no pose: {}", r->message);
+  }
+  return r->ok ? 0 : 3;
+}
+
+}  // namespace spheremap::cli

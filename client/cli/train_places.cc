@@ -1,0 +1,89 @@
+// spheremap train-places MAP.db [--epochs N] [--group-tiles G] [--force] [--index-only] [--json]
+// Learned place recognition as part of map building (localizer/places/place_training.h): a small
+// network per group of tiles, trained on views rendered from the group's spheres, stored with its
+// sphere index in the map. Groups whose tiles did not change are left as they are.
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "cli_util.h"
+#include "commands.h"
+#include "localizer/places/place_training.h"
+
+namespace spheremap::cli {
+
+int RunTrainPlaces(int argc, char** argv) {
+  CLI::App app{"Train the map's place recognition (a small CNN per group of tiles) and store it in the map."};
+  app.name("spheremap train-places");
+  std::string path;
+  localizer::places::TrainPlacesOptions o;
+  bool json = false, verbose = false, quiet = false, no_offsets = false;
+  app.add_option("map_file", path, "map database (written: artifacts places/...)")->required()->check(CLI::ExistingFile);
+  app.add_option("--epochs", o.train.epochs, "training epochs per group")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--views", o.train.views_per_class, "augmented views per place and epoch")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--channels", o.train.net.base_channels, "channels of the first block (doubled per block)")
+      ->capture_default_str()
+      ->check(CLI::Range(4, 128));
+  app.add_option("--place-radius", o.place_radius, "spheres within this many metres are one place (class)")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--group-tiles", o.group_tiles, "a model per G x G tiles")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--max-minutes", o.train.max_seconds, "stop training a group after this long (0: no limit)")
+      ->transform([](std::string s) { return std::to_string(std::stod(s) * 60); });
+  app.add_option("--threads", o.train.threads, "threads")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--seed", o.train.seed, "random seed")->capture_default_str();
+  app.add_flag("--no-offsets", no_offsets, "train on the spheres' own views only (no synthesised side views)");
+  app.add_flag("--force", o.force, "retrain every group, changed or not");
+  app.add_flag("--index-only", o.index_only, "no training: describe changed groups' spheres with their stored model");
+  app.add_flag("--json", json, "print the report as JSON");
+  app.add_flag("-v,--verbose", verbose);
+  app.add_flag("-q,--quiet", quiet);
+  SPHEREMAP_PARSE(app, argc, argv);
+  SetupLogging(verbose, quiet || json);
+  if (no_offsets) o.offsets.clear();
+  auto store = OpenExistingMap(path, true);
+  if (!store.ok()) return Fail(store.status(), "train-places " + path);
+  ProgressBar bar(!quiet && !json);
+  auto rep = localizer::places::TrainPlaces(**store, o, [&](const std::string& s, int d, int t) { bar.Update(s, d, t); });
+  if (!rep.ok()) return Fail(rep.status(), "train-places");
+  nlohmann::json j;
+  j["spheres"] = rep->spheres;
+  j["seconds"] = rep->seconds;
+  j["model_bytes"] = rep->model_bytes;
+  j["index_bytes"] = rep->index_bytes;
+  int trained = 0;
+  for (const auto& g : rep->groups) {
+    trained += g.trained;
+    j["groups"].push_back({{"name", g.name},
+                           {"spheres", g.spheres},
+                           {"places", g.places},
+                           {"trained", g.trained},
+                           {"described", g.described},
+                           {"unchanged", g.unchanged},
+                           {"epochs", g.train.epochs},
+                           {"images", g.train.images},
+                           {"train_accuracy", g.train.last_epoch_accuracy},
+                           {"loss", g.train.last_epoch_loss},
+                           {"stopped_by_time", g.train.stopped_by_time},
+                           {"seconds", g.seconds}});
+  }
+  if (json) {
+    PrintJson(j);
+  } else {
+    for (const auto& g : rep->groups) {
+      spdlog::info("group {}: {} spheres in {} places, {}{}", g.name, g.spheres, g.places,
+                   g.unchanged ? "unchanged" : g.trained ? "trained" : g.described ? "re-described" : "skipped (one sphere)",
+                   g.trained ? fmt::format(" ({} epochs, {} views, training accuracy {:.2f}, {:.1f} s)", g.train.epochs,
+                                           g.train.images, g.train.last_epoch_accuracy, g.seconds)
+                             : "");
+    }
+    spdlog::info("train-places: {} spheres in {} groups ({} trained), models {:.1f} MB, indices {:.1f} MB, {:.1f} s",
+                 rep->spheres, rep->groups.size(), trained, rep->model_bytes / 1e6, rep->index_bytes / 1e6, rep->seconds);
+  }
+  return 0;
+}
+
+}  // namespace spheremap::cli

@@ -1,0 +1,68 @@
+#pragma once
+// The stored form of a map section's place recognition, kept as map artifacts (MapStore::
+// PutArtifact): per group of tiles, "places/<group>/model" (PlaceModel bytes) and
+// "places/<group>/index": the embeddings of every sphere of the group seen at `headings` yaws and
+// each of `fovs`, and the tiles (with their content hashes) the group was trained on, so that a
+// map update retrains only the groups whose tiles changed.
+// Thread-safety: plain data.
+
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "mapstore/status.h"
+#include "mapstore/types.h"
+
+namespace spheremap::localizer::places {
+
+struct GroupKey {
+  int gx = 0, gy = 0;
+  // "g<gx>_<gy>", the group's part of the artifact names.
+  std::string Name() const;
+  bool operator==(const GroupKey& o) const { return gx == o.gx && gy == o.gy; }
+  bool operator<(const GroupKey& o) const { return gx != o.gx ? gx < o.gx : gy < o.gy; }
+};
+// The group of a tile: groups are squares of `group_tiles` x `group_tiles` tiles.
+GroupKey GroupOfTile(TileKey tile, int group_tiles);
+inline std::string ModelArtifact(const GroupKey& g) { return "places/" + g.Name() + "/model"; }
+inline std::string IndexArtifact(const GroupKey& g) { return "places/" + g.Name() + "/index"; }
+inline constexpr char kPlacesPrefix[] = "places/";
+
+struct TileStamp {
+  TileKey tile;
+  uint64_t content_hash = 0;
+  int64_t spheres = 0;
+};
+
+struct PlaceIndex {
+  GroupKey group;
+  int group_tiles = 4;
+  int dim = 0;                  // embedding length
+  std::vector<float> yaws;      // radians, per heading
+  std::vector<float> fovs_deg;  // per field of view
+  std::vector<SphereId> spheres;
+  std::vector<Eigen::Vector3f> positions;  // map frame, per sphere
+  // Viewpoints per sphere: its centre (viewpoint 0) and the panoramas synthesised beside it.
+  int viewpoints = 1;
+  // spheres x viewpoints x yaws x fovs x dim, sphere-major: embeddings less `mean`, renormalised.
+  std::vector<float> descriptors;
+  // The mean embedding of the group's index views. Embeddings of one network share a large
+  // common direction; ranking by the cosine of what is left is what tells places apart.
+  std::vector<float> mean;
+  std::vector<TileStamp> tiles;  // the tiles the group was built from
+  // Descriptors per viewpoint and per sphere.
+  size_t per_viewpoint() const { return yaws.size() * fovs_deg.size(); }
+  size_t per_sphere() const { return viewpoints * per_viewpoint(); }
+  const float* descriptor(size_t sphere, size_t yaw, size_t fov, size_t viewpoint = 0) const {
+    return descriptors.data() + (((sphere * viewpoints + viewpoint) * yaws.size() + yaw) * fovs_deg.size() + fov) * dim;
+  }
+};
+
+// v <- (v - mean) / |v - mean| (v of `mean.size()` floats; left as is when mean is empty).
+void CentreDescriptor(const std::vector<float>& mean, float* v);
+
+std::string SerializeIndex(const PlaceIndex& index);
+// DataLoss for damaged bytes, Unimplemented for a newer format.
+Result<PlaceIndex> DeserializeIndex(std::string_view bytes);
+
+}  // namespace spheremap::localizer::places

@@ -1,0 +1,77 @@
+#pragma once
+// Place recognition at query time: the map's per-group models and indices (place_index.h), a
+// query image embedded by each group's model and ranked against every sphere of the group by
+// cosine similarity; candidates of all groups (or of those near a coarse prior) merged by score.
+// Each candidate carries the yaw at which its sphere looked most like the query, the start of the
+// dense registration that verifies it (localizer/relocalise.h).
+// Thread-safety: const methods may be called from several threads at once.
+
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "localizer/places/place_index.h"
+#include "localizer/places/place_model.h"
+#include "mapstore/map_store.h"
+
+namespace spheremap::localizer::places {
+
+struct PlaceCandidate {
+  SphereId sphere = kInvalidSphereId;
+  float score = 0;  // cosine similarity, higher is better
+  // R_sphere_camera of the query is ViewRotation({yaw}) (pinhole queries), or the query panorama's
+  // frame is the sphere's turned by `yaw` about y (panorama queries).
+  float yaw = 0;
+  Eigen::Vector3f position = Eigen::Vector3f::Zero();  // the sphere's, map frame
+  std::string group;
+};
+
+struct PlaceQueryOptions {
+  int k = 10;  // candidates returned
+  // A coarse position: only spheres within `prior_radius` metres of it are ranked.
+  std::optional<Eigen::Vector3d> prior;
+  double prior_radius = 150;
+};
+
+class PlaceRecognizer {
+ public:
+  // NotFound when the map has no place models ("run spheremap train-places").
+  static Result<PlaceRecognizer> Load(mapstore::MapStore& store);
+
+  // A pinhole (or any perspective) query image, RGB or grey.
+  Result<std::vector<PlaceCandidate>> Query(const ImageU8& image, const PlaceQueryOptions& options = {}) const;
+  // An equirectangular query: views at the index's yaws, compared at every cyclic shift.
+  Result<std::vector<PlaceCandidate>> QueryPanorama(const ImageU8& equirect, const PlaceQueryOptions& options = {}) const;
+
+  // A client that embeds by itself: the model of a group, and ranking a descriptor of that model
+  // (the network's output as Describe gives it; the index's centring is applied here).
+  std::vector<std::string> group_names() const;
+  Result<std::vector<float>> Describe(const std::string& group, const ImageU8& image) const;
+  Result<std::vector<PlaceCandidate>> QueryDescriptor(const std::string& group, const std::vector<float>& descriptor,
+                                                      const PlaceQueryOptions& options = {}) const;
+  size_t spheres() const;
+
+  PlaceRecognizer();
+  ~PlaceRecognizer();
+  PlaceRecognizer(PlaceRecognizer&&) noexcept;
+  PlaceRecognizer& operator=(PlaceRecognizer&&) noexcept;
+
+ private:
+  struct Group {
+    PlaceModel model;
+    PlaceIndex index;
+    std::string name;
+  };
+  const Group* Find(const std::string& name) const;
+  // Candidates of one group from one embedding; appends to `out`.
+  void Rank(const Group& g, const float* q, const PlaceQueryOptions& o, std::vector<PlaceCandidate>* out) const;
+  std::vector<Group> groups_;
+};
+
+// Keeps the best `k` by score (descending), in place.
+void KeepBest(std::vector<PlaceCandidate>* candidates, int k);
+
+}  // namespace spheremap::localizer::places

@@ -1,0 +1,84 @@
+#include "localizer/places/map_relocaliser.h"
+
+#include <chrono>
+
+#include "localizer/reference.h"
+#include "localizer/run_io.h"
+
+namespace spheremap::localizer::places {
+namespace {
+
+double MsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+Result<const MapRelocaliser::Cached*> MapRelocaliser::Load(SphereId id, size_t max_cached) {
+  auto it = cache_.find(id);
+  if (it != cache_.end()) return it->second.get();
+  SM_ASSIGN_OR_RETURN(SphereHeader h, store_.GetSphereHeader(id));
+  SM_ASSIGN_OR_RETURN(PreparedSphere prepared, ReadPreparedSphere(store_, id));
+  auto c = std::make_unique<Cached>();
+  SM_ASSIGN_OR_RETURN(c->reference, RegistrationReference::FromPrepared(prepared));
+  c->T_world_sphere = SE3d::FromPose(h.pose);
+  c->levels = static_cast<int>(prepared.levels.size());
+  if (cache_.size() >= max_cached) cache_.erase(cache_.begin());
+  return cache_.emplace(id, std::move(c)).first->second.get();
+}
+
+Result<MapRelocaliseResult> MapRelocaliser::Relocalise(const ImageU8& image, const CameraModel& camera,
+                                                       const MapRelocaliseOptions& o) {
+  if (!camera.IsValid() || camera.kind != CameraKind::kPinhole) {
+    return absl::InvalidArgumentError("relocalise: a valid pinhole camera is needed");
+  }
+  if (image.width != camera.width || image.height != camera.height) {
+    return absl::InvalidArgumentError("relocalise: the image is " + std::to_string(image.width) + "x" +
+                                      std::to_string(image.height) + ", the camera " + std::to_string(camera.width) +
+                                      "x" + std::to_string(camera.height));
+  }
+  MapRelocaliseResult out;
+  auto t0 = std::chrono::steady_clock::now();
+  SM_ASSIGN_OR_RETURN(out.candidates, places_.Query(image, o.query));
+  out.place_ms = MsSince(t0);
+  if (out.candidates.empty()) {
+    out.message = "place recognition found no candidate";
+    return out;
+  }
+  t0 = std::chrono::steady_clock::now();
+  std::vector<const Cached*> refs;
+  int levels = 0;
+  for (const PlaceCandidate& c : out.candidates) {
+    SM_ASSIGN_OR_RETURN(const Cached* r, Load(c.sphere, std::max(o.max_cached_spheres, out.candidates.size())));
+    refs.push_back(r);
+    levels = levels == 0 ? r->levels : std::min(levels, r->levels);
+  }
+  out.load_ms = MsSince(t0);
+  t0 = std::chrono::steady_clock::now();
+  const ImageU8 grey = image.channels == 1 ? image : ToGrey(image);
+  SM_ASSIGN_OR_RETURN(CurrentFrame frame, CurrentFrame::Build(grey, camera, levels));
+  std::vector<RelocaliseCandidate> candidates;
+  for (size_t k = 0; k < refs.size(); ++k) {
+    RelocaliseCandidate rc{&refs[k]->reference, refs[k]->T_world_sphere, {}};
+    for (double d : o.yaw_offsets) rc.yaws.push_back(out.candidates[k].yaw + d);
+    candidates.push_back(std::move(rc));
+  }
+  const RelocaliseResult r = localizer::Relocalise(candidates, frame, RelocaliseOptionsForLevels(levels));
+  out.verify_ms = MsSince(t0);
+  out.registration = r.registration;
+  if (r.best < 0) {
+    out.message = r.registration.message.empty() ? "no candidate registered" : r.registration.message;
+    return out;
+  }
+  out.best = r.best;
+  out.sphere = out.candidates[r.best].sphere;
+  out.T_world_camera = r.T_world_cur;
+  out.ok = r.ok() && r.registration.inlier_ratio >= o.min_inlier_ratio && r.registration.num_valid >= o.min_valid_points;
+  if (!out.ok) {
+    out.message = "the best candidate's registration " +
+                  std::string(r.ok() ? "kept too few points" : RegistrationStatusName(r.registration.status));
+  }
+  return out;
+}
+
+}  // namespace spheremap::localizer::places

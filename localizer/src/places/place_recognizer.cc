@@ -1,0 +1,203 @@
+#include "localizer/places/place_recognizer.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <Eigen/Dense>
+
+namespace spheremap::localizer::places {
+namespace {
+
+bool NearPrior(const Eigen::Vector3f& p, const PlaceQueryOptions& o) {
+  return !o.prior || (p.cast<double>() - *o.prior).head<2>().norm() <= o.prior_radius;
+}
+
+bool GroupNearPrior(const PlaceIndex& idx, const PlaceQueryOptions& o) {
+  if (!o.prior) return true;
+  for (const auto& p : idx.positions) {
+    if (NearPrior(p, o)) return true;
+  }
+  return false;
+}
+
+using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+}  // namespace
+
+PlaceRecognizer::PlaceRecognizer() = default;
+PlaceRecognizer::~PlaceRecognizer() = default;
+PlaceRecognizer::PlaceRecognizer(PlaceRecognizer&&) noexcept = default;
+PlaceRecognizer& PlaceRecognizer::operator=(PlaceRecognizer&&) noexcept = default;
+
+void KeepBest(std::vector<PlaceCandidate>* c, int k) {
+  const size_t n = std::min(c->size(), static_cast<size_t>(std::max(0, k)));
+  std::partial_sort(c->begin(), c->begin() + n, c->end(),
+                    [](const PlaceCandidate& a, const PlaceCandidate& b) { return a.score > b.score; });
+  c->resize(n);
+}
+
+Result<PlaceRecognizer> PlaceRecognizer::Load(mapstore::MapStore& store) {
+  SM_ASSIGN_OR_RETURN(std::vector<mapstore::ArtifactInfo> artifacts, store.ListArtifacts(kPlacesPrefix));
+  PlaceRecognizer r;
+  for (const mapstore::ArtifactInfo& a : artifacts) {
+    const std::string suffix = "/index";
+    if (a.name.size() <= suffix.size() || a.name.compare(a.name.size() - suffix.size(), suffix.size(), suffix) != 0) continue;
+    SM_ASSIGN_OR_RETURN(std::string index_bytes, store.GetArtifact(a.name));
+    Group g;
+    SM_ASSIGN_OR_RETURN(g.index, DeserializeIndex(index_bytes));
+    SM_ASSIGN_OR_RETURN(std::string model_bytes, store.GetArtifact(ModelArtifact(g.index.group)));
+    SM_ASSIGN_OR_RETURN(g.model, PlaceModel::Deserialize(model_bytes));
+    if (g.model.dim() != g.index.dim) {
+      return absl::DataLossError(a.name + ": index and model disagree on the descriptor length");
+    }
+    g.name = g.index.group.Name();
+    r.groups_.push_back(std::move(g));
+  }
+  if (r.groups_.empty()) return absl::NotFoundError("the map has no place models: run `spheremap train-places MAP.db`");
+  return r;
+}
+
+size_t PlaceRecognizer::spheres() const {
+  size_t n = 0;
+  for (const auto& g : groups_) n += g.index.spheres.size();
+  return n;
+}
+
+std::vector<std::string> PlaceRecognizer::group_names() const {
+  std::vector<std::string> out;
+  for (const auto& g : groups_) out.push_back(g.name);
+  return out;
+}
+
+const PlaceRecognizer::Group* PlaceRecognizer::Find(const std::string& name) const {
+  for (const auto& g : groups_) {
+    if (g.name == name) return &g;
+  }
+  return nullptr;
+}
+
+void PlaceRecognizer::Rank(const Group& g, const float* q, const PlaceQueryOptions& o,
+                           std::vector<PlaceCandidate>* out) const {
+  const PlaceIndex& x = g.index;
+  const size_t per = x.per_sphere(), ny = x.yaws.size(), nf = x.fovs_deg.size(), nv = x.viewpoints;
+  const Eigen::Map<const RowMatrix> d(x.descriptors.data(), x.spheres.size() * per, x.dim);
+  std::vector<float> qc(q, q + x.dim);
+  CentreDescriptor(x.mean, qc.data());
+  const Eigen::VectorXf sims = d * Eigen::Map<const Eigen::VectorXf>(qc.data(), x.dim);
+  for (size_t s = 0; s < x.spheres.size(); ++s) {
+    if (!NearPrior(x.positions[s], o)) continue;
+    // Best yaw (any field of view), refined by a parabola through its neighbours' best scores.
+    std::vector<float> by_yaw(ny, -2.0f);
+    for (size_t v = 0; v < nv; ++v) {
+      for (size_t y = 0; y < ny; ++y) {
+        for (size_t f = 0; f < nf; ++f) by_yaw[y] = std::max(by_yaw[y], sims[s * per + (v * ny + y) * nf + f]);
+      }
+    }
+    const size_t best = std::max_element(by_yaw.begin(), by_yaw.end()) - by_yaw.begin();
+    float yaw = x.yaws[best];
+    if (ny >= 3) {
+      const float a = by_yaw[(best + ny - 1) % ny], b = by_yaw[best], c = by_yaw[(best + 1) % ny];
+      const float den = a - 2 * b + c;
+      if (den < 0) yaw += 0.5f * (a - c) / den * static_cast<float>(2 * M_PI / ny);
+    }
+    PlaceCandidate pc;
+    pc.sphere = x.spheres[s];
+    pc.score = by_yaw[best];
+    pc.yaw = static_cast<float>(std::remainder(yaw, 2 * M_PI));
+    pc.position = x.positions[s];
+    pc.group = g.name;
+    out->push_back(std::move(pc));
+  }
+}
+
+Result<std::vector<PlaceCandidate>> PlaceRecognizer::Query(const ImageU8& image, const PlaceQueryOptions& o) const {
+  SM_ASSIGN_OR_RETURN(ImageU8 view, QueryView(image));
+  std::vector<PlaceCandidate> all;
+  for (const auto& g : groups_) {
+    if (!GroupNearPrior(g.index, o)) continue;
+    SM_ASSIGN_OR_RETURN(std::vector<float> q, g.model.Embed({&view}));
+    Rank(g, q.data(), o, &all);
+  }
+  KeepBest(&all, o.k);
+  return all;
+}
+
+Result<std::vector<PlaceCandidate>> PlaceRecognizer::QueryPanorama(const ImageU8& equirect,
+                                                                   const PlaceQueryOptions& o) const {
+  SM_ASSIGN_OR_RETURN(ImageU8 source, ViewSource(equirect, 512));
+  std::vector<PlaceCandidate> all;
+  for (const auto& g : groups_) {
+    const PlaceIndex& x = g.index;
+    if (!GroupNearPrior(x, o)) continue;
+    const size_t ny = x.yaws.size(), nf = x.fovs_deg.size(), per = x.per_viewpoint();
+    std::vector<ImageU8> views(per);
+    std::vector<const ImageU8*> ptrs(per);
+    for (size_t y = 0; y < ny; ++y) {
+      for (size_t f = 0; f < nf; ++f) {
+        ViewDirection d;
+        d.yaw = x.yaws[y];
+        d.hfov_deg = x.fovs_deg[f];
+        views[y * nf + f] = RenderSphereView(source, d);
+        ptrs[y * nf + f] = &views[y * nf + f];
+      }
+    }
+    SM_ASSIGN_OR_RETURN(std::vector<float> q, g.model.Embed(ptrs));
+    for (size_t i = 0; i < per; ++i) CentreDescriptor(x.mean, &q[i * x.dim]);
+    const Eigen::Map<const RowMatrix> Q(q.data(), per, x.dim);
+    for (size_t s = 0; s < x.spheres.size(); ++s) {
+      if (!NearPrior(x.positions[s], o)) continue;
+      const Eigen::Map<const RowMatrix> D(x.descriptor(s, 0, 0, 0), per, x.dim);  // the centre
+      const RowMatrix S = Q * D.transpose();  // query view i vs sphere view j
+      // Query view (y, f) against sphere view ((y + shift) % ny, f): the query turned by `shift`.
+      float best = -2;
+      size_t best_shift = 0;
+      for (size_t shift = 0; shift < ny; ++shift) {
+        float sum = 0;
+        for (size_t y = 0; y < ny; ++y) {
+          for (size_t f = 0; f < nf; ++f) sum += S(y * nf + f, ((y + shift) % ny) * nf + f);
+        }
+        sum /= static_cast<float>(per);
+        if (sum > best) {
+          best = sum;
+          best_shift = shift;
+        }
+      }
+      PlaceCandidate pc;
+      pc.sphere = x.spheres[s];
+      pc.score = best;
+      pc.yaw = static_cast<float>(std::remainder(x.yaws[best_shift], 2 * M_PI));
+      pc.position = x.positions[s];
+      pc.group = g.name;
+      all.push_back(std::move(pc));
+    }
+  }
+  KeepBest(&all, o.k);
+  return all;
+}
+
+Result<std::vector<float>> PlaceRecognizer::Describe(const std::string& group, const ImageU8& image) const {
+  const Group* g = Find(group);
+  if (!g) return absl::NotFoundError("no place group '" + group + "' in the map");
+  SM_ASSIGN_OR_RETURN(ImageU8 view, QueryView(image));
+  return g->model.Embed({&view});
+}
+
+Result<std::vector<PlaceCandidate>> PlaceRecognizer::QueryDescriptor(const std::string& group,
+                                                                     const std::vector<float>& descriptor,
+                                                                     const PlaceQueryOptions& o) const {
+  const Group* g = Find(group);
+  if (!g) return absl::NotFoundError("no place group '" + group + "' in the map");
+  if (static_cast<int>(descriptor.size()) != g->index.dim) {
+    return absl::InvalidArgumentError("descriptor has " + std::to_string(descriptor.size()) + " values, group " + group +
+                                      " uses " + std::to_string(g->index.dim));
+  }
+  for (float v : descriptor) {
+    if (!std::isfinite(v)) return absl::InvalidArgumentError("descriptor holds a non-finite value");
+  }
+  std::vector<PlaceCandidate> all;
+  Rank(*g, descriptor.data(), o, &all);
+  KeepBest(&all, o.k);
+  return all;
+}
+
+}  // namespace spheremap::localizer::places

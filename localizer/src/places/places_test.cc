@@ -1,0 +1,290 @@
+// Learned place recognition: the views, the network, the stored index, training over a map and
+// recognition of query images taken off the mapped path, in other light.
+#include <chrono>
+#include <cstdio>
+
+#include "localizer/places/place_index.h"
+#include "localizer/places/place_model.h"
+#include "localizer/places/place_recognizer.h"
+#include "localizer/places/place_training.h"
+#include "localizer/se3.h"
+#include "localizer/synth/world.h"
+#include "mapstore/codec.h"
+#include "matchers.h"
+
+namespace spheremap::localizer::places {
+namespace {
+
+using mapstore::EncodedBlob;
+using ::spheremap::testing::StatusIs;
+
+// R = column / 2, G = row: a view's pixel tells where on the panorama it was sampled.
+ImageU8 CoordinatePanorama(int w, int h) {
+  ImageU8 p(w, h, 3);
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      p.at(x, y, 0) = static_cast<uint8_t>(x * 256 / w);
+      p.at(x, y, 1) = static_cast<uint8_t>(y * 256 / h);
+      p.at(x, y, 2) = 0;
+    }
+  }
+  return p;
+}
+
+TEST(PlaceViews, TheViewCentreLooksAlongItsYawAndPitch) {
+  const ImageU8 pano = CoordinatePanorama(512, 256);
+  for (double yaw_deg : {0.0, 45.0, 90.0, -120.0}) {
+    ViewDirection d;
+    d.yaw = yaw_deg * M_PI / 180;
+    d.hfov_deg = 60;
+    const ImageU8 v = RenderSphereView(pano, d);
+    ASSERT_EQ(v.width, kViewWidth);
+    ASSERT_EQ(v.height, kViewHeight);
+    // Ray (sin yaw, 0, cos yaw): longitude = yaw, u = (yaw + pi) W / 2pi - 0.5.
+    double u;
+    double vv;
+    ASSERT_TRUE(CameraModel::Equirectangular(512, 256).Project(Eigen::Vector3d(std::sin(d.yaw), 0, std::cos(d.yaw)), &u, &vv));
+    const double expected = (u + 0.5) * 256 / 512;
+    const double got = 0.5 * (v.at(31, 23, 0) + v.at(32, 24, 0));
+    EXPECT_NEAR(got, expected, 2.0) << "yaw " << yaw_deg;
+    EXPECT_NEAR(0.5 * (v.at(31, 23, 1) + v.at(32, 24, 1)), 128, 2.0);
+  }
+  ViewDirection down;
+  down.pitch = 20 * M_PI / 180;  // positive looks down: the centre samples rows below the horizon
+  const ImageU8 v = RenderSphereView(pano, down);
+  EXPECT_NEAR(0.5 * (v.at(31, 23, 1) + v.at(32, 24, 1)), 128 + 20.0 / 180 * 256, 2.5);
+  // ViewRotation is R_sphere_camera: the camera's z axis in the sphere frame.
+  ViewDirection d;
+  d.yaw = 0.7;
+  const Eigen::Vector3d z = ViewRotation(d).col(2);
+  EXPECT_NEAR(std::atan2(z.x(), z.z()), 0.7, 1e-12);
+}
+
+TEST(PlaceViews, QueryViewCropsToFourThirdsAndRejectsBadImages) {
+  ImageU8 wide(400, 150, 3, 0);
+  for (int y = 0; y < 150; ++y) {
+    for (int x = 100; x < 300; ++x) wide.at(x, y, 0) = 200;  // the centred 200 x 150 crop is red
+  }
+  ASSERT_OK_AND_ASSIGN(ImageU8 q, QueryView(wide));
+  EXPECT_EQ(q.width, kViewWidth);
+  EXPECT_EQ(q.height, kViewHeight);
+  EXPECT_EQ(q.at(0, 0, 0), 200);
+  EXPECT_EQ(q.at(kViewWidth - 1, kViewHeight - 1, 0), 200);
+  EXPECT_THAT(QueryView(ImageU8()), StatusIs(absl::StatusCode::kInvalidArgument, "too small"));
+  EXPECT_THAT(ViewSource(ImageU8(), 512), StatusIs(absl::StatusCode::kInvalidArgument, "empty"));
+}
+
+TEST(PlaceViews, AugmentIsSeededAndChangesTheView) {
+  const ImageU8 pano = CoordinatePanorama(512, 256);
+  const ImageU8 v = RenderSphereView(pano, {});
+  ImageU8 a = v, b = v, c = v;
+  std::mt19937 r1(5), r2(5), r3(6);
+  AugmentOptions always;
+  always.weather = 1.0;
+  Augment(&a, &r1, always);
+  Augment(&b, &r2, always);
+  Augment(&c, &r3, always);
+  EXPECT_EQ(a, b);
+  EXPECT_FALSE(a == v);
+  EXPECT_FALSE(a == c);
+  EXPECT_EQ(a.width, kViewWidth);
+}
+
+TEST(PlaceIndex, RoundTripsAndRefusesDamage) {
+  PlaceIndex x;
+  x.group = {-1, 2};
+  x.dim = 4;
+  x.yaws = {0.0f, 3.0f};
+  x.fovs_deg = {60};
+  x.spheres = {7, 9};
+  x.positions = {Eigen::Vector3f(1, 2, 3), Eigen::Vector3f(4, 5, 6)};
+  x.descriptors = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+  x.tiles = {{{-4, 8}, 123, 2}};
+  const std::string bytes = SerializeIndex(x);
+  ASSERT_OK_AND_ASSIGN(PlaceIndex y, DeserializeIndex(bytes));
+  EXPECT_EQ(y.group, x.group);
+  EXPECT_EQ(y.spheres, x.spheres);
+  EXPECT_EQ(y.descriptors, x.descriptors);
+  EXPECT_EQ(y.tiles[0].content_hash, 123u);
+  EXPECT_EQ(y.descriptor(1, 1, 0)[3], 1.0f);
+  EXPECT_THAT(DeserializeIndex(bytes.substr(0, bytes.size() - 3)), StatusIs(absl::StatusCode::kDataLoss, ""));
+  EXPECT_THAT(DeserializeIndex("garbage"), StatusIs(absl::StatusCode::kDataLoss, "not a place index"));
+  EXPECT_EQ(GroupOfTile({-1, 7}, 4), (GroupKey{-1, 1}));
+  EXPECT_EQ(GroupOfTile({-5, 0}, 4), (GroupKey{-2, 0}));
+  EXPECT_EQ(ModelArtifact({-1, 1}), "places/g-1_1/model");
+}
+
+TEST(PlaceModel, SerializedModelGivesTheSameEmbeddingsAndGarbageIsDataLoss) {
+  const ImageU8 pano = CoordinatePanorama(512, 256);
+  PlaceTrainOptions o;
+  o.epochs = 1;
+  o.views_per_class = 8;
+  o.batch = 8;
+  o.net.base_channels = 4;
+  o.net.embedding = 16;
+  const ViewGenerator gen = [&](int label, std::mt19937* rng) {
+    ViewDirection d;
+    d.yaw = label * M_PI;
+    return RenderSphereView(pano, d);
+  };
+  ASSERT_OK_AND_ASSIGN(PlaceModel m, PlaceModel::Train(2, gen, o));
+  EXPECT_EQ(m.dim(), 16);
+  EXPECT_EQ(m.classes(), 2);
+  const ImageU8 v = RenderSphereView(pano, {});
+  ASSERT_OK_AND_ASSIGN(std::vector<float> e1, m.Embed({&v}));
+  ASSERT_EQ(e1.size(), 16u);
+  double norm = 0;
+  for (float f : e1) norm += f * f;
+  EXPECT_NEAR(norm, 1.0, 1e-4);
+  ASSERT_OK_AND_ASSIGN(std::string bytes, m.Serialize());
+  ASSERT_OK_AND_ASSIGN(PlaceModel m2, PlaceModel::Deserialize(bytes));
+  ASSERT_OK_AND_ASSIGN(std::vector<float> e2, m2.Embed({&v}));
+  for (size_t i = 0; i < e1.size(); ++i) EXPECT_FLOAT_EQ(e1[i], e2[i]);
+  std::string damaged = bytes;
+  damaged.resize(damaged.size() / 2);
+  EXPECT_THAT(PlaceModel::Deserialize(damaged), StatusIs(absl::StatusCode::kDataLoss, ""));
+  EXPECT_THAT(PlaceModel::Deserialize("not a model at all, just text of some length"),
+              StatusIs(absl::StatusCode::kDataLoss, "not a spheremap place model"));
+  const ImageU8 wrong(32, 32, 3);
+  EXPECT_THAT(m.Embed({&wrong}), StatusIs(absl::StatusCode::kInvalidArgument, "64x48"));
+  EXPECT_THAT(PlaceModel::Train(1, gen, o), StatusIs(absl::StatusCode::kInvalidArgument, "2 classes"));
+}
+
+// A small synthetic map: spheres 10 m apart along the route, RGB only.
+struct SmallMap {
+  std::shared_ptr<const synth::World> world = synth::World::Generate({});
+  std::unique_ptr<mapstore::MapStore> store;
+  std::vector<double> arc;  // arc length of each sphere, by id - 1
+};
+
+void AddSphere(SmallMap* m, double s) {
+  const CameraModel cam = CameraModel::Equirectangular(512, 256);
+  SphereHeader h;
+  h.pose = m->world->VehiclePose(s, 3.0, 2.2);
+  h.camera = cam;
+  h.provenance = "places_test";
+  const auto r = m->world->Render(h.pose, cam, {});
+  std::vector<EncodedBlob> blobs;
+  blobs.push_back({Channel::kRgb, 0, *mapstore::EncodeImage(r.rgb)});
+  blobs.push_back({Channel::kDepth, 0, *mapstore::EncodeDepth(r.depth)});
+  mapstore::WriteBatch b;
+  b.PutSphere(h, std::move(blobs));
+  ASSERT_OK(m->store->Write(b));
+  m->arc.push_back(s);
+}
+
+SmallMap MakeSmallMap(int spheres) {
+  SmallMap m;
+  m.store = *mapstore::MapStore::Open(mapstore::Options(), mapstore::kInMemoryPath);
+  for (int i = 0; i < spheres; ++i) AddSphere(&m, 15 + 10.0 * i);
+  return m;
+}
+
+TrainPlacesOptions SmallTraining() {
+  TrainPlacesOptions o;
+  o.train.epochs = 10;
+  o.train.views_per_class = 32;
+  o.train.net.base_channels = 8;
+  o.train.net.embedding = 64;
+  return o;
+}
+
+TEST(PlaceRecognition, ATinyModelTrainedOnASmallMapRecognisesViewsOffThePathInOtherLight) {
+  SmallMap m = MakeSmallMap(12);
+  const auto t0 = std::chrono::steady_clock::now();
+  ASSERT_OK_AND_ASSIGN(TrainPlacesReport rep, TrainPlaces(*m.store, SmallTraining()));
+  const double train_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ASSERT_EQ(rep.groups.size(), 1u);
+  EXPECT_TRUE(rep.groups[0].trained);
+  ASSERT_OK_AND_ASSIGN(PlaceRecognizer rec, PlaceRecognizer::Load(*m.store));
+  EXPECT_EQ(rec.spheres(), 12u);
+  // Queries: a pinhole 1 m left of the mapped path, 0.7 m lower, 2-3 m along, looking forward,
+  // sideways or back, in the query runs' light (another sun, cloud shadows, darker).
+  synth::RenderOptions ro;
+  ro.lighting.gain = 0.85;
+  ro.lighting.bias = 8;
+  ro.lighting.sun_azimuth_deg = 200;
+  ro.lighting.sun_elevation_deg = 35;
+  ro.lighting.cloud_shadow = 0.5;
+  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  int queries = 0, top1 = 0, top3 = 0, yaw_ok = 0;
+  for (size_t i = 0; i < m.arc.size(); ++i) {
+    for (double yaw_deg : {0.0, 90.0, 180.0}) {
+      const double yaw = yaw_deg * M_PI / 180;
+      const Pose cam = m.world->VehiclePose(m.arc[i] + 2.5, 2.0, 1.5, yaw);
+      const ImageU8 img = m.world->Render(cam, pin, ro).rgb;
+      ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> c, rec.Query(img, {5}));
+      ASSERT_FALSE(c.empty());
+      ++queries;
+      const SphereId truth = static_cast<SphereId>(i + 1);
+      if (c[0].sphere == truth) {
+        ++top1;
+        // The candidate's yaw against the true R_sphere_camera.
+        ASSERT_OK_AND_ASSIGN(SphereHeader h, m.store->GetSphereHeader(truth));
+        const SE3d T_sc = SE3d::FromPose(h.pose).inverse() * SE3d::FromPose(cam);
+        const Eigen::Vector3d z = T_sc.rotationMatrix().col(2);
+        const double err = std::abs(std::remainder(std::atan2(z.x(), z.z()) - c[0].yaw, 2 * M_PI));
+        if (err < 20 * M_PI / 180) ++yaw_ok;
+      }
+      for (size_t k = 0; k < std::min<size_t>(3, c.size()); ++k) top3 += c[k].sphere == truth;
+    }
+  }
+  std::printf("places: %d queries, top-1 %d (%.0f%%), top-3 %d, yaw within 20 deg %d of the top-1; training %.1f s"
+              " (last epoch: loss %.3f, accuracy %.2f)\n",
+              queries, top1, 100.0 * top1 / queries, top3, yaw_ok, train_s, rep.groups[0].train.last_epoch_loss,
+              rep.groups[0].train.last_epoch_accuracy);
+  // Chance is 1 in 12 (3 of 36). Measured (session 5): top-1 16 of 36, top-3 27, yaw 15 of the 16;
+  // the bounds leave room for the framework's numerics and thread scheduling.
+  EXPECT_GE(top1, 11);
+  EXPECT_GE(top3, 22);
+  EXPECT_GE(yaw_ok, top1 * 7 / 10);
+}
+
+TEST(PlaceTraining, UnchangedGroupsAreKeptAndNewSpheresJoinWithoutRetraining) {
+  SmallMap m = MakeSmallMap(4);
+  TrainPlacesOptions o = SmallTraining();
+  o.train.epochs = 2;
+  ASSERT_OK_AND_ASSIGN(TrainPlacesReport first, TrainPlaces(*m.store, o));
+  ASSERT_EQ(first.groups.size(), 1u);
+  const std::string group = first.groups[0].name;
+  ASSERT_OK_AND_ASSIGN(std::string model_before, m.store->GetArtifact("places/" + group + "/model"));
+  ASSERT_OK_AND_ASSIGN(TrainPlacesReport again, TrainPlaces(*m.store, o));
+  ASSERT_EQ(again.groups.size(), 1u);
+  EXPECT_TRUE(again.groups[0].unchanged);
+  EXPECT_FALSE(again.groups[0].trained);
+  // A fifth sphere: --index-only describes it with the stored model.
+  AddSphere(&m, 55);
+  o.index_only = true;
+  ASSERT_OK_AND_ASSIGN(TrainPlacesReport joined, TrainPlaces(*m.store, o));
+  EXPECT_FALSE(joined.groups[0].trained);
+  EXPECT_TRUE(joined.groups[0].described);
+  ASSERT_OK_AND_ASSIGN(std::string model_after, m.store->GetArtifact("places/" + group + "/model"));
+  EXPECT_EQ(model_after, model_before);
+  ASSERT_OK_AND_ASSIGN(PlaceRecognizer rec, PlaceRecognizer::Load(*m.store));
+  EXPECT_EQ(rec.spheres(), 5u);
+  // One of its indexed views (from its centre at yaw 0, 60 degrees) ranks it first: it was
+  // described by the model trained before it existed.
+  ASSERT_OK_AND_ASSIGN(ImageU8 src, SphereViewSource(*m.store, 5, 512));
+  ViewDirection d;
+  d.yaw = 0;
+  d.hfov_deg = 60;
+  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> c, rec.Query(RenderSphereView(src, d), {3}));
+  EXPECT_EQ(c[0].sphere, 5);
+  EXPECT_NEAR(c[0].score, 1.0, 1e-3);
+  EXPECT_NEAR(c[0].yaw, 0.0, 0.3);
+  // The prior restricts the ranking; a descriptor of the wrong length is refused.
+  PlaceQueryOptions near;
+  near.prior = m.store->GetSphereHeader(1)->pose.translation;
+  near.prior_radius = 5;
+  ASSERT_OK_AND_ASSIGN(c, rec.Query(RenderSphereView(src, d), near));
+  ASSERT_EQ(c.size(), 1u);
+  EXPECT_EQ(c[0].sphere, 1);
+  EXPECT_THAT(rec.QueryDescriptor(group, {1.0f, 2.0f}), StatusIs(absl::StatusCode::kInvalidArgument, "values"));
+  EXPECT_THAT(rec.QueryDescriptor("g9_9", {1.0f}), StatusIs(absl::StatusCode::kNotFound, "no place group"));
+  auto empty = *mapstore::MapStore::Open(mapstore::Options(), mapstore::kInMemoryPath);
+  EXPECT_THAT(PlaceRecognizer::Load(*empty), StatusIs(absl::StatusCode::kNotFound, "train-places"));
+  EXPECT_THAT(TrainPlaces(*empty), StatusIs(absl::StatusCode::kFailedPrecondition, "no spheres"));
+}
+
+}  // namespace
+}  // namespace spheremap::localizer::places
