@@ -3,7 +3,7 @@ spheremap_add_library(NAME server
   SRCS src/map_registry.cc src/stream_planner.cc src/worker_pool.cc src/sphere_payload.cc src/map_service.cc
        src/stream_spheres.cc src/ingest.cc src/map_server.cc
   PUBLIC_LINK spheremap::mapstore
-  PRIVATE_LINK spheremap::localizer spheremap::proto spheremap::grpc_server Threads::Threads)
+  PRIVATE_LINK spheremap::localizer spheremap::places spheremap::proto spheremap::grpc_server Threads::Threads)
 
 add_executable(spheremapd main.cc)
 target_link_libraries(spheremapd PRIVATE spheremap::server CLI11::CLI11 spdlog::spdlog)
@@ -12,5 +12,5 @@ set_target_properties(spheremapd PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BIN
 
 spheremap_add_test(NAME server/stream_planner_test SRCS src/stream_planner_test.cc LINK spheremap::server)
 spheremap_add_test(NAME server/map_server_test SRCS src/map_server_test.cc
-                   LINK spheremap::server spheremap::client spheremap::proto spheremap::grpc_server spheremap::localizer
+                   LINK spheremap::server spheremap::client spheremap::proto spheremap::grpc_server spheremap::localizer spheremap::places
                         SQLite::SQLite3)

@@ -1,12 +1,20 @@
 // spheremap relocalise --map MAP.db --image IMG --camera INTRINSICS [--json]
-// A pose from one image and no prior: place candidates from the map's learned place recognition,
-// verified and refined by dense registration (localizer/places/map_relocaliser.h).
+// spheremap relocalise --server ADDR --map NAME --image IMG --camera INTRINSICS [--json]
+// A pose from one image and no prior: place candidates from the map's learned place recognition
+// (on the server: the Relocalise RPC), verified and refined by dense registration here against
+// the candidate spheres (fetched with GetSphere) (localizer/places/map_relocaliser.h).
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
+#include <chrono>
+#include <fstream>
+#include <sstream>
+
 #include "cli_util.h"
+#include "client/map_client.h"
+#include "localizer/reference.h"
 #include "commands.h"
 #include "localizer/places/map_relocaliser.h"
 #include "localizer/run_io.h"
@@ -17,10 +25,12 @@ int RunRelocalise(int argc, char** argv) {
   CLI::App app{"Relocalise one image against a map without a prior: learned place candidates, verified and\n"
                "refined by dense registration. Prints T_world_camera."};
   app.name("spheremap relocalise");
-  std::string map, image_path, camera_str;
+  std::string map, server, image_path, camera_str;
   int k = 5;
   bool json = false, verbose = false, quiet = false;
-  app.add_option("--map", map, "map database with place models (spheremap train-places)")->required()->check(CLI::ExistingFile);
+  app.add_option("--map", map, "map database with place models (spheremap train-places), or its name on --server")
+      ->required();
+  app.add_option("--server", server, "spheremapd address: place candidates from the server (Relocalise)");
   app.add_option("--image", image_path, "query image (any format OpenCV reads)")->required()->check(CLI::ExistingFile);
   app.add_option("--camera", camera_str, "'fx fy cx cy width height' or an intrinsics.txt")->required();
   app.add_option("--k", k, "place candidates verified")->capture_default_str()->check(CLI::Range(1, 50));
@@ -33,14 +43,50 @@ int RunRelocalise(int argc, char** argv) {
   if (!camera.ok()) return Fail(camera.status(), "relocalise");
   auto image = localizer::LoadRgb(image_path);
   if (!image.ok()) return Fail(image.status(), "relocalise --image");
-  auto store = OpenExistingMap(map);
-  if (!store.ok()) return Fail(store.status(), "relocalise --map");
-  auto places = localizer::places::PlaceRecognizer::Load(**store);
-  if (!places.ok()) return Fail(places.status(), "relocalise");
-  localizer::places::MapRelocaliser reloc(**store, *places);
   localizer::places::MapRelocaliseOptions o;
   o.query.k = k;
-  auto r = reloc.Relocalise(*image, *camera, o);
+  Result<localizer::places::MapRelocaliseResult> r = absl::UnknownError("not run");
+  if (!server.empty()) {
+    client::ClientOptions co;
+    co.address = server;
+    co.map = map;
+    auto client = client::MapClient::Connect(co);
+    if (!client.ok()) return Fail(client.status(), "relocalise --server");
+    std::ifstream in(image_path, std::ios::binary);
+    std::stringstream bytes;
+    bytes << in.rdbuf();
+    const auto t0 = std::chrono::steady_clock::now();
+    auto remote = (*client)->Relocalise(bytes.str(), k);
+    if (!remote.ok()) return Fail(remote.status(), "relocalise --server");
+    localizer::places::MapRelocaliseResult res;
+    res.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    for (const auto& c : *remote) {
+      localizer::places::PlaceCandidate pc;
+      pc.sphere = c.sphere;
+      pc.score = c.score;
+      pc.yaw = c.yaw;
+      pc.position = c.position.cast<float>();
+      pc.group = c.group;
+      res.candidates.push_back(std::move(pc));
+    }
+    client::MapClient* mc = client->get();
+    localizer::places::CandidateVerifier verifier([mc](SphereId id) -> Result<localizer::places::CandidateVerifier::LoadedSphere> {
+      SM_ASSIGN_OR_RETURN(client::RemoteSphere s, mc->GetSphere(id));
+      localizer::places::CandidateVerifier::LoadedSphere out;
+      SM_ASSIGN_OR_RETURN(out.prepared, localizer::DecodePreparedSphere(s.header, s.blobs));
+      out.T_world_sphere = localizer::SE3d::FromPose(s.header.pose);
+      return out;
+    });
+    if (Status st = verifier.Verify(*image, *camera, o, &res); !st.ok()) return Fail(st, "relocalise");
+    r = std::move(res);
+  } else {
+    auto store = OpenExistingMap(map);
+    if (!store.ok()) return Fail(store.status(), "relocalise --map");
+    auto places = localizer::places::PlaceRecognizer::Load(**store);
+    if (!places.ok()) return Fail(places.status(), "relocalise");
+    localizer::places::MapRelocaliser reloc(**store, *places);
+    r = reloc.Relocalise(*image, *camera, o);
+  }
   if (!r.ok()) return Fail(r.status(), "relocalise");
   const Pose p = r->T_world_camera.ToPose();
   nlohmann::json j;

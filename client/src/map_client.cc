@@ -239,6 +239,34 @@ Result<MapClient::RenderedPng> MapClient::RenderView(const Pose& T_world_camera,
   return out;
 }
 
+Result<std::vector<MapClient::PlaceCandidateInfo>> MapClient::Relocalise(const std::string& encoded_image, int k,
+                                                                         const Eigen::Vector3d* prior,
+                                                                         double prior_radius) {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::RelocaliseRequest req;
+  req.set_map(impl_->options.map);
+  req.set_image(encoded_image);
+  req.set_k(k);
+  if (prior) {
+    proto::ToProto(*prior, req.mutable_prior());
+    req.set_prior_radius(prior_radius);
+  }
+  v1::RelocaliseResponse resp;
+  SM_RETURN_IF_ERROR(FromGrpc(impl_->stub->Relocalise(&ctx, req, &resp)));
+  std::vector<PlaceCandidateInfo> out;
+  for (const auto& c : resp.candidates()) {
+    PlaceCandidateInfo p;
+    p.sphere = c.sphere_id();
+    p.score = c.score();
+    p.yaw = c.yaw();
+    SM_ASSIGN_OR_RETURN(p.position, proto::FromProto(c.position()));
+    p.group = c.group();
+    out.push_back(std::move(p));
+  }
+  return out;
+}
+
 Result<mapstore::Graph> MapClient::GetGraph(const Box3& box) {
   grpc::ClientContext ctx;
   impl_->Prepare(&ctx);

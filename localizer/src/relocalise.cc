@@ -52,7 +52,7 @@ RelocaliseOptions RelocaliseOptionsForLevels(int levels) {
   o.coarse.iterations[levels - 1] = 15;
   o.coarse.iterations[levels - 2] = 10;
   o.fine.iterations.assign(levels, 0);
-  const int fine[] = {20, 10, 15};
+  const int fine[] = {30, 20, 20};
   for (int l = 0; l < levels - 1; ++l) o.fine.iterations[l] = fine[std::min(l, 2)];
   return o;
 }

@@ -245,6 +245,26 @@ Result<ImageU8> LoadRgb(const fs::path& path) {
   }
 }
 
+Result<ImageU8> DecodeRgb(std::string_view bytes, int max_side) {
+  if (bytes.empty()) return absl::InvalidArgumentError("empty image");
+  try {
+    const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<char*>(bytes.data()));
+    cv::Mat m = cv::imdecode(buf, cv::IMREAD_COLOR);
+    if (m.empty()) return absl::InvalidArgumentError("the bytes are not an image OpenCV can decode");
+    if (m.cols > max_side || m.rows > max_side) {
+      return absl::InvalidArgumentError("image of " + std::to_string(m.cols) + "x" + std::to_string(m.rows) +
+                                        " is larger than " + std::to_string(max_side) + " on a side");
+    }
+    cv::cvtColor(m, m, cv::COLOR_BGR2RGB);
+    ImageU8 out(m.cols, m.rows, 3);
+    cv::Mat dst(m.rows, m.cols, CV_8UC3, out.data.data());
+    m.copyTo(dst);
+    return out;
+  } catch (const cv::Exception& e) {
+    return absl::InvalidArgumentError(std::string("cannot decode the image: ") + e.what());
+  }
+}
+
 namespace {
 Result<ImageF> LoadExrDepth(const fs::path& path) {
   try {

@@ -17,7 +17,9 @@
 
 #include "client/map_client.h"
 #include "client/sphere_streamer.h"
+#include "localizer/places/place_training.h"
 #include "localizer/reference.h"
+#include "localizer/run_io.h"
 #include "localizer/synth/world.h"
 #include "mapstore/cloud.h"
 #include "mapstore/map_store.h"
@@ -739,6 +741,60 @@ TEST(MapServerShutdown, DrainsStreamsAndClosesMaps) {
   ASSERT_OK_AND_ASSIGN(auto store, mapstore::MapStore::Open(ro, dir.path() / "maps" / "m.db"));
   ASSERT_OK_AND_ASSIGN(MapInfo info, store->GetMapInfo());
   EXPECT_EQ(info.sphere_count, kSpheres);
+}
+
+TEST_F(MapServerTest, RelocaliseRanksPlacesOnceTheMapIsTrainedAndRejectsBadRequests) {
+  auto c = Client("city");
+  // A query: the view of sphere 10 from its centre at yaw 0 and 60 degrees (one of its indexed views).
+  const fs::path png = dir_->path() / "query.png";
+  {
+    mapstore::Options ro;
+    ro.read_only = true;
+    auto store = *mapstore::MapStore::Open(ro, dir_->path() / "maps" / "city.db");
+    auto src = *localizer::places::SphereViewSource(*store, 10, 256);
+    localizer::places::ViewDirection d;
+    d.hfov_deg = 60;
+    ASSERT_OK(localizer::SaveRgbPng(png, localizer::places::RenderSphereView(src, d)));
+  }
+  std::ifstream in(png, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_THAT(c->Relocalise(bytes, 5).status(), StatusIs(StatusCode::kFailedPrecondition, "train-places"));
+  {
+    // Training while the server serves the map (another connection to the file).
+    auto store = *mapstore::MapStore::Open(mapstore::Options(), dir_->path() / "maps" / "city.db");
+    localizer::places::TrainPlacesOptions o;
+    o.train.epochs = 2;
+    o.train.views_per_class = 8;
+    o.train.net.base_channels = 4;
+    o.train.net.embedding = 16;
+    o.source_width = 256;
+    o.offsets.clear();
+    ASSERT_OK(localizer::places::TrainPlaces(*store, o));
+  }
+  ASSERT_OK_AND_ASSIGN(auto cands, c->Relocalise(bytes, 5));
+  ASSERT_EQ(cands.size(), 5u);
+  EXPECT_EQ(cands[0].sphere, 10);
+  EXPECT_NEAR(cands[0].score, 1.0, 1e-3);
+  for (size_t i = 1; i < cands.size(); ++i) EXPECT_LE(cands[i].score, cands[i - 1].score);
+  // A prior far from every sphere leaves nothing to rank.
+  const Eigen::Vector3d far(5000, 5000, 0);
+  ASSERT_OK_AND_ASSIGN(auto none, c->Relocalise(bytes, 5, &far, 10));
+  EXPECT_TRUE(none.empty());
+  EXPECT_THAT(c->Relocalise("not an image", 5).status(), StatusIs(StatusCode::kInvalidArgument, "decode"));
+  EXPECT_THAT(c->Relocalise(bytes, 500).status(), StatusIs(StatusCode::kInvalidArgument, "k must be"));
+  EXPECT_THAT(Client("nosuchmap")->Relocalise(bytes, 5).status(), StatusIs(StatusCode::kNotFound, "nosuchmap"));
+  // A request with neither image nor descriptor, and a descriptor of the wrong length.
+  v1::RelocaliseRequest req;
+  req.set_map("city");
+  v1::RelocaliseResponse resp;
+  grpc::ClientContext ctx1;
+  EXPECT_EQ(Stub()->Relocalise(&ctx1, req, &resp).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  req.mutable_place_descriptor()->set_group(cands[0].group);
+  req.mutable_place_descriptor()->add_values(1.0f);
+  grpc::ClientContext ctx2;
+  EXPECT_EQ(Stub()->Relocalise(&ctx2, req, &resp).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  // The server keeps serving.
+  EXPECT_OK(c->GetMapInfo());
 }
 
 }  // namespace

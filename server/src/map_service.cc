@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "localizer/run_io.h"
 #include "localizer/view_synthesis.h"
 #include "mapstore/cloud.h"
 #include "mapstore/codec.h"
@@ -390,6 +391,72 @@ grpc::ServerUnaryReactor* MapServiceImpl::RenderView(grpc::CallbackServerContext
     resp->set_png(std::move(bytes));
     resp->set_coverage(v.coverage);
     for (SphereId id : used) resp->add_sphere_ids(id);
+    return absl::OkStatus();
+  });
+}
+
+Result<std::shared_ptr<const localizer::places::PlaceRecognizer>> MapServiceImpl::Places(const std::string& map,
+                                                                                        mapstore::MapStore& store) {
+  SM_ASSIGN_OR_RETURN(std::vector<mapstore::ArtifactInfo> stamp, store.ListArtifacts(localizer::places::kPlacesPrefix));
+  auto same = [](const std::vector<mapstore::ArtifactInfo>& a, const std::vector<mapstore::ArtifactInfo>& b) {
+    if (a.size() != b.size()) return false;
+    for (size_t i = 0; i < a.size(); ++i) {
+      if (a[i].name != b[i].name || a[i].bytes != b[i].bytes || a[i].map_revision != b[i].map_revision) return false;
+    }
+    return true;
+  };
+  {
+    std::lock_guard<std::mutex> lock(places_mu_);
+    auto it = places_.find(map);
+    if (it != places_.end() && same(it->second.stamp, stamp)) return it->second.recognizer;
+  }
+  auto loaded = localizer::places::PlaceRecognizer::Load(store);
+  if (!loaded.ok()) {
+    if (loaded.status().code() == absl::StatusCode::kNotFound) {
+      return absl::FailedPreconditionError("map '" + map + "' has no place models: run `spheremap train-places` on it");
+    }
+    return loaded.status();
+  }
+  auto shared = std::make_shared<const localizer::places::PlaceRecognizer>(std::move(*loaded));
+  std::lock_guard<std::mutex> lock(places_mu_);
+  places_[map] = {std::move(stamp), shared};
+  return shared;
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::Relocalise(grpc::CallbackServerContext* ctx, const v1::RelocaliseRequest* req,
+                                                     v1::RelocaliseResponse* resp) {
+  return Unary("Relocalise", req->map(), ctx, [this, req, resp]() -> Status {
+    if (req->k() < 0 || req->k() > 100) return absl::InvalidArgumentError("Relocalise: k must be in 0..100");
+    localizer::places::PlaceQueryOptions q;
+    q.k = req->k() == 0 ? 10 : req->k();
+    if (req->has_prior()) {
+      SM_ASSIGN_OR_RETURN(Eigen::Vector3d prior, proto::FromProto(req->prior()));
+      q.prior = prior;
+      if (!(req->prior_radius() >= 0) || !std::isfinite(req->prior_radius())) {
+        return absl::InvalidArgumentError("Relocalise: prior_radius must be a finite value >= 0");
+      }
+      if (req->prior_radius() > 0) q.prior_radius = req->prior_radius();
+    }
+    SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
+    SM_ASSIGN_OR_RETURN(auto places, Places(req->map(), *store));
+    std::vector<localizer::places::PlaceCandidate> candidates;
+    if (req->query_case() == v1::RelocaliseRequest::kImage) {
+      SM_ASSIGN_OR_RETURN(ImageU8 image, localizer::DecodeRgb(req->image()));
+      SM_ASSIGN_OR_RETURN(candidates, places->Query(image, q));
+    } else if (req->query_case() == v1::RelocaliseRequest::kPlaceDescriptor) {
+      const auto& d = req->place_descriptor();
+      SM_ASSIGN_OR_RETURN(candidates, places->QueryDescriptor(d.group(), std::vector<float>(d.values().begin(), d.values().end()), q));
+    } else {
+      return absl::InvalidArgumentError("Relocalise needs an image or a descriptor");
+    }
+    for (const auto& c : candidates) {
+      v1::PlaceCandidate* out = resp->add_candidates();
+      out->set_sphere_id(c.sphere);
+      out->set_score(c.score);
+      out->set_yaw(c.yaw);
+      proto::ToProto(c.position.cast<double>(), out->mutable_position());
+      out->set_group(c.group);
+    }
     return absl::OkStatus();
   });
 }

@@ -5,12 +5,15 @@
 
 #include <atomic>
 #include <mutex>
+#include <map>
+#include <memory>
 #include <set>
 #include <chrono>
 #include <string>
 
 #include <grpcpp/grpcpp.h>
 
+#include "localizer/places/place_recognizer.h"
 #include "server/map_registry.h"
 #include "server/map_server.h"
 #include "spheremap/v1/map_service.grpc.pb.h"
@@ -51,6 +54,8 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
                                                                   const v1::GetTileCloudRequest* req) override;
   grpc::ServerUnaryReactor* RenderView(grpc::CallbackServerContext* ctx, const v1::RenderViewRequest* req,
                                        v1::RenderViewResponse* resp) override;
+  grpc::ServerUnaryReactor* Relocalise(grpc::CallbackServerContext* ctx, const v1::RelocaliseRequest* req,
+                                       v1::RelocaliseResponse* resp) override;
   grpc::ServerUnaryReactor* GetGraph(grpc::CallbackServerContext* ctx, const v1::GetGraphRequest* req,
                                      v1::GetGraphResponse* resp) override;
   grpc::ServerUnaryReactor* GetChanges(grpc::CallbackServerContext* ctx, const v1::GetChangesRequest* req,
@@ -88,6 +93,16 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
   MapRegistry* registry_;
   WorkerPool* pool_;
   const ServerOptions& options_;
+  // The place recognition of a map, loaded on first use and again when its artifacts change.
+  Result<std::shared_ptr<const localizer::places::PlaceRecognizer>> Places(const std::string& map,
+                                                                           mapstore::MapStore& store);
+  struct LoadedPlaces {
+    std::vector<mapstore::ArtifactInfo> stamp;
+    std::shared_ptr<const localizer::places::PlaceRecognizer> recognizer;
+  };
+  std::mutex places_mu_;
+  std::map<std::string, LoadedPlaces> places_;
+
   std::atomic<bool> draining_{false};
   std::mutex streams_mu_;
   std::set<Drainable*> streams_;

@@ -90,6 +90,17 @@ class MapClient {
   };
   Result<RenderedPng> RenderView(const Pose& T_world_camera, const CameraModel& camera, int spheres = 2,
                                  double max_distance = 20);
+  // Place candidates for an encoded query image (Relocalise; the map needs `spheremap
+  // train-places`), best first: verify them with localizer::places::CandidateVerifier.
+  struct PlaceCandidateInfo {
+    SphereId sphere = kInvalidSphereId;
+    float score = 0;
+    float yaw = 0;  // radians, as localizer::places::PlaceCandidate::yaw
+    Eigen::Vector3d position = Eigen::Vector3d::Zero();
+    std::string group;
+  };
+  Result<std::vector<PlaceCandidateInfo>> Relocalise(const std::string& encoded_image, int k = 10,
+                                                     const Eigen::Vector3d* prior = nullptr, double prior_radius = 0);
   Result<Changes> GetChanges(Revision since);
   // Streams every sphere (with its blobs, ids kept) and edge of `source` into the map.
   Result<IngestReport> Ingest(mapstore::MapStore& source, const IngestOptions& options = {});

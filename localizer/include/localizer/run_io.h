@@ -12,6 +12,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "mapstore/status.h"
@@ -69,6 +70,9 @@ Result<std::vector<TimedPose>> GroundTruthFor(const Run& run, const std::filesys
 
 // Image loading. RGB (3 channels, R G B) from any format OpenCV reads.
 Result<ImageU8> LoadRgb(const std::filesystem::path& path);
+// The same from encoded bytes (PNG, JPEG, ...: a network request); InvalidArgument for bytes that
+// do not decode or an image over `max_side` pixels on a side.
+Result<ImageU8> DecodeRgb(std::string_view bytes, int max_side = 4096);
 // Depth in metres: PNG16 / depth_scale, or EXR float as is; unknown -> 0.
 Result<ImageF> LoadDepth(const std::filesystem::path& path, double depth_scale);
 Status SaveRgbPng(const std::filesystem::path& path, const ImageU8& rgb);

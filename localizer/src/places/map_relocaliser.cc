@@ -1,6 +1,8 @@
 #include "localizer/places/map_relocaliser.h"
 
 #include <chrono>
+#include <cmath>
+#include <limits>
 
 #include "localizer/reference.h"
 #include "localizer/run_io.h"
@@ -14,21 +16,30 @@ double MsSince(std::chrono::steady_clock::time_point t0) {
 
 }  // namespace
 
-Result<const MapRelocaliser::Cached*> MapRelocaliser::Load(SphereId id, size_t max_cached) {
+CandidateVerifier::Loader StoreLoader(mapstore::MapStore& store) {
+  return [&store](SphereId id) -> Result<CandidateVerifier::LoadedSphere> {
+    SM_ASSIGN_OR_RETURN(SphereHeader h, store.GetSphereHeader(id));
+    CandidateVerifier::LoadedSphere s;
+    SM_ASSIGN_OR_RETURN(s.prepared, ReadPreparedSphere(store, id));
+    s.T_world_sphere = SE3d::FromPose(h.pose);
+    return s;
+  };
+}
+
+Result<const CandidateVerifier::Cached*> CandidateVerifier::Load(SphereId id, size_t max_cached) {
   auto it = cache_.find(id);
   if (it != cache_.end()) return it->second.get();
-  SM_ASSIGN_OR_RETURN(SphereHeader h, store_.GetSphereHeader(id));
-  SM_ASSIGN_OR_RETURN(PreparedSphere prepared, ReadPreparedSphere(store_, id));
+  SM_ASSIGN_OR_RETURN(LoadedSphere loaded, loader_(id));
   auto c = std::make_unique<Cached>();
-  SM_ASSIGN_OR_RETURN(c->reference, RegistrationReference::FromPrepared(prepared));
-  c->T_world_sphere = SE3d::FromPose(h.pose);
-  c->levels = static_cast<int>(prepared.levels.size());
+  SM_ASSIGN_OR_RETURN(c->reference, RegistrationReference::FromPrepared(loaded.prepared));
+  c->T_world_sphere = loaded.T_world_sphere;
+  c->levels = static_cast<int>(loaded.prepared.levels.size());
   if (cache_.size() >= max_cached) cache_.erase(cache_.begin());
   return cache_.emplace(id, std::move(c)).first->second.get();
 }
 
-Result<MapRelocaliseResult> MapRelocaliser::Relocalise(const ImageU8& image, const CameraModel& camera,
-                                                       const MapRelocaliseOptions& o) {
+Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera, const MapRelocaliseOptions& o,
+                                 MapRelocaliseResult* out) {
   if (!camera.IsValid() || camera.kind != CameraKind::kPinhole) {
     return absl::InvalidArgumentError("relocalise: a valid pinhole camera is needed");
   }
@@ -37,47 +48,73 @@ Result<MapRelocaliseResult> MapRelocaliser::Relocalise(const ImageU8& image, con
                                       std::to_string(image.height) + ", the camera " + std::to_string(camera.width) +
                                       "x" + std::to_string(camera.height));
   }
-  MapRelocaliseResult out;
-  auto t0 = std::chrono::steady_clock::now();
-  SM_ASSIGN_OR_RETURN(out.candidates, places_.Query(image, o.query));
-  out.place_ms = MsSince(t0);
-  if (out.candidates.empty()) {
-    out.message = "place recognition found no candidate";
-    return out;
+  if (out->candidates.empty()) {
+    out->message = "place recognition found no candidate";
+    return absl::OkStatus();
   }
-  t0 = std::chrono::steady_clock::now();
+  auto t0 = std::chrono::steady_clock::now();
   std::vector<const Cached*> refs;
   int levels = 0;
-  for (const PlaceCandidate& c : out.candidates) {
-    SM_ASSIGN_OR_RETURN(const Cached* r, Load(c.sphere, std::max(o.max_cached_spheres, out.candidates.size())));
+  for (const PlaceCandidate& c : out->candidates) {
+    SM_ASSIGN_OR_RETURN(const Cached* r, Load(c.sphere, std::max(o.max_cached_spheres, out->candidates.size())));
     refs.push_back(r);
     levels = levels == 0 ? r->levels : std::min(levels, r->levels);
   }
-  out.load_ms = MsSince(t0);
+  out->load_ms = MsSince(t0);
   t0 = std::chrono::steady_clock::now();
   const ImageU8 grey = image.channels == 1 ? image : ToGrey(image);
   SM_ASSIGN_OR_RETURN(CurrentFrame frame, CurrentFrame::Build(grey, camera, levels));
   std::vector<RelocaliseCandidate> candidates;
   for (size_t k = 0; k < refs.size(); ++k) {
     RelocaliseCandidate rc{&refs[k]->reference, refs[k]->T_world_sphere, {}};
-    for (double d : o.yaw_offsets) rc.yaws.push_back(out.candidates[k].yaw + d);
+    for (double d : o.yaw_offsets) rc.yaws.push_back(out->candidates[k].yaw + d);
     candidates.push_back(std::move(rc));
   }
   const RelocaliseResult r = localizer::Relocalise(candidates, frame, RelocaliseOptionsForLevels(levels));
-  out.verify_ms = MsSince(t0);
-  out.registration = r.registration;
+  out->verify_ms = MsSince(t0);
+  out->registration = r.registration;
   if (r.best < 0) {
-    out.message = r.registration.message.empty() ? "no candidate registered" : r.registration.message;
-    return out;
+    out->message = r.registration.message.empty() ? "no candidate registered" : r.registration.message;
+    return absl::OkStatus();
   }
-  out.best = r.best;
-  out.sphere = out.candidates[r.best].sphere;
-  out.T_world_camera = r.T_world_cur;
-  out.ok = r.ok() && r.registration.inlier_ratio >= o.min_inlier_ratio && r.registration.num_valid >= o.min_valid_points;
-  if (!out.ok) {
-    out.message = "the best candidate's registration " +
-                  std::string(r.ok() ? "kept too few points" : RegistrationStatusName(r.registration.status));
+  out->best = r.best;
+  out->sphere = out->candidates[r.best].sphere;
+  out->T_world_camera = r.T_world_cur;
+  double other = std::numeric_limits<double>::infinity();
+  for (size_t k = 0; k < out->candidates.size(); ++k) {
+    if ((out->candidates[k].position - out->candidates[r.best].position).norm() > o.other_place_m) {
+      other = std::min(other, r.scores[k]);
+    }
   }
+  out->ambiguity = std::isfinite(other) && other > 0 ? r.scores[r.best] / other : 0;
+  const double slide = (out->T_world_camera.translation() - refs[r.best]->T_world_sphere.translation()).norm();
+  if (!r.ok()) {
+    out->message = std::string("the best candidate's registration ") + RegistrationStatusName(r.registration.status);
+  } else if (r.registration.inlier_ratio < o.min_inlier_ratio || r.registration.num_valid < o.min_valid_points) {
+    out->message = "the best candidate's registration kept too few points";
+  } else if (out->ambiguity > o.max_ambiguity) {
+    out->message = "ambiguous: another place registers almost as well";
+  } else if (slide > o.max_distance_from_sphere) {
+    out->message = "the registration slid away from its sphere";
+  } else {
+    out->ok = true;
+  }
+  return absl::OkStatus();
+}
+
+Result<MapRelocaliseResult> MapRelocaliser::Relocalise(const ImageU8& image, const CameraModel& camera,
+                                                       const MapRelocaliseOptions& o) {
+  if (!camera.IsValid() || camera.kind != CameraKind::kPinhole) {
+    return absl::InvalidArgumentError("relocalise: a valid pinhole camera is needed");
+  }
+  if (image.width != camera.width || image.height != camera.height) {
+    return absl::InvalidArgumentError("relocalise: the image does not match the camera");
+  }
+  MapRelocaliseResult out;
+  const auto t0 = std::chrono::steady_clock::now();
+  SM_ASSIGN_OR_RETURN(out.candidates, places_.Query(image, o.query));
+  out.place_ms = MsSince(t0);
+  SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, o, &out));
   return out;
 }
 

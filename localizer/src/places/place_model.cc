@@ -35,11 +35,12 @@ struct NetImpl : torch::nn::Module {
     class_weights = register_parameter("class_weights", torch::randn({classes, o.embedding}) * 0.05);
   }
 
-  // x: B x C x H x W in [0, 1]. Each view is standardised per channel first, so that gain, bias
-  // and colour cast (lighting) do not reach the network.
+  // x: B x C x H x W in [0, 1]. Each view is standardised first (over all its pixels and
+  // channels together, so that hue survives: a yellow facade is not a red one), so that global
+  // gain and bias (lighting) do not reach the network.
   torch::Tensor forward(torch::Tensor x) {
-    const auto mean = x.mean({2, 3}, true);
-    const auto std = x.std({2, 3}, true, true) + 0.02;
+    const auto mean = x.mean({1, 2, 3}, true);
+    const auto std = x.std({1, 2, 3}, true, true) + 0.02;
     x = (x - mean) / std;
     x = features->forward(x).mean({2, 3});
     return torch::nn::functional::normalize(embed->forward(x), torch::nn::functional::NormalizeFuncOptions().dim(1));

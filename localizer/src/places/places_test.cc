@@ -3,10 +3,12 @@
 #include <chrono>
 #include <cstdio>
 
+#include "localizer/places/map_relocaliser.h"
 #include "localizer/places/place_index.h"
 #include "localizer/places/place_model.h"
 #include "localizer/places/place_recognizer.h"
 #include "localizer/places/place_training.h"
+#include "localizer/reference.h"
 #include "localizer/se3.h"
 #include "localizer/synth/world.h"
 #include "mapstore/codec.h"
@@ -164,9 +166,14 @@ void AddSphere(SmallMap* m, double s) {
   h.camera = cam;
   h.provenance = "places_test";
   const auto r = m->world->Render(h.pose, cam, {});
-  std::vector<EncodedBlob> blobs;
-  blobs.push_back({Channel::kRgb, 0, *mapstore::EncodeImage(r.rgb)});
-  blobs.push_back({Channel::kDepth, 0, *mapstore::EncodeDepth(r.depth)});
+  // Everything the localiser reads (pyramid, saliency, RGB), as the map builder stores it.
+  ReferenceOptions ro;
+  ro.levels = 4;
+  ro.salient_points = 0;
+  auto prepared = PrepareReference(r.rgb, r.depth, cam, ro);
+  ASSERT_OK(prepared);
+  ASSERT_OK_AND_ASSIGN(std::vector<EncodedBlob> blobs, EncodeReference(*prepared));
+  h.num_levels = ro.levels;
   mapstore::WriteBatch b;
   b.PutSphere(h, std::move(blobs));
   ASSERT_OK(m->store->Write(b));
@@ -284,6 +291,53 @@ TEST(PlaceTraining, UnchangedGroupsAreKeptAndNewSpheresJoinWithoutRetraining) {
   auto empty = *mapstore::MapStore::Open(mapstore::Options(), mapstore::kInMemoryPath);
   EXPECT_THAT(PlaceRecognizer::Load(*empty), StatusIs(absl::StatusCode::kNotFound, "train-places"));
   EXPECT_THAT(TrainPlaces(*empty), StatusIs(absl::StatusCode::kFailedPrecondition, "no spheres"));
+}
+
+TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
+  SmallMap m = MakeSmallMap(12);
+  ASSERT_OK(TrainPlaces(*m.store, SmallTraining()));
+  ASSERT_OK_AND_ASSIGN(PlaceRecognizer rec, PlaceRecognizer::Load(*m.store));
+  MapRelocaliser reloc(*m.store, rec);
+  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  // Random poses near the spheres (as in a map with key spheres a few metres apart): up to 1 m
+  // along from a sphere, 0.3-0.8 m beside the mapped path, 0-0.4 m lower, looking any way; the
+  // query runs' light.
+  synth::RenderOptions ro;
+  ro.lighting.gain = 0.85;
+  ro.lighting.sun_azimuth_deg = 200;
+  ro.lighting.cloud_shadow = 0.5;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u01(0, 1);
+  int n = 0, ok = 0, accurate = 0;
+  double ms = 0;
+  for (int q = 0; q < 12; ++q) {
+    const double s = 15 + 10.0 * (q % 12) + 2 * u01(rng) - 1;
+    const Pose cam = m.world->VehiclePose(s, 2.2 + 0.5 * u01(rng), 1.8 + 0.4 * u01(rng), 2 * M_PI * u01(rng));
+    const ImageU8 img = m.world->Render(cam, pin, ro).rgb;
+    const auto t0 = std::chrono::steady_clock::now();
+    ASSERT_OK_AND_ASSIGN(MapRelocaliseResult r, reloc.Relocalise(img, pin));
+    ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    ++n;
+    const SE3d err = SE3d::FromPose(cam).inverse() * r.T_world_camera;
+    std::printf("  q%d: ok %d sphere %ld (first candidate %ld), error %.3f m %.2f deg; mad %.1f inliers %.2f valid %zu ambiguity %.2f %s\n",
+                q, r.ok, (long)r.sphere, r.candidates.empty() ? -1L : (long)r.candidates[0].sphere,
+                err.translation().norm(), SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI,
+                r.registration.residual_mad, r.registration.inlier_ratio, r.registration.num_valid, r.ambiguity,
+                r.message.c_str());
+    if (!r.ok) continue;
+    ++ok;
+    accurate += err.translation().norm() < 0.1 && SE3d::LogSO3(err.unit_quaternion()).norm() < 1 * M_PI / 180;
+  }
+  std::printf("map relocaliser: %d queries, %d reported ok, %d within 10 cm and 1 deg, %.1f ms per query\n", n, ok,
+              accurate, ms / n);
+  // Measured (session 5): 12 queries, 3 reported, all 3 within 3-10 cm and 0.2 deg (the others:
+  // a wrong place registered, or the fine registration did not converge). A reported pose must be
+  // right.
+  EXPECT_GE(accurate, 2);
+  EXPECT_GE(accurate, ok - 1);
+  EXPECT_THAT(reloc.Relocalise(ImageU8(10, 10, 3), pin), StatusIs(absl::StatusCode::kInvalidArgument, "camera"));
+  EXPECT_THAT(reloc.Relocalise(ImageU8(320, 240, 3), CameraModel::Equirectangular(320, 240)),
+              StatusIs(absl::StatusCode::kInvalidArgument, "pinhole"));
 }
 
 }  // namespace

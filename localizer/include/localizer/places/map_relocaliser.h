@@ -4,8 +4,11 @@
 // registration at the coarsest pyramid levels from the candidate's yaw and its neighbours, the
 // best refined at full resolution (localizer/relocalise.h). Candidate spheres are decoded from the
 // map once and kept (a bounded cache).
-// Thread-safety: one Relocalise at a time per object.
+// The verification is its own class (CandidateVerifier) so that candidates from a server
+// (the Relocalise RPC) and spheres fetched over the wire are verified the same way.
+// Thread-safety: one Relocalise / Verify at a time per object.
 
+#include <functional>
 #include <map>
 #include <memory>
 #include <vector>
@@ -29,6 +32,13 @@ struct MapRelocaliseOptions {
   // inlier ratio and this many usable points. Defaults 0.4, 500.
   double min_inlier_ratio = 0.4;
   size_t min_valid_points = 500;
+  // Ambiguity: the best candidate's coarse residual MAD over the best of the candidates at another
+  // place (farther than `other_place_m` from it). A repetitive street registers almost as well
+  // from the wrong place: above `max_ambiguity` the pose is not reported. Defaults 0.9, 5 m.
+  double max_ambiguity = 0.9;
+  double other_place_m = 5.0;
+  // A pose farther than this from its sphere slid away from what was verified. Default 4 m.
+  double max_distance_from_sphere = 4.0;
   size_t max_cached_spheres = 256;
 };
 
@@ -40,18 +50,25 @@ struct MapRelocaliseResult {
   SphereId sphere = kInvalidSphereId;
   SE3d T_world_camera;
   RegistrationResult registration;
+  double ambiguity = 0;  // see MapRelocaliseOptions::max_ambiguity (0: no other place registered)
   double place_ms = 0, load_ms = 0, verify_ms = 0;
 };
 
-class MapRelocaliser {
+// Verifies place candidates by dense registration. Candidate spheres come from `loader` (the
+// map, or a server) and are kept decoded (a bounded cache).
+class CandidateVerifier {
  public:
-  // `store` and `places` must outlive this object.
-  MapRelocaliser(mapstore::MapStore& store, const PlaceRecognizer& places) : store_(store), places_(places) {}
+  struct LoadedSphere {
+    PreparedSphere prepared;
+    SE3d T_world_sphere;
+  };
+  using Loader = std::function<Result<LoadedSphere>(SphereId)>;
+  explicit CandidateVerifier(Loader loader) : loader_(std::move(loader)) {}
 
-  // A pinhole query image (RGB or grey) and its camera. InvalidArgument for an image that does
-  // not match the camera; a query that finds no place is !ok with a message, not an error.
-  Result<MapRelocaliseResult> Relocalise(const ImageU8& image, const CameraModel& camera,
-                                         const MapRelocaliseOptions& options = {});
+  // `out->candidates` are verified (in their order); fills the rest of `out`. InvalidArgument
+  // for an image that does not match a valid pinhole camera.
+  Status Verify(const ImageU8& image, const CameraModel& camera, const MapRelocaliseOptions& options,
+                MapRelocaliseResult* out);
 
  private:
   struct Cached {
@@ -60,9 +77,27 @@ class MapRelocaliser {
     int levels = 0;
   };
   Result<const Cached*> Load(SphereId id, size_t max_cached);
-  mapstore::MapStore& store_;
-  const PlaceRecognizer& places_;
+  Loader loader_;
   std::map<SphereId, std::unique_ptr<Cached>> cache_;
+};
+
+// A loader reading spheres from a map (ReadPreparedSphere).
+CandidateVerifier::Loader StoreLoader(mapstore::MapStore& store);
+
+class MapRelocaliser {
+ public:
+  // `store` and `places` must outlive this object.
+  MapRelocaliser(mapstore::MapStore& store, const PlaceRecognizer& places)
+      : places_(places), verifier_(StoreLoader(store)) {}
+
+  // A pinhole query image (RGB or grey) and its camera. InvalidArgument for an image that does
+  // not match the camera; a query that finds no place is !ok with a message, not an error.
+  Result<MapRelocaliseResult> Relocalise(const ImageU8& image, const CameraModel& camera,
+                                         const MapRelocaliseOptions& options = {});
+
+ private:
+  const PlaceRecognizer& places_;
+  CandidateVerifier verifier_;
 };
 
 }  // namespace spheremap::localizer::places
