@@ -35,3 +35,5 @@ endforeach()
 # Heavy tests take both cores, so that the timing-sensitive streaming tests (a sphere decoded in
 # time or not) never run beside them: ctest -j2 runs a PROCESSORS 2 test alone.
 set_tests_properties(tests/cli_test python/e2e_localize python/interop PROPERTIES PROCESSORS 2)
+spheremap_add_test(NAME tests/zind_places_test SRCS zind_places_test.cc LINK spheremap::places spheremap::localizer NEEDS_SHARED_DATA)
+set_tests_properties(tests/zind_places_test PROPERTIES PROCESSORS 2)
