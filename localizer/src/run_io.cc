@@ -231,15 +231,21 @@ Result<std::vector<TimedPose>> GroundTruthFor(const Run& run, const fs::path& ov
   return std::vector<TimedPose>{};
 }
 
+namespace {
+// OpenCV's BGR image as our RGB image.
+ImageU8 FromBgr(const cv::Mat& bgr) {
+  ImageU8 out(bgr.cols, bgr.rows, 3);
+  cv::Mat dst(bgr.rows, bgr.cols, CV_8UC3, out.data.data());
+  cv::cvtColor(bgr, dst, cv::COLOR_BGR2RGB);
+  return out;
+}
+}  // namespace
+
 Result<ImageU8> LoadRgb(const fs::path& path) {
   try {
     cv::Mat m = cv::imread(path.string(), cv::IMREAD_COLOR);
     if (m.empty()) return absl::NotFoundError("cannot read image " + path.string());
-    cv::cvtColor(m, m, cv::COLOR_BGR2RGB);
-    ImageU8 out(m.cols, m.rows, 3);
-    cv::Mat dst(m.rows, m.cols, CV_8UC3, out.data.data());
-    m.copyTo(dst);
-    return out;
+    return FromBgr(m);
   } catch (const cv::Exception& e) {
     return absl::InvalidArgumentError("cannot decode " + path.string() + ": " + e.what());
   }
@@ -255,11 +261,7 @@ Result<ImageU8> DecodeRgb(std::string_view bytes, int max_side) {
       return absl::InvalidArgumentError("image of " + std::to_string(m.cols) + "x" + std::to_string(m.rows) +
                                         " is larger than " + std::to_string(max_side) + " on a side");
     }
-    cv::cvtColor(m, m, cv::COLOR_BGR2RGB);
-    ImageU8 out(m.cols, m.rows, 3);
-    cv::Mat dst(m.rows, m.cols, CV_8UC3, out.data.data());
-    m.copyTo(dst);
-    return out;
+    return FromBgr(m);
   } catch (const cv::Exception& e) {
     return absl::InvalidArgumentError(std::string("cannot decode the image: ") + e.what());
   }

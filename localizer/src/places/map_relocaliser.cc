@@ -3,6 +3,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <set>
 
 #include "localizer/reference.h"
 #include "localizer/run_io.h"
@@ -26,7 +27,7 @@ CandidateVerifier::Loader StoreLoader(mapstore::MapStore& store) {
   };
 }
 
-Result<const CandidateVerifier::Cached*> CandidateVerifier::Load(SphereId id, size_t max_cached) {
+Result<const CandidateVerifier::Cached*> CandidateVerifier::Load(SphereId id) {
   auto it = cache_.find(id);
   if (it != cache_.end()) return it->second.get();
   SM_ASSIGN_OR_RETURN(LoadedSphere loaded, loader_(id));
@@ -34,7 +35,6 @@ Result<const CandidateVerifier::Cached*> CandidateVerifier::Load(SphereId id, si
   SM_ASSIGN_OR_RETURN(c->reference, RegistrationReference::FromPrepared(loaded.prepared));
   c->T_world_sphere = loaded.T_world_sphere;
   c->levels = static_cast<int>(loaded.prepared.levels.size());
-  if (cache_.size() >= max_cached) cache_.erase(cache_.begin());
   return cache_.emplace(id, std::move(c)).first->second.get();
 }
 
@@ -53,10 +53,19 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
     return absl::OkStatus();
   }
   auto t0 = std::chrono::steady_clock::now();
+  // Make room first, never evicting a sphere of this query (its pointer is used below).
+  std::set<SphereId> wanted;
+  size_t missing = 0;
+  for (const PlaceCandidate& c : out->candidates) {
+    if (wanted.insert(c.sphere).second && !cache_.count(c.sphere)) ++missing;
+  }
+  for (auto it = cache_.begin(); it != cache_.end() && cache_.size() + missing > o.max_cached_spheres;) {
+    it = wanted.count(it->first) ? std::next(it) : cache_.erase(it);
+  }
   std::vector<const Cached*> refs;
   int levels = 0;
   for (const PlaceCandidate& c : out->candidates) {
-    SM_ASSIGN_OR_RETURN(const Cached* r, Load(c.sphere, std::max(o.max_cached_spheres, out->candidates.size())));
+    SM_ASSIGN_OR_RETURN(const Cached* r, Load(c.sphere));
     refs.push_back(r);
     levels = levels == 0 ? r->levels : std::min(levels, r->levels);
   }

@@ -335,6 +335,20 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
   // right.
   EXPECT_GE(accurate, 2);
   EXPECT_GE(accurate, ok - 1);
+  // A cache smaller than the candidates of one query evicts only spheres no longer in use, and
+  // gives the same poses.
+  MapRelocaliseOptions tiny;
+  tiny.max_cached_spheres = 2;
+  MapRelocaliser small_cache(*m.store, rec);
+  for (int q = 0; q < 3; ++q) {
+    const Pose cam = m.world->VehiclePose(20 + 30.0 * q, 2.5, 2.0, 0.5 * q);
+    const ImageU8 img = m.world->Render(cam, pin, ro).rgb;
+    ASSERT_OK_AND_ASSIGN(MapRelocaliseResult a, reloc.Relocalise(img, pin));
+    ASSERT_OK_AND_ASSIGN(MapRelocaliseResult b, small_cache.Relocalise(img, pin, tiny));
+    EXPECT_EQ(a.ok, b.ok);
+    EXPECT_EQ(a.sphere, b.sphere);
+    EXPECT_LT((a.T_world_camera.translation() - b.T_world_camera.translation()).norm(), 1e-9);
+  }
   EXPECT_THAT(reloc.Relocalise(ImageU8(10, 10, 3), pin), StatusIs(absl::StatusCode::kInvalidArgument, "camera"));
   EXPECT_THAT(reloc.Relocalise(ImageU8(320, 240, 3), CameraModel::Equirectangular(320, 240)),
               StatusIs(absl::StatusCode::kInvalidArgument, "pinhole"));

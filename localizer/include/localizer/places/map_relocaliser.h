@@ -39,7 +39,7 @@ struct MapRelocaliseOptions {
   double other_place_m = 5.0;
   // A pose farther than this from its sphere slid away from what was verified. Default 4 m.
   double max_distance_from_sphere = 4.0;
-  size_t max_cached_spheres = 256;
+  size_t max_cached_spheres = 256;  // decoded candidate spheres kept between queries
 };
 
 struct MapRelocaliseResult {
@@ -76,7 +76,7 @@ class CandidateVerifier {
     SE3d T_world_sphere;
     int levels = 0;
   };
-  Result<const Cached*> Load(SphereId id, size_t max_cached);
+  Result<const Cached*> Load(SphereId id);
   Loader loader_;
   std::map<SphereId, std::unique_ptr<Cached>> cache_;
 };
