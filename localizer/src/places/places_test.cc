@@ -279,6 +279,18 @@ TEST(PlaceTraining, UnchangedGroupsAreKeptAndNewSpheresJoinWithoutRetraining) {
   EXPECT_EQ(c[0].sphere, 5);
   EXPECT_NEAR(c[0].score, 1.0, 1e-3);
   EXPECT_NEAR(c[0].yaw, 0.0, 0.3);
+  // A panorama query: sphere 5's own panorama turned by 90 degrees (128 of 512 columns) is sphere
+  // 5, turned by 90 degrees.
+  ImageU8 turned = src;
+  for (int y = 0; y < src.height; ++y) {
+    for (int x = 0; x < src.width; ++x) {
+      for (int ch = 0; ch < 3; ++ch) turned.at((x + 128) % src.width, y, ch) = src.at(x, y, ch);
+    }
+  }
+  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> pc, rec.QueryPanorama(turned, {3}));
+  EXPECT_EQ(pc[0].sphere, 5);
+  EXPECT_NEAR(pc[0].score, 1.0, 1e-3);
+  EXPECT_NEAR(std::abs(pc[0].yaw), M_PI / 2, 1e-3);
   // The prior restricts the ranking; a descriptor of the wrong length is refused.
   PlaceQueryOptions near;
   near.prior = m.store->GetSphereHeader(1)->pose.translation;
