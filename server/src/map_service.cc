@@ -398,17 +398,10 @@ grpc::ServerUnaryReactor* MapServiceImpl::RenderView(grpc::CallbackServerContext
 Result<std::shared_ptr<const localizer::places::PlaceRecognizer>> MapServiceImpl::Places(const std::string& map,
                                                                                         mapstore::MapStore& store) {
   SM_ASSIGN_OR_RETURN(std::vector<mapstore::ArtifactInfo> stamp, store.ListArtifacts(localizer::places::kPlacesPrefix));
-  auto same = [](const std::vector<mapstore::ArtifactInfo>& a, const std::vector<mapstore::ArtifactInfo>& b) {
-    if (a.size() != b.size()) return false;
-    for (size_t i = 0; i < a.size(); ++i) {
-      if (a[i].name != b[i].name || a[i].bytes != b[i].bytes || a[i].map_revision != b[i].map_revision) return false;
-    }
-    return true;
-  };
   {
     std::lock_guard<std::mutex> lock(places_mu_);
     auto it = places_.find(map);
-    if (it != places_.end() && same(it->second.stamp, stamp)) return it->second.recognizer;
+    if (it != places_.end() && it->second.stamp == stamp) return it->second.recognizer;
   }
   auto loaded = localizer::places::PlaceRecognizer::Load(store);
   if (!loaded.ok()) {

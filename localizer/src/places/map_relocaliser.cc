@@ -15,6 +15,18 @@ double MsSince(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
 }
 
+Status CheckQuery(const ImageU8& image, const CameraModel& camera) {
+  if (!camera.IsValid() || camera.kind != CameraKind::kPinhole) {
+    return absl::InvalidArgumentError("relocalise: a valid pinhole camera is needed");
+  }
+  if (image.width != camera.width || image.height != camera.height) {
+    return absl::InvalidArgumentError("relocalise: the image is " + std::to_string(image.width) + "x" +
+                                      std::to_string(image.height) + ", the camera " + std::to_string(camera.width) +
+                                      "x" + std::to_string(camera.height));
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 CandidateVerifier::Loader StoreLoader(mapstore::MapStore& store) {
@@ -40,14 +52,7 @@ Result<const CandidateVerifier::Cached*> CandidateVerifier::Load(SphereId id) {
 
 Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera, const MapRelocaliseOptions& o,
                                  MapRelocaliseResult* out) {
-  if (!camera.IsValid() || camera.kind != CameraKind::kPinhole) {
-    return absl::InvalidArgumentError("relocalise: a valid pinhole camera is needed");
-  }
-  if (image.width != camera.width || image.height != camera.height) {
-    return absl::InvalidArgumentError("relocalise: the image is " + std::to_string(image.width) + "x" +
-                                      std::to_string(image.height) + ", the camera " + std::to_string(camera.width) +
-                                      "x" + std::to_string(camera.height));
-  }
+  SM_RETURN_IF_ERROR(CheckQuery(image, camera));
   if (out->candidates.empty()) {
     out->message = "place recognition found no candidate";
     return absl::OkStatus();
@@ -113,12 +118,7 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
 
 Result<MapRelocaliseResult> MapRelocaliser::Relocalise(const ImageU8& image, const CameraModel& camera,
                                                        const MapRelocaliseOptions& o) {
-  if (!camera.IsValid() || camera.kind != CameraKind::kPinhole) {
-    return absl::InvalidArgumentError("relocalise: a valid pinhole camera is needed");
-  }
-  if (image.width != camera.width || image.height != camera.height) {
-    return absl::InvalidArgumentError("relocalise: the image does not match the camera");
-  }
+  SM_RETURN_IF_ERROR(CheckQuery(image, camera));  // before the place query, not after
   MapRelocaliseResult out;
   const auto t0 = std::chrono::steady_clock::now();
   SM_ASSIGN_OR_RETURN(out.candidates, places_.Query(image, o.query));

@@ -1,5 +1,7 @@
 #include "localizer/places/place_index.h"
 
+#include "localizer/places/place_views.h"
+
 #include <cmath>
 #include <cstring>
 
@@ -55,6 +57,20 @@ std::string GroupKey::Name() const { return "g" + std::to_string(gx) + "_" + std
 GroupKey GroupOfTile(TileKey tile, int group_tiles) {
   const int g = std::max(1, group_tiles);
   return {FloorDiv(tile.tx, g), FloorDiv(tile.ty, g)};
+}
+
+std::vector<ImageU8> IndexViews(const PlaceIndex& index, const ImageU8& source) {
+  std::vector<ImageU8> views;
+  views.reserve(index.per_viewpoint());
+  for (float yaw : index.yaws) {
+    for (float fov : index.fovs_deg) {
+      ViewDirection d;
+      d.yaw = yaw;
+      d.hfov_deg = fov;
+      views.push_back(RenderSphereView(source, d));
+    }
+  }
+  return views;
 }
 
 void CentreDescriptor(const std::vector<float>& mean, float* v) {

@@ -84,10 +84,11 @@ void PlaceRecognizer::Rank(const Group& g, const float* q, const PlaceQueryOptio
   std::vector<float> qc(q, q + x.dim);
   CentreDescriptor(x.mean, qc.data());
   const Eigen::VectorXf sims = d * Eigen::Map<const Eigen::VectorXf>(qc.data(), x.dim);
+  std::vector<float> by_yaw(ny);
   for (size_t s = 0; s < x.spheres.size(); ++s) {
     if (!NearPrior(x.positions[s], o)) continue;
     // Best yaw (any field of view), refined by a parabola through its neighbours' best scores.
-    std::vector<float> by_yaw(ny, -2.0f);
+    std::fill(by_yaw.begin(), by_yaw.end(), -2.0f);
     for (size_t v = 0; v < nv; ++v) {
       for (size_t y = 0; y < ny; ++y) {
         for (size_t f = 0; f < nf; ++f) by_yaw[y] = std::max(by_yaw[y], sims[s * per + (v * ny + y) * nf + f]);
@@ -130,24 +131,17 @@ Result<std::vector<PlaceCandidate>> PlaceRecognizer::QueryPanorama(const ImageU8
     const PlaceIndex& x = g.index;
     if (!GroupNearPrior(x, o)) continue;
     const size_t ny = x.yaws.size(), nf = x.fovs_deg.size(), per = x.per_viewpoint();
-    std::vector<ImageU8> views(per);
-    std::vector<const ImageU8*> ptrs(per);
-    for (size_t y = 0; y < ny; ++y) {
-      for (size_t f = 0; f < nf; ++f) {
-        ViewDirection d;
-        d.yaw = x.yaws[y];
-        d.hfov_deg = x.fovs_deg[f];
-        views[y * nf + f] = RenderSphereView(source, d);
-        ptrs[y * nf + f] = &views[y * nf + f];
-      }
-    }
+    const std::vector<ImageU8> views = IndexViews(x, source);
+    std::vector<const ImageU8*> ptrs;
+    for (const ImageU8& v : views) ptrs.push_back(&v);
     SM_ASSIGN_OR_RETURN(std::vector<float> q, g.model.Embed(ptrs));
     for (size_t i = 0; i < per; ++i) CentreDescriptor(x.mean, &q[i * x.dim]);
     const Eigen::Map<const RowMatrix> Q(q.data(), per, x.dim);
+    RowMatrix S(per, per);  // query view i vs sphere view j
     for (size_t s = 0; s < x.spheres.size(); ++s) {
       if (!NearPrior(x.positions[s], o)) continue;
       const Eigen::Map<const RowMatrix> D(x.descriptor(s, 0, 0, 0), per, x.dim);  // the centre
-      const RowMatrix S = Q * D.transpose();  // query view i vs sphere view j
+      S.noalias() = Q * D.transpose();
       // Query view (y, f) against sphere view ((y + shift) % ny, f): the query turned by `shift`.
       float best = -2;
       size_t best_shift = 0;

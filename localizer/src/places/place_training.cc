@@ -105,23 +105,13 @@ Status DescribeSpheres(const PlaceModel& model, const std::vector<std::vector<co
     }
   }
   index->dim = model.dim();
-  const size_t per = index->per_viewpoint();
   index->descriptors.assign(viewpoints.size() * index->per_sphere() * index->dim, 0.0f);
-  std::vector<ImageU8> views(per);
-  std::vector<const ImageU8*> ptrs(per);
   size_t at = 0;
   for (size_t s = 0; s < viewpoints.size(); ++s) {
     for (const ImageU8* src : viewpoints[s]) {
-      for (size_t y = 0; y < index->yaws.size(); ++y) {
-        for (size_t f = 0; f < index->fovs_deg.size(); ++f) {
-          ViewDirection d;
-          d.yaw = index->yaws[y];
-          d.hfov_deg = index->fovs_deg[f];
-          const size_t k = y * index->fovs_deg.size() + f;
-          views[k] = RenderSphereView(*src, d);
-          ptrs[k] = &views[k];
-        }
-      }
+      const std::vector<ImageU8> views = IndexViews(*index, *src);
+      std::vector<const ImageU8*> ptrs;
+      for (const ImageU8& v : views) ptrs.push_back(&v);
       SM_ASSIGN_OR_RETURN(std::vector<float> e, model.Embed(ptrs));
       std::copy(e.begin(), e.end(), index->descriptors.begin() + at);
       at += e.size();
@@ -217,8 +207,8 @@ Result<TrainPlacesReport> TrainPlaces(mapstore::MapStore& store, const TrainPlac
       SM_ASSIGN_OR_RETURN(model, PlaceModel::Deserialize(*stored_model));
       model_bytes = *stored_model;
     } else if (num_places * o.heading_sectors < 2) {
-      // One place is no classification problem: the group is left without places (the report
-      // shows it untrained and undescribed).
+      // Fewer than two classes is no classification problem: the group is left without places
+      // (the report shows it untrained and undescribed).
       gr.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - g0).count();
       report.groups.push_back(gr);
       if (progress) progress("place groups", ++done, static_cast<int>(groups.size()));

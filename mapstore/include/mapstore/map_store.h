@@ -127,6 +127,9 @@ struct ArtifactInfo {
   std::string name;
   Revision map_revision = 0;  // the map's revision when the artifact was written
   int64_t bytes = 0;
+  bool operator==(const ArtifactInfo& o) const {
+    return name == o.name && map_revision == o.map_revision && bytes == o.bytes;
+  }
 };
 
 struct Graph {

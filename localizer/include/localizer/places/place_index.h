@@ -58,6 +58,10 @@ struct PlaceIndex {
   }
 };
 
+// The views of `source` (a view source) the index describes a viewpoint by: yaws x fovs, in the
+// descriptor order.
+std::vector<ImageU8> IndexViews(const PlaceIndex& index, const ImageU8& source);
+
 // v <- (v - mean) / |v - mean| (v of `mean.size()` floats; left as is when mean is empty).
 void CentreDescriptor(const std::vector<float>& mean, float* v);
 
