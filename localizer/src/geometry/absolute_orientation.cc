@@ -1,6 +1,7 @@
 #include "localizer/geometry/absolute_orientation.h"
 
 #include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -88,6 +89,8 @@ Result<RansacResult> RansacAbsoluteOrientation(const std::vector<Eigen::Vector3d
   };
   int best_count = -1;
   SE3d best;
+  std::vector<std::pair<int, SE3d>> draws;
+  draws.reserve(o.iterations);
   for (int it = 0; it < o.iterations; ++it) {
     for (int k = 0; k < o.sample_size; ++k) {
       bool fresh;
@@ -102,6 +105,7 @@ Result<RansacResult> RansacAbsoluteOrientation(const std::vector<Eigen::Vector3d
     auto T = HornAbsoluteOrientation(s, d);
     if (!T.ok()) continue;  // degenerate draw
     const int c = count(*T, nullptr);
+    draws.emplace_back(c, *T);
     if (c > best_count) {
       best_count = c;
       best = *T;
@@ -111,10 +115,34 @@ Result<RansacResult> RansacAbsoluteOrientation(const std::vector<Eigen::Vector3d
     return absl::NotFoundError("RANSAC: best motion has " + std::to_string(std::max(0, best_count)) + " inliers, fewer than " +
                                std::to_string(o.min_inliers));
   }
+  // The median pose of the band, about the best draw.
+  SE3d T = best;
+  if (o.band < 1) {
+    std::vector<double> axes[6];
+    for (const auto& [c, Ti] : draws) {
+      if (c < o.band * best_count) continue;
+      const Eigen::Vector3d w = SE3d::LogSO3(best.unit_quaternion().conjugate() * Ti.unit_quaternion());
+      for (int a = 0; a < 3; ++a) {
+        axes[a].push_back(Ti.translation()(a));
+        axes[3 + a].push_back(w(a));
+      }
+    }
+    if (axes[0].size() > 2) {
+      double m[6];
+      for (int a = 0; a < 6; ++a) {
+        auto mid = axes[a].begin() + axes[a].size() / 2;
+        std::nth_element(axes[a].begin(), mid, axes[a].end());
+        m[a] = *mid;
+      }
+      const SE3d median((best.unit_quaternion() * SE3d::ExpSO3(Eigen::Vector3d(m[3], m[4], m[5]))).normalized(),
+                        Eigen::Vector3d(m[0], m[1], m[2]));
+      // The median of a band that mixes two motions may fit neither: keep it only when it holds.
+      if (count(median, nullptr) >= o.band * best_count) T = median;
+    }
+  }
   RansacResult r;
   r.inlier.assign(n, 0);
   // Refine on the inliers, re-score, refine once more on the new set.
-  SE3d T = best;
   for (int pass = 0; pass < 2; ++pass) {
     count(T, &r.inlier);
     std::vector<Eigen::Vector3d> si, di;

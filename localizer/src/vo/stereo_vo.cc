@@ -148,6 +148,73 @@ StereoMatch MatchAndTriangulate(const ImageU8& left, const ImageU8& right, const
   return m;
 }
 
+Eigen::Matrix<double, 6, 6> StereoVo::RefineReprojection(const std::vector<Eigen::Vector3d>& cur_points,
+                                                         const std::vector<Eigen::Vector3d>& prev_points,
+                                                         const std::vector<Observation>& cur_obs,
+                                                         const std::vector<Observation>& prev_obs, SE3d* T_prev_cur,
+                                                         double* mean_square) const {
+  using Mat6 = Eigen::Matrix<double, 6, 6>;
+  using Vec6 = Eigen::Matrix<double, 6, 1>;
+  const double fx = cam_.fx, fy = cam_.fy, cx = cam_.cx, cy = cam_.cy, B = cam_.baseline;
+  Mat6 H = Mat6::Zero();
+  double ss = 0;
+  size_t used = 0;
+  // Residuals of a point X (camera frame) against an observation, and d(residual)/dX.
+  auto project = [&](const Eigen::Vector3d& X, const Observation& ob, Eigen::Vector3d* r, Eigen::Matrix3d* J) {
+    if (X.z() < 0.1) return false;
+    const double iz = 1.0 / X.z();
+    const double u = fx * X.x() * iz + cx, v = fy * X.y() * iz + cy, ur = fx * (X.x() - B) * iz + cx;
+    *r = Eigen::Vector3d(u - ob.uv.x(), v - ob.uv.y(), ur - (ob.uv.x() - ob.disparity));
+    *J << fx * iz, 0, -fx * X.x() * iz * iz,  //
+        0, fy * iz, -fy * X.y() * iz * iz,    //
+        fx * iz, 0, -fx * (X.x() - B) * iz * iz;
+    return true;
+  };
+  for (int it = 0; it < o_.refine_iterations; ++it) {
+    H.setZero();
+    Vec6 g = Vec6::Zero();
+    ss = 0;
+    used = 0;
+    const SE3d T = *T_prev_cur, Ti = T.inverse();
+    const Eigen::Matrix3d R = T.unit_quaternion().toRotationMatrix();
+    auto accumulate = [&](const Eigen::Vector3d& r, const Eigen::Matrix<double, 3, 6>& J) {
+      const double n = r.norm();
+      const double w = n <= o_.refine_huber_px ? 1.0 : o_.refine_huber_px / n;
+      H += w * J.transpose() * J;
+      g += w * J.transpose() * r;
+      ss += w * r.squaredNorm();
+      ++used;
+    };
+    for (size_t k = 0; k < cur_points.size(); ++k) {
+      Eigen::Vector3d r;
+      Eigen::Matrix3d Jp;
+      // The point at t-1 in the pair at t: X = exp(-x) T^-1 P_prev, dX/dx = [-I | hat(X)].
+      const Eigen::Vector3d Xc = Ti * prev_points[k];
+      if (project(Xc, cur_obs[k], &r, &Jp)) {
+        Eigen::Matrix<double, 3, 6> dX;
+        dX.leftCols<3>() = -Eigen::Matrix3d::Identity();
+        dX.rightCols<3>() = SE3d::hat(Xc);
+        accumulate(r, Jp * dX);
+      }
+      // The point at t in the pair at t-1: X = T exp(x) P_cur, dX/dx = R [I | -hat(P_cur)].
+      const Eigen::Vector3d Xp = T * cur_points[k];
+      if (project(Xp, prev_obs[k], &r, &Jp)) {
+        Eigen::Matrix<double, 3, 6> dX;
+        dX.leftCols<3>() = R;
+        dX.rightCols<3>() = -R * SE3d::hat(cur_points[k]);
+        accumulate(r, Jp * dX);
+      }
+    }
+    if (used < 6) break;
+    const Vec6 x = H.ldlt().solve(-g);
+    if (!x.allFinite()) break;
+    *T_prev_cur = T * SE3d::exp(x);
+    if (x.head<3>().norm() < 1e-6 && x.tail<3>().norm() < 1e-7) break;
+  }
+  *mean_square = ss / std::max<size_t>(1, 3 * used - 6);
+  return H;
+}
+
 StereoVo::StereoVo(const StereoCamera& camera, const StereoVoOptions& options, const SE3d& T_world_first)
     : cam_(camera), o_(options), T_world_(T_world_first) {}
 
@@ -160,6 +227,7 @@ void StereoVo::Redetect(const ImageU8& left, const ImageU8& right) {
     Feature f;
     f.uv = p;
     f.point = m.point;
+    f.disparity = m.disparity;
     f.has_point = true;
     features_.push_back(std::move(f));
   }
@@ -193,6 +261,7 @@ Result<StereoVoStep> StereoVo::Track(const ImageU8& left, const ImageU8& right) 
   }
   std::vector<Feature> kept;
   std::vector<Eigen::Vector3d> src, dst;  // src: at t, dst: at t-1
+  std::vector<Observation> src_obs, dst_obs;
   std::vector<size_t> which;
   for (size_t i = 0; i < features_.size(); ++i) {
     if (!st1[i] || !stb[i]) continue;
@@ -204,10 +273,15 @@ Result<StereoVoStep> StereoVo::Track(const ImageU8& left, const ImageU8& right) 
     if (m.ok && f.has_point) {
       src.push_back(m.point);
       dst.push_back(f.point);
+      src_obs.push_back({f.uv.cast<double>(), m.disparity});
+      dst_obs.push_back({Eigen::Vector2d(p0[i].x, p0[i].y), f.disparity});
       which.push_back(kept.size());
     }
     f.has_point = m.ok;
-    if (m.ok) f.point = m.point;
+    if (m.ok) {
+      f.point = m.point;
+      f.disparity = m.disparity;
+    }
     kept.push_back(std::move(f));
   }
   step.tracked = static_cast<int>(kept.size());
@@ -224,6 +298,7 @@ Result<StereoVoStep> StereoVo::Track(const ImageU8& left, const ImageU8& right) 
   RansacOptions ro;
   ro.iterations = o_.ransac_iterations;
   ro.min_inliers = o_.min_inliers;
+  ro.band = o_.ransac_band;
   ro.point_thresholds = &thresholds;
   ro.weights = &weights;
   auto ransac = RansacAbsoluteOrientation(src, dst, ro);
@@ -239,18 +314,45 @@ Result<StereoVoStep> StereoVo::Track(const ImageU8& left, const ImageU8& right) 
     motion = ransac->T_dst_src;  // refined on the inliers with the weights
     step.inliers = ransac->inliers;
     step.ok = true;
-    // Covariance from the inliers' residuals: e = P_prev - T exp(x) P_cur, de/dx = -R [I | -hat(P_cur)].
     Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
-    double ss = 0;
-    const Eigen::Matrix3d R = motion.unit_quaternion().toRotationMatrix();
-    for (size_t k = 0; k < s.size(); ++k) {
-      ss += (d[k] - motion * s[k]).squaredNorm();
-      Eigen::Matrix<double, 3, 6> J;
-      J.leftCols<3>() = -R;
-      J.rightCols<3>() = R * SE3d::hat(s[k]);
-      H += w[k] * J.transpose() * J;
+    double sigma2 = 0;
+    if (o_.refine_iterations > 0) {
+      std::vector<Eigen::Vector3d> s, d;
+      std::vector<Observation> so, dobs;
+      for (size_t k = 0; k < src.size(); ++k) {
+        if (!ransac->inlier[k]) continue;
+        s.push_back(src[k]);
+        d.push_back(dst[k]);
+        so.push_back(src_obs[k]);
+        dobs.push_back(dst_obs[k]);
+      }
+      SE3d refined = motion;
+      double ms = 0;
+      H = RefineReprojection(s, d, so, dobs, &refined, &ms);
+      // A refinement that ran away from Horn's motion (a bad linearisation) is not taken.
+      if ((refined.translation() - motion.translation()).norm() < 0.5 + 0.2 * motion.translation().norm()) {
+        motion = refined;
+        sigma2 = ms;
+      } else {
+        H.setZero();
+      }
     }
-    const double sigma2 = ss / std::max<size_t>(1, 3 * s.size() - 6);
+    if (H.isZero()) {
+      // Covariance from the inliers' 3-D residuals: e = P_prev - T exp(x) P_cur, de/dx = -R [I | -hat(P_cur)].
+      double ss = 0;
+      size_t m = 0;
+      const Eigen::Matrix3d R = motion.unit_quaternion().toRotationMatrix();
+      for (size_t k = 0; k < src.size(); ++k) {
+        if (!ransac->inlier[k]) continue;
+        ss += (dst[k] - motion * src[k]).squaredNorm();
+        Eigen::Matrix<double, 3, 6> J;
+        J.leftCols<3>() = -R;
+        J.rightCols<3>() = R * SE3d::hat(src[k]);
+        H += weights[k] * J.transpose() * J;
+        ++m;
+      }
+      sigma2 = ss / std::max<size_t>(1, 3 * m - 6);
+    }
     step.covariance = sigma2 * H.ldlt().solve(Eigen::Matrix<double, 6, 6>::Identity());
   }
   // Motion consistency: each feature's residual under the motion, over the last frames.

@@ -73,13 +73,14 @@ TEST(StereoVo, TriangulatedDepthMatchesTheRenderedDepth) {
   EXPECT_LT(rel[rel.size() / 2], 0.02) << "median relative depth error";
 }
 
-TEST(StereoVo, DriftOnASyntheticStreetIsUnderTwoPercent) {
+// End-point drift (percent of the distance) over 50 m of a street with weaving and yaw swings.
+double StreetDrift(const StereoVoOptions& options) {
   auto world = synth::World::Generate({});
-  StereoVo vo(Stereo());
+  StereoVo vo(Stereo(), options);
   const double s0 = 20, step = 1.0;
   const int frames = 50;
   SE3d T_first;
-  double path = 0;
+  double path = 0, drift = -1;
   Eigen::Vector3d prev;
   int ok = 0;
   for (int i = 0; i < frames; ++i) {
@@ -89,18 +90,31 @@ TEST(StereoVo, DriftOnASyntheticStreetIsUnderTwoPercent) {
     if (i > 0) path += (T.translation - prev).norm();
     prev = T.translation;
     const Pair p = RenderPair(*world, T);
-    ASSERT_OK_AND_ASSIGN(StereoVoStep st, vo.Track(p.left, p.right));
-    ok += st.ok;
+    auto st = vo.Track(p.left, p.right);
+    EXPECT_TRUE(st.ok()) << st.status();
+    if (!st.ok()) return 100;
+    ok += st->ok;
     if (i == frames - 1) {
-      const SE3d est = T_first * st.T_world_cur;
-      const double err = (est.translation() - T.translation).norm();
-      EXPECT_LT(100 * err / path, 2.0) << "end-point drift over " << path << " m";
-      EXPECT_GT(st.inliers, 50);
-      EXPECT_GT(st.features, 150);
-      EXPECT_TRUE(st.covariance.allFinite());
+      const SE3d est = T_first * st->T_world_cur;
+      drift = 100 * (est.translation() - T.translation).norm() / path;
+      EXPECT_GT(st->inliers, 50);
+      EXPECT_GT(st->features, 150);
+      EXPECT_TRUE(st->covariance.allFinite());
+      EXPECT_GT(st->covariance.diagonal().minCoeff(), 0);
     }
   }
   EXPECT_EQ(ok, frames);
+  return drift;
+}
+
+TEST(StereoVo, DriftOnASyntheticStreetIsUnderOnePercentRefinedAndTwoWithHornAlone) {
+  const double refined = StreetDrift({});
+  StereoVoOptions horn_only;
+  horn_only.refine_iterations = 0;
+  const double horn = StreetDrift(horn_only);
+  std::printf("drift: %.2f%% refined, %.2f%% Horn + RANSAC alone\n", refined, horn);
+  EXPECT_LT(refined, 1.0);
+  EXPECT_LT(horn, 2.0);
 }
 
 TEST(StereoVo, BadPairsAreErrors) {

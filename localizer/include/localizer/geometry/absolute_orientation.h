@@ -35,6 +35,11 @@ struct RansacOptions {
   // inliers (Horn weighted).
   const std::vector<double>* point_thresholds = nullptr;
   const std::vector<double>* weights = nullptr;
+  // The pose band (Bag et al.: "the band of results are considered to find the median pose"): the
+  // draws whose inlier count is at least `band` x the best count; the refinement starts from
+  // their median pose (per-axis median of translation and of rotation vector about the best
+  // draw's rotation) instead of the single best draw. 1 = the best draw alone. Default 0.95.
+  double band = 0.95;
 };
 
 struct RansacResult {
@@ -44,7 +49,8 @@ struct RansacResult {
   double rmse = 0;               // over the inliers, metres
 };
 
-// RANSAC over minimal subsets, then Horn on all inliers of the best subset (re-scored once).
+// RANSAC over minimal subsets, the median of the pose band, then Horn on all its inliers
+// (re-scored once).
 // NotFound when no subset reaches min_inliers.
 Result<RansacResult> RansacAbsoluteOrientation(const std::vector<Eigen::Vector3d>& src,
                                                const std::vector<Eigen::Vector3d>& dst, const RansacOptions& options = {});

@@ -10,6 +10,10 @@
 //    check;
 //  - RANSAC over minimal subsets with Horn's closed-form absolute orientation (unit quaternions)
 //    between the triangulated points at t-1 and t, refined on the inliers with the feature weights;
+//  - then (beyond the paper) the motion refined by Gauss-Newton on the stereo reprojection error of
+//    the inliers, both ways (the points at t-1 into the pair at t and those at t into the pair at
+//    t-1), Huber-weighted: a stereo point is uncertain along its depth as Z^2 / (f B), a pixel is
+//    not, and the 3-D fit of Horn's method biases the scale by the depth noise;
 //  - feature weights from motion consistency over the last five frames: a feature whose 3-D
 //    residual under the estimated motions is large gets a small weight, and weight 0 drops it;
 //  - re-detection in the windows that ran low when tracks fall below a fraction of the target.
@@ -46,11 +50,16 @@ struct StereoVoOptions {
   int lk_window = 21, lk_levels = 3;
   double lk_max_fb_error = 1.0;    // forward-backward check (pixels). Default 1.
   int ransac_iterations = 200;
+  double ransac_band = 0.95;        // the pose band whose median is taken (RansacOptions::band)
   double ransac_threshold = 0.05;  // metres at 1 m, growing with depth^2 (stereo error). Default 0.05.
   int min_inliers = 12;
   int history = 5;                 // frames of motion consistency for the weights. Default 5.
   double weight_scale = 2.0;       // residual (in units of the threshold) at which the weight halves
   double redetect_fraction = 0.6;  // re-detect when tracks < this fraction of the target
+  // Reprojection refinement after RANSAC (see above): iterations (0 = Horn's motion as it is) and
+  // the Huber threshold in pixels. Defaults 10, 1.0.
+  int refine_iterations = 10;
+  double refine_huber_px = 1.0;
 };
 
 // FAST with bucketing: at most `per_window` corners per window (the strongest), and each window's
@@ -87,11 +96,24 @@ class StereoVo {
   struct Feature {
     Eigen::Vector2f uv;
     Eigen::Vector3d point;          // at the current frame (left camera)
+    double disparity = 0;           // of `point`, pixels
     bool has_point = false;
     std::deque<double> residuals;   // motion-consistency residuals of the last frames
     double weight = 1;
   };
   void Redetect(const ImageU8& left, const ImageU8& right);
+  // One stereo observation of an inlier: the pixel in the left image and the disparity.
+  struct Observation {
+    Eigen::Vector2d uv;
+    double disparity = 0;
+  };
+  // Gauss-Newton on the reprojection error both ways; `T_prev_cur` is refined in place. Returns
+  // the Hessian (for the covariance) and the residuals' mean square through `mean_square`.
+  Eigen::Matrix<double, 6, 6> RefineReprojection(const std::vector<Eigen::Vector3d>& cur_points,
+                                                 const std::vector<Eigen::Vector3d>& prev_points,
+                                                 const std::vector<Observation>& cur_obs,
+                                                 const std::vector<Observation>& prev_obs, SE3d* T_prev_cur,
+                                                 double* mean_square) const;
 
   StereoCamera cam_;
   StereoVoOptions o_;
