@@ -9,7 +9,7 @@ spheremap_add_library(NAME client
 add_executable(spheremap
   cli/main.cc cli/cli_util.cc cli/synth.cc cli/build.cc cli/export_trajectory.cc cli/demo.cc cli/render.cc cli/map_diff.cc cli/bench_stereo.cc cli/build_gt.cc cli/inspect.cc cli/export_cloud.cc cli/bench_store.cc
   cli/odometry.cc cli/eval.cc cli/bench_register.cc cli/bench_peers.cc cli/register.cc
-  cli/localize.cc cli/ingest.cc cli/bench_server.cc cli/bench_util.cc cli/train_places.cc cli/bench_places.cc cli/relocalise.cc)
+  cli/localize.cc cli/ingest.cc cli/bench_server.cc cli/bench_util.cc cli/train_places.cc cli/bench_places.cc cli/relocalise.cc cli/remote_relocaliser.cc)
 target_link_libraries(spheremap PRIVATE spheremap::places spheremap::client spheremap::server spheremap::proto spheremap::localizer spheremap::mapstore spheremap::opencv
                       CLI11::CLI11 spdlog::spdlog nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX)
 spheremap_set_warnings(spheremap)
@@ -31,3 +31,7 @@ if(Open3D_FOUND)
 else()
   message(STATUS "bench-peers: Open3D not found, its comparison will be skipped")
 endif()
+
+spheremap_add_test(NAME client/run_localizer_test SRCS src/run_localizer_test.cc
+                   LINK spheremap::client spheremap::server spheremap::localizer spheremap::mapstore)
+set_tests_properties(client/run_localizer_test PROPERTIES PROCESSORS 2)

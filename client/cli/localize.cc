@@ -1,8 +1,12 @@
 // spheremap localize --server ADDR --map NAME --input RUN_DIR --out traj.txt
-//                    [--init POSE | --init-from-gt] [--json] [--frames-out FRAMES.jsonl]
+//                    [--init POSE | --init-from-gt | (neither: relocalise)] [--vo [--correct-every N]]
+//                    [--relocalise] [--json] [--frames-out FRAMES.jsonl]
 // Localises a pinhole (or stereo) run against a remote map: the client streams the spheres
 // around the camera (SphereStreamer), and each frame is registered against the nearest decoded
-// spheres (two-sphere mode, Meilland et al. 5.1.3) from a constant-velocity motion prior.
+// spheres (two-sphere mode, Meilland et al. 5.1.3) from a constant-velocity motion prior, or with
+// --vo, from stereo visual odometry, the map correcting it every N frames. With --relocalise (or
+// without an initial pose) the client relocalises by itself through the server's learned place
+// recognition (the map needs `spheremap train-places`).
 
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
@@ -15,6 +19,7 @@
 #include "client/run_localizer.h"
 #include "client/sphere_streamer.h"
 #include "commands.h"
+#include "remote_relocaliser.h"
 #include "localizer/eval.h"
 #include "localizer/registration.h"
 #include "localizer/run_io.h"
@@ -36,7 +41,9 @@ int RunLocalize(int argc, char** argv) {
   bool init_gt = false, json = false, verbose = false, quiet = false, no_odometry = false;
   client::LocalizeOptions lo;
   double cache_mib = 64;
-  bool no_affine = false;
+  bool no_affine = false, relocalise = false;
+  double relocalise_radius = 100;
+  int relocalise_k = 5;
   app.add_option("--server", co.address, "spheremapd address")->required();
   app.add_option("--map", co.map, "map name on the server")->required();
   app.add_option("--input", input, "run directory (TUM layout)")->required();
@@ -59,6 +66,19 @@ int RunLocalize(int argc, char** argv) {
   app.add_flag("--no-odometry", no_odometry, "register against the map alone (not with the previous RGB-D frame)");
   app.add_option("--max-frames", lo.max_frames, "localise only the first N frames (0 = all)");
   app.add_flag("--stereo", lo.stereo, "register the right images too (runs with right.txt and stereo.txt)");
+  app.add_flag("--vo", lo.vo, "stereo visual odometry between frames as the motion prior (stereo runs)");
+  app.add_option("--correct-every", lo.correct_every,
+                 "with --vo: register against the map every N frames (1 = every frame, 0 = VO alone)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  app.add_flag("--relocalise", relocalise,
+               "relocalise by place recognition on the server when tracking is lost (the map needs train-places)");
+  app.add_option("--relocalise-radius", relocalise_radius,
+                 "search places within this distance of the last registered position (m, 0 = the whole map)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  app.add_option("--relocalise-k", relocalise_k, "place candidates verified per relocalisation")
+      ->capture_default_str()->check(CLI::Range(1, 50));
+  app.add_option("--lost-after", lo.lost_after, "failed registrations in a row before relocalising")
+      ->capture_default_str()->check(CLI::Range(1, 1000));
   app.add_option("--iterations", lo.registration.iterations, "iterations per level, finest first")->capture_default_str();
   app.add_option("--points", lo.registration.max_points, "salient points per reference and level, finest first")
       ->capture_default_str();
@@ -72,11 +92,9 @@ int RunLocalize(int argc, char** argv) {
   SetupLogging(verbose, quiet);
   if (no_affine) lo.registration.affine_brightness = false;
   lo.odometry = !no_odometry;
-  if (init_str.empty() == !init_gt) {
-    return Fail(absl::InvalidArgumentError("give exactly one of --init and --init-from-gt (global relocalisation "
-                                           "against a remote map is not available yet)"),
-                "localize");
-  }
+  if (!init_str.empty() && init_gt) return Fail(absl::InvalidArgumentError("give --init or --init-from-gt, not both"), "localize");
+  const bool init_by_relocalisation = init_str.empty() && !init_gt;
+  if (init_by_relocalisation) relocalise = true;
   auto run = localizer::OpenRun(input);
   if (!run.ok()) return Fail(run.status(), "localize --input");
   if (run->frames.empty()) return Fail(absl::InvalidArgumentError("the run has no frames"), "localize");
@@ -84,7 +102,9 @@ int RunLocalize(int argc, char** argv) {
     return Fail(absl::InvalidArgumentError("--stereo: the run has no right images or no baseline"), "localize");
   }
   Pose init;
-  if (init_gt) {
+  if (init_by_relocalisation) {
+    // Set below, once connected: the first frame relocalised.
+  } else if (init_gt) {
     if (!run->frames[0].ground_truth) {
       return Fail(absl::InvalidArgumentError("--init-from-gt: the first frame has no ground truth"), "localize");
     }
@@ -98,6 +118,41 @@ int RunLocalize(int argc, char** argv) {
   if (!client.ok()) return Fail(client.status(), "localize --server");
   auto info = (*client)->GetMapInfo();
   if (!info.ok()) return Fail(info.status(), "localize: map '" + co.map + "' at " + co.address);
+  std::optional<RemoteRelocaliser> relocaliser;
+  if (relocalise) {
+    localizer::places::MapRelocaliseOptions ro;
+    ro.query.k = relocalise_k;
+    relocaliser.emplace(**client, ro);
+    const localizer::Run& r = *run;
+    lo.relocalise = [&relocaliser, &r, relocalise_radius](const ImageU8& rgb, size_t frame,
+                                                          const std::optional<Eigen::Vector3d>& hint) {
+      client::RelocaliseAttempt attempt;
+      std::ifstream in(r.frames[frame].rgb, std::ios::binary);
+      std::stringstream bytes;
+      bytes << in.rdbuf();
+      const std::optional<Eigen::Vector3d> prior = relocalise_radius > 0 ? hint : std::nullopt;
+      auto res = relocaliser->Relocalise(bytes.str(), rgb, r.intrinsics.camera, prior, relocalise_radius);
+      if (!res.ok()) {
+        attempt.message = std::string(res.status().message());
+      } else {
+        attempt.ok = res->ok;
+        attempt.T_world_camera = res->T_world_camera;
+        attempt.message = res->message;
+      }
+      spdlog::info("localize: frame {} relocalisation: {}", frame, attempt.ok ? "ok" : attempt.message);
+      return attempt;
+    };
+    if (init_by_relocalisation) {
+      auto first = localizer::LoadRgb(run->frames[0].rgb);
+      if (!first.ok()) return Fail(first.status(), "localize: first frame");
+      const client::RelocaliseAttempt a = lo.relocalise(*first, 0, std::nullopt);
+      if (!a.ok) {
+        spdlog::error("localize: no initial pose: the first frame did not relocalise ({}); give --init", a.message);
+        return 3;
+      }
+      init = a.T_world_camera.ToPose();
+    }
+  }
   so.cache_bytes = static_cast<int64_t>(cache_mib * (1 << 20));
   auto streamer = client::SphereStreamer::Start(**client, so);
   if (!streamer.ok()) return Fail(streamer.status(), "localize");
@@ -124,6 +179,14 @@ int RunLocalize(int argc, char** argv) {
         fj["iterations"] = fr.iterations;
       }
       if (fr.hypotheses > 1) fj["hypotheses"] = fr.hypotheses;
+      if (lo.vo) {
+        fj["vo_ok"] = fr.vo_ok;
+        fj["vo_inliers"] = fr.vo_inliers;
+        fj["correction"] = fr.correction;
+        fj["vo_ms"] = fr.vo_ms;
+        fj["decode_ms"] = fr.decode_ms;
+      }
+      if (!fr.relocalisation.empty()) fj["relocalisation"] = fr.relocalisation;
       if (!fr.rejected.empty()) fj["rejected"] = fr.rejected;
       if (!fr.fallback.empty()) fj["fallback"] = fr.fallback;
       if (f.ground_truth) {
@@ -152,6 +215,10 @@ int RunLocalize(int argc, char** argv) {
                       {"converged", converged},
                       {"failed", failed},
                       {"no_sphere", no_sphere},
+                      {"vo", result->vo},
+                      {"relocalised", result->relocalised},
+                      {"relocalise_attempts", result->relocalise_attempts},
+                      {"lost", result->lost},
                       {"ms_per_frame", total_ms / trajectory.size()},
                       {"register_ms_per_frame", result->register_ms / trajectory.size()},
                       {"wait_ms_per_frame", result->wait_ms / trajectory.size()},
@@ -183,8 +250,10 @@ int RunLocalize(int argc, char** argv) {
   if (json) {
     PrintJson(j);
   } else {
-    std::printf("frames %zu, converged %d, failed %d, without sphere %d, %.1f ms/frame\n", trajectory.size(), converged,
-                failed, no_sphere, total_ms / trajectory.size());
+    std::printf("frames %zu, converged %d, VO only %d, relocalised %d, lost %d (failed %d, without sphere %d), "
+                "%.1f ms/frame\n",
+                trajectory.size(), converged, result->vo, result->relocalised, result->lost, failed, no_sphere,
+                total_ms / trajectory.size());
     std::printf("stream: %ld full + %ld salient spheres, %.1f MB, %ld hits / %ld misses / %ld stalls\n",
                 static_cast<long>(c.spheres_received), static_cast<long>(c.salient_received), c.bytes_received / 1e6,
                 static_cast<long>(c.hits), static_cast<long>(c.misses), static_cast<long>(c.stalls));

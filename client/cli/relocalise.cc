@@ -8,7 +8,6 @@
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
 
-#include <chrono>
 #include <fstream>
 #include <sstream>
 
@@ -16,6 +15,7 @@
 #include "client/map_client.h"
 #include "localizer/reference.h"
 #include "commands.h"
+#include "remote_relocaliser.h"
 #include "localizer/places/map_relocaliser.h"
 #include "localizer/run_io.h"
 
@@ -55,30 +55,8 @@ int RunRelocalise(int argc, char** argv) {
     std::ifstream in(image_path, std::ios::binary);
     std::stringstream bytes;
     bytes << in.rdbuf();
-    const auto t0 = std::chrono::steady_clock::now();
-    auto remote = (*client)->Relocalise(bytes.str(), k);
-    if (!remote.ok()) return Fail(remote.status(), "relocalise --server");
-    localizer::places::MapRelocaliseResult res;
-    res.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-    for (const auto& c : *remote) {
-      localizer::places::PlaceCandidate pc;
-      pc.sphere = c.sphere;
-      pc.score = c.score;
-      pc.yaw = c.yaw;
-      pc.position = c.position.cast<float>();
-      pc.group = c.group;
-      res.candidates.push_back(std::move(pc));
-    }
-    client::MapClient* mc = client->get();
-    localizer::places::CandidateVerifier verifier([mc](SphereId id) -> Result<localizer::places::CandidateVerifier::LoadedSphere> {
-      SM_ASSIGN_OR_RETURN(client::RemoteSphere s, mc->GetSphere(id));
-      localizer::places::CandidateVerifier::LoadedSphere out;
-      SM_ASSIGN_OR_RETURN(out.prepared, localizer::DecodePreparedSphere(s.header, s.blobs));
-      out.T_world_sphere = localizer::SE3d::FromPose(s.header.pose);
-      return out;
-    });
-    if (Status st = verifier.Verify(*image, *camera, o, &res); !st.ok()) return Fail(st, "relocalise");
-    r = std::move(res);
+    RemoteRelocaliser remote(**client, o);
+    r = remote.Relocalise(bytes.str(), *image, *camera);
   } else {
     auto store = OpenExistingMap(map);
     if (!store.ok()) return Fail(store.status(), "relocalise --map");

@@ -17,9 +17,30 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
   }
   if (!init.IsValid()) return absl::InvalidArgumentError("the initial pose is not a valid pose");
   const CameraModel& cam = run.intrinsics.camera;
+  const bool use_vo = o.vo;
+  if (use_vo) {
+    if (run.stereo_baseline <= 0 || run.frames[0].right.empty()) {
+      return absl::InvalidArgumentError("vo: stereo visual odometry needs a run with right images and a baseline");
+    }
+    if (cam.kind != CameraKind::kPinhole) return absl::InvalidArgumentError("vo: the run's camera is not a pinhole");
+    if (o.correct_every < 0) return absl::InvalidArgumentError("vo: correct_every must be >= 0");
+  }
+  if (o.lost_after < 1) return absl::InvalidArgumentError("lost_after must be >= 1");
+  std::optional<localizer::StereoVo> vo;
+  if (use_vo) {
+    localizer::StereoCamera sc{cam.fx, cam.fy, cam.cx, cam.cy, run.stereo_baseline, cam.width, cam.height};
+    vo.emplace(sc, o.vo_options, SE3d::FromPose(init));
+  }
   SE3d T_world_cam = SE3d::FromPose(init);
   SE3d velocity_delta;  // T_prev^-1 T_cur of the last step, the motion prior
-  bool have_velocity = false, last_tracked = false;
+  bool have_velocity = false, last_localised = false;
+  int failures_in_a_row = 0;  // map registrations (or frames without VO) that gave no pose
+  bool retry_correction = false;
+  double driven_since_fix = 0;  // metres predicted since the last map (or relocalised) pose
+  // With VO: the pose is anchored to the map until VO loses its tracks or drives farther than
+  // max_unanchored_m without a map pose; VO poses that are not anchored are reported lost.
+  bool anchored = true;
+  std::optional<Eigen::Vector3d> last_sure = init.translation;  // the last map-registered position
   double typical_mad = 0;  // running mean of the accepted frames' residual MAD
   Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
   stream.UpdatePose(init.translation, velocity);
@@ -29,7 +50,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
                                                  " m of the first pose arrived in " + std::to_string(o.wait_s) + " s")
                    : st;
   }
-  const bool odometry = o.odometry && !run.frames[0].depth.empty();
+  const bool odometry = !use_vo && o.odometry && !run.frames[0].depth.empty();
   std::optional<localizer::RegistrationReference> last_frame;
   SE3d T_world_last;
   localizer::ReferenceOptions last_options;
@@ -46,25 +67,46 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     Status status;
     ImageU8 rgb;
     ImageF depth;
+    ImageU8 grey, grey_right;
     std::optional<localizer::CurrentFrame> frame, right;
+    double decode_ms = 0;  // image decoding (+ pyramids without VO)
+  };
+  auto ms_since = [](std::chrono::steady_clock::time_point t) {
+    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
+  };
+  // The registration's pyramids of a loaded frame. Built while loading without VO; with VO only
+  // for the frames that are registered against the map (on the first core, when needed).
+  auto build_frames = [&](Loaded* l) -> Status {
+    if (l->frame) return absl::OkStatus();
+    auto frame = localizer::CurrentFrame::Build(l->grey, cam, o.levels);
+    if (!frame.ok()) return frame.status();
+    l->frame = std::move(*frame);
+    if (o.stereo) {
+      auto rf = localizer::CurrentFrame::Build(l->grey_right, cam, o.levels);
+      if (!rf.ok()) return rf.status();
+      l->right = std::move(*rf);
+    }
+    return absl::OkStatus();
   };
   auto load_into = [&](size_t i, Loaded* l) -> Status {
     const localizer::RunFrame& f = run.frames[i];
     auto where = [&](const Status& st, const std::string& what) {
       return Status(st.code(), what + " of frame " + std::to_string(i) + ": " + std::string(st.message()));
     };
+    const auto t_decode = std::chrono::steady_clock::now();
     auto rgb = localizer::LoadRgb(f.rgb);
     if (!rgb.ok()) return where(rgb.status(), "image");
-    auto frame = localizer::CurrentFrame::Build(localizer::ToGrey(*rgb), cam, o.levels);
-    if (!frame.ok()) return where(frame.status(), "pyramid");
-    l->frame = std::move(*frame);
-    if (o.stereo) {
+    l->grey = localizer::ToGrey(*rgb);
+    if (o.stereo || use_vo) {
+      if (f.right.empty()) return where(absl::InvalidArgumentError("no right image"), "right image");
       auto r = localizer::LoadRgb(f.right);
       if (!r.ok()) return where(r.status(), "right image");
-      auto rf = localizer::CurrentFrame::Build(localizer::ToGrey(*r), cam, o.levels);
-      if (!rf.ok()) return where(rf.status(), "right pyramid");
-      l->right = std::move(*rf);
+      l->grey_right = localizer::ToGrey(*r);
     }
+    if (!use_vo) {
+      if (Status st = build_frames(l); !st.ok()) return where(st, "pyramid");
+    }
+    l->decode_ms = ms_since(t_decode);
     if (odometry) {
       auto depth = localizer::LoadDepth(f.depth, run.intrinsics.depth_scale);
       if (!depth.ok()) return where(depth.status(), "depth");
@@ -86,9 +128,89 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     Loaded next;
     double odometry_ms = 0, load_ms = 0;
   };
-  auto since = [](std::chrono::steady_clock::time_point t) {
-    return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
+  const auto& since = ms_since;
+  // One registration of the frame against the nearest spheres from `predicted` (and the previous
+  // frame's reference, when there is one). Fills the frame's statistics; returns the registration
+  // and its pose in the world (T_world_camera) through `pose`.
+  auto register_map = [&](const Loaded& cur, const SE3d& predicted, bool have_prior, bool vo_prior,
+                          const std::vector<std::shared_ptr<const ReadySphere>>& refs, FrameResult* fr,
+                          SE3d* pose) -> localizer::RegistrationResult {
+    const SE3d T_world_first = SE3d::FromPose(refs[0]->header.pose);
+    std::vector<localizer::ReferenceInput> inputs;
+    for (const auto& r : refs) {
+      inputs.push_back({&r->reference, T_world_first.inverse() * SE3d::FromPose(r->header.pose)});
+      fr->spheres.push_back(r->header.id);
+    }
+    if (last_frame) inputs.push_back({&*last_frame, T_world_first.inverse() * T_world_last, o.odometry_weight});
+    std::vector<localizer::CameraInput> cams = {{&*cur.frame, SE3d()}};
+    if (cur.right) {
+      cams.push_back({&*cur.right, SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(-run.stereo_baseline, 0, 0))});
+    }
+    // Without a motion prior (the first step, or after a failure) the camera may have moved up
+    // to `max_step` metres: try forward offsets and yaws (a turning vehicle; yaw is about the
+    // camera's y axis, which points down) and keep the best converged one.
+    std::vector<SE3d> hypotheses = {predicted};
+    bool first_converged_wins = true;
+    if (vo_prior) {
+      // VO measured the motion: other guesses only find other minima (a converged wrong one
+      // was seen from the previous pose).
+    } else if (have_prior) {
+      // The constant-velocity prior overshoots when a turn ends: then the translation alone
+      // (previous orientation), then the previous pose.
+      hypotheses.push_back(SE3d(T_world_cam.unit_quaternion(), predicted.translation()));
+      hypotheses.push_back(T_world_cam);
+    } else {
+      first_converged_wins = false;
+      for (double d = 0; d <= o.max_step + 1e-9; d += o.cold_step) {
+        for (double yaw : {0.0, -o.cold_yaw, o.cold_yaw}) {
+          if (d > 0 || yaw != 0) {
+            hypotheses.push_back(predicted * SE3d(Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY())),
+                                                  Eigen::Vector3d(0, 0, d)));
+          }
+        }
+      }
+    }
+    // A converged registration whose residual MAD is far above the recent frames' is a wrong
+    // minimum more often than not (5.4's divergence test).
+    const auto implausible = [&](const localizer::RegistrationResult& x) {
+      return !x.converged() || (typical_mad > 0 && x.residual_mad > o.mad_gate * typical_mad);
+    };
+    localizer::RegistrationResult r;
+    int tried = 0;
+    for (const SE3d& hypothesis : hypotheses) {
+      auto h = localizer::RegisterMulti(inputs, cams, hypothesis.inverse() * T_world_first, o.registration);
+      ++tried;
+      const bool better = r.status == localizer::RegistrationStatus::kFailed || (h.converged() && !r.converged()) ||
+                          (h.converged() == r.converged() && h.status != localizer::RegistrationStatus::kFailed &&
+                           h.residual_mad < r.residual_mad);
+      if (better) r = std::move(h);
+      if (first_converged_wins && !implausible(r)) break;  // else the other hypotheses, the best kept
+    }
+    // Still no plausible result with two spheres: the map's two spheres may disagree there (a
+    // map error of a few centimetres tears the stacked residuals apart). Each sphere alone,
+    // from the prediction; the lowest MAD wins.
+    if (refs.size() > 1 && implausible(r)) {
+      for (size_t k = 0; k < refs.size(); ++k) {
+        std::vector<localizer::ReferenceInput> one = {inputs[k]};
+        if (last_frame) one.push_back(inputs.back());
+        auto h = localizer::RegisterMulti(one, cams, predicted.inverse() * T_world_first, o.registration);
+        ++tried;
+        if (h.converged() && (!r.converged() || h.residual_mad < r.residual_mad)) {
+          r = std::move(h);
+          fr->fallback = "sphere " + std::to_string(refs[k]->header.id) + " alone";
+        }
+      }
+    }
+    fr->hypotheses = tried;
+    fr->residual_mad = r.residual_mad;
+    fr->inlier_ratio = r.inlier_ratio;
+    fr->points = r.num_valid;
+    fr->iterations = r.iterations;
+    if (r.converged() && implausible(r)) fr->rejected = "residual MAD " + std::to_string(r.residual_mad) + " over the gate";
+    *pose = T_world_first * r.T_cur_ref.inverse();
+    return r;
   };
+
   Loaded current = load(0);
   for (size_t i = 0; i < frames; ++i) {
     const localizer::RunFrame& f = run.frames[i];
@@ -110,106 +232,123 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
       a.load_ms = since(t_load);
       return a;
     });
-    std::optional<localizer::CurrentFrame>& frame = current.frame;
-    std::optional<localizer::CurrentFrame>& right = current.right;
     FrameResult fr;
     const auto t_register = std::chrono::steady_clock::now();
     fr.index = i;
     fr.stamp = f.stamp;
-    const SE3d predicted = i == 0 ? T_world_cam : T_world_cam * velocity_delta;
+    // The prediction: VO's motion when it tracked, else constant velocity.
+    SE3d predicted = i == 0 ? T_world_cam : T_world_cam * velocity_delta;
+    bool have_prior = have_velocity;
+    fr.decode_ms = current.decode_ms;
+    if (use_vo) {
+      // VO on this core (frames in order), while the other decodes the next pair.
+      const auto t_vo = std::chrono::steady_clock::now();
+      auto tracked = vo->Track(current.grey, current.grey_right);
+      if (!tracked.ok()) {
+        return Status(tracked.status().code(), "stereo VO of frame " + std::to_string(i) + ": " +
+                                                   std::string(tracked.status().message()));
+      }
+      const localizer::StereoVoStep& step = *tracked;
+      fr.vo_ms = since(t_vo);
+      fr.vo_inliers = step.inliers;
+      fr.vo_ok = i == 0 || step.ok;
+      if (i > 0 && step.ok) {
+        predicted = T_world_cam * step.T_prev_cur;
+        have_prior = true;
+      }
+    }
     fr.predicted = predicted;
+    driven_since_fix += (predicted.translation() - T_world_cam.translation()).norm();
     const double dt = std::max(1e-3, f.stamp - prev_stamp);
     stream.UpdatePose(predicted.translation(), velocity);
-    if (o.nearest_wait_s > 0) {
-      const auto t_sphere = std::chrono::steady_clock::now();
-      stream.WaitForNearest(predicted.translation(), o.max_distance, o.nearest_wait_s);
-      fr.sphere_wait_ms = since(t_sphere);
-    }
-    auto refs = stream.Nearest(predicted.translation(), o.spheres, o.max_distance);
+    // Register against the map this frame? Always without VO; with it, every correct_every
+    // frames, and at once after a VO loss or a failed correction.
+    const bool correct = !use_vo || (o.correct_every > 0 && (i % o.correct_every == 0 || !fr.vo_ok || retry_correction));
     SE3d estimate = predicted;
-    if (refs.empty()) {
-      ++summary.no_sphere;
-      fr.status = "no_sphere";
+    bool accepted = false;
+    if (correct) {
+      fr.correction = true;
+      if (o.nearest_wait_s > 0) {
+        const auto t_sphere = std::chrono::steady_clock::now();
+        stream.WaitForNearest(predicted.translation(), o.max_distance, o.nearest_wait_s);
+        fr.sphere_wait_ms = since(t_sphere);
+      }
+      auto refs = stream.Nearest(predicted.translation(), o.spheres, o.max_distance);
+      if (Status st = build_frames(&current); !st.ok()) {
+        return Status(st.code(), "pyramid of frame " + std::to_string(i) + ": " + std::string(st.message()));
+      }
+      if (refs.empty()) {
+        ++summary.no_sphere;
+        fr.status = "no_sphere";
+      } else {
+        SE3d candidate;
+        const localizer::RegistrationResult r = register_map(current, predicted, have_prior, use_vo && i > 0 && fr.vo_ok, refs,
+                                                                 &fr, &candidate);
+        fr.status = localizer::RegistrationStatusName(r.status);
+        const double jump = (candidate.translation() - predicted.translation()).norm();
+        if (use_vo) {
+          // The VO pose is already a pose: a correction must be a sound one, within what VO
+          // can have drifted since the last map pose.
+          const double gate =
+              std::min(o.max_correction, o.correction_gate_m + o.correction_gate_per_m * driven_since_fix);
+          if (r.converged() && fr.rejected.empty() && jump < gate) {
+            accepted = true;
+          } else if (fr.rejected.empty()) {
+            fr.rejected = r.converged() ? "correction of " + std::to_string(jump) + " m over the gate of " +
+                                              std::to_string(gate) + " m"
+                                        : fr.status;
+          }
+        } else if (r.status != localizer::RegistrationStatus::kFailed && jump < o.max_step + 1.0) {
+          accepted = true;  // a not-converged registration still beats the bare prediction
+          fr.rejected.clear();
+        } else {
+          ++summary.failed;
+          if (r.status != localizer::RegistrationStatus::kFailed) {
+            fr.rejected = "jump " + std::to_string(jump) + " m";
+            fr.status = "rejected";
+          }
+        }
+        if (accepted) {
+          estimate = candidate;
+          if (r.converged()) ++summary.converged;
+        }
+      }
+      if (!accepted && use_vo) fr.status = fr.vo_ok ? "vo" : "lost";
     } else {
-      const SE3d T_world_first = SE3d::FromPose(refs[0]->header.pose);
-      std::vector<localizer::ReferenceInput> inputs;
-      for (const auto& r : refs) {
-        inputs.push_back({&r->reference, T_world_first.inverse() * SE3d::FromPose(r->header.pose)});
-        fr.spheres.push_back(r->header.id);
-      }
-      if (last_frame) inputs.push_back({&*last_frame, T_world_first.inverse() * T_world_last, o.odometry_weight});
-      std::vector<localizer::CameraInput> cams = {{&*frame, SE3d()}};
-      if (right) cams.push_back({&*right, SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(-run.stereo_baseline, 0, 0))});
-      // Without a motion prior (the first step, or after a failure) the camera may have moved up
-      // to `max_step` metres: try forward offsets and yaws (a turning vehicle; yaw is about the
-      // camera's y axis, which points down) and keep the best converged one.
-      std::vector<SE3d> hypotheses = {predicted};
-      bool first_converged_wins = true;
-      if (have_velocity) {
-        // The constant-velocity prior overshoots when a turn ends: then the translation alone
-        // (previous orientation), then the previous pose.
-        hypotheses.push_back(SE3d(T_world_cam.unit_quaternion(), predicted.translation()));
-        hypotheses.push_back(T_world_cam);
+      fr.status = fr.vo_ok ? "vo" : "lost";
+    }
+    // Loss and relocalisation: a frame that was to be registered and was not.
+    const bool got_pose = accepted && fr.status == "converged";
+    if (use_vo && !fr.vo_ok) anchored = false;
+    if (got_pose) {
+      anchored = true;
+      failures_in_a_row = 0;
+      driven_since_fix = 0;
+    } else if (correct || !fr.vo_ok) {
+      ++failures_in_a_row;  // a registration that gave no pose, or VO lost without one
+    }
+    retry_correction = correct && !got_pose;
+    if (o.relocalise && failures_in_a_row >= o.lost_after && (failures_in_a_row - o.lost_after) % o.lost_after == 0) {
+      ++summary.relocalise_attempts;
+      const RelocaliseAttempt attempt = o.relocalise(current.rgb, i, last_sure);
+      if (attempt.ok) {
+        estimate = attempt.T_world_camera;
+        fr.status = "relocalised";
+        fr.relocalisation = "ok";
+        fr.rejected.clear();
+        ++summary.relocalised;
+        failures_in_a_row = 0;
+        driven_since_fix = 0;
+        retry_correction = false;
+        anchored = true;
       } else {
-        first_converged_wins = false;
-        for (double d = 0; d <= o.max_step + 1e-9; d += o.cold_step) {
-          for (double yaw : {0.0, -o.cold_yaw, o.cold_yaw}) {
-            if (d > 0 || yaw != 0) {
-              hypotheses.push_back(predicted * SE3d(Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY())),
-                                                    Eigen::Vector3d(0, 0, d)));
-            }
-          }
-        }
-      }
-      // A converged registration whose residual MAD is far above the recent frames' is a wrong
-      // minimum more often than not (5.4's divergence test).
-      const auto implausible = [&](const localizer::RegistrationResult& x) {
-        return !x.converged() || (typical_mad > 0 && x.residual_mad > o.mad_gate * typical_mad);
-      };
-      localizer::RegistrationResult r;
-      int tried = 0;
-      for (const SE3d& hypothesis : hypotheses) {
-        auto h = localizer::RegisterMulti(inputs, cams, hypothesis.inverse() * T_world_first, o.registration);
-        ++tried;
-        const bool better = r.status == localizer::RegistrationStatus::kFailed ||
-                            (h.converged() && !r.converged()) ||
-                            (h.converged() == r.converged() && h.status != localizer::RegistrationStatus::kFailed &&
-                             h.residual_mad < r.residual_mad);
-        if (better) r = std::move(h);
-        if (first_converged_wins && !implausible(r)) break;  // else the other hypotheses, the best kept
-      }
-      // Still no plausible result with two spheres: the map's two spheres may disagree there (a
-      // map error of a few centimetres tears the stacked residuals apart). Each sphere alone,
-      // from the prediction; the lowest MAD wins.
-      if (refs.size() > 1 && implausible(r)) {
-        for (size_t k = 0; k < refs.size(); ++k) {
-          std::vector<localizer::ReferenceInput> one = {inputs[k]};
-          if (last_frame) one.push_back(inputs.back());
-          auto h = localizer::RegisterMulti(one, cams, predicted.inverse() * T_world_first, o.registration);
-          ++tried;
-          if (h.converged() && (!r.converged() || h.residual_mad < r.residual_mad)) {
-            r = std::move(h);
-            fr.fallback = "sphere " + std::to_string(refs[k]->header.id) + " alone";
-          }
-        }
-      }
-      fr.hypotheses = tried;
-      fr.status = localizer::RegistrationStatusName(r.status);
-      fr.residual_mad = r.residual_mad;
-      fr.inlier_ratio = r.inlier_ratio;
-      fr.points = r.num_valid;
-      fr.iterations = r.iterations;
-      const SE3d candidate = T_world_first * r.T_cur_ref.inverse();
-      const double jump = (candidate.translation() - predicted.translation()).norm();
-      if (r.status != localizer::RegistrationStatus::kFailed && jump < o.max_step + 1.0) {
-        estimate = candidate;
-        if (r.converged()) ++summary.converged;
-      } else {
-        ++summary.failed;
-        if (r.status != localizer::RegistrationStatus::kFailed) fr.rejected = "jump " + std::to_string(jump) + " m";
-        if (!fr.rejected.empty()) fr.status = "rejected";
+        fr.relocalisation = attempt.message.empty() ? "no pose" : attempt.message;
       }
     }
+    if (driven_since_fix > o.max_unanchored_m) anchored = false;
+    if (fr.status == "vo" && !anchored) fr.status = "lost";
+    if (fr.status == "vo") ++summary.vo;
+    if (!fr.localised()) ++summary.lost;
     fr.odometry = last_frame.has_value();
     fr.register_ms = since(t_register) - fr.sphere_wait_ms;
     const auto t_wait = std::chrono::steady_clock::now();
@@ -221,10 +360,14 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     last_frame = std::move(a.reference);
     if (last_frame) T_world_last = estimate;
     current = std::move(a.next);
-    const bool tracked = fr.tracked();
-    if (tracked) typical_mad = typical_mad <= 0 ? fr.residual_mad : 0.8 * typical_mad + 0.2 * fr.residual_mad;
-    have_velocity = i > 0 && tracked && last_tracked;
-    last_tracked = tracked;
+    if (fr.tracked()) last_sure = estimate.translation();
+    if (fr.status == "converged") {
+      typical_mad = typical_mad <= 0 ? fr.residual_mad : 0.8 * typical_mad + 0.2 * fr.residual_mad;
+    }
+    const bool localised = fr.localised();
+    // A relocalised pose has no motion behind it: no velocity until the next frame tracks.
+    have_velocity = i > 0 && localised && last_localised && fr.status != "relocalised";
+    last_localised = localised;
     velocity_delta = have_velocity ? T_world_cam.inverse() * estimate : SE3d();
     if (i > 0) velocity = (estimate.translation() - T_world_cam.translation()) / dt;
     T_world_cam = estimate;

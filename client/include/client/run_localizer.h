@@ -4,6 +4,15 @@
 // decoded spheres (two-sphere mode, Meilland et al. 5.1.3) from a constant-velocity motion prior,
 // with the previous RGB-D frame as a third, lightly weighted reference (model + odometry error,
 // 5.3). Used by `spheremap localize` and `spheremap demo`.
+//
+// Fusion with stereo visual odometry (Bag et al.; `LocalizeOptions::vo`, stereo runs): VO tracks
+// every frame (while the second core decodes the next pair) and is the
+// motion prior; every `correct_every` frames (10 by default, as in the paper) the frame is
+// registered against the map, which replaces the drifting VO pose; between corrections the pose is
+// the VO's. When VO loses its tracks or a correction fails, the next frame is registered at once;
+// after `lost_after` failed attempts in a row the client relocalises by itself
+// (`LocalizeOptions::relocalise`, e.g. learned place recognition + dense verification) and says so
+// in the frame's status.
 // Thread-safety: one call per streamer at a time.
 
 #include <functional>
@@ -14,8 +23,20 @@
 #include "client/sphere_streamer.h"
 #include "localizer/registration.h"
 #include "localizer/run_io.h"
+#include "localizer/vo/stereo_vo.h"
 
 namespace spheremap::client {
+
+// A pose for one frame from its image (global relocalisation). `frame` is the run's frame index;
+// `hint` the last position the client was sure of (a relocaliser may search around it or ignore
+// it). !ok with a message when it found none.
+struct RelocaliseAttempt {
+  bool ok = false;
+  localizer::SE3d T_world_camera;
+  std::string message;
+};
+using FrameRelocaliser =
+    std::function<RelocaliseAttempt(const ImageU8& rgb, size_t frame, const std::optional<Eigen::Vector3d>& hint)>;
 
 struct LocalizeOptions {
   int spheres = 2;             // spheres registered at once (1, or 2 for the two-sphere mode)
@@ -37,6 +58,30 @@ struct LocalizeOptions {
   // MAD kept. Default 2 (a wrong minimum measured at 18 against a typical 6-8).
   double mad_gate = 2.0;
   int levels = 3;              // pyramid levels of the current frame
+  // Stereo VO fusion (see the top of this file). Needs a run with right images and a baseline;
+  // the previous-frame RGB-D reference (`odometry`) is not used with it: VO is the motion prior.
+  bool vo = false;
+  // Register against the map every N frames (and at once after a VO or correction failure).
+  // Default 10 (Bag et al.). 1 = every frame, with VO as the prior; 0 = never (VO alone, for
+  // comparison: the first pose is `init`).
+  int correct_every = 10;
+  localizer::StereoVoOptions vo_options;
+  // A correction must agree with the VO prediction within what VO drifts: at most
+  // correction_gate_m + correction_gate_per_m x the distance driven since the last map pose (a
+  // dense registration that converges into a wrong minimum moves the pose by more than VO could
+  // have drifted), and never more than max_correction. Defaults 0.15 m + 3% of the distance
+  // (VO drifts 1-3%), 1.5 m.
+  double correction_gate_m = 0.15;
+  double correction_gate_per_m = 0.03;
+  double max_correction = 1.5;
+  // VO poses are reported lost once VO lost its tracks, or after this many metres without a map
+  // pose (VO's 1% drift: 0.5 m), until a correction or a relocalisation succeeds. Default 50.
+  double max_unanchored_m = 50;
+  // Global relocalisation on loss (may be empty: the client then keeps the VO or predicted pose and
+  // reports the frame lost). Tried after `lost_after` failed map registrations in a row (without VO,
+  // or with VO lost too) and then every `lost_after` frames while lost. Default 3.
+  FrameRelocaliser relocalise;
+  int lost_after = 3;
   localizer::RegistrationOptions registration = [] {
     localizer::RegistrationOptions r;
     // Finest first. The paper's 3/5/8 (coarse to fine) assumes a high frame rate: with 1 m steps
@@ -56,7 +101,10 @@ struct LocalizeOptions {
 struct FrameResult {
   size_t index = 0;
   double stamp = 0;
-  std::string status;          // converged | not_converged | failed | no_sphere
+  // converged (registered against the map) | vo (VO pose, no map correction this frame) |
+  // relocalised (global relocalisation gave the pose) | not_converged | failed | rejected |
+  // no_sphere | lost (no source of a pose: the prediction is reported)
+  std::string status;
   std::vector<int64_t> spheres;
   double residual_mad = 0, inlier_ratio = 0;
   size_t points = 0;
@@ -65,6 +113,13 @@ struct FrameResult {
   std::string rejected;        // why a registration's pose was not taken
   std::string fallback;        // which fallback gave the pose (e.g. one sphere alone), if any
   bool odometry = false;       // the previous frame was a reference
+  // Stereo VO (with LocalizeOptions::vo): its inliers, and whether it tracked this frame.
+  int vo_inliers = 0;
+  bool vo_ok = false;
+  double vo_ms = 0;      // VO tracking (first core)
+  double decode_ms = 0;  // decoding this frame's images (second core, during the previous frame)
+  bool correction = false;     // a map registration was attempted this frame
+  std::string relocalisation;  // "ok" or why not, when it was tried this frame
   double ms = 0;
   // Where the frame's time went. First core: registration (all hypotheses), then waiting for the
   // second core. Second core, meanwhile: preparing this frame as the next odometry reference, and
@@ -73,12 +128,16 @@ struct FrameResult {
   double odometry_ms = 0, load_next_ms = 0;
   double sphere_wait_ms = 0;  // waiting for the nearest sphere's decoding (before registration)
   localizer::SE3d predicted, estimate;  // T_world_camera
-  bool tracked() const { return status == "converged"; }
+  bool tracked() const { return status == "converged" || status == "relocalised"; }
+  // The frame has a pose from the map, relocalisation or VO (not only a prediction).
+  bool localised() const { return tracked() || status == "vo"; }
 };
 
 struct LocalizeSummary {
   std::vector<localizer::TimedPose> trajectory;
   int converged = 0, failed = 0, no_sphere = 0;
+  int vo = 0, relocalised = 0, relocalise_attempts = 0;
+  int lost = 0;  // frames without a pose from the map, relocalisation or VO
   double total_ms = 0;  // registration loop, summed over frames
   double register_ms = 0, wait_ms = 0, odometry_ms = 0, load_next_ms = 0;  // summed over frames
   double sphere_wait_ms = 0;                                               // summed over frames

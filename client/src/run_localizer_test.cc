@@ -1,0 +1,195 @@
+// LocalizeRun against a map served in-process: stereo VO fused with map registration (a
+// correction every 10 frames keeps the trajectory within a bound that VO alone drifts past), and
+// the client relocalising by itself when tracking is lost (a gap in the run).
+
+#include "client/run_localizer.h"
+
+#include <cmath>
+
+#include "client/map_client.h"
+#include "client/sphere_streamer.h"
+#include "localizer/mapping/build_gt.h"
+#include "localizer/run_io.h"
+#include "localizer/synth/runs.h"
+#include "mapstore/map_store.h"
+#include "matchers.h"
+#include "server/map_server.h"
+
+namespace spheremap::client {
+namespace {
+
+namespace fs = std::filesystem;
+using localizer::SE3d;
+
+class RunLocalizerTest : public ::testing::Test {
+ protected:
+  // A one-block city: spheres (1024x512) every 2 m over 170 m of the route, and a stereo query run
+  // (640x480, 0.5 m baseline, 1 m per frame, other lane, other light, traffic) over 150 m of it.
+  static void SetUpTestSuite() {
+    dir_ = new testing::TempDir();
+    localizer::synth::SynthOptions so;
+    so.world.route_blocks_x = 1;
+    so.world.route_blocks_y = 1;
+    so.world.block_pitch = 60;
+    so.mapping.length = 170;
+    so.query.start = 8;
+    so.query.length = 150;
+    auto synth = localizer::synth::WriteSynthRuns(so, dir_->path() / "world");
+    ASSERT_TRUE(synth.ok()) << synth.status();
+    auto mapping = localizer::OpenRun(dir_->path() / "world" / "mapping");
+    ASSERT_TRUE(mapping.ok()) << mapping.status();
+    fs::create_directories(dir_->path() / "maps");
+    mapstore::Options mo;
+    mo.map_name = "city";
+    auto store = mapstore::MapStore::Open(mo, dir_->path() / "maps" / "city.db");
+    ASSERT_TRUE(store.ok()) << store.status();
+    localizer::BuildGtOptions bo;
+    ASSERT_TRUE(localizer::BuildMapFromGroundTruth(*mapping, **store, bo).ok());
+    store->reset();
+    server::ServerOptions o;
+    o.maps_dir = dir_->path() / "maps";
+    o.listen = "127.0.0.1:0";
+    auto s = server::MapServer::Start(o);
+    ASSERT_TRUE(s.ok()) << s.status();
+    server_ = s->release();
+    auto query = localizer::OpenRun(dir_->path() / "world" / "query0");
+    ASSERT_TRUE(query.ok()) << query.status();
+    query_ = new localizer::Run(std::move(*query));
+  }
+  static void TearDownTestSuite() {
+    delete query_;
+    delete server_;
+    delete dir_;
+  }
+
+  struct Localised {
+    LocalizeSummary summary;
+    std::vector<FrameResult> frames;
+    double max_error_m = 0;  // against the ground truth, every frame
+  };
+  static Result<Localised> Localise(const localizer::Run& run, const LocalizeOptions& options) {
+    ClientOptions co;
+    co.address = "127.0.0.1:" + std::to_string(server_->port());
+    co.map = "city";
+    SM_ASSIGN_OR_RETURN(auto client, MapClient::Connect(co));
+    SM_ASSIGN_OR_RETURN(auto streamer, SphereStreamer::Start(*client, StreamerOptions()));
+    Localised out;
+    SM_ASSIGN_OR_RETURN(out.summary, LocalizeRun(run, *streamer, *run.frames[0].ground_truth, options,
+                                                 [&](const FrameResult& f) { out.frames.push_back(f); }));
+    for (const FrameResult& f : out.frames) {
+      const double e = (f.estimate.translation() - run.frames[f.index].ground_truth->translation).norm();
+      out.max_error_m = std::max(out.max_error_m, e);
+    }
+    return out;
+  }
+  static LocalizeOptions VoOptions(int correct_every) {
+    LocalizeOptions o;
+    o.vo = true;
+    o.correct_every = correct_every;
+    return o;
+  }
+
+  static testing::TempDir* dir_;
+  static server::MapServer* server_;
+  static localizer::Run* query_;
+};
+testing::TempDir* RunLocalizerTest::dir_ = nullptr;
+server::MapServer* RunLocalizerTest::server_ = nullptr;
+localizer::Run* RunLocalizerTest::query_ = nullptr;
+
+constexpr double kBoundM = 0.25;
+
+TEST_F(RunLocalizerTest, VoAloneDriftsPastTheBoundAndACorrectionEveryTenFramesKeepsWithinIt) {
+  ASSERT_OK_AND_ASSIGN(Localised alone, Localise(*query_, VoOptions(0)));
+  ASSERT_OK_AND_ASSIGN(Localised fused, Localise(*query_, VoOptions(10)));
+  const int n = static_cast<int>(query_->frames.size());
+  std::printf("max error over %d frames: VO alone %.3f m, VO + correction every 10 frames %.3f m (%d corrections)\n", n,
+              alone.max_error_m, fused.max_error_m, fused.summary.converged);
+  EXPECT_GT(alone.max_error_m, kBoundM);
+  EXPECT_LT(fused.max_error_m, kBoundM);
+  // VO alone never sees the map, and says it is lost once it drove max_unanchored_m without it.
+  EXPECT_EQ(alone.summary.converged, 0);
+  EXPECT_EQ(alone.summary.vo + alone.summary.lost, n);
+  EXPECT_GT(alone.summary.lost, 0);
+  EXPECT_EQ(alone.frames.back().status, "lost");
+  EXPECT_EQ(fused.summary.lost, 0);
+  EXPECT_GE(fused.summary.converged, n / 10);
+  EXPECT_LE(fused.summary.converged, n / 10 + 4);  // corrections at the cadence, few retries
+  EXPECT_EQ(fused.summary.converged + fused.summary.vo, n);
+  for (const FrameResult& f : fused.frames) {
+    EXPECT_TRUE(f.vo_ok) << "frame " << f.index;
+    if (f.index % 10 == 0) {
+      EXPECT_TRUE(f.correction) << "frame " << f.index;
+    }
+    EXPECT_TRUE(f.status == "converged" || f.status == "vo") << f.status;
+  }
+}
+
+TEST_F(RunLocalizerTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
+  // 25 m of the run are missing: VO loses its tracks and the map registration from the predicted
+  // pose fails. The relocaliser stands in for place recognition (tested in localizer/places):
+  // it is handed the frame that needs it and answers with that frame's surveyed pose.
+  localizer::Run gap = *query_;
+  const size_t cut = 40;
+  gap.frames.erase(gap.frames.begin() + cut, gap.frames.begin() + cut + 25);
+  std::vector<size_t> asked;
+  LocalizeOptions o = VoOptions(10);
+  o.relocalise = [&](const ImageU8& rgb, size_t frame, const std::optional<Eigen::Vector3d>& hint) {
+    asked.push_back(frame);
+    EXPECT_EQ(rgb.width, 640);
+    EXPECT_TRUE(hint.has_value());
+    RelocaliseAttempt a;
+    a.ok = true;
+    a.T_world_camera = SE3d::FromPose(*gap.frames[frame].ground_truth);
+    return a;
+  };
+  ASSERT_OK_AND_ASSIGN(Localised r, Localise(gap, o));
+  ASSERT_FALSE(asked.empty());
+  EXPECT_GE(asked.front(), cut);
+  EXPECT_LT(asked.front(), cut + o.lost_after + 2);
+  EXPECT_EQ(r.summary.relocalised, 1);
+  EXPECT_EQ(r.frames[asked.front()].status, "relocalised");
+  EXPECT_EQ(r.frames[asked.front()].relocalisation, "ok");
+  // Before the relocalisation the frames at the gap were lost and said so (VO lost its tracks at
+  // the gap; the VO poses after it are not anchored to the map).
+  EXPECT_FALSE(r.frames[cut].vo_ok);
+  for (size_t i = cut; i < asked.front(); ++i) EXPECT_EQ(r.frames[i].status, "lost") << "frame " << i;
+  // After it, tracking resumes: the rest of the run within the bound.
+  double after = 0;
+  for (size_t i = asked.front(); i < r.frames.size(); ++i) {
+    after = std::max(after, (r.frames[i].estimate.translation() - gap.frames[i].ground_truth->translation).norm());
+    if (i > asked.front()) EXPECT_TRUE(r.frames[i].localised()) << "frame " << i << ": " << r.frames[i].status;
+  }
+  EXPECT_LT(after, kBoundM);
+
+  // A relocaliser that finds nothing: the frames are reported lost, the run goes on, it is asked
+  // again every lost_after frames.
+  asked.clear();
+  o.relocalise = [&](const ImageU8&, size_t frame, const std::optional<Eigen::Vector3d>&) {
+    asked.push_back(frame);
+    RelocaliseAttempt a;
+    a.message = "no place";
+    return a;
+  };
+  o.max_frames = cut + 12;
+  ASSERT_OK_AND_ASSIGN(Localised lost, Localise(gap, o));
+  EXPECT_EQ(lost.summary.relocalised, 0);
+  EXPECT_GE(asked.size(), 2u);
+  EXPECT_EQ(lost.summary.lost, static_cast<int>(o.max_frames - cut));  // from the gap on
+  EXPECT_EQ(lost.frames[asked.front()].relocalisation, "no place");
+}
+
+TEST_F(RunLocalizerTest, BadOptionsAreInvalidArgument) {
+  localizer::Run mono = *query_;
+  for (auto& f : mono.frames) f.right.clear();
+  mono.stereo_baseline = 0;
+  EXPECT_THAT(Localise(mono, VoOptions(10)).status(), testing::StatusIs(absl::StatusCode::kInvalidArgument, "right images"));
+  EXPECT_THAT(Localise(*query_, VoOptions(-1)).status(),
+              testing::StatusIs(absl::StatusCode::kInvalidArgument, "correct_every"));
+  LocalizeOptions o = VoOptions(10);
+  o.lost_after = 0;
+  EXPECT_THAT(Localise(*query_, o).status(), testing::StatusIs(absl::StatusCode::kInvalidArgument, "lost_after"));
+}
+
+}  // namespace
+}  // namespace spheremap::client
