@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <optional>
 #include <opencv2/features2d.hpp>
 #include <opencv2/video/tracking.hpp>
 
@@ -215,6 +216,90 @@ Eigen::Matrix<double, 6, 6> StereoVo::RefineReprojection(const std::vector<Eigen
   return H;
 }
 
+double StereoVo::MotionChange(const SE3d& a, const SE3d& b) const {
+  const double dt = (a.translation() - b.translation()).norm() / o_.max_motion_change_m;
+  const double dr = SE3d::LogSO3(a.unit_quaternion().conjugate() * b.unit_quaternion()).norm() / o_.max_rotation_change;
+  return std::max(dt, dr);
+}
+
+std::optional<StereoVo::Estimate> StereoVo::EstimateMotion(const std::vector<Eigen::Vector3d>& src,
+                                                           const std::vector<Eigen::Vector3d>& dst,
+                                                           const std::vector<Observation>& src_obs,
+                                                           const std::vector<Observation>& dst_obs,
+                                                           const std::vector<double>& thresholds,
+                                                           const std::vector<double>& weights,
+                                                           const std::vector<uint8_t>& subset) const {
+  // The correspondences used (all, or `subset`).
+  std::vector<Eigen::Vector3d> s, d;
+  std::vector<Observation> so, dobs;
+  std::vector<double> th, w;
+  for (size_t k = 0; k < src.size(); ++k) {
+    if (!subset.empty() && !subset[k]) continue;
+    s.push_back(src[k]);
+    d.push_back(dst[k]);
+    so.push_back(src_obs[k]);
+    dobs.push_back(dst_obs[k]);
+    th.push_back(thresholds[k]);
+    w.push_back(weights[k]);
+  }
+  RansacOptions ro;
+  ro.iterations = o_.ransac_iterations;
+  ro.min_inliers = o_.min_inliers;
+  ro.band = o_.ransac_band;
+  ro.point_thresholds = &th;
+  ro.weights = &w;
+  auto ransac = RansacAbsoluteOrientation(s, d, ro);
+  if (!ransac.ok()) return std::nullopt;
+  Estimate e;
+  e.motion = ransac->T_dst_src;  // Horn on the inliers with the weights
+  e.inliers = ransac->inliers;
+  // Only the inliers from here on.
+  size_t m = 0;
+  for (size_t k = 0; k < s.size(); ++k) {
+    if (!ransac->inlier[k]) continue;
+    s[m] = s[k];
+    d[m] = d[k];
+    so[m] = so[k];
+    dobs[m] = dobs[k];
+    w[m] = w[k];
+    ++m;
+  }
+  s.resize(m);
+  d.resize(m);
+  so.resize(m);
+  dobs.resize(m);
+  w.resize(m);
+  Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+  double sigma2 = 0;
+  if (o_.refine_iterations > 0) {
+    SE3d refined = e.motion;
+    double ms = 0;
+    H = RefineReprojection(s, d, so, dobs, &refined, &ms);
+    // A refinement that ran away from Horn's motion (a bad linearisation) is not taken.
+    if ((refined.translation() - e.motion.translation()).norm() < 0.5 + 0.2 * e.motion.translation().norm()) {
+      e.motion = refined;
+      sigma2 = ms;
+    } else {
+      H.setZero();
+    }
+  }
+  if (H.isZero()) {
+    // Covariance from the inliers' 3-D residuals: e = P_prev - T exp(x) P_cur, de/dx = -R [I | -hat(P_cur)].
+    double ss = 0;
+    const Eigen::Matrix3d R = e.motion.unit_quaternion().toRotationMatrix();
+    for (size_t k = 0; k < m; ++k) {
+      ss += (d[k] - e.motion * s[k]).squaredNorm();
+      Eigen::Matrix<double, 3, 6> J;
+      J.leftCols<3>() = -R;
+      J.rightCols<3>() = R * SE3d::hat(s[k]);
+      H += w[k] * J.transpose() * J;
+    }
+    sigma2 = ss / std::max<size_t>(1, 3 * m - 6);
+  }
+  e.covariance = sigma2 * H.ldlt().solve(Eigen::Matrix<double, 6, 6>::Identity());
+  return e;
+}
+
 StereoVo::StereoVo(const StereoCamera& camera, const StereoVoOptions& options, const SE3d& T_world_first)
     : cam_(camera), o_(options), T_world_(T_world_first) {}
 
@@ -295,65 +380,27 @@ Result<StereoVoStep> StereoVo::Track(const ImageU8& left, const ImageU8& right) 
     const double z = std::max(1.0, dst[k].z()) / 5.0;
     weights[k] = std::max(1e-3, kept[which[k]].weight) / (1.0 + z * z * z * z);
   }
-  RansacOptions ro;
-  ro.iterations = o_.ransac_iterations;
-  ro.min_inliers = o_.min_inliers;
-  ro.band = o_.ransac_band;
-  ro.point_thresholds = &thresholds;
-  ro.weights = &weights;
-  auto ransac = RansacAbsoluteOrientation(src, dst, ro);
-  if (ransac.ok()) {
-    std::vector<Eigen::Vector3d> s, d;
-    std::vector<double> w;
+  std::optional<Estimate> est = EstimateMotion(src, dst, src_obs, dst_obs, thresholds, weights, {});
+  // The paper's step 10, "the result is further corrected by using pose results of previous
+  // frames": a vehicle's motion changes little in a frame time. A motion far from the previous
+  // one is most often a moving object that outvoted the scene (a car ahead at our speed reads as
+  // no motion): it is estimated again from the correspondences that agree with the previous
+  // motion, and if they are too few the frame is not tracked (ok = false, constant velocity).
+  if (est && has_last_motion_ && MotionChange(est->motion, last_motion_) > 1.0) {
+    std::vector<uint8_t> agree(src.size(), 0);
     for (size_t k = 0; k < src.size(); ++k) {
-      if (!ransac->inlier[k]) continue;
-      s.push_back(src[k]);
-      d.push_back(dst[k]);
-      w.push_back(weights[k]);
+      agree[k] = (dst[k] - last_motion_ * src[k]).norm() < 3 * thresholds[k] + o_.max_motion_change_m;
     }
-    motion = ransac->T_dst_src;  // refined on the inliers with the weights
-    step.inliers = ransac->inliers;
+    std::optional<Estimate> again = EstimateMotion(src, dst, src_obs, dst_obs, thresholds, weights, agree);
+    est.reset();
+    if (again && MotionChange(again->motion, last_motion_) <= 1.0) est = std::move(again);
+    step.prior_check = true;
+  }
+  if (est) {
+    motion = est->motion;
+    step.inliers = est->inliers;
     step.ok = true;
-    Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
-    double sigma2 = 0;
-    if (o_.refine_iterations > 0) {
-      std::vector<Eigen::Vector3d> s, d;
-      std::vector<Observation> so, dobs;
-      for (size_t k = 0; k < src.size(); ++k) {
-        if (!ransac->inlier[k]) continue;
-        s.push_back(src[k]);
-        d.push_back(dst[k]);
-        so.push_back(src_obs[k]);
-        dobs.push_back(dst_obs[k]);
-      }
-      SE3d refined = motion;
-      double ms = 0;
-      H = RefineReprojection(s, d, so, dobs, &refined, &ms);
-      // A refinement that ran away from Horn's motion (a bad linearisation) is not taken.
-      if ((refined.translation() - motion.translation()).norm() < 0.5 + 0.2 * motion.translation().norm()) {
-        motion = refined;
-        sigma2 = ms;
-      } else {
-        H.setZero();
-      }
-    }
-    if (H.isZero()) {
-      // Covariance from the inliers' 3-D residuals: e = P_prev - T exp(x) P_cur, de/dx = -R [I | -hat(P_cur)].
-      double ss = 0;
-      size_t m = 0;
-      const Eigen::Matrix3d R = motion.unit_quaternion().toRotationMatrix();
-      for (size_t k = 0; k < src.size(); ++k) {
-        if (!ransac->inlier[k]) continue;
-        ss += (dst[k] - motion * src[k]).squaredNorm();
-        Eigen::Matrix<double, 3, 6> J;
-        J.leftCols<3>() = -R;
-        J.rightCols<3>() = R * SE3d::hat(src[k]);
-        H += weights[k] * J.transpose() * J;
-        ++m;
-      }
-      sigma2 = ss / std::max<size_t>(1, 3 * m - 6);
-    }
-    step.covariance = sigma2 * H.ldlt().solve(Eigen::Matrix<double, 6, 6>::Identity());
+    step.covariance = est->covariance;
   }
   // Motion consistency: each feature's residual under the motion, over the last frames.
   for (size_t k = 0; k < src.size(); ++k) {
@@ -370,6 +417,7 @@ Result<StereoVoStep> StereoVo::Track(const ImageU8& left, const ImageU8& right) 
   if (static_cast<int>(features_.size()) < o_.redetect_fraction * target) Redetect(left, right);
   step.features = static_cast<int>(features_.size());
   last_motion_ = motion;
+  has_last_motion_ = step.ok;
   T_world_ = T_world_ * motion;
   step.T_prev_cur = motion;
   step.T_world_cur = T_world_;

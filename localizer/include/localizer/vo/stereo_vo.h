@@ -21,6 +21,7 @@
 // Thread-safety: not thread-safe; one instance per stereo stream.
 
 #include <deque>
+#include <optional>
 #include <vector>
 
 #include "localizer/se3.h"
@@ -60,6 +61,13 @@ struct StereoVoOptions {
   // the Huber threshold in pixels. Defaults 10, 1.0.
   int refine_iterations = 10;
   double refine_huber_px = 1.0;
+  // The previous frame's motion as a check (the paper's step 10): a motion that differs from it
+  // by more than this translation (metres) or rotation (radians) per frame is estimated again
+  // from the correspondences that agree with the previous motion. Defaults 0.25 m (a car at
+  // 10 Hz: 25 m/s^2) and 0.15 rad (the end of a 9 m fillet at 10 m/s: the yaw rate drops by
+  // 64 deg/s from one frame to the next).
+  double max_motion_change_m = 0.25;
+  double max_rotation_change = 0.15;
 };
 
 // FAST with bucketing: at most `per_window` corners per window (the strongest), and each window's
@@ -83,6 +91,7 @@ struct StereoVoStep {
   int tracked = 0, inliers = 0, features = 0;      // features after re-detection
   bool ok = false;                                 // false: too few inliers (the motion is the prediction)
   bool first = false;
+  bool prior_check = false;  // the motion disagreed with the previous one and was estimated again
 };
 
 class StereoVo {
@@ -107,6 +116,19 @@ class StereoVo {
     Eigen::Vector2d uv;
     double disparity = 0;
   };
+  struct Estimate {
+    SE3d motion;  // T_prev_cur
+    int inliers = 0;
+    Eigen::Matrix<double, 6, 6> covariance;
+  };
+  // RANSAC + Horn over the correspondences (those of `subset` when it is not empty), refined on
+  // the inliers by reprojection. nullopt when RANSAC finds no motion.
+  std::optional<Estimate> EstimateMotion(const std::vector<Eigen::Vector3d>& src, const std::vector<Eigen::Vector3d>& dst,
+                                         const std::vector<Observation>& src_obs,
+                                         const std::vector<Observation>& dst_obs, const std::vector<double>& thresholds,
+                                         const std::vector<double>& weights, const std::vector<uint8_t>& subset) const;
+  // How far two motions differ, in units of the allowed change per frame (> 1: too far).
+  double MotionChange(const SE3d& a, const SE3d& b) const;
   // Gauss-Newton on the reprojection error both ways; `T_prev_cur` is refined in place. Returns
   // the Hessian (for the covariance) and the residuals' mean square through `mean_square`.
   Eigen::Matrix<double, 6, 6> RefineReprojection(const std::vector<Eigen::Vector3d>& cur_points,
@@ -119,6 +141,7 @@ class StereoVo {
   StereoVoOptions o_;
   SE3d T_world_;
   SE3d last_motion_;
+  bool has_last_motion_ = false;
   std::vector<int> thresholds_;
   std::vector<Feature> features_;
   ImageU8 prev_left_;
