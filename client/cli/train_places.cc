@@ -66,6 +66,8 @@ int RunTrainPlaces(int argc, char** argv) {
                            {"epochs", g.train.epochs},
                            {"images", g.train.images},
                            {"train_accuracy", g.train.last_epoch_accuracy},
+                           {"train_seconds", g.train.seconds},
+                           {"view_seconds", g.train.view_seconds},
                            {"loss", g.train.last_epoch_loss},
                            {"stopped_by_time", g.train.stopped_by_time},
                            {"seconds", g.seconds}});

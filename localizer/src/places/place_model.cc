@@ -144,12 +144,14 @@ Result<PlaceModel> PlaceModel::Train(int classes, const ViewGenerator& views, co
         if (n < 2) break;  // batch-norm needs two views
         // Views are drawn in parallel, each with its own generator seeded from the run's.
         const uint32_t batch_seed = rng();
+        const auto t_views = std::chrono::steady_clock::now();
 #pragma omp parallel for schedule(dynamic, 4) num_threads(std::max(1, o.threads))
         for (int64_t b = 0; b < n; ++b) {
           std::mt19937 view_rng(batch_seed + static_cast<uint32_t>(b) * 2654435761u);
           batch_views[b] = views(labels[first + b], &view_rng);
           batch_ptrs[b] = &batch_views[b];
         }
+        rep.view_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_views).count();
         SM_ASSIGN_OR_RETURN(torch::Tensor x,
                             ToTensor(std::vector<const ImageU8*>(batch_ptrs.begin(), batch_ptrs.begin() + n), o.net.grey));
         auto y = torch::from_blob(labels.data() + first, {n}, torch::kInt32).to(torch::kLong);

@@ -49,6 +49,7 @@ struct PlaceTrainReport {
   int epochs = 0;
   int64_t images = 0;
   double seconds = 0;
+  double view_seconds = 0;  // of `seconds`: rendering and augmenting the views (the rest: the network)
   double last_epoch_loss = 0;
   double last_epoch_accuracy = 0;  // on the augmented training views of the last epoch
   bool stopped_by_time = false;
