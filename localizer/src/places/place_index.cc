@@ -59,18 +59,27 @@ GroupKey GroupOfTile(TileKey tile, int group_tiles) {
   return {FloorDiv(tile.tx, g), FloorDiv(tile.ty, g)};
 }
 
-std::vector<ImageU8> IndexViews(const PlaceIndex& index, const ImageU8& source) {
-  std::vector<ImageU8> views;
-  views.reserve(index.per_viewpoint());
+IndexViewRenderer::IndexViewRenderer(const PlaceIndex& index, int source_width, int source_height) {
+  samplers_.reserve(index.per_viewpoint());
   for (float yaw : index.yaws) {
     for (float fov : index.fovs_deg) {
       ViewDirection d;
       d.yaw = yaw;
       d.hfov_deg = fov;
-      views.push_back(RenderSphereView(source, d));
+      samplers_.emplace_back(d, source_width, source_height);
     }
   }
+}
+
+std::vector<ImageU8> IndexViewRenderer::Render(const ImageU8& source) const {
+  std::vector<ImageU8> views;
+  views.reserve(samplers_.size());
+  for (const ViewSampler& s : samplers_) views.push_back(s.Render(source));
   return views;
+}
+
+std::vector<ImageU8> IndexViews(const PlaceIndex& index, const ImageU8& source) {
+  return IndexViewRenderer(index, source.width, source.height).Render(source);
 }
 
 void CentreDescriptor(const std::vector<float>& mean, float* v) {

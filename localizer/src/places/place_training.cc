@@ -97,7 +97,7 @@ std::vector<ImageU8> OffsetSources(const ImageU8& source, const ImageF& depth, c
 }
 
 Status DescribeSpheres(const PlaceModel& model, const std::vector<std::vector<const ImageU8*>>& viewpoints,
-                       PlaceIndex* index) {
+                       PlaceIndex* index, int threads) {
   if (viewpoints.size() != index->spheres.size()) return absl::InvalidArgumentError("viewpoints for every sphere");
   for (const auto& v : viewpoints) {
     if (static_cast<int>(v.size()) != index->viewpoints) {
@@ -106,16 +106,43 @@ Status DescribeSpheres(const PlaceModel& model, const std::vector<std::vector<co
   }
   index->dim = model.dim();
   index->descriptors.assign(viewpoints.size() * index->per_sphere() * index->dim, 0.0f);
-  size_t at = 0;
-  for (size_t s = 0; s < viewpoints.size(); ++s) {
-    for (const ImageU8* src : viewpoints[s]) {
-      const std::vector<ImageU8> views = IndexViews(*index, *src);
-      std::vector<const ImageU8*> ptrs;
-      for (const ImageU8& v : views) ptrs.push_back(&v);
-      SM_ASSIGN_OR_RETURN(std::vector<float> e, model.Embed(ptrs));
-      std::copy(e.begin(), e.end(), index->descriptors.begin() + at);
-      at += e.size();
+  // Chunks of spheres: their views rendered in parallel (one sample table per source size), then
+  // embedded in one batch.
+  std::vector<IndexViewRenderer> renderers;
+  auto renderer_for = [&](const ImageU8& src) -> const IndexViewRenderer& {
+    for (const IndexViewRenderer& r : renderers) {
+      if (r.fits(src)) return r;
     }
+    renderers.emplace_back(*index, src.width, src.height);
+    return renderers.back();
+  };
+  for (const auto& v : viewpoints) {
+    for (const ImageU8* src : v) renderer_for(*src);
+  }
+  // One sphere per batch (its ~120 views): bigger batches ran slower (8 spheres: 2x), their
+  // activations no longer fit the caches.
+  const size_t vps = static_cast<size_t>(index->viewpoints), chunk = 1;
+  std::vector<std::vector<ImageU8>> rendered(chunk * vps);
+  std::vector<const ImageU8*> ptrs;
+  for (size_t s0 = 0; s0 < viewpoints.size(); s0 += chunk) {
+    const size_t s1 = std::min(viewpoints.size(), s0 + chunk);
+    const int jobs = static_cast<int>((s1 - s0) * vps);
+#pragma omp parallel for schedule(dynamic, 1) num_threads(std::max(1, threads))
+    for (int k = 0; k < jobs; ++k) {
+      const ImageU8& src = *viewpoints[s0 + k / vps][k % vps];
+      for (const IndexViewRenderer& r : renderers) {
+        if (r.fits(src)) {
+          rendered[k] = r.Render(src);
+          break;
+        }
+      }
+    }
+    ptrs.clear();
+    for (int k = 0; k < jobs; ++k) {
+      for (const ImageU8& v : rendered[k]) ptrs.push_back(&v);
+    }
+    SM_ASSIGN_OR_RETURN(std::vector<float> e, model.Embed(ptrs));
+    std::copy(e.begin(), e.end(), index->descriptors.begin() + s0 * index->per_sphere() * index->dim);
   }
   const size_t n = viewpoints.size() * index->per_sphere();
   index->mean.assign(index->dim, 0.0f);
@@ -167,6 +194,7 @@ Result<TrainPlacesReport> TrainPlaces(mapstore::MapStore& store, const TrainPlac
         continue;
       }
     }
+    const auto t_prepare = std::chrono::steady_clock::now();
     std::vector<ImageU8> sources;
     sources.reserve(g.spheres.size());
     bool grey = false;
@@ -198,6 +226,7 @@ Result<TrainPlacesReport> TrainPlaces(mapstore::MapStore& store, const TrainPlac
         for (const ImageU8& p : offset_sources[i]) class_sources[place_of[i]].push_back({&p, R});
       }
     }
+    gr.prepare_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_prepare).count();
     PlaceModel model;
     std::string model_bytes;
     if (o.index_only) {
@@ -260,7 +289,9 @@ Result<TrainPlacesReport> TrainPlaces(mapstore::MapStore& store, const TrainPlac
         for (const ImageU8& p : offset_sources[i]) viewpoints[i].push_back(&p);
       }
     }
-    SM_RETURN_IF_ERROR(DescribeSpheres(model, viewpoints, &index));
+    const auto t_describe = std::chrono::steady_clock::now();
+    SM_RETURN_IF_ERROR(DescribeSpheres(model, viewpoints, &index, o.train.threads));
+    gr.describe_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_describe).count();
     const std::string index_bytes = SerializeIndex(index);
     // Model first: an index never refers to a model that is not there.
     if (gr.trained) SM_RETURN_IF_ERROR(store.PutArtifact(ModelArtifact(key), model_bytes));

@@ -39,38 +39,99 @@ Result<ImageU8> ViewSource(const ImageU8& equirect, int width) {
   return out;
 }
 
+namespace {
+
+constexpr int kSs = 2;  // 2x2 supersampling
+constexpr int kSubW = kViewWidth * kSs, kSubH = kViewHeight * kSs;
+
+// The bilinear taps of one sub-sample (x, y) of a view into a `width` x `height` source.
+struct Tap {
+  int u0, u1, v0, v1;
+  double au, av;
+};
+struct ViewGeometry {
+  Eigen::Matrix3d R;
+  double f, su, sv;
+  int width, height;
+  ViewGeometry(const ViewDirection& d, int w, int h)
+      : R(ViewRotation(d)),
+        f(0.5 * kSubW / std::tan(0.5 * std::clamp(d.hfov_deg, 5.0, 170.0) * M_PI / 180.0)),
+        su(w / (2.0 * M_PI)),
+        sv(h / M_PI),
+        width(w),
+        height(h) {}
+  Tap At(int x, int y) const {
+    const Eigen::Vector3d r = R * Eigen::Vector3d((x + 0.5 - 0.5 * kSubW) / f, (y + 0.5 - 0.5 * kSubH) / f, 1.0);
+    const double lon = std::atan2(r.x(), r.z());
+    const double lat = std::atan2(-r.y(), std::hypot(r.x(), r.z()));
+    // docs/CONVENTIONS.md: u = (lon + pi) W / 2pi - 0.5, v = (pi/2 - lat) H / pi - 0.5.
+    const double u = (lon + M_PI) * su - 0.5;
+    const double v = std::clamp((M_PI / 2 - lat) * sv - 0.5, 0.0, height - 1.0);
+    const double fu = std::floor(u), fv = std::floor(v);
+    Tap t;
+    t.au = u - fu;
+    t.av = v - fv;
+    t.u0 = static_cast<int>(fu) % width;
+    if (t.u0 < 0) t.u0 += width;
+    t.u1 = (t.u0 + 1) % width;
+    t.v0 = static_cast<int>(fv);
+    t.v1 = std::min(t.v0 + 1, height - 1);
+    return t;
+  }
+};
+
+// Adds a tap's bilinear sample (x4, rounded) to the view pixel's accumulator.
+inline void Accumulate(const ImageU8& source, const Tap& t, int* a) {
+  for (int c = 0; c < source.channels; ++c) {
+    const double top = (1 - t.au) * source.at(t.u0, t.v0, c) + t.au * source.at(t.u1, t.v0, c);
+    const double bot = (1 - t.au) * source.at(t.u0, t.v1, c) + t.au * source.at(t.u1, t.v1, c);
+    a[c] += static_cast<int>(std::lround(4.0 * ((1 - t.av) * top + t.av * bot)));
+  }
+}
+
+void Finish(const std::vector<int>& acc, ImageU8* out) {
+  for (size_t i = 0; i < acc.size(); ++i) out->data[i] = static_cast<uint8_t>(std::min(255, (acc[i] + 8) / 16));
+}
+
+}  // namespace
+
 ImageU8 RenderSphereView(const ImageU8& source, const ViewDirection& d) {
-  constexpr int kSs = 2;
-  constexpr int W = kViewWidth * kSs, H = kViewHeight * kSs;
+  const ViewGeometry g(d, source.width, source.height);
   const int C = source.channels;
-  const Eigen::Matrix3d R = ViewRotation(d);
-  const double f = 0.5 * W / std::tan(0.5 * std::clamp(d.hfov_deg, 5.0, 170.0) * M_PI / 180.0);
-  const double su = source.width / (2.0 * M_PI), sv = source.height / M_PI;
   ImageU8 out(kViewWidth, kViewHeight, C);
   std::vector<int> acc(size_t(kViewWidth) * kViewHeight * C, 0);
-  for (int y = 0; y < H; ++y) {
-    for (int x = 0; x < W; ++x) {
-      const Eigen::Vector3d r = R * Eigen::Vector3d((x + 0.5 - 0.5 * W) / f, (y + 0.5 - 0.5 * H) / f, 1.0);
-      const double lon = std::atan2(r.x(), r.z());
-      const double lat = std::atan2(-r.y(), std::hypot(r.x(), r.z()));
-      // docs/CONVENTIONS.md: u = (lon + pi) W / 2pi - 0.5, v = (pi/2 - lat) H / pi - 0.5.
-      const double u = (lon + M_PI) * su - 0.5;
-      const double v = std::clamp((M_PI / 2 - lat) * sv - 0.5, 0.0, source.height - 1.0);
-      const double fu = std::floor(u), fv = std::floor(v);
-      const double au = u - fu, av = v - fv;
-      int u0 = static_cast<int>(fu) % source.width;
-      if (u0 < 0) u0 += source.width;
-      const int u1 = (u0 + 1) % source.width;
-      const int v0 = static_cast<int>(fv), v1 = std::min(v0 + 1, source.height - 1);
-      int* a = &acc[(size_t(y / kSs) * kViewWidth + x / kSs) * C];
-      for (int c = 0; c < C; ++c) {
-        const double top = (1 - au) * source.at(u0, v0, c) + au * source.at(u1, v0, c);
-        const double bot = (1 - au) * source.at(u0, v1, c) + au * source.at(u1, v1, c);
-        a[c] += static_cast<int>(std::lround(4.0 * ((1 - av) * top + av * bot)));
-      }
-    }
+  for (int y = 0; y < kSubH; ++y) {
+    for (int x = 0; x < kSubW; ++x) Accumulate(source, g.At(x, y), &acc[(size_t(y / kSs) * kViewWidth + x / kSs) * C]);
   }
-  for (size_t i = 0; i < acc.size(); ++i) out.data[i] = static_cast<uint8_t>(std::min(255, (acc[i] + 8) / 16));
+  Finish(acc, &out);
+  return out;
+}
+
+struct ViewSampler::Taps {
+  std::vector<Tap> taps;  // kSubW x kSubH, row-major
+};
+
+ViewSampler::ViewSampler(const ViewDirection& d, int source_width, int source_height)
+    : direction_(d), width_(source_width), height_(source_height) {
+  const ViewGeometry g(d, source_width, source_height);
+  auto taps = std::make_shared<Taps>();
+  taps->taps.reserve(size_t(kSubW) * kSubH);
+  for (int y = 0; y < kSubH; ++y) {
+    for (int x = 0; x < kSubW; ++x) taps->taps.push_back(g.At(x, y));
+  }
+  taps_ = std::move(taps);
+}
+
+ImageU8 ViewSampler::Render(const ImageU8& source) const {
+  if (!fits(source)) return RenderSphereView(source, direction_);
+  const int C = source.channels;
+  ImageU8 out(kViewWidth, kViewHeight, C);
+  std::vector<int> acc(size_t(kViewWidth) * kViewHeight * C, 0);
+  const Tap* t = taps_->taps.data();
+  for (int y = 0; y < kSubH; ++y) {
+    for (int x = 0; x < kSubW; ++x, ++t) Accumulate(source, *t, &acc[(size_t(y / kSs) * kViewWidth + x / kSs) * C]);
+  }
+  Finish(acc, &out);
   return out;
 }
 

@@ -63,6 +63,23 @@ TEST(PlaceViews, TheViewCentreLooksAlongItsYawAndPitch) {
   EXPECT_NEAR(std::atan2(z.x(), z.z()), 0.7, 1e-12);
 }
 
+TEST(PlaceViews, ASamplerGivesExactlyTheDirectRenderAndFallsBackOnAnotherSize) {
+  const ImageU8 pano = CoordinatePanorama(512, 256), other = CoordinatePanorama(256, 128);
+  std::mt19937 rng(3);
+  for (int i = 0; i < 6; ++i) {
+    ViewDirection d;
+    d.yaw = std::uniform_real_distribution<double>(-M_PI, M_PI)(rng);
+    d.pitch = std::uniform_real_distribution<double>(-0.3, 0.3)(rng);
+    d.roll = std::uniform_real_distribution<double>(-0.1, 0.1)(rng);
+    d.hfov_deg = std::uniform_real_distribution<double>(40, 120)(rng);
+    const ViewSampler sampler(d, pano.width, pano.height);
+    EXPECT_TRUE(sampler.fits(pano));
+    EXPECT_EQ(sampler.Render(pano).data, RenderSphereView(pano, d).data) << "view " << i;
+    EXPECT_FALSE(sampler.fits(other));
+    EXPECT_EQ(sampler.Render(other).data, RenderSphereView(other, d).data) << "view " << i;
+  }
+}
+
 TEST(PlaceViews, QueryViewCropsToFourThirdsAndRejectsBadImages) {
   ImageU8 wide(400, 150, 3, 0);
   for (int y = 0; y < 150; ++y) {

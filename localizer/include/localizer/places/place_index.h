@@ -10,6 +10,7 @@
 #include <string_view>
 #include <vector>
 
+#include "localizer/places/place_views.h"
 #include "mapstore/status.h"
 #include "mapstore/types.h"
 
@@ -60,6 +61,16 @@ struct PlaceIndex {
 
 // The views of `source` (a view source) the index describes a viewpoint by: yaws x fovs, in the
 // descriptor order.
+// The same, for many sources of one size: the views' sample positions computed once.
+class IndexViewRenderer {
+ public:
+  IndexViewRenderer(const PlaceIndex& index, int source_width, int source_height);
+  bool fits(const ImageU8& source) const { return samplers_.empty() || samplers_[0].fits(source); }
+  std::vector<ImageU8> Render(const ImageU8& source) const;
+
+ private:
+  std::vector<ViewSampler> samplers_;  // yaw-major, as IndexViews
+};
 std::vector<ImageU8> IndexViews(const PlaceIndex& index, const ImageU8& source);
 
 // v <- (v - mean) / |v - mean| (v of `mean.size()` floats; left as is when mean is empty).

@@ -52,6 +52,9 @@ struct GroupReport {
   bool unchanged = false;  // tiles as when it was trained: nothing done
   PlaceTrainReport train;
   double seconds = 0;
+  // Of `seconds`: reading the spheres and synthesising the offset panoramas, and describing the
+  // index (the rest is training, `train.seconds`).
+  double prepare_seconds = 0, describe_seconds = 0;
 };
 
 struct TrainPlacesReport {
@@ -82,8 +85,9 @@ std::vector<ImageU8> OffsetSources(const ImageU8& source, const ImageF& depth, c
 
 // Embeddings of each sphere's viewpoints (its view source first, then its offset panoramas; every
 // sphere with index->viewpoints of them) at the index's yaws x fovs: fills index->descriptors and
-// index->mean for index->spheres, whose viewpoints are given in the same order.
+// index->mean for index->spheres, whose viewpoints are given in the same order. Views are
+// rendered on `threads` threads.
 Status DescribeSpheres(const PlaceModel& model, const std::vector<std::vector<const ImageU8*>>& viewpoints,
-                       PlaceIndex* index);
+                       PlaceIndex* index, int threads = 2);
 
 }  // namespace spheremap::localizer::places

@@ -9,6 +9,8 @@
 
 #include <Eigen/Core>
 
+#include <memory>
+
 #include "mapstore/status.h"
 #include "mapstore/types.h"
 
@@ -35,6 +37,23 @@ Result<ImageU8> ViewSource(const ImageU8& equirect, int width = 512);
 // Renders a kViewWidth x kViewHeight view of `source` (from ViewSource), 2x2 supersampled and
 // bilinear, wrapping in longitude. The output has the source's channels.
 ImageU8 RenderSphereView(const ImageU8& source, const ViewDirection& d);
+
+// The same view of many sources of one size, its sample positions computed once (the index
+// renders the same yaws and fields of view of every sphere). Render() gives exactly
+// RenderSphereView's pixels. Cheap to copy (the table is shared).
+class ViewSampler {
+ public:
+  ViewSampler(const ViewDirection& d, int source_width, int source_height);
+  bool fits(const ImageU8& source) const { return source.width == width_ && source.height == height_; }
+  // A source of another size is rendered directly (RenderSphereView), at its cost.
+  ImageU8 Render(const ImageU8& source) const;
+
+ private:
+  struct Taps;
+  ViewDirection direction_;
+  int width_, height_;
+  std::shared_ptr<const Taps> taps_;
+};
 
 // A query camera's image in the network's format: the largest centred 4:3 crop, area-reduced.
 // Equirectangular images are not accepted here (use RenderSphereView on them).
