@@ -68,6 +68,8 @@ int RunTrainPlaces(int argc, char** argv) {
                            {"train_accuracy", g.train.last_epoch_accuracy},
                            {"train_seconds", g.train.seconds},
                            {"view_seconds", g.train.view_seconds},
+                           {"prepare_seconds", g.prepare_seconds},
+                           {"describe_seconds", g.describe_seconds},
                            {"loss", g.train.last_epoch_loss},
                            {"stopped_by_time", g.train.stopped_by_time},
                            {"seconds", g.seconds}});
