@@ -128,6 +128,13 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   EXPECT_LT(j["drift_after_pct"].get<double>(), j["drift_before_pct"].get<double>());
   EXPECT_EQ(j["lost_frames"].get<int>(), 0);
   EXPECT_LT(j["ate_rmse_m"].get<double>(), 0.3);
+  // The same drive with stereo VO fused with the map (a correction every 10 frames).
+  for (const char* key : {"fused_ate_rmse_m", "fused_ate_world_rmse_m", "fused_corrections", "fused_lost_frames", "fused_hz"}) {
+    EXPECT_TRUE(j.contains(key)) << key;
+  }
+  EXPECT_EQ(j["fused_lost_frames"].get<int>(), 0);
+  EXPECT_GE(j["fused_corrections"].get<int>(), 4);
+  EXPECT_LT(j["fused_ate_rmse_m"].get<double>(), 0.4);
   EXPECT_GT(j["bytes_streamed"].get<int64_t>(), 1000000);
   EXPECT_GT(fs::file_size(out / "map.png"), 10000u);
   EXPECT_GT(fs::file_size(out / "views.png"), 10000u);

@@ -13,6 +13,7 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <optional>
 #include <random>
 #include <filesystem>
 
@@ -217,6 +218,22 @@ int RunDemo(int argc, char** argv) {
   if (!loc.ok()) return Fail(loc.status(), "demo: localise");
   const client::StreamerCounters counters = (*streamer)->counters();
   streamer->reset();
+  // 4b. The same drive with stereo VO as the motion prior and the map correcting it every 10
+  // frames (issue 6's fusion), through a fresh streamer.
+  std::optional<client::LocalizeSummary> fused;
+  if (query->stereo_baseline > 0 && !query->frames[0].right.empty()) {
+    auto fused_streamer = client::SphereStreamer::Start(**client, client::StreamerOptions());
+    if (!fused_streamer.ok()) return Fail(fused_streamer.status(), "demo: streamer");
+    client::LocalizeOptions fo;
+    fo.vo = true;
+    auto f = client::LocalizeRun(*query, **fused_streamer, *query->frames[0].ground_truth, fo,
+                                 [&](const client::FrameResult& fr) {
+                                   bar.Update("localize (VO + map)", static_cast<int>(fr.index + 1),
+                                              static_cast<int>(query->frames.size()));
+                                 });
+    if (!f.ok()) return Fail(f.status(), "demo: localise with VO");
+    fused = std::move(*f);
+  }
   client->reset();
   (*srv)->Shutdown(std::chrono::milliseconds(2000));
   (*srv)->Wait();
@@ -250,6 +267,23 @@ int RunDemo(int argc, char** argv) {
   figures["bytes_streamed"] = counters.bytes_received;
   figures["spheres_streamed"] = counters.spheres_received;
   figures["stalls"] = counters.stalls;
+  if (fused) {
+    // As the map-only figures: after rigid alignment, and in the world frame as it is.
+    auto fe = localizer::EvaluateTrajectory(*gt, fused->trajectory);
+    auto fwe = localizer::EvaluateTrajectory(*gt, fused->trajectory, world_frame);
+    if (!fe.ok() || !fwe.ok()) return Fail(!fe.ok() ? fe.status() : fwe.status(), "demo: eval");
+    if (Status st = localizer::WriteTumTrajectory(dir / "localized_vo.txt", fused->trajectory); !st.ok()) {
+      return Fail(st, "demo");
+    }
+    const int n = static_cast<int>(fused->trajectory.size());
+    figures["fused_ate_rmse_m"] = fe->ate_m.rmse;
+    figures["fused_ate_max_m"] = fe->ate_m.max;
+    figures["fused_ate_rot_rmse_deg"] = fe->ate_rot_deg.rmse;
+    figures["fused_ate_world_rmse_m"] = fwe->ate_m.rmse;
+    figures["fused_corrections"] = fused->converged;
+    figures["fused_lost_frames"] = fused->lost;
+    figures["fused_hz"] = n / std::max(1e-9, fused->wall_s);
+  }
 
   // 6. Pictures.
   {
@@ -278,6 +312,13 @@ int RunDemo(int argc, char** argv) {
     std::printf("rate:         %.1f Hz end to end (%.0f ms per frame), %.1f MB streamed in %lld spheres\n",
                 figures["hz"].get<double>(), figures["ms_per_frame"].get<double>(), counters.bytes_received / 1e6,
                 static_cast<long long>(counters.spheres_received));
+    if (fused) {
+      std::printf("fusion:       stereo VO + a map correction every 10 frames: ATE %.3f m / %.3f deg (world frame: "
+                  "%.3f m), %d corrections, %d lost, %.1f Hz\n",
+                  figures["fused_ate_rmse_m"].get<double>(), figures["fused_ate_rot_rmse_deg"].get<double>(),
+                  figures["fused_ate_world_rmse_m"].get<double>(), figures["fused_corrections"].get<int>(),
+                  figures["fused_lost_frames"].get<int>(), figures["fused_hz"].get<double>());
+    }
     std::printf("pictures:     %s (map graph and trajectories), %s (real | synthesised views)\n",
                 (dir / "map.png").c_str(), (dir / "views.png").c_str());
     std::printf("total:        %.0f s\n", elapsed());
