@@ -11,6 +11,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <random>
 
 #include "bench_util.h"
 #include "cli_util.h"
@@ -32,7 +33,8 @@ double Median(std::vector<double> v) {
 }  // namespace
 
 int RunBenchPlaces(int argc, char** argv) {
-  CLI::App app{"Score place recognition and relocalisation from no prior on a query run with ground truth."};
+  CLI::App app{"Score place recognition and relocalisation (from no prior, or a coarse one) on a query run with ground\n"
+               "truth."};
   app.name("spheremap bench-places");
   std::string map_path, queries;
   int every = 5, k = 5, limit = 0;
@@ -50,6 +52,13 @@ int RunBenchPlaces(int argc, char** argv) {
   app.add_option("--place-m", place_m, "a candidate within this distance of the query is the right place")
       ->capture_default_str();
   app.add_flag("--no-reloc", no_reloc, "place recognition only");
+  double prior_radius = 0, prior_sigma = 10;
+  app.add_option("--prior-radius", prior_radius,
+                 "a coarse position is known (GNSS, the last pose): rank only spheres within this radius of it (m; 0 = "
+                 "no prior)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  app.add_option("--prior-sigma", prior_sigma, "the coarse position is the true one plus Gaussian noise of this sigma (m)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_flag("--json", json, "print the figures as JSON");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
@@ -69,6 +78,8 @@ int RunBenchPlaces(int argc, char** argv) {
   ro.query.k = k;
   int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0;
   std::vector<double> best_err_m, place_ms, reloc_ms, reloc_pos_err, reloc_rot_err;
+  std::mt19937 prior_rng(11);
+  std::normal_distribution<double> prior_noise(0, prior_sigma);
   ProgressBar bar(!quiet && !json);
   const int total = static_cast<int>((run->frames.size() + every - 1) / every);
   for (size_t i = 0; i < run->frames.size(); i += every) {
@@ -85,6 +96,12 @@ int RunBenchPlaces(int argc, char** argv) {
     auto t0 = std::chrono::steady_clock::now();
     localizer::places::PlaceQueryOptions q;
     q.k = 5;
+    if (prior_radius > 0) {
+      q.prior = p + Eigen::Vector3d(prior_noise(prior_rng), prior_noise(prior_rng), 0);
+      q.prior_radius = prior_radius;
+      ro.query.prior = q.prior;
+      ro.query.prior_radius = prior_radius;
+    }
     auto c = rec->Query(*rgb, q);
     place_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     if (!c.ok()) return Fail(c.status(), "bench-places: query");
@@ -125,6 +142,10 @@ int RunBenchPlaces(int argc, char** argv) {
   j["top5"] = double(top5) / n;
   j["top1_nearest_sphere"] = double(top1_nearest) / n;
   j["place_m"] = place_m;
+  if (prior_radius > 0) {
+    j["prior_radius_m"] = prior_radius;
+    j["prior_sigma_m"] = prior_sigma;
+  }
   j["best_candidate_error_m_median"] = Median(best_err_m);
   j["place_ms_median"] = Median(place_ms);
   j["load_ms"] = load_ms;

@@ -40,6 +40,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
   // With VO: the pose is anchored to the map until VO loses its tracks or drives farther than
   // max_unanchored_m without a map pose; VO poses that are not anchored are reported lost.
   bool anchored = true;
+  bool coarse_fix = false;  // the last fix was a relocalisation: the next correction may move far
   std::optional<Eigen::Vector3d> last_sure = init.translation;  // the last map-registered position
   double typical_mad = 0;  // running mean of the accepted frames' residual MAD
   Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
@@ -289,8 +290,9 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
         if (use_vo) {
           // The VO pose is already a pose: a correction must be a sound one, within what VO
           // can have drifted since the last map pose.
-          const double gate =
-              std::min(o.max_correction, o.correction_gate_m + o.correction_gate_per_m * driven_since_fix);
+          const double gate = coarse_fix ? o.max_correction
+                                         : std::min(o.max_correction,
+                                                    o.correction_gate_m + o.correction_gate_per_m * driven_since_fix);
           if (r.converged() && fr.rejected.empty() && jump < gate) {
             accepted = true;
           } else if (fr.rejected.empty()) {
@@ -322,13 +324,20 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     if (use_vo && !fr.vo_ok) anchored = false;
     if (got_pose) {
       anchored = true;
+      coarse_fix = false;
       failures_in_a_row = 0;
       driven_since_fix = 0;
     } else if (correct || !fr.vo_ok) {
       ++failures_in_a_row;  // a registration that gave no pose, or VO lost without one
     }
     retry_correction = correct && !got_pose;
-    if (o.relocalise && failures_in_a_row >= o.lost_after && (failures_in_a_row - o.lost_after) % o.lost_after == 0) {
+    if (driven_since_fix > o.max_unanchored_m) anchored = false;
+    // Relocalise when tracking is lost: without VO after lost_after failed registrations in a
+    // row; with VO once it is not anchored any more (VO lost its tracks, or drove too far without
+    // the map) and lost_after registrations failed (while VO tracks, failed corrections only
+    // mean that this stretch of the map is hard to register).
+    if (o.relocalise && (!use_vo || !anchored) && failures_in_a_row >= o.lost_after &&
+        (failures_in_a_row - o.lost_after) % o.lost_after == 0) {
       ++summary.relocalise_attempts;
       const RelocaliseAttempt attempt = o.relocalise(current.rgb, i, last_sure);
       if (attempt.ok) {
@@ -338,14 +347,17 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
         fr.rejected.clear();
         ++summary.relocalised;
         failures_in_a_row = 0;
+        // A relocalised pose is coarser than a map pose (metres, not centimetres): the next frame
+        // is registered against the nearest spheres at once, its correction allowed up to
+        // max_correction.
         driven_since_fix = 0;
-        retry_correction = false;
+        coarse_fix = true;
+        retry_correction = true;
         anchored = true;
       } else {
         fr.relocalisation = attempt.message.empty() ? "no pose" : attempt.message;
       }
     }
-    if (driven_since_fix > o.max_unanchored_m) anchored = false;
     if (fr.status == "vo" && !anchored) fr.status = "lost";
     if (fr.status == "vo") ++summary.vo;
     if (!fr.localised()) ++summary.lost;

@@ -78,8 +78,9 @@ struct LocalizeOptions {
   // pose (VO's 1% drift: 0.5 m), until a correction or a relocalisation succeeds. Default 50.
   double max_unanchored_m = 50;
   // Global relocalisation on loss (may be empty: the client then keeps the VO or predicted pose and
-  // reports the frame lost). Tried after `lost_after` failed map registrations in a row (without VO,
-  // or with VO lost too) and then every `lost_after` frames while lost. Default 3.
+  // reports the frame lost). Tried after `lost_after` failed map registrations in a row — with VO
+  // only once the pose is not anchored (VO lost its tracks, or max_unanchored_m without the map) —
+  // and then every `lost_after` frames while lost. Default 3.
   FrameRelocaliser relocalise;
   int lost_after = 3;
   localizer::RegistrationOptions registration = [] {
