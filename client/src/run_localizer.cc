@@ -72,7 +72,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     std::optional<localizer::CurrentFrame> frame, right;
     double decode_ms = 0;  // image decoding (+ pyramids without VO)
   };
-  auto ms_since = [](std::chrono::steady_clock::time_point t) {
+  auto since = [](std::chrono::steady_clock::time_point t) {
     return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t).count();
   };
   // The registration's pyramids of a loaded frame. Built while loading without VO; with VO only
@@ -107,7 +107,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     if (!use_vo) {
       if (Status st = build_frames(l); !st.ok()) return where(st, "pyramid");
     }
-    l->decode_ms = ms_since(t_decode);
+    l->decode_ms = since(t_decode);
     if (odometry) {
       auto depth = localizer::LoadDepth(f.depth, run.intrinsics.depth_scale);
       if (!depth.ok()) return where(depth.status(), "depth");
@@ -129,7 +129,6 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     Loaded next;
     double odometry_ms = 0, load_ms = 0;
   };
-  const auto& since = ms_since;
   // One registration of the frame against the nearest spheres from `predicted` (and the previous
   // frame's reference, when there is one). Fills the frame's statistics; returns the registration
   // and its pose in the world (T_world_camera) through `pose`.

@@ -106,43 +106,32 @@ Status DescribeSpheres(const PlaceModel& model, const std::vector<std::vector<co
   }
   index->dim = model.dim();
   index->descriptors.assign(viewpoints.size() * index->per_sphere() * index->dim, 0.0f);
-  // Chunks of spheres: their views rendered in parallel (one sample table per source size), then
-  // embedded in one batch.
+  // One sample table per source size (in practice one for the whole group).
+  const size_t vps = static_cast<size_t>(index->viewpoints);
   std::vector<IndexViewRenderer> renderers;
-  auto renderer_for = [&](const ImageU8& src) -> const IndexViewRenderer& {
-    for (const IndexViewRenderer& r : renderers) {
-      if (r.fits(src)) return r;
+  std::vector<std::vector<size_t>> renderer_of(viewpoints.size(), std::vector<size_t>(vps));
+  for (size_t s = 0; s < viewpoints.size(); ++s) {
+    for (size_t v = 0; v < vps; ++v) {
+      const ImageU8& src = *viewpoints[s][v];
+      size_t r = 0;
+      while (r < renderers.size() && !renderers[r].fits(src)) ++r;
+      if (r == renderers.size()) renderers.emplace_back(*index, src.width, src.height);
+      renderer_of[s][v] = r;
     }
-    renderers.emplace_back(*index, src.width, src.height);
-    return renderers.back();
-  };
-  for (const auto& v : viewpoints) {
-    for (const ImageU8* src : v) renderer_for(*src);
   }
-  // One sphere per batch (its ~120 views): bigger batches ran slower (8 spheres: 2x), their
-  // activations no longer fit the caches.
-  const size_t vps = static_cast<size_t>(index->viewpoints), chunk = 1;
-  std::vector<std::vector<ImageU8>> rendered(chunk * vps);
+  // Sphere by sphere: its viewpoints rendered in parallel, its ~120 views embedded in one batch
+  // (8 spheres per batch ran 2x slower: their activations no longer fit the caches).
+  std::vector<std::vector<ImageU8>> rendered(vps);
   std::vector<const ImageU8*> ptrs;
-  for (size_t s0 = 0; s0 < viewpoints.size(); s0 += chunk) {
-    const size_t s1 = std::min(viewpoints.size(), s0 + chunk);
-    const int jobs = static_cast<int>((s1 - s0) * vps);
+  for (size_t s = 0; s < viewpoints.size(); ++s) {
 #pragma omp parallel for schedule(dynamic, 1) num_threads(std::max(1, threads))
-    for (int k = 0; k < jobs; ++k) {
-      const ImageU8& src = *viewpoints[s0 + k / vps][k % vps];
-      for (const IndexViewRenderer& r : renderers) {
-        if (r.fits(src)) {
-          rendered[k] = r.Render(src);
-          break;
-        }
-      }
-    }
+    for (int v = 0; v < static_cast<int>(vps); ++v) rendered[v] = renderers[renderer_of[s][v]].Render(*viewpoints[s][v]);
     ptrs.clear();
-    for (int k = 0; k < jobs; ++k) {
-      for (const ImageU8& v : rendered[k]) ptrs.push_back(&v);
+    for (const auto& views : rendered) {
+      for (const ImageU8& view : views) ptrs.push_back(&view);
     }
     SM_ASSIGN_OR_RETURN(std::vector<float> e, model.Embed(ptrs));
-    std::copy(e.begin(), e.end(), index->descriptors.begin() + s0 * index->per_sphere() * index->dim);
+    std::copy(e.begin(), e.end(), index->descriptors.begin() + s * index->per_sphere() * index->dim);
   }
   const size_t n = viewpoints.size() * index->per_sphere();
   index->mean.assign(index->dim, 0.0f);

@@ -271,19 +271,20 @@ std::optional<StereoVo::Estimate> StereoVo::EstimateMotion(const std::vector<Eig
   w.resize(m);
   Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
   double sigma2 = 0;
+  bool refined = false;
   if (o_.refine_iterations > 0) {
-    SE3d refined = e.motion;
+    SE3d T = e.motion;
     double ms = 0;
-    H = RefineReprojection(s, d, so, dobs, &refined, &ms);
+    const Eigen::Matrix<double, 6, 6> Hr = RefineReprojection(s, d, so, dobs, &T, &ms);
     // A refinement that ran away from Horn's motion (a bad linearisation) is not taken.
-    if ((refined.translation() - e.motion.translation()).norm() < 0.5 + 0.2 * e.motion.translation().norm()) {
-      e.motion = refined;
+    if ((T.translation() - e.motion.translation()).norm() < 0.5 + 0.2 * e.motion.translation().norm()) {
+      e.motion = T;
+      H = Hr;
       sigma2 = ms;
-    } else {
-      H.setZero();
+      refined = true;
     }
   }
-  if (H.isZero()) {
+  if (!refined) {
     // Covariance from the inliers' 3-D residuals: e = P_prev - T exp(x) P_cur, de/dx = -R [I | -hat(P_cur)].
     double ss = 0;
     const Eigen::Matrix3d R = e.motion.unit_quaternion().toRotationMatrix();

@@ -117,6 +117,42 @@ TEST(StereoVo, DriftOnASyntheticStreetIsUnderOnePercentRefinedAndTwoWithHornAlon
   EXPECT_LT(horn, 2.0);
 }
 
+// The previous frame's motion checks the estimate (Bag et al. step 10): a camera driving at 1 m
+// per frame whose next pair is the same as the last (a frozen camera, or a car ahead at our speed
+// filling the view) reads as a sudden stop, which a vehicle cannot do in one frame: the frame is
+// not tracked. Without the check it is taken as a stop.
+TEST(StereoVo, AMotionThePreviousFrameCannotLeadToIsNotTracked) {
+  auto world = synth::World::Generate({});
+  std::vector<Pair> pairs;
+  for (int i = 0; i < 4; ++i) pairs.push_back(RenderPair(*world, world->VehiclePose(20.0 + i, 2, 1.5)));
+  pairs.push_back(pairs.back());  // frozen
+  auto run = [&](const StereoVoOptions& options) {
+    StereoVo vo(Stereo(), options);
+    StereoVoStep last;
+    for (size_t i = 0; i < pairs.size(); ++i) {
+      auto st = vo.Track(pairs[i].left, pairs[i].right);
+      EXPECT_TRUE(st.ok()) << st.status();
+      if (!st.ok()) break;
+      if (i > 0 && i + 1 < pairs.size()) {
+        EXPECT_TRUE(st->ok) << "pair " << i;
+        EXPECT_FALSE(st->prior_check) << "pair " << i;
+        EXPECT_NEAR(st->T_prev_cur.translation().norm(), 1.0, 0.05) << "pair " << i;
+      }
+      last = *st;
+    }
+    return last;
+  };
+  const StereoVoStep checked = run({});
+  EXPECT_TRUE(checked.prior_check);
+  EXPECT_FALSE(checked.ok);
+  StereoVoOptions unchecked;
+  unchecked.max_motion_change_m = 1e3;
+  const StereoVoStep stop = run(unchecked);
+  EXPECT_FALSE(stop.prior_check);
+  EXPECT_TRUE(stop.ok);
+  EXPECT_LT(stop.T_prev_cur.translation().norm(), 0.05);
+}
+
 TEST(StereoVo, BadPairsAreErrors) {
   StereoVo vo(Stereo());
   ImageU8 small(10, 10, 1);
