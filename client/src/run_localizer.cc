@@ -26,6 +26,8 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     if (o.correct_every < 0) return absl::InvalidArgumentError("vo: correct_every must be >= 0");
   }
   if (o.lost_after < 1) return absl::InvalidArgumentError("lost_after must be >= 1");
+  if (o.reanchor_agree < 1) return absl::InvalidArgumentError("reanchor_agree must be >= 1");
+  if (!(o.max_extrapolation_s >= 0)) return absl::InvalidArgumentError("max_extrapolation_s must be >= 0");
   std::optional<localizer::StereoVo> vo;
   if (use_vo) {
     localizer::StereoCamera sc{cam.fx, cam.fy, cam.cx, cam.cy, run.stereo_baseline, cam.width, cam.height};
@@ -33,6 +35,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
   }
   SE3d T_world_cam = SE3d::FromPose(init);
   SE3d velocity_delta;  // T_prev^-1 T_cur of the last step, the motion prior
+  double velocity_dt = 0;  // that step's duration (s)
   bool have_velocity = false, last_localised = false;
   int failures_in_a_row = 0;  // map registrations (or frames without VO) that gave no pose
   bool retry_correction = false;
@@ -41,6 +44,10 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
   // max_unanchored_m without a map pose; VO poses that are not anchored are reported lost.
   bool anchored = true;
   bool coarse_fix = false;  // the last fix was a relocalisation: the next correction may move far
+  // Not anchored: the corrections in a row that agree so far, and their offset of the VO
+  // trajectory (T_world_map-pose * T_world_vo-pose^-1).
+  int agreeing = 0;
+  SE3d reanchor_offset;
   std::optional<Eigen::Vector3d> last_sure = init.translation;  // the last map-registered position
   double typical_mad = 0;  // running mean of the accepted frames' residual MAD
   Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
@@ -237,7 +244,14 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     fr.index = i;
     fr.stamp = f.stamp;
     // The prediction: VO's motion when it tracked, else constant velocity.
-    SE3d predicted = i == 0 ? T_world_cam : T_world_cam * velocity_delta;
+    // Constant velocity in time, not per frame: a frame that comes after a gap in the stream (a
+    // sensor dropout) is predicted as far as the vehicle drove meanwhile.
+    const double dt = std::max(1e-3, f.stamp - prev_stamp);
+    SE3d predicted = T_world_cam;
+    if (i > 0 && have_velocity) {
+      const double scale = velocity_dt > 0 ? std::min(dt, o.max_extrapolation_s) / velocity_dt : 1.0;
+      predicted = T_world_cam * SE3d::exp(scale * velocity_delta.log());
+    }
     bool have_prior = have_velocity;
     fr.decode_ms = current.decode_ms;
     if (use_vo) {
@@ -259,7 +273,6 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     }
     fr.predicted = predicted;
     driven_since_fix += (predicted.translation() - T_world_cam.translation()).norm();
-    const double dt = std::max(1e-3, f.stamp - prev_stamp);
     stream.UpdatePose(predicted.translation(), velocity);
     // Register against the map this frame? Always without VO; with it, every correct_every
     // frames, and at once after a VO loss or a failed correction.
@@ -277,6 +290,10 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
       if (Status st = build_frames(&current); !st.ok()) {
         return Status(st.code(), "pyramid of frame " + std::to_string(i) + ": " + std::string(st.message()));
       }
+      if (refs.empty() && !stream.status().ok()) {
+        const Status st = stream.status();
+        return Status(st.code(), "the sphere stream ended at frame " + std::to_string(i) + ": " + std::string(st.message()));
+      }
       if (refs.empty()) {
         ++summary.no_sphere;
         fr.status = "no_sphere";
@@ -289,11 +306,27 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
         if (use_vo) {
           // The VO pose is already a pose: a correction must be a sound one, within what VO
           // can have drifted since the last map pose.
-          const double gate = coarse_fix ? o.max_correction
+          // Not anchored (VO lost its tracks: the pose is a coasting prediction) the agreement of
+          // consecutive corrections replaces the tight gate.
+          const double gate = coarse_fix || !anchored ? o.max_correction
                                          : std::min(o.max_correction,
                                                     o.correction_gate_m + o.correction_gate_per_m * driven_since_fix);
           if (r.converged() && fr.rejected.empty() && jump < gate) {
-            accepted = true;
+            if (anchored || coarse_fix || o.reanchor_agree <= 1) {
+              accepted = true;
+            } else {
+              // Where the last agreeing corrections' offset puts this frame's VO pose.
+              const bool agrees = agreeing > 0 && ((reanchor_offset * predicted).translation() - candidate.translation())
+                                                          .norm() < o.correction_gate_m;
+              agreeing = agrees ? agreeing + 1 : 1;
+              reanchor_offset = candidate * predicted.inverse();
+              if (agreeing >= o.reanchor_agree) {
+                accepted = true;
+              } else {
+                fr.rejected = "re-anchoring: " + std::to_string(agreeing) + " of " + std::to_string(o.reanchor_agree) +
+                              " agreeing corrections";
+              }
+            }
           } else if (fr.rejected.empty()) {
             fr.rejected = r.converged() ? "correction of " + std::to_string(jump) + " m over the gate of " +
                                               std::to_string(gate) + " m"
@@ -321,6 +354,8 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     // Loss and relocalisation: a frame that was to be registered and was not.
     const bool got_pose = accepted && fr.status == "converged";
     if (use_vo && !fr.vo_ok) anchored = false;
+    // Agreeing corrections are consecutive ones along one VO track.
+    if (got_pose || !fr.vo_ok || (correct && fr.rejected.rfind("re-anchoring", 0) != 0)) agreeing = 0;
     if (got_pose) {
       anchored = true;
       coarse_fix = false;
@@ -377,10 +412,17 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     }
     const bool localised = fr.localised();
     // A relocalised pose has no motion behind it: no velocity until the next frame tracks.
-    have_velocity = i > 0 && localised && last_localised && fr.status != "relocalised";
-    last_localised = localised;
-    velocity_delta = have_velocity ? T_world_cam.inverse() * estimate : SE3d();
-    if (i > 0) velocity = (estimate.translation() - T_world_cam.translation()) / dt;
+    // With VO, a frame it could not track (its pose is the prediction) coasts: the velocity stays.
+    const bool coasting = use_vo && have_velocity && !localised && fr.status != "relocalised";
+    if (!coasting) {
+      have_velocity = i > 0 && localised && last_localised && fr.status != "relocalised";
+      velocity_delta = have_velocity ? T_world_cam.inverse() * estimate : SE3d();
+      velocity_dt = dt;
+    }
+    last_localised = localised || coasting;
+    // (A relocalisation's jump is not a speed: the streamer prefetches along this velocity.)
+    velocity = i > 0 && fr.status != "relocalised" ? Eigen::Vector3d((estimate.translation() - T_world_cam.translation()) / dt)
+                                                   : Eigen::Vector3d::Zero();
     T_world_cam = estimate;
     prev_stamp = f.stamp;
     fr.estimate = estimate;

@@ -181,6 +181,57 @@ TEST_F(RunLocalizerTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
   EXPECT_EQ(lost.frames[asked.front()].relocalisation, "no place");
 }
 
+TEST_F(RunLocalizerTest, AfterABlankFrameVoReanchorsOnTwoAgreeingCorrections) {
+  // One blank stereo pair (a camera glitch): VO loses its tracks, the map registration fails,
+  // nothing relocalises. The VO poses after it are not anchored until two corrections in a row
+  // agree on where the VO track is; one re-anchors a frame earlier.
+  localizer::Run blank = *query_;
+  const size_t k = 33;
+  const fs::path grey = dir_->path() / "grey.png";
+  ASSERT_OK(localizer::SaveRgbPng(grey, ImageU8(640, 480, 3, 128)));
+  blank.frames[k].rgb = blank.frames[k].right = grey.string();
+  LocalizeOptions o = VoOptions(10);
+  o.max_frames = k + 12;
+  for (int agree : {2, 1}) {
+    o.reanchor_agree = agree;
+    ASSERT_OK_AND_ASSIGN(Localised r, Localise(blank, o));
+    EXPECT_FALSE(r.frames[k].vo_ok);
+    EXPECT_EQ(r.frames[k].status, "lost");
+    size_t first = k + 1;
+    while (first < r.frames.size() && r.frames[first].status != "converged") ++first;
+    ASSERT_LT(first, r.frames.size()) << "never re-anchored";
+    for (size_t i = k; i < first; ++i) EXPECT_EQ(r.frames[i].status, "lost") << "frame " << i;
+    for (size_t i = first; i < r.frames.size(); ++i) EXPECT_TRUE(r.frames[i].localised()) << "frame " << i;
+    if (agree == 2) {
+      EXPECT_TRUE(r.frames[first - 1].rejected.rfind("re-anchoring: 1 of 2", 0) == 0) << r.frames[first - 1].rejected;
+    }
+    std::printf("reanchor_agree %d: re-anchored %zu frames after the blank one, max error %.3f m\n", agree, first - k,
+                r.max_error_m);
+    EXPECT_LT(r.max_error_m, kBoundM);
+  }
+}
+
+TEST_F(RunLocalizerTest, MapOnlyPredictsAcrossADropoutAtConstantVelocityInTime) {
+  // 6 frames (6 m, 0.6 s) missing from the stream, map-only: the frame after the dropout is
+  // predicted 7 m ahead of the last, and registers. Extrapolating one frame's motion only leaves
+  // it 6 m behind (beyond max_step): that registration ends metres off (measured: 7.2 m,
+  // "converged" into a wrong place).
+  localizer::Run dropout = *query_;
+  const size_t cut = 20;
+  dropout.frames.erase(dropout.frames.begin() + cut, dropout.frames.begin() + cut + 6);
+  LocalizeOptions o;
+  o.max_frames = cut + 10;
+  ASSERT_OK_AND_ASSIGN(Localised in_time, Localise(dropout, o));
+  EXPECT_EQ(in_time.summary.converged, static_cast<int>(o.max_frames));
+  EXPECT_LT(in_time.max_error_m, 0.1);
+  o.max_extrapolation_s = 0.1;  // one frame
+  ASSERT_OK_AND_ASSIGN(Localised per_frame, Localise(dropout, o));
+  std::printf("after the dropout: %.3f m off (constant velocity in time), %.3f m (one frame's motion)\n",
+              (in_time.frames[cut].estimate.translation() - dropout.frames[cut].ground_truth->translation).norm(),
+              (per_frame.frames[cut].estimate.translation() - dropout.frames[cut].ground_truth->translation).norm());
+  EXPECT_GT((per_frame.frames[cut].estimate.translation() - dropout.frames[cut].ground_truth->translation).norm(), 1.0);
+}
+
 TEST_F(RunLocalizerTest, BadOptionsAreInvalidArgument) {
   localizer::Run mono = *query_;
   for (auto& f : mono.frames) f.right.clear();
@@ -191,6 +242,13 @@ TEST_F(RunLocalizerTest, BadOptionsAreInvalidArgument) {
   LocalizeOptions o = VoOptions(10);
   o.lost_after = 0;
   EXPECT_THAT(Localise(*query_, o).status(), testing::StatusIs(absl::StatusCode::kInvalidArgument, "lost_after"));
+  o = VoOptions(10);
+  o.reanchor_agree = 0;
+  EXPECT_THAT(Localise(*query_, o).status(), testing::StatusIs(absl::StatusCode::kInvalidArgument, "reanchor_agree"));
+  o = VoOptions(10);
+  o.max_extrapolation_s = std::nan("");
+  EXPECT_THAT(Localise(*query_, o).status(),
+              testing::StatusIs(absl::StatusCode::kInvalidArgument, "max_extrapolation_s"));
 }
 
 }  // namespace

@@ -529,6 +529,23 @@ TEST_F(MapServerTest, StreamerFollowsAMovingClientAndLocalisationNeverWaits) {
   EXPECT_GT(n.decoded, 10);
 }
 
+// A pose jump (a relocalisation: tens of metres in one frame) or a NaN velocity is not a speed:
+// the streamer clamps what it sends, so the server does not end the stream, and it keeps serving.
+TEST_F(MapServerTest, StreamerSurvivesAPoseJumpAndANanVelocity) {
+  auto c = Client("city");
+  ASSERT_OK_AND_ASSIGN(auto streamer, client::SphereStreamer::Start(*c, {}));
+  const Eigen::Vector3d first = (*Local().GetSphereHeader(1)).pose.translation;
+  const Eigen::Vector3d last = (*Local().GetSphereHeader(kSpheres)).pose.translation;
+  streamer->UpdatePose(first, {0, 0, 0});
+  ASSERT_TRUE(streamer->WaitUntilReady(first, 3.0, 20)) << streamer->status();
+  streamer->UpdatePose(last, (last - first) / 1e-3);  // far over kMaxStreamSpeed
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  streamer->UpdatePose(last, Eigen::Vector3d::Constant(std::numeric_limits<double>::quiet_NaN()));
+  EXPECT_TRUE(streamer->WaitUntilReady(last, 3.0, 20)) << streamer->status();
+  EXPECT_OK(streamer->status());
+  EXPECT_GT((last - first).norm() / 1e-3, proto::kMaxStreamSpeed);
+}
+
 // Raw StreamSpheres: back-pressure (a client that does not read gets at most a window's worth),
 // cancellation (stops the server's work), bad messages.
 TEST_F(MapServerTest, StreamSpheresBackPressureAndCancellation) {

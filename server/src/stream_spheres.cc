@@ -112,7 +112,9 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     }
     SM_ASSIGN_OR_RETURN(Pose pose, proto::FromProto(r.pose()));
     SM_ASSIGN_OR_RETURN(Eigen::Vector3d v, proto::FromProto(r.velocity()));
-    if (v.norm() > 200) return absl::InvalidArgumentError("velocity over 200 m/s");
+    if (v.norm() > proto::kMaxStreamSpeed) {
+      return absl::InvalidArgumentError("velocity over " + std::to_string(static_cast<int>(proto::kMaxStreamSpeed)) + " m/s");
+    }
     if (r.budget_bytes() < 0) return absl::InvalidArgumentError("budget_bytes must be >= 0");
     if (!std::isfinite(r.horizon_s()) || r.horizon_s() < 0 || r.horizon_s() > 60) {
       return absl::InvalidArgumentError("horizon_s must be in [0, 60] (0 = 3 s)");

@@ -44,6 +44,10 @@ struct LocalizeOptions {
   double max_step = 2.0;       // metres the camera may move between frames without a motion prior
   double cold_step = 0.5;      // forward steps tried without a prior (metres)
   double cold_yaw = 0.06;      // yaw tried either side without a prior (radians)
+  // When VO does not give the motion (no VO, or it lost its tracks) the prior is the last step's motion at constant velocity in time (a frame after a
+  // gap of the stream is predicted as far as the camera moved meanwhile), extrapolated over at
+  // most this long. Default 5 s.
+  double max_extrapolation_s = 5;
   double odometry_weight = 0.05;  // weight of the previous-frame reference against the map's
   size_t odometry_points = 30000;  // saliency order length of the previous-frame reference
   bool odometry = true;        // register against the previous RGB-D frame too (runs with depth)
@@ -77,6 +81,12 @@ struct LocalizeOptions {
   // VO poses are reported lost once VO lost its tracks, or after this many metres without a map
   // pose (VO's 1% drift: 0.5 m), until a correction or a relocalisation succeeds. Default 50.
   double max_unanchored_m = 50;
+  // Once not anchored, a correction only re-anchors the VO trajectory when `reanchor_agree`
+  // corrections in a row put it at the same place (their offsets from the VO poses within
+  // correction_gate_m): after a loss the VO pose may be anywhere, and a registration from there
+  // converged into a wrong place 22 m off as often as 1 in 10 runs. A relocalisation re-anchors
+  // at once. Default 2; 1 = the first converged correction.
+  int reanchor_agree = 2;
   // Global relocalisation on loss (may be empty: the client then keeps the VO or predicted pose and
   // reports the frame lost). Tried after `lost_after` failed map registrations in a row — with VO
   // only once the pose is not anchored (VO lost its tracks, or max_unanchored_m without the map) —

@@ -67,6 +67,8 @@ class SphereStreamer {
   static Result<std::unique_ptr<SphereStreamer>> Start(MapClient& client, const StreamerOptions& options = {});
   ~SphereStreamer();  // cancels the stream and joins its threads
 
+  // A velocity that is not finite counts as zero; one faster than proto::kMaxStreamSpeed is
+  // clamped to it.
   void UpdatePose(const Eigen::Vector3d& position, const Eigen::Vector3d& velocity);
   // Decoded references nearest `position` within `max_distance` (nearest first, at most k).
   std::vector<std::shared_ptr<const ReadySphere>> Nearest(const Eigen::Vector3d& position, int k, double max_distance);

@@ -18,6 +18,11 @@ namespace spheremap::proto {
 
 namespace v1 = ::spheremap::v1;
 
+// The fastest client a StreamSpheres state message may describe (m/s); a faster velocity ends the
+// stream with InvalidArgument. Clients clamp to it (a pose jump, e.g. a relocalisation, is not a
+// speed).
+inline constexpr double kMaxStreamSpeed = 200;
+
 void ToProto(const Eigen::Vector3d& p, v1::Vec3* out);
 Result<Eigen::Vector3d> FromProto(const v1::Vec3& p);
 
