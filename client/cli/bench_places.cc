@@ -52,6 +52,11 @@ int RunBenchPlaces(int argc, char** argv) {
   app.add_option("--place-m", place_m, "a candidate within this distance of the query is the right place")
       ->capture_default_str();
   app.add_flag("--no-reloc", no_reloc, "place recognition only");
+
+  bool oracle = false;
+  app.add_flag("--oracle", oracle,
+               "also verify the true nearest sphere at the true heading alone (what the verifier does when place "
+               "recognition is right)");
   double prior_radius = 0, prior_sigma = 10;
   app.add_option("--prior-radius", prior_radius,
                  "a coarse position is known (GNSS, the last pose): rank only spheres within this radius of it (m; 0 = "
@@ -74,8 +79,12 @@ int RunBenchPlaces(int argc, char** argv) {
   if (!run.ok()) return Fail(run.status(), "bench-places --queries");
   if (!run->has_ground_truth) return Fail(absl::FailedPreconditionError("the query run has no ground truth"), "bench-places");
   localizer::places::MapRelocaliser reloc(**store, *rec);
+  localizer::places::CandidateVerifier oracle_verifier(localizer::places::StoreLoader(**store));
+  int oracle_ok = 0, oracle_reported_ok = 0;
+  std::vector<double> oracle_pos_err, oracle_rot_err, oracle_start_m;
   localizer::places::MapRelocaliseOptions ro;
   ro.query.k = k;
+
   int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0;
   std::vector<double> best_err_m, place_ms, reloc_ms, reloc_pos_err, reloc_rot_err;
   std::mt19937 prior_rng(11);
@@ -131,6 +140,34 @@ int RunBenchPlaces(int argc, char** argv) {
         reloc_ok += em < success_m && ed < success_deg;
       }
     }
+    if (oracle) {
+      localizer::places::MapRelocaliseResult r;
+      localizer::places::PlaceCandidate c;
+      c.sphere = truth;
+      const localizer::SE3d T_world_sphere = localizer::SE3d::FromPose((*nearest)[0].header.pose);
+      const localizer::SE3d T_sphere_cam = T_world_sphere.inverse() * localizer::SE3d::FromPose(*f.ground_truth);
+      const Eigen::Vector3d z = T_sphere_cam.unit_quaternion() * Eigen::Vector3d::UnitZ();
+      c.yaw = static_cast<float>(std::atan2(z.x(), z.z()));
+      c.position = T_world_sphere.translation().cast<float>();
+      r.candidates = {c};
+      if (Status st = oracle_verifier.Verify(*rgb, run->intrinsics.camera, ro, &r); !st.ok()) {
+        return Fail(st, "bench-places: oracle");
+      }
+      oracle_start_m.push_back(T_sphere_cam.translation().norm());
+      oracle_reported_ok += r.ok;
+      const localizer::SE3d err = localizer::SE3d::FromPose(*f.ground_truth).inverse() * r.T_world_camera;
+      const double em = err.translation().norm();
+      const double ed = localizer::SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI;
+      if (r.best >= 0) {
+        oracle_pos_err.push_back(em);
+        oracle_rot_err.push_back(ed);
+      }
+      oracle_ok += r.ok && em < success_m && ed < success_deg;
+      if (verbose) {
+        spdlog::debug("oracle frame {}: sphere {} {:.2f} m away, {}: {:.3f} m / {:.2f} deg off{}", i, truth,
+                      oracle_start_m.back(), r.ok ? "ok" : r.message, em, ed, r.best >= 0 ? "" : " (no pose)");
+      }
+    }
     bar.Update("queries", n, total);
   }
   if (n == 0) return Fail(absl::FailedPreconditionError("no query frame with ground truth"), "bench-places");
@@ -157,6 +194,13 @@ int RunBenchPlaces(int argc, char** argv) {
     j["reloc_rotation_error_deg_median"] = Median(reloc_rot_err);
     j["reloc_success_definition"] = fmt::format("position < {} m and rotation < {} deg", success_m, success_deg);
   }
+  if (oracle) {
+    j["oracle_success"] = double(oracle_ok) / n;
+    j["oracle_reported_ok"] = double(oracle_reported_ok) / n;
+    j["oracle_position_error_m_median"] = Median(oracle_pos_err);
+    j["oracle_rotation_error_deg_median"] = Median(oracle_rot_err);
+    j["oracle_start_distance_m_median"] = Median(oracle_start_m);
+  }
   if (json) {
     PrintJson(j);
   } else {
@@ -168,6 +212,12 @@ int RunBenchPlaces(int argc, char** argv) {
                    "errors {:.3f} m / {:.2f} deg (median of the converged)",
                    100.0 * reloc_ok / n, success_m, success_deg, 100.0 * reloc_reported_ok / n, Median(reloc_ms),
                    Median(reloc_pos_err), Median(reloc_rot_err));
+    }
+    if (oracle) {
+      spdlog::info("verifier from the true nearest sphere ({:.2f} m away, median) at the true heading: {:.1f}% within "
+                   "{} m / {} deg ({:.1f}% reported ok), errors {:.3f} m / {:.2f} deg (median)",
+                   Median(oracle_start_m), 100.0 * oracle_ok / n, success_m, success_deg, 100.0 * oracle_reported_ok / n,
+                   Median(oracle_pos_err), Median(oracle_rot_err));
     }
   }
   return 0;

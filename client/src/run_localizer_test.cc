@@ -160,7 +160,9 @@ TEST_F(RunLocalizerTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
   double after = 0;
   for (size_t i = asked.front(); i < r.frames.size(); ++i) {
     after = std::max(after, (r.frames[i].estimate.translation() - gap.frames[i].ground_truth->translation).norm());
-    if (i > asked.front()) EXPECT_TRUE(r.frames[i].localised()) << "frame " << i << ": " << r.frames[i].status;
+    if (i > asked.front()) {
+      EXPECT_TRUE(r.frames[i].localised()) << "frame " << i << ": " << r.frames[i].status;
+    }
   }
   EXPECT_LT(after, kBoundM);
 

@@ -1,5 +1,7 @@
 #include "localizer/relocalise.h"
 
+#include <algorithm>
+#include <cmath>
 #include <limits>
 
 namespace spheremap::localizer {
@@ -9,6 +11,7 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
   RelocaliseResult out;
   out.scores.assign(candidates.size(), std::numeric_limits<double>::infinity());
   std::vector<SE3d> coarse_pose(candidates.size());
+  std::vector<double> best_yaw(candidates.size(), 0.0);
   const int headings = std::max(1, o.headings);
   for (size_t k = 0; k < candidates.size(); ++k) {
     const auto& yaws = candidates[k].yaws;
@@ -17,7 +20,8 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
       // T_cur_ref: the camera at the sphere's centre, turned by the heading about the sphere's y
       // (R_cur_ref = R_ref_cur^T, so a yaw of the camera in the reference is -yaw here).
       SE3d::Tangent x = SE3d::Tangent::Zero();
-      x[4] = yaws.empty() ? 2 * M_PI * h / headings : -yaws[h];
+      const double yaw = yaws.empty() ? 2 * M_PI * h / headings : yaws[h];
+      x[4] = -yaw;
       const RegistrationResult r = Register(*candidates[k].reference, current, SE3d::exp(x), o.coarse);
       if (r.status == RegistrationStatus::kFailed || r.num_valid < o.min_points) continue;
       // Residual MAD at the coarse level: lowest for the sphere (and heading) that explains the
@@ -26,6 +30,27 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
       if (score < out.scores[k]) {
         out.scores[k] = score;
         coarse_pose[k] = r.T_cur_ref;
+        best_yaw[k] = yaw;
+      }
+    }
+  }
+  // The best candidates again from the offsets, at their best heading.
+  if (!o.offsets.empty() && o.offset_candidates > 0) {
+    std::vector<size_t> order;
+    for (size_t k = 0; k < candidates.size(); ++k) {
+      if (std::isfinite(out.scores[k])) order.push_back(k);
+    }
+    std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return out.scores[a] < out.scores[b]; });
+    order.resize(std::min<size_t>(order.size(), o.offset_candidates));
+    for (size_t k : order) {
+      for (const Eigen::Vector3d& offset : o.offsets) {
+        const SE3d T_ref_cur(Eigen::Quaterniond(Eigen::AngleAxisd(best_yaw[k], Eigen::Vector3d::UnitY())), offset);
+        const RegistrationResult r = Register(*candidates[k].reference, current, T_ref_cur.inverse(), o.coarse);
+        if (r.status == RegistrationStatus::kFailed || r.num_valid < o.min_points) continue;
+        if (r.residual_mad < out.scores[k]) {
+          out.scores[k] = r.residual_mad;
+          coarse_pose[k] = r.T_cur_ref;
+        }
       }
     }
   }

@@ -44,6 +44,44 @@ TEST(Relocalise, FindsTheSphereAndThePoseWithoutAPrior) {
   EXPECT_LT(SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI, 0.2);
 }
 
+TEST(Relocalise, OffsetsReachACameraMetresFromTheSphere) {
+  // A camera on another lane, 0.7 m lower and 1.2 m ahead of the sphere (1.8 m away): dense
+  // registration started at the sphere's centre does not get there; started from the offsets it does.
+  const auto world = synth::World::Generate({});
+  const CameraModel sphere = CameraModel::Equirectangular(1024, 512);
+  ReferenceOptions ro;
+  ro.levels = 3;
+  ro.salient_points = 0;
+  const Pose sphere_pose = world->VehiclePose(40, 3, 2.2);
+  const auto rendered = world->Render(sphere_pose, sphere, {});
+  const RegistrationReference ref = *RegistrationReference::FromPrepared(*PrepareReference(rendered.rgb, rendered.depth, sphere, ro));
+  const Pose cam_pose = world->VehiclePose(41.2, 2.0, 1.5, 10 * M_PI / 180);
+  const CameraModel pin = CameraModel::Pinhole(640, 480, 400, 400, 319.5, 239.5);
+  const CurrentFrame cur = *CurrentFrame::Build(world->Render(cam_pose, pin, {}).rgb, pin, 3);
+  RelocaliseOptions o = RelocaliseOptionsForLevels(3);
+  // The heading place recognition would give: the camera's, in the sphere's frame.
+  const SE3d T_sphere_cam = SE3d::FromPose(sphere_pose).inverse() * SE3d::FromPose(cam_pose);
+  const Eigen::Vector3d axis = T_sphere_cam.unit_quaternion() * Eigen::Vector3d::UnitZ();
+  const RelocaliseCandidate c{&ref, SE3d::FromPose(sphere_pose), {std::atan2(axis.x(), axis.z())}};
+  auto error_m = [&](const RelocaliseResult& r) {
+    return (SE3d::FromPose(cam_pose).inverse() * r.T_world_cur).translation().norm();
+  };
+  const RelocaliseResult centre = Relocalise({c}, cur, o);
+  for (double x : {-1.0, 0.0, 1.0}) {
+    for (double y : {0.0, 0.7}) {
+      for (double z : {-1.0, 0.0, 1.0}) o.offsets.emplace_back(x, y, z);
+    }
+  }
+  const RelocaliseResult offsets = Relocalise({c}, cur, o);
+  std::printf("camera at (%.2f %.2f %.2f) in the sphere's frame: %.3f m off from its centre, %.3f m from the offsets\n",
+              T_sphere_cam.translation().x(), T_sphere_cam.translation().y(), T_sphere_cam.translation().z(),
+              error_m(centre), error_m(offsets));
+  EXPECT_GT(error_m(centre), 0.3);
+  ASSERT_TRUE(offsets.ok()) << offsets.registration.message;
+  EXPECT_LT(error_m(offsets), 0.1);
+  EXPECT_LT(offsets.scores[0], centre.scores[0]);
+}
+
 TEST(Relocalise, SaysSoWhenNothingMatches) {
   const auto world = synth::World::Generate({});
   const CameraModel sphere = CameraModel::Equirectangular(256, 128);

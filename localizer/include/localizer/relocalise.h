@@ -39,6 +39,12 @@ struct RelocaliseOptions {
   int headings = 8;
   // A candidate whose coarse registration kept fewer points than this is not scored. Default 100.
   size_t min_points = 100;
+  // Camera positions in the reference frame (metres) tried, at the best heading, for the
+  // `offset_candidates` best-scoring candidates after the headings: dense registration started at
+  // a sphere's centre does not reach a camera a metre or more away (another lane, a lower camera).
+  // Default none.
+  std::vector<Eigen::Vector3d> offsets;
+  int offset_candidates = 2;
 };
 
 struct RelocaliseResult {

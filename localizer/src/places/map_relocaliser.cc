@@ -29,6 +29,20 @@ Status CheckQuery(const ImageU8& image, const CameraModel& camera) {
 
 }  // namespace
 
+std::vector<Eigen::Vector3d> SearchOffsets(double step, double drop) {
+  std::vector<Eigen::Vector3d> out;
+  for (double y : {0.0, drop}) {
+    if (y == 0 && drop == 0 && !out.empty()) break;
+    for (int a = -1; a <= 1; ++a) {
+      for (int b = -1; b <= 1; ++b) {
+        if (a != 0 || b != 0 || y != 0) out.emplace_back(a * step, y, b * step);
+      }
+    }
+    if (drop == 0) break;
+  }
+  return out;
+}
+
 CandidateVerifier::Loader StoreLoader(mapstore::MapStore& store) {
   return [&store](SphereId id) -> Result<CandidateVerifier::LoadedSphere> {
     SM_ASSIGN_OR_RETURN(SphereHeader h, store.GetSphereHeader(id));
@@ -84,7 +98,10 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
     for (double d : o.yaw_offsets) rc.yaws.push_back(out->candidates[k].yaw + d);
     candidates.push_back(std::move(rc));
   }
-  const RelocaliseResult r = localizer::Relocalise(candidates, frame, RelocaliseOptionsForLevels(levels));
+  RelocaliseOptions ro = RelocaliseOptionsForLevels(levels);
+  ro.offsets = o.search_offsets;
+  ro.offset_candidates = o.search_candidates;
+  const RelocaliseResult r = localizer::Relocalise(candidates, frame, ro);
   out->verify_ms = MsSince(t0);
   out->registration = r.registration;
   if (r.best < 0) {

@@ -20,6 +20,10 @@
 
 namespace spheremap::localizer::places {
 
+// A 3x3 grid of `step` metres in a sphere's horizontal plane (x, z), at the sphere's height and,
+// unless `drop` is 0, `drop` metres below it (+y): 9 or 18 positions, the centre excluded.
+std::vector<Eigen::Vector3d> SearchOffsets(double step, double drop);
+
 struct MapRelocaliseOptions {
   PlaceQueryOptions query = [] {
     PlaceQueryOptions q;
@@ -40,6 +44,17 @@ struct MapRelocaliseOptions {
   // A pose farther than this from its sphere slid away from what was verified. Default 4 m.
   double max_distance_from_sphere = 4.0;
   size_t max_cached_spheres = 256;  // decoded candidate spheres kept between queries
+  // Camera positions around a candidate sphere (its frame: x right, y down, z forward) from which
+  // the `search_candidates` best candidates (at their best heading) are registered again
+  // (RelocaliseOptions::offsets):
+  // dense registration from a sphere's centre does not reach a camera a metre or more away. Default
+  // SearchOffsets(1.0, 0.7): a 3x3 grid of 1 m in the horizontal plane, at the sphere's height and
+  // 0.7 m below it (a car's camera at about 1.5 m in a map of a roof rig at 2.2 m); 10 candidates
+  // (all of the default k). Measured on the 1,022-sphere city, queries on another lane with a
+  // 50 m prior: within 0.5 m / 2 deg 0% -> 23.5% of the queries, 38 -> 137 ms (2 candidates:
+  // 9.8%, 66 ms); from the right sphere at the right heading 2% -> 41%.
+  std::vector<Eigen::Vector3d> search_offsets = SearchOffsets(1.0, 0.7);
+  int search_candidates = 10;
 };
 
 struct MapRelocaliseResult {
