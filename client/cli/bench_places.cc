@@ -139,6 +139,13 @@ int RunBenchPlaces(int argc, char** argv) {
         reloc_rot_err.push_back(ed);
         reloc_ok += em < success_m && ed < success_deg;
       }
+      if (verbose) {
+        const localizer::SE3d err = localizer::SE3d::FromPose(*f.ground_truth).inverse() * r->T_world_camera;
+        spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}",
+                      i, r->ok ? "ok" : "not ok", r->message, err.translation().norm(),
+                      localizer::SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI, r->registration.residual_mad,
+                      r->registration.inlier_ratio, r->registration.num_valid, r->ambiguity);
+      }
     }
     if (oracle) {
       localizer::places::MapRelocaliseResult r;
