@@ -65,6 +65,23 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
     out.registration.message = "no candidate sphere registered at the coarsest level";
     return out;
   }
+  if (o.local_step > 0) {
+    const SE3d start = coarse_pose[out.best].inverse();  // T_ref_cur
+    for (int a = -1; a <= 1; ++a) {
+      for (int b = -1; b <= 1; ++b) {
+        for (int c = -1; c <= 1; ++c) {
+          if (a == 0 && b == 0 && c == 0) continue;
+          const SE3d T_ref_cur(start.unit_quaternion(), start.translation() + o.local_step * Eigen::Vector3d(a, b, c));
+          const RegistrationResult r = Register(*candidates[out.best].reference, current, T_ref_cur.inverse(), o.coarse);
+          if (r.status == RegistrationStatus::kFailed || r.num_valid < o.min_points) continue;
+          if (r.residual_mad < out.scores[out.best]) {
+            out.scores[out.best] = r.residual_mad;
+            coarse_pose[out.best] = r.T_cur_ref;
+          }
+        }
+      }
+    }
+  }
   out.registration = Register(*candidates[out.best].reference, current, coarse_pose[out.best], o.fine);
   out.T_world_cur = candidates[out.best].T_world_ref * out.registration.T_cur_ref.inverse();
   return out;

@@ -45,7 +45,7 @@ TEST(Relocalise, FindsTheSphereAndThePoseWithoutAPrior) {
 }
 
 TEST(Relocalise, OffsetsReachACameraMetresFromTheSphere) {
-  // A camera on another lane, 0.7 m lower and 1.2 m ahead of the sphere (1.8 m away): dense
+  // A camera 1.4 m across, 0.7 m lower and 0.6 m ahead of the sphere (1.7 m away): dense
   // registration started at the sphere's centre does not get there; started from the offsets it does.
   const auto world = synth::World::Generate({});
   const CameraModel sphere = CameraModel::Equirectangular(1024, 512);
@@ -55,7 +55,7 @@ TEST(Relocalise, OffsetsReachACameraMetresFromTheSphere) {
   const Pose sphere_pose = world->VehiclePose(40, 3, 2.2);
   const auto rendered = world->Render(sphere_pose, sphere, {});
   const RegistrationReference ref = *RegistrationReference::FromPrepared(*PrepareReference(rendered.rgb, rendered.depth, sphere, ro));
-  const Pose cam_pose = world->VehiclePose(41.2, 2.0, 1.5, 10 * M_PI / 180);
+  const Pose cam_pose = world->VehiclePose(40.6, 1.6, 1.5, 10 * M_PI / 180);
   const CameraModel pin = CameraModel::Pinhole(640, 480, 400, 400, 319.5, 239.5);
   const CurrentFrame cur = *CurrentFrame::Build(world->Render(cam_pose, pin, {}).rgb, pin, 3);
   RelocaliseOptions o = RelocaliseOptionsForLevels(3);

@@ -25,6 +25,9 @@ struct RelocaliseOptions {
     RegistrationOptions o;
     o.iterations = {0, 0, 10, 15};  // coarsest levels only
     o.min_valid_points = 30;        // a coarse level holds few points
+    // The query is seen under other light than the map (measured on the 1,022-sphere city: with
+    // the brightness model at both stages 24% -> 35% of the queries relocalised).
+    o.affine_brightness = true;
     return o;
   }();
   // The refinement continues from the coarse pose below the coarsest level.
@@ -32,6 +35,7 @@ struct RelocaliseOptions {
     RegistrationOptions o;
     o.iterations = {20, 10, 15, 0};
     o.rotation_iterations = 0;
+    o.affine_brightness = true;
     return o;
   }();
   // Headings tried about the reference's vertical axis (sphere frame y, down) for a candidate
@@ -45,6 +49,11 @@ struct RelocaliseOptions {
   // Default none.
   std::vector<Eigen::Vector3d> offsets;
   int offset_candidates = 2;
+  // Before the refinement, the best candidate is registered again from the 26 neighbours of its
+  // coarse position on a grid of this step (metres): the coarse level's minimum is a few tenths of
+  // a metre wide, and the refinement from a position next to it can end in another one. Default 0
+  // (off); the map relocaliser uses 0.3 m (24% -> 41% of the queries relocalised).
+  double local_step = 0;
 };
 
 struct RelocaliseResult {

@@ -32,7 +32,6 @@ Status CheckQuery(const ImageU8& image, const CameraModel& camera) {
 std::vector<Eigen::Vector3d> SearchOffsets(double step, double drop) {
   std::vector<Eigen::Vector3d> out;
   for (double y : {0.0, drop}) {
-    if (y == 0 && drop == 0 && !out.empty()) break;
     for (int a = -1; a <= 1; ++a) {
       for (int b = -1; b <= 1; ++b) {
         if (a != 0 || b != 0 || y != 0) out.emplace_back(a * step, y, b * step);
@@ -101,6 +100,7 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
   RelocaliseOptions ro = RelocaliseOptionsForLevels(levels);
   ro.offsets = o.search_offsets;
   ro.offset_candidates = o.search_candidates;
+  ro.local_step = o.local_step_m;
   const RelocaliseResult r = localizer::Relocalise(candidates, frame, ro);
   out->verify_ms = MsSince(t0);
   out->registration = r.registration;

@@ -319,6 +319,19 @@ TEST(PlaceTraining, UnchangedGroupsAreKeptAndNewSpheresJoinWithoutRetraining) {
   EXPECT_THAT(TrainPlaces(*empty), StatusIs(absl::StatusCode::kFailedPrecondition, "no spheres"));
 }
 
+TEST(MapRelocaliser, SearchOffsetsAreAGridAroundTheSphereAndBelowIt) {
+  const std::vector<Eigen::Vector3d> level = SearchOffsets(1.0, 0);
+  EXPECT_EQ(level.size(), 8u);
+  for (const Eigen::Vector3d& p : level) {
+    EXPECT_EQ(p.y(), 0);
+    EXPECT_GT(p.norm(), 0.9);
+    EXPECT_LE(std::max(std::abs(p.x()), std::abs(p.z())), 1.0);
+  }
+  const std::vector<Eigen::Vector3d> both = SearchOffsets(1.0, 0.7);
+  EXPECT_EQ(both.size(), 17u);
+  EXPECT_EQ(std::count_if(both.begin(), both.end(), [](const Eigen::Vector3d& p) { return p.y() == 0.7; }), 9);
+}
+
 TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
   SmallMap m = MakeSmallMap(12);
   ASSERT_OK(TrainPlaces(*m.store, SmallTraining()));

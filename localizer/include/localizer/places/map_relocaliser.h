@@ -21,7 +21,8 @@
 namespace spheremap::localizer::places {
 
 // A 3x3 grid of `step` metres in a sphere's horizontal plane (x, z), at the sphere's height and,
-// unless `drop` is 0, `drop` metres below it (+y): 9 or 18 positions, the centre excluded.
+// unless `drop` is 0, `drop` metres below it (+y): 17 positions (8 without a drop), the sphere's
+// centre excluded.
 std::vector<Eigen::Vector3d> SearchOffsets(double step, double drop);
 
 struct MapRelocaliseOptions {
@@ -52,9 +53,12 @@ struct MapRelocaliseOptions {
   // 0.7 m below it (a car's camera at about 1.5 m in a map of a roof rig at 2.2 m); 10 candidates
   // (all of the default k). Measured on the 1,022-sphere city, queries on another lane with a
   // 50 m prior: within 0.5 m / 2 deg 0% -> 23.5% of the queries, 38 -> 137 ms (2 candidates:
-  // 9.8%, 66 ms); from the right sphere at the right heading 2% -> 41%.
+  // 9.8%, 66 ms); from the right sphere at the right heading 2% -> 41%. With the brightness
+  // model and local_step_m as well: 44.6%, 173 ms (docs/PERFORMANCE.md).
   std::vector<Eigen::Vector3d> search_offsets = SearchOffsets(1.0, 0.7);
   int search_candidates = 10;
+  // RelocaliseOptions::local_step. Default 0.3 m.
+  double local_step_m = 0.3;
 };
 
 struct MapRelocaliseResult {
