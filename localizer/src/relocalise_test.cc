@@ -9,20 +9,25 @@
 namespace spheremap::localizer {
 namespace {
 
+// A synthetic sphere (width x width/2, with depth) at `pose`, prepared for registration.
+RegistrationReference SphereAt(const synth::World& world, const Pose& pose, int width, int levels) {
+  const CameraModel sphere = CameraModel::Equirectangular(width, width / 2);
+  ReferenceOptions ro;
+  ro.levels = levels;
+  ro.salient_points = 0;
+  const auto rendered = world.Render(pose, sphere, {});
+  return *RegistrationReference::FromPrepared(*PrepareReference(rendered.rgb, rendered.depth, sphere, ro));
+}
+
 TEST(Relocalise, FindsTheSphereAndThePoseWithoutAPrior) {
   const auto world = synth::World::Generate({});
-  const CameraModel sphere = CameraModel::Equirectangular(1024, 512);
-  ReferenceOptions ro;
-  ro.levels = 5;
-  ro.salient_points = 0;
   // Ten spheres 8 m apart along the route.
   std::vector<RegistrationReference> refs;
   std::vector<RelocaliseCandidate> candidates;
   std::vector<Pose> poses;
   for (int k = 0; k < 10; ++k) {
     poses.push_back(world->VehiclePose(20 + 8.0 * k, 3, 2.2));
-    const auto r = world->Render(poses.back(), sphere, {});
-    refs.push_back(*RegistrationReference::FromPrepared(*PrepareReference(r.rgb, r.depth, sphere, ro)));
+    refs.push_back(SphereAt(*world, poses.back(), 1024, 5));
   }
   for (int k = 0; k < 10; ++k) candidates.push_back({&refs[k], SE3d::FromPose(poses[k])});
   // A pinhole near sphere 6, looking 100 degrees to the left of the route's direction.
@@ -48,13 +53,8 @@ TEST(Relocalise, OffsetsReachACameraMetresFromTheSphere) {
   // A camera 1.4 m across, 0.7 m lower and 0.6 m ahead of the sphere (1.7 m away): dense
   // registration started at the sphere's centre does not get there; started from the offsets it does.
   const auto world = synth::World::Generate({});
-  const CameraModel sphere = CameraModel::Equirectangular(1024, 512);
-  ReferenceOptions ro;
-  ro.levels = 3;
-  ro.salient_points = 0;
   const Pose sphere_pose = world->VehiclePose(40, 3, 2.2);
-  const auto rendered = world->Render(sphere_pose, sphere, {});
-  const RegistrationReference ref = *RegistrationReference::FromPrepared(*PrepareReference(rendered.rgb, rendered.depth, sphere, ro));
+  const RegistrationReference ref = SphereAt(*world, sphere_pose, 1024, 3);
   const Pose cam_pose = world->VehiclePose(40.6, 1.6, 1.5, 10 * M_PI / 180);
   const CameraModel pin = CameraModel::Pinhole(640, 480, 400, 400, 319.5, 239.5);
   const CurrentFrame cur = *CurrentFrame::Build(world->Render(cam_pose, pin, {}).rgb, pin, 3);
@@ -84,13 +84,8 @@ TEST(Relocalise, OffsetsReachACameraMetresFromTheSphere) {
 
 TEST(Relocalise, SaysSoWhenNothingMatches) {
   const auto world = synth::World::Generate({});
-  const CameraModel sphere = CameraModel::Equirectangular(256, 128);
-  ReferenceOptions ro;
-  ro.levels = 4;
-  ro.salient_points = 0;
   const Pose p = world->VehiclePose(20, 3, 2.2);
-  const auto rendered = world->Render(p, sphere, {});
-  const RegistrationReference ref = *RegistrationReference::FromPrepared(*PrepareReference(rendered.rgb, rendered.depth, sphere, ro));
+  const RegistrationReference ref = SphereAt(*world, p, 256, 4);
   // A camera looking straight up into the sky: nothing of the sphere is in view.
   Pose sky = synth::World::CameraPose(p.translation + Eigen::Vector3d(0, 0, 300), 0);
   const CameraModel pin = CameraModel::Pinhole(160, 120, 100, 100, 79.5, 59.5);
