@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <chrono>
 #include <random>
+#include <utility>
 
 #include "bench_util.h"
 #include "cli_util.h"
@@ -23,6 +24,12 @@
 
 namespace spheremap::cli {
 namespace {
+
+// Position (m) and rotation (deg) error of an estimated T_world_camera against the ground truth.
+std::pair<double, double> PoseError(const Pose& truth, const localizer::SE3d& estimate) {
+  const localizer::SE3d err = localizer::SE3d::FromPose(truth).inverse() * estimate;
+  return {err.translation().norm(), localizer::SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI};
+}
 
 double Median(std::vector<double> v) {
   if (v.empty()) return 0;
@@ -84,7 +91,6 @@ int RunBenchPlaces(int argc, char** argv) {
   std::vector<double> oracle_pos_err, oracle_rot_err, oracle_start_m;
   localizer::places::MapRelocaliseOptions ro;
   ro.query.k = k;
-
   int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0;
   std::vector<double> best_err_m, place_ms, reloc_ms, reloc_pos_err, reloc_rot_err;
   std::mt19937 prior_rng(11);
@@ -131,19 +137,15 @@ int RunBenchPlaces(int argc, char** argv) {
       // Time without the first decode of a sphere (a map server keeps its spheres decoded).
       reloc_ms.back() -= r->load_ms;
       reloc_reported_ok += r->ok;
+      const auto [em, ed] = PoseError(*f.ground_truth, r->T_world_camera);
       if (r->ok) {
-        const localizer::SE3d err = localizer::SE3d::FromPose(*f.ground_truth).inverse() * r->T_world_camera;
-        const double em = err.translation().norm();
-        const double ed = localizer::SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI;
         reloc_pos_err.push_back(em);
         reloc_rot_err.push_back(ed);
         reloc_ok += em < success_m && ed < success_deg;
       }
       if (verbose) {
-        const localizer::SE3d err = localizer::SE3d::FromPose(*f.ground_truth).inverse() * r->T_world_camera;
         spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}",
-                      i, r->ok ? "ok" : "not ok", r->message, err.translation().norm(),
-                      localizer::SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI, r->registration.residual_mad,
+                      i, r->ok ? "ok" : "not ok", r->message, em, ed, r->registration.residual_mad,
                       r->registration.inlier_ratio, r->registration.num_valid, r->ambiguity);
       }
     }
@@ -162,9 +164,7 @@ int RunBenchPlaces(int argc, char** argv) {
       }
       oracle_start_m.push_back(T_sphere_cam.translation().norm());
       oracle_reported_ok += r.ok;
-      const localizer::SE3d err = localizer::SE3d::FromPose(*f.ground_truth).inverse() * r.T_world_camera;
-      const double em = err.translation().norm();
-      const double ed = localizer::SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI;
+      const auto [em, ed] = PoseError(*f.ground_truth, r.T_world_camera);
       if (r.best >= 0) {
         oracle_pos_err.push_back(em);
         oracle_rot_err.push_back(ed);

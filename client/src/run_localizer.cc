@@ -279,6 +279,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     const bool correct = !use_vo || (o.correct_every > 0 && (i % o.correct_every == 0 || !fr.vo_ok || retry_correction));
     SE3d estimate = predicted;
     bool accepted = false;
+    bool counted_agreement = false;  // this frame's correction counted towards re-anchoring
     if (correct) {
       fr.correction = true;
       if (o.nearest_wait_s > 0) {
@@ -319,6 +320,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
               const bool agrees = agreeing > 0 && ((reanchor_offset * predicted).translation() - candidate.translation())
                                                           .norm() < o.correction_gate_m;
               agreeing = agrees ? agreeing + 1 : 1;
+              counted_agreement = true;
               reanchor_offset = candidate * predicted.inverse();
               if (agreeing >= o.reanchor_agree) {
                 accepted = true;
@@ -355,7 +357,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     const bool got_pose = accepted && fr.status == "converged";
     if (use_vo && !fr.vo_ok) anchored = false;
     // Agreeing corrections are consecutive ones along one VO track.
-    if (got_pose || !fr.vo_ok || (correct && fr.rejected.rfind("re-anchoring", 0) != 0)) agreeing = 0;
+    if (got_pose || !fr.vo_ok || (correct && !counted_agreement)) agreeing = 0;
     if (got_pose) {
       anchored = true;
       coarse_fix = false;

@@ -291,9 +291,13 @@ void SphereStreamer::UpdatePose(const Eigen::Vector3d& position, const Eigen::Ve
     constexpr double kSpeed = 0.99 * proto::kMaxStreamSpeed;  // under it after rounding
     // The server refuses (and ends the stream on) a state faster than kMaxStreamSpeed or not
     // finite: a position jump divided by a frame time is not a speed worth prefetching along.
-    impl_->velocity = !velocity.allFinite()                      ? Eigen::Vector3d::Zero()
-                      : velocity.norm() > kSpeed ? velocity.normalized() * kSpeed
-                                                                 : velocity;
+    if (!velocity.allFinite()) {
+      impl_->velocity = Eigen::Vector3d::Zero();
+    } else if (velocity.norm() > kSpeed) {
+      impl_->velocity = velocity.normalized() * kSpeed;
+    } else {
+      impl_->velocity = velocity;
+    }
     impl_->have_pose = true;
     impl_->pose_dirty = true;
   }
