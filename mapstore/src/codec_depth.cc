@@ -1,14 +1,26 @@
 // Depth codecs: quantise (1 mm range, or inverse depth at a stated step), predict each pixel from
-// its neighbours, zig-zag the residuals and store them as 16-bit values split into a low and a
-// high byte plane (residuals that do not fit, at depth edges, go to an exception list), then zstd.
+// its neighbours, zig-zag the residuals and store them as 8- or 16-bit values in byte planes
+// (residuals that do not fit, at depth edges, go to an exception list), then zstd.
 //
-// Payload: u8 predictor, u8 layout (1 = u16 planes + exceptions), u32 exception count,
-//          zstd(low plane[n] | high plane[n] | exceptions[count] as u32 LE).
-// The decoder is one pass over the planes, writing floats directly (measured in PERFORMANCE.md).
+// Payload: u8 predictor, u8 layout, u32 exception count, [u32 palette size],
+//          zstd(low plane[n] | high plane[n] (16-bit layout) | exceptions[count] as u32 LE |
+//               palette deltas[size] as u32 LE).
+// layout: 1 = 16-bit residuals in two planes, 2 = 8-bit residuals in one plane; | 0x80 = palette.
+// Palette: depth from a disparity-based sensor takes few distinct values (one per disparity step:
+// 192 in an open3d_rgbd frame), so a jump of one step is a residual of one in the index of the
+// sorted distinct values and a large one in millimetres. The encoder tries it when a sample of the
+// image has few distinct values and keeps whichever is smaller.
+// The decoder is one pass over the planes a row at a time (measured in PERFORMANCE.md).
 
+#include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <memory>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "bytes.h"
 #include "mapstore/codec.h"
@@ -20,6 +32,7 @@ namespace {
 
 constexpr uint8_t kLayoutU16Exceptions = 1;  // residuals as 16 bits in two byte planes
 constexpr uint8_t kLayoutU8Exceptions = 2;   // residuals as 8 bits in one byte plane
+constexpr uint8_t kLayoutPalette = 0x80;     // flag: the values are indices into a palette
 constexpr uint32_t kEscape = 0xFFFF;
 constexpr uint32_t kEscape8 = 0xFF;
 // The one-plane layout is used when at most this fraction of residuals needs an exception
@@ -44,37 +57,40 @@ inline uint32_t Med(uint32_t a, uint32_t b, uint32_t c) {
   return static_cast<uint32_t>(MedPredict<int64_t>(a, b, c));
 }
 
-}  // namespace
+// The distinct values of `q` when they are few enough for a palette to pay (a sample of 4,096
+// pixels shows at most 1,024 of them), sorted; empty otherwise.
+std::vector<uint32_t> FewDistinctValues(const std::vector<uint32_t>& q) {
+  const size_t stride = std::max<size_t>(1, q.size() / 4096);
+  std::vector<uint32_t> v;
+  for (size_t i = 0; i < q.size(); i += stride) v.push_back(q[i]);
+  std::sort(v.begin(), v.end());
+  if (std::unique(v.begin(), v.end()) - v.begin() > 1024) return {};
+  v = q;
+  std::sort(v.begin(), v.end());
+  v.erase(std::unique(v.begin(), v.end()), v.end());
+  if (v.size() > q.size() / 4) return {};
+  return v;
+}
 
-Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& options) {
-  if (options.predictor == Predictor::kAuto) {
-    DepthCodecOptions left = options, planar = options;
-    left.predictor = Predictor::kLeft;
-    planar.predictor = Predictor::kPlanar;
-    SM_ASSIGN_OR_RETURN(std::string a, EncodeDepth(depth, left));
-    SM_ASSIGN_OR_RETURN(std::string b, EncodeDepth(depth, planar));
-    return a.size() <= b.size() ? a : b;
+// Payload of quantised values `q` (w x h) with one predictor, as indices into `palette` when it
+// is not empty.
+Status EncodePayload(const std::vector<uint32_t>& q, int w, int h, Predictor predictor,
+                     const std::vector<uint32_t>& palette, int level, std::string* payload) {
+  const size_t n = size_t(w) * h;
+  std::vector<uint32_t> idx;
+  const uint32_t* v = q.data();
+  if (!palette.empty()) {
+    idx.resize(n);
+    for (size_t i = 0; i < n; ++i) {
+      idx[i] = static_cast<uint32_t>(std::lower_bound(palette.begin(), palette.end(), q[i]) - palette.begin());
+    }
+    v = idx.data();
   }
-  if (depth.channels != 1 || depth.width <= 0 || depth.height <= 0 || depth.data.size() != depth.pixels()) {
-    return absl::InvalidArgumentError("EncodeDepth: need a non-empty single-channel image");
-  }
-  const bool inverse = options.codec == Codec::kDepthInverse;
-  if (!inverse && options.codec != Codec::kDepthLosslessMm) {
-    return absl::InvalidArgumentError(std::string("EncodeDepth: codec ") + CodecName(options.codec) +
-                                      " is not a depth codec");
-  }
-  if (inverse && !(options.inverse_step > 0 && std::isfinite(options.inverse_step))) {
-    return absl::InvalidArgumentError("EncodeDepth: inverse_step must be positive");
-  }
-  const int w = depth.width, h = depth.height;
-  const size_t n = depth.pixels();
-  const Predictor predictor = options.predictor;
   std::vector<uint32_t> res(n);
   size_t beyond8 = 0;
-  std::vector<uint32_t> prev_row(w, 0), row(w, 0);
   for (int y = 0; y < h; ++y) {
-    const float* src = &depth.data[size_t(y) * w];
-    for (int x = 0; x < w; ++x) row[x] = inverse ? QuantiseInverse(src[x], options.inverse_step) : QuantiseMm(src[x]);
+    const uint32_t* row = v + size_t(y) * w;
+    const uint32_t* prev_row = row - w;  // read only for y > 0
     for (int x = 0; x < w; ++x) {
       uint32_t pred;
       if (x == 0) pred = y == 0 ? 0 : prev_row[0];
@@ -85,9 +101,8 @@ Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& op
       res[size_t(y) * w + x] = r;
       beyond8 += r >= kEscape8;
     }
-    std::swap(row, prev_row);
   }
-  const uint8_t layout = beyond8 <= kU8MaxExceptionFraction * n ? kLayoutU8Exceptions : kLayoutU16Exceptions;
+  uint8_t layout = beyond8 <= kU8MaxExceptionFraction * n ? kLayoutU8Exceptions : kLayoutU16Exceptions;
   const uint32_t escape = layout == kLayoutU8Exceptions ? kEscape8 : kEscape;
   const int planes = layout == kLayoutU8Exceptions ? 1 : 2;
   std::string raw(planes * n, '\0');
@@ -102,14 +117,59 @@ Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& op
     if (planes == 2) raw[n + i] = static_cast<char>(r >> 8);
   }
   for (uint32_t e : exceptions) PutU32(&raw, e);
+  uint32_t last = 0;
+  for (uint32_t p : palette) {
+    PutU32(&raw, p - last);
+    last = p;
+  }
+  if (!palette.empty()) layout |= kLayoutPalette;
   std::string packed;
-  const int level = options.zstd_level != 0 ? options.zstd_level : (n <= 400000 ? 19 : 9);
   SM_RETURN_IF_ERROR(ZstdCompress(raw, level, &packed));
-  std::string payload;
-  PutU8(&payload, static_cast<uint8_t>(options.predictor));
-  PutU8(&payload, layout);
-  PutU32(&payload, static_cast<uint32_t>(exceptions.size()));
-  payload += packed;
+  payload->clear();
+  PutU8(payload, static_cast<uint8_t>(predictor));
+  PutU8(payload, layout);
+  PutU32(payload, static_cast<uint32_t>(exceptions.size()));
+  if (!palette.empty()) PutU32(payload, static_cast<uint32_t>(palette.size()));
+  *payload += packed;
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& options) {
+  if (depth.channels != 1 || depth.width <= 0 || depth.height <= 0 || depth.data.size() != depth.pixels()) {
+    return absl::InvalidArgumentError("EncodeDepth: need a non-empty single-channel image");
+  }
+  const bool inverse = options.codec == Codec::kDepthInverse;
+  if (!inverse && options.codec != Codec::kDepthLosslessMm) {
+    return absl::InvalidArgumentError(std::string("EncodeDepth: codec ") + CodecName(options.codec) +
+                                      " is not a depth codec");
+  }
+  if (inverse && !(options.inverse_step > 0 && std::isfinite(options.inverse_step))) {
+    return absl::InvalidArgumentError("EncodeDepth: inverse_step must be positive");
+  }
+  const int w = depth.width, h = depth.height;
+  const size_t n = depth.pixels();
+  std::vector<uint32_t> q(n);
+  for (size_t i = 0; i < n; ++i) {
+    q[i] = inverse ? QuantiseInverse(depth.data[i], options.inverse_step) : QuantiseMm(depth.data[i]);
+  }
+  const int level = options.zstd_level != 0 ? options.zstd_level : (n <= 400000 ? 19 : 9);
+  std::vector<Predictor> predictors = {options.predictor};
+  if (options.predictor == Predictor::kAuto) predictors = {Predictor::kLeft, Predictor::kPlanar};
+  std::vector<std::vector<uint32_t>> palettes = {{}};
+  if (options.palette) {
+    std::vector<uint32_t> p = FewDistinctValues(q);
+    if (!p.empty()) palettes.push_back(std::move(p));
+  }
+  // Every combination tried; the smallest payload kept (the first on a tie: no palette, left).
+  std::string payload, candidate;
+  for (const auto& palette : palettes) {
+    for (Predictor predictor : predictors) {
+      SM_RETURN_IF_ERROR(EncodePayload(q, w, h, predictor, palette, level, &candidate));
+      if (payload.empty() || candidate.size() < payload.size()) std::swap(payload, candidate);
+    }
+  }
   BlobHeader header;
   header.codec = options.codec;
   header.channel = Channel::kDepth;
@@ -123,7 +183,115 @@ Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& op
 
 namespace {
 
-// The decoder's inner loop over residual planes, exceptions and predictors.
+// The decoder's loops over residual planes, exceptions and predictors, a row at a time in passes
+// of four or sixteen pixels (SSE2, which every x86-64 has; scalar loops elsewhere and for the
+// tails): residuals widened and un-zig-zagged; escapes (found with memchr) patched from the
+// exception list; the prediction, which for left and planar is a prefix sum of the row's residuals
+// (planar: v[x] - up[x] = v[x-1] - up[x-1] + r[x]) plus the row above or its first value; then
+// the conversion to metres (or a palette lookup). MED keeps its per-pixel loop.
+
+// res[x] = UnZigZag(l[x] | hh[x] << 8) (hh only read with two planes).
+template <int Planes>
+void WidenResiduals(const uint8_t* l, const uint8_t* hh, int w, uint32_t* res) {
+  int x = 0;
+#if defined(__SSE2__)
+  const __m128i zero = _mm_setzero_si128(), one = _mm_set1_epi32(1);
+  for (; x + 16 <= w; x += 16) {
+    const __m128i b = _mm_loadu_si128(reinterpret_cast<const __m128i*>(l + x));
+    const __m128i c = Planes == 2 ? _mm_loadu_si128(reinterpret_cast<const __m128i*>(hh + x)) : zero;
+    const __m128i lo16 = _mm_unpacklo_epi8(b, c), hi16 = _mm_unpackhi_epi8(b, c);
+    const __m128i z[4] = {_mm_unpacklo_epi16(lo16, zero), _mm_unpackhi_epi16(lo16, zero),
+                          _mm_unpacklo_epi16(hi16, zero), _mm_unpackhi_epi16(hi16, zero)};
+    for (int k = 0; k < 4; ++k) {
+      const __m128i r = _mm_xor_si128(_mm_srli_epi32(z[k], 1), _mm_sub_epi32(zero, _mm_and_si128(z[k], one)));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(res + x + 4 * k), r);
+    }
+  }
+#endif
+  for (; x < w; ++x) {
+    const uint32_t z = Planes == 1 ? uint32_t(l[x]) : (uint32_t(l[x]) | (uint32_t(hh[x]) << 8));
+    res[x] = (z >> 1) ^ (0u - (z & 1u));
+  }
+}
+
+// row[x] = (Planar ? up[x] : start) + res[0] + ... + res[x]. Sixteen pixels per step: four
+// in-register prefix sums chained inside the step, so that only one add and one shuffle per
+// sixteen pixels wait on the previous step (4 at a time: ~1 cycle per pixel, as slow as scalar).
+template <bool Planar>
+void PrefixRow(const uint32_t* res, const uint32_t* up, uint32_t start, int w, uint32_t* row) {
+  int x = 0;
+  uint32_t acc = Planar ? 0 : start;
+#if defined(__SSE2__)
+  __m128i carry = _mm_set1_epi32(static_cast<int>(acc));
+  for (; x + 16 <= w; x += 16) {
+    __m128i v[4];
+    for (int k = 0; k < 4; ++k) {
+      v[k] = _mm_loadu_si128(reinterpret_cast<const __m128i*>(res + x + 4 * k));
+      v[k] = _mm_add_epi32(v[k], _mm_slli_si128(v[k], 4));
+      v[k] = _mm_add_epi32(v[k], _mm_slli_si128(v[k], 8));
+    }
+    for (int k = 1; k < 4; ++k) v[k] = _mm_add_epi32(v[k], _mm_shuffle_epi32(v[k - 1], _MM_SHUFFLE(3, 3, 3, 3)));
+    for (int k = 0; k < 4; ++k) {
+      v[k] = _mm_add_epi32(v[k], carry);
+      const __m128i r = Planar ? _mm_add_epi32(v[k], _mm_loadu_si128(reinterpret_cast<const __m128i*>(up + x + 4 * k))) : v[k];
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(row + x + 4 * k), r);
+    }
+    carry = _mm_shuffle_epi32(v[3], _MM_SHUFFLE(3, 3, 3, 3));
+  }
+  acc = static_cast<uint32_t>(_mm_cvtsi128_si32(carry));
+#endif
+  for (; x < w; ++x) {
+    acc += res[x];
+    row[x] = Planar ? up[x] + acc : acc;
+  }
+}
+
+// True when every q[x] < limit.
+inline bool AllBelow(const uint32_t* q, int w, uint32_t limit) {
+  int x = 0;
+  bool bad = false;
+#if defined(__SSE2__)
+  // Unsigned compare as signed after flipping the sign bits.
+  const __m128i flip = _mm_set1_epi32(static_cast<int>(0x80000000u));
+  const __m128i last = _mm_set1_epi32(static_cast<int>((limit - 1) ^ 0x80000000u));
+  __m128i any = _mm_setzero_si128();
+  for (; x + 4 <= w; x += 4) {
+    const __m128i v = _mm_xor_si128(_mm_loadu_si128(reinterpret_cast<const __m128i*>(q + x)), flip);
+    any = _mm_or_si128(any, _mm_cmpgt_epi32(v, last));
+  }
+  bad = _mm_movemask_epi8(any) != 0;
+#endif
+  for (; x < w; ++x) bad |= q[x] >= limit;
+  return !bad;
+}
+
+// uint32 -> float through int32 (SSE2 has no unsigned conversion): exact below 2^31.
+inline float U32ToFloat(uint32_t v) {
+  return static_cast<float>(static_cast<int32_t>(v & 0x7FFFFFFFu)) + static_cast<float>(static_cast<int32_t>(v >> 31)) * 2147483648.f;
+}
+
+// dst[x] = metres of quantised value q[x]: q * scale, or inv_step / q (0 = unknown).
+template <bool Inverse>
+void ToMetres(const uint32_t* q, int w, float scale, float inv_step, float* dst) {
+  int x = 0;
+#if defined(__SSE2__)
+  const __m128i low31 = _mm_set1_epi32(0x7FFFFFFF), zero = _mm_setzero_si128();
+  const __m128 two31 = _mm_set1_ps(2147483648.f), s = _mm_set1_ps(scale), is = _mm_set1_ps(inv_step);
+  for (; x + 4 <= w; x += 4) {
+    const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(q + x));
+    const __m128 f = _mm_add_ps(_mm_cvtepi32_ps(_mm_and_si128(v, low31)), _mm_mul_ps(_mm_cvtepi32_ps(_mm_srli_epi32(v, 31)), two31));
+    __m128 m;
+    if (Inverse) {
+      m = _mm_andnot_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(v, zero)), _mm_div_ps(is, f));
+    } else {
+      m = _mm_mul_ps(f, s);
+    }
+    _mm_storeu_ps(dst + x, m);
+  }
+#endif
+  for (; x < w; ++x) dst[x] = Inverse ? (q[x] == 0 ? 0.f : inv_step / U32ToFloat(q[x])) : U32ToFloat(q[x]) * scale;
+}
+
 struct RowDecoder {
   const uint8_t* lo;
   const uint8_t* hi;
@@ -133,49 +301,69 @@ struct RowDecoder {
   int w, h;
   float scale, inv_step;
   float* out;
+  const float* lut;   // metres of each palette index (palette layout), else null
+  uint32_t lut_size;  // indices at or beyond it are corrupt
   uint32_t next_exc = 0;
-  std::vector<uint32_t> rows;  // two rows of quantised values
+  bool index_ok = true;
+  std::vector<uint32_t> rows;  // the row above, this row (quantised), this row's residuals
+
+  // Residuals of one row, escapes replaced by their exceptions; false when the list runs out.
+  template <int Planes>
+  bool Residuals(const uint8_t* l, const uint8_t* hh, uint32_t* res) {
+    WidenResiduals<Planes>(l, hh, w, res);
+    // An escape has every byte 0xFF: look for its low byte, then check the high one.
+    bool ok = true;
+    const uint8_t* p = l;
+    const uint8_t* const end = l + w;
+    while (p < end && (p = static_cast<const uint8_t*>(std::memchr(p, 0xFF, size_t(end - p)))) != nullptr) {
+      const int x = int(p - l);
+      ++p;
+      if (Planes == 2 && hh[x] != 0xFF) continue;
+      if (next_exc >= n_exc) {
+        ok = false;
+        res[x] = 0;
+        continue;
+      }
+      const uint8_t* e = exc + 4 * size_t(next_exc++);
+      res[x] = uint32_t(UnZigZag(uint32_t(e[0]) | (uint32_t(e[1]) << 8) | (uint32_t(e[2]) << 16) | (uint32_t(e[3]) << 24)));
+    }
+    return ok;
+  }
+
+  template <bool Inverse>
+  void RowToMetres(const uint32_t* q, float* dst) {
+    if (lut == nullptr) {
+      ToMetres<Inverse>(q, w, scale, inv_step, dst);
+      return;
+    }
+    if (!AllBelow(q, w, lut_size)) {
+      index_ok = false;
+      std::fill(dst, dst + w, 0.f);
+      return;
+    }
+    for (int x = 0; x < w; ++x) dst[x] = lut[q[x]];
+  }
 
   template <int Planes, int Predictor, bool Inverse>
   bool Run() {
-    rows.assign(2 * size_t(w), 0);
+    rows.assign(3 * size_t(w), 0);
     uint32_t* prev = rows.data();
     uint32_t* row = prev + w;
+    uint32_t* res = row + w;
     bool ok = true;
     for (int y = 0; y < h; ++y) {
       const size_t base = size_t(y) * w;
-      const uint8_t* l = lo + base;
-      const uint8_t* hh = hi + base;
-      float* dst = out + base;
-      uint32_t v = 0;
-      for (int x = 0; x < w; ++x) {
-        uint32_t res = Planes == 1 ? uint32_t(l[x]) : (uint32_t(l[x]) | (uint32_t(hh[x]) << 8));
-        if (__builtin_expect(res == escape, 0)) {
-          if (next_exc >= n_exc) {
-            ok = false;
-            res = 0;
-          } else {
-            const uint8_t* e = exc + 4 * size_t(next_exc++);
-            res = uint32_t(e[0]) | (uint32_t(e[1]) << 8) | (uint32_t(e[2]) << 16) | (uint32_t(e[3]) << 24);
-          }
-        }
-        const uint32_t r = static_cast<uint32_t>(UnZigZag(res));
-        if (x == 0) {
-          v = (y == 0 ? 0 : prev[0]) + r;
-        } else if (Predictor == 0 || y == 0) {
-          v += r;
-        } else if (Predictor == 1) {
-          v = Med(v, prev[x], prev[x - 1]) + r;
-        } else {
-          v = v + prev[x] - prev[x - 1] + r;
-        }
-        row[x] = v;
-        if (Inverse) {
-          dst[x] = v == 0 ? 0.f : inv_step / static_cast<float>(v);
-        } else {
-          dst[x] = static_cast<float>(v) * scale;
-        }
+      ok &= Residuals<Planes>(lo + base, hi + base, res);
+      if (Predictor == 1 && y > 0) {
+        uint32_t v = prev[0] + res[0];
+        row[0] = v;
+        for (int x = 1; x < w; ++x) row[x] = v = Med(v, prev[x], prev[x - 1]) + res[x];
+      } else if (Predictor == 2 && y > 0) {
+        PrefixRow<true>(res, prev, 0, w, row);
+      } else {
+        PrefixRow<false>(res, nullptr, y == 0 ? 0 : prev[0], w, row);
       }
+      RowToMetres<Inverse>(row, out + base);
       std::swap(row, prev);
     }
     return ok;
@@ -206,31 +394,46 @@ Status DecodeDepthInto(std::string_view blob, ImageF* out_ptr) {
     return absl::DataLossError("DecodeDepth: inconsistent header");
   }
   ByteReader r(payload);
-  const uint8_t predictor = r.U8(), layout = r.U8();
+  const uint8_t predictor = r.U8(), layout_byte = r.U8();
   const uint32_t n_exc = r.U32();
-  if (predictor > 2 || (layout != kLayoutU16Exceptions && layout != kLayoutU8Exceptions) || n_exc > n) {
+  const bool has_palette = (layout_byte & kLayoutPalette) != 0;
+  const uint8_t layout = layout_byte & ~kLayoutPalette;
+  const uint32_t palette_size = has_palette ? r.U32() : 0;
+  if (!r.ok() || predictor > 2 || (layout != kLayoutU16Exceptions && layout != kLayoutU8Exceptions) || n_exc > n ||
+      (has_palette && (palette_size == 0 || palette_size > n))) {
     return absl::DataLossError("DecodeDepth: bad payload");
   }
   const int planes = layout == kLayoutU8Exceptions ? 1 : 2;
   const uint32_t escape = layout == kLayoutU8Exceptions ? kEscape8 : kEscape;
   const bool inverse = h.codec == Codec::kDepthInverse;
   if (inverse && !(h.param > 0)) return absl::DataLossError("DecodeDepth: bad inverse step");
-  const size_t raw_size = planes * n + 4 * size_t(n_exc);
+  const size_t raw_size = planes * n + 4 * size_t(n_exc) + 4 * size_t(palette_size);
   // Scratch kept per thread: a decode thread reuses it instead of faulting in fresh pages.
   thread_local std::vector<uint8_t> scratch;
+  thread_local std::vector<float> lut;
   if (scratch.size() < raw_size) scratch.resize(raw_size);
-  SM_RETURN_IF_ERROR(ZstdDecompressInto(payload.substr(6), reinterpret_cast<char*>(scratch.data()), raw_size));
+  SM_RETURN_IF_ERROR(ZstdDecompressInto(payload.substr(has_palette ? 10 : 6), reinterpret_cast<char*>(scratch.data()), raw_size));
   const uint8_t* lo = scratch.data();
   const uint8_t* hi = lo + n;  // only read with two planes
   const uint8_t* exc = lo + planes * n;
+  const float scale = 0.001f;
+  const float inv_step = static_cast<float>(1.0 / h.param);
+  if (has_palette) {
+    lut.resize(palette_size);
+    const uint8_t* p = exc + 4 * size_t(n_exc);
+    uint32_t v = 0;
+    for (uint32_t i = 0; i < palette_size; ++i, p += 4) {
+      v += uint32_t(p[0]) | (uint32_t(p[1]) << 8) | (uint32_t(p[2]) << 16) | (uint32_t(p[3]) << 24);
+      lut[i] = inverse ? (v == 0 ? 0.f : inv_step / static_cast<float>(v)) : static_cast<float>(v) * scale;
+    }
+  }
   const int w = h.width, hh = h.height;
   out.width = w;
   out.height = hh;
   out.channels = 1;
   out.data.resize(n);  // keeps the capacity of a reused image: no fresh pages per frame
-  const float scale = 0.001f;
-  const float inv_step = static_cast<float>(1.0 / h.param);
-  RowDecoder d{lo, hi, exc, n_exc, escape, w, hh, scale, inv_step, out.data.data()};
+  RowDecoder d{lo, hi, exc, n_exc, escape, w, hh, scale, inv_step, out.data.data(), has_palette ? lut.data() : nullptr,
+               palette_size, 0, true, {}};
   bool exceptions_ok;
   // One specialised loop per (planes, predictor, codec): no per-pixel branch on them, and the
   // float conversion fused into the prediction pass.
@@ -244,6 +447,7 @@ Status DecodeDepthInto(std::string_view blob, ImageF* out_ptr) {
                                      : (inverse ? d.Run<2, 2, true>() : d.Run<2, 2, false>());
   }
   const uint32_t next_exc = d.next_exc;
+  if (!d.index_ok) return absl::DataLossError("DecodeDepth: palette index out of range (corrupt payload)");
   if (!exceptions_ok) return absl::DataLossError("DecodeDepth: exception list too short (corrupt payload)");
   if (next_exc != n_exc) return absl::DataLossError("DecodeDepth: unused exceptions (corrupt payload)");
   return absl::OkStatus();

@@ -2,7 +2,9 @@
 
 #include <random>
 
+#include "bytes.h"
 #include "matchers.h"
+#include "zstd_util.h"
 
 namespace spheremap::mapstore {
 namespace {
@@ -78,6 +80,77 @@ TEST(DepthCodec, InverseDepthStaysWithinItsStatedBound) {
     EXPECT_LE(std::abs(back.data[i] - d.data[i]), DepthErrorBound(h, d.data[i]) * 1.0001 + 1e-6) << d.data[i];
     EXPECT_LE(std::abs(1.0 / back.data[i] - 1.0 / d.data[i]), 1e-4 * 1.0001);
   }
+}
+
+// Depth of a disparity-based sensor (stereo or structured light, like open3d_rgbd): range
+// f*b / (k * step) for whole disparity steps k, so it takes few distinct values, with noise of
+// one step and holes. Width 37: every SIMD loop of the decoder has a tail.
+ImageF DisparityDepth(int w, int h, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> U(0, 1);
+  ImageF d(w, h);
+  for (int y = 0; y < h; ++y) {
+    for (int x = 0; x < w; ++x) {
+      const int k = 40 + x / 2 + y / 3 + (U(rng) < 0.3f ? 1 : 0);  // disparity in 1/8 px
+      float v = 525.f * 0.075f * 8.f / float(k);
+      if (U(rng) < 0.1f) v = 0.f;
+      d.at(x, y) = std::round(v * 1000.f) / 1000.f;
+    }
+  }
+  return d;
+}
+
+TEST(DepthCodec, PaletteOfFewDistinctValuesIsExactAndSmaller) {
+  const ImageF d = DisparityDepth(37, 300, 4);
+  for (Predictor p : {Predictor::kAuto, Predictor::kLeft, Predictor::kMed, Predictor::kPlanar}) {
+    DepthCodecOptions with, without;
+    with.predictor = without.predictor = p;
+    without.palette = false;
+    ASSERT_OK_AND_ASSIGN(std::string blob, EncodeDepth(d, with));
+    ASSERT_OK_AND_ASSIGN(std::string plain, EncodeDepth(d, without));
+    EXPECT_LT(blob.size(), plain.size() * 0.9) << int(p);
+    ASSERT_OK_AND_ASSIGN(ImageF back, DecodeDepth(blob));
+    for (size_t i = 0; i < d.data.size(); ++i) ASSERT_NEAR(back.data[i], d.data[i], 1e-6) << i;
+    // Bit for bit what the plain layout decodes, also into a reused image.
+    ASSERT_OK_AND_ASSIGN(ImageF reference, DecodeDepth(plain));
+    ASSERT_OK(DecodeDepthInto(blob, &back));
+    EXPECT_TRUE(back.data == reference.data);
+  }
+  // The noise-matched codec codes its quantised inverse depths the same way.
+  DepthCodecOptions o;
+  o.codec = Codec::kDepthInverse;
+  o.inverse_step = 1e-3;
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeDepth(d, o));
+  ASSERT_OK_AND_ASSIGN(BlobHeader h, InspectBlob(blob));
+  ASSERT_OK_AND_ASSIGN(ImageF back, DecodeDepth(blob));
+  for (size_t i = 0; i < d.data.size(); ++i) {
+    if (d.data[i] == 0) {
+      ASSERT_EQ(back.data[i], 0);
+      continue;
+    }
+    ASSERT_LE(std::abs(back.data[i] - d.data[i]), DepthErrorBound(h, d.data[i]) * 1.0001 + 1e-6) << d.data[i];
+  }
+}
+
+TEST(DepthCodec, PaletteIndexBeyondThePaletteIsDataLoss) {
+  // A payload whose checksum is right but whose residuals walk past the palette (what a buggy
+  // or hostile encoder could write): an error, never a read outside the palette.
+  const ImageF d = DisparityDepth(64, 8, 5);
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeDepth(d));
+  BlobHeader h;
+  std::string_view payload;
+  ASSERT_OK(ParseBlob(blob, &h, &payload));
+  ASSERT_TRUE(payload[1] & 0x80) << "the encoder did not choose the palette";
+  ByteReader r(payload.substr(2));
+  const uint32_t n_exc = r.U32(), palette_size = r.U32();
+  const size_t n = 64 * 8, raw_size = ((payload[1] & 0x7f) == 2 ? 1 : 2) * n + 4 * (n_exc + palette_size);
+  std::string raw;
+  ASSERT_OK(ZstdDecompress(payload.substr(10), raw_size, &raw));
+  raw[5] = char(254);  // residual +127 at pixel 5: every later index of the row is out of range
+  std::string packed;
+  ASSERT_OK(ZstdCompress(raw, 3, &packed));
+  const std::string bad = AssembleBlob(h, std::string(payload.substr(0, 10)) + packed);
+  EXPECT_THAT(DecodeDepth(bad), StatusIs(absl::StatusCode::kDataLoss, "palette index"));
 }
 
 TEST(DepthCodec, RejectsBadInput) {
