@@ -57,18 +57,20 @@ inline uint32_t Med(uint32_t a, uint32_t b, uint32_t c) {
   return static_cast<uint32_t>(MedPredict<int64_t>(a, b, c));
 }
 
-// The distinct values of `q` when they are few enough for a palette to pay (a sample of 4,096
-// pixels shows at most 1,024 of them), sorted; empty otherwise.
+// The distinct values of `q` when they are few enough for a palette to pay, sorted; empty
+// otherwise. A sample of 4,096 pixels decides first (at most 256 values in it: a disparity-based
+// sensor's 640x480 frame has ~200 in all, smooth rendered depth thousands), so that dense depth
+// costs no sort of the whole image.
 std::vector<uint32_t> FewDistinctValues(const std::vector<uint32_t>& q) {
   const size_t stride = std::max<size_t>(1, q.size() / 4096);
   std::vector<uint32_t> v;
   for (size_t i = 0; i < q.size(); i += stride) v.push_back(q[i]);
   std::sort(v.begin(), v.end());
-  if (std::unique(v.begin(), v.end()) - v.begin() > 1024) return {};
+  if (std::unique(v.begin(), v.end()) - v.begin() > 256) return {};
   v = q;
   std::sort(v.begin(), v.end());
   v.erase(std::unique(v.begin(), v.end()), v.end());
-  if (v.size() > q.size() / 4) return {};
+  if (v.size() > 65536) return {};
   return v;
 }
 

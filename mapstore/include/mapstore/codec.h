@@ -37,7 +37,7 @@ struct DepthCodecOptions {
   Predictor predictor = Predictor::kAuto;
   // Also try coding the values as indices into the sorted list of their distinct values, when a
   // sample shows few of them (disparity-based sensors: one depth per disparity step), and keep
-  // the smaller blob. open3d_rgbd: 0.66x -> 0.52x PNG-16 and faster to decode (PERFORMANCE.md).
+  // the smaller blob. open3d_rgbd: 0.66x -> 0.54x PNG-16 and faster to decode (PERFORMANCE.md).
   bool palette = true;
   // zstd level; 0 = automatic: 19 up to 400,000 pixels (640x480 key-frames: 25-30% smaller than level 9
   // at the same decode speed, encode ~0.25 s), 9 above (spheres: 10-25% smaller than level 3, fast encode).
