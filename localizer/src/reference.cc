@@ -69,8 +69,10 @@ ImageF DownsampleDepth(const ImageF& d) {
   return out;
 }
 
-std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const CameraModel& cam, size_t max_count) {
+std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const CameraModel& cam, size_t max_count,
+                                    double depth_edge_tolerance) {
   const int w = I.width, h = I.height;
+  const float edge_tol = float(depth_edge_tolerance);
   const bool wrap = cam.kind == CameraKind::kEquirectangular;
   // |J_k| for each candidate pixel, k = 0..5 (structure of arrays).
   std::vector<uint32_t> idx;
@@ -99,6 +101,14 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
       const float z = drow[x];
       if (!(z > 0)) continue;
       const int xl = x == 0 ? w - 1 : x - 1, xr = x == w - 1 ? 0 : x + 1;
+      if (edge_tol > 0) {
+        // An occlusion boundary: the gradient mixes two surfaces and changes with the viewpoint.
+        // A slanted plane has a near-zero second difference of depth; a depth step does not.
+        const float zl = drow[xl], zr = drow[xr], zu = drow[x - w], zd = drow[x + w], tol = edge_tol * z;
+        if (!(zl > 0 && zr > 0 && zu > 0 && zd > 0) || std::abs(zl + zr - 2 * z) > tol || std::abs(zu + zd - 2 * z) > tol) {
+          continue;
+        }
+      }
       const float gu = 0.5f * float(int(row[xr]) - int(row[xl]));
       const float gv = 0.5f * float(int(dn[x]) - int(up[x]));
       if (gu == 0 && gv == 0) continue;
@@ -197,7 +207,10 @@ Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& dept
     next.depth = DownsampleDepth(prev.depth);
     out.levels.push_back(std::move(next));
   }
-  for (auto& lv : out.levels) lv.saliency = SaliencyOrder(lv.intensity, lv.depth, lv.camera, o.max_salient);
+  for (size_t l = 0; l < out.levels.size(); ++l) {
+    ReferenceLevel& lv = out.levels[l];
+    lv.saliency = SaliencyOrder(lv.intensity, lv.depth, lv.camera, o.max_salient, l == 0 ? o.depth_edge_tolerance : 0.0);
+  }
   const ReferenceLevel& l0r = out.levels[0];
   SalientPoints& sp = out.salient;
   sp.level = 0;

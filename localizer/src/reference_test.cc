@@ -79,6 +79,39 @@ TEST(Saliency, PrefixConditionsAllSixDofBetterThanRandomPixels) {
   EXPECT_GT(ls, 2.0 * lr);
 }
 
+TEST(Saliency, DepthEdgesAreLeftOutOnlyWhenAsked) {
+  // A pinhole looking at a textured slanted plane (depth 2 + x / 100 m: smooth, kept) with a
+  // box 1 m in front of it in columns 20-29 (a depth step at columns 19|20 and 29|30).
+  const CameraModel cam = CameraModel::Pinhole(48, 32, 40, 40, 23.5, 15.5);
+  ImageU8 grey(48, 32, 1);
+  ImageF depth(48, 32, 1);
+  for (int y = 0; y < 32; ++y) {
+    for (int x = 0; x < 48; ++x) {
+      grey.at(x, y) = uint8_t((x * 37 + y * 11) % 200 + 20);
+      depth.at(x, y) = (x >= 20 && x < 30) ? 1.0f : 2.0f + x / 100.f;
+    }
+  }
+  auto edge_pixels = [&](const std::vector<uint32_t>& order) {
+    int n = 0;
+    for (uint32_t i : order) n += (i % 48 == 19 || i % 48 == 20 || i % 48 == 29 || i % 48 == 30);
+    return n;
+  };
+  const std::vector<uint32_t> all = SaliencyOrder(grey, depth, cam, 5000);
+  const std::vector<uint32_t> no_edges = SaliencyOrder(grey, depth, cam, 5000, 0.05);
+  EXPECT_EQ(edge_pixels(all), 4 * 30);  // rows 1-30 of the four columns beside the steps
+  EXPECT_EQ(edge_pixels(no_edges), 0);
+  EXPECT_EQ(no_edges.size(), all.size() - 4 * 30);  // the slanted plane is not an edge
+  // The prepared reference applies it to level 0 only.
+  ReferenceOptions o;
+  o.levels = 2;
+  o.depth_edge_tolerance = 0.05;
+  ASSERT_OK_AND_ASSIGN(PreparedSphere p, PrepareReference(grey, depth, cam, o));
+  EXPECT_EQ(edge_pixels(p.levels[0].saliency), 0);
+  o.depth_edge_tolerance = 0;
+  ASSERT_OK_AND_ASSIGN(PreparedSphere q, PrepareReference(grey, depth, cam, o));
+  EXPECT_EQ(q.levels[1].saliency.size(), p.levels[1].saliency.size());
+}
+
 TEST(Reference, PrepareAndEncodeRoundTripThroughTheStore) {
   const auto world = synth::World::Generate({});
   const CameraModel cam = CameraModel::Equirectangular(256, 128);

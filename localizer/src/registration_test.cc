@@ -19,11 +19,12 @@ struct Scene {
   // Four pyramid levels: measured, the coarsest 128x64 level widens the basin from ~0.4 m to
   // beyond 1.2 m of translation between spheres (ESM); the paper's three suit its 800x600 camera.
   static constexpr int kLevels = 4;
-  RegistrationReference Reference(const Pose& pose, int width) const {
+  RegistrationReference Reference(const Pose& pose, int width, double depth_edge_tolerance = 0) const {
     const CameraModel cam = CameraModel::Equirectangular(width, width / 2);
     const synth::Rendered r = world->Render(pose, cam, {});
     ReferenceOptions ro;
     ro.levels = kLevels;
+    ro.depth_edge_tolerance = depth_edge_tolerance;
     ro.salient_points = 100;
     const PreparedSphere p = *PrepareReference(r.rgb, r.depth, cam, ro);
     return *RegistrationReference::FromPrepared(p);
@@ -91,10 +92,37 @@ TEST(Registration, PinholeToSphereRecoversThePose) {
   o.iterations = {10, 10, 15, 20};
   const RegistrationResult r = Register(ref, cur, truth * SE3d::exp(off), o);
   EXPECT_TRUE(r.converged()) << r.message;
-  // Measured 3.4 mm / <0.02 deg: the 2048 sphere samples the scene 3x coarser than this pinhole
-  // (issue 3's < 1 mm target for this pair is not met yet).
-  EXPECT_LT(TransErr(r.T_cur_ref, truth), 5e-3);
-  EXPECT_LT(RotErrDeg(r.T_cur_ref, truth), 0.05);
+  // Measured 1.9 mm / 0.004 deg (1.1 mm / 0.002 deg with depth edges out of the saliency order,
+  // 0.2-3.3 mm at other poses 0-0.8 m from the sphere): this pinhole samples the scene 1.5x finer
+  // than the 2048 sphere (500 against 326 px per radian), so their intensities differ by more
+  // than the warp's error. The exact case is the next test.
+  EXPECT_LT(TransErr(r.T_cur_ref, truth), 4e-3);
+  EXPECT_LT(RotErrDeg(r.T_cur_ref, truth), 0.02);
+}
+
+// Issue 3's exact recovery for the pinhole -> sphere pair: a pinhole with the sphere's angular
+// resolution (f = W / 2 pi), at the sphere and up to 0.8 m forward, 0.6 m aside and 0.7 m below
+// it, from 10 cm / 2 degrees off, with depth edges out of level 0's saliency order
+// (ReferenceOptions::depth_edge_tolerance 0.05). Measured 0.45-0.67 mm, 0.003-0.004 deg; with the
+// default (edges kept) 0.51-1.04 mm, 0.004-0.005 deg.
+TEST(Registration, PinholeAtTheSpheresResolutionRecoversThePoseExactly) {
+  const Scene sc;
+  const Pose A = sc.world->VehiclePose(60, 3, 2.2);
+  const RegistrationReference ref = sc.Reference(A, 2048, 0.05);
+  const double f = 2048 / (2 * M_PI);
+  const CameraModel pin = CameraModel::Pinhole(640, 480, f, f, 319.5, 239.5);
+  SE3d::Tangent off;
+  off << 0.06, -0.05, 0.06, 0.02, -0.02, 0.015;
+  for (double forward : {0.0, 0.3, 0.8}) {
+    const Pose C = sc.world->VehiclePose(60 + forward, 3 - 0.75 * forward, 2.2 - 0.9 * forward, -0.03);
+    const SE3d truth = SE3d::FromPose(C).inverse() * SE3d::FromPose(A);
+    RegistrationOptions o;
+    o.iterations = {10, 10, 15, 20};
+    const RegistrationResult r = Register(ref, sc.Current(C, pin), truth * SE3d::exp(off), o);
+    EXPECT_TRUE(r.converged()) << forward << ": " << r.message;
+    EXPECT_LT(TransErr(r.T_cur_ref, truth), 1e-3) << forward;
+    EXPECT_LT(RotErrDeg(r.T_cur_ref, truth), 0.01) << forward;
+  }
 }
 
 TEST(Registration, RobustToAGlobalIlluminationChangeAndMovers) {

@@ -21,6 +21,16 @@ struct ReferenceOptions {
   size_t salient_points = 60000;     // size of the salient-only level of detail. Default 60,000.
   bool keep_rgb = true;              // store level-0 RGB too (view synthesis, viewers)
   double min_depth = 0.1;            // metres; closer depth is treated as unknown
+  // Level-0 pixels on a depth edge (a neighbour unknown, or the second difference of depth
+  // across the pixel above this fraction of its depth) are left out of the saliency order: their
+  // gradient mixes two surfaces and moves with the viewpoint. 0 (default) keeps them. Measured
+  // with 0.05 (docs/PERFORMANCE.md, "Registration accuracy"): noiseless pinhole -> sphere 0.51-1.04
+  // -> 0.45-0.67 mm; livingroom1_micro gap 1 RPE median 0.81 -> 0.54 mm, RMSE 1.00 -> 0.83 mm; but
+  // gap 5 RMSE 2.49 -> 2.54 mm (OpenCV 2.51) and the small-map relocalisation under other light
+  // (places_test) 3-9 -> 3-14 cm, so it is not the default. Coarser levels always keep them:
+  // there most pixels touch an edge (a 320x240 pinhole against a 1024 sphere kept 98 usable
+  // points of 179 at the coarsest level with the test on every level, and failed).
+  double depth_edge_tolerance = 0.0;
 };
 
 struct ReferenceLevel {
@@ -43,10 +53,11 @@ ImageU8 Downsample(const ImageU8& img, bool wrap);
 // surfaces across a depth edge).
 ImageF DownsampleDepth(const ImageF& depth);
 
-// Ranks the pixels of one level (see the header comment). Pixels without depth or gradient are
-// left out; at most `max_count` indices are returned.
+// Ranks the pixels of one level (see the header comment). Pixels without depth or gradient, and
+// with depth_edge_tolerance > 0 those on a depth edge (ReferenceOptions), are left out; at most
+// `max_count` indices are returned.
 std::vector<uint32_t> SaliencyOrder(const ImageU8& intensity, const ImageF& depth, const CameraModel& camera,
-                                    size_t max_count);
+                                    size_t max_count, double depth_edge_tolerance = 0.0);
 
 // Builds the pyramid, saliency orders and salient points of one sphere or key-frame.
 Result<PreparedSphere> PrepareReference(const ImageU8& rgb_or_grey, const ImageF& depth, const CameraModel& camera,
