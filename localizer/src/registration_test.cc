@@ -122,6 +122,18 @@ TEST(Registration, PinholeAtTheSpheresResolutionRecoversThePoseExactly) {
     EXPECT_TRUE(r.converged()) << forward << ": " << r.message;
     EXPECT_LT(TransErr(r.T_cur_ref, truth), 1e-3) << forward;
     EXPECT_LT(RotErrDeg(r.T_cur_ref, truth), 0.01) << forward;
+    // The stereo pair (0.5 m baseline, the rig frame at the left camera) in one system.
+    Pose right = C;
+    right.translation += C.rotation * Eigen::Vector3d(0.5, 0, 0);
+    SE3d T_right_rig;
+    T_right_rig.translation() = Eigen::Vector3d(-0.5, 0, 0);
+    const CurrentFrame cl = sc.Current(C, pin), cr = sc.Current(right, pin);
+    const RegistrationResult s = RegisterMulti({{&ref, SE3d()}}, {{&cl, SE3d()}, {&cr, T_right_rig}}, truth * SE3d::exp(off), o);
+    std::printf("exact pinhole->sphere %.1f m forward: %.2f mm %.4f deg; stereo %.2f mm %.4f deg\n", forward,
+                1000 * TransErr(r.T_cur_ref, truth), RotErrDeg(r.T_cur_ref, truth), 1000 * TransErr(s.T_cur_ref, truth), RotErrDeg(s.T_cur_ref, truth));
+    EXPECT_TRUE(s.converged()) << forward << ": " << s.message;
+    EXPECT_LT(TransErr(s.T_cur_ref, truth), 1e-3) << forward;
+    EXPECT_LT(RotErrDeg(s.T_cur_ref, truth), 0.01) << forward;
   }
 }
 
@@ -335,6 +347,32 @@ namespace {
 
 // The geometric (depth) residual: pinhole RGB-D key-frame to pinhole RGB-D frame on depth alone
 // (which checks its Jacobian end to end), and jointly with the photometric residual.
+// Issue 3's exact recovery for the pinhole -> pinhole pair (RGB-D odometry): a 640x480 RGB-D
+// key-frame and views 0.1 and 0.2 m on (10 cm aside, 5 cm up, 1.7 deg), photometric only, from
+// the identity. Measured 0.41-0.47 mm, 0.002 deg; 0.4 m on: 1.17 mm (0.93 mm with depth edges out
+// of the saliency order).
+TEST(Registration, PinholeToPinholeRecoversThePoseExactly) {
+  const Scene sc;
+  const CameraModel pin = CameraModel::Pinhole(640, 480, 500, 500, 319.5, 239.5);
+  const Pose K = sc.world->VehiclePose(80, 2.5, 1.5);
+  const synth::Rendered rk = sc.world->Render(K, pin, {});
+  ReferenceOptions ro;
+  ro.levels = Scene::kLevels;
+  ro.salient_points = 0;
+  const RegistrationReference ref = *RegistrationReference::FromPrepared(*PrepareReference(rk.rgb, rk.depth, pin, ro));
+  for (double forward : {0.1, 0.2}) {
+    const Pose C = sc.world->VehiclePose(80 + forward, 2.4, 1.55, 0.03);
+    const SE3d truth = SE3d::FromPose(C).inverse() * SE3d::FromPose(K);
+    RegistrationOptions o;
+    o.iterations = {10, 10, 15, 20};
+    const RegistrationResult r = Register(ref, sc.Current(C, pin), SE3d(), o);
+    std::printf("pinhole->pinhole %.1f m on: %.2f mm %.4f deg\n", forward, 1000 * TransErr(r.T_cur_ref, truth), RotErrDeg(r.T_cur_ref, truth));
+    EXPECT_TRUE(r.converged()) << forward << ": " << r.message;
+    EXPECT_LT(TransErr(r.T_cur_ref, truth), 1e-3) << forward;
+    EXPECT_LT(RotErrDeg(r.T_cur_ref, truth), 0.01) << forward;
+  }
+}
+
 TEST(Registration, GeometricResidualAloneAndJointly) {
   const Scene sc;
   const Pose K = sc.world->VehiclePose(80, 2.5, 1.5), C = sc.world->VehiclePose(80.4, 2.4, 1.55, 0.03);
