@@ -46,19 +46,35 @@ struct Frame {
 // A method estimates T_dst_src (maps source coordinates into the destination frame), or nothing.
 using Method = std::function<std::optional<SE3d>(const Frame& src, const Frame& dst)>;
 
-std::optional<SE3d> Spheremap(const CameraModel& cam, const Frame& src, const Frame& dst) {
+// Where spheremap's time per pair goes (milliseconds, summed over the pairs).
+struct Split {
+  double prepare = 0, reference = 0, current = 0, registration = 0;
+};
+
+std::optional<SE3d> Spheremap(const CameraModel& cam, const Frame& src, const Frame& dst, Split* split) {
+  using Clock = std::chrono::steady_clock;
+  auto ms = [](Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); };
   localizer::ReferenceOptions ro;
   ro.keep_rgb = false;
   ro.salient_points = 0;
   ro.max_salient = 40000;
   localizer::RegistrationOptions o;
   o.max_points = {40000};
+  const auto t0 = Clock::now();
   auto prepared = localizer::PrepareReference(src.rgb, src.depth, cam, ro);
   if (!prepared.ok()) return std::nullopt;
+  const auto t1 = Clock::now();
   auto ref = localizer::RegistrationReference::FromPrepared(*prepared);
+  const auto t2 = Clock::now();
   auto cur = localizer::CurrentFrame::Build(dst.rgb, cam, ro.levels);
   if (!ref.ok() || !cur.ok()) return std::nullopt;
+  const auto t3 = Clock::now();
   const auto r = localizer::Register(*ref, *cur, SE3d(), o);
+  const auto t4 = Clock::now();
+  split->prepare += ms(t0, t1);
+  split->reference += ms(t1, t2);
+  split->current += ms(t2, t3);
+  split->registration += ms(t3, t4);
   if (r.status == localizer::RegistrationStatus::kFailed) return std::nullopt;
   return r.T_cur_ref;
 }
@@ -114,7 +130,7 @@ int RunBenchPeers(int argc, char** argv) {
   CLI::App app{"Relative poses of frame pairs (i, i+gap) of a pinhole RGB-D run by spheremap and by its peers\n"
                "(OpenCV RgbdOdometry, Open3D RGB-D odometry; each with its defaults, one core, same pairs)."};
   app.name("spheremap bench-peers");
-  std::string input, gt_path;
+  std::string input, gt_path, only;
   int gap = 1, max_pairs = 0, fragment = 0;
   bool json = false, verbose = false, quiet = false;
   app.add_option("--input", input, "run directory (TUM layout)")->required();
@@ -123,6 +139,7 @@ int RunBenchPeers(int argc, char** argv) {
   app.add_option("--max-pairs", max_pairs, "stop after this many pairs (0 = all)");
   app.add_option("--fragment-size", fragment,
                  "skip pairs that cross a multiple of N frames (livingroom1_micro's reference is wrong there: 100)");
+  app.add_option("--only", only, "run this method alone (spheremap, opencv_rgbd_odometry, open3d_rgbd_odometry)");
   app.add_flag("--json", json, "print a JSON array on stdout");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
@@ -154,8 +171,11 @@ int RunBenchPeers(int argc, char** argv) {
     double ms = 0;
   };
   std::vector<Entry> methods;
-  auto add = [&](const char* name, Method m) { methods.push_back(Entry{name, std::move(m), {}, {}, 0, 0.0}); };
-  add("spheremap", [&](const Frame& a, const Frame& b) { return Spheremap(cam, a, b); });
+  auto add = [&](const char* name, Method m) {
+    if (only.empty() || only == name) methods.push_back(Entry{name, std::move(m), {}, {}, 0, 0.0});
+  };
+  Split split;
+  add("spheremap", [&](const Frame& a, const Frame& b) { return Spheremap(cam, a, b, &split); });
 #if SPHEREMAP_HAVE_OPENCV_RGBD
   add("opencv_rgbd_odometry", [&](const Frame& a, const Frame& b) { return OpenCvRgbd(cam, a, b); });
 #else
@@ -167,6 +187,7 @@ int RunBenchPeers(int argc, char** argv) {
 #else
   spdlog::warn("bench-peers: SKIPPED Open3D (libopen3d-dev was not found at build time: scripts/install-deps.sh --peers)");
 #endif
+  if (methods.empty()) return Fail(absl::InvalidArgumentError("--only " + only + ": no such method in this build"), "bench-peers");
   auto load = [&](size_t i) -> Result<Frame> {
     Frame f;
     SM_ASSIGN_OR_RETURN(f.rgb, localizer::LoadRgb(run->frames[i].rgb));
@@ -209,6 +230,10 @@ int RunBenchPeers(int argc, char** argv) {
     out.push_back({{"method", e.name}, {"pairs", pairs}, {"gap", gap}, {"rpe_trans_median_m", t.median},
                    {"rpe_trans_rmse_m", t.rmse}, {"rpe_rot_median_deg", r.median}, {"rpe_rot_rmse_deg", r.rmse},
                    {"failures", e.failures}, {"ms_per_pair", e.ms / pairs}});
+    if (e.name == "spheremap") {
+      out.back()["split_ms_per_pair"] = {{"prepare_reference", split.prepare / pairs}, {"reference_points", split.reference / pairs},
+                                         {"current_pyramid", split.current / pairs}, {"registration", split.registration / pairs}};
+    }
     spdlog::info("{:>22}: median {:.2f} mm, rmse {:.2f} mm, {:.3f} deg, {} failures, {:.1f} ms per pair", e.name,
                  t.median * 1e3, t.rmse * 1e3, r.median, e.failures, e.ms / pairs);
   }
