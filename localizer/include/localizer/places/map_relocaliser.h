@@ -42,7 +42,9 @@ struct MapRelocaliseOptions {
   // from the wrong place: above `max_ambiguity` the pose is not reported. Defaults 0.9, 5 m.
   double max_ambiguity = 0.9;
   double other_place_m = 5.0;
-  // A pose farther than this from its sphere slid away from what was verified. Default 4 m.
+  // A pose farther than this from every candidate sphere slid away from what was verified.
+  // Default 4 m. (Measured from the best candidate's sphere alone, two right poses of the
+  // 1,022-sphere city, 5 mm off with MAD 2, were refused: they had refined onto a neighbour.)
   double max_distance_from_sphere = 4.0;
   size_t max_cached_spheres = 256;  // decoded candidate spheres kept between queries
   // Camera positions around a candidate sphere (its frame: x right, y down, z forward) from which
