@@ -34,6 +34,20 @@ ImageU8 Texture(int w, int h, int c, uint32_t seed) {
   return img;
 }
 
+// A noise-matched decode: unknown depth stays unknown, every other pixel within the blob's stated
+// bound, i.e. |1/d - 1/d'| <= step / 2.
+void ExpectWithinInverseBound(const ImageF& d, const ImageF& back, const BlobHeader& h) {
+  ASSERT_EQ(back.data.size(), d.data.size());
+  for (size_t i = 0; i < d.data.size(); ++i) {
+    if (d.data[i] == 0) {
+      ASSERT_EQ(back.data[i], 0) << i;
+      continue;
+    }
+    ASSERT_LE(std::abs(back.data[i] - d.data[i]), DepthErrorBound(h, d.data[i]) * 1.0001 + 1e-6) << d.data[i];
+    ASSERT_LE(std::abs(1.0 / back.data[i] - 1.0 / d.data[i]), h.param / 2 * 1.0001) << d.data[i];
+  }
+}
+
 class DepthLossless : public ::testing::TestWithParam<Predictor> {};
 
 TEST_P(DepthLossless, RoundTripIsExactAtMillimetres) {
@@ -72,14 +86,7 @@ TEST(DepthCodec, InverseDepthStaysWithinItsStatedBound) {
   ASSERT_OK_AND_ASSIGN(BlobHeader h, InspectBlob(blob));
   EXPECT_EQ(h.param, 2e-4);
   ASSERT_OK_AND_ASSIGN(ImageF back, DecodeDepth(blob));
-  for (size_t i = 0; i < d.data.size(); ++i) {
-    if (d.data[i] == 0) {
-      EXPECT_EQ(back.data[i], 0);
-      continue;
-    }
-    EXPECT_LE(std::abs(back.data[i] - d.data[i]), DepthErrorBound(h, d.data[i]) * 1.0001 + 1e-6) << d.data[i];
-    EXPECT_LE(std::abs(1.0 / back.data[i] - 1.0 / d.data[i]), 1e-4 * 1.0001);
-  }
+  ExpectWithinInverseBound(d, back, h);
 }
 
 // Depth of a disparity-based sensor (stereo or structured light, like open3d_rgbd): range
@@ -123,13 +130,7 @@ TEST(DepthCodec, PaletteOfFewDistinctValuesIsExactAndSmaller) {
   ASSERT_OK_AND_ASSIGN(std::string blob, EncodeDepth(d, o));
   ASSERT_OK_AND_ASSIGN(BlobHeader h, InspectBlob(blob));
   ASSERT_OK_AND_ASSIGN(ImageF back, DecodeDepth(blob));
-  for (size_t i = 0; i < d.data.size(); ++i) {
-    if (d.data[i] == 0) {
-      ASSERT_EQ(back.data[i], 0);
-      continue;
-    }
-    ASSERT_LE(std::abs(back.data[i] - d.data[i]), DepthErrorBound(h, d.data[i]) * 1.0001 + 1e-6) << d.data[i];
-  }
+  ExpectWithinInverseBound(d, back, h);
 }
 
 TEST(DepthCodec, PaletteIndexBeyondThePaletteIsDataLoss) {
