@@ -185,6 +185,9 @@ Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& dept
                                       std::to_string(camera.width) + "x" + std::to_string(camera.height) + ")");
   }
   if (o.levels < 1 || o.levels > 8) return absl::InvalidArgumentError("PrepareReference: levels must be in 1..8");
+  if (!(o.depth_edge_tolerance >= 0) || !std::isfinite(o.depth_edge_tolerance)) {
+    return absl::InvalidArgumentError("PrepareReference: depth_edge_tolerance must be a finite value >= 0");
+  }
   if ((camera.width >> (o.levels - 1)) < 8 || (camera.height >> (o.levels - 1)) < 4) {
     return absl::InvalidArgumentError("PrepareReference: too many levels for the image size");
   }

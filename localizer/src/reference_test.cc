@@ -1,5 +1,6 @@
 #include "localizer/reference.h"
 
+#include <cmath>
 #include <random>
 
 #include <Eigen/Eigenvalues>
@@ -110,6 +111,10 @@ TEST(Saliency, DepthEdgesAreLeftOutOnlyWhenAsked) {
   o.depth_edge_tolerance = 0;
   ASSERT_OK_AND_ASSIGN(PreparedSphere q, PrepareReference(grey, depth, cam, o));
   EXPECT_EQ(q.levels[1].saliency.size(), p.levels[1].saliency.size());
+  for (double bad : {-0.1, std::nan(""), HUGE_VAL}) {
+    o.depth_edge_tolerance = bad;
+    EXPECT_THAT(PrepareReference(grey, depth, cam, o), ::spheremap::testing::StatusIs(absl::StatusCode::kInvalidArgument, "depth_edge_tolerance"));
+  }
 }
 
 TEST(Reference, PrepareAndEncodeRoundTripThroughTheStore) {
