@@ -10,7 +10,7 @@
 // 192 in an open3d_rgbd frame), so a jump of one step is a residual of one in the index of the
 // sorted distinct values and a large one in millimetres. The encoder tries it when a sample of the
 // image has few distinct values and keeps whichever is smaller.
-// The decoder is one pass over the planes a row at a time (measured in PERFORMANCE.md).
+// The decoder works a row at a time in vectorised passes (measured in PERFORMANCE.md).
 
 #include <algorithm>
 #include <cmath>
@@ -299,7 +299,6 @@ struct RowDecoder {
   const uint8_t* hi;
   const uint8_t* exc;
   uint32_t n_exc;
-  uint32_t escape;
   int w, h;
   float scale, inv_step;
   float* out;
@@ -314,6 +313,7 @@ struct RowDecoder {
   bool Residuals(const uint8_t* l, const uint8_t* hh, uint32_t* res) {
     WidenResiduals<Planes>(l, hh, w, res);
     // An escape has every byte 0xFF: look for its low byte, then check the high one.
+    static_assert(kEscape8 == 0xFF && kEscape == 0xFFFF, "the escape scan looks for 0xFF bytes");
     bool ok = true;
     const uint8_t* p = l;
     const uint8_t* const end = l + w;
@@ -326,8 +326,7 @@ struct RowDecoder {
         res[x] = 0;
         continue;
       }
-      const uint8_t* e = exc + 4 * size_t(next_exc++);
-      res[x] = uint32_t(UnZigZag(uint32_t(e[0]) | (uint32_t(e[1]) << 8) | (uint32_t(e[2]) << 16) | (uint32_t(e[3]) << 24)));
+      res[x] = uint32_t(UnZigZag(LoadU32(exc + 4 * size_t(next_exc++))));
     }
     return ok;
   }
@@ -406,12 +405,12 @@ Status DecodeDepthInto(std::string_view blob, ImageF* out_ptr) {
     return absl::DataLossError("DecodeDepth: bad payload");
   }
   const int planes = layout == kLayoutU8Exceptions ? 1 : 2;
-  const uint32_t escape = layout == kLayoutU8Exceptions ? kEscape8 : kEscape;
   const bool inverse = h.codec == Codec::kDepthInverse;
   if (inverse && !(h.param > 0)) return absl::DataLossError("DecodeDepth: bad inverse step");
   const size_t raw_size = planes * n + 4 * size_t(n_exc) + 4 * size_t(palette_size);
   // Scratch kept per thread: a decode thread reuses it instead of faulting in fresh pages.
   thread_local std::vector<uint8_t> scratch;
+  thread_local std::vector<uint32_t> palette;
   thread_local std::vector<float> lut;
   if (scratch.size() < raw_size) scratch.resize(raw_size);
   SM_RETURN_IF_ERROR(ZstdDecompressInto(payload.substr(has_palette ? 10 : 6), reinterpret_cast<char*>(scratch.data()), raw_size));
@@ -421,12 +420,17 @@ Status DecodeDepthInto(std::string_view blob, ImageF* out_ptr) {
   const float scale = 0.001f;
   const float inv_step = static_cast<float>(1.0 / h.param);
   if (has_palette) {
-    lut.resize(palette_size);
+    // The palette's values from their deltas, then their metres through the same conversion as
+    // the plain layout's (so both layouts decode to the same floats).
+    palette.resize(palette_size);
     const uint8_t* p = exc + 4 * size_t(n_exc);
     uint32_t v = 0;
-    for (uint32_t i = 0; i < palette_size; ++i, p += 4) {
-      v += uint32_t(p[0]) | (uint32_t(p[1]) << 8) | (uint32_t(p[2]) << 16) | (uint32_t(p[3]) << 24);
-      lut[i] = inverse ? (v == 0 ? 0.f : inv_step / static_cast<float>(v)) : static_cast<float>(v) * scale;
+    for (uint32_t i = 0; i < palette_size; ++i, p += 4) palette[i] = v += LoadU32(p);
+    lut.resize(palette_size);
+    if (inverse) {
+      ToMetres<true>(palette.data(), int(palette_size), scale, inv_step, lut.data());
+    } else {
+      ToMetres<false>(palette.data(), int(palette_size), scale, inv_step, lut.data());
     }
   }
   const int w = h.width, hh = h.height;
@@ -434,11 +438,10 @@ Status DecodeDepthInto(std::string_view blob, ImageF* out_ptr) {
   out.height = hh;
   out.channels = 1;
   out.data.resize(n);  // keeps the capacity of a reused image: no fresh pages per frame
-  RowDecoder d{lo, hi, exc, n_exc, escape, w, hh, scale, inv_step, out.data.data(), has_palette ? lut.data() : nullptr,
+  RowDecoder d{lo, hi, exc, n_exc, w, hh, scale, inv_step, out.data.data(), has_palette ? lut.data() : nullptr,
                palette_size, 0, true, {}};
   bool exceptions_ok;
-  // One specialised loop per (planes, predictor, codec): no per-pixel branch on them, and the
-  // float conversion fused into the prediction pass.
+  // One specialised loop per (planes, predictor, codec): no per-row branch on them.
   if (planes == 1) {
     exceptions_ok = predictor == 0   ? (inverse ? d.Run<1, 0, true>() : d.Run<1, 0, false>())
                     : predictor == 1 ? (inverse ? d.Run<1, 1, true>() : d.Run<1, 1, false>())

@@ -14,6 +14,7 @@
 #include "localizer/synth/world.h"
 #include "mapstore/codec.h"
 #include "mapstore/map_store.h"
+#include "shared_data.h"
 
 namespace spheremap {
 namespace {
@@ -42,8 +43,8 @@ void BM_DepthEncode(benchmark::State& state) {
 }
 BENCHMARK(BM_DepthEncode)->Unit(benchmark::kMillisecond);
 
-void BM_Png16Decode(benchmark::State& state) {
-  const ImageF& d = Sphere().depth;
+// `d` (metres) as PNG-16 of millimetres at compression 9 (values beyond 65.535 m: unknown).
+std::vector<uint8_t> Png16(const ImageF& d) {
   cv::Mat m(d.height, d.width, CV_16UC1);
   for (int y = 0; y < d.height; ++y)
     for (int x = 0; x < d.width; ++x) {
@@ -52,6 +53,11 @@ void BM_Png16Decode(benchmark::State& state) {
     }
   std::vector<uint8_t> buf;
   cv::imencode(".png", m, buf, {cv::IMWRITE_PNG_COMPRESSION, 9});
+  return buf;
+}
+
+void BM_Png16Decode(benchmark::State& state) {
+  const std::vector<uint8_t> buf = Png16(Sphere().depth);
   for (auto _ : state) benchmark::DoNotOptimize(cv::imdecode(buf, cv::IMREAD_UNCHANGED));
   state.counters["bytes"] = double(buf.size());
 }
@@ -74,60 +80,45 @@ BENCHMARK(BM_ImageDecode)
     ->Args({int(mapstore::Codec::kImagePng), 1})
     ->Unit(benchmark::kMillisecond);
 
-// First depth image of a pinhole run of ../shared/data (SPHEREMAP_SHARED_DATA overrides the
-// root), in metres; empty when the data is not on this machine.
-ImageF RealDepth(const std::string& run) {
-  std::vector<std::filesystem::path> roots;
-  if (const char* env = std::getenv("SPHEREMAP_SHARED_DATA")) roots.emplace_back(env);
-  roots.emplace_back("../shared/data");
-  roots.emplace_back("../../shared/data");
-  roots.emplace_back("../../../shared/data");
-  for (const auto& r : roots) {
-    const cv::Mat m = cv::imread((r / run / "depth" / "00000.png").string(), cv::IMREAD_UNCHANGED);
-    if (m.empty() || m.type() != CV_16UC1) continue;
-    ImageF d(m.cols, m.rows, 1);
-    for (int y = 0; y < m.rows; ++y)
-      for (int x = 0; x < m.cols; ++x) d.data[size_t(y) * m.cols + x] = m.at<uint16_t>(y, x) / 1000.f;
-    return d;
-  }
-  return {};
-}
-
 const char* kRealRuns[] = {"livingroom1_micro", "open3d_rgbd"};
 
-// Lossless depth of the real 640x480 runs into a reused image (what a decode thread does), and
-// PNG-16 of the same depth into a reused cv::Mat: the ratio is issue 2's "decoding >= 5x faster".
-void BM_RealDepthDecode(benchmark::State& state) {
-  const ImageF depth = RealDepth(kRealRuns[state.range(0)]);
-  if (depth.data.empty()) {
-    state.SkipWithError((std::string("SKIPPED: ../shared/data/") + kRealRuns[state.range(0)] + " is not present").c_str());
-    return;
+// First depth image of a real 640x480 run, in metres; false (the benchmark skipped, saying so)
+// when the data is not on this machine.
+bool RealDepth(benchmark::State& state, ImageF* depth) {
+  const std::string run = kRealRuns[state.range(0)];
+  const std::filesystem::path dir = testing::SharedDataDir(run);
+  Result<ImageF> d = dir.empty() ? absl::NotFoundError("absent") : localizer::LoadDepth(dir / "depth" / "00000.png", 1000.0);
+  if (!d.ok()) {
+    state.SkipWithError(("SKIPPED: ../shared/data/" + run + " is not present").c_str());
+    return false;
   }
+  *depth = std::move(*d);
+  state.SetLabel(run);
+  return true;
+}
+
+// Lossless depth of the real runs into a reused image (what a decode thread does), and PNG-16 of
+// the same depth into a reused cv::Mat: the ratio is issue 2's "decoding >= 5x faster".
+void BM_RealDepthDecode(benchmark::State& state) {
+  ImageF depth;
+  if (!RealDepth(state, &depth)) return;
   mapstore::DepthCodecOptions o;
   o.palette = state.range(1) != 0;
   const std::string blob = *mapstore::EncodeDepth(depth, o);
   ImageF out;
   for (auto _ : state) benchmark::DoNotOptimize(mapstore::DecodeDepthInto(blob, &out));
   state.counters["bytes"] = double(blob.size());
-  state.SetLabel(std::string(kRealRuns[state.range(0)]) + (o.palette ? "" : ", no palette"));
+  if (!o.palette) state.SetLabel(std::string(kRealRuns[state.range(0)]) + ", no palette");
 }
 BENCHMARK(BM_RealDepthDecode)->Args({0, 1})->Args({1, 1})->Args({1, 0})->Unit(benchmark::kMicrosecond);
 
 void BM_RealDepthPng16Decode(benchmark::State& state) {
-  const ImageF depth = RealDepth(kRealRuns[state.range(0)]);
-  if (depth.data.empty()) {
-    state.SkipWithError((std::string("SKIPPED: ../shared/data/") + kRealRuns[state.range(0)] + " is not present").c_str());
-    return;
-  }
-  cv::Mat m(depth.height, depth.width, CV_16UC1);
-  for (int y = 0; y < depth.height; ++y)
-    for (int x = 0; x < depth.width; ++x) m.at<uint16_t>(y, x) = uint16_t(std::lround(depth.at(x, y) * 1000.0));
-  std::vector<uint8_t> buf;
-  cv::imencode(".png", m, buf, {cv::IMWRITE_PNG_COMPRESSION, 9});
+  ImageF depth;
+  if (!RealDepth(state, &depth)) return;
+  const std::vector<uint8_t> buf = Png16(depth);
   cv::Mat dst;
   for (auto _ : state) cv::imdecode(buf, cv::IMREAD_UNCHANGED, &dst);
   state.counters["bytes"] = double(buf.size());
-  state.SetLabel(kRealRuns[state.range(0)]);
 }
 BENCHMARK(BM_RealDepthPng16Decode)->Arg(0)->Arg(1)->Unit(benchmark::kMicrosecond);
 

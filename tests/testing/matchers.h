@@ -9,6 +9,7 @@
 #include <string>
 
 #include "mapstore/status.h"
+#include "shared_data.h"
 
 namespace spheremap::testing {
 
@@ -50,9 +51,6 @@ class TempDir {
  private:
   std::filesystem::path path_;
 };
-
-// ../shared/data/<name> when present (SPHEREMAP_SHARED_DATA overrides the root), else empty.
-std::filesystem::path SharedDataDir(const std::string& name);
 
 // Skips the current test, saying so, when a shared data folder is absent.
 #define SKIP_WITHOUT_SHARED_DATA(dir, name)                                                        \

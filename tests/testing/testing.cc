@@ -15,16 +15,4 @@ TempDir::~TempDir() {
   std::filesystem::remove_all(path_, ec);
 }
 
-std::filesystem::path SharedDataDir(const std::string& name) {
-  std::vector<std::filesystem::path> roots;
-  if (const char* env = std::getenv("SPHEREMAP_SHARED_DATA")) roots.emplace_back(env);
-  roots.emplace_back("../shared/data");
-  roots.emplace_back("../../shared/data");
-  for (const auto& r : roots) {
-    std::error_code ec;
-    if (std::filesystem::is_directory(r / name, ec)) return std::filesystem::canonical(r / name);
-  }
-  return {};
-}
-
 }  // namespace spheremap::testing

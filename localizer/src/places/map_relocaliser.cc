@@ -121,7 +121,9 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
   // How far the pose is from the mapped places verified: the nearest candidate sphere (a pose
   // that refined onto a neighbour of its sphere is still among what place recognition proposed).
   double slide = std::numeric_limits<double>::infinity();
-  for (const Cached* c : refs) slide = std::min(slide, (out->T_world_camera.translation() - c->T_world_sphere.translation()).norm());
+  for (const Cached* c : refs) {
+    slide = std::min(slide, (out->T_world_camera.translation() - c->T_world_sphere.translation()).norm());
+  }
   if (!r.ok()) {
     out->message = std::string("the best candidate's registration ") + RegistrationStatusName(r.registration.status);
   } else if (r.registration.inlier_ratio < o.min_inlier_ratio || r.registration.num_valid < o.min_valid_points) {
