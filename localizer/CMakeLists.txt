@@ -13,6 +13,9 @@ spheremap_add_library(NAME places
 
 # The one file built for AVX2 + FMA; its functions run only after a CPU check (registration_kernels.h).
 set_source_files_properties(src/registration_kernels_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
+# The saliency order's per-row key loops compare floats that may be NaN (unknown depth): without
+# this GCC keeps them scalar in case a comparison traps (nothing here reads FP exception flags).
+set_source_files_properties(src/reference.cc PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")
 
 spheremap_add_test(NAME localizer/se3_test SRCS src/se3_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/camera_test SRCS src/camera_test.cc LINK spheremap::localizer)

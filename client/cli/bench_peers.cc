@@ -51,15 +51,15 @@ struct Split {
   double prepare = 0, reference = 0, current = 0, registration = 0;
 };
 
-std::optional<SE3d> Spheremap(const CameraModel& cam, const Frame& src, const Frame& dst, Split* split) {
+std::optional<SE3d> Spheremap(const CameraModel& cam, size_t points, const Frame& src, const Frame& dst, Split* split) {
   using Clock = std::chrono::steady_clock;
   auto ms = [](Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); };
   localizer::ReferenceOptions ro;
   ro.keep_rgb = false;
   ro.salient_points = 0;
-  ro.max_salient = 40000;
+  ro.max_salient = {points, points / 4, points / 16};  // as OdometryOptions
   localizer::RegistrationOptions o;
-  o.max_points = {40000};
+  o.max_points = ro.max_salient;
   const auto t0 = Clock::now();
   auto prepared = localizer::PrepareReference(src.rgb, src.depth, cam, ro);
   if (!prepared.ok()) return std::nullopt;
@@ -132,6 +132,7 @@ int RunBenchPeers(int argc, char** argv) {
   app.name("spheremap bench-peers");
   std::string input, gt_path, only;
   int gap = 1, max_pairs = 0, fragment = 0;
+  size_t points = 40000;
   bool json = false, verbose = false, quiet = false;
   app.add_option("--input", input, "run directory (TUM layout)")->required();
   app.add_option("--gap", gap, "frame gap of the pairs")->capture_default_str();
@@ -139,6 +140,9 @@ int RunBenchPeers(int argc, char** argv) {
   app.add_option("--max-pairs", max_pairs, "stop after this many pairs (0 = all)");
   app.add_option("--fragment-size", fragment,
                  "skip pairs that cross a multiple of N frames (livingroom1_micro's reference is wrong there: 100)");
+  app.add_option("--points", points, "spheremap's salient points at full resolution (a quarter per coarser level)")
+      ->capture_default_str()
+      ->check(CLI::Range(size_t(200), size_t(1) << 22));
   app.add_option("--only", only, "run this method alone (spheremap, opencv_rgbd_odometry, open3d_rgbd_odometry)");
   app.add_flag("--json", json, "print a JSON array on stdout");
   app.add_flag("-v,--verbose", verbose);
@@ -175,7 +179,7 @@ int RunBenchPeers(int argc, char** argv) {
     if (only.empty() || only == name) methods.push_back(Entry{name, std::move(m), {}, {}, 0, 0.0});
   };
   Split split;
-  add("spheremap", [&](const Frame& a, const Frame& b) { return Spheremap(cam, a, b, &split); });
+  add("spheremap", [&](const Frame& a, const Frame& b) { return Spheremap(cam, points, a, b, &split); });
 #if SPHEREMAP_HAVE_OPENCV_RGBD
   add("opencv_rgbd_odometry", [&](const Frame& a, const Frame& b) { return OpenCvRgbd(cam, a, b); });
 #else

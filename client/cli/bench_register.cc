@@ -47,7 +47,7 @@ int RunBenchRegister(int argc, char** argv) {
   localizer::ReferenceOptions ro;
   // The sphere keeps a long saliency order, so that the pinhole's view (a sixth of the sphere)
   // still holds `points` salient pixels to choose from.
-  ro.max_salient = candidates > 0 ? candidates : size_t(points) * 8;
+  ro.max_salient = {candidates > 0 ? candidates : size_t(points) * 8};
   ro.salient_points = 0;
   auto prepared = localizer::PrepareReference(rs.rgb, rs.depth, sphere, ro);
   if (!prepared.ok()) return Fail(prepared.status(), "bench-register");

@@ -25,7 +25,7 @@ int RunBuildGt(int argc, char** argv) {
   app.add_option("--name", name, "map name (default: the file stem)");
   app.add_option("--tile-size", tile_size, "tile size (m)")->capture_default_str();
   app.add_option("--levels", o.reference.levels, "pyramid levels")->capture_default_str();
-  app.add_option("--max-salient", o.reference.max_salient, "saliency order length per level")->capture_default_str();
+  app.add_option("--max-salient", o.reference.max_salient, "saliency order length per level, finest first (the last repeats)")->capture_default_str();
   app.add_option("--salient-points", o.reference.salient_points, "size of the salient-only level")->capture_default_str();
   app.add_option("--stride", o.stride, "use every N-th frame")->capture_default_str();
   app.add_option("--min-spacing", o.min_spacing, "skip frames closer than this to the last sphere (m)")->capture_default_str();

@@ -64,7 +64,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
   localizer::ReferenceOptions last_options;
   last_options.levels = o.levels;
   last_options.salient_points = 0;
-  last_options.max_salient = o.odometry_points;
+  last_options.max_salient = {o.odometry_points};
   last_options.keep_rgb = false;
   LocalizeSummary summary;
   double prev_stamp = run.frames[0].stamp;

@@ -1,9 +1,14 @@
 #include "localizer/reference.h"
 
 #include <algorithm>
+#include <array>
 #include <cstring>
 #include <cmath>
 #include <numeric>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "localizer/camera.h"
 #include "localizer/run_io.h"
@@ -69,104 +74,262 @@ ImageF DownsampleDepth(const ImageF& d) {
   return out;
 }
 
+namespace {
+
+// The ranking key of |J| >= 0: the top 16 bits of the float (sign, exponent and 7 mantissa bits),
+// which order like the values, within buckets of under 1% of the value; at least 1, since 0 marks
+// a pixel that is not a candidate. Keys are below 0x8000 (positive floats), so signed 16-bit
+// comparisons order them.
+inline uint16_t Key(float v) {
+  uint32_t bits;
+  std::memcpy(&bits, &v, 4);
+  const uint16_t k = static_cast<uint16_t>(bits >> 16);
+  return k | uint16_t(k == 0);
+}
+
+// One row's keys, k0..k5 = Key(|J_0..5|) or 0 where the pixel is not a candidate (no depth or no
+// gradient); returns the candidates. dI/dxi for the right-perturbed reference point
+// P -> exp(xi) P, dP/dxi = [I | -hat(P)]: J = [gP, P x gP] with gP = [gu gv] d(u, v)/dP.
+// Branch-free, so that the loop vectorises. Pinhole: P = z ((x - cx) / fx, (y - cy) / fy, 1),
+// du/dP = fx / z (1, 0, -X / z), dv/dP = fy / z (0, 1, -Y / z); ny = (y - cy) / fy.
+int PinholeRowKeys(int w, const float* __restrict depth, const float* __restrict gu, const float* __restrict gv, float ny,
+                   float fx, float fy, float cx, float ifx, uint16_t* __restrict k0, uint16_t* __restrict k1,
+                   uint16_t* __restrict k2, uint16_t* __restrict k3, uint16_t* __restrict k4, uint16_t* __restrict k5) {
+  int count = 0;
+  for (int x = 0; x < w; ++x) {
+    const float z = depth[x];
+    const int valid = int(z > 0) & (int(gu[x] != 0) | int(gv[x] != 0));
+    const float zz = valid ? z : 1.f, iz = 1.f / zz;
+    const float X = (float(x) - cx) * ifx * zz, Y = ny * zz;
+    const float a = gu[x] * fx * iz, b = gv[x] * fy * iz, c = -(a * X + b * Y) * iz;
+    const uint16_t on = uint16_t(-valid);
+    k0[x] = Key(std::abs(a)) & on;
+    k1[x] = Key(std::abs(b)) & on;
+    k2[x] = Key(std::abs(c)) & on;
+    k3[x] = Key(std::abs(Y * c - zz * b)) & on;
+    k4[x] = Key(std::abs(zz * a - X * c)) & on;
+    k5[x] = Key(std::abs(X * b - Y * a)) & on;
+    count += valid;
+  }
+  return count;
+}
+
+// The same for a sphere row: P = d (cos(lat) sin(lon), -sin(lat), cos(lat) cos(lon)) (d = the
+// range), the equirectangular ProjectionJacobian at P written in the ray's angles.
+int SphereRowKeys(int w, const float* __restrict depth, const float* __restrict gu, const float* __restrict gv, float sl,
+                  float cl, const float* __restrict sn, const float* __restrict cs, float su, float sv,
+                  uint16_t* __restrict k0, uint16_t* __restrict k1, uint16_t* __restrict k2, uint16_t* __restrict k3,
+                  uint16_t* __restrict k4, uint16_t* __restrict k5) {
+  const float icl = 1.f / cl;
+  int count = 0;
+  for (int x = 0; x < w; ++x) {
+    const float z = depth[x];
+    const int valid = int(z * cl >= 1e-6f) & (int(gu[x] != 0) | int(gv[x] != 0));
+    const float zz = valid ? z : 1.f, iz = 1.f / zz;
+    const float X = zz * cl * sn[x], Y = -zz * sl, Z = zz * cl * cs[x];
+    const float a0 = gu[x] * su * icl, b0 = gv[x] * sv;
+    const float a = (a0 * cs[x] + b0 * sl * sn[x]) * iz, b = b0 * cl * iz, c = (b0 * sl * cs[x] - a0 * sn[x]) * iz;
+    const uint16_t on = uint16_t(-valid);
+    k0[x] = Key(std::abs(a)) & on;
+    k1[x] = Key(std::abs(b)) & on;
+    k2[x] = Key(std::abs(c)) & on;
+    k3[x] = Key(std::abs(Y * c - Z * b)) & on;
+    k4[x] = Key(std::abs(Z * a - X * c)) & on;
+    k5[x] = Key(std::abs(X * b - Y * a)) & on;
+    count += valid;
+  }
+  return count;
+}
+
+// A counting sort over 4,096 buckets below the DoF's largest key (32 octaves; smaller values tie).
+constexpr uint32_t kBuckets = 4096;
+
+// Per-thread scratch of SaliencyOrder, grown to the largest level seen and then reused: fresh
+// buffers of a 640x480 level (8 MB) cost more in page faults than the ranking itself.
+struct SaliencyScratch {
+  std::array<std::vector<uint16_t>, 6> key;  // pixel -> Key(|J_k|), 0 if not a candidate
+  std::vector<uint32_t> start;               // bucket offsets
+  std::vector<uint32_t> selected;            // the pixels a DoF's sort runs over
+  std::array<std::vector<uint32_t>, 6> ranked;
+  std::vector<uint8_t> taken;
+  std::vector<float> sin_lon, cos_lon, sin_lat, cos_lat;
+  std::vector<float> gu, gv;  // one row's gradients
+};
+
+SaliencyScratch& Scratch() {
+  thread_local SaliencyScratch s;
+  return s;
+}
+
+template <typename V>
+void Grow(V& v, size_t n) {
+  if (v.size() < n) v.resize(n);
+}
+
+// Appends to `out` the indices i < n with key[i] >= threshold (>= 1), in increasing order;
+// returns how many. Most keys are below the threshold: 16 at a time are tested and skipped.
+size_t SelectAtLeast(const uint16_t* key, size_t n, uint16_t threshold, uint32_t* out) {
+  size_t m = 0, i = 0;
+#if defined(__SSE2__)
+  const __m128i t = _mm_set1_epi16(int16_t(threshold - 1));
+  for (; i + 16 <= n; i += 16) {
+    const __m128i a = _mm_cmpgt_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(key + i)), t);
+    const __m128i b = _mm_cmpgt_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(key + i + 8)), t);
+    uint32_t mask = uint32_t(_mm_movemask_epi8(_mm_packs_epi16(a, b)));
+    for (; mask; mask &= mask - 1) out[m++] = uint32_t(i) + uint32_t(__builtin_ctz(mask));
+  }
+#endif
+  for (; i < n; ++i) {
+    out[m] = uint32_t(i);
+    m += key[i] >= threshold;
+  }
+  return m;
+}
+
+}  // namespace
+
 std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const CameraModel& cam, size_t max_count,
                                     double depth_edge_tolerance) {
   const int w = I.width, h = I.height;
   const float edge_tol = float(depth_edge_tolerance);
   const bool wrap = cam.kind == CameraKind::kEquirectangular;
-  // |J_k| for each candidate pixel, k = 0..5 (structure of arrays).
-  std::vector<uint32_t> idx;
-  std::vector<float> jac[6];
-  idx.reserve(I.pixels());
-  for (auto& j : jac) j.reserve(I.pixels());
-  // dI/dxi for the right-perturbed reference point P -> exp(xi) P, dP/dxi = [I | -hat(P)]:
-  // J = [gP, P x gP] with gP = [gu gv] d(u, v)/dP.
-  auto push = [&](int x, int y, float gpx, float gpy, float gpz, float X, float Y, float Z) {
-    idx.push_back(uint32_t(y) * w + x);
-    jac[0].push_back(std::abs(gpx));
-    jac[1].push_back(std::abs(gpy));
-    jac[2].push_back(std::abs(gpz));
-    jac[3].push_back(std::abs(Y * gpz - Z * gpy));
-    jac[4].push_back(std::abs(Z * gpx - X * gpz));
-    jac[5].push_back(std::abs(X * gpy - Y * gpx));
-  };
-  const float fx = float(cam.fx), fy = float(cam.fy), cx = float(cam.cx), cy = float(cam.cy);
+  SaliencyScratch& s = Scratch();
+  const size_t npix = I.pixels();
+  for (auto& k : s.key) Grow(k, npix);
+  uint16_t* key[6];
+  for (int k = 0; k < 6; ++k) key[k] = s.key[k].data();
+  if (wrap) {
+    // The ray's sines and cosines per column and row, as CameraModel::Ray computes them.
+    Grow(s.sin_lon, size_t(w));
+    Grow(s.cos_lon, size_t(w));
+    Grow(s.sin_lat, size_t(h));
+    Grow(s.cos_lat, size_t(h));
+    for (int u = 0; u < w; ++u) {
+      const double lon = 2.0 * M_PI * (u + 0.5) / w - M_PI;
+      s.sin_lon[u] = float(std::sin(lon));
+      s.cos_lon[u] = float(std::cos(lon));
+    }
+    for (int v = 0; v < h; ++v) {
+      const double lat = M_PI / 2.0 - M_PI * (v + 0.5) / h;
+      s.sin_lat[v] = float(std::sin(lat));
+      s.cos_lat[v] = float(std::cos(lat));
+    }
+  }
+  // |J_k| for each candidate pixel, k = 0..5, as ranking keys (0: not a candidate), a row at a
+  // time: gradients, then every pixel's keys. The first and last rows have no vertical gradient.
+  Grow(s.gu, size_t(w));
+  Grow(s.gv, size_t(w));
+  float* gu = s.gu.data();
+  float* gv = s.gv.data();
+  for (int k = 0; k < 6; ++k) {
+    std::fill(key[k], key[k] + w, uint16_t(0));
+    std::fill(key[k] + size_t(h - 1) * w, key[k] + npix, uint16_t(0));
+  }
+  size_t n = 0;  // candidates
+  const float fx = float(cam.fx), fy = float(cam.fy), ifx = 1.f / fx, ify = 1.f / fy;
+  const float cx = float(cam.cx), cy = float(cam.cy);
+  const float su = float(w / (2 * M_PI)), sv = float(h / M_PI);
   for (int y = 1; y < h - 1; ++y) {
     const uint8_t* row = &I.data[size_t(y) * w];
     const uint8_t* up = row - w;
     const uint8_t* dn = row + w;
     const float* drow = &D.data[size_t(y) * w];
-    for (int x = 0; x < w; ++x) {
-      if (!wrap && (x == 0 || x == w - 1)) continue;
-      const float z = drow[x];
-      if (!(z > 0)) continue;
-      const int xl = x == 0 ? w - 1 : x - 1, xr = x == w - 1 ? 0 : x + 1;
-      if (edge_tol > 0) {
-        // An occlusion boundary: the gradient mixes two surfaces and changes with the viewpoint.
-        // A slanted plane has a near-zero second difference of depth; a depth step does not.
-        const float zl = drow[xl], zr = drow[xr], zu = drow[x - w], zd = drow[x + w], tol = edge_tol * z;
+    for (int x = 1; x < w - 1; ++x) {
+      gu[x] = 0.5f * float(int(row[x + 1]) - int(row[x - 1]));
+      gv[x] = 0.5f * float(int(dn[x]) - int(up[x]));
+    }
+    // The first and last columns: wrapped on a sphere, none on a pinhole (no gradient: skipped).
+    gu[0] = wrap ? 0.5f * float(int(row[1]) - int(row[w - 1])) : 0.f;
+    gv[0] = wrap ? 0.5f * float(int(dn[0]) - int(up[0])) : 0.f;
+    gu[w - 1] = wrap ? 0.5f * float(int(row[0]) - int(row[w - 2])) : 0.f;
+    gv[w - 1] = wrap ? 0.5f * float(int(dn[w - 1]) - int(up[w - 1])) : 0.f;
+    if (edge_tol > 0) {
+      // An occlusion boundary: the gradient mixes two surfaces and changes with the viewpoint.
+      // A slanted plane has a near-zero second difference of depth; a depth step does not.
+      for (int x = 0; x < w; ++x) {
+        const int xl = x == 0 ? w - 1 : x - 1, xr = x == w - 1 ? 0 : x + 1;
+        const float z = drow[x], zl = drow[xl], zr = drow[xr], zu = drow[x - w], zd = drow[x + w], tol = edge_tol * z;
         if (!(zl > 0 && zr > 0 && zu > 0 && zd > 0) || std::abs(zl + zr - 2 * z) > tol || std::abs(zu + zd - 2 * z) > tol) {
-          continue;
+          gu[x] = gv[x] = 0.f;
         }
       }
-      const float gu = 0.5f * float(int(row[xr]) - int(row[xl]));
-      const float gv = 0.5f * float(int(dn[x]) - int(up[x]));
-      if (gu == 0 && gv == 0) continue;
-      if (!wrap) {
-        // Pinhole: P = z ((x - cx) / fx, (y - cy) / fy, 1), du/dP = fx / z (1, 0, -X / z), ...
-        const float X = (float(x) - cx) / fx * z, Y = (float(y) - cy) / fy * z, iz = 1.f / z;
-        const float a = gu * fx * iz, b = gv * fy * iz;
-        push(x, y, a, b, -(a * X + b * Y) * iz, X, Y, z);
-        continue;
-      }
-      const Eigen::Vector3d P = cam.Unproject(x, y, z);
-      if (std::hypot(P.x(), P.z()) < 1e-6) continue;
-      const Eigen::RowVector3d gP = Eigen::RowVector2d(gu, gv) * ProjectionJacobian(cam, P);
-      push(x, y, float(gP[0]), float(gP[1]), float(gP[2]), float(P.x()), float(P.y()), float(P.z()));
     }
+    uint16_t* rk[6];
+    for (int k = 0; k < 6; ++k) rk[k] = key[k] + size_t(y) * w;
+    const int count = wrap ? SphereRowKeys(w, drow, gu, gv, s.sin_lat[y], s.cos_lat[y], s.sin_lon.data(), s.cos_lon.data(),
+                                           su, sv, rk[0], rk[1], rk[2], rk[3], rk[4], rk[5])
+                           : PinholeRowKeys(w, drow, gu, gv, (float(y) - cy) * ify, fx, fy, cx, ifx, rk[0], rk[1], rk[2],
+                                            rk[3], rk[4], rk[5]);
+    n += size_t(count);
   }
-  const size_t n = idx.size(), want = std::min(max_count, n);
+  const size_t want = std::min(max_count, n);
   if (want == 0) return {};
-  // Per DoF, the candidates ranked by |J_k| (descending; ties by position) with a counting sort
-  // on the top 16 bits of the float (sign, exponent and 7 mantissa bits: |J| >= 0, so the bits
-  // order like the values), which ranks exactly but within buckets of under 1% of the value.
-  // Linear in the candidates; only the first `want` of each list can ever be taken. (Measured on
-  // 640x480 RGB-D frames: nth_element + sort of 64-bit keys took most of the frame's 58 ms.)
-  constexpr size_t kBuckets = 1 << 16;
-  std::vector<uint32_t> ranked[6];
-  std::vector<uint32_t> start(kBuckets + 1);
-  std::vector<uint16_t> bucket(n);
-  for (int k = 0; k < 6; ++k) {
-    const auto& jk = jac[k];
-    std::fill(start.begin(), start.end(), 0);
-    for (size_t c = 0; c < n; ++c) {
-      uint32_t bits;
-      std::memcpy(&bits, &jk[c], 4);
-      bucket[c] = static_cast<uint16_t>(0xFFFFu - (bits >> 16));  // larger |J| first
-      ++start[bucket[c] + 1];
+  // Per DoF, the candidates ranked by key (descending; ties by position) with a counting sort, to
+  // a depth: the round robin below takes `want` in all, ~60% as deep into each list when it is
+  // much shorter than the candidates, so each list is ranked to 3/4 of `want` first and to all of
+  // it only if the round robin runs out. The sort runs over the candidates at or above a key
+  // estimated from every 8th pixel (~1.25x the depth of them, picked 16 at a time); when too
+  // few are, over all. (Measured on 640x480 RGB-D frames: nth_element + sort of 64-bit keys took
+  // most of the frame's 58 ms; a counting sort of every candidate per DoF 4 of its 6 ms.)
+  Grow(s.start, size_t(kBuckets) + 1);
+  Grow(s.selected, npix);
+  uint32_t* start = s.start.data();
+  uint32_t* sel = s.selected.data();
+  size_t depth[6];
+  auto rank = [&](int k, size_t d) {
+    const uint16_t* kk = key[k];
+    uint16_t top = 0;
+    for (size_t c = 0; c < npix; ++c) top = std::max(top, kk[c]);
+    const uint16_t lo = top >= kBuckets ? uint16_t(top - (kBuckets - 1)) : 1;
+    // Bucket 0 holds the largest key; keys below `lo` share the last bucket.
+    auto bucket = [&](uint16_t v) { return uint32_t(top - std::max(v, lo)); };
+    std::fill(start, start + kBuckets + 1, 0u);
+    for (size_t c = 0; c < npix; c += 8) start[bucket(kk[c]) + 1] += kk[c] != 0;
+    const uint32_t sample_want = uint32_t(std::min<size_t>((d * 5 / 4) / 8 + 64, n));
+    uint16_t threshold = 1;  // by default, every candidate
+    for (uint32_t b = 0, sum = 0; b + 1 < kBuckets; ++b) {
+      sum += start[b + 1];
+      if (sum >= sample_want) {
+        threshold = uint16_t(top - b);
+        break;
+      }
     }
-    for (size_t b = 1; b <= kBuckets; ++b) start[b] += start[b - 1];
-    // Buckets past the one that completes `want` are never placed (most candidates).
-    const uint16_t last = static_cast<uint16_t>(std::upper_bound(start.begin(), start.end(), uint32_t(want - 1)) - start.begin() - 1);
-    ranked[k].resize(want);
-    for (size_t c = 0; c < n; ++c) {
-      if (bucket[c] > last) continue;
-      const uint32_t pos = start[bucket[c]]++;
-      if (pos < want) ranked[k][pos] = static_cast<uint32_t>(c);
+    size_t m = SelectAtLeast(kk, npix, threshold, sel);
+    if (m < d && threshold > 1) m = SelectAtLeast(kk, npix, 1, sel);
+    std::fill(start, start + kBuckets + 1, 0u);
+    for (size_t i = 0; i < m; ++i) ++start[bucket(kk[sel[i]]) + 1];
+    for (uint32_t b = 1; b <= kBuckets; ++b) start[b] += start[b - 1];
+    Grow(s.ranked[k], d);
+    uint32_t* ranked = s.ranked[k].data();
+    for (size_t i = 0; i < m; ++i) {
+      const uint32_t c = sel[i];
+      const uint32_t pos = start[bucket(kk[c])]++;
+      if (pos < d) ranked[pos] = c;
     }
-  }
-  std::vector<uint8_t> taken(n, 0);
+    depth[k] = d;
+  };
+  const size_t first_depth = 2 * want > n ? want : want * 3 / 4;
+  for (int k = 0; k < 6; ++k) rank(k, first_depth);
+  s.taken.assign(npix, 0);
+  uint8_t* taken = s.taken.data();
   std::vector<uint32_t> order;
   order.reserve(want);
   size_t pos[6] = {0, 0, 0, 0, 0, 0};
   while (order.size() < want) {
     bool progressed = false;
     for (int k = 0; k < 6 && order.size() < want; ++k) {
-      while (pos[k] < ranked[k].size() && taken[ranked[k][pos[k]]]) ++pos[k];
-      if (pos[k] == ranked[k].size()) continue;
-      const uint32_t c = ranked[k][pos[k]++];
+      const uint32_t* ranked = s.ranked[k].data();
+      while (pos[k] < depth[k] && taken[ranked[pos[k]]]) ++pos[k];
+      if (pos[k] == depth[k]) {
+        if (depth[k] == want) continue;
+        rank(k, want);  // the same order, deeper
+        ranked = s.ranked[k].data();
+        while (pos[k] < depth[k] && taken[ranked[pos[k]]]) ++pos[k];
+        if (pos[k] == depth[k]) continue;
+      }
+      const uint32_t c = ranked[pos[k]++];
       taken[c] = 1;
-      order.push_back(idx[c]);
+      order.push_back(c);
       progressed = true;
     }
     if (!progressed) break;
@@ -185,6 +348,7 @@ Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& dept
                                       std::to_string(camera.width) + "x" + std::to_string(camera.height) + ")");
   }
   if (o.levels < 1 || o.levels > 8) return absl::InvalidArgumentError("PrepareReference: levels must be in 1..8");
+  if (o.max_salient.empty()) return absl::InvalidArgumentError("PrepareReference: max_salient is empty (one length per level)");
   if (!(o.depth_edge_tolerance >= 0) || !std::isfinite(o.depth_edge_tolerance)) {
     return absl::InvalidArgumentError("PrepareReference: depth_edge_tolerance must be a finite value >= 0");
   }
@@ -212,7 +376,7 @@ Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& dept
   }
   for (size_t l = 0; l < out.levels.size(); ++l) {
     ReferenceLevel& lv = out.levels[l];
-    lv.saliency = SaliencyOrder(lv.intensity, lv.depth, lv.camera, o.max_salient, l == 0 ? o.depth_edge_tolerance : 0.0);
+    lv.saliency = SaliencyOrder(lv.intensity, lv.depth, lv.camera, o.MaxSalientAt(int(l)), l == 0 ? o.depth_edge_tolerance : 0.0);
   }
   const ReferenceLevel& l0r = out.levels[0];
   SalientPoints& sp = out.salient;

@@ -1,6 +1,10 @@
 #include "localizer/reference.h"
 
+#include <algorithm>
+#include <array>
 #include <cmath>
+#include <iterator>
+#include <numeric>
 #include <random>
 
 #include <Eigen/Eigenvalues>
@@ -78,6 +82,73 @@ TEST(Saliency, PrefixConditionsAllSixDofBetterThanRandomPixels) {
   const double ls = Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>>(Hs).eigenvalues()[0];
   const double lr = Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>>(Hr).eigenvalues()[0];
   EXPECT_GT(ls, 2.0 * lr);
+}
+
+// The order of section 3.6 written plainly: every candidate's |J_k| in double precision with the
+// camera model's own Unproject and ProjectionJacobian, an exact sort per DoF, the round robin.
+std::vector<uint32_t> PlainSaliencyOrder(const ImageU8& I, const ImageF& D, const CameraModel& cam, size_t max_count) {
+  const bool wrap = cam.kind == CameraKind::kEquirectangular;
+  std::vector<uint32_t> pixel;
+  std::vector<std::array<double, 6>> J;
+  for (int y = 1; y < cam.height - 1; ++y) {
+    for (int x = wrap ? 0 : 1; x < (wrap ? cam.width : cam.width - 1); ++x) {
+      const double z = D.at(x, y);
+      if (!(z > 0)) continue;
+      const int xl = (x + cam.width - 1) % cam.width, xr = (x + 1) % cam.width;
+      const Eigen::RowVector2d g(0.5 * (I.at(xr, y) - I.at(xl, y)), 0.5 * (I.at(x, y + 1) - I.at(x, y - 1)));
+      if (g.isZero()) continue;
+      const Eigen::Vector3d P = cam.Unproject(x, y, z);
+      const Eigen::RowVector3d gP = g * ProjectionJacobian(cam, P);
+      const Eigen::Vector3d r = P.cross(gP.transpose());
+      pixel.push_back(uint32_t(y * cam.width + x));
+      J.push_back({std::abs(gP[0]), std::abs(gP[1]), std::abs(gP[2]), std::abs(r[0]), std::abs(r[1]), std::abs(r[2])});
+    }
+  }
+  const size_t want = std::min(max_count, pixel.size());
+  std::array<std::vector<uint32_t>, 6> ranked;
+  for (int k = 0; k < 6; ++k) {
+    ranked[k].resize(pixel.size());
+    std::iota(ranked[k].begin(), ranked[k].end(), 0u);
+    std::stable_sort(ranked[k].begin(), ranked[k].end(), [&](uint32_t a, uint32_t b) { return J[a][k] > J[b][k]; });
+  }
+  std::vector<uint8_t> taken(pixel.size(), 0);
+  std::vector<uint32_t> order;
+  size_t pos[6] = {0, 0, 0, 0, 0, 0};
+  while (order.size() < want) {
+    for (int k = 0; k < 6 && order.size() < want; ++k) {
+      while (taken[ranked[k][pos[k]]]) ++pos[k];
+      taken[ranked[k][pos[k]]] = 1;
+      order.push_back(pixel[ranked[k][pos[k]]]);
+    }
+  }
+  return order;
+}
+
+// The fast order (float keys of 7 mantissa bits, counting sorts to the depth the round robin
+// reaches, SIMD selection) against the plain one, on a sphere and on a pinhole, for a short and a
+// long order: the same pixels up to the rounding of the keys.
+TEST(Saliency, MatchesThePlainComputation) {
+  const auto world = synth::World::Generate({});
+  for (const CameraModel& cam : {CameraModel::Equirectangular(512, 256), CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5)}) {
+    const synth::Rendered r = world->Render(world->VehiclePose(35, 3, 2.2), cam, {});
+    const ImageU8 grey = ToGrey(r.rgb);
+    size_t candidates = 0;
+    for (size_t want : {size_t(3000), size_t(30000), size_t(1) << 20}) {
+      const std::vector<uint32_t> fast = SaliencyOrder(grey, r.depth, cam, want);
+      const std::vector<uint32_t> plain = PlainSaliencyOrder(grey, r.depth, cam, want);
+      if (want > candidates) candidates = plain.size();
+      ASSERT_EQ(fast.size(), plain.size()) << cam.width;
+      for (size_t prefix : {fast.size() / 10, fast.size()}) {
+        std::vector<uint32_t> a(fast.begin(), fast.begin() + prefix), b(plain.begin(), plain.begin() + prefix);
+        std::sort(a.begin(), a.end());
+        std::sort(b.begin(), b.end());
+        std::vector<uint32_t> common;
+        std::set_intersection(a.begin(), a.end(), b.begin(), b.end(), std::back_inserter(common));
+        EXPECT_GE(double(common.size()), 0.97 * double(prefix)) << cam.width << " want " << want << " prefix " << prefix;
+      }
+    }
+    EXPECT_GT(candidates, 30000u);
+  }
 }
 
 TEST(Saliency, DepthEdgesAreLeftOutOnlyWhenAsked) {

@@ -12,18 +12,19 @@
 namespace spheremap::localizer {
 
 struct OdometryOptions {
-  // 40,000 salient pixels per level of a 640x480 frame (of ~300,000 with depth): measured on
-  // livingroom1_micro, the same relative-pose error as 120,000 at a third of the time.
+  // 40,000 salient pixels of a 640x480 frame (of ~300,000 with depth), a quarter of that per
+  // coarser level: measured on livingroom1_micro, the same relative-pose error as 120,000 at a
+  // third of the time, and as 40,000 on every level at 0.6x the time (docs/PERFORMANCE.md).
   ReferenceOptions reference = [] {
     ReferenceOptions r;
     r.keep_rgb = false;
     r.salient_points = 0;
-    r.max_salient = 40000;
+    r.max_salient = {40000, 10000, 2500};
     return r;
   }();
   RegistrationOptions registration = [] {
     RegistrationOptions r;
-    r.max_points = {40000};
+    r.max_points = {40000, 10000, 2500};
     return r;
   }();
   bool constant_velocity = true;  // start from the last relative motion (else the identity)

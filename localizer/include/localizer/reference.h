@@ -17,7 +17,11 @@ namespace spheremap::localizer {
 
 struct ReferenceOptions {
   int levels = 3;                    // pyramid levels (level 0 = full resolution). Default 3.
-  size_t max_salient = 120000;       // saliency order length per level. Default 120,000.
+  // Saliency order length per level, finest first; levels beyond the list use its last value.
+  // Default {120000} on every level (a map sphere: a client takes the prefix it can afford).
+  // Key-frames registered once (odometry) need no more than the registration takes: a quarter
+  // per coarser level, as RegistrationOptions::max_points.
+  std::vector<size_t> max_salient = {120000};
   size_t salient_points = 60000;     // size of the salient-only level of detail. Default 60,000.
   bool keep_rgb = true;              // store level-0 RGB too (view synthesis, viewers)
   double min_depth = 0.1;            // metres; closer depth is treated as unknown
@@ -31,6 +35,10 @@ struct ReferenceOptions {
   // there most pixels touch an edge (a 320x240 pinhole against a 1024 sphere kept 98 usable
   // points of 179 at the coarsest level with the test on every level, and failed).
   double depth_edge_tolerance = 0.0;
+
+  size_t MaxSalientAt(int level) const {
+    return max_salient.empty() ? 0 : level < int(max_salient.size()) ? max_salient[size_t(level)] : max_salient.back();
+  }
 };
 
 struct ReferenceLevel {

@@ -1,0 +1,130 @@
+// Google Benchmark cases of one RGB-D odometry pair, step by step, as `spheremap bench-peers`
+// spends it: the source frame prepared as a reference (pyramids and saliency order), its points
+// and Jacobians, the current frame's pyramid and the registration. On frames 0 and 1 of
+// ../shared/data/livingroom1_micro when present (skipped, saying so, when not) and on a synthetic
+// 640x480 pinhole pair of the built-in world. Run: build/tests/odometry_benchmark.
+
+#include <benchmark/benchmark.h>
+
+#include <filesystem>
+
+#include "localizer/reference.h"
+#include "localizer/registration.h"
+#include "localizer/run_io.h"
+#include "localizer/synth/world.h"
+#include "shared_data.h"
+
+namespace spheremap {
+namespace {
+
+struct Pair {
+  CameraModel camera;
+  ImageU8 rgb[2];
+  ImageF depth[2];
+  bool ok = false;
+};
+
+// arg 0: livingroom1_micro frames 0 and 1; arg 1: the synthetic world, 0.3 m apart.
+const Pair& GetPair(int which) {
+  static const Pair pairs[2] = {
+      [] {
+        Pair p;
+        const std::filesystem::path dir = testing::SharedDataDir("livingroom1_micro");
+        if (dir.empty()) return p;
+        auto run = localizer::OpenRun(dir);
+        if (!run.ok() || run->frames.size() < 2) return p;
+        p.camera = run->intrinsics.camera;
+        for (int i = 0; i < 2; ++i) {
+          auto rgb = localizer::LoadRgb(run->frames[i].rgb);
+          auto depth = localizer::LoadDepth(run->frames[i].depth, run->intrinsics.depth_scale);
+          if (!rgb.ok() || !depth.ok()) return p;
+          p.rgb[i] = std::move(*rgb);
+          p.depth[i] = std::move(*depth);
+        }
+        p.ok = true;
+        return p;
+      }(),
+      [] {
+        Pair p;
+        const auto world = localizer::synth::World::Generate({});
+        p.camera = CameraModel::Pinhole(640, 480, 500, 500, 319.5, 239.5);
+        for (int i = 0; i < 2; ++i) {
+          const auto r = world->Render(world->VehiclePose(35 + 0.3 * i, 2, 1.5), p.camera, {});
+          p.rgb[i] = r.rgb;
+          p.depth[i] = r.depth;
+        }
+        p.ok = true;
+        return p;
+      }()};
+  return pairs[which];
+}
+
+bool Have(benchmark::State& state, const Pair& p) {
+  if (!p.ok) {
+    state.SkipWithError("SKIPPED: ../shared/data/livingroom1_micro is not present");
+    return false;
+  }
+  state.SetLabel(state.range(0) == 0 ? "livingroom1_micro" : "synthetic");
+  return true;
+}
+
+// What bench-peers uses for spheremap.
+localizer::ReferenceOptions Options() {
+  localizer::ReferenceOptions ro;
+  ro.keep_rgb = false;
+  ro.salient_points = 0;
+  ro.max_salient = {40000, 10000, 2500};
+  return ro;
+}
+
+void BM_PrepareReference(benchmark::State& state) {
+  const Pair& p = GetPair(int(state.range(0)));
+  if (!Have(state, p)) return;
+  for (auto _ : state) benchmark::DoNotOptimize(localizer::PrepareReference(p.rgb[0], p.depth[0], p.camera, Options()));
+}
+BENCHMARK(BM_PrepareReference)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+
+// The saliency order of one level (range(1)) of the prepared reference alone.
+void BM_SaliencyOrder(benchmark::State& state) {
+  const Pair& p = GetPair(int(state.range(0)));
+  if (!Have(state, p)) return;
+  const auto prepared = localizer::PrepareReference(p.rgb[0], p.depth[0], p.camera, Options());
+  const localizer::ReferenceLevel& lv = prepared->levels[size_t(state.range(1))];
+  for (auto _ : state) benchmark::DoNotOptimize(localizer::SaliencyOrder(lv.intensity, lv.depth, lv.camera, Options().MaxSalientAt(int(state.range(1)))));
+  state.counters["order"] = double(lv.saliency.size());
+}
+BENCHMARK(BM_SaliencyOrder)->Args({0, 0})->Args({0, 1})->Args({0, 2})->Args({1, 0})->Unit(benchmark::kMicrosecond);
+
+void BM_ReferencePoints(benchmark::State& state) {
+  const Pair& p = GetPair(int(state.range(0)));
+  if (!Have(state, p)) return;
+  const auto prepared = localizer::PrepareReference(p.rgb[0], p.depth[0], p.camera, Options());
+  for (auto _ : state) benchmark::DoNotOptimize(localizer::RegistrationReference::FromPrepared(*prepared));
+}
+BENCHMARK(BM_ReferencePoints)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+
+void BM_CurrentFrame(benchmark::State& state) {
+  const Pair& p = GetPair(int(state.range(0)));
+  if (!Have(state, p)) return;
+  for (auto _ : state) benchmark::DoNotOptimize(localizer::CurrentFrame::Build(p.rgb[1], p.camera, 3));
+}
+BENCHMARK(BM_CurrentFrame)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+
+void BM_Register(benchmark::State& state) {
+  const Pair& p = GetPair(int(state.range(0)));
+  if (!Have(state, p)) return;
+  const auto prepared = localizer::PrepareReference(p.rgb[0], p.depth[0], p.camera, Options());
+  const auto ref = localizer::RegistrationReference::FromPrepared(*prepared);
+  const auto cur = localizer::CurrentFrame::Build(p.rgb[1], p.camera, 3);
+  localizer::RegistrationOptions o;
+  o.max_points = {40000, 10000, 2500};
+  localizer::RegistrationResult r;
+  for (auto _ : state) benchmark::DoNotOptimize(r = localizer::Register(*ref, *cur, localizer::SE3d(), o));
+  state.counters["iterations"] = double(r.iterations[0] + r.iterations[1] + r.iterations[2]);
+}
+BENCHMARK(BM_Register)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+
+}  // namespace
+}  // namespace spheremap
+
+BENCHMARK_MAIN();
