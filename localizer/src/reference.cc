@@ -4,6 +4,7 @@
 #include <array>
 #include <cstring>
 #include <cmath>
+#include <limits>
 #include <numeric>
 
 #if defined(__SSE2__)
@@ -57,18 +58,32 @@ ImageU8 Downsample(const ImageU8& img, bool wrap) {
 ImageF DownsampleDepth(const ImageF& d) {
   const int w2 = d.width / 2, h2 = d.height / 2;
   ImageF out(w2, h2, 1);
+  constexpr float kInf = std::numeric_limits<float>::infinity();
   for (int y = 0; y < h2; ++y) {
+    const float* r0 = &d.data[size_t(2 * y) * d.width];
+    const float* r1 = r0 + d.width;
+    float* o = &out.data[size_t(y) * w2];
     for (int x = 0; x < w2; ++x) {
-      float v[4];
+      // The lower median of the block's valid values: unknown depth sorts last (as +inf), a
+      // sorting network orders the four, and the median of n valid ones is at (n - 1) / 2.
+      float v[4] = {r0[2 * x], r0[2 * x + 1], r1[2 * x], r1[2 * x + 1]};
       int n = 0;
-      for (int dy = 0; dy < 2; ++dy)
-        for (int dx = 0; dx < 2; ++dx) {
-          const float z = d.at(2 * x + dx, 2 * y + dy);
-          if (z > 0) v[n++] = z;
-        }
-      if (n == 0) continue;
-      std::sort(v, v + n);
-      out.at(x, y) = v[(n - 1) / 2];
+      for (float& z : v) {
+        const bool ok = z > 0;
+        n += ok;
+        z = ok ? z : kInf;
+      }
+      auto cas = [](float& a, float& b) {
+        const float lo = std::min(a, b), hi = std::max(a, b);
+        a = lo;
+        b = hi;
+      };
+      cas(v[0], v[1]);
+      cas(v[2], v[3]);
+      cas(v[0], v[2]);
+      cas(v[1], v[3]);
+      cas(v[1], v[2]);
+      o[x] = n == 0 ? 0.f : n >= 3 ? v[1] : v[0];
     }
   }
   return out;

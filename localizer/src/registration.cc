@@ -569,8 +569,6 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
     const size_t n = lv.saliency.size();
     Level out;
     out.camera = cam;
-    for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->reserve(n);
-    for (auto& v : out.j) v.reserve(n);
     // In raster order: the sum does not care about the order, and warped neighbours then read
     // neighbouring memory of the current image (measured: warp 13.8 -> 5.8 ms).
     // Raster order from a bitmap of the chosen pixels (linear; no sort), ranks kept per pixel.
@@ -612,27 +610,54 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
         cos_lat[v] = std::cos(lat);
       }
     }
-    for (size_t k = 0; k < chosen.size(); ++k) {
+    const size_t m = chosen.size();
+    for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->resize(m);
+    for (auto& v : out.j) v.resize(m);
+    out.rank.resize(m);
+    const float fx = float(cam.fx), fy = float(cam.fy), cx = float(cam.cx), cy = float(cam.cy);
+    size_t kept = 0;
+    for (size_t k = 0; k < m; ++k) {
       const uint32_t idx = chosen[k].first;
       const int x = static_cast<int>(idx % cam.width), y = static_cast<int>(idx / cam.width);
-      const float d = lv.depth.at(x, y);
+      const float d = lv.depth.data[idx];
       if (!(d > 0)) continue;
-      const Eigen::Vector3d P =
-          wrap ? Eigen::Vector3d(cos_lat[y] * sin_lon[x], -sin_lat[y], cos_lat[y] * cos_lon[x]) * double(d)
-               : cam.Unproject(x, y, d);
       // The gradient at the pixel alone, as InterleavedWithGradient defines it (computing the
       // whole level's gradient image cost more than the salient points: 25 MB at 2048x1024).
       const Eigen::RowVector2d grad = PixelGradient(lv.intensity, x, y, wrap);
-      const Eigen::RowVector3d a = grad * ProjectionJacobian(cam, P);
-      const Eigen::Vector3d rot = P.cross(a.transpose());
-      out.x.push_back(float(P.x()));
-      out.y.push_back(float(P.y()));
-      out.z.push_back(float(P.z()));
-      out.intensity.push_back(float(lv.intensity.at(x, y)));
-      out.rank.push_back(chosen[k].second);
-      for (int c = 0; c < 3; ++c) out.j[c].push_back(float(a[c]));
-      for (int c = 0; c < 3; ++c) out.j[3 + c].push_back(float(rot[c]));
+      float P[3], a[3];
+      if (wrap) {
+        const Eigen::Vector3d Pd = Eigen::Vector3d(cos_lat[y] * sin_lon[x], -sin_lat[y], cos_lat[y] * cos_lon[x]) * double(d);
+        const Eigen::RowVector3d ad = grad * ProjectionJacobian(cam, Pd);
+        for (int c = 0; c < 3; ++c) {
+          P[c] = float(Pd[c]);
+          a[c] = float(ad[c]);
+        }
+      } else {
+        // Pinhole, in float: P = d ((x - cx) / fx, (y - cy) / fy, 1), the gradient through
+        // du/dP = fx / z (1, 0, -X / z) and dv/dP = fy / z (0, 1, -Y / z).
+        const float iz = 1.f / d;
+        P[0] = (float(x) - cx) / fx * d;
+        P[1] = (float(y) - cy) / fy * d;
+        P[2] = d;
+        a[0] = float(grad[0]) * fx * iz;
+        a[1] = float(grad[1]) * fy * iz;
+        a[2] = -(a[0] * P[0] + a[1] * P[1]) * iz;
+      }
+      out.x[kept] = P[0];
+      out.y[kept] = P[1];
+      out.z[kept] = P[2];
+      out.intensity[kept] = float(lv.intensity.data[idx]);
+      out.rank[kept] = chosen[k].second;
+      for (int c = 0; c < 3; ++c) out.j[c][kept] = a[c];
+      // P x a
+      out.j[3][kept] = P[1] * a[2] - P[2] * a[1];
+      out.j[4][kept] = P[2] * a[0] - P[0] * a[2];
+      out.j[5][kept] = P[0] * a[1] - P[1] * a[0];
+      ++kept;
     }
+    for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->resize(kept);
+    for (auto& v : out.j) v.resize(kept);
+    out.rank.resize(kept);
     ref.levels_.push_back(std::move(out));
   }
   return ref;
