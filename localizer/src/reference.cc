@@ -158,6 +158,9 @@ int SphereRowKeys(int w, const float* __restrict depth, const float* __restrict 
 
 // A counting sort over 4,096 buckets below the DoF's largest key (32 octaves; smaller values tie).
 constexpr uint32_t kBuckets = 4096;
+// The pixels that estimate each DoF's key threshold: every 17th (prime, so not the same columns
+// of every row).
+constexpr size_t kSampleStride = 17;
 
 // Per-thread scratch of SaliencyOrder, grown to the largest level seen and then reused: fresh
 // buffers of a 640x480 level (8 MB) cost more in page faults than the ranking itself.
@@ -281,10 +284,10 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
   if (want == 0) return {};
   // Per DoF, the candidates ranked by key (descending; ties by position) with a counting sort, to
   // a depth: the round robin below takes `want` in all, ~60% as deep into each list when it is
-  // much shorter than the candidates, so each list is ranked to 3/4 of `want` first and to all of
-  // it only if the round robin runs out. The sort runs over the candidates at or above a key
-  // estimated from every 8th pixel (~1.25x the depth of them, picked 16 at a time); when too
-  // few are, over all. (Measured on 640x480 RGB-D frames: nth_element + sort of 64-bit keys took
+  // much shorter than the candidates, so each list is ranked to 2/3 of `want` first and to all of
+  // it only if the round robin runs out (it did not on the 208 frames of livingroom1_micro). The
+  // sort runs over the candidates at or above a key estimated from every 17th pixel (~1.1x the
+  // depth of them, picked 16 at a time); when too few are, over all. (Measured on 640x480 RGB-D frames: nth_element + sort of 64-bit keys took
   // most of the frame's 58 ms; a counting sort of every candidate per DoF 4 of its 6 ms.)
   Grow(s.start, size_t(kBuckets) + 1);
   Grow(s.selected, npix);
@@ -299,8 +302,8 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
     // Bucket 0 holds the largest key; keys below `lo` share the last bucket.
     auto bucket = [&](uint16_t v) { return uint32_t(top - std::max(v, lo)); };
     std::fill(start, start + kBuckets + 1, 0u);
-    for (size_t c = 0; c < npix; c += 8) start[bucket(kk[c]) + 1] += kk[c] != 0;
-    const uint32_t sample_want = uint32_t(std::min<size_t>((d * 5 / 4) / 8 + 64, n));
+    for (size_t c = 0; c < npix; c += kSampleStride) start[bucket(kk[c]) + 1] += kk[c] != 0;
+    const uint32_t sample_want = uint32_t(std::min<size_t>((d * 9 / 8) / kSampleStride + 64, n));
     uint16_t threshold = 1;  // by default, every candidate
     for (uint32_t b = 0, sum = 0; b + 1 < kBuckets; ++b) {
       sum += start[b + 1];
@@ -323,7 +326,7 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
     }
     depth[k] = d;
   };
-  const size_t first_depth = 2 * want > n ? want : want * 3 / 4;
+  const size_t first_depth = 2 * want > n ? want : want * 2 / 3;
   for (int k = 0; k < 6; ++k) rank(k, first_depth);
   s.taken.assign(npix, 0);
   uint8_t* taken = s.taken.data();
