@@ -169,7 +169,7 @@ struct SaliencyScratch {
   std::vector<uint32_t> start;               // bucket offsets
   std::vector<uint32_t> selected;            // the pixels a DoF's sort runs over
   std::array<std::vector<uint32_t>, 6> ranked;
-  std::vector<uint8_t> taken;
+  std::vector<uint64_t> taken;  // bitmap of the pixels in the order
   std::vector<float> sin_lon, cos_lon, sin_lat, cos_lat;
   std::vector<float> gu, gv;  // one row's gradients
 };
@@ -184,17 +184,44 @@ void Grow(V& v, size_t n) {
   if (v.size() < n) v.resize(n);
 }
 
-// Appends to `out` the indices i < n with key[i] >= threshold (>= 1), in increasing order;
-// returns how many. Most keys are below the threshold: 16 at a time are tested and skipped.
+// For each byte of a mask, the positions of its set bits (then padding): SelectAtLeast writes all
+// eight and advances by the popcount, with no branch per bit.
+struct BitPositions {
+  uint8_t pos[256][8];
+  BitPositions() {
+    for (int m = 0; m < 256; ++m) {
+      int k = 0;
+      for (int b = 0; b < 8; ++b)
+        if (m & (1 << b)) pos[m][k++] = uint8_t(b);
+      for (; k < 8; ++k) pos[m][k] = 0;
+    }
+  }
+};
+const BitPositions kBitPositions;
+
+// Appends to `out` (room for n + 8) the indices i < n with key[i] >= threshold (>= 1), in
+// increasing order; returns how many. Most keys are below the threshold: 16 at a time are tested,
+// and blocks with none are skipped.
 size_t SelectAtLeast(const uint16_t* key, size_t n, uint16_t threshold, uint32_t* out) {
   size_t m = 0, i = 0;
 #if defined(__SSE2__)
   const __m128i t = _mm_set1_epi16(int16_t(threshold - 1));
+  const __m128i zero = _mm_setzero_si128();
   for (; i + 16 <= n; i += 16) {
     const __m128i a = _mm_cmpgt_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(key + i)), t);
     const __m128i b = _mm_cmpgt_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(key + i + 8)), t);
-    uint32_t mask = uint32_t(_mm_movemask_epi8(_mm_packs_epi16(a, b)));
-    for (; mask; mask &= mask - 1) out[m++] = uint32_t(i) + uint32_t(__builtin_ctz(mask));
+    const uint32_t mask = uint32_t(_mm_movemask_epi8(_mm_packs_epi16(a, b)));
+    if (mask == 0) continue;
+    for (int half = 0; half < 2; ++half) {
+      const uint32_t byte = (mask >> (8 * half)) & 0xFF;
+      // The eight positions, widened to 32 bits, plus the block's first index.
+      const __m128i p8 = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(kBitPositions.pos[byte]));
+      const __m128i p16 = _mm_unpacklo_epi8(p8, zero);
+      const __m128i base = _mm_set1_epi32(int(i) + 8 * half);
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(out + m), _mm_add_epi32(_mm_unpacklo_epi16(p16, zero), base));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(out + m + 4), _mm_add_epi32(_mm_unpackhi_epi16(p16, zero), base));
+      m += size_t(__builtin_popcount(byte));
+    }
   }
 #endif
   for (; i < n; ++i) {
@@ -290,7 +317,7 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
   // depth of them, picked 16 at a time); when too few are, over all. (Measured on 640x480 RGB-D frames: nth_element + sort of 64-bit keys took
   // most of the frame's 58 ms; a counting sort of every candidate per DoF 4 of its 6 ms.)
   Grow(s.start, size_t(kBuckets) + 1);
-  Grow(s.selected, npix);
+  Grow(s.selected, npix + 8);
   uint32_t* start = s.start.data();
   uint32_t* sel = s.selected.data();
   size_t depth[6];
@@ -328,8 +355,9 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
   };
   const size_t first_depth = 2 * want > n ? want : want * 2 / 3;
   for (int k = 0; k < 6; ++k) rank(k, first_depth);
-  s.taken.assign(npix, 0);
-  uint8_t* taken = s.taken.data();
+  s.taken.assign(npix / 64 + 1, 0);  // a bitmap: 38 KB for 640x480 stays in L1/L2
+  uint64_t* taken_bits = s.taken.data();
+  auto taken = [taken_bits](uint32_t c) { return (taken_bits[c >> 6] >> (c & 63)) & 1; };
   std::vector<uint32_t> order;
   order.reserve(want);
   size_t pos[6] = {0, 0, 0, 0, 0, 0};
@@ -337,16 +365,16 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
     bool progressed = false;
     for (int k = 0; k < 6 && order.size() < want; ++k) {
       const uint32_t* ranked = s.ranked[k].data();
-      while (pos[k] < depth[k] && taken[ranked[pos[k]]]) ++pos[k];
+      while (pos[k] < depth[k] && taken(ranked[pos[k]])) ++pos[k];
       if (pos[k] == depth[k]) {
         if (depth[k] == want) continue;
         rank(k, want);  // the same order, deeper
         ranked = s.ranked[k].data();
-        while (pos[k] < depth[k] && taken[ranked[pos[k]]]) ++pos[k];
+        while (pos[k] < depth[k] && taken(ranked[pos[k]])) ++pos[k];
         if (pos[k] == depth[k]) continue;
       }
       const uint32_t c = ranked[pos[k]++];
-      taken[c] = 1;
+      taken_bits[c >> 6] |= uint64_t(1) << (c & 63);
       order.push_back(c);
       progressed = true;
     }
