@@ -49,6 +49,8 @@ using Method = std::function<std::optional<SE3d>(const Frame& src, const Frame& 
 // Where spheremap's time per pair goes (milliseconds, summed over the pairs).
 struct Split {
   double prepare = 0, reference = 0, current = 0, registration = 0;
+  double warp = 0, robust = 0, accumulate = 0, solve = 0;  // inside the registration
+  int iterations = 0;
 };
 
 std::optional<SE3d> Spheremap(const CameraModel& cam, size_t points, const Frame& src, const Frame& dst, Split* split) {
@@ -75,6 +77,11 @@ std::optional<SE3d> Spheremap(const CameraModel& cam, size_t points, const Frame
   split->reference += ms(t1, t2);
   split->current += ms(t2, t3);
   split->registration += ms(t3, t4);
+  split->warp += r.warp_ms;
+  split->robust += r.robust_ms;
+  split->accumulate += r.accumulate_ms;
+  split->solve += r.solve_ms;
+  for (int it : r.iterations) split->iterations += it;
   if (r.status == localizer::RegistrationStatus::kFailed) return std::nullopt;
   return r.T_cur_ref;
 }
@@ -236,7 +243,11 @@ int RunBenchPeers(int argc, char** argv) {
                    {"failures", e.failures}, {"ms_per_pair", e.ms / pairs}});
     if (e.name == "spheremap") {
       out.back()["split_ms_per_pair"] = {{"prepare_reference", split.prepare / pairs}, {"reference_points", split.reference / pairs},
-                                         {"current_pyramid", split.current / pairs}, {"registration", split.registration / pairs}};
+                                         {"current_pyramid", split.current / pairs}, {"registration", split.registration / pairs},
+                                         {"registration_warp", split.warp / pairs}, {"registration_robust", split.robust / pairs},
+                                         {"registration_accumulate", split.accumulate / pairs},
+                                         {"registration_solve", split.solve / pairs}};
+      out.back()["iterations_per_pair"] = double(split.iterations) / pairs;
     }
     spdlog::info("{:>22}: median {:.2f} mm, rmse {:.2f} mm, {:.3f} deg, {} failures, {:.1f} ms per pair", e.name,
                  t.median * 1e3, t.rmse * 1e3, r.median, e.failures, e.ms / pairs);
