@@ -1,5 +1,5 @@
 spheremap_add_library(NAME mapstore
-  SRCS src/types.cc src/blob.cc src/codec_zstd.cc src/codec_depth.cc src/codec_image.cc
+  SRCS src/types.cc src/blob.cc src/codec_zstd.cc src/codec_depth.cc src/residual_coder.cc src/codec_image.cc
        src/codec_saliency.cc src/sqlite_util.cc src/sqlite_store.cc src/map_store.cc
        src/cloud.cc src/codec_draco.cc src/position_index.cc src/map_diff.cc
   PUBLIC_LINK absl::status absl::statusor absl::synchronization Eigen3::Eigen

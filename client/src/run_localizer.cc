@@ -64,7 +64,14 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
   localizer::ReferenceOptions last_options;
   last_options.levels = o.levels;
   last_options.salient_points = 0;
-  last_options.max_salient = {o.odometry_points};
+  // Per level, no longer than the registration takes from a reference there (the previous frame
+  // sees what this one sees: its most salient points are visible), nor than odometry_points.
+  last_options.max_salient.clear();
+  for (int l = 0; l < o.levels; ++l) {
+    const auto& mp = o.registration.max_points;
+    const size_t budget = mp.empty() ? o.odometry_points : size_t(l) < mp.size() ? mp[size_t(l)] : mp.back();
+    last_options.max_salient.push_back(std::min(o.odometry_points, budget));
+  }
   last_options.keep_rgb = false;
   LocalizeSummary summary;
   double prev_stamp = run.frames[0].stamp;

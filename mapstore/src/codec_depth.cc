@@ -6,6 +6,8 @@
 //          zstd(low plane[n] | high plane[n] (16-bit layout) | exceptions[count] as u32 LE |
 //               palette deltas[size] as u32 LE).
 // layout: 1 = 16-bit residuals in two planes, 2 = 8-bit residuals in one plane; | 0x80 = palette.
+// Layout 3 (context-coded, residual_coder.h) instead: u8 predictor, u8 layout, u32 0, [u32 palette
+// size], the range-coded residuals (signed, modulo 2^32) followed by the palette deltas.
 // Palette: depth from a disparity-based sensor takes few distinct values (one per disparity step:
 // 192 in an open3d_rgbd frame), so a jump of one step is a residual of one in the index of the
 // sorted distinct values and a large one in millimetres. The encoder tries it when a sample of the
@@ -25,6 +27,7 @@
 #include "bytes.h"
 #include "mapstore/codec.h"
 #include "predict.h"
+#include "residual_coder.h"
 #include "zstd_util.h"
 
 namespace spheremap::mapstore {
@@ -32,6 +35,7 @@ namespace {
 
 constexpr uint8_t kLayoutU16Exceptions = 1;  // residuals as 16 bits in two byte planes
 constexpr uint8_t kLayoutU8Exceptions = 2;   // residuals as 8 bits in one byte plane
+constexpr uint8_t kLayoutContext = 3;        // residuals range-coded with neighbour contexts
 constexpr uint8_t kLayoutPalette = 0x80;     // flag: the values are indices into a palette
 constexpr uint32_t kEscape = 0xFFFF;
 constexpr uint32_t kEscape8 = 0xFF;
@@ -77,7 +81,7 @@ std::vector<uint32_t> FewDistinctValues(const std::vector<uint32_t>& q) {
 // Payload of quantised values `q` (w x h) with one predictor, as indices into `palette` when it
 // is not empty.
 Status EncodePayload(const std::vector<uint32_t>& q, int w, int h, Predictor predictor,
-                     const std::vector<uint32_t>& palette, int level, std::string* payload) {
+                     const std::vector<uint32_t>& palette, int level, bool context, std::string* payload) {
   const size_t n = size_t(w) * h;
   std::vector<uint32_t> idx;
   const uint32_t* v = q.data();
@@ -99,10 +103,25 @@ Status EncodePayload(const std::vector<uint32_t>& q, int w, int h, Predictor pre
       else if (predictor == Predictor::kLeft || y == 0) pred = row[x - 1];
       else if (predictor == Predictor::kMed) pred = Med(row[x - 1], prev_row[x], prev_row[x - 1]);
       else pred = row[x - 1] + prev_row[x] - prev_row[x - 1];
-      const uint32_t r = ZigZag(static_cast<int32_t>(row[x] - pred));
+      const uint32_t r = context ? row[x] - pred : ZigZag(static_cast<int32_t>(row[x] - pred));
       res[size_t(y) * w + x] = r;
       beyond8 += r >= kEscape8;
     }
+  }
+  if (context) {
+    std::vector<uint32_t> deltas;
+    uint32_t last = 0;
+    for (uint32_t p : palette) {
+      deltas.push_back(p - last);
+      last = p;
+    }
+    payload->clear();
+    PutU8(payload, static_cast<uint8_t>(predictor));
+    PutU8(payload, static_cast<uint8_t>(kLayoutContext | (palette.empty() ? 0 : kLayoutPalette)));
+    PutU32(payload, 0);
+    if (!palette.empty()) PutU32(payload, static_cast<uint32_t>(palette.size()));
+    *payload += EncodeResiduals(reinterpret_cast<const int32_t*>(res.data()), w, h, deltas);
+    return absl::OkStatus();
   }
   uint8_t layout = beyond8 <= kU8MaxExceptionFraction * n ? kLayoutU8Exceptions : kLayoutU16Exceptions;
   const uint32_t escape = layout == kLayoutU8Exceptions ? kEscape8 : kEscape;
@@ -164,12 +183,17 @@ Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& op
     std::vector<uint32_t> p = FewDistinctValues(q);
     if (!p.empty()) palettes.push_back(std::move(p));
   }
-  // Every combination tried; the smallest payload kept (the first on a tie: no palette, left).
+  std::vector<bool> coders;  // false: byte planes + zstd, true: context-coded
+  if (options.entropy != DepthEntropy::kContext) coders.push_back(false);
+  if (options.entropy == DepthEntropy::kContext || (options.entropy == DepthEntropy::kAuto && inverse)) coders.push_back(true);
+  // Every combination tried; the smallest payload kept (the first on a tie: zstd, no palette, left).
   std::string payload, candidate;
-  for (const auto& palette : palettes) {
-    for (Predictor predictor : predictors) {
-      SM_RETURN_IF_ERROR(EncodePayload(q, w, h, predictor, palette, level, &candidate));
-      if (payload.empty() || candidate.size() < payload.size()) std::swap(payload, candidate);
+  for (bool context : coders) {
+    for (const auto& palette : palettes) {
+      for (Predictor predictor : predictors) {
+        SM_RETURN_IF_ERROR(EncodePayload(q, w, h, predictor, palette, level, context, &candidate));
+        if (payload.empty() || candidate.size() < payload.size()) std::swap(payload, candidate);
+      }
     }
   }
   BlobHeader header;
@@ -371,6 +395,61 @@ struct RowDecoder {
   }
 };
 
+// The context-coded layout: residuals and palette deltas from the range coder, then the same
+// prediction as the encoder's and the same conversion to metres as the other layouts.
+Status DecodeContextLayout(std::string_view coded, int w, int h, int predictor, bool inverse, double step,
+                           uint32_t palette_size, ImageF* out) {
+  const size_t n = size_t(w) * h;
+  thread_local std::vector<int32_t> res;
+  thread_local std::vector<uint32_t> rows, palette;
+  thread_local std::vector<float> lut;
+  res.resize(n);
+  palette.assign(palette_size, 0);
+  if (!DecodeResiduals(coded, w, h, res.data(), &palette)) {
+    return absl::DataLossError("DecodeDepth: corrupt or truncated context-coded residuals");
+  }
+  const float scale = 0.001f, inv_step = static_cast<float>(1.0 / step);
+  if (palette_size > 0) {
+    uint32_t v = 0;
+    for (uint32_t& p : palette) p = v += p;
+    lut.resize(palette_size);
+    if (inverse) {
+      ToMetres<true>(palette.data(), int(palette_size), scale, inv_step, lut.data());
+    } else {
+      ToMetres<false>(palette.data(), int(palette_size), scale, inv_step, lut.data());
+    }
+  }
+  out->width = w;
+  out->height = h;
+  out->channels = 1;
+  out->data.resize(n);
+  rows.assign(2 * size_t(w), 0);
+  uint32_t* prev = rows.data();
+  uint32_t* row = prev + w;
+  for (int y = 0; y < h; ++y) {
+    const int32_t* r = res.data() + size_t(y) * w;
+    for (int x = 0; x < w; ++x) {
+      uint32_t pred;
+      if (x == 0) pred = y == 0 ? 0 : prev[0];
+      else if (predictor == 0 || y == 0) pred = row[x - 1];
+      else if (predictor == 1) pred = Med(row[x - 1], prev[x], prev[x - 1]);
+      else pred = row[x - 1] + prev[x] - prev[x - 1];
+      row[x] = pred + uint32_t(r[x]);
+    }
+    float* dst = out->data.data() + size_t(y) * w;
+    if (palette_size > 0) {
+      if (!AllBelow(row, w, palette_size)) return absl::DataLossError("DecodeDepth: palette index out of range (corrupt payload)");
+      for (int x = 0; x < w; ++x) dst[x] = lut[row[x]];
+    } else if (inverse) {
+      ToMetres<true>(row, w, scale, inv_step, dst);
+    } else {
+      ToMetres<false>(row, w, scale, inv_step, dst);
+    }
+    std::swap(row, prev);
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 Result<ImageF> DecodeDepth(std::string_view blob) {
@@ -400,9 +479,14 @@ Status DecodeDepthInto(std::string_view blob, ImageF* out_ptr) {
   const bool has_palette = (layout_byte & kLayoutPalette) != 0;
   const uint8_t layout = layout_byte & ~kLayoutPalette;
   const uint32_t palette_size = has_palette ? r.U32() : 0;
-  if (!r.ok() || predictor > 2 || (layout != kLayoutU16Exceptions && layout != kLayoutU8Exceptions) || n_exc > n ||
-      (has_palette && (palette_size == 0 || palette_size > n))) {
+  if (!r.ok() || predictor > 2 || (layout != kLayoutU16Exceptions && layout != kLayoutU8Exceptions && layout != kLayoutContext) ||
+      n_exc > n || (layout == kLayoutContext && n_exc != 0) || (has_palette && (palette_size == 0 || palette_size > n))) {
     return absl::DataLossError("DecodeDepth: bad payload");
+  }
+  if (layout == kLayoutContext) {
+    if (h.codec == Codec::kDepthInverse && !(h.param > 0)) return absl::DataLossError("DecodeDepth: bad inverse step");
+    return DecodeContextLayout(payload.substr(has_palette ? 10 : 6), h.width, h.height, predictor,
+                               h.codec == Codec::kDepthInverse, h.param, palette_size, out_ptr);
   }
   const int planes = layout == kLayoutU8Exceptions ? 1 : 2;
   const bool inverse = h.codec == Codec::kDepthInverse;

@@ -133,6 +133,81 @@ TEST(DepthCodec, PaletteOfFewDistinctValuesIsExactAndSmaller) {
   ExpectWithinInverseBound(d, back, h);
 }
 
+// The context-coded layout (adaptive range coding of the residuals): exact where lossless,
+// within the bound where noise-matched, the same floats as the zstd layouts, with and without
+// a palette, for every predictor; and smaller on a disparity sensor's noisy depth.
+TEST(DepthCodec, ContextCodedResidualsRoundTripAndAreSmallerOnSensorNoise) {
+  const ImageF noisy = DisparityDepth(37, 300, 6), smooth = SmoothDepth(257, 131, 7);
+  for (const ImageF* d : {&noisy, &smooth}) {
+    for (Codec codec : {Codec::kDepthLosslessMm, Codec::kDepthInverse}) {
+      for (Predictor p : {Predictor::kLeft, Predictor::kMed, Predictor::kPlanar}) {
+        for (bool palette : {false, true}) {
+          DepthCodecOptions ctx, plain;
+          ctx.codec = plain.codec = codec;
+          ctx.inverse_step = plain.inverse_step = 1e-3;
+          ctx.predictor = plain.predictor = p;
+          ctx.palette = plain.palette = palette;
+          ctx.entropy = DepthEntropy::kContext;
+          plain.entropy = DepthEntropy::kZstd;
+          ASSERT_OK_AND_ASSIGN(std::string blob, EncodeDepth(*d, ctx));
+          ASSERT_OK_AND_ASSIGN(std::string reference, EncodeDepth(*d, plain));
+          BlobHeader h;
+          std::string_view payload;
+          ASSERT_OK(ParseBlob(blob, &h, &payload));
+          ASSERT_EQ(payload[1] & 0x7f, 3) << "not the context-coded layout";
+          ASSERT_OK_AND_ASSIGN(ImageF back, DecodeDepth(blob));
+          ASSERT_OK_AND_ASSIGN(ImageF expected, DecodeDepth(reference));
+          ASSERT_TRUE(back.data == expected.data) << int(codec) << " " << int(p) << " " << palette;
+          if (codec == Codec::kDepthLosslessMm) {
+            for (size_t i = 0; i < d->data.size(); ++i) {
+              ASSERT_NEAR(back.data[i], d->data[i], 1e-6) << i;
+            }
+          } else {
+            ExpectWithinInverseBound(*d, back, h);
+          }
+          if (d == &noisy && palette) {
+            EXPECT_LT(blob.size(), reference.size()) << int(codec) << " " << int(p);
+          }
+        }
+      }
+    }
+  }
+  // By default the lossless codec keeps the fast layouts; the noise-matched one takes the smaller.
+  ASSERT_OK_AND_ASSIGN(std::string lossless, EncodeDepth(noisy));
+  BlobHeader h;
+  std::string_view payload;
+  ASSERT_OK(ParseBlob(lossless, &h, &payload));
+  EXPECT_NE(payload[1] & 0x7f, 3);
+  DepthCodecOptions o;
+  o.codec = Codec::kDepthInverse;
+  o.inverse_step = 1e-3;
+  ASSERT_OK_AND_ASSIGN(std::string inverse, EncodeDepth(noisy, o));
+  ASSERT_OK(ParseBlob(inverse, &h, &payload));
+  EXPECT_EQ(payload[1] & 0x7f, 3);
+}
+
+TEST(DepthCodec, TruncatedOrWrongContextCodedResidualsAreDataLoss) {
+  // Payloads with a right checksum (what a buggy or hostile encoder could write): a truncated
+  // range-coded stream and one that walks past the palette are errors, never garbage or a crash.
+  const ImageF d = DisparityDepth(64, 40, 8);
+  DepthCodecOptions o;
+  o.entropy = DepthEntropy::kContext;
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeDepth(d, o));
+  BlobHeader h;
+  std::string_view payload;
+  ASSERT_OK(ParseBlob(blob, &h, &payload));
+  ASSERT_EQ(uint8_t(payload[1]), 0x83) << "context-coded with a palette";
+  for (size_t keep : {size_t(10), size_t(11), payload.size() / 2, payload.size() - 6}) {
+    const std::string cut = AssembleBlob(h, std::string(payload.substr(0, keep)));
+    EXPECT_THAT(DecodeDepth(cut), StatusIs(absl::StatusCode::kDataLoss, "DecodeDepth")) << keep;
+  }
+  // A palette of one value: every index the stream codes beyond 0 is out of range.
+  std::string small(payload);
+  small[6] = 1;
+  small[7] = small[8] = small[9] = 0;
+  EXPECT_THAT(DecodeDepth(AssembleBlob(h, small)), StatusIs(absl::StatusCode::kDataLoss, "palette index"));
+}
+
 TEST(DepthCodec, PaletteIndexBeyondThePaletteIsDataLoss) {
   // A payload whose checksum is right but whose residuals walk past the palette (what a buggy
   // or hostile encoder could write): an error, never a read outside the palette.

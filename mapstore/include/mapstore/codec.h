@@ -23,6 +23,15 @@ enum class Predictor : uint8_t {
   kAuto = 255,  // encoder only: tries kLeft and kPlanar and keeps the smaller blob
 };
 
+// How a depth blob's prediction residuals are entropy-coded (the layout is stored in the payload).
+enum class DepthEntropy : uint8_t {
+  kZstd = 0,     // 8/16-bit byte planes + zstd: fast to decode (the lossless target: >= 5x PNG-16)
+  kContext = 1,  // adaptive binary range coding, the neighbouring residuals as context: smaller on
+                 // noisy sensor depth, ~1-2 decisions per pixel to decode (slower than kZstd)
+  kAuto = 255,   // encoder only: kZstd for the lossless codec; both for the noise-matched one,
+                 // the smaller kept
+};
+
 struct DepthCodecOptions {
   // kDepthLosslessMm: range quantised to 1 mm (exact for any depth that is a whole number of mm).
   // kDepthInverse: noise-matched; inverse depth quantised at `inverse_step`, so that
@@ -42,6 +51,8 @@ struct DepthCodecOptions {
   // zstd level; 0 = automatic: 19 up to 400,000 pixels (640x480 key-frames: 25-30% smaller than level 9
   // at the same decode speed, encode ~0.25 s), 9 above (spheres: 10-25% smaller than level 3, fast encode).
   int zstd_level = 0;
+  // Default kAuto (see DepthEntropy): the noise-matched codec is there for size.
+  DepthEntropy entropy = DepthEntropy::kAuto;
 };
 // Depth in metres, 0 (or non-finite, negative) = unknown.
 Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& options = {});
