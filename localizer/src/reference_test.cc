@@ -216,6 +216,17 @@ TEST(Reference, PrepareAndEncodeRoundTripThroughTheStore) {
   EXPECT_EQ(sp.index, mapstore::CanonicalSalientPoints(p.salient).index);
   EXPECT_THAT(PrepareReference(r.rgb, ImageF(3, 3), cam, o),
               ::spheremap::testing::StatusIs(absl::StatusCode::kInvalidArgument, "sizes differ"));
+  // One order length per level, finest first, the last repeating; an empty list is an error.
+  o.max_salient = {3000, 700};
+  ASSERT_OK_AND_ASSIGN(PreparedSphere q, PrepareReference(r.rgb, r.depth, cam, o));
+  EXPECT_EQ(q.levels[0].saliency.size(), 3000u);
+  EXPECT_EQ(q.levels[1].saliency.size(), 700u);
+  EXPECT_EQ(q.levels[2].saliency.size(), 700u);
+  EXPECT_TRUE(std::equal(q.levels[1].saliency.begin(), q.levels[1].saliency.end(), p.levels[1].saliency.begin()))
+      << "a shorter order is a prefix of the longer one";
+  o.max_salient.clear();
+  EXPECT_THAT(PrepareReference(r.rgb, r.depth, cam, o),
+              ::spheremap::testing::StatusIs(absl::StatusCode::kInvalidArgument, "max_salient"));
 }
 
 }  // namespace
