@@ -104,57 +104,66 @@ inline uint16_t Key(float v) {
 
 // One row's keys, k0..k5 = Key(|J_0..5|) or 0 where the pixel is not a candidate (no depth or no
 // gradient); returns the candidates. dI/dxi for the right-perturbed reference point
-// P -> exp(xi) P, dP/dxi = [I | -hat(P)]: J = [gP, P x gP] with gP = [gu gv] d(u, v)/dP.
-// Branch-free, so that the loop vectorises. Pinhole: P = z ((x - cx) / fx, (y - cy) / fy, 1),
-// du/dP = fx / z (1, 0, -X / z), dv/dP = fy / z (0, 1, -Y / z); ny = (y - cy) / fy.
-int PinholeRowKeys(int w, const float* __restrict depth, const float* __restrict gu, const float* __restrict gv, float ny,
-                   float fx, float fy, float cx, float ifx, uint16_t* __restrict k0, uint16_t* __restrict k1,
-                   uint16_t* __restrict k2, uint16_t* __restrict k3, uint16_t* __restrict k4, uint16_t* __restrict k5) {
+// P -> exp(xi) P, dP/dxi = [I | -hat(P)]: J = [gP, P x gP] with gP = [gu gv] d(u, v)/dP, where
+// `model(x, z, gu, gv, P, gP)` gives P and gP (and whether the pixel can be a candidate).
+// Branch-free, so that the loop vectorises.
+template <typename Model>
+int RowKeys(int w, const float* __restrict depth, const float* __restrict gu, const float* __restrict gv, const Model& model,
+            uint16_t* __restrict k0, uint16_t* __restrict k1, uint16_t* __restrict k2, uint16_t* __restrict k3,
+            uint16_t* __restrict k4, uint16_t* __restrict k5) {
   int count = 0;
   for (int x = 0; x < w; ++x) {
-    const float z = depth[x];
-    const int valid = int(z > 0) & (int(gu[x] != 0) | int(gv[x] != 0));
-    const float zz = valid ? z : 1.f, iz = 1.f / zz;
-    const float X = (float(x) - cx) * ifx * zz, Y = ny * zz;
-    const float a = gu[x] * fx * iz, b = gv[x] * fy * iz, c = -(a * X + b * Y) * iz;
+    float P[3], g[3];
+    const int valid = model(x, depth[x], gu[x], gv[x], P, g);
     const uint16_t on = uint16_t(-valid);
-    k0[x] = Key(std::abs(a)) & on;
-    k1[x] = Key(std::abs(b)) & on;
-    k2[x] = Key(std::abs(c)) & on;
-    k3[x] = Key(std::abs(Y * c - zz * b)) & on;
-    k4[x] = Key(std::abs(zz * a - X * c)) & on;
-    k5[x] = Key(std::abs(X * b - Y * a)) & on;
+    k0[x] = Key(std::abs(g[0])) & on;
+    k1[x] = Key(std::abs(g[1])) & on;
+    k2[x] = Key(std::abs(g[2])) & on;
+    k3[x] = Key(std::abs(P[1] * g[2] - P[2] * g[1])) & on;
+    k4[x] = Key(std::abs(P[2] * g[0] - P[0] * g[2])) & on;
+    k5[x] = Key(std::abs(P[0] * g[1] - P[1] * g[0])) & on;
     count += valid;
   }
   return count;
 }
 
-// The same for a sphere row: P = d (cos(lat) sin(lon), -sin(lat), cos(lat) cos(lon)) (d = the
-// range), the equirectangular ProjectionJacobian at P written in the ray's angles.
-int SphereRowKeys(int w, const float* __restrict depth, const float* __restrict gu, const float* __restrict gv, float sl,
-                  float cl, const float* __restrict sn, const float* __restrict cs, float su, float sv,
-                  uint16_t* __restrict k0, uint16_t* __restrict k1, uint16_t* __restrict k2, uint16_t* __restrict k3,
-                  uint16_t* __restrict k4, uint16_t* __restrict k5) {
-  const float icl = 1.f / cl;
-  int count = 0;
-  for (int x = 0; x < w; ++x) {
-    const float z = depth[x];
-    const int valid = int(z * cl >= 1e-6f) & (int(gu[x] != 0) | int(gv[x] != 0));
+// Pinhole: P = z ((x - cx) / fx, (y - cy) / fy, 1), du/dP = fx / z (1, 0, -X / z),
+// dv/dP = fy / z (0, 1, -Y / z); ny = (y - cy) / fy.
+struct PinholeRow {
+  float ny, fx, fy, cx, ifx;
+  int operator()(int x, float z, float gu, float gv, float* P, float* g) const {
+    const int valid = int(z > 0) & (int(gu != 0) | int(gv != 0));
     const float zz = valid ? z : 1.f, iz = 1.f / zz;
-    const float X = zz * cl * sn[x], Y = -zz * sl, Z = zz * cl * cs[x];
-    const float a0 = gu[x] * su * icl, b0 = gv[x] * sv;
-    const float a = (a0 * cs[x] + b0 * sl * sn[x]) * iz, b = b0 * cl * iz, c = (b0 * sl * cs[x] - a0 * sn[x]) * iz;
-    const uint16_t on = uint16_t(-valid);
-    k0[x] = Key(std::abs(a)) & on;
-    k1[x] = Key(std::abs(b)) & on;
-    k2[x] = Key(std::abs(c)) & on;
-    k3[x] = Key(std::abs(Y * c - Z * b)) & on;
-    k4[x] = Key(std::abs(Z * a - X * c)) & on;
-    k5[x] = Key(std::abs(X * b - Y * a)) & on;
-    count += valid;
+    P[0] = (float(x) - cx) * ifx * zz;
+    P[1] = ny * zz;
+    P[2] = zz;
+    g[0] = gu * fx * iz;
+    g[1] = gv * fy * iz;
+    g[2] = -(g[0] * P[0] + g[1] * P[1]) * iz;
+    return valid;
   }
-  return count;
-}
+};
+
+// Sphere: P = d (cos(lat) sin(lon), -sin(lat), cos(lat) cos(lon)) (d = the range), the
+// equirectangular ProjectionJacobian at P written in the ray's angles; sl, cl: the row's
+// latitude; sn, cs: the columns' longitudes.
+struct SphereRow {
+  float sl, cl, icl, su, sv;
+  const float* sn;
+  const float* cs;
+  int operator()(int x, float z, float gu, float gv, float* P, float* g) const {
+    const int valid = int(z * cl >= 1e-6f) & (int(gu != 0) | int(gv != 0));
+    const float zz = valid ? z : 1.f, iz = 1.f / zz;
+    P[0] = zz * cl * sn[x];
+    P[1] = -zz * sl;
+    P[2] = zz * cl * cs[x];
+    const float a0 = gu * su * icl, b0 = gv * sv;
+    g[0] = (a0 * cs[x] + b0 * sl * sn[x]) * iz;
+    g[1] = b0 * cl * iz;
+    g[2] = (b0 * sl * cs[x] - a0 * sn[x]) * iz;
+    return valid;
+  }
+};
 
 // A counting sort over 4,096 buckets below the DoF's largest key (32 octaves; smaller values tie).
 constexpr uint32_t kBuckets = 4096;
@@ -301,10 +310,12 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
     }
     uint16_t* rk[6];
     for (int k = 0; k < 6; ++k) rk[k] = key[k] + size_t(y) * w;
-    const int count = wrap ? SphereRowKeys(w, drow, gu, gv, s.sin_lat[y], s.cos_lat[y], s.sin_lon.data(), s.cos_lon.data(),
-                                           su, sv, rk[0], rk[1], rk[2], rk[3], rk[4], rk[5])
-                           : PinholeRowKeys(w, drow, gu, gv, (float(y) - cy) * ify, fx, fy, cx, ifx, rk[0], rk[1], rk[2],
-                                            rk[3], rk[4], rk[5]);
+    const int count =
+        wrap ? RowKeys(w, drow, gu, gv,
+                       SphereRow{s.sin_lat[y], s.cos_lat[y], 1.f / s.cos_lat[y], su, sv, s.sin_lon.data(), s.cos_lon.data()},
+                       rk[0], rk[1], rk[2], rk[3], rk[4], rk[5])
+             : RowKeys(w, drow, gu, gv, PinholeRow{(float(y) - cy) * ify, fx, fy, cx, ifx}, rk[0], rk[1], rk[2], rk[3], rk[4],
+                       rk[5]);
     n += size_t(count);
   }
   const size_t want = std::min(max_count, n);
