@@ -7,6 +7,7 @@ spheremap_add_library(NAME mapstore
 
 spheremap_add_test(NAME mapstore/types_test SRCS src/types_test.cc LINK spheremap::mapstore)
 spheremap_add_test(NAME mapstore/codec_test SRCS src/codec_test.cc LINK spheremap::mapstore)
+spheremap_add_test(NAME mapstore/range_coder_test SRCS src/range_coder_test.cc LINK spheremap::mapstore)
 spheremap_add_test(NAME mapstore/map_store_test SRCS src/map_store_test.cc LINK spheremap::mapstore)
 spheremap_add_test(NAME mapstore/cloud_test SRCS src/cloud_test.cc LINK spheremap::mapstore)
 spheremap_add_test(NAME mapstore/map_diff_test SRCS src/map_diff_test.cc LINK spheremap::mapstore)
