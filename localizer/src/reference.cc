@@ -245,6 +245,8 @@ size_t SelectAtLeast(const uint16_t* key, size_t n, uint16_t threshold, uint32_t
 std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const CameraModel& cam, size_t max_count,
                                     double depth_edge_tolerance) {
   const int w = I.width, h = I.height;
+  // No pixel has the central differences the keys need (and the row passes read columns 0..2).
+  if (w < 3 || h < 3 || D.width != w || D.height != h || I.channels != 1) return {};
   const float edge_tol = float(depth_edge_tolerance);
   const bool wrap = cam.kind == CameraKind::kEquirectangular;
   SaliencyScratch& s = Scratch();

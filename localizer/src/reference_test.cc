@@ -151,6 +151,21 @@ TEST(Saliency, MatchesThePlainComputation) {
   }
 }
 
+TEST(Saliency, TooSmallOrMismatchedInputGivesNothing) {
+  const CameraModel sphere = CameraModel::Equirectangular(2, 1);
+  ImageU8 grey(2, 1, 1);
+  ImageF depth(2, 1, 1);
+  depth.data = {1.f, 1.f};
+  EXPECT_TRUE(SaliencyOrder(grey, depth, sphere, 10).empty());
+  const CameraModel cam = CameraModel::Pinhole(8, 8, 8, 8, 3.5, 3.5);
+  ImageU8 g8(8, 8, 1);
+  for (size_t i = 0; i < g8.data.size(); ++i) g8.data[i] = uint8_t(i * 7);
+  ImageF d8(8, 8, 1), d4(4, 4, 1);
+  for (float& z : d8.data) z = 2.f;
+  EXPECT_FALSE(SaliencyOrder(g8, d8, cam, 10).empty());
+  EXPECT_TRUE(SaliencyOrder(g8, d4, cam, 10).empty());
+}
+
 TEST(Saliency, DepthEdgesAreLeftOutOnlyWhenAsked) {
   // A pinhole looking at a textured slanted plane (depth 2 + x / 100 m: smooth, kept) with a
   // box 1 m in front of it in columns 20-29 (a depth step at columns 19|20 and 29|30).

@@ -63,7 +63,8 @@ ImageF DownsampleDepth(const ImageF& depth);
 
 // Ranks the pixels of one level (see the header comment). Pixels without depth or gradient, and
 // with depth_edge_tolerance > 0 those on a depth edge (ReferenceOptions), are left out; at most
-// `max_count` indices are returned.
+// `max_count` indices are returned. The intensity (one channel) and depth must have the same size
+// (PrepareReference checks it); smaller than 3x3, or not so, nothing is returned.
 std::vector<uint32_t> SaliencyOrder(const ImageU8& intensity, const ImageF& depth, const CameraModel& camera,
                                     size_t max_count, double depth_edge_tolerance = 0.0);
 
