@@ -68,9 +68,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
   // sees what this one sees: its most salient points are visible), nor than odometry_points.
   last_options.max_salient.clear();
   for (int l = 0; l < o.levels; ++l) {
-    const auto& mp = o.registration.max_points;
-    const size_t budget = mp.empty() ? o.odometry_points : size_t(l) < mp.size() ? mp[size_t(l)] : mp.back();
-    last_options.max_salient.push_back(std::min(o.odometry_points, budget));
+    last_options.max_salient.push_back(std::min(o.odometry_points, o.registration.MaxPointsAt(l)));
   }
   last_options.keep_rgb = false;
   LocalizeSummary summary;

@@ -23,4 +23,24 @@ Eigen::Matrix<double, 2, 3> ProjectionJacobian(const CameraModel& c, const Eigen
   return J;
 }
 
+template <typename T>
+void EquirectAngles<T>::Build(int width, int height) {
+  sin_lon.resize(size_t(width));
+  cos_lon.resize(size_t(width));
+  sin_lat.resize(size_t(height));
+  cos_lat.resize(size_t(height));
+  for (int u = 0; u < width; ++u) {
+    const double lon = 2.0 * M_PI * (u + 0.5) / width - M_PI;
+    sin_lon[size_t(u)] = T(std::sin(lon));
+    cos_lon[size_t(u)] = T(std::cos(lon));
+  }
+  for (int v = 0; v < height; ++v) {
+    const double lat = M_PI / 2.0 - M_PI * (v + 0.5) / height;
+    sin_lat[size_t(v)] = T(std::sin(lat));
+    cos_lat[size_t(v)] = T(std::cos(lat));
+  }
+}
+template struct EquirectAngles<float>;
+template struct EquirectAngles<double>;
+
 }  // namespace spheremap::localizer

@@ -179,7 +179,7 @@ struct SaliencyScratch {
   std::vector<uint32_t> selected;            // the pixels a DoF's sort runs over
   std::array<std::vector<uint32_t>, 6> ranked;
   std::vector<uint64_t> taken;  // bitmap of the pixels in the order
-  std::vector<float> sin_lon, cos_lon, sin_lat, cos_lat;
+  EquirectAngles<float> angles;  // spheres: the rays' sines and cosines per column and row
   std::vector<float> gu, gv;  // one row's gradients
 };
 
@@ -254,23 +254,7 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
   for (auto& k : s.key) Grow(k, npix);
   uint16_t* key[6];
   for (int k = 0; k < 6; ++k) key[k] = s.key[k].data();
-  if (wrap) {
-    // The ray's sines and cosines per column and row, as CameraModel::Ray computes them.
-    Grow(s.sin_lon, size_t(w));
-    Grow(s.cos_lon, size_t(w));
-    Grow(s.sin_lat, size_t(h));
-    Grow(s.cos_lat, size_t(h));
-    for (int u = 0; u < w; ++u) {
-      const double lon = 2.0 * M_PI * (u + 0.5) / w - M_PI;
-      s.sin_lon[u] = float(std::sin(lon));
-      s.cos_lon[u] = float(std::cos(lon));
-    }
-    for (int v = 0; v < h; ++v) {
-      const double lat = M_PI / 2.0 - M_PI * (v + 0.5) / h;
-      s.sin_lat[v] = float(std::sin(lat));
-      s.cos_lat[v] = float(std::cos(lat));
-    }
-  }
+  if (wrap) s.angles.Build(w, h);
   // |J_k| for each candidate pixel, k = 0..5, as ranking keys (0: not a candidate), a row at a
   // time: gradients, then every pixel's keys. The first and last rows have no vertical gradient.
   Grow(s.gu, size_t(w));
@@ -314,7 +298,8 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
     for (int k = 0; k < 6; ++k) rk[k] = key[k] + size_t(y) * w;
     const int count =
         wrap ? RowKeys(w, drow, gu, gv,
-                       SphereRow{s.sin_lat[y], s.cos_lat[y], 1.f / s.cos_lat[y], su, sv, s.sin_lon.data(), s.cos_lon.data()},
+                       SphereRow{s.angles.sin_lat[y], s.angles.cos_lat[y], 1.f / s.angles.cos_lat[y], su, sv,
+                                 s.angles.sin_lon.data(), s.angles.cos_lon.data()},
                        rk[0], rk[1], rk[2], rk[3], rk[4], rk[5])
              : RowKeys(w, drow, gu, gv, PinholeRow{(float(y) - cy) * ify, fx, fy, cx, ifx}, rk[0], rk[1], rk[2], rk[3], rk[4],
                        rk[5]);

@@ -591,25 +591,9 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
         chosen.push_back({p, rank_of[p]});
       }
     }
-    // Spheres: the ray's sines and cosines per column and row, as CameraModel::Ray computes them
-    // (the same values; sincos per point was a tenth of a sphere's decode).
-    thread_local std::vector<double> sin_lon, cos_lon, sin_lat, cos_lat;
-    if (wrap) {
-      sin_lon.resize(cam.width);
-      cos_lon.resize(cam.width);
-      sin_lat.resize(cam.height);
-      cos_lat.resize(cam.height);
-      for (int u = 0; u < cam.width; ++u) {
-        const double lon = 2.0 * M_PI * (u + 0.5) / cam.width - M_PI;
-        sin_lon[u] = std::sin(lon);
-        cos_lon[u] = std::cos(lon);
-      }
-      for (int v = 0; v < cam.height; ++v) {
-        const double lat = M_PI / 2.0 - M_PI * (v + 0.5) / cam.height;
-        sin_lat[v] = std::sin(lat);
-        cos_lat[v] = std::cos(lat);
-      }
-    }
+    // Spheres: the rays' sines and cosines per column and row.
+    thread_local EquirectAngles<double> angles;
+    if (wrap) angles.Build(cam.width, cam.height);
     const size_t m = chosen.size();
     for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->resize(m);
     for (auto& v : out.j) v.resize(m);
@@ -626,7 +610,9 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
       const Eigen::RowVector2d grad = PixelGradient(lv.intensity, x, y, wrap);
       float P[3], a[3];
       if (wrap) {
-        const Eigen::Vector3d Pd = Eigen::Vector3d(cos_lat[y] * sin_lon[x], -sin_lat[y], cos_lat[y] * cos_lon[x]) * double(d);
+        const Eigen::Vector3d Pd = Eigen::Vector3d(angles.cos_lat[y] * angles.sin_lon[x], -angles.sin_lat[y],
+                                                   angles.cos_lat[y] * angles.cos_lon[x]) *
+                                   double(d);
         const Eigen::RowVector3d ad = grad * ProjectionJacobian(cam, Pd);
         for (int c = 0; c < 3; ++c) {
           P[c] = float(Pd[c]);
@@ -760,7 +746,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
     }
     std::vector<Pair> pairs;
     size_t n = 0;
-    const size_t budget = l < static_cast<int>(o.max_points.size()) ? o.max_points[l] : o.max_points.back();
+    const size_t budget = o.MaxPointsAt(l);
     for (size_t ri = 0; ri < references.size(); ++ri) {
       const auto& r = references[ri];
       for (const auto& c : cameras) {

@@ -35,7 +35,7 @@ inline double HorizontalSum(__m256 v) {
 }
 
 // Row r of lane j = the 4 bytes at img + base[j] + r * stride, r = 0..3 (a 4x4 neighbourhood per
-// lane). Scalar loads: on this project's AMD EPYC machine the registration ran 6-8% faster with
+// lane). Scalar loads: on this project's AMD EPYC machine the registration ran 3-8% faster with
 // these than with four 8-lane AVX2 gathers (the gathers were its hottest instructions).
 inline void Load4x4(const uint8_t* img, __m256i base, int stride, __m256i g[4]) {
   alignas(32) int32_t o[8];

@@ -61,6 +61,29 @@ inline uint32_t Med(uint32_t a, uint32_t b, uint32_t c) {
   return static_cast<uint32_t>(MedPredict<int64_t>(a, b, c));
 }
 
+// The prediction of pixel x of row `row` (y > 0: `up` is the row above) with the stored predictor
+// (Predictor's values: 0 left, 1 MED, 2 planar); the first column predicts from above, the first
+// row from the left. The encoder and the context-coded decoder share it (the zstd layouts'
+// decoder has its own vectorised passes of the same rule).
+inline uint32_t PredictAt(int predictor, const uint32_t* row, const uint32_t* up, int x, int y) {
+  if (x == 0) return y == 0 ? 0 : up[0];
+  if (predictor == 0 || y == 0) return row[x - 1];
+  if (predictor == 1) return Med(row[x - 1], up[x], up[x - 1]);
+  return row[x - 1] + up[x] - up[x - 1];
+}
+
+// The palette as stored: its first value and then the differences of the sorted values.
+std::vector<uint32_t> PaletteDeltas(const std::vector<uint32_t>& palette) {
+  std::vector<uint32_t> deltas;
+  deltas.reserve(palette.size());
+  uint32_t last = 0;
+  for (uint32_t p : palette) {
+    deltas.push_back(p - last);
+    last = p;
+  }
+  return deltas;
+}
+
 // The distinct values of `q` when they are few enough for a palette to pay, sorted; empty
 // otherwise. A sample of 4,096 pixels decides first (at most 256 values in it: a disparity-based
 // sensor's 640x480 frame has ~200 in all, smooth rendered depth thousands), so that dense depth
@@ -98,29 +121,19 @@ Status EncodePayload(const std::vector<uint32_t>& q, int w, int h, Predictor pre
     const uint32_t* row = v + size_t(y) * w;
     const uint32_t* prev_row = row - w;  // read only for y > 0
     for (int x = 0; x < w; ++x) {
-      uint32_t pred;
-      if (x == 0) pred = y == 0 ? 0 : prev_row[0];
-      else if (predictor == Predictor::kLeft || y == 0) pred = row[x - 1];
-      else if (predictor == Predictor::kMed) pred = Med(row[x - 1], prev_row[x], prev_row[x - 1]);
-      else pred = row[x - 1] + prev_row[x] - prev_row[x - 1];
+      const uint32_t pred = PredictAt(int(predictor), row, prev_row, x, y);
       const uint32_t r = context ? row[x] - pred : ZigZag(static_cast<int32_t>(row[x] - pred));
       res[size_t(y) * w + x] = r;
       beyond8 += r >= kEscape8;
     }
   }
   if (context) {
-    std::vector<uint32_t> deltas;
-    uint32_t last = 0;
-    for (uint32_t p : palette) {
-      deltas.push_back(p - last);
-      last = p;
-    }
     payload->clear();
     PutU8(payload, static_cast<uint8_t>(predictor));
     PutU8(payload, static_cast<uint8_t>(kLayoutContext | (palette.empty() ? 0 : kLayoutPalette)));
     PutU32(payload, 0);
     if (!palette.empty()) PutU32(payload, static_cast<uint32_t>(palette.size()));
-    *payload += EncodeResiduals(reinterpret_cast<const int32_t*>(res.data()), w, h, deltas);
+    *payload += EncodeResiduals(reinterpret_cast<const int32_t*>(res.data()), w, h, PaletteDeltas(palette));
     return absl::OkStatus();
   }
   uint8_t layout = beyond8 <= kU8MaxExceptionFraction * n ? kLayoutU8Exceptions : kLayoutU16Exceptions;
@@ -138,11 +151,7 @@ Status EncodePayload(const std::vector<uint32_t>& q, int w, int h, Predictor pre
     if (planes == 2) raw[n + i] = static_cast<char>(r >> 8);
   }
   for (uint32_t e : exceptions) PutU32(&raw, e);
-  uint32_t last = 0;
-  for (uint32_t p : palette) {
-    PutU32(&raw, p - last);
-    last = p;
-  }
+  for (uint32_t d : PaletteDeltas(palette)) PutU32(&raw, d);
   if (!palette.empty()) layout |= kLayoutPalette;
   std::string packed;
   SM_RETURN_IF_ERROR(ZstdCompress(raw, level, &packed));
@@ -318,6 +327,36 @@ void ToMetres(const uint32_t* q, int w, float scale, float inv_step, float* dst)
   for (; x < w; ++x) dst[x] = Inverse ? (q[x] == 0 ? 0.f : inv_step / U32ToFloat(q[x])) : U32ToFloat(q[x]) * scale;
 }
 
+// The palette's values from their stored deltas (in place), then their metres through the same
+// conversion as the plain layout's, so that both layouts decode to the same floats.
+void PaletteMetres(bool inverse, float scale, float inv_step, std::vector<uint32_t>* palette, std::vector<float>* lut) {
+  uint32_t v = 0;
+  for (uint32_t& p : *palette) p = v += p;
+  lut->resize(palette->size());
+  if (inverse) {
+    ToMetres<true>(palette->data(), int(palette->size()), scale, inv_step, lut->data());
+  } else {
+    ToMetres<false>(palette->data(), int(palette->size()), scale, inv_step, lut->data());
+  }
+}
+
+// One row of quantised values (or palette indices when lut is not null) to metres; false (and the
+// row zeroed) when an index is outside the palette.
+template <bool Inverse>
+bool QuantisedRowToMetres(const uint32_t* q, int w, float scale, float inv_step, const float* lut, uint32_t lut_size,
+                          float* dst) {
+  if (lut == nullptr) {
+    ToMetres<Inverse>(q, w, scale, inv_step, dst);
+    return true;
+  }
+  if (!AllBelow(q, w, lut_size)) {
+    std::fill(dst, dst + w, 0.f);
+    return false;
+  }
+  for (int x = 0; x < w; ++x) dst[x] = lut[q[x]];
+  return true;
+}
+
 struct RowDecoder {
   const uint8_t* lo;
   const uint8_t* hi;
@@ -357,16 +396,7 @@ struct RowDecoder {
 
   template <bool Inverse>
   void RowToMetres(const uint32_t* q, float* dst) {
-    if (lut == nullptr) {
-      ToMetres<Inverse>(q, w, scale, inv_step, dst);
-      return;
-    }
-    if (!AllBelow(q, w, lut_size)) {
-      index_ok = false;
-      std::fill(dst, dst + w, 0.f);
-      return;
-    }
-    for (int x = 0; x < w; ++x) dst[x] = lut[q[x]];
+    index_ok &= QuantisedRowToMetres<Inverse>(q, w, scale, inv_step, lut, lut_size, dst);
   }
 
   template <int Planes, int Predictor, bool Inverse>
@@ -409,16 +439,7 @@ Status DecodeContextLayout(std::string_view coded, int w, int h, int predictor, 
     return absl::DataLossError("DecodeDepth: corrupt or truncated context-coded residuals");
   }
   const float scale = 0.001f, inv_step = static_cast<float>(1.0 / step);
-  if (palette_size > 0) {
-    uint32_t v = 0;
-    for (uint32_t& p : palette) p = v += p;
-    lut.resize(palette_size);
-    if (inverse) {
-      ToMetres<true>(palette.data(), int(palette_size), scale, inv_step, lut.data());
-    } else {
-      ToMetres<false>(palette.data(), int(palette_size), scale, inv_step, lut.data());
-    }
-  }
+  if (palette_size > 0) PaletteMetres(inverse, scale, inv_step, &palette, &lut);
   out->width = w;
   out->height = h;
   out->channels = 1;
@@ -426,25 +447,14 @@ Status DecodeContextLayout(std::string_view coded, int w, int h, int predictor, 
   rows.assign(2 * size_t(w), 0);
   uint32_t* prev = rows.data();
   uint32_t* row = prev + w;
+  const float* table = palette_size > 0 ? lut.data() : nullptr;
   for (int y = 0; y < h; ++y) {
     const int32_t* r = res.data() + size_t(y) * w;
-    for (int x = 0; x < w; ++x) {
-      uint32_t pred;
-      if (x == 0) pred = y == 0 ? 0 : prev[0];
-      else if (predictor == 0 || y == 0) pred = row[x - 1];
-      else if (predictor == 1) pred = Med(row[x - 1], prev[x], prev[x - 1]);
-      else pred = row[x - 1] + prev[x] - prev[x - 1];
-      row[x] = pred + uint32_t(r[x]);
-    }
+    for (int x = 0; x < w; ++x) row[x] = PredictAt(predictor, row, prev, x, y) + uint32_t(r[x]);
     float* dst = out->data.data() + size_t(y) * w;
-    if (palette_size > 0) {
-      if (!AllBelow(row, w, palette_size)) return absl::DataLossError("DecodeDepth: palette index out of range (corrupt payload)");
-      for (int x = 0; x < w; ++x) dst[x] = lut[row[x]];
-    } else if (inverse) {
-      ToMetres<true>(row, w, scale, inv_step, dst);
-    } else {
-      ToMetres<false>(row, w, scale, inv_step, dst);
-    }
+    const bool ok = inverse ? QuantisedRowToMetres<true>(row, w, scale, inv_step, table, palette_size, dst)
+                            : QuantisedRowToMetres<false>(row, w, scale, inv_step, table, palette_size, dst);
+    if (!ok) return absl::DataLossError("DecodeDepth: palette index out of range (corrupt payload)");
     std::swap(row, prev);
   }
   return absl::OkStatus();
@@ -483,14 +493,13 @@ Status DecodeDepthInto(std::string_view blob, ImageF* out_ptr) {
       n_exc > n || (layout == kLayoutContext && n_exc != 0) || (has_palette && (palette_size == 0 || palette_size > n))) {
     return absl::DataLossError("DecodeDepth: bad payload");
   }
-  if (layout == kLayoutContext) {
-    if (h.codec == Codec::kDepthInverse && !(h.param > 0)) return absl::DataLossError("DecodeDepth: bad inverse step");
-    return DecodeContextLayout(payload.substr(has_palette ? 10 : 6), h.width, h.height, predictor,
-                               h.codec == Codec::kDepthInverse, h.param, palette_size, out_ptr);
-  }
-  const int planes = layout == kLayoutU8Exceptions ? 1 : 2;
   const bool inverse = h.codec == Codec::kDepthInverse;
   if (inverse && !(h.param > 0)) return absl::DataLossError("DecodeDepth: bad inverse step");
+  if (layout == kLayoutContext) {
+    return DecodeContextLayout(payload.substr(has_palette ? 10 : 6), h.width, h.height, predictor, inverse, h.param,
+                               palette_size, out_ptr);
+  }
+  const int planes = layout == kLayoutU8Exceptions ? 1 : 2;
   const size_t raw_size = planes * n + 4 * size_t(n_exc) + 4 * size_t(palette_size);
   // Scratch kept per thread: a decode thread reuses it instead of faulting in fresh pages.
   thread_local std::vector<uint8_t> scratch;
@@ -504,18 +513,10 @@ Status DecodeDepthInto(std::string_view blob, ImageF* out_ptr) {
   const float scale = 0.001f;
   const float inv_step = static_cast<float>(1.0 / h.param);
   if (has_palette) {
-    // The palette's values from their deltas, then their metres through the same conversion as
-    // the plain layout's (so both layouts decode to the same floats).
     palette.resize(palette_size);
     const uint8_t* p = exc + 4 * size_t(n_exc);
-    uint32_t v = 0;
-    for (uint32_t i = 0; i < palette_size; ++i, p += 4) palette[i] = v += LoadU32(p);
-    lut.resize(palette_size);
-    if (inverse) {
-      ToMetres<true>(palette.data(), int(palette_size), scale, inv_step, lut.data());
-    } else {
-      ToMetres<false>(palette.data(), int(palette_size), scale, inv_step, lut.data());
-    }
+    for (uint32_t i = 0; i < palette_size; ++i, p += 4) palette[i] = LoadU32(p);
+    PaletteMetres(inverse, scale, inv_step, &palette, &lut);
   }
   const int w = h.width, hh = h.height;
   out.width = w;

@@ -2,6 +2,8 @@
 // Analytic projection Jacobians of the camera models of mapstore/types.h (the pixel mapping itself
 // is defined once there, see docs/CONVENTIONS.md).
 
+#include <vector>
+
 #include <Eigen/Core>
 
 #include "mapstore/types.h"
@@ -13,5 +15,15 @@ namespace spheremap::localizer {
 //                    rho = sqrt(x^2 + z^2)
 //   pinhole:         u = fx x / z + cx,  v = fy y / z + cy
 Eigen::Matrix<double, 2, 3> ProjectionJacobian(const CameraModel& camera, const Eigen::Vector3d& p);
+
+// The sines and cosines of each column's longitude and each row's latitude of a width x height
+// equirectangular image, as CameraModel::Ray defines them: the ray of pixel (u, v) is
+// (cos_lat[v] sin_lon[u], -sin_lat[v], cos_lat[v] cos_lon[u]). Per row and column instead of a
+// sincos per pixel (that was a tenth of a sphere's decode). T = float or double.
+template <typename T>
+struct EquirectAngles {
+  std::vector<T> sin_lon, cos_lon, sin_lat, cos_lat;
+  void Build(int width, int height);
+};
 
 }  // namespace spheremap::localizer

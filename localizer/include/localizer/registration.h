@@ -41,6 +41,9 @@ struct RegistrationOptions {
   // (a level has a quarter of the pixels of the one below; more reference points than the
   // current level has pixels add cost, not information).
   std::vector<size_t> max_points = {60000, 15000, 3750};
+  size_t MaxPointsAt(int level) const {
+    return max_points.empty() ? 0 : level < int(max_points.size()) ? max_points[size_t(level)] : max_points.back();
+  }
   RobustLoss loss = RobustLoss::kHuber;
   JacobianMode jacobian = JacobianMode::kEsm;
   // Stop a level when the update is below these (metres, radians). Default 2e-4 m / 2e-5 rad:
