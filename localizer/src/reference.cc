@@ -167,20 +167,24 @@ struct SphereRow {
 
 // A counting sort over 4,096 buckets below the DoF's largest key (32 octaves; smaller values tie).
 constexpr uint32_t kBuckets = 4096;
-// The pixels that estimate each DoF's key threshold: every 17th (prime, so not the same columns
-// of every row).
-constexpr size_t kSampleStride = 17;
+// The rows that estimate each DoF's key threshold: every 16th, from the 8th.
+constexpr int kSampleRowStride = 16, kSampleRowOffset = 8;
+// Their keys' histogram: key >> 3 (1/16 octave), 4,096 bins per DoF (keys are below 0x8000).
+constexpr int kSampleShift = 3;
+constexpr uint32_t kSampleBins = 0x8000 >> kSampleShift;
 
 // Per-thread scratch of SaliencyOrder, grown to the largest level seen and then reused: fresh
-// buffers of a 640x480 level (8 MB) cost more in page faults than the ranking itself.
+// buffers of a 640x480 level cost more in page faults than the ranking itself.
 struct SaliencyScratch {
-  std::array<std::vector<uint16_t>, 6> key;  // pixel -> Key(|J_k|), 0 if not a candidate
-  std::vector<uint32_t> start;               // bucket offsets
-  std::vector<uint32_t> selected;            // the pixels a DoF's sort runs over
+  std::array<std::vector<uint16_t>, 6> row_key;  // one row: x -> Key(|J_k|), 0 if not a candidate
+  std::array<std::vector<uint32_t>, 6> pixel;    // per DoF the candidates at or above its threshold, in pixel order
+  std::array<std::vector<uint16_t>, 6> key;      // ... and their keys
   std::array<std::vector<uint32_t>, 6> ranked;
-  std::vector<uint64_t> taken;  // bitmap of the pixels in the order
-  EquirectAngles<float> angles;  // spheres: the rays' sines and cosines per column and row
-  std::vector<float> gu, gv;  // one row's gradients
+  std::vector<uint32_t> sample_hist;  // 6 x kSampleBins
+  std::vector<uint32_t> start;        // bucket offsets
+  std::vector<uint64_t> taken;        // bitmap of the pixels in the order
+  EquirectAngles<float> angles;       // spheres: the rays' sines and cosines per column and row
+  std::vector<float> gu, gv;          // one row's gradients
 };
 
 SaliencyScratch& Scratch() {
@@ -193,15 +197,18 @@ void Grow(V& v, size_t n) {
   if (v.size() < n) v.resize(n);
 }
 
-// For each byte of a mask, the positions of its set bits (then padding): SelectAtLeast writes all
-// eight and advances by the popcount, with no branch per bit.
+// For each byte of a mask, the positions of its set bits (then padding) and how many there are:
+// SelectAtLeast writes all eight and advances by the count, with no branch per bit (and no
+// popcount call: the baseline x86-64 has no POPCNT instruction).
 struct BitPositions {
   uint8_t pos[256][8];
+  uint8_t count[256];
   BitPositions() {
     for (int m = 0; m < 256; ++m) {
       int k = 0;
       for (int b = 0; b < 8; ++b)
         if (m & (1 << b)) pos[m][k++] = uint8_t(b);
+      count[m] = uint8_t(k);
       for (; k < 8; ++k) pos[m][k] = 0;
     }
   }
@@ -229,7 +236,7 @@ size_t SelectAtLeast(const uint16_t* key, size_t n, uint16_t threshold, uint32_t
       const __m128i base = _mm_set1_epi32(int(i) + 8 * half);
       _mm_storeu_si128(reinterpret_cast<__m128i*>(out + m), _mm_add_epi32(_mm_unpacklo_epi16(p16, zero), base));
       _mm_storeu_si128(reinterpret_cast<__m128i*>(out + m + 4), _mm_add_epi32(_mm_unpackhi_epi16(p16, zero), base));
-      m += size_t(__builtin_popcount(byte));
+      m += kBitPositions.count[byte];
     }
   }
 #endif
@@ -251,25 +258,23 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
   const bool wrap = cam.kind == CameraKind::kEquirectangular;
   SaliencyScratch& s = Scratch();
   const size_t npix = I.pixels();
-  for (auto& k : s.key) Grow(k, npix);
-  uint16_t* key[6];
-  for (int k = 0; k < 6; ++k) key[k] = s.key[k].data();
+  uint16_t* rk[6];
+  for (int k = 0; k < 6; ++k) {
+    Grow(s.row_key[k], size_t(w));
+    rk[k] = s.row_key[k].data();
+  }
   if (wrap) s.angles.Build(w, h);
-  // |J_k| for each candidate pixel, k = 0..5, as ranking keys (0: not a candidate), a row at a
-  // time: gradients, then every pixel's keys. The first and last rows have no vertical gradient.
   Grow(s.gu, size_t(w));
   Grow(s.gv, size_t(w));
   float* gu = s.gu.data();
   float* gv = s.gv.data();
-  for (int k = 0; k < 6; ++k) {
-    std::fill(key[k], key[k] + w, uint16_t(0));
-    std::fill(key[k] + size_t(h - 1) * w, key[k] + npix, uint16_t(0));
-  }
-  size_t n = 0;  // candidates
   const float fx = float(cam.fx), fy = float(cam.fy), ifx = 1.f / fx, ify = 1.f / fy;
   const float cx = float(cam.cx), cy = float(cam.cy);
   const float su = float(w / (2 * M_PI)), sv = float(h / M_PI);
-  for (int y = 1; y < h - 1; ++y) {
+  // Row y's |J_k| (k = 0..5) as ranking keys into rk (0: not a candidate; 1 <= y < h - 1, the
+  // first and last rows have no vertical gradient): gradients, then every pixel's keys. Returns
+  // the row's candidates.
+  auto row_keys = [&](int y) {
     const uint8_t* row = &I.data[size_t(y) * w];
     const uint8_t* up = row - w;
     const uint8_t* dn = row + w;
@@ -294,90 +299,194 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
         }
       }
     }
-    uint16_t* rk[6];
-    for (int k = 0; k < 6; ++k) rk[k] = key[k] + size_t(y) * w;
-    const int count =
-        wrap ? RowKeys(w, drow, gu, gv,
-                       SphereRow{s.angles.sin_lat[y], s.angles.cos_lat[y], 1.f / s.angles.cos_lat[y], su, sv,
-                                 s.angles.sin_lon.data(), s.angles.cos_lon.data()},
-                       rk[0], rk[1], rk[2], rk[3], rk[4], rk[5])
-             : RowKeys(w, drow, gu, gv, PinholeRow{(float(y) - cy) * ify, fx, fy, cx, ifx}, rk[0], rk[1], rk[2], rk[3], rk[4],
-                       rk[5]);
-    n += size_t(count);
+    return wrap ? RowKeys(w, drow, gu, gv,
+                          SphereRow{s.angles.sin_lat[y], s.angles.cos_lat[y], 1.f / s.angles.cos_lat[y], su, sv,
+                                    s.angles.sin_lon.data(), s.angles.cos_lon.data()},
+                          rk[0], rk[1], rk[2], rk[3], rk[4], rk[5])
+                : RowKeys(w, drow, gu, gv, PinholeRow{(float(y) - cy) * ify, fx, fy, cx, ifx}, rk[0], rk[1], rk[2], rk[3], rk[4],
+                          rk[5]);
+  };
+  // The depth to which each DoF's list is ranked first: the round robin below takes `want` in
+  // all, ~60% as deep into each list when it is much shorter than the candidates, so each list is
+  // ranked to 2/3 of `want` first and to all of it only if the round robin runs out (it did not
+  // on the 208 frames of livingroom1_micro).
+  auto first_depth_of = [&](size_t candidates) {
+    const size_t want = std::min(max_count, candidates);
+    return 2 * want > candidates ? want : want * 2 / 3;
+  };
+  // Per DoF a key threshold from every 16th row, so that ~1.1x the first depth of candidates are
+  // at or above it; 1 (every candidate) when that is most of them.
+  Grow(s.sample_hist, size_t(6) * kSampleBins);
+  uint32_t* hist = s.sample_hist.data();
+  std::fill(hist, hist + size_t(6) * kSampleBins, 0u);
+  size_t sampled = 0, sampled_candidates = 0;
+  for (int y = kSampleRowOffset; y < h - 1; y += kSampleRowStride) {
+    sampled_candidates += size_t(row_keys(y));
+    sampled += size_t(w);
+    for (int k = 0; k < 6; ++k) {
+      uint32_t* __restrict hk = hist + size_t(k) * kSampleBins;
+      const uint16_t* __restrict r = rk[k];
+      for (int x = 0; x < w; ++x) hk[r[x] >> kSampleShift] += r[x] != 0;
+    }
   }
-  const size_t want = std::min(max_count, n);
-  if (want == 0) return {};
-  // Per DoF, the candidates ranked by key (descending; ties by position) with a counting sort, to
-  // a depth: the round robin below takes `want` in all, ~60% as deep into each list when it is
-  // much shorter than the candidates, so each list is ranked to 2/3 of `want` first and to all of
-  // it only if the round robin runs out (it did not on the 208 frames of livingroom1_micro). The
-  // sort runs over the candidates at or above a key estimated from every 17th pixel (~1.1x the
-  // depth of them, picked 16 at a time); when too few are, over all. (Measured on 640x480 RGB-D frames: nth_element + sort of 64-bit keys took
-  // most of the frame's 58 ms; a counting sort of every candidate per DoF 4 of its 6 ms.)
-  Grow(s.start, size_t(kBuckets) + 1);
-  Grow(s.selected, npix + 8);
-  uint32_t* start = s.start.data();
-  uint32_t* sel = s.selected.data();
-  size_t depth[6];
-  auto rank = [&](int k, size_t d) {
-    const uint16_t* kk = key[k];
-    uint16_t top = 0;
-    for (size_t c = 0; c < npix; ++c) top = std::max(top, kk[c]);
-    const uint16_t lo = top >= kBuckets ? uint16_t(top - (kBuckets - 1)) : 1;
-    // Bucket 0 holds the largest key; keys below `lo` share the last bucket.
-    auto bucket = [&](uint16_t v) { return uint32_t(top - std::max(v, lo)); };
-    std::fill(start, start + kBuckets + 1, 0u);
-    for (size_t c = 0; c < npix; c += kSampleStride) start[bucket(kk[c]) + 1] += kk[c] != 0;
-    const uint32_t sample_want = uint32_t(std::min<size_t>((d * 9 / 8) / kSampleStride + 64, n));
-    uint16_t threshold = 1;  // by default, every candidate
-    for (uint32_t b = 0, sum = 0; b + 1 < kBuckets; ++b) {
-      sum += start[b + 1];
-      if (sum >= sample_want) {
-        threshold = uint16_t(top - b);
-        break;
+  uint16_t threshold[6] = {1, 1, 1, 1, 1, 1};
+  if (sampled_candidates > 0) {
+    const double scale = double(npix) / double(sampled);
+    const size_t estimate = size_t(double(sampled_candidates) * scale);
+    const size_t want = std::min(max_count, estimate);
+    if (10 * want < 9 * (estimate / 2)) {  // well under half of them: a threshold pays
+      const uint32_t sample_want = uint32_t(double(first_depth_of(estimate) * 9 / 8) / scale) + 64;
+      for (int k = 0; k < 6; ++k) {
+        const uint32_t* hk = hist + size_t(k) * kSampleBins;
+        uint32_t sum = 0;
+        for (uint32_t b = kSampleBins; b-- > 1;) {
+          sum += hk[b];
+          if (sum >= sample_want) {
+            threshold[k] = uint16_t(b << kSampleShift);
+            break;
+          }
+        }
       }
     }
-    size_t m = SelectAtLeast(kk, npix, threshold, sel);
-    if (m < d && threshold > 1) m = SelectAtLeast(kk, npix, 1, sel);
-    std::fill(start, start + kBuckets + 1, 0u);
-    for (size_t i = 0; i < m; ++i) ++start[bucket(kk[sel[i]]) + 1];
-    for (uint32_t b = 1; b <= kBuckets; ++b) start[b] += start[b - 1];
-    Grow(s.ranked[k], d);
-    uint32_t* ranked = s.ranked[k].data();
-    for (size_t i = 0; i < m; ++i) {
-      const uint32_t c = sel[i];
-      const uint32_t pos = start[bucket(kk[c])]++;
-      if (pos < d) ranked[pos] = c;
+  }
+  // Per DoF the candidates at or above its threshold (pixel order) with their keys, and the
+  // largest key: one pass over the rows for the DoFs in `which`. Returns all the candidates.
+  uint32_t* pix[6];
+  uint16_t* keys[6];
+  size_t m[6] = {0, 0, 0, 0, 0, 0};
+  uint16_t top[6] = {0, 0, 0, 0, 0, 0};
+  for (int k = 0; k < 6; ++k) {
+    Grow(s.pixel[k], npix + 8);
+    Grow(s.key[k], npix + 8);
+    pix[k] = s.pixel[k].data();
+    keys[k] = s.key[k].data();
+  }
+  auto collect = [&](const bool which[6]) {
+    size_t candidates = 0;
+    for (int k = 0; k < 6; ++k)
+      if (which[k]) m[k] = top[k] = 0;
+    for (int y = 1; y < h - 1; ++y) {
+      const int count = row_keys(y);
+      candidates += size_t(count);
+      if (count == 0) continue;
+      const uint32_t row_start = uint32_t(size_t(y) * w);
+      for (int k = 0; k < 6; ++k) {
+        if (!which[k]) continue;
+        uint32_t* p = pix[k] + m[k];
+        uint16_t* kk = keys[k] + m[k];
+        const uint16_t* r = rk[k];
+        const size_t got = SelectAtLeast(r, size_t(w), threshold[k], p);
+        uint16_t t = top[k];
+        for (size_t j = 0; j < got; ++j) {
+          const uint16_t v = r[p[j]];
+          kk[j] = v;
+          t = std::max(t, v);
+          p[j] += row_start;
+        }
+        top[k] = t;
+        m[k] += got;
+      }
     }
+    return candidates;
+  };
+  const bool all[6] = {true, true, true, true, true, true};
+  const size_t n = collect(all);
+  const size_t want = std::min(max_count, n);
+  if (want == 0) return {};
+  const size_t first_depth = first_depth_of(n);
+  // A DoF with too few at or above its estimated threshold (rare): all its candidates.
+  auto widen = [&](const bool which[6]) {
+    bool any = false;
+    for (int k = 0; k < 6; ++k) {
+      if (which[k]) threshold[k] = 1;
+      any |= which[k];
+    }
+    if (any) collect(which);
+  };
+  bool short_of[6];
+  for (int k = 0; k < 6; ++k) short_of[k] = m[k] < first_depth && threshold[k] > 1;
+  widen(short_of);
+  // Per DoF, its candidates ranked by key (descending; ties by position) with a counting sort, to
+  // depth d. (Measured on 640x480 RGB-D frames: nth_element + sort of 64-bit keys took most of
+  // the frame's 58 ms; a counting sort of every candidate per DoF 4 of its 6 ms.)
+  Grow(s.start, size_t(kBuckets) + 1);
+  uint32_t* start = s.start.data();
+  size_t depth[6];
+  auto rank = [&](int k, size_t d) {
+    const uint16_t tk = top[k];
+    const uint16_t lo = tk >= kBuckets ? uint16_t(tk - (kBuckets - 1)) : 1;
+    // Bucket 0 holds the largest key; keys below `lo` share the last bucket.
+    auto bucket = [&](uint16_t v) { return uint32_t(tk - std::max(v, lo)); };
+    const uint16_t* kk = keys[k];
+    const uint32_t* pk = pix[k];
+    const size_t mk = m[k];
+    std::fill(start, start + kBuckets + 1, 0u);
+    for (size_t i = 0; i < mk; ++i) ++start[bucket(kk[i]) + 1];
+    for (uint32_t b = 1; b <= kBuckets; ++b) start[b] += start[b - 1];
+    // Positions from d on all go to one spare slot at d: no branch on the depth. Then 8 entries
+    // of pixel 0 (never a candidate) after the end, for the round robin's reads 8 at a time.
+    Grow(s.ranked[k], d + 8);
+    uint32_t* ranked = s.ranked[k].data();
+    const uint32_t last = uint32_t(d);
+    for (size_t i = 0; i < mk; ++i) {
+      const uint32_t pos = start[bucket(kk[i])]++;
+      ranked[std::min(pos, last)] = pk[i];
+    }
+    std::fill(ranked + d, ranked + d + 8, 0u);
     depth[k] = d;
   };
-  const size_t first_depth = 2 * want > n ? want : want * 2 / 3;
   for (int k = 0; k < 6; ++k) rank(k, first_depth);
   s.taken.assign(npix / 64 + 1, 0);  // a bitmap: 38 KB for 640x480 stays in L1/L2
   uint64_t* taken_bits = s.taken.data();
-  auto taken = [taken_bits](uint32_t c) { return (taken_bits[c >> 6] >> (c & 63)) & 1; };
-  std::vector<uint32_t> order;
-  order.reserve(want);
+  // The first position at or after p of a pixel not taken yet (dk if none before dk): the taken
+  // bits of 8 entries at a time, so that the search branches once per 8 rather than per entry.
+  auto first_free = [taken_bits](const uint32_t* ranked, size_t p, size_t dk) {
+    for (; p < dk; p += 8) {
+      uint32_t free = 0;
+      for (int j = 0; j < 8; ++j) {
+        const uint32_t c = ranked[p + size_t(j)];
+        free |= uint32_t(~(taken_bits[c >> 6] >> (c & 63)) & 1) << j;
+      }
+      if (dk - p < 8) free &= (1u << (dk - p)) - 1;
+      if (free) return p + size_t(__builtin_ctz(free));
+    }
+    return dk;
+  };
+  std::vector<uint32_t> order(want);
+  uint32_t* out = order.data();
+  size_t taken_count = 0;
   size_t pos[6] = {0, 0, 0, 0, 0, 0};
-  while (order.size() < want) {
+  while (taken_count < want) {
     bool progressed = false;
-    for (int k = 0; k < 6 && order.size() < want; ++k) {
+    for (int k = 0; k < 6 && taken_count < want; ++k) {
       const uint32_t* ranked = s.ranked[k].data();
-      while (pos[k] < depth[k] && taken(ranked[pos[k]])) ++pos[k];
-      if (pos[k] == depth[k]) {
-        if (depth[k] == want) continue;
+      size_t p = first_free(ranked, pos[k], depth[k]);
+      const size_t dk = depth[k];
+      if (p == dk) {
+        pos[k] = p;
+        if (dk == want) continue;
+        if (m[k] < want && threshold[k] > 1) {
+          bool one[6] = {false, false, false, false, false, false};
+          one[k] = true;
+          widen(one);
+        }
         rank(k, want);  // the same order, deeper
         ranked = s.ranked[k].data();
-        while (pos[k] < depth[k] && taken(ranked[pos[k]])) ++pos[k];
-        if (pos[k] == depth[k]) continue;
+        p = first_free(ranked, p, depth[k]);
+        if (p == depth[k]) {
+          pos[k] = p;
+          continue;
+        }
       }
-      const uint32_t c = ranked[pos[k]++];
+      const uint32_t c = ranked[p];
+      pos[k] = p + 1;
       taken_bits[c >> 6] |= uint64_t(1) << (c & 63);
-      order.push_back(c);
+      out[taken_count++] = c;
       progressed = true;
     }
     if (!progressed) break;
   }
+  order.resize(taken_count);
   return order;
 }
 
