@@ -14,6 +14,7 @@
 #include "localizer/camera.h"
 #include "localizer/run_io.h"
 #include "localizer/se3.h"
+#include "registration_kernels.h"
 
 namespace spheremap::localizer {
 
@@ -107,10 +108,15 @@ inline uint16_t Key(float v) {
 // P -> exp(xi) P, dP/dxi = [I | -hat(P)]: J = [gP, P x gP] with gP = [gu gv] d(u, v)/dP, where
 // `model(x, z, gu, gv, P, gP)` gives P and gP (and whether the pixel can be a candidate).
 // Branch-free, so that the loop vectorises.
+// RowKeysBody is the loop; RowKeys runs it as compiled for the baseline, RowKeysAvx2 as compiled
+// for AVX2 (8 pixels per instruction instead of 4; no FMA, so that the keys are the same bit for
+// bit), for CPUs with it (kernels::Avx2Available, which SPHEREMAP_NO_SIMD turns off).
 template <typename Model>
-int RowKeys(int w, const float* __restrict depth, const float* __restrict gu, const float* __restrict gv, const Model& model,
-            uint16_t* __restrict k0, uint16_t* __restrict k1, uint16_t* __restrict k2, uint16_t* __restrict k3,
-            uint16_t* __restrict k4, uint16_t* __restrict k5) {
+__attribute__((always_inline)) inline int RowKeysBody(int w, const float* __restrict depth, const float* __restrict gu,
+                                                      const float* __restrict gv, const Model& model, uint16_t* __restrict k0,
+                                                      uint16_t* __restrict k1, uint16_t* __restrict k2,
+                                                      uint16_t* __restrict k3, uint16_t* __restrict k4,
+                                                      uint16_t* __restrict k5) {
   int count = 0;
   for (int x = 0; x < w; ++x) {
     float P[3], g[3];
@@ -126,6 +132,19 @@ int RowKeys(int w, const float* __restrict depth, const float* __restrict gu, co
   }
   return count;
 }
+template <typename Model>
+int RowKeys(int w, const float* depth, const float* gu, const float* gv, const Model& model, uint16_t* k0, uint16_t* k1,
+            uint16_t* k2, uint16_t* k3, uint16_t* k4, uint16_t* k5) {
+  return RowKeysBody(w, depth, gu, gv, model, k0, k1, k2, k3, k4, k5);
+}
+#if defined(__x86_64__)
+template <typename Model>
+__attribute__((target("avx2"))) int RowKeysAvx2(int w, const float* depth, const float* gu, const float* gv, const Model& model,
+                                                uint16_t* k0, uint16_t* k1, uint16_t* k2, uint16_t* k3, uint16_t* k4,
+                                                uint16_t* k5) {
+  return RowKeysBody(w, depth, gu, gv, model, k0, k1, k2, k3, k4, k5);
+}
+#endif
 
 // Pinhole: P = z ((x - cx) / fx, (y - cy) / fy, 1), du/dP = fx / z (1, 0, -X / z),
 // dv/dP = fy / z (0, 1, -Y / z); ny = (y - cy) / fy.
@@ -271,6 +290,7 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
   const float fx = float(cam.fx), fy = float(cam.fy), ifx = 1.f / fx, ify = 1.f / fy;
   const float cx = float(cam.cx), cy = float(cam.cy);
   const float su = float(w / (2 * M_PI)), sv = float(h / M_PI);
+  const bool avx2 = kernels::Avx2Available();
   // Row y's |J_k| (k = 0..5) as ranking keys into rk (0: not a candidate; 1 <= y < h - 1, the
   // first and last rows have no vertical gradient): gradients, then every pixel's keys. Returns
   // the row's candidates.
@@ -299,12 +319,19 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
         }
       }
     }
-    return wrap ? RowKeys(w, drow, gu, gv,
-                          SphereRow{s.angles.sin_lat[y], s.angles.cos_lat[y], 1.f / s.angles.cos_lat[y], su, sv,
-                                    s.angles.sin_lon.data(), s.angles.cos_lon.data()},
-                          rk[0], rk[1], rk[2], rk[3], rk[4], rk[5])
-                : RowKeys(w, drow, gu, gv, PinholeRow{(float(y) - cy) * ify, fx, fy, cx, ifx}, rk[0], rk[1], rk[2], rk[3], rk[4],
-                          rk[5]);
+    if (wrap) {
+      const SphereRow model{s.angles.sin_lat[y], s.angles.cos_lat[y], 1.f / s.angles.cos_lat[y], su, sv,
+                            s.angles.sin_lon.data(), s.angles.cos_lon.data()};
+#if defined(__x86_64__)
+      if (avx2) return RowKeysAvx2(w, drow, gu, gv, model, rk[0], rk[1], rk[2], rk[3], rk[4], rk[5]);
+#endif
+      return RowKeys(w, drow, gu, gv, model, rk[0], rk[1], rk[2], rk[3], rk[4], rk[5]);
+    }
+    const PinholeRow model{(float(y) - cy) * ify, fx, fy, cx, ifx};
+#if defined(__x86_64__)
+    if (avx2) return RowKeysAvx2(w, drow, gu, gv, model, rk[0], rk[1], rk[2], rk[3], rk[4], rk[5]);
+#endif
+    return RowKeys(w, drow, gu, gv, model, rk[0], rk[1], rk[2], rk[3], rk[4], rk[5]);
   };
   // The depth to which each DoF's list is ranked first: the round robin below takes `want` in
   // all, ~60% as deep into each list when it is much shorter than the candidates, so each list is
