@@ -10,6 +10,9 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+#if defined(__x86_64__)
+#include <immintrin.h>  // the AVX2 functions (target attribute) below
+#endif
 
 #include "localizer/camera.h"
 #include "localizer/run_io.h"
@@ -266,6 +269,47 @@ size_t SelectAtLeast(const uint16_t* key, size_t n, uint16_t threshold, uint32_t
   return m;
 }
 
+#if defined(__x86_64__)
+// SelectAtLeast and the gathering of the keys, for one row of n <= 65,536 keys, in AVX2: appends
+// row_start + i to pix and key[i] to keys for the i < n with key[i] >= threshold (>= 1), in
+// increasing order, and raises *top to the row's largest key; returns how many. Eight keys at a
+// time: each is packed with its column (key << 16 | i), the selected ones moved to the front by a
+// permutation from the bit-position table, and all eight stored (no branch on the selection;
+// pix has room for n + 8).
+__attribute__((target("avx2"))) size_t SelectRowAvx2(const uint16_t* key, size_t n, uint16_t threshold, uint32_t row_start,
+                                                     uint32_t* pix, uint16_t* keys, uint16_t* top) {
+  const __m256i t = _mm256_set1_epi32(int(threshold) - 1);
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  __m256i vmax = _mm256_setzero_si256();
+  size_t m = 0, i = 0;
+  for (; i + 8 <= n; i += 8) {
+    const __m256i k = _mm256_cvtepu16_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(key + i)));
+    vmax = _mm256_max_epi32(vmax, k);
+    const uint32_t mask = uint32_t(_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpgt_epi32(k, t))));
+    const __m256i perm = _mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(kBitPositions.pos[mask])));
+    const __m256i v = _mm256_or_si256(_mm256_slli_epi32(k, 16), _mm256_add_epi32(lane, _mm256_set1_epi32(int(i))));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(pix + m), _mm256_permutevar8x32_epi32(v, perm));
+    m += kBitPositions.count[mask];
+  }
+  alignas(32) int32_t lanes[8];
+  _mm256_store_si256(reinterpret_cast<__m256i*>(lanes), vmax);
+  uint16_t tk = *top;
+  for (int j = 0; j < 8; ++j) tk = std::max(tk, uint16_t(lanes[j]));
+  for (; i < n; ++i) {
+    tk = std::max(tk, key[i]);
+    pix[m] = uint32_t(key[i]) << 16 | uint32_t(i);
+    m += key[i] >= threshold;
+  }
+  *top = tk;
+  for (size_t j = 0; j < m; ++j) {
+    const uint32_t v = pix[j];
+    keys[j] = uint16_t(v >> 16);
+    pix[j] = row_start + (v & 0xFFFFu);
+  }
+  return m;
+}
+#endif
+
 }  // namespace
 
 std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const CameraModel& cam, size_t max_count,
@@ -402,6 +446,12 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
         uint32_t* p = pix[k] + m[k];
         uint16_t* kk = keys[k] + m[k];
         const uint16_t* r = rk[k];
+#if defined(__x86_64__)
+        if (avx2 && w <= 65536) {
+          m[k] += SelectRowAvx2(r, size_t(w), threshold[k], row_start, p, kk, &top[k]);
+          continue;
+        }
+#endif
         const size_t got = SelectAtLeast(r, size_t(w), threshold[k], p);
         uint16_t t = top[k];
         for (size_t j = 0; j < got; ++j) {
