@@ -583,63 +583,84 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
       bits[p >> 6] |= uint64_t(1) << (p & 63);
       rank_of[p] = uint32_t(k);
     }
-    std::vector<std::pair<uint32_t, uint32_t>> chosen;  // (pixel, rank) in raster order
-    chosen.reserve(n);
-    for (size_t wd = 0; wd < bits.size(); ++wd) {
-      for (uint64_t b = bits[wd]; b; b &= b - 1) {
-        const uint32_t p = uint32_t(64 * wd + size_t(__builtin_ctzll(b)));
-        chosen.push_back({p, rank_of[p]});
-      }
-    }
     // Spheres: the rays' sines and cosines per column and row.
     thread_local EquirectAngles<double> angles;
     if (wrap) angles.Build(cam.width, cam.height);
-    const size_t m = chosen.size();
-    for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->resize(m);
-    for (auto& v : out.j) v.resize(m);
-    out.rank.resize(m);
+    for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->resize(n);
+    for (auto& v : out.j) v.resize(n);
+    out.rank.resize(n);
+    const int w = cam.width, h = cam.height;
     const float fx = float(cam.fx), fy = float(cam.fy), cx = float(cam.cx), cy = float(cam.cy);
+    const uint8_t* grey = lv.intensity.data.data();
+    const float* depth = lv.depth.data.data();
+    const uint32_t* rank = rank_of.data();
+    // Raw pointers: the loop then keeps them in registers (not reloaded after every store).
+    float* __restrict ox = out.x.data();
+    float* __restrict oy = out.y.data();
+    float* __restrict oz = out.z.data();
+    float* __restrict oi = out.intensity.data();
+    uint32_t* __restrict orank = out.rank.data();
+    float* oj[6];
+    for (int c = 0; c < 6; ++c) oj[c] = out.j[c].data();
     size_t kept = 0;
-    for (size_t k = 0; k < m; ++k) {
-      const uint32_t idx = chosen[k].first;
-      const int x = static_cast<int>(idx % cam.width), y = static_cast<int>(idx / cam.width);
-      const float d = lv.depth.data[idx];
-      if (!(d > 0)) continue;
-      // The gradient at the pixel alone, as InterleavedWithGradient defines it (computing the
-      // whole level's gradient image cost more than the salient points: 25 MB at 2048x1024).
-      const Eigen::RowVector2d grad = PixelGradient(lv.intensity, x, y, wrap);
-      float P[3], a[3];
-      if (wrap) {
-        const Eigen::Vector3d Pd = Eigen::Vector3d(angles.cos_lat[y] * angles.sin_lon[x], -angles.sin_lat[y],
-                                                   angles.cos_lat[y] * angles.cos_lon[x]) *
-                                   double(d);
-        const Eigen::RowVector3d ad = grad * ProjectionJacobian(cam, Pd);
-        for (int c = 0; c < 3; ++c) {
-          P[c] = float(Pd[c]);
-          a[c] = float(ad[c]);
+    int y = 0;
+    size_t row_start = 0;  // y * w, following the raster order of the bits
+    for (size_t wd = 0; wd < bits.size(); ++wd) {
+      for (uint64_t b = bits[wd]; b; b &= b - 1) {
+        const size_t idx = 64 * wd + size_t(__builtin_ctzll(b));
+        while (idx >= row_start + size_t(w)) {
+          ++y;
+          row_start += size_t(w);
         }
-      } else {
-        // Pinhole, in float: P = d ((x - cx) / fx, (y - cy) / fy, 1), the gradient through
-        // du/dP = fx / z (1, 0, -X / z) and dv/dP = fy / z (0, 1, -Y / z).
-        const float iz = 1.f / d;
-        P[0] = (float(x) - cx) / fx * d;
-        P[1] = (float(y) - cy) / fy * d;
-        P[2] = d;
-        a[0] = float(grad[0]) * fx * iz;
-        a[1] = float(grad[1]) * fy * iz;
-        a[2] = -(a[0] * P[0] + a[1] * P[1]) * iz;
+        const int x = int(idx - row_start);
+        const float d = depth[idx];
+        if (!(d > 0)) continue;
+        // The gradient at the pixel alone, as InterleavedWithGradient defines it (computing the
+        // whole level's gradient image cost more than the salient points: 25 MB at 2048x1024);
+        // central differences inline away from the borders.
+        float gu, gv;
+        if (x > 0 && x < w - 1 && y > 0 && y < h - 1) {
+          const uint8_t* row = grey + idx;
+          gu = 0.5f * (float(row[1]) - float(row[-1]));
+          gv = 0.5f * (float(row[w]) - float(row[-w]));
+        } else {
+          const Eigen::RowVector2d g = PixelGradient(lv.intensity, x, y, wrap);
+          gu = float(g[0]);
+          gv = float(g[1]);
+        }
+        float P[3], a[3];
+        if (wrap) {
+          const Eigen::Vector3d Pd = Eigen::Vector3d(angles.cos_lat[y] * angles.sin_lon[x], -angles.sin_lat[y],
+                                                     angles.cos_lat[y] * angles.cos_lon[x]) *
+                                     double(d);
+          const Eigen::RowVector3d ad = Eigen::RowVector2d(gu, gv) * ProjectionJacobian(cam, Pd);
+          for (int c = 0; c < 3; ++c) {
+            P[c] = float(Pd[c]);
+            a[c] = float(ad[c]);
+          }
+        } else {
+          // Pinhole, in float: P = d ((x - cx) / fx, (y - cy) / fy, 1), the gradient through
+          // du/dP = fx / z (1, 0, -X / z) and dv/dP = fy / z (0, 1, -Y / z).
+          const float iz = 1.f / d;
+          P[0] = (float(x) - cx) / fx * d;
+          P[1] = (float(y) - cy) / fy * d;
+          P[2] = d;
+          a[0] = gu * fx * iz;
+          a[1] = gv * fy * iz;
+          a[2] = -(a[0] * P[0] + a[1] * P[1]) * iz;
+        }
+        ox[kept] = P[0];
+        oy[kept] = P[1];
+        oz[kept] = P[2];
+        oi[kept] = float(grey[idx]);
+        orank[kept] = rank[idx];
+        for (int c = 0; c < 3; ++c) oj[c][kept] = a[c];
+        // P x a
+        oj[3][kept] = P[1] * a[2] - P[2] * a[1];
+        oj[4][kept] = P[2] * a[0] - P[0] * a[2];
+        oj[5][kept] = P[0] * a[1] - P[1] * a[0];
+        ++kept;
       }
-      out.x[kept] = P[0];
-      out.y[kept] = P[1];
-      out.z[kept] = P[2];
-      out.intensity[kept] = float(lv.intensity.data[idx]);
-      out.rank[kept] = chosen[k].second;
-      for (int c = 0; c < 3; ++c) out.j[c][kept] = a[c];
-      // P x a
-      out.j[3][kept] = P[1] * a[2] - P[2] * a[1];
-      out.j[4][kept] = P[2] * a[0] - P[0] * a[2];
-      out.j[5][kept] = P[0] * a[1] - P[1] * a[0];
-      ++kept;
     }
     for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->resize(kept);
     for (auto& v : out.j) v.resize(kept);
