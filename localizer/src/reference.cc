@@ -592,8 +592,15 @@ Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& dept
   l0.camera = camera;
   l0.intensity = ToGrey(image);
   l0.depth = depth;
-  for (float& z : l0.depth.data) {
-    if (!(z >= o.min_depth) || !std::isfinite(z)) z = 0.f;
+  {
+    // z >= min_depth (a double) as a float compare: against the smallest float at or above it.
+    // Branch-free, so that the loop vectorises (NaN fails both compares).
+    float lo = float(o.min_depth);
+    if (double(lo) < o.min_depth) lo = std::nextafter(lo, std::numeric_limits<float>::infinity());
+    const float hi = std::numeric_limits<float>::max();
+    float* z = l0.depth.data.data();
+    const size_t nz = l0.depth.data.size();
+    for (size_t i = 0; i < nz; ++i) z[i] = (z[i] >= lo && z[i] <= hi) ? z[i] : 0.f;
   }
   out.levels.push_back(std::move(l0));
   for (int l = 1; l < o.levels; ++l) {
