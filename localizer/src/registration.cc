@@ -187,10 +187,23 @@ struct LevelPoints {
   }
 };
 
+// The arrays the warp reads: a LevelPoints copy, or the reference level's own arrays when one
+// pair uses all of them in order (the usual odometry case: no copy).
+struct PointView {
+  const float *x, *y, *z, *intensity;
+  const float* j[6];
+  template <typename Points>
+  static PointView Of(const Points& p) {
+    PointView v{p.x.data(), p.y.data(), p.z.data(), p.intensity.data(), {}};
+    for (int c = 0; c < 6; ++c) v.j[c] = p.j[c].data();
+    return v;
+  }
+};
+
 // Everything the warp of one block of points reads and writes. Every index of a block is written;
 // valid[i] = 0 (and residual, Jacobian 0) where point i could not be used.
 struct WarpContext {
-  const LevelPoints& pts;
+  PointView pts;
   const CurrentFrame::Level& cur;
   Eigen::Matrix3f R;
   Eigen::Vector3f t;
@@ -252,11 +265,11 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
   const int w = cam.width, h = cam.height;
   if (c.simd && !sphere && !c.geometric) {
     kernels::PinholeWarp k;
-    k.x = c.pts.x.data();
-    k.y = c.pts.y.data();
-    k.z = c.pts.z.data();
-    k.intensity = c.pts.intensity.data();
-    for (int q = 0; q < 6; ++q) k.jref[q] = c.pts.j[q].data();
+    k.x = c.pts.x;
+    k.y = c.pts.y;
+    k.z = c.pts.z;
+    k.intensity = c.pts.intensity;
+    for (int q = 0; q < 6; ++q) k.jref[q] = c.pts.j[q];
     k.grey = c.cur.grey.data.data();
     k.width = w;
     k.height = h;
@@ -778,8 +791,17 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
         pairs.push_back(std::move(p));
       }
     }
-    points.resize(n);
-    for (const Pair& p : pairs) points.CopyFrom(*p.ref, p.active, p.offset);
+    // One pair using all its reference's points (in order, as SelectVisible lists them): read
+    // them where they are; else copy the selections one after the other.
+    const bool in_place = pairs.size() == 1 && pairs[0].active.size() == pairs[0].ref->size();
+    PointView view;
+    if (in_place) {
+      view = PointView::Of(*pairs[0].ref);
+    } else {
+      points.resize(n);
+      for (const Pair& p : pairs) points.CopyFrom(*p.ref, p.active, p.offset);
+      view = PointView::Of(points);
+    }
     const int full_iters = l < static_cast<int>(o.iterations.size()) ? o.iterations[l] : o.iterations.back();
     const int rot_iters = l == levels - 1 ? std::max(0, o.rotation_iterations) : 0;
     const int iters = full_iters + rot_iters;
@@ -814,7 +836,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
       contexts.reserve(pairs.size());
       for (const Pair& p : pairs) {
         const SE3d Tp = p.T_cam_rig * T * p.T_first_ref;
-        WarpContext wc{points, *p.cur, Tp.rotationMatrix().cast<float>(), Tp.translation().cast<float>(),
+        WarpContext wc{view, *p.cur, Tp.rotationMatrix().cast<float>(), Tp.translation().cast<float>(),
                        o.jacobian == JacobianMode::kEsm, residual.data(), {}, sample.data(), valid.data(),
                        gains[per_ref ? p.ref_index : 0], biases[per_ref ? p.ref_index : 0], simd};
         for (int k = 0; k < 6; ++k) wc.jac[k] = jac[k].data();
