@@ -394,10 +394,12 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
   for (int y = kSampleRowOffset; y < h - 1; y += kSampleRowStride) {
     sampled_candidates += size_t(row_keys(y));
     sampled += size_t(w);
+    // (The width as a local: the counts' stores could alias `w`, whose address the lambdas take.)
+    const size_t wn = size_t(w);
     for (int k = 0; k < 6; ++k) {
       uint32_t* __restrict hk = hist + size_t(k) * kSampleBins;
       const uint16_t* __restrict r = rk[k];
-      for (int x = 0; x < w; ++x) hk[r[x] >> kSampleShift] += r[x] != 0;
+      for (size_t x = 0; x < wn; ++x) hk[r[x] >> kSampleShift] += r[x] != 0;
     }
   }
   uint16_t threshold[6] = {1, 1, 1, 1, 1, 1};
