@@ -13,6 +13,8 @@ find_package(ZLIB REQUIRED)
 find_package(Ceres 2 REQUIRED)
 # OpenEXR through pkg-config: Debian 12's Imath CMake config names a missing PyImath library.
 pkg_check_modules(OpenEXR REQUIRED IMPORTED_TARGET OpenEXR)
+# libpng for writing runs with a chosen row filter (OpenCV picks them adaptively; see run_io.cc).
+pkg_check_modules(PNG REQUIRED IMPORTED_TARGET libpng)
 find_package(CLI11 REQUIRED)
 find_package(spdlog REQUIRED)
 if(SPHEREMAP_BUILD_TESTS)

@@ -2,7 +2,7 @@ spheremap_add_library(NAME localizer
   SRCS src/camera.cc src/eval.cc src/range_check.cc src/run_io.cc src/odometry.cc src/reference.cc src/registration.cc src/registration_kernels_avx2.cc src/relocalise.cc src/undistort.cc src/view_synthesis.cc src/mapping/build_gt.cc src/mapping/pose_graph.cc src/mapping/loop_detector.cc src/mapping/builder.cc src/mapping/rig_stitch.cc src/vo/stereo_vo.cc src/vo/stereo_sequence.cc src/geometry/absolute_orientation.cc
        src/synth/route.cc src/synth/world.cc src/synth/runs.cc
   PUBLIC_LINK spheremap::mapstore Eigen3::Eigen
-  PRIVATE_LINK spheremap::opencv spheremap::ceres PkgConfig::OpenEXR OpenMP::OpenMP_CXX Threads::Threads)
+  PRIVATE_LINK spheremap::opencv spheremap::ceres PkgConfig::OpenEXR PkgConfig::PNG OpenMP::OpenMP_CXX Threads::Threads)
 
 # Learned place recognition (Bag et al.): its own library, so that only what uses it links libtorch.
 spheremap_add_library(NAME places
@@ -13,9 +13,10 @@ spheremap_add_library(NAME places
 
 # The one file built for AVX2 + FMA; its functions run only after a CPU check (registration_kernels.h).
 set_source_files_properties(src/registration_kernels_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
-# The saliency order's per-row key loops compare floats that may be NaN (unknown depth): without
-# this GCC keeps them scalar in case a comparison traps (nothing here reads FP exception flags).
-set_source_files_properties(src/reference.cc PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")
+# The saliency order's per-row key loops and the depth loader's conversion compare floats that may
+# be NaN (unknown depth): without this GCC keeps them scalar in case a comparison traps (nothing
+# here reads FP exception flags).
+set_source_files_properties(src/reference.cc src/run_io.cc PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")
 
 spheremap_add_test(NAME localizer/se3_test SRCS src/se3_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/camera_test SRCS src/camera_test.cc LINK spheremap::localizer)

@@ -1,6 +1,7 @@
 #include "localizer/run_io.h"
 
 #include <fstream>
+#include <random>
 
 #include "matchers.h"
 
@@ -104,6 +105,44 @@ TEST(RunIo, AssociatesFramesAndLoadsDepth) {
   EXPECT_EQ(dback.at(2, 2), 0.f);
   EXPECT_THAT(OpenRun(d / "nope"), StatusIs(absl::StatusCode::kNotFound, "no run"));
   EXPECT_THAT(LoadRgb(d / "missing.png"), StatusIs(absl::StatusCode::kNotFound, "cannot read"));
+}
+
+// The libpng writer (Sub filter): noisy RGB and grey images and 16-bit depth of every magnitude
+// come back exactly through OpenCV's reader; bad input and unwritable paths are clear errors that
+// leave no file behind.
+TEST(RunIo, PngWriterRoundTripsAndRefusesBadInput) {
+  TempDir dir;
+  const auto& d = dir.path();
+  std::mt19937 rng(7);
+  for (int channels : {1, 3}) {
+    ImageU8 img(37, 23, channels);
+    for (auto& v : img.data) v = uint8_t(rng() & 0xFF);
+    const auto path = d / ("img" + std::to_string(channels) + ".png");
+    ASSERT_OK(SaveRgbPng(path, img));
+    ASSERT_OK_AND_ASSIGN(ImageU8 back, LoadRgb(path));  // as RGB (grey in all three channels)
+    ASSERT_EQ(back.width, img.width);
+    ASSERT_EQ(back.height, img.height);
+    for (int y = 0; y < img.height; ++y)
+      for (int x = 0; x < img.width; ++x)
+        for (int c = 0; c < 3; ++c) ASSERT_EQ(back.at(x, y, c), img.at(x, y, channels == 3 ? c : 0)) << x << "," << y;
+  }
+  ImageF depth(29, 17, 1);
+  for (size_t i = 0; i < depth.data.size(); ++i) depth.data[i] = float((rng() % 65535 + 1)) / 5000.f;
+  depth.data[3] = 0.f;
+  depth.data[4] = 20.f;  // beyond 65535 / 5000: unknown
+  ASSERT_OK(SaveDepthPng(d / "depth.png", depth, 5000));
+  ASSERT_OK_AND_ASSIGN(ImageF back, LoadDepth(d / "depth.png", 5000));
+  for (size_t i = 0; i < depth.data.size(); ++i) {
+    const float want = i == 4 ? 0.f : float(std::round(double(depth.data[i]) * 5000) / 5000.0);
+    ASSERT_EQ(back.data[i], want) << i;
+  }
+  EXPECT_THAT(SaveRgbPng(d / "no" / "such" / "dir.png", ImageU8(4, 4, 3)),
+              StatusIs(absl::StatusCode::kUnavailable, "cannot write"));
+  EXPECT_FALSE(std::filesystem::exists(d / "no"));
+  EXPECT_THAT(SaveRgbPng(d / "empty.png", ImageU8()), StatusIs(absl::StatusCode::kInvalidArgument, "Save"));
+  EXPECT_THAT(SaveRgbPng(d / "two.png", ImageU8(4, 4, 2)), StatusIs(absl::StatusCode::kInvalidArgument, "Save"));
+  EXPECT_THAT(SaveDepthPng(d / "empty_depth.png", ImageF(), 5000), StatusIs(absl::StatusCode::kInvalidArgument, "Save"));
+  EXPECT_FALSE(std::filesystem::exists(d / "empty.png"));
 }
 
 }  // namespace
