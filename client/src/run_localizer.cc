@@ -1,6 +1,8 @@
 #include "client/run_localizer.h"
 
+#include <algorithm>
 #include <chrono>
+#include <deque>
 #include <future>
 
 #include "localizer/reference.h"
@@ -49,7 +51,12 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
   int agreeing = 0;
   SE3d reanchor_offset;
   std::optional<Eigen::Vector3d> last_sure = init.translation;  // the last map-registered position
-  double typical_mad = 0;  // running mean of the accepted frames' residual MAD
+  // The typical residual MAD: the median over the last converged frames (0 before any). Not a
+  // running mean: the first frame, registered without a motion prior, had twice the tracked
+  // frames' MAD on the demo and kept the gate that loose for several frames, long enough to let a
+  // wrong minimum through (MAD 22 against a typical 8) at the first change of spheres.
+  std::deque<double> recent_mads;
+  double typical_mad = 0;
   Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
   stream.UpdatePose(init.translation, velocity);
   if (!stream.WaitUntilReady(init.translation, o.max_distance, o.wait_s)) {
@@ -415,7 +422,11 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     current = std::move(a.next);
     if (fr.tracked()) last_sure = estimate.translation();
     if (fr.status == "converged") {
-      typical_mad = typical_mad <= 0 ? fr.residual_mad : 0.8 * typical_mad + 0.2 * fr.residual_mad;
+      recent_mads.push_back(fr.residual_mad);
+      if (recent_mads.size() > 9) recent_mads.pop_front();
+      std::vector<double> sorted(recent_mads.begin(), recent_mads.end());
+      std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
+      typical_mad = sorted[sorted.size() / 2];
     }
     const bool localised = fr.localised();
     // A relocalised pose has no motion behind it: no velocity until the next frame tracks.

@@ -57,8 +57,8 @@ struct LocalizeOptions {
   // How long a frame waits for the nearest sphere's decoding when only farther ones are ready
   // (SphereStreamer::WaitForNearest). Default 0.1 s; 0 never waits.
   double nearest_wait_s = 0.1;
-  // A converged registration with a residual MAD above mad_gate x the running mean of the
-  // tracked frames' is not taken at once: the other motion hypotheses are tried and the lowest
+  // A converged registration with a residual MAD above mad_gate x the median of the last 9
+  // converged frames' is not taken at once: the other motion hypotheses are tried and the lowest
   // MAD kept. Default 2 (a wrong minimum measured at 18 against a typical 6-8).
   double mad_gate = 2.0;
   int levels = 3;              // pyramid levels of the current frame
