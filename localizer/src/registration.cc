@@ -894,6 +894,17 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
           const float k = kHuberK * sigmas[ri];
           for (const Block& b : blocks) {
             if (per_ref && pairs[b.pair].ref_index != ri) continue;
+            if (simd) {
+              double m5[5] = {0, 0, 0, 0, 0};
+              kernels::BrightnessMomentsAvx2(residual.data(), sample.data(), valid.data(), b.begin, b.end, gains[ri],
+                                             biases[ri], k, m5);
+              sw += m5[0];
+              sx += m5[1];
+              sy += m5[2];
+              sxx += m5[3];
+              syy += m5[4];
+              continue;
+            }
             for (size_t i = b.begin; i < b.end; ++i) {
               if (!valid[i]) continue;
               const float e = residual[i], ae = std::abs(e);

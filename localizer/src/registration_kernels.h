@@ -52,6 +52,13 @@ struct NormalSums {
 void AccumulateAvx2(const float* residual, const float* const jac[6], const uint8_t* valid, size_t begin, size_t end,
                     float sigma, bool tukey, NormalSums* out);
 
+// The brightness model's robust moments over points [begin, end) with valid[i] != 0: with
+// w = 1 for |e| <= k, else k / |e| (Huber), x = sample[i] and y = gain x + bias - e (the
+// reference intensity), adds sum w, w x, w y, w x^2, w y^2 to out[0..4] (float lanes, flushed
+// to double every 64 points per lane).
+void BrightnessMomentsAvx2(const float* residual, const float* sample, const uint8_t* valid, size_t begin, size_t end,
+                           float gain, float bias, float k, double out[5]);
+
 // Indices i of points [0, n) whose projection (u, v) = (fx x/z + cx, fy y/z + cy) at pose (R, t)
 // lies in [umin, umax] x [vmin, vmax] with z >= 1 mm, written to `out` in order; returns how many.
 struct PinholeView {

@@ -213,6 +213,49 @@ void AccumulateAvx2(const float* residual, const float* const jac[6], const uint
   flush();
 }
 
+void BrightnessMomentsAvx2(const float* residual, const float* sample, const uint8_t* valid, size_t begin, size_t end,
+                           float gain, float bias, float k, double out[5]) {
+  const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.f), sign = _mm256_set1_ps(-0.f);
+  const __m256 kv = _mm256_set1_ps(k), gv = _mm256_set1_ps(gain), bv = _mm256_set1_ps(bias);
+  __m256 s[5] = {zero, zero, zero, zero, zero};
+  auto flush = [&] {
+    for (int q = 0; q < 5; ++q) {
+      out[q] += HorizontalSum(s[q]);
+      s[q] = zero;
+    }
+  };
+  int since_flush = 0;
+  for (size_t i = begin; i < end; i += 8) {
+    const bool full = i + 8 <= end;
+    const __m256i lanes = full ? _mm256_set1_epi32(-1) : FirstLanes(end - i);
+    __m128i vb;
+    if (full) {
+      vb = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(valid + i));
+    } else {
+      alignas(16) uint8_t tmp[16] = {};
+      for (size_t q = 0; q < end - i; ++q) tmp[q] = valid[i + q];
+      vb = _mm_load_si128(reinterpret_cast<const __m128i*>(tmp));
+    }
+    const __m256 ok = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_cvtepu8_epi32(vb), _mm256_setzero_si256()));
+    const __m256 e = _mm256_and_ps(ok, Load(residual + i, lanes, full));
+    const __m256 x = _mm256_and_ps(ok, Load(sample + i, lanes, full));
+    const __m256 ae = _mm256_andnot_ps(sign, e);
+    const __m256 w = _mm256_and_ps(ok, _mm256_blendv_ps(_mm256_div_ps(kv, ae), one, _mm256_cmp_ps(ae, kv, _CMP_LE_OQ)));
+    const __m256 y = _mm256_sub_ps(_mm256_fmadd_ps(gv, x, bv), e);
+    const __m256 wx = _mm256_mul_ps(w, x), wy = _mm256_mul_ps(w, y);
+    s[0] = _mm256_add_ps(s[0], w);
+    s[1] = _mm256_add_ps(s[1], wx);
+    s[2] = _mm256_add_ps(s[2], wy);
+    s[3] = _mm256_fmadd_ps(wx, x, s[3]);
+    s[4] = _mm256_fmadd_ps(wy, y, s[4]);
+    if (++since_flush == 64) {
+      flush();
+      since_flush = 0;
+    }
+  }
+  flush();
+}
+
 size_t VisiblePinholeAvx2(const PinholeView& v, const float* x, const float* y, const float* z, size_t n, uint32_t* out) {
   const __m256 r00 = _mm256_set1_ps(v.R[0]), r01 = _mm256_set1_ps(v.R[1]), r02 = _mm256_set1_ps(v.R[2]);
   const __m256 r10 = _mm256_set1_ps(v.R[3]), r11 = _mm256_set1_ps(v.R[4]), r12 = _mm256_set1_ps(v.R[5]);

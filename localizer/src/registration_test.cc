@@ -431,6 +431,7 @@ TEST(RegistrationKernels, SimdAndScalarRegistrationsAgree) {
   for (RobustLoss loss : {RobustLoss::kHuber, RobustLoss::kTukey}) {
     RegistrationOptions o;
     o.loss = loss;
+    o.affine_brightness = loss == RobustLoss::kTukey;  // as the localiser runs it
     o.iterations = {10, 10, 15};
     const RegistrationResult a = Register(ref, cur, init, o);
     o.simd = false;
@@ -461,6 +462,34 @@ TEST(RegistrationKernels, HistogramMatchesTheScalarBinning) {
   }
   EXPECT_EQ(added, expected);
   EXPECT_EQ(simd, scalar);
+}
+
+TEST(RegistrationKernels, BrightnessMomentsMatchTheirDefinition) {
+  if (!kernels::Avx2Available()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> E(-40.f, 40.f), X(0.f, 255.f);
+  const size_t n = 5003;  // not a multiple of 8, and over the 64-group flush
+  std::vector<float> e(n), x(n);
+  std::vector<uint8_t> valid(n);
+  for (size_t i = 0; i < n; ++i) {
+    e[i] = E(rng);
+    x[i] = X(rng);
+    valid[i] = (rng() % 7) != 0;
+  }
+  e[5] = 0.f;
+  const float gain = 1.1f, bias = -3.f, k = 6.5f;
+  for (size_t begin : {size_t(0), size_t(3)}) {
+    double simd[5] = {0, 0, 0, 0, 0}, plain[5] = {0, 0, 0, 0, 0};
+    kernels::BrightnessMomentsAvx2(e.data(), x.data(), valid.data(), begin, n, gain, bias, k, simd);
+    for (size_t i = begin; i < n; ++i) {
+      if (!valid[i]) continue;
+      const double ae = std::abs(double(e[i])), w = ae <= k ? 1.0 : k / ae;
+      const double y = double(gain) * x[i] + bias - e[i];
+      const double v[5] = {w, w * x[i], w * y, w * x[i] * x[i], w * y * y};
+      for (int q = 0; q < 5; ++q) plain[q] += v[q];
+    }
+    for (int q = 0; q < 5; ++q) EXPECT_NEAR(simd[q], plain[q], 1e-5 * std::abs(plain[q])) << q;
+  }
 }
 
 TEST(RegistrationKernels, VisibilityAndGradientRowsMatchTheirDefinitions) {
