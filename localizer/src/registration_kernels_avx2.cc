@@ -34,6 +34,19 @@ inline double HorizontalSum(__m256 v) {
   return _mm_cvtsd_f64(_mm_add_sd(s, _mm_unpackhi_pd(s, s)));
 }
 
+// The lanes whose valid byte (of the first n <= 8 at p) is non-zero, as a float mask.
+inline __m256 ValidLanes(const uint8_t* p, size_t n) {
+  __m128i vb;
+  if (n == 8) {
+    vb = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(p));
+  } else {
+    alignas(16) uint8_t tmp[16] = {};
+    for (size_t q = 0; q < n; ++q) tmp[q] = p[q];
+    vb = _mm_load_si128(reinterpret_cast<const __m128i*>(tmp));
+  }
+  return _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_cvtepu8_epi32(vb), _mm256_setzero_si256()));
+}
+
 // Row r of lane j = the 4 bytes at img + base[j] + r * stride, r = 0..3 (a 4x4 neighbourhood per
 // lane). Scalar loads: on this project's AMD EPYC machine the registration ran 3-8% faster with
 // these than with four 8-lane AVX2 gathers (the gathers were its hottest instructions).
@@ -167,16 +180,7 @@ void AccumulateAvx2(const float* residual, const float* const jac[6], const uint
   for (size_t i = begin; i < end; i += 8) {
     const bool full = i + 8 <= end;
     const __m256i lanes = full ? _mm256_set1_epi32(-1) : FirstLanes(end - i);
-    // valid bytes -> lane mask
-    __m128i vb;
-    if (full) {
-      vb = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(valid + i));
-    } else {
-      alignas(16) uint8_t tmp[16] = {};
-      for (size_t q = 0; q < end - i; ++q) tmp[q] = valid[i + q];
-      vb = _mm_load_si128(reinterpret_cast<const __m128i*>(tmp));
-    }
-    const __m256 ok = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_cvtepu8_epi32(vb), _mm256_setzero_si256()));
+    const __m256 ok = ValidLanes(valid + i, full ? 8 : end - i);
     const __m256 e = _mm256_and_ps(ok, Load(residual + i, lanes, full));
     const __m256 ae = _mm256_andnot_ps(sign, e);
     __m256 wgt, cst;
@@ -228,15 +232,7 @@ void BrightnessMomentsAvx2(const float* residual, const float* sample, const uin
   for (size_t i = begin; i < end; i += 8) {
     const bool full = i + 8 <= end;
     const __m256i lanes = full ? _mm256_set1_epi32(-1) : FirstLanes(end - i);
-    __m128i vb;
-    if (full) {
-      vb = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(valid + i));
-    } else {
-      alignas(16) uint8_t tmp[16] = {};
-      for (size_t q = 0; q < end - i; ++q) tmp[q] = valid[i + q];
-      vb = _mm_load_si128(reinterpret_cast<const __m128i*>(tmp));
-    }
-    const __m256 ok = _mm256_castsi256_ps(_mm256_cmpgt_epi32(_mm256_cvtepu8_epi32(vb), _mm256_setzero_si256()));
+    const __m256 ok = ValidLanes(valid + i, full ? 8 : end - i);
     const __m256 e = _mm256_and_ps(ok, Load(residual + i, lanes, full));
     const __m256 x = _mm256_and_ps(ok, Load(sample + i, lanes, full));
     const __m256 ae = _mm256_andnot_ps(sign, e);
