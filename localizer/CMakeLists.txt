@@ -24,6 +24,16 @@ spheremap_add_test(NAME localizer/eval_test SRCS src/eval_test.cc LINK spheremap
 spheremap_add_test(NAME localizer/run_io_test SRCS src/run_io_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/reference_test SRCS src/reference_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/registration_test SRCS src/registration_test.cc LINK spheremap::localizer)
+# The same two on the baseline paths: the saliency order's and the registration's AVX2 code is
+# picked at run time, so without this their SSE2 / scalar paths would run only on CPUs without AVX2.
+if(SPHEREMAP_BUILD_TESTS)
+  foreach(t reference_test registration_test)
+    add_test(NAME localizer/${t}_no_simd COMMAND localizer_${t})
+    set_tests_properties(localizer/${t}_no_simd PROPERTIES
+      ENVIRONMENT "SPHEREMAP_NO_SIMD=1;SPHEREMAP_SHARED_DATA=${CMAKE_SOURCE_DIR}/../shared/data;SPHEREMAP_BIN_DIR=${CMAKE_BINARY_DIR}"
+      TIMEOUT 600)
+  endforeach()
+endif()
 spheremap_add_test(NAME localizer/relocalise_test SRCS src/relocalise_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/undistort_test SRCS src/undistort_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/synth_world_test SRCS src/synth/world_test.cc LINK spheremap::localizer)
