@@ -496,10 +496,19 @@ class ResidualHistogram {
     if (n_ == 0) return out;
     const int bm = MedianBin(counts_);
     out.median = double(bm - kHalf) / kBinsPerUnit;
-    thread_local std::vector<uint32_t> folded;
-    folded.assign(counts_.size(), 0);
-    for (int b = 0; b < int(counts_.size()); ++b) folded[std::abs(b - bm)] += counts_[b];
-    out.mad = double(MedianBin(folded)) / kBinsPerUnit;
+    // The median of |bin - bm|: the histogram folded about the median's bin, walked outwards from
+    // it (distance d holds bins bm - d and bm + d) until half the values are within d; the same
+    // bin as folding the whole histogram first, without its 4,097 adds per iteration.
+    const size_t half = (n_ + 1) / 2;
+    const int nb = int(counts_.size());
+    size_t acc = counts_[size_t(bm)];
+    int d = 0;
+    while (acc < half && d < nb) {
+      ++d;
+      if (bm - d >= 0) acc += counts_[size_t(bm - d)];
+      if (bm + d < nb) acc += counts_[size_t(bm + d)];
+    }
+    out.mad = double(acc >= half ? d : 0) / kBinsPerUnit;
     return out;
   }
 
