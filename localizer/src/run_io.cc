@@ -273,6 +273,10 @@ Result<ImageU8> DecodeRgb(std::string_view bytes, int max_side) {
 }
 
 namespace {
+// A float depth as loaded: values in (0, 1e9) are known, anything else (0, negative, +-inf, NaN,
+// the >= 1e9 "no return" of some renderers) is unknown, 0. Branch-free, so that loops vectorise.
+inline float KnownDepth(float v) { return (v > 0.f && v < 1e9f) ? v : 0.f; }
+
 Result<ImageF> LoadExrDepth(const fs::path& path) {
   try {
     Imf::InputFile file(path.c_str());
@@ -288,9 +292,7 @@ Result<ImageF> LoadExrDepth(const fs::path& path) {
     fb.insert(name, Imf::Slice(Imf::FLOAT, base, sizeof(float), sizeof(float) * w));
     file.setFrameBuffer(fb);
     file.readPixels(dw.min.y, dw.max.y);
-    for (float& v : out.data) {
-      if (!(v > 0.f) || !(v < 1e9f) || !std::isfinite(v)) v = 0.f;
-    }
+    for (float& v : out.data) v = KnownDepth(v);
     return out;
   } catch (const std::exception& e) {
     return absl::InvalidArgumentError("cannot read EXR " + path.string() + ": " + e.what());
@@ -322,7 +324,7 @@ Result<ImageF> LoadDepth(const fs::path& path, double depth_scale) {
         }
       } else {
         const float* r = m.ptr<float>(y);
-        for (size_t x = 0; x < n; ++x) o[x] = (r[x] > 0 && r[x] < 1e9f) ? r[x] : 0.f;
+        for (size_t x = 0; x < n; ++x) o[x] = KnownDepth(r[x]);
       }
     }
     return out;
@@ -333,11 +335,12 @@ Result<ImageF> LoadDepth(const fs::path& path, double depth_scale) {
 
 namespace {
 // Writes rows of 8-bit (channels 1 or 3) or 16-bit (1 channel, native byte order) pixels as a PNG
-// with zlib level 1 and every row filtered with Sub. OpenCV's writer lets libpng choose filters
-// adaptively, mostly Paeth, whose unfiltering libpng runs a byte at a time: a noisy 640x480 RGB
-// frame decoded in 9.1 ms that way and in 6.6 ms with Sub, the file 6% larger (measured with
-// OpenCV's imread on the synthetic query; None decoded in 7.4 ms, Up in 7.7). Runs are written
-// once and read many times (the map builder, the localiser's replay), so the reader's time wins.
+// with zlib level 1; 8-bit rows all filtered with Sub. OpenCV's writer lets libpng choose filters
+// adaptively, mostly Paeth, whose unfiltering libpng runs a byte at a time: frame 100 of the demo's
+// query (noisy 640x480 RGB) decodes with OpenCV's imread in 8.2 ms with Sub against 9.4-10.0 ms
+// adaptive (alternating runs), the file 6% larger. Runs are written once and read many times (the
+// map builder, the localiser's replay), so the reader's time wins. 16-bit depth keeps libpng's
+// adaptive choice: Sub made it 10% larger for 3% faster decoding.
 // libpng reports errors by longjmp: nothing here between setjmp and the calls has a destructor.
 bool WritePngFile(std::FILE* f, const uint8_t* const* rows, int width, int height, int channels, int bit_depth,
                   std::string* error) {
@@ -357,7 +360,7 @@ bool WritePngFile(std::FILE* f, const uint8_t* const* rows, int width, int heigh
   png_set_IHDR(png, info, png_uint_32(width), png_uint_32(height), bit_depth,
                channels == 3 ? PNG_COLOR_TYPE_RGB : PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_BASE,
                PNG_FILTER_TYPE_BASE);
-  png_set_filter(png, PNG_FILTER_TYPE_BASE, PNG_FILTER_SUB);
+  if (bit_depth == 8) png_set_filter(png, PNG_FILTER_TYPE_BASE, PNG_FILTER_SUB);
   png_set_compression_level(png, 1);
   png_write_info(png, info);
   if (bit_depth == 16) {
