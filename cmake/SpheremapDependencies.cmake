@@ -15,6 +15,8 @@ find_package(Ceres 2 REQUIRED)
 pkg_check_modules(OpenEXR REQUIRED IMPORTED_TARGET OpenEXR)
 # libpng for writing runs with a chosen row filter (OpenCV picks them adaptively; see run_io.cc).
 pkg_check_modules(PNG REQUIRED IMPORTED_TARGET libpng)
+# libdeflate inflates the PNGs of runs ~4x faster than zlib (localizer/src/png_reader.h).
+pkg_check_modules(deflate REQUIRED IMPORTED_TARGET libdeflate)
 find_package(CLI11 REQUIRED)
 find_package(spdlog REQUIRED)
 if(SPHEREMAP_BUILD_TESTS)

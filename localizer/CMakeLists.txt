@@ -1,8 +1,8 @@
 spheremap_add_library(NAME localizer
-  SRCS src/camera.cc src/eval.cc src/range_check.cc src/run_io.cc src/odometry.cc src/reference.cc src/registration.cc src/registration_kernels_avx2.cc src/relocalise.cc src/undistort.cc src/view_synthesis.cc src/mapping/build_gt.cc src/mapping/pose_graph.cc src/mapping/loop_detector.cc src/mapping/builder.cc src/mapping/rig_stitch.cc src/vo/stereo_vo.cc src/vo/stereo_sequence.cc src/geometry/absolute_orientation.cc
+  SRCS src/camera.cc src/eval.cc src/range_check.cc src/png_reader.cc src/run_io.cc src/odometry.cc src/reference.cc src/registration.cc src/registration_kernels_avx2.cc src/relocalise.cc src/undistort.cc src/view_synthesis.cc src/mapping/build_gt.cc src/mapping/pose_graph.cc src/mapping/loop_detector.cc src/mapping/builder.cc src/mapping/rig_stitch.cc src/vo/stereo_vo.cc src/vo/stereo_sequence.cc src/geometry/absolute_orientation.cc
        src/synth/route.cc src/synth/world.cc src/synth/runs.cc
   PUBLIC_LINK spheremap::mapstore Eigen3::Eigen
-  PRIVATE_LINK spheremap::opencv spheremap::ceres PkgConfig::OpenEXR PkgConfig::PNG OpenMP::OpenMP_CXX Threads::Threads)
+  PRIVATE_LINK spheremap::opencv spheremap::ceres PkgConfig::OpenEXR PkgConfig::PNG PkgConfig::deflate OpenMP::OpenMP_CXX Threads::Threads)
 
 # Learned place recognition (Bag et al.): its own library, so that only what uses it links libtorch.
 spheremap_add_library(NAME places
@@ -46,3 +46,4 @@ spheremap_add_test(NAME localizer/stereo_vo_test SRCS src/vo/stereo_vo_test.cc L
 set_tests_properties(localizer/builder_test PROPERTIES PROCESSORS 2)
 spheremap_add_test(NAME localizer/places_test SRCS src/places/places_test.cc LINK spheremap::places)
 set_tests_properties(localizer/places_test PROPERTIES PROCESSORS 2)
+spheremap_add_test(NAME localizer/png_reader_test SRCS src/png_reader_test.cc LINK spheremap::localizer spheremap::opencv PkgConfig::PNG)

@@ -7,7 +7,7 @@ if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
 PKGS=(
   build-essential cmake pkg-config ninja-build
   libgrpc++-dev libgrpc-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
-  libeigen3-dev libopencv-dev libpng-dev libsqlite3-dev libzstd-dev libdraco-dev
+  libeigen3-dev libopencv-dev libpng-dev libdeflate-dev libsqlite3-dev libzstd-dev libdraco-dev
   libcli11-dev libspdlog-dev libfmt-dev nlohmann-json3-dev libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-grpcio python3-protobuf
   libceres-dev libgoogle-glog-dev zlib1g-dev libopenexr-dev

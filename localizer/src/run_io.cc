@@ -7,6 +7,8 @@
 
 #include <png.h>
 
+#include "png_reader.h"
+
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -246,7 +248,48 @@ ImageU8 FromBgr(const cv::Mat& bgr) {
 }
 }  // namespace
 
+namespace {
+// The whole file, or NotFound. Runs' images are read whole anyway (the decoders need all of it).
+Result<std::string> ReadWholeFile(const fs::path& path, const char* what) {
+  std::FILE* f = std::fopen(path.c_str(), "rb");
+  if (!f) return absl::NotFoundError(std::string("cannot read ") + what + " " + path.string());
+  std::string bytes;
+  char buf[1 << 16];
+  size_t n;
+  std::error_code ec;
+  const auto size = fs::file_size(path, ec);
+  if (!ec) bytes.reserve(size_t(size));
+  while ((n = std::fread(buf, 1, sizeof(buf), f)) > 0) bytes.append(buf, n);
+  const bool failed = std::ferror(f) != 0;
+  std::fclose(f);
+  if (failed) return absl::UnavailableError(std::string("cannot read ") + what + " " + path.string());
+  return bytes;
+}
+
+Result<std::optional<png::Decoded>> DecodePng(const std::string& bytes, const fs::path& path) {
+  auto decoded = png::Decode(bytes);
+  if (!decoded.ok()) return Status(decoded.status().code(), path.string() + ": " + std::string(decoded.status().message()));
+  return decoded;
+}
+}  // namespace
+
 Result<ImageU8> LoadRgb(const fs::path& path) {
+  // 8-bit RGB PNGs (every run spheremap writes, TUM's and most datasets' frames) through the
+  // libdeflate reader; anything else through OpenCV.
+  SM_ASSIGN_OR_RETURN(std::string bytes, ReadWholeFile(path, "image"));
+  if (png::IsPng(bytes)) {
+    SM_ASSIGN_OR_RETURN(auto decoded, DecodePng(bytes, path));
+    if (decoded && decoded->channels == 3 && decoded->bit_depth == 8) {
+      png::Decoded& d = *decoded;
+      ImageU8 out;
+      out.width = d.width;
+      out.height = d.height;
+      out.channels = 3;
+      d.pixels.resize(d.row_bytes() * size_t(d.height));
+      out.data = std::move(d.pixels);
+      return out;
+    }
+  }
   try {
     cv::Mat m = cv::imread(path.string(), cv::IMREAD_COLOR);
     if (m.empty()) return absl::NotFoundError("cannot read image " + path.string());
@@ -304,6 +347,24 @@ Result<ImageF> LoadDepth(const fs::path& path, double depth_scale) {
   std::string ext = path.extension().string();
   std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
   if (ext == ".exr") return LoadExrDepth(path);
+  // 16-bit grey PNGs (TUM's layout, every run spheremap writes) through the libdeflate reader.
+  SM_ASSIGN_OR_RETURN(std::string bytes, ReadWholeFile(path, "depth"));
+  if (png::IsPng(bytes)) {
+    SM_ASSIGN_OR_RETURN(auto decoded, DecodePng(bytes, path));
+    if (decoded && decoded->channels == 1 && decoded->bit_depth == 16) {
+      const png::Decoded& d = *decoded;
+      ImageF out(d.width, d.height, 1);
+      const size_t n = size_t(d.width) * size_t(d.height);
+      const uint8_t* be = d.pixels.data();
+      float* o = out.data.data();
+      // The same values as the OpenCV path below (value / depth_scale in double, then float).
+      for (size_t i = 0; i < n; ++i) {
+        const double v = double((uint32_t(be[2 * i]) << 8) | be[2 * i + 1]) / depth_scale;
+        o[i] = (v > 0 && v < 1e9) ? float(v) : 0.f;
+      }
+      return out;
+    }
+  }
   try {
     cv::Mat m = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
     if (m.empty()) return absl::NotFoundError("cannot read depth " + path.string());
