@@ -264,6 +264,14 @@ int RunDemo(int argc, char** argv) {
   figures["rpe_rot_rmse_deg"] = err->rpe_rot_deg.rmse;
   figures["hz"] = frames / std::max(1e-9, loc->wall_s);
   figures["ms_per_frame"] = loc->total_ms / std::max(1, frames);
+  // Where a frame's time goes (per frame; the first core registers, the second loads the next
+  // frame and prepares it as the odometry reference, the streamer decodes spheres on either).
+  figures["split_ms_per_frame"] = {{"register", loc->register_ms / std::max(1, frames)},
+                                   {"wait", loc->wait_ms / std::max(1, frames)},
+                                   {"sphere_wait", loc->sphere_wait_ms / std::max(1, frames)},
+                                   {"odometry_prepare", loc->odometry_ms / std::max(1, frames)},
+                                   {"load_next", loc->load_next_ms / std::max(1, frames)},
+                                   {"sphere_decode", counters.decode_ms / std::max(1, frames)}};
   figures["bytes_streamed"] = counters.bytes_received;
   figures["spheres_streamed"] = counters.spheres_received;
   figures["stalls"] = counters.stalls;

@@ -51,6 +51,7 @@ void Usage() {
 
 int main(int argc, char** argv) {
   spheremap::mapstore::TuneMallocForLargeBuffers();
+  spheremap::mapstore::UseOneMallocArena();
   spheremap::mapstore::TuneMutexesForProduction();
   if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h") || !std::strcmp(argv[1], "help")) {
     Usage();
