@@ -613,6 +613,7 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
     out.rank.resize(n);
     const int w = cam.width, h = cam.height;
     const float fx = float(cam.fx), fy = float(cam.fy), cx = float(cam.cx), cy = float(cam.cy);
+    const double su = cam.width / (2 * M_PI), sv = cam.height / M_PI;
     const uint8_t* grey = lv.intensity.data.data();
     const float* depth = lv.depth.data.data();
     const uint32_t* rank = rank_of.data();
@@ -652,14 +653,19 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
         }
         float P[3], a[3];
         if (wrap) {
-          const Eigen::Vector3d Pd = Eigen::Vector3d(angles.cos_lat[y] * angles.sin_lon[x], -angles.sin_lat[y],
-                                                     angles.cos_lat[y] * angles.cos_lon[x]) *
-                                     double(d);
-          const Eigen::RowVector3d ad = Eigen::RowVector2d(gu, gv) * ProjectionJacobian(cam, Pd);
-          for (int c = 0; c < 3; ++c) {
-            P[c] = float(Pd[c]);
-            a[c] = float(ad[c]);
-          }
+          // ProjectionJacobian of the equirectangular camera at P = d (cos(lat) sin(lon),
+          // -sin(lat), cos(lat) cos(lon)), written with the ray's angles (the same matrix, no
+          // call: it was half of this function's time): du/dP = su / (d cos(lat)) (cos(lon), 0,
+          // -sin(lon)), dv/dP = sv / d (sin(lat) sin(lon), cos(lat), sin(lat) cos(lon)).
+          const double cl = angles.cos_lat[y], sl = angles.sin_lat[y], so = angles.sin_lon[x], co = angles.cos_lon[x];
+          const double dd = double(d), id = 1.0 / dd;
+          const double du = double(gu) * su * id / cl, dv = double(gv) * sv * id;
+          P[0] = float(cl * so * dd);
+          P[1] = float(-sl * dd);
+          P[2] = float(cl * co * dd);
+          a[0] = float(du * co + dv * sl * so);
+          a[1] = float(dv * cl);
+          a[2] = float(-du * so + dv * sl * co);
         } else {
           // Pinhole, in float: P = d ((x - cx) / fx, (y - cy) / fy, 1), the gradient through
           // du/dP = fx / z (1, 0, -X / z) and dv/dP = fy / z (0, 1, -Y / z).

@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <random>
 
+#include "localizer/camera.h"
 #include "localizer/synth/world.h"
 #include "matchers.h"
 
@@ -33,6 +34,50 @@ struct Scene {
     return *CurrentFrame::Build(world->Render(pose, cam, ro).rgb, cam, kLevels);
   }
 };
+
+// FromPrepared's points and reference Jacobians (written out per camera kind for speed) are the
+// camera model's: P = Unproject(pixel, depth), J = [g dpi/dP, P x (g dpi/dP)] with g the central
+// differences of the level's intensity (wrapped on a sphere), on every level of both kinds.
+TEST(RegistrationReference, PointsAndJacobiansAreTheCameraModels) {
+  const auto world = synth::World::Generate({});
+  for (const CameraModel cam : {CameraModel::Equirectangular(256, 128), CameraModel::Pinhole(160, 120, 120, 120, 79.5, 59.5)}) {
+    const synth::Rendered r = world->Render(world->VehiclePose(35, 2, 1.6), cam, {});
+    ReferenceOptions ro;
+    ro.levels = 3;
+    ro.salient_points = 0;
+    const PreparedSphere p = *PrepareReference(r.rgb, r.depth, cam, ro);
+    const RegistrationReference ref = *RegistrationReference::FromPrepared(p);
+    const bool wrap = cam.kind == CameraKind::kEquirectangular;
+    size_t checked = 0;
+    for (size_t l = 0; l < ref.levels().size(); ++l) {
+      const auto& lv = ref.levels()[l];
+      const ReferenceLevel& pl = p.levels[l];
+      const CameraModel& c = pl.camera;
+      ASSERT_GT(lv.size(), 100u);
+      for (size_t i = 0; i < lv.size(); ++i) {
+        const uint32_t pix = pl.saliency[lv.rank[i]];
+        const int x = int(pix % uint32_t(c.width)), y = int(pix / uint32_t(c.width));
+        const int xl = wrap ? (x + c.width - 1) % c.width : std::max(x - 1, 0);
+        const int xr = wrap ? (x + 1) % c.width : std::min(x + 1, c.width - 1);
+        const int yu = std::max(y - 1, 0), yd = std::min(y + 1, c.height - 1);
+        const Eigen::RowVector2d g((pl.intensity.at(xr, y) - pl.intensity.at(xl, y)) / double(xr - xl + (xr < xl ? c.width : 0)),
+                                   (pl.intensity.at(x, yd) - pl.intensity.at(x, yu)) / double(yd - yu));
+        const Eigen::Vector3d P = c.Unproject(x, y, pl.depth.at(x, y));
+        const Eigen::RowVector3d a = g * ProjectionJacobian(c, P);
+        const Eigen::Vector3d Pa = P.cross(a.transpose());
+        const double tol = 1e-4 * (1 + a.norm() + Pa.norm());
+        ASSERT_NEAR(lv.x[i], P.x(), 1e-4 * (1 + P.norm())) << l << " " << i;
+        ASSERT_NEAR(lv.y[i], P.y(), 1e-4 * (1 + P.norm()));
+        ASSERT_NEAR(lv.z[i], P.z(), 1e-4 * (1 + P.norm()));
+        ASSERT_EQ(lv.intensity[i], float(pl.intensity.at(x, y)));
+        for (int k = 0; k < 3; ++k) ASSERT_NEAR(lv.j[size_t(k)][i], a[k], tol) << "level " << l << " point " << i << " k " << k;
+        for (int k = 0; k < 3; ++k) ASSERT_NEAR(lv.j[size_t(k + 3)][i], Pa[k], tol) << "level " << l << " point " << i;
+        ++checked;
+      }
+    }
+    EXPECT_GT(checked, 1000u);
+  }
+}
 
 TEST(HistogramMedianMad, MatchesTheExactValuesToTheBinWidth) {
   std::mt19937 rng(3);

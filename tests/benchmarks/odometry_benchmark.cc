@@ -12,6 +12,7 @@
 #include "localizer/registration.h"
 #include "localizer/run_io.h"
 #include "localizer/synth/world.h"
+#include "mapstore/process_tuning.h"
 #include "shared_data.h"
 
 namespace spheremap {
@@ -124,7 +125,62 @@ void BM_Register(benchmark::State& state) {
 }
 BENCHMARK(BM_Register)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
 
+// A map sphere as the localiser's streamer receives it (1024x512 of the synthetic world, prepared
+// as the map builder prepares key spheres: 4 levels, 120,000-pixel orders; the streamed channels:
+// intensity, depth, saliency), decoded (arg 0) and turned into registration points (arg 1).
+struct MapSphere {
+  SphereHeader header;
+  std::vector<mapstore::EncodedBlob> blobs;
+  localizer::PreparedSphere prepared;
+};
+const MapSphere& GetMapSphere() {
+  static const MapSphere m = [] {
+    MapSphere m;
+    const auto world = localizer::synth::World::Generate({});
+    const CameraModel cam = CameraModel::Equirectangular(1024, 512);
+    const auto r = world->Render(world->VehiclePose(35, 0, 2.0), cam, {});
+    localizer::ReferenceOptions ro;
+    ro.levels = 4;
+    auto prepared = localizer::PrepareReference(r.rgb, r.depth, cam, ro);
+    auto blobs = localizer::EncodeReference(*prepared, {});
+    for (auto& b : *blobs) {
+      if (b.channel == Channel::kIntensity || b.channel == Channel::kDepth || b.channel == Channel::kSaliency) {
+        m.blobs.push_back(std::move(b));
+      }
+    }
+    m.header.id = 1;
+    m.header.camera = cam;
+    m.header.num_levels = ro.levels;
+    m.prepared = *localizer::DecodePreparedSphere(m.header, m.blobs);
+    return m;
+  }();
+  return m;
+}
+
+void BM_MapSphere(benchmark::State& state) {
+  const MapSphere& m = GetMapSphere();
+  state.SetLabel(state.range(0) == 0 ? "decode" : "points");
+  for (auto _ : state) {
+    if (state.range(0) == 0) {
+      benchmark::DoNotOptimize(localizer::DecodePreparedSphere(m.header, m.blobs));
+    } else {
+      benchmark::DoNotOptimize(localizer::RegistrationReference::FromPrepared(m.prepared));
+    }
+  }
+}
+BENCHMARK(BM_MapSphere)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+
 }  // namespace
 }  // namespace spheremap
 
-BENCHMARK_MAIN();
+// The malloc policy of the `spheremap` CLI, whose localiser and bench-peers these cases measure
+// (without it, fresh pages of the megabyte outputs are most of FromPrepared's time).
+int main(int argc, char** argv) {
+  spheremap::mapstore::TuneMallocForLargeBuffers();
+  spheremap::mapstore::UseOneMallocArena();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}
