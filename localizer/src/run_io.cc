@@ -396,12 +396,13 @@ Result<ImageF> LoadDepth(const fs::path& path, double depth_scale) {
 
 namespace {
 // Writes rows of 8-bit (channels 1 or 3) or 16-bit (1 channel, native byte order) pixels as a PNG
-// with zlib level 1; 8-bit rows all filtered with Sub. OpenCV's writer lets libpng choose filters
-// adaptively, mostly Paeth, whose unfiltering libpng runs a byte at a time: frame 100 of the demo's
-// query (noisy 640x480 RGB) decodes with OpenCV's imread in 8.2 ms with Sub against 9.4-10.0 ms
-// adaptive (alternating runs), the file 6% larger. Runs are written once and read many times (the
-// map builder, the localiser's replay), so the reader's time wins. 16-bit depth keeps libpng's
-// adaptive choice: Sub made it 10% larger for 3% faster decoding.
+// with zlib level 1, every row filtered with Up. Runs are written once and read many times (the
+// map builder, the localiser's replay), so the reader's time decides: with the libdeflate reader
+// (png_reader.h) Up unfilters as a vector add while Sub and Paeth carry a chain from pixel to
+// pixel. Frame 100 of the demo's query, alternating 100 decodes each: RGB (640x480, noisy) Up
+// 451.8 KB in 1.71-1.81 ms, Sub 466.1 KB in 2.21-2.41 ms, libpng's adaptive choice (mostly Paeth)
+// 438.5 KB in 5.3-9.5 ms; 16-bit depth Up 26.5 KB in 0.28 ms, Sub 29.5 KB in 0.75 ms, adaptive
+// 27.1 KB in 1.06 ms.
 // libpng reports errors by longjmp: nothing here between setjmp and the calls has a destructor.
 bool WritePngFile(std::FILE* f, const uint8_t* const* rows, int width, int height, int channels, int bit_depth,
                   std::string* error) {
@@ -421,7 +422,7 @@ bool WritePngFile(std::FILE* f, const uint8_t* const* rows, int width, int heigh
   png_set_IHDR(png, info, png_uint_32(width), png_uint_32(height), bit_depth,
                channels == 3 ? PNG_COLOR_TYPE_RGB : PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_BASE,
                PNG_FILTER_TYPE_BASE);
-  if (bit_depth == 8) png_set_filter(png, PNG_FILTER_TYPE_BASE, PNG_FILTER_SUB);
+  png_set_filter(png, PNG_FILTER_TYPE_BASE, PNG_FILTER_UP);
   png_set_compression_level(png, 1);
   png_write_info(png, info);
   if (bit_depth == 16) {

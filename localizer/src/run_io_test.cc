@@ -107,7 +107,7 @@ TEST(RunIo, AssociatesFramesAndLoadsDepth) {
   EXPECT_THAT(LoadRgb(d / "missing.png"), StatusIs(absl::StatusCode::kNotFound, "cannot read"));
 }
 
-// The libpng writer (Sub filter): noisy RGB and grey images and 16-bit depth of every magnitude
+// The libpng writer (Up filter): noisy RGB and grey images and 16-bit depth of every magnitude
 // come back exactly through OpenCV's reader; bad input and unwritable paths are clear errors that
 // leave no file behind.
 TEST(RunIo, PngWriterRoundTripsAndRefusesBadInput) {

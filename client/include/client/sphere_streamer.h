@@ -35,6 +35,10 @@ struct StreamerOptions {
   double decode_lookahead_s = 0.5;         // decode for where the client will be. Default 0.5 s.
   double update_hz = 10;                   // state messages per second at most. Default 10.
   std::vector<Channel> channels = {Channel::kIntensity, Channel::kDepth, Channel::kSaliency};
+  // Nice value of the decoding thread (Linux; ignored where threads have no nice value): decoding
+  // ahead is background work that should not take the core of the registration that needs the
+  // spheres less urgently than it needs the CPU. Default 5; 0 or less leaves the priority as it is.
+  int decode_nice = 5;
 };
 
 struct StreamerCounters {
