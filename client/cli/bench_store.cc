@@ -230,11 +230,14 @@ int RunBenchStore(int argc, char** argv) {
   int64_t spheres = 1000000;
   int queries = 20000, width = 2048;
   std::string work, data;
+  int frame = 0;
   bool json_out = false, verbose = false, quiet = false, keep = false, reuse = false;
   app.add_option("--spheres", spheres, "spheres in the query benchmark map")->capture_default_str();
   app.add_option("--queries", queries, "measured queries per k")->capture_default_str();
   app.add_option("--sphere-width", width, "width of the codec benchmark sphere")->capture_default_str();
   app.add_option("--work", work, "scratch directory (default: a temp dir)");
+  app.add_option("--frame", frame, "frame of each real run whose images are measured (clamped to the run's last)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--data", data, "shared data root (default: $SPHEREMAP_SHARED_DATA, ../shared/data, ../../shared/data)");
   app.add_flag("--keep", keep, "keep the scratch map");
   app.add_flag("--reuse", reuse, "reuse the map a previous --keep run left in --work (must hold --spheres)");
@@ -305,8 +308,9 @@ int RunBenchStore(int argc, char** argv) {
       real[name] = "skipped: " + (run.ok() ? std::string("no depth") : run.status().ToString());
       continue;
     }
-    auto rgb = localizer::LoadRgb(run->frames[0].rgb);
-    auto d = localizer::LoadDepth(run->frames[0].depth, run->intrinsics.depth_scale);
+    const localizer::RunFrame& f = run->frames[std::min(size_t(frame), run->frames.size() - 1)];
+    auto rgb = localizer::LoadRgb(f.rgb);
+    auto d = localizer::LoadDepth(f.depth, run->intrinsics.depth_scale);
     if (!rgb.ok() || !d.ok()) {
       real[name] = "skipped: " + (rgb.ok() ? d.status() : rgb.status()).ToString();
       continue;
@@ -315,7 +319,7 @@ int RunBenchStore(int argc, char** argv) {
     auto ri = BenchImage(*rgb);
     auto rr = BenchReference(*rgb, *d, run->intrinsics.camera);
     if (!rd.ok() || !ri.ok() || !rr.ok()) return Fail(!rd.ok() ? rd.status() : !ri.ok() ? ri.status() : rr.status(), name);
-    real[name] = {{"size", {rgb->width, rgb->height}}, {"depth", *rd}, {"rgb", *ri}, {"reference", *rr}};
+    real[name] = {{"frame", std::min(size_t(frame), run->frames.size() - 1)}, {"size", {rgb->width, rgb->height}}, {"depth", *rd}, {"rgb", *ri}, {"reference", *rr}};
     spdlog::info("bench-store: {}: lossless depth {:.3f} x PNG-16, decode {:.1f} x faster", name,
                  (*rd)["lossless"]["vs_png16_size"].get<double>(),
                  (*rd)["lossless"]["decode_speedup_vs_png16"].get<double>());
