@@ -308,7 +308,8 @@ int RunBenchStore(int argc, char** argv) {
       real[name] = "skipped: " + (run.ok() ? std::string("no depth") : run.status().ToString());
       continue;
     }
-    const localizer::RunFrame& f = run->frames[std::min(size_t(frame), run->frames.size() - 1)];
+    const size_t fi = std::min(size_t(frame), run->frames.size() - 1);
+    const localizer::RunFrame& f = run->frames[fi];
     auto rgb = localizer::LoadRgb(f.rgb);
     auto d = localizer::LoadDepth(f.depth, run->intrinsics.depth_scale);
     if (!rgb.ok() || !d.ok()) {
@@ -319,7 +320,7 @@ int RunBenchStore(int argc, char** argv) {
     auto ri = BenchImage(*rgb);
     auto rr = BenchReference(*rgb, *d, run->intrinsics.camera);
     if (!rd.ok() || !ri.ok() || !rr.ok()) return Fail(!rd.ok() ? rd.status() : !ri.ok() ? ri.status() : rr.status(), name);
-    real[name] = {{"frame", std::min(size_t(frame), run->frames.size() - 1)}, {"size", {rgb->width, rgb->height}}, {"depth", *rd}, {"rgb", *ri}, {"reference", *rr}};
+    real[name] = {{"frame", fi}, {"size", {rgb->width, rgb->height}}, {"depth", *rd}, {"rgb", *ri}, {"reference", *rr}};
     spdlog::info("bench-store: {}: lossless depth {:.3f} x PNG-16, decode {:.1f} x faster", name,
                  (*rd)["lossless"]["vs_png16_size"].get<double>(),
                  (*rd)["lossless"]["decode_speedup_vs_png16"].get<double>());

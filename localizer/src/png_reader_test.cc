@@ -95,7 +95,7 @@ TEST(PngReader, EveryFilterAndLayoutDecodesExactly) {
   }
 }
 
-// LoadRgb and LoadDepth (which use this reader for 8-bit RGB and 16-bit grey PNGs) give what
+// LoadRgb and LoadDepth (which use this reader for 8-bit RGB / grey and 16-bit grey PNGs) give what
 // OpenCV's imread gives for files OpenCV wrote with its own (adaptive) filters.
 TEST(PngReader, LoadersAgreeWithOpenCv) {
   TempDir dir;
@@ -110,6 +110,18 @@ TEST(PngReader, LoadersAgreeWithOpenCv) {
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x)
       for (int c = 0; c < 3; ++c) ASSERT_EQ(rgb.at(x, y, c), bgr.at<cv::Vec3b>(y, x)[2 - c]) << x << "," << y;
+
+  // 8-bit grey (KITTI's frames): grey in all three channels, as IMREAD_COLOR gives it.
+  cv::Mat grey(h, w, CV_8UC1);
+  std::copy(noise.begin(), noise.begin() + w * h, grey.data);
+  const auto grey_path = dir.path() / "grey.png";
+  ASSERT_TRUE(cv::imwrite(grey_path.string(), grey));
+  const cv::Mat grey_cv = cv::imread(grey_path.string(), cv::IMREAD_COLOR);
+  ASSERT_OK_AND_ASSIGN(ImageU8 grey_rgb, LoadRgb(grey_path));
+  ASSERT_EQ(grey_rgb.channels, 3);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      for (int c = 0; c < 3; ++c) ASSERT_EQ(grey_rgb.at(x, y, c), grey_cv.at<cv::Vec3b>(y, x)[2 - c]) << x << "," << y;
 
   cv::Mat d16(h, w, CV_16UC1);
   std::mt19937 rng(3);

@@ -274,19 +274,26 @@ Result<std::optional<png::Decoded>> DecodePng(const std::string& bytes, const fs
 }  // namespace
 
 Result<ImageU8> LoadRgb(const fs::path& path) {
-  // 8-bit RGB PNGs (every run spheremap writes, TUM's and most datasets' frames) through the
-  // libdeflate reader; anything else through OpenCV.
+  // 8-bit RGB and grey PNGs (every run spheremap writes, TUM's, KITTI's and most datasets'
+  // frames) through the libdeflate reader; anything else through OpenCV.
   SM_ASSIGN_OR_RETURN(std::string bytes, ReadWholeFile(path, "image"));
   if (png::IsPng(bytes)) {
     SM_ASSIGN_OR_RETURN(auto decoded, DecodePng(bytes, path));
-    if (decoded && decoded->channels == 3 && decoded->bit_depth == 8) {
+    if (decoded && decoded->bit_depth == 8) {
       png::Decoded& d = *decoded;
       ImageU8 out;
       out.width = d.width;
       out.height = d.height;
       out.channels = 3;
-      d.pixels.resize(d.row_bytes() * size_t(d.height));
-      out.data = std::move(d.pixels);
+      const size_t n = size_t(d.width) * size_t(d.height);
+      if (d.channels == 3) {
+        d.pixels.resize(3 * n);
+        out.data = std::move(d.pixels);
+      } else {
+        // Grey in all three channels, as OpenCV's IMREAD_COLOR gives it.
+        out.data.resize(3 * n);
+        for (size_t i = 0; i < n; ++i) out.data[3 * i] = out.data[3 * i + 1] = out.data[3 * i + 2] = d.pixels[i];
+      }
       return out;
     }
   }
@@ -319,6 +326,13 @@ namespace {
 // A float depth as loaded: values in (0, 1e9) are known, anything else (0, negative, +-inf, NaN,
 // the >= 1e9 "no return" of some renderers) is unknown, 0. Branch-free, so that loops vectorise.
 inline float KnownDepth(float v) { return (v > 0.f && v < 1e9f) ? v : 0.f; }
+
+// A 16-bit depth sample in metres: value / depth_scale in double, then float; 0 (and a NaN scale)
+// unknown. Branch-free.
+inline float DepthFromU16(uint32_t value, double depth_scale) {
+  const double v = double(value) / depth_scale;
+  return (v > 0 && v < 1e9) ? float(v) : 0.f;  // NaN fails both
+}
 
 Result<ImageF> LoadExrDepth(const fs::path& path) {
   try {
@@ -357,11 +371,7 @@ Result<ImageF> LoadDepth(const fs::path& path, double depth_scale) {
       const size_t n = size_t(d.width) * size_t(d.height);
       const uint8_t* be = d.pixels.data();
       float* o = out.data.data();
-      // The same values as the OpenCV path below (value / depth_scale in double, then float).
-      for (size_t i = 0; i < n; ++i) {
-        const double v = double((uint32_t(be[2 * i]) << 8) | be[2 * i + 1]) / depth_scale;
-        o[i] = (v > 0 && v < 1e9) ? float(v) : 0.f;
-      }
+      for (size_t i = 0; i < n; ++i) o[i] = DepthFromU16((uint32_t(be[2 * i]) << 8) | be[2 * i + 1], depth_scale);
       return out;
     }
   }
@@ -379,10 +389,7 @@ Result<ImageF> LoadDepth(const fs::path& path, double depth_scale) {
       const size_t n = size_t(m.cols);
       if (m.depth() == CV_16U) {
         const uint16_t* r = m.ptr<uint16_t>(y);
-        for (size_t x = 0; x < n; ++x) {
-          const double v = double(r[x]) / depth_scale;
-          o[x] = (v > 0 && v < 1e9) ? float(v) : 0.f;  // NaN (a NaN scale) fails both
-        }
+        for (size_t x = 0; x < n; ++x) o[x] = DepthFromU16(r[x], depth_scale);
       } else {
         const float* r = m.ptr<float>(y);
         for (size_t x = 0; x < n; ++x) o[x] = KnownDepth(r[x]);

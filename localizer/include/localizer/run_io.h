@@ -68,8 +68,9 @@ Result<Run> OpenRun(const std::filesystem::path& dir, const RunOptions& options 
 // empty, else the run's groundtruth.txt, else an empty list.
 Result<std::vector<TimedPose>> GroundTruthFor(const Run& run, const std::filesystem::path& override_path = {});
 
-// Image loading. RGB (3 channels, R G B) from any format OpenCV reads; 8-bit RGB PNGs (and
-// LoadDepth's 16-bit grey ones) through a faster reader over libdeflate (png_reader.h). A corrupt
+// Image loading. RGB (3 channels, R G B; grey images in all three) from any format OpenCV reads;
+// 8-bit RGB and grey PNGs (and LoadDepth's 16-bit grey ones) through a faster reader over
+// libdeflate (png_reader.h). A corrupt
 // or truncated PNG is a DataLoss error naming the file.
 Result<ImageU8> LoadRgb(const std::filesystem::path& path);
 // The same from encoded bytes (PNG, JPEG, ...: a network request); InvalidArgument for bytes that
