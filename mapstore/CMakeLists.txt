@@ -1,5 +1,5 @@
 spheremap_add_library(NAME mapstore
-  SRCS src/types.cc src/blob.cc src/codec_zstd.cc src/codec_depth.cc src/residual_coder.cc src/codec_image.cc
+  SRCS src/types.cc src/blob.cc src/codec_zstd.cc src/codec_depth.cc src/depth_near_lossless.cc src/residual_coder.cc src/codec_image.cc
        src/codec_saliency.cc src/sqlite_util.cc src/sqlite_store.cc src/map_store.cc
        src/cloud.cc src/codec_draco.cc src/position_index.cc src/map_diff.cc
   PUBLIC_LINK absl::status absl::statusor absl::synchronization Eigen3::Eigen
@@ -7,6 +7,7 @@ spheremap_add_library(NAME mapstore
 
 spheremap_add_test(NAME mapstore/types_test SRCS src/types_test.cc LINK spheremap::mapstore)
 spheremap_add_test(NAME mapstore/codec_test SRCS src/codec_test.cc LINK spheremap::mapstore)
+spheremap_add_test(NAME mapstore/depth_near_lossless_test SRCS src/depth_near_lossless_test.cc LINK spheremap::mapstore)
 spheremap_add_test(NAME mapstore/range_coder_test SRCS src/range_coder_test.cc LINK spheremap::mapstore)
 spheremap_add_test(NAME mapstore/map_store_test SRCS src/map_store_test.cc LINK spheremap::mapstore)
 spheremap_add_test(NAME mapstore/cloud_test SRCS src/cloud_test.cc LINK spheremap::mapstore)

@@ -9,6 +9,10 @@
 namespace spheremap::mapstore {
 
 inline void PutU8(std::string* s, uint8_t v) { s->push_back(static_cast<char>(v)); }
+inline void PutU16(std::string* s, uint16_t v) {
+  s->push_back(static_cast<char>(v & 0xff));
+  s->push_back(static_cast<char>(v >> 8));
+}
 inline void PutU32(std::string* s, uint32_t v) {
   for (int i = 0; i < 4; ++i) s->push_back(static_cast<char>((v >> (8 * i)) & 0xff));
 }
@@ -37,6 +41,7 @@ class ByteReader {
   bool ok() const { return ok_; }
   size_t remaining() const { return data_.size() - pos_; }
   uint8_t U8() { return static_cast<uint8_t>(Get(1)); }
+  uint16_t U16() { return static_cast<uint16_t>(Get(2)); }
   uint32_t U32() { return static_cast<uint32_t>(Get(4)); }
   uint64_t U64() { return Get(8); }
   double F64() {

@@ -8,6 +8,8 @@
 // layout: 1 = 16-bit residuals in two planes, 2 = 8-bit residuals in one plane; | 0x80 = palette.
 // Layout 3 (context-coded, residual_coder.h) instead: u8 predictor, u8 layout, u32 0, [u32 palette
 // size], the range-coded residuals (signed, modulo 2^32) followed by the palette deltas.
+// Layout 4 (near-lossless, inverse depth only, depth_near_lossless.h): u8 0, u8 4, u32 0,
+// u16 substeps, the range-coded stream.
 // Palette: depth from a disparity-based sensor takes few distinct values (one per disparity step:
 // 192 in an open3d_rgbd frame), so a jump of one step is a residual of one in the index of the
 // sorted distinct values and a large one in millimetres. The encoder tries it when a sample of the
@@ -25,6 +27,7 @@
 #endif
 
 #include "bytes.h"
+#include "depth_near_lossless.h"
 #include "mapstore/codec.h"
 #include "predict.h"
 #include "residual_coder.h"
@@ -36,6 +39,7 @@ namespace {
 constexpr uint8_t kLayoutU16Exceptions = 1;  // residuals as 16 bits in two byte planes
 constexpr uint8_t kLayoutU8Exceptions = 2;   // residuals as 8 bits in one byte plane
 constexpr uint8_t kLayoutContext = 3;        // residuals range-coded with neighbour contexts
+constexpr uint8_t kLayoutNearLossless = 4;   // residuals quantised, not values (inverse depth)
 constexpr uint8_t kLayoutPalette = 0x80;     // flag: the values are indices into a palette
 constexpr uint32_t kEscape = 0xFFFF;
 constexpr uint32_t kEscape8 = 0xFF;
@@ -204,6 +208,15 @@ Result<std::string> EncodeDepth(const ImageF& depth, const DepthCodecOptions& op
         if (payload.empty() || candidate.size() < payload.size()) std::swap(payload, candidate);
       }
     }
+  }
+  if (inverse && options.entropy == DepthEntropy::kAuto) {
+    candidate.clear();
+    PutU8(&candidate, 0);
+    PutU8(&candidate, kLayoutNearLossless);
+    PutU32(&candidate, 0);
+    PutU16(&candidate, uint16_t(kNearLosslessSubsteps));
+    candidate += EncodeNearLosslessInverse(depth.data.data(), w, h, options.inverse_step, kNearLosslessSubsteps);
+    if (payload.empty() || candidate.size() < payload.size()) std::swap(payload, candidate);
   }
   BlobHeader header;
   header.codec = options.codec;
@@ -489,11 +502,21 @@ Status DecodeDepthInto(std::string_view blob, ImageF* out_ptr) {
   const bool has_palette = (layout_byte & kLayoutPalette) != 0;
   const uint8_t layout = layout_byte & ~kLayoutPalette;
   const uint32_t palette_size = has_palette ? r.U32() : 0;
+  const bool inverse = h.codec == Codec::kDepthInverse;
+  if (layout == kLayoutNearLossless) {
+    const uint16_t substeps = r.U16();
+    if (!r.ok() || !inverse || has_palette || predictor != 0 || n_exc != 0) return absl::DataLossError("DecodeDepth: bad payload");
+    if (!(h.param > 0)) return absl::DataLossError("DecodeDepth: bad inverse step");
+    out.width = h.width;
+    out.height = h.height;
+    out.channels = 1;
+    out.data.resize(n);
+    return DecodeNearLosslessInverse(payload.substr(8), h.width, h.height, h.param, substeps, out.data.data());
+  }
   if (!r.ok() || predictor > 2 || (layout != kLayoutU16Exceptions && layout != kLayoutU8Exceptions && layout != kLayoutContext) ||
       n_exc > n || (layout == kLayoutContext && n_exc != 0) || (has_palette && (palette_size == 0 || palette_size > n))) {
     return absl::DataLossError("DecodeDepth: bad payload");
   }
-  const bool inverse = h.codec == Codec::kDepthInverse;
   if (inverse && !(h.param > 0)) return absl::DataLossError("DecodeDepth: bad inverse step");
   if (layout == kLayoutContext) {
     return DecodeContextLayout(payload.substr(has_palette ? 10 : 6), h.width, h.height, predictor, inverse, h.param,

@@ -172,7 +172,8 @@ TEST(DepthCodec, ContextCodedResidualsRoundTripAndAreSmallerOnSensorNoise) {
       }
     }
   }
-  // By default the lossless codec keeps the fast layouts; the noise-matched one takes the smaller.
+  // By default the lossless codec keeps the fast layouts; the noise-matched one takes the smallest
+  // (here a range-coded one: this layout or the near-lossless one).
   ASSERT_OK_AND_ASSIGN(std::string lossless, EncodeDepth(noisy));
   BlobHeader h;
   std::string_view payload;
@@ -183,7 +184,10 @@ TEST(DepthCodec, ContextCodedResidualsRoundTripAndAreSmallerOnSensorNoise) {
   o.inverse_step = 1e-3;
   ASSERT_OK_AND_ASSIGN(std::string inverse, EncodeDepth(noisy, o));
   ASSERT_OK(ParseBlob(inverse, &h, &payload));
-  EXPECT_EQ(payload[1] & 0x7f, 3);
+  EXPECT_TRUE((payload[1] & 0x7f) == 3 || payload[1] == 4) << int(payload[1]);
+  o.entropy = DepthEntropy::kContext;
+  ASSERT_OK_AND_ASSIGN(std::string context, EncodeDepth(noisy, o));
+  EXPECT_LE(inverse.size(), context.size());
 }
 
 TEST(DepthCodec, TruncatedOrWrongContextCodedResidualsAreDataLoss) {

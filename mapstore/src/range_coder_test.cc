@@ -80,5 +80,45 @@ TEST(ResidualCoder, RoundTripsExtremeResidualsAndExtraValues) {
   EXPECT_FALSE(DecodeResiduals(std::string_view(coded).substr(0, coded.size() - 3), w, h, back.data(), &extra_back));
 }
 
+TEST(ResidualCoder, PixelCoderRoundTripsFlagsResidualsAndSideBits) {
+  // A pixel at a time, as the near-lossless layout codes: side bits first, then per pixel a known
+  // flag and (when known) a residual, extremes included; the bit estimate tracks the real size.
+  const int w = 13, h = 11;
+  std::mt19937 rng(9);
+  std::vector<int> side(40);
+  for (auto& b : side) b = int(rng() % 4 == 0);
+  std::vector<uint8_t> known(w * h);
+  std::vector<int32_t> res(w * h, 0);
+  for (int i = 0; i < w * h; ++i) {
+    known[i] = rng() % 5 != 0;
+    if (known[i]) res[i] = rng() % 3 == 0 ? int32_t(rng() % 9) - 4 : 0;
+  }
+  res[5] = known[5] ? std::numeric_limits<int32_t>::min() : 0;
+  res[20] = known[20] ? std::numeric_limits<int32_t>::max() : 0;
+  PixelResidualEncoder enc(w);
+  for (size_t i = 0; i < side.size(); ++i) enc.CodeSide(int(i % kSideContexts), side[i]);
+  for (int i = 0; i < w * h; ++i) enc.Code(i % w, known[i] != 0, res[i]);
+  const double estimate = enc.bits();
+  const std::string coded = enc.Finish();
+  EXPECT_NEAR(coded.size() * 8.0, estimate, 0.05 * estimate + 48);
+  PixelResidualDecoder dec(coded, w);
+  for (size_t i = 0; i < side.size(); ++i) ASSERT_EQ(dec.CodeSide(int(i % kSideContexts)), side[i]) << i;
+  for (int i = 0; i < w * h; ++i) {
+    bool k = false;
+    int32_t r = 7;
+    ASSERT_TRUE(dec.Code(i % w, &k, &r)) << i;
+    ASSERT_EQ(k, known[i] != 0) << i;
+    if (k) ASSERT_EQ(r, res[i]) << i;
+  }
+  EXPECT_TRUE(dec.ok());
+  // Cut short: reported.
+  PixelResidualDecoder cut(std::string_view(coded).substr(0, coded.size() / 2), w);
+  for (size_t i = 0; i < side.size(); ++i) cut.CodeSide(int(i % kSideContexts));
+  bool k;
+  int32_t r;
+  for (int i = 0; i < w * h; ++i) cut.Code(i % w, &k, &r);
+  EXPECT_FALSE(cut.ok());
+}
+
 }  // namespace
 }  // namespace spheremap::mapstore

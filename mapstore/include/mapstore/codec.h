@@ -28,8 +28,10 @@ enum class DepthEntropy : uint8_t {
   kZstd = 0,     // 8/16-bit byte planes + zstd: fast to decode (the lossless target: >= 5x PNG-16)
   kContext = 1,  // adaptive binary range coding, the neighbouring residuals as context: smaller on
                  // noisy sensor depth, ~1-2 decisions per pixel to decode (slower than kZstd)
-  kAuto = 255,   // encoder only: kZstd for the lossless codec; both for the noise-matched one,
-                 // the smaller kept
+  kAuto = 255,   // encoder only: kZstd for the lossless codec; for the noise-matched one both and
+                 // the near-lossless layout (the step's rounding applied to prediction residuals,
+                 // not values: a smooth slanted surface costs ~nothing; ~2x slower to decode than
+                 // kContext), the smallest kept
 };
 
 struct DepthCodecOptions {
