@@ -366,7 +366,63 @@ bool QuantisedRowToMetres(const uint32_t* q, int w, float scale, float inv_step,
     std::fill(dst, dst + w, 0.f);
     return false;
   }
-  for (int x = 0; x < w; ++x) dst[x] = lut[q[x]];
+  int x = 0;
+#if defined(__SSE2__)
+  // Four pixels per store: the scalar loop's one store per pixel was the decode's bottleneck.
+  for (; x + 4 <= w; x += 4) _mm_storeu_ps(dst + x, _mm_setr_ps(lut[q[x]], lut[q[x + 1]], lut[q[x + 2]], lut[q[x + 3]]));
+#endif
+  for (; x < w; ++x) dst[x] = lut[q[x]];
+  return true;
+}
+
+// The palette layout with left prediction (a disparity sensor's depth), pixels [x0, x1) of a row
+// free of escapes: residuals to metres in one pass of sixteen pixels (widen, un-zig-zag, prefix
+// sum from *acc, palette lookup) instead of four passes over row buffers; *acc ends as the last
+// index. False when an index falls outside the palette (checked before any lookup).
+template <int Planes>
+bool FusedLeftPaletteSegment(const uint8_t* l, const uint8_t* hh, int x0, int x1, uint32_t* acc_io, const float* lut,
+                             uint32_t lut_size, float* dst) {
+  uint32_t acc = *acc_io;
+  int x = x0;
+#if defined(__SSE2__)
+  const __m128i zero = _mm_setzero_si128(), one = _mm_set1_epi32(1);
+  const __m128i flip = _mm_set1_epi32(static_cast<int>(0x80000000u));
+  const __m128i last = _mm_set1_epi32(static_cast<int>((lut_size - 1) ^ 0x80000000u));
+  __m128i carry = _mm_set1_epi32(static_cast<int>(acc));
+  alignas(16) uint32_t idx[16];
+  for (; x + 16 <= x1; x += 16) {
+    const __m128i b = _mm_loadu_si128(reinterpret_cast<const __m128i*>(l + x));
+    const __m128i c = Planes == 2 ? _mm_loadu_si128(reinterpret_cast<const __m128i*>(hh + x)) : zero;
+    const __m128i lo16 = _mm_unpacklo_epi8(b, c), hi16 = _mm_unpackhi_epi8(b, c);
+    __m128i v[4] = {_mm_unpacklo_epi16(lo16, zero), _mm_unpackhi_epi16(lo16, zero), _mm_unpacklo_epi16(hi16, zero),
+                    _mm_unpackhi_epi16(hi16, zero)};
+    for (int k = 0; k < 4; ++k) {
+      v[k] = _mm_xor_si128(_mm_srli_epi32(v[k], 1), _mm_sub_epi32(zero, _mm_and_si128(v[k], one)));
+      v[k] = _mm_add_epi32(v[k], _mm_slli_si128(v[k], 4));
+      v[k] = _mm_add_epi32(v[k], _mm_slli_si128(v[k], 8));
+    }
+    for (int k = 1; k < 4; ++k) v[k] = _mm_add_epi32(v[k], _mm_shuffle_epi32(v[k - 1], _MM_SHUFFLE(3, 3, 3, 3)));
+    __m128i beyond = zero;
+    for (int k = 0; k < 4; ++k) {
+      v[k] = _mm_add_epi32(v[k], carry);
+      beyond = _mm_or_si128(beyond, _mm_cmpgt_epi32(_mm_xor_si128(v[k], flip), last));
+      _mm_store_si128(reinterpret_cast<__m128i*>(idx + 4 * k), v[k]);
+    }
+    if (_mm_movemask_epi8(beyond) != 0) return false;
+    carry = _mm_shuffle_epi32(v[3], _MM_SHUFFLE(3, 3, 3, 3));
+    for (int i = 0; i < 16; i += 4) {
+      _mm_storeu_ps(dst + x + i, _mm_setr_ps(lut[idx[i]], lut[idx[i + 1]], lut[idx[i + 2]], lut[idx[i + 3]]));
+    }
+  }
+  acc = static_cast<uint32_t>(_mm_cvtsi128_si32(carry));
+#endif
+  for (; x < x1; ++x) {
+    const uint32_t z = Planes == 1 ? uint32_t(l[x]) : (uint32_t(l[x]) | (uint32_t(hh[x]) << 8));
+    acc += (z >> 1) ^ (0u - (z & 1u));
+    if (acc >= lut_size) return false;
+    dst[x] = lut[acc];
+  }
+  *acc_io = acc;
   return true;
 }
 
@@ -407,6 +463,46 @@ struct RowDecoder {
     return ok;
   }
 
+  // One row of the palette layout with left prediction: fused segments between the escapes, each
+  // escape from the exception list; *first = the row's first index. False when the exception list
+  // runs out; an index outside the palette clears index_ok and zeroes the row.
+  template <int Planes>
+  bool LeftPaletteRow(const uint8_t* l, const uint8_t* hh, uint32_t start, float* dst, uint32_t* first) {
+    auto is_escape = [&](int x) { return l[x] == 0xFF && (Planes == 1 || hh[x] == 0xFF); };
+    // The first index, read before the row is decoded (its residual or its exception).
+    if (w > 0) {
+      const uint32_t z = Planes == 1 ? uint32_t(l[0]) : (uint32_t(l[0]) | (uint32_t(hh[0]) << 8));
+      *first = start + (is_escape(0) ? (next_exc < n_exc ? uint32_t(UnZigZag(LoadU32(exc + 4 * size_t(next_exc)))) : 0u)
+                                     : ((z >> 1) ^ (0u - (z & 1u))));
+    }
+    uint32_t acc = start;
+    bool ok = true, in_range = true;
+    for (int x = 0; x < w && in_range;) {
+      int e = x;  // the next escape
+      while (e < w) {
+        const void* p = std::memchr(l + e, 0xFF, size_t(w - e));
+        e = p ? int(static_cast<const uint8_t*>(p) - l) : w;
+        if (e == w || is_escape(e)) break;
+        ++e;
+      }
+      in_range = FusedLeftPaletteSegment<Planes>(l, hh, x, e, &acc, lut, lut_size, dst);
+      if (e == w || !in_range) break;
+      if (next_exc < n_exc) {
+        acc += uint32_t(UnZigZag(LoadU32(exc + 4 * size_t(next_exc++))));
+      } else {
+        ok = false;
+      }
+      in_range = acc < lut_size;
+      if (in_range) dst[e] = lut[acc];
+      x = e + 1;
+    }
+    if (!in_range) {
+      std::fill(dst, dst + w, 0.f);
+      index_ok = false;
+    }
+    return ok;
+  }
+
   template <bool Inverse>
   void RowToMetres(const uint32_t* q, float* dst) {
     index_ok &= QuantisedRowToMetres<Inverse>(q, w, scale, inv_step, lut, lut_size, dst);
@@ -421,6 +517,10 @@ struct RowDecoder {
     bool ok = true;
     for (int y = 0; y < h; ++y) {
       const size_t base = size_t(y) * w;
+      if (Predictor == 0 && lut != nullptr) {
+        ok &= LeftPaletteRow<Planes>(lo + base, hi + base, y == 0 ? 0 : prev[0], out + base, &prev[0]);
+        continue;  // left prediction reads only the first value of the row above: kept in prev[0]
+      }
       ok &= Residuals<Planes>(lo + base, hi + base, res);
       if (Predictor == 1 && y > 0) {
         uint32_t v = prev[0] + res[0];

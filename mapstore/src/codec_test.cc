@@ -92,7 +92,7 @@ TEST(DepthCodec, InverseDepthStaysWithinItsStatedBound) {
 // Depth of a disparity-based sensor (stereo or structured light, like open3d_rgbd): range
 // f*b / (k * step) for whole disparity steps k, so it takes few distinct values, with noise of
 // one step and holes. Width 37: every SIMD loop of the decoder has a tail.
-ImageF DisparityDepth(int w, int h, uint32_t seed) {
+ImageF DisparityDepth(int w, int h, uint32_t seed, float holes = 0.1f) {
   std::mt19937 rng(seed);
   std::uniform_real_distribution<float> U(0, 1);
   ImageF d(w, h);
@@ -100,11 +100,45 @@ ImageF DisparityDepth(int w, int h, uint32_t seed) {
     for (int x = 0; x < w; ++x) {
       const int k = 40 + x / 2 + y / 3 + (U(rng) < 0.3f ? 1 : 0);  // disparity in 1/8 px
       float v = 525.f * 0.075f * 8.f / float(k);
-      if (U(rng) < 0.1f) v = 0.f;
+      if (U(rng) < holes) v = 0.f;
       d.at(x, y) = std::round(v * 1000.f) / 1000.f;
     }
   }
   return d;
+}
+
+TEST(DepthCodec, PaletteRowsWithEscapesDecodeAsThePlainLayout) {
+  // ~220 distinct values and 1% holes: the jumps into and out of a hole are residuals beyond
+  // 8 bits (escapes, from the exception list) in the one-plane palette layout, which the decoder
+  // runs in fused segments between them. Width 53: segments with and without SIMD tails.
+  const ImageF d = DisparityDepth(53, 600, 9, 0.01f);
+  DepthCodecOptions with, without;
+  with.predictor = without.predictor = Predictor::kLeft;
+  without.palette = false;
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeDepth(d, with));
+  BlobHeader h;
+  std::string_view payload;
+  ASSERT_OK(ParseBlob(blob, &h, &payload));
+  ASSERT_EQ(uint8_t(payload[1]), 0x82) << "not the one-plane palette layout";
+  ByteReader r(payload.substr(2));
+  EXPECT_GT(r.U32(), 100u) << "too few escapes";
+  ASSERT_OK_AND_ASSIGN(std::string plain, EncodeDepth(d, without));
+  ASSERT_OK_AND_ASSIGN(ImageF reference, DecodeDepth(plain));
+  ASSERT_OK_AND_ASSIGN(ImageF back, DecodeDepth(blob));
+  EXPECT_TRUE(back.data == reference.data);
+  for (size_t i = 0; i < d.data.size(); ++i) ASSERT_NEAR(back.data[i], d.data[i], 1e-6) << i;
+  // The exception list one short (right checksum, as a buggy encoder could write): an error.
+  ByteReader counts(payload.substr(2));
+  const uint32_t n_exc = counts.U32(), palette_size = counts.U32();
+  const size_t n = d.data.size();
+  std::string raw;
+  ASSERT_OK(ZstdDecompress(payload.substr(10), n + 4 * size_t(n_exc + palette_size), &raw));
+  raw.erase(n + 4 * size_t(n_exc - 1), 4);
+  std::string packed;
+  ASSERT_OK(ZstdCompress(raw, 3, &packed));
+  std::string head(payload.substr(0, 10));
+  for (int k = 0; k < 4; ++k) head[2 + k] = char(((n_exc - 1) >> (8 * k)) & 0xff);
+  EXPECT_THAT(DecodeDepth(AssembleBlob(h, head + packed)), StatusIs(absl::StatusCode::kDataLoss, "DecodeDepth"));
 }
 
 TEST(DepthCodec, PaletteOfFewDistinctValuesIsExactAndSmaller) {
