@@ -1,7 +1,8 @@
 // spheremap bench-places --map MAP.db --queries RUN_DIR [--every N] [--k 5] [--json]
 // Place recognition and relocalisation from no prior, scored against a query run's ground truth:
 // top-1 / top-5 (a candidate sphere within --place-m of the query camera: the right place; also
-// the strict rate at which the best candidate is the very nearest sphere), the distance of the
+// the strict rate at which the best candidate is the very nearest sphere), recall at ranks 1-50
+// and the median rank of the first right candidate, the distance of the
 // best candidate, and relocalisation (place candidates verified and refined by dense
 // registration) success and time per query.
 
@@ -93,6 +94,9 @@ int RunBenchPlaces(int argc, char** argv) {
   ro.query.k = k;
   int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0;
   std::vector<double> best_err_m, place_ms, reloc_ms, reloc_pos_err, reloc_rot_err;
+  const std::vector<int> kRecallRanks = {1, 5, 10, 20, 50};
+  std::vector<int> recall_hits(kRecallRanks.size(), 0);
+  std::vector<double> first_right_rank;  // 1-based; beyond the deepest rank: that + 1
   std::mt19937 prior_rng(11);
   std::normal_distribution<double> prior_noise(0, prior_sigma);
   ProgressBar bar(!quiet && !json);
@@ -128,6 +132,20 @@ int RunBenchPlaces(int argc, char** argv) {
       for (const auto& x : *c) any = any || dist(x) <= place_m;
       top5 += any;
       best_err_m.push_back(dist((*c)[0]));
+    }
+    // Recall at deeper ranks (untimed): how far down the right place is, i.e. what a verifier
+    // that could afford more candidates would find.
+    {
+      localizer::places::PlaceQueryOptions deep = q;
+      deep.k = kRecallRanks.back();
+      auto all = rec->Query(*rgb, deep);
+      if (!all.ok()) return Fail(all.status(), "bench-places: query");
+      int first = -1;
+      for (size_t r = 0; r < all->size() && first < 0; ++r) {
+        if (((*all)[r].position.cast<double>() - p).norm() <= place_m) first = int(r);
+      }
+      for (size_t a = 0; a < kRecallRanks.size(); ++a) recall_hits[a] += first >= 0 && first < kRecallRanks[a];
+      first_right_rank.push_back(first >= 0 ? first + 1 : kRecallRanks.back() + 1);
     }
     if (!no_reloc) {
       t0 = std::chrono::steady_clock::now();
@@ -185,6 +203,10 @@ int RunBenchPlaces(int argc, char** argv) {
   j["top1"] = double(top1) / n;
   j["top5"] = double(top5) / n;
   j["top1_nearest_sphere"] = double(top1_nearest) / n;
+  for (size_t a = 0; a < kRecallRanks.size(); ++a) {
+    j["recall_at"][std::to_string(kRecallRanks[a])] = double(recall_hits[a]) / n;
+  }
+  j["first_right_rank_median"] = Median(first_right_rank);
   j["place_m"] = place_m;
   if (prior_radius > 0) {
     j["prior_radius_m"] = prior_radius;
