@@ -60,6 +60,9 @@ int RunBenchPlaces(int argc, char** argv) {
   app.add_option("--place-m", place_m, "a candidate within this distance of the query is the right place")
       ->capture_default_str();
   app.add_flag("--no-reloc", no_reloc, "place recognition only");
+  bool no_signatures = false;
+  app.add_flag("--no-signatures", no_signatures,
+               "rank by the network's embedding even when the index has appearance signatures (the query camera is not given)");
 
   bool oracle = false;
   app.add_flag("--oracle", oracle,
@@ -92,7 +95,8 @@ int RunBenchPlaces(int argc, char** argv) {
   std::vector<double> oracle_pos_err, oracle_rot_err, oracle_start_m;
   localizer::places::MapRelocaliseOptions ro;
   ro.query.k = k;
-  int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0;
+  if (no_signatures) ro.query.camera = CameraModel();  // not a pinhole: the embedding ranks
+  int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0, by_signature = 0;
   std::vector<double> best_err_m, place_ms, reloc_ms, reloc_pos_err, reloc_rot_err;
   const std::vector<int> kRecallRanks = {1, 5, 10, 20, 50};
   std::vector<int> recall_hits(kRecallRanks.size(), 0);
@@ -115,6 +119,7 @@ int RunBenchPlaces(int argc, char** argv) {
     auto t0 = std::chrono::steady_clock::now();
     localizer::places::PlaceQueryOptions q;
     q.k = 5;
+    if (!no_signatures) q.camera = run->intrinsics.camera;
     if (prior_radius > 0) {
       q.prior = p + Eigen::Vector3d(prior_noise(prior_rng), prior_noise(prior_rng), 0);
       q.prior_radius = prior_radius;
@@ -124,6 +129,7 @@ int RunBenchPlaces(int argc, char** argv) {
     auto c = rec->Query(*rgb, q);
     place_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     if (!c.ok()) return Fail(c.status(), "bench-places: query");
+    by_signature += !c->empty() && (*c)[0].by_signature;
     if (!c->empty()) {
       auto dist = [&](const localizer::places::PlaceCandidate& x) { return (x.position.cast<double>() - p).norm(); };
       top1_nearest += (*c)[0].sphere == truth;
@@ -201,6 +207,7 @@ int RunBenchPlaces(int argc, char** argv) {
   j["map_spheres"] = rec->spheres();
   j["place_groups"] = rec->group_names().size();
   j["top1"] = double(top1) / n;
+  j["ranked_by_signatures"] = double(by_signature) / n;  // the share of queries ranked by appearance signatures
   j["top5"] = double(top5) / n;
   j["top1_nearest_sphere"] = double(top1_nearest) / n;
   for (size_t a = 0; a < kRecallRanks.size(); ++a) {

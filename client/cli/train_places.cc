@@ -3,6 +3,8 @@
 // network per group of tiles, trained on views rendered from the group's spheres, stored with its
 // sphere index in the map. Groups whose tiles did not change are left as they are.
 
+#include <map>
+
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 #include <spdlog/spdlog.h>
@@ -27,6 +29,16 @@ int RunTrainPlaces(int argc, char** argv) {
   app.add_option("--channels", o.train.net.base_channels, "channels of the first block (doubled per block)")
       ->capture_default_str()
       ->check(CLI::Range(4, 128));
+  const std::map<std::string, localizer::places::PlaceHead> heads = {{"spatial", localizer::places::PlaceHead::kSpatial},
+                                                                      {"mean", localizer::places::PlaceHead::kMeanPool}};
+  app.add_option("--head", o.train.net.head,
+                 "embedding head: spatial (the last feature map's cells, flattened) or mean (global average pool; default)")
+      ->transform(CLI::CheckedTransformer(heads, CLI::ignore_case));
+  app.add_option("--heading-sectors", o.heading_sectors, "classes per place: sectors of the world heading a view looks along")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 36));
+  app.add_option("--min-fov", o.sampling.min_fov_deg, "narrowest training field of view (deg)")->capture_default_str();
+  app.add_option("--max-fov", o.sampling.max_fov_deg, "widest training field of view (deg)")->capture_default_str();
   app.add_option("--place-radius", o.place_radius, "spheres within this many metres are one place (class)")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);

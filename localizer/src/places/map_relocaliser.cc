@@ -143,7 +143,9 @@ Result<MapRelocaliseResult> MapRelocaliser::Relocalise(const ImageU8& image, con
   SM_RETURN_IF_ERROR(CheckQuery(image, camera));  // before the place query, not after
   MapRelocaliseResult out;
   const auto t0 = std::chrono::steady_clock::now();
-  SM_ASSIGN_OR_RETURN(out.candidates, places_.Query(image, o.query));
+  PlaceQueryOptions q = o.query;
+  if (!q.camera) q.camera = camera;  // the query's own camera: appearance signatures can rank
+  SM_ASSIGN_OR_RETURN(out.candidates, places_.Query(image, q));
   out.place_ms = MsSince(t0);
   SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, o, &out));
   return out;

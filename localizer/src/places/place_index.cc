@@ -1,6 +1,7 @@
 #include "localizer/places/place_index.h"
 
 #include "localizer/places/place_views.h"
+#include "localizer/places/view_signature.h"
 
 #include <cmath>
 #include <cstring>
@@ -9,7 +10,8 @@ namespace spheremap::localizer::places {
 namespace {
 
 constexpr char kMagic[4] = {'S', 'M', 'P', 'I'};
-constexpr uint32_t kVersion = 1;
+// 1: embeddings only; 2: appearance signatures after the tiles.
+constexpr uint32_t kVersion = 2;
 
 class Writer {
  public:
@@ -119,6 +121,13 @@ std::string SerializeIndex(const PlaceIndex& x) {
     w.Put<uint64_t>(t.content_hash);
     w.Put<int64_t>(t.spheres);
   }
+  w.Put<float>(x.has_signatures() ? x.signature_fov_deg : 0.0f);
+  w.Put<uint32_t>(x.has_signatures() ? static_cast<uint32_t>(x.signature_yaws) : 0u);
+  w.Put<uint32_t>(x.has_signatures() ? static_cast<uint32_t>(x.signature_viewpoints) : 0u);
+  if (x.has_signatures()) {
+    w.PutArray(x.signatures.data(), x.signatures.size());
+    w.PutArray(x.signature_scales.data(), x.signature_scales.size());
+  }
   return std::move(w.out);
 }
 
@@ -128,7 +137,7 @@ Result<PlaceIndex> DeserializeIndex(std::string_view bytes) {
   if (!r.GetArray(magic, 4) || std::memcmp(magic, kMagic, 4) != 0) return absl::DataLossError("not a place index");
   uint32_t version = 0;
   if (!r.Get(&version)) return absl::DataLossError("place index truncated");
-  if (version != kVersion) return absl::UnimplementedError("place index format " + std::to_string(version));
+  if (version != 1 && version != kVersion) return absl::UnimplementedError("place index format " + std::to_string(version));
   PlaceIndex x;
   uint32_t dim = 0, ny = 0, nf = 0, ns = 0, nt = 0;
   auto bad = [] { return absl::DataLossError("place index truncated or damaged"); };
@@ -158,6 +167,27 @@ Result<PlaceIndex> DeserializeIndex(std::string_view bytes) {
   x.tiles.resize(nt);
   for (auto& t : x.tiles) {
     if (!r.Get(&t.tile.tx) || !r.Get(&t.tile.ty) || !r.Get(&t.content_hash) || !r.Get(&t.spheres)) return bad();
+  }
+  if (version >= 2) {
+    uint32_t sy = 0, sv = 0;
+    if (!r.Get(&x.signature_fov_deg) || !r.Get(&sy) || !r.Get(&sv)) return bad();
+    if (sy > 360 || sv > 64 || (sy == 0) != (sv == 0)) return bad();
+    if (sy > 0) {
+      if (!(x.signature_fov_deg > 1 && x.signature_fov_deg < 170)) return bad();
+      x.signature_yaws = static_cast<int>(sy);
+      x.signature_viewpoints = static_cast<int>(sv);
+      const size_t views = size_t(ns) * sy * sv;
+      if (views > r.remaining() / (kSignatureSize + sizeof(float))) return bad();
+      x.signatures.resize(views * kSignatureSize);
+      x.signature_scales.resize(views);
+      if (!r.GetArray(x.signatures.data(), x.signatures.size()) ||
+          !r.GetArray(x.signature_scales.data(), views)) {
+        return bad();
+      }
+      for (float v : x.signature_scales) {
+        if (!std::isfinite(v) || v < 0) return absl::DataLossError("place index holds a damaged signature scale");
+      }
+    }
   }
   if (r.remaining() != 0) return bad();
   for (float v : x.descriptors) {

@@ -13,7 +13,8 @@ namespace spheremap::localizer::places {
 namespace {
 
 constexpr char kMagic[4] = {'S', 'M', 'P', 'N'};
-constexpr uint32_t kFormatVersion = 1;
+// 1: mean-pool head only; 2: the head is in the header.
+constexpr uint32_t kFormatVersion = 2;
 
 struct NetImpl : torch::nn::Module {
   NetImpl(const PlaceNetOptions& o, int classes) : options(o), num_classes(classes) {
@@ -31,7 +32,9 @@ struct NetImpl : torch::nn::Module {
     features->push_back(torch::nn::BatchNorm2d(in));
     features->push_back(torch::nn::ReLU());
     register_module("features", features);
-    embed = register_module("embed", torch::nn::Linear(in, o.embedding));
+    // 64x48 halved four times: 4 x 3 cells.
+    const int cells = (kViewWidth >> 4) * (kViewHeight >> 4);
+    embed = register_module("embed", torch::nn::Linear(o.head == PlaceHead::kSpatial ? in * cells : in, o.embedding));
     class_weights = register_parameter("class_weights", torch::randn({classes, o.embedding}) * 0.05);
   }
 
@@ -42,7 +45,8 @@ struct NetImpl : torch::nn::Module {
     const auto mean = x.mean({1, 2, 3}, true);
     const auto std = x.std({1, 2, 3}, true, true) + 0.02;
     x = (x - mean) / std;
-    x = features->forward(x).mean({2, 3});
+    x = features->forward(x);
+    x = options.head == PlaceHead::kSpatial ? x.flatten(1) : x.mean({2, 3});
     return torch::nn::functional::normalize(embed->forward(x), torch::nn::functional::NormalizeFuncOptions().dim(1));
   }
   torch::Tensor Logits(const torch::Tensor& e, double scale) {
@@ -226,7 +230,8 @@ uint32_t GetU32(std::string_view s, size_t at) {
   for (int i = 0; i < 4; ++i) v |= uint32_t(static_cast<uint8_t>(s[at + i])) << (8 * i);
   return v;
 }
-constexpr size_t kHeaderSize = 4 + 4 * 6;
+constexpr size_t kHeaderSizeV1 = 4 + 4 * 6;
+constexpr size_t kHeaderSize = 4 + 4 * 7;
 }  // namespace
 
 Result<std::string> PlaceModel::Serialize() const {
@@ -244,6 +249,7 @@ Result<std::string> PlaceModel::Serialize() const {
     PutU32(&out, static_cast<uint32_t>(o.embedding));
     PutU32(&out, o.grey ? 1 : 0);
     PutU32(&out, static_cast<uint32_t>(impl_->net->num_classes));
+    PutU32(&out, static_cast<uint32_t>(o.head));
     PutU32(&out, static_cast<uint32_t>(body.size()));
     out += body;
     return out;
@@ -253,28 +259,44 @@ Result<std::string> PlaceModel::Serialize() const {
 }
 
 Result<PlaceModel> PlaceModel::Deserialize(std::string_view bytes) {
-  if (bytes.size() < kHeaderSize || std::memcmp(bytes.data(), kMagic, 4) != 0) {
+  if (bytes.size() < kHeaderSizeV1 || std::memcmp(bytes.data(), kMagic, 4) != 0) {
     return absl::DataLossError("not a spheremap place model");
   }
-  if (GetU32(bytes, 4) != kFormatVersion) {
-    return absl::UnimplementedError("place model format " + std::to_string(GetU32(bytes, 4)) + " is not supported");
+  const uint32_t version = GetU32(bytes, 4);
+  if (version != 1 && version != kFormatVersion) {
+    return absl::UnimplementedError("place model format " + std::to_string(version) + " is not supported");
   }
+  const size_t header = version == 1 ? kHeaderSizeV1 : kHeaderSize;
+  if (bytes.size() < header) return absl::DataLossError("place model header is truncated");
   PlaceNetOptions o;
   o.base_channels = static_cast<int>(GetU32(bytes, 8));
   o.embedding = static_cast<int>(GetU32(bytes, 12));
   o.grey = GetU32(bytes, 16) != 0;
   const int classes = static_cast<int>(GetU32(bytes, 20));
-  const size_t body = GetU32(bytes, 24);
+  const uint32_t head = version == 1 ? 0u : GetU32(bytes, 24);
+  o.head = static_cast<PlaceHead>(head);
+  const size_t body = GetU32(bytes, header - 4);
   if (o.base_channels < 4 || o.base_channels > 256 || o.embedding < 8 || o.embedding > 4096 || classes < 2 ||
-      classes > 1000000 || body != bytes.size() - kHeaderSize) {
+      classes > 1000000 || head > 1 || body != bytes.size() - header) {
     return absl::DataLossError("place model header is damaged");
   }
   try {
     Net net(o, classes);
     torch::serialize::InputArchive archive;
-    std::istringstream is(std::string(bytes.substr(kHeaderSize)));
+    std::istringstream is(std::string(bytes.substr(header)));
     archive.load_from(is);
+    // The archive replaces the tensors, shapes and all: they must be the header's network.
+    std::vector<std::vector<int64_t>> shapes;
+    for (const auto& t : net->parameters()) shapes.push_back(t.sizes().vec());
+    for (const auto& t : net->buffers()) shapes.push_back(t.sizes().vec());
     net->load(archive);
+    size_t i = 0;
+    for (const auto& t : net->parameters()) {
+      if (t.sizes().vec() != shapes[i++]) return absl::DataLossError("place model does not load: its tensors are not the header's network");
+    }
+    for (const auto& t : net->buffers()) {
+      if (t.sizes().vec() != shapes[i++]) return absl::DataLossError("place model does not load: its tensors are not the header's network");
+    }
     net->eval();
     PlaceModel m;
     m.impl_ = std::make_unique<Impl>(net);

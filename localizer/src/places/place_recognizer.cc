@@ -1,5 +1,7 @@
 #include "localizer/places/place_recognizer.h"
 
+#include "localizer/places/view_signature.h"
+
 #include <algorithm>
 #include <cmath>
 
@@ -111,7 +113,62 @@ void PlaceRecognizer::Rank(const Group& g, const float* q, const PlaceQueryOptio
   }
 }
 
+void PlaceRecognizer::RankSignatures(const Group& g, const int8_t* q, float q_scale, const PlaceQueryOptions& o,
+                                     std::vector<PlaceCandidate>* out) const {
+  const PlaceIndex& x = g.index;
+  const size_t ny = x.signature_yaws, nv = x.signature_viewpoints, per = x.signatures_per_sphere();
+  std::vector<float> by_yaw(ny);
+  for (size_t s = 0; s < x.spheres.size(); ++s) {
+    if (!NearPrior(x.positions[s], o)) continue;
+    std::fill(by_yaw.begin(), by_yaw.end(), -2.0f);
+    for (size_t v = 0; v < nv; ++v) {
+      for (size_t y = 0; y < ny; ++y) {
+        const size_t i = s * per + v * ny + y;
+        by_yaw[y] = std::max(by_yaw[y], SignatureDot(&x.signatures[i * kSignatureSize], x.signature_scales[i], q, q_scale));
+      }
+    }
+    const size_t best = std::max_element(by_yaw.begin(), by_yaw.end()) - by_yaw.begin();
+    float yaw = static_cast<float>(2 * M_PI * best / ny);
+    if (ny >= 3) {
+      const float a = by_yaw[(best + ny - 1) % ny], b = by_yaw[best], c = by_yaw[(best + 1) % ny];
+      const float den = a - 2 * b + c;
+      if (den < 0) yaw += 0.5f * (a - c) / den * static_cast<float>(2 * M_PI / ny);
+    }
+    PlaceCandidate pc;
+    pc.sphere = x.spheres[s];
+    pc.score = by_yaw[best];
+    pc.by_signature = true;
+    pc.yaw = static_cast<float>(std::remainder(yaw, 2 * M_PI));
+    pc.position = x.positions[s];
+    pc.group = g.name;
+    out->push_back(std::move(pc));
+  }
+}
+
 Result<std::vector<PlaceCandidate>> PlaceRecognizer::Query(const ImageU8& image, const PlaceQueryOptions& o) const {
+  // Appearance signatures when the camera allows and every group has them (their scores and the
+  // embeddings' are not comparable, so one kind ranks the whole query).
+  if (o.camera && o.camera->kind == CameraKind::kPinhole) {
+    float fov = 0;
+    bool all = true;
+    for (const auto& g : groups_) {
+      if (!GroupNearPrior(g.index, o)) continue;
+      all = all && g.index.has_signatures() && (fov == 0 || g.index.signature_fov_deg == fov);
+      fov = g.index.signature_fov_deg;
+    }
+    if (all && fov > 0 && HorizontalFovDeg(*o.camera) >= fov - 0.5) {
+      SM_ASSIGN_OR_RETURN(ImageU8 sview, SignatureQueryView(image, *o.camera, fov));
+      int8_t sig[kSignatureSize];
+      float scale = 0;
+      ComputeSignature(sview, sig, &scale);
+      std::vector<PlaceCandidate> all_c;
+      for (const auto& g : groups_) {
+        if (GroupNearPrior(g.index, o)) RankSignatures(g, sig, scale, o, &all_c);
+      }
+      KeepBest(&all_c, o.k);
+      return all_c;
+    }
+  }
   SM_ASSIGN_OR_RETURN(ImageU8 view, QueryView(image));
   std::vector<PlaceCandidate> all;
   for (const auto& g : groups_) {

@@ -5,6 +5,7 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "localizer/places/view_signature.h"
 #include "localizer/reference.h"
 #include "localizer/view_synthesis.h"
 
@@ -139,6 +140,65 @@ Status DescribeSpheres(const PlaceModel& model, const std::vector<std::vector<co
     for (int k = 0; k < index->dim; ++k) index->mean[k] += index->descriptors[i * index->dim + k] / n;
   }
   for (size_t i = 0; i < n; ++i) CentreDescriptor(index->mean, &index->descriptors[i * index->dim]);
+  return absl::OkStatus();
+}
+
+Status DescribeSignatures(mapstore::MapStore& store, const std::vector<ImageU8>& sources,
+                          const std::vector<Eigen::Vector3d>& offsets, int yaws, float fov_deg, PlaceIndex* index,
+                          int threads) {
+  if (sources.size() != index->spheres.size()) return absl::InvalidArgumentError("a view source for every sphere");
+  if (yaws < 1 || yaws > 360 || !(fov_deg > 1 && fov_deg < 170)) return absl::InvalidArgumentError("signatures: bad yaws or field of view");
+  const size_t n = sources.size(), ny = static_cast<size_t>(yaws);
+  // Per sphere: its viewpoints' signatures (centre first), computed in parallel.
+  std::vector<std::vector<int8_t>> sig(n);
+  std::vector<std::vector<float>> scale(n);
+  std::vector<Status> status(n);
+  std::vector<ViewSampler> samplers;  // per yaw, for sources of the first one's size
+  for (size_t y = 0; y < ny && n > 0; ++y) {
+    ViewDirection d;
+    d.yaw = 2 * M_PI * double(y) / double(ny);
+    d.hfov_deg = fov_deg;
+    samplers.emplace_back(d, sources[0].width, sources[0].height);
+  }
+#pragma omp parallel for schedule(dynamic, 1) num_threads(std::max(1, threads))
+  for (size_t i = 0; i < n; ++i) {
+    std::vector<ImageU8> offset_panoramas;
+    if (!offsets.empty()) {
+      auto depth = mapstore::ReadDepth(store, index->spheres[i], 0);
+      if (depth.ok()) {
+        offset_panoramas = OffsetSources(sources[i], *depth, offsets);
+      } else if (depth.status().code() != absl::StatusCode::kNotFound) {
+        status[i] = depth.status();
+        continue;
+      }
+    }
+    std::vector<const ImageU8*> vps = {&sources[i]};
+    if (offset_panoramas.size() == offsets.size()) {
+      for (const ImageU8& p : offset_panoramas) vps.push_back(&p);
+    }
+    sig[i].resize(vps.size() * ny * kSignatureSize);
+    scale[i].resize(vps.size() * ny);
+    for (size_t v = 0; v < vps.size(); ++v) {
+      for (size_t y = 0; y < ny; ++y) {
+        const ImageU8 view = samplers[y].Render(*vps[v]);
+        ComputeSignature(view, &sig[i][(v * ny + y) * kSignatureSize], &scale[i][v * ny + y]);
+      }
+    }
+  }
+  for (const Status& st : status) SM_RETURN_IF_ERROR(st);
+  size_t vps = 1 + offsets.size();
+  for (const auto& s : scale) vps = std::min(vps, s.size() / ny);
+  index->signature_yaws = yaws;
+  index->signature_fov_deg = fov_deg;
+  index->signature_viewpoints = static_cast<int>(vps);
+  index->signatures.clear();
+  index->signature_scales.clear();
+  index->signatures.reserve(n * vps * ny * kSignatureSize);
+  index->signature_scales.reserve(n * vps * ny);
+  for (size_t i = 0; i < n; ++i) {
+    index->signatures.insert(index->signatures.end(), sig[i].begin(), sig[i].begin() + vps * ny * kSignatureSize);
+    index->signature_scales.insert(index->signature_scales.end(), scale[i].begin(), scale[i].begin() + vps * ny);
+  }
   return absl::OkStatus();
 }
 
@@ -280,6 +340,10 @@ Result<TrainPlacesReport> TrainPlaces(mapstore::MapStore& store, const TrainPlac
     }
     const auto t_describe = std::chrono::steady_clock::now();
     SM_RETURN_IF_ERROR(DescribeSpheres(model, viewpoints, &index, o.train.threads));
+    if (o.signature_yaws > 0) {
+      SM_RETURN_IF_ERROR(DescribeSignatures(store, sources, o.signature_offsets, o.signature_yaws, o.signature_fov_deg,
+                                            &index, o.train.threads));
+    }
     gr.describe_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_describe).count();
     const std::string index_bytes = SerializeIndex(index);
     // Model first: an index never refers to a model that is not there.

@@ -1,13 +1,17 @@
 // Learned place recognition: the views, the network, the stored index, training over a map and
 // recognition of query images taken off the mapped path, in other light.
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <cstring>
+#include <limits>
 
 #include "localizer/places/map_relocaliser.h"
 #include "localizer/places/place_index.h"
 #include "localizer/places/place_model.h"
 #include "localizer/places/place_recognizer.h"
 #include "localizer/places/place_training.h"
+#include "localizer/places/view_signature.h"
 #include "localizer/reference.h"
 #include "localizer/se3.h"
 #include "localizer/synth/runs.h"
@@ -170,6 +174,151 @@ TEST(PlaceModel, SerializedModelGivesTheSameEmbeddingsAndGarbageIsDataLoss) {
   EXPECT_THAT(PlaceModel::Train(1, gen, o), StatusIs(absl::StatusCode::kInvalidArgument, "2 classes"));
 }
 
+// Models written before the head was stored (format 1: mean pooling, a 28-byte header) still
+// load; an unknown head is damage.
+TEST(PlaceModel, FormatOneModelsLoadAsMeanPoolAndAnUnknownHeadIsDataLoss) {
+  const ImageU8 pano = CoordinatePanorama(512, 256);
+  PlaceTrainOptions o;
+  o.epochs = 1;
+  o.views_per_class = 8;
+  o.batch = 8;
+  o.net.base_channels = 4;
+  o.net.embedding = 16;
+  o.net.head = PlaceHead::kMeanPool;
+  const ViewGenerator gen = [&](int label, std::mt19937*) {
+    ViewDirection d;
+    d.yaw = label * M_PI;
+    return RenderSphereView(pano, d);
+  };
+  ASSERT_OK_AND_ASSIGN(PlaceModel m, PlaceModel::Train(2, gen, o));
+  ASSERT_OK_AND_ASSIGN(std::string v2, m.Serialize());
+  ASSERT_EQ(v2[4], 2);
+  // Format 1: version 1 and no head word (bytes 24-27) before the body size.
+  std::string v1 = v2;
+  v1[4] = 1;
+  v1.erase(24, 4);
+  ASSERT_OK_AND_ASSIGN(PlaceModel m1, PlaceModel::Deserialize(v1));
+  const ImageU8 v = RenderSphereView(pano, {});
+  ASSERT_OK_AND_ASSIGN(std::vector<float> e, m.Embed({&v}));
+  ASSERT_OK_AND_ASSIGN(std::vector<float> e1, m1.Embed({&v}));
+  for (size_t i = 0; i < e.size(); ++i) EXPECT_FLOAT_EQ(e[i], e1[i]);
+  // A spatial model's archive does not load as a mean-pool one (its embedding layer is wider).
+  o.net.head = PlaceHead::kSpatial;
+  ASSERT_OK_AND_ASSIGN(PlaceModel ms, PlaceModel::Train(2, gen, o));
+  ASSERT_OK_AND_ASSIGN(std::string s2, ms.Serialize());
+  std::string as_mean = s2;
+  as_mean[24] = 0;
+  EXPECT_THAT(PlaceModel::Deserialize(as_mean), StatusIs(absl::StatusCode::kDataLoss, "does not load"));
+  std::string unknown = s2;
+  unknown[24] = 7;
+  EXPECT_THAT(PlaceModel::Deserialize(unknown), StatusIs(absl::StatusCode::kDataLoss, "damaged"));
+  std::string future = s2;
+  future[4] = 9;
+  EXPECT_THAT(PlaceModel::Deserialize(future), StatusIs(absl::StatusCode::kUnimplemented, "format 9"));
+}
+
+// A pinhole image of a pattern fixed to directions (longitude, latitude): what any camera looking
+// along +z sees of it, whatever its field of view.
+ImageU8 DirectionPattern(const CameraModel& cam) {
+  ImageU8 img(cam.width, cam.height, 3);
+  for (int v = 0; v < cam.height; ++v) {
+    for (int u = 0; u < cam.width; ++u) {
+      const Eigen::Vector3d r = cam.Ray(u + 0.5, v + 0.5);
+      const double lon = std::atan2(r.x(), r.z()), lat = std::atan2(-r.y(), std::hypot(r.x(), r.z()));
+      const double g = 128 + 90 * std::sin(9 * lon) * std::cos(7 * lat + 0.5) + 30 * std::sin(23 * lat);
+      for (int c = 0; c < 3; ++c) img.at(u, v, c) = static_cast<uint8_t>(std::clamp(g, 0.0, 255.0));
+    }
+  }
+  return img;
+}
+
+TEST(ViewSignature, IgnoresGainAndBiasTellsViewsApartAndFlatViewsMatchNothing) {
+  const CameraModel view_cam = CameraModel::Pinhole(kViewWidth, kViewHeight, 40, 40, 32, 24);
+  const ImageU8 a = DirectionPattern(view_cam);
+  ImageU8 brighter = a;
+  for (auto& p : brighter.data) p = static_cast<uint8_t>(std::min(255.0, 0.8 * p + 30));
+  int8_t sa[kSignatureSize], sb[kSignatureSize], sc[kSignatureSize];
+  float ka = 0, kb = 0, kc = 0;
+  ComputeSignature(a, sa, &ka);
+  ComputeSignature(brighter, sb, &kb);
+  EXPECT_NEAR(SignatureDot(sa, ka, sa, ka), 1.0, 0.01);  // unit length, despite the int8 values
+  EXPECT_GT(SignatureDot(sa, ka, sb, kb), 0.97);
+  // The view turned by about 27 degrees (the principal point moved).
+  const ImageU8 turned = DirectionPattern(CameraModel::Pinhole(kViewWidth, kViewHeight, 40, 40, 12, 24));
+  ComputeSignature(turned, sc, &kc);
+  EXPECT_LT(SignatureDot(sa, ka, sc, kc), 0.5);
+  const ImageU8 flat(kViewWidth, kViewHeight, 3, 77);
+  ComputeSignature(flat, sc, &kc);
+  EXPECT_EQ(kc, 0.0f);
+  EXPECT_EQ(SignatureDot(sa, ka, sc, kc), 0.0f);
+}
+
+TEST(ViewSignature, AQueryIsCutToTheIndexFieldOfViewAboutItsPrincipalPoint) {
+  // A 90-degree camera cut to 60 degrees sees what a 60-degree view sees.
+  const CameraModel wide = CameraModel::Pinhole(640, 480, 320, 320, 320, 240);
+  EXPECT_NEAR(HorizontalFovDeg(wide), 90.0, 1e-9);
+  const ImageU8 img = DirectionPattern(wide);
+  ASSERT_OK_AND_ASSIGN(ImageU8 cut, SignatureQueryView(img, wide, 60));
+  ASSERT_EQ(cut.width, kViewWidth);
+  ASSERT_EQ(cut.height, kViewHeight);
+  const double f60 = 32 / std::tan(30 * M_PI / 180);
+  const ImageU8 direct = DirectionPattern(CameraModel::Pinhole(kViewWidth, kViewHeight, f60, f60, 32, 24));
+  double diff = 0;
+  for (size_t i = 0; i < cut.data.size(); ++i) diff += std::abs(int(cut.data[i]) - int(direct.data[i]));
+  EXPECT_LT(diff / cut.data.size(), 8.0);
+  int8_t s1[kSignatureSize], s2[kSignatureSize];
+  float k1 = 0, k2 = 0;
+  ComputeSignature(cut, s1, &k1);
+  ComputeSignature(direct, s2, &k2);
+  EXPECT_GT(SignatureDot(s1, k1, s2, k2), 0.9);
+  // Too narrow a camera, another model, an image that is not the camera's.
+  EXPECT_THAT(SignatureQueryView(img, CameraModel::Pinhole(640, 480, 700, 700, 320, 240), 60),
+              StatusIs(absl::StatusCode::kInvalidArgument, "sees less than 60"));
+  EXPECT_THAT(SignatureQueryView(img, CameraModel::Equirectangular(640, 320), 60),
+              StatusIs(absl::StatusCode::kInvalidArgument, "pinhole"));
+  EXPECT_THAT(SignatureQueryView(ImageU8(320, 240, 3), wide, 60), StatusIs(absl::StatusCode::kInvalidArgument, "size"));
+}
+
+TEST(PlaceIndex, SignaturesRoundTripAndFormatOneIndicesLoadWithout) {
+  PlaceIndex x;
+  x.dim = 4;
+  x.yaws = {0.f, 1.f};
+  x.fovs_deg = {60.f};
+  x.spheres = {3, 9};
+  x.positions = {Eigen::Vector3f(1, 2, 3), Eigen::Vector3f(4, 5, 6)};
+  x.descriptors.assign(2 * 2 * 4, 0.25f);
+  x.signature_fov_deg = 60;
+  x.signature_yaws = 3;
+  x.signature_viewpoints = 2;
+  x.signatures.resize(2 * 3 * 2 * kSignatureSize);
+  for (size_t i = 0; i < x.signatures.size(); ++i) x.signatures[i] = static_cast<int8_t>(i * 7);
+  x.signature_scales.assign(2 * 3 * 2, 0.01f);
+  x.signature_scales[5] = 0.02f;
+  const std::string bytes = SerializeIndex(x);
+  ASSERT_OK_AND_ASSIGN(PlaceIndex y, DeserializeIndex(bytes));
+  EXPECT_TRUE(y.has_signatures());
+  EXPECT_EQ(y.signature_yaws, 3);
+  EXPECT_EQ(y.signature_viewpoints, 2);
+  EXPECT_EQ(y.signature_fov_deg, 60.f);
+  EXPECT_EQ(y.signatures, x.signatures);
+  EXPECT_EQ(y.signature_scales, x.signature_scales);
+  // Format 1: no signature section.
+  PlaceIndex plain = x;
+  plain.signature_yaws = 0;
+  std::string v1 = SerializeIndex(plain);
+  v1.resize(v1.size() - 12);  // the empty signature header
+  v1[4] = 1;
+  ASSERT_OK_AND_ASSIGN(PlaceIndex z, DeserializeIndex(v1));
+  EXPECT_FALSE(z.has_signatures());
+  EXPECT_EQ(z.descriptors, x.descriptors);
+  // Damage: a truncated signature block, a non-finite scale.
+  EXPECT_THAT(DeserializeIndex(bytes.substr(0, bytes.size() - 5)), StatusIs(absl::StatusCode::kDataLoss, ""));
+  std::string nan_scale = bytes;
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  std::memcpy(&nan_scale[nan_scale.size() - 4], &nan, 4);
+  EXPECT_THAT(DeserializeIndex(nan_scale), StatusIs(absl::StatusCode::kDataLoss, "signature scale"));
+}
+
 // A small synthetic map: spheres 10 m apart along the route, RGB only.
 struct SmallMap {
   std::shared_ptr<const synth::World> world = synth::World::Generate({});
@@ -228,7 +377,7 @@ TEST(PlaceRecognition, ATinyModelTrainedOnASmallMapRecognisesViewsOffThePathInOt
   synth::RenderOptions ro;
   ro.lighting = synth::QueryRunOptions().lighting;
   const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
-  int queries = 0, top1 = 0, top3 = 0, yaw_ok = 0;
+  int queries = 0, top1 = 0, top3 = 0, yaw_ok = 0, sig_top1 = 0, sig_yaw_ok = 0;
   for (size_t i = 0; i < m.arc.size(); ++i) {
     for (double yaw_deg : {0.0, 90.0, 180.0}) {
       const double yaw = yaw_deg * M_PI / 180;
@@ -248,8 +397,24 @@ TEST(PlaceRecognition, ATinyModelTrainedOnASmallMapRecognisesViewsOffThePathInOt
         if (err < 20 * M_PI / 180) ++yaw_ok;
       }
       for (size_t k = 0; k < std::min<size_t>(3, c.size()); ++k) top3 += c[k].sphere == truth;
+      // The same query with its camera known: ranked by appearance signatures.
+      PlaceQueryOptions qs;
+      qs.k = 5;
+      qs.camera = pin;
+      ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> cs, rec.Query(img, qs));
+      ASSERT_FALSE(cs.empty());
+      EXPECT_TRUE(cs[0].by_signature);
+      if (cs[0].sphere == truth) {
+        ++sig_top1;
+        ASSERT_OK_AND_ASSIGN(SphereHeader h, m.store->GetSphereHeader(truth));
+        const SE3d T_sc = SE3d::FromPose(h.pose).inverse() * SE3d::FromPose(cam);
+        const Eigen::Vector3d z = T_sc.rotationMatrix().col(2);
+        const double err = std::abs(std::remainder(std::atan2(z.x(), z.z()) - cs[0].yaw, 2 * M_PI));
+        if (err < 10 * M_PI / 180) ++sig_yaw_ok;
+      }
     }
   }
+  std::printf("places by signature: top-1 %d of %d, yaw within 10 deg %d of them\n", sig_top1, queries, sig_yaw_ok);
   std::printf("places: %d queries, top-1 %d (%.0f%%), top-3 %d, yaw within 20 deg %d of the top-1; training %.1f s"
               " (last epoch: loss %.3f, accuracy %.2f)\n",
               queries, top1, 100.0 * top1 / queries, top3, yaw_ok, train_s, rep.groups[0].train.last_epoch_loss,
@@ -259,6 +424,9 @@ TEST(PlaceRecognition, ATinyModelTrainedOnASmallMapRecognisesViewsOffThePathInOt
   EXPECT_GE(top1, 11);
   EXPECT_GE(top3, 22);
   EXPECT_GE(yaw_ok, top1 * 7 / 10);
+  // Signatures (the camera known): measured (session 13) top-1 32 of 36, yaw within 10 deg 30 of them.
+  EXPECT_GE(sig_top1, 28);
+  EXPECT_GE(sig_yaw_ok, sig_top1 * 8 / 10);
 }
 
 TEST(PlaceTraining, UnchangedGroupsAreKeptAndNewSpheresJoinWithoutRetraining) {

@@ -51,6 +51,17 @@ struct PlaceIndex {
   // common direction; ranking by the cosine of what is left is what tells places apart.
   std::vector<float> mean;
   std::vector<TileStamp> tiles;  // the tiles the group was built from
+  // Appearance signatures (view_signature.h), empty when the index has none: per sphere,
+  // signature_viewpoints x signature_yaws views at signature_fov_deg (viewpoint 0 the centre, the
+  // others synthesised at TrainPlacesOptions::signature_offsets), kSignatureSize int8 values and a
+  // scale each; yaw j is 2 pi j / signature_yaws.
+  float signature_fov_deg = 0;
+  int signature_yaws = 0;
+  int signature_viewpoints = 0;
+  std::vector<int8_t> signatures;
+  std::vector<float> signature_scales;
+  bool has_signatures() const { return signature_yaws > 0 && !signatures.empty(); }
+  size_t signatures_per_sphere() const { return size_t(signature_yaws) * signature_viewpoints; }
   // Descriptors per viewpoint and per sphere.
   size_t per_viewpoint() const { return yaws.size() * fovs_deg.size(); }
   size_t per_sphere() const { return viewpoints * per_viewpoint(); }

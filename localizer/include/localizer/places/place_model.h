@@ -1,7 +1,8 @@
 #pragma once
 // The place-recognition network (Bag et al.: a modified AlexNet trained per map section, sized
-// here for a CPU): blocks of convolution, batch-norm, ReLU and max-pool on a 64x48 view, global
-// average pooling and a linear layer to a unit-length embedding. Trained as a classifier of places
+// here for a CPU): blocks of convolution, batch-norm, ReLU and max-pool on a 64x48 view, then a
+// linear layer from the last feature map's cells (or their global average, PlaceHead) to a
+// unit-length embedding. Trained as a classifier of places
 // (cosine softmax over the classes' weight vectors), so that the embedding itself is a global
 // descriptor: a query is ranked against any sphere by the cosine of their embeddings, and a sphere
 // added after training joins by being described, not by retraining.
@@ -21,10 +22,18 @@
 
 namespace spheremap::localizer::places {
 
+// How the last feature map (128 channels x 4 x 3 cells for 64x48 views) becomes the embedding.
+enum class PlaceHead : uint32_t {
+  kMeanPool = 0,  // global average pooling: where in the view a feature is, is lost
+  kSpatial = 1,   // every cell's features (flattened, as AlexNet's fully connected layers): the
+                  // layout of a place (a tall building left, sky right) is part of its descriptor
+};
+
 struct PlaceNetOptions {
   int base_channels = 16;  // channels of the first block; doubled per block (16, 32, 64, 128)
   int embedding = 128;     // descriptor length
   bool grey = false;       // train and infer on grey views (maps without RGB)
+  PlaceHead head = PlaceHead::kMeanPool;  // kSpatial: +3 points top-1 on the synthetic city, -16 on ZInD (session 13)
 };
 
 struct PlaceTrainOptions {

@@ -2,6 +2,9 @@
 // Place recognition at query time: the map's per-group models and indices (place_index.h), a
 // query image embedded by each group's model and ranked against every sphere of the group by
 // cosine similarity; candidates of all groups (or of those near a coarse prior) merged by score.
+// When the query camera is known and every group's index has appearance signatures
+// (view_signature.h), spheres are ranked by those instead: on the synthetic city they find the
+// right place 5x as often as the embedding (docs/PERFORMANCE.md, session 13).
 // Each candidate carries the yaw at which its sphere looked most like the query, the start of the
 // dense registration that verifies it (localizer/relocalise.h).
 // Thread-safety: const methods may be called from several threads at once.
@@ -21,7 +24,8 @@ namespace spheremap::localizer::places {
 
 struct PlaceCandidate {
   SphereId sphere = kInvalidSphereId;
-  float score = 0;  // cosine similarity, higher is better
+  float score = 0;  // cosine similarity (of embeddings or of signatures, `by_signature`), higher is better
+  bool by_signature = false;
   // R_sphere_camera of the query is ViewRotation({yaw}) (pinhole queries), or the query panorama's
   // frame is the sphere's turned by `yaw` about y (panorama queries).
   float yaw = 0;
@@ -34,6 +38,10 @@ struct PlaceQueryOptions {
   // A coarse position: only spheres within `prior_radius` metres of it are ranked.
   std::optional<Eigen::Vector3d> prior;
   double prior_radius = 150;
+  // The query camera (Query only). A pinhole camera that sees at least the index's signature
+  // field of view ranks by appearance signatures; otherwise (or when some group has none) the
+  // network's embedding ranks.
+  std::optional<CameraModel> camera;
 };
 
 class PlaceRecognizer {
@@ -68,6 +76,9 @@ class PlaceRecognizer {
   const Group* Find(const std::string& name) const;
   // Candidates of one group from one embedding; appends to `out`.
   void Rank(const Group& g, const float* q, const PlaceQueryOptions& o, std::vector<PlaceCandidate>* out) const;
+  // Candidates of one group by the query's appearance signature; appends to `out`.
+  void RankSignatures(const Group& g, const int8_t* q, float q_scale, const PlaceQueryOptions& o,
+                      std::vector<PlaceCandidate>* out) const;
   std::vector<Group> groups_;
 };
 

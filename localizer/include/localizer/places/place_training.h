@@ -41,6 +41,13 @@ struct TrainPlacesOptions {
   // Describe the synthesised offset panoramas too (a query off the mapped path finds the sphere
   // seen from near where it is).
   bool index_offsets = true;
+  // Appearance signatures (view_signature.h) of every sphere at `signature_yaws` yaws and
+  // `signature_fov_deg`, from its centre and from panoramas synthesised at `signature_offsets`
+  // (sphere frame; the defaults: 3 m and 1.2 m towards the road's centre and a lower camera — a
+  // car in the next lane or overtaking). signature_yaws = 0: none.
+  int signature_yaws = 36;
+  float signature_fov_deg = 60;
+  std::vector<Eigen::Vector3d> signature_offsets = {{-3.0, 0.7, 0.0}, {-1.2, 0.6, 0.0}};
 };
 
 struct GroupReport {
@@ -89,5 +96,12 @@ std::vector<ImageU8> OffsetSources(const ImageU8& source, const ImageF& depth, c
 // rendered on `threads` threads.
 Status DescribeSpheres(const PlaceModel& model, const std::vector<std::vector<const ImageU8*>>& viewpoints,
                        PlaceIndex* index, int threads = 2);
+
+// Appearance signatures of index->spheres (whose view sources are `sources`, in order) into
+// index->signatures: the centre and `offsets` viewpoints (OffsetSources from the stored depth)
+// when every sphere has them, else the centre alone. Views are rendered on `threads` threads.
+Status DescribeSignatures(mapstore::MapStore& store, const std::vector<ImageU8>& sources,
+                          const std::vector<Eigen::Vector3d>& offsets, int yaws, float fov_deg, PlaceIndex* index,
+                          int threads = 2);
 
 }  // namespace spheremap::localizer::places
