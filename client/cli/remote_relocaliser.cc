@@ -24,7 +24,7 @@ Result<localizer::places::MapRelocaliseResult> RemoteRelocaliser::Relocalise(con
                                                                              double prior_radius) {
   const auto t0 = std::chrono::steady_clock::now();
   SM_ASSIGN_OR_RETURN(auto remote,
-                      client_.Relocalise(encoded, options_.query.k, prior ? &*prior : nullptr, prior ? prior_radius : 0));
+                      client_.Relocalise(encoded, options_.query.k, prior ? &*prior : nullptr, prior ? prior_radius : 0, &camera));
   localizer::places::MapRelocaliseResult res;
   res.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   for (const auto& c : remote) {
@@ -32,6 +32,7 @@ Result<localizer::places::MapRelocaliseResult> RemoteRelocaliser::Relocalise(con
     pc.sphere = c.sphere;
     pc.score = c.score;
     pc.yaw = c.yaw;
+    pc.by_signature = c.by_signature;
     pc.position = c.position.cast<float>();
     pc.group = c.group;
     res.candidates.push_back(std::move(pc));

@@ -241,7 +241,8 @@ Result<MapClient::RenderedPng> MapClient::RenderView(const Pose& T_world_camera,
 
 Result<std::vector<MapClient::PlaceCandidateInfo>> MapClient::Relocalise(const std::string& encoded_image, int k,
                                                                          const Eigen::Vector3d* prior,
-                                                                         double prior_radius) {
+                                                                         double prior_radius,
+                                                                         const CameraModel* camera) {
   grpc::ClientContext ctx;
   impl_->Prepare(&ctx);
   v1::RelocaliseRequest req;
@@ -252,6 +253,7 @@ Result<std::vector<MapClient::PlaceCandidateInfo>> MapClient::Relocalise(const s
     proto::ToProto(*prior, req.mutable_prior());
     req.set_prior_radius(prior_radius);
   }
+  if (camera) proto::ToProto(*camera, req.mutable_camera());
   v1::RelocaliseResponse resp;
   SM_RETURN_IF_ERROR(FromGrpc(impl_->stub->Relocalise(&ctx, req, &resp)));
   std::vector<PlaceCandidateInfo> out;
@@ -260,6 +262,7 @@ Result<std::vector<MapClient::PlaceCandidateInfo>> MapClient::Relocalise(const s
     p.sphere = c.sphere_id();
     p.score = c.score();
     p.yaw = c.yaw();
+    p.by_signature = c.by_signature();
     SM_ASSIGN_OR_RETURN(p.position, proto::FromProto(c.position()));
     p.group = c.group();
     out.push_back(std::move(p));

@@ -108,7 +108,9 @@ TEST(ResidualCoder, PixelCoderRoundTripsFlagsResidualsAndSideBits) {
     int32_t r = 7;
     ASSERT_TRUE(dec.Code(i % w, &k, &r)) << i;
     ASSERT_EQ(k, known[i] != 0) << i;
-    if (k) ASSERT_EQ(r, res[i]) << i;
+    if (k) {
+      ASSERT_EQ(r, res[i]) << i;
+    }
   }
   EXPECT_TRUE(dec.ok());
   // Cut short: reported.

@@ -793,6 +793,18 @@ TEST_F(MapServerTest, RelocaliseRanksPlacesOnceTheMapIsTrainedAndRejectsBadReque
   EXPECT_EQ(cands[0].sphere, 10);
   EXPECT_NEAR(cands[0].score, 1.0, 1e-3);
   for (size_t i = 1; i < cands.size(); ++i) EXPECT_LE(cands[i].score, cands[i - 1].score);
+  // With the image's camera (a 60-degree pinhole, the index's signature field of view): ranked by
+  // appearance signatures; a camera that is not the image's is refused.
+  const double f60 = 32 / std::tan(30 * M_PI / 180);
+  const CameraModel pin = CameraModel::Pinhole(64, 48, f60, f60, 32, 24);
+  ASSERT_OK_AND_ASSIGN(auto by_sig, c->Relocalise(bytes, 5, nullptr, 0, &pin));
+  ASSERT_EQ(by_sig.size(), 5u);
+  EXPECT_EQ(by_sig[0].sphere, 10);
+  EXPECT_TRUE(by_sig[0].by_signature);
+  EXPECT_NEAR(by_sig[0].score, 1.0, 1e-2);
+  EXPECT_FALSE(cands[0].by_signature);
+  const CameraModel other = CameraModel::Pinhole(640, 480, 500, 500, 320, 240);
+  EXPECT_THAT(c->Relocalise(bytes, 5, nullptr, 0, &other).status(), StatusIs(StatusCode::kInvalidArgument, "image's size"));
   // A prior far from every sphere leaves nothing to rank.
   const Eigen::Vector3d far(5000, 5000, 0);
   ASSERT_OK_AND_ASSIGN(auto none, c->Relocalise(bytes, 5, &far, 10));

@@ -435,6 +435,14 @@ grpc::ServerUnaryReactor* MapServiceImpl::Relocalise(grpc::CallbackServerContext
     std::vector<localizer::places::PlaceCandidate> candidates;
     if (req->query_case() == v1::RelocaliseRequest::kImage) {
       SM_ASSIGN_OR_RETURN(ImageU8 image, localizer::DecodeRgb(req->image()));
+      if (req->has_camera()) {
+        SM_ASSIGN_OR_RETURN(CameraModel camera, proto::FromProto(req->camera()));
+        if (camera.kind != CameraKind::kPinhole || camera.width != image.width || camera.height != image.height) {
+          return absl::InvalidArgumentError("Relocalise: the camera must be a pinhole of the image's size (" +
+                                            std::to_string(image.width) + "x" + std::to_string(image.height) + ")");
+        }
+        q.camera = camera;
+      }
       SM_ASSIGN_OR_RETURN(candidates, places->Query(image, q));
     } else if (req->query_case() == v1::RelocaliseRequest::kPlaceDescriptor) {
       const auto& d = req->place_descriptor();
@@ -447,6 +455,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Relocalise(grpc::CallbackServerContext
       out->set_sphere_id(c.sphere);
       out->set_score(c.score);
       out->set_yaw(c.yaw);
+      out->set_by_signature(c.by_signature);
       proto::ToProto(c.position.cast<double>(), out->mutable_position());
       out->set_group(c.group);
     }

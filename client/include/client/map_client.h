@@ -96,11 +96,15 @@ class MapClient {
     SphereId sphere = kInvalidSphereId;
     float score = 0;
     float yaw = 0;  // radians, as localizer::places::PlaceCandidate::yaw
+    bool by_signature = false;
     Eigen::Vector3d position = Eigen::Vector3d::Zero();
     std::string group;
   };
+  // `camera`: the image's pinhole camera, optional (with it the server can rank by appearance
+  // signatures).
   Result<std::vector<PlaceCandidateInfo>> Relocalise(const std::string& encoded_image, int k = 10,
-                                                     const Eigen::Vector3d* prior = nullptr, double prior_radius = 0);
+                                                     const Eigen::Vector3d* prior = nullptr, double prior_radius = 0,
+                                                     const CameraModel* camera = nullptr);
   Result<Changes> GetChanges(Revision since);
   // Streams every sphere (with its blobs, ids kept) and edge of `source` into the map.
   Result<IngestReport> Ingest(mapstore::MapStore& source, const IngestOptions& options = {});

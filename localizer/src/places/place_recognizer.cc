@@ -24,6 +24,27 @@ bool GroupNearPrior(const PlaceIndex& idx, const PlaceQueryOptions& o) {
 
 using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
+// The candidate of sphere `s` from its best score per yaw (yaws evenly spaced from `yaw0`): the
+// best, its yaw refined by a parabola through its neighbours' scores.
+PlaceCandidate CandidateOfYaws(const PlaceIndex& x, size_t s, const std::vector<float>& by_yaw, float yaw0,
+                               const std::string& group) {
+  const size_t ny = by_yaw.size();
+  const size_t best = std::max_element(by_yaw.begin(), by_yaw.end()) - by_yaw.begin();
+  float yaw = yaw0 + static_cast<float>(2 * M_PI * best / ny);
+  if (ny >= 3) {
+    const float a = by_yaw[(best + ny - 1) % ny], b = by_yaw[best], c = by_yaw[(best + 1) % ny];
+    const float den = a - 2 * b + c;
+    if (den < 0) yaw += 0.5f * (a - c) / den * static_cast<float>(2 * M_PI / ny);
+  }
+  PlaceCandidate pc;
+  pc.sphere = x.spheres[s];
+  pc.score = by_yaw[best];
+  pc.yaw = static_cast<float>(std::remainder(yaw, 2 * M_PI));
+  pc.position = x.positions[s];
+  pc.group = group;
+  return pc;
+}
+
 }  // namespace
 
 PlaceRecognizer::PlaceRecognizer() = default;
@@ -96,20 +117,7 @@ void PlaceRecognizer::Rank(const Group& g, const float* q, const PlaceQueryOptio
         for (size_t f = 0; f < nf; ++f) by_yaw[y] = std::max(by_yaw[y], sims[s * per + (v * ny + y) * nf + f]);
       }
     }
-    const size_t best = std::max_element(by_yaw.begin(), by_yaw.end()) - by_yaw.begin();
-    float yaw = x.yaws[best];
-    if (ny >= 3) {
-      const float a = by_yaw[(best + ny - 1) % ny], b = by_yaw[best], c = by_yaw[(best + 1) % ny];
-      const float den = a - 2 * b + c;
-      if (den < 0) yaw += 0.5f * (a - c) / den * static_cast<float>(2 * M_PI / ny);
-    }
-    PlaceCandidate pc;
-    pc.sphere = x.spheres[s];
-    pc.score = by_yaw[best];
-    pc.yaw = static_cast<float>(std::remainder(yaw, 2 * M_PI));
-    pc.position = x.positions[s];
-    pc.group = g.name;
-    out->push_back(std::move(pc));
+    out->push_back(CandidateOfYaws(x, s, by_yaw, x.yaws[0], g.name));
   }
 }
 
@@ -127,21 +135,8 @@ void PlaceRecognizer::RankSignatures(const Group& g, const int8_t* q, float q_sc
         by_yaw[y] = std::max(by_yaw[y], SignatureDot(&x.signatures[i * kSignatureSize], x.signature_scales[i], q, q_scale));
       }
     }
-    const size_t best = std::max_element(by_yaw.begin(), by_yaw.end()) - by_yaw.begin();
-    float yaw = static_cast<float>(2 * M_PI * best / ny);
-    if (ny >= 3) {
-      const float a = by_yaw[(best + ny - 1) % ny], b = by_yaw[best], c = by_yaw[(best + 1) % ny];
-      const float den = a - 2 * b + c;
-      if (den < 0) yaw += 0.5f * (a - c) / den * static_cast<float>(2 * M_PI / ny);
-    }
-    PlaceCandidate pc;
-    pc.sphere = x.spheres[s];
-    pc.score = by_yaw[best];
-    pc.by_signature = true;
-    pc.yaw = static_cast<float>(std::remainder(yaw, 2 * M_PI));
-    pc.position = x.positions[s];
-    pc.group = g.name;
-    out->push_back(std::move(pc));
+    out->push_back(CandidateOfYaws(x, s, by_yaw, 0.0f, g.name));
+    out->back().by_signature = true;
   }
 }
 

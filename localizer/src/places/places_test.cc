@@ -138,19 +138,28 @@ TEST(PlaceIndex, RoundTripsAndRefusesDamage) {
   EXPECT_EQ(ModelArtifact({-1, 1}), "places/g-1_1/model");
 }
 
-TEST(PlaceModel, SerializedModelGivesTheSameEmbeddingsAndGarbageIsDataLoss) {
-  const ImageU8 pano = CoordinatePanorama(512, 256);
+// A one-epoch model of two classes (the panorama seen forward and backward).
+PlaceTrainOptions TinyModelOptions() {
   PlaceTrainOptions o;
   o.epochs = 1;
   o.views_per_class = 8;
   o.batch = 8;
   o.net.base_channels = 4;
   o.net.embedding = 16;
-  const ViewGenerator gen = [&](int label, std::mt19937* rng) {
+  return o;
+}
+ViewGenerator ForwardBackward(const ImageU8& pano) {
+  return [&pano](int label, std::mt19937*) {
     ViewDirection d;
     d.yaw = label * M_PI;
     return RenderSphereView(pano, d);
   };
+}
+
+TEST(PlaceModel, SerializedModelGivesTheSameEmbeddingsAndGarbageIsDataLoss) {
+  const ImageU8 pano = CoordinatePanorama(512, 256);
+  PlaceTrainOptions o = TinyModelOptions();
+  const ViewGenerator gen = ForwardBackward(pano);
   ASSERT_OK_AND_ASSIGN(PlaceModel m, PlaceModel::Train(2, gen, o));
   EXPECT_EQ(m.dim(), 16);
   EXPECT_EQ(m.classes(), 2);
@@ -178,18 +187,9 @@ TEST(PlaceModel, SerializedModelGivesTheSameEmbeddingsAndGarbageIsDataLoss) {
 // load; an unknown head is damage.
 TEST(PlaceModel, FormatOneModelsLoadAsMeanPoolAndAnUnknownHeadIsDataLoss) {
   const ImageU8 pano = CoordinatePanorama(512, 256);
-  PlaceTrainOptions o;
-  o.epochs = 1;
-  o.views_per_class = 8;
-  o.batch = 8;
-  o.net.base_channels = 4;
-  o.net.embedding = 16;
+  PlaceTrainOptions o = TinyModelOptions();
   o.net.head = PlaceHead::kMeanPool;
-  const ViewGenerator gen = [&](int label, std::mt19937*) {
-    ViewDirection d;
-    d.yaw = label * M_PI;
-    return RenderSphereView(pano, d);
-  };
+  const ViewGenerator gen = ForwardBackward(pano);
   ASSERT_OK_AND_ASSIGN(PlaceModel m, PlaceModel::Train(2, gen, o));
   ASSERT_OK_AND_ASSIGN(std::string v2, m.Serialize());
   ASSERT_EQ(v2[4], 2);

@@ -38,7 +38,9 @@ struct PlaceNetOptions {
 
 struct PlaceTrainOptions {
   PlaceNetOptions net;
-  int epochs = 18;  // 24 measured no better on the 1,022-sphere map (top-1 15% vs 19%) and took 13.5 min
+  // 24 measured no better on the 1,022-sphere map (top-1 15% vs 19%) and took 13.5 min; 18 -> 16 in
+  // session 13 to make room for the appearance signatures within 10 minutes.
+  int epochs = 16;
   int views_per_class = 24;  // augmented views per class and epoch
   int batch = 64;
   double learning_rate = 3e-3;  // Adam, cosine-annealed to 1/20 over the run
