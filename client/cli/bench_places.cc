@@ -168,9 +168,11 @@ int RunBenchPlaces(int argc, char** argv) {
         reloc_ok += em < success_m && ed < success_deg;
       }
       if (verbose) {
-        spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}",
+        const double turned_deg = r->turn_from_candidate * 180 / M_PI;
+        spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}, "
+                      "candidate rank {}, turned {:.1f} deg from its yaw",
                       i, r->ok ? "ok" : "not ok", r->message, em, ed, r->registration.residual_mad,
-                      r->registration.inlier_ratio, r->registration.num_valid, r->ambiguity);
+                      r->registration.inlier_ratio, r->registration.num_valid, r->ambiguity, r->best, turned_deg);
       }
     }
     if (oracle) {

@@ -124,6 +124,10 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
   for (const Cached* c : refs) {
     slide = std::min(slide, (out->T_world_camera.translation() - c->T_world_sphere.translation()).norm());
   }
+  // How far the registered heading turned from the candidate's (its sphere's frame).
+  const PlaceCandidate& chosen = out->candidates[r.best];
+  const Eigen::Vector3d z = (refs[r.best]->T_world_sphere.inverse() * out->T_world_camera).rotationMatrix().col(2);
+  out->turn_from_candidate = std::abs(std::remainder(std::atan2(z.x(), z.z()) - chosen.yaw, 2 * M_PI));
   if (!r.ok()) {
     out->message = std::string("the best candidate's registration ") + RegistrationStatusName(r.registration.status);
   } else if (r.registration.inlier_ratio < o.min_inlier_ratio || r.registration.num_valid < o.min_valid_points) {
@@ -132,6 +136,8 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
     out->message = "ambiguous: another place registers almost as well";
   } else if (slide > o.max_distance_from_sphere) {
     out->message = "the registration slid away from its sphere";
+  } else if (chosen.by_signature && out->turn_from_candidate > o.max_turn_from_signature_yaw) {
+    out->message = "the registration turned away from the place's heading";
   } else {
     out->ok = true;
   }

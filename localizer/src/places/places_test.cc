@@ -500,6 +500,44 @@ TEST(MapRelocaliser, SearchOffsetsAreAGridAroundTheSphereAndBelowIt) {
   EXPECT_EQ(std::count_if(both.begin(), both.end(), [](const Eigen::Vector3d& p) { return p.y() == 0.7; }), 9);
 }
 
+// A signature candidate's yaw is trusted to a signature step: a registration that ends far from
+// it (here it starts 40 deg off and converges from the -30 deg offset onto the truth) is refused,
+// while an embedding candidate (a 30 deg step) at the same yaw is accepted.
+TEST(MapRelocaliser, ARegistrationThatTurnsFarFromASignatureCandidatesYawIsRefused) {
+  SmallMap m = MakeSmallMap(3);
+  CandidateVerifier verifier(StoreLoader(*m.store));
+  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  const SphereId id = 2;
+  ASSERT_OK_AND_ASSIGN(SphereHeader h, m.store->GetSphereHeader(id));
+  const Pose cam = m.world->VehiclePose(m.arc[1], 3.0, 2.2, 0.6);  // at the sphere, turned
+  const ImageU8 img = m.world->Render(cam, pin, {}).rgb;
+  const SE3d T_sc = SE3d::FromPose(h.pose).inverse() * SE3d::FromPose(cam);
+  const Eigen::Vector3d z = T_sc.rotationMatrix().col(2);
+  const double truth_yaw = std::atan2(z.x(), z.z());
+  MapRelocaliseOptions o;
+  for (bool by_signature : {false, true}) {
+    MapRelocaliseResult r;
+    PlaceCandidate c;
+    c.sphere = id;
+    c.yaw = static_cast<float>(truth_yaw + 40 * M_PI / 180);
+    c.position = h.pose.translation.cast<float>();
+    c.by_signature = by_signature;
+    r.candidates = {c};
+    ASSERT_OK(verifier.Verify(img, pin, o, &r));
+    const SE3d err = SE3d::FromPose(cam).inverse() * r.T_world_camera;
+    std::printf("turn test (%s): ok %d, %s, %.3f m, turned %.1f deg\n", by_signature ? "signature" : "embedding", r.ok,
+                r.message.c_str(), err.translation().norm(), r.turn_from_candidate * 180 / M_PI);
+    EXPECT_NEAR(r.turn_from_candidate * 180 / M_PI, 40, 3);
+    if (by_signature) {
+      EXPECT_FALSE(r.ok);
+      EXPECT_THAT(r.message, ::testing::HasSubstr("turned away"));
+    } else {
+      EXPECT_TRUE(r.ok) << r.message;
+      EXPECT_LT(err.translation().norm(), 0.1);  // measured 4.1 cm
+    }
+  }
+}
+
 TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
   SmallMap m = MakeSmallMap(12);
   ASSERT_OK(TrainPlaces(*m.store, SmallTraining()));

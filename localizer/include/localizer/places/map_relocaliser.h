@@ -8,6 +8,7 @@
 // (the Relocalise RPC) and spheres fetched over the wire are verified the same way.
 // Thread-safety: one Relocalise / Verify at a time per object.
 
+#include <cmath>
 #include <functional>
 #include <map>
 #include <memory>
@@ -46,6 +47,12 @@ struct MapRelocaliseOptions {
   // Default 4 m. (Measured from the best candidate's sphere alone, two right poses of the
   // 1,022-sphere city, 5 mm off with MAD 2, were refused: they had refined onto a neighbour.)
   double max_distance_from_sphere = 4.0;
+  // A candidate ranked by appearance signatures knows its heading to a few degrees (the right
+  // poses of the 1,022-sphere city turned at most 3 deg from it); a registration that turned
+  // farther than this from it converged from one of the yaw offsets onto another picture (7 of
+  // the 10 wrong poses reported there turned 24-34 deg). Radians; default 10 deg (one signature
+  // yaw step). Not applied to embedding candidates (their yaw is a 30 deg step).
+  double max_turn_from_signature_yaw = 10 * M_PI / 180;
   size_t max_cached_spheres = 256;  // decoded candidate spheres kept between queries
   // Camera positions around a candidate sphere (its frame: x right, y down, z forward) from which
   // the `search_candidates` best candidates (at their best heading) are registered again
@@ -70,6 +77,7 @@ struct MapRelocaliseResult {
   int best = -1;  // index into candidates
   SphereId sphere = kInvalidSphereId;
   SE3d T_world_camera;
+  double turn_from_candidate = 0;  // radians: the registered heading against the best candidate's yaw
   RegistrationResult registration;
   double ambiguity = 0;  // see MapRelocaliseOptions::max_ambiguity (0: no other place registered)
   double place_ms = 0, load_ms = 0, verify_ms = 0;
