@@ -45,6 +45,23 @@ PlaceCandidate CandidateOfYaws(const PlaceIndex& x, size_t s, const std::vector<
   return pc;
 }
 
+// A candidate per sphere near the prior: score(sphere, viewpoint, yaw) maximised over the
+// viewpoints per yaw, then CandidateOfYaws.
+template <typename Score>
+void RankByYaw(const PlaceIndex& x, const PlaceQueryOptions& o, size_t viewpoints, size_t yaws, float yaw0,
+               const std::string& group, bool by_signature, std::vector<PlaceCandidate>* out, const Score& score) {
+  std::vector<float> by_yaw(yaws);
+  for (size_t s = 0; s < x.spheres.size(); ++s) {
+    if (!NearPrior(x.positions[s], o)) continue;
+    std::fill(by_yaw.begin(), by_yaw.end(), -2.0f);
+    for (size_t v = 0; v < viewpoints; ++v) {
+      for (size_t y = 0; y < yaws; ++y) by_yaw[y] = std::max(by_yaw[y], score(s, v, y));
+    }
+    out->push_back(CandidateOfYaws(x, s, by_yaw, yaw0, group));
+    out->back().by_signature = by_signature;
+  }
+}
+
 }  // namespace
 
 PlaceRecognizer::PlaceRecognizer() = default;
@@ -107,37 +124,22 @@ void PlaceRecognizer::Rank(const Group& g, const float* q, const PlaceQueryOptio
   std::vector<float> qc(q, q + x.dim);
   CentreDescriptor(x.mean, qc.data());
   const Eigen::VectorXf sims = d * Eigen::Map<const Eigen::VectorXf>(qc.data(), x.dim);
-  std::vector<float> by_yaw(ny);
-  for (size_t s = 0; s < x.spheres.size(); ++s) {
-    if (!NearPrior(x.positions[s], o)) continue;
-    // Best yaw (any field of view), refined by a parabola through its neighbours' best scores.
-    std::fill(by_yaw.begin(), by_yaw.end(), -2.0f);
-    for (size_t v = 0; v < nv; ++v) {
-      for (size_t y = 0; y < ny; ++y) {
-        for (size_t f = 0; f < nf; ++f) by_yaw[y] = std::max(by_yaw[y], sims[s * per + (v * ny + y) * nf + f]);
-      }
-    }
-    out->push_back(CandidateOfYaws(x, s, by_yaw, x.yaws[0], g.name));
-  }
+  // Best yaw over every field of view and viewpoint.
+  RankByYaw(x, o, nv, ny, x.yaws[0], g.name, false, out, [&](size_t s, size_t v, size_t y) {
+    float best = -2.0f;
+    for (size_t f = 0; f < nf; ++f) best = std::max(best, sims[s * per + (v * ny + y) * nf + f]);
+    return best;
+  });
 }
 
 void PlaceRecognizer::RankSignatures(const Group& g, const int8_t* q, float q_scale, const PlaceQueryOptions& o,
                                      std::vector<PlaceCandidate>* out) const {
   const PlaceIndex& x = g.index;
-  const size_t ny = x.signature_yaws, nv = x.signature_viewpoints, per = x.signatures_per_sphere();
-  std::vector<float> by_yaw(ny);
-  for (size_t s = 0; s < x.spheres.size(); ++s) {
-    if (!NearPrior(x.positions[s], o)) continue;
-    std::fill(by_yaw.begin(), by_yaw.end(), -2.0f);
-    for (size_t v = 0; v < nv; ++v) {
-      for (size_t y = 0; y < ny; ++y) {
-        const size_t i = s * per + v * ny + y;
-        by_yaw[y] = std::max(by_yaw[y], SignatureDot(&x.signatures[i * kSignatureSize], x.signature_scales[i], q, q_scale));
-      }
-    }
-    out->push_back(CandidateOfYaws(x, s, by_yaw, 0.0f, g.name));
-    out->back().by_signature = true;
-  }
+  const size_t ny = x.signature_yaws, per = x.signatures_per_sphere();
+  RankByYaw(x, o, x.signature_viewpoints, ny, 0.0f, g.name, true, out, [&](size_t s, size_t v, size_t y) {
+    const size_t i = s * per + v * ny + y;
+    return SignatureDot(&x.signatures[i * kSignatureSize], x.signature_scales[i], q, q_scale);
+  });
 }
 
 Result<std::vector<PlaceCandidate>> PlaceRecognizer::Query(const ImageU8& image, const PlaceQueryOptions& o) const {
