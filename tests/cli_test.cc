@@ -251,6 +251,9 @@ TEST_F(CliTest, BadInputGetsClearErrors) {
   r = RunCli("inspect " + bad.string(), dir_->path());
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find("DATA_LOSS"), std::string::npos) << r.err;
+  r = RunCli("train-places " + bad.string() + " --signature-offsets '-3,0.7,0;1,2'", dir_->path());
+  EXPECT_EQ(r.exit_code, 2);  // invalid argument, before the map is opened
+  EXPECT_NE(r.err.find("'1,2' is not an offset"), std::string::npos) << r.err;
   r = RunCli("build-gt --input " + dir_->path().string() + " --out " + (dir_->path() / "x.db").string(), dir_->path());
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("intrinsics.txt"), std::string::npos) << r.err;

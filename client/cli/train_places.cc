@@ -4,6 +4,9 @@
 // sphere index in the map. Groups whose tiles did not change are left as they are.
 
 #include <map>
+#include <sstream>
+#include <string>
+#include <vector>
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
@@ -14,6 +17,30 @@
 #include "localizer/places/place_training.h"
 
 namespace spheremap::cli {
+
+namespace {
+
+// "x,y,z;x,y,z" (or "none") to offsets.
+Result<std::vector<Eigen::Vector3d>> ParseOffsets(const std::string& text) {
+  std::vector<Eigen::Vector3d> out;
+  if (text == "none") return out;
+  std::stringstream all(text);
+  std::string item;
+  while (std::getline(all, item, ';')) {
+    std::stringstream one(item);
+    Eigen::Vector3d v;
+    char c1 = 0, c2 = 0;
+    if (!(one >> v.x() >> c1 >> v.y() >> c2 >> v.z()) || c1 != ',' || c2 != ',' || !(one >> std::ws).eof() ||
+        !v.allFinite() || v.norm() > 20) {
+      return absl::InvalidArgumentError("'" + item + "' is not an offset x,y,z in metres (at most 20 m)");
+    }
+    out.push_back(v);
+  }
+  if (out.empty() || out.size() > 16) return absl::InvalidArgumentError("1 to 16 offsets, or \"none\"");
+  return out;
+}
+
+}  // namespace
 
 int RunTrainPlaces(int argc, char** argv) {
   CLI::App app{"Train the map's place recognition (a small CNN per group of tiles) and store it in the map."};
@@ -48,6 +75,13 @@ int RunTrainPlaces(int argc, char** argv) {
   app.add_option("--threads", o.train.threads, "threads")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--seed", o.train.seed, "random seed")->capture_default_str();
   app.add_flag("--no-offsets", no_offsets, "train on the spheres' own views only (no synthesised side views)");
+  app.add_option("--signature-yaws", o.signature_yaws, "appearance signatures per viewpoint (0: none)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 360));
+  std::string signature_offsets;
+  app.add_option("--signature-offsets", signature_offsets,
+                 "viewpoints synthesised for the signatures, sphere frame (x right, y down, z forward; metres): "
+                 "\"x,y,z;x,y,z...\" (\"none\": the centre only); default \"-3,0.7,0;-1.2,0.6,0\"");
   app.add_flag("--force", o.force, "retrain every group, changed or not");
   app.add_flag("--index-only", o.index_only, "no training: describe changed groups' spheres with their stored model");
   app.add_flag("--json", json, "print the report as JSON");
@@ -56,6 +90,11 @@ int RunTrainPlaces(int argc, char** argv) {
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(verbose, quiet || json);
   if (no_offsets) o.offsets.clear();
+  if (!signature_offsets.empty()) {
+    auto offsets = ParseOffsets(signature_offsets);
+    if (!offsets.ok()) return Fail(offsets.status(), "train-places --signature-offsets");
+    o.signature_offsets = *offsets;
+  }
   auto store = OpenExistingMap(path, true);
   if (!store.ok()) return Fail(store.status(), "train-places " + path);
   ProgressBar bar(!quiet && !json);
