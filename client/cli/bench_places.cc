@@ -95,7 +95,7 @@ int RunBenchPlaces(int argc, char** argv) {
   std::vector<double> oracle_pos_err, oracle_rot_err, oracle_start_m;
   localizer::places::MapRelocaliseOptions ro;
   ro.query.k = k;
-  if (no_signatures) ro.query.camera = CameraModel();  // not a pinhole: the embedding ranks
+  ro.query.signatures = !no_signatures;
   int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0, by_signature = 0;
   std::vector<double> best_err_m, place_ms, reloc_ms, reloc_pos_err, reloc_rot_err;
   const std::vector<int> kRecallRanks = {1, 5, 10, 20, 50};
@@ -117,9 +117,12 @@ int RunBenchPlaces(int argc, char** argv) {
     const SphereId truth = (*nearest)[0].header.id;
     ++n;
     auto t0 = std::chrono::steady_clock::now();
+    // One ranking per frame, deep enough for the recall figures (the depth costs nothing but the
+    // final partial sort).
     localizer::places::PlaceQueryOptions q;
-    q.k = 5;
-    if (!no_signatures) q.camera = run->intrinsics.camera;
+    q.k = kRecallRanks.back();
+    q.camera = run->intrinsics.camera;
+    q.signatures = !no_signatures;
     if (prior_radius > 0) {
       q.prior = p + Eigen::Vector3d(prior_noise(prior_rng), prior_noise(prior_rng), 0);
       q.prior_radius = prior_radius;
@@ -130,29 +133,21 @@ int RunBenchPlaces(int argc, char** argv) {
     place_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     if (!c.ok()) return Fail(c.status(), "bench-places: query");
     by_signature += !c->empty() && (*c)[0].by_signature;
+    // The rank of the first right candidate gives top-1, top-5 and the recall at deeper ranks
+    // (how far down the right place is: what a verifier that could afford more would find).
+    auto dist = [&](const localizer::places::PlaceCandidate& x) { return (x.position.cast<double>() - p).norm(); };
+    int first = -1;
+    for (size_t r = 0; r < c->size() && first < 0; ++r) {
+      if (dist((*c)[r]) <= place_m) first = int(r);
+    }
     if (!c->empty()) {
-      auto dist = [&](const localizer::places::PlaceCandidate& x) { return (x.position.cast<double>() - p).norm(); };
       top1_nearest += (*c)[0].sphere == truth;
-      top1 += dist((*c)[0]) <= place_m;
-      bool any = false;
-      for (const auto& x : *c) any = any || dist(x) <= place_m;
-      top5 += any;
+      top1 += first == 0;
+      top5 += first >= 0 && first < 5;
       best_err_m.push_back(dist((*c)[0]));
     }
-    // Recall at deeper ranks (untimed): how far down the right place is, i.e. what a verifier
-    // that could afford more candidates would find.
-    {
-      localizer::places::PlaceQueryOptions deep = q;
-      deep.k = kRecallRanks.back();
-      auto all = rec->Query(*rgb, deep);
-      if (!all.ok()) return Fail(all.status(), "bench-places: query");
-      int first = -1;
-      for (size_t r = 0; r < all->size() && first < 0; ++r) {
-        if (((*all)[r].position.cast<double>() - p).norm() <= place_m) first = int(r);
-      }
-      for (size_t a = 0; a < kRecallRanks.size(); ++a) recall_hits[a] += first >= 0 && first < kRecallRanks[a];
-      first_right_rank.push_back(first >= 0 ? first + 1 : kRecallRanks.back() + 1);
-    }
+    for (size_t a = 0; a < kRecallRanks.size(); ++a) recall_hits[a] += first >= 0 && first < kRecallRanks[a];
+    first_right_rank.push_back(first >= 0 ? first + 1 : kRecallRanks.back() + 1);
     if (!no_reloc) {
       t0 = std::chrono::steady_clock::now();
       auto r = reloc.Relocalise(*rgb, run->intrinsics.camera, ro);

@@ -145,7 +145,7 @@ void PlaceRecognizer::RankSignatures(const Group& g, const int8_t* q, float q_sc
 Result<std::vector<PlaceCandidate>> PlaceRecognizer::Query(const ImageU8& image, const PlaceQueryOptions& o) const {
   // Appearance signatures when the camera allows and every group has them (their scores and the
   // embeddings' are not comparable, so one kind ranks the whole query).
-  if (o.camera && o.camera->kind == CameraKind::kPinhole) {
+  if (o.signatures && o.camera && o.camera->kind == CameraKind::kPinhole) {
     float fov = 0;
     bool all = true;
     for (const auto& g : groups_) {
@@ -153,7 +153,7 @@ Result<std::vector<PlaceCandidate>> PlaceRecognizer::Query(const ImageU8& image,
       all = all && g.index.has_signatures() && (fov == 0 || g.index.signature_fov_deg == fov);
       fov = g.index.signature_fov_deg;
     }
-    if (all && fov > 0 && HorizontalFovDeg(*o.camera) >= fov - 0.5) {
+    if (all && fov > 0 && SeesSignatureView(*o.camera, fov)) {
       SM_ASSIGN_OR_RETURN(ImageU8 sview, SignatureQueryView(image, *o.camera, fov));
       int8_t sig[kSignatureSize];
       float scale = 0;

@@ -28,6 +28,22 @@ bool SameTiles(const std::vector<TileStamp>& stored, const std::vector<TileInfo>
   return true;
 }
 
+// Per sphere: its view source and, when every sphere has all `offsets` synthesised panoramas,
+// those (else the source alone, for every sphere).
+std::vector<std::vector<const ImageU8*>> Viewpoints(const std::vector<ImageU8>& sources,
+                                                    const std::vector<std::vector<ImageU8>>& synthesised, size_t offsets) {
+  bool all = offsets > 0;
+  for (const auto& p : synthesised) all = all && p.size() == offsets;
+  std::vector<std::vector<const ImageU8*>> out(sources.size());
+  for (size_t i = 0; i < sources.size(); ++i) {
+    out[i].push_back(&sources[i]);
+    if (all) {
+      for (const ImageU8& p : synthesised[i]) out[i].push_back(&p);
+    }
+  }
+  return out;
+}
+
 }  // namespace
 
 std::vector<int> ClusterPlaces(const std::vector<Eigen::Vector3d>& positions, double radius, int* places) {
@@ -143,61 +159,38 @@ Status DescribeSpheres(const PlaceModel& model, const std::vector<std::vector<co
   return absl::OkStatus();
 }
 
-Status DescribeSignatures(mapstore::MapStore& store, const std::vector<ImageU8>& sources,
-                          const std::vector<Eigen::Vector3d>& offsets, int yaws, float fov_deg, PlaceIndex* index,
-                          int threads) {
-  if (sources.size() != index->spheres.size()) return absl::InvalidArgumentError("a view source for every sphere");
-  if (yaws < 1 || yaws > 360 || !(fov_deg > 1 && fov_deg < 170)) return absl::InvalidArgumentError("signatures: bad yaws or field of view");
-  const size_t n = sources.size(), ny = static_cast<size_t>(yaws);
-  // Per sphere: its viewpoints' signatures (centre first), computed in parallel.
-  std::vector<std::vector<int8_t>> sig(n);
-  std::vector<std::vector<float>> scale(n);
-  std::vector<Status> status(n);
+Status DescribeSignatures(const std::vector<std::vector<const ImageU8*>>& viewpoints, int yaws, float fov_deg,
+                          PlaceIndex* index, int threads) {
+  if (viewpoints.size() != index->spheres.size()) return absl::InvalidArgumentError("viewpoints for every sphere");
+  if (yaws < 1 || yaws > 360 || !(fov_deg > 1 && fov_deg < 170)) {
+    return absl::InvalidArgumentError("signatures: bad yaws or field of view");
+  }
+  const size_t n = viewpoints.size(), ny = static_cast<size_t>(yaws), nv = n ? viewpoints[0].size() : 0;
+  for (const auto& v : viewpoints) {
+    if (v.empty() || v.size() != nv) return absl::InvalidArgumentError("every sphere needs the same viewpoints");
+  }
+  index->signature_yaws = yaws;
+  index->signature_fov_deg = fov_deg;
+  index->signature_viewpoints = static_cast<int>(nv);
+  index->signatures.assign(n * nv * ny * kSignatureSize, 0);
+  index->signature_scales.assign(n * nv * ny, 0.0f);
+  if (n == 0) return absl::OkStatus();
   std::vector<ViewSampler> samplers;  // per yaw, for sources of the first one's size
-  for (size_t y = 0; y < ny && n > 0; ++y) {
+  for (size_t y = 0; y < ny; ++y) {
     ViewDirection d;
     d.yaw = 2 * M_PI * double(y) / double(ny);
     d.hfov_deg = fov_deg;
-    samplers.emplace_back(d, sources[0].width, sources[0].height);
+    samplers.emplace_back(d, viewpoints[0][0]->width, viewpoints[0][0]->height);
   }
 #pragma omp parallel for schedule(dynamic, 1) num_threads(std::max(1, threads))
   for (size_t i = 0; i < n; ++i) {
-    std::vector<ImageU8> offset_panoramas;
-    if (!offsets.empty()) {
-      auto depth = mapstore::ReadDepth(store, index->spheres[i], 0);
-      if (depth.ok()) {
-        offset_panoramas = OffsetSources(sources[i], *depth, offsets);
-      } else if (depth.status().code() != absl::StatusCode::kNotFound) {
-        status[i] = depth.status();
-        continue;
-      }
-    }
-    std::vector<const ImageU8*> vps = {&sources[i]};
-    if (offset_panoramas.size() == offsets.size()) {
-      for (const ImageU8& p : offset_panoramas) vps.push_back(&p);
-    }
-    sig[i].resize(vps.size() * ny * kSignatureSize);
-    scale[i].resize(vps.size() * ny);
-    for (size_t v = 0; v < vps.size(); ++v) {
+    for (size_t v = 0; v < nv; ++v) {
       for (size_t y = 0; y < ny; ++y) {
-        const ImageU8 view = samplers[y].Render(*vps[v]);
-        ComputeSignature(view, &sig[i][(v * ny + y) * kSignatureSize], &scale[i][v * ny + y]);
+        const size_t k = (i * nv + v) * ny + y;
+        ComputeSignature(samplers[y].Render(*viewpoints[i][v]), &index->signatures[k * kSignatureSize],
+                         &index->signature_scales[k]);
       }
     }
-  }
-  for (const Status& st : status) SM_RETURN_IF_ERROR(st);
-  size_t vps = 1 + offsets.size();
-  for (const auto& s : scale) vps = std::min(vps, s.size() / ny);
-  index->signature_yaws = yaws;
-  index->signature_fov_deg = fov_deg;
-  index->signature_viewpoints = static_cast<int>(vps);
-  index->signatures.clear();
-  index->signature_scales.clear();
-  index->signatures.reserve(n * vps * ny * kSignatureSize);
-  index->signature_scales.reserve(n * vps * ny);
-  for (size_t i = 0; i < n; ++i) {
-    index->signatures.insert(index->signatures.end(), sig[i].begin(), sig[i].begin() + vps * ny * kSignatureSize);
-    index->signature_scales.insert(index->signature_scales.end(), scale[i].begin(), scale[i].begin() + vps * ny);
   }
   return absl::OkStatus();
 }
@@ -263,12 +256,25 @@ Result<TrainPlacesReport> TrainPlaces(mapstore::MapStore& store, const TrainPlac
     };
     std::vector<std::vector<ClassSource>> class_sources(num_places);
     std::vector<std::vector<ImageU8>> offset_sources(g.spheres.size());
+    // The panoramas the appearance signatures are also taken from (one depth read per sphere
+    // for both sets of offsets).
+    std::vector<std::vector<ImageU8>> signature_sources(g.spheres.size());
+    const bool signatures = o.signature_yaws > 0;
     {
+      // A sphere without depth has no synthesised views; a damaged depth blob is an error.
+      std::vector<Status> depth_status(g.spheres.size());
 #pragma omp parallel for schedule(dynamic, 1) num_threads(std::max(1, o.train.threads))
       for (size_t i = 0; i < g.spheres.size(); ++i) {
         auto depth = mapstore::ReadDepth(store, g.spheres[i].id, 0);
-        if (depth.ok() && !grey) offset_sources[i] = OffsetSources(sources[i], *depth, o.offsets);
+        if (!depth.ok()) {
+          if (depth.status().code() != absl::StatusCode::kNotFound) depth_status[i] = depth.status();
+          continue;
+        }
+        if (grey) continue;
+        offset_sources[i] = OffsetSources(sources[i], *depth, o.offsets);
+        if (signatures) signature_sources[i] = OffsetSources(sources[i], *depth, o.signature_offsets);
       }
+      for (const Status& st : depth_status) SM_RETURN_IF_ERROR(st);
       for (size_t i = 0; i < g.spheres.size(); ++i) {
         const Eigen::Matrix3d R = g.spheres[i].pose.rotation.toRotationMatrix();
         class_sources[place_of[i]].push_back({&sources[i], R});
@@ -328,21 +334,13 @@ Result<TrainPlacesReport> TrainPlaces(mapstore::MapStore& store, const TrainPlac
     }
     for (const TileInfo& t : g.tiles) index.tiles.push_back({t.key, t.content_hash, t.sphere_count});
     // Viewpoints described: the centre, and the offsets when every sphere has them.
-    bool all_offsets = o.index_offsets && !o.offsets.empty();
-    for (const auto& os : offset_sources) all_offsets = all_offsets && os.size() == o.offsets.size();
-    index.viewpoints = all_offsets ? 1 + static_cast<int>(o.offsets.size()) : 1;
-    std::vector<std::vector<const ImageU8*>> viewpoints(g.spheres.size());
-    for (size_t i = 0; i < g.spheres.size(); ++i) {
-      viewpoints[i].push_back(&sources[i]);
-      if (all_offsets) {
-        for (const ImageU8& p : offset_sources[i]) viewpoints[i].push_back(&p);
-      }
-    }
+    const auto viewpoints = Viewpoints(sources, offset_sources, o.index_offsets ? o.offsets.size() : 0);
+    index.viewpoints = viewpoints.empty() ? 1 : static_cast<int>(viewpoints[0].size());
     const auto t_describe = std::chrono::steady_clock::now();
     SM_RETURN_IF_ERROR(DescribeSpheres(model, viewpoints, &index, o.train.threads));
-    if (o.signature_yaws > 0) {
-      SM_RETURN_IF_ERROR(DescribeSignatures(store, sources, o.signature_offsets, o.signature_yaws, o.signature_fov_deg,
-                                            &index, o.train.threads));
+    if (signatures) {
+      SM_RETURN_IF_ERROR(DescribeSignatures(Viewpoints(sources, signature_sources, o.signature_offsets.size()),
+                                            o.signature_yaws, o.signature_fov_deg, &index, o.train.threads));
     }
     gr.describe_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_describe).count();
     const std::string index_bytes = SerializeIndex(index);

@@ -256,7 +256,14 @@ TEST(ViewSignature, IgnoresGainAndBiasTellsViewsApartAndFlatViewsMatchNothing) {
 TEST(ViewSignature, AQueryIsCutToTheIndexFieldOfViewAboutItsPrincipalPoint) {
   // A 90-degree camera cut to 60 degrees sees what a 60-degree view sees.
   const CameraModel wide = CameraModel::Pinhole(640, 480, 320, 320, 320, 240);
-  EXPECT_NEAR(HorizontalFovDeg(wide), 90.0, 1e-9);
+  // It sees exactly 90 degrees (and 67.5 vertically, the 4:3 window's height).
+  EXPECT_TRUE(SeesSignatureView(wide, 90.0));
+  EXPECT_FALSE(SeesSignatureView(wide, 91.0));
+  // KITTI's 1241x376 (81 degrees across): wide enough for 60 degrees but too short for their 4:3
+  // window; 16:9 at 90 degrees is tall enough.
+  EXPECT_FALSE(SeesSignatureView(CameraModel::Pinhole(1241, 376, 718.9, 718.9, 607.2, 185.2), 60.0));
+  EXPECT_TRUE(SeesSignatureView(CameraModel::Pinhole(1280, 720, 640, 640, 640, 360), 60.0));
+  EXPECT_FALSE(SeesSignatureView(CameraModel::Equirectangular(640, 320), 60.0));
   const ImageU8 img = DirectionPattern(wide);
   ASSERT_OK_AND_ASSIGN(ImageU8 cut, SignatureQueryView(img, wide, 60));
   ASSERT_EQ(cut.width, kViewWidth);
@@ -415,6 +422,17 @@ TEST(PlaceRecognition, ATinyModelTrainedOnASmallMapRecognisesViewsOffThePathInOt
     }
   }
   std::printf("places by signature: top-1 %d of %d, yaw within 10 deg %d of them\n", sig_top1, queries, sig_yaw_ok);
+  {
+    // A camera that does not see the signature view (too short for it) is ranked by the
+    // embedding, not refused.
+    const CameraModel strip = CameraModel::Pinhole(320, 100, 250, 250, 159.5, 49.5);
+    const ImageU8 img = m.world->Render(m.world->VehiclePose(m.arc[0] + 2.5, 2.0, 1.5), strip, ro).rgb;
+    PlaceQueryOptions qs;
+    qs.camera = strip;
+    ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> c, rec.Query(img, qs));
+    ASSERT_FALSE(c.empty());
+    EXPECT_FALSE(c[0].by_signature);
+  }
   std::printf("places: %d queries, top-1 %d (%.0f%%), top-3 %d, yaw within 20 deg %d of the top-1; training %.1f s"
               " (last epoch: loss %.3f, accuracy %.2f)\n",
               queries, top1, 100.0 * top1 / queries, top3, yaw_ok, train_s, rep.groups[0].train.last_epoch_loss,

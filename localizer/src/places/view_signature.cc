@@ -79,11 +79,24 @@ float SignatureDot(const int8_t* a, float scale_a, const int8_t* b, float scale_
   return static_cast<float>(acc) * scale_a * scale_b;
 }
 
-double HorizontalFovDeg(const CameraModel& camera) {
-  if (camera.kind != CameraKind::kPinhole || !(camera.fx > 0) || camera.width <= 0) return 0;
-  // The narrower side of the principal point sets how much is seen symmetrically about it.
-  const double half = std::min(camera.cx, camera.width - camera.cx);
-  return half > 0 ? 2 * std::atan(half / camera.fx) * 180 / M_PI : 0;
+namespace {
+
+// The window SignatureQueryView cuts: x0, x1, y0, y1 in pixels.
+struct Window {
+  double x0, x1, y0, y1;
+};
+Window SignatureWindow(const CameraModel& camera, double hfov_deg) {
+  const double half_w = camera.fx * std::tan(hfov_deg * M_PI / 360);
+  const double half_h = half_w * 3.0 / 4.0 * camera.fy / camera.fx;
+  return {camera.cx - half_w, camera.cx + half_w, camera.cy - half_h, camera.cy + half_h};
+}
+
+}  // namespace
+
+bool SeesSignatureView(const CameraModel& camera, double hfov_deg) {
+  if (camera.kind != CameraKind::kPinhole || !camera.IsValid() || !(hfov_deg > 1 && hfov_deg < 170)) return false;
+  const Window w = SignatureWindow(camera, hfov_deg);
+  return w.x0 >= -0.5 && w.y0 >= -0.5 && w.x1 <= camera.width + 0.5 && w.y1 <= camera.height + 0.5;
 }
 
 Result<ImageU8> SignatureQueryView(const ImageU8& image, const CameraModel& camera, double hfov_deg) {
@@ -94,14 +107,11 @@ Result<ImageU8> SignatureQueryView(const ImageU8& image, const CameraModel& came
     return absl::InvalidArgumentError("signature view: the image is not the camera's (size or channels)");
   }
   if (!(hfov_deg > 1 && hfov_deg < 170)) return absl::InvalidArgumentError("signature view: field of view out of range");
-  // Window of the field of view about the principal point, 4:3, in pixels.
-  const double half_w = camera.fx * std::tan(hfov_deg * M_PI / 360);
-  const double half_h = half_w * 3.0 / 4.0 * camera.fy / camera.fx;
-  const double x0 = camera.cx - half_w, x1 = camera.cx + half_w, y0 = camera.cy - half_h, y1 = camera.cy + half_h;
-  if (x0 < -0.5 || y0 < -0.5 || x1 > camera.width + 0.5 || y1 > camera.height + 0.5) {
+  if (!SeesSignatureView(camera, hfov_deg)) {
     return absl::InvalidArgumentError("signature view: the camera sees less than " + std::to_string(int(hfov_deg)) +
                                       " degrees (4:3) about its principal point");
   }
+  const auto [x0, x1, y0, y1] = SignatureWindow(camera, hfov_deg);
   // Area reduction of the window to the view size: an affine resample with INTER_AREA is not
   // available, so the window is cut at whole pixels (at most half a pixel off) and resized.
   const int ix0 = std::clamp(int(std::lround(x0)), 0, camera.width - 1);

@@ -38,10 +38,11 @@ struct PlaceQueryOptions {
   // A coarse position: only spheres within `prior_radius` metres of it are ranked.
   std::optional<Eigen::Vector3d> prior;
   double prior_radius = 150;
-  // The query camera (Query only). A pinhole camera that sees at least the index's signature
-  // field of view ranks by appearance signatures; otherwise (or when some group has none) the
-  // network's embedding ranks.
+  // The query camera (Query only). A pinhole camera that sees the index's signature view
+  // (SeesSignatureView) ranks by appearance signatures; otherwise (or when some group has none,
+  // or `signatures` is false) the network's embedding ranks.
   std::optional<CameraModel> camera;
+  bool signatures = true;
 };
 
 class PlaceRecognizer {

@@ -97,11 +97,11 @@ std::vector<ImageU8> OffsetSources(const ImageU8& source, const ImageF& depth, c
 Status DescribeSpheres(const PlaceModel& model, const std::vector<std::vector<const ImageU8*>>& viewpoints,
                        PlaceIndex* index, int threads = 2);
 
-// Appearance signatures of index->spheres (whose view sources are `sources`, in order) into
-// index->signatures: the centre and `offsets` viewpoints (OffsetSources from the stored depth)
-// when every sphere has them, else the centre alone. Views are rendered on `threads` threads.
-Status DescribeSignatures(mapstore::MapStore& store, const std::vector<ImageU8>& sources,
-                          const std::vector<Eigen::Vector3d>& offsets, int yaws, float fov_deg, PlaceIndex* index,
-                          int threads = 2);
+// Appearance signatures of each sphere's viewpoints (as DescribeSpheres: its view source first,
+// then its synthesised panoramas, the same number for every sphere) at `yaws` yaws and `fov_deg`:
+// fills index->signatures for index->spheres, in the same order. Views are rendered on `threads`
+// threads.
+Status DescribeSignatures(const std::vector<std::vector<const ImageU8*>>& viewpoints, int yaws, float fov_deg,
+                          PlaceIndex* index, int threads = 2);
 
 }  // namespace spheremap::localizer::places

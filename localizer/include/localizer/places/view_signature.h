@@ -34,14 +34,16 @@ void ComputeSignature(const ImageU8& view, int8_t* out, float* scale);
 // The dot product of two stored signatures.
 float SignatureDot(const int8_t* a, float scale_a, const int8_t* b, float scale_b);
 
-// The horizontal field of view of a pinhole camera (degrees); 0 for any other model.
-double HorizontalFovDeg(const CameraModel& camera);
+// Whether a pinhole camera sees the 4:3 window of horizontal field of view `hfov_deg` about its
+// principal point (what SignatureQueryView cuts); false for any other model. A wide camera with
+// too short an image (KITTI's 1241x376 at 60 deg) does not.
+bool SeesSignatureView(const CameraModel& camera, double hfov_deg);
 
 // A pinhole query image as a view of horizontal field of view `hfov_deg` looking along the
 // camera's optical axis: the 4:3 window of that field of view about the principal point,
 // area-reduced to kViewWidth x kViewHeight (the image is assumed undistorted, square pixels).
-// InvalidArgument when the camera is not a pinhole matching the image or sees less than
-// `hfov_deg` (or less than its 4:3 height) about its principal point.
+// InvalidArgument when the camera is not a pinhole matching the image or does not see that
+// window (SeesSignatureView).
 Result<ImageU8> SignatureQueryView(const ImageU8& image, const CameraModel& camera, double hfov_deg);
 
 }  // namespace spheremap::localizer::places
