@@ -8,6 +8,7 @@ spheremap_add_library(NAME localizer
 spheremap_add_library(NAME places
   SRCS src/places/place_views.cc src/places/place_model.cc src/places/place_index.cc src/places/place_training.cc
        src/places/place_recognizer.cc src/places/map_relocaliser.cc src/places/view_signature.cc
+       src/places/place_sequence.cc
   PUBLIC_LINK spheremap::localizer spheremap::mapstore Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv spheremap::torch OpenMP::OpenMP_CXX)
 
@@ -46,4 +47,5 @@ spheremap_add_test(NAME localizer/stereo_vo_test SRCS src/vo/stereo_vo_test.cc L
 set_tests_properties(localizer/builder_test PROPERTIES PROCESSORS 2)
 spheremap_add_test(NAME localizer/places_test SRCS src/places/places_test.cc LINK spheremap::places)
 set_tests_properties(localizer/places_test PROPERTIES PROCESSORS 2)
+spheremap_add_test(NAME localizer/place_sequence_test SRCS src/places/place_sequence_test.cc LINK spheremap::places)
 spheremap_add_test(NAME localizer/png_reader_test SRCS src/png_reader_test.cc LINK spheremap::localizer spheremap::opencv PkgConfig::PNG)

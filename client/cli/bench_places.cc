@@ -12,6 +12,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <map>
 #include <random>
 #include <utility>
 
@@ -20,6 +21,8 @@
 #include "commands.h"
 #include "localizer/places/map_relocaliser.h"
 #include "localizer/places/place_recognizer.h"
+#include "localizer/places/place_sequence.h"
+#include "localizer/vo/stereo_sequence.h"
 #include "localizer/run_io.h"
 #include "localizer/se3.h"
 
@@ -75,6 +78,13 @@ int RunBenchPlaces(int argc, char** argv) {
       ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--prior-sigma", prior_sigma, "the coarse position is the true one plus Gaussian noise of this sigma (m)")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
+  int sequence = 1, sequence_step = 5;
+  app.add_option("--sequence", sequence,
+                 "rank by a run of this many frames (the query and those before it, --sequence-step apart), with the "
+                 "stereo odometry between them (the run needs right images); 1 = each frame alone")
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--sequence-step", sequence_step, "frames between two frames of a --sequence")
+      ->capture_default_str()->check(CLI::PositiveNumber);
   app.add_flag("--json", json, "print the figures as JSON");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
@@ -89,7 +99,32 @@ int RunBenchPlaces(int argc, char** argv) {
   auto run = localizer::OpenRun(queries);
   if (!run.ok()) return Fail(run.status(), "bench-places --queries");
   if (!run->has_ground_truth) return Fail(absl::FailedPreconditionError("the query run has no ground truth"), "bench-places");
+  // With --sequence: the stereo odometry over the whole run (T_odom_camera per frame), before
+  // the queries.
+  std::vector<localizer::SE3d> odometry;
+  if (sequence > 1) {
+    auto seq = localizer::OpenStereoSequence(queries);
+    if (!seq.ok()) return Fail(seq.status(), "bench-places --sequence");
+    if (seq->left.size() != run->frames.size()) {
+      return Fail(absl::FailedPreconditionError("the run's stereo pairs are not its frames"), "bench-places --sequence");
+    }
+    localizer::StereoVo vo(seq->camera);
+    for (size_t i = 0; i < seq->left.size(); ++i) {
+      auto l = localizer::LoadRgb(seq->left[i]);
+      auto r = localizer::LoadRgb(seq->right[i]);
+      if (!l.ok() || !r.ok()) return Fail(!l.ok() ? l.status() : r.status(), "bench-places --sequence");
+      auto st = vo.Track(localizer::ToGrey(*l), localizer::ToGrey(*r));
+      if (!st.ok()) return Fail(st.status(), "bench-places --sequence: odometry of pair " + std::to_string(i));
+      odometry.push_back(st->T_world_cur);
+    }
+  }
+  auto sphere_pose = [&](SphereId id) -> Result<localizer::SE3d> {
+    SM_ASSIGN_OR_RETURN(SphereHeader h, (*store)->GetSphereHeader(id));
+    return localizer::SE3d::FromPose(h.pose);
+  };
+  std::map<size_t, std::vector<localizer::places::PlaceCandidate>> frame_candidates;  // by frame, for --sequence
   localizer::places::MapRelocaliser reloc(**store, *rec);
+  localizer::places::CandidateVerifier verifier(localizer::places::StoreLoader(**store));
   localizer::places::CandidateVerifier oracle_verifier(localizer::places::StoreLoader(**store));
   int oracle_ok = 0, oracle_reported_ok = 0;
   std::vector<double> oracle_pos_err, oracle_rot_err, oracle_start_m;
@@ -130,7 +165,38 @@ int RunBenchPlaces(int argc, char** argv) {
       ro.query.prior_radius = prior_radius;
     }
     auto c = rec->Query(*rgb, q);
-    place_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    // The earlier frames' queries are not timed: a client ranks each frame as it comes.
+    double earlier_ms = 0;
+    if (c.ok() && sequence > 1) {
+      // The frames before this one, oldest first, with their motion to it.
+      std::vector<localizer::places::SequenceFrame> frames;
+      for (int m = sequence - 1; m >= 1; --m) {
+        if (i < size_t(m) * sequence_step) continue;
+        const size_t j = i - size_t(m) * sequence_step;
+        auto it = frame_candidates.find(j);
+        if (it == frame_candidates.end()) {
+          const auto t_earlier = std::chrono::steady_clock::now();
+          auto img = localizer::LoadRgb(run->frames[j].rgb);
+          if (!img.ok()) return Fail(img.status(), "bench-places: " + run->frames[j].rgb.string());
+          auto cj = rec->Query(*img, q);
+          if (!cj.ok()) return Fail(cj.status(), "bench-places: query");
+          it = frame_candidates.emplace(j, std::move(*cj)).first;
+          earlier_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_earlier).count();
+        }
+        frames.push_back({it->second, odometry[i].inverse() * odometry[j]});
+      }
+      frame_candidates[i] = *c;
+      frames.push_back({*c, localizer::SE3d()});
+      localizer::places::SequenceVoteOptions so;
+      so.k = q.k;
+      c = localizer::places::VoteSequence(frames, sphere_pose, so);
+      // Earlier frames are not needed again once the queries have passed them.
+      while (!frame_candidates.empty() && frame_candidates.begin()->first + size_t(sequence) * sequence_step < i) {
+        frame_candidates.erase(frame_candidates.begin());
+      }
+    }
+    place_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count() -
+                       earlier_ms);
     if (!c.ok()) return Fail(c.status(), "bench-places: query");
     by_signature += !c->empty() && (*c)[0].by_signature;
     // The rank of the first right candidate gives top-1, top-5 and the recall at deeper ranks
@@ -150,11 +216,21 @@ int RunBenchPlaces(int argc, char** argv) {
     first_right_rank.push_back(first >= 0 ? first + 1 : kRecallRanks.back() + 1);
     if (!no_reloc) {
       t0 = std::chrono::steady_clock::now();
-      auto r = reloc.Relocalise(*rgb, run->intrinsics.camera, ro);
+      // With --sequence the sequence's candidates are verified, else the frame's own.
+      Result<localizer::places::MapRelocaliseResult> r = localizer::places::MapRelocaliseResult{};
+      if (sequence > 1) {
+        r->candidates.assign(c->begin(), c->begin() + std::min<size_t>(c->size(), size_t(k)));
+        r->place_ms = place_ms.back();
+        if (Status st = verifier.Verify(*rgb, run->intrinsics.camera, ro, &*r); !st.ok()) r = st;
+      } else {
+        r = reloc.Relocalise(*rgb, run->intrinsics.camera, ro);
+      }
       reloc_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
       if (!r.ok()) return Fail(r.status(), "bench-places: relocalise");
       // Time without the first decode of a sphere (a map server keeps its spheres decoded).
       reloc_ms.back() -= r->load_ms;
+      // With --sequence the ranking was done above: its time (this frame's query and the vote).
+      if (sequence > 1) reloc_ms.back() += place_ms.back();
       reloc_reported_ok += r->ok;
       const auto [em, ed] = PoseError(*f.ground_truth, r->T_world_camera);
       if (r->ok) {
@@ -165,9 +241,18 @@ int RunBenchPlaces(int argc, char** argv) {
       if (verbose) {
         const double turned_deg = r->turn_from_candidate * 180 / M_PI;
         spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}, "
-                      "candidate rank {}, turned {:.1f} deg from its yaw",
+                      "candidate rank {} (viewpoint {:.1f} {:.1f} {:.1f}), turned {:.1f} deg from its yaw, first right rank {}",
                       i, r->ok ? "ok" : "not ok", r->message, em, ed, r->registration.residual_mad,
-                      r->registration.inlier_ratio, r->registration.num_valid, r->ambiguity, r->best, turned_deg);
+                      r->registration.inlier_ratio, r->registration.num_valid, r->ambiguity, r->best,
+                      r->best >= 0 ? r->candidates[r->best].viewpoint.x() : 0.f,
+                      r->best >= 0 ? r->candidates[r->best].viewpoint.y() : 0.f,
+                      r->best >= 0 ? r->candidates[r->best].viewpoint.z() : 0.f, turned_deg, first);
+        std::string per;
+        for (size_t k = 0; k < r->candidates.size() && k < r->coarse_mad.size(); ++k) {
+          per += fmt::format(" [{} {:.0f}m c{:.2f} f{:.2f}]", k, dist(r->candidates[k]), r->coarse_mad[k],
+                             k < r->refined_mad.size() ? r->refined_mad[k] : -1.0);
+        }
+        spdlog::debug("  candidates (rank, metres from the query, coarse MAD, refined MAD):{}", per);
       }
     }
     if (oracle) {
@@ -212,6 +297,10 @@ int RunBenchPlaces(int argc, char** argv) {
   }
   j["first_right_rank_median"] = Median(first_right_rank);
   j["place_m"] = place_m;
+  if (sequence > 1) {
+    j["sequence_frames"] = sequence;
+    j["sequence_step"] = sequence_step;
+  }
   if (prior_radius > 0) {
     j["prior_radius_m"] = prior_radius;
     j["prior_sigma_m"] = prior_sigma;

@@ -34,6 +34,7 @@ Result<localizer::places::MapRelocaliseResult> RemoteRelocaliser::Relocalise(con
     pc.yaw = c.yaw;
     pc.by_signature = c.by_signature;
     pc.position = c.position.cast<float>();
+    pc.viewpoint = c.viewpoint.cast<float>();
     pc.group = c.group;
     res.candidates.push_back(std::move(pc));
   }

@@ -264,6 +264,9 @@ Result<std::vector<MapClient::PlaceCandidateInfo>> MapClient::Relocalise(const s
     p.yaw = c.yaw();
     p.by_signature = c.by_signature();
     SM_ASSIGN_OR_RETURN(p.position, proto::FromProto(c.position()));
+    if (c.has_viewpoint()) {
+      SM_ASSIGN_OR_RETURN(p.viewpoint, proto::FromProto(c.viewpoint()));
+    }
     p.group = c.group();
     out.push_back(std::move(p));
   }

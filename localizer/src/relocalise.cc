@@ -23,9 +23,9 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
     coarse_pose[k] = r.T_cur_ref;
     return true;
   };
-  // The camera at the sphere's centre (or `offset`), turned by `yaw` about the sphere's y.
-  auto start = [](double yaw, const Eigen::Vector3d& offset) {
-    return SE3d(Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY())), offset);
+  // The camera at `position` in the sphere, turned by `yaw` about the sphere's y.
+  auto start = [](double yaw, const Eigen::Vector3d& position) {
+    return SE3d(Eigen::Quaterniond(Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY())), position);
   };
   std::vector<double> best_yaw(candidates.size(), 0.0);
   const int headings = std::max(1, o.headings);
@@ -34,7 +34,7 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
     const int tries = yaws.empty() ? headings : static_cast<int>(yaws.size());
     for (int h = 0; h < tries; ++h) {
       const double yaw = yaws.empty() ? 2 * M_PI * h / headings : yaws[h];
-      if (try_start(k, start(yaw, Eigen::Vector3d::Zero()))) best_yaw[k] = yaw;
+      if (try_start(k, start(yaw, candidates[k].position))) best_yaw[k] = yaw;
     }
   }
   // The best candidates again from the offsets, at their best heading.
@@ -46,24 +46,39 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
     std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return out.scores[a] < out.scores[b]; });
     order.resize(std::min<size_t>(order.size(), o.offset_candidates));
     for (size_t k : order) {
-      for (const Eigen::Vector3d& offset : o.offsets) try_start(k, start(best_yaw[k], offset));
+      for (const Eigen::Vector3d& offset : o.offsets) try_start(k, start(best_yaw[k], candidates[k].position + offset));
     }
   }
-  const auto lowest = std::min_element(out.scores.begin(), out.scores.end());
-  if (lowest == out.scores.end() || !std::isfinite(*lowest)) {
+  std::vector<size_t> order;  // registered candidates, best coarse score first
+  for (size_t k = 0; k < candidates.size(); ++k) {
+    if (std::isfinite(out.scores[k])) order.push_back(k);
+  }
+  if (order.empty()) {
     out.registration.message = "no candidate sphere registered at the coarsest level";
     return out;
   }
-  out.best = static_cast<int>(lowest - out.scores.begin());
-  // The best candidate from the 26 neighbours of its coarse position.
-  if (o.local_step > 0) {
-    const SE3d centre = coarse_pose[out.best].inverse();  // T_ref_cur
-    for (int n = 0; n < 27; ++n) {
-      const Eigen::Vector3d step(n / 9 - 1, n / 3 % 3 - 1, n % 3 - 1);  // x slowest, as first measured
-      if (n != 13) try_start(out.best, SE3d(centre.unit_quaternion(), centre.translation() + o.local_step * step));
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return out.scores[a] < out.scores[b]; });
+  out.refined_scores.assign(candidates.size(), std::numeric_limits<double>::infinity());
+  const size_t refine = std::min(order.size(), static_cast<size_t>(std::max(1, o.refine_candidates)));
+  for (size_t i = 0; i < refine; ++i) {
+    const size_t k = order[i];
+    // The candidate from the 26 neighbours of its coarse position.
+    if (o.local_step > 0) {
+      const SE3d centre = coarse_pose[k].inverse();  // T_ref_cur
+      for (int n = 0; n < 27; ++n) {
+        const Eigen::Vector3d step(n / 9 - 1, n / 3 % 3 - 1, n % 3 - 1);  // x slowest, as first measured
+        if (n != 13) try_start(k, SE3d(centre.unit_quaternion(), centre.translation() + o.local_step * step));
+      }
+    }
+    RegistrationResult r = Register(*candidates[k].reference, current, coarse_pose[k], o.fine);
+    const bool better = r.converged() && (out.best < 0 || !out.registration.converged() ||
+                                          r.residual_mad < out.registration.residual_mad);
+    if (r.converged()) out.refined_scores[k] = r.residual_mad;
+    if (out.best < 0 || better) {
+      out.best = static_cast<int>(k);
+      out.registration = std::move(r);
     }
   }
-  out.registration = Register(*candidates[out.best].reference, current, coarse_pose[out.best], o.fine);
   out.T_world_cur = candidates[out.best].T_world_ref * out.registration.T_cur_ref.inverse();
   return out;
 }

@@ -802,6 +802,9 @@ TEST_F(MapServerTest, RelocaliseRanksPlacesOnceTheMapIsTrainedAndRejectsBadReque
   EXPECT_EQ(by_sig[0].sphere, 10);
   EXPECT_TRUE(by_sig[0].by_signature);
   EXPECT_NEAR(by_sig[0].score, 1.0, 1e-2);
+  // The sphere's own view matches best from its centre: viewpoint zero (sent as a field).
+  EXPECT_LT(by_sig[0].viewpoint.norm(), 1e-6);
+  for (const auto& cand : by_sig) EXPECT_TRUE(cand.viewpoint.allFinite());
   EXPECT_FALSE(cands[0].by_signature);
   const CameraModel other = CameraModel::Pinhole(640, 480, 500, 500, 320, 240);
   EXPECT_THAT(c->Relocalise(bytes, 5, nullptr, 0, &other).status(), StatusIs(StatusCode::kInvalidArgument, "image's size"));

@@ -457,6 +457,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Relocalise(grpc::CallbackServerContext
       out->set_yaw(c.yaw);
       out->set_by_signature(c.by_signature);
       proto::ToProto(c.position.cast<double>(), out->mutable_position());
+      proto::ToProto(c.viewpoint.cast<double>(), out->mutable_viewpoint());
       out->set_group(c.group);
     }
     return absl::OkStatus();

@@ -98,6 +98,7 @@ class MapClient {
     float yaw = 0;  // radians, as localizer::places::PlaceCandidate::yaw
     bool by_signature = false;
     Eigen::Vector3d position = Eigen::Vector3d::Zero();
+    Eigen::Vector3d viewpoint = Eigen::Vector3d::Zero();  // as localizer::places::PlaceCandidate::viewpoint
     std::string group;
   };
   // `camera`: the image's pinhole camera, optional (with it the server can rank by appearance

@@ -18,6 +18,9 @@ struct RelocaliseCandidate {
   // Yaws to start from (R_ref_cur = rotation by yaw about the reference's y axis, as
   // places::ViewRotation), e.g. from place recognition; empty: the `headings` sweep.
   std::vector<double> yaws;
+  // Where the camera starts in the reference frame (metres), e.g. the place recognition's
+  // viewpoint (another lane, a lower camera than the sphere's); the `offsets` are about it.
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();
 };
 
 struct RelocaliseOptions {
@@ -43,7 +46,8 @@ struct RelocaliseOptions {
   int headings = 8;
   // A candidate whose coarse registration kept fewer points than this is not scored. Default 100.
   size_t min_points = 100;
-  // Camera positions in the reference frame (metres) tried, at the best heading, for the
+  // Camera positions about each candidate's start position (reference frame, metres) tried, at
+  // the best heading, for the
   // `offset_candidates` best-scoring candidates after the headings: dense registration started at
   // a sphere's centre does not reach a camera a metre or more away (another lane, a lower camera).
   // Default none.
@@ -54,6 +58,11 @@ struct RelocaliseOptions {
   // a metre wide, and the refinement from a position next to it can end in another one. Default 0
   // (off); the map relocaliser uses 0.3 m (24% -> 41% of the queries relocalised).
   double local_step = 0;
+  // How many of the best-scoring candidates (coarse residual MAD) are refined (each with the
+  // local step); the best is the converged refinement of lowest residual MAD, or the coarse best
+  // when none converged. The coarse level's score alone picks a wrong place in a repetitive street
+  // (another block's facades register about as well at 1/8 resolution). Default 1.
+  int refine_candidates = 1;
 };
 
 struct RelocaliseResult {
@@ -61,6 +70,9 @@ struct RelocaliseResult {
   RegistrationResult registration;  // the full-resolution registration of the best candidate
   SE3d T_world_cur;
   std::vector<double> scores;      // per candidate: best coarse residual MAD (infinity: failed)
+  // Per candidate: the residual MAD of its converged refinement (infinity: not refined, or it did
+  // not converge).
+  std::vector<double> refined_scores;
   bool ok() const { return best >= 0 && registration.converged(); }
 };
 

@@ -93,7 +93,7 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
   SM_ASSIGN_OR_RETURN(CurrentFrame frame, CurrentFrame::Build(grey, camera, levels));
   std::vector<RelocaliseCandidate> candidates;
   for (size_t k = 0; k < refs.size(); ++k) {
-    RelocaliseCandidate rc{&refs[k]->reference, refs[k]->T_world_sphere, {}};
+    RelocaliseCandidate rc{&refs[k]->reference, refs[k]->T_world_sphere, {}, out->candidates[k].viewpoint.cast<double>()};
     for (double d : o.yaw_offsets) rc.yaws.push_back(out->candidates[k].yaw + d);
     candidates.push_back(std::move(rc));
   }
@@ -101,9 +101,12 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
   ro.offsets = o.search_offsets;
   ro.offset_candidates = o.search_candidates;
   ro.local_step = o.local_step_m;
+  ro.refine_candidates = o.refine_candidates;
   const RelocaliseResult r = localizer::Relocalise(candidates, frame, ro);
   out->verify_ms = MsSince(t0);
   out->registration = r.registration;
+  out->coarse_mad = r.scores;
+  out->refined_mad = r.refined_scores;
   if (r.best < 0) {
     out->message = r.registration.message.empty() ? "no candidate registered" : r.registration.message;
     return absl::OkStatus();
@@ -111,18 +114,25 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
   out->best = r.best;
   out->sphere = out->candidates[r.best].sphere;
   out->T_world_camera = r.T_world_cur;
+  // The best against the best other place: refined registrations when several were refined,
+  // else the coarse scores.
+  const std::vector<double>& scores = ro.refine_candidates > 1 ? r.refined_scores : r.scores;
   double other = std::numeric_limits<double>::infinity();
   for (size_t k = 0; k < out->candidates.size(); ++k) {
     if ((out->candidates[k].position - out->candidates[r.best].position).norm() > o.other_place_m) {
-      other = std::min(other, r.scores[k]);
+      other = std::min(other, scores[k]);
     }
   }
-  out->ambiguity = std::isfinite(other) && other > 0 ? r.scores[r.best] / other : 0;
-  // How far the pose is from the mapped places verified: the nearest candidate sphere (a pose
-  // that refined onto a neighbour of its sphere is still among what place recognition proposed).
+  out->ambiguity = std::isfinite(other) && other > 0 && std::isfinite(scores[r.best]) ? scores[r.best] / other : 0;
+  // How far the pose is from the mapped places verified: the nearest candidate sphere or
+  // viewpoint (a pose that refined onto a neighbour of its sphere is still among what place
+  // recognition proposed).
   double slide = std::numeric_limits<double>::infinity();
-  for (const Cached* c : refs) {
-    slide = std::min(slide, (out->T_world_camera.translation() - c->T_world_sphere.translation()).norm());
+  for (size_t k = 0; k < refs.size(); ++k) {
+    const SE3d& T = refs[k]->T_world_sphere;
+    for (const Eigen::Vector3d& p : {T.translation(), T * out->candidates[k].viewpoint.cast<double>()}) {
+      slide = std::min(slide, (out->T_world_camera.translation() - p).norm());
+    }
   }
   // How far the registered heading turned from the candidate's (its sphere's frame).
   const PlaceCandidate& chosen = out->candidates[r.best];

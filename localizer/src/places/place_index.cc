@@ -10,8 +10,9 @@ namespace spheremap::localizer::places {
 namespace {
 
 constexpr char kMagic[4] = {'S', 'M', 'P', 'I'};
-// 1: embeddings only; 2: appearance signatures after the tiles.
-constexpr uint32_t kVersion = 2;
+// 1: embeddings only; 2: appearance signatures after the tiles; 3: then where the viewpoints of
+// both were synthesised.
+constexpr uint32_t kVersion = 3;
 
 class Writer {
  public:
@@ -128,6 +129,12 @@ std::string SerializeIndex(const PlaceIndex& x) {
     w.PutArray(x.signatures.data(), x.signatures.size());
     w.PutArray(x.signature_scales.data(), x.signature_scales.size());
   }
+  auto put_offsets = [&w](const std::vector<Eigen::Vector3f>& offsets) {
+    w.Put<uint32_t>(static_cast<uint32_t>(offsets.size()));
+    for (const auto& p : offsets) w.PutArray(p.data(), 3);
+  };
+  put_offsets(x.viewpoint_offsets);
+  put_offsets(x.has_signatures() ? x.signature_offsets : std::vector<Eigen::Vector3f>{});
   return std::move(w.out);
 }
 
@@ -137,7 +144,7 @@ Result<PlaceIndex> DeserializeIndex(std::string_view bytes) {
   if (!r.GetArray(magic, 4) || std::memcmp(magic, kMagic, 4) != 0) return absl::DataLossError("not a place index");
   uint32_t version = 0;
   if (!r.Get(&version)) return absl::DataLossError("place index truncated");
-  if (version != 1 && version != kVersion) return absl::UnimplementedError("place index format " + std::to_string(version));
+  if (version < 1 || version > kVersion) return absl::UnimplementedError("place index format " + std::to_string(version));
   PlaceIndex x;
   uint32_t dim = 0, ny = 0, nf = 0, ns = 0, nt = 0;
   auto bad = [] { return absl::DataLossError("place index truncated or damaged"); };
@@ -187,6 +194,22 @@ Result<PlaceIndex> DeserializeIndex(std::string_view bytes) {
       for (float v : x.signature_scales) {
         if (!std::isfinite(v) || v < 0) return absl::DataLossError("place index holds a damaged signature scale");
       }
+    }
+  }
+  if (version >= 3) {
+    // Either all of a set's offsets (viewpoints - 1) or none; finite, within 100 m.
+    auto get_offsets = [&r](size_t viewpoints, std::vector<Eigen::Vector3f>* offsets) {
+      uint32_t n = 0;
+      if (!r.Get(&n) || (n != 0 && n + 1 != viewpoints)) return false;
+      offsets->resize(n);
+      for (auto& p : *offsets) {
+        if (!r.GetArray(p.data(), 3) || !p.allFinite() || p.norm() > 100) return false;
+      }
+      return true;
+    };
+    if (!get_offsets(x.viewpoints, &x.viewpoint_offsets) ||
+        !get_offsets(x.signature_viewpoints, &x.signature_offsets)) {
+      return bad();
     }
   }
   if (r.remaining() != 0) return bad();

@@ -24,10 +24,11 @@ bool GroupNearPrior(const PlaceIndex& idx, const PlaceQueryOptions& o) {
 
 using RowMatrix = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
-// The candidate of sphere `s` from its best score per yaw (yaws evenly spaced from `yaw0`): the
-// best, its yaw refined by a parabola through its neighbours' scores.
-PlaceCandidate CandidateOfYaws(const PlaceIndex& x, size_t s, const std::vector<float>& by_yaw, float yaw0,
-                               const std::string& group) {
+// The candidate of sphere `s` from its best score per yaw (yaws evenly spaced from `yaw0`) and
+// the viewpoint that gave it: the best, its yaw refined by a parabola through its neighbours'
+// scores.
+PlaceCandidate CandidateOfYaws(const PlaceIndex& x, size_t s, const std::vector<float>& by_yaw,
+                               const std::vector<Eigen::Vector3f>& viewpoint_of_yaw, float yaw0, const std::string& group) {
   const size_t ny = by_yaw.size();
   const size_t best = std::max_element(by_yaw.begin(), by_yaw.end()) - by_yaw.begin();
   float yaw = yaw0 + static_cast<float>(2 * M_PI * best / ny);
@@ -40,24 +41,33 @@ PlaceCandidate CandidateOfYaws(const PlaceIndex& x, size_t s, const std::vector<
   pc.sphere = x.spheres[s];
   pc.score = by_yaw[best];
   pc.yaw = static_cast<float>(std::remainder(yaw, 2 * M_PI));
+  pc.viewpoint = viewpoint_of_yaw[best];
   pc.position = x.positions[s];
   pc.group = group;
   return pc;
 }
 
 // A candidate per sphere near the prior: score(sphere, viewpoint, yaw) maximised over the
-// viewpoints per yaw, then CandidateOfYaws.
-template <typename Score>
+// viewpoints per yaw, then CandidateOfYaws; `offset(v)` is where viewpoint v is.
+template <typename Score, typename Offset>
 void RankByYaw(const PlaceIndex& x, const PlaceQueryOptions& o, size_t viewpoints, size_t yaws, float yaw0,
-               const std::string& group, bool by_signature, std::vector<PlaceCandidate>* out, const Score& score) {
+               const std::string& group, bool by_signature, std::vector<PlaceCandidate>* out, const Score& score,
+               const Offset& offset) {
   std::vector<float> by_yaw(yaws);
+  std::vector<Eigen::Vector3f> viewpoint_of_yaw(yaws);
   for (size_t s = 0; s < x.spheres.size(); ++s) {
     if (!NearPrior(x.positions[s], o)) continue;
     std::fill(by_yaw.begin(), by_yaw.end(), -2.0f);
     for (size_t v = 0; v < viewpoints; ++v) {
-      for (size_t y = 0; y < yaws; ++y) by_yaw[y] = std::max(by_yaw[y], score(s, v, y));
+      for (size_t y = 0; y < yaws; ++y) {
+        const float sc = score(s, v, y);
+        if (sc > by_yaw[y]) {
+          by_yaw[y] = sc;
+          viewpoint_of_yaw[y] = offset(v);
+        }
+      }
     }
-    out->push_back(CandidateOfYaws(x, s, by_yaw, yaw0, group));
+    out->push_back(CandidateOfYaws(x, s, by_yaw, viewpoint_of_yaw, yaw0, group));
     out->back().by_signature = by_signature;
   }
 }
@@ -129,7 +139,7 @@ void PlaceRecognizer::Rank(const Group& g, const float* q, const PlaceQueryOptio
     float best = -2.0f;
     for (size_t f = 0; f < nf; ++f) best = std::max(best, sims[s * per + (v * ny + y) * nf + f]);
     return best;
-  });
+  }, [&x](size_t v) { return x.ViewpointOffset(v); });
 }
 
 void PlaceRecognizer::RankSignatures(const Group& g, const int8_t* q, float q_scale, const PlaceQueryOptions& o,
@@ -139,7 +149,7 @@ void PlaceRecognizer::RankSignatures(const Group& g, const int8_t* q, float q_sc
   RankByYaw(x, o, x.signature_viewpoints, ny, 0.0f, g.name, true, out, [&](size_t s, size_t v, size_t y) {
     const size_t i = s * per + v * ny + y;
     return SignatureDot(&x.signatures[i * kSignatureSize], x.signature_scales[i], q, q_scale);
-  });
+  }, [&x](size_t v) { return x.SignatureOffset(v); });
 }
 
 Result<std::vector<PlaceCandidate>> PlaceRecognizer::Query(const ImageU8& image, const PlaceQueryOptions& o) const {

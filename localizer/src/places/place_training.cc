@@ -336,11 +336,17 @@ Result<TrainPlacesReport> TrainPlaces(mapstore::MapStore& store, const TrainPlac
     // Viewpoints described: the centre, and the offsets when every sphere has them.
     const auto viewpoints = Viewpoints(sources, offset_sources, o.index_offsets ? o.offsets.size() : 0);
     index.viewpoints = viewpoints.empty() ? 1 : static_cast<int>(viewpoints[0].size());
+    if (index.viewpoints > 1) {
+      for (const Eigen::Vector3d& off : o.offsets) index.viewpoint_offsets.push_back(off.cast<float>());
+    }
     const auto t_describe = std::chrono::steady_clock::now();
     SM_RETURN_IF_ERROR(DescribeSpheres(model, viewpoints, &index, o.train.threads));
     if (signatures) {
       SM_RETURN_IF_ERROR(DescribeSignatures(Viewpoints(sources, signature_sources, o.signature_offsets.size()),
                                             o.signature_yaws, o.signature_fov_deg, &index, o.train.threads));
+      if (index.signature_viewpoints > 1) {
+        for (const Eigen::Vector3d& off : o.signature_offsets) index.signature_offsets.push_back(off.cast<float>());
+      }
     }
     gr.describe_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_describe).count();
     const std::string index_bytes = SerializeIndex(index);

@@ -286,7 +286,7 @@ TEST(ViewSignature, AQueryIsCutToTheIndexFieldOfViewAboutItsPrincipalPoint) {
   EXPECT_THAT(SignatureQueryView(ImageU8(320, 240, 3), wide, 60), StatusIs(absl::StatusCode::kInvalidArgument, "size"));
 }
 
-TEST(PlaceIndex, SignaturesRoundTripAndFormatOneIndicesLoadWithout) {
+TEST(PlaceIndex, SignaturesAndTheirOffsetsRoundTripAndOlderFormatsLoadWithout) {
   PlaceIndex x;
   x.dim = 4;
   x.yaws = {0.f, 1.f};
@@ -301,6 +301,7 @@ TEST(PlaceIndex, SignaturesRoundTripAndFormatOneIndicesLoadWithout) {
   for (size_t i = 0; i < x.signatures.size(); ++i) x.signatures[i] = static_cast<int8_t>(i * 7);
   x.signature_scales.assign(2 * 3 * 2, 0.01f);
   x.signature_scales[5] = 0.02f;
+  x.signature_offsets = {Eigen::Vector3f(-3.0f, 0.7f, 0.0f)};
   const std::string bytes = SerializeIndex(x);
   ASSERT_OK_AND_ASSIGN(PlaceIndex y, DeserializeIndex(bytes));
   EXPECT_TRUE(y.has_signatures());
@@ -309,11 +310,33 @@ TEST(PlaceIndex, SignaturesRoundTripAndFormatOneIndicesLoadWithout) {
   EXPECT_EQ(y.signature_fov_deg, 60.f);
   EXPECT_EQ(y.signatures, x.signatures);
   EXPECT_EQ(y.signature_scales, x.signature_scales);
+  EXPECT_EQ(y.signature_offsets, x.signature_offsets);
+  EXPECT_TRUE(y.viewpoint_offsets.empty());
+  EXPECT_EQ(y.SignatureOffset(0), Eigen::Vector3f::Zero());
+  EXPECT_EQ(y.SignatureOffset(1), Eigen::Vector3f(-3.0f, 0.7f, 0.0f));
+  EXPECT_EQ(y.ViewpointOffset(0), Eigen::Vector3f::Zero());
+  // The offsets section (format 3): two counts, then one offset of the signatures.
+  constexpr size_t kOffsetsBytes = 4 + 4 + 12;
+  // Format 2: no offsets; they are unknown (zero: the sphere's centre).
+  std::string v2 = bytes.substr(0, bytes.size() - kOffsetsBytes);
+  v2[4] = 2;
+  ASSERT_OK_AND_ASSIGN(PlaceIndex w, DeserializeIndex(v2));
+  EXPECT_EQ(w.signatures, x.signatures);
+  EXPECT_TRUE(w.signature_offsets.empty());
+  EXPECT_EQ(w.SignatureOffset(1), Eigen::Vector3f::Zero());
+  // Offsets that do not match the viewpoints, or are not finite, are damage.
+  std::string two = bytes;
+  two[two.size() - 16] = 2;  // the signature offsets' count
+  EXPECT_THAT(DeserializeIndex(two), StatusIs(absl::StatusCode::kDataLoss, ""));
+  std::string nan_offset = bytes;
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  std::memcpy(&nan_offset[nan_offset.size() - 4], &nan, 4);
+  EXPECT_THAT(DeserializeIndex(nan_offset), StatusIs(absl::StatusCode::kDataLoss, ""));
   // Format 1: no signature section.
   PlaceIndex plain = x;
   plain.signature_yaws = 0;
   std::string v1 = SerializeIndex(plain);
-  v1.resize(v1.size() - 12);  // the empty signature header
+  v1.resize(v1.size() - 12 - 8);  // the empty signature header and offsets section
   v1[4] = 1;
   ASSERT_OK_AND_ASSIGN(PlaceIndex z, DeserializeIndex(v1));
   EXPECT_FALSE(z.has_signatures());
@@ -321,8 +344,7 @@ TEST(PlaceIndex, SignaturesRoundTripAndFormatOneIndicesLoadWithout) {
   // Damage: a truncated signature block, a non-finite scale.
   EXPECT_THAT(DeserializeIndex(bytes.substr(0, bytes.size() - 5)), StatusIs(absl::StatusCode::kDataLoss, ""));
   std::string nan_scale = bytes;
-  const float nan = std::numeric_limits<float>::quiet_NaN();
-  std::memcpy(&nan_scale[nan_scale.size() - 4], &nan, 4);
+  std::memcpy(&nan_scale[nan_scale.size() - kOffsetsBytes - 4], &nan, 4);
   EXPECT_THAT(DeserializeIndex(nan_scale), StatusIs(absl::StatusCode::kDataLoss, "signature scale"));
 }
 
@@ -384,6 +406,18 @@ TEST(PlaceRecognition, ATinyModelTrainedOnASmallMapRecognisesViewsOffThePathInOt
   synth::RenderOptions ro;
   ro.lighting = synth::QueryRunOptions().lighting;
   const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  // The index knows where its synthesised viewpoints are.
+  {
+    ASSERT_OK_AND_ASSIGN(std::string bytes, m.store->GetArtifact("places/" + rep.groups[0].name + "/index"));
+    ASSERT_OK_AND_ASSIGN(PlaceIndex x, DeserializeIndex(bytes));
+    const TrainPlacesOptions t = SmallTraining();
+    ASSERT_EQ(x.signature_offsets.size(), t.signature_offsets.size());
+    ASSERT_EQ(x.viewpoint_offsets.size(), t.offsets.size());
+    for (size_t v = 0; v < t.signature_offsets.size(); ++v) {
+      EXPECT_EQ(x.SignatureOffset(v + 1), t.signature_offsets[v].cast<float>());
+    }
+    EXPECT_EQ(x.ViewpointOffset(1), t.offsets[0].cast<float>());
+  }
   int queries = 0, top1 = 0, top3 = 0, yaw_ok = 0, sig_top1 = 0, sig_yaw_ok = 0;
   for (size_t i = 0; i < m.arc.size(); ++i) {
     for (double yaw_deg : {0.0, 90.0, 180.0}) {
@@ -422,6 +456,35 @@ TEST(PlaceRecognition, ATinyModelTrainedOnASmallMapRecognisesViewsOffThePathInOt
     }
   }
   std::printf("places by signature: top-1 %d of %d, yaw within 10 deg %d of them\n", sig_top1, queries, sig_yaw_ok);
+  {
+    // A camera at one of the index's synthesised viewpoints (sphere frame), looking sideways
+    // (where 3 m of parallax shows most), in other light: its candidate says it was seen best
+    // from there, the start of the verifier's registration.
+    int at_viewpoint = 0, right = 0, n = 0;
+    for (size_t i = 0; i < m.arc.size(); ++i) {
+      ASSERT_OK_AND_ASSIGN(SphereHeader h, m.store->GetSphereHeader(static_cast<SphereId>(i + 1)));
+      for (const Eigen::Vector3d& off : SmallTraining().signature_offsets) {
+        const SE3d T_sc(Eigen::Quaterniond(Eigen::AngleAxisd(-M_PI / 2, Eigen::Vector3d::UnitY())), off);
+        const SE3d T_wc = SE3d::FromPose(h.pose) * T_sc;
+        Pose cam;
+        cam.translation = T_wc.translation();
+        cam.rotation = T_wc.unit_quaternion();
+        PlaceQueryOptions qs;
+        qs.k = 1;
+        qs.camera = pin;
+        ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> cs, rec.Query(m.world->Render(cam, pin, ro).rgb, qs));
+        ASSERT_FALSE(cs.empty());
+        ++n;
+        if (cs[0].sphere != h.id) continue;
+        ++right;
+        at_viewpoint += (cs[0].viewpoint.cast<double>() - off).norm() < 1e-4;
+      }
+    }
+    std::printf("cameras at the synthesised viewpoints: %d of %d at the right sphere, %d of them seen best from "
+                "their viewpoint\n", right, n, at_viewpoint);
+    EXPECT_GE(right, n * 3 / 4);
+    EXPECT_GE(at_viewpoint, right * 3 / 4);
+  }
   {
     // A camera that does not see the signature view (too short for it) is ranked by the
     // embedding, not refused.
@@ -596,8 +659,9 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
               accurate, ms / n);
   // Measured (session 5): 12 queries, 3 reported, all 3 within 3-10 cm and 0.2 deg (the others:
   // a wrong place registered, or the fine registration did not converge). A reported pose must be
-  // right.
-  EXPECT_GE(accurate, 2);
+  // right. Session 14 (the candidates' viewpoints, 3 candidates refined): 6 reported, all 6 within
+  // 10 cm and 1 deg.
+  EXPECT_GE(accurate, 4);
   EXPECT_GE(accurate, ok - 1);
   // A cache smaller than the candidates of one query evicts only spheres no longer in use, and
   // gives the same poses.

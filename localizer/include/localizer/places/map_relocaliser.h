@@ -43,7 +43,8 @@ struct MapRelocaliseOptions {
   // from the wrong place: above `max_ambiguity` the pose is not reported. Defaults 0.9, 5 m.
   double max_ambiguity = 0.9;
   double other_place_m = 5.0;
-  // A pose farther than this from every candidate sphere slid away from what was verified.
+  // A pose farther than this from every candidate sphere (and candidate viewpoint) slid away
+  // from what was verified.
   // Default 4 m. (Measured from the best candidate's sphere alone, two right poses of the
   // 1,022-sphere city, 5 mm off with MAD 2, were refused: they had refined onto a neighbour.)
   double max_distance_from_sphere = 4.0;
@@ -68,6 +69,11 @@ struct MapRelocaliseOptions {
   int search_candidates = 10;
   // RelocaliseOptions::local_step. Default 0.3 m.
   double local_step_m = 0.3;
+  // RelocaliseOptions::refine_candidates. With more than one, the ambiguity is measured between
+  // the refined registrations (a place whose refinement did not converge is no rival). Default 3:
+  // on the seed-1 city (queries from another lane, no prior) 65.2% -> 75.5% relocalised, 134 ->
+  // 171 ms (4: 76.1%, 193 ms; docs/PERFORMANCE.md).
+  int refine_candidates = 3;
 };
 
 struct MapRelocaliseResult {
@@ -79,7 +85,12 @@ struct MapRelocaliseResult {
   SE3d T_world_camera;
   double turn_from_candidate = 0;  // radians: the registered heading against the best candidate's yaw
   RegistrationResult registration;
-  double ambiguity = 0;  // see MapRelocaliseOptions::max_ambiguity (0: no other place registered)
+  // Per candidate (RelocaliseResult::scores and refined_scores): its best coarse residual MAD,
+  // and its refined one (infinity: failed, not refined or not converged).
+  std::vector<double> coarse_mad, refined_mad;
+  // See MapRelocaliseOptions::max_ambiguity (0: no other place registered, or with
+  // refine_candidates > 1 none whose refinement converged).
+  double ambiguity = 0;
   double place_ms = 0, load_ms = 0, verify_ms = 0;
 };
 

@@ -10,6 +10,8 @@
 #include <string_view>
 #include <vector>
 
+#include <Eigen/Core>
+
 #include "localizer/places/place_views.h"
 #include "mapstore/status.h"
 #include "mapstore/types.h"
@@ -45,6 +47,9 @@ struct PlaceIndex {
   std::vector<Eigen::Vector3f> positions;  // map frame, per sphere
   // Viewpoints per sphere: its centre (viewpoint 0) and the panoramas synthesised beside it.
   int viewpoints = 1;
+  // Where viewpoints 1.. were synthesised (sphere frame, metres; TrainPlacesOptions::offsets):
+  // viewpoints - 1 of them, or empty when unknown (format 1 and 2 indices).
+  std::vector<Eigen::Vector3f> viewpoint_offsets;
   // spheres x viewpoints x yaws x fovs x dim, sphere-major: embeddings less `mean`, renormalised.
   std::vector<float> descriptors;
   // The mean embedding of the group's index views. Embeddings of one network share a large
@@ -60,13 +65,25 @@ struct PlaceIndex {
   int signature_viewpoints = 0;
   std::vector<int8_t> signatures;
   std::vector<float> signature_scales;
+  // Where signature viewpoints 1.. were synthesised (sphere frame, metres): signature_viewpoints
+  // - 1 of them, or empty when unknown (format 2 indices).
+  std::vector<Eigen::Vector3f> signature_offsets;
   bool has_signatures() const { return signature_yaws > 0 && !signatures.empty(); }
   size_t signatures_per_sphere() const { return size_t(signature_yaws) * signature_viewpoints; }
   // Descriptors per viewpoint and per sphere.
   size_t per_viewpoint() const { return yaws.size() * fovs_deg.size(); }
   size_t per_sphere() const { return viewpoints * per_viewpoint(); }
+  // The position of embedding (or signature) viewpoint v in its sphere's frame: zero for the
+  // centre, and for an offset the index does not know.
+  Eigen::Vector3f ViewpointOffset(size_t v) const { return OffsetOf(viewpoint_offsets, v); }
+  Eigen::Vector3f SignatureOffset(size_t v) const { return OffsetOf(signature_offsets, v); }
   const float* descriptor(size_t sphere, size_t yaw, size_t fov, size_t viewpoint = 0) const {
     return descriptors.data() + (((sphere * viewpoints + viewpoint) * yaws.size() + yaw) * fovs_deg.size() + fov) * dim;
+  }
+
+ private:
+  static Eigen::Vector3f OffsetOf(const std::vector<Eigen::Vector3f>& offsets, size_t v) {
+    return v >= 1 && v <= offsets.size() ? offsets[v - 1] : Eigen::Vector3f::Zero();
   }
 };
 

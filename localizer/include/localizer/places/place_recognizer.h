@@ -29,6 +29,10 @@ struct PlaceCandidate {
   // R_sphere_camera of the query is ViewRotation({yaw}) (pinhole queries), or the query panorama's
   // frame is the sphere's turned by `yaw` about y (panorama queries).
   float yaw = 0;
+  // Where in the sphere's frame (metres) the view that looked most like the query was seen
+  // from: zero for the sphere's centre, else one of the index's synthesised viewpoints (another
+  // lane, a lower camera). The verifier's registration starts there.
+  Eigen::Vector3f viewpoint = Eigen::Vector3f::Zero();
   Eigen::Vector3f position = Eigen::Vector3f::Zero();  // the sphere's, map frame
   std::string group;
 };

@@ -1,0 +1,47 @@
+#pragma once
+// Place recognition over a short run of frames: SeqSLAM's idea (a place is a stretch of views,
+// not one) with the client's own motion between the frames (visual odometry). A single view of a
+// repetitive street looks like several places; the places the frames before it looked like must
+// lie where the motion puts them. Each candidate of the latest frame is a hypothesis of where its
+// camera is (its sphere's pose, the candidate's yaw and viewpoint); an earlier frame supports it
+// with its best candidate whose camera lies within `radius_m` of where the hypothesis and the
+// motion put that frame. Candidates are ranked by their mean support over the frames.
+// Thread-safety: a free function of its inputs.
+
+#include <functional>
+#include <vector>
+
+#include "localizer/places/place_recognizer.h"
+#include "localizer/se3.h"
+
+namespace spheremap::localizer::places {
+
+struct SequenceFrame {
+  std::vector<PlaceCandidate> candidates;  // PlaceRecognizer::Query's, best first
+  SE3d T_latest_frame;                     // this frame's camera in the latest frame's camera frame
+};
+
+struct SequenceVoteOptions {
+  // An earlier frame's candidate supports a hypothesis when the camera it implies lies within this
+  // horizontal distance (metres) of where the hypothesis and the motion put the frame. Default 6
+  // (a place of the index is 5 m; the yaw of a signature candidate is good to a few degrees,
+  // which over 20 m of motion is 1-2 m).
+  double radius_m = 6.0;
+  int k = 10;  // candidates returned
+};
+
+// The camera pose a candidate implies: its sphere's pose, turned by its yaw about the sphere's
+// y and moved to its viewpoint.
+SE3d CandidateCameraPose(const PlaceCandidate& candidate, const SE3d& T_world_sphere);
+
+// `frames`: oldest first, the latest last (its T_latest_frame the identity). `sphere_pose` gives
+// a candidate sphere's T_world_sphere (the map's headers). The latest frame's candidates, ranked
+// by the sequence, each with its score replaced by the sequence score (the mean over the frames
+// of the supporting candidate's score, the frame's own included; a frame without support adds its
+// lowest candidate's score). InvalidArgument when there is no frame; errors of `sphere_pose` are
+// returned as they are.
+Result<std::vector<PlaceCandidate>> VoteSequence(const std::vector<SequenceFrame>& frames,
+                                                 const std::function<Result<SE3d>(SphereId)>& sphere_pose,
+                                                 const SequenceVoteOptions& options = {});
+
+}  // namespace spheremap::localizer::places

@@ -1,0 +1,83 @@
+#include "localizer/places/place_sequence.h"
+
+#include <map>
+
+#include "matchers.h"
+
+namespace spheremap::localizer::places {
+namespace {
+
+using ::spheremap::testing::StatusIs;
+
+// Spheres along the world's x axis, looking along it (sphere z forward -> world +x, x right ->
+// world -y, y down -> world -z), at x = `x0` + 10 m * i.
+std::map<SphereId, SE3d> Street(SphereId first, double x0, int n) {
+  Eigen::Matrix3d R;
+  R.col(0) = Eigen::Vector3d(0, -1, 0);
+  R.col(1) = Eigen::Vector3d(0, 0, -1);
+  R.col(2) = Eigen::Vector3d(1, 0, 0);
+  std::map<SphereId, SE3d> out;
+  for (int i = 0; i < n; ++i) out[first + i] = SE3d(Eigen::Quaterniond(R), Eigen::Vector3d(x0 + 10.0 * i, 0, 2));
+  return out;
+}
+
+PlaceCandidate Candidate(SphereId id, float score, float yaw = 0) {
+  PlaceCandidate c;
+  c.sphere = id;
+  c.score = score;
+  c.yaw = yaw;
+  return c;
+}
+
+TEST(PlaceSequence, TheCameraACandidateImpliesIsItsSphereTurnedByItsYawAtItsViewpoint) {
+  const auto street = Street(1, 0, 1);
+  PlaceCandidate c = Candidate(1, 1, static_cast<float>(M_PI / 2));  // looking to the sphere's right
+  c.viewpoint = Eigen::Vector3f(-3, 0.7f, 0);                        // 3 m to its left, 0.7 m lower
+  const SE3d T = CandidateCameraPose(c, street.at(1));
+  EXPECT_NEAR((T.translation() - Eigen::Vector3d(0, 3, 1.3)).norm(), 0, 1e-6);
+  // The camera's optical axis: the sphere's right, world -y.
+  EXPECT_NEAR((T.rotationMatrix().col(2) - Eigen::Vector3d(0, -1, 0)).norm(), 0, 1e-6);
+}
+
+TEST(PlaceSequence, EarlierFramesWhereTheMotionPutsThemOutvoteARepeatedPlace) {
+  // The right street (spheres 1-5 at x = 0..40) and a repeat of its last block far away (spheres
+  // 11-15 at x = 1000..1040). The latest frame, at sphere 5, looks more like sphere 15; the two
+  // frames before it, 10 and 20 m back, looked like spheres 4 and 3 and like nothing near 1030 or
+  // 1020.
+  auto poses = Street(1, 0, 5);
+  for (const auto& [id, T] : Street(11, 1000, 5)) poses[id] = T;
+  auto pose_of = [&](SphereId id) -> Result<SE3d> {
+    auto it = poses.find(id);
+    if (it == poses.end()) return absl::NotFoundError("no sphere " + std::to_string(id));
+    return it->second;
+  };
+  std::vector<SequenceFrame> frames(3);
+  frames[0].candidates = {Candidate(3, 0.6f), Candidate(12, 0.3f)};  // 20 m back: x = 20; 1010 is not 1020
+  frames[0].T_latest_frame = SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, -20));
+  frames[1].candidates = {Candidate(4, 0.7f), Candidate(2, 0.2f)};  // 10 m back: x = 30
+  frames[1].T_latest_frame = SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, -10));
+  frames[2].candidates = {Candidate(15, 0.8f), Candidate(5, 0.7f), Candidate(14, 0.5f)};
+  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> alone, VoteSequence({frames[2]}, pose_of));
+  EXPECT_EQ(alone[0].sphere, 15);  // one frame: its own ranking
+  EXPECT_FLOAT_EQ(alone[0].score, 0.8f);
+  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> seq, VoteSequence(frames, pose_of));
+  ASSERT_EQ(seq.size(), 3u);
+  EXPECT_EQ(seq[0].sphere, 5);
+  EXPECT_NEAR(seq[0].score, (0.7f + 0.7f + 0.6f) / 3, 1e-6);
+  // Sphere 15 is supported by nothing: each earlier frame adds its lowest score.
+  const auto s15 = std::find_if(seq.begin(), seq.end(), [](const PlaceCandidate& c) { return c.sphere == 15; });
+  ASSERT_NE(s15, seq.end());
+  EXPECT_NEAR(s15->score, (0.8f + 0.2f + 0.3f) / 3, 1e-6);
+  // A motion wrong by 15 m finds no support for the right place either.
+  frames[1].T_latest_frame = SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, -25));
+  frames[0].T_latest_frame = SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, -35));
+  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> off, VoteSequence(frames, pose_of));
+  EXPECT_EQ(off[0].sphere, 15);
+  // Bad input: no frame; an unknown sphere.
+  EXPECT_THAT(VoteSequence({}, pose_of), StatusIs(absl::StatusCode::kInvalidArgument, "no frame"));
+  frames[0].candidates.push_back(Candidate(99, 0.1f));
+  EXPECT_THAT(VoteSequence(frames, pose_of), StatusIs(absl::StatusCode::kNotFound, "no sphere 99"));
+}
+
+}  // namespace
+}  // namespace spheremap::localizer::places
