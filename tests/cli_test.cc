@@ -242,6 +242,34 @@ TEST_F(CliTest, RegisterFramesAndMapSpheres) {
   EXPECT_EQ(r.exit_code, 2);
 }
 
+TEST_F(CliTest, BenchPlacesRanksOverASequenceWithTheStereoOdometry) {
+  const fs::path map = dir_->path() / "places.db";
+  auto r = RunCli("build-gt --input " + (dir_->path() / "world").string() + " --out " + map.string() +
+                   " --salient-points 2000 -q",
+               dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = RunCli("train-places " + map.string() + " --epochs 1 --views 8 --channels 4 -q", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string query = (dir_->path() / "world" / "query0").string();
+  r = RunCli("bench-places --map " + map.string() + " --queries " + query +
+                 " --every 20 --no-reloc --sequence 3 --sequence-step 5 --json",
+             dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  EXPECT_EQ(j["sequence_frames"].get<int>(), 3);
+  EXPECT_EQ(j["sequence_step"].get<int>(), 5);
+  EXPECT_GT(j["queries"].get<int>(), 0);
+  EXPECT_GE(j["top1"].get<double>(), 0.0);
+  EXPECT_LE(j["top1"].get<double>(), j["top5"].get<double>());
+  EXPECT_EQ(j["ranked_by_signatures"].get<double>(), 1.0);
+  // A run without right images cannot give the odometry: a clear error, not a guess.
+  r = RunCli("bench-places --map " + map.string() + " --queries " + (dir_->path() / "world" / "mapping").string() +
+                 " --sequence 3",
+             dir_->path());
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_NE(r.err.find("right images"), std::string::npos) << r.err;
+}
+
 TEST_F(CliTest, BadInputGetsClearErrors) {
   auto r = RunCli("inspect " + (dir_->path() / "nope.db").string(), dir_->path());
   EXPECT_EQ(r.exit_code, 1);
