@@ -123,6 +123,8 @@ int RunBenchPlaces(int argc, char** argv) {
     return localizer::SE3d::FromPose(h.pose);
   };
   std::map<size_t, std::vector<localizer::places::PlaceCandidate>> frame_candidates;  // by frame, for --sequence
+  localizer::places::SequenceVoteOptions so;
+  so.k = 50;  // as deep as the recall figures (kRecallRanks)
   localizer::places::MapRelocaliser reloc(**store, *rec);
   localizer::places::CandidateVerifier verifier(localizer::places::StoreLoader(**store));
   localizer::places::CandidateVerifier oracle_verifier(localizer::places::StoreLoader(**store));
@@ -131,6 +133,10 @@ int RunBenchPlaces(int argc, char** argv) {
   localizer::places::MapRelocaliseOptions ro;
   ro.query.k = k;
   ro.query.signatures = !no_signatures;
+  // With a sequence the verified pose is checked against the frames before it (SequenceSupport),
+  // which refuses the wrong pictures the +-30 deg starts of a signature candidate are there to
+  // expose (by turning): its yaw alone (docs/PERFORMANCE.md, session 14).
+  if (sequence > 1) ro.signature_yaw_offsets = {0.0};
   int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0, by_signature = 0;
   std::vector<double> best_err_m, place_ms, reloc_ms, reloc_pos_err, reloc_rot_err;
   const std::vector<int> kRecallRanks = {1, 5, 10, 20, 50};
@@ -167,9 +173,9 @@ int RunBenchPlaces(int argc, char** argv) {
     auto c = rec->Query(*rgb, q);
     // The earlier frames' queries are not timed: a client ranks each frame as it comes.
     double earlier_ms = 0;
+    std::vector<localizer::places::SequenceFrame> frames;  // with --sequence: oldest first, this one last
     if (c.ok() && sequence > 1) {
       // The frames before this one, oldest first, with their motion to it.
-      std::vector<localizer::places::SequenceFrame> frames;
       for (int m = sequence - 1; m >= 1; --m) {
         if (i < size_t(m) * sequence_step) continue;
         const size_t j = i - size_t(m) * sequence_step;
@@ -187,8 +193,6 @@ int RunBenchPlaces(int argc, char** argv) {
       }
       frame_candidates[i] = *c;
       frames.push_back({*c, localizer::SE3d()});
-      localizer::places::SequenceVoteOptions so;
-      so.k = q.k;
       c = localizer::places::VoteSequence(frames, sphere_pose, so);
       // Earlier frames are not needed again once the queries have passed them.
       while (!frame_candidates.empty() && frame_candidates.begin()->first + size_t(sequence) * sequence_step < i) {
@@ -216,12 +220,23 @@ int RunBenchPlaces(int argc, char** argv) {
     first_right_rank.push_back(first >= 0 ? first + 1 : kRecallRanks.back() + 1);
     if (!no_reloc) {
       t0 = std::chrono::steady_clock::now();
-      // With --sequence the sequence's candidates are verified, else the frame's own.
+      // With --sequence the sequence's candidates are verified (and the pose checked against
+      // the frames before it), else the frame's own.
       Result<localizer::places::MapRelocaliseResult> r = localizer::places::MapRelocaliseResult{};
+      double sequence_support = -1;
       if (sequence > 1) {
         r->candidates.assign(c->begin(), c->begin() + std::min<size_t>(c->size(), size_t(k)));
         r->place_ms = place_ms.back();
         if (Status st = verifier.Verify(*rgb, run->intrinsics.camera, ro, &*r); !st.ok()) r = st;
+        if (r.ok() && r->ok) {
+          auto support = localizer::places::SequenceSupport(frames, r->T_world_camera, sphere_pose, so);
+          if (!support.ok()) return Fail(support.status(), "bench-places: sequence support");
+          sequence_support = *support;
+          if (*support < so.min_support) {
+            r->ok = false;
+            r->message = "the frames before it do not support the pose";
+          }
+        }
       } else {
         r = reloc.Relocalise(*rgb, run->intrinsics.camera, ro);
       }
@@ -241,12 +256,13 @@ int RunBenchPlaces(int argc, char** argv) {
       if (verbose) {
         const double turned_deg = r->turn_from_candidate * 180 / M_PI;
         spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}, "
-                      "candidate rank {} (viewpoint {:.1f} {:.1f} {:.1f}), turned {:.1f} deg from its yaw, first right rank {}",
+                      "candidate rank {} (viewpoint {:.1f} {:.1f} {:.1f}), turned {:.1f} deg from its yaw, first right rank {}, "
+                      "sequence support {:.2f}",
                       i, r->ok ? "ok" : "not ok", r->message, em, ed, r->registration.residual_mad,
                       r->registration.inlier_ratio, r->registration.num_valid, r->ambiguity, r->best,
                       r->best >= 0 ? r->candidates[r->best].viewpoint.x() : 0.f,
                       r->best >= 0 ? r->candidates[r->best].viewpoint.y() : 0.f,
-                      r->best >= 0 ? r->candidates[r->best].viewpoint.z() : 0.f, turned_deg, first);
+                      r->best >= 0 ? r->candidates[r->best].viewpoint.z() : 0.f, turned_deg, first, sequence_support);
         std::string per;
         for (size_t k = 0; k < r->candidates.size() && k < r->coarse_mad.size(); ++k) {
           per += fmt::format(" [{} {:.0f}m c{:.2f} f{:.2f}]", k, dist(r->candidates[k]), r->coarse_mad[k],

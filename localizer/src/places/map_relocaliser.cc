@@ -94,7 +94,9 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
   std::vector<RelocaliseCandidate> candidates;
   for (size_t k = 0; k < refs.size(); ++k) {
     RelocaliseCandidate rc{&refs[k]->reference, refs[k]->T_world_sphere, {}, out->candidates[k].viewpoint.cast<double>()};
-    for (double d : o.yaw_offsets) rc.yaws.push_back(out->candidates[k].yaw + d);
+    for (double d : out->candidates[k].by_signature ? o.signature_yaw_offsets : o.yaw_offsets) {
+      rc.yaws.push_back(out->candidates[k].yaw + d);
+    }
     candidates.push_back(std::move(rc));
   }
   RelocaliseOptions ro = RelocaliseOptionsForLevels(levels);

@@ -79,5 +79,41 @@ TEST(PlaceSequence, EarlierFramesWhereTheMotionPutsThemOutvoteARepeatedPlace) {
   EXPECT_THAT(VoteSequence(frames, pose_of), StatusIs(absl::StatusCode::kNotFound, "no sphere 99"));
 }
 
+TEST(PlaceSequence, AVerifiedPoseIsSupportedWhenTheFramesBeforeItLieWhereTheirCandidatesAre) {
+  const auto poses = Street(1, 0, 5);  // x = 0..40, looking along +x
+  auto pose_of = [&](SphereId id) -> Result<SE3d> {
+    auto it = poses.find(id);
+    if (it == poses.end()) return absl::NotFoundError("no sphere " + std::to_string(id));
+    return it->second;
+  };
+  std::vector<SequenceFrame> frames(3);
+  frames[0].candidates = {Candidate(3, 0.6f)};  // x = 20
+  frames[0].T_latest_frame = SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, -20));
+  frames[1].candidates = {Candidate(4, 0.7f)};  // x = 30
+  frames[1].T_latest_frame = SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, -10));
+  frames[2].candidates = {Candidate(5, 0.7f)};
+  const SE3d right = CandidateCameraPose(frames[2].candidates[0], poses.at(5));  // at x = 40, looking along +x
+  ASSERT_OK_AND_ASSIGN(double all, SequenceSupport(frames, right, pose_of));
+  EXPECT_DOUBLE_EQ(all, 1.0);
+  // The same place looking the other way (the street's other direction): the frames before it
+  // would be at x = 50 and 60, where nothing looked like them.
+  const SE3d back = right * SE3d(Eigen::Quaterniond(Eigen::AngleAxisd(M_PI, Eigen::Vector3d::UnitY())), Eigen::Vector3d::Zero());
+  ASSERT_OK_AND_ASSIGN(double none, SequenceSupport(frames, back, pose_of));
+  EXPECT_DOUBLE_EQ(none, 0.0);
+  // 8 m to the side (beyond the 6 m radius): each earlier frame 8 m from its candidate.
+  const SE3d side(right.unit_quaternion(), right.translation() + Eigen::Vector3d(0, 8, 0));
+  ASSERT_OK_AND_ASSIGN(double far, SequenceSupport(frames, side, pose_of));
+  EXPECT_DOUBLE_EQ(far, 0.0);
+  // 4 m to the side is within the 6 m radius for both.
+  const SE3d near(right.unit_quaternion(), right.translation() + Eigen::Vector3d(0, 4, 0));
+  ASSERT_OK_AND_ASSIGN(double close, SequenceSupport(frames, near, pose_of));
+  EXPECT_DOUBLE_EQ(close, 1.0);
+  // One frame alone has nothing to disagree with; an unknown sphere is an error.
+  ASSERT_OK_AND_ASSIGN(double alone, SequenceSupport({frames[2]}, back, pose_of));
+  EXPECT_DOUBLE_EQ(alone, 1.0);
+  frames[1].candidates.push_back(Candidate(99, 0.1f));
+  EXPECT_THAT(SequenceSupport(frames, right, pose_of), StatusIs(absl::StatusCode::kNotFound, "no sphere 99"));
+}
+
 }  // namespace
 }  // namespace spheremap::localizer::places

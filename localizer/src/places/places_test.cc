@@ -595,7 +595,7 @@ TEST(MapRelocaliser, ARegistrationThatTurnsFarFromASignatureCandidatesYawIsRefus
   const SE3d T_sc = SE3d::FromPose(h.pose).inverse() * SE3d::FromPose(cam);
   const Eigen::Vector3d z = T_sc.rotationMatrix().col(2);
   const double truth_yaw = std::atan2(z.x(), z.z());
-  MapRelocaliseOptions o;
+  MapRelocaliseOptions o;  // both kinds of candidate from the same starts (0, +-30 deg)
   for (bool by_signature : {false, true}) {
     MapRelocaliseResult r;
     PlaceCandidate c;

@@ -34,6 +34,13 @@ struct MapRelocaliseOptions {
   }();
   // Yaw offsets (radians) tried around each candidate's yaw. Default: 0, +-30 degrees.
   std::vector<double> yaw_offsets = {0.0, 0.5236, -0.5236};
+  // The same for a candidate ranked by appearance signatures, whose yaw is good to a few degrees
+  // (10 deg steps, refined by a parabola). Default: as yaw_offsets. Its yaw alone relocalises more
+  // (the seed-1 city 75.5% -> 80.6%) but reports more wrong poses (5.8% -> 9%; the 1,022-sphere
+  // city 8% -> 15%): from +-30 deg a wrong picture's registration turns and the turn test below
+  // refuses it. With a sequence's check of the pose (places::SequenceSupport) the yaw alone is
+  // the better choice (bench-places --sequence; docs/PERFORMANCE.md, session 14).
+  std::vector<double> signature_yaw_offsets = {0.0, 0.5236, -0.5236};
   // Accept the best candidate only when its refined registration converged with at least this
   // inlier ratio and this many usable points. Defaults 0.4, 500.
   double min_inlier_ratio = 0.4;

@@ -28,6 +28,12 @@ struct SequenceVoteOptions {
   // which over 20 m of motion is 1-2 m).
   double radius_m = 6.0;
   int k = 10;  // candidates returned
+  // A verified pose whose SequenceSupport is below this is not trusted. Default 0.5.
+  double min_support = 0.5;
+  // SequenceSupport counts only each earlier frame's best this many candidates: deeper lists
+  // cover so much of a map that a wrong pose finds support by chance (with 50 of the seed-1
+  // city's 253 spheres, poses 120-170 m off were supported by 56-100% of the frames). Default 5.
+  int support_candidates = 5;
 };
 
 // The camera pose a candidate implies: its sphere's pose, turned by its yaw about the sphere's
@@ -43,5 +49,16 @@ SE3d CandidateCameraPose(const PlaceCandidate& candidate, const SE3d& T_world_sp
 Result<std::vector<PlaceCandidate>> VoteSequence(const std::vector<SequenceFrame>& frames,
                                                  const std::function<Result<SE3d>(SphereId)>& sphere_pose,
                                                  const SequenceVoteOptions& options = {});
+
+// How well the frames before the latest support a pose of the latest camera (a verified
+// relocalisation): the share of them (0..1) with one of their best `support_candidates`
+// candidates (best first, as Query gives them) whose camera lies within `radius_m`
+// of where `T_world_latest` and the motion put that frame. A pose at the right place has the
+// frames before it where their own candidates are; a wrong one (a junction's cross street, the
+// street's other direction) puts them where nothing looked like them. 1 when there is no earlier
+// frame.
+Result<double> SequenceSupport(const std::vector<SequenceFrame>& frames, const SE3d& T_world_latest,
+                               const std::function<Result<SE3d>(SphereId)>& sphere_pose,
+                               const SequenceVoteOptions& options = {});
 
 }  // namespace spheremap::localizer::places
