@@ -50,36 +50,52 @@ TEST(Relocalise, FindsTheSphereAndThePoseWithoutAPrior) {
   EXPECT_LT(SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI, 0.2);
 }
 
+// A 1024x512 sphere 40 m along the route (3 m across, 2.2 m up) and a 640x480 pinhole camera
+// near it, with the candidate place recognition would give: the sphere at the camera's heading.
+struct NearbyCamera {
+  Pose sphere_pose, cam_pose;
+  RegistrationReference ref;
+  CurrentFrame cur;
+  SE3d T_sphere_cam;
+  RelocaliseCandidate Candidate() const {
+    const Eigen::Vector3d axis = T_sphere_cam.unit_quaternion() * Eigen::Vector3d::UnitZ();
+    return {&ref, SE3d::FromPose(sphere_pose), {std::atan2(axis.x(), axis.z())}};
+  }
+  double ErrorM(const RelocaliseResult& r) const {
+    return (SE3d::FromPose(cam_pose).inverse() * r.T_world_cur).translation().norm();
+  }
+};
+
+NearbyCamera MakeNearbyCamera(const synth::World& world, double along, double across, double height, double yaw) {
+  NearbyCamera n;
+  n.sphere_pose = world.VehiclePose(40, 3, 2.2);
+  n.ref = SphereAt(world, n.sphere_pose, 1024, 3);
+  n.cam_pose = world.VehiclePose(40 + along, across, height, yaw);
+  const CameraModel pin = CameraModel::Pinhole(640, 480, 400, 400, 319.5, 239.5);
+  n.cur = *CurrentFrame::Build(world.Render(n.cam_pose, pin, {}).rgb, pin, 3);
+  n.T_sphere_cam = SE3d::FromPose(n.sphere_pose).inverse() * SE3d::FromPose(n.cam_pose);
+  return n;
+}
+
 TEST(Relocalise, OffsetsReachACameraMetresFromTheSphere) {
   // A camera 1.4 m across, 0.7 m lower and 0.6 m ahead of the sphere (1.7 m away): dense
   // registration started at the sphere's centre does not get there; started from the offsets it does.
   const auto world = synth::World::Generate({});
-  const Pose sphere_pose = world->VehiclePose(40, 3, 2.2);
-  const RegistrationReference ref = SphereAt(*world, sphere_pose, 1024, 3);
-  const Pose cam_pose = world->VehiclePose(40.6, 1.6, 1.5, 10 * M_PI / 180);
-  const CameraModel pin = CameraModel::Pinhole(640, 480, 400, 400, 319.5, 239.5);
-  const CurrentFrame cur = *CurrentFrame::Build(world->Render(cam_pose, pin, {}).rgb, pin, 3);
+  const NearbyCamera n = MakeNearbyCamera(*world, 0.6, 1.6, 1.5, 10 * M_PI / 180);
   RelocaliseOptions o = RelocaliseOptionsForLevels(3);
-  // The heading place recognition would give: the camera's, in the sphere's frame.
-  const SE3d T_sphere_cam = SE3d::FromPose(sphere_pose).inverse() * SE3d::FromPose(cam_pose);
-  const Eigen::Vector3d axis = T_sphere_cam.unit_quaternion() * Eigen::Vector3d::UnitZ();
-  const RelocaliseCandidate c{&ref, SE3d::FromPose(sphere_pose), {std::atan2(axis.x(), axis.z())}};
-  auto error_m = [&](const RelocaliseResult& r) {
-    return (SE3d::FromPose(cam_pose).inverse() * r.T_world_cur).translation().norm();
-  };
-  const RelocaliseResult centre = Relocalise({c}, cur, o);
+  const RelocaliseResult centre = Relocalise({n.Candidate()}, n.cur, o);
   for (double x : {-1.0, 0.0, 1.0}) {
     for (double y : {0.0, 0.7}) {
       for (double z : {-1.0, 0.0, 1.0}) o.offsets.emplace_back(x, y, z);
     }
   }
-  const RelocaliseResult offsets = Relocalise({c}, cur, o);
+  const RelocaliseResult offsets = Relocalise({n.Candidate()}, n.cur, o);
+  const Eigen::Vector3d t = n.T_sphere_cam.translation();
   std::printf("camera at (%.2f %.2f %.2f) in the sphere's frame: %.3f m off from its centre, %.3f m from the offsets\n",
-              T_sphere_cam.translation().x(), T_sphere_cam.translation().y(), T_sphere_cam.translation().z(),
-              error_m(centre), error_m(offsets));
-  EXPECT_GT(error_m(centre), 0.3);
+              t.x(), t.y(), t.z(), n.ErrorM(centre), n.ErrorM(offsets));
+  EXPECT_GT(n.ErrorM(centre), 0.3);
   ASSERT_TRUE(offsets.ok()) << offsets.registration.message;
-  EXPECT_LT(error_m(offsets), 0.1);
+  EXPECT_LT(n.ErrorM(offsets), 0.1);
   EXPECT_LT(offsets.scores[0], centre.scores[0]);
 }
 
@@ -88,33 +104,24 @@ TEST(Relocalise, ACandidateStartsAtItsPositionAndTheOffsetsAreAboutIt) {
   // recognition's viewpoint gives where): out of reach from the centre and its 1 m grid, reached
   // from the candidate's position.
   const auto world = synth::World::Generate({});
-  const Pose sphere_pose = world->VehiclePose(40, 3, 2.2);
-  const RegistrationReference ref = SphereAt(*world, sphere_pose, 1024, 3);
-  const Pose cam_pose = world->VehiclePose(40.4, 0.0, 1.5, 5 * M_PI / 180);
-  const CameraModel pin = CameraModel::Pinhole(640, 480, 400, 400, 319.5, 239.5);
-  const CurrentFrame cur = *CurrentFrame::Build(world->Render(cam_pose, pin, {}).rgb, pin, 3);
-  const SE3d T_sphere_cam = SE3d::FromPose(sphere_pose).inverse() * SE3d::FromPose(cam_pose);
-  const Eigen::Vector3d axis = T_sphere_cam.unit_quaternion() * Eigen::Vector3d::UnitZ();
-  RelocaliseCandidate c{&ref, SE3d::FromPose(sphere_pose), {std::atan2(axis.x(), axis.z())}};
-  auto error_m = [&](const RelocaliseResult& r) {
-    return (SE3d::FromPose(cam_pose).inverse() * r.T_world_cur).translation().norm();
-  };
+  const NearbyCamera n = MakeNearbyCamera(*world, 0.4, 0.0, 1.5, 5 * M_PI / 180);
   RelocaliseOptions o = RelocaliseOptionsForLevels(3);
   for (double x : {-1.0, 0.0, 1.0}) {
     for (double z : {-1.0, 0.0, 1.0}) o.offsets.emplace_back(x, 0.0, z);
   }
-  const RelocaliseResult centre = Relocalise({c}, cur, o);
+  RelocaliseCandidate c = n.Candidate();
+  const RelocaliseResult centre = Relocalise({c}, n.cur, o);
   // The viewpoint place recognition would report (its -3 m / 0.7 m synthesised panorama).
-  c.position = Eigen::Vector3d(T_sphere_cam.translation().x() > 0 ? 3.0 : -3.0, 0.7, 0.0);
-  const RelocaliseResult viewpoint = Relocalise({c}, cur, o);
+  const Eigen::Vector3d t = n.T_sphere_cam.translation();
+  c.position = Eigen::Vector3d(t.x() > 0 ? 3.0 : -3.0, 0.7, 0.0);
+  const RelocaliseResult viewpoint = Relocalise({c}, n.cur, o);
   std::printf("camera at (%.2f %.2f %.2f) in the sphere's frame: %.3f m off from the centre's grid, %.3f m from the "
               "viewpoint's\n",
-              T_sphere_cam.translation().x(), T_sphere_cam.translation().y(), T_sphere_cam.translation().z(),
-              error_m(centre), error_m(viewpoint));
-  EXPECT_NEAR(std::abs(T_sphere_cam.translation().x()), 3.0, 0.01);
-  EXPECT_GT(error_m(centre), 0.3);
+              t.x(), t.y(), t.z(), n.ErrorM(centre), n.ErrorM(viewpoint));
+  EXPECT_NEAR(std::abs(t.x()), 3.0, 0.01);
+  EXPECT_GT(n.ErrorM(centre), 0.3);
   ASSERT_TRUE(viewpoint.ok()) << viewpoint.registration.message;
-  EXPECT_LT(error_m(viewpoint), 0.1);
+  EXPECT_LT(n.ErrorM(viewpoint), 0.1);
 }
 
 TEST(Relocalise, SeveralCandidatesAreRefinedAndTheConvergedOneOfLowestResidualWins) {
