@@ -8,7 +8,7 @@ spheremap_add_library(NAME localizer
 spheremap_add_library(NAME places
   SRCS src/places/place_views.cc src/places/place_model.cc src/places/place_index.cc src/places/place_training.cc
        src/places/place_recognizer.cc src/places/map_relocaliser.cc src/places/view_signature.cc
-       src/places/place_sequence.cc
+       src/places/place_sequence.cc src/places/sequence_relocaliser.cc
   PUBLIC_LINK spheremap::localizer spheremap::mapstore Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv spheremap::torch OpenMP::OpenMP_CXX)
 

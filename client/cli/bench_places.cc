@@ -21,7 +21,7 @@
 #include "commands.h"
 #include "localizer/places/map_relocaliser.h"
 #include "localizer/places/place_recognizer.h"
-#include "localizer/places/place_sequence.h"
+#include "localizer/places/sequence_relocaliser.h"
 #include "localizer/vo/stereo_sequence.h"
 #include "localizer/run_io.h"
 #include "localizer/se3.h"
@@ -90,6 +90,9 @@ int RunBenchPlaces(int argc, char** argv) {
   app.add_flag("-q,--quiet", quiet);
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(verbose, quiet || json);
+  if (sequence > 1 && prior_radius > 0) {
+    return Fail(absl::InvalidArgumentError("--sequence ranks the whole map: it does not take --prior-radius"), "bench-places");
+  }
   auto store = OpenExistingMap(map_path);
   if (!store.ok()) return Fail(store.status(), "bench-places --map");
   auto t_load = std::chrono::steady_clock::now();
@@ -118,25 +121,20 @@ int RunBenchPlaces(int argc, char** argv) {
       odometry.push_back(st->T_world_cur);
     }
   }
-  auto sphere_pose = [&](SphereId id) -> Result<localizer::SE3d> {
-    SM_ASSIGN_OR_RETURN(SphereHeader h, (*store)->GetSphereHeader(id));
-    return localizer::SE3d::FromPose(h.pose);
-  };
   std::map<size_t, std::vector<localizer::places::PlaceCandidate>> frame_candidates;  // by frame, for --sequence
-  localizer::places::SequenceVoteOptions so;
-  so.k = 50;  // as deep as the recall figures (kRecallRanks)
   localizer::places::MapRelocaliser reloc(**store, *rec);
-  localizer::places::CandidateVerifier verifier(localizer::places::StoreLoader(**store));
   localizer::places::CandidateVerifier oracle_verifier(localizer::places::StoreLoader(**store));
   int oracle_ok = 0, oracle_reported_ok = 0;
   std::vector<double> oracle_pos_err, oracle_rot_err, oracle_start_m;
   localizer::places::MapRelocaliseOptions ro;
   ro.query.k = k;
   ro.query.signatures = !no_signatures;
-  // With a sequence the verified pose is checked against the frames before it (SequenceSupport),
-  // which refuses the wrong pictures the +-30 deg starts of a signature candidate are there to
-  // expose (by turning): its yaw alone (docs/PERFORMANCE.md, session 14).
-  if (sequence > 1) ro.signature_yaw_offsets = {0.0};
+  // With --sequence: ranked, verified and checked over the frames before each query
+  // (SequenceRelocaliser; its default verification starts a signature candidate at its yaw alone).
+  localizer::places::SequenceRelocaliseOptions sro;
+  sro.relocalise.query = ro.query;
+  sro.frames = sequence;
+  localizer::places::SequenceRelocaliser seq_reloc(**store, *rec, sro);
   int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0, by_signature = 0;
   std::vector<double> best_err_m, place_ms, reloc_ms, reloc_pos_err, reloc_rot_err;
   const std::vector<int> kRecallRanks = {1, 5, 10, 20, 50};
@@ -171,36 +169,32 @@ int RunBenchPlaces(int argc, char** argv) {
       ro.query.prior_radius = prior_radius;
     }
     auto c = rec->Query(*rgb, q);
-    // The earlier frames' queries are not timed: a client ranks each frame as it comes.
-    double earlier_ms = 0;
-    std::vector<localizer::places::SequenceFrame> frames;  // with --sequence: oldest first, this one last
     if (c.ok() && sequence > 1) {
-      // The frames before this one, oldest first, with their motion to it.
+      // The frames before this one (each ranked once; a client ranks each frame as it comes, so
+      // that is not timed), then this one ranked with them.
+      seq_reloc.Reset();
       for (int m = sequence - 1; m >= 1; --m) {
         if (i < size_t(m) * sequence_step) continue;
         const size_t j = i - size_t(m) * sequence_step;
         auto it = frame_candidates.find(j);
         if (it == frame_candidates.end()) {
-          const auto t_earlier = std::chrono::steady_clock::now();
           auto img = localizer::LoadRgb(run->frames[j].rgb);
           if (!img.ok()) return Fail(img.status(), "bench-places: " + run->frames[j].rgb.string());
           auto cj = rec->Query(*img, q);
           if (!cj.ok()) return Fail(cj.status(), "bench-places: query");
           it = frame_candidates.emplace(j, std::move(*cj)).first;
-          earlier_ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_earlier).count();
         }
-        frames.push_back({it->second, odometry[i].inverse() * odometry[j]});
+        if (Status st = seq_reloc.AddFrame(it->second, odometry[j]); !st.ok()) return Fail(st, "bench-places --sequence");
       }
       frame_candidates[i] = *c;
-      frames.push_back({*c, localizer::SE3d()});
-      c = localizer::places::VoteSequence(frames, sphere_pose, so);
+      t0 = std::chrono::steady_clock::now();
+      c = seq_reloc.Rank(*rgb, run->intrinsics.camera, odometry[i]);
       // Earlier frames are not needed again once the queries have passed them.
       while (!frame_candidates.empty() && frame_candidates.begin()->first + size_t(sequence) * sequence_step < i) {
         frame_candidates.erase(frame_candidates.begin());
       }
     }
-    place_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count() -
-                       earlier_ms);
+    place_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     if (!c.ok()) return Fail(c.status(), "bench-places: query");
     by_signature += !c->empty() && (*c)[0].by_signature;
     // The rank of the first right candidate gives top-1, top-5 and the recall at deeper ranks
@@ -220,32 +214,15 @@ int RunBenchPlaces(int argc, char** argv) {
     first_right_rank.push_back(first >= 0 ? first + 1 : kRecallRanks.back() + 1);
     if (!no_reloc) {
       t0 = std::chrono::steady_clock::now();
-      // With --sequence the sequence's candidates are verified (and the pose checked against
-      // the frames before it), else the frame's own.
-      Result<localizer::places::MapRelocaliseResult> r = localizer::places::MapRelocaliseResult{};
+      // With --sequence the sequence's candidates are verified and the pose checked against the
+      // frames before it, else the frame's own.
       double sequence_support = -1;
-      if (sequence > 1) {
-        r->candidates.assign(c->begin(), c->begin() + std::min<size_t>(c->size(), size_t(k)));
-        r->place_ms = place_ms.back();
-        if (Status st = verifier.Verify(*rgb, run->intrinsics.camera, ro, &*r); !st.ok()) r = st;
-        if (r.ok() && r->ok) {
-          auto support = localizer::places::SequenceSupport(frames, r->T_world_camera, sphere_pose, so);
-          if (!support.ok()) return Fail(support.status(), "bench-places: sequence support");
-          sequence_support = *support;
-          if (*support < so.min_support) {
-            r->ok = false;
-            r->message = "the frames before it do not support the pose";
-          }
-        }
-      } else {
-        r = reloc.Relocalise(*rgb, run->intrinsics.camera, ro);
-      }
+      auto r = sequence > 1 ? seq_reloc.Relocalise(*rgb, run->intrinsics.camera, odometry[i], &sequence_support)
+                            : reloc.Relocalise(*rgb, run->intrinsics.camera, ro);
       reloc_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
       if (!r.ok()) return Fail(r.status(), "bench-places: relocalise");
       // Time without the first decode of a sphere (a map server keeps its spheres decoded).
       reloc_ms.back() -= r->load_ms;
-      // With --sequence the ranking was done above: its time (this frame's query and the vote).
-      if (sequence > 1) reloc_ms.back() += place_ms.back();
       reloc_reported_ok += r->ok;
       const auto [em, ed] = PoseError(*f.ground_truth, r->T_world_camera);
       if (r->ok) {

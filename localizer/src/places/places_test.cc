@@ -2,6 +2,7 @@
 // recognition of query images taken off the mapped path, in other light.
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <limits>
@@ -11,6 +12,7 @@
 #include "localizer/places/place_model.h"
 #include "localizer/places/place_recognizer.h"
 #include "localizer/places/place_training.h"
+#include "localizer/places/sequence_relocaliser.h"
 #include "localizer/places/view_signature.h"
 #include "localizer/reference.h"
 #include "localizer/se3.h"
@@ -676,6 +678,44 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     EXPECT_EQ(a.ok, b.ok);
     EXPECT_EQ(a.sphere, b.sphere);
     EXPECT_LT((a.T_world_camera.translation() - b.T_world_camera.translation()).norm(), 1e-9);
+  }
+  {
+    // A sequence: a car 0.5 m beside the mapped path and 0.4 m lower, looking ahead, a frame every
+    // 3 m, its odometry in a frame of its own (a turn and a shift away from the map's). The
+    // latest frame's pose from it and the 4 before it; then the same with an odometry that put
+    // the earlier frames 500 m aside: the check refuses what the verifier found.
+    SequenceRelocaliser seq(*m.store, rec);
+    const SE3d T_odom_world(Eigen::Quaterniond(Eigen::AngleAxisd(0.7, Eigen::Vector3d::UnitZ())),
+                            Eigen::Vector3d(12, -40, 3));
+    std::vector<Pose> cams;
+    for (int f = 0; f < 5; ++f) cams.push_back(m.world->VehiclePose(52 + 3.0 * f, 2.5, 1.8));
+    for (int f = 0; f < 4; ++f) {
+      ASSERT_OK(seq.AddFrame(m.world->Render(cams[f], pin, ro).rgb, pin, T_odom_world * SE3d::FromPose(cams[f])));
+    }
+    EXPECT_EQ(seq.kept(), 4u);
+    const ImageU8 latest = m.world->Render(cams[4], pin, ro).rgb;
+    const SE3d T_odom_latest = T_odom_world * SE3d::FromPose(cams[4]);
+    double support = -1;
+    ASSERT_OK_AND_ASSIGN(MapRelocaliseResult r, seq.Relocalise(latest, pin, T_odom_latest, &support));
+    const SE3d err = SE3d::FromPose(cams[4]).inverse() * r.T_world_camera;
+    std::printf("sequence relocalisation: ok %d (%s), %.3f m, %.2f deg, support %.2f\n", r.ok, r.message.c_str(),
+                err.translation().norm(), SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI, support);
+    EXPECT_TRUE(r.ok) << r.message;
+    EXPECT_LT(err.translation().norm(), 0.1);
+    EXPECT_GE(support, 0.5);
+    seq.Reset();
+    EXPECT_EQ(seq.kept(), 0u);
+    const SE3d aside(Eigen::Quaterniond::Identity(), Eigen::Vector3d(500, 0, 0));
+    for (int f = 0; f < 4; ++f) {
+      ASSERT_OK(seq.AddFrame(m.world->Render(cams[f], pin, ro).rgb, pin, aside * T_odom_world * SE3d::FromPose(cams[f])));
+    }
+    ASSERT_OK_AND_ASSIGN(MapRelocaliseResult bad, seq.Relocalise(latest, pin, T_odom_latest, &support));
+    EXPECT_FALSE(bad.ok);
+    if (bad.best >= 0 && support >= 0) EXPECT_THAT(bad.message, ::testing::HasSubstr("do not support"));
+    // Bad input: a non-finite odometry pose.
+    const SE3d nan_pose(Eigen::Quaterniond::Identity(), Eigen::Vector3d(std::nan(""), 0, 0));
+    EXPECT_THAT(seq.AddFrame(latest, pin, nan_pose), StatusIs(absl::StatusCode::kInvalidArgument, "not finite"));
+    EXPECT_THAT(seq.Relocalise(latest, pin, nan_pose).status(), StatusIs(absl::StatusCode::kInvalidArgument, "not finite"));
   }
   EXPECT_THAT(reloc.Relocalise(ImageU8(10, 10, 3), pin), StatusIs(absl::StatusCode::kInvalidArgument, "camera"));
   EXPECT_THAT(reloc.Relocalise(ImageU8(320, 240, 3), CameraModel::Equirectangular(320, 240)),

@@ -1,0 +1,79 @@
+#pragma once
+// Relocalisation from a short run of frames (place_sequence.h): a client ranks a frame every few
+// frames while it drives (AddFrame, with its odometry pose), and when it needs a pose the latest
+// frame is ranked with the kept ones (VoteSequence), verified by dense registration
+// (CandidateVerifier) and the pose checked against the kept frames (SequenceSupport).
+// Measured on the synthetic cities (docs/PERFORMANCE.md, session 14): top-1 88% -> 95-98% with
+// 10 frames 3 apart, relocalisation 71-76% -> 82% with 2-5% wrong poses reported.
+// Thread-safety: one call at a time per object.
+
+#include <deque>
+#include <memory>
+
+#include "localizer/places/map_relocaliser.h"
+#include "localizer/places/place_sequence.h"
+
+namespace spheremap::localizer::places {
+
+struct SequenceRelocaliseOptions {
+  // Verification. Default: MapRelocaliseOptions with a signature candidate started at its yaw
+  // alone (the sequence check refuses the wrong pictures its +-30 deg starts would expose).
+  MapRelocaliseOptions relocalise = [] {
+    MapRelocaliseOptions o;
+    o.signature_yaw_offsets = {0.0};
+    return o;
+  }();
+  // Each frame's ranking depth, the vote's radius and the pose check (SequenceVoteOptions).
+  // Default k 50.
+  SequenceVoteOptions vote = [] {
+    SequenceVoteOptions v;
+    v.k = 50;
+    return v;
+  }();
+  // Frames of a sequence, the latest included. Default 10 (Bag et al.'s n; 3 frames apart at
+  // 10 Hz: 3 s of driving).
+  int frames = 10;
+};
+
+class SequenceRelocaliser {
+ public:
+  // `store` and `places` must outlive this object.
+  SequenceRelocaliser(mapstore::MapStore& store, const PlaceRecognizer& places, SequenceRelocaliseOptions options = {});
+
+  // A frame of the sequence: its image and camera (ranked here) or its candidates (ranked by the
+  // caller with at least `vote.k` of depth), and its camera's pose in the odometry's frame. The
+  // last `frames` - 1 are kept. InvalidArgument for a non-finite pose.
+  Status AddFrame(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera);
+  Status AddFrame(std::vector<PlaceCandidate> candidates, const SE3d& T_odom_camera);
+  // The places of `image` (the latest frame, not added) ranked with the kept frames
+  // (VoteSequence), `vote.k` deep. With no kept frame: the frame's own ranking.
+  Result<std::vector<PlaceCandidate>> Rank(const ImageU8& image, const CameraModel& camera,
+                                           const SE3d& T_odom_camera) const;
+  // The pose of `image` (the latest frame, not added) from it and the kept frames: Rank, the
+  // first `relocalise.query.k` candidates verified (the result's candidates, coarse_mad and
+  // refined_mad cover those), the pose checked by SequenceSupport (its share in
+  // `sequence_support` when the pose was verified, else -1). A pose the kept frames do not support
+  // is !ok with a message. With no kept frame this is single-frame relocalisation.
+  Result<MapRelocaliseResult> Relocalise(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera,
+                                         double* sequence_support = nullptr);
+  // The odometry was lost: the kept frames are forgotten.
+  void Reset() { kept_.clear(); }
+  size_t kept() const { return kept_.size(); }
+
+ private:
+  struct Kept {
+    std::vector<PlaceCandidate> candidates;
+    SE3d T_odom_camera;
+  };
+  Result<SE3d> SpherePose(SphereId id) const;
+  // The kept frames and the latest (its candidates ranked alone) as VoteSequence takes them.
+  Result<std::vector<SequenceFrame>> Frames(const ImageU8& image, const CameraModel& camera,
+                                            const SE3d& T_odom_camera) const;
+  mapstore::MapStore& store_;
+  const PlaceRecognizer& places_;
+  SequenceRelocaliseOptions o_;
+  CandidateVerifier verifier_;
+  std::deque<Kept> kept_;
+};
+
+}  // namespace spheremap::localizer::places

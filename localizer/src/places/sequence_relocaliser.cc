@@ -1,0 +1,80 @@
+#include "localizer/places/sequence_relocaliser.h"
+
+#include <algorithm>
+#include <chrono>
+
+namespace spheremap::localizer::places {
+namespace {
+
+bool Finite(const SE3d& T) { return T.translation().allFinite() && T.unit_quaternion().coeffs().allFinite(); }
+
+}  // namespace
+
+SequenceRelocaliser::SequenceRelocaliser(mapstore::MapStore& store, const PlaceRecognizer& places,
+                                         SequenceRelocaliseOptions options)
+    : store_(store), places_(places), o_(std::move(options)), verifier_(StoreLoader(store)) {}
+
+Result<SE3d> SequenceRelocaliser::SpherePose(SphereId id) const {
+  SM_ASSIGN_OR_RETURN(SphereHeader h, store_.GetSphereHeader(id));
+  return SE3d::FromPose(h.pose);
+}
+
+Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera) {
+  PlaceQueryOptions q = o_.relocalise.query;
+  q.k = std::max(q.k, o_.vote.k);
+  q.camera = camera;
+  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> c, places_.Query(image, q));
+  return AddFrame(std::move(c), T_odom_camera);
+}
+
+Status SequenceRelocaliser::AddFrame(std::vector<PlaceCandidate> candidates, const SE3d& T_odom_camera) {
+  if (!Finite(T_odom_camera)) return absl::InvalidArgumentError("sequence relocaliser: the frame's pose is not finite");
+  kept_.push_back({std::move(candidates), T_odom_camera});
+  while (kept_.size() + 1 > static_cast<size_t>(std::max(1, o_.frames))) kept_.pop_front();
+  return absl::OkStatus();
+}
+
+Result<std::vector<SequenceFrame>> SequenceRelocaliser::Frames(const ImageU8& image, const CameraModel& camera,
+                                                               const SE3d& T_odom_camera) const {
+  if (!Finite(T_odom_camera)) return absl::InvalidArgumentError("sequence relocaliser: the frame's pose is not finite");
+  PlaceQueryOptions q = o_.relocalise.query;
+  q.k = std::max(q.k, o_.vote.k);
+  q.camera = camera;
+  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> latest, places_.Query(image, q));
+  std::vector<SequenceFrame> frames;
+  const SE3d T_latest_odom = T_odom_camera.inverse();
+  for (const Kept& k : kept_) frames.push_back({k.candidates, T_latest_odom * k.T_odom_camera});
+  frames.push_back({std::move(latest), SE3d()});
+  return frames;
+}
+
+Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Rank(const ImageU8& image, const CameraModel& camera,
+                                                              const SE3d& T_odom_camera) const {
+  SM_ASSIGN_OR_RETURN(std::vector<SequenceFrame> frames, Frames(image, camera, T_odom_camera));
+  return VoteSequence(frames, [this](SphereId id) { return SpherePose(id); }, o_.vote);
+}
+
+Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(const ImageU8& image, const CameraModel& camera,
+                                                            const SE3d& T_odom_camera, double* sequence_support) {
+  if (sequence_support) *sequence_support = -1;
+  const auto t0 = std::chrono::steady_clock::now();
+  SM_ASSIGN_OR_RETURN(std::vector<SequenceFrame> frames, Frames(image, camera, T_odom_camera));
+  auto sphere_pose = [this](SphereId id) { return SpherePose(id); };
+  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> ranked, VoteSequence(frames, sphere_pose, o_.vote));
+  MapRelocaliseResult out;
+  const size_t k = std::min<size_t>(ranked.size(), static_cast<size_t>(std::max(1, o_.relocalise.query.k)));
+  out.candidates.assign(ranked.begin(), ranked.begin() + k);
+  out.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, o_.relocalise, &out));
+  if (out.ok) {
+    SM_ASSIGN_OR_RETURN(double support, SequenceSupport(frames, out.T_world_camera, sphere_pose, o_.vote));
+    if (sequence_support) *sequence_support = support;
+    if (support < o_.vote.min_support) {
+      out.ok = false;
+      out.message = "the frames before it do not support the pose";
+    }
+  }
+  return out;
+}
+
+}  // namespace spheremap::localizer::places
