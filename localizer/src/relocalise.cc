@@ -37,27 +37,28 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
       if (try_start(k, start(yaw, candidates[k].position))) best_yaw[k] = yaw;
     }
   }
-  // The best candidates again from the offsets, at their best heading.
-  if (!o.offsets.empty() && o.offset_candidates > 0) {
+  // The candidates that registered, best coarse score first.
+  auto by_score = [&] {
     std::vector<size_t> order;
     for (size_t k = 0; k < candidates.size(); ++k) {
       if (std::isfinite(out.scores[k])) order.push_back(k);
     }
-    std::sort(order.begin(), order.end(), [&](size_t a, size_t b) { return out.scores[a] < out.scores[b]; });
+    std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return out.scores[a] < out.scores[b]; });
+    return order;
+  };
+  // The best candidates again from the offsets, at their best heading.
+  if (!o.offsets.empty() && o.offset_candidates > 0) {
+    std::vector<size_t> order = by_score();
     order.resize(std::min<size_t>(order.size(), o.offset_candidates));
     for (size_t k : order) {
       for (const Eigen::Vector3d& offset : o.offsets) try_start(k, start(best_yaw[k], candidates[k].position + offset));
     }
   }
-  std::vector<size_t> order;  // registered candidates, best coarse score first
-  for (size_t k = 0; k < candidates.size(); ++k) {
-    if (std::isfinite(out.scores[k])) order.push_back(k);
-  }
+  const std::vector<size_t> order = by_score();
   if (order.empty()) {
     out.registration.message = "no candidate sphere registered at the coarsest level";
     return out;
   }
-  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) { return out.scores[a] < out.scores[b]; });
   out.refined_scores.assign(candidates.size(), std::numeric_limits<double>::infinity());
   const size_t refine = std::min(order.size(), static_cast<size_t>(std::max(1, o.refine_candidates)));
   for (size_t i = 0; i < refine; ++i) {

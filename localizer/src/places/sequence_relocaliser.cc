@@ -19,11 +19,17 @@ Result<SE3d> SequenceRelocaliser::SpherePose(SphereId id) const {
   return SE3d::FromPose(h.pose);
 }
 
-Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera) {
+Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Query(const ImageU8& image, const CameraModel& camera,
+                                                               const SE3d& T_odom_camera) const {
+  if (!Finite(T_odom_camera)) return absl::InvalidArgumentError("sequence relocaliser: the frame's pose is not finite");
   PlaceQueryOptions q = o_.relocalise.query;
   q.k = std::max(q.k, o_.vote.k);
   q.camera = camera;
-  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> c, places_.Query(image, q));
+  return places_.Query(image, q);
+}
+
+Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera) {
+  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> c, Query(image, camera, T_odom_camera));
   return AddFrame(std::move(c), T_odom_camera);
 }
 
@@ -36,11 +42,7 @@ Status SequenceRelocaliser::AddFrame(std::vector<PlaceCandidate> candidates, con
 
 Result<std::vector<SequenceFrame>> SequenceRelocaliser::Frames(const ImageU8& image, const CameraModel& camera,
                                                                const SE3d& T_odom_camera) const {
-  if (!Finite(T_odom_camera)) return absl::InvalidArgumentError("sequence relocaliser: the frame's pose is not finite");
-  PlaceQueryOptions q = o_.relocalise.query;
-  q.k = std::max(q.k, o_.vote.k);
-  q.camera = camera;
-  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> latest, places_.Query(image, q));
+  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> latest, Query(image, camera, T_odom_camera));
   std::vector<SequenceFrame> frames;
   const SE3d T_latest_odom = T_odom_camera.inverse();
   for (const Kept& k : kept_) frames.push_back({k.candidates, T_latest_odom * k.T_odom_camera});

@@ -66,6 +66,9 @@ class SequenceRelocaliser {
     SE3d T_odom_camera;
   };
   Result<SE3d> SpherePose(SphereId id) const;
+  // One frame's own ranking, `vote.k` deep (InvalidArgument for a non-finite pose).
+  Result<std::vector<PlaceCandidate>> Query(const ImageU8& image, const CameraModel& camera,
+                                            const SE3d& T_odom_camera) const;
   // The kept frames and the latest (its candidates ranked alone) as VoteSequence takes them.
   Result<std::vector<SequenceFrame>> Frames(const ImageU8& image, const CameraModel& camera,
                                             const SE3d& T_odom_camera) const;
