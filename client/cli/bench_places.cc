@@ -85,6 +85,22 @@ int RunBenchPlaces(int argc, char** argv) {
       ->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--sequence-step", sequence_step, "frames between two frames of a --sequence")
       ->capture_default_str()->check(CLI::PositiveNumber);
+  localizer::places::SequenceRelocaliseOptions sro;
+  app.add_option("--sequence-place-m", sro.place_radius_m,
+                 "with --sequence: verify only candidates whose camera lies within this distance of the best-ranked "
+                 "one's (m; 0 = the first --k wherever they are)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  app.add_option("--sequence-trusted-mad", sro.trusted_mad,
+                 "with --sequence: a pose registered with at most this residual MAD needs no support (0: all do)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  app.add_option("--sequence-ahead", sro.ahead_spheres,
+                 "with --sequence: spheres ahead of the best-ranked candidate's camera verified first")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  app.add_option("--sequence-ahead-m", sro.ahead_m, "with --sequence: ... nearest to this far ahead of it (m)")
+      ->capture_default_str();
+  app.add_option("--sequence-min-support", sro.vote.min_support,
+                 "with --sequence: the share of earlier frames that must support a verified pose")
+      ->capture_default_str()->check(CLI::Range(0.0, 1.0));
   app.add_flag("--json", json, "print the figures as JSON");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
@@ -131,7 +147,6 @@ int RunBenchPlaces(int argc, char** argv) {
   ro.query.signatures = !no_signatures;
   // With --sequence: ranked, verified and checked over the frames before each query
   // (SequenceRelocaliser; its default verification starts a signature candidate at its yaw alone).
-  localizer::places::SequenceRelocaliseOptions sro;
   sro.relocalise.query = ro.query;
   sro.frames = sequence;
   localizer::places::SequenceRelocaliser seq_reloc(**store, *rec, sro);
@@ -246,6 +261,18 @@ int RunBenchPlaces(int argc, char** argv) {
                              k < r->refined_mad.size() ? r->refined_mad[k] : -1.0);
         }
         spdlog::debug("  candidates (rank, metres from the query, coarse MAD, refined MAD):{}", per);
+        if (r->best >= 0) {
+          // Where the camera truly was in the chosen candidate's sphere frame (x right, y down, z
+          // forward) and its heading there against the candidate's yaw: how far the start was.
+          auto h = (*store)->GetSphereHeader(r->candidates[r->best].sphere);
+          if (h.ok()) {
+            const localizer::SE3d T = localizer::SE3d::FromPose(h->pose).inverse() * localizer::SE3d::FromPose(*f.ground_truth);
+            const Eigen::Vector3d z = T.rotationMatrix().col(2);
+            spdlog::debug("  truth in the chosen sphere's frame: {:.1f} {:.1f} {:.1f} m, yaw {:.1f} deg from the candidate's",
+                          T.translation().x(), T.translation().y(), T.translation().z(),
+                          std::remainder(std::atan2(z.x(), z.z()) - r->candidates[r->best].yaw, 2 * M_PI) * 180 / M_PI);
+          }
+        }
       }
     }
     if (oracle) {

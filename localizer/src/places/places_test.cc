@@ -703,15 +703,51 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     EXPECT_TRUE(r.ok) << r.message;
     EXPECT_LT(err.translation().norm(), 0.1);
     EXPECT_GE(support, 0.5);
+    // What was verified: first the sphere nearest to 2.5 m ahead of the best-ranked candidate's
+    // camera, started at that camera; then only candidates of the sequence's place (cameras
+    // within 8 m of that one).
+    ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> ranked, seq.Rank(latest, pin, T_odom_latest));
+    ASSERT_FALSE(ranked.empty());
+    ASSERT_GE(r.candidates.size(), 2u);
+    auto camera_of = [&](const PlaceCandidate& c) {
+      const SphereHeader h = m.store->GetSphereHeader(c.sphere).value();
+      return CandidateCameraPose(c, SE3d::FromPose(h.pose));
+    };
+    const SE3d guess = camera_of(ranked[0]);
+    ASSERT_OK_AND_ASSIGN(auto ahead, m.store->Nearest(guess * Eigen::Vector3d(0, 0, 2.5), 1));
+    EXPECT_EQ(r.candidates[0].sphere, ahead[0].header.id);
+    EXPECT_LT((camera_of(r.candidates[0]).translation() - guess.translation()).norm(), 1e-4);
+    for (size_t i = 1; i < r.candidates.size(); ++i) {
+      EXPECT_LE((camera_of(r.candidates[i]).translation() - guess.translation()).head<2>().norm(), 8.0 + 1e-6);
+    }
     seq.Reset();
     EXPECT_EQ(seq.kept(), 0u);
+    // An odometry that put the earlier frames 500 m aside: the check refuses what the verifier
+    // found (every pose checked: trusted_mad 0) ...
+    SequenceRelocaliseOptions checked;
+    checked.trusted_mad = 0;
+    SequenceRelocaliser strict(*m.store, rec, checked);
     const SE3d aside(Eigen::Quaterniond::Identity(), Eigen::Vector3d(500, 0, 0));
     for (int f = 0; f < 4; ++f) {
-      ASSERT_OK(seq.AddFrame(m.world->Render(cams[f], pin, ro).rgb, pin, aside * T_odom_world * SE3d::FromPose(cams[f])));
+      const ImageU8 img = m.world->Render(cams[f], pin, ro).rgb;
+      const SE3d T_odom_cam = aside * T_odom_world * SE3d::FromPose(cams[f]);
+      ASSERT_OK(seq.AddFrame(img, pin, T_odom_cam));
+      ASSERT_OK(strict.AddFrame(img, pin, T_odom_cam));
     }
-    ASSERT_OK_AND_ASSIGN(MapRelocaliseResult bad, seq.Relocalise(latest, pin, T_odom_latest, &support));
+    ASSERT_OK_AND_ASSIGN(MapRelocaliseResult bad, strict.Relocalise(latest, pin, T_odom_latest, &support));
     EXPECT_FALSE(bad.ok);
     if (bad.best >= 0 && support >= 0) EXPECT_THAT(bad.message, ::testing::HasSubstr("do not support"));
+    // ... unless the registration is as good as a wrong place never is (the default trusted_mad):
+    // then the pose stands on its own, and it is the right one.
+    ASSERT_OK_AND_ASSIGN(MapRelocaliseResult trusted, seq.Relocalise(latest, pin, T_odom_latest, &support));
+    std::printf("500 m aside: strict ok %d (%s), trusted ok %d (MAD %.2f, support %.2f)\n", bad.ok, bad.message.c_str(),
+                trusted.ok, trusted.registration.residual_mad, support);
+    if (trusted.ok) {
+      EXPECT_LE(trusted.registration.residual_mad, SequenceRelocaliseOptions().trusted_mad);
+      EXPECT_LT((SE3d::FromPose(cams[4]).inverse() * trusted.T_world_camera).translation().norm(), 0.1);
+    } else {
+      EXPECT_FALSE(trusted.registration.residual_mad <= SequenceRelocaliseOptions().trusted_mad && support >= 0);
+    }
     // Bad input: a non-finite odometry pose.
     const SE3d nan_pose(Eigen::Quaterniond::Identity(), Eigen::Vector3d(std::nan(""), 0, 0));
     EXPECT_THAT(seq.AddFrame(latest, pin, nan_pose), StatusIs(absl::StatusCode::kInvalidArgument, "not finite"));

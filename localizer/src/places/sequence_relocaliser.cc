@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 
 namespace spheremap::localizer::places {
 namespace {
@@ -56,6 +57,44 @@ Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Rank(const ImageU8& ima
   return VoteSequence(frames, [this](SphereId id) { return SpherePose(id); }, o_.vote);
 }
 
+Result<std::vector<PlaceCandidate>> SequenceRelocaliser::ToVerify(const std::vector<PlaceCandidate>& ranked) const {
+  const size_t k = static_cast<size_t>(std::max(1, o_.relocalise.query.k));
+  if (o_.place_radius_m <= 0 || ranked.empty()) {
+    return std::vector<PlaceCandidate>(ranked.begin(), ranked.begin() + std::min(k, ranked.size()));
+  }
+  // The sequence's place: the ranked candidates whose cameras lie near the best one's.
+  std::vector<PlaceCandidate> near;
+  std::vector<SE3d> guesses;  // their cameras
+  for (const PlaceCandidate& c : ranked) {
+    if (near.size() >= k) break;
+    SM_ASSIGN_OR_RETURN(SE3d T, SpherePose(c.sphere));
+    const SE3d guess = CandidateCameraPose(c, T);
+    if (guesses.empty() || (guess.translation() - guesses[0].translation()).head<2>().norm() <= o_.place_radius_m) {
+      near.push_back(c);
+      guesses.push_back(guess);
+    }
+  }
+  // First the spheres ahead of the best candidate's camera, started there.
+  std::vector<PlaceCandidate> out;
+  if (o_.ahead_spheres > 0) {
+    SM_ASSIGN_OR_RETURN(std::vector<mapstore::Neighbor> ahead,
+                        store_.Nearest(guesses[0] * Eigen::Vector3d(0, 0, o_.ahead_m), o_.ahead_spheres));
+    for (const mapstore::Neighbor& n : ahead) {
+      const SE3d T_sphere_guess = SE3d::FromPose(n.header.pose).inverse() * guesses[0];
+      const Eigen::Vector3d z = T_sphere_guess.rotationMatrix().col(2);
+      PlaceCandidate c = near[0];
+      c.sphere = n.header.id;
+      c.position = n.header.pose.translation.cast<float>();
+      c.viewpoint = T_sphere_guess.translation().cast<float>();
+      c.yaw = static_cast<float>(std::atan2(z.x(), z.z()));
+      out.push_back(c);
+    }
+  }
+  for (PlaceCandidate& c : near) out.push_back(std::move(c));
+  if (out.size() > k) out.resize(k);
+  return out;
+}
+
 Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(const ImageU8& image, const CameraModel& camera,
                                                             const SE3d& T_odom_camera, double* sequence_support) {
   if (sequence_support) *sequence_support = -1;
@@ -64,14 +103,13 @@ Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(const ImageU8& image
   auto sphere_pose = [this](SphereId id) { return SpherePose(id); };
   SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> ranked, VoteSequence(frames, sphere_pose, o_.vote));
   MapRelocaliseResult out;
-  const size_t k = std::min<size_t>(ranked.size(), static_cast<size_t>(std::max(1, o_.relocalise.query.k)));
-  out.candidates.assign(ranked.begin(), ranked.begin() + k);
+  SM_ASSIGN_OR_RETURN(out.candidates, ToVerify(ranked));
   out.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, o_.relocalise, &out));
   if (out.ok) {
     SM_ASSIGN_OR_RETURN(double support, SequenceSupport(frames, out.T_world_camera, sphere_pose, o_.vote));
     if (sequence_support) *sequence_support = support;
-    if (support < o_.vote.min_support) {
+    if (support < o_.vote.min_support && !(out.registration.residual_mad <= o_.trusted_mad)) {
       out.ok = false;
       out.message = "the frames before it do not support the pose";
     }

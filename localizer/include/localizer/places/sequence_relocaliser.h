@@ -2,9 +2,11 @@
 // Relocalisation from a short run of frames (place_sequence.h): a client ranks a frame every few
 // frames while it drives (AddFrame, with its odometry pose), and when it needs a pose the latest
 // frame is ranked with the kept ones (VoteSequence), verified by dense registration
-// (CandidateVerifier) and the pose checked against the kept frames (SequenceSupport).
-// Measured on the synthetic cities (docs/PERFORMANCE.md, session 14): top-1 88% -> 95-98% with
-// 10 frames 3 apart, relocalisation 71-76% -> 82% with 2-5% wrong poses reported.
+// (CandidateVerifier): the sequence's place only, first from the sphere ahead of its camera; the
+// pose is checked against the kept frames (SequenceSupport) unless it registered very well.
+// Measured on the synthetic cities (docs/PERFORMANCE.md, sessions 14-15): top-1 88% -> 95-98%
+// with 10 frames 3 apart, relocalisation 71-76% (single frames) -> 90-92%, 2-6% wrong poses
+// reported.
 // Thread-safety: one call at a time per object.
 
 #include <deque>
@@ -33,6 +35,21 @@ struct SequenceRelocaliseOptions {
   // Frames of a sequence, the latest included. Default 10 (Bag et al.'s n; 3 frames apart at
   // 10 Hz: 3 s of driving).
   int frames = 10;
+  // Only the sequence's place is verified: the ranked candidates whose camera (CandidateCameraPose)
+  // lies within this horizontal distance (metres) of the best-ranked one's, `relocalise.query.k`
+  // of them. 0: the first `relocalise.query.k` ranked candidates, wherever they are.
+  double place_radius_m = 8.0;
+  // Dense registration reaches a camera best from a sphere a few metres ahead of it (it sees
+  // what the camera sees). The `ahead_spheres` map spheres nearest to `ahead_m` in front of the
+  // best-ranked candidate's camera are verified first, each started at that camera. 0: none.
+  int ahead_spheres = 1;
+  double ahead_m = 2.5;
+  // A verified pose whose registration residual MAD (grey levels) is at most this needs no
+  // support from the frames before it: a wrong place does not register that well (on the
+  // synthetic cities wrong poses converged at MAD >= 11, right ones mostly at 2-7), while the
+  // frames before a right pose may not have recognised their own places (after an overtaking
+  // manoeuvre). 0: every pose needs the support.
+  double trusted_mad = 8.0;
 };
 
 class SequenceRelocaliser {
@@ -66,6 +83,8 @@ class SequenceRelocaliser {
     SE3d T_odom_camera;
   };
   Result<SE3d> SpherePose(SphereId id) const;
+  // The candidates Relocalise verifies, from the sequence's ranking (place_radius_m, ahead_*).
+  Result<std::vector<PlaceCandidate>> ToVerify(const std::vector<PlaceCandidate>& ranked) const;
   // One frame's own ranking, `vote.k` deep (InvalidArgument for a non-finite pose).
   Result<std::vector<PlaceCandidate>> Query(const ImageU8& image, const CameraModel& camera,
                                             const SE3d& T_odom_camera) const;
