@@ -16,16 +16,28 @@ SE3d CandidateCameraPose(const PlaceCandidate& c, const SE3d& T_world_sphere) {
   return T_world_sphere * SE3d(R_sphere_camera, c.viewpoint.cast<double>());
 }
 
+PlaceCandidate CandidateAt(const PlaceCandidate& c, SphereId sphere, const SE3d& T_world_sphere,
+                           const SE3d& T_world_camera) {
+  const SE3d T_sphere_camera = T_world_sphere.inverse() * T_world_camera;
+  const Eigen::Vector3d z = T_sphere_camera.rotationMatrix().col(2);
+  PlaceCandidate out = c;
+  out.sphere = sphere;
+  out.position = T_world_sphere.translation().cast<float>();
+  out.viewpoint = T_sphere_camera.translation().cast<float>();
+  out.yaw = static_cast<float>(std::atan2(z.x(), z.z()));
+  return out;
+}
+
 namespace {
 
-// Where the candidates of the earlier frames (all but the latest) put their cameras.
+// Where the candidates of the frames put their cameras.
 struct Implied {
   Eigen::Vector2d xy;  // horizontal, map frame
   float score;
 };
-struct EarlierFrames {
-  std::vector<std::vector<Implied>> implied;  // per earlier frame
-  std::vector<float> floor;                   // per earlier frame: its lowest candidate score
+struct FrameCameras {
+  std::vector<std::vector<Implied>> implied;  // per frame
+  std::vector<float> floor;                   // per frame: its lowest candidate score
 };
 
 class SpherePoses {
@@ -43,11 +55,12 @@ class SpherePoses {
   std::map<SphereId, SE3d> poses_;  // each sphere looked up once
 };
 
-Result<EarlierFrames> Earlier(const std::vector<SequenceFrame>& frames, SpherePoses& pose_of) {
-  EarlierFrames e;
-  e.implied.resize(frames.size() - 1);
-  e.floor.assign(frames.size() - 1, 0.0f);
-  for (size_t f = 0; f + 1 < frames.size(); ++f) {
+// Every frame's (the latest's too: it supports a proposal of an earlier frame).
+Result<FrameCameras> Cameras(const std::vector<SequenceFrame>& frames, SpherePoses& pose_of) {
+  FrameCameras e;
+  e.implied.resize(frames.size());
+  e.floor.assign(frames.size(), 0.0f);
+  for (size_t f = 0; f < frames.size(); ++f) {
     for (const PlaceCandidate& c : frames[f].candidates) {
       SM_ASSIGN_OR_RETURN(SE3d T, pose_of(c.sphere));
       e.implied[f].push_back({CandidateCameraPose(c, T).translation().head<2>(), c.score});
@@ -57,9 +70,15 @@ Result<EarlierFrames> Earlier(const std::vector<SequenceFrame>& frames, SpherePo
   return e;
 }
 
-// The best score of earlier frame f's first `depth` candidates within the radius of `at`, or
+// The heading of a camera in the map's horizontal plane (its optical axis).
+double Heading(const SE3d& T_world_camera) {
+  const Eigen::Vector3d z = T_world_camera.rotationMatrix().col(2);
+  return std::atan2(z.y(), z.x());
+}
+
+// The best score of frame f's first `depth` candidates within the radius of `at`, or
 // -inf.
-float BestNear(const EarlierFrames& e, size_t f, const Eigen::Vector2d& at, double radius,
+float BestNear(const FrameCameras& e, size_t f, const Eigen::Vector2d& at, double radius,
                size_t depth = std::numeric_limits<size_t>::max()) {
   float best = -std::numeric_limits<float>::infinity();
   for (size_t k = 0; k < e.implied[f].size() && k < depth; ++k) {
@@ -71,22 +90,62 @@ float BestNear(const EarlierFrames& e, size_t f, const Eigen::Vector2d& at, doub
 
 }  // namespace
 
-Result<std::vector<PlaceCandidate>> VoteSequence(const std::vector<SequenceFrame>& frames,
-                                                 const std::function<Result<SE3d>(SphereId)>& sphere_pose,
-                                                 const SequenceVoteOptions& o) {
+Result<std::vector<PlaceCandidate>> VoteSequence(
+    const std::vector<SequenceFrame>& frames, const std::function<Result<SE3d>(SphereId)>& sphere_pose,
+    const SequenceVoteOptions& o, const std::function<Result<NearestSphere>(const Eigen::Vector3d&)>& nearest_sphere) {
   if (frames.empty()) return absl::InvalidArgumentError("VoteSequence: no frame");
   SpherePoses pose_of(sphere_pose);
-  SM_ASSIGN_OR_RETURN(EarlierFrames e, Earlier(frames, pose_of));
-  std::vector<PlaceCandidate> out = frames.back().candidates;
-  for (PlaceCandidate& c : out) {
+  SM_ASSIGN_OR_RETURN(FrameCameras e, Cameras(frames, pose_of));
+  const size_t latest = frames.size() - 1;
+  // The hypotheses: the latest frame's candidates, then the earlier frames' proposals (their
+  // cameras, the proposing frame).
+  struct Hypothesis {
+    PlaceCandidate candidate;
+    SE3d T_world_latest;
+    size_t from;  // the proposing frame
+    float own_score;  // its candidate's score
+  };
+  std::vector<Hypothesis> hypotheses;
+  for (const PlaceCandidate& c : frames[latest].candidates) {
     SM_ASSIGN_OR_RETURN(SE3d T, pose_of(c.sphere));
-    const SE3d T_world_latest = CandidateCameraPose(c, T);
-    double sum = c.score;
-    for (size_t f = 0; f + 1 < frames.size(); ++f) {
-      const Eigen::Vector2d at = (T_world_latest * frames[f].T_latest_frame.translation()).head<2>();
+    hypotheses.push_back({c, CandidateCameraPose(c, T), latest, c.score});
+  }
+  if (nearest_sphere && o.propagate > 0) {
+    for (size_t f = 0; f < latest; ++f) {
+      const SE3d T_frame_latest = frames[f].T_latest_frame.inverse();
+      for (size_t k = 0; k < frames[f].candidates.size() && k < size_t(o.propagate); ++k) {
+        const PlaceCandidate& c = frames[f].candidates[k];
+        SM_ASSIGN_OR_RETURN(SE3d T, pose_of(c.sphere));
+        const SE3d T_world_latest = CandidateCameraPose(c, T) * T_frame_latest;
+        const Eigen::Vector2d at = T_world_latest.translation().head<2>();
+        bool made = false;  // already proposed: a hypothesis near it, heading the same way
+        for (size_t h = 0; h < hypotheses.size() && !made; ++h) {
+          made = (hypotheses[h].T_world_latest.translation().head<2>() - at).norm() < o.propagate_merge_m &&
+                 std::abs(std::remainder(Heading(hypotheses[h].T_world_latest) - Heading(T_world_latest), 2 * M_PI)) <
+                     M_PI / 6;
+        }
+        if (made) continue;
+        SM_ASSIGN_OR_RETURN(NearestSphere n, nearest_sphere(T_world_latest.translation()));
+        // Not a place of the map (the odometry, or the candidate, is wrong).
+        if ((n.T_world_sphere.translation() - T_world_latest.translation()).norm() > o.radius_m) continue;
+        hypotheses.push_back({CandidateAt(c, n.id, n.T_world_sphere, T_world_latest), T_world_latest, f, c.score});
+      }
+    }
+  }
+  std::vector<PlaceCandidate> out;
+  out.reserve(hypotheses.size());
+  for (const Hypothesis& h : hypotheses) {
+    double sum = 0;
+    for (size_t f = 0; f < frames.size(); ++f) {
+      if (f == h.from) {
+        sum += h.own_score;
+        continue;
+      }
+      const Eigen::Vector2d at = (h.T_world_latest * frames[f].T_latest_frame.translation()).head<2>();
       sum += std::max(e.floor[f], BestNear(e, f, at, o.radius_m));
     }
-    c.score = static_cast<float>(sum / frames.size());
+    out.push_back(h.candidate);
+    out.back().score = static_cast<float>(sum / frames.size());
   }
   KeepBest(&out, o.k);
   return out;
@@ -97,7 +156,7 @@ Result<double> SequenceSupport(const std::vector<SequenceFrame>& frames, const S
                                const SequenceVoteOptions& o) {
   if (frames.size() < 2) return 1.0;
   SpherePoses pose_of(sphere_pose);
-  SM_ASSIGN_OR_RETURN(EarlierFrames e, Earlier(frames, pose_of));
+  SM_ASSIGN_OR_RETURN(FrameCameras e, Cameras(frames, pose_of));
   int supported = 0;
   for (size_t f = 0; f + 1 < frames.size(); ++f) {
     const Eigen::Vector2d at = (T_world_latest * frames[f].T_latest_frame.translation()).head<2>();

@@ -1,5 +1,6 @@
 #include "localizer/places/place_sequence.h"
 
+#include <algorithm>
 #include <map>
 
 #include "matchers.h"
@@ -77,6 +78,70 @@ TEST(PlaceSequence, EarlierFramesWhereTheMotionPutsThemOutvoteARepeatedPlace) {
   EXPECT_THAT(VoteSequence({}, pose_of), StatusIs(absl::StatusCode::kInvalidArgument, "no frame"));
   frames[0].candidates.push_back(Candidate(99, 0.1f));
   EXPECT_THAT(VoteSequence(frames, pose_of), StatusIs(absl::StatusCode::kNotFound, "no sphere 99"));
+}
+
+TEST(PlaceSequence, EarlierFramesProposeThePlaceTheLatestFrameMissed) {
+  // As above, but the latest frame (at x = 40) did not rank its own place (sphere 5) at all. The
+  // frames before it, moved by the odometry, put its camera there: the proposal is a candidate of
+  // the map's nearest sphere to it, and the sequence ranks it first.
+  auto poses = Street(1, 0, 5);
+  for (const auto& [id, T] : Street(11, 1000, 5)) poses[id] = T;
+  auto pose_of = [&](SphereId id) -> Result<SE3d> {
+    auto it = poses.find(id);
+    if (it == poses.end()) return absl::NotFoundError("no sphere " + std::to_string(id));
+    return it->second;
+  };
+  int lookups = 0;
+  auto nearest = [&](const Eigen::Vector3d& p) -> Result<NearestSphere> {
+    ++lookups;
+    NearestSphere n;
+    double best = 1e300;
+    for (const auto& [id, T] : poses) {
+      if ((T.translation() - p).norm() < best) best = (T.translation() - p).norm(), n = {id, T};
+    }
+    return n;
+  };
+  std::vector<SequenceFrame> frames(3);
+  frames[0].candidates = {Candidate(3, 0.6f), Candidate(12, 0.3f)};  // x = 20 (or 1010)
+  frames[0].T_latest_frame = SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, -20));
+  frames[1].candidates = {Candidate(4, 0.7f), Candidate(2, 0.2f)};  // x = 30 (or 10)
+  frames[1].T_latest_frame = SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, -10));
+  frames[2].candidates = {Candidate(15, 0.8f), Candidate(14, 0.5f)};
+  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> own, VoteSequence(frames, pose_of));
+  ASSERT_EQ(own.size(), 2u);  // without the map's nearest spheres: the latest frame's candidates
+  EXPECT_EQ(own[0].sphere, 15);
+  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> seq, VoteSequence(frames, pose_of, {}, nearest));
+  ASSERT_FALSE(seq.empty());
+  EXPECT_EQ(seq[0].sphere, 5);
+  EXPECT_NEAR(seq[0].viewpoint.norm(), 0, 1e-4);  // the camera at the sphere, looking its way
+  EXPECT_NEAR(seq[0].yaw, 0, 1e-4);
+  EXPECT_NEAR(seq[0].position.x(), 40, 1e-4);
+  // Frame 0 proposed it (0.6), frame 1 supports it (0.7), the latest adds its lowest score.
+  EXPECT_NEAR(seq[0].score, (0.6f + 0.7f + 0.5f) / 3, 1e-6);
+  // Frame 1's proposal at the same place, and frame 0's at 1030 (the latest frame's own sphere
+  // 14), were merged: one candidate per place.
+  EXPECT_EQ(std::count_if(seq.begin(), seq.end(), [](const PlaceCandidate& c) { return c.sphere == 5; }), 1);
+  EXPECT_EQ(std::count_if(seq.begin(), seq.end(), [](const PlaceCandidate& c) { return c.sphere == 14; }), 1);
+  // Frame 1's second candidate (x = 10) proposes x = 20 (sphere 3), supported by nothing.
+  const auto s3 = std::find_if(seq.begin(), seq.end(), [](const PlaceCandidate& c) { return c.sphere == 3; });
+  ASSERT_NE(s3, seq.end());
+  EXPECT_NEAR(s3->score, (0.3f + 0.2f + 0.5f) / 3, 1e-6);
+  EXPECT_EQ(lookups, 2);
+  // A proposal far from every sphere is not a place of the map: an odometry 100 m off the street
+  // proposes nothing.
+  std::vector<SequenceFrame> aside = frames;
+  for (int f = 0; f < 2; ++f) {
+    aside[f].T_latest_frame = SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(100, 0, 0)) * aside[f].T_latest_frame;
+  }
+  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> lost, VoteSequence(aside, pose_of, {}, nearest));
+  EXPECT_EQ(lost.size(), 2u);
+  // propagate 0: the latest frame's candidates only; the lookup's error is returned.
+  SequenceVoteOptions none;
+  none.propagate = 0;
+  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> off, VoteSequence(frames, pose_of, none, nearest));
+  EXPECT_EQ(off.size(), 2u);
+  auto broken = [](const Eigen::Vector3d&) -> Result<NearestSphere> { return absl::UnavailableError("map closed"); };
+  EXPECT_THAT(VoteSequence(frames, pose_of, {}, broken), StatusIs(absl::StatusCode::kUnavailable, "map closed"));
 }
 
 TEST(PlaceSequence, AVerifiedPoseIsSupportedWhenTheFramesBeforeItLieWhereTheirCandidatesAre) {

@@ -20,6 +20,12 @@ Result<SE3d> SequenceRelocaliser::SpherePose(SphereId id) const {
   return SE3d::FromPose(h.pose);
 }
 
+Result<NearestSphere> SequenceRelocaliser::Nearest(const Eigen::Vector3d& position) const {
+  SM_ASSIGN_OR_RETURN(std::vector<mapstore::Neighbor> n, store_.Nearest(position, 1));
+  if (n.empty()) return absl::NotFoundError("sequence relocaliser: the map has no sphere");
+  return NearestSphere{n[0].header.id, SE3d::FromPose(n[0].header.pose)};
+}
+
 Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Query(const ImageU8& image, const CameraModel& camera,
                                                                const SE3d& T_odom_camera) const {
   if (!Finite(T_odom_camera)) return absl::InvalidArgumentError("sequence relocaliser: the frame's pose is not finite");
@@ -54,7 +60,9 @@ Result<std::vector<SequenceFrame>> SequenceRelocaliser::Frames(const ImageU8& im
 Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Rank(const ImageU8& image, const CameraModel& camera,
                                                               const SE3d& T_odom_camera) const {
   SM_ASSIGN_OR_RETURN(std::vector<SequenceFrame> frames, Frames(image, camera, T_odom_camera));
-  return VoteSequence(frames, [this](SphereId id) { return SpherePose(id); }, o_.vote);
+  return VoteSequence(
+      frames, [this](SphereId id) { return SpherePose(id); }, o_.vote,
+      [this](const Eigen::Vector3d& p) { return Nearest(p); });
 }
 
 Result<std::vector<PlaceCandidate>> SequenceRelocaliser::ToVerify(const std::vector<PlaceCandidate>& ranked) const {
@@ -80,14 +88,7 @@ Result<std::vector<PlaceCandidate>> SequenceRelocaliser::ToVerify(const std::vec
     SM_ASSIGN_OR_RETURN(std::vector<mapstore::Neighbor> ahead,
                         store_.Nearest(guesses[0] * Eigen::Vector3d(0, 0, o_.ahead_m), o_.ahead_spheres));
     for (const mapstore::Neighbor& n : ahead) {
-      const SE3d T_sphere_guess = SE3d::FromPose(n.header.pose).inverse() * guesses[0];
-      const Eigen::Vector3d z = T_sphere_guess.rotationMatrix().col(2);
-      PlaceCandidate c = near[0];
-      c.sphere = n.header.id;
-      c.position = n.header.pose.translation.cast<float>();
-      c.viewpoint = T_sphere_guess.translation().cast<float>();
-      c.yaw = static_cast<float>(std::atan2(z.x(), z.z()));
-      out.push_back(c);
+      out.push_back(CandidateAt(near[0], n.header.id, SE3d::FromPose(n.header.pose), guesses[0]));
     }
   }
   for (PlaceCandidate& c : near) out.push_back(std::move(c));
@@ -101,7 +102,8 @@ Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(const ImageU8& image
   const auto t0 = std::chrono::steady_clock::now();
   SM_ASSIGN_OR_RETURN(std::vector<SequenceFrame> frames, Frames(image, camera, T_odom_camera));
   auto sphere_pose = [this](SphereId id) { return SpherePose(id); };
-  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> ranked, VoteSequence(frames, sphere_pose, o_.vote));
+  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> ranked,
+                      VoteSequence(frames, sphere_pose, o_.vote, [this](const Eigen::Vector3d& p) { return Nearest(p); }));
   MapRelocaliseResult out;
   SM_ASSIGN_OR_RETURN(out.candidates, ToVerify(ranked));
   out.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();

@@ -34,6 +34,21 @@ struct SequenceVoteOptions {
   // cover so much of a map that a wrong pose finds support by chance (with 50 of the seed-1
   // city's 253 spheres, poses 120-170 m off were supported by 56-100% of the frames). Default 5.
   int support_candidates = 5;
+  // The latest frame's own ranking may miss its place (after a lane change the right place was
+  // not among the 50 candidates of 4% of the 1,022-sphere city's queries). Each earlier frame's
+  // best `propagate` candidates also propose where the latest camera is (the candidate's camera
+  // moved by the odometry to the latest frame), as a candidate of the map sphere nearest to it;
+  // a proposal within `propagate_merge_m` of one already made (heading within 30 deg of it) is
+  // not added again, nor one farther than `radius_m` from every sphere of the map. Needs
+  // VoteSequence's `nearest_sphere`; 0: only the latest frame's candidates are ranked.
+  int propagate = 3;
+  double propagate_merge_m = 2.0;
+};
+
+// The map sphere nearest to a position (map frame) and its T_world_sphere.
+struct NearestSphere {
+  SphereId id = kInvalidSphereId;
+  SE3d T_world_sphere;
 };
 
 // The camera pose a candidate implies: its sphere's pose, turned by its yaw about the sphere's
@@ -41,14 +56,21 @@ struct SequenceVoteOptions {
 SE3d CandidateCameraPose(const PlaceCandidate& candidate, const SE3d& T_world_sphere);
 
 // `frames`: oldest first, the latest last (its T_latest_frame the identity). `sphere_pose` gives
-// a candidate sphere's T_world_sphere (the map's headers). The latest frame's candidates, ranked
-// by the sequence, each with its score replaced by the sequence score (the mean over the frames
-// of the supporting candidate's score, the frame's own included; a frame without support adds its
-// lowest candidate's score). InvalidArgument when there is no frame; errors of `sphere_pose` are
-// returned as they are.
-Result<std::vector<PlaceCandidate>> VoteSequence(const std::vector<SequenceFrame>& frames,
-                                                 const std::function<Result<SE3d>(SphereId)>& sphere_pose,
-                                                 const SequenceVoteOptions& options = {});
+// a candidate sphere's T_world_sphere (the map's headers). The latest frame's candidates and
+// those proposed by the earlier frames (`propagate`; with `nearest_sphere`, the map's nearest
+// sphere to a position), ranked by the sequence, each with its score replaced by the sequence
+// score (the mean over the frames of the supporting candidate's score, the proposing frame's own
+// included; a frame without support adds its lowest candidate's score). InvalidArgument when
+// there is no frame; errors of `sphere_pose` and `nearest_sphere` are returned as they are.
+Result<std::vector<PlaceCandidate>> VoteSequence(
+    const std::vector<SequenceFrame>& frames, const std::function<Result<SE3d>(SphereId)>& sphere_pose,
+    const SequenceVoteOptions& options = {},
+    const std::function<Result<NearestSphere>(const Eigen::Vector3d&)>& nearest_sphere = nullptr);
+
+// `c` moved to the camera `T_world_camera`: the same place's candidate of the sphere
+// (`T_world_sphere`) with that camera's yaw and its position as the viewpoint.
+PlaceCandidate CandidateAt(const PlaceCandidate& c, SphereId sphere, const SE3d& T_world_sphere,
+                           const SE3d& T_world_camera);
 
 // How well the frames before the latest support a pose of the latest camera (a verified
 // relocalisation): the share of them (0..1) with one of their best `support_candidates`

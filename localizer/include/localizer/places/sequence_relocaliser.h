@@ -83,6 +83,7 @@ class SequenceRelocaliser {
     SE3d T_odom_camera;
   };
   Result<SE3d> SpherePose(SphereId id) const;
+  Result<NearestSphere> Nearest(const Eigen::Vector3d& position) const;
   // The candidates Relocalise verifies, from the sequence's ranking (place_radius_m, ahead_*).
   Result<std::vector<PlaceCandidate>> ToVerify(const std::vector<PlaceCandidate>& ranked) const;
   // One frame's own ranking, `vote.k` deep (InvalidArgument for a non-finite pose).
