@@ -31,7 +31,7 @@ spheremap_add_test(NAME tests/courtyard_mapping_test SRCS courtyard_mapping_test
 # Debian's interpreter, where python3-grpcio is installed (not one earlier on PATH).
 find_program(SPHEREMAP_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
 find_program(SPHEREMAP_GRPC_PYTHON_PLUGIN grpc_python_plugin REQUIRED)
-foreach(py interop deploy e2e_localize)
+foreach(py interop deploy e2e_localize e2e_relocalise)
   add_test(NAME python/${py} COMMAND ${SPHEREMAP_PYTHON} -m unittest -v test_${py}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/python)
   set_tests_properties(python/${py} PROPERTIES TIMEOUT 900
@@ -40,7 +40,7 @@ endforeach()
 
 # Heavy tests take both cores, so that the timing-sensitive streaming tests (a sphere decoded in
 # time or not) never run beside them: ctest -j2 runs a PROCESSORS 2 test alone.
-set_tests_properties(tests/cli_test python/e2e_localize python/interop PROPERTIES PROCESSORS 2)
+set_tests_properties(tests/cli_test python/e2e_localize python/e2e_relocalise python/interop PROPERTIES PROCESSORS 2)
 spheremap_add_test(NAME tests/zind_places_test SRCS zind_places_test.cc LINK spheremap::places spheremap::localizer NEEDS_SHARED_DATA)
 set_tests_properties(tests/zind_places_test PROPERTIES PROCESSORS 2)
 spheremap_add_test(NAME tests/kitti_stereo_test SRCS kitti_stereo_test.cc LINK spheremap::localizer NEEDS_SHARED_DATA)

@@ -1,12 +1,13 @@
 // spheremap localize --server ADDR --map NAME --input RUN_DIR --out traj.txt
 //                    [--init POSE | --init-from-gt | (neither: relocalise)] [--vo [--correct-every N]]
-//                    [--relocalise] [--json] [--frames-out FRAMES.jsonl]
+//                    [--relocalise [--relocalise-frames N]] [--json] [--frames-out FRAMES.jsonl]
 // Localises a pinhole (or stereo) run against a remote map: the client streams the spheres
 // around the camera (SphereStreamer), and each frame is registered against the nearest decoded
 // spheres (two-sphere mode, Meilland et al. 5.1.3) from a constant-velocity motion prior, or with
 // --vo, from stereo visual odometry, the map correcting it every N frames. With --relocalise (or
 // without an initial pose) the client relocalises by itself through the server's learned place
-// recognition (the map needs `spheremap train-places`).
+// recognition (the map needs `spheremap train-places`); with --vo from the last N frames VO
+// tracked (default 10, 3 apart), ranked over the whole map with the VO between them.
 
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
@@ -77,6 +78,16 @@ int RunLocalize(int argc, char** argv) {
       ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--relocalise-k", relocalise_k, "place candidates verified per relocalisation")
       ->capture_default_str()->check(CLI::Range(1, 50));
+  int relocalise_frames = 10;
+  app.add_option("--relocalise-frames", relocalise_frames,
+                 "with --vo: relocalise from a run of this many frames, --observe-every apart, with the VO between them "
+                 "(places ranked over the whole map; 1 = each frame alone, within --relocalise-radius)")
+      ->capture_default_str()->check(CLI::Range(1, 100));
+  app.add_option("--observe-every", lo.observe_every, "with --relocalise-frames: frames between two frames of the run")
+      ->capture_default_str()->check(CLI::Range(1, 1000));
+  app.add_option("--max-unanchored-m", lo.max_unanchored_m,
+                 "with --vo: metres driven without a map pose before the VO pose is reported lost (and relocalised)")
+      ->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--lost-after", lo.lost_after, "failed registrations in a row before relocalising")
       ->capture_default_str()->check(CLI::Range(1, 1000));
   app.add_option("--iterations", lo.registration.iterations, "iterations per level, finest first")->capture_default_str();
@@ -119,14 +130,44 @@ int RunLocalize(int argc, char** argv) {
   auto info = (*client)->GetMapInfo();
   if (!info.ok()) return Fail(info.status(), "localize: map '" + co.map + "' at " + co.address);
   std::optional<RemoteRelocaliser> relocaliser;
+  // With --vo and --relocalise-frames > 1: the frames VO tracked, ranked over the whole map with
+  // the VO between them when a relocalisation needs them (localizer::places::SequenceRelocaliser).
+  std::optional<localizer::places::SequenceRelocaliser> sequence;
   if (relocalise) {
     localizer::places::MapRelocaliseOptions ro;
     ro.query.k = relocalise_k;
     relocaliser.emplace(**client, ro);
     const localizer::Run& r = *run;
-    lo.relocalise = [&relocaliser, &r, relocalise_radius](const ImageU8& rgb, size_t frame,
-                                                          const std::optional<Eigen::Vector3d>& hint) {
+    if (lo.vo && relocalise_frames > 1) {
+      localizer::places::SequenceRelocaliseOptions sro;
+      sro.relocalise.query.k = relocalise_k;
+      sro.frames = relocalise_frames;
+      sequence.emplace(RemoteSequenceMap(**client), sro);
+      lo.observe = [&sequence, &r](const ImageU8& rgb, size_t, const localizer::SE3d& T_odom_camera) {
+        if (Status st = sequence->AddFrame(rgb, r.intrinsics.camera, T_odom_camera); !st.ok()) {
+          spdlog::warn("localize: a frame for relocalisation was not kept: {}", std::string(st.message()));
+        }
+      };
+      lo.forget = [&sequence] { sequence->Reset(); };
+    }
+    lo.relocalise = [&relocaliser, &sequence, &r, relocalise_radius](const ImageU8& rgb, size_t frame,
+                                                                     const std::optional<Eigen::Vector3d>& hint,
+                                                                     const std::optional<localizer::SE3d>& T_odom) {
       client::RelocaliseAttempt attempt;
+      if (sequence && T_odom && sequence->kept() > 0) {
+        const size_t kept = sequence->kept();
+        auto res = sequence->Relocalise(rgb, r.intrinsics.camera, *T_odom);
+        if (!res.ok()) {
+          attempt.message = std::string(res.status().message());
+        } else {
+          attempt.ok = res->ok;
+          attempt.T_world_camera = res->T_world_camera;
+          attempt.message = res->message;
+        }
+        spdlog::info("localize: frame {} relocalisation over {} frames: {}", frame, kept + 1,
+                     attempt.ok ? "ok" : attempt.message);
+        return attempt;
+      }
       std::ifstream in(r.frames[frame].rgb, std::ios::binary);
       std::stringstream bytes;
       bytes << in.rdbuf();
@@ -145,7 +186,7 @@ int RunLocalize(int argc, char** argv) {
     if (init_by_relocalisation) {
       auto first = localizer::LoadRgb(run->frames[0].rgb);
       if (!first.ok()) return Fail(first.status(), "localize: first frame");
-      const client::RelocaliseAttempt a = lo.relocalise(*first, 0, std::nullopt);
+      const client::RelocaliseAttempt a = lo.relocalise(*first, 0, std::nullopt, std::nullopt);
       if (!a.ok) {
         spdlog::error("localize: no initial pose: the first frame did not relocalise ({}); give --init", a.message);
         return 3;

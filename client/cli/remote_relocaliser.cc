@@ -1,21 +1,93 @@
 #include "remote_relocaliser.h"
 
 #include <chrono>
+#include <map>
+#include <memory>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "localizer/reference.h"
 
 namespace spheremap::cli {
 
+localizer::places::CandidateVerifier::Loader RemoteSphereLoader(client::MapClient& client) {
+  return [&client](SphereId id) -> Result<localizer::places::CandidateVerifier::LoadedSphere> {
+    SM_ASSIGN_OR_RETURN(client::RemoteSphere s, client.GetSphere(id));
+    localizer::places::CandidateVerifier::LoadedSphere out;
+    SM_ASSIGN_OR_RETURN(out.prepared, localizer::DecodePreparedSphere(s.header, s.blobs));
+    out.T_world_sphere = localizer::SE3d::FromPose(s.header.pose);
+    return out;
+  };
+}
+
+namespace {
+
+std::vector<localizer::places::PlaceCandidate> ToCandidates(const std::vector<client::MapClient::PlaceCandidateInfo>& in) {
+  std::vector<localizer::places::PlaceCandidate> out;
+  for (const auto& c : in) {
+    localizer::places::PlaceCandidate pc;
+    pc.sphere = c.sphere;
+    pc.score = c.score;
+    pc.yaw = c.yaw;
+    pc.by_signature = c.by_signature;
+    pc.position = c.position.cast<float>();
+    pc.viewpoint = c.viewpoint.cast<float>();
+    pc.group = c.group;
+    out.push_back(std::move(pc));
+  }
+  return out;
+}
+
+Result<std::string> EncodePng(const ImageU8& image) {
+  if (image.empty() || (image.channels != 1 && image.channels != 3)) {
+    return absl::InvalidArgumentError("relocalise: the frame is not a grey or RGB image");
+  }
+  cv::Mat m(image.height, image.width, image.channels == 3 ? CV_8UC3 : CV_8UC1, const_cast<uint8_t*>(image.data.data()));
+  cv::Mat bgr;
+  if (image.channels == 3) cv::cvtColor(m, bgr, cv::COLOR_RGB2BGR);
+  std::vector<uint8_t> buf;
+  if (!cv::imencode(".png", image.channels == 3 ? bgr : m, buf, {cv::IMWRITE_PNG_COMPRESSION, 1})) {
+    return absl::InternalError("relocalise: the frame could not be encoded as PNG");
+  }
+  return std::string(buf.begin(), buf.end());
+}
+
+}  // namespace
+
+localizer::places::SequenceMapAccess RemoteSequenceMap(client::MapClient& client) {
+  localizer::places::SequenceMapAccess m;
+  m.rank = [&client](const ImageU8& image,
+                     const localizer::places::PlaceQueryOptions& q) -> Result<std::vector<localizer::places::PlaceCandidate>> {
+    SM_ASSIGN_OR_RETURN(std::string png, EncodePng(image));
+    const CameraModel* camera = q.camera ? &*q.camera : nullptr;
+    SM_ASSIGN_OR_RETURN(auto remote, client.Relocalise(png, q.k, q.prior ? &*q.prior : nullptr,
+                                                       q.prior ? q.prior_radius : 0, camera));
+    return ToCandidates(remote);
+  };
+  auto poses = std::make_shared<std::map<SphereId, localizer::SE3d>>();
+  m.sphere_pose = [&client, poses](SphereId id) -> Result<localizer::SE3d> {
+    auto it = poses->find(id);
+    if (it != poses->end()) return it->second;
+    // A level no sphere has: the header alone.
+    client::SphereSelection header_only;
+    header_only.channels = {Channel::kIntensity};
+    header_only.level = 15;
+    SM_ASSIGN_OR_RETURN(client::RemoteSphere s, client.GetSphere(id, header_only));
+    return poses->emplace(id, localizer::SE3d::FromPose(s.header.pose)).first->second;
+  };
+  m.nearest = [&client](const Eigen::Vector3d& p, int k) -> Result<std::vector<localizer::places::NearestSphere>> {
+    SM_ASSIGN_OR_RETURN(std::vector<mapstore::Neighbor> n, client.QueryNearest(p, k));
+    std::vector<localizer::places::NearestSphere> out;
+    for (const mapstore::Neighbor& x : n) out.push_back({x.header.id, localizer::SE3d::FromPose(x.header.pose)});
+    return out;
+  };
+  m.load = RemoteSphereLoader(client);
+  return m;
+}
+
 RemoteRelocaliser::RemoteRelocaliser(client::MapClient& client, localizer::places::MapRelocaliseOptions options)
-    : client_(client),
-      options_(std::move(options)),
-      verifier_([&client](SphereId id) -> Result<localizer::places::CandidateVerifier::LoadedSphere> {
-        SM_ASSIGN_OR_RETURN(client::RemoteSphere s, client.GetSphere(id));
-        localizer::places::CandidateVerifier::LoadedSphere out;
-        SM_ASSIGN_OR_RETURN(out.prepared, localizer::DecodePreparedSphere(s.header, s.blobs));
-        out.T_world_sphere = localizer::SE3d::FromPose(s.header.pose);
-        return out;
-      }) {}
+    : client_(client), options_(std::move(options)), verifier_(RemoteSphereLoader(client)) {}
 
 Result<localizer::places::MapRelocaliseResult> RemoteRelocaliser::Relocalise(const std::string& encoded,
                                                                              const ImageU8& image,
@@ -27,17 +99,7 @@ Result<localizer::places::MapRelocaliseResult> RemoteRelocaliser::Relocalise(con
                       client_.Relocalise(encoded, options_.query.k, prior ? &*prior : nullptr, prior ? prior_radius : 0, &camera));
   localizer::places::MapRelocaliseResult res;
   res.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-  for (const auto& c : remote) {
-    localizer::places::PlaceCandidate pc;
-    pc.sphere = c.sphere;
-    pc.score = c.score;
-    pc.yaw = c.yaw;
-    pc.by_signature = c.by_signature;
-    pc.position = c.position.cast<float>();
-    pc.viewpoint = c.viewpoint.cast<float>();
-    pc.group = c.group;
-    res.candidates.push_back(std::move(pc));
-  }
+  res.candidates = ToCandidates(remote);
   SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, options_, &res));
   return res;
 }

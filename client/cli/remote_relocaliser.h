@@ -10,6 +10,7 @@
 
 #include "client/map_client.h"
 #include "localizer/places/map_relocaliser.h"
+#include "localizer/places/sequence_relocaliser.h"
 
 namespace spheremap::cli {
 
@@ -30,5 +31,15 @@ class RemoteRelocaliser {
   localizer::places::MapRelocaliseOptions options_;
   localizer::places::CandidateVerifier verifier_;
 };
+
+// A candidate sphere for verification, fetched with GetSphere and decoded.
+localizer::places::CandidateVerifier::Loader RemoteSphereLoader(client::MapClient& client);
+
+// The server as a sequence relocaliser's map (`spheremap localize --relocalise-frames`): frames
+// ranked by the Relocalise RPC (sent as PNG, with their camera), sphere poses from GetSphere's
+// headers alone (each sphere's looked up once and kept: a map revision that moves spheres needs
+// a new one), nearest spheres by QueryNearest, candidate spheres by RemoteSphereLoader.
+// `client` must outlive what this returns.
+localizer::places::SequenceMapAccess RemoteSequenceMap(client::MapClient& client);
 
 }  // namespace spheremap::cli

@@ -88,6 +88,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     if (o.correct_every < 0) return absl::InvalidArgumentError("vo: correct_every must be >= 0");
   }
   if (o.lost_after < 1) return absl::InvalidArgumentError("lost_after must be >= 1");
+  if (o.observe_every < 1) return absl::InvalidArgumentError("observe_every must be >= 1");
   if (o.reanchor_agree < 1) return absl::InvalidArgumentError("reanchor_agree must be >= 1");
   if (!(o.max_extrapolation_s >= 0)) return absl::InvalidArgumentError("max_extrapolation_s must be >= 0");
   std::optional<localizer::StereoVo> vo;
@@ -326,6 +327,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
       predicted = T_world_cam * SE3d::exp(scale * velocity_delta.log());
     }
     bool have_prior = have_velocity;
+    std::optional<SE3d> vo_pose;  // this frame's, when VO tracked it
     fr.decode_ms = current.decode_ms;
     if (use_vo) {
       // VO on this core (frames in order), while the other decodes the next pair.
@@ -339,6 +341,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
       fr.vo_ms = since(t_vo);
       fr.vo_inliers = step.inliers;
       fr.vo_ok = i == 0 || step.ok;
+      if (fr.vo_ok) vo_pose = step.T_world_cur;
       if (i > 0 && step.ok) {
         predicted = T_world_cam * step.T_prev_cur;
         have_prior = true;
@@ -448,7 +451,7 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
     if (o.relocalise && (!use_vo || !anchored) && failures_in_a_row >= o.lost_after &&
         (failures_in_a_row - o.lost_after) % o.lost_after == 0) {
       ++summary.relocalise_attempts;
-      const RelocaliseAttempt attempt = o.relocalise(current.rgb, i, last_sure);
+      const RelocaliseAttempt attempt = o.relocalise(current.rgb, i, last_sure, vo_pose);
       if (attempt.ok) {
         estimate = attempt.T_world_camera;
         fr.status = "relocalised";
@@ -467,6 +470,10 @@ Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& s
         fr.relocalisation = attempt.message.empty() ? "no pose" : attempt.message;
       }
     }
+    // The run of frames a sequence relocaliser ranks: every observe_every-th frame VO tracked,
+    // after this frame's own relocalisation (the latest frame is not among them).
+    if (use_vo && !fr.vo_ok && o.forget) o.forget();
+    if (use_vo && vo_pose && i % o.observe_every == 0 && o.observe) o.observe(current.rgb, i, *vo_pose);
     if (fr.status == "vo" && !anchored) fr.status = "lost";
     if (fr.status == "vo") ++summary.vo;
     if (!fr.localised()) ++summary.lost;

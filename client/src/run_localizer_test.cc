@@ -4,7 +4,10 @@
 
 #include "client/run_localizer.h"
 
+#include <algorithm>
 #include <cmath>
+#include <optional>
+#include <utility>
 
 #include "client/map_client.h"
 #include "client/sphere_streamer.h"
@@ -136,8 +139,20 @@ TEST_F(RunLocalizerTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
   gap.frames.erase(gap.frames.begin() + cut, gap.frames.begin() + cut + 25);
   std::vector<size_t> asked;
   LocalizeOptions o = VoOptions(10);
-  o.relocalise = [&](const ImageU8& rgb, size_t frame, const std::optional<Eigen::Vector3d>& hint) {
+  // What a sequence relocaliser would be given: every 3rd frame VO tracked with its VO pose,
+  // forgotten when VO loses its tracks; the relocalised frame's VO pose.
+  std::vector<std::pair<size_t, SE3d>> observed;
+  std::vector<size_t> forgotten_at;  // observed.size() when forget was called
+  std::optional<SE3d> asked_odom;
+  o.observe = [&](const ImageU8& rgb, size_t frame, const SE3d& T_odom_camera) {
+    EXPECT_EQ(rgb.width, 640);
+    observed.emplace_back(frame, T_odom_camera);
+  };
+  o.forget = [&] { forgotten_at.push_back(observed.size()); };
+  o.relocalise = [&](const ImageU8& rgb, size_t frame, const std::optional<Eigen::Vector3d>& hint,
+                     const std::optional<SE3d>& T_odom_camera) {
     asked.push_back(frame);
+    if (asked.size() == 1) asked_odom = T_odom_camera;
     EXPECT_EQ(rgb.width, 640);
     EXPECT_TRUE(hint.has_value());
     RelocaliseAttempt a;
@@ -165,11 +180,31 @@ TEST_F(RunLocalizerTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
     }
   }
   EXPECT_LT(after, kBoundM);
+  // The observed frames: every 3rd, none at the gap (VO lost there and forgot what came before),
+  // their VO poses chained as the true motion between them (within 10 cm + 5% of it: VO's local
+  // error over 3 frames reached 4%).
+  ASSERT_GE(observed.size(), 5u);
+  ASSERT_FALSE(forgotten_at.empty());
+  for (size_t k = 0; k < observed.size(); ++k) {
+    EXPECT_EQ(observed[k].first % 3, 0u);
+    EXPECT_NE(observed[k].first, cut);
+    if (k == 0 || std::count(forgotten_at.begin(), forgotten_at.end(), k)) continue;
+    const auto& [a, Ta] = observed[k - 1];
+    const auto& [b, Tb] = observed[k];
+    const SE3d truth = SE3d::FromPose(*gap.frames[a].ground_truth).inverse() * SE3d::FromPose(*gap.frames[b].ground_truth);
+    EXPECT_LT(((Ta.inverse() * Tb).translation() - truth.translation()).norm(), 0.1 + 0.05 * truth.translation().norm())
+        << "frames " << a << "-" << b;
+  }
+  EXPECT_EQ(forgotten_at.front(), static_cast<size_t>(std::count_if(observed.begin(), observed.end(), [&](const auto& x) {
+              return x.first < cut;
+            })));
+  // VO tracked the relocalised frame again (the gap was a few frames before): its pose came along.
+  EXPECT_TRUE(asked_odom.has_value());
 
   // A relocaliser that finds nothing: the frames are reported lost, the run goes on, it is asked
   // again every lost_after frames.
   asked.clear();
-  o.relocalise = [&](const ImageU8&, size_t frame, const std::optional<Eigen::Vector3d>&) {
+  o.relocalise = [&](const ImageU8&, size_t frame, const std::optional<Eigen::Vector3d>&, const std::optional<SE3d>&) {
     asked.push_back(frame);
     RelocaliseAttempt a;
     a.message = "no place";

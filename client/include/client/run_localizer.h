@@ -11,8 +11,9 @@
 // registered against the map, which replaces the drifting VO pose; between corrections the pose is
 // the VO's. When VO loses its tracks or a correction fails, the next frame is registered at once;
 // after `lost_after` failed attempts in a row the client relocalises by itself
-// (`LocalizeOptions::relocalise`, e.g. learned place recognition + dense verification) and says so
-// in the frame's status.
+// (`LocalizeOptions::relocalise`, e.g. learned place recognition + dense verification; with
+// `observe` / `forget` it also gets the frames VO tracked before, for a relocaliser that ranks a
+// run of frames) and says so in the frame's status.
 // Thread-safety: one call per streamer at a time.
 
 #include <functional>
@@ -29,14 +30,19 @@ namespace spheremap::client {
 
 // A pose for one frame from its image (global relocalisation). `frame` is the run's frame index;
 // `hint` the last position the client was sure of (a relocaliser may search around it or ignore
-// it). !ok with a message when it found none.
+// it); `T_odom_camera` the frame's VO pose when VO tracked it (in VO's own frame, chained with the
+// frames given to LocalizeOptions::observe since the last `forget`). !ok with a message when it
+// found none.
 struct RelocaliseAttempt {
   bool ok = false;
   localizer::SE3d T_world_camera;
   std::string message;
 };
-using FrameRelocaliser =
-    std::function<RelocaliseAttempt(const ImageU8& rgb, size_t frame, const std::optional<Eigen::Vector3d>& hint)>;
+using FrameRelocaliser = std::function<RelocaliseAttempt(const ImageU8& rgb, size_t frame,
+                                                         const std::optional<Eigen::Vector3d>& hint,
+                                                         const std::optional<localizer::SE3d>& T_odom_camera)>;
+// A frame VO tracked, with its VO pose, for a relocaliser that ranks a run of frames.
+using FrameObserver = std::function<void(const ImageU8& rgb, size_t frame, const localizer::SE3d& T_odom_camera)>;
 
 struct LocalizeOptions {
   int spheres = 2;             // spheres registered at once (1, or 2 for the two-sphere mode)
@@ -93,6 +99,13 @@ struct LocalizeOptions {
   // and then every `lost_after` frames while lost. Default 3.
   FrameRelocaliser relocalise;
   int lost_after = 3;
+  // Relocalisation over a run of frames (localizer::places::SequenceRelocaliser; with VO): every
+  // `observe_every` frames a frame VO tracked goes to `observe` with its VO pose, and `forget`
+  // is called when VO loses its tracks (its poses before and after do not chain). Both may be
+  // empty. Default every 3 frames (10 frames 3 apart: 3 s at 10 Hz).
+  FrameObserver observe;
+  std::function<void()> forget;
+  int observe_every = 3;
   localizer::RegistrationOptions registration = [] {
     localizer::RegistrationOptions r;
     // Finest first. The paper's 3/5/8 (coarse to fine) assumes a high frame rate: with 1 m steps

@@ -684,7 +684,15 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     // 3 m, its odometry in a frame of its own (a turn and a shift away from the map's). The
     // latest frame's pose from it and the 4 before it; then the same with an odometry that put
     // the earlier frames 500 m aside: the check refuses what the verifier found.
-    SequenceRelocaliser seq(*m.store, rec);
+    // The map read through a SequenceMapAccess that counts the rankings: kept frames are ranked
+    // when a relocalisation first needs them, once.
+    int ranked_frames = 0;
+    SequenceMapAccess counting = SequenceMapAccess::Local(*m.store, rec);
+    counting.rank = [&, local = counting.rank](const ImageU8& image, const PlaceQueryOptions& q) {
+      ++ranked_frames;
+      return local(image, q);
+    };
+    SequenceRelocaliser seq(counting);
     const SE3d T_odom_world(Eigen::Quaterniond(Eigen::AngleAxisd(0.7, Eigen::Vector3d::UnitZ())),
                             Eigen::Vector3d(12, -40, 3));
     std::vector<Pose> cams;
@@ -693,6 +701,7 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
       ASSERT_OK(seq.AddFrame(m.world->Render(cams[f], pin, ro).rgb, pin, T_odom_world * SE3d::FromPose(cams[f])));
     }
     EXPECT_EQ(seq.kept(), 4u);
+    EXPECT_EQ(ranked_frames, 0);
     const ImageU8 latest = m.world->Render(cams[4], pin, ro).rgb;
     const SE3d T_odom_latest = T_odom_world * SE3d::FromPose(cams[4]);
     double support = -1;
@@ -703,10 +712,12 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     EXPECT_TRUE(r.ok) << r.message;
     EXPECT_LT(err.translation().norm(), 0.1);
     EXPECT_GE(support, 0.5);
+    EXPECT_EQ(ranked_frames, 5);  // the 4 kept and the latest
     // What was verified: first the sphere nearest to 2.5 m ahead of the best-ranked candidate's
     // camera, started at that camera; then only candidates of the sequence's place (cameras
     // within 8 m of that one).
     ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> ranked, seq.Rank(latest, pin, T_odom_latest));
+    EXPECT_EQ(ranked_frames, 6);  // the latest again, the kept ones not
     ASSERT_FALSE(ranked.empty());
     ASSERT_GE(r.candidates.size(), 2u);
     auto camera_of = [&](const PlaceCandidate& c) {
@@ -751,6 +762,8 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     // Bad input: a non-finite odometry pose.
     const SE3d nan_pose(Eigen::Quaterniond::Identity(), Eigen::Vector3d(std::nan(""), 0, 0));
     EXPECT_THAT(seq.AddFrame(latest, pin, nan_pose), StatusIs(absl::StatusCode::kInvalidArgument, "not finite"));
+    EXPECT_THAT(seq.AddFrame(ImageU8(10, 10, 3), pin, T_odom_latest),
+                StatusIs(absl::StatusCode::kInvalidArgument, "does not match its camera"));
     EXPECT_THAT(seq.Relocalise(latest, pin, nan_pose).status(), StatusIs(absl::StatusCode::kInvalidArgument, "not finite"));
   }
   EXPECT_THAT(reloc.Relocalise(ImageU8(10, 10, 3), pin), StatusIs(absl::StatusCode::kInvalidArgument, "camera"));

@@ -11,20 +11,25 @@ bool Finite(const SE3d& T) { return T.translation().allFinite() && T.unit_quater
 
 }  // namespace
 
-SequenceRelocaliser::SequenceRelocaliser(mapstore::MapStore& store, const PlaceRecognizer& places,
-                                         SequenceRelocaliseOptions options)
-    : store_(store), places_(places), o_(std::move(options)), verifier_(StoreLoader(store)) {}
-
-Result<SE3d> SequenceRelocaliser::SpherePose(SphereId id) const {
-  SM_ASSIGN_OR_RETURN(SphereHeader h, store_.GetSphereHeader(id));
-  return SE3d::FromPose(h.pose);
+SequenceMapAccess SequenceMapAccess::Local(mapstore::MapStore& store, const PlaceRecognizer& places) {
+  SequenceMapAccess m;
+  m.rank = [&places](const ImageU8& image, const PlaceQueryOptions& q) { return places.Query(image, q); };
+  m.sphere_pose = [&store](SphereId id) -> Result<SE3d> {
+    SM_ASSIGN_OR_RETURN(SphereHeader h, store.GetSphereHeader(id));
+    return SE3d::FromPose(h.pose);
+  };
+  m.nearest = [&store](const Eigen::Vector3d& p, int k) -> Result<std::vector<NearestSphere>> {
+    SM_ASSIGN_OR_RETURN(std::vector<mapstore::Neighbor> n, store.Nearest(p, k));
+    std::vector<NearestSphere> out;
+    for (const mapstore::Neighbor& x : n) out.push_back({x.header.id, SE3d::FromPose(x.header.pose)});
+    return out;
+  };
+  m.load = StoreLoader(store);
+  return m;
 }
 
-Result<NearestSphere> SequenceRelocaliser::Nearest(const Eigen::Vector3d& position) const {
-  SM_ASSIGN_OR_RETURN(std::vector<mapstore::Neighbor> n, store_.Nearest(position, 1));
-  if (n.empty()) return absl::NotFoundError("sequence relocaliser: the map has no sphere");
-  return NearestSphere{n[0].header.id, SE3d::FromPose(n[0].header.pose)};
-}
+SequenceRelocaliser::SequenceRelocaliser(SequenceMapAccess map, SequenceRelocaliseOptions options)
+    : map_(std::move(map)), o_(std::move(options)), verifier_(map_.load) {}
 
 Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Query(const ImageU8& image, const CameraModel& camera,
                                                                const SE3d& T_odom_camera) const {
@@ -32,37 +37,55 @@ Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Query(const ImageU8& im
   PlaceQueryOptions q = o_.relocalise.query;
   q.k = std::max(q.k, o_.vote.k);
   q.camera = camera;
-  return places_.Query(image, q);
+  return map_.rank(image, q);
 }
 
 Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera) {
-  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> c, Query(image, camera, T_odom_camera));
-  return AddFrame(std::move(c), T_odom_camera);
+  if (!Finite(T_odom_camera)) return absl::InvalidArgumentError("sequence relocaliser: the frame's pose is not finite");
+  if (image.empty() || image.width != camera.width || image.height != camera.height) {
+    return absl::InvalidArgumentError("sequence relocaliser: the frame's image does not match its camera");
+  }
+  SM_RETURN_IF_ERROR(AddFrame(std::vector<PlaceCandidate>{}, T_odom_camera));
+  kept_.back().image = image;
+  kept_.back().camera = camera;
+  return absl::OkStatus();
 }
 
 Status SequenceRelocaliser::AddFrame(std::vector<PlaceCandidate> candidates, const SE3d& T_odom_camera) {
   if (!Finite(T_odom_camera)) return absl::InvalidArgumentError("sequence relocaliser: the frame's pose is not finite");
-  kept_.push_back({std::move(candidates), T_odom_camera});
+  kept_.push_back({std::nullopt, CameraModel(), std::move(candidates), T_odom_camera});
   while (kept_.size() + 1 > static_cast<size_t>(std::max(1, o_.frames))) kept_.pop_front();
   return absl::OkStatus();
 }
 
 Result<std::vector<SequenceFrame>> SequenceRelocaliser::Frames(const ImageU8& image, const CameraModel& camera,
-                                                               const SE3d& T_odom_camera) const {
+                                                               const SE3d& T_odom_camera) {
   SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> latest, Query(image, camera, T_odom_camera));
   std::vector<SequenceFrame> frames;
   const SE3d T_latest_odom = T_odom_camera.inverse();
-  for (const Kept& k : kept_) frames.push_back({k.candidates, T_latest_odom * k.T_odom_camera});
+  for (Kept& k : kept_) {
+    if (k.image) {
+      SM_ASSIGN_OR_RETURN(k.candidates, Query(*k.image, k.camera, k.T_odom_camera));
+      k.image.reset();
+    }
+    frames.push_back({k.candidates, T_latest_odom * k.T_odom_camera});
+  }
   frames.push_back({std::move(latest), SE3d()});
   return frames;
 }
 
+Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Vote(const std::vector<SequenceFrame>& frames) const {
+  return VoteSequence(frames, map_.sphere_pose, o_.vote, [this](const Eigen::Vector3d& p) -> Result<NearestSphere> {
+    SM_ASSIGN_OR_RETURN(std::vector<NearestSphere> n, map_.nearest(p, 1));
+    if (n.empty()) return absl::NotFoundError("sequence relocaliser: the map has no sphere");
+    return n[0];
+  });
+}
+
 Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Rank(const ImageU8& image, const CameraModel& camera,
-                                                              const SE3d& T_odom_camera) const {
+                                                              const SE3d& T_odom_camera) {
   SM_ASSIGN_OR_RETURN(std::vector<SequenceFrame> frames, Frames(image, camera, T_odom_camera));
-  return VoteSequence(
-      frames, [this](SphereId id) { return SpherePose(id); }, o_.vote,
-      [this](const Eigen::Vector3d& p) { return Nearest(p); });
+  return Vote(frames);
 }
 
 Result<std::vector<PlaceCandidate>> SequenceRelocaliser::ToVerify(const std::vector<PlaceCandidate>& ranked) const {
@@ -75,7 +98,7 @@ Result<std::vector<PlaceCandidate>> SequenceRelocaliser::ToVerify(const std::vec
   std::vector<SE3d> guesses;  // their cameras
   for (const PlaceCandidate& c : ranked) {
     if (near.size() >= k) break;
-    SM_ASSIGN_OR_RETURN(SE3d T, SpherePose(c.sphere));
+    SM_ASSIGN_OR_RETURN(SE3d T, map_.sphere_pose(c.sphere));
     const SE3d guess = CandidateCameraPose(c, T);
     if (guesses.empty() || (guess.translation() - guesses[0].translation()).head<2>().norm() <= o_.place_radius_m) {
       near.push_back(c);
@@ -85,11 +108,9 @@ Result<std::vector<PlaceCandidate>> SequenceRelocaliser::ToVerify(const std::vec
   // First the spheres ahead of the best candidate's camera, started there.
   std::vector<PlaceCandidate> out;
   if (o_.ahead_spheres > 0) {
-    SM_ASSIGN_OR_RETURN(std::vector<mapstore::Neighbor> ahead,
-                        store_.Nearest(guesses[0] * Eigen::Vector3d(0, 0, o_.ahead_m), o_.ahead_spheres));
-    for (const mapstore::Neighbor& n : ahead) {
-      out.push_back(CandidateAt(near[0], n.header.id, SE3d::FromPose(n.header.pose), guesses[0]));
-    }
+    SM_ASSIGN_OR_RETURN(std::vector<NearestSphere> ahead,
+                        map_.nearest(guesses[0] * Eigen::Vector3d(0, 0, o_.ahead_m), o_.ahead_spheres));
+    for (const NearestSphere& n : ahead) out.push_back(CandidateAt(near[0], n.id, n.T_world_sphere, guesses[0]));
   }
   for (PlaceCandidate& c : near) out.push_back(std::move(c));
   if (out.size() > k) out.resize(k);
@@ -101,15 +122,13 @@ Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(const ImageU8& image
   if (sequence_support) *sequence_support = -1;
   const auto t0 = std::chrono::steady_clock::now();
   SM_ASSIGN_OR_RETURN(std::vector<SequenceFrame> frames, Frames(image, camera, T_odom_camera));
-  auto sphere_pose = [this](SphereId id) { return SpherePose(id); };
-  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> ranked,
-                      VoteSequence(frames, sphere_pose, o_.vote, [this](const Eigen::Vector3d& p) { return Nearest(p); }));
+  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> ranked, Vote(frames));
   MapRelocaliseResult out;
   SM_ASSIGN_OR_RETURN(out.candidates, ToVerify(ranked));
   out.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, o_.relocalise, &out));
   if (out.ok) {
-    SM_ASSIGN_OR_RETURN(double support, SequenceSupport(frames, out.T_world_camera, sphere_pose, o_.vote));
+    SM_ASSIGN_OR_RETURN(double support, SequenceSupport(frames, out.T_world_camera, map_.sphere_pose, o_.vote));
     if (sequence_support) *sequence_support = support;
     if (support < o_.vote.min_support && !(out.registration.residual_mad <= o_.trusted_mad)) {
       out.ok = false;

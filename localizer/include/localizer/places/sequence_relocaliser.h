@@ -4,13 +4,15 @@
 // frame is ranked with the kept ones (VoteSequence), verified by dense registration
 // (CandidateVerifier): the sequence's place only, first from the sphere ahead of its camera; the
 // pose is checked against the kept frames (SequenceSupport) unless it registered very well.
-// Measured on the synthetic cities (docs/PERFORMANCE.md, sessions 14-15): top-1 88% -> 95-98%
-// with 10 frames 3 apart, relocalisation 71-76% (single frames) -> 90-92%, 2-6% wrong poses
-// reported.
+// Measured on the synthetic cities (docs/PERFORMANCE.md, sessions 14-15): top-1 88% -> 99-100%
+// with 10 frames 3 apart, relocalisation 71-76% (single frames) -> 98.0% (1,022 spheres, none
+// wrong) and 91.6% (seed-1 city, 6.5% wrong: beside the car it overtakes).
 // Thread-safety: one call at a time per object.
 
 #include <deque>
+#include <functional>
 #include <memory>
+#include <optional>
 
 #include "localizer/places/map_relocaliser.h"
 #include "localizer/places/place_sequence.h"
@@ -52,25 +54,44 @@ struct SequenceRelocaliseOptions {
   double trusted_mad = 8.0;
 };
 
+// What a sequence relocaliser reads of a map: a map file and its place models (Local), or a map
+// server (the client's RPCs: client/cli/remote_relocaliser.h).
+struct SequenceMapAccess {
+  // A frame's place candidates (PlaceRecognizer::Query; `options.camera` is the frame's).
+  std::function<Result<std::vector<PlaceCandidate>>(const ImageU8& image, const PlaceQueryOptions& options)> rank;
+  std::function<Result<SE3d>(SphereId)> sphere_pose;  // T_world_sphere
+  // The k spheres nearest to a position (map frame), nearest first.
+  std::function<Result<std::vector<NearestSphere>>(const Eigen::Vector3d& position, int k)> nearest;
+  CandidateVerifier::Loader load;  // a candidate sphere for its verification
+
+  // `store` and `places` must outlive what this returns.
+  static SequenceMapAccess Local(mapstore::MapStore& store, const PlaceRecognizer& places);
+};
+
 class SequenceRelocaliser {
  public:
-  // `store` and `places` must outlive this object.
-  SequenceRelocaliser(mapstore::MapStore& store, const PlaceRecognizer& places, SequenceRelocaliseOptions options = {});
+  explicit SequenceRelocaliser(SequenceMapAccess map, SequenceRelocaliseOptions options = {});
+  // A map file: `store` and `places` must outlive this object.
+  SequenceRelocaliser(mapstore::MapStore& store, const PlaceRecognizer& places, SequenceRelocaliseOptions options = {})
+      : SequenceRelocaliser(SequenceMapAccess::Local(store, places), std::move(options)) {}
 
-  // A frame of the sequence: its image and camera (ranked here) or its candidates (ranked by the
-  // caller with at least `vote.k` of depth), and its camera's pose in the odometry's frame. The
-  // last `frames` - 1 are kept. InvalidArgument for a non-finite pose.
+  // A frame of the sequence: its image and camera (kept, and ranked when a Rank or Relocalise
+  // first needs it: a client that stays localised never pays for it) or its candidates (ranked
+  // by the caller with at least `vote.k` of depth), and its camera's pose in the odometry's
+  // frame. The last `frames` - 1 are kept. InvalidArgument for a non-finite pose or an image
+  // that does not match its camera.
   Status AddFrame(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera);
   Status AddFrame(std::vector<PlaceCandidate> candidates, const SE3d& T_odom_camera);
   // The places of `image` (the latest frame, not added) ranked with the kept frames
-  // (VoteSequence), `vote.k` deep. With no kept frame: the frame's own ranking.
-  Result<std::vector<PlaceCandidate>> Rank(const ImageU8& image, const CameraModel& camera,
-                                           const SE3d& T_odom_camera) const;
-  // The pose of `image` (the latest frame, not added) from it and the kept frames: Rank, the
-  // first `relocalise.query.k` candidates verified (the result's candidates, coarse_mad and
-  // refined_mad cover those), the pose checked by SequenceSupport (its share in
-  // `sequence_support` when the pose was verified, else -1). A pose the kept frames do not support
-  // is !ok with a message. With no kept frame this is single-frame relocalisation.
+  // (VoteSequence, with the kept frames' proposals), `vote.k` deep. With no kept frame: the
+  // frame's own ranking.
+  Result<std::vector<PlaceCandidate>> Rank(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera);
+  // The pose of `image` (the latest frame, not added) from it and the kept frames: Rank, then the
+  // sequence's place verified (place_radius_m, ahead_spheres; the result's candidates, coarse_mad
+  // and refined_mad cover those), the pose checked by SequenceSupport unless it registered within
+  // `trusted_mad` (its share in `sequence_support` when the pose was verified, else -1). A pose
+  // the kept frames do not support is !ok with a message. With no kept frame this is
+  // single-frame relocalisation of the place ranking's first candidates.
   Result<MapRelocaliseResult> Relocalise(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera,
                                          double* sequence_support = nullptr);
   // The odometry was lost: the kept frames are forgotten.
@@ -79,21 +100,21 @@ class SequenceRelocaliser {
 
  private:
   struct Kept {
+    std::optional<ImageU8> image;  // until ranked
+    CameraModel camera;
     std::vector<PlaceCandidate> candidates;
     SE3d T_odom_camera;
   };
-  Result<SE3d> SpherePose(SphereId id) const;
-  Result<NearestSphere> Nearest(const Eigen::Vector3d& position) const;
-  // The candidates Relocalise verifies, from the sequence's ranking (place_radius_m, ahead_*).
-  Result<std::vector<PlaceCandidate>> ToVerify(const std::vector<PlaceCandidate>& ranked) const;
   // One frame's own ranking, `vote.k` deep (InvalidArgument for a non-finite pose).
   Result<std::vector<PlaceCandidate>> Query(const ImageU8& image, const CameraModel& camera,
                                             const SE3d& T_odom_camera) const;
-  // The kept frames and the latest (its candidates ranked alone) as VoteSequence takes them.
-  Result<std::vector<SequenceFrame>> Frames(const ImageU8& image, const CameraModel& camera,
-                                            const SE3d& T_odom_camera) const;
-  mapstore::MapStore& store_;
-  const PlaceRecognizer& places_;
+  // The kept frames (ranked now if not yet) and the latest (its candidates ranked alone) as
+  // VoteSequence takes them.
+  Result<std::vector<SequenceFrame>> Frames(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera);
+  Result<std::vector<PlaceCandidate>> Vote(const std::vector<SequenceFrame>& frames) const;
+  // The candidates Relocalise verifies, from the sequence's ranking (place_radius_m, ahead_*).
+  Result<std::vector<PlaceCandidate>> ToVerify(const std::vector<PlaceCandidate>& ranked) const;
+  SequenceMapAccess map_;
   SequenceRelocaliseOptions o_;
   CandidateVerifier verifier_;
   std::deque<Kept> kept_;
