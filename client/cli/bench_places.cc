@@ -101,6 +101,10 @@ int RunBenchPlaces(int argc, char** argv) {
   app.add_option("--sequence-min-support", sro.vote.min_support,
                  "with --sequence: the share of earlier frames that must support a verified pose")
       ->capture_default_str()->check(CLI::Range(0.0, 1.0));
+  int ahead_candidates = localizer::places::MapRelocaliseOptions().ahead_candidates;
+  app.add_option("--ahead-candidates", ahead_candidates,
+                 "single frames: verify first the spheres ahead of the best N candidates' cameras")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_flag("--json", json, "print the figures as JSON");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
@@ -145,6 +149,7 @@ int RunBenchPlaces(int argc, char** argv) {
   localizer::places::MapRelocaliseOptions ro;
   ro.query.k = k;
   ro.query.signatures = !no_signatures;
+  ro.ahead_candidates = ahead_candidates;
   // With --sequence: ranked, verified and checked over the frames before each query
   // (SequenceRelocaliser; its default verification starts a signature candidate at its yaw alone).
   sro.relocalise.query = ro.query;

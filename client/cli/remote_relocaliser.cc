@@ -87,7 +87,7 @@ localizer::places::SequenceMapAccess RemoteSequenceMap(client::MapClient& client
 }
 
 RemoteRelocaliser::RemoteRelocaliser(client::MapClient& client, localizer::places::MapRelocaliseOptions options)
-    : client_(client), options_(std::move(options)), verifier_(RemoteSphereLoader(client)) {}
+    : client_(client), options_(std::move(options)), map_(RemoteSequenceMap(client)), verifier_(map_.load) {}
 
 Result<localizer::places::MapRelocaliseResult> RemoteRelocaliser::Relocalise(const std::string& encoded,
                                                                              const ImageU8& image,
@@ -100,6 +100,7 @@ Result<localizer::places::MapRelocaliseResult> RemoteRelocaliser::Relocalise(con
   localizer::places::MapRelocaliseResult res;
   res.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   res.candidates = ToCandidates(remote);
+  SM_RETURN_IF_ERROR(localizer::places::PutCandidatesAhead(map_.sphere_pose, map_.nearest, options_, &res.candidates));
   SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, options_, &res));
   return res;
 }

@@ -29,6 +29,7 @@ class RemoteRelocaliser {
  private:
   client::MapClient& client_;
   localizer::places::MapRelocaliseOptions options_;
+  localizer::places::SequenceMapAccess map_;  // sphere poses and nearest spheres (the candidates ahead)
   localizer::places::CandidateVerifier verifier_;
 };
 

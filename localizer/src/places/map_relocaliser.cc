@@ -1,5 +1,6 @@
 #include "localizer/places/map_relocaliser.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -50,6 +51,35 @@ CandidateVerifier::Loader StoreLoader(mapstore::MapStore& store) {
     s.T_world_sphere = SE3d::FromPose(h.pose);
     return s;
   };
+}
+
+std::function<Result<SE3d>(SphereId)> StoreSpherePose(mapstore::MapStore& store) {
+  return [&store](SphereId id) -> Result<SE3d> {
+    SM_ASSIGN_OR_RETURN(SphereHeader h, store.GetSphereHeader(id));
+    return SE3d::FromPose(h.pose);
+  };
+}
+
+NearestSpheres StoreNearest(mapstore::MapStore& store) {
+  return [&store](const Eigen::Vector3d& p, int k) -> Result<std::vector<NearestSphere>> {
+    SM_ASSIGN_OR_RETURN(std::vector<mapstore::Neighbor> n, store.Nearest(p, k));
+    std::vector<NearestSphere> out;
+    for (const mapstore::Neighbor& x : n) out.push_back({x.header.id, SE3d::FromPose(x.header.pose)});
+    return out;
+  };
+}
+
+Status PutCandidatesAhead(const std::function<Result<SE3d>(SphereId)>& sphere_pose, const NearestSpheres& nearest,
+                          const MapRelocaliseOptions& o, std::vector<PlaceCandidate>* candidates) {
+  std::vector<PlaceCandidate> ahead;
+  for (size_t i = 0; i < candidates->size() && i < size_t(std::max(0, o.ahead_candidates)); ++i) {
+    SM_ASSIGN_OR_RETURN(SE3d T, sphere_pose((*candidates)[i].sphere));
+    SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> a, CandidatesAhead((*candidates)[i], T, o.ahead_m, 1, nearest));
+    ahead.insert(ahead.end(), a.begin(), a.end());
+  }
+  candidates->insert(candidates->begin(), ahead.begin(), ahead.end());
+  candidates->resize(std::min(candidates->size(), size_t(std::max(1, o.query.k))));
+  return absl::OkStatus();
 }
 
 Result<const CandidateVerifier::Cached*> CandidateVerifier::Load(SphereId id) {
@@ -164,6 +194,7 @@ Result<MapRelocaliseResult> MapRelocaliser::Relocalise(const ImageU8& image, con
   PlaceQueryOptions q = o.query;
   if (!q.camera) q.camera = camera;  // the query's own camera: appearance signatures can rank
   SM_ASSIGN_OR_RETURN(out.candidates, places_.Query(image, q));
+  SM_RETURN_IF_ERROR(PutCandidatesAhead(StoreSpherePose(store_), StoreNearest(store_), o, &out.candidates));
   out.place_ms = MsSince(t0);
   SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, o, &out));
   return out;

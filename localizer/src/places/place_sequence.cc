@@ -28,6 +28,15 @@ PlaceCandidate CandidateAt(const PlaceCandidate& c, SphereId sphere, const SE3d&
   return out;
 }
 
+Result<std::vector<PlaceCandidate>> CandidatesAhead(const PlaceCandidate& c, const SE3d& T_world_sphere, double ahead_m,
+                                                    int n, const NearestSpheres& nearest) {
+  const SE3d camera = CandidateCameraPose(c, T_world_sphere);
+  SM_ASSIGN_OR_RETURN(std::vector<NearestSphere> spheres, nearest(camera * Eigen::Vector3d(0, 0, ahead_m), n));
+  std::vector<PlaceCandidate> out;
+  for (const NearestSphere& s : spheres) out.push_back(CandidateAt(c, s.id, s.T_world_sphere, camera));
+  return out;
+}
+
 namespace {
 
 // Where the candidates of the frames put their cameras.
@@ -90,9 +99,9 @@ float BestNear(const FrameCameras& e, size_t f, const Eigen::Vector2d& at, doubl
 
 }  // namespace
 
-Result<std::vector<PlaceCandidate>> VoteSequence(
-    const std::vector<SequenceFrame>& frames, const std::function<Result<SE3d>(SphereId)>& sphere_pose,
-    const SequenceVoteOptions& o, const std::function<Result<NearestSphere>(const Eigen::Vector3d&)>& nearest_sphere) {
+Result<std::vector<PlaceCandidate>> VoteSequence(const std::vector<SequenceFrame>& frames,
+                                                 const std::function<Result<SE3d>(SphereId)>& sphere_pose,
+                                                 const SequenceVoteOptions& o, const NearestSpheres& nearest_sphere) {
   if (frames.empty()) return absl::InvalidArgumentError("VoteSequence: no frame");
   SpherePoses pose_of(sphere_pose);
   SM_ASSIGN_OR_RETURN(FrameCameras e, Cameras(frames, pose_of));
@@ -125,9 +134,12 @@ Result<std::vector<PlaceCandidate>> VoteSequence(
                      M_PI / 6;
         }
         if (made) continue;
-        SM_ASSIGN_OR_RETURN(NearestSphere n, nearest_sphere(T_world_latest.translation()));
+        SM_ASSIGN_OR_RETURN(std::vector<NearestSphere> nearest, nearest_sphere(T_world_latest.translation(), 1));
         // Not a place of the map (the odometry, or the candidate, is wrong).
-        if ((n.T_world_sphere.translation() - T_world_latest.translation()).norm() > o.radius_m) continue;
+        if (nearest.empty() || (nearest[0].T_world_sphere.translation() - T_world_latest.translation()).norm() > o.radius_m) {
+          continue;
+        }
+        const NearestSphere& n = nearest[0];
         hypotheses.push_back({CandidateAt(c, n.id, n.T_world_sphere, T_world_latest), T_world_latest, f, c.score});
       }
     }

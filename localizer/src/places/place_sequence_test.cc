@@ -30,6 +30,43 @@ PlaceCandidate Candidate(SphereId id, float score, float yaw = 0) {
   return c;
 }
 
+// The k spheres of `poses` nearest to `p`.
+std::vector<NearestSphere> NearestOf(const std::map<SphereId, SE3d>& poses, const Eigen::Vector3d& p, int k) {
+  std::vector<NearestSphere> all;
+  for (const auto& [id, T] : poses) all.push_back({id, T});
+  std::sort(all.begin(), all.end(), [&](const NearestSphere& a, const NearestSphere& b) {
+    return (a.T_world_sphere.translation() - p).norm() < (b.T_world_sphere.translation() - p).norm();
+  });
+  all.resize(std::min(all.size(), size_t(k)));
+  return all;
+}
+
+TEST(PlaceSequence, TheCandidatesAheadAreTheSpheresInFrontOfTheCameraStartedAtIt) {
+  // Spheres every 10 m along +x; a candidate of sphere 2 (x = 10) whose camera is 3 m to its left
+  // and 4 m back (x = 6), looking along the street: 2.5 m ahead of the camera (x = 8.5) the
+  // nearest spheres are 2 (x = 10) then 1 (x = 0).
+  const auto street = Street(1, 0, 4);
+  PlaceCandidate c = Candidate(2, 0.9f, 0.1f);
+  c.viewpoint = Eigen::Vector3f(-3, 0.7f, -4);
+  const SE3d camera = CandidateCameraPose(c, street.at(2));
+  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> ahead,
+                       CandidatesAhead(c, street.at(2), 2.5, 2, [&](const Eigen::Vector3d& p, int k) -> Result<std::vector<NearestSphere>> {
+                         return NearestOf(street, p, k);
+                       }));
+  ASSERT_EQ(ahead.size(), 2u);
+  EXPECT_EQ(ahead[0].sphere, 2);
+  EXPECT_EQ(ahead[1].sphere, 1);
+  for (const PlaceCandidate& a : ahead) {
+    // The same camera, expressed at the other sphere: its pose, its score, its place.
+    const SE3d T = CandidateCameraPose(a, street.at(a.sphere));
+    EXPECT_LT((T.translation() - camera.translation()).norm(), 1e-5);
+    EXPECT_LT((T.rotationMatrix() - camera.rotationMatrix()).norm(), 1e-5);
+    EXPECT_FLOAT_EQ(a.score, 0.9f);
+    EXPECT_NEAR((a.position.cast<double>() - street.at(a.sphere).translation()).norm(), 0, 1e-5);
+  }
+  EXPECT_NEAR(ahead[1].viewpoint.z(), 6, 1e-5);  // 6 m in front of sphere 1
+}
+
 TEST(PlaceSequence, TheCameraACandidateImpliesIsItsSphereTurnedByItsYawAtItsViewpoint) {
   const auto street = Street(1, 0, 1);
   PlaceCandidate c = Candidate(1, 1, static_cast<float>(M_PI / 2));  // looking to the sphere's right
@@ -92,14 +129,9 @@ TEST(PlaceSequence, EarlierFramesProposeThePlaceTheLatestFrameMissed) {
     return it->second;
   };
   int lookups = 0;
-  auto nearest = [&](const Eigen::Vector3d& p) -> Result<NearestSphere> {
+  NearestSpheres nearest = [&](const Eigen::Vector3d& p, int k) -> Result<std::vector<NearestSphere>> {
     ++lookups;
-    NearestSphere n;
-    double best = 1e300;
-    for (const auto& [id, T] : poses) {
-      if ((T.translation() - p).norm() < best) best = (T.translation() - p).norm(), n = {id, T};
-    }
-    return n;
+    return NearestOf(poses, p, k);
   };
   std::vector<SequenceFrame> frames(3);
   frames[0].candidates = {Candidate(3, 0.6f), Candidate(12, 0.3f)};  // x = 20 (or 1010)
@@ -140,7 +172,9 @@ TEST(PlaceSequence, EarlierFramesProposeThePlaceTheLatestFrameMissed) {
   none.propagate = 0;
   ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> off, VoteSequence(frames, pose_of, none, nearest));
   EXPECT_EQ(off.size(), 2u);
-  auto broken = [](const Eigen::Vector3d&) -> Result<NearestSphere> { return absl::UnavailableError("map closed"); };
+  NearestSpheres broken = [](const Eigen::Vector3d&, int) -> Result<std::vector<NearestSphere>> {
+    return absl::UnavailableError("map closed");
+  };
   EXPECT_THAT(VoteSequence(frames, pose_of, {}, broken), StatusIs(absl::StatusCode::kUnavailable, "map closed"));
 }
 

@@ -14,16 +14,8 @@ bool Finite(const SE3d& T) { return T.translation().allFinite() && T.unit_quater
 SequenceMapAccess SequenceMapAccess::Local(mapstore::MapStore& store, const PlaceRecognizer& places) {
   SequenceMapAccess m;
   m.rank = [&places](const ImageU8& image, const PlaceQueryOptions& q) { return places.Query(image, q); };
-  m.sphere_pose = [&store](SphereId id) -> Result<SE3d> {
-    SM_ASSIGN_OR_RETURN(SphereHeader h, store.GetSphereHeader(id));
-    return SE3d::FromPose(h.pose);
-  };
-  m.nearest = [&store](const Eigen::Vector3d& p, int k) -> Result<std::vector<NearestSphere>> {
-    SM_ASSIGN_OR_RETURN(std::vector<mapstore::Neighbor> n, store.Nearest(p, k));
-    std::vector<NearestSphere> out;
-    for (const mapstore::Neighbor& x : n) out.push_back({x.header.id, SE3d::FromPose(x.header.pose)});
-    return out;
-  };
+  m.sphere_pose = StoreSpherePose(store);
+  m.nearest = StoreNearest(store);
   m.load = StoreLoader(store);
   return m;
 }
@@ -75,11 +67,7 @@ Result<std::vector<SequenceFrame>> SequenceRelocaliser::Frames(const ImageU8& im
 }
 
 Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Vote(const std::vector<SequenceFrame>& frames) const {
-  return VoteSequence(frames, map_.sphere_pose, o_.vote, [this](const Eigen::Vector3d& p) -> Result<NearestSphere> {
-    SM_ASSIGN_OR_RETURN(std::vector<NearestSphere> n, map_.nearest(p, 1));
-    if (n.empty()) return absl::NotFoundError("sequence relocaliser: the map has no sphere");
-    return n[0];
-  });
+  return VoteSequence(frames, map_.sphere_pose, o_.vote, map_.nearest);
 }
 
 Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Rank(const ImageU8& image, const CameraModel& camera,
@@ -95,22 +83,19 @@ Result<std::vector<PlaceCandidate>> SequenceRelocaliser::ToVerify(const std::vec
   }
   // The sequence's place: the ranked candidates whose cameras lie near the best one's.
   std::vector<PlaceCandidate> near;
-  std::vector<SE3d> guesses;  // their cameras
+  Eigen::Vector2d at;
+  SE3d T_first;  // the best one's sphere
   for (const PlaceCandidate& c : ranked) {
     if (near.size() >= k) break;
     SM_ASSIGN_OR_RETURN(SE3d T, map_.sphere_pose(c.sphere));
-    const SE3d guess = CandidateCameraPose(c, T);
-    if (guesses.empty() || (guess.translation() - guesses[0].translation()).head<2>().norm() <= o_.place_radius_m) {
-      near.push_back(c);
-      guesses.push_back(guess);
-    }
+    const Eigen::Vector2d xy = CandidateCameraPose(c, T).translation().head<2>();
+    if (near.empty()) at = xy, T_first = T;
+    if ((xy - at).norm() <= o_.place_radius_m) near.push_back(c);
   }
   // First the spheres ahead of the best candidate's camera, started there.
   std::vector<PlaceCandidate> out;
   if (o_.ahead_spheres > 0) {
-    SM_ASSIGN_OR_RETURN(std::vector<NearestSphere> ahead,
-                        map_.nearest(guesses[0] * Eigen::Vector3d(0, 0, o_.ahead_m), o_.ahead_spheres));
-    for (const NearestSphere& n : ahead) out.push_back(CandidateAt(near[0], n.id, n.T_world_sphere, guesses[0]));
+    SM_ASSIGN_OR_RETURN(out, CandidatesAhead(near[0], T_first, o_.ahead_m, o_.ahead_spheres, map_.nearest));
   }
   for (PlaceCandidate& c : near) out.push_back(std::move(c));
   if (out.size() > k) out.resize(k);

@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "localizer/places/place_recognizer.h"
+#include "localizer/places/place_sequence.h"
 #include "localizer/registration.h"
 #include "localizer/relocalise.h"
 #include "mapstore/map_store.h"
@@ -81,6 +82,14 @@ struct MapRelocaliseOptions {
   // on the seed-1 city (queries from another lane, no prior) 65.2% -> 75.5% relocalised, 134 ->
   // 171 ms (4: 76.1%, 193 ms; docs/PERFORMANCE.md).
   int refine_candidates = 3;
+  // The map sphere nearest to `ahead_m` in front of the camera of each of the best
+  // `ahead_candidates` place candidates is verified first, started at that camera, within the
+  // query's k (CandidatesAhead; MapRelocaliser and the client's RemoteRelocaliser). 0: none.
+  // Default 1: on the seed-1 city 75.5% -> 87.1% relocalised (wrong poses reported 5.8% ->
+  // 3.9%), on the 1,022-sphere city 71.3% -> 85.1% (8% -> 2% wrong), 162 -> 191 ms; 2: the same
+  // success, 219 ms (docs/PERFORMANCE.md, session 15).
+  int ahead_candidates = 1;
+  double ahead_m = 2.5;
 };
 
 struct MapRelocaliseResult {
@@ -128,14 +137,22 @@ class CandidateVerifier {
   std::map<SphereId, std::unique_ptr<Cached>> cache_;
 };
 
-// A loader reading spheres from a map (ReadPreparedSphere).
+// A loader reading spheres from a map (ReadPreparedSphere); a map's sphere poses (its headers) and
+// nearest spheres (`store` must outlive what these return).
 CandidateVerifier::Loader StoreLoader(mapstore::MapStore& store);
+std::function<Result<SE3d>(SphereId)> StoreSpherePose(mapstore::MapStore& store);
+NearestSpheres StoreNearest(mapstore::MapStore& store);
+
+// MapRelocaliseOptions::ahead_candidates: the spheres ahead of the best candidates' cameras
+// (CandidatesAhead) put first among `candidates`, which keep `options.query.k` of them.
+Status PutCandidatesAhead(const std::function<Result<SE3d>(SphereId)>& sphere_pose, const NearestSpheres& nearest,
+                          const MapRelocaliseOptions& options, std::vector<PlaceCandidate>* candidates);
 
 class MapRelocaliser {
  public:
   // `store` and `places` must outlive this object.
   MapRelocaliser(mapstore::MapStore& store, const PlaceRecognizer& places)
-      : places_(places), verifier_(StoreLoader(store)) {}
+      : store_(store), places_(places), verifier_(StoreLoader(store)) {}
 
   // A pinhole query image (RGB or grey) and its camera. InvalidArgument for an image that does
   // not match the camera; a query that finds no place is !ok with a message, not an error.
@@ -143,6 +160,7 @@ class MapRelocaliser {
                                          const MapRelocaliseOptions& options = {});
 
  private:
+  mapstore::MapStore& store_;
   const PlaceRecognizer& places_;
   CandidateVerifier verifier_;
 };

@@ -45,11 +45,13 @@ struct SequenceVoteOptions {
   double propagate_merge_m = 2.0;
 };
 
-// The map sphere nearest to a position (map frame) and its T_world_sphere.
+// A map sphere and its T_world_sphere.
 struct NearestSphere {
   SphereId id = kInvalidSphereId;
   SE3d T_world_sphere;
 };
+// The k map spheres nearest to a position (map frame), nearest first.
+using NearestSpheres = std::function<Result<std::vector<NearestSphere>>(const Eigen::Vector3d& position, int k)>;
 
 // The camera pose a candidate implies: its sphere's pose, turned by its yaw about the sphere's
 // y and moved to its viewpoint.
@@ -62,15 +64,23 @@ SE3d CandidateCameraPose(const PlaceCandidate& candidate, const SE3d& T_world_sp
 // score (the mean over the frames of the supporting candidate's score, the proposing frame's own
 // included; a frame without support adds its lowest candidate's score). InvalidArgument when
 // there is no frame; errors of `sphere_pose` and `nearest_sphere` are returned as they are.
-Result<std::vector<PlaceCandidate>> VoteSequence(
-    const std::vector<SequenceFrame>& frames, const std::function<Result<SE3d>(SphereId)>& sphere_pose,
-    const SequenceVoteOptions& options = {},
-    const std::function<Result<NearestSphere>(const Eigen::Vector3d&)>& nearest_sphere = nullptr);
+Result<std::vector<PlaceCandidate>> VoteSequence(const std::vector<SequenceFrame>& frames,
+                                                 const std::function<Result<SE3d>(SphereId)>& sphere_pose,
+                                                 const SequenceVoteOptions& options = {},
+                                                 const NearestSpheres& nearest_sphere = nullptr);
 
 // `c` moved to the camera `T_world_camera`: the same place's candidate of the sphere
 // (`T_world_sphere`) with that camera's yaw and its position as the viewpoint.
 PlaceCandidate CandidateAt(const PlaceCandidate& c, SphereId sphere, const SE3d& T_world_sphere,
                            const SE3d& T_world_camera);
+
+// Dense registration reaches a camera best from a sphere a few metres ahead of it, which sees what
+// the camera sees (on the 1,022-sphere city the right poses had the camera 1.5-4.6 m behind
+// their sphere; from a sphere beside or behind it registrations stopped 1-4 m off). The `n` map
+// spheres nearest to `ahead_m` in front of the camera `c` implies (CandidateCameraPose with its
+// sphere's `T_world_sphere`), each as a candidate started at that camera (CandidateAt).
+Result<std::vector<PlaceCandidate>> CandidatesAhead(const PlaceCandidate& c, const SE3d& T_world_sphere, double ahead_m,
+                                                    int n, const NearestSpheres& nearest);
 
 // How well the frames before the latest support a pose of the latest camera (a verified
 // relocalisation): the share of them (0..1) with one of their best `support_candidates`

@@ -41,9 +41,8 @@ struct SequenceRelocaliseOptions {
   // lies within this horizontal distance (metres) of the best-ranked one's, `relocalise.query.k`
   // of them. 0: the first `relocalise.query.k` ranked candidates, wherever they are.
   double place_radius_m = 8.0;
-  // Dense registration reaches a camera best from a sphere a few metres ahead of it (it sees
-  // what the camera sees). The `ahead_spheres` map spheres nearest to `ahead_m` in front of the
-  // best-ranked candidate's camera are verified first, each started at that camera. 0: none.
+  // The `ahead_spheres` map spheres nearest to `ahead_m` in front of the best-ranked candidate's
+  // camera are verified first, each started at that camera (CandidatesAhead). 0: none.
   int ahead_spheres = 1;
   double ahead_m = 2.5;
   // A verified pose whose registration residual MAD (grey levels) is at most this needs no
@@ -60,8 +59,7 @@ struct SequenceMapAccess {
   // A frame's place candidates (PlaceRecognizer::Query; `options.camera` is the frame's).
   std::function<Result<std::vector<PlaceCandidate>>(const ImageU8& image, const PlaceQueryOptions& options)> rank;
   std::function<Result<SE3d>(SphereId)> sphere_pose;  // T_world_sphere
-  // The k spheres nearest to a position (map frame), nearest first.
-  std::function<Result<std::vector<NearestSphere>>(const Eigen::Vector3d& position, int k)> nearest;
+  NearestSpheres nearest;
   CandidateVerifier::Loader load;  // a candidate sphere for its verification
 
   // `store` and `places` must outlive what this returns.
