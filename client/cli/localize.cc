@@ -12,6 +12,7 @@
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
 
+#include <chrono>
 #include <fstream>
 #include <sstream>
 
@@ -154,6 +155,8 @@ int RunLocalize(int argc, char** argv) {
                                                                      const std::optional<Eigen::Vector3d>& hint,
                                                                      const std::optional<localizer::SE3d>& T_odom) {
       client::RelocaliseAttempt attempt;
+      const auto t0 = std::chrono::steady_clock::now();
+      auto ms = [&t0] { return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count(); };
       if (sequence && T_odom && sequence->kept() > 0) {
         const size_t kept = sequence->kept();
         auto res = sequence->Relocalise(rgb, r.intrinsics.camera, *T_odom);
@@ -164,8 +167,8 @@ int RunLocalize(int argc, char** argv) {
           attempt.T_world_camera = res->T_world_camera;
           attempt.message = res->message;
         }
-        spdlog::info("localize: frame {} relocalisation over {} frames: {}", frame, kept + 1,
-                     attempt.ok ? "ok" : attempt.message);
+        spdlog::info("localize: frame {} relocalisation over {} frames: {} ({:.0f} ms)", frame, kept + 1,
+                     attempt.ok ? "ok" : attempt.message, ms());
         return attempt;
       }
       std::ifstream in(r.frames[frame].rgb, std::ios::binary);
@@ -180,7 +183,7 @@ int RunLocalize(int argc, char** argv) {
         attempt.T_world_camera = res->T_world_camera;
         attempt.message = res->message;
       }
-      spdlog::info("localize: frame {} relocalisation: {}", frame, attempt.ok ? "ok" : attempt.message);
+      spdlog::info("localize: frame {} relocalisation: {} ({:.0f} ms)", frame, attempt.ok ? "ok" : attempt.message, ms());
       return attempt;
     };
     if (init_by_relocalisation) {
