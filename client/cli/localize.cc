@@ -31,6 +31,19 @@ namespace {
 
 using localizer::SE3d;
 
+// A relocalisation's result as RunLocalizer takes it (an error is a message, the run goes on).
+client::RelocaliseAttempt ToAttempt(const Result<localizer::places::MapRelocaliseResult>& res) {
+  client::RelocaliseAttempt attempt;
+  if (!res.ok()) {
+    attempt.message = std::string(res.status().message());
+  } else {
+    attempt.ok = res->ok;
+    attempt.T_world_camera = res->T_world_camera;
+    attempt.message = res->message;
+  }
+  return attempt;
+}
+
 }  // namespace
 
 int RunLocalize(int argc, char** argv) {
@@ -154,19 +167,11 @@ int RunLocalize(int argc, char** argv) {
     lo.relocalise = [&relocaliser, &sequence, &r, relocalise_radius](const ImageU8& rgb, size_t frame,
                                                                      const std::optional<Eigen::Vector3d>& hint,
                                                                      const std::optional<localizer::SE3d>& T_odom) {
-      client::RelocaliseAttempt attempt;
       const auto t0 = std::chrono::steady_clock::now();
       auto ms = [&t0] { return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count(); };
       if (sequence && T_odom && sequence->kept() > 0) {
         const size_t kept = sequence->kept();
-        auto res = sequence->Relocalise(rgb, r.intrinsics.camera, *T_odom);
-        if (!res.ok()) {
-          attempt.message = std::string(res.status().message());
-        } else {
-          attempt.ok = res->ok;
-          attempt.T_world_camera = res->T_world_camera;
-          attempt.message = res->message;
-        }
+        const client::RelocaliseAttempt attempt = ToAttempt(sequence->Relocalise(rgb, r.intrinsics.camera, *T_odom));
         spdlog::info("localize: frame {} relocalisation over {} frames: {} ({:.0f} ms)", frame, kept + 1,
                      attempt.ok ? "ok" : attempt.message, ms());
         return attempt;
@@ -175,14 +180,8 @@ int RunLocalize(int argc, char** argv) {
       std::stringstream bytes;
       bytes << in.rdbuf();
       const std::optional<Eigen::Vector3d> prior = relocalise_radius > 0 ? hint : std::nullopt;
-      auto res = relocaliser->Relocalise(bytes.str(), rgb, r.intrinsics.camera, prior, relocalise_radius);
-      if (!res.ok()) {
-        attempt.message = std::string(res.status().message());
-      } else {
-        attempt.ok = res->ok;
-        attempt.T_world_camera = res->T_world_camera;
-        attempt.message = res->message;
-      }
+      const client::RelocaliseAttempt attempt =
+          ToAttempt(relocaliser->Relocalise(bytes.str(), rgb, r.intrinsics.camera, prior, relocalise_radius));
       spdlog::info("localize: frame {} relocalisation: {} ({:.0f} ms)", frame, attempt.ok ? "ok" : attempt.message, ms());
       return attempt;
     };

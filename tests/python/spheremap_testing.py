@@ -94,3 +94,17 @@ def health_check(channel, service=""):
 
 def tempdir(prefix):
     return tempfile.mkdtemp(prefix=prefix)
+
+
+def make_street(tmp, sphere_width):
+    """synth + build-gt: a 70 m street, a sphere every 2 m, and a 40 m query run (41 frames at
+    10 Hz). Returns (world dir, maps dir holding street.db); raises on a failed step."""
+    world, maps = os.path.join(tmp, "world"), os.path.join(tmp, "maps")
+    os.makedirs(maps)
+    for args in (("synth", "--out", world, "--blocks-x", 1, "--blocks-y", 1, "--sphere-width", sphere_width,
+                  "--spacing", 2, "--overlap", 0, "--mapping-length", 70, "--query-length", 40, "-q"),
+                 ("build-gt", "--input", world, "--out", os.path.join(maps, "street.db"), "-q")):
+        code, _, err = run_cli(*args)
+        if code != 0:
+            raise AssertionError("spheremap %s failed: %s" % (args[0], err))
+    return world, maps

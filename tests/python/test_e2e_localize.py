@@ -21,14 +21,7 @@ class EndToEndTest(unittest.TestCase):
     def test_localise_a_query_run_against_the_served_map(self):
         tmp = st.tempdir("spheremap_e2e_")
         try:
-            world, maps = os.path.join(tmp, "world"), os.path.join(tmp, "maps")
-            os.makedirs(maps)
-            code, _, err = st.run_cli("synth", "--out", world, "--blocks-x", 1, "--blocks-y", 1, "--sphere-width", 1024,
-                                      "--spacing", 2, "--overlap", 0, "--mapping-length", 70, "--query-length", 40,
-                                      "-q")
-            self.assertEqual(code, 0, err)
-            code, _, err = st.run_cli("build-gt", "--input", world, "--out", os.path.join(maps, "street.db"), "-q")
-            self.assertEqual(code, 0, err)
+            world, maps = st.make_street(tmp, 1024)
             server = st.Server(["--maps", maps, "--listen", "127.0.0.1:0", "--no-request-log"])
             try:
                 traj = os.path.join(tmp, "traj.txt")

@@ -33,15 +33,8 @@ class RelocaliseEndToEndTest(unittest.TestCase):
     def test_the_client_relocalises_from_a_run_of_frames_through_the_server(self):
         tmp = st.tempdir("spheremap_reloc_")
         try:
-            world, maps = os.path.join(tmp, "world"), os.path.join(tmp, "maps")
-            os.makedirs(maps)
-            code, _, err = st.run_cli("synth", "--out", world, "--blocks-x", 1, "--blocks-y", 1, "--sphere-width", 512,
-                                      "--spacing", 2, "--overlap", 0, "--mapping-length", 70, "--query-length", 40,
-                                      "-q")
-            self.assertEqual(code, 0, err)
+            world, maps = st.make_street(tmp, 512)
             db = os.path.join(maps, "street.db")
-            code, _, err = st.run_cli("build-gt", "--input", world, "--out", db, "-q")
-            self.assertEqual(code, 0, err)
             code, _, err = st.run_cli("train-places", db, "--epochs", 1, "--views", 8, "--channels", 4, "-q")
             self.assertEqual(code, 0, err)
             server = st.Server(["--maps", maps, "--listen", "127.0.0.1:0", "--no-request-log"])

@@ -22,6 +22,23 @@ std::map<SphereId, SE3d> Street(SphereId first, double x0, int n) {
   return out;
 }
 
+// The street (spheres 1-5 at x = 0..40) and a repeat of it far away (spheres 11-15 at x =
+// 1000..1040).
+std::map<SphereId, SE3d> StreetAndItsRepeat() {
+  auto poses = Street(1, 0, 5);
+  for (const auto& [id, T] : Street(11, 1000, 5)) poses[id] = T;
+  return poses;
+}
+
+// The poses of `poses` by id (NotFound for another).
+std::function<Result<SE3d>(SphereId)> PoseOf(const std::map<SphereId, SE3d>& poses) {
+  return [&poses](SphereId id) -> Result<SE3d> {
+    auto it = poses.find(id);
+    if (it == poses.end()) return absl::NotFoundError("no sphere " + std::to_string(id));
+    return it->second;
+  };
+}
+
 PlaceCandidate Candidate(SphereId id, float score, float yaw = 0) {
   PlaceCandidate c;
   c.sphere = id;
@@ -82,13 +99,8 @@ TEST(PlaceSequence, EarlierFramesWhereTheMotionPutsThemOutvoteARepeatedPlace) {
   // 11-15 at x = 1000..1040). The latest frame, at sphere 5, looks more like sphere 15; the two
   // frames before it, 10 and 20 m back, looked like spheres 4 and 3 and like nothing near 1030 or
   // 1020.
-  auto poses = Street(1, 0, 5);
-  for (const auto& [id, T] : Street(11, 1000, 5)) poses[id] = T;
-  auto pose_of = [&](SphereId id) -> Result<SE3d> {
-    auto it = poses.find(id);
-    if (it == poses.end()) return absl::NotFoundError("no sphere " + std::to_string(id));
-    return it->second;
-  };
+  const auto poses = StreetAndItsRepeat();
+  const auto pose_of = PoseOf(poses);
   std::vector<SequenceFrame> frames(3);
   frames[0].candidates = {Candidate(3, 0.6f), Candidate(12, 0.3f)};  // 20 m back: x = 20; 1010 is not 1020
   frames[0].T_latest_frame = SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, -20));
@@ -121,13 +133,8 @@ TEST(PlaceSequence, EarlierFramesProposeThePlaceTheLatestFrameMissed) {
   // As above, but the latest frame (at x = 40) did not rank its own place (sphere 5) at all. The
   // frames before it, moved by the odometry, put its camera there: the proposal is a candidate of
   // the map's nearest sphere to it, and the sequence ranks it first.
-  auto poses = Street(1, 0, 5);
-  for (const auto& [id, T] : Street(11, 1000, 5)) poses[id] = T;
-  auto pose_of = [&](SphereId id) -> Result<SE3d> {
-    auto it = poses.find(id);
-    if (it == poses.end()) return absl::NotFoundError("no sphere " + std::to_string(id));
-    return it->second;
-  };
+  const auto poses = StreetAndItsRepeat();
+  const auto pose_of = PoseOf(poses);
   int lookups = 0;
   NearestSpheres nearest = [&](const Eigen::Vector3d& p, int k) -> Result<std::vector<NearestSphere>> {
     ++lookups;
@@ -180,11 +187,7 @@ TEST(PlaceSequence, EarlierFramesProposeThePlaceTheLatestFrameMissed) {
 
 TEST(PlaceSequence, AVerifiedPoseIsSupportedWhenTheFramesBeforeItLieWhereTheirCandidatesAre) {
   const auto poses = Street(1, 0, 5);  // x = 0..40, looking along +x
-  auto pose_of = [&](SphereId id) -> Result<SE3d> {
-    auto it = poses.find(id);
-    if (it == poses.end()) return absl::NotFoundError("no sphere " + std::to_string(id));
-    return it->second;
-  };
+  const auto pose_of = PoseOf(poses);
   std::vector<SequenceFrame> frames(3);
   frames[0].candidates = {Candidate(3, 0.6f)};  // x = 20
   frames[0].T_latest_frame = SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, -20));
