@@ -105,6 +105,9 @@ int RunBenchPlaces(int argc, char** argv) {
   app.add_option("--ahead-candidates", ahead_candidates,
                  "single frames: verify first the spheres ahead of the best N candidates' cameras")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
+  double max_tilt_deg = localizer::places::MapRelocaliseOptions().max_tilt_from_level * 180 / M_PI;
+  app.add_option("--max-tilt", max_tilt_deg, "a relocalised camera tilted more than this from level is refused (deg)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_flag("--json", json, "print the figures as JSON");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
@@ -150,9 +153,11 @@ int RunBenchPlaces(int argc, char** argv) {
   ro.query.k = k;
   ro.query.signatures = !no_signatures;
   ro.ahead_candidates = ahead_candidates;
+  ro.max_tilt_from_level = max_tilt_deg * M_PI / 180;
   // With --sequence: ranked, verified and checked over the frames before each query
   // (SequenceRelocaliser; its default verification starts a signature candidate at its yaw alone).
   sro.relocalise.query = ro.query;
+  sro.relocalise.max_tilt_from_level = ro.max_tilt_from_level;
   sro.frames = sequence;
   localizer::places::SequenceRelocaliser seq_reloc(**store, *rec, sro);
   int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0, by_signature = 0;
@@ -253,13 +258,14 @@ int RunBenchPlaces(int argc, char** argv) {
       if (verbose) {
         const double turned_deg = r->turn_from_candidate * 180 / M_PI;
         spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}, "
-                      "candidate rank {} (viewpoint {:.1f} {:.1f} {:.1f}), turned {:.1f} deg from its yaw, first right rank {}, "
+                      "candidate rank {} (viewpoint {:.1f} {:.1f} {:.1f}), turned {:.1f} deg from its yaw, tilted {:.1f} deg, first right rank {}, "
                       "sequence support {:.2f}",
                       i, r->ok ? "ok" : "not ok", r->message, em, ed, r->registration.residual_mad,
                       r->registration.inlier_ratio, r->registration.num_valid, r->ambiguity, r->best,
                       r->best >= 0 ? r->candidates[r->best].viewpoint.x() : 0.f,
                       r->best >= 0 ? r->candidates[r->best].viewpoint.y() : 0.f,
-                      r->best >= 0 ? r->candidates[r->best].viewpoint.z() : 0.f, turned_deg, first, sequence_support);
+                      r->best >= 0 ? r->candidates[r->best].viewpoint.z() : 0.f, turned_deg,
+                      r->tilt_from_level * 180 / M_PI, first, sequence_support);
         std::string per;
         for (size_t k = 0; k < r->candidates.size() && k < r->coarse_mad.size(); ++k) {
           per += fmt::format(" [{} {:.0f}m c{:.2f} f{:.2f}]", k, dist(r->candidates[k]), r->coarse_mad[k],

@@ -92,6 +92,10 @@ int RunLocalize(int argc, char** argv) {
       ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--relocalise-k", relocalise_k, "place candidates verified per relocalisation")
       ->capture_default_str()->check(CLI::Range(1, 50));
+  double max_tilt_deg = localizer::places::MapRelocaliseOptions().max_tilt_from_level * 180 / M_PI;
+  app.add_option("--max-tilt", max_tilt_deg,
+                 "relocalisation refuses a pose tilted more than this from level (deg; a camera mounted pitched needs more)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   int relocalise_frames = 10;
   app.add_option("--relocalise-frames", relocalise_frames,
                  "with --vo: relocalise from a run of this many frames, --observe-every apart, with the VO between them "
@@ -150,11 +154,13 @@ int RunLocalize(int argc, char** argv) {
   if (relocalise) {
     localizer::places::MapRelocaliseOptions ro;
     ro.query.k = relocalise_k;
+    ro.max_tilt_from_level = max_tilt_deg * M_PI / 180;
     relocaliser.emplace(**client, ro);
     const localizer::Run& r = *run;
     if (lo.vo && relocalise_frames > 1) {
       localizer::places::SequenceRelocaliseOptions sro;
       sro.relocalise.query.k = relocalise_k;
+      sro.relocalise.max_tilt_from_level = ro.max_tilt_from_level;
       sro.frames = relocalise_frames;
       sequence.emplace(RemoteSequenceMap(**client), sro);
       lo.observe = [&sequence, &r](const ImageU8& rgb, size_t, const localizer::SE3d& T_odom_camera) {

@@ -34,6 +34,10 @@ int RunRelocalise(int argc, char** argv) {
   app.add_option("--image", image_path, "query image (any format OpenCV reads)")->required()->check(CLI::ExistingFile);
   app.add_option("--camera", camera_str, "'fx fy cx cy width height' or an intrinsics.txt")->required();
   app.add_option("--k", k, "place candidates verified")->capture_default_str()->check(CLI::Range(1, 50));
+  double max_tilt_deg = localizer::places::MapRelocaliseOptions().max_tilt_from_level * 180 / M_PI;
+  app.add_option("--max-tilt", max_tilt_deg,
+                 "refuse a pose tilted more than this from level (deg; a camera mounted pitched needs more)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_flag("--json", json, "print the result as JSON");
   app.add_flag("-v,--verbose", verbose);
   app.add_flag("-q,--quiet", quiet);
@@ -45,6 +49,7 @@ int RunRelocalise(int argc, char** argv) {
   if (!image.ok()) return Fail(image.status(), "relocalise --image");
   localizer::places::MapRelocaliseOptions o;
   o.query.k = k;
+  o.max_tilt_from_level = max_tilt_deg * M_PI / 180;
   Result<localizer::places::MapRelocaliseResult> r = absl::UnknownError("not run");
   if (!server.empty()) {
     client::ClientOptions co;

@@ -6,6 +6,7 @@
 #include <limits>
 #include <set>
 
+#include "localizer/places/place_views.h"
 #include "localizer/reference.h"
 #include "localizer/run_io.h"
 
@@ -170,6 +171,14 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
   const PlaceCandidate& chosen = out->candidates[r.best];
   const Eigen::Vector3d z = (refs[r.best]->T_world_sphere.inverse() * out->T_world_camera).rotationMatrix().col(2);
   out->turn_from_candidate = std::abs(std::remainder(std::atan2(z.x(), z.z()) - chosen.yaw, 2 * M_PI));
+  {
+    // How far it tilted from a level camera at the heading it registered (its pitch and roll in
+    // the sphere's frame).
+    ViewDirection level;
+    level.yaw = std::atan2(z.x(), z.z());
+    const Eigen::Matrix3d R = (refs[r.best]->T_world_sphere.inverse() * out->T_world_camera).rotationMatrix();
+    out->tilt_from_level = Eigen::AngleAxisd(ViewRotation(level).transpose() * R).angle();
+  }
   if (!r.ok()) {
     out->message = std::string("the best candidate's registration ") + RegistrationStatusName(r.registration.status);
   } else if (r.registration.inlier_ratio < o.min_inlier_ratio || r.registration.num_valid < o.min_valid_points) {
@@ -180,6 +189,8 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
     out->message = "the registration slid away from its sphere";
   } else if (chosen.by_signature && out->turn_from_candidate > o.max_turn_from_signature_yaw) {
     out->message = "the registration turned away from the place's heading";
+  } else if (out->tilt_from_level > o.max_tilt_from_level) {
+    out->message = "the registration tilted away from level";
   } else {
     out->ok = true;
   }

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <cstring>
 #include <limits>
+#include <tuple>
 
 #include "localizer/places/map_relocaliser.h"
 #include "localizer/places/place_index.h"
@@ -618,6 +619,46 @@ TEST(MapRelocaliser, ARegistrationThatTurnsFarFromASignatureCandidatesYawIsRefus
       EXPECT_TRUE(r.ok) << r.message;
       EXPECT_LT(err.translation().norm(), 0.1);  // measured 4.1 cm
     }
+  }
+}
+
+TEST(MapRelocaliser, ATiltedRegistrationIsRefusedUnlessTheCameraIsAllowedToTilt) {
+  // A camera at sphere 2 looking along the street, level, then pitched 8 deg down: the level one
+  // registers level and is reported; the pitched one registers pitched (its pose is right) and is
+  // refused by default (max_tilt_from_level 5 deg: level cameras are the index's assumption, a
+  // tilt is a wrong minimum's sign), reported when the tilt is allowed.
+  SmallMap m = MakeSmallMap(3);
+  CandidateVerifier verifier(StoreLoader(*m.store));
+  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  const SphereId id = 2;
+  ASSERT_OK_AND_ASSIGN(SphereHeader h, m.store->GetSphereHeader(id));
+  const SE3d level = SE3d::FromPose(m.world->VehiclePose(m.arc[1], 3.0, 2.2, 0.0));
+  const SE3d pitched = level * SE3d(Eigen::Quaterniond(Eigen::AngleAxisd(-8 * M_PI / 180, Eigen::Vector3d::UnitX())),
+                                    Eigen::Vector3d::Zero());
+  MapRelocaliseOptions allowed;
+  allowed.max_tilt_from_level = std::numeric_limits<double>::infinity();
+  for (const auto& [name, cam, o, reported] :
+       {std::make_tuple("level", level, MapRelocaliseOptions(), true),
+        std::make_tuple("pitched", pitched, MapRelocaliseOptions(), false),
+        std::make_tuple("pitched, allowed", pitched, allowed, true)}) {
+    const ImageU8 img = m.world->Render(cam.ToPose(), pin, {}).rgb;
+    const Eigen::Vector3d z = (SE3d::FromPose(h.pose).inverse() * cam).rotationMatrix().col(2);
+    MapRelocaliseResult r;
+    PlaceCandidate c;
+    c.sphere = id;
+    c.yaw = static_cast<float>(std::atan2(z.x(), z.z()));
+    c.position = h.pose.translation.cast<float>();
+    c.by_signature = true;
+    r.candidates = {c};
+    ASSERT_OK(verifier.Verify(img, pin, o, &r));
+    const SE3d err = cam.inverse() * r.T_world_camera;
+    std::printf("tilt test (%s): ok %d, %s, %.3f m, tilted %.1f deg\n", name, r.ok, r.message.c_str(),
+                err.translation().norm(), r.tilt_from_level * 180 / M_PI);
+    EXPECT_LT(err.translation().norm(), 0.1) << name;
+    EXPECT_EQ(r.ok, reported) << name << ": " << r.message;
+    if (!reported) EXPECT_THAT(r.message, ::testing::HasSubstr("tilted away")) << name;
+    EXPECT_NEAR(r.tilt_from_level * 180 / M_PI, cam.unit_quaternion().isApprox(level.unit_quaternion()) ? 0 : 8, 1.5)
+        << name;
   }
 }
 

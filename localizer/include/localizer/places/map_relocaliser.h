@@ -62,6 +62,13 @@ struct MapRelocaliseOptions {
   // the 10 wrong poses reported there turned 24-34 deg). Radians; default 10 deg (one signature
   // yaw step). Not applied to embedding candidates (their yaw is a 30 deg step).
   double max_turn_from_signature_yaw = 10 * M_PI / 180;
+  // The place index renders level views and the registration starts level: a pose whose camera
+  // tilted (pitch and roll in its sphere's frame) more than this converged into a wrong minimum.
+  // On the seed-1 city the right poses tilted at most 0.3 deg, the wrong ones beside the overtaken
+  // car 3.4-13.8 deg. Radians; default 5 deg (a road vehicle's camera and a roof rig are level
+  // to a few degrees). A camera mounted pitched, or a map of tilted spheres, needs it larger
+  // (infinity: no test).
+  double max_tilt_from_level = 5 * M_PI / 180;
   size_t max_cached_spheres = 256;  // decoded candidate spheres kept between queries
   // Camera positions around a candidate sphere (its frame: x right, y down, z forward) from which
   // the `search_candidates` best candidates (at their best heading) are registered again
@@ -100,6 +107,7 @@ struct MapRelocaliseResult {
   SphereId sphere = kInvalidSphereId;
   SE3d T_world_camera;
   double turn_from_candidate = 0;  // radians: the registered heading against the best candidate's yaw
+  double tilt_from_level = 0;      // radians: the registered camera's pitch and roll in its sphere's frame
   RegistrationResult registration;
   // Per candidate (RelocaliseResult::scores and refined_scores): its best coarse residual MAD,
   // and its refined one (infinity: failed, not refined or not converged).
