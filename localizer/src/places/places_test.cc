@@ -778,14 +778,23 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     // found (every pose checked: trusted_mad 0) ...
     SequenceRelocaliseOptions checked;
     checked.trusted_mad = 0;
-    SequenceRelocaliser strict(*m.store, rec, checked);
+    checked.rank_on_add = true;
+    int strict_ranked = 0;
+    SequenceMapAccess strict_access = SequenceMapAccess::Local(*m.store, rec);
+    strict_access.rank = [&, local = strict_access.rank](const ImageU8& image, const PlaceQueryOptions& q) {
+      ++strict_ranked;
+      return local(image, q);
+    };
+    SequenceRelocaliser strict(strict_access, checked);
     const SE3d aside(Eigen::Quaterniond::Identity(), Eigen::Vector3d(500, 0, 0));
     for (int f = 0; f < 4; ++f) {
       const ImageU8 img = m.world->Render(cams[f], pin, ro).rgb;
       const SE3d T_odom_cam = aside * T_odom_world * SE3d::FromPose(cams[f]);
       ASSERT_OK(seq.AddFrame(img, pin, T_odom_cam));
       ASSERT_OK(strict.AddFrame(img, pin, T_odom_cam));
+      EXPECT_EQ(strict_ranked, f + 1);  // ranked as it was added
     }
+    // (strict ranks its frames as they are added: rank_on_add.)
     ASSERT_OK_AND_ASSIGN(MapRelocaliseResult bad, strict.Relocalise(latest, pin, T_odom_latest, &support));
     EXPECT_FALSE(bad.ok);
     if (bad.best >= 0 && support >= 0) EXPECT_THAT(bad.message, ::testing::HasSubstr("do not support"));

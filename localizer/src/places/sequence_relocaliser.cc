@@ -37,6 +37,10 @@ Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& ca
   if (image.empty() || image.width != camera.width || image.height != camera.height) {
     return absl::InvalidArgumentError("sequence relocaliser: the frame's image does not match its camera");
   }
+  if (o_.rank_on_add) {
+    SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> c, Query(image, camera, T_odom_camera));
+    return AddFrame(std::move(c), T_odom_camera);
+  }
   SM_RETURN_IF_ERROR(AddFrame(std::vector<PlaceCandidate>{}, T_odom_camera));
   kept_.back().image = image;
   kept_.back().camera = camera;

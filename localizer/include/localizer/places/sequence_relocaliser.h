@@ -51,6 +51,11 @@ struct SequenceRelocaliseOptions {
   // frames before a right pose may not have recognised their own places (after an overtaking
   // manoeuvre). 0: every pose needs the support.
   double trusted_mad = 8.0;
+  // AddFrame(image) ranks the frame at once (true) or keeps its image and ranks it when a Rank or
+  // Relocalise first needs it (false, the default: a client that stays localised never pays for
+  // it, and one that lost its place pays ~19 ms per kept frame on the 1,022-sphere city, or one
+  // server Relocalise call each, when it relocalises).
+  bool rank_on_add = false;
 };
 
 // What a sequence relocaliser reads of a map: a map file and its place models (Local), or a map
@@ -73,10 +78,9 @@ class SequenceRelocaliser {
   SequenceRelocaliser(mapstore::MapStore& store, const PlaceRecognizer& places, SequenceRelocaliseOptions options = {})
       : SequenceRelocaliser(SequenceMapAccess::Local(store, places), std::move(options)) {}
 
-  // A frame of the sequence: its image and camera (kept, and ranked when a Rank or Relocalise
-  // first needs it: a client that stays localised never pays for it) or its candidates (ranked
-  // by the caller with at least `vote.k` of depth), and its camera's pose in the odometry's
-  // frame. The last `frames` - 1 are kept. InvalidArgument for a non-finite pose or an image
+  // A frame of the sequence: its image and camera (ranked now or when first needed:
+  // `rank_on_add`) or its candidates (ranked by the caller with at least `vote.k` of depth), and
+  // its camera's pose in the odometry's frame. The last `frames` - 1 are kept. InvalidArgument for a non-finite pose or an image
   // that does not match its camera.
   Status AddFrame(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera);
   Status AddFrame(std::vector<PlaceCandidate> candidates, const SE3d& T_odom_camera);
