@@ -98,12 +98,19 @@ int RunBenchPlaces(int argc, char** argv) {
       ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--sequence-ahead-m", sro.ahead_m, "with --sequence: ... nearest to this far ahead of it (m)")
       ->capture_default_str();
+  app.add_option("--sequence-confirm-m", sro.confirm_m,
+                 "with --sequence: an untrusted pose must be confirmed by the frame before it within this (m; 0: no)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   app.add_option("--sequence-min-support", sro.vote.min_support,
                  "with --sequence: the share of earlier frames that must support a verified pose")
       ->capture_default_str()->check(CLI::Range(0.0, 1.0));
   int ahead_candidates = localizer::places::MapRelocaliseOptions().ahead_candidates;
   app.add_option("--ahead-candidates", ahead_candidates,
                  "single frames: verify first the spheres ahead of the best N candidates' cameras")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  int search_candidates = localizer::places::MapRelocaliseOptions().search_candidates;
+  app.add_option("--search-candidates", search_candidates,
+                 "candidates registered again from the grid of positions around them")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
   double max_tilt_deg = localizer::places::MapRelocaliseOptions().max_tilt_from_level * 180 / M_PI;
   app.add_option("--max-tilt", max_tilt_deg, "a relocalised camera tilted more than this from level is refused (deg)")
@@ -144,7 +151,8 @@ int RunBenchPlaces(int argc, char** argv) {
       odometry.push_back(st->T_world_cur);
     }
   }
-  std::map<size_t, std::vector<localizer::places::PlaceCandidate>> frame_candidates;  // by frame, for --sequence
+  // By frame, for --sequence: its image and candidates.
+  std::map<size_t, std::pair<ImageU8, std::vector<localizer::places::PlaceCandidate>>> frame_candidates;
   localizer::places::MapRelocaliser reloc(**store, *rec);
   localizer::places::CandidateVerifier oracle_verifier(localizer::places::StoreLoader(**store));
   int oracle_ok = 0, oracle_reported_ok = 0;
@@ -154,10 +162,12 @@ int RunBenchPlaces(int argc, char** argv) {
   ro.query.signatures = !no_signatures;
   ro.ahead_candidates = ahead_candidates;
   ro.max_tilt_from_level = max_tilt_deg * M_PI / 180;
+  ro.search_candidates = search_candidates;
   // With --sequence: ranked, verified and checked over the frames before each query
   // (SequenceRelocaliser; its default verification starts a signature candidate at its yaw alone).
   sro.relocalise.query = ro.query;
   sro.relocalise.max_tilt_from_level = ro.max_tilt_from_level;
+  sro.relocalise.search_candidates = ro.search_candidates;
   sro.frames = sequence;
   localizer::places::SequenceRelocaliser seq_reloc(**store, *rec, sro);
   int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0, by_signature = 0;
@@ -207,11 +217,14 @@ int RunBenchPlaces(int argc, char** argv) {
           if (!img.ok()) return Fail(img.status(), "bench-places: " + run->frames[j].rgb.string());
           auto cj = rec->Query(*img, q);
           if (!cj.ok()) return Fail(cj.status(), "bench-places: query");
-          it = frame_candidates.emplace(j, std::move(*cj)).first;
+          it = frame_candidates.emplace(j, std::make_pair(std::move(*img), std::move(*cj))).first;
         }
-        if (Status st = seq_reloc.AddFrame(it->second, odometry[j]); !st.ok()) return Fail(st, "bench-places --sequence");
+        if (Status st = seq_reloc.AddFrame(it->second.first, run->intrinsics.camera, it->second.second, odometry[j]);
+            !st.ok()) {
+          return Fail(st, "bench-places --sequence");
+        }
       }
-      frame_candidates[i] = *c;
+      frame_candidates[i] = {*rgb, *c};
       t0 = std::chrono::steady_clock::now();
       c = seq_reloc.Rank(*rgb, run->intrinsics.camera, odometry[i]);
       // Earlier frames are not needed again once the queries have passed them.
@@ -258,14 +271,14 @@ int RunBenchPlaces(int argc, char** argv) {
       if (verbose) {
         const double turned_deg = r->turn_from_candidate * 180 / M_PI;
         spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}, "
-                      "candidate rank {} (viewpoint {:.1f} {:.1f} {:.1f}), turned {:.1f} deg from its yaw, tilted {:.1f} deg, first right rank {}, "
+                      "candidate rank {} (viewpoint {:.1f} {:.1f} {:.1f}), turned {:.1f} deg from its yaw, tilted {:.1f} deg, confirmation {:.2f} m, first right rank {}, "
                       "sequence support {:.2f}",
                       i, r->ok ? "ok" : "not ok", r->message, em, ed, r->registration.residual_mad,
                       r->registration.inlier_ratio, r->registration.num_valid, r->ambiguity, r->best,
                       r->best >= 0 ? r->candidates[r->best].viewpoint.x() : 0.f,
                       r->best >= 0 ? r->candidates[r->best].viewpoint.y() : 0.f,
                       r->best >= 0 ? r->candidates[r->best].viewpoint.z() : 0.f, turned_deg,
-                      r->tilt_from_level * 180 / M_PI, first, sequence_support);
+                      r->tilt_from_level * 180 / M_PI, r->confirmation_m, first, sequence_support);
         std::string per;
         for (size_t k = 0; k < r->candidates.size() && k < r->coarse_mad.size(); ++k) {
           per += fmt::format(" [{} {:.0f}m c{:.2f} f{:.2f}]", k, dist(r->candidates[k]), r->coarse_mad[k],

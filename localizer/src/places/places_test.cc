@@ -809,6 +809,30 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     } else {
       EXPECT_FALSE(trusted.registration.residual_mad <= SequenceRelocaliseOptions().trusted_mad && support >= 0);
     }
+    // A pose not trusted (trusted_mad 0 here) is confirmed by the last kept frame: registered from
+    // where the pose and the odometry put it, it stays there. An odometry 2 m off (the frames
+    // before still support the pose within 6 m) puts it where its registration does not stay.
+    SequenceRelocaliseOptions confirming;
+    confirming.trusted_mad = 0;
+    for (double off : {0.0, 2.0}) {
+      SequenceRelocaliser conf(*m.store, rec, confirming);
+      const SE3d shift(Eigen::Quaterniond::Identity(), Eigen::Vector3d(off, 0, 0));
+      for (int f = 0; f < 4; ++f) {
+        ASSERT_OK(conf.AddFrame(m.world->Render(cams[f], pin, ro).rgb, pin, shift * T_odom_world * SE3d::FromPose(cams[f])));
+      }
+      ASSERT_OK_AND_ASSIGN(MapRelocaliseResult c, conf.Relocalise(latest, pin, T_odom_latest, &support));
+      std::printf("confirmation with the odometry %.0f m off: ok %d (%s), support %.2f, the earlier frame moved %.2f m\n", off,
+                  c.ok, c.message.c_str(), support, c.confirmation_m);
+      if (off == 0) {
+        EXPECT_TRUE(c.ok) << c.message;
+        EXPECT_LT(c.confirmation_m, 0.1);
+        EXPECT_GE(c.confirmation_m, 0.0);
+      } else if (c.best >= 0 && support >= 0.5) {
+        EXPECT_FALSE(c.ok);
+        EXPECT_THAT(c.message, ::testing::HasSubstr("does not confirm"));
+        EXPECT_GT(c.confirmation_m, 0.25);
+      }
+    }
     // Bad input: a non-finite odometry pose.
     const SE3d nan_pose(Eigen::Quaterniond::Identity(), Eigen::Vector3d(std::nan(""), 0, 0));
     EXPECT_THAT(seq.AddFrame(latest, pin, nan_pose), StatusIs(absl::StatusCode::kInvalidArgument, "not finite"));

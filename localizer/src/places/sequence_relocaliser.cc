@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 
 namespace spheremap::localizer::places {
 namespace {
@@ -39,9 +40,21 @@ Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& ca
   }
   if (o_.rank_on_add) {
     SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> c, Query(image, camera, T_odom_camera));
-    return AddFrame(std::move(c), T_odom_camera);
+    return AddFrame(image, camera, std::move(c), T_odom_camera);
   }
   SM_RETURN_IF_ERROR(AddFrame(std::vector<PlaceCandidate>{}, T_odom_camera));
+  kept_.back().image = image;
+  kept_.back().camera = camera;
+  kept_.back().ranked = false;
+  return absl::OkStatus();
+}
+
+Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& camera,
+                                     std::vector<PlaceCandidate> candidates, const SE3d& T_odom_camera) {
+  if (image.empty() || image.width != camera.width || image.height != camera.height) {
+    return absl::InvalidArgumentError("sequence relocaliser: the frame's image does not match its camera");
+  }
+  SM_RETURN_IF_ERROR(AddFrame(std::move(candidates), T_odom_camera));
   kept_.back().image = image;
   kept_.back().camera = camera;
   return absl::OkStatus();
@@ -49,7 +62,7 @@ Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& ca
 
 Status SequenceRelocaliser::AddFrame(std::vector<PlaceCandidate> candidates, const SE3d& T_odom_camera) {
   if (!Finite(T_odom_camera)) return absl::InvalidArgumentError("sequence relocaliser: the frame's pose is not finite");
-  kept_.push_back({std::nullopt, CameraModel(), std::move(candidates), T_odom_camera});
+  kept_.push_back({std::nullopt, CameraModel(), true, std::move(candidates), T_odom_camera});
   while (kept_.size() + 1 > static_cast<size_t>(std::max(1, o_.frames))) kept_.pop_front();
   return absl::OkStatus();
 }
@@ -60,9 +73,9 @@ Result<std::vector<SequenceFrame>> SequenceRelocaliser::Frames(const ImageU8& im
   std::vector<SequenceFrame> frames;
   const SE3d T_latest_odom = T_odom_camera.inverse();
   for (Kept& k : kept_) {
-    if (k.image) {
+    if (!k.ranked) {
       SM_ASSIGN_OR_RETURN(k.candidates, Query(*k.image, k.camera, k.T_odom_camera));
-      k.image.reset();
+      k.ranked = true;
     }
     frames.push_back({k.candidates, T_latest_odom * k.T_odom_camera});
   }
@@ -124,7 +137,38 @@ Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(const ImageU8& image
       out.message = "the frames before it do not support the pose";
     }
   }
+  if (out.ok && !(out.registration.residual_mad <= o_.trusted_mad) && o_.confirm_m > 0) {
+    SM_RETURN_IF_ERROR(Confirm(T_odom_camera, &out));
+  }
   return out;
+}
+
+Status SequenceRelocaliser::Confirm(const SE3d& T_odom_camera, MapRelocaliseResult* out) {
+  const Kept* check = nullptr;
+  for (auto it = kept_.rbegin(); it != kept_.rend() && !check; ++it) {
+    if (it->image) check = &*it;
+  }
+  if (!check) return absl::OkStatus();  // nothing to confirm with
+  const SE3d T_world_check = out->T_world_camera * T_odom_camera.inverse() * check->T_odom_camera;
+  const PlaceCandidate& chosen = out->candidates[out->best];
+  SM_ASSIGN_OR_RETURN(SE3d T_chosen, map_.sphere_pose(chosen.sphere));
+  // The earlier frame as a candidate of the sphere ahead of where the pose puts it, started there.
+  PlaceCandidate at = CandidateAt(chosen, chosen.sphere, T_chosen, T_world_check);
+  MapRelocaliseResult c;
+  SM_ASSIGN_OR_RETURN(c.candidates, CandidatesAhead(at, T_chosen, o_.ahead_m, 1, map_.nearest));
+  if (c.candidates.empty()) return absl::OkStatus();
+  MapRelocaliseOptions one = o_.relocalise;
+  one.yaw_offsets = one.signature_yaw_offsets = {0.0};
+  one.search_offsets.clear();
+  one.refine_candidates = 1;
+  SM_RETURN_IF_ERROR(verifier_.Verify(*check->image, check->camera, one, &c));
+  const SE3d d = T_world_check.inverse() * c.T_world_camera;
+  out->confirmation_m = c.best >= 0 ? d.translation().norm() : std::numeric_limits<double>::infinity();
+  if (!c.ok || d.translation().norm() > o_.confirm_m || SE3d::LogSO3(d.unit_quaternion()).norm() > o_.confirm_rad) {
+    out->ok = false;
+    out->message = "the frame before it does not confirm the pose";
+  }
+  return absl::OkStatus();
 }
 
 }  // namespace spheremap::localizer::places

@@ -116,6 +116,9 @@ struct MapRelocaliseResult {
   // refine_candidates > 1 none whose refinement converged).
   double ambiguity = 0;
   double place_ms = 0, load_ms = 0, verify_ms = 0;
+  // SequenceRelocaliser: how far an earlier frame's registration moved from where this pose put it
+  // (SequenceRelocaliseOptions::confirm_m; -1: not confirmed, infinity: it did not register).
+  double confirmation_m = -1;
 };
 
 // Verifies place candidates by dense registration. Candidate spheres come from `loader` (the

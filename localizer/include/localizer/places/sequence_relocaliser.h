@@ -2,13 +2,15 @@
 // Relocalisation from a short run of frames (place_sequence.h): a client ranks a frame every few
 // frames while it drives (AddFrame, with its odometry pose), and when it needs a pose the latest
 // frame is ranked with the kept ones (VoteSequence), verified by dense registration
-// (CandidateVerifier): the sequence's place only, first from the sphere ahead of its camera; the
-// pose is checked against the kept frames (SequenceSupport) unless it registered very well.
+// (CandidateVerifier): the sequence's place only, first from the sphere ahead of its camera; a
+// pose that did not register very well is checked against the kept frames (SequenceSupport) and
+// confirmed by the last of them (its registration from where the pose puts it).
 // Measured on the synthetic cities (docs/PERFORMANCE.md, sessions 14-15): top-1 88% -> 99-100%
-// with 10 frames 3 apart, relocalisation 71-76% (single frames) -> 98.0% (1,022 spheres, none
-// wrong) and 91.6% (seed-1 city, 6.5% wrong: beside the car it overtakes).
+// with 10 frames 3 apart, relocalisation 85-87% (single frames) -> 97.0% (1,022 spheres, none
+// wrong) and 91.0% (seed-1 city, 0.6% wrong: beside the car it overtakes).
 // Thread-safety: one call at a time per object.
 
+#include <cmath>
 #include <deque>
 #include <functional>
 #include <memory>
@@ -56,6 +58,13 @@ struct SequenceRelocaliseOptions {
   // it, and one that lost its place pays ~19 ms per kept frame on the 1,022-sphere city, or one
   // server Relocalise call each, when it relocalises).
   bool rank_on_add = false;
+  // A verified pose that is not trusted (residual MAD above `trusted_mad`) must be confirmed by
+  // the latest kept frame that came with its image: registered from where the pose and the
+  // odometry put that frame (against the sphere ahead of it), it must converge within
+  // `confirm_m` and `confirm_rad` of there. A wrong minimum a metre or more off puts the earlier
+  // frame where its own registration does not stay. 0 m: no confirmation.
+  double confirm_m = 0.25;
+  double confirm_rad = 1.0 * M_PI / 180;
 };
 
 // What a sequence relocaliser reads of a map: a map file and its place models (Local), or a map
@@ -84,6 +93,9 @@ class SequenceRelocaliser {
   // that does not match its camera.
   Status AddFrame(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera);
   Status AddFrame(std::vector<PlaceCandidate> candidates, const SE3d& T_odom_camera);
+  // Both: ranked by the caller, its image kept to confirm a pose (confirm_m).
+  Status AddFrame(const ImageU8& image, const CameraModel& camera, std::vector<PlaceCandidate> candidates,
+                  const SE3d& T_odom_camera);
   // The places of `image` (the latest frame, not added) ranked with the kept frames
   // (VoteSequence, with the kept frames' proposals), `vote.k` deep. With no kept frame: the
   // frame's own ranking.
@@ -102,11 +114,15 @@ class SequenceRelocaliser {
 
  private:
   struct Kept {
-    std::optional<ImageU8> image;  // until ranked
+    std::optional<ImageU8> image;
     CameraModel camera;
+    bool ranked = false;
     std::vector<PlaceCandidate> candidates;
     SE3d T_odom_camera;
   };
+  // confirm_m: the pose `out` of the latest frame (at T_odom_camera) against the latest kept frame
+  // with an image; `out` refused when it does not confirm it.
+  Status Confirm(const SE3d& T_odom_camera, MapRelocaliseResult* out);
   // One frame's own ranking, `vote.k` deep (InvalidArgument for a non-finite pose).
   Result<std::vector<PlaceCandidate>> Query(const ImageU8& image, const CameraModel& camera,
                                             const SE3d& T_odom_camera) const;
