@@ -165,9 +165,9 @@ int RunBenchPlaces(int argc, char** argv) {
   ro.search_candidates = search_candidates;
   // With --sequence: ranked, verified and checked over the frames before each query
   // (SequenceRelocaliser; its default verification starts a signature candidate at its yaw alone).
-  sro.relocalise.query = ro.query;
-  sro.relocalise.max_tilt_from_level = ro.max_tilt_from_level;
-  sro.relocalise.search_candidates = ro.search_candidates;
+  const std::vector<double> sequence_yaws = sro.relocalise.signature_yaw_offsets;
+  sro.relocalise = ro;
+  sro.relocalise.signature_yaw_offsets = sequence_yaws;
   sro.frames = sequence;
   localizer::places::SequenceRelocaliser seq_reloc(**store, *rec, sro);
   int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0, by_signature = 0;

@@ -78,9 +78,7 @@ localizer::places::SequenceMapAccess RemoteSequenceMap(client::MapClient& client
   };
   m.nearest = [&client](const Eigen::Vector3d& p, int k) -> Result<std::vector<localizer::places::NearestSphere>> {
     SM_ASSIGN_OR_RETURN(std::vector<mapstore::Neighbor> n, client.QueryNearest(p, k));
-    std::vector<localizer::places::NearestSphere> out;
-    for (const mapstore::Neighbor& x : n) out.push_back({x.header.id, localizer::SE3d::FromPose(x.header.pose)});
-    return out;
+    return localizer::places::ToNearestSpheres(n);
   };
   m.load = RemoteSphereLoader(client);
   return m;

@@ -61,12 +61,16 @@ std::function<Result<SE3d>(SphereId)> StoreSpherePose(mapstore::MapStore& store)
   };
 }
 
+std::vector<NearestSphere> ToNearestSpheres(const std::vector<mapstore::Neighbor>& neighbours) {
+  std::vector<NearestSphere> out;
+  for (const mapstore::Neighbor& x : neighbours) out.push_back({x.header.id, SE3d::FromPose(x.header.pose)});
+  return out;
+}
+
 NearestSpheres StoreNearest(mapstore::MapStore& store) {
   return [&store](const Eigen::Vector3d& p, int k) -> Result<std::vector<NearestSphere>> {
     SM_ASSIGN_OR_RETURN(std::vector<mapstore::Neighbor> n, store.Nearest(p, k));
-    std::vector<NearestSphere> out;
-    for (const mapstore::Neighbor& x : n) out.push_back({x.header.id, SE3d::FromPose(x.header.pose)});
-    return out;
+    return ToNearestSpheres(n);
   };
 }
 
@@ -75,7 +79,8 @@ Status PutCandidatesAhead(const std::function<Result<SE3d>(SphereId)>& sphere_po
   std::vector<PlaceCandidate> ahead;
   for (size_t i = 0; i < candidates->size() && i < size_t(std::max(0, o.ahead_candidates)); ++i) {
     SM_ASSIGN_OR_RETURN(SE3d T, sphere_pose((*candidates)[i].sphere));
-    SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> a, CandidatesAhead((*candidates)[i], T, o.ahead_m, 1, nearest));
+    SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> a, CandidatesAhead((*candidates)[i], CandidateCameraPose((*candidates)[i], T),
+                                                                       o.ahead_m, 1, nearest));
     ahead.insert(ahead.end(), a.begin(), a.end());
   }
   candidates->insert(candidates->begin(), ahead.begin(), ahead.end());

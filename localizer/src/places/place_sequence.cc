@@ -28,9 +28,8 @@ PlaceCandidate CandidateAt(const PlaceCandidate& c, SphereId sphere, const SE3d&
   return out;
 }
 
-Result<std::vector<PlaceCandidate>> CandidatesAhead(const PlaceCandidate& c, const SE3d& T_world_sphere, double ahead_m,
+Result<std::vector<PlaceCandidate>> CandidatesAhead(const PlaceCandidate& c, const SE3d& camera, double ahead_m,
                                                     int n, const NearestSpheres& nearest) {
-  const SE3d camera = CandidateCameraPose(c, T_world_sphere);
   SM_ASSIGN_OR_RETURN(std::vector<NearestSphere> spheres, nearest(camera * Eigen::Vector3d(0, 0, ahead_m), n));
   std::vector<PlaceCandidate> out;
   for (const NearestSphere& s : spheres) out.push_back(CandidateAt(c, s.id, s.T_world_sphere, camera));

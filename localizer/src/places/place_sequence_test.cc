@@ -67,7 +67,7 @@ TEST(PlaceSequence, TheCandidatesAheadAreTheSpheresInFrontOfTheCameraStartedAtIt
   c.viewpoint = Eigen::Vector3f(-3, 0.7f, -4);
   const SE3d camera = CandidateCameraPose(c, street.at(2));
   ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> ahead,
-                       CandidatesAhead(c, street.at(2), 2.5, 2, [&](const Eigen::Vector3d& p, int k) -> Result<std::vector<NearestSphere>> {
+                       CandidatesAhead(c, CandidateCameraPose(c, street.at(2)), 2.5, 2, [&](const Eigen::Vector3d& p, int k) -> Result<std::vector<NearestSphere>> {
                          return NearestOf(street, p, k);
                        }));
   ASSERT_EQ(ahead.size(), 2u);

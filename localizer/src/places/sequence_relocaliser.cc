@@ -10,6 +10,13 @@ namespace {
 
 bool Finite(const SE3d& T) { return T.translation().allFinite() && T.unit_quaternion().coeffs().allFinite(); }
 
+Status CheckImage(const ImageU8& image, const CameraModel& camera) {
+  if (image.empty() || image.width != camera.width || image.height != camera.height) {
+    return absl::InvalidArgumentError("sequence relocaliser: the frame's image does not match its camera");
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 SequenceMapAccess SequenceMapAccess::Local(mapstore::MapStore& store, const PlaceRecognizer& places) {
@@ -34,26 +41,19 @@ Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Query(const ImageU8& im
 }
 
 Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera) {
-  if (!Finite(T_odom_camera)) return absl::InvalidArgumentError("sequence relocaliser: the frame's pose is not finite");
-  if (image.empty() || image.width != camera.width || image.height != camera.height) {
-    return absl::InvalidArgumentError("sequence relocaliser: the frame's image does not match its camera");
-  }
+  SM_RETURN_IF_ERROR(CheckImage(image, camera));
+  std::vector<PlaceCandidate> c;
   if (o_.rank_on_add) {
-    SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> c, Query(image, camera, T_odom_camera));
-    return AddFrame(image, camera, std::move(c), T_odom_camera);
+    SM_ASSIGN_OR_RETURN(c, Query(image, camera, T_odom_camera));
   }
-  SM_RETURN_IF_ERROR(AddFrame(std::vector<PlaceCandidate>{}, T_odom_camera));
-  kept_.back().image = image;
-  kept_.back().camera = camera;
-  kept_.back().ranked = false;
+  SM_RETURN_IF_ERROR(AddFrame(image, camera, std::move(c), T_odom_camera));
+  kept_.back().ranked = o_.rank_on_add;
   return absl::OkStatus();
 }
 
 Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& camera,
                                      std::vector<PlaceCandidate> candidates, const SE3d& T_odom_camera) {
-  if (image.empty() || image.width != camera.width || image.height != camera.height) {
-    return absl::InvalidArgumentError("sequence relocaliser: the frame's image does not match its camera");
-  }
+  SM_RETURN_IF_ERROR(CheckImage(image, camera));
   SM_RETURN_IF_ERROR(AddFrame(std::move(candidates), T_odom_camera));
   kept_.back().image = image;
   kept_.back().camera = camera;
@@ -100,19 +100,18 @@ Result<std::vector<PlaceCandidate>> SequenceRelocaliser::ToVerify(const std::vec
   }
   // The sequence's place: the ranked candidates whose cameras lie near the best one's.
   std::vector<PlaceCandidate> near;
-  Eigen::Vector2d at;
-  SE3d T_first;  // the best one's sphere
+  SE3d first;  // the best one's camera
   for (const PlaceCandidate& c : ranked) {
     if (near.size() >= k) break;
     SM_ASSIGN_OR_RETURN(SE3d T, map_.sphere_pose(c.sphere));
-    const Eigen::Vector2d xy = CandidateCameraPose(c, T).translation().head<2>();
-    if (near.empty()) at = xy, T_first = T;
-    if ((xy - at).norm() <= o_.place_radius_m) near.push_back(c);
+    const SE3d camera = CandidateCameraPose(c, T);
+    if (near.empty()) first = camera;
+    if ((camera.translation() - first.translation()).head<2>().norm() <= o_.place_radius_m) near.push_back(c);
   }
   // First the spheres ahead of the best candidate's camera, started there.
   std::vector<PlaceCandidate> out;
   if (o_.ahead_spheres > 0) {
-    SM_ASSIGN_OR_RETURN(out, CandidatesAhead(near[0], T_first, o_.ahead_m, o_.ahead_spheres, map_.nearest));
+    SM_ASSIGN_OR_RETURN(out, CandidatesAhead(near[0], first, o_.ahead_m, o_.ahead_spheres, map_.nearest));
   }
   for (PlaceCandidate& c : near) out.push_back(std::move(c));
   if (out.size() > k) out.resize(k);
@@ -129,15 +128,14 @@ Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(const ImageU8& image
   SM_ASSIGN_OR_RETURN(out.candidates, ToVerify(ranked));
   out.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, o_.relocalise, &out));
-  if (out.ok) {
-    SM_ASSIGN_OR_RETURN(double support, SequenceSupport(frames, out.T_world_camera, map_.sphere_pose, o_.vote));
-    if (sequence_support) *sequence_support = support;
-    if (support < o_.vote.min_support && !(out.registration.residual_mad <= o_.trusted_mad)) {
-      out.ok = false;
-      out.message = "the frames before it do not support the pose";
-    }
-  }
-  if (out.ok && !(out.registration.residual_mad <= o_.trusted_mad) && o_.confirm_m > 0) {
+  if (!out.ok) return out;
+  SM_ASSIGN_OR_RETURN(double support, SequenceSupport(frames, out.T_world_camera, map_.sphere_pose, o_.vote));
+  if (sequence_support) *sequence_support = support;
+  if (out.registration.residual_mad <= o_.trusted_mad) return out;  // stands on its own
+  if (support < o_.vote.min_support) {
+    out.ok = false;
+    out.message = "the frames before it do not support the pose";
+  } else if (o_.confirm_m > 0) {
     SM_RETURN_IF_ERROR(Confirm(T_odom_camera, &out));
   }
   return out;
@@ -150,12 +148,10 @@ Status SequenceRelocaliser::Confirm(const SE3d& T_odom_camera, MapRelocaliseResu
   }
   if (!check) return absl::OkStatus();  // nothing to confirm with
   const SE3d T_world_check = out->T_world_camera * T_odom_camera.inverse() * check->T_odom_camera;
-  const PlaceCandidate& chosen = out->candidates[out->best];
-  SM_ASSIGN_OR_RETURN(SE3d T_chosen, map_.sphere_pose(chosen.sphere));
   // The earlier frame as a candidate of the sphere ahead of where the pose puts it, started there.
-  PlaceCandidate at = CandidateAt(chosen, chosen.sphere, T_chosen, T_world_check);
   MapRelocaliseResult c;
-  SM_ASSIGN_OR_RETURN(c.candidates, CandidatesAhead(at, T_chosen, o_.ahead_m, 1, map_.nearest));
+  SM_ASSIGN_OR_RETURN(c.candidates,
+                      CandidatesAhead(out->candidates[out->best], T_world_check, o_.ahead_m, 1, map_.nearest));
   if (c.candidates.empty()) return absl::OkStatus();
   MapRelocaliseOptions one = o_.relocalise;
   one.yaw_offsets = one.signature_yaw_offsets = {0.0};

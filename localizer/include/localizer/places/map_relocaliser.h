@@ -153,6 +153,8 @@ class CandidateVerifier {
 CandidateVerifier::Loader StoreLoader(mapstore::MapStore& store);
 std::function<Result<SE3d>(SphereId)> StoreSpherePose(mapstore::MapStore& store);
 NearestSpheres StoreNearest(mapstore::MapStore& store);
+// A map's (or a server's) nearest spheres as NearestSpheres gives them.
+std::vector<NearestSphere> ToNearestSpheres(const std::vector<mapstore::Neighbor>& neighbours);
 
 // MapRelocaliseOptions::ahead_candidates: the spheres ahead of the best candidates' cameras
 // (CandidatesAhead) put first among `candidates`, which keep `options.query.k` of them.

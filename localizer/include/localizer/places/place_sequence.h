@@ -77,9 +77,9 @@ PlaceCandidate CandidateAt(const PlaceCandidate& c, SphereId sphere, const SE3d&
 // Dense registration reaches a camera best from a sphere a few metres ahead of it, which sees what
 // the camera sees (on the 1,022-sphere city the right poses had the camera 1.5-4.6 m behind
 // their sphere; from a sphere beside or behind it registrations stopped 1-4 m off). The `n` map
-// spheres nearest to `ahead_m` in front of the camera `c` implies (CandidateCameraPose with its
-// sphere's `T_world_sphere`), each as a candidate started at that camera (CandidateAt).
-Result<std::vector<PlaceCandidate>> CandidatesAhead(const PlaceCandidate& c, const SE3d& T_world_sphere, double ahead_m,
+// spheres nearest to `ahead_m` in front of the camera `T_world_camera` (e.g. CandidateCameraPose
+// of `c`), each as `c` started at that camera (CandidateAt).
+Result<std::vector<PlaceCandidate>> CandidatesAhead(const PlaceCandidate& c, const SE3d& T_world_camera, double ahead_m,
                                                     int n, const NearestSpheres& nearest);
 
 // How well the frames before the latest support a pose of the latest camera (a verified
