@@ -2,7 +2,7 @@
 find_package(nlohmann_json REQUIRED)
 
 spheremap_add_library(NAME client
-  SRCS src/map_client.cc src/sphere_streamer.cc src/run_localizer.cc
+  SRCS src/map_client.cc src/sphere_streamer.cc
   PUBLIC_LINK spheremap::mapstore spheremap::localizer
   PRIVATE_LINK spheremap::proto Threads::Threads)
 
@@ -32,6 +32,6 @@ else()
   message(STATUS "bench-peers: Open3D not found, its comparison will be skipped")
 endif()
 
-spheremap_add_test(NAME client/run_localizer_test SRCS src/run_localizer_test.cc
+spheremap_add_test(NAME client/streamed_tracking_test SRCS src/streamed_tracking_test.cc
                    LINK spheremap::client spheremap::server spheremap::localizer spheremap::mapstore)
-set_tests_properties(client/run_localizer_test PROPERTIES PROCESSORS 2)
+set_tests_properties(client/streamed_tracking_test PROPERTIES PROCESSORS 2)

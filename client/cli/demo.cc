@@ -19,7 +19,7 @@
 
 #include "cli_util.h"
 #include "client/map_client.h"
-#include "client/run_localizer.h"
+#include "localizer/tracking/tracker.h"
 #include "client/sphere_streamer.h"
 #include "commands.h"
 #include "localizer/eval.h"
@@ -209,10 +209,10 @@ int RunDemo(int argc, char** argv) {
   if (!info.ok()) return Fail(info.status(), "demo: map info");
   auto streamer = client::SphereStreamer::Start(**client, client::StreamerOptions());
   if (!streamer.ok()) return Fail(streamer.status(), "demo: streamer");
-  client::LocalizeOptions lo;
+  localizer::TrackerOptions lo;
   // The first pose from the ground truth: global relocalisation without a prior is issue 6's.
-  auto loc = client::LocalizeRun(*query, **streamer, *query->frames[0].ground_truth, lo,
-                                 [&](const client::FrameResult& f) {
+  auto loc = localizer::TrackRun(*query, **streamer, *query->frames[0].ground_truth, lo,
+                                 [&](const localizer::TrackedFrame& f) {
                                    bar.Update("localize", static_cast<int>(f.index + 1), static_cast<int>(query->frames.size()));
                                  });
   if (!loc.ok()) return Fail(loc.status(), "demo: localise");
@@ -220,14 +220,14 @@ int RunDemo(int argc, char** argv) {
   streamer->reset();
   // 4b. The same drive with stereo VO as the motion prior and the map correcting it every 10
   // frames (issue 6's fusion), through a fresh streamer.
-  std::optional<client::LocalizeSummary> fused;
+  std::optional<localizer::TrackSummary> fused;
   if (query->stereo_baseline > 0 && !query->frames[0].right.empty()) {
     auto fused_streamer = client::SphereStreamer::Start(**client, client::StreamerOptions());
     if (!fused_streamer.ok()) return Fail(fused_streamer.status(), "demo: streamer");
-    client::LocalizeOptions fo;
+    localizer::TrackerOptions fo;
     fo.vo = true;
-    auto f = client::LocalizeRun(*query, **fused_streamer, *query->frames[0].ground_truth, fo,
-                                 [&](const client::FrameResult& fr) {
+    auto f = localizer::TrackRun(*query, **fused_streamer, *query->frames[0].ground_truth, fo,
+                                 [&](const localizer::TrackedFrame& fr) {
                                    bar.Update("localize (VO + map)", static_cast<int>(fr.index + 1),
                                               static_cast<int>(query->frames.size()));
                                  });

@@ -1,13 +1,16 @@
-// spheremap localize --server ADDR --map NAME --input RUN_DIR --out traj.txt
+// spheremap localize --map CITY.db --input RUN_DIR --out traj.txt                (a local map file)
+// spheremap localize --server ADDR --map NAME --input RUN_DIR --out traj.txt    (a served map)
 //                    [--init POSE | --init-from-gt | (neither: relocalise)] [--vo [--correct-every N]]
 //                    [--relocalise [--relocalise-frames N]] [--json] [--frames-out FRAMES.jsonl]
-// Localises a pinhole (or stereo) run against a remote map: the client streams the spheres
-// around the camera (SphereStreamer), and each frame is registered against the nearest decoded
-// spheres (two-sphere mode, Meilland et al. 5.1.3) from a constant-velocity motion prior, or with
-// --vo, from stereo visual odometry, the map correcting it every N frames. With --relocalise (or
-// without an initial pose) the client relocalises by itself through the server's learned place
-// recognition (the map needs `spheremap train-places`); with --vo from the last N frames VO
-// tracked (default 10, 3 apart), ranked over the whole map with the VO between them.
+// Localises a pinhole (or stereo) run against a map (localizer::Tracker): with --server the client
+// streams the spheres around the camera (client::SphereStreamer), without it they are read from the
+// map file (localizer::MapReferenceSource); the options and the output are the same. Each frame is
+// registered against the nearest decoded spheres (two-sphere mode, Meilland et al. 5.1.3) from a
+// constant-velocity motion prior, or with --vo, from stereo visual odometry, the map correcting it
+// every N frames. With --relocalise (or without an initial pose) the client relocalises by itself
+// through the map's learned place recognition (the map needs `spheremap train-places`; on the
+// server's or the file's); with --vo from the last N frames VO tracked (default 10, 3 apart),
+// ranked over the whole map with the VO between them.
 
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
@@ -18,8 +21,10 @@
 
 #include "cli_util.h"
 #include "client/map_client.h"
-#include "client/run_localizer.h"
+#include "localizer/tracking/tracker.h"
 #include "client/sphere_streamer.h"
+#include "localizer/places/place_recognizer.h"
+#include "localizer/tracking/map_reference_source.h"
 #include "commands.h"
 #include "remote_relocaliser.h"
 #include "localizer/eval.h"
@@ -32,8 +37,8 @@ namespace {
 using localizer::SE3d;
 
 // A relocalisation's result as RunLocalizer takes it (an error is a message, the run goes on).
-client::RelocaliseAttempt ToAttempt(const Result<localizer::places::MapRelocaliseResult>& res) {
-  client::RelocaliseAttempt attempt;
+localizer::RelocaliseAttempt ToAttempt(const Result<localizer::places::MapRelocaliseResult>& res) {
+  localizer::RelocaliseAttempt attempt;
   if (!res.ok()) {
     attempt.message = std::string(res.status().message());
   } else {
@@ -47,20 +52,22 @@ client::RelocaliseAttempt ToAttempt(const Result<localizer::places::MapRelocalis
 }  // namespace
 
 int RunLocalize(int argc, char** argv) {
-  CLI::App app{"Localise a pinhole (or stereo) run against a map served by spheremapd. Writes the TUM trajectory\n"
-               "(T_world_camera per frame) and, with --frames-out, one JSON line of status per frame."};
+  CLI::App app{"Localise a pinhole (or stereo) run against a map file, or a map served by spheremapd. Writes the\n"
+               "TUM trajectory"
+               " (T_world_camera per frame) and, with --frames-out, one JSON line of status per frame."};
   app.name("spheremap localize");
   client::ClientOptions co;
   client::StreamerOptions so;
   std::string input, out, init_str, frames_out;
   bool init_gt = false, json = false, verbose = false, quiet = false, no_odometry = false;
-  client::LocalizeOptions lo;
+  localizer::TrackerOptions lo;
   double cache_mib = 64;
   bool no_affine = false, relocalise = false;
   double relocalise_radius = 100;
   int relocalise_k = 5;
-  app.add_option("--server", co.address, "spheremapd address")->required();
-  app.add_option("--map", co.map, "map name on the server")->required();
+  std::string server;
+  app.add_option("--server", server, "spheremapd address (without it --map is a map file)");
+  app.add_option("--map", co.map, "map file, or the map's name on --server")->required();
   app.add_option("--input", input, "run directory (TUM layout)")->required();
   app.add_option("--out", out, "TUM trajectory to write")->required();
   app.add_option("--init", init_str, "first pose T_world_camera 'tx ty tz qx qy qz qw'");
@@ -143,58 +150,88 @@ int RunLocalize(int argc, char** argv) {
     if (!p.ok()) return Fail(p.status(), "localize");
     init = *p;
   }
-  auto client = client::MapClient::Connect(co);
-  if (!client.ok()) return Fail(client.status(), "localize --server");
-  auto info = (*client)->GetMapInfo();
-  if (!info.ok()) return Fail(info.status(), "localize: map '" + co.map + "' at " + co.address);
-  std::optional<RemoteRelocaliser> relocaliser;
+  const bool remote = !server.empty();
+  if (remote) co.address = server;
+  const localizer::Run& r = *run;
+  const CameraModel& camera = r.intrinsics.camera;
+  // The map: a server's (streamed) or a file's (read where the camera is).
+  std::unique_ptr<client::MapClient> client;
+  std::unique_ptr<mapstore::MapStore> store;
+  if (remote) {
+    auto c = client::MapClient::Connect(co);
+    if (!c.ok()) return Fail(c.status(), "localize --server");
+    client = std::move(*c);
+    auto info = client->GetMapInfo();
+    if (!info.ok()) return Fail(info.status(), "localize: map '" + co.map + "' at " + co.address);
+  } else {
+    auto s = OpenExistingMap(co.map);
+    if (!s.ok()) return Fail(s.status(), "localize --map");
+    store = std::move(*s);
+  }
+  // Relocalisation: place candidates from the map's place recognition (the server's Relocalise RPC,
+  // or the file's models), verified by dense registration here.
+  std::optional<localizer::places::PlaceRecognizer> places;
+  std::optional<RemoteRelocaliser> remote_relocaliser;
+  std::optional<localizer::places::MapRelocaliser> local_relocaliser;
+  localizer::places::MapRelocaliseOptions ro;
+  ro.query.k = relocalise_k;
+  ro.max_tilt_from_level = max_tilt_deg * M_PI / 180;
   // With --vo and --relocalise-frames > 1: the frames VO tracked, ranked over the whole map with
   // the VO between them when a relocalisation needs them (localizer::places::SequenceRelocaliser).
   std::optional<localizer::places::SequenceRelocaliser> sequence;
   if (relocalise) {
-    localizer::places::MapRelocaliseOptions ro;
-    ro.query.k = relocalise_k;
-    ro.max_tilt_from_level = max_tilt_deg * M_PI / 180;
-    relocaliser.emplace(**client, ro);
-    const localizer::Run& r = *run;
-    if (lo.vo && relocalise_frames > 1) {
-      localizer::places::SequenceRelocaliseOptions sro;
-      sro.relocalise.query.k = relocalise_k;
-      sro.relocalise.max_tilt_from_level = ro.max_tilt_from_level;
-      sro.frames = relocalise_frames;
-      sequence.emplace(RemoteSequenceMap(**client), sro);
-      lo.observe = [&sequence, &r](const ImageU8& rgb, size_t, const localizer::SE3d& T_odom_camera) {
-        if (Status st = sequence->AddFrame(rgb, r.intrinsics.camera, T_odom_camera); !st.ok()) {
+    localizer::places::SequenceRelocaliseOptions sro;
+    sro.relocalise.query.k = relocalise_k;
+    sro.relocalise.max_tilt_from_level = ro.max_tilt_from_level;
+    sro.frames = relocalise_frames;
+    const bool from_sequence = lo.vo && relocalise_frames > 1;
+    if (remote) {
+      remote_relocaliser.emplace(*client, ro);
+      if (from_sequence) sequence.emplace(RemoteSequenceMap(*client), sro);
+    } else {
+      auto p = localizer::places::PlaceRecognizer::Load(*store);
+      if (!p.ok()) return Fail(p.status(), "localize --relocalise: the map's place recognition (spheremap train-places)");
+      places.emplace(std::move(*p));
+      local_relocaliser.emplace(*store, *places);
+      if (from_sequence) sequence.emplace(*store, *places, sro);
+    }
+    if (sequence) {
+      lo.observe = [&sequence, &camera](const localizer::FrameImage& image, size_t, const localizer::SE3d& T_odom_camera) {
+        if (Status st = sequence->AddFrame(image.rgb, camera, T_odom_camera); !st.ok()) {
           spdlog::warn("localize: a frame for relocalisation was not kept: {}", std::string(st.message()));
         }
       };
       lo.forget = [&sequence] { sequence->Reset(); };
     }
-    lo.relocalise = [&relocaliser, &sequence, &r, relocalise_radius](const ImageU8& rgb, size_t frame,
-                                                                     const std::optional<Eigen::Vector3d>& hint,
-                                                                     const std::optional<localizer::SE3d>& T_odom) {
+    lo.relocalise = [&, relocalise_radius](const localizer::FrameImage& image, size_t frame,
+                                           const std::optional<Eigen::Vector3d>& hint,
+                                           const std::optional<localizer::SE3d>& T_odom) {
       const auto t0 = std::chrono::steady_clock::now();
       auto ms = [&t0] { return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count(); };
       if (sequence && T_odom && sequence->kept() > 0) {
         const size_t kept = sequence->kept();
-        const client::RelocaliseAttempt attempt = ToAttempt(sequence->Relocalise(rgb, r.intrinsics.camera, *T_odom));
+        const localizer::RelocaliseAttempt attempt = ToAttempt(sequence->Relocalise(image.rgb, camera, *T_odom));
         spdlog::info("localize: frame {} relocalisation over {} frames: {} ({:.0f} ms)", frame, kept + 1,
                      attempt.ok ? "ok" : attempt.message, ms());
         return attempt;
       }
-      std::ifstream in(r.frames[frame].rgb, std::ios::binary);
-      std::stringstream bytes;
-      bytes << in.rdbuf();
       const std::optional<Eigen::Vector3d> prior = relocalise_radius > 0 ? hint : std::nullopt;
-      const client::RelocaliseAttempt attempt =
-          ToAttempt(relocaliser->Relocalise(bytes.str(), rgb, r.intrinsics.camera, prior, relocalise_radius));
+      localizer::RelocaliseAttempt attempt;
+      if (remote_relocaliser) {
+        attempt = ToAttempt(remote_relocaliser->Relocalise(image.encoded, image.rgb, camera, prior, relocalise_radius));
+      } else {
+        localizer::places::MapRelocaliseOptions o = ro;
+        o.query.prior = prior;
+        if (prior) o.query.prior_radius = relocalise_radius;
+        attempt = ToAttempt(local_relocaliser->Relocalise(image.rgb, camera, o));
+      }
       spdlog::info("localize: frame {} relocalisation: {} ({:.0f} ms)", frame, attempt.ok ? "ok" : attempt.message, ms());
       return attempt;
     };
     if (init_by_relocalisation) {
-      auto first = localizer::LoadRgb(run->frames[0].rgb);
+      auto first = localizer::LoadFrameImage(run->frames[0].rgb);
       if (!first.ok()) return Fail(first.status(), "localize: first frame");
-      const client::RelocaliseAttempt a = lo.relocalise(*first, 0, std::nullopt, std::nullopt);
+      const localizer::RelocaliseAttempt a = lo.relocalise(*first, 0, std::nullopt, std::nullopt);
       if (!a.ok) {
         spdlog::error("localize: no initial pose: the first frame did not relocalise ({}); give --init", a.message);
         return 3;
@@ -202,10 +239,18 @@ int RunLocalize(int argc, char** argv) {
       init = a.T_world_camera.ToPose();
     }
   }
-  so.cache_bytes = static_cast<int64_t>(cache_mib * (1 << 20));
-  auto streamer = client::SphereStreamer::Start(**client, so);
-  if (!streamer.ok()) return Fail(streamer.status(), "localize");
-  client::SphereStreamer& stream = **streamer;
+  std::unique_ptr<client::SphereStreamer> streamer;
+  std::optional<localizer::MapReferenceSource> local_source;
+  localizer::ReferenceSource* source = nullptr;
+  if (remote) {
+    so.cache_bytes = static_cast<int64_t>(cache_mib * (1 << 20));
+    auto st = client::SphereStreamer::Start(*client, so);
+    if (!st.ok()) return Fail(st.status(), "localize");
+    streamer = std::move(*st);
+    source = streamer.get();
+  } else {
+    source = &local_source.emplace(*store);
+  }
 
   std::ofstream frames_file;
   if (!frames_out.empty()) {
@@ -213,7 +258,7 @@ int RunLocalize(int argc, char** argv) {
     if (!frames_file) return Fail(absl::UnavailableError("cannot write " + frames_out), "localize");
   }
   ProgressBar progress(!quiet);
-  auto on_frame = [&](const client::FrameResult& fr) {
+  auto on_frame = [&](const localizer::TrackedFrame& fr) {
     const localizer::RunFrame& f = run->frames[fr.index];
     spdlog::debug("frame {}: {} mad {:.2f} inliers {:.2f} hypotheses {}", fr.index, fr.status, fr.residual_mad,
                   fr.inlier_ratio, fr.hypotheses);
@@ -242,24 +287,21 @@ int RunLocalize(int argc, char** argv) {
         // Against the ground truth: position error, its components in the camera frame (x right,
         // y down, z forward), and the rotation error.
         fj["prior_error_m"] = (fr.predicted.translation() - f.ground_truth->translation).norm();
-        const SE3d gt = SE3d::FromPose(*f.ground_truth);
-        const Eigen::Vector3d d = gt.unit_quaternion().conjugate() * (fr.estimate.translation() - gt.translation());
-        fj["error_m"] = d.norm();
-        fj["error_cam_m"] = {d.x(), d.y(), d.z()};
-        fj["error_deg"] =
-            SE3d::LogSO3(gt.unit_quaternion().conjugate() * fr.estimate.unit_quaternion()).norm() * 180 / M_PI;
+        const localizer::PoseError e = localizer::PoseErrorOf(SE3d::FromPose(*f.ground_truth), fr.estimate);
+        fj["error_m"] = e.translation_m;
+        fj["error_cam_m"] = {e.translation_in_truth.x(), e.translation_in_truth.y(), e.translation_in_truth.z()};
+        fj["error_deg"] = e.rotation_deg;
       }
       frames_file << fj.dump() << "\n";
     }
     progress.Update("localize", static_cast<int>(fr.index + 1), static_cast<int>(run->frames.size()));
   };
-  auto result = client::LocalizeRun(*run, stream, init, lo, on_frame);
+  auto result = localizer::TrackRun(*run, *source, init, lo, on_frame);
   if (!result.ok()) return Fail(result.status(), "localize");
   const auto& trajectory = result->trajectory;
   const int converged = result->converged, failed = result->failed, no_sphere = result->no_sphere;
   const double total_ms = result->total_ms, wall_s = result->wall_s;
   if (Status st = localizer::WriteTumTrajectory(out, trajectory); !st.ok()) return Fail(st, "localize --out");
-  const client::StreamerCounters c = stream.counters();
   nlohmann::json j = {{"frames", trajectory.size()},
                       {"converged", converged},
                       {"failed", failed},
@@ -272,18 +314,25 @@ int RunLocalize(int argc, char** argv) {
                       {"register_ms_per_frame", result->register_ms / trajectory.size()},
                       {"wait_ms_per_frame", result->wait_ms / trajectory.size()},
                       {"sphere_wait_ms_per_frame", result->sphere_wait_ms / trajectory.size()},
-                      {"nearest_waits", c.nearest_waits},
                       {"odometry_prepare_ms_per_frame", result->odometry_ms / trajectory.size()},
                       {"load_next_ms_per_frame", result->load_next_ms / trajectory.size()},
                       {"wall_s", wall_s},
-                      {"cache_hits", c.hits},
-                      {"cache_misses", c.misses},
-                      {"stalls", c.stalls},
-                      {"bytes_received", c.bytes_received},
-                      {"spheres_received", c.spheres_received},
-                      {"salient_received", c.salient_received},
-                      {"decoded", c.decoded},
-                      {"decode_ms", c.decode_ms}};
+                      {"map", remote ? "server" : "file"}};
+  if (streamer) {
+    const client::StreamerCounters c = streamer->counters();
+    j.update({{"nearest_waits", c.nearest_waits},
+              {"cache_hits", c.hits},
+              {"cache_misses", c.misses},
+              {"stalls", c.stalls},
+              {"bytes_received", c.bytes_received},
+              {"spheres_received", c.spheres_received},
+              {"salient_received", c.salient_received},
+              {"decoded", c.decoded},
+              {"decode_ms", c.decode_ms}});
+  } else {
+    const localizer::MapReferenceSourceCounters c = local_source->counters();
+    j.update({{"cache_hits", c.hits}, {"decoded", c.decoded}, {"decode_errors", c.decode_errors}, {"decode_ms", c.decode_ms}});
+  }
   if (run->has_ground_truth) {
     auto gt = localizer::GroundTruthFor(*run);
     if (gt.ok()) {
@@ -303,9 +352,16 @@ int RunLocalize(int argc, char** argv) {
                 "%.1f ms/frame\n",
                 trajectory.size(), converged, result->vo, result->relocalised, result->lost, failed, no_sphere,
                 total_ms / trajectory.size());
-    std::printf("stream: %ld full + %ld salient spheres, %.1f MB, %ld hits / %ld misses / %ld stalls\n",
-                static_cast<long>(c.spheres_received), static_cast<long>(c.salient_received), c.bytes_received / 1e6,
-                static_cast<long>(c.hits), static_cast<long>(c.misses), static_cast<long>(c.stalls));
+    if (streamer) {
+      const client::StreamerCounters c = streamer->counters();
+      std::printf("stream: %ld full + %ld salient spheres, %.1f MB, %ld hits / %ld misses / %ld stalls\n",
+                  static_cast<long>(c.spheres_received), static_cast<long>(c.salient_received), c.bytes_received / 1e6,
+                  static_cast<long>(c.hits), static_cast<long>(c.misses), static_cast<long>(c.stalls));
+    } else {
+      const localizer::MapReferenceSourceCounters c = local_source->counters();
+      std::printf("map file: %ld spheres decoded (%.0f ms), %ld damaged\n", static_cast<long>(c.decoded), c.decode_ms,
+                  static_cast<long>(c.decode_errors));
+    }
     if (j.contains("ate_rmse_m")) std::printf("ATE (no alignment) %.4f m rmse\n", j["ate_rmse_m"].get<double>());
   }
   return 0;

@@ -51,7 +51,7 @@ struct SphereStreamer::Impl {
   std::map<SphereId, Entry> cache;
   int64_t cache_bytes = 0;
   bool cache_dirty = false;
-  std::map<SphereId, std::shared_ptr<const ReadySphere>> decoded;
+  std::map<SphereId, std::shared_ptr<const localizer::ReadySphere>> decoded;
   StreamerCounters counters;
 
   std::thread reader, control;
@@ -235,7 +235,7 @@ void SphereStreamer::Impl::DecodeNearest() {
       continue;
     }
     if (!cache.count(header.id)) continue;  // dropped meanwhile
-    auto ready = std::make_shared<ReadySphere>();
+    auto ready = std::make_shared<localizer::ReadySphere>();
     ready->header = header;
     ready->reference = std::move(*ref);
     decoded[header.id] = std::move(ready);
@@ -316,10 +316,10 @@ void SphereStreamer::UpdatePose(const Eigen::Vector3d& position, const Eigen::Ve
   impl_->cv.notify_all();
 }
 
-std::vector<std::shared_ptr<const ReadySphere>> SphereStreamer::Nearest(const Eigen::Vector3d& position, int k,
+std::vector<std::shared_ptr<const localizer::ReadySphere>> SphereStreamer::Nearest(const Eigen::Vector3d& position, int k,
                                                                         double max_distance) {
   std::lock_guard<std::mutex> lock(impl_->mu);
-  std::vector<std::pair<double, std::shared_ptr<const ReadySphere>>> ready;
+  std::vector<std::pair<double, std::shared_ptr<const localizer::ReadySphere>>> ready;
   for (const auto& [id, r] : impl_->decoded) {
     const double d = (r->header.pose.translation - position).norm();
     if (d <= max_distance) ready.push_back({d, r});
@@ -338,7 +338,7 @@ std::vector<std::shared_ptr<const ReadySphere>> SphereStreamer::Nearest(const Ei
   } else {
     ++impl_->counters.hits;
   }
-  std::vector<std::shared_ptr<const ReadySphere>> out;
+  std::vector<std::shared_ptr<const localizer::ReadySphere>> out;
   for (size_t i = 0; i < ready.size() && static_cast<int>(i) < k; ++i) out.push_back(ready[i].second);
   return out;
 }

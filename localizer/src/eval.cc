@@ -24,6 +24,15 @@ ErrorStats Stats(std::vector<double> v) {
   return s;
 }
 
+PoseError PoseErrorOf(const SE3d& truth, const SE3d& estimate) {
+  const SE3d e = truth.inverse() * estimate;
+  PoseError out;
+  out.translation_in_truth = e.translation();
+  out.translation_m = out.translation_in_truth.norm();
+  out.rotation_deg = SE3d::LogSO3(e.unit_quaternion()).norm() * 180 / M_PI;
+  return out;
+}
+
 SE3d AlignRigid(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
   Eigen::Vector3d ca = Eigen::Vector3d::Zero(), cb = Eigen::Vector3d::Zero();
   for (size_t i = 0; i < a.size(); ++i) {

@@ -273,10 +273,11 @@ Result<std::optional<png::Decoded>> DecodePng(const std::string& bytes, const fs
 }
 }  // namespace
 
-Result<ImageU8> LoadRgb(const fs::path& path) {
+namespace {
+// An image file's bytes decoded as LoadRgb decodes them; `path` names the file in errors.
+Result<ImageU8> DecodeRgbFile(std::string& bytes, const fs::path& path) {
   // 8-bit RGB and grey PNGs (every run spheremap writes, TUM's, KITTI's and most datasets'
   // frames) through the libdeflate reader; anything else through OpenCV.
-  SM_ASSIGN_OR_RETURN(std::string bytes, ReadWholeFile(path, "image"));
   if (png::IsPng(bytes)) {
     SM_ASSIGN_OR_RETURN(auto decoded, DecodePng(bytes, path));
     if (decoded && decoded->bit_depth == 8) {
@@ -298,12 +299,26 @@ Result<ImageU8> LoadRgb(const fs::path& path) {
     }
   }
   try {
-    cv::Mat m = cv::imread(path.string(), cv::IMREAD_COLOR);
+    const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8UC1, bytes.data());
+    cv::Mat m = cv::imdecode(buf, cv::IMREAD_COLOR);
     if (m.empty()) return absl::NotFoundError("cannot read image " + path.string());
     return FromBgr(m);
   } catch (const cv::Exception& e) {
     return absl::InvalidArgumentError("cannot decode " + path.string() + ": " + e.what());
   }
+}
+}  // namespace
+
+Result<ImageU8> LoadRgb(const fs::path& path) {
+  SM_ASSIGN_OR_RETURN(std::string bytes, ReadWholeFile(path, "image"));
+  return DecodeRgbFile(bytes, path);
+}
+
+Result<FrameImage> LoadFrameImage(const fs::path& path) {
+  FrameImage out;
+  SM_ASSIGN_OR_RETURN(out.encoded, ReadWholeFile(path, "image"));
+  SM_ASSIGN_OR_RETURN(out.rgb, DecodeRgbFile(out.encoded, path));
+  return out;
 }
 
 Result<ImageU8> DecodeRgb(std::string_view bytes, int max_side) {

@@ -3,7 +3,9 @@
 A 1024x512 sphere every 2 m over 70 m of street; a pinhole RGB-D query run (640x480, 10 Hz,
 10 m/s, another lane and height, other light, oncoming traffic) localised against the served map
 from its first ground-truth pose, with the left camera and with the stereo pair; the map is also
-uploaded under another name (`spheremap ingest`) and both are inspected through the server. Bounds recorded from measured runs (docs/PERFORMANCE.md).
+uploaded under another name (`spheremap ingest`) and both are inspected through the server; then the
+same run is localised against the map file without a server (`localize --map FILE`). Bounds
+recorded from measured runs (docs/PERFORMANCE.md).
 """
 import json
 import os
@@ -76,6 +78,26 @@ class EndToEndTest(unittest.TestCase):
             print("eval:", json.dumps(ev))
             self.assertEqual(ev["matched"], 41)
             self.assertLess(ev["ate_rmse_m"], ATE_BOUND_M)
+            # The same run against the map file, no server: the same options and output.
+            local_traj = os.path.join(tmp, "local.txt")
+            code, local_out, err = st.run_cli("localize", "--map", os.path.join(maps, "street.db"), "--input",
+                                              os.path.join(world, "query0"), "--out", local_traj, "--init-from-gt",
+                                              "--json", "-q")
+            self.assertEqual(code, 0, err)
+            local = json.loads(local_out)
+            print("localize --map FILE:", json.dumps(local))
+            self.assertEqual(local["map"], "file")
+            self.assertEqual(local["frames"], 41)
+            self.assertEqual(local["converged"], local["frames"])
+            self.assertEqual(local["decode_errors"], 0)
+            self.assertLess(local["ate_rmse_m"], ATE_BOUND_M)
+            with open(local_traj) as f:
+                self.assertEqual(len([l for l in f if l.strip() and not l.startswith("#")]), 41)
+            # A map file that is not there is a clear error.
+            code, _, err = st.run_cli("localize", "--map", os.path.join(tmp, "nowhere.db"), "--input",
+                                      os.path.join(world, "query0"), "--out", local_traj, "--init-from-gt")
+            self.assertEqual(code, 1)
+            self.assertIn("nowhere.db", err)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
 

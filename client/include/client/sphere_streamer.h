@@ -23,7 +23,7 @@
 #include <vector>
 
 #include "client/map_client.h"
-#include "localizer/registration.h"
+#include "localizer/tracking/reference_source.h"
 
 namespace spheremap::client {
 
@@ -60,12 +60,8 @@ struct StreamerCounters {
   int64_t state_messages = 0;
 };
 
-struct ReadySphere {
-  SphereHeader header;
-  localizer::RegistrationReference reference;
-};
-
-class SphereStreamer {
+// The tracker's reference source over a server (localizer/tracking/reference_source.h).
+class SphereStreamer final : public localizer::ReferenceSource {
  public:
   // Opens the stream on `client`'s map; `client` must outlive the streamer.
   static Result<std::unique_ptr<SphereStreamer>> Start(MapClient& client, const StreamerOptions& options = {});
@@ -73,20 +69,21 @@ class SphereStreamer {
 
   // A velocity that is not finite counts as zero; one faster than proto::kMaxStreamSpeed is
   // clamped to it.
-  void UpdatePose(const Eigen::Vector3d& position, const Eigen::Vector3d& velocity);
+  void UpdatePose(const Eigen::Vector3d& position, const Eigen::Vector3d& velocity) override;
   // Decoded references nearest `position` within `max_distance` (nearest first, at most k).
-  std::vector<std::shared_ptr<const ReadySphere>> Nearest(const Eigen::Vector3d& position, int k, double max_distance);
+  std::vector<std::shared_ptr<const localizer::ReadySphere>> Nearest(const Eigen::Vector3d& position, int k,
+                                                          double max_distance) override;
   // Blocks until Nearest(position, 1, max_distance) would return a sphere, or the timeout.
-  bool WaitUntilReady(const Eigen::Vector3d& position, double max_distance, double timeout_s);
+  bool WaitUntilReady(const Eigen::Vector3d& position, double max_distance, double timeout_s) override;
   // Blocks while the nearest sphere held (full level, within max_distance) is not decoded yet
   // but a farther one is, at most timeout_s: registering against a farther sphere because the
   // decoder is a sphere behind costs accuracy (measured: 0.4 m jumps when the localiser ran
   // ahead of the decoder). Returns true when the nearest held sphere is decoded or none is held.
-  bool WaitForNearest(const Eigen::Vector3d& position, double max_distance, double timeout_s);
+  bool WaitForNearest(const Eigen::Vector3d& position, double max_distance, double timeout_s) override;
 
   StreamerCounters counters() const;
   // The stream's error, OK while it runs.
-  Status status() const;
+  Status status() const override;
 
   struct Impl;
 

@@ -42,4 +42,13 @@ SE3d AlignRigid(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::
 
 ErrorStats Stats(std::vector<double> values);
 
+// The error of one estimated pose against the truth (both T_world_frame): E = truth^-1 estimate.
+struct PoseError {
+  double translation_m = 0;  // |t(E)|: how far the estimate is from the truth
+  // t(E): the estimate's position in the true frame (a camera: x right, y down, z forward).
+  Eigen::Vector3d translation_in_truth = Eigen::Vector3d::Zero();
+  double rotation_deg = 0;   // the angle of R(E)
+};
+PoseError PoseErrorOf(const SE3d& truth, const SE3d& estimate);
+
 }  // namespace spheremap::localizer

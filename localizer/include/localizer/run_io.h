@@ -73,6 +73,13 @@ Result<std::vector<TimedPose>> GroundTruthFor(const Run& run, const std::filesys
 // libdeflate (png_reader.h). A corrupt
 // or truncated PNG is a DataLoss error naming the file.
 Result<ImageU8> LoadRgb(const std::filesystem::path& path);
+// One frame's image as LoadRgb decodes it, with the file's bytes as read (PNG/JPEG): for a
+// client that sends the frame on (a relocalisation request) without reading or encoding it again.
+struct FrameImage {
+  ImageU8 rgb;
+  std::string encoded;
+};
+Result<FrameImage> LoadFrameImage(const std::filesystem::path& path);
 // The same from encoded bytes (PNG, JPEG, ...: a network request); InvalidArgument for bytes that
 // do not decode or an image over `max_side` pixels on a side.
 Result<ImageU8> DecodeRgb(std::string_view bytes, int max_side = 4096);

@@ -1,16 +1,20 @@
-// LocalizeRun against a map served in-process: stereo VO fused with map registration (a
-// correction every 10 frames keeps the trajectory within a bound that VO alone drifts past), and
-// the client relocalising by itself when tracking is lost (a gap in the run).
+// The tracker (localizer/tracking/tracker.h) against a map served in-process and streamed: stereo VO
+// fused with map registration (a correction every 10 frames keeps the trajectory within a bound
+// that VO alone drifts past), the client relocalising by itself when tracking is lost (a gap in
+// the run), and the same trajectory from the map file as from the server.
 
-#include "client/run_localizer.h"
+#include "localizer/tracking/tracker.h"
 
 #include <algorithm>
+#include <chrono>
+#include <thread>
 #include <cmath>
 #include <optional>
 #include <utility>
 
 #include "client/map_client.h"
 #include "client/sphere_streamer.h"
+#include "localizer/tracking/map_reference_source.h"
 #include "localizer/mapping/build_gt.h"
 #include "localizer/run_io.h"
 #include "localizer/synth/runs.h"
@@ -23,8 +27,11 @@ namespace {
 
 namespace fs = std::filesystem;
 using localizer::SE3d;
+using localizer::TrackedFrame;
+using localizer::TrackerOptions;
+using localizer::TrackSummary;
 
-class RunLocalizerTest : public ::testing::Test {
+class StreamedTrackingTest : public ::testing::Test {
  protected:
   // A one-block city: spheres (1024x512) every 2 m over 170 m of the route, and a stereo query run
   // (640x480, 0.5 m baseline, 1 m per frame, other lane, other light, traffic) over 150 m of it.
@@ -66,27 +73,32 @@ class RunLocalizerTest : public ::testing::Test {
   }
 
   struct Localised {
-    LocalizeSummary summary;
-    std::vector<FrameResult> frames;
+    TrackSummary summary;
+    std::vector<TrackedFrame> frames;
     double max_error_m = 0;  // against the ground truth, every frame
   };
-  static Result<Localised> Localise(const localizer::Run& run, const LocalizeOptions& options) {
+  // Tracks `run` against the served map, streamed.
+  static Result<Localised> Localise(const localizer::Run& run, const TrackerOptions& options) {
     ClientOptions co;
     co.address = "127.0.0.1:" + std::to_string(server_->port());
     co.map = "city";
     SM_ASSIGN_OR_RETURN(auto client, MapClient::Connect(co));
     SM_ASSIGN_OR_RETURN(auto streamer, SphereStreamer::Start(*client, StreamerOptions()));
+    return Track(run, *streamer, options);
+  }
+  static Result<Localised> Track(const localizer::Run& run, localizer::ReferenceSource& source,
+                                 const TrackerOptions& options) {
     Localised out;
-    SM_ASSIGN_OR_RETURN(out.summary, LocalizeRun(run, *streamer, *run.frames[0].ground_truth, options,
-                                                 [&](const FrameResult& f) { out.frames.push_back(f); }));
-    for (const FrameResult& f : out.frames) {
+    SM_ASSIGN_OR_RETURN(out.summary, TrackRun(run, source, *run.frames[0].ground_truth, options,
+                                              [&](const TrackedFrame& f) { out.frames.push_back(f); }));
+    for (const TrackedFrame& f : out.frames) {
       const double e = (f.estimate.translation() - run.frames[f.index].ground_truth->translation).norm();
       out.max_error_m = std::max(out.max_error_m, e);
     }
     return out;
   }
-  static LocalizeOptions VoOptions(int correct_every) {
-    LocalizeOptions o;
+  static TrackerOptions VoOptions(int correct_every) {
+    TrackerOptions o;
     o.vo = true;
     o.correct_every = correct_every;
     return o;
@@ -96,15 +108,15 @@ class RunLocalizerTest : public ::testing::Test {
   static server::MapServer* server_;
   static localizer::Run* query_;
 };
-testing::TempDir* RunLocalizerTest::dir_ = nullptr;
-server::MapServer* RunLocalizerTest::server_ = nullptr;
-localizer::Run* RunLocalizerTest::query_ = nullptr;
+testing::TempDir* StreamedTrackingTest::dir_ = nullptr;
+server::MapServer* StreamedTrackingTest::server_ = nullptr;
+localizer::Run* StreamedTrackingTest::query_ = nullptr;
 
 // Fused: 0.20 m in most runs, 0.26 m when a sphere was not decoded in time for a correction;
 // VO alone 0.83 m.
 constexpr double kBoundM = 0.35;
 
-TEST_F(RunLocalizerTest, VoAloneDriftsPastTheBoundAndACorrectionEveryTenFramesKeepsWithinIt) {
+TEST_F(StreamedTrackingTest, VoAloneDriftsPastTheBoundAndACorrectionEveryTenFramesKeepsWithinIt) {
   ASSERT_OK_AND_ASSIGN(Localised alone, Localise(*query_, VoOptions(0)));
   ASSERT_OK_AND_ASSIGN(Localised fused, Localise(*query_, VoOptions(10)));
   const int n = static_cast<int>(query_->frames.size());
@@ -121,7 +133,7 @@ TEST_F(RunLocalizerTest, VoAloneDriftsPastTheBoundAndACorrectionEveryTenFramesKe
   EXPECT_GE(fused.summary.converged, n / 10);
   EXPECT_LE(fused.summary.converged, n / 10 + 4);  // corrections at the cadence, few retries
   EXPECT_EQ(fused.summary.converged + fused.summary.vo, n);
-  for (const FrameResult& f : fused.frames) {
+  for (const TrackedFrame& f : fused.frames) {
     EXPECT_TRUE(f.vo_ok) << "frame " << f.index;
     if (f.index % 10 == 0) {
       EXPECT_TRUE(f.correction) << "frame " << f.index;
@@ -130,7 +142,7 @@ TEST_F(RunLocalizerTest, VoAloneDriftsPastTheBoundAndACorrectionEveryTenFramesKe
   }
 }
 
-TEST_F(RunLocalizerTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
+TEST_F(StreamedTrackingTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
   // 25 m of the run are missing: VO loses its tracks and the map registration from the predicted
   // pose fails. The relocaliser stands in for place recognition (tested in localizer/places):
   // it is handed the frame that needs it and answers with that frame's surveyed pose.
@@ -138,24 +150,28 @@ TEST_F(RunLocalizerTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
   const size_t cut = 40;
   gap.frames.erase(gap.frames.begin() + cut, gap.frames.begin() + cut + 25);
   std::vector<size_t> asked;
-  LocalizeOptions o = VoOptions(10);
+  TrackerOptions o = VoOptions(10);
   // What a sequence relocaliser would be given: every 3rd frame VO tracked with its VO pose,
   // forgotten when VO loses its tracks; the relocalised frame's VO pose.
   std::vector<std::pair<size_t, SE3d>> observed;
   std::vector<size_t> forgotten_at;  // observed.size() when forget was called
   std::optional<SE3d> asked_odom;
-  o.observe = [&](const ImageU8& rgb, size_t frame, const SE3d& T_odom_camera) {
-    EXPECT_EQ(rgb.width, 640);
+  o.observe = [&](const localizer::FrameImage& image, size_t frame, const SE3d& T_odom_camera) {
+    EXPECT_EQ(image.rgb.width, 640);
+    EXPECT_FALSE(image.encoded.empty());
     observed.emplace_back(frame, T_odom_camera);
   };
   o.forget = [&] { forgotten_at.push_back(observed.size()); };
-  o.relocalise = [&](const ImageU8& rgb, size_t frame, const std::optional<Eigen::Vector3d>& hint,
+  o.relocalise = [&](const localizer::FrameImage& image, size_t frame, const std::optional<Eigen::Vector3d>& hint,
                      const std::optional<SE3d>& T_odom_camera) {
     asked.push_back(frame);
     if (asked.size() == 1) asked_odom = T_odom_camera;
-    EXPECT_EQ(rgb.width, 640);
+    EXPECT_EQ(image.rgb.width, 640);
+    // The frame's file as it was read: it decodes to the same image.
+    const Result<ImageU8> decoded = localizer::DecodeRgb(image.encoded);
+    EXPECT_TRUE(decoded.ok() && decoded->data == image.rgb.data);
     EXPECT_TRUE(hint.has_value());
-    RelocaliseAttempt a;
+    localizer::RelocaliseAttempt a;
     a.ok = true;
     a.T_world_camera = SE3d::FromPose(*gap.frames[frame].ground_truth);
     return a;
@@ -204,9 +220,9 @@ TEST_F(RunLocalizerTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
   // A relocaliser that finds nothing: the frames are reported lost, the run goes on, it is asked
   // again every lost_after frames.
   asked.clear();
-  o.relocalise = [&](const ImageU8&, size_t frame, const std::optional<Eigen::Vector3d>&, const std::optional<SE3d>&) {
+  o.relocalise = [&](const localizer::FrameImage&, size_t frame, const std::optional<Eigen::Vector3d>&, const std::optional<SE3d>&) {
     asked.push_back(frame);
-    RelocaliseAttempt a;
+    localizer::RelocaliseAttempt a;
     a.message = "no place";
     return a;
   };
@@ -218,7 +234,7 @@ TEST_F(RunLocalizerTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
   EXPECT_EQ(lost.frames[asked.front()].relocalisation, "no place");
 }
 
-TEST_F(RunLocalizerTest, AfterABlankFrameVoReanchorsOnTwoAgreeingCorrections) {
+TEST_F(StreamedTrackingTest, AfterABlankFrameVoReanchorsOnTwoAgreeingCorrections) {
   // One blank stereo pair (a camera glitch): VO loses its tracks, the map registration fails,
   // nothing relocalises. The VO poses after it are not anchored until two corrections in a row
   // agree on where the VO track is; one re-anchors a frame earlier.
@@ -227,7 +243,7 @@ TEST_F(RunLocalizerTest, AfterABlankFrameVoReanchorsOnTwoAgreeingCorrections) {
   const fs::path grey = dir_->path() / "grey.png";
   ASSERT_OK(localizer::SaveRgbPng(grey, ImageU8(640, 480, 3, 128)));
   blank.frames[k].rgb = blank.frames[k].right = grey.string();
-  LocalizeOptions o = VoOptions(10);
+  TrackerOptions o = VoOptions(10);
   o.max_frames = k + 12;
   for (int agree : {2, 1}) {
     o.reanchor_agree = agree;
@@ -248,7 +264,7 @@ TEST_F(RunLocalizerTest, AfterABlankFrameVoReanchorsOnTwoAgreeingCorrections) {
   }
 }
 
-TEST_F(RunLocalizerTest, MapOnlyPredictsAcrossADropoutAtConstantVelocityInTime) {
+TEST_F(StreamedTrackingTest, MapOnlyPredictsAcrossADropoutAtConstantVelocityInTime) {
   // 6 frames (6 m, 0.6 s) missing from the stream, map-only: the frame after the dropout is
   // predicted 7 m ahead of the last, and registers. Extrapolating one frame's motion only leaves
   // it 6 m behind (beyond max_step): that registration ends metres off (measured: 7.2 m,
@@ -256,7 +272,7 @@ TEST_F(RunLocalizerTest, MapOnlyPredictsAcrossADropoutAtConstantVelocityInTime) 
   localizer::Run dropout = *query_;
   const size_t cut = 20;
   dropout.frames.erase(dropout.frames.begin() + cut, dropout.frames.begin() + cut + 6);
-  LocalizeOptions o;
+  TrackerOptions o;
   o.max_frames = cut + 10;
   ASSERT_OK_AND_ASSIGN(Localised in_time, Localise(dropout, o));
   EXPECT_EQ(in_time.summary.converged, static_cast<int>(o.max_frames));
@@ -269,14 +285,70 @@ TEST_F(RunLocalizerTest, MapOnlyPredictsAcrossADropoutAtConstantVelocityInTime) 
   EXPECT_GT((per_frame.frames[cut].estimate.translation() - dropout.frames[cut].ground_truth->translation).norm(), 1.0);
 }
 
-TEST_F(RunLocalizerTest, BadOptionsAreInvalidArgument) {
+TEST_F(StreamedTrackingTest, TrackingTheMapFileEqualsTrackingTheServedMap) {
+  // The same frames against the same map, once from the file (MapReferenceSource) and once
+  // streamed by the server (SphereStreamer), map-only and fused with VO: the same poses. The
+  // streamer is given the whole map decoded before the run starts, so that both sources hand the
+  // tracker the same nearest spheres (a streamer's choice otherwise depends on the decoder's pace).
+  ASSERT_OK_AND_ASSIGN(auto store, mapstore::MapStore::Open(mapstore::Options(), dir_->path() / "maps" / "city.db"));
+  ASSERT_OK_AND_ASSIGN(MapInfo info, store->GetMapInfo());
+  for (const bool vo : {false, true}) {
+    TrackerOptions o = VoOptions(10);
+    o.vo = vo;
+    o.max_frames = 40;
+    localizer::MapReferenceSource file(*store);
+    ASSERT_OK_AND_ASSIGN(Localised local, Track(*query_, file, o));
+
+    ClientOptions co;
+    co.address = "127.0.0.1:" + std::to_string(server_->port());
+    co.map = "city";
+    ASSERT_OK_AND_ASSIGN(auto client, MapClient::Connect(co));
+    StreamerOptions so;
+    so.radius = 1000;  // the server's largest: the whole test map
+    so.decoded_spheres = static_cast<int>(info.sphere_count);
+    so.cache_bytes = int64_t(4) << 30;
+    ASSERT_OK_AND_ASSIGN(auto streamer, SphereStreamer::Start(*client, so));
+    streamer->UpdatePose(query_->frames[0].ground_truth->translation, Eigen::Vector3d::Zero());
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+    while (streamer->counters().decoded < info.sphere_count && std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    ASSERT_OK(streamer->status());
+    ASSERT_EQ(streamer->counters().decoded, info.sphere_count);
+    ASSERT_OK_AND_ASSIGN(Localised served, Track(*query_, *streamer, o));
+
+    ASSERT_EQ(local.frames.size(), served.frames.size());
+    ASSERT_EQ(local.frames.size(), 40u);
+    double largest = 0;
+    for (size_t i = 0; i < local.frames.size(); ++i) {
+      const TrackedFrame& a = local.frames[i];
+      const TrackedFrame& b = served.frames[i];
+      EXPECT_EQ(a.status, b.status) << "frame " << i;
+      EXPECT_EQ(a.spheres, b.spheres) << "frame " << i;
+      const double d = (a.estimate.translation() - b.estimate.translation()).norm();
+      largest = std::max(largest, d);
+      EXPECT_LT(d, 1e-9) << "frame " << i;
+      EXPECT_LT((a.estimate.unit_quaternion().coeffs() - b.estimate.unit_quaternion().coeffs()).norm(), 1e-9)
+          << "frame " << i;
+    }
+    std::printf("%s: file and server trajectories differ by at most %.3g m over %zu frames (max error %.3f m)\n",
+                vo ? "VO + map" : "map only", largest, local.frames.size(), local.max_error_m);
+    EXPECT_EQ(local.summary.converged, served.summary.converged);
+    EXPECT_GT(local.summary.converged, 0);
+    EXPECT_LT(local.max_error_m, kBoundM);
+    EXPECT_EQ(file.counters().decode_errors, 0);
+    EXPECT_GT(file.counters().decoded, 0);
+  }
+}
+
+TEST_F(StreamedTrackingTest, BadOptionsAreInvalidArgument) {
   localizer::Run mono = *query_;
   for (auto& f : mono.frames) f.right.clear();
   mono.stereo_baseline = 0;
   EXPECT_THAT(Localise(mono, VoOptions(10)).status(), testing::StatusIs(absl::StatusCode::kInvalidArgument, "right images"));
   EXPECT_THAT(Localise(*query_, VoOptions(-1)).status(),
               testing::StatusIs(absl::StatusCode::kInvalidArgument, "correct_every"));
-  LocalizeOptions o = VoOptions(10);
+  TrackerOptions o = VoOptions(10);
   o.lost_after = 0;
   EXPECT_THAT(Localise(*query_, o).status(), testing::StatusIs(absl::StatusCode::kInvalidArgument, "lost_after"));
   o = VoOptions(10);

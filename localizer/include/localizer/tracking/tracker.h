@@ -1,50 +1,61 @@
 #pragma once
-// Localises a run (pinhole or stereo, TUM layout) against a served map, frame by frame: the
-// streamer brings the spheres around the camera, each frame is registered against the nearest
-// decoded spheres (two-sphere mode, Meilland et al. 5.1.3) from a constant-velocity motion prior,
-// with the previous RGB-D frame as a third, lightly weighted reference (model + odometry error,
-// 5.3). Used by `spheremap localize` and `spheremap demo`.
+// Tracker: localises a run (pinhole or stereo, TUM layout) against a map, frame by frame. The map
+// comes from a ReferenceSource (localizer/tracking/reference_source.h): a local map file
+// (MapReferenceSource) or the spheres a server streams (client::SphereStreamer). Used by
+// `spheremap localize` (--map or --server) and `spheremap demo`.
 //
-// Fusion with stereo visual odometry (Bag et al.; `LocalizeOptions::vo`, stereo runs): VO tracks
-// every frame (while the second core decodes the next pair) and is the
-// motion prior; every `correct_every` frames (10 by default, as in the paper) the frame is
-// registered against the map, which replaces the drifting VO pose; between corrections the pose is
-// the VO's. When VO loses its tracks or a correction fails, the next frame is registered at once;
-// after `lost_after` failed attempts in a row the client relocalises by itself
-// (`LocalizeOptions::relocalise`, e.g. learned place recognition + dense verification; with
-// `observe` / `forget` it also gets the frames VO tracked before, for a relocaliser that ranks a
-// run of frames) and says so in the frame's status.
-// Thread-safety: one call per streamer at a time.
+// Each frame goes through named steps (Tracker::Step):
+//   Predict    the motion prior: stereo VO's motion when it tracked the frame (FuseVo), else
+//              constant velocity in time from the last step;
+//   Register   against the nearest decoded spheres (two-sphere mode, Meilland et al. 5.1.3) with
+//              the previous RGB-D frame as a third, lightly weighted reference (model + odometry
+//              error, 5.3); without a prior several motion hypotheses, the lowest MAD kept;
+//   Gate       a converged registration whose residual MAD is over mad_gate x the recent
+//              median is a wrong minimum (5.4); with VO a correction must lie within what VO can
+//              have drifted since the last map pose;
+//   Reanchor   once VO lost the map (tracks lost, or max_unanchored_m without a map pose) only
+//              reanchor_agree corrections in a row that agree re-anchor it;
+//   Relocalise after lost_after failed registrations in a row (with VO once not anchored), the
+//              options' relocaliser gives a pose from the frame's image alone;
+//   Advance    the velocity, the previous-frame reference and the statistics.
+// Fusion with stereo visual odometry (Bag et al.; `TrackerOptions::vo`, stereo runs): VO tracks
+// every frame (while the second core decodes the next pair) and is the motion prior; every
+// `correct_every` frames (10 by default, as in the paper) the frame is registered against the
+// map, which replaces the drifting VO pose; between corrections the pose is the VO's.
+// A second thread loads the next frame (and prepares this one as the next odometry reference)
+// while the caller's thread registers.
+// Thread-safety: one Tracker per run; a source serves one tracker at a time.
 
 #include <functional>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
 
-#include "client/sphere_streamer.h"
 #include "localizer/registration.h"
 #include "localizer/run_io.h"
+#include "localizer/tracking/reference_source.h"
 #include "localizer/vo/stereo_vo.h"
 
-namespace spheremap::client {
+namespace spheremap::localizer {
 
-// A pose for one frame from its image (global relocalisation). `frame` is the run's frame index;
-// `hint` the last position the client was sure of (a relocaliser may search around it or ignore
+// A pose for one frame from its image (global relocalisation; the image as loaded, run_io.h). `frame` is the run's frame index;
+// `hint` the last position the tracker was sure of (a relocaliser may search around it or ignore
 // it); `T_odom_camera` the frame's VO pose when VO tracked it (in VO's own frame, chained with the
-// frames given to LocalizeOptions::observe since the last `forget`). !ok with a message when it
+// frames given to TrackerOptions::observe since the last `forget`). !ok with a message when it
 // found none.
 struct RelocaliseAttempt {
   bool ok = false;
-  localizer::SE3d T_world_camera;
+  SE3d T_world_camera;
   std::string message;
 };
-using FrameRelocaliser = std::function<RelocaliseAttempt(const ImageU8& rgb, size_t frame,
+using FrameRelocaliser = std::function<RelocaliseAttempt(const FrameImage& image, size_t frame,
                                                          const std::optional<Eigen::Vector3d>& hint,
-                                                         const std::optional<localizer::SE3d>& T_odom_camera)>;
+                                                         const std::optional<SE3d>& T_odom_camera)>;
 // A frame VO tracked, with its VO pose, for a relocaliser that ranks a run of frames.
-using FrameObserver = std::function<void(const ImageU8& rgb, size_t frame, const localizer::SE3d& T_odom_camera)>;
+using FrameObserver = std::function<void(const FrameImage& image, size_t frame, const SE3d& T_odom_camera)>;
 
-struct LocalizeOptions {
+struct TrackerOptions {
   int spheres = 2;             // spheres registered at once (1, or 2 for the two-sphere mode)
   double max_distance = 15;    // metres: spheres farther than this are not used
   double max_step = 2.0;       // metres the camera may move between frames without a motion prior
@@ -61,7 +72,7 @@ struct LocalizeOptions {
   int max_frames = 0;          // 0 = all
   double wait_s = 20;          // for the first spheres
   // How long a frame waits for the nearest sphere's decoding when only farther ones are ready
-  // (SphereStreamer::WaitForNearest). Default 0.1 s; 0 never waits.
+  // (ReferenceSource::WaitForNearest). Default 0.1 s; 0 never waits.
   double nearest_wait_s = 0.1;
   // A converged registration with a residual MAD above mad_gate x the median of the last 9
   // converged frames' is not taken at once: the other motion hypotheses are tried and the lowest
@@ -75,7 +86,7 @@ struct LocalizeOptions {
   // Default 10 (Bag et al.). 1 = every frame, with VO as the prior; 0 = never (VO alone, for
   // comparison: the first pose is `init`).
   int correct_every = 10;
-  localizer::StereoVoOptions vo_options;
+  StereoVoOptions vo_options;
   // A correction must agree with the VO prediction within what VO drifts: at most
   // correction_gate_m + correction_gate_per_m x the distance driven since the last map pose (a
   // dense registration that converges into a wrong minimum moves the pose by more than VO could
@@ -99,21 +110,21 @@ struct LocalizeOptions {
   // and then every `lost_after` frames while lost. Default 3.
   FrameRelocaliser relocalise;
   int lost_after = 3;
-  // Relocalisation over a run of frames (localizer::places::SequenceRelocaliser; with VO): every
+  // Relocalisation over a run of frames (places::SequenceRelocaliser; with VO): every
   // `observe_every` frames a frame VO tracked goes to `observe` with its VO pose, and `forget`
   // is called when VO loses its tracks (its poses before and after do not chain). Both may be
   // empty. Default every 3 frames (10 frames 3 apart: 3 s at 10 Hz).
   FrameObserver observe;
   std::function<void()> forget;
   int observe_every = 3;
-  localizer::RegistrationOptions registration = [] {
-    localizer::RegistrationOptions r;
+  RegistrationOptions registration = [] {
+    RegistrationOptions r;
     // Finest first. The paper's 3/5/8 (coarse to fine) assumes a high frame rate: with 1 m steps
     // between 10 Hz frames it lost the demo. 5/5/10 keeps the big demo's ATE (registration 17 ->
     // 13.5 ms per frame) but lost frames of the small CLI demo, whose map is 19 cm off; 10/10/15
     // held on every run measured.
     r.iterations = {10, 10, 15};
-    r.loss = localizer::RobustLoss::kTukey;
+    r.loss = RobustLoss::kTukey;
     r.affine_brightness = true;  // the map was captured under other light
     // Converged when the last update is below 2 mm (the default 1 mm declared one frame of the
     // demo's 201 not converged while its pose was as good as its neighbours').
@@ -122,7 +133,7 @@ struct LocalizeOptions {
   }();
 };
 
-struct FrameResult {
+struct TrackedFrame {
   size_t index = 0;
   double stamp = 0;
   // converged (registered against the map) | vo (VO pose, no map correction this frame) |
@@ -151,14 +162,14 @@ struct FrameResult {
   double register_ms = 0, wait_ms = 0;
   double odometry_ms = 0, load_next_ms = 0;
   double sphere_wait_ms = 0;  // waiting for the nearest sphere's decoding (before registration)
-  localizer::SE3d predicted, estimate;  // T_world_camera
+  SE3d predicted, estimate;  // T_world_camera
   bool tracked() const { return status == "converged" || status == "relocalised"; }
   // The frame has a pose from the map, relocalisation or VO (not only a prediction).
   bool localised() const { return tracked() || status == "vo"; }
 };
 
-struct LocalizeSummary {
-  std::vector<localizer::TimedPose> trajectory;
+struct TrackSummary {
+  std::vector<TimedPose> trajectory;
   int converged = 0, failed = 0, no_sphere = 0;
   int vo = 0, relocalised = 0, relocalise_attempts = 0;
   int lost = 0;  // frames without a pose from the map, relocalisation or VO
@@ -168,9 +179,30 @@ struct LocalizeSummary {
   double wall_s = 0;
 };
 
-// `init` is the first frame's T_world_camera. `on_frame` (may be empty) sees every frame.
-Result<LocalizeSummary> LocalizeRun(const localizer::Run& run, SphereStreamer& stream, const Pose& init,
-                                    const LocalizeOptions& options,
-                                    const std::function<void(const FrameResult&)>& on_frame = nullptr);
+class Tracker {
+ public:
+  // Checks the run and the options (InvalidArgument with the reason). `init` is the first
+  // frame's T_world_camera. `run` and `source` must outlive the tracker.
+  static Result<std::unique_ptr<Tracker>> Create(const Run& run, ReferenceSource& source, const Pose& init,
+                                                 const TrackerOptions& options);
+  ~Tracker();
+  Tracker(const Tracker&) = delete;
+  Tracker& operator=(const Tracker&) = delete;
 
-}  // namespace spheremap::client
+  // Tracks the run's frames in order, once: waits for the first spheres (options.wait_s), then
+  // steps through the frames. `on_frame` (may be empty) sees every frame as it is done. An error
+  // (a frame that does not load, the source failing) ends the run.
+  Result<TrackSummary> Track(const std::function<void(const TrackedFrame&)>& on_frame = nullptr);
+
+  struct State;  // the tracking state between frames (tracker.cc)
+
+ private:
+  Tracker() = default;
+  std::unique_ptr<State> state_;
+};
+
+// Tracker::Create + Track.
+Result<TrackSummary> TrackRun(const Run& run, ReferenceSource& source, const Pose& init, const TrackerOptions& options,
+                              const std::function<void(const TrackedFrame&)>& on_frame = nullptr);
+
+}  // namespace spheremap::localizer
