@@ -225,8 +225,8 @@ int RunBenchPeers(int argc, char** argv) {
         ++e.failures;
         continue;
       }
-      const SE3d err = est->inverse() * truth;
-      const double te = err.translation().norm(), re = SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI;
+      const localizer::PoseError err = localizer::PoseErrorOf(truth, *est);
+      const double te = err.translation_m, re = err.rotation_deg;
       if (te > 0.1 || re > 5.0) ++e.failures;
       e.te.push_back(te);
       e.re.push_back(re);

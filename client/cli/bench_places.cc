@@ -23,6 +23,7 @@
 #include "localizer/places/place_recognizer.h"
 #include "localizer/places/sequence_relocaliser.h"
 #include "localizer/vo/stereo_sequence.h"
+#include "localizer/eval.h"
 #include "localizer/run_io.h"
 #include "localizer/se3.h"
 
@@ -31,8 +32,8 @@ namespace {
 
 // Position (m) and rotation (deg) error of an estimated T_world_camera against the ground truth.
 std::pair<double, double> PoseError(const Pose& truth, const localizer::SE3d& estimate) {
-  const localizer::SE3d err = localizer::SE3d::FromPose(truth).inverse() * estimate;
-  return {err.translation().norm(), localizer::SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI};
+  const localizer::PoseError e = localizer::PoseErrorOf(localizer::SE3d::FromPose(truth), estimate);
+  return {e.translation_m, e.rotation_deg};
 }
 
 double Median(std::vector<double> v) {

@@ -9,6 +9,7 @@
 #include "cli_util.h"
 #include "commands.h"
 #include "localizer/registration.h"
+#include "localizer/eval.h"
 #include "localizer/run_io.h"
 #include "mapstore/map_store.h"
 
@@ -144,9 +145,9 @@ int RunRegister(int argc, char** argv) {
                       {"gain", r.gain},
                       {"bias", r.bias}};
   if (truth) {
-    const SE3d err = r.T_cur_ref.inverse() * *truth;
-    j["error_translation_m"] = err.translation().norm();
-    j["error_rotation_deg"] = SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI;
+    const localizer::PoseError err = localizer::PoseErrorOf(*truth, r.T_cur_ref);
+    j["error_translation_m"] = err.translation_m;
+    j["error_rotation_deg"] = err.rotation_deg;
   }
   if (json) {
     PrintJson(j);

@@ -1,9 +1,9 @@
 #include "localizer/eval.h"
 
-#include <Eigen/SVD>
-
 #include <algorithm>
 #include <cmath>
+
+#include "localizer/geometry/absolute_orientation.h"
 
 namespace spheremap::localizer {
 
@@ -31,23 +31,6 @@ PoseError PoseErrorOf(const SE3d& truth, const SE3d& estimate) {
   out.translation_m = out.translation_in_truth.norm();
   out.rotation_deg = SE3d::LogSO3(e.unit_quaternion()).norm() * 180 / M_PI;
   return out;
-}
-
-SE3d AlignRigid(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
-  Eigen::Vector3d ca = Eigen::Vector3d::Zero(), cb = Eigen::Vector3d::Zero();
-  for (size_t i = 0; i < a.size(); ++i) {
-    ca += a[i];
-    cb += b[i];
-  }
-  ca /= double(a.size());
-  cb /= double(b.size());
-  Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
-  for (size_t i = 0; i < a.size(); ++i) C += (a[i] - ca) * (b[i] - cb).transpose();
-  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(C, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Eigen::Matrix3d S = Eigen::Matrix3d::Identity();
-  if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < 0) S(2, 2) = -1;
-  const Eigen::Matrix3d R = svd.matrixU() * S * svd.matrixV().transpose();
-  return SE3d(R, ca - R * cb);
 }
 
 Result<TrajectoryErrors> EvaluateTrajectory(const std::vector<TimedPose>& gt, const std::vector<TimedPose>& est,
@@ -82,12 +65,16 @@ Result<TrajectoryErrors> EvaluateTrajectory(const std::vector<TimedPose>& gt, co
     a.push_back(q.translation());
     b.push_back(p.translation());
   }
-  r.alignment = o.align ? AlignRigid(a, b) : SE3d();
+  if (o.align) {
+    // T_gt_est: the estimate's positions onto the ground truth's (a straight drive is aligned
+    // along its line).
+    SM_ASSIGN_OR_RETURN(r.alignment, HornAbsoluteOrientation(b, a, {}, DegeneratePoints::kAnyMinimiser));
+  }
   std::vector<double> te, re;
   for (const auto& [q, p] : pairs) {
-    const SE3d err = q.inverse() * (r.alignment * p);
-    te.push_back(err.translation().norm());
-    re.push_back(SE3d::LogSO3(err.unit_quaternion()).norm() * 180.0 / M_PI);
+    const PoseError err = PoseErrorOf(q, r.alignment * p);
+    te.push_back(err.translation_m);
+    re.push_back(err.rotation_deg);
   }
   r.ate_m = Stats(te);
   r.ate_rot_deg = Stats(re);
@@ -95,9 +82,9 @@ Result<TrajectoryErrors> EvaluateTrajectory(const std::vector<TimedPose>& gt, co
   for (size_t i = 0; i + o.delta < pairs.size(); ++i) {
     const SE3d dq = pairs[i].first.inverse() * pairs[i + o.delta].first;
     const SE3d dp = pairs[i].second.inverse() * pairs[i + o.delta].second;
-    const SE3d e = dq.inverse() * dp;
-    rt.push_back(e.translation().norm());
-    rr.push_back(SE3d::LogSO3(e.unit_quaternion()).norm() * 180.0 / M_PI);
+    const PoseError e = PoseErrorOf(dq, dp);
+    rt.push_back(e.translation_m);
+    rr.push_back(e.rotation_deg);
   }
   r.rpe_trans_m = Stats(rt);
   r.rpe_rot_deg = Stats(rr);

@@ -37,9 +37,6 @@ struct TrajectoryErrors {
 Result<TrajectoryErrors> EvaluateTrajectory(const std::vector<TimedPose>& ground_truth,
                                             const std::vector<TimedPose>& estimate, const EvalOptions& options = {});
 
-// The rigid transform T minimising sum |a_i - T b_i|^2 (Horn 1987 / Umeyama 1991 without scale).
-SE3d AlignRigid(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b);
-
 ErrorStats Stats(std::vector<double> values);
 
 // The error of one estimated pose against the truth (both T_world_frame): E = truth^-1 estimate.

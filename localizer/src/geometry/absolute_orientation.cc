@@ -8,12 +8,15 @@
 namespace spheremap::localizer {
 
 Result<SE3d> HornAbsoluteOrientation(const std::vector<Eigen::Vector3d>& src, const std::vector<Eigen::Vector3d>& dst,
-                                     const std::vector<double>& weights) {
+                                     const std::vector<double>& weights, DegeneratePoints degenerate) {
+  const bool any_minimiser = degenerate == DegeneratePoints::kAnyMinimiser;
   if (src.size() != dst.size()) return absl::InvalidArgumentError("absolute orientation: point counts differ");
   if (!weights.empty() && weights.size() != src.size()) {
     return absl::InvalidArgumentError("absolute orientation: one weight per point");
   }
-  if (src.size() < 3) return absl::InvalidArgumentError("absolute orientation: needs at least 3 points");
+  if (src.empty() || (src.size() < 3 && !any_minimiser)) {
+    return absl::InvalidArgumentError("absolute orientation: needs at least 3 points");
+  }
   // Weighted centroids.
   double wsum = 0;
   Eigen::Vector3d cs = Eigen::Vector3d::Zero(), cd = Eigen::Vector3d::Zero();
@@ -45,12 +48,14 @@ Result<SE3d> HornAbsoluteOrientation(const std::vector<Eigen::Vector3d>& src, co
       Syz - Szy, Sxx - Syy - Szz, Sxy + Syx, Szx + Sxz,    //
       Szx - Sxz, Sxy + Syx, -Sxx + Syy - Szz, Syz + Szy,   //
       Sxy - Syx, Szx + Sxz, Syz + Szy, -Sxx - Syy + Szz;
+  // Coincident points (or one): every rotation minimises; the identity is the answer asked for.
+  if (any_minimiser && M.cwiseAbs().maxCoeff() == 0) return SE3d(Eigen::Quaterniond::Identity(), cd - cs);
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> eig(N);
   if (eig.info() != Eigen::Success) return absl::InvalidArgumentError("absolute orientation: eigen decomposition failed");
   const Eigen::Vector4d ev = eig.eigenvalues();
   // Degenerate (collinear or coincident points): the largest eigenvalue is not unique.
   const double scale = std::max(1e-12, std::abs(ev(3)) + std::abs(ev(0)));
-  if ((ev(3) - ev(2)) / scale < 1e-9) {
+  if (!any_minimiser && (ev(3) - ev(2)) / scale < 1e-9) {
     return absl::InvalidArgumentError("absolute orientation: degenerate point configuration (collinear points)");
   }
   const Eigen::Vector4d q = eig.eigenvectors().col(3);

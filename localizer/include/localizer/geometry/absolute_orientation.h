@@ -16,10 +16,22 @@
 
 namespace spheremap::localizer {
 
-// T minimising sum_i w_i |dst_i - T src_i|^2 (w empty = all 1). Needs 3 non-collinear points with
-// positive weight; InvalidArgument otherwise (sizes differ, degenerate configuration, NaN).
+// What HornAbsoluteOrientation does with a degenerate configuration (fewer than 3 points,
+// collinear or coincident points), whose minimising motion is not unique.
+enum class DegeneratePoints {
+  kError,         // InvalidArgument (a pose estimate needs a unique answer). The default.
+  kAnyMinimiser,  // one of the minimising motions (a trajectory alignment: a straight drive
+                  // aligns its line; the rotation about it is the eigen solver's choice, and
+                  // identity when the points coincide)
+};
+
+// T minimising sum_i w_i |dst_i - T src_i|^2 (w empty = all 1): the one rigid alignment of point
+// sets here (loop verification, stereo VO, trajectory evaluation). Needs 3 non-collinear points
+// with positive weight unless `degenerate` says otherwise; InvalidArgument for sizes that differ,
+// no points, NaN, negative weights.
 Result<SE3d> HornAbsoluteOrientation(const std::vector<Eigen::Vector3d>& src, const std::vector<Eigen::Vector3d>& dst,
-                                     const std::vector<double>& weights = {});
+                                     const std::vector<double>& weights = {},
+                                     DegeneratePoints degenerate = DegeneratePoints::kError);
 
 struct RansacOptions {
   int iterations = 200;          // minimal-subset draws. Default 200.
