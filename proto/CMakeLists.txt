@@ -14,7 +14,7 @@ add_custom_command(
   COMMENT "protoc spheremap/v1/map_service.proto")
 
 spheremap_add_library(NAME proto
-  SRCS ${_gen}/spheremap/v1/map_service.pb.cc ${_gen}/spheremap/v1/map_service.grpc.pb.cc src/convert.cc
+  SRCS ${_gen}/spheremap/v1/map_service.pb.cc ${_gen}/spheremap/v1/map_service.grpc.pb.cc src/convert.cc src/blob_chunks.cc
   PUBLIC_LINK spheremap::mapstore spheremap::grpc)
 target_include_directories(spheremap_proto SYSTEM PUBLIC $<BUILD_INTERFACE:${_gen}>)
 # Generated code is not ours to warn about.
@@ -22,3 +22,4 @@ set_source_files_properties(${_gen}/spheremap/v1/map_service.pb.cc ${_gen}/spher
   PROPERTIES COMPILE_OPTIONS "-w")
 
 spheremap_add_test(NAME proto/convert_test SRCS src/convert_test.cc LINK spheremap::proto)
+spheremap_add_test(NAME proto/blob_chunks_test SRCS src/blob_chunks_test.cc LINK spheremap::proto)

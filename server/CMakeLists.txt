@@ -2,8 +2,8 @@
 spheremap_add_library(NAME server
   SRCS src/map_registry.cc src/stream_planner.cc src/worker_pool.cc src/sphere_payload.cc src/map_service.cc
        src/stream_spheres.cc src/ingest.cc src/map_server.cc
-  PUBLIC_LINK spheremap::mapstore
-  PRIVATE_LINK spheremap::localizer spheremap::places spheremap::proto spheremap::grpc_server Threads::Threads)
+  PUBLIC_LINK spheremap::mapstore spheremap::proto
+  PRIVATE_LINK spheremap::localizer spheremap::places spheremap::grpc_server Threads::Threads)
 
 add_executable(spheremapd main.cc)
 target_link_libraries(spheremapd PRIVATE spheremap::server CLI11::CLI11 spdlog::spdlog)

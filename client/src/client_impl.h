@@ -1,9 +1,11 @@
 #pragma once
-// What MapClient and SphereStreamer share: the channel, the stub and blob reassembly.
+// What MapClient and SphereStreamer share: the channel, the stub, and how a server's malformed
+// blob chunks are reported.
 
 #include <grpcpp/grpcpp.h>
 
 #include "client/map_client.h"
+#include "proto/blob_chunks.h"
 #include "spheremap/v1/map_service.grpc.pb.h"
 
 namespace spheremap::client {
@@ -18,20 +20,10 @@ struct MapClient::Impl {
   void Prepare(grpc::ClientContext* ctx) const;
 };
 
-// Reassembles blobs from BlobChunk messages (in order, one blob at a time per sphere).
-class BlobAssembler {
- public:
-  // Takes the chunk's data (a blob in one chunk is moved, not copied).
-  Status Add(v1::BlobChunk* chunk);
-  // The blobs so far; fails when one is incomplete.
-  Result<std::vector<mapstore::EncodedBlob>> Take();
-  int64_t bytes() const { return bytes_; }
-
- private:
-  std::vector<mapstore::EncodedBlob> blobs_;
-  uint64_t total_ = 0;
-  bool open_ = false;
-  int64_t bytes_ = 0;
-};
+// Blob chunks a server sent that do not reassemble (proto::BlobAssembler's InvalidArgument) are
+// data loss on this side.
+inline Status ServerDataLoss(const Status& st) {
+  return st.ok() ? st : absl::DataLossError("the server's blob chunks: " + std::string(st.message()));
+}
 
 }  // namespace spheremap::client

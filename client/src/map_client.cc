@@ -20,40 +20,6 @@ void MapClient::Impl::Prepare(grpc::ClientContext* ctx) const {
                     std::chrono::microseconds(static_cast<int64_t>(options.timeout_s * 1e6)));
 }
 
-Status BlobAssembler::Add(v1::BlobChunk* chunk) {
-  const v1::BlobChunk& c = *chunk;
-  SM_ASSIGN_OR_RETURN(Channel ch, proto::FromProto(c.channel()));
-  if (open_ && (blobs_.back().channel != ch || blobs_.back().level != c.level())) {
-    return absl::DataLossError("blob chunks interleaved: a blob ended early");
-  }
-  if (!open_) {
-    if (c.offset() != 0) return absl::DataLossError("a blob's first chunk is not at offset 0");
-    if (c.data().size() == c.total_size()) {  // the whole blob: no copy
-      blobs_.push_back({ch, c.level(), std::move(*chunk->mutable_data())});
-      bytes_ += static_cast<int64_t>(blobs_.back().bytes.size());
-      return absl::OkStatus();
-    }
-    blobs_.push_back({ch, c.level(), {}});
-    blobs_.back().bytes.reserve(c.total_size());
-    total_ = c.total_size();
-    open_ = true;
-  }
-  mapstore::EncodedBlob& b = blobs_.back();
-  if (c.offset() != b.bytes.size() || c.offset() + c.data().size() > total_) {
-    return absl::DataLossError("blob chunks out of order or past their total size");
-  }
-  b.bytes += c.data();
-  bytes_ += static_cast<int64_t>(c.data().size());
-  if (b.bytes.size() == total_) open_ = false;
-  return absl::OkStatus();
-}
-
-Result<std::vector<mapstore::EncodedBlob>> BlobAssembler::Take() {
-  if (open_) return absl::DataLossError("the stream ended inside a blob");
-  bytes_ = 0;
-  return std::move(blobs_);
-}
-
 Result<std::unique_ptr<MapClient>> MapClient::Connect(const ClientOptions& options) {
   if (options.address.empty()) return absl::InvalidArgumentError("server address is empty");
   if (!(options.timeout_s > 0)) return absl::InvalidArgumentError("timeout must be positive");
@@ -131,7 +97,7 @@ Result<RemoteSphere> MapClient::GetSphere(SphereId id, const SphereSelection& se
   auto reader = impl_->stub->GetSphere(&ctx, req);
   v1::GetSphereResponse msg;
   RemoteSphere out;
-  BlobAssembler blobs;
+  proto::BlobAssembler blobs;
   bool have_header = false;
   Status bad;
   while (reader->Read(&msg)) {
@@ -146,13 +112,15 @@ Result<RemoteSphere> MapClient::GetSphere(SphereId id, const SphereSelection& se
       have_header = true;
     }
     for (auto& c : *msg.mutable_chunks()) {
-      if (bad.ok()) bad = blobs.Add(&c);
+      if (bad.ok()) bad = ServerDataLoss(blobs.Add(&c));
     }
   }
   SM_RETURN_IF_ERROR(FromGrpc(reader->Finish()));
   SM_RETURN_IF_ERROR(bad);
   if (!have_header) return absl::DataLossError("GetSphere: the server sent no header");
-  SM_ASSIGN_OR_RETURN(out.blobs, blobs.Take());
+  auto taken = blobs.Take();
+  if (!taken.ok()) return ServerDataLoss(taken.status());
+  out.blobs = std::move(*taken);
   return out;
 }
 
@@ -319,7 +287,6 @@ Result<IngestReport> MapClient::Ingest(mapstore::MapStore& source, const IngestO
   msg.set_create_if_missing(o.create_if_missing);
   msg.set_tile_size(info.tile_size);
   bool stream_ok = writer->Write(msg);
-  const size_t chunk = 1000000;
   int in_batch = 0;
   int done = 0;
   Status local;
@@ -343,19 +310,15 @@ Result<IngestReport> MapClient::Ingest(mapstore::MapStore& source, const IngestO
         local = bytes.status();
         break;
       }
-      for (size_t off = 0; stream_ok && (off < bytes->size() || off == 0); off += chunk) {
+      const int64_t size = static_cast<int64_t>(bytes->size());
+      std::vector<mapstore::EncodedBlob> one = {{b.channel, b.level, std::move(*bytes)}};
+      proto::BlobSplitter split(id, &one, proto::kBlobChunkBytes, /*consume=*/true);
+      while (stream_ok && !split.done()) {
         msg.Clear();
-        v1::BlobChunk* c = msg.mutable_chunk();
-        c->set_sphere_id(id);
-        c->set_channel(proto::ToProto(b.channel));
-        c->set_level(b.level);
-        c->set_offset(off);
-        c->set_total_size(bytes->size());
-        c->set_data(bytes->data() + off, std::min(chunk, bytes->size() - off));
+        if (!split.Next(msg.mutable_chunk())) break;
         stream_ok = writer->Write(msg);
-        if (bytes->empty()) break;
       }
-      report.bytes += static_cast<int64_t>(bytes->size());
+      report.bytes += size;
     }
     if (!local.ok()) break;
     ++report.spheres;

@@ -106,7 +106,7 @@ void SphereStreamer::Impl::ReaderLoop() {
   v1::StreamSpheresResponse msg;
   Entry current;
   bool in_sphere = false;
-  BlobAssembler blobs;
+  proto::BlobAssembler blobs;
   Status bad;
   while (stream->Read(&msg)) {
     std::unique_lock<std::mutex> lock(mu);
@@ -137,7 +137,7 @@ void SphereStreamer::Impl::ReaderLoop() {
       break;
     }
     for (auto& c : *msg.mutable_chunks()) {
-      if (Status st = blobs.Add(&c); !st.ok()) {
+      if (Status st = ServerDataLoss(blobs.Add(&c)); !st.ok()) {
         bad = st;
         break;
       }
@@ -147,7 +147,7 @@ void SphereStreamer::Impl::ReaderLoop() {
       current.bytes = blobs.bytes();
       auto taken = blobs.Take();
       if (!taken.ok()) {
-        bad = taken.status();
+        bad = ServerDataLoss(taken.status());
         break;
       }
       current.blobs = std::make_shared<const std::vector<mapstore::EncodedBlob>>(std::move(*taken));

@@ -6,6 +6,7 @@
 #include <cmath>
 
 #include "map_service.h"
+#include "proto/blob_chunks.h"
 #include "proto/convert.h"
 
 namespace spheremap::server {
@@ -26,7 +27,7 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
       Commit(/*then_read=*/false);
       return;
     }
-    Status st = Take(req_);
+    Status st = Take(&req_);
     if (!st.ok()) {
       Done(proto::ToGrpc(st));
       return;
@@ -41,7 +42,8 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
   void OnDone() override { delete this; }
 
  private:
-  Status Take(const Req& r) {
+  Status Take(Req* req) {
+    const Req& r = *req;
     if (!store_) {
       if (r.map().empty()) return absl::InvalidArgumentError("the first IngestSpheres message must name the map");
       map_ = r.map();
@@ -53,7 +55,7 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
     }
     switch (r.item_case()) {
       case Req::kHeader: {
-        SM_RETURN_IF_ERROR(CloseBlob());
+        SM_RETURN_IF_ERROR(AttachBlobs());
         SM_ASSIGN_OR_RETURN(SphereHeader h, proto::FromProto(r.header()));
         h.blobs.clear();
         puts_.push_back({std::move(h), {}});
@@ -61,53 +63,39 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
       }
       case Req::kChunk: {
         if (puts_.empty()) return absl::InvalidArgumentError("a blob chunk before any sphere header");
-        const v1::BlobChunk& c = r.chunk();
-        SM_ASSIGN_OR_RETURN(Channel ch, proto::FromProto(c.channel()));
-        if (blob_open_ && (ch != blob_.channel || c.level() != blob_.level)) SM_RETURN_IF_ERROR(CloseBlob());
-        if (!blob_open_) {
-          if (c.offset() != 0) return absl::InvalidArgumentError("a blob must start at offset 0");
-          blob_ = mapstore::EncodedBlob{ch, c.level(), {}};
-          blob_total_ = c.total_size();
-          blob_open_ = true;
-        }
-        if (c.offset() != blob_.bytes.size() || c.offset() + c.data().size() > blob_total_) {
-          return absl::InvalidArgumentError("blob chunks out of order or past total_size");
-        }
-        pending_bytes_ += static_cast<int64_t>(c.data().size());
+        pending_bytes_ += static_cast<int64_t>(r.chunk().data().size());
         if (pending_bytes_ > service_->limits().max_ingest_batch_bytes) {
           return absl::ResourceExhaustedError("ingest batch over the server limit of " +
                                               std::to_string(service_->limits().max_ingest_batch_bytes) +
                                               " bytes: nothing of it was written; commit smaller batches");
         }
-        blob_.bytes += c.data();
-        if (blob_.bytes.size() == blob_total_) SM_RETURN_IF_ERROR(CloseBlob());
-        return absl::OkStatus();
+        return blobs_.Add(req->mutable_chunk());
       }
       case Req::kEdge: {
-        SM_RETURN_IF_ERROR(CloseBlob());
+        SM_RETURN_IF_ERROR(AttachBlobs());
         SM_ASSIGN_OR_RETURN(Edge e, proto::FromProto(r.edge()));
         edges_.push_back(e);
         return absl::OkStatus();
       }
       case Req::kCommit:
-        return CloseBlob();
+        return AttachBlobs();
       case Req::ITEM_NOT_SET:
         return absl::OkStatus();  // the opening message may carry only the map
     }
     return absl::OkStatus();
   }
 
-  // Attaches the open blob to the sphere begun last.
-  Status CloseBlob() {
-    if (!blob_open_) return absl::OkStatus();
-    if (blob_.bytes.size() != blob_total_) return absl::InvalidArgumentError("a blob ended before its total_size");
-    puts_.back().blobs.push_back(std::move(blob_));
-    blob_open_ = false;
+  // Attaches the blobs received since to the sphere begun last; a blob cut short is an error.
+  Status AttachBlobs() {
+    SM_ASSIGN_OR_RETURN(std::vector<mapstore::EncodedBlob> blobs, blobs_.Take());
+    if (blobs.empty()) return absl::OkStatus();
+    auto& to = puts_.back().blobs;
+    for (auto& b : blobs) to.push_back(std::move(b));
     return absl::OkStatus();
   }
 
   void Commit(bool then_read) {
-    Status st = CloseBlob();
+    Status st = AttachBlobs();
     if (!st.ok()) {
       Done(proto::ToGrpc(st));
       return;
@@ -161,9 +149,7 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
   std::shared_ptr<mapstore::MapStore> store_;
   std::vector<mapstore::WriteBatch::Put> puts_;
   std::vector<Edge> edges_;
-  mapstore::EncodedBlob blob_;
-  uint64_t blob_total_ = 0;
-  bool blob_open_ = false;
+  proto::BlobAssembler blobs_;  // of the sphere begun last
   int64_t pending_bytes_ = 0;
   bool finished_ = false;
 };

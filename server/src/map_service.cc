@@ -41,7 +41,8 @@ double AngleDiff(double a, double b) {
 
 class SphereSource final : public MessageSource<v1::GetSphereResponse> {
  public:
-  SphereSource(SpherePayload payload, size_t chunk) : payload_(std::move(payload)), cursor_(&payload_, chunk, true) {}
+  SphereSource(SpherePayload payload, size_t chunk)
+      : payload_(std::move(payload)), cursor_(payload_.header.id, &payload_.blobs, chunk, /*consume=*/true) {}
   Result<bool> Next(v1::GetSphereResponse* out) override {
     if (first_) {
       proto::ToProto(payload_.header, out->mutable_header());
@@ -55,7 +56,7 @@ class SphereSource final : public MessageSource<v1::GetSphereResponse> {
 
  private:
   SpherePayload payload_;
-  ChunkCursor cursor_;
+  proto::BlobSplitter cursor_;
   bool first_ = true;
 };
 
@@ -77,7 +78,7 @@ class TileSource final : public MessageSource<v1::GetTileResponse> {
       if (loaded_ && cursor_.Fill(out->mutable_chunks())) return true;
       if (next_ >= headers_.size()) return false;
       SM_ASSIGN_OR_RETURN(payload_, LoadSphere(*store_, headers_[next_++].id, sel_, verified_));
-      cursor_ = ChunkCursor(&payload_, chunk_);
+      cursor_ = proto::BlobSplitter(payload_.header.id, &payload_.blobs, chunk_);
       loaded_ = true;
     }
   }
@@ -94,7 +95,7 @@ class TileSource final : public MessageSource<v1::GetTileResponse> {
   bool loaded_ = false;
   size_t next_ = 0;
   SpherePayload payload_;
-  ChunkCursor cursor_;
+  proto::BlobSplitter cursor_;
 };
 
 class BytesSource final : public MessageSource<v1::GetTileCloudResponse> {

@@ -1,7 +1,7 @@
 #pragma once
 // What the server sends of one sphere: its header and the selected blobs exactly as stored
-// (saliency cut to a budget), and a cursor that splits them into BlobChunk messages.
-// Shared by GetSphere, GetTile and StreamSpheres.
+// (saliency cut to a budget), split into BlobChunk messages by proto::BlobSplitter
+// (proto/blob_chunks.h). Shared by GetSphere, GetTile and StreamSpheres.
 
 #include <mutex>
 #include <string>
@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "mapstore/map_store.h"
+#include "proto/blob_chunks.h"
 #include "spheremap/v1/map_service.pb.h"
 
 namespace spheremap::server {
@@ -51,27 +52,5 @@ Result<SpherePayload> LoadSphere(mapstore::MapStore& store, SphereId id, const B
 
 // Bytes the selection would send of a sphere, from its header's blob list (no blob read).
 int64_t SelectedBytes(const SphereHeader& header, const BlobSelection& selection);
-
-class ChunkCursor {
- public:
-  ChunkCursor() = default;
-  ChunkCursor(const SpherePayload* payload, size_t chunk_bytes) : payload_(payload), chunk_bytes_(chunk_bytes) {}
-  // A cursor that may move blobs that fit one chunk into the messages (the payload is consumed).
-  ChunkCursor(SpherePayload* payload, size_t chunk_bytes, bool consume)
-      : payload_(payload), mutable_(consume ? payload : nullptr), chunk_bytes_(chunk_bytes) {}
-  // Fills the next chunk; false when every blob has been sent.
-  bool Next(v1::BlobChunk* out);
-  // Adds chunks to `out` until about chunk_bytes of data are in it; false when nothing was left.
-  bool Fill(google::protobuf::RepeatedPtrField<v1::BlobChunk>* out);
-  bool done() const { return !payload_ || blob_ >= payload_->blobs.size(); }
-
- private:
-  const SpherePayload* payload_ = nullptr;
-  SpherePayload* mutable_ = nullptr;
-  size_t chunk_bytes_ = 1 << 20;
-  size_t blob_ = 0;
-  size_t offset_ = 0;
-  size_t limit_ = 0;  // Next's size limit within Fill (0 = chunk_bytes_)
-};
 
 }  // namespace spheremap::server

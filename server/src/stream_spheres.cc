@@ -256,7 +256,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
       if (!absl::IsNotFound(payload.status())) ++corrupt_;
       return;
     }
-    ChunkCursor cursor(&*payload, service_->limits().chunk_bytes, /*consume=*/true);
+    proto::BlobSplitter cursor(payload->header.id, &payload->blobs, service_->limits().chunk_bytes, /*consume=*/true);
     Resp head;
     proto::ToProto(payload->header, head.mutable_header());
     head.set_lod(push.lod == Lod::kSalient ? v1::LOD_SALIENT : v1::LOD_FULL);

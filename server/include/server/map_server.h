@@ -18,6 +18,8 @@
 #include <memory>
 #include <string>
 
+#include "proto/blob_chunks.h"
+
 #include "mapstore/map_store.h"
 #include "mapstore/status.h"
 #include "server/map_registry.h"
@@ -29,7 +31,7 @@ struct ServiceLimits {
   int max_k = 64;                        // QueryNearest k (INVALID_ARGUMENT above). Default 64.
   double max_box_area_m2 = 4e6;          // GetGraph box x-y area (INVALID_ARGUMENT above). Default 4 km^2.
   int64_t max_ingest_batch_bytes = int64_t(512) << 20;  // one ingest batch (RESOURCE_EXHAUSTED). 512 MiB.
-  size_t chunk_bytes = 1000000;          // blob bytes per streamed message (messages stay <= 1 MiB)
+  size_t chunk_bytes = proto::kBlobChunkBytes;  // blob bytes per streamed message (messages stay <= 1 MiB)
   double max_stream_updates_per_s = 100; // client state messages per stream (RESOURCE_EXHAUSTED). Default 100.
   size_t max_stream_candidates = 4096;   // spheres considered per stream plan. Default 4096.
   size_t max_graph_nodes = 200000;       // GetGraph (RESOURCE_EXHAUSTED above). Default 200,000.
