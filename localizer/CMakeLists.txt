@@ -5,12 +5,21 @@ spheremap_add_library(NAME localizer
   PUBLIC_LINK spheremap::mapstore Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv spheremap::ceres PkgConfig::OpenEXR PkgConfig::PNG PkgConfig::deflate OpenMP::OpenMP_CXX Threads::Threads)
 
-# Learned place recognition (Bag et al.): its own library, so that only what uses it links libtorch.
-spheremap_add_library(NAME places
-  SRCS src/places/place_views.cc src/places/place_model.cc src/places/place_index.cc src/places/place_training.cc
-       src/places/place_recognizer.cc src/places/map_relocaliser.cc src/places/view_signature.cc
-       src/places/place_sequence.cc src/places/sequence_relocaliser.cc
+# Place recognition in two libraries, so that only what ranks places with the network links
+# libtorch. places_core (torch-free): the candidate vocabulary, verification by dense registration,
+# sequence voting and relocalisation, the synthesised views and appearance signatures; the client
+# library and anything that verifies a server's candidates need no more.
+spheremap_add_library(NAME places_core
+  SRCS src/places/candidate.cc src/places/candidate_verifier.cc src/places/place_sequence.cc src/places/sequence_relocaliser.cc
+       src/places/place_views.cc src/places/view_signature.cc
   PUBLIC_LINK spheremap::localizer spheremap::mapstore Eigen3::Eigen
+  PRIVATE_LINK spheremap::opencv OpenMP::OpenMP_CXX)
+# places (Bag et al., on libtorch): the CNN per tile group, its training, the descriptor index and
+# the recogniser that ranks places, and the map-file relocaliser over them.
+spheremap_add_library(NAME places
+  SRCS src/places/place_model.cc src/places/place_index.cc src/places/place_training.cc
+       src/places/place_recognizer.cc src/places/map_relocaliser.cc
+  PUBLIC_LINK spheremap::places_core spheremap::localizer spheremap::mapstore Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv spheremap::torch OpenMP::OpenMP_CXX)
 
 # The one file built for AVX2 + FMA; its functions run only after a CPU check (registration_kernels.h).
@@ -48,5 +57,5 @@ spheremap_add_test(NAME localizer/stereo_vo_test SRCS src/vo/stereo_vo_test.cc L
 set_tests_properties(localizer/builder_test PROPERTIES PROCESSORS 2)
 spheremap_add_test(NAME localizer/places_test SRCS src/places/places_test.cc LINK spheremap::places)
 set_tests_properties(localizer/places_test PROPERTIES PROCESSORS 2)
-spheremap_add_test(NAME localizer/place_sequence_test SRCS src/places/place_sequence_test.cc LINK spheremap::places)
+spheremap_add_test(NAME localizer/place_sequence_test SRCS src/places/place_sequence_test.cc LINK spheremap::places_core)
 spheremap_add_test(NAME localizer/png_reader_test SRCS src/png_reader_test.cc LINK spheremap::localizer spheremap::opencv PkgConfig::PNG)

@@ -170,7 +170,7 @@ int RunBenchPlaces(int argc, char** argv) {
   sro.relocalise = ro;
   sro.relocalise.signature_yaw_offsets = sequence_yaws;
   sro.frames = sequence;
-  localizer::places::SequenceRelocaliser seq_reloc(**store, *rec, sro);
+  localizer::places::SequenceRelocaliser seq_reloc(localizer::places::LocalSequenceMap(**store, *rec), sro);
   int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0, by_signature = 0;
   std::vector<double> best_err_m, place_ms, reloc_ms, reloc_pos_err, reloc_rot_err;
   const std::vector<int> kRecallRanks = {1, 5, 10, 20, 50};

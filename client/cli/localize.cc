@@ -193,7 +193,7 @@ int RunLocalize(int argc, char** argv) {
       if (!p.ok()) return Fail(p.status(), "localize --relocalise: the map's place recognition (spheremap train-places)");
       places.emplace(std::move(*p));
       local_relocaliser.emplace(*store, *places);
-      if (from_sequence) sequence.emplace(*store, *places, sro);
+      if (from_sequence) sequence.emplace(localizer::places::LocalSequenceMap(*store, *places), sro);
     }
     if (sequence) {
       lo.observe = [&sequence, &camera](const localizer::FrameImage& image, size_t, const localizer::SE3d& T_odom_camera) {

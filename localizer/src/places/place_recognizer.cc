@@ -79,13 +79,6 @@ PlaceRecognizer::~PlaceRecognizer() = default;
 PlaceRecognizer::PlaceRecognizer(PlaceRecognizer&&) noexcept = default;
 PlaceRecognizer& PlaceRecognizer::operator=(PlaceRecognizer&&) noexcept = default;
 
-void KeepBest(std::vector<PlaceCandidate>* c, int k) {
-  const size_t n = std::min(c->size(), static_cast<size_t>(std::max(0, k)));
-  std::partial_sort(c->begin(), c->begin() + n, c->end(),
-                    [](const PlaceCandidate& a, const PlaceCandidate& b) { return a.score > b.score; });
-  c->resize(n);
-}
-
 Result<PlaceRecognizer> PlaceRecognizer::Load(mapstore::MapStore& store) {
   SM_ASSIGN_OR_RETURN(std::vector<mapstore::ArtifactInfo> artifacts, store.ListArtifacts(kPlacesPrefix));
   PlaceRecognizer r;

@@ -728,7 +728,7 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     // The map read through a SequenceMapAccess that counts the rankings: kept frames are ranked
     // when a relocalisation first needs them, once.
     int ranked_frames = 0;
-    SequenceMapAccess counting = SequenceMapAccess::Local(*m.store, rec);
+    SequenceMapAccess counting = LocalSequenceMap(*m.store, rec);
     counting.rank = [&, local = counting.rank](const ImageU8& image, const PlaceQueryOptions& q) {
       ++ranked_frames;
       return local(image, q);
@@ -780,7 +780,7 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     checked.trusted_mad = 0;
     checked.rank_on_add = true;
     int strict_ranked = 0;
-    SequenceMapAccess strict_access = SequenceMapAccess::Local(*m.store, rec);
+    SequenceMapAccess strict_access = LocalSequenceMap(*m.store, rec);
     strict_access.rank = [&, local = strict_access.rank](const ImageU8& image, const PlaceQueryOptions& q) {
       ++strict_ranked;
       return local(image, q);
@@ -815,7 +815,7 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     SequenceRelocaliseOptions confirming;
     confirming.trusted_mad = 0;
     for (double off : {0.0, 2.0}) {
-      SequenceRelocaliser conf(*m.store, rec, confirming);
+      SequenceRelocaliser conf(LocalSequenceMap(*m.store, rec), confirming);
       const SE3d shift(Eigen::Quaterniond::Identity(), Eigen::Vector3d(off, 0, 0));
       for (int f = 0; f < 4; ++f) {
         ASSERT_OK(conf.AddFrame(m.world->Render(cams[f], pin, ro).rgb, pin, shift * T_odom_world * SE3d::FromPose(cams[f])));

@@ -19,15 +19,6 @@ Status CheckImage(const ImageU8& image, const CameraModel& camera) {
 
 }  // namespace
 
-SequenceMapAccess SequenceMapAccess::Local(mapstore::MapStore& store, const PlaceRecognizer& places) {
-  SequenceMapAccess m;
-  m.rank = [&places](const ImageU8& image, const PlaceQueryOptions& q) { return places.Query(image, q); };
-  m.sphere_pose = StoreSpherePose(store);
-  m.nearest = StoreNearest(store);
-  m.load = StoreLoader(store);
-  return m;
-}
-
 SequenceRelocaliser::SequenceRelocaliser(SequenceMapAccess map, SequenceRelocaliseOptions options)
     : map_(std::move(map)), o_(std::move(options)), verifier_(map_.load) {}
 

@@ -4,162 +4,16 @@
 // registration at the coarsest pyramid levels from the candidate's yaw and its neighbours, the
 // best refined at full resolution (localizer/relocalise.h). Candidate spheres are decoded from the
 // map once and kept (a bounded cache).
-// The verification is its own class (CandidateVerifier) so that candidates from a server
-// (the Relocalise RPC) and spheres fetched over the wire are verified the same way.
-// Thread-safety: one Relocalise / Verify at a time per object.
+// The verification is its own class (candidate_verifier.h, torch-free) so that candidates from a
+// server (the RankPlaces RPC) and spheres fetched over the wire are verified the same way.
+// Thread-safety: one Relocalise at a time per object.
 
-#include <cmath>
-#include <functional>
-#include <map>
-#include <memory>
-#include <vector>
-
+#include "localizer/places/candidate_verifier.h"
 #include "localizer/places/place_recognizer.h"
-#include "localizer/places/place_sequence.h"
-#include "localizer/registration.h"
-#include "localizer/relocalise.h"
+#include "localizer/places/sequence_relocaliser.h"
 #include "mapstore/map_store.h"
 
 namespace spheremap::localizer::places {
-
-// A 3x3 grid of `step` metres in a sphere's horizontal plane (x, z), at the sphere's height and,
-// unless `drop` is 0, `drop` metres below it (+y): 17 positions (8 without a drop), the sphere's
-// centre excluded.
-std::vector<Eigen::Vector3d> SearchOffsets(double step, double drop);
-
-struct MapRelocaliseOptions {
-  PlaceQueryOptions query = [] {
-    PlaceQueryOptions q;
-    q.k = 5;  // candidates verified
-    return q;
-  }();
-  // Yaw offsets (radians) tried around each candidate's yaw. Default: 0, +-30 degrees.
-  std::vector<double> yaw_offsets = {0.0, 0.5236, -0.5236};
-  // The same for a candidate ranked by appearance signatures, whose yaw is good to a few degrees
-  // (10 deg steps, refined by a parabola). Default: as yaw_offsets. Its yaw alone relocalises more
-  // (the seed-1 city 75.5% -> 80.6%) but reports more wrong poses (5.8% -> 9%; the 1,022-sphere
-  // city 8% -> 15%): from +-30 deg a wrong picture's registration turns and the turn test below
-  // refuses it. With a sequence's check of the pose (places::SequenceSupport) the yaw alone is
-  // the better choice (bench-places --sequence; docs/PERFORMANCE.md, session 14).
-  std::vector<double> signature_yaw_offsets = {0.0, 0.5236, -0.5236};
-  // Accept the best candidate only when its refined registration converged with at least this
-  // inlier ratio and this many usable points. Defaults 0.4, 500.
-  double min_inlier_ratio = 0.4;
-  size_t min_valid_points = 500;
-  // Ambiguity: the best candidate's coarse residual MAD over the best of the candidates at another
-  // place (farther than `other_place_m` from it). A repetitive street registers almost as well
-  // from the wrong place: above `max_ambiguity` the pose is not reported. Defaults 0.9, 5 m.
-  double max_ambiguity = 0.9;
-  double other_place_m = 5.0;
-  // A pose farther than this from every candidate sphere (and candidate viewpoint) slid away
-  // from what was verified.
-  // Default 4 m. (Measured from the best candidate's sphere alone, two right poses of the
-  // 1,022-sphere city, 5 mm off with MAD 2, were refused: they had refined onto a neighbour.)
-  double max_distance_from_sphere = 4.0;
-  // A candidate ranked by appearance signatures knows its heading to a few degrees (the right
-  // poses of the 1,022-sphere city turned at most 3 deg from it); a registration that turned
-  // farther than this from it converged from one of the yaw offsets onto another picture (7 of
-  // the 10 wrong poses reported there turned 24-34 deg). Radians; default 10 deg (one signature
-  // yaw step). Not applied to embedding candidates (their yaw is a 30 deg step).
-  double max_turn_from_signature_yaw = 10 * M_PI / 180;
-  // The place index renders level views and the registration starts level: a pose whose camera
-  // tilted (pitch and roll in its sphere's frame) more than this converged into a wrong minimum.
-  // On the seed-1 city the right poses tilted at most 0.3 deg, the wrong ones beside the overtaken
-  // car 3.4-13.8 deg. Radians; default 5 deg (a road vehicle's camera and a roof rig are level
-  // to a few degrees). A camera mounted pitched, or a map of tilted spheres, needs it larger
-  // (infinity: no test).
-  double max_tilt_from_level = 5 * M_PI / 180;
-  size_t max_cached_spheres = 256;  // decoded candidate spheres kept between queries
-  // Camera positions around a candidate sphere (its frame: x right, y down, z forward) from which
-  // the `search_candidates` best candidates (at their best heading) are registered again
-  // (RelocaliseOptions::offsets):
-  // dense registration from a sphere's centre does not reach a camera a metre or more away. Default
-  // SearchOffsets(1.0, 0.7): a 3x3 grid of 1 m in the horizontal plane, at the sphere's height and
-  // 0.7 m below it (a car's camera at about 1.5 m in a map of a roof rig at 2.2 m); 10 candidates
-  // (all of the default k). Measured on the 1,022-sphere city, queries on another lane with a
-  // 50 m prior: within 0.5 m / 2 deg 0% -> 23.5% of the queries, 38 -> 137 ms (2 candidates:
-  // 9.8%, 66 ms); from the right sphere at the right heading 2% -> 41%. With the brightness
-  // model and local_step_m as well: 44.6%, 173 ms (docs/PERFORMANCE.md).
-  std::vector<Eigen::Vector3d> search_offsets = SearchOffsets(1.0, 0.7);
-  int search_candidates = 10;
-  // RelocaliseOptions::local_step. Default 0.3 m.
-  double local_step_m = 0.3;
-  // RelocaliseOptions::refine_candidates. With more than one, the ambiguity is measured between
-  // the refined registrations (a place whose refinement did not converge is no rival). Default 3:
-  // on the seed-1 city (queries from another lane, no prior) 65.2% -> 75.5% relocalised, 134 ->
-  // 171 ms (4: 76.1%, 193 ms; docs/PERFORMANCE.md).
-  int refine_candidates = 3;
-  // The map sphere nearest to `ahead_m` in front of the camera of each of the best
-  // `ahead_candidates` place candidates is verified first, started at that camera, within the
-  // query's k (CandidatesAhead; MapRelocaliser and the client's RemoteRelocaliser). 0: none.
-  // Default 1: on the seed-1 city 75.5% -> 87.1% relocalised (wrong poses reported 5.8% ->
-  // 3.9%), on the 1,022-sphere city 71.3% -> 85.1% (8% -> 2% wrong), 162 -> 191 ms; 2: the same
-  // success, 219 ms (docs/PERFORMANCE.md, session 15).
-  int ahead_candidates = 1;
-  double ahead_m = 2.5;
-};
-
-struct MapRelocaliseResult {
-  bool ok = false;
-  std::string message;  // why not, when !ok
-  std::vector<PlaceCandidate> candidates;
-  int best = -1;  // index into candidates
-  SphereId sphere = kInvalidSphereId;
-  SE3d T_world_camera;
-  double turn_from_candidate = 0;  // radians: the registered heading against the best candidate's yaw
-  double tilt_from_level = 0;      // radians: the registered camera's pitch and roll in its sphere's frame
-  RegistrationResult registration;
-  // Per candidate (RelocaliseResult::scores and refined_scores): its best coarse residual MAD,
-  // and its refined one (infinity: failed, not refined or not converged).
-  std::vector<double> coarse_mad, refined_mad;
-  // See MapRelocaliseOptions::max_ambiguity (0: no other place registered, or with
-  // refine_candidates > 1 none whose refinement converged).
-  double ambiguity = 0;
-  double place_ms = 0, load_ms = 0, verify_ms = 0;
-  // SequenceRelocaliser: how far an earlier frame's registration moved from where this pose put it
-  // (SequenceRelocaliseOptions::confirm_m; -1: not confirmed, infinity: it did not register).
-  double confirmation_m = -1;
-};
-
-// Verifies place candidates by dense registration. Candidate spheres come from `loader` (the
-// map, or a server) and are kept decoded (a bounded cache).
-class CandidateVerifier {
- public:
-  struct LoadedSphere {
-    PreparedSphere prepared;
-    SE3d T_world_sphere;
-  };
-  using Loader = std::function<Result<LoadedSphere>(SphereId)>;
-  explicit CandidateVerifier(Loader loader) : loader_(std::move(loader)) {}
-
-  // `out->candidates` are verified (in their order); fills the rest of `out`. InvalidArgument
-  // for an image that does not match a valid pinhole camera.
-  Status Verify(const ImageU8& image, const CameraModel& camera, const MapRelocaliseOptions& options,
-                MapRelocaliseResult* out);
-
- private:
-  struct Cached {
-    RegistrationReference reference;
-    SE3d T_world_sphere;
-    int levels = 0;
-  };
-  Result<const Cached*> Load(SphereId id);
-  Loader loader_;
-  std::map<SphereId, std::unique_ptr<Cached>> cache_;
-};
-
-// A loader reading spheres from a map (ReadPreparedSphere); a map's sphere poses (its headers) and
-// nearest spheres (`store` must outlive what these return).
-CandidateVerifier::Loader StoreLoader(mapstore::MapStore& store);
-std::function<Result<SE3d>(SphereId)> StoreSpherePose(mapstore::MapStore& store);
-NearestSpheres StoreNearest(mapstore::MapStore& store);
-// A map's (or a server's) nearest spheres as NearestSpheres gives them.
-std::vector<NearestSphere> ToNearestSpheres(const std::vector<mapstore::Neighbor>& neighbours);
-
-// MapRelocaliseOptions::ahead_candidates: the spheres ahead of the best candidates' cameras
-// (CandidatesAhead) put first among `candidates`, which keep `options.query.k` of them.
-Status PutCandidatesAhead(const std::function<Result<SE3d>(SphereId)>& sphere_pose, const NearestSpheres& nearest,
-                          const MapRelocaliseOptions& options, std::vector<PlaceCandidate>* candidates);
 
 class MapRelocaliser {
  public:
@@ -177,5 +31,9 @@ class MapRelocaliser {
   const PlaceRecognizer& places_;
   CandidateVerifier verifier_;
 };
+
+// A map file and its place models as a sequence relocaliser's map (`store` and `places` must
+// outlive what this returns).
+SequenceMapAccess LocalSequenceMap(mapstore::MapStore& store, const PlaceRecognizer& places);
 
 }  // namespace spheremap::localizer::places

@@ -11,7 +11,8 @@
 #include <functional>
 #include <vector>
 
-#include "localizer/places/place_recognizer.h"
+#include "localizer/places/candidate.h"
+#include "mapstore/status.h"
 #include "localizer/se3.h"
 
 namespace spheremap::localizer::places {

@@ -16,7 +16,7 @@
 #include <memory>
 #include <optional>
 
-#include "localizer/places/map_relocaliser.h"
+#include "localizer/places/candidate_verifier.h"
 #include "localizer/places/place_sequence.h"
 
 namespace spheremap::localizer::places {
@@ -67,25 +67,22 @@ struct SequenceRelocaliseOptions {
   double confirm_rad = 1.0 * M_PI / 180;
 };
 
-// What a sequence relocaliser reads of a map: a map file and its place models (Local), or a map
-// server (the client's RPCs: client/cli/remote_relocaliser.h).
+// What a sequence relocaliser reads of a map: a map file and its place models
+// (LocalSequenceMap, map_relocaliser.h), or a map server (client::RemoteSequenceMap,
+// client/remote_relocaliser.h).
 struct SequenceMapAccess {
-  // A frame's place candidates (PlaceRecognizer::Query; `options.camera` is the frame's).
+  // A frame's place candidates (a place query; `options.camera` is the frame's).
   std::function<Result<std::vector<PlaceCandidate>>(const ImageU8& image, const PlaceQueryOptions& options)> rank;
   std::function<Result<SE3d>(SphereId)> sphere_pose;  // T_world_sphere
   NearestSpheres nearest;
   CandidateVerifier::Loader load;  // a candidate sphere for its verification
 
-  // `store` and `places` must outlive what this returns.
-  static SequenceMapAccess Local(mapstore::MapStore& store, const PlaceRecognizer& places);
 };
 
 class SequenceRelocaliser {
  public:
   explicit SequenceRelocaliser(SequenceMapAccess map, SequenceRelocaliseOptions options = {});
   // A map file: `store` and `places` must outlive this object.
-  SequenceRelocaliser(mapstore::MapStore& store, const PlaceRecognizer& places, SequenceRelocaliseOptions options = {})
-      : SequenceRelocaliser(SequenceMapAccess::Local(store, places), std::move(options)) {}
 
   // A frame of the sequence: its image and camera (ranked now or when first needed:
   // `rank_on_add`) or its candidates (ranked by the caller with at least `vote.k` of depth), and
