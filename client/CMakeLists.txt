@@ -2,15 +2,15 @@
 find_package(nlohmann_json REQUIRED)
 
 spheremap_add_library(NAME client
-  SRCS src/map_client.cc src/sphere_streamer.cc
-  PUBLIC_LINK spheremap::mapstore spheremap::localizer
-  PRIVATE_LINK spheremap::proto Threads::Threads)
+  SRCS src/map_client.cc src/sphere_streamer.cc src/remote_relocaliser.cc
+  PUBLIC_LINK spheremap::mapstore spheremap::localizer spheremap::places_core
+  PRIVATE_LINK spheremap::proto spheremap::opencv Threads::Threads)
 
 add_executable(spheremap
   cli/main.cc cli/cli_util.cc cli/synth.cc cli/build.cc cli/export_trajectory.cc cli/demo.cc cli/render.cc cli/map_diff.cc cli/bench_stereo.cc cli/build_gt.cc cli/inspect.cc cli/export_cloud.cc cli/bench_store.cc
   cli/odometry.cc cli/eval.cc cli/bench_register.cc cli/bench_peers.cc cli/register.cc
-  cli/localize.cc cli/ingest.cc cli/bench_server.cc cli/bench_util.cc cli/train_places.cc cli/bench_places.cc cli/relocalise.cc cli/remote_relocaliser.cc)
-target_link_libraries(spheremap PRIVATE spheremap::places spheremap::client spheremap::server spheremap::proto spheremap::localizer spheremap::mapstore spheremap::opencv
+  cli/localize.cc cli/ingest.cc cli/bench_server.cc cli/bench_util.cc cli/train_places.cc cli/bench_places.cc cli/relocalise.cc)
+target_link_libraries(spheremap PRIVATE spheremap::places spheremap::client spheremap::server spheremap::proto spheremap::bench_proto spheremap::localizer spheremap::mapstore spheremap::opencv
                       CLI11::CLI11 spdlog::spdlog nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX)
 spheremap_set_warnings(spheremap)
 set_target_properties(spheremap PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)

@@ -31,6 +31,7 @@
 #include "localizer/synth/world.h"
 #include "mapstore/map_store.h"
 #include "server/map_server.h"
+#include "spheremap/bench/v1/echo.grpc.pb.h"
 #include "spheremap/v1/map_service.grpc.pb.h"
 
 namespace spheremap::cli {
@@ -38,22 +39,23 @@ namespace {
 
 namespace fs = std::filesystem;
 namespace v1 = ::spheremap::v1;
+namespace bench = ::spheremap::bench::v1;
 using nlohmann::json;
 
 // The bare baseline: echo replies inline on gRPC's callback threads, no database, no pool.
-class EchoImpl final : public v1::EchoService::CallbackService {
+class EchoImpl final : public bench::EchoService::CallbackService {
  public:
-  grpc::ServerUnaryReactor* Echo(grpc::CallbackServerContext* ctx, const v1::EchoRequest* req,
-                                 v1::EchoResponse* resp) override {
+  grpc::ServerUnaryReactor* Echo(grpc::CallbackServerContext* ctx, const bench::EchoRequest* req,
+                                 bench::EchoResponse* resp) override {
     resp->mutable_payload()->assign(static_cast<size_t>(req->response_bytes()), 'x');
     auto* r = ctx->DefaultReactor();
     r->Finish(grpc::Status::OK);
     return r;
   }
-  grpc::ServerWriteReactor<v1::EchoResponse>* Stream(grpc::CallbackServerContext*, const v1::EchoRequest* req) override {
-    class Writer : public grpc::ServerWriteReactor<v1::EchoResponse> {
+  grpc::ServerWriteReactor<bench::EchoResponse>* Stream(grpc::CallbackServerContext*, const bench::EchoRequest* req) override {
+    class Writer : public grpc::ServerWriteReactor<bench::EchoResponse> {
      public:
-      explicit Writer(const v1::EchoRequest* req) : left_(req->stream_messages()) {
+      explicit Writer(const bench::EchoRequest* req) : left_(req->stream_messages()) {
         msg_.mutable_payload()->assign(static_cast<size_t>(req->response_bytes()), 'x');
         Next();
       }
@@ -75,7 +77,7 @@ class EchoImpl final : public v1::EchoService::CallbackService {
         StartWrite(&msg_);
       }
       int left_;
-      v1::EchoResponse msg_;
+      bench::EchoResponse msg_;
     };
     return new Writer(req);
   }
@@ -334,10 +336,10 @@ int RunBenchServer(int argc, char** argv) {
   };
   struct EchoCall {
     grpc::ClientContext ctx;
-    v1::EchoRequest req;
-    v1::EchoResponse resp;
+    bench::EchoRequest req;
+    bench::EchoResponse resp;
   };
-  v1::EchoRequest echo_req;
+  bench::EchoRequest echo_req;
   echo_req.mutable_payload()->assign(req_bytes > 4 ? req_bytes - 4 : 1, 'q');
   echo_req.set_response_bytes(static_cast<int>(resp_bytes > 3 ? resp_bytes - 3 : 1));
   LoadResult nearest, bare;
@@ -351,7 +353,7 @@ int RunBenchServer(int argc, char** argv) {
       });
     });
     spdlog::info("echo: {} clients for {} s", clients, seconds);
-    bare = RunAsyncLoad<v1::EchoService>(echo_port, clients, seconds, [&](v1::EchoService::Stub& stub, std::mt19937_64&,
+    bare = RunAsyncLoad<bench::EchoService>(echo_port, clients, seconds, [&](bench::EchoService::Stub& stub, std::mt19937_64&,
                                                                std::function<void(bool)> done) {
       auto call = std::make_shared<EchoCall>();
       call->req = echo_req;
@@ -364,9 +366,9 @@ int RunBenchServer(int argc, char** argv) {
       return stub.QueryNearest(&ctx, make_query(rng), &resp).ok() && resp.neighbors_size() == 4;
     });
     spdlog::info("echo: {} clients for {} s", clients, seconds);
-    bare = RunLoad<v1::EchoService>(echo_port, clients, seconds, [&](v1::EchoService::Stub& stub, std::mt19937_64&) {
+    bare = RunLoad<bench::EchoService>(echo_port, clients, seconds, [&](bench::EchoService::Stub& stub, std::mt19937_64&) {
       grpc::ClientContext ctx;
-      v1::EchoResponse resp;
+      bench::EchoResponse resp;
       return stub.Echo(&ctx, echo_req, &resp).ok();
     });
   }
@@ -426,9 +428,9 @@ int RunBenchServer(int argc, char** argv) {
     j["getsphere_mbps"] = bytes / 1e6 / s;
     j["getsphere_sphere_bytes"] = per_sphere;
     j["getsphere_ms"] = 1000.0 * s / fetched;
-    auto stub = v1::EchoService::NewStub(NewChannel(echo_port, 2000));
-    const int chunk = 1000000;
-    v1::EchoRequest req;
+    auto stub = bench::EchoService::NewStub(NewChannel(echo_port, 2000));
+    const int chunk = static_cast<int>(proto::kBlobChunkBytes);  // the server's messages
+    bench::EchoRequest req;
     req.set_response_bytes(chunk);
     req.set_stream_messages(static_cast<int>((per_sphere + chunk - 1) / chunk));
     int64_t bare_bytes = 0;
@@ -436,7 +438,7 @@ int RunBenchServer(int argc, char** argv) {
     while (Ms(t1, BenchClock::now()) < seconds * 1000) {
       grpc::ClientContext ctx;
       auto reader = stub->Stream(&ctx, req);
-      v1::EchoResponse m;
+      bench::EchoResponse m;
       int64_t got = 0;
       while (reader->Read(&m)) got += static_cast<int64_t>(m.payload().size());
       if (!reader->Finish().ok()) return Fail(absl::UnavailableError("bare stream failed"), "bench-server");

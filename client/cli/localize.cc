@@ -23,10 +23,10 @@
 #include "client/map_client.h"
 #include "localizer/tracking/tracker.h"
 #include "client/sphere_streamer.h"
-#include "localizer/places/place_recognizer.h"
+#include "localizer/places/map_relocaliser.h"
 #include "localizer/tracking/map_reference_source.h"
 #include "commands.h"
-#include "remote_relocaliser.h"
+#include "client/remote_relocaliser.h"
 #include "localizer/eval.h"
 #include "localizer/registration.h"
 #include "localizer/run_io.h"
@@ -171,7 +171,7 @@ int RunLocalize(int argc, char** argv) {
   // Relocalisation: place candidates from the map's place recognition (the server's Relocalise RPC,
   // or the file's models), verified by dense registration here.
   std::optional<localizer::places::PlaceRecognizer> places;
-  std::optional<RemoteRelocaliser> remote_relocaliser;
+  std::optional<client::RemoteRelocaliser> remote_relocaliser;
   std::optional<localizer::places::MapRelocaliser> local_relocaliser;
   localizer::places::MapRelocaliseOptions ro;
   ro.query.k = relocalise_k;
@@ -187,7 +187,7 @@ int RunLocalize(int argc, char** argv) {
     const bool from_sequence = lo.vo && relocalise_frames > 1;
     if (remote) {
       remote_relocaliser.emplace(*client, ro);
-      if (from_sequence) sequence.emplace(RemoteSequenceMap(*client), sro);
+      if (from_sequence) sequence.emplace(client::RemoteSequenceMap(*client), sro);
     } else {
       auto p = localizer::places::PlaceRecognizer::Load(*store);
       if (!p.ok()) return Fail(p.status(), "localize --relocalise: the map's place recognition (spheremap train-places)");
@@ -197,7 +197,7 @@ int RunLocalize(int argc, char** argv) {
     }
     if (sequence) {
       lo.observe = [&sequence, &camera](const localizer::FrameImage& image, size_t, const localizer::SE3d& T_odom_camera) {
-        if (Status st = sequence->AddFrame(image.rgb, camera, T_odom_camera); !st.ok()) {
+        if (Status st = sequence->AddFrame(image, camera, T_odom_camera); !st.ok()) {
           spdlog::warn("localize: a frame for relocalisation was not kept: {}", std::string(st.message()));
         }
       };
@@ -210,7 +210,7 @@ int RunLocalize(int argc, char** argv) {
       auto ms = [&t0] { return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count(); };
       if (sequence && T_odom && sequence->kept() > 0) {
         const size_t kept = sequence->kept();
-        const localizer::RelocaliseAttempt attempt = ToAttempt(sequence->Relocalise(image.rgb, camera, *T_odom));
+        const localizer::RelocaliseAttempt attempt = ToAttempt(sequence->Relocalise(image, camera, *T_odom));
         spdlog::info("localize: frame {} relocalisation over {} frames: {} ({:.0f} ms)", frame, kept + 1,
                      attempt.ok ? "ok" : attempt.message, ms());
         return attempt;
@@ -218,7 +218,7 @@ int RunLocalize(int argc, char** argv) {
       const std::optional<Eigen::Vector3d> prior = relocalise_radius > 0 ? hint : std::nullopt;
       localizer::RelocaliseAttempt attempt;
       if (remote_relocaliser) {
-        attempt = ToAttempt(remote_relocaliser->Relocalise(image.encoded, image.rgb, camera, prior, relocalise_radius));
+        attempt = ToAttempt(remote_relocaliser->Relocalise(image, camera, prior, relocalise_radius));
       } else {
         localizer::places::MapRelocaliseOptions o = ro;
         o.query.prior = prior;

@@ -15,7 +15,7 @@
 #include "client/map_client.h"
 #include "localizer/reference.h"
 #include "commands.h"
-#include "remote_relocaliser.h"
+#include "client/remote_relocaliser.h"
 #include "localizer/places/map_relocaliser.h"
 #include "localizer/run_io.h"
 
@@ -45,7 +45,7 @@ int RunRelocalise(int argc, char** argv) {
   SetupLogging(verbose, quiet || json);
   auto camera = ParseCamera(camera_str);
   if (!camera.ok()) return Fail(camera.status(), "relocalise");
-  auto image = localizer::LoadRgb(image_path);
+  auto image = localizer::LoadFrameImage(image_path);  // pixels, and the bytes sent to a server
   if (!image.ok()) return Fail(image.status(), "relocalise --image");
   localizer::places::MapRelocaliseOptions o;
   o.query.k = k;
@@ -57,18 +57,15 @@ int RunRelocalise(int argc, char** argv) {
     co.map = map;
     auto client = client::MapClient::Connect(co);
     if (!client.ok()) return Fail(client.status(), "relocalise --server");
-    std::ifstream in(image_path, std::ios::binary);
-    std::stringstream bytes;
-    bytes << in.rdbuf();
-    RemoteRelocaliser remote(**client, o);
-    r = remote.Relocalise(bytes.str(), *image, *camera);
+    client::RemoteRelocaliser remote(**client, o);
+    r = remote.Relocalise(*image, *camera);
   } else {
     auto store = OpenExistingMap(map);
     if (!store.ok()) return Fail(store.status(), "relocalise --map");
     auto places = localizer::places::PlaceRecognizer::Load(**store);
     if (!places.ok()) return Fail(places.status(), "relocalise");
     localizer::places::MapRelocaliser reloc(**store, *places);
-    r = reloc.Relocalise(*image, *camera, o);
+    r = reloc.Relocalise(image->rgb, *camera, o);
   }
   if (!r.ok()) return Fail(r.status(), "relocalise");
   const Pose p = r->T_world_camera.ToPose();

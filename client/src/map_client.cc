@@ -207,36 +207,28 @@ Result<MapClient::RenderedPng> MapClient::RenderView(const Pose& T_world_camera,
   return out;
 }
 
-Result<std::vector<MapClient::PlaceCandidateInfo>> MapClient::Relocalise(const std::string& encoded_image, int k,
-                                                                         const Eigen::Vector3d* prior,
-                                                                         double prior_radius,
-                                                                         const CameraModel* camera) {
+Result<std::vector<localizer::places::PlaceCandidate>> MapClient::RankPlaces(std::string_view encoded_image, int k,
+                                                                             const Eigen::Vector3d* prior,
+                                                                             double prior_radius,
+                                                                             const CameraModel* camera) {
   grpc::ClientContext ctx;
   impl_->Prepare(&ctx);
-  v1::RelocaliseRequest req;
+  v1::RankPlacesRequest req;
   req.set_map(impl_->options.map);
-  req.set_image(encoded_image);
+  req.set_image(encoded_image.data(), encoded_image.size());
   req.set_k(k);
   if (prior) {
     proto::ToProto(*prior, req.mutable_prior());
     req.set_prior_radius(prior_radius);
   }
   if (camera) proto::ToProto(*camera, req.mutable_camera());
-  v1::RelocaliseResponse resp;
-  SM_RETURN_IF_ERROR(FromGrpc(impl_->stub->Relocalise(&ctx, req, &resp)));
-  std::vector<PlaceCandidateInfo> out;
+  v1::RankPlacesResponse resp;
+  SM_RETURN_IF_ERROR(FromGrpc(impl_->stub->RankPlaces(&ctx, req, &resp)));
+  std::vector<localizer::places::PlaceCandidate> out;
   for (const auto& c : resp.candidates()) {
-    PlaceCandidateInfo p;
-    p.sphere = c.sphere_id();
-    p.score = c.score();
-    p.yaw = c.yaw();
-    p.by_signature = c.by_signature();
-    SM_ASSIGN_OR_RETURN(p.position, proto::FromProto(c.position()));
-    if (c.has_viewpoint()) {
-      SM_ASSIGN_OR_RETURN(p.viewpoint, proto::FromProto(c.viewpoint()));
-    }
-    p.group = c.group();
-    out.push_back(std::move(p));
+    auto candidate = proto::FromProto(c);
+    if (!candidate.ok()) return absl::DataLossError("RankPlaces: " + std::string(candidate.status().message()));
+    out.push_back(std::move(*candidate));
   }
   return out;
 }

@@ -267,6 +267,35 @@ MapInfo FromProto(const v1::MapInfo& m) {
   return out;
 }
 
+void ToProto(const localizer::places::PlaceCandidate& c, v1::PlaceCandidate* out) {
+  out->set_sphere_id(c.sphere);
+  out->set_score(c.score);
+  out->set_yaw(c.yaw);
+  out->set_by_signature(c.by_signature);
+  ToProto(c.position.cast<double>(), out->mutable_position());
+  ToProto(c.viewpoint.cast<double>(), out->mutable_viewpoint());
+  out->set_group(c.group);
+}
+
+Result<localizer::places::PlaceCandidate> FromProto(const v1::PlaceCandidate& c) {
+  localizer::places::PlaceCandidate out;
+  if (!std::isfinite(c.score()) || !std::isfinite(c.yaw())) {
+    return absl::InvalidArgumentError("place candidate: score and yaw must be finite");
+  }
+  out.sphere = c.sphere_id();
+  out.score = c.score();
+  out.yaw = c.yaw();
+  out.by_signature = c.by_signature();
+  SM_ASSIGN_OR_RETURN(Eigen::Vector3d position, FromProto(c.position()));
+  out.position = position.cast<float>();
+  if (c.has_viewpoint()) {
+    SM_ASSIGN_OR_RETURN(Eigen::Vector3d viewpoint, FromProto(c.viewpoint()));
+    out.viewpoint = viewpoint.cast<float>();
+  }
+  out.group = c.group();
+  return out;
+}
+
 grpc::Status ToGrpc(const Status& s) {
   if (s.ok()) return grpc::Status::OK;
   return grpc::Status(static_cast<grpc::StatusCode>(static_cast<int>(s.code())), std::string(s.message()));

@@ -80,6 +80,35 @@ TEST(ConvertTest, EdgeInformationRoundTripsAndIsChecked) {
   EXPECT_THAT(FromProto(wire).status(), StatusIs(absl::StatusCode::kInvalidArgument, ""));
 }
 
+TEST(ConvertTest, PlaceCandidatesRoundTripAndAreChecked) {
+  localizer::places::PlaceCandidate c;
+  c.sphere = 17;
+  c.score = 0.75f;
+  c.by_signature = true;
+  c.yaw = -1.25f;
+  c.viewpoint = Eigen::Vector3f(3, 0.7f, 0);
+  c.position = Eigen::Vector3f(100.5f, -20.25f, 1.5f);
+  c.group = "g0_-1";
+  v1::PlaceCandidate wire;
+  ToProto(c, &wire);
+  ASSERT_OK_AND_ASSIGN(localizer::places::PlaceCandidate back, FromProto(wire));
+  EXPECT_EQ(back.sphere, c.sphere);
+  EXPECT_EQ(back.score, c.score);
+  EXPECT_EQ(back.by_signature, c.by_signature);
+  EXPECT_EQ(back.yaw, c.yaw);
+  EXPECT_EQ(back.viewpoint, c.viewpoint);
+  EXPECT_EQ(back.position, c.position);
+  EXPECT_EQ(back.group, c.group);
+  wire.clear_viewpoint();  // a server of an older release: the sphere's centre
+  ASSERT_OK_AND_ASSIGN(back, FromProto(wire));
+  EXPECT_EQ(back.viewpoint, Eigen::Vector3f::Zero());
+  wire.set_score(std::nanf(""));
+  EXPECT_THAT(FromProto(wire).status(), StatusIs(absl::StatusCode::kInvalidArgument, "finite"));
+  ToProto(c, &wire);
+  wire.mutable_position()->set_x(std::numeric_limits<double>::infinity());
+  EXPECT_EQ(FromProto(wire).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
 TEST(ConvertTest, StatusCodesMapBothWays) {
   const Status s = absl::DataLossError("blob 3 corrupt");
   const grpc::Status g = ToGrpc(s);

@@ -775,7 +775,7 @@ TEST_F(MapServerTest, RelocaliseRanksPlacesOnceTheMapIsTrainedAndRejectsBadReque
   }
   std::ifstream in(png, std::ios::binary);
   const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  EXPECT_THAT(c->Relocalise(bytes, 5).status(), StatusIs(StatusCode::kFailedPrecondition, "train-places"));
+  EXPECT_THAT(c->RankPlaces(bytes, 5).status(), StatusIs(StatusCode::kFailedPrecondition, "train-places"));
   {
     // Training while the server serves the map (another connection to the file).
     auto store = *mapstore::MapStore::Open(mapstore::Options(), dir_->path() / "maps" / "city.db");
@@ -788,7 +788,7 @@ TEST_F(MapServerTest, RelocaliseRanksPlacesOnceTheMapIsTrainedAndRejectsBadReque
     o.offsets.clear();
     ASSERT_OK(localizer::places::TrainPlaces(*store, o));
   }
-  ASSERT_OK_AND_ASSIGN(auto cands, c->Relocalise(bytes, 5));
+  ASSERT_OK_AND_ASSIGN(auto cands, c->RankPlaces(bytes, 5));
   ASSERT_EQ(cands.size(), 5u);
   EXPECT_EQ(cands[0].sphere, 10);
   EXPECT_NEAR(cands[0].score, 1.0, 1e-3);
@@ -797,7 +797,7 @@ TEST_F(MapServerTest, RelocaliseRanksPlacesOnceTheMapIsTrainedAndRejectsBadReque
   // appearance signatures; a camera that is not the image's is refused.
   const double f60 = 32 / std::tan(30 * M_PI / 180);
   const CameraModel pin = CameraModel::Pinhole(64, 48, f60, f60, 32, 24);
-  ASSERT_OK_AND_ASSIGN(auto by_sig, c->Relocalise(bytes, 5, nullptr, 0, &pin));
+  ASSERT_OK_AND_ASSIGN(auto by_sig, c->RankPlaces(bytes, 5, nullptr, 0, &pin));
   ASSERT_EQ(by_sig.size(), 5u);
   EXPECT_EQ(by_sig[0].sphere, 10);
   EXPECT_TRUE(by_sig[0].by_signature);
@@ -807,24 +807,35 @@ TEST_F(MapServerTest, RelocaliseRanksPlacesOnceTheMapIsTrainedAndRejectsBadReque
   for (const auto& cand : by_sig) EXPECT_TRUE(cand.viewpoint.allFinite());
   EXPECT_FALSE(cands[0].by_signature);
   const CameraModel other = CameraModel::Pinhole(640, 480, 500, 500, 320, 240);
-  EXPECT_THAT(c->Relocalise(bytes, 5, nullptr, 0, &other).status(), StatusIs(StatusCode::kInvalidArgument, "image's size"));
+  EXPECT_THAT(c->RankPlaces(bytes, 5, nullptr, 0, &other).status(), StatusIs(StatusCode::kInvalidArgument, "image's size"));
   // A prior far from every sphere leaves nothing to rank.
   const Eigen::Vector3d far(5000, 5000, 0);
-  ASSERT_OK_AND_ASSIGN(auto none, c->Relocalise(bytes, 5, &far, 10));
+  ASSERT_OK_AND_ASSIGN(auto none, c->RankPlaces(bytes, 5, &far, 10));
   EXPECT_TRUE(none.empty());
-  EXPECT_THAT(c->Relocalise("not an image", 5).status(), StatusIs(StatusCode::kInvalidArgument, "decode"));
-  EXPECT_THAT(c->Relocalise(bytes, 500).status(), StatusIs(StatusCode::kInvalidArgument, "k must be"));
-  EXPECT_THAT(Client("nosuchmap")->Relocalise(bytes, 5).status(), StatusIs(StatusCode::kNotFound, "nosuchmap"));
+  EXPECT_THAT(c->RankPlaces("not an image", 5).status(), StatusIs(StatusCode::kInvalidArgument, "decode"));
+  EXPECT_THAT(c->RankPlaces(bytes, 500).status(), StatusIs(StatusCode::kInvalidArgument, "k must be"));
+  EXPECT_THAT(Client("nosuchmap")->RankPlaces(bytes, 5).status(), StatusIs(StatusCode::kNotFound, "nosuchmap"));
   // A request with neither image nor descriptor, and a descriptor of the wrong length.
-  v1::RelocaliseRequest req;
+  v1::RankPlacesRequest req;
   req.set_map("city");
-  v1::RelocaliseResponse resp;
+  v1::RankPlacesResponse resp;
   grpc::ClientContext ctx1;
-  EXPECT_EQ(Stub()->Relocalise(&ctx1, req, &resp).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(Stub()->RankPlaces(&ctx1, req, &resp).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   req.mutable_place_descriptor()->set_group(cands[0].group);
   req.mutable_place_descriptor()->add_values(1.0f);
   grpc::ClientContext ctx2;
-  EXPECT_EQ(Stub()->Relocalise(&ctx2, req, &resp).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(Stub()->RankPlaces(&ctx2, req, &resp).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  // The deprecated name of RankPlaces answers the same request the same way.
+  v1::RankPlacesRequest by_image;
+  by_image.set_map("city");
+  by_image.set_image(bytes);
+  by_image.set_k(5);
+  v1::RankPlacesResponse new_name, old_name;
+  grpc::ClientContext ctx3, ctx4;
+  ASSERT_TRUE(Stub()->RankPlaces(&ctx3, by_image, &new_name).ok());
+  ASSERT_TRUE(Stub()->Relocalise(&ctx4, by_image, &old_name).ok());
+  EXPECT_GT(new_name.candidates_size(), 0);
+  EXPECT_EQ(new_name.SerializeAsString(), old_name.SerializeAsString());
   // The server keeps serving.
   EXPECT_OK(c->GetMapInfo());
 }

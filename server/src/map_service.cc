@@ -417,50 +417,51 @@ Result<std::shared_ptr<const localizer::places::PlaceRecognizer>> MapServiceImpl
   return shared;
 }
 
-grpc::ServerUnaryReactor* MapServiceImpl::Relocalise(grpc::CallbackServerContext* ctx, const v1::RelocaliseRequest* req,
-                                                     v1::RelocaliseResponse* resp) {
-  return Unary("Relocalise", req->map(), ctx, [this, req, resp]() -> Status {
-    if (req->k() < 0 || req->k() > 100) return absl::InvalidArgumentError("Relocalise: k must be in 0..100");
+grpc::ServerUnaryReactor* MapServiceImpl::RankPlaces(grpc::CallbackServerContext* ctx, const v1::RankPlacesRequest* req,
+                                                     v1::RankPlacesResponse* resp) {
+  return RankPlacesAs("RankPlaces", ctx, req, resp);
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::Relocalise(grpc::CallbackServerContext* ctx, const v1::RankPlacesRequest* req,
+                                                     v1::RankPlacesResponse* resp) {
+  return RankPlacesAs("Relocalise", ctx, req, resp);
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::RankPlacesAs(const char* method, grpc::CallbackServerContext* ctx,
+                                                       const v1::RankPlacesRequest* req, v1::RankPlacesResponse* resp) {
+  return Unary(method, req->map(), ctx, [this, req, resp]() -> Status {
+    if (req->k() < 0 || req->k() > 100) return absl::InvalidArgumentError("RankPlaces: k must be in 0..100");
     localizer::places::PlaceQueryOptions q;
     q.k = req->k() == 0 ? 10 : req->k();
     if (req->has_prior()) {
       SM_ASSIGN_OR_RETURN(Eigen::Vector3d prior, proto::FromProto(req->prior()));
       q.prior = prior;
       if (!(req->prior_radius() >= 0) || !std::isfinite(req->prior_radius())) {
-        return absl::InvalidArgumentError("Relocalise: prior_radius must be a finite value >= 0");
+        return absl::InvalidArgumentError("RankPlaces: prior_radius must be a finite value >= 0");
       }
       if (req->prior_radius() > 0) q.prior_radius = req->prior_radius();
     }
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     SM_ASSIGN_OR_RETURN(auto places, Places(req->map(), *store));
     std::vector<localizer::places::PlaceCandidate> candidates;
-    if (req->query_case() == v1::RelocaliseRequest::kImage) {
+    if (req->query_case() == v1::RankPlacesRequest::kImage) {
       SM_ASSIGN_OR_RETURN(ImageU8 image, localizer::DecodeRgb(req->image()));
       if (req->has_camera()) {
         SM_ASSIGN_OR_RETURN(CameraModel camera, proto::FromProto(req->camera()));
         if (camera.kind != CameraKind::kPinhole || camera.width != image.width || camera.height != image.height) {
-          return absl::InvalidArgumentError("Relocalise: the camera must be a pinhole of the image's size (" +
+          return absl::InvalidArgumentError("RankPlaces: the camera must be a pinhole of the image's size (" +
                                             std::to_string(image.width) + "x" + std::to_string(image.height) + ")");
         }
         q.camera = camera;
       }
       SM_ASSIGN_OR_RETURN(candidates, places->Query(image, q));
-    } else if (req->query_case() == v1::RelocaliseRequest::kPlaceDescriptor) {
+    } else if (req->query_case() == v1::RankPlacesRequest::kPlaceDescriptor) {
       const auto& d = req->place_descriptor();
       SM_ASSIGN_OR_RETURN(candidates, places->QueryDescriptor(d.group(), std::vector<float>(d.values().begin(), d.values().end()), q));
     } else {
-      return absl::InvalidArgumentError("Relocalise needs an image or a descriptor");
+      return absl::InvalidArgumentError("RankPlaces needs an image or a descriptor");
     }
-    for (const auto& c : candidates) {
-      v1::PlaceCandidate* out = resp->add_candidates();
-      out->set_sphere_id(c.sphere);
-      out->set_score(c.score);
-      out->set_yaw(c.yaw);
-      out->set_by_signature(c.by_signature);
-      proto::ToProto(c.position.cast<double>(), out->mutable_position());
-      proto::ToProto(c.viewpoint.cast<double>(), out->mutable_viewpoint());
-      out->set_group(c.group);
-    }
+    for (const auto& c : candidates) proto::ToProto(c, resp->add_candidates());
     return absl::OkStatus();
   });
 }

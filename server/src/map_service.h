@@ -54,8 +54,11 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
                                                                   const v1::GetTileCloudRequest* req) override;
   grpc::ServerUnaryReactor* RenderView(grpc::CallbackServerContext* ctx, const v1::RenderViewRequest* req,
                                        v1::RenderViewResponse* resp) override;
-  grpc::ServerUnaryReactor* Relocalise(grpc::CallbackServerContext* ctx, const v1::RelocaliseRequest* req,
-                                       v1::RelocaliseResponse* resp) override;
+  grpc::ServerUnaryReactor* RankPlaces(grpc::CallbackServerContext* ctx, const v1::RankPlacesRequest* req,
+                                       v1::RankPlacesResponse* resp) override;
+  // The deprecated name of RankPlaces: the same answer (its log line says which name was called).
+  grpc::ServerUnaryReactor* Relocalise(grpc::CallbackServerContext* ctx, const v1::RankPlacesRequest* req,
+                                       v1::RankPlacesResponse* resp) override;
   grpc::ServerUnaryReactor* GetGraph(grpc::CallbackServerContext* ctx, const v1::GetGraphRequest* req,
                                      v1::GetGraphResponse* resp) override;
   grpc::ServerUnaryReactor* GetChanges(grpc::CallbackServerContext* ctx, const v1::GetChangesRequest* req,
@@ -94,6 +97,9 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
   WorkerPool* pool_;
   const ServerOptions& options_;
   // The place recognition of a map, loaded on first use and again when its artifacts change.
+  // RankPlaces under either of its names.
+  grpc::ServerUnaryReactor* RankPlacesAs(const char* method, grpc::CallbackServerContext* ctx,
+                                         const v1::RankPlacesRequest* req, v1::RankPlacesResponse* resp);
   Result<std::shared_ptr<const localizer::places::PlaceRecognizer>> Places(const std::string& map,
                                                                            mapstore::MapStore& store);
   struct LoadedPlaces {

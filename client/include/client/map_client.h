@@ -15,6 +15,7 @@
 #include <utility>
 #include <vector>
 
+#include "localizer/places/candidate.h"
 #include "mapstore/map_store.h"
 #include "mapstore/status.h"
 #include "mapstore/types.h"
@@ -90,22 +91,14 @@ class MapClient {
   };
   Result<RenderedPng> RenderView(const Pose& T_world_camera, const CameraModel& camera, int spheres = 2,
                                  double max_distance = 20);
-  // Place candidates for an encoded query image (Relocalise; the map needs `spheremap
-  // train-places`), best first: verify them with localizer::places::CandidateVerifier.
-  struct PlaceCandidateInfo {
-    SphereId sphere = kInvalidSphereId;
-    float score = 0;
-    float yaw = 0;  // radians, as localizer::places::PlaceCandidate::yaw
-    bool by_signature = false;
-    Eigen::Vector3d position = Eigen::Vector3d::Zero();
-    Eigen::Vector3d viewpoint = Eigen::Vector3d::Zero();  // as localizer::places::PlaceCandidate::viewpoint
-    std::string group;
-  };
-  // `camera`: the image's pinhole camera, optional (with it the server can rank by appearance
-  // signatures).
-  Result<std::vector<PlaceCandidateInfo>> Relocalise(const std::string& encoded_image, int k = 10,
-                                                     const Eigen::Vector3d* prior = nullptr, double prior_radius = 0,
-                                                     const CameraModel* camera = nullptr);
+  // Place candidates for an encoded query image (the RankPlaces RPC; the map needs `spheremap
+  // train-places`), best first: verify them with localizer::places::CandidateVerifier
+  // (client::RemoteRelocaliser does). `camera`: the image's pinhole camera, optional (with it the
+  // server can rank by appearance signatures).
+  Result<std::vector<localizer::places::PlaceCandidate>> RankPlaces(std::string_view encoded_image, int k = 10,
+                                                                    const Eigen::Vector3d* prior = nullptr,
+                                                                    double prior_radius = 0,
+                                                                    const CameraModel* camera = nullptr);
   Result<Changes> GetChanges(Revision since);
   // Streams every sphere (with its blobs, ids kept) and edge of `source` into the map.
   Result<IngestReport> Ingest(mapstore::MapStore& source, const IngestOptions& options = {});

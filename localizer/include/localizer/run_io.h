@@ -80,6 +80,14 @@ struct FrameImage {
   std::string encoded;
 };
 Result<FrameImage> LoadFrameImage(const std::filesystem::path& path);
+// A frame's image as a query takes it, owning nothing: the pixels and, when the caller has them,
+// the bytes they were decoded from (empty otherwise: a client that sends the frame encodes it).
+struct FrameView {
+  FrameView(const ImageU8& pixels) : rgb(pixels) {}  // NOLINT: implicit, pixels alone
+  FrameView(const FrameImage& f) : rgb(f.rgb), encoded(f.encoded) {}  // NOLINT: implicit
+  const ImageU8& rgb;
+  std::string_view encoded;
+};
 // The same from encoded bytes (PNG, JPEG, ...: a network request); InvalidArgument for bytes that
 // do not decode or an image over `max_side` pixels on a side.
 Result<ImageU8> DecodeRgb(std::string_view bytes, int max_side = 4096);

@@ -20,7 +20,7 @@ Result<MapRelocaliseResult> MapRelocaliser::Relocalise(const ImageU8& image, con
 
 SequenceMapAccess LocalSequenceMap(mapstore::MapStore& store, const PlaceRecognizer& places) {
   SequenceMapAccess m;
-  m.rank = [&places](const ImageU8& image, const PlaceQueryOptions& q) { return places.Query(image, q); };
+  m.rank = [&places](FrameView image, const PlaceQueryOptions& q) { return places.Query(image.rgb, q); };
   m.sphere_pose = StoreSpherePose(store);
   m.nearest = StoreNearest(store);
   m.load = StoreLoader(store);

@@ -729,7 +729,7 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     // when a relocalisation first needs them, once.
     int ranked_frames = 0;
     SequenceMapAccess counting = LocalSequenceMap(*m.store, rec);
-    counting.rank = [&, local = counting.rank](const ImageU8& image, const PlaceQueryOptions& q) {
+    counting.rank = [&, local = counting.rank](FrameView image, const PlaceQueryOptions& q) {
       ++ranked_frames;
       return local(image, q);
     };
@@ -781,7 +781,7 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     checked.rank_on_add = true;
     int strict_ranked = 0;
     SequenceMapAccess strict_access = LocalSequenceMap(*m.store, rec);
-    strict_access.rank = [&, local = strict_access.rank](const ImageU8& image, const PlaceQueryOptions& q) {
+    strict_access.rank = [&, local = strict_access.rank](FrameView image, const PlaceQueryOptions& q) {
       ++strict_ranked;
       return local(image, q);
     };

@@ -22,7 +22,7 @@ Status CheckImage(const ImageU8& image, const CameraModel& camera) {
 SequenceRelocaliser::SequenceRelocaliser(SequenceMapAccess map, SequenceRelocaliseOptions options)
     : map_(std::move(map)), o_(std::move(options)), verifier_(map_.load) {}
 
-Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Query(const ImageU8& image, const CameraModel& camera,
+Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Query(FrameView image, const CameraModel& camera,
                                                                const SE3d& T_odom_camera) const {
   if (!Finite(T_odom_camera)) return absl::InvalidArgumentError("sequence relocaliser: the frame's pose is not finite");
   PlaceQueryOptions q = o_.relocalise.query;
@@ -31,8 +31,8 @@ Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Query(const ImageU8& im
   return map_.rank(image, q);
 }
 
-Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera) {
-  SM_RETURN_IF_ERROR(CheckImage(image, camera));
+Status SequenceRelocaliser::AddFrame(FrameView image, const CameraModel& camera, const SE3d& T_odom_camera) {
+  SM_RETURN_IF_ERROR(CheckImage(image.rgb, camera));
   std::vector<PlaceCandidate> c;
   if (o_.rank_on_add) {
     SM_ASSIGN_OR_RETURN(c, Query(image, camera, T_odom_camera));
@@ -42,11 +42,11 @@ Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& ca
   return absl::OkStatus();
 }
 
-Status SequenceRelocaliser::AddFrame(const ImageU8& image, const CameraModel& camera,
+Status SequenceRelocaliser::AddFrame(FrameView image, const CameraModel& camera,
                                      std::vector<PlaceCandidate> candidates, const SE3d& T_odom_camera) {
-  SM_RETURN_IF_ERROR(CheckImage(image, camera));
+  SM_RETURN_IF_ERROR(CheckImage(image.rgb, camera));
   SM_RETURN_IF_ERROR(AddFrame(std::move(candidates), T_odom_camera));
-  kept_.back().image = image;
+  kept_.back().image = FrameImage{image.rgb, std::string(image.encoded)};
   kept_.back().camera = camera;
   return absl::OkStatus();
 }
@@ -58,7 +58,7 @@ Status SequenceRelocaliser::AddFrame(std::vector<PlaceCandidate> candidates, con
   return absl::OkStatus();
 }
 
-Result<std::vector<SequenceFrame>> SequenceRelocaliser::Frames(const ImageU8& image, const CameraModel& camera,
+Result<std::vector<SequenceFrame>> SequenceRelocaliser::Frames(FrameView image, const CameraModel& camera,
                                                                const SE3d& T_odom_camera) {
   SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> latest, Query(image, camera, T_odom_camera));
   std::vector<SequenceFrame> frames;
@@ -78,7 +78,7 @@ Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Vote(const std::vector<
   return VoteSequence(frames, map_.sphere_pose, o_.vote, map_.nearest);
 }
 
-Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Rank(const ImageU8& image, const CameraModel& camera,
+Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Rank(FrameView image, const CameraModel& camera,
                                                               const SE3d& T_odom_camera) {
   SM_ASSIGN_OR_RETURN(std::vector<SequenceFrame> frames, Frames(image, camera, T_odom_camera));
   return Vote(frames);
@@ -109,7 +109,7 @@ Result<std::vector<PlaceCandidate>> SequenceRelocaliser::ToVerify(const std::vec
   return out;
 }
 
-Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(const ImageU8& image, const CameraModel& camera,
+Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(FrameView image, const CameraModel& camera,
                                                             const SE3d& T_odom_camera, double* sequence_support) {
   if (sequence_support) *sequence_support = -1;
   const auto t0 = std::chrono::steady_clock::now();
@@ -118,7 +118,7 @@ Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(const ImageU8& image
   MapRelocaliseResult out;
   SM_ASSIGN_OR_RETURN(out.candidates, ToVerify(ranked));
   out.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-  SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, o_.relocalise, &out));
+  SM_RETURN_IF_ERROR(verifier_.Verify(image.rgb, camera, o_.relocalise, &out));
   if (!out.ok) return out;
   SM_ASSIGN_OR_RETURN(double support, SequenceSupport(frames, out.T_world_camera, map_.sphere_pose, o_.vote));
   if (sequence_support) *sequence_support = support;
@@ -148,7 +148,7 @@ Status SequenceRelocaliser::Confirm(const SE3d& T_odom_camera, MapRelocaliseResu
   one.yaw_offsets = one.signature_yaw_offsets = {0.0};
   one.search_offsets.clear();
   one.refine_candidates = 1;
-  SM_RETURN_IF_ERROR(verifier_.Verify(*check->image, check->camera, one, &c));
+  SM_RETURN_IF_ERROR(verifier_.Verify(check->image->rgb, check->camera, one, &c));
   const SE3d d = T_world_check.inverse() * c.T_world_camera;
   out->confirmation_m = c.best >= 0 ? d.translation().norm() : std::numeric_limits<double>::infinity();
   if (!c.ok || d.translation().norm() > o_.confirm_m || SE3d::LogSO3(d.unit_quaternion()).norm() > o_.confirm_rad) {

@@ -1,6 +1,6 @@
 #pragma once
-// Conversions between the spheremap.v1 wire messages and mapstore types, and between absl and
-// gRPC status codes. One place for both directions, shared by server and client.
+// Conversions between the spheremap.v1 wire messages and mapstore types (and place candidates),
+// and between absl and gRPC status codes. One place for both directions, shared by server and client.
 //
 // FromProto functions validate: NaN/Inf numbers, non-unit quaternions (a norm off by more than
 // 1e-3; smaller errors are normalised away), unknown enum values and malformed sizes are
@@ -9,6 +9,7 @@
 
 #include <grpcpp/support/status.h>
 
+#include "localizer/places/candidate.h"
 #include "mapstore/map_store.h"
 #include "mapstore/status.h"
 #include "mapstore/types.h"
@@ -55,6 +56,11 @@ TileInfo FromProto(const v1::TileInfo& t);
 
 void ToProto(const MapInfo& m, v1::MapInfo* out);
 MapInfo FromProto(const v1::MapInfo& m);
+
+// A place candidate of the RankPlaces RPC. FromProto: an unset viewpoint is the sphere's centre;
+// non-finite numbers are InvalidArgument.
+void ToProto(const localizer::places::PlaceCandidate& c, v1::PlaceCandidate* out);
+Result<localizer::places::PlaceCandidate> FromProto(const v1::PlaceCandidate& c);
 
 // Status mapping (absl and gRPC share code numbers; messages are kept).
 grpc::Status ToGrpc(const Status& s);

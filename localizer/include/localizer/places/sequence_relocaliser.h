@@ -18,6 +18,7 @@
 
 #include "localizer/places/candidate_verifier.h"
 #include "localizer/places/place_sequence.h"
+#include "localizer/run_io.h"
 
 namespace spheremap::localizer::places {
 
@@ -72,7 +73,7 @@ struct SequenceRelocaliseOptions {
 // client/remote_relocaliser.h).
 struct SequenceMapAccess {
   // A frame's place candidates (a place query; `options.camera` is the frame's).
-  std::function<Result<std::vector<PlaceCandidate>>(const ImageU8& image, const PlaceQueryOptions& options)> rank;
+  std::function<Result<std::vector<PlaceCandidate>>(FrameView image, const PlaceQueryOptions& options)> rank;
   std::function<Result<SE3d>(SphereId)> sphere_pose;  // T_world_sphere
   NearestSpheres nearest;
   CandidateVerifier::Loader load;  // a candidate sphere for its verification
@@ -82,28 +83,28 @@ struct SequenceMapAccess {
 class SequenceRelocaliser {
  public:
   explicit SequenceRelocaliser(SequenceMapAccess map, SequenceRelocaliseOptions options = {});
-  // A map file: `store` and `places` must outlive this object.
 
-  // A frame of the sequence: its image and camera (ranked now or when first needed:
+  // A frame of the sequence: its image (with the bytes it came in, when the caller has them: a
+  // server's ranking gets them as they are) and camera (ranked now or when first needed:
   // `rank_on_add`) or its candidates (ranked by the caller with at least `vote.k` of depth), and
   // its camera's pose in the odometry's frame. The last `frames` - 1 are kept. InvalidArgument for a non-finite pose or an image
   // that does not match its camera.
-  Status AddFrame(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera);
+  Status AddFrame(FrameView image, const CameraModel& camera, const SE3d& T_odom_camera);
   Status AddFrame(std::vector<PlaceCandidate> candidates, const SE3d& T_odom_camera);
   // Both: ranked by the caller, its image kept to confirm a pose (confirm_m).
-  Status AddFrame(const ImageU8& image, const CameraModel& camera, std::vector<PlaceCandidate> candidates,
+  Status AddFrame(FrameView image, const CameraModel& camera, std::vector<PlaceCandidate> candidates,
                   const SE3d& T_odom_camera);
   // The places of `image` (the latest frame, not added) ranked with the kept frames
   // (VoteSequence, with the kept frames' proposals), `vote.k` deep. With no kept frame: the
   // frame's own ranking.
-  Result<std::vector<PlaceCandidate>> Rank(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera);
+  Result<std::vector<PlaceCandidate>> Rank(FrameView image, const CameraModel& camera, const SE3d& T_odom_camera);
   // The pose of `image` (the latest frame, not added) from it and the kept frames: Rank, then the
   // sequence's place verified (place_radius_m, ahead_spheres; the result's candidates, coarse_mad
   // and refined_mad cover those), the pose checked by SequenceSupport unless it registered within
   // `trusted_mad` (its share in `sequence_support` when the pose was verified, else -1). A pose
   // the kept frames do not support is !ok with a message. With no kept frame this is
   // single-frame relocalisation of the place ranking's first candidates.
-  Result<MapRelocaliseResult> Relocalise(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera,
+  Result<MapRelocaliseResult> Relocalise(FrameView image, const CameraModel& camera, const SE3d& T_odom_camera,
                                          double* sequence_support = nullptr);
   // The odometry was lost: the kept frames are forgotten.
   void Reset() { kept_.clear(); }
@@ -111,7 +112,7 @@ class SequenceRelocaliser {
 
  private:
   struct Kept {
-    std::optional<ImageU8> image;
+    std::optional<FrameImage> image;  // pixels, and the bytes they came in when the caller had them
     CameraModel camera;
     bool ranked = false;
     std::vector<PlaceCandidate> candidates;
@@ -121,11 +122,11 @@ class SequenceRelocaliser {
   // with an image; `out` refused when it does not confirm it.
   Status Confirm(const SE3d& T_odom_camera, MapRelocaliseResult* out);
   // One frame's own ranking, `vote.k` deep (InvalidArgument for a non-finite pose).
-  Result<std::vector<PlaceCandidate>> Query(const ImageU8& image, const CameraModel& camera,
+  Result<std::vector<PlaceCandidate>> Query(FrameView image, const CameraModel& camera,
                                             const SE3d& T_odom_camera) const;
   // The kept frames (ranked now if not yet) and the latest (its candidates ranked alone) as
   // VoteSequence takes them.
-  Result<std::vector<SequenceFrame>> Frames(const ImageU8& image, const CameraModel& camera, const SE3d& T_odom_camera);
+  Result<std::vector<SequenceFrame>> Frames(FrameView image, const CameraModel& camera, const SE3d& T_odom_camera);
   Result<std::vector<PlaceCandidate>> Vote(const std::vector<SequenceFrame>& frames) const;
   // The candidates Relocalise verifies, from the sequence's ranking (place_radius_m, ahead_*).
   Result<std::vector<PlaceCandidate>> ToVerify(const std::vector<PlaceCandidate>& ranked) const;

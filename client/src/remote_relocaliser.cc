@@ -1,4 +1,4 @@
-#include "remote_relocaliser.h"
+#include "client/remote_relocaliser.h"
 
 #include <chrono>
 #include <map>
@@ -9,11 +9,11 @@
 
 #include "localizer/reference.h"
 
-namespace spheremap::cli {
+namespace spheremap::client {
 
-localizer::places::CandidateVerifier::Loader RemoteSphereLoader(client::MapClient& client) {
+localizer::places::CandidateVerifier::Loader RemoteSphereLoader(MapClient& client) {
   return [&client](SphereId id) -> Result<localizer::places::CandidateVerifier::LoadedSphere> {
-    SM_ASSIGN_OR_RETURN(client::RemoteSphere s, client.GetSphere(id));
+    SM_ASSIGN_OR_RETURN(RemoteSphere s, client.GetSphere(id));
     localizer::places::CandidateVerifier::LoadedSphere out;
     SM_ASSIGN_OR_RETURN(out.prepared, localizer::DecodePreparedSphere(s.header, s.blobs));
     out.T_world_sphere = localizer::SE3d::FromPose(s.header.pose);
@@ -23,22 +23,7 @@ localizer::places::CandidateVerifier::Loader RemoteSphereLoader(client::MapClien
 
 namespace {
 
-std::vector<localizer::places::PlaceCandidate> ToCandidates(const std::vector<client::MapClient::PlaceCandidateInfo>& in) {
-  std::vector<localizer::places::PlaceCandidate> out;
-  for (const auto& c : in) {
-    localizer::places::PlaceCandidate pc;
-    pc.sphere = c.sphere;
-    pc.score = c.score;
-    pc.yaw = c.yaw;
-    pc.by_signature = c.by_signature;
-    pc.position = c.position.cast<float>();
-    pc.viewpoint = c.viewpoint.cast<float>();
-    pc.group = c.group;
-    out.push_back(std::move(pc));
-  }
-  return out;
-}
-
+// A frame whose caller has no encoded bytes, as PNG (fast compression: it only travels).
 Result<std::string> EncodePng(const ImageU8& image) {
   if (image.empty() || (image.channels != 1 && image.channels != 3)) {
     return absl::InvalidArgumentError("relocalise: the frame is not a grey or RGB image");
@@ -55,25 +40,27 @@ Result<std::string> EncodePng(const ImageU8& image) {
 
 }  // namespace
 
-localizer::places::SequenceMapAccess RemoteSequenceMap(client::MapClient& client) {
+localizer::places::SequenceMapAccess RemoteSequenceMap(MapClient& client) {
   localizer::places::SequenceMapAccess m;
-  m.rank = [&client](const ImageU8& image,
+  m.rank = [&client](localizer::FrameView image,
                      const localizer::places::PlaceQueryOptions& q) -> Result<std::vector<localizer::places::PlaceCandidate>> {
-    SM_ASSIGN_OR_RETURN(std::string png, EncodePng(image));
+    std::string png;
+    if (image.encoded.empty()) {
+      SM_ASSIGN_OR_RETURN(png, EncodePng(image.rgb));
+    }
     const CameraModel* camera = q.camera ? &*q.camera : nullptr;
-    SM_ASSIGN_OR_RETURN(auto remote, client.Relocalise(png, q.k, q.prior ? &*q.prior : nullptr,
-                                                       q.prior ? q.prior_radius : 0, camera));
-    return ToCandidates(remote);
+    return client.RankPlaces(image.encoded.empty() ? std::string_view(png) : image.encoded, q.k,
+                             q.prior ? &*q.prior : nullptr, q.prior ? q.prior_radius : 0, camera);
   };
   auto poses = std::make_shared<std::map<SphereId, localizer::SE3d>>();
   m.sphere_pose = [&client, poses](SphereId id) -> Result<localizer::SE3d> {
     auto it = poses->find(id);
     if (it != poses->end()) return it->second;
     // A level no sphere has: the header alone.
-    client::SphereSelection header_only;
+    SphereSelection header_only;
     header_only.channels = {Channel::kIntensity};
     header_only.level = 15;
-    SM_ASSIGN_OR_RETURN(client::RemoteSphere s, client.GetSphere(id, header_only));
+    SM_ASSIGN_OR_RETURN(RemoteSphere s, client.GetSphere(id, header_only));
     return poses->emplace(id, localizer::SE3d::FromPose(s.header.pose)).first->second;
   };
   m.nearest = [&client](const Eigen::Vector3d& p, int k) -> Result<std::vector<localizer::places::NearestSphere>> {
@@ -84,23 +71,25 @@ localizer::places::SequenceMapAccess RemoteSequenceMap(client::MapClient& client
   return m;
 }
 
-RemoteRelocaliser::RemoteRelocaliser(client::MapClient& client, localizer::places::MapRelocaliseOptions options)
+RemoteRelocaliser::RemoteRelocaliser(MapClient& client, localizer::places::MapRelocaliseOptions options)
     : client_(client), options_(std::move(options)), map_(RemoteSequenceMap(client)), verifier_(map_.load) {}
 
-Result<localizer::places::MapRelocaliseResult> RemoteRelocaliser::Relocalise(const std::string& encoded,
-                                                                             const ImageU8& image,
+Result<localizer::places::MapRelocaliseResult> RemoteRelocaliser::Relocalise(localizer::FrameView image,
                                                                              const CameraModel& camera,
                                                                              const std::optional<Eigen::Vector3d>& prior,
                                                                              double prior_radius) {
+  SM_RETURN_IF_ERROR(localizer::places::CheckPinholeQuery(image.rgb, camera));  // before the request
   const auto t0 = std::chrono::steady_clock::now();
-  SM_ASSIGN_OR_RETURN(auto remote,
-                      client_.Relocalise(encoded, options_.query.k, prior ? &*prior : nullptr, prior ? prior_radius : 0, &camera));
+  localizer::places::PlaceQueryOptions q = options_.query;
+  q.camera = camera;
+  q.prior = prior;
+  if (prior) q.prior_radius = prior_radius;
   localizer::places::MapRelocaliseResult res;
+  SM_ASSIGN_OR_RETURN(res.candidates, map_.rank(image, q));
   res.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-  res.candidates = ToCandidates(remote);
   SM_RETURN_IF_ERROR(localizer::places::PutCandidatesAhead(map_.sphere_pose, map_.nearest, options_, &res.candidates));
-  SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, options_, &res));
+  SM_RETURN_IF_ERROR(verifier_.Verify(image.rgb, camera, options_, &res));
   return res;
 }
 
-}  // namespace spheremap::cli
+}  // namespace spheremap::client
