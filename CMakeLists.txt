@@ -29,6 +29,7 @@ if(SPHEREMAP_BUILD_TESTS)
   enable_testing()
 endif()
 
+add_subdirectory(support)
 add_subdirectory(mapstore)
 add_subdirectory(localizer)
 add_subdirectory(proto)

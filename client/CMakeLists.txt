@@ -6,27 +6,49 @@ spheremap_add_library(NAME client
   PUBLIC_LINK spheremap::mapstore spheremap::localizer spheremap::places_core
   PRIVATE_LINK spheremap::proto spheremap::opencv Threads::Threads)
 
+# The command-line tools, thin Run<Command> functions over the libraries (client/cli/), in three
+# binaries so that a command links and loads only what it uses: `spheremap` (user commands; it
+# hands the others to its siblings, client/cli/tool.h), `spheremap-places` (learned place
+# recognition on libtorch) and `spheremap-bench` (the demo and the benchmarks, their peers).
+add_library(spheremap_cli_support STATIC cli/cli_util.cc cli/tool.cc)
+target_link_libraries(spheremap_cli_support PUBLIC spheremap::localizer spheremap::mapstore spheremap::support
+                      CLI11::CLI11 spdlog::spdlog nlohmann_json::nlohmann_json)
+spheremap_set_warnings(spheremap_cli_support)
+
 add_executable(spheremap
-  cli/main.cc cli/cli_util.cc cli/synth.cc cli/build.cc cli/export_trajectory.cc cli/demo.cc cli/render.cc cli/map_diff.cc cli/bench_stereo.cc cli/build_gt.cc cli/inspect.cc cli/export_cloud.cc cli/bench_store.cc
-  cli/odometry.cc cli/eval.cc cli/bench_register.cc cli/bench_peers.cc cli/register.cc
-  cli/localize.cc cli/ingest.cc cli/bench_server.cc cli/bench_util.cc cli/train_places.cc cli/bench_places.cc cli/relocalise.cc)
-target_link_libraries(spheremap PRIVATE spheremap::places spheremap::client spheremap::server spheremap::proto spheremap::bench_proto spheremap::localizer spheremap::mapstore spheremap::opencv
-                      CLI11::CLI11 spdlog::spdlog nlohmann_json::nlohmann_json OpenMP::OpenMP_CXX)
-spheremap_set_warnings(spheremap)
-set_target_properties(spheremap PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+  cli/main.cc cli/synth.cc cli/build.cc cli/export_trajectory.cc cli/render.cc cli/map_diff.cc cli/build_gt.cc
+  cli/inspect.cc cli/export_cloud.cc cli/odometry.cc cli/eval.cc cli/register.cc cli/ingest.cc)
+target_link_libraries(spheremap PRIVATE spheremap_cli_support spheremap::client spheremap::proto spheremap::localizer
+                      spheremap::mapstore spheremap::opencv OpenMP::OpenMP_CXX)
+
+add_executable(spheremap-places cli/places_main.cc cli/train_places.cc cli/relocalise.cc cli/localize.cc)
+target_link_libraries(spheremap-places PRIVATE spheremap_cli_support spheremap::places spheremap::client spheremap::proto
+                      spheremap::localizer spheremap::mapstore OpenMP::OpenMP_CXX)
+
+add_executable(spheremap-bench
+  cli/bench_main.cc cli/demo.cc cli/bench_store.cc cli/bench_register.cc cli/bench_peers.cc cli/bench_server.cc
+  cli/bench_util.cc cli/bench_stereo.cc cli/bench_places.cc)
+target_link_libraries(spheremap-bench PRIVATE spheremap_cli_support spheremap::places spheremap::client spheremap::server
+                      spheremap::proto spheremap::bench_proto spheremap::localizer spheremap::mapstore spheremap::opencv
+                      OpenMP::OpenMP_CXX)
+
+foreach(tool spheremap spheremap-places spheremap-bench)
+  spheremap_set_warnings(${tool})
+  set_target_properties(${tool} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+endforeach()
 
 # Optional peers of bench-peers (benchmark only): OpenCV's rgbd module (libopencv-contrib-dev, a
 # dependency of libopencv-dev on Debian) and Open3D (libopen3d-dev, scripts/install-deps.sh --peers).
 find_package(OpenCV QUIET COMPONENTS rgbd)
 if(OpenCV_rgbd_FOUND OR EXISTS "/usr/include/opencv4/opencv2/rgbd.hpp")
-  target_compile_definitions(spheremap PRIVATE SPHEREMAP_HAVE_OPENCV_RGBD=1)
-  target_link_libraries(spheremap PRIVATE opencv_rgbd)
+  target_compile_definitions(spheremap-bench PRIVATE SPHEREMAP_HAVE_OPENCV_RGBD=1)
+  target_link_libraries(spheremap-bench PRIVATE opencv_rgbd)
   message(STATUS "bench-peers: with OpenCV RgbdOdometry")
 endif()
 find_package(Open3D QUIET)
 if(Open3D_FOUND)
-  target_compile_definitions(spheremap PRIVATE SPHEREMAP_HAVE_OPEN3D=1)
-  target_link_libraries(spheremap PRIVATE Open3D::Open3D)
+  target_compile_definitions(spheremap-bench PRIVATE SPHEREMAP_HAVE_OPEN3D=1)
+  target_link_libraries(spheremap-bench PRIVATE Open3D::Open3D)
   message(STATUS "bench-peers: with Open3D ${Open3D_VERSION}")
 else()
   message(STATUS "bench-peers: Open3D not found, its comparison will be skipped")

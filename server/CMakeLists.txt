@@ -6,7 +6,7 @@ spheremap_add_library(NAME server
   PRIVATE_LINK spheremap::localizer spheremap::places spheremap::grpc_server Threads::Threads)
 
 add_executable(spheremapd main.cc)
-target_link_libraries(spheremapd PRIVATE spheremap::server CLI11::CLI11 spdlog::spdlog)
+target_link_libraries(spheremapd PRIVATE spheremap::server spheremap::support CLI11::CLI11 spdlog::spdlog)
 spheremap_set_warnings(spheremapd)
 set_target_properties(spheremapd PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 

@@ -14,12 +14,12 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
-#include "mapstore/process_tuning.h"
+#include "support/process_tuning.h"
 #include "server/map_server.h"
 
 int main(int argc, char** argv) {
-  spheremap::mapstore::TuneMallocForLargeBuffers();
-  spheremap::mapstore::TuneMutexesForProduction();
+  spheremap::support::TuneMallocForLargeBuffers();
+  spheremap::support::TuneMutexesForProduction();
   using spheremap::server::MapServer;
   using spheremap::server::RequestRecord;
   using spheremap::server::ServerOptions;

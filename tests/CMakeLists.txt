@@ -19,7 +19,7 @@ if(SPHEREMAP_BUILD_BENCHMARKS)
   add_executable(synth_benchmark benchmarks/synth_benchmark.cc)
   target_link_libraries(synth_benchmark PRIVATE spheremap::localizer benchmark::benchmark)
   add_executable(odometry_benchmark benchmarks/odometry_benchmark.cc)
-  target_link_libraries(odometry_benchmark PRIVATE spheremap::localizer spheremap::shared_data benchmark::benchmark)
+  target_link_libraries(odometry_benchmark PRIVATE spheremap::localizer spheremap::shared_data spheremap::support benchmark::benchmark)
 endif()
 spheremap_add_test(NAME tests/courtyard_registration_test SRCS courtyard_registration_test.cc
                    LINK spheremap::localizer NEEDS_SHARED_DATA)

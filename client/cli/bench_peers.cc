@@ -140,7 +140,7 @@ int RunBenchPeers(int argc, char** argv) {
   std::string input, gt_path, only;
   int gap = 1, max_pairs = 0, fragment = 0;
   size_t points = 40000;
-  bool json = false, verbose = false, quiet = false;
+  CommonFlags flags;
   app.add_option("--input", input, "run directory (TUM layout)")->required();
   app.add_option("--gap", gap, "frame gap of the pairs")->capture_default_str();
   app.add_option("--gt", gt_path, "ground truth (default: the run's groundtruth.txt)");
@@ -151,11 +151,9 @@ int RunBenchPeers(int argc, char** argv) {
       ->capture_default_str()
       ->check(CLI::Range(size_t(200), size_t(1) << 22));
   app.add_option("--only", only, "run this method alone (spheremap, opencv_rgbd_odometry, open3d_rgbd_odometry)");
-  app.add_flag("--json", json, "print a JSON array on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print a JSON array on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   if (gap < 1) return Fail(absl::InvalidArgumentError("--gap must be >= 1"), "bench-peers");
   cv::setNumThreads(1);
   omp_set_num_threads(1);  // Open3D parallelises with OpenMP: every method gets one core
@@ -207,7 +205,7 @@ int RunBenchPeers(int argc, char** argv) {
     return f;
   };
   int pairs = 0;
-  ProgressBar bar(!quiet);
+  ProgressBar bar(!flags.quiet);
   const int total = std::max(0, int(run->frames.size()) - gap);
   for (size_t i = 0; i + gap < run->frames.size(); ++i) {
     if (max_pairs > 0 && pairs >= max_pairs) break;
@@ -252,7 +250,7 @@ int RunBenchPeers(int argc, char** argv) {
     spdlog::info("{:>22}: median {:.2f} mm, rmse {:.2f} mm, {:.3f} deg, {} failures, {:.1f} ms per pair", e.name,
                  t.median * 1e3, t.rmse * 1e3, r.median, e.failures, e.ms / pairs);
   }
-  if (json) PrintJson(out);
+  if (flags.json) PrintJson(out);
   return 0;
 }
 

@@ -51,7 +51,8 @@ int RunBenchPlaces(int argc, char** argv) {
   std::string map_path, queries;
   int every = 5, k = 5, limit = 0;
   double success_m = 0.5, success_deg = 2.0, place_m = 5.0;
-  bool json = false, no_reloc = false, verbose = false, quiet = false;
+  bool no_reloc = false;
+  CommonFlags flags;
   app.add_option("--map", map_path, "map database with place models (spheremap train-places)")
       ->required()
       ->check(CLI::ExistingFile);
@@ -116,11 +117,9 @@ int RunBenchPlaces(int argc, char** argv) {
   double max_tilt_deg = localizer::places::MapRelocaliseOptions().max_tilt_from_level * 180 / M_PI;
   app.add_option("--max-tilt", max_tilt_deg, "a relocalised camera tilted more than this from level is refused (deg)")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
-  app.add_flag("--json", json, "print the figures as JSON");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print the figures as JSON");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet || json);
+  SetupLogging(flags, /*json_quiets=*/true);
   if (sequence > 1 && prior_radius > 0) {
     return Fail(absl::InvalidArgumentError("--sequence ranks the whole map: it does not take --prior-radius"), "bench-places");
   }
@@ -178,7 +177,7 @@ int RunBenchPlaces(int argc, char** argv) {
   std::vector<double> first_right_rank;  // 1-based; beyond the deepest rank: that + 1
   std::mt19937 prior_rng(11);
   std::normal_distribution<double> prior_noise(0, prior_sigma);
-  ProgressBar bar(!quiet && !json);
+  ProgressBar bar(!flags.quiet && !flags.json);
   const int total = static_cast<int>((run->frames.size() + every - 1) / every);
   for (size_t i = 0; i < run->frames.size(); i += every) {
     if (limit > 0 && n >= limit) break;
@@ -269,7 +268,7 @@ int RunBenchPlaces(int argc, char** argv) {
         reloc_rot_err.push_back(ed);
         reloc_ok += em < success_m && ed < success_deg;
       }
-      if (verbose) {
+      if (flags.verbose) {
         const double turned_deg = r->turn_from_candidate * 180 / M_PI;
         spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}, "
                       "candidate rank {} (viewpoint {:.1f} {:.1f} {:.1f}), turned {:.1f} deg from its yaw, tilted {:.1f} deg, confirmation {:.2f} m, first right rank {}, "
@@ -321,7 +320,7 @@ int RunBenchPlaces(int argc, char** argv) {
         oracle_rot_err.push_back(ed);
       }
       oracle_ok += r.ok && em < success_m && ed < success_deg;
-      if (verbose) {
+      if (flags.verbose) {
         spdlog::debug("oracle frame {}: sphere {} {:.2f} m away, {}: {:.3f} m / {:.2f} deg off{}", i, truth,
                       oracle_start_m.back(), r.ok ? "ok" : r.message, em, ed, r.best >= 0 ? "" : " (no pose)");
       }
@@ -368,7 +367,7 @@ int RunBenchPlaces(int argc, char** argv) {
     j["oracle_rotation_error_deg_median"] = Median(oracle_rot_err);
     j["oracle_start_distance_m_median"] = Median(oracle_start_m);
   }
-  if (json) {
+  if (flags.json) {
     PrintJson(j);
   } else {
     spdlog::info("bench-places: {} queries against {} spheres: top-1 {:.1f}%, top-5 {:.1f}%, best candidate {:.2f} m "

@@ -24,18 +24,16 @@ int RunBenchRegister(int argc, char** argv) {
   std::vector<size_t> per_level;
   std::vector<int> iterations;
   size_t candidates = 0;
-  bool json = false, verbose = false, quiet = false;
+  CommonFlags flags;
   app.add_option("--reps", reps, "registrations measured")->capture_default_str();
   app.add_option("--sphere-width", sphere_width, "reference sphere width")->capture_default_str();
   app.add_option("--points", points, "salient pixels at full resolution")->capture_default_str();
   app.add_option("--candidates", candidates, "length of the sphere's saliency order (default 8 x --points)");
   app.add_option("--points-per-level", per_level, "salient pixels per level, finest first (default: the library's)");
   app.add_option("--iterations", iterations, "iterations per level, finest first (default: the library's, the paper's 3/5/8 coarse to fine)");
-  app.add_flag("--json", json, "print JSON on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print JSON on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   using Clock = std::chrono::steady_clock;
   const auto world = localizer::synth::World::Generate({});
   const Pose sphere_pose = world->VehiclePose(60, 3, 2.2);
@@ -112,7 +110,7 @@ int RunBenchRegister(int argc, char** argv) {
   const double ms = one.ms;
   spdlog::info("bench-register: {:.2f} ms per registration ({:.0f} Hz, 1 thread), {} points used at full resolution",
                ms, 1000.0 / ms, one.used);
-  if (json) PrintJson(j);
+  if (flags.json) PrintJson(j);
   return 0;
 }
 

@@ -232,7 +232,8 @@ int RunBenchServer(int argc, char** argv) {
   int64_t spheres = 1000000;
   int clients = 16, full_spheres = 4, full_width = 2048, city_width = 1024, threads = 4;
   double seconds = 5, speed = 20, cache_mib = 64;
-  bool json_out = false, verbose = false, quiet = false, skip_stream = false, no_inline = false, blocking_clients = false;
+  bool skip_stream = false, no_inline = false, blocking_clients = false;
+  CommonFlags flags;
   app.add_option("--work", work, "directory for the benchmark maps (kept and reused)")->capture_default_str();
   app.add_option("--spheres", spheres, "spheres of the QueryNearest map")->capture_default_str();
   app.add_option("--clients", clients, "concurrent QueryNearest clients")->capture_default_str();
@@ -246,11 +247,9 @@ int RunBenchServer(int argc, char** argv) {
   app.add_flag("--blocking-clients", blocking_clients, "one blocking client thread per connection instead of the callback API");
   app.add_flag("--no-inline", no_inline, "run QueryNearest on the worker pool too (ServerOptions::inline_queries)");
   app.add_flag("--skip-stream", skip_stream, "leave out the streaming phase (it builds a city map first)");
-  app.add_flag("--json", json_out, "print JSON on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print JSON on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   const fs::path maps = fs::path(work) / "maps";
   fs::create_directories(maps);
   json j;
@@ -528,7 +527,7 @@ int RunBenchServer(int argc, char** argv) {
   }
   echo_server->Shutdown();
   (*srv)->Shutdown(std::chrono::seconds(2));
-  if (json_out) {
+  if (flags.json) {
     PrintJson(j);
   } else {
     std::printf("%s\n", j.dump(2).c_str());

@@ -33,15 +33,13 @@ int RunBenchStereo(int argc, char** argv) {
   app.name("spheremap bench-stereo");
   std::string input, out;
   int max_frames = 0;
-  bool json = false, verbose = false, quiet = false;
+  CommonFlags flags;
   app.add_option("--input", input, "run directory or KITTI odometry root")->required()->check(CLI::ExistingDirectory);
   app.add_option("--out", out, "TUM trajectory of the left camera to write");
   app.add_option("--max-frames", max_frames, "use only the first N pairs (0 = all)");
-  app.add_flag("--json", json, "print JSON on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print JSON on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   auto seq = localizer::OpenStereoSequence(input);
   if (!seq.ok()) return Fail(seq.status(), "bench-stereo");
   size_t n = seq->left.size();
@@ -102,7 +100,7 @@ int RunBenchStereo(int argc, char** argv) {
   if (!out.empty()) {
     if (Status st = localizer::WriteTumTrajectory(out, est); !st.ok()) return Fail(st, "bench-stereo --out");
   }
-  if (json) {
+  if (flags.json) {
     PrintJson(j);
   } else {
     std::printf("%zu pairs %dx%d: %.1f Hz (%.1f ms per pair), %d tracked", n, seq->camera.width, seq->camera.height,

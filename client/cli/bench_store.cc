@@ -231,7 +231,8 @@ int RunBenchStore(int argc, char** argv) {
   int queries = 20000, width = 2048;
   std::string work, data;
   int frame = 0;
-  bool json_out = false, verbose = false, quiet = false, keep = false, reuse = false;
+  bool keep = false, reuse = false;
+  CommonFlags flags;
   app.add_option("--spheres", spheres, "spheres in the query benchmark map")->capture_default_str();
   app.add_option("--queries", queries, "measured queries per k")->capture_default_str();
   app.add_option("--sphere-width", width, "width of the codec benchmark sphere")->capture_default_str();
@@ -241,11 +242,9 @@ int RunBenchStore(int argc, char** argv) {
   app.add_option("--data", data, "shared data root (default: $SPHEREMAP_SHARED_DATA, ../shared/data, ../../shared/data)");
   app.add_flag("--keep", keep, "keep the scratch map");
   app.add_flag("--reuse", reuse, "reuse the map a previous --keep run left in --work (must hold --spheres)");
-  app.add_flag("--json", json_out, "print JSON on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print JSON on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   if (data.empty()) {
     const char* env = std::getenv("SPHEREMAP_SHARED_DATA");
     for (const std::string& c : {std::string(env ? env : ""), std::string("../shared/data"), std::string("../../shared/data")}) {
@@ -329,7 +328,7 @@ int RunBenchStore(int argc, char** argv) {
   spdlog::info("bench-store: nearest k=4 p50 {:.1f} us, p99 {:.1f} us over {} spheres; open {:.1f} ms",
                j["nearest_k4_p50_us"].get<double>(), j["nearest_k4_p99_us"].get<double>(), spheres,
                j["open_ms"].get<double>());
-  if (json_out) PrintJson(j);
+  if (flags.json) PrintJson(j);
   return 0;
 }
 

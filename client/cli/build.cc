@@ -26,7 +26,8 @@ int RunBuild(int argc, char** argv) {
   localizer::BuildOptions o;
   double tile_size = 50;
   int max_frames = 0;
-  bool json = false, verbose = false, quiet = false, overwrite = false, no_loops = false;
+  bool overwrite = false, no_loops = false;
+  CommonFlags flags;
   app.add_option("--input", input, "run directory (TUM layout) or synth output")->required();
   app.add_option("--out", out, "map database to create")->required();
   app.add_option("--name", name, "map name (default: the file stem)");
@@ -60,11 +61,9 @@ int RunBuild(int argc, char** argv) {
   app.add_option("--depth-codec", depth_codec, "lossless | inverse")->capture_default_str();
   app.add_option("--server", server, "also ingest the built map into this spheremapd (map name: --name or the file stem)");
   app.add_flag("--overwrite", overwrite, "replace an existing map file");
-  app.add_flag("--json", json, "print a JSON summary on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print a JSON summary on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   o.close_loops = !no_loops;
   o.prior_tilt_sigma = tilt_sigma_deg * M_PI / 180;
   if (!priors_path.empty()) {
@@ -84,7 +83,7 @@ int RunBuild(int argc, char** argv) {
     const std::filesystem::path stitched = out + ".stitched";
     std::error_code ec;
     std::filesystem::remove_all(stitched, ec);
-    ProgressBar sbar(!quiet);
+    ProgressBar sbar(!flags.quiet);
     auto n = localizer::StitchRigRun(run_dir, stitched, {}, [&](const std::string& st, int d, int t) { sbar.Update(st, d, t); });
     if (!n.ok()) return Fail(n.status(), "build: stitching the rig");
     spdlog::info("build: stitched {} rig frames into {}", *n, stitched.string());
@@ -96,7 +95,7 @@ int RunBuild(int argc, char** argv) {
   auto store = CreateOutputMap(out, overwrite, name, tile_size, "spheremap build");
   if (!store.ok()) return Fail(store.status(), "build");
   spdlog::info("build: {} frames from {}", run->frames.size(), run_dir.string());
-  ProgressBar bar(!quiet);
+  ProgressBar bar(!flags.quiet);
   auto s = localizer::BuildMap(*run, **store, o, [&](const std::string& st, int d, int t) { bar.Update(st, d, t); });
   if (!s.ok()) return Fail(s.status(), "build");
   if (!frames_out.empty()) {
@@ -146,7 +145,7 @@ int RunBuild(int argc, char** argv) {
     if (!report.ok()) return Fail(report.status(), "build: ingest into '" + co.map + "' at " + server);
     j["ingested_revision"] = report->revision;
   }
-  if (json) {
+  if (flags.json) {
     PrintJson(j);
   } else {
     std::printf("%d frames (%d tracked, %zu skipped) -> %d key spheres, %d written, %d edges, %d loop closures "

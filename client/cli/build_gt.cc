@@ -19,7 +19,8 @@ int RunBuildGt(int argc, char** argv) {
   std::string input, out, name, image_codec = "zstd", depth_codec = "lossless";
   localizer::BuildGtOptions o;
   double tile_size = 50;
-  bool json = false, verbose = false, quiet = false, overwrite = false;
+  bool overwrite = false;
+  CommonFlags flags;
   app.add_option("--input", input, "run directory (TUM layout) or synth output")->required();
   app.add_option("--out", out, "map database to create")->required();
   app.add_option("--name", name, "map name (default: the file stem)");
@@ -35,11 +36,9 @@ int RunBuildGt(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--threads", o.threads, "frames prepared in parallel")->capture_default_str();
   app.add_flag("--overwrite", overwrite, "replace an existing map file");
-  app.add_flag("--json", json, "print a JSON summary on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print a JSON summary on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
 
   if (Status st = ApplyCodecNames(image_codec, depth_codec, &o.encode); !st.ok()) return Fail(st, "build-gt");
   const std::filesystem::path run_dir = MappingRunDir(input);
@@ -48,12 +47,12 @@ int RunBuildGt(int argc, char** argv) {
   auto store = CreateOutputMap(out, overwrite, name, tile_size, "spheremap build-gt");
   if (!store.ok()) return Fail(store.status(), "build-gt");
   spdlog::info("build-gt: {} frames from {}", run->frames.size(), run_dir.string());
-  ProgressBar bar(!quiet);
+  ProgressBar bar(!flags.quiet);
   auto summary = localizer::BuildMapFromGroundTruth(*run, **store, o, [&](const std::string& s, int d, int t) { bar.Update(s, d, t); });
   if (!summary.ok()) return Fail(summary.status(), "build-gt");
   spdlog::info("build-gt: {} spheres, {} edges, {:.1f} MB of blobs in {:.1f} s -> {}", summary->spheres, summary->edges,
                summary->bytes / 1e6, summary->seconds, out);
-  if (json) {
+  if (flags.json) {
     PrintJson({{"spheres", summary->spheres}, {"edges", summary->edges}, {"blob_bytes", summary->bytes},
                {"seconds", summary->seconds}, {"out", out}});
   }

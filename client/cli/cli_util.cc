@@ -22,6 +22,16 @@ void SetupLogging(bool verbose, bool quiet) {
   spdlog::set_level(quiet ? spdlog::level::err : verbose ? spdlog::level::debug : spdlog::level::info);
 }
 
+void AddCommonFlags(CLI::App& app, CommonFlags* flags, const std::string& json_help) {
+  if (!json_help.empty()) app.add_flag("--json", flags->json, json_help);
+  app.add_flag("-v,--verbose", flags->verbose, "debug logs on stderr");
+  app.add_flag("-q,--quiet", flags->quiet, "errors only on stderr");
+}
+
+void SetupLogging(const CommonFlags& flags, bool json_quiets) {
+  SetupLogging(flags.verbose, flags.quiet || (json_quiets && flags.json));
+}
+
 int Fail(const Status& status, const std::string& what) {
   spdlog::error("{}: {}", what, status.ToString());
   return absl::IsInvalidArgument(status) ? 2 : 1;

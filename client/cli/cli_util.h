@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <string>
 
+#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include "localizer/reference.h"
@@ -16,6 +17,18 @@ namespace spheremap::cli {
 
 // Logs to stderr; `verbose` adds debug messages, `quiet` keeps only errors.
 void SetupLogging(bool verbose, bool quiet);
+
+// The flags every command takes: --json (its figures as JSON on stdout), -v/--verbose (debug
+// logs), -q/--quiet (errors only).
+struct CommonFlags {
+  bool json = false, verbose = false, quiet = false;
+};
+// Adds them to `app` (`flags` must outlive its parsing); `json_help` says what --json prints, and
+// an empty one leaves --json out (a command that prints no figures).
+void AddCommonFlags(CLI::App& app, CommonFlags* flags, const std::string& json_help = "print JSON on stdout");
+// After parsing: the log level the flags ask for; with `json_quiets`, --json also keeps info logs
+// off (a command whose JSON is read by a program beside its log).
+void SetupLogging(const CommonFlags& flags, bool json_quiets = false);
 
 // Reports a failed status on stderr and returns the exit code for it (1; 2 for bad arguments).
 int Fail(const Status& status, const std::string& what);

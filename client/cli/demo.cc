@@ -114,7 +114,7 @@ int RunDemo(int argc, char** argv) {
   std::string out = "out/demo";
   double query_length = 200, ins_tilt_deg = 0.05;
   localizer::synth::SynthOptions so;
-  bool json = false, verbose = false, quiet = false;
+  CommonFlags flags;
   app.add_option("--out", out, "output directory (the world, the map, the trajectories, the pictures)")->capture_default_str();
   app.add_option("--query-length", query_length, "metres the localised camera drives")->capture_default_str();
   app.add_option("--blocks-x", so.world.route_blocks_x, "city blocks inside the loop along x (a smaller demo: 1)")
@@ -124,14 +124,12 @@ int RunDemo(int argc, char** argv) {
   app.add_option("--sphere-width", so.mapping.width, "sphere width (height = width / 2)")->capture_default_str();
   app.add_option("--ins-tilt-deg", ins_tilt_deg, "noise of the mapping rig's INS roll/pitch priors (deg; 0 = no priors)")
       ->capture_default_str();
-  app.add_flag("--json", json, "print the figures as JSON on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print the figures as JSON on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   const auto t_start = std::chrono::steady_clock::now();
   auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count(); };
-  ProgressBar bar(!quiet);
+  ProgressBar bar(!flags.quiet);
   auto progress = [&](const std::string& s, int d, int t) { bar.Update(s, d, t); };
   const fs::path dir = out;
   std::error_code ec;
@@ -306,7 +304,7 @@ int RunDemo(int argc, char** argv) {
   }
   figures["total_s"] = elapsed();
   figures["out"] = dir.string();
-  if (json) {
+  if (flags.json) {
     PrintJson(figures);
   } else {
     std::printf("map:          %d spheres, %d edges, %d loop closures, %.1f MB\n", figures["spheres"].get<int>(),

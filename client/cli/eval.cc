@@ -31,17 +31,16 @@ int RunEval(int argc, char** argv) {
   app.name("spheremap eval");
   std::string gt_path, est_path;
   localizer::EvalOptions o;
-  bool json = false, no_align = false, verbose = false, quiet = false;
+  bool no_align = false;
+  CommonFlags flags;
   app.add_option("--gt", gt_path, "ground-truth TUM trajectory")->required();
   app.add_option("--est", est_path, "estimated TUM trajectory")->required();
   app.add_option("--delta", o.delta, "RPE delta in associated frames")->capture_default_str();
   app.add_option("--max-dt", o.max_time_difference, "association window (s)")->capture_default_str();
   app.add_flag("--no-align", no_align, "ATE without the rigid alignment");
-  app.add_flag("--json", json, "print JSON on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print JSON on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   o.align = !no_align;
   auto gt = localizer::ReadTumTrajectory(gt_path);
   if (!gt.ok()) return Fail(gt.status(), "eval");
@@ -49,7 +48,7 @@ int RunEval(int argc, char** argv) {
   if (!est.ok()) return Fail(est.status(), "eval");
   auto e = localizer::EvaluateTrajectory(*gt, *est, o);
   if (!e.ok()) return Fail(e.status(), "eval");
-  if (json) {
+  if (flags.json) {
     PrintJson(ErrorsJson(*e));
   } else {
     std::printf("matched      %zu poses\n", e->matched);

@@ -21,7 +21,7 @@ int RunExportCloud(int argc, char** argv) {
   std::vector<int> tile;
   mapstore::CloudOptions co;
   mapstore::DracoOptions dopt;
-  bool json = false, verbose = false, quiet = false;
+  CommonFlags flags;
   app.add_option("map", path, "map database")->required();
   app.add_option("--out", out, "output file, .drc or .ply")->required();
   app.add_option("--box", box, "x0 y0 z0 x1 y1 z1 (map frame, m)")->expected(6);
@@ -30,11 +30,9 @@ int RunExportCloud(int argc, char** argv) {
   app.add_option("--stride", co.stride, "keep every N-th pixel in x and y")->capture_default_str();
   app.add_option("--max-range", co.max_range, "drop points farther than this from their sphere (m)")->capture_default_str();
   app.add_option("--bits", dopt.position_bits, "Draco position quantisation bits")->capture_default_str();
-  app.add_flag("--json", json, "print a JSON summary on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print a JSON summary on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   const std::string ext = std::filesystem::path(out).extension().string();
   if (ext != ".drc" && ext != ".ply") return Fail(absl::InvalidArgumentError("--out must end in .drc or .ply"), "export-cloud");
   if (!box.empty() && !tile.empty()) return Fail(absl::InvalidArgumentError("give --box or --tile, not both"), "export-cloud");
@@ -78,7 +76,7 @@ int RunExportCloud(int argc, char** argv) {
   spdlog::info("export-cloud: {} points from {} spheres -> {} (origin {} {} {}{})", cloud.size(), spheres->size(), out,
                origin.x(), origin.y(), origin.z(),
                ext == ".drc" ? fmt::format(", quantisation error <= {:.4f} m per axis", bound) : std::string());
-  if (json) {
+  if (flags.json) {
     PrintJson({{"points", cloud.size()}, {"spheres", spheres->size()}, {"out", out},
                {"origin", {origin.x(), origin.y(), origin.z()}}, {"max_position_error_m", bound}});
   }

@@ -18,13 +18,12 @@ int RunExportTrajectory(int argc, char** argv) {
   CLI::App app{"Write the spheres' poses of a map (T_world_sphere, capture time) as a TUM trajectory."};
   app.name("spheremap export-trajectory");
   std::string path, out;
-  bool verbose = false, quiet = false;
+  CommonFlags flags;
   app.add_option("map_file", path, "map database")->required()->check(CLI::ExistingFile);
   app.add_option("--out", out, "TUM trajectory to write")->required();
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   auto store = OpenExistingMap(path);
   if (!store.ok()) return Fail(store.status(), "export-trajectory " + path);
   auto headers = (*store)->SpheresInBox(Box3());

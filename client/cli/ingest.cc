@@ -18,23 +18,22 @@ int RunIngest(int argc, char** argv) {
   client::ClientOptions co;
   client::IngestOptions io;
   std::string path;
-  bool no_create = false, json = false, verbose = false, quiet = false;
+  bool no_create = false;
+  CommonFlags flags;
   app.add_option("map_file", path, "local map database")->required()->check(CLI::ExistingFile);
   app.add_option("--server", co.address, "spheremapd address")->required();
   app.add_option("--map", co.map, "name of the map on the server")->required();
   app.add_option("--batch", io.spheres_per_batch, "spheres per transaction")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_flag("--no-create", no_create, "fail when the map does not exist on the server");
-  app.add_flag("--json", json, "print a JSON summary on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print a JSON summary on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   io.create_if_missing = !no_create;
   auto store = OpenExistingMap(path);
   if (!store.ok()) return Fail(store.status(), "ingest " + path);
   auto client = client::MapClient::Connect(co);
   if (!client.ok()) return Fail(client.status(), "ingest --server");
-  ProgressBar progress(!quiet);
+  ProgressBar progress(!flags.quiet);
   io.progress = [&](int done, int total) { progress.Update("ingest", done, total); };
   const auto t0 = std::chrono::steady_clock::now();
   auto report = (*client)->Ingest(**store, io);
@@ -43,7 +42,7 @@ int RunIngest(int argc, char** argv) {
   nlohmann::json j = {{"map", co.map},          {"spheres", report->spheres}, {"edges", report->edges},
                       {"batches", report->batches}, {"bytes", report->bytes},   {"revision", report->revision},
                       {"seconds", s},            {"mb_per_s", report->bytes / 1e6 / std::max(s, 1e-9)}};
-  if (json) {
+  if (flags.json) {
     PrintJson(j);
   } else {
     std::printf("ingested %lld spheres and %lld edges (%.1f MB in %lld batches, %.1f MB/s) into '%s', revision %lld\n",

@@ -20,16 +20,15 @@ int RunInspect(int argc, char** argv) {
   CLI::App app{"Map info, tiles, sphere counts, sizes per channel and level, edges."};
   app.name("spheremap inspect");
   std::string path, server, map_name;
-  bool json = false, tiles = false, verbose = false, quiet = false;
+  bool tiles = false;
+  CommonFlags flags;
   app.add_option("map", path, "map database (or --server and --map)");
   app.add_option("--server", server, "inspect a map served by spheremapd at this address");
   app.add_option("--map", map_name, "with --server: the map's name");
   app.add_flag("--tiles", tiles, "list every tile");
-  app.add_flag("--json", json, "print JSON on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print JSON on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   if (path.empty() == server.empty() || server.empty() != map_name.empty()) {
     return Fail(absl::InvalidArgumentError("give a map file, or --server and --map"), "inspect");
   }
@@ -122,7 +121,7 @@ int RunInspect(int argc, char** argv) {
     }
     j["tile_list"] = t;
   }
-  if (json) {
+  if (flags.json) {
     PrintJson(j);
     return 0;
   }

@@ -59,7 +59,8 @@ int RunLocalize(int argc, char** argv) {
   client::ClientOptions co;
   client::StreamerOptions so;
   std::string input, out, init_str, frames_out;
-  bool init_gt = false, json = false, verbose = false, quiet = false, no_odometry = false;
+  bool init_gt = false, no_odometry = false;
+  CommonFlags flags;
   localizer::TrackerOptions lo;
   double cache_mib = 64;
   bool no_affine = false, relocalise = false;
@@ -121,11 +122,9 @@ int RunLocalize(int argc, char** argv) {
   app.add_option("--odometry-points", lo.odometry_points, "salient points of the previous-frame reference")
       ->capture_default_str();
   app.add_option("--threads", lo.registration.threads, "registration threads")->capture_default_str();
-  app.add_flag("--json", json, "print a JSON summary on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print a JSON summary on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   if (no_affine) lo.registration.affine_brightness = false;
   lo.odometry = !no_odometry;
   if (!init_str.empty() && init_gt) return Fail(absl::InvalidArgumentError("give --init or --init-from-gt, not both"), "localize");
@@ -257,7 +256,7 @@ int RunLocalize(int argc, char** argv) {
     frames_file.open(frames_out);
     if (!frames_file) return Fail(absl::UnavailableError("cannot write " + frames_out), "localize");
   }
-  ProgressBar progress(!quiet);
+  ProgressBar progress(!flags.quiet);
   auto on_frame = [&](const localizer::TrackedFrame& fr) {
     const localizer::RunFrame& f = run->frames[fr.index];
     spdlog::debug("frame {}: {} mad {:.2f} inliers {:.2f} hypotheses {}", fr.index, fr.status, fr.residual_mad,
@@ -345,7 +344,7 @@ int RunLocalize(int argc, char** argv) {
       }
     }
   }
-  if (json) {
+  if (flags.json) {
     PrintJson(j);
   } else {
     std::printf("frames %zu, converged %d, VO only %d, relocalised %d, lost %d (failed %d, without sphere %d), "

@@ -17,16 +17,15 @@ int RunMapDiff(int argc, char** argv) {
   app.name("spheremap map-diff");
   std::string old_path, new_path;
   double seam = 10;
-  bool apply = false, json = false, verbose = false, quiet = false;
+  bool apply = false;
+  CommonFlags flags;
   app.add_option("old_map", old_path, "the map to compare (and update with --apply)")->required()->check(CLI::ExistingFile);
   app.add_option("new_map", new_path, "the re-mapped area")->required()->check(CLI::ExistingFile);
   app.add_flag("--apply", apply, "write the changed and new tiles into the old map (one transaction)");
   app.add_option("--seam-distance", seam, "link added spheres to kept ones this close (m)")->capture_default_str();
-  app.add_flag("--json", json, "print JSON on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print JSON on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   auto old_map = OpenExistingMap(old_path, apply);
   if (!old_map.ok()) return Fail(old_map.status(), "map-diff " + old_path);
   auto new_map = OpenExistingMap(new_path);
@@ -49,7 +48,7 @@ int RunMapDiff(int argc, char** argv) {
     j["applied"] = {{"revision", r->revision}, {"tiles", r->tiles}, {"spheres_removed", r->spheres_removed},
                     {"spheres_added", r->spheres_added}, {"edges_added", r->edges_added}};
   }
-  if (json) {
+  if (flags.json) {
     PrintJson(j);
   } else {
     for (const auto& d : *diff) {

@@ -23,18 +23,16 @@ int RunOdometry(int argc, char** argv) {
   std::string input, out, gt_path;
   int gap = 1, max_frames = 0;
   localizer::OdometryOptions o;
-  bool json = false, verbose = false, quiet = false;
+  CommonFlags flags;
   app.add_option("--input", input, "run directory")->required();
   app.add_option("--out", out, "output TUM trajectory")->required();
   app.add_option("--gap", gap, "use every N-th frame")->capture_default_str();
   app.add_option("--max-frames", max_frames, "stop after this many frames (0 = all)");
   app.add_option("--gt", gt_path, "ground truth for the report (default: the run's groundtruth.txt)");
   app.add_option("--levels", o.reference.levels, "pyramid levels")->capture_default_str();
-  app.add_flag("--json", json, "print a JSON summary on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print a JSON summary on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   if (gap < 1) return Fail(absl::InvalidArgumentError("--gap must be >= 1"), "odometry");
   auto run = localizer::OpenRun(input);
   if (!run.ok()) return Fail(run.status(), "odometry");
@@ -52,7 +50,7 @@ int RunOdometry(int argc, char** argv) {
   std::vector<localizer::TimedPose> traj;
   int failures = 0, not_converged = 0, frames = 0;
   double ms = 0;
-  ProgressBar bar(!quiet);
+  ProgressBar bar(!flags.quiet);
   const int total = static_cast<int>((run->frames.size() + gap - 1) / gap);
   for (size_t i = 0; i < run->frames.size(); i += gap) {
     const auto& f = run->frames[i];
@@ -89,7 +87,7 @@ int RunOdometry(int argc, char** argv) {
   }
   spdlog::info("odometry: {} frames, {} failed, {} not converged, {:.1f} ms per frame -> {}", frames, failures,
                not_converged, j["ms_per_frame"].get<double>(), out);
-  if (json) PrintJson(j);
+  if (flags.json) PrintJson(j);
   return 0;
 }
 

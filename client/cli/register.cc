@@ -72,7 +72,8 @@ int RunRegister(int argc, char** argv) {
   app.name("spheremap register");
   std::string ref_spec, ref2_spec, cur_spec, init_str;
   int levels = 3;
-  bool init_gt = false, json = false, verbose = false, quiet = false;
+  bool init_gt = false;
+  CommonFlags flags;
   localizer::RegistrationOptions o;
   app.add_option("--ref", ref_spec, "reference: RUN_DIR:INDEX or MAP.db:ID")->required();
   app.add_option("--cur", cur_spec, "current: RUN_DIR:INDEX or MAP.db:ID")->required();
@@ -89,12 +90,10 @@ int RunRegister(int argc, char** argv) {
   bool tukey = false;
   app.add_flag("--tukey", tukey, "Tukey loss (default Huber)");
   app.add_option("--threads", o.threads, "threads")->capture_default_str();
-  app.add_flag("--json", json, "print JSON on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print JSON on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
   if (tukey) o.loss = localizer::RobustLoss::kTukey;
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   o.per_reference_statistics = !shared_statistics;
   auto ref = LoadSource(ref_spec, levels);
   if (!ref.ok()) return Fail(ref.status(), "register --ref");
@@ -149,7 +148,7 @@ int RunRegister(int argc, char** argv) {
     j["error_translation_m"] = err.translation_m;
     j["error_rotation_deg"] = err.rotation_deg;
   }
-  if (json) {
+  if (flags.json) {
     PrintJson(j);
   } else {
     std::printf("status       %s%s%s\n", j["status"].get<std::string>().c_str(), r.message.empty() ? "" : ": ",

@@ -27,7 +27,7 @@ int RunRelocalise(int argc, char** argv) {
   app.name("spheremap relocalise");
   std::string map, server, image_path, camera_str;
   int k = 5;
-  bool json = false, verbose = false, quiet = false;
+  CommonFlags flags;
   app.add_option("--map", map, "map database with place models (spheremap train-places), or its name on --server")
       ->required();
   app.add_option("--server", server, "spheremapd address: place candidates from the server (Relocalise)");
@@ -38,11 +38,9 @@ int RunRelocalise(int argc, char** argv) {
   app.add_option("--max-tilt", max_tilt_deg,
                  "refuse a pose tilted more than this from level (deg; a camera mounted pitched needs more)")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
-  app.add_flag("--json", json, "print the result as JSON");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print the result as JSON");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet || json);
+  SetupLogging(flags, /*json_quiets=*/true);
   auto camera = ParseCamera(camera_str);
   if (!camera.ok()) return Fail(camera.status(), "relocalise");
   auto image = localizer::LoadFrameImage(image_path);  // pixels, and the bytes sent to a server
@@ -85,7 +83,7 @@ int RunRelocalise(int argc, char** argv) {
   j["place_ms"] = r->place_ms;
   j["load_ms"] = r->load_ms;
   j["verify_ms"] = r->verify_ms;
-  if (json) {
+  if (flags.json) {
     PrintJson(j);
   } else if (r->ok) {
     const std::string line = localizer::FormatTumLine({0.0, p});

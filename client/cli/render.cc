@@ -26,7 +26,7 @@ int RunRender(int argc, char** argv) {
   std::string map, server, pose_str, camera_str, out;
   int spheres = 2;
   double max_distance = 20;
-  bool verbose = false, quiet = false, json = false;
+  CommonFlags flags;
   app.add_option("--map", map, "map database, or the map's name on --server")->required();
   app.add_option("--server", server, "spheremapd address: render on the server (RenderView)");
   app.add_option("--pose", pose_str, "T_world_camera 'tx ty tz qx qy qz qw' (map frame)")->required();
@@ -34,11 +34,9 @@ int RunRender(int argc, char** argv) {
   app.add_option("--out", out, "PNG to write")->required();
   app.add_option("--spheres", spheres, "nearest spheres drawn")->capture_default_str()->check(CLI::Range(1, 8));
   app.add_option("--max-distance", max_distance, "use spheres within this distance (m)")->capture_default_str();
-  app.add_flag("--json", json, "print coverage and spheres as JSON");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print coverage and spheres as JSON");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   auto pose = ParsePoseArg(pose_str, "--pose");
   if (!pose.ok()) return Fail(pose.status(), "render");
   auto camera = ParseCamera(camera_str);
@@ -66,7 +64,7 @@ int RunRender(int argc, char** argv) {
     if (Status st = localizer::SaveRgbPng(out, v->rgb); !st.ok()) return Fail(st, "render --out");
     coverage = v->coverage;
   }
-  if (json) {
+  if (flags.json) {
     PrintJson({{"out", out}, {"coverage", coverage}, {"spheres", used}});
   } else {
     spdlog::info("render: {} ({:.1f}% of the pixels drawn from {} sphere(s))", out, 100 * coverage, used.size());

@@ -15,7 +15,8 @@ int RunSynth(int argc, char** argv) {
   app.name("spheremap synth");
   localizer::synth::SynthOptions o;
   std::string out;
-  bool json = false, verbose = false, quiet = false, no_overtake = false, no_traffic = false;
+  bool no_overtake = false, no_traffic = false;
+  CommonFlags flags;
   app.add_option("--out", out, "output directory")->required();
   app.add_option("--seed", o.world.seed, "city seed")->capture_default_str();
   app.add_option("--blocks-x", o.world.route_blocks_x, "blocks enclosed by the loop along x")->capture_default_str();
@@ -38,20 +39,18 @@ int RunSynth(int argc, char** argv) {
   app.add_flag("--no-overtake", no_overtake, "no overtaking manoeuvre");
   app.add_flag("--no-traffic", no_traffic, "no oncoming cars or pedestrians in the query");
   app.add_option("--threads", o.threads, "render threads")->capture_default_str();
-  app.add_flag("--json", json, "print a JSON summary on stdout");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print a JSON summary on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet);
+  SetupLogging(flags);
   o.mapping.height = o.mapping.width / 2;
   o.query.overtake = !no_overtake;
   o.query.traffic = !no_traffic;
-  ProgressBar bar(!quiet);
+  ProgressBar bar(!flags.quiet);
   auto summary = localizer::synth::WriteSynthRuns(o, out, [&](const std::string& s, int d, int t) { bar.Update(s, d, t); });
   if (!summary.ok()) return Fail(summary.status(), "synth");
   spdlog::info("synth: {} spheres, {} query frames, route {:.0f} m, {:.1f} s -> {}", summary->spheres,
                summary->query_frames, summary->route_length_m, summary->seconds, out);
-  if (json) {
+  if (flags.json) {
     PrintJson({{"spheres", summary->spheres},
                {"query_frames", summary->query_frames},
                {"route_length_m", summary->route_length_m},

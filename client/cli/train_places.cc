@@ -47,7 +47,8 @@ int RunTrainPlaces(int argc, char** argv) {
   app.name("spheremap train-places");
   std::string path;
   localizer::places::TrainPlacesOptions o;
-  bool json = false, verbose = false, quiet = false, no_offsets = false;
+  bool no_offsets = false;
+  CommonFlags flags;
   app.add_option("map_file", path, "map database (written: artifacts places/...)")->required()->check(CLI::ExistingFile);
   app.add_option("--epochs", o.train.epochs, "training epochs per group")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--views", o.train.views_per_class, "augmented views per place and epoch")
@@ -84,11 +85,9 @@ int RunTrainPlaces(int argc, char** argv) {
                  "\"x,y,z;x,y,z...\" (\"none\": the centre only); default \"-3,0.7,0;-1.2,0.6,0\"");
   app.add_flag("--force", o.force, "retrain every group, changed or not");
   app.add_flag("--index-only", o.index_only, "no training: describe changed groups' spheres with their stored model");
-  app.add_flag("--json", json, "print the report as JSON");
-  app.add_flag("-v,--verbose", verbose);
-  app.add_flag("-q,--quiet", quiet);
+  AddCommonFlags(app, &flags, "print the report as JSON");
   SPHEREMAP_PARSE(app, argc, argv);
-  SetupLogging(verbose, quiet || json);
+  SetupLogging(flags, /*json_quiets=*/true);
   if (no_offsets) o.offsets.clear();
   if (!signature_offsets.empty()) {
     auto offsets = ParseOffsets(signature_offsets);
@@ -97,7 +96,7 @@ int RunTrainPlaces(int argc, char** argv) {
   }
   auto store = OpenExistingMap(path, true);
   if (!store.ok()) return Fail(store.status(), "train-places " + path);
-  ProgressBar bar(!quiet && !json);
+  ProgressBar bar(!flags.quiet && !flags.json);
   auto rep = localizer::places::TrainPlaces(**store, o, [&](const std::string& s, int d, int t) { bar.Update(s, d, t); });
   if (!rep.ok()) return Fail(rep.status(), "train-places");
   nlohmann::json j;
@@ -125,7 +124,7 @@ int RunTrainPlaces(int argc, char** argv) {
                            {"stopped_by_time", g.train.stopped_by_time},
                            {"seconds", g.seconds}});
   }
-  if (json) {
+  if (flags.json) {
     PrintJson(j);
   } else {
     for (const auto& g : rep->groups) {

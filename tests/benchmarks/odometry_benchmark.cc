@@ -12,7 +12,7 @@
 #include "localizer/registration.h"
 #include "localizer/run_io.h"
 #include "localizer/synth/world.h"
-#include "mapstore/process_tuning.h"
+#include "support/process_tuning.h"
 #include "shared_data.h"
 
 namespace spheremap {
@@ -176,8 +176,8 @@ BENCHMARK(BM_MapSphere)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
 // The malloc policy of the `spheremap` CLI, whose localiser and bench-peers these cases measure
 // (without it, fresh pages of the megabyte outputs are most of FromPrepared's time).
 int main(int argc, char** argv) {
-  spheremap::mapstore::TuneMallocForLargeBuffers();
-  spheremap::mapstore::UseOneMallocArena();
+  spheremap::support::TuneMallocForLargeBuffers();
+  spheremap::support::UseOneMallocArena();
   benchmark::Initialize(&argc, argv);
   if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
   benchmark::RunSpecifiedBenchmarks();

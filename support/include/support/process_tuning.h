@@ -1,5 +1,6 @@
 #pragma once
-// Process-wide policies for binaries (libraries never call this): serve large buffers
+// Process-wide policies for the binaries (spheremap*, spheremapd, the benchmarks; libraries never
+// call this): serve large buffers
 // (blobs, images, gRPC messages of a megabyte) from the reused heap instead of fresh mmap()
 // regions. Measured on the project VM (docs/PERFORMANCE.md): every fresh mmap'd buffer costs a
 // page fault per 4 KiB, which made a 2.3 MB GetSphere take 25 ms instead of 1.6 ms and a bare
@@ -9,7 +10,7 @@
 
 #include <absl/synchronization/mutex.h>
 
-namespace spheremap::mapstore {
+namespace spheremap::support {
 
 inline void TuneMallocForLargeBuffers() {
   mallopt(M_MMAP_THRESHOLD, 64 << 20);  // allocations below 64 MiB come from the heap
@@ -29,4 +30,4 @@ inline void UseOneMallocArena() { mallopt(M_ARENA_MAX, 1); }
 // aid that cost ~6% of a loaded server's cycles (perf, docs/PERFORMANCE.md). Off for binaries.
 inline void TuneMutexesForProduction() { absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore); }
 
-}  // namespace spheremap::mapstore
+}  // namespace spheremap::support
