@@ -1,5 +1,5 @@
 spheremap_add_library(NAME localizer
-  SRCS src/camera.cc src/eval.cc src/range_check.cc src/png_reader.cc src/run_io.cc src/odometry.cc src/reference.cc src/registration.cc src/registration_kernels_avx2.cc src/relocalise.cc src/undistort.cc src/view_synthesis.cc src/mapping/build_gt.cc src/mapping/pose_graph.cc src/mapping/loop_detector.cc src/mapping/builder.cc src/mapping/rig_stitch.cc src/vo/stereo_vo.cc src/vo/stereo_sequence.cc src/geometry/absolute_orientation.cc
+  SRCS src/camera.cc src/eval.cc src/range_check.cc src/png_reader.cc src/run_io.cc src/odometry.cc src/reference.cc src/cpu_features.cc src/registration.cc src/registration_kernels_avx2.cc src/relocalise.cc src/undistort.cc src/view_synthesis.cc src/mapping/build_gt.cc src/mapping/pose_graph.cc src/mapping/loop_detector.cc src/mapping/builder.cc src/mapping/rig_stitch.cc src/vo/stereo_vo.cc src/vo/stereo_sequence.cc src/geometry/absolute_orientation.cc
        src/tracking/tracker.cc src/tracking/map_reference_source.cc
        src/synth/route.cc src/synth/world.cc src/synth/runs.cc
   PUBLIC_LINK spheremap::mapstore Eigen3::Eigen
@@ -22,8 +22,6 @@ spheremap_add_library(NAME places
   PUBLIC_LINK spheremap::places_core spheremap::localizer spheremap::mapstore Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv spheremap::torch OpenMP::OpenMP_CXX)
 
-# The one file built for AVX2 + FMA; its functions run only after a CPU check (registration_kernels.h).
-set_source_files_properties(src/registration_kernels_avx2.cc PROPERTIES COMPILE_OPTIONS "-mavx2;-mfma")
 # The saliency order's per-row key loops and the depth loader's conversion compare floats that may
 # be NaN (unknown depth): without this GCC keeps them scalar in case a comparison traps (nothing
 # here reads FP exception flags).

@@ -17,6 +17,7 @@
 #include "localizer/camera.h"
 #include "localizer/run_io.h"
 #include "localizer/se3.h"
+#include "cpu_features.h"
 #include "registration_kernels.h"
 
 namespace spheremap::localizer {
@@ -113,7 +114,7 @@ inline uint16_t Key(float v) {
 // Branch-free, so that the loop vectorises.
 // RowKeysBody is the loop; RowKeys runs it as compiled for the baseline, RowKeysAvx2 as compiled
 // for AVX2 (8 pixels per instruction instead of 4; no FMA, so that the keys are the same bit for
-// bit), for CPUs with it (kernels::Avx2Available, which SPHEREMAP_NO_SIMD turns off).
+// bit), for CPUs with it (SimdAvailable, which SPHEREMAP_NO_SIMD turns off).
 template <typename Model>
 __attribute__((always_inline)) inline int RowKeysBody(int w, const float* __restrict depth, const float* __restrict gu,
                                                       const float* __restrict gv, const Model& model, uint16_t* __restrict k0,
@@ -334,7 +335,7 @@ std::vector<uint32_t> SaliencyOrder(const ImageU8& I, const ImageF& D, const Cam
   const float fx = float(cam.fx), fy = float(cam.fy), ifx = 1.f / fx, ify = 1.f / fy;
   const float cx = float(cam.cx), cy = float(cam.cy);
   const float su = float(w / (2 * M_PI)), sv = float(h / M_PI);
-  const bool avx2 = kernels::Avx2Available();
+  const bool avx2 = SimdAvailable();
   // Row y's |J_k| (k = 0..5) as ranking keys into rk (0: not a candidate; 1 <= y < h - 1, the
   // first and last rows have no vertical gradient): gradients, then every pixel's keys. Returns
   // the row's candidates.

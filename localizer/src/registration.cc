@@ -10,6 +10,7 @@
 
 #include "localizer/camera.h"
 #include "localizer/run_io.h"
+#include "cpu_features.h"
 #include "registration_kernels.h"
 
 namespace spheremap::localizer {
@@ -125,7 +126,7 @@ std::vector<float> InterleavedWithGradient(const ImageU8& I, bool wrap) {
     const uint8_t* dn = &I.data[size_t(std::min(y + 1, h - 1)) * w];
     const float vs = (y == 0 || y == h - 1) ? 1.f : 0.5f;
     float* o = &out[size_t(y) * w * 3];
-    const int x_simd = kernels::Avx2Available() ? kernels::InterleaveGradientRowAvx2(row, up, dn, w, vs, o) : 1;
+    const int x_simd = SimdAvailable() ? kernels::InterleaveGradientRowAvx2(row, up, dn, w, vs, o) : 1;
     for (int x = x_simd; x < w - 1; ++x) {
       o[3 * x] = float(row[x]);
       o[3 * x + 1] = 0.5f * (float(row[x + 1]) - float(row[x - 1]));
@@ -528,18 +529,6 @@ class ResidualHistogram {
 
 }  // namespace
 
-namespace kernels {
-bool Avx2Available() {
-  static const bool available = [] {
-    const char* off = std::getenv("SPHEREMAP_NO_SIMD");
-    if (off && *off && std::string(off) != "0") return false;
-    __builtin_cpu_init();
-    return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-  }();
-  return available;
-}
-}  // namespace kernels
-
 const char* RegistrationStatusName(RegistrationStatus s) {
   switch (s) {
     case RegistrationStatus::kConverged: return "converged";
@@ -768,7 +757,7 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
   };
   thread_local Scratch scratch;
   auto& [residual, sample, jac, geo_residual, geo_jac, valid, geo_valid, points] = scratch;
-  const bool simd = o.simd && kernels::Avx2Available();
+  const bool simd = o.simd && SimdAvailable();
   bool geometric = o.geometric_weight > 0;
   for (const auto& c : cameras) geometric = geometric && !c.frame->levels().empty() && !c.frame->levels()[0].dgg.empty();
   if (o.geometric_weight > 0 && !geometric) {

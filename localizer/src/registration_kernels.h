@@ -2,18 +2,16 @@
 // The registration's inner loops, vectorised (AVX2 + FMA, 8 points at a time), beside the scalar
 // loops of registration.cc that define them. Internal to the localizer.
 //
-// registration_kernels_avx2.cc is the only file compiled with -mavx2 -mfma; it includes nothing
-// but <immintrin.h> and this header (plain C types), so that no inline function or template of
-// another library is emitted there with AVX2 instructions and then picked by the linker for a
-// caller on a CPU without them. Callers test Avx2Available() first.
+// registration_kernels_avx2.cc compiles its own functions for AVX2 + FMA (#pragma GCC target
+// after its includes); it includes nothing but <immintrin.h> and this header (plain C types), so
+// that no inline function or template of another library is emitted there with AVX2
+// instructions and then picked by the linker for a caller on a CPU without them. Callers test
+// SimdAvailable() (cpu_features.h) first.
 
 #include <cstddef>
 #include <cstdint>
 
 namespace spheremap::localizer::kernels {
-
-// True when the CPU runs AVX2 and FMA (checked once) and SPHEREMAP_NO_SIMD is not set.
-bool Avx2Available();
 
 // Points [begin, end) of contiguous structure-of-arrays reference data warped into a pinhole
 // image: every index is written (nothing compacted), valid[i] = 0 where the point falls outside

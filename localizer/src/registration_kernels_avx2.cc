@@ -1,6 +1,7 @@
 // AVX2 + FMA versions of the registration's inner loops (see registration_kernels.h). They compute
 // what the scalar loops of registration.cc compute, 8 points at a time; the last partial group of
-// 8 is masked. Compiled with -mavx2 -mfma; called only after Avx2Available().
+// 8 is masked. Compiled for AVX2 + FMA by the pragma below (no per-file compiler flags: one SIMD
+// style with reference.cc's target attributes); called only after SimdAvailable().
 
 #include <immintrin.h>
 
@@ -8,6 +9,10 @@
 #include <cstring>
 
 #include "registration_kernels.h"
+
+// Every function below, and only those (the includes above are compiled for the baseline).
+#pragma GCC push_options
+#pragma GCC target("avx2,fma")
 
 namespace spheremap::localizer::kernels {
 namespace {
@@ -309,10 +314,14 @@ size_t HistogramAvx2(const float* e, const uint8_t* valid, size_t n, int bins_pe
   return added;
 }
 
+namespace {
+// Eight bytes as floats (a function, not a lambda: the target pragma covers functions).
+inline __m256 Load8(const uint8_t* p) {
+  return _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))));
+}
+}  // namespace
+
 int InterleaveGradientRowAvx2(const uint8_t* row, const uint8_t* up, const uint8_t* dn, int w, float vs, float* out) {
-  auto load8 = [](const uint8_t* p) {
-    return _mm256_cvtepi32_ps(_mm256_cvtepu8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))));
-  };
   const __m256 halfv = _mm256_set1_ps(0.5f), vsv = _mm256_set1_ps(vs);
   // (a, b, c) x 8 -> a0 b0 c0 a1 b1 c1 ... a7 b7 c7: three permutes and two blends per output.
   const __m256i pa0 = _mm256_setr_epi32(0, 0, 0, 1, 0, 0, 2, 0), pb0 = _mm256_setr_epi32(0, 0, 0, 0, 1, 0, 0, 2);
@@ -324,9 +333,9 @@ int InterleaveGradientRowAvx2(const uint8_t* row, const uint8_t* up, const uint8
   int x = 1;
   // The loads read row[x + 1 .. x + 8]: stop while x + 8 <= w - 1.
   for (; x + 8 <= w - 1; x += 8) {
-    const __m256 a = load8(row + x);
-    const __m256 b = _mm256_mul_ps(halfv, _mm256_sub_ps(load8(row + x + 1), load8(row + x - 1)));
-    const __m256 c = _mm256_mul_ps(vsv, _mm256_sub_ps(load8(dn + x), load8(up + x)));
+    const __m256 a = Load8(row + x);
+    const __m256 b = _mm256_mul_ps(halfv, _mm256_sub_ps(Load8(row + x + 1), Load8(row + x - 1)));
+    const __m256 c = _mm256_mul_ps(vsv, _mm256_sub_ps(Load8(dn + x), Load8(up + x)));
     float* o = out + 3 * size_t(x);
     const __m256 o0 = _mm256_blend_ps(_mm256_blend_ps(_mm256_permutevar8x32_ps(a, pa0), _mm256_permutevar8x32_ps(b, pb0), 0x92),
                                       _mm256_permutevar8x32_ps(c, pc0), 0x24);
@@ -342,3 +351,5 @@ int InterleaveGradientRowAvx2(const uint8_t* row, const uint8_t* up, const uint8
 }
 
 }  // namespace spheremap::localizer::kernels
+
+#pragma GCC pop_options

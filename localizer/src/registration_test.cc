@@ -455,13 +455,14 @@ TEST(Registration, GeometricResidualAloneAndJointly) {
 }  // namespace spheremap::localizer
 
 // The AVX2 kernels against the scalar definitions they vectorise (skipped on a CPU without AVX2).
+#include "cpu_features.h"
 #include "registration_kernels.h"
 
 namespace spheremap::localizer {
 namespace {
 
 TEST(RegistrationKernels, SimdAndScalarRegistrationsAgree) {
-  if (!kernels::Avx2Available()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
+  if (!SimdAvailable()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
   const Scene sc;
   const Pose S = sc.world->VehiclePose(60, 3, 2.2), C = sc.world->VehiclePose(60.4, 2.6, 1.6, 0.02);
   const CameraModel sphere = CameraModel::Equirectangular(1024, 512);
@@ -492,7 +493,7 @@ TEST(RegistrationKernels, SimdAndScalarRegistrationsAgree) {
 }
 
 TEST(RegistrationKernels, HistogramMatchesTheScalarBinning) {
-  if (!kernels::Avx2Available()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
+  if (!SimdAvailable()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
   std::vector<float> e = {0.f, -0.f, 0.0625f, -0.0625f, 0.07f, -0.07f, 255.9f, 300.f, -1e9f, NAN, 3.3f, -7.1f, 1.f};
   std::vector<uint8_t> valid(e.size(), 1);
   valid[3] = 0;
@@ -510,7 +511,7 @@ TEST(RegistrationKernels, HistogramMatchesTheScalarBinning) {
 }
 
 TEST(RegistrationKernels, BrightnessMomentsMatchTheirDefinition) {
-  if (!kernels::Avx2Available()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
+  if (!SimdAvailable()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
   std::mt19937 rng(11);
   std::uniform_real_distribution<float> E(-40.f, 40.f), X(0.f, 255.f);
   const size_t n = 5003;  // not a multiple of 8, and over the 64-group flush
@@ -538,7 +539,7 @@ TEST(RegistrationKernels, BrightnessMomentsMatchTheirDefinition) {
 }
 
 TEST(RegistrationKernels, VisibilityAndGradientRowsMatchTheirDefinitions) {
-  if (!kernels::Avx2Available()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
+  if (!SimdAvailable()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
   std::mt19937 rng(5);
   std::uniform_real_distribution<float> U(-4.f, 4.f);
   std::vector<float> x(1003), y(1003), z(1003);
