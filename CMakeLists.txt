@@ -30,6 +30,7 @@ if(SPHEREMAP_BUILD_TESTS)
 endif()
 
 add_subdirectory(support)
+add_subdirectory(core)
 add_subdirectory(mapstore)
 add_subdirectory(localizer)
 add_subdirectory(proto)

@@ -1,9 +1,9 @@
 spheremap_add_library(NAME localizer
-  SRCS src/camera.cc src/eval.cc src/range_check.cc src/png_reader.cc src/run_io.cc src/odometry.cc src/reference.cc src/cpu_features.cc src/registration.cc src/registration_kernels_avx2.cc src/relocalise.cc src/undistort.cc src/view_synthesis.cc src/mapping/build_gt.cc src/mapping/pose_graph.cc src/mapping/loop_detector.cc src/mapping/builder.cc src/mapping/rig_stitch.cc src/vo/stereo_vo.cc src/vo/stereo_sequence.cc src/geometry/absolute_orientation.cc
+  SRCS src/eval.cc src/run_io.cc src/odometry.cc src/reference.cc src/cpu_features.cc src/registration.cc src/registration_kernels_avx2.cc src/relocalise.cc src/undistort.cc src/view_synthesis.cc src/mapping/build_gt.cc src/mapping/pose_graph.cc src/mapping/loop_detector.cc src/mapping/builder.cc src/mapping/rig_stitch.cc src/vo/stereo_vo.cc src/vo/stereo_sequence.cc src/geometry/absolute_orientation.cc
        src/tracking/tracker.cc src/tracking/map_reference_source.cc
        src/synth/route.cc src/synth/world.cc src/synth/runs.cc
-  PUBLIC_LINK spheremap::mapstore Eigen3::Eigen
-  PRIVATE_LINK spheremap::opencv spheremap::ceres PkgConfig::OpenEXR PkgConfig::PNG PkgConfig::deflate OpenMP::OpenMP_CXX Threads::Threads)
+  PUBLIC_LINK spheremap::core spheremap::mapstore Eigen3::Eigen
+  PRIVATE_LINK spheremap::opencv spheremap::ceres OpenMP::OpenMP_CXX Threads::Threads)
 
 # Place recognition in two libraries, so that only what ranks places with the network links
 # libtorch. places_core (torch-free): the candidate vocabulary, verification by dense registration,
@@ -22,13 +22,10 @@ spheremap_add_library(NAME places
   PUBLIC_LINK spheremap::places_core spheremap::localizer spheremap::mapstore Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv spheremap::torch OpenMP::OpenMP_CXX)
 
-# The saliency order's per-row key loops and the depth loader's conversion compare floats that may
-# be NaN (unknown depth): without this GCC keeps them scalar in case a comparison traps (nothing
-# here reads FP exception flags).
-set_source_files_properties(src/reference.cc src/run_io.cc PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")
+# The saliency order's per-row key loops compare floats that may be NaN (unknown depth): without
+# this GCC keeps them scalar in case a comparison traps (nothing here reads FP exception flags).
+set_source_files_properties(src/reference.cc PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")
 
-spheremap_add_test(NAME localizer/se3_test SRCS src/se3_test.cc LINK spheremap::localizer)
-spheremap_add_test(NAME localizer/camera_test SRCS src/camera_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/eval_test SRCS src/eval_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/run_io_test SRCS src/run_io_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/reference_test SRCS src/reference_test.cc LINK spheremap::localizer)
@@ -56,4 +53,3 @@ set_tests_properties(localizer/builder_test PROPERTIES PROCESSORS 2)
 spheremap_add_test(NAME localizer/places_test SRCS src/places/places_test.cc LINK spheremap::places)
 set_tests_properties(localizer/places_test PROPERTIES PROCESSORS 2)
 spheremap_add_test(NAME localizer/place_sequence_test SRCS src/places/place_sequence_test.cc LINK spheremap::places_core)
-spheremap_add_test(NAME localizer/png_reader_test SRCS src/png_reader_test.cc LINK spheremap::localizer spheremap::opencv PkgConfig::PNG)

@@ -1,10 +1,10 @@
 add_library(spheremap_shared_data STATIC testing/shared_data.cc)
 add_library(spheremap::shared_data ALIAS spheremap_shared_data)
 target_include_directories(spheremap_shared_data PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/testing)
-add_library(spheremap_testing STATIC testing/testing.cc testing/gtest_main.cc)
+add_library(spheremap_testing STATIC testing/testing.cc testing/gtest_main.cc testing/range_check.cc)
 add_library(spheremap::testing ALIAS spheremap_testing)
 target_include_directories(spheremap_testing PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/testing)
-target_link_libraries(spheremap_testing PUBLIC GTest::gtest GTest::gmock spheremap::mapstore spheremap::shared_data)
+target_link_libraries(spheremap_testing PUBLIC GTest::gtest GTest::gmock spheremap::core spheremap::mapstore spheremap::shared_data)
 
 spheremap_add_test(NAME tests/conventions_test SRCS conventions_test.cc LINK spheremap::localizer NEEDS_SHARED_DATA)
 find_package(nlohmann_json REQUIRED)

@@ -3,7 +3,8 @@
 // into its grid neighbours with the ground-truth poses agrees in range for >= 95% of the pixels
 // both see.
 
-#include "localizer/range_check.h"
+#include "core/image_io.h"
+#include "range_check.h"
 #include "localizer/run_io.h"
 #include "matchers.h"
 
@@ -22,8 +23,8 @@ TEST(Conventions, CourtyardLoadsAsAnEquirectangularRun) {
     ASSERT_TRUE(f.ground_truth.has_value());
     ASSERT_FALSE(f.depth.empty());
   }
-  ASSERT_OK_AND_ASSIGN(ImageF d, localizer::LoadDepth(run.frames[0].depth, run.intrinsics.depth_scale));
-  ASSERT_OK_AND_ASSIGN(ImageU8 rgb, localizer::LoadRgb(run.frames[0].rgb));
+  ASSERT_OK_AND_ASSIGN(ImageF d, LoadDepth(run.frames[0].depth, run.intrinsics.depth_scale));
+  ASSERT_OK_AND_ASSIGN(ImageU8 rgb, LoadRgb(run.frames[0].rgb));
   EXPECT_EQ(d.width, 1024);
   EXPECT_EQ(rgb.height, 512);
   int valid = 0;
@@ -39,7 +40,7 @@ TEST(Conventions, CourtyardNeighboursAgreeInRangeWithGroundTruthPoses) {
   const CameraModel& cam = run.intrinsics.camera;
   std::vector<ImageF> depth;
   for (const auto& f : run.frames) {
-    ASSERT_OK_AND_ASSIGN(ImageF d, localizer::LoadDepth(f.depth, run.intrinsics.depth_scale));
+    ASSERT_OK_AND_ASSIGN(ImageF d, LoadDepth(f.depth, run.intrinsics.depth_scale));
     depth.push_back(std::move(d));
   }
   int pairs = 0;

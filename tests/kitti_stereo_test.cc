@@ -7,6 +7,8 @@
 
 #include <cmath>
 
+#include "core/image_io.h"
+#include "core/image.h"
 #include "localizer/run_io.h"
 #include "localizer/vo/stereo_sequence.h"
 #include "localizer/vo/stereo_vo.h"

@@ -6,6 +6,7 @@
 // the reference over all 211 frames, 1.3 mm at gap 5, no failures; open3d 0.14 / 0.33 / 0.73 mm
 // at gaps 1 / 2 / 4. The bounds below leave a margin of about 2-3x.
 
+#include "core/image_io.h"
 #include "localizer/eval.h"
 #include "localizer/odometry.h"
 #include "matchers.h"
@@ -16,14 +17,14 @@ namespace {
 using localizer::TimedPose;
 
 std::vector<TimedPose> RunOdometry(const localizer::Run& run, size_t first, size_t last, size_t gap, int* failures) {
-  localizer::SE3d start;
-  if (run.frames[first].ground_truth) start = localizer::SE3d::FromPose(*run.frames[first].ground_truth);
+  SE3d start;
+  if (run.frames[first].ground_truth) start = SE3d::FromPose(*run.frames[first].ground_truth);
   localizer::RgbdOdometry vo(run.intrinsics.camera, {}, start);
   std::vector<TimedPose> traj;
   *failures = 0;
   for (size_t i = first; i <= last && i < run.frames.size(); i += gap) {
-    auto rgb = localizer::LoadRgb(run.frames[i].rgb);
-    auto depth = localizer::LoadDepth(run.frames[i].depth, run.intrinsics.depth_scale);
+    auto rgb = LoadRgb(run.frames[i].rgb);
+    auto depth = LoadDepth(run.frames[i].depth, run.intrinsics.depth_scale);
     EXPECT_OK(rgb);
     EXPECT_OK(depth);
     auto step = vo.Track(*rgb, *depth);

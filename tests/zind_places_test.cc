@@ -8,6 +8,7 @@
 #include <map>
 #include <regex>
 
+#include "core/image_io.h"
 #include "localizer/places/place_model.h"
 #include "localizer/places/place_views.h"
 #include "localizer/run_io.h"
@@ -26,7 +27,7 @@ TEST(ZindPlaces, HeldOutPanoramasAreRecognisedByRoom) {
     std::smatch m;
     const std::string f = e.path().filename().string();
     if (!std::regex_search(f, m, name)) continue;
-    ASSERT_OK_AND_ASSIGN(ImageU8 pano, localizer::LoadRgb(e.path()));
+    ASSERT_OK_AND_ASSIGN(ImageU8 pano, LoadRgb(e.path()));
     ASSERT_OK_AND_ASSIGN(ImageU8 src, places::ViewSource(pano, 512));
     rooms[std::stoi(m[1])].push_back({std::stoi(m[2]), std::move(src)});
   }

@@ -27,6 +27,8 @@
 #include <open3d/utility/Logging.h>
 #endif
 
+#include "core/image_io.h"
+#include "core/image.h"
 #include "cli_util.h"
 #include "commands.h"
 #include "localizer/eval.h"
@@ -35,8 +37,6 @@
 
 namespace spheremap::cli {
 namespace {
-
-using localizer::SE3d;
 
 struct Frame {
   ImageU8 rgb, grey;
@@ -199,9 +199,9 @@ int RunBenchPeers(int argc, char** argv) {
   if (methods.empty()) return Fail(absl::InvalidArgumentError("--only " + only + ": no such method in this build"), "bench-peers");
   auto load = [&](size_t i) -> Result<Frame> {
     Frame f;
-    SM_ASSIGN_OR_RETURN(f.rgb, localizer::LoadRgb(run->frames[i].rgb));
-    SM_ASSIGN_OR_RETURN(f.depth, localizer::LoadDepth(run->frames[i].depth, run->intrinsics.depth_scale));
-    f.grey = localizer::ToGrey(f.rgb);
+    SM_ASSIGN_OR_RETURN(f.rgb, LoadRgb(run->frames[i].rgb));
+    SM_ASSIGN_OR_RETURN(f.depth, LoadDepth(run->frames[i].depth, run->intrinsics.depth_scale));
+    f.grey = ToGrey(f.rgb);
     return f;
   };
   int pairs = 0;

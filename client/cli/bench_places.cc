@@ -16,6 +16,8 @@
 #include <random>
 #include <utility>
 
+#include "core/image_io.h"
+#include "core/image.h"
 #include "bench_util.h"
 #include "cli_util.h"
 #include "commands.h"
@@ -25,14 +27,14 @@
 #include "localizer/vo/stereo_sequence.h"
 #include "localizer/eval.h"
 #include "localizer/run_io.h"
-#include "localizer/se3.h"
+#include "core/se3.h"
 
 namespace spheremap::cli {
 namespace {
 
 // Position (m) and rotation (deg) error of an estimated T_world_camera against the ground truth.
-std::pair<double, double> PoseError(const Pose& truth, const localizer::SE3d& estimate) {
-  const localizer::PoseError e = localizer::PoseErrorOf(localizer::SE3d::FromPose(truth), estimate);
+std::pair<double, double> PoseError(const Pose& truth, const SE3d& estimate) {
+  const localizer::PoseError e = localizer::PoseErrorOf(SE3d::FromPose(truth), estimate);
   return {e.translation_m, e.rotation_deg};
 }
 
@@ -134,7 +136,7 @@ int RunBenchPlaces(int argc, char** argv) {
   if (!run->has_ground_truth) return Fail(absl::FailedPreconditionError("the query run has no ground truth"), "bench-places");
   // With --sequence: the stereo odometry over the whole run (T_odom_camera per frame), before
   // the queries.
-  std::vector<localizer::SE3d> odometry;
+  std::vector<SE3d> odometry;
   if (sequence > 1) {
     auto seq = localizer::OpenStereoSequence(queries);
     if (!seq.ok()) return Fail(seq.status(), "bench-places --sequence");
@@ -143,10 +145,10 @@ int RunBenchPlaces(int argc, char** argv) {
     }
     localizer::StereoVo vo(seq->camera);
     for (size_t i = 0; i < seq->left.size(); ++i) {
-      auto l = localizer::LoadRgb(seq->left[i]);
-      auto r = localizer::LoadRgb(seq->right[i]);
+      auto l = LoadRgb(seq->left[i]);
+      auto r = LoadRgb(seq->right[i]);
       if (!l.ok() || !r.ok()) return Fail(!l.ok() ? l.status() : r.status(), "bench-places --sequence");
-      auto st = vo.Track(localizer::ToGrey(*l), localizer::ToGrey(*r));
+      auto st = vo.Track(ToGrey(*l), ToGrey(*r));
       if (!st.ok()) return Fail(st.status(), "bench-places --sequence: odometry of pair " + std::to_string(i));
       odometry.push_back(st->T_world_cur);
     }
@@ -183,7 +185,7 @@ int RunBenchPlaces(int argc, char** argv) {
     if (limit > 0 && n >= limit) break;
     const auto& f = run->frames[i];
     if (!f.ground_truth) continue;
-    auto rgb = localizer::LoadRgb(f.rgb);
+    auto rgb = LoadRgb(f.rgb);
     if (!rgb.ok()) return Fail(rgb.status(), "bench-places: " + f.rgb.string());
     const Eigen::Vector3d p = f.ground_truth->translation;
     auto nearest = (*store)->Nearest(p, 1);
@@ -213,7 +215,7 @@ int RunBenchPlaces(int argc, char** argv) {
         const size_t j = i - size_t(m) * sequence_step;
         auto it = frame_candidates.find(j);
         if (it == frame_candidates.end()) {
-          auto img = localizer::LoadRgb(run->frames[j].rgb);
+          auto img = LoadRgb(run->frames[j].rgb);
           if (!img.ok()) return Fail(img.status(), "bench-places: " + run->frames[j].rgb.string());
           auto cj = rec->Query(*img, q);
           if (!cj.ok()) return Fail(cj.status(), "bench-places: query");
@@ -290,7 +292,7 @@ int RunBenchPlaces(int argc, char** argv) {
           // forward) and its heading there against the candidate's yaw: how far the start was.
           auto h = (*store)->GetSphereHeader(r->candidates[r->best].sphere);
           if (h.ok()) {
-            const localizer::SE3d T = localizer::SE3d::FromPose(h->pose).inverse() * localizer::SE3d::FromPose(*f.ground_truth);
+            const SE3d T = SE3d::FromPose(h->pose).inverse() * SE3d::FromPose(*f.ground_truth);
             const Eigen::Vector3d z = T.rotationMatrix().col(2);
             spdlog::debug("  truth in the chosen sphere's frame: {:.1f} {:.1f} {:.1f} m, yaw {:.1f} deg from the candidate's",
                           T.translation().x(), T.translation().y(), T.translation().z(),
@@ -303,8 +305,8 @@ int RunBenchPlaces(int argc, char** argv) {
       localizer::places::MapRelocaliseResult r;
       localizer::places::PlaceCandidate c;
       c.sphere = truth;
-      const localizer::SE3d T_world_sphere = localizer::SE3d::FromPose((*nearest)[0].header.pose);
-      const localizer::SE3d T_sphere_cam = T_world_sphere.inverse() * localizer::SE3d::FromPose(*f.ground_truth);
+      const SE3d T_world_sphere = SE3d::FromPose((*nearest)[0].header.pose);
+      const SE3d T_sphere_cam = T_world_sphere.inverse() * SE3d::FromPose(*f.ground_truth);
       const Eigen::Vector3d z = T_sphere_cam.unit_quaternion() * Eigen::Vector3d::UnitZ();
       c.yaw = static_cast<float>(std::atan2(z.x(), z.z()));
       c.position = T_world_sphere.translation().cast<float>();

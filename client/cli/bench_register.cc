@@ -60,8 +60,8 @@ int RunBenchRegister(int argc, char** argv) {
   if (!iterations.empty()) o.iterations = iterations;
   auto ref = localizer::RegistrationReference::FromPrepared(*prepared);
   if (!ref.ok()) return Fail(ref.status(), "bench-register");
-  const localizer::SE3d truth = localizer::SE3d::FromPose(cam_pose).inverse() * localizer::SE3d::FromPose(sphere_pose);
-  const localizer::SE3d init = truth * localizer::SE3d::exp((localizer::SE3d::Tangent() << 0.03, -0.02, 0.04, 0.01, -0.008, 0.01).finished());
+  const SE3d truth = SE3d::FromPose(cam_pose).inverse() * SE3d::FromPose(sphere_pose);
+  const SE3d init = truth * SE3d::exp((SE3d::Tangent() << 0.03, -0.02, 0.04, 0.01, -0.008, 0.01).finished());
   struct Run {
     double ms = 0, pyramid = 0, warp = 0, robust = 0, acc = 0, solve = 0, err_t = 0, iterations = 0;
     size_t used = 0;

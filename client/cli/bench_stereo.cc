@@ -12,6 +12,8 @@
 #include <fstream>
 #include <sstream>
 
+#include "core/image_io.h"
+#include "core/image.h"
 #include "cli_util.h"
 #include "commands.h"
 #include "localizer/eval.h"
@@ -23,7 +25,6 @@ namespace spheremap::cli {
 namespace {
 
 namespace fs = std::filesystem;
-using localizer::SE3d;
 
 }  // namespace
 
@@ -47,11 +48,11 @@ int RunBenchStereo(int argc, char** argv) {
   // Images: loaded before the clock starts (the rate is the odometry's).
   std::vector<ImageU8> L(n), R(n);
   for (size_t i = 0; i < n; ++i) {
-    auto l = localizer::LoadRgb(seq->left[i]);
-    auto r = localizer::LoadRgb(seq->right[i]);
+    auto l = LoadRgb(seq->left[i]);
+    auto r = LoadRgb(seq->right[i]);
     if (!l.ok() || !r.ok()) return Fail(!l.ok() ? l.status() : r.status(), "bench-stereo: pair " + std::to_string(i));
-    L[i] = localizer::ToGrey(*l);
-    R[i] = localizer::ToGrey(*r);
+    L[i] = ToGrey(*l);
+    R[i] = ToGrey(*r);
   }
   seq->camera.width = L[0].width;
   seq->camera.height = L[0].height;

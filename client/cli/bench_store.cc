@@ -16,6 +16,8 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "core/image_io.h"
+#include "core/image.h"
 #include "bench_util.h"
 #include "cli_util.h"
 #include "commands.h"
@@ -281,7 +283,7 @@ int RunBenchStore(int argc, char** argv) {
   const localizer::synth::Rendered r = world->Render(world->VehiclePose(35, 3, 2.2), cam, {});
   auto depth = BenchDepth(r.depth);
   auto image = BenchImage(r.rgb);
-  auto grey = BenchImage(localizer::ToGrey(r.rgb));
+  auto grey = BenchImage(ToGrey(r.rgb));
   auto ref = BenchReference(r.rgb, r.depth, cam);
   for (const auto* s : {&depth, &image, &grey, &ref}) {
     if (!s->ok()) return Fail(s->status(), "bench-store");
@@ -309,8 +311,8 @@ int RunBenchStore(int argc, char** argv) {
     }
     const size_t fi = std::min(size_t(frame), run->frames.size() - 1);
     const localizer::RunFrame& f = run->frames[fi];
-    auto rgb = localizer::LoadRgb(f.rgb);
-    auto d = localizer::LoadDepth(f.depth, run->intrinsics.depth_scale);
+    auto rgb = LoadRgb(f.rgb);
+    auto d = LoadDepth(f.depth, run->intrinsics.depth_scale);
     if (!rgb.ok() || !d.ok()) {
       real[name] = "skipped: " + (rgb.ok() ? d.status() : rgb.status()).ToString();
       continue;

@@ -8,7 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::cli {

@@ -10,7 +10,7 @@
 
 #include "localizer/reference.h"
 #include "mapstore/map_store.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::cli {

@@ -17,6 +17,7 @@
 #include <random>
 #include <filesystem>
 
+#include "core/image_io.h"
 #include "cli_util.h"
 #include "client/map_client.h"
 #include "localizer/tracking/tracker.h"
@@ -32,7 +33,6 @@ namespace spheremap::cli {
 namespace {
 
 namespace fs = std::filesystem;
-using localizer::SE3d;
 
 // Top view of the map: graph edges (grey, loop closures orange), spheres, the ground truth (green)
 // and the estimate (red) of the query.
@@ -85,7 +85,7 @@ Status DrawViews(mapstore::MapStore& store, const localizer::Run& query, const s
     const size_t i = std::min(est.size() - 1, static_cast<size_t>(q * est.size()));
     const SE3d T = SE3d::FromPose(est[i].pose);
     SM_ASSIGN_OR_RETURN(localizer::RenderedView v, localizer::RenderViewFromMap(store, query.intrinsics.camera, T));
-    SM_ASSIGN_OR_RETURN(ImageU8 real, localizer::LoadRgb(query.frames[i].rgb));
+    SM_ASSIGN_OR_RETURN(ImageU8 real, LoadRgb(query.frames[i].rgb));
     for (size_t p = 0; p < v.depth.data.size(); ++p) {
       if (v.depth.data[p] > 0) {
         for (int c = 0; c < 3; ++c) err_sum += std::abs(int(v.rgb.data[p * 3 + c]) - int(real.data[p * 3 + c]));

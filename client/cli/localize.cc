@@ -19,6 +19,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "core/image_io.h"
 #include "cli_util.h"
 #include "client/map_client.h"
 #include "localizer/tracking/tracker.h"
@@ -33,8 +34,6 @@
 
 namespace spheremap::cli {
 namespace {
-
-using localizer::SE3d;
 
 // A relocalisation's result as RunLocalizer takes it (an error is a message, the run goes on).
 localizer::RelocaliseAttempt ToAttempt(const Result<localizer::places::MapRelocaliseResult>& res) {
@@ -195,16 +194,16 @@ int RunLocalize(int argc, char** argv) {
       if (from_sequence) sequence.emplace(localizer::places::LocalSequenceMap(*store, *places), sro);
     }
     if (sequence) {
-      lo.observe = [&sequence, &camera](const localizer::FrameImage& image, size_t, const localizer::SE3d& T_odom_camera) {
+      lo.observe = [&sequence, &camera](const FrameImage& image, size_t, const SE3d& T_odom_camera) {
         if (Status st = sequence->AddFrame(image, camera, T_odom_camera); !st.ok()) {
           spdlog::warn("localize: a frame for relocalisation was not kept: {}", std::string(st.message()));
         }
       };
       lo.forget = [&sequence] { sequence->Reset(); };
     }
-    lo.relocalise = [&, relocalise_radius](const localizer::FrameImage& image, size_t frame,
+    lo.relocalise = [&, relocalise_radius](const FrameImage& image, size_t frame,
                                            const std::optional<Eigen::Vector3d>& hint,
-                                           const std::optional<localizer::SE3d>& T_odom) {
+                                           const std::optional<SE3d>& T_odom) {
       const auto t0 = std::chrono::steady_clock::now();
       auto ms = [&t0] { return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count(); };
       if (sequence && T_odom && sequence->kept() > 0) {
@@ -228,7 +227,7 @@ int RunLocalize(int argc, char** argv) {
       return attempt;
     };
     if (init_by_relocalisation) {
-      auto first = localizer::LoadFrameImage(run->frames[0].rgb);
+      auto first = LoadFrameImage(run->frames[0].rgb);
       if (!first.ok()) return Fail(first.status(), "localize: first frame");
       const localizer::RelocaliseAttempt a = lo.relocalise(*first, 0, std::nullopt, std::nullopt);
       if (!a.ok) {

@@ -5,6 +5,7 @@
 
 #include <chrono>
 
+#include "core/image_io.h"
 #include "cli_util.h"
 #include "commands.h"
 #include "localizer/eval.h"
@@ -39,10 +40,10 @@ int RunOdometry(int argc, char** argv) {
   if (run->intrinsics.camera.kind != CameraKind::kPinhole) {
     return Fail(absl::InvalidArgumentError("odometry needs a pinhole run"), "odometry");
   }
-  localizer::SE3d first;
+  SE3d first;
   for (const auto& f : run->frames) {
     if (f.ground_truth) {
-      first = localizer::SE3d::FromPose(*f.ground_truth);
+      first = SE3d::FromPose(*f.ground_truth);
       break;
     }
   }
@@ -55,9 +56,9 @@ int RunOdometry(int argc, char** argv) {
   for (size_t i = 0; i < run->frames.size(); i += gap) {
     const auto& f = run->frames[i];
     if (f.depth.empty()) return Fail(absl::InvalidArgumentError(f.rgb.string() + " has no depth"), "odometry");
-    auto rgb = localizer::LoadRgb(f.rgb);
+    auto rgb = LoadRgb(f.rgb);
     if (!rgb.ok()) return Fail(rgb.status(), "odometry");
-    auto depth = localizer::LoadDepth(f.depth, run->intrinsics.depth_scale);
+    auto depth = LoadDepth(f.depth, run->intrinsics.depth_scale);
     if (!depth.ok()) return Fail(depth.status(), "odometry");
     const auto t0 = std::chrono::steady_clock::now();
     auto step = vo.Track(*rgb, *depth);

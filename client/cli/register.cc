@@ -6,6 +6,7 @@
 
 #include <sstream>
 
+#include "core/image_io.h"
 #include "cli_util.h"
 #include "commands.h"
 #include "localizer/registration.h"
@@ -15,8 +16,6 @@
 
 namespace spheremap::cli {
 namespace {
-
-using localizer::SE3d;
 
 struct Source {
   localizer::PreparedSphere prepared;  // the reference side (built or read)
@@ -50,11 +49,11 @@ Result<Source> LoadSource(const std::string& spec, int levels) {
     return absl::InvalidArgumentError("'" + spec + "': the run has " + std::to_string(run.frames.size()) + " frames");
   }
   const auto& f = run.frames[index];
-  SM_ASSIGN_OR_RETURN(s.image, localizer::LoadRgb(f.rgb));
+  SM_ASSIGN_OR_RETURN(s.image, LoadRgb(f.rgb));
   s.camera = run.intrinsics.camera;
   s.pose = f.ground_truth;
   if (!f.depth.empty()) {
-    SM_ASSIGN_OR_RETURN(ImageF depth, localizer::LoadDepth(f.depth, run.intrinsics.depth_scale));
+    SM_ASSIGN_OR_RETURN(ImageF depth, LoadDepth(f.depth, run.intrinsics.depth_scale));
     localizer::ReferenceOptions ro;
     ro.levels = levels;
     ro.salient_points = 0;

@@ -11,6 +11,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "core/image_io.h"
 #include "cli_util.h"
 #include "client/map_client.h"
 #include "localizer/reference.h"
@@ -43,7 +44,7 @@ int RunRelocalise(int argc, char** argv) {
   SetupLogging(flags, /*json_quiets=*/true);
   auto camera = ParseCamera(camera_str);
   if (!camera.ok()) return Fail(camera.status(), "relocalise");
-  auto image = localizer::LoadFrameImage(image_path);  // pixels, and the bytes sent to a server
+  auto image = LoadFrameImage(image_path);  // pixels, and the bytes sent to a server
   if (!image.ok()) return Fail(image.status(), "relocalise --image");
   localizer::places::MapRelocaliseOptions o;
   o.query.k = k;

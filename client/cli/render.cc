@@ -10,6 +10,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "core/image_io.h"
 #include "cli_util.h"
 #include "client/map_client.h"
 #include "commands.h"
@@ -59,9 +60,9 @@ int RunRender(int argc, char** argv) {
   } else {
     auto store = OpenExistingMap(map);
     if (!store.ok()) return Fail(store.status(), "render " + map);
-    auto v = localizer::RenderViewFromMap(**store, *camera, localizer::SE3d::FromPose(*pose), spheres, max_distance, &used);
+    auto v = localizer::RenderViewFromMap(**store, *camera, SE3d::FromPose(*pose), spheres, max_distance, &used);
     if (!v.ok()) return Fail(v.status(), "render");
-    if (Status st = localizer::SaveRgbPng(out, v->rgb); !st.ok()) return Fail(st, "render --out");
+    if (Status st = SaveRgbPng(out, v->rgb); !st.ok()) return Fail(st, "render --out");
     coverage = v->coverage;
   }
   if (flags.json) {

@@ -7,6 +7,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "core/image_io.h"
 #include "localizer/reference.h"
 
 namespace spheremap::client {
@@ -16,7 +17,7 @@ localizer::places::CandidateVerifier::Loader RemoteSphereLoader(MapClient& clien
     SM_ASSIGN_OR_RETURN(RemoteSphere s, client.GetSphere(id));
     localizer::places::CandidateVerifier::LoadedSphere out;
     SM_ASSIGN_OR_RETURN(out.prepared, localizer::DecodePreparedSphere(s.header, s.blobs));
-    out.T_world_sphere = localizer::SE3d::FromPose(s.header.pose);
+    out.T_world_sphere = SE3d::FromPose(s.header.pose);
     return out;
   };
 }
@@ -42,7 +43,7 @@ Result<std::string> EncodePng(const ImageU8& image) {
 
 localizer::places::SequenceMapAccess RemoteSequenceMap(MapClient& client) {
   localizer::places::SequenceMapAccess m;
-  m.rank = [&client](localizer::FrameView image,
+  m.rank = [&client](FrameView image,
                      const localizer::places::PlaceQueryOptions& q) -> Result<std::vector<localizer::places::PlaceCandidate>> {
     std::string png;
     if (image.encoded.empty()) {
@@ -52,8 +53,8 @@ localizer::places::SequenceMapAccess RemoteSequenceMap(MapClient& client) {
     return client.RankPlaces(image.encoded.empty() ? std::string_view(png) : image.encoded, q.k,
                              q.prior ? &*q.prior : nullptr, q.prior ? q.prior_radius : 0, camera);
   };
-  auto poses = std::make_shared<std::map<SphereId, localizer::SE3d>>();
-  m.sphere_pose = [&client, poses](SphereId id) -> Result<localizer::SE3d> {
+  auto poses = std::make_shared<std::map<SphereId, SE3d>>();
+  m.sphere_pose = [&client, poses](SphereId id) -> Result<SE3d> {
     auto it = poses->find(id);
     if (it != poses->end()) return it->second;
     // A level no sphere has: the header alone.
@@ -61,7 +62,7 @@ localizer::places::SequenceMapAccess RemoteSequenceMap(MapClient& client) {
     header_only.channels = {Channel::kIntensity};
     header_only.level = 15;
     SM_ASSIGN_OR_RETURN(RemoteSphere s, client.GetSphere(id, header_only));
-    return poses->emplace(id, localizer::SE3d::FromPose(s.header.pose)).first->second;
+    return poses->emplace(id, SE3d::FromPose(s.header.pose)).first->second;
   };
   m.nearest = [&client](const Eigen::Vector3d& p, int k) -> Result<std::vector<localizer::places::NearestSphere>> {
     SM_ASSIGN_OR_RETURN(std::vector<mapstore::Neighbor> n, client.QueryNearest(p, k));
@@ -74,7 +75,7 @@ localizer::places::SequenceMapAccess RemoteSequenceMap(MapClient& client) {
 RemoteRelocaliser::RemoteRelocaliser(MapClient& client, localizer::places::MapRelocaliseOptions options)
     : client_(client), options_(std::move(options)), map_(RemoteSequenceMap(client)), verifier_(map_.load) {}
 
-Result<localizer::places::MapRelocaliseResult> RemoteRelocaliser::Relocalise(localizer::FrameView image,
+Result<localizer::places::MapRelocaliseResult> RemoteRelocaliser::Relocalise(FrameView image,
                                                                              const CameraModel& camera,
                                                                              const std::optional<Eigen::Vector3d>& prior,
                                                                              double prior_radius) {

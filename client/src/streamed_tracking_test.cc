@@ -3,6 +3,7 @@
 // that VO alone drifts past), the client relocalising by itself when tracking is lost (a gap in
 // the run), and the same trajectory from the map file as from the server.
 
+#include "core/image_io.h"
 #include "localizer/tracking/tracker.h"
 
 #include <algorithm>
@@ -26,7 +27,6 @@ namespace spheremap::client {
 namespace {
 
 namespace fs = std::filesystem;
-using localizer::SE3d;
 using localizer::TrackedFrame;
 using localizer::TrackerOptions;
 using localizer::TrackSummary;
@@ -156,19 +156,19 @@ TEST_F(StreamedTrackingTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
   std::vector<std::pair<size_t, SE3d>> observed;
   std::vector<size_t> forgotten_at;  // observed.size() when forget was called
   std::optional<SE3d> asked_odom;
-  o.observe = [&](const localizer::FrameImage& image, size_t frame, const SE3d& T_odom_camera) {
+  o.observe = [&](const FrameImage& image, size_t frame, const SE3d& T_odom_camera) {
     EXPECT_EQ(image.rgb.width, 640);
     EXPECT_FALSE(image.encoded.empty());
     observed.emplace_back(frame, T_odom_camera);
   };
   o.forget = [&] { forgotten_at.push_back(observed.size()); };
-  o.relocalise = [&](const localizer::FrameImage& image, size_t frame, const std::optional<Eigen::Vector3d>& hint,
+  o.relocalise = [&](const FrameImage& image, size_t frame, const std::optional<Eigen::Vector3d>& hint,
                      const std::optional<SE3d>& T_odom_camera) {
     asked.push_back(frame);
     if (asked.size() == 1) asked_odom = T_odom_camera;
     EXPECT_EQ(image.rgb.width, 640);
     // The frame's file as it was read: it decodes to the same image.
-    const Result<ImageU8> decoded = localizer::DecodeRgb(image.encoded);
+    const Result<ImageU8> decoded = DecodeRgb(image.encoded);
     EXPECT_TRUE(decoded.ok() && decoded->data == image.rgb.data);
     EXPECT_TRUE(hint.has_value());
     localizer::RelocaliseAttempt a;
@@ -220,7 +220,7 @@ TEST_F(StreamedTrackingTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
   // A relocaliser that finds nothing: the frames are reported lost, the run goes on, it is asked
   // again every lost_after frames.
   asked.clear();
-  o.relocalise = [&](const localizer::FrameImage&, size_t frame, const std::optional<Eigen::Vector3d>&, const std::optional<SE3d>&) {
+  o.relocalise = [&](const FrameImage&, size_t frame, const std::optional<Eigen::Vector3d>&, const std::optional<SE3d>&) {
     asked.push_back(frame);
     localizer::RelocaliseAttempt a;
     a.message = "no place";
@@ -241,7 +241,7 @@ TEST_F(StreamedTrackingTest, AfterABlankFrameVoReanchorsOnTwoAgreeingCorrections
   localizer::Run blank = *query_;
   const size_t k = 33;
   const fs::path grey = dir_->path() / "grey.png";
-  ASSERT_OK(localizer::SaveRgbPng(grey, ImageU8(640, 480, 3, 128)));
+  ASSERT_OK(SaveRgbPng(grey, ImageU8(640, 480, 3, 128)));
   blank.frames[k].rgb = blank.frames[k].right = grey.string();
   TrackerOptions o = VoOptions(10);
   o.max_frames = k + 12;

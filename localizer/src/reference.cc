@@ -14,9 +14,10 @@
 #include <immintrin.h>  // the AVX2 functions (target attribute) below
 #endif
 
-#include "localizer/camera.h"
+#include "core/image.h"
+#include "core/camera.h"
 #include "localizer/run_io.h"
-#include "localizer/se3.h"
+#include "core/se3.h"
 #include "cpu_features.h"
 #include "registration_kernels.h"
 

@@ -9,9 +9,10 @@
 
 #include <Eigen/Eigenvalues>
 
-#include "localizer/camera.h"
+#include "core/image.h"
+#include "core/camera.h"
 #include "localizer/run_io.h"
-#include "localizer/se3.h"
+#include "core/se3.h"
 #include "localizer/synth/world.h"
 #include "matchers.h"
 

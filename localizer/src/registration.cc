@@ -8,7 +8,8 @@
 #include <cstdlib>
 #include <string>
 
-#include "localizer/camera.h"
+#include "core/image.h"
+#include "core/camera.h"
 #include "localizer/run_io.h"
 #include "cpu_features.h"
 #include "registration_kernels.h"

@@ -3,7 +3,7 @@
 #include <cstdio>
 #include <random>
 
-#include "localizer/camera.h"
+#include "core/camera.h"
 #include "localizer/synth/world.h"
 #include "matchers.h"
 

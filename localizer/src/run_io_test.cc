@@ -3,6 +3,8 @@
 #include <fstream>
 #include <random>
 
+#include "core/image_io.h"
+#include "core/image.h"
 #include "matchers.h"
 
 namespace spheremap::localizer {

@@ -25,7 +25,7 @@
 #include <string>
 #include <string_view>
 
-#include "mapstore/status.h"
+#include "core/status.h"
 
 namespace spheremap::mapstore {
 

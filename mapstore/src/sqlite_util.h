@@ -7,7 +7,7 @@
 #include <string>
 #include <unordered_map>
 
-#include "mapstore/status.h"
+#include "core/status.h"
 
 namespace spheremap::mapstore {
 

@@ -6,7 +6,7 @@
 #include <string_view>
 #include <vector>
 
-#include "mapstore/status.h"
+#include "core/status.h"
 
 namespace spheremap::mapstore {
 

@@ -3,6 +3,7 @@
 // cancellation, GetChanges after an ingest, health checking, reflection, and every bad input of
 // the issue: the server answers with the right code and keeps serving.
 
+#include "core/image_io.h"
 #include "server/map_server.h"
 
 #include <cmath>
@@ -368,7 +369,7 @@ TEST_F(MapServerTest, RenderViewMatchesTheLocalRenderAndRejectsBadRequests) {
   ASSERT_OK_AND_ASSIGN(ImageU8 served, mapstore::DecodeImage(r.png));
   std::vector<SphereId> used;
   ASSERT_OK_AND_ASSIGN(localizer::RenderedView local,
-                       localizer::RenderViewFromMap(Local(), cam, localizer::SE3d::FromPose(cam_pose), 2, 10, &used));
+                       localizer::RenderViewFromMap(Local(), cam, SE3d::FromPose(cam_pose), 2, 10, &used));
   EXPECT_EQ(used, r.spheres);
   EXPECT_EQ(served.width, cam.width);
   EXPECT_EQ(served.channels, 3);
@@ -771,7 +772,7 @@ TEST_F(MapServerTest, RelocaliseRanksPlacesOnceTheMapIsTrainedAndRejectsBadReque
     auto src = *localizer::places::SphereViewSource(*store, 10, 256);
     localizer::places::ViewDirection d;
     d.hfov_deg = 60;
-    ASSERT_OK(localizer::SaveRgbPng(png, localizer::places::RenderSphereView(src, d)));
+    ASSERT_OK(SaveRgbPng(png, localizer::places::RenderSphereView(src, d)));
   }
   std::ifstream in(png, std::ios::binary);
   const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());

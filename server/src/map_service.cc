@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "core/image_io.h"
 #include "localizer/run_io.h"
 #include "localizer/view_synthesis.h"
 #include "mapstore/cloud.h"
@@ -383,7 +384,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::RenderView(grpc::CallbackServerContext
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     std::vector<SphereId> used;
     SM_ASSIGN_OR_RETURN(localizer::RenderedView v,
-                        localizer::RenderViewFromMap(*store, camera, localizer::SE3d::FromPose(pose),
+                        localizer::RenderViewFromMap(*store, camera, SE3d::FromPose(pose),
                                                      req->spheres() == 0 ? 2 : req->spheres(),
                                                      req->max_distance() == 0 ? 20.0 : req->max_distance(), &used));
     mapstore::ImageCodecOptions png;
@@ -445,7 +446,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::RankPlacesAs(const char* method, grpc:
     SM_ASSIGN_OR_RETURN(auto places, Places(req->map(), *store));
     std::vector<localizer::places::PlaceCandidate> candidates;
     if (req->query_case() == v1::RankPlacesRequest::kImage) {
-      SM_ASSIGN_OR_RETURN(ImageU8 image, localizer::DecodeRgb(req->image()));
+      SM_ASSIGN_OR_RETURN(ImageU8 image, DecodeRgb(req->image()));
       if (req->has_camera()) {
         SM_ASSIGN_OR_RETURN(CameraModel camera, proto::FromProto(req->camera()));
         if (camera.kind != CameraKind::kPinhole || camera.width != image.width || camera.height != image.height) {

@@ -8,6 +8,7 @@
 
 #include <filesystem>
 
+#include "core/image_io.h"
 #include "localizer/reference.h"
 #include "localizer/registration.h"
 #include "localizer/run_io.h"
@@ -36,8 +37,8 @@ const Pair& GetPair(int which) {
         if (!run.ok() || run->frames.size() < 2) return p;
         p.camera = run->intrinsics.camera;
         for (int i = 0; i < 2; ++i) {
-          auto rgb = localizer::LoadRgb(run->frames[i].rgb);
-          auto depth = localizer::LoadDepth(run->frames[i].depth, run->intrinsics.depth_scale);
+          auto rgb = LoadRgb(run->frames[i].rgb);
+          auto depth = LoadDepth(run->frames[i].depth, run->intrinsics.depth_scale);
           if (!rgb.ok() || !depth.ok()) return p;
           p.rgb[i] = std::move(*rgb);
           p.depth[i] = std::move(*depth);
@@ -120,7 +121,7 @@ void BM_Register(benchmark::State& state) {
   localizer::RegistrationOptions o;
   o.max_points = {40000, 10000, 2500};
   localizer::RegistrationResult r;
-  for (auto _ : state) benchmark::DoNotOptimize(r = localizer::Register(*ref, *cur, localizer::SE3d(), o));
+  for (auto _ : state) benchmark::DoNotOptimize(r = localizer::Register(*ref, *cur, SE3d(), o));
   state.counters["iterations"] = double(r.iterations[0] + r.iterations[1] + r.iterations[2]);
 }
 BENCHMARK(BM_Register)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);

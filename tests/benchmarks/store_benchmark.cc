@@ -10,6 +10,8 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "core/image_io.h"
+#include "core/image.h"
 #include "localizer/run_io.h"
 #include "localizer/synth/world.h"
 #include "mapstore/codec.h"
@@ -64,7 +66,7 @@ void BM_Png16Decode(benchmark::State& state) {
 BENCHMARK(BM_Png16Decode)->Unit(benchmark::kMillisecond);
 
 void BM_ImageDecode(benchmark::State& state) {
-  const ImageU8 grey = localizer::ToGrey(Sphere().rgb);
+  const ImageU8 grey = ToGrey(Sphere().rgb);
   mapstore::ImageCodecOptions o;
   o.codec = static_cast<mapstore::Codec>(state.range(0));
   const std::string blob = *mapstore::EncodeImage(state.range(1) ? Sphere().rgb : grey, o);
@@ -87,7 +89,7 @@ const char* kRealRuns[] = {"livingroom1_micro", "open3d_rgbd"};
 bool RealDepth(benchmark::State& state, ImageF* depth) {
   const std::string run = kRealRuns[state.range(0)];
   const std::filesystem::path dir = testing::SharedDataDir(run);
-  Result<ImageF> d = dir.empty() ? absl::NotFoundError("absent") : localizer::LoadDepth(dir / "depth" / "00000.png", 1000.0);
+  Result<ImageF> d = dir.empty() ? absl::NotFoundError("absent") : LoadDepth(dir / "depth" / "00000.png", 1000.0);
   if (!d.ok()) {
     state.SkipWithError(("SKIPPED: ../shared/data/" + run + " is not present").c_str());
     return false;

@@ -8,7 +8,7 @@
 #include <filesystem>
 #include <string>
 
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "shared_data.h"
 
 namespace spheremap::testing {

@@ -17,7 +17,7 @@
 
 #include "localizer/places/candidate.h"
 #include "mapstore/map_store.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::client {

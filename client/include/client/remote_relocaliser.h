@@ -8,6 +8,7 @@
 #include <optional>
 #include <string>
 
+#include "core/image_io.h"
 #include "client/map_client.h"
 #include "localizer/places/candidate_verifier.h"
 #include "localizer/places/sequence_relocaliser.h"
@@ -23,7 +24,7 @@ class RemoteRelocaliser {
   // The frame's pixels and the bytes they came in (PNG/JPEG, sent as they are; encoded as PNG
   // when the caller has none). With `prior`, only spheres within `prior_radius` metres of it are
   // candidates.
-  Result<localizer::places::MapRelocaliseResult> Relocalise(localizer::FrameView image, const CameraModel& camera,
+  Result<localizer::places::MapRelocaliseResult> Relocalise(FrameView image, const CameraModel& camera,
                                                             const std::optional<Eigen::Vector3d>& prior = std::nullopt,
                                                             double prior_radius = 0);
 

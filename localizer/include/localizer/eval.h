@@ -8,8 +8,8 @@
 #include <vector>
 
 #include "localizer/run_io.h"
-#include "localizer/se3.h"
-#include "mapstore/status.h"
+#include "core/se3.h"
+#include "core/status.h"
 
 namespace spheremap::localizer {
 

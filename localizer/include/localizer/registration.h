@@ -20,8 +20,8 @@
 #include <vector>
 
 #include "localizer/reference.h"
-#include "localizer/se3.h"
-#include "mapstore/status.h"
+#include "core/se3.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::localizer {

@@ -9,9 +9,9 @@
 #include <vector>
 
 #include "localizer/reference.h"
-#include "localizer/se3.h"
+#include "core/se3.h"
 #include "mapstore/map_store.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 
 namespace spheremap::localizer {
 

@@ -2,6 +2,7 @@
 
 #include <chrono>
 #include <thread>
+#include "core/image_io.h"
 
 namespace spheremap::localizer {
 

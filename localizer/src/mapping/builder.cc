@@ -6,6 +6,8 @@
 #include <map>
 #include <thread>
 
+#include "core/image_io.h"
+#include "core/image.h"
 #include "localizer/eval.h"
 
 namespace spheremap::localizer {

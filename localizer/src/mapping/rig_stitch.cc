@@ -4,6 +4,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "core/image_io.h"
 #include "localizer/run_io.h"
 
 namespace spheremap::localizer {

@@ -4,6 +4,7 @@
 
 #include <fstream>
 
+#include "core/image_io.h"
 #include "localizer/run_io.h"
 #include "localizer/synth/world.h"
 #include "matchers.h"

@@ -6,6 +6,7 @@
 #include <limits>
 #include <set>
 
+#include "core/image.h"
 #include "localizer/places/place_views.h"
 #include "localizer/reference.h"
 #include "localizer/run_io.h"

@@ -1,6 +1,7 @@
 #include "localizer/places/map_relocaliser.h"
 
 #include <chrono>
+#include "core/image_io.h"
 
 namespace spheremap::localizer::places {
 

@@ -8,6 +8,7 @@
 #include <limits>
 #include <tuple>
 
+#include "core/image_io.h"
 #include "localizer/places/map_relocaliser.h"
 #include "localizer/places/place_index.h"
 #include "localizer/places/place_model.h"
@@ -16,7 +17,7 @@
 #include "localizer/places/sequence_relocaliser.h"
 #include "localizer/places/view_signature.h"
 #include "localizer/reference.h"
-#include "localizer/se3.h"
+#include "core/se3.h"
 #include "localizer/synth/runs.h"
 #include "localizer/synth/world.h"
 #include "mapstore/codec.h"

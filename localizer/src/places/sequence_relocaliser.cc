@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include "core/image_io.h"
 
 namespace spheremap::localizer::places {
 namespace {

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <fstream>
 
+#include "core/image_io.h"
 #include "localizer/run_io.h"
 #include "texture.h"
 

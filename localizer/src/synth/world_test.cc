@@ -2,7 +2,7 @@
 
 #include <gtest/gtest.h>
 
-#include "localizer/range_check.h"
+#include "range_check.h"
 #include "localizer/synth/runs.h"
 
 namespace spheremap::localizer::synth {

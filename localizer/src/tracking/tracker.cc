@@ -4,6 +4,8 @@
 #include <chrono>
 #include <deque>
 
+#include "core/image_io.h"
+#include "core/image.h"
 #include "localizer/reference.h"
 #include "look_ahead_thread.h"
 

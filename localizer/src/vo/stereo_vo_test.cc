@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include "core/image.h"
 #include "localizer/run_io.h"
 #include "localizer/synth/world.h"
 #include "matchers.h"

@@ -20,7 +20,7 @@
 #include <string>
 #include <string_view>
 
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::mapstore {

@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "mapstore/blob.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::mapstore {

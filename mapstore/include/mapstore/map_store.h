@@ -19,7 +19,7 @@
 #include <string_view>
 #include <vector>
 
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::mapstore {

@@ -1,5 +1,6 @@
 #pragma once
-// Plain data types of the map: poses, cameras, images, spheres, edges, tiles, map info.
+// Plain data types of the map: spheres, edges, tiles, channels, map info (poses, cameras, images
+// and boxes are the base layer's, core/types.h).
 // Conventions (frames, pose direction, pixel mapping, depth meaning) are in docs/CONVENTIONS.md.
 // Thread-safety: plain values; no internal synchronisation.
 
@@ -10,6 +11,8 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include "core/types.h"
+
 namespace spheremap {
 
 using SphereId = int64_t;
@@ -17,76 +20,6 @@ constexpr SphereId kInvalidSphereId = 0;  // ids are > 0
 using EdgeId = int64_t;
 constexpr EdgeId kInvalidEdgeId = 0;
 using Revision = int64_t;  // map revision; 0 = empty map, +1 per committed write batch
-
-// A rigid transform `T_a_b`: maps coordinates in frame b into frame a (p_a = R p_b + t).
-// A sphere's pose is T_world_sphere. Lie-group operations live in localizer/se3.h.
-struct Pose {
-  Eigen::Vector3d translation = Eigen::Vector3d::Zero();
-  Eigen::Quaterniond rotation = Eigen::Quaterniond::Identity();  // unit, (x y z w)
-
-  static Pose Identity() { return Pose(); }
-  // True when every component is finite and the quaternion has unit norm (within 1e-6).
-  bool IsValid() const;
-  Pose Inverse() const;
-  Pose operator*(const Pose& other) const;
-  Eigen::Vector3d operator*(const Eigen::Vector3d& p) const { return rotation * p + translation; }
-  Eigen::Matrix4d Matrix() const;
-};
-
-// Camera model of a sphere or key-frame.
-// Values are part of the persistent format: never renumber.
-enum class CameraKind : uint8_t {
-  kEquirectangular = 1,  // full sphere, W x H, see docs/CONVENTIONS.md
-  kPinhole = 2,          // partial sphere: an undistorted pinhole key-frame
-};
-
-struct CameraModel {
-  CameraKind kind = CameraKind::kEquirectangular;
-  int width = 0;
-  int height = 0;
-  double fx = 0, fy = 0, cx = 0, cy = 0;  // pinhole only
-
-  static CameraModel Equirectangular(int width, int height);
-  static CameraModel Pinhole(int width, int height, double fx, double fy, double cx, double cy);
-
-  // Unit ray (in the camera/sphere frame) through pixel coordinates (u, v); pixel centres are at
-  // integer + 0.5. For a pinhole the ray is normalised (unit length).
-  Eigen::Vector3d Ray(double u, double v) const;
-  // Projects a point in the camera/sphere frame to pixel coordinates; false when the point is
-  // behind a pinhole camera or at the centre of a sphere. Bounds are not checked.
-  bool Project(const Eigen::Vector3d& p, double* u, double* v) const;
-  // The 3-D point of pixel (u, v) with the stored depth value: range along the ray for a sphere,
-  // z-depth for a pinhole (docs/CONVENTIONS.md).
-  Eigen::Vector3d Unproject(double u, double v, double depth) const;
-  // Depth value a point would have in this camera (range for a sphere, z for a pinhole).
-  double DepthOf(const Eigen::Vector3d& p) const;
-  // The model of pyramid level `level` (each level halves the size).
-  CameraModel AtLevel(int level) const;
-  bool IsValid() const;
-  bool operator==(const CameraModel& o) const;
-};
-
-// An owning, row-major, interleaved image.
-template <typename T>
-struct Image {
-  int width = 0;
-  int height = 0;
-  int channels = 1;
-  std::vector<T> data;
-
-  Image() = default;
-  Image(int w, int h, int c = 1, T fill = T()) : width(w), height(h), channels(c), data(size_t(w) * h * c, fill) {}
-  bool empty() const { return data.empty(); }
-  size_t pixels() const { return size_t(width) * height; }
-  T& at(int x, int y, int c = 0) { return data[(size_t(y) * width + x) * channels + c]; }
-  const T& at(int x, int y, int c = 0) const { return data[(size_t(y) * width + x) * channels + c]; }
-  bool operator==(const Image& o) const {
-    return width == o.width && height == o.height && channels == o.channels && data == o.data;
-  }
-};
-using ImageU8 = Image<uint8_t>;   // intensity (1 channel) or RGB (3 channels, R G B order)
-using ImageU16 = Image<uint16_t>;
-using ImageF = Image<float>;      // depth in metres (0 = unknown)
 
 // Channels stored per sphere. Values are part of the persistent format: never renumber.
 enum class Channel : uint8_t {
@@ -162,15 +95,6 @@ struct SphereHeader {
   TileKey tile;              // filled by the store
   Revision revision = 0;     // map revision that last wrote this sphere; filled by the store
   std::vector<BlobInfo> blobs;  // filled by the store on read (not by Nearest, the fast path)
-};
-
-struct Box3 {
-  Eigen::Vector3d min = Eigen::Vector3d::Constant(-1e300);
-  Eigen::Vector3d max = Eigen::Vector3d::Constant(1e300);
-  bool Contains(const Eigen::Vector3d& p) const {
-    return (p.array() >= min.array()).all() && (p.array() <= max.array()).all();
-  }
-  bool IsValid() const;
 };
 
 struct MapInfo {

@@ -21,7 +21,7 @@
 #include <vector>
 
 #include "mapstore/map_store.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "spheremap/v1/map_service.pb.h"
 
 namespace spheremap::proto {

@@ -11,7 +11,7 @@
 
 #include "localizer/places/candidate.h"
 #include "mapstore/map_store.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 #include "spheremap/v1/map_service.pb.h"
 

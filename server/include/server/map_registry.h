@@ -13,7 +13,7 @@
 #include <vector>
 
 #include "mapstore/map_store.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 
 namespace spheremap::server {
 

@@ -21,7 +21,7 @@
 #include "proto/blob_chunks.h"
 
 #include "mapstore/map_store.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "server/map_registry.h"
 
 namespace spheremap::server {

@@ -11,8 +11,8 @@
 
 #include <Eigen/Core>
 
-#include "localizer/se3.h"
-#include "mapstore/status.h"
+#include "core/se3.h"
+#include "core/status.h"
 
 namespace spheremap::localizer {
 

@@ -11,8 +11,8 @@
 
 #include <vector>
 
-#include "localizer/se3.h"
-#include "mapstore/status.h"
+#include "core/se3.h"
+#include "core/status.h"
 
 namespace spheremap::localizer {
 

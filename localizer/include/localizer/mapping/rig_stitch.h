@@ -19,8 +19,8 @@
 #include <vector>
 
 #include "localizer/progress.h"
-#include "localizer/se3.h"
-#include "mapstore/status.h"
+#include "core/se3.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::localizer {

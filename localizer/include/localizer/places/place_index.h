@@ -13,7 +13,7 @@
 #include <Eigen/Core>
 
 #include "localizer/places/place_views.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::localizer::places {

@@ -18,7 +18,7 @@
 
 #include "localizer/places/place_views.h"
 #include "localizer/progress.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 
 namespace spheremap::localizer::places {
 

@@ -12,8 +12,8 @@
 #include <vector>
 
 #include "localizer/places/candidate.h"
-#include "mapstore/status.h"
-#include "localizer/se3.h"
+#include "core/status.h"
+#include "core/se3.h"
 
 namespace spheremap::localizer::places {
 

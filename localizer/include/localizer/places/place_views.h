@@ -11,7 +11,7 @@
 
 #include <memory>
 
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::localizer::places {

@@ -16,6 +16,7 @@
 #include <memory>
 #include <optional>
 
+#include "core/image_io.h"
 #include "localizer/places/candidate_verifier.h"
 #include "localizer/places/place_sequence.h"
 #include "localizer/run_io.h"

@@ -16,7 +16,7 @@
 #include <vector>
 
 #include "localizer/places/place_views.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::localizer::places {

@@ -13,7 +13,7 @@
 
 #include "localizer/progress.h"
 #include "localizer/synth/world.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 
 namespace spheremap::localizer::synth {
 

@@ -14,7 +14,7 @@
 #include <Eigen/Core>
 
 #include "localizer/registration.h"
-#include "mapstore/status.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::localizer {

@@ -32,6 +32,7 @@
 #include <string>
 #include <vector>
 
+#include "core/image_io.h"
 #include "localizer/registration.h"
 #include "localizer/run_io.h"
 #include "localizer/tracking/reference_source.h"

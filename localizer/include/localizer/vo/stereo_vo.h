@@ -24,8 +24,8 @@
 #include <optional>
 #include <vector>
 
-#include "localizer/se3.h"
-#include "mapstore/status.h"
+#include "core/se3.h"
+#include "core/status.h"
 #include "mapstore/types.h"
 
 namespace spheremap::localizer {

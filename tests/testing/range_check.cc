@@ -1,4 +1,4 @@
-#include "localizer/range_check.h"
+#include "range_check.h"
 
 #include <cmath>
 

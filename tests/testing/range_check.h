@@ -1,5 +1,5 @@
 #pragma once
-// Geometric consistency of two depth maps with their poses: every pixel of A with depth is moved
+// Test helper (tests/testing): geometric consistency of two depth maps with their poses: every pixel of A with depth is moved
 // into B's frame (T_B^-1 T_A) and projected; where B has depth there too, the ranges must agree.
 // This is the check that a dataset's (or our renderer's) conventions are ours: a wrong pixel
 // mapping, pose direction or depth meaning makes the agreement collapse.

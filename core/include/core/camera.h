@@ -6,9 +6,9 @@
 
 #include <Eigen/Core>
 
-#include "mapstore/types.h"
+#include "core/types.h"
 
-namespace spheremap::localizer {
+namespace spheremap {
 
 // d(u, v)/d(p) at a point p in the camera/sphere frame. REQUIRES: camera.Project(p) succeeds.
 //   equirectangular: u = (atan2(x, z) + pi) W / 2pi - 0.5,  v = (pi/2 - atan2(-y, rho)) H / pi - 0.5,
@@ -26,4 +26,4 @@ struct EquirectAngles {
   void Build(int width, int height);
 };
 
-}  // namespace spheremap::localizer
+}  // namespace spheremap

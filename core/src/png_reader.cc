@@ -7,7 +7,7 @@
 #include <memory>
 #include <string>
 
-namespace spheremap::localizer::png {
+namespace spheremap::png {
 namespace {
 
 constexpr uint8_t kSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
@@ -154,4 +154,4 @@ Result<std::optional<Decoded>> Decode(std::string_view bytes) {
   return std::optional<Decoded>(std::move(d));
 }
 
-}  // namespace spheremap::localizer::png
+}  // namespace spheremap::png

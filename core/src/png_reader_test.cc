@@ -10,10 +10,11 @@
 #include <random>
 #include <string>
 
-#include "localizer/run_io.h"
+#include "core/image_io.h"
+#include "core/image_io.h"
 #include "matchers.h"
 
-namespace spheremap::localizer::png {
+namespace spheremap::png {
 namespace {
 
 using ::spheremap::testing::StatusIs;
@@ -200,4 +201,4 @@ TEST(PngReader, CorruptAndTruncatedFilesAreErrors) {
 }
 
 }  // namespace
-}  // namespace spheremap::localizer::png
+}  // namespace spheremap::png

@@ -1,10 +1,10 @@
-#include "localizer/se3.h"
+#include "core/se3.h"
 
 #include <gtest/gtest.h>
 
 #include <random>
 
-namespace spheremap::localizer {
+namespace spheremap {
 namespace {
 
 template <typename S>
@@ -76,4 +76,4 @@ TEST(Se3, VeeHatAndPoseConversion) {
 }
 
 }  // namespace
-}  // namespace spheremap::localizer
+}  // namespace spheremap

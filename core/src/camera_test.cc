@@ -1,10 +1,10 @@
-#include "localizer/camera.h"
+#include "core/camera.h"
 
 #include <gtest/gtest.h>
 
 #include <random>
 
-namespace spheremap::localizer {
+namespace spheremap {
 namespace {
 
 TEST(ProjectionJacobian, MatchesNumericDerivatives) {
@@ -35,4 +35,4 @@ TEST(ProjectionJacobian, MatchesNumericDerivatives) {
 }
 
 }  // namespace
-}  // namespace spheremap::localizer
+}  // namespace spheremap

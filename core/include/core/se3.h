@@ -12,9 +12,9 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
-#include "mapstore/types.h"
+#include "core/types.h"
 
-namespace spheremap::localizer {
+namespace spheremap {
 
 template <typename Scalar>
 class SE3 {
@@ -138,4 +138,4 @@ class SE3 {
 using SE3d = SE3<double>;
 using SE3f = SE3<float>;
 
-}  // namespace spheremap::localizer
+}  // namespace spheremap

@@ -13,9 +13,9 @@
 #include <string_view>
 #include <vector>
 
-#include "mapstore/status.h"
+#include "core/status.h"
 
-namespace spheremap::localizer::png {
+namespace spheremap::png {
 
 struct Decoded {
   int width = 0;
@@ -35,4 +35,4 @@ bool IsPng(std::string_view bytes);
 // a PNG, or a corrupt or truncated one.
 Result<std::optional<Decoded>> Decode(std::string_view bytes);
 
-}  // namespace spheremap::localizer::png
+}  // namespace spheremap::png

@@ -1,8 +1,8 @@
-#include "localizer/camera.h"
+#include "core/camera.h"
 
 #include <cmath>
 
-namespace spheremap::localizer {
+namespace spheremap {
 
 Eigen::Matrix<double, 2, 3> ProjectionJacobian(const CameraModel& c, const Eigen::Vector3d& p) {
   Eigen::Matrix<double, 2, 3> J;
@@ -43,4 +43,4 @@ void EquirectAngles<T>::Build(int width, int height) {
 template struct EquirectAngles<float>;
 template struct EquirectAngles<double>;
 
-}  // namespace spheremap::localizer
+}  // namespace spheremap
