@@ -16,7 +16,6 @@
 
 #include "core/image.h"
 #include "core/camera.h"
-#include "localizer/run_io.h"
 #include "core/se3.h"
 #include "cpu_features.h"
 #include "registration_kernels.h"

@@ -10,7 +10,6 @@
 
 #include "core/image.h"
 #include "core/camera.h"
-#include "localizer/run_io.h"
 #include "cpu_features.h"
 #include "registration_kernels.h"
 

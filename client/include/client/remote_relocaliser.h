@@ -12,7 +12,6 @@
 #include "client/map_client.h"
 #include "localizer/places/candidate_verifier.h"
 #include "localizer/places/sequence_relocaliser.h"
-#include "localizer/run_io.h"
 
 namespace spheremap::client {
 

@@ -9,7 +9,6 @@
 #include "core/image.h"
 #include "localizer/places/place_views.h"
 #include "localizer/reference.h"
-#include "localizer/run_io.h"
 
 namespace spheremap::localizer::places {
 namespace {

@@ -19,7 +19,6 @@
 #include "core/image_io.h"
 #include "localizer/places/candidate_verifier.h"
 #include "localizer/places/place_sequence.h"
-#include "localizer/run_io.h"
 
 namespace spheremap::localizer::places {
 
