@@ -26,25 +26,11 @@
 #include "localizer/places/sequence_relocaliser.h"
 #include "localizer/vo/stereo_sequence.h"
 #include "localizer/eval.h"
+#include "localizer/places/place_scoring.h"
 #include "localizer/run_io.h"
 #include "core/se3.h"
 
 namespace spheremap::cli {
-namespace {
-
-// Position (m) and rotation (deg) error of an estimated T_world_camera against the ground truth.
-std::pair<double, double> PoseError(const Pose& truth, const SE3d& estimate) {
-  const localizer::PoseError e = localizer::PoseErrorOf(SE3d::FromPose(truth), estimate);
-  return {e.translation_m, e.rotation_deg};
-}
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return 0;
-  std::sort(v.begin(), v.end());
-  return v[v.size() / 2];
-}
-
-}  // namespace
 
 int RunBenchPlaces(int argc, char** argv) {
   CLI::App app{"Score place recognition and relocalisation (from no prior, or a coarse one) on a query run with ground\n"
@@ -157,8 +143,6 @@ int RunBenchPlaces(int argc, char** argv) {
   std::map<size_t, std::pair<ImageU8, std::vector<localizer::places::PlaceCandidate>>> frame_candidates;
   localizer::places::MapRelocaliser reloc(**store, *rec);
   localizer::places::CandidateVerifier oracle_verifier(localizer::places::StoreLoader(**store));
-  int oracle_ok = 0, oracle_reported_ok = 0;
-  std::vector<double> oracle_pos_err, oracle_rot_err, oracle_start_m;
   localizer::places::MapRelocaliseOptions ro;
   ro.query.k = k;
   ro.query.signatures = !no_signatures;
@@ -172,11 +156,12 @@ int RunBenchPlaces(int argc, char** argv) {
   sro.relocalise.signature_yaw_offsets = sequence_yaws;
   sro.frames = sequence;
   localizer::places::SequenceRelocaliser seq_reloc(localizer::places::LocalSequenceMap(**store, *rec), sro);
-  int n = 0, top1 = 0, top5 = 0, top1_nearest = 0, reloc_ok = 0, reloc_reported_ok = 0, by_signature = 0;
-  std::vector<double> best_err_m, place_ms, reloc_ms, reloc_pos_err, reloc_rot_err;
-  const std::vector<int> kRecallRanks = {1, 5, 10, 20, 50};
-  std::vector<int> recall_hits(kRecallRanks.size(), 0);
-  std::vector<double> first_right_rank;  // 1-based; beyond the deepest rank: that + 1
+  localizer::places::PlaceScoringOptions scoring;
+  scoring.place_m = place_m;
+  scoring.success_m = success_m;
+  scoring.success_deg = success_deg;
+  localizer::places::PlaceScorer score(scoring);
+  int n = 0;
   std::mt19937 prior_rng(11);
   std::normal_distribution<double> prior_noise(0, prior_sigma);
   ProgressBar bar(!flags.quiet && !flags.json);
@@ -196,7 +181,7 @@ int RunBenchPlaces(int argc, char** argv) {
     // One ranking per frame, deep enough for the recall figures (the depth costs nothing but the
     // final partial sort).
     localizer::places::PlaceQueryOptions q;
-    q.k = kRecallRanks.back();
+    q.k = scoring.recall_ranks.back();
     q.camera = run->intrinsics.camera;
     q.signatures = !no_signatures;
     if (prior_radius > 0) {
@@ -234,24 +219,12 @@ int RunBenchPlaces(int argc, char** argv) {
         frame_candidates.erase(frame_candidates.begin());
       }
     }
-    place_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    const double ranking_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     if (!c.ok()) return Fail(c.status(), "bench-places: query");
-    by_signature += !c->empty() && (*c)[0].by_signature;
     // The rank of the first right candidate gives top-1, top-5 and the recall at deeper ranks
     // (how far down the right place is: what a verifier that could afford more would find).
+    const int first = score.AddRanking(*c, p, truth, ranking_ms);
     auto dist = [&](const localizer::places::PlaceCandidate& x) { return (x.position.cast<double>() - p).norm(); };
-    int first = -1;
-    for (size_t r = 0; r < c->size() && first < 0; ++r) {
-      if (dist((*c)[r]) <= place_m) first = int(r);
-    }
-    if (!c->empty()) {
-      top1_nearest += (*c)[0].sphere == truth;
-      top1 += first == 0;
-      top5 += first >= 0 && first < 5;
-      best_err_m.push_back(dist((*c)[0]));
-    }
-    for (size_t a = 0; a < kRecallRanks.size(); ++a) recall_hits[a] += first >= 0 && first < kRecallRanks[a];
-    first_right_rank.push_back(first >= 0 ? first + 1 : kRecallRanks.back() + 1);
     if (!no_reloc) {
       t0 = std::chrono::steady_clock::now();
       // With --sequence the sequence's candidates are verified and the pose checked against the
@@ -259,17 +232,11 @@ int RunBenchPlaces(int argc, char** argv) {
       double sequence_support = -1;
       auto r = sequence > 1 ? seq_reloc.Relocalise(*rgb, run->intrinsics.camera, odometry[i], &sequence_support)
                             : reloc.Relocalise(*rgb, run->intrinsics.camera, ro);
-      reloc_ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+      const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       if (!r.ok()) return Fail(r.status(), "bench-places: relocalise");
       // Time without the first decode of a sphere (a map server keeps its spheres decoded).
-      reloc_ms.back() -= r->load_ms;
-      reloc_reported_ok += r->ok;
-      const auto [em, ed] = PoseError(*f.ground_truth, r->T_world_camera);
-      if (r->ok) {
-        reloc_pos_err.push_back(em);
-        reloc_rot_err.push_back(ed);
-        reloc_ok += em < success_m && ed < success_deg;
-      }
+      const localizer::PoseError err = score.AddRelocalisation(*r, SE3d::FromPose(*f.ground_truth), ms - r->load_ms);
+      const double em = err.translation_m, ed = err.rotation_deg;
       if (flags.verbose) {
         const double turned_deg = r->turn_from_candidate * 180 / M_PI;
         spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}, "
@@ -303,45 +270,33 @@ int RunBenchPlaces(int argc, char** argv) {
     }
     if (oracle) {
       localizer::places::MapRelocaliseResult r;
-      localizer::places::PlaceCandidate c;
-      c.sphere = truth;
       const SE3d T_world_sphere = SE3d::FromPose((*nearest)[0].header.pose);
-      const SE3d T_sphere_cam = T_world_sphere.inverse() * SE3d::FromPose(*f.ground_truth);
-      const Eigen::Vector3d z = T_sphere_cam.unit_quaternion() * Eigen::Vector3d::UnitZ();
-      c.yaw = static_cast<float>(std::atan2(z.x(), z.z()));
-      c.position = T_world_sphere.translation().cast<float>();
-      r.candidates = {c};
+      const SE3d T_world_camera = SE3d::FromPose(*f.ground_truth);
+      r.candidates = {localizer::places::OracleCandidate(truth, T_world_sphere, T_world_camera)};
       if (Status st = oracle_verifier.Verify(*rgb, run->intrinsics.camera, ro, &r); !st.ok()) {
         return Fail(st, "bench-places: oracle");
       }
-      oracle_start_m.push_back(T_sphere_cam.translation().norm());
-      oracle_reported_ok += r.ok;
-      const auto [em, ed] = PoseError(*f.ground_truth, r.T_world_camera);
-      if (r.best >= 0) {
-        oracle_pos_err.push_back(em);
-        oracle_rot_err.push_back(ed);
-      }
-      oracle_ok += r.ok && em < success_m && ed < success_deg;
+      const double start_m = (T_world_sphere.inverse() * T_world_camera).translation().norm();
+      const localizer::PoseError err = score.AddOracle(r, T_world_camera, start_m);
       if (flags.verbose) {
-        spdlog::debug("oracle frame {}: sphere {} {:.2f} m away, {}: {:.3f} m / {:.2f} deg off{}", i, truth,
-                      oracle_start_m.back(), r.ok ? "ok" : r.message, em, ed, r.best >= 0 ? "" : " (no pose)");
+        spdlog::debug("oracle frame {}: sphere {} {:.2f} m away, {}: {:.3f} m / {:.2f} deg off{}", i, truth, start_m,
+                      r.ok ? "ok" : r.message, err.translation_m, err.rotation_deg, r.best >= 0 ? "" : " (no pose)");
       }
     }
     bar.Update("queries", n, total);
   }
   if (n == 0) return Fail(absl::FailedPreconditionError("no query frame with ground truth"), "bench-places");
+  const localizer::places::PlaceFigures fig = score.figures();
   nlohmann::json j;
   j["queries"] = n;
   j["map_spheres"] = rec->spheres();
   j["place_groups"] = rec->group_names().size();
-  j["top1"] = double(top1) / n;
-  j["ranked_by_signatures"] = double(by_signature) / n;  // the share of queries ranked by appearance signatures
-  j["top5"] = double(top5) / n;
-  j["top1_nearest_sphere"] = double(top1_nearest) / n;
-  for (size_t a = 0; a < kRecallRanks.size(); ++a) {
-    j["recall_at"][std::to_string(kRecallRanks[a])] = double(recall_hits[a]) / n;
-  }
-  j["first_right_rank_median"] = Median(first_right_rank);
+  j["top1"] = fig.top1;
+  j["ranked_by_signatures"] = fig.ranked_by_signatures;  // the share of queries ranked by appearance signatures
+  j["top5"] = fig.top5;
+  j["top1_nearest_sphere"] = fig.top1_nearest_sphere;
+  for (const auto& [rank, share] : fig.recall_at) j["recall_at"][std::to_string(rank)] = share;
+  j["first_right_rank_median"] = fig.first_right_rank_median;
   j["place_m"] = place_m;
   if (sequence > 1) {
     j["sequence_frames"] = sequence;
@@ -351,41 +306,42 @@ int RunBenchPlaces(int argc, char** argv) {
     j["prior_radius_m"] = prior_radius;
     j["prior_sigma_m"] = prior_sigma;
   }
-  j["best_candidate_error_m_median"] = Median(best_err_m);
-  j["place_ms_median"] = Median(place_ms);
+  j["best_candidate_error_m_median"] = fig.best_candidate_error_m_median;
+  j["place_ms_median"] = fig.place_ms_median;
   j["load_ms"] = load_ms;
   if (!no_reloc) {
-    j["reloc_success"] = double(reloc_ok) / n;
-    j["reloc_reported_ok"] = double(reloc_reported_ok) / n;
-    j["reloc_ms_median"] = Median(reloc_ms);
-    j["reloc_position_error_m_median"] = Median(reloc_pos_err);
-    j["reloc_rotation_error_deg_median"] = Median(reloc_rot_err);
+    j["reloc_success"] = fig.reloc_success;
+    j["reloc_reported_ok"] = fig.reloc_reported_ok;
+    j["reloc_ms_median"] = fig.reloc_ms_median;
+    j["reloc_position_error_m_median"] = fig.reloc_position_error_m_median;
+    j["reloc_rotation_error_deg_median"] = fig.reloc_rotation_error_deg_median;
     j["reloc_success_definition"] = fmt::format("position < {} m and rotation < {} deg", success_m, success_deg);
   }
   if (oracle) {
-    j["oracle_success"] = double(oracle_ok) / n;
-    j["oracle_reported_ok"] = double(oracle_reported_ok) / n;
-    j["oracle_position_error_m_median"] = Median(oracle_pos_err);
-    j["oracle_rotation_error_deg_median"] = Median(oracle_rot_err);
-    j["oracle_start_distance_m_median"] = Median(oracle_start_m);
+    j["oracle_success"] = fig.oracle_success;
+    j["oracle_reported_ok"] = fig.oracle_reported_ok;
+    j["oracle_position_error_m_median"] = fig.oracle_position_error_m_median;
+    j["oracle_rotation_error_deg_median"] = fig.oracle_rotation_error_deg_median;
+    j["oracle_start_distance_m_median"] = fig.oracle_start_distance_m_median;
   }
   if (flags.json) {
     PrintJson(j);
   } else {
     spdlog::info("bench-places: {} queries against {} spheres: top-1 {:.1f}%, top-5 {:.1f}%, best candidate {:.2f} m "
                  "(median), {:.1f} ms per place query",
-                 n, rec->spheres(), 100.0 * top1 / n, 100.0 * top5 / n, Median(best_err_m), Median(place_ms));
+                 n, rec->spheres(), 100.0 * fig.top1, 100.0 * fig.top5, fig.best_candidate_error_m_median,
+                 fig.place_ms_median);
     if (!no_reloc) {
       spdlog::info("relocalisation: {:.1f}% within {} m / {} deg ({:.1f}% reported converged), median {:.1f} ms, "
                    "errors {:.3f} m / {:.2f} deg (median of the converged)",
-                   100.0 * reloc_ok / n, success_m, success_deg, 100.0 * reloc_reported_ok / n, Median(reloc_ms),
-                   Median(reloc_pos_err), Median(reloc_rot_err));
+                   100.0 * fig.reloc_success, success_m, success_deg, 100.0 * fig.reloc_reported_ok, fig.reloc_ms_median,
+                   fig.reloc_position_error_m_median, fig.reloc_rotation_error_deg_median);
     }
     if (oracle) {
       spdlog::info("verifier from the true nearest sphere ({:.2f} m away, median) at the true heading: {:.1f}% within "
                    "{} m / {} deg ({:.1f}% reported ok), errors {:.3f} m / {:.2f} deg (median)",
-                   Median(oracle_start_m), 100.0 * oracle_ok / n, success_m, success_deg, 100.0 * oracle_reported_ok / n,
-                   Median(oracle_pos_err), Median(oracle_rot_err));
+                   fig.oracle_start_distance_m_median, 100.0 * fig.oracle_success, success_m, success_deg,
+                   100.0 * fig.oracle_reported_ok, fig.oracle_position_error_m_median, fig.oracle_rotation_error_deg_median);
     }
   }
   return 0;
