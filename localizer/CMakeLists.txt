@@ -54,3 +54,4 @@ spheremap_add_test(NAME localizer/places_test SRCS src/places/places_test.cc LIN
 set_tests_properties(localizer/places_test PROPERTIES PROCESSORS 2)
 spheremap_add_test(NAME localizer/place_sequence_test SRCS src/places/place_sequence_test.cc LINK spheremap::places_core)
 spheremap_add_test(NAME localizer/place_scoring_test SRCS src/places/place_scoring_test.cc LINK spheremap::places_core)
+spheremap_add_test(NAME localizer/map_reference_source_test SRCS src/tracking/map_reference_source_test.cc LINK spheremap::localizer)

@@ -69,16 +69,24 @@ std::vector<std::shared_ptr<const ReadySphere>> MapReferenceSource::Nearest(cons
   std::lock_guard<std::mutex> lock(mu_);
   std::vector<std::shared_ptr<const ReadySphere>> out;
   if (!status_.ok() || k < 1) return out;
-  // A few more than k: a damaged sphere among the nearest is skipped, the next one serves.
-  auto near = store_.Nearest(position, k + static_cast<int>(bad_.size()), max_distance);
-  if (!near.ok()) {
-    status_ = near.status();
-    return out;
-  }
-  for (const mapstore::Neighbor& n : *near) {
-    if (static_cast<int>(out.size()) >= k) break;
-    if (auto ready = Decoded(n.header)) out.push_back(std::move(ready));
-    if (!status_.ok()) return {};
+  // A damaged sphere among the nearest is skipped and the next one serves: ask for k more than
+  // the spheres known damaged, and again while decoding finds new damaged ones (each round marks
+  // at least one more, so this ends).
+  for (;;) {
+    const size_t known_bad = bad_.size();
+    const int ask = k + static_cast<int>(known_bad);
+    auto near = store_.Nearest(position, ask, max_distance);
+    if (!near.ok()) {
+      status_ = near.status();
+      return {};
+    }
+    out.clear();
+    for (const mapstore::Neighbor& n : *near) {
+      if (static_cast<int>(out.size()) >= k) break;
+      if (auto ready = Decoded(n.header)) out.push_back(std::move(ready));
+      if (!status_.ok()) return {};
+    }
+    if (static_cast<int>(out.size()) >= k || static_cast<int>(near->size()) < ask || bad_.size() == known_bad) break;
   }
   return out;
 }
