@@ -6,15 +6,18 @@ COPY . /src
 WORKDIR /src
 RUN bash scripts/install-deps.sh && \
     cmake -S . -B /build -G Ninja -DCMAKE_BUILD_TYPE=Release -DSPHEREMAP_BUILD_TESTS=OFF -DSPHEREMAP_BUILD_BENCHMARKS=OFF && \
-    cmake --build /build --target spheremapd spheremap -j2
+    cmake --build /build --target spheremapd spheremap spheremap-places -j2
 
 FROM debian:12
 RUN apt-get update && apt-get install -y --no-install-recommends \
       libgrpc++1.51 libprotobuf32 libsqlite3-0 libzstd1 libdraco7 libopencv-core406 libopencv-imgproc406 \
-      libopencv-imgcodecs406 libopencv-calib3d406 libspdlog1.10 libfmt9 libabsl20220623 libgomp1 libopenexr-3-1-30 && \
+      libopencv-imgcodecs406 libopencv-calib3d406 libopencv-features2d406 libopencv-video406 libspdlog1.10 libfmt9 \
+      libabsl20220623 libgomp1 libopenexr-3-1-30 libpng16-16 libdeflate0 libceres3 libtorch1.13 && \
     rm -rf /var/lib/apt/lists/* && \
     useradd --system --home /var/lib/spheremap spheremap && install -d -o spheremap /var/lib/spheremap/maps
-COPY --from=build /build/bin/spheremapd /build/bin/spheremap /usr/local/bin/
+# spheremapd ranks places with libtorch; spheremap (inspect, ingest, ...) hands localize and
+# relocalise to spheremap-places beside it.
+COPY --from=build /build/bin/spheremapd /build/bin/spheremap /build/bin/spheremap-places /usr/local/bin/
 COPY deploy/spheremapd.toml /etc/spheremap/spheremapd.toml
 USER spheremap
 EXPOSE 50051

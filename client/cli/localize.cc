@@ -35,7 +35,7 @@
 namespace spheremap::cli {
 namespace {
 
-// A relocalisation's result as RunLocalizer takes it (an error is a message, the run goes on).
+// A relocalisation's result as the tracker takes it (an error is a message, the run goes on).
 localizer::RelocaliseAttempt ToAttempt(const Result<localizer::places::MapRelocaliseResult>& res) {
   localizer::RelocaliseAttempt attempt;
   if (!res.ok()) {

@@ -149,7 +149,7 @@ struct TrackedFrame {
   std::string rejected;        // why a registration's pose was not taken
   std::string fallback;        // which fallback gave the pose (e.g. one sphere alone), if any
   bool odometry = false;       // the previous frame was a reference
-  // Stereo VO (with LocalizeOptions::vo): its inliers, and whether it tracked this frame.
+  // Stereo VO (with TrackerOptions::vo): its inliers, and whether it tracked this frame.
   int vo_inliers = 0;
   bool vo_ok = false;
   double vo_ms = 0;      // VO tracking (first core)
