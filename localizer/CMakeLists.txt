@@ -10,7 +10,7 @@ spheremap_add_library(NAME localizer
 # sequence voting and relocalisation, the synthesised views and appearance signatures; the client
 # library and anything that verifies a server's candidates need no more.
 spheremap_add_library(NAME places_core
-  SRCS src/places/candidate.cc src/places/candidate_verifier.cc src/places/place_scoring.cc src/places/place_sequence.cc src/places/sequence_relocaliser.cc
+  SRCS src/places/candidate.cc src/places/candidate_verifier.cc src/places/place_scoring.cc src/places/place_sequence.cc src/places/sequence_relocaliser.cc src/places/tracking_relocaliser.cc
        src/places/place_views.cc src/places/view_signature.cc
   PUBLIC_LINK spheremap::localizer spheremap::mapstore Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv OpenMP::OpenMP_CXX)
@@ -54,4 +54,5 @@ spheremap_add_test(NAME localizer/places_test SRCS src/places/places_test.cc LIN
 set_tests_properties(localizer/places_test PROPERTIES PROCESSORS 2)
 spheremap_add_test(NAME localizer/place_sequence_test SRCS src/places/place_sequence_test.cc LINK spheremap::places_core)
 spheremap_add_test(NAME localizer/place_scoring_test SRCS src/places/place_scoring_test.cc LINK spheremap::places_core)
+spheremap_add_test(NAME localizer/tracking_relocaliser_test SRCS src/places/tracking_relocaliser_test.cc LINK spheremap::places_core)
 spheremap_add_test(NAME localizer/map_reference_source_test SRCS src/tracking/map_reference_source_test.cc LINK spheremap::localizer)

@@ -268,6 +268,28 @@ TEST_F(CliTest, BenchPlacesRanksOverASequenceWithTheStereoOdometry) {
              dir_->path());
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("right images"), std::string::npos) << r.err;
+  // Localisation against the map file, relocalising through its place models: the first frame
+  // without a given pose (this tiny map may or may not place it: exit 0, or 3 saying so), and a
+  // run from the true first pose with VO and relocalisation on loss.
+  const std::string traj = (dir_->path() / "local.txt").string();
+  r = RunCli("localize --map " + map.string() + " --input " + query + " --out " + traj + " --max-frames 4 --json -q",
+             dir_->path());
+  EXPECT_TRUE(r.exit_code == 0 || r.exit_code == 3) << r.err;
+  if (r.exit_code == 3) EXPECT_NE(r.err.find("did not relocalise"), std::string::npos) << r.err;
+  r = RunCli("localize --map " + map.string() + " --input " + query + " --out " + traj +
+                 " --init-from-gt --vo --relocalise --max-frames 8 --json -q",
+             dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto local = nlohmann::json::parse(r.out);
+  EXPECT_EQ(local["map"], "file");
+  EXPECT_EQ(local["frames"].get<int>(), 8);
+  // A map without place models cannot relocalise: a clear error before any frame.
+  const fs::path plain = dir_->path() / "plain.db";
+  r = RunCli("build-gt --input " + (dir_->path() / "world").string() + " --out " + plain.string() + " -q", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = RunCli("localize --map " + plain.string() + " --input " + query + " --out " + traj + " --relocalise", dir_->path());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("train-places"), std::string::npos) << r.err;
 }
 
 TEST_F(CliTest, BadInputGetsClearErrors) {

@@ -25,6 +25,7 @@
 #include "localizer/tracking/tracker.h"
 #include "client/sphere_streamer.h"
 #include "localizer/places/map_relocaliser.h"
+#include "localizer/places/tracking_relocaliser.h"
 #include "localizer/tracking/map_reference_source.h"
 #include "commands.h"
 #include "client/remote_relocaliser.h"
@@ -33,22 +34,6 @@
 #include "localizer/run_io.h"
 
 namespace spheremap::cli {
-namespace {
-
-// A relocalisation's result as the tracker takes it (an error is a message, the run goes on).
-localizer::RelocaliseAttempt ToAttempt(const Result<localizer::places::MapRelocaliseResult>& res) {
-  localizer::RelocaliseAttempt attempt;
-  if (!res.ok()) {
-    attempt.message = std::string(res.status().message());
-  } else {
-    attempt.ok = res->ok;
-    attempt.T_world_camera = res->T_world_camera;
-    attempt.message = res->message;
-  }
-  return attempt;
-}
-
-}  // namespace
 
 int RunLocalize(int argc, char** argv) {
   CLI::App app{"Localise a pinhole (or stereo) run against a map file, or a map served by spheremapd. Writes the\n"
@@ -166,66 +151,64 @@ int RunLocalize(int argc, char** argv) {
     if (!s.ok()) return Fail(s.status(), "localize --map");
     store = std::move(*s);
   }
-  // Relocalisation: place candidates from the map's place recognition (the server's Relocalise RPC,
-  // or the file's models), verified by dense registration here.
+  // Relocalisation: place candidates from the map's place recognition (the server's RankPlaces,
+  // or the file's models), verified by dense registration here; with --vo and
+  // --relocalise-frames > 1 from the frames VO tracked, ranked over the whole map with the VO
+  // between them when a relocalisation needs them (localizer::places::TrackingRelocaliser).
   std::optional<localizer::places::PlaceRecognizer> places;
   std::optional<client::RemoteRelocaliser> remote_relocaliser;
   std::optional<localizer::places::MapRelocaliser> local_relocaliser;
-  localizer::places::MapRelocaliseOptions ro;
-  ro.query.k = relocalise_k;
-  ro.max_tilt_from_level = max_tilt_deg * M_PI / 180;
-  // With --vo and --relocalise-frames > 1: the frames VO tracked, ranked over the whole map with
-  // the VO between them when a relocalisation needs them (localizer::places::SequenceRelocaliser).
-  std::optional<localizer::places::SequenceRelocaliser> sequence;
+  std::optional<localizer::places::TrackingRelocaliser> relocaliser;
   if (relocalise) {
+    localizer::places::MapRelocaliseOptions ro;
+    ro.query.k = relocalise_k;
+    ro.max_tilt_from_level = max_tilt_deg * M_PI / 180;
     localizer::places::SequenceRelocaliseOptions sro;
     sro.relocalise.query.k = relocalise_k;
     sro.relocalise.max_tilt_from_level = ro.max_tilt_from_level;
     sro.frames = relocalise_frames;
     const bool from_sequence = lo.vo && relocalise_frames > 1;
+    localizer::places::SingleFrameRelocaliser single;
+    std::optional<localizer::places::SequenceRelocaliser> sequence;
     if (remote) {
-      remote_relocaliser.emplace(*client, ro);
+      single = [&r = remote_relocaliser.emplace(*client, ro)](FrameView image, const CameraModel& cam,
+                                                               const std::optional<Eigen::Vector3d>& prior, double radius) {
+        return r.Relocalise(image, cam, prior, radius);
+      };
       if (from_sequence) sequence.emplace(client::RemoteSequenceMap(*client), sro);
     } else {
       auto p = localizer::places::PlaceRecognizer::Load(*store);
       if (!p.ok()) return Fail(p.status(), "localize --relocalise: the map's place recognition (spheremap train-places)");
       places.emplace(std::move(*p));
-      local_relocaliser.emplace(*store, *places);
-      if (from_sequence) sequence.emplace(localizer::places::LocalSequenceMap(*store, *places), sro);
-    }
-    if (sequence) {
-      lo.observe = [&sequence, &camera](const FrameImage& image, size_t, const SE3d& T_odom_camera) {
-        if (Status st = sequence->AddFrame(image, camera, T_odom_camera); !st.ok()) {
-          spdlog::warn("localize: a frame for relocalisation was not kept: {}", std::string(st.message()));
-        }
-      };
-      lo.forget = [&sequence] { sequence->Reset(); };
-    }
-    lo.relocalise = [&, relocalise_radius](const FrameImage& image, size_t frame,
-                                           const std::optional<Eigen::Vector3d>& hint,
-                                           const std::optional<SE3d>& T_odom) {
-      const auto t0 = std::chrono::steady_clock::now();
-      auto ms = [&t0] { return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count(); };
-      if (sequence && T_odom && sequence->kept() > 0) {
-        const size_t kept = sequence->kept();
-        const localizer::RelocaliseAttempt attempt = ToAttempt(sequence->Relocalise(image, camera, *T_odom));
-        spdlog::info("localize: frame {} relocalisation over {} frames: {} ({:.0f} ms)", frame, kept + 1,
-                     attempt.ok ? "ok" : attempt.message, ms());
-        return attempt;
-      }
-      const std::optional<Eigen::Vector3d> prior = relocalise_radius > 0 ? hint : std::nullopt;
-      localizer::RelocaliseAttempt attempt;
-      if (remote_relocaliser) {
-        attempt = ToAttempt(remote_relocaliser->Relocalise(image, camera, prior, relocalise_radius));
-      } else {
+      single = [&r = local_relocaliser.emplace(*store, *places), ro](FrameView image, const CameraModel& cam,
+                                                                      const std::optional<Eigen::Vector3d>& prior,
+                                                                      double radius) {
         localizer::places::MapRelocaliseOptions o = ro;
         o.query.prior = prior;
-        if (prior) o.query.prior_radius = relocalise_radius;
-        attempt = ToAttempt(local_relocaliser->Relocalise(image.rgb, camera, o));
-      }
-      spdlog::info("localize: frame {} relocalisation: {} ({:.0f} ms)", frame, attempt.ok ? "ok" : attempt.message, ms());
-      return attempt;
+        if (prior) o.query.prior_radius = radius;
+        return r.Relocalise(image.rgb, cam, o);
+      };
+      if (from_sequence) sequence.emplace(localizer::places::LocalSequenceMap(*store, *places), sro);
+    }
+    relocaliser.emplace(camera, std::move(single), std::move(sequence), relocalise_radius);
+    relocaliser->AttachTo(&lo);
+    // The binary logs what the library does: each relocalisation, and frames not kept.
+    lo.relocalise = [&t = *relocaliser](const FrameImage& image, size_t frame, const std::optional<Eigen::Vector3d>& hint,
+                                        const std::optional<SE3d>& T_odom) {
+      const localizer::RelocaliseAttempt a = t.Relocalise(image, frame, hint, T_odom);
+      spdlog::info("localize: frame {} relocalisation{}: {} ({:.0f} ms)", frame,
+                   t.last_frames() > 1 ? fmt::format(" over {} frames", t.last_frames()) : "", a.ok ? "ok" : a.message,
+                   t.last_ms());
+      return a;
     };
+    if (lo.observe) {
+      lo.observe = [&t = *relocaliser](const FrameImage& image, size_t frame, const SE3d& T_odom) {
+        t.Observe(image, frame, T_odom);
+        if (!t.last_observe_status().ok()) {
+          spdlog::warn("localize: a frame for relocalisation was not kept: {}", std::string(t.last_observe_status().message()));
+        }
+      };
+    }
     if (init_by_relocalisation) {
       auto first = LoadFrameImage(run->frames[0].rgb);
       if (!first.ok()) return Fail(first.status(), "localize: first frame");
