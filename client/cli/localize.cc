@@ -34,6 +34,83 @@
 #include "localizer/run_io.h"
 
 namespace spheremap::cli {
+namespace {
+
+// One frame's JSON line (--frames-out): its status and registration, VO, relocalisation, and its
+// errors against the ground truth when the run has it.
+nlohmann::json FrameLine(const localizer::TrackedFrame& fr, const localizer::RunFrame& f, bool vo) {
+  nlohmann::json fj = {{"index", fr.index}, {"stamp", fr.stamp}, {"status", fr.status}, {"odometry", fr.odometry},
+                       {"ms", fr.ms}};
+  if (!fr.spheres.empty()) {
+    fj["spheres"] = fr.spheres;
+    fj["residual_mad"] = fr.residual_mad;
+    fj["inlier_ratio"] = fr.inlier_ratio;
+    fj["points"] = fr.points;
+    fj["iterations"] = fr.iterations;
+  }
+  if (fr.hypotheses > 1) fj["hypotheses"] = fr.hypotheses;
+  if (vo) {
+    fj["vo_ok"] = fr.vo_ok;
+    fj["vo_inliers"] = fr.vo_inliers;
+    fj["correction"] = fr.correction;
+    fj["vo_ms"] = fr.vo_ms;
+    fj["decode_ms"] = fr.decode_ms;
+  }
+  if (!fr.relocalisation.empty()) fj["relocalisation"] = fr.relocalisation;
+  if (!fr.rejected.empty()) fj["rejected"] = fr.rejected;
+  if (!fr.fallback.empty()) fj["fallback"] = fr.fallback;
+  if (f.ground_truth) {
+    // Against the ground truth: position error, its components in the camera frame (x right,
+    // y down, z forward), and the rotation error.
+    fj["prior_error_m"] = (fr.predicted.translation() - f.ground_truth->translation).norm();
+    const localizer::PoseError e = localizer::PoseErrorOf(SE3d::FromPose(*f.ground_truth), fr.estimate);
+    fj["error_m"] = e.translation_m;
+    fj["error_cam_m"] = {e.translation_in_truth.x(), e.translation_in_truth.y(), e.translation_in_truth.z()};
+    fj["error_deg"] = e.rotation_deg;
+  }
+  return fj;
+}
+
+// The run's JSON summary: frame counts by status, time per frame and where it went, and the map
+// source's counters (the stream's, or the map file's).
+nlohmann::json Summary(const localizer::TrackSummary& r, const client::SphereStreamer* streamer,
+                       const localizer::MapReferenceSource* local_source) {
+  const double n = static_cast<double>(std::max<size_t>(1, r.trajectory.size()));
+  nlohmann::json j = {{"frames", r.trajectory.size()},
+                      {"converged", r.converged},
+                      {"failed", r.failed},
+                      {"no_sphere", r.no_sphere},
+                      {"vo", r.vo},
+                      {"relocalised", r.relocalised},
+                      {"relocalise_attempts", r.relocalise_attempts},
+                      {"lost", r.lost},
+                      {"ms_per_frame", r.total_ms / n},
+                      {"register_ms_per_frame", r.register_ms / n},
+                      {"wait_ms_per_frame", r.wait_ms / n},
+                      {"sphere_wait_ms_per_frame", r.sphere_wait_ms / n},
+                      {"odometry_prepare_ms_per_frame", r.odometry_ms / n},
+                      {"load_next_ms_per_frame", r.load_next_ms / n},
+                      {"wall_s", r.wall_s},
+                      {"map", streamer ? "server" : "file"}};
+  if (streamer) {
+    const client::StreamerCounters c = streamer->counters();
+    j.update({{"nearest_waits", c.nearest_waits},
+              {"cache_hits", c.hits},
+              {"cache_misses", c.misses},
+              {"stalls", c.stalls},
+              {"bytes_received", c.bytes_received},
+              {"spheres_received", c.spheres_received},
+              {"salient_received", c.salient_received},
+              {"decoded", c.decoded},
+              {"decode_ms", c.decode_ms}});
+  } else if (local_source) {
+    const localizer::MapReferenceSourceCounters c = local_source->counters();
+    j.update({{"cache_hits", c.hits}, {"decoded", c.decoded}, {"decode_errors", c.decode_errors}, {"decode_ms", c.decode_ms}});
+  }
+  return j;
+}
+
+}  // namespace
 
 int RunLocalize(int argc, char** argv) {
   CLI::App app{"Localise a pinhole (or stereo) run against a map file, or a map served by spheremapd. Writes the\n"
@@ -243,77 +320,16 @@ int RunLocalize(int argc, char** argv) {
     const localizer::RunFrame& f = run->frames[fr.index];
     spdlog::debug("frame {}: {} mad {:.2f} inliers {:.2f} hypotheses {}", fr.index, fr.status, fr.residual_mad,
                   fr.inlier_ratio, fr.hypotheses);
-    if (frames_file) {
-      nlohmann::json fj = {{"index", fr.index}, {"stamp", fr.stamp}, {"status", fr.status}, {"odometry", fr.odometry},
-                           {"ms", fr.ms}};
-      if (!fr.spheres.empty()) {
-        fj["spheres"] = fr.spheres;
-        fj["residual_mad"] = fr.residual_mad;
-        fj["inlier_ratio"] = fr.inlier_ratio;
-        fj["points"] = fr.points;
-        fj["iterations"] = fr.iterations;
-      }
-      if (fr.hypotheses > 1) fj["hypotheses"] = fr.hypotheses;
-      if (lo.vo) {
-        fj["vo_ok"] = fr.vo_ok;
-        fj["vo_inliers"] = fr.vo_inliers;
-        fj["correction"] = fr.correction;
-        fj["vo_ms"] = fr.vo_ms;
-        fj["decode_ms"] = fr.decode_ms;
-      }
-      if (!fr.relocalisation.empty()) fj["relocalisation"] = fr.relocalisation;
-      if (!fr.rejected.empty()) fj["rejected"] = fr.rejected;
-      if (!fr.fallback.empty()) fj["fallback"] = fr.fallback;
-      if (f.ground_truth) {
-        // Against the ground truth: position error, its components in the camera frame (x right,
-        // y down, z forward), and the rotation error.
-        fj["prior_error_m"] = (fr.predicted.translation() - f.ground_truth->translation).norm();
-        const localizer::PoseError e = localizer::PoseErrorOf(SE3d::FromPose(*f.ground_truth), fr.estimate);
-        fj["error_m"] = e.translation_m;
-        fj["error_cam_m"] = {e.translation_in_truth.x(), e.translation_in_truth.y(), e.translation_in_truth.z()};
-        fj["error_deg"] = e.rotation_deg;
-      }
-      frames_file << fj.dump() << "\n";
-    }
+    if (frames_file) frames_file << FrameLine(fr, f, lo.vo).dump() << "\n";
     progress.Update("localize", static_cast<int>(fr.index + 1), static_cast<int>(run->frames.size()));
   };
   auto result = localizer::TrackRun(*run, *source, init, lo, on_frame);
   if (!result.ok()) return Fail(result.status(), "localize");
   const auto& trajectory = result->trajectory;
   const int converged = result->converged, failed = result->failed, no_sphere = result->no_sphere;
-  const double total_ms = result->total_ms, wall_s = result->wall_s;
+  const double total_ms = result->total_ms;
   if (Status st = localizer::WriteTumTrajectory(out, trajectory); !st.ok()) return Fail(st, "localize --out");
-  nlohmann::json j = {{"frames", trajectory.size()},
-                      {"converged", converged},
-                      {"failed", failed},
-                      {"no_sphere", no_sphere},
-                      {"vo", result->vo},
-                      {"relocalised", result->relocalised},
-                      {"relocalise_attempts", result->relocalise_attempts},
-                      {"lost", result->lost},
-                      {"ms_per_frame", total_ms / trajectory.size()},
-                      {"register_ms_per_frame", result->register_ms / trajectory.size()},
-                      {"wait_ms_per_frame", result->wait_ms / trajectory.size()},
-                      {"sphere_wait_ms_per_frame", result->sphere_wait_ms / trajectory.size()},
-                      {"odometry_prepare_ms_per_frame", result->odometry_ms / trajectory.size()},
-                      {"load_next_ms_per_frame", result->load_next_ms / trajectory.size()},
-                      {"wall_s", wall_s},
-                      {"map", remote ? "server" : "file"}};
-  if (streamer) {
-    const client::StreamerCounters c = streamer->counters();
-    j.update({{"nearest_waits", c.nearest_waits},
-              {"cache_hits", c.hits},
-              {"cache_misses", c.misses},
-              {"stalls", c.stalls},
-              {"bytes_received", c.bytes_received},
-              {"spheres_received", c.spheres_received},
-              {"salient_received", c.salient_received},
-              {"decoded", c.decoded},
-              {"decode_ms", c.decode_ms}});
-  } else {
-    const localizer::MapReferenceSourceCounters c = local_source->counters();
-    j.update({{"cache_hits", c.hits}, {"decoded", c.decoded}, {"decode_errors", c.decode_errors}, {"decode_ms", c.decode_ms}});
-  }
+  nlohmann::json j = Summary(*result, streamer.get(), local_source ? &*local_source : nullptr);
   if (run->has_ground_truth) {
     auto gt = localizer::GroundTruthFor(*run);
     if (gt.ok()) {
