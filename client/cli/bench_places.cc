@@ -31,6 +31,47 @@
 #include "core/se3.h"
 
 namespace spheremap::cli {
+namespace {
+
+// -v: one relocalisation in detail: its outcome, the verified candidates' coarse and refined MADs,
+// and where the truth lay in the chosen candidate's sphere frame (how far the start was).
+void LogRelocalisation(size_t i, const localizer::places::MapRelocaliseResult& res, const localizer::PoseError& err,
+                       int first, double sequence_support, const Eigen::Vector3d& p, mapstore::MapStore& store,
+                       const Pose& ground_truth) {
+  const localizer::places::MapRelocaliseResult* r = &res;
+  const double em = err.translation_m, ed = err.rotation_deg;
+  auto dist = [&](const localizer::places::PlaceCandidate& x) { return (x.position.cast<double>() - p).norm(); };
+  const double turned_deg = r->turn_from_candidate * 180 / M_PI;
+  spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}, "
+                "candidate rank {} (viewpoint {:.1f} {:.1f} {:.1f}), turned {:.1f} deg from its yaw, tilted {:.1f} deg, confirmation {:.2f} m, first right rank {}, "
+                "sequence support {:.2f}",
+                i, r->ok ? "ok" : "not ok", r->message, em, ed, r->registration.residual_mad,
+                r->registration.inlier_ratio, r->registration.num_valid, r->ambiguity, r->best,
+                r->best >= 0 ? r->candidates[r->best].viewpoint.x() : 0.f,
+                r->best >= 0 ? r->candidates[r->best].viewpoint.y() : 0.f,
+                r->best >= 0 ? r->candidates[r->best].viewpoint.z() : 0.f, turned_deg,
+                r->tilt_from_level * 180 / M_PI, r->confirmation_m, first, sequence_support);
+  std::string per;
+  for (size_t k = 0; k < r->candidates.size() && k < r->coarse_mad.size(); ++k) {
+    per += fmt::format(" [{} {:.0f}m c{:.2f} f{:.2f}]", k, dist(r->candidates[k]), r->coarse_mad[k],
+                       k < r->refined_mad.size() ? r->refined_mad[k] : -1.0);
+  }
+  spdlog::debug("  candidates (rank, metres from the query, coarse MAD, refined MAD):{}", per);
+  if (r->best >= 0) {
+    // Where the camera truly was in the chosen candidate's sphere frame (x right, y down, z
+    // forward) and its heading there against the candidate's yaw: how far the start was.
+    auto h = store.GetSphereHeader(r->candidates[r->best].sphere);
+    if (h.ok()) {
+      const SE3d T = SE3d::FromPose(h->pose).inverse() * SE3d::FromPose(ground_truth);
+      const Eigen::Vector3d z = T.rotationMatrix().col(2);
+      spdlog::debug("  truth in the chosen sphere's frame: {:.1f} {:.1f} {:.1f} m, yaw {:.1f} deg from the candidate's",
+                    T.translation().x(), T.translation().y(), T.translation().z(),
+                    std::remainder(std::atan2(z.x(), z.z()) - r->candidates[r->best].yaw, 2 * M_PI) * 180 / M_PI);
+    }
+  }
+}
+
+}  // namespace
 
 int RunBenchPlaces(int argc, char** argv) {
   CLI::App app{"Score place recognition and relocalisation (from no prior, or a coarse one) on a query run with ground\n"
@@ -224,7 +265,6 @@ int RunBenchPlaces(int argc, char** argv) {
     // The rank of the first right candidate gives top-1, top-5 and the recall at deeper ranks
     // (how far down the right place is: what a verifier that could afford more would find).
     const int first = score.AddRanking(*c, p, truth, ranking_ms);
-    auto dist = [&](const localizer::places::PlaceCandidate& x) { return (x.position.cast<double>() - p).norm(); };
     if (!no_reloc) {
       t0 = std::chrono::steady_clock::now();
       // With --sequence the sequence's candidates are verified and the pose checked against the
@@ -236,37 +276,7 @@ int RunBenchPlaces(int argc, char** argv) {
       if (!r.ok()) return Fail(r.status(), "bench-places: relocalise");
       // Time without the first decode of a sphere (a map server keeps its spheres decoded).
       const localizer::PoseError err = score.AddRelocalisation(*r, SE3d::FromPose(*f.ground_truth), ms - r->load_ms);
-      const double em = err.translation_m, ed = err.rotation_deg;
-      if (flags.verbose) {
-        const double turned_deg = r->turn_from_candidate * 180 / M_PI;
-        spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}, "
-                      "candidate rank {} (viewpoint {:.1f} {:.1f} {:.1f}), turned {:.1f} deg from its yaw, tilted {:.1f} deg, confirmation {:.2f} m, first right rank {}, "
-                      "sequence support {:.2f}",
-                      i, r->ok ? "ok" : "not ok", r->message, em, ed, r->registration.residual_mad,
-                      r->registration.inlier_ratio, r->registration.num_valid, r->ambiguity, r->best,
-                      r->best >= 0 ? r->candidates[r->best].viewpoint.x() : 0.f,
-                      r->best >= 0 ? r->candidates[r->best].viewpoint.y() : 0.f,
-                      r->best >= 0 ? r->candidates[r->best].viewpoint.z() : 0.f, turned_deg,
-                      r->tilt_from_level * 180 / M_PI, r->confirmation_m, first, sequence_support);
-        std::string per;
-        for (size_t k = 0; k < r->candidates.size() && k < r->coarse_mad.size(); ++k) {
-          per += fmt::format(" [{} {:.0f}m c{:.2f} f{:.2f}]", k, dist(r->candidates[k]), r->coarse_mad[k],
-                             k < r->refined_mad.size() ? r->refined_mad[k] : -1.0);
-        }
-        spdlog::debug("  candidates (rank, metres from the query, coarse MAD, refined MAD):{}", per);
-        if (r->best >= 0) {
-          // Where the camera truly was in the chosen candidate's sphere frame (x right, y down, z
-          // forward) and its heading there against the candidate's yaw: how far the start was.
-          auto h = (*store)->GetSphereHeader(r->candidates[r->best].sphere);
-          if (h.ok()) {
-            const SE3d T = SE3d::FromPose(h->pose).inverse() * SE3d::FromPose(*f.ground_truth);
-            const Eigen::Vector3d z = T.rotationMatrix().col(2);
-            spdlog::debug("  truth in the chosen sphere's frame: {:.1f} {:.1f} {:.1f} m, yaw {:.1f} deg from the candidate's",
-                          T.translation().x(), T.translation().y(), T.translation().z(),
-                          std::remainder(std::atan2(z.x(), z.z()) - r->candidates[r->best].yaw, 2 * M_PI) * 180 / M_PI);
-          }
-        }
-      }
+      if (flags.verbose) LogRelocalisation(i, *r, err, first, sequence_support, p, **store, *f.ground_truth);
     }
     if (oracle) {
       localizer::places::MapRelocaliseResult r;
