@@ -4,6 +4,10 @@
 
 #include "localizer/tracking/map_reference_source.h"
 
+#include <chrono>
+#include <cmath>
+#include <thread>
+
 #include "localizer/reference.h"
 #include "localizer/synth/world.h"
 #include "matchers.h"
@@ -60,8 +64,15 @@ class MapReferenceSourceTest : public ::testing::Test {
   Eigen::Vector3d damaged_;
 };
 
+// No decoding ahead where the test counts decodes.
+MapReferenceSourceOptions OnTheCallersThread() {
+  MapReferenceSourceOptions o;
+  o.spheres_ahead = 0;
+  return o;
+}
+
 TEST_F(MapReferenceSourceTest, NearestSpheresComeDecodedNearestFirstWithinTheDistance) {
-  MapReferenceSource source(*store_);
+  MapReferenceSource source(*store_, OnTheCallersThread());
   const Eigen::Vector3d at = positions_[1] + Eigen::Vector3d(0.5, 0, 0);
   source.UpdatePose(at, Eigen::Vector3d::Zero());
   EXPECT_TRUE(source.WaitForNearest(at, 10, 0.1));
@@ -87,7 +98,7 @@ TEST_F(MapReferenceSourceTest, NearestSpheresComeDecodedNearestFirstWithinTheDis
 }
 
 TEST_F(MapReferenceSourceTest, TheCacheKeepsTheLastDecodedSpheres) {
-  MapReferenceSourceOptions o;
+  MapReferenceSourceOptions o = OnTheCallersThread();
   o.decoded_spheres = 1;
   MapReferenceSource source(*store_, o);
   ASSERT_EQ(source.Nearest(positions_[0], 1, 5).size(), 1u);
@@ -100,6 +111,35 @@ TEST_F(MapReferenceSourceTest, TheCacheKeepsTheLastDecodedSpheres) {
   MapReferenceSource refused(*store_, bad);
   EXPECT_THAT(refused.status(), testing::StatusIs(absl::StatusCode::kInvalidArgument, "decoded_spheres"));
   EXPECT_TRUE(refused.Nearest(positions_[0], 1, 5).empty());
+  MapReferenceSourceOptions negative;
+  negative.spheres_ahead = -1;
+  EXPECT_THAT(MapReferenceSource(*store_, negative).status(),
+              testing::StatusIs(absl::StatusCode::kInvalidArgument, "spheres_ahead"));
+}
+
+TEST_F(MapReferenceSourceTest, SpheresAheadOfTheCameraAreDecodedOffTheCallersThread) {
+  MapReferenceSourceOptions o;
+  o.spheres_ahead = 2;  // 0.5 s ahead
+  MapReferenceSource source(*store_, o);
+  // At the first sphere, driving towards the second in 0.5 s: the two nearest the second decode.
+  source.UpdatePose(positions_[0], (positions_[1] - positions_[0]) / 0.5);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+  while (source.counters().decoded_ahead < 2 && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  ASSERT_EQ(source.counters().decoded_ahead, 2);
+  EXPECT_TRUE(source.WaitForNearest(positions_[1], 10, 1.0));
+  // The tracker's two nearest there are ready: hits, no decode on this thread.
+  auto two = source.Nearest(positions_[1], 2, 10);
+  ASSERT_EQ(two.size(), 2u);
+  EXPECT_LT((two[0]->header.pose.translation - positions_[1]).norm(), 1e-9);
+  const MapReferenceSourceCounters c = source.counters();
+  EXPECT_EQ(c.hits, 2);
+  EXPECT_EQ(c.decoded, 2);
+  EXPECT_OK(source.status());
+  // A pose that is not finite is ignored; the source keeps serving.
+  source.UpdatePose(Eigen::Vector3d::Constant(std::nan("")), Eigen::Vector3d::Zero());
+  EXPECT_EQ(source.Nearest(positions_[2], 1, 10).size(), 1u);
 }
 
 TEST_F(MapReferenceSourceTest, ASphereThatDoesNotDecodeIsSkippedAndTheNextServes) {
