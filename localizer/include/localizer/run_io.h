@@ -7,6 +7,7 @@
 //   right.txt, stereo.txt     optional right images of a stereo pair and "baseline B" (metres)
 // Depth files: 16-bit PNG (value / depth_scale = metres) or 32-bit float EXR (value in the run's
 // units; >= 1e9 or <= 0 = unknown).
+// Their images are read with core/image_io.h.
 // Thread-safety: free functions, reentrant.
 
 #include <filesystem>
