@@ -313,6 +313,22 @@ TEST_F(CliTest, BadInputGetsClearErrors) {
   EXPECT_EQ(r.exit_code, 2);
   r = RunCli("export-cloud " + (dir_->path() / "nope.db").string() + " --out x.txt", dir_->path());
   EXPECT_EQ(r.exit_code, 2);
+  // `spheremap` hands localize to spheremap-places beside it (the same arguments); without it
+  // there, a clear error that names it. Its own commands still run.
+  const fs::path alone = dir_->path() / "alone";
+  fs::create_directories(alone);
+  fs::copy_file(Binary(), alone / "spheremap", fs::copy_options::overwrite_existing);
+  const std::string cmd = (alone / "spheremap").string() + " localize --help >" + (alone / "out.txt").string() +
+                          " 2>" + (alone / "err.txt").string();
+  const int status = std::system(cmd.c_str());
+  EXPECT_EQ(WIFEXITED(status) ? WEXITSTATUS(status) : -1, 1);
+  std::ifstream err(alone / "err.txt");
+  const std::string said((std::istreambuf_iterator<char>(err)), {});
+  EXPECT_NE(said.find("spheremap-places"), std::string::npos) << said;
+  EXPECT_EQ(std::system(((alone / "spheremap").string() + " eval --help >/dev/null").c_str()), 0);
+  r = RunCli("localize --help", dir_->path());  // through the sibling in bin/
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("--map"), std::string::npos);
 }
 
 }  // namespace
