@@ -494,22 +494,22 @@ int RunBenchServer(int argc, char** argv) {
                "clients, GetSphere MB/s, and predictive streaming to a client moving at 20 m/s."};
   app.name("spheremap bench-server");
   std::string work = "bench-server-work";
-  int64_t spheres = 1000000;
-  int clients = 16, full_spheres = 4, full_width = 2048, city_width = 1024, threads = 4;
-  double seconds = 5, speed = 20, cache_mib = 64;
-  bool skip_stream = false, no_inline = false, blocking_clients = false;
+  Phases ph;  // the options the phases take are bound to it directly
+  ph.spheres = 1000000;
+  int full_spheres = 4, full_width = 2048, city_width = 1024, threads = 4;
+  bool skip_stream = false, no_inline = false;
   CommonFlags flags;
   app.add_option("--work", work, "directory for the benchmark maps (kept and reused)")->capture_default_str();
-  app.add_option("--spheres", spheres, "spheres of the QueryNearest map")->capture_default_str();
-  app.add_option("--clients", clients, "concurrent QueryNearest clients")->capture_default_str();
-  app.add_option("--seconds", seconds, "duration of each load phase")->capture_default_str();
+  app.add_option("--spheres", ph.spheres, "spheres of the QueryNearest map")->capture_default_str();
+  app.add_option("--clients", ph.clients, "concurrent QueryNearest clients")->capture_default_str();
+  app.add_option("--seconds", ph.seconds, "duration of each load phase")->capture_default_str();
   app.add_option("--full-spheres", full_spheres, "full spheres for GetSphere")->capture_default_str();
   app.add_option("--full-width", full_width, "their width (height = width / 2)")->capture_default_str();
   app.add_option("--city-width", city_width, "sphere width of the streaming map")->capture_default_str();
-  app.add_option("--speed", speed, "streaming client speed (m/s)")->capture_default_str();
-  app.add_option("--cache-mib", cache_mib, "streaming client cache (MiB)")->capture_default_str();
+  app.add_option("--speed", ph.speed, "streaming client speed (m/s)")->capture_default_str();
+  app.add_option("--cache-mib", ph.cache_mib, "streaming client cache (MiB)")->capture_default_str();
   app.add_option("--threads", threads, "server worker threads")->capture_default_str();
-  app.add_flag("--blocking-clients", blocking_clients, "one blocking client thread per connection instead of the callback API");
+  app.add_flag("--blocking-clients", ph.blocking_clients, "one blocking client thread per connection instead of the callback API");
   app.add_flag("--no-inline", no_inline, "run QueryNearest on the worker pool too (ServerOptions::inline_queries)");
   app.add_flag("--skip-stream", skip_stream, "leave out the streaming phase (it builds a city map first)");
   AddCommonFlags(app, &flags, "print JSON on stdout");
@@ -519,25 +519,25 @@ int RunBenchServer(int argc, char** argv) {
   fs::create_directories(maps);
   json j;
   j["machine_cores"] = std::thread::hardware_concurrency();
-  j["clients"] = clients;
-  j["spheres"] = spheres;
+  j["clients"] = ph.clients;
+  j["spheres"] = ph.spheres;
 
   // ---- maps (built once, reused) ----
-  const fs::path nearest_map = maps / ("nearest" + std::to_string(spheres) + ".db");
-  if (!fs::exists(nearest_map)) {
-    spdlog::info("building a {}-sphere header map", spheres);
+  ph.nearest_map = maps / ("nearest" + std::to_string(ph.spheres) + ".db");
+  if (!fs::exists(ph.nearest_map)) {
+    spdlog::info("building a {}-sphere header map", ph.spheres);
     json b;
-    if (Status st = BuildHeaderMap(nearest_map, spheres, &b); !st.ok()) return Fail(st, "bench-server");
+    if (Status st = BuildHeaderMap(ph.nearest_map, ph.spheres, &b); !st.ok()) return Fail(st, "bench-server");
   }
-  const fs::path full_map = maps / ("full" + std::to_string(full_width) + ".db");
-  if (!fs::exists(full_map)) {
+  ph.full_map = maps / ("full" + std::to_string(full_width) + ".db");
+  if (!fs::exists(ph.full_map)) {
     spdlog::info("rendering {} spheres of {}x{}", full_spheres, full_width, full_width / 2);
-    if (Status st = BuildSphereMap(full_map, full_spheres, full_width); !st.ok()) return Fail(st, "bench-server");
+    if (Status st = BuildSphereMap(ph.full_map, full_spheres, full_width); !st.ok()) return Fail(st, "bench-server");
   }
-  const fs::path city_map = maps / ("city" + std::to_string(city_width) + ".db");
-  if (!skip_stream && !fs::exists(city_map)) {
+  ph.city_map = maps / ("city" + std::to_string(city_width) + ".db");
+  if (!skip_stream && !fs::exists(ph.city_map)) {
     spdlog::info("building the synthetic city map ({}x{} spheres every 2 m)", city_width, city_width / 2);
-    if (Status st = BuildCityMap(work, city_map, city_width); !st.ok()) return Fail(st, "bench-server");
+    if (Status st = BuildCityMap(work, ph.city_map, city_width); !st.ok()) return Fail(st, "bench-server");
   }
 
   server::ServerOptions so;
@@ -556,18 +556,8 @@ int RunBenchServer(int argc, char** argv) {
   auto echo_server = eb.BuildAndStart();
   if (!echo_server) return Fail(absl::UnavailableError("echo server did not start"), "bench-server");
 
-  Phases ph;
   ph.port = (*srv)->port();
   ph.echo_port = echo_port;
-  ph.clients = clients;
-  ph.seconds = seconds;
-  ph.speed = speed;
-  ph.cache_mib = cache_mib;
-  ph.spheres = spheres;
-  ph.blocking_clients = blocking_clients;
-  ph.nearest_map = nearest_map;
-  ph.full_map = full_map;
-  ph.city_map = city_map;
   Status st = BenchNearest(ph, j);
   if (st.ok()) st = BenchGetSphere(ph, j);
   if (st.ok() && !skip_stream) st = BenchStreaming(ph, j);

@@ -269,18 +269,21 @@ int RunLocalize(int argc, char** argv) {
     }
     relocaliser.emplace(camera, std::move(single), std::move(sequence), relocalise_radius);
     relocaliser->AttachTo(&lo);
-    // The binary logs what the library does: each relocalisation, and frames not kept.
-    lo.relocalise = [&t = *relocaliser](const FrameImage& image, size_t frame, const std::optional<Eigen::Vector3d>& hint,
-                                        const std::optional<SE3d>& T_odom) {
-      const localizer::RelocaliseAttempt a = t.Relocalise(image, frame, hint, T_odom);
+    // The binary logs what the library does: each relocalisation, and frames not kept (the
+    // attached functions wrapped, not written again).
+    lo.relocalise = [relocalise = std::move(lo.relocalise), &t = *relocaliser](
+                        const FrameImage& image, size_t frame, const std::optional<Eigen::Vector3d>& hint,
+                        const std::optional<SE3d>& T_odom) {
+      const localizer::RelocaliseAttempt a = relocalise(image, frame, hint, T_odom);
       spdlog::info("localize: frame {} relocalisation{}: {} ({:.0f} ms)", frame,
                    t.last_frames() > 1 ? fmt::format(" over {} frames", t.last_frames()) : "", a.ok ? "ok" : a.message,
                    t.last_ms());
       return a;
     };
     if (lo.observe) {
-      lo.observe = [&t = *relocaliser](const FrameImage& image, size_t frame, const SE3d& T_odom) {
-        t.Observe(image, frame, T_odom);
+      lo.observe = [observe = std::move(lo.observe), &t = *relocaliser](const FrameImage& image, size_t frame,
+                                                                       const SE3d& T_odom) {
+        observe(image, frame, T_odom);
         if (!t.last_observe_status().ok()) {
           spdlog::warn("localize: a frame for relocalisation was not kept: {}", std::string(t.last_observe_status().message()));
         }

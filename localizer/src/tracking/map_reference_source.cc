@@ -30,6 +30,7 @@ MapReferenceSource::~MapReferenceSource() {
 }
 
 void MapReferenceSource::UpdatePose(const Eigen::Vector3d& position, const Eigen::Vector3d& velocity) {
+  if (!thread_.joinable()) return;  // no decoding ahead: Nearest decodes what it returns
   {
     std::lock_guard<std::mutex> lock(mu_);
     const Eigen::Vector3d v = velocity.allFinite() ? velocity : Eigen::Vector3d::Zero();
@@ -177,6 +178,9 @@ bool MapReferenceSource::WaitUntilReady(const Eigen::Vector3d& position, double 
 }
 
 bool MapReferenceSource::WaitForNearest(const Eigen::Vector3d& position, double max_distance, double timeout_s) {
+  // Without decoding ahead nothing is ever being decoded while the caller waits: no store query
+  // on every registered frame.
+  if (!thread_.joinable()) return true;
   auto near = store_.Nearest(position, 1, max_distance);
   if (!near.ok() || near->empty()) return true;
   const Key key(near->front().header.id, near->front().header.revision);

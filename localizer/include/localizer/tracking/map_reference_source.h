@@ -60,14 +60,16 @@ class MapReferenceSource final : public ReferenceSource {
   MapReferenceSource(const MapReferenceSource&) = delete;
   MapReferenceSource& operator=(const MapReferenceSource&) = delete;
 
-  // Records where the camera is and goes; the decoding thread decodes ahead of it. Never blocks.
+  // Records where the camera is and goes; the decoding thread (if any) decodes ahead of it.
+  // Never blocks.
   void UpdatePose(const Eigen::Vector3d& position, const Eigen::Vector3d& velocity) override;
   std::vector<std::shared_ptr<const ReadySphere>> Nearest(const Eigen::Vector3d& position, int k,
                                                           double max_distance) override;
   // True when the map has a sphere within max_distance that decodes (decoding it now).
   bool WaitUntilReady(const Eigen::Vector3d& position, double max_distance, double timeout_s) override;
   // Blocks while the nearest sphere within max_distance is being decoded ahead (at most
-  // timeout_s); true when it is ready or not being decoded (Nearest then decodes it).
+  // timeout_s); true when it is ready or not being decoded (Nearest then decodes it). Without
+  // decoding ahead: true at once.
   bool WaitForNearest(const Eigen::Vector3d& position, double max_distance, double timeout_s) override;
   Status status() const override;
 
