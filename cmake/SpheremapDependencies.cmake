@@ -17,6 +17,10 @@ pkg_check_modules(OpenEXR REQUIRED IMPORTED_TARGET OpenEXR)
 pkg_check_modules(PNG REQUIRED IMPORTED_TARGET libpng)
 # libdeflate inflates the PNGs of runs ~4x faster than zlib (localizer/src/png_reader.h).
 pkg_check_modules(deflate REQUIRED IMPORTED_TARGET libdeflate)
+# libjpeg and libwebp read the size an encoded image claims before anything decodes it
+# (core/image_header.h).
+pkg_check_modules(jpeg REQUIRED IMPORTED_TARGET libjpeg)
+pkg_check_modules(webp REQUIRED IMPORTED_TARGET libwebp)
 find_package(CLI11 REQUIRED)
 find_package(spdlog REQUIRED)
 if(SPHEREMAP_BUILD_TESTS)

@@ -3,7 +3,7 @@ spheremap_add_library(NAME mapstore
        src/codec_saliency.cc src/sqlite_util.cc src/map_store.cc
        src/sqlite_rows.cc src/sqlite_schema.cc src/sqlite_connections.cc src/sqlite_writes.cc src/sqlite_queries.cc
        src/sqlite_iterator.cc src/sqlite_stats.cc src/sqlite_artifacts.cc
-       src/cloud.cc src/codec_draco.cc src/position_index.cc src/map_diff.cc
+       src/cloud.cc src/codec_draco.cc src/position_index.cc src/map_diff.cc src/blob_check.cc
   PUBLIC_LINK spheremap::core absl::status absl::statusor absl::synchronization Eigen3::Eigen
   PRIVATE_LINK SQLite::SQLite3 spheremap::zstd spheremap::opencv ZLIB::ZLIB spheremap::draco Threads::Threads)
 

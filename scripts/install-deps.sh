@@ -10,7 +10,7 @@ PKGS=(
   libeigen3-dev libopencv-dev libpng-dev libdeflate-dev libsqlite3-dev libzstd-dev libdraco-dev
   libcli11-dev libspdlog-dev libfmt-dev nlohmann-json3-dev libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-grpcio python3-protobuf
-  libceres-dev libgoogle-glog-dev zlib1g-dev libopenexr-dev
+  libceres-dev libgoogle-glog-dev zlib1g-dev libopenexr-dev libjpeg-dev libwebp-dev libssl-dev openssl
   libtorch-dev
 )
 # --peers adds the optional peers of `spheremap bench-peers` (Open3D).

@@ -25,6 +25,7 @@ int RunIngest(int argc, char** argv) {
   app.add_option("--map", co.map, "name of the map on the server")->required();
   app.add_option("--batch", io.spheres_per_batch, "spheres per transaction")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_flag("--no-create", no_create, "fail when the map does not exist on the server");
+  app.add_flag("--replace", io.replace, "overwrite spheres and edges whose ids the server's map holds already");
   AddCommonFlags(app, &flags, "print a JSON summary on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(flags);

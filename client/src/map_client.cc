@@ -278,6 +278,7 @@ Result<IngestReport> MapClient::Ingest(mapstore::MapStore& source, const IngestO
   msg.set_map(impl_->options.map);
   msg.set_create_if_missing(o.create_if_missing);
   msg.set_tile_size(info.tile_size);
+  msg.set_replace(o.replace);
   bool stream_ok = writer->Write(msg);
   int in_batch = 0;
   int done = 0;
@@ -341,6 +342,10 @@ Result<IngestReport> MapClient::Ingest(mapstore::MapStore& source, const IngestO
     writer->Finish();
     return local;
   }
+  // The last batch (and the edges) are written only by a commit.
+  msg.Clear();
+  msg.set_commit(true);
+  if (stream_ok) writer->Write(msg);
   writer->WritesDone();
   SM_RETURN_IF_ERROR(FromGrpc(writer->Finish()));
   report.revision = resp.revision();

@@ -1,5 +1,7 @@
 #include "core/image_io.h"
 
+#include "core/image_header.h"
+
 #include <ImfChannelList.h>
 #include <ImfFrameBuffer.h>
 #include <ImfHeader.h>
@@ -107,6 +109,10 @@ Result<FrameImage> LoadFrameImage(const fs::path& path) {
 
 Result<ImageU8> DecodeRgb(std::string_view bytes, int max_side) {
   if (bytes.empty()) return absl::InvalidArgumentError("empty image");
+  // The size the header claims is checked before any decoder allocates for it.
+  if (auto claimed = CheckImageSize(bytes, max_side, int64_t(max_side) * max_side); !claimed.ok()) {
+    return absl::InvalidArgumentError("cannot decode the image: " + std::string(claimed.status().message()));
+  }
   try {
     const cv::Mat buf(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<char*>(bytes.data()));
     cv::Mat m = cv::imdecode(buf, cv::IMREAD_COLOR);

@@ -103,6 +103,13 @@ Status ParseBlob(std::string_view blob, BlobHeader* h, std::string_view* payload
   if (!IsKnownCodec(codec)) {
     return absl::UnimplementedError("blob uses unknown codec id " + std::to_string(codec));
   }
+  if (h->width > kMaxBlobSide || h->height > kMaxBlobSide || uint64_t(h->width) * h->height > kMaxBlobPixels ||
+      h->raw_size > kMaxBlobRawBytes) {
+    return absl::DataLossError("blob header claims " + std::to_string(h->width) + " x " + std::to_string(h->height) +
+                               " pixels and " + std::to_string(h->raw_size) + " bytes, over the caps (" +
+                               std::to_string(kMaxBlobSide) + " a side, " + std::to_string(kMaxBlobPixels) +
+                               " pixels, " + std::to_string(kMaxBlobRawBytes) + " bytes)");
+  }
   h->codec = static_cast<Codec>(codec);
   h->channel = static_cast<Channel>(channel);
   *payload = body;

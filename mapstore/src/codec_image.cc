@@ -8,6 +8,7 @@
 #include <memory>
 
 #include "bytes.h"
+#include "core/image_header.h"
 #include "mapstore/codec.h"
 #include "predict.h"
 #include "zstd_util.h"
@@ -41,6 +42,12 @@ Result<std::string> EncodeWithOpenCv(const ImageU8& img, Codec codec, int qualit
 }
 
 Status DecodeWithOpenCv(std::string_view payload, ImageU8* img) {
+  // The payload's own header must claim the blob header's size before OpenCV allocates for it.
+  auto claimed = PeekImageSize(payload);
+  if (!claimed.ok()) return absl::DataLossError("image payload: " + std::string(claimed.status().message()));
+  if (claimed->width != img->width || claimed->height != img->height) {
+    return absl::DataLossError("image payload has another size than its header");
+  }
   try {
     cv::Mat buf(1, static_cast<int>(payload.size()), CV_8UC1, const_cast<char*>(payload.data()));
     cv::Mat m = cv::imdecode(buf, img->channels == 3 ? cv::IMREAD_COLOR : cv::IMREAD_GRAYSCALE);

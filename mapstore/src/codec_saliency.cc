@@ -100,7 +100,8 @@ Result<std::vector<uint32_t>> DecodeSaliency(std::string_view blob, size_t max_c
   ByteReader r(payload);
   const uint32_t n = r.U32();
   const int bytes_per = r.U8();
-  if (!r.ok() || bytes_per < 1 || bytes_per > 4 || h.raw_size != uint64_t(n) * 4 || h.param != kSaliencyChunk) {
+  if (!r.ok() || bytes_per < 1 || bytes_per > 4 || h.raw_size != uint64_t(n) * 4 || h.param != kSaliencyChunk ||
+      uint64_t(n) > uint64_t(h.width) * h.height) {
     return absl::DataLossError("DecodeSaliency: inconsistent header");
   }
   std::vector<uint32_t> v;
@@ -188,7 +189,8 @@ Result<SalientPoints> DecodeSalientPoints(std::string_view blob) {
   const uint32_t n = r.U32();
   const uint32_t level = r.U32();
   const int bi = r.U8(), bd = r.U8();
-  if (!r.ok() || bi < 1 || bi > 4 || bd < 1 || bd > 4 || h.raw_size != uint64_t(n) * 9 || !(h.param > 0)) {
+  if (!r.ok() || bi < 1 || bi > 4 || bd < 1 || bd > 4 || h.raw_size != uint64_t(n) * 9 || !(h.param > 0) ||
+      uint64_t(n) > uint64_t(h.width) * h.height || level > 15) {
     return absl::DataLossError("DecodeSalientPoints: inconsistent header");
   }
   std::string raw;

@@ -400,6 +400,51 @@ TEST(Blob, CorruptTruncatedAndUnknownCodecAreClearErrors) {
   EXPECT_THAT(DecodeDepth(rgb), StatusIs(absl::StatusCode::kInvalidArgument, "channel"));
 }
 
+// A header with a valid checksum that claims sizes no decoder may allocate for.
+std::string ForgedBlob(Channel channel, Codec codec, uint8_t elements, uint32_t w, uint32_t h, uint64_t raw,
+                       double param, const std::string& payload) {
+  BlobHeader header;
+  header.codec = codec;
+  header.channel = channel;
+  header.elements = elements;
+  header.width = w;
+  header.height = h;
+  header.raw_size = raw;
+  header.param = param;
+  return AssembleBlob(header, payload);
+}
+
+TEST(Blob, HeadersOverTheCapsAreDataLossBeforeAnyAllocation) {
+  // The probes of issue 22: saliency of 2^31-1 x 2^31-1 (bad_alloc before), RGB of 4294967295 x 1
+  // (length_error before).
+  std::string n_all(4, '\xff');
+  n_all += char(4);
+  const std::string sal = ForgedBlob(Channel::kSaliency, Codec::kSaliencyChunked, 0, 0x7fffffff, 0x7fffffff,
+                                     uint64_t(0xffffffff) * 4, kSaliencyChunk, n_all);
+  EXPECT_THAT(DecodeSaliency(sal), StatusIs(absl::StatusCode::kDataLoss, "caps"));
+  const std::string rgb = ForgedBlob(Channel::kRgb, Codec::kImageZstdFiltered, 3, 0xffffffffu, 1,
+                                     uint64_t(0xffffffffu) * 3, 0, "x");
+  EXPECT_THAT(DecodeImage(rgb), StatusIs(absl::StatusCode::kDataLoss, "caps"));
+  // Within the caps but more indices than the image has pixels.
+  const std::string many = ForgedBlob(Channel::kSaliency, Codec::kSaliencyChunked, 0, 16, 16, uint64_t(1000) * 4,
+                                      kSaliencyChunk, std::string("\xe8\x03\x00\x00\x02", 5) + "zz");
+  EXPECT_THAT(DecodeSaliency(many), StatusIs(absl::StatusCode::kDataLoss, "inconsistent"));
+  // A PNG payload that claims 20000 x 20000 inside a blob whose header says 16 x 16: refused from
+  // the PNG's header, before OpenCV allocates.
+  ASSERT_OK_AND_ASSIGN(std::string png, EncodeImage(Texture(16, 16, 1, 3), {Codec::kImagePng}));
+  BlobHeader h;
+  std::string_view payload;
+  ASSERT_OK(ParseBlob(png, &h, &payload));
+  std::string big(payload);
+  for (int off : {16, 20}) {
+    big[off] = 0;
+    big[off + 1] = 0;
+    big[off + 2] = char(0x4e);
+    big[off + 3] = char(0x20);
+  }
+  EXPECT_THAT(DecodeImage(AssembleBlob(h, big)), StatusIs(absl::StatusCode::kDataLoss, "another size"));
+}
+
 TEST(Blob, EveryFlippedByteIsDetected) {
   ASSERT_OK_AND_ASSIGN(std::string blob, EncodeImage(Texture(16, 16, 1, 2)));
   for (size_t i = 0; i < blob.size(); ++i) {

@@ -1,5 +1,7 @@
 #include "mapstore/map_store.h"
 
+#include <algorithm>
+#include <chrono>
 #include <fstream>
 #include <random>
 #include <thread>
@@ -249,6 +251,63 @@ TEST_P(MapStoreTest, NearestFollowsWritesAfterTheFirstQuery) {
   EXPECT_EQ(far[0].header.id, 6);
   ASSERT_OK_AND_ASSIGN(auto none, store_->Nearest({-1e5, 0, 0}, 2, 10.0));
   EXPECT_TRUE(none.empty());
+}
+
+TEST_P(MapStoreTest, PoisonSpheresAreRefusedAndNothingIsStored) {
+  // Every blob is decoded and compared with its sphere's camera at write time (issue 22).
+  ImageU8 big(256, 128, 1);
+  auto wrong_size = MakeBlobs(0);
+  wrong_size[0].bytes = *EncodeImage(big);
+  WriteBatch a;
+  a.PutSphere(MakeHeader({1, 1, 1}), wrong_size);
+  EXPECT_THAT(store_->Write(a), StatusIs(absl::StatusCode::kInvalidArgument, "256x128, the camera at its level is 64x32"));
+  // A 65536^2 camera: over the caps whatever its blobs.
+  SphereHeader huge = MakeHeader({1, 1, 1});
+  huge.camera = CameraModel::Equirectangular(65536, 65536);
+  WriteBatch b;
+  b.PutSphere(huge, {});
+  EXPECT_THAT(store_->Write(b), StatusIs(absl::StatusCode::kInvalidArgument, "over the blob caps"));
+  // A level the sphere does not have, a saliency blob of another size.
+  auto level = MakeBlobs(0);
+  level[1].level = 1;
+  WriteBatch c;
+  c.PutSphere(MakeHeader({1, 1, 1}), level);
+  EXPECT_THAT(store_->Write(c), StatusIs(absl::StatusCode::kInvalidArgument, "level out of range"));
+  auto sal = MakeBlobs(0);
+  sal.push_back({Channel::kSaliency, 0, *EncodeSaliency({0, 1, 2}, 32, 16)});
+  WriteBatch d;
+  d.PutSphere(MakeHeader({1, 1, 1}), sal);
+  EXPECT_THAT(store_->Write(d), StatusIs(absl::StatusCode::kInvalidArgument, "saliency blob of level 0 is 32x16"));
+  // Positions beyond the world extent (x = 1e300 was accepted: its distance read inf).
+  WriteBatch e;
+  e.PutSphere(MakeHeader({1e300, 0, 0}), {});
+  EXPECT_THAT(store_->Write(e), StatusIs(absl::StatusCode::kInvalidArgument, "world extent"));
+  ASSERT_OK_AND_ASSIGN(MapInfo info, store_->GetMapInfo());
+  EXPECT_EQ(info.sphere_count, 0);
+  EXPECT_EQ(info.revision, 0);
+}
+
+TEST_P(MapStoreTest, NearestIsBoundedWhenOneSphereIsFarAway) {
+  // Spheres at x = 0 and x = 9e6 (1e9 before the world extent froze the server's ring scan): the
+  // answer comes from the cells that exist, not from the area between them.
+  WriteBatch b;
+  b.PutSphere(MakeHeader({0, 0, 0}, 1), {});
+  b.PutSphere(MakeHeader({9e6, 0, 0}, 2), {});
+  b.PutSphere(MakeHeader({-9e6, 9e6, 0}, 3), {});
+  ASSERT_OK(store_->Write(b));
+  const auto start = std::chrono::steady_clock::now();
+  for (const Eigen::Vector3d& q : {Eigen::Vector3d(4.4e6, 0, 0), Eigen::Vector3d(5e6, 5e6, 0), Eigen::Vector3d(1, 1, 0)}) {
+    ASSERT_OK_AND_ASSIGN(auto got, store_->Nearest(q, 3));
+    ASSERT_EQ(got.size(), 3u);
+    std::vector<std::pair<double, SphereId>> brute;
+    for (const auto& [id, p] : {std::pair<SphereId, Eigen::Vector3d>{1, {0, 0, 0}}, {2, {9e6, 0, 0}}, {3, {-9e6, 9e6, 0}}}) {
+      brute.push_back({(p - q).norm(), id});
+    }
+    std::sort(brute.begin(), brute.end());
+    for (size_t i = 0; i < 3; ++i) EXPECT_EQ(got[i].header.id, brute[i].second);
+  }
+  // Generous: the unbounded scan took minutes; the bounded one takes microseconds.
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), 2.0);
 }
 
 TEST_P(MapStoreTest, FarFromOriginPositionsStayExact) {

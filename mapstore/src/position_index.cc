@@ -86,6 +86,11 @@ std::vector<std::pair<double, SphereId>> PositionIndex::Nearest(const Eigen::Vec
   };
   // Rings nearer than the used cell range are empty: start at the range.
   const int64_t r0 = std::max({int64_t(0), min_cx_ - qx, qx - max_cx_, min_cy_ - qy, qy - max_cy_});
+  // The rings' cost is bounded by the cells that exist, not by the area they span: once the next
+  // ring would visit more grid positions than there are occupied cells, the occupied cells left
+  // (those at ring >= r) are scanned directly. A map of two spheres 1e9 m apart costs two cells.
+  const uint64_t budget = 4 * cells_.size() + 64;
+  uint64_t spent = 0;
   for (int64_t r = r0; r <= span; ++r) {
     const double ring_min = (r - 1) * cell_;
     if (ring_min > radius) break;
@@ -93,6 +98,15 @@ std::vector<std::pair<double, SphereId>> PositionIndex::Nearest(const Eigen::Vec
     if (r == 0) {
       visit(qx, qy);
       continue;
+    }
+    spent += 8 * uint64_t(r);
+    if (spent > budget) {
+      for (const auto& [key, entries] : cells_) {
+        if (entries.empty()) continue;
+        const int64_t cx = CellX(entries.front().p.x()), cy = CellX(entries.front().p.y());
+        if (std::max(std::abs(cx - qx), std::abs(cy - qy)) >= r) visit(cx, cy);
+      }
+      break;
     }
     for (int64_t dx = -r; dx <= r; ++dx) {
       visit(qx + dx, qy - r);

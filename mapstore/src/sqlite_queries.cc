@@ -157,22 +157,25 @@ void SqliteMapStore::BindTileBox(sqlite3_stmt* s, TileKey k, const Box3& box) co
   sqlite3_bind_double(s, 9, tile_size_ * 0.5);
 }
 
+Status SqliteMapStore::ExistingTilesOn(Connection& c, TileKey lo, TileKey hi, std::vector<TileKey>* out) {
+  SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c.Prepare("SELECT tx, ty FROM tiles WHERE tx BETWEEN ? AND ? AND"
+                                                  " ty BETWEEN ? AND ? AND sphere_count > 0"));
+  StatementReset reset(s);
+  sqlite3_bind_int(s, 1, lo.tx);
+  sqlite3_bind_int(s, 2, hi.tx);
+  sqlite3_bind_int(s, 3, lo.ty);
+  sqlite3_bind_int(s, 4, hi.ty);
+  int rc;
+  while ((rc = sqlite3_step(s)) == SQLITE_ROW) out->push_back({sqlite3_column_int(s, 0), sqlite3_column_int(s, 1)});
+  if (rc != SQLITE_DONE) return SqliteStatus(c.db(), rc, "tiles in box", __FILE__, __LINE__);
+  return absl::OkStatus();
+}
+
 Status SqliteMapStore::SpheresInBoxOn(Connection& c, const Box3& box, std::vector<SphereHeader>* out) {
   const auto [lo, hi] = TileRange(box, tile_size_);
   // Existing tiles in the range first, so that a huge box costs what the map holds, not its area.
   std::vector<TileKey> tiles;
-  {
-    SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c.Prepare("SELECT tx, ty FROM tiles WHERE tx BETWEEN ? AND ? AND"
-                                                    " ty BETWEEN ? AND ? AND sphere_count > 0"));
-    StatementReset reset(s);
-    sqlite3_bind_int(s, 1, lo.tx);
-    sqlite3_bind_int(s, 2, hi.tx);
-    sqlite3_bind_int(s, 3, lo.ty);
-    sqlite3_bind_int(s, 4, hi.ty);
-    int rc;
-    while ((rc = sqlite3_step(s)) == SQLITE_ROW) tiles.push_back({sqlite3_column_int(s, 0), sqlite3_column_int(s, 1)});
-    if (rc != SQLITE_DONE) return SqliteStatus(c.db(), rc, "tiles in box", __FILE__, __LINE__);
-  }
+  SM_RETURN_IF_ERROR(ExistingTilesOn(c, lo, hi, &tiles));
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
                       c.Prepare("SELECT " SPHERE_COLUMNS " FROM sphere_index r JOIN spheres s ON s.id = r.id"
                                 " JOIN tiles t ON t.id = s.tile_id"
@@ -284,8 +287,19 @@ Status SqliteMapStore::IndexCandidatesOn(Connection& c, const Box3& box, const E
   const auto [lo, hi] = TileRange(box, tile_size_);
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
                       c.Prepare("SELECT id, x0, x1, y0, y1, z0, z1 FROM sphere_index r WHERE " TILE_BOX_WHERE("r.")));
-  for (int32_t tx = lo.tx; tx <= hi.tx; ++tx) {
-    for (int32_t ty = lo.ty; ty <= hi.ty; ++ty) {
+  // A few tiles are read from the grid directly; a wider range (a far-away sphere makes the
+  // nearest search's box grow to the map's extent) costs the tiles that exist, not its area.
+  std::vector<TileKey> tiles;
+  if ((int64_t(hi.tx) - lo.tx + 1) * (int64_t(hi.ty) - lo.ty + 1) <= 16) {
+    for (int32_t tx = lo.tx; tx <= hi.tx; ++tx) {
+      for (int32_t ty = lo.ty; ty <= hi.ty; ++ty) tiles.push_back({tx, ty});
+    }
+  } else {
+    SM_RETURN_IF_ERROR(ExistingTilesOn(c, lo, hi, &tiles));
+  }
+  for (const TileKey& key : tiles) {
+    {
+      const int32_t tx = key.tx, ty = key.ty;
       StatementReset reset(s);
       const double ox = tx * tile_size_, oy = ty * tile_size_;
       BindTileBox(s, {tx, ty}, box);

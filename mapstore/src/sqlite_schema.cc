@@ -225,6 +225,9 @@ Status Options::Validate() const {
     return absl::InvalidArgumentError("geodetic origin out of range");
   }
   if (read_only && error_if_exists) return absl::InvalidArgumentError("read_only with error_if_exists");
+  if (!(world_extent_m > 0) || !std::isfinite(world_extent_m)) {
+    return absl::InvalidArgumentError("world_extent_m must be finite and > 0");
+  }
   return absl::OkStatus();
 }
 

@@ -129,6 +129,8 @@ class SqliteMapStore final : public MapStore {
   Status OpenConnection(Connection* c, bool writer);
   Status CreateSchema(Connection& c);
   Status Migrate(Connection& c, int from_version);
+  // Keys of the tiles holding spheres in [lo, hi] (inclusive).
+  Status ExistingTilesOn(Connection& c, TileKey lo, TileKey hi, std::vector<TileKey>* out);
   Status SpheresInBoxOn(Connection& c, const Box3& box, std::vector<SphereHeader>* out);
   // Binds the parameters of TILE_BOX_WHERE for tile `k` and the map-frame `box`.
   void BindTileBox(sqlite3_stmt* s, TileKey k, const Box3& box) const;
@@ -137,7 +139,7 @@ class SqliteMapStore final : public MapStore {
                            std::vector<std::pair<double, SphereId>>* out);
   Status FillBlobInfo(Connection& c, SphereHeader* h);
   Result<std::vector<TileInfo>> TileQuery(Connection& c, const char* sql, const std::function<void(sqlite3_stmt*)>& bind);
-  Status ApplyPut(Connection& c, const WriteBatch::Put& put, Revision rev, SphereId* id);
+  Status ApplyPut(Connection& c, const WriteBatch::Put& put, Revision rev, bool refuse_replace, SphereId* id_out);
   Status RemoveSphere(Connection& c, SphereId id, Revision rev);
   Status DetachSphere(Connection& c, SphereId id, Revision rev, bool* found);
   Status TouchTile(Connection& c, TileKey key, Revision rev, uint64_t hash_xor, int count_delta, int64_t* tile_id);

@@ -1,5 +1,7 @@
 #include "sqlite_store.h"
 
+#include "mapstore/blob_check.h"
+
 #include <atomic>
 #include <fstream>
 #include <shared_mutex>
@@ -11,22 +13,31 @@ namespace spheremap::mapstore::internal {
 
 namespace {
 
-Status ValidatePut(const WriteBatch::Put& put) {
+Status ValidatePut(const WriteBatch::Put& put, const Options& options) {
   const SphereHeader& h = put.header;
   const std::string who = "sphere " + std::to_string(h.id) + ": ";
   if (h.id < 0) return absl::InvalidArgumentError(who + "negative id");
   if (!h.pose.IsValid()) return absl::InvalidArgumentError(who + "pose is not finite or its quaternion is not unit");
+  if (h.pose.translation.cwiseAbs().maxCoeff() > options.world_extent_m) {
+    return absl::InvalidArgumentError(who + "position is outside the world extent (+-" +
+                                      std::to_string(options.world_extent_m) + " m)");
+  }
   if (!std::isfinite(h.stamp)) return absl::InvalidArgumentError(who + "stamp is not finite");
-  if (!h.camera.IsValid()) return absl::InvalidArgumentError(who + "invalid camera model");
-  if (h.num_levels < 1 || h.num_levels > 16) return absl::InvalidArgumentError(who + "num_levels must be in 1..16");
+  Status camera = CheckSphereCamera(h);
+  if (!camera.ok()) return absl::InvalidArgumentError(who + std::string(camera.message()));
   for (size_t i = 0; i < put.blobs.size(); ++i) {
     const EncodedBlob& b = put.blobs[i];
-    BlobHeader bh;
-    std::string_view payload;
-    Status st = ParseBlob(b.bytes, &bh, &payload);
-    if (!st.ok()) return absl::InvalidArgumentError(who + "blob " + std::to_string(i) + ": " + std::string(st.message()));
-    if (bh.channel != b.channel) return absl::InvalidArgumentError(who + "blob channel differs from its header");
-    if (b.level < 0 || b.level >= h.num_levels) return absl::InvalidArgumentError(who + "blob level out of range");
+    if (options.validate_blobs) {
+      Status st = CheckSphereBlob(h, b);
+      if (!st.ok()) return absl::InvalidArgumentError(who + std::string(st.message()));
+    } else {
+      BlobHeader bh;
+      std::string_view payload;
+      Status st = ParseBlob(b.bytes, &bh, &payload);
+      if (!st.ok()) return absl::InvalidArgumentError(who + "blob " + std::to_string(i) + ": " + std::string(st.message()));
+      if (bh.channel != b.channel) return absl::InvalidArgumentError(who + "blob channel differs from its header");
+      if (b.level < 0 || b.level >= h.num_levels) return absl::InvalidArgumentError(who + "blob level out of range");
+    }
     for (size_t j = 0; j < i; ++j) {
       if (put.blobs[j].channel == b.channel && put.blobs[j].level == b.level) {
         return absl::InvalidArgumentError(who + "two blobs for one channel and level");
@@ -136,12 +147,22 @@ Status SqliteMapStore::RemoveSphere(Connection& c, SphereId id, Revision rev) {
   return absl::OkStatus();
 }
 
-Status SqliteMapStore::ApplyPut(Connection& c, const WriteBatch::Put& put, Revision rev, SphereId* id_out) {
+Status SqliteMapStore::ApplyPut(Connection& c, const WriteBatch::Put& put, Revision rev, bool refuse_replace,
+                                SphereId* id_out) {
   SphereHeader h = put.header;
   if (h.id != kInvalidSphereId) {
     // Replace: drop the old blobs, index entry and tile membership; the row is updated in place
     // so that the sphere's edges survive.
     bool found = false;
+    if (refuse_replace) {
+      SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c.Prepare("SELECT 1 FROM spheres WHERE id = ?"));
+      StatementReset reset(s);
+      sqlite3_bind_int64(s, 1, h.id);
+      if (sqlite3_step(s) == SQLITE_ROW) {
+        return absl::AlreadyExistsError("sphere " + std::to_string(h.id) +
+                                        " exists: the batch must ask to replace it (nothing was written)");
+      }
+    }
     SM_RETURN_IF_ERROR(DetachSphere(c, h.id, rev, &found));
     if (!found) ++batch_spheres_delta_;
   } else {
@@ -215,7 +236,7 @@ Status SqliteMapStore::ApplyPut(Connection& c, const WriteBatch::Put& put, Revis
 
 Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
   if (options_.read_only) return absl::FailedPreconditionError("map opened read-only");
-  for (const auto& put : batch.puts()) SM_RETURN_IF_ERROR(ValidatePut(put));
+  for (const auto& put : batch.puts()) SM_RETURN_IF_ERROR(ValidatePut(put, options_));
   for (const Edge& e : batch.edges()) {
     if (!e.from_T_to.IsValid()) return absl::InvalidArgumentError("edge pose is not finite or not unit");
     if (!e.information.allFinite()) return absl::InvalidArgumentError("edge information is not finite");
@@ -237,7 +258,7 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
     Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300), hi = Eigen::Vector3d::Constant(-1e300);
     for (const auto& put : batch.puts()) {
       SphereId id = 0;
-      SM_RETURN_IF_ERROR(ApplyPut(*c, put, result.revision, &id));
+      SM_RETURN_IF_ERROR(ApplyPut(*c, put, result.revision, batch.refuse_replace(), &id));
       result.sphere_ids.push_back(id);
       lo = lo.cwiseMin(put.header.pose.translation);
       hi = hi.cwiseMax(put.header.pose.translation);
@@ -264,6 +285,10 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
         sqlite3_bind_int64(del, 1, e.id);
         SQL_CALL(c->db(), sqlite3_step(del));
         replaced = sqlite3_changes(c->db()) > 0;
+        if (replaced && batch.refuse_replace()) {
+          return absl::AlreadyExistsError("edge " + std::to_string(e.id) +
+                                          " exists: the batch must ask to replace it (nothing was written)");
+        }
       }
       SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
                           c->Prepare("INSERT INTO edges(id, from_id, to_id, kind, x, y, z, qx, qy, qz, qw, information)"

@@ -1,10 +1,13 @@
-// IngestSpheres: a client stream of sphere headers, blob chunks and edges; each `commit` (and the
-// end of the stream) writes the batch so far in one transaction. A batch over the size limit is
-// refused with RESOURCE_EXHAUSTED and nothing of it is written; a malformed item fails the call
-// with INVALID_ARGUMENT, also without writing the open batch.
+// IngestSpheres: a client stream of sphere headers, blob chunks and edges; each `commit` writes the
+// batch so far in one transaction, and nothing else writes. The open batch is dropped whatever ends
+// the stream (cancel, disconnect, deadline, error, or a plain end: FAILED_PRECONDITION naming what
+// was dropped). A batch over the size limit (headers, edges and blob bytes) is RESOURCE_EXHAUSTED; a
+// malformed item INVALID_ARGUMENT; an existing id without `replace` ALREADY_EXISTS. A new map's file
+// is created by its first commit. The stream holds the map's write lease: DeleteMap waits for it.
 
 #include <cmath>
 
+#include "guard.h"
 #include "map_service.h"
 #include "proto/blob_chunks.h"
 #include "proto/convert.h"
@@ -23,17 +26,28 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
 
   void OnReadDone(bool ok) override {
     if (!ok) {
-      // End of the client's stream: commit what is open, then answer.
-      Commit(/*then_read=*/false);
+      // The client's stream ended (half-close, cancel, disconnect or deadline: all the same here).
+      // Only a commit writes; what is open is dropped.
+      const size_t open = puts_.size() + edges_.size() + (blobs_.bytes() > 0 ? 1 : 0);
+      if (open == 0 && (store_ || create_)) {
+        Done(grpc::Status::OK);
+      } else if (!store_ && !create_) {
+        Done(grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "empty ingest stream"));
+      } else {
+        Done(grpc::Status(grpc::StatusCode::FAILED_PRECONDITION,
+                          "the stream ended with " + std::to_string(puts_.size()) + " sphere(s) and " +
+                              std::to_string(edges_.size()) +
+                              " edge(s) not committed: nothing of them was written (end each batch with commit)"));
+      }
       return;
     }
-    Status st = Take(&req_);
+    Status st = Guard([&] { return Take(&req_); });
     if (!st.ok()) {
       Done(proto::ToGrpc(st));
       return;
     }
     if (req_.item_case() == Req::kCommit) {
-      Commit(/*then_read=*/true);
+      Commit();
       return;
     }
     StartRead(&req_);
@@ -42,20 +56,39 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
   void OnDone() override { delete this; }
 
  private:
+  Status CountBytes(int64_t n) {
+    pending_bytes_ += n;
+    if (pending_bytes_ > service_->limits().max_ingest_batch_bytes) {
+      return absl::ResourceExhaustedError("ingest batch over the server limit of " +
+                                          std::to_string(service_->limits().max_ingest_batch_bytes) +
+                                          " bytes (headers, edges and blobs): nothing of it was written; commit "
+                                          "smaller batches");
+    }
+    return absl::OkStatus();
+  }
+
   Status Take(Req* req) {
     const Req& r = *req;
-    if (!store_) {
+    if (!store_ && !create_) {
       if (r.map().empty()) return absl::InvalidArgumentError("the first IngestSpheres message must name the map");
       map_ = r.map();
       if (!std::isfinite(r.tile_size()) || r.tile_size() < 0) return absl::InvalidArgumentError("bad tile_size");
-      auto store = r.create_if_missing() ? service_->registry().GetOrCreate(r.map(), r.tile_size())
-                                         : service_->registry().Get(r.map());
-      if (!store.ok()) return store.status();
-      store_ = *store;
+      tile_size_ = r.tile_size();
+      replace_ = r.replace();
+      SM_ASSIGN_OR_RETURN(lease_, service_->registry().BeginWrite(map_));
+      auto store = service_->registry().Get(map_);
+      if (store.ok()) {
+        store_ = *store;
+      } else if (absl::IsNotFound(store.status()) && r.create_if_missing()) {
+        create_ = true;  // the file is made by the first commit
+      } else {
+        return store.status();
+      }
     }
     switch (r.item_case()) {
       case Req::kHeader: {
         SM_RETURN_IF_ERROR(AttachBlobs());
+        SM_RETURN_IF_ERROR(CountBytes(static_cast<int64_t>(r.header().ByteSizeLong())));
         SM_ASSIGN_OR_RETURN(SphereHeader h, proto::FromProto(r.header()));
         h.blobs.clear();
         puts_.push_back({std::move(h), {}});
@@ -63,16 +96,12 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
       }
       case Req::kChunk: {
         if (puts_.empty()) return absl::InvalidArgumentError("a blob chunk before any sphere header");
-        pending_bytes_ += static_cast<int64_t>(r.chunk().data().size());
-        if (pending_bytes_ > service_->limits().max_ingest_batch_bytes) {
-          return absl::ResourceExhaustedError("ingest batch over the server limit of " +
-                                              std::to_string(service_->limits().max_ingest_batch_bytes) +
-                                              " bytes: nothing of it was written; commit smaller batches");
-        }
+        SM_RETURN_IF_ERROR(CountBytes(static_cast<int64_t>(r.chunk().ByteSizeLong())));
         return blobs_.Add(req->mutable_chunk());
       }
       case Req::kEdge: {
         SM_RETURN_IF_ERROR(AttachBlobs());
+        SM_RETURN_IF_ERROR(CountBytes(static_cast<int64_t>(r.edge().ByteSizeLong())));
         SM_ASSIGN_OR_RETURN(Edge e, proto::FromProto(r.edge()));
         edges_.push_back(e);
         return absl::OkStatus();
@@ -94,41 +123,35 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
     return absl::OkStatus();
   }
 
-  void Commit(bool then_read) {
-    Status st = AttachBlobs();
-    if (!st.ok()) {
-      Done(proto::ToGrpc(st));
+  void Commit() {
+    if (puts_.empty() && edges_.empty()) {
+      StartRead(&req_);
       return;
     }
-    if (!store_ || (puts_.empty() && edges_.empty())) {
-      if (then_read) {
-        StartRead(&req_);
-      } else {
-        Done(store_ ? grpc::Status::OK : grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, "empty ingest stream"));
-      }
-      return;
-    }
-    const bool queued = service_->pool().TrySubmit([this, then_read] {
-      mapstore::WriteBatch batch;
-      for (auto& put : puts_) batch.PutSphere(std::move(put.header), std::move(put.blobs));
-      for (const Edge& e : edges_) batch.PutEdge(e);
-      puts_.clear();
-      edges_.clear();
-      pending_bytes_ = 0;
-      auto written = store_->Write(batch);
-      if (!written.ok()) {
-        Done(proto::ToGrpc(written.status()));
+    const bool queued = service_->pool().TrySubmit([this] {
+      Status st = Guard([this]() -> Status {
+        if (!store_) {
+          SM_ASSIGN_OR_RETURN(store_, service_->registry().GetOrCreate(map_, tile_size_));
+        }
+        mapstore::WriteBatch batch;
+        batch.set_refuse_replace(!replace_);
+        for (auto& put : puts_) batch.PutSphere(std::move(put.header), std::move(put.blobs));
+        for (const Edge& e : edges_) batch.PutEdge(e);
+        puts_.clear();
+        edges_.clear();
+        pending_bytes_ = 0;
+        SM_ASSIGN_OR_RETURN(mapstore::WriteResult written, store_->Write(batch));
+        resp_->set_revision(written.revision);
+        for (SphereId id : written.sphere_ids) resp_->add_sphere_ids(id);
+        for (EdgeId id : written.edge_ids) resp_->add_edge_ids(id);
+        resp_->set_batches(resp_->batches() + 1);
+        return absl::OkStatus();
+      });
+      if (!st.ok()) {
+        Done(proto::ToGrpc(st));
         return;
       }
-      resp_->set_revision(written->revision);
-      for (SphereId id : written->sphere_ids) resp_->add_sphere_ids(id);
-      for (EdgeId id : written->edge_ids) resp_->add_edge_ids(id);
-      resp_->set_batches(resp_->batches() + 1);
-      if (then_read) {
-        StartRead(&req_);
-      } else {
-        Done(grpc::Status::OK);
-      }
+      StartRead(&req_);
     });
     if (!queued) Done(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, "server busy: worker queue full"));
   }
@@ -136,6 +159,7 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
   void Done(const grpc::Status& st) {
     if (finished_) return;
     finished_ = true;
+    lease_.Release();
     service_->Log("IngestSpheres", map_, ctx_, st, start_, 0);
     Finish(st);
   }
@@ -147,6 +171,10 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
   Req req_;
   std::string map_;
   std::shared_ptr<mapstore::MapStore> store_;
+  MapRegistry::WriteLease lease_;
+  bool create_ = false;  // the map does not exist yet: the first commit creates it
+  double tile_size_ = 0;
+  bool replace_ = false;
   std::vector<mapstore::WriteBatch::Put> puts_;
   std::vector<Edge> edges_;
   proto::BlobAssembler blobs_;  // of the sphere begun last

@@ -86,10 +86,39 @@ Result<std::shared_ptr<mapstore::MapStore>> MapRegistry::GetOrCreate(const std::
   return shared;
 }
 
+Result<MapRegistry::WriteLease> MapRegistry::BeginWrite(const std::string& name) {
+  SM_RETURN_IF_ERROR(ValidateName(name));
+  std::lock_guard<std::mutex> lock(mu_);
+  ++writers_[name];
+  return WriteLease(this, name);
+}
+
+MapRegistry::WriteLease& MapRegistry::WriteLease::operator=(WriteLease&& o) noexcept {
+  if (this != &o) {
+    Release();
+    reg_ = o.reg_;
+    name_ = std::move(o.name_);
+    o.reg_ = nullptr;
+  }
+  return *this;
+}
+
+void MapRegistry::WriteLease::Release() {
+  if (!reg_) return;
+  std::lock_guard<std::mutex> lock(reg_->mu_);
+  auto it = reg_->writers_.find(name_);
+  if (it != reg_->writers_.end() && --it->second == 0) reg_->writers_.erase(it);
+  reg_ = nullptr;
+}
+
 Status MapRegistry::Delete(const std::string& name) {
   std::lock_guard<std::mutex> lock(mu_);
   auto it = maps_.find(name);
   if (it == maps_.end()) return absl::NotFoundError("unknown map '" + name + "'");
+  if (auto w = writers_.find(name); w != writers_.end() && w->second > 0) {
+    return absl::FailedPreconditionError("map '" + name + "' has " + std::to_string(w->second) +
+                                         " ingest(s) in progress: delete it when they end (nothing was deleted)");
+  }
   const std::filesystem::path path = it->second.path;
   maps_.erase(it);
   std::error_code ec;

@@ -425,7 +425,12 @@ TEST_F(MapServerTest, IngestThenGetChangesThenDelete) {
   EXPECT_EQ(static_cast<int64_t>(all.tiles.size()), info.tile_count);
   ASSERT_OK_AND_ASSIGN(client::Changes none, copy->GetChanges(r.revision));
   EXPECT_TRUE(none.tiles.empty());
-  // A second ingest rewrites the spheres: the changes since the first are reported again.
+  // A second ingest of the same ids is refused without `replace` (write protection), nothing of it
+  // written; with it, it rewrites the spheres and the changes since the first are reported again.
+  EXPECT_THAT(copy->Ingest(Local(), io).status(), StatusIs(StatusCode::kAlreadyExists, "ask to replace"));
+  ASSERT_OK_AND_ASSIGN(MapInfo unchanged, copy->GetMapInfo());
+  EXPECT_EQ(unchanged.revision, r.revision);
+  io.replace = true;
   ASSERT_OK_AND_ASSIGN(client::IngestReport r2, copy->Ingest(Local(), io));
   EXPECT_GT(r2.revision, r.revision);
   ASSERT_OK_AND_ASSIGN(client::Changes again, copy->GetChanges(r.revision));
@@ -443,15 +448,14 @@ TEST_F(MapServerTest, OversizedIngestIsResourceExhaustedWithNothingWritten) {
   client::IngestOptions io;
   io.spheres_per_batch = 1000;  // the whole map in one batch: over the 1.5 MB limit
   EXPECT_THAT(big->Ingest(Local(), io).status(), StatusIs(StatusCode::kResourceExhausted, "nothing of it was written"));
-  ASSERT_OK_AND_ASSIGN(MapInfo info, big->GetMapInfo());
-  EXPECT_EQ(info.sphere_count, 0);
-  EXPECT_EQ(info.revision, 0);
+  // Nothing committed: not even the map's file was created.
+  EXPECT_THAT(big->GetMapInfo().status(), StatusIs(StatusCode::kNotFound, "unknown map"));
+  EXPECT_FALSE(fs::exists(dir_->path() / "maps" / "big.db"));
   // Without create_if_missing an unknown map is NOT_FOUND; a bad map name INVALID_ARGUMENT.
   client::IngestOptions no_create;
   no_create.create_if_missing = false;
   EXPECT_THAT(Client("absent")->Ingest(Local(), no_create).status(), StatusIs(StatusCode::kNotFound, ""));
   EXPECT_THAT(Client("../escape")->Ingest(Local(), io).status(), StatusIs(StatusCode::kInvalidArgument, ""));
-  ASSERT_OK(big->DeleteMap());
 }
 
 TEST_F(MapServerTest, MalformedIngestItemsAreInvalidArgumentAndWriteNothing) {
@@ -471,13 +475,13 @@ TEST_F(MapServerTest, MalformedIngestItemsAreInvalidArgumentAndWriteNothing) {
   w->WritesDone();
   const grpc::Status st = w->Finish();
   EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << st.error_message();
-  ASSERT_OK_AND_ASSIGN(MapInfo info, Client("malformed")->GetMapInfo());
-  EXPECT_EQ(info.sphere_count, 0);
+  EXPECT_THAT(Client("malformed")->GetMapInfo().status(), StatusIs(StatusCode::kNotFound, "unknown map"));
   // A chunk out of order.
   grpc::ClientContext ctx2;
   auto w2 = stub->IngestSpheres(&ctx2, &resp);
   m.Clear();
   m.set_map("malformed");
+  m.set_create_if_missing(true);
   ASSERT_OK_AND_ASSIGN(SphereHeader good, Local().GetSphereHeader(1));
   proto::ToProto(good, m.mutable_header());
   w2->Write(m);
@@ -489,7 +493,7 @@ TEST_F(MapServerTest, MalformedIngestItemsAreInvalidArgumentAndWriteNothing) {
   w2->Write(m);
   w2->WritesDone();
   EXPECT_EQ(w2->Finish().error_code(), grpc::StatusCode::INVALID_ARGUMENT);
-  ASSERT_OK(Client("malformed")->DeleteMap());
+  EXPECT_FALSE(fs::exists(dir_->path() / "maps" / "malformed.db"));
 }
 
 TEST_F(MapServerTest, StreamerFollowsAMovingClientAndLocalisationNeverWaits) {

@@ -8,6 +8,7 @@
 #include "mapstore/cloud.h"
 #include "mapstore/codec.h"
 #include "proto/convert.h"
+#include "guard.h"
 #include "server_writer.h"
 #include "sphere_payload.h"
 
@@ -183,14 +184,14 @@ grpc::ServerUnaryReactor* MapServiceImpl::Unary(const char* method, const std::s
     // gRPC itself when the reply goes out).
     grpc::Status st = std::chrono::system_clock::now() > ctx->deadline()
                           ? grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "deadline passed before the work started")
-                          : proto::ToGrpc(fn());
+                          : proto::ToGrpc(Guard(fn));
     Log(method, map, ctx, st, start, 0);
     reactor->Finish(st);
     return reactor;
   }
   const bool queued = pool_->TrySubmit([this, reactor, ctx, method, map, start, fn = std::move(fn)]() mutable {
     grpc::Status st = CheckAlive(ctx);
-    if (st.ok()) st = proto::ToGrpc(fn());
+    if (st.ok()) st = proto::ToGrpc(Guard(fn));
     Log(method, map, ctx, st, start, 0);
     reactor->Finish(st);
   });

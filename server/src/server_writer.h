@@ -9,6 +9,7 @@
 #include <memory>
 #include <string>
 
+#include "guard.h"
 #include "map_service.h"
 #include "proto/convert.h"
 
@@ -57,7 +58,7 @@ class ServerWriter final : public grpc::ServerWriteReactor<Resp> {
       Done(alive);
       return;
     }
-    auto source = loader();
+    auto source = Guard(loader);
     if (!source.ok()) {
       Done(proto::ToGrpc(source.status()));
       return;
@@ -72,7 +73,7 @@ class ServerWriter final : public grpc::ServerWriteReactor<Resp> {
       return;
     }
     msg_.Clear();
-    auto more = source_->Next(&msg_);
+    auto more = Guard([this] { return source_->Next(&msg_); });
     if (!more.ok()) {
       Done(proto::ToGrpc(more.status()));
       return;

@@ -13,6 +13,7 @@
 #include <mutex>
 #include <unordered_map>
 
+#include "guard.h"
 #include "map_service.h"
 #include "proto/convert.h"
 #include "server/stream_planner.h"
@@ -189,7 +190,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
       lock.unlock();
       std::vector<SphereId> drops;
       std::deque<PlannedPush> pending;
-      Status st = Replan(s, &drops, &pending);
+      Status st = Guard([&] { return Replan(s, &drops, &pending); });
       lock.lock();
       if (!st.ok()) {
         fail_ = proto::ToGrpc(st);
@@ -250,7 +251,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
   void LoadPush(const PlannedPush& push, std::deque<Resp>* msgs) {
     BlobSelection sel = full_;
     if (push.lod == Lod::kSalient) sel.channels = {Channel::kSalientPoints};
-    auto payload = LoadSphere(*store_, push.id, sel, &service_->verified_blobs);
+    auto payload = Guard([&] { return LoadSphere(*store_, push.id, sel, &service_->verified_blobs); });
     ++service_->stream_spheres_loaded;
     if (!payload.ok()) {
       if (!absl::IsNotFound(payload.status())) ++corrupt_;

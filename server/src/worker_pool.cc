@@ -50,7 +50,13 @@ void WorkerPool::Loop() {
       task = std::move(queue_.front());
       queue_.pop_front();
     }
-    task();
+    // A task that throws must not take the worker (and the process) with it: handlers guard their
+    // own work (guard.h) and answer the call; this catches what is left.
+    try {
+      task();
+    } catch (...) {
+      failed_tasks_.fetch_add(1, std::memory_order_relaxed);
+    }
   }
 }
 

@@ -4,7 +4,9 @@
 // overloaded server answers RESOURCE_EXHAUSTED at once instead of queueing without bound.
 // Thread-safety: every method may be called from any thread.
 
+#include <atomic>
 #include <condition_variable>
+#include <cstdint>
 #include <deque>
 #include <functional>
 #include <mutex>
@@ -25,6 +27,8 @@ class WorkerPool {
   void Submit(std::function<void()> task);
   size_t queued() const;
   int threads() const { return static_cast<int>(threads_.size()); }
+  // Tasks that ended by an exception (caught: the worker goes on).
+  int64_t failed_tasks() const { return failed_tasks_.load(std::memory_order_relaxed); }
 
  private:
   void Loop();
@@ -34,6 +38,7 @@ class WorkerPool {
   std::deque<std::function<void()>> queue_;
   size_t max_queue_;
   bool stop_ = false;
+  std::atomic<int64_t> failed_tasks_{0};
   std::vector<std::thread> threads_;
 };
 

@@ -56,6 +56,9 @@ struct Changes {
 struct IngestOptions {
   bool create_if_missing = true;
   int spheres_per_batch = 8;  // one transaction per batch. Default 8.
+  // Overwrite spheres and edges whose ids the map already holds (the token needs `ingest` on the
+  // map). Default false: such a batch is refused with AlreadyExists and nothing of it is written.
+  bool replace = false;
   std::function<void(int done, int total)> progress;
 };
 

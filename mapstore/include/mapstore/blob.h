@@ -61,11 +61,18 @@ struct BlobHeader {
   uint32_t checksum = 0;      // filled by AssembleBlob
 };
 
+// Hard caps every decoder relies on: ParseBlob refuses (DataLoss) a header over any of them, so no
+// decoder allocates more than kMaxBlobRawBytes for one blob whatever the bytes claim. Sides up to
+// 32768 and 2^26 pixels (an 8192 x 4096 sphere is 2^25); 256 MiB of decoded data.
+constexpr uint32_t kMaxBlobSide = 32768;
+constexpr uint64_t kMaxBlobPixels = uint64_t(1) << 26;
+constexpr uint64_t kMaxBlobRawBytes = uint64_t(1) << 28;
+
 // Builds header + payload, computing payload_size and checksum.
 std::string AssembleBlob(BlobHeader header, std::string_view payload);
 
-// Validates and splits a blob. Errors: DataLoss for a short blob, bad magic, size mismatch or
-// checksum mismatch; Unimplemented for a newer format version or an unknown codec.
+// Validates and splits a blob. Errors: DataLoss for a short blob, bad magic, size mismatch,
+// checksum mismatch or sizes over the caps above; Unimplemented for a newer format version or an unknown codec.
 Status ParseBlob(std::string_view blob, BlobHeader* header, std::string_view* payload);
 
 // CRC-32 (zlib) of `data`, continuing from `crc` (start with 0).

@@ -56,6 +56,13 @@ struct Options {
   // to date by this store's writes). For a server answering many queries. Writes to the file by
   // another process are not seen. Default: false.
   bool memory_index = false;
+  // Write() decodes every blob of a batch and checks it against its sphere's camera and level
+  // (mapstore/blob_check.h), so nothing stored can fail a reader. Costs the decode of each blob at
+  // write time (docs/PERFORMANCE.md). Default: true.
+  bool validate_blobs = true;
+  // Sphere positions beyond this distance from the origin on any axis are InvalidArgument on
+  // write. Default: 1e7 m (the map frame is local: a city is 1e4-1e5 m across).
+  double world_extent_m = 1e7;
 
   Status Validate() const;
 };
@@ -78,6 +85,11 @@ class WriteBatch {
   // Adds an edge (edge.id == 0: assigned), or replaces the edge of that id. Both ends must exist
   // after the batch's sphere puts.
   void PutEdge(const Edge& edge);
+  // Write protection: with `true`, a put of a sphere id (or an edge id) that already exists fails the
+  // whole batch with AlreadyExists instead of replacing it (what a server does for a writer that
+  // did not ask to replace). Default false: puts replace.
+  void set_refuse_replace(bool refuse) { refuse_replace_ = refuse; }
+  bool refuse_replace() const { return refuse_replace_; }
   void Clear();
   bool empty() const { return puts_.empty() && deletes_.empty() && edges_.empty(); }
   size_t ApproximateBytes() const;
@@ -94,6 +106,7 @@ class WriteBatch {
   std::vector<Put> puts_;
   std::vector<SphereId> deletes_;
   std::vector<Edge> edges_;
+  bool refuse_replace_ = false;
 };
 
 struct WriteResult {

@@ -35,8 +35,27 @@ class MapRegistry {
   Result<std::shared_ptr<mapstore::MapStore>> Get(const std::string& name) const;
   // Get, or create `NAME.db` with the given tile size (ingest of a new map).
   Result<std::shared_ptr<mapstore::MapStore>> GetOrCreate(const std::string& name, double tile_size);
-  // Forgets the map and removes its file (and WAL side files). Readers holding it finish.
+  // Forgets the map and removes its file (and WAL side files). Readers holding it finish. A map
+  // with a writer in progress (a WriteLease) is not deleted: FailedPrecondition, nothing lost.
   Status Delete(const std::string& name);
+
+  // Held by an ingest from its first message to its end: DeleteMap of that name fails meanwhile
+  // (the map need not exist yet: an ingest that will create it holds the name).
+  class WriteLease {
+   public:
+    WriteLease() = default;
+    WriteLease(WriteLease&& o) noexcept : reg_(o.reg_), name_(std::move(o.name_)) { o.reg_ = nullptr; }
+    WriteLease& operator=(WriteLease&& o) noexcept;
+    ~WriteLease() { Release(); }
+    void Release();
+
+   private:
+    friend class MapRegistry;
+    WriteLease(MapRegistry* reg, std::string name) : reg_(reg), name_(std::move(name)) {}
+    MapRegistry* reg_ = nullptr;
+    std::string name_;
+  };
+  Result<WriteLease> BeginWrite(const std::string& name);
 
   // Names are 1-128 characters of [A-Za-z0-9_.-], not starting with '.'.
   static Status ValidateName(const std::string& name);
@@ -48,6 +67,7 @@ class MapRegistry {
   const mapstore::Options options_;
   mutable std::mutex mu_;
   std::map<std::string, Entry> maps_;
+  std::map<std::string, int> writers_;
 };
 
 }  // namespace spheremap::server
