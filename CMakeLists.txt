@@ -29,6 +29,9 @@ if(SPHEREMAP_BUILD_TESTS)
   enable_testing()
 endif()
 
+# The release every binary's --version names.
+add_compile_definitions(SPHEREMAP_VERSION="${PROJECT_VERSION}")
+
 add_subdirectory(support)
 add_subdirectory(core)
 add_subdirectory(mapstore)

@@ -1,5 +1,5 @@
 # client/: the localiser client library (spheremap::client) and the `spheremap` command-line tool.
-find_package(nlohmann_json REQUIRED)
+find_package(nlohmann_json REQUIRED)  # also in cmake/SpheremapDependencies.cmake
 
 spheremap_add_library(NAME client
   SRCS src/map_client.cc src/sphere_streamer.cc src/remote_relocaliser.cc
@@ -10,15 +10,17 @@ spheremap_add_library(NAME client
 # binaries so that a command links and loads only what it uses: `spheremap` (user commands; it
 # hands the others to its siblings, client/cli/tool.h), `spheremap-places` (learned place
 # recognition on libtorch) and `spheremap-bench` (the demo and the benchmarks, their peers).
-add_library(spheremap_cli_support STATIC cli/cli_util.cc cli/tool.cc)
-target_link_libraries(spheremap_cli_support PUBLIC spheremap::localizer spheremap::mapstore spheremap::support
+add_library(spheremap_cli_support STATIC cli/cli_util.cc cli/tool.cc cli/server_flags.cc)
+target_link_libraries(spheremap_cli_support PUBLIC spheremap::localizer spheremap::mapstore spheremap::support spheremap::client
                       CLI11::CLI11 spdlog::spdlog nlohmann_json::nlohmann_json)
 spheremap_set_warnings(spheremap_cli_support)
 
 add_executable(spheremap
   cli/main.cc cli/synth.cc cli/build.cc cli/export_trajectory.cc cli/render.cc cli/map_diff.cc cli/build_gt.cc
-  cli/inspect.cc cli/export_cloud.cc cli/odometry.cc cli/eval.cc cli/register.cc cli/ingest.cc)
+  cli/inspect.cc cli/export_cloud.cc cli/odometry.cc cli/eval.cc cli/register.cc cli/ingest.cc cli/token.cc
+  cli/check.cc)
 target_link_libraries(spheremap PRIVATE spheremap_cli_support spheremap::client spheremap::proto spheremap::localizer
+                      spheremap::server_core
                       spheremap::mapstore spheremap::opencv OpenMP::OpenMP_CXX)
 
 add_executable(spheremap-places cli/places_main.cc cli/train_places.cc cli/relocalise.cc cli/localize.cc)

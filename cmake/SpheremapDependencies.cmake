@@ -21,6 +21,9 @@ pkg_check_modules(deflate REQUIRED IMPORTED_TARGET libdeflate)
 # (core/image_header.h).
 pkg_check_modules(jpeg REQUIRED IMPORTED_TARGET libjpeg)
 pkg_check_modules(webp REQUIRED IMPORTED_TARGET libwebp)
+# OpenSSL: token hashing and random tokens (server/auth.h); gRPC's TLS is its own.
+find_package(OpenSSL REQUIRED)
+find_package(nlohmann_json REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(spdlog REQUIRED)
 if(SPHEREMAP_BUILD_TESTS)

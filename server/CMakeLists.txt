@@ -1,8 +1,14 @@
 # server/: spheremapd, the gRPC map server (library spheremap::server + a thin main).
+# The torch-free pieces a client tool also needs: the maps folder's names and the tokens
+# (`spheremap token create`, `spheremap check`).
+spheremap_add_library(NAME server_core
+  SRCS src/map_registry.cc src/auth.cc src/listen_address.cc
+  PUBLIC_LINK spheremap::mapstore
+  PRIVATE_LINK OpenSSL::Crypto)
 spheremap_add_library(NAME server
-  SRCS src/map_registry.cc src/stream_planner.cc src/worker_pool.cc src/sphere_payload.cc src/map_service.cc
+  SRCS src/stream_planner.cc src/worker_pool.cc src/sphere_payload.cc src/map_service.cc
        src/stream_spheres.cc src/ingest.cc src/map_server.cc
-  PUBLIC_LINK spheremap::mapstore spheremap::proto
+  PUBLIC_LINK spheremap::server_core spheremap::mapstore spheremap::proto
   PRIVATE_LINK spheremap::localizer spheremap::places spheremap::grpc_server Threads::Threads)
 
 add_executable(spheremapd main.cc)
@@ -14,3 +20,5 @@ spheremap_add_test(NAME server/stream_planner_test SRCS src/stream_planner_test.
 spheremap_add_test(NAME server/map_server_test SRCS src/map_server_test.cc
                    LINK spheremap::server spheremap::client spheremap::proto spheremap::grpc_server spheremap::localizer spheremap::places
                         SQLite::SQLite3)
+spheremap_add_test(NAME server/security_test SRCS src/security_test.cc
+                   LINK spheremap::server spheremap::client spheremap::proto spheremap::grpc_server)

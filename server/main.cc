@@ -2,10 +2,13 @@
 //
 //   spheremapd --maps DIR --listen 127.0.0.1:50051 [--config spheremapd.toml]
 //
-// Serves every NAME.db in DIR (spheremap.v1.MapService, gRPC health checking, reflection). Logs
-// one structured line per RPC (key=value, or JSON with --log-json) to stderr. SIGTERM or SIGINT:
-// stops accepting, lets streams finish their current sphere and RPCs complete within
-// --drain-seconds, then closes every map cleanly and exits 0.
+// Serves every NAME.db in DIR (spheremap.v1.MapService, gRPC health checking, reflection without
+// tokens). Logs one structured line per RPC (key=value, or JSON with --log-json; values escaped) to
+// stderr. Without --tokens it serves anonymous clients on loopback only; elsewhere it needs --tokens
+// and --tls-cert/--tls-key, or --insecure (docs/SECURITY.md). SIGHUP re-reads the token file and
+// the maps folder. SIGTERM or SIGINT: stops accepting, lets streams finish their current sphere and
+// RPCs complete within --drain-seconds, then closes every map cleanly and exits 0. A bad --listen,
+// a held port or a bad TLS file: a clear message and exit 1.
 #include <csignal>
 #include <cstdio>
 #include <iostream>
@@ -16,6 +19,11 @@
 
 #include "support/process_tuning.h"
 #include "server/map_server.h"
+#include "support/log_escape.h"
+
+#ifndef SPHEREMAP_VERSION
+#define SPHEREMAP_VERSION "unknown"
+#endif
 
 int main(int argc, char** argv) {
   spheremap::support::TuneMallocForLargeBuffers();
@@ -34,7 +42,19 @@ int main(int argc, char** argv) {
   bool log_requests = true;
   int max_message_mib = 4;
   app.add_option("--maps", maps_dir, "directory of NAME.db map files")->required()->check(CLI::ExistingDirectory);
-  app.add_option("--listen", o.listen, "address:port to listen on (port 0 picks one)")->capture_default_str();
+  app.set_version_flag("--version", std::string("spheremapd ") + SPHEREMAP_VERSION);
+  app.add_option("--listen", o.listen, "HOST:PORT to listen on (port 0 picks one)")->capture_default_str();
+  std::string tokens, tls_cert, tls_key, tls_client_ca;
+  app.add_option("--tokens", tokens, "token file (spheremap token create); without it: anonymous, loopback only")
+      ->check(CLI::ExistingFile);
+  app.add_option("--tls-cert", tls_cert, "TLS certificate chain (PEM)")->check(CLI::ExistingFile);
+  app.add_option("--tls-key", tls_key, "TLS private key (PEM)")->check(CLI::ExistingFile);
+  app.add_option("--tls-client-ca", tls_client_ca, "require client certificates signed by this CA (mTLS)")
+      ->check(CLI::ExistingFile);
+  app.add_flag("--insecure", o.insecure, "allow a non-loopback --listen without tokens or TLS (trusted networks)");
+  bool synchronous_full = false;
+  app.add_flag("--synchronous-full", synchronous_full, "fsync every commit (survives power loss; slower ingest)");
+  app.add_option("--world-extent", o.store.world_extent_m, "positions beyond +-this (m) are refused")->capture_default_str();
   app.add_option("--threads", o.worker_threads, "worker threads for database work")->capture_default_str()->check(CLI::Range(1, 256));
   app.add_option("--max-queued", o.max_queued, "queued requests before RESOURCE_EXHAUSTED")->capture_default_str();
   app.add_option("--max-k", o.limits.max_k, "QueryNearest k limit")->capture_default_str()->check(CLI::PositiveNumber);
@@ -55,6 +75,11 @@ int main(int argc, char** argv) {
     return app.exit(e) == 0 ? 0 : 2;
   }
   o.maps_dir = maps_dir;
+  o.tokens_file = tokens;
+  o.tls.cert_file = tls_cert;
+  o.tls.key_file = tls_key;
+  o.tls.client_ca_file = tls_client_ca;
+  o.store.synchronous_full = synchronous_full;
   o.max_receive_message_bytes = max_message_mib << 20;
   o.max_send_message_bytes = max_message_mib << 20;
   spdlog::set_default_logger(spdlog::stderr_color_mt("spheremapd"));
@@ -65,7 +90,8 @@ int main(int argc, char** argv) {
     spdlog::set_pattern("%Y-%m-%d %H:%M:%S.%e %l %v");
   }
   auto kv = [&](const std::string& k, const std::string& v) {
-    return log_json ? "\"" + k + "\":\"" + v + "\"" : k + "=" + v;
+    return log_json ? "\"" + k + "\":\"" + spheremap::support::JsonString(v) + "\""
+                    : k + "=" + spheremap::support::LogfmtValue(v);
   };
   auto msg = [&](const std::string& m) { return log_json ? "\"msg\":\"" + m + "\"" : m; };
   if (log_requests) {
@@ -83,11 +109,12 @@ int main(int argc, char** argv) {
   sigemptyset(&signals);
   sigaddset(&signals, SIGTERM);
   sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGHUP);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
   auto server = MapServer::Start(o);
   if (!server.ok()) {
-    spdlog::error("{}", log_json ? "\"msg\":\"cannot start\",\"error\":\"" + std::string(server.status().message()) + "\""
+    spdlog::error("{}", log_json ? msg("cannot start") + "," + kv("error", std::string(server.status().message()))
                                  : "cannot start: " + std::string(server.status().message()));
     return 1;
   }
@@ -106,7 +133,25 @@ int main(int argc, char** argv) {
   std::cout << "port " << (*server)->port() << std::endl;
 
   int sig = 0;
-  sigwait(&signals, &sig);
+  for (;;) {
+    sigwait(&signals, &sig);
+    if (sig != SIGHUP) break;
+    auto reloaded = (*server)->Reload();
+    if (!reloaded.ok()) {
+      spdlog::error("{}", log_json ? msg("reload failed") + "," + kv("error", std::string(reloaded.status().message()))
+                                   : "reload failed (tokens and maps unchanged): " +
+                                         std::string(reloaded.status().message()));
+      continue;
+    }
+    for (const std::string& m : reloaded->added) {
+      spdlog::info("{}", log_json ? msg("map loaded") + "," + kv("map", m) : "map loaded: " + kv("map", m));
+    }
+    for (const std::string& m : reloaded->removed) {
+      spdlog::info("{}", log_json ? msg("map removed") + "," + kv("map", m) : "map removed: " + kv("map", m));
+    }
+    spdlog::info("{}", log_json ? msg("reloaded") + "," + kv("tokens", std::to_string(reloaded->tokens))
+                                : "reloaded: " + kv("tokens", std::to_string(reloaded->tokens)));
+  }
   spdlog::info("{}", log_json ? msg("shutting down") + "," + kv("signal", std::to_string(sig))
                               : "signal " + std::to_string(sig) + ": draining and shutting down");
   (*server)->Shutdown(std::chrono::milliseconds(static_cast<int64_t>(drain_s * 1000)));

@@ -8,6 +8,7 @@
 #include <fstream>
 
 #include "cli_util.h"
+#include "server_flags.h"
 #include "client/map_client.h"
 #include "commands.h"
 #include "localizer/mapping/builder.h"
@@ -22,7 +23,7 @@ int RunBuild(int argc, char** argv) {
                "graph optimised. Ground truth in the run is used only to score the result.\n"
                "INPUT may be a run or a `spheremap synth` output directory (its mapping/ run is used)."};
   app.name("spheremap build");
-  std::string priors_path, frames_out, input, out, name, image_codec = "zstd", depth_codec = "lossless", origin_str, server;
+  std::string priors_path, frames_out, input, out, name, image_codec = "zstd", depth_codec = "lossless", origin_str;
   localizer::BuildOptions o;
   double tile_size = 50;
   int max_frames = 0;
@@ -59,7 +60,8 @@ int RunBuild(int argc, char** argv) {
   app.add_option("--levels", o.reference.levels, "pyramid levels")->capture_default_str();
   app.add_option("--image-codec", image_codec, "zstd | png | webp | jpeg | webp-lossy")->capture_default_str();
   app.add_option("--depth-codec", depth_codec, "lossless | inverse")->capture_default_str();
-  app.add_option("--server", server, "also ingest the built map into this spheremapd (map name: --name or the file stem)");
+  ServerFlags sf;
+  AddServerFlags(app, &sf, "also ingest the built map into this spheremapd (map name: --name or the file stem)");
   app.add_flag("--overwrite", overwrite, "replace an existing map file");
   AddCommonFlags(app, &flags, "print a JSON summary on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
@@ -133,16 +135,16 @@ int RunBuild(int argc, char** argv) {
     j["ate_rmse_m"] = s->ate_rmse_m;
     j["ate_before_rmse_m"] = s->ate_before_rmse_m;
   }
-  if (!server.empty()) {
+  if (!sf.server.empty()) {
     client::ClientOptions co;
-    co.address = server;
+    ApplyServerFlags(sf, &co);
     co.map = name.empty() ? std::filesystem::path(out).stem().string() : name;
     auto client = client::MapClient::Connect(co);
     if (!client.ok()) return Fail(client.status(), "build --server");
     client::IngestOptions io;
     io.progress = [&](int done, int total) { bar.Update("ingest", done, total); };
     auto report = (*client)->Ingest(**store, io);
-    if (!report.ok()) return Fail(report.status(), "build: ingest into '" + co.map + "' at " + server);
+    if (!report.ok()) return Fail(report.status(), "build: ingest into '" + co.map + "' at " + sf.server);
     j["ingested_revision"] = report->revision;
   }
   if (flags.json) {

@@ -26,5 +26,8 @@ int RunBenchServer(int argc, char** argv);
 int RunTrainPlaces(int argc, char** argv);
 int RunBenchPlaces(int argc, char** argv);
 int RunRelocalise(int argc, char** argv);
+int RunToken(int argc, char** argv);
+int RunCheck(int argc, char** argv);
+int RunBackup(int argc, char** argv);
 
 }  // namespace spheremap::cli

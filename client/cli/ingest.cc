@@ -6,6 +6,7 @@
 #include <spdlog/spdlog.h>
 
 #include "cli_util.h"
+#include "server_flags.h"
 #include "client/map_client.h"
 #include "commands.h"
 #include "mapstore/map_store.h"
@@ -21,7 +22,8 @@ int RunIngest(int argc, char** argv) {
   bool no_create = false;
   CommonFlags flags;
   app.add_option("map_file", path, "local map database")->required()->check(CLI::ExistingFile);
-  app.add_option("--server", co.address, "spheremapd address")->required();
+  ServerFlags sf;
+  AddServerFlags(app, &sf, "spheremapd address", /*required=*/true);
   app.add_option("--map", co.map, "name of the map on the server")->required();
   app.add_option("--batch", io.spheres_per_batch, "spheres per transaction")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_flag("--no-create", no_create, "fail when the map does not exist on the server");
@@ -30,6 +32,7 @@ int RunIngest(int argc, char** argv) {
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(flags);
   io.create_if_missing = !no_create;
+  ApplyServerFlags(sf, &co);
   auto store = OpenExistingMap(path);
   if (!store.ok()) return Fail(store.status(), "ingest " + path);
   auto client = client::MapClient::Connect(co);

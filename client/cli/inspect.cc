@@ -9,6 +9,7 @@
 #include <tuple>
 
 #include "cli_util.h"
+#include "server_flags.h"
 #include "client/map_client.h"
 #include "commands.h"
 #include "mapstore/blob.h"
@@ -19,32 +20,33 @@ namespace spheremap::cli {
 int RunInspect(int argc, char** argv) {
   CLI::App app{"Map info, tiles, sphere counts, sizes per channel and level, edges."};
   app.name("spheremap inspect");
-  std::string path, server, map_name;
+  std::string path, map_name;
   bool tiles = false;
   CommonFlags flags;
   app.add_option("map", path, "map database (or --server and --map)");
-  app.add_option("--server", server, "inspect a map served by spheremapd at this address");
+  ServerFlags sf;
+  AddServerFlags(app, &sf, "inspect a map served by spheremapd at this address");
   app.add_option("--map", map_name, "with --server: the map's name");
   app.add_flag("--tiles", tiles, "list every tile");
   AddCommonFlags(app, &flags, "print JSON on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(flags);
-  if (path.empty() == server.empty() || server.empty() != map_name.empty()) {
+  if (path.empty() == sf.server.empty() || sf.server.empty() != map_name.empty()) {
     return Fail(absl::InvalidArgumentError("give a map file, or --server and --map"), "inspect");
   }
   Result<MapInfo> info;
   Result<mapstore::MapStats> stats;
   Result<std::vector<TileInfo>> tile_list;
-  bool remote = !server.empty();
+  bool remote = !sf.server.empty();
   if (remote) {
     // Over the wire: the map's info and tiles, and the per-channel sizes summed from the headers.
     client::ClientOptions co;
-    co.address = server;
+    ApplyServerFlags(sf, &co);
     co.map = map_name;
     auto c = client::MapClient::Connect(co);
     if (!c.ok()) return Fail(c.status(), "inspect --server");
     info = (*c)->GetMapInfo();
-    if (!info.ok()) return Fail(info.status(), "inspect: map '" + map_name + "' at " + server);
+    if (!info.ok()) return Fail(info.status(), "inspect: map '" + map_name + "' at " + sf.server);
     tile_list = (*c)->ListTiles();
     if (!tile_list.ok()) return Fail(tile_list.status(), "inspect");
     mapstore::MapStats st;
@@ -90,7 +92,7 @@ int RunInspect(int argc, char** argv) {
   j["edges"] = info->edge_count;
   j["tiles"] = info->tile_count;
   if (!remote) j["file_bytes"] = stats->file_bytes;
-  if (remote) j["server"] = server;
+  if (remote) j["server"] = sf.server;
   if (info->sphere_count > 0) {
     j["bounds"] = {{"min", {info->bounds.min.x(), info->bounds.min.y(), info->bounds.min.z()}},
                    {"max", {info->bounds.max.x(), info->bounds.max.y(), info->bounds.max.z()}}};

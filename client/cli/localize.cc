@@ -21,6 +21,7 @@
 
 #include "core/image_io.h"
 #include "cli_util.h"
+#include "server_flags.h"
 #include "client/map_client.h"
 #include "localizer/tracking/tracker.h"
 #include "client/sphere_streamer.h"
@@ -127,8 +128,8 @@ int RunLocalize(int argc, char** argv) {
   bool no_affine = false, relocalise = false;
   double relocalise_radius = 100;
   int relocalise_k = 5;
-  std::string server;
-  app.add_option("--server", server, "spheremapd address (without it --map is a map file)");
+  ServerFlags sf;
+  AddServerFlags(app, &sf, "spheremapd address (without it --map is a map file)");
   app.add_option("--map", co.map, "map file, or the map's name on --server")->required();
   app.add_option("--input", input, "run directory (TUM layout)")->required();
   app.add_option("--out", out, "TUM trajectory to write")->required();
@@ -210,8 +211,8 @@ int RunLocalize(int argc, char** argv) {
     if (!p.ok()) return Fail(p.status(), "localize");
     init = *p;
   }
-  const bool remote = !server.empty();
-  if (remote) co.address = server;
+  const bool remote = !sf.server.empty();
+  ApplyServerFlags(sf, &co);
   const localizer::Run& r = *run;
   const CameraModel& camera = r.intrinsics.camera;
   // The map: a server's (streamed) or a file's (read where the camera is).

@@ -13,6 +13,7 @@
 
 #include "core/image_io.h"
 #include "cli_util.h"
+#include "server_flags.h"
 #include "client/map_client.h"
 #include "localizer/reference.h"
 #include "commands.h"
@@ -26,12 +27,13 @@ int RunRelocalise(int argc, char** argv) {
   CLI::App app{"Relocalise one image against a map without a prior: learned place candidates, verified and\n"
                "refined by dense registration. Prints T_world_camera."};
   app.name("spheremap relocalise");
-  std::string map, server, image_path, camera_str;
+  std::string map, image_path, camera_str;
   int k = 5;
   CommonFlags flags;
   app.add_option("--map", map, "map database with place models (spheremap train-places), or its name on --server")
       ->required();
-  app.add_option("--server", server, "spheremapd address: place candidates from the server (Relocalise)");
+  ServerFlags sf;
+  AddServerFlags(app, &sf, "spheremapd address: place candidates from the server (RankPlaces)");
   app.add_option("--image", image_path, "query image (any format OpenCV reads)")->required()->check(CLI::ExistingFile);
   app.add_option("--camera", camera_str, "'fx fy cx cy width height' or an intrinsics.txt")->required();
   app.add_option("--k", k, "place candidates verified")->capture_default_str()->check(CLI::Range(1, 50));
@@ -50,9 +52,9 @@ int RunRelocalise(int argc, char** argv) {
   o.query.k = k;
   o.max_tilt_from_level = max_tilt_deg * M_PI / 180;
   Result<localizer::places::MapRelocaliseResult> r = absl::UnknownError("not run");
-  if (!server.empty()) {
+  if (!sf.server.empty()) {
     client::ClientOptions co;
-    co.address = server;
+    ApplyServerFlags(sf, &co);
     co.map = map;
     auto client = client::MapClient::Connect(co);
     if (!client.ok()) return Fail(client.status(), "relocalise --server");

@@ -12,6 +12,7 @@
 
 #include "core/image_io.h"
 #include "cli_util.h"
+#include "server_flags.h"
 #include "client/map_client.h"
 #include "commands.h"
 #include "localizer/run_io.h"
@@ -24,12 +25,13 @@ int RunRender(int argc, char** argv) {
   CLI::App app{"Synthesise the view of a camera at any pose from the nearest spheres of a map (local file, or a\n"
                "served map with --server). Holes of the nearest sphere are filled from the next ones."};
   app.name("spheremap render");
-  std::string map, server, pose_str, camera_str, out;
+  std::string map, pose_str, camera_str, out;
   int spheres = 2;
   double max_distance = 20;
   CommonFlags flags;
   app.add_option("--map", map, "map database, or the map's name on --server")->required();
-  app.add_option("--server", server, "spheremapd address: render on the server (RenderView)");
+  ServerFlags sf;
+  AddServerFlags(app, &sf, "spheremapd address: render on the server (RenderView)");
   app.add_option("--pose", pose_str, "T_world_camera 'tx ty tz qx qy qz qw' (map frame)")->required();
   app.add_option("--camera", camera_str, "'fx fy cx cy width height' or an intrinsics.txt")->required();
   app.add_option("--out", out, "PNG to write")->required();
@@ -44,14 +46,14 @@ int RunRender(int argc, char** argv) {
   if (!camera.ok()) return Fail(camera.status(), "render");
   double coverage = 0;
   std::vector<SphereId> used;
-  if (!server.empty()) {
+  if (!sf.server.empty()) {
     client::ClientOptions co;
-    co.address = server;
+    ApplyServerFlags(sf, &co);
     co.map = map;
     auto c = client::MapClient::Connect(co);
     if (!c.ok()) return Fail(c.status(), "render --server");
     auto r = (*c)->RenderView(*pose, *camera, spheres, max_distance);
-    if (!r.ok()) return Fail(r.status(), "render: RenderView on " + server);
+    if (!r.ok()) return Fail(r.status(), "render: RenderView on " + sf.server);
     std::ofstream f(out, std::ios::binary);
     f << r->png;
     if (!f) return Fail(absl::UnavailableError("cannot write " + out), "render");

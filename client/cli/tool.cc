@@ -44,6 +44,10 @@ int Exec(const Command& c, int argc, char** argv) {
 }  // namespace
 
 int RunTool(const char* tool, const char* summary, const Command* commands, size_t count, int argc, char** argv) {
+  if (argc >= 2 && !std::strcmp(argv[1], "--version")) {
+    std::printf("%s %s\n", tool, SPHEREMAP_VERSION);
+    return 0;
+  }
   if (argc < 2 || !std::strcmp(argv[1], "--help") || !std::strcmp(argv[1], "-h") || !std::strcmp(argv[1], "help")) {
     Usage(tool, summary, commands, count);
     return argc < 2 ? 2 : 0;

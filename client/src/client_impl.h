@@ -16,8 +16,10 @@ struct MapClient::Impl {
   ClientOptions options;
   std::shared_ptr<grpc::Channel> channel;
   std::unique_ptr<v1::MapService::Stub> stub;
-  // A context with the call deadline.
+  // A context with the call deadline and the credentials.
   void Prepare(grpc::ClientContext* ctx) const;
+  // The credentials alone (streams without a deadline): `authorization: Bearer <token>`.
+  void Authorize(grpc::ClientContext* ctx) const;
 };
 
 // Blob chunks a server sent that do not reassemble (proto::BlobAssembler's InvalidArgument) are

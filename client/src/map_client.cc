@@ -1,6 +1,8 @@
 #include "client/map_client.h"
 
 #include <algorithm>
+#include <fstream>
+#include <sstream>
 
 #include "client_impl.h"
 #include "proto/convert.h"
@@ -18,7 +20,40 @@ int64_t RemoteSphere::bytes() const {
 void MapClient::Impl::Prepare(grpc::ClientContext* ctx) const {
   ctx->set_deadline(std::chrono::system_clock::now() +
                     std::chrono::microseconds(static_cast<int64_t>(options.timeout_s * 1e6)));
+  Authorize(ctx);
 }
+
+void MapClient::Impl::Authorize(grpc::ClientContext* ctx) const {
+  if (!options.token.empty()) ctx->AddMetadata("authorization", "Bearer " + options.token);
+}
+
+namespace {
+
+Result<std::string> ReadPem(const std::string& path, const char* what) {
+  std::ifstream in(path);
+  if (!in) return absl::NotFoundError(std::string("cannot read the ") + what + " " + path);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+Result<std::shared_ptr<grpc::ChannelCredentials>> ChannelCredentials(const ClientOptions& o) {
+  if (o.ca_file.empty() && !o.tls && o.client_cert_file.empty()) return grpc::InsecureChannelCredentials();
+  if (o.client_cert_file.empty() != o.client_key_file.empty()) {
+    return absl::InvalidArgumentError("a client certificate needs its key, and a key its certificate");
+  }
+  grpc::SslCredentialsOptions ssl;
+  if (!o.ca_file.empty()) {
+    SM_ASSIGN_OR_RETURN(ssl.pem_root_certs, ReadPem(o.ca_file, "CA file"));
+  }
+  if (!o.client_cert_file.empty()) {
+    SM_ASSIGN_OR_RETURN(ssl.pem_cert_chain, ReadPem(o.client_cert_file, "client certificate"));
+    SM_ASSIGN_OR_RETURN(ssl.pem_private_key, ReadPem(o.client_key_file, "client key"));
+  }
+  return grpc::SslCredentials(ssl);
+}
+
+}  // namespace
 
 Result<std::unique_ptr<MapClient>> MapClient::Connect(const ClientOptions& options) {
   if (options.address.empty()) return absl::InvalidArgumentError("server address is empty");
@@ -26,10 +61,12 @@ Result<std::unique_ptr<MapClient>> MapClient::Connect(const ClientOptions& optio
   std::unique_ptr<MapClient> c(new MapClient());
   c->impl_ = std::make_unique<Impl>();
   c->impl_->options = options;
+  SM_ASSIGN_OR_RETURN(std::shared_ptr<grpc::ChannelCredentials> credentials, ChannelCredentials(options));
   grpc::ChannelArguments args;
   args.SetMaxReceiveMessageSize(options.max_message_bytes);
   args.SetMaxSendMessageSize(options.max_message_bytes);
-  c->impl_->channel = grpc::CreateCustomChannel(options.address, grpc::InsecureChannelCredentials(), args);
+  if (!options.tls_server_name.empty()) args.SetSslTargetNameOverride(options.tls_server_name);
+  c->impl_->channel = grpc::CreateCustomChannel(options.address, credentials, args);
   c->impl_->stub = v1::MapService::NewStub(c->impl_->channel);
   return c;
 }
@@ -271,6 +308,7 @@ Result<IngestReport> MapClient::Ingest(mapstore::MapStore& source, const IngestO
   if (o.spheres_per_batch < 1) return absl::InvalidArgumentError("spheres_per_batch must be >= 1");
   SM_ASSIGN_OR_RETURN(MapInfo info, source.GetMapInfo());
   grpc::ClientContext ctx;  // no deadline: an ingest takes as long as the map is large
+  impl_->Authorize(&ctx);
   v1::IngestSpheresResponse resp;
   auto writer = impl_->stub->IngestSpheres(&ctx, &resp);
   IngestReport report;

@@ -279,6 +279,7 @@ Result<std::unique_ptr<SphereStreamer>> SphereStreamer::Start(MapClient& client,
   Impl& impl = *s->impl_;
   impl.client = &client;
   impl.options = options;
+  client.impl().Authorize(&impl.ctx);
   impl.stream = client.impl().stub->StreamSpheres(&impl.ctx);
   impl.reader = std::thread([&impl] { impl.ReaderLoop(); });
   impl.control = std::thread([&impl] { impl.ControlLoop(); });

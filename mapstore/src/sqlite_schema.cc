@@ -98,7 +98,7 @@ Status SqliteMapStore::OpenConnection(Connection* c, bool writer) {
   }
   if (!in_memory_ && writer && !options_.read_only) {
     SM_RETURN_IF_ERROR(c->Exec("PRAGMA journal_mode = WAL"));
-    SM_RETURN_IF_ERROR(c->Exec("PRAGMA synchronous = NORMAL"));
+    SM_RETURN_IF_ERROR(c->Exec(options_.synchronous_full ? "PRAGMA synchronous = FULL" : "PRAGMA synchronous = NORMAL"));
   }
   return absl::OkStatus();
 }

@@ -113,6 +113,8 @@ class SqliteMapStore final : public MapStore {
   Result<Graph> GraphInBox(const Box3& box) override;
   std::unique_ptr<SphereIterator> NewSphereIterator() override;
   Result<MapStats> GetStats() override;
+  Result<std::vector<std::string>> IntegrityCheck() override;
+  Status Backup(const std::filesystem::path& to) override;
   Status PutArtifact(const std::string& name, std::string_view data) override;
   Result<std::string> GetArtifact(const std::string& name, ArtifactInfo* info) override;
   Result<std::vector<ArtifactInfo>> ListArtifacts(const std::string& prefix) override;

@@ -75,11 +75,14 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
       if (!std::isfinite(r.tile_size()) || r.tile_size() < 0) return absl::InvalidArgumentError("bad tile_size");
       tile_size_ = r.tile_size();
       replace_ = r.replace();
+      SM_ASSIGN_OR_RETURN(const Identity who, service_->Admit(ctx_, "IngestSpheres", map_));
       SM_ASSIGN_OR_RETURN(lease_, service_->registry().BeginWrite(map_));
       auto store = service_->registry().Get(map_);
       if (store.ok()) {
         store_ = *store;
       } else if (absl::IsNotFound(store.status()) && r.create_if_missing()) {
+        // Creating a map is admin's.
+        SM_RETURN_IF_ERROR(Authorizer::Authorize(who, kScopeAdmin, map_));
         create_ = true;  // the file is made by the first commit
       } else {
         return store.status();

@@ -1,5 +1,6 @@
 #include "server/map_registry.h"
 
+#include <set>
 #include <system_error>
 
 namespace spheremap::server {
@@ -23,24 +24,79 @@ Result<std::unique_ptr<MapRegistry>> MapRegistry::Open(const std::filesystem::pa
     return absl::NotFoundError("maps directory " + dir.string() + " does not exist");
   }
   std::unique_ptr<MapRegistry> reg(new MapRegistry(dir, options));
-  for (const auto& de : std::filesystem::directory_iterator(dir, ec)) {
-    if (!de.is_regular_file() || de.path().extension() != ".db") continue;
-    Entry e;
-    e.name = de.path().stem().string();
-    e.path = de.path();
-    if (Status st = ValidateName(e.name); !st.ok()) continue;
-    mapstore::Options o = options;
-    o.create_if_missing = false;
-    auto store = mapstore::MapStore::Open(o, e.path);
-    if (store.ok()) {
-      e.store = std::move(*store);
-    } else {
-      e.open_status = store.status();
-    }
-    reg->maps_[e.name] = std::move(e);
-  }
-  if (ec) return absl::UnavailableError("cannot list " + dir.string() + ": " + ec.message());
+  SM_RETURN_IF_ERROR(reg->Rescan().status());
   return reg;
+}
+
+Status MapRegistry::ForClients(const Status& st) const {
+  // Messages go to clients: the server's folders are not theirs to know.
+  std::string msg(st.message());
+  for (const std::string& prefix : {dir_.string() + "/", std::filesystem::absolute(dir_).string() + "/"}) {
+    for (size_t at; (at = msg.find(prefix)) != std::string::npos;) msg.erase(at, prefix.size());
+  }
+  return Status(st.code(), msg);
+}
+
+MapRegistry::Entry MapRegistry::OpenEntry(const std::filesystem::path& path) const {
+  Entry e;
+  e.name = path.stem().string();
+  e.path = path;
+  std::error_code ec;
+  if (std::filesystem::file_size(path, ec) == 0 && !ec) {
+    // SQLite would take an empty file for an empty database and make it a new map.
+    e.open_status = absl::DataLossError("map file " + path.filename().string() + " is empty (0 bytes): not a map");
+    return e;
+  }
+  mapstore::Options o = options_;
+  o.create_if_missing = false;
+  auto store = mapstore::MapStore::Open(o, path);
+  if (store.ok()) {
+    e.store = std::move(*store);
+  } else {
+    e.open_status = ForClients(store.status());
+  }
+  return e;
+}
+
+Result<MapRegistry::RescanReport> MapRegistry::Rescan() {
+  std::error_code ec;
+  std::vector<std::filesystem::path> files;
+  for (const auto& de : std::filesystem::directory_iterator(dir_, ec)) {
+    if (!de.is_regular_file() || de.path().extension() != ".db") continue;
+    if (Status st = ValidateName(de.path().stem().string()); !st.ok()) continue;
+    files.push_back(de.path());
+  }
+  if (ec) return absl::UnavailableError("cannot list the maps folder: " + ec.message());
+  RescanReport report;
+  std::set<std::string> present;
+  for (const auto& f : files) present.insert(f.stem().string());
+  std::vector<std::filesystem::path> to_open;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (auto it = maps_.begin(); it != maps_.end();) {
+      // A removed file is forgotten; streams and readers holding its store finish with it.
+      if (!present.count(it->first) && !writers_.count(it->first)) {
+        report.removed.push_back(it->first);
+        it = maps_.erase(it);
+      } else {
+        ++it;
+      }
+    }
+    for (const auto& f : files) {
+      auto it = maps_.find(f.stem().string());
+      // New files, and files that failed to open before (they may have been fixed).
+      if (it == maps_.end() || !it->second.store) to_open.push_back(f);
+    }
+  }
+  for (const auto& f : to_open) {
+    Entry e = OpenEntry(f);  // outside the lock: opening reads the file
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = maps_.find(e.name);
+    if (it != maps_.end() && it->second.store) continue;  // created meanwhile by an ingest
+    if (it == maps_.end() || e.store) report.added.push_back(e.name);
+    maps_[e.name] = std::move(e);
+  }
+  return report;
 }
 
 std::vector<MapRegistry::Entry> MapRegistry::List() const {
@@ -79,7 +135,9 @@ Result<std::shared_ptr<mapstore::MapStore>> MapRegistry::GetOrCreate(const std::
   Entry e;
   e.name = name;
   e.path = dir_ / (name + ".db");
-  SM_ASSIGN_OR_RETURN(std::unique_ptr<mapstore::MapStore> store, mapstore::MapStore::Open(o, e.path));
+  auto opened = mapstore::MapStore::Open(o, e.path);
+  if (!opened.ok()) return ForClients(opened.status());
+  std::unique_ptr<mapstore::MapStore> store = std::move(*opened);
   e.store = std::move(store);
   auto shared = e.store;
   maps_[name] = std::move(e);
@@ -91,6 +149,12 @@ Result<MapRegistry::WriteLease> MapRegistry::BeginWrite(const std::string& name)
   std::lock_guard<std::mutex> lock(mu_);
   ++writers_[name];
   return WriteLease(this, name);
+}
+
+int MapRegistry::writers(const std::string& name) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = writers_.find(name);
+  return it == writers_.end() ? 0 : it->second;
 }
 
 MapRegistry::WriteLease& MapRegistry::WriteLease::operator=(WriteLease&& o) noexcept {
@@ -123,7 +187,7 @@ Status MapRegistry::Delete(const std::string& name) {
   maps_.erase(it);
   std::error_code ec;
   std::filesystem::remove(path, ec);
-  if (ec) return absl::UnavailableError("cannot remove " + path.string() + ": " + ec.message());
+  if (ec) return absl::UnavailableError("cannot remove the file of map '" + name + "': " + ec.message());
   std::filesystem::remove(path.string() + "-wal", ec);
   std::filesystem::remove(path.string() + "-shm", ec);
   return absl::OkStatus();

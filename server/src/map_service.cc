@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "core/image_header.h"
 #include "core/image_io.h"
 #include "localizer/run_io.h"
 #include "localizer/view_synthesis.h"
@@ -174,11 +175,32 @@ void MapServiceImpl::Log(const char* method, const std::string& map, grpc::Callb
   options_.on_request(r);
 }
 
+Result<Identity> MapServiceImpl::Admit(grpc::CallbackServerContext* ctx, const char* method,
+                                       const std::string& map) const {
+  std::string_view authorization;
+  const auto& md = ctx->client_metadata();
+  if (auto it = md.find("authorization"); it != md.end()) authorization = {it->second.data(), it->second.size()};
+  std::shared_ptr<const Authorizer> auth;
+  {
+    std::lock_guard<std::mutex> lock(auth_mu_);
+    auth = auth_;
+  }
+  SM_ASSIGN_OR_RETURN(Identity who, auth->Authenticate(authorization));
+  SM_RETURN_IF_ERROR(Authorizer::Authorize(who, ScopeOfMethod(method), map));
+  return who;
+}
+
 template <typename Fn>
 grpc::ServerUnaryReactor* MapServiceImpl::Unary(const char* method, const std::string& map,
                                                 grpc::CallbackServerContext* ctx, Fn fn, bool short_query) {
   grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
   const auto start = std::chrono::steady_clock::now();
+  if (auto who = Admit(ctx, method, map); !who.ok()) {
+    const grpc::Status denied = proto::ToGrpc(who.status());
+    Log(method, map, ctx, denied, start, 0);
+    reactor->Finish(denied);
+    return reactor;
+  }
   if (short_query && options_.inline_queries) {
     // Runs as the request arrives: only the deadline can have passed (a cancellation is seen by
     // gRPC itself when the reply goes out).
@@ -205,8 +227,10 @@ grpc::ServerUnaryReactor* MapServiceImpl::Unary(const char* method, const std::s
 
 grpc::ServerUnaryReactor* MapServiceImpl::ListMaps(grpc::CallbackServerContext* ctx, const v1::ListMapsRequest*,
                                                    v1::ListMapsResponse* resp) {
-  return Unary("ListMaps", "", ctx, [this, resp]() -> Status {
+  return Unary("ListMaps", "", ctx, [this, ctx, resp]() -> Status {
+    SM_ASSIGN_OR_RETURN(const Identity who, Admit(ctx, "ListMaps", ""));
     for (const MapRegistry::Entry& e : registry_->List()) {
+      if (!who.MayUse(e.name)) continue;  // only the maps the token may read
       v1::MapEntry* m = resp->add_maps();
       m->set_name(e.name);
       m->set_available(e.store != nullptr);
@@ -433,6 +457,12 @@ grpc::ServerUnaryReactor* MapServiceImpl::RankPlacesAs(const char* method, grpc:
                                                        const v1::RankPlacesRequest* req, v1::RankPlacesResponse* resp) {
   return Unary(method, req->map(), ctx, [this, req, resp]() -> Status {
     if (req->k() < 0 || req->k() > 100) return absl::InvalidArgumentError("RankPlaces: k must be in 0..100");
+    if (req->query_case() == v1::RankPlacesRequest::kImage) {
+      // The size the image claims, before anything loads or decodes (a small PNG can claim 20000^2).
+      if (auto claimed = CheckImageSize(req->image(), 4096, int64_t(4096) * 4096); !claimed.ok()) {
+        return absl::InvalidArgumentError("RankPlaces: cannot decode the image: " + std::string(claimed.status().message()));
+      }
+    }
     localizer::places::PlaceQueryOptions q;
     q.k = req->k() == 0 ? 10 : req->k();
     if (req->has_prior()) {

@@ -14,6 +14,7 @@
 #include <grpcpp/grpcpp.h>
 
 #include "localizer/places/place_recognizer.h"
+#include "server/auth.h"
 #include "server/map_registry.h"
 #include "server/map_server.h"
 #include "spheremap/v1/map_service.grpc.pb.h"
@@ -33,8 +34,14 @@ class Drainable {
 
 class MapServiceImpl final : public v1::MapService::CallbackService {
  public:
-  MapServiceImpl(MapRegistry* registry, WorkerPool* pool, const ServerOptions& options)
-      : registry_(registry), pool_(pool), options_(options) {}
+  MapServiceImpl(MapRegistry* registry, WorkerPool* pool, const ServerOptions& options,
+                 std::shared_ptr<const Authorizer> auth)
+      : registry_(registry), pool_(pool), options_(options), auth_(std::move(auth)) {}
+  // Calls admitted from now on are checked against `auth` (SIGHUP re-reads the token file).
+  void SetAuthorizer(std::shared_ptr<const Authorizer> auth) {
+    std::lock_guard<std::mutex> lock(auth_mu_);
+    auth_ = std::move(auth);
+  }
 
   grpc::ServerUnaryReactor* ListMaps(grpc::CallbackServerContext* ctx, const v1::ListMapsRequest* req,
                                      v1::ListMapsResponse* resp) override;
@@ -83,6 +90,10 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
   void Log(const char* method, const std::string& map, grpc::CallbackServerContext* ctx, const grpc::Status& st,
            std::chrono::steady_clock::time_point start, int64_t bytes_out);
 
+  // Who is calling and whether they may call `method` (auth.h's table) on `map` ("" = no map yet):
+  // UNAUTHENTICATED or PERMISSION_DENIED otherwise. The one entry of every RPC's authorisation.
+  Result<Identity> Admit(grpc::CallbackServerContext* ctx, const char* method, const std::string& map) const;
+
   // CANCELLED or DEADLINE_EXCEEDED when the call should stop, OK otherwise.
   static grpc::Status CheckAlive(grpc::CallbackServerContext* ctx);
 
@@ -96,6 +107,8 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
   MapRegistry* registry_;
   WorkerPool* pool_;
   const ServerOptions& options_;
+  mutable std::mutex auth_mu_;
+  std::shared_ptr<const Authorizer> auth_;
   // The place recognition of a map, loaded on first use and again when its artifacts change.
   // RankPlaces under either of its names.
   grpc::ServerUnaryReactor* RankPlacesAs(const char* method, grpc::CallbackServerContext* ctx,

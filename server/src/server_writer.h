@@ -34,6 +34,10 @@ class ServerWriter final : public grpc::ServerWriteReactor<Resp> {
   ServerWriter(MapServiceImpl* service, grpc::CallbackServerContext* ctx, const char* method, std::string map,
                Loader loader)
       : service_(service), ctx_(ctx), method_(method), map_(std::move(map)), start_(std::chrono::steady_clock::now()) {
+    if (auto who = service_->Admit(ctx_, method_, map_); !who.ok()) {
+      Done(proto::ToGrpc(who.status()));
+      return;
+    }
     if (!service_->pool().TrySubmit([this, loader = std::move(loader)] { Load(loader); })) {
       Done(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, "server busy: worker queue full"));
     }

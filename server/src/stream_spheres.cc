@@ -103,6 +103,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     if (!store_) {
       if (r.map().empty()) return absl::InvalidArgumentError("the first StreamSpheres message must name the map");
       map_ = r.map();
+      SM_RETURN_IF_ERROR(service_->Admit(ctx_, "StreamSpheres", map_).status());
       SM_ASSIGN_OR_RETURN(store_, service_->registry().Get(r.map()));
       for (int c : r.channels()) {
         SM_ASSIGN_OR_RETURN(Channel ch, proto::FromProto(static_cast<v1::Channel>(c)));

@@ -27,6 +27,17 @@ struct ClientOptions {
   std::string map;                       // the map the calls address
   double timeout_s = 30;                 // deadline of each call (streams excepted). Default 30 s.
   int max_message_bytes = 8 << 20;       // largest message accepted. Default 8 MiB.
+  // Bearer token sent with every call (`spheremap token create`). Empty: none (a server without a
+  // token file). The CLI reads --token or SPHEREMAP_TOKEN.
+  std::string token;
+  // TLS: the CA that signed the server's certificate (PEM). Empty: plaintext, unless `tls`.
+  std::string ca_file;
+  bool tls = false;  // TLS with the system's roots when ca_file is empty
+  // mTLS: this client's certificate and key (PEM), for a server started with --tls-client-ca.
+  std::string client_cert_file;
+  std::string client_key_file;
+  // Name the server's certificate must carry when it differs from the address's host.
+  std::string tls_server_name;
 };
 
 struct RemoteMap {

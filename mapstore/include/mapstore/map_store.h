@@ -60,6 +60,10 @@ struct Options {
   // (mapstore/blob_check.h), so nothing stored can fail a reader. Costs the decode of each blob at
   // write time (docs/PERFORMANCE.md). Default: true.
   bool validate_blobs = true;
+  // PRAGMA synchronous: false = NORMAL (WAL: a committed batch survives a process crash; a power
+  // loss may lose the last commits but never corrupts the file), true = FULL (also survives a power
+  // loss: an fsync per commit). The cost per batch is in docs/PERFORMANCE.md. Default: false.
+  bool synchronous_full = false;
   // Sphere positions beyond this distance from the origin on any axis are InvalidArgument on
   // write. Default: 1e7 m (the map frame is local: a city is 1e4-1e5 m across).
   double world_extent_m = 1e7;
@@ -210,6 +214,13 @@ class MapStore {
   virtual std::unique_ptr<SphereIterator> NewSphereIterator() = 0;
 
   virtual Result<MapStats> GetStats() = 0;
+
+  // SQLite's integrity check of the file: the problems it names (empty when the file is sound).
+  // Blob contents are checked by mapstore/blob_check.h, not here.
+  virtual Result<std::vector<std::string>> IntegrityCheck() = 0;
+  // A consistent copy of the map to `to` (which must not exist) by SQLite's online backup, while
+  // readers and the writer go on. FailedPrecondition for an in-memory map.
+  virtual Status Backup(const std::filesystem::path& to) = 0;
 
   // Artifacts (see ArtifactInfo). Names are non-empty, at most 256 bytes. Put replaces an artifact
   // of the same name atomically and does not change the map's revision; the data is checksummed

@@ -1,7 +1,8 @@
 #pragma once
 // MapRegistry: the maps a server serves, one `NAME.db` file each in one directory. A file that
 // fails to open (not a spheremap database, newer schema, truncated) is kept in the list with its
-// error and the other maps are served. Maps are shared: a reader keeps its map alive while a
+// error and the other maps are served (a 0-byte file too: SQLite would take it for a new map).
+// Errors never name the server's folders. Maps are shared: a reader keeps its map alive while a
 // concurrent DeleteMap unlinks the file.
 // Thread-safety: every method may be called from any thread.
 
@@ -56,12 +57,24 @@ class MapRegistry {
     std::string name_;
   };
   Result<WriteLease> BeginWrite(const std::string& name);
+  // Writers holding `name` now (monitoring, tests).
+  int writers(const std::string& name) const;
+
+  // Re-reads the folder (SIGHUP): new files are opened and served, files that failed before are
+  // tried again, maps whose file is gone are forgotten (their open streams and readers finish).
+  struct RescanReport {
+    std::vector<std::string> added, removed;
+  };
+  Result<RescanReport> Rescan();
 
   // Names are 1-128 characters of [A-Za-z0-9_.-], not starting with '.'.
   static Status ValidateName(const std::string& name);
 
  private:
   MapRegistry(std::filesystem::path dir, mapstore::Options options) : dir_(std::move(dir)), options_(std::move(options)) {}
+  Entry OpenEntry(const std::filesystem::path& path) const;
+  // The status with the server's folder taken out of its message (messages reach clients).
+  Status ForClients(const Status& st) const;
 
   const std::filesystem::path dir_;
   const mapstore::Options options_;

@@ -8,7 +8,8 @@
 //
 // The service (spheremap.v1.MapService, proto/spheremap/v1/map_service.proto) runs on gRPC's
 // callback API; its database work runs on a bounded pool of worker threads. Standard health
-// checking (grpc.health.v1) and server reflection are enabled.
+// checking (grpc.health.v1, open to every caller) and, without tokens, server reflection are enabled.
+// Every RPC is authorised by server/auth.h (tokens and scopes); TLS and mTLS by TlsOptions.
 // Thread-safety: Start/Shutdown from one thread; the server itself serves many clients at once.
 
 #include <chrono>
@@ -17,6 +18,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "proto/blob_chunks.h"
 
@@ -48,13 +50,32 @@ struct RequestRecord {
   int64_t bytes_out = 0;
 };
 
+// TLS of the listening port: PEM files read at start. With client_ca_file, clients must present a
+// certificate signed by that CA (mTLS).
+struct TlsOptions {
+  std::filesystem::path cert_file;
+  std::filesystem::path key_file;
+  std::filesystem::path client_ca_file;
+  bool enabled() const { return !cert_file.empty() || !key_file.empty(); }
+};
+
 struct ServerOptions {
   std::filesystem::path maps_dir;
-  std::string listen = "127.0.0.1:50051";  // port 0 picks a free port (see MapServer::port)
+  // HOST:PORT (listen_address.h); port 0 picks a free port (see MapServer::port). A port another
+  // process holds is an error (SO_REUSEPORT is off).
+  std::string listen = "127.0.0.1:50051";
+  // Token file (server/auth.h). Empty: protected mode, every caller anonymous with every scope,
+  // and only a loopback `listen` is allowed.
+  std::filesystem::path tokens_file;
+  TlsOptions tls;
+  // Allows a non-loopback `listen` without tokens or without TLS (a trusted network only).
+  bool insecure = false;
   int worker_threads = 4;                  // the bounded pool for database work. Default 4.
   size_t max_queued = 4096;                // queued requests before RESOURCE_EXHAUSTED "busy"
   int max_receive_message_bytes = 4 << 20; // larger messages are RESOURCE_EXHAUSTED. Default 4 MiB.
   int max_send_message_bytes = 4 << 20;
+  // gRPC server reflection, served only in protected mode (no token file): with tokens it would
+  // describe the service to callers without one. Default true.
   bool reflection = true;
   // Short bounded queries (QueryNearest, GetMapInfo: an index lookup, k <= max_k) run on gRPC's
   // callback threads instead of the pool: two thread hand-offs fewer per call. Default true.
@@ -82,6 +103,13 @@ class MapServer {
   // Stops accepting, lets streams finish their current sphere and RPCs complete within `drain`,
   // cancels what remains, then closes every map.
   void Shutdown(std::chrono::milliseconds drain);
+  // SIGHUP: re-reads the token file (an unreadable or malformed one is an error and the tokens in
+  // force stay) and the maps folder (MapRegistry::Rescan). Other options need a restart.
+  struct ReloadReport {
+    size_t tokens = 0;
+    std::vector<std::string> added, removed;
+  };
+  Result<ReloadReport> Reload();
   // Blocks until a Shutdown (from another thread) has completed.
   void Wait();
 
