@@ -1,6 +1,8 @@
 # Container recipe for spheremapd, built from Debian 12 packages only (no other downloads).
 #   docker build -f deploy/Dockerfile -t spheremapd .
-#   docker run -p 50051:50051 -v /srv/maps:/var/lib/spheremap/maps spheremapd
+#   docker run -p 50051:50051 -v /srv/maps:/var/lib/spheremap/maps \
+#     -v /srv/spheremap/tokens:/etc/spheremap/tokens:ro -v /srv/spheremap/tls:/etc/spheremap/tls:ro spheremapd
+# The config serves TLS with a token file (docs/SECURITY.md): mount both.
 FROM debian:12 AS build
 COPY . /src
 WORKDIR /src
@@ -12,7 +14,8 @@ FROM debian:12
 RUN apt-get update && apt-get install -y --no-install-recommends \
       libgrpc++1.51 libprotobuf32 libsqlite3-0 libzstd1 libdraco7 libopencv-core406 libopencv-imgproc406 \
       libopencv-imgcodecs406 libopencv-calib3d406 libopencv-features2d406 libopencv-video406 libspdlog1.10 libfmt9 \
-      libabsl20220623 libgomp1 libopenexr-3-1-30 libpng16-16 libdeflate0 libceres3 libtorch1.13 && \
+      libabsl20220623 libgomp1 libopenexr-3-1-30 libpng16-16 libdeflate0 libceres3 libtorch1.13 libjpeg62-turbo \
+      libwebp7 libssl3 && \
     rm -rf /var/lib/apt/lists/* && \
     useradd --system --home /var/lib/spheremap spheremap && install -d -o spheremap /var/lib/spheremap/maps
 # spheremapd ranks places with libtorch; spheremap (inspect, ingest, ...) hands localize and
@@ -22,5 +25,5 @@ COPY deploy/spheremapd.toml /etc/spheremap/spheremapd.toml
 USER spheremap
 EXPOSE 50051
 STOPSIGNAL SIGTERM
-# Inside a container the server must listen on all interfaces.
-CMD ["spheremapd", "--config", "/etc/spheremap/spheremapd.toml", "--listen", "0.0.0.0:50051"]
+# The config listens on all interfaces with TLS and the mounted token file.
+CMD ["spheremapd", "--config", "/etc/spheremap/spheremapd.toml"]

@@ -83,6 +83,27 @@ class Server:
             return None
 
 
+def make_certificates(out_dir):
+    """A CA, a server certificate for 127.0.0.1/localhost and a client certificate, made by openssl."""
+    os.makedirs(out_dir, exist_ok=True)
+
+    def run(*args):
+        subprocess.run(["openssl", *args], cwd=out_dir, check=True, capture_output=True)
+
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "2",
+        "-subj", "/CN=spheremap-test-ca")
+    with open(os.path.join(out_dir, "san.ext"), "w") as f:
+        f.write("subjectAltName=IP:127.0.0.1,DNS:localhost\n")
+    for name, cn in (("server", "localhost"), ("client", "vehicle-1")):
+        run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{name}.key", "-out", f"{name}.csr", "-subj", f"/CN={cn}")
+        extra = ["-extfile", "san.ext"] if name == "server" else []
+        run("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out",
+            f"{name}.pem", "-days", "2", *extra)
+    return {"ca": os.path.join(out_dir, "ca.pem"), "server_cert": os.path.join(out_dir, "server.pem"),
+            "server_key": os.path.join(out_dir, "server.key"), "client_cert": os.path.join(out_dir, "client.pem"),
+            "client_key": os.path.join(out_dir, "client.key")}
+
+
 def health_check(channel, service=""):
     """grpc.health.v1.Health/Check with hand-encoded messages; returns the status enum value."""
     request = b"" if not service else b"\x0a" + bytes([len(service)]) + service.encode()

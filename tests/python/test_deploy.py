@@ -1,15 +1,18 @@
 """deploy/: spheremapd started the way the systemd unit starts it, with the example config.
 
 The unit's ExecStart (binary replaced by the build's, config path by the repository's example)
-plus a maps directory and an ephemeral port (command-line flags win over the config) must come
-up healthy, serve, and stop on the unit's KillSignal within its TimeoutStopSec with exit code 0.
+plus a maps directory, an ephemeral port and the test's own token file and TLS certificate
+(command-line flags win over the config) must come up healthy over TLS, survive the unit's
+ExecReload (SIGHUP), and stop on the unit's KillSignal within its TimeoutStopSec with exit code 0.
 """
 import configparser
+import json
 import os
 import shlex
 import shutil
 import signal
 import sys
+import time
 import unittest
 
 import grpc
@@ -47,8 +50,26 @@ class DeployTest(unittest.TestCase):
             code, _, err = st.run_cli("build-gt", "--input", os.path.join(tmp, "w"), "--out",
                                       os.path.join(maps, "m.db"), "-q")
             self.assertEqual(code, 0, err)
-            server = st.Server(argv[1:] + ["--maps", maps, "--listen", "127.0.0.1:0"])
-            with grpc.insecure_channel(server.address) as channel:
+            # The config serves TLS with a token file at /etc paths: the test's own files replace them.
+            certs = st.make_certificates(os.path.join(tmp, "tls"))
+            tokens = os.path.join(tmp, "tokens")
+            code, out, err = st.run_cli("token", "create", "--scope", "read", "--maps", "m", "--json")
+            self.assertEqual(code, 0, err)
+            with open(tokens, "w") as f:
+                f.write(json.loads(out)["entry"] + "\n")
+            server = st.Server(argv[1:] + ["--maps", maps, "--listen", "127.0.0.1:0", "--tokens", tokens,
+                                           "--tls-cert", certs["server_cert"], "--tls-key", certs["server_key"]])
+            with open(certs["ca"], "rb") as f:
+                creds = grpc.ssl_channel_credentials(root_certificates=f.read())
+            with grpc.secure_channel(server.address, creds) as channel:
+                self.assertEqual(st.health_check(channel), 1)
+            # SIGHUP (the unit's ExecReload) reloads; the server keeps serving.
+            self.assertIn("-HUP", service["ExecReload"])
+            server.proc.send_signal(signal.SIGHUP)
+            deadline = time.time() + 10
+            while time.time() < deadline and not any('"msg":"reloaded"' in l for l in server.stderr_lines):
+                time.sleep(0.05)
+            with grpc.secure_channel(server.address, creds) as channel:
                 self.assertEqual(st.health_check(channel), 1)
             kill = getattr(signal, service.get("KillSignal", "SIGTERM"))
             timeout = float(service.get("TimeoutStopSec", "90"))
@@ -57,6 +78,7 @@ class DeployTest(unittest.TestCase):
             # The config asks for JSON logs: every line is one JSON object.
             self.assertIn('"msg":"map loaded"', log)
             self.assertIn('"msg":"stopped"', log)
+            self.assertIn('"msg":"reloaded"', log)
             for line in log.splitlines():
                 self.assertTrue(line.startswith("{") and line.endswith("}"), line)
         finally:
@@ -70,6 +92,18 @@ class DeployTest(unittest.TestCase):
         self.assertEqual(s["NoNewPrivileges"], "yes")
         self.assertIn("/var/lib/spheremap", s["ReadWritePaths"])
         self.assertEqual(unit["Install"]["WantedBy"], "multi-user.target")
+
+    def test_config_and_container_serve_tls_with_a_token_file(self):
+        deploy = os.path.join(st.SOURCE_DIR, "deploy")
+        with open(os.path.join(deploy, "spheremapd.toml")) as f:
+            config = f.read()
+        for key in ("tokens = ", "tls-cert = ", "tls-key = "):
+            self.assertIn("\n" + key, config)
+        self.assertNotIn("\ninsecure", config)
+        with open(os.path.join(deploy, "Dockerfile")) as f:
+            docker = f.read()
+        self.assertNotIn("--insecure", docker)
+        self.assertIn("/etc/spheremap/tls", docker)
 
 
 if __name__ == "__main__":
