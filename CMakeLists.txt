@@ -10,6 +10,9 @@ option(SPHEREMAP_WERROR "Treat warnings as errors" OFF)
 option(SPHEREMAP_ASAN "Build with AddressSanitizer" OFF)
 option(SPHEREMAP_UBSAN "Build with UndefinedBehaviorSanitizer" OFF)
 option(SPHEREMAP_TSAN "Build with ThreadSanitizer" OFF)
+# A tree of libFuzzer targets only (clang; scripts/fuzz.sh): core and mapstore instrumented for
+# coverage with AddressSanitizer and UBSan, and fuzz/'s targets.
+option(SPHEREMAP_FUZZERS "Build only the libFuzzer targets (needs clang)" OFF)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -31,6 +34,16 @@ endif()
 
 # The release every binary's --version names.
 add_compile_definitions(SPHEREMAP_VERSION="${PROJECT_VERSION}")
+
+if(SPHEREMAP_FUZZERS)
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer -g)
+  add_link_options(-fsanitize=address,undefined)
+  add_subdirectory(support)
+  add_subdirectory(core)
+  add_subdirectory(mapstore)
+  add_subdirectory(fuzz)
+  return()
+endif()
 
 add_subdirectory(support)
 add_subdirectory(core)

@@ -11,6 +11,7 @@ PKGS=(
   libcli11-dev libspdlog-dev libfmt-dev nlohmann-json3-dev libgtest-dev libgmock-dev libbenchmark-dev
   python3 python3-grpcio python3-protobuf
   libceres-dev libgoogle-glog-dev zlib1g-dev libopenexr-dev libjpeg-dev libwebp-dev libssl-dev openssl
+  clang libclang-rt-14-dev
   libtorch-dev
 )
 # --peers adds the optional peers of `spheremap bench-peers` (Open3D).

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Installs the Debian packages, builds, and runs the whole test suite with CTest (2 in parallel).
-# Tests that need ../shared/data say SKIPPED when it is absent.
+# Tests that need ../shared/data say SKIPPED when it is absent. Then the fuzz targets, 30 s each.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install-deps.sh
 bash scripts/build.sh
-cd build
-ctest -j "${SPHEREMAP_JOBS:-2}" --output-on-failure --timeout 900
+(cd build && ctest -j "${SPHEREMAP_JOBS:-2}" --output-on-failure --timeout 900)
+# Every libFuzzer target for a bounded time (docs/SECURITY.md has the longer runs).
+FUZZ_SECONDS="${FUZZ_SECONDS:-30}" bash scripts/fuzz.sh

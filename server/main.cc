@@ -64,6 +64,17 @@ int main(int argc, char** argv) {
       ->transform([](std::string s) { return std::to_string(std::stoll(s) << 20); });
   app.add_option("--max-stream-rate", o.limits.max_stream_updates_per_s, "client state messages per second per stream")
       ->capture_default_str();
+  app.add_option("--max-streams", o.limits.max_streams, "concurrent StreamSpheres")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--max-streams-per-token", o.limits.max_streams_per_token, "concurrent StreamSpheres per token")
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--max-downloads", o.limits.max_downloads, "concurrent GetSphere, GetTile, GetTileCloud")
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--max-ingests", o.limits.max_ingests, "concurrent IngestSpheres")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--max-ingest-buffer-mib", o.limits.max_ingest_buffered_bytes, "uncommitted ingest bytes, all streams")
+      ->capture_default_str()
+      ->transform([](std::string s) { return std::to_string(std::stoll(s) << 20); });
+  app.add_option("--max-renders", o.limits.max_renders, "concurrent RenderView")->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--max-cloud-points", o.limits.max_cloud_points, "points of one GetTileCloud")->capture_default_str();
   app.add_option("--max-message-mib", max_message_mib, "largest message received or sent")->capture_default_str()->check(CLI::Range(2, 64));
   app.add_option("--drain-seconds", drain_s, "time given to streams and RPCs on shutdown")->capture_default_str();
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error")->capture_default_str();

@@ -27,6 +27,7 @@ constexpr Command kCommands[] = {
     {"ingest", RunIngest, "upload a local map into a map served by spheremapd"},
     {"check", RunCheck, "verify a map file: SQLite integrity and every blob decoded against its sphere"},
     {"backup", RunBackup, "a consistent copy of a map file while spheremapd serves it (SQLite online backup)"},
+    {"loadtest", RunLoadtest, "N streaming vehicles plus QueryNearest and GetSphere traffic against a spheremapd"},
     {"token", RunToken, "create bearer tokens (and their token-file lines) for spheremapd"},
     {"eval", RunEval, "ATE and RPE of a trajectory against ground truth (TUM definitions)"},
     {"bench-store", nullptr, "benchmark the map store: queries, open, codecs, ingest", "spheremap-bench"},

@@ -4,6 +4,7 @@
 #include <fstream>
 #include <sstream>
 
+#include "client/channel.h"
 #include "client_impl.h"
 #include "proto/convert.h"
 
@@ -23,7 +24,9 @@ void MapClient::Impl::Prepare(grpc::ClientContext* ctx) const {
   Authorize(ctx);
 }
 
-void MapClient::Impl::Authorize(grpc::ClientContext* ctx) const {
+void MapClient::Impl::Authorize(grpc::ClientContext* ctx) const { AddCredentials(options, ctx); }
+
+void AddCredentials(const ClientOptions& options, grpc::ClientContext* ctx) {
   if (!options.token.empty()) ctx->AddMetadata("authorization", "Bearer " + options.token);
 }
 
@@ -55,18 +58,23 @@ Result<std::shared_ptr<grpc::ChannelCredentials>> ChannelCredentials(const Clien
 
 }  // namespace
 
+Result<std::shared_ptr<grpc::Channel>> MakeChannel(const ClientOptions& options, int channel_id) {
+  SM_ASSIGN_OR_RETURN(std::shared_ptr<grpc::ChannelCredentials> credentials, ChannelCredentials(options));
+  grpc::ChannelArguments args;
+  args.SetMaxReceiveMessageSize(options.max_message_bytes);
+  args.SetMaxSendMessageSize(options.max_message_bytes);
+  if (!options.tls_server_name.empty()) args.SetSslTargetNameOverride(options.tls_server_name);
+  if (channel_id > 0) args.SetInt("spheremap.channel_id", channel_id);  // distinct args: its own connection
+  return grpc::CreateCustomChannel(options.address, credentials, args);
+}
+
 Result<std::unique_ptr<MapClient>> MapClient::Connect(const ClientOptions& options) {
   if (options.address.empty()) return absl::InvalidArgumentError("server address is empty");
   if (!(options.timeout_s > 0)) return absl::InvalidArgumentError("timeout must be positive");
   std::unique_ptr<MapClient> c(new MapClient());
   c->impl_ = std::make_unique<Impl>();
   c->impl_->options = options;
-  SM_ASSIGN_OR_RETURN(std::shared_ptr<grpc::ChannelCredentials> credentials, ChannelCredentials(options));
-  grpc::ChannelArguments args;
-  args.SetMaxReceiveMessageSize(options.max_message_bytes);
-  args.SetMaxSendMessageSize(options.max_message_bytes);
-  if (!options.tls_server_name.empty()) args.SetSslTargetNameOverride(options.tls_server_name);
-  c->impl_->channel = grpc::CreateCustomChannel(options.address, credentials, args);
+  SM_ASSIGN_OR_RETURN(c->impl_->channel, MakeChannel(options));
   c->impl_->stub = v1::MapService::NewStub(c->impl_->channel);
   return c;
 }

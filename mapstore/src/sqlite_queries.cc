@@ -172,7 +172,8 @@ Status SqliteMapStore::ExistingTilesOn(Connection& c, TileKey lo, TileKey hi, st
 }
 
 Status SqliteMapStore::SpheresInBoxOn(Connection& c, const Box3& box, std::vector<SphereHeader>* out) {
-  const auto [lo, hi] = TileRange(box, tile_size_);
+  const auto range = TileRange(box, tile_size_);
+  const TileKey lo = range.first, hi = range.second;
   // Existing tiles in the range first, so that a huge box costs what the map holds, not its area.
   std::vector<TileKey> tiles;
   SM_RETURN_IF_ERROR(ExistingTilesOn(c, lo, hi, &tiles));
@@ -284,7 +285,8 @@ Result<std::vector<Neighbor>> SqliteMapStore::Nearest(const Eigen::Vector3d& p, 
 
 Status SqliteMapStore::IndexCandidatesOn(Connection& c, const Box3& box, const Eigen::Vector3d& p, double max_dist,
                                          std::vector<std::pair<double, SphereId>>* out) {
-  const auto [lo, hi] = TileRange(box, tile_size_);
+  const auto range = TileRange(box, tile_size_);
+  const TileKey lo = range.first, hi = range.second;
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
                       c.Prepare("SELECT id, x0, x1, y0, y1, z0, z1 FROM sphere_index r WHERE " TILE_BOX_WHERE("r.")));
   // A few tiles are read from the grid directly; a wider range (a far-away sphere makes the
@@ -339,7 +341,8 @@ Result<std::vector<TileInfo>> SqliteMapStore::TileQuery(Connection& c, const cha
 
 Result<std::vector<TileInfo>> SqliteMapStore::TilesInBox(const Box3& box) {
   if (!box.IsValid()) return absl::InvalidArgumentError("box is not finite or has min > max");
-  const auto [lo, hi] = TileRange(box, tile_size_);
+  const auto range = TileRange(box, tile_size_);
+  const TileKey lo = range.first, hi = range.second;
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
   return TileQuery(*c,
                    "SELECT tx, ty, revision, content_hash, sphere_count FROM tiles WHERE tx BETWEEN ? AND ?"

@@ -21,6 +21,15 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
  public:
   IngestReactor(MapServiceImpl* service, grpc::CallbackServerContext* ctx, v1::IngestSpheresResponse* resp)
       : service_(service), ctx_(ctx), resp_(resp), start_(std::chrono::steady_clock::now()) {
+    if (auto slot = service_->ingests_budget.TryTake()) {
+      slot_ = std::move(*slot);
+    } else {
+      service_->refused_over_cap.fetch_add(1, std::memory_order_relaxed);
+      Done(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                        "server at its limit of " + std::to_string(service_->ingests_budget.cap()) +
+                            " concurrent ingests: retry later"));
+      return;
+    }
     StartRead(&req_);
   }
 
@@ -57,6 +66,16 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
 
  private:
   Status CountBytes(int64_t n) {
+    // Every ingest's uncommitted bytes together stay under max_ingest_buffered_bytes.
+    auto more = service_->ingest_bytes_budget.TryTake(n);
+    if (!more) {
+      service_->refused_over_cap.fetch_add(1, std::memory_order_relaxed);
+      return absl::ResourceExhaustedError("the server holds " + std::to_string(service_->ingest_bytes_budget.used()) +
+                                          " uncommitted ingest bytes, its limit is " +
+                                          std::to_string(service_->ingest_bytes_budget.cap()) +
+                                          ": nothing of this batch was written; retry later or commit smaller batches");
+    }
+    buffered_.push_back(std::move(*more));
     pending_bytes_ += n;
     if (pending_bytes_ > service_->limits().max_ingest_batch_bytes) {
       return absl::ResourceExhaustedError("ingest batch over the server limit of " +
@@ -144,6 +163,7 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
         edges_.clear();
         pending_bytes_ = 0;
         SM_ASSIGN_OR_RETURN(mapstore::WriteResult written, store_->Write(batch));
+        buffered_.clear();  // written: the batch leaves this stream's memory (on an error, Done)
         resp_->set_revision(written.revision);
         for (SphereId id : written.sphere_ids) resp_->add_sphere_ids(id);
         for (EdgeId id : written.edge_ids) resp_->add_edge_ids(id);
@@ -163,6 +183,8 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
     if (finished_) return;
     finished_ = true;
     lease_.Release();
+    slot_.Release();
+    buffered_.clear();
     service_->Log("IngestSpheres", map_, ctx_, st, start_, 0);
     Finish(st);
   }
@@ -183,6 +205,8 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
   proto::BlobAssembler blobs_;  // of the sphere begun last
   int64_t pending_bytes_ = 0;
   bool finished_ = false;
+  Budget::Lease slot_;
+  std::vector<Budget::Lease> buffered_;  // this stream's share of ingest_bytes_budget
 };
 
 }  // namespace

@@ -167,6 +167,7 @@ MapServer::Stats MapServer::stats() const {
   if (impl_ && impl_->service) {
     s.stream_spheres_loaded = impl_->service->stream_spheres_loaded;
     s.active_streams = impl_->service->active_streams;
+    s.refused_over_cap = impl_->service->refused_over_cap;
   }
   return s;
 }

@@ -364,6 +364,11 @@ grpc::ServerWriteReactor<v1::GetTileCloudResponse>* MapServiceImpl::GetTileCloud
         for (const SphereHeader& h : headers) {
           if (ctx->IsCancelled()) return absl::CancelledError("cancelled by the client");
           SM_RETURN_IF_ERROR(mapstore::AppendSpherePoints(*store, h.id, co, origin, &cloud));
+          if (static_cast<int64_t>(cloud.size()) > limits().max_cloud_points) {
+            refused_over_cap.fetch_add(1, std::memory_order_relaxed);
+            return absl::ResourceExhaustedError("the tile's cloud passes " + std::to_string(limits().max_cloud_points) +
+                                                " points, the server's limit: ask for a larger stride");
+          }
         }
         std::string bytes;
         if (cloud.size() > 0) {
@@ -407,6 +412,12 @@ grpc::ServerUnaryReactor* MapServiceImpl::RenderView(grpc::CallbackServerContext
       return absl::InvalidArgumentError("RenderView: max_distance must be a finite value >= 0");
     }
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
+    auto slot = renders_budget.TryTake();
+    if (!slot) {
+      refused_over_cap.fetch_add(1, std::memory_order_relaxed);
+      return absl::ResourceExhaustedError("server at its limit of " + std::to_string(renders_budget.cap()) +
+                                          " concurrent renders: retry later");
+    }
     std::vector<SphereId> used;
     SM_ASSIGN_OR_RETURN(localizer::RenderedView v,
                         localizer::RenderViewFromMap(*store, camera, SE3d::FromPose(pose),

@@ -18,6 +18,7 @@
 #include "server/map_registry.h"
 #include "server/map_server.h"
 #include "spheremap/v1/map_service.grpc.pb.h"
+#include "budget.h"
 #include "sphere_payload.h"
 #include "worker_pool.h"
 
@@ -36,7 +37,10 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
  public:
   MapServiceImpl(MapRegistry* registry, WorkerPool* pool, const ServerOptions& options,
                  std::shared_ptr<const Authorizer> auth)
-      : registry_(registry), pool_(pool), options_(options), auth_(std::move(auth)) {}
+      : streams_budget(options.limits.max_streams), token_streams_budget(options.limits.max_streams_per_token),
+        downloads_budget(options.limits.max_downloads), ingests_budget(options.limits.max_ingests),
+        ingest_bytes_budget(options.limits.max_ingest_buffered_bytes), renders_budget(options.limits.max_renders),
+        registry_(registry), pool_(pool), options_(options), auth_(std::move(auth)) {}
   // Calls admitted from now on are checked against `auth` (SIGHUP re-reads the token file).
   void SetAuthorizer(std::shared_ptr<const Authorizer> auth) {
     std::lock_guard<std::mutex> lock(auth_mu_);
@@ -82,9 +86,17 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
   bool draining() const { return draining_; }
 
   MapRegistry& registry() { return *registry_; }
+  // The global caps of ServiceLimits, taken by each call before it starts.
+  Budget streams_budget;
+  KeyedBudget token_streams_budget;
+  Budget downloads_budget;
+  Budget ingests_budget;
+  Budget ingest_bytes_budget;
+  Budget renders_budget;
   std::atomic<int64_t> stream_spheres_loaded{0};
   VerifiedBlobs verified_blobs;
   std::atomic<int64_t> active_streams{0};
+  std::atomic<int64_t> refused_over_cap{0};  // calls refused by a cap of ServiceLimits
   WorkerPool& pool() { return *pool_; }
   const ServiceLimits& limits() const { return options_.limits; }
   void Log(const char* method, const std::string& map, grpc::CallbackServerContext* ctx, const grpc::Status& st,

@@ -657,3 +657,84 @@ TEST(Tokens, FileParsingAndAuthentication) {
 
 }  // namespace
 }  // namespace spheremap::server
+
+namespace spheremap::server {
+namespace {
+
+// Global caps: past each, RESOURCE_EXHAUSTED at once, and a GetSphere from another client is
+// still answered (its time printed; the 100 ms target is measured by `spheremap loadtest`).
+TEST(Overload, CapsRefuseAtOnceAndTheServerStaysResponsive) {
+  testing::TempDir dir;
+  fs::create_directories(dir.path() / "maps");
+  MakeMap(dir.path() / "maps" / "city.db", 4);
+  ServerOptions o;
+  o.maps_dir = dir.path() / "maps";
+  o.listen = "127.0.0.1:0";
+  o.worker_threads = 2;
+  o.limits.max_streams = 16;
+  o.limits.max_ingests = 2;
+  ASSERT_OK_AND_ASSIGN(auto server, MapServer::Start(o));
+  const std::string address = "127.0.0.1:" + std::to_string(server->port());
+  // 200 streams that never send nor read, over 4 connections.
+  std::vector<std::shared_ptr<grpc::Channel>> channels;
+  std::vector<std::unique_ptr<v1::MapService::Stub>> stubs;
+  for (int i = 0; i < 4; ++i) {
+    grpc::ChannelArguments args;
+    args.SetInt("grpc.channel_id", i);  // distinct connections
+    channels.push_back(grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args));
+    stubs.push_back(v1::MapService::NewStub(channels.back()));
+  }
+  constexpr int kStreams = 200;
+  std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
+  std::vector<std::unique_ptr<grpc::ClientReaderWriter<v1::StreamSpheresRequest, v1::StreamSpheresResponse>>> streams;
+  for (int i = 0; i < kStreams; ++i) {
+    contexts.push_back(std::make_unique<grpc::ClientContext>());
+    streams.push_back(stubs[i % 4]->StreamSpheres(contexts.back().get()));
+  }
+  for (int i = 0; i < 500 && server->stats().refused_over_cap < kStreams - 16; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(server->stats().refused_over_cap, kStreams - 16);
+  // Another client's GetSphere is served meanwhile.
+  client::ClientOptions co;
+  co.address = address;
+  co.map = "city";
+  co.timeout_s = 5;
+  auto c = *client::MapClient::Connect(co);
+  ASSERT_OK(c->GetMapInfo().status());  // the connection is up
+  double worst_ms = 0;
+  for (int i = 0; i < 20; ++i) {
+    const auto t0 = std::chrono::steady_clock::now();
+    ASSERT_OK_AND_ASSIGN(client::RemoteSphere s, c->GetSphere(1 + i % 4));
+    worst_ms = std::max(worst_ms, std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+  }
+  std::printf("GetSphere beside %d idle streams (cap 16): worst of 20 %.2f ms\n", kStreams, worst_ms);
+  EXPECT_LT(worst_ms, 1000.0);
+  int exhausted = 0;
+  for (int i = 0; i < kStreams; ++i) {
+    contexts[i]->TryCancel();
+    exhausted += streams[i]->Finish().error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED;
+  }
+  EXPECT_EQ(exhausted, kStreams - 16);
+  // Ingests past the cap: refused at once.
+  std::vector<std::unique_ptr<grpc::ClientContext>> ictx;
+  std::vector<v1::IngestSpheresResponse> iresp(6);
+  std::vector<std::unique_ptr<grpc::ClientWriter<v1::IngestSpheresRequest>>> ingests;
+  const int64_t before = server->stats().refused_over_cap;
+  for (int i = 0; i < 6; ++i) {
+    ictx.push_back(std::make_unique<grpc::ClientContext>());
+    ingests.push_back(stubs[0]->IngestSpheres(ictx.back().get(), &iresp[i]));
+  }
+  for (int i = 0; i < 500 && server->stats().refused_over_cap < before + 4; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(server->stats().refused_over_cap, before + 4);
+  for (int i = 0; i < 6; ++i) {
+    ictx[i]->TryCancel();
+    ingests[i]->Finish();
+  }
+  ASSERT_OK(c->GetSphere(1).status());
+}
+
+}  // namespace
+}  // namespace spheremap::server

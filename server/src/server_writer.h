@@ -38,6 +38,15 @@ class ServerWriter final : public grpc::ServerWriteReactor<Resp> {
       Done(proto::ToGrpc(who.status()));
       return;
     }
+    if (auto slot = service_->downloads_budget.TryTake()) {
+      slot_ = std::move(*slot);
+    } else {
+      service_->refused_over_cap.fetch_add(1, std::memory_order_relaxed);
+      Done(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                        "server at its limit of " + std::to_string(service_->downloads_budget.cap()) +
+                            " concurrent downloads: retry later"));
+      return;
+    }
     if (!service_->pool().TrySubmit([this, loader = std::move(loader)] { Load(loader); })) {
       Done(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, "server busy: worker queue full"));
     }
@@ -51,6 +60,8 @@ class ServerWriter final : public grpc::ServerWriteReactor<Resp> {
     if (source_->InMemory()) {
       WriteNext();
     } else {
+      // Past the queue bound on purpose: one task per download at a time, downloads are capped
+      // (max_downloads), so the queue stays within max_queued + max_downloads.
       service_->pool().Submit([this] { WriteNext(); });
     }
   }
@@ -105,6 +116,7 @@ class ServerWriter final : public grpc::ServerWriteReactor<Resp> {
   Resp msg_;
   int64_t bytes_ = 0;
   std::atomic<bool> finished_{false};
+  Budget::Lease slot_;  // held until OnDone deletes the writer
 };
 
 }  // namespace spheremap::server

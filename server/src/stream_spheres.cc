@@ -39,6 +39,18 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
       Pump(lock);
       return;
     }
+    if (auto slot = service_->streams_budget.TryTake()) {
+      slot_ = std::move(*slot);
+    } else {
+      std::unique_lock<std::mutex> lock(mu_);
+      service_->refused_over_cap.fetch_add(1, std::memory_order_relaxed);
+      fail_ = grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                           "server at its limit of " + std::to_string(service_->streams_budget.cap()) +
+                               " concurrent streams: retry later");
+      reads_done_ = true;
+      Pump(lock);
+      return;
+    }
     StartRead(&req_);
   }
 
@@ -103,7 +115,17 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     if (!store_) {
       if (r.map().empty()) return absl::InvalidArgumentError("the first StreamSpheres message must name the map");
       map_ = r.map();
-      SM_RETURN_IF_ERROR(service_->Admit(ctx_, "StreamSpheres", map_).status());
+      SM_ASSIGN_OR_RETURN(const Identity who, service_->Admit(ctx_, "StreamSpheres", map_));
+      if (!who.anonymous) {
+        auto slot = service_->token_streams_budget.TryTake(who.token_id);
+        if (!slot) {
+          service_->refused_over_cap.fetch_add(1, std::memory_order_relaxed);
+          return absl::ResourceExhaustedError("token " + who.token_id + " has " +
+                                              std::to_string(service_->token_streams_budget.cap()) +
+                                              " streams open, its limit");
+        }
+        token_slot_ = std::move(*slot);
+      }
       SM_ASSIGN_OR_RETURN(store_, service_->registry().Get(r.map()));
       for (int c : r.channels()) {
         SM_ASSIGN_OR_RETURN(Channel ch, proto::FromProto(static_cast<v1::Channel>(c)));
@@ -304,6 +326,8 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
   int window_updates_ = 0;
   int64_t bytes_out_ = 0;
   int64_t corrupt_ = 0;
+  Budget::Lease slot_;
+  KeyedBudget::Lease token_slot_;
 };
 
 }  // namespace

@@ -37,6 +37,15 @@ struct ServiceLimits {
   double max_stream_updates_per_s = 100; // client state messages per stream (RESOURCE_EXHAUSTED). Default 100.
   size_t max_stream_candidates = 4096;   // spheres considered per stream plan. Default 4096.
   size_t max_graph_nodes = 200000;       // GetGraph (RESOURCE_EXHAUSTED above). Default 200,000.
+  // Global caps: a call over one is RESOURCE_EXHAUSTED at once and the server stays responsive
+  // (docs/SECURITY.md has the memory bound they give).
+  int max_streams = 256;            // concurrent StreamSpheres. Default 256.
+  int max_streams_per_token = 32;   // concurrent StreamSpheres per bearer token (not anonymous). Default 32.
+  int max_downloads = 256;          // concurrent GetSphere, GetTile and GetTileCloud. Default 256.
+  int max_ingests = 8;              // concurrent IngestSpheres. Default 8.
+  int64_t max_ingest_buffered_bytes = int64_t(1) << 30;  // all ingests' uncommitted bytes. 1 GiB.
+  int max_renders = 2;              // concurrent RenderView. Default 2.
+  int64_t max_cloud_points = 4000000;  // points of one GetTileCloud. Default 4 M.
 };
 
 // One finished RPC, for the binary's structured log (libraries never print).
@@ -117,6 +126,7 @@ class MapServer {
   struct Stats {
     int64_t stream_spheres_loaded = 0;  // spheres read from the maps for StreamSpheres pushes
     int64_t active_streams = 0;
+    int64_t refused_over_cap = 0;  // calls answered RESOURCE_EXHAUSTED by a cap of ServiceLimits
   };
   Stats stats() const;
 

@@ -1,0 +1,15 @@
+# libFuzzer targets (scripts/fuzz.sh builds this tree with clang and runs each for a bounded time).
+# Every target takes untrusted bytes the way the server or a reader does and must never crash,
+# hang or allocate past the caps (libFuzzer's -rss_limit_mb and -malloc_limit_mb catch it).
+function(spheremap_add_fuzzer name)
+  add_executable(${name} ${name}.cc)
+  target_link_libraries(${name} PRIVATE ${ARGN})
+  target_link_options(${name} PRIVATE -fsanitize=fuzzer)
+  set_target_properties(${name} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
+endfunction()
+
+spheremap_add_fuzzer(fuzz_blob spheremap::mapstore)
+spheremap_add_fuzzer(fuzz_sphere_blob spheremap::mapstore)
+spheremap_add_fuzzer(fuzz_png spheremap::core)
+target_include_directories(fuzz_png PRIVATE ${CMAKE_SOURCE_DIR}/core/src)
+spheremap_add_fuzzer(fuzz_draco spheremap::mapstore)

@@ -1,0 +1,67 @@
+#!/usr/bin/env bash
+# Builds the libFuzzer targets (fuzz/, clang with ASan and UBSan, tree build-fuzz/) and runs each
+# for FUZZ_SECONDS (default 60) from seed corpora made of real blobs: a small synthetic map built
+# by the main tree's `spheremap` (build/bin, built first by scripts/build.sh) is split into its
+# blobs, its run's PNG frames and its Draco cloud. Exit 1 on the first crash, leak, timeout or
+# out-of-memory; the reproducer is left in build-fuzz/artifacts/. Prints executions per target.
+#   FUZZ_SECONDS=600 bash scripts/fuzz.sh      # a longer run (docs/SECURITY.md has the figures)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SECONDS_PER_TARGET="${FUZZ_SECONDS:-60}"
+ROOT="$PWD"
+FUZZ_BUILD="$ROOT/build-fuzz"
+CLI="$ROOT/build/bin/spheremap"
+[ -x "$CLI" ] || { echo "fuzz: $CLI is missing: run scripts/build.sh first" >&2; exit 1; }
+
+cmake -S . -B "$FUZZ_BUILD" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
+  -DSPHEREMAP_FUZZERS=ON -DSPHEREMAP_BUILD_TESTS=OFF -DSPHEREMAP_BUILD_BENCHMARKS=OFF > /dev/null
+cmake --build "$FUZZ_BUILD" -j2 --target fuzz_blob fuzz_sphere_blob fuzz_png fuzz_draco
+
+SEEDS="$FUZZ_BUILD/seeds"
+if [ ! -d "$SEEDS/fuzz_blob" ]; then
+  work="$(mktemp -d)"
+  trap 'rm -rf "$work"' EXIT
+  "$CLI" synth --out "$work/w" --blocks-x 1 --blocks-y 1 --sphere-width 128 --spacing 30 --overlap 0 \
+    --query-length 2 --query-fps 5 -q
+  "$CLI" build-gt --input "$work/w" --out "$work/m.db" --salient-points 500 -q
+  "$CLI" export-cloud "$work/m.db" --out "$work/c.drc" -q
+  mkdir -p "$SEEDS"/{fuzz_blob,fuzz_sphere_blob,fuzz_png,fuzz_draco}
+  /usr/bin/python3 - "$work/m.db" "$SEEDS" <<'PY'
+import os, sqlite3, sys
+db, seeds = sys.argv[1], sys.argv[2]
+con = sqlite3.connect(db)
+rows = con.execute("SELECT b.id, b.channel, b.level, b.data, s.width, s.height, s.camera_kind, s.num_levels"
+                   " FROM blobs b JOIN spheres s ON s.id = b.sphere_id ORDER BY b.id LIMIT 200").fetchall()
+for bid, channel, level, data, w, h, kind, levels in rows:
+    open(os.path.join(seeds, "fuzz_blob", f"blob{bid}"), "wb").write(data)
+    # fuzz_sphere_blob's prefix: the sphere's camera, levels, the blob's channel and level.
+    if (w - 8) % 8 == 0 and (h - 4) % 4 == 0 and (w - 8) // 8 < 64 and (h - 4) // 4 < 64:
+        kind_bit = 1 if kind == 1 else 0
+        prefix = bytes([(w - 8) // 8, (h - 4) // 4, kind_bit | (((levels - 1) % 4) << 1), channel - 1, level])
+        open(os.path.join(seeds, "fuzz_sphere_blob", f"blob{bid}"), "wb").write(prefix + data)
+PY
+  n=0
+  for f in $(find "$work/w" -name '*.png' | head -40); do cp "$f" "$SEEDS/fuzz_png/seed$((n++)).png"; done
+  cp "$work/c.drc" "$SEEDS/fuzz_draco/cloud.drc"
+fi
+
+mkdir -p "$FUZZ_BUILD/artifacts" "$FUZZ_BUILD/corpus"
+total=0
+# fuzz_draco is built but not run: Draco's decoder trusts its header's point count (docs/SECURITY.md).
+for target in ${FUZZ_TARGETS:-fuzz_blob fuzz_sphere_blob fuzz_png}; do
+  corpus="$FUZZ_BUILD/corpus/$target"
+  mkdir -p "$corpus"
+  log="$FUZZ_BUILD/$target.log"
+  if ! "$FUZZ_BUILD/fuzz/$target" "$corpus" "$SEEDS/$target" -max_total_time="$SECONDS_PER_TARGET" \
+      -rss_limit_mb=2048 -malloc_limit_mb=1024 -timeout=10 -max_len=1048576 \
+      -artifact_prefix="$FUZZ_BUILD/artifacts/$target-" -print_final_stats=1 > "$log" 2>&1; then
+    echo "fuzz: $target FAILED; its log:" >&2
+    tail -60 "$log" >&2
+    exit 1
+  fi
+  runs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)
+  cov=$(grep -o 'cov: [0-9]*' "$log" | tail -1 | grep -o '[0-9]*' || echo 0)
+  total=$((total + runs))
+  echo "fuzz: $target: $runs executions in ${SECONDS_PER_TARGET} s, coverage $cov edges, no crash"
+done
+echo "fuzz: $total executions in all, no crash"
