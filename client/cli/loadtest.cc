@@ -7,11 +7,15 @@
 // Reports calls, errors and p50/p99 latency per RPC, stream pushes and bytes, and, when the server
 // runs on this machine, its resident memory from /proc (start, peak, end; the process is the one
 // holding the listening socket). Exit 1 when any call failed.
+// --no-streams leaves StreamSpheres out (the query load alone); --budget-mib sets each vehicle's
+// cache budget.
 // JSON keys: clients, seconds, errors, calls, p50_ms, p99_ms (per RPC), stream_messages,
 // stream_mb, rss_start_mb, rss_peak_mb, rss_end_mb (-1 when the server is not local).
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
+#include <cmath>
 #include <cstdio>
 #include <dirent.h>
 #include <fstream>
@@ -116,8 +120,8 @@ double Percentile(std::vector<double> v, double p) {
 // One vehicle's stream: a pose every 100 ms from the driver thread, pushes read and dropped.
 class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v1::StreamSpheresResponse> {
  public:
-  Vehicle(v1::MapService::Stub* stub, const client::ClientOptions& co, Latencies* lat)
-      : lat_(lat) {
+  Vehicle(v1::MapService::Stub* stub, const client::ClientOptions& co, int64_t budget_bytes, Latencies* lat)
+      : lat_(lat), budget_bytes_(budget_bytes) {
     client::AddCredentials(co, &ctx_);
     map_ = co.map;
     stub->async()->StreamSpheres(&ctx_, this);
@@ -129,10 +133,16 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
     std::lock_guard<std::mutex> lock(mu_);
     if (writing_ || done_) return;
     out_.Clear();
-    if (first_) out_.set_map(map_), out_.set_budget_bytes(64 << 20);
+    if (first_) out_.set_map(map_), out_.set_budget_bytes(budget_bytes_);
     first_ = false;
     proto::ToProto(pose, out_.mutable_pose());
     proto::ToProto(velocity, out_.mutable_velocity());
+    for (const auto& [id, h] : held_) {
+      v1::HeldSphere* out = out_.add_held();
+      out->set_id(id);
+      out->set_revision(h.revision);
+      out->set_lod(static_cast<v1::Lod>(h.lod));
+    }
     writing_ = true;
     StartWrite(&out_);
   }
@@ -140,10 +150,32 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
     std::lock_guard<std::mutex> lock(mu_);
     writing_ = false;
   }
+  // Keeps what a real client's cache keeps (SphereStreamer): complete pushes, minus drops, within
+  // the budget (oldest out), reported back as `held` with every pose.
   void OnReadDone(bool ok) override {
     if (!ok) return;
+    const int64_t n = static_cast<int64_t>(in_.ByteSizeLong());
     messages_.fetch_add(1, std::memory_order_relaxed);
-    bytes_.fetch_add(static_cast<int64_t>(in_.ByteSizeLong()), std::memory_order_relaxed);
+    bytes_.fetch_add(n, std::memory_order_relaxed);
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      for (int64_t id : in_.drop()) Evict(id);
+      if (in_.has_header()) {
+        receiving_ = {in_.header().id(), in_.header().revision(), static_cast<int>(in_.lod()), 0, ++order_};
+      }
+      receiving_.bytes += n;
+      if (in_.sphere_complete() && receiving_.id != 0) {
+        Evict(receiving_.id);
+        held_[receiving_.id] = receiving_;
+        cached_bytes_ += receiving_.bytes;
+        while (cached_bytes_ > budget_bytes_ && !held_.empty()) {
+          auto oldest = std::min_element(held_.begin(), held_.end(),
+                                         [](const auto& a, const auto& b) { return a.second.order < b.second.order; });
+          Evict(oldest->first);
+        }
+        receiving_ = {};
+      }
+    }
     StartRead(&in_);
   }
   void OnDone(const grpc::Status& st) override {
@@ -165,7 +197,22 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
   std::atomic<int64_t> messages_{0}, bytes_{0};
 
  private:
+  struct Held {
+    int64_t id = 0, revision = 0;
+    int lod = 0;
+    int64_t bytes = 0, order = 0;
+  };
+  void Evict(int64_t id) {
+    auto it = held_.find(id);
+    if (it == held_.end()) return;
+    cached_bytes_ -= it->second.bytes;
+    held_.erase(it);
+  }
   Latencies* lat_;
+  int64_t budget_bytes_;
+  std::map<int64_t, Held> held_;
+  Held receiving_;
+  int64_t cached_bytes_ = 0, order_ = 0;
   grpc::ClientContext ctx_;
   std::string map_;
   v1::StreamSpheresRequest out_;
@@ -184,6 +231,8 @@ int RunLoadtest(int argc, char** argv) {
   ServerFlags sf;
   int clients = 50, channels = 8;
   double seconds = 30, speed = 10, nearest_hz = 10, sphere_every = 2;
+  int budget_mib = 64;
+  bool no_streams = false;
   CommonFlags flags;
   AddServerFlags(app, &sf, "spheremapd address", /*required=*/true);
   app.add_option("--map", co.map, "the map driven along")->required();
@@ -193,6 +242,9 @@ int RunLoadtest(int argc, char** argv) {
   app.add_option("--speed", speed, "m/s along the route")->capture_default_str();
   app.add_option("--nearest-hz", nearest_hz, "QueryNearest per vehicle per second")->capture_default_str();
   app.add_option("--sphere-every", sphere_every, "seconds between a vehicle's GetSphere calls")->capture_default_str();
+  app.add_option("--budget-mib", budget_mib, "each vehicle's cache budget sent to StreamSpheres")
+      ->capture_default_str()->check(CLI::Range(1, 4096));
+  app.add_flag("--no-streams", no_streams, "vehicles only query (QueryNearest, GetSphere), no StreamSpheres");
   AddCommonFlags(app, &flags, "print the figures as JSON");
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(flags, /*json_quiets=*/true);
@@ -213,13 +265,14 @@ int RunLoadtest(int argc, char** argv) {
     along[i] = along[i - 1] + (route[i].pose.translation - route[i - 1].pose.translation).norm();
   }
   const double length = std::max(along.back(), 1.0);
-  auto at = [&](double s, Pose* pose, SphereId* nearest) {
+  auto at = [&](double s, Pose* pose, SphereId* nearest, Eigen::Vector3d* direction) {
     s = std::fmod(s, length);
     const size_t i = std::min<size_t>(route.size() - 2, std::upper_bound(along.begin(), along.end(), s) - along.begin() - 1);
     const double seg = std::max(along[i + 1] - along[i], 1e-9), t = std::clamp((s - along[i]) / seg, 0.0, 1.0);
     *pose = route[i].pose;
     pose->translation = (1 - t) * route[i].pose.translation + t * route[i + 1].pose.translation;
     *nearest = t < 0.5 ? route[i].id : route[i + 1].id;
+    *direction = (route[i + 1].pose.translation - route[i].pose.translation).normalized();
   };
 
   std::vector<std::shared_ptr<grpc::Channel>> chans;
@@ -236,7 +289,12 @@ int RunLoadtest(int argc, char** argv) {
 
   Latencies lat;
   std::vector<std::unique_ptr<Vehicle>> vehicles;
-  for (int i = 0; i < clients; ++i) vehicles.push_back(std::make_unique<Vehicle>(stubs[i % channels].get(), co, &lat));
+  if (!no_streams) {
+    for (int i = 0; i < clients; ++i) {
+      vehicles.push_back(
+          std::make_unique<Vehicle>(stubs[i % channels].get(), co, int64_t(budget_mib) << 20, &lat));
+    }
+  }
   std::atomic<int64_t> in_flight{0};
   struct Unary {
     grpc::ClientContext ctx;
@@ -258,9 +316,10 @@ int RunLoadtest(int argc, char** argv) {
     for (int i = 0; i < clients; ++i) {
       Pose pose;
       SphereId nearest = 0;
-      at(length * i / clients + speed * t, &pose, &nearest);
-      const Eigen::Vector3d velocity = speed * (pose.rotation * Eigen::Vector3d::UnitZ());
-      if (t >= next_pose[i]) {
+      Eigen::Vector3d direction;
+      at(length * i / clients + speed * t, &pose, &nearest, &direction);
+      const Eigen::Vector3d velocity = speed * direction;  // along the route
+      if (!no_streams && t >= next_pose[i]) {
         vehicles[i]->Send(pose, velocity);
         next_pose[i] += 0.1;
       }
@@ -326,7 +385,8 @@ int RunLoadtest(int argc, char** argv) {
   const double rss_end = pid > 0 ? RssMb(pid) : -1;
   if (pid > 0) rss_peak = std::max(rss_peak, rss_end);
 
-  nlohmann::json j = {{"clients", clients}, {"seconds", seconds}, {"channels", channels}};
+  nlohmann::json j = {{"clients", clients}, {"seconds", seconds}, {"channels", channels},
+                      {"streams", !no_streams}, {"budget_mib", budget_mib}};
   int64_t errors = 0, messages = 0, bytes = 0;
   nlohmann::json p50 = nlohmann::json::object(), p99 = nlohmann::json::object(), calls = nlohmann::json::object(),
                  by_rpc = nlohmann::json::object();

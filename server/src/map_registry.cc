@@ -135,6 +135,24 @@ Result<std::shared_ptr<mapstore::MapStore>> MapRegistry::GetOrCreate(const std::
   Entry e;
   e.name = name;
   e.path = dir_ / (name + ".db");
+  // Made under a hidden name and renamed once complete, so that a crash while creating leaves no
+  // NAME.db without its schema (Rescan skips names starting with '.').
+  const std::filesystem::path creating = dir_ / ("." + name + ".creating");
+  std::error_code ec;
+  for (const char* side : {"", "-wal", "-shm"}) std::filesystem::remove(creating.string() + side, ec);
+  {
+    auto made = mapstore::MapStore::Open(o, creating);
+    if (!made.ok()) return ForClients(made.status());
+  }  // closed: WAL checkpointed into the file
+  for (const char* side : {"-wal", "-shm"}) std::filesystem::remove(creating.string() + side, ec);
+  if (std::filesystem::exists(e.path, ec)) {
+    std::filesystem::remove(creating, ec);
+    return absl::AlreadyExistsError("a file for map '" + name + "' is in the maps folder but not served: reload (SIGHUP)");
+  }
+  std::filesystem::rename(creating, e.path, ec);
+  if (ec) return absl::UnavailableError("cannot create the file of map '" + name + "': " + ec.message());
+  o.create_if_missing = false;
+  o.error_if_exists = false;
   auto opened = mapstore::MapStore::Open(o, e.path);
   if (!opened.ok()) return ForClients(opened.status());
   std::unique_ptr<mapstore::MapStore> store = std::move(*opened);

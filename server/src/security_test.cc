@@ -712,7 +712,7 @@ TEST(Overload, CapsRefuseAtOnceAndTheServerStaysResponsive) {
   EXPECT_LT(worst_ms, 1000.0);
   int exhausted = 0;
   for (int i = 0; i < kStreams; ++i) {
-    contexts[i]->TryCancel();
+    streams[i]->WritesDone();  // the accepted ones then end OK, the refused ones already ended
     exhausted += streams[i]->Finish().error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED;
   }
   EXPECT_EQ(exhausted, kStreams - 16);
