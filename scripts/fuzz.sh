@@ -15,7 +15,7 @@ CLI="$ROOT/build/bin/spheremap"
 
 cmake -S . -B "$FUZZ_BUILD" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
   -DSPHEREMAP_FUZZERS=ON -DSPHEREMAP_BUILD_TESTS=OFF -DSPHEREMAP_BUILD_BENCHMARKS=OFF > /dev/null
-cmake --build "$FUZZ_BUILD" -j2 --target fuzz_blob fuzz_sphere_blob fuzz_png fuzz_draco
+cmake --build "$FUZZ_BUILD" -j2 --target fuzz_blob fuzz_sphere_blob fuzz_png fuzz_draco fuzz_tokens
 
 SEEDS="$FUZZ_BUILD/seeds"
 if [ ! -d "$SEEDS/fuzz_blob" ]; then
@@ -25,7 +25,7 @@ if [ ! -d "$SEEDS/fuzz_blob" ]; then
     --query-length 2 --query-fps 5 -q
   "$CLI" build-gt --input "$work/w" --out "$work/m.db" --salient-points 500 -q
   "$CLI" export-cloud "$work/m.db" --out "$work/c.drc" -q
-  mkdir -p "$SEEDS"/{fuzz_blob,fuzz_sphere_blob,fuzz_png,fuzz_draco}
+  mkdir -p "$SEEDS"/{fuzz_blob,fuzz_sphere_blob,fuzz_png,fuzz_draco,fuzz_tokens}
   /usr/bin/python3 - "$work/m.db" "$SEEDS" <<'PY'
 import os, sqlite3, sys
 db, seeds = sys.argv[1], sys.argv[2]
@@ -43,12 +43,18 @@ PY
   n=0
   for f in $(find "$work/w" -name '*.png' | head -40); do cp "$f" "$SEEDS/fuzz_png/seed$((n++)).png"; done
   cp "$work/c.drc" "$SEEDS/fuzz_draco/cloud.drc"
+  for i in 1 2 3; do "$CLI" token create --scope read,localize --maps "city,m$i" --json > "$SEEDS/fuzz_tokens/t$i.json"; done
+  "$CLI" token create --scope admin --json | /usr/bin/python3 -c 'import json,sys; print(json.load(sys.stdin)["entry"])' \
+    > "$SEEDS/fuzz_tokens/entry"
+  printf '127.0.0.1:50051' > "$SEEDS/fuzz_tokens/listen4"
+  printf '[::1]:0' > "$SEEDS/fuzz_tokens/listen6"
 fi
+mkdir -p "$SEEDS/fuzz_tokens"
 
 mkdir -p "$FUZZ_BUILD/artifacts" "$FUZZ_BUILD/corpus"
 total=0
 # fuzz_draco is built but not run: Draco's decoder trusts its header's point count (docs/SECURITY.md).
-for target in ${FUZZ_TARGETS:-fuzz_blob fuzz_sphere_blob fuzz_png}; do
+for target in ${FUZZ_TARGETS:-fuzz_blob fuzz_sphere_blob fuzz_png fuzz_tokens}; do
   corpus="$FUZZ_BUILD/corpus/$target"
   mkdir -p "$corpus"
   log="$FUZZ_BUILD/$target.log"

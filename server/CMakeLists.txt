@@ -5,6 +5,9 @@ spheremap_add_library(NAME server_core
   SRCS src/map_registry.cc src/auth.cc src/listen_address.cc
   PUBLIC_LINK spheremap::mapstore
   PRIVATE_LINK OpenSSL::Crypto)
+if(SPHEREMAP_FUZZERS)
+  return()  # the fuzz tree needs only server_core (tokens, --listen)
+endif()
 spheremap_add_library(NAME server
   SRCS src/stream_planner.cc src/worker_pool.cc src/sphere_payload.cc src/map_service.cc
        src/stream_spheres.cc src/ingest.cc src/map_server.cc

@@ -5,6 +5,8 @@
 //   * per channel: size and encode/decode time of every codec against PNG, measured in this run,
 //     on the synthetic world and on ../shared/data when present
 
+#include <cstdlib>
+
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
 
@@ -207,19 +209,49 @@ Result<json> BenchReference(const ImageU8& rgb, const ImageF& depth, const Camer
     SM_RETURN_IF_ERROR(store->Write(batch).status());
   }
   j["ingest_spheres_per_s"] = n / (Ms(a, Clock::now()) / 1000.0);
-  // Store-only write of pre-encoded spheres.
+  // Store-only write of pre-encoded spheres, one sphere a batch: in memory with every blob decoded
+  // and checked against its sphere (the default) and without; into a file with synchronous NORMAL
+  // (the default) and FULL (an fsync per commit), unvalidated to show the commit's cost alone.
   const int m = 20;
-  const auto b0 = Clock::now();
-  for (int i = 0; i < m; ++i) {
-    mapstore::WriteBatch batch;
-    SphereHeader h;
-    h.camera = cam;
-    h.num_levels = 3;
-    h.pose.translation = {double(i), 5, 0};
-    batch.PutSphere(h, blobs);
-    SM_RETURN_IF_ERROR(store->Write(batch).status());
+  auto writes_per_s = [&](mapstore::MapStore& to, double y) -> Result<double> {
+    const auto b0 = Clock::now();
+    for (int i = 0; i < m; ++i) {
+      mapstore::WriteBatch batch;
+      SphereHeader h;
+      h.camera = cam;
+      h.num_levels = 3;
+      h.pose.translation = {double(i), y, 0};
+      batch.PutSphere(h, blobs);
+      SM_RETURN_IF_ERROR(to.Write(batch).status());
+    }
+    return m / (Ms(b0, Clock::now()) / 1000.0);
+  };
+  SM_ASSIGN_OR_RETURN(const double validated, writes_per_s(*store, 5));
+  j["store_write_spheres_per_s"] = validated;
+  mapstore::Options unchecked;
+  unchecked.validate_blobs = false;
+  SM_ASSIGN_OR_RETURN(auto raw_store, mapstore::MapStore::Open(unchecked, mapstore::kInMemoryPath));
+  SM_ASSIGN_OR_RETURN(const double unvalidated, writes_per_s(*raw_store, 5));
+  j["store_write_unvalidated_spheres_per_s"] = unvalidated;
+  char tmpl[] = "/tmp/spheremap_bench_store_XXXXXX";
+  if (const char* dir = mkdtemp(tmpl)) {
+    // A first file is slower whatever its setting (measured: ~60 against ~90 spheres/s): a warm-up
+    // file first, then FULL and NORMAL alternately, twice each, the better of each kept.
+    int pass = 0;
+    for (const int mode : {0, 1, 2, 1, 2}) {
+      mapstore::Options fo;
+      fo.synchronous_full = mode == 1;
+      fo.validate_blobs = false;  // the commit's cost alone
+      const std::filesystem::path file = std::filesystem::path(dir) / ("f" + std::to_string(pass++) + ".db");
+      SM_ASSIGN_OR_RETURN(auto file_store, mapstore::MapStore::Open(fo, file));
+      SM_ASSIGN_OR_RETURN(const double rate, writes_per_s(*file_store, 5));
+      if (mode == 0) continue;
+      const char* key = mode == 1 ? "file_write_full_spheres_per_s" : "file_write_normal_spheres_per_s";
+      j[key] = std::max(j.value(key, 0.0), rate);
+    }
+    std::error_code ec;
+    std::filesystem::remove_all(dir, ec);
   }
-  j["store_write_spheres_per_s"] = m / (Ms(b0, Clock::now()) / 1000.0);
   return j;
 }
 

@@ -684,7 +684,7 @@ TEST(Overload, CapsRefuseAtOnceAndTheServerStaysResponsive) {
     channels.push_back(grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args));
     stubs.push_back(v1::MapService::NewStub(channels.back()));
   }
-  constexpr int kStreams = 200;
+  constexpr int kStreams = 3000;
   std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
   std::vector<std::unique_ptr<grpc::ClientReaderWriter<v1::StreamSpheresRequest, v1::StreamSpheresResponse>>> streams;
   for (int i = 0; i < kStreams; ++i) {
