@@ -282,9 +282,17 @@ TEST_P(MapStoreTest, PoisonSpheresAreRefusedAndNothingIsStored) {
   WriteBatch e;
   e.PutSphere(MakeHeader({1e300, 0, 0}), {});
   EXPECT_THAT(store_->Write(e), StatusIs(absl::StatusCode::kInvalidArgument, "world extent"));
+  // A 3 MB provenance (60 of them made every nearest reply overflow the message limit).
+  SphereHeader long_story = MakeHeader({1, 1, 1});
+  long_story.provenance.assign(3 << 20, 'p');
+  WriteBatch f;
+  f.PutSphere(long_story, {});
+  EXPECT_THAT(store_->Write(f), StatusIs(absl::StatusCode::kInvalidArgument, "provenance"));
   ASSERT_OK_AND_ASSIGN(MapInfo info, store_->GetMapInfo());
   EXPECT_EQ(info.sphere_count, 0);
   EXPECT_EQ(info.revision, 0);
+  // Queries beyond the world extent (x = 1e300 overflowed the grid's cell index).
+  EXPECT_THAT(store_->Nearest({1e300, 0, 0}, 1), StatusIs(absl::StatusCode::kInvalidArgument, "world extent"));
 }
 
 TEST_P(MapStoreTest, NearestIsBoundedWhenOneSphereIsFarAway) {

@@ -207,6 +207,10 @@ Result<std::vector<SphereHeader>> SqliteMapStore::SpheresInBox(const Box3& box) 
 
 Result<std::vector<Neighbor>> SqliteMapStore::Nearest(const Eigen::Vector3d& p, int k, double radius) {
   if (!p.allFinite()) return absl::InvalidArgumentError("query position is not finite");
+  if (p.cwiseAbs().maxCoeff() > options_.world_extent_m) {
+    return absl::InvalidArgumentError("query position is outside the world extent (+-" +
+                                      std::to_string(options_.world_extent_m) + " m)");
+  }
   if (k <= 0) return absl::InvalidArgumentError("k must be positive");
   if (!(radius > 0)) return absl::InvalidArgumentError("radius must be positive");
   if (options_.memory_index && !in_memory_) {

@@ -23,6 +23,12 @@ Status ValidatePut(const WriteBatch::Put& put, const Options& options) {
                                       std::to_string(options.world_extent_m) + " m)");
   }
   if (!std::isfinite(h.stamp)) return absl::InvalidArgumentError(who + "stamp is not finite");
+  if (h.provenance.size() > kMaxProvenanceBytes) {
+    // Headers travel in every nearest-query reply: a large one would push replies past the
+    // message limit for every client.
+    return absl::InvalidArgumentError(who + "provenance of " + std::to_string(h.provenance.size()) +
+                                      " bytes is over the limit of " + std::to_string(kMaxProvenanceBytes));
+  }
   Status camera = CheckSphereCamera(h);
   if (!camera.ok()) return absl::InvalidArgumentError(who + std::string(camera.message()));
   for (size_t i = 0; i < put.blobs.size(); ++i) {

@@ -168,6 +168,7 @@ MapServer::Stats MapServer::stats() const {
     s.stream_spheres_loaded = impl_->service->stream_spheres_loaded;
     s.active_streams = impl_->service->active_streams;
     s.refused_over_cap = impl_->service->refused_over_cap;
+    s.ingest_buffered_bytes = impl_->service->ingest_bytes_budget.used();
   }
   return s;
 }

@@ -736,5 +736,54 @@ TEST(Overload, CapsRefuseAtOnceAndTheServerStaysResponsive) {
   ASSERT_OK(c->GetSphere(1).status());
 }
 
+TEST(Overload, UncommittedIngestBytesAreCappedAcrossStreams) {
+  // 4 streams holding 396 MiB of unfinished blobs took RSS from 163 to 2,213 MiB: all ingests'
+  // uncommitted bytes together are capped (here 1 MiB).
+  testing::TempDir dir;
+  fs::create_directories(dir.path() / "maps");
+  MakeMap(dir.path() / "maps" / "city.db", 2);
+  ServerOptions o;
+  o.maps_dir = dir.path() / "maps";
+  o.listen = "127.0.0.1:0";
+  o.limits.max_ingest_buffered_bytes = 1 << 20;
+  ASSERT_OK_AND_ASSIGN(auto server, MapServer::Start(o));
+  auto stub = v1::MapService::NewStub(
+      grpc::CreateChannel("127.0.0.1:" + std::to_string(server->port()), grpc::InsecureChannelCredentials()));
+  auto open_blob = [&](grpc::ClientContext* ctx, v1::IngestSpheresResponse* resp, SphereId id) {
+    auto w = stub->IngestSpheres(ctx, resp);
+    v1::IngestSpheresRequest m;
+    m.set_map("city");
+    w->Write(m);
+    m.Clear();
+    proto::ToProto(Sphere(id, {1, 0, 0}), m.mutable_header());
+    w->Write(m);
+    m.Clear();
+    m.mutable_chunk()->set_sphere_id(id);
+    m.mutable_chunk()->set_channel(v1::DEPTH);
+    m.mutable_chunk()->set_total_size(100 << 20);  // a blob that never finishes
+    m.mutable_chunk()->set_data(std::string(700 << 10, 'x'));
+    w->Write(m);
+    return w;
+  };
+  grpc::ClientContext a_ctx, b_ctx;
+  v1::IngestSpheresResponse a_resp, b_resp;
+  auto a = open_blob(&a_ctx, &a_resp, 100);
+  for (int i = 0; i < 500 && server->stats().ingest_buffered_bytes < (700 << 10); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  ASSERT_GE(server->stats().ingest_buffered_bytes, 700 << 10);
+  auto b = open_blob(&b_ctx, &b_resp, 101);
+  b->WritesDone();
+  const grpc::Status refused = b->Finish();
+  EXPECT_EQ(refused.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << refused.error_message();
+  EXPECT_NE(refused.error_message().find("uncommitted ingest bytes"), std::string::npos) << refused.error_message();
+  a_ctx.TryCancel();
+  a->Finish();
+  for (int i = 0; i < 500 && server->stats().ingest_buffered_bytes > 0; ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_EQ(server->stats().ingest_buffered_bytes, 0);  // given back when the stream ended
+}
+
 }  // namespace
 }  // namespace spheremap::server

@@ -71,6 +71,9 @@ struct Options {
   Status Validate() const;
 };
 
+// The longest SphereHeader::provenance a write accepts (headers are in every nearest reply).
+constexpr size_t kMaxProvenanceBytes = 4096;
+
 // A channel blob as produced by the codecs (header + payload, see mapstore/blob.h).
 struct EncodedBlob {
   Channel channel = Channel::kIntensity;

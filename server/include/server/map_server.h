@@ -127,6 +127,7 @@ class MapServer {
     int64_t stream_spheres_loaded = 0;  // spheres read from the maps for StreamSpheres pushes
     int64_t active_streams = 0;
     int64_t refused_over_cap = 0;  // calls answered RESOURCE_EXHAUSTED by a cap of ServiceLimits
+    int64_t ingest_buffered_bytes = 0;  // uncommitted ingest bytes held now
   };
   Stats stats() const;
 
