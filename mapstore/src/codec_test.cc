@@ -3,6 +3,7 @@
 #include <random>
 
 #include "bytes.h"
+#include "forged_blob.h"
 #include "matchers.h"
 #include "zstd_util.h"
 
@@ -400,19 +401,7 @@ TEST(Blob, CorruptTruncatedAndUnknownCodecAreClearErrors) {
   EXPECT_THAT(DecodeDepth(rgb), StatusIs(absl::StatusCode::kInvalidArgument, "channel"));
 }
 
-// A header with a valid checksum that claims sizes no decoder may allocate for.
-std::string ForgedBlob(Channel channel, Codec codec, uint8_t elements, uint32_t w, uint32_t h, uint64_t raw,
-                       double param, const std::string& payload) {
-  BlobHeader header;
-  header.codec = codec;
-  header.channel = channel;
-  header.elements = elements;
-  header.width = w;
-  header.height = h;
-  header.raw_size = raw;
-  header.param = param;
-  return AssembleBlob(header, payload);
-}
+using ::spheremap::testing::ForgedBlob;
 
 TEST(Blob, HeadersOverTheCapsAreDataLossBeforeAnyAllocation) {
   // The probes of issue 22: saliency of 2^31-1 x 2^31-1 (bad_alloc before), RGB of 4294967295 x 1

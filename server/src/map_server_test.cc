@@ -24,6 +24,7 @@
 #include "localizer/synth/world.h"
 #include "mapstore/cloud.h"
 #include "mapstore/map_store.h"
+#include "grpc_health.h"
 #include "matchers.h"
 #include "localizer/view_synthesis.h"
 #include "mapstore/codec.h"
@@ -666,29 +667,10 @@ TEST_F(MapServerTest, HealthCheckingAndReflection) {
   auto channel = grpc::CreateChannel(address_, grpc::InsecureChannelCredentials());
   grpc::GenericStub generic(channel);
   {
-    grpc::ClientContext ctx;
-    grpc::ByteBuffer request, response;  // HealthCheckRequest{service: ""} is empty
-    grpc::Slice empty("", 0);
-    request = grpc::ByteBuffer(&empty, 1);
-    std::mutex mu;
-    std::condition_variable cv;
-    bool done = false;
-    grpc::Status status;
-    generic.UnaryCall(&ctx, "/grpc.health.v1.Health/Check", grpc::StubOptions(), &request, &response,
-                      [&](grpc::Status s) {
-                        std::lock_guard<std::mutex> lock(mu);
-                        status = s;
-                        done = true;
-                        cv.notify_all();
-                      });
-    std::unique_lock<std::mutex> lock(mu);
-    cv.wait(lock, [&] { return done; });
+    std::string reply;
+    const grpc::Status status = ::spheremap::testing::HealthCheck(channel, &reply);
     ASSERT_TRUE(status.ok()) << status.error_message();
-    std::vector<grpc::Slice> slices;
-    ASSERT_TRUE(response.Dump(&slices).ok());
-    std::string bytes;
-    for (auto& s : slices) bytes.append(reinterpret_cast<const char*>(s.begin()), s.size());
-    EXPECT_EQ(bytes, std::string("\x08\x01", 2));  // status: SERVING
+    EXPECT_EQ(reply, std::string("\x08\x01", 2));  // status: SERVING
   }
   {
     // ServerReflectionRequest{list_services: ""} = field 7, length 0.

@@ -19,6 +19,8 @@
 #include "client/map_client.h"
 #include "mapstore/codec.h"
 #include "mapstore/map_store.h"
+#include "forged_blob.h"
+#include "grpc_health.h"
 #include "matchers.h"
 #include "proto/convert.h"
 #include "server/auth.h"
@@ -58,19 +60,7 @@ void MakeMap(const fs::path& path, int spheres) {
   ASSERT_OK(store->Write(b).status());
 }
 
-// A blob whose header claims what the caller says, with a valid checksum.
-std::string Forged(Channel channel, mapstore::Codec codec, uint8_t elements, uint32_t w, uint32_t h, uint64_t raw,
-                   double param, const std::string& payload) {
-  mapstore::BlobHeader bh;
-  bh.codec = codec;
-  bh.channel = channel;
-  bh.elements = elements;
-  bh.width = w;
-  bh.height = h;
-  bh.raw_size = raw;
-  bh.param = param;
-  return mapstore::AssembleBlob(bh, payload);
-}
+using ::spheremap::testing::ForgedBlob;
 
 struct Tokens {
   std::string read_city, localize_city, ingest_city, admin_all, read_other;
@@ -301,26 +291,10 @@ TEST_F(SecurityTest, ListMapsShowsOnlyTheMapsATokenMayReadAndHealthStaysOpen) {
   ASSERT_OK_AND_ASSIGN(auto all, Client("", tokens_->admin_all)->ListMaps());
   EXPECT_GE(all.size(), 2u);
   // Health checking needs no token.
-  auto channel = grpc::CreateChannel(address_, grpc::InsecureChannelCredentials());
-  grpc::GenericStub generic(channel);
-  grpc::ClientContext ctx;
-  grpc::ByteBuffer response;
-  grpc::Slice empty("", 0);
-  grpc::ByteBuffer request(&empty, 1);
-  std::mutex mu;
-  std::condition_variable cv;
-  bool done = false;
-  grpc::Status status;
-  generic.UnaryCall(&ctx, "/grpc.health.v1.Health/Check", grpc::StubOptions(), &request, &response,
-                    [&](grpc::Status st) {
-                      std::lock_guard<std::mutex> lock(mu);
-                      status = st;
-                      done = true;
-                      cv.notify_all();
-                    });
-  std::unique_lock<std::mutex> lock(mu);
-  cv.wait(lock, [&] { return done; });
-  EXPECT_TRUE(status.ok()) << status.error_message();
+  std::string reply;
+  const grpc::Status health = ::spheremap::testing::HealthCheck(grpc::CreateChannel(address_, grpc::InsecureChannelCredentials()), &reply);
+  EXPECT_TRUE(health.ok()) << health.error_message();
+  EXPECT_EQ(reply, std::string("\x08\x01", 2));
 }
 
 TEST_F(SecurityTest, CreatingAMapNeedsAdminAndExistingIdsNeedReplace) {
@@ -388,13 +362,13 @@ TEST_F(SecurityTest, PoisonBlobsAndPositionsAreRefusedOverTheWireAndNothingIsSto
   n_all += char(4);
   auto poison = Blobs();
   poison.push_back({Channel::kSaliency, 0,
-                    Forged(Channel::kSaliency, mapstore::Codec::kSaliencyChunked, 0, 0x7fffffff, 0x7fffffff,
+                    ForgedBlob(Channel::kSaliency, mapstore::Codec::kSaliencyChunked, 0, 0x7fffffff, 0x7fffffff,
                            uint64_t(0xffffffff) * 4, mapstore::kSaliencyChunk, n_all)});
   grpc::Status st = RawIngest(*stub, admin, "city", Sphere(50, {3, 0, 0}), poison, true);
   EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << st.error_message();
   // RGB of 4294967295 x 1 (length_error in GetTileCloud and RenderView).
   auto rgb = Blobs();
-  rgb.push_back({Channel::kRgb, 0, Forged(Channel::kRgb, mapstore::Codec::kImageZstdFiltered, 3, 0xffffffffu, 1,
+  rgb.push_back({Channel::kRgb, 0, ForgedBlob(Channel::kRgb, mapstore::Codec::kImageZstdFiltered, 3, 0xffffffffu, 1,
                                           uint64_t(0xffffffffu) * 3, 0, "x")});
   st = RawIngest(*stub, admin, "city", Sphere(51, {3, 0, 0}), rgb, true);
   EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << st.error_message();
@@ -592,14 +566,18 @@ TEST(Tls, TokensOverTlsAndClientCertificatesWithMtls) {
   o.tokens_file = dir.path() / "tokens";
   o.tls.cert_file = dir.path() / "server.pem";
   o.tls.key_file = dir.path() / "server.key";
-  {
-    ASSERT_OK_AND_ASSIGN(auto s, MapServer::Start(o));
+  auto tls_client = [&](int port) {
     client::ClientOptions co;
-    co.address = "127.0.0.1:" + std::to_string(s->port());
+    co.address = "127.0.0.1:" + std::to_string(port);
     co.map = "city";
     co.timeout_s = 10;
     co.token = t.token;
     co.ca_file = (dir.path() / "ca.pem").string();
+    return co;
+  };
+  {
+    ASSERT_OK_AND_ASSIGN(auto s, MapServer::Start(o));
+    const client::ClientOptions co = tls_client(s->port());
     ASSERT_OK_AND_ASSIGN(MapInfo info, (*client::MapClient::Connect(co))->GetMapInfo());
     EXPECT_EQ(info.sphere_count, 2);
     // Plaintext to a TLS port fails; TLS without the token is UNAUTHENTICATED.
@@ -614,12 +592,7 @@ TEST(Tls, TokensOverTlsAndClientCertificatesWithMtls) {
   // mTLS: a client certificate signed by the CA is required.
   o.tls.client_ca_file = dir.path() / "ca.pem";
   ASSERT_OK_AND_ASSIGN(auto s, MapServer::Start(o));
-  client::ClientOptions co;
-  co.address = "127.0.0.1:" + std::to_string(s->port());
-  co.map = "city";
-  co.timeout_s = 10;
-  co.token = t.token;
-  co.ca_file = (dir.path() / "ca.pem").string();
+  client::ClientOptions co = tls_client(s->port());
   EXPECT_FALSE((*client::MapClient::Connect(co))->GetMapInfo().ok());
   co.client_cert_file = (dir.path() / "client.pem").string();
   co.client_key_file = (dir.path() / "client.key").string();
