@@ -13,6 +13,29 @@
 
 namespace spheremap::support {
 
+// Appends v to out with the escapes both dialects share (\", \\, \n, \r, \t) and `control`
+// (a printf format taking one byte) for the other bytes below 0x20 or from 0x7f.
+inline void AppendEscaped(std::string_view v, const char* control, std::string* out) {
+  for (char ch : v) {
+    const unsigned char c = static_cast<unsigned char>(ch);
+    switch (c) {
+      case '"': *out += "\\\""; break;
+      case '\\': *out += "\\\\"; break;
+      case '\n': *out += "\\n"; break;
+      case '\r': *out += "\\r"; break;
+      case '\t': *out += "\\t"; break;
+      default:
+        if (c < 0x20 || c >= 0x7f) {
+          char buf[8];
+          std::snprintf(buf, sizeof(buf), control, c);
+          *out += buf;
+        } else {
+          *out += static_cast<char>(c);
+        }
+    }
+  }
+}
+
 inline std::string LogfmtValue(std::string_view v) {
   bool plain = !v.empty();
   for (char ch : v) {
@@ -23,48 +46,14 @@ inline std::string LogfmtValue(std::string_view v) {
   }
   if (plain) return std::string(v);
   std::string out = "\"";
-  for (char ch : v) {
-    const unsigned char c = static_cast<unsigned char>(ch);
-    switch (c) {
-      case '"': out += "\\\""; break;
-      case '\\': out += "\\\\"; break;
-      case '\n': out += "\\n"; break;
-      case '\r': out += "\\r"; break;
-      case '\t': out += "\\t"; break;
-      default:
-        if (c < 0x20 || c >= 0x7f) {
-          char buf[5];
-          std::snprintf(buf, sizeof(buf), "\\x%02x", c);
-          out += buf;
-        } else {
-          out += static_cast<char>(c);
-        }
-    }
-  }
+  AppendEscaped(v, "\\x%02x", &out);
   return out + "\"";
 }
 
 inline std::string JsonString(std::string_view v) {
   std::string out;
   out.reserve(v.size());
-  for (char ch : v) {
-    const unsigned char c = static_cast<unsigned char>(ch);
-    switch (c) {
-      case '"': out += "\\\""; break;
-      case '\\': out += "\\\\"; break;
-      case '\n': out += "\\n"; break;
-      case '\r': out += "\\r"; break;
-      case '\t': out += "\\t"; break;
-      default:
-        if (c < 0x20 || c >= 0x7f) {
-          char buf[7];
-          std::snprintf(buf, sizeof(buf), "\\u%04x", c);
-          out += buf;
-        } else {
-          out += static_cast<char>(c);
-        }
-    }
-  }
+  AppendEscaped(v, "\\u%04x", &out);
   return out;
 }
 
