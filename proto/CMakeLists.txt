@@ -24,6 +24,16 @@ function(spheremap_protoc name rel)
 endfunction()
 
 spheremap_protoc(map_service spheremap/v1/map_service.proto)
+if(SPHEREMAP_FUZZERS)
+  # The fuzz tree has no localizer: convert.h uses localizer/places/candidate.h, a header of plain
+  # types, only.
+  spheremap_add_library(NAME proto
+    SRCS ${map_service_SRCS} src/convert.cc src/blob_chunks.cc
+    PUBLIC_LINK spheremap::mapstore spheremap::grpc)
+  target_include_directories(spheremap_proto SYSTEM PUBLIC $<BUILD_INTERFACE:${_gen}>)
+  target_include_directories(spheremap_proto PUBLIC ${CMAKE_SOURCE_DIR}/localizer/include)
+  return()
+endif()
 spheremap_add_library(NAME proto
   SRCS ${map_service_SRCS} src/convert.cc src/blob_chunks.cc
   PUBLIC_LINK spheremap::mapstore spheremap::places_core spheremap::grpc)

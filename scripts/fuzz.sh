@@ -15,7 +15,7 @@ CLI="$ROOT/build/bin/spheremap"
 
 cmake -S . -B "$FUZZ_BUILD" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
   -DSPHEREMAP_FUZZERS=ON -DSPHEREMAP_BUILD_TESTS=OFF -DSPHEREMAP_BUILD_BENCHMARKS=OFF > /dev/null
-cmake --build "$FUZZ_BUILD" -j2 --target fuzz_blob fuzz_sphere_blob fuzz_png fuzz_draco fuzz_tokens
+cmake --build "$FUZZ_BUILD" -j2 --target fuzz_blob fuzz_sphere_blob fuzz_png fuzz_draco fuzz_tokens fuzz_run_readers fuzz_proto
 
 SEEDS="$FUZZ_BUILD/seeds"
 if [ ! -d "$SEEDS/fuzz_blob" ]; then
@@ -25,7 +25,7 @@ if [ ! -d "$SEEDS/fuzz_blob" ]; then
     --query-length 2 --query-fps 5 -q
   "$CLI" build-gt --input "$work/w" --out "$work/m.db" --salient-points 500 -q
   "$CLI" export-cloud "$work/m.db" --out "$work/c.drc" -q
-  mkdir -p "$SEEDS"/{fuzz_blob,fuzz_sphere_blob,fuzz_png,fuzz_draco,fuzz_tokens}
+  mkdir -p "$SEEDS"/{fuzz_blob,fuzz_sphere_blob,fuzz_png,fuzz_draco,fuzz_tokens,fuzz_run_readers,fuzz_proto}
   /usr/bin/python3 - "$work/m.db" "$SEEDS" <<'PY'
 import os, sqlite3, sys
 db, seeds = sys.argv[1], sys.argv[2]
@@ -48,13 +48,39 @@ PY
     > "$SEEDS/fuzz_tokens/entry"
   printf '127.0.0.1:50051' > "$SEEDS/fuzz_tokens/listen4"
   printf '[::1]:0' > "$SEEDS/fuzz_tokens/listen6"
+  for f in rgb.txt depth.txt intrinsics.txt groundtruth.txt; do
+    [ -f "$work/w/query0/$f" ] && head -c 20000 "$work/w/query0/$f" > "$SEEDS/fuzz_run_readers/$f"
+  done
+  /usr/bin/python3 - "$work/m.db" "$SEEDS/fuzz_proto" <<'PY'
+import os, sqlite3, struct, sys
+# Wire messages by hand (protobuf encoding): an IngestSpheresRequest chunk of a real blob and a
+# GetSphereResponse of one, so the fuzzer starts from valid messages.
+def varint(n):
+    out = b""
+    while True:
+        b = n & 0x7f
+        n >>= 7
+        out += bytes([b | (0x80 if n else 0)])
+        if not n:
+            return out
+def field(num, wire, payload):
+    key = varint((num << 3) | wire)
+    return key + (varint(len(payload)) + payload if wire == 2 else payload)
+con = sqlite3.connect(sys.argv[1])
+for i, (sid, ch, lvl, data) in enumerate(con.execute("SELECT sphere_id, channel, level, data FROM blobs LIMIT 6")):
+    data = data[:4000]
+    chunk = field(1, 0, varint(sid)) + field(2, 0, varint(ch)) + field(3, 0, varint(lvl)) + \
+            field(5, 0, varint(len(data))) + field(6, 2, data)
+    open(os.path.join(sys.argv[2], f"ingest{i}"), "wb").write(field(5, 2, chunk))
+    open(os.path.join(sys.argv[2], f"sphere{i}"), "wb").write(field(2, 2, chunk))
+PY
 fi
-mkdir -p "$SEEDS/fuzz_tokens"
+mkdir -p "$SEEDS"/{fuzz_tokens,fuzz_run_readers,fuzz_proto}
 
 mkdir -p "$FUZZ_BUILD/artifacts" "$FUZZ_BUILD/corpus"
 total=0
 # fuzz_draco is built but not run: Draco's decoder trusts its header's point count (docs/SECURITY.md).
-for target in ${FUZZ_TARGETS:-fuzz_blob fuzz_sphere_blob fuzz_png fuzz_tokens}; do
+for target in ${FUZZ_TARGETS:-fuzz_blob fuzz_sphere_blob fuzz_png fuzz_tokens fuzz_run_readers fuzz_proto}; do
   corpus="$FUZZ_BUILD/corpus/$target"
   mkdir -p "$corpus"
   log="$FUZZ_BUILD/$target.log"
