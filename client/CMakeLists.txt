@@ -20,7 +20,7 @@ add_executable(spheremap
   cli/inspect.cc cli/export_cloud.cc cli/odometry.cc cli/eval.cc cli/register.cc cli/ingest.cc cli/token.cc
   cli/check.cc cli/loadtest.cc)
 target_link_libraries(spheremap PRIVATE spheremap_cli_support spheremap::client spheremap::proto spheremap::localizer
-                      spheremap::server_core
+                      spheremap::server_core absl::strings
                       spheremap::mapstore spheremap::opencv OpenMP::OpenMP_CXX)
 
 add_executable(spheremap-places cli/places_main.cc cli/train_places.cc cli/relocalise.cc cli/localize.cc)

@@ -2,7 +2,7 @@
 # (poses, camera models, images, boxes), SE(3), projection Jacobians, image operations and image
 # files (RGB, depth, PNG). It depends on no other spheremap library.
 spheremap_add_library(NAME core
-  SRCS src/types.cc src/camera.cc src/image.cc src/image_io.cc src/image_header.cc src/png_reader.cc
+  SRCS src/types.cc src/camera.cc src/image.cc src/image_io.cc src/image_header.cc src/file_io.cc src/png_reader.cc
   PUBLIC_LINK absl::status absl::statusor Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv PkgConfig::OpenEXR PkgConfig::PNG PkgConfig::deflate PkgConfig::jpeg PkgConfig::webp)
 # The depth loader's conversion compares floats that may be NaN (unknown depth): without this GCC

@@ -4,7 +4,7 @@
 spheremap_add_library(NAME server_core
   SRCS src/map_registry.cc src/auth.cc src/listen_address.cc
   PUBLIC_LINK spheremap::mapstore
-  PRIVATE_LINK OpenSSL::Crypto)
+  PRIVATE_LINK OpenSSL::Crypto absl::strings)
 if(SPHEREMAP_FUZZERS)
   return()  # the fuzz tree needs only server_core (tokens, --listen)
 endif()

@@ -5,6 +5,8 @@
 // or restart it.
 #include <iostream>
 
+#include "absl/strings/str_split.h"
+
 #include "cli_util.h"
 #include "commands.h"
 #include "server/auth.h"
@@ -25,12 +27,7 @@ int RunToken(int argc, char** argv) {
   SetupLogging(flags);
   auto scopes = server::ParseScopes(scopes_text);
   if (!scopes.ok()) return Fail(scopes.status(), "token create --scope");
-  std::vector<std::string> maps;
-  for (size_t start = 0; start <= maps_text.size();) {
-    const size_t end = std::min(maps_text.find(',', start), maps_text.size());
-    maps.push_back(maps_text.substr(start, end - start));
-    start = end + 1;
-  }
+  const std::vector<std::string> maps = absl::StrSplit(maps_text, ',');
   auto token = server::CreateToken(*scopes, maps);
   if (!token.ok()) return Fail(token.status(), "token create");
   if (flags.json) {

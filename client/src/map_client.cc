@@ -1,10 +1,9 @@
 #include "client/map_client.h"
 
 #include <algorithm>
-#include <fstream>
-#include <sstream>
 
 #include "client/channel.h"
+#include "core/file_io.h"
 #include "client_impl.h"
 #include "proto/convert.h"
 
@@ -32,14 +31,6 @@ void AddCredentials(const ClientOptions& options, grpc::ClientContext* ctx) {
 
 namespace {
 
-Result<std::string> ReadPem(const std::string& path, const char* what) {
-  std::ifstream in(path);
-  if (!in) return absl::NotFoundError(std::string("cannot read the ") + what + " " + path);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
 Result<std::shared_ptr<grpc::ChannelCredentials>> ChannelCredentials(const ClientOptions& o) {
   if (o.ca_file.empty() && !o.tls && o.client_cert_file.empty()) return grpc::InsecureChannelCredentials();
   if (o.client_cert_file.empty() != o.client_key_file.empty()) {
@@ -47,11 +38,11 @@ Result<std::shared_ptr<grpc::ChannelCredentials>> ChannelCredentials(const Clien
   }
   grpc::SslCredentialsOptions ssl;
   if (!o.ca_file.empty()) {
-    SM_ASSIGN_OR_RETURN(ssl.pem_root_certs, ReadPem(o.ca_file, "CA file"));
+    SM_ASSIGN_OR_RETURN(ssl.pem_root_certs, ReadWholeFile(o.ca_file, "CA file"));
   }
   if (!o.client_cert_file.empty()) {
-    SM_ASSIGN_OR_RETURN(ssl.pem_cert_chain, ReadPem(o.client_cert_file, "client certificate"));
-    SM_ASSIGN_OR_RETURN(ssl.pem_private_key, ReadPem(o.client_key_file, "client key"));
+    SM_ASSIGN_OR_RETURN(ssl.pem_cert_chain, ReadWholeFile(o.client_cert_file, "client certificate"));
+    SM_ASSIGN_OR_RETURN(ssl.pem_private_key, ReadWholeFile(o.client_key_file, "client key"));
   }
   return grpc::SslCredentials(ssl);
 }

@@ -1,5 +1,6 @@
 #include "core/image_io.h"
 
+#include "core/file_io.h"
 #include "core/image_header.h"
 
 #include <ImfChannelList.h>
@@ -35,23 +36,6 @@ ImageU8 FromBgr(const cv::Mat& bgr) {
 }  // namespace
 
 namespace {
-// The whole file, or NotFound. Runs' images are read whole anyway (the decoders need all of it).
-Result<std::string> ReadWholeFile(const fs::path& path, const char* what) {
-  std::FILE* f = std::fopen(path.c_str(), "rb");
-  if (!f) return absl::NotFoundError(std::string("cannot read ") + what + " " + path.string());
-  std::string bytes;
-  char buf[1 << 16];
-  size_t n;
-  std::error_code ec;
-  const auto size = fs::file_size(path, ec);
-  if (!ec) bytes.reserve(size_t(size));
-  while ((n = std::fread(buf, 1, sizeof(buf), f)) > 0) bytes.append(buf, n);
-  const bool failed = std::ferror(f) != 0;
-  std::fclose(f);
-  if (failed) return absl::UnavailableError(std::string("cannot read ") + what + " " + path.string());
-  return bytes;
-}
-
 Result<std::optional<png::Decoded>> DecodePng(const std::string& bytes, const fs::path& path) {
   auto decoded = png::Decode(bytes);
   if (!decoded.ok()) return Status(decoded.status().code(), path.string() + ": " + std::string(decoded.status().message()));

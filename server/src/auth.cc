@@ -6,9 +6,11 @@
 
 #include <algorithm>
 #include <array>
-#include <fstream>
 #include <sstream>
 
+#include "absl/strings/str_split.h"
+
+#include "core/file_io.h"
 #include "server/map_registry.h"
 
 namespace spheremap::server {
@@ -46,16 +48,8 @@ bool IsHex(std::string_view s) {
   return std::all_of(s.begin(), s.end(), [](char c) { return (c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'); });
 }
 
-std::vector<std::string> Split(std::string_view s, char sep) {
-  std::vector<std::string> out;
-  size_t start = 0;
-  while (start <= s.size()) {
-    const size_t end = std::min(s.find(sep, start), s.size());
-    out.emplace_back(s.substr(start, end - start));
-    start = end + 1;
-  }
-  return out;
-}
+// Debian's abseil keeps its own string_view type.
+absl::string_view Absl(std::string_view v) { return absl::string_view(v.data(), v.size()); }
 
 Status CheckMaps(const std::vector<std::string>& maps) {
   if (maps.empty()) return absl::InvalidArgumentError("a token needs at least one map (or *)");
@@ -76,7 +70,8 @@ std::string Sha256Hex(std::string_view data) {
 
 Result<uint32_t> ParseScopes(std::string_view list) {
   uint32_t bits = 0;
-  for (const std::string& s : Split(list, ',')) {
+  for (const absl::string_view piece : absl::StrSplit(Absl(list), ',')) {
+    const std::string s(piece);
     if (s == "read") bits |= kScopeRead;
     else if (s == "localize") bits |= kScopeLocalize;
     else if (s == "ingest") bits |= kScopeIngest;
@@ -123,11 +118,8 @@ Authorizer Authorizer::Anonymous() {
 }
 
 Result<Authorizer> Authorizer::Load(const std::filesystem::path& file) {
-  std::ifstream in(file);
-  if (!in) return absl::NotFoundError("cannot read the token file " + file.string());
-  std::stringstream ss;
-  ss << in.rdbuf();
-  auto parsed = Parse(ss.str());
+  SM_ASSIGN_OR_RETURN(const std::string text, ReadWholeFile(file, "the token file"));
+  auto parsed = Parse(text);
   if (!parsed.ok()) {
     return absl::InvalidArgumentError("token file " + file.string() + ": " + std::string(parsed.status().message()));
   }
@@ -137,9 +129,9 @@ Result<Authorizer> Authorizer::Load(const std::filesystem::path& file) {
 Result<Authorizer> Authorizer::Parse(std::string_view text) {
   Authorizer a;
   int line_no = 0;
-  for (const std::string& raw : Split(text, '\n')) {
+  for (const absl::string_view raw : absl::StrSplit(Absl(text), '\n')) {
     ++line_no;
-    std::string line = raw.substr(0, raw.find('#'));
+    const std::string line(raw.substr(0, raw.find('#')));
     std::istringstream fields(line);
     std::vector<std::string> f;
     for (std::string w; fields >> w;) f.push_back(w);
@@ -158,7 +150,7 @@ Result<Authorizer> Authorizer::Parse(std::string_view text) {
     if (!scopes.ok()) return absl::InvalidArgumentError(where + std::string(scopes.status().message()));
     e.scopes = *scopes;
     if (f[3].rfind("maps=", 0) != 0) return absl::InvalidArgumentError(where + "the fourth field must be maps=...");
-    e.maps = Split(f[3].substr(5), ',');
+    e.maps = absl::StrSplit(Absl(f[3]).substr(5), ',');
     if (Status st = CheckMaps(e.maps); !st.ok()) return absl::InvalidArgumentError(where + std::string(st.message()));
     if (a.entries_.count(e.id)) return absl::InvalidArgumentError(where + "token id " + e.id + " appears twice");
     a.entries_[e.id] = std::move(e);

@@ -24,12 +24,12 @@ class Budget {
   class Lease {
    public:
     Lease() = default;
-    Lease(Lease&& o) noexcept : budget_(std::exchange(o.budget_, nullptr)), n_(o.n_) {}
+    Lease(Lease&& o) noexcept : budget_(std::exchange(o.budget_, nullptr)), n_(std::exchange(o.n_, 0)) {}
     Lease& operator=(Lease&& o) noexcept {
       if (this != &o) {
         Release();
         budget_ = std::exchange(o.budget_, nullptr);
-        n_ = o.n_;
+        n_ = std::exchange(o.n_, 0);
       }
       return *this;
     }
@@ -37,8 +37,17 @@ class Budget {
     void Release() {
       if (budget_) budget_->used_.fetch_sub(n_, std::memory_order_relaxed);
       budget_ = nullptr;
+      n_ = 0;
     }
     explicit operator bool() const { return budget_ != nullptr; }
+    // Takes `more`'s units into this lease (both of one budget, or this one empty): a stream that
+    // takes its share piece by piece holds one lease.
+    void Merge(Lease&& more) {
+      if (!more.budget_) return;
+      if (!budget_) budget_ = more.budget_;
+      n_ += std::exchange(more.n_, 0);
+      more.budget_ = nullptr;
+    }
 
    private:
     friend class Budget;

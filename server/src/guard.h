@@ -6,9 +6,6 @@
 
 #include <exception>
 #include <new>
-#include <string>
-#include <type_traits>
-#include <utility>
 
 #include "core/status.h"
 

@@ -75,7 +75,7 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
                                           std::to_string(service_->ingest_bytes_budget.cap()) +
                                           ": nothing of this batch was written; retry later or commit smaller batches");
     }
-    buffered_.push_back(std::move(*more));
+    buffered_.Merge(std::move(*more));
     pending_bytes_ += n;
     if (pending_bytes_ > service_->limits().max_ingest_batch_bytes) {
       return absl::ResourceExhaustedError("ingest batch over the server limit of " +
@@ -163,7 +163,7 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
         edges_.clear();
         pending_bytes_ = 0;
         SM_ASSIGN_OR_RETURN(mapstore::WriteResult written, store_->Write(batch));
-        buffered_.clear();  // written: the batch leaves this stream's memory (on an error, Done)
+        buffered_.Release();  // written: the batch leaves this stream's memory (on an error, Done)
         resp_->set_revision(written.revision);
         for (SphereId id : written.sphere_ids) resp_->add_sphere_ids(id);
         for (EdgeId id : written.edge_ids) resp_->add_edge_ids(id);
@@ -184,7 +184,7 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
     finished_ = true;
     lease_.Release();
     slot_.Release();
-    buffered_.clear();
+    buffered_.Release();
     service_->Log("IngestSpheres", map_, ctx_, st, start_, 0);
     Finish(st);
   }
@@ -206,7 +206,7 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
   int64_t pending_bytes_ = 0;
   bool finished_ = false;
   Budget::Lease slot_;
-  std::vector<Budget::Lease> buffered_;  // this stream's share of ingest_bytes_budget
+  Budget::Lease buffered_;  // this stream's share of ingest_bytes_budget
 };
 
 }  // namespace

@@ -1,14 +1,13 @@
 #include "server/map_server.h"
 
 #include <condition_variable>
-#include <fstream>
 #include <mutex>
-#include <sstream>
 
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
 #include <grpcpp/health_check_service_interface.h>
 
+#include "core/file_io.h"
 #include "listen_address.h"
 #include "map_service.h"
 #include "worker_pool.h"
@@ -18,14 +17,11 @@ namespace spheremap::server {
 namespace {
 
 Result<std::string> ReadPem(const std::filesystem::path& path, const char* what) {
-  std::ifstream in(path);
-  if (!in) return absl::NotFoundError(std::string("cannot read the ") + what + " " + path.string());
-  std::stringstream ss;
-  ss << in.rdbuf();
-  if (ss.str().find("-----BEGIN") == std::string::npos) {
+  SM_ASSIGN_OR_RETURN(std::string pem, ReadWholeFile(path, what));
+  if (pem.find("-----BEGIN") == std::string::npos) {
     return absl::InvalidArgumentError(std::string("the ") + what + " " + path.string() + " is not PEM");
   }
-  return ss.str();
+  return pem;
 }
 
 Result<std::shared_ptr<grpc::ServerCredentials>> Credentials(const TlsOptions& tls) {

@@ -1,6 +1,7 @@
 #include "map_service.h"
 
 #include <cmath>
+#include <type_traits>
 
 #include "core/image_header.h"
 #include "core/image_io.h"
@@ -195,25 +196,34 @@ grpc::ServerUnaryReactor* MapServiceImpl::Unary(const char* method, const std::s
                                                 grpc::CallbackServerContext* ctx, Fn fn, bool short_query) {
   grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
   const auto start = std::chrono::steady_clock::now();
-  if (auto who = Admit(ctx, method, map); !who.ok()) {
-    const grpc::Status denied = proto::ToGrpc(who.status());
+  Result<Identity> admitted = Admit(ctx, method, map);
+  if (!admitted.ok()) {
+    const grpc::Status denied = proto::ToGrpc(admitted.status());
     Log(method, map, ctx, denied, start, 0);
     reactor->Finish(denied);
     return reactor;
   }
+  // A handler that needs the caller (ListMaps' filter) takes the identity admitted here.
+  auto run = [fn = std::move(fn), who = std::move(*admitted)]() mutable -> Status {
+    if constexpr (std::is_invocable_v<Fn&, const Identity&>) {
+      return fn(who);
+    } else {
+      return fn();
+    }
+  };
   if (short_query && options_.inline_queries) {
     // Runs as the request arrives: only the deadline can have passed (a cancellation is seen by
     // gRPC itself when the reply goes out).
     grpc::Status st = std::chrono::system_clock::now() > ctx->deadline()
                           ? grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "deadline passed before the work started")
-                          : proto::ToGrpc(Guard(fn));
+                          : proto::ToGrpc(Guard(run));
     Log(method, map, ctx, st, start, 0);
     reactor->Finish(st);
     return reactor;
   }
-  const bool queued = pool_->TrySubmit([this, reactor, ctx, method, map, start, fn = std::move(fn)]() mutable {
+  const bool queued = pool_->TrySubmit([this, reactor, ctx, method, map, start, run = std::move(run)]() mutable {
     grpc::Status st = CheckAlive(ctx);
-    if (st.ok()) st = proto::ToGrpc(Guard(fn));
+    if (st.ok()) st = proto::ToGrpc(Guard(run));
     Log(method, map, ctx, st, start, 0);
     reactor->Finish(st);
   });
@@ -227,8 +237,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Unary(const char* method, const std::s
 
 grpc::ServerUnaryReactor* MapServiceImpl::ListMaps(grpc::CallbackServerContext* ctx, const v1::ListMapsRequest*,
                                                    v1::ListMapsResponse* resp) {
-  return Unary("ListMaps", "", ctx, [this, ctx, resp]() -> Status {
-    SM_ASSIGN_OR_RETURN(const Identity who, Admit(ctx, "ListMaps", ""));
+  return Unary("ListMaps", "", ctx, [this, resp](const Identity& who) -> Status {
     for (const MapRegistry::Entry& e : registry_->List()) {
       if (!who.MayUse(e.name)) continue;  // only the maps the token may read
       v1::MapEntry* m = resp->add_maps();

@@ -256,10 +256,17 @@ grpc::StatusCode Call(v1::MapService::Stub& stub, const std::string& method, con
 TEST_F(SecurityTest, EveryRpcRefusesAnonymousUnknownWrongScopeAndWrongMapCallers) {
   auto stub = Stub();
   const std::string unknown = "smt_00000000_" + std::string(64, 'a');
-  std::set<std::string> covered;
-  for (const std::string& method : AllMethods()) {
+  // Every RPC of the service as the proto defines it: a new RPC without its row in auth.cc's table
+  // (or in Call above) fails here.
+  const google::protobuf::ServiceDescriptor* service = v1::MapInfo::descriptor()->file()->FindServiceByName("MapService");
+  ASSERT_NE(service, nullptr);
+  std::set<std::string> in_proto;
+  for (int i = 0; i < service->method_count(); ++i) in_proto.insert(service->method(i)->name());
+  const std::vector<std::string> table = AllMethods();
+  EXPECT_EQ(in_proto, std::set<std::string>(table.begin(), table.end()));
+  for (const std::string& method : in_proto) {
     SCOPED_TRACE(method);
-    covered.insert(method);
+    ASSERT_NE(ScopeOfMethod(method), 0u) << "no scope for " << method;
     EXPECT_EQ(Call(*stub, method, "city", ""), grpc::StatusCode::UNAUTHENTICATED);
     EXPECT_EQ(Call(*stub, method, "city", unknown), grpc::StatusCode::UNAUTHENTICATED);
     EXPECT_EQ(Call(*stub, method, "city", "garbage"), grpc::StatusCode::UNAUTHENTICATED);
@@ -281,7 +288,6 @@ TEST_F(SecurityTest, EveryRpcRefusesAnonymousUnknownWrongScopeAndWrongMapCallers
       EXPECT_EQ(Call(*stub, method, "other", right), grpc::StatusCode::PERMISSION_DENIED);
     }
   }
-  EXPECT_EQ(covered.size(), 15u) << "a new RPC needs its row in auth.cc's table and here";
 }
 
 TEST_F(SecurityTest, ListMapsShowsOnlyTheMapsATokenMayReadAndHealthStaysOpen) {
