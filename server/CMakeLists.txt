@@ -19,6 +19,7 @@ target_link_libraries(spheremapd PRIVATE spheremap::server spheremap::support CL
 spheremap_set_warnings(spheremapd)
 set_target_properties(spheremapd PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
+spheremap_add_test(NAME server/worker_pool_test SRCS src/worker_pool_test.cc LINK spheremap::server)
 spheremap_add_test(NAME server/stream_planner_test SRCS src/stream_planner_test.cc LINK spheremap::server)
 spheremap_add_test(NAME server/map_server_test SRCS src/map_server_test.cc
                    LINK spheremap::server spheremap::client spheremap::proto spheremap::grpc_server spheremap::localizer spheremap::places

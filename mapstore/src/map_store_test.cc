@@ -5,6 +5,7 @@
 #include <fstream>
 #include <random>
 #include <thread>
+#include <tuple>
 
 #include <sqlite3.h>
 
@@ -251,6 +252,48 @@ TEST_P(MapStoreTest, NearestFollowsWritesAfterTheFirstQuery) {
   EXPECT_EQ(far[0].header.id, 6);
   ASSERT_OK_AND_ASSIGN(auto none, store_->Nearest({-1e5, 0, 0}, 2, 10.0));
   EXPECT_TRUE(none.empty());
+}
+
+TEST_P(MapStoreTest, SpheresInBoxFollowsWritesWithTheirBlobLists) {
+  // The streaming planner reads SpheresInBox per pose update: with the memory index it answers
+  // from memory, and must say exactly what the file holds after puts, replaces and deletes.
+  auto blob_list = [&](SphereId id) {
+    auto h = store_->GetSphereHeader(id);
+    EXPECT_TRUE(h.ok()) << h.status();
+    std::vector<std::tuple<int, int, int, int64_t>> out;
+    if (h.ok()) for (const BlobInfo& b : h->blobs) out.emplace_back(int(b.channel), b.level, b.codec, b.bytes);
+    return out;
+  };
+  auto check_box = [&](const std::vector<SphereId>& want) {
+    Box3 box;
+    box.min = Eigen::Vector3d(-1, -1, -1);
+    box.max = Eigen::Vector3d(30, 1, 1);
+    ASSERT_OK_AND_ASSIGN(auto in_box, store_->SpheresInBox(box));
+    std::vector<SphereId> ids;
+    for (const SphereHeader& h : in_box) {
+      ids.push_back(h.id);
+      std::vector<std::tuple<int, int, int, int64_t>> got;
+      for (const BlobInfo& b : h.blobs) got.emplace_back(int(b.channel), b.level, b.codec, b.bytes);
+      EXPECT_EQ(got, blob_list(h.id)) << "sphere " << h.id;
+      ASSERT_OK_AND_ASSIGN(SphereHeader stored, store_->GetSphereHeader(h.id));
+      EXPECT_EQ(h.revision, stored.revision);
+    }
+    EXPECT_EQ(ids, want);
+  };
+  WriteBatch a;
+  for (int i = 0; i < 10; ++i) a.PutSphere(MakeHeader({2.0 * i, 0, 0}, i + 1), MakeBlobs(uint8_t(i)));
+  ASSERT_OK(store_->Write(a));
+  check_box({1, 2, 3, 4, 5, 6, 7, 8, 9, 10});  // the first query (builds the index if any)
+  WriteBatch b;
+  auto one = MakeBlobs(9);
+  one.pop_back();
+  b.PutSphere(MakeHeader({3, 0, 0}, 2), one);  // replaced with one blob
+  b.PutSphere(MakeHeader({500, 0, 0}, 3), MakeBlobs(1));  // moved out of the box
+  b.DeleteSphere(4);
+  b.PutSphere(MakeHeader({25, 0, 0}, 20), {});  // new, no blobs
+  ASSERT_OK(store_->Write(b));
+  check_box({1, 2, 5, 6, 7, 8, 9, 10, 20});
+  EXPECT_EQ(blob_list(2).size(), 1u);
 }
 
 TEST_P(MapStoreTest, PoisonSpheresAreRefusedAndNothingIsStored) {

@@ -121,4 +121,34 @@ std::vector<std::pair<double, SphereId>> PositionIndex::Nearest(const Eigen::Vec
   return best;
 }
 
+void PositionIndex::InBox(const Box3& box, std::vector<SphereId>* out) const {
+  std::shared_lock<std::shared_mutex> lock(mu_);
+  if (max_cx_ < min_cx_ || !box.IsValid()) return;
+  auto visit = [&](const std::vector<Entry>& entries) {
+    for (const Entry& e : entries) {
+      if (box.Contains(e.p)) out->push_back(e.id);
+    }
+  };
+  // Cell range of the box clamped to the cells ever used (a huge box costs the map, not its area).
+  auto cell_of = [&](double v, int64_t lo, int64_t hi) {
+    const double c = std::floor(v / cell_);
+    if (!(c > double(lo))) return lo;
+    if (!(c < double(hi))) return hi;
+    return static_cast<int64_t>(c);
+  };
+  const int64_t x0 = cell_of(box.min.x(), min_cx_, max_cx_), x1 = cell_of(box.max.x(), min_cx_, max_cx_);
+  const int64_t y0 = cell_of(box.min.y(), min_cy_, max_cy_), y1 = cell_of(box.max.y(), min_cy_, max_cy_);
+  const uint64_t area = uint64_t(x1 - x0 + 1) * uint64_t(y1 - y0 + 1);
+  if (area > cells_.size()) {
+    for (const auto& [key, entries] : cells_) visit(entries);
+    return;
+  }
+  for (int64_t cx = x0; cx <= x1; ++cx) {
+    for (int64_t cy = y0; cy <= y1; ++cy) {
+      auto it = cells_.find(Key(cx, cy));
+      if (it != cells_.end()) visit(it->second);
+    }
+  }
+}
+
 }  // namespace spheremap::mapstore

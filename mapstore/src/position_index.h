@@ -23,6 +23,9 @@ class PositionIndex {
   size_t size() const;
   // The k nearest within `radius` (exact distances), nearest first, ties by id.
   std::vector<std::pair<double, SphereId>> Nearest(const Eigen::Vector3d& p, int k, double radius) const;
+  // Ids of the spheres inside `box` (inclusive), in no order, appended to `out`. Costs the cells the
+  // box overlaps or the cells that exist, whichever is fewer.
+  void InBox(const Box3& box, std::vector<SphereId>* out) const;
 
  private:
   struct Entry {

@@ -69,9 +69,12 @@ Status SqliteMapStore::EnsureIndex() {
         headers.emplace(h.id, std::move(h));
       }
       if (rc != SQLITE_DONE) return SqliteStatus(c->db(), rc, "build position index", __FILE__, __LINE__);
+      std::unordered_map<SphereId, std::vector<BlobInfo>> blob_lists;
+      SM_RETURN_IF_ERROR(ReadBlobLists(*c, nullptr, &blob_lists));
       {
         std::unique_lock<std::shared_mutex> lock(headers_mu_);
         headers_ = std::move(headers);
+        blob_lists_ = std::move(blob_lists);
       }
       index_ = std::move(index);
       index_ready_ = true;
@@ -80,6 +83,38 @@ Status SqliteMapStore::EnsureIndex() {
     index_status_ = build();
   });
   return index_status_;
+}
+
+Status SqliteMapStore::ReadBlobLists(Connection& c, const std::vector<SphereId>* ids,
+                                     std::unordered_map<SphereId, std::vector<BlobInfo>>* out) {
+  auto read = [&](sqlite3_stmt* s) -> Status {
+    int rc;
+    while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
+      BlobInfo b;
+      b.channel = static_cast<Channel>(sqlite3_column_int(s, 1));
+      b.level = sqlite3_column_int(s, 2);
+      b.codec = static_cast<uint8_t>(sqlite3_column_int(s, 3));
+      b.bytes = sqlite3_column_int64(s, 4);
+      (*out)[sqlite3_column_int64(s, 0)].push_back(b);
+    }
+    if (rc != SQLITE_DONE) return SqliteStatus(c.db(), rc, "list blobs", __FILE__, __LINE__);
+    return absl::OkStatus();
+  };
+  if (!ids) {
+    SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c.Prepare("SELECT sphere_id, channel, level, codec, size FROM blobs"
+                                                    " ORDER BY sphere_id, channel, level"));
+    StatementReset reset(s);
+    return read(s);
+  }
+  SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c.Prepare("SELECT sphere_id, channel, level, codec, size FROM blobs"
+                                                  " WHERE sphere_id = ? ORDER BY channel, level"));
+  for (SphereId id : *ids) {
+    StatementReset reset(s);
+    sqlite3_bind_int64(s, 1, id);
+    (*out)[id];  // a sphere without blobs has an empty list
+    SM_RETURN_IF_ERROR(read(s));
+  }
+  return absl::OkStatus();
 }
 
 Status SqliteMapStore::FillBlobInfo(Connection& c, SphereHeader* h) {
@@ -196,6 +231,23 @@ Status SqliteMapStore::SpheresInBoxOn(Connection& c, const Box3& box, std::vecto
 
 Result<std::vector<SphereHeader>> SqliteMapStore::SpheresInBox(const Box3& box) {
   if (!box.IsValid()) return absl::InvalidArgumentError("box is not finite or has min > max");
+  if (options_.memory_index && !in_memory_) {
+    SM_RETURN_IF_ERROR(EnsureIndex());
+    std::vector<SphereId> ids;
+    index_->InBox(box, &ids);
+    std::sort(ids.begin(), ids.end());
+    std::vector<SphereHeader> out;
+    out.reserve(ids.size());
+    std::shared_lock<std::shared_mutex> lock(headers_mu_);
+    for (SphereId id : ids) {
+      auto it = headers_.find(id);
+      if (it == headers_.end()) continue;  // deleted since the index answered
+      out.push_back(it->second);
+      auto b = blob_lists_.find(id);
+      if (b != blob_lists_.end()) out.back().blobs = b->second;
+    }
+    return out;
+  }
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
   ReadTransaction txn(*c);
   std::vector<SphereHeader> out;

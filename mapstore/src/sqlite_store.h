@@ -156,9 +156,14 @@ class SqliteMapStore final : public MapStore {
   std::once_flag index_once_;
   Status index_status_;
   std::atomic<bool> index_ready_{false};
-  // With the index: every sphere's header (no blob list) as stored, so Nearest reads no SQLite.
+  // With the index: every sphere's header (no blob list) as stored, and its blob list apart, so
+  // that Nearest and SpheresInBox read no SQLite.
   mutable std::shared_mutex headers_mu_;
   std::unordered_map<SphereId, SphereHeader> headers_;
+  std::unordered_map<SphereId, std::vector<BlobInfo>> blob_lists_;
+  // Reads the blob lists of every sphere (ids = nullptr) or of `ids` on `c`.
+  Status ReadBlobLists(Connection& c, const std::vector<SphereId>* ids,
+                       std::unordered_map<SphereId, std::vector<BlobInfo>>* out);
 
   std::mutex writer_mu_;
   int64_t batch_spheres_delta_ = 0;  // guarded by writer_mu_: count changes of the batch in flight

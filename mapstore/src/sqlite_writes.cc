@@ -344,13 +344,17 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
       sqlite3_bind_int64(s, 1, id);
       if (sqlite3_step(s) == SQLITE_ROW) written.push_back(ReadSphereRow(s));
     }
+    std::unordered_map<SphereId, std::vector<BlobInfo>> blob_lists;
+    SM_RETURN_IF_ERROR(ReadBlobLists(*c, &result.sphere_ids, &blob_lists));
     std::unique_lock<std::shared_mutex> lock(headers_mu_);
     for (SphereId id : batch.deletes()) {
       index_->Erase(id);
       headers_.erase(id);
+      blob_lists_.erase(id);
     }
     for (SphereHeader& h : written) {
       index_->Upsert(h.id, h.pose.translation);
+      blob_lists_[h.id] = std::move(blob_lists[h.id]);
       headers_[h.id] = std::move(h);
     }
   }

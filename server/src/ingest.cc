@@ -150,7 +150,7 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
       StartRead(&req_);
       return;
     }
-    const bool queued = service_->pool().TrySubmit([this] {
+    const bool queued = service_->pool().TrySubmit(Lane::kBulk, [this] {
       Status st = Guard([this]() -> Status {
         if (!store_) {
           SM_ASSIGN_OR_RETURN(store_, service_->registry().GetOrCreate(map_, tile_size_));

@@ -111,7 +111,7 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerOptions& options
     for (const MapRegistry::Entry& e : s->registry_->List()) {
       if (!e.store) continue;
       auto store = e.store;
-      impl.pool->Submit([store] { (void)store->Nearest(Eigen::Vector3d::Zero(), 1); });
+      impl.pool->Submit(Lane::kBulk, [store] { (void)store->Nearest(Eigen::Vector3d::Zero(), 1); });
     }
   }
   auto* health = impl.server->GetHealthCheckService();

@@ -221,7 +221,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Unary(const char* method, const std::s
     reactor->Finish(st);
     return reactor;
   }
-  const bool queued = pool_->TrySubmit([this, reactor, ctx, method, map, start, run = std::move(run)]() mutable {
+  const bool queued = pool_->TrySubmit(Lane::kInteractive, [this, reactor, ctx, method, map, start, run = std::move(run)]() mutable {
     grpc::Status st = CheckAlive(ctx);
     if (st.ok()) st = proto::ToGrpc(Guard(run));
     Log(method, map, ctx, st, start, 0);

@@ -47,7 +47,7 @@ class ServerWriter final : public grpc::ServerWriteReactor<Resp> {
                             " concurrent downloads: retry later"));
       return;
     }
-    if (!service_->pool().TrySubmit([this, loader = std::move(loader)] { Load(loader); })) {
+    if (!service_->pool().TrySubmit(Lane::kBulk, [this, loader = std::move(loader)] { Load(loader); })) {
       Done(grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED, "server busy: worker queue full"));
     }
   }
@@ -62,7 +62,7 @@ class ServerWriter final : public grpc::ServerWriteReactor<Resp> {
     } else {
       // Past the queue bound on purpose: one task per download at a time, downloads are capped
       // (max_downloads), so the queue stays within max_queued + max_downloads.
-      service_->pool().Submit([this] { WriteNext(); });
+      service_->pool().Submit(Lane::kBulk, [this] { WriteNext(); });
     }
   }
   void OnDone() override { delete this; }

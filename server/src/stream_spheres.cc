@@ -199,7 +199,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     }
     if (!task_running_ && outbox_.empty() && HaveWork() && store_) {
       task_running_ = true;
-      service_->pool().Submit([this] { Step(); });
+      service_->pool().Submit(Lane::kBulk, [this] { Step(); });
     }
   }
 

@@ -17,27 +17,27 @@ WorkerPool::~WorkerPool() {
   for (auto& t : threads_) t.join();
 }
 
-bool WorkerPool::TrySubmit(std::function<void()> task) {
+bool WorkerPool::TrySubmit(Lane lane, std::function<void()> task) {
   {
     std::lock_guard<std::mutex> lock(mu_);
-    if (stop_ || queue_.size() >= max_queue_) return false;
-    queue_.push_back(std::move(task));
+    if (stop_ || interactive_.size() + bulk_.size() >= max_queue_) return false;
+    (lane == Lane::kInteractive ? interactive_ : bulk_).push_back(std::move(task));
   }
   cv_.notify_one();
   return true;
 }
 
-void WorkerPool::Submit(std::function<void()> task) {
+void WorkerPool::Submit(Lane lane, std::function<void()> task) {
   {
     std::lock_guard<std::mutex> lock(mu_);
-    queue_.push_back(std::move(task));
+    (lane == Lane::kInteractive ? interactive_ : bulk_).push_back(std::move(task));
   }
   cv_.notify_one();
 }
 
 size_t WorkerPool::queued() const {
   std::lock_guard<std::mutex> lock(mu_);
-  return queue_.size();
+  return interactive_.size() + bulk_.size();
 }
 
 void WorkerPool::Loop() {
@@ -45,10 +45,13 @@ void WorkerPool::Loop() {
     std::function<void()> task;
     {
       std::unique_lock<std::mutex> lock(mu_);
-      cv_.wait(lock, [&] { return stop_ || !queue_.empty(); });
-      if (queue_.empty()) return;  // stop_ and drained
-      task = std::move(queue_.front());
-      queue_.pop_front();
+      cv_.wait(lock, [&] { return stop_ || !interactive_.empty() || !bulk_.empty(); });
+      if (interactive_.empty() && bulk_.empty()) return;  // stop_ and drained
+      const bool take_bulk = !bulk_.empty() && (interactive_.empty() || streak_ >= kInteractiveStreak);
+      auto& queue = take_bulk ? bulk_ : interactive_;
+      streak_ = take_bulk || bulk_.empty() ? 0 : streak_ + 1;
+      task = std::move(queue.front());
+      queue.pop_front();
     }
     // A task that throws must not take the worker (and the process) with it: handlers guard their
     // own work (guard.h) and answer the call; this catches what is left.

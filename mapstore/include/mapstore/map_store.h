@@ -51,9 +51,9 @@ struct Options {
   int64_t mmap_bytes = int64_t(1) << 30;
   // SQLite page cache per connection, KiB. Default: 32768 (32 MiB).
   int cache_kib_per_connection = 32768;
-  // Nearest() from memory instead of the R*Tree and SQLite: a grid of the sphere positions and
-  // every sphere's header (~250 bytes per sphere; built on the first Nearest from one scan, kept up
-  // to date by this store's writes). For a server answering many queries. Writes to the file by
+  // Nearest() and SpheresInBox() from memory instead of the R*Tree and SQLite: a grid of the sphere
+  // positions and every sphere's header and blob list (~250 bytes plus ~24 per blob a sphere; built
+  // on the first such query from one scan, kept up to date by this store's writes). For a server answering many queries. Writes to the file by
   // another process are not seen. Default: false.
   bool memory_index = false;
   // Write() decodes every blob of a batch and checks it against its sphere's camera and level
