@@ -15,7 +15,7 @@ CLI="$ROOT/build/bin/spheremap"
 
 cmake -S . -B "$FUZZ_BUILD" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
   -DSPHEREMAP_FUZZERS=ON -DSPHEREMAP_BUILD_TESTS=OFF -DSPHEREMAP_BUILD_BENCHMARKS=OFF > /dev/null
-cmake --build "$FUZZ_BUILD" -j2 --target fuzz_blob fuzz_sphere_blob fuzz_png fuzz_draco fuzz_tokens fuzz_run_readers fuzz_proto
+cmake --build "$FUZZ_BUILD" -j2 --target fuzz_blob fuzz_sphere_blob fuzz_png fuzz_draco fuzz_tokens fuzz_run_readers fuzz_proto fuzz_requests
 
 SEEDS="$FUZZ_BUILD/seeds"
 if [ ! -d "$SEEDS/fuzz_blob" ]; then
@@ -75,12 +75,42 @@ for i, (sid, ch, lvl, data) in enumerate(con.execute("SELECT sphere_id, channel,
     open(os.path.join(sys.argv[2], f"sphere{i}"), "wb").write(field(2, 2, chunk))
 PY
 fi
-mkdir -p "$SEEDS"/{fuzz_tokens,fuzz_run_readers,fuzz_proto}
+mkdir -p "$SEEDS"/{fuzz_tokens,fuzz_run_readers,fuzz_proto,fuzz_requests}
+if [ ! -e "$SEEDS/fuzz_requests/nearest" ]; then
+  # Valid requests by hand (protobuf encoding): QueryNearest with a position and a heading, a
+  # StreamSpheres update with a pose, velocity and held spheres, a GetGraph box, a RenderView.
+  /usr/bin/python3 - "$SEEDS/fuzz_requests" <<'PY'
+import os, struct, sys
+def varint(n):
+    out = b""
+    while True:
+        b = n & 0x7f
+        n >>= 7
+        out += bytes([b | (0x80 if n else 0)])
+        if not n:
+            return out
+def f_msg(num, payload): return varint((num << 3) | 2) + varint(len(payload)) + payload
+def f_int(num, v): return varint(num << 3) + varint(v)
+def f_dbl(num, v): return varint((num << 3) | 1) + struct.pack("<d", v)
+def vec(x, y, z): return f_dbl(1, x) + f_dbl(2, y) + f_dbl(3, z)
+pose = f_msg(1, vec(10, 2, 1.5)) + f_msg(2, f_dbl(4, 1.0))
+seeds = {
+    "nearest": f_msg(1, b"city") + f_msg(2, vec(10, 2, 1.5)) + f_int(4, 4) + f_dbl(5, 30) + f_dbl(6, 0.5),
+    "stream": f_msg(1, b"city") + f_msg(2, pose) + f_msg(3, vec(10, 0, 0)) +
+              f_msg(4, f_int(1, 3) + f_int(2, 1) + f_int(3, 2)) + f_int(5, 1 << 24) + f_dbl(6, 3) + f_dbl(7, 30) + f_int(8, 3),
+    "graph": f_msg(1, b"city") + f_msg(2, f_msg(1, vec(0, 0, -5)) + f_msg(2, vec(100, 100, 5))),
+    "render": f_msg(1, b"city") + f_msg(2, pose) +
+              f_msg(3, f_int(1, 2) + f_int(2, 320) + f_int(3, 240) + f_dbl(4, 300) + f_dbl(5, 300) + f_dbl(6, 160) + f_dbl(7, 120)) +
+              f_int(4, 2) + f_dbl(5, 20),
+}
+for name, data in seeds.items():
+    open(os.path.join(sys.argv[1], name), "wb").write(data)
+PY
+fi
 
 mkdir -p "$FUZZ_BUILD/artifacts" "$FUZZ_BUILD/corpus"
 total=0
-# fuzz_draco is built but not run: Draco's decoder trusts its header's point count (docs/SECURITY.md).
-for target in ${FUZZ_TARGETS:-fuzz_blob fuzz_sphere_blob fuzz_png fuzz_tokens fuzz_run_readers fuzz_proto}; do
+for target in ${FUZZ_TARGETS:-fuzz_blob fuzz_sphere_blob fuzz_png fuzz_draco fuzz_tokens fuzz_run_readers fuzz_proto fuzz_requests}; do
   corpus="$FUZZ_BUILD/corpus/$target"
   mkdir -p "$corpus"
   log="$FUZZ_BUILD/$target.log"

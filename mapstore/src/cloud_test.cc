@@ -57,6 +57,39 @@ TEST(Cloud, DracoRoundTripWithinTheStatedBound) {
   EXPECT_THAT(DecodeDraco("garbage"), ::spheremap::testing::StatusIs(absl::StatusCode::kDataLoss, "draco"));
 }
 
+TEST(Cloud, DracoHeaderIsCheckedBeforeDracoAllocates) {
+  using ::spheremap::testing::StatusIs;
+  PointCloud c;
+  for (int i = 0; i < 3000; ++i) {
+    c.points.emplace_back(float(i % 50), float(i / 50), 1.f);
+    c.colours.push_back({1, 2, 3});
+  }
+  for (int speed : {0, 5, 10}) {  // KD-tree and sequential encodings both start with the count
+    DracoOptions o;
+    o.speed = speed;
+    ASSERT_OK_AND_ASSIGN(DracoResult r, EncodeDraco(c, o));
+    SCOPED_TRACE("speed " + std::to_string(speed));
+    ASSERT_OK_AND_ASSIGN(PointCloud back, DecodeDraco(r.bytes));
+    EXPECT_EQ(back.size(), c.size());
+    EXPECT_THAT(DecodeDraco(r.bytes, 2999), StatusIs(absl::StatusCode::kResourceExhausted, "3000 points, over the cap"));
+    ASSERT_OK(DecodeDraco(r.bytes, 3000).status());
+    std::string mesh = r.bytes;
+    mesh[7] = 1;
+    EXPECT_THAT(DecodeDraco(mesh), StatusIs(absl::StatusCode::kDataLoss, "not a point cloud"));
+    std::string meta = r.bytes;
+    meta[10] = static_cast<char>(static_cast<uint8_t>(meta[10]) | 0x80);
+    EXPECT_THAT(DecodeDraco(meta), StatusIs(absl::StatusCode::kDataLoss, "metadata"));
+    EXPECT_THAT(DecodeDraco(r.bytes.substr(0, 14)), StatusIs(absl::StatusCode::kDataLoss, "not a Draco stream"));
+  }
+  // The fuzzer's find (52 bytes whose header claims 819 million points: Draco asked for 1.6 GB).
+  const unsigned char oom[] = {0x44, 0x52, 0x41, 0x43, 0x4f, 0x02, 0x03, 0x00, 0x01, 0x40, 0x00, 0xcd, 0x3a,
+                               0xdc, 0x30, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02,
+                               0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02,
+                               0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x02, 0x3a, 0x00, 0x00};
+  EXPECT_THAT(DecodeDraco(std::string_view(reinterpret_cast<const char*>(oom), sizeof(oom))),
+              StatusIs(absl::StatusCode::kResourceExhausted, "819739341 points"));
+}
+
 TEST(Cloud, PlyHasHeaderAndBinaryBody) {
   ::spheremap::testing::TempDir dir;
   PointCloud c;

@@ -38,7 +38,35 @@ Result<DracoResult> EncodeDraco(const PointCloud& c, const DracoOptions& o) {
   return r;
 }
 
-Result<PointCloud> DecodeDraco(std::string_view bytes) {
+namespace {
+
+// The Draco bitstream header (draco/compression/point_cloud/point_cloud_decoder.cc, version 2.x):
+// "DRACO", major, minor, encoder type (0 = point cloud), method, flags (uint16 LE); a point cloud
+// without metadata then starts its geometry with the point count (int32 LE).
+constexpr size_t kHeaderBytes = 11;
+constexpr uint16_t kMetadataFlag = 0x8000;
+
+Status CheckDracoHeader(std::string_view b, int64_t max_points) {
+  if (b.size() < kHeaderBytes + 4 || b.substr(0, 5) != "DRACO") return absl::DataLossError("draco: not a Draco stream");
+  const auto u8 = [&](size_t i) { return static_cast<uint8_t>(b[i]); };
+  if (u8(5) != 2) return absl::DataLossError("draco: bitstream version " + std::to_string(u8(5)) + " (2.x expected)");
+  if (u8(7) != 0) return absl::DataLossError("draco: a mesh, not a point cloud");
+  const uint16_t flags = static_cast<uint16_t>(u8(9) | (u8(10) << 8));
+  if (flags & kMetadataFlag) return absl::DataLossError("draco: metadata is not accepted");
+  const int32_t n = static_cast<int32_t>(uint32_t(u8(11)) | (uint32_t(u8(12)) << 8) | (uint32_t(u8(13)) << 16) |
+                                         (uint32_t(u8(14)) << 24));
+  if (n <= 0) return absl::DataLossError("draco: point count " + std::to_string(n));
+  if (n > max_points) {
+    return absl::ResourceExhaustedError("draco: " + std::to_string(n) + " points, over the cap of " +
+                                        std::to_string(max_points));
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+Result<PointCloud> DecodeDraco(std::string_view bytes, int64_t max_points) {
+  SM_RETURN_IF_ERROR(CheckDracoHeader(bytes, max_points));
   draco::DecoderBuffer buffer;
   buffer.Init(bytes.data(), bytes.size());
   draco::Decoder decoder;

@@ -11,6 +11,7 @@
 #include "mapstore/codec.h"
 #include "proto/convert.h"
 #include "guard.h"
+#include "request_checks.h"
 #include "server_writer.h"
 #include "sphere_payload.h"
 
@@ -18,19 +19,6 @@ namespace spheremap::server {
 namespace {
 
 using mapstore::MapStore;
-
-Result<BlobSelection> SelectionFrom(const google::protobuf::RepeatedField<int>& channels, int level,
-                                    uint32_t saliency_budget) {
-  BlobSelection sel;
-  for (int c : channels) {
-    SM_ASSIGN_OR_RETURN(Channel ch, proto::FromProto(static_cast<v1::Channel>(c)));
-    sel.channels.push_back(ch);
-  }
-  if (level < -1 || level > 15) return absl::InvalidArgumentError("level must be -1 (all) or 0..15");
-  sel.level = level;
-  sel.saliency_budget = saliency_budget;
-  return sel;
-}
 
 // Heading of a sphere's forward (z) axis in the map x-y plane.
 double HeadingOf(const Pose& pose) {
@@ -128,15 +116,6 @@ class BytesSource final : public MessageSource<v1::GetTileCloudResponse> {
 };
 
 }  // namespace
-
-Status CheckBoxArea(const Box3& box, const ServiceLimits& limits) {
-  const double area = (box.max.x() - box.min.x()) * (box.max.y() - box.min.y());
-  if (area > limits.max_box_area_m2) {
-    return absl::InvalidArgumentError("box area " + std::to_string(area) + " m^2 is over the server limit " +
-                                 std::to_string(limits.max_box_area_m2) + " m^2");
-  }
-  return absl::OkStatus();
-}
 
 void MapServiceImpl::StartDraining() {
   draining_ = true;
@@ -273,35 +252,13 @@ grpc::ServerUnaryReactor* MapServiceImpl::QueryNearest(grpc::CallbackServerConte
                                                        const v1::QueryNearestRequest* req,
                                                        v1::QueryNearestResponse* resp) {
   return Unary("QueryNearest", req->map(), ctx, [this, req, resp]() -> Status {
-    if (req->k() <= 0) return absl::InvalidArgumentError("k must be positive");
-    if (req->k() > limits().max_k) {
-      return absl::InvalidArgumentError("k " + std::to_string(req->k()) + " is over the server limit " +
-                                   std::to_string(limits().max_k));
-    }
-    if (!std::isfinite(req->radius()) || req->radius() < 0) {
-      return absl::InvalidArgumentError("radius must be finite and >= 0 (0 = unlimited)");
-    }
-    Eigen::Vector3d position;
-    if (req->has_position()) {
-      SM_ASSIGN_OR_RETURN(position, proto::FromProto(req->position()));
-    } else if (req->has_pose()) {
-      SM_ASSIGN_OR_RETURN(Pose pose, proto::FromProto(req->pose()));
-      position = pose.translation;
-    } else {
-      return absl::InvalidArgumentError("QueryNearest needs a position or a pose");
-    }
-    const bool by_heading = req->has_heading();
-    if (by_heading && !std::isfinite(req->heading())) return absl::InvalidArgumentError("heading is not finite");
-    const double max_diff = req->max_heading_difference() > 0 ? req->max_heading_difference() : M_PI / 2;
+    SM_ASSIGN_OR_RETURN(const NearestQuery q, CheckQueryNearest(*req, limits()));
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
-    const double radius = req->radius() > 0 ? req->radius() : std::numeric_limits<double>::infinity();
-    // With a heading filter, look further down the list (up to 8x) for k matching spheres.
-    const int fetch = by_heading ? std::min(req->k() * 8, limits().max_k * 8) : req->k();
-    SM_ASSIGN_OR_RETURN(auto near, store->Nearest(position, fetch, radius));
+    SM_ASSIGN_OR_RETURN(auto near, store->Nearest(q.position, q.fetch, q.radius));
     for (const mapstore::Neighbor& n : near) {
-      if (resp->neighbors_size() >= req->k()) break;
-      if (by_heading && n.header.camera.kind == CameraKind::kPinhole &&
-          AngleDiff(HeadingOf(n.header.pose), req->heading()) > max_diff) {
+      if (resp->neighbors_size() >= q.k) break;
+      if (q.heading && n.header.camera.kind == CameraKind::kPinhole &&
+          AngleDiff(HeadingOf(n.header.pose), *q.heading) > q.max_heading_difference) {
         continue;
       }
       v1::Neighbor* out = resp->add_neighbors();
@@ -317,7 +274,7 @@ grpc::ServerWriteReactor<v1::GetSphereResponse>* MapServiceImpl::GetSphere(grpc:
   return new ServerWriter<v1::GetSphereResponse>(
       this, ctx, "GetSphere", req->map(),
       [this, req]() -> Result<std::unique_ptr<MessageSource<v1::GetSphereResponse>>> {
-        SM_ASSIGN_OR_RETURN(BlobSelection sel, SelectionFrom(req->channels(), req->level(), req->saliency_budget()));
+        SM_ASSIGN_OR_RETURN(BlobSelection sel, CheckSelection(req->channels(), req->level(), req->saliency_budget()));
         SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
         SM_ASSIGN_OR_RETURN(SpherePayload payload, LoadSphere(*store, req->id(), sel, &verified_blobs));
         return std::unique_ptr<MessageSource<v1::GetSphereResponse>>(
@@ -328,10 +285,7 @@ grpc::ServerWriteReactor<v1::GetSphereResponse>* MapServiceImpl::GetSphere(grpc:
 grpc::ServerUnaryReactor* MapServiceImpl::ListTiles(grpc::CallbackServerContext* ctx, const v1::ListTilesRequest* req,
                                                     v1::ListTilesResponse* resp) {
   return Unary("ListTiles", req->map(), ctx, [this, req, resp]() -> Status {
-    Box3 box;
-    if (req->has_box()) {
-      SM_ASSIGN_OR_RETURN(box, proto::FromProto(req->box()));
-    }
+    SM_ASSIGN_OR_RETURN(const Box3 box, CheckListTiles(*req));
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     SM_ASSIGN_OR_RETURN(auto tiles, store->TilesInBox(box));
     for (const TileInfo& t : tiles) proto::ToProto(t, resp->add_tiles());
@@ -343,7 +297,7 @@ grpc::ServerWriteReactor<v1::GetTileResponse>* MapServiceImpl::GetTile(grpc::Cal
                                                                       const v1::GetTileRequest* req) {
   return new ServerWriter<v1::GetTileResponse>(
       this, ctx, "GetTile", req->map(), [this, req]() -> Result<std::unique_ptr<MessageSource<v1::GetTileResponse>>> {
-        SM_ASSIGN_OR_RETURN(BlobSelection sel, SelectionFrom(req->channels(), req->level(), 0));
+        SM_ASSIGN_OR_RETURN(BlobSelection sel, CheckSelection(req->channels(), req->level(), 0));
         SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
         const TileKey key = proto::FromProto(req->key());
         SM_ASSIGN_OR_RETURN(TileInfo tile, store->GetTile(key));
@@ -358,16 +312,11 @@ grpc::ServerWriteReactor<v1::GetTileCloudResponse>* MapServiceImpl::GetTileCloud
   return new ServerWriter<v1::GetTileCloudResponse>(
       this, ctx, "GetTileCloud", req->map(),
       [this, req, ctx]() -> Result<std::unique_ptr<MessageSource<v1::GetTileCloudResponse>>> {
-        if (req->level() < 0 || req->level() > 15 || req->stride() < 0 || req->stride() > 64) {
-          return absl::InvalidArgumentError("level must be 0..15 and stride 0..64");
-        }
+        SM_ASSIGN_OR_RETURN(const TileCloudQuery q, CheckGetTileCloud(*req));
         SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
-        const TileKey key = proto::FromProto(req->key());
-        SM_ASSIGN_OR_RETURN(TileInfo tile, store->GetTile(key));
-        SM_ASSIGN_OR_RETURN(auto headers, store->SpheresOfTile(key));
-        mapstore::CloudOptions co;
-        co.level = req->level();
-        co.stride = req->stride() > 0 ? req->stride() : 4;
+        SM_ASSIGN_OR_RETURN(TileInfo tile, store->GetTile(q.key));
+        SM_ASSIGN_OR_RETURN(auto headers, store->SpheresOfTile(q.key));
+        const mapstore::CloudOptions& co = q.cloud;
         mapstore::PointCloud cloud;
         const Eigen::Vector3d origin(tile.origin.x(), tile.origin.y(), 0);
         for (const SphereHeader& h : headers) {
@@ -392,9 +341,7 @@ grpc::ServerWriteReactor<v1::GetTileCloudResponse>* MapServiceImpl::GetTileCloud
 grpc::ServerUnaryReactor* MapServiceImpl::GetGraph(grpc::CallbackServerContext* ctx, const v1::GetGraphRequest* req,
                                                    v1::GetGraphResponse* resp) {
   return Unary("GetGraph", req->map(), ctx, [this, req, resp]() -> Status {
-    if (!req->has_box()) return absl::InvalidArgumentError("GetGraph needs a box");
-    SM_ASSIGN_OR_RETURN(Box3 box, proto::FromProto(req->box()));
-    SM_RETURN_IF_ERROR(CheckBoxArea(box, limits()));
+    SM_ASSIGN_OR_RETURN(const Box3 box, CheckGetGraph(*req, limits()));
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     SM_ASSIGN_OR_RETURN(mapstore::Graph g, store->GraphInBox(box));
     if (g.spheres.size() > limits().max_graph_nodes) {
@@ -410,16 +357,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetGraph(grpc::CallbackServerContext* 
 grpc::ServerUnaryReactor* MapServiceImpl::RenderView(grpc::CallbackServerContext* ctx, const v1::RenderViewRequest* req,
                                                      v1::RenderViewResponse* resp) {
   return Unary("RenderView", req->map(), ctx, [this, req, resp]() -> Status {
-    if (!req->has_pose() || !req->has_camera()) return absl::InvalidArgumentError("RenderView needs a pose and a camera");
-    SM_ASSIGN_OR_RETURN(Pose pose, proto::FromProto(req->pose()));
-    SM_ASSIGN_OR_RETURN(CameraModel camera, proto::FromProto(req->camera()));
-    if (camera.width > 4096 || camera.height > 4096) {
-      return absl::InvalidArgumentError("RenderView: the camera is larger than 4096 x 4096");
-    }
-    if (req->spheres() < 0 || req->spheres() > 8) return absl::InvalidArgumentError("RenderView: spheres must be in 0..8");
-    if (!(req->max_distance() >= 0) || !std::isfinite(req->max_distance())) {
-      return absl::InvalidArgumentError("RenderView: max_distance must be a finite value >= 0");
-    }
+    SM_ASSIGN_OR_RETURN(const RenderQuery q, CheckRenderView(*req));
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     auto slot = renders_budget.TryTake();
     if (!slot) {
@@ -429,9 +367,8 @@ grpc::ServerUnaryReactor* MapServiceImpl::RenderView(grpc::CallbackServerContext
     }
     std::vector<SphereId> used;
     SM_ASSIGN_OR_RETURN(localizer::RenderedView v,
-                        localizer::RenderViewFromMap(*store, camera, SE3d::FromPose(pose),
-                                                     req->spheres() == 0 ? 2 : req->spheres(),
-                                                     req->max_distance() == 0 ? 20.0 : req->max_distance(), &used));
+                        localizer::RenderViewFromMap(*store, q.camera, SE3d::FromPose(q.pose), q.spheres,
+                                                     q.max_distance, &used));
     mapstore::ImageCodecOptions png;
     png.codec = mapstore::Codec::kImagePng;
     SM_ASSIGN_OR_RETURN(std::string bytes, mapstore::EncodeImage(v.rgb, png));
@@ -476,42 +413,27 @@ grpc::ServerUnaryReactor* MapServiceImpl::Relocalise(grpc::CallbackServerContext
 grpc::ServerUnaryReactor* MapServiceImpl::RankPlacesAs(const char* method, grpc::CallbackServerContext* ctx,
                                                        const v1::RankPlacesRequest* req, v1::RankPlacesResponse* resp) {
   return Unary(method, req->map(), ctx, [this, req, resp]() -> Status {
-    if (req->k() < 0 || req->k() > 100) return absl::InvalidArgumentError("RankPlaces: k must be in 0..100");
-    if (req->query_case() == v1::RankPlacesRequest::kImage) {
-      // The size the image claims, before anything loads or decodes (a small PNG can claim 20000^2).
-      if (auto claimed = CheckImageSize(req->image(), 4096, int64_t(4096) * 4096); !claimed.ok()) {
-        return absl::InvalidArgumentError("RankPlaces: cannot decode the image: " + std::string(claimed.status().message()));
-      }
-    }
+    SM_ASSIGN_OR_RETURN(const PlacesQuery checked, CheckRankPlaces(*req));
     localizer::places::PlaceQueryOptions q;
-    q.k = req->k() == 0 ? 10 : req->k();
-    if (req->has_prior()) {
-      SM_ASSIGN_OR_RETURN(Eigen::Vector3d prior, proto::FromProto(req->prior()));
-      q.prior = prior;
-      if (!(req->prior_radius() >= 0) || !std::isfinite(req->prior_radius())) {
-        return absl::InvalidArgumentError("RankPlaces: prior_radius must be a finite value >= 0");
-      }
-      if (req->prior_radius() > 0) q.prior_radius = req->prior_radius();
-    }
+    q.k = checked.k;
+    q.prior = checked.prior;
+    if (checked.prior_radius > 0) q.prior_radius = checked.prior_radius;
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     SM_ASSIGN_OR_RETURN(auto places, Places(req->map(), *store));
     std::vector<localizer::places::PlaceCandidate> candidates;
-    if (req->query_case() == v1::RankPlacesRequest::kImage) {
+    if (checked.kind == PlacesQuery::Kind::kImage) {
       SM_ASSIGN_OR_RETURN(ImageU8 image, DecodeRgb(req->image()));
-      if (req->has_camera()) {
-        SM_ASSIGN_OR_RETURN(CameraModel camera, proto::FromProto(req->camera()));
-        if (camera.kind != CameraKind::kPinhole || camera.width != image.width || camera.height != image.height) {
+      if (checked.camera) {
+        if (checked.camera->width != image.width || checked.camera->height != image.height) {
           return absl::InvalidArgumentError("RankPlaces: the camera must be a pinhole of the image's size (" +
                                             std::to_string(image.width) + "x" + std::to_string(image.height) + ")");
         }
-        q.camera = camera;
+        q.camera = *checked.camera;
       }
       SM_ASSIGN_OR_RETURN(candidates, places->Query(image, q));
-    } else if (req->query_case() == v1::RankPlacesRequest::kPlaceDescriptor) {
+    } else {
       const auto& d = req->place_descriptor();
       SM_ASSIGN_OR_RETURN(candidates, places->QueryDescriptor(d.group(), std::vector<float>(d.values().begin(), d.values().end()), q));
-    } else {
-      return absl::InvalidArgumentError("RankPlaces needs an image or a descriptor");
     }
     for (const auto& c : candidates) proto::ToProto(c, resp->add_candidates());
     return absl::OkStatus();
@@ -521,10 +443,10 @@ grpc::ServerUnaryReactor* MapServiceImpl::RankPlacesAs(const char* method, grpc:
 grpc::ServerUnaryReactor* MapServiceImpl::GetChanges(grpc::CallbackServerContext* ctx, const v1::GetChangesRequest* req,
                                                      v1::GetChangesResponse* resp) {
   return Unary("GetChanges", req->map(), ctx, [this, req, resp]() -> Status {
-    if (req->since_revision() < 0) return absl::InvalidArgumentError("since_revision must be >= 0");
+    SM_ASSIGN_OR_RETURN(const Revision since, CheckGetChanges(*req));
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     SM_ASSIGN_OR_RETURN(MapInfo info, store->GetMapInfo());
-    SM_ASSIGN_OR_RETURN(auto tiles, store->TilesChangedSince(req->since_revision()));
+    SM_ASSIGN_OR_RETURN(auto tiles, store->TilesChangedSince(since));
     resp->set_revision(info.revision);
     for (const TileInfo& t : tiles) proto::ToProto(t, resp->add_changed_tiles());
     return absl::OkStatus();

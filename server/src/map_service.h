@@ -139,7 +139,4 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
   std::set<Drainable*> streams_;
 };
 
-// Box area check shared by ListTiles and GetGraph.
-Status CheckBoxArea(const Box3& box, const ServiceLimits& limits);
-
 }  // namespace spheremap::server

@@ -8,22 +8,9 @@
 
 namespace spheremap::server {
 
-bool BlobSelection::Wants(Channel c, int l) const {
-  if (level >= 0 && l != level) return false;
-  return channels.empty() || std::find(channels.begin(), channels.end(), c) != channels.end();
-}
-
 int64_t SpherePayload::bytes() const {
   int64_t n = 0;
   for (const auto& b : blobs) n += static_cast<int64_t>(b.bytes.size());
-  return n;
-}
-
-int64_t SelectedBytes(const SphereHeader& header, const BlobSelection& selection) {
-  int64_t n = 0;
-  for (const BlobInfo& b : header.blobs) {
-    if (selection.Wants(b.channel, b.level)) n += b.bytes;
-  }
   return n;
 }
 

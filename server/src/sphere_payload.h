@@ -8,18 +8,12 @@
 #include <unordered_set>
 #include <vector>
 
+#include "blob_selection.h"
 #include "mapstore/map_store.h"
 #include "proto/blob_chunks.h"
 #include "spheremap/v1/map_service.pb.h"
 
 namespace spheremap::server {
-
-struct BlobSelection {
-  std::vector<Channel> channels;  // empty = all
-  int level = -1;                 // -1 = every level
-  uint32_t saliency_budget = 0;   // 0 = as stored
-  bool Wants(Channel c, int level) const;
-};
 
 struct SpherePayload {
   SphereHeader header;
@@ -49,8 +43,5 @@ class VerifiedBlobs {
 // checksum of blobs verified before.
 Result<SpherePayload> LoadSphere(mapstore::MapStore& store, SphereId id, const BlobSelection& selection,
                                  VerifiedBlobs* verified = nullptr);
-
-// Bytes the selection would send of a sphere, from its header's blob list (no blob read).
-int64_t SelectedBytes(const SphereHeader& header, const BlobSelection& selection);
 
 }  // namespace spheremap::server

@@ -14,6 +14,7 @@
 #include <unordered_map>
 
 #include "guard.h"
+#include "request_checks.h"
 #include "map_service.h"
 #include "proto/convert.h"
 #include "server/stream_planner.h"
@@ -127,34 +128,11 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
         token_slot_ = std::move(*slot);
       }
       SM_ASSIGN_OR_RETURN(store_, service_->registry().Get(r.map()));
-      for (int c : r.channels()) {
-        SM_ASSIGN_OR_RETURN(Channel ch, proto::FromProto(static_cast<v1::Channel>(c)));
-        full_.channels.push_back(ch);
-      }
+      SM_ASSIGN_OR_RETURN(full_.channels, CheckStreamChannels(r));
     } else if (!r.map().empty() && r.map() != map_) {
       return absl::InvalidArgumentError("a stream serves one map");
     }
-    SM_ASSIGN_OR_RETURN(Pose pose, proto::FromProto(r.pose()));
-    SM_ASSIGN_OR_RETURN(Eigen::Vector3d v, proto::FromProto(r.velocity()));
-    if (v.norm() > proto::kMaxStreamSpeed) {
-      return absl::InvalidArgumentError("velocity over " + std::to_string(static_cast<int>(proto::kMaxStreamSpeed)) + " m/s");
-    }
-    if (r.budget_bytes() < 0) return absl::InvalidArgumentError("budget_bytes must be >= 0");
-    if (!std::isfinite(r.horizon_s()) || r.horizon_s() < 0 || r.horizon_s() > 60) {
-      return absl::InvalidArgumentError("horizon_s must be in [0, 60] (0 = 3 s)");
-    }
-    if (!std::isfinite(r.radius()) || r.radius() < 0 || r.radius() > 1000) {
-      return absl::InvalidArgumentError("radius must be in [0, 1000] m (0 = 30 m)");
-    }
-    state_.position = pose.translation;
-    state_.velocity = v;
-    state_.budget_bytes = r.budget_bytes() > 0 ? r.budget_bytes() : int64_t(64) << 20;
-    state_.horizon_s = r.horizon_s() > 0 ? r.horizon_s() : 3.0;
-    state_.radius = r.radius() > 0 ? r.radius() : 30.0;
-    state_.held.clear();
-    for (const v1::HeldSphere& h : r.held()) {
-      state_.held[h.id()] = HeldState{h.revision(), static_cast<Lod>(std::clamp(static_cast<int>(h.lod()), 0, 2))};
-    }
+    SM_ASSIGN_OR_RETURN(state_, CheckStreamUpdate(r));
     // Pushes the client confirms are no longer ours to remember; ones it never reported after a
     // while it has evicted.
     const auto now = Clock::now();

@@ -42,7 +42,12 @@ struct DracoResult {
   double max_position_error = 0;  // metres, per axis (half a quantisation step)
 };
 Result<DracoResult> EncodeDraco(const PointCloud& cloud, const DracoOptions& options = {});
-Result<PointCloud> DecodeDraco(std::string_view bytes);
+// Decodes a Draco point cloud from untrusted bytes. Draco allocates what its header's point count
+// says before reading the data, so the header is read first: the Draco magic, a point cloud (not a
+// mesh), no metadata (EncodeDraco writes none) and at most `max_points` points, or DataLoss /
+// ResourceExhausted before Draco runs. Default cap 4M points (the server's max_cloud_points).
+inline constexpr int64_t kDefaultMaxDecodedPoints = int64_t(4) << 20;
+Result<PointCloud> DecodeDraco(std::string_view bytes, int64_t max_points = kDefaultMaxDecodedPoints);
 
 Status WritePly(const std::filesystem::path& path, const PointCloud& cloud);
 
