@@ -179,14 +179,15 @@ Result<json> BenchReference(const ImageU8& rgb, const ImageF& depth, const Camer
   const double prep = TimeMs(1, [&] { p = *localizer::PrepareReference(rgb, depth, cam); });
   std::vector<mapstore::EncodedBlob> blobs;
   const double enc = TimeMs(1, [&] { blobs = *localizer::EncodeReference(p); });
-  int64_t total = 0;
+  int64_t total = 0, salient_bytes = 0;
+  size_t salient_points = 0;
   for (const auto& b : blobs) {
     total += static_cast<int64_t>(b.bytes.size());
-    if (b.channel == Channel::kSalientPoints) {
-      j["salient_level_kb"] = b.bytes.size() / 1024.0;
-      j["salient_points"] = p.salient.size();
-    }
+    if (b.channel == Channel::kSalientPoints) salient_bytes += static_cast<int64_t>(b.bytes.size());
   }
+  for (const SalientPoints& sp : p.salient) salient_points += sp.size();
+  j["salient_level_kb"] = salient_bytes / 1024.0;  // every level's salient points
+  j["salient_points"] = salient_points;
   SM_ASSIGN_OR_RETURN(std::string sal, mapstore::EncodeSaliency(p.levels[0].saliency, cam.width, cam.height));
   j["saliency_level0_kb"] = sal.size() / 1024.0;
   j["saliency_level0_count"] = p.levels[0].saliency.size();

@@ -27,7 +27,7 @@ int RunBuildGt(int argc, char** argv) {
   app.add_option("--tile-size", tile_size, "tile size (m)")->capture_default_str();
   app.add_option("--levels", o.reference.levels, "pyramid levels")->capture_default_str();
   app.add_option("--max-salient", o.reference.max_salient, "saliency order length per level, finest first (the last repeats)")->capture_default_str();
-  app.add_option("--salient-points", o.reference.salient_points, "size of the salient-only level")->capture_default_str();
+  app.add_option("--salient-points", o.reference.salient_points, "points of the salient level at level 0 (half as many per coarser level; 0 = none)")->capture_default_str();
   app.add_option("--stride", o.stride, "use every N-th frame")->capture_default_str();
   app.add_option("--min-spacing", o.min_spacing, "skip frames closer than this to the last sphere (m)")->capture_default_str();
   app.add_option("--image-codec", image_codec, "zstd | png | webp | jpeg | webp-lossy")->capture_default_str();

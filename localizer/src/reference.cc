@@ -618,16 +618,37 @@ Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& dept
     ReferenceLevel& lv = out.levels[l];
     lv.saliency = SaliencyOrder(lv.intensity, lv.depth, lv.camera, o.MaxSalientAt(int(l)), l == 0 ? o.depth_edge_tolerance : 0.0);
   }
-  const ReferenceLevel& l0r = out.levels[0];
-  SalientPoints& sp = out.salient;
-  sp.level = 0;
-  sp.width = l0r.camera.width;
-  sp.height = l0r.camera.height;
-  const size_t n = std::min(o.salient_points, l0r.saliency.size());
-  sp.index.assign(l0r.saliency.begin(), l0r.saliency.begin() + n);
-  for (uint32_t i : sp.index) {
-    sp.intensity.push_back(l0r.intensity.data[i]);
-    sp.depth.push_back(l0r.depth.data[i]);
+  for (size_t l = 0; l < out.levels.size() && o.SalientPointsAt(int(l)) > 0; ++l) {
+    const ReferenceLevel& lv = out.levels[l];
+    SalientPoints sp;
+    sp.level = int(l);
+    sp.width = lv.camera.width;
+    sp.height = lv.camera.height;
+    const size_t n = std::min(o.SalientPointsAt(int(l)), lv.saliency.size());
+    sp.index.assign(lv.saliency.begin(), lv.saliency.begin() + n);
+    sp.intensity.reserve(n);
+    sp.depth.reserve(n);
+    sp.grad2_u.reserve(n);
+    sp.grad2_v.reserve(n);
+    const int w = lv.camera.width, h = lv.camera.height;
+    const uint8_t* g = lv.intensity.data.data();
+    for (uint32_t i : sp.index) {
+      sp.intensity.push_back(g[i]);
+      sp.depth.push_back(lv.depth.data[i]);
+      // Twice the registration's gradient (localizer/registration.cc PixelGradient): central
+      // differences, one-sided at the borders, the horizontal wrap for spheres.
+      const int x = int(i % uint32_t(w)), y = int(i / uint32_t(w));
+      const uint8_t* row = g + size_t(y) * w;
+      int du;
+      if (x > 0 && x < w - 1) du = int(row[x + 1]) - int(row[x - 1]);
+      else if (wrap) du = int(row[(x + 1) % w]) - int(row[(x + w - 1) % w]);
+      else du = 2 * (x == 0 ? int(row[1]) - int(row[0]) : int(row[w - 1]) - int(row[w - 2]));
+      const int up = int(g[size_t(std::max(y - 1, 0)) * w + x]), dn = int(g[size_t(std::min(y + 1, h - 1)) * w + x]);
+      const int dv = (y == 0 || y == h - 1) ? 2 * (dn - up) : dn - up;
+      sp.grad2_u.push_back(int16_t(du));
+      sp.grad2_v.push_back(int16_t(dv));
+    }
+    out.salient.push_back(std::move(sp));
   }
   return out;
 }
@@ -697,11 +718,31 @@ Result<std::vector<mapstore::EncodedBlob>> EncodeReference(const PreparedSphere&
     SM_ASSIGN_OR_RETURN(std::string gs, mapstore::EncodeSaliency(lv.saliency, lv.camera.width, lv.camera.height));
     blobs.push_back({Channel::kSaliency, level, std::move(gs)});
   }
-  if (s.salient.size() > 0) {
-    SM_ASSIGN_OR_RETURN(std::string sp, mapstore::EncodeSalientPoints(s.salient, o.salient_inverse_step));
-    blobs.push_back({Channel::kSalientPoints, 0, std::move(sp)});
+  for (const SalientPoints& sp : s.salient) {
+    if (sp.size() == 0) continue;
+    SM_ASSIGN_OR_RETURN(std::string b, mapstore::EncodeSalientPoints(sp, o.salient_inverse_step));
+    blobs.push_back({Channel::kSalientPoints, sp.level, std::move(b)});
   }
   return blobs;
+}
+
+Result<std::vector<SalientPoints>> DecodeSalientLevels(const SphereHeader& h, const std::vector<mapstore::EncodedBlob>& blobs) {
+  std::vector<SalientPoints> out;
+  for (int l = 0; l < h.num_levels; ++l) {
+    const mapstore::EncodedBlob* found = nullptr;
+    for (const auto& b : blobs) {
+      if (b.channel == Channel::kSalientPoints && b.level == l) found = &b;
+    }
+    if (!found) break;
+    SM_ASSIGN_OR_RETURN(SalientPoints sp, mapstore::DecodeSalientPoints(found->bytes));
+    if (sp.level != l) {
+      return absl::DataLossError("sphere " + std::to_string(h.id) + ": salient points of level " +
+                                 std::to_string(sp.level) + " stored as level " + std::to_string(l));
+    }
+    out.push_back(std::move(sp));
+  }
+  if (out.empty()) return absl::NotFoundError("sphere " + std::to_string(h.id) + " has no salient level");
+  return out;
 }
 
 }  // namespace spheremap::localizer

@@ -213,9 +213,12 @@ TEST(Reference, PrepareAndEncodeRoundTripThroughTheStore) {
   ASSERT_OK_AND_ASSIGN(PreparedSphere p, PrepareReference(r.rgb, r.depth, cam, o));
   ASSERT_EQ(p.levels.size(), 3u);
   EXPECT_EQ(p.levels[2].intensity.width, 64);
-  EXPECT_EQ(p.salient.size(), 5000u);
+  ASSERT_EQ(p.salient.size(), 3u);  // one salient level per pyramid level, half as many each
+  EXPECT_EQ(p.salient[0].size(), 5000u);
+  EXPECT_EQ(p.salient[1].size(), 2500u);
+  EXPECT_EQ(p.salient[2].size(), std::min<size_t>(1250u, p.levels[2].saliency.size()));
   ASSERT_OK_AND_ASSIGN(auto blobs, EncodeReference(p));
-  EXPECT_EQ(blobs.size(), 1u + 3 * 3 + 1);
+  EXPECT_EQ(blobs.size(), 1u + 3 * 3 + 3);
   ASSERT_OK_AND_ASSIGN(auto store, mapstore::MapStore::Open({}, mapstore::kInMemoryPath));
   mapstore::WriteBatch b;
   SphereHeader h;
@@ -228,8 +231,11 @@ TEST(Reference, PrepareAndEncodeRoundTripThroughTheStore) {
   EXPECT_TRUE(i1 == p.levels[1].intensity);
   ASSERT_OK_AND_ASSIGN(auto sal, mapstore::ReadSaliency(*store, id, 2));
   EXPECT_EQ(sal, mapstore::CanonicalSaliencyOrder(p.levels[2].saliency));
-  ASSERT_OK_AND_ASSIGN(SalientPoints sp, mapstore::ReadSalientPoints(*store, id));
-  EXPECT_EQ(sp.index, mapstore::CanonicalSalientPoints(p.salient).index);
+  for (int l = 0; l < 3; ++l) {
+    ASSERT_OK_AND_ASSIGN(SalientPoints sp, mapstore::ReadSalientPoints(*store, id, l));
+    EXPECT_TRUE(sp == mapstore::CanonicalSalientPoints(p.salient[l]) || sp.index == mapstore::CanonicalSalientPoints(p.salient[l]).index);
+    EXPECT_EQ(sp.grad2_u, mapstore::CanonicalSalientPoints(p.salient[l]).grad2_u);
+  }
   EXPECT_THAT(PrepareReference(r.rgb, ImageF(3, 3), cam, o),
               ::spheremap::testing::StatusIs(absl::StatusCode::kInvalidArgument, "sizes differ"));
   // One order length per level, finest first, the last repeating; an empty list is an error.

@@ -570,6 +570,92 @@ MedianMad HistogramMedianMad(const std::vector<std::pair<const float*, size_t>>&
   return out;
 }
 
+namespace {
+
+// Writes reference points with their reference-side Jacobian into a level's arrays (raw pointers:
+// the loop then keeps them in registers, not reloaded after every store). One definition for the
+// full level (FromPrepared) and the salient level (FromSalient), so that both give the same
+// numbers for the same pixel.
+class PointWriter {
+ public:
+  PointWriter(const CameraModel& cam, RegistrationReference::Level* out, size_t n)
+      : wrap_(cam.kind == CameraKind::kEquirectangular) {
+    for (auto* v : {&out->x, &out->y, &out->z, &out->intensity}) v->resize(n);
+    for (auto& v : out->j) v.resize(n);
+    out->rank.resize(n);
+    ox_ = out->x.data();
+    oy_ = out->y.data();
+    oz_ = out->z.data();
+    oi_ = out->intensity.data();
+    orank_ = out->rank.data();
+    for (int c = 0; c < 6; ++c) oj_[c] = out->j[c].data();
+    // Spheres: the rays' sines and cosines per column and row.
+    thread_local EquirectAngles<double> angles;
+    if (wrap_) angles.Build(cam.width, cam.height);
+    angles_ = &angles;
+    fx_ = float(cam.fx), fy_ = float(cam.fy), cx_ = float(cam.cx), cy_ = float(cam.cy);
+    su_ = cam.width / (2 * M_PI), sv_ = cam.height / M_PI;
+  }
+  // Point k: pixel (x, y) at depth d (> 0) with intensity i and gradient (gu, gv) per pixel.
+  inline void Put(size_t k, int x, int y, float d, float i, float gu, float gv, uint32_t rank) {
+    float P[3], a[3];
+    if (wrap_) {
+      // ProjectionJacobian of the equirectangular camera at P = d (cos(lat) sin(lon),
+      // -sin(lat), cos(lat) cos(lon)), written with the ray's angles (the same matrix, no
+      // call: it was half of this function's time): du/dP = su / (d cos(lat)) (cos(lon), 0,
+      // -sin(lon)), dv/dP = sv / d (sin(lat) sin(lon), cos(lat), sin(lat) cos(lon)).
+      const double cl = angles_->cos_lat[y], sl = angles_->sin_lat[y], so = angles_->sin_lon[x], co = angles_->cos_lon[x];
+      const double dd = double(d), id = 1.0 / dd;
+      const double du = double(gu) * su_ * id / cl, dv = double(gv) * sv_ * id;
+      P[0] = float(cl * so * dd);
+      P[1] = float(-sl * dd);
+      P[2] = float(cl * co * dd);
+      a[0] = float(du * co + dv * sl * so);
+      a[1] = float(dv * cl);
+      a[2] = float(-du * so + dv * sl * co);
+    } else {
+      // Pinhole, in float: P = d ((x - cx) / fx, (y - cy) / fy, 1), the gradient through
+      // du/dP = fx / z (1, 0, -X / z) and dv/dP = fy / z (0, 1, -Y / z).
+      const float iz = 1.f / d;
+      P[0] = (float(x) - cx_) / fx_ * d;
+      P[1] = (float(y) - cy_) / fy_ * d;
+      P[2] = d;
+      a[0] = gu * fx_ * iz;
+      a[1] = gv * fy_ * iz;
+      a[2] = -(a[0] * P[0] + a[1] * P[1]) * iz;
+    }
+    ox_[k] = P[0];
+    oy_[k] = P[1];
+    oz_[k] = P[2];
+    oi_[k] = i;
+    orank_[k] = rank;
+    for (int c = 0; c < 3; ++c) oj_[c][k] = a[c];
+    // P x a
+    oj_[3][k] = P[1] * a[2] - P[2] * a[1];
+    oj_[4][k] = P[2] * a[0] - P[0] * a[2];
+    oj_[5][k] = P[0] * a[1] - P[1] * a[0];
+  }
+  static void Shrink(RegistrationReference::Level* out, size_t kept) {
+    for (auto* v : {&out->x, &out->y, &out->z, &out->intensity}) v->resize(kept);
+    for (auto& v : out->j) v.resize(kept);
+    out->rank.resize(kept);
+  }
+
+ private:
+  const bool wrap_;
+  const EquirectAngles<double>* angles_ = nullptr;
+  float fx_, fy_, cx_, cy_;
+  double su_, sv_;
+  float* __restrict ox_;
+  float* __restrict oy_;
+  float* __restrict oz_;
+  float* __restrict oi_;
+  uint32_t* __restrict orank_;
+  float* oj_[6];
+};
+
+}  // namespace
+
 Result<RegistrationReference> RegistrationReference::FromPrepared(const PreparedSphere& sphere) {
   if (sphere.levels.empty()) return absl::InvalidArgumentError("registration: the reference has no levels");
   RegistrationReference ref;
@@ -594,26 +680,11 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
       bits[p >> 6] |= uint64_t(1) << (p & 63);
       rank_of[p] = uint32_t(k);
     }
-    // Spheres: the rays' sines and cosines per column and row.
-    thread_local EquirectAngles<double> angles;
-    if (wrap) angles.Build(cam.width, cam.height);
-    for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->resize(n);
-    for (auto& v : out.j) v.resize(n);
-    out.rank.resize(n);
+    PointWriter writer(cam, &out, n);
     const int w = cam.width, h = cam.height;
-    const float fx = float(cam.fx), fy = float(cam.fy), cx = float(cam.cx), cy = float(cam.cy);
-    const double su = cam.width / (2 * M_PI), sv = cam.height / M_PI;
     const uint8_t* grey = lv.intensity.data.data();
     const float* depth = lv.depth.data.data();
     const uint32_t* rank = rank_of.data();
-    // Raw pointers: the loop then keeps them in registers (not reloaded after every store).
-    float* __restrict ox = out.x.data();
-    float* __restrict oy = out.y.data();
-    float* __restrict oz = out.z.data();
-    float* __restrict oi = out.intensity.data();
-    uint32_t* __restrict orank = out.rank.data();
-    float* oj[6];
-    for (int c = 0; c < 6; ++c) oj[c] = out.j[c].data();
     size_t kept = 0;
     int y = 0;
     size_t row_start = 0;  // y * w, following the raster order of the bits
@@ -640,48 +711,58 @@ Result<RegistrationReference> RegistrationReference::FromPrepared(const Prepared
           gu = float(g[0]);
           gv = float(g[1]);
         }
-        float P[3], a[3];
-        if (wrap) {
-          // ProjectionJacobian of the equirectangular camera at P = d (cos(lat) sin(lon),
-          // -sin(lat), cos(lat) cos(lon)), written with the ray's angles (the same matrix, no
-          // call: it was half of this function's time): du/dP = su / (d cos(lat)) (cos(lon), 0,
-          // -sin(lon)), dv/dP = sv / d (sin(lat) sin(lon), cos(lat), sin(lat) cos(lon)).
-          const double cl = angles.cos_lat[y], sl = angles.sin_lat[y], so = angles.sin_lon[x], co = angles.cos_lon[x];
-          const double dd = double(d), id = 1.0 / dd;
-          const double du = double(gu) * su * id / cl, dv = double(gv) * sv * id;
-          P[0] = float(cl * so * dd);
-          P[1] = float(-sl * dd);
-          P[2] = float(cl * co * dd);
-          a[0] = float(du * co + dv * sl * so);
-          a[1] = float(dv * cl);
-          a[2] = float(-du * so + dv * sl * co);
-        } else {
-          // Pinhole, in float: P = d ((x - cx) / fx, (y - cy) / fy, 1), the gradient through
-          // du/dP = fx / z (1, 0, -X / z) and dv/dP = fy / z (0, 1, -Y / z).
-          const float iz = 1.f / d;
-          P[0] = (float(x) - cx) / fx * d;
-          P[1] = (float(y) - cy) / fy * d;
-          P[2] = d;
-          a[0] = gu * fx * iz;
-          a[1] = gv * fy * iz;
-          a[2] = -(a[0] * P[0] + a[1] * P[1]) * iz;
-        }
-        ox[kept] = P[0];
-        oy[kept] = P[1];
-        oz[kept] = P[2];
-        oi[kept] = float(grey[idx]);
-        orank[kept] = rank[idx];
-        for (int c = 0; c < 3; ++c) oj[c][kept] = a[c];
-        // P x a
-        oj[3][kept] = P[1] * a[2] - P[2] * a[1];
-        oj[4][kept] = P[2] * a[0] - P[0] * a[2];
-        oj[5][kept] = P[0] * a[1] - P[1] * a[0];
-        ++kept;
+        writer.Put(kept++, x, y, d, float(grey[idx]), gu, gv, rank[idx]);
       }
     }
-    for (auto* v : {&out.x, &out.y, &out.z, &out.intensity}) v->resize(kept);
-    for (auto& v : out.j) v.resize(kept);
-    out.rank.resize(kept);
+    PointWriter::Shrink(&out, kept);
+    ref.levels_.push_back(std::move(out));
+  }
+  return ref;
+}
+
+Result<RegistrationReference> RegistrationReference::FromSalient(const CameraModel& camera,
+                                                                 const std::vector<SalientPoints>& levels) {
+  if (levels.empty()) return absl::InvalidArgumentError("registration: no salient levels");
+  if (!camera.IsValid()) return absl::InvalidArgumentError("registration: invalid camera model");
+  RegistrationReference ref;
+  for (size_t l = 0; l < levels.size(); ++l) {
+    const SalientPoints& sp = levels[l];
+    const CameraModel cam = camera.AtLevel(int(l));
+    if (sp.level != int(l) || sp.width != cam.width || sp.height != cam.height) {
+      return absl::InvalidArgumentError("registration: salient level " + std::to_string(l) + " is " +
+                                        std::to_string(sp.width) + "x" + std::to_string(sp.height) + " of level " +
+                                        std::to_string(sp.level) + ", the camera's level is " +
+                                        std::to_string(cam.width) + "x" + std::to_string(cam.height));
+    }
+    if (!sp.has_gradients()) {
+      return absl::FailedPreconditionError("registration: salient level " + std::to_string(l) +
+                                           " has no gradients (stored before they were; use the full level)");
+    }
+    const size_t n = sp.size();
+    if (sp.intensity.size() != n || sp.depth.size() != n) {
+      return absl::InvalidArgumentError("registration: inconsistent salient point arrays");
+    }
+    // Raster order (see FromPrepared); the rank is the point's place in the stored order, which
+    // keeps the saliency order exactly between chunks (mapstore/codec.h).
+    thread_local std::vector<uint32_t> order;
+    order.resize(n);
+    for (size_t k = 0; k < n; ++k) order[k] = uint32_t(k);
+    std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return sp.index[a] < sp.index[b]; });
+    Level out;
+    out.camera = cam;
+    PointWriter writer(out.camera, &out, n);
+    const uint64_t npix = uint64_t(cam.width) * cam.height;
+    size_t kept = 0;
+    for (uint32_t k : order) {
+      const uint32_t idx = sp.index[k];
+      if (idx >= npix) return absl::InvalidArgumentError("registration: a salient index is outside its level");
+      const float d = sp.depth[k];
+      if (!(d > 0) || !std::isfinite(d)) continue;
+      const int x = int(idx % uint32_t(cam.width)), y = int(idx / uint32_t(cam.width));
+      writer.Put(kept++, x, y, d, float(sp.intensity[k]), 0.5f * float(sp.grad2_u[k]), 0.5f * float(sp.grad2_v[k]),
+                 uint32_t(k));
+    }
+    PointWriter::Shrink(&out, kept);
     ref.levels_.push_back(std::move(out));
   }
   return ref;

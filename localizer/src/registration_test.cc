@@ -2,9 +2,12 @@
 
 #include <cstdio>
 #include <random>
+#include <string>
+#include <unordered_map>
 
 #include "core/camera.h"
 #include "localizer/synth/world.h"
+#include "mapstore/codec.h"
 #include "matchers.h"
 
 namespace spheremap::localizer {
@@ -76,6 +79,62 @@ TEST(RegistrationReference, PointsAndJacobiansAreTheCameraModels) {
       }
     }
     EXPECT_GT(checked, 1000u);
+  }
+}
+
+// The salient level carries what FromPrepared computes per point (intensity, depth, gradient):
+// the same pixel gives the same point and Jacobian, through the blobs too (DecodeSalientLevels).
+TEST(RegistrationReference, SalientLevelPointsAreTheFullLevelsPoints) {
+  const auto world = synth::World::Generate({});
+  for (const CameraModel cam : {CameraModel::Equirectangular(256, 128), CameraModel::Pinhole(160, 120, 120, 120, 79.5, 59.5)}) {
+    const synth::Rendered r = world->Render(world->VehiclePose(35, 2, 1.6), cam, {});
+    ReferenceOptions ro;
+    ro.levels = 3;
+    ro.salient_points = 4000;
+    const PreparedSphere p = *PrepareReference(r.rgb, r.depth, cam, ro);
+    ASSERT_OK_AND_ASSIGN(auto blobs, EncodeReference(p));
+    SphereHeader h;
+    h.id = 7;
+    h.camera = cam;
+    h.num_levels = 3;
+    ASSERT_OK_AND_ASSIGN(std::vector<SalientPoints> levels, DecodeSalientLevels(h, blobs));
+    ASSERT_EQ(levels.size(), 3u);
+    ASSERT_OK_AND_ASSIGN(RegistrationReference lean, RegistrationReference::FromSalient(cam, levels));
+    const RegistrationReference full = *RegistrationReference::FromPrepared(p);
+    size_t compared = 0;
+    for (size_t l = 0; l < 3; ++l) {
+      const auto& a = lean.levels()[l];
+      const auto& b = full.levels()[l];
+      EXPECT_EQ(a.size(), std::min<size_t>(ro.SalientPointsAt(int(l)), p.levels[l].saliency.size()));
+      // Full-level points by pixel; each lean point must be one of them with the same numbers
+      // (depth within the salient level's inverse-depth step).
+      std::unordered_map<uint32_t, size_t> at;
+      for (size_t i = 0; i < b.size(); ++i) at[p.levels[l].saliency[b.rank[i]]] = i;
+      for (size_t i = 0; i < a.size(); ++i) {
+        const Eigen::Vector3d P(a.x[i], a.y[i], a.z[i]);
+        auto it = at.find(levels[l].index[a.rank[i]]);
+        ASSERT_NE(it, at.end()) << "level " << l << " point " << i;
+        const size_t k = it->second;
+        const Eigen::Vector3d Q(b.x[k], b.y[k], b.z[k]);
+        ASSERT_LT((P - Q).norm(), 1e-4 * Q.squaredNorm() + 1e-4);  // inverse depth at 5e-5 1/m
+        ASSERT_EQ(a.intensity[i], b.intensity[k]);
+        // The Jacobian goes with 1 / depth: within the depth's relative error, 5e-5 1/m x depth.
+        const double rel = 1e-4 + 1e-4 * Q.norm();
+        for (int j = 0; j < 6; ++j) ASSERT_NEAR(a.j[size_t(j)][i], b.j[size_t(j)][k], rel * (1 + std::abs(b.j[size_t(j)][k])));
+        ++compared;
+      }
+    }
+    EXPECT_GT(compared, 4000u);
+    // A level stored without gradients (an older map) cannot be registered on: said so.
+    std::vector<SalientPoints> old = levels;
+    old[1].grad2_u.clear();
+    old[1].grad2_v.clear();
+    EXPECT_THAT(RegistrationReference::FromSalient(cam, old),
+                ::spheremap::testing::StatusIs(absl::StatusCode::kFailedPrecondition, "no gradients"));
+    EXPECT_THAT(RegistrationReference::FromSalient(cam.AtLevel(1), levels),
+                ::spheremap::testing::StatusIs(absl::StatusCode::kInvalidArgument, "the camera's level"));
+    SphereHeader none = h;
+    EXPECT_THAT(DecodeSalientLevels(none, {}), ::spheremap::testing::StatusIs(absl::StatusCode::kNotFound, "no salient level"));
   }
 }
 
@@ -179,6 +238,68 @@ TEST(Registration, PinholeAtTheSpheresResolutionRecoversThePoseExactly) {
     EXPECT_TRUE(s.converged()) << forward << ": " << s.message;
     EXPECT_LT(TransErr(s.T_cur_ref, truth), 1e-3) << forward;
     EXPECT_LT(RotErrDeg(s.T_cur_ref, truth), 0.01) << forward;
+  }
+}
+
+// Registration on the salient level alone against the full level, the same pair: sphere ->
+// sphere and pinhole -> sphere (issue 23: within 2 mm and 0.05 deg of each other). The figures per
+// salient-level size are printed (docs/PERFORMANCE.md).
+TEST(Registration, OnTheSalientLevelAloneLikeOnTheFullLevel) {
+  const Scene sc;
+  const Pose A = sc.world->VehiclePose(60, 3, 2.2);
+  struct Case {
+    const char* name;
+    CameraModel cam;
+    Pose pose;
+    int sphere_width;
+  };
+  const Case cases[] = {
+      {"sphere", CameraModel::Equirectangular(1024, 512), sc.world->VehiclePose(60.8, 3.2, 2.25, 0.035), 1024},
+      {"pinhole", CameraModel::Pinhole(640, 480, 500, 500, 319.5, 239.5), sc.world->VehiclePose(60.8, 2.4, 1.5, -0.03), 2048},
+  };
+  for (const Case& c : cases) {
+    const CameraModel scam = CameraModel::Equirectangular(c.sphere_width, c.sphere_width / 2);
+    const synth::Rendered rr = sc.world->Render(A, scam, {});
+    const CurrentFrame cur = sc.Current(c.pose, c.cam);
+    const SE3d truth = SE3d::FromPose(c.pose).inverse() * SE3d::FromPose(A);
+    SE3d::Tangent off;
+    off << 0.06, -0.05, 0.06, 0.02, -0.02, 0.015;
+    RegistrationOptions o;
+    o.iterations = {10, 10, 15, 20};
+    ReferenceOptions ro;
+    ro.levels = Scene::kLevels;
+    ro.salient_points = 120000;
+    const PreparedSphere p = *PrepareReference(rr.rgb, rr.depth, scam, ro);
+    const RegistrationResult full = Register(*RegistrationReference::FromPrepared(p), cur, truth * SE3d::exp(off), o);
+    ASSERT_TRUE(full.converged()) << c.name << " full: " << full.message;
+    for (size_t n : {120000, 60000, 30000, 16000, 8000}) {
+      std::vector<SalientPoints> levels = p.salient;
+      size_t bytes = 0;
+      for (size_t l = 0; l < levels.size(); ++l) {
+        ReferenceOptions cut;
+        cut.salient_points = n;
+        const size_t keep = std::min(levels[l].size(), cut.SalientPointsAt(int(l)));
+        for (auto* v : {&levels[l].index}) v->resize(keep);
+        levels[l].intensity.resize(keep);
+        levels[l].depth.resize(keep);
+        levels[l].grad2_u.resize(keep);
+        levels[l].grad2_v.resize(keep);
+        bytes += mapstore::EncodeSalientPoints(levels[l])->size();
+      }
+      ASSERT_OK_AND_ASSIGN(RegistrationReference lean, RegistrationReference::FromSalient(scam, levels));
+      const RegistrationResult r = Register(lean, cur, truth * SE3d::exp(off), o);
+      std::printf("salient level %s %zu points (%.1f KB): %.2f mm %.4f deg from the full level's pose (full %.2f mm, lean %.2f mm from the truth), %d its %s\n",
+                  c.name, n, bytes / 1024.0, 1000 * TransErr(r.T_cur_ref, full.T_cur_ref), RotErrDeg(r.T_cur_ref, full.T_cur_ref),
+                  1000 * TransErr(full.T_cur_ref, truth), 1000 * TransErr(r.T_cur_ref, truth), r.iterations[0], r.message.c_str());
+      // The issue's bound (2 mm, 0.05 deg from the full level's pose): a sphere from the default
+      // 16,000 points (113 KB at 1024x512); a 65-degree pinhole sees a tenth of the sphere and
+      // needs 60,000 (measured: 30,000 leave it 211 points at the coarsest level, too few).
+      if (n == (std::string(c.name) == "sphere" ? ReferenceOptions().salient_points : 60000)) {
+        EXPECT_TRUE(r.converged()) << c.name << ": " << r.message;
+        EXPECT_LT(TransErr(r.T_cur_ref, full.T_cur_ref), 2e-3) << c.name;
+        EXPECT_LT(RotErrDeg(r.T_cur_ref, full.T_cur_ref), 0.05) << c.name;
+      }
+    }
   }
 }
 

@@ -21,6 +21,7 @@ const char* CodecName(Codec c) {
     case Codec::kImageWebp: return "webp";
     case Codec::kSaliencyChunked: return "saliency-chunked";
     case Codec::kSalientPoints: return "salient-points";
+    case Codec::kSalientPointsGrad: return "salient-points-grad";
     case Codec::kDracoPointCloud: return "draco";
   }
   return "unknown";
@@ -31,7 +32,7 @@ bool IsKnownCodec(uint8_t v) {
     case Codec::kRaw: case Codec::kZstd: case Codec::kDepthLosslessMm: case Codec::kDepthInverse:
     case Codec::kImagePng: case Codec::kImageWebpLossless: case Codec::kImageZstdFiltered:
     case Codec::kImageJpeg: case Codec::kImageWebp: case Codec::kSaliencyChunked:
-    case Codec::kSalientPoints: case Codec::kDracoPointCloud:
+    case Codec::kSalientPoints: case Codec::kSalientPointsGrad: case Codec::kDracoPointCloud:
       return true;
   }
   return false;

@@ -67,12 +67,15 @@ Status CheckSphereBlob(const SphereHeader& sphere, const EncodedBlob& blob) {
       return Wrap(who, DecodeSaliency(blob.bytes).status());  // indices checked against width x height
     }
     case Channel::kSalientPoints: {
-      if (blob.level != 0) return absl::InvalidArgumentError(who + ": salient points are stored at level 0");
       Result<SalientPoints> points = DecodeSalientPoints(blob.bytes);
       SM_RETURN_IF_ERROR(Wrap(who, points.status()));
       if (points->level < 0 || points->level >= sphere.num_levels) {
         return absl::InvalidArgumentError(who + ": the points refer to level " + std::to_string(points->level) +
                                           ", the sphere has " + std::to_string(sphere.num_levels));
+      }
+      if (points->level != blob.level) {
+        return absl::InvalidArgumentError(who + ": the points of level " + std::to_string(points->level) +
+                                          " are stored as level " + std::to_string(blob.level));
       }
       return SizeMatches(who, points->width, points->height, sphere.camera.AtLevel(points->level));
     }

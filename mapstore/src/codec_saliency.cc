@@ -131,14 +131,27 @@ SalientPoints CanonicalSalientPoints(const SalientPoints& p) {
     out.index[i] = p.index[perm[i]];
     out.intensity[i] = p.intensity[perm[i]];
     out.depth[i] = p.depth[perm[i]];
+    if (p.has_gradients()) {
+      out.grad2_u[i] = p.grad2_u[perm[i]];
+      out.grad2_v[i] = p.grad2_v[perm[i]];
+    }
   }
   return out;
 }
 
 Result<std::string> EncodeSalientPoints(const SalientPoints& p, double inverse_step, int zstd_level) {
   const size_t n = p.index.size();
-  if (p.intensity.size() != n || p.depth.size() != n || p.width <= 0 || p.height <= 0 || p.level < 0) {
+  if (p.intensity.size() != n || p.depth.size() != n || p.width <= 0 || p.height <= 0 || p.level < 0 || p.level > 15) {
     return absl::InvalidArgumentError("EncodeSalientPoints: inconsistent point arrays or size");
+  }
+  const bool grad = !p.grad2_u.empty() || !p.grad2_v.empty();
+  if (grad && (p.grad2_u.size() != n || p.grad2_v.size() != n)) {
+    return absl::InvalidArgumentError("EncodeSalientPoints: one gradient per point, or none");
+  }
+  for (const std::vector<int16_t>* g : {&p.grad2_u, &p.grad2_v}) {
+    for (int16_t v : *g) {
+      if (v < -510 || v > 510) return absl::InvalidArgumentError("EncodeSalientPoints: a doubled gradient outside +-510");
+    }
   }
   if (!(inverse_step > 0)) return absl::InvalidArgumentError("EncodeSalientPoints: inverse_step must be > 0");
   SM_RETURN_IF_ERROR(CheckUnique(p.index, uint64_t(p.width) * p.height));
@@ -159,6 +172,18 @@ Result<std::string> EncodeSalientPoints(const SalientPoints& p, double inverse_s
   raw.append(reinterpret_cast<const char*>(c.intensity.data()), n);
   SplitBytePlanes(inv.data(), n, bd, &tmp);
   raw += tmp;
+  if (grad) {
+    // Zigzag (small magnitudes -> small codes), then the low and high byte planes of each.
+    std::vector<uint32_t> zz(n);
+    for (const std::vector<int16_t>* g : {&c.grad2_u, &c.grad2_v}) {
+      for (size_t i = 0; i < n; ++i) {
+        const int32_t v = (*g)[i];
+        zz[i] = uint32_t((v << 1) ^ (v >> 31));
+      }
+      SplitBytePlanes(zz.data(), n, 2, &tmp);
+      raw += tmp;
+    }
+  }
   std::string packed;
   SM_RETURN_IF_ERROR(ZstdCompress(raw, zstd_level, &packed));
   std::string payload;
@@ -168,12 +193,12 @@ Result<std::string> EncodeSalientPoints(const SalientPoints& p, double inverse_s
   PutU8(&payload, static_cast<uint8_t>(bd));
   payload += packed;
   BlobHeader h;
-  h.codec = Codec::kSalientPoints;
+  h.codec = grad ? Codec::kSalientPointsGrad : Codec::kSalientPoints;
   h.channel = Channel::kSalientPoints;
   h.elements = 0;
   h.width = p.width;
   h.height = p.height;
-  h.raw_size = n * (4 + 1 + 4);
+  h.raw_size = n * (grad ? 4 + 1 + 4 + 4 : 4 + 1 + 4);
   h.param = inverse_step;
   return AssembleBlob(h, payload);
 }
@@ -182,19 +207,21 @@ Result<SalientPoints> DecodeSalientPoints(std::string_view blob) {
   BlobHeader h;
   std::string_view payload;
   SM_RETURN_IF_ERROR(ParseBlob(blob, &h, &payload));
-  if (h.channel != Channel::kSalientPoints || h.codec != Codec::kSalientPoints) {
+  if (h.channel != Channel::kSalientPoints ||
+      (h.codec != Codec::kSalientPoints && h.codec != Codec::kSalientPointsGrad)) {
     return absl::InvalidArgumentError("DecodeSalientPoints: not a salient-points blob");
   }
+  const bool grad = h.codec == Codec::kSalientPointsGrad;
   ByteReader r(payload);
   const uint32_t n = r.U32();
   const uint32_t level = r.U32();
   const int bi = r.U8(), bd = r.U8();
-  if (!r.ok() || bi < 1 || bi > 4 || bd < 1 || bd > 4 || h.raw_size != uint64_t(n) * 9 || !(h.param > 0) ||
+  if (!r.ok() || bi < 1 || bi > 4 || bd < 1 || bd > 4 || h.raw_size != uint64_t(n) * (grad ? 13 : 9) || !(h.param > 0) ||
       uint64_t(n) > uint64_t(h.width) * h.height || level > 15) {
     return absl::DataLossError("DecodeSalientPoints: inconsistent header");
   }
   std::string raw;
-  SM_RETURN_IF_ERROR(ZstdDecompress(payload.substr(10), size_t(n) * (bi + 1 + bd), &raw));
+  SM_RETURN_IF_ERROR(ZstdDecompress(payload.substr(10), size_t(n) * (bi + 1 + bd + (grad ? 4 : 0)), &raw));
   SalientPoints p;
   p.level = static_cast<int>(level);
   p.width = h.width;
@@ -207,6 +234,20 @@ Result<SalientPoints> DecodeSalientPoints(std::string_view blob) {
   JoinBytePlanes(std::string_view(raw).substr(size_t(n) * (bi + 1)), n, bd, inv.data());
   p.depth.resize(n);
   for (size_t i = 0; i < n; ++i) p.depth[i] = inv[i] == 0 ? 0.f : float(1.0 / (inv[i] * h.param));
+  if (grad) {
+    std::vector<uint32_t> zz(n);
+    size_t at = size_t(n) * (bi + 1 + bd);
+    for (std::vector<int16_t>* g : {&p.grad2_u, &p.grad2_v}) {
+      JoinBytePlanes(std::string_view(raw).substr(at, size_t(n) * 2), n, 2, zz.data());
+      at += size_t(n) * 2;
+      g->resize(n);
+      for (size_t i = 0; i < n; ++i) {
+        const int32_t v = int32_t(zz[i] >> 1) ^ -int32_t(zz[i] & 1);
+        if (v < -510 || v > 510) return absl::DataLossError("DecodeSalientPoints: a gradient outside +-510");
+        (*g)[i] = static_cast<int16_t>(v);
+      }
+    }
+  }
   return p;
 }
 

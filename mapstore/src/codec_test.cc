@@ -376,6 +376,56 @@ TEST(SalientPoints, RoundTripWithinTheDepthBound) {
   }
 }
 
+TEST(SalientPoints, GradientsRoundTripExactlyAndDamageIsDetected) {
+  std::mt19937 rng(9);
+  SalientPoints p;
+  p.level = 2;
+  p.width = 256;
+  p.height = 128;
+  std::vector<uint32_t> idx(p.width * p.height);
+  std::iota(idx.begin(), idx.end(), 0u);
+  std::shuffle(idx.begin(), idx.end(), rng);
+  for (int i = 0; i < 9000; ++i) {
+    p.index.push_back(idx[i]);
+    p.intensity.push_back(uint8_t(rng()));
+    p.depth.push_back(0.5f + float(rng() % 40000) / 1000.f);
+    p.grad2_u.push_back(int16_t(int(rng() % 1021) - 510));
+    p.grad2_v.push_back(int16_t(i % 7 == 0 ? 510 : -int(rng() % 60)));
+  }
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeSalientPoints(p, 5e-5));
+  ASSERT_OK_AND_ASSIGN(BlobHeader h, InspectBlob(blob));
+  EXPECT_EQ(h.codec, Codec::kSalientPointsGrad);
+  ASSERT_OK_AND_ASSIGN(SalientPoints back, DecodeSalientPoints(blob));
+  const SalientPoints c = CanonicalSalientPoints(p);
+  EXPECT_EQ(back.level, 2);
+  EXPECT_EQ(back.index, c.index);
+  EXPECT_EQ(back.intensity, c.intensity);
+  EXPECT_EQ(back.grad2_u, c.grad2_u);  // exact: the gradient of 8-bit pixels is a small integer
+  EXPECT_EQ(back.grad2_v, c.grad2_v);
+  EXPECT_TRUE(back.has_gradients());
+  // Without gradients: the older codec, still read.
+  SalientPoints plain = p;
+  plain.grad2_u.clear();
+  plain.grad2_v.clear();
+  ASSERT_OK_AND_ASSIGN(std::string old_blob, EncodeSalientPoints(plain, 5e-5));
+  ASSERT_OK_AND_ASSIGN(BlobHeader oh, InspectBlob(old_blob));
+  EXPECT_EQ(oh.codec, Codec::kSalientPoints);
+  ASSERT_OK_AND_ASSIGN(SalientPoints old_back, DecodeSalientPoints(old_blob));
+  EXPECT_FALSE(old_back.has_gradients());
+  EXPECT_EQ(old_back.index, c.index);
+  // Damage and truncation are DataLoss; a gradient the decoder would refuse is not encoded.
+  std::string flipped = blob;
+  flipped[blob.size() / 2] ^= 0x10;
+  EXPECT_THAT(DecodeSalientPoints(flipped), StatusIs(absl::StatusCode::kDataLoss, "checksum"));
+  EXPECT_THAT(DecodeSalientPoints(blob.substr(0, blob.size() - 5)), StatusIs(absl::StatusCode::kDataLoss, "truncated"));
+  SalientPoints wild = p;
+  wild.grad2_u[3] = 511;
+  EXPECT_THAT(EncodeSalientPoints(wild), StatusIs(absl::StatusCode::kInvalidArgument, "outside +-510"));
+  SalientPoints half = p;
+  half.grad2_v.pop_back();
+  EXPECT_THAT(EncodeSalientPoints(half), StatusIs(absl::StatusCode::kInvalidArgument, "one gradient per point"));
+}
+
 TEST(Blob, CorruptTruncatedAndUnknownCodecAreClearErrors) {
   ASSERT_OK_AND_ASSIGN(std::string blob, EncodeDepth(SmoothDepth(64, 32, 3)));
   std::string flipped = blob;

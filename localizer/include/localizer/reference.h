@@ -22,7 +22,15 @@ struct ReferenceOptions {
   // Key-frames registered once (odometry) need no more than the registration takes: a quarter
   // per coarser level, as RegistrationOptions::max_points.
   std::vector<size_t> max_salient = {120000};
-  size_t salient_points = 60000;     // size of the salient-only level of detail. Default 60,000.
+  // The salient level (the lean level of detail a vehicle registers on before, or instead of, the
+  // full level): the first salient_points of level 0's saliency order, half as many per coarser
+  // level (a quarter would leave a pinhole that sees a sixth of the sphere too few points at the
+  // coarsest level), each point with its intensity, depth and intensity gradient (the reference
+  // side of the registration). 0 = none. Default 16,000: 113 KB at 1024x512 (3.7 bytes a point),
+  // a sphere camera registers on it within 0.6 mm of the full level's pose; a 65-degree pinhole
+  // needs 60,000 (registration_test, docs/PERFORMANCE.md).
+  size_t salient_points = 16000;
+  size_t SalientPointsAt(int level) const { return level >= 32 ? 0 : salient_points >> level; }
   bool keep_rgb = true;              // store level-0 RGB too (view synthesis, viewers)
   double min_depth = 0.1;            // metres; closer depth is treated as unknown
   // Level-0 pixels on a depth edge (a neighbour unknown, or the second difference of depth
@@ -51,7 +59,9 @@ struct ReferenceLevel {
 struct PreparedSphere {
   ImageU8 rgb;  // level 0 (empty unless keep_rgb)
   std::vector<ReferenceLevel> levels;
-  SalientPoints salient;  // first `salient_points` of level 0's order, with intensity and depth
+  // The salient level, one entry per pyramid level (ReferenceOptions::salient_points); empty
+  // without one.
+  std::vector<SalientPoints> salient;
 };
 
 // Halves an image with a 4x4 binomial kernel centred between pixels (level-l+1 pixel (x, y) sits
@@ -83,6 +93,11 @@ Result<PreparedSphere> ReadPreparedSphere(mapstore::MapStore& store, SphereId id
 // The same from blobs received over the wire (a client's cache): intensity, depth and saliency of
 // every level of `header` must be among `blobs`; RGB is decoded when present.
 Result<PreparedSphere> DecodePreparedSphere(const SphereHeader& header, const std::vector<mapstore::EncodedBlob>& blobs);
+
+// The salient levels among a sphere's blobs (channel salient_points, levels 0, 1, ... while
+// present), decoded. NotFound when the sphere has none.
+Result<std::vector<SalientPoints>> DecodeSalientLevels(const SphereHeader& header,
+                                                       const std::vector<mapstore::EncodedBlob>& blobs);
 
 // The blobs of a prepared sphere, ready for WriteBatch::PutSphere.
 Result<std::vector<mapstore::EncodedBlob>> EncodeReference(const PreparedSphere& sphere, const EncodeOptions& options = {});

@@ -107,6 +107,12 @@ class RegistrationReference {
   // From a prepared sphere (intensity, depth and saliency per level): every point of each level's
   // saliency order, kept in raster order (warped neighbours then read neighbouring memory).
   static Result<RegistrationReference> FromPrepared(const PreparedSphere& sphere);
+  // From the salient levels alone (what a lean stream carries: PreparedSphere::salient, or
+  // DecodeSalientLevels of received blobs): level l's points of `camera`.AtLevel(l), each with the
+  // stored intensity, depth and gradient, so a point gives the same numbers as from the full
+  // level. Levels must be 0, 1, ... in order; FailedPrecondition when a level has no gradients
+  // (a map stored before they were).
+  static Result<RegistrationReference> FromSalient(const CameraModel& camera, const std::vector<SalientPoints>& levels);
 
   const std::vector<Level>& levels() const { return levels_; }
 

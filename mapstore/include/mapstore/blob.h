@@ -39,6 +39,7 @@ enum class Codec : uint8_t {
   kImageWebp = 24,         // lossy WebP, quality `param`
   kSaliencyChunked = 30,   // ordered pixel indices, raster-sorted within chunks, delta + zstd
   kSalientPoints = 31,     // SalientPoints: chunked indices + intensity + inverse depth, zstd
+  kSalientPointsGrad = 32, // the same plus the doubled intensity gradient (zigzag byte planes)
   kDracoPointCloud = 40,   // Draco-compressed point cloud (viewers)
 };
 const char* CodecName(Codec c);

@@ -9,8 +9,8 @@
 //   rgb, intensity 0..num_levels-1       camera.AtLevel(level)
 //   depth          0..num_levels-1       camera.AtLevel(level)
 //   saliency       0..num_levels-1       camera.AtLevel(level) (indices inside the image)
-//   salient_points 0 (points' own level  camera.AtLevel(points.level)
-//                  < num_levels)
+//   salient_points the points' own level camera.AtLevel(level)
+//                  (< num_levels)
 // Thread-safety: reentrant.
 
 #include "core/status.h"

@@ -41,10 +41,16 @@ struct SalientPoints {
   std::vector<uint32_t> index;
   std::vector<uint8_t> intensity;
   std::vector<float> depth;
+  // The intensity gradient at each point, doubled so that it is an integer: I(x+1) - I(x-1) and
+  // I(y+1) - I(y-1) inside, 2 (I(x+1) - I(x)) etc. at a border (what the registration's reference
+  // side needs, localizer/registration.h). Empty in points stored without them (codec
+  // kSalientPoints); one per point otherwise (kSalientPointsGrad).
+  std::vector<int16_t> grad2_u, grad2_v;
   size_t size() const { return index.size(); }
+  bool has_gradients() const { return !index.empty() && grad2_u.size() == index.size() && grad2_v.size() == index.size(); }
   bool operator==(const SalientPoints& o) const {
     return level == o.level && width == o.width && height == o.height && index == o.index &&
-           intensity == o.intensity && depth == o.depth;
+           intensity == o.intensity && depth == o.depth && grad2_u == o.grad2_u && grad2_v == o.grad2_v;
   }
 };
 
