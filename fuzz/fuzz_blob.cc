@@ -27,5 +27,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   (void)DecodeSaliency(blob, 100);
   (void)TruncateSaliency(blob, kSaliencyChunk);
   (void)DecodeSalientPoints(blob);
+  (void)InspectSalientSectors(blob);
+  if (auto cut = CutSalientSectors(blob, 0x5au); cut.ok()) (void)DecodeSalientSectors(*cut);
   return 0;
 }

@@ -1,6 +1,6 @@
 spheremap_add_library(NAME mapstore
   SRCS src/types.cc src/blob.cc src/codec_zstd.cc src/codec_depth.cc src/depth_near_lossless.cc src/residual_coder.cc src/codec_image.cc
-       src/codec_saliency.cc src/sqlite_util.cc src/map_store.cc
+       src/codec_saliency.cc src/codec_salient_sectors.cc src/sqlite_util.cc src/map_store.cc
        src/sqlite_rows.cc src/sqlite_schema.cc src/sqlite_connections.cc src/sqlite_writes.cc src/sqlite_queries.cc
        src/sqlite_iterator.cc src/sqlite_stats.cc src/sqlite_artifacts.cc src/sqlite_maintenance.cc
        src/cloud.cc src/codec_draco.cc src/position_index.cc src/map_diff.cc src/blob_check.cc

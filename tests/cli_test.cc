@@ -121,7 +121,7 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto j = nlohmann::json::parse(r.out);
   for (const char* key : {"ate_rmse_m", "ate_rot_rmse_deg", "hz", "lost_frames", "drift_before_pct", "drift_after_pct",
-                          "bytes_streamed", "spheres", "edges", "loop_closures"}) {
+                          "bytes_streamed", "bytes_per_m", "level", "spheres", "edges", "loop_closures"}) {
     EXPECT_TRUE(j.contains(key)) << key;
   }
   EXPECT_GE(j["loop_closures"].get<int>(), 1);
@@ -135,7 +135,11 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   EXPECT_EQ(j["fused_lost_frames"].get<int>(), 0);
   EXPECT_GE(j["fused_corrections"].get<int>(), 4);
   EXPECT_LT(j["fused_ate_rmse_m"].get<double>(), 0.4);
-  EXPECT_GT(j["bytes_streamed"].get<int64_t>(), 1000000);
+  // The lean stream: the salient sectors the pinhole sees, no full level.
+  EXPECT_EQ(j["level"].get<std::string>(), "salient");
+  EXPECT_EQ(j["spheres_streamed"].get<int>(), 0);
+  EXPECT_GT(j["bytes_streamed"].get<int64_t>(), 100000);
+  EXPECT_GT(j["bytes_per_m"].get<double>(), 0);
   EXPECT_GT(fs::file_size(out / "map.png"), 10000u);
   EXPECT_GT(fs::file_size(out / "views.png"), 10000u);
 

@@ -2,7 +2,9 @@
 //
 // N vehicles against a running spheremapd on gRPC's callback API: each drives along the map's
 // route (its spheres in id order, the synthetic city's drive) at --speed m/s, streams
-// (StreamSpheres, a pose every 100 ms, a 64 MiB cache budget, pushes read and dropped), asks
+// (StreamSpheres, a pose every 100 ms, a 64 MiB cache budget, the lean stream of salient sectors
+// a forward 65-degree camera sees unless --full-levels / --view-half-angle say otherwise, pushes
+// read and dropped), asks
 // QueryNearest at --nearest-hz and GetSphere of its nearest sphere every --sphere-every seconds.
 // Reports calls, errors and p50/p99 latency per RPC, stream pushes and bytes, and, when the server
 // runs on this machine, its resident memory from /proc (start, peak, end; the process is the one
@@ -120,8 +122,9 @@ double Percentile(std::vector<double> v, double p) {
 // One vehicle's stream: a pose every 100 ms from the driver thread, pushes read and dropped.
 class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v1::StreamSpheresResponse> {
  public:
-  Vehicle(v1::MapService::Stub* stub, const client::ClientOptions& co, int64_t budget_bytes, Latencies* lat)
-      : lat_(lat), budget_bytes_(budget_bytes) {
+  Vehicle(v1::MapService::Stub* stub, const client::ClientOptions& co, int64_t budget_bytes, bool full_levels,
+          double view_half_angle, Latencies* lat)
+      : lat_(lat), budget_bytes_(budget_bytes), full_levels_(full_levels), view_half_angle_(view_half_angle) {
     client::AddCredentials(co, &ctx_);
     map_ = co.map;
     stub->async()->StreamSpheres(&ctx_, this);
@@ -137,6 +140,8 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
     first_ = false;
     proto::ToProto(pose, out_.mutable_pose());
     proto::ToProto(velocity, out_.mutable_velocity());
+    out_.set_max_lod(full_levels_ ? v1::LOD_FULL : v1::LOD_SALIENT);
+    out_.set_view_half_angle(view_half_angle_);
     for (const auto& [id, h] : held_) {
       v1::HeldSphere* out = out_.add_held();
       out->set_id(id);
@@ -210,6 +215,8 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
   }
   Latencies* lat_;
   int64_t budget_bytes_;
+  bool full_levels_;
+  double view_half_angle_;
   std::map<int64_t, Held> held_;
   Held receiving_;
   int64_t cached_bytes_ = 0, order_ = 0;
@@ -232,7 +239,8 @@ int RunLoadtest(int argc, char** argv) {
   int clients = 50, channels = 8;
   double seconds = 30, speed = 10, nearest_hz = 10, sphere_every = 2;
   int budget_mib = 64;
-  bool no_streams = false;
+  bool no_streams = false, full_levels = false;
+  double view_half_angle = 0.74;
   CommonFlags flags;
   AddServerFlags(app, &sf, "spheremapd address", /*required=*/true);
   app.add_option("--map", co.map, "the map driven along")->required();
@@ -245,6 +253,10 @@ int RunLoadtest(int argc, char** argv) {
   app.add_option("--budget-mib", budget_mib, "each vehicle's cache budget sent to StreamSpheres")
       ->capture_default_str()->check(CLI::Range(1, 4096));
   app.add_flag("--no-streams", no_streams, "vehicles only query (QueryNearest, GetSphere), no StreamSpheres");
+  app.add_flag("--full-levels", full_levels, "stream the full level of every sphere too (the lean stream sends the salient level only)");
+  app.add_option("--view-half-angle", view_half_angle,
+                 "radians each vehicle's camera sees around its heading, with a margin (0 = whole spheres; default: a 65-degree pinhole plus 10 degrees)")
+      ->capture_default_str()->check(CLI::Range(0.0, 3.2));
   AddCommonFlags(app, &flags, "print the figures as JSON");
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(flags, /*json_quiets=*/true);
@@ -292,7 +304,7 @@ int RunLoadtest(int argc, char** argv) {
   if (!no_streams) {
     for (int i = 0; i < clients; ++i) {
       vehicles.push_back(
-          std::make_unique<Vehicle>(stubs[i % channels].get(), co, int64_t(budget_mib) << 20, &lat));
+          std::make_unique<Vehicle>(stubs[i % channels].get(), co, int64_t(budget_mib) << 20, full_levels, view_half_angle, &lat));
     }
   }
   std::atomic<int64_t> in_flight{0};
@@ -386,7 +398,8 @@ int RunLoadtest(int argc, char** argv) {
   if (pid > 0) rss_peak = std::max(rss_peak, rss_end);
 
   nlohmann::json j = {{"clients", clients}, {"seconds", seconds}, {"channels", channels},
-                      {"streams", !no_streams}, {"budget_mib", budget_mib}};
+                      {"streams", !no_streams}, {"budget_mib", budget_mib}, {"full_levels", full_levels},
+                      {"view_half_angle", view_half_angle}};
   int64_t errors = 0, messages = 0, bytes = 0;
   nlohmann::json p50 = nlohmann::json::object(), p99 = nlohmann::json::object(), calls = nlohmann::json::object(),
                  by_rpc = nlohmann::json::object();

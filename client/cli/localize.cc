@@ -95,7 +95,8 @@ nlohmann::json Summary(const localizer::TrackSummary& r, const client::SphereStr
                       {"map", streamer ? "server" : "file"}};
   if (streamer) {
     const client::StreamerCounters c = streamer->counters();
-    j.update({{"nearest_waits", c.nearest_waits},
+    j.update({{"level", c.spheres_received > 0 ? "full" : "salient"},
+              {"nearest_waits", c.nearest_waits},
               {"cache_hits", c.hits},
               {"cache_misses", c.misses},
               {"stalls", c.stalls},
@@ -125,12 +126,16 @@ int RunLocalize(int argc, char** argv) {
   CommonFlags flags;
   localizer::TrackerOptions lo;
   double cache_mib = 64;
+  bool full_levels = false;
   bool no_affine = false, relocalise = false;
   double relocalise_radius = 100;
   int relocalise_k = 5;
   ServerFlags sf;
   AddServerFlags(app, &sf, "spheremapd address (without it --map is a map file)");
   app.add_option("--map", co.map, "map file, or the map's name on --server")->required();
+  app.add_flag("--full-levels", full_levels,
+               "--server: stream and register on the full level of each sphere (default: the lean stream, the salient "
+               "sectors the camera sees)");
   app.add_option("--input", input, "run directory (TUM layout)")->required();
   app.add_option("--out", out, "TUM trajectory to write")->required();
   app.add_option("--init", init_str, "first pose T_world_camera 'tx ty tz qx qy qz qw'");
@@ -306,6 +311,8 @@ int RunLocalize(int argc, char** argv) {
   localizer::ReferenceSource* source = nullptr;
   if (remote) {
     so.cache_bytes = static_cast<int64_t>(cache_mib * (1 << 20));
+    so.full_levels = full_levels;
+    so.view_half_angle = client::ViewHalfAngleOf(camera);
     auto st = client::SphereStreamer::Start(*client, so);
     if (!st.ok()) return Fail(st.status(), "localize");
     streamer = std::move(*st);

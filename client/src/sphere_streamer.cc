@@ -27,6 +27,7 @@ using Clock = std::chrono::steady_clock;
 struct Entry {
   SphereHeader header;
   int lod = 0;  // v1::Lod
+  uint32_t sectors = 0;  // salient level: the sectors received (0 = all)
   // Shared, not copied, with the decoder (which reads it unlocked).
   std::shared_ptr<const std::vector<mapstore::EncodedBlob>> blobs;
   int64_t bytes = 0;
@@ -48,6 +49,9 @@ struct SphereStreamer::Impl {
   bool have_pose = false;
   bool pose_dirty = false;
   Eigen::Vector3d position = Eigen::Vector3d::Zero(), velocity = Eigen::Vector3d::Zero();
+  Eigen::Quaterniond rotation = Eigen::Quaterniond::Identity();
+  // The level registered on: the salient one in the lean stream, else the full one.
+  int usable_lod() const { return options.full_levels ? v1::LOD_FULL : v1::LOD_SALIENT; }
   std::map<SphereId, Entry> cache;
   int64_t cache_bytes = 0;
   bool cache_dirty = false;
@@ -150,6 +154,15 @@ void SphereStreamer::Impl::ReaderLoop() {
         bad = ServerDataLoss(taken.status());
         break;
       }
+      if (current.lod == v1::LOD_SALIENT) {
+        // The sectors received, from the level-0 blob (a whole-sphere blob: all of them).
+        for (const auto& b : *taken) {
+          if (b.channel != Channel::kSalientPoints || b.level != 0) continue;
+          auto info = mapstore::InspectSalientSectors(b.bytes);
+          current.sectors = info.ok() && info->present != (info->sectors == 32 ? 0xffffffffu : (1u << info->sectors) - 1)
+                                ? info->present : 0;
+        }
+      }
       current.blobs = std::make_shared<const std::vector<mapstore::EncodedBlob>>(std::move(*taken));
       in_sphere = false;
       lock.lock();
@@ -178,13 +191,17 @@ bool SphereStreamer::Impl::SendState() {
     }
     Pose pose;
     pose.translation = position;
+    pose.rotation = rotation;
     proto::ToProto(pose, req.mutable_pose());
+    req.set_max_lod(options.full_levels ? v1::LOD_FULL : v1::LOD_SALIENT);
+    req.set_view_half_angle(options.view_half_angle);
     proto::ToProto(velocity, req.mutable_velocity());
     for (const auto& [id, e] : cache) {
       v1::HeldSphere* h = req.add_held();
       h->set_id(id);
       h->set_revision(e.header.revision);
       h->set_lod(static_cast<v1::Lod>(e.lod));
+      h->set_sectors(e.sectors);
     }
     req.set_budget_bytes(options.cache_bytes);
     req.set_horizon_s(options.horizon_s);
@@ -198,12 +215,17 @@ bool SphereStreamer::Impl::SendState() {
 
 void SphereStreamer::Impl::DecodeNearest() {
   std::vector<std::pair<double, SphereId>> order;
-  std::vector<std::pair<SphereHeader, std::shared_ptr<const std::vector<mapstore::EncodedBlob>>>> todo;
+  struct Todo {
+    SphereHeader header;
+    std::shared_ptr<const std::vector<mapstore::EncodedBlob>> blobs;
+    int lod;
+  };
+  std::vector<Todo> todo;
   {
     std::lock_guard<std::mutex> lock(mu);
     const Eigen::Vector3d ahead = position + velocity * options.decode_lookahead_s;
     for (const auto& [id, e] : cache) {
-      if (e.lod != v1::LOD_FULL) continue;
+      if (e.lod < usable_lod()) continue;
       const Eigen::Vector3d& c = e.header.pose.translation;
       order.push_back({std::min((c - position).norm(), (c - ahead).norm()), id});
     }
@@ -216,15 +238,20 @@ void SphereStreamer::Impl::DecodeNearest() {
     for (const auto& [d, id] : order) {
       if (decoded.count(id)) continue;
       const Entry& e = cache.at(id);
-      todo.push_back({e.header, e.blobs});  // the blobs are shared: decoding runs unlocked
+      todo.push_back({e.header, e.blobs, e.lod});  // the blobs are shared: decoding runs unlocked
     }
   }
-  for (auto& [header, blobs] : todo) {
+  for (const Todo& t : todo) {
+    const SphereHeader& header = t.header;
     const auto t0 = Clock::now();
-    auto prepared = localizer::DecodePreparedSphere(header, *blobs);
-    Result<localizer::RegistrationReference> ref =
-        prepared.ok() ? localizer::RegistrationReference::FromPrepared(*prepared)
-                      : Result<localizer::RegistrationReference>(prepared.status());
+    Result<localizer::RegistrationReference> ref = [&]() -> Result<localizer::RegistrationReference> {
+      if (t.lod == v1::LOD_FULL) {
+        SM_ASSIGN_OR_RETURN(localizer::PreparedSphere prepared, localizer::DecodePreparedSphere(header, *t.blobs));
+        return localizer::RegistrationReference::FromPrepared(prepared);
+      }
+      SM_ASSIGN_OR_RETURN(std::vector<SalientPoints> levels, localizer::DecodeSalientLevels(header, *t.blobs));
+      return localizer::RegistrationReference::FromSalient(header.camera, levels);
+    }();
     const double ms = std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
     std::lock_guard<std::mutex> lock(mu);
     counters.decode_ms += ms;
@@ -317,6 +344,24 @@ void SphereStreamer::UpdatePose(const Eigen::Vector3d& position, const Eigen::Ve
   impl_->cv.notify_all();
 }
 
+double ViewHalfAngleOf(const CameraModel& camera, double margin_rad) {
+  if (camera.kind != CameraKind::kPinhole || !(camera.fx > 0)) return 0;
+  const double half = std::atan(std::max(camera.cx + 0.5, camera.width - camera.cx - 0.5) / camera.fx) + margin_rad;
+  return half >= M_PI ? 0 : half;
+}
+
+void SphereStreamer::UpdateView(const Eigen::Quaterniond& R_world_camera) {
+  if (!R_world_camera.coeffs().allFinite() || R_world_camera.norm() < 0.5) return;
+  {
+    std::lock_guard<std::mutex> lock(impl_->mu);
+    const Eigen::Quaterniond q = R_world_camera.normalized();
+    // A new view matters to the server only when the sectors it wants may change.
+    if (impl_->options.view_half_angle > 0 && q.angularDistance(impl_->rotation) > 0.05) impl_->pose_dirty = true;
+    impl_->rotation = q;
+  }
+  impl_->cv.notify_all();
+}
+
 std::vector<std::shared_ptr<const localizer::ReadySphere>> SphereStreamer::Nearest(const Eigen::Vector3d& position, int k,
                                                                         double max_distance) {
   std::lock_guard<std::mutex> lock(impl_->mu);
@@ -332,7 +377,7 @@ std::vector<std::shared_ptr<const localizer::ReadySphere>> SphereStreamer::Neare
   }
   double nearest_held = ready.front().first;
   for (const auto& [id, e] : impl_->cache) {
-    if (e.lod == v1::LOD_FULL) nearest_held = std::min(nearest_held, (e.header.pose.translation - position).norm());
+    if (e.lod >= impl_->usable_lod()) nearest_held = std::min(nearest_held, (e.header.pose.translation - position).norm());
   }
   if (nearest_held < ready.front().first) {
     ++impl_->counters.misses;
@@ -352,7 +397,7 @@ bool SphereStreamer::WaitForNearest(const Eigen::Vector3d& position, double max_
     SphereId held_id = -1;
     for (const auto& [id, e] : impl_->cache) {
       const double d = (e.header.pose.translation - position).norm();
-      if (e.lod == v1::LOD_FULL && d <= held) {
+      if (e.lod >= impl_->usable_lod() && d <= held) {
         held = d;
         held_id = id;
       }

@@ -292,11 +292,17 @@ TEST_F(StreamedTrackingTest, TrackingTheMapFileEqualsTrackingTheServedMap) {
   // tracker the same nearest spheres (a streamer's choice otherwise depends on the decoder's pace).
   ASSERT_OK_AND_ASSIGN(auto store, mapstore::MapStore::Open(mapstore::Options(), dir_->path() / "maps" / "city.db"));
   ASSERT_OK_AND_ASSIGN(MapInfo info, store->GetMapInfo());
+  // Both levels: the salient one (the lean stream; the file source on the salient level) and the
+  // full one.
+  for (const bool lean : {true, false})
   for (const bool vo : {false, true}) {
+    SCOPED_TRACE(lean ? "salient level" : "full level");
     TrackerOptions o = VoOptions(10);
     o.vo = vo;
     o.max_frames = 40;
-    localizer::MapReferenceSource file(*store);
+    localizer::MapReferenceSourceOptions fo;
+    fo.salient_level = lean;
+    localizer::MapReferenceSource file(*store, fo);
     ASSERT_OK_AND_ASSIGN(Localised local, Track(*query_, file, o));
 
     ClientOptions co;
@@ -304,6 +310,7 @@ TEST_F(StreamedTrackingTest, TrackingTheMapFileEqualsTrackingTheServedMap) {
     co.map = "city";
     ASSERT_OK_AND_ASSIGN(auto client, MapClient::Connect(co));
     StreamerOptions so;
+    so.full_levels = !lean;
     so.radius = 1000;  // the server's largest: the whole test map
     so.decoded_spheres = static_cast<int>(info.sphere_count);
     so.cache_bytes = int64_t(4) << 30;
@@ -331,8 +338,9 @@ TEST_F(StreamedTrackingTest, TrackingTheMapFileEqualsTrackingTheServedMap) {
       EXPECT_LT((a.estimate.unit_quaternion().coeffs() - b.estimate.unit_quaternion().coeffs()).norm(), 1e-9)
           << "frame " << i;
     }
-    std::printf("%s: file and server trajectories differ by at most %.3g m over %zu frames (max error %.3f m)\n",
-                vo ? "VO + map" : "map only", largest, local.frames.size(), local.max_error_m);
+    std::printf("%s, %s: file and server trajectories differ by at most %.3g m over %zu frames (max error %.3f m)\n",
+                lean ? "salient level" : "full level", vo ? "VO + map" : "map only", largest, local.frames.size(),
+                local.max_error_m);
     EXPECT_EQ(local.summary.converged, served.summary.converged);
     EXPECT_GT(local.summary.converged, 0);
     EXPECT_LT(local.max_error_m, kBoundM);

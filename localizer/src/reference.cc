@@ -618,14 +618,36 @@ Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& dept
     ReferenceLevel& lv = out.levels[l];
     lv.saliency = SaliencyOrder(lv.intensity, lv.depth, lv.camera, o.MaxSalientAt(int(l)), l == 0 ? o.depth_edge_tolerance : 0.0);
   }
+  if ((o.salient_sectors != 1 && o.salient_sectors != mapstore::kSalientSectors) || !(o.salient_sector_density > 0) ||
+      !std::isfinite(o.salient_sector_density)) {
+    return absl::InvalidArgumentError("PrepareReference: salient_sectors must be 1 or " +
+                                      std::to_string(mapstore::kSalientSectors) + " and salient_sector_density > 0");
+  }
+  const int sectors = wrap ? o.salient_sectors : 1;
   for (size_t l = 0; l < out.levels.size() && o.SalientPointsAt(int(l)) > 0; ++l) {
     const ReferenceLevel& lv = out.levels[l];
     SalientPoints sp;
     sp.level = int(l);
     sp.width = lv.camera.width;
     sp.height = lv.camera.height;
-    const size_t n = std::min(o.SalientPointsAt(int(l)), lv.saliency.size());
-    sp.index.assign(lv.saliency.begin(), lv.saliency.begin() + n);
+    if (sectors > 1 && sectors <= lv.camera.width) {
+      // The first points of the saliency order in each sector's columns, up to its quota.
+      sp.sectors = sectors;
+      const size_t quota = size_t(std::ceil(double(o.SalientPointsAt(int(l))) * o.salient_sector_density / sectors));
+      std::vector<size_t> taken(size_t(sectors), 0);
+      const uint64_t w = uint64_t(lv.camera.width);
+      for (uint32_t i : lv.saliency) {
+        const size_t s = size_t((i % w) * uint64_t(sectors) / w);
+        if (taken[s] >= quota) continue;
+        ++taken[s];
+        sp.index.push_back(i);
+        sp.sector_mask |= 1u << s;
+      }
+    } else {
+      const size_t n = std::min(o.SalientPointsAt(int(l)), lv.saliency.size());
+      sp.index.assign(lv.saliency.begin(), lv.saliency.begin() + n);
+    }
+    const size_t n = sp.index.size();
     sp.intensity.reserve(n);
     sp.depth.reserve(n);
     sp.grad2_u.reserve(n);
@@ -720,7 +742,8 @@ Result<std::vector<mapstore::EncodedBlob>> EncodeReference(const PreparedSphere&
   }
   for (const SalientPoints& sp : s.salient) {
     if (sp.size() == 0) continue;
-    SM_ASSIGN_OR_RETURN(std::string b, mapstore::EncodeSalientPoints(sp, o.salient_inverse_step));
+    SM_ASSIGN_OR_RETURN(std::string b, sp.sectors > 1 ? mapstore::EncodeSalientSectors(sp, sp.sectors, o.salient_inverse_step)
+                                                      : mapstore::EncodeSalientPoints(sp, o.salient_inverse_step));
     blobs.push_back({Channel::kSalientPoints, sp.level, std::move(b)});
   }
   return blobs;

@@ -6,6 +6,7 @@
 #include <iterator>
 #include <numeric>
 #include <random>
+#include <unordered_map>
 
 #include <Eigen/Eigenvalues>
 
@@ -15,6 +16,8 @@
 #include "core/se3.h"
 #include "localizer/synth/world.h"
 #include "matchers.h"
+#include "mapstore/blob.h"
+#include "mapstore/codec.h"
 
 namespace spheremap::localizer {
 namespace {
@@ -204,12 +207,62 @@ TEST(Saliency, DepthEdgesAreLeftOutOnlyWhenAsked) {
   }
 }
 
+// Spheres store the salient level in azimuth sectors: each sector the most salient points of its
+// own columns up to its quota, every point one of the level's saliency order.
+TEST(Reference, SphereSalientLevelIsStoredInSectors) {
+  const auto world = synth::World::Generate({});
+  const CameraModel cam = CameraModel::Equirectangular(256, 128);
+  const synth::Rendered r = world->Render(world->VehiclePose(15, 3, 2.2), cam, {});
+  ReferenceOptions o;
+  o.salient_points = 4000;  // 8 sectors of 4000 x 4 / 8 = 2000 points each at level 0
+  ASSERT_OK_AND_ASSIGN(PreparedSphere p, PrepareReference(r.rgb, r.depth, cam, o));
+  ASSERT_EQ(p.salient.size(), 3u);
+  for (size_t l = 0; l < 3; ++l) {
+    const SalientPoints& sp = p.salient[l];
+    EXPECT_EQ(sp.sectors, 8);
+    const size_t quota = size_t(std::ceil((4000 >> l) * o.salient_sector_density / 8));
+    std::array<size_t, 8> per{};
+    const std::vector<uint32_t>& order = p.levels[l].saliency;
+    std::unordered_map<uint32_t, size_t> rank;
+    for (size_t k = 0; k < order.size(); ++k) rank[order[k]] = k;
+    std::array<size_t, 8> worst{};  // the worst rank taken per sector
+    for (uint32_t i : sp.index) {
+      const size_t s = (i % uint32_t(sp.width)) * 8 / uint32_t(sp.width);
+      ++per[s];
+      ASSERT_EQ(rank.count(i), 1u);
+      worst[s] = std::max(worst[s], rank[i]);
+    }
+    for (size_t s = 0; s < 8; ++s) {
+      EXPECT_LE(per[s], quota) << "level " << l << " sector " << s;
+      // A sector below its quota took every point of its columns in the order.
+      if (per[s] < quota) {
+        size_t in_order = 0;
+        for (uint32_t i : order) in_order += (i % uint32_t(sp.width)) * 8 / uint32_t(sp.width) == s;
+        EXPECT_EQ(per[s], in_order);
+      }
+      // No point of the order in this sector ranked before the worst taken was left out.
+      size_t before = 0;
+      for (size_t k = 0; k <= worst[s] && k < order.size(); ++k) before += (order[k] % uint32_t(sp.width)) * 8 / uint32_t(sp.width) == s;
+      EXPECT_EQ(before, per[s]) << "level " << l << " sector " << s;
+    }
+  }
+  ASSERT_OK_AND_ASSIGN(auto blobs, EncodeReference(p));
+  for (const auto& b : blobs) {
+    if (b.channel != Channel::kSalientPoints) continue;
+    ASSERT_OK_AND_ASSIGN(mapstore::BlobHeader h, mapstore::InspectBlob(b.bytes));
+    EXPECT_EQ(h.codec, mapstore::Codec::kSalientPointsSectors);
+  }
+  o.salient_sectors = 0;
+  EXPECT_THAT(PrepareReference(r.rgb, r.depth, cam, o), ::spheremap::testing::StatusIs(absl::StatusCode::kInvalidArgument, "salient_sectors"));
+}
+
 TEST(Reference, PrepareAndEncodeRoundTripThroughTheStore) {
   const auto world = synth::World::Generate({});
   const CameraModel cam = CameraModel::Equirectangular(256, 128);
   const synth::Rendered r = world->Render(world->VehiclePose(15, 3, 2.2), cam, {});
   ReferenceOptions o;
   o.salient_points = 5000;
+  o.salient_sectors = 1;  // one whole blob per level (the sectored layout: below)
   ASSERT_OK_AND_ASSIGN(PreparedSphere p, PrepareReference(r.rgb, r.depth, cam, o));
   ASSERT_EQ(p.levels.size(), 3u);
   EXPECT_EQ(p.levels[2].intensity.width, 64);

@@ -88,10 +88,13 @@ TEST(RegistrationReference, SalientLevelPointsAreTheFullLevelsPoints) {
   const auto world = synth::World::Generate({});
   for (const CameraModel cam : {CameraModel::Equirectangular(256, 128), CameraModel::Pinhole(160, 120, 120, 120, 79.5, 59.5)}) {
     const synth::Rendered r = world->Render(world->VehiclePose(35, 2, 1.6), cam, {});
+   for (int sectors : {1, 8}) {
     ReferenceOptions ro;
     ro.levels = 3;
     ro.salient_points = 4000;
+    ro.salient_sectors = sectors;
     const PreparedSphere p = *PrepareReference(r.rgb, r.depth, cam, ro);
+    const bool sectored = sectors > 1 && cam.kind == CameraKind::kEquirectangular;
     ASSERT_OK_AND_ASSIGN(auto blobs, EncodeReference(p));
     SphereHeader h;
     h.id = 7;
@@ -105,7 +108,10 @@ TEST(RegistrationReference, SalientLevelPointsAreTheFullLevelsPoints) {
     for (size_t l = 0; l < 3; ++l) {
       const auto& a = lean.levels()[l];
       const auto& b = full.levels()[l];
-      EXPECT_EQ(a.size(), std::min<size_t>(ro.SalientPointsAt(int(l)), p.levels[l].saliency.size()));
+      if (!sectored) {
+        EXPECT_EQ(a.size(), std::min<size_t>(ro.SalientPointsAt(int(l)), p.levels[l].saliency.size()));
+      }
+      EXPECT_EQ(levels[l].sectors, sectored ? 8 : 0);
       // Full-level points by pixel; each lean point must be one of them with the same numbers
       // (depth within the salient level's inverse-depth step).
       std::unordered_map<uint32_t, size_t> at;
@@ -135,6 +141,7 @@ TEST(RegistrationReference, SalientLevelPointsAreTheFullLevelsPoints) {
                 ::spheremap::testing::StatusIs(absl::StatusCode::kInvalidArgument, "the camera's level"));
     SphereHeader none = h;
     EXPECT_THAT(DecodeSalientLevels(none, {}), ::spheremap::testing::StatusIs(absl::StatusCode::kNotFound, "no salient level"));
+   }
   }
 }
 
@@ -269,6 +276,7 @@ TEST(Registration, OnTheSalientLevelAloneLikeOnTheFullLevel) {
     ReferenceOptions ro;
     ro.levels = Scene::kLevels;
     ro.salient_points = 120000;
+    ro.salient_sectors = 1;  // the whole-sphere level, cut to sizes below
     const PreparedSphere p = *PrepareReference(rr.rgb, rr.depth, scam, ro);
     const RegistrationResult full = Register(*RegistrationReference::FromPrepared(p), cur, truth * SE3d::exp(off), o);
     ASSERT_TRUE(full.converged()) << c.name << " full: " << full.message;
@@ -291,14 +299,51 @@ TEST(Registration, OnTheSalientLevelAloneLikeOnTheFullLevel) {
       std::printf("salient level %s %zu points (%.1f KB): %.2f mm %.4f deg from the full level's pose (full %.2f mm, lean %.2f mm from the truth), %d its %s\n",
                   c.name, n, bytes / 1024.0, 1000 * TransErr(r.T_cur_ref, full.T_cur_ref), RotErrDeg(r.T_cur_ref, full.T_cur_ref),
                   1000 * TransErr(full.T_cur_ref, truth), 1000 * TransErr(r.T_cur_ref, truth), r.iterations[0], r.message.c_str());
-      // The bound (2 mm, 0.05 deg from the full level's pose): a sphere from the default
-      // 16,000 points (113 KB at 1024x512); a 65-degree pinhole sees a tenth of the sphere and
-      // needs 60,000 (measured: 30,000 leave it 211 points at the coarsest level, too few).
-      if (n == (std::string(c.name) == "sphere" ? ReferenceOptions().salient_points : 60000)) {
+      // A sphere registers on a whole-sphere level of 16,000 points (113 KB at 1024x512) within the
+      // issue's bound; a 65-degree pinhole sees a tenth of the sphere and needs 60,000 of them
+      // (30,000 leave it 211 points at the coarsest level): the sectors below are its lean level.
+      if (n == (std::string(c.name) == "sphere" ? 16000 : 60000)) {
         EXPECT_TRUE(r.converged()) << c.name << ": " << r.message;
         EXPECT_LT(TransErr(r.T_cur_ref, full.T_cur_ref), 2e-3) << c.name;
         EXPECT_LT(RotErrDeg(r.T_cur_ref, full.T_cur_ref), 0.05) << c.name;
       }
+    }
+    // The default level (sectored), through the blobs: the sectors within the camera's half field
+    // of view plus 10 degrees of its forward axis (a sphere camera: all of them), cut from the
+    // stored blobs as a server sends them, decoded as a client does. The bound: 2 mm and
+    // 0.05 deg from the full level's pose.
+    ReferenceOptions dro;
+    dro.levels = Scene::kLevels;
+    const PreparedSphere dp = *PrepareReference(rr.rgb, rr.depth, scam, dro);
+    ASSERT_OK_AND_ASSIGN(std::vector<mapstore::EncodedBlob> blobs, EncodeReference(dp));
+    const bool sphere = c.cam.kind == CameraKind::kEquirectangular;
+    const double half = sphere ? M_PI : std::atan(c.cam.width / (2 * c.cam.fx)) + 10 * M_PI / 180;
+    const Eigen::Vector3d forward = c.pose.rotation * Eigen::Vector3d::UnitZ();
+    const uint32_t mask = mapstore::SalientSectorMask(A.rotation, forward, half, dro.salient_sectors);
+    size_t bytes = 0, points = 0;
+    std::vector<mapstore::EncodedBlob> sent;
+    for (const auto& b : blobs) {
+      if (b.channel != Channel::kSalientPoints) continue;
+      ASSERT_OK_AND_ASSIGN(std::string cut, mapstore::CutSalientSectors(b.bytes, mask));
+      bytes += cut.size();
+      sent.push_back({b.channel, b.level, std::move(cut)});
+    }
+    SphereHeader h;
+    h.camera = scam;
+    h.num_levels = Scene::kLevels;
+    ASSERT_OK_AND_ASSIGN(std::vector<SalientPoints> levels, DecodeSalientLevels(h, sent));
+    for (const auto& l : levels) points += l.size();
+    ASSERT_OK_AND_ASSIGN(RegistrationReference lean, RegistrationReference::FromSalient(scam, levels));
+    const RegistrationResult r = Register(lean, cur, truth * SE3d::exp(off), o);
+    std::printf("salient sectors %s: mask %02x, %zu points (%.1f KB) sent: %.2f mm %.4f deg from the full level's pose (full %.2f mm, lean %.2f mm from the truth) %s\n",
+                c.name, mask, points, bytes / 1024.0, 1000 * TransErr(r.T_cur_ref, full.T_cur_ref),
+                RotErrDeg(r.T_cur_ref, full.T_cur_ref), 1000 * TransErr(full.T_cur_ref, truth),
+                1000 * TransErr(r.T_cur_ref, truth), r.message.c_str());
+    EXPECT_TRUE(r.converged()) << c.name << " sectors: " << r.message;
+    EXPECT_LT(TransErr(r.T_cur_ref, full.T_cur_ref), 2e-3) << c.name << " sectors";
+    EXPECT_LT(RotErrDeg(r.T_cur_ref, full.T_cur_ref), 0.05) << c.name << " sectors";
+    if (!sphere) {
+      EXPECT_LE(__builtin_popcount(mask), 3) << "a pinhole is sent the sectors it sees";
     }
   }
 }

@@ -22,6 +22,7 @@ const char* CodecName(Codec c) {
     case Codec::kSaliencyChunked: return "saliency-chunked";
     case Codec::kSalientPoints: return "salient-points";
     case Codec::kSalientPointsGrad: return "salient-points-grad";
+    case Codec::kSalientPointsSectors: return "salient-points-sectors";
     case Codec::kDracoPointCloud: return "draco";
   }
   return "unknown";
@@ -32,7 +33,8 @@ bool IsKnownCodec(uint8_t v) {
     case Codec::kRaw: case Codec::kZstd: case Codec::kDepthLosslessMm: case Codec::kDepthInverse:
     case Codec::kImagePng: case Codec::kImageWebpLossless: case Codec::kImageZstdFiltered:
     case Codec::kImageJpeg: case Codec::kImageWebp: case Codec::kSaliencyChunked:
-    case Codec::kSalientPoints: case Codec::kSalientPointsGrad: case Codec::kDracoPointCloud:
+    case Codec::kSalientPoints: case Codec::kSalientPointsGrad: case Codec::kSalientPointsSectors:
+    case Codec::kDracoPointCloud:
       return true;
   }
   return false;

@@ -207,6 +207,7 @@ Result<SalientPoints> DecodeSalientPoints(std::string_view blob) {
   BlobHeader h;
   std::string_view payload;
   SM_RETURN_IF_ERROR(ParseBlob(blob, &h, &payload));
+  if (h.channel == Channel::kSalientPoints && h.codec == Codec::kSalientPointsSectors) return DecodeSalientSectors(blob);
   if (h.channel != Channel::kSalientPoints ||
       (h.codec != Codec::kSalientPoints && h.codec != Codec::kSalientPointsGrad)) {
     return absl::InvalidArgumentError("DecodeSalientPoints: not a salient-points blob");

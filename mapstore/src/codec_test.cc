@@ -1,6 +1,10 @@
 #include "mapstore/codec.h"
 
+#include <algorithm>
+#include <map>
+#include <numeric>
 #include <random>
+#include <tuple>
 
 #include "bytes.h"
 #include "forged_blob.h"
@@ -424,6 +428,86 @@ TEST(SalientPoints, GradientsRoundTripExactlyAndDamageIsDetected) {
   SalientPoints half = p;
   half.grad2_v.pop_back();
   EXPECT_THAT(EncodeSalientPoints(half), StatusIs(absl::StatusCode::kInvalidArgument, "one gradient per point"));
+}
+
+TEST(SalientPoints, SectorsRoundTripCutAndRefuseDamage) {
+  std::mt19937 rng(11);
+  SalientPoints p;
+  p.level = 1;
+  p.width = 512;
+  p.height = 256;
+  std::vector<uint32_t> idx(p.width * p.height);
+  std::iota(idx.begin(), idx.end(), 0u);
+  std::shuffle(idx.begin(), idx.end(), rng);
+  for (int i = 0; i < 12000; ++i) {
+    p.index.push_back(idx[i]);
+    p.intensity.push_back(uint8_t(rng()));
+    p.depth.push_back(0.5f + float(rng() % 40000) / 1000.f);
+    p.grad2_u.push_back(int16_t(int(rng() % 1021) - 510));
+    p.grad2_v.push_back(int16_t(int(rng() % 201) - 100));
+  }
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeSalientSectors(p, 8));
+  ASSERT_OK_AND_ASSIGN(BlobHeader h, InspectBlob(blob));
+  EXPECT_EQ(h.codec, Codec::kSalientPointsSectors);
+  // Every point comes back (sector after sector, raster order within), with its data exactly.
+  auto as_map = [](const SalientPoints& s) {
+    std::map<uint32_t, std::tuple<int, int, int>> m;
+    for (size_t i = 0; i < s.size(); ++i) m[s.index[i]] = {s.intensity[i], s.grad2_u[i], s.grad2_v[i]};
+    return m;
+  };
+  ASSERT_OK_AND_ASSIGN(SalientPoints back, DecodeSalientPoints(blob));  // dispatches on the codec
+  EXPECT_EQ(back.level, 1);
+  EXPECT_EQ(back.sectors, 8);
+  EXPECT_EQ(back.sector_mask, 0xffu);
+  EXPECT_EQ(as_map(back), as_map(p));
+  for (size_t i = 1; i < back.size(); ++i) {
+    const uint32_t sa = back.index[i - 1] % 512 * 8 / 512, sb = back.index[i] % 512 * 8 / 512;
+    EXPECT_TRUE(sa < sb || (sa == sb && back.index[i - 1] < back.index[i]));
+  }
+  // A cut keeps exactly the points of its sectors, without re-compressing them.
+  ASSERT_OK_AND_ASSIGN(std::string cut, CutSalientSectors(blob, 0b00011000));
+  EXPECT_LT(cut.size(), blob.size() / 3);
+  ASSERT_OK_AND_ASSIGN(SalientPoints part, DecodeSalientSectors(cut));
+  EXPECT_EQ(part.sector_mask, 0b00011000u);
+  size_t want = 0;
+  for (uint32_t i : p.index) want += (i % 512) * 8 / 512 == 3 || (i % 512) * 8 / 512 == 4;
+  EXPECT_EQ(part.size(), want);
+  for (uint32_t i : part.index) EXPECT_TRUE((i % 512) * 8 / 512 == 3 || (i % 512) * 8 / 512 == 4);
+  ASSERT_OK_AND_ASSIGN(SalientSectorsInfo info, InspectSalientSectors(cut));
+  EXPECT_EQ(info.present, 0b00011000u);
+  EXPECT_EQ(info.points[3] + info.points[4], want);
+  ASSERT_OK_AND_ASSIGN(std::string all, CutSalientSectors(blob, 0xffffffffu));
+  EXPECT_EQ(all, blob);
+  ASSERT_OK_AND_ASSIGN(std::string none, CutSalientSectors(blob, 0));
+  ASSERT_OK_AND_ASSIGN(SalientPoints empty, DecodeSalientSectors(none));
+  EXPECT_EQ(empty.size(), 0u);
+  // Damage, truncation and inputs the format cannot hold.
+  std::string flipped = blob;
+  flipped[blob.size() / 2] ^= 0x04;
+  EXPECT_THAT(DecodeSalientSectors(flipped), StatusIs(absl::StatusCode::kDataLoss, "checksum"));
+  EXPECT_THAT(CutSalientSectors(blob.substr(0, blob.size() - 7), 1), StatusIs(absl::StatusCode::kDataLoss, "truncated"));
+  SalientPoints plain = p;
+  plain.grad2_u.clear();
+  plain.grad2_v.clear();
+  EXPECT_THAT(EncodeSalientSectors(plain, 8), StatusIs(absl::StatusCode::kInvalidArgument, "need gradients"));
+  EXPECT_THAT(EncodeSalientSectors(p, 33), StatusIs(absl::StatusCode::kInvalidArgument, "1..32 sectors"));
+  ASSERT_OK_AND_ASSIGN(std::string whole, EncodeSalientPoints(p));
+  EXPECT_THAT(CutSalientSectors(whole, 1), StatusIs(absl::StatusCode::kInvalidArgument, "not a sectored"));
+}
+
+TEST(SalientPoints, SectorMaskFollowsTheViewInTheSpheresFrame) {
+  // Sector s of 8 covers longitudes [-pi + s pi/4, -pi + (s + 1) pi/4); +z is longitude 0.
+  const Eigen::Quaterniond id = Eigen::Quaterniond::Identity();
+  EXPECT_EQ(SalientSectorMask(id, Eigen::Vector3d::UnitZ(), 0.1, 8), 0b00011000u);
+  EXPECT_EQ(SalientSectorMask(id, Eigen::Vector3d::UnitX(), 0.1, 8), 0b01100000u);  // lon +pi/2
+  EXPECT_EQ(SalientSectorMask(id, -Eigen::Vector3d::UnitZ(), 0.1, 8), 0b10000001u);  // wraps at +-pi
+  EXPECT_EQ(SalientSectorMask(id, Eigen::Vector3d::UnitZ(), M_PI, 8), 0xffu);
+  EXPECT_EQ(SalientSectorMask(id, Eigen::Vector3d::Zero(), 0.1, 8), 0xffu);
+  // The sphere turned 90 degrees about y (its +z looks along world +x): world +x is its lon 0.
+  const Eigen::Quaterniond turned(Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitY()));
+  EXPECT_EQ(SalientSectorMask(turned, Eigen::Vector3d::UnitX(), 0.1, 8), 0b00011000u);
+  // A wider view takes the neighbours.
+  EXPECT_EQ(SalientSectorMask(id, Eigen::Vector3d::UnitZ(), M_PI / 4 + 0.01, 8), 0b00111100u);
 }
 
 TEST(Blob, CorruptTruncatedAndUnknownCodecAreClearErrors) {

@@ -497,10 +497,14 @@ TEST_F(MapServerTest, MalformedIngestItemsAreInvalidArgumentAndWriteNothing) {
   EXPECT_FALSE(fs::exists(dir_->path() / "maps" / "malformed.db"));
 }
 
+// The lean stream (the default: salient levels, registered on) and the full one (full_levels).
 TEST_F(MapServerTest, StreamerFollowsAMovingClientAndLocalisationNeverWaits) {
+ for (const bool full : {false, true}) {
+  SCOPED_TRACE(full ? "full levels" : "lean");
   auto c = Client("city");
   client::StreamerOptions so;
-  so.cache_bytes = 2 << 20;  // a few spheres only: eviction and drops happen
+  so.full_levels = full;
+  so.cache_bytes = full ? 2 << 20 : 256 << 10;  // a few spheres only: eviction and drops happen
   so.radius = 8;
   so.horizon_s = 1;
   ASSERT_OK_AND_ASSIGN(auto streamer, client::SphereStreamer::Start(*c, so));
@@ -528,11 +532,17 @@ TEST_F(MapServerTest, StreamerFollowsAMovingClientAndLocalisationNeverWaits) {
   const client::StreamerCounters n = streamer->counters();
   EXPECT_OK(streamer->status());
   EXPECT_GT(served, static_cast<int>(path.size() * 4 * 0.8));
-  EXPECT_GT(n.spheres_received, kSpheres / 2);
-  EXPECT_GT(n.salient_received, kSpheres / 2);  // salient-only level first
+  if (full) {
+    EXPECT_GT(n.spheres_received, kSpheres / 2);
+  } else {
+    EXPECT_EQ(n.spheres_received, 0);  // the lean stream sends no full level
+  }
+  EXPECT_GT(n.salient_received, kSpheres / 2);  // the salient level first
   EXPECT_LE(n.cache_bytes, so.cache_bytes);
   EXPECT_GT(n.evictions + n.drops, 0);
   EXPECT_GT(n.decoded, 10);
+  std::printf("streamer %s: %lld bytes for %d spheres\n", full ? "full levels" : "lean", static_cast<long long>(n.bytes_received), kSpheres);
+ }
 }
 
 // A pose jump (a relocalisation: tens of metres in one frame) or a NaN velocity is not a speed:

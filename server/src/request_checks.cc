@@ -173,6 +173,15 @@ Result<StreamClientState> CheckStreamUpdate(const v1::StreamSpheresRequest& r) {
   if (!std::isfinite(r.radius()) || r.radius() < 0 || r.radius() > 1000) {
     return absl::InvalidArgumentError("radius must be in [0, 1000] m (0 = 30 m)");
   }
+  if (!std::isfinite(r.view_half_angle()) || r.view_half_angle() < 0) {
+    return absl::InvalidArgumentError("view_half_angle must be finite and >= 0 (0 = the whole sphere)");
+  }
+  if (r.max_lod() != v1::LOD_UNSPECIFIED && r.max_lod() != v1::LOD_SALIENT && r.max_lod() != v1::LOD_FULL) {
+    return absl::InvalidArgumentError("max_lod must be LOD_SALIENT or LOD_FULL");
+  }
+  s.max_lod = r.max_lod() == v1::LOD_FULL ? Lod::kFull : Lod::kSalient;
+  s.forward = pose.rotation * Eigen::Vector3d::UnitZ();
+  s.view_half_angle = r.view_half_angle() >= M_PI ? 0 : r.view_half_angle();
   s.position = pose.translation;
   s.velocity = v;
   s.budget_bytes = r.budget_bytes() > 0 ? r.budget_bytes() : int64_t(64) << 20;
@@ -180,7 +189,7 @@ Result<StreamClientState> CheckStreamUpdate(const v1::StreamSpheresRequest& r) {
   s.radius = r.radius() > 0 ? r.radius() : 30.0;
   s.held.reserve(static_cast<size_t>(r.held_size()));
   for (const v1::HeldSphere& h : r.held()) {
-    s.held[h.id()] = HeldState{h.revision(), static_cast<Lod>(std::clamp(static_cast<int>(h.lod()), 0, 2))};
+    s.held[h.id()] = HeldState{h.revision(), static_cast<Lod>(std::clamp(static_cast<int>(h.lod()), 0, 2)), h.sectors()};
   }
   return s;
 }

@@ -218,5 +218,36 @@ TEST(RequestChecks, StreamUpdatesAreBoundedAndDefaulted) {
   EXPECT_FALSE(CheckStreamChannels(r).ok());
 }
 
+TEST(RequestChecks, StreamLevelOfDetailAndViewDefaultToTheLeanWholeSphere) {
+  v1::StreamSpheresRequest r;
+  SetPose(r.mutable_pose());
+  ASSERT_OK_AND_ASSIGN(StreamClientState s, CheckStreamUpdate(r));
+  EXPECT_EQ(s.max_lod, Lod::kSalient);
+  EXPECT_EQ(s.view_half_angle, 0);
+  EXPECT_LT((s.forward - Eigen::Vector3d::UnitZ()).norm(), 1e-12);  // the pose's +z
+  r.set_max_lod(v1::LOD_FULL);
+  r.set_view_half_angle(0.7);
+  r.mutable_pose()->mutable_rotation()->set_w(std::cos(M_PI / 4));  // 90 degrees about y
+  r.mutable_pose()->mutable_rotation()->set_y(std::sin(M_PI / 4));
+  auto* h = r.add_held();
+  h->set_id(3);
+  h->set_sectors(0b110);
+  ASSERT_OK_AND_ASSIGN(s, CheckStreamUpdate(r));
+  EXPECT_EQ(s.max_lod, Lod::kFull);
+  EXPECT_DOUBLE_EQ(s.view_half_angle, 0.7);
+  EXPECT_LT((s.forward - Eigen::Vector3d::UnitX()).norm(), 1e-9);
+  EXPECT_EQ(s.held[3].sectors, 0b110u);
+  r.set_view_half_angle(4);  // past pi: the whole sphere
+  ASSERT_OK_AND_ASSIGN(s, CheckStreamUpdate(r));
+  EXPECT_EQ(s.view_half_angle, 0);
+  for (double bad : {-0.1, kNaN, kInf}) {
+    r.set_view_half_angle(bad);
+    EXPECT_THAT(CheckStreamUpdate(r), StatusIs(Code::kInvalidArgument, "view_half_angle"));
+  }
+  r.set_view_half_angle(0);
+  r.set_max_lod(static_cast<v1::Lod>(7));
+  EXPECT_THAT(CheckStreamUpdate(r), StatusIs(Code::kInvalidArgument, "max_lod"));
+}
+
 }  // namespace
 }  // namespace spheremap::server

@@ -52,17 +52,22 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
     auto it = s.held.find(h.id);
     const bool fresh = it != s.held.end() && it->second.revision == h.revision;
     const Lod held = fresh ? it->second.lod : Lod::kNone;
+    const uint32_t held_sectors = fresh ? it->second.sectors : 0;  // 0 = all
+    const uint32_t wanted = n.c->wanted_sectors;                    // 0 = all
+    // Held at the salient level without a sector the view now wants: pushed again with them.
+    const bool missing = held == Lod::kSalient && held_sectors != 0 && (wanted == 0 || (wanted & ~held_sectors) != 0);
     if (held != Lod::kNone) {
       keep.insert(h.id);
       plan.kept_bytes += held == Lod::kFull ? n.c->full_bytes : n.c->salient_bytes;
     }
-    if (held < Lod::kSalient && n.c->salient_bytes > 0) {
-      pushes.push_back({h.id, Lod::kSalient, n.need_s, n.c->salient_bytes});
+    if ((held < Lod::kSalient || missing) && n.c->salient_bytes > 0) {
+      const uint32_t sectors = wanted == 0 ? 0 : wanted | held_sectors;
+      pushes.push_back({h.id, Lod::kSalient, sectors, n.need_s, n.c->salient_bytes});
       salient_bytes[h.id] = n.c->salient_bytes;
     }
-    if (held < Lod::kFull) {
+    if (s.max_lod == Lod::kFull && held < Lod::kFull) {
       const double due = std::max(n.need_s, n.closest_s - o.full_lead_s);
-      pushes.push_back({h.id, Lod::kFull, due, n.c->full_bytes});
+      pushes.push_back({h.id, Lod::kFull, 0, due, n.c->full_bytes});
     }
   }
   std::stable_sort(pushes.begin(), pushes.end(),

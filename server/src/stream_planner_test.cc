@@ -25,6 +25,7 @@ SphereId IdAt(double x) { return static_cast<SphereId>((x + 40) / 2) + 1; }
 
 TEST(StreamPlanner, MovingClientGetsTheRouteAheadInOrderSalientFirst) {
   StreamClientState s;
+  s.max_lod = Lod::kFull;
   s.position = Eigen::Vector3d(0, 1, 0);
   s.velocity = Eigen::Vector3d(20, 0, 0);
   s.horizon_s = 3;
@@ -63,6 +64,7 @@ TEST(StreamPlanner, MovingClientGetsTheRouteAheadInOrderSalientFirst) {
 
 TEST(StreamPlanner, HeldSpheresAreKeptOrDroppedAndStaleOnesResent) {
   StreamClientState s;
+  s.max_lod = Lod::kFull;
   s.position = Eigen::Vector3d(100, 0, 0);
   s.velocity = Eigen::Vector3d(10, 0, 0);
   s.radius = 10;
@@ -84,6 +86,7 @@ TEST(StreamPlanner, HeldSpheresAreKeptOrDroppedAndStaleOnesResent) {
 
 TEST(StreamPlanner, StationaryClientGetsItsSurroundingsNearestFirst) {
   StreamClientState s;
+  s.max_lod = Lod::kFull;
   s.position = Eigen::Vector3d(50.5, 0, 0);
   s.radius = 5;
   const StreamPlan plan = PlanStream(s, Road());
@@ -104,6 +107,48 @@ TEST(StreamPlanner, TinyBudgetStillSendsTheMostUrgentSalientLevels) {
   const StreamPlan plan = PlanStream(s, Road());
   ASSERT_EQ(plan.pushes.size(), 3u);  // no full level fits; the three most urgent salient ones do
   for (const PlannedPush& p : plan.pushes) EXPECT_EQ(p.lod, Lod::kSalient);
+}
+
+TEST(StreamPlanner, TheLeanStreamSendsOnlySalientLevels) {
+  StreamClientState s;  // max_lod defaults to the salient level
+  s.velocity = Eigen::Vector3d(20, 0, 0);
+  s.radius = 10;
+  const StreamPlan plan = PlanStream(s, Road());
+  ASSERT_FALSE(plan.pushes.empty());
+  for (const PlannedPush& p : plan.pushes) EXPECT_EQ(p.lod, Lod::kSalient);
+  // One push per needed sphere, within 10 m of the path to x = 60.
+  EXPECT_EQ(plan.pushes.size(), size_t((70 - (-10)) / 2 + 1));
+}
+
+TEST(StreamPlanner, SectorsTheViewTurnsToArePushedAgain) {
+  StreamClientState s;
+  s.position = Eigen::Vector3d(100, 0, 0);
+  s.radius = 5;
+  std::vector<StreamCandidate> road = Road();
+  for (auto& c : road) c.wanted_sectors = 0b00011000;
+  s.held[IdAt(100)] = {1, Lod::kSalient, 0b00011000};  // holds what the view wants: kept
+  s.held[IdAt(102)] = {1, Lod::kSalient, 0b00001000};  // lacks sector 4: pushed with 3 and 4
+  s.held[IdAt(98)] = {1, Lod::kSalient, 0};            // holds every sector: kept
+  const StreamPlan plan = PlanStream(s, road);
+  auto push_of = [&](SphereId id) -> const PlannedPush* {
+    for (const PlannedPush& p : plan.pushes) {
+      if (p.id == id) return &p;
+    }
+    return nullptr;
+  };
+  EXPECT_EQ(push_of(IdAt(100)), nullptr);
+  EXPECT_EQ(push_of(IdAt(98)), nullptr);
+  ASSERT_NE(push_of(IdAt(102)), nullptr);
+  EXPECT_EQ(push_of(IdAt(102))->sectors, 0b00011000u);
+  ASSERT_NE(push_of(IdAt(104)), nullptr);  // not held: the wanted sectors
+  EXPECT_EQ(push_of(IdAt(104))->sectors, 0b00011000u);
+  EXPECT_TRUE(plan.drops.empty());
+  // A client that now wants the whole sphere gets it again for a sphere held in part.
+  for (auto& c : road) c.wanted_sectors = 0;
+  const StreamPlan all = PlanStream(s, road);
+  bool repushed = false;
+  for (const PlannedPush& p : all.pushes) repushed |= p.id == IdAt(100) && p.sectors == 0;
+  EXPECT_TRUE(repushed);
 }
 
 }  // namespace

@@ -14,6 +14,7 @@
 #include <unordered_map>
 
 #include "guard.h"
+#include "mapstore/codec.h"
 #include "request_checks.h"
 #include "map_service.h"
 #include "proto/convert.h"
@@ -234,9 +235,16 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     candidates.reserve(near.size());
     BlobSelection salient;
     salient.channels = {Channel::kSalientPoints};
+    const bool partial = s.view_half_angle > 0;
     for (SphereHeader& h : near) {
       StreamCandidate c;
       c.salient_bytes = SelectedBytes(h, salient);
+      if (partial) {
+        // The sectors of this sphere the camera sees (a map without sectors is sent whole; the
+        // planner's byte count is then an estimate).
+        c.wanted_sectors = mapstore::SalientSectorMask(h.pose.rotation, s.forward, s.view_half_angle, mapstore::kSalientSectors);
+        c.salient_bytes = c.salient_bytes * __builtin_popcount(c.wanted_sectors) / mapstore::kSalientSectors;
+      }
       c.full_bytes = SelectedBytes(h, full_);
       c.header = std::move(h);
       candidates.push_back(std::move(c));
@@ -252,7 +260,18 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
   void LoadPush(const PlannedPush& push, std::deque<Resp>* msgs) {
     BlobSelection sel = full_;
     if (push.lod == Lod::kSalient) sel.channels = {Channel::kSalientPoints};
-    auto payload = Guard([&] { return LoadSphere(*store_, push.id, sel, &service_->verified_blobs); });
+    auto payload = Guard([&]() -> Result<SpherePayload> {
+      SM_ASSIGN_OR_RETURN(SpherePayload p, LoadSphere(*store_, push.id, sel, &service_->verified_blobs));
+      if (push.lod == Lod::kSalient && push.sectors != 0) {
+        // Only the sectors the view wants, cut from the stored blobs (frames copied).
+        for (mapstore::EncodedBlob& b : p.blobs) {
+          auto cut = mapstore::CutSalientSectors(b.bytes, push.sectors);
+          if (cut.ok()) b.bytes = std::move(*cut);
+          else if (!absl::IsInvalidArgument(cut.status())) return cut.status();  // not sectored: sent whole
+        }
+      }
+      return p;
+    });
     ++service_->stream_spheres_loaded;
     if (!payload.ok()) {
       if (!absl::IsNotFound(payload.status())) ++corrupt_;
@@ -272,7 +291,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     }
     msgs->back().set_sphere_complete(true);
     std::lock_guard<std::mutex> lock(mu_);
-    sent_[push.id] = Sent{HeldState{payload->header.revision, push.lod}, Clock::now()};
+    sent_[push.id] = Sent{HeldState{payload->header.revision, push.lod, push.lod == Lod::kSalient ? push.sectors : 0u}, Clock::now()};
   }
 
   struct Sent {

@@ -85,14 +85,14 @@ class InteropTest(unittest.TestCase):
             if channel == self.pb.DEPTH:
                 self.assertEqual(width, header.camera.width >> level)
 
-    def test_stream_spheres_pushes_salient_first_then_full(self):
+    def _stream_lods(self, limit=12, **state):
         # A moving client keeps its request stream open (the server ends the stream after the
         # current sphere once the client half-closes): the generator waits until the test is done.
         done = threading.Event()
 
         def requests():
             yield self.pb.StreamSpheresRequest(map="town", pose=self.pb.Pose(translation=self.pb.Vec3(x=5)),
-                                               velocity=self.pb.Vec3(x=10), radius=20)
+                                               velocity=self.pb.Vec3(x=10), radius=20, **state)
             done.wait(30)
         lods = []
         stream = self.stub.StreamSpheres(requests(), timeout=30)
@@ -100,13 +100,25 @@ class InteropTest(unittest.TestCase):
             for msg in stream:
                 if msg.HasField("header"):
                     lods.append(msg.lod)
-                if self.pb.LOD_FULL in lods or len(lods) >= 40:
+                if self.pb.LOD_FULL in lods or len(lods) >= limit:
                     stream.cancel()
                     break
+        except grpc.RpcError as e:
+            if e.code() != grpc.StatusCode.CANCELLED:
+                raise
         finally:
             done.set()
+        return lods
+
+    def test_stream_spheres_pushes_salient_first_then_full(self):
+        lods = self._stream_lods(max_lod=self.pb.LOD_FULL)
         self.assertEqual(lods[0], self.pb.LOD_SALIENT)
         self.assertIn(self.pb.LOD_FULL, lods)
+
+    def test_stream_spheres_is_lean_by_default(self):
+        lods = self._stream_lods(limit=4)
+        self.assertGreater(len(lods), 0)
+        self.assertEqual(set(lods), {self.pb.LOD_SALIENT})
 
     def test_changes_tiles_and_graph(self):
         ch = self.stub.GetChanges(self.pb.GetChangesRequest(map="town", since_revision=0), timeout=10)

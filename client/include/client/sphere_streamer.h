@@ -3,8 +3,8 @@
 // streams out the farthest spheres and streams in new ones with respect to the current camera
 // pose").
 //
-// A reader thread receives what the server pushes (salient-only level first, full level after,
-// in order of predicted need) into a cache of encoded spheres bounded in bytes (farthest from the
+// A reader thread receives what the server pushes (the salient level, and with full_levels the
+// full level after it, in order of predicted need) into a cache of encoded spheres bounded in bytes (farthest from the
 // client evicted first; the server's drop lists are applied too). A control thread sends the
 // client's pose, velocity and cache contents to the server (at most `update_hz`) and decodes the
 // spheres nearest the client's predicted position into registration references, so that the
@@ -19,6 +19,7 @@
 // 40 bytes per salient point: ~15 MB for a 2048x1024 sphere with 3 levels of 120,000 points).
 // Thread-safety: every method may be called from any thread.
 
+#include <cmath>
 #include <memory>
 #include <vector>
 
@@ -35,11 +36,25 @@ struct StreamerOptions {
   double decode_lookahead_s = 0.5;         // decode for where the client will be. Default 0.5 s.
   double update_hz = 10;                   // state messages per second at most. Default 10.
   std::vector<Channel> channels = {Channel::kIntensity, Channel::kDepth, Channel::kSaliency};
+  // The lean stream (default): the server sends each sphere's salient level only and the spheres
+  // are registered on it (localizer::RegistrationReference::FromSalient). true: the full level
+  // too (`channels`), registered on as before; a map without a salient level with gradients
+  // needs it.
+  bool full_levels = false;
+  // Half the angle the camera sees around its forward axis, with a margin (radians): the salient
+  // level is sent as the sectors within it of the orientation given by UpdateView. 0 = the whole
+  // sphere (a spherical camera). A pinhole: atan(width / 2 fx) plus ~10 degrees.
+  double view_half_angle = 0;
   // Nice value of the decoding thread (Linux; ignored where threads have no nice value): decoding
   // ahead is background work that should not take the core of the registration that needs the
   // spheres less urgently than it needs the CPU. Default 5; 0 or less leaves the priority as it is.
   int decode_nice = 5;
 };
+
+// The view_half_angle for a camera: 0 (the whole sphere) for a spherical camera, else half its
+// horizontal field of view plus `margin_rad` (default 10 degrees: the sphere is seen from
+// elsewhere than the camera, and the camera turns before the next state message).
+double ViewHalfAngleOf(const CameraModel& camera, double margin_rad = 10 * M_PI / 180);
 
 struct StreamerCounters {
   int64_t hits = 0;        // Nearest(): the nearest held sphere was decoded
@@ -70,6 +85,7 @@ class SphereStreamer final : public localizer::ReferenceSource {
   // A velocity that is not finite counts as zero; one faster than proto::kMaxStreamSpeed is
   // clamped to it.
   void UpdatePose(const Eigen::Vector3d& position, const Eigen::Vector3d& velocity) override;
+  void UpdateView(const Eigen::Quaterniond& R_world_camera) override;
   // Decoded references nearest `position` within `max_distance` (nearest first, at most k).
   std::vector<std::shared_ptr<const localizer::ReadySphere>> Nearest(const Eigen::Vector3d& position, int k,
                                                           double max_distance) override;

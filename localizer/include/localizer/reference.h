@@ -31,6 +31,18 @@ struct ReferenceOptions {
   // needs 60,000 (registration_test, docs/PERFORMANCE.md).
   size_t salient_points = 16000;
   size_t SalientPointsAt(int level) const { return level >= 32 ? 0 : salient_points >> level; }
+  // Spheres store their salient level in azimuth sectors (mapstore EncodeSalientSectors), so that a
+  // camera that sees part of the sphere receives only those sectors: each of the salient_sectors
+  // sectors holds the first SalientPointsAt(level) * salient_sector_density / salient_sectors
+  // points of its own columns (1 or mapstore::kSalientSectors, the sectors a server's masks
+  // refer to). A pinhole that sees two of eight sectors then receives
+  // salient_sector_density / 4 of salient_points at level 0, all of them in view. 1 = one whole
+  // blob per level (pinhole key-frames always). Default 8 sectors, density 4: a 65-degree pinhole
+  // receives two sectors (30,000 points of all levels, 108 KB) and registers within 1.4 mm of the
+  // full level's pose; density 3 gave 2.05 mm from 83 KB, 6 gave 0.41 mm from 155 KB
+  // (registration_test, tuned on that one pair; docs/PERFORMANCE.md).
+  int salient_sectors = mapstore::kSalientSectors;
+  double salient_sector_density = 4.0;
   bool keep_rgb = true;              // store level-0 RGB too (view synthesis, viewers)
   double min_depth = 0.1;            // metres; closer depth is treated as unknown
   // Level-0 pixels on a depth edge (a neighbour unknown, or the second difference of depth

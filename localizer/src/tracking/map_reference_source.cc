@@ -46,12 +46,21 @@ Result<std::shared_ptr<const ReadySphere>> MapReferenceSource::Decode(SphereId i
   SM_ASSIGN_OR_RETURN(SphereHeader full, store_.GetSphereHeader(id));
   std::vector<mapstore::EncodedBlob> blobs;
   for (const BlobInfo& b : full.blobs) {
-    if (b.channel != Channel::kIntensity && b.channel != Channel::kDepth && b.channel != Channel::kSaliency) continue;
+    const bool wanted = options_.salient_level ? b.channel == Channel::kSalientPoints
+                                               : (b.channel == Channel::kIntensity || b.channel == Channel::kDepth ||
+                                                  b.channel == Channel::kSaliency);
+    if (!wanted) continue;
     SM_ASSIGN_OR_RETURN(std::string bytes, store_.GetBlob(id, b.channel, b.level));
     blobs.push_back({b.channel, b.level, std::move(bytes)});
   }
-  SM_ASSIGN_OR_RETURN(PreparedSphere prepared, DecodePreparedSphere(full, blobs));
-  SM_ASSIGN_OR_RETURN(RegistrationReference reference, RegistrationReference::FromPrepared(prepared));
+  RegistrationReference reference;
+  if (options_.salient_level) {
+    SM_ASSIGN_OR_RETURN(std::vector<SalientPoints> levels, DecodeSalientLevels(full, blobs));
+    SM_ASSIGN_OR_RETURN(reference, RegistrationReference::FromSalient(full.camera, levels));
+  } else {
+    SM_ASSIGN_OR_RETURN(PreparedSphere prepared, DecodePreparedSphere(full, blobs));
+    SM_ASSIGN_OR_RETURN(reference, RegistrationReference::FromPrepared(prepared));
+  }
   auto ready = std::make_shared<ReadySphere>();
   ready->header = std::move(full);
   ready->reference = std::move(reference);

@@ -137,6 +137,7 @@ Status Tracker::State::Validate() const {
 }
 
 Status Tracker::State::WaitForFirstReferences() {
+  source.UpdateView(init_pose.rotation);  // first: a source may send its state on the pose
   source.UpdatePose(init_pose.translation, velocity);
   if (!source.WaitUntilReady(init_pose.translation, o.max_distance, o.wait_s)) {
     const Status st = source.status();
@@ -224,6 +225,7 @@ Status Tracker::State::Predict(const Loaded& cur, Step* s) {
   if (use_vo) SM_RETURN_IF_ERROR(FuseVo(cur, s));
   s->fr.predicted = s->predicted;
   driven_since_fix += (s->predicted.translation() - T_world_cam.translation()).norm();
+  source.UpdateView(s->predicted.unit_quaternion());
   source.UpdatePose(s->predicted.translation(), velocity);
   return absl::OkStatus();
 }

@@ -40,6 +40,7 @@ enum class Codec : uint8_t {
   kSaliencyChunked = 30,   // ordered pixel indices, raster-sorted within chunks, delta + zstd
   kSalientPoints = 31,     // SalientPoints: chunked indices + intensity + inverse depth, zstd
   kSalientPointsGrad = 32, // the same plus the doubled intensity gradient (zigzag byte planes)
+  kSalientPointsSectors = 33,  // the same in azimuth sectors, one zstd frame each (cut per sector)
   kDracoPointCloud = 40,   // Draco-compressed point cloud (viewers)
 };
 const char* CodecName(Codec c);

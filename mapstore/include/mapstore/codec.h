@@ -4,6 +4,8 @@
 // gives DataLoss, a blob of another channel InvalidArgument, never garbage pixels.
 // Thread-safety: all functions are reentrant.
 
+#include <array>
+#include <cstdint>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -100,6 +102,34 @@ Result<std::string> EncodeSalientPoints(const SalientPoints& points, double inve
                                         int zstd_level = 9);
 Result<SalientPoints> DecodeSalientPoints(std::string_view blob);
 SalientPoints CanonicalSalientPoints(const SalientPoints& points);
+
+// The number of sectors maps are built with (localizer ReferenceOptions): masks a server computes
+// for a client (SalientSectorMask) are in these sectors.
+inline constexpr int kSalientSectors = 8;
+// The salient level in `sectors` azimuth sectors (1..32; sector s holds the columns
+// [s W / S, (s + 1) W / S)), each sector its own zstd frame, the points of a sector in raster order
+// (the saliency order is not kept within a sector). Needs gradients. Decoding (DecodeSalientPoints
+// or DecodeSalientSectors) gives the points of the sectors present, sector after sector.
+Result<std::string> EncodeSalientSectors(const SalientPoints& points, int sectors, double inverse_step = 5e-5,
+                                         int zstd_level = 9);
+Result<SalientPoints> DecodeSalientSectors(std::string_view blob);
+// The blob with only the sectors of `mask` (frames copied, a new header and checksum; no
+// re-compression: what a server sends a camera that sees part of the sphere). The blob itself
+// when the mask holds every sector present.
+Result<std::string> CutSalientSectors(std::string_view blob, uint32_t mask);
+struct SalientSectorsInfo {
+  int level = 0;
+  int sectors = 0;
+  uint32_t present = 0;
+  std::array<uint32_t, 32> points{};  // per sector
+};
+Result<SalientSectorsInfo> InspectSalientSectors(std::string_view blob);
+// Sectors a camera looking along `view_dir_world` sees of a sphere of rotation `sphere_rotation`
+// (R_world_sphere), within `half_angle_rad` of the view direction (its half field of view plus a
+// margin for the parallax and turns ahead); every sector when half_angle_rad >= pi or the
+// direction is zero.
+uint32_t SalientSectorMask(const Eigen::Quaterniond& sphere_rotation, const Eigen::Vector3d& view_dir_world,
+                           double half_angle_rad, int sectors);
 
 // Reads only the header of a blob (checksum verified).
 Result<BlobHeader> InspectBlob(std::string_view blob);

@@ -46,6 +46,10 @@ struct SalientPoints {
   // side needs, localizer/registration.h). Empty in points stored without them (codec
   // kSalientPoints); one per point otherwise (kSalientPointsGrad).
   std::vector<int16_t> grad2_u, grad2_v;
+  // Stored in azimuth sectors (codec kSalientPointsSectors): their count and the ones present
+  // (bit s: columns [s W / S, (s + 1) W / S)); 0 and 0 for a whole-sphere blob.
+  int sectors = 0;
+  uint32_t sector_mask = 0;
   size_t size() const { return index.size(); }
   bool has_gradients() const { return !index.empty() && grad2_u.size() == index.size() && grad2_v.size() == index.size(); }
   bool operator==(const SalientPoints& o) const {

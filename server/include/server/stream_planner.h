@@ -2,6 +2,11 @@
 // The plan of StreamSpheres: which spheres a moving client will need next, in which order and at
 // which level of detail, and which of its cached spheres to drop.
 //
+// Levels of detail: the salient level (what registration runs on, issue 23) is pushed for every
+// needed sphere, as the azimuth sectors the client's view wants of it (StreamCandidate::
+// wanted_sectors; a sphere held without a wanted sector is pushed again with it); the full level
+// only when the client asks for it (max_lod kFull).
+//
 // The client's path is predicted at constant velocity over `horizon_s`: p(t) = p0 + v t. A sphere
 // at c is needed from the time the path enters the disc of `radius` around it,
 //     t_need = max(0, t* - sqrt(radius^2 - d^2) / |v|),  t* = clamp((c - p0).v / |v|^2, 0, horizon),
@@ -28,6 +33,7 @@ enum class Lod : int { kNone = 0, kSalient = 1, kFull = 2 };
 struct HeldState {
   Revision revision = 0;
   Lod lod = Lod::kNone;
+  uint32_t sectors = 0;  // salient-level sectors held (0 = all the sphere has)
 };
 
 struct StreamClientState {
@@ -36,18 +42,27 @@ struct StreamClientState {
   int64_t budget_bytes = int64_t(64) << 20;
   double horizon_s = 3.0;
   double radius = 30.0;
+  Lod max_lod = Lod::kSalient;  // kFull: the full level after the salient one
+  // The camera's forward axis (map frame) and the half angle around it that it sees (0 = the
+  // whole sphere): the salient sectors wanted of each sphere (StreamCandidate::wanted_sectors).
+  Eigen::Vector3d forward = Eigen::Vector3d::UnitZ();
+  double view_half_angle = 0;
   std::unordered_map<SphereId, HeldState> held;
 };
 
 struct StreamCandidate {
   SphereHeader header;
-  int64_t salient_bytes = 0;  // 0: the sphere has no salient-only level
+  int64_t salient_bytes = 0;  // 0: the sphere has no salient-only level (bytes of what is sent of it)
   int64_t full_bytes = 0;     // bytes of the channels a full push sends
+  // Salient-level sectors the client's view wants of this sphere (0 = all): a sphere held at the
+  // salient level without one of them is pushed again with them.
+  uint32_t wanted_sectors = 0;
 };
 
 struct PlannedPush {
   SphereId id = kInvalidSphereId;
   Lod lod = Lod::kFull;
+  uint32_t sectors = 0;  // salient pushes: the sectors to send (0 = all)
   double need_s = 0;  // predicted time until the client needs it
   int64_t bytes = 0;
 };

@@ -42,6 +42,9 @@ struct MapReferenceSourceOptions {
   double decode_lookahead_s = 0.5;
   // Spheres farther than this from that point are not decoded ahead. Default 30 m.
   double ahead_radius = 30;
+  // Register on each sphere's salient level (all its sectors), as the lean stream does
+  // (client::StreamerOptions::full_levels false). Default false: the full level.
+  bool salient_level = false;
 };
 
 struct MapReferenceSourceCounters {

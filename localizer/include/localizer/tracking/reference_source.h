@@ -12,6 +12,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 
 #include "localizer/registration.h"
 #include "core/status.h"
@@ -33,6 +34,9 @@ class ReferenceSource {
   // The camera's position (map frame) and velocity (m/s): a source may fetch and decode ahead
   // along it. Never blocks.
   virtual void UpdatePose(const Eigen::Vector3d& position, const Eigen::Vector3d& velocity) = 0;
+  // The camera's orientation R_world_camera (its +z looks forward): a source that fetches part of
+  // each sphere fetches the part the camera sees. Never blocks. Default: ignored.
+  virtual void UpdateView(const Eigen::Quaterniond& R_world_camera) { (void)R_world_camera; }
   // Decoded references nearest `position` within `max_distance` metres, nearest first, at most k.
   // Empty when none is ready (or none exists); status() then says whether the source failed.
   virtual std::vector<std::shared_ptr<const ReadySphere>> Nearest(const Eigen::Vector3d& position, int k,

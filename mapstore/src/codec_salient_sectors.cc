@@ -1,0 +1,267 @@
+// The salient level in azimuth sectors (codec salient-points-sectors): each sector of a sphere's
+// salient points is its own zstd frame, so that a server sends the sectors a camera will see by
+// cutting the blob (CutSalientSectors: frames copied, a new header, no re-compression).
+//
+// Payload: u32 level, u8 sector count S (1..32), u32 mask of the sectors present, then per present
+// sector in ascending order: u32 points n, u32 frame bytes, u8 index bytes bi, u8 inverse-depth
+// bytes bd, and the zstd frame of the n points' raster-ordered index deltas (bi byte planes),
+// intensities, inverse depths (bd byte planes) and zig-zag doubled gradients u and v (2 byte
+// planes each). Sector s holds the columns [s W / S, (s + 1) W / S) of the level.
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include "bytes.h"
+#include "mapstore/codec.h"
+#include "zstd_util.h"
+
+namespace spheremap::mapstore {
+namespace {
+
+constexpr uint64_t kBytesPerPoint = 13;  // raw size: index 4, intensity 1, depth 4, gradients 4
+
+int BytesFor(uint32_t v) { return v < 256u ? 1 : v < 65536u ? 2 : v < (1u << 24) ? 3 : 4; }
+
+int SectorOfColumn(uint32_t x, uint32_t width, int sectors) {
+  return static_cast<int>(uint64_t(x) * uint64_t(sectors) / width);
+}
+
+struct SectorFrame {
+  int sector;
+  uint32_t points;
+  std::string_view bytes;  // u32 n, u32 size, u8 bi, u8 bd, frame
+};
+
+struct Parsed {
+  BlobHeader header;
+  uint32_t level = 0;
+  int sectors = 0;
+  uint32_t mask = 0;
+  std::vector<SectorFrame> frames;
+};
+
+Result<Parsed> Parse(std::string_view blob) {
+  Parsed p;
+  std::string_view payload;
+  SM_RETURN_IF_ERROR(ParseBlob(blob, &p.header, &payload));
+  if (p.header.channel != Channel::kSalientPoints || p.header.codec != Codec::kSalientPointsSectors) {
+    return absl::InvalidArgumentError("salient sectors: not a sectored salient-points blob");
+  }
+  ByteReader r(payload);
+  p.level = r.U32();
+  p.sectors = r.U8();
+  p.mask = r.U32();
+  if (!r.ok() || p.level > 15 || p.sectors < 1 || p.sectors > 32 ||
+      (p.sectors < 32 && (p.mask >> p.sectors) != 0) || uint32_t(p.sectors) > p.header.width) {
+    return absl::DataLossError("salient sectors: inconsistent header");
+  }
+  uint64_t total = 0;
+  for (int s = 0; s < p.sectors; ++s) {
+    if (!(p.mask & (1u << s))) continue;
+    const size_t at = payload.size() - r.remaining();
+    const uint32_t n = r.U32();
+    const uint32_t size = r.U32();
+    (void)r.U8();
+    (void)r.U8();
+    r.Bytes(size);
+    if (!r.ok()) return absl::DataLossError("salient sectors: truncated sector " + std::to_string(s));
+    total += n;
+    p.frames.push_back({s, n, payload.substr(at, 10 + size_t(size))});
+  }
+  if (r.remaining() != 0) return absl::DataLossError("salient sectors: trailing bytes");
+  if (p.header.raw_size != total * kBytesPerPoint || total > uint64_t(p.header.width) * p.header.height) {
+    return absl::DataLossError("salient sectors: point count does not match the header");
+  }
+  return p;
+}
+
+std::string Reassemble(const Parsed& p, uint32_t mask) {
+  std::string payload;
+  PutU32(&payload, p.level);
+  PutU8(&payload, static_cast<uint8_t>(p.sectors));
+  PutU32(&payload, mask & p.mask);
+  uint64_t total = 0;
+  for (const SectorFrame& f : p.frames) {
+    if (!(mask & (1u << f.sector))) continue;
+    payload.append(f.bytes.data(), f.bytes.size());
+    total += f.points;
+  }
+  BlobHeader h = p.header;
+  h.raw_size = total * kBytesPerPoint;
+  return AssembleBlob(h, payload);
+}
+
+}  // namespace
+
+Result<std::string> EncodeSalientSectors(const SalientPoints& p, int sectors, double inverse_step, int zstd_level) {
+  const size_t n = p.index.size();
+  if (p.intensity.size() != n || p.depth.size() != n || p.width <= 0 || p.height <= 0 || p.level < 0 || p.level > 15) {
+    return absl::InvalidArgumentError("EncodeSalientSectors: inconsistent point arrays or size");
+  }
+  if (!p.has_gradients() && n > 0) return absl::InvalidArgumentError("EncodeSalientSectors: the points need gradients");
+  if (sectors < 1 || sectors > 32 || sectors > p.width) {
+    return absl::InvalidArgumentError("EncodeSalientSectors: 1..32 sectors, at most one per column");
+  }
+  if (!(inverse_step > 0)) return absl::InvalidArgumentError("EncodeSalientSectors: inverse_step must be > 0");
+  const uint64_t npix = uint64_t(p.width) * p.height;
+  std::vector<std::vector<uint32_t>> of(static_cast<size_t>(sectors));  // point positions per sector
+  {
+    std::vector<uint8_t> seen(npix, 0);
+    for (size_t i = 0; i < n; ++i) {
+      const uint32_t idx = p.index[i];
+      if (idx >= npix) return absl::InvalidArgumentError("EncodeSalientSectors: an index out of the level");
+      if (seen[idx]++) return absl::InvalidArgumentError("EncodeSalientSectors: an index twice");
+      const int16_t gu = p.grad2_u[i], gv = p.grad2_v[i];
+      if (gu < -510 || gu > 510 || gv < -510 || gv > 510) {
+        return absl::InvalidArgumentError("EncodeSalientSectors: a doubled gradient outside +-510");
+      }
+      of[size_t(SectorOfColumn(idx % uint32_t(p.width), uint32_t(p.width), sectors))].push_back(uint32_t(i));
+    }
+  }
+  std::string payload;
+  PutU32(&payload, static_cast<uint32_t>(p.level));
+  PutU8(&payload, static_cast<uint8_t>(sectors));
+  uint32_t mask = 0;
+  for (int s = 0; s < sectors; ++s) mask |= of[size_t(s)].empty() ? 0u : (1u << s);
+  PutU32(&payload, mask);
+  std::string raw, tmp, packed;
+  std::vector<uint32_t> v;
+  for (int s = 0; s < sectors; ++s) {
+    std::vector<uint32_t>& pts = of[size_t(s)];
+    if (pts.empty()) continue;
+    std::sort(pts.begin(), pts.end(), [&](uint32_t a, uint32_t b) { return p.index[a] < p.index[b]; });
+    const size_t m = pts.size();
+    raw.clear();
+    v.resize(m);
+    uint32_t max_delta = 0, max_inv = 0;
+    for (size_t k = 0; k < m; ++k) {
+      v[k] = p.index[pts[k]] - (k == 0 ? 0 : p.index[pts[k - 1]]);
+      max_delta = std::max(max_delta, v[k]);
+    }
+    const int bi = BytesFor(max_delta);
+    SplitBytePlanes(v.data(), m, bi, &tmp);
+    raw += tmp;
+    for (size_t k = 0; k < m; ++k) raw.push_back(static_cast<char>(p.intensity[pts[k]]));
+    for (size_t k = 0; k < m; ++k) {
+      const float d = p.depth[pts[k]];
+      v[k] = (d > 0 && std::isfinite(d)) ? std::max<uint32_t>(1, uint32_t(std::lround(1.0 / (d * inverse_step)))) : 0;
+      max_inv = std::max(max_inv, v[k]);
+    }
+    const int bd = BytesFor(max_inv);
+    SplitBytePlanes(v.data(), m, bd, &tmp);
+    raw += tmp;
+    for (const std::vector<int16_t>* g : {&p.grad2_u, &p.grad2_v}) {
+      for (size_t k = 0; k < m; ++k) {
+        const int32_t x = (*g)[pts[k]];
+        v[k] = uint32_t((x << 1) ^ (x >> 31));
+      }
+      SplitBytePlanes(v.data(), m, 2, &tmp);
+      raw += tmp;
+    }
+    SM_RETURN_IF_ERROR(ZstdCompress(raw, zstd_level, &packed));
+    PutU32(&payload, static_cast<uint32_t>(m));
+    PutU32(&payload, static_cast<uint32_t>(packed.size()));
+    PutU8(&payload, static_cast<uint8_t>(bi));
+    PutU8(&payload, static_cast<uint8_t>(bd));
+    payload += packed;
+  }
+  BlobHeader h;
+  h.codec = Codec::kSalientPointsSectors;
+  h.channel = Channel::kSalientPoints;
+  h.elements = 0;
+  h.width = p.width;
+  h.height = p.height;
+  h.raw_size = n * kBytesPerPoint;
+  h.param = inverse_step;
+  return AssembleBlob(h, payload);
+}
+
+Result<std::string> CutSalientSectors(std::string_view blob, uint32_t mask) {
+  SM_ASSIGN_OR_RETURN(Parsed p, Parse(blob));
+  if ((mask & p.mask) == p.mask) return std::string(blob);
+  return Reassemble(p, mask);
+}
+
+Result<SalientSectorsInfo> InspectSalientSectors(std::string_view blob) {
+  SM_ASSIGN_OR_RETURN(Parsed p, Parse(blob));
+  SalientSectorsInfo info;
+  info.level = static_cast<int>(p.level);
+  info.sectors = p.sectors;
+  info.present = p.mask;
+  for (const SectorFrame& f : p.frames) info.points[size_t(f.sector)] = f.points;
+  return info;
+}
+
+Result<SalientPoints> DecodeSalientSectors(std::string_view blob) {
+  SM_ASSIGN_OR_RETURN(Parsed p, Parse(blob));
+  SalientPoints out;
+  out.level = static_cast<int>(p.level);
+  out.width = static_cast<int>(p.header.width);
+  out.height = static_cast<int>(p.header.height);
+  out.sectors = p.sectors;
+  out.sector_mask = p.mask;
+  const uint64_t npix = uint64_t(p.header.width) * p.header.height;
+  std::string raw;
+  std::vector<uint32_t> v;
+  for (const SectorFrame& f : p.frames) {
+    ByteReader r(f.bytes);
+    const uint32_t m = r.U32();
+    const uint32_t size = r.U32();
+    const int bi = r.U8(), bd = r.U8();
+    if (!r.ok() || bi < 1 || bi > 4 || bd < 1 || bd > 4 || m == 0) {
+      return absl::DataLossError("salient sectors: inconsistent sector " + std::to_string(f.sector));
+    }
+    SM_RETURN_IF_ERROR(ZstdDecompress(r.Bytes(size), size_t(m) * size_t(bi + 1 + bd + 4), &raw));
+    std::string_view rv(raw);
+    v.resize(m);
+    JoinBytePlanes(rv.substr(0, size_t(m) * bi), m, bi, v.data());
+    const uint32_t lo = uint32_t(uint64_t(f.sector) * p.header.width / uint32_t(p.sectors));
+    const uint32_t hi = uint32_t(uint64_t(f.sector + 1) * p.header.width / uint32_t(p.sectors));
+    uint64_t idx = 0;
+    for (size_t k = 0; k < m; ++k) {
+      if (k > 0 && v[k] == 0) return absl::DataLossError("salient sectors: repeated pixel index");
+      idx += v[k];
+      const uint32_t x = uint32_t(idx % p.header.width);
+      if (idx >= npix || x < lo || x >= hi) return absl::DataLossError("salient sectors: a pixel outside its sector");
+      out.index.push_back(uint32_t(idx));
+    }
+    const char* in = rv.data() + size_t(m) * bi;
+    for (size_t k = 0; k < m; ++k) out.intensity.push_back(static_cast<uint8_t>(in[k]));
+    JoinBytePlanes(rv.substr(size_t(m) * (bi + 1), size_t(m) * bd), m, bd, v.data());
+    for (size_t k = 0; k < m; ++k) out.depth.push_back(v[k] == 0 ? 0.f : float(1.0 / (v[k] * p.header.param)));
+    size_t at = size_t(m) * (bi + 1 + bd);
+    for (std::vector<int16_t>* g : {&out.grad2_u, &out.grad2_v}) {
+      JoinBytePlanes(rv.substr(at, size_t(m) * 2), m, 2, v.data());
+      at += size_t(m) * 2;
+      for (size_t k = 0; k < m; ++k) {
+        const int32_t x = int32_t(v[k] >> 1) ^ -int32_t(v[k] & 1);
+        if (x < -510 || x > 510) return absl::DataLossError("salient sectors: a gradient outside +-510");
+        g->push_back(static_cast<int16_t>(x));
+      }
+    }
+  }
+  return out;
+}
+
+uint32_t SalientSectorMask(const Eigen::Quaterniond& sphere_rotation, const Eigen::Vector3d& view_dir_world,
+                           double half_angle_rad, int sectors) {
+  if (sectors < 1 || sectors > 32) return 0;
+  const uint32_t all = sectors == 32 ? 0xffffffffu : ((1u << sectors) - 1);
+  if (!(half_angle_rad < M_PI) || !view_dir_world.allFinite() || view_dir_world.norm() < 1e-9) return all;
+  // The direction in the sphere's frame, its longitude (docs/CONVENTIONS.md: lon = atan2(x, z)).
+  const Eigen::Vector3d d = sphere_rotation.conjugate() * view_dir_world;
+  const double lon = std::atan2(d.x(), d.z());
+  const double width = 2 * M_PI / sectors;
+  uint32_t mask = 0;
+  for (int s = 0; s < sectors; ++s) {
+    // The sector's centre longitude against the view's, on the circle.
+    const double centre = -M_PI + (s + 0.5) * width;
+    double diff = std::fmod(std::abs(centre - lon), 2 * M_PI);
+    if (diff > M_PI) diff = 2 * M_PI - diff;
+    if (diff <= half_angle_rad + width / 2) mask |= 1u << s;
+  }
+  return mask;
+}
+
+}  // namespace spheremap::mapstore
