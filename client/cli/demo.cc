@@ -113,6 +113,7 @@ int RunDemo(int argc, char** argv) {
   app.name("spheremap demo");
   std::string out = "out/demo";
   double query_length = 200, ins_tilt_deg = 0.05;
+  bool full_levels = false;
   localizer::synth::SynthOptions so;
   CommonFlags flags;
   app.add_option("--out", out, "output directory (the world, the map, the trajectories, the pictures)")->capture_default_str();
@@ -124,6 +125,14 @@ int RunDemo(int argc, char** argv) {
   app.add_option("--sphere-width", so.mapping.width, "sphere width (height = width / 2)")->capture_default_str();
   app.add_option("--ins-tilt-deg", ins_tilt_deg, "noise of the mapping rig's INS roll/pitch priors (deg; 0 = no priors)")
       ->capture_default_str();
+  app.add_option("--seed", so.world.seed, "the synthetic city's seed (figures tuned on one are reported on others)")
+      ->capture_default_str();
+  double stream_radius = client::StreamerOptions().radius;
+  app.add_option("--stream-radius", stream_radius, "metres around the predicted path the server streams spheres of")
+      ->capture_default_str()->check(CLI::Range(1.0, 1000.0));
+  app.add_flag("--full-levels", full_levels,
+               "stream and localise on the full level of each sphere (default: the lean stream, the salient sectors the "
+               "camera sees)");
   AddCommonFlags(app, &flags, "print the figures as JSON on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(flags);
@@ -205,7 +214,11 @@ int RunDemo(int argc, char** argv) {
   if (!client.ok()) return Fail(client.status(), "demo: client");
   auto info = (*client)->GetMapInfo();
   if (!info.ok()) return Fail(info.status(), "demo: map info");
-  auto streamer = client::SphereStreamer::Start(**client, client::StreamerOptions());
+  client::StreamerOptions stream_options;
+  stream_options.full_levels = full_levels;
+  stream_options.radius = stream_radius;
+  stream_options.view_half_angle = client::ViewHalfAngleOf(query->intrinsics.camera);
+  auto streamer = client::SphereStreamer::Start(**client, stream_options);
   if (!streamer.ok()) return Fail(streamer.status(), "demo: streamer");
   localizer::TrackerOptions lo;
   // The first pose from the ground truth: global relocalisation without a prior is issue 6's.
@@ -220,7 +233,7 @@ int RunDemo(int argc, char** argv) {
   // frames (issue 6's fusion), through a fresh streamer.
   std::optional<localizer::TrackSummary> fused;
   if (query->stereo_baseline > 0 && !query->frames[0].right.empty()) {
-    auto fused_streamer = client::SphereStreamer::Start(**client, client::StreamerOptions());
+    auto fused_streamer = client::SphereStreamer::Start(**client, stream_options);
     if (!fused_streamer.ok()) return Fail(fused_streamer.status(), "demo: streamer");
     localizer::TrackerOptions fo;
     fo.vo = true;
@@ -272,6 +285,16 @@ int RunDemo(int argc, char** argv) {
                                    {"sphere_decode", counters.decode_ms / std::max(1, frames)}};
   figures["bytes_streamed"] = counters.bytes_received;
   figures["spheres_streamed"] = counters.spheres_received;
+  figures["salient_streamed"] = counters.salient_received;
+  figures["level"] = full_levels ? "full" : "salient";
+  double driven = 0;
+  for (size_t i = 1; i < query->frames.size(); ++i) {
+    if (query->frames[i].ground_truth && query->frames[i - 1].ground_truth) {
+      driven += (query->frames[i].ground_truth->translation - query->frames[i - 1].ground_truth->translation).norm();
+    }
+  }
+  figures["driven_m"] = driven;
+  figures["bytes_per_m"] = driven > 0 ? counters.bytes_received / driven : 0.0;
   figures["stalls"] = counters.stalls;
   if (fused) {
     // As the map-only figures: after rigid alignment, and in the world frame as it is.
@@ -315,9 +338,11 @@ int RunDemo(int argc, char** argv) {
                 "RPE %.4f m / %.3f deg per frame\n",
                 frames, lost, err->ate_m.rmse, err->ate_rot_deg.rmse, werr->ate_m.rmse, err->rpe_trans_m.rmse,
                 err->rpe_rot_deg.rmse);
-    std::printf("rate:         %.1f Hz end to end (%.0f ms per frame), %.1f MB streamed in %lld spheres\n",
-                figures["hz"].get<double>(), figures["ms_per_frame"].get<double>(), counters.bytes_received / 1e6,
-                static_cast<long long>(counters.spheres_received));
+    std::printf("rate:         %.1f Hz end to end (%.0f ms per frame), localised on the %s level: %.1f MB streamed "
+                "(%.1f KB per metre) in %lld spheres\n",
+                figures["hz"].get<double>(), figures["ms_per_frame"].get<double>(), full_levels ? "full" : "salient",
+                counters.bytes_received / 1e6, figures["bytes_per_m"].get<double>() / 1e3,
+                static_cast<long long>(full_levels ? counters.spheres_received : counters.salient_received));
     if (fused) {
       std::printf("fusion:       stereo VO + a map correction every 10 frames: ATE %.3f m / %.3f deg (world frame: "
                   "%.3f m), %d corrections, %d lost, %.1f Hz\n",
