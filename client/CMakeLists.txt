@@ -2,9 +2,9 @@
 find_package(nlohmann_json REQUIRED)  # also in cmake/SpheremapDependencies.cmake
 
 spheremap_add_library(NAME client
-  SRCS src/map_client.cc src/sphere_streamer.cc src/remote_relocaliser.cc
+  SRCS src/map_client.cc src/sphere_streamer.cc src/remote_relocaliser.cc src/disk_cache.cc
   PUBLIC_LINK spheremap::mapstore spheremap::localizer spheremap::places_core
-  PRIVATE_LINK spheremap::proto spheremap::opencv Threads::Threads)
+  PRIVATE_LINK spheremap::proto spheremap::opencv SQLite::SQLite3 Threads::Threads)
 
 # The command-line tools, thin Run<Command> functions over the libraries (client/cli/), in three
 # binaries so that a command links and loads only what it uses: `spheremap` (user commands; it
@@ -28,11 +28,11 @@ target_link_libraries(spheremap-places PRIVATE spheremap_cli_support spheremap::
                       spheremap::localizer spheremap::mapstore OpenMP::OpenMP_CXX)
 
 add_executable(spheremap-bench
-  cli/bench_main.cc cli/demo.cc cli/bench_store.cc cli/bench_register.cc cli/bench_peers.cc cli/bench_server.cc
+  cli/bench_main.cc cli/demo.cc cli/demo_city.cc cli/bench_stream.cc cli/bench_store.cc cli/bench_register.cc cli/bench_peers.cc cli/bench_server.cc
   cli/bench_util.cc cli/bench_stereo.cc cli/bench_places.cc)
 target_link_libraries(spheremap-bench PRIVATE spheremap_cli_support spheremap::places spheremap::client spheremap::server
                       spheremap::proto spheremap::bench_proto spheremap::localizer spheremap::mapstore spheremap::opencv
-                      OpenMP::OpenMP_CXX)
+                      spheremap::link_proxy OpenMP::OpenMP_CXX)
 
 foreach(tool spheremap spheremap-places spheremap-bench)
   spheremap_set_warnings(${tool})
@@ -57,5 +57,8 @@ else()
 endif()
 
 spheremap_add_test(NAME client/streamed_tracking_test SRCS src/streamed_tracking_test.cc
-                   LINK spheremap::client spheremap::server spheremap::localizer spheremap::mapstore)
+                   LINK spheremap::client spheremap::server spheremap::localizer spheremap::mapstore spheremap::link_proxy
+                        SQLite::SQLite3)
 set_tests_properties(client/streamed_tracking_test PROPERTIES PROCESSORS 2)
+spheremap_add_test(NAME client/disk_cache_test SRCS src/disk_cache_test.cc
+                   LINK spheremap::client spheremap::mapstore SQLite::SQLite3)

@@ -51,47 +51,26 @@ PY
   for f in rgb.txt depth.txt intrinsics.txt groundtruth.txt; do
     [ -f "$work/w/query0/$f" ] && head -c 20000 "$work/w/query0/$f" > "$SEEDS/fuzz_run_readers/$f"
   done
-  /usr/bin/python3 - "$work/m.db" "$SEEDS/fuzz_proto" <<'PY'
-import os, sqlite3, struct, sys
+  PYTHONPATH="$ROOT/scripts" /usr/bin/python3 - "$work/m.db" "$SEEDS/fuzz_proto" <<'PY'
+import os, sqlite3, sys
+from proto_wire import f_int, f_msg
 # Wire messages by hand (protobuf encoding): an IngestSpheresRequest chunk of a real blob and a
 # GetSphereResponse of one, so the fuzzer starts from valid messages.
-def varint(n):
-    out = b""
-    while True:
-        b = n & 0x7f
-        n >>= 7
-        out += bytes([b | (0x80 if n else 0)])
-        if not n:
-            return out
-def field(num, wire, payload):
-    key = varint((num << 3) | wire)
-    return key + (varint(len(payload)) + payload if wire == 2 else payload)
 con = sqlite3.connect(sys.argv[1])
 for i, (sid, ch, lvl, data) in enumerate(con.execute("SELECT sphere_id, channel, level, data FROM blobs LIMIT 6")):
     data = data[:4000]
-    chunk = field(1, 0, varint(sid)) + field(2, 0, varint(ch)) + field(3, 0, varint(lvl)) + \
-            field(5, 0, varint(len(data))) + field(6, 2, data)
-    open(os.path.join(sys.argv[2], f"ingest{i}"), "wb").write(field(5, 2, chunk))
-    open(os.path.join(sys.argv[2], f"sphere{i}"), "wb").write(field(2, 2, chunk))
+    chunk = f_int(1, sid) + f_int(2, ch) + f_int(3, lvl) + f_int(5, len(data)) + f_msg(6, data)
+    open(os.path.join(sys.argv[2], f"ingest{i}"), "wb").write(f_msg(5, chunk))
+    open(os.path.join(sys.argv[2], f"sphere{i}"), "wb").write(f_msg(2, chunk))
 PY
 fi
 mkdir -p "$SEEDS"/{fuzz_tokens,fuzz_run_readers,fuzz_proto,fuzz_requests}
 if [ ! -e "$SEEDS/fuzz_requests/nearest" ]; then
   # Valid requests by hand (protobuf encoding): QueryNearest with a position and a heading, a
   # StreamSpheres update with a pose, velocity and held spheres, a GetGraph box, a RenderView.
-  /usr/bin/python3 - "$SEEDS/fuzz_requests" <<'PY'
-import os, struct, sys
-def varint(n):
-    out = b""
-    while True:
-        b = n & 0x7f
-        n >>= 7
-        out += bytes([b | (0x80 if n else 0)])
-        if not n:
-            return out
-def f_msg(num, payload): return varint((num << 3) | 2) + varint(len(payload)) + payload
-def f_int(num, v): return varint(num << 3) + varint(v)
-def f_dbl(num, v): return varint((num << 3) | 1) + struct.pack("<d", v)
+  PYTHONPATH="$ROOT/scripts" /usr/bin/python3 - "$SEEDS/fuzz_requests" <<'PY'
+import os, sys
+from proto_wire import f_dbl, f_int, f_msg
 def vec(x, y, z): return f_dbl(1, x) + f_dbl(2, y) + f_dbl(3, z)
 pose = f_msg(1, vec(10, 2, 1.5)) + f_msg(2, f_dbl(4, 1.0))
 seeds = {

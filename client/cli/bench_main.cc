@@ -12,6 +12,7 @@ constexpr Command kCommands[] = {
     {"demo", RunDemo, "end to end on the synthetic city: synth, build, serve, localise, figures"},
     {"bench-store", RunBenchStore, "benchmark the map store: queries, open, codecs, ingest"},
     {"bench-register", RunBenchRegister, "speed of one registration in the paper's configuration"},
+    {"bench-stream", RunBenchStream, "remote localisation over shaped links: full levels and the lean stream, disk cache"},
     {"bench-server", RunBenchServer, "map server throughput and latency against bare gRPC"},
     {"bench-stereo", RunBenchStereo, "stereo visual odometry over a rectified sequence: rate, drift"},
     {"bench-places", RunBenchPlaces, "place recognition and relocalisation without a prior on a query run"},

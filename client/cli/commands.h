@@ -19,6 +19,7 @@ int RunRegister(int argc, char** argv);
 int RunLocalize(int argc, char** argv);
 int RunIngest(int argc, char** argv);
 int RunDemo(int argc, char** argv);
+int RunBenchStream(int argc, char** argv);
 int RunRender(int argc, char** argv);
 int RunMapDiff(int argc, char** argv);
 int RunBenchStereo(int argc, char** argv);

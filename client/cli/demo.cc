@@ -14,7 +14,6 @@
 
 #include <chrono>
 #include <optional>
-#include <random>
 #include <filesystem>
 
 #include "core/image_io.h"
@@ -23,8 +22,8 @@
 #include "localizer/tracking/tracker.h"
 #include "client/sphere_streamer.h"
 #include "commands.h"
+#include "demo_city.h"
 #include "localizer/eval.h"
-#include "localizer/mapping/builder.h"
 #include "localizer/synth/runs.h"
 #include "localizer/view_synthesis.h"
 #include "server/map_server.h"
@@ -127,9 +126,14 @@ int RunDemo(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--seed", so.world.seed, "the synthetic city's seed (figures tuned on one are reported on others)")
       ->capture_default_str();
-  double stream_radius = client::StreamerOptions().radius;
-  app.add_option("--stream-radius", stream_radius, "metres around the predicted path the server streams spheres of")
-      ->capture_default_str()->check(CLI::Range(1.0, 1000.0));
+  double stream_radius = 0;
+  app.add_option("--stream-radius", stream_radius,
+                 "metres around the predicted path the server streams spheres of (default: 15 lean, 30 full)")
+      ->check(CLI::Range(1.0, 1000.0));
+  double sphere_spacing = -1;
+  app.add_option("--sphere-spacing", sphere_spacing,
+                 "the lean stream's metres between streamed spheres (default: client::StreamerOptions')")
+      ->check(CLI::Range(0.0, 1000.0));
   app.add_flag("--full-levels", full_levels,
                "stream and localise on the full level of each sphere (default: the lean stream, the salient sectors the "
                "camera sees)");
@@ -142,58 +146,17 @@ int RunDemo(int argc, char** argv) {
   auto progress = [&](const std::string& s, int d, int t) { bar.Update(s, d, t); };
   const fs::path dir = out;
   std::error_code ec;
-  fs::remove_all(dir / "world", ec);
   fs::remove_all(dir / "maps", ec);
-  fs::create_directories(dir / "maps");
 
-  // 1. The synthetic city.
-  so.mapping.height = so.mapping.width / 2;
-  so.query.length = query_length;
-  spdlog::info("demo: generating the synthetic city");
-  auto synth = localizer::synth::WriteSynthRuns(so, dir / "world", progress);
-  if (!synth.ok()) return Fail(synth.status(), "demo: synth");
-
-  // 2. The map, built by the real builder. The first sphere's pose is the run's first ground-truth
-  // pose (a surveyed origin), so that the map frame is the world frame; every other pose is estimated.
-  auto mapping = localizer::OpenRun(dir / "world" / "mapping");
-  if (!mapping.ok()) return Fail(mapping.status(), "demo");
-  localizer::BuildOptions bo;
-  bo.origin = *mapping->frames[0].ground_truth;
-  // The rig's INS gives roll and pitch (gravity): the ground-truth orientations with 0.05 deg of
-  // noise stand in for it, as tilt-only priors (positions and heading stay the builder's own).
-  if (ins_tilt_deg > 0) {
-    std::mt19937 rng(7);
-    std::normal_distribution<double> noise(0, ins_tilt_deg * M_PI / 180);
-    for (const auto& f : mapping->frames) {
-      if (!f.ground_truth) continue;
-      Pose p = *f.ground_truth;
-      p.rotation = (p.rotation * SE3d::ExpSO3(Eigen::Vector3d(noise(rng), noise(rng), noise(rng)))).normalized();
-      bo.priors.push_back({f.stamp, p});
-    }
-    bo.prior_tilt_sigma = 2 * ins_tilt_deg * M_PI / 180;
-  }
+  // 1-2. The synthetic city and its map, built by the real builder (demo_city.h).
+  DemoCityOptions city;
+  city.synth = so;
+  city.query_length = query_length;
+  city.ins_tilt_deg = ins_tilt_deg;
+  auto built = BuildDemoCity(city, dir, progress);
+  if (!built.ok()) return Fail(built.status(), "demo: the city");
+  nlohmann::json figures = std::move(*built);
   const fs::path map_path = dir / "maps" / "city.db";
-  nlohmann::json figures;
-  {
-    mapstore::Options mo;
-    mo.map_name = "city";
-    mo.creator = "spheremap demo";
-    mo.error_if_exists = true;
-    auto store = mapstore::MapStore::Open(mo, map_path);
-    if (!store.ok()) return Fail(store.status(), "demo");
-    spdlog::info("demo: building the map from {} spheres", mapping->frames.size());
-    auto built = localizer::BuildMap(*mapping, **store, bo, progress);
-    if (!built.ok()) return Fail(built.status(), "demo: build");
-    spdlog::info("demo: map of {} spheres, {} edges, {} loop closures; drift {:.3f}% -> {:.3f}%", built->spheres,
-                 built->edges, built->loop_closures, built->drift_before_pct, built->drift_after_pct);
-    figures = {{"spheres", built->spheres},
-               {"edges", built->edges},
-               {"loop_closures", built->loop_closures},
-               {"drift_before_pct", built->drift_before_pct},
-               {"drift_after_pct", built->drift_after_pct},
-               {"map_ate_rmse_m", built->ate_rmse_m},
-               {"build_s", built->seconds}};
-  }
 
   // 3. spheremapd on loopback.
   server::ServerOptions sopt;
@@ -214,9 +177,9 @@ int RunDemo(int argc, char** argv) {
   if (!client.ok()) return Fail(client.status(), "demo: client");
   auto info = (*client)->GetMapInfo();
   if (!info.ok()) return Fail(info.status(), "demo: map info");
-  client::StreamerOptions stream_options;
-  stream_options.full_levels = full_levels;
-  stream_options.radius = stream_radius;
+  client::StreamerOptions stream_options = full_levels ? client::FullLevelStreaming() : client::StreamerOptions();
+  if (stream_radius > 0) stream_options.radius = stream_radius;
+  if (sphere_spacing >= 0) stream_options.sphere_spacing = sphere_spacing;
   stream_options.view_half_angle = client::ViewHalfAngleOf(query->intrinsics.camera);
   auto streamer = client::SphereStreamer::Start(**client, stream_options);
   if (!streamer.ok()) return Fail(streamer.status(), "demo: streamer");

@@ -31,6 +31,7 @@
 
 #include "cli_util.h"
 #include "client/channel.h"
+#include "client/sphere_streamer.h"
 #include "commands.h"
 #include "proto/convert.h"
 #include "server_flags.h"
@@ -125,6 +126,11 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
   Vehicle(v1::MapService::Stub* stub, const client::ClientOptions& co, int64_t budget_bytes, bool full_levels,
           double view_half_angle, Latencies* lat)
       : lat_(lat), budget_bytes_(budget_bytes), full_levels_(full_levels), view_half_angle_(view_half_angle) {
+    // What the client library asks for (client/sphere_streamer.h): the lean stream's radius and
+    // spacing, or the full stream's.
+    const client::StreamerOptions so = full_levels ? client::FullLevelStreaming() : client::StreamerOptions();
+    radius_ = so.radius;
+    spacing_ = so.sphere_spacing;
     client::AddCredentials(co, &ctx_);
     map_ = co.map;
     stub->async()->StreamSpheres(&ctx_, this);
@@ -142,6 +148,8 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
     proto::ToProto(velocity, out_.mutable_velocity());
     out_.set_max_lod(full_levels_ ? v1::LOD_FULL : v1::LOD_SALIENT);
     out_.set_view_half_angle(view_half_angle_);
+    out_.set_radius(radius_);
+    out_.set_sphere_spacing(spacing_);
     for (const auto& [id, h] : held_) {
       v1::HeldSphere* out = out_.add_held();
       out->set_id(id);
@@ -216,6 +224,7 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
   Latencies* lat_;
   int64_t budget_bytes_;
   bool full_levels_;
+  double radius_ = 30, spacing_ = 0;
   double view_half_angle_;
   std::map<int64_t, Held> held_;
   Held receiving_;
@@ -240,7 +249,7 @@ int RunLoadtest(int argc, char** argv) {
   double seconds = 30, speed = 10, nearest_hz = 10, sphere_every = 2;
   int budget_mib = 64;
   bool no_streams = false, full_levels = false;
-  double view_half_angle = 0.74;
+  double view_half_angle = (32.5 + 5) * M_PI / 180;  // ViewHalfAngleOf a 65-degree pinhole
   CommonFlags flags;
   AddServerFlags(app, &sf, "spheremapd address", /*required=*/true);
   app.add_option("--map", co.map, "the map driven along")->required();
@@ -255,7 +264,7 @@ int RunLoadtest(int argc, char** argv) {
   app.add_flag("--no-streams", no_streams, "vehicles only query (QueryNearest, GetSphere), no StreamSpheres");
   app.add_flag("--full-levels", full_levels, "stream the full level of every sphere too (the lean stream sends the salient level only)");
   app.add_option("--view-half-angle", view_half_angle,
-                 "radians each vehicle's camera sees around its heading, with a margin (0 = whole spheres; default: a 65-degree pinhole plus 10 degrees)")
+                 "radians each vehicle's camera sees around its heading, with a margin (0 = whole spheres; default: a 65-degree pinhole plus 5 degrees)")
       ->capture_default_str()->check(CLI::Range(0.0, 3.2));
   AddCommonFlags(app, &flags, "print the figures as JSON");
   SPHEREMAP_PARSE(app, argc, argv);

@@ -310,8 +310,8 @@ int RunLocalize(int argc, char** argv) {
   std::optional<localizer::MapReferenceSource> local_source;
   localizer::ReferenceSource* source = nullptr;
   if (remote) {
+    if (full_levels) so = client::FullLevelStreaming();
     so.cache_bytes = static_cast<int64_t>(cache_mib * (1 << 20));
-    so.full_levels = full_levels;
     so.view_half_angle = client::ViewHalfAngleOf(camera);
     auto st = client::SphereStreamer::Start(*client, so);
     if (!st.ok()) return Fail(st.status(), "localize");

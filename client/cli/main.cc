@@ -32,6 +32,7 @@ constexpr Command kCommands[] = {
     {"eval", RunEval, "ATE and RPE of a trajectory against ground truth (TUM definitions)"},
     {"bench-store", nullptr, "benchmark the map store: queries, open, codecs, ingest", "spheremap-bench"},
     {"bench-register", nullptr, "speed of one registration in the paper's configuration", "spheremap-bench"},
+    {"bench-stream", nullptr, "remote localisation over shaped links: full levels and the lean stream, disk cache", "spheremap-bench"},
     {"bench-server", nullptr, "map server throughput and latency against bare gRPC", "spheremap-bench"},
     {"bench-stereo", nullptr, "stereo visual odometry over a rectified sequence: rate, drift", "spheremap-bench"},
     {"bench-places", nullptr, "place recognition and relocalisation without a prior on a query run", "spheremap-bench"},

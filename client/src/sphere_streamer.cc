@@ -13,6 +13,7 @@
 #include <condition_variable>
 #include <map>
 #include <mutex>
+#include <set>
 #include <thread>
 
 #include "client_impl.h"
@@ -57,25 +58,31 @@ struct SphereStreamer::Impl {
   bool cache_dirty = false;
   std::map<SphereId, std::shared_ptr<const localizer::ReadySphere>> decoded;
   StreamerCounters counters;
+  std::string map_uuid;           // the disk cache's key (with disk_cache)
+  std::set<SphereId> not_from_disk;  // dropped by the server or failed: not loaded from the disk again
 
   std::thread reader, control;
 
   void ReaderLoop();
   void ControlLoop();
-  void Insert(Entry e);           // REQUIRES: mu held
+  void Insert(Entry e, bool from_disk = false);  // REQUIRES: mu held
   void EvictOverBudget();         // REQUIRES: mu held
   bool SendState();               // control thread only
   void DecodeNearest();           // control thread only
+  void LoadFromDisk();            // control thread only
+  void StoreOnDisk(const Entry& e);  // reader thread only
 };
 
-void SphereStreamer::Impl::Insert(Entry e) {
+void SphereStreamer::Impl::Insert(Entry e, bool from_disk) {
   auto it = cache.find(e.header.id);
   if (it != cache.end()) {
     if (it->second.lod > e.lod && it->second.header.revision == e.header.revision) return;  // keep the full one
     cache_bytes -= it->second.bytes;
     cache.erase(it);
   }
-  if (e.lod == v1::LOD_FULL) {
+  if (from_disk) {
+    ++counters.disk_loads;
+  } else if (e.lod == v1::LOD_FULL) {
     ++counters.spheres_received;
   } else {
     ++counters.salient_received;
@@ -123,6 +130,7 @@ void SphereStreamer::Impl::ReaderLoop() {
       decoded.erase(id);
       ++counters.drops;
       cache_dirty = true;
+      not_from_disk.insert(id);
     }
     lock.unlock();
     if (msg.has_header()) {
@@ -165,6 +173,7 @@ void SphereStreamer::Impl::ReaderLoop() {
       }
       current.blobs = std::make_shared<const std::vector<mapstore::EncodedBlob>>(std::move(*taken));
       in_sphere = false;
+      StoreOnDisk(current);
       lock.lock();
       Insert(std::move(current));
       lock.unlock();
@@ -195,6 +204,7 @@ bool SphereStreamer::Impl::SendState() {
     proto::ToProto(pose, req.mutable_pose());
     req.set_max_lod(options.full_levels ? v1::LOD_FULL : v1::LOD_SALIENT);
     req.set_view_half_angle(options.view_half_angle);
+    req.set_sphere_spacing(options.sphere_spacing);
     proto::ToProto(velocity, req.mutable_velocity());
     for (const auto& [id, e] : cache) {
       v1::HeldSphere* h = req.add_held();
@@ -271,6 +281,71 @@ void SphereStreamer::Impl::DecodeNearest() {
   }
 }
 
+void SphereStreamer::Impl::StoreOnDisk(const Entry& e) {
+  if (!options.disk_cache) return;
+  CachedSphere c;
+  c.header = e.header;
+  c.full_level = e.lod == v1::LOD_FULL;
+  c.sectors = e.sectors;
+  c.blobs = *e.blobs;
+  const Status st = options.disk_cache->Store(map_uuid, c);
+  std::lock_guard<std::mutex> lock(mu);
+  ++(st.ok() ? counters.disk_stores : counters.disk_store_errors);
+}
+
+void SphereStreamer::Impl::LoadFromDisk() {
+  if (!options.disk_cache) return;
+  // What the server would send now: the spheres within `radius` of the predicted path.
+  Eigen::Vector3d from, to;
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    from = position;
+    to = position + velocity * options.horizon_s;
+  }
+  const Eigen::Vector3d mid = 0.5 * (from + to);
+  auto near = options.disk_cache->Near(map_uuid, mid, options.radius + 0.5 * (to - from).norm());
+  if (!near.ok()) return;  // the disk is optional: the server sends what it would have given
+  auto path_distance = [&](const Eigen::Vector3d& p) {
+    const Eigen::Vector3d d = to - from;
+    const double t = d.squaredNorm() > 0 ? std::clamp((p - from).dot(d) / d.squaredNorm(), 0.0, 1.0) : 0.0;
+    return (from + t * d - p).norm();
+  };
+  std::vector<std::pair<double, CachedSphereInfo>> todo;
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    for (const CachedSphereInfo& e : *near) {
+      const double d = path_distance(e.position);
+      if (d > options.radius || not_from_disk.count(e.id)) continue;
+      if (e.full_level != options.full_levels) continue;  // the level this stream registers on
+      auto it = cache.find(e.id);
+      if (it != cache.end() && it->second.header.revision >= e.revision) continue;  // held already
+      todo.push_back({(e.position - from).norm(), e});
+    }
+  }
+  std::sort(todo.begin(), todo.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  if (todo.size() > static_cast<size_t>(std::max(1, options.disk_loads_per_update))) {
+    todo.resize(static_cast<size_t>(std::max(1, options.disk_loads_per_update)));
+  }
+  for (const auto& [d, info] : todo) {
+    Result<CachedSphere> c = options.disk_cache->Load(map_uuid, info.id);
+    std::lock_guard<std::mutex> lock(mu);
+    if (!c.ok()) {
+      ++counters.disk_load_errors;
+      not_from_disk.insert(info.id);
+      continue;
+    }
+    Entry e;
+    e.header = std::move(c->header);
+    e.lod = c->full_level ? v1::LOD_FULL : v1::LOD_SALIENT;
+    e.sectors = c->sectors;
+    int64_t bytes = 0;
+    for (const auto& b : c->blobs) bytes += static_cast<int64_t>(b.bytes.size());
+    e.bytes = bytes;
+    e.blobs = std::make_shared<const std::vector<mapstore::EncodedBlob>>(std::move(c->blobs));
+    Insert(std::move(e), /*from_disk=*/true);
+  }
+}
+
 void SphereStreamer::Impl::ControlLoop() {
 #if defined(__linux__)
   // Linux gives each thread its own nice value (setpriority on the thread id); lowering it needs
@@ -290,6 +365,7 @@ void SphereStreamer::Impl::ControlLoop() {
     }
     if (send) {
       last_send = Clock::now();
+      LoadFromDisk();
       if (!SendState()) return;  // the stream broke; the reader reports why
     }
     DecodeNearest();
@@ -298,6 +374,9 @@ void SphereStreamer::Impl::ControlLoop() {
 }
 
 Result<std::unique_ptr<SphereStreamer>> SphereStreamer::Start(MapClient& client, const StreamerOptions& options) {
+  if (!(options.sphere_spacing >= 0) || options.sphere_spacing > 1000) {
+    return absl::InvalidArgumentError("StreamerOptions: sphere_spacing must be in [0, 1000] m");
+  }
   if (options.cache_bytes <= 0 || options.decoded_spheres < 1 || !(options.update_hz > 0)) {
     return absl::InvalidArgumentError("StreamerOptions: cache_bytes, decoded_spheres and update_hz must be positive");
   }
@@ -306,6 +385,11 @@ Result<std::unique_ptr<SphereStreamer>> SphereStreamer::Start(MapClient& client,
   Impl& impl = *s->impl_;
   impl.client = &client;
   impl.options = options;
+  if (options.disk_cache) {
+    SM_ASSIGN_OR_RETURN(MapInfo info, client.GetMapInfo());
+    if (info.uuid.empty()) return absl::FailedPreconditionError("SphereStreamer: the map has no uuid to cache it by");
+    impl.map_uuid = info.uuid;
+  }
   client.impl().Authorize(&impl.ctx);
   impl.stream = client.impl().stub->StreamSpheres(&impl.ctx);
   impl.reader = std::thread([&impl] { impl.ReaderLoop(); });
@@ -342,6 +426,14 @@ void SphereStreamer::UpdatePose(const Eigen::Vector3d& position, const Eigen::Ve
     impl_->pose_dirty = true;
   }
   impl_->cv.notify_all();
+}
+
+StreamerOptions FullLevelStreaming() {
+  StreamerOptions o;
+  o.full_levels = true;
+  o.radius = 30;
+  o.sphere_spacing = 0;
+  return o;
 }
 
 double ViewHalfAngleOf(const CameraModel& camera, double margin_rad) {

@@ -22,6 +22,9 @@
 #include "mapstore/map_store.h"
 #include "matchers.h"
 #include "server/map_server.h"
+#include "support/link_proxy.h"
+
+#include <sqlite3.h>
 
 namespace spheremap::client {
 namespace {
@@ -102,6 +105,12 @@ class StreamedTrackingTest : public ::testing::Test {
     o.vo = true;
     o.correct_every = correct_every;
     return o;
+  }
+
+  // The served map's uuid (the disk cache's key).
+  static std::string cache_uuid() {
+    auto store = mapstore::MapStore::Open(mapstore::Options(), dir_->path() / "maps" / "city.db");
+    return store.ok() ? (*store)->GetMapInfo()->uuid : "";
   }
 
   static testing::TempDir* dir_;
@@ -312,6 +321,7 @@ TEST_F(StreamedTrackingTest, TrackingTheMapFileEqualsTrackingTheServedMap) {
     StreamerOptions so;
     so.full_levels = !lean;
     so.radius = 1000;  // the server's largest: the whole test map
+    so.sphere_spacing = 0;  // every sphere, as the file source has
     so.decoded_spheres = static_cast<int>(info.sphere_count);
     so.cache_bytes = int64_t(4) << 30;
     ASSERT_OK_AND_ASSIGN(auto streamer, SphereStreamer::Start(*client, so));
@@ -347,6 +357,90 @@ TEST_F(StreamedTrackingTest, TrackingTheMapFileEqualsTrackingTheServedMap) {
     EXPECT_EQ(file.counters().decode_errors, 0);
     EXPECT_GT(file.counters().decoded, 0);
   }
+}
+
+TEST_F(StreamedTrackingTest, ThroughAShapedLinkInRealTimeNothingIsLostAndTheRepeatDriveComesFromTheDisk) {
+  // The lean stream through 30 Mbit/s with 80 ms of round trip, the camera at its own pace (10 m/s,
+  // 10 frames a second), with a disk cache: every frame converges, no stall. The first 60 m again
+  // read the spheres from the disk (the first drive went 100 m, so that it received what the
+  // repeat prefetches ahead of its end): a tenth of the first drive's bytes at most (measured
+  // 4-5%; bench-stream reports the figure on the demo city). A corrupt entry is dropped and its
+  // sphere fetched again, and the drive is as good. This map has a sphere every 2 m: the lean
+  // stream took 200-260 KB/m here (~20 Mbit/s at 10 m/s, more at corners); through 10 and 20
+  // Mbit/s the drive fell behind and lost the track after 60 m (docs/PERFORMANCE.md, session 19).
+  testing::TempDir cache_dir;
+  ASSERT_OK_AND_ASSIGN(auto cache, DiskCache::Open({cache_dir.path() / "spheres.db"}));
+  TrackerOptions o;
+  o.realtime = true;
+  struct DriveFigures {
+    Localised r;
+    StreamerCounters counters;
+    int64_t link_bytes = 0;
+  };
+  auto drive = [&](int frames) -> Result<DriveFigures> {
+    o.max_frames = frames;
+    support::LinkProfile p;
+    p.rate_bps = 30e6;
+    p.delay_s = 0.04;
+    SM_ASSIGN_OR_RETURN(auto link, support::LinkProxy::Start("127.0.0.1", server_->port(), p));
+    ClientOptions co;
+    co.address = "127.0.0.1:" + std::to_string(link->port());
+    co.map = "city";
+    SM_ASSIGN_OR_RETURN(auto client, MapClient::Connect(co));
+    StreamerOptions so;
+    so.view_half_angle = ViewHalfAngleOf(query_->intrinsics.camera);
+    so.disk_cache = cache;
+    SM_ASSIGN_OR_RETURN(auto streamer, SphereStreamer::Start(*client, so));
+    DriveFigures d;
+    SM_ASSIGN_OR_RETURN(d.r, Track(*query_, *streamer, o));
+    d.counters = streamer->counters();
+    streamer.reset();
+    client.reset();
+    d.link_bytes = link->counters().bytes_down;
+    return d;
+  };
+  ASSERT_OK_AND_ASSIGN(DriveFigures first, drive(100));
+  EXPECT_EQ(first.r.summary.converged, 100);
+  EXPECT_EQ(first.counters.stalls, 0);
+  EXPECT_LT(first.r.max_error_m, 0.1);
+  EXPECT_GT(first.counters.salient_received, 5);
+  EXPECT_EQ(first.counters.disk_stores, first.counters.salient_received);
+  ASSERT_OK_AND_ASSIGN(DriveFigures second, drive(60));
+  EXPECT_EQ(second.r.summary.converged, 60);
+  EXPECT_EQ(second.counters.stalls, 0);
+  EXPECT_GT(second.counters.disk_loads, 5);
+  EXPECT_LE(second.link_bytes, first.link_bytes / 10)
+      << second.link_bytes << " of " << first.link_bytes << "; received " << second.counters.salient_received
+      << ", drops " << second.counters.drops << ", disk errors " << second.counters.disk_load_errors << ", evictions "
+      << second.counters.evictions << ", disk entries " << cache->entries() << ", first drive stored "
+      << first.counters.disk_stores << " (" << first.counters.disk_store_errors << " errors), state messages "
+      << second.counters.state_messages;
+  std::printf("shaped link, 30 Mbit/s 80 ms: first drive %lld bytes (%lld spheres), repeat %lld bytes (%lld from disk), "
+              "max error %.3f / %.3f m, max lag %.3f s\n",
+              static_cast<long long>(first.link_bytes), static_cast<long long>(first.counters.salient_received),
+              static_cast<long long>(second.link_bytes), static_cast<long long>(second.counters.disk_loads),
+              first.r.max_error_m, second.r.max_error_m, first.r.summary.max_lag_s);
+  // Damage the entry of the sphere nearest the start behind the cache's back.
+  ASSERT_OK_AND_ASSIGN(auto near, cache->Near(cache_uuid(), query_->frames[0].ground_truth->translation, 30));
+  ASSERT_FALSE(near.empty());
+  std::sort(near.begin(), near.end(), [&](const CachedSphereInfo& a, const CachedSphereInfo& b) {
+    const Eigen::Vector3d& start = query_->frames[0].ground_truth->translation;
+    return (a.position - start).norm() < (b.position - start).norm();
+  });
+  {
+    sqlite3* db = nullptr;
+    ASSERT_EQ(sqlite3_open((cache_dir.path() / "spheres.db").c_str(), &db), SQLITE_OK);
+    const std::string sql = "UPDATE spheres SET data = substr(data, 1, 200) || x'5a' || substr(data, 202) WHERE id = " +
+                            std::to_string(near.front().id);
+    ASSERT_EQ(sqlite3_exec(db, sql.c_str(), nullptr, nullptr, nullptr), SQLITE_OK);
+    sqlite3_close(db);
+  }
+  ASSERT_OK_AND_ASSIGN(DriveFigures third, drive(60));
+  EXPECT_GE(third.counters.disk_load_errors, 1);
+  EXPECT_GE(third.counters.salient_received, 1);  // fetched again
+  EXPECT_EQ(third.r.summary.converged, 60);
+  EXPECT_LT(third.r.max_error_m, 0.1);
+  EXPECT_OK(cache->Load(cache_uuid(), near.front().id).status());  // and stored again, whole
 }
 
 TEST_F(StreamedTrackingTest, BadOptionsAreInvalidArgument) {

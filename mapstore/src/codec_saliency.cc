@@ -12,8 +12,6 @@
 namespace spheremap::mapstore {
 namespace {
 
-int BytesFor(uint32_t v) { return v < 256u ? 1 : v < 65536u ? 2 : v < (1u << 24) ? 3 : 4; }
-
 // Deltas of a chunk-sorted index list (each chunk starts from 0).
 std::vector<uint32_t> ChunkDeltas(const std::vector<uint32_t>& sorted, uint32_t* max_delta) {
   std::vector<uint32_t> d(sorted.size());

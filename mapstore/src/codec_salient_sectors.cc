@@ -21,8 +21,6 @@ namespace {
 
 constexpr uint64_t kBytesPerPoint = 13;  // raw size: index 4, intensity 1, depth 4, gradients 4
 
-int BytesFor(uint32_t v) { return v < 256u ? 1 : v < 65536u ? 2 : v < (1u << 24) ? 3 : 4; }
-
 int SectorOfColumn(uint32_t x, uint32_t width, int sectors) {
   return static_cast<int>(uint64_t(x) * uint64_t(sectors) / width);
 }

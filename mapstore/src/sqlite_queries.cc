@@ -85,18 +85,25 @@ Status SqliteMapStore::EnsureIndex() {
   return index_status_;
 }
 
+namespace {
+
+// A blob-list row's (channel, level, codec, size) from column `first` on.
+BlobInfo ReadBlobInfoRow(sqlite3_stmt* s, int first) {
+  BlobInfo b;
+  b.channel = static_cast<Channel>(sqlite3_column_int(s, first));
+  b.level = sqlite3_column_int(s, first + 1);
+  b.codec = static_cast<uint8_t>(sqlite3_column_int(s, first + 2));
+  b.bytes = sqlite3_column_int64(s, first + 3);
+  return b;
+}
+
+}  // namespace
+
 Status SqliteMapStore::ReadBlobLists(Connection& c, const std::vector<SphereId>* ids,
                                      std::unordered_map<SphereId, std::vector<BlobInfo>>* out) {
   auto read = [&](sqlite3_stmt* s) -> Status {
     int rc;
-    while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
-      BlobInfo b;
-      b.channel = static_cast<Channel>(sqlite3_column_int(s, 1));
-      b.level = sqlite3_column_int(s, 2);
-      b.codec = static_cast<uint8_t>(sqlite3_column_int(s, 3));
-      b.bytes = sqlite3_column_int64(s, 4);
-      (*out)[sqlite3_column_int64(s, 0)].push_back(b);
-    }
+    while ((rc = sqlite3_step(s)) == SQLITE_ROW) (*out)[sqlite3_column_int64(s, 0)].push_back(ReadBlobInfoRow(s, 1));
     if (rc != SQLITE_DONE) return SqliteStatus(c.db(), rc, "list blobs", __FILE__, __LINE__);
     return absl::OkStatus();
   };
@@ -124,14 +131,7 @@ Status SqliteMapStore::FillBlobInfo(Connection& c, SphereHeader* h) {
   sqlite3_bind_int64(s, 1, h->id);
   h->blobs.clear();
   int rc;
-  while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
-    BlobInfo b;
-    b.channel = static_cast<Channel>(sqlite3_column_int(s, 0));
-    b.level = sqlite3_column_int(s, 1);
-    b.codec = static_cast<uint8_t>(sqlite3_column_int(s, 2));
-    b.bytes = sqlite3_column_int64(s, 3);
-    h->blobs.push_back(b);
-  }
+  while ((rc = sqlite3_step(s)) == SQLITE_ROW) h->blobs.push_back(ReadBlobInfoRow(s, 0));
   if (rc != SQLITE_DONE) return SqliteStatus(c.db(), rc, "list blobs", __FILE__, __LINE__);
   return absl::OkStatus();
 }

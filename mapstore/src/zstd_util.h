@@ -19,6 +19,8 @@ Status ZstdDecompressInto(std::string_view in, char* dst, size_t size);
 // Splits n values of `bytes_per` bytes each into byte planes (all low bytes, then the next, ...),
 // which groups the near-constant high bytes of small residuals for the entropy coder.
 void SplitBytePlanes(const uint32_t* values, size_t n, int bytes_per, std::string* out);
+// Bytes a value needs in SplitBytePlanes (1..4).
+inline int BytesFor(uint32_t v) { return v < 256u ? 1 : v < 65536u ? 2 : v < (1u << 24) ? 3 : 4; }
 // Inverse of SplitBytePlanes; `planes` must hold n * bytes_per bytes.
 void JoinBytePlanes(std::string_view planes, size_t n, int bytes_per, uint32_t* values);
 

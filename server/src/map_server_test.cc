@@ -507,6 +507,7 @@ TEST_F(MapServerTest, StreamerFollowsAMovingClientAndLocalisationNeverWaits) {
   so.cache_bytes = full ? 2 << 20 : 256 << 10;  // a few spheres only: eviction and drops happen
   so.radius = 8;
   so.horizon_s = 1;
+  so.sphere_spacing = 0;  // every sphere of the path (thinning: stream_planner_test)
   ASSERT_OK_AND_ASSIGN(auto streamer, client::SphereStreamer::Start(*c, so));
   std::vector<Eigen::Vector3d> path;
   for (SphereId id = 1; id <= kSpheres; ++id) path.push_back((*Local().GetSphereHeader(id)).pose.translation);

@@ -176,6 +176,9 @@ Result<StreamClientState> CheckStreamUpdate(const v1::StreamSpheresRequest& r) {
   if (!std::isfinite(r.view_half_angle()) || r.view_half_angle() < 0) {
     return absl::InvalidArgumentError("view_half_angle must be finite and >= 0 (0 = the whole sphere)");
   }
+  if (!std::isfinite(r.sphere_spacing()) || r.sphere_spacing() < 0 || r.sphere_spacing() > 1000) {
+    return absl::InvalidArgumentError("sphere_spacing must be in [0, 1000] m (0 = every sphere)");
+  }
   if (r.max_lod() != v1::LOD_UNSPECIFIED && r.max_lod() != v1::LOD_SALIENT && r.max_lod() != v1::LOD_FULL) {
     return absl::InvalidArgumentError("max_lod must be LOD_SALIENT or LOD_FULL");
   }
@@ -187,6 +190,7 @@ Result<StreamClientState> CheckStreamUpdate(const v1::StreamSpheresRequest& r) {
   s.budget_bytes = r.budget_bytes() > 0 ? r.budget_bytes() : int64_t(64) << 20;
   s.horizon_s = r.horizon_s() > 0 ? r.horizon_s() : 3.0;
   s.radius = r.radius() > 0 ? r.radius() : 30.0;
+  s.sphere_spacing = r.sphere_spacing();
   s.held.reserve(static_cast<size_t>(r.held_size()));
   for (const v1::HeldSphere& h : r.held()) {
     s.held[h.id()] = HeldState{h.revision(), static_cast<Lod>(std::clamp(static_cast<int>(h.lod()), 0, 2)), h.sectors()};

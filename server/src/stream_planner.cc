@@ -21,6 +21,7 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
     double need_s;     // entry into the sphere's disc: the salient level is due
     double closest_s;  // closest approach: the full level is due full_lead_s before
     double distance;
+    double path_distance;  // from the predicted path (its closest approach)
   };
   const double speed = s.velocity.norm();
   const bool moving = speed >= o.min_speed;
@@ -37,11 +38,39 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
     } else if (d > s.radius) {
       continue;
     }
-    needed.push_back({&c, t_need, t_star, rel.norm()});
+    needed.push_back({&c, t_need, t_star, rel.norm(), d});
   }
   std::sort(needed.begin(), needed.end(), [](const Need& a, const Need& b) {
     return a.need_s != b.need_s ? a.need_s < b.need_s : a.distance < b.distance;
   });
+
+  // Thinning: the spheres taken so far (held ones first), and whether one is within the spacing.
+  std::vector<Eigen::Vector3d> taken;
+  std::unordered_set<SphereId> taken_ids;
+  const double spacing2 = s.sphere_spacing * s.sphere_spacing;
+  auto near_taken = [&](const Eigen::Vector3d& p) {
+    return std::any_of(taken.begin(), taken.end(), [&](const Eigen::Vector3d& t) { return (t - p).squaredNorm() < spacing2; });
+  };
+  auto fresh_held = [&](const SphereHeader& h) {
+    auto it = s.held.find(h.id);
+    return it != s.held.end() && it->second.revision == h.revision && it->second.lod != Lod::kNone;
+  };
+  if (s.sphere_spacing > 0) {
+    // The held ones first; then the others nearest the path first (spheres on the road before
+    // those of a street beside it), in order of need among equals.
+    std::vector<const Need*> order;
+    for (const Need& n : needed) order.push_back(&n);
+    std::stable_sort(order.begin(), order.end(), [&](const Need* a, const Need* b) {
+      const bool ha = fresh_held(a->c->header), hb = fresh_held(b->c->header);
+      if (ha != hb) return ha;
+      return std::floor(a->path_distance) < std::floor(b->path_distance);
+    });
+    for (const Need* n : order) {
+      if (near_taken(n->c->header.pose.translation)) continue;
+      taken.push_back(n->c->header.pose.translation);
+      taken_ids.insert(n->c->header.id);
+    }
+  }
 
   StreamPlan plan;
   std::unordered_set<SphereId> keep;
@@ -49,13 +78,18 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
   std::unordered_map<SphereId, int64_t> salient_bytes;
   for (const Need& n : needed) {
     const SphereHeader& h = n.c->header;
+    if (s.sphere_spacing > 0 && !taken_ids.count(h.id)) continue;  // thinned out: neither pushed nor kept
     auto it = s.held.find(h.id);
     const bool fresh = it != s.held.end() && it->second.revision == h.revision;
     const Lod held = fresh ? it->second.lod : Lod::kNone;
     const uint32_t held_sectors = fresh ? it->second.sectors : 0;  // 0 = all
     const uint32_t wanted = n.c->wanted_sectors;                    // 0 = all
-    // Held at the salient level without a sector the view now wants: pushed again with them.
-    const bool missing = held == Lod::kSalient && held_sectors != 0 && (wanted == 0 || (wanted & ~held_sectors) != 0);
+    // Held at the salient level without a sector the view now wants, and due within
+    // sector_lead_s: pushed again with them. (Earlier, the view may turn back before the client
+    // gets there: a lane change, a glance. Measured on the repeat drive of the streamed tracking
+    // test: re-pushing at once re-sent spheres held from the disk cache for every turn of the view.)
+    const bool missing = held == Lod::kSalient && held_sectors != 0 && (wanted == 0 || (wanted & ~held_sectors) != 0) &&
+                         n.closest_s <= o.sector_lead_s;
     if (held != Lod::kNone) {
       keep.insert(h.id);
       plan.kept_bytes += held == Lod::kFull ? n.c->full_bytes : n.c->salient_bytes;

@@ -151,5 +151,63 @@ TEST(StreamPlanner, SectorsTheViewTurnsToArePushedAgain) {
   EXPECT_TRUE(repushed);
 }
 
+TEST(StreamPlanner, ThinningSendsOneSpherePerSpacingAndKeepsWhatIsHeld) {
+  // The road has a sphere every 2 m; with 5 m of spacing every third one is sent (6 m apart), in
+  // order of need, and the plan is stable: the spheres held are taken first, the rest thinned
+  // around them, and a held sphere within the spacing of another held one is dropped.
+  StreamClientState s;
+  s.velocity = Eigen::Vector3d(20, 0, 0);
+  s.radius = 10;
+  s.sphere_spacing = 5;
+  const StreamPlan plan = PlanStream(s, Road());
+  ASSERT_FALSE(plan.pushes.empty());
+  std::vector<double> xs;
+  for (const PlannedPush& p : plan.pushes) xs.push_back(2.0 * (p.id - 1) - 40);
+  std::sort(xs.begin(), xs.end());
+  for (size_t i = 1; i < xs.size(); ++i) EXPECT_GE(xs[i] - xs[i - 1], 5.0) << xs[i];
+  EXPECT_LE(xs.size(), size_t((70 - (-10)) / 6 + 1));
+  EXPECT_GE(xs.size(), size_t((70 - (-10)) / 6));
+  // Held: x = 0 and x = 2 (too close to each other) and x = 20.
+  s.held[IdAt(0)] = {1, Lod::kSalient, 0};
+  s.held[IdAt(2)] = {1, Lod::kSalient, 0};
+  s.held[IdAt(20)] = {1, Lod::kSalient, 0};
+  const StreamPlan again = PlanStream(s, Road());
+  EXPECT_EQ(again.drops, std::vector<SphereId>{IdAt(2)});
+  for (const PlannedPush& p : again.pushes) {
+    const double x = 2.0 * (p.id - 1) - 40;
+    EXPECT_GE(std::abs(x - 0), 5.0) << x;
+    EXPECT_GE(std::abs(x - 20), 5.0) << x;
+  }
+  s.sphere_spacing = 0;  // every sphere again
+  EXPECT_TRUE(PlanStream(s, Road()).drops.empty());
+}
+
+TEST(StreamPlanner, AMissingSectorIsSentOnlyOnceTheClientIsDueAtTheSphere) {
+  // Driving at 10 m/s along the road: a held sphere 5 m ahead (closest approach in 0.5 s) lacking
+  // a sector the view wants is pushed again with it; one 25 m ahead (2.5 s) is not yet (the view
+  // may turn back before the client gets there), and is kept.
+  StreamClientState s;
+  s.velocity = Eigen::Vector3d(10, 0, 0);
+  s.radius = 10;
+  std::vector<StreamCandidate> road = Road();
+  for (auto& c : road) c.wanted_sectors = 0b00011000;
+  s.held[IdAt(4)] = {1, Lod::kSalient, 0b00001000};
+  s.held[IdAt(24)] = {1, Lod::kSalient, 0b00001000};
+  const StreamPlan plan = PlanStream(s, road);
+  bool near_pushed = false, far_pushed = false;
+  for (const PlannedPush& p : plan.pushes) {
+    near_pushed |= p.id == IdAt(4);
+    far_pushed |= p.id == IdAt(24);
+  }
+  EXPECT_TRUE(near_pushed);
+  EXPECT_FALSE(far_pushed);
+  EXPECT_TRUE(plan.drops.empty());
+  PlannerOptions eager;
+  eager.sector_lead_s = 10;
+  far_pushed = false;
+  for (const PlannedPush& p : PlanStream(s, road, eager).pushes) far_pushed |= p.id == IdAt(24);
+  EXPECT_TRUE(far_pushed);
+}
+
 }  // namespace
 }  // namespace spheremap::server

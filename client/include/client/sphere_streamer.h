@@ -23,6 +23,7 @@
 #include <memory>
 #include <vector>
 
+#include "client/disk_cache.h"
 #include "client/map_client.h"
 #include "localizer/tracking/reference_source.h"
 
@@ -31,7 +32,10 @@ namespace spheremap::client {
 struct StreamerOptions {
   int64_t cache_bytes = int64_t(64) << 20;  // encoded spheres held. Default 64 MiB.
   double horizon_s = 3.0;                  // how far ahead the server predicts. Default 3 s.
-  double radius = 30.0;                    // metres around the predicted path. Default 30 m.
+  // Metres around the predicted path. Default 15 m, the tracker's max_distance: a sphere farther
+  // from the path is never registered on (30 m, the full stream's, sent 2x the bytes for the same
+  // ATE: docs/PERFORMANCE.md, bench-stream).
+  double radius = 15.0;
   int decoded_spheres = 4;                 // references kept decoded. Default 4.
   double decode_lookahead_s = 0.5;         // decode for where the client will be. Default 0.5 s.
   double update_hz = 10;                   // state messages per second at most. Default 10.
@@ -45,16 +49,38 @@ struct StreamerOptions {
   // level is sent as the sectors within it of the orientation given by UpdateView. 0 = the whole
   // sphere (a spherical camera). A pinhole: atan(width / 2 fx) plus ~10 degrees.
   double view_half_angle = 0;
+  // Metres between the spheres streamed (StreamSpheresRequest.sphere_spacing): a sphere closer
+  // than this to one held or sent is not sent. Default 0, every sphere near the path: thinning
+  // halves the bytes but is not reliable yet (demo city, seed 1: 3 m and 5 m kept the ATE at
+  // 3.0-3.1 cm with 37.6 and 24.6 KB/m, 4 m ended 1.16 m off; the small test city lost a frame
+  // at 5 m: docs/PERFORMANCE.md).
+  double sphere_spacing = 0;
   // Nice value of the decoding thread (Linux; ignored where threads have no nice value): decoding
   // ahead is background work that should not take the core of the registration that needs the
   // spheres less urgently than it needs the CPU. Default 5; 0 or less leaves the priority as it is.
   int decode_nice = 5;
+  // The persistent cache (client/disk_cache.h), shared; nullptr = none. Every sphere received is
+  // stored in it, and before each state message the spheres it holds near the predicted path
+  // (within `radius` of it) are loaded, verified, and announced as held, so that the server sends
+  // only what is missing (a sector, a level) or newer (a revision: the new copy replaces the
+  // cached one). A corrupt entry is erased and fetched again. A sphere the server drops is not
+  // loaded from the disk again in this stream.
+  std::shared_ptr<DiskCache> disk_cache;
+  // Entries loaded from the disk per state message at most (~1 ms each): all the server would
+  // otherwise send now, for a path of a few hundred metres of spheres.
+  int disk_loads_per_update = 256;
 };
 
+// The options of the full stream (the path before the lean one): every sphere within 30 m of the
+// path, every level and channel (view synthesis, inspection, map building, a map without a salient
+// level with gradients).
+StreamerOptions FullLevelStreaming();
+
 // The view_half_angle for a camera: 0 (the whole sphere) for a spherical camera, else half its
-// horizontal field of view plus `margin_rad` (default 10 degrees: the sphere is seen from
-// elsewhere than the camera, and the camera turns before the next state message).
-double ViewHalfAngleOf(const CameraModel& camera, double margin_rad = 10 * M_PI / 180);
+// horizontal field of view plus `margin_rad` (default 5 degrees: the sphere is seen from
+// elsewhere than the camera, and the camera turns before the next state message; chosen on the
+// demo city's seed 1: 10 degrees sent a third sector more often for the same ATE).
+double ViewHalfAngleOf(const CameraModel& camera, double margin_rad = 5 * M_PI / 180);
 
 struct StreamerCounters {
   int64_t hits = 0;        // Nearest(): the nearest held sphere was decoded
@@ -73,6 +99,10 @@ struct StreamerCounters {
   int64_t cache_bytes = 0;        // encoded bytes held now
   int64_t cached_spheres = 0;
   int64_t state_messages = 0;
+  int64_t disk_loads = 0;         // spheres loaded from the disk cache
+  int64_t disk_load_errors = 0;   // entries that failed verification (erased, fetched again)
+  int64_t disk_stores = 0;
+  int64_t disk_store_errors = 0;
 };
 
 // The tracker's reference source over a server (localizer/tracking/reference_source.h).

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <thread>
 #include <deque>
 
 #include "core/image_io.h"
@@ -548,6 +549,9 @@ Result<TrackSummary> Tracker::Track(const std::function<void(const TrackedFrame&
   LookAheadThread<State::Ahead> look_ahead;  // after `current`: its jobs read it
   for (size_t i = 0; i < frames; ++i) {
     const RunFrame& f = run.frames[i];
+    const auto due = t_start + std::chrono::duration_cast<Clock::duration>(
+                                   std::chrono::duration<double>(std::max(0.0, f.stamp - run.frames[0].stamp)));
+    if (st.o.realtime) std::this_thread::sleep_until(due);
     const auto t0 = Clock::now();
     if (!current.status.ok()) return current.status;
     std::future<State::Ahead> ahead = look_ahead.Submit([&st, &current, i, frames] { return st.LookAhead(i, current, frames); });
@@ -590,6 +594,12 @@ Result<TrackSummary> Tracker::Track(const std::function<void(const TrackedFrame&
     sum.odometry_ms += fr.odometry_ms;
     sum.load_next_ms += fr.load_next_ms;
     sum.trajectory.push_back({f.stamp, s.estimate.ToPose()});
+    if (st.o.realtime) {
+      const double lag = std::chrono::duration<double>(Clock::now() - due).count();
+      const double interval = i + 1 < frames ? run.frames[i + 1].stamp - f.stamp : 0;
+      sum.max_lag_s = std::max(sum.max_lag_s, lag);
+      if (interval > 0 && lag > interval) ++sum.late_frames;
+    }
     if (on_frame) on_frame(fr);
   }
   st.summary.wall_s = std::chrono::duration<double>(Clock::now() - t_start).count();

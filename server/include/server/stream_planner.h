@@ -4,7 +4,8 @@
 //
 // Levels of detail: the salient level (what registration runs on, issue 23) is pushed for every
 // needed sphere, as the azimuth sectors the client's view wants of it (StreamCandidate::
-// wanted_sectors; a sphere held without a wanted sector is pushed again with it); the full level
+// wanted_sectors; a sphere held without a wanted sector is pushed again with it once the client
+// is due at it within sector_lead_s); the full level
 // only when the client asks for it (max_lod kFull).
 //
 // The client's path is predicted at constant velocity over `horizon_s`: p(t) = p0 + v t. A sphere
@@ -17,7 +18,10 @@
 // next seconds of the route become usable at once and full detail arrives in time for the
 // sphere's turn as the localiser's nearest. Pushes stop when the client's budget would be exceeded by what
 // it must keep (needed spheres it holds) plus what is pushed. Held spheres that are not needed,
-// or whose revision is stale, are dropped (stale ones are pushed again).
+// or whose revision is stale, are dropped (stale ones are pushed again). With sphere_spacing,
+// the needed spheres are thinned: those the client holds come first, then those nearest the
+// predicted path (to the metre; in order of need among equals), each taken when it is at least
+// sphere_spacing from all taken before it.
 // Thread-safety: a pure function.
 
 #include <cstdint>
@@ -47,6 +51,9 @@ struct StreamClientState {
   // whole sphere): the salient sectors wanted of each sphere (StreamCandidate::wanted_sectors).
   Eigen::Vector3d forward = Eigen::Vector3d::UnitZ();
   double view_half_angle = 0;
+  // Thinning: a needed sphere within this distance (m) of one taken before it (held ones first,
+  // then the nearest the path) is neither pushed nor kept. 0 = every needed sphere.
+  double sphere_spacing = 0;
   std::unordered_map<SphereId, HeldState> held;
 };
 
@@ -76,6 +83,9 @@ struct StreamPlan {
 struct PlannerOptions {
   double full_lead_s = 1.5;  // see the header comment. Default 1.5 s.
   double min_speed = 0.2;   // m/s; slower counts as stationary
+  // A held sphere lacking a sector the view wants is pushed again once the client's closest
+  // approach to it is at most this far ahead (a stationary client: at once). Default 1 s.
+  double sector_lead_s = 1.0;
 };
 
 StreamPlan PlanStream(const StreamClientState& state, const std::vector<StreamCandidate>& candidates,

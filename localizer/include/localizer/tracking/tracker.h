@@ -72,6 +72,11 @@ struct TrackerOptions {
   bool stereo = false;         // register the right images too
   int max_frames = 0;          // 0 = all
   double wait_s = 20;          // for the first spheres
+  // A live camera's pace: frame i is not tracked before (stamp_i - stamp_0) seconds after the
+  // first frame was (which is once the first spheres arrived). false (default): as fast as the
+  // frames can be tracked. A frame that comes due while the previous one is still being tracked
+  // waits for it (none is skipped); TrackSummary::max_lag_s says how far behind the run fell.
+  bool realtime = false;
   // How long a frame waits for the nearest sphere's decoding when only farther ones are ready
   // (ReferenceSource::WaitForNearest). Default 0.1 s; 0 never waits.
   double nearest_wait_s = 0.1;
@@ -178,6 +183,11 @@ struct TrackSummary {
   double register_ms = 0, wait_ms = 0, odometry_ms = 0, load_next_ms = 0;  // summed over frames
   double sphere_wait_ms = 0;                                               // summed over frames
   double wall_s = 0;
+  // TrackerOptions::realtime: the longest a frame took from when it was due to when it was done
+  // (its own tracking time at least), and the frames done more than one frame interval after
+  // they were due (the tracker did not keep up with the camera).
+  double max_lag_s = 0;
+  int late_frames = 0;
 };
 
 class Tracker {

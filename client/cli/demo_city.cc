@@ -1,0 +1,62 @@
+#include "demo_city.h"
+
+#include <spdlog/spdlog.h>
+
+#include <random>
+
+#include "localizer/mapping/builder.h"
+#include "localizer/run_io.h"
+#include "mapstore/map_store.h"
+
+namespace spheremap::cli {
+
+namespace fs = std::filesystem;
+
+Result<nlohmann::json> BuildDemoCity(DemoCityOptions options, const fs::path& dir, const localizer::Progress& progress) {
+  localizer::synth::SynthOptions& so = options.synth;
+  so.mapping.height = so.mapping.width / 2;
+  so.query.length = options.query_length;
+  std::error_code ec;
+  fs::remove_all(dir / "world", ec);
+  fs::create_directories(dir / "maps");
+  spdlog::info("generating the synthetic city (seed {})", so.world.seed);
+  SM_RETURN_IF_ERROR(localizer::synth::WriteSynthRuns(so, dir / "world", progress).status());
+
+  SM_ASSIGN_OR_RETURN(localizer::Run mapping, localizer::OpenRun(dir / "world" / "mapping"));
+  if (mapping.frames.empty() || !mapping.frames[0].ground_truth) {
+    return absl::InternalError("the synthetic mapping run has no first ground-truth pose");
+  }
+  localizer::BuildOptions bo;
+  bo.origin = *mapping.frames[0].ground_truth;
+  // The rig's INS gives roll and pitch (gravity): the ground-truth orientations with noise stand
+  // in for it, as tilt-only priors (positions and heading stay the builder's own).
+  if (options.ins_tilt_deg > 0) {
+    std::mt19937 rng(7);
+    std::normal_distribution<double> noise(0, options.ins_tilt_deg * M_PI / 180);
+    for (const auto& f : mapping.frames) {
+      if (!f.ground_truth) continue;
+      Pose p = *f.ground_truth;
+      p.rotation = (p.rotation * SE3d::ExpSO3(Eigen::Vector3d(noise(rng), noise(rng), noise(rng)))).normalized();
+      bo.priors.push_back({f.stamp, p});
+    }
+    bo.prior_tilt_sigma = 2 * options.ins_tilt_deg * M_PI / 180;
+  }
+  mapstore::Options mo;
+  mo.map_name = "city";
+  mo.creator = "spheremap demo";
+  mo.error_if_exists = true;
+  SM_ASSIGN_OR_RETURN(auto store, mapstore::MapStore::Open(mo, dir / "maps" / "city.db"));
+  spdlog::info("building the map from {} spheres", mapping.frames.size());
+  SM_ASSIGN_OR_RETURN(localizer::BuildSummary built, localizer::BuildMap(mapping, *store, bo, progress));
+  spdlog::info("map of {} spheres, {} edges, {} loop closures; drift {:.3f}% -> {:.3f}%", built.spheres, built.edges,
+               built.loop_closures, built.drift_before_pct, built.drift_after_pct);
+  return nlohmann::json{{"spheres", built.spheres},
+                        {"edges", built.edges},
+                        {"loop_closures", built.loop_closures},
+                        {"drift_before_pct", built.drift_before_pct},
+                        {"drift_after_pct", built.drift_after_pct},
+                        {"map_ate_rmse_m", built.ate_rmse_m},
+                        {"build_s", built.seconds}};
+}
+
+}  // namespace spheremap::cli
