@@ -28,11 +28,32 @@ using Clock = std::chrono::steady_clock;
 struct Entry {
   SphereHeader header;
   int lod = 0;  // v1::Lod
+  bool adds = false;     // a push of sectors to merge with those held (StreamSpheresResponse.adds_sectors)
   uint32_t sectors = 0;  // salient level: the sectors received (0 = all)
   // Shared, not copied, with the decoder (which reads it unlocked).
   std::shared_ptr<const std::vector<mapstore::EncodedBlob>> blobs;
   int64_t bytes = 0;
 };
+
+// `added` (a push of salient sectors) merged into the blobs `held` of the same sphere and
+// revision, level by level; a level only one side has is taken as it is, and a level that does
+// not merge (not sectored: a whole-sphere blob) is the pushed one.
+void MergeSectors(const std::vector<mapstore::EncodedBlob>& held, std::vector<mapstore::EncodedBlob>* added) {
+  for (mapstore::EncodedBlob& b : *added) {
+    if (b.channel != Channel::kSalientPoints) continue;
+    for (const mapstore::EncodedBlob& h : held) {
+      if (h.channel != b.channel || h.level != b.level) continue;
+      auto merged = mapstore::MergeSalientSectors(h.bytes, b.bytes);
+      if (merged.ok()) b.bytes = std::move(*merged);
+    }
+  }
+  for (const mapstore::EncodedBlob& h : held) {
+    const bool present = std::any_of(added->begin(), added->end(), [&](const mapstore::EncodedBlob& b) {
+      return b.channel == h.channel && b.level == h.level;
+    });
+    if (!present) added->push_back(h);
+  }
+}
 
 }  // namespace
 
@@ -142,6 +163,7 @@ void SphereStreamer::Impl::ReaderLoop() {
       current = Entry();
       current.header = std::move(*h);
       current.lod = msg.lod();
+      current.adds = msg.adds_sectors();
       in_sphere = true;
     }
     if (msg.chunks_size() > 0 && !in_sphere) {
@@ -156,11 +178,24 @@ void SphereStreamer::Impl::ReaderLoop() {
     }
     if (!bad.ok()) break;
     if (msg.sphere_complete() && in_sphere) {
-      current.bytes = blobs.bytes();
       auto taken = blobs.Take();
       if (!taken.ok()) {
         bad = ServerDataLoss(taken.status());
         break;
+      }
+      if (current.lod == v1::LOD_SALIENT && current.adds) {
+        // Sectors to add to the ones held of this revision: merged per level (what is not held
+        // any more, or not of this revision, is replaced instead).
+        std::shared_ptr<const std::vector<mapstore::EncodedBlob>> held;
+        {
+          std::lock_guard<std::mutex> hold(mu);
+          auto it = cache.find(current.header.id);
+          if (it != cache.end() && it->second.lod == v1::LOD_SALIENT &&
+              it->second.header.revision == current.header.revision) {
+            held = it->second.blobs;
+          }
+        }
+        if (held) MergeSectors(*held, &*taken);
       }
       if (current.lod == v1::LOD_SALIENT) {
         // The sectors received, from the level-0 blob (a whole-sphere blob: all of them).
@@ -171,6 +206,8 @@ void SphereStreamer::Impl::ReaderLoop() {
                                 ? info->present : 0;
         }
       }
+      current.bytes = 0;
+      for (const auto& b : *taken) current.bytes += static_cast<int64_t>(b.bytes.size());
       current.blobs = std::make_shared<const std::vector<mapstore::EncodedBlob>>(std::move(*taken));
       in_sphere = false;
       StoreOnDisk(current);

@@ -74,20 +74,30 @@ Result<Parsed> Parse(std::string_view blob) {
   return p;
 }
 
-std::string Reassemble(const Parsed& p, uint32_t mask) {
+// A blob of `header`'s kind holding `frames` (in ascending sector order).
+std::string Assemble(const BlobHeader& header, uint32_t level, int sectors, const std::vector<const SectorFrame*>& frames) {
   std::string payload;
-  PutU32(&payload, p.level);
-  PutU8(&payload, static_cast<uint8_t>(p.sectors));
-  PutU32(&payload, mask & p.mask);
+  PutU32(&payload, level);
+  PutU8(&payload, static_cast<uint8_t>(sectors));
+  uint32_t mask = 0;
+  for (const SectorFrame* f : frames) mask |= 1u << f->sector;
+  PutU32(&payload, mask);
   uint64_t total = 0;
-  for (const SectorFrame& f : p.frames) {
-    if (!(mask & (1u << f.sector))) continue;
-    payload.append(f.bytes.data(), f.bytes.size());
-    total += f.points;
+  for (const SectorFrame* f : frames) {
+    payload.append(f->bytes.data(), f->bytes.size());
+    total += f->points;
   }
-  BlobHeader h = p.header;
+  BlobHeader h = header;
   h.raw_size = total * kBytesPerPoint;
   return AssembleBlob(h, payload);
+}
+
+std::string Reassemble(const Parsed& p, uint32_t mask) {
+  std::vector<const SectorFrame*> frames;
+  for (const SectorFrame& f : p.frames) {
+    if (mask & (1u << f.sector)) frames.push_back(&f);
+  }
+  return Assemble(p.header, p.level, p.sectors, frames);
 }
 
 }  // namespace
@@ -179,6 +189,29 @@ Result<std::string> CutSalientSectors(std::string_view blob, uint32_t mask) {
   SM_ASSIGN_OR_RETURN(Parsed p, Parse(blob));
   if ((mask & p.mask) == p.mask) return std::string(blob);
   return Reassemble(p, mask);
+}
+
+Result<std::string> MergeSalientSectors(std::string_view held, std::string_view added) {
+  SM_ASSIGN_OR_RETURN(Parsed a, Parse(held));
+  SM_ASSIGN_OR_RETURN(Parsed b, Parse(added));
+  if (a.level != b.level || a.sectors != b.sectors || a.header.width != b.header.width ||
+      a.header.height != b.header.height || a.header.param != b.header.param) {
+    return absl::InvalidArgumentError("MergeSalientSectors: the blobs are not of one level of one sphere");
+  }
+  if ((b.mask & ~a.mask) == 0) return std::string(held);
+  std::vector<const SectorFrame*> frames;
+  size_t i = 0, j = 0;
+  while (i < a.frames.size() || j < b.frames.size()) {
+    if (j == b.frames.size() || (i < a.frames.size() && a.frames[i].sector < b.frames[j].sector)) {
+      frames.push_back(&a.frames[i++]);
+    } else if (i == a.frames.size() || b.frames[j].sector < a.frames[i].sector) {
+      frames.push_back(&b.frames[j++]);
+    } else {  // both: the held one (the same sector of the same revision)
+      frames.push_back(&a.frames[i++]);
+      ++j;
+    }
+  }
+  return Assemble(a.header, a.level, a.sectors, frames);
 }
 
 Result<SalientSectorsInfo> InspectSalientSectors(std::string_view blob) {

@@ -478,6 +478,22 @@ TEST(SalientPoints, SectorsRoundTripCutAndRefuseDamage) {
   EXPECT_EQ(info.points[3] + info.points[4], want);
   ASSERT_OK_AND_ASSIGN(std::string all, CutSalientSectors(blob, 0xffffffffu));
   EXPECT_EQ(all, blob);
+  // Merging cuts: the union of their sectors, the same bytes as cutting the union at once.
+  ASSERT_OK_AND_ASSIGN(std::string other, CutSalientSectors(blob, 0b01110000));
+  ASSERT_OK_AND_ASSIGN(std::string merged, MergeSalientSectors(cut, other));
+  ASSERT_OK_AND_ASSIGN(std::string union_cut, CutSalientSectors(blob, 0b01111000));
+  EXPECT_EQ(merged, union_cut);
+  ASSERT_OK_AND_ASSIGN(std::string same, MergeSalientSectors(union_cut, cut));  // nothing new
+  EXPECT_EQ(same, union_cut);
+  {
+    SalientPoints coarser = p;
+    coarser.level = 2;
+    ASSERT_OK_AND_ASSIGN(std::string other_level, EncodeSalientSectors(coarser, 8));
+    EXPECT_THAT(MergeSalientSectors(cut, other_level), StatusIs(absl::StatusCode::kInvalidArgument, "one level"));
+    std::string bad = other;
+    bad[bad.size() - 3] ^= 0x10;
+    EXPECT_THAT(MergeSalientSectors(cut, bad), StatusIs(absl::StatusCode::kDataLoss, "checksum"));
+  }
   ASSERT_OK_AND_ASSIGN(std::string none, CutSalientSectors(blob, 0));
   ASSERT_OK_AND_ASSIGN(SalientPoints empty, DecodeSalientSectors(none));
   EXPECT_EQ(empty.size(), 0u);

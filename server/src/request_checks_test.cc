@@ -212,6 +212,14 @@ TEST(RequestChecks, StreamUpdatesAreBoundedAndDefaulted) {
   r.set_radius(1001);
   EXPECT_THAT(CheckStreamUpdate(r), StatusIs(Code::kInvalidArgument, "radius"));
   r.set_radius(0);
+  EXPECT_EQ(s.sphere_spacing, 0);  // unset: every sphere
+  for (double bad : {-1.0, 1001.0, kNaN, kInf}) {
+    r.set_sphere_spacing(bad);
+    EXPECT_THAT(CheckStreamUpdate(r), StatusIs(Code::kInvalidArgument, "sphere_spacing")) << bad;
+  }
+  r.set_sphere_spacing(5);
+  ASSERT_OK_AND_ASSIGN(s, CheckStreamUpdate(r));
+  EXPECT_EQ(s.sphere_spacing, 5);
   r.mutable_pose()->mutable_translation()->set_x(kInf);
   EXPECT_FALSE(CheckStreamUpdate(r).ok());
   r.add_channels(static_cast<v1::Channel>(9999));

@@ -95,13 +95,22 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
       plan.kept_bytes += held == Lod::kFull ? n.c->full_bytes : n.c->salient_bytes;
     }
     if ((held < Lod::kSalient || missing) && n.c->salient_bytes > 0) {
-      const uint32_t sectors = wanted == 0 ? 0 : wanted | held_sectors;
-      pushes.push_back({h.id, Lod::kSalient, sectors, n.need_s, n.c->salient_bytes});
-      salient_bytes[h.id] = n.c->salient_bytes;
+      PlannedPush p{h.id, Lod::kSalient, wanted, n.need_s, n.c->salient_bytes};
+      if (missing && wanted != 0) {
+        // Only the sectors it lacks (salient_bytes is for the wanted ones), merged by the client.
+        p.sectors = wanted & ~held_sectors;
+        p.bytes = n.c->salient_bytes * __builtin_popcount(p.sectors) / std::max(1, __builtin_popcount(wanted));
+        p.adds = true;
+        p.held_after = wanted | held_sectors;
+      } else {
+        p.held_after = p.sectors;
+      }
+      pushes.push_back(p);
+      salient_bytes[h.id] = p.bytes;
     }
     if (s.max_lod == Lod::kFull && held < Lod::kFull) {
       const double due = std::max(n.need_s, n.closest_s - o.full_lead_s);
-      pushes.push_back({h.id, Lod::kFull, 0, due, n.c->full_bytes});
+      pushes.push_back({h.id, Lod::kFull, 0, due, n.c->full_bytes, false, 0});
     }
   }
   std::stable_sort(pushes.begin(), pushes.end(),

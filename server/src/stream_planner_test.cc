@@ -127,7 +127,7 @@ TEST(StreamPlanner, SectorsTheViewTurnsToArePushedAgain) {
   std::vector<StreamCandidate> road = Road();
   for (auto& c : road) c.wanted_sectors = 0b00011000;
   s.held[IdAt(100)] = {1, Lod::kSalient, 0b00011000};  // holds what the view wants: kept
-  s.held[IdAt(102)] = {1, Lod::kSalient, 0b00001000};  // lacks sector 4: pushed with 3 and 4
+  s.held[IdAt(102)] = {1, Lod::kSalient, 0b00001000};  // lacks sector 4: sent it, to merge
   s.held[IdAt(98)] = {1, Lod::kSalient, 0};            // holds every sector: kept
   const StreamPlan plan = PlanStream(s, road);
   auto push_of = [&](SphereId id) -> const PlannedPush* {
@@ -139,9 +139,13 @@ TEST(StreamPlanner, SectorsTheViewTurnsToArePushedAgain) {
   EXPECT_EQ(push_of(IdAt(100)), nullptr);
   EXPECT_EQ(push_of(IdAt(98)), nullptr);
   ASSERT_NE(push_of(IdAt(102)), nullptr);
-  EXPECT_EQ(push_of(IdAt(102))->sectors, 0b00011000u);
+  EXPECT_EQ(push_of(IdAt(102))->sectors, 0b00010000u);
+  EXPECT_TRUE(push_of(IdAt(102))->adds);
+  EXPECT_EQ(push_of(IdAt(102))->held_after, 0b00011000u);
+  EXPECT_EQ(push_of(IdAt(102))->bytes, 50000);  // one of the two wanted sectors' 100 KB
   ASSERT_NE(push_of(IdAt(104)), nullptr);  // not held: the wanted sectors
   EXPECT_EQ(push_of(IdAt(104))->sectors, 0b00011000u);
+  EXPECT_FALSE(push_of(IdAt(104))->adds);
   EXPECT_TRUE(plan.drops.empty());
   // A client that now wants the whole sphere gets it again for a sphere held in part.
   for (auto& c : road) c.wanted_sectors = 0;

@@ -282,6 +282,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     proto::ToProto(payload->header, head.mutable_header());
     head.set_lod(push.lod == Lod::kSalient ? v1::LOD_SALIENT : v1::LOD_FULL);
     head.set_predicted_need_s(push.need_s);
+    head.set_adds_sectors(push.lod == Lod::kSalient && push.adds);
     cursor.Fill(head.mutable_chunks());
     msgs->push_back(std::move(head));
     while (!cursor.done()) {
@@ -291,7 +292,8 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     }
     msgs->back().set_sphere_complete(true);
     std::lock_guard<std::mutex> lock(mu_);
-    sent_[push.id] = Sent{HeldState{payload->header.revision, push.lod, push.lod == Lod::kSalient ? push.sectors : 0u}, Clock::now()};
+    sent_[push.id] = Sent{HeldState{payload->header.revision, push.lod, push.lod == Lod::kSalient ? push.held_after : 0u},
+                          Clock::now()};
   }
 
   struct Sent {

@@ -117,6 +117,10 @@ Result<SalientPoints> DecodeSalientSectors(std::string_view blob);
 // re-compression: what a server sends a camera that sees part of the sphere). The blob itself
 // when the mask holds every sector present.
 Result<std::string> CutSalientSectors(std::string_view blob, uint32_t mask);
+// The blob with the sectors of both (frames copied; `held`'s where both have one): what a client
+// holds after a push of the sectors it lacked. InvalidArgument when they are not cuts of one
+// level of one sphere (level, sector count, size or depth step differ); DataLoss for a damaged one.
+Result<std::string> MergeSalientSectors(std::string_view held, std::string_view added);
 struct SalientSectorsInfo {
   int level = 0;
   int sectors = 0;

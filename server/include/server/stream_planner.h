@@ -4,8 +4,8 @@
 //
 // Levels of detail: the salient level (what registration runs on, issue 23) is pushed for every
 // needed sphere, as the azimuth sectors the client's view wants of it (StreamCandidate::
-// wanted_sectors; a sphere held without a wanted sector is pushed again with it once the client
-// is due at it within sector_lead_s); the full level
+// wanted_sectors; a sphere held without a wanted sector is sent the sectors it lacks, to merge
+// with those it holds, once the client is due at it within sector_lead_s); the full level
 // only when the client asks for it (max_lod kFull).
 //
 // The client's path is predicted at constant velocity over `horizon_s`: p(t) = p0 + v t. A sphere
@@ -72,6 +72,11 @@ struct PlannedPush {
   uint32_t sectors = 0;  // salient pushes: the sectors to send (0 = all)
   double need_s = 0;  // predicted time until the client needs it
   int64_t bytes = 0;
+  // Salient pushes: the sectors add to those the client holds of this revision (it merges them,
+  // mapstore::MergeSalientSectors), and the sectors it holds after the push; otherwise the push
+  // replaces what it holds and held_after = sectors.
+  bool adds = false;
+  uint32_t held_after = 0;
 };
 
 struct StreamPlan {
