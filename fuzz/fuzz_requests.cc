@@ -30,6 +30,7 @@ const std::vector<StreamCandidate>& Candidates() {
       s.header.pose.translation = Eigen::Vector3d(4.0 * i - 100, (i % 5) - 2.0, 1.5);
       s.salient_bytes = i % 4 == 0 ? 0 : 20000 + i;
       s.full_bytes = 300000 + 1000 * i;
+      s.wanted_sectors = i % 3 == 1 ? 0b00011000u : i % 3 == 2 ? 0b11000001u : 0u;  // some seen in part
       out.push_back(s);
     }
     return out;
@@ -115,10 +116,12 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
       if (auto s = CheckStreamUpdate(r); s.ok()) {
         Require(s->position.allFinite() && s->velocity.norm() <= 200 && s->budget_bytes > 0);
         Require(s->horizon_s > 0 && s->horizon_s <= 60 && s->radius > 0 && s->radius <= 1000);
+        Require(s->sphere_spacing >= 0 && s->sphere_spacing <= 1000);
         const StreamPlan plan = PlanStream(*s, Candidates());
         int64_t pushed = 0;
         for (const PlannedPush& p : plan.pushes) {
           Require(p.bytes > 0 && p.need_s >= 0 && std::isfinite(p.need_s));
+          Require(!p.adds || (p.sectors != 0 && (p.sectors & ~p.held_after) == 0));
           pushed += p.bytes;
         }
         (void)pushed;

@@ -99,7 +99,8 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
       if (missing && wanted != 0) {
         // Only the sectors it lacks (salient_bytes is for the wanted ones), merged by the client.
         p.sectors = wanted & ~held_sectors;
-        p.bytes = n.c->salient_bytes * __builtin_popcount(p.sectors) / std::max(1, __builtin_popcount(wanted));
+        p.bytes = std::max<int64_t>(1, n.c->salient_bytes * __builtin_popcount(p.sectors) /
+                                           std::max(1, __builtin_popcount(wanted)));
         p.adds = true;
         p.held_after = wanted | held_sectors;
       } else {
