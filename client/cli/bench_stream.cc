@@ -106,7 +106,10 @@ Result<nlohmann::json> Drive(const localizer::Run& query, int server_port, const
   SM_RETURN_IF_ERROR(streamer->status());
   streamer.reset();
   client.reset();
-  SM_ASSIGN_OR_RETURN(auto gt, localizer::GroundTruthFor(run));
+  // The ground truth at the run's own stamps (re-stamped for the speed; the run's groundtruth.txt
+  // has the original ones).
+  std::vector<localizer::TimedPose> gt;
+  for (const auto& f : run.frames) gt.push_back({f.stamp, *f.ground_truth});
   SM_ASSIGN_OR_RETURN(localizer::TrajectoryErrors err, localizer::EvaluateTrajectory(gt, sum.trajectory));
   const int frames = static_cast<int>(sum.trajectory.size());
   const double driven = Driven(run);
