@@ -143,6 +143,25 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   EXPECT_GT(fs::file_size(out / "map.png"), 10000u);
   EXPECT_GT(fs::file_size(out / "views.png"), 10000u);
 
+  // bench-stream on the same city (--reuse): the figures, one speed through one link.
+  r = RunCli("bench-stream --reuse --out " + out.string() + " --speeds 20 --links 50:20 --json -q", tmp.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto b = nlohmann::json::parse(r.out);
+  for (const char* key : {"bytes_per_m_full", "bytes_per_m_lean", "ate_rmse_m_full", "ate_rmse_m_lean", "hz_lean",
+                          "hz_full", "stalls_lean", "lost_frames_lean", "time_to_first_fix_s",
+                          "repeat_drive_bytes_ratio"}) {
+    EXPECT_TRUE(b.contains(key)) << key;
+  }
+  EXPECT_EQ(b["cases"].size(), 2u);  // full and lean through the one link at the one speed
+  EXPECT_EQ(b["lost_frames_lean"].get<double>(), 0);
+  EXPECT_LT(b["bytes_per_m_lean"].get<double>(), b["bytes_per_m_full"].get<double>());
+  EXPECT_GT(b["time_to_first_fix_s"].get<double>(), 0);
+  EXPECT_LT(b["repeat_drive_bytes_ratio"].get<double>(), 0.5);  // the repeat comes from the disk cache
+  EXPECT_GT(b["repeat_drive"]["disk_loads"].get<int>(), 0);
+  r = RunCli("bench-stream --reuse --out " + out.string() + " --links 10 -q", tmp.path());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("MBIT_PER_S:RTT_MS"), std::string::npos) << r.err;
+
   const fs::path map = out / "maps" / "city.db", poses = tmp.path() / "poses.txt";
   r = RunCli("export-trajectory " + map.string() + " --out " + poses.string() + " -q", tmp.path());
   ASSERT_EQ(r.exit_code, 0) << r.err;

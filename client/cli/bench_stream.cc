@@ -233,13 +233,14 @@ int RunBenchStream(int argc, char** argv) {
 
   // The reference: both levels over loopback, unpaced (the demo's rate and the full level's ATE
   // when it gets every byte it asks for).
+  DriveSpec base;  // the lean stream's knobs, for every drive
+  base.spacing = spacing;
+  base.radius = radius;
+  base.view_margin_rad = view_margin_deg * M_PI / 180;
   nlohmann::json reference = nlohmann::json::array();
   for (bool lean : {false, true}) {
-    DriveSpec d;
+    DriveSpec d = base;
     d.lean = lean;
-    d.spacing = spacing;
-    d.radius = radius;
-    d.view_margin_rad = view_margin_deg * M_PI / 180;
     auto r = Drive(*query, port, d);
     if (!r.ok()) return Fail(r.status(), "bench-stream: loopback drive");
     reference.push_back(*r);
@@ -261,11 +262,8 @@ int RunBenchStream(int argc, char** argv) {
   for (const Link& link : parsed) {
     for (double speed : speeds) {
       for (bool lean : {false, true}) {
-        DriveSpec d;
+        DriveSpec d = base;
         d.lean = lean;
-        d.spacing = spacing;
-        d.radius = radius;
-        d.view_margin_rad = view_margin_deg * M_PI / 180;
         d.speed = speed;
         d.link = link;
         if (lean && !cold) d.disk_cache = *cache;
@@ -277,10 +275,7 @@ int RunBenchStream(int argc, char** argv) {
     }
   }
   // The repeat drive: the cold case again, with the disk cache it filled.
-  DriveSpec again;
-  again.spacing = spacing;
-  again.radius = radius;
-  again.view_margin_rad = view_margin_deg * M_PI / 180;
+  DriveSpec again = base;
   again.speed = speeds.front();
   again.link = parsed.front();
   again.disk_cache = *cache;
