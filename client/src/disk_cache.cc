@@ -13,12 +13,11 @@ namespace {
 
 constexpr int kFormat = 1;  // the entry format below; another value is not ours to read
 
-// An entry's bytes: the header and the blobs (one chunk each) as a GetSphereResponse.
-std::string Serialise(const CachedSphere& s) {
+// An entry's bytes: the header and the blobs (one chunk each, moved in) as a GetSphereResponse.
+std::string Serialise(CachedSphere* s) {
   v1::GetSphereResponse msg;
-  proto::ToProto(s.header, msg.mutable_header());
-  std::vector<mapstore::EncodedBlob> blobs = s.blobs;
-  proto::BlobSplitter split(s.header.id, &blobs, proto::kMaxBlobBytes, /*consume=*/true);
+  proto::ToProto(s->header, msg.mutable_header());
+  proto::BlobSplitter split(s->header.id, &s->blobs, proto::kMaxBlobBytes, /*consume=*/true);
   v1::BlobChunk chunk;
   while (split.Next(&chunk)) *msg.add_chunks() = std::move(chunk);
   return msg.SerializeAsString();
@@ -216,9 +215,9 @@ Result<CachedSphere> DiskCache::Load(const std::string& map_uuid, SphereId id) {
   return s;
 }
 
-Status DiskCache::Store(const std::string& map_uuid, const CachedSphere& sphere) {
+Status DiskCache::Store(const std::string& map_uuid, CachedSphere sphere) {
   if (sphere.header.id == kInvalidSphereId) return absl::InvalidArgumentError("disk cache: a sphere without an id");
-  const std::string data = Serialise(sphere);
+  const std::string data = Serialise(&sphere);
   std::lock_guard<std::mutex> lock(impl_->mu);
   Impl& m = *impl_;
   SM_RETURN_IF_ERROR(m.Exec("BEGIN IMMEDIATE"));

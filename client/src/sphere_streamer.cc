@@ -35,6 +35,12 @@ struct Entry {
   int64_t bytes = 0;
 };
 
+int64_t BlobBytes(const std::vector<mapstore::EncodedBlob>& blobs) {
+  int64_t n = 0;
+  for (const auto& b : blobs) n += static_cast<int64_t>(b.bytes.size());
+  return n;
+}
+
 // `added` (a push of salient sectors) merged into the blobs `held` of the same sphere and
 // revision, level by level; a level only one side has is taken as it is, and a level that does
 // not merge (not sectored: a whole-sphere blob) is the pushed one.
@@ -80,7 +86,18 @@ struct SphereStreamer::Impl {
   std::map<SphereId, std::shared_ptr<const localizer::ReadySphere>> decoded;
   StreamerCounters counters;
   std::string map_uuid;           // the disk cache's key (with disk_cache)
-  std::set<SphereId> not_from_disk;  // dropped by the server or failed: not loaded from the disk again
+  // Not loaded from the disk again in this stream: entries that failed verification, and spheres
+  // the server dropped while they were within `radius` of the predicted path (deleted from the
+  // map, or thinned out: loading them again would only be dropped again). Spheres dropped behind
+  // the client are not in it: a loop back to them reads them from the disk.
+  std::set<SphereId> not_from_disk;
+  // Distance of `p` from the predicted path (position to position + velocity * horizon_s), what
+  // the server's planner measures. REQUIRES: mu held.
+  double PathDistance(const Eigen::Vector3d& p) const {
+    const Eigen::Vector3d d = velocity * options.horizon_s;
+    const double t = d.squaredNorm() > 0 ? std::clamp((p - position).dot(d) / d.squaredNorm(), 0.0, 1.0) : 0.0;
+    return (position + t * d - p).norm();
+  }
 
   std::thread reader, control;
 
@@ -146,12 +163,12 @@ void SphereStreamer::Impl::ReaderLoop() {
     for (int64_t id : msg.drop()) {
       auto it = cache.find(id);
       if (it == cache.end()) continue;
+      if (PathDistance(it->second.header.pose.translation) <= options.radius) not_from_disk.insert(id);
       cache_bytes -= it->second.bytes;
       cache.erase(it);
       decoded.erase(id);
       ++counters.drops;
       cache_dirty = true;
-      not_from_disk.insert(id);
     }
     lock.unlock();
     if (msg.has_header()) {
@@ -206,8 +223,7 @@ void SphereStreamer::Impl::ReaderLoop() {
                                 ? info->present : 0;
         }
       }
-      current.bytes = 0;
-      for (const auto& b : *taken) current.bytes += static_cast<int64_t>(b.bytes.size());
+      current.bytes = BlobBytes(*taken);
       current.blobs = std::make_shared<const std::vector<mapstore::EncodedBlob>>(std::move(*taken));
       in_sphere = false;
       StoreOnDisk(current);
@@ -324,35 +340,31 @@ void SphereStreamer::Impl::StoreOnDisk(const Entry& e) {
   c.header = e.header;
   c.full_level = e.lod == v1::LOD_FULL;
   c.sectors = e.sectors;
-  c.blobs = *e.blobs;
-  const Status st = options.disk_cache->Store(map_uuid, c);
+  c.blobs = *e.blobs;  // the entry's are shared with the decoder; the cache consumes this copy
+  const Status st = options.disk_cache->Store(map_uuid, std::move(c));
   std::lock_guard<std::mutex> lock(mu);
   ++(st.ok() ? counters.disk_stores : counters.disk_store_errors);
 }
 
 void SphereStreamer::Impl::LoadFromDisk() {
   if (!options.disk_cache) return;
-  // What the server would send now: the spheres within `radius` of the predicted path.
-  Eigen::Vector3d from, to;
+  // What the server would send now: the spheres within `radius` of the predicted path (a ball
+  // around the path's middle holds them all; PathDistance keeps those the planner would).
+  Eigen::Vector3d from, mid;
+  double reach;
   {
     std::lock_guard<std::mutex> lock(mu);
     from = position;
-    to = position + velocity * options.horizon_s;
+    mid = position + 0.5 * velocity * options.horizon_s;
+    reach = options.radius + (mid - from).norm();
   }
-  const Eigen::Vector3d mid = 0.5 * (from + to);
-  auto near = options.disk_cache->Near(map_uuid, mid, options.radius + 0.5 * (to - from).norm());
+  auto near = options.disk_cache->Near(map_uuid, mid, reach);
   if (!near.ok()) return;  // the disk is optional: the server sends what it would have given
-  auto path_distance = [&](const Eigen::Vector3d& p) {
-    const Eigen::Vector3d d = to - from;
-    const double t = d.squaredNorm() > 0 ? std::clamp((p - from).dot(d) / d.squaredNorm(), 0.0, 1.0) : 0.0;
-    return (from + t * d - p).norm();
-  };
   std::vector<std::pair<double, CachedSphereInfo>> todo;
   {
     std::lock_guard<std::mutex> lock(mu);
     for (const CachedSphereInfo& e : *near) {
-      const double d = path_distance(e.position);
-      if (d > options.radius || not_from_disk.count(e.id)) continue;
+      if (PathDistance(e.position) > options.radius || not_from_disk.count(e.id)) continue;
       if (e.full_level != options.full_levels) continue;  // the level this stream registers on
       auto it = cache.find(e.id);
       if (it != cache.end() && it->second.header.revision >= e.revision) continue;  // held already
@@ -375,9 +387,7 @@ void SphereStreamer::Impl::LoadFromDisk() {
     e.header = std::move(c->header);
     e.lod = c->full_level ? v1::LOD_FULL : v1::LOD_SALIENT;
     e.sectors = c->sectors;
-    int64_t bytes = 0;
-    for (const auto& b : c->blobs) bytes += static_cast<int64_t>(b.bytes.size());
-    e.bytes = bytes;
+    e.bytes = BlobBytes(c->blobs);
     e.blobs = std::make_shared<const std::vector<mapstore::EncodedBlob>>(std::move(c->blobs));
     Insert(std::move(e), /*from_disk=*/true);
   }

@@ -95,7 +95,12 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
       plan.kept_bytes += held == Lod::kFull ? n.c->full_bytes : n.c->salient_bytes;
     }
     if ((held < Lod::kSalient || missing) && n.c->salient_bytes > 0) {
-      PlannedPush p{h.id, Lod::kSalient, wanted, n.need_s, n.c->salient_bytes};
+      PlannedPush p;
+      p.id = h.id;
+      p.lod = Lod::kSalient;
+      p.sectors = wanted;
+      p.need_s = n.need_s;
+      p.bytes = n.c->salient_bytes;
       if (missing && wanted != 0) {
         // Only the sectors it lacks (salient_bytes is for the wanted ones), merged by the client.
         p.sectors = wanted & ~held_sectors;
@@ -111,7 +116,12 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
     }
     if (s.max_lod == Lod::kFull && held < Lod::kFull) {
       const double due = std::max(n.need_s, n.closest_s - o.full_lead_s);
-      pushes.push_back({h.id, Lod::kFull, 0, due, n.c->full_bytes, false, 0});
+      PlannedPush p;
+      p.id = h.id;
+      p.lod = Lod::kFull;
+      p.need_s = due;
+      p.bytes = n.c->full_bytes;
+      pushes.push_back(p);
     }
   }
   std::stable_sort(pushes.begin(), pushes.end(),

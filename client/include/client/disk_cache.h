@@ -72,7 +72,7 @@ class DiskCache {
   Result<CachedSphere> Load(const std::string& map_uuid, SphereId id);
   // Stores (or replaces) the entry, then evicts least recently used entries past max_bytes (the
   // new one last). InvalidArgument for a header without an id.
-  Status Store(const std::string& map_uuid, const CachedSphere& sphere);
+  Status Store(const std::string& map_uuid, CachedSphere sphere);  // its blobs are consumed
   Status Erase(const std::string& map_uuid, SphereId id);
 
   int64_t bytes() const;    // entry data held

@@ -63,8 +63,9 @@ struct StreamerOptions {
   // stored in it, and before each state message the spheres it holds near the predicted path
   // (within `radius` of it) are loaded, verified, and announced as held, so that the server sends
   // only what is missing (a sector, a level) or newer (a revision: the new copy replaces the
-  // cached one). A corrupt entry is erased and fetched again. A sphere the server drops is not
-  // loaded from the disk again in this stream.
+  // cached one). A corrupt entry is erased and fetched again. A sphere the server drops while it
+  // is near the predicted path (deleted, thinned out) is not loaded from the disk again in this
+  // stream; one dropped behind the client is, when the route comes back to it.
   std::shared_ptr<DiskCache> disk_cache;
   // Entries loaded from the disk per state message at most (~1 ms each): all the server would
   // otherwise send now, for a path of a few hundred metres of spheres.
