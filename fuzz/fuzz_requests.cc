@@ -117,6 +117,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
         Require(s->position.allFinite() && s->velocity.norm() <= 200 && s->budget_bytes > 0);
         Require(s->horizon_s > 0 && s->horizon_s <= 60 && s->radius > 0 && s->radius <= 1000);
         Require(s->sphere_spacing >= 0 && s->sphere_spacing <= 1000);
+        Require(s->nearest_spheres >= 0 && s->nearest_spheres <= 16);
+        Require(s->salient_tiers >= 0 && s->salient_tiers <= 4);
         const StreamPlan plan = PlanStream(*s, Candidates());
         int64_t pushed = 0;
         for (const PlannedPush& p : plan.pushes) {

@@ -40,6 +40,8 @@ struct Link {
 struct DriveSpec {
   bool lean = true;
   double spacing = 0;             // the lean stream's sphere_spacing (m)
+  int nearest = 3;                // the lean stream's nearest_spheres
+  int tiers = 1;                  // the lean stream's salient_tiers
   double radius = 30;             // the streamer's radius (m)
   double view_margin_rad = 5 * M_PI / 180;  // the lean stream's view margin (ViewHalfAngleOf)
   double speed = 0;               // m/s; 0 = unpaced (as fast as it tracks)
@@ -89,6 +91,8 @@ Result<nlohmann::json> Drive(const localizer::Run& query, int server_port, const
   if (spec.lean) {
     so.radius = spec.radius;
     so.sphere_spacing = spec.spacing;
+    so.nearest_spheres = spec.nearest;
+    so.salient_tiers = spec.tiers;
   }
   so.disk_cache = spec.disk_cache;
   SM_ASSIGN_OR_RETURN(auto streamer, client::SphereStreamer::Start(*client, so));
@@ -166,6 +170,7 @@ int RunBenchStream(int argc, char** argv) {
   double view_margin_deg = 5;
   client::StreamerOptions defaults;
   double spacing = defaults.sphere_spacing, radius = defaults.radius;
+  int nearest = defaults.nearest_spheres, tiers = defaults.salient_tiers;
   CommonFlags flags;
   app.add_option("--out", out, "output directory (the city, its map, the disk cache)")->capture_default_str();
   app.add_flag("--reuse", reuse, "reuse the city and map in --out when they are there (else they are built)");
@@ -174,11 +179,18 @@ int RunBenchStream(int argc, char** argv) {
   app.add_option("--blocks-y", city.synth.world.route_blocks_y, "city blocks inside the loop along y")->capture_default_str();
   app.add_option("--sphere-width", city.synth.mapping.width, "sphere width (height = width / 2)")->capture_default_str();
   app.add_option("--query-length", city.query_length, "metres the query drives")->capture_default_str();
+  app.add_option("--salient-density", city.salient_density,
+                 "the map's salient points per sector, x salient_points / sectors (0 = the builder's default)")
+      ->capture_default_str()->check(CLI::Range(0.0, 8.0));
   app.add_option("--speeds", speeds, "speeds driven (m/s)")->capture_default_str()->check(CLI::Range(0.5, 60.0));
   app.add_option("--links", links, "links as MBIT_PER_S:RTT_MS")->capture_default_str();
   app.add_option("--loss", loss, "segment loss probability of every link")->capture_default_str()->check(CLI::Range(0.0, 0.5));
   app.add_option("--sphere-spacing", spacing, "the lean stream's metres between streamed spheres")
       ->capture_default_str()->check(CLI::Range(0.0, 1000.0));
+  app.add_option("--nearest-spheres", nearest, "the lean stream's spheres nearest the path (0 = all within the radius)")
+      ->capture_default_str()->check(CLI::Range(0, 16));
+  app.add_option("--salient-tiers", tiers, "the lean stream's salient tiers (0 = all)")
+      ->capture_default_str()->check(CLI::Range(0, 4));
   app.add_option("--stream-radius", radius, "the lean stream's metres around the predicted path")
       ->capture_default_str()->check(CLI::Range(1.0, 1000.0));
   app.add_option("--view-margin-deg", view_margin_deg, "the lean stream's margin around the camera's field of view")
@@ -235,6 +247,8 @@ int RunBenchStream(int argc, char** argv) {
   // when it gets every byte it asks for).
   DriveSpec base;  // the lean stream's knobs, for every drive
   base.spacing = spacing;
+  base.nearest = nearest;
+  base.tiers = tiers;
   base.radius = radius;
   base.view_margin_rad = view_margin_deg * M_PI / 180;
   nlohmann::json reference = nlohmann::json::array();
@@ -310,6 +324,8 @@ int RunBenchStream(int argc, char** argv) {
       warm->at("bytes").get<double>() / std::max(1.0, cold->at("bytes").get<double>());
   figures["sphere_width"] = city.synth.mapping.width;
   figures["sphere_spacing"] = spacing;
+  figures["nearest_spheres"] = nearest;
+  figures["salient_tiers"] = tiers;
   figures["stream_radius"] = radius;
   figures["view_margin_deg"] = view_margin_deg;
   if (flags.json) {

@@ -41,6 +41,7 @@ Result<nlohmann::json> BuildDemoCity(DemoCityOptions options, const fs::path& di
     }
     bo.prior_tilt_sigma = 2 * options.ins_tilt_deg * M_PI / 180;
   }
+  if (options.salient_density > 0) bo.reference.salient_sector_density = options.salient_density;
   mapstore::Options mo;
   mo.map_name = "city";
   mo.creator = "spheremap demo";

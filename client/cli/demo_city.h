@@ -19,6 +19,9 @@ struct DemoCityOptions {
   localizer::synth::SynthOptions synth;  // mapping.height is set to mapping.width / 2
   double query_length = 200;             // metres the query runs drive
   double ins_tilt_deg = 0.05;            // noise of the tilt priors; 0 = none
+  // The map's salient level: points per sector as a multiple of salient_points / sectors
+  // (localizer::ReferenceOptions::salient_sector_density); 0 = the builder's default.
+  double salient_density = 0;
 };
 
 // Writes dir/world (the runs) and builds dir/maps/city.db (map "city"; refuses to overwrite one).

@@ -131,6 +131,7 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
     const client::StreamerOptions so = full_levels ? client::FullLevelStreaming() : client::StreamerOptions();
     radius_ = so.radius;
     spacing_ = so.sphere_spacing;
+    nearest_ = so.nearest_spheres;
     client::AddCredentials(co, &ctx_);
     map_ = co.map;
     stub->async()->StreamSpheres(&ctx_, this);
@@ -150,6 +151,7 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
     out_.set_view_half_angle(view_half_angle_);
     out_.set_radius(radius_);
     out_.set_sphere_spacing(spacing_);
+    out_.set_nearest_spheres(static_cast<uint32_t>(nearest_));
     for (const auto& [id, h] : held_) {
       v1::HeldSphere* out = out_.add_held();
       out->set_id(id);
@@ -225,6 +227,7 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
   int64_t budget_bytes_;
   bool full_levels_;
   double radius_ = 30, spacing_ = 0;
+  int nearest_ = 0;
   double view_half_angle_;
   std::map<int64_t, Held> held_;
   Held receiving_;

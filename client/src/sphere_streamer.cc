@@ -17,6 +17,7 @@
 #include <thread>
 
 #include "client_impl.h"
+#include "core/path_nearest.h"
 #include "localizer/reference.h"
 #include "proto/convert.h"
 
@@ -219,8 +220,7 @@ void SphereStreamer::Impl::ReaderLoop() {
         for (const auto& b : *taken) {
           if (b.channel != Channel::kSalientPoints || b.level != 0) continue;
           auto info = mapstore::InspectSalientSectors(b.bytes);
-          current.sectors = info.ok() && info->present != (info->sectors == 32 ? 0xffffffffu : (1u << info->sectors) - 1)
-                                ? info->present : 0;
+          current.sectors = info.ok() && info->present != info->all() ? info->present : 0;
         }
       }
       current.bytes = BlobBytes(*taken);
@@ -258,6 +258,8 @@ bool SphereStreamer::Impl::SendState() {
     req.set_max_lod(options.full_levels ? v1::LOD_FULL : v1::LOD_SALIENT);
     req.set_view_half_angle(options.view_half_angle);
     req.set_sphere_spacing(options.sphere_spacing);
+    req.set_nearest_spheres(static_cast<uint32_t>(options.nearest_spheres));
+    req.set_salient_tiers(static_cast<uint32_t>(options.salient_tiers));
     proto::ToProto(velocity, req.mutable_velocity());
     for (const auto& [id, e] : cache) {
       v1::HeldSphere* h = req.add_held();
@@ -370,6 +372,24 @@ void SphereStreamer::Impl::LoadFromDisk() {
       if (it != cache.end() && it->second.header.revision >= e.revision) continue;  // held already
       todo.push_back({(e.position - from).norm(), e});
     }
+    if (options.nearest_spheres > 0 && !todo.empty()) {
+      // The planner's nearest-N selection (core/path_nearest.h) over what the client knows of the
+      // map (these entries and the spheres held): an entry it would not send is not loaded (the
+      // server would drop it, and a dropped one is not loaded again in this stream).
+      std::vector<Eigen::Vector3d> points;
+      for (const auto& t : todo) points.push_back(t.second.position);
+      for (const auto& [id, e] : cache) points.push_back(e.header.pose.translation);
+      PathNearestOptions po;
+      po.k = options.nearest_spheres;
+      po.radius = options.radius;
+      po.horizon_s = options.horizon_s;
+      const std::vector<double> due = NearestAlongPath(points, position, velocity, po);
+      size_t kept = 0;
+      for (size_t i = 0; i < todo.size(); ++i) {
+        if (due[i] >= 0) todo[kept++] = std::move(todo[i]);
+      }
+      todo.resize(kept);
+    }
   }
   std::sort(todo.begin(), todo.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
   if (todo.size() > static_cast<size_t>(std::max(1, options.disk_loads_per_update))) {
@@ -423,6 +443,12 @@ void SphereStreamer::Impl::ControlLoop() {
 Result<std::unique_ptr<SphereStreamer>> SphereStreamer::Start(MapClient& client, const StreamerOptions& options) {
   if (!(options.sphere_spacing >= 0) || options.sphere_spacing > 1000) {
     return absl::InvalidArgumentError("StreamerOptions: sphere_spacing must be in [0, 1000] m");
+  }
+  if (options.nearest_spheres < 0 || options.nearest_spheres > 16) {
+    return absl::InvalidArgumentError("StreamerOptions: nearest_spheres must be in [0, 16]");
+  }
+  if (options.salient_tiers < 0 || options.salient_tiers > 4) {
+    return absl::InvalidArgumentError("StreamerOptions: salient_tiers must be in [0, 4]");
   }
   if (options.cache_bytes <= 0 || options.decoded_spheres < 1 || !(options.update_hz > 0)) {
     return absl::InvalidArgumentError("StreamerOptions: cache_bytes, decoded_spheres and update_hz must be positive");
@@ -480,6 +506,8 @@ StreamerOptions FullLevelStreaming() {
   o.full_levels = true;
   o.radius = 30;
   o.sphere_spacing = 0;
+  o.nearest_spheres = 0;
+  o.salient_tiers = 0;
   return o;
 }
 

@@ -322,6 +322,8 @@ TEST_F(StreamedTrackingTest, TrackingTheMapFileEqualsTrackingTheServedMap) {
     so.full_levels = !lean;
     so.radius = 1000;  // the server's largest: the whole test map
     so.sphere_spacing = 0;  // every sphere, as the file source has
+    so.nearest_spheres = 0;
+    so.salient_tiers = 0;  // and every salient point
     so.decoded_spheres = static_cast<int>(info.sphere_count);
     so.cache_bytes = int64_t(4) << 30;
     ASSERT_OK_AND_ASSIGN(auto streamer, SphereStreamer::Start(*client, so));

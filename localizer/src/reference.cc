@@ -619,9 +619,10 @@ Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& dept
     lv.saliency = SaliencyOrder(lv.intensity, lv.depth, lv.camera, o.MaxSalientAt(int(l)), l == 0 ? o.depth_edge_tolerance : 0.0);
   }
   if ((o.salient_sectors != 1 && o.salient_sectors != mapstore::kSalientSectors) || !(o.salient_sector_density > 0) ||
-      !std::isfinite(o.salient_sector_density)) {
+      !std::isfinite(o.salient_sector_density) || o.salient_tiers < 1 || o.salient_tiers > mapstore::kSalientTiers) {
     return absl::InvalidArgumentError("PrepareReference: salient_sectors must be 1 or " +
-                                      std::to_string(mapstore::kSalientSectors) + " and salient_sector_density > 0");
+                                      std::to_string(mapstore::kSalientSectors) + ", salient_sector_density > 0 and " +
+                                      "salient_tiers 1.." + std::to_string(mapstore::kSalientTiers));
   }
   const int sectors = wrap ? o.salient_sectors : 1;
   for (size_t l = 0; l < out.levels.size() && o.SalientPointsAt(int(l)) > 0; ++l) {
@@ -641,7 +642,11 @@ Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& dept
         if (taken[s] >= quota) continue;
         ++taken[s];
         sp.index.push_back(i);
-        sp.sector_mask |= 1u << s;
+      }
+      // Tiers (mapstore EncodeSalientSectors): equal parts of each sector's points in saliency order.
+      sp.tiers = o.salient_tiers;
+      for (int s = 0; s < sectors; ++s) {
+        for (int t = 0; t < sp.tiers && size_t(t) < taken[size_t(s)]; ++t) sp.sector_mask |= 1u << (t * sectors + s);
       }
     } else {
       const size_t n = std::min(o.SalientPointsAt(int(l)), lv.saliency.size());
@@ -742,7 +747,7 @@ Result<std::vector<mapstore::EncodedBlob>> EncodeReference(const PreparedSphere&
   }
   for (const SalientPoints& sp : s.salient) {
     if (sp.size() == 0) continue;
-    SM_ASSIGN_OR_RETURN(std::string b, sp.sectors > 1 ? mapstore::EncodeSalientSectors(sp, sp.sectors, o.salient_inverse_step)
+    SM_ASSIGN_OR_RETURN(std::string b, sp.sectors > 1 ? mapstore::EncodeSalientSectors(sp, sp.sectors, o.salient_inverse_step, 9, sp.tiers)
                                                       : mapstore::EncodeSalientPoints(sp, o.salient_inverse_step));
     blobs.push_back({Channel::kSalientPoints, sp.level, std::move(b)});
   }

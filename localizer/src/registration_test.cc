@@ -320,28 +320,39 @@ TEST(Registration, OnTheSalientLevelAloneLikeOnTheFullLevel) {
     const double half = sphere ? M_PI : std::atan(c.cam.width / (2 * c.cam.fx)) + 10 * M_PI / 180;
     const Eigen::Vector3d forward = c.pose.rotation * Eigen::Vector3d::UnitZ();
     const uint32_t mask = mapstore::SalientSectorMask(A.rotation, forward, half, dro.salient_sectors);
-    size_t bytes = 0, points = 0;
-    std::vector<mapstore::EncodedBlob> sent;
-    for (const auto& b : blobs) {
-      if (b.channel != Channel::kSalientPoints) continue;
-      ASSERT_OK_AND_ASSIGN(std::string cut, mapstore::CutSalientSectors(b.bytes, mask));
-      bytes += cut.size();
-      sent.push_back({b.channel, b.level, std::move(cut)});
+    // Both tiers (the salient level as stored) within the bound; tier 0 alone (what the
+    // lean stream sends a tracker, which registers from a motion prior: its drives end at the
+    // same ATE, docs/PERFORMANCE.md) from this test's far start (6 cm, 2 degrees) within 1 cm.
+    for (int tiers : {dro.salient_tiers, 1}) {
+      const uint32_t frames = mapstore::SalientTierMask(mask, dro.salient_sectors, tiers);
+      size_t bytes = 0, points = 0;
+      std::vector<mapstore::EncodedBlob> sent;
+      for (const auto& b : blobs) {
+        if (b.channel != Channel::kSalientPoints) continue;
+        ASSERT_OK_AND_ASSIGN(std::string cut, mapstore::CutSalientSectors(b.bytes, frames));
+        bytes += cut.size();
+        sent.push_back({b.channel, b.level, std::move(cut)});
+      }
+      SphereHeader h;
+      h.camera = scam;
+      h.num_levels = Scene::kLevels;
+      ASSERT_OK_AND_ASSIGN(std::vector<SalientPoints> levels, DecodeSalientLevels(h, sent));
+      for (const auto& l : levels) points += l.size();
+      ASSERT_OK_AND_ASSIGN(RegistrationReference lean, RegistrationReference::FromSalient(scam, levels));
+      const RegistrationResult r = Register(lean, cur, truth * SE3d::exp(off), o);
+      std::printf("salient sectors %s, %d tier(s): frames %04x, %zu points (%.1f KB) sent: %.2f mm %.4f deg from the full level's pose (full %.2f mm, lean %.2f mm from the truth) %s\n",
+                  c.name, tiers, frames, points, bytes / 1024.0, 1000 * TransErr(r.T_cur_ref, full.T_cur_ref),
+                  RotErrDeg(r.T_cur_ref, full.T_cur_ref), 1000 * TransErr(full.T_cur_ref, truth),
+                  1000 * TransErr(r.T_cur_ref, truth), r.message.c_str());
+      if (tiers == dro.salient_tiers) {
+        EXPECT_TRUE(r.converged()) << c.name << " sectors: " << r.message;
+        EXPECT_LT(TransErr(r.T_cur_ref, full.T_cur_ref), 2e-3) << c.name << " sectors";
+        EXPECT_LT(RotErrDeg(r.T_cur_ref, full.T_cur_ref), 0.05) << c.name << " sectors";
+      } else {
+        EXPECT_LT(TransErr(r.T_cur_ref, full.T_cur_ref), 1e-2) << c.name << " tier 0";
+        EXPECT_LT(RotErrDeg(r.T_cur_ref, full.T_cur_ref), 0.1) << c.name << " tier 0";
+      }
     }
-    SphereHeader h;
-    h.camera = scam;
-    h.num_levels = Scene::kLevels;
-    ASSERT_OK_AND_ASSIGN(std::vector<SalientPoints> levels, DecodeSalientLevels(h, sent));
-    for (const auto& l : levels) points += l.size();
-    ASSERT_OK_AND_ASSIGN(RegistrationReference lean, RegistrationReference::FromSalient(scam, levels));
-    const RegistrationResult r = Register(lean, cur, truth * SE3d::exp(off), o);
-    std::printf("salient sectors %s: mask %02x, %zu points (%.1f KB) sent: %.2f mm %.4f deg from the full level's pose (full %.2f mm, lean %.2f mm from the truth) %s\n",
-                c.name, mask, points, bytes / 1024.0, 1000 * TransErr(r.T_cur_ref, full.T_cur_ref),
-                RotErrDeg(r.T_cur_ref, full.T_cur_ref), 1000 * TransErr(full.T_cur_ref, truth),
-                1000 * TransErr(r.T_cur_ref, truth), r.message.c_str());
-    EXPECT_TRUE(r.converged()) << c.name << " sectors: " << r.message;
-    EXPECT_LT(TransErr(r.T_cur_ref, full.T_cur_ref), 2e-3) << c.name << " sectors";
-    EXPECT_LT(RotErrDeg(r.T_cur_ref, full.T_cur_ref), 0.05) << c.name << " sectors";
     if (!sphere) {
       EXPECT_LE(__builtin_popcount(mask), 3) << "a pinhole is sent the sectors it sees";
     }

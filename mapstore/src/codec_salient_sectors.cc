@@ -2,11 +2,13 @@
 // salient points is its own zstd frame, so that a server sends the sectors a camera will see by
 // cutting the blob (CutSalientSectors: frames copied, a new header, no re-compression).
 //
-// Payload: u32 level, u8 sector count S (1..32), u32 mask of the sectors present, then per present
-// sector in ascending order: u32 points n, u32 frame bytes, u8 index bytes bi, u8 inverse-depth
-// bytes bd, and the zstd frame of the n points' raster-ordered index deltas (bi byte planes),
-// intensities, inverse depths (bd byte planes) and zig-zag doubled gradients u and v (2 byte
-// planes each). Sector s holds the columns [s W / S, (s + 1) W / S) of the level.
+// Payload: u32 level, u8 layout (bits 0-5: azimuth sector count S, 1..32; bits 6-7: tier count
+// T - 1, T = 1..4; S x T <= 32), u32 mask of the frames present, then per present frame in
+// ascending order: u32 points n, u32 frame bytes, u8 index bytes bi, u8 inverse-depth bytes bd,
+// and the zstd frame of the n points' raster-ordered index deltas (bi byte planes), intensities,
+// inverse depths (bd byte planes) and zig-zag doubled gradients u and v (2 byte planes each).
+// Frame f = t S + s holds tier t of azimuth sector s, whose columns are [s W / S, (s + 1) W / S)
+// of the level. (A blob of one tier is the format before tiers: its layout byte is S.)
 
 #include <algorithm>
 #include <cmath>
@@ -34,8 +36,10 @@ struct SectorFrame {
 struct Parsed {
   BlobHeader header;
   uint32_t level = 0;
-  int sectors = 0;
+  int sectors = 0;  // azimuth sectors S
+  int tiers = 1;
   uint32_t mask = 0;
+  int frame_count() const { return sectors * tiers; }
   std::vector<SectorFrame> frames;
 };
 
@@ -48,14 +52,16 @@ Result<Parsed> Parse(std::string_view blob) {
   }
   ByteReader r(payload);
   p.level = r.U32();
-  p.sectors = r.U8();
+  const uint8_t layout = r.U8();
+  p.sectors = layout & 63;
+  p.tiers = (layout >> 6) + 1;
   p.mask = r.U32();
-  if (!r.ok() || p.level > 15 || p.sectors < 1 || p.sectors > 32 ||
-      (p.sectors < 32 && (p.mask >> p.sectors) != 0) || uint32_t(p.sectors) > p.header.width) {
+  if (!r.ok() || p.level > 15 || p.sectors < 1 || p.frame_count() > 32 ||
+      (p.frame_count() < 32 && (p.mask >> p.frame_count()) != 0) || uint32_t(p.sectors) > p.header.width) {
     return absl::DataLossError("salient sectors: inconsistent header");
   }
   uint64_t total = 0;
-  for (int s = 0; s < p.sectors; ++s) {
+  for (int s = 0; s < p.frame_count(); ++s) {
     if (!(p.mask & (1u << s))) continue;
     const size_t at = payload.size() - r.remaining();
     const uint32_t n = r.U32();
@@ -75,10 +81,13 @@ Result<Parsed> Parse(std::string_view blob) {
 }
 
 // A blob of `header`'s kind holding `frames` (in ascending sector order).
-std::string Assemble(const BlobHeader& header, uint32_t level, int sectors, const std::vector<const SectorFrame*>& frames) {
+uint8_t Layout(int sectors, int tiers) { return static_cast<uint8_t>(sectors | ((tiers - 1) << 6)); }
+
+std::string Assemble(const BlobHeader& header, uint32_t level, int sectors, int tiers,
+                     const std::vector<const SectorFrame*>& frames) {
   std::string payload;
   PutU32(&payload, level);
-  PutU8(&payload, static_cast<uint8_t>(sectors));
+  PutU8(&payload, Layout(sectors, tiers));
   uint32_t mask = 0;
   for (const SectorFrame* f : frames) mask |= 1u << f->sector;
   PutU32(&payload, mask);
@@ -97,12 +106,13 @@ std::string Reassemble(const Parsed& p, uint32_t mask) {
   for (const SectorFrame& f : p.frames) {
     if (mask & (1u << f.sector)) frames.push_back(&f);
   }
-  return Assemble(p.header, p.level, p.sectors, frames);
+  return Assemble(p.header, p.level, p.sectors, p.tiers, frames);
 }
 
 }  // namespace
 
-Result<std::string> EncodeSalientSectors(const SalientPoints& p, int sectors, double inverse_step, int zstd_level) {
+Result<std::string> EncodeSalientSectors(const SalientPoints& p, int sectors, double inverse_step, int zstd_level,
+                                         int tiers) {
   const size_t n = p.index.size();
   if (p.intensity.size() != n || p.depth.size() != n || p.width <= 0 || p.height <= 0 || p.level < 0 || p.level > 15) {
     return absl::InvalidArgumentError("EncodeSalientSectors: inconsistent point arrays or size");
@@ -110,6 +120,9 @@ Result<std::string> EncodeSalientSectors(const SalientPoints& p, int sectors, do
   if (!p.has_gradients() && n > 0) return absl::InvalidArgumentError("EncodeSalientSectors: the points need gradients");
   if (sectors < 1 || sectors > 32 || sectors > p.width) {
     return absl::InvalidArgumentError("EncodeSalientSectors: 1..32 sectors, at most one per column");
+  }
+  if (tiers < 1 || tiers > 4 || sectors * tiers > 32) {
+    return absl::InvalidArgumentError("EncodeSalientSectors: 1..4 tiers, at most 32 sectors x tiers");
   }
   if (!(inverse_step > 0)) return absl::InvalidArgumentError("EncodeSalientSectors: inverse_step must be > 0");
   const uint64_t npix = uint64_t(p.width) * p.height;
@@ -127,15 +140,27 @@ Result<std::string> EncodeSalientSectors(const SalientPoints& p, int sectors, do
       of[size_t(SectorOfColumn(idx % uint32_t(p.width), uint32_t(p.width), sectors))].push_back(uint32_t(i));
     }
   }
+  if (tiers > 1) {
+    // Tier t of a sector: the t-th of `tiers` equal parts of its points in the given order.
+    std::vector<std::vector<uint32_t>> by_frame(size_t(sectors * tiers));
+    for (int s = 0; s < sectors; ++s) {
+      const std::vector<uint32_t>& pts = of[size_t(s)];
+      for (size_t k = 0; k < pts.size(); ++k) {
+        by_frame[size_t(int(k * size_t(tiers) / pts.size()) * sectors + s)].push_back(pts[k]);
+      }
+    }
+    of = std::move(by_frame);
+  }
+  const int frames = sectors * tiers;
   std::string payload;
   PutU32(&payload, static_cast<uint32_t>(p.level));
-  PutU8(&payload, static_cast<uint8_t>(sectors));
+  PutU8(&payload, Layout(sectors, tiers));
   uint32_t mask = 0;
-  for (int s = 0; s < sectors; ++s) mask |= of[size_t(s)].empty() ? 0u : (1u << s);
+  for (int s = 0; s < frames; ++s) mask |= of[size_t(s)].empty() ? 0u : (1u << s);
   PutU32(&payload, mask);
   std::string raw, tmp, packed;
   std::vector<uint32_t> v;
-  for (int s = 0; s < sectors; ++s) {
+  for (int s = 0; s < frames; ++s) {
     std::vector<uint32_t>& pts = of[size_t(s)];
     if (pts.empty()) continue;
     std::sort(pts.begin(), pts.end(), [&](uint32_t a, uint32_t b) { return p.index[a] < p.index[b]; });
@@ -194,7 +219,7 @@ Result<std::string> CutSalientSectors(std::string_view blob, uint32_t mask) {
 Result<std::string> MergeSalientSectors(std::string_view held, std::string_view added) {
   SM_ASSIGN_OR_RETURN(Parsed a, Parse(held));
   SM_ASSIGN_OR_RETURN(Parsed b, Parse(added));
-  if (a.level != b.level || a.sectors != b.sectors || a.header.width != b.header.width ||
+  if (a.level != b.level || a.sectors != b.sectors || a.tiers != b.tiers || a.header.width != b.header.width ||
       a.header.height != b.header.height || a.header.param != b.header.param) {
     return absl::InvalidArgumentError("MergeSalientSectors: the blobs are not of one level of one sphere");
   }
@@ -211,7 +236,7 @@ Result<std::string> MergeSalientSectors(std::string_view held, std::string_view 
       ++j;
     }
   }
-  return Assemble(a.header, a.level, a.sectors, frames);
+  return Assemble(a.header, a.level, a.sectors, a.tiers, frames);
 }
 
 Result<SalientSectorsInfo> InspectSalientSectors(std::string_view blob) {
@@ -219,6 +244,7 @@ Result<SalientSectorsInfo> InspectSalientSectors(std::string_view blob) {
   SalientSectorsInfo info;
   info.level = static_cast<int>(p.level);
   info.sectors = p.sectors;
+  info.tiers = p.tiers;
   info.present = p.mask;
   for (const SectorFrame& f : p.frames) info.points[size_t(f.sector)] = f.points;
   return info;
@@ -231,6 +257,7 @@ Result<SalientPoints> DecodeSalientSectors(std::string_view blob) {
   out.width = static_cast<int>(p.header.width);
   out.height = static_cast<int>(p.header.height);
   out.sectors = p.sectors;
+  out.tiers = p.tiers;
   out.sector_mask = p.mask;
   const uint64_t npix = uint64_t(p.header.width) * p.header.height;
   std::string raw;
@@ -247,8 +274,9 @@ Result<SalientPoints> DecodeSalientSectors(std::string_view blob) {
     std::string_view rv(raw);
     v.resize(m);
     JoinBytePlanes(rv.substr(0, size_t(m) * bi), m, bi, v.data());
-    const uint32_t lo = uint32_t(uint64_t(f.sector) * p.header.width / uint32_t(p.sectors));
-    const uint32_t hi = uint32_t(uint64_t(f.sector + 1) * p.header.width / uint32_t(p.sectors));
+    const uint32_t az = uint32_t(f.sector % p.sectors);
+    const uint32_t lo = uint32_t(uint64_t(az) * p.header.width / uint32_t(p.sectors));
+    const uint32_t hi = uint32_t(uint64_t(az + 1) * p.header.width / uint32_t(p.sectors));
     uint64_t idx = 0;
     for (size_t k = 0; k < m; ++k) {
       if (k > 0 && v[k] == 0) return absl::DataLossError("salient sectors: repeated pixel index");
@@ -292,6 +320,14 @@ uint32_t SalientSectorMask(const Eigen::Quaterniond& sphere_rotation, const Eige
     if (diff > M_PI) diff = 2 * M_PI - diff;
     if (diff <= half_angle_rad + width / 2) mask |= 1u << s;
   }
+  return mask;
+}
+
+uint32_t SalientTierMask(uint32_t azimuth_mask, int sectors, int tiers) {
+  if (sectors < 1 || sectors > 32 || tiers < 1) return 0;
+  const uint32_t az = sectors == 32 ? azimuth_mask : azimuth_mask & ((1u << sectors) - 1);
+  uint32_t mask = 0;
+  for (int t = 0; t < tiers && (t + 1) * sectors <= 32; ++t) mask |= az << (t * sectors);
   return mask;
 }
 

@@ -1,7 +1,9 @@
 #include "mapstore/codec.h"
 
 #include <algorithm>
+#include <array>
 #include <map>
+#include <set>
 #include <numeric>
 #include <random>
 #include <tuple>
@@ -509,6 +511,70 @@ TEST(SalientPoints, SectorsRoundTripCutAndRefuseDamage) {
   EXPECT_THAT(EncodeSalientSectors(p, 33), StatusIs(absl::StatusCode::kInvalidArgument, "1..32 sectors"));
   ASSERT_OK_AND_ASSIGN(std::string whole, EncodeSalientPoints(p));
   EXPECT_THAT(CutSalientSectors(whole, 1), StatusIs(absl::StatusCode::kInvalidArgument, "not a sectored"));
+}
+
+TEST(SalientPoints, TiersSplitEachSectorInSaliencyOrder) {
+  // 8 sectors x 2 tiers: tier 0 of a sector holds the first half of its points in the order given
+  // (the saliency order), tier 1 the rest; frame t x 8 + s. A cut of tier 0 of two sectors has
+  // exactly their first halves; merged with tier 1 it is the whole of both.
+  std::mt19937 rng(5);
+  SalientPoints p;
+  p.level = 0;
+  p.width = 256;
+  p.height = 128;
+  std::vector<uint32_t> idx(p.width * p.height);
+  std::iota(idx.begin(), idx.end(), 0u);
+  std::shuffle(idx.begin(), idx.end(), rng);
+  for (int i = 0; i < 4000; ++i) {
+    p.index.push_back(idx[i]);
+    p.intensity.push_back(uint8_t(rng()));
+    p.depth.push_back(1.f + float(rng() % 1000) / 100.f);
+    p.grad2_u.push_back(int16_t(int(rng() % 101) - 50));
+    p.grad2_v.push_back(int16_t(int(rng() % 101) - 50));
+  }
+  auto sector = [&](uint32_t i) { return int(i % 256 * 8 / 256); };
+  std::set<uint32_t> first_half;  // per sector, the first half of its points in the given order
+  {
+    std::array<std::vector<uint32_t>, 8> of;
+    for (uint32_t i : p.index) of[size_t(sector(i))].push_back(i);
+    for (const auto& v : of) first_half.insert(v.begin(), v.begin() + long(v.size() / 2 + v.size() % 2));
+  }
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeSalientSectors(p, 8, 5e-5, 9, 2));
+  ASSERT_OK_AND_ASSIGN(SalientSectorsInfo info, InspectSalientSectors(blob));
+  EXPECT_EQ(info.sectors, 8);
+  EXPECT_EQ(info.tiers, 2);
+  EXPECT_EQ(info.present, 0xffffu);
+  EXPECT_EQ(info.all(), 0xffffu);
+  ASSERT_OK_AND_ASSIGN(SalientPoints back, DecodeSalientSectors(blob));
+  EXPECT_EQ(back.size(), p.size());
+  EXPECT_EQ(back.tiers, 2);
+  const uint32_t az = 0b00011000;
+  EXPECT_EQ(SalientTierMask(az, 8, 1), az);
+  EXPECT_EQ(SalientTierMask(az, 8, 2), az | (az << 8));
+  EXPECT_EQ(SalientTierMask(0xff, 8, 4), 0xffffffffu);
+  EXPECT_EQ(SalientTierMask(0xff, 16, 4), 0xffffffffu & 0x00ff00ffu);  // two tiers of 16 fit in 32 bits
+  ASSERT_OK_AND_ASSIGN(std::string tier0, CutSalientSectors(blob, SalientTierMask(az, 8, 1)));
+  ASSERT_OK_AND_ASSIGN(SalientPoints part, DecodeSalientSectors(tier0));
+  size_t want = 0;
+  for (uint32_t i : first_half) want += sector(i) == 3 || sector(i) == 4;
+  EXPECT_EQ(part.size(), want);
+  for (uint32_t i : part.index) {
+    EXPECT_TRUE(sector(i) == 3 || sector(i) == 4);
+    EXPECT_TRUE(first_half.count(i)) << i << " is not among its sector's most salient half";
+  }
+  ASSERT_OK_AND_ASSIGN(std::string tier1, CutSalientSectors(blob, az << 8));
+  ASSERT_OK_AND_ASSIGN(std::string both, MergeSalientSectors(tier0, tier1));
+  ASSERT_OK_AND_ASSIGN(std::string cut_both, CutSalientSectors(blob, SalientTierMask(az, 8, 2)));
+  EXPECT_EQ(both, cut_both);
+  // One tier is the format before tiers, byte for byte; a blob of another tier count does not merge.
+  ASSERT_OK_AND_ASSIGN(std::string one, EncodeSalientSectors(p, 8, 5e-5, 9, 1));
+  ASSERT_OK_AND_ASSIGN(SalientSectorsInfo one_info, InspectSalientSectors(one));
+  EXPECT_EQ(one_info.tiers, 1);
+  EXPECT_EQ(one_info.present, 0xffu);
+  ASSERT_OK_AND_ASSIGN(std::string one_cut, CutSalientSectors(one, az));
+  EXPECT_THAT(MergeSalientSectors(tier0, one_cut), StatusIs(absl::StatusCode::kInvalidArgument, "one level"));
+  EXPECT_THAT(EncodeSalientSectors(p, 16, 5e-5, 9, 3), StatusIs(absl::StatusCode::kInvalidArgument, "tiers"));
+  EXPECT_THAT(EncodeSalientSectors(p, 8, 5e-5, 9, 0), StatusIs(absl::StatusCode::kInvalidArgument, "tiers"));
 }
 
 TEST(SalientPoints, SectorMaskFollowsTheViewInTheSpheresFrame) {

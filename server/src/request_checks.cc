@@ -179,6 +179,13 @@ Result<StreamClientState> CheckStreamUpdate(const v1::StreamSpheresRequest& r) {
   if (!std::isfinite(r.sphere_spacing()) || r.sphere_spacing() < 0 || r.sphere_spacing() > 1000) {
     return absl::InvalidArgumentError("sphere_spacing must be in [0, 1000] m (0 = every sphere)");
   }
+  if (r.nearest_spheres() > kMaxNearestSpheres) {
+    return absl::InvalidArgumentError("nearest_spheres must be at most " + std::to_string(kMaxNearestSpheres) +
+                                      " (0 = every sphere near the path)");
+  }
+  if (r.salient_tiers() > kMaxSalientTiers) {
+    return absl::InvalidArgumentError("salient_tiers must be at most " + std::to_string(kMaxSalientTiers) + " (0 = all)");
+  }
   if (r.max_lod() != v1::LOD_UNSPECIFIED && r.max_lod() != v1::LOD_SALIENT && r.max_lod() != v1::LOD_FULL) {
     return absl::InvalidArgumentError("max_lod must be LOD_SALIENT or LOD_FULL");
   }
@@ -191,6 +198,8 @@ Result<StreamClientState> CheckStreamUpdate(const v1::StreamSpheresRequest& r) {
   s.horizon_s = r.horizon_s() > 0 ? r.horizon_s() : 3.0;
   s.radius = r.radius() > 0 ? r.radius() : 30.0;
   s.sphere_spacing = r.sphere_spacing();
+  s.nearest_spheres = static_cast<int>(r.nearest_spheres());
+  s.salient_tiers = static_cast<int>(r.salient_tiers());
   s.held.reserve(static_cast<size_t>(r.held_size()));
   for (const v1::HeldSphere& h : r.held()) {
     s.held[h.id()] = HeldState{h.revision(), static_cast<Lod>(std::clamp(static_cast<int>(h.lod()), 0, 2)), h.sectors()};

@@ -75,8 +75,12 @@ Result<Revision> CheckGetChanges(const v1::GetChangesRequest& r);
 // StreamSpheres: the channels of the first message, then every message's client state (pose,
 // velocity up to proto::kMaxStreamSpeed, budget >= 0 (64 MiB when 0), horizon 0..60 s (3 s when
 // 0), radius 0..1000 m (30 m when 0), max_lod (salient when unset), view_half_angle >= 0 (0 or
-// >= pi: the whole sphere), held spheres with their level of detail clamped to a known one and
-// their sectors). The held list is bounded by the message size gRPC accepts.
+// >= pi: the whole sphere), sphere_spacing 0..1000 m, nearest_spheres 0..kMaxNearestSpheres,
+// salient_tiers 0..kMaxSalientTiers, held
+// spheres with their level of detail clamped to a known one and their sectors). The held list is
+// bounded by the message size gRPC accepts.
+inline constexpr uint32_t kMaxNearestSpheres = 16;
+inline constexpr uint32_t kMaxSalientTiers = 4;
 Result<std::vector<Channel>> CheckStreamChannels(const v1::StreamSpheresRequest& r);
 Result<StreamClientState> CheckStreamUpdate(const v1::StreamSpheresRequest& r);
 

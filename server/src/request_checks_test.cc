@@ -220,6 +220,12 @@ TEST(RequestChecks, StreamUpdatesAreBoundedAndDefaulted) {
   r.set_sphere_spacing(5);
   ASSERT_OK_AND_ASSIGN(s, CheckStreamUpdate(r));
   EXPECT_EQ(s.sphere_spacing, 5);
+  EXPECT_EQ(s.nearest_spheres, 0);  // unset: every sphere near the path
+  r.set_nearest_spheres(17);
+  EXPECT_THAT(CheckStreamUpdate(r), StatusIs(Code::kInvalidArgument, "nearest_spheres"));
+  r.set_nearest_spheres(3);
+  ASSERT_OK_AND_ASSIGN(s, CheckStreamUpdate(r));
+  EXPECT_EQ(s.nearest_spheres, 3);
   r.mutable_pose()->mutable_translation()->set_x(kInf);
   EXPECT_FALSE(CheckStreamUpdate(r).ok());
   r.add_channels(static_cast<v1::Channel>(9999));

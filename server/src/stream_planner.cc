@@ -4,6 +4,8 @@
 #include <cmath>
 #include <unordered_set>
 
+#include "core/path_nearest.h"
+
 namespace spheremap::server {
 
 Box3 PredictionBox(const StreamClientState& s) {
@@ -72,6 +74,29 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
     }
   }
 
+  // Nearest-N selection: only the spheres among the nearest_spheres nearest (of those within the
+  // radius, after thinning) of some point of the predicted path, due when they first are.
+  std::unordered_map<SphereId, double> nearest_due;
+  if (s.nearest_spheres > 0) {
+    std::vector<Eigen::Vector3d> eligible;
+    std::vector<SphereId> ids;
+    for (const Need& n : needed) {
+      if (s.sphere_spacing > 0 && !taken_ids.count(n.c->header.id)) continue;
+      eligible.push_back(n.c->header.pose.translation);
+      ids.push_back(n.c->header.id);
+    }
+    PathNearestOptions po;
+    po.k = s.nearest_spheres;
+    po.radius = s.radius;
+    po.horizon_s = s.horizon_s;
+    po.step_m = o.path_step_m;
+    const std::vector<double> due =
+        NearestAlongPath(eligible, s.position, moving ? s.velocity : Eigen::Vector3d::Zero(), po);
+    for (size_t i = 0; i < due.size(); ++i) {
+      if (due[i] >= 0) nearest_due.emplace(ids[i], due[i]);
+    }
+  }
+
   StreamPlan plan;
   std::unordered_set<SphereId> keep;
   std::vector<PlannedPush> pushes;
@@ -79,6 +104,12 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
   for (const Need& n : needed) {
     const SphereHeader& h = n.c->header;
     if (s.sphere_spacing > 0 && !taken_ids.count(h.id)) continue;  // thinned out: neither pushed nor kept
+    double need_s = n.need_s;
+    if (s.nearest_spheres > 0) {
+      auto due = nearest_due.find(h.id);
+      if (due == nearest_due.end()) continue;  // never among the nearest: neither pushed nor kept
+      need_s = due->second;
+    }
     auto it = s.held.find(h.id);
     const bool fresh = it != s.held.end() && it->second.revision == h.revision;
     const Lod held = fresh ? it->second.lod : Lod::kNone;
@@ -99,7 +130,7 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
       p.id = h.id;
       p.lod = Lod::kSalient;
       p.sectors = wanted;
-      p.need_s = n.need_s;
+      p.need_s = need_s;
       p.bytes = n.c->salient_bytes;
       if (missing && wanted != 0) {
         // Only the sectors it lacks (salient_bytes is for the wanted ones), merged by the client.
@@ -115,7 +146,7 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
       salient_bytes[h.id] = p.bytes;
     }
     if (s.max_lod == Lod::kFull && held < Lod::kFull) {
-      const double due = std::max(n.need_s, n.closest_s - o.full_lead_s);
+      const double due = std::max(need_s, n.closest_s - o.full_lead_s);
       PlannedPush p;
       p.id = h.id;
       p.lod = Lod::kFull;

@@ -213,5 +213,52 @@ TEST(StreamPlanner, AMissingSectorIsSentOnlyOnceTheClientIsDueAtTheSphere) {
   EXPECT_TRUE(far_pushed);
 }
 
+TEST(StreamPlanner, NearestSelectionSendsOnlyTheSpheresTheLocaliserWillUse) {
+  // The road has a sphere every 2 m on y = 0, the street beside it one every 2 m on y = 8 (within
+  // the 10 m radius). Driving along the road at 10 m/s for 3 s, the three nearest spheres of any
+  // point of the path are on the road, from x = -2 (now) to x = 32 (past the path's end at 30):
+  // only those are pushed, each due when the path first has it among its three nearest, and a
+  // held sphere of the street beside is dropped.
+  std::vector<StreamCandidate> c = Road();
+  std::vector<StreamCandidate> beside = Road();
+  for (auto& b : beside) {
+    b.header.id += 1000;
+    b.header.pose.translation.y() = 8;
+  }
+  c.insert(c.end(), beside.begin(), beside.end());
+  StreamClientState s;
+  s.velocity = Eigen::Vector3d(10, 0, 0);
+  s.radius = 10;
+  s.nearest_spheres = 3;
+  s.held[IdAt(10) + 1000] = {1, Lod::kSalient, 0};
+  const StreamPlan plan = PlanStream(s, c);
+  std::vector<double> xs;
+  for (const PlannedPush& p : plan.pushes) {
+    ASSERT_LT(p.id, 1000) << "a sphere of the street beside was pushed";
+    const double x = 2.0 * (p.id - 1) - 40;
+    xs.push_back(x);
+    if (x == 20) {
+      EXPECT_NEAR(p.need_s, 1.85, 0.15);  // among the nearest from x = 18-19 on
+    }
+    if (x == 0) {
+      EXPECT_EQ(p.need_s, 0);
+    }
+  }
+  std::sort(xs.begin(), xs.end());
+  ASSERT_FALSE(xs.empty());
+  EXPECT_EQ(xs.front(), -2);
+  EXPECT_EQ(xs.back(), 32);
+  EXPECT_EQ(xs.size(), size_t((32 - (-2)) / 2 + 1));
+  for (size_t i = 1; i < plan.pushes.size(); ++i) EXPECT_LE(plan.pushes[i - 1].need_s, plan.pushes[i].need_s);
+  EXPECT_EQ(plan.drops, std::vector<SphereId>{IdAt(10) + 1000});
+  // Standing still: the three nearest only.
+  s.velocity = Eigen::Vector3d::Zero();
+  s.held.clear();
+  EXPECT_EQ(PlanStream(s, c).pushes.size(), 3u);
+  // 0: every sphere within the radius, both streets.
+  s.nearest_spheres = 0;
+  EXPECT_EQ(PlanStream(s, c).pushes.size(), size_t(11 + 7));  // x in [-10, 10] on the road, [-6, 6] beside
+}
+
 }  // namespace
 }  // namespace spheremap::server

@@ -236,19 +236,41 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     BlobSelection salient;
     salient.channels = {Channel::kSalientPoints};
     const bool partial = s.view_half_angle > 0;
+    const int tiers = s.salient_tiers > 0 ? s.salient_tiers : int(kMaxSalientTiers);
+    std::unique_lock<std::mutex> lock(mu_);  // frames_of_
     for (SphereHeader& h : near) {
       StreamCandidate c;
       c.salient_bytes = SelectedBytes(h, salient);
-      if (partial) {
-        // The sectors of this sphere the camera sees (a map without sectors is sent whole; the
-        // planner's byte count is then an estimate).
-        c.wanted_sectors = mapstore::SalientSectorMask(h.pose.rotation, s.forward, s.view_half_angle, mapstore::kSalientSectors);
-        c.salient_bytes = c.salient_bytes * __builtin_popcount(c.wanted_sectors) / mapstore::kSalientSectors;
+      if (partial || s.salient_tiers > 0) {
+        // The frames of this sphere the camera sees, of the tiers asked for (a map without
+        // sectors is sent whole). Once a sphere was loaded its frames are known: frames it does
+        // not have are not wanted (they would be missing forever), and the planner's byte count
+        // is exact; before, it assumes kSalientTiers tiers.
+        const uint32_t az = partial ? mapstore::SalientSectorMask(h.pose.rotation, s.forward, s.view_half_angle,
+                                                                  mapstore::kSalientSectors)
+                                    : 0xffu;
+        c.wanted_sectors = mapstore::SalientTierMask(az, mapstore::kSalientSectors, tiers);
+        auto known = frames_of_.find(h.id);
+        int frames = mapstore::kSalientSectors * mapstore::kSalientTiers;
+        bool none = false;
+        if (known != frames_of_.end()) {
+          c.wanted_sectors &= known->second;
+          frames = std::max(1, __builtin_popcount(known->second));
+          none = c.wanted_sectors == 0;                                 // no point in view: nothing to send
+          if (c.wanted_sectors == known->second) c.wanted_sectors = 0;  // all it has
+        }
+        if (none) {
+          c.salient_bytes = 0;
+        } else if (c.wanted_sectors != 0) {
+          c.salient_bytes = std::max<int64_t>(
+              1, c.salient_bytes * std::min(frames, __builtin_popcount(c.wanted_sectors)) / frames);
+        }
       }
       c.full_bytes = SelectedBytes(h, full_);
       c.header = std::move(h);
       candidates.push_back(std::move(c));
     }
+    lock.unlock();
     StreamPlan plan = PlanStream(s, candidates);
     *drops = std::move(plan.drops);
     pending->assign(plan.pushes.begin(), plan.pushes.end());
@@ -262,8 +284,19 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     if (push.lod == Lod::kSalient) sel.channels = {Channel::kSalientPoints};
     auto payload = Guard([&]() -> Result<SpherePayload> {
       SM_ASSIGN_OR_RETURN(SpherePayload p, LoadSphere(*store_, push.id, sel, &service_->verified_blobs));
+      if (push.lod == Lod::kSalient) {
+        // The frames the sphere has (from its level-0 blob's header): what later plans may want.
+        for (const mapstore::EncodedBlob& b : p.blobs) {
+          if (b.level != 0) continue;
+          if (auto info = mapstore::InspectSalientSectors(b.bytes); info.ok()) {
+            std::lock_guard<std::mutex> lock(mu_);
+            if (frames_of_.size() >= kMaxKnownFrames) frames_of_.clear();
+            frames_of_[push.id] = info->present;
+          }
+        }
+      }
       if (push.lod == Lod::kSalient && push.sectors != 0) {
-        // Only the sectors the view wants, cut from the stored blobs (frames copied).
+        // Only the frames the view wants, cut from the stored blobs (frames copied).
         for (mapstore::EncodedBlob& b : p.blobs) {
           auto cut = mapstore::CutSalientSectors(b.bytes, push.sectors);
           if (cut.ok()) b.bytes = std::move(*cut);
@@ -313,6 +346,9 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
   StreamClientState state_;
   bool state_changed_ = false;
   std::unordered_map<SphereId, Sent> sent_;
+  // The salient frames each sphere loaded has (bounded: cleared when full, relearnt on loads).
+  static constexpr size_t kMaxKnownFrames = 65536;
+  std::unordered_map<SphereId, uint32_t> frames_of_;
   std::deque<PlannedPush> pending_;
   std::deque<Resp> outbox_;
   bool write_in_flight_ = false;

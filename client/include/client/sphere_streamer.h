@@ -55,6 +55,16 @@ struct StreamerOptions {
   // 3.0-3.1 cm with 37.6 and 24.6 KB/m, 4 m ended 1.16 m off; the small test city lost a frame
   // at 5 m: docs/PERFORMANCE.md).
   double sphere_spacing = 0;
+  // Only the spheres among this many nearest of some point of the predicted path are streamed
+  // (StreamSpheresRequest.nearest_spheres, at most 16): the tracker registers on its two nearest
+  // spheres (TrackerOptions::spheres), one more is the margin for a path that is not where it was
+  // predicted. Default 3; 0 = every sphere within `radius` of the path.
+  int nearest_spheres = 3;
+  // The salient level's tiers streamed (StreamSpheresRequest.salient_tiers; mapstore/codec.h):
+  // 1 (default) = tier 0, the more salient half of each sector: the tracker registers with a
+  // motion prior, and the same drive ends at the same ATE from half the bytes (docs/PERFORMANCE.md);
+  // 0 = all tiers (a registration that must match the full level's pose within 2 mm).
+  int salient_tiers = 1;
   // Nice value of the decoding thread (Linux; ignored where threads have no nice value): decoding
   // ahead is background work that should not take the core of the registration that needs the
   // spheres less urgently than it needs the CPU. Default 5; 0 or less leaves the priority as it is.

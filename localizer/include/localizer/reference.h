@@ -43,6 +43,12 @@ struct ReferenceOptions {
   // (registration_test, tuned on that one pair; docs/PERFORMANCE.md).
   int salient_sectors = mapstore::kSalientSectors;
   double salient_sector_density = 4.0;
+  // Each sector's points in tiers (1 or mapstore::kSalientTiers): tier 0 the more salient half,
+  // tier 1 the rest. The lean stream sends tier 0 (client StreamerOptions::salient_tiers): a
+  // tracker with a motion prior registers on it as well as on both (demo city: the same ATE from
+  // half the bytes, docs/PERFORMANCE.md); a registration from farther off, or one that must match
+  // the full level's pose within 2 mm, takes both. Default 2.
+  int salient_tiers = mapstore::kSalientTiers;
   bool keep_rgb = true;              // store level-0 RGB too (view synthesis, viewers)
   double min_depth = 0.1;            // metres; closer depth is treated as unknown
   // Level-0 pixels on a depth edge (a neighbour unknown, or the second difference of depth

@@ -106,12 +106,18 @@ SalientPoints CanonicalSalientPoints(const SalientPoints& points);
 // The number of sectors maps are built with (localizer ReferenceOptions): masks a server computes
 // for a client (SalientSectorMask) are in these sectors.
 inline constexpr int kSalientSectors = 8;
+// The most tiers maps are built with (localizer ReferenceOptions::salient_tiers).
+inline constexpr int kSalientTiers = 2;
 // The salient level in `sectors` azimuth sectors (1..32; sector s holds the columns
-// [s W / S, (s + 1) W / S)), each sector its own zstd frame, the points of a sector in raster order
-// (the saliency order is not kept within a sector). Needs gradients. Decoding (DecodeSalientPoints
-// or DecodeSalientSectors) gives the points of the sectors present, sector after sector.
+// [s W / S, (s + 1) W / S)) and `tiers` tiers (1..4, sectors x tiers <= 32): tier t of a sector
+// holds the t-th of `tiers` equal parts of its points in the order given (the saliency order:
+// tier 0 the most salient), so that a client registering with a motion prior takes tier 0 and one
+// that needs more precision all of them. Each (tier, sector) is a frame of its own, frame
+// f = t x sectors + s (the bit of the masks below), its points in raster order (the saliency
+// order is not kept within a frame). Needs gradients. Decoding (DecodeSalientPoints or
+// DecodeSalientSectors) gives the points of the frames present, frame after frame.
 Result<std::string> EncodeSalientSectors(const SalientPoints& points, int sectors, double inverse_step = 5e-5,
-                                         int zstd_level = 9);
+                                         int zstd_level = 9, int tiers = 1);
 Result<SalientPoints> DecodeSalientSectors(std::string_view blob);
 // The blob with only the sectors of `mask` (frames copied, a new header and checksum; no
 // re-compression: what a server sends a camera that sees part of the sphere). The blob itself
@@ -123,9 +129,12 @@ Result<std::string> CutSalientSectors(std::string_view blob, uint32_t mask);
 Result<std::string> MergeSalientSectors(std::string_view held, std::string_view added);
 struct SalientSectorsInfo {
   int level = 0;
-  int sectors = 0;
-  uint32_t present = 0;
-  std::array<uint32_t, 32> points{};  // per sector
+  int sectors = 0;  // azimuth sectors
+  int tiers = 1;
+  uint32_t present = 0;               // frames present (bit t x sectors + s)
+  std::array<uint32_t, 32> points{};  // per frame
+  int frames() const { return sectors * tiers; }
+  uint32_t all() const { return frames() >= 32 ? 0xffffffffu : (1u << frames()) - 1; }
 };
 Result<SalientSectorsInfo> InspectSalientSectors(std::string_view blob);
 // Sectors a camera looking along `view_dir_world` sees of a sphere of rotation `sphere_rotation`
@@ -134,6 +143,9 @@ Result<SalientSectorsInfo> InspectSalientSectors(std::string_view blob);
 // direction is zero.
 uint32_t SalientSectorMask(const Eigen::Quaterniond& sphere_rotation, const Eigen::Vector3d& view_dir_world,
                            double half_angle_rad, int sectors);
+// The frames of tiers 0..tiers-1 of the azimuth sectors of `azimuth_mask` (a mask of `sectors`
+// bits), for blobs of `sectors` sectors (tiers beyond 32 / sectors do not exist and are left out).
+uint32_t SalientTierMask(uint32_t azimuth_mask, int sectors, int tiers);
 
 // Reads only the header of a blob (checksum verified).
 Result<BlobHeader> InspectBlob(std::string_view blob);

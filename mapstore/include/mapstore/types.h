@@ -46,9 +46,11 @@ struct SalientPoints {
   // side needs, localizer/registration.h). Empty in points stored without them (codec
   // kSalientPoints); one per point otherwise (kSalientPointsGrad).
   std::vector<int16_t> grad2_u, grad2_v;
-  // Stored in azimuth sectors (codec kSalientPointsSectors): their count and the ones present
-  // (bit s: columns [s W / S, (s + 1) W / S)); 0 and 0 for a whole-sphere blob.
+  // Stored in azimuth sectors and tiers (codec kSalientPointsSectors, mapstore/codec.h): the
+  // sector count S, the tier count, and the frames present (bit t S + s: tier t of the columns
+  // [s W / S, (s + 1) W / S)); 0, 1 and 0 for a whole-sphere blob.
   int sectors = 0;
+  int tiers = 1;
   uint32_t sector_mask = 0;
   size_t size() const { return index.size(); }
   bool has_gradients() const { return !index.empty() && grad2_u.size() == index.size() && grad2_v.size() == index.size(); }

@@ -21,7 +21,11 @@
 // or whose revision is stale, are dropped (stale ones are pushed again). With sphere_spacing,
 // the needed spheres are thinned: those the client holds come first, then those nearest the
 // predicted path (to the metre; in order of need among equals), each taken when it is at least
-// sphere_spacing from all taken before it.
+// sphere_spacing from all taken before it. With nearest_spheres = N (the client's localiser
+// registers on its N - 1 nearest spheres; one more for the margin), only the spheres that are
+// among the N nearest of some point of the predicted path are needed (due when they first are):
+// a sphere beside the road behind a nearer one is never registered on, so it is neither pushed
+// nor kept.
 // Thread-safety: a pure function.
 
 #include <cstdint>
@@ -54,6 +58,12 @@ struct StreamClientState {
   // Thinning: a needed sphere within this distance (m) of one taken before it (held ones first,
   // then the nearest the path) is neither pushed nor kept. 0 = every needed sphere.
   double sphere_spacing = 0;
+  // Nearest-N selection: a sphere is needed only while it is among the nearest_spheres nearest
+  // (within `radius`) of some point of the predicted path, sampled every path_step_m; it is due
+  // at the first such point. 0 = every sphere within `radius` of the path.
+  int nearest_spheres = 0;
+  // The salient level's tiers wanted (1..4; 0 = all): the server's wanted_sectors hold their frames.
+  int salient_tiers = 0;
   std::unordered_map<SphereId, HeldState> held;
 };
 
@@ -61,8 +71,9 @@ struct StreamCandidate {
   SphereHeader header;
   int64_t salient_bytes = 0;  // 0: the sphere has no salient-only level (bytes of what is sent of it)
   int64_t full_bytes = 0;     // bytes of the channels a full push sends
-  // Salient-level sectors the client's view wants of this sphere (0 = all): a sphere held at the
-  // salient level without one of them is pushed again with them.
+  // Salient-level frames (sectors of tiers, mapstore/codec.h) the client's view wants of this
+  // sphere (0 = all): a sphere held at the salient level without one of them is pushed again with
+  // them.
   uint32_t wanted_sectors = 0;
 };
 
@@ -91,6 +102,9 @@ struct PlannerOptions {
   // A held sphere lacking a sector the view wants is pushed again once the client's closest
   // approach to it is at most this far ahead (a stationary client: at once). Default 1 s.
   double sector_lead_s = 1.0;
+  // Spacing of the predicted path's points for the nearest-N selection (at most 128 points; a
+  // longer path is sampled more coarsely). Default 1 m.
+  double path_step_m = 1.0;
 };
 
 StreamPlan PlanStream(const StreamClientState& state, const std::vector<StreamCandidate>& candidates,
