@@ -42,6 +42,7 @@ struct DriveSpec {
   double spacing = 0;             // the lean stream's sphere_spacing (m)
   int nearest = 3;                // the lean stream's nearest_spheres
   int tiers = 1;                  // the lean stream's salient_tiers
+  double horizon_s = 3;           // the lean stream's horizon_s
   double radius = 30;             // the streamer's radius (m)
   double view_margin_rad = 5 * M_PI / 180;  // the lean stream's view margin (ViewHalfAngleOf)
   double speed = 0;               // m/s; 0 = unpaced (as fast as it tracks)
@@ -93,6 +94,7 @@ Result<nlohmann::json> Drive(const localizer::Run& query, int server_port, const
     so.sphere_spacing = spec.spacing;
     so.nearest_spheres = spec.nearest;
     so.salient_tiers = spec.tiers;
+    so.horizon_s = spec.horizon_s;
   }
   so.disk_cache = spec.disk_cache;
   SM_ASSIGN_OR_RETURN(auto streamer, client::SphereStreamer::Start(*client, so));
@@ -171,6 +173,7 @@ int RunBenchStream(int argc, char** argv) {
   client::StreamerOptions defaults;
   double spacing = defaults.sphere_spacing, radius = defaults.radius;
   int nearest = defaults.nearest_spheres, tiers = defaults.salient_tiers;
+  double horizon_s = defaults.horizon_s;
   CommonFlags flags;
   app.add_option("--out", out, "output directory (the city, its map, the disk cache)")->capture_default_str();
   app.add_flag("--reuse", reuse, "reuse the city and map in --out when they are there (else they are built)");
@@ -189,6 +192,8 @@ int RunBenchStream(int argc, char** argv) {
       ->capture_default_str()->check(CLI::Range(0.0, 1000.0));
   app.add_option("--nearest-spheres", nearest, "the lean stream's spheres nearest the path (0 = all within the radius)")
       ->capture_default_str()->check(CLI::Range(0, 16));
+  app.add_option("--horizon-s", horizon_s, "the lean stream's seconds of predicted path")
+      ->capture_default_str()->check(CLI::Range(0.1, 60.0));
   app.add_option("--salient-tiers", tiers, "the lean stream's salient tiers (0 = all)")
       ->capture_default_str()->check(CLI::Range(0, 4));
   app.add_option("--stream-radius", radius, "the lean stream's metres around the predicted path")
@@ -249,6 +254,7 @@ int RunBenchStream(int argc, char** argv) {
   base.spacing = spacing;
   base.nearest = nearest;
   base.tiers = tiers;
+  base.horizon_s = horizon_s;
   base.radius = radius;
   base.view_margin_rad = view_margin_deg * M_PI / 180;
   nlohmann::json reference = nlohmann::json::array();
@@ -326,6 +332,7 @@ int RunBenchStream(int argc, char** argv) {
   figures["sphere_spacing"] = spacing;
   figures["nearest_spheres"] = nearest;
   figures["salient_tiers"] = tiers;
+  figures["horizon_s"] = horizon_s;
   figures["stream_radius"] = radius;
   figures["view_margin_deg"] = view_margin_deg;
   if (flags.json) {

@@ -284,6 +284,9 @@ TEST_F(StreamedTrackingTest, MapOnlyPredictsAcrossADropoutAtConstantVelocityInTi
   TrackerOptions o;
   o.max_frames = cut + 10;
   ASSERT_OK_AND_ASSIGN(Localised in_time, Localise(dropout, o));
+  for (const TrackedFrame& f : in_time.frames) {
+    if (f.status != "converged") std::printf("frame %zu: %s (%s)\n", f.index, f.status.c_str(), f.rejected.c_str());
+  }
   EXPECT_EQ(in_time.summary.converged, static_cast<int>(o.max_frames));
   EXPECT_LT(in_time.max_error_m, 0.1);
   o.max_extrapolation_s = 0.1;  // one frame
@@ -362,14 +365,14 @@ TEST_F(StreamedTrackingTest, TrackingTheMapFileEqualsTrackingTheServedMap) {
 }
 
 TEST_F(StreamedTrackingTest, ThroughAShapedLinkInRealTimeNothingIsLostAndTheRepeatDriveComesFromTheDisk) {
-  // The lean stream through 30 Mbit/s with 80 ms of round trip, the camera at its own pace (10 m/s,
-  // 10 frames a second), with a disk cache: every frame converges, no stall. The first 60 m again
-  // read the spheres from the disk (the first drive went 100 m, so that it received what the
-  // repeat prefetches ahead of its end): a tenth of the first drive's bytes at most (measured
-  // 4-5%; bench-stream reports the figure on the demo city). A corrupt entry is dropped and its
-  // sphere fetched again, and the drive is as good. This map has a sphere every 2 m: the lean
-  // stream took 200-260 KB/m here (~20 Mbit/s at 10 m/s, more at corners); through 10 and 20
-  // Mbit/s the drive fell behind and lost the track after 60 m (docs/PERFORMANCE.md, session 19).
+  // The lean stream through 10 Mbit/s with 80 ms of round trip (the link), the camera at
+  // its own pace (10 m/s, 10 frames a second), with a disk cache: every frame converges, no stall.
+  // The first 60 m again read the spheres from the disk (the first drive went 100 m, so that it
+  // received what the repeat prefetches ahead of its end): at most 5% of the first drive's bytes
+  // (measured 3.0% at 30 Mbit/s; bench-stream reports the figure on the demo city). A corrupt
+  // entry is dropped and its sphere fetched again, and the drive is as good. (This map has a
+  // sphere every 2 m: before the nearest-N selection and the salient tiers the lean stream took
+  // 200-260 KB/m here and needed 30 Mbit/s; docs/PERFORMANCE.md, sessions 19 and 20.)
   testing::TempDir cache_dir;
   ASSERT_OK_AND_ASSIGN(auto cache, DiskCache::Open({cache_dir.path() / "spheres.db"}));
   TrackerOptions o;
@@ -382,7 +385,7 @@ TEST_F(StreamedTrackingTest, ThroughAShapedLinkInRealTimeNothingIsLostAndTheRepe
   auto drive = [&](int frames) -> Result<DriveFigures> {
     o.max_frames = frames;
     support::LinkProfile p;
-    p.rate_bps = 30e6;
+    p.rate_bps = 10e6;
     p.delay_s = 0.04;
     SM_ASSIGN_OR_RETURN(auto link, support::LinkProxy::Start("127.0.0.1", server_->port(), p));
     ClientOptions co;
@@ -411,13 +414,13 @@ TEST_F(StreamedTrackingTest, ThroughAShapedLinkInRealTimeNothingIsLostAndTheRepe
   EXPECT_EQ(second.r.summary.converged, 60);
   EXPECT_EQ(second.counters.stalls, 0);
   EXPECT_GT(second.counters.disk_loads, 5);
-  EXPECT_LE(second.link_bytes, first.link_bytes / 10)
+  EXPECT_LE(second.link_bytes, first.link_bytes / 20)
       << second.link_bytes << " of " << first.link_bytes << "; received " << second.counters.salient_received
       << ", drops " << second.counters.drops << ", disk errors " << second.counters.disk_load_errors << ", evictions "
       << second.counters.evictions << ", disk entries " << cache->entries() << ", first drive stored "
       << first.counters.disk_stores << " (" << first.counters.disk_store_errors << " errors), state messages "
       << second.counters.state_messages;
-  std::printf("shaped link, 30 Mbit/s 80 ms: first drive %lld bytes (%lld spheres), repeat %lld bytes (%lld from disk), "
+  std::printf("shaped link, 10 Mbit/s 80 ms: first drive %lld bytes (%lld spheres), repeat %lld bytes (%lld from disk), "
               "max error %.3f / %.3f m, max lag %.3f s\n",
               static_cast<long long>(first.link_bytes), static_cast<long long>(first.counters.salient_received),
               static_cast<long long>(second.link_bytes), static_cast<long long>(second.counters.disk_loads),

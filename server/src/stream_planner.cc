@@ -75,7 +75,7 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
   }
 
   // Nearest-N selection: only the spheres among the nearest_spheres nearest (of those within the
-  // radius, after thinning) of some point of the predicted path, due when they first are.
+  // radius, after thinning) of some point of the predicted path.
   std::unordered_map<SphereId, double> nearest_due;
   if (s.nearest_spheres > 0) {
     std::vector<Eigen::Vector3d> eligible;
@@ -104,12 +104,11 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
   for (const Need& n : needed) {
     const SphereHeader& h = n.c->header;
     if (s.sphere_spacing > 0 && !taken_ids.count(h.id)) continue;  // thinned out: neither pushed nor kept
-    double need_s = n.need_s;
-    if (s.nearest_spheres > 0) {
-      auto due = nearest_due.find(h.id);
-      if (due == nearest_due.end()) continue;  // never among the nearest: neither pushed nor kept
-      need_s = due->second;
-    }
+    // Selected spheres keep the disc-entry order (nearest first among those due now): ordering
+    // them by when they first are among the nearest let a tracker that jumped ahead (a gap in its
+    // frames) find only farther spheres decoded, and one registration ended 8 m off.
+    const double need_s = n.need_s;
+    if (s.nearest_spheres > 0 && !nearest_due.count(h.id)) continue;  // never among the nearest: neither pushed nor kept
     auto it = s.held.find(h.id);
     const bool fresh = it != s.held.end() && it->second.revision == h.revision;
     const Lod held = fresh ? it->second.lod : Lod::kNone;

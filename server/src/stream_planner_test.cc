@@ -217,8 +217,8 @@ TEST(StreamPlanner, NearestSelectionSendsOnlyTheSpheresTheLocaliserWillUse) {
   // The road has a sphere every 2 m on y = 0, the street beside it one every 2 m on y = 8 (within
   // the 10 m radius). Driving along the road at 10 m/s for 3 s, the three nearest spheres of any
   // point of the path are on the road, from x = -2 (now) to x = 32 (past the path's end at 30):
-  // only those are pushed, each due when the path first has it among its three nearest, and a
-  // held sphere of the street beside is dropped.
+  // only those are pushed, each due when the path enters its disc, and a held sphere of the
+  // street beside is dropped.
   std::vector<StreamCandidate> c = Road();
   std::vector<StreamCandidate> beside = Road();
   for (auto& b : beside) {
@@ -238,7 +238,7 @@ TEST(StreamPlanner, NearestSelectionSendsOnlyTheSpheresTheLocaliserWillUse) {
     const double x = 2.0 * (p.id - 1) - 40;
     xs.push_back(x);
     if (x == 20) {
-      EXPECT_NEAR(p.need_s, 1.85, 0.15);  // among the nearest from x = 18-19 on
+      EXPECT_NEAR(p.need_s, 1.0, 0.05);  // due when the path enters its disc (x = 10)
     }
     if (x == 0) {
       EXPECT_EQ(p.need_s, 0);

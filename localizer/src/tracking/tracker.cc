@@ -86,6 +86,7 @@ struct Tracker::State {
   const bool odometry;  // the previous RGB-D frame is a reference (no VO, runs with depth)
   std::optional<StereoVo> vo;
   SE3d T_world_cam;
+  bool had_sphere = true;  // the last correction found a sphere (TrackerOptions::stream_wait_s)
   SE3d velocity_delta;     // T_prev^-1 T_cur of the last step, the motion prior
   double velocity_dt = 0;  // that step's duration (s)
   bool have_velocity = false, last_localised = false;
@@ -347,6 +348,14 @@ Status Tracker::State::Correct(Loaded& cur, Step* s) {
     fr.sphere_wait_ms = MsSince(t_sphere);
   }
   auto refs = source.Nearest(s->predicted.translation(), o.spheres, o.max_distance);
+  if (refs.empty() && !o.realtime && o.stream_wait_s > 0 && had_sphere && source.status().ok()) {
+    const auto t_sphere = Clock::now();
+    if (source.WaitUntilReady(s->predicted.translation(), o.max_distance, o.stream_wait_s)) {
+      refs = source.Nearest(s->predicted.translation(), o.spheres, o.max_distance);
+    }
+    fr.sphere_wait_ms += MsSince(t_sphere);
+  }
+  had_sphere = !refs.empty();
   if (Status st = BuildPyramids(&cur); !st.ok()) return Where(st, "pyramid", s->i);
   if (refs.empty() && !source.status().ok()) {
     const Status st = source.status();

@@ -23,9 +23,9 @@
 // predicted path (to the metre; in order of need among equals), each taken when it is at least
 // sphere_spacing from all taken before it. With nearest_spheres = N (the client's localiser
 // registers on its N - 1 nearest spheres; one more for the margin), only the spheres that are
-// among the N nearest of some point of the predicted path are needed (due when they first are):
-// a sphere beside the road behind a nearer one is never registered on, so it is neither pushed
-// nor kept.
+// among the N nearest of some point of the predicted path are needed (due as above, when the
+// path enters their disc): a sphere beside the road behind a nearer one is never registered on,
+// so it is neither pushed nor kept.
 // Thread-safety: a pure function.
 
 #include <cstdint>
@@ -59,8 +59,8 @@ struct StreamClientState {
   // then the nearest the path) is neither pushed nor kept. 0 = every needed sphere.
   double sphere_spacing = 0;
   // Nearest-N selection: a sphere is needed only while it is among the nearest_spheres nearest
-  // (within `radius`) of some point of the predicted path, sampled every path_step_m; it is due
-  // at the first such point. 0 = every sphere within `radius` of the path.
+  // (within `radius`) of some point of the predicted path, sampled every path_step_m. 0 = every
+  // sphere within `radius` of the path.
   int nearest_spheres = 0;
   // The salient level's tiers wanted (1..4; 0 = all): the server's wanted_sectors hold their frames.
   int salient_tiers = 0;

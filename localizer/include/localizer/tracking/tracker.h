@@ -80,6 +80,14 @@ struct TrackerOptions {
   // How long a frame waits for the nearest sphere's decoding when only farther ones are ready
   // (ReferenceSource::WaitForNearest). Default 0.1 s; 0 never waits.
   double nearest_wait_s = 0.1;
+  // Not in real time (a run processed as fast as it can be): a frame that finds no sphere within
+  // max_distance while the frame before had one waits up to this long for one
+  // (ReferenceSource::WaitUntilReady): a streamed map's spheres arrive at the network's pace, and
+  // a tracker faster than the stream would otherwise lose frames it could register (measured:
+  // the streamed tracking test's unpaced map-only drive lost 1-4 frames in 3 of 5 runs once the
+  // stream sent only the nearest spheres). Once per stretch without spheres (a run leaving the map
+  // is not slowed down frame after frame). Default 1 s; 0 never waits.
+  double stream_wait_s = 1.0;
   // A converged registration with a residual MAD above mad_gate x the median of the last 9
   // converged frames' is not taken at once: the other motion hypotheses are tried and the lowest
   // MAD kept. Default 2 (a wrong minimum measured at 18 against a typical 6-8).
