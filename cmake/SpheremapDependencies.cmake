@@ -21,6 +21,8 @@ pkg_check_modules(deflate REQUIRED IMPORTED_TARGET libdeflate)
 # (core/image_header.h).
 pkg_check_modules(jpeg REQUIRED IMPORTED_TARGET libjpeg)
 pkg_check_modules(webp REQUIRED IMPORTED_TARGET libwebp)
+# PostgreSQL's client library (issue 24: the fleet backend; the tests' throwaway cluster).
+pkg_check_modules(libpq REQUIRED IMPORTED_TARGET libpq)
 # OpenSSL: token hashing and random tokens (server/auth.h); gRPC's TLS is its own.
 find_package(OpenSSL REQUIRED)
 find_package(nlohmann_json REQUIRED)

@@ -13,6 +13,7 @@ PKGS=(
   libceres-dev libgoogle-glog-dev zlib1g-dev libopenexr-dev libjpeg-dev libwebp-dev libssl-dev openssl
   clang libclang-rt-14-dev
   libtorch-dev
+  postgresql-15 postgresql-15-postgis-3 libpq-dev libproj-dev
 )
 # --peers adds the optional peers of `spheremap bench-peers` (Open3D).
 if [ "${1:-}" = "--peers" ]; then PKGS+=(libopen3d-dev); fi

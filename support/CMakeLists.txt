@@ -16,3 +16,11 @@ target_include_directories(spheremap_link_proxy PUBLIC $<BUILD_INTERFACE:${CMAKE
 target_link_libraries(spheremap_link_proxy PUBLIC spheremap::core PRIVATE Threads::Threads)
 spheremap_set_warnings(spheremap_link_proxy)
 spheremap_add_test(NAME support/link_proxy_test SRCS link_proxy_test.cc LINK spheremap::link_proxy)
+
+# The throwaway PostgreSQL cluster of the tests and benchmarks (include/support/pg_cluster.h).
+add_library(spheremap_pg_cluster STATIC src/pg_cluster.cc)
+add_library(spheremap::pg_cluster ALIAS spheremap_pg_cluster)
+target_include_directories(spheremap_pg_cluster PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>)
+target_link_libraries(spheremap_pg_cluster PUBLIC spheremap::core)
+spheremap_set_warnings(spheremap_pg_cluster)
+spheremap_add_test(NAME support/pg_cluster_test SRCS pg_cluster_test.cc LINK spheremap::pg_cluster PkgConfig::libpq)

@@ -141,6 +141,8 @@ Result<nlohmann::json> Drive(const localizer::Run& query, int server_port, const
                       {"hz_wall", frames / std::max(1e-9, sum.wall_s)},
                       {"time_to_first_fix_s", first_fix_s},
                       {"spheres_received", spec.lean ? c.salient_received : c.spheres_received},
+                      {"sector_adds", c.sector_adds},
+                      {"sector_add_bytes", c.sector_add_bytes},
                       {"disk_loads", c.disk_loads},
                       {"disk_load_errors", c.disk_load_errors}};
   if (proxy) j["segments_lost"] = proxy->counters().segments_lost;

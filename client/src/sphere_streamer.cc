@@ -213,6 +213,11 @@ void SphereStreamer::Impl::ReaderLoop() {
             held = it->second.blobs;
           }
         }
+        {
+          std::lock_guard<std::mutex> hold(mu);
+          ++counters.sector_adds;
+          counters.sector_add_bytes += BlobBytes(*taken);
+        }
         if (held) MergeSectors(*held, &*taken);
       }
       if (current.lod == v1::LOD_SALIENT) {

@@ -101,7 +101,9 @@ struct StreamerCounters {
   double nearest_wait_ms = 0;     // time spent in them
   int64_t bytes_received = 0;
   int64_t spheres_received = 0;   // full level
-  int64_t salient_received = 0;   // salient-only level
+  int64_t salient_received = 0;   // salient-only level (whole pushes and sector additions)
+  int64_t sector_adds = 0;        // of those, pushes of sectors added to a held sphere
+  int64_t sector_add_bytes = 0;   // their blob bytes
   int64_t drops = 0;              // evicted on the server's word
   int64_t evictions = 0;          // evicted for the byte budget
   int64_t decoded = 0;

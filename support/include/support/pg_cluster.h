@@ -1,0 +1,57 @@
+#pragma once
+// A throwaway PostgreSQL cluster for the tests and benchmarks (issue 24: "real components, started
+// by the project's own scripts"): initdb into a new temporary folder, the server on a free
+// loopback port (TCP on 127.0.0.1 only, its Unix socket in the folder), trust authentication for
+// the local user `postgres`; stopped (pg_ctl stop -m fast) and the folder removed by Stop() or the
+// destructor. Binaries: Debian's postgresql-15 (/usr/lib/postgresql/15/bin) unless given.
+// initdb and postgres refuse to run as root: a root process runs them as `os_user` (runuser).
+// Thread-safety: one owner; port() and conninfo() may be read from any thread.
+
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/status.h"
+
+namespace spheremap::support {
+
+struct PgClusterOptions {
+  std::filesystem::path bin_dir = "/usr/lib/postgresql/15/bin";  // initdb, pg_ctl, postgres
+  std::string os_user = "postgres";  // the server's user when this process is root
+  // Extra server settings, "name=value" (postgres -c): e.g. "fsync=off" for a test that does not
+  // test durability. Default: fsync off (the cluster is thrown away), 20 connections.
+  std::vector<std::string> settings = {"fsync=off", "max_connections=20"};
+  double start_timeout_s = 60;
+};
+
+class PgCluster {
+ public:
+  // Unavailable (with the command and its log) when a binary is missing or the server does not
+  // start; the folder is removed then.
+  static Result<std::unique_ptr<PgCluster>> Start(const PgClusterOptions& options = {});
+  ~PgCluster();
+  PgCluster(const PgCluster&) = delete;
+  PgCluster& operator=(const PgCluster&) = delete;
+
+  int port() const { return port_; }
+  const std::filesystem::path& dir() const { return dir_; }
+  // A libpq connection string for `dbname` (host=127.0.0.1 port=... user=postgres).
+  std::string conninfo(const std::string& dbname = "postgres") const;
+  // Runs SQL through psql as the cluster's superuser (set-up a test needs before it connects).
+  Status Psql(const std::string& sql, const std::string& dbname = "postgres") const;
+  // Stops the server and removes the folder; idempotent.
+  Status Stop();
+
+ private:
+  PgCluster() = default;
+  std::string AsUser(const std::string& command) const;  // prefixed with runuser when root
+
+  PgClusterOptions options_;
+  std::filesystem::path dir_;
+  int port_ = 0;
+  bool root_ = false;
+  bool running_ = false;
+};
+
+}  // namespace spheremap::support

@@ -1,0 +1,159 @@
+#include "support/pg_cluster.h"
+
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <pwd.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+namespace spheremap::support {
+namespace fs = std::filesystem;
+namespace {
+
+// A port the kernel just gave a listening socket on 127.0.0.1 (closed again: a small race with
+// other processes, retried by Start).
+int FreeLoopbackPort() {
+  const int s = ::socket(AF_INET, SOCK_STREAM, 0);
+  if (s < 0) return 0;
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = 0;
+  socklen_t len = sizeof(a);
+  int port = 0;
+  if (::bind(s, reinterpret_cast<sockaddr*>(&a), sizeof(a)) == 0 &&
+      ::getsockname(s, reinterpret_cast<sockaddr*>(&a), &len) == 0) {
+    port = ntohs(a.sin_port);
+  }
+  ::close(s);
+  return port;
+}
+
+// Single-quoted for sh (the paths are ours, but a quote in one must not break the command).
+std::string Quote(const std::string& s) {
+  std::string out = "'";
+  for (char c : s) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return out + "'";
+}
+
+// Runs `command` through sh, its output into `log`; the exit status (-1 when it did not run).
+int Run(const std::string& command, const fs::path& log) {
+  const std::string full = command + " >" + Quote(log.string()) + " 2>&1";
+  const int rc = std::system(full.c_str());
+  return rc == -1 ? -1 : WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+}
+
+std::string Tail(const fs::path& log, size_t max_chars = 2000) {
+  std::ifstream in(log);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  std::string s = ss.str();
+  return s.size() > max_chars ? s.substr(s.size() - max_chars) : s;
+}
+
+}  // namespace
+
+std::string PgCluster::AsUser(const std::string& command) const {
+  return root_ ? "runuser -u " + Quote(options_.os_user) + " -- " + command : command;
+}
+
+Result<std::unique_ptr<PgCluster>> PgCluster::Start(const PgClusterOptions& options) {
+  for (const char* tool : {"initdb", "pg_ctl", "postgres", "psql"}) {
+    const fs::path p = std::string(tool) == "psql" ? fs::path("/usr/bin/psql") : options.bin_dir / tool;
+    if (!fs::exists(p)) {
+      return absl::UnavailableError("PgCluster: " + p.string() +
+                                    " not found (Debian: apt-get install postgresql-15; scripts/install-deps.sh)");
+    }
+  }
+  std::unique_ptr<PgCluster> c(new PgCluster());
+  c->options_ = options;
+  c->root_ = ::geteuid() == 0;
+  char tmpl[] = "/tmp/spheremap-pg-XXXXXX";
+  if (::mkdtemp(tmpl) == nullptr) return absl::UnavailableError("PgCluster: mkdtemp failed");
+  c->dir_ = tmpl;
+  if (c->root_) {
+    const passwd* pw = ::getpwnam(options.os_user.c_str());
+    if (pw == nullptr) {
+      std::error_code ec;
+      fs::remove_all(c->dir_, ec);
+      return absl::UnavailableError("PgCluster: running as root and there is no user '" + options.os_user +
+                                    "' to run PostgreSQL as (Debian's postgresql package creates it)");
+    }
+    if (::chown(c->dir_.c_str(), pw->pw_uid, pw->pw_gid) != 0) {
+      std::error_code ec;
+      fs::remove_all(c->dir_, ec);
+      return absl::UnavailableError("PgCluster: chown of " + c->dir_.string() + " failed");
+    }
+  }
+  const fs::path data = c->dir_ / "data";
+  const std::string initdb = (options.bin_dir / "initdb").string();
+  if (Run(c->AsUser(Quote(initdb) + " -D " + Quote(data.string()) + " -U postgres -A trust -E UTF8 --no-sync"),
+          c->dir_ / "initdb.out") != 0) {
+    const std::string why = Tail(c->dir_ / "initdb.out");
+    std::error_code ec;
+    fs::remove_all(c->dir_, ec);
+    return absl::UnavailableError("PgCluster: initdb failed: " + why);
+  }
+  std::string settings;
+  for (const std::string& s : options.settings) settings += " -c " + s;
+  const std::string pg_ctl = (options.bin_dir / "pg_ctl").string();
+  for (int attempt = 0; attempt < 3; ++attempt) {
+    c->port_ = FreeLoopbackPort();
+    if (c->port_ == 0) continue;
+    const std::string server_options = "-p " + std::to_string(c->port_) + " -k " + c->dir_.string() +
+                                       " -c listen_addresses=127.0.0.1" + settings;
+    const int timeout = std::max(1, static_cast<int>(options.start_timeout_s));
+    if (Run(c->AsUser(Quote(pg_ctl) + " -D " + Quote(data.string()) + " -l " + Quote((c->dir_ / "server.log").string()) +
+                      " -o " + Quote(server_options) + " -t " + std::to_string(timeout) + " -w start"),
+            c->dir_ / "pg_ctl.out") == 0) {
+      c->running_ = true;
+      return c;
+    }
+  }
+  const std::string why = Tail(c->dir_ / "server.log") + Tail(c->dir_ / "pg_ctl.out");
+  std::error_code ec;
+  fs::remove_all(c->dir_, ec);
+  c->dir_.clear();
+  return absl::UnavailableError("PgCluster: the server did not start: " + why);
+}
+
+std::string PgCluster::conninfo(const std::string& dbname) const {
+  return "host=127.0.0.1 port=" + std::to_string(port_) + " user=postgres dbname=" + dbname + " connect_timeout=10";
+}
+
+Status PgCluster::Psql(const std::string& sql, const std::string& dbname) const {
+  if (!running_) return absl::FailedPreconditionError("PgCluster: not running");
+  const fs::path out = dir_ / "psql.out";
+  const std::string cmd = "/usr/bin/psql -X -q -v ON_ERROR_STOP=1 -h 127.0.0.1 -p " + std::to_string(port_) +
+                          " -U postgres -d " + Quote(dbname) + " -c " + Quote(sql);
+  // psql runs as this process's user: the connection is TCP with trust authentication.
+  if (Run(cmd, out) != 0) return absl::InternalError("PgCluster: psql failed: " + Tail(out));
+  return absl::OkStatus();
+}
+
+Status PgCluster::Stop() {
+  Status st = absl::OkStatus();
+  if (running_) {
+    running_ = false;
+    const std::string pg_ctl = (options_.bin_dir / "pg_ctl").string();
+    if (Run(AsUser(Quote(pg_ctl) + " -D " + Quote((dir_ / "data").string()) + " -m fast -w stop"), dir_ / "stop.out") != 0) {
+      st = absl::InternalError("PgCluster: pg_ctl stop failed: " + Tail(dir_ / "stop.out"));
+    }
+  }
+  if (!dir_.empty()) {
+    std::error_code ec;
+    fs::remove_all(dir_, ec);
+    dir_.clear();
+  }
+  return st;
+}
+
+PgCluster::~PgCluster() { (void)Stop(); }
+
+}  // namespace spheremap::support
