@@ -23,6 +23,8 @@ pkg_check_modules(jpeg REQUIRED IMPORTED_TARGET libjpeg)
 pkg_check_modules(webp REQUIRED IMPORTED_TARGET libwebp)
 # PostgreSQL's client library (issue 24: the fleet backend; the tests' throwaway cluster).
 pkg_check_modules(libpq REQUIRED IMPORTED_TARGET libpq)
+# PROJ (issue 24: WGS84 <-> the map's local east-north-up frame, mapstore/geodesy.h).
+pkg_check_modules(proj REQUIRED IMPORTED_TARGET proj)
 # OpenSSL: token hashing and random tokens (server/auth.h); gRPC's TLS is its own.
 find_package(OpenSSL REQUIRED)
 find_package(nlohmann_json REQUIRED)

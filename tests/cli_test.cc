@@ -107,6 +107,38 @@ TEST_F(CliTest, BuildGtInspectAndExportCloud) {
   r = RunCli("build-gt --input " + (dir_->path() / "world").string() + " --out " + map.string() + " -q", dir_->path());
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("--overwrite"), std::string::npos);
+  // A map without a geodetic origin is not placed on the earth; one with it is, as GeoJSON whose
+  // spheres sit near the origin (the synthetic world spans a few hundred metres).
+  r = RunCli("export-geojson " + map.string() + " --out " + (dir_->path() / "no.geojson").string(), dir_->path());
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("no geodetic origin"), std::string::npos) << r.err;
+  const fs::path earth = dir_->path() / "earth.db";
+  r = RunCli("build-gt --input " + (dir_->path() / "world").string() + " --out " + earth.string() +
+                 " --salient-points 0 --geodetic-origin 48.85,2.35,35 -q",
+             dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = RunCli("inspect " + earth.string() + " --json", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_DOUBLE_EQ(nlohmann::json::parse(r.out)["origin"]["lat_deg"].get<double>(), 48.85);
+  const fs::path gj = dir_->path() / "map.geojson";
+  r = RunCli("export-geojson " + earth.string() + " --out " + gj.string() + " -q", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::ifstream in(gj);
+  const auto geo = nlohmann::json::parse(in);
+  EXPECT_EQ(geo["type"], "FeatureCollection");
+  int points = 0;
+  for (const auto& f : geo["features"]) {
+    if (f["geometry"]["type"] != "Point") continue;
+    ++points;
+    EXPECT_NEAR(f["geometry"]["coordinates"][0].get<double>(), 2.35, 0.01);   // lon
+    EXPECT_NEAR(f["geometry"]["coordinates"][1].get<double>(), 48.85, 0.01);  // lat
+  }
+  EXPECT_EQ(points, spheres);
+  r = RunCli("build-gt --input " + (dir_->path() / "world").string() + " --out " + (dir_->path() / "x.db").string() +
+                 " --geodetic-origin 95,2,0",
+             dir_->path());
+  EXPECT_EQ(r.exit_code, 2);  // an invalid argument
+  EXPECT_NE(r.err.find("--geodetic-origin"), std::string::npos) << r.err;
 }
 
 // The demo on a one-block city (a ~185 m loop, 512x256 spheres): the real builder closes the loop,
@@ -330,6 +362,19 @@ TEST_F(CliTest, BadInputGetsClearErrors) {
   r = RunCli("build-gt --input " + dir_->path().string() + " --out " + (dir_->path() / "x.db").string(), dir_->path());
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("intrinsics.txt"), std::string::npos) << r.err;
+  // GNSS priors in WGS84: a malformed fix is named by its line; without an origin, refused.
+  const fs::path gnss = dir_->path() / "gnss.txt";
+  std::ofstream(gnss) << "# stamp lat lon height\n0.0 48.85 2.35 35\n0.1 48.85 oops 35\n";
+  r = RunCli("build --input " + (dir_->path() / "world").string() + " --out " + (dir_->path() / "g.db").string() +
+                 " --geodetic-origin 48.85,2.35,35 --prior-position-sigma 1 --gnss " + gnss.string(),
+             dir_->path());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("gnss.txt:3"), std::string::npos) << r.err;
+  r = RunCli("build --input " + (dir_->path() / "world").string() + " --out " + (dir_->path() / "g.db").string() +
+                 " --prior-position-sigma 1 --gnss " + gnss.string(),
+             dir_->path());
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("--gnss needs --geodetic-origin"), std::string::npos) << r.err;
   r = RunCli("frobnicate", dir_->path());
   EXPECT_EQ(r.exit_code, 2);
   r = RunCli("synth", dir_->path());  // --out is required

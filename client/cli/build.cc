@@ -50,6 +50,12 @@ int RunBuild(int argc, char** argv) {
   double tilt_sigma_deg = 0;
   app.add_option("--priors", priors_path, "prior poses (GNSS / INS) as a TUM trajectory in the map frame (needs --origin "
                                           "unless positions are used)");
+  std::string geodetic_origin, gnss_path;
+  app.add_option("--geodetic-origin", geodetic_origin,
+                 "WGS84 LAT,LON,HEIGHT of the map frame's origin (the map frame is then east-north-up there)");
+  app.add_option("--gnss", gnss_path,
+                 "GNSS position priors in WGS84, lines 'stamp lat_deg lon_deg height_m' (needs --geodetic-origin and "
+                 "--prior-position-sigma)");
   app.add_option("--prior-position-sigma", o.prior_position_sigma, "use the priors' positions with this sigma (m, 0 = not)")
       ->capture_default_str();
   app.add_option("--prior-tilt-sigma-deg", tilt_sigma_deg, "use the priors' roll and pitch with this sigma (deg, 0 = not)")
@@ -73,6 +79,21 @@ int RunBuild(int argc, char** argv) {
     if (!p.ok()) return Fail(p.status(), "build --priors");
     o.priors = std::move(*p);
   }
+  std::optional<mapstore::Wgs84> geo_origin;
+  if (!geodetic_origin.empty()) {
+    auto g = ParseWgs84Arg(geodetic_origin, "--geodetic-origin");
+    if (!g.ok()) return Fail(g.status(), "build");
+    geo_origin = *g;
+  }
+  if (!gnss_path.empty()) {
+    if (!geo_origin || !(o.prior_position_sigma > 0) || !priors_path.empty() || tilt_sigma_deg > 0) {
+      return Fail(absl::InvalidArgumentError("--gnss needs --geodetic-origin and --prior-position-sigma (its fixes have no attitude: not with --priors or --prior-tilt-sigma-deg)"),
+                  "build");
+    }
+    auto fixes = ReadGnssPriors(gnss_path, *geo_origin);
+    if (!fixes.ok()) return Fail(fixes.status(), "build --gnss");
+    o.priors = std::move(*fixes);
+  }
   if (Status st = ApplyCodecNames(image_codec, depth_codec, &o.encode); !st.ok()) return Fail(st, "build");
   if (!origin_str.empty()) {
     auto p = ParsePoseArg(origin_str, "--origin");
@@ -94,7 +115,7 @@ int RunBuild(int argc, char** argv) {
   auto run = localizer::OpenRun(run_dir);
   if (!run.ok()) return Fail(run.status(), "build");
   if (max_frames > 0 && static_cast<size_t>(max_frames) < run->frames.size()) run->frames.resize(max_frames);
-  auto store = CreateOutputMap(out, overwrite, name, tile_size, "spheremap build");
+  auto store = CreateOutputMap(out, overwrite, name, tile_size, "spheremap build", geo_origin);
   if (!store.ok()) return Fail(store.status(), "build");
   spdlog::info("build: {} frames from {}", run->frames.size(), run_dir.string());
   ProgressBar bar(!flags.quiet);

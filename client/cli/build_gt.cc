@@ -36,15 +36,24 @@ int RunBuildGt(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--threads", o.threads, "frames prepared in parallel")->capture_default_str();
   app.add_flag("--overwrite", overwrite, "replace an existing map file");
+  std::string geodetic_origin;
+  app.add_option("--geodetic-origin", geodetic_origin,
+                 "WGS84 LAT,LON,HEIGHT of the map frame's origin (the map frame is then east-north-up there)");
   AddCommonFlags(app, &flags, "print a JSON summary on stdout");
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(flags);
+  std::optional<mapstore::Wgs84> origin;
+  if (!geodetic_origin.empty()) {
+    auto g = ParseWgs84Arg(geodetic_origin, "--geodetic-origin");
+    if (!g.ok()) return Fail(g.status(), "build-gt");
+    origin = *g;
+  }
 
   if (Status st = ApplyCodecNames(image_codec, depth_codec, &o.encode); !st.ok()) return Fail(st, "build-gt");
   const std::filesystem::path run_dir = MappingRunDir(input);
   auto run = localizer::OpenRun(run_dir);
   if (!run.ok()) return Fail(run.status(), "build-gt");
-  auto store = CreateOutputMap(out, overwrite, name, tile_size, "spheremap build-gt");
+  auto store = CreateOutputMap(out, overwrite, name, tile_size, "spheremap build-gt", origin);
   if (!store.ok()) return Fail(store.status(), "build-gt");
   spdlog::info("build-gt: {} frames from {}", run->frames.size(), run_dir.string());
   ProgressBar bar(!flags.quiet);

@@ -8,6 +8,8 @@
 #include <unistd.h>
 
 #include <cstdio>
+#include <cmath>
+#include <fstream>
 #include <iostream>
 
 #include <spdlog/sinks/stdout_color_sinks.h>
@@ -122,12 +124,19 @@ Status PrepareOutputMap(const std::string& path, bool overwrite) {
 }
 
 Result<std::unique_ptr<mapstore::MapStore>> CreateOutputMap(const std::string& path, bool overwrite, const std::string& name,
-                                                           double tile_size, const std::string& creator) {
+                                                           double tile_size, const std::string& creator,
+                                                           const std::optional<mapstore::Wgs84>& geodetic_origin) {
   SM_RETURN_IF_ERROR(PrepareOutputMap(path, overwrite));
   mapstore::Options o;
   o.map_name = name;
   o.tile_size = tile_size;
   o.creator = creator;
+  if (geodetic_origin) {
+    o.has_geodetic_origin = true;
+    o.origin_lat_deg = geodetic_origin->lat_deg;
+    o.origin_lon_deg = geodetic_origin->lon_deg;
+    o.origin_alt_m = geodetic_origin->height_m;
+  }
   o.error_if_exists = true;
   return mapstore::MapStore::Open(o, path);
 }
@@ -155,5 +164,45 @@ Result<CameraModel> ParseCamera(const std::string& text) {
   return c;
 }
 
+
+}  // namespace spheremap::cli
+
+namespace spheremap::cli {
+
+Result<mapstore::Wgs84> ParseWgs84Arg(const std::string& text, const std::string& flag) {
+  mapstore::Wgs84 g;
+  char tail = 0;
+  if (std::sscanf(text.c_str(), "%lf,%lf,%lf%c", &g.lat_deg, &g.lon_deg, &g.height_m, &tail) != 3) {
+    return absl::InvalidArgumentError(flag + ": expected LAT,LON,HEIGHT (degrees, degrees, metres), got '" + text + "'");
+  }
+  if (Status st = mapstore::CheckWgs84(g); !st.ok()) return absl::InvalidArgumentError(flag + ": " + std::string(st.message()));
+  return g;
+}
+
+Result<std::vector<localizer::TimedPose>> ReadGnssPriors(const std::string& path, const mapstore::Wgs84& origin) {
+  std::ifstream in(path);
+  if (!in) return absl::NotFoundError("cannot open " + path);
+  SM_ASSIGN_OR_RETURN(mapstore::GeoFrame frame, mapstore::GeoFrame::Create(origin));
+  std::vector<localizer::TimedPose> out;
+  std::string line;
+  for (int n = 1; std::getline(in, line); ++n) {
+    const size_t first = line.find_first_not_of(" \t\r");
+    if (first == std::string::npos || line[first] == '#') continue;
+    double stamp = 0;
+    mapstore::Wgs84 g;
+    char tail = 0;
+    if (std::sscanf(line.c_str(), "%lf %lf %lf %lf %c", &stamp, &g.lat_deg, &g.lon_deg, &g.height_m, &tail) != 4 ||
+        !std::isfinite(stamp)) {
+      return absl::InvalidArgumentError(path + ":" + std::to_string(n) + ": expected 'stamp lat_deg lon_deg height_m'");
+    }
+    auto p = frame.ToMap(g);
+    if (!p.ok()) return absl::InvalidArgumentError(path + ":" + std::to_string(n) + ": " + std::string(p.status().message()));
+    Pose pose;
+    pose.translation = *p;
+    out.push_back({stamp, pose});
+  }
+  if (out.empty()) return absl::InvalidArgumentError(path + ": no GNSS fix");
+  return out;
+}
 
 }  // namespace spheremap::cli

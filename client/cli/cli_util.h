@@ -3,12 +3,15 @@
 
 #include <chrono>
 #include <filesystem>
+#include <optional>
 #include <string>
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
 #include "localizer/reference.h"
+#include "localizer/run_io.h"
+#include "mapstore/geodesy.h"
 #include "mapstore/map_store.h"
 #include "core/status.h"
 #include "mapstore/types.h"
@@ -64,14 +67,23 @@ std::filesystem::path MappingRunDir(const std::filesystem::path& input);
 Status PrepareOutputMap(const std::string& path, bool overwrite);
 
 // Creates a new map file at `path` (PrepareOutputMap first): name (empty = the file stem), tile
-// size and the creating command.
+// size, the creating command and optionally the geodetic origin (the map frame is then ENU there).
 Result<std::unique_ptr<mapstore::MapStore>> CreateOutputMap(const std::string& path, bool overwrite, const std::string& name,
-                                                           double tile_size, const std::string& creator);
+                                                           double tile_size, const std::string& creator,
+                                                           const std::optional<mapstore::Wgs84>& geodetic_origin = std::nullopt);
 // Opens an existing map file (never creates one), read-only unless `writable`.
 Result<std::unique_ptr<mapstore::MapStore>> OpenExistingMap(const std::string& path, bool writable = false);
 
 // Prints `j` pretty to stdout followed by a newline.
 void PrintJson(const nlohmann::json& j);
+
+// "LAT,LON,HEIGHT" (degrees, degrees, ellipsoidal metres) of a --geodetic-origin flag.
+Result<mapstore::Wgs84> ParseWgs84Arg(const std::string& text, const std::string& flag);
+
+// GNSS fixes in WGS84 ("stamp lat_deg lon_deg height_m" per line, '#' comments) as position priors
+// in the map frame of `origin` (rotations identity: the builder uses their positions only, with
+// --prior-position-sigma). InvalidArgument names the line of a malformed or out-of-range fix.
+Result<std::vector<localizer::TimedPose>> ReadGnssPriors(const std::string& path, const mapstore::Wgs84& origin);
 
 }  // namespace spheremap::cli
 

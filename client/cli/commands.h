@@ -8,6 +8,7 @@ int RunSynth(int argc, char** argv);
 int RunBuildGt(int argc, char** argv);
 int RunBuild(int argc, char** argv);
 int RunExportTrajectory(int argc, char** argv);
+int RunExportGeoJson(int argc, char** argv);
 int RunInspect(int argc, char** argv);
 int RunExportCloud(int argc, char** argv);
 int RunBenchStore(int argc, char** argv);

@@ -14,6 +14,7 @@ constexpr Command kCommands[] = {
     {"synth", RunSynth, "generate the synthetic city: a mapping run and query runs"},
     {"build", RunBuild, "build a map from an RGB-D run: odometry, key spheres, loop closure, pose graph"},
     {"export-trajectory", RunExportTrajectory, "the spheres' poses of a map as a TUM trajectory"},
+    {"export-geojson", RunExportGeoJson, "the map's spheres, edges and tiles as GeoJSON in WGS84"},
     {"map-diff", RunMapDiff, "compare a re-mapped area with a map tile by tile; --apply as a new revision"},
     {"train-places", nullptr, "train the map's place recognition (a CNN per tile group) into the map", "spheremap-places"},
     {"relocalise", nullptr, "a pose from one image without a prior: place candidates + dense registration", "spheremap-places"},

@@ -23,6 +23,7 @@
 #include "localizer/run_io.h"
 #include "localizer/synth/world.h"
 #include "mapstore/cloud.h"
+#include "mapstore/geodesy.h"
 #include "mapstore/map_store.h"
 #include "grpc_health.h"
 #include "matchers.h"
@@ -88,6 +89,8 @@ void CorruptBlob(const fs::path& path, SphereId id, Channel channel, int level) 
   sqlite3_close(db);
 }
 
+constexpr mapstore::Wgs84 kEarthOrigin{48.85, 2.35, 35};
+
 class MapServerTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -96,6 +99,13 @@ class MapServerTest : public ::testing::Test {
     BuildCity(dir_->path() / "maps" / "city.db");
     fs::copy_file(dir_->path() / "maps" / "city.db", dir_->path() / "maps" / "damaged.db");
     CorruptBlob(dir_->path() / "maps" / "damaged.db", 5, Channel::kDepth, 0);
+    // The same map anchored to the earth (queries in WGS84).
+    fs::copy_file(dir_->path() / "maps" / "city.db", dir_->path() / "maps" / "earth.db");
+    {
+      auto earth = mapstore::MapStore::Open(mapstore::Options(), dir_->path() / "maps" / "earth.db");
+      ASSERT_TRUE(earth.ok()) << earth.status();
+      ASSERT_TRUE((*earth)->UpdateMapInfo("earth", true, kEarthOrigin.lat_deg, kEarthOrigin.lon_deg, kEarthOrigin.height_m).ok());
+    }
     std::ofstream(dir_->path() / "maps" / "notamap.db") << "this is not a spheremap database, nor SQLite at all";
     ServerOptions o;
     o.maps_dir = dir_->path() / "maps";
@@ -159,7 +169,7 @@ std::vector<RequestRecord>* MapServerTest::log_ = nullptr;
 
 TEST_F(MapServerTest, ListMapsReportsTheFileThatIsNotAMapAndServesTheOthers) {
   ASSERT_OK_AND_ASSIGN(auto maps, Client("city")->ListMaps());
-  ASSERT_EQ(maps.size(), 3u);
+  ASSERT_EQ(maps.size(), 4u);
   std::map<std::string, client::RemoteMap> by;
   for (auto& m : maps) by[m.name] = m;
   EXPECT_TRUE(by["city"].available);
@@ -242,6 +252,44 @@ TEST_F(MapServerTest, QueryNearestByPoseAndHeading) {
   ASSERT_EQ(resp.neighbors_size(), 3);
   EXPECT_EQ(resp.neighbors(0).header().id(), 3);
   EXPECT_EQ(resp.neighbors(0).distance(), 0);
+}
+
+TEST_F(MapServerTest, QueryNearestInWgs84OnAMapAnchoredToTheEarth) {
+  // Sphere 3's position on the earth, through the map's origin: the nearest sphere to it is
+  // sphere 3, within a millimetre. A map without an origin cannot answer; a bad point is refused.
+  ASSERT_OK_AND_ASSIGN(SphereHeader h, Local().GetSphereHeader(3));
+  ASSERT_OK_AND_ASSIGN(mapstore::GeoFrame frame, mapstore::GeoFrame::Create(kEarthOrigin));
+  ASSERT_OK_AND_ASSIGN(mapstore::Wgs84 g, frame.ToWgs84(h.pose.translation));
+  auto stub = Stub();
+  v1::QueryNearestRequest req;
+  req.set_map("earth");
+  req.set_k(2);
+  req.mutable_wgs84()->set_lat_deg(g.lat_deg);
+  req.mutable_wgs84()->set_lon_deg(g.lon_deg);
+  req.mutable_wgs84()->set_height_m(g.height_m);
+  {
+    v1::QueryNearestResponse resp;
+    grpc::ClientContext ctx;
+    ASSERT_TRUE(stub->QueryNearest(&ctx, req, &resp).ok());
+    ASSERT_EQ(resp.neighbors_size(), 2);
+    EXPECT_EQ(resp.neighbors(0).header().id(), 3);
+    EXPECT_LT(resp.neighbors(0).distance(), 1e-3);
+  }
+  {
+    req.set_map("city");
+    v1::QueryNearestResponse resp;
+    grpc::ClientContext ctx;
+    const grpc::Status st = stub->QueryNearest(&ctx, req, &resp);
+    EXPECT_EQ(st.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+    EXPECT_NE(st.error_message().find("no geodetic origin"), std::string::npos) << st.error_message();
+  }
+  {
+    req.set_map("earth");
+    req.mutable_wgs84()->set_lat_deg(95);
+    v1::QueryNearestResponse resp;
+    grpc::ClientContext ctx;
+    EXPECT_EQ(stub->QueryNearest(&ctx, req, &resp).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  }
 }
 
 TEST_F(MapServerTest, GetSphereSendsTheBlobsExactlyAsStoredInChunks) {

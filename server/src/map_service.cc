@@ -252,8 +252,14 @@ grpc::ServerUnaryReactor* MapServiceImpl::QueryNearest(grpc::CallbackServerConte
                                                        const v1::QueryNearestRequest* req,
                                                        v1::QueryNearestResponse* resp) {
   return Unary("QueryNearest", req->map(), ctx, [this, req, resp]() -> Status {
-    SM_ASSIGN_OR_RETURN(const NearestQuery q, CheckQueryNearest(*req, limits()));
+    SM_ASSIGN_OR_RETURN(NearestQuery q, CheckQueryNearest(*req, limits()));
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
+    if (q.wgs84) {
+      SM_ASSIGN_OR_RETURN(const MapInfo info, store->GetMapInfo());
+      SM_ASSIGN_OR_RETURN(const mapstore::Wgs84 origin, mapstore::GeodeticOriginOf(info));
+      SM_ASSIGN_OR_RETURN(const mapstore::GeoFrame frame, mapstore::GeoFrame::Create(origin));
+      SM_ASSIGN_OR_RETURN(q.position, frame.ToMap(*q.wgs84));
+    }
     SM_ASSIGN_OR_RETURN(auto near, store->Nearest(q.position, q.fetch, q.radius));
     for (const mapstore::Neighbor& n : near) {
       if (resp->neighbors_size() >= q.k) break;

@@ -62,8 +62,12 @@ Result<NearestQuery> CheckQueryNearest(const v1::QueryNearestRequest& r, const S
   } else if (r.has_pose()) {
     SM_ASSIGN_OR_RETURN(Pose pose, proto::FromProto(r.pose()));
     q.position = pose.translation;
+  } else if (r.has_wgs84()) {
+    const mapstore::Wgs84 g{r.wgs84().lat_deg(), r.wgs84().lon_deg(), r.wgs84().height_m()};
+    SM_RETURN_IF_ERROR(mapstore::CheckWgs84(g));
+    q.wgs84 = g;
   } else {
-    return absl::InvalidArgumentError("QueryNearest needs a position or a pose");
+    return absl::InvalidArgumentError("QueryNearest needs a position, a pose or a WGS84 point");
   }
   if (r.has_heading()) {
     if (!std::isfinite(r.heading())) return absl::InvalidArgumentError("heading is not finite");

@@ -13,6 +13,7 @@
 
 #include "blob_selection.h"
 #include "mapstore/cloud.h"
+#include "mapstore/geodesy.h"
 #include "server/service_limits.h"
 #include "server/stream_planner.h"
 #include "spheremap/v1/map_service.pb.h"
@@ -33,6 +34,9 @@ struct NearestQuery {
   std::optional<double> heading;                      // radians, finite
   double max_heading_difference = 0;                  // > 0 (pi/2 when the request said 0)
   int fetch = 1;  // neighbours to read: k, or up to 8 k with a heading filter (bounded by 8 max_k)
+  // A WGS84 query (checked: |lat| <= 90, |lon| <= 180, |height| <= 1e5 m): `position` is then to
+  // be set from it through the map's geodetic origin.
+  std::optional<mapstore::Wgs84> wgs84;
 };
 Result<NearestQuery> CheckQueryNearest(const v1::QueryNearestRequest& r, const ServiceLimits& limits);
 

@@ -30,7 +30,18 @@ TEST(RequestChecks, QueryNearestDefaultsAndBounds) {
   r.set_k(limits.max_k + 1);
   EXPECT_THAT(CheckQueryNearest(r, limits), StatusIs(Code::kInvalidArgument, "over the server limit"));
   r.set_k(4);
-  EXPECT_THAT(CheckQueryNearest(r, limits), StatusIs(Code::kInvalidArgument, "needs a position or a pose"));
+  EXPECT_THAT(CheckQueryNearest(r, limits), StatusIs(Code::kInvalidArgument, "needs a position, a pose or a WGS84 point"));
+  r.mutable_wgs84()->set_lat_deg(91);
+  EXPECT_THAT(CheckQueryNearest(r, limits), StatusIs(Code::kInvalidArgument, "lat"));
+  r.mutable_wgs84()->set_lat_deg(48.5);
+  r.mutable_wgs84()->set_lon_deg(kNaN);
+  EXPECT_THAT(CheckQueryNearest(r, limits), StatusIs(Code::kInvalidArgument, "lat"));
+  r.mutable_wgs84()->set_lon_deg(2.5);
+  {
+    ASSERT_OK_AND_ASSIGN(NearestQuery g, CheckQueryNearest(r, limits));
+    ASSERT_TRUE(g.wgs84.has_value());
+    EXPECT_EQ(g.wgs84->lat_deg, 48.5);
+  }
   r.mutable_position()->set_x(kNaN);
   EXPECT_FALSE(CheckQueryNearest(r, limits).ok());
   r.mutable_position()->set_x(5);
