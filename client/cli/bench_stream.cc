@@ -43,6 +43,7 @@ struct DriveSpec {
   int nearest = 3;                // the lean stream's nearest_spheres
   int tiers = 1;                  // the lean stream's salient_tiers
   double horizon_s = 3;           // the lean stream's horizon_s
+  int window_kib = 0;             // the lean stream's receive window (0 = gRPC's)
   double radius = 30;             // the streamer's radius (m)
   double view_margin_rad = 5 * M_PI / 180;  // the lean stream's view margin (ViewHalfAngleOf)
   double speed = 0;               // m/s; 0 = unpaced (as fast as it tracks)
@@ -85,6 +86,7 @@ Result<nlohmann::json> Drive(const localizer::Run& query, int server_port, const
   client::ClientOptions co;
   co.address = "127.0.0.1:" + std::to_string(port);
   co.map = "city";
+  if (spec.lean) co.receive_window_bytes = spec.window_kib * 1024;
   SM_ASSIGN_OR_RETURN(auto client, client::MapClient::Connect(co));
   // The full stream as it was (every sphere within 30 m); the lean one with the knobs asked for.
   client::StreamerOptions so = spec.lean ? client::StreamerOptions() : client::FullLevelStreaming();
@@ -176,6 +178,7 @@ int RunBenchStream(int argc, char** argv) {
   double spacing = defaults.sphere_spacing, radius = defaults.radius;
   int nearest = defaults.nearest_spheres, tiers = defaults.salient_tiers;
   double horizon_s = defaults.horizon_s;
+  int window_kib = client::ClientOptions().receive_window_bytes / 1024;
   CommonFlags flags;
   app.add_option("--out", out, "output directory (the city, its map, the disk cache)")->capture_default_str();
   app.add_flag("--reuse", reuse, "reuse the city and map in --out when they are there (else they are built)");
@@ -196,6 +199,8 @@ int RunBenchStream(int argc, char** argv) {
       ->capture_default_str()->check(CLI::Range(0, 16));
   app.add_option("--horizon-s", horizon_s, "the lean stream's seconds of predicted path")
       ->capture_default_str()->check(CLI::Range(0.1, 60.0));
+  app.add_option("--receive-window-kib", window_kib, "the lean stream's HTTP/2 receive window (0 = gRPC's default)")
+      ->capture_default_str()->check(CLI::Range(0, 1 << 20));
   app.add_option("--salient-tiers", tiers, "the lean stream's salient tiers (0 = all)")
       ->capture_default_str()->check(CLI::Range(0, 4));
   app.add_option("--stream-radius", radius, "the lean stream's metres around the predicted path")
@@ -257,6 +262,7 @@ int RunBenchStream(int argc, char** argv) {
   base.nearest = nearest;
   base.tiers = tiers;
   base.horizon_s = horizon_s;
+  base.window_kib = window_kib;
   base.radius = radius;
   base.view_margin_rad = view_margin_deg * M_PI / 180;
   nlohmann::json reference = nlohmann::json::array();
@@ -335,6 +341,7 @@ int RunBenchStream(int argc, char** argv) {
   figures["nearest_spheres"] = nearest;
   figures["salient_tiers"] = tiers;
   figures["horizon_s"] = horizon_s;
+  figures["receive_window_kib"] = window_kib;
   figures["stream_radius"] = radius;
   figures["view_margin_deg"] = view_margin_deg;
   if (flags.json) {

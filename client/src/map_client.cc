@@ -56,6 +56,10 @@ Result<std::shared_ptr<grpc::Channel>> MakeChannel(const ClientOptions& options,
   args.SetMaxSendMessageSize(options.max_message_bytes);
   if (!options.tls_server_name.empty()) args.SetSslTargetNameOverride(options.tls_server_name);
   if (channel_id > 0) args.SetInt("spheremap.channel_id", channel_id);  // distinct args: its own connection
+  if (options.receive_window_bytes > 0) {
+    args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
+    args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, options.receive_window_bytes);
+  }
   return grpc::CreateCustomChannel(options.address, credentials, args);
 }
 

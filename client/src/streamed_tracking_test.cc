@@ -368,8 +368,10 @@ TEST_F(StreamedTrackingTest, ThroughAShapedLinkInRealTimeNothingIsLostAndTheRepe
   // The lean stream through 10 Mbit/s with 80 ms of round trip (the link), the camera at
   // its own pace (10 m/s, 10 frames a second), with a disk cache: every frame converges, no stall.
   // The first 60 m again read the spheres from the disk (the first drive went 100 m, so that it
-  // received what the repeat prefetches ahead of its end): at most 5% of the first drive's bytes
-  // (measured 3.0% at 30 Mbit/s; bench-stream reports the figure on the demo city). A corrupt
+  // received what the repeat prefetches ahead of its end): at most 10% of the first drive's bytes
+  // (measured 2.6% with gRPC's own receive window, 7.5-8.1% with the client's 256 KiB: the repeat
+  // receives ~10 pushes the first drive's tighter stream did not store; bench-stream's demo city
+  // repeats at 0.1-0.4%, the figure). A corrupt
   // entry is dropped and its sphere fetched again, and the drive is as good. (This map has a
   // sphere every 2 m: before the nearest-N selection and the salient tiers the lean stream took
   // 200-260 KB/m here and needed 30 Mbit/s; docs/PERFORMANCE.md, sessions 19 and 20.)
@@ -414,7 +416,7 @@ TEST_F(StreamedTrackingTest, ThroughAShapedLinkInRealTimeNothingIsLostAndTheRepe
   EXPECT_EQ(second.r.summary.converged, 60);
   EXPECT_EQ(second.counters.stalls, 0);
   EXPECT_GT(second.counters.disk_loads, 5);
-  EXPECT_LE(second.link_bytes, first.link_bytes / 20)
+  EXPECT_LE(second.link_bytes, first.link_bytes / 10)
       << second.link_bytes << " of " << first.link_bytes << "; received " << second.counters.salient_received
       << ", drops " << second.counters.drops << ", disk errors " << second.counters.disk_load_errors << ", evictions "
       << second.counters.evictions << ", disk entries " << cache->entries() << ", first drive stored "

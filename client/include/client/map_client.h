@@ -38,6 +38,14 @@ struct ClientOptions {
   std::string client_key_file;
   // Name the server's certificate must carry when it differs from the address's host.
   std::string tls_server_name;
+  // HTTP/2 receive window per stream (bytes, gRPC's bandwidth-delay probing off): how much the
+  // server may have sent that this client has not read yet. gRPC's own (0) grows to megabytes, and
+  // a slow link's queues then hold seconds of stream pushes planned for where the vehicle was:
+  // the demo city's lean stream through 3 Mbit/s / 150 ms at 20 m/s lost 55 frames with it, 4
+  // with 64, 128 or 256 KiB (docs/PERFORMANCE.md, session 20). Default 256 KiB: a link's
+  // bandwidth-delay product up to 10 Mbit/s at 200 ms; a bulk download's rate is at most the
+  // window per round trip (26 Mbit/s at 80 ms). 0 = gRPC's default.
+  int receive_window_bytes = 256 << 10;
 };
 
 struct RemoteMap {
