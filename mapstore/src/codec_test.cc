@@ -432,22 +432,29 @@ TEST(SalientPoints, GradientsRoundTripExactlyAndDamageIsDetected) {
   EXPECT_THAT(EncodeSalientPoints(half), StatusIs(absl::StatusCode::kInvalidArgument, "one gradient per point"));
 }
 
-TEST(SalientPoints, SectorsRoundTripCutAndRefuseDamage) {
-  std::mt19937 rng(11);
+// `n` salient points with gradients at distinct random pixels of a level (seeded), depths in
+// [0.5, 40.5) m, gradients u in +-510 and v in +-100 (the codec's range and a narrower one).
+SalientPoints RandomSalientPoints(uint32_t seed, int level, int width, int height, int n) {
+  std::mt19937 rng(seed);
   SalientPoints p;
-  p.level = 1;
-  p.width = 512;
-  p.height = 256;
-  std::vector<uint32_t> idx(p.width * p.height);
+  p.level = level;
+  p.width = width;
+  p.height = height;
+  std::vector<uint32_t> idx(size_t(width) * size_t(height));
   std::iota(idx.begin(), idx.end(), 0u);
   std::shuffle(idx.begin(), idx.end(), rng);
-  for (int i = 0; i < 12000; ++i) {
-    p.index.push_back(idx[i]);
+  for (int i = 0; i < n; ++i) {
+    p.index.push_back(idx[size_t(i)]);
     p.intensity.push_back(uint8_t(rng()));
     p.depth.push_back(0.5f + float(rng() % 40000) / 1000.f);
     p.grad2_u.push_back(int16_t(int(rng() % 1021) - 510));
     p.grad2_v.push_back(int16_t(int(rng() % 201) - 100));
   }
+  return p;
+}
+
+TEST(SalientPoints, SectorsRoundTripCutAndRefuseDamage) {
+  const SalientPoints p = RandomSalientPoints(11, 1, 512, 256, 12000);
   ASSERT_OK_AND_ASSIGN(std::string blob, EncodeSalientSectors(p, 8));
   ASSERT_OK_AND_ASSIGN(BlobHeader h, InspectBlob(blob));
   EXPECT_EQ(h.codec, Codec::kSalientPointsSectors);
@@ -517,21 +524,7 @@ TEST(SalientPoints, TiersSplitEachSectorInSaliencyOrder) {
   // 8 sectors x 2 tiers: tier 0 of a sector holds the first half of its points in the order given
   // (the saliency order), tier 1 the rest; frame t x 8 + s. A cut of tier 0 of two sectors has
   // exactly their first halves; merged with tier 1 it is the whole of both.
-  std::mt19937 rng(5);
-  SalientPoints p;
-  p.level = 0;
-  p.width = 256;
-  p.height = 128;
-  std::vector<uint32_t> idx(p.width * p.height);
-  std::iota(idx.begin(), idx.end(), 0u);
-  std::shuffle(idx.begin(), idx.end(), rng);
-  for (int i = 0; i < 4000; ++i) {
-    p.index.push_back(idx[i]);
-    p.intensity.push_back(uint8_t(rng()));
-    p.depth.push_back(1.f + float(rng() % 1000) / 100.f);
-    p.grad2_u.push_back(int16_t(int(rng() % 101) - 50));
-    p.grad2_v.push_back(int16_t(int(rng() % 101) - 50));
-  }
+  const SalientPoints p = RandomSalientPoints(5, 0, 256, 128, 4000);
   auto sector = [&](uint32_t i) { return int(i % 256 * 8 / 256); };
   std::set<uint32_t> first_half;  // per sector, the first half of its points in the given order
   {
