@@ -422,10 +422,13 @@ TEST_F(StreamedTrackingTest, ThroughAShapedLinkInRealTimeNothingIsLostAndTheRepe
       << second.counters.evictions << ", disk entries " << cache->entries() << ", first drive stored "
       << first.counters.disk_stores << " (" << first.counters.disk_store_errors << " errors), state messages "
       << second.counters.state_messages;
-  std::printf("shaped link, 10 Mbit/s 80 ms: first drive %lld bytes (%lld spheres), repeat %lld bytes (%lld from disk), "
+  std::printf("shaped link, 10 Mbit/s 80 ms: first drive %lld bytes (%lld pushes, %lld of them sector additions), "
+              "repeat %lld bytes (%lld from disk, %lld pushes, %lld sector additions of %lld bytes), "
               "max error %.3f / %.3f m, max lag %.3f s\n",
               static_cast<long long>(first.link_bytes), static_cast<long long>(first.counters.salient_received),
-              static_cast<long long>(second.link_bytes), static_cast<long long>(second.counters.disk_loads),
+              static_cast<long long>(first.counters.sector_adds), static_cast<long long>(second.link_bytes),
+              static_cast<long long>(second.counters.disk_loads), static_cast<long long>(second.counters.salient_received),
+              static_cast<long long>(second.counters.sector_adds), static_cast<long long>(second.counters.sector_add_bytes),
               first.r.max_error_m, second.r.max_error_m, first.r.summary.max_lag_s);
   // Damage the entry of the sphere nearest the start behind the cache's back.
   ASSERT_OK_AND_ASSIGN(auto near, cache->Near(cache_uuid(), query_->frames[0].ground_truth->translation, 30));
