@@ -39,12 +39,8 @@ struct Link {
 
 struct DriveSpec {
   bool lean = true;
-  double spacing = 0;             // the lean stream's sphere_spacing (m)
-  int nearest = 3;                // the lean stream's nearest_spheres
-  int tiers = 1;                  // the lean stream's salient_tiers
-  double horizon_s = 3;           // the lean stream's horizon_s
-  int window_kib = 0;             // the lean stream's receive window (0 = gRPC's)
-  double radius = 30;             // the streamer's radius (m)
+  client::StreamerOptions lean_stream;  // the lean stream's knobs (the flags); the full one's are FullLevelStreaming()
+  int window_kib = 256;                 // the lean stream's receive window (0 = gRPC's)
   double view_margin_rad = 5 * M_PI / 180;  // the lean stream's view margin (ViewHalfAngleOf)
   double speed = 0;               // m/s; 0 = unpaced (as fast as it tracks)
   std::optional<Link> link;       // none = plain loopback
@@ -89,15 +85,8 @@ Result<nlohmann::json> Drive(const localizer::Run& query, int server_port, const
   if (spec.lean) co.receive_window_bytes = spec.window_kib * 1024;
   SM_ASSIGN_OR_RETURN(auto client, client::MapClient::Connect(co));
   // The full stream as it was (every sphere within 30 m); the lean one with the knobs asked for.
-  client::StreamerOptions so = spec.lean ? client::StreamerOptions() : client::FullLevelStreaming();
+  client::StreamerOptions so = spec.lean ? spec.lean_stream : client::FullLevelStreaming();
   so.view_half_angle = client::ViewHalfAngleOf(run.intrinsics.camera, spec.view_margin_rad);
-  if (spec.lean) {
-    so.radius = spec.radius;
-    so.sphere_spacing = spec.spacing;
-    so.nearest_spheres = spec.nearest;
-    so.salient_tiers = spec.tiers;
-    so.horizon_s = spec.horizon_s;
-  }
   so.disk_cache = spec.disk_cache;
   SM_ASSIGN_OR_RETURN(auto streamer, client::SphereStreamer::Start(*client, so));
   localizer::TrackerOptions to;
@@ -174,11 +163,9 @@ int RunBenchStream(int argc, char** argv) {
   double loss = 0;
   bool reference_only = false;
   double view_margin_deg = 5;
-  client::StreamerOptions defaults;
-  double spacing = defaults.sphere_spacing, radius = defaults.radius;
-  int nearest = defaults.nearest_spheres, tiers = defaults.salient_tiers;
-  double horizon_s = defaults.horizon_s;
-  int window_kib = client::ClientOptions().receive_window_bytes / 1024;
+  DriveSpec base;  // the lean stream's knobs, for every drive: the client's defaults unless flagged
+  base.window_kib = client::ClientOptions().receive_window_bytes / 1024;
+  client::StreamerOptions& lean = base.lean_stream;
   CommonFlags flags;
   app.add_option("--out", out, "output directory (the city, its map, the disk cache)")->capture_default_str();
   app.add_flag("--reuse", reuse, "reuse the city and map in --out when they are there (else they are built)");
@@ -193,17 +180,17 @@ int RunBenchStream(int argc, char** argv) {
   app.add_option("--speeds", speeds, "speeds driven (m/s)")->capture_default_str()->check(CLI::Range(0.5, 60.0));
   app.add_option("--links", links, "links as MBIT_PER_S:RTT_MS")->capture_default_str();
   app.add_option("--loss", loss, "segment loss probability of every link")->capture_default_str()->check(CLI::Range(0.0, 0.5));
-  app.add_option("--sphere-spacing", spacing, "the lean stream's metres between streamed spheres")
+  app.add_option("--sphere-spacing", lean.sphere_spacing, "the lean stream's metres between streamed spheres")
       ->capture_default_str()->check(CLI::Range(0.0, 1000.0));
-  app.add_option("--nearest-spheres", nearest, "the lean stream's spheres nearest the path (0 = all within the radius)")
+  app.add_option("--nearest-spheres", lean.nearest_spheres, "the lean stream's spheres nearest the path (0 = all within the radius)")
       ->capture_default_str()->check(CLI::Range(0, 16));
-  app.add_option("--horizon-s", horizon_s, "the lean stream's seconds of predicted path")
+  app.add_option("--horizon-s", lean.horizon_s, "the lean stream's seconds of predicted path")
       ->capture_default_str()->check(CLI::Range(0.1, 60.0));
-  app.add_option("--receive-window-kib", window_kib, "the lean stream's HTTP/2 receive window (0 = gRPC's default)")
+  app.add_option("--receive-window-kib", base.window_kib, "the lean stream's HTTP/2 receive window (0 = gRPC's default)")
       ->capture_default_str()->check(CLI::Range(0, 1 << 20));
-  app.add_option("--salient-tiers", tiers, "the lean stream's salient tiers (0 = all)")
+  app.add_option("--salient-tiers", lean.salient_tiers, "the lean stream's salient tiers (0 = all)")
       ->capture_default_str()->check(CLI::Range(0, 4));
-  app.add_option("--stream-radius", radius, "the lean stream's metres around the predicted path")
+  app.add_option("--stream-radius", lean.radius, "the lean stream's metres around the predicted path")
       ->capture_default_str()->check(CLI::Range(1.0, 1000.0));
   app.add_option("--view-margin-deg", view_margin_deg, "the lean stream's margin around the camera's field of view")
       ->capture_default_str()->check(CLI::Range(0.0, 90.0));
@@ -257,13 +244,6 @@ int RunBenchStream(int argc, char** argv) {
 
   // The reference: both levels over loopback, unpaced (the demo's rate and the full level's ATE
   // when it gets every byte it asks for).
-  DriveSpec base;  // the lean stream's knobs, for every drive
-  base.spacing = spacing;
-  base.nearest = nearest;
-  base.tiers = tiers;
-  base.horizon_s = horizon_s;
-  base.window_kib = window_kib;
-  base.radius = radius;
   base.view_margin_rad = view_margin_deg * M_PI / 180;
   nlohmann::json reference = nlohmann::json::array();
   for (bool lean : {false, true}) {
@@ -337,12 +317,12 @@ int RunBenchStream(int argc, char** argv) {
   figures["repeat_drive_bytes_ratio"] =
       warm->at("bytes").get<double>() / std::max(1.0, cold->at("bytes").get<double>());
   figures["sphere_width"] = city.synth.mapping.width;
-  figures["sphere_spacing"] = spacing;
-  figures["nearest_spheres"] = nearest;
-  figures["salient_tiers"] = tiers;
-  figures["horizon_s"] = horizon_s;
-  figures["receive_window_kib"] = window_kib;
-  figures["stream_radius"] = radius;
+  figures["sphere_spacing"] = lean.sphere_spacing;
+  figures["nearest_spheres"] = lean.nearest_spheres;
+  figures["salient_tiers"] = lean.salient_tiers;
+  figures["horizon_s"] = lean.horizon_s;
+  figures["receive_window_kib"] = base.window_kib;
+  figures["stream_radius"] = lean.radius;
   figures["view_margin_deg"] = view_margin_deg;
   if (flags.json) {
     PrintJson(figures);

@@ -76,7 +76,7 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
 
   // Nearest-N selection: only the spheres among the nearest_spheres nearest (of those within the
   // radius, after thinning) of some point of the predicted path.
-  std::unordered_map<SphereId, double> nearest_due;
+  std::unordered_set<SphereId> nearest;
   if (s.nearest_spheres > 0) {
     std::vector<Eigen::Vector3d> eligible;
     std::vector<SphereId> ids;
@@ -93,7 +93,7 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
     const std::vector<double> due =
         NearestAlongPath(eligible, s.position, moving ? s.velocity : Eigen::Vector3d::Zero(), po);
     for (size_t i = 0; i < due.size(); ++i) {
-      if (due[i] >= 0) nearest_due.emplace(ids[i], due[i]);
+      if (due[i] >= 0) nearest.insert(ids[i]);
     }
   }
 
@@ -108,7 +108,7 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
     // them by when they first are among the nearest let a tracker that jumped ahead (a gap in its
     // frames) find only farther spheres decoded, and one registration ended 8 m off.
     const double need_s = n.need_s;
-    if (s.nearest_spheres > 0 && !nearest_due.count(h.id)) continue;  // never among the nearest: neither pushed nor kept
+    if (s.nearest_spheres > 0 && !nearest.count(h.id)) continue;  // never among the nearest: neither pushed nor kept
     auto it = s.held.find(h.id);
     const bool fresh = it != s.held.end() && it->second.revision == h.revision;
     const Lod held = fresh ? it->second.lod : Lod::kNone;

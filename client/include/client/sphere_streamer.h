@@ -71,7 +71,8 @@ struct StreamerOptions {
   int decode_nice = 5;
   // The persistent cache (client/disk_cache.h), shared; nullptr = none. Every sphere received is
   // stored in it, and before each state message the spheres it holds near the predicted path
-  // (within `radius` of it) are loaded, verified, and announced as held, so that the server sends
+  // (within `radius` of it, and with nearest_spheres those the planner's nearest-N selection
+  // would send: core/path_nearest.h) are loaded, verified, and announced as held, so that the server sends
   // only what is missing (a sector, a level) or newer (a revision: the new copy replaces the
   // cached one). A corrupt entry is erased and fetched again. A sphere the server drops while it
   // is near the predicted path (deleted, thinned out) is not loaded from the disk again in this
