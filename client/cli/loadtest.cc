@@ -132,6 +132,7 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
     radius_ = so.radius;
     spacing_ = so.sphere_spacing;
     nearest_ = so.nearest_spheres;
+    tiers_ = so.salient_tiers;
     client::AddCredentials(co, &ctx_);
     map_ = co.map;
     stub->async()->StreamSpheres(&ctx_, this);
@@ -152,6 +153,7 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
     out_.set_radius(radius_);
     out_.set_sphere_spacing(spacing_);
     out_.set_nearest_spheres(static_cast<uint32_t>(nearest_));
+    out_.set_salient_tiers(static_cast<uint32_t>(tiers_));
     for (const auto& [id, h] : held_) {
       v1::HeldSphere* out = out_.add_held();
       out->set_id(id);
@@ -228,6 +230,7 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
   bool full_levels_;
   double radius_ = 30, spacing_ = 0;
   int nearest_ = 0;
+  int tiers_ = 0;
   double view_half_angle_;
   std::map<int64_t, Held> held_;
   Held receiving_;
