@@ -134,6 +134,8 @@ Result<nlohmann::json> Drive(const localizer::Run& query, int server_port, const
                       {"spheres_received", spec.lean ? c.salient_received : c.spheres_received},
                       {"sector_adds", c.sector_adds},
                       {"sector_add_bytes", c.sector_add_bytes},
+                      {"thinned_pushes", c.thinned_pushes},
+                      {"max_plan_spacing_m", c.max_plan_spacing},
                       {"disk_loads", c.disk_loads},
                       {"disk_load_errors", c.disk_load_errors}};
   if (proxy) j["segments_lost"] = proxy->counters().segments_lost;
@@ -181,6 +183,9 @@ int RunBenchStream(int argc, char** argv) {
   app.add_option("--links", links, "links as MBIT_PER_S:RTT_MS")->capture_default_str();
   app.add_option("--loss", loss, "segment loss probability of every link")->capture_default_str()->check(CLI::Range(0.0, 0.5));
   app.add_option("--sphere-spacing", lean.sphere_spacing, "the lean stream's metres between streamed spheres")
+      ->capture_default_str()->check(CLI::Range(0.0, 1000.0));
+  app.add_option("--max-sphere-spacing", lean.max_sphere_spacing,
+                 "the lean stream's most metres between spheres while the link is late (0 = never thinned)")
       ->capture_default_str()->check(CLI::Range(0.0, 1000.0));
   app.add_option("--nearest-spheres", lean.nearest_spheres, "the lean stream's spheres nearest the path (0 = all within the radius)")
       ->capture_default_str()->check(CLI::Range(0, 16));
@@ -318,6 +323,7 @@ int RunBenchStream(int argc, char** argv) {
       warm->at("bytes").get<double>() / std::max(1.0, cold->at("bytes").get<double>());
   figures["sphere_width"] = city.synth.mapping.width;
   figures["sphere_spacing"] = lean.sphere_spacing;
+  figures["max_sphere_spacing"] = lean.max_sphere_spacing;
   figures["nearest_spheres"] = lean.nearest_spheres;
   figures["salient_tiers"] = lean.salient_tiers;
   figures["horizon_s"] = lean.horizon_s;

@@ -131,6 +131,7 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
     const client::StreamerOptions so = full_levels ? client::FullLevelStreaming() : client::StreamerOptions();
     radius_ = so.radius;
     spacing_ = so.sphere_spacing;
+    max_spacing_ = so.max_sphere_spacing;
     nearest_ = so.nearest_spheres;
     tiers_ = so.salient_tiers;
     client::AddCredentials(co, &ctx_);
@@ -152,6 +153,7 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
     out_.set_view_half_angle(view_half_angle_);
     out_.set_radius(radius_);
     out_.set_sphere_spacing(spacing_);
+    out_.set_max_sphere_spacing(max_spacing_);
     out_.set_nearest_spheres(static_cast<uint32_t>(nearest_));
     out_.set_salient_tiers(static_cast<uint32_t>(tiers_));
     for (const auto& [id, h] : held_) {
@@ -230,6 +232,7 @@ class Vehicle final : public grpc::ClientBidiReactor<v1::StreamSpheresRequest, v
   bool full_levels_;
   double radius_ = 30, spacing_ = 0;
   int nearest_ = 0;
+  double max_spacing_ = 0;
   int tiers_ = 0;
   double view_half_angle_;
   std::map<int64_t, Held> held_;

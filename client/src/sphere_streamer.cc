@@ -183,6 +183,11 @@ void SphereStreamer::Impl::ReaderLoop() {
       current.lod = msg.lod();
       current.adds = msg.adds_sectors();
       in_sphere = true;
+      if (msg.plan_spacing() > options.sphere_spacing) {
+        std::lock_guard<std::mutex> hold(mu);
+        ++counters.thinned_pushes;
+        counters.max_plan_spacing = std::max(counters.max_plan_spacing, msg.plan_spacing());
+      }
     }
     if (msg.chunks_size() > 0 && !in_sphere) {
       bad = absl::DataLossError("StreamSpheres: a chunk outside a sphere");
@@ -263,6 +268,7 @@ bool SphereStreamer::Impl::SendState() {
     req.set_max_lod(options.full_levels ? v1::LOD_FULL : v1::LOD_SALIENT);
     req.set_view_half_angle(options.view_half_angle);
     req.set_sphere_spacing(options.sphere_spacing);
+    req.set_max_sphere_spacing(options.max_sphere_spacing);
     req.set_nearest_spheres(static_cast<uint32_t>(options.nearest_spheres));
     req.set_salient_tiers(static_cast<uint32_t>(options.salient_tiers));
     proto::ToProto(velocity, req.mutable_velocity());
@@ -449,6 +455,9 @@ Result<std::unique_ptr<SphereStreamer>> SphereStreamer::Start(MapClient& client,
   if (!(options.sphere_spacing >= 0) || options.sphere_spacing > 1000) {
     return absl::InvalidArgumentError("StreamerOptions: sphere_spacing must be in [0, 1000] m");
   }
+  if (!(options.max_sphere_spacing >= 0) || options.max_sphere_spacing > 1000) {
+    return absl::InvalidArgumentError("StreamerOptions: max_sphere_spacing must be in [0, 1000] m");
+  }
   if (options.nearest_spheres < 0 || options.nearest_spheres > 16) {
     return absl::InvalidArgumentError("StreamerOptions: nearest_spheres must be in [0, 16]");
   }
@@ -511,6 +520,7 @@ StreamerOptions FullLevelStreaming() {
   o.full_levels = true;
   o.radius = 30;
   o.sphere_spacing = 0;
+  o.max_sphere_spacing = 0;
   o.nearest_spheres = 0;
   o.salient_tiers = 0;
   return o;

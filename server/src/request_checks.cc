@@ -183,6 +183,9 @@ Result<StreamClientState> CheckStreamUpdate(const v1::StreamSpheresRequest& r) {
   if (!std::isfinite(r.sphere_spacing()) || r.sphere_spacing() < 0 || r.sphere_spacing() > 1000) {
     return absl::InvalidArgumentError("sphere_spacing must be in [0, 1000] m (0 = every sphere)");
   }
+  if (!std::isfinite(r.max_sphere_spacing()) || r.max_sphere_spacing() < 0 || r.max_sphere_spacing() > 1000) {
+    return absl::InvalidArgumentError("max_sphere_spacing must be in [0, 1000] m (0 = never thin)");
+  }
   if (r.nearest_spheres() > kMaxNearestSpheres) {
     return absl::InvalidArgumentError("nearest_spheres must be at most " + std::to_string(kMaxNearestSpheres) +
                                       " (0 = every sphere near the path)");
@@ -202,6 +205,7 @@ Result<StreamClientState> CheckStreamUpdate(const v1::StreamSpheresRequest& r) {
   s.horizon_s = r.horizon_s() > 0 ? r.horizon_s() : 3.0;
   s.radius = r.radius() > 0 ? r.radius() : 30.0;
   s.sphere_spacing = r.sphere_spacing();
+  s.max_sphere_spacing = r.max_sphere_spacing();
   s.nearest_spheres = static_cast<int>(r.nearest_spheres());
   s.salient_tiers = static_cast<int>(r.salient_tiers());
   s.held.reserve(static_cast<size_t>(r.held_size()));

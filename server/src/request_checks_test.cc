@@ -231,6 +231,14 @@ TEST(RequestChecks, StreamUpdatesAreBoundedAndDefaulted) {
   r.set_sphere_spacing(5);
   ASSERT_OK_AND_ASSIGN(s, CheckStreamUpdate(r));
   EXPECT_EQ(s.sphere_spacing, 5);
+  EXPECT_EQ(s.max_sphere_spacing, 0);  // unset: never thinned for the link
+  for (double bad : {-1.0, 1001.0, kNaN, kInf}) {
+    r.set_max_sphere_spacing(bad);
+    EXPECT_THAT(CheckStreamUpdate(r), StatusIs(Code::kInvalidArgument, "max_sphere_spacing")) << bad;
+  }
+  r.set_max_sphere_spacing(5);
+  ASSERT_OK_AND_ASSIGN(s, CheckStreamUpdate(r));
+  EXPECT_EQ(s.max_sphere_spacing, 5);
   EXPECT_EQ(s.nearest_spheres, 0);  // unset: every sphere near the path
   r.set_nearest_spheres(17);
   EXPECT_THAT(CheckStreamUpdate(r), StatusIs(Code::kInvalidArgument, "nearest_spheres"));

@@ -68,7 +68,7 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
       return std::floor(a->path_distance) < std::floor(b->path_distance);
     });
     for (const Need* n : order) {
-      if (near_taken(n->c->header.pose.translation)) continue;
+      if (!fresh_held(n->c->header) && near_taken(n->c->header.pose.translation)) continue;
       taken.push_back(n->c->header.pose.translation);
       taken_ids.insert(n->c->header.id);
     }
@@ -130,6 +130,7 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
       p.lod = Lod::kSalient;
       p.sectors = wanted;
       p.need_s = need_s;
+      p.closest_s = n.closest_s;
       p.bytes = n.c->salient_bytes;
       if (missing && wanted != 0) {
         // Only the sectors it lacks (salient_bytes is for the wanted ones), merged by the client.
@@ -150,6 +151,7 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
       p.id = h.id;
       p.lod = Lod::kFull;
       p.need_s = due;
+      p.closest_s = n.closest_s;
       p.bytes = n.c->full_bytes;
       pushes.push_back(p);
     }
@@ -171,6 +173,47 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
     if (!keep.count(id)) plan.drops.push_back(id);
   }
   std::sort(plan.drops.begin(), plan.drops.end());
+  return plan;
+}
+
+int LatePushes(const StreamPlan& plan, const LinkEstimate& link, double grace_s) {
+  if (!(link.rate_bytes_per_s > 0)) return 0;
+  int late = 0;
+  double queued = static_cast<double>(std::max<int64_t>(0, link.queued_bytes));
+  for (const PlannedPush& p : plan.pushes) {
+    queued += static_cast<double>(p.bytes);
+    if (queued / link.rate_bytes_per_s > p.closest_s + grace_s) ++late;
+  }
+  return late;
+}
+
+StreamPlan PlanStreamOnLink(const StreamClientState& state, const std::vector<StreamCandidate>& candidates,
+                            const LinkEstimate& link, int* level, double* spacing, const PlannerOptions& o) {
+  const double base = state.sphere_spacing;
+  const double step = o.adaptive_step_m > 0 ? o.adaptive_step_m : 2.5;
+  const int top = state.max_sphere_spacing > base ? static_cast<int>(std::ceil((state.max_sphere_spacing - 1e-9) / step)) : 0;
+  auto spacing_at = [&](int k) { return k <= 0 ? base : std::max(base, std::min(state.max_sphere_spacing, k * step)); };
+  StreamClientState s = state;
+  auto plan_at = [&](int k) {
+    s.sphere_spacing = spacing_at(k);
+    return PlanStream(s, candidates, o);
+  };
+  int k = std::clamp(*level, 0, top);
+  if (!(link.rate_bytes_per_s > 0)) k = 0;  // nothing known of the link: the client's spacing
+  StreamPlan plan = plan_at(k);
+  if (k > 0) {
+    // One step down when that plan would be in time on a slower link.
+    StreamPlan lower = plan_at(k - 1);
+    LinkEstimate slower = link;
+    slower.rate_bytes_per_s /= std::max(1.0, o.down_headroom);
+    if (LatePushes(lower, slower, o.late_grace_s) == 0) {
+      plan = std::move(lower);
+      --k;
+    }
+  }
+  while (k < top && LatePushes(plan, link, o.late_grace_s) > 0) plan = plan_at(++k);
+  *level = k;
+  if (spacing) *spacing = spacing_at(k);
   return plan;
 }
 

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include "link_rate.h"
+
 namespace spheremap::server {
 namespace {
 
@@ -158,7 +160,8 @@ TEST(StreamPlanner, SectorsTheViewTurnsToArePushedAgain) {
 TEST(StreamPlanner, ThinningSendsOneSpherePerSpacingAndKeepsWhatIsHeld) {
   // The road has a sphere every 2 m; with 5 m of spacing every third one is sent (6 m apart), in
   // order of need, and the plan is stable: the spheres held are taken first, the rest thinned
-  // around them, and a held sphere within the spacing of another held one is dropped.
+  // around them, and a held sphere within the spacing of another held one is kept (its bytes are
+  // paid; the client may be registered on it).
   StreamClientState s;
   s.velocity = Eigen::Vector3d(20, 0, 0);
   s.radius = 10;
@@ -176,14 +179,86 @@ TEST(StreamPlanner, ThinningSendsOneSpherePerSpacingAndKeepsWhatIsHeld) {
   s.held[IdAt(2)] = {1, Lod::kSalient, 0};
   s.held[IdAt(20)] = {1, Lod::kSalient, 0};
   const StreamPlan again = PlanStream(s, Road());
-  EXPECT_EQ(again.drops, std::vector<SphereId>{IdAt(2)});
+  EXPECT_TRUE(again.drops.empty());
   for (const PlannedPush& p : again.pushes) {
     const double x = 2.0 * (p.id - 1) - 40;
     EXPECT_GE(std::abs(x - 0), 5.0) << x;
+    EXPECT_GE(std::abs(x - 2), 5.0) << x;
     EXPECT_GE(std::abs(x - 20), 5.0) << x;
   }
   s.sphere_spacing = 0;  // every sphere again
   EXPECT_TRUE(PlanStream(s, Road()).drops.empty());
+}
+
+TEST(StreamPlanner, ALateLinkIsThinnedStepByStepAndAFastOneNever) {
+  // 20 m/s along the road (a sphere every 2 m, 100 KB each), 10 m radius, 3 s horizon: ~40
+  // spheres due within 3 s, 4 MB, ~1.33 MB/s.
+  StreamClientState s;
+  s.velocity = Eigen::Vector3d(20, 0, 0);
+  s.radius = 10;
+  s.max_sphere_spacing = 5;
+  const std::vector<StreamCandidate> road = Road();
+  const size_t all = PlanStream(s, road).pushes.size();
+  ASSERT_GE(all, 35u);
+  // The link unknown, or fast (10 MB/s): the client's spacing, every sphere.
+  int level = 0;
+  double spacing = -1;
+  EXPECT_EQ(PlanStreamOnLink(s, road, LinkEstimate{}, &level, &spacing).pushes.size(), all);
+  EXPECT_EQ(level, 0);
+  EXPECT_EQ(spacing, 0);
+  EXPECT_EQ(PlanStreamOnLink(s, road, LinkEstimate{10e6, 0}, &level, &spacing).pushes.size(), all);
+  EXPECT_EQ(level, 0);
+  // A late link (400 KB/s): thinned to 2.5 m, then 5 m (the most allowed), never further.
+  const LinkEstimate slow{400e3, 0};
+  EXPECT_GT(LatePushes(PlanStream(s, road), slow, 0), 0);
+  const StreamPlan thin = PlanStreamOnLink(s, road, slow, &level, &spacing);
+  EXPECT_EQ(level, 2);
+  EXPECT_EQ(spacing, 5);
+  EXPECT_LT(thin.pushes.size(), all / 2);
+  std::vector<double> xs;
+  for (const PlannedPush& p : thin.pushes) xs.push_back(2.0 * (p.id - 1) - 40);
+  std::sort(xs.begin(), xs.end());
+  for (size_t i = 1; i < xs.size(); ++i) EXPECT_GE(xs[i] - xs[i - 1], 5.0);
+  // Once the link keeps up again (the thinned spheres held, a fast link), one step down per plan.
+  for (const PlannedPush& p : thin.pushes) s.held[p.id] = {1, Lod::kSalient, 0};
+  PlanStreamOnLink(s, road, LinkEstimate{10e6, 0}, &level, &spacing);
+  EXPECT_EQ(level, 1);
+  EXPECT_EQ(spacing, 2.5);
+  const StreamPlan back = PlanStreamOnLink(s, road, LinkEstimate{10e6, 0}, &level, &spacing);
+  EXPECT_EQ(level, 0);
+  EXPECT_TRUE(back.drops.empty());  // what was held stays held
+  // Without max_sphere_spacing the plan is never thinned.
+  s.max_sphere_spacing = 0;
+  s.held.clear();
+  level = 2;
+  EXPECT_EQ(PlanStreamOnLink(s, road, slow, &level, &spacing).pushes.size(), all);
+  EXPECT_EQ(level, 0);
+  // Lateness: 100 KB at 1 MB/s arrives 0.1 s after what is queued before it.
+  StreamPlan one;
+  one.pushes.push_back(PlannedPush{});
+  one.pushes.back().bytes = 100000;
+  one.pushes.back().closest_s = 0.3;
+  EXPECT_EQ(LatePushes(one, LinkEstimate{1e6, 150000}, 0), 0);  // at 0.25 s
+  EXPECT_EQ(LatePushes(one, LinkEstimate{1e6, 250000}, 0), 1);  // 0.35 s
+  EXPECT_EQ(LatePushes(one, LinkEstimate{1e6, 250000}, 0.1), 0);
+  EXPECT_EQ(LatePushes(one, LinkEstimate{0, 1 << 30}, 0), 0);  // rate unknown: never late
+}
+
+TEST(LinkRate, IsTheRateWhileWritesWaitOverTheLastWindow) {
+  LinkRate r(2.0, 1000);
+  EXPECT_EQ(r.BytesPerSecond(0), 0);  // nothing written
+  r.Written(0.0, 0.0001, 500);
+  EXPECT_EQ(r.BytesPerSecond(0.1), 0);  // under min_bytes
+  // Writes that wait on a 1 MB/s link: 10 KB in 10 ms each.
+  for (int i = 0; i < 10; ++i) r.Written(0.1 + 0.01 * i, 0.11 + 0.01 * i, 10000);
+  EXPECT_NEAR(r.BytesPerSecond(0.2), 100500 / 0.1001, 1);
+  // Writes taken at once add bytes and almost no time: a link with room reads fast.
+  r.Written(0.3, 0.300001, 1000000);
+  EXPECT_GT(r.BytesPerSecond(0.3), 5e6);
+  // After the window, only what is recent counts.
+  r.Written(3.0, 3.1, 50000);
+  EXPECT_NEAR(r.BytesPerSecond(3.1), 500000, 1);
+  EXPECT_EQ(r.BytesPerSecond(10), 0);
 }
 
 TEST(StreamPlanner, AMissingSectorIsSentOnlyOnceTheClientIsDueAtTheSphere) {

@@ -14,6 +14,7 @@
 #include <unordered_map>
 
 #include "guard.h"
+#include "link_rate.h"
 #include "mapstore/codec.h"
 #include "request_checks.h"
 #include "map_service.h"
@@ -90,6 +91,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
   void OnWriteDone(bool ok) override {
     std::unique_lock<std::mutex> lock(mu_);
     write_in_flight_ = false;
+    if (ok) link_rate_.Written(Seconds(write_start_), Seconds(Clock::now()), write_bytes_);
     if (!ok) gone_ = true;
     Pump(lock);
   }
@@ -158,7 +160,10 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
       current_ = std::move(outbox_.front());
       outbox_.pop_front();
       write_in_flight_ = true;
-      bytes_out_ += static_cast<int64_t>(current_.ByteSizeLong());
+      write_bytes_ = static_cast<int64_t>(current_.ByteSizeLong());
+      write_start_ = Clock::now();
+      bytes_out_ += write_bytes_;
+      outbox_bytes_ -= write_bytes_;
       StartWrite(&current_);
     }
     if (Stopping()) {
@@ -189,10 +194,13 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
       state_changed_ = false;
       StreamClientState s = state_;
       for (const auto& [id, sent] : sent_) s.held[id] = sent.held;  // in flight counts as held
+      LinkEstimate link;
+      link.rate_bytes_per_s = link_rate_.BytesPerSecond(Seconds(Clock::now()));
+      link.queued_bytes = outbox_bytes_ + (write_in_flight_ ? write_bytes_ : 0);
       lock.unlock();
       std::vector<SphereId> drops;
       std::deque<PlannedPush> pending;
-      Status st = Guard([&] { return Replan(s, &drops, &pending); });
+      Status st = Guard([&] { return Replan(s, link, &drops, &pending); });
       lock.lock();
       if (!st.ok()) {
         fail_ = proto::ToGrpc(st);
@@ -204,6 +212,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
             msg.add_drop(id);
             sent_.erase(id);
           }
+          outbox_bytes_ += static_cast<int64_t>(msg.ByteSizeLong());
           outbox_.push_back(std::move(msg));
         }
       }
@@ -215,13 +224,17 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
       std::deque<Resp> msgs;
       LoadPush(push, &msgs);
       lock.lock();
-      for (auto& m : msgs) outbox_.push_back(std::move(m));
+      for (auto& m : msgs) {
+        outbox_bytes_ += static_cast<int64_t>(m.ByteSizeLong());
+        outbox_.push_back(std::move(m));
+      }
     }
     task_running_ = false;
     Pump(lock);
   }
 
-  Status Replan(const StreamClientState& s, std::vector<SphereId>* drops, std::deque<PlannedPush>* pending) {
+  Status Replan(const StreamClientState& s, const LinkEstimate& link, std::vector<SphereId>* drops,
+                std::deque<PlannedPush>* pending) {
     SM_ASSIGN_OR_RETURN(std::vector<SphereHeader> near, store_->SpheresInBox(PredictionBox(s)));
     if (near.size() > service_->limits().max_stream_candidates) {
       std::nth_element(near.begin(), near.begin() + service_->limits().max_stream_candidates, near.end(),
@@ -271,7 +284,8 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
       candidates.push_back(std::move(c));
     }
     lock.unlock();
-    StreamPlan plan = PlanStream(s, candidates);
+    // thin_level_ and plan_spacing_ belong to the one Step running.
+    StreamPlan plan = PlanStreamOnLink(s, candidates, link, &thin_level_, &plan_spacing_);
     *drops = std::move(plan.drops);
     pending->assign(plan.pushes.begin(), plan.pushes.end());
     return absl::OkStatus();
@@ -316,6 +330,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     head.set_lod(push.lod == Lod::kSalient ? v1::LOD_SALIENT : v1::LOD_FULL);
     head.set_predicted_need_s(push.need_s);
     head.set_adds_sectors(push.lod == Lod::kSalient && push.adds);
+    head.set_plan_spacing(plan_spacing_);
     cursor.Fill(head.mutable_chunks());
     msgs->push_back(std::move(head));
     while (!cursor.done()) {
@@ -334,6 +349,8 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     Clock::time_point when;
   };
 
+  double Seconds(Clock::time_point t) const { return std::chrono::duration<double>(t - start_).count(); }
+
   MapServiceImpl* service_;
   grpc::CallbackServerContext* ctx_;
   const Clock::time_point start_;
@@ -351,6 +368,13 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
   std::unordered_map<SphereId, uint32_t> frames_of_;
   std::deque<PlannedPush> pending_;
   std::deque<Resp> outbox_;
+  int64_t outbox_bytes_ = 0;  // serialised bytes of outbox_
+  // The link (PlanStreamOnLink): the write in flight, the rate of those done, the thinning step.
+  Clock::time_point write_start_;
+  int64_t write_bytes_ = 0;
+  LinkRate link_rate_;
+  int thin_level_ = 0;
+  double plan_spacing_ = 0;
   bool write_in_flight_ = false;
   bool task_running_ = false;
   bool reads_done_ = false;

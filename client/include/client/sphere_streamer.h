@@ -55,6 +55,11 @@ struct StreamerOptions {
   // 3.0-3.1 cm with 37.6 and 24.6 KB/m, 4 m ended 1.16 m off; the small test city lost a frame
   // at 5 m: docs/PERFORMANCE.md).
   double sphere_spacing = 0;
+  // Metres the server may thin to while the link cannot bring every needed sphere before the
+  // vehicle reaches it (StreamSpheresRequest.max_sphere_spacing; server/stream_planner.h
+  // PlanStreamOnLink): a link that keeps up is never thinned. Default 5 m (tuned on the demo
+  // city, seed 1, at 3 Mbit/s and 20 m/s: docs/PERFORMANCE.md); 0 = never.
+  double max_sphere_spacing = 5;
   // Only the spheres among this many nearest of some point of the predicted path are streamed
   // (StreamSpheresRequest.nearest_spheres, at most 16): the tracker registers on its two nearest
   // spheres (TrackerOptions::spheres), one more is the margin for a path that is not where it was
@@ -105,6 +110,8 @@ struct StreamerCounters {
   int64_t salient_received = 0;   // salient-only level (whole pushes and sector additions)
   int64_t sector_adds = 0;        // of those, pushes of sectors added to a held sphere
   int64_t sector_add_bytes = 0;   // their blob bytes
+  int64_t thinned_pushes = 0;     // pushes planned with a spacing above sphere_spacing (a late link)
+  double max_plan_spacing = 0;    // the largest such spacing (m)
   int64_t drops = 0;              // evicted on the server's word
   int64_t evictions = 0;          // evicted for the byte budget
   int64_t decoded = 0;

@@ -21,12 +21,22 @@
 // or whose revision is stale, are dropped (stale ones are pushed again). With sphere_spacing,
 // the needed spheres are thinned: those the client holds come first, then those nearest the
 // predicted path (to the metre; in order of need among equals), each taken when it is at least
-// sphere_spacing from all taken before it. With nearest_spheres = N (the client's localiser
+// sphere_spacing from all taken before it (a held sphere is always kept: its bytes are paid and
+// the client may be registered on it). With nearest_spheres = N (the client's localiser
 // registers on its N - 1 nearest spheres; one more for the margin), only the spheres that are
 // among the N nearest of some point of the predicted path are needed (due as above, when the
 // path enters their disc): a sphere beside the road behind a nearer one is never registered on,
 // so it is neither pushed nor kept.
-// Thread-safety: a pure function.
+//
+// Thinning when the link is late (PlanStreamOnLink): a link that cannot carry every needed sphere
+// in time (3 Mbit/s at 20 m/s carries ~19 KB a metre; the lean stream needs ~21-27) loses the
+// track however the pushes are ordered. Given the rate at which the link has taken the pushes
+// and the bytes already queued before the plan, each push's arrival is predicted; a push that
+// would arrive after the client's closest approach to its sphere (plus late_grace_s) is late.
+// While the plan has late pushes, the spacing is raised a step (adaptive_step_m) up to
+// max_sphere_spacing; it is lowered a step when the plan one step lower would have none on a link
+// down_headroom times slower. On a link that keeps up nothing changes.
+// Thread-safety: pure functions.
 
 #include <cstdint>
 #include <unordered_map>
@@ -56,8 +66,12 @@ struct StreamClientState {
   Eigen::Vector3d forward = Eigen::Vector3d::UnitZ();
   double view_half_angle = 0;
   // Thinning: a needed sphere within this distance (m) of one taken before it (held ones first,
-  // then the nearest the path) is neither pushed nor kept. 0 = every needed sphere.
+  // then the nearest the path) is neither pushed nor kept (held ones are kept). 0 = every
+  // needed sphere.
   double sphere_spacing = 0;
+  // The most PlanStreamOnLink may thin to when the link is late (m; 0 = never; below
+  // sphere_spacing: sphere_spacing).
+  double max_sphere_spacing = 0;
   // Nearest-N selection: a sphere is needed only while it is among the nearest_spheres nearest
   // (within `radius`) of some point of the predicted path, sampled every path_step_m. 0 = every
   // sphere within `radius` of the path.
@@ -82,6 +96,7 @@ struct PlannedPush {
   Lod lod = Lod::kFull;
   uint32_t sectors = 0;  // salient pushes: the sectors to send (0 = all)
   double need_s = 0;  // predicted time until the client needs it
+  double closest_s = 0;  // predicted time of the client's closest approach to the sphere
   int64_t bytes = 0;
   // Salient pushes: the sectors add to those the client holds of this revision (it merges them,
   // mapstore::MergeSalientSectors), and the sectors it holds after the push; otherwise the push
@@ -105,10 +120,35 @@ struct PlannerOptions {
   // Spacing of the predicted path's points for the nearest-N selection (at most 128 points; a
   // longer path is sampled more coarsely). Default 1 m.
   double path_step_m = 1.0;
+  // PlanStreamOnLink (see the header comment). Defaults: steps of 2.5 m; a push is late when it
+  // would arrive more than 0.25 s after the closest approach (a sphere that becomes one of the
+  // nearest beside the vehicle is due at once); one step down when the link has twice the rate
+  // the lower plan needs.
+  double adaptive_step_m = 2.5;
+  double late_grace_s = 0.25;
+  double down_headroom = 2.0;
 };
+
+// What the stream's link carries: the rate at which it took the pushes (bytes a second while a
+// write waited on it; 0 = not known yet) and the bytes queued before the plan's first push.
+struct LinkEstimate {
+  double rate_bytes_per_s = 0;
+  int64_t queued_bytes = 0;
+};
+
+// The pushes of `plan` that would arrive after the closest approach to their sphere plus
+// grace_s on `link` (0 when the rate is not known).
+int LatePushes(const StreamPlan& plan, const LinkEstimate& link, double grace_s);
 
 StreamPlan PlanStream(const StreamClientState& state, const std::vector<StreamCandidate>& candidates,
                       const PlannerOptions& options = {});
+
+// PlanStream with the spacing the link allows. *level is the thinning step (0 = the client's
+// sphere_spacing; k = k * adaptive_step_m, at most max_sphere_spacing), carried from one plan of a
+// stream to the next; *spacing (when not null) is the spacing planned with.
+StreamPlan PlanStreamOnLink(const StreamClientState& state, const std::vector<StreamCandidate>& candidates,
+                            const LinkEstimate& link, int* level, double* spacing = nullptr,
+                            const PlannerOptions& options = {});
 
 // The bounding box of the predicted path grown by the radius (where candidates are looked up).
 Box3 PredictionBox(const StreamClientState& state);
