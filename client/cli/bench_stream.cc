@@ -93,11 +93,15 @@ Result<nlohmann::json> Drive(const localizer::Run& query, int server_port, const
   to.realtime = spec.speed > 0;
   to.wait_s = 60;
   double first_fix_s = -1;
+  std::vector<int> lost_at;  // the first frames not converged (where a drive lost the track)
+  int index = 0;
   SM_ASSIGN_OR_RETURN(localizer::TrackSummary sum,
                       localizer::TrackRun(run, *streamer, *run.frames[0].ground_truth, to, [&](const localizer::TrackedFrame& f) {
                         if (first_fix_s < 0 && f.status == "converged") {
                           first_fix_s = std::chrono::duration<double>(Clock::now() - t0).count();
                         }
+                        if (f.status != "converged" && lost_at.size() < 16) lost_at.push_back(index);
+                        ++index;
                       }));
   const client::StreamerCounters c = streamer->counters();
   SM_RETURN_IF_ERROR(streamer->status());
@@ -137,7 +141,8 @@ Result<nlohmann::json> Drive(const localizer::Run& query, int server_port, const
                       {"thinned_pushes", c.thinned_pushes},
                       {"max_plan_spacing_m", c.max_plan_spacing},
                       {"disk_loads", c.disk_loads},
-                      {"disk_load_errors", c.disk_load_errors}};
+                      {"disk_load_errors", c.disk_load_errors},
+                      {"lost_at_frames", lost_at}};
   if (proxy) j["segments_lost"] = proxy->counters().segments_lost;
   spdlog::info("{} {} m/s over {}: {:.1f} KB/m, ATE {:.3f} m, {} lost, {} stalls, {} late, first fix {:.2f} s",
                j["level"].get<std::string>(), spec.speed, j["link"].get<std::string>(), j["bytes_per_m"].get<double>() / 1e3,
@@ -165,6 +170,8 @@ int RunBenchStream(int argc, char** argv) {
   double loss = 0;
   bool reference_only = false;
   double view_margin_deg = 5;
+  double sector_lead_s = server::PlannerOptions().sector_lead_s;
+  double sector_add_slack_deg = server::PlannerOptions().sector_add_slack_deg;
   DriveSpec base;  // the lean stream's knobs, for every drive: the client's defaults unless flagged
   base.window_kib = client::ClientOptions().receive_window_bytes / 1024;
   client::StreamerOptions& lean = base.lean_stream;
@@ -184,6 +191,12 @@ int RunBenchStream(int argc, char** argv) {
   app.add_option("--loss", loss, "segment loss probability of every link")->capture_default_str()->check(CLI::Range(0.0, 0.5));
   app.add_option("--sphere-spacing", lean.sphere_spacing, "the lean stream's metres between streamed spheres")
       ->capture_default_str()->check(CLI::Range(0.0, 1000.0));
+  app.add_option("--sector-lead-s", sector_lead_s,
+                 "the server planner's seconds before the closest approach at which a held sphere gets the sectors the view turned to")
+      ->capture_default_str()->check(CLI::Range(0.0, 60.0));
+  app.add_option("--sector-add-slack-deg", sector_add_slack_deg,
+                 "the server planner's degrees by which the view that triggers a sector addition is narrower than the client's")
+      ->capture_default_str()->check(CLI::Range(0.0, 90.0));
   app.add_option("--max-sphere-spacing", lean.max_sphere_spacing,
                  "the lean stream's most metres between spheres while the link is late (0 = never thinned)")
       ->capture_default_str()->check(CLI::Range(0.0, 1000.0));
@@ -243,6 +256,8 @@ int RunBenchStream(int argc, char** argv) {
   server::ServerOptions sopt;
   sopt.maps_dir = dir / "maps";
   sopt.listen = "127.0.0.1:0";
+  sopt.planner.sector_lead_s = sector_lead_s;
+  sopt.planner.sector_add_slack_deg = sector_add_slack_deg;
   auto srv = server::MapServer::Start(sopt);
   if (!srv.ok()) return Fail(srv.status(), "bench-stream: server");
   const int port = (*srv)->port();
@@ -324,6 +339,8 @@ int RunBenchStream(int argc, char** argv) {
   figures["sphere_width"] = city.synth.mapping.width;
   figures["sphere_spacing"] = lean.sphere_spacing;
   figures["max_sphere_spacing"] = lean.max_sphere_spacing;
+  figures["sector_lead_s"] = sector_lead_s;
+  figures["sector_add_slack_deg"] = sector_add_slack_deg;
   figures["nearest_spheres"] = lean.nearest_spheres;
   figures["salient_tiers"] = lean.salient_tiers;
   figures["horizon_s"] = lean.horizon_s;

@@ -99,6 +99,7 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
   std::atomic<int64_t> refused_over_cap{0};  // calls refused by a cap of ServiceLimits
   WorkerPool& pool() { return *pool_; }
   const ServiceLimits& limits() const { return options_.limits; }
+  const PlannerOptions& planner() const { return options_.planner; }
   void Log(const char* method, const std::string& map, grpc::CallbackServerContext* ctx, const grpc::Status& st,
            std::chrono::steady_clock::time_point start, int64_t bytes_out);
 

@@ -118,7 +118,8 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
     // sector_lead_s: pushed again with them. (Earlier, the view may turn back before the client
     // gets there: a lane change, a glance. Measured on the repeat drive of the streamed tracking
     // test: re-pushing at once re-sent spheres held from the disk cache for every turn of the view.)
-    const bool missing = held == Lod::kSalient && held_sectors != 0 && (wanted == 0 || (wanted & ~held_sectors) != 0) &&
+    const uint32_t needed = n.c->needed_sectors != 0 ? n.c->needed_sectors : wanted;
+    const bool missing = held == Lod::kSalient && held_sectors != 0 && (needed == 0 || (needed & ~held_sectors) != 0) &&
                          n.closest_s <= o.sector_lead_s;
     if (held != Lod::kNone) {
       keep.insert(h.id);
@@ -211,6 +212,9 @@ StreamPlan PlanStreamOnLink(const StreamClientState& state, const std::vector<St
       --k;
     }
   }
+  // Up while late. (Up only while a step lowers the count of late pushes was tried: demo city,
+  // seed 1, 3 Mbit/s at 20 m/s thinned 13 pushes instead of ~45 and lost 2 frames, ATE 30 cm. A
+  // late push is a sign of a saturated link even when thinning cannot bring that one in time.)
   while (k < top && LatePushes(plan, link, o.late_grace_s) > 0) plan = plan_at(++k);
   *level = k;
   if (spacing) *spacing = spacing_at(k);

@@ -286,6 +286,19 @@ TEST(StreamPlanner, AMissingSectorIsSentOnlyOnceTheClientIsDueAtTheSphere) {
   far_pushed = false;
   for (const PlannedPush& p : PlanStream(s, road, eager).pushes) far_pushed |= p.id == IdAt(24);
   EXPECT_TRUE(far_pushed);
+  // With the narrower cone of needed_sectors holding only the sector held, the sphere 5 m ahead
+  // is not pushed again (the view's margin over a sector boundary); once the needed cone takes
+  // the other sector too, it is, with every wanted sector it lacks.
+  for (auto& c : road) c.needed_sectors = 0b00001000;
+  bool again = false;
+  for (const PlannedPush& p : PlanStream(s, road).pushes) again |= p.id == IdAt(4);
+  EXPECT_FALSE(again);
+  for (auto& c : road) c.wanted_sectors = 0b00111000, c.needed_sectors = 0b00011000;
+  uint32_t sent = 0;
+  for (const PlannedPush& p : PlanStream(s, road).pushes) {
+    if (p.id == IdAt(4)) sent = p.sectors;
+  }
+  EXPECT_EQ(sent, 0b00110000u);
 }
 
 TEST(StreamPlanner, NearestSelectionSendsOnlyTheSpheresTheLocaliserWillUse) {

@@ -263,11 +263,18 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
                                                                   mapstore::kSalientSectors)
                                     : 0xffu;
         c.wanted_sectors = mapstore::SalientTierMask(az, mapstore::kSalientSectors, tiers);
+        const double slack = service_->planner().sector_add_slack_deg * M_PI / 180;
+        if (partial && slack > 0) {
+          const uint32_t az_needed = mapstore::SalientSectorMask(
+              h.pose.rotation, s.forward, std::max(0.01, s.view_half_angle - slack), mapstore::kSalientSectors);
+          c.needed_sectors = mapstore::SalientTierMask(az_needed, mapstore::kSalientSectors, tiers);
+        }
         auto known = frames_of_.find(h.id);
         int frames = mapstore::kSalientSectors * mapstore::kSalientTiers;
         bool none = false;
         if (known != frames_of_.end()) {
           c.wanted_sectors &= known->second;
+          c.needed_sectors &= known->second;
           frames = std::max(1, __builtin_popcount(known->second));
           none = c.wanted_sectors == 0;                                 // no point in view: nothing to send
           if (c.wanted_sectors == known->second) c.wanted_sectors = 0;  // all it has
@@ -285,7 +292,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     }
     lock.unlock();
     // thin_level_ and plan_spacing_ belong to the one Step running.
-    StreamPlan plan = PlanStreamOnLink(s, candidates, link, &thin_level_, &plan_spacing_);
+    StreamPlan plan = PlanStreamOnLink(s, candidates, link, &thin_level_, &plan_spacing_, service_->planner());
     *drops = std::move(plan.drops);
     pending->assign(plan.pushes.begin(), plan.pushes.end());
     return absl::OkStatus();

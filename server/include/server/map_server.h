@@ -23,6 +23,7 @@
 #include "proto/blob_chunks.h"
 
 #include "mapstore/map_store.h"
+#include "server/stream_planner.h"
 #include "core/status.h"
 #include "server/map_registry.h"
 #include "server/service_limits.h"
@@ -72,6 +73,8 @@ struct ServerOptions {
   // callback threads instead of the pool: two thread hand-offs fewer per call. Default true.
   bool inline_queries = true;
   ServiceLimits limits;
+  // StreamSpheres' planner (server/stream_planner.h); its defaults.
+  PlannerOptions planner;
   // Applied to every map file. Default: mapstore's, with 64 idle reader connections kept (one
   // per concurrent query: beyond the idle limit a reader is opened and closed per query) and the
   // in-memory position index for Nearest (the server is the maps' only writer).

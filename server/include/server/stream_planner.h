@@ -89,6 +89,11 @@ struct StreamCandidate {
   // sphere (0 = all): a sphere held at the salient level without one of them is pushed again with
   // them.
   uint32_t wanted_sectors = 0;
+  // Of those, the frames the view needs now (a cone sector_add_slack_deg narrower: a lane change
+  // or a glance that only moves the margin over a sector boundary does not re-push): a held sphere
+  // is pushed again only when it lacks one of these, and then with all the wanted ones it lacks.
+  // 0 = wanted_sectors.
+  uint32_t needed_sectors = 0;
 };
 
 struct PlannedPush {
@@ -117,6 +122,12 @@ struct PlannerOptions {
   // A held sphere lacking a sector the view wants is pushed again once the client's closest
   // approach to it is at most this far ahead (a stationary client: at once). Default 1 s.
   double sector_lead_s = 1.0;
+  // How much narrower (degrees of half angle) the cone of StreamCandidate::needed_sectors is than
+  // the client's view_half_angle (the stream reactor computes the masks). Default 10 (the lean
+  // client's margin is 5: a sector the camera sees less than 5 degrees of is not re-pushed; demo
+  // city, seed 1, 10 Mbit/s: 34 sector additions -> 21, 27.0 -> 25.6 KB/m, the same ATE:
+  // docs/PERFORMANCE.md).
+  double sector_add_slack_deg = 10.0;
   // Spacing of the predicted path's points for the nearest-N selection (at most 128 points; a
   // longer path is sampled more coarsely). Default 1 m.
   double path_step_m = 1.0;
