@@ -369,9 +369,10 @@ TEST_F(StreamedTrackingTest, ThroughAShapedLinkInRealTimeNothingIsLostAndTheRepe
   // its own pace (10 m/s, 10 frames a second), with a disk cache: every frame converges, no stall.
   // The first 60 m again read the spheres from the disk (the first drive went 100 m, so that it
   // received what the repeat prefetches ahead of its end): at most 10% of the first drive's bytes
-  // (measured 2.6% with gRPC's own receive window, 7.5-8.1% with the client's 256 KiB: the repeat
-  // receives ~10 pushes the first drive's tighter stream did not store; bench-stream's demo city
-  // repeats at 0.1-0.4%, the figure). A corrupt
+  // (measured 2.6% with gRPC's own receive window, 7.5-8.1% with the client's 256 KiB, 4.8% since
+  // the server re-pushes only sectors a narrower cone needs (sector_add_slack_deg): the repeat
+  // received 10 pushes, 7 of them sector additions, now 5 and 2; bench-stream's demo city
+  // repeats at 0.1-1.3%, the figure). A corrupt
   // entry is dropped and its sphere fetched again, and the drive is as good. (This map has a
   // sphere every 2 m: before the nearest-N selection and the salient tiers the lean stream took
   // 200-260 KB/m here and needed 30 Mbit/s; docs/PERFORMANCE.md, sessions 19 and 20.)
@@ -409,6 +410,7 @@ TEST_F(StreamedTrackingTest, ThroughAShapedLinkInRealTimeNothingIsLostAndTheRepe
   ASSERT_OK_AND_ASSIGN(DriveFigures first, drive(100));
   EXPECT_EQ(first.r.summary.converged, 100);
   EXPECT_EQ(first.counters.stalls, 0);
+  EXPECT_EQ(first.counters.thinned_pushes, 0);  // a link that keeps up is never thinned
   EXPECT_LT(first.r.max_error_m, 0.1);
   EXPECT_GT(first.counters.salient_received, 5);
   EXPECT_EQ(first.counters.disk_stores, first.counters.salient_received);
@@ -451,6 +453,54 @@ TEST_F(StreamedTrackingTest, ThroughAShapedLinkInRealTimeNothingIsLostAndTheRepe
   EXPECT_EQ(third.r.summary.converged, 60);
   EXPECT_LT(third.r.max_error_m, 0.1);
   EXPECT_OK(cache->Load(cache_uuid(), near.front().id).status());  // and stored again, whole
+}
+
+TEST_F(StreamedTrackingTest, ALinkTooSlowForTheStreamIsThinnedAndNothingIsLost) {
+  // 3 Mbit/s with 150 ms of round trip at 20 m/s (the drive re-stamped at twice its speed): the
+  // link carries ~19 KB a metre, less than the lean stream takes of this map. The server thins
+  // the stream while its pushes would arrive late (max_sphere_spacing, 5 m by default), and
+  // every frame converges. Without it the same drive loses frames (measured below, not asserted:
+  // how many depends on the machine).
+  localizer::Run fast = *query_;
+  for (auto& f : fast.frames) f.stamp = query_->frames[0].stamp + (f.stamp - query_->frames[0].stamp) / 2;
+  TrackerOptions o;
+  o.realtime = true;
+  o.max_frames = 100;
+  auto drive = [&](double max_spacing, StreamerCounters* counters, int64_t* link_bytes) -> Result<Localised> {
+    support::LinkProfile p;
+    p.rate_bps = 3e6;
+    p.delay_s = 0.075;
+    SM_ASSIGN_OR_RETURN(auto link, support::LinkProxy::Start("127.0.0.1", server_->port(), p));
+    ClientOptions co;
+    co.address = "127.0.0.1:" + std::to_string(link->port());
+    co.map = "city";
+    SM_ASSIGN_OR_RETURN(auto client, MapClient::Connect(co));
+    StreamerOptions so;
+    so.view_half_angle = ViewHalfAngleOf(fast.intrinsics.camera);
+    so.max_sphere_spacing = max_spacing;
+    SM_ASSIGN_OR_RETURN(auto streamer, SphereStreamer::Start(*client, so));
+    SM_ASSIGN_OR_RETURN(Localised r, Track(fast, *streamer, o));
+    *counters = streamer->counters();
+    streamer.reset();
+    client.reset();
+    *link_bytes = link->counters().bytes_down;
+    return r;
+  };
+  StreamerCounters thinned, plain;
+  int64_t thinned_bytes = 0, plain_bytes = 0;
+  ASSERT_OK_AND_ASSIGN(Localised r, drive(StreamerOptions().max_sphere_spacing, &thinned, &thinned_bytes));
+  EXPECT_EQ(r.summary.converged, 100);
+  EXPECT_EQ(thinned.stalls, 0);
+  EXPECT_LT(r.max_error_m, 0.1);
+  EXPECT_GT(thinned.thinned_pushes, 0);
+  EXPECT_LE(thinned.max_plan_spacing, 5.0);
+  ASSERT_OK_AND_ASSIGN(Localised without, drive(0, &plain, &plain_bytes));
+  EXPECT_EQ(plain.thinned_pushes, 0);
+  std::printf("3 Mbit/s 150 ms at 20 m/s: thinned %lld of %lld pushes, %lld bytes, %d of 100 converged, max error "
+              "%.3f m; without thinning %lld bytes, %d converged, %lld stalls\n",
+              static_cast<long long>(thinned.thinned_pushes), static_cast<long long>(thinned.salient_received),
+              static_cast<long long>(thinned_bytes), r.summary.converged, r.max_error_m,
+              static_cast<long long>(plain_bytes), without.summary.converged, static_cast<long long>(plain.stalls));
 }
 
 TEST_F(StreamedTrackingTest, BadOptionsAreInvalidArgument) {
