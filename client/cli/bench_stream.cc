@@ -172,6 +172,7 @@ int RunBenchStream(int argc, char** argv) {
   double view_margin_deg = 5;
   double sector_lead_s = server::PlannerOptions().sector_lead_s;
   double sector_add_slack_deg = server::PlannerOptions().sector_add_slack_deg;
+  double late_grace_s = server::PlannerOptions().late_grace_s;
   DriveSpec base;  // the lean stream's knobs, for every drive: the client's defaults unless flagged
   base.window_kib = client::ClientOptions().receive_window_bytes / 1024;
   client::StreamerOptions& lean = base.lean_stream;
@@ -197,6 +198,9 @@ int RunBenchStream(int argc, char** argv) {
   app.add_option("--sector-add-slack-deg", sector_add_slack_deg,
                  "the server planner's degrees by which the view that triggers a sector addition is narrower than the client's")
       ->capture_default_str()->check(CLI::Range(0.0, 90.0));
+  app.add_option("--late-grace-s", late_grace_s,
+                 "the server planner's seconds after the closest approach at which a push counts as late (thinning)")
+      ->capture_default_str()->check(CLI::Range(0.0, 10.0));
   app.add_option("--max-sphere-spacing", lean.max_sphere_spacing,
                  "the lean stream's most metres between spheres while the link is late (0 = never thinned)")
       ->capture_default_str()->check(CLI::Range(0.0, 1000.0));
@@ -258,6 +262,7 @@ int RunBenchStream(int argc, char** argv) {
   sopt.listen = "127.0.0.1:0";
   sopt.planner.sector_lead_s = sector_lead_s;
   sopt.planner.sector_add_slack_deg = sector_add_slack_deg;
+  sopt.planner.late_grace_s = late_grace_s;
   auto srv = server::MapServer::Start(sopt);
   if (!srv.ok()) return Fail(srv.status(), "bench-stream: server");
   const int port = (*srv)->port();
@@ -341,6 +346,7 @@ int RunBenchStream(int argc, char** argv) {
   figures["max_sphere_spacing"] = lean.max_sphere_spacing;
   figures["sector_lead_s"] = sector_lead_s;
   figures["sector_add_slack_deg"] = sector_add_slack_deg;
+  figures["late_grace_s"] = late_grace_s;
   figures["nearest_spheres"] = lean.nearest_spheres;
   figures["salient_tiers"] = lean.salient_tiers;
   figures["horizon_s"] = lean.horizon_s;

@@ -57,8 +57,9 @@ struct StreamerOptions {
   double sphere_spacing = 0;
   // Metres the server may thin to while the link cannot bring every needed sphere before the
   // vehicle reaches it (StreamSpheresRequest.max_sphere_spacing; server/stream_planner.h
-  // PlanStreamOnLink): a link that keeps up is never thinned. Default 5 m (tuned on the demo
-  // city, seed 1, at 3 Mbit/s and 20 m/s: docs/PERFORMANCE.md); 0 = never.
+  // PlanStreamOnLink): a link that keeps up is never thinned. Default 5 m (3 Mbit/s at 20 m/s:
+  // demo city, seed 1, 0 lost, ATE 3.07-3.12 cm; 2.5 m there: 0 lost, 2.97 cm, but the streamed
+  // tracking test's denser city then lost 9 of 100 frames: docs/PERFORMANCE.md); 0 = never.
   double max_sphere_spacing = 5;
   // Only the spheres among this many nearest of some point of the predicted path are streamed
   // (StreamSpheresRequest.nearest_spheres, at most 16): the tracker registers on its two nearest
