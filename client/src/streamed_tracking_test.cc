@@ -488,12 +488,13 @@ TEST_F(StreamedTrackingTest, ALinkTooSlowForTheStreamIsThinnedAndNothingIsLost) 
   };
   StreamerCounters thinned, plain;
   int64_t thinned_bytes = 0, plain_bytes = 0;
-  ASSERT_OK_AND_ASSIGN(Localised r, drive(StreamerOptions().max_sphere_spacing, &thinned, &thinned_bytes));
+  const StreamerOptions defaults;
+  ASSERT_OK_AND_ASSIGN(Localised r, drive(defaults.max_sphere_spacing, &thinned, &thinned_bytes));
   EXPECT_EQ(r.summary.converged, 100);
   EXPECT_EQ(thinned.stalls, 0);
   EXPECT_LT(r.max_error_m, 0.1);
   EXPECT_GT(thinned.thinned_pushes, 0);
-  EXPECT_LE(thinned.max_plan_spacing, StreamerOptions().max_sphere_spacing);
+  EXPECT_LE(thinned.max_plan_spacing, defaults.max_sphere_spacing);
   ASSERT_OK_AND_ASSIGN(Localised without, drive(0, &plain, &plain_bytes));
   EXPECT_EQ(plain.thinned_pushes, 0);
   std::printf("3 Mbit/s 150 ms at 20 m/s: thinned %lld of %lld pushes, %lld bytes, %d of 100 converged, max error "
