@@ -200,8 +200,21 @@ namespace {
 // 438.5 KB in 5.3-9.5 ms; 16-bit depth Up 26.5 KB in 0.28 ms, Sub 29.5 KB in 0.75 ms, adaptive
 // 27.1 KB in 1.06 ms.
 // libpng reports errors by longjmp: nothing here between setjmp and the calls has a destructor.
-bool WritePngFile(std::FILE* f, const uint8_t* const* rows, int width, int height, int channels, int bit_depth,
-                  std::string* error) {
+// libpng's output callback: appends to the std::string behind the io pointer (an allocation
+// failure is reported through png_error, outside the handler).
+void AppendPngBytes(png_structp png, png_bytep data, png_size_t n) {
+  bool appended = true;
+  try {
+    static_cast<std::string*>(png_get_io_ptr(png))->append(reinterpret_cast<const char*>(data), n);
+  } catch (...) {
+    appended = false;
+  }
+  if (!appended) png_error(png, "out of memory");
+}
+void FlushNothing(png_structp) {}
+
+bool EncodePngRows(std::string* out, const uint8_t* const* rows, int width, int height, int channels, int bit_depth,
+                   std::string* error) {
   png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
   if (!png) return false;
   png_infop info = png_create_info_struct(png);
@@ -214,7 +227,7 @@ bool WritePngFile(std::FILE* f, const uint8_t* const* rows, int width, int heigh
     *error = "libpng could not write the image";
     return false;
   }
-  png_init_io(png, f);
+  png_set_write_fn(png, out, AppendPngBytes, FlushNothing);
   png_set_IHDR(png, info, png_uint_32(width), png_uint_32(height), bit_depth,
                channels == 3 ? PNG_COLOR_TYPE_RGB : PNG_COLOR_TYPE_GRAY, PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_BASE,
                PNG_FILTER_TYPE_BASE);
@@ -233,30 +246,48 @@ bool WritePngFile(std::FILE* f, const uint8_t* const* rows, int width, int heigh
   return true;
 }
 
-Status WritePng(const fs::path& path, const uint8_t* data, int width, int height, int channels, int bit_depth) {
+Result<std::string> EncodePng(const uint8_t* data, int width, int height, int channels, int bit_depth) {
   const size_t row_bytes = size_t(width) * size_t(channels) * size_t(bit_depth / 8);
   std::vector<const uint8_t*> rows(size_t(std::max(height, 0)));
   for (int y = 0; y < height; ++y) rows[size_t(y)] = data + size_t(y) * row_bytes;
+  std::string out, error;
+  if (!EncodePngRows(&out, rows.data(), width, height, channels, bit_depth, &error)) {
+    return absl::InternalError("PNG encoding failed" + (error.empty() ? std::string() : ": " + error));
+  }
+  return out;
+}
+
+Status WritePng(const fs::path& path, const uint8_t* data, int width, int height, int channels, int bit_depth) {
+  SM_ASSIGN_OR_RETURN(const std::string bytes, EncodePng(data, width, height, channels, bit_depth));
   std::FILE* f = std::fopen(path.c_str(), "wb");
   if (!f) return absl::UnavailableError("cannot write " + path.string());
-  std::string error;
-  const bool ok = WritePngFile(f, rows.data(), width, height, channels, bit_depth, &error);
+  const bool ok = std::fwrite(bytes.data(), 1, bytes.size(), f) == bytes.size();
   const bool closed = std::fclose(f) == 0;
   if (!ok || !closed) {
     std::error_code ec;
     fs::remove(path, ec);  // no truncated file left behind
-    return absl::UnavailableError("cannot write " + path.string() + (error.empty() ? "" : ": " + error));
+    return absl::UnavailableError("cannot write " + path.string());
+  }
+  return absl::OkStatus();
+}
+
+Status CheckRgb(const ImageU8& rgb, const char* who) {
+  if (rgb.width <= 0 || rgb.height <= 0 || (rgb.channels != 1 && rgb.channels != 3) ||
+      rgb.data.size() != size_t(rgb.width) * rgb.height * rgb.channels) {
+    return absl::InvalidArgumentError(std::string(who) + ": an empty image, or not 1 or 3 channels of the image's size");
   }
   return absl::OkStatus();
 }
 }  // namespace
 
 Status SaveRgbPng(const fs::path& path, const ImageU8& rgb) {
-  if (rgb.width <= 0 || rgb.height <= 0 || (rgb.channels != 1 && rgb.channels != 3) ||
-      rgb.data.size() != size_t(rgb.width) * rgb.height * rgb.channels) {
-    return absl::InvalidArgumentError("SaveRgbPng: an empty image, or not 1 or 3 channels of the image's size");
-  }
+  SM_RETURN_IF_ERROR(CheckRgb(rgb, "SaveRgbPng"));
   return WritePng(path, rgb.data.data(), rgb.width, rgb.height, rgb.channels, 8);
+}
+
+Result<std::string> EncodeRgbPng(const ImageU8& rgb) {
+  SM_RETURN_IF_ERROR(CheckRgb(rgb, "EncodeRgbPng"));
+  return EncodePng(rgb.data.data(), rgb.width, rgb.height, rgb.channels, 8);
 }
 
 Status SaveDepthPng(const fs::path& path, const ImageF& depth, double depth_scale) {

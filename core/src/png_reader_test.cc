@@ -202,3 +202,23 @@ TEST(PngReader, CorruptAndTruncatedFilesAreErrors) {
 
 }  // namespace
 }  // namespace spheremap::png
+
+namespace spheremap {
+namespace {
+
+TEST(EncodeRgbPng, IsThePngFileSaveRgbPngWritesAndDecodesToThePixels) {
+  ImageU8 rgb(37, 11, 3);
+  for (size_t i = 0; i < rgb.data.size(); ++i) rgb.data[i] = static_cast<uint8_t>(i * 7 + i / 5);
+  ASSERT_OK_AND_ASSIGN(const std::string bytes, EncodeRgbPng(rgb));
+  EXPECT_EQ(bytes.substr(0, 8), std::string("\x89PNG\r\n\x1a\n", 8));
+  ASSERT_OK_AND_ASSIGN(const ImageU8 back, DecodeRgb(bytes));
+  EXPECT_TRUE(back == rgb);
+  testing::TempDir dir;
+  ASSERT_OK(SaveRgbPng(dir.path() / "a.png", rgb));
+  std::ifstream f(dir.path() / "a.png", std::ios::binary);
+  EXPECT_EQ(std::string((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>()), bytes);
+  EXPECT_THAT(EncodeRgbPng(ImageU8()).status(), testing::StatusIs(absl::StatusCode::kInvalidArgument, "empty image"));
+}
+
+}  // namespace
+}  // namespace spheremap

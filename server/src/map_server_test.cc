@@ -415,7 +415,10 @@ TEST_F(MapServerTest, RenderViewMatchesTheLocalRenderAndRejectsBadRequests) {
   ASSERT_OK_AND_ASSIGN(auto r, c->RenderView(cam_pose, cam, 2, 10));
   ASSERT_EQ(r.spheres.size(), 2u);
   EXPECT_GT(r.coverage, 0.5);
-  ASSERT_OK_AND_ASSIGN(ImageU8 served, mapstore::DecodeImage(r.png));
+  // A plain PNG file (its signature first, as a viewer reads it), not a map blob.
+  ASSERT_GE(r.png.size(), 8u);
+  EXPECT_EQ(r.png.substr(0, 8), std::string("\x89PNG\r\n\x1a\n", 8));
+  ASSERT_OK_AND_ASSIGN(ImageU8 served, DecodeRgb(r.png));
   std::vector<SphereId> used;
   ASSERT_OK_AND_ASSIGN(localizer::RenderedView local,
                        localizer::RenderViewFromMap(Local(), cam, SE3d::FromPose(cam_pose), 2, 10, &used));

@@ -375,9 +375,8 @@ grpc::ServerUnaryReactor* MapServiceImpl::RenderView(grpc::CallbackServerContext
     SM_ASSIGN_OR_RETURN(localizer::RenderedView v,
                         localizer::RenderViewFromMap(*store, q.camera, SE3d::FromPose(q.pose), q.spheres,
                                                      q.max_distance, &used));
-    mapstore::ImageCodecOptions png;
-    png.codec = mapstore::Codec::kImagePng;
-    SM_ASSIGN_OR_RETURN(std::string bytes, mapstore::EncodeImage(v.rgb, png));
+    // A plain PNG file's bytes (what the proto promises and a viewer opens; not a map blob).
+    SM_ASSIGN_OR_RETURN(std::string bytes, EncodeRgbPng(v.rgb));
     resp->set_png(std::move(bytes));
     resp->set_coverage(v.coverage);
     for (SphereId id : used) resp->add_sphere_ids(id);

@@ -38,6 +38,8 @@ Result<ImageU8> DecodeRgb(std::string_view bytes, int max_side = 4096);
 // Depth in metres: PNG16 / depth_scale, or EXR float as is; unknown -> 0.
 Result<ImageF> LoadDepth(const std::filesystem::path& path, double depth_scale);
 Status SaveRgbPng(const std::filesystem::path& path, const ImageU8& rgb);
+// The same PNG file's bytes in memory (8-bit RGB or grey, as the image's channels).
+Result<std::string> EncodeRgbPng(const ImageU8& rgb);
 // Writes depth as 16-bit PNG at depth_scale; values beyond 65535 / depth_scale become 0 (unknown).
 Status SaveDepthPng(const std::filesystem::path& path, const ImageF& depth, double depth_scale);
 
