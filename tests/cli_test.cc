@@ -324,13 +324,31 @@ TEST_F(CliTest, BenchPlacesRanksOverASequenceWithTheStereoOdometry) {
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.err.find("right images"), std::string::npos) << r.err;
   // Localisation against the map file, relocalising through its place models: the first frame
-  // without a given pose (this tiny map may or may not place it: exit 0, or 3 saying so), and a
+  // without a given pose (this tiny map may or may not place it: exit 0, or 1 saying so), and a
   // run from the true first pose with VO and relocalisation on loss.
   const std::string traj = (dir_->path() / "local.txt").string();
   r = RunCli("localize --map " + map.string() + " --input " + query + " --out " + traj + " --max-frames 4 --json -q",
              dir_->path());
-  EXPECT_TRUE(r.exit_code == 0 || r.exit_code == 3) << r.err;
-  if (r.exit_code == 3) EXPECT_NE(r.err.find("did not relocalise"), std::string::npos) << r.err;
+  EXPECT_TRUE(r.exit_code == 0 || r.exit_code == 1) << r.err;
+  if (r.exit_code == 1) EXPECT_NE(r.err.find("did not relocalise"), std::string::npos) << r.err;
+  // A first pose far from the map: a clear error before any frame.
+  r = RunCli("localize --map " + map.string() + " --input " + query + " --out " + traj +
+                 " --init '5000 0 0 0 0 0 1' --max-frames 4 --json -q",
+             dir_->path());
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("no sphere within 15 m of the first pose"), std::string::npos) << r.err;
+  // Registrations that cannot converge (one iteration on 8 points, no odometry): every frame
+  // lost, so the command fails and says why (the trajectory is written all the same); with
+  // --max-lost 1 it is accepted.
+  fs::remove(traj);
+  const std::string hopeless = " --init-from-gt --iterations 1 --points 8 --no-odometry --max-frames 4 --json -q";
+  r = RunCli("localize --map " + map.string() + " --input " + query + " --out " + traj + hopeless, dir_->path());
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("of 4 frames lost"), std::string::npos) << r.err;
+  EXPECT_TRUE(fs::exists(traj));
+  r = RunCli("localize --map " + map.string() + " --input " + query + " --out " + traj + hopeless + " --max-lost 1",
+             dir_->path());
+  EXPECT_EQ(r.exit_code, 0) << r.err;
   r = RunCli("localize --map " + map.string() + " --input " + query + " --out " + traj +
                  " --init-from-gt --vo --relocalise --max-frames 8 --json -q",
              dir_->path());

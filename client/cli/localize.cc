@@ -126,6 +126,7 @@ int RunLocalize(int argc, char** argv) {
   CommonFlags flags;
   localizer::TrackerOptions lo;
   double cache_mib = 64;
+  double max_lost = 0.1;
   bool full_levels = false;
   bool no_affine = false, relocalise = false;
   double relocalise_radius = 100;
@@ -155,6 +156,10 @@ int RunLocalize(int argc, char** argv) {
       ->capture_default_str();
   app.add_flag("--no-odometry", no_odometry, "register against the map alone (not with the previous RGB-D frame)");
   app.add_option("--max-frames", lo.max_frames, "localise only the first N frames (0 = all)");
+  app.add_option("--max-lost", max_lost,
+                 "fraction of the frames that may be lost (no pose from the map, relocalisation or VO) before "
+                 "the command fails (exit 1; the trajectory is written all the same)")
+      ->capture_default_str()->check(CLI::Range(0.0, 1.0));
   app.add_flag("--stereo", lo.stereo, "register the right images too (runs with right.txt and stereo.txt)");
   app.add_flag("--vo", lo.vo, "stereo visual odometry between frames as the motion prior (stereo runs)");
   app.add_option("--correct-every", lo.correct_every,
@@ -301,7 +306,7 @@ int RunLocalize(int argc, char** argv) {
       const localizer::RelocaliseAttempt a = lo.relocalise(*first, 0, std::nullopt, std::nullopt);
       if (!a.ok) {
         spdlog::error("localize: no initial pose: the first frame did not relocalise ({}); give --init", a.message);
-        return 3;
+        return 1;
       }
       init = a.T_world_camera.ToPose();
     }
@@ -371,6 +376,13 @@ int RunLocalize(int argc, char** argv) {
                   static_cast<long>(c.decode_errors));
     }
     if (j.contains("ate_rmse_m")) std::printf("ATE (no alignment) %.4f m rmse\n", j["ate_rmse_m"].get<double>());
+  }
+  if (!trajectory.empty() && result->lost > max_lost * static_cast<double>(trajectory.size())) {
+    spdlog::error("localize: {} of {} frames lost ({} without a sphere within --max-distance {} m, {} failed), over "
+                  "--max-lost {:.0f}%: is the first pose in the map's frame (--init, --init-from-gt) and the map "
+                  "where the run is?",
+                  result->lost, trajectory.size(), no_sphere, lo.max_distance, failed, 100 * max_lost);
+    return 1;
   }
   return 0;
 }

@@ -97,7 +97,7 @@ int RunRelocalise(int argc, char** argv) {
   } else {
     spdlog::error("relocalise: no pose: {}", r->message);
   }
-  return r->ok ? 0 : 3;
+  return r->ok ? 0 : 1;  // no pose: a failure (the README's exit codes), the reason logged above
 }
 
 }  // namespace spheremap::cli

@@ -1,6 +1,7 @@
 #include "localizer/tracking/tracker.h"
 
 #include <algorithm>
+#include <cstdio>
 #include <chrono>
 #include <thread>
 #include <deque>
@@ -143,9 +144,10 @@ Status Tracker::State::WaitForFirstReferences() {
   source.UpdatePose(init_pose.translation, velocity);
   if (!source.WaitUntilReady(init_pose.translation, o.max_distance, o.wait_s)) {
     const Status st = source.status();
-    return st.ok() ? absl::DeadlineExceededError("no sphere within " + std::to_string(o.max_distance) +
-                                                 " m of the first pose arrived in " + std::to_string(o.wait_s) + " s")
-                   : st;
+    char what[160];
+    std::snprintf(what, sizeof what, "no sphere within %g m of the first pose arrived in %g s: is the first pose in the map's frame?",
+                  o.max_distance, o.wait_s);
+    return st.ok() ? absl::DeadlineExceededError(what) : st;
   }
   return absl::OkStatus();
 }
