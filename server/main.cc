@@ -59,9 +59,9 @@ int main(int argc, char** argv) {
   app.add_option("--max-queued", o.max_queued, "queued requests before RESOURCE_EXHAUSTED")->capture_default_str();
   app.add_option("--max-k", o.limits.max_k, "QueryNearest k limit")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--max-box-area", o.limits.max_box_area_m2, "box area limit of GetGraph, m^2")->capture_default_str();
-  app.add_option("--max-ingest-mib", o.limits.max_ingest_batch_bytes, "ingest batch limit")
-      ->capture_default_str()
-      ->transform([](std::string s) { return std::to_string(std::stoll(s) << 20); });
+  int64_t max_ingest_mib = o.limits.max_ingest_batch_bytes >> 20;
+  app.add_option("--max-ingest-mib", max_ingest_mib, "ingest batch limit (MiB)")
+      ->capture_default_str()->check(CLI::Range(int64_t(1), int64_t(1) << 20));
   app.add_option("--max-stream-rate", o.limits.max_stream_updates_per_s, "client state messages per second per stream")
       ->capture_default_str();
   app.add_option("--max-streams", o.limits.max_streams, "concurrent StreamSpheres")->capture_default_str()->check(CLI::PositiveNumber);
@@ -70,9 +70,9 @@ int main(int argc, char** argv) {
   app.add_option("--max-downloads", o.limits.max_downloads, "concurrent GetSphere, GetTile, GetTileCloud")
       ->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--max-ingests", o.limits.max_ingests, "concurrent IngestSpheres")->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--max-ingest-buffer-mib", o.limits.max_ingest_buffered_bytes, "uncommitted ingest bytes, all streams")
-      ->capture_default_str()
-      ->transform([](std::string s) { return std::to_string(std::stoll(s) << 20); });
+  int64_t max_ingest_buffer_mib = o.limits.max_ingest_buffered_bytes >> 20;
+  app.add_option("--max-ingest-buffer-mib", max_ingest_buffer_mib, "uncommitted ingest bytes of all streams (MiB)")
+      ->capture_default_str()->check(CLI::Range(int64_t(1), int64_t(1) << 20));
   app.add_option("--max-renders", o.limits.max_renders, "concurrent RenderView")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--max-cloud-points", o.limits.max_cloud_points, "points of one GetTileCloud")->capture_default_str();
   app.add_option("--max-message-mib", max_message_mib, "largest message received or sent")->capture_default_str()->check(CLI::Range(2, 64));
@@ -91,6 +91,8 @@ int main(int argc, char** argv) {
   o.tls.key_file = tls_key;
   o.tls.client_ca_file = tls_client_ca;
   o.store.synchronous_full = synchronous_full;
+  o.limits.max_ingest_batch_bytes = max_ingest_mib << 20;
+  o.limits.max_ingest_buffered_bytes = max_ingest_buffer_mib << 20;
   o.max_receive_message_bytes = max_message_mib << 20;
   o.max_send_message_bytes = max_message_mib << 20;
   spdlog::set_default_logger(spdlog::stderr_color_mt("spheremapd"));

@@ -112,7 +112,7 @@ TEST_F(CliTest, BuildGtInspectAndExportCloud) {
   r = RunCli("export-geojson " + map.string() + " --out " + (dir_->path() / "no.geojson").string(), dir_->path());
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find("no geodetic origin"), std::string::npos) << r.err;
-  const fs::path earth = dir_->path() / "earth.db";
+  const fs::path earth = dir_->path() / "new" / "folder" / "earth.db";  // its folder made as mkdir -p would
   r = RunCli("build-gt --input " + (dir_->path() / "world").string() + " --out " + earth.string() +
                  " --salient-points 0 --geodetic-origin 48.85,2.35,35 -q",
              dir_->path());

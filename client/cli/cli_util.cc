@@ -117,7 +117,14 @@ std::filesystem::path MappingRunDir(const std::filesystem::path& input) {
 }
 
 Status PrepareOutputMap(const std::string& path, bool overwrite) {
-  if (!std::filesystem::exists(path)) return absl::OkStatus();
+  if (!std::filesystem::exists(path)) {
+    // The folder it goes in is made as `mkdir -p` would (SQLite only says "unable to open").
+    const std::filesystem::path parent = std::filesystem::path(path).parent_path();
+    std::error_code ec;
+    if (!parent.empty() && !std::filesystem::is_directory(parent)) std::filesystem::create_directories(parent, ec);
+    if (ec) return absl::UnavailableError("cannot make the folder " + parent.string() + " of " + path + ": " + ec.message());
+    return absl::OkStatus();
+  }
   if (!overwrite) return absl::AlreadyExistsError(path + " exists (pass --overwrite to replace it)");
   for (const char* suffix : {"", "-wal", "-shm"}) std::filesystem::remove(path + suffix);
   return absl::OkStatus();

@@ -768,16 +768,31 @@ TEST_F(MapServerTest, HealthCheckingAndReflection) {
 }
 
 TEST_F(MapServerTest, RequestsAreLogged) {
-  ASSERT_OK(Client("city")->GetMapInfo().status());
-  bool seen = false;
+  auto c = Client("city");
+  ASSERT_OK(c->GetMapInfo().status());
+  ASSERT_OK_AND_ASSIGN(auto near, c->QueryNearest({0, 0, 0}, 3));
+  // What the reply weighs, as the client received it.
+  v1::QueryNearestResponse reply;
+  for (const auto& n : near) {
+    v1::Neighbor* out = reply.add_neighbors();
+    proto::ToProto(n.header, out->mutable_header());
+    out->set_distance(n.distance);
+  }
+  bool info = false, nearest = false;
   for (const auto& r : Log()) {
     if (r.method == "GetMapInfo" && r.map == "city" && r.code == 0) {
-      seen = true;
+      info = true;
       EXPECT_GE(r.duration_ms, 0);
       EXPECT_FALSE(r.peer.empty());
+      EXPECT_GT(r.bytes_out, 0);  // unary replies are counted too
+    }
+    if (r.method == "QueryNearest" && r.map == "city" && r.code == 0 &&
+        r.bytes_out == static_cast<int64_t>(reply.ByteSizeLong())) {
+      nearest = true;
     }
   }
-  EXPECT_TRUE(seen);
+  EXPECT_TRUE(info);
+  EXPECT_TRUE(nearest) << "a QueryNearest logged with its reply's " << reply.ByteSizeLong() << " bytes";
 }
 
 // Graceful shutdown: a server with an open stream drains and closes its maps cleanly.

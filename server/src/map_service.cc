@@ -172,7 +172,8 @@ Result<Identity> MapServiceImpl::Admit(grpc::CallbackServerContext* ctx, const c
 
 template <typename Fn>
 grpc::ServerUnaryReactor* MapServiceImpl::Unary(const char* method, const std::string& map,
-                                                grpc::CallbackServerContext* ctx, Fn fn, bool short_query) {
+                                                grpc::CallbackServerContext* ctx,
+                                                const google::protobuf::Message* reply, Fn fn, bool short_query) {
   grpc::ServerUnaryReactor* reactor = ctx->DefaultReactor();
   const auto start = std::chrono::steady_clock::now();
   Result<Identity> admitted = Admit(ctx, method, map);
@@ -196,14 +197,15 @@ grpc::ServerUnaryReactor* MapServiceImpl::Unary(const char* method, const std::s
     grpc::Status st = std::chrono::system_clock::now() > ctx->deadline()
                           ? grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "deadline passed before the work started")
                           : proto::ToGrpc(Guard(run));
-    Log(method, map, ctx, st, start, 0);
+    Log(method, map, ctx, st, start, st.ok() ? static_cast<int64_t>(reply->ByteSizeLong()) : 0);
     reactor->Finish(st);
     return reactor;
   }
-  const bool queued = pool_->TrySubmit(Lane::kInteractive, [this, reactor, ctx, method, map, start, run = std::move(run)]() mutable {
+  const bool queued = pool_->TrySubmit(Lane::kInteractive, [this, reactor, ctx, reply, method, map, start,
+                                                              run = std::move(run)]() mutable {
     grpc::Status st = CheckAlive(ctx);
     if (st.ok()) st = proto::ToGrpc(Guard(run));
-    Log(method, map, ctx, st, start, 0);
+    Log(method, map, ctx, st, start, st.ok() ? static_cast<int64_t>(reply->ByteSizeLong()) : 0);
     reactor->Finish(st);
   });
   if (!queued) {
@@ -216,7 +218,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Unary(const char* method, const std::s
 
 grpc::ServerUnaryReactor* MapServiceImpl::ListMaps(grpc::CallbackServerContext* ctx, const v1::ListMapsRequest*,
                                                    v1::ListMapsResponse* resp) {
-  return Unary("ListMaps", "", ctx, [this, resp](const Identity& who) -> Status {
+  return Unary("ListMaps", "", ctx, resp, [this, resp](const Identity& who) -> Status {
     for (const MapRegistry::Entry& e : registry_->List()) {
       if (!who.MayUse(e.name)) continue;  // only the maps the token may read
       v1::MapEntry* m = resp->add_maps();
@@ -240,7 +242,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::ListMaps(grpc::CallbackServerContext* 
 
 grpc::ServerUnaryReactor* MapServiceImpl::GetMapInfo(grpc::CallbackServerContext* ctx, const v1::GetMapInfoRequest* req,
                                                      v1::MapInfo* resp) {
-  return Unary("GetMapInfo", req->map(), ctx, [this, req, resp]() -> Status {
+  return Unary("GetMapInfo", req->map(), ctx, resp, [this, req, resp]() -> Status {
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     SM_ASSIGN_OR_RETURN(MapInfo info, store->GetMapInfo());
     proto::ToProto(info, resp);
@@ -251,7 +253,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetMapInfo(grpc::CallbackServerContext
 grpc::ServerUnaryReactor* MapServiceImpl::QueryNearest(grpc::CallbackServerContext* ctx,
                                                        const v1::QueryNearestRequest* req,
                                                        v1::QueryNearestResponse* resp) {
-  return Unary("QueryNearest", req->map(), ctx, [this, req, resp]() -> Status {
+  return Unary("QueryNearest", req->map(), ctx, resp, [this, req, resp]() -> Status {
     SM_ASSIGN_OR_RETURN(NearestQuery q, CheckQueryNearest(*req, limits()));
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     if (q.wgs84) {
@@ -290,7 +292,7 @@ grpc::ServerWriteReactor<v1::GetSphereResponse>* MapServiceImpl::GetSphere(grpc:
 
 grpc::ServerUnaryReactor* MapServiceImpl::ListTiles(grpc::CallbackServerContext* ctx, const v1::ListTilesRequest* req,
                                                     v1::ListTilesResponse* resp) {
-  return Unary("ListTiles", req->map(), ctx, [this, req, resp]() -> Status {
+  return Unary("ListTiles", req->map(), ctx, resp, [this, req, resp]() -> Status {
     SM_ASSIGN_OR_RETURN(const Box3 box, CheckListTiles(*req));
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     SM_ASSIGN_OR_RETURN(auto tiles, store->TilesInBox(box));
@@ -346,7 +348,7 @@ grpc::ServerWriteReactor<v1::GetTileCloudResponse>* MapServiceImpl::GetTileCloud
 
 grpc::ServerUnaryReactor* MapServiceImpl::GetGraph(grpc::CallbackServerContext* ctx, const v1::GetGraphRequest* req,
                                                    v1::GetGraphResponse* resp) {
-  return Unary("GetGraph", req->map(), ctx, [this, req, resp]() -> Status {
+  return Unary("GetGraph", req->map(), ctx, resp, [this, req, resp]() -> Status {
     SM_ASSIGN_OR_RETURN(const Box3 box, CheckGetGraph(*req, limits()));
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     SM_ASSIGN_OR_RETURN(mapstore::Graph g, store->GraphInBox(box));
@@ -362,7 +364,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetGraph(grpc::CallbackServerContext* 
 
 grpc::ServerUnaryReactor* MapServiceImpl::RenderView(grpc::CallbackServerContext* ctx, const v1::RenderViewRequest* req,
                                                      v1::RenderViewResponse* resp) {
-  return Unary("RenderView", req->map(), ctx, [this, req, resp]() -> Status {
+  return Unary("RenderView", req->map(), ctx, resp, [this, req, resp]() -> Status {
     SM_ASSIGN_OR_RETURN(const RenderQuery q, CheckRenderView(*req));
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     auto slot = renders_budget.TryTake();
@@ -417,7 +419,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::Relocalise(grpc::CallbackServerContext
 
 grpc::ServerUnaryReactor* MapServiceImpl::RankPlacesAs(const char* method, grpc::CallbackServerContext* ctx,
                                                        const v1::RankPlacesRequest* req, v1::RankPlacesResponse* resp) {
-  return Unary(method, req->map(), ctx, [this, req, resp]() -> Status {
+  return Unary(method, req->map(), ctx, resp, [this, req, resp]() -> Status {
     SM_ASSIGN_OR_RETURN(const PlacesQuery checked, CheckRankPlaces(*req));
     localizer::places::PlaceQueryOptions q;
     q.k = checked.k;
@@ -447,7 +449,7 @@ grpc::ServerUnaryReactor* MapServiceImpl::RankPlacesAs(const char* method, grpc:
 
 grpc::ServerUnaryReactor* MapServiceImpl::GetChanges(grpc::CallbackServerContext* ctx, const v1::GetChangesRequest* req,
                                                      v1::GetChangesResponse* resp) {
-  return Unary("GetChanges", req->map(), ctx, [this, req, resp]() -> Status {
+  return Unary("GetChanges", req->map(), ctx, resp, [this, req, resp]() -> Status {
     SM_ASSIGN_OR_RETURN(const Revision since, CheckGetChanges(*req));
     SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
     SM_ASSIGN_OR_RETURN(MapInfo info, store->GetMapInfo());
@@ -459,8 +461,8 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetChanges(grpc::CallbackServerContext
 }
 
 grpc::ServerUnaryReactor* MapServiceImpl::DeleteMap(grpc::CallbackServerContext* ctx, const v1::DeleteMapRequest* req,
-                                                    v1::DeleteMapResponse*) {
-  return Unary("DeleteMap", req->map(), ctx, [this, req]() -> Status { return registry_->Delete(req->map()); });
+                                                    v1::DeleteMapResponse* resp) {
+  return Unary("DeleteMap", req->map(), ctx, resp, [this, req]() -> Status { return registry_->Delete(req->map()); });
 }
 
 }  // namespace spheremap::server

@@ -112,10 +112,10 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
 
  private:
   // Runs fn on the pool, or inline on gRPC's callback thread for short bounded queries when
-  // ServerOptions::inline_queries.
+  // ServerOptions::inline_queries; the request log counts `reply`'s serialised bytes.
   template <typename Fn>
   grpc::ServerUnaryReactor* Unary(const char* method, const std::string& map, grpc::CallbackServerContext* ctx,
-                                  Fn fn, bool short_query = false);
+                                  const google::protobuf::Message* reply, Fn fn, bool short_query = false);
 
   MapRegistry* registry_;
   WorkerPool* pool_;
