@@ -45,7 +45,8 @@ int RunIngest(int argc, char** argv) {
   const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   nlohmann::json j = {{"map", co.map},          {"spheres", report->spheres}, {"edges", report->edges},
                       {"batches", report->batches}, {"bytes", report->bytes},   {"revision", report->revision},
-                      {"seconds", s},            {"mb_per_s", report->bytes / 1e6 / std::max(s, 1e-9)}};
+                      {"seconds", s},            {"mb_per_s", report->bytes / 1e6 / std::max(s, 1e-9)},
+                      {"unchanged_spheres", report->unchanged_spheres}, {"unchanged_edges", report->unchanged_edges}};
   if (flags.json) {
     PrintJson(j);
   } else {
@@ -53,6 +54,10 @@ int RunIngest(int argc, char** argv) {
                 static_cast<long long>(report->spheres), static_cast<long long>(report->edges), report->bytes / 1e6,
                 static_cast<long long>(report->batches), j["mb_per_s"].get<double>(), co.map.c_str(),
                 static_cast<long long>(report->revision));
+    if (report->unchanged_spheres > 0 || report->unchanged_edges > 0) {
+      std::printf("of them %lld spheres and %lld edges were already there as they are (nothing written for them)\n",
+                  static_cast<long long>(report->unchanged_spheres), static_cast<long long>(report->unchanged_edges));
+    }
   }
   return 0;
 }

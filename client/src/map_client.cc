@@ -391,6 +391,8 @@ Result<IngestReport> MapClient::Ingest(mapstore::MapStore& source, const IngestO
   SM_RETURN_IF_ERROR(FromGrpc(writer->Finish()));
   report.revision = resp.revision();
   report.batches = resp.batches();
+  report.unchanged_spheres = resp.unchanged_spheres();
+  report.unchanged_edges = resp.unchanged_edges();
   return report;
 }
 

@@ -75,5 +75,19 @@ TEST(Se3, VeeHatAndPoseConversion) {
   EXPECT_LT(back.rotation.angularDistance(p.rotation), 1e-12);
 }
 
+TEST(CanonicalRotation, NormalisesOnceAndThenKeepsTheBits) {
+  const Eigen::Quaterniond q(Eigen::AngleAxisd(0.7, Eigen::Vector3d(0.3, -0.5, 0.8).normalized()));
+  const Eigen::Quaterniond scaled(q.coeffs() * 1.01);
+  const Eigen::Quaterniond once = CanonicalRotation(scaled);
+  EXPECT_NEAR(once.norm(), 1.0, 1e-15);
+  EXPECT_TRUE(CanonicalRotation(once).coeffs() == once.coeffs()) << "idempotent to the bit";
+  EXPECT_TRUE(CanonicalRotation(q).coeffs() == q.coeffs());
+  // Level-rig poses (docs/CONVENTIONS.md): camera down is world -z, forward the heading.
+  const Pose p = LevelCameraPose(Eigen::Vector3d(1, 2, 3), M_PI / 2);
+  EXPECT_LT((p.rotation * Eigen::Vector3d(0, 1, 0) - Eigen::Vector3d(0, 0, -1)).norm(), 1e-12);
+  EXPECT_LT((p.rotation * Eigen::Vector3d(0, 0, 1) - Eigen::Vector3d(0, 1, 0)).norm(), 1e-12);
+  EXPECT_EQ(p.translation, Eigen::Vector3d(1, 2, 3));
+}
+
 }  // namespace
 }  // namespace spheremap

@@ -1,12 +1,29 @@
 #include "core/types.h"
 
 #include <cmath>
+#include <limits>
 
 namespace spheremap {
 
 bool Pose::IsValid() const {
   if (!translation.allFinite() || !rotation.coeffs().allFinite()) return false;
   return std::abs(rotation.norm() - 1.0) < 1e-6;
+}
+
+Eigen::Quaterniond CanonicalRotation(const Eigen::Quaterniond& q) {
+  return std::abs(q.squaredNorm() - 1.0) <= 4 * std::numeric_limits<double>::epsilon() ? q : q.normalized();
+}
+
+Pose LevelCameraPose(const Eigen::Vector3d& position, double heading) {
+  // Columns of R_world_camera: camera x (right), y (down), z (forward) in the world.
+  Eigen::Matrix3d R;
+  R.col(0) = Eigen::Vector3d(std::sin(heading), -std::cos(heading), 0);
+  R.col(1) = Eigen::Vector3d(0, 0, -1);
+  R.col(2) = Eigen::Vector3d(std::cos(heading), std::sin(heading), 0);
+  Pose p;
+  p.rotation = Eigen::Quaterniond(R).normalized();
+  p.translation = position;
+  return p;
 }
 
 Pose Pose::Inverse() const {

@@ -407,6 +407,79 @@ TEST_P(MapStoreTest, TilesTrackRevisionsAndContent) {
   for (const auto& h : in_box) EXPECT_EQ(h.blobs.size(), MakeBlobs(1).size());
 }
 
+TEST_P(MapStoreTest, RewritingTheSameContentChangesNothing) {
+  // A map written twice (a re-ingest): the second batch replaces every sphere and edge with what
+  // is stored, so it writes nothing, makes no revision and touches no tile; a batch that changes
+  // one sphere among them makes one revision and touches that sphere's tile only.
+  auto batch = [](uint8_t seed_of_3) {
+    WriteBatch b;
+    b.PutSphere(MakeHeader({10, 10, 0}, 1), MakeBlobs(1));
+    b.PutSphere(MakeHeader({60, 10, 0}, 2), MakeBlobs(2));
+    b.PutSphere(MakeHeader({12, 10, 0}, 3), MakeBlobs(seed_of_3));
+    Edge e;
+    e.id = 7;
+    e.from = 1;
+    e.to = 3;
+    e.from_T_to.translation = {2, 0, 0};
+    e.information(0, 0) = 100;
+    b.PutEdge(e);
+    return b;
+  };
+  ASSERT_OK_AND_ASSIGN(WriteResult first, store_->Write(batch(3)));
+  EXPECT_TRUE(first.changed);
+  EXPECT_EQ(first.unchanged_spheres, 0);
+  ASSERT_OK_AND_ASSIGN(auto tiles, store_->TilesInBox());
+  ASSERT_OK_AND_ASSIGN(WriteResult again, store_->Write(batch(3)));
+  EXPECT_FALSE(again.changed);
+  EXPECT_EQ(again.revision, first.revision);
+  EXPECT_EQ(again.unchanged_spheres, 3);
+  EXPECT_EQ(again.unchanged_edges, 1);
+  EXPECT_EQ(again.sphere_ids, first.sphere_ids);
+  EXPECT_EQ(again.edge_ids, first.edge_ids);
+  ASSERT_OK_AND_ASSIGN(MapInfo info, store_->GetMapInfo());
+  EXPECT_EQ(info.revision, first.revision);
+  EXPECT_EQ(info.sphere_count, 3);
+  EXPECT_EQ(info.edge_count, 1);
+  ASSERT_OK_AND_ASSIGN(auto none, store_->TilesChangedSince(first.revision));
+  EXPECT_TRUE(none.empty());
+  ASSERT_OK_AND_ASSIGN(auto tiles_again, store_->TilesInBox());
+  ASSERT_EQ(tiles_again.size(), tiles.size());
+  for (size_t i = 0; i < tiles.size(); ++i) EXPECT_EQ(tiles_again[i].content_hash, tiles[i].content_hash);
+  // One sphere's blobs differ: one revision, one tile.
+  ASSERT_OK_AND_ASSIGN(WriteResult one, store_->Write(batch(4)));
+  EXPECT_TRUE(one.changed);
+  EXPECT_EQ(one.revision, first.revision + 1);
+  EXPECT_EQ(one.unchanged_spheres, 2);
+  ASSERT_OK_AND_ASSIGN(auto changed, store_->TilesChangedSince(first.revision));
+  ASSERT_EQ(changed.size(), 1u);
+  EXPECT_TRUE(changed[0].key == TileKey({0, 0}));
+  // A batch that refuses replacing is refused for an existing id, identical or not.
+  WriteBatch strict = batch(4);
+  strict.set_refuse_replace(true);
+  EXPECT_THAT(store_->Write(strict).status(), StatusIs(absl::StatusCode::kAlreadyExists, "exists"));
+}
+
+TEST_P(MapStoreTest, ContentHashIsAFunctionOfTheContentOnly) {
+  // The same spheres written into another store, blobs in another order and another batch
+  // split: the same tile hashes.
+  WriteBatch b;
+  b.PutSphere(MakeHeader({10, 10, 0}, 1), MakeBlobs(1));
+  b.PutSphere(MakeHeader({12, 10, 0}, 3), MakeBlobs(3));
+  ASSERT_OK(store_->Write(b));
+  ASSERT_OK_AND_ASSIGN(auto other, MapStore::Open(Options(), kInMemoryPath));
+  for (SphereId id : {SphereId(3), SphereId(1)}) {
+    std::vector<EncodedBlob> blobs = MakeBlobs(static_cast<uint8_t>(id));
+    std::reverse(blobs.begin(), blobs.end());
+    WriteBatch one;
+    one.PutSphere(MakeHeader({id == 1 ? 10.0 : 12.0, 10, 0}, id), blobs);
+    ASSERT_OK(other->Write(one));
+  }
+  ASSERT_OK_AND_ASSIGN(TileInfo here, store_->GetTile({0, 0}));
+  ASSERT_OK_AND_ASSIGN(TileInfo there, other->GetTile({0, 0}));
+  EXPECT_EQ(here.content_hash, there.content_hash);
+  EXPECT_NE(here.revision, there.revision);  // the revisions are each map's own
+}
+
 TEST_P(MapStoreTest, IteratorVisitsAllInOrder) {
   WriteBatch b;
   for (int i = 0; i < 700; ++i) b.PutSphere(MakeHeader({double(i), 0, 0}, 3 * i + 1), {});

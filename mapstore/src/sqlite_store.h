@@ -141,7 +141,9 @@ class SqliteMapStore final : public MapStore {
                            std::vector<std::pair<double, SphereId>>* out);
   Status FillBlobInfo(Connection& c, SphereHeader* h);
   Result<std::vector<TileInfo>> TileQuery(Connection& c, const char* sql, const std::function<void(sqlite3_stmt*)>& bind);
-  Status ApplyPut(Connection& c, const WriteBatch::Put& put, Revision rev, bool refuse_replace, SphereId* id_out);
+  // *unchanged: the put replaces a sphere stored with exactly its content, and wrote nothing.
+  Status ApplyPut(Connection& c, const WriteBatch::Put& put, Revision rev, bool refuse_replace, SphereId* id_out,
+                  bool* unchanged);
   Status RemoveSphere(Connection& c, SphereId id, Revision rev);
   Status DetachSphere(Connection& c, SphereId id, Revision rev, bool* found);
   Status TouchTile(Connection& c, TileKey key, Revision rev, uint64_t hash_xor, int count_delta, int64_t* tile_id);

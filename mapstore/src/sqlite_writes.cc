@@ -2,7 +2,12 @@
 
 #include "mapstore/blob_check.h"
 
+#include <algorithm>
 #include <atomic>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <string_view>
 #include <fstream>
 #include <shared_mutex>
 #include <unordered_map>
@@ -53,18 +58,80 @@ Status ValidatePut(const WriteBatch::Put& put, const Options& options) {
   return absl::OkStatus();
 }
 
+// The quaternion as stored (core CanonicalRotation: a map re-ingested from its own rows stores,
+// and hashes, the values it read).
+Eigen::Quaterniond Canonical(const Eigen::Quaterniond& q) { return CanonicalRotation(q); }
+
+// A function of the sphere's content as stored (the quaternion normalised, as the row keeps it;
+// not its id, which a batch may leave to the map) and of its blobs in any order: the same content
+// gives the same hash in a local map and in its served copy.
 uint64_t SphereHash(const WriteBatch::Put& put) {
   const SphereHeader& h = put.header;
-  double v[9] = {h.pose.translation.x(), h.pose.translation.y(), h.pose.translation.z(), h.pose.rotation.x(),
-                 h.pose.rotation.y(), h.pose.rotation.z(), h.pose.rotation.w(), h.stamp, double(h.num_levels)};
+  const Eigen::Quaterniond q = Canonical(h.pose.rotation);
+  const double v[15] = {h.pose.translation.x(), h.pose.translation.y(), h.pose.translation.z(), q.x(), q.y(), q.z(),
+                        q.w(), h.stamp, double(h.num_levels), double(static_cast<int>(h.camera.kind)),
+                        double(h.camera.width), double(h.camera.height), h.camera.fx, h.camera.fy, h.camera.cx};
   uint64_t hash = Fnv1a(v, sizeof(v));
-  hash = Fnv1a(&h.id, sizeof(h.id), hash);
+  hash = Fnv1a(&h.camera.cy, sizeof(h.camera.cy), hash);
+  hash = Fnv1a(h.provenance.data(), h.provenance.size(), hash);
+  uint64_t blobs = 0;
   for (const EncodedBlob& b : put.blobs) {
     const uint8_t key[2] = {static_cast<uint8_t>(b.channel), static_cast<uint8_t>(b.level)};
-    hash = Fnv1a(key, 2, hash);
-    if (b.bytes.size() >= kBlobHeaderSize) hash = Fnv1a(b.bytes.data() + kBlobHeaderSize - 4, 4, hash);
+    uint64_t one = Fnv1a(key, 2);
+    const uint64_t size = b.bytes.size();
+    one = Fnv1a(&size, sizeof(size), one);
+    if (b.bytes.size() >= kBlobHeaderSize) one = Fnv1a(b.bytes.data() + kBlobHeaderSize - 4, 4, one);  // its CRC
+    blobs ^= one;
   }
-  return hash;
+  return Fnv1a(&blobs, sizeof(blobs), hash);
+}
+
+// Whether sphere `id` is stored with exactly this content (its hash, then every blob's bytes).
+Result<bool> StoredAsIs(Connection& c, const WriteBatch::Put& put, uint64_t hash) {
+  {
+    SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c.Prepare("SELECT content_hash FROM spheres WHERE id = ?"));
+    StatementReset reset(s);
+    sqlite3_bind_int64(s, 1, put.header.id);
+    if (sqlite3_step(s) != SQLITE_ROW || static_cast<uint64_t>(sqlite3_column_int64(s, 0)) != hash) return false;
+  }
+  SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c.Prepare("SELECT channel, level, data FROM blobs WHERE sphere_id = ?"));
+  StatementReset reset(s);
+  sqlite3_bind_int64(s, 1, put.header.id);
+  size_t stored = 0;
+  int rc;
+  while ((rc = sqlite3_step(s)) == SQLITE_ROW) {
+    ++stored;
+    const int channel = sqlite3_column_int(s, 0), level = sqlite3_column_int(s, 1);
+    const std::string_view data(static_cast<const char*>(sqlite3_column_blob(s, 2)),
+                                static_cast<size_t>(sqlite3_column_bytes(s, 2)));
+    const auto same = std::find_if(put.blobs.begin(), put.blobs.end(), [&](const EncodedBlob& b) {
+      return static_cast<int>(b.channel) == channel && b.level == level;
+    });
+    if (same == put.blobs.end() || same->bytes != data) return false;
+  }
+  if (rc != SQLITE_DONE) return SqliteStatus(c.db(), rc, "read blobs", __FILE__, __LINE__);
+  return stored == put.blobs.size();
+}
+
+// Whether edge e.id is stored with exactly this content.
+Result<bool> EdgeStoredAsIs(Connection& c, const Edge& e) {
+  SM_ASSIGN_OR_RETURN(sqlite3_stmt * s, c.Prepare("SELECT from_id, to_id, kind, x, y, z, qx, qy, qz, qw, information"
+                                                  " FROM edges WHERE id = ?"));
+  StatementReset reset(s);
+  sqlite3_bind_int64(s, 1, e.id);
+  if (sqlite3_step(s) != SQLITE_ROW) return false;
+  const Eigen::Quaterniond q = Canonical(e.from_T_to.rotation);
+  const double v[7] = {e.from_T_to.translation.x(), e.from_T_to.translation.y(), e.from_T_to.translation.z(),
+                       q.x(), q.y(), q.z(), q.w()};
+  if (sqlite3_column_int64(s, 0) != e.from || sqlite3_column_int64(s, 1) != e.to ||
+      sqlite3_column_int(s, 2) != static_cast<int>(e.kind)) {
+    return false;
+  }
+  for (int i = 0; i < 7; ++i) {
+    if (sqlite3_column_double(s, 3 + i) != v[i]) return false;
+  }
+  return sqlite3_column_bytes(s, 10) == 36 * 8 &&
+         std::memcmp(sqlite3_column_blob(s, 10), e.information.data(), 36 * 8) == 0;
 }
 
 }  // namespace
@@ -90,12 +157,15 @@ Status SqliteMapStore::UpdateMapInfo(const std::string& name, bool has_origin, d
   return absl::OkStatus();
 }
 
+// The tile's hash is the XOR of its spheres' (order-independent), in bit operations only: the
+// subtraction form (a | b) - (a & b) overflows 64-bit integers, which SQLite then stores as a
+// REAL, and the hash was lost for some tiles.
 Status SqliteMapStore::TouchTile(Connection& c, TileKey key, Revision rev, uint64_t hash_xor, int count_delta,
                                  int64_t* tile_id) {
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
                       c.Prepare("INSERT INTO tiles(tx, ty, revision, content_hash, sphere_count) VALUES (?, ?, ?, ?, ?)"
                                 " ON CONFLICT(tx, ty) DO UPDATE SET revision = excluded.revision,"
-                                " content_hash = (content_hash | excluded.content_hash) - (content_hash & excluded.content_hash),"
+                                " content_hash = (content_hash | excluded.content_hash) & ~(content_hash & excluded.content_hash),"
                                 " sphere_count = sphere_count + excluded.sphere_count RETURNING id"));
   StatementReset reset(s);
   sqlite3_bind_int(s, 1, key.tx);
@@ -154,8 +224,18 @@ Status SqliteMapStore::RemoveSphere(Connection& c, SphereId id, Revision rev) {
 }
 
 Status SqliteMapStore::ApplyPut(Connection& c, const WriteBatch::Put& put, Revision rev, bool refuse_replace,
-                                SphereId* id_out) {
+                                SphereId* id_out, bool* unchanged) {
   SphereHeader h = put.header;
+  const uint64_t hash = SphereHash(put);
+  *unchanged = false;
+  if (h.id != kInvalidSphereId && !refuse_replace) {
+    // A replacement with the very content stored writes nothing (re-ingesting a map is a no-op).
+    SM_ASSIGN_OR_RETURN(*unchanged, StoredAsIs(c, put, hash));
+    if (*unchanged) {
+      *id_out = h.id;
+      return absl::OkStatus();
+    }
+  }
   if (h.id != kInvalidSphereId) {
     // Replace: drop the old blobs, index entry and tile membership; the row is updated in place
     // so that the sphere's edges survive.
@@ -175,7 +255,6 @@ Status SqliteMapStore::ApplyPut(Connection& c, const WriteBatch::Put& put, Revis
     ++batch_spheres_delta_;
   }
   const TileKey key = TileOfPosition(h.pose.translation, tile_size_);
-  const uint64_t hash = SphereHash(put);
   int64_t tile_id = 0;
   SM_RETURN_IF_ERROR(TouchTile(c, key, rev, hash, 1, &tile_id));
   {
@@ -195,7 +274,7 @@ Status SqliteMapStore::ApplyPut(Connection& c, const WriteBatch::Put& put, Revis
     if (h.id == kInvalidSphereId) sqlite3_bind_null(s, 1); else sqlite3_bind_int64(s, 1, h.id);
     sqlite3_bind_int64(s, 2, tile_id);
     const Eigen::Vector3d& t = h.pose.translation;
-    const Eigen::Quaterniond q = h.pose.rotation.normalized();
+    const Eigen::Quaterniond q = Canonical(h.pose.rotation);
     const double v[8] = {t.x(), t.y(), t.z(), q.x(), q.y(), q.z(), q.w(), h.stamp};
     for (int i = 0; i < 8; ++i) sqlite3_bind_double(s, 3 + i, v[i]);
     sqlite3_bind_int(s, 11, static_cast<int>(h.camera.kind));
@@ -264,8 +343,10 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
     Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e300), hi = Eigen::Vector3d::Constant(-1e300);
     for (const auto& put : batch.puts()) {
       SphereId id = 0;
-      SM_RETURN_IF_ERROR(ApplyPut(*c, put, result.revision, batch.refuse_replace(), &id));
+      bool unchanged = false;
+      SM_RETURN_IF_ERROR(ApplyPut(*c, put, result.revision, batch.refuse_replace(), &id, &unchanged));
       result.sphere_ids.push_back(id);
+      if (unchanged) ++result.unchanged_spheres;
       lo = lo.cwiseMin(put.header.pose.translation);
       hi = hi.cwiseMax(put.header.pose.translation);
     }
@@ -285,6 +366,14 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
     for (const Edge& e : batch.edges()) {
       // An edge with the id of an existing one replaces it (re-uploading a map is idempotent).
       bool replaced = false;
+      if (e.id != kInvalidEdgeId && !batch.refuse_replace()) {
+        SM_ASSIGN_OR_RETURN(const bool same, EdgeStoredAsIs(*c, e));
+        if (same) {
+          result.edge_ids.push_back(e.id);
+          ++result.unchanged_edges;
+          continue;
+        }
+      }
       if (e.id != kInvalidEdgeId) {
         SM_ASSIGN_OR_RETURN(sqlite3_stmt * del, c->Prepare("DELETE FROM edges WHERE id = ?"));
         StatementReset reset_del(del);
@@ -304,7 +393,7 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
       sqlite3_bind_int64(s, 2, e.from);
       sqlite3_bind_int64(s, 3, e.to);
       sqlite3_bind_int(s, 4, static_cast<int>(e.kind));
-      const Eigen::Quaterniond q = e.from_T_to.rotation.normalized();
+      const Eigen::Quaterniond q = Canonical(e.from_T_to.rotation);
       const double v[7] = {e.from_T_to.translation.x(), e.from_T_to.translation.y(), e.from_T_to.translation.z(),
                            q.x(), q.y(), q.z(), q.w()};
       for (int i = 0; i < 7; ++i) sqlite3_bind_double(s, 5 + i, v[i]);
@@ -331,6 +420,14 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
   if (!st.ok()) {
     (void)c->Exec("ROLLBACK");
     return st;
+  }
+  if (batch.deletes().empty() && result.unchanged_spheres == static_cast<int64_t>(batch.puts().size()) &&
+      result.unchanged_edges == static_cast<int64_t>(batch.edges().size())) {
+    // Nothing differs from what is stored: no new revision, nothing written.
+    SM_RETURN_IF_ERROR(c->Exec("ROLLBACK"));
+    --result.revision;
+    result.changed = false;
+    return result;
   }
   SM_RETURN_IF_ERROR(c->Exec("COMMIT"));
   if (index_ready_) {

@@ -46,7 +46,7 @@ Result<Pose> FromProto(const v1::Pose& p) {
       return absl::InvalidArgumentError("pose rotation is not a unit quaternion (norm " + std::to_string(r.norm()) +
                                         ")");
     }
-    out.rotation = r.normalized();
+    out.rotation = CanonicalRotation(r);  // a stored pose sent on arrives as it was
   }
   return out;
 }

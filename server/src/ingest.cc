@@ -168,6 +168,8 @@ class IngestReactor final : public grpc::ServerReadReactor<Req> {
         for (SphereId id : written.sphere_ids) resp_->add_sphere_ids(id);
         for (EdgeId id : written.edge_ids) resp_->add_edge_ids(id);
         resp_->set_batches(resp_->batches() + 1);
+        resp_->set_unchanged_spheres(resp_->unchanged_spheres() + written.unchanged_spheres);
+        resp_->set_unchanged_edges(resp_->unchanged_edges() + written.unchanged_edges);
         return absl::OkStatus();
       });
       if (!st.ok()) {

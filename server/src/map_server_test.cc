@@ -477,16 +477,28 @@ TEST_F(MapServerTest, IngestThenGetChangesThenDelete) {
   EXPECT_EQ(static_cast<int64_t>(all.tiles.size()), info.tile_count);
   ASSERT_OK_AND_ASSIGN(client::Changes none, copy->GetChanges(r.revision));
   EXPECT_TRUE(none.tiles.empty());
+  // The served copy's tiles have the local map's content hashes (a function of the content only).
+  ASSERT_OK_AND_ASSIGN(auto local_tiles, Local().TilesInBox());
+  ASSERT_OK_AND_ASSIGN(auto served_tiles, copy->ListTiles());
+  ASSERT_EQ(served_tiles.size(), local_tiles.size());
+  for (const TileInfo& t : local_tiles) {
+    bool same = false;
+    for (const TileInfo& u : served_tiles) same = same || (u.key == t.key && u.content_hash == t.content_hash);
+    EXPECT_TRUE(same) << "tile " << t.key.tx << "," << t.key.ty;
+  }
   // A second ingest of the same ids is refused without `replace` (write protection), nothing of it
-  // written; with it, it rewrites the spheres and the changes since the first are reported again.
+  // written; with it, nothing differs from what is stored: no revision, no change reported, every
+  // sphere and edge counted as unchanged.
   EXPECT_THAT(copy->Ingest(Local(), io).status(), StatusIs(StatusCode::kAlreadyExists, "ask to replace"));
   ASSERT_OK_AND_ASSIGN(MapInfo unchanged, copy->GetMapInfo());
   EXPECT_EQ(unchanged.revision, r.revision);
   io.replace = true;
   ASSERT_OK_AND_ASSIGN(client::IngestReport r2, copy->Ingest(Local(), io));
-  EXPECT_GT(r2.revision, r.revision);
+  EXPECT_EQ(r2.revision, r.revision);
+  EXPECT_EQ(r2.unchanged_spheres, info.sphere_count);
+  EXPECT_EQ(r2.unchanged_edges, info.edge_count);
   ASSERT_OK_AND_ASSIGN(client::Changes again, copy->GetChanges(r.revision));
-  EXPECT_EQ(static_cast<int64_t>(again.tiles.size()), info.tile_count);
+  EXPECT_TRUE(again.tiles.empty());
   EXPECT_THAT(copy->GetChanges(-1).status(), StatusIs(StatusCode::kInvalidArgument, ""));
   // Delete, then the map is gone (and its file).
   ASSERT_OK(copy->DeleteMap());

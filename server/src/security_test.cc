@@ -307,7 +307,7 @@ TEST_F(SecurityTest, CreatingAMapNeedsAdminAndExistingIdsNeedReplace) {
   mapstore::Options mo;
   auto local = *mapstore::MapStore::Open(mo, fs::path(mapstore::kInMemoryPath));
   mapstore::WriteBatch b;
-  b.PutSphere(Sphere(1, {2, 0, 0}), Blobs());
+  b.PutSphere(Sphere(1, {2.5, 0, 0}), Blobs());
   ASSERT_OK(local->Write(b).status());
   // `ingest` on a map it is allowed that does not exist yet: creating it is admin's.
   EXPECT_THAT(Client("fresh", tokens_->ingest_city)->Ingest(*local).status(),
@@ -324,6 +324,12 @@ TEST_F(SecurityTest, CreatingAMapNeedsAdminAndExistingIdsNeedReplace) {
   EXPECT_GT(r.revision, before.revision);
   ASSERT_OK_AND_ASSIGN(auto changes, Client("city", tokens_->read_city)->GetChanges(before.revision));
   EXPECT_EQ(changes.tiles.size(), 1u);  // the replaced sphere's tile is in the change feed
+  // The same again: nothing differs, so nothing is written and the revision stays.
+  ASSERT_OK_AND_ASSIGN(client::IngestReport again, writer->Ingest(*local, replace));
+  EXPECT_EQ(again.revision, r.revision);
+  EXPECT_EQ(again.unchanged_spheres, 1);
+  ASSERT_OK_AND_ASSIGN(auto no_changes, Client("city", tokens_->read_city)->GetChanges(r.revision));
+  EXPECT_TRUE(no_changes.tiles.empty());
   ExpectServing();
 }
 

@@ -84,6 +84,8 @@ struct IngestOptions {
 struct IngestReport {
   Revision revision = 0;
   int64_t spheres = 0, edges = 0, batches = 0, bytes = 0;
+  // Of those, the ones the map held with exactly this content (nothing written for them).
+  int64_t unchanged_spheres = 0, unchanged_edges = 0;
 };
 
 class MapClient {

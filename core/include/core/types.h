@@ -29,6 +29,15 @@ struct Pose {
   Eigen::Matrix4d Matrix() const;
 };
 
+// q normalised, unless it already is to rounding: idempotent (normalising a normalised quaternion
+// again can move its last bits, so a pose read back, sent and stored again would differ from the
+// one it came from). Stores and conversions of poses use it.
+Eigen::Quaterniond CanonicalRotation(const Eigen::Quaterniond& q);
+
+// The pose of a camera on a level rig (docs/CONVENTIONS.md: camera x right, y down, z forward;
+// world z up) at `position`, looking along `heading` (radians in the world x-y plane, 0 = +x).
+Pose LevelCameraPose(const Eigen::Vector3d& position, double heading);
+
 // Camera model of a sphere or key-frame.
 // Values are part of the persistent format: never renumber.
 enum class CameraKind : uint8_t {

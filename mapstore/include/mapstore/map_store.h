@@ -120,6 +120,11 @@ struct WriteResult {
   Revision revision = 0;             // the map's revision after the batch
   std::vector<SphereId> sphere_ids;  // one per PutSphere, in order
   std::vector<EdgeId> edge_ids;      // one per PutEdge, in order
+  // Replacements (a batch that may replace) of a sphere or edge stored with exactly the same
+  // content write nothing; a batch of nothing else changes nothing: no new revision, no tile
+  // touched (changed false).
+  int64_t unchanged_spheres = 0, unchanged_edges = 0;
+  bool changed = true;
 };
 
 struct Neighbor {
