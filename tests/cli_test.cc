@@ -156,7 +156,8 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
                           "bytes_streamed", "bytes_per_m", "level", "spheres", "edges", "loop_closures"}) {
     EXPECT_TRUE(j.contains(key)) << key;
   }
-  EXPECT_GE(j["loop_closures"].get<int>(), 1);
+  EXPECT_GE(j["loop_closures"].get<int>(), 1);  // the map's loop-closure edges
+  EXPECT_GE(j["loops_accepted"].get<int>(), j["loop_closures"].get<int>());
   EXPECT_LT(j["drift_after_pct"].get<double>(), j["drift_before_pct"].get<double>());
   EXPECT_EQ(j["lost_frames"].get<int>(), 0);
   EXPECT_LT(j["ate_rmse_m"].get<double>(), 0.3);
@@ -259,6 +260,7 @@ TEST_F(CliTest, OdometryAndEvalOnTheSyntheticQueryRun) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto e = nlohmann::json::parse(r.out);
   EXPECT_EQ(e["matched"].get<int>(), 31);
+  EXPECT_EQ(e["ate_alignment"], "rigid");  // says which ATE it is (localize's is "none")
   // 33 cm steps (10 m/s at 30 Hz) in the synthetic street, moving cars and lighting noise.
   EXPECT_LT(e["rpe_trans_rmse_m"].get<double>(), 0.005);  // measured 0.7 mm
   for (const char* key : {"ate_rmse_m", "rpe_trans_rmse_m", "rpe_rot_rmse_deg", "matched"}) EXPECT_TRUE(e.contains(key));

@@ -205,7 +205,7 @@ int RunBenchPlaces(int argc, char** argv) {
   int n = 0;
   std::mt19937 prior_rng(11);
   std::normal_distribution<double> prior_noise(0, prior_sigma);
-  ProgressBar bar(!flags.quiet && !flags.json);
+  ProgressBar bar(!flags.quiet);  // on stderr, --json runs too
   const int total = static_cast<int>((run->frames.size() + every - 1) / every);
   for (size_t i = 0; i < run->frames.size(); i += every) {
     if (limit > 0 && n >= limit) break;

@@ -140,6 +140,7 @@ int RunBuild(int argc, char** argv) {
                       {"spheres", s->spheres},
                       {"edges", s->edges},
                       {"loop_closures", s->loop_closures},
+                      {"loop_closure_edges", s->loop_closure_edges},
                       {"loop_candidates_verified", s->loop_candidates_verified},
                       {"loops_rejected_by_graph", s->loops_rejected_by_graph},
                       {"redundant_dropped", s->redundant_dropped},
@@ -171,10 +172,10 @@ int RunBuild(int argc, char** argv) {
   if (flags.json) {
     PrintJson(j);
   } else {
-    std::printf("%d frames (%d tracked, %zu skipped) -> %d key spheres, %d written, %d edges, %d loop closures "
-                "(%d dropped as redundant), %.1f m, %.1f MB, %.1f s (%.0f ms per key sphere)\n",
-                s->frames, s->tracked, s->skipped.size(), s->key_spheres, s->spheres, s->edges, s->loop_closures,
-                s->redundant_dropped, s->path_length_m, s->bytes / 1e6, s->seconds, s->ms_per_key);
+    std::printf("%d frames (%d tracked, %zu skipped) -> %d key spheres, %d written, %d edges (%d of them loop "
+                "closures; %d loops accepted), %d merged as redundant, %.1f m, %.1f MB, %.1f s (%.0f ms per key sphere)\n",
+                s->frames, s->tracked, s->skipped.size(), s->key_spheres, s->spheres, s->edges, s->loop_closure_edges,
+                s->loop_closures, s->redundant_dropped, s->path_length_m, s->bytes / 1e6, s->seconds, s->ms_per_key);
     if (s->has_ground_truth) {
       std::printf("against ground truth: drift %.3f%% before loop closure, %.3f%% after; ATE %.4f m (before %.4f m)\n",
                   s->drift_before_pct, s->drift_after_pct, s->ate_rmse_m, s->ate_before_rmse_m);

@@ -64,7 +64,10 @@ void ProgressBar::Update(const std::string& stage, int done, int total) {
     const int decile = 10 * done / total;
     if (decile != last_decile_) {
       last_decile_ = decile;
-      spdlog::info("{}: {}/{} ({}%), {:.1f} s", stage, done, total, 100 * done / total, elapsed);
+      // Straight to stderr: a --json run (whose log level is errors only) shows its progress too.
+      const double all = std::chrono::duration<double>(std::chrono::steady_clock::now() - begun_).count();
+      std::fprintf(stderr, "%s: %d/%d (%d%%), %.1f s (%.1f s since the start)\n", stage.c_str(), done, total,
+                   100 * done / total, elapsed, all);
     }
   }
 }

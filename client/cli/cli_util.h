@@ -36,7 +36,8 @@ void SetupLogging(const CommonFlags& flags, bool json_quiets = false);
 // Reports a failed status on stderr and returns the exit code for it (1; 2 for bad arguments).
 int Fail(const Status& status, const std::string& what);
 
-// A progress bar on stderr when it is a terminal, else a log line every 10%.
+// A progress bar on stderr when it is a terminal, else a line every 10% of a stage, with the
+// stage's and the command's elapsed time (shown in --json runs too: stdout stays the JSON).
 class ProgressBar {
  public:
   explicit ProgressBar(bool enabled = true) : enabled_(enabled) {}
@@ -48,7 +49,8 @@ class ProgressBar {
   std::string stage_;
   int last_decile_ = -1;
   bool drawn_ = false;
-  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
+  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();        // of the stage
+  const std::chrono::steady_clock::time_point begun_ = std::chrono::steady_clock::now();  // of the command
 };
 
 // A --camera argument: "fx fy cx cy width height" or a path to an intrinsics.txt (either form of

@@ -293,8 +293,11 @@ int RunDemo(int argc, char** argv) {
   if (flags.json) {
     PrintJson(figures);
   } else {
-    std::printf("map:          %d spheres, %d edges, %d loop closures, %.1f MB\n", figures["spheres"].get<int>(),
-                figures["edges"].get<int>(), figures["loop_closures"].get<int>(), figures["map_bytes"].get<int64_t>() / 1e6);
+    std::printf("map:          %d spheres, %d edges (%d loop closures in the map; %d loops accepted while building, "
+                "%d key spheres merged into older ones), %.1f MB\n",
+                figures["spheres"].get<int>(), figures["edges"].get<int>(), figures["loop_closures"].get<int>(),
+                figures["loops_accepted"].get<int>(), figures["redundant_merged"].get<int>(),
+                figures["map_bytes"].get<int64_t>() / 1e6);
     std::printf("mapping:      drift %.3f%% of distance before loop closure, %.3f%% after\n",
                 figures["drift_before_pct"].get<double>(), figures["drift_after_pct"].get<double>());
     std::printf("localisation: %d frames, %d lost, ATE %.3f m / %.3f deg (in the world frame, unaligned: %.3f m), "

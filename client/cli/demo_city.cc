@@ -49,11 +49,17 @@ Result<nlohmann::json> BuildDemoCity(DemoCityOptions options, const fs::path& di
   SM_ASSIGN_OR_RETURN(auto store, mapstore::MapStore::Open(mo, dir / "maps" / "city.db"));
   spdlog::info("building the map from {} spheres", mapping.frames.size());
   SM_ASSIGN_OR_RETURN(localizer::BuildSummary built, localizer::BuildMap(mapping, *store, bo, progress));
-  spdlog::info("map of {} spheres, {} edges, {} loop closures; drift {:.3f}% -> {:.3f}%", built.spheres, built.edges,
-               built.loop_closures, built.drift_before_pct, built.drift_after_pct);
+  spdlog::info("map of {} spheres, {} edges ({} of them loop closures; {} loops accepted, {} key spheres merged "
+               "into older ones); drift {:.3f}% -> {:.3f}%",
+               built.spheres, built.edges, built.loop_closure_edges, built.loop_closures, built.redundant_dropped,
+               built.drift_before_pct, built.drift_after_pct);
+  // loop_closures: the map's loop-closure edges (what inspect and the map picture show);
+  // loops_accepted: the loops the builder verified, some of which joined spheres merged away.
   return nlohmann::json{{"spheres", built.spheres},
                         {"edges", built.edges},
-                        {"loop_closures", built.loop_closures},
+                        {"loop_closures", built.loop_closure_edges},
+                        {"loops_accepted", built.loop_closures},
+                        {"redundant_merged", built.redundant_dropped},
                         {"drift_before_pct", built.drift_before_pct},
                         {"drift_after_pct", built.drift_after_pct},
                         {"map_ate_rmse_m", built.ate_rmse_m},

@@ -48,12 +48,18 @@ int RunEval(int argc, char** argv) {
   if (!est.ok()) return Fail(est.status(), "eval");
   auto e = localizer::EvaluateTrajectory(*gt, *est, o);
   if (!e.ok()) return Fail(e.status(), "eval");
+  // Which ATE this is: after a rigid alignment (the TUM benchmark's) by default, or in the ground
+  // truth's own frame (--no-align: what `localize` reports, its map frame being that frame).
+  const char* alignment = o.align ? "rigid" : "none";
   if (flags.json) {
-    PrintJson(ErrorsJson(*e));
+    nlohmann::json j = ErrorsJson(*e);
+    j["ate_alignment"] = alignment;
+    PrintJson(j);
   } else {
     std::printf("matched      %zu poses\n", e->matched);
-    std::printf("ATE          rmse %.4f m  median %.4f m  max %.4f m  (rotation rmse %.3f deg)\n", e->ate_m.rmse,
-                e->ate_m.median, e->ate_m.max, e->ate_rot_deg.rmse);
+    std::printf("ATE          rmse %.4f m  median %.4f m  max %.4f m  (rotation rmse %.3f deg; %s)\n", e->ate_m.rmse,
+                e->ate_m.median, e->ate_m.max, e->ate_rot_deg.rmse,
+                o.align ? "after rigid alignment; --no-align for localize's figure" : "no alignment, as localize");
     std::printf("RPE (d=%d)    trans rmse %.4f m  median %.4f m   rot rmse %.3f deg  median %.3f deg\n", o.delta,
                 e->rpe_trans_m.rmse, e->rpe_trans_m.median, e->rpe_rot_deg.rmse, e->rpe_rot_deg.median);
   }

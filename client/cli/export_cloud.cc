@@ -51,9 +51,15 @@ int RunExportCloud(int argc, char** argv) {
   }
   if (!spheres.ok()) return Fail(spheres.status(), "export-cloud");
   if (spheres->empty()) return Fail(absl::NotFoundError("no spheres in the selection"), "export-cloud");
-  // Points relative to the first sphere's position keep float32 precise far from the map origin;
-  // the origin is written beside the cloud.
-  const Eigen::Vector3d origin = spheres->front().pose.translation.array().floor();
+  // Points relative to an origin keep float32 precise far from the map origin; the origin is
+  // written beside the cloud. A tile's is the one GetTileCloud uses (its corner at z = 0), so the
+  // two give the same points; a box's is the first sphere's position, rounded down.
+  Eigen::Vector3d origin = spheres->front().pose.translation.array().floor();
+  if (!tile.empty()) {
+    auto t = (*store)->GetTile({tile[0], tile[1]});
+    if (!t.ok()) return Fail(t.status(), "export-cloud --tile");
+    origin = mapstore::TileCloudOrigin(*t);
+  }
   mapstore::PointCloud cloud;
   for (const auto& h : *spheres) {
     Status st = mapstore::AppendSpherePoints(**store, h.id, co, origin, &cloud);

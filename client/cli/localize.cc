@@ -355,6 +355,7 @@ int RunLocalize(int argc, char** argv) {
       if (e.ok()) {
         j["ate_rmse_m"] = e->ate_m.rmse;
         j["ate_max_m"] = e->ate_m.max;
+        j["ate_alignment"] = "none";  // in the map frame, taken as the ground truth's (eval --no-align)
       }
     }
   }
@@ -375,7 +376,10 @@ int RunLocalize(int argc, char** argv) {
       std::printf("map file: %ld spheres decoded (%.0f ms), %ld damaged\n", static_cast<long>(c.decoded), c.decode_ms,
                   static_cast<long>(c.decode_errors));
     }
-    if (j.contains("ate_rmse_m")) std::printf("ATE (no alignment) %.4f m rmse\n", j["ate_rmse_m"].get<double>());
+    if (j.contains("ate_rmse_m")) {
+      std::printf("ATE (no alignment: the map frame taken as the ground truth's; `eval --no-align` gives the same) "
+                  "%.4f m rmse\n", j["ate_rmse_m"].get<double>());
+    }
   }
   if (!trajectory.empty() && result->lost > max_lost * static_cast<double>(trajectory.size())) {
     spdlog::error("localize: {} of {} frames lost ({} without a sphere within --max-distance {} m, {} failed), over "

@@ -96,7 +96,7 @@ int RunTrainPlaces(int argc, char** argv) {
   }
   auto store = OpenExistingMap(path, true);
   if (!store.ok()) return Fail(store.status(), "train-places " + path);
-  ProgressBar bar(!flags.quiet && !flags.json);
+  ProgressBar bar(!flags.quiet);  // on stderr, --json runs too
   auto rep = localizer::places::TrainPlaces(**store, o, [&](const std::string& s, int d, int t) { bar.Update(s, d, t); });
   if (!rep.ok()) return Fail(rep.status(), "train-places");
   nlohmann::json j;

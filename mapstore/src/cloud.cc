@@ -6,6 +6,8 @@
 
 namespace spheremap::mapstore {
 
+Eigen::Vector3d TileCloudOrigin(const TileInfo& tile) { return Eigen::Vector3d(tile.origin.x(), tile.origin.y(), 0); }
+
 Status AppendSpherePoints(MapStore& store, SphereId id, const CloudOptions& o, const Eigen::Vector3d& origin,
                           PointCloud* cloud) {
   if (o.level < 0 || o.stride < 1) return absl::InvalidArgumentError("cloud: level >= 0 and stride >= 1 required");

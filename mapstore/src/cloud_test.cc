@@ -24,6 +24,7 @@ TEST(Cloud, SpherePointsLandWhereTheDepthSays) {
   PointCloud cloud;
   CloudOptions o;
   o.level = 0;
+  o.stride = 1;
   const Eigen::Vector3d origin(100, 200, 0);
   ASSERT_OK(AppendSpherePoints(*store, w.sphere_ids[0], o, origin, &cloud));
   ASSERT_EQ(cloud.size(), 64u * 32 - 1);

@@ -326,7 +326,7 @@ grpc::ServerWriteReactor<v1::GetTileCloudResponse>* MapServiceImpl::GetTileCloud
         SM_ASSIGN_OR_RETURN(auto headers, store->SpheresOfTile(q.key));
         const mapstore::CloudOptions& co = q.cloud;
         mapstore::PointCloud cloud;
-        const Eigen::Vector3d origin(tile.origin.x(), tile.origin.y(), 0);
+        const Eigen::Vector3d origin = mapstore::TileCloudOrigin(tile);
         for (const SphereHeader& h : headers) {
           if (ctx->IsCancelled()) return absl::CancelledError("cancelled by the client");
           SM_RETURN_IF_ERROR(mapstore::AppendSpherePoints(*store, h.id, co, origin, &cloud));

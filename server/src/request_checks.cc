@@ -101,7 +101,7 @@ Result<TileCloudQuery> CheckGetTileCloud(const v1::GetTileCloudRequest& r) {
   TileCloudQuery q;
   q.key = proto::FromProto(r.key());
   q.cloud.level = r.level();
-  q.cloud.stride = r.stride() > 0 ? r.stride() : 4;
+  q.cloud.stride = r.stride() > 0 ? r.stride() : mapstore::CloudOptions().stride;
   return q;
 }
 

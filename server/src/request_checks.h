@@ -48,7 +48,7 @@ Result<Box3> CheckGetGraph(const v1::GetGraphRequest& r, const ServiceLimits& li
 
 struct TileCloudQuery {
   TileKey key;
-  mapstore::CloudOptions cloud;  // level 0..15, stride 1..64 (4 when the request said 0)
+  mapstore::CloudOptions cloud;  // level 0..15, stride 1..64 (CloudOptions' when the request said 0)
 };
 Result<TileCloudQuery> CheckGetTileCloud(const v1::GetTileCloudRequest& r);
 

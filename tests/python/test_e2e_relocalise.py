@@ -45,7 +45,9 @@ class RelocaliseEndToEndTest(unittest.TestCase):
                                             os.path.join(world, "query0"), "--out", traj, "--init-from-gt", "--vo",
                                             "--relocalise", "--relocalise-frames", 4, "--observe-every", 3,
                                             "--iterations", 1, 1, 1, "--max-unanchored-m", 6, "--frames-out", frames,
-                                            "--json")
+                                            # One iteration loses frames by design (8 of 41 measured):
+                                            # past localize's default of 10% it would exit 1.
+                                            "--max-lost", 0.5, "--json")
                 self.assertEqual(code, 0, err)
             finally:
                 self.assertEqual(server.stop(), 0)

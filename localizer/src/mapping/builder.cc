@@ -346,6 +346,7 @@ Status Builder::Write(mapstore::MapStore& store, const std::vector<SE3d>& poses,
     out.kind = moved ? EdgeKind::kLoopClosure : edges[i].kind;
     out.from_T_to = moved ? (poses[a].inverse() * poses[b]).ToPose() : e.T_from_to.ToPose();
     out.information = e.information;
+    if (out.kind == EdgeKind::kLoopClosure) ++s_.loop_closure_edges;
     batch.PutEdge(out);
     ++s_.edges;
   }
@@ -376,7 +377,7 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
     FrameData f = std::move(*loaded);
     ++s_.frames;
     if (keys_.empty()) {
-      f.T_world = o_.origin ? SE3d::FromPose(*o_.origin) : SE3d();
+      f.T_world = SE3d::FromPose(o_.origin ? *o_.origin : LevelCameraPose(Eigen::Vector3d::Zero(), 0.0));
       SM_RETURN_IF_ERROR(MakeKey(f, std::nullopt));
       ++s_.tracked;
       prev = std::move(f);

@@ -85,6 +85,8 @@ TEST_F(BuilderTest, TrueLoopClosesDriftFallsAndRedundantSpheresGo) {
   int loops = 0;
   for (const Edge& e : graph->edges) loops += e.kind == EdgeKind::kLoopClosure;
   EXPECT_GE(loops, 1);
+  EXPECT_EQ(loops, s->loop_closure_edges);  // the summary counts what the map stores
+  EXPECT_GE(s->loop_closures, s->loop_closure_edges);
   auto first = store->GetSphereHeader(1);
   ASSERT_TRUE(first.ok());
   EXPECT_LT((first->pose.translation - run.frames[0].ground_truth->translation).norm(), 1e-6)
@@ -107,7 +109,11 @@ TEST_F(BuilderTest, KeySpheresAreDenserWhereTheSceneChangesFaster) {
   EXPECT_EQ(s->spheres, s->key_spheres);
   auto first = store->GetSphereHeader(1);
   ASSERT_TRUE(first.ok());
-  EXPECT_LT(first->pose.translation.norm(), 1e-9) << "the map frame is the first key's (no origin)";
+  // No origin: the first key sphere at the map's origin, the rig level (docs/CONVENTIONS.md),
+  // looking along +x: the map frame is z up.
+  EXPECT_LT(first->pose.translation.norm(), 1e-9) << "the first key sphere is the map's origin";
+  EXPECT_LT(first->pose.rotation.angularDistance(LevelCameraPose(Eigen::Vector3d::Zero(), 0).rotation), 1e-9);
+  EXPECT_NEAR((first->pose.rotation * Eigen::Vector3d(0, -1, 0)).z(), 1.0, 1e-9) << "camera up is the map's z";
   EXPECT_LT(s->key_spheres, static_cast<int>(run.frames.size()));
   // Turns (the view sweeps past the corner buildings) against straights.
   const std::set<int> keys(s->key_frames.begin(), s->key_frames.end());

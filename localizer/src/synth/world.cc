@@ -482,16 +482,7 @@ std::shared_ptr<const World> World::Generate(const WorldOptions& o) {
 }
 
 Pose World::CameraPose(const Eigen::Vector3d& position, double heading) {
-  // Columns of R_world_camera: camera x (right), y (down), z (forward) in the world.
-  const Eigen::Vector3d fwd(std::cos(heading), std::sin(heading), 0), right(std::sin(heading), -std::cos(heading), 0);
-  Eigen::Matrix3d R;
-  R.col(0) = right;
-  R.col(1) = Eigen::Vector3d(0, 0, -1);
-  R.col(2) = fwd;
-  Pose p;
-  p.rotation = Eigen::Quaterniond(R).normalized();
-  p.translation = position;
-  return p;
+  return LevelCameraPose(position, heading);
 }
 
 Pose World::VehiclePose(double s, double offset, double height, double yaw) const {

@@ -20,11 +20,16 @@ struct PointCloud {
   size_t size() const { return points.size(); }
 };
 
+// The one set of defaults of `export-cloud` and GetTileCloud (a request's 0 stride is this one).
 struct CloudOptions {
-  int level = 1;        // pyramid level of the depth used. Default 1 (half size).
-  int stride = 1;       // keep every stride-th pixel in x and y. Default 1.
+  int level = 0;        // pyramid level of the depth used. Default 0 (full size).
+  int stride = 4;       // keep every stride-th pixel in x and y. Default 4.
   double max_range = 80;  // metres; farther points are dropped (their depth is least precise)
 };
+
+// The origin the points of a tile's cloud are relative to (GetTileCloud, `export-cloud --tile`):
+// the tile's corner at z = 0.
+Eigen::Vector3d TileCloudOrigin(const TileInfo& tile);
 
 // Appends the points of one sphere to `cloud`. Points are relative to `origin` (subtract a
 // map-frame origin to keep float32 precise far from the map origin).

@@ -92,7 +92,10 @@ struct BuildOptions {
   // Redundant key spheres: one within this distance of an older key it closed a loop with is
   // dropped and its edges re-attached to the older one. 0 keeps all. Default 3 m.
   double redundant_distance = 3.0;
-  // Pose of the first key sphere in the map frame (a surveyed origin); identity when unset.
+  // Pose of the first key sphere in the map frame (a surveyed origin). Unset: the rig is taken
+  // as level (docs/CONVENTIONS.md: camera y down, world z up) and the first key sphere sits at
+  // the map's origin looking along +x (LevelCameraPose(0, 0)): a gravity-aligned map frame
+  // without options. (Before, the identity: the first camera's own frame, y down.)
   std::optional<Pose> origin;
   // Prior poses T_world_frame (GNSS / INS), matched to the key spheres by time stamp (0.02 s) and
   // added to the pose graph as unary priors; never required. Their frame is the map frame, so
@@ -128,6 +131,10 @@ struct BuildSummary {
   int spheres = 0;               // written
   int edges = 0;                 // written
   int loop_closures = 0;         // accepted by verification and the pose graph
+  // Loop-closure edges as the map stores them: fewer than loop_closures when a loop joined a
+  // key sphere that merged into the one it closed with (redundant_distance), or two loops the
+  // same pair of spheres after the merge.
+  int loop_closure_edges = 0;
   int loop_candidates_verified = 0;
   int loops_rejected_by_graph = 0;
   int redundant_dropped = 0;
