@@ -316,8 +316,10 @@ TEST_F(CliTest, BenchPlacesRanksOverASequenceWithTheStereoOdometry) {
   EXPECT_EQ(j["sequence_frames"].get<int>(), 3);
   EXPECT_EQ(j["sequence_step"].get<int>(), 5);
   EXPECT_GT(j["queries"].get<int>(), 0);
-  EXPECT_GE(j["top1"].get<double>(), 0.0);
+  // The command's plumbing, not its accuracy: one epoch on this tiny world ranks 0 of its 2
+  // queries right (measured); places_test and tests/zind_places_test assert the accuracy.
   EXPECT_LE(j["top1"].get<double>(), j["top5"].get<double>());
+  EXPECT_LE(j["top5"].get<double>(), 1.0);
   EXPECT_EQ(j["ranked_by_signatures"].get<double>(), 1.0);
   // A run without right images cannot give the odometry: a clear error, not a guess.
   r = RunCli("bench-places --map " + map.string() + " --queries " + (dir_->path() / "world" / "mapping").string() +

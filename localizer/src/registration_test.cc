@@ -500,7 +500,9 @@ TEST(RegistrationBasin, SphereToSphereFromUpTo30cmAnd10Degrees) {
   const double without = Basin(ref, cur, truth, o, 50, 1);
   std::printf("sphere-to-sphere basin: %.1f%% with rotation initialisation, %.1f%% without\n",
               100 * with_rotation_init, 100 * without);
+  // Measured 100% both: within 30 cm and 10 degrees the pyramid alone converges.
   EXPECT_GE(with_rotation_init, 0.95);
+  EXPECT_GE(without, 0.95);
 }
 
 TEST(RegistrationBasin, PinholeToSphereFromUpTo30cmAnd10Degrees) {
@@ -516,7 +518,9 @@ TEST(RegistrationBasin, PinholeToSphereFromUpTo30cmAnd10Degrees) {
   const double without = Basin(ref, cur, truth, o, 50, 2);
   std::printf("pinhole-to-sphere basin: %.1f%% with rotation initialisation, %.1f%% without\n",
               100 * with_rotation_init, 100 * without);
+  // Measured 100% both (2026-12-24).
   EXPECT_GE(with_rotation_init, 0.90);
+  EXPECT_GE(without, 0.90);
 }
 
 }  // namespace
