@@ -89,6 +89,23 @@ class StreamedTrackingTest : public ::testing::Test {
     SM_ASSIGN_OR_RETURN(auto streamer, SphereStreamer::Start(*client, StreamerOptions()));
     return Track(run, *streamer, options);
   }
+  // A client of the served city through a shaped link (the link outlives the client).
+  struct Shaped {
+    std::unique_ptr<support::LinkProxy> link;
+    std::unique_ptr<MapClient> client;
+  };
+  static Result<Shaped> ThroughLink(double rate_bps, double rtt_s) {
+    support::LinkProfile p;
+    p.rate_bps = rate_bps;
+    p.delay_s = rtt_s / 2;
+    Shaped out;
+    SM_ASSIGN_OR_RETURN(out.link, support::LinkProxy::Start("127.0.0.1", server_->port(), p));
+    ClientOptions co;
+    co.address = "127.0.0.1:" + std::to_string(out.link->port());
+    co.map = "city";
+    SM_ASSIGN_OR_RETURN(out.client, MapClient::Connect(co));
+    return out;
+  }
   static Result<Localised> Track(const localizer::Run& run, localizer::ReferenceSource& source,
                                  const TrackerOptions& options) {
     Localised out;
@@ -387,14 +404,8 @@ TEST_F(StreamedTrackingTest, ThroughAShapedLinkInRealTimeNothingIsLostAndTheRepe
   };
   auto drive = [&](int frames) -> Result<DriveFigures> {
     o.max_frames = frames;
-    support::LinkProfile p;
-    p.rate_bps = 10e6;
-    p.delay_s = 0.04;
-    SM_ASSIGN_OR_RETURN(auto link, support::LinkProxy::Start("127.0.0.1", server_->port(), p));
-    ClientOptions co;
-    co.address = "127.0.0.1:" + std::to_string(link->port());
-    co.map = "city";
-    SM_ASSIGN_OR_RETURN(auto client, MapClient::Connect(co));
+    SM_ASSIGN_OR_RETURN(Shaped shaped, ThroughLink(10e6, 0.08));
+    auto& [link, client] = shaped;
     StreamerOptions so;
     so.view_half_angle = ViewHalfAngleOf(query_->intrinsics.camera);
     so.disk_cache = cache;
@@ -467,14 +478,8 @@ TEST_F(StreamedTrackingTest, ALinkTooSlowForTheStreamIsThinnedAndNothingIsLost) 
   o.realtime = true;
   o.max_frames = 100;
   auto drive = [&](double max_spacing, StreamerCounters* counters, int64_t* link_bytes) -> Result<Localised> {
-    support::LinkProfile p;
-    p.rate_bps = 3e6;
-    p.delay_s = 0.075;
-    SM_ASSIGN_OR_RETURN(auto link, support::LinkProxy::Start("127.0.0.1", server_->port(), p));
-    ClientOptions co;
-    co.address = "127.0.0.1:" + std::to_string(link->port());
-    co.map = "city";
-    SM_ASSIGN_OR_RETURN(auto client, MapClient::Connect(co));
+    SM_ASSIGN_OR_RETURN(Shaped shaped, ThroughLink(3e6, 0.15));
+    auto& [link, client] = shaped;
     StreamerOptions so;
     so.view_half_angle = ViewHalfAngleOf(fast.intrinsics.camera);
     so.max_sphere_spacing = max_spacing;
