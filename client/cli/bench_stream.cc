@@ -14,6 +14,7 @@
 #include <filesystem>
 #include <optional>
 
+#include "bench_util.h"
 #include "cli_util.h"
 #include "client/disk_cache.h"
 #include "client/map_client.h"
@@ -170,9 +171,7 @@ int RunBenchStream(int argc, char** argv) {
   double loss = 0;
   bool reference_only = false;
   double view_margin_deg = 5;
-  double sector_lead_s = server::PlannerOptions().sector_lead_s;
-  double sector_add_slack_deg = server::PlannerOptions().sector_add_slack_deg;
-  double late_grace_s = server::PlannerOptions().late_grace_s;
+  server::ServerOptions sopt;  // the in-process server; its planner takes the flags
   DriveSpec base;  // the lean stream's knobs, for every drive: the client's defaults unless flagged
   base.window_kib = client::ClientOptions().receive_window_bytes / 1024;
   client::StreamerOptions& lean = base.lean_stream;
@@ -192,15 +191,7 @@ int RunBenchStream(int argc, char** argv) {
   app.add_option("--loss", loss, "segment loss probability of every link")->capture_default_str()->check(CLI::Range(0.0, 0.5));
   app.add_option("--sphere-spacing", lean.sphere_spacing, "the lean stream's metres between streamed spheres")
       ->capture_default_str()->check(CLI::Range(0.0, 1000.0));
-  app.add_option("--sector-lead-s", sector_lead_s,
-                 "the server planner's seconds before the closest approach at which a held sphere gets the sectors the view turned to")
-      ->capture_default_str()->check(CLI::Range(0.0, 60.0));
-  app.add_option("--sector-add-slack-deg", sector_add_slack_deg,
-                 "the server planner's degrees by which the view that triggers a sector addition is narrower than the client's")
-      ->capture_default_str()->check(CLI::Range(0.0, 90.0));
-  app.add_option("--late-grace-s", late_grace_s,
-                 "the server planner's seconds after the closest approach at which a push counts as late (thinning)")
-      ->capture_default_str()->check(CLI::Range(0.0, 10.0));
+  AddPlannerFlags(app, &sopt.planner);
   app.add_option("--max-sphere-spacing", lean.max_sphere_spacing,
                  "the lean stream's most metres between spheres while the link is late (0 = never thinned)")
       ->capture_default_str()->check(CLI::Range(0.0, 1000.0));
@@ -257,12 +248,8 @@ int RunBenchStream(int argc, char** argv) {
   for (const auto& f : query->frames) {
     if (!f.ground_truth) return Fail(absl::InvalidArgumentError("the query run lacks ground truth"), "bench-stream");
   }
-  server::ServerOptions sopt;
   sopt.maps_dir = dir / "maps";
   sopt.listen = "127.0.0.1:0";
-  sopt.planner.sector_lead_s = sector_lead_s;
-  sopt.planner.sector_add_slack_deg = sector_add_slack_deg;
-  sopt.planner.late_grace_s = late_grace_s;
   auto srv = server::MapServer::Start(sopt);
   if (!srv.ok()) return Fail(srv.status(), "bench-stream: server");
   const int port = (*srv)->port();
@@ -344,9 +331,9 @@ int RunBenchStream(int argc, char** argv) {
   figures["sphere_width"] = city.synth.mapping.width;
   figures["sphere_spacing"] = lean.sphere_spacing;
   figures["max_sphere_spacing"] = lean.max_sphere_spacing;
-  figures["sector_lead_s"] = sector_lead_s;
-  figures["sector_add_slack_deg"] = sector_add_slack_deg;
-  figures["late_grace_s"] = late_grace_s;
+  figures["sector_lead_s"] = sopt.planner.sector_lead_s;
+  figures["sector_add_slack_deg"] = sopt.planner.sector_add_slack_deg;
+  figures["late_grace_s"] = sopt.planner.late_grace_s;
   figures["nearest_spheres"] = lean.nearest_spheres;
   figures["salient_tiers"] = lean.salient_tiers;
   figures["horizon_s"] = lean.horizon_s;

@@ -7,6 +7,18 @@
 
 namespace spheremap::cli {
 
+void AddPlannerFlags(CLI::App& app, server::PlannerOptions* planner) {
+  app.add_option("--sector-lead-s", planner->sector_lead_s,
+                 "the server planner's seconds before the closest approach at which a held sphere gets the sectors the view turned to")
+      ->capture_default_str()->check(CLI::Range(0.0, 60.0));
+  app.add_option("--sector-add-slack-deg", planner->sector_add_slack_deg,
+                 "the server planner's degrees by which the view that re-pushes a sector is narrower than the client's")
+      ->capture_default_str()->check(CLI::Range(0.0, 90.0));
+  app.add_option("--late-grace-s", planner->late_grace_s,
+                 "the server planner's seconds after the closest approach at which a push counts as late (thinning)")
+      ->capture_default_str()->check(CLI::Range(0.0, 10.0));
+}
+
 double Percentile(std::vector<double> v, double p) {
   if (v.empty()) return 0;
   std::sort(v.begin(), v.end());

@@ -1,6 +1,9 @@
 #pragma once
-// Shared pieces of the bench-* commands: timing, percentiles, and the header-only city map
-// (one sphere every 2 m along a street grid) used by bench-store and bench-server.
+// Shared pieces of the bench-* commands: timing, percentiles, the header-only city map (one
+// sphere every 2 m along a street grid) used by bench-store and bench-server, and the stream
+// planner's flags of bench-stream and the demo.
+
+#include <CLI/CLI.hpp>
 
 #include <chrono>
 #include <filesystem>
@@ -10,10 +13,15 @@
 
 #include "core/status.h"
 #include "mapstore/types.h"
+#include "server/stream_planner.h"
 
 namespace spheremap::cli {
 
 using BenchClock = std::chrono::steady_clock;
+
+// --sector-lead-s, --sector-add-slack-deg and --late-grace-s, bound to the in-process server's
+// planner options (defaults: PlannerOptions').
+void AddPlannerFlags(CLI::App& app, server::PlannerOptions* planner);
 
 inline double Ms(BenchClock::time_point a, BenchClock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();

@@ -174,11 +174,6 @@ Result<CameraModel> ParseCamera(const std::string& text) {
   return c;
 }
 
-
-}  // namespace spheremap::cli
-
-namespace spheremap::cli {
-
 Result<mapstore::Wgs84> ParseWgs84Arg(const std::string& text, const std::string& flag) {
   mapstore::Wgs84 g;
   char tail = 0;

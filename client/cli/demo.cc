@@ -25,6 +25,7 @@
 #include "localizer/tracking/tracker.h"
 #include "client/sphere_streamer.h"
 #include "commands.h"
+#include "bench_util.h"
 #include "demo_city.h"
 #include "localizer/eval.h"
 #include "localizer/synth/runs.h"
@@ -152,27 +153,22 @@ Status DrawViews(mapstore::MapStore& store, const localizer::Run& query, const s
     const SE3d T = SE3d::FromPose(est[i].pose);
     SM_ASSIGN_OR_RETURN(localizer::RenderedView v, localizer::RenderViewFromMap(store, query.intrinsics.camera, T));
     SM_ASSIGN_OR_RETURN(ImageU8 real, LoadRgb(query.frames[i].rgb));
+    // Mean absolute difference where the view has content: this column's, and the total's.
+    double sum = 0;
+    int n = 0;
     for (size_t p = 0; p < v.depth.data.size(); ++p) {
-      if (v.depth.data[p] > 0) {
-        for (int c = 0; c < 3; ++c) err_sum += std::abs(int(v.rgb.data[p * 3 + c]) - int(real.data[p * 3 + c]));
-        err_n += 3;
-      }
+      if (v.depth.data[p] <= 0) continue;
+      for (int c = 0; c < 3; ++c) sum += std::abs(int(v.rgb.data[p * 3 + c]) - int(real.data[p * 3 + c]));
+      n += 3;
     }
+    err_sum += sum;
+    err_n += n;
+    const double err_here = n ? sum / n : 0.0;
     cv::Mat a(real.height, real.width, CV_8UC3, real.data.data()), b(v.rgb.height, v.rgb.width, CV_8UC3, v.rgb.data.data());
     cv::Mat col;
     cv::vconcat(a, b, col);
     cv::cvtColor(col, col, cv::COLOR_RGB2BGR);
     // Which row is which, and of which frame.
-    const double err_here = [&] {
-      double sum = 0;
-      int n = 0;
-      for (size_t p = 0; p < v.depth.data.size(); ++p) {
-        if (v.depth.data[p] <= 0) continue;
-        for (int c = 0; c < 3; ++c) sum += std::abs(int(v.rgb.data[p * 3 + c]) - int(real.data[p * 3 + c]));
-        n += 3;
-      }
-      return n ? sum / n : 0.0;
-    }();
     char label[96];
     std::snprintf(label, sizeof label, "real, frame %zu", i);
     auto put = [&](const char* text, int y) {
@@ -219,13 +215,11 @@ int RunDemo(int argc, char** argv) {
       ->check(CLI::Range(1.0, 1000.0));
   double sphere_spacing = -1;
   double max_sphere_spacing = client::StreamerOptions().max_sphere_spacing;
-  double sector_add_slack_deg = server::PlannerOptions().sector_add_slack_deg;
+  server::PlannerOptions planner;  // the in-process server's
   app.add_option("--max-sphere-spacing", max_sphere_spacing,
                  "metres the server may thin the stream to while the link is late (0 = never)")
       ->capture_default_str()->check(CLI::Range(0.0, 1000.0));
-  app.add_option("--sector-add-slack-deg", sector_add_slack_deg,
-                 "degrees by which the view that re-pushes a sector is narrower than the client's (server planner)")
-      ->capture_default_str()->check(CLI::Range(0.0, 90.0));
+  AddPlannerFlags(app, &planner);
   app.add_option("--sphere-spacing", sphere_spacing,
                  "the lean stream's metres between streamed spheres (default: client::StreamerOptions')")
       ->check(CLI::Range(0.0, 1000.0));
@@ -257,7 +251,7 @@ int RunDemo(int argc, char** argv) {
   server::ServerOptions sopt;
   sopt.maps_dir = dir / "maps";
   sopt.listen = "127.0.0.1:0";
-  sopt.planner.sector_add_slack_deg = sector_add_slack_deg;
+  sopt.planner = planner;
   auto srv = server::MapServer::Start(sopt);
   if (!srv.ok()) return Fail(srv.status(), "demo: server");
   const std::string address = "127.0.0.1:" + std::to_string((*srv)->port());

@@ -191,15 +191,6 @@ Result<ImageF> LoadDepth(const fs::path& path, double depth_scale) {
 }
 
 namespace {
-// Writes rows of 8-bit (channels 1 or 3) or 16-bit (1 channel, native byte order) pixels as a PNG
-// with zlib level 1, every row filtered with Up. Runs are written once and read many times (the
-// map builder, the localiser's replay), so the reader's time decides: with the libdeflate reader
-// (png_reader.h) Up unfilters as a vector add while Sub and Paeth carry a chain from pixel to
-// pixel. Frame 100 of the demo's query, alternating 100 decodes each: RGB (640x480, noisy) Up
-// 451.8 KB in 1.71-1.81 ms, Sub 466.1 KB in 2.21-2.41 ms, libpng's adaptive choice (mostly Paeth)
-// 438.5 KB in 5.3-9.5 ms; 16-bit depth Up 26.5 KB in 0.28 ms, Sub 29.5 KB in 0.75 ms, adaptive
-// 27.1 KB in 1.06 ms.
-// libpng reports errors by longjmp: nothing here between setjmp and the calls has a destructor.
 // libpng's output callback: appends to the std::string behind the io pointer (an allocation
 // failure is reported through png_error, outside the handler).
 void AppendPngBytes(png_structp png, png_bytep data, png_size_t n) {
@@ -213,6 +204,15 @@ void AppendPngBytes(png_structp png, png_bytep data, png_size_t n) {
 }
 void FlushNothing(png_structp) {}
 
+// Encodes rows of 8-bit (channels 1 or 3) or 16-bit (1 channel, native byte order) pixels as a PNG
+// with zlib level 1, every row filtered with Up. Runs are written once and read many times (the
+// map builder, the localiser's replay), so the reader's time decides: with the libdeflate reader
+// (png_reader.h) Up unfilters as a vector add while Sub and Paeth carry a chain from pixel to
+// pixel. Frame 100 of the demo's query, alternating 100 decodes each: RGB (640x480, noisy) Up
+// 451.8 KB in 1.71-1.81 ms, Sub 466.1 KB in 2.21-2.41 ms, libpng's adaptive choice (mostly Paeth)
+// 438.5 KB in 5.3-9.5 ms; 16-bit depth Up 26.5 KB in 0.28 ms, Sub 29.5 KB in 0.75 ms, adaptive
+// 27.1 KB in 1.06 ms.
+// libpng reports errors by longjmp: nothing here between setjmp and the calls has a destructor.
 bool EncodePngRows(std::string* out, const uint8_t* const* rows, int width, int height, int channels, int bit_depth,
                    std::string* error) {
   png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);

@@ -6,7 +6,6 @@
 #include <atomic>
 #include <cmath>
 #include <cstring>
-#include <limits>
 #include <string_view>
 #include <fstream>
 #include <shared_mutex>
@@ -58,16 +57,13 @@ Status ValidatePut(const WriteBatch::Put& put, const Options& options) {
   return absl::OkStatus();
 }
 
-// The quaternion as stored (core CanonicalRotation: a map re-ingested from its own rows stores,
-// and hashes, the values it read).
-Eigen::Quaterniond Canonical(const Eigen::Quaterniond& q) { return CanonicalRotation(q); }
-
-// A function of the sphere's content as stored (the quaternion normalised, as the row keeps it;
+// A function of the sphere's content as stored (the quaternion as CanonicalRotation keeps it, so
+// that a map re-ingested from its own rows stores and hashes the values it read;
 // not its id, which a batch may leave to the map) and of its blobs in any order: the same content
 // gives the same hash in a local map and in its served copy.
 uint64_t SphereHash(const WriteBatch::Put& put) {
   const SphereHeader& h = put.header;
-  const Eigen::Quaterniond q = Canonical(h.pose.rotation);
+  const Eigen::Quaterniond q = CanonicalRotation(h.pose.rotation);
   const double v[15] = {h.pose.translation.x(), h.pose.translation.y(), h.pose.translation.z(), q.x(), q.y(), q.z(),
                         q.w(), h.stamp, double(h.num_levels), double(static_cast<int>(h.camera.kind)),
                         double(h.camera.width), double(h.camera.height), h.camera.fx, h.camera.fy, h.camera.cx};
@@ -120,7 +116,7 @@ Result<bool> EdgeStoredAsIs(Connection& c, const Edge& e) {
   StatementReset reset(s);
   sqlite3_bind_int64(s, 1, e.id);
   if (sqlite3_step(s) != SQLITE_ROW) return false;
-  const Eigen::Quaterniond q = Canonical(e.from_T_to.rotation);
+  const Eigen::Quaterniond q = CanonicalRotation(e.from_T_to.rotation);
   const double v[7] = {e.from_T_to.translation.x(), e.from_T_to.translation.y(), e.from_T_to.translation.z(),
                        q.x(), q.y(), q.z(), q.w()};
   if (sqlite3_column_int64(s, 0) != e.from || sqlite3_column_int64(s, 1) != e.to ||
@@ -274,7 +270,7 @@ Status SqliteMapStore::ApplyPut(Connection& c, const WriteBatch::Put& put, Revis
     if (h.id == kInvalidSphereId) sqlite3_bind_null(s, 1); else sqlite3_bind_int64(s, 1, h.id);
     sqlite3_bind_int64(s, 2, tile_id);
     const Eigen::Vector3d& t = h.pose.translation;
-    const Eigen::Quaterniond q = Canonical(h.pose.rotation);
+    const Eigen::Quaterniond q = CanonicalRotation(h.pose.rotation);
     const double v[8] = {t.x(), t.y(), t.z(), q.x(), q.y(), q.z(), q.w(), h.stamp};
     for (int i = 0; i < 8; ++i) sqlite3_bind_double(s, 3 + i, v[i]);
     sqlite3_bind_int(s, 11, static_cast<int>(h.camera.kind));
@@ -393,7 +389,7 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
       sqlite3_bind_int64(s, 2, e.from);
       sqlite3_bind_int64(s, 3, e.to);
       sqlite3_bind_int(s, 4, static_cast<int>(e.kind));
-      const Eigen::Quaterniond q = Canonical(e.from_T_to.rotation);
+      const Eigen::Quaterniond q = CanonicalRotation(e.from_T_to.rotation);
       const double v[7] = {e.from_T_to.translation.x(), e.from_T_to.translation.y(), e.from_T_to.translation.z(),
                            q.x(), q.y(), q.z(), q.w()};
       for (int i = 0; i < 7; ++i) sqlite3_bind_double(s, 5 + i, v[i]);

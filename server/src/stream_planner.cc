@@ -118,9 +118,9 @@ StreamPlan PlanStream(const StreamClientState& s, const std::vector<StreamCandid
     // sector_lead_s: pushed again with them. (Earlier, the view may turn back before the client
     // gets there: a lane change, a glance. Measured on the repeat drive of the streamed tracking
     // test: re-pushing at once re-sent spheres held from the disk cache for every turn of the view.)
-    const uint32_t needed = n.c->needed_sectors != 0 ? n.c->needed_sectors : wanted;
-    const bool missing = held == Lod::kSalient && held_sectors != 0 && (needed == 0 || (needed & ~held_sectors) != 0) &&
-                         n.closest_s <= o.sector_lead_s;
+    const bool lacks = n.c->needed_sectors ? (*n.c->needed_sectors & ~held_sectors) != 0
+                                           : wanted == 0 || (wanted & ~held_sectors) != 0;  // wanted 0 = all
+    const bool missing = held == Lod::kSalient && held_sectors != 0 && lacks && n.closest_s <= o.sector_lead_s;
     if (held != Lod::kNone) {
       keep.insert(h.id);
       plan.kept_bytes += held == Lod::kFull ? n.c->full_bytes : n.c->salient_bytes;

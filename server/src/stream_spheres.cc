@@ -91,8 +91,11 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
   void OnWriteDone(bool ok) override {
     std::unique_lock<std::mutex> lock(mu_);
     write_in_flight_ = false;
-    if (ok) link_rate_.Written(Seconds(write_start_), Seconds(Clock::now()), write_bytes_);
-    if (!ok) gone_ = true;
+    if (ok) {
+      link_rate_.Written(Seconds(write_start_), Seconds(Clock::now()), write_bytes_);
+    } else {
+      gone_ = true;
+    }
     Pump(lock);
   }
 
@@ -274,7 +277,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
         bool none = false;
         if (known != frames_of_.end()) {
           c.wanted_sectors &= known->second;
-          c.needed_sectors &= known->second;
+          if (c.needed_sectors) *c.needed_sectors &= known->second;
           frames = std::max(1, __builtin_popcount(known->second));
           none = c.wanted_sectors == 0;                                 // no point in view: nothing to send
           if (c.wanted_sectors == known->second) c.wanted_sectors = 0;  // all it has

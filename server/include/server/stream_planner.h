@@ -39,6 +39,7 @@
 // Thread-safety: pure functions.
 
 #include <cstdint>
+#include <optional>
 #include <unordered_map>
 #include <vector>
 
@@ -92,8 +93,8 @@ struct StreamCandidate {
   // Of those, the frames the view needs now (a cone sector_add_slack_deg narrower: a lane change
   // or a glance that only moves the margin over a sector boundary does not re-push): a held sphere
   // is pushed again only when it lacks one of these, and then with all the wanted ones it lacks.
-  // 0 = wanted_sectors.
-  uint32_t needed_sectors = 0;
+  // Unset: wanted_sectors; 0: none (the narrow cone sees no frame the sphere has).
+  std::optional<uint32_t> needed_sectors;
 };
 
 struct PlannedPush {
