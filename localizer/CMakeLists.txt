@@ -1,7 +1,7 @@
 spheremap_add_library(NAME localizer
   SRCS src/eval.cc src/run_io.cc src/odometry.cc src/reference.cc src/cpu_features.cc src/registration.cc src/registration_kernels_avx2.cc src/relocalise.cc src/undistort.cc src/view_synthesis.cc src/mapping/build_gt.cc src/mapping/pose_graph.cc src/mapping/loop_detector.cc src/mapping/builder.cc src/mapping/rig_stitch.cc src/vo/stereo_vo.cc src/vo/stereo_sequence.cc src/geometry/absolute_orientation.cc
        src/tracking/tracker.cc src/tracking/map_reference_source.cc
-       src/synth/route.cc src/synth/world.cc src/synth/runs.cc
+       src/synth/route.cc src/synth/world.cc src/synth/runs.cc src/synth/ins.cc
   PUBLIC_LINK spheremap::core spheremap::mapstore Eigen3::Eigen
   PRIVATE_LINK spheremap::opencv spheremap::ceres OpenMP::OpenMP_CXX Threads::Threads)
 
@@ -43,6 +43,7 @@ endif()
 spheremap_add_test(NAME localizer/relocalise_test SRCS src/relocalise_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/undistort_test SRCS src/undistort_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/synth_world_test SRCS src/synth/world_test.cc LINK spheremap::localizer)
+spheremap_add_test(NAME localizer/synth_ins_test SRCS src/synth/ins_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/absolute_orientation_test SRCS src/geometry/absolute_orientation_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/pose_graph_test SRCS src/mapping/pose_graph_test.cc LINK spheremap::localizer)
 spheremap_add_test(NAME localizer/builder_test SRCS src/mapping/builder_test.cc LINK spheremap::localizer spheremap::testing)

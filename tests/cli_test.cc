@@ -247,6 +247,35 @@ TEST_F(CliTest, BenchStereoOnTheSyntheticQueryRun) {
   EXPECT_NE(r.exit_code, 0);  // spheres, no stereo pair
 }
 
+TEST_F(CliTest, BenchPeersScoresEveryMethodOnTheSamePairs) {
+  const fs::path q = dir_->path() / "world" / "query0";
+  auto r = RunCli("bench-peers --input " + q.string() + " --gap 1 --max-pairs 12 --json -q", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  ASSERT_TRUE(j.is_array());
+  ASSERT_GE(j.size(), 1u);
+  const int common = j[0]["common_pairs"].get<int>();
+  for (const auto& m : j) {
+    SCOPED_TRACE(m["method"].get<std::string>());
+    EXPECT_EQ(m["pairs"].get<int>(), 12);
+    EXPECT_EQ(m["common_pairs"].get<int>(), common);  // one set of pairs for every method
+    EXPECT_GE(m["own_pairs"].get<int>(), common);
+    EXPECT_LE(m["own_pairs"].get<int>(), 12);
+    for (const char* key : {"rpe_trans_rmse_m", "rpe_trans_median_m", "rpe_trans_rmse_m_own", "rpe_rot_rmse_deg_own",
+                            "failures", "ms_per_pair"}) {
+      EXPECT_TRUE(m.contains(key)) << key;
+    }
+    if (m["own_pairs"].get<int>() == common) {
+      EXPECT_DOUBLE_EQ(m["rpe_trans_rmse_m"].get<double>(), m["rpe_trans_rmse_m_own"].get<double>());
+    }
+  }
+  EXPECT_EQ(j[0]["method"], "spheremap");
+  EXPECT_EQ(j[0]["own_pairs"].get<int>(), 12);
+  // 33 cm steps at 30 Hz in the tiny city: spheremap's median 1.4 mm over its 12 pairs (measured;
+  // OpenCV's RgbdOdometry returned 1 of them, 34 cm off: most of the street is beyond its 4 m).
+  EXPECT_LT(j[0]["rpe_trans_median_m_own"].get<double>(), 0.003);
+}
+
 TEST_F(CliTest, OdometryAndEvalOnTheSyntheticQueryRun) {
   const fs::path q = dir_->path() / "world" / "query0";
   auto r = RunCli("odometry --input " + q.string() + " --out " + (dir_->path() / "vo.txt").string() + " --json -q",

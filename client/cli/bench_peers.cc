@@ -134,8 +134,16 @@ std::optional<SE3d> Open3d(const CameraModel& cam, double depth_scale, const Fra
 }  // namespace
 
 int RunBenchPeers(int argc, char** argv) {
-  CLI::App app{"Relative poses of frame pairs (i, i+gap) of a pinhole RGB-D run by spheremap and by its peers\n"
-               "(OpenCV RgbdOdometry, Open3D RGB-D odometry; each with its defaults, one core, same pairs)."};
+  CLI::App app{"Relative poses of frame pairs (i, i+gap) of a pinhole RGB-D run by spheremap and by its peers, on the\n"
+               "same pairs, one core each:\n"
+               "  spheremap: dense photometric registration (ESM, Huber/Tukey with MAD scale, 4 levels) of --points\n"
+               "    salient points of the first frame, from the identity;\n"
+               "  opencv_rgbd_odometry: cv::rgbd::RgbdOdometry::create(K) with OpenCV's defaults (Steinbruecker et al.:\n"
+               "    depth 0-4 m, depth difference 0.07 m, iterations 7/7/7/10, gradient magnitude 10, 7% of the pixels);\n"
+               "  open3d_rgbd_odometry: ComputeRGBDOdometry with Open3D's defaults (hybrid photometric and depth term,\n"
+               "    iterations 20/10/5, depth 0-4 m, depth difference 0.03 m).\n"
+               "Errors are scored over the pairs every method returned (rpe_*, common_pairs) and over each method's own\n"
+               "(rpe_*_own, own_pairs): a method that returns nothing for a hard pair is not rewarded for it."};
   app.name("spheremap bench-peers");
   std::string input, gt_path, only;
   int gap = 1, max_pairs = 0, fragment = 0;
@@ -175,13 +183,14 @@ int RunBenchPeers(int argc, char** argv) {
   struct Entry {
     std::string name;
     Method method;
-    std::vector<double> te, re;
+    // Per pair (in order): the errors, none when the method returned nothing.
+    std::vector<std::optional<std::pair<double, double>>> err;
     int failures = 0;
     double ms = 0;
   };
   std::vector<Entry> methods;
   auto add = [&](const char* name, Method m) {
-    if (only.empty() || only == name) methods.push_back(Entry{name, std::move(m), {}, {}, 0, 0.0});
+    if (only.empty() || only == name) methods.push_back(Entry{name, std::move(m), {}, 0, 0.0});
   };
   Split split;
   add("spheremap", [&](const Frame& a, const Frame& b) { return Spheremap(cam, points, a, b, &split); });
@@ -221,24 +230,43 @@ int RunBenchPeers(int argc, char** argv) {
       e.ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       if (!est) {
         ++e.failures;
+        e.err.emplace_back();
         continue;
       }
       const localizer::PoseError err = localizer::PoseErrorOf(truth, *est);
-      const double te = err.translation_m, re = err.rotation_deg;
-      if (te > 0.1 || re > 5.0) ++e.failures;
-      e.te.push_back(te);
-      e.re.push_back(re);
+      if (err.translation_m > 0.1 || err.rotation_deg > 5.0) ++e.failures;
+      e.err.emplace_back(std::make_pair(err.translation_m, err.rotation_deg));
     }
     bar.Update("bench-peers", int(i) + 1, total);
     ++pairs;
   }
   if (pairs == 0) return Fail(absl::InvalidArgumentError("no frame pair has ground truth at both ends"), "bench-peers");
+  // The pairs every method returned a pose for.
+  std::vector<bool> common(pairs, true);
+  int common_pairs = 0;
+  for (int i = 0; i < pairs; ++i) {
+    for (const Entry& e : methods) common[i] = common[i] && e.err[i].has_value();
+    common_pairs += common[i];
+  }
   nlohmann::json out = nlohmann::json::array();
   for (const Entry& e : methods) {
-    const auto t = localizer::Stats(e.te), r = localizer::Stats(e.re);
-    out.push_back({{"method", e.name}, {"pairs", pairs}, {"gap", gap}, {"rpe_trans_median_m", t.median},
-                   {"rpe_trans_rmse_m", t.rmse}, {"rpe_rot_median_deg", r.median}, {"rpe_rot_rmse_deg", r.rmse},
-                   {"failures", e.failures}, {"ms_per_pair", e.ms / pairs}});
+    std::vector<double> te, re, te_own, re_own;
+    for (int i = 0; i < pairs; ++i) {
+      if (!e.err[i]) continue;
+      te_own.push_back(e.err[i]->first);
+      re_own.push_back(e.err[i]->second);
+      if (common[i]) {
+        te.push_back(e.err[i]->first);
+        re.push_back(e.err[i]->second);
+      }
+    }
+    const auto t = localizer::Stats(te), r = localizer::Stats(re);
+    const auto to = localizer::Stats(te_own), ro = localizer::Stats(re_own);
+    out.push_back({{"method", e.name}, {"pairs", pairs}, {"gap", gap}, {"common_pairs", common_pairs},
+                   {"rpe_trans_median_m", t.median}, {"rpe_trans_rmse_m", t.rmse}, {"rpe_rot_median_deg", r.median},
+                   {"rpe_rot_rmse_deg", r.rmse}, {"own_pairs", te_own.size()}, {"rpe_trans_median_m_own", to.median},
+                   {"rpe_trans_rmse_m_own", to.rmse}, {"rpe_rot_median_deg_own", ro.median},
+                   {"rpe_rot_rmse_deg_own", ro.rmse}, {"failures", e.failures}, {"ms_per_pair", e.ms / pairs}});
     if (e.name == "spheremap") {
       out.back()["split_ms_per_pair"] = {{"prepare_reference", split.prepare / pairs}, {"reference_points", split.reference / pairs},
                                          {"current_pyramid", split.current / pairs}, {"registration", split.registration / pairs},
@@ -247,8 +275,10 @@ int RunBenchPeers(int argc, char** argv) {
                                          {"registration_solve", split.solve / pairs}};
       out.back()["iterations_per_pair"] = double(split.iterations) / pairs;
     }
-    spdlog::info("{:>22}: median {:.2f} mm, rmse {:.2f} mm, {:.3f} deg, {} failures, {:.1f} ms per pair", e.name,
-                 t.median * 1e3, t.rmse * 1e3, r.median, e.failures, e.ms / pairs);
+    spdlog::info("{:>22}: over the {} common pairs median {:.2f} mm, rmse {:.2f} mm, {:.3f} deg; over its own {} "
+                 "rmse {:.2f} mm; {} failures, {:.1f} ms per pair",
+                 e.name, common_pairs, t.median * 1e3, t.rmse * 1e3, r.median, te_own.size(), to.rmse * 1e3,
+                 e.failures, e.ms / pairs);
   }
   if (flags.json) PrintJson(out);
   return 0;

@@ -43,14 +43,15 @@ void LogRelocalisation(size_t i, const localizer::places::MapRelocaliseResult& r
   auto dist = [&](const localizer::places::PlaceCandidate& x) { return (x.position.cast<double>() - p).norm(); };
   const double turned_deg = r->turn_from_candidate * 180 / M_PI;
   spdlog::debug("reloc frame {}: {} ({}), {:.3f} m / {:.2f} deg off, MAD {:.2f}, inliers {:.2f} of {}, ambiguity {:.2f}, "
-                "candidate rank {} (viewpoint {:.1f} {:.1f} {:.1f}), turned {:.1f} deg from its yaw, tilted {:.1f} deg, confirmation {:.2f} m, first right rank {}, "
-                "sequence support {:.2f}",
+                "candidate rank {} (viewpoint {:.1f} {:.1f} {:.1f}), turned {:.1f} deg from its yaw, tilted {:.1f} deg, confirmation {:.2f} m, "
+                "correlation {:.3f} (whole image {:.3f}), first right rank {}, sequence support {:.2f}",
                 i, r->ok ? "ok" : "not ok", r->message, em, ed, r->registration.residual_mad,
                 r->registration.inlier_ratio, r->registration.num_valid, r->ambiguity, r->best,
                 r->best >= 0 ? r->candidates[r->best].viewpoint.x() : 0.f,
                 r->best >= 0 ? r->candidates[r->best].viewpoint.y() : 0.f,
                 r->best >= 0 ? r->candidates[r->best].viewpoint.z() : 0.f, turned_deg,
-                r->tilt_from_level * 180 / M_PI, r->confirmation_m, first, sequence_support);
+                r->tilt_from_level * 180 / M_PI, r->confirmation_m, r->correlation, r->correlation_whole, first,
+                sequence_support);
   std::string per;
   for (size_t k = 0; k < r->candidates.size() && k < r->coarse_mad.size(); ++k) {
     per += fmt::format(" [{} {:.0f}m c{:.2f} f{:.2f}]", k, dist(r->candidates[k]), r->coarse_mad[k],
@@ -143,6 +144,10 @@ int RunBenchPlaces(int argc, char** argv) {
   app.add_option("--search-candidates", search_candidates,
                  "candidates registered again from the grid of positions around them")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
+  double min_correlation = localizer::places::MapRelocaliseOptions().min_correlation;
+  app.add_option("--min-correlation", min_correlation,
+                 "a reported pose's view must correlate with the image at least this much (-1: no test)")
+      ->capture_default_str();
   double max_tilt_deg = localizer::places::MapRelocaliseOptions().max_tilt_from_level * 180 / M_PI;
   app.add_option("--max-tilt", max_tilt_deg, "a relocalised camera tilted more than this from level is refused (deg)")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
@@ -180,8 +185,13 @@ int RunBenchPlaces(int argc, char** argv) {
       odometry.push_back(st->T_world_cur);
     }
   }
-  // By frame, for --sequence: its image and candidates.
-  std::map<size_t, std::pair<ImageU8, std::vector<localizer::places::PlaceCandidate>>> frame_candidates;
+  // By frame, for --sequence: its image, candidates and the time its ranking took.
+  struct RankedFrame {
+    ImageU8 image;
+    std::vector<localizer::places::PlaceCandidate> candidates;
+    double rank_ms = 0;
+  };
+  std::map<size_t, RankedFrame> frame_candidates;
   localizer::places::MapRelocaliser reloc(**store, *rec);
   localizer::places::CandidateVerifier oracle_verifier(localizer::places::StoreLoader(**store));
   localizer::places::MapRelocaliseOptions ro;
@@ -190,6 +200,7 @@ int RunBenchPlaces(int argc, char** argv) {
   ro.ahead_candidates = ahead_candidates;
   ro.max_tilt_from_level = max_tilt_deg * M_PI / 180;
   ro.search_candidates = search_candidates;
+  ro.min_correlation = min_correlation;
   // With --sequence: ranked, verified and checked over the frames before each query
   // (SequenceRelocaliser; its default verification starts a signature candidate at its yaw alone).
   const std::vector<double> sequence_yaws = sro.relocalise.signature_yaw_offsets;
@@ -232,9 +243,13 @@ int RunBenchPlaces(int argc, char** argv) {
       ro.query.prior_radius = prior_radius;
     }
     auto c = rec->Query(*rgb, q);
+    const double own_rank_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    // With --sequence, the ranking of the frames before this one: the library's default ranks
+    // them lazily, when the client relocalises (SequenceRelocaliseOptions::rank_on_add), so a
+    // client's relocalisation pays for it. The bench ranks each frame once and adds the times.
+    double kept_rank_ms = 0;
     if (c.ok() && sequence > 1) {
-      // The frames before this one (each ranked once; a client ranks each frame as it comes, so
-      // that is not timed), then this one ranked with them.
+      // The frames before this one, then this one ranked with them.
       seq_reloc.Reset();
       for (int m = sequence - 1; m >= 1; --m) {
         if (i < size_t(m) * sequence_step) continue;
@@ -243,16 +258,19 @@ int RunBenchPlaces(int argc, char** argv) {
         if (it == frame_candidates.end()) {
           auto img = LoadRgb(run->frames[j].rgb);
           if (!img.ok()) return Fail(img.status(), "bench-places: " + run->frames[j].rgb.string());
+          const auto tj = std::chrono::steady_clock::now();
           auto cj = rec->Query(*img, q);
           if (!cj.ok()) return Fail(cj.status(), "bench-places: query");
-          it = frame_candidates.emplace(j, std::make_pair(std::move(*img), std::move(*cj))).first;
+          const double rank_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - tj).count();
+          it = frame_candidates.emplace(j, RankedFrame{std::move(*img), std::move(*cj), rank_ms}).first;
         }
-        if (Status st = seq_reloc.AddFrame(it->second.first, run->intrinsics.camera, it->second.second, odometry[j]);
+        kept_rank_ms += it->second.rank_ms;
+        if (Status st = seq_reloc.AddFrame(it->second.image, run->intrinsics.camera, it->second.candidates, odometry[j]);
             !st.ok()) {
           return Fail(st, "bench-places --sequence");
         }
       }
-      frame_candidates[i] = {*rgb, *c};
+      frame_candidates[i] = {*rgb, *c, own_rank_ms};
       t0 = std::chrono::steady_clock::now();
       c = seq_reloc.Rank(*rgb, run->intrinsics.camera, odometry[i]);
       // Earlier frames are not needed again once the queries have passed them.
@@ -274,8 +292,12 @@ int RunBenchPlaces(int argc, char** argv) {
                             : reloc.Relocalise(*rgb, run->intrinsics.camera, ro);
       const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       if (!r.ok()) return Fail(r.status(), "bench-places: relocalise");
-      // Time without the first decode of a sphere (a map server keeps its spheres decoded).
-      const localizer::PoseError err = score.AddRelocalisation(*r, SE3d::FromPose(*f.ground_truth), ms - r->load_ms);
+      // What a client pays with the defaults (the kept frames ranked lazily, spheres loaded as
+      // the verifier's cache needs them), and without the first decode of a sphere and the
+      // sequence's ranking (a map server keeps its spheres decoded; a client that ranks each
+      // frame as it comes).
+      const localizer::PoseError err =
+          score.AddRelocalisation(*r, SE3d::FromPose(*f.ground_truth), ms + kept_rank_ms, ms - r->load_ms);
       if (flags.verbose) LogRelocalisation(i, *r, err, first, sequence_support, p, **store, *f.ground_truth);
     }
     if (oracle) {
@@ -322,7 +344,10 @@ int RunBenchPlaces(int argc, char** argv) {
   if (!no_reloc) {
     j["reloc_success"] = fig.reloc_success;
     j["reloc_reported_ok"] = fig.reloc_reported_ok;
-    j["reloc_ms_median"] = fig.reloc_ms_median;
+    j["reloc_wrong"] = fig.reloc_wrong;  // reported, but outside the success bounds
+    j["reloc_wrong_count"] = fig.reloc_wrong_count;
+    j["reloc_ms_median"] = fig.reloc_ms_median;  // with the library defaults (see PlaceFigures)
+    j["reloc_ms_median_preranked"] = fig.reloc_ms_median_preranked;
     j["reloc_position_error_m_median"] = fig.reloc_position_error_m_median;
     j["reloc_rotation_error_deg_median"] = fig.reloc_rotation_error_deg_median;
     j["reloc_success_definition"] = fmt::format("position < {} m and rotation < {} deg", success_m, success_deg);
@@ -342,9 +367,11 @@ int RunBenchPlaces(int argc, char** argv) {
                  n, rec->spheres(), 100.0 * fig.top1, 100.0 * fig.top5, fig.best_candidate_error_m_median,
                  fig.place_ms_median);
     if (!no_reloc) {
-      spdlog::info("relocalisation: {:.1f}% within {} m / {} deg ({:.1f}% reported converged), median {:.1f} ms, "
-                   "errors {:.3f} m / {:.2f} deg (median of the converged)",
-                   100.0 * fig.reloc_success, success_m, success_deg, 100.0 * fig.reloc_reported_ok, fig.reloc_ms_median,
+      spdlog::info("relocalisation: {:.1f}% within {} m / {} deg ({:.1f}% reported, {} wrong), median {:.1f} ms with "
+                   "the defaults ({:.1f} ms pre-ranked, spheres decoded), errors {:.3f} m / {:.2f} deg (median of the "
+                   "reported)",
+                   100.0 * fig.reloc_success, success_m, success_deg, 100.0 * fig.reloc_reported_ok,
+                   fig.reloc_wrong_count, fig.reloc_ms_median, fig.reloc_ms_median_preranked,
                    fig.reloc_position_error_m_median, fig.reloc_rotation_error_deg_median);
     }
     if (oracle) {

@@ -194,7 +194,8 @@ int RunDemo(int argc, char** argv) {
                "-> streaming localisation of a pinhole camera on another path -> figures and pictures."};
   app.name("spheremap demo");
   std::string out = "out/demo";
-  double query_length = 200, ins_tilt_deg = 0.05;
+  double query_length = 200;
+  bool no_ins_priors = false;
   bool full_levels = false;
   localizer::synth::SynthOptions so;
   CommonFlags flags;
@@ -205,8 +206,9 @@ int RunDemo(int argc, char** argv) {
   app.add_option("--blocks-y", so.world.route_blocks_y, "city blocks inside the loop along y")->capture_default_str();
   app.add_option("--block-pitch", so.world.block_pitch, "street spacing (m)")->capture_default_str();
   app.add_option("--sphere-width", so.mapping.width, "sphere width (height = width / 2)")->capture_default_str();
-  app.add_option("--ins-tilt-deg", ins_tilt_deg, "noise of the mapping rig's INS roll/pitch priors (deg; 0 = no priors)")
-      ->capture_default_str();
+  app.add_flag("--no-ins-priors", no_ins_priors,
+               "build the map without the mapping rig's INS roll/pitch priors (a simulated mid-grade unit: 0.04 deg "
+               "RMS, bias and drift; docs/MAPPING.md)");
   app.add_option("--seed", so.world.seed, "the synthetic city's seed (figures tuned on one are reported on others)")
       ->capture_default_str();
   double stream_radius = 0;
@@ -241,7 +243,7 @@ int RunDemo(int argc, char** argv) {
   DemoCityOptions city;
   city.synth = so;
   city.query_length = query_length;
-  city.ins_tilt_deg = ins_tilt_deg;
+  city.ins_priors = !no_ins_priors;
   auto built = BuildDemoCity(city, dir, progress);
   if (!built.ok()) return Fail(built.status(), "demo: the city");
   nlohmann::json figures = std::move(*built);

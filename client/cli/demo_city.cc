@@ -28,18 +28,13 @@ Result<nlohmann::json> BuildDemoCity(DemoCityOptions options, const fs::path& di
   }
   localizer::BuildOptions bo;
   bo.origin = *mapping.frames[0].ground_truth;
-  // The rig's INS gives roll and pitch (gravity): the ground-truth orientations with noise stand
-  // in for it, as tilt-only priors (positions and heading stay the builder's own).
-  if (options.ins_tilt_deg > 0) {
-    std::mt19937 rng(7);
-    std::normal_distribution<double> noise(0, options.ins_tilt_deg * M_PI / 180);
-    for (const auto& f : mapping.frames) {
-      if (!f.ground_truth) continue;
-      Pose p = *f.ground_truth;
-      p.rotation = (p.rotation * SE3d::ExpSO3(Eigen::Vector3d(noise(rng), noise(rng), noise(rng)))).normalized();
-      bo.priors.push_back({f.stamp, p});
-    }
-    bo.prior_tilt_sigma = 2 * options.ins_tilt_deg * M_PI / 180;
+  // The rig's GNSS-aided INS gives roll and pitch (gravity): the poses synth's simulated unit
+  // reported (mapping/ins.txt, localizer/synth/ins.h), as tilt-only priors (positions and heading
+  // stay the builder's own). The builder's sigma is twice the unit's RMS: its errors are
+  // correlated over minutes (a bias and a slow drift), the pose graph takes priors as independent.
+  if (options.ins_priors) {
+    SM_ASSIGN_OR_RETURN(bo.priors, localizer::ReadTumTrajectory(dir / "world" / "mapping" / "ins.txt"));
+    bo.prior_tilt_sigma = 2 * so.ins.tilt.Rms();
   }
   if (options.salient_density > 0) bo.reference.salient_sector_density = options.salient_density;
   mapstore::Options mo;

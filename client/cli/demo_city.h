@@ -3,7 +3,7 @@
 // (a loop mapped once, query runs on other paths) and its map built by the real builder (dense
 // spherical odometry, MAD key spheres, loop closure, Ceres pose graph). The first sphere's pose is
 // the mapping run's first ground-truth pose (a surveyed origin), so the map frame is the world
-// frame; the rig's INS roll/pitch stand in as tilt priors (ground truth plus noise).
+// frame; the roll/pitch of the rig's simulated GNSS-aided INS (synth/ins.h) are tilt priors.
 
 #include <filesystem>
 
@@ -18,7 +18,7 @@ namespace spheremap::cli {
 struct DemoCityOptions {
   localizer::synth::SynthOptions synth;  // mapping.height is set to mapping.width / 2
   double query_length = 200;             // metres the query runs drive
-  double ins_tilt_deg = 0.05;            // noise of the tilt priors; 0 = none
+  bool ins_priors = true;                // the INS's roll/pitch as tilt priors (synth.ins: its errors)
   // The map's salient level: points per sector as a multiple of salient_points / sectors
   // (localizer::ReferenceOptions::salient_sector_density); 0 = the builder's default.
   double salient_density = 0;

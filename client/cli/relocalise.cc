@@ -82,6 +82,7 @@ int RunRelocalise(int argc, char** argv) {
                  p.rotation.x(),    p.rotation.y(),    p.rotation.z(), p.rotation.w()};
     j["residual_mad"] = r->registration.residual_mad;
     j["inlier_ratio"] = r->registration.inlier_ratio;
+    j["correlation"] = r->correlation;  // the verification's (MapRelocaliseOptions::min_correlation)
   }
   j["place_ms"] = r->place_ms;
   j["load_ms"] = r->load_ms;
@@ -91,9 +92,10 @@ int RunRelocalise(int argc, char** argv) {
   } else if (r->ok) {
     const std::string line = localizer::FormatTumLine({0.0, p});
     std::printf("%s\n", line.substr(line.find(' ') + 1).c_str());  // the pose without a time stamp
-    spdlog::info("relocalise: sphere {} (candidate {} of {}), inliers {:.0f}%, {:.1f} ms places + {:.1f} ms registration",
-                 r->sphere, r->best + 1, r->candidates.size(), 100 * r->registration.inlier_ratio, r->place_ms,
-                 r->verify_ms);
+    spdlog::info("relocalise: sphere {} (candidate {} of {}), inliers {:.0f}%, correlation {:.2f}, {:.1f} ms places + "
+                 "{:.1f} ms registration",
+                 r->sphere, r->best + 1, r->candidates.size(), 100 * r->registration.inlier_ratio, r->correlation,
+                 r->place_ms, r->verify_ms);
   } else {
     spdlog::error("relocalise: no pose: {}", r->message);
   }

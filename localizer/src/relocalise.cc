@@ -29,7 +29,12 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
   };
   std::vector<double> best_yaw(candidates.size(), 0.0);
   const int headings = std::max(1, o.headings);
-  for (size_t k = 0; k < candidates.size(); ++k) {
+  // Candidates are independent (each writes only its own score, pose and yaw; Register keeps its
+  // scratch per thread): registered in parallel, the result is the one of a single thread.
+  const int threads = std::max(1, o.threads);
+  const int n = static_cast<int>(candidates.size());
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 1) if (threads > 1)
+  for (int k = 0; k < n; ++k) {
     const auto& yaws = candidates[k].yaws;
     const int tries = yaws.empty() ? headings : static_cast<int>(yaws.size());
     for (int h = 0; h < tries; ++h) {
@@ -50,7 +55,10 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
   if (!o.offsets.empty() && o.offset_candidates > 0) {
     std::vector<size_t> order = by_score();
     order.resize(std::min<size_t>(order.size(), o.offset_candidates));
-    for (size_t k : order) {
+    const int m = static_cast<int>(order.size());
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 1) if (threads > 1)
+    for (int i = 0; i < m; ++i) {
+      const size_t k = order[i];
       for (const Eigen::Vector3d& offset : o.offsets) try_start(k, start(best_yaw[k], candidates[k].position + offset));
     }
   }
@@ -60,18 +68,25 @@ RelocaliseResult Relocalise(const std::vector<RelocaliseCandidate>& candidates, 
     return out;
   }
   out.refined_scores.assign(candidates.size(), std::numeric_limits<double>::infinity());
-  const size_t refine = std::min(order.size(), static_cast<size_t>(std::max(1, o.refine_candidates)));
-  for (size_t i = 0; i < refine; ++i) {
+  const int refine = static_cast<int>(std::min(order.size(), static_cast<size_t>(std::max(1, o.refine_candidates))));
+  std::vector<RegistrationResult> refined(refine);
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 1) if (threads > 1)
+  for (int i = 0; i < refine; ++i) {
     const size_t k = order[i];
     // The candidate from the 26 neighbours of its coarse position.
     if (o.local_step > 0) {
       const SE3d centre = coarse_pose[k].inverse();  // T_ref_cur
-      for (int n = 0; n < 27; ++n) {
-        const Eigen::Vector3d step(n / 9 - 1, n / 3 % 3 - 1, n % 3 - 1);  // x slowest, as first measured
-        if (n != 13) try_start(k, SE3d(centre.unit_quaternion(), centre.translation() + o.local_step * step));
+      for (int c = 0; c < 27; ++c) {
+        const Eigen::Vector3d step(c / 9 - 1, c / 3 % 3 - 1, c % 3 - 1);  // x slowest, as first measured
+        if (c != 13) try_start(k, SE3d(centre.unit_quaternion(), centre.translation() + o.local_step * step));
       }
     }
-    RegistrationResult r = Register(*candidates[k].reference, current, coarse_pose[k], o.fine);
+    refined[i] = Register(*candidates[k].reference, current, coarse_pose[k], o.fine);
+  }
+  // The best in the order of the coarse scores.
+  for (int i = 0; i < refine; ++i) {
+    const size_t k = order[i];
+    RegistrationResult& r = refined[i];
     const bool better = r.converged() && (out.best < 0 || !out.registration.converged() ||
                                           r.residual_mad < out.registration.residual_mad);
     if (r.converged()) out.refined_scores[k] = r.residual_mad;

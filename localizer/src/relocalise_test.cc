@@ -48,6 +48,25 @@ TEST(Relocalise, FindsTheSphereAndThePoseWithoutAPrior) {
   const SE3d err = SE3d::FromPose(cam_pose).inverse() * r.T_world_cur;
   EXPECT_LT(err.translation().norm(), 0.02);
   EXPECT_LT(SE3d::LogSO3(err.unit_quaternion()).norm() * 180 / M_PI, 0.2);
+  // One thread gives the same result to the bit (the candidates are independent), with the
+  // offsets and several refined candidates too.
+  o.offsets = {Eigen::Vector3d(1, 0, 0), Eigen::Vector3d(-1, 0, 0)};
+  o.refine_candidates = 3;
+  o.local_step = 0.3;
+  RelocaliseOptions one = o;
+  one.threads = 1;
+  const auto t1 = std::chrono::steady_clock::now();
+  const RelocaliseResult a = Relocalise(candidates, cur, o);
+  const auto t2 = std::chrono::steady_clock::now();
+  const RelocaliseResult b = Relocalise(candidates, cur, one);
+  const auto t3 = std::chrono::steady_clock::now();
+  std::printf("relocalise with offsets: %.1f ms with %d threads, %.1f ms with 1\n",
+              std::chrono::duration<double, std::milli>(t2 - t1).count(), o.threads,
+              std::chrono::duration<double, std::milli>(t3 - t2).count());
+  EXPECT_EQ(a.best, b.best);
+  EXPECT_EQ(a.scores, b.scores);
+  EXPECT_EQ(a.refined_scores, b.refined_scores);
+  EXPECT_TRUE(a.T_world_cur.matrix() == b.T_world_cur.matrix());
 }
 
 // A 1024x512 sphere 40 m along the route (3 m across, 2.2 m up) and a 640x480 pinhole camera

@@ -63,6 +63,9 @@ struct RelocaliseOptions {
   // when none converged. The coarse level's score alone picks a wrong place in a repetitive street
   // (another block's facades register about as well at 1/8 resolution). Default 1.
   int refine_candidates = 1;
+  // Candidates registered at once (OpenMP threads; each registration single-threaded). The
+  // result does not depend on it. Default 2.
+  int threads = 2;
 };
 
 struct RelocaliseResult {

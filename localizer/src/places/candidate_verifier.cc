@@ -1,6 +1,7 @@
 #include "localizer/places/candidate_verifier.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -18,6 +19,65 @@ double MsSince(std::chrono::steady_clock::time_point t0) {
 }
 
 }  // namespace
+
+double IntensityCorrelation(const RegistrationReference& reference, const CurrentFrame& current, const SE3d& T_cur_ref,
+                            int level, const CorrelationOptions& o, CorrelationStats* stats) {
+  CorrelationStats local;
+  CorrelationStats& st = stats ? *stats : local;
+  st = CorrelationStats();
+  if (level < 0 || level >= static_cast<int>(reference.levels().size()) ||
+      level >= static_cast<int>(current.levels().size()) || o.cells_x < 1 || o.cells_y < 1) {
+    return 0;
+  }
+  const RegistrationReference::Level& ref = reference.levels()[level];
+  const CurrentFrame::Level& cur = current.levels()[level];
+  const ImageU8& g = cur.grey;
+  const Eigen::Matrix3f R = T_cur_ref.rotationMatrix().cast<float>();
+  const Eigen::Vector3f t = T_cur_ref.translation().cast<float>();
+  // Sums per cell (n, a, b, aa, bb, ab) and of the whole image (the last).
+  const int cells = o.cells_x * o.cells_y;
+  std::vector<std::array<double, 6>> sum(cells + 1, std::array<double, 6>{});
+  for (size_t i = 0; i < ref.size(); ++i) {
+    const Eigen::Vector3f p = R * Eigen::Vector3f(ref.x[i], ref.y[i], ref.z[i]) + t;
+    double u, v;
+    if (!cur.camera.Project(p.cast<double>(), &u, &v) || u < 0 || v < 0 || u > g.width - 2 || v > g.height - 2) continue;
+    const int x0 = static_cast<int>(u), y0 = static_cast<int>(v);
+    const double fx = u - x0, fy = v - y0;
+    auto at = [&](int x, int y) { return double(g.data[size_t(y) * g.width + x]); };
+    const double b = (1 - fy) * ((1 - fx) * at(x0, y0) + fx * at(x0 + 1, y0)) +
+                     fy * ((1 - fx) * at(x0, y0 + 1) + fx * at(x0 + 1, y0 + 1));
+    const double a = ref.intensity[i];
+    const int cell = std::min(o.cells_y - 1, int(v * o.cells_y / g.height)) * o.cells_x +
+                     std::min(o.cells_x - 1, int(u * o.cells_x / g.width));
+    for (int c : {cell, cells}) {
+      std::array<double, 6>& s = sum[c];
+      s[0] += 1;
+      s[1] += a;
+      s[2] += b;
+      s[3] += a * a;
+      s[4] += b * b;
+      s[5] += a * b;
+    }
+  }
+  auto pearson = [](const std::array<double, 6>& s) {
+    const double n = s[0];
+    if (n < 2) return 0.0;
+    const double va = s[3] - s[1] * s[1] / n, vb = s[4] - s[2] * s[2] / n;
+    return va > 0 && vb > 0 ? (s[5] - s[1] * s[2] / n) / std::sqrt(va * vb) : 0.0;
+  };
+  st.points = static_cast<size_t>(sum[cells][0]);
+  st.whole = pearson(sum[cells]);
+  std::vector<double> per_cell;
+  for (int c = 0; c < cells; ++c) {
+    if (sum[c][0] >= o.min_cell_points) per_cell.push_back(pearson(sum[c]));
+  }
+  st.cells = static_cast<int>(per_cell.size());
+  if (per_cell.empty()) return 0;
+  std::sort(per_cell.begin(), per_cell.end());
+  const size_t q = std::min(per_cell.size() - 1, static_cast<size_t>(std::floor(o.quantile * per_cell.size())));
+  st.cell_quantile = per_cell[q];
+  return st.cell_quantile;
+}
 
 Status CheckPinholeQuery(const ImageU8& image, const CameraModel& camera) {
   if (!camera.IsValid() || camera.kind != CameraKind::kPinhole) {
@@ -184,6 +244,9 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
     const Eigen::Matrix3d R = (refs[r.best]->T_world_sphere.inverse() * out->T_world_camera).rotationMatrix();
     out->tilt_from_level = Eigen::AngleAxisd(ViewRotation(level).transpose() * R).angle();
   }
+  CorrelationStats cs;
+  out->correlation = IntensityCorrelation(refs[r.best]->reference, frame, r.registration.T_cur_ref, 0, o.correlation, &cs);
+  out->correlation_whole = cs.whole;
   if (!r.ok()) {
     out->message = std::string("the best candidate's registration ") + RegistrationStatusName(r.registration.status);
   } else if (r.registration.inlier_ratio < o.min_inlier_ratio || r.registration.num_valid < o.min_valid_points) {
@@ -196,6 +259,8 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
     out->message = "the registration turned away from the place's heading";
   } else if (out->tilt_from_level > o.max_tilt_from_level) {
     out->message = "the registration tilted away from level";
+  } else if (out->correlation < o.min_correlation) {
+    out->message = "the registered view does not correlate with the image";
   } else {
     out->ok = true;
   }

@@ -46,9 +46,11 @@ int PlaceScorer::AddRanking(const std::vector<PlaceCandidate>& ranked, const Eig
   return first;
 }
 
-PoseError PlaceScorer::AddRelocalisation(const MapRelocaliseResult& r, const SE3d& truth, double ms) {
+PoseError PlaceScorer::AddRelocalisation(const MapRelocaliseResult& r, const SE3d& truth, double ms,
+                                         double preranked_ms) {
   ++relocs_;
   reloc_ms_.push_back(ms);
+  reloc_preranked_ms_.push_back(preranked_ms);
   reloc_reported_ += r.ok;
   const PoseError e = PoseErrorOf(truth, r.T_world_camera);
   if (r.ok) {
@@ -87,7 +89,10 @@ PlaceFigures PlaceScorer::figures() const {
   f.relocalisations = relocs_;
   f.reloc_success = reloc_ok_ / n;
   f.reloc_reported_ok = reloc_reported_ / n;
+  f.reloc_wrong_count = reloc_reported_ - reloc_ok_;
+  f.reloc_wrong = f.reloc_wrong_count / n;
   f.reloc_ms_median = Median(reloc_ms_);
+  f.reloc_ms_median_preranked = Median(reloc_preranked_ms_);
   f.reloc_position_error_m_median = Median(reloc_pos_);
   f.reloc_rotation_error_deg_median = Median(reloc_rot_);
   f.oracles = oracles_;

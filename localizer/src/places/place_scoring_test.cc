@@ -61,9 +61,9 @@ TEST(PlaceScoring, RelocalisationsSucceedWithinTheBoundsAndWhenReported) {
   far.T_world_camera = truth * SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(3, 0, 0));
   MapRelocaliseResult refused = good;
   refused.ok = false;  // right pose, but not reported: no success
-  EXPECT_NEAR(s.AddRelocalisation(good, truth, 100).translation_m, 0.1, 1e-9);
-  EXPECT_NEAR(s.AddRelocalisation(far, truth, 200).translation_m, 3.0, 1e-9);
-  s.AddRelocalisation(refused, truth, 300);
+  EXPECT_NEAR(s.AddRelocalisation(good, truth, 100, 10).translation_m, 0.1, 1e-9);
+  EXPECT_NEAR(s.AddRelocalisation(far, truth, 200, 20).translation_m, 3.0, 1e-9);
+  s.AddRelocalisation(refused, truth, 300, 30);
   s.AddRanking({}, Eigen::Vector3d::Zero(), 1, 1);
   s.AddRanking({}, Eigen::Vector3d::Zero(), 1, 1);
   s.AddRanking({}, Eigen::Vector3d::Zero(), 1, 1);
@@ -72,7 +72,10 @@ TEST(PlaceScoring, RelocalisationsSucceedWithinTheBoundsAndWhenReported) {
   EXPECT_EQ(f.relocalisations, 3);
   EXPECT_DOUBLE_EQ(f.reloc_success, 0.25);      // 1 of the 4 queries
   EXPECT_DOUBLE_EQ(f.reloc_reported_ok, 0.5);
+  EXPECT_EQ(f.reloc_wrong_count, 1);              // `far`: reported, 3 m off
+  EXPECT_DOUBLE_EQ(f.reloc_wrong, 0.25);
   EXPECT_DOUBLE_EQ(f.reloc_ms_median, 200);
+  EXPECT_DOUBLE_EQ(f.reloc_ms_median_preranked, 20);
   EXPECT_NEAR(f.reloc_position_error_m_median, 3.0, 1e-9);  // of the reported: {0.1, 3}
 }
 

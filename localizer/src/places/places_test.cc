@@ -663,6 +663,59 @@ TEST(MapRelocaliser, ATiltedRegistrationIsRefusedUnlessTheCameraIsAllowedToTilt)
   }
 }
 
+// The issue-25 case: a candidate whose heading is turned about (176 deg, as a street that looks
+// alike both ways gives) and a camera 1 m lower than the rig. Its registration may converge with
+// most points inliers (their weights are scaled by the residuals' own MAD), but the view at that
+// pose does not correlate with the image over two thirds of its cells, and it is not reported.
+// The same camera from the right heading is reported, its correlation near the measured one.
+TEST(MapRelocaliser, APoseTurnedAboutIsNotReportedTheRightOneIs) {
+  SmallMap m = MakeSmallMap(3);
+  CandidateVerifier verifier(StoreLoader(*m.store));
+  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  const SphereId id = 2;
+  ASSERT_OK_AND_ASSIGN(SphereHeader h, m.store->GetSphereHeader(id));
+  const Pose cam = m.world->VehiclePose(m.arc[1] + 1.0, 3.0, 1.2, 0.0);  // 1 m ahead, 1 m low
+  const ImageU8 img = m.world->Render(cam, pin, {}).rgb;
+  const SE3d T_sc = SE3d::FromPose(h.pose).inverse() * SE3d::FromPose(cam);
+  const Eigen::Vector3d z = T_sc.rotationMatrix().col(2);
+  const double truth_yaw = std::atan2(z.x(), z.z());
+  MapRelocaliseOptions no_gate;
+  no_gate.min_correlation = -1;
+  int wrong_without_gate = 0;
+  for (double turn_deg : {0.0, 176.0, -176.0, 90.0}) {
+    for (const MapRelocaliseOptions& o : {MapRelocaliseOptions(), no_gate}) {
+      MapRelocaliseResult r;
+      PlaceCandidate c;
+      c.sphere = id;
+      c.yaw = static_cast<float>(truth_yaw + turn_deg * M_PI / 180);
+      c.position = h.pose.translation.cast<float>();
+      c.by_signature = true;
+      r.candidates = {c};
+      ASSERT_OK(verifier.Verify(img, pin, o, &r));
+      const SE3d err = SE3d::FromPose(cam).inverse() * r.T_world_camera;
+      const bool right = err.translation().norm() < 0.1 && SE3d::LogSO3(err.unit_quaternion()).norm() < 1 * M_PI / 180;
+      std::printf("turned %.0f deg%s: ok %d (%s), %.3f m off, correlation %.3f (whole image %.3f)\n", turn_deg,
+                  o.min_correlation < 0 ? " (no correlation test)" : "", r.ok, r.message.c_str(),
+                  err.translation().norm(), r.correlation, r.correlation_whole);
+      if (o.min_correlation < 0) {
+        wrong_without_gate += r.ok && !right;
+        continue;
+      }
+      if (turn_deg == 0) {
+        EXPECT_TRUE(r.ok) << r.message;
+        EXPECT_TRUE(right);
+        EXPECT_GT(r.correlation, 0.75);  // measured 0.848
+      } else if (r.ok) {
+        EXPECT_TRUE(right) << "a wrong pose reported, turned " << turn_deg << " deg";
+      } else if (r.best >= 0 && !right && r.registration.converged()) {
+        EXPECT_LT(r.correlation, 0.5);
+      }
+    }
+  }
+  std::printf("wrong poses reported without the correlation test: %d of 3\n", wrong_without_gate);
+  EXPECT_GE(wrong_without_gate, 1);  // what the verifier reported before (measured: both turned about)
+}
+
 TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
   SmallMap m = MakeSmallMap(12);
   ASSERT_OK(TrainPlaces(*m.store, SmallTraining()));
@@ -705,8 +758,9 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
   // a wrong place registered, or the fine registration did not converge). A reported pose must be
   // right. Session 14 (the candidates' viewpoints, 3 candidates refined): 6 reported, all 6 within
   // 10 cm and 1 deg.
+  // Session 22 (the correlation test): 5 reported, all 5 right. No wrong pose is reported.
   EXPECT_GE(accurate, 4);
-  EXPECT_GE(accurate, ok - 1);
+  EXPECT_EQ(accurate, ok);
   // A cache smaller than the candidates of one query evicts only spheres no longer in use, and
   // gives the same poses.
   MapRelocaliseOptions tiny;

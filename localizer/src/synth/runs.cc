@@ -145,6 +145,9 @@ Result<SynthSummary> WriteSynthRuns(const SynthOptions& o, const fs::path& out, 
     SM_RETURN_IF_ERROR(WriteList(dir / "rgb.txt", "timestamp filename", rgb));
     SM_RETURN_IF_ERROR(WriteList(dir / "depth.txt", "timestamp filename (16-bit PNG, range = value / depth_scale)", depth));
     SM_RETURN_IF_ERROR(WriteTumTrajectory(dir / "groundtruth.txt", gt));
+    // What the rig's GNSS-aided INS reported (the builder's priors: `build --priors`).
+    SM_ASSIGN_OR_RETURN(const std::vector<TimedPose> ins, SimulateIns(gt, o.ins));
+    SM_RETURN_IF_ERROR(WriteTumTrajectory(dir / "ins.txt", ins));
     SM_RETURN_IF_ERROR(WriteIntrinsics(dir / "intrinsics.txt", {cam, o.mapping.depth_scale}));
     summary.spheres = n;
   }

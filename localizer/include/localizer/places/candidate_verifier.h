@@ -26,6 +26,28 @@ namespace spheremap::localizer::places {
 // centre excluded.
 std::vector<Eigen::Vector3d> SearchOffsets(double step, double drop);
 
+// How well a registered pose explains the image: the correlation (Pearson) of the reference's
+// intensities at `level` with the current image's where its points project under T_cur_ref
+// (bilinear; points outside the image are left out). Brightness-invariant, and normalised by the
+// picture's own contrast as a residual MAD is not. Computed in a grid of cells over the image
+// and over the whole image; the result is the `quantile` of the cells' correlations (cells with
+// at least `min_cell_points`): every part of the picture must agree, not only its strongest
+// pattern (a zebra crossing at a junction of another block correlates over the whole image as
+// well as the right pose does; its facades do not). 0 when no cell has enough points.
+struct CorrelationOptions {
+  int cells_x = 4, cells_y = 3;
+  int min_cell_points = 30;
+  double quantile = 1.0 / 3;  // two thirds of the cells at least this (traffic may hide the rest)
+};
+struct CorrelationStats {
+  size_t points = 0;        // compared
+  int cells = 0;            // with enough points
+  double whole = 0;         // over the whole image
+  double cell_quantile = 0; // the result
+};
+double IntensityCorrelation(const RegistrationReference& reference, const CurrentFrame& current, const SE3d& T_cur_ref,
+                            int level, const CorrelationOptions& options = {}, CorrelationStats* stats = nullptr);
+
 // InvalidArgument unless `camera` is a valid pinhole camera of the image's size.
 Status CheckPinholeQuery(const ImageU8& image, const CameraModel& camera);
 
@@ -99,6 +121,15 @@ struct MapRelocaliseOptions {
   // success, 219 ms (docs/PERFORMANCE.md, session 15).
   int ahead_candidates = 1;
   double ahead_m = 2.5;
+  // The best registration must explain the image: its IntensityCorrelation at the finest level
+  // (two thirds of the image's cells) at least this. Default 0.5 (-1: no test). A residual MAD does not separate a wrong place from a right pose
+  // in a picture of high contrast; the correlation is normalised by it, and taken per cell it
+  // needs the whole picture to agree. Chosen on the seed-1 city (right poses 0.54-0.85, wrong
+  // ones at most 0.48: one 1.1 m off, the others 90-160 m off) and a 31-sphere map asked from all
+  // of its 465 m route (right 0.59-0.78, wrong at most 0.37): wrong poses reported 6 of 155 -> 0
+  // and 48 of 155 -> 0 (docs/PERFORMANCE.md, session 22).
+  double min_correlation = 0.5;
+  CorrelationOptions correlation;
 };
 
 struct MapRelocaliseResult {
@@ -121,6 +152,9 @@ struct MapRelocaliseResult {
   // SequenceRelocaliser: how far an earlier frame's registration moved from where this pose put it
   // (SequenceRelocaliseOptions::confirm_m; -1: not confirmed, infinity: it did not register).
   double confirmation_m = -1;
+  // IntensityCorrelation of the best candidate's registration (MapRelocaliseOptions::
+  // min_correlation), and its correlation over the whole image.
+  double correlation = 0, correlation_whole = 0;
 };
 
 // Verifies place candidates by dense registration. Candidate spheres come from `loader` (the

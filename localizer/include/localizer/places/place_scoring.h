@@ -44,8 +44,14 @@ struct PlaceFigures {
   double best_candidate_error_m_median = 0;
   double place_ms_median = 0;
   int relocalisations = 0;
-  double reloc_success = 0, reloc_reported_ok = 0;  // shares of the queries
-  double reloc_ms_median = 0, reloc_position_error_m_median = 0, reloc_rotation_error_deg_median = 0;
+  // Shares of the queries: right (within the success bounds), reported, and reported but wrong.
+  double reloc_success = 0, reloc_reported_ok = 0, reloc_wrong = 0;
+  int reloc_wrong_count = 0;
+  // Time per relocalisation: what a client pays with the library defaults (sphere loading and
+  // lazy ranking of a sequence's kept frames included), and without those (spheres decoded
+  // already, the kept frames ranked as they came).
+  double reloc_ms_median = 0, reloc_ms_median_preranked = 0;
+  double reloc_position_error_m_median = 0, reloc_rotation_error_deg_median = 0;
   int oracles = 0;
   double oracle_success = 0, oracle_reported_ok = 0;
   double oracle_position_error_m_median = 0, oracle_rotation_error_deg_median = 0, oracle_start_distance_m_median = 0;
@@ -59,8 +65,10 @@ class PlaceScorer {
   // ranked in `ms`. Returns FirstRightRank.
   int AddRanking(const std::vector<PlaceCandidate>& ranked, const Eigen::Vector3d& truth, SphereId nearest, double ms);
   // One query's relocalisation (its pose error against the true T_world_camera is returned; a
-  // success needs r.ok and the pose within the bounds).
-  PoseError AddRelocalisation(const MapRelocaliseResult& r, const SE3d& truth, double ms);
+  // success needs r.ok and the pose within the bounds; a reported pose outside them is wrong),
+  // which took `ms` as a client with the library defaults pays it and `preranked_ms` without
+  // sphere loading and a sequence's ranking.
+  PoseError AddRelocalisation(const MapRelocaliseResult& r, const SE3d& truth, double ms, double preranked_ms);
   // The oracle candidate's verification, started `start_m` from the camera.
   PoseError AddOracle(const MapRelocaliseResult& r, const SE3d& truth, double start_m);
 
@@ -73,7 +81,7 @@ class PlaceScorer {
   std::vector<int> recall_hits_ = std::vector<int>(o_.recall_ranks.size(), 0);
   std::vector<double> first_right_rank_, best_err_m_, place_ms_;
   int relocs_ = 0, reloc_ok_ = 0, reloc_reported_ = 0;
-  std::vector<double> reloc_ms_, reloc_pos_, reloc_rot_;
+  std::vector<double> reloc_ms_, reloc_preranked_ms_, reloc_pos_, reloc_rot_;
   int oracles_ = 0, oracle_ok_ = 0, oracle_reported_ = 0;
   std::vector<double> oracle_pos_, oracle_rot_, oracle_start_;
 };

@@ -1,7 +1,8 @@
 #pragma once
 // Writes the synthetic world's runs in the TUM-like layout of docs/CONVENTIONS.md:
 //   OUT/mapping/   equirectangular RGB-D spheres along the loop route (+ an overlap past the
-//                  start, for loop closure), ground-truth poses
+//                  start, for loop closure), ground-truth poses, and ins.txt: the poses a
+//                  simulated GNSS-aided INS reported (synth/ins.h; the builder's priors)
 //   OUT/queryK/    a pinhole RGB-D camera (+ the right image of a stereo pair) driving a
 //                  different path: lane offset, an overtaking manoeuvre around a slower car,
 //                  another speed, other lighting, moving cars and pedestrians
@@ -12,6 +13,7 @@
 #include <string>
 
 #include "localizer/progress.h"
+#include "localizer/synth/ins.h"
 #include "localizer/synth/world.h"
 #include "core/status.h"
 
@@ -62,6 +64,7 @@ struct SynthOptions {
   MappingRunOptions mapping;
   QueryRunOptions query;
   int query_runs = 1;  // query K > 0 shifts the start and lighting a little
+  InsOptions ins;      // the mapping rig's navigation unit (mapping/ins.txt)
   int threads = 2;
 };
 
