@@ -144,6 +144,8 @@ int RunBenchPlaces(int argc, char** argv) {
   app.add_option("--search-candidates", search_candidates,
                  "candidates registered again from the grid of positions around them")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
+  int threads = localizer::places::MapRelocaliseOptions().threads;
+  app.add_option("--threads", threads, "candidates registered at once")->capture_default_str()->check(CLI::PositiveNumber);
   double min_correlation = localizer::places::MapRelocaliseOptions().min_correlation;
   app.add_option("--min-correlation", min_correlation,
                  "a reported pose's view must correlate with the image at least this much (-1: no test)")
@@ -201,6 +203,7 @@ int RunBenchPlaces(int argc, char** argv) {
   ro.max_tilt_from_level = max_tilt_deg * M_PI / 180;
   ro.search_candidates = search_candidates;
   ro.min_correlation = min_correlation;
+  ro.threads = threads;
   // With --sequence: ranked, verified and checked over the frames before each query
   // (SequenceRelocaliser; its default verification starts a signature candidate at its yaw alone).
   const std::vector<double> sequence_yaws = sro.relocalise.signature_yaw_offsets;

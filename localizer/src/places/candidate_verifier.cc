@@ -200,6 +200,7 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
   ro.offset_candidates = o.search_candidates;
   ro.local_step = o.local_step_m;
   ro.refine_candidates = o.refine_candidates;
+  ro.threads = o.threads;
   const RelocaliseResult r = localizer::Relocalise(candidates, frame, ro);
   out->verify_ms = MsSince(t0);
   out->registration = r.registration;

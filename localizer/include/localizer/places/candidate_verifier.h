@@ -130,6 +130,8 @@ struct MapRelocaliseOptions {
   // and 48 of 155 -> 0 (docs/PERFORMANCE.md, session 22).
   double min_correlation = 0.5;
   CorrelationOptions correlation;
+  // RelocaliseOptions::threads: candidates registered at once. Default 2.
+  int threads = 2;
 };
 
 struct MapRelocaliseResult {
