@@ -58,8 +58,8 @@ TEST_F(CliTest, SynthWritesTheRunsOfTheConventions) {
   const fs::path w = dir_->path() / "world";
   EXPECT_GT(synth_["spheres"].get<int>(), 20);
   EXPECT_EQ(synth_["query_frames"].get<int>(), 31);
-  for (const char* f : {"mapping/rgb.txt", "mapping/depth.txt", "mapping/groundtruth.txt", "mapping/intrinsics.txt",
-                        "query0/rgb.txt", "query0/right.txt", "query0/stereo.txt", "query0/groundtruth.txt"}) {
+  for (const char* f : {"mapping/rgb.txt", "mapping/depth.txt", "mapping/groundtruth.txt", "mapping/ins.txt",
+                        "mapping/intrinsics.txt", "query0/rgb.txt", "query0/right.txt", "query0/stereo.txt", "query0/groundtruth.txt"}) {
     EXPECT_TRUE(fs::exists(w / f)) << f;
   }
   std::ifstream intr(w / "mapping/intrinsics.txt");
@@ -156,6 +156,9 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
                           "bytes_streamed", "bytes_per_m", "level", "spheres", "edges", "loop_closures"}) {
     EXPECT_TRUE(j.contains(key)) << key;
   }
+  std::printf("small demo: ATE %.3f m (fused with VO %.3f m), map ATE %.3f m, drift %.3f%% -> %.3f%%\n",
+              j["ate_rmse_m"].get<double>(), j["fused_ate_rmse_m"].get<double>(), j["map_ate_rmse_m"].get<double>(),
+              j["drift_before_pct"].get<double>(), j["drift_after_pct"].get<double>());
   EXPECT_GE(j["loop_closures"].get<int>(), 1);  // the map's loop-closure edges
   EXPECT_GE(j["loops_accepted"].get<int>(), j["loop_closures"].get<int>());
   EXPECT_LT(j["drift_after_pct"].get<double>(), j["drift_before_pct"].get<double>());
@@ -204,6 +207,7 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto e = nlohmann::json::parse(r.out);
   EXPECT_EQ(e["matched"].get<int>(), j["spheres"].get<int>());
+  std::printf("small demo's map against the mapping run's ground truth: ATE %.3f m\n", e["ate_rmse_m"].get<double>());
   EXPECT_LT(e["ate_rmse_m"].get<double>(), 0.3);
 
   // A map compared with itself: every tile the same; --apply then writes nothing.

@@ -705,10 +705,14 @@ TEST(MapRelocaliser, APoseTurnedAboutIsNotReportedTheRightOneIs) {
         EXPECT_TRUE(r.ok) << r.message;
         EXPECT_TRUE(right);
         EXPECT_GT(r.correlation, 0.75);  // measured 0.848
-      } else if (r.ok) {
-        EXPECT_TRUE(right) << "a wrong pose reported, turned " << turn_deg << " deg";
-      } else if (r.best >= 0 && !right && r.registration.converged()) {
-        EXPECT_LT(r.correlation, 0.5);
+      } else {
+        EXPECT_FALSE(r.ok) << "a wrong pose reported, turned " << turn_deg << " deg";
+        if (std::abs(turn_deg) > 170) {
+          // Measured: converged 1.1 m / 3.3 m off, refused by the correlation (0.087 / 0.035).
+          EXPECT_TRUE(r.registration.converged());
+          EXPECT_THAT(r.message, ::testing::HasSubstr("does not correlate"));
+          EXPECT_LT(r.correlation, 0.2);
+        }
       }
     }
   }
@@ -851,19 +855,20 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     }
     // (strict ranks its frames as they are added: rank_on_add.)
     ASSERT_OK_AND_ASSIGN(MapRelocaliseResult bad, strict.Relocalise(latest, pin, T_odom_latest, &support));
+    // Measured: the pose verified, then refused by the frames 500 m aside (support 0).
     EXPECT_FALSE(bad.ok);
-    if (bad.best >= 0 && support >= 0) EXPECT_THAT(bad.message, ::testing::HasSubstr("do not support"));
+    EXPECT_GE(bad.best, 0);
+    EXPECT_THAT(bad.message, ::testing::HasSubstr("do not support"));
     // ... unless the registration is as good as a wrong place never is (the default trusted_mad):
     // then the pose stands on its own, and it is the right one.
     ASSERT_OK_AND_ASSIGN(MapRelocaliseResult trusted, seq.Relocalise(latest, pin, T_odom_latest, &support));
     std::printf("500 m aside: strict ok %d (%s), trusted ok %d (MAD %.2f, support %.2f)\n", bad.ok, bad.message.c_str(),
                 trusted.ok, trusted.registration.residual_mad, support);
-    if (trusted.ok) {
-      EXPECT_LE(trusted.registration.residual_mad, SequenceRelocaliseOptions().trusted_mad);
-      EXPECT_LT((SE3d::FromPose(cams[4]).inverse() * trusted.T_world_camera).translation().norm(), 0.1);
-    } else {
-      EXPECT_FALSE(trusted.registration.residual_mad <= SequenceRelocaliseOptions().trusted_mad && support >= 0);
-    }
+    // Measured: reported with MAD 6.6 (trusted at <= 8) although nothing supports it.
+    EXPECT_TRUE(trusted.ok) << trusted.message;
+    EXPECT_LE(trusted.registration.residual_mad, SequenceRelocaliseOptions().trusted_mad);
+    EXPECT_LT((SE3d::FromPose(cams[4]).inverse() * trusted.T_world_camera).translation().norm(), 0.1);
+    EXPECT_EQ(support, 0.0);
     // A pose not trusted (trusted_mad 0 here) is confirmed by the last kept frame: registered from
     // where the pose and the odometry put it, it stays there. An odometry 2 m off (the frames
     // before still support the pose within 6 m) puts it where its registration does not stay.
@@ -882,7 +887,10 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
         EXPECT_TRUE(c.ok) << c.message;
         EXPECT_LT(c.confirmation_m, 0.1);
         EXPECT_GE(c.confirmation_m, 0.0);
-      } else if (c.best >= 0 && support >= 0.5) {
+      } else {
+        // Measured: supported (1.0) and refused, the earlier frame 2.0 m from where it was put.
+        EXPECT_GE(c.best, 0);
+        EXPECT_GE(support, 0.5);
         EXPECT_FALSE(c.ok);
         EXPECT_THAT(c.message, ::testing::HasSubstr("does not confirm"));
         EXPECT_GT(c.confirmation_m, 0.25);
