@@ -10,9 +10,9 @@ spheremap_add_library(NAME client
 # binaries so that a command links and loads only what it uses: `spheremap` (user commands; it
 # hands the others to its siblings, client/cli/tool.h), `spheremap-places` (learned place
 # recognition on libtorch) and `spheremap-bench` (the demo and the benchmarks, their peers).
-add_library(spheremap_cli_support STATIC cli/cli_util.cc cli/tool.cc cli/server_flags.cc)
+add_library(spheremap_cli_support STATIC cli/cli_util.cc cli/tool.cc cli/server_flags.cc cli/pictures.cc)
 target_link_libraries(spheremap_cli_support PUBLIC spheremap::localizer spheremap::mapstore spheremap::support spheremap::client
-                      CLI11::CLI11 spdlog::spdlog nlohmann_json::nlohmann_json)
+                      CLI11::CLI11 spdlog::spdlog nlohmann_json::nlohmann_json PRIVATE spheremap::opencv)
 spheremap_set_warnings(spheremap_cli_support)
 
 add_executable(spheremap

@@ -163,14 +163,14 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   EXPECT_GE(j["loops_accepted"].get<int>(), j["loop_closures"].get<int>());
   EXPECT_LT(j["drift_after_pct"].get<double>(), j["drift_before_pct"].get<double>());
   EXPECT_EQ(j["lost_frames"].get<int>(), 0);
-  EXPECT_LT(j["ate_rmse_m"].get<double>(), 0.3);
+  EXPECT_LT(j["ate_rmse_m"].get<double>(), 0.12);  // measured 4.2 and 6.7 cm (session 22: the stream varies)
   // The same drive with stereo VO fused with the map (a correction every 10 frames).
   for (const char* key : {"fused_ate_rmse_m", "fused_ate_world_rmse_m", "fused_corrections", "fused_lost_frames", "fused_hz"}) {
     EXPECT_TRUE(j.contains(key)) << key;
   }
   EXPECT_EQ(j["fused_lost_frames"].get<int>(), 0);
   EXPECT_GE(j["fused_corrections"].get<int>(), 4);
-  EXPECT_LT(j["fused_ate_rmse_m"].get<double>(), 0.4);
+  EXPECT_LT(j["fused_ate_rmse_m"].get<double>(), 0.25);  // measured 13.4 cm
   // The lean stream: the salient sectors the pinhole sees, no full level.
   EXPECT_EQ(j["level"].get<std::string>(), "salient");
   EXPECT_EQ(j["spheres_streamed"].get<int>(), 0);
@@ -208,7 +208,7 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   const auto e = nlohmann::json::parse(r.out);
   EXPECT_EQ(e["matched"].get<int>(), j["spheres"].get<int>());
   std::printf("small demo's map against the mapping run's ground truth: ATE %.3f m\n", e["ate_rmse_m"].get<double>());
-  EXPECT_LT(e["ate_rmse_m"].get<double>(), 0.3);
+  EXPECT_LT(e["ate_rmse_m"].get<double>(), 0.3);  // measured 19.4 cm
 
   // A map compared with itself: every tile the same; --apply then writes nothing.
   fs::copy_file(map, tmp.path() / "copy.db");
@@ -386,13 +386,23 @@ TEST_F(CliTest, BenchPlacesRanksOverASequenceWithTheStereoOdometry) {
   r = RunCli("localize --map " + map.string() + " --input " + query + " --out " + traj + hopeless + " --max-lost 1",
              dir_->path());
   EXPECT_EQ(r.exit_code, 0) << r.err;
+  const fs::path plot = dir_->path() / "plot";
   r = RunCli("localize --map " + map.string() + " --input " + query + " --out " + traj +
-                 " --init-from-gt --vo --relocalise --max-frames 8 --json -q",
+                 " --init-from-gt --vo --relocalise --max-frames 8 --plot " + plot.string() + " --json -q",
              dir_->path());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const auto local = nlohmann::json::parse(r.out);
   EXPECT_EQ(local["map"], "file");
   EXPECT_EQ(local["frames"].get<int>(), 8);
+  // --plot: the demo's pictures of this run (the map from above, real and synthesised views).
+  EXPECT_GT(fs::file_size(plot / "map.png"), 10000u);
+  EXPECT_GT(fs::file_size(plot / "views.png"), 10000u);
+  EXPECT_TRUE(local.contains("view_mean_abs_diff"));
+  r = RunCli("localize --server 127.0.0.1:1 --map city --input " + query + " --out " + traj + " --init-from-gt --plot " +
+                 plot.string(),
+             dir_->path());
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("--plot draws from a map file"), std::string::npos) << r.err;
   // A map without place models cannot relocalise: a clear error before any frame.
   const fs::path plain = dir_->path() / "plain.db";
   r = RunCli("build-gt --input " + (dir_->path() / "world").string() + " --out " + plain.string() + " -q", dir_->path());

@@ -16,6 +16,7 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -29,12 +30,15 @@
 #include "localizer/places/tracking_relocaliser.h"
 #include "localizer/tracking/map_reference_source.h"
 #include "commands.h"
+#include "pictures.h"
 #include "client/remote_relocaliser.h"
 #include "localizer/eval.h"
 #include "localizer/registration.h"
 #include "localizer/run_io.h"
 
 namespace spheremap::cli {
+
+namespace fs = std::filesystem;
 namespace {
 
 // One frame's JSON line (--frames-out): its status and registration, VO, relocalisation, and its
@@ -142,6 +146,10 @@ int RunLocalize(int argc, char** argv) {
   app.add_option("--init", init_str, "first pose T_world_camera 'tx ty tz qx qy qz qw'");
   app.add_flag("--init-from-gt", init_gt, "take the first pose from the run's ground truth (evaluation)");
   app.add_option("--frames-out", frames_out, "per-frame status, one JSON object per line");
+  std::string plot_dir;
+  app.add_option("--plot", plot_dir,
+                 "write DIR/map.png (the map from above, the estimate coloured by its error against the run's ground "
+                 "truth) and DIR/views.png (real frames over the views synthesised at their estimates); a map file");
   app.add_option("--spheres", lo.spheres, "spheres registered at once (1, or 2 for the two-sphere mode)")
       ->capture_default_str()->check(CLI::Range(1, 4));
   app.add_option("--max-distance", lo.max_distance, "use spheres within this distance (m)")->capture_default_str();
@@ -222,6 +230,11 @@ int RunLocalize(int argc, char** argv) {
     init = *p;
   }
   const bool remote = !sf.server.empty();
+  if (remote && !plot_dir.empty()) {
+    return Fail(absl::InvalidArgumentError("--plot draws from a map file: give --map FILE instead of --server (the "
+                                           "demo draws the served map's pictures)"),
+                "localize");
+  }
   ApplyServerFlags(sf, &co);
   const localizer::Run& r = *run;
   const CameraModel& camera = r.intrinsics.camera;
@@ -358,6 +371,25 @@ int RunLocalize(int argc, char** argv) {
         j["ate_alignment"] = "none";  // in the map frame, taken as the ground truth's (eval --no-align)
       }
     }
+  }
+  if (!plot_dir.empty() && !trajectory.empty()) {
+    std::error_code ec;
+    fs::create_directories(plot_dir, ec);
+    std::vector<localizer::TimedPose> gt;
+    if (run->has_ground_truth) {
+      auto g = localizer::GroundTruthFor(*run);
+      if (g.ok()) gt = std::move(*g);
+    }
+    if (Status st = DrawMapPicture(*store, gt, trajectory, fs::path(plot_dir) / "map.png"); !st.ok()) {
+      return Fail(st, "localize --plot");
+    }
+    double view_error = 0;
+    if (Status st = DrawViews(*store, *run, trajectory, fs::path(plot_dir) / "views.png", &view_error); !st.ok()) {
+      return Fail(st, "localize --plot");
+    }
+    j["view_mean_abs_diff"] = view_error;
+    spdlog::info("localize: {} and {}", (fs::path(plot_dir) / "map.png").string(),
+                 (fs::path(plot_dir) / "views.png").string());
   }
   if (flags.json) {
     PrintJson(j);
