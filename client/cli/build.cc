@@ -48,8 +48,10 @@ int RunBuild(int argc, char** argv) {
       ->capture_default_str();
   app.add_option("--origin", origin_str, "pose of the first sphere in the map frame 'tx ty tz qx qy qz qw' (a surveyed origin)");
   double tilt_sigma_deg = 0;
-  app.add_option("--priors", priors_path, "prior poses (GNSS / INS) as a TUM trajectory in the map frame (needs --origin "
-                                          "unless positions are used)");
+  app.add_option("--priors", priors_path,
+                 "prior poses (GNSS / INS) as a TUM trajectory in the map frame; without --origin the map frame is "
+                 "theirs (the first frame's prior: its attitude with --prior-tilt-sigma-deg, its position with "
+                 "--prior-position-sigma), e.g. synth's mapping/ins.txt");
   std::string geodetic_origin, gnss_path;
   app.add_option("--geodetic-origin", geodetic_origin,
                  "WGS84 LAT,LON,HEIGHT of the map frame's origin (the map frame is then east-north-up there)");

@@ -360,9 +360,25 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
   const int n = static_cast<int>(run_.frames.size());
   if (n == 0) return absl::InvalidArgumentError(run_.dir.string() + ": the run has no frames");
   const bool use_priors = !o_.priors.empty() && (o_.prior_position_sigma > 0 || o_.prior_tilt_sigma > 0);
-  if (use_priors && o_.prior_position_sigma <= 0 && !o_.origin) {
-    return absl::InvalidArgumentError("tilt priors are in the priors' frame: give the origin in that frame too");
-  }
+  // The map frame: the origin when given; else the priors' frame when they are used and one is
+  // at the first key's frame (the INS's attitude with tilt priors, the GNSS position with
+  // position priors); else a level rig at the map's origin.
+  auto first_pose = [&](double stamp) -> Result<Pose> {
+    if (o_.origin) return *o_.origin;
+    Pose first = LevelCameraPose(Eigen::Vector3d::Zero(), 0.0);
+    if (!use_priors) return first;
+    const TimedPose* at_first = nullptr;
+    for (const TimedPose& p : o_.priors) {
+      if (std::abs(p.stamp - stamp) < 0.02) at_first = &p;
+    }
+    if (!at_first && o_.prior_position_sigma <= 0) {
+      return absl::InvalidArgumentError(
+          "tilt priors are in the priors' frame: give the origin in that frame, or a prior at the first frame's stamp");
+    }
+    if (at_first && o_.prior_tilt_sigma > 0) first.rotation = at_first->pose.rotation;
+    if (at_first && o_.prior_position_sigma > 0) first.translation = at_first->pose.translation;
+    return first;
+  };
   if (o_.prior_position_sigma < 0 || o_.prior_tilt_sigma < 0) return absl::InvalidArgumentError("prior sigmas must be >= 0");
   if (!(o_.keysphere_mad >= 0)) return absl::InvalidArgumentError("keysphere_mad must be >= 0 (0 = the camera's default)");
   lambda_ = o_.keysphere_mad > 0 ? o_.keysphere_mad
@@ -377,7 +393,8 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
     FrameData f = std::move(*loaded);
     ++s_.frames;
     if (keys_.empty()) {
-      f.T_world = SE3d::FromPose(o_.origin ? *o_.origin : LevelCameraPose(Eigen::Vector3d::Zero(), 0.0));
+      SM_ASSIGN_OR_RETURN(const Pose first, first_pose(f.stamp));
+      f.T_world = SE3d::FromPose(first);
       SM_RETURN_IF_ERROR(MakeKey(f, std::nullopt));
       ++s_.tracked;
       prev = std::move(f);

@@ -9,6 +9,8 @@
 #include <fstream>
 #include <set>
 
+#include "core/se3.h"
+#include "localizer/run_io.h"
 #include "localizer/synth/runs.h"
 #include "matchers.h"
 
@@ -170,6 +172,60 @@ TEST_F(BuilderTest, DroppedAndCorruptFramesAreReportedAndSkipped) {
   for (const auto& k : s->skipped) EXPECT_FALSE(k.reason.empty());
   EXPECT_EQ(s->tracked, 17);  // the rest is mapped across the gaps
   EXPECT_LT(s->ate_rmse_m, 0.15);
+}
+
+// Without --origin the map frame is the priors' when tilt priors are given (the INS's attitude
+// at the first frame; synth writes what its simulated unit reported), else a level rig's.
+TEST_F(BuilderTest, TheMapFrameComesFromTheInsPriorsWhenGivenElseALevelRig) {
+  localizer::Run run = OpenMapping();
+  run.frames.resize(12);
+  ASSERT_OK_AND_ASSIGN(std::vector<TimedPose> ins, ReadTumTrajectory(dir_->path() / "mapping" / "ins.txt"));
+  ASSERT_FALSE(ins.empty());
+  auto first_sphere = [](mapstore::MapStore& store) -> Result<Pose> {
+    SM_ASSIGN_OR_RETURN(mapstore::Graph g, store.GraphInBox(Box3()));
+    if (g.spheres.empty()) return absl::NotFoundError("no sphere");
+    const SphereHeader* first = &g.spheres[0];
+    for (const SphereHeader& h : g.spheres) {
+      if (h.stamp < first->stamp) first = &h;
+    }
+    return first->pose;
+  };
+  {
+    BuildOptions o;
+    o.close_loops = false;
+    o.priors = ins;
+    o.prior_tilt_sigma = 0.075 * M_PI / 180;
+    auto store = NewStore();
+    ASSERT_OK(BuildMap(run, *store, o).status());
+    ASSERT_OK_AND_ASSIGN(Pose p, first_sphere(*store));
+    // The first key sphere has the INS's attitude at the first frame, at the origin.
+    const double deg = SE3d::LogSO3(p.rotation * ins[0].pose.rotation.inverse()).norm() * 180 / M_PI;
+    std::printf("first sphere against the INS: %.4f deg, at %.3f m from the origin\n", deg, p.translation.norm());
+    EXPECT_LT(deg, 1e-6);
+    EXPECT_LT(p.translation.norm(), 1e-9);
+    // ... which is the truth's within the unit's error (0.04 deg tilt, 0.14 deg heading RMS).
+    const double vs_truth = SE3d::LogSO3(p.rotation * run.frames[0].ground_truth->rotation.inverse()).norm() * 180 / M_PI;
+    EXPECT_GT(vs_truth, 0.0);
+    EXPECT_LT(vs_truth, 0.6);
+  }
+  {
+    auto store = NewStore();
+    BuildOptions o;
+    o.close_loops = false;
+    ASSERT_OK(BuildMap(run, *store, o).status());
+    ASSERT_OK_AND_ASSIGN(Pose p, first_sphere(*store));
+    EXPECT_LT(SE3d::LogSO3(p.rotation * LevelCameraPose(Eigen::Vector3d::Zero(), 0.0).rotation.inverse()).norm(), 1e-9);
+  }
+  {
+    // Tilt priors none of which is at the first frame, and no origin: which frame is meant?
+    BuildOptions o;
+    o.priors = ins;
+    for (TimedPose& p : o.priors) p.stamp += 1000;
+    o.prior_tilt_sigma = 0.075 * M_PI / 180;
+    auto store = NewStore();
+    EXPECT_THAT(BuildMap(run, *store, o).status(),
+                testing::StatusIs(absl::StatusCode::kInvalidArgument, "a prior at the first frame"));
+  }
 }
 
 TEST_F(BuilderTest, BadInputsAreErrors) {

@@ -95,11 +95,14 @@ struct BuildOptions {
   // Pose of the first key sphere in the map frame (a surveyed origin). Unset: the rig is taken
   // as level (docs/CONVENTIONS.md: camera y down, world z up) and the first key sphere sits at
   // the map's origin looking along +x (LevelCameraPose(0, 0)): a gravity-aligned map frame
-  // without options. (Before, the identity: the first camera's own frame, y down.)
+  // without options. (Before, the identity: the first camera's own frame, y down.) With priors
+  // in use and one at the first frame's stamp, the map frame is the priors' own: the first key
+  // takes the prior's attitude (tilt priors: the INS's gravity and heading) and position
+  // (position priors).
   std::optional<Pose> origin;
   // Prior poses T_world_frame (GNSS / INS), matched to the key spheres by time stamp (0.02 s) and
-  // added to the pose graph as unary priors; never required. Their frame is the map frame, so
-  // they need `origin` (or position priors). Sigmas of 0 leave that part unused.
+  // added to the pose graph as unary priors; never required. Their frame is the map frame: tilt
+  // priors alone need `origin` or a prior at the first frame. Sigmas of 0 leave that part unused.
   std::vector<TimedPose> priors;
   double prior_position_sigma = 0;  // metres (GNSS)
   double prior_tilt_sigma = 0;      // radians, roll and pitch (an INS's gravity; ~0.001)
