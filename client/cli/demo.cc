@@ -129,9 +129,14 @@ int RunDemo(int argc, char** argv) {
   if (!streamer.ok()) return Fail(streamer.status(), "demo: streamer");
   localizer::TrackerOptions lo;
   // The first pose from the ground truth: global relocalisation without a prior is issue 6's.
+  nlohmann::json lost_at = nlohmann::json::array();  // the first frames not converged, and why
   auto loc = localizer::TrackRun(*query, **streamer, *query->frames[0].ground_truth, lo,
                                  [&](const localizer::TrackedFrame& f) {
                                    bar.Update("localize", static_cast<int>(f.index + 1), static_cast<int>(query->frames.size()));
+                                   if (f.status != "converged" && lost_at.size() < 16) {
+                                     lost_at.push_back({{"frame", f.index}, {"status", f.status}, {"rejected", f.rejected},
+                                                        {"residual_mad", f.residual_mad}, {"spheres", f.spheres}});
+                                   }
                                  });
   if (!loc.ok()) return Fail(loc.status(), "demo: localise");
   const client::StreamerCounters counters = (*streamer)->counters();
@@ -173,6 +178,7 @@ int RunDemo(int argc, char** argv) {
   figures["map_bytes"] = static_cast<int64_t>(fs::file_size(map_path));
   figures["frames"] = frames;
   figures["lost_frames"] = lost;
+  figures["lost_at_frames"] = lost_at;
   figures["ate_rmse_m"] = err->ate_m.rmse;
   figures["ate_max_m"] = err->ate_m.max;
   figures["ate_rot_rmse_deg"] = err->ate_rot_deg.rmse;

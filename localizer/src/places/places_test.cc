@@ -585,6 +585,16 @@ TEST(MapRelocaliser, SearchOffsetsAreAGridAroundTheSphereAndBelowIt) {
   EXPECT_EQ(std::count_if(both.begin(), both.end(), [](const Eigen::Vector3d& p) { return p.y() == 0.7; }), 9);
 }
 
+// A candidate of sphere `h` at `yaw` (its frame), as place recognition would give it.
+PlaceCandidate CandidateOf(const SphereHeader& h, double yaw, bool by_signature) {
+  PlaceCandidate c;
+  c.sphere = h.id;
+  c.yaw = static_cast<float>(yaw);
+  c.position = h.pose.translation.cast<float>();
+  c.by_signature = by_signature;
+  return c;
+}
+
 // A signature candidate's yaw is trusted to a signature step: a registration that ends far from
 // it (here it starts 40 deg off and converges from the -30 deg offset onto the truth) is refused,
 // while an embedding candidate (a 30 deg step) at the same yaw is accepted.
@@ -602,12 +612,7 @@ TEST(MapRelocaliser, ARegistrationThatTurnsFarFromASignatureCandidatesYawIsRefus
   MapRelocaliseOptions o;  // both kinds of candidate from the same starts (0, +-30 deg)
   for (bool by_signature : {false, true}) {
     MapRelocaliseResult r;
-    PlaceCandidate c;
-    c.sphere = id;
-    c.yaw = static_cast<float>(truth_yaw + 40 * M_PI / 180);
-    c.position = h.pose.translation.cast<float>();
-    c.by_signature = by_signature;
-    r.candidates = {c};
+    r.candidates = {CandidateOf(h, truth_yaw + 40 * M_PI / 180, by_signature)};
     ASSERT_OK(verifier.Verify(img, pin, o, &r));
     const SE3d err = SE3d::FromPose(cam).inverse() * r.T_world_camera;
     std::printf("turn test (%s): ok %d, %s, %.3f m, turned %.1f deg\n", by_signature ? "signature" : "embedding", r.ok,
@@ -645,12 +650,7 @@ TEST(MapRelocaliser, ATiltedRegistrationIsRefusedUnlessTheCameraIsAllowedToTilt)
     const ImageU8 img = m.world->Render(cam.ToPose(), pin, {}).rgb;
     const Eigen::Vector3d z = (SE3d::FromPose(h.pose).inverse() * cam).rotationMatrix().col(2);
     MapRelocaliseResult r;
-    PlaceCandidate c;
-    c.sphere = id;
-    c.yaw = static_cast<float>(std::atan2(z.x(), z.z()));
-    c.position = h.pose.translation.cast<float>();
-    c.by_signature = true;
-    r.candidates = {c};
+    r.candidates = {CandidateOf(h, std::atan2(z.x(), z.z()), true)};
     ASSERT_OK(verifier.Verify(img, pin, o, &r));
     const SE3d err = cam.inverse() * r.T_world_camera;
     std::printf("tilt test (%s): ok %d, %s, %.3f m, tilted %.1f deg\n", name, r.ok, r.message.c_str(),
@@ -685,12 +685,7 @@ TEST(MapRelocaliser, APoseTurnedAboutIsNotReportedTheRightOneIs) {
   for (double turn_deg : {0.0, 176.0, -176.0, 90.0}) {
     for (const MapRelocaliseOptions& o : {MapRelocaliseOptions(), no_gate}) {
       MapRelocaliseResult r;
-      PlaceCandidate c;
-      c.sphere = id;
-      c.yaw = static_cast<float>(truth_yaw + turn_deg * M_PI / 180);
-      c.position = h.pose.translation.cast<float>();
-      c.by_signature = true;
-      r.candidates = {c};
+      r.candidates = {CandidateOf(h, truth_yaw + turn_deg * M_PI / 180, true)};
       ASSERT_OK(verifier.Verify(img, pin, o, &r));
       const SE3d err = SE3d::FromPose(cam).inverse() * r.T_world_camera;
       const bool right = err.translation().norm() < 0.1 && SE3d::LogSO3(err.unit_quaternion()).norm() < 1 * M_PI / 180;
