@@ -133,6 +133,10 @@ int RunBenchPlaces(int argc, char** argv) {
   app.add_option("--sequence-confirm-m", sro.confirm_m,
                  "with --sequence: an untrusted pose must be confirmed by the frame before it within this (m; 0: no)")
       ->capture_default_str()->check(CLI::NonNegativeNumber);
+  app.add_option("--sequence-fallback", sro.fallback_frames,
+                 "with --sequence: when the query frame is not verified, verify this many of the kept frames before "
+                 "it and carry the pose by the odometry")
+      ->capture_default_str();
   app.add_option("--sequence-min-support", sro.vote.min_support,
                  "with --sequence: the share of earlier frames that must support a verified pose")
       ->capture_default_str()->check(CLI::Range(0.0, 1.0));

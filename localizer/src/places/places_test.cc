@@ -891,6 +891,33 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
         EXPECT_GT(c.confirmation_m, 0.25);
       }
     }
+    // A latest frame that cannot be verified (something beside the camera fills its view: here
+    // nothing but grey): a kept frame is verified instead and its pose carried to the latest by
+    // the odometry (fallback_frames); without it, no pose. The confirmation by another kept frame
+    // is off here: measured, that frame's registration stopped 3.5 cm / 0.07 deg from where the
+    // pose put it but "not converged", which refuses it (the confirmation's own strictness).
+    ImageU8 blind = latest;
+    std::fill(blind.data.begin(), blind.data.end(), 128);
+    for (int fallback : {0, 2}) {
+      SequenceRelocaliseOptions fo;
+      fo.fallback_frames = fallback;
+      fo.confirm_m = 0;
+      SequenceRelocaliser fb(LocalSequenceMap(*m.store, rec), fo);
+      for (int f = 0; f < 4; ++f) {
+        ASSERT_OK(fb.AddFrame(m.world->Render(cams[f], pin, ro).rgb, pin, T_odom_world * SE3d::FromPose(cams[f])));
+      }
+      ASSERT_OK_AND_ASSIGN(MapRelocaliseResult c, fb.Relocalise(blind, pin, T_odom_latest, &support));
+      const SE3d e = SE3d::FromPose(cams[4]).inverse() * c.T_world_camera;
+      std::printf("a blind latest frame, fallback %d: ok %d (%s), %.3f m, confirmation %.3f m\n", fallback, c.ok,
+                  c.message.c_str(), e.translation().norm(), c.confirmation_m);
+      if (fallback == 0) {
+        EXPECT_FALSE(c.ok);
+      } else {
+        EXPECT_TRUE(c.ok) << c.message;
+        EXPECT_LT(e.translation().norm(), 0.1);  // measured 2 mm
+        EXPECT_GE(support, 0.5);                 // checked by the frames before it
+      }
+    }
     // Bad input: a non-finite odometry pose.
     const SE3d nan_pose(Eigen::Quaterniond::Identity(), Eigen::Vector3d(std::nan(""), 0, 0));
     EXPECT_THAT(seq.AddFrame(latest, pin, nan_pose), StatusIs(absl::StatusCode::kInvalidArgument, "not finite"));

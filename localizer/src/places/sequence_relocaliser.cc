@@ -120,10 +120,14 @@ Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(FrameView image, con
   SM_ASSIGN_OR_RETURN(out.candidates, ToVerify(ranked));
   out.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   SM_RETURN_IF_ERROR(verifier_.Verify(image.rgb, camera, o_.relocalise, &out));
+  fallback_from_ = nullptr;
+  if (!out.ok && o_.fallback_frames > 0) SM_RETURN_IF_ERROR(Fallback(ranked, T_odom_camera, &out));
   if (!out.ok) return out;
   SM_ASSIGN_OR_RETURN(double support, SequenceSupport(frames, out.T_world_camera, map_.sphere_pose, o_.vote));
   if (sequence_support) *sequence_support = support;
-  if (out.registration.residual_mad <= o_.trusted_mad) return out;  // stands on its own
+  // A pose of the latest frame's own that registered very well stands on its own; one a kept
+  // frame gave is always checked (the latest frame could not be verified).
+  if (out.registration.residual_mad <= o_.trusted_mad && !fallback_from_) return out;
   if (support < o_.vote.min_support) {
     out.ok = false;
     out.message = "the frames before it do not support the pose";
@@ -133,10 +137,37 @@ Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(FrameView image, con
   return out;
 }
 
+Status SequenceRelocaliser::Fallback(const std::vector<PlaceCandidate>& ranked, const SE3d& T_odom_camera,
+                                     MapRelocaliseResult* out) {
+  if (ranked.empty()) return absl::OkStatus();
+  SM_ASSIGN_OR_RETURN(SE3d T_world_sphere, map_.sphere_pose(ranked[0].sphere));
+  const SE3d T_world_latest = CandidateCameraPose(ranked[0], T_world_sphere);  // the best hypothesis
+  int tried = 0;
+  for (auto it = kept_.rbegin(); it != kept_.rend() && tried < o_.fallback_frames; ++it) {
+    if (!it->image) continue;
+    ++tried;
+    const SE3d T_latest_kept = T_odom_camera.inverse() * it->T_odom_camera;
+    MapRelocaliseResult k;
+    SM_ASSIGN_OR_RETURN(k.candidates, CandidatesAhead(ranked[0], T_world_latest * T_latest_kept, o_.ahead_m, 1, map_.nearest));
+    if (k.candidates.empty()) continue;
+    MapRelocaliseOptions one = o_.relocalise;
+    one.yaw_offsets = one.signature_yaw_offsets = {0.0};
+    SM_RETURN_IF_ERROR(verifier_.Verify(it->image->rgb, it->camera, one, &k));
+    if (!k.ok) continue;
+    // The kept frame's verified pose, carried to the latest frame by the odometry.
+    k.T_world_camera = k.T_world_camera * T_latest_kept.inverse();
+    k.message.clear();
+    *out = std::move(k);
+    fallback_from_ = &*it;
+    return absl::OkStatus();
+  }
+  return absl::OkStatus();
+}
+
 Status SequenceRelocaliser::Confirm(const SE3d& T_odom_camera, MapRelocaliseResult* out) {
   const Kept* check = nullptr;
   for (auto it = kept_.rbegin(); it != kept_.rend() && !check; ++it) {
-    if (it->image) check = &*it;
+    if (it->image && &*it != fallback_from_) check = &*it;  // not the frame that gave the pose
   }
   if (!check) return absl::OkStatus();  // nothing to confirm with
   const SE3d T_world_check = out->T_world_camera * T_odom_camera.inverse() * check->T_odom_camera;

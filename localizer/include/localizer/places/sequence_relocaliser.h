@@ -66,6 +66,15 @@ struct SequenceRelocaliseOptions {
   // frame where its own registration does not stay. 0 m: no confirmation.
   double confirm_m = 0.25;
   double confirm_rad = 1.0 * M_PI / 180;
+  // When the latest frame's own verification fails (a car beside it hides the street, the
+  // camera is between lanes), the `fallback_frames` latest kept frames with an image are
+  // verified instead, each from the sphere ahead of where the sequence's best hypothesis and the
+  // odometry put it, and the first that is verified gives the latest frame's pose through the
+  // odometry (a few metres of it: centimetres). That pose is always checked (support and
+  // confirmation by another kept frame), never trusted on its MAD alone. 0: none. Default 2:
+  // the seed-1 city's tuning run 91.0% -> 92.3% relocalised, none wrong (5: the same; the
+  // rest are along-track slips of ~1 m beside the overtaken car, refused; session 22).
+  int fallback_frames = 2;
 };
 
 // What a sequence relocaliser reads of a map: a map file and its place models
@@ -121,6 +130,9 @@ class SequenceRelocaliser {
   // confirm_m: the pose `out` of the latest frame (at T_odom_camera) against the latest kept frame
   // with an image; `out` refused when it does not confirm it.
   Status Confirm(const SE3d& T_odom_camera, MapRelocaliseResult* out);
+  // fallback_frames: `out` (not ok) replaced by the pose a kept frame's verification gives the
+  // latest frame (at T_odom_camera), when one is verified; `ranked` are the sequence's places.
+  Status Fallback(const std::vector<PlaceCandidate>& ranked, const SE3d& T_odom_camera, MapRelocaliseResult* out);
   // One frame's own ranking, `vote.k` deep (InvalidArgument for a non-finite pose).
   Result<std::vector<PlaceCandidate>> Query(FrameView image, const CameraModel& camera,
                                             const SE3d& T_odom_camera) const;
@@ -133,6 +145,7 @@ class SequenceRelocaliser {
   SequenceMapAccess map_;
   SequenceRelocaliseOptions o_;
   CandidateVerifier verifier_;
+  const Kept* fallback_from_ = nullptr;  // the kept frame that gave this Relocalise's pose, if any
   std::deque<Kept> kept_;
 };
 
