@@ -8,6 +8,7 @@
 #include <limits>
 #include <tuple>
 
+#include "core/image.h"
 #include "core/image_io.h"
 #include "localizer/places/map_relocaliser.h"
 #include "localizer/places/place_index.h"
@@ -593,6 +594,44 @@ PlaceCandidate CandidateOf(const SphereHeader& h, double yaw, bool by_signature)
   c.position = h.pose.translation.cast<float>();
   c.by_signature = by_signature;
   return c;
+}
+
+// The verifier's correlation: high at the true pose over every cell; a camera 1.5 m aside does
+// not correlate; a part of the image hidden (two of the twelve cells: a car) leaves two thirds
+// of the cells agreeing, half of it hidden does not.
+TEST(MapRelocaliser, TheCorrelationNeedsTwoThirdsOfTheImageToAgree) {
+  SmallMap m = MakeSmallMap(3);
+  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  ASSERT_OK_AND_ASSIGN(SphereHeader h, m.store->GetSphereHeader(2));
+  ASSERT_OK_AND_ASSIGN(PreparedSphere prepared, ReadPreparedSphere(*m.store, 2));
+  ASSERT_OK_AND_ASSIGN(RegistrationReference ref, RegistrationReference::FromPrepared(prepared));
+  const Pose cam = m.world->VehiclePose(m.arc[1] + 1.5, 2.5, 1.8, 0.3);
+  const ImageU8 img = ToGrey(m.world->Render(cam, pin, {}).rgb);
+  const SE3d T_cur_ref = SE3d::FromPose(cam).inverse() * SE3d::FromPose(h.pose);
+  auto correlate = [&](const ImageU8& image, const SE3d& T, CorrelationStats* st) {
+    return IntensityCorrelation(ref, *CurrentFrame::Build(image, pin, 3), T, 0, {}, st);
+  };
+  CorrelationStats truth, aside, car, half;
+  // Measured: 0.806 at the truth, 0.044 aside, 0.730 with two cells hidden, 0 with half.
+  EXPECT_GT(correlate(img, T_cur_ref, &truth), 0.7);
+  const SE3d moved = SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(1.5, 0, 0)) * T_cur_ref;
+  EXPECT_LT(correlate(img, moved, &aside), 0.25);
+  // Cells are 80x80 pixels: hide two of them (a car), then the left half.
+  auto hide = [&](int x1, int y1) {
+    ImageU8 out = img;
+    for (int y = 0; y < y1; ++y) {
+      for (int x = 0; x < x1; ++x) out.data[size_t(y) * out.width + x] = 90;
+    }
+    return out;
+  };
+  EXPECT_GT(correlate(hide(160, 80), T_cur_ref, &car), 0.6);  // passes the verifier's 0.5
+  EXPECT_LT(correlate(hide(160, 240), T_cur_ref, &half), 0.1);
+  std::printf("correlation: truth %.3f (whole %.3f, %d cells, %zu points), 1.5 m aside %.3f (whole %.3f), two cells "
+              "hidden %.3f (whole %.3f), half hidden %.3f (whole %.3f)\n",
+              truth.cell_quantile, truth.whole, truth.cells, truth.points, aside.cell_quantile, aside.whole,
+              car.cell_quantile, car.whole, half.cell_quantile, half.whole);
+  EXPECT_EQ(truth.cells, 12);
+  EXPECT_GT(half.whole, half.cell_quantile);  // the whole image still half agrees
 }
 
 // A signature candidate's yaw is trusted to a signature step: a registration that ends far from

@@ -122,9 +122,9 @@ struct MapRelocaliseOptions {
   int ahead_candidates = 1;
   double ahead_m = 2.5;
   // The best registration must explain the image: its IntensityCorrelation at the finest level
-  // (two thirds of the image's cells) at least this. Default 0.5 (-1: no test). A residual MAD does not separate a wrong place from a right pose
-  // in a picture of high contrast; the correlation is normalised by it, and taken per cell it
-  // needs the whole picture to agree. Chosen on the seed-1 city (right poses 0.54-0.85, wrong
+  // (two thirds of the image's cells) at least this. Default 0.5 (-1: no test). A residual MAD
+  // does not separate a wrong place from a right pose in a picture of high contrast; the
+  // correlation is normalised by it, and taken per cell it needs the whole picture to agree. Chosen on the seed-1 city (right poses 0.54-0.85, wrong
   // ones at most 0.48: one 1.1 m off, the others 90-160 m off) and a 31-sphere map asked from all
   // of its 465 m route (right 0.59-0.78, wrong at most 0.37): wrong poses reported 6 of 155 -> 0
   // and 48 of 155 -> 0 (docs/PERFORMANCE.md, session 22).
