@@ -596,13 +596,28 @@ PlaceCandidate CandidateOf(const SphereHeader& h, double yaw, bool by_signature)
   return c;
 }
 
+// The verifier tests' scene: sphere 2 of a 3-sphere map, a verifier of the map's spheres and a
+// 320x240 pinhole camera.
+struct VerifierScene {
+  SmallMap m = MakeSmallMap(3);
+  CandidateVerifier verifier{StoreLoader(*m.store)};
+  CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  SphereHeader h = *m.store->GetSphereHeader(2);
+  // A camera's heading in the sphere's frame (about its y axis), as a candidate's yaw.
+  double YawOf(const SE3d& T_world_camera) const {
+    const Eigen::Vector3d z = (SE3d::FromPose(h.pose).inverse() * T_world_camera).rotationMatrix().col(2);
+    return std::atan2(z.x(), z.z());
+  }
+};
+
 // The verifier's correlation: high at the true pose over every cell; a camera 1.5 m aside does
 // not correlate; a part of the image hidden (two of the twelve cells: a car) leaves two thirds
 // of the cells agreeing, half of it hidden does not.
 TEST(MapRelocaliser, TheCorrelationNeedsTwoThirdsOfTheImageToAgree) {
-  SmallMap m = MakeSmallMap(3);
-  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
-  ASSERT_OK_AND_ASSIGN(SphereHeader h, m.store->GetSphereHeader(2));
+  VerifierScene sc;
+  const SmallMap& m = sc.m;
+  const CameraModel& pin = sc.pin;
+  const SphereHeader& h = sc.h;
   ASSERT_OK_AND_ASSIGN(PreparedSphere prepared, ReadPreparedSphere(*m.store, 2));
   ASSERT_OK_AND_ASSIGN(RegistrationReference ref, RegistrationReference::FromPrepared(prepared));
   const Pose cam = m.world->VehiclePose(m.arc[1] + 1.5, 2.5, 1.8, 0.3);
@@ -638,16 +653,11 @@ TEST(MapRelocaliser, TheCorrelationNeedsTwoThirdsOfTheImageToAgree) {
 // it (here it starts 40 deg off and converges from the -30 deg offset onto the truth) is refused,
 // while an embedding candidate (a 30 deg step) at the same yaw is accepted.
 TEST(MapRelocaliser, ARegistrationThatTurnsFarFromASignatureCandidatesYawIsRefused) {
-  SmallMap m = MakeSmallMap(3);
-  CandidateVerifier verifier(StoreLoader(*m.store));
-  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
-  const SphereId id = 2;
-  ASSERT_OK_AND_ASSIGN(SphereHeader h, m.store->GetSphereHeader(id));
+  VerifierScene sc;
+  auto& [m, verifier, pin, h] = sc;
   const Pose cam = m.world->VehiclePose(m.arc[1], 3.0, 2.2, 0.6);  // at the sphere, turned
   const ImageU8 img = m.world->Render(cam, pin, {}).rgb;
-  const SE3d T_sc = SE3d::FromPose(h.pose).inverse() * SE3d::FromPose(cam);
-  const Eigen::Vector3d z = T_sc.rotationMatrix().col(2);
-  const double truth_yaw = std::atan2(z.x(), z.z());
+  const double truth_yaw = sc.YawOf(SE3d::FromPose(cam));
   MapRelocaliseOptions o;  // both kinds of candidate from the same starts (0, +-30 deg)
   for (bool by_signature : {false, true}) {
     MapRelocaliseResult r;
@@ -672,11 +682,8 @@ TEST(MapRelocaliser, ATiltedRegistrationIsRefusedUnlessTheCameraIsAllowedToTilt)
   // registers level and is reported; the pitched one registers pitched (its pose is right) and is
   // refused by default (max_tilt_from_level 5 deg: level cameras are the index's assumption, a
   // tilt is a wrong minimum's sign), reported when the tilt is allowed.
-  SmallMap m = MakeSmallMap(3);
-  CandidateVerifier verifier(StoreLoader(*m.store));
-  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
-  const SphereId id = 2;
-  ASSERT_OK_AND_ASSIGN(SphereHeader h, m.store->GetSphereHeader(id));
+  VerifierScene sc;
+  auto& [m, verifier, pin, h] = sc;
   const SE3d level = SE3d::FromPose(m.world->VehiclePose(m.arc[1], 3.0, 2.2, 0.0));
   const SE3d pitched = level * SE3d(Eigen::Quaterniond(Eigen::AngleAxisd(-8 * M_PI / 180, Eigen::Vector3d::UnitX())),
                                     Eigen::Vector3d::Zero());
@@ -687,9 +694,8 @@ TEST(MapRelocaliser, ATiltedRegistrationIsRefusedUnlessTheCameraIsAllowedToTilt)
         std::make_tuple("pitched", pitched, MapRelocaliseOptions(), false),
         std::make_tuple("pitched, allowed", pitched, allowed, true)}) {
     const ImageU8 img = m.world->Render(cam.ToPose(), pin, {}).rgb;
-    const Eigen::Vector3d z = (SE3d::FromPose(h.pose).inverse() * cam).rotationMatrix().col(2);
     MapRelocaliseResult r;
-    r.candidates = {CandidateOf(h, std::atan2(z.x(), z.z()), true)};
+    r.candidates = {CandidateOf(h, sc.YawOf(cam), true)};
     ASSERT_OK(verifier.Verify(img, pin, o, &r));
     const SE3d err = cam.inverse() * r.T_world_camera;
     std::printf("tilt test (%s): ok %d, %s, %.3f m, tilted %.1f deg\n", name, r.ok, r.message.c_str(),
@@ -708,16 +714,11 @@ TEST(MapRelocaliser, ATiltedRegistrationIsRefusedUnlessTheCameraIsAllowedToTilt)
 // pose does not correlate with the image over two thirds of its cells, and it is not reported.
 // The same camera from the right heading is reported, its correlation near the measured one.
 TEST(MapRelocaliser, APoseTurnedAboutIsNotReportedTheRightOneIs) {
-  SmallMap m = MakeSmallMap(3);
-  CandidateVerifier verifier(StoreLoader(*m.store));
-  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
-  const SphereId id = 2;
-  ASSERT_OK_AND_ASSIGN(SphereHeader h, m.store->GetSphereHeader(id));
+  VerifierScene sc;
+  auto& [m, verifier, pin, h] = sc;
   const Pose cam = m.world->VehiclePose(m.arc[1] + 1.0, 3.0, 1.2, 0.0);  // 1 m ahead, 1 m low
   const ImageU8 img = m.world->Render(cam, pin, {}).rgb;
-  const SE3d T_sc = SE3d::FromPose(h.pose).inverse() * SE3d::FromPose(cam);
-  const Eigen::Vector3d z = T_sc.rotationMatrix().col(2);
-  const double truth_yaw = std::atan2(z.x(), z.z());
+  const double truth_yaw = sc.YawOf(SE3d::FromPose(cam));
   MapRelocaliseOptions no_gate;
   no_gate.min_correlation = -1;
   int wrong_without_gate = 0;
