@@ -91,6 +91,13 @@ class Builder {
   // Converged with a residual MAD a correct registration has (a wrong local minimum converges too).
   bool Tracked(const RegistrationResult& r) const { return r.converged() && r.residual_mad <= o_.max_tracking_mad; }
   Status MakeKey(FrameData& f, const std::optional<GraphEdge>& edge);
+  // The prior matched to a frame by its stamp (the first within 0.02 s), null when none is.
+  const TimedPose* PriorAt(double stamp) const {
+    for (const TimedPose& p : o_.priors) {
+      if (std::abs(p.stamp - stamp) < 0.02) return &p;
+    }
+    return nullptr;
+  }
   void DetectLoops(int k, const CurrentFrame& cur);
   Status Write(mapstore::MapStore& store, const std::vector<SE3d>& poses, const std::vector<int>& root,
                const std::vector<GraphEdge>& edges, const std::vector<bool>& rejected);
@@ -200,12 +207,7 @@ Status Builder::MakeKey(FrameData& f, const std::optional<GraphEdge>& edge) {
   key.ground_truth = f.ground_truth;
   key.T_world = f.T_world;
   if (!keys_.empty()) key.path = keys_.back().path + (f.T_world.translation() - keys_.back().T_world.translation()).norm();
-  for (const TimedPose& p : o_.priors) {
-    if (std::abs(p.stamp - f.stamp) < 0.02) {
-      key.prior = p.pose;
-      break;
-    }
-  }
+  if (const TimedPose* p = PriorAt(f.stamp)) key.prior = p->pose;
   SM_ASSIGN_OR_RETURN(key.prepared, PrepareReference(f.rgb, f.depth, run_.intrinsics.camera, o_.reference));
   SM_ASSIGN_OR_RETURN(RegistrationReference ref, RegistrationReference::FromPrepared(key.prepared));
   key.reference = std::move(ref);
@@ -367,10 +369,7 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
     if (o_.origin) return *o_.origin;
     Pose first = LevelCameraPose(Eigen::Vector3d::Zero(), 0.0);
     if (!use_priors) return first;
-    const TimedPose* at_first = nullptr;
-    for (const TimedPose& p : o_.priors) {
-      if (std::abs(p.stamp - stamp) < 0.02) at_first = &p;
-    }
+    const TimedPose* at_first = PriorAt(stamp);
     if (!at_first && o_.prior_position_sigma <= 0) {
       return absl::InvalidArgumentError(
           "tilt priors are in the priors' frame: give the origin in that frame, or a prior at the first frame's stamp");
