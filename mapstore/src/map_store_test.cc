@@ -10,6 +10,7 @@
 #include <sqlite3.h>
 
 #include "mapstore/codec.h"
+#include "support/pg_cluster.h"
 #include "matchers.h"
 
 namespace spheremap::mapstore {
@@ -37,12 +38,33 @@ std::vector<EncodedBlob> MakeBlobs(uint8_t seed) {
   return out;
 }
 
-// Every test runs on an in-memory map and on a file map (COLMAP database_test style).
-// Backends: 0 in memory, 1 a file, 2 a file with the in-memory position index for Nearest.
+// The throwaway PostgreSQL cluster of this test binary (support/pg_cluster.h), started by the first
+// test that needs it and stopped at exit; every test gets a map (a schema) of its own in it.
+std::string NewPgMapUrl() {
+  static std::unique_ptr<support::PgCluster> cluster = [] {
+    auto started = support::PgCluster::Start();
+    EXPECT_TRUE(started.ok()) << started.status();
+    if (!started.ok()) return std::unique_ptr<support::PgCluster>();
+    EXPECT_TRUE((*started)->Psql("CREATE DATABASE maps").ok());
+    return std::move(*started);
+  }();
+  static int maps = 0;
+  if (!cluster) return "";
+  return "postgresql://postgres@127.0.0.1:" + std::to_string(cluster->port()) + "/maps?map=t" +
+         std::to_string(++maps);
+}
+
+// Every test runs on every backend (COLMAP database_test style): 0 in memory, 1 a file, 2 a file
+// with the in-memory position index for Nearest, 3 a PostgreSQL map (never skipped: a missing
+// PostgreSQL fails the tests, scripts/install-deps.sh installs it).
 class MapStoreTest : public ::testing::TestWithParam<int> {
  protected:
   void SetUp() override {
     path_ = GetParam() == 0 ? std::filesystem::path(kInMemoryPath) : dir_.path() / "test.db";
+    if (GetParam() == 3) {
+      path_ = NewPgMapUrl();
+      ASSERT_FALSE(path_.empty()) << "the throwaway PostgreSQL cluster did not start";
+    }
     Options o;
     o.memory_index = GetParam() == 2;
     ASSERT_OK_AND_ASSIGN(store_, MapStore::Open(o, path_));
@@ -518,8 +540,11 @@ TEST_P(MapStoreTest, BadQueriesAreInvalidArgument) {
   EXPECT_THAT(store_->SpheresInBox(box), StatusIs(absl::StatusCode::kInvalidArgument, "min > max"));
 }
 
-INSTANTIATE_TEST_SUITE_P(Backends, MapStoreTest, ::testing::Values(0, 1, 2), [](const auto& info) {
-  return info.param == 0 ? "memory" : info.param == 1 ? "file" : "file_with_position_index";
+INSTANTIATE_TEST_SUITE_P(Backends, MapStoreTest, ::testing::Values(0, 1, 2, 3), [](const auto& info) {
+  return info.param == 0   ? "memory"
+         : info.param == 1 ? "file"
+         : info.param == 2 ? "file_with_position_index"
+                           : "postgresql";
 });
 
 TEST(MapStoreFile, ReopenKeepsDataAndReadOnlyRefusesWrites) {

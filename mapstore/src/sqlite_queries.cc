@@ -9,17 +9,6 @@
 
 namespace spheremap::mapstore::internal {
 
-namespace {
-
-// Tile keys of a box's corners, clamped to the representable tile range (boxes may be huge).
-std::pair<TileKey, TileKey> TileRange(const Box3& box, double tile_size) {
-  const double lim = 2e9 * tile_size;
-  const Eigen::Vector3d lo = box.min.cwiseMax(Eigen::Vector3d::Constant(-lim));
-  const Eigen::Vector3d hi = box.max.cwiseMin(Eigen::Vector3d::Constant(lim));
-  return {TileOfPosition(lo, tile_size), TileOfPosition(hi, tile_size)};
-}
-
-}  // namespace
 
 Result<MapInfo> SqliteMapStore::GetMapInfo() {
   SM_ASSIGN_OR_RETURN(Lease c, Reader());

@@ -9,12 +9,6 @@
 
 namespace spheremap::mapstore::internal {
 
-uint64_t Fnv1a(const void* data, size_t n, uint64_t h) {
-  const auto* p = static_cast<const uint8_t*>(data);
-  for (size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 1099511628211ull;
-  return h;
-}
-
 SphereHeader ReadSphereRow(sqlite3_stmt* s, int c0) {
   SphereHeader h;
   h.id = sqlite3_column_int64(s, c0 + 0);

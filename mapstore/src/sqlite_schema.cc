@@ -1,3 +1,4 @@
+#include "pg_store.h"
 #include "sqlite_store.h"
 
 #include <atomic>
@@ -233,6 +234,7 @@ Status Options::Validate() const {
 
 Result<std::unique_ptr<MapStore>> MapStore::Open(const Options& options, const std::filesystem::path& path) {
   SM_RETURN_IF_ERROR(options.Validate());
+  if (internal::IsPgUrl(path.string())) return internal::OpenPgMapStore(options, path.string());
   auto store = std::make_unique<internal::SqliteMapStore>(options, path.string());
   SM_RETURN_IF_ERROR(store->Init());
   return std::unique_ptr<MapStore>(std::move(store));

@@ -28,6 +28,7 @@
 #include "mapstore/map_store.h"
 #include "position_index.h"
 #include "sqlite_util.h"
+#include "store_common.h"
 
 namespace spheremap::mapstore::internal {
 
@@ -43,8 +44,6 @@ namespace spheremap::mapstore::internal {
   "x1 >= ?3 AND " r "x0 <= ?4 AND " r "y1 >= ?5 AND " r "y0 <= ?6 AND " r "z1 >= ?7 AND " r "z0 <= ?8"
 
 // Row codecs (sqlite_rows.cc).
-// FNV-1a over bytes, chained through `h` (content hashes of spheres and tiles).
-uint64_t Fnv1a(const void* data, size_t n, uint64_t h = 1469598103934665603ull);
 // A sphere row of SPHERE_COLUMNS starting at column c0 (no blob list).
 SphereHeader ReadSphereRow(sqlite3_stmt* s, int c0 = 0);
 Edge ReadEdgeRow(sqlite3_stmt* s);

@@ -1,6 +1,6 @@
 #include "sqlite_store.h"
 
-#include "mapstore/blob_check.h"
+#include "store_common.h"
 
 #include <algorithm>
 #include <atomic>
@@ -16,71 +16,6 @@
 namespace spheremap::mapstore::internal {
 
 namespace {
-
-Status ValidatePut(const WriteBatch::Put& put, const Options& options) {
-  const SphereHeader& h = put.header;
-  const std::string who = "sphere " + std::to_string(h.id) + ": ";
-  if (h.id < 0) return absl::InvalidArgumentError(who + "negative id");
-  if (!h.pose.IsValid()) return absl::InvalidArgumentError(who + "pose is not finite or its quaternion is not unit");
-  if (h.pose.translation.cwiseAbs().maxCoeff() > options.world_extent_m) {
-    return absl::InvalidArgumentError(who + "position is outside the world extent (+-" +
-                                      std::to_string(options.world_extent_m) + " m)");
-  }
-  if (!std::isfinite(h.stamp)) return absl::InvalidArgumentError(who + "stamp is not finite");
-  if (h.provenance.size() > kMaxProvenanceBytes) {
-    // Headers travel in every nearest-query reply: a large one would push replies past the
-    // message limit for every client.
-    return absl::InvalidArgumentError(who + "provenance of " + std::to_string(h.provenance.size()) +
-                                      " bytes is over the limit of " + std::to_string(kMaxProvenanceBytes));
-  }
-  Status camera = CheckSphereCamera(h);
-  if (!camera.ok()) return absl::InvalidArgumentError(who + std::string(camera.message()));
-  for (size_t i = 0; i < put.blobs.size(); ++i) {
-    const EncodedBlob& b = put.blobs[i];
-    if (options.validate_blobs) {
-      Status st = CheckSphereBlob(h, b);
-      if (!st.ok()) return absl::InvalidArgumentError(who + std::string(st.message()));
-    } else {
-      BlobHeader bh;
-      std::string_view payload;
-      Status st = ParseBlob(b.bytes, &bh, &payload);
-      if (!st.ok()) return absl::InvalidArgumentError(who + "blob " + std::to_string(i) + ": " + std::string(st.message()));
-      if (bh.channel != b.channel) return absl::InvalidArgumentError(who + "blob channel differs from its header");
-      if (b.level < 0 || b.level >= h.num_levels) return absl::InvalidArgumentError(who + "blob level out of range");
-    }
-    for (size_t j = 0; j < i; ++j) {
-      if (put.blobs[j].channel == b.channel && put.blobs[j].level == b.level) {
-        return absl::InvalidArgumentError(who + "two blobs for one channel and level");
-      }
-    }
-  }
-  return absl::OkStatus();
-}
-
-// A function of the sphere's content as stored (the quaternion as CanonicalRotation keeps it, so
-// that a map re-ingested from its own rows stores and hashes the values it read;
-// not its id, which a batch may leave to the map) and of its blobs in any order: the same content
-// gives the same hash in a local map and in its served copy.
-uint64_t SphereHash(const WriteBatch::Put& put) {
-  const SphereHeader& h = put.header;
-  const Eigen::Quaterniond q = CanonicalRotation(h.pose.rotation);
-  const double v[15] = {h.pose.translation.x(), h.pose.translation.y(), h.pose.translation.z(), q.x(), q.y(), q.z(),
-                        q.w(), h.stamp, double(h.num_levels), double(static_cast<int>(h.camera.kind)),
-                        double(h.camera.width), double(h.camera.height), h.camera.fx, h.camera.fy, h.camera.cx};
-  uint64_t hash = Fnv1a(v, sizeof(v));
-  hash = Fnv1a(&h.camera.cy, sizeof(h.camera.cy), hash);
-  hash = Fnv1a(h.provenance.data(), h.provenance.size(), hash);
-  uint64_t blobs = 0;
-  for (const EncodedBlob& b : put.blobs) {
-    const uint8_t key[2] = {static_cast<uint8_t>(b.channel), static_cast<uint8_t>(b.level)};
-    uint64_t one = Fnv1a(key, 2);
-    const uint64_t size = b.bytes.size();
-    one = Fnv1a(&size, sizeof(size), one);
-    if (b.bytes.size() >= kBlobHeaderSize) one = Fnv1a(b.bytes.data() + kBlobHeaderSize - 4, 4, one);  // its CRC
-    blobs ^= one;
-  }
-  return Fnv1a(&blobs, sizeof(blobs), hash);
-}
 
 // Whether sphere `id` is stored with exactly this content (its hash, then every blob's bytes).
 Result<bool> StoredAsIs(Connection& c, const WriteBatch::Put& put, uint64_t hash) {
@@ -116,9 +51,7 @@ Result<bool> EdgeStoredAsIs(Connection& c, const Edge& e) {
   StatementReset reset(s);
   sqlite3_bind_int64(s, 1, e.id);
   if (sqlite3_step(s) != SQLITE_ROW) return false;
-  const Eigen::Quaterniond q = CanonicalRotation(e.from_T_to.rotation);
-  const double v[7] = {e.from_T_to.translation.x(), e.from_T_to.translation.y(), e.from_T_to.translation.z(),
-                       q.x(), q.y(), q.z(), q.w()};
+  const std::array<double, 7> v = EdgePoseValues(e);
   if (sqlite3_column_int64(s, 0) != e.from || sqlite3_column_int64(s, 1) != e.to ||
       sqlite3_column_int(s, 2) != static_cast<int>(e.kind)) {
     return false;
@@ -318,11 +251,7 @@ Status SqliteMapStore::ApplyPut(Connection& c, const WriteBatch::Put& put, Revis
 Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
   if (options_.read_only) return absl::FailedPreconditionError("map opened read-only");
   for (const auto& put : batch.puts()) SM_RETURN_IF_ERROR(ValidatePut(put, options_));
-  for (const Edge& e : batch.edges()) {
-    if (!e.from_T_to.IsValid()) return absl::InvalidArgumentError("edge pose is not finite or not unit");
-    if (!e.information.allFinite()) return absl::InvalidArgumentError("edge information is not finite");
-    if (e.from <= 0 || e.to <= 0) return absl::InvalidArgumentError("edge ends must be sphere ids > 0");
-  }
+  for (const Edge& e : batch.edges()) SM_RETURN_IF_ERROR(ValidateEdge(e));
   SM_ASSIGN_OR_RETURN(Lease c, Writer());
   SM_RETURN_IF_ERROR(c->Exec("BEGIN IMMEDIATE"));
   WriteResult result;
@@ -389,9 +318,7 @@ Result<WriteResult> SqliteMapStore::Write(const WriteBatch& batch) {
       sqlite3_bind_int64(s, 2, e.from);
       sqlite3_bind_int64(s, 3, e.to);
       sqlite3_bind_int(s, 4, static_cast<int>(e.kind));
-      const Eigen::Quaterniond q = CanonicalRotation(e.from_T_to.rotation);
-      const double v[7] = {e.from_T_to.translation.x(), e.from_T_to.translation.y(), e.from_T_to.translation.z(),
-                           q.x(), q.y(), q.z(), q.w()};
+      const std::array<double, 7> v = EdgePoseValues(e);
       for (int i = 0; i < 7; ++i) sqlite3_bind_double(s, 5 + i, v[i]);
       sqlite3_bind_blob(s, 12, e.information.data(), 36 * 8, SQLITE_STATIC);
       const int rc = sqlite3_step(s);
