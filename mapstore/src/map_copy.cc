@@ -86,7 +86,9 @@ Result<CopyReport> CopyMap(MapStore& from, MapStore& to, const CopyOptions& opti
   for (size_t i = 0; i < a.size(); ++i) {
     if (!(a[i].key == b[i].key) || a[i].sphere_count != b[i].sphere_count || a[i].content_hash != b[i].content_hash) {
       return absl::DataLossError("copy: tile (" + std::to_string(a[i].key.tx) + ", " + std::to_string(a[i].key.ty) +
-                                 ") differs between the source and the destination");
+                                 ") differs between the source (" + std::to_string(a[i].sphere_count) +
+                                 " spheres, hash " + std::to_string(a[i].content_hash) + ") and the destination (" +
+                                 std::to_string(b[i].sphere_count) + ", " + std::to_string(b[i].content_hash) + ")");
     }
   }
   report.tiles_verified = static_cast<int64_t>(a.size());

@@ -50,8 +50,7 @@ std::string NewPgMapUrl() {
   }();
   static int maps = 0;
   if (!cluster) return "";
-  return "postgresql://postgres@127.0.0.1:" + std::to_string(cluster->port()) + "/maps?map=t" +
-         std::to_string(++maps);
+  return cluster->url("maps") + "?map=t" + std::to_string(++maps);
 }
 
 // Every test runs on every backend (COLMAP database_test style): 0 in memory, 1 a file, 2 a file
@@ -500,6 +499,24 @@ TEST_P(MapStoreTest, ContentHashIsAFunctionOfTheContentOnly) {
   ASSERT_OK_AND_ASSIGN(TileInfo there, other->GetTile({0, 0}));
   EXPECT_EQ(here.content_hash, there.content_hash);
   EXPECT_NE(here.revision, there.revision);  // the revisions are each map's own
+
+  // A -0.0 in a pose is the 0.0 it equals (SQLite reads it back as 0.0, PostgreSQL keeps the
+  // sign): the sphere re-written from what this store returns keeps its tile's hash, and a copy
+  // of it hashes as its source.
+  SphereHeader signed_zero = MakeHeader({-0.0, 20, 0}, 7);
+  signed_zero.pose.rotation = Eigen::Quaterniond(-0.0, 0.0, -0.0, 1.0);  // w first
+  WriteBatch z;
+  z.PutSphere(signed_zero, MakeBlobs(7));
+  ASSERT_OK(store_->Write(z));
+  ASSERT_OK_AND_ASSIGN(SphereHeader read, store_->GetSphereHeader(7));
+  ASSERT_OK_AND_ASSIGN(TileInfo with_zero, store_->GetTile({0, 0}));
+  WriteBatch again;
+  read.blobs.clear();
+  again.PutSphere(read, MakeBlobs(7));
+  ASSERT_OK_AND_ASSIGN(WriteResult r, store_->Write(again));
+  EXPECT_FALSE(r.changed);
+  ASSERT_OK_AND_ASSIGN(TileInfo after, store_->GetTile({0, 0}));
+  EXPECT_EQ(after.content_hash, with_zero.content_hash);
 }
 
 TEST_P(MapStoreTest, IteratorVisitsAllInOrder) {

@@ -244,6 +244,8 @@ Status PgConn::Connect(const std::string& conninfo) {
     c_ = nullptr;
     return absl::UnavailableError("cannot connect to PostgreSQL: " + msg);
   }
+  // libpq prints the server's notices and warnings to stderr by default; a library never prints.
+  PQsetNoticeProcessor(c_, [](void*, const char*) {}, nullptr);
   return absl::OkStatus();
 }
 

@@ -58,11 +58,15 @@ Status ValidatePut(const WriteBatch::Put& put, const Options& options) {
 uint64_t SphereHash(const WriteBatch::Put& put) {
   const SphereHeader& h = put.header;
   const Eigen::Quaterniond q = CanonicalRotation(h.pose.rotation);
-  const double v[15] = {h.pose.translation.x(), h.pose.translation.y(), h.pose.translation.z(), q.x(), q.y(), q.z(),
-                        q.w(), h.stamp, double(h.num_levels), double(static_cast<int>(h.camera.kind)),
-                        double(h.camera.width), double(h.camera.height), h.camera.fx, h.camera.fy, h.camera.cx};
-  uint64_t hash = Fnv1a(v, sizeof(v));
-  hash = Fnv1a(&h.camera.cy, sizeof(h.camera.cy), hash);
+  // + 0.0 makes -0.0 the +0.0 it equals: SQLite reads a stored -0.0 back as 0.0 (and PostgreSQL
+  // keeps the sign), so hashing the sign would make a copy's hash differ from its source's.
+  double v[16] = {h.pose.translation.x(), h.pose.translation.y(), h.pose.translation.z(), q.x(), q.y(), q.z(),
+                  q.w(), h.stamp, double(h.num_levels), double(static_cast<int>(h.camera.kind)),
+                  double(h.camera.width), double(h.camera.height), h.camera.fx, h.camera.fy, h.camera.cx,
+                  h.camera.cy};
+  for (double& x : v) x += 0.0;
+  uint64_t hash = Fnv1a(v, 15 * sizeof(double));
+  hash = Fnv1a(&v[15], sizeof(double), hash);
   hash = Fnv1a(h.provenance.data(), h.provenance.size(), hash);
   uint64_t blobs = 0;
   for (const EncodedBlob& b : put.blobs) {

@@ -113,6 +113,7 @@ Result<std::unique_ptr<PgCluster>> PgCluster::Start(const PgClusterOptions& opti
                       " -o " + Quote(server_options) + " -t " + std::to_string(timeout) + " -w start"),
             c->dir_ / "pg_ctl.out") == 0) {
       c->running_ = true;
+      c->server_options_ = server_options;
       return c;
     }
   }
@@ -127,6 +128,10 @@ std::string PgCluster::conninfo(const std::string& dbname) const {
   return "host=127.0.0.1 port=" + std::to_string(port_) + " user=postgres dbname=" + dbname + " connect_timeout=10";
 }
 
+std::string PgCluster::url(const std::string& dbname) const {
+  return "postgresql://postgres@127.0.0.1:" + std::to_string(port_) + "/" + dbname;
+}
+
 Status PgCluster::Psql(const std::string& sql, const std::string& dbname) const {
   if (!running_) return absl::FailedPreconditionError("PgCluster: not running");
   const fs::path out = dir_ / "psql.out";
@@ -134,6 +139,21 @@ Status PgCluster::Psql(const std::string& sql, const std::string& dbname) const 
                           " -U postgres -d " + Quote(dbname) + " -c " + Quote(sql);
   // psql runs as this process's user: the connection is TCP with trust authentication.
   if (Run(cmd, out) != 0) return absl::InternalError("PgCluster: psql failed: " + Tail(out));
+  return absl::OkStatus();
+}
+
+Status PgCluster::Restart(const std::string& mode) {
+  if (!running_) return absl::FailedPreconditionError("PgCluster: not running");
+  if (mode != "immediate" && mode != "fast") return absl::InvalidArgumentError("PgCluster: restart mode " + mode);
+  const std::string pg_ctl = (options_.bin_dir / "pg_ctl").string();
+  const int timeout = std::max(1, static_cast<int>(options_.start_timeout_s));
+  if (Run(AsUser(Quote(pg_ctl) + " -D " + Quote((dir_ / "data").string()) + " -l " +
+                 Quote((dir_ / "server.log").string()) + " -o " + Quote(server_options_) + " -m " + mode + " -t " +
+                 std::to_string(timeout) + " -w restart"),
+          dir_ / "restart.out") != 0) {
+    return absl::InternalError("PgCluster: pg_ctl restart failed: " + Tail(dir_ / "restart.out") +
+                               Tail(dir_ / "server.log"));
+  }
   return absl::OkStatus();
 }
 

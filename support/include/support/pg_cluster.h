@@ -38,8 +38,13 @@ class PgCluster {
   const std::filesystem::path& dir() const { return dir_; }
   // A libpq connection string for `dbname` (host=127.0.0.1 port=... user=postgres).
   std::string conninfo(const std::string& dbname = "postgres") const;
+  // The same as a URL, postgresql://postgres@127.0.0.1:PORT/dbname (what `--store` and MapStore take).
+  std::string url(const std::string& dbname = "postgres") const;
   // Runs SQL through psql as the cluster's superuser (set-up a test needs before it connects).
   Status Psql(const std::string& sql, const std::string& dbname = "postgres") const;
+  // Stops the server (mode "immediate": as a crash would, committed transactions recovered from the
+  // WAL; "fast": a clean shutdown) and starts it again on the same port and data.
+  Status Restart(const std::string& mode = "immediate");
   // Stops the server and removes the folder; idempotent.
   Status Stop();
 
@@ -50,6 +55,7 @@ class PgCluster {
   PgClusterOptions options_;
   std::filesystem::path dir_;
   int port_ = 0;
+  std::string server_options_;  // postgres's options (port, socket folder, settings)
   bool root_ = false;
   bool running_ = false;
 };

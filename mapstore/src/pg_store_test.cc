@@ -1,0 +1,285 @@
+// What the PostgreSQL backend does beyond the backends' shared suite (map_store_test): maps opened
+// by URL (errors, no password in messages), two stores on one map seeing each other's writes
+// (replicas), concurrent writers from two stores serialised, a server restarted as by a crash in
+// the middle of an ingest leaving whole batches or none, the integrity check naming tampered rows,
+// and copies file -> database -> file that round-trip bit-exact. Needs Debian's postgresql-15 and
+// postgresql-15-postgis-3 (scripts/install-deps.sh): without them the tests fail, never skip.
+
+#include <atomic>
+#include <map>
+#include <random>
+#include <thread>
+
+#include "mapstore/codec.h"
+#include "mapstore/map_copy.h"
+#include "mapstore/map_store.h"
+#include "matchers.h"
+#include "support/pg_cluster.h"
+
+namespace spheremap::mapstore {
+namespace {
+
+using ::spheremap::testing::StatusIs;
+using ::spheremap::testing::TempDir;
+
+class PgStoreTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    auto started = support::PgCluster::Start();
+    ASSERT_TRUE(started.ok()) << started.status();
+    cluster_ = std::move(*started).release();
+    ASSERT_TRUE(cluster_->Psql("CREATE DATABASE maps").ok());
+  }
+  static void TearDownTestSuite() {
+    delete cluster_;
+    cluster_ = nullptr;
+  }
+  void SetUp() override { ASSERT_NE(cluster_, nullptr) << "the throwaway PostgreSQL cluster did not start"; }
+  static std::string Url(const std::string& map) { return cluster_->url("maps") + "?map=" + map; }
+
+  static SphereHeader Header(const Eigen::Vector3d& p, SphereId id = 0, const std::string& provenance = "test") {
+    SphereHeader h;
+    h.id = id;
+    h.pose.translation = p;
+    h.pose.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.1 * p.x(), Eigen::Vector3d::UnitZ()));
+    h.camera = CameraModel::Equirectangular(64, 32);
+    h.provenance = provenance;
+    h.stamp = p.x();
+    return h;
+  }
+  static std::vector<EncodedBlob> Blobs(uint8_t seed) {
+    ImageU8 img(64, 32, 1);
+    for (size_t i = 0; i < img.data.size(); ++i) img.data[i] = uint8_t(i * 7 + seed);
+    ImageF d(64, 32, 1, 2.0f + seed * 0.125f);
+    return {{Channel::kIntensity, 0, *EncodeImage(img)}, {Channel::kDepth, 0, *EncodeDepth(d)}};
+  }
+
+  static support::PgCluster* cluster_;
+};
+support::PgCluster* PgStoreTest::cluster_ = nullptr;
+
+TEST_F(PgStoreTest, UrlsAndOpenErrorsSayWhatIsWrong) {
+  EXPECT_THAT(MapStore::Open(Options(), cluster_->url("maps") + "?map=bad%20name"),
+              StatusIs(absl::StatusCode::kInvalidArgument, "map name 'bad name'"));
+  Options missing;
+  missing.create_if_missing = false;
+  EXPECT_THAT(MapStore::Open(missing, Url("absent")), StatusIs(absl::StatusCode::kNotFound, "no such map"));
+  ASSERT_OK_AND_ASSIGN(auto made, MapStore::Open(Options(), Url("exists")));
+  Options exclusive;
+  exclusive.error_if_exists = true;
+  EXPECT_THAT(MapStore::Open(exclusive, Url("exists")), StatusIs(absl::StatusCode::kAlreadyExists, "exists"));
+  // A server that is not there: Unavailable, and the URL's password is not in the message.
+  auto down = MapStore::Open(Options(), "postgresql://postgres:s3cret@127.0.0.1:1/maps?map=x&connect_timeout=2");
+  ASSERT_FALSE(down.ok());
+  EXPECT_EQ(down.status().code(), absl::StatusCode::kUnavailable) << down.status();
+  EXPECT_EQ(std::string(down.status().message()).find("s3cret"), std::string::npos) << down.status();
+  // The map is named after the URL's map unless Options says otherwise; its tile size is kept.
+  ASSERT_OK_AND_ASSIGN(MapInfo info, made->GetMapInfo());
+  EXPECT_EQ(info.name, "exists");
+  Options read_only;
+  read_only.read_only = true;
+  ASSERT_OK_AND_ASSIGN(auto ro, MapStore::Open(read_only, Url("exists")));
+  WriteBatch b;
+  b.PutSphere(Header({1, 2, 3}), Blobs(1));
+  EXPECT_THAT(ro->Write(b), StatusIs(absl::StatusCode::kFailedPrecondition, "read-only"));
+}
+
+TEST_F(PgStoreTest, TwoStoresOnOneMapServeEachOthersWritesAtOnce) {
+  ASSERT_OK_AND_ASSIGN(auto a, MapStore::Open(Options(), Url("replicas")));
+  ASSERT_OK_AND_ASSIGN(auto b, MapStore::Open(Options(), Url("replicas")));
+  WriteBatch batch;
+  batch.PutSphere(Header({10, 0, 0}), Blobs(1));
+  batch.PutSphere(Header({12, 0, 0}), Blobs(2));
+  ASSERT_OK_AND_ASSIGN(WriteResult w, a->Write(batch));
+  ASSERT_OK_AND_ASSIGN(auto near, b->Nearest({11.9, 0, 0}, 1));
+  ASSERT_EQ(near.size(), 1u);
+  EXPECT_EQ(near[0].header.id, w.sphere_ids[1]);
+  EXPECT_EQ(near[0].header.revision, w.revision);
+  ASSERT_OK_AND_ASSIGN(std::string blob, b->GetBlob(w.sphere_ids[1], Channel::kDepth, 0));
+  EXPECT_EQ(blob, Blobs(2)[1].bytes);
+  WriteBatch del;
+  del.DeleteSphere(w.sphere_ids[1]);
+  ASSERT_OK(b->Write(del).status());
+  ASSERT_OK_AND_ASSIGN(auto after, a->Nearest({11.9, 0, 0}, 1));
+  ASSERT_EQ(after.size(), 1u);
+  EXPECT_EQ(after[0].header.id, w.sphere_ids[0]);
+  ASSERT_OK_AND_ASSIGN(auto changed, a->TilesChangedSince(w.revision));
+  ASSERT_EQ(changed.size(), 1u);
+  EXPECT_EQ(changed[0].revision, w.revision + 1);
+}
+
+TEST_F(PgStoreTest, WritersOfTwoStoresAreSerialised) {
+  ASSERT_OK_AND_ASSIGN(auto a, MapStore::Open(Options(), Url("writers")));
+  ASSERT_OK_AND_ASSIGN(auto b, MapStore::Open(Options(), Url("writers")));
+  constexpr int kBatches = 20;
+  std::vector<Revision> revisions[2];
+  std::atomic<int> failures{0};
+  auto write = [&](MapStore* store, int who) {
+    for (int i = 0; i < kBatches; ++i) {
+      WriteBatch batch;  // store-assigned ids: two writers racing for max(id) + 1 must not collide
+      for (int j = 0; j < 3; ++j) batch.PutSphere(Header({double(i), double(j), double(who)}), Blobs(uint8_t(i + j)));
+      auto r = store->Write(batch);
+      if (!r.ok()) {
+        ++failures;
+        ADD_FAILURE() << r.status();
+        continue;
+      }
+      revisions[who].push_back(r->revision);
+    }
+  };
+  std::thread ta(write, a.get(), 0), tb(write, b.get(), 1);
+  ta.join();
+  tb.join();
+  EXPECT_EQ(failures.load(), 0);
+  std::vector<Revision> all = revisions[0];
+  all.insert(all.end(), revisions[1].begin(), revisions[1].end());
+  std::sort(all.begin(), all.end());
+  ASSERT_EQ(all.size(), 2u * kBatches);
+  for (size_t i = 0; i < all.size(); ++i) EXPECT_EQ(all[i], Revision(i + 1));  // one revision each, no gap
+  ASSERT_OK_AND_ASSIGN(MapInfo info, a->GetMapInfo());
+  EXPECT_EQ(info.sphere_count, 2 * kBatches * 3);
+  ASSERT_OK_AND_ASSIGN(auto problems, b->IntegrityCheck());
+  EXPECT_TRUE(problems.empty()) << problems[0];
+}
+
+TEST_F(PgStoreTest, AServerRestartedMidIngestLeavesWholeBatchesOrNone) {
+  ASSERT_OK_AND_ASSIGN(auto store, MapStore::Open(Options(), Url("restart")));
+  constexpr int kPerBatch = 6;
+  std::atomic<bool> stop{false};
+  std::atomic<int> ok_batches{0}, failed_batches{0};
+  std::vector<int> acknowledged;
+  std::thread writer([&] {
+    for (int n = 0; !stop; ++n) {
+      WriteBatch batch;
+      for (int j = 0; j < kPerBatch; ++j) {
+        batch.PutSphere(Header({double(n % 100), double(j), 0}, 0, "batch " + std::to_string(n)), Blobs(uint8_t(n)));
+      }
+      auto r = store->Write(batch);
+      if (r.ok()) {
+        ++ok_batches;
+        acknowledged.push_back(n);
+      } else {
+        ++failed_batches;
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+      }
+    }
+  });
+  while (ok_batches < 10) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  ASSERT_OK(cluster_->Restart("immediate"));  // as a crash: no shutdown checkpoint
+  const int before = ok_batches;
+  while (ok_batches < before + 10 && failed_batches < 10000) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  stop = true;
+  writer.join();
+  EXPECT_GE(ok_batches.load(), before + 10) << "the store did not reconnect after the restart";
+  // Every batch is whole or absent, and every acknowledged one is there.
+  std::map<std::string, int> per_batch;
+  auto it = store->NewSphereIterator();
+  for (it->SeekToFirst(); it->Valid(); it->Next()) ++per_batch[it->header().provenance];
+  ASSERT_OK(it->status());
+  for (const auto& [provenance, count] : per_batch) EXPECT_EQ(count, kPerBatch) << provenance;
+  for (int n : acknowledged) EXPECT_EQ(per_batch["batch " + std::to_string(n)], kPerBatch) << n;
+  ASSERT_OK_AND_ASSIGN(MapInfo info, store->GetMapInfo());
+  int64_t total = 0;
+  for (const auto& [provenance, count] : per_batch) total += count;
+  EXPECT_EQ(info.sphere_count, total);
+  ASSERT_OK_AND_ASSIGN(auto problems, store->IntegrityCheck());
+  EXPECT_TRUE(problems.empty()) << problems[0];
+}
+
+TEST_F(PgStoreTest, IntegrityCheckNamesRowsThatDisagree) {
+  ASSERT_OK_AND_ASSIGN(auto store, MapStore::Open(Options(), Url("tampered")));
+  WriteBatch batch;
+  for (int i = 0; i < 4; ++i) batch.PutSphere(Header({double(i) * 20, 5, 0}), Blobs(uint8_t(i)));
+  ASSERT_OK(store->Write(batch).status());
+  ASSERT_OK_AND_ASSIGN(auto clean, store->IntegrityCheck());
+  EXPECT_TRUE(clean.empty()) << clean[0];
+  ASSERT_OK(cluster_->Psql("UPDATE map_tampered.tiles SET content_hash = content_hash # 1 WHERE tx = 1", "maps"));
+  ASSERT_OK(cluster_->Psql("UPDATE map_tampered.spheres SET x = x + 0.5 WHERE id = 1", "maps"));
+  ASSERT_OK_AND_ASSIGN(auto problems, store->IntegrityCheck());
+  ASSERT_EQ(problems.size(), 2u);
+  EXPECT_NE(problems[0].find("tile (1, 0)"), std::string::npos) << problems[0];
+  EXPECT_NE(problems[1].find("sphere 1: its indexed point differs"), std::string::npos) << problems[1];
+}
+
+TEST_F(PgStoreTest, CopiesRoundTripFileToDatabaseToFileBitExact) {
+  TempDir dir;
+  Options o;
+  o.tile_size = 20;
+  o.has_geodetic_origin = true;
+  o.origin_lat_deg = 48.1;
+  o.origin_lon_deg = 11.5;
+  ASSERT_OK_AND_ASSIGN(auto file, MapStore::Open(o, dir.path() / "a.db"));
+  WriteBatch batch;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-60, 60);
+  for (int i = 1; i <= 40; ++i) batch.PutSphere(Header({u(rng), u(rng), u(rng) / 20}, i * 3), Blobs(uint8_t(i)));
+  for (int i = 1; i < 40; ++i) {
+    Edge e;
+    e.from = i * 3;
+    e.to = (i + 1) * 3;
+    e.kind = i % 7 == 0 ? EdgeKind::kLoopClosure : EdgeKind::kOdometry;
+    e.from_T_to.translation = {u(rng), 0.25, -1};
+    e.information(0, 0) = 100 + i;
+    batch.PutEdge(e);
+  }
+  ASSERT_OK(file->Write(batch).status());
+  ASSERT_OK(file->PutArtifact("places/model", std::string(5000, 'm')));
+
+  Options po;
+  po.tile_size = 20;
+  ASSERT_OK_AND_ASSIGN(auto db, MapStore::Open(po, Url("copy")));
+  ASSERT_OK_AND_ASSIGN(CopyReport there, CopyMap(*file, *db, {7, int64_t(1) << 20}));
+  EXPECT_EQ(there.spheres, 40);
+  EXPECT_EQ(there.edges, 39);
+  EXPECT_EQ(there.artifacts, 1);
+  EXPECT_GT(there.tiles_verified, 10);
+  ASSERT_OK_AND_ASSIGN(auto back, MapStore::Open(o, dir.path() / "b.db"));
+  ASSERT_OK(CopyMap(*db, *back).status());
+  // Bit-exact: headers, every blob's bytes, edges, artifacts, the map's name and origin.
+  ASSERT_OK_AND_ASSIGN(MapInfo ia, file->GetMapInfo());
+  ASSERT_OK_AND_ASSIGN(MapInfo ib, back->GetMapInfo());
+  EXPECT_EQ(ib.name, ia.name);
+  EXPECT_TRUE(ib.has_geodetic_origin);
+  EXPECT_EQ(ib.origin_lat_deg, 48.1);
+  auto ita = file->NewSphereIterator(), itb = back->NewSphereIterator();
+  int spheres = 0;
+  for (ita->SeekToFirst(), itb->SeekToFirst(); ita->Valid(); ita->Next(), itb->Next(), ++spheres) {
+    ASSERT_TRUE(itb->Valid());
+    const SphereHeader &a = ita->header(), &b = itb->header();
+    ASSERT_EQ(a.id, b.id);
+    EXPECT_EQ(a.pose.translation, b.pose.translation);
+    EXPECT_EQ(a.pose.rotation.coeffs(), b.pose.rotation.coeffs());
+    EXPECT_EQ(a.stamp, b.stamp);
+    EXPECT_EQ(a.provenance, b.provenance);
+    EXPECT_TRUE(a.camera == b.camera);
+    ASSERT_EQ(a.blobs.size(), b.blobs.size());
+    for (const BlobInfo& bi : a.blobs) {
+      EXPECT_EQ(*file->GetBlob(a.id, bi.channel, bi.level), *back->GetBlob(b.id, bi.channel, bi.level));
+    }
+    ASSERT_OK_AND_ASSIGN(auto ea, file->EdgesOf(a.id));
+    ASSERT_OK_AND_ASSIGN(auto eb, back->EdgesOf(b.id));
+    ASSERT_EQ(ea.size(), eb.size());
+    for (size_t i = 0; i < ea.size(); ++i) {
+      EXPECT_EQ(ea[i].id, eb[i].id);
+      EXPECT_EQ(ea[i].kind, eb[i].kind);
+      EXPECT_EQ(ea[i].from_T_to.translation, eb[i].from_T_to.translation);
+      EXPECT_EQ(ea[i].information, eb[i].information);
+    }
+  }
+  EXPECT_EQ(spheres, 40);
+  EXPECT_FALSE(itb->Valid());
+  EXPECT_EQ(*back->GetArtifact("places/model"), std::string(5000, 'm'));
+  // A copy into a map that holds spheres, or of another tile size, is refused.
+  EXPECT_THAT(CopyMap(*file, *back), StatusIs(absl::StatusCode::kFailedPrecondition, "not empty"));
+  ASSERT_OK_AND_ASSIGN(auto other, MapStore::Open(Options(), Url("copy_other_tiles")));
+  EXPECT_THAT(CopyMap(*file, *other), StatusIs(absl::StatusCode::kFailedPrecondition, "tile size"));
+  // Backup of a database map writes a map file.
+  ASSERT_OK(db->Backup(dir.path() / "backup.db"));
+  ASSERT_OK_AND_ASSIGN(auto restored, MapStore::Open(o, dir.path() / "backup.db"));
+  ASSERT_OK_AND_ASSIGN(MapInfo ir, restored->GetMapInfo());
+  EXPECT_EQ(ir.sphere_count, 40);
+  EXPECT_EQ(ir.edge_count, 39);
+}
+
+}  // namespace
+}  // namespace spheremap::mapstore
