@@ -18,7 +18,7 @@ spheremap_set_warnings(spheremap_cli_support)
 add_executable(spheremap
   cli/main.cc cli/synth.cc cli/build.cc cli/export_trajectory.cc cli/export_geojson.cc cli/render.cc cli/map_diff.cc cli/build_gt.cc
   cli/inspect.cc cli/export_cloud.cc cli/odometry.cc cli/eval.cc cli/register.cc cli/ingest.cc cli/token.cc
-  cli/check.cc cli/loadtest.cc)
+  cli/check.cc cli/loadtest.cc cli/copy.cc)
 target_link_libraries(spheremap PRIVATE spheremap_cli_support spheremap::client spheremap::proto spheremap::localizer
                       spheremap::server_core absl::strings
                       spheremap::mapstore spheremap::opencv OpenMP::OpenMP_CXX)

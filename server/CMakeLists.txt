@@ -32,3 +32,5 @@ spheremap_add_test(NAME server/map_server_test SRCS src/map_server_test.cc
                         SQLite::SQLite3)
 spheremap_add_test(NAME server/security_test SRCS src/security_test.cc
                    LINK spheremap::server spheremap::client spheremap::proto spheremap::grpc_server)
+spheremap_add_test(NAME server/replicas_test SRCS src/replicas_test.cc
+                   LINK spheremap::server spheremap::client spheremap::mapstore spheremap::pg_cluster)

@@ -1,8 +1,9 @@
 // spheremapd: the spheremap map server.
 //
 //   spheremapd --maps DIR --listen 127.0.0.1:50051 [--config spheremapd.toml]
+//   spheremapd --store postgresql://HOST/DB --listen ...     (every map of a PostgreSQL database)
 //
-// Serves every NAME.db in DIR (spheremap.v1.MapService, gRPC health checking, reflection without
+// Serves every NAME.db in DIR, or every map of the database (spheremap.v1.MapService, gRPC health checking, reflection without
 // tokens). Logs one structured line per RPC (key=value, or JSON with --log-json; values escaped) to
 // stderr. Without --tokens it serves anonymous clients on loopback only; elsewhere it needs --tokens
 // and --tls-cert/--tls-key, or --insecure (docs/SECURITY.md). SIGHUP re-reads the token file and
@@ -18,6 +19,7 @@
 #include <spdlog/spdlog.h>
 
 #include "support/process_tuning.h"
+#include "mapstore/pg_maps.h"
 #include "server/map_server.h"
 #include "support/log_escape.h"
 
@@ -41,7 +43,16 @@ int main(int argc, char** argv) {
   bool log_json = false;
   bool log_requests = true;
   int max_message_mib = 4;
-  app.add_option("--maps", maps_dir, "directory of NAME.db map files")->required()->check(CLI::ExistingDirectory);
+  std::string store_url;
+  auto* maps_opt = app.add_option("--maps", maps_dir, "directory of NAME.db map files")->check(CLI::ExistingDirectory);
+  auto* store_opt = app.add_option("--store", store_url,
+                                   "serve every map of this PostgreSQL database instead (postgresql://[USER@]HOST[:PORT]/DB;"
+                                   " password from PGPASSWORD or a PGPASSFILE, not the command line)")
+                        ->check([](const std::string& v) {
+                          return spheremap::mapstore::IsDatabaseUrl(v) ? std::string()
+                                                                       : std::string("--store takes a postgresql:// URL");
+                        });
+  maps_opt->excludes(store_opt);
   app.set_version_flag("--version", std::string("spheremapd ") + SPHEREMAP_VERSION);
   app.add_option("--listen", o.listen, "HOST:PORT to listen on (port 0 picks one)")->capture_default_str();
   std::string tokens, tls_cert, tls_key, tls_client_ca;
@@ -85,7 +96,12 @@ int main(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;
   }
+  if (maps_dir.empty() == store_url.empty()) {
+    std::cerr << "spheremapd: give --maps DIR or --store postgresql://... (one of them)\n";
+    return 2;
+  }
   o.maps_dir = maps_dir;
+  o.database_url = store_url;
   o.tokens_file = tokens;
   o.tls.cert_file = tls_cert;
   o.tls.key_file = tls_key;

@@ -31,6 +31,7 @@ int RunRelocalise(int argc, char** argv);
 int RunToken(int argc, char** argv);
 int RunCheck(int argc, char** argv);
 int RunBackup(int argc, char** argv);
+int RunCopy(int argc, char** argv);
 int RunLoadtest(int argc, char** argv);
 
 }  // namespace spheremap::cli

@@ -27,6 +27,7 @@ constexpr Command kCommands[] = {
     {"localize", nullptr, "localise a pinhole or stereo run against a map file or a map served by spheremapd", "spheremap-places"},
     {"ingest", RunIngest, "upload a local map into a map served by spheremapd"},
     {"check", RunCheck, "verify a map file: SQLite integrity and every blob decoded against its sphere"},
+    {"copy", RunCopy, "copy a map between backends (map file <-> PostgreSQL database), verified"},
     {"backup", RunBackup, "a consistent copy of a map file while spheremapd serves it (SQLite online backup)"},
     {"loadtest", RunLoadtest, "N streaming vehicles plus QueryNearest and GetSphere traffic against a spheremapd"},
     {"token", RunToken, "create bearer tokens (and their token-file lines) for spheremapd"},

@@ -27,6 +27,7 @@ Result<CopyReport> CopyMap(MapStore& from, MapStore& to, const CopyOptions& opti
   auto flush = [&]() -> Status {
     if (batch.empty()) return absl::OkStatus();
     SM_RETURN_IF_ERROR(to.Write(batch).status());
+    if (options.progress && !batch.puts().empty()) options.progress(report.spheres, src.sphere_count);
     batch.Clear();
     batch_bytes = 0;
     return absl::OkStatus();

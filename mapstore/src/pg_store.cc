@@ -130,6 +130,10 @@ Status PgMapStore::CreateSchema(PgConn& c) {
   p.Text(name).Text(uuid).Double(options_.tile_size).Int32(options_.has_geodetic_origin ? 1 : 0);
   p.Double(options_.origin_lat_deg).Double(options_.origin_lon_deg).Double(options_.origin_alt_m);
   p.Int64(static_cast<int64_t>(std::time(nullptr))).Text(options_.creator).Int32(kPgSchemaVersion);
+  PgParams created;
+  const std::string payload = loc_.schema + " created";
+  created.Text(payload);
+  SM_RETURN_IF_ERROR(c.Query("SELECT pg_notify('spheremap_map_changed', $1)", created).status());
   return c.Query("INSERT INTO map_info(singleton, name, uuid, revision, tile_size, has_origin, origin_lat, origin_lon,"
                  " origin_alt, created_unix, creator, min_x, min_y, min_z, max_x, max_y, max_z, schema_version)"
                  " VALUES (1, $1, $2, 0, $3, $4::int::bool, $5, $6, $7, $8, $9, 1e300, 1e300, 1e300, -1e300, -1e300,"

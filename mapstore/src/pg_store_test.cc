@@ -13,6 +13,7 @@
 #include "mapstore/codec.h"
 #include "mapstore/map_copy.h"
 #include "mapstore/map_store.h"
+#include "mapstore/pg_maps.h"
 #include "matchers.h"
 #include "support/pg_cluster.h"
 
@@ -82,6 +83,26 @@ TEST_F(PgStoreTest, UrlsAndOpenErrorsSayWhatIsWrong) {
   WriteBatch b;
   b.PutSphere(Header({1, 2, 3}), Blobs(1));
   EXPECT_THAT(ro->Write(b), StatusIs(absl::StatusCode::kFailedPrecondition, "read-only"));
+}
+
+TEST_F(PgStoreTest, TheDatabaseListsItsMapsAndDropsThem) {
+  const std::string db = cluster_->url("maps");
+  EXPECT_EQ(DatabaseMapUrl(db + "?map=old&sslmode=disable", "new"), db + "?sslmode=disable&map=new");
+  EXPECT_EQ(RedactDatabaseUrl("postgresql://u:pw@h:5/d?map=x"), "postgresql://u:***@h:5/d?map=x");
+  { ASSERT_OK(MapStore::Open(Options(), DatabaseMapUrl(db, "listed-1")).status()); }
+  { ASSERT_OK(MapStore::Open(Options(), DatabaseMapUrl(db, "listed.2")).status()); }
+  ASSERT_OK(cluster_->Psql("CREATE SCHEMA map_not_a_map", "maps"));  // no map_info: not listed
+  ASSERT_OK_AND_ASSIGN(auto names, ListDatabaseMaps(db));
+  EXPECT_NE(std::find(names.begin(), names.end(), "listed-1"), names.end());
+  EXPECT_NE(std::find(names.begin(), names.end(), "listed.2"), names.end());
+  EXPECT_EQ(std::find(names.begin(), names.end(), "not_a_map"), names.end());
+  ASSERT_OK(DropDatabaseMap(db, "listed-1"));
+  EXPECT_THAT(DropDatabaseMap(db, "listed-1"), StatusIs(absl::StatusCode::kNotFound, "no map 'listed-1'"));
+  ASSERT_OK_AND_ASSIGN(names, ListDatabaseMaps(db));
+  EXPECT_EQ(std::find(names.begin(), names.end(), "listed-1"), names.end());
+  Options missing;
+  missing.create_if_missing = false;
+  EXPECT_THAT(MapStore::Open(missing, DatabaseMapUrl(db, "listed-1")), StatusIs(absl::StatusCode::kNotFound, "no such map"));
 }
 
 TEST_F(PgStoreTest, TwoStoresOnOneMapServeEachOthersWritesAtOnce) {

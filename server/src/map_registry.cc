@@ -3,6 +3,8 @@
 #include <set>
 #include <system_error>
 
+#include "mapstore/pg_maps.h"
+
 namespace spheremap::server {
 
 Status MapRegistry::ValidateName(const std::string& name) {
@@ -23,26 +25,59 @@ Result<std::unique_ptr<MapRegistry>> MapRegistry::Open(const std::filesystem::pa
   if (!std::filesystem::is_directory(dir, ec)) {
     return absl::NotFoundError("maps directory " + dir.string() + " does not exist");
   }
-  std::unique_ptr<MapRegistry> reg(new MapRegistry(dir, options));
+  std::unique_ptr<MapRegistry> reg(new MapRegistry(dir, "", options));
   SM_RETURN_IF_ERROR(reg->Rescan().status());
   return reg;
+}
+
+Result<std::unique_ptr<MapRegistry>> MapRegistry::OpenDatabase(const std::string& url,
+                                                               const mapstore::Options& options) {
+  if (!mapstore::IsDatabaseUrl(url)) return absl::InvalidArgumentError("not a postgresql:// URL");
+  std::unique_ptr<MapRegistry> reg(new MapRegistry("", url, options));
+  SM_RETURN_IF_ERROR(reg->Rescan().status());
+  MapRegistry* self = reg.get();
+  SM_ASSIGN_OR_RETURN(reg->watcher_, mapstore::DatabaseWatcher::Start(url, [self](const mapstore::MapChange& c) {
+    bool known = true;
+    if (c.kind == mapstore::MapChange::Kind::kWritten) {
+      std::lock_guard<std::mutex> lock(self->mu_);
+      known = self->maps_.count(c.map) > 0;
+    }
+    if (!known || c.kind != mapstore::MapChange::Kind::kWritten) (void)self->Rescan();
+  }));
+  return reg;
+}
+
+std::filesystem::path MapRegistry::LocationOf(const std::string& name) const {
+  return database() ? std::filesystem::path(mapstore::DatabaseMapUrl(database_url_, name)) : dir_ / (name + ".db");
 }
 
 Status MapRegistry::ForClients(const Status& st) const {
   // Messages go to clients: the server's folders are not theirs to know.
   std::string msg(st.message());
+  if (database()) {
+    // A database URL (up to the next space or ':' + space) becomes "the database".
+    for (const char* scheme : {"postgresql://", "postgres://"}) {
+      for (size_t at; (at = msg.find(scheme)) != std::string::npos;) {
+        size_t end = msg.find(' ', at);
+        if (end == std::string::npos) end = msg.size();
+        if (end > at && msg[end - 1] == ':') --end;
+        msg.replace(at, end - at, "the database");
+      }
+    }
+    return Status(st.code(), msg);
+  }
   for (const std::string& prefix : {dir_.string() + "/", std::filesystem::absolute(dir_).string() + "/"}) {
     for (size_t at; (at = msg.find(prefix)) != std::string::npos;) msg.erase(at, prefix.size());
   }
   return Status(st.code(), msg);
 }
 
-MapRegistry::Entry MapRegistry::OpenEntry(const std::filesystem::path& path) const {
+MapRegistry::Entry MapRegistry::OpenEntry(const std::string& name, const std::filesystem::path& path) const {
   Entry e;
-  e.name = path.stem().string();
+  e.name = name;
   e.path = path;
   std::error_code ec;
-  if (std::filesystem::file_size(path, ec) == 0 && !ec) {
+  if (!database() && std::filesystem::file_size(path, ec) == 0 && !ec) {
     // SQLite would take an empty file for an empty database and make it a new map.
     e.open_status = absl::DataLossError("map file " + path.filename().string() + " is empty (0 bytes): not a map");
     return e;
@@ -59,18 +94,25 @@ MapRegistry::Entry MapRegistry::OpenEntry(const std::filesystem::path& path) con
 }
 
 Result<MapRegistry::RescanReport> MapRegistry::Rescan() {
-  std::error_code ec;
-  std::vector<std::filesystem::path> files;
-  for (const auto& de : std::filesystem::directory_iterator(dir_, ec)) {
-    if (!de.is_regular_file() || de.path().extension() != ".db") continue;
-    if (Status st = ValidateName(de.path().stem().string()); !st.ok()) continue;
-    files.push_back(de.path());
+  std::vector<std::string> names;
+  if (database()) {
+    auto listed = mapstore::ListDatabaseMaps(database_url_);
+    if (!listed.ok()) return ForClients(listed.status());
+    for (std::string& n : *listed) {
+      if (ValidateName(n).ok()) names.push_back(std::move(n));
+    }
+  } else {
+    std::error_code ec;
+    for (const auto& de : std::filesystem::directory_iterator(dir_, ec)) {
+      if (!de.is_regular_file() || de.path().extension() != ".db") continue;
+      if (Status st = ValidateName(de.path().stem().string()); !st.ok()) continue;
+      names.push_back(de.path().stem().string());
+    }
+    if (ec) return absl::UnavailableError("cannot list the maps folder: " + ec.message());
   }
-  if (ec) return absl::UnavailableError("cannot list the maps folder: " + ec.message());
   RescanReport report;
-  std::set<std::string> present;
-  for (const auto& f : files) present.insert(f.stem().string());
-  std::vector<std::filesystem::path> to_open;
+  const std::set<std::string> present(names.begin(), names.end());
+  std::vector<std::string> to_open;
   {
     std::lock_guard<std::mutex> lock(mu_);
     for (auto it = maps_.begin(); it != maps_.end();) {
@@ -82,14 +124,14 @@ Result<MapRegistry::RescanReport> MapRegistry::Rescan() {
         ++it;
       }
     }
-    for (const auto& f : files) {
-      auto it = maps_.find(f.stem().string());
-      // New files, and files that failed to open before (they may have been fixed).
-      if (it == maps_.end() || !it->second.store) to_open.push_back(f);
+    for (const auto& n : names) {
+      auto it = maps_.find(n);
+      // New maps, and maps that failed to open before (they may have been fixed).
+      if (it == maps_.end() || !it->second.store) to_open.push_back(n);
     }
   }
-  for (const auto& f : to_open) {
-    Entry e = OpenEntry(f);  // outside the lock: opening reads the file
+  for (const auto& n : to_open) {
+    Entry e = OpenEntry(n, LocationOf(n));  // outside the lock: opening reads the file
     std::lock_guard<std::mutex> lock(mu_);
     auto it = maps_.find(e.name);
     if (it != maps_.end() && it->second.store) continue;  // created meanwhile by an ingest
@@ -134,7 +176,18 @@ Result<std::shared_ptr<mapstore::MapStore>> MapRegistry::GetOrCreate(const std::
   if (tile_size > 0) o.tile_size = tile_size;
   Entry e;
   e.name = name;
-  e.path = dir_ / (name + ".db");
+  e.path = LocationOf(name);
+  if (database()) {
+    // Another server on the database may create it at the same moment: the store serialises
+    // creators (an advisory lock) and the second opens the first's.
+    o.error_if_exists = false;
+    auto opened = mapstore::MapStore::Open(o, e.path);
+    if (!opened.ok()) return ForClients(opened.status());
+    e.store = std::move(*opened);
+    auto shared = e.store;
+    maps_[name] = std::move(e);
+    return shared;
+  }
   // Made under a hidden name and renamed once complete, so that a crash while creating leaves no
   // NAME.db without its schema (Rescan skips names starting with '.').
   const std::filesystem::path creating = dir_ / ("." + name + ".creating");
@@ -203,6 +256,7 @@ Status MapRegistry::Delete(const std::string& name) {
   }
   const std::filesystem::path path = it->second.path;
   maps_.erase(it);
+  if (database()) return ForClients(mapstore::DropDatabaseMap(database_url_, name));
   std::error_code ec;
   std::filesystem::remove(path, ec);
   if (ec) return absl::UnavailableError("cannot remove the file of map '" + name + "': " + ec.message());

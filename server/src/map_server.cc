@@ -87,7 +87,14 @@ Result<std::unique_ptr<MapServer>> MapServer::Start(const ServerOptions& options
     }
   }
   SM_ASSIGN_OR_RETURN(std::shared_ptr<grpc::ServerCredentials> credentials, Credentials(options.tls));
-  SM_ASSIGN_OR_RETURN(s->registry_, MapRegistry::Open(options.maps_dir, options.store));
+  if (!options.database_url.empty() && !options.maps_dir.empty()) {
+    return absl::InvalidArgumentError("serve a maps folder or a database, not both");
+  }
+  if (options.database_url.empty()) {
+    SM_ASSIGN_OR_RETURN(s->registry_, MapRegistry::Open(options.maps_dir, options.store));
+  } else {
+    SM_ASSIGN_OR_RETURN(s->registry_, MapRegistry::OpenDatabase(options.database_url, options.store));
+  }
   impl.pool = std::make_unique<WorkerPool>(options.worker_threads, options.max_queued);
   impl.service = std::make_unique<MapServiceImpl>(s->registry_.get(), impl.pool.get(), impl.options, auth);
 

@@ -14,6 +14,7 @@
 // only while nothing writes to the source (the copy is not one snapshot).
 
 #include <cstdint>
+#include <functional>
 
 #include "core/status.h"
 #include "mapstore/map_store.h"
@@ -24,6 +25,8 @@ struct CopyOptions {
   // Spheres per write batch (and the blob bytes a batch holds at most before it is written).
   int spheres_per_batch = 64;
   int64_t bytes_per_batch = int64_t(64) << 20;
+  // Called after each written batch with the spheres copied and the source's count.
+  std::function<void(int64_t done, int64_t total)> progress;
 };
 
 struct CopyReport {

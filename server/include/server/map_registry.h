@@ -1,8 +1,9 @@
 #pragma once
-// MapRegistry: the maps a server serves, one `NAME.db` file each in one directory. A file that
-// fails to open (not a spheremap database, newer schema, truncated) is kept in the list with its
-// error and the other maps are served (a 0-byte file too: SQLite would take it for a new map).
-// Errors never name the server's folders. Maps are shared: a reader keeps its map alive while a
+// MapRegistry: the maps a server serves, one `NAME.db` file each in one directory, or every map of
+// a PostgreSQL database (OpenDatabase: one schema a map, mapstore/pg_maps.h; several servers may
+// serve one database). A map that fails to open (not a spheremap database, newer schema, truncated)
+// is kept in the list with its error and the other maps are served (a 0-byte file too: SQLite
+// would take it for a new map). Errors never name the server's folders or its database URL. Maps are shared: a reader keeps its map alive while a
 // concurrent DeleteMap unlinks the file.
 // Thread-safety: every method may be called from any thread.
 
@@ -14,6 +15,7 @@
 #include <vector>
 
 #include "mapstore/map_store.h"
+#include "mapstore/pg_maps.h"
 #include "core/status.h"
 
 namespace spheremap::server {
@@ -30,6 +32,11 @@ class MapRegistry {
   // Opens every `*.db` in `dir` (which must exist). `options` apply to every map.
   static Result<std::unique_ptr<MapRegistry>> Open(const std::filesystem::path& dir,
                                                    const mapstore::Options& options = {});
+  // Opens every map of the PostgreSQL database at `url` (postgresql://...). Rescan re-lists them,
+  // and runs by itself when another server creates or drops a map (the database's notifications);
+  // GetOrCreate creates a map in the database; Delete drops it.
+  static Result<std::unique_ptr<MapRegistry>> OpenDatabase(const std::string& url,
+                                                           const mapstore::Options& options = {});
 
   std::vector<Entry> List() const;
   // NotFound for an unknown name, Unavailable for a map that failed to open.
@@ -60,8 +67,9 @@ class MapRegistry {
   // Writers holding `name` now (monitoring, tests).
   int writers(const std::string& name) const;
 
-  // Re-reads the folder (SIGHUP): new files are opened and served, files that failed before are
-  // tried again, maps whose file is gone are forgotten (their open streams and readers finish).
+  // Re-reads the folder or the database's list of maps (SIGHUP): new maps are opened and served,
+  // maps that failed before are tried again, maps that are gone are forgotten (their open streams
+  // and readers finish).
   struct RescanReport {
     std::vector<std::string> added, removed;
   };
@@ -71,16 +79,24 @@ class MapRegistry {
   static Status ValidateName(const std::string& name);
 
  private:
-  MapRegistry(std::filesystem::path dir, mapstore::Options options) : dir_(std::move(dir)), options_(std::move(options)) {}
-  Entry OpenEntry(const std::filesystem::path& path) const;
+  MapRegistry(std::filesystem::path dir, std::string database_url, mapstore::Options options)
+      : dir_(std::move(dir)), database_url_(std::move(database_url)), options_(std::move(options)) {}
+  bool database() const { return !database_url_.empty(); }
+  // The map's location: its file, or its URL in the database.
+  std::filesystem::path LocationOf(const std::string& name) const;
+  Entry OpenEntry(const std::string& name, const std::filesystem::path& path) const;
   // The status with the server's folder taken out of its message (messages reach clients).
   Status ForClients(const Status& st) const;
 
   const std::filesystem::path dir_;
+  const std::string database_url_;  // empty: maps are files in dir_
   const mapstore::Options options_;
   mutable std::mutex mu_;
   std::map<std::string, Entry> maps_;
   std::map<std::string, int> writers_;
+  // Database mode: maps created or dropped through another server are picked up from the
+  // database's notifications (LISTEN) without a SIGHUP. Last member: stopped first.
+  std::unique_ptr<mapstore::DatabaseWatcher> watcher_;
 };
 
 }  // namespace spheremap::server
