@@ -8,7 +8,7 @@ target_link_libraries(spheremap_testing PUBLIC GTest::gtest GTest::gmock spherem
 
 spheremap_add_test(NAME tests/conventions_test SRCS conventions_test.cc LINK spheremap::localizer NEEDS_SHARED_DATA)
 find_package(nlohmann_json REQUIRED)
-spheremap_add_test(NAME tests/cli_test SRCS cli_test.cc LINK spheremap::localizer nlohmann_json::nlohmann_json)
+spheremap_add_test(NAME tests/cli_test SRCS cli_test.cc LINK spheremap::localizer spheremap::pg_cluster nlohmann_json::nlohmann_json)
 
 if(SPHEREMAP_BUILD_BENCHMARKS)
   add_executable(store_benchmark benchmarks/store_benchmark.cc)

@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "matchers.h"
+#include "support/pg_cluster.h"
 
 namespace spheremap {
 namespace {
@@ -144,6 +145,51 @@ TEST_F(CliTest, BuildGtInspectAndExportCloud) {
 // The demo on a one-block city (a ~185 m loop, 512x256 spheres): the real builder closes the loop,
 // the served map localises the query, the pictures are written; then the map is scored with
 // export-trajectory + eval and rendered from with `render`.
+TEST_F(CliTest, CopyToAPostgresqlDatabaseAndBack) {
+  // The throwaway cluster (support/pg_cluster.h): never skipped, a missing PostgreSQL fails.
+  auto started = support::PgCluster::Start();
+  ASSERT_TRUE(started.ok()) << started.status();
+  std::unique_ptr<support::PgCluster> pg = std::move(*started);
+  ASSERT_TRUE(pg->Psql("CREATE DATABASE maps").ok());
+  const fs::path map = dir_->path() / "copy_src.db", back = dir_->path() / "copy_back.db";
+  auto r = RunCli("build-gt --input " + (dir_->path() / "world").string() + " --out " + map.string() +
+                      " --salient-points 500 --json -q",
+                  dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string url = pg->url("maps") + "?map=city";
+  r = RunCli("copy " + map.string() + " '" + url + "' --json --batch 4", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto there = nlohmann::json::parse(r.out);
+  const int spheres = synth_["spheres"].get<int>();
+  EXPECT_EQ(there["spheres"].get<int>(), spheres);
+  EXPECT_EQ(there["edges"].get<int>(), spheres - 1);
+  EXPECT_GT(there["tiles_verified"].get<int>(), 0);
+  EXPECT_NE(r.err.find("spheres ("), std::string::npos) << "no progress on stderr: " << r.err;
+  // The database map is a map like any other: inspect, check, copy back.
+  r = RunCli("inspect '" + url + "' --json", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["spheres"].get<int>(), spheres);
+  r = RunCli("check '" + url + "' --json -q", dir_->path());
+  EXPECT_EQ(r.exit_code, 0) << r.out << r.err;
+  r = RunCli("copy '" + url + "' " + back.string() + " --json -q", dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(nlohmann::json::parse(r.out)["blob_bytes"], there["blob_bytes"]);
+  r = RunCli("export-trajectory " + back.string() + " --out " + (dir_->path() / "back.tum").string(), dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = RunCli("export-trajectory " + map.string() + " --out " + (dir_->path() / "src.tum").string(), dir_->path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  std::ifstream a(dir_->path() / "src.tum"), b(dir_->path() / "back.tum");
+  const std::string ta((std::istreambuf_iterator<char>(a)), {}), tb((std::istreambuf_iterator<char>(b)), {});
+  EXPECT_FALSE(ta.empty());
+  EXPECT_EQ(ta, tb);
+  // Into a map that exists: refused, exit 1, the existing map untouched.
+  r = RunCli("copy " + map.string() + " '" + url + "'", dir_->path());
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_NE(r.err.find("exists"), std::string::npos) << r.err;
+  r = RunCli("inspect '" + url + "' --json", dir_->path());
+  EXPECT_EQ(nlohmann::json::parse(r.out)["spheres"].get<int>(), spheres);
+}
+
 TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   testing::TempDir tmp;
   const fs::path out = tmp.path() / "demo";

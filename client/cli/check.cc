@@ -21,7 +21,7 @@ int RunCheck(int argc, char** argv) {
   app.name("spheremap check");
   std::string path;
   CommonFlags flags;
-  app.add_option("map", path, "map database")->required()->check(CLI::ExistingFile);
+  app.add_option("map", path, "map (file or postgresql:// URL)")->required()->check(ExistingMap());
   AddCommonFlags(app, &flags, "print the report as JSON");
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(flags);
@@ -65,7 +65,7 @@ int RunBackup(int argc, char** argv) {
   app.name("spheremap backup");
   std::string path, out;
   CommonFlags flags;
-  app.add_option("map", path, "map database")->required()->check(CLI::ExistingFile);
+  app.add_option("map", path, "map (file or postgresql:// URL)")->required()->check(ExistingMap());
   app.add_option("--out", out, "the copy (must not exist)")->required();
   AddCommonFlags(app, &flags, "print {map, out, seconds, bytes} as JSON");
   SPHEREMAP_PARSE(app, argc, argv);

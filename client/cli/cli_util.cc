@@ -1,5 +1,7 @@
 #include "cli_util.h"
 
+#include "mapstore/pg_maps.h"
+
 #include "localizer/run_io.h"
 
 #include <map>
@@ -149,6 +151,15 @@ Result<std::unique_ptr<mapstore::MapStore>> CreateOutputMap(const std::string& p
   }
   o.error_if_exists = true;
   return mapstore::MapStore::Open(o, path);
+}
+
+CLI::Validator ExistingMap() {
+  return CLI::Validator(
+      [](std::string& v) -> std::string {
+        if (mapstore::IsDatabaseUrl(v)) return "";
+        return CLI::ExistingFile(v);
+      },
+      "MAP", "an existing map file or a postgresql:// URL");
 }
 
 Result<std::unique_ptr<mapstore::MapStore>> OpenExistingMap(const std::string& path, bool writable) {

@@ -73,8 +73,11 @@ Status PrepareOutputMap(const std::string& path, bool overwrite);
 Result<std::unique_ptr<mapstore::MapStore>> CreateOutputMap(const std::string& path, bool overwrite, const std::string& name,
                                                            double tile_size, const std::string& creator,
                                                            const std::optional<mapstore::Wgs84>& geodetic_origin = std::nullopt);
-// Opens an existing map file (never creates one), read-only unless `writable`.
+// Opens an existing map file or database map (postgresql://...?map=NAME; never creates one),
+// read-only unless `writable`.
 Result<std::unique_ptr<mapstore::MapStore>> OpenExistingMap(const std::string& path, bool writable = false);
+// The check of a map argument: an existing file, or a postgresql:// URL (checked when opened).
+CLI::Validator ExistingMap();
 
 // Prints `j` pretty to stdout followed by a newline.
 void PrintJson(const nlohmann::json& j);

@@ -18,7 +18,7 @@ int RunExportGeoJson(int argc, char** argv) {
   app.name("spheremap export-geojson");
   std::string path, out;
   CommonFlags flags;
-  app.add_option("map_file", path, "map database")->required()->check(CLI::ExistingFile);
+  app.add_option("map_file", path, "map (file or postgresql:// URL)")->required()->check(ExistingMap());
   app.add_option("--out", out, "GeoJSON file to write")->required();
   AddCommonFlags(app, &flags, "");
   SPHEREMAP_PARSE(app, argc, argv);

@@ -19,7 +19,7 @@ int RunExportTrajectory(int argc, char** argv) {
   app.name("spheremap export-trajectory");
   std::string path, out;
   CommonFlags flags;
-  app.add_option("map_file", path, "map database")->required()->check(CLI::ExistingFile);
+  app.add_option("map_file", path, "map (file or postgresql:// URL)")->required()->check(ExistingMap());
   app.add_option("--out", out, "TUM trajectory to write")->required();
   AddCommonFlags(app, &flags, "");
   SPHEREMAP_PARSE(app, argc, argv);

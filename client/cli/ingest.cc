@@ -21,7 +21,7 @@ int RunIngest(int argc, char** argv) {
   std::string path;
   bool no_create = false;
   CommonFlags flags;
-  app.add_option("map_file", path, "local map database")->required()->check(CLI::ExistingFile);
+  app.add_option("map_file", path, "local map (file or postgresql:// URL)")->required()->check(ExistingMap());
   ServerFlags sf;
   AddServerFlags(app, &sf, "spheremapd address", /*required=*/true);
   app.add_option("--map", co.map, "name of the map on the server")->required();

@@ -49,7 +49,7 @@ int RunTrainPlaces(int argc, char** argv) {
   localizer::places::TrainPlacesOptions o;
   bool no_offsets = false;
   CommonFlags flags;
-  app.add_option("map_file", path, "map database (written: artifacts places/...)")->required()->check(CLI::ExistingFile);
+  app.add_option("map_file", path, "map database (written: artifacts places/...)")->required()->check(ExistingMap());
   app.add_option("--epochs", o.train.epochs, "training epochs per group")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--views", o.train.views_per_class, "augmented views per place and epoch")
       ->capture_default_str()
