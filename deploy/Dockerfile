@@ -15,7 +15,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
       libgrpc++1.51 libprotobuf32 libsqlite3-0 libzstd1 libdraco7 libopencv-core406 libopencv-imgproc406 \
       libopencv-imgcodecs406 libopencv-calib3d406 libopencv-features2d406 libopencv-video406 libspdlog1.10 libfmt9 \
       libabsl20220623 libgomp1 libopenexr-3-1-30 libpng16-16 libdeflate0 libceres3 libtorch1.13 libjpeg62-turbo \
-      libwebp7 libssl3 && \
+      libwebp7 libssl3 libpq5 libproj25 && \
     rm -rf /var/lib/apt/lists/* && \
     useradd --system --home /var/lib/spheremap spheremap && install -d -o spheremap /var/lib/spheremap/maps
 # spheremapd ranks places with libtorch; spheremap (inspect, ingest, ...) hands localize and

@@ -9,7 +9,7 @@ PKGS=(
   libgrpc++-dev libgrpc-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler
   libeigen3-dev libopencv-dev libpng-dev libdeflate-dev libsqlite3-dev libzstd-dev libdraco-dev
   libcli11-dev libspdlog-dev libfmt-dev nlohmann-json3-dev libgtest-dev libgmock-dev libbenchmark-dev
-  python3 python3-grpcio python3-protobuf
+  python3 python3-grpcio python3-protobuf python3-yaml
   libceres-dev libgoogle-glog-dev zlib1g-dev libopenexr-dev libjpeg-dev libwebp-dev libssl-dev openssl
   clang libclang-rt-14-dev
   libtorch-dev

@@ -31,7 +31,7 @@ spheremap_add_test(NAME tests/courtyard_mapping_test SRCS courtyard_mapping_test
 # Debian's interpreter, where python3-grpcio is installed (not one earlier on PATH).
 find_program(SPHEREMAP_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)
 find_program(SPHEREMAP_GRPC_PYTHON_PLUGIN grpc_python_plugin REQUIRED)
-foreach(py interop deploy operations crash_ingest e2e_localize e2e_relocalise)
+foreach(py interop deploy kubernetes operations crash_ingest e2e_localize e2e_relocalise)
   add_test(NAME python/${py} COMMAND ${SPHEREMAP_PYTHON} -m unittest -v test_${py}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/python)
   set_tests_properties(python/${py} PROPERTIES TIMEOUT 900
