@@ -29,10 +29,10 @@ target_link_libraries(spheremap-places PRIVATE spheremap_cli_support spheremap::
 
 add_executable(spheremap-bench
   cli/bench_main.cc cli/demo.cc cli/demo_city.cc cli/bench_stream.cc cli/bench_store.cc cli/bench_register.cc cli/bench_peers.cc cli/bench_server.cc
-  cli/bench_util.cc cli/bench_stereo.cc cli/bench_places.cc)
+  cli/bench_util.cc cli/bench_stereo.cc cli/bench_places.cc cli/bench_fleet.cc)
 target_link_libraries(spheremap-bench PRIVATE spheremap_cli_support spheremap::places spheremap::client spheremap::server
                       spheremap::proto spheremap::bench_proto spheremap::localizer spheremap::mapstore spheremap::opencv
-                      spheremap::link_proxy OpenMP::OpenMP_CXX)
+                      spheremap::link_proxy spheremap::pg_cluster OpenMP::OpenMP_CXX)
 
 foreach(tool spheremap spheremap-places spheremap-bench)
   spheremap_set_warnings(${tool})

@@ -17,6 +17,7 @@ constexpr Command kCommands[] = {
     {"bench-stereo", RunBenchStereo, "stereo visual odometry over a rectified sequence: rate, drift"},
     {"bench-places", RunBenchPlaces, "place recognition and relocalisation without a prior on a query run"},
     {"bench-peers", RunBenchPeers, "relative-pose accuracy and speed against OpenCV and Open3D"},
+    {"bench-fleet", RunBenchFleet, "SQLite and PostgreSQL, 1 and 3 replicas, concurrent clients, a replica killed, changes"},
 };
 
 }  // namespace

@@ -33,5 +33,6 @@ int RunCheck(int argc, char** argv);
 int RunBackup(int argc, char** argv);
 int RunCopy(int argc, char** argv);
 int RunLoadtest(int argc, char** argv);
+int RunBenchFleet(int argc, char** argv);
 
 }  // namespace spheremap::cli

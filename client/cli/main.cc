@@ -39,6 +39,7 @@ constexpr Command kCommands[] = {
     {"bench-stereo", nullptr, "stereo visual odometry over a rectified sequence: rate, drift", "spheremap-bench"},
     {"bench-places", nullptr, "place recognition and relocalisation without a prior on a query run", "spheremap-bench"},
     {"bench-peers", nullptr, "relative-pose accuracy and speed against OpenCV and Open3D", "spheremap-bench"},
+    {"bench-fleet", nullptr, "SQLite and PostgreSQL, 1 and 3 replicas, concurrent clients, a replica killed, changes", "spheremap-bench"},
 };
 
 }  // namespace

@@ -1,5 +1,9 @@
 #include "client/map_client.h"
 
+#include <netdb.h>
+#include <sys/socket.h>
+#include <arpa/inet.h>
+
 #include <algorithm>
 
 #include "client/channel.h"
@@ -49,18 +53,99 @@ Result<std::shared_ptr<grpc::ChannelCredentials>> ChannelCredentials(const Clien
 
 }  // namespace
 
+// Reads may go to any replica and be retried on another; writes (IngestSpheres, DeleteMap) and
+// the stream are not retried by gRPC (the streamer resumes its stream itself).
+const char kServiceConfig[] = R"({
+  "loadBalancingConfig": [{"round_robin": {}}],
+  "healthCheckConfig": {"serviceName": "spheremap.v1.MapService"},
+  "methodConfig": [{
+    "name": [
+      {"service": "spheremap.v1.MapService", "method": "ListMaps"},
+      {"service": "spheremap.v1.MapService", "method": "GetMapInfo"},
+      {"service": "spheremap.v1.MapService", "method": "QueryNearest"},
+      {"service": "spheremap.v1.MapService", "method": "GetSphere"},
+      {"service": "spheremap.v1.MapService", "method": "ListTiles"},
+      {"service": "spheremap.v1.MapService", "method": "GetTile"},
+      {"service": "spheremap.v1.MapService", "method": "GetTileCloud"},
+      {"service": "spheremap.v1.MapService", "method": "GetGraph"},
+      {"service": "spheremap.v1.MapService", "method": "GetChanges"},
+      {"service": "spheremap.v1.MapService", "method": "RenderView"},
+      {"service": "spheremap.v1.MapService", "method": "RankPlaces"}
+    ],
+    "retryPolicy": {
+      "maxAttempts": 4,
+      "initialBackoff": "0.02s",
+      "maxBackoff": "0.5s",
+      "backoffMultiplier": 2,
+      "retryableStatusCodes": ["UNAVAILABLE"]
+    }
+  }]
+})";
+
+Result<std::string> ChannelTarget(const std::string& address) {
+  if (address.find(',') == std::string::npos) return address;  // one server, or a gRPC target
+  std::vector<std::string> v4, v6;
+  size_t start = 0;
+  while (start <= address.size()) {
+    const size_t comma = std::min(address.find(',', start), address.size());
+    const std::string item = address.substr(start, comma - start);
+    start = comma + 1;
+    const size_t colon = item.rfind(':');
+    if (item.empty() || colon == std::string::npos || colon == 0 || colon + 1 == item.size()) {
+      return absl::InvalidArgumentError("server list: '" + item + "' is not HOST:PORT");
+    }
+    std::string host = item.substr(0, colon);
+    const std::string port = item.substr(colon + 1);
+    if (host.size() > 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
+    addrinfo hints{};
+    hints.ai_socktype = SOCK_STREAM;
+    addrinfo* found = nullptr;
+    if (getaddrinfo(host.c_str(), port.c_str(), &hints, &found) != 0 || !found) {
+      return absl::InvalidArgumentError("server list: cannot resolve '" + host + "'");
+    }
+    for (addrinfo* a = found; a; a = a->ai_next) {
+      char text[INET6_ADDRSTRLEN] = {};
+      if (a->ai_family == AF_INET) {
+        inet_ntop(AF_INET, &reinterpret_cast<sockaddr_in*>(a->ai_addr)->sin_addr, text, sizeof(text));
+        const std::string one = std::string(text) + ":" + port;
+        if (std::find(v4.begin(), v4.end(), one) == v4.end()) v4.push_back(one);
+      } else if (a->ai_family == AF_INET6) {
+        inet_ntop(AF_INET6, &reinterpret_cast<sockaddr_in6*>(a->ai_addr)->sin6_addr, text, sizeof(text));
+        const std::string one = "[" + std::string(text) + "]:" + port;
+        if (std::find(v6.begin(), v6.end(), one) == v6.end()) v6.push_back(one);
+      }
+    }
+    freeaddrinfo(found);
+    if (comma == address.size()) break;
+  }
+  if (!v4.empty() && !v6.empty()) {
+    return absl::UnavailableError("server list mixes IPv4 and IPv6 replicas: give one family (or a dns:/// name)");
+  }
+  std::string target = v4.empty() ? "ipv6:" : "ipv4:";
+  const std::vector<std::string>& all = v4.empty() ? v6 : v4;
+  for (size_t i = 0; i < all.size(); ++i) target += (i ? "," : "") + all[i];
+  return target;
+}
+
 Result<std::shared_ptr<grpc::Channel>> MakeChannel(const ClientOptions& options, int channel_id) {
   SM_ASSIGN_OR_RETURN(std::shared_ptr<grpc::ChannelCredentials> credentials, ChannelCredentials(options));
+  SM_ASSIGN_OR_RETURN(const std::string target, ChannelTarget(options.address));
   grpc::ChannelArguments args;
   args.SetMaxReceiveMessageSize(options.max_message_bytes);
   args.SetMaxSendMessageSize(options.max_message_bytes);
   if (!options.tls_server_name.empty()) args.SetSslTargetNameOverride(options.tls_server_name);
+  if (options.address.find(',') != std::string::npos) {
+    // A list's channel is named (its :authority, the name its TLS certificates must carry) after
+    // the first replica's host, as each replica would be on its own.
+    args.SetString(GRPC_ARG_DEFAULT_AUTHORITY, options.address.substr(0, options.address.find(',')));
+  }
   if (channel_id > 0) args.SetInt("spheremap.channel_id", channel_id);  // distinct args: its own connection
   if (options.receive_window_bytes > 0) {
     args.SetInt(GRPC_ARG_HTTP2_BDP_PROBE, 0);
     args.SetInt(GRPC_ARG_HTTP2_STREAM_LOOKAHEAD_BYTES, options.receive_window_bytes);
   }
-  return grpc::CreateCustomChannel(options.address, credentials, args);
+  args.SetServiceConfigJSON(kServiceConfig);
+  return grpc::CreateCustomChannel(target, credentials, args);
 }
 
 Result<std::unique_ptr<MapClient>> MapClient::Connect(const ClientOptions& options) {

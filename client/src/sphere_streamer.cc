@@ -67,8 +67,15 @@ void MergeSectors(const std::vector<mapstore::EncodedBlob>& held, std::vector<ma
 struct SphereStreamer::Impl {
   MapClient* client = nullptr;
   StreamerOptions options;
-  grpc::ClientContext ctx;
+  // The stream now: replaced by the reader when it resumes (under stream_mu, which a write holds).
+  std::mutex stream_mu;
+  std::unique_ptr<grpc::ClientContext> ctx;
   std::unique_ptr<grpc::ClientReaderWriter<v1::StreamSpheresRequest, v1::StreamSpheresResponse>> stream;
+  bool stream_fresh = true;  // guarded by mu: the next state message is the stream's first
+  int generation = 0;        // guarded by mu: streams opened so far
+  bool awaiting_first = false;       // guarded by mu: a resumed stream has not delivered yet
+  std::string peer;                  // guarded by mu: the server of the stream now
+  Clock::time_point resume_started;  // guarded by mu: when the stream it replaces ended
 
   mutable std::mutex mu;
   std::condition_variable cv;        // control thread: new pose, new sphere, stop
@@ -102,7 +109,11 @@ struct SphereStreamer::Impl {
 
   std::thread reader, control;
 
-  void ReaderLoop();
+  void ReaderLoop();               // every stream in turn, resuming
+  // One stream until it ends; its status (OK: the server ended it), `bad`: what this client found
+  // wrong in what it received (not resumed).
+  grpc::Status ReadStream(Status* bad, bool* received);
+  void OpenStream();               // REQUIRES: stream_mu held
   void ControlLoop();
   void Insert(Entry e, bool from_disk = false);  // REQUIRES: mu held
   void EvictOverBudget();         // REQUIRES: mu held
@@ -152,7 +163,59 @@ void SphereStreamer::Impl::EvictOverBudget() {
   }
 }
 
+void SphereStreamer::Impl::OpenStream() {
+  ctx = std::make_unique<grpc::ClientContext>();
+  client->impl().Authorize(ctx.get());
+  stream = client->impl().stub->StreamSpheres(ctx.get());
+}
+
 void SphereStreamer::Impl::ReaderLoop() {
+  int failures_in_a_row = 0;
+  for (;;) {
+    Status bad;
+    bool received = false;
+    const grpc::Status st = ReadStream(&bad, &received);
+    const auto ended = Clock::now();
+    std::unique_lock<std::mutex> lock(mu);
+    if (stop) break;
+    // Resumed: a replica that drained (OK) or went away (UNAVAILABLE). Not resumed: what this
+    // client found wrong, and the server's refusals (a bad request, a map gone, no permission).
+    const bool resumable = bad.ok() && (st.ok() || st.error_code() == grpc::StatusCode::UNAVAILABLE);
+    failures_in_a_row = received ? 0 : failures_in_a_row + 1;
+    if (!resumable || failures_in_a_row > options.max_failed_resumes || options.max_failed_resumes == 0) {
+      status = !bad.ok() ? bad : st.ok() ? absl::UnavailableError("StreamSpheres ended by the server") : proto::FromGrpc(st);
+      break;
+    }
+    const double wait_s =
+        std::min(1.0, options.resume_backoff_s * double(1 << std::min(std::max(failures_in_a_row - 1, 0), 10)));
+    cv.wait_for(lock, std::chrono::microseconds(static_cast<int64_t>(wait_s * 1e6)), [&] { return stop; });
+    if (stop) break;
+    ++counters.resumes;
+    lock.unlock();
+    {
+      // Under stream_mu, and only if not stopping: the destructor cancels the stream it finds
+      // there, so a stream opened after it looked would never end.
+      std::lock_guard<std::mutex> hold(stream_mu);
+      {
+        std::lock_guard<std::mutex> stopping(mu);
+        if (stop) break;
+      }
+      OpenStream();
+    }
+    lock.lock();
+    stream_fresh = true;
+    ++generation;
+    cache_dirty = true;  // the new stream's first state message says what is held
+    resume_started = ended;
+    awaiting_first = true;
+    lock.unlock();
+    cv.notify_all();
+  }
+  cv.notify_all();
+  ready_cv.notify_all();
+}
+
+grpc::Status SphereStreamer::Impl::ReadStream(Status* bad_out, bool* received) {
   v1::StreamSpheresResponse msg;
   Entry current;
   bool in_sphere = false;
@@ -160,6 +223,13 @@ void SphereStreamer::Impl::ReaderLoop() {
   Status bad;
   while (stream->Read(&msg)) {
     std::unique_lock<std::mutex> lock(mu);
+    if (!*received) peer = ctx->peer();  // the reader's own ctx: stable while it reads
+    *received = true;
+    if (awaiting_first) {
+      awaiting_first = false;
+      counters.resume_gap_ms = std::max(
+          counters.resume_gap_ms, std::chrono::duration<double, std::milli>(Clock::now() - resume_started).count());
+    }
     counters.bytes_received += static_cast<int64_t>(msg.ByteSizeLong());
     for (int64_t id : msg.drop()) {
       auto it = cache.find(id);
@@ -243,23 +313,20 @@ void SphereStreamer::Impl::ReaderLoop() {
       cv.notify_all();
     }
   }
-  if (!bad.ok()) ctx.TryCancel();
-  grpc::Status st = stream->Finish();
-  std::lock_guard<std::mutex> lock(mu);
-  if (!stop) status = bad.ok() ? (st.ok() ? absl::UnavailableError("StreamSpheres ended by the server")
-                                          : proto::FromGrpc(st))
-                                : bad;
-  cv.notify_all();
-  ready_cv.notify_all();
+  std::lock_guard<std::mutex> hold(stream_mu);
+  if (!bad.ok()) ctx->TryCancel();
+  *bad_out = bad;
+  return stream->Finish();
 }
 
 bool SphereStreamer::Impl::SendState() {
   v1::StreamSpheresRequest req;
   {
     std::lock_guard<std::mutex> lock(mu);
-    if (counters.state_messages == 0) {
+    if (stream_fresh) {
       req.set_map(client->options().map);
       for (Channel c : options.channels) req.add_channels(proto::ToProto(c));
+      stream_fresh = false;
     }
     Pose pose;
     pose.translation = position;
@@ -286,6 +353,7 @@ bool SphereStreamer::Impl::SendState() {
     cache_dirty = false;
     ++counters.state_messages;
   }
+  std::lock_guard<std::mutex> hold(stream_mu);
   return stream->Write(req);
 }
 
@@ -444,7 +512,19 @@ void SphereStreamer::Impl::ControlLoop() {
     if (send) {
       last_send = Clock::now();
       LoadFromDisk();
-      if (!SendState()) return;  // the stream broke; the reader reports why
+      int sent_on = 0;
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        sent_on = generation;
+      }
+      if (!SendState()) {
+        // The stream broke: the reader resumes it (or reports why); the state goes on the next.
+        std::unique_lock<std::mutex> lock(mu);
+        cv.wait_for(lock, std::chrono::seconds(1), [&] { return stop || !status.ok() || generation != sent_on; });
+        if (stop || !status.ok()) return;
+        cache_dirty = true;
+        continue;
+      }
     }
     DecodeNearest();
     if (!send) std::this_thread::sleep_for(std::chrono::milliseconds(5));
@@ -464,6 +544,9 @@ Result<std::unique_ptr<SphereStreamer>> SphereStreamer::Start(MapClient& client,
   if (options.salient_tiers < 0 || options.salient_tiers > 4) {
     return absl::InvalidArgumentError("StreamerOptions: salient_tiers must be in [0, 4]");
   }
+  if (options.max_failed_resumes < 0 || !(options.resume_backoff_s >= 0) || options.resume_backoff_s > 10) {
+    return absl::InvalidArgumentError("StreamerOptions: max_failed_resumes must be >= 0, resume_backoff_s in [0, 10] s");
+  }
   if (options.cache_bytes <= 0 || options.decoded_spheres < 1 || !(options.update_hz > 0)) {
     return absl::InvalidArgumentError("StreamerOptions: cache_bytes, decoded_spheres and update_hz must be positive");
   }
@@ -477,8 +560,10 @@ Result<std::unique_ptr<SphereStreamer>> SphereStreamer::Start(MapClient& client,
     if (info.uuid.empty()) return absl::FailedPreconditionError("SphereStreamer: the map has no uuid to cache it by");
     impl.map_uuid = info.uuid;
   }
-  client.impl().Authorize(&impl.ctx);
-  impl.stream = client.impl().stub->StreamSpheres(&impl.ctx);
+  {
+    std::lock_guard<std::mutex> hold(impl.stream_mu);
+    impl.OpenStream();
+  }
   impl.reader = std::thread([&impl] { impl.ReaderLoop(); });
   impl.control = std::thread([&impl] { impl.ControlLoop(); });
   return s;
@@ -491,7 +576,10 @@ SphereStreamer::~SphereStreamer() {
   }
   impl_->cv.notify_all();
   impl_->control.join();
-  impl_->ctx.TryCancel();
+  {
+    std::lock_guard<std::mutex> hold(impl_->stream_mu);
+    impl_->ctx->TryCancel();
+  }
   impl_->reader.join();
 }
 
@@ -614,6 +702,11 @@ StreamerCounters SphereStreamer::counters() const {
   c.cache_bytes = impl_->cache_bytes;
   c.cached_spheres = static_cast<int64_t>(impl_->cache.size());
   return c;
+}
+
+std::string SphereStreamer::peer() const {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  return impl_->peer;
 }
 
 Status SphereStreamer::status() const {

@@ -466,6 +466,76 @@ TEST_F(StreamedTrackingTest, ThroughAShapedLinkInRealTimeNothingIsLostAndTheRepe
   EXPECT_OK(cache->Load(cache_uuid(), near.front().id).status());  // and stored again, whole
 }
 
+TEST_F(StreamedTrackingTest, AStreamResumesOnAnotherReplicaWithItsCacheAndNoFrameIsLost) {
+  // Two more servers of the same map (replicas: the same file), the client given both
+  // (HOST:PORT,HOST:PORT: round robin over the healthy ones), the camera at its own pace. One
+  // replica is shut down at frame 20 and started again at 45, the other shut down at 70: the
+  // stream lives on at least one of them at each kill and must move at least once. Every frame
+  // converges and nothing stalls.
+  server::ServerOptions o;
+  o.maps_dir = dir_->path() / "maps";
+  o.listen = "127.0.0.1:0";
+  std::unique_ptr<server::MapServer> replicas[2];
+  for (auto& r : replicas) {
+    ASSERT_OK_AND_ASSIGN(r, server::MapServer::Start(o));
+  }
+  const int port_b = replicas[0]->port();
+  ClientOptions co;
+  co.address = "127.0.0.1:" + std::to_string(port_b) + ",127.0.0.1:" + std::to_string(replicas[1]->port());
+  co.map = "city";
+  ASSERT_OK_AND_ASSIGN(auto client, MapClient::Connect(co));
+  StreamerOptions so;
+  so.view_half_angle = ViewHalfAngleOf(query_->intrinsics.camera);
+  ASSERT_OK_AND_ASSIGN(auto streamer, SphereStreamer::Start(*client, so));
+  TrackerOptions to;
+  to.realtime = true;
+  to.max_frames = 100;
+  std::vector<std::thread> kills;
+  std::mutex replicas_mu;
+  Localised out;
+  auto summary = TrackRun(*query_, *streamer, *query_->frames[0].ground_truth, to, [&](const TrackedFrame& f) {
+    out.frames.push_back(f);
+    auto later = [&](std::function<void()> act) { kills.emplace_back(std::move(act)); };
+    if (f.index == 20) {
+      later([&] {
+        std::lock_guard<std::mutex> lock(replicas_mu);
+        replicas[0]->Shutdown(std::chrono::milliseconds(100));
+        replicas[0].reset();
+      });
+    } else if (f.index == 45) {
+      later([&, port_b] {
+        server::ServerOptions again = o;
+        again.listen = "127.0.0.1:" + std::to_string(port_b);
+        auto started = server::MapServer::Start(again);
+        ASSERT_TRUE(started.ok()) << started.status();
+        std::lock_guard<std::mutex> lock(replicas_mu);
+        replicas[0] = std::move(*started);
+      });
+    } else if (f.index == 70) {
+      later([&] {
+        std::lock_guard<std::mutex> lock(replicas_mu);
+        replicas[1]->Shutdown(std::chrono::milliseconds(100));
+        replicas[1].reset();
+      });
+    }
+  });
+  for (auto& k : kills) k.join();
+  ASSERT_OK(summary.status());
+  const StreamerCounters c = streamer->counters();
+  double max_error = 0;
+  for (const TrackedFrame& f : out.frames) {
+    max_error = std::max(max_error, (f.estimate.translation() - query_->frames[f.index].ground_truth->translation).norm());
+  }
+  std::printf("failover: %lld resumes, longest gap %.1f ms, %lld state messages, %lld pushes, max error %.3f m\n",
+              static_cast<long long>(c.resumes), c.resume_gap_ms, static_cast<long long>(c.state_messages),
+              static_cast<long long>(c.salient_received), max_error);
+  EXPECT_OK(streamer->status());
+  EXPECT_GE(c.resumes, 1);
+  EXPECT_EQ(summary->converged, 100);
+  EXPECT_EQ(c.stalls, 0);
+  EXPECT_LT(max_error, 0.1);
+}
+
 TEST_F(StreamedTrackingTest, ALinkTooSlowForTheStreamIsThinnedAndNothingIsLost) {
   // 3 Mbit/s with 150 ms of round trip at 20 m/s (the drive re-stamped at twice its speed): the
   // link carries ~19 KB a metre, less than the lean stream takes of this map. The server thins

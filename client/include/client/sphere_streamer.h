@@ -87,6 +87,15 @@ struct StreamerOptions {
   // Entries loaded from the disk per state message at most (~1 ms each): all the server would
   // otherwise send now, for a path of a few hundred metres of spheres.
   int disk_loads_per_update = 256;
+  // A stream the server ends (a replica draining) or that breaks (UNAVAILABLE: a replica gone) is
+  // opened again on the client's channel, which a list of replicas balances to a live one
+  // (client/channel.h), with the cache as it is: the first state message of the new stream says
+  // what is held, so nothing held is sent again. Given up (status() then says why) after this
+  // many streams in a row ended without a message (no replica answers: ~0.6 s of attempts with the
+  // default backoff); 0 = never resumed. Default 5.
+  int max_failed_resumes = 5;
+  // Wait before opening the stream again (doubled for each failed attempt in a row, at most 1 s).
+  double resume_backoff_s = 0.02;
 };
 
 // The options of the full stream (the path before the lean one): every sphere within 30 m of the
@@ -125,6 +134,8 @@ struct StreamerCounters {
   int64_t disk_load_errors = 0;   // entries that failed verification (erased, fetched again)
   int64_t disk_stores = 0;
   int64_t disk_store_errors = 0;
+  int64_t resumes = 0;            // streams opened again after the server ended one or it broke
+  double resume_gap_ms = 0;       // longest time from a stream's end to the next stream's first message
 };
 
 // The tracker's reference source over a server (localizer/tracking/reference_source.h).
@@ -150,7 +161,10 @@ class SphereStreamer final : public localizer::ReferenceSource {
   bool WaitForNearest(const Eigen::Vector3d& position, double max_distance, double timeout_s) override;
 
   StreamerCounters counters() const;
-  // The stream's error, OK while it runs.
+  // The server the stream is on now, as gRPC names it ("ipv4:127.0.0.1:50051"; empty before its
+  // first message): which replica of a list serves this client.
+  std::string peer() const;
+  // The stream's error, OK while it runs (and while a broken stream is being resumed).
   Status status() const override;
 
   struct Impl;
