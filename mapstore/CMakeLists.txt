@@ -3,7 +3,7 @@ spheremap_add_library(NAME mapstore
        src/codec_saliency.cc src/codec_salient_sectors.cc src/sqlite_util.cc src/map_store.cc
        src/sqlite_rows.cc src/sqlite_schema.cc src/sqlite_connections.cc src/sqlite_writes.cc src/sqlite_queries.cc
        src/sqlite_iterator.cc src/sqlite_stats.cc src/sqlite_artifacts.cc src/sqlite_maintenance.cc
-       src/pg_util.cc src/pg_store.cc src/pg_writes.cc src/pg_queries.cc src/map_copy.cc src/pg_maps.cc
+       src/pg_util.cc src/pg_store.cc src/pg_writes.cc src/pg_queries.cc src/pg_index.cc src/map_copy.cc src/pg_maps.cc
        src/cloud.cc src/codec_draco.cc src/position_index.cc src/map_diff.cc src/blob_check.cc src/store_common.cc src/geodesy.cc src/geojson.cc
   PUBLIC_LINK spheremap::core absl::status absl::statusor absl::synchronization Eigen3::Eigen
   PRIVATE_LINK PkgConfig::proj nlohmann_json::nlohmann_json SQLite::SQLite3 PkgConfig::libpq spheremap::zstd spheremap::opencv ZLIB::ZLIB spheremap::draco Threads::Threads)

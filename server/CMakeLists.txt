@@ -34,3 +34,4 @@ spheremap_add_test(NAME server/security_test SRCS src/security_test.cc
                    LINK spheremap::server spheremap::client spheremap::proto spheremap::grpc_server)
 spheremap_add_test(NAME server/replicas_test SRCS src/replicas_test.cc
                    LINK spheremap::server spheremap::client spheremap::mapstore spheremap::pg_cluster)
+spheremap_add_test(NAME server/blob_cache_test SRCS src/blob_cache_test.cc LINK spheremap::server)

@@ -86,6 +86,9 @@ int main(int argc, char** argv) {
       ->capture_default_str()->check(CLI::Range(int64_t(1), int64_t(1) << 20));
   app.add_option("--max-renders", o.limits.max_renders, "concurrent RenderView")->capture_default_str()->check(CLI::PositiveNumber);
   app.add_option("--max-cloud-points", o.limits.max_cloud_points, "points of one GetTileCloud")->capture_default_str();
+  int64_t blob_cache_mib = o.limits.blob_cache_bytes >> 20;
+  app.add_option("--blob-cache-mib", blob_cache_mib, "verified blobs kept in memory (MiB, 0 = none)")
+      ->capture_default_str()->check(CLI::Range(int64_t(0), int64_t(1) << 20));
   app.add_option("--max-message-mib", max_message_mib, "largest message received or sent")->capture_default_str()->check(CLI::Range(2, 64));
   app.add_option("--drain-seconds", drain_s, "time given to streams and RPCs on shutdown")->capture_default_str();
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error")->capture_default_str();
@@ -109,6 +112,7 @@ int main(int argc, char** argv) {
   o.store.synchronous_full = synchronous_full;
   o.limits.max_ingest_batch_bytes = max_ingest_mib << 20;
   o.limits.max_ingest_buffered_bytes = max_ingest_buffer_mib << 20;
+  o.limits.blob_cache_bytes = blob_cache_mib << 20;
   o.max_receive_message_bytes = max_message_mib << 20;
   o.max_send_message_bytes = max_message_mib << 20;
   spdlog::set_default_logger(spdlog::stderr_color_mt("spheremapd"));

@@ -6,7 +6,8 @@
 // --clients concurrent clients along the demo's query; then a vehicle tracking the query in real
 // time over the list of 3 PostgreSQL replicas while the replica serving its stream is killed with
 // SIGKILL half-way; then how long a sphere ingested through one replica takes to be served by
-// another. Keys: nearest_qps_{sqlite,pg,pg_3}, getsphere_mbps_{sqlite,pg,pg_3},
+// another. Keys: nearest_qps_{sqlite,pg,pg_3}, getsphere_mbps_{sqlite,pg,pg_3} (and
+// *_{sqlite,pg}_uncached: the servers without their blob cache),
 // failover_lost_frames, failover_gap_ms, failover_resumes, change_visible_ms_{p50,p99}, copy_s.
 #include <fcntl.h>
 #include <poll.h>
@@ -264,16 +265,25 @@ int RunBenchFleet(int argc, char** argv) {
     return a;
   };
 
-  // Throughput: one replica of each backend, then three of PostgreSQL behind one list.
+  // Throughput: one replica of each backend (with the server's blob cache, its default, and
+  // without: every blob read from the store), then three of PostgreSQL behind one list.
   for (const char* backend : {"sqlite", "pg"}) {
-    auto server = ServerProcess::Start(server_args(std::string(backend) == "pg"), logs / (std::string(backend) + ".log"));
-    if (!server.ok()) return Fail(server.status(), "bench-fleet");
-    auto load = Measure((*server)->address(), positions, clients, seconds);
-    if (!load.ok()) return Fail(load.status(), "bench-fleet");
-    figures[std::string("nearest_qps_") + backend] = load->nearest_qps;
-    figures[std::string("getsphere_mbps_") + backend] = load->getsphere_mbps;
-    spdlog::info("{}, 1 replica: {:.0f} QueryNearest/s, GetSphere {:.1f} MB/s", backend, load->nearest_qps,
-                 load->getsphere_mbps);
+    for (bool cached : {true, false}) {
+      std::vector<std::string> args = server_args(std::string(backend) == "pg");
+      if (!cached) {
+        args.push_back("--blob-cache-mib");
+        args.push_back("0");
+      }
+      auto server = ServerProcess::Start(args, logs / (std::string(backend) + ".log"));
+      if (!server.ok()) return Fail(server.status(), "bench-fleet");
+      auto load = Measure((*server)->address(), positions, clients, seconds);
+      if (!load.ok()) return Fail(load.status(), "bench-fleet");
+      const std::string suffix = std::string(backend) + (cached ? "" : "_uncached");
+      figures["nearest_qps_" + suffix] = load->nearest_qps;
+      figures["getsphere_mbps_" + suffix] = load->getsphere_mbps;
+      spdlog::info("{}, 1 replica{}: {:.0f} QueryNearest/s, GetSphere {:.1f} MB/s", backend,
+                   cached ? "" : ", no blob cache", load->nearest_qps, load->getsphere_mbps);
+    }
   }
   std::vector<std::unique_ptr<ServerProcess>> replicas;
   std::string list;
@@ -337,8 +347,8 @@ int RunBenchFleet(int argc, char** argv) {
       if (ms < 0) return Fail(absl::DeadlineExceededError("a change never reached the other replica"), "bench-fleet");
       visible_ms.push_back(ms);
     }
-    figures["change_visible_ms_p50"] = Percentile(visible_ms, 50);
-    figures["change_visible_ms_p99"] = Percentile(visible_ms, 99);
+    figures["change_visible_ms_p50"] = Percentile(visible_ms, 0.5);
+    figures["change_visible_ms_p99"] = Percentile(visible_ms, 0.99);
     spdlog::info("ingest through one replica until another serves it: p50 {:.1f} ms, p99 {:.1f} ms",
                  figures["change_visible_ms_p50"].get<double>(), figures["change_visible_ms_p99"].get<double>());
   }

@@ -29,6 +29,16 @@ TileKey TileOfPosition(const Eigen::Vector3d& p, double tile_size) {
   return {static_cast<int32_t>(std::floor(p.x() / tile_size)), static_cast<int32_t>(std::floor(p.y() / tile_size))};
 }
 
+Result<std::vector<std::string>> MapStore::GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which) {
+  std::vector<std::string> out;
+  out.reserve(which.size());
+  for (const auto& [channel, level] : which) {
+    SM_ASSIGN_OR_RETURN(std::string b, GetBlob(id, channel, level));
+    out.push_back(std::move(b));
+  }
+  return out;
+}
+
 TileKey MapStore::TileOf(const Eigen::Vector3d& p) const { return TileOfPosition(p, tile_size()); }
 
 Result<ImageU8> ReadImage(MapStore& store, SphereId id, Channel channel, int level) {

@@ -54,18 +54,18 @@ std::string NewPgMapUrl() {
 }
 
 // Every test runs on every backend (COLMAP database_test style): 0 in memory, 1 a file, 2 a file
-// with the in-memory position index for Nearest, 3 a PostgreSQL map (never skipped: a missing
-// PostgreSQL fails the tests, scripts/install-deps.sh installs it).
+// with the in-memory position index for Nearest, 3 a PostgreSQL map, 4 one with the memory index
+// (never skipped: a missing PostgreSQL fails the tests, scripts/install-deps.sh installs it).
 class MapStoreTest : public ::testing::TestWithParam<int> {
  protected:
   void SetUp() override {
     path_ = GetParam() == 0 ? std::filesystem::path(kInMemoryPath) : dir_.path() / "test.db";
-    if (GetParam() == 3) {
+    if (GetParam() >= 3) {
       path_ = NewPgMapUrl();
       ASSERT_FALSE(path_.empty()) << "the throwaway PostgreSQL cluster did not start";
     }
     Options o;
-    o.memory_index = GetParam() == 2;
+    o.memory_index = GetParam() == 2 || GetParam() == 4;
     ASSERT_OK_AND_ASSIGN(store_, MapStore::Open(o, path_));
   }
   TempDir dir_;
@@ -557,11 +557,12 @@ TEST_P(MapStoreTest, BadQueriesAreInvalidArgument) {
   EXPECT_THAT(store_->SpheresInBox(box), StatusIs(absl::StatusCode::kInvalidArgument, "min > max"));
 }
 
-INSTANTIATE_TEST_SUITE_P(Backends, MapStoreTest, ::testing::Values(0, 1, 2, 3), [](const auto& info) {
+INSTANTIATE_TEST_SUITE_P(Backends, MapStoreTest, ::testing::Values(0, 1, 2, 3, 4), [](const auto& info) {
   return info.param == 0   ? "memory"
          : info.param == 1 ? "file"
          : info.param == 2 ? "file_with_position_index"
-                           : "postgresql";
+         : info.param == 3 ? "postgresql"
+                           : "postgresql_with_position_index";
 });
 
 TEST(MapStoreFile, ReopenKeepsDataAndReadOnlyRefusesWrites) {

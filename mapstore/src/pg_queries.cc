@@ -13,36 +13,12 @@ namespace spheremap::mapstore::internal {
 
 namespace {
 
-// Columns of a sphere row, in the order ReadSphere reads them.
-#define PG_SPHERE_COLUMNS                                                                                  \
-  "id, x, y, z, qx, qy, qz, qw, stamp, camera_kind, width, height, fx, fy, cx, cy, num_levels, provenance," \
-  " revision, tx, ty"
 #define PG_EDGE_COLUMNS "id, from_id, to_id, kind, x, y, z, qx, qy, qz, qw, information"
-
-SphereHeader ReadSphere(const PgRows& r, int i) {
-  SphereHeader h;
-  h.id = r.Int(i, 0);
-  h.pose.translation = {r.Double(i, 1), r.Double(i, 2), r.Double(i, 3)};
-  h.pose.rotation = Eigen::Quaterniond(r.Double(i, 7), r.Double(i, 4), r.Double(i, 5), r.Double(i, 6));
-  h.stamp = r.Double(i, 8);
-  h.camera.kind = static_cast<CameraKind>(r.Int(i, 9));
-  h.camera.width = static_cast<int>(r.Int(i, 10));
-  h.camera.height = static_cast<int>(r.Int(i, 11));
-  h.camera.fx = r.Double(i, 12);
-  h.camera.fy = r.Double(i, 13);
-  h.camera.cx = r.Double(i, 14);
-  h.camera.cy = r.Double(i, 15);
-  h.num_levels = static_cast<int>(r.Int(i, 16));
-  h.provenance = r.Text(i, 17);
-  h.revision = r.Int(i, 18);
-  h.tile = {static_cast<int32_t>(r.Int(i, 19)), static_cast<int32_t>(r.Int(i, 20))};
-  return h;
-}
 
 std::vector<SphereHeader> ReadSpheres(const PgRows& r) {
   std::vector<SphereHeader> out;
   out.reserve(r.rows());
-  for (int i = 0; i < r.rows(); ++i) out.push_back(ReadSphere(r, i));
+  for (int i = 0; i < r.rows(); ++i) out.push_back(ReadPgSphere(r, i));
   return out;
 }
 
@@ -78,6 +54,27 @@ void AddBox(PgParams* p, const Box3& box) {
 #define PG_BOX_1_6 "ST_MakeLine(ST_MakePoint($1, $2, $3), ST_MakePoint($4, $5, $6))"
 
 }  // namespace
+
+SphereHeader ReadPgSphere(const PgRows& r, int i) {
+  SphereHeader h;
+  h.id = r.Int(i, 0);
+  h.pose.translation = {r.Double(i, 1), r.Double(i, 2), r.Double(i, 3)};
+  h.pose.rotation = Eigen::Quaterniond(r.Double(i, 7), r.Double(i, 4), r.Double(i, 5), r.Double(i, 6));
+  h.stamp = r.Double(i, 8);
+  h.camera.kind = static_cast<CameraKind>(r.Int(i, 9));
+  h.camera.width = static_cast<int>(r.Int(i, 10));
+  h.camera.height = static_cast<int>(r.Int(i, 11));
+  h.camera.fx = r.Double(i, 12);
+  h.camera.fy = r.Double(i, 13);
+  h.camera.cx = r.Double(i, 14);
+  h.camera.cy = r.Double(i, 15);
+  h.num_levels = static_cast<int>(r.Int(i, 16));
+  h.provenance = r.Text(i, 17);
+  h.revision = r.Int(i, 18);
+  h.tile = {static_cast<int32_t>(r.Int(i, 19)), static_cast<int32_t>(r.Int(i, 20))};
+  return h;
+}
+
 
 Result<MapInfo> PgMapStore::GetMapInfo() {
   SM_ASSIGN_OR_RETURN(PgLease c, Reader());
@@ -132,16 +129,27 @@ Status PgMapStore::FillBlobLists(PgConn& c, std::vector<SphereHeader>* headers) 
 
 Result<SphereHeader> PgMapStore::GetSphereHeader(SphereId id) {
   SM_ASSIGN_OR_RETURN(PgLease c, Reader());
-  PgSnapshot snap(*c);
-  SM_RETURN_IF_ERROR(Named(snap.status()));
   PgParams p;
   p.Int64(id);
-  auto r = c->Query("SELECT " PG_SPHERE_COLUMNS " FROM spheres WHERE id = $1", p);
+  // One statement (one snapshot, one round trip): the row once per blob, with the blob's summary.
+  auto r = c->Query("SELECT s.id, s.x, s.y, s.z, s.qx, s.qy, s.qz, s.qw, s.stamp, s.camera_kind, s.width, s.height,"
+                    " s.fx, s.fy, s.cx, s.cy, s.num_levels, s.provenance, s.revision, s.tx, s.ty,"
+                    " b.channel, b.level, b.codec, b.size FROM spheres s LEFT JOIN blobs b ON b.sphere_id = s.id"
+                    " WHERE s.id = $1 ORDER BY b.channel, b.level",
+                    p);
   if (!r.ok()) return Named(r.status());
   if (r->rows() == 0) return absl::NotFoundError("unknown sphere " + std::to_string(id));
-  std::vector<SphereHeader> h = ReadSpheres(*r);
-  SM_RETURN_IF_ERROR(Named(FillBlobLists(*c, &h)));
-  return h[0];
+  SphereHeader h = ReadPgSphere(*r, 0);
+  for (int i = 0; i < r->rows(); ++i) {
+    if (r->null(i, 21)) continue;  // no blob
+    BlobInfo b;
+    b.channel = static_cast<Channel>(r->Int(i, 21));
+    b.level = static_cast<int>(r->Int(i, 22));
+    b.codec = static_cast<uint8_t>(r->Int(i, 23));
+    b.bytes = r->Int(i, 24);
+    h.blobs.push_back(b);
+  }
+  return h;
 }
 
 Result<std::string> PgMapStore::GetBlob(SphereId id, Channel channel, int level) {
@@ -159,6 +167,37 @@ Result<std::string> PgMapStore::GetBlob(SphereId id, Channel channel, int level)
                              std::to_string(level));
 }
 
+Result<std::vector<std::string>> PgMapStore::GetBlobs(SphereId id,
+                                                     const std::vector<std::pair<Channel, int>>& which) {
+  if (which.empty()) return std::vector<std::string>{};
+  std::string keys = "{";
+  for (size_t i = 0; i < which.size(); ++i) {
+    keys += (i ? "," : "") + std::to_string(static_cast<int>(which[i].first) * 1000 + which[i].second);
+  }
+  keys += "}";
+  SM_ASSIGN_OR_RETURN(PgLease c, Reader());
+  PgParams p;
+  p.Int64(id).Text(keys);
+  auto r = c->Query("SELECT channel, level, data FROM blobs WHERE sphere_id = $1 AND"
+                    " channel * 1000 + level = ANY($2::int[])",
+                    p);
+  if (!r.ok()) return Named(r.status());
+  std::vector<std::string> out(which.size());
+  std::vector<bool> found(which.size(), false);
+  for (int i = 0; i < r->rows(); ++i) {
+    for (size_t j = 0; j < which.size(); ++j) {
+      if (!found[j] && static_cast<int>(which[j].first) == r->Int(i, 0) && which[j].second == r->Int(i, 1)) {
+        out[j] = std::string(r->Bytes(i, 2));
+        found[j] = true;
+      }
+    }
+  }
+  for (size_t j = 0; j < which.size(); ++j) {
+    if (!found[j]) return GetBlob(id, which[j].first, which[j].second).status();  // says which is missing
+  }
+  return out;
+}
+
 Result<std::vector<Neighbor>> PgMapStore::Nearest(const Eigen::Vector3d& p, int k, double radius) {
   if (!p.allFinite()) return absl::InvalidArgumentError("query position is not finite");
   if (p.cwiseAbs().maxCoeff() > options_.world_extent_m) {
@@ -167,6 +206,17 @@ Result<std::vector<Neighbor>> PgMapStore::Nearest(const Eigen::Vector3d& p, int 
   }
   if (k <= 0) return absl::InvalidArgumentError("k must be positive");
   if (!(radius > 0)) return absl::InvalidArgumentError("radius must be positive");
+  if (use_index()) {
+    SM_RETURN_IF_ERROR(EnsureIndex());
+    const auto cand = index_->Nearest(p, k, radius);
+    std::vector<Neighbor> hits;
+    std::shared_lock<std::shared_mutex> lock(headers_mu_);
+    for (const auto& [d, id] : cand) {
+      auto it = headers_.find(id);
+      if (it != headers_.end()) hits.push_back({it->second, d});  // else deleted since the index answered
+    }
+    return hits;
+  }
   SM_ASSIGN_OR_RETURN(PgLease c, Reader());
   // One statement, one snapshot: the GiST index's k nearest (by float4 keys: approximate) give an
   // exact upper bound r of the k-th distance (ST_3DDistance on the float8 coordinates); every
@@ -192,7 +242,7 @@ Result<std::vector<Neighbor>> PgMapStore::Nearest(const Eigen::Vector3d& p, int 
   if (!r.ok()) return Named(r.status());
   std::vector<Neighbor> hits;
   for (int i = 0; i < r->rows(); ++i) {
-    SphereHeader h = ReadSphere(*r, i);
+    SphereHeader h = ReadPgSphere(*r, i);
     const double d = (h.pose.translation - p).norm();
     if (d <= radius) hits.push_back({std::move(h), d});
   }
@@ -210,7 +260,7 @@ Status PgMapStore::SpheresInBoxOn(PgConn& c, const Box3& box, std::vector<Sphere
                                         " ORDER BY id",
                                         p));
   for (int i = 0; i < r.rows(); ++i) {
-    SphereHeader h = ReadSphere(r, i);
+    SphereHeader h = ReadPgSphere(r, i);
     if (box.Contains(h.pose.translation)) out->push_back(std::move(h));
   }
   return absl::OkStatus();
@@ -218,6 +268,23 @@ Status PgMapStore::SpheresInBoxOn(PgConn& c, const Box3& box, std::vector<Sphere
 
 Result<std::vector<SphereHeader>> PgMapStore::SpheresInBox(const Box3& box) {
   if (!box.IsValid()) return absl::InvalidArgumentError("box is not finite or has min > max");
+  if (use_index()) {
+    SM_RETURN_IF_ERROR(EnsureIndex());
+    std::vector<SphereId> ids;
+    index_->InBox(box, &ids);
+    std::sort(ids.begin(), ids.end());
+    std::vector<SphereHeader> out;
+    out.reserve(ids.size());
+    std::shared_lock<std::shared_mutex> lock(headers_mu_);
+    for (SphereId id : ids) {
+      auto it = headers_.find(id);
+      if (it == headers_.end()) continue;
+      out.push_back(it->second);
+      auto b = blob_lists_.find(id);
+      if (b != blob_lists_.end()) out.back().blobs = b->second;
+    }
+    return out;
+  }
   SM_ASSIGN_OR_RETURN(PgLease c, Reader());
   PgSnapshot snap(*c);
   SM_RETURN_IF_ERROR(Named(snap.status()));

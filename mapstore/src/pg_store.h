@@ -20,20 +20,39 @@
 // replaced when the server dropped it (a restarted primary costs the statement in flight, not the
 // store).
 //
+// Options::memory_index (pg_index.cc): Nearest and SpheresInBox from memory, as SQLite's, kept
+// current across processes: a DatabaseWatcher on the map's notifications re-reads the tiles changed
+// since the index's revision (TilesChangedSince) after every commit of any server, and this store's
+// own writes refresh it before Write returns. Between another server's commit and the
+// notification's refresh (milliseconds) the index answers as of the revision before.
+//
 // Private to mapstore/src. Files: pg_store.cc (open, schema, connections), pg_writes.cc (batches, map
-// info, artifacts), pg_queries.cc (every read, the iterator, stats, integrity, backup).
+// info, artifacts), pg_queries.cc (every read, the iterator, stats, integrity, backup), pg_index.cc.
 
+#include <atomic>
+#include <map>
 #include <memory>
 #include <mutex>
+#include <shared_mutex>
 #include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "mapstore/map_store.h"
+#include "mapstore/pg_maps.h"
 #include "pg_util.h"
+#include "position_index.h"
 
 namespace spheremap::mapstore::internal {
 
 class PgMapStore;
+
+// Columns of a sphere row, in the order ReadPgSphere reads them (pg_queries.cc).
+#define PG_SPHERE_COLUMNS                                                                                  \
+  "id, x, y, z, qx, qy, qz, qw, stamp, camera_kind, width, height, fx, fy, cx, cy, num_levels, provenance," \
+  " revision, tx, ty"
+// A sphere row of PG_SPHERE_COLUMNS (no blob list).
+SphereHeader ReadPgSphere(const PgRows& r, int row);
 
 // One connection leased from the store; returned on destruction (dropped when it broke).
 class PgLease {
@@ -69,6 +88,7 @@ class PgMapStore final : public MapStore {
  public:
   PgMapStore(const Options& o, PgLocation loc, std::string redacted_url)
       : options_(o), loc_(std::move(loc)), url_for_messages_(std::move(redacted_url)) {}
+  ~PgMapStore() override { watcher_.reset(); }  // its thread refreshes the index through the pool
 
   Status Init();
   double tile_size() const override { return tile_size_; }
@@ -78,6 +98,7 @@ class PgMapStore final : public MapStore {
   Result<WriteResult> Write(const WriteBatch& batch) override;
   Result<SphereHeader> GetSphereHeader(SphereId id) override;
   Result<std::string> GetBlob(SphereId id, Channel channel, int level) override;
+  Result<std::vector<std::string>> GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which) override;
   Result<std::vector<Neighbor>> Nearest(const Eigen::Vector3d& p, int k, double radius) override;
   Result<std::vector<SphereHeader>> SpheresInBox(const Box3& box) override;
   Result<std::vector<TileInfo>> TilesInBox(const Box3& box) override;
@@ -123,6 +144,25 @@ class PgMapStore final : public MapStore {
                    BatchCounts* counts);
   // The status with the database URL's password kept out and the map named.
   Status Named(const Status& st) const;
+
+  // Options::memory_index (pg_index.cc). EnsureIndex builds it on first use (one snapshot: the
+  // revision, every sphere, every blob list) and starts the watcher; RefreshIndex applies the
+  // tiles changed since index_revision_.
+  bool use_index() const { return options_.memory_index; }
+  Status EnsureIndex();
+  Status RefreshIndex();
+  // Takes a header (with its blob list) into the index and the caches. REQUIRES: headers_mu_.
+  void Keep(SphereHeader h, PositionIndex* index);
+  std::mutex index_mu_;  // building and refreshing, one at a time
+  std::atomic<bool> index_ready_{false};
+  Status index_status_;
+  Revision index_revision_ = 0;  // guarded by index_mu_
+  std::unique_ptr<PositionIndex> index_;
+  mutable std::shared_mutex headers_mu_;
+  std::unordered_map<SphereId, SphereHeader> headers_;  // without blob lists (Nearest's headers)
+  std::unordered_map<SphereId, std::vector<BlobInfo>> blob_lists_;
+  std::map<std::pair<int32_t, int32_t>, std::vector<SphereId>> tile_members_;  // guarded by headers_mu_
+  std::unique_ptr<DatabaseWatcher> watcher_;  // stopped first (the destructor)
 
   const Options options_;
   const PgLocation loc_;

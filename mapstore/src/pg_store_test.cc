@@ -6,6 +6,7 @@
 // postgresql-15-postgis-3 (scripts/install-deps.sh): without them the tests fail, never skip.
 
 #include <atomic>
+#include <chrono>
 #include <map>
 #include <random>
 #include <thread>
@@ -127,6 +128,55 @@ TEST_F(PgStoreTest, TwoStoresOnOneMapServeEachOthersWritesAtOnce) {
   ASSERT_OK_AND_ASSIGN(auto changed, a->TilesChangedSince(w.revision));
   ASSERT_EQ(changed.size(), 1u);
   EXPECT_EQ(changed[0].revision, w.revision + 1);
+}
+
+TEST_F(PgStoreTest, MemoryIndexesOfTwoStoresFollowEachOthersWrites) {
+  // Options::memory_index answers Nearest from memory; the map's notifications keep it current
+  // when another store (another server) writes: a put, a move to another tile, a delete.
+  Options o;
+  o.memory_index = true;
+  ASSERT_OK_AND_ASSIGN(auto a, MapStore::Open(o, Url("indexed")));
+  ASSERT_OK_AND_ASSIGN(auto b, MapStore::Open(o, Url("indexed")));
+  WriteBatch first;
+  first.PutSphere(Header({5, 5, 0}, 1), Blobs(1));
+  ASSERT_OK(a->Write(first).status());
+  ASSERT_OK_AND_ASSIGN(auto seen, b->Nearest({0, 0, 0}, 4));  // b builds its index now
+  ASSERT_EQ(seen.size(), 1u);
+  ASSERT_OK_AND_ASSIGN(auto own, a->Nearest({0, 0, 0}, 4));    // a's index, built after its write
+  ASSERT_EQ(own.size(), 1u);
+  // Within 1 s, b serves what a writes, and a what b writes.
+  auto within_1s = [](auto done) {
+    const auto t0 = std::chrono::steady_clock::now();
+    while (std::chrono::steady_clock::now() - t0 < std::chrono::seconds(1)) {
+      if (done()) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+    return false;
+  };
+  WriteBatch more;
+  more.PutSphere(Header({7, 5, 0}, 2), Blobs(2));
+  more.PutSphere(Header({120, 5, 0}, 3), Blobs(3));
+  ASSERT_OK(a->Write(more).status());
+  EXPECT_TRUE(within_1s([&] {
+    auto n = b->Nearest({119, 5, 0}, 1);
+    return n.ok() && n->size() == 1 && n->front().header.id == 3;
+  }));
+  ASSERT_OK_AND_ASSIGN(auto box, b->SpheresInBox(Box3{{0, 0, -1}, {10, 10, 1}}));
+  ASSERT_EQ(box.size(), 2u);
+  EXPECT_EQ(box[1].blobs.size(), 2u);  // with blob lists
+  WriteBatch move;  // sphere 2 moves to tile (2, 0), sphere 1 goes
+  move.set_refuse_replace(false);
+  move.PutSphere(Header({118, 5, 0}, 2), Blobs(4));
+  move.DeleteSphere(1);
+  ASSERT_OK(b->Write(move).status());
+  ASSERT_OK_AND_ASSIGN(auto at_b, b->Nearest({0, 0, 0}, 4));  // the writer's own index at once
+  ASSERT_EQ(at_b.size(), 2u);
+  EXPECT_TRUE(within_1s([&] {
+    auto n = a->Nearest({6, 5, 0}, 4);
+    return n.ok() && n->size() == 2 && n->front().header.id == 2 && n->front().header.pose.translation.x() == 118;
+  }));
+  ASSERT_OK_AND_ASSIGN(auto near_origin, a->SpheresInBox(Box3{{0, 0, -1}, {10, 10, 1}}));
+  EXPECT_TRUE(near_origin.empty());
 }
 
 TEST_F(PgStoreTest, WritersOfTwoStoresAreSerialised) {

@@ -295,6 +295,9 @@ Result<WriteResult> PgMapStore::Write(const WriteBatch& batch) {
   // A COMMIT that fails (the connection dropped) leaves the batch either whole or absent: the
   // caller sees Unavailable and may retry a batch whose ids it chose.
   SM_RETURN_IF_ERROR(Named(c->Exec("COMMIT")));
+  // This store's own reads see its writes at once (other servers' within a notification).
+  // A failure here loses nothing (the batch is committed): the next notification refreshes it.
+  if (index_ready_) (void)RefreshIndex();
   return result;
 }
 

@@ -55,9 +55,9 @@ class SphereSource final : public MessageSource<v1::GetSphereResponse> {
 class TileSource final : public MessageSource<v1::GetTileResponse> {
  public:
   TileSource(std::shared_ptr<MapStore> store, TileInfo tile, std::vector<SphereHeader> headers, bool with_blobs,
-             BlobSelection sel, size_t chunk, VerifiedBlobs* verified)
+             BlobSelection sel, size_t chunk, VerifiedBlobs* verified, BlobCache* cache)
       : store_(std::move(store)), tile_(tile), headers_(std::move(headers)), with_blobs_(with_blobs),
-        sel_(std::move(sel)), chunk_(chunk), verified_(verified) {}
+        sel_(std::move(sel)), chunk_(chunk), verified_(verified), cache_(cache) {}
   Result<bool> Next(v1::GetTileResponse* out) override {
     if (first_) {
       first_ = false;
@@ -69,7 +69,7 @@ class TileSource final : public MessageSource<v1::GetTileResponse> {
     for (;;) {
       if (loaded_ && cursor_.Fill(out->mutable_chunks())) return true;
       if (next_ >= headers_.size()) return false;
-      SM_ASSIGN_OR_RETURN(payload_, LoadSphere(*store_, headers_[next_++].id, sel_, verified_));
+      SM_ASSIGN_OR_RETURN(payload_, LoadSphere(store_, headers_[next_++].id, sel_, verified_, cache_));
       cursor_ = proto::BlobSplitter(payload_.header.id, &payload_.blobs, chunk_);
       loaded_ = true;
     }
@@ -83,6 +83,7 @@ class TileSource final : public MessageSource<v1::GetTileResponse> {
   BlobSelection sel_;
   size_t chunk_;
   VerifiedBlobs* verified_;
+  BlobCache* cache_;
   bool first_ = true;
   bool loaded_ = false;
   size_t next_ = 0;
@@ -284,7 +285,7 @@ grpc::ServerWriteReactor<v1::GetSphereResponse>* MapServiceImpl::GetSphere(grpc:
       [this, req]() -> Result<std::unique_ptr<MessageSource<v1::GetSphereResponse>>> {
         SM_ASSIGN_OR_RETURN(BlobSelection sel, CheckSelection(req->channels(), req->level(), req->saliency_budget()));
         SM_ASSIGN_OR_RETURN(auto store, registry_->Get(req->map()));
-        SM_ASSIGN_OR_RETURN(SpherePayload payload, LoadSphere(*store, req->id(), sel, &verified_blobs));
+        SM_ASSIGN_OR_RETURN(SpherePayload payload, LoadSphere(store, req->id(), sel, &verified_blobs, blobs()));
         return std::unique_ptr<MessageSource<v1::GetSphereResponse>>(
             new SphereSource(std::move(payload), limits().chunk_bytes));
       });
@@ -311,7 +312,7 @@ grpc::ServerWriteReactor<v1::GetTileResponse>* MapServiceImpl::GetTile(grpc::Cal
         SM_ASSIGN_OR_RETURN(TileInfo tile, store->GetTile(key));
         SM_ASSIGN_OR_RETURN(auto headers, store->SpheresOfTile(key));
         return std::unique_ptr<MessageSource<v1::GetTileResponse>>(
-            new TileSource(store, tile, std::move(headers), req->with_blobs(), std::move(sel), limits().chunk_bytes, &verified_blobs));
+            new TileSource(store, tile, std::move(headers), req->with_blobs(), std::move(sel), limits().chunk_bytes, &verified_blobs, blobs()));
       });
 }
 

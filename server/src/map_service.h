@@ -40,7 +40,7 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
       : streams_budget(options.limits.max_streams), token_streams_budget(options.limits.max_streams_per_token),
         downloads_budget(options.limits.max_downloads), ingests_budget(options.limits.max_ingests),
         ingest_bytes_budget(options.limits.max_ingest_buffered_bytes), renders_budget(options.limits.max_renders),
-        registry_(registry), pool_(pool), options_(options), auth_(std::move(auth)) {}
+        blob_cache(options.limits.blob_cache_bytes), registry_(registry), pool_(pool), options_(options), auth_(std::move(auth)) {}
   // Calls admitted from now on are checked against `auth` (SIGHUP re-reads the token file).
   void SetAuthorizer(std::shared_ptr<const Authorizer> auth) {
     std::lock_guard<std::mutex> lock(auth_mu_);
@@ -95,6 +95,8 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
   Budget renders_budget;
   std::atomic<int64_t> stream_spheres_loaded{0};
   VerifiedBlobs verified_blobs;
+  BlobCache blob_cache;
+  BlobCache* blobs() { return options_.limits.blob_cache_bytes > 0 ? &blob_cache : nullptr; }
   std::atomic<int64_t> active_streams{0};
   std::atomic<int64_t> refused_over_cap{0};  // calls refused by a cap of ServiceLimits
   WorkerPool& pool() { return *pool_; }

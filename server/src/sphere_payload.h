@@ -3,8 +3,11 @@
 // (saliency cut to a budget), split into BlobChunk messages by proto::BlobSplitter
 // (proto/blob_chunks.h). Shared by GetSphere, GetTile and StreamSpheres.
 
+#include <list>
+#include <memory>
 #include <mutex>
 #include <string>
+#include <unordered_map>
 #include <unordered_set>
 #include <vector>
 
@@ -38,10 +41,52 @@ class VerifiedBlobs {
   size_t max_;
 };
 
+// Verified blobs in memory, least recently used first out past `max_bytes`, keyed exactly by map
+// store, sphere, channel, level and the sphere's revision: a blob of a revision never changes (a
+// rewrite makes a new revision), so an entry is right for as long as its store lives, and no
+// notification is needed to keep it so. An entry of a store that was closed (a deleted map) is
+// never returned, even if a new store takes its address (the entry holds it weakly). It spares a
+// database round trip and its copy per blob (bench-fleet: GetSphere over PostgreSQL).
+// Thread-safe.
+class BlobCache {
+ public:
+  explicit BlobCache(int64_t max_bytes) : max_(max_bytes) {}
+  std::shared_ptr<const std::string> Get(const mapstore::MapStore* store, SphereId id, Channel c, int level,
+                                         Revision rev);
+  void Put(const std::shared_ptr<mapstore::MapStore>& store, SphereId id, Channel c, int level, Revision rev,
+           std::shared_ptr<const std::string> bytes);
+  int64_t bytes() const;
+
+ private:
+  struct Key {
+    const mapstore::MapStore* store;
+    SphereId id;
+    int channel, level;
+    Revision rev;
+    bool operator==(const Key& o) const {
+      return store == o.store && id == o.id && channel == o.channel && level == o.level && rev == o.rev;
+    }
+  };
+  struct KeyHash {
+    size_t operator()(const Key& k) const;
+  };
+  struct Entry {
+    std::weak_ptr<mapstore::MapStore> owner;
+    std::shared_ptr<const std::string> bytes;
+    std::list<Key>::iterator lru;
+  };
+  const int64_t max_;
+  mutable std::mutex mu_;
+  std::unordered_map<Key, Entry, KeyHash> entries_;
+  std::list<Key> lru_;  // most recent first
+  int64_t bytes_ = 0;
+};
+
 // Reads the header and the selected blobs. NotFound for an unknown sphere; DataLoss when a blob
 // fails its checksum (the sphere is not sent half-verified). `verified` (optional) skips the
-// checksum of blobs verified before.
-Result<SpherePayload> LoadSphere(mapstore::MapStore& store, SphereId id, const BlobSelection& selection,
-                                 VerifiedBlobs* verified = nullptr);
+// checksum of blobs verified before; `cache` (optional) serves and keeps verified blobs.
+Result<SpherePayload> LoadSphere(const std::shared_ptr<mapstore::MapStore>& store, SphereId id,
+                                 const BlobSelection& selection, VerifiedBlobs* verified = nullptr,
+                                 BlobCache* cache = nullptr);
 
 }  // namespace spheremap::server

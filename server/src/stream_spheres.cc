@@ -307,7 +307,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     BlobSelection sel = full_;
     if (push.lod == Lod::kSalient) sel.channels = {Channel::kSalientPoints};
     auto payload = Guard([&]() -> Result<SpherePayload> {
-      SM_ASSIGN_OR_RETURN(SpherePayload p, LoadSphere(*store_, push.id, sel, &service_->verified_blobs));
+      SM_ASSIGN_OR_RETURN(SpherePayload p, LoadSphere(store_, push.id, sel, &service_->verified_blobs, service_->blobs()));
       if (push.lod == Lod::kSalient) {
         // The frames the sphere has (from its level-0 blob's header): what later plans may want.
         for (const mapstore::EncodedBlob& b : p.blobs) {

@@ -1,5 +1,6 @@
 #pragma once
-// MapStore: the map database, one SQLite file per map (docs/MAPSTORE.md).
+// MapStore: the map database, one SQLite file per map or a map of a PostgreSQL database
+// (postgresql://...?map=NAME; docs/MAPSTORE.md).
 //
 //   auto store = MapStore::Open(options, "city.db");       // Result<std::unique_ptr<MapStore>>
 //   WriteBatch batch; batch.PutSphere(header, blobs);       // blobs from mapstore/codec.h
@@ -201,6 +202,10 @@ class MapStore {
   virtual Result<SphereHeader> GetSphereHeader(SphereId id) = 0;
   // The blob of one channel and level exactly as stored (no decode).
   virtual Result<std::string> GetBlob(SphereId id, Channel channel, int level) = 0;
+  // Several blobs of one sphere exactly as stored, in the order of `which` (channel, level pairs);
+  // the first missing one fails the call as GetBlob would. The default calls GetBlob for each; a
+  // backend over a network reads them in one round trip.
+  virtual Result<std::vector<std::string>> GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which);
 
   // The k spheres nearest to `position` (map frame) within `radius` metres, nearest first. The
   // headers carry no blob list (GetSphereHeader has it); every other read fills it.

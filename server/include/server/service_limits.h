@@ -28,6 +28,9 @@ struct ServiceLimits {
   int64_t max_ingest_buffered_bytes = int64_t(1) << 30;  // all ingests' uncommitted bytes. 1 GiB.
   int max_renders = 2;              // concurrent RenderView. Default 2.
   int64_t max_cloud_points = 4000000;  // points of one GetTileCloud. Default 4 M.
+  // Verified blobs kept in memory for GetSphere, GetTile and StreamSpheres (server BlobCache,
+  // least recently used out). 0 = none. Default 256 MiB.
+  int64_t blob_cache_bytes = int64_t(256) << 20;
 };
 
 }  // namespace spheremap::server
