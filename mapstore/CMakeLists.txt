@@ -16,4 +16,4 @@ spheremap_add_test(NAME mapstore/map_store_test SRCS src/map_store_test.cc LINK 
 spheremap_add_test(NAME mapstore/cloud_test SRCS src/cloud_test.cc LINK spheremap::mapstore)
 spheremap_add_test(NAME mapstore/geodesy_test SRCS src/geodesy_test.cc LINK spheremap::mapstore nlohmann_json::nlohmann_json)
 spheremap_add_test(NAME mapstore/map_diff_test SRCS src/map_diff_test.cc LINK spheremap::mapstore)
-spheremap_add_test(NAME mapstore/pg_store_test SRCS src/pg_store_test.cc LINK spheremap::mapstore spheremap::pg_cluster)
+spheremap_add_test(NAME mapstore/pg_store_test SRCS src/pg_store_test.cc LINK spheremap::mapstore spheremap::pg_cluster PkgConfig::libpq)

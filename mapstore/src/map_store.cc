@@ -29,12 +29,20 @@ TileKey TileOfPosition(const Eigen::Vector3d& p, double tile_size) {
   return {static_cast<int32_t>(std::floor(p.x() / tile_size)), static_cast<int32_t>(std::floor(p.y() / tile_size))};
 }
 
-Result<std::vector<std::string>> MapStore::GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which) {
+Result<std::vector<std::string>> MapStore::GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which,
+                                                   Revision revision) {
   std::vector<std::string> out;
   out.reserve(which.size());
   for (const auto& [channel, level] : which) {
     SM_ASSIGN_OR_RETURN(std::string b, GetBlob(id, channel, level));
     out.push_back(std::move(b));
+  }
+  if (revision > 0) {
+    // Revisions only grow: the sphere at `revision` after the reads was at it during them.
+    SM_ASSIGN_OR_RETURN(SphereHeader now, GetSphereHeader(id));
+    if (now.revision != revision) {
+      return absl::AbortedError("sphere " + std::to_string(id) + " was rewritten while it was read");
+    }
   }
   return out;
 }

@@ -84,7 +84,7 @@ Status PgMapStore::EnsureIndex() {
         (void)RefreshIndex();  // an error leaves the index as it was: the next notification retries
       }
     }));
-    SM_ASSIGN_OR_RETURN(PgLease c, Reader());
+    SM_ASSIGN_OR_RETURN(PgLease c, Reader(/*primary=*/true));
     PgSnapshot snap(*c);
     SM_RETURN_IF_ERROR(snap.status());
     SM_ASSIGN_OR_RETURN(PgRows rev, c->Query("SELECT revision FROM map_info"));
@@ -109,7 +109,7 @@ Status PgMapStore::EnsureIndex() {
 Status PgMapStore::RefreshIndex() {
   if (!index_ready_) return absl::OkStatus();
   std::lock_guard<std::mutex> lock(index_mu_);
-  SM_ASSIGN_OR_RETURN(PgLease c, Reader());
+  SM_ASSIGN_OR_RETURN(PgLease c, Reader(/*primary=*/true));  // as new as the notification
   PgSnapshot snap(*c);
   SM_RETURN_IF_ERROR(snap.status());
   SM_ASSIGN_OR_RETURN(PgRows rev, c->Query("SELECT revision FROM map_info"));

@@ -125,7 +125,7 @@ Result<std::unique_ptr<DatabaseWatcher>> DatabaseWatcher::Start(std::string_view
   std::unique_ptr<DatabaseWatcher> w(new DatabaseWatcher());
   w->impl_ = std::make_unique<Impl>();
   Impl& impl = *w->impl_;
-  impl.conninfo = loc.conninfo;
+  impl.conninfo = loc.primary_conninfo;  // a standby cannot LISTEN: notifications come from the primary
   impl.on_change = std::move(on_change);
   if (::pipe(impl.wake) != 0) return absl::ResourceExhaustedError("DatabaseWatcher: no pipe");
   impl.thread = std::thread([&impl] { impl.Run(); });

@@ -35,6 +35,14 @@ Edge ReadEdge(const PgRows& r, int i) {
   return e;
 }
 
+// What a standby answers for what it has not replayed yet: no such sphere, or no such table or
+// schema at all (a map created moments ago).
+bool NotReplayedYet(const Status& st) {
+  const std::string m(st.message());
+  return st.code() == absl::StatusCode::kNotFound || m.find("(SQLSTATE 42P01)") != std::string::npos ||
+         m.find("(SQLSTATE 3F000)") != std::string::npos;
+}
+
 // An id list as a PostgreSQL array literal, for `= ANY($1::bigint[])`.
 std::string IdArray(const std::vector<SphereHeader>& headers) {
   std::string out = "{";
@@ -77,7 +85,15 @@ SphereHeader ReadPgSphere(const PgRows& r, int i) {
 
 
 Result<MapInfo> PgMapStore::GetMapInfo() {
-  SM_ASSIGN_OR_RETURN(PgLease c, Reader());
+  for (bool primary : {false, true}) {
+    auto info = MapInfoOn(primary);
+    if (info.ok() || primary || !loc_.several_hosts || !NotReplayedYet(info.status())) return info;
+  }
+  return absl::InternalError("unreachable");
+}
+
+Result<MapInfo> PgMapStore::MapInfoOn(bool primary) {
+  SM_ASSIGN_OR_RETURN(PgLease c, Reader(primary));
   auto r = c->Query(
       "SELECT name, uuid, revision, tile_size, has_origin, origin_lat, origin_lon, origin_alt, created_unix, creator,"
       " min_x, min_y, min_z, max_x, max_y, max_z, sphere_count, edge_count,"
@@ -127,75 +143,124 @@ Status PgMapStore::FillBlobLists(PgConn& c, std::vector<SphereHeader>* headers) 
   return absl::OkStatus();
 }
 
-Result<SphereHeader> PgMapStore::GetSphereHeader(SphereId id) {
-  SM_ASSIGN_OR_RETURN(PgLease c, Reader());
+Result<SphereHeader> PgMapStore::HeaderOn(PgConn& c, SphereId id) {
   PgParams p;
   p.Int64(id);
   // One statement (one snapshot, one round trip): the row once per blob, with the blob's summary.
-  auto r = c->Query("SELECT s.id, s.x, s.y, s.z, s.qx, s.qy, s.qz, s.qw, s.stamp, s.camera_kind, s.width, s.height,"
-                    " s.fx, s.fy, s.cx, s.cy, s.num_levels, s.provenance, s.revision, s.tx, s.ty,"
-                    " b.channel, b.level, b.codec, b.size FROM spheres s LEFT JOIN blobs b ON b.sphere_id = s.id"
-                    " WHERE s.id = $1 ORDER BY b.channel, b.level",
-                    p);
-  if (!r.ok()) return Named(r.status());
-  if (r->rows() == 0) return absl::NotFoundError("unknown sphere " + std::to_string(id));
-  SphereHeader h = ReadPgSphere(*r, 0);
-  for (int i = 0; i < r->rows(); ++i) {
-    if (r->null(i, 21)) continue;  // no blob
+  SM_ASSIGN_OR_RETURN(PgRows r, c.Query("SELECT s.id, s.x, s.y, s.z, s.qx, s.qy, s.qz, s.qw, s.stamp, s.camera_kind,"
+                                        " s.width, s.height, s.fx, s.fy, s.cx, s.cy, s.num_levels, s.provenance,"
+                                        " s.revision, s.tx, s.ty, b.channel, b.level, b.codec, b.size FROM spheres s"
+                                        " LEFT JOIN blobs b ON b.sphere_id = s.id WHERE s.id = $1"
+                                        " ORDER BY b.channel, b.level",
+                                        p));
+  if (r.rows() == 0) return absl::NotFoundError("unknown sphere " + std::to_string(id));
+  SphereHeader h = ReadPgSphere(r, 0);
+  for (int i = 0; i < r.rows(); ++i) {
+    if (r.null(i, 21)) continue;  // no blob
     BlobInfo b;
-    b.channel = static_cast<Channel>(r->Int(i, 21));
-    b.level = static_cast<int>(r->Int(i, 22));
-    b.codec = static_cast<uint8_t>(r->Int(i, 23));
-    b.bytes = r->Int(i, 24);
+    b.channel = static_cast<Channel>(r.Int(i, 21));
+    b.level = static_cast<int>(r.Int(i, 22));
+    b.codec = static_cast<uint8_t>(r.Int(i, 23));
+    b.bytes = r.Int(i, 24);
     h.blobs.push_back(b);
   }
   return h;
 }
 
-Result<std::string> PgMapStore::GetBlob(SphereId id, Channel channel, int level) {
-  SM_ASSIGN_OR_RETURN(PgLease c, Reader());
-  PgParams p;
-  p.Int64(id).Int32(static_cast<int>(channel)).Int32(level);
-  // One statement: the blob, or whether the sphere exists (to say which is missing).
-  auto r = c->Query("SELECT (SELECT data FROM blobs WHERE sphere_id = $1 AND channel = $2 AND level = $3),"
-                    " EXISTS (SELECT 1 FROM spheres WHERE id = $1)",
-                    p);
-  if (!r.ok()) return Named(r.status());
-  if (!r->null(0, 0)) return std::string(r->Bytes(0, 0));
-  if (r->Int(0, 1) == 0) return absl::NotFoundError("unknown sphere " + std::to_string(id));
-  return absl::NotFoundError("sphere " + std::to_string(id) + " has no " + ChannelName(channel) + " blob at level " +
-                             std::to_string(level));
+Result<SphereHeader> PgMapStore::GetSphereHeader(SphereId id) {
+  Result<SphereHeader> h = absl::UnavailableError("no reader");
+  {
+    SM_ASSIGN_OR_RETURN(PgLease c, Reader());
+    h = HeaderOn(*c, id);
+  }
+  if (!h.ok() && NotReplayedYet(h.status()) && loc_.several_hosts) {
+    // A standby may not have replayed the sphere yet: the primary says.
+    SM_ASSIGN_OR_RETURN(PgLease c, Reader(/*primary=*/true));
+    h = HeaderOn(*c, id);
+  }
+  if (!h.ok() && h.status().code() != absl::StatusCode::kNotFound) return Named(h.status());
+  return h;
 }
 
-Result<std::vector<std::string>> PgMapStore::GetBlobs(SphereId id,
-                                                     const std::vector<std::pair<Channel, int>>& which) {
-  if (which.empty()) return std::vector<std::string>{};
+Result<std::string> PgMapStore::GetBlob(SphereId id, Channel channel, int level) {
+  Result<std::string> out = absl::UnavailableError("no reader");
+  for (bool primary : {false, true}) {
+    SM_ASSIGN_OR_RETURN(PgLease c, Reader(primary));
+    PgParams p;
+    p.Int64(id).Int32(static_cast<int>(channel)).Int32(level);
+    // One statement: the blob, or whether the sphere exists (to say which is missing).
+    auto r = c->Query("SELECT (SELECT data FROM blobs WHERE sphere_id = $1 AND channel = $2 AND level = $3),"
+                      " EXISTS (SELECT 1 FROM spheres WHERE id = $1)",
+                      p);
+    if (!r.ok()) {
+      out = Named(r.status());
+    } else if (!r->null(0, 0)) {
+      return std::string(r->Bytes(0, 0));
+    } else if (r->Int(0, 1) == 0) {
+      out = absl::NotFoundError("unknown sphere " + std::to_string(id));
+    } else {
+      out = absl::NotFoundError("sphere " + std::to_string(id) + " has no " + ChannelName(channel) +
+                                " blob at level " + std::to_string(level));
+    }
+    // What a standby has not replayed yet, the primary may have.
+    if (!loc_.several_hosts || !NotReplayedYet(out.status())) return out;
+  }
+  return out;
+}
+
+Result<std::vector<std::string>> PgMapStore::BlobsOn(PgConn& c, SphereId id,
+                                                    const std::vector<std::pair<Channel, int>>& which,
+                                                    Revision revision, bool* stale) {
+  *stale = false;
   std::string keys = "{";
   for (size_t i = 0; i < which.size(); ++i) {
     keys += (i ? "," : "") + std::to_string(static_cast<int>(which[i].first) * 1000 + which[i].second);
   }
   keys += "}";
-  SM_ASSIGN_OR_RETURN(PgLease c, Reader());
   PgParams p;
   p.Int64(id).Text(keys);
-  auto r = c->Query("SELECT channel, level, data FROM blobs WHERE sphere_id = $1 AND"
-                    " channel * 1000 + level = ANY($2::int[])",
-                    p);
-  if (!r.ok()) return Named(r.status());
+  // The sphere's revision in the same statement: blobs and revision of one snapshot.
+  SM_ASSIGN_OR_RETURN(PgRows r, c.Query("SELECT b.channel, b.level, b.data, s.revision FROM spheres s"
+                                        " JOIN blobs b ON b.sphere_id = s.id WHERE s.id = $1 AND"
+                                        " b.channel * 1000 + b.level = ANY($2::int[])",
+                                        p));
   std::vector<std::string> out(which.size());
   std::vector<bool> found(which.size(), false);
-  for (int i = 0; i < r->rows(); ++i) {
+  for (int i = 0; i < r.rows(); ++i) {
+    if (revision > 0 && r.Int(i, 3) != revision) {
+      *stale = true;
+      return out;
+    }
     for (size_t j = 0; j < which.size(); ++j) {
-      if (!found[j] && static_cast<int>(which[j].first) == r->Int(i, 0) && which[j].second == r->Int(i, 1)) {
-        out[j] = std::string(r->Bytes(i, 2));
+      if (!found[j] && static_cast<int>(which[j].first) == r.Int(i, 0) && which[j].second == r.Int(i, 1)) {
+        out[j] = std::string(r.Bytes(i, 2));
         found[j] = true;
       }
     }
   }
   for (size_t j = 0; j < which.size(); ++j) {
-    if (!found[j]) return GetBlob(id, which[j].first, which[j].second).status();  // says which is missing
+    if (!found[j]) {
+      *stale = true;  // missing here: not there (GetBlob says which), or not replayed yet
+      return out;
+    }
   }
   return out;
+}
+
+Result<std::vector<std::string>> PgMapStore::GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which,
+                                                     Revision revision) {
+  if (which.empty()) return std::vector<std::string>{};
+  bool stale = false;
+  for (bool primary : {false, true}) {
+    if (primary && !loc_.several_hosts) break;
+    SM_ASSIGN_OR_RETURN(PgLease c, Reader(primary));
+    auto got = BlobsOn(*c, id, which, revision, &stale);
+    if (!got.ok() && !(loc_.several_hosts && !primary && NotReplayedYet(got.status()))) return Named(got.status());
+    if (got.ok() && !stale) return got;
+  }
+  // Not as asked on the primary either: a blob that is not there, or a sphere rewritten since.
+  for (const auto& [channel, level] : which) SM_RETURN_IF_ERROR(GetBlob(id, channel, level).status());
+  return absl::AbortedError("sphere " + std::to_string(id) + " was rewritten while it was read");
 }
 
 Result<std::vector<Neighbor>> PgMapStore::Nearest(const Eigen::Vector3d& p, int k, double radius) {

@@ -62,7 +62,7 @@ std::string NewUuid() {
 }  // namespace
 
 PgLease::~PgLease() {
-  if (store_ && conn_) store_->Release(std::move(conn_), writer_);
+  if (store_ && conn_) store_->Release(std::move(conn_), writer_, primary_reader_);
 }
 
 Status PgMapStore::Named(const Status& st) const {
@@ -70,34 +70,36 @@ Status PgMapStore::Named(const Status& st) const {
   return Status(st.code(), "map '" + loc_.map + "' at " + url_for_messages_ + ": " + std::string(st.message()));
 }
 
-Result<std::unique_ptr<PgConn>> PgMapStore::Connect(bool writer) {
+Result<std::unique_ptr<PgConn>> PgMapStore::Connect(bool writer, bool primary) {
   auto c = std::make_unique<PgConn>();
-  SM_RETURN_IF_ERROR(c->Connect(loc_.conninfo));
+  SM_RETURN_IF_ERROR(c->Connect(writer || primary ? loc_.primary_conninfo : loc_.reader_conninfo));
   // The map's schema first, PostGIS's (public) after; notices stay in the server's log.
   SM_RETURN_IF_ERROR(c->Exec("SET search_path TO " + PgIdent(loc_.schema) + ", public; SET client_min_messages = warning"));
   if (options_.read_only || !writer) SM_RETURN_IF_ERROR(c->Exec("SET default_transaction_read_only = on"));
   return c;
 }
 
-Result<PgLease> PgMapStore::Reader() {
+Result<PgLease> PgMapStore::Reader(bool primary) {
+  primary = primary && loc_.several_hosts;
   {
     std::lock_guard<std::mutex> lock(pool_mu_);
-    while (!idle_readers_.empty()) {
-      std::unique_ptr<PgConn> c = std::move(idle_readers_.back());
-      idle_readers_.pop_back();
-      if (c->healthy()) return PgLease(this, std::move(c), false);
+    auto& idle = primary ? idle_primary_readers_ : idle_readers_;
+    while (!idle.empty()) {
+      std::unique_ptr<PgConn> c = std::move(idle.back());
+      idle.pop_back();
+      if (c->healthy()) return PgLease(this, std::move(c), false, primary);
     }
   }
-  auto c = Connect(false);
+  auto c = Connect(false, primary);
   if (!c.ok()) return Named(c.status());
-  return PgLease(this, std::move(*c), false);
+  return PgLease(this, std::move(*c), false, primary);
 }
 
 Result<PgLease> PgMapStore::Writer() {
   writer_mu_.lock();
   std::unique_ptr<PgConn> c = std::move(writer_);
   if (!c || !c->healthy()) {
-    auto made = Connect(!options_.read_only);
+    auto made = Connect(!options_.read_only, true);
     if (!made.ok()) {
       writer_mu_.unlock();
       return Named(made.status());
@@ -107,7 +109,7 @@ Result<PgLease> PgMapStore::Writer() {
   return PgLease(this, std::move(c), true);
 }
 
-void PgMapStore::Release(std::unique_ptr<PgConn> c, bool writer) {
+void PgMapStore::Release(std::unique_ptr<PgConn> c, bool writer, bool primary_reader) {
   // A connection left inside a transaction (an error between BEGIN and its end) is rolled back
   // before reuse; a broken one is dropped and reopened by the next lease.
   if (c->healthy() && c->in_transaction()) (void)c->Exec("ROLLBACK");
@@ -118,7 +120,8 @@ void PgMapStore::Release(std::unique_ptr<PgConn> c, bool writer) {
   }
   if (!c->healthy()) return;
   std::lock_guard<std::mutex> lock(pool_mu_);
-  if (static_cast<int>(idle_readers_.size()) < options_.max_readers) idle_readers_.push_back(std::move(c));
+  auto& idle = primary_reader ? idle_primary_readers_ : idle_readers_;
+  if (static_cast<int>(idle.size()) < options_.max_readers) idle.push_back(std::move(c));
 }
 
 Status PgMapStore::CreateSchema(PgConn& c) {

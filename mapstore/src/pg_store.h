@@ -18,7 +18,9 @@
 // Reads of more than one statement run in one REPEATABLE READ READ ONLY transaction (one snapshot).
 // Connections: one writer (serialised by a mutex) and a pool of readers, each opened lazily and
 // replaced when the server dropped it (a restarted primary costs the statement in flight, not the
-// store).
+// store). A URL of several hosts (a primary and hot standbys, pg_util.h) sends reads to a
+// standby; a header or blobs a standby does not have yet (not replayed) are read again on the
+// primary, so a reader never sees less than the memory index (which reads the primary) promised.
 //
 // Options::memory_index (pg_index.cc): Nearest and SpheresInBox from memory, as SQLite's, kept
 // current across processes: a DatabaseWatcher on the map's notifications re-reads the tiles changed
@@ -57,8 +59,8 @@ SphereHeader ReadPgSphere(const PgRows& r, int row);
 // One connection leased from the store; returned on destruction (dropped when it broke).
 class PgLease {
  public:
-  PgLease(PgMapStore* store, std::unique_ptr<PgConn> conn, bool writer)
-      : store_(store), conn_(std::move(conn)), writer_(writer) {}
+  PgLease(PgMapStore* store, std::unique_ptr<PgConn> conn, bool writer, bool primary_reader = false)
+      : store_(store), conn_(std::move(conn)), writer_(writer), primary_reader_(primary_reader) {}
   PgLease(PgLease&& o) noexcept = default;
   ~PgLease();
   PgConn& operator*() { return *conn_; }
@@ -68,6 +70,7 @@ class PgLease {
   PgMapStore* store_;
   std::unique_ptr<PgConn> conn_;
   bool writer_;
+  bool primary_reader_;
 };
 
 // A read snapshot over several statements; rolled back (nothing to commit) on destruction.
@@ -98,7 +101,8 @@ class PgMapStore final : public MapStore {
   Result<WriteResult> Write(const WriteBatch& batch) override;
   Result<SphereHeader> GetSphereHeader(SphereId id) override;
   Result<std::string> GetBlob(SphereId id, Channel channel, int level) override;
-  Result<std::vector<std::string>> GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which) override;
+  Result<std::vector<std::string>> GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which,
+                                            Revision revision) override;
   Result<std::vector<Neighbor>> Nearest(const Eigen::Vector3d& p, int k, double radius) override;
   Result<std::vector<SphereHeader>> SpheresInBox(const Box3& box) override;
   Result<std::vector<TileInfo>> TilesInBox(const Box3& box) override;
@@ -120,12 +124,18 @@ class PgMapStore final : public MapStore {
   // Up to `limit` headers (with blob lists) with id >= `from`, ascending (the iterator).
   Result<std::vector<SphereHeader>> ScanFrom(SphereId from, int limit);
 
-  Result<PgLease> Reader();
+  // A reader on a standby when the URL names several hosts (else the one server); one on the
+  // primary (what the memory index reads, and reads that must see the latest commit).
+  Result<PgLease> Reader(bool primary = false);
   Result<PgLease> Writer();
-  void Release(std::unique_ptr<PgConn> c, bool writer);
+  void Release(std::unique_ptr<PgConn> c, bool writer, bool primary_reader);
 
  private:
-  Result<std::unique_ptr<PgConn>> Connect(bool writer);
+  Result<std::unique_ptr<PgConn>> Connect(bool writer, bool primary);
+  Result<SphereHeader> HeaderOn(PgConn& c, SphereId id);
+  Result<MapInfo> MapInfoOn(bool primary);
+  Result<std::vector<std::string>> BlobsOn(PgConn& c, SphereId id, const std::vector<std::pair<Channel, int>>& which,
+                                           Revision revision, bool* stale);
   Status CreateSchema(PgConn& c);
   // Rows of SPHERE columns into headers (no blob lists), then their blob lists.
   Status FillBlobLists(PgConn& c, std::vector<SphereHeader>* headers);
@@ -173,6 +183,7 @@ class PgMapStore final : public MapStore {
   std::unique_ptr<PgConn> writer_;
   std::mutex pool_mu_;
   std::vector<std::unique_ptr<PgConn>> idle_readers_;
+  std::vector<std::unique_ptr<PgConn>> idle_primary_readers_;  // the same as idle_readers_ for one host
 };
 
 // Opens (or creates, per Options) the map named by a postgresql:// URL.

@@ -18,6 +18,8 @@
 #include "matchers.h"
 #include "support/pg_cluster.h"
 
+#include <libpq-fe.h>
+
 namespace spheremap::mapstore {
 namespace {
 
@@ -177,6 +179,63 @@ TEST_F(PgStoreTest, MemoryIndexesOfTwoStoresFollowEachOthersWrites) {
   }));
   ASSERT_OK_AND_ASSIGN(auto near_origin, a->SpheresInBox(Box3{{0, 0, -1}, {10, 10, 1}}));
   EXPECT_TRUE(near_origin.empty());
+}
+
+// Connections of `application` on the server at `port` (pg_stat_activity).
+int64_t Connections(int port, const std::string& application) {
+  PGconn* c = PQconnectdb(("host=127.0.0.1 port=" + std::to_string(port) + " user=postgres dbname=maps").c_str());
+  int64_t n = -1;
+  if (PQstatus(c) == CONNECTION_OK) {
+    const std::string sql = "SELECT count(*) FROM pg_stat_activity WHERE application_name = '" + application + "'";
+    PGresult* r = PQexec(c, sql.c_str());
+    if (PQresultStatus(r) == PGRES_TUPLES_OK) n = std::atoll(PQgetvalue(r, 0, 0));
+    PQclear(r);
+  }
+  PQfinish(c);
+  return n;
+}
+
+TEST_F(PgStoreTest, AHotStandbyServesReadsAndThePrimaryTakesTheWrites) {
+  ASSERT_OK_AND_ASSIGN(auto standby, support::PgCluster::StartStandby(*cluster_));
+  // The standby first in the list: writes must still find the primary (target_session_attrs).
+  const std::string hosts = "postgresql://postgres@127.0.0.1:" + std::to_string(standby->port()) + ",127.0.0.1:" +
+                            std::to_string(cluster_->port()) + "/maps";
+  ASSERT_OK_AND_ASSIGN(auto store, MapStore::Open(Options(), hosts + "?map=standby&application_name=sm-pair"));
+  WriteBatch b;
+  for (int i = 0; i < 3; ++i) b.PutSphere(Header({double(i) * 4, 1, 0}), Blobs(uint8_t(i)));
+  ASSERT_OK_AND_ASSIGN(WriteResult w, store->Write(b));
+  // Read at once (the standby may not have replayed it: the primary answers then), whole.
+  ASSERT_OK_AND_ASSIGN(SphereHeader h, store->GetSphereHeader(w.sphere_ids[2]));
+  EXPECT_EQ(h.revision, w.revision);
+  ASSERT_OK_AND_ASSIGN(auto blobs, store->GetBlobs(h.id, {{Channel::kDepth, 0}, {Channel::kIntensity, 0}}, h.revision));
+  EXPECT_EQ(blobs[0], Blobs(2)[1].bytes);
+  EXPECT_EQ(blobs[1], Blobs(2)[0].bytes);
+  EXPECT_THAT(store->GetBlobs(h.id, {{Channel::kDepth, 0}}, h.revision + 1),
+              StatusIs(absl::StatusCode::kAborted, "rewritten"));
+  // The standby alone serves what the primary committed, once replayed.
+  Options ro;
+  ro.read_only = true;
+  ro.create_if_missing = false;
+  const std::string standby_only = "postgresql://postgres@127.0.0.1:" + std::to_string(standby->port()) + "/maps";
+  ASSERT_OK_AND_ASSIGN(auto replica, MapStore::Open(ro, standby_only + "?map=standby&application_name=sm-standby"));
+  bool replayed = false;
+  for (int i = 0; i < 500 && !replayed; ++i) {
+    auto info = replica->GetMapInfo();
+    replayed = info.ok() && info->revision == w.revision && info->sphere_count == 3;
+    if (!replayed) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_TRUE(replayed) << "the standby did not replay the batch within 5 s";
+  ASSERT_OK_AND_ASSIGN(auto near, replica->Nearest({8, 1, 0}, 1));
+  ASSERT_EQ(near.size(), 1u);
+  EXPECT_EQ(near[0].header.id, w.sphere_ids[2]);
+  // A writable store on the standby alone cannot write there: FailedPrecondition, nothing changes.
+  ASSERT_OK_AND_ASSIGN(auto wrong, MapStore::Open(Options(), standby_only + "?map=standby"));
+  WriteBatch more;
+  more.PutSphere(Header({50, 1, 0}), Blobs(9));
+  EXPECT_THAT(wrong->Write(more), StatusIs(absl::StatusCode::kFailedPrecondition, "read-only"));
+  // The pair's reads went to the standby, its writes to the primary.
+  EXPECT_GE(Connections(standby->port(), "sm-pair"), 1);
+  EXPECT_GE(Connections(cluster_->port(), "sm-pair"), 1);
 }
 
 TEST_F(PgStoreTest, WritersOfTwoStoresAreSerialised) {

@@ -73,6 +73,16 @@ Result<PgLocation> ParsePgUrl(std::string_view url) {
   }
   loc.conninfo = rest.empty() ? base : base + "?" + rest;
   loc.schema = "map_" + loc.map;
+  const size_t authority = base.find("://") + 3;
+  const size_t path = base.find('/', authority);
+  loc.several_hosts = base.substr(authority, path == std::string::npos ? std::string::npos : path - authority)
+                          .find(',') != std::string::npos;
+  loc.primary_conninfo = loc.reader_conninfo = loc.conninfo;
+  if (loc.several_hosts && rest.find("target_session_attrs=") == std::string::npos) {
+    const std::string sep = rest.empty() ? "?" : "&";
+    loc.primary_conninfo = loc.conninfo + sep + "target_session_attrs=read-write";
+    loc.reader_conninfo = loc.conninfo + sep + "target_session_attrs=prefer-standby";
+  }
   return loc;
 }
 

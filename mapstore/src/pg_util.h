@@ -19,10 +19,17 @@ namespace spheremap::mapstore::internal {
 
 // A `postgresql://` (or `postgres://`) URL split into libpq's URL and the map it names: the query
 // parameter `map=NAME` (default "map") is spheremap's, every other one is libpq's.
+// A URL naming several hosts (postgresql://primary:5432,standby:5432/DB) is a primary and its hot
+// standbys: writes, notifications and the memory index go to the one that accepts writes
+// (libpq's target_session_attrs=read-write), other reads prefer a standby (prefer-standby). A URL
+// that sets target_session_attrs itself is taken as it is for every connection.
 struct PgLocation {
   std::string conninfo;  // the URL without `map=`
   std::string map;       // 1-48 characters of [A-Za-z0-9_.-]
   std::string schema;    // the PostgreSQL schema holding the map: "map_" + map
+  bool several_hosts = false;
+  std::string primary_conninfo;  // the URL for writes (= conninfo for one host)
+  std::string reader_conninfo;   // the URL for reads (= conninfo for one host)
 };
 bool IsPgUrl(std::string_view path);
 Result<PgLocation> ParsePgUrl(std::string_view url);

@@ -80,8 +80,10 @@ int64_t BlobCache::bytes() const {
   return bytes_;
 }
 
-Result<SpherePayload> LoadSphere(const std::shared_ptr<mapstore::MapStore>& store_ptr, SphereId id,
-                                 const BlobSelection& selection, VerifiedBlobs* verified, BlobCache* cache) {
+namespace {
+
+Result<SpherePayload> LoadOnce(const std::shared_ptr<mapstore::MapStore>& store_ptr, SphereId id,
+                               const BlobSelection& selection, VerifiedBlobs* verified, BlobCache* cache) {
   mapstore::MapStore& store = *store_ptr;
   SpherePayload out;
   SM_ASSIGN_OR_RETURN(out.header, store.GetSphereHeader(id));
@@ -95,7 +97,8 @@ Result<SpherePayload> LoadSphere(const std::shared_ptr<mapstore::MapStore>& stor
     cached.push_back(cache ? cache->Get(&store, id, info.channel, info.level, rev) : nullptr);
     if (!cached.back()) missing.push_back({info.channel, info.level});
   }
-  SM_ASSIGN_OR_RETURN(std::vector<std::string> read, store.GetBlobs(id, missing));
+  // The blobs of this header's revision (Aborted if it was rewritten since: read again).
+  SM_ASSIGN_OR_RETURN(std::vector<std::string> read, store.GetBlobs(id, missing, rev));
   size_t next = 0;
   for (size_t i = 0; i < wanted.size(); ++i) {
     const auto [channel, level] = wanted[i];
@@ -120,6 +123,19 @@ Result<SpherePayload> LoadSphere(const std::shared_ptr<mapstore::MapStore>& stor
       SM_ASSIGN_OR_RETURN(bytes, mapstore::TruncateSaliency(bytes, selection.saliency_budget));
     }
     out.blobs.push_back({channel, level, std::move(bytes)});
+  }
+  return out;
+}
+
+}  // namespace
+
+Result<SpherePayload> LoadSphere(const std::shared_ptr<mapstore::MapStore>& store, SphereId id,
+                                 const BlobSelection& selection, VerifiedBlobs* verified, BlobCache* cache) {
+  // A sphere rewritten between its header and its blobs is read again (twice at most).
+  Result<SpherePayload> out = absl::AbortedError("");
+  for (int attempt = 0; attempt < 3; ++attempt) {
+    out = LoadOnce(store, id, selection, verified, cache);
+    if (out.ok() || out.status().code() != absl::StatusCode::kAborted) return out;
   }
   return out;
 }

@@ -63,8 +63,8 @@ std::string PgCluster::AsUser(const std::string& command) const {
   return root_ ? "runuser -u " + Quote(options_.os_user) + " -- " + command : command;
 }
 
-Result<std::unique_ptr<PgCluster>> PgCluster::Start(const PgClusterOptions& options) {
-  for (const char* tool : {"initdb", "pg_ctl", "postgres", "psql"}) {
+Result<std::unique_ptr<PgCluster>> PgCluster::NewFolder(const PgClusterOptions& options) {
+  for (const char* tool : {"initdb", "pg_ctl", "postgres", "pg_basebackup", "psql"}) {
     const fs::path p = std::string(tool) == "psql" ? fs::path("/usr/bin/psql") : options.bin_dir / tool;
     if (!fs::exists(p)) {
       return absl::UnavailableError("PgCluster: " + p.string() +
@@ -91,6 +91,37 @@ Result<std::unique_ptr<PgCluster>> PgCluster::Start(const PgClusterOptions& opti
       return absl::UnavailableError("PgCluster: chown of " + c->dir_.string() + " failed");
     }
   }
+  return c;
+}
+
+Status PgCluster::StartServer() {
+  std::string settings;
+  for (const std::string& s : options_.settings) settings += " -c " + s;
+  const std::string pg_ctl = (options_.bin_dir / "pg_ctl").string();
+  const fs::path data = dir_ / "data";
+  for (int attempt = 0; attempt < 3; ++attempt) {
+    port_ = FreeLoopbackPort();
+    if (port_ == 0) continue;
+    const std::string server_options = "-p " + std::to_string(port_) + " -k " + dir_.string() +
+                                       " -c listen_addresses=127.0.0.1" + settings;
+    const int timeout = std::max(1, static_cast<int>(options_.start_timeout_s));
+    if (Run(AsUser(Quote(pg_ctl) + " -D " + Quote(data.string()) + " -l " + Quote((dir_ / "server.log").string()) +
+                   " -o " + Quote(server_options) + " -t " + std::to_string(timeout) + " -w start"),
+            dir_ / "pg_ctl.out") == 0) {
+      running_ = true;
+      server_options_ = server_options;
+      return absl::OkStatus();
+    }
+  }
+  const std::string why = Tail(dir_ / "server.log") + Tail(dir_ / "pg_ctl.out");
+  std::error_code ec;
+  fs::remove_all(dir_, ec);
+  dir_.clear();
+  return absl::UnavailableError("PgCluster: the server did not start: " + why);
+}
+
+Result<std::unique_ptr<PgCluster>> PgCluster::Start(const PgClusterOptions& options) {
+  SM_ASSIGN_OR_RETURN(std::unique_ptr<PgCluster> c, NewFolder(options));
   const fs::path data = c->dir_ / "data";
   const std::string initdb = (options.bin_dir / "initdb").string();
   if (Run(c->AsUser(Quote(initdb) + " -D " + Quote(data.string()) + " -U postgres -A trust -E UTF8 --no-sync"),
@@ -100,28 +131,27 @@ Result<std::unique_ptr<PgCluster>> PgCluster::Start(const PgClusterOptions& opti
     fs::remove_all(c->dir_, ec);
     return absl::UnavailableError("PgCluster: initdb failed: " + why);
   }
-  std::string settings;
-  for (const std::string& s : options.settings) settings += " -c " + s;
-  const std::string pg_ctl = (options.bin_dir / "pg_ctl").string();
-  for (int attempt = 0; attempt < 3; ++attempt) {
-    c->port_ = FreeLoopbackPort();
-    if (c->port_ == 0) continue;
-    const std::string server_options = "-p " + std::to_string(c->port_) + " -k " + c->dir_.string() +
-                                       " -c listen_addresses=127.0.0.1" + settings;
-    const int timeout = std::max(1, static_cast<int>(options.start_timeout_s));
-    if (Run(c->AsUser(Quote(pg_ctl) + " -D " + Quote(data.string()) + " -l " + Quote((c->dir_ / "server.log").string()) +
-                      " -o " + Quote(server_options) + " -t " + std::to_string(timeout) + " -w start"),
-            c->dir_ / "pg_ctl.out") == 0) {
-      c->running_ = true;
-      c->server_options_ = server_options;
-      return c;
-    }
+  SM_RETURN_IF_ERROR(c->StartServer());
+  return c;
+}
+
+Result<std::unique_ptr<PgCluster>> PgCluster::StartStandby(const PgCluster& primary) {
+  if (!primary.running_) return absl::FailedPreconditionError("PgCluster: the primary is not running");
+  SM_ASSIGN_OR_RETURN(std::unique_ptr<PgCluster> c, NewFolder(primary.options_));
+  const fs::path data = c->dir_ / "data";
+  // A base backup of the primary with -R: standby.signal and primary_conninfo written, so that
+  // the copy starts as a hot standby streaming the primary's WAL.
+  const std::string basebackup = (primary.options_.bin_dir / "pg_basebackup").string();
+  if (Run(c->AsUser(Quote(basebackup) + " -h 127.0.0.1 -p " + std::to_string(primary.port_) + " -U postgres -D " +
+                    Quote(data.string()) + " -R -X stream --checkpoint=fast --no-sync"),
+          c->dir_ / "basebackup.out") != 0) {
+    const std::string why = Tail(c->dir_ / "basebackup.out");
+    std::error_code ec;
+    fs::remove_all(c->dir_, ec);
+    return absl::UnavailableError("PgCluster: pg_basebackup failed: " + why);
   }
-  const std::string why = Tail(c->dir_ / "server.log") + Tail(c->dir_ / "pg_ctl.out");
-  std::error_code ec;
-  fs::remove_all(c->dir_, ec);
-  c->dir_.clear();
-  return absl::UnavailableError("PgCluster: the server did not start: " + why);
+  SM_RETURN_IF_ERROR(c->StartServer());
+  return c;
 }
 
 std::string PgCluster::conninfo(const std::string& dbname) const {

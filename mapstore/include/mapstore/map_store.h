@@ -203,9 +203,12 @@ class MapStore {
   // The blob of one channel and level exactly as stored (no decode).
   virtual Result<std::string> GetBlob(SphereId id, Channel channel, int level) = 0;
   // Several blobs of one sphere exactly as stored, in the order of `which` (channel, level pairs);
-  // the first missing one fails the call as GetBlob would. The default calls GetBlob for each; a
-  // backend over a network reads them in one round trip.
-  virtual Result<std::vector<std::string>> GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which);
+  // the first missing one fails the call as GetBlob would. With `revision` > 0: Aborted unless the
+  // blobs are those of the sphere at that revision (it was rewritten since its header was read),
+  // so that a header and its blobs read apart always agree. The default calls GetBlob for each
+  // and then checks the header's revision; a backend over a network reads them in one round trip.
+  virtual Result<std::vector<std::string>> GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which,
+                                                    Revision revision = 0);
 
   // The k spheres nearest to `position` (map frame) within `radius` metres, nearest first. The
   // headers carry no blob list (GetSphereHeader has it); every other read fills it.

@@ -1,6 +1,6 @@
 #pragma once
 // A throwaway PostgreSQL cluster for the tests and benchmarks (issue 24: "real components, started
-// by the project's own scripts"): initdb into a new temporary folder, the server on a free
+// by the project's own scripts"), and hot standbys of it (StartStandby): initdb into a new temporary folder, the server on a free
 // loopback port (TCP on 127.0.0.1 only, its Unix socket in the folder), trust authentication for
 // the local user `postgres`; stopped (pg_ctl stop -m fast) and the folder removed by Stop() or the
 // destructor. Binaries: Debian's postgresql-15 (/usr/lib/postgresql/15/bin) unless given.
@@ -30,6 +30,9 @@ class PgCluster {
   // Unavailable (with the command and its log) when a binary is missing or the server does not
   // start; the folder is removed then.
   static Result<std::unique_ptr<PgCluster>> Start(const PgClusterOptions& options = {});
+  // A hot standby of `primary` (pg_basebackup -R: streaming replication, read-only queries) in a
+  // folder and on a port of its own, with the primary's options. Stopped and removed as a cluster.
+  static Result<std::unique_ptr<PgCluster>> StartStandby(const PgCluster& primary);
   ~PgCluster();
   PgCluster(const PgCluster&) = delete;
   PgCluster& operator=(const PgCluster&) = delete;
@@ -51,6 +54,8 @@ class PgCluster {
  private:
   PgCluster() = default;
   std::string AsUser(const std::string& command) const;  // prefixed with runuser when root
+  static Result<std::unique_ptr<PgCluster>> NewFolder(const PgClusterOptions& options);
+  Status StartServer();  // on a free port; the folder is removed when it fails
 
   PgClusterOptions options_;
   std::filesystem::path dir_;
