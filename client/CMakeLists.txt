@@ -62,3 +62,4 @@ spheremap_add_test(NAME client/streamed_tracking_test SRCS src/streamed_tracking
 set_tests_properties(client/streamed_tracking_test PROPERTIES PROCESSORS 2)
 spheremap_add_test(NAME client/disk_cache_test SRCS src/disk_cache_test.cc
                    LINK spheremap::client spheremap::mapstore SQLite::SQLite3)
+spheremap_add_test(NAME client/channel_test SRCS src/channel_test.cc LINK spheremap::client)
