@@ -264,23 +264,12 @@ Result<std::vector<std::string>> PgMapStore::GetBlobs(SphereId id, const std::ve
 }
 
 Result<std::vector<Neighbor>> PgMapStore::Nearest(const Eigen::Vector3d& p, int k, double radius) {
-  if (!p.allFinite()) return absl::InvalidArgumentError("query position is not finite");
-  if (p.cwiseAbs().maxCoeff() > options_.world_extent_m) {
-    return absl::InvalidArgumentError("query position is outside the world extent (+-" +
-                                      std::to_string(options_.world_extent_m) + " m)");
-  }
-  if (k <= 0) return absl::InvalidArgumentError("k must be positive");
-  if (!(radius > 0)) return absl::InvalidArgumentError("radius must be positive");
+  SM_RETURN_IF_ERROR(CheckNearestQuery(p, k, radius, options_.world_extent_m));
   if (use_index()) {
     SM_RETURN_IF_ERROR(EnsureIndex());
     const auto cand = index_->Nearest(p, k, radius);
-    std::vector<Neighbor> hits;
     std::shared_lock<std::shared_mutex> lock(headers_mu_);
-    for (const auto& [d, id] : cand) {
-      auto it = headers_.find(id);
-      if (it != headers_.end()) hits.push_back({it->second, d});  // else deleted since the index answered
-    }
-    return hits;
+    return NeighborsOf(cand, headers_);
   }
   SM_ASSIGN_OR_RETURN(PgLease c, Reader());
   // One statement, one snapshot: the GiST index's k nearest (by float4 keys: approximate) give an
@@ -337,18 +326,8 @@ Result<std::vector<SphereHeader>> PgMapStore::SpheresInBox(const Box3& box) {
     SM_RETURN_IF_ERROR(EnsureIndex());
     std::vector<SphereId> ids;
     index_->InBox(box, &ids);
-    std::sort(ids.begin(), ids.end());
-    std::vector<SphereHeader> out;
-    out.reserve(ids.size());
     std::shared_lock<std::shared_mutex> lock(headers_mu_);
-    for (SphereId id : ids) {
-      auto it = headers_.find(id);
-      if (it == headers_.end()) continue;
-      out.push_back(it->second);
-      auto b = blob_lists_.find(id);
-      if (b != blob_lists_.end()) out.back().blobs = b->second;
-    }
-    return out;
+    return HeadersOf(std::move(ids), headers_, blob_lists_);
   }
   SM_ASSIGN_OR_RETURN(PgLease c, Reader());
   PgSnapshot snap(*c);
@@ -469,40 +448,6 @@ Result<Graph> PgMapStore::GraphInBox(const Box3& box) {
   return g;
 }
 
-namespace {
-
-class PgIterator final : public SphereIterator {
- public:
-  explicit PgIterator(PgMapStore* store) : store_(store) {}
-  bool Valid() const override { return status_.ok() && pos_ < batch_.size(); }
-  void SeekToFirst() override { Seek(std::numeric_limits<SphereId>::min()); }
-  void Seek(SphereId id) override { Load(id); }
-  void Next() override {
-    if (++pos_ >= batch_.size() && !batch_.empty() && batch_.size() == kBatch) Load(batch_.back().id + 1);
-  }
-  const SphereHeader& header() const override { return batch_[pos_]; }
-  Status status() const override { return status_; }
-
- private:
-  static constexpr size_t kBatch = 256;
-  void Load(SphereId from) {
-    pos_ = 0;
-    auto r = store_->ScanFrom(from, kBatch);
-    if (!r.ok()) {
-      status_ = r.status();
-      batch_.clear();
-      return;
-    }
-    batch_ = std::move(*r);
-  }
-  PgMapStore* store_;
-  std::vector<SphereHeader> batch_;
-  size_t pos_ = 0;
-  Status status_;
-};
-
-}  // namespace
-
 Result<std::vector<SphereHeader>> PgMapStore::ScanFrom(SphereId from, int limit) {
   SM_ASSIGN_OR_RETURN(PgLease c, Reader());
   PgSnapshot snap(*c);
@@ -516,7 +461,9 @@ Result<std::vector<SphereHeader>> PgMapStore::ScanFrom(SphereId from, int limit)
   return out;
 }
 
-std::unique_ptr<SphereIterator> PgMapStore::NewSphereIterator() { return std::make_unique<PgIterator>(this); }
+std::unique_ptr<SphereIterator> PgMapStore::NewSphereIterator() {
+  return NewPagedSphereIterator([this](SphereId from, int limit) { return ScanFrom(from, limit); });
+}
 
 Result<MapStats> PgMapStore::GetStats() {
   SM_ASSIGN_OR_RETURN(PgLease c, Reader());

@@ -1,6 +1,7 @@
 // PgMapStore: open, schema, connections (pg_store.h).
 
 #include "pg_store.h"
+#include "store_common.h"
 
 #include <cmath>
 #include <ctime>
@@ -48,16 +49,6 @@ constexpr const char* kPgSchema[] = {
     "ALTER TABLE artifacts ALTER COLUMN data SET STORAGE EXTERNAL",
 };
 
-std::string NewUuid() {
-  std::random_device rd;
-  std::mt19937_64 gen((uint64_t(rd()) << 32) ^ rd());
-  char buf[40];
-  const uint64_t a = gen(), b = gen();
-  std::snprintf(buf, sizeof(buf), "%08x-%04x-4%03x-%04x-%012llx", uint32_t(a >> 32), uint32_t(a >> 16) & 0xffff,
-                uint32_t(a) & 0xfff, (uint32_t(b >> 48) & 0x3fff) | 0x8000,
-                static_cast<unsigned long long>(b & 0xffffffffffffull));
-  return buf;
-}
 
 }  // namespace
 

@@ -61,11 +61,7 @@ Result<int64_t> NextId(PgConn& c, const char* sql) {
 
 Status PgMapStore::UpdateMapInfo(const std::string& name, bool has_origin, double lat, double lon, double alt) {
   if (options_.read_only) return absl::FailedPreconditionError("map opened read-only");
-  if (name.empty()) return absl::InvalidArgumentError("map name must not be empty");
-  if (has_origin && !(std::isfinite(lat) && std::isfinite(lon) && std::isfinite(alt) && std::abs(lat) <= 90 &&
-                      std::abs(lon) <= 180)) {
-    return absl::InvalidArgumentError("geodetic origin out of range");
-  }
+  SM_RETURN_IF_ERROR(CheckMapInfoUpdate(name, has_origin, lat, lon, alt));
   SM_ASSIGN_OR_RETURN(PgLease c, Writer());
   PgParams p;
   p.Text(name).Int32(has_origin ? 1 : 0).Double(lat).Double(lon).Double(alt).Text(loc_.schema);

@@ -9,40 +9,6 @@
 
 namespace spheremap::mapstore::internal {
 
-namespace {
-
-class SqliteIterator final : public SphereIterator {
- public:
-  explicit SqliteIterator(SqliteMapStore* store) : store_(store) {}
-  bool Valid() const override { return status_.ok() && pos_ < batch_.size(); }
-  void SeekToFirst() override { Seek(std::numeric_limits<SphereId>::min()); }
-  void Seek(SphereId id) override { Load(id); }
-  void Next() override {
-    if (++pos_ >= batch_.size() && !batch_.empty() && batch_.size() == kBatch) Load(batch_.back().id + 1);
-  }
-  const SphereHeader& header() const override { return batch_[pos_]; }
-  Status status() const override { return status_; }
-
- private:
-  static constexpr size_t kBatch = 256;
-  void Load(SphereId from) {
-    pos_ = 0;
-    auto r = store_->ScanFrom(from, kBatch);
-    if (!r.ok()) {
-      status_ = r.status();
-      batch_.clear();
-      return;
-    }
-    batch_ = std::move(*r);
-  }
-  SqliteMapStore* store_;
-  std::vector<SphereHeader> batch_;
-  size_t pos_ = 0;
-  Status status_;
-};
-
-}  // namespace
-
 Result<std::vector<SphereHeader>> SqliteMapStore::ScanFrom(SphereId from, int limit) {
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
   ReadTransaction txn(*c);
@@ -61,6 +27,8 @@ Result<std::vector<SphereHeader>> SqliteMapStore::ScanFrom(SphereId from, int li
   return out;
 }
 
-std::unique_ptr<SphereIterator> SqliteMapStore::NewSphereIterator() { return std::make_unique<SqliteIterator>(this); }
+std::unique_ptr<SphereIterator> SqliteMapStore::NewSphereIterator() {
+  return NewPagedSphereIterator([this](SphereId from, int limit) { return ScanFrom(from, limit); });
+}
 
 }  // namespace spheremap::mapstore::internal

@@ -224,18 +224,8 @@ Result<std::vector<SphereHeader>> SqliteMapStore::SpheresInBox(const Box3& box) 
     SM_RETURN_IF_ERROR(EnsureIndex());
     std::vector<SphereId> ids;
     index_->InBox(box, &ids);
-    std::sort(ids.begin(), ids.end());
-    std::vector<SphereHeader> out;
-    out.reserve(ids.size());
     std::shared_lock<std::shared_mutex> lock(headers_mu_);
-    for (SphereId id : ids) {
-      auto it = headers_.find(id);
-      if (it == headers_.end()) continue;  // deleted since the index answered
-      out.push_back(it->second);
-      auto b = blob_lists_.find(id);
-      if (b != blob_lists_.end()) out.back().blobs = b->second;
-    }
-    return out;
+    return HeadersOf(std::move(ids), headers_, blob_lists_);
   }
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
   ReadTransaction txn(*c);
@@ -247,25 +237,13 @@ Result<std::vector<SphereHeader>> SqliteMapStore::SpheresInBox(const Box3& box) 
 }
 
 Result<std::vector<Neighbor>> SqliteMapStore::Nearest(const Eigen::Vector3d& p, int k, double radius) {
-  if (!p.allFinite()) return absl::InvalidArgumentError("query position is not finite");
-  if (p.cwiseAbs().maxCoeff() > options_.world_extent_m) {
-    return absl::InvalidArgumentError("query position is outside the world extent (+-" +
-                                      std::to_string(options_.world_extent_m) + " m)");
-  }
-  if (k <= 0) return absl::InvalidArgumentError("k must be positive");
-  if (!(radius > 0)) return absl::InvalidArgumentError("radius must be positive");
+  SM_RETURN_IF_ERROR(CheckNearestQuery(p, k, radius, options_.world_extent_m));
   if (options_.memory_index && !in_memory_) {
     SM_RETURN_IF_ERROR(EnsureIndex());
     const auto cand = index_->Nearest(p, k, radius);
-    std::vector<Neighbor> hits;
-    if (cand.empty()) return hits;
+    if (cand.empty()) return std::vector<Neighbor>{};
     std::shared_lock<std::shared_mutex> lock(headers_mu_);
-    for (const auto& [d, id] : cand) {
-      auto it = headers_.find(id);
-      if (it == headers_.end()) continue;  // deleted since the index answered
-      hits.push_back({it->second, d});
-    }
-    return hits;
+    return NeighborsOf(cand, headers_);
   }
   SM_ASSIGN_OR_RETURN(Lease c, Reader());
   ReadTransaction txn(*c);

@@ -46,16 +46,6 @@ constexpr const char* kSchemaV2[] = {
     " data BLOB NOT NULL)",
 };
 
-std::string NewUuid() {
-  std::random_device rd;
-  std::mt19937_64 gen((uint64_t(rd()) << 32) ^ rd());
-  char buf[40];
-  const uint64_t a = gen(), b = gen();
-  std::snprintf(buf, sizeof(buf), "%08x-%04x-4%03x-%04x-%012llx", uint32_t(a >> 32), uint32_t(a >> 16) & 0xffff,
-                uint32_t(a) & 0xfff, (uint32_t(b >> 48) & 0x3fff) | 0x8000,
-                static_cast<unsigned long long>(b & 0xffffffffffffull));
-  return buf;
-}
 
 // Checks the 100-byte SQLite header against the file size, so that a truncated file is reported
 // as DataLoss at Open rather than as a failure deep inside a later query.

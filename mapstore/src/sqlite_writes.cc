@@ -67,11 +67,7 @@ Result<bool> EdgeStoredAsIs(Connection& c, const Edge& e) {
 
 Status SqliteMapStore::UpdateMapInfo(const std::string& name, bool has_origin, double lat, double lon, double alt) {
   if (options_.read_only) return absl::FailedPreconditionError("map opened read-only");
-  if (name.empty()) return absl::InvalidArgumentError("map name must not be empty");
-  if (has_origin && !(std::isfinite(lat) && std::isfinite(lon) && std::isfinite(alt) && std::abs(lat) <= 90 &&
-                      std::abs(lon) <= 180)) {
-    return absl::InvalidArgumentError("geodetic origin out of range");
-  }
+  SM_RETURN_IF_ERROR(CheckMapInfoUpdate(name, has_origin, lat, lon, alt));
   SM_ASSIGN_OR_RETURN(Lease c, Writer());
   SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
                       c->Prepare("UPDATE map_info SET name = ?, has_origin = ?, origin_lat = ?, origin_lon = ?,"

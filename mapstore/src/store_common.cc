@@ -1,6 +1,9 @@
 #include "store_common.h"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
+#include <random>
 #include <string>
 #include <string_view>
 
@@ -91,6 +94,99 @@ std::array<double, 7> EdgePoseValues(const Edge& e) {
   const Eigen::Quaterniond q = CanonicalRotation(e.from_T_to.rotation);
   return {e.from_T_to.translation.x(), e.from_T_to.translation.y(), e.from_T_to.translation.z(),
           q.x(), q.y(), q.z(), q.w()};
+}
+
+Status CheckNearestQuery(const Eigen::Vector3d& p, int k, double radius, double world_extent_m) {
+  if (!p.allFinite()) return absl::InvalidArgumentError("query position is not finite");
+  if (p.cwiseAbs().maxCoeff() > world_extent_m) {
+    return absl::InvalidArgumentError("query position is outside the world extent (+-" +
+                                      std::to_string(world_extent_m) + " m)");
+  }
+  if (k <= 0) return absl::InvalidArgumentError("k must be positive");
+  if (!(radius > 0)) return absl::InvalidArgumentError("radius must be positive");
+  return absl::OkStatus();
+}
+
+Status CheckMapInfoUpdate(const std::string& name, bool has_origin, double lat, double lon, double alt) {
+  if (name.empty()) return absl::InvalidArgumentError("map name must not be empty");
+  if (has_origin && !(std::isfinite(lat) && std::isfinite(lon) && std::isfinite(alt) && std::abs(lat) <= 90 &&
+                      std::abs(lon) <= 180)) {
+    return absl::InvalidArgumentError("geodetic origin out of range");
+  }
+  return absl::OkStatus();
+}
+
+std::string NewUuid() {
+  std::random_device rd;
+  std::mt19937_64 gen((uint64_t(rd()) << 32) ^ rd());
+  char buf[40];
+  const uint64_t a = gen(), b = gen();
+  std::snprintf(buf, sizeof(buf), "%08x-%04x-4%03x-%04x-%012llx", uint32_t(a >> 32), uint32_t(a >> 16) & 0xffff,
+                uint32_t(a) & 0xfff, (uint32_t(b >> 48) & 0x3fff) | 0x8000,
+                static_cast<unsigned long long>(b & 0xffffffffffffull));
+  return buf;
+}
+
+namespace {
+
+class PagedIterator final : public SphereIterator {
+ public:
+  explicit PagedIterator(ScanFn scan) : scan_(std::move(scan)) {}
+  bool Valid() const override { return status_.ok() && pos_ < page_.size(); }
+  void SeekToFirst() override { Seek(std::numeric_limits<SphereId>::min()); }
+  void Seek(SphereId id) override { Load(id); }
+  void Next() override {
+    if (++pos_ >= page_.size() && !page_.empty() && page_.size() == kPage) Load(page_.back().id + 1);
+  }
+  const SphereHeader& header() const override { return page_[pos_]; }
+  Status status() const override { return status_; }
+
+ private:
+  static constexpr size_t kPage = 256;
+  void Load(SphereId from) {
+    pos_ = 0;
+    auto r = scan_(from, static_cast<int>(kPage));
+    if (!r.ok()) {
+      status_ = r.status();
+      page_.clear();
+      return;
+    }
+    page_ = std::move(*r);
+  }
+  ScanFn scan_;
+  std::vector<SphereHeader> page_;
+  size_t pos_ = 0;
+  Status status_;
+};
+
+}  // namespace
+
+std::unique_ptr<SphereIterator> NewPagedSphereIterator(ScanFn scan) {
+  return std::make_unique<PagedIterator>(std::move(scan));
+}
+
+std::vector<Neighbor> NeighborsOf(const std::vector<std::pair<double, SphereId>>& candidates, const HeaderCache& headers) {
+  std::vector<Neighbor> hits;
+  hits.reserve(candidates.size());
+  for (const auto& [d, id] : candidates) {
+    auto it = headers.find(id);
+    if (it != headers.end()) hits.push_back({it->second, d});
+  }
+  return hits;
+}
+
+std::vector<SphereHeader> HeadersOf(std::vector<SphereId> ids, const HeaderCache& headers, const BlobListCache& blobs) {
+  std::sort(ids.begin(), ids.end());
+  std::vector<SphereHeader> out;
+  out.reserve(ids.size());
+  for (SphereId id : ids) {
+    auto it = headers.find(id);
+    if (it == headers.end()) continue;
+    out.push_back(it->second);
+    auto b = blobs.find(id);
+    if (b != blobs.end()) out.back().blobs = b->second;
+  }
+  return out;
 }
 
 std::pair<TileKey, TileKey> TileRange(const Box3& box, double tile_size) {
