@@ -2,7 +2,8 @@
 // by URL (errors, no password in messages), two stores on one map seeing each other's writes
 // (replicas), concurrent writers from two stores serialised, a server restarted as by a crash in
 // the middle of an ingest leaving whole batches or none, the integrity check naming tampered rows,
-// and copies file -> database -> file that round-trip bit-exact. Needs Debian's postgresql-15 and
+// a corrupt stored blob or artifact DataLoss for it alone, a hot standby's reads, and copies
+// file -> database -> file that round-trip bit-exact. Needs Debian's postgresql-15 and
 // postgresql-15-postgis-3 (scripts/install-deps.sh): without them the tests fail, never skip.
 
 #include <atomic>
@@ -329,6 +330,27 @@ TEST_F(PgStoreTest, IntegrityCheckNamesRowsThatDisagree) {
   ASSERT_EQ(problems.size(), 2u);
   EXPECT_NE(problems[0].find("tile (1, 0)"), std::string::npos) << problems[0];
   EXPECT_NE(problems[1].find("sphere 1: its indexed point differs"), std::string::npos) << problems[1];
+}
+
+TEST_F(PgStoreTest, ACorruptStoredBlobOrArtifactIsDataLossForItAlone) {
+  ASSERT_OK_AND_ASSIGN(auto store, MapStore::Open(Options(), Url("corrupt")));
+  WriteBatch b;
+  b.PutSphere(Header({0, 0, 0}, 1), Blobs(1));
+  b.PutSphere(Header({1, 0, 0}, 2), Blobs(2));
+  ASSERT_OK(store->Write(b).status());
+  ASSERT_OK(store->PutArtifact("places/model", std::string(300, 'a')));
+  ASSERT_OK(store->PutArtifact("places/other", std::string(300, 'b')));
+  // One payload bit of sphere 1's depth blob and one byte of an artifact flipped behind the store.
+  ASSERT_OK(cluster_->Psql("UPDATE map_corrupt.blobs SET data = set_byte(data, length(data) - 3,"
+                           " get_byte(data, length(data) - 3) # 16) WHERE sphere_id = 1 AND channel = 3",
+                           "maps"));
+  ASSERT_OK(cluster_->Psql("UPDATE map_corrupt.artifacts SET data = set_byte(data, 10, 0) WHERE name = 'places/model'",
+                           "maps"));
+  EXPECT_THAT(ReadDepth(*store, 1), StatusIs(absl::StatusCode::kDataLoss, "checksum"));
+  EXPECT_OK(ReadDepth(*store, 2).status());
+  EXPECT_OK(ReadImage(*store, 1, Channel::kIntensity).status());
+  EXPECT_THAT(store->GetArtifact("places/model"), StatusIs(absl::StatusCode::kDataLoss, "fails its checksum"));
+  EXPECT_EQ(*store->GetArtifact("places/other"), std::string(300, 'b'));
 }
 
 TEST_F(PgStoreTest, CopiesRoundTripFileToDatabaseToFileBitExact) {
