@@ -402,7 +402,7 @@ int RunBenchFleet(int argc, char** argv) {
     figures["failover_frames"] = query->frames.size();
     figures["failover_lost_frames"] = lost;
     figures["failover_gap_ms"] = gap * 1e3;
-    figures["failover_frame_interval_ms"] = 1e3 / std::max(1e-9, query->frames.size() / std::max(1e-9, summary->wall_s));
+    figures["failover_frame_interval_ms"] = 1e3 * summary->wall_s / std::max<size_t>(1, query->frames.size());
     figures["failover_resumes"] = sc.resumes;
     figures["failover_resume_gap_ms"] = sc.resume_gap_ms;
     figures["failover_stalls"] = sc.stalls;

@@ -31,6 +31,7 @@ TileKey TileOfPosition(const Eigen::Vector3d& p, double tile_size) {
 
 Result<std::vector<std::string>> MapStore::GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which,
                                                    Revision revision) {
+  if (which.empty()) return std::vector<std::string>{};
   std::vector<std::string> out;
   out.reserve(which.size());
   for (const auto& [channel, level] : which) {

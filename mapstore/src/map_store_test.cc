@@ -102,6 +102,29 @@ TEST_P(MapStoreTest, PutGetRoundTripBlobsExactlyAsStored) {
   EXPECT_FLOAT_EQ(d.at(3, 3), 3.25f);
 }
 
+TEST_P(MapStoreTest, GetBlobsReadsTheBlobsOfTheHeadersRevisionOrRefuses) {
+  WriteBatch b;
+  const auto blobs = MakeBlobs(4);
+  b.PutSphere(MakeHeader({1, 2, 0}, 5), blobs);
+  ASSERT_OK_AND_ASSIGN(WriteResult w, store_->Write(b));
+  const std::vector<std::pair<Channel, int>> both = {{Channel::kDepth, 0}, {Channel::kIntensity, 0}};
+  ASSERT_OK_AND_ASSIGN(auto got, store_->GetBlobs(5, both, w.revision));
+  ASSERT_EQ(got.size(), 2u);
+  EXPECT_EQ(got[0], blobs[1].bytes);
+  EXPECT_EQ(got[1], blobs[0].bytes);
+  ASSERT_OK_AND_ASSIGN(auto any, store_->GetBlobs(5, both));  // no revision asked
+  EXPECT_EQ(any, got);
+  ASSERT_OK_AND_ASSIGN(auto none, store_->GetBlobs(5, {}, w.revision));
+  EXPECT_TRUE(none.empty());
+  // Rewritten since the header was read: refused.
+  WriteBatch again;
+  again.PutSphere(MakeHeader({1, 2, 0.5}, 5), MakeBlobs(6));
+  ASSERT_OK(store_->Write(again));
+  EXPECT_THAT(store_->GetBlobs(5, both, w.revision), StatusIs(absl::StatusCode::kAborted, "rewritten"));
+  EXPECT_THAT(store_->GetBlobs(5, {{Channel::kRgb, 0}}, w.revision + 1), StatusIs(absl::StatusCode::kNotFound, "no rgb blob"));
+  EXPECT_THAT(store_->GetBlobs(77, both), StatusIs(absl::StatusCode::kNotFound, "unknown sphere 77"));
+}
+
 TEST_P(MapStoreTest, UnknownIdsAreNotFound) {
   EXPECT_THAT(store_->GetSphereHeader(42), StatusIs(absl::StatusCode::kNotFound, "unknown sphere 42"));
   EXPECT_THAT(store_->GetBlob(42, Channel::kRgb, 0), StatusIs(absl::StatusCode::kNotFound, "unknown sphere 42"));

@@ -156,14 +156,6 @@ PgParams& PgParams::Double(double v) {
 }
 PgParams& PgParams::Text(std::string_view v) { return AddView(kText, v); }
 PgParams& PgParams::Bytes(std::string_view v) { return AddView(kBytea, v); }
-PgParams& PgParams::Null() {
-  types_.push_back(0);
-  owned_at_.push_back(-1);
-  values_.push_back(nullptr);
-  lengths_.push_back(0);
-  formats_.push_back(1);
-  return *this;
-}
 
 int64_t PgRows::Int(int row, int col) const {
   if (null(row, col)) return 0;

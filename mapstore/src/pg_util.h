@@ -45,7 +45,6 @@ class PgParams {
   PgParams& Double(double v);
   PgParams& Text(std::string_view v);
   PgParams& Bytes(std::string_view v);
-  PgParams& Null();  // an untyped NULL
   int size() const { return static_cast<int>(types_.size()); }
 
  private:

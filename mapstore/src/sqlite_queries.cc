@@ -166,6 +166,48 @@ Result<std::string> SqliteMapStore::GetBlob(SphereId id, Channel channel, int le
                              std::to_string(level));
 }
 
+Result<std::vector<std::string>> SqliteMapStore::GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which,
+                                                         Revision revision) {
+  if (which.empty()) return std::vector<std::string>{};
+  std::vector<std::string> out;
+  size_t missing = which.size();  // the first blob not found, if any
+  {
+    // One snapshot: the revision checked and the blobs read agree (no second header read).
+    SM_ASSIGN_OR_RETURN(Lease c, Reader());
+    ReadTransaction txn(*c);
+    if (revision > 0) {
+      SM_ASSIGN_OR_RETURN(sqlite3_stmt * r, c->Prepare("SELECT revision FROM spheres WHERE id = ?"));
+      StatementReset reset(r);
+      sqlite3_bind_int64(r, 1, id);
+      const int rc = sqlite3_step(r);
+      if (rc == SQLITE_DONE) return absl::NotFoundError("unknown sphere " + std::to_string(id));
+      if (rc != SQLITE_ROW) return SqliteStatus(c->db(), rc, "sphere revision", __FILE__, __LINE__);
+      if (sqlite3_column_int64(r, 0) != revision) {
+        return absl::AbortedError("sphere " + std::to_string(id) + " was rewritten while it was read");
+      }
+    }
+    SM_ASSIGN_OR_RETURN(sqlite3_stmt * s,
+                        c->Prepare("SELECT data FROM blobs WHERE sphere_id = ? AND channel = ? AND level = ?"));
+    for (size_t i = 0; i < which.size() && missing == which.size(); ++i) {
+      StatementReset reset(s);
+      sqlite3_bind_int64(s, 1, id);
+      sqlite3_bind_int(s, 2, static_cast<int>(which[i].first));
+      sqlite3_bind_int(s, 3, which[i].second);
+      const int rc = sqlite3_step(s);
+      if (rc == SQLITE_ROW) {
+        const auto* p = static_cast<const char*>(sqlite3_column_blob(s, 0));
+        out.emplace_back(p ? p : "", sqlite3_column_bytes(s, 0));
+      } else if (rc == SQLITE_DONE) {
+        missing = i;
+      } else {
+        return SqliteStatus(c->db(), rc, "get blobs", __FILE__, __LINE__);
+      }
+    }
+  }
+  if (missing < which.size()) return GetBlob(id, which[missing].first, which[missing].second).status();  // says which
+  return out;
+}
+
 void SqliteMapStore::BindTileBox(sqlite3_stmt* s, TileKey k, const Box3& box) const {
   const double ox = k.tx * tile_size_, oy = k.ty * tile_size_;
   // Clamp to the tile (plus a margin for float32 rounding) to keep the bound values small.

@@ -101,6 +101,8 @@ class SqliteMapStore final : public MapStore {
   Result<WriteResult> Write(const WriteBatch& batch) override;
   Result<SphereHeader> GetSphereHeader(SphereId id) override;
   Result<std::string> GetBlob(SphereId id, Channel channel, int level) override;
+  Result<std::vector<std::string>> GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which,
+                                            Revision revision) override;
   Result<std::vector<Neighbor>> Nearest(const Eigen::Vector3d& p, int k, double radius) override;
   Result<std::vector<SphereHeader>> SpheresInBox(const Box3& box) override;
   Result<std::vector<TileInfo>> TilesInBox(const Box3& box) override;

@@ -206,7 +206,8 @@ class MapStore {
   // the first missing one fails the call as GetBlob would. With `revision` > 0: Aborted unless the
   // blobs are those of the sphere at that revision (it was rewritten since its header was read),
   // so that a header and its blobs read apart always agree. The default calls GetBlob for each
-  // and then checks the header's revision; a backend over a network reads them in one round trip.
+  // and then checks the header's revision; SQLite reads them in one snapshot, PostgreSQL in one
+  // statement.
   virtual Result<std::vector<std::string>> GetBlobs(SphereId id, const std::vector<std::pair<Channel, int>>& which,
                                                     Revision revision = 0);
 
