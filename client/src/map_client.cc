@@ -69,6 +69,7 @@ const char kServiceConfig[] = R"({
       {"service": "spheremap.v1.MapService", "method": "GetTileCloud"},
       {"service": "spheremap.v1.MapService", "method": "GetGraph"},
       {"service": "spheremap.v1.MapService", "method": "GetChanges"},
+      {"service": "spheremap.v1.MapService", "method": "ListStreams"},
       {"service": "spheremap.v1.MapService", "method": "RenderView"},
       {"service": "spheremap.v1.MapService", "method": "RankPlaces"}
     ],
@@ -160,6 +161,17 @@ Result<std::unique_ptr<MapClient>> MapClient::Connect(const ClientOptions& optio
 }
 
 MapClient::~MapClient() = default;
+
+std::unique_ptr<MapClient> MapClient::Share(const std::string& map, const std::string& token) const {
+  std::unique_ptr<MapClient> c(new MapClient());
+  c->impl_ = std::make_unique<Impl>();
+  c->impl_->options = impl_->options;
+  c->impl_->options.map = map;
+  c->impl_->options.token = token;
+  c->impl_->channel = impl_->channel;
+  c->impl_->stub = v1::MapService::NewStub(c->impl_->channel);
+  return c;
+}
 
 const ClientOptions& MapClient::options() const { return impl_->options; }
 
@@ -389,6 +401,34 @@ Result<Changes> MapClient::GetChanges(Revision since) {
   Changes out;
   out.revision = resp.revision();
   for (const auto& t : resp.changed_tiles()) out.tiles.push_back(proto::FromProto(t));
+  return out;
+}
+
+Result<std::vector<RemoteStream>> MapClient::ListStreams() {
+  grpc::ClientContext ctx;
+  impl_->Prepare(&ctx);
+  v1::ListStreamsRequest req;
+  req.set_map(impl_->options.map);
+  v1::ListStreamsResponse resp;
+  SM_RETURN_IF_ERROR(FromGrpc(impl_->stub->ListStreams(&ctx, req, &resp)));
+  std::vector<RemoteStream> out;
+  out.reserve(resp.streams_size());
+  for (const auto& s : resp.streams()) {
+    RemoteStream r;
+    r.id = s.id();
+    r.token_id = s.token_id();
+    r.peer = s.peer();
+    r.has_pose = s.has_pose();
+    if (s.has_pose()) {
+      SM_ASSIGN_OR_RETURN(r.pose, proto::FromProto(s.pose()));
+    }
+    SM_ASSIGN_OR_RETURN(r.velocity, proto::FromProto(s.velocity()));
+    r.bytes_sent = s.bytes_sent();
+    r.spheres_sent = s.spheres_sent();
+    r.connected_s = s.connected_s();
+    r.idle_s = s.idle_s();
+    out.push_back(std::move(r));
+  }
   return out;
 }
 

@@ -32,6 +32,7 @@ constexpr MethodScope kMethods[] = {
     {"GetTileCloud", kScopeRead},    {"GetGraph", kScopeRead},        {"GetChanges", kScopeRead},
     {"StreamSpheres", kScopeLocalize}, {"RenderView", kScopeLocalize}, {"RankPlaces", kScopeLocalize},
     {"Relocalise", kScopeLocalize},  {"IngestSpheres", kScopeIngest}, {"DeleteMap", kScopeAdmin},
+    {"ListStreams", kScopeRead},
 };
 
 std::string Hex(const unsigned char* p, size_t n) {

@@ -626,6 +626,43 @@ TEST_F(MapServerTest, StreamerSurvivesAPoseJumpAndANanVelocity) {
   EXPECT_GT((last - first).norm() / 1e-3, proto::kMaxStreamSpeed);
 }
 
+// ListStreams: the vehicles streaming a map, with their last pose, speed and bytes; none of
+// another map; gone once the stream ends; an unknown map is NOT_FOUND.
+TEST_F(MapServerTest, ListStreamsShowsEachVehicleWithItsLastPose) {
+  auto c = Client("city");
+  ASSERT_OK_AND_ASSIGN(auto none, c->ListStreams());
+  EXPECT_TRUE(none.empty());
+  const Eigen::Vector3d p = (*Local().GetSphereHeader(5)).pose.translation;
+  const Eigen::Vector3d v(3, 4, 0);
+  {
+    ASSERT_OK_AND_ASSIGN(auto streamer, client::SphereStreamer::Start(*c, {}));
+    streamer->UpdatePose(p, v);
+    ASSERT_TRUE(streamer->WaitUntilReady(p, 3.0, 20)) << streamer->status();
+    ASSERT_OK_AND_ASSIGN(auto streams, c->ListStreams());
+    ASSERT_EQ(streams.size(), 1u);
+    const client::RemoteStream& s = streams[0];
+    EXPECT_TRUE(s.has_pose);
+    EXPECT_LT((s.pose.translation - p).norm(), 1e-9);
+    EXPECT_LT((s.velocity - v).norm(), 1e-9);
+    EXPECT_GT(s.bytes_sent, 10000);
+    EXPECT_GE(s.spheres_sent, 1);
+    EXPECT_GT(s.connected_s, 0);
+    EXPECT_LT(s.idle_s, 5);
+    EXPECT_NE(s.peer.find("127.0.0.1"), std::string::npos) << s.peer;
+    ASSERT_OK_AND_ASSIGN(auto other, Client("earth")->ListStreams());
+    EXPECT_TRUE(other.empty());
+  }
+  // The streamer is gone: its stream ends shortly after.
+  std::vector<client::RemoteStream> after;
+  for (int i = 0; i < 100; ++i) {
+    ASSERT_OK_AND_ASSIGN(after, c->ListStreams());
+    if (after.empty()) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  EXPECT_TRUE(after.empty());
+  EXPECT_THAT(Client("nowhere")->ListStreams().status(), StatusIs(StatusCode::kNotFound, "nowhere"));
+}
+
 // Raw StreamSpheres: back-pressure (a client that does not read gets at most a window's worth),
 // cancellation (stops the server's work), bad messages.
 TEST_F(MapServerTest, StreamSpheresBackPressureAndCancellation) {

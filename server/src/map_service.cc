@@ -1,5 +1,6 @@
 #include "map_service.h"
 
+#include <algorithm>
 #include <cmath>
 #include <type_traits>
 
@@ -121,15 +122,17 @@ class BytesSource final : public MessageSource<v1::GetTileCloudResponse> {
 void MapServiceImpl::StartDraining() {
   draining_ = true;
   std::lock_guard<std::mutex> lock(streams_mu_);
-  for (Drainable* s : streams_) s->Drain();
+  for (const auto& [s, id] : streams_) s->Drain();
 }
 
-void MapServiceImpl::AddStream(Drainable* s) {
+int64_t MapServiceImpl::AddStream(ServedStream* s) {
   std::lock_guard<std::mutex> lock(streams_mu_);
-  streams_.insert(s);
+  const int64_t id = next_stream_id_++;
+  streams_.emplace(s, id);
+  return id;
 }
 
-void MapServiceImpl::RemoveStream(Drainable* s) {
+void MapServiceImpl::RemoveStream(ServedStream* s) {
   std::lock_guard<std::mutex> lock(streams_mu_);
   streams_.erase(s);
 }
@@ -464,6 +467,46 @@ grpc::ServerUnaryReactor* MapServiceImpl::GetChanges(grpc::CallbackServerContext
 grpc::ServerUnaryReactor* MapServiceImpl::DeleteMap(grpc::CallbackServerContext* ctx, const v1::DeleteMapRequest* req,
                                                     v1::DeleteMapResponse* resp) {
   return Unary("DeleteMap", req->map(), ctx, resp, [this, req]() -> Status { return registry_->Delete(req->map()); });
+}
+
+grpc::ServerUnaryReactor* MapServiceImpl::ListStreams(grpc::CallbackServerContext* ctx,
+                                                      const v1::ListStreamsRequest* req,
+                                                      v1::ListStreamsResponse* resp) {
+  return Unary(
+      "ListStreams", req->map(), ctx, resp,
+      [this, req, resp]() -> Status {
+        SM_RETURN_IF_ERROR(MapRegistry::ValidateName(req->map()));
+        SM_RETURN_IF_ERROR(registry_->Get(req->map()).status());
+        std::vector<StreamSnapshot> shots;
+        {
+          // Snapshot() takes the stream's own lock; a stream removes itself under streams_mu_
+          // before it is deleted, so every pointer here is alive.
+          std::lock_guard<std::mutex> lock(streams_mu_);
+          shots.reserve(streams_.size());
+          for (const auto& [s, id] : streams_) {
+            StreamSnapshot shot = s->Snapshot();
+            if (shot.map != req->map()) continue;
+            shot.id = id;
+            shots.push_back(std::move(shot));
+          }
+        }
+        std::sort(shots.begin(), shots.end(), [](const auto& a, const auto& b) { return a.id < b.id; });
+        for (const StreamSnapshot& shot : shots) {
+          v1::StreamInfo* out = resp->add_streams();
+          out->set_id(shot.id);
+          out->set_token_id(shot.token_id);
+          out->set_peer(shot.peer);
+          if (shot.has_pose) proto::ToProto(shot.pose, out->mutable_pose());
+          proto::ToProto(shot.velocity, out->mutable_velocity());
+          out->set_speed(shot.velocity.norm());
+          out->set_bytes_sent(shot.bytes_sent);
+          out->set_spheres_sent(shot.spheres_sent);
+          out->set_connected_s(shot.connected_s);
+          out->set_idle_s(shot.idle_s);
+        }
+        return absl::OkStatus();
+      },
+      /*short_query=*/true);
 }
 
 }  // namespace spheremap::server

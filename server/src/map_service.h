@@ -26,11 +26,27 @@ namespace spheremap::server {
 
 namespace v1 = ::spheremap::v1;
 
-// A stream the server tells when it starts draining.
-class Drainable {
+// What a StreamSpheres call shows of itself to ListStreams.
+struct StreamSnapshot {
+  int64_t id = 0;
+  std::string map;       // empty until its first message named one
+  std::string token_id;
+  std::string peer;
+  bool has_pose = false;
+  Pose pose;
+  Eigen::Vector3d velocity = Eigen::Vector3d::Zero();
+  int64_t bytes_sent = 0;
+  int64_t spheres_sent = 0;
+  double connected_s = 0;
+  double idle_s = 0;
+};
+
+// A stream the server tells when it starts draining, and lists.
+class ServedStream {
  public:
-  virtual ~Drainable() = default;
+  virtual ~ServedStream() = default;
   virtual void Drain() = 0;
+  virtual StreamSnapshot Snapshot() = 0;
 };
 
 class MapServiceImpl final : public v1::MapService::CallbackService {
@@ -78,11 +94,14 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
                                                                   v1::IngestSpheresResponse* resp) override;
   grpc::ServerUnaryReactor* DeleteMap(grpc::CallbackServerContext* ctx, const v1::DeleteMapRequest* req,
                                       v1::DeleteMapResponse* resp) override;
+  grpc::ServerUnaryReactor* ListStreams(grpc::CallbackServerContext* ctx, const v1::ListStreamsRequest* req,
+                                        v1::ListStreamsResponse* resp) override;
 
   // Streams end after their current sphere; new streams are refused with UNAVAILABLE.
   void StartDraining();
-  void AddStream(Drainable* s);
-  void RemoveStream(Drainable* s);
+  // Registers a stream (its id for ListStreams) / forgets it.
+  int64_t AddStream(ServedStream* s);
+  void RemoveStream(ServedStream* s);
   bool draining() const { return draining_; }
 
   MapRegistry& registry() { return *registry_; }
@@ -139,7 +158,8 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
 
   std::atomic<bool> draining_{false};
   std::mutex streams_mu_;
-  std::set<Drainable*> streams_;
+  int64_t next_stream_id_ = 1;
+  std::map<ServedStream*, int64_t> streams_;  // the open streams and their ids
 };
 
 }  // namespace spheremap::server

@@ -207,6 +207,12 @@ grpc::StatusCode Call(v1::MapService::Stub& stub, const std::string& method, con
     v1::GetChangesResponse r;
     return stub.GetChanges(&ctx, q, &r).error_code();
   }
+  if (method == "ListStreams") {
+    v1::ListStreamsRequest q;
+    q.set_map(map);
+    v1::ListStreamsResponse r;
+    return stub.ListStreams(&ctx, q, &r).error_code();
+  }
   if (method == "StreamSpheres") {
     auto stream = stub.StreamSpheres(&ctx);
     v1::StreamSpheresRequest q;

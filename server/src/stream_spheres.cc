@@ -29,12 +29,13 @@ using Req = v1::StreamSpheresRequest;
 using Resp = v1::StreamSpheresResponse;
 using Clock = std::chrono::steady_clock;
 
-class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, public Drainable {
+class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, public ServedStream {
  public:
   StreamSpheresReactor(MapServiceImpl* service, grpc::CallbackServerContext* ctx)
       : service_(service), ctx_(ctx), start_(Clock::now()) {
     ++service_->active_streams;
     service_->AddStream(this);
+    peer_ = ctx_->peer();
     if (service_->draining()) {
       std::unique_lock<std::mutex> lock(mu_);
       fail_ = grpc::Status(grpc::StatusCode::UNAVAILABLE, "server is shutting down");
@@ -116,6 +117,23 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     Pump(lock);
   }
 
+  StreamSnapshot Snapshot() override {
+    std::lock_guard<std::mutex> lock(mu_);
+    const auto now = Clock::now();
+    StreamSnapshot s;
+    s.map = store_ ? map_ : std::string();
+    s.token_id = token_id_;
+    s.peer = peer_;
+    s.has_pose = has_pose_;
+    s.pose = pose_;
+    s.velocity = state_.velocity;
+    s.bytes_sent = bytes_out_;
+    s.spheres_sent = spheres_sent_;
+    s.connected_s = std::chrono::duration<double>(now - start_).count();
+    s.idle_s = std::chrono::duration<double>(now - last_message_).count();
+    return s;
+  }
+
  private:
   // Validates and applies a client message. REQUIRES: mu_ held.
   Status Apply(const Req& r) {
@@ -123,6 +141,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
       if (r.map().empty()) return absl::InvalidArgumentError("the first StreamSpheres message must name the map");
       map_ = r.map();
       SM_ASSIGN_OR_RETURN(const Identity who, service_->Admit(ctx_, "StreamSpheres", map_));
+      token_id_ = who.anonymous ? std::string() : who.token_id;
       if (!who.anonymous) {
         auto slot = service_->token_streams_budget.TryTake(who.token_id);
         if (!slot) {
@@ -139,6 +158,11 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
       return absl::InvalidArgumentError("a stream serves one map");
     }
     SM_ASSIGN_OR_RETURN(state_, CheckStreamUpdate(r));
+    last_message_ = Clock::now();
+    if (r.has_pose()) {
+      SM_ASSIGN_OR_RETURN(pose_, proto::FromProto(r.pose()));
+      has_pose_ = true;
+    }
     // Pushes the client confirms are no longer ours to remember; ones it never reported after a
     // while it has evicted.
     const auto now = Clock::now();
@@ -350,6 +374,7 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
     }
     msgs->back().set_sphere_complete(true);
     std::lock_guard<std::mutex> lock(mu_);
+    ++spheres_sent_;
     sent_[push.id] = Sent{HeldState{payload->header.revision, push.lod, push.lod == Lod::kSalient ? push.held_after : 0u},
                           Clock::now()};
   }
@@ -395,6 +420,12 @@ class StreamSpheresReactor final : public grpc::ServerBidiReactor<Req, Resp>, pu
   int window_updates_ = 0;
   int64_t bytes_out_ = 0;
   int64_t corrupt_ = 0;
+  // What ListStreams shows (Snapshot).
+  std::string peer_, token_id_;
+  Pose pose_;
+  bool has_pose_ = false;
+  int64_t spheres_sent_ = 0;
+  Clock::time_point last_message_ = Clock::now();
   Budget::Lease slot_;
   KeyedBudget::Lease token_slot_;
 };

@@ -72,6 +72,18 @@ struct Changes {
   std::vector<TileInfo> tiles;  // changed after the revision asked for
 };
 
+// A StreamSpheres call open on the server (ListStreams): a vehicle localising on the map.
+struct RemoteStream {
+  int64_t id = 0;  // the server's number of the stream (one replica's)
+  std::string token_id;
+  std::string peer;
+  bool has_pose = false;
+  Pose pose;  // last reported T_world_camera
+  Eigen::Vector3d velocity = Eigen::Vector3d::Zero();  // m/s
+  int64_t bytes_sent = 0, spheres_sent = 0;
+  double connected_s = 0, idle_s = 0;
+};
+
 struct IngestOptions {
   bool create_if_missing = true;
   int spheres_per_batch = 8;  // one transaction per batch. Default 8.
@@ -95,6 +107,9 @@ class MapClient {
   ~MapClient();
 
   const ClientOptions& options() const;
+  // A client of the same server over this one's channel (no new connection) for `map` with
+  // `token` (empty: none): a gateway serving many users' calls (spheremap-web) shares one channel.
+  std::unique_ptr<MapClient> Share(const std::string& map, const std::string& token) const;
 
   Result<std::vector<RemoteMap>> ListMaps();
   Result<MapInfo> GetMapInfo();
@@ -124,6 +139,8 @@ class MapClient {
                                                                     double prior_radius = 0,
                                                                     const CameraModel* camera = nullptr);
   Result<Changes> GetChanges(Revision since);
+  // The StreamSpheres calls open on the map at the server answering (oldest first).
+  Result<std::vector<RemoteStream>> ListStreams();
   // Streams every sphere (with its blobs, ids kept) and edge of `source` into the map.
   Result<IngestReport> Ingest(mapstore::MapStore& source, const IngestOptions& options = {});
   Status DeleteMap();
