@@ -1,0 +1,67 @@
+#pragma once
+// InspectorApi: the inspector's JSON/binary API (web/inspector.h lists the routes) as a function
+// of a parsed request, over a MapClient to spheremapd. Independent of the HTTP library: the
+// server (http_server.cc) parses and answers, this decides. Every answer comes from RPCs made
+// with the request's token; the cached tile lists of the overview are only used after an
+// authorised GetMapInfo of the same revision.
+// Thread-safety: Handle() may be called from many threads at once.
+
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "client/map_client.h"
+#include "core/status.h"
+#include "web/inspector.h"
+
+namespace spheremap::web {
+
+struct ApiRequest {
+  std::string path;                          // e.g. /api/maps/city/graph
+  std::map<std::string, std::string> query;  // decoded query parameters
+  std::string token;                         // from `Authorization: Bearer`; empty: none
+};
+
+struct ApiResponse {
+  int status = 200;
+  std::string content_type = "application/json";
+  std::string body;
+  std::vector<std::pair<std::string, std::string>> headers;
+};
+
+// The HTTP status of a Status's code (400, 401, 403, 404, 409, 413, 429, 502, 503, 504, 500).
+int HttpStatusOf(const Status& st);
+// {"error": message, "code": "NOT_FOUND"} with that status.
+ApiResponse ErrorResponse(const Status& st);
+
+// "x0,y0,x1,y1" (metres, map frame): InvalidArgument unless four finite numbers with x0 < x1 and
+// y0 < y1, each within 1e7 m. z is the whole range.
+Result<Box3> ParseBox(const std::string& text);
+
+class InspectorApi {
+ public:
+  InspectorApi(std::unique_ptr<client::MapClient> backend, const InspectorOptions& options);
+  // Never throws; a path that is not a route: 404.
+  ApiResponse Handle(const ApiRequest& request);
+
+ private:
+  Result<ApiResponse> Route(const ApiRequest& r);
+  std::unique_ptr<client::MapClient> For(const std::string& map, const ApiRequest& r) const;
+  // Every tile of the map at `info`'s revision (ListTiles by strips), cached per map and revision.
+  Result<std::shared_ptr<const std::vector<TileInfo>>> AllTiles(client::MapClient& c, const MapInfo& info);
+
+  std::unique_ptr<client::MapClient> backend_;
+  InspectorOptions options_;
+  struct CachedTiles {
+    Revision revision = -1;
+    std::string uuid;
+    std::shared_ptr<const std::vector<TileInfo>> tiles;
+  };
+  std::mutex mu_;
+  std::map<std::string, CachedTiles> tiles_;
+};
+
+}  // namespace spheremap::web
