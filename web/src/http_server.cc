@@ -86,10 +86,22 @@ Result<std::unique_ptr<InspectorServer>> InspectorServer::Start(const InspectorO
   http.set_read_timeout(10);
   http.set_write_timeout(60);
   http.set_keep_alive_timeout(30);
+  http.set_tcp_nodelay(true);  // without it a 550 KB bundle took 1.3 s on loopback (delayed ACKs)
   http.set_default_headers({{"Content-Security-Policy", kContentSecurityPolicy},
                             {"X-Content-Type-Options", "nosniff"},
                             {"Referrer-Policy", "no-referrer"},
                             {"X-Frame-Options", "DENY"}});
+  // Debian's httplib compresses with brotli at quality 11 when the browser offers it: 1.1 s for
+  // the page's 550 KB bundle (gzip: 19 ms). Offers of br are dropped before httplib reads them
+  // (the Request is httplib's own mutable object, handed over as const).
+  http.set_pre_routing_handler([](const httplib::Request& req, httplib::Response&) {
+    auto& headers = const_cast<httplib::Request&>(req).headers;
+    auto it = headers.find("Accept-Encoding");
+    if (it != headers.end() && it->second.find("br") != std::string::npos) {
+      it->second = it->second.find("gzip") != std::string::npos ? "gzip" : "identity";
+    }
+    return httplib::Server::HandlerResponse::Unhandled;
+  });
   InspectorApi* api = impl.api.get();
   http.Get(R"(/api(/.*)?)", [api](const httplib::Request& req, httplib::Response& res) {
     ApiRequest ar;
