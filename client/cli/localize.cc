@@ -164,6 +164,9 @@ int RunLocalize(int argc, char** argv) {
       ->capture_default_str();
   app.add_flag("--no-odometry", no_odometry, "register against the map alone (not with the previous RGB-D frame)");
   app.add_option("--max-frames", lo.max_frames, "localise only the first N frames (0 = all)");
+  app.add_flag("--realtime", lo.realtime,
+               "at the camera's pace: frame i no sooner than its stamp after the first (a live replay, e.g. to "
+               "watch it in spheremap-web); default: as fast as frames are tracked");
   app.add_option("--max-lost", max_lost,
                  "fraction of the frames that may be lost (no pose from the map, relocalisation or VO) before "
                  "the command fails (exit 1; the trajectory is written all the same)")

@@ -416,7 +416,7 @@ export class MapView {
     }
     const g = new THREE.BufferGeometry();
     g.setAttribute('position', new THREE.Float32BufferAttribute(pos, 3));
-    this.setLayer('tiles', new THREE.LineSegments(g, new THREE.LineBasicMaterial({ color: 0x2c3a4c })));
+    this.setLayer('tiles', new THREE.LineSegments(g, new THREE.LineBasicMaterial({ color: 0x41566f })));
     const h = new THREE.BufferGeometry();
     h.setAttribute('position', new THREE.Float32BufferAttribute(hi.map((v, i) => (i % 3 === 2 ? 2 : v)), 3));
     this.setLayer('changed', new THREE.LineSegments(h, new THREE.LineBasicMaterial({ color: 0xff9a2e })));
