@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs every build and test dependency of spheremap from Debian 12 packages.
-# Idempotent; needs root (or sudo). No other network access is used.
+# Idempotent; needs root (or sudo). No other network access is used (the page's npm packages:
+# scripts/build.sh).
 set -euo pipefail
 SUDO=""
 if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
@@ -14,7 +15,13 @@ PKGS=(
   clang libclang-rt-14-dev
   libtorch-dev
   postgresql-15 postgresql-15-postgis-3 libpq-dev libproj-dev
+  libcpp-httplib-dev chromium
 )
+# The inspector's page is built with Node.js and npm (web/app; its packages come from the npm
+# registry in scripts/build.sh). A machine with NodeSource's nodejs has npm inside it: Debian's
+# npm package would conflict with it, so it is added only when there is no npm.
+command -v node >/dev/null 2>&1 || PKGS+=(nodejs)
+command -v npm >/dev/null 2>&1 || PKGS+=(npm)
 # --peers adds the optional peers of `spheremap bench-peers` (Open3D).
 if [ "${1:-}" = "--peers" ]; then PKGS+=(libopen3d-dev); fi
 missing=()

@@ -2,7 +2,7 @@
 //
 //   spheremap-web --server 127.0.0.1:50051 --listen 127.0.0.1:8080
 //
-// Serves the single-page app (web/app, built by scripts/build.sh into build/web) and its JSON API
+// Serves the single-page app (web/app, built by scripts/build.sh into build/share/spheremap/web) and its JSON API
 // (web/inspector.h), making every call to spheremapd with the token the page sends, so tokens and
 // scopes are spheremapd's. Listening beyond loopback needs --tls-cert/--tls-key (tokens travel in
 // headers), or --insecure for a TLS proxy in front. SIGINT/SIGTERM: stops and exits 0; a bad

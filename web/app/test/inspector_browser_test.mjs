@@ -82,8 +82,8 @@ async function main() {
   for (const b of ['spheremapd', 'spheremap', 'spheremap-web', 'spheremap-places', 'spheremap-bench']) {
     if (!existsSync(bin(b))) fatal(`${bin(b)} missing: build first (scripts/build.sh)`);
   }
-  if (!existsSync(join(binDir, 'web', 'index.html'))) {
-    fatal(`${binDir}/web/index.html missing: the page is built by scripts/build.sh (npm ci in web/app, then the web_app target)`);
+  if (!existsSync(join(binDir, 'share', 'spheremap', 'web', 'index.html'))) {
+    fatal(`${binDir}/share/spheremap/web/index.html missing: the page is built by scripts/build.sh (npm ci in web/app, then the web_app target)`);
   }
   if (!existsSync(browserPath)) fatal(`${browserPath} missing: apt-get install chromium (scripts/install-deps.sh does)`);
   mkdirSync(artifacts, { recursive: true });
