@@ -11,9 +11,13 @@ import os
 import shlex
 import shutil
 import signal
+import ssl
+import subprocess
 import sys
 import time
 import unittest
+import urllib.error
+import urllib.request
 
 import grpc
 
@@ -81,6 +85,81 @@ class DeployTest(unittest.TestCase):
             self.assertIn('"msg":"reloaded"', log)
             for line in log.splitlines():
                 self.assertTrue(line.startswith("{") and line.endswith("}"), line)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+    def test_web_unit_serves_https_over_a_tls_spheremapd_with_the_pages_token(self):
+        """deploy/spheremap-web.service's ExecStart, its paths replaced by the test's: HTTPS with the
+        page's token passed on to a TLS spheremapd (with the unit's CA flags), 401 without one, and
+        the unit's KillSignal stops it with exit code 0."""
+        unit = read_unit(os.path.join(st.SOURCE_DIR, "deploy", "spheremap-web.service"))
+        service = unit["Service"]
+        argv = shlex.split(service["ExecStart"].replace("\\\n", " "))
+        self.assertTrue(argv[0].endswith("/spheremap-web"))
+        for flag in ("--server", "--ca", "--listen", "--tls-cert", "--tls-key", "--web-root"):
+            self.assertIn(flag, argv)
+        tmp = st.tempdir("spheremap_deploy_web_")
+        try:
+            maps = os.path.join(tmp, "maps")
+            os.makedirs(maps)
+            code, _, err = st.run_cli("synth", "--out", os.path.join(tmp, "w"), "--blocks-x", 1, "--blocks-y", 1,
+                                      "--sphere-width", 128, "--spacing", 30, "--overlap", 0, "--query-runs", 0, "-q")
+            self.assertEqual(code, 0, err)
+            code, _, err = st.run_cli("build-gt", "--input", os.path.join(tmp, "w"), "--out",
+                                      os.path.join(maps, "m.db"), "-q")
+            self.assertEqual(code, 0, err)
+            certs = st.make_certificates(os.path.join(tmp, "tls"))
+            code, out, err = st.run_cli("token", "create", "--scope", "read", "--maps", "m", "--json")
+            self.assertEqual(code, 0, err)
+            token = json.loads(out)
+            with open(os.path.join(tmp, "tokens"), "w") as f:
+                f.write(token["entry"] + "\n")
+            server = st.Server(["--maps", maps, "--listen", "127.0.0.1:0", "--tokens", os.path.join(tmp, "tokens"),
+                                "--tls-cert", certs["server_cert"], "--tls-key", certs["server_key"]])
+            replace = {"--server": server.address, "--ca": certs["ca"], "--tls-server-name": "localhost",
+                       "--listen": "127.0.0.1:0", "--web-root": os.path.join(st.BIN_DIR, "share", "spheremap", "web"),
+                       "--tls-cert": certs["server_cert"], "--tls-key": certs["server_key"]}
+            args = [st.binary("spheremap-web")]
+            i = 1
+            while i < len(argv):
+                args.append(argv[i])
+                if argv[i] in replace:
+                    args.append(replace[argv[i]])
+                    i += 1
+                i += 1
+            web = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            try:
+                line = web.stdout.readline()
+                self.assertTrue(line.startswith("listening on "), line + web.stderr.read() if not line else line)
+                port = int(line.split()[2])
+                context = ssl.create_default_context(cafile=certs["ca"])
+
+                def get(path, bearer):
+                    req = urllib.request.Request(f"https://localhost:{port}{path}")
+                    if bearer:
+                        req.add_header("Authorization", "Bearer " + bearer)
+                    try:
+                        with urllib.request.urlopen(req, context=context, timeout=20) as r:
+                            return r.status, r.read()
+                    except urllib.error.HTTPError as e:
+                        return e.code, e.read()
+
+                status, body = get("/api/maps", token["token"])
+                self.assertEqual(status, 200, body)
+                self.assertEqual([m["name"] for m in json.loads(body)["maps"]], ["m"])
+                status, body = get("/api/maps/m", "")
+                self.assertEqual(status, 401, body)
+                self.assertEqual(json.loads(body)["code"], "UNAUTHENTICATED")
+                status, body = get("/", "")
+                self.assertEqual(status, 200)
+                self.assertIn(b"spheremap inspector", body)
+                web.send_signal(getattr(signal, service.get("KillSignal", "SIGTERM")))
+                self.assertEqual(web.wait(timeout=float(service.get("TimeoutStopSec", "90"))), 0)
+            finally:
+                if web.poll() is None:
+                    web.kill()
+                    web.wait()
+                server.stop()
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
 
