@@ -62,7 +62,7 @@ int main(int argc, char** argv) {
       ->capture_default_str()
       ->check(CLI::Range(1, 1000000));
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error")->capture_default_str();
-  app.add_flag("!--no-log-requests", log_requests, "no line per HTTP request");
+  app.add_flag("!--no-request-log", log_requests, "do not log each HTTP request");
   CLI11_PARSE(app, argc, argv);
 
   spdlog::set_default_logger(spdlog::stderr_color_mt("spheremap-web"));

@@ -50,7 +50,10 @@ export class MapView {
     this.changedTiles = new Set();
     this.selected = null;
     this.nodes = [];  // drawn nodes, for picking
-    this.stats = { drawnSpheres: 0, drawnEdges: 0, lod: '', firstPaintMs: null, tilesLoaded: 0 };
+    // lastRefreshMs: from a view change's refresh starting to its drawing (the LOD's requests
+    // included); renderMs: the last frame's draw call.
+    this.stats = { drawnSpheres: 0, drawnEdges: 0, lod: '', firstPaintMs: null, tilesLoaded: 0, refreshes: 0,
+                   lastRefreshMs: null, renderMs: null };
     this.layers = {};
     this.vehicles = new THREE.Group();
     this.scene.add(this.vehicles);
@@ -234,6 +237,7 @@ export class MapView {
   async refresh() {
     if (!this.api || !this.info) return;
     const gen = ++this.generation;
+    const started = performance.now();
     const box = this.viewBox();
     const q = Api.box(box);
     const name = encodeURIComponent(this.info.name);
@@ -278,6 +282,8 @@ export class MapView {
       }
       if (this.info.origin) this.loadGraticule(gen, name, q);
       this.render();
+      this.stats.lastRefreshMs = performance.now() - started;
+      this.stats.refreshes++;
       if (this.stats.firstPaintMs === null) {
         this.stats.firstPaintMs = performance.now();
         performance.mark('spheremap-first-paint');
@@ -506,8 +512,10 @@ export class MapView {
   }
 
   render() {
+    const t0 = performance.now();
     this.renderer.render(this.scene, this.camera);
     this.drawLabels();
+    this.stats.renderMs = performance.now() - t0;
   }
 
   // Axes in metres (map frame) along the bottom and left edges, WGS84 labels, the scale bar.
