@@ -310,6 +310,17 @@ Result<ApiResponse> InspectorApi::Route(const ApiRequest& r) {
     SM_ASSIGN_OR_RETURN(Box3 box, BoxParam(r, false));
     std::vector<TileInfo> tiles;
     if (r.query.count("box")) {
+      // Only the part of the box over the map can hold tiles: a zoomed-out view of a small map is
+      // not refused for the empty land around it.
+      if (info.bounds.IsValid() && info.sphere_count > 0) {
+        for (int k = 0; k < 2; ++k) {
+          box.min[k] = std::max(box.min[k], info.bounds.min[k] - info.tile_size);
+          box.max[k] = std::min(box.max[k], info.bounds.max[k] + info.tile_size);
+        }
+        if (!(box.min.x() < box.max.x()) || !(box.min.y() < box.max.y())) {
+          return Json({{"revision", info.revision}, {"tiles", json::array()}, {"spheres", 0}});
+        }
+      }
       const double cells = (box.max.x() - box.min.x()) / info.tile_size * (box.max.y() - box.min.y()) / info.tile_size;
       if (cells > 4.0 * kMaxTilesAnswer) {
         return absl::OutOfRangeError("the box spans " + std::to_string(static_cast<int64_t>(cells)) +

@@ -3,8 +3,12 @@
 // test (web/app/test/inspector_browser_test.mjs).
 import './style.css';
 import { Api, ApiError } from './api.js';
-import { CloudView } from './cloudview.js';
-import { MapView, SPHERE_BUDGET } from './mapview.js';
+// three.js (mapview, cloudview) is imported once the first requests are out: this entry is small
+// and its fetches leave while the big chunk is still being parsed.
+const SPHERE_BUDGET = 30000;  // mapview.js's; a map within it is fetched whole at start
+let MapView = null;
+let CloudView = null;
+const views = import('./mapview.js').then((m) => { MapView = m.MapView; });
 
 const $ = (id) => document.getElementById(id);
 const state = { api: null, map: null, info: null, revision: 0, vehicles: [], cloud: null, selected: null, feed: [] };
@@ -67,6 +71,7 @@ async function loadMaps() {
 async function openMap(name, listed, prefetched) {
   state.map = name;
   const info = listed || (await state.api.json(`/api/maps/${encodeURIComponent(name)}`));
+  await views;
   if (!view) makeView();
   state.info = info;
   state.revision = info.revision;
@@ -144,6 +149,7 @@ async function showCloud() {
   $('cloud').hidden = false;
   $('cloudtitle').textContent = `tile ${tx}, ${ty}: loading…`;
   try {
+    if (!CloudView) CloudView = (await import('./cloudview.js')).CloudView;
     if (!cloud) cloud = new CloudView($('cloudview'));
     const { buffer } = await state.api.bytes(`/api/maps/${encodeURIComponent(state.map)}/tiles/${tx}/${ty}/cloud.drc`);
     const bytes = buffer.byteLength;  // (the decoder's worker takes the buffer)
@@ -153,6 +159,7 @@ async function showCloud() {
     state.cloud = { tx, ty, points, bytes, ms };
     $('cloudtitle').textContent = `tile ${tx}, ${ty}: ${points.toLocaleString()} points, ${kb(bytes)} KB Draco, ${ms.toFixed(0)} ms (tile frame: map minus ${tx * state.info.tile_size}, ${ty * state.info.tile_size}) · drag to orbit`;
   } catch (e) {
+    state.cloud = { tx, ty, error: explain(e) };
     $('cloudtitle').textContent = explain(e);
   }
 }
@@ -162,7 +169,7 @@ async function highlight() {
   try {
     const ch = await state.api.json(`/api/maps/${encodeURIComponent(state.map)}/changes?since=${since}`);
     view?.setDiff(since, ch.tiles);
-    status(`${ch.tiles.length} tiles changed after revision ${since}`);
+    status(`${ch.tiles.length} tile${ch.tiles.length === 1 ? "" : "s"} changed after revision ${since}`);
   } catch (e) {
     status(explain(e));
   }
@@ -245,10 +252,11 @@ async function boot() {
     }
     const sel = $('map');
     sel.innerHTML = maps.map((m) => `<option ${m.available ? '' : 'disabled'}>${esc(m.name)}</option>`).join('');
-    if (!first) { status('no map this token may read'); makeView(); return; }
+    if (!first) { status('no map this token may read'); await views; makeView(); return; }
     sel.value = first.name;
     await openMap(first.name, first.info, prefetched);
   } catch (e) {
+    await views;
     if (!view) makeView();
     status(explain(e));
   }

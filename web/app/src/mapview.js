@@ -8,11 +8,13 @@
 import * as THREE from 'three';
 import { Api } from './api.js';
 
-export const SPHERE_BUDGET = 30000;
+export const SPHERE_BUDGET = 30000;  // main.js has the same number
 const TILE_BUDGET = 6000;
 const KEEP_SPHERES = 120000;  // cached tile graphs beyond the view are dropped above this
 const EDGE_COLOURS = { 1: [0.42, 0.56, 0.72], 2: [1.0, 0.31, 0.85], 3: [0.31, 0.86, 0.48] };
 const SPHERE_COLOUR = [0.6, 0.82, 1.0];
+// Drawing order, back to front (the view has no depth buffer).
+const LAYER_ORDER = { heat: 0, graticule: 1, tiles: 2, edges: 3, changed: 4, spheres: 5, selected: 10 };
 const CHANGED_COLOUR = [1.0, 0.6, 0.18];
 
 function niceStep(x) {
@@ -33,7 +35,8 @@ export class MapView {
     this.container = container;
     this.labels = labels;
     this.hooks = hooks;  // onSelect(node), onLod(text), onFirstPaint()
-    this.renderer = new THREE.WebGLRenderer({ antialias: false, preserveDrawingBuffer: true });
+    // A flat view: no depth or stencil buffer (layers are ordered by renderOrder), no MSAA.
+    this.renderer = new THREE.WebGLRenderer({ antialias: false, depth: false, stencil: false });
     this.renderer.setPixelRatio(window.devicePixelRatio || 1);
     this.renderer.setClearColor(0x10141a);
     container.prepend(this.renderer.domElement);
@@ -61,6 +64,15 @@ export class MapView {
     this.initEvents();
     this.resize();
     new ResizeObserver(() => this.resize()).observe(container);
+    // The graph's two shader programs (points, lines: both with vertex colours) compiled now, in
+    // parallel where the driver can (KHR_parallel_shader_compile), while the graph is on its way.
+    const warm = new THREE.Scene();
+    const dummy = new THREE.BufferGeometry();
+    dummy.setAttribute('position', new THREE.Float32BufferAttribute([0, 0, 0, 1, 1, 0], 3));
+    dummy.setAttribute('color', new THREE.Float32BufferAttribute([1, 1, 1, 1, 1, 1], 3));
+    warm.add(new THREE.Points(dummy, new THREE.PointsMaterial({ size: 6, sizeAttenuation: false, vertexColors: true })));
+    warm.add(new THREE.LineSegments(dummy, new THREE.LineBasicMaterial({ vertexColors: true })));
+    this.warming = this.renderer.compileAsync ? this.renderer.compileAsync(warm, this.camera).catch(() => {}) : null;
   }
 
   // `prefetched`: {graph, tiles} promises of the whole map (boot asked for them already).
@@ -200,7 +212,6 @@ export class MapView {
     this.selected = node;
     if (!this.layers.selected) {
       const ring = new THREE.Mesh(new THREE.RingGeometry(0.7, 1.0, 24), new THREE.MeshBasicMaterial({ color: 0xffffff }));
-      ring.renderOrder = 10;
       this.setLayer('selected', ring);
     }
     this.layers.selected.position.set(node[1] - this.origin.x, node[2] - this.origin.y, 5);
@@ -219,6 +230,7 @@ export class MapView {
   }
 
   setLayer(name, obj) {
+    if (obj && name in LAYER_ORDER) obj.renderOrder = LAYER_ORDER[name];
     const old = this.layers[name];
     if (old) {
       this.scene.remove(old);
@@ -290,6 +302,8 @@ export class MapView {
         this.hooks.onFirstPaint?.();
       }
     } catch (e) {
+      this.stats.errors = (this.stats.errors || 0) + 1;
+      this.stats.lastError = String(e.message || e);
       this.hooks.onError?.(e);
     }
   }
@@ -384,7 +398,6 @@ export class MapView {
     geo.setAttribute('position', new THREE.BufferAttribute(pos, 3));
     geo.setAttribute('color', new THREE.BufferAttribute(col, 3));
     const points = new THREE.Points(geo, new THREE.PointsMaterial({ size: 6, sizeAttenuation: false, vertexColors: true }));
-    points.renderOrder = 3;
     this.setLayer('spheres', points);
     const epos = [];
     const ecol = [];
@@ -420,12 +433,17 @@ export class MapView {
       const seg = [x0, y0, -1, x1, y0, -1, x1, y0, -1, x1, y1, -1, x1, y1, -1, x0, y1, -1, x0, y1, -1, x0, y0, -1];
       (this.changedTiles.has(`${t.tx},${t.ty}`) ? hi : pos).push(...seg);
     }
-    const g = new THREE.BufferGeometry();
-    g.setAttribute('position', new THREE.Float32BufferAttribute(pos, 3));
-    this.setLayer('tiles', new THREE.LineSegments(g, new THREE.LineBasicMaterial({ color: 0x41566f })));
-    const h = new THREE.BufferGeometry();
-    h.setAttribute('position', new THREE.Float32BufferAttribute(hi.map((v, i) => (i % 3 === 2 ? 2 : v)), 3));
-    this.setLayer('changed', new THREE.LineSegments(h, new THREE.LineBasicMaterial({ color: 0xff9a2e })));
+    // Vertex colours, as the edges: one line shader program for all lines (first paint compiles less).
+    const lines = (p, rgb, z) => {
+      const g = new THREE.BufferGeometry();
+      g.setAttribute('position', new THREE.Float32BufferAttribute(p.map((v, i) => (i % 3 === 2 ? z : v)), 3));
+      const c = new Float32Array(p.length);
+      for (let i = 0; i < c.length; i += 3) c.set(rgb, i);
+      g.setAttribute('color', new THREE.BufferAttribute(c, 3));
+      return new THREE.LineSegments(g, new THREE.LineBasicMaterial({ vertexColors: true }));
+    };
+    this.setLayer('tiles', lines(pos, [0.255, 0.337, 0.435], -1));
+    this.setLayer('changed', lines(hi, CHANGED_COLOUR, 2));
     if (shaded) this.drawCells(this.tiles.map((t) => [t.x0, t.y0, t.size, t.spheres]));
   }
 
@@ -476,7 +494,10 @@ export class MapView {
       }
       const geo = new THREE.BufferGeometry();
       geo.setAttribute('position', new THREE.Float32BufferAttribute(pos, 3));
-      this.setLayer('graticule', new THREE.LineSegments(geo, new THREE.LineBasicMaterial({ color: 0x2f5a36 })));
+      const gc = new Float32Array(pos.length);
+      for (let i = 0; i < gc.length; i += 3) gc.set([0.184, 0.353, 0.212], i);
+      geo.setAttribute('color', new THREE.BufferAttribute(gc, 3));
+      this.setLayer('graticule', new THREE.LineSegments(geo, new THREE.LineBasicMaterial({ vertexColors: true })));
       this.geoLines = lines;
       this.render();
     } catch (e) {

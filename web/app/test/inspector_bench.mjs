@@ -52,7 +52,9 @@ try {
   await page.goto(`http://127.0.0.1:${web}/?map=${encodeURIComponent(mapName)}`);
   const first = await waitFor(page, () => { const s = window.__inspector?.stats(); return s && s.firstPaintMs !== null && s; });
   console.log(`map ${mapName}: ${first.mapSpheres} spheres`);
-  console.log(`first_paint_ms ${first.firstPaintMs.toFixed(0)} (level ${first.lod}), draw ${first.renderMs.toFixed(1)} ms`);
+  console.log(`first_paint_ms ${first.firstPaintMs.toFixed(0)} (level ${first.lod}), draw ${first.renderMs.toFixed(1)} ms; marks ${
+    JSON.stringify(await page.evaluate(() => performance.getEntriesByType('mark').map((m) => [m.name.replace('spheremap-', ''), Math.round(m.startTime)])))}`);
+  if (process.env.VERBOSE) console.log(JSON.stringify(await page.evaluate(() => [performance.getEntriesByType('navigation').map((e) => [e.responseEnd, e.domInteractive, e.domContentLoadedEventEnd].map(Math.round)), performance.getEntriesByType('resource').map((e) => [e.name.split('/').pop().slice(0, 30), Math.round(e.startTime), Math.round(e.responseEnd)])])));
   // Zoom to a street: 0.1 m per pixel around the map's first sphere region.
   const zoom = async (x, y, mpp) => {
     const before = await page.evaluate(() => window.__inspector.stats().refreshes);
@@ -64,12 +66,14 @@ try {
       v.updateCamera();
       v.refresh();
     }, [x, y, mpp]);
-    const s = await waitFor(page, (b) => { const st = window.__inspector.stats(); return st.refreshes > b && st; }, before);
+    const s = await waitFor(page, (b) => { const st = window.__inspector.stats(); return (st.refreshes > b || st.errors) && st; }, before);
+    if (s.errors) throw new Error(`the page failed: ${s.lastError}`);
     return { wall: Date.now() - t0, ...s };
   };
   const info = await page.evaluate(() => window.__inspector.state.info);
-  const cx = info.bounds.min[0] + 1000;
-  const cy = info.bounds.min[1] + 1000;
+  // A street 1 km into the map (or the middle of a smaller one).
+  const cx = Math.min(info.bounds.min[0] + 1000, (info.bounds.min[0] + info.bounds.max[0]) / 2);
+  const cy = Math.min(info.bounds.min[1] + 1000, (info.bounds.min[1] + info.bounds.max[1]) / 2);
   for (const mpp of [2, 0.5, 0.15]) {
     const z = await zoom(cx, cy, mpp);
     console.log(`zoom to ${mpp} m/px: level ${z.lod}, ${z.drawnSpheres} spheres drawn, ${z.tilesLoaded} tile graphs held, refresh ${z.lastRefreshMs.toFixed(0)} ms (wall ${z.wall} ms), draw ${z.renderMs.toFixed(1)} ms`);
@@ -84,6 +88,14 @@ try {
     draws.push(z.renderMs);
   }
   console.log(`pan half a screen at 0.15 m/px (x10): refresh median ${median(pans).toFixed(0)} ms, worst ${Math.max(...pans).toFixed(0)} ms; draw median ${median(draws).toFixed(1)} ms`);
+  // A tile's cloud, from the click to drawn (a sphere of the view selected first).
+  await page.evaluate(() => { const v = window.__inspector.view; v.select(v.nodes[Math.floor(v.nodes.length / 2)]); });
+  await waitFor(page, () => document.getElementById('img-rgb').dataset.loaded === '1' || document.getElementById('img-rgb').alt.includes(':'));
+  await page.click('#cloudbtn');
+  const cloud = await waitFor(page, () => window.__inspector.stats().cloud);
+  console.log(cloud.error ? `tile cloud: none (${cloud.error})`
+                          : `tile cloud: ${cloud.points} points, ${cloud.bytes} bytes, shown ${cloud.ms.toFixed(0)} ms after the click`);
+  await page.click('#closecloud');
   const back = await zoom(cx, cy, 20);
   console.log(`zoom out to 20 m/px: level ${back.lod}, refresh ${back.lastRefreshMs.toFixed(0)} ms, draw ${back.renderMs.toFixed(1)} ms`);
   await page.screenshot({ path: join(binDir, 'inspector_bench.png') });
