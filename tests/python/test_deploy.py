@@ -33,6 +33,20 @@ def read_unit(path):
     return parser
 
 
+def make_served_map(tmp):
+    """A small map `m` (a synthetic block, 128-wide spheres, from ground truth) in tmp/maps."""
+    maps = os.path.join(tmp, "maps")
+    os.makedirs(maps)
+    code, _, err = st.run_cli("synth", "--out", os.path.join(tmp, "w"), "--blocks-x", 1, "--blocks-y", 1,
+                              "--sphere-width", 128, "--spacing", 30, "--overlap", 0, "--query-runs", 0, "-q")
+    if code != 0:
+        raise RuntimeError("synth: " + err)
+    code, _, err = st.run_cli("build-gt", "--input", os.path.join(tmp, "w"), "--out", os.path.join(maps, "m.db"), "-q")
+    if code != 0:
+        raise RuntimeError("build-gt: " + err)
+    return maps
+
+
 class DeployTest(unittest.TestCase):
     def test_unit_and_config_start_a_healthy_server_that_stops_cleanly(self):
         deploy = os.path.join(st.SOURCE_DIR, "deploy")
@@ -46,14 +60,7 @@ class DeployTest(unittest.TestCase):
         argv[config_index] = os.path.join(deploy, "spheremapd.toml")
         tmp = st.tempdir("spheremap_deploy_")
         try:
-            maps = os.path.join(tmp, "maps")
-            os.makedirs(maps)
-            code, _, err = st.run_cli("synth", "--out", os.path.join(tmp, "w"), "--blocks-x", 1, "--blocks-y", 1,
-                                      "--sphere-width", 128, "--spacing", 30, "--overlap", 0, "--query-runs", 0, "-q")
-            self.assertEqual(code, 0, err)
-            code, _, err = st.run_cli("build-gt", "--input", os.path.join(tmp, "w"), "--out",
-                                      os.path.join(maps, "m.db"), "-q")
-            self.assertEqual(code, 0, err)
+            maps = make_served_map(tmp)
             # The config serves TLS with a token file at /etc paths: the test's own files replace them.
             certs = st.make_certificates(os.path.join(tmp, "tls"))
             tokens = os.path.join(tmp, "tokens")
@@ -100,14 +107,7 @@ class DeployTest(unittest.TestCase):
             self.assertIn(flag, argv)
         tmp = st.tempdir("spheremap_deploy_web_")
         try:
-            maps = os.path.join(tmp, "maps")
-            os.makedirs(maps)
-            code, _, err = st.run_cli("synth", "--out", os.path.join(tmp, "w"), "--blocks-x", 1, "--blocks-y", 1,
-                                      "--sphere-width", 128, "--spacing", 30, "--overlap", 0, "--query-runs", 0, "-q")
-            self.assertEqual(code, 0, err)
-            code, _, err = st.run_cli("build-gt", "--input", os.path.join(tmp, "w"), "--out",
-                                      os.path.join(maps, "m.db"), "-q")
-            self.assertEqual(code, 0, err)
+            maps = make_served_map(tmp)
             certs = st.make_certificates(os.path.join(tmp, "tls"))
             code, out, err = st.run_cli("token", "create", "--scope", "read", "--maps", "m", "--json")
             self.assertEqual(code, 0, err)
