@@ -24,3 +24,5 @@ set_target_properties(fuzz_run_readers PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMA
 spheremap_add_fuzzer(fuzz_proto spheremap::proto)
 spheremap_add_fuzzer(fuzz_requests spheremap::server_requests)
 target_include_directories(fuzz_requests PRIVATE ${CMAKE_SOURCE_DIR}/server/src)
+spheremap_add_fuzzer(fuzz_web_requests spheremap::web_requests)
+target_include_directories(fuzz_web_requests PRIVATE ${CMAKE_SOURCE_DIR}/web/src)

@@ -15,7 +15,7 @@ CLI="$ROOT/build/bin/spheremap"
 
 cmake -S . -B "$FUZZ_BUILD" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_CXX_COMPILER=clang++ \
   -DSPHEREMAP_FUZZERS=ON -DSPHEREMAP_BUILD_TESTS=OFF -DSPHEREMAP_BUILD_BENCHMARKS=OFF > /dev/null
-cmake --build "$FUZZ_BUILD" -j2 --target fuzz_blob fuzz_sphere_blob fuzz_png fuzz_draco fuzz_tokens fuzz_run_readers fuzz_proto fuzz_requests
+cmake --build "$FUZZ_BUILD" -j2 --target fuzz_blob fuzz_sphere_blob fuzz_png fuzz_draco fuzz_tokens fuzz_run_readers fuzz_proto fuzz_requests fuzz_web_requests
 
 SEEDS="$FUZZ_BUILD/seeds"
 if [ ! -d "$SEEDS/fuzz_blob" ]; then
@@ -87,9 +87,15 @@ for name, data in seeds.items():
 PY
 fi
 
+# The inspector's requests: a path, a newline, a query value (a box or an integer).
+mkdir -p "$SEEDS/fuzz_web_requests"
+printf '/api/maps/city/graph\n-24.5,-40.9,184.4,121.0' > "$SEEDS/fuzz_web_requests/graph"
+printf '/api/maps/city/spheres/12/depth.png\n3' > "$SEEDS/fuzz_web_requests/sphere"
+printf '/api/maps/city/tiles/-1/2/cloud.drc\n4' > "$SEEDS/fuzz_web_requests/cloud"
+
 mkdir -p "$FUZZ_BUILD/artifacts" "$FUZZ_BUILD/corpus"
 total=0
-for target in ${FUZZ_TARGETS:-fuzz_blob fuzz_sphere_blob fuzz_png fuzz_draco fuzz_tokens fuzz_run_readers fuzz_proto fuzz_requests}; do
+for target in ${FUZZ_TARGETS:-fuzz_blob fuzz_sphere_blob fuzz_png fuzz_draco fuzz_tokens fuzz_run_readers fuzz_proto fuzz_requests fuzz_web_requests}; do
   corpus="$FUZZ_BUILD/corpus/$target"
   mkdir -p "$corpus"
   log="$FUZZ_BUILD/$target.log"

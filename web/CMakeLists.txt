@@ -2,13 +2,18 @@
 # over MapClient, channel images) and spheremap-web (a thin main); the page in web/app (three.js,
 # Vite), built into ${CMAKE_BINARY_DIR}/share/spheremap/web when its npm packages are installed (scripts/build.sh
 # runs `npm ci` first; no download at build time).
+# What a browser sends, parsed: pure functions, in the fuzz tree too (fuzz/fuzz_web_requests.cc).
+spheremap_add_library(NAME web_requests SRCS src/request_parse.cc PUBLIC_LINK spheremap::core)
+if(SPHEREMAP_FUZZERS)
+  return()
+endif()
 find_package(nlohmann_json REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)  # Debian: libcpp-httplib-dev (TLS on)
 
 spheremap_add_library(NAME web
   SRCS src/api.cc src/images.cc src/http_server.cc
-  PUBLIC_LINK spheremap::client spheremap::core
+  PUBLIC_LINK spheremap::client spheremap::core spheremap::web_requests
   PRIVATE_LINK spheremap::mapstore spheremap::opencv nlohmann_json::nlohmann_json PkgConfig::HTTPLIB
                Threads::Threads)
 

@@ -1,7 +1,6 @@
 #include "api.h"
 
 #include <algorithm>
-#include <cerrno>
 #include <cmath>
 #include <cstdlib>
 #include <exception>
@@ -9,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "images.h"
+#include "request_parse.h"
 #include "mapstore/blob.h"
 #include "mapstore/geodesy.h"
 
@@ -17,7 +17,6 @@ namespace {
 
 using nlohmann::json;
 
-constexpr double kMaxCoordinate = 1e7;     // metres: beyond, a box is a mistake
 constexpr int64_t kMaxTilesAnswer = 20000;  // tiles in one /tiles answer (more: use the overview)
 constexpr int64_t kTilesPerStrip = 16384;   // tile cells per ListTiles of AllTiles
 
@@ -26,30 +25,6 @@ constexpr int64_t kTilesPerStrip = 16384;   // tile cells per ListTiles of AllTi
 double R(double v, double step) {
   const double scale = std::round(1.0 / step);
   return std::round(v * scale) / scale;
-}
-
-std::vector<std::string> Split(const std::string& path) {
-  std::vector<std::string> out;
-  size_t start = 0;
-  while (start < path.size()) {
-    size_t slash = path.find('/', start);
-    if (slash == std::string::npos) slash = path.size();
-    if (slash > start) out.push_back(path.substr(start, slash - start));
-    start = slash + 1;
-  }
-  return out;
-}
-
-Result<int64_t> ParseInt(const std::string& text, const char* what, int64_t lo, int64_t hi) {
-  if (text.empty() || text.size() > 20) return absl::InvalidArgumentError(std::string(what) + " must be an integer");
-  char* end = nullptr;
-  errno = 0;
-  const long long v = std::strtoll(text.c_str(), &end, 10);
-  if (errno != 0 || end != text.c_str() + text.size() || v < lo || v > hi) {
-    return absl::InvalidArgumentError(std::string(what) + " must be an integer in [" + std::to_string(lo) + ", " +
-                                      std::to_string(hi) + "], not '" + text + "'");
-  }
-  return static_cast<int64_t>(v);
 }
 
 Result<int64_t> IntParam(const ApiRequest& r, const char* name, int64_t fallback, int64_t lo, int64_t hi) {
@@ -179,30 +154,6 @@ ApiResponse ErrorResponse(const Status& st) {
   return r;
 }
 
-Result<Box3> ParseBox(const std::string& text) {
-  double v[4];
-  size_t start = 0;
-  for (int i = 0; i < 4; ++i) {
-    const size_t comma = i < 3 ? text.find(',', start) : text.size();
-    if (comma == std::string::npos) return absl::InvalidArgumentError("box must be x0,y0,x1,y1 (four numbers)");
-    const std::string item = text.substr(start, comma - start);
-    char* end = nullptr;
-    v[i] = std::strtod(item.c_str(), &end);
-    if (item.empty() || end != item.c_str() + item.size() || !std::isfinite(v[i]) || std::abs(v[i]) > kMaxCoordinate) {
-      return absl::InvalidArgumentError("box must be x0,y0,x1,y1: '" + item + "' is not a finite number within 1e7 m");
-    }
-    start = comma + 1;
-  }
-  if (start <= text.size() && text.find(',', start) != std::string::npos) {
-    return absl::InvalidArgumentError("box must be x0,y0,x1,y1 (four numbers)");
-  }
-  if (!(v[0] < v[2]) || !(v[1] < v[3])) return absl::InvalidArgumentError("box is empty or inverted (need x0 < x1, y0 < y1)");
-  Box3 b;
-  b.min = Eigen::Vector3d(v[0], v[1], -kMaxCoordinate);
-  b.max = Eigen::Vector3d(v[2], v[3], kMaxCoordinate);
-  return b;
-}
-
 InspectorApi::InspectorApi(std::unique_ptr<client::MapClient> backend, const InspectorOptions& options)
     : backend_(std::move(backend)), options_(options) {}
 
@@ -256,7 +207,7 @@ Result<std::shared_ptr<const std::vector<TileInfo>>> InspectorApi::AllTiles(clie
 }
 
 Result<ApiResponse> InspectorApi::Route(const ApiRequest& r) {
-  const std::vector<std::string> seg = Split(r.path);
+  const std::vector<std::string> seg = SplitPath(r.path);
   if (seg.size() < 2 || seg[0] != "api" || seg[1] != "maps") return absl::NotFoundError("no such API route: " + r.path);
   if (seg.size() == 2) {
     SM_ASSIGN_OR_RETURN(std::vector<client::RemoteMap> maps, For("", r)->ListMaps());

@@ -37,10 +37,6 @@ int HttpStatusOf(const Status& st);
 // {"error": message, "code": "NOT_FOUND"} with that status.
 ApiResponse ErrorResponse(const Status& st);
 
-// "x0,y0,x1,y1" (metres, map frame): InvalidArgument unless four finite numbers with x0 < x1 and
-// y0 < y1, each within 1e7 m. z is the whole range.
-Result<Box3> ParseBox(const std::string& text);
-
 class InspectorApi {
  public:
   InspectorApi(std::unique_ptr<client::MapClient> backend, const InspectorOptions& options);
