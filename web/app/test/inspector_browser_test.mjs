@@ -102,11 +102,15 @@ async function main() {
   mkdirSync(maps);
   run('cp', [join(demo, 'maps', 'city.db'), join(maps, 'city.db')], 'cp');
   const inspect = JSON.parse(run(bin('spheremap'), ['inspect', join(maps, 'city.db'), '--json'], 'spheremap inspect'));
+  // A map anchored to the earth (its frame east-north-up at a WGS84 origin): the page draws
+  // latitude and longitude lines on it.
+  run(bin('spheremap'), ['build-gt', '--input', join(demo, 'world', 'mapping'), '--out', join(maps, 'earth.db'),
+    '--stride', '10', '--geodetic-origin', '48.8566,2.3522,35', '-q'], 'build-gt --geodetic-origin');
   const mapSpheres = inspect.spheres ?? inspect.sphere_count;
 
   // Tokens: the page reads, the vehicle localises, the re-mapping ingests.
-  const token = (scope) => JSON.parse(run(bin('spheremap'), ['token', 'create', '--scope', scope, '--maps', 'city', '--json'], 'token create'));
-  const read = token('read');
+  const token = (scope, m = 'city') => JSON.parse(run(bin('spheremap'), ['token', 'create', '--scope', scope, '--maps', m, '--json'], 'token create'));
+  const read = token('read', 'city,earth');
   const localize = token('read,localize');
   const ingest = token('ingest');
   writeFileSync(join(tmp, 'tokens'), [read.entry, localize.entry, ingest.entry].join('\n') + '\n');
@@ -213,6 +217,17 @@ async function main() {
     const changed = await page.evaluate(() => window.__inspector.view.changedTiles.size);
     check(changed >= 1 && changed < inspect.tiles, 'map-diff highlights the changed tiles only', `${status}; ${changed} of ${inspect.tiles} tiles`);
     await page.screenshot({ path: join(artifacts, 'diff.png') });
+
+    // The georeferenced map: WGS84 lines and their labels over the metric axes.
+    await page.goto(`${url}?map=earth`);
+    const geo = await waitFor(page, () => {
+      const v = window.__inspector?.view;
+      return v && v.stats.firstPaintMs !== null && v.geoLines.length > 0 &&
+        { lines: v.geoLines.length, labels: [...document.querySelectorAll('#labels span.geo')].map((e) => e.textContent) };
+    }, null, 20000, 'the WGS84 lines');
+    check(geo.lines >= 2 && geo.labels.some((t) => /^48\.\d+°N$/.test(t)) && geo.labels.some((t) => /^2\.\d+°E$/.test(t)),
+      'WGS84 lines on the anchored map', `${geo.lines} lines, labels ${geo.labels.join(' ')}`);
+    await page.screenshot({ path: join(artifacts, 'earth.png') });
     check(errors.length === 0, 'no script error on the page', errors.join(' | '));
   } finally {
     await browser.close();
