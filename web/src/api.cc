@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdlib>
 #include <exception>
+#include <future>
 
 #include <nlohmann/json.hpp>
 
@@ -154,8 +155,58 @@ ApiResponse ErrorResponse(const Status& st) {
   return r;
 }
 
-InspectorApi::InspectorApi(std::unique_ptr<client::MapClient> backend, const InspectorOptions& options)
-    : backend_(std::move(backend)), options_(options) {}
+InspectorApi::InspectorApi(std::unique_ptr<client::MapClient> backend, const InspectorOptions& options,
+                           std::vector<std::unique_ptr<client::MapClient>> replicas)
+    : backend_(std::move(backend)), replicas_(std::move(replicas)), options_(options) {}
+
+Result<ApiResponse> InspectorApi::Vehicles(const std::string& map, const ApiRequest& r) {
+  // Each replica asked at once; one that cannot be reached is named, not an error, while another
+  // answers (a token refused is an error: every replica has the same token file).
+  std::vector<client::MapClient*> servers;
+  for (const auto& c : replicas_) servers.push_back(c.get());
+  if (servers.empty()) servers.push_back(backend_.get());
+  std::vector<std::future<Result<std::vector<client::RemoteStream>>>> answers;
+  for (client::MapClient* server : servers) {
+    answers.push_back(std::async(std::launch::async, [server, &map, &r] { return server->Share(map, r.token)->ListStreams(); }));
+  }
+  json out = json::array();
+  json unreachable = json::array();
+  Status first_error = absl::OkStatus();
+  size_t answered = 0;
+  for (size_t k = 0; k < servers.size(); ++k) {
+    Result<std::vector<client::RemoteStream>> streams = answers[k].get();
+    const std::string& replica = servers[k]->options().address;
+    if (!streams.ok()) {
+      if (!absl::IsUnavailable(streams.status()) && !absl::IsDeadlineExceeded(streams.status())) return streams.status();
+      unreachable.push_back(replica);
+      if (first_error.ok()) first_error = streams.status();
+      continue;
+    }
+    ++answered;
+    for (const auto& s : *streams) {
+      json v = {{"id", s.id},
+                {"replica", replica},
+                {"token_id", s.token_id},
+                {"peer", s.peer},
+                {"velocity", Vec(s.velocity)},
+                {"speed", R(s.velocity.norm(), 1e-3)},
+                {"bytes_sent", s.bytes_sent},
+                {"spheres_sent", s.spheres_sent},
+                {"connected_s", R(s.connected_s, 1e-3)},
+                {"idle_s", R(s.idle_s, 1e-3)}};
+      if (s.has_pose) {
+        v["position"] = Vec(s.pose.translation);
+        v["rotation"] = Quat(s.pose.rotation);
+      } else {
+        v["position"] = nullptr;
+        v["rotation"] = nullptr;
+      }
+      out.push_back(std::move(v));
+    }
+  }
+  if (answered == 0) return first_error;
+  return Json({{"vehicles", out}, {"replicas", servers.size()}, {"unreachable", unreachable}});
+}
 
 std::unique_ptr<client::MapClient> InspectorApi::For(const std::string& map, const ApiRequest& r) const {
   return backend_->Share(map, r.token);
@@ -417,30 +468,7 @@ Result<ApiResponse> InspectorApi::Route(const ApiRequest& r) {
     for (const TileInfo& t : ch.tiles) tiles.push_back(TileJson(t, info.tile_size));
     return Json({{"since", since}, {"revision", ch.revision}, {"tiles", tiles}});
   }
-  if (what == "vehicles" && seg.size() == 4) {
-    SM_ASSIGN_OR_RETURN(std::vector<client::RemoteStream> streams, c->ListStreams());
-    json out = json::array();
-    for (const auto& s : streams) {
-      json v = {{"id", s.id},
-                {"token_id", s.token_id},
-                {"peer", s.peer},
-                {"velocity", Vec(s.velocity)},
-                {"speed", R(s.velocity.norm(), 1e-3)},
-                {"bytes_sent", s.bytes_sent},
-                {"spheres_sent", s.spheres_sent},
-                {"connected_s", R(s.connected_s, 1e-3)},
-                {"idle_s", R(s.idle_s, 1e-3)}};
-      if (s.has_pose) {
-        v["position"] = Vec(s.pose.translation);
-        v["rotation"] = Quat(s.pose.rotation);
-      } else {
-        v["position"] = nullptr;
-        v["rotation"] = nullptr;
-      }
-      out.push_back(std::move(v));
-    }
-    return Json({{"vehicles", out}});
-  }
+  if (what == "vehicles" && seg.size() == 4) return Vehicles(map, r);
   if (what == "graticule" && seg.size() == 4) {
     SM_ASSIGN_OR_RETURN(Box3 box, BoxParam(r, true));
     SM_ASSIGN_OR_RETURN(MapInfo info, c->GetMapInfo());

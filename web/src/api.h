@@ -39,7 +39,10 @@ ApiResponse ErrorResponse(const Status& st);
 
 class InspectorApi {
  public:
-  InspectorApi(std::unique_ptr<client::MapClient> backend, const InspectorOptions& options);
+  // `replicas`: one client per server of a replica list (--server A,B,C), for the vehicles of
+  // every replica (ListStreams is per server); empty: the backend's alone.
+  InspectorApi(std::unique_ptr<client::MapClient> backend, const InspectorOptions& options,
+               std::vector<std::unique_ptr<client::MapClient>> replicas = {});
   // Never throws; a path that is not a route: 404.
   ApiResponse Handle(const ApiRequest& request);
 
@@ -49,7 +52,11 @@ class InspectorApi {
   // Every tile of the map at `info`'s revision (ListTiles by strips), cached per map and revision.
   Result<std::shared_ptr<const std::vector<TileInfo>>> AllTiles(client::MapClient& c, const MapInfo& info);
 
+  // Every replica's streams on `map` (or the backend's), each with the replica's address.
+  Result<ApiResponse> Vehicles(const std::string& map, const ApiRequest& r);
+
   std::unique_ptr<client::MapClient> backend_;
+  std::vector<std::unique_ptr<client::MapClient>> replicas_;
   InspectorOptions options_;
   struct CachedTiles {
     Revision revision = -1;

@@ -360,6 +360,64 @@ TEST_F(InspectorApiTest, VehiclesAreTheMapsStreams) {
   EXPECT_FALSE(v["token_id"].get<std::string>().empty());
 }
 
+// --server A,B: the vehicles of every replica, each named; a replica gone is listed as unreachable
+// while the other answers.
+TEST_F(InspectorApiTest, VehiclesOfEveryReplicaOfAList) {
+  server::ServerOptions so;
+  so.maps_dir = dir_->path() / "maps";
+  so.listen = "127.0.0.1:0";
+  so.worker_threads = 2;
+  so.tokens_file = dir_->path() / "tokens";
+  ASSERT_OK_AND_ASSIGN(auto second, server::MapServer::Start(so));
+  const std::string a = "127.0.0.1:" + std::to_string(grpc_->port());
+  const std::string b = "127.0.0.1:" + std::to_string(second->port());
+  InspectorOptions io;
+  io.listen = "127.0.0.1:0";
+  io.backend.address = a + "," + b;
+  ASSERT_OK_AND_ASSIGN(auto web, InspectorServer::Start(io));
+  auto get = [&](const std::string& path) {
+    httplib::Client c("127.0.0.1", web->port());
+    auto r = c.Get(path.c_str(), {{"Authorization", "Bearer " + read_city_}});
+    return r ? std::make_pair(r->status, r->body) : std::make_pair(0, std::string());
+  };
+  std::vector<std::unique_ptr<client::MapClient>> clients;
+  std::vector<std::unique_ptr<client::SphereStreamer>> streamers;
+  const Eigen::Vector3d p = Local().GetSphereHeader(6)->pose.translation;
+  for (const std::string& address : {a, b}) {
+    client::ClientOptions co;
+    co.address = address;
+    co.map = "city";
+    co.token = localize_city_;
+    clients.push_back(*client::MapClient::Connect(co));
+    streamers.push_back(*client::SphereStreamer::Start(*clients.back(), {}));
+    streamers.back()->UpdatePose(p, Eigen::Vector3d(1, 0, 0));
+    ASSERT_TRUE(streamers.back()->WaitUntilReady(p, 3.0, 20)) << streamers.back()->status();
+  }
+  auto [status, body] = get("/api/maps/city/vehicles");
+  ASSERT_EQ(status, 200) << body;
+  json j = json::parse(body);
+  ASSERT_EQ(j["vehicles"].size(), 2u) << body;
+  EXPECT_EQ(j["replicas"], 2);
+  std::set<std::string> replicas;
+  for (const auto& v : j["vehicles"]) replicas.insert(v["replica"].get<std::string>());
+  EXPECT_EQ(replicas, (std::set<std::string>{a, b}));
+  // The second replica goes away: its vehicle is gone with it, the first still answers.
+  streamers.back().reset();
+  second.reset();
+  std::tie(status, body) = get("/api/maps/city/vehicles");
+  ASSERT_EQ(status, 200) << body;
+  j = json::parse(body);
+  ASSERT_EQ(j["vehicles"].size(), 1u) << body;
+  EXPECT_EQ(j["vehicles"][0]["replica"], a);
+  ASSERT_EQ(j["unreachable"].size(), 1u);
+  EXPECT_EQ(j["unreachable"][0], b);
+  // A token refused is an error, not "unreachable".
+  httplib::Client c("127.0.0.1", web->port());
+  auto none = c.Get("/api/maps/city/vehicles");
+  ASSERT_TRUE(none);
+  EXPECT_EQ(none->status, 401);
+}
+
 TEST_F(InspectorApiTest, OnlyGetIsServedAndThePageSaysHowToBuildIt) {
   httplib::Client c("127.0.0.1", web_->port());
   auto post = c.Post("/api/maps/city", "{}", "application/json");

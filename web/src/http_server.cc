@@ -6,6 +6,7 @@
 #include "api.h"
 #include "web/inspector.h"
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <thread>
@@ -64,11 +65,26 @@ Result<std::unique_ptr<InspectorServer>> InspectorServer::Start(const InspectorO
   client::ClientOptions backend = options.backend;
   backend.token.clear();  // the page's tokens only
   SM_ASSIGN_OR_RETURN(std::unique_ptr<client::MapClient> c, client::MapClient::Connect(backend));
+  // A replica list: one client per replica as well, for the vehicles of each (ListStreams is per
+  // server; every other call goes over the balanced channel).
+  std::vector<std::unique_ptr<client::MapClient>> replicas;
+  if (backend.address.find(',') != std::string::npos) {
+    size_t start = 0;
+    while (start <= backend.address.size()) {
+      const size_t comma = std::min(backend.address.find(',', start), backend.address.size());
+      client::ClientOptions one = backend;
+      one.address = backend.address.substr(start, comma - start);
+      start = comma + 1;
+      if (one.address.empty()) return absl::InvalidArgumentError("--server has an empty entry: '" + backend.address + "'");
+      SM_ASSIGN_OR_RETURN(auto r, client::MapClient::Connect(one));
+      replicas.push_back(std::move(r));
+    }
+  }
   std::unique_ptr<InspectorServer> s(new InspectorServer());
   s->impl_ = std::make_unique<Impl>();
   Impl& impl = *s->impl_;
   impl.options = options;
-  impl.api = std::make_unique<InspectorApi>(std::move(c), options);
+  impl.api = std::make_unique<InspectorApi>(std::move(c), options, std::move(replicas));
   if (!options.tls_cert_file.empty()) {
     for (const auto& f : {options.tls_cert_file, options.tls_key_file}) {
       if (!std::filesystem::is_regular_file(f)) return absl::InvalidArgumentError("TLS file '" + f + "' does not exist");

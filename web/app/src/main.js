@@ -198,11 +198,18 @@ async function pollChanges() {
 async function pollVehicles() {
   if (!state.api || !state.map) return;
   try {
-    const { vehicles } = await state.api.json(`/api/maps/${encodeURIComponent(state.map)}/vehicles`);
+    const { vehicles, replicas, unreachable } = await state.api.json(`/api/maps/${encodeURIComponent(state.map)}/vehicles`);
     state.vehicles = vehicles;
     view?.setVehicles(vehicles);
-    $('vehicles').querySelector('tbody').innerHTML = vehicles.map((v) => `<tr><td>${v.id}</td><td>${esc(v.token_id || 'anonymous')}</td>
-      <td>${v.speed.toFixed(1)} m/s</td><td>${mb(v.bytes_sent)} MB</td></tr>`).join('') || '<tr><td colspan="4">none streaming</td></tr>';
+    // With a replica list (spheremap-web --server A,B,...) each vehicle says which replica streams it.
+    const many = replicas > 1;
+    $('vehicles').querySelector('tbody').innerHTML = vehicles.map((v) => `<tr><td>${v.id}</td><td>${esc(v.token_id || 'anonymous')}${
+      many ? `<br><small>${esc(v.replica)}</small>` : ''}</td><td>${v.speed.toFixed(1)} m/s</td><td>${mb(v.bytes_sent)} MB</td></tr>`).join('') ||
+      '<tr><td colspan="4">none streaming</td></tr>';
+    if (unreachable && unreachable.length) {
+      $('vehicles').querySelector('tbody').insertAdjacentHTML('beforeend',
+        `<tr><td colspan="4">unreachable: ${unreachable.map(esc).join(', ')}</td></tr>`);
+    }
   } catch (_) { /* as above */ }
 }
 
