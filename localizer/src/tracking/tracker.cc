@@ -149,6 +149,13 @@ Status Tracker::State::WaitForFirstReferences() {
                   o.max_distance, o.wait_s);
     return st.ok() ? absl::DeadlineExceededError(what) : st;
   }
+  const auto until = Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                        std::chrono::duration<double>(std::max(0.0, o.first_spheres_wait_s)));
+  while (o.spheres > 1 && Clock::now() < until &&
+         source.Nearest(init_pose.translation, o.spheres, o.max_distance).size() < size_t(o.spheres) &&
+         source.status().ok()) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
   return absl::OkStatus();
 }
 

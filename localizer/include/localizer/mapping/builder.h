@@ -39,7 +39,9 @@ struct BuildOptions {
   // Frame-to-key registration.
   RegistrationOptions odometry = [] {
     RegistrationOptions r;
-    r.iterations = {5, 10, 20, 40};  // finest first
+    // Finest first. 20 at full resolution: 5 stopped short of the minimum with a bias that grows
+    // with the pixel size (the 512-px small city's first street 0.53% short; docs/PERFORMANCE.md).
+    r.iterations = {20, 20, 20, 40};
     r.loss = RobustLoss::kTukey;
     r.max_points = {40000};
     // Converged when the last update is below 5 mm / 0.1 deg (registrations from the exact pose
