@@ -208,20 +208,18 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   EXPECT_GE(j["loop_closures"].get<int>(), 1);  // the map's loop-closure edges
   EXPECT_GE(j["loops_accepted"].get<int>(), j["loop_closures"].get<int>());
   EXPECT_LT(j["drift_after_pct"].get<double>(), j["drift_before_pct"].get<double>());
-  // Measured over 11 runs (session 22): ATE 4.2-7.0 cm in 10, 14.7 cm in one (the estimate jumped
-  // 0.46 m along the street at frame 5 and stayed there), 0 lost frames in 10 and 1 in one (a CI
-  // run). Which sphere arrives first varies run to run; this small map's first street is also
-  // ~0.8% short (its spheres 0 -> 0.43 m behind the truth over 50 m). A defect written down in
-  // docs/PERFORMANCE.md (session 22), not hidden: the bounds hold the worst run measured.
-  EXPECT_LE(j["lost_frames"].get<int>(), 1) << j["lost_at_frames"].dump();
-  EXPECT_LT(j["ate_rmse_m"].get<double>(), 0.25);
+  // Measured (session 24, the builder's 20 full-resolution iterations and the tracker's first-frame
+  // wait): ATE 1.33-1.53 cm, 0 lost, in 4 runs (the map 12.2 cm, its first street no longer 0.8%
+  // short). Before (session 22, 11 runs): 4.2-14.7 cm and one lost frame in one run.
+  EXPECT_EQ(j["lost_frames"].get<int>(), 0) << j["lost_at_frames"].dump();
+  EXPECT_LT(j["ate_rmse_m"].get<double>(), 0.04);
   // The same drive with stereo VO fused with the map (a correction every 10 frames).
   for (const char* key : {"fused_ate_rmse_m", "fused_ate_world_rmse_m", "fused_corrections", "fused_lost_frames", "fused_hz"}) {
     EXPECT_TRUE(j.contains(key)) << key;
   }
   EXPECT_EQ(j["fused_lost_frames"].get<int>(), 0);
   EXPECT_GE(j["fused_corrections"].get<int>(), 4);
-  EXPECT_LT(j["fused_ate_rmse_m"].get<double>(), 0.25);  // measured 13.4 cm
+  EXPECT_LT(j["fused_ate_rmse_m"].get<double>(), 0.15);  // measured 9.6-9.7 cm (13.4 cm before session 24)
   // The lean stream: the salient sectors the pinhole sees, no full level.
   EXPECT_EQ(j["level"].get<std::string>(), "salient");
   EXPECT_EQ(j["spheres_streamed"].get<int>(), 0);
@@ -259,7 +257,7 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   const auto e = nlohmann::json::parse(r.out);
   EXPECT_EQ(e["matched"].get<int>(), j["spheres"].get<int>());
   std::printf("small demo's map against the mapping run's ground truth: ATE %.3f m\n", e["ate_rmse_m"].get<double>());
-  EXPECT_LT(e["ate_rmse_m"].get<double>(), 0.3);  // measured 19.4 cm
+  EXPECT_LT(e["ate_rmse_m"].get<double>(), 0.2);  // measured 12.2 cm (19.4 cm before session 24)
 
   // A map compared with itself: every tile the same; --apply then writes nothing.
   fs::copy_file(map, tmp.path() / "copy.db");
