@@ -26,6 +26,7 @@
 #include "mapstore/geodesy.h"
 #include "mapstore/map_store.h"
 #include "grpc_health.h"
+#include "map_files.h"
 #include "matchers.h"
 #include "localizer/view_synthesis.h"
 #include "mapstore/codec.h"
@@ -146,12 +147,7 @@ class MapServerTest : public ::testing::Test {
     return *log_;
   }
   static mapstore::MapStore& Local() {
-    static std::unique_ptr<mapstore::MapStore> local = [] {
-      mapstore::Options o;
-      o.read_only = true;
-      o.create_if_missing = false;
-      return *mapstore::MapStore::Open(o, dir_->path() / "maps" / "city.db");
-    }();
+    static std::unique_ptr<mapstore::MapStore> local = testing::OpenReadOnlyMap(dir_->path() / "maps" / "city.db");
     return *local;
   }
 

@@ -1,5 +1,6 @@
 #include <random>
 
+#include "map_files.h"
 #include "matchers.h"
 
 namespace spheremap::testing {
@@ -13,6 +14,18 @@ TempDir::TempDir() {
 TempDir::~TempDir() {
   std::error_code ec;
   std::filesystem::remove_all(path_, ec);
+}
+
+std::unique_ptr<mapstore::MapStore> OpenReadOnlyMap(const std::filesystem::path& path) {
+  mapstore::Options o;
+  o.read_only = true;
+  o.create_if_missing = false;
+  auto store = mapstore::MapStore::Open(o, path);
+  if (!store.ok()) {
+    ADD_FAILURE() << "opening " << path << ": " << store.status();
+    return nullptr;
+  }
+  return std::move(*store);
 }
 
 }  // namespace spheremap::testing

@@ -15,6 +15,7 @@
 #include "mapstore/cloud.h"
 #include "mapstore/codec.h"
 #include "mapstore/map_store.h"
+#include "map_files.h"
 #include "matchers.h"
 #include "server/auth.h"
 #include "server/map_server.h"
@@ -139,12 +140,7 @@ class InspectorApiTest : public ::testing::Test {
     return out;
   }
   static mapstore::MapStore& Local() {
-    static std::unique_ptr<mapstore::MapStore> local = [] {
-      mapstore::Options o;
-      o.read_only = true;
-      o.create_if_missing = false;
-      return *mapstore::MapStore::Open(o, dir_->path() / "maps" / "city.db");
-    }();
+    static std::unique_ptr<mapstore::MapStore> local = testing::OpenReadOnlyMap(dir_->path() / "maps" / "city.db");
     return *local;
   }
 
