@@ -61,6 +61,9 @@ struct Tracker::State {
 
   Status Validate() const;
   Status WaitForFirstReferences();
+  // The first frame failed on fewer spheres than TrackerOptions::spheres: waits up to
+  // first_spheres_wait_s for another; true when one came (the frame is registered again).
+  bool WaitForMoreFirstSpheres();
   Status BuildPyramids(Loaded* l) const;
   Status LoadInto(size_t i, Loaded* l) const;
   Loaded Load(size_t i) const;
@@ -149,14 +152,20 @@ Status Tracker::State::WaitForFirstReferences() {
                   o.max_distance, o.wait_s);
     return st.ok() ? absl::DeadlineExceededError(what) : st;
   }
+  return absl::OkStatus();
+}
+
+bool Tracker::State::WaitForMoreFirstSpheres() {
+  if (o.spheres < 2 || !(o.first_spheres_wait_s > 0)) return false;
+  const size_t had = source.Nearest(init_pose.translation, o.spheres, o.max_distance).size();
+  if (had >= size_t(o.spheres)) return false;  // it had them all: waiting brings nothing
   const auto until = Clock::now() + std::chrono::duration_cast<Clock::duration>(
-                                        std::chrono::duration<double>(std::max(0.0, o.first_spheres_wait_s)));
-  while (o.spheres > 1 && Clock::now() < until &&
-         source.Nearest(init_pose.translation, o.spheres, o.max_distance).size() < size_t(o.spheres) &&
-         source.status().ok()) {
+                                        std::chrono::duration<double>(o.first_spheres_wait_s));
+  while (Clock::now() < until && source.status().ok()) {
+    if (source.Nearest(init_pose.translation, o.spheres, o.max_distance).size() > had) return true;
     std::this_thread::sleep_for(std::chrono::milliseconds(10));
   }
-  return absl::OkStatus();
+  return false;
 }
 
 // The registration's pyramids of a loaded frame. Built while loading without VO; with VO only
@@ -587,6 +596,17 @@ Result<TrackSummary> Tracker::Track(const std::function<void(const TrackedFrame&
     s.estimate = s.predicted;
     if (s.correct) {
       SM_RETURN_IF_ERROR(st.Correct(current, &s));
+      if (i == 0 && !fr.localised() && st.WaitForMoreFirstSpheres()) {
+        // Registered again on the spheres there now (a stream delivers them one after another).
+        s = State::Step();
+        s.i = i;
+        fr.index = i;
+        fr.stamp = f.stamp;
+        SM_RETURN_IF_ERROR(st.Predict(current, &s));
+        s.correct = true;
+        s.estimate = s.predicted;
+        SM_RETURN_IF_ERROR(st.Correct(current, &s));
+      }
     } else {
       fr.status = fr.vo_ok ? "vo" : "lost";
     }

@@ -72,10 +72,12 @@ struct TrackerOptions {
   bool stereo = false;         // register the right images too
   int max_frames = 0;          // 0 = all
   double wait_s = 20;          // for the first spheres
-  // Once the first sphere is ready, the first frame (no motion prior) waits up to this long for
-  // `spheres` of them within max_distance: a stream delivers them one after another, and the
-  // first registration on one sphere's partial salient level alone can fail where two converge
-  // (measured: the small 512-px city's lean frame 0). Default 0.5 s; 0 = register on what is there.
+  // When the first frame (no motion prior) fails on fewer than `spheres` spheres, it waits up to
+  // this long for another within max_distance and is registered again: a stream delivers them one
+  // after another, and one sphere's partial salient level alone can fail where two converge
+  // (measured: the small 512-px city's lean frame 0). Only then: waiting before every first frame
+  // made the 3 Mbit/s, 20 m/s lean drive fail (46-66 cm; docs/PERFORMANCE.md session 24).
+  // Default 0.5 s; 0 = never.
   double first_spheres_wait_s = 0.5;
   // A live camera's pace: frame i is not tracked before (stamp_i - stamp_0) seconds after the
   // first frame was (which is once the first spheres arrived). false (default): as fast as the
