@@ -76,14 +76,18 @@ Status PgMapStore::EnsureIndex() {
   if (index_ready_) return absl::OkStatus();
   if (!index_status_.ok()) return index_status_;
   auto build = [&]() -> Status {
-    // The watcher first, so that no commit between the scan and its start is missed: a
-    // notification before the scan finishes only makes a refresh that finds nothing new.
+    // The watcher first, listening before the scan, so that no commit between the scan and the
+    // LISTEN is missed: a notification before the scan finishes only makes a refresh that finds
+    // nothing new. (Start returned before its thread's LISTEN: a commit in between was lost and
+    // the index stale until the next one — pg_store_test under load.) A watcher not listening in
+    // 5 s (the server away) reports kResync once it is, and the refresh then catches up.
     const std::string schema = loc_.schema;
     SM_ASSIGN_OR_RETURN(watcher_, DatabaseWatcher::Start(loc_.conninfo, [this](const MapChange& c) {
       if (c.kind == MapChange::Kind::kResync || (c.kind == MapChange::Kind::kWritten && c.map == loc_.map)) {
         (void)RefreshIndex();  // an error leaves the index as it was: the next notification retries
       }
     }));
+    (void)watcher_->WaitUntilListening(5.0);
     SM_ASSIGN_OR_RETURN(PgLease c, Reader(/*primary=*/true));
     PgSnapshot snap(*c);
     SM_RETURN_IF_ERROR(snap.status());

@@ -87,14 +87,13 @@ struct DatabaseWatcher::Impl {
 
   void Run() {
     internal::PgConn c;
-    bool ever = false;
     while (!stop) {
       if (!c.healthy()) {
         listening = false;
         if (c.Connect(conninfo).ok() && c.Exec("LISTEN spheremap_map_changed").ok()) {
           listening = true;
-          if (ever) on_change({MapChange::Kind::kResync, "", 0});
-          ever = true;
+          // The first time too: what was committed before the LISTEN was not heard.
+          on_change({MapChange::Kind::kResync, "", 0});
         } else {
           Wait(-1, 500);
           continue;
@@ -143,5 +142,15 @@ DatabaseWatcher::~DatabaseWatcher() {
 }
 
 bool DatabaseWatcher::listening() const { return impl_ && impl_->listening; }
+
+bool DatabaseWatcher::WaitUntilListening(double timeout_s) const {
+  const auto until = std::chrono::steady_clock::now() + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                                                            std::chrono::duration<double>(timeout_s));
+  while (!listening()) {
+    if (std::chrono::steady_clock::now() >= until) return false;
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  return true;
+}
 
 }  // namespace spheremap::mapstore

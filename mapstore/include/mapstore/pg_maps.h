@@ -36,7 +36,7 @@ struct MapChange {
     kWritten,  // a batch or a map-info update committed `revision`
     kCreated,
     kDropped,
-    kResync,   // the watcher reconnected: notifications may have been lost (map empty)
+    kResync,   // the watcher (re)connected: notifications before may have been missed (map empty)
   };
   Kind kind = Kind::kWritten;
   std::string map;
@@ -45,8 +45,9 @@ struct MapChange {
 
 // Listens to the database's map notifications (LISTEN spheremap_map_changed: every PostgreSQL
 // MapStore commit, map creation and drop sends one) and calls `on_change` from its own thread,
-// in commit order. Reconnects by itself (every 0.5 s while the server is away) and then reports
-// kResync. Start fails only for a malformed URL; a server that is down is retried.
+// in commit order. Connects on its own thread; once listening (the first time too) it reports
+// kResync, since commits before then were not heard; reconnects by itself (every 0.5 s while the
+// server is away). Start fails only for a malformed URL; a server that is down is retried.
 class DatabaseWatcher {
  public:
   static Result<std::unique_ptr<DatabaseWatcher>> Start(std::string_view database_url,
@@ -57,6 +58,8 @@ class DatabaseWatcher {
   DatabaseWatcher& operator=(const DatabaseWatcher&) = delete;
   // Whether the watcher is connected and listening now.
   bool listening() const;
+  // Until listening, at most timeout_s; whether it is.
+  bool WaitUntilListening(double timeout_s) const;
 
   struct Impl;
 
