@@ -29,7 +29,7 @@ spheremap_add_test(NAME server/worker_pool_test SRCS src/worker_pool_test.cc LIN
 spheremap_add_test(NAME server/stream_planner_test SRCS src/stream_planner_test.cc LINK spheremap::server)
 spheremap_add_test(NAME server/map_server_test SRCS src/map_server_test.cc
                    LINK spheremap::server spheremap::client spheremap::proto spheremap::grpc_server spheremap::localizer spheremap::places
-                        SQLite::SQLite3)
+                        SQLite::SQLite3 spheremap::synthetic_street)
 spheremap_add_test(NAME server/security_test SRCS src/security_test.cc
                    LINK spheremap::server spheremap::client spheremap::proto spheremap::grpc_server)
 spheremap_add_test(NAME server/replicas_test SRCS src/replicas_test.cc

@@ -5,6 +5,11 @@ add_library(spheremap_testing STATIC testing/testing.cc testing/gtest_main.cc te
 add_library(spheremap::testing ALIAS spheremap_testing)
 target_include_directories(spheremap_testing PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/testing)
 target_link_libraries(spheremap_testing PUBLIC GTest::gtest GTest::gmock spheremap::core spheremap::mapstore spheremap::shared_data)
+# Map files of rendered spheres for the server's and the inspector's tests.
+add_library(spheremap_synthetic_street STATIC testing/synthetic_street.cc)
+add_library(spheremap::synthetic_street ALIAS spheremap_synthetic_street)
+target_include_directories(spheremap_synthetic_street PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/testing)
+target_link_libraries(spheremap_synthetic_street PUBLIC spheremap::core PRIVATE spheremap::localizer spheremap::mapstore)
 
 spheremap_add_test(NAME tests/conventions_test SRCS conventions_test.cc LINK spheremap::localizer NEEDS_SHARED_DATA)
 find_package(nlohmann_json REQUIRED)

@@ -43,8 +43,8 @@ else()
 endif()
 
 spheremap_add_test(NAME web/api_test SRCS src/api_test.cc
-                   LINK spheremap::web spheremap::server spheremap::client spheremap::mapstore spheremap::localizer
-                        spheremap::opencv)
+                   LINK spheremap::web spheremap::server spheremap::client spheremap::mapstore
+                        spheremap::opencv spheremap::synthetic_street)
 target_link_libraries(web_api_test PRIVATE PkgConfig::HTTPLIB)
 
 # The page in a real browser (Debian's chromium, headless, playwright-core): it fails, saying what is

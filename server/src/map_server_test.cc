@@ -27,6 +27,7 @@
 #include "mapstore/map_store.h"
 #include "grpc_health.h"
 #include "map_files.h"
+#include "synthetic_street.h"
 #include "matchers.h"
 #include "localizer/view_synthesis.h"
 #include "mapstore/codec.h"
@@ -44,38 +45,7 @@ using absl::StatusCode;
 constexpr int kSpheres = 40;
 
 // 40 spheres of 256x128 every 2 m along the synthetic route, linked by odometry edges.
-void BuildCity(const fs::path& path) {
-  auto world = localizer::synth::World::Generate({});
-  mapstore::Options o;
-  o.tile_size = 20;
-  auto store = *mapstore::MapStore::Open(o, path);
-  const CameraModel cam = CameraModel::Equirectangular(256, 128);
-  mapstore::WriteBatch b;
-  for (int i = 0; i < kSpheres; ++i) {
-    const Pose pose = world->VehiclePose(10.0 + 2.0 * i, 3.0, 2.2);
-    localizer::synth::RenderOptions ro;
-    ro.threads = 2;
-    auto img = world->Render(pose, cam, ro);
-    localizer::ReferenceOptions po;
-    po.salient_points = 4000;
-    auto prepared = *localizer::PrepareReference(img.rgb, img.depth, cam, po);
-    SphereHeader h;
-    h.id = i + 1;
-    h.pose = pose;
-    h.camera = cam;
-    h.num_levels = static_cast<int>(prepared.levels.size());
-    h.provenance = "test/" + std::to_string(i);
-    b.PutSphere(h, *localizer::EncodeReference(prepared));
-    if (i > 0) {
-      Edge e;
-      e.from = i;
-      e.to = i + 1;
-      e.from_T_to = Pose();
-      b.PutEdge(e);
-    }
-  }
-  ASSERT_TRUE(store->Write(b).ok());
-}
+void BuildCity(const fs::path& path) { ASSERT_OK(testing::WriteSyntheticStreet(path, {.spheres = kSpheres})); }
 
 // Flips a byte in the middle of one stored blob (a disk error the checksum must catch).
 void CorruptBlob(const fs::path& path, SphereId id, Channel channel, int level) {

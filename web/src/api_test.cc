@@ -10,12 +10,11 @@
 #include "client/map_client.h"
 #include "client/sphere_streamer.h"
 #include "core/image_io.h"
-#include "localizer/reference.h"
-#include "localizer/synth/world.h"
 #include "mapstore/cloud.h"
 #include "mapstore/codec.h"
 #include "mapstore/map_store.h"
 #include "map_files.h"
+#include "synthetic_street.h"
 #include "matchers.h"
 #include "server/auth.h"
 #include "server/map_server.h"
@@ -33,46 +32,19 @@ using nlohmann::json;
 
 constexpr int kSpheres = 12;
 
-// 12 spheres of 128x64 every 4 m along the synthetic route (tiles of 20 m: several tiles), odometry
-// edges and one loop closure.
+// 12 spheres of 128x64 every 4 m along the synthetic route (tiles of 20 m: several tiles), with
+// RGB, odometry edges and one loop closure; `earth`: anchored to a WGS84 origin.
 void BuildMap(const fs::path& path, bool earth) {
-  auto world = localizer::synth::World::Generate({});
-  mapstore::Options o;
-  o.tile_size = 20;
-  auto store = *mapstore::MapStore::Open(o, path);
-  const CameraModel cam = CameraModel::Equirectangular(128, 64);
-  mapstore::WriteBatch b;
-  for (int i = 0; i < kSpheres; ++i) {
-    const Pose pose = world->VehiclePose(10.0 + 4.0 * i, 3.0, 2.2);
-    auto img = world->Render(pose, cam, {});
-    localizer::ReferenceOptions po;
-    po.salient_points = 1000;
-    auto prepared = *localizer::PrepareReference(img.rgb, img.depth, cam, po);
-    SphereHeader h;
-    h.id = i + 1;
-    h.pose = pose;
-    h.camera = cam;
-    h.num_levels = static_cast<int>(prepared.levels.size());
-    h.provenance = "api_test/" + std::to_string(i);
-    auto blobs = *localizer::EncodeReference(prepared);
-    bool has_rgb = false;
-    for (const auto& bl : blobs) has_rgb = has_rgb || bl.channel == Channel::kRgb;
-    if (!has_rgb) blobs.push_back({Channel::kRgb, 0, *mapstore::EncodeImage(img.rgb)});
-    b.PutSphere(h, blobs);
-    if (i > 0) {
-      Edge e;
-      e.from = i;
-      e.to = i + 1;
-      b.PutEdge(e);
-    }
-  }
-  Edge loop;
-  loop.from = 1;
-  loop.to = kSpheres;
-  loop.kind = EdgeKind::kLoopClosure;
-  b.PutEdge(loop);
-  ASSERT_OK(store->Write(b).status());
+  testing::SyntheticStreet street;
+  street.spheres = kSpheres;
+  street.width = 128;
+  street.spacing_m = 4;
+  street.salient_points = 1000;
+  street.rgb = true;
+  street.loop_closure = true;
+  ASSERT_OK(testing::WriteSyntheticStreet(path, street));
   if (earth) {
+    auto store = *mapstore::MapStore::Open(mapstore::Options(), path);
     ASSERT_OK(store->UpdateMapInfo("earth", true, 48.8566, 2.3522, 35.0));
   }
 }
