@@ -4,7 +4,7 @@
 #include <cstdint>
 #include <string_view>
 
-#include "listen_address.h"
+#include "server/listen_address.h"
 #include "server/auth.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {

@@ -14,13 +14,13 @@ pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)  # Debian: libcp
 spheremap_add_library(NAME web
   SRCS src/api.cc src/images.cc src/http_server.cc
   PUBLIC_LINK spheremap::client spheremap::core spheremap::web_requests
-  PRIVATE_LINK spheremap::mapstore spheremap::opencv nlohmann_json::nlohmann_json PkgConfig::HTTPLIB
+  PRIVATE_LINK spheremap::server_core spheremap::mapstore spheremap::opencv nlohmann_json::nlohmann_json PkgConfig::HTTPLIB
                Threads::Threads)
 
 # Not build/web: that is this folder's binary directory (vite empties its output folder).
 set(SPHEREMAP_WEB_ROOT ${CMAKE_BINARY_DIR}/share/spheremap/web)
 add_executable(spheremap-web main.cc)
-target_link_libraries(spheremap-web PRIVATE spheremap::web CLI11::CLI11 spdlog::spdlog)
+target_link_libraries(spheremap-web PRIVATE spheremap::web spheremap::server_core CLI11::CLI11 spdlog::spdlog)
 target_compile_definitions(spheremap-web PRIVATE SPHEREMAP_WEB_ROOT="${SPHEREMAP_WEB_ROOT}")
 spheremap_set_warnings(spheremap-web)
 set_target_properties(spheremap-web PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)

@@ -15,6 +15,7 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include "server/listen_address.h"
 #include "web/inspector.h"
 
 #ifndef SPHEREMAP_VERSION
@@ -28,10 +29,6 @@ namespace {
 volatile std::sig_atomic_t g_stop = 0;
 void OnSignal(int) { g_stop = 1; }
 
-bool IsLoopback(const std::string& listen) {
-  const std::string host = listen.substr(0, listen.rfind(':'));
-  return host == "127.0.0.1" || host == "localhost" || host == "[::1]" || host == "::1" || host.rfind("127.", 0) == 0;
-}
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -67,7 +64,12 @@ int main(int argc, char** argv) {
 
   spdlog::set_default_logger(spdlog::stderr_color_mt("spheremap-web"));
   spdlog::set_level(spdlog::level::from_str(log_level));
-  if (!IsLoopback(o.listen) && o.tls_cert_file.empty() && !insecure) {
+  auto listen = spheremap::server::ParseListenAddress(o.listen);
+  if (!listen.ok()) {
+    std::fprintf(stderr, "spheremap-web: %s\n", std::string(listen.status().message()).c_str());
+    return 2;
+  }
+  if (!listen->loopback && o.tls_cert_file.empty() && !insecure) {
     std::fprintf(stderr,
                  "spheremap-web: --listen %s is beyond loopback: tokens would cross the network in clear. Give "
                  "--tls-cert/--tls-key, or --insecure behind a TLS proxy\n",

@@ -8,7 +8,7 @@
 #include <grpcpp/health_check_service_interface.h>
 
 #include "core/file_io.h"
-#include "listen_address.h"
+#include "server/listen_address.h"
 #include "map_service.h"
 #include "worker_pool.h"
 

@@ -125,11 +125,9 @@ void MapServiceImpl::StartDraining() {
   for (const auto& [s, id] : streams_) s->Drain();
 }
 
-int64_t MapServiceImpl::AddStream(ServedStream* s) {
+void MapServiceImpl::AddStream(ServedStream* s) {
   std::lock_guard<std::mutex> lock(streams_mu_);
-  const int64_t id = next_stream_id_++;
-  streams_.emplace(s, id);
-  return id;
+  streams_.emplace(s, next_stream_id_++);
 }
 
 void MapServiceImpl::RemoveStream(ServedStream* s) {
@@ -498,7 +496,6 @@ grpc::ServerUnaryReactor* MapServiceImpl::ListStreams(grpc::CallbackServerContex
           out->set_peer(shot.peer);
           if (shot.has_pose) proto::ToProto(shot.pose, out->mutable_pose());
           proto::ToProto(shot.velocity, out->mutable_velocity());
-          out->set_speed(shot.velocity.norm());
           out->set_bytes_sent(shot.bytes_sent);
           out->set_spheres_sent(shot.spheres_sent);
           out->set_connected_s(shot.connected_s);

@@ -99,8 +99,8 @@ class MapServiceImpl final : public v1::MapService::CallbackService {
 
   // Streams end after their current sphere; new streams are refused with UNAVAILABLE.
   void StartDraining();
-  // Registers a stream (its id for ListStreams) / forgets it.
-  int64_t AddStream(ServedStream* s);
+  // Registers a stream (numbered for ListStreams) / forgets it.
+  void AddStream(ServedStream* s);
   void RemoveStream(ServedStream* s);
   bool draining() const { return draining_; }
 

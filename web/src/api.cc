@@ -89,27 +89,6 @@ json InfoJson(const MapInfo& m) {
   return j;
 }
 
-const char* CodeName(absl::StatusCode c) {
-  switch (c) {
-    case absl::StatusCode::kOk: return "OK";
-    case absl::StatusCode::kCancelled: return "CANCELLED";
-    case absl::StatusCode::kInvalidArgument: return "INVALID_ARGUMENT";
-    case absl::StatusCode::kDeadlineExceeded: return "DEADLINE_EXCEEDED";
-    case absl::StatusCode::kNotFound: return "NOT_FOUND";
-    case absl::StatusCode::kAlreadyExists: return "ALREADY_EXISTS";
-    case absl::StatusCode::kPermissionDenied: return "PERMISSION_DENIED";
-    case absl::StatusCode::kResourceExhausted: return "RESOURCE_EXHAUSTED";
-    case absl::StatusCode::kFailedPrecondition: return "FAILED_PRECONDITION";
-    case absl::StatusCode::kAborted: return "ABORTED";
-    case absl::StatusCode::kOutOfRange: return "OUT_OF_RANGE";
-    case absl::StatusCode::kUnimplemented: return "UNIMPLEMENTED";
-    case absl::StatusCode::kUnavailable: return "UNAVAILABLE";
-    case absl::StatusCode::kDataLoss: return "DATA_LOSS";
-    case absl::StatusCode::kUnauthenticated: return "UNAUTHENTICATED";
-    default: return "INTERNAL";
-  }
-}
-
 ApiResponse Json(const json& j) {
   ApiResponse r;
   r.body = j.dump();
@@ -151,7 +130,7 @@ int HttpStatusOf(const Status& st) {
 ApiResponse ErrorResponse(const Status& st) {
   ApiResponse r;
   r.status = HttpStatusOf(st);
-  r.body = json({{"error", std::string(st.message())}, {"code", CodeName(st.code())}}).dump();
+  r.body = json({{"error", std::string(st.message())}, {"code", absl::StatusCodeToString(st.code())}}).dump();
   return r;
 }
 
@@ -373,7 +352,9 @@ Result<ApiResponse> InspectorApi::Route(const ApiRequest& r) {
     }
     return Json({{"node_fields", {"id", "x", "y", "z", "qx", "qy", "qz", "qw", "revision"}},
                  {"edge_fields", {"id", "from", "to", "kind"}},
-                 {"edge_kinds", {{"1", "odometry"}, {"2", "loop_closure"}, {"3", "external"}}},
+                 {"edge_kinds", {{"1", EdgeKindName(EdgeKind::kOdometry)},
+                                 {"2", EdgeKindName(EdgeKind::kLoopClosure)},
+                                 {"3", EdgeKindName(EdgeKind::kExternal)}}},
                  {"nodes", nodes},
                  {"edges", edges}});
   }
@@ -425,12 +406,10 @@ Result<ApiResponse> InspectorApi::Route(const ApiRequest& r) {
     SM_ASSIGN_OR_RETURN(const int64_t level, IntParam(r, "level", 0, 0, 15));
     SM_ASSIGN_OR_RETURN(const int64_t points, IntParam(r, "points", 0, 0, int64_t(1) << 32));
     client::SphereSelection sel;
+    auto drawn = ChannelsDrawn(channel);
+    if (!drawn.ok()) return absl::NotFoundError(std::string(drawn.status().message()));
+    sel.channels = std::move(*drawn);
     sel.level = channel == "rgb" ? 0 : static_cast<int>(level);
-    if (channel == "rgb") sel.channels = {Channel::kRgb};
-    else if (channel == "intensity") sel.channels = {Channel::kIntensity};
-    else if (channel == "depth") sel.channels = {Channel::kDepth};
-    else if (channel == "saliency") sel.channels = {Channel::kSaliency, Channel::kIntensity};
-    else return absl::NotFoundError("unknown channel '" + channel + "' (rgb, intensity, depth, saliency)");
     if (channel == "saliency") sel.saliency_budget = static_cast<uint32_t>(std::min<int64_t>(points, UINT32_MAX));
     SM_ASSIGN_OR_RETURN(client::RemoteSphere s, c->GetSphere(id, sel));
     SM_ASSIGN_OR_RETURN(ChannelPng png, DrawChannel(channel, static_cast<int>(level), s.blobs, points));

@@ -4,6 +4,7 @@
 // Eigen (through api.h) before httplib.h: glibc's <resolv.h>, which httplib includes, defines
 // `_res`, a parameter name of Eigen's.
 #include "api.h"
+#include "server/listen_address.h"
 #include "web/inspector.h"
 
 #include <algorithm>
@@ -21,22 +22,6 @@ constexpr char kContentSecurityPolicy[] =
     "default-src 'self'; script-src 'self' 'wasm-unsafe-eval'; worker-src 'self' blob:; "
     "img-src 'self' blob: data:; style-src 'self' 'unsafe-inline'; connect-src 'self' blob: data:; "
     "object-src 'none'; base-uri 'none'; frame-ancestors 'none'";
-
-Result<std::pair<std::string, int>> ParseListen(const std::string& listen) {
-  const size_t colon = listen.rfind(':');
-  if (colon == std::string::npos || colon == 0 || colon + 1 == listen.size()) {
-    return absl::InvalidArgumentError("--listen must be HOST:PORT, not '" + listen + "'");
-  }
-  std::string host = listen.substr(0, colon);
-  if (host.size() > 2 && host.front() == '[' && host.back() == ']') host = host.substr(1, host.size() - 2);
-  const std::string port_text = listen.substr(colon + 1);
-  char* end = nullptr;
-  const long port = std::strtol(port_text.c_str(), &end, 10);
-  if (end != port_text.c_str() + port_text.size() || port < 0 || port > 65535) {
-    return absl::InvalidArgumentError("--listen port must be 0..65535, not '" + port_text + "'");
-  }
-  return std::make_pair(host, static_cast<int>(port));
-}
 
 std::string BearerToken(const httplib::Request& req) {
   const std::string auth = req.get_header_value("Authorization");
@@ -57,7 +42,7 @@ struct InspectorServer::Impl {
 };
 
 Result<std::unique_ptr<InspectorServer>> InspectorServer::Start(const InspectorOptions& options) {
-  SM_ASSIGN_OR_RETURN(auto hp, ParseListen(options.listen));
+  SM_ASSIGN_OR_RETURN(const server::ListenAddress listen, server::ParseListenAddress(options.listen));
   if (options.threads < 1 || options.threads > 256) return absl::InvalidArgumentError("threads must be 1..256");
   if (options.tls_cert_file.empty() != options.tls_key_file.empty()) {
     return absl::InvalidArgumentError("TLS needs both a certificate and its key");
@@ -165,14 +150,14 @@ Result<std::unique_ptr<InspectorServer>> InspectorServer::Start(const InspectorO
           " bytes=" + std::to_string(res.body.size()) + " remote=" + req.remote_addr);
     });
   }
-  if (hp.second == 0) {
-    impl.port = http.bind_to_any_port(hp.first);
+  if (listen.port == 0) {
+    impl.port = http.bind_to_any_port(listen.host);
     if (impl.port <= 0) return absl::UnavailableError("cannot listen on " + options.listen);
   } else {
-    if (!http.bind_to_port(hp.first, hp.second)) {
+    if (!http.bind_to_port(listen.host, listen.port)) {
       return absl::UnavailableError("cannot listen on " + options.listen + " (taken, or not an address of this machine)");
     }
-    impl.port = hp.second;
+    impl.port = listen.port;
   }
   impl.thread = std::thread([&http] { http.listen_after_bind(); });
   // Serving once listen_after_bind has started its loop (Stop() before would be lost).

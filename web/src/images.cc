@@ -105,6 +105,14 @@ Result<ChannelPng> DrawSaliency(const ImageU8& intensity, const std::vector<uint
 
 }  // namespace
 
+Result<std::vector<Channel>> ChannelsDrawn(const std::string& channel) {
+  if (channel == "rgb") return std::vector<Channel>{Channel::kRgb};
+  if (channel == "intensity") return std::vector<Channel>{Channel::kIntensity};
+  if (channel == "depth") return std::vector<Channel>{Channel::kDepth};
+  if (channel == "saliency") return std::vector<Channel>{Channel::kSaliency, Channel::kIntensity};
+  return absl::InvalidArgumentError("unknown channel '" + channel + "' (rgb, intensity, depth, saliency)");
+}
+
 Result<ChannelPng> DrawChannel(const std::string& channel, int level, const std::vector<mapstore::EncodedBlob>& blobs,
                                int64_t saliency_points) {
   if (channel == "rgb") {

@@ -24,6 +24,10 @@ struct ChannelPng {
   int64_t points = 0;                       // saliency: pixels drawn
 };
 
+// The sphere channels DrawChannel needs for `channel` (saliency: the saliency order and the
+// intensity under it); InvalidArgument for a name it does not draw.
+Result<std::vector<Channel>> ChannelsDrawn(const std::string& channel);
+
 // `blobs`: what GetSphere sent for the channel (and, for saliency, the level's intensity).
 // InvalidArgument for an unknown channel name; NotFound when the sphere has no such blob;
 // DataLoss when a blob does not decode.

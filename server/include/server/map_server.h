@@ -56,7 +56,7 @@ struct ServerOptions {
   // Instead of maps_dir: every map of this PostgreSQL database (postgresql://...; one schema a map,
   // mapstore/pg_maps.h). Several servers may serve one database.
   std::string database_url;
-  // HOST:PORT (listen_address.h); port 0 picks a free port (see MapServer::port). A port another
+  // HOST:PORT (server/listen_address.h); port 0 picks a free port (see MapServer::port). A port another
   // process holds is an error (SO_REUSEPORT is off).
   std::string listen = "127.0.0.1:50051";
   // Token file (server/auth.h). Empty: protected mode, every caller anonymous with every scope,

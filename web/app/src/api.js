@@ -1,4 +1,15 @@
 // The inspector's API (spheremap-web, web/inspector.h): every call carries the page's token.
+
+// A map of at most this many spheres is drawn whole: its graph fetched in one request at start
+// (main.js) and shown at the spheres level of detail (mapview.js).
+export const SPHERE_BUDGET = 30000;
+
+// The box of a map's info bounds (1 m margin), as the API's box parameter takes it.
+export function mapBox(info) {
+  const b = info.bounds;
+  if (!b) return { x0: -1, y0: -1, x1: 1, y1: 1 };
+  return { x0: b.min[0] - 1, y0: b.min[1] - 1, x1: b.max[0] + 1, y1: b.max[1] + 1 };
+}
 export class ApiError extends Error {
   constructor(status, code, message) {
     super(message);

@@ -2,10 +2,9 @@
 // the change feed and the vehicles. window.__inspector exposes the page's state to the browser
 // test (web/app/test/inspector_browser_test.mjs).
 import './style.css';
-import { Api, ApiError } from './api.js';
+import { Api, ApiError, SPHERE_BUDGET, mapBox } from './api.js';
 // three.js (mapview, cloudview) is imported once the first requests are out: this entry is small
 // and its fetches leave while the big chunk is still being parsed.
-const SPHERE_BUDGET = 30000;  // mapview.js's; a map within it is fetched whole at start
 let MapView = null;
 let CloudView = null;
 const views = import('./mapview.js').then((m) => { MapView = m.MapView; });
@@ -39,7 +38,7 @@ const kb = (n) => (n / 1024).toFixed(1);
 const mb = (n) => (n / 1048576).toFixed(2);
 const esc = (s) => String(s).replace(/[&<>"']/g, (c) => ({ '&': '&amp;', '<': '&lt;', '>': '&gt;', '"': '&quot;', "'": '&#39;' }[c]));
 
-let view = null;  // made by boot() once the first requests are out
+let view = null;  // made by loadMaps() once the first requests are out
 function makeView() {
   performance.mark('spheremap-view-start');
   view = new MapView($('view'), $('labels'), {
@@ -50,23 +49,6 @@ function makeView() {
   performance.mark('spheremap-view-ready');
 }
 let cloud = null;  // its WebGL context is made on first use (page start stays fast)
-
-async function loadMaps() {
-  state.api = new Api($('token').value.trim());
-  status('');
-  try {
-    const { maps } = await state.api.json('/api/maps');
-    const sel = $('map');
-    sel.innerHTML = maps.map((m) => `<option ${m.available ? '' : 'disabled'}>${esc(m.name)}</option>`).join('');
-    const wanted = new URLSearchParams(location.search).get('map');
-    const names = maps.filter((m) => m.available).map((m) => m.name);
-    if (!names.length) { status('no map this token may read'); return; }
-    sel.value = names.includes(wanted) ? wanted : names[0];
-    await openMap(sel.value, maps.find((m) => m.name === sel.value).info);
-  } catch (e) {
-    status(explain(e));
-  }
-}
 
 async function openMap(name, listed, prefetched) {
   state.map = name;
@@ -239,10 +221,12 @@ window.__inspector = {
   screenOf: (id) => (view ? view.screenOf(id) : null),
   cloudPixels: () => (cloud ? cloud.drawnPixels() : 0),
 };
-// First paint: the listing, then (a map within the sphere budget) its whole graph and tiles are
-// asked for before the WebGL context is made, so its start-up overlaps the network.
-async function boot() {
+// The maps the token may read, and the one asked for (?map=) or the first. First paint: a map
+// within the sphere budget has its whole graph and tiles asked for before the WebGL context is
+// made (the first time), so its start-up overlaps the network.
+async function loadMaps() {
   state.api = new Api($('token').value.trim());
+  status('');
   try {
     const { maps } = await state.api.json('/api/maps');
     const names = maps.filter((m) => m.available).map((m) => m.name);
@@ -250,8 +234,7 @@ async function boot() {
     const first = maps.find((m) => m.name === (names.includes(wanted) ? wanted : names[0]));
     let prefetched = null;
     if (first && first.info.bounds && first.info.spheres <= SPHERE_BUDGET) {
-      const b = first.info.bounds;
-      const box = Api.box({ x0: b.min[0] - 1, y0: b.min[1] - 1, x1: b.max[0] + 1, y1: b.max[1] + 1 });
+      const box = Api.box(mapBox(first.info));
       const n = encodeURIComponent(first.name);
       prefetched = { graph: state.api.json(`/api/maps/${n}/graph?box=${box}`), tiles: state.api.json(`/api/maps/${n}/tiles?box=${box}`) };
       prefetched.graph.catch(() => {});
@@ -259,7 +242,7 @@ async function boot() {
     }
     const sel = $('map');
     sel.innerHTML = maps.map((m) => `<option ${m.available ? '' : 'disabled'}>${esc(m.name)}</option>`).join('');
-    if (!first) { status('no map this token may read'); await views; makeView(); return; }
+    if (!first) { status('no map this token may read'); await views; if (!view) makeView(); return; }
     sel.value = first.name;
     await openMap(first.name, first.info, prefetched);
   } catch (e) {
@@ -269,4 +252,4 @@ async function boot() {
   }
 }
 $('token').value = tokenFromHash();
-boot();
+loadMaps();

@@ -6,9 +6,8 @@
 //   overview  coarser: grid cells of the server's overview, shaded by count.
 // Positions are drawn relative to the map's centre (float32 stays precise on large maps).
 import * as THREE from 'three';
-import { Api } from './api.js';
+import { Api, SPHERE_BUDGET, mapBox } from './api.js';
 
-export const SPHERE_BUDGET = 30000;  // main.js has the same number
 const TILE_BUDGET = 6000;
 const KEEP_SPHERES = 120000;  // cached tile graphs beyond the view are dropped above this
 const EDGE_COLOURS = { 1: [0.42, 0.56, 0.72], 2: [1.0, 0.31, 0.85], 3: [0.31, 0.86, 0.48] };
@@ -259,7 +258,7 @@ export class MapView {
       const pre = this.prefetched;
       this.prefetched = null;
       const whole = pre ? pre.graph
-                  : small && this.graphs.size === 0 ? this.api.json(`/api/maps/${name}/graph?box=${Api.box(this.mapBox())}`) : null;
+                  : small && this.graphs.size === 0 ? this.api.json(`/api/maps/${name}/graph?box=${Api.box(mapBox(this.info))}`) : null;
       const ov = small ? { spheres: this.info.spheres, tiles: this.info.tiles }
                        : await this.api.json(`/api/maps/${name}/overview?box=${q}`);
       if (gen !== this.generation) return;
@@ -311,13 +310,6 @@ export class MapView {
   setLod(lod, text) {
     this.stats.lod = lod;
     this.hooks.onLod?.(lod, text);
-  }
-
-  // The whole map's box (one graph request for a small map).
-  mapBox() {
-    const b = this.info.bounds;
-    if (!b) return { x0: -1, y0: -1, x1: 1, y1: 1 };
-    return { x0: b.min[0] - 1, y0: b.min[1] - 1, x1: b.max[0] + 1, y1: b.max[1] + 1 };
   }
 
   // A graph answer over many tiles into the per-tile cache (an edge goes with its `from` sphere's tile).

@@ -1,5 +1,5 @@
 #pragma once
-// Parsing of spheremapd's --listen: `HOST:PORT` with HOST an IPv4 address, `[IPv6]`, `localhost`
+// Parsing of a --listen (spheremapd's, spheremap-web's): `HOST:PORT` with HOST an IPv4 address, `[IPv6]`, `localhost`
 // or `*` / `0.0.0.0` / `[::]` (every interface), PORT 0..65535 (0 picks a free one). Anything else
 // is InvalidArgument with the reason: no default port is assumed (gRPC would take 443) and no
 // out-of-range port wraps to another.
