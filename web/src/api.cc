@@ -329,25 +329,21 @@ Result<ApiResponse> InspectorApi::Route(const ApiRequest& r) {
   }
   if (what == "graph" && seg.size() == 4) {
     SM_ASSIGN_OR_RETURN(Box3 box, BoxParam(r, true));
-    auto g = c->GetGraph(box);
-    if (!g.ok() && absl::IsResourceExhausted(g.status()) &&
-        std::string(g.status().message()).find("ask for a smaller box") != std::string::npos) {
-      return absl::OutOfRangeError(std::string(g.status().message()));
-    }
-    SM_RETURN_IF_ERROR(g.status());
-    if (static_cast<int64_t>(g->spheres.size()) > options_.max_graph_spheres) {
-      return absl::OutOfRangeError("the box holds " + std::to_string(g->spheres.size()) + " spheres, over the limit " +
+    // (spheremapd's own node limit answers RESOURCE_EXHAUSTED, passed on as 429 with its message.)
+    SM_ASSIGN_OR_RETURN(const mapstore::Graph g, c->GetGraph(box));
+    if (static_cast<int64_t>(g.spheres.size()) > options_.max_graph_spheres) {
+      return absl::OutOfRangeError("the box holds " + std::to_string(g.spheres.size()) + " spheres, over the limit " +
                                    std::to_string(options_.max_graph_spheres) + ": ask for a smaller box");
     }
     json nodes = json::array();
-    for (const SphereHeader& h : g->spheres) {
+    for (const SphereHeader& h : g.spheres) {
       const auto& t = h.pose.translation;
       const auto& q = h.pose.rotation;
       nodes.push_back(json::array({h.id, R(t.x(), 1e-4), R(t.y(), 1e-4), R(t.z(), 1e-4), R(q.x(), 1e-9), R(q.y(), 1e-9),
                                    R(q.z(), 1e-9), R(q.w(), 1e-9), h.revision}));
     }
     json edges = json::array();
-    for (const Edge& e : g->edges) {
+    for (const Edge& e : g.edges) {
       edges.push_back(json::array({e.id, e.from, e.to, static_cast<int>(e.kind)}));
     }
     return Json({{"node_fields", {"id", "x", "y", "z", "qx", "qy", "qz", "qw", "revision"}},
