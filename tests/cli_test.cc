@@ -288,6 +288,35 @@ TEST(CliDemo, EndToEndOnASmallCityThenExportAndRender) {
   EXPECT_EQ(r.exit_code, 2);
 }
 
+TEST(CliLocalize, ASmallCityOnTheFullLevelFromTheFirstFrame) {
+  // Seed 2's small city (where the failure below was found; seeds 3 and 4 are the held-out
+  // figures in docs/PERFORMANCE.md), its ground-truth map and a 40 m
+  // drive at 10 m/s: frame 1 has no motion prior and is 1.1 m ahead of frame 0. Before the cold
+  // hypotheses were ranked by MAD (converged or not, then registered again from the best) and a
+  // converged wrong minimum stopped beating a not-converged pose 2 cm from the truth in a turn,
+  // this drive was 15.3 cm off (max 0.31 m) on this map, and 7.2 m on the builder's map of the
+  // same city (frame 1 stuck at frame 0's pose). Measured since: 3.7 cm, max 5.8 cm, 0 lost.
+  testing::TempDir tmp;
+  const fs::path world = tmp.path() / "world", map = tmp.path() / "city.db";
+  auto r = RunCli("synth --out " + world.string() +
+                      " --seed 2 --blocks-x 1 --blocks-y 1 --block-pitch 50 --sphere-width 512 --query-length 40 -q",
+                  tmp.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = RunCli("build-gt --input " + (world / "mapping").string() + " --out " + map.string() + " -q", tmp.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  r = RunCli("localize --map " + map.string() + " --input " + (world / "query0").string() + " --out " +
+                 (tmp.path() / "t.txt").string() + " --init-from-gt --json -q",
+             tmp.path());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  std::printf("seed 2 small city, full level: ATE %.3f m (max %.3f m), %d lost\n", j["ate_rmse_m"].get<double>(),
+              j["ate_max_m"].get<double>(), j["lost"].get<int>());
+  EXPECT_EQ(j["ate_alignment"].get<std::string>(), "none");
+  EXPECT_EQ(j["lost"].get<int>(), 0);
+  EXPECT_LT(j["ate_rmse_m"].get<double>(), 0.07);
+  EXPECT_LT(j["ate_max_m"].get<double>(), 0.12);
+}
+
 TEST_F(CliTest, BenchStereoOnTheSyntheticQueryRun) {
   auto r = RunCli("bench-stereo --input " + (dir_->path() / "world" / "query0").string() + " --json -q", dir_->path());
   ASSERT_EQ(r.exit_code, 0) << r.err;

@@ -320,27 +320,52 @@ RegistrationResult Tracker::State::Register(const Loaded& cur, const Step& s,
       }
     }
   }
+  // With a prior the first plausible converged result wins (in the order above). Otherwise, and
+  // cold (no prior: every hypothesis is tried), the lowest MAD of any result, converged or not,
+  // registered again from where it ended when it had not converged: a start 1 m short of the
+  // truth can run out of iterations still moving towards it (MAD 9.8) while the start at the
+  // previous pose converges on a wrong minimum (MAD 24.8; seed 2's small city, frame 1), and in a
+  // turn the prediction runs out of iterations 2 cm from the truth (MAD 8.0) while the previous
+  // pose converges 0.65 m short (MAD 15.5).
   RegistrationResult r;
   int tried = 0;
+  bool chosen = false;
   for (const SE3d& hypothesis : hypotheses) {
     auto h = RegisterMulti(inputs, cams, hypothesis.inverse() * T_world_first, o.registration);
     ++tried;
-    const bool better = r.status == RegistrationStatus::kFailed || (h.converged() && !r.converged()) ||
-                        (h.converged() == r.converged() && h.status != RegistrationStatus::kFailed &&
-                         h.residual_mad < r.residual_mad);
-    if (better) r = std::move(h);
-    if (first_converged_wins && !Implausible(r)) break;  // else the other hypotheses, the best kept
+    if (h.status == RegistrationStatus::kFailed) continue;
+    if (first_converged_wins && !Implausible(h)) {
+      r = std::move(h);
+      chosen = true;
+      break;
+    }
+    if (r.status == RegistrationStatus::kFailed || h.residual_mad < r.residual_mad) r = std::move(h);
+  }
+  if (!chosen && r.status == RegistrationStatus::kNotConverged) {
+    auto h = RegisterMulti(inputs, cams, r.T_cur_ref, o.registration);
+    ++tried;
+    if (h.status != RegistrationStatus::kFailed && (h.converged() || h.residual_mad <= r.residual_mad)) r = std::move(h);
   }
   // Still no plausible result with two spheres: the map's two spheres may disagree there (a
-  // map error of a few centimetres tears the stacked residuals apart). Each sphere alone,
-  // from the prediction; the lowest MAD wins.
+  // map error of a few centimetres tears the stacked residuals apart). Each sphere alone, from
+  // the prediction (cold: from the best result).
   if (refs.size() > 1 && Implausible(r)) {
+    // Cold, the prediction is the previous pose: the best result so far is the better start.
+    const SE3d start = !first_converged_wins && r.status != RegistrationStatus::kFailed
+                           ? r.T_cur_ref
+                           : predicted.inverse() * T_world_first;
     for (size_t k = 0; k < refs.size(); ++k) {
       std::vector<ReferenceInput> one = {inputs[k]};
       if (last_frame) one.push_back(inputs.back());
-      auto h = RegisterMulti(one, cams, predicted.inverse() * T_world_first, o.registration);
+      auto h = RegisterMulti(one, cams, start, o.registration);
       ++tried;
-      if (h.converged() && (!r.converged() || h.residual_mad < r.residual_mad)) {
+      // A plausible converged result wins, else the lowest MAD (a converged wrong minimum of one
+      // sphere, MAD 21, must not beat the pair's not-converged pose, MAD 4.3, 8 cm off).
+      const bool better = h.status != RegistrationStatus::kFailed &&
+                          (r.status == RegistrationStatus::kFailed ||
+                           (!Implausible(h) && (Implausible(r) || h.residual_mad < r.residual_mad)) ||
+                           (Implausible(h) && Implausible(r) && h.residual_mad < r.residual_mad));
+      if (better) {
         r = std::move(h);
         fr->fallback = "sphere " + std::to_string(refs[k]->header.id) + " alone";
       }
