@@ -451,7 +451,7 @@ TEST_F(CliTest, BenchPlacesRanksOverASequenceWithTheStereoOdometry) {
                  " --init '5000 0 0 0 0 0 1' --max-frames 4 --json -q",
              dir_->path());
   EXPECT_EQ(r.exit_code, 1) << r.err;
-  EXPECT_NE(r.err.find("no sphere within 15 m of the first pose"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("no sphere within 20 m of the first pose"), std::string::npos) << r.err;
   // Registrations that cannot converge (one iteration on 8 points, no odometry): every frame
   // lost, so the command fails and says why (the trajectory is written all the same); with
   // --max-lost 1 it is accepted.

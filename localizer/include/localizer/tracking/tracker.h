@@ -58,7 +58,11 @@ using FrameObserver = std::function<void(const FrameImage& image, size_t frame, 
 
 struct TrackerOptions {
   int spheres = 2;             // spheres registered at once (1, or 2 for the two-sphere mode)
-  double max_distance = 15;    // metres: spheres farther than this are not used
+  // Metres: spheres farther than this are not used. Default 20: a lean stream thinned on a link
+  // that is late (3 Mbit/s at 20 m/s) can leave the nearest sphere held 15 m behind the camera
+  // for a frame or two; it still registers (MAD 3.0 at 14 m), and at 15 m the frame was lost
+  // (the demo city, 1 lost frame in 3 of 7 runs; 20 m: none in 6; docs/PERFORMANCE.md).
+  double max_distance = 20;
   double max_step = 2.0;       // metres the camera may move between frames without a motion prior
   double cold_step = 0.5;      // forward steps tried without a prior (metres)
   double cold_yaw = 0.06;      // yaw tried either side without a prior (radians)
