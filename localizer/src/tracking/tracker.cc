@@ -298,9 +298,9 @@ RegistrationResult Tracker::State::Register(const Loaded& cur, const Step& s,
   }
   // Without a motion prior (the first step, or after a failure) the camera may have moved up
   // to `max_step` metres: try forward offsets and yaws (a turning vehicle; yaw is about the
-  // camera's y axis, which points down) and keep the best converged one.
+  // camera's y axis, which points down); every one is registered (below).
   std::vector<SE3d> hypotheses = {predicted};
-  bool first_converged_wins = true;
+  bool cold = false;
   if (vo_prior) {
     // VO measured the motion: other guesses only find other minima (a converged wrong one
     // was seen from the previous pose).
@@ -310,7 +310,7 @@ RegistrationResult Tracker::State::Register(const Loaded& cur, const Step& s,
     hypotheses.push_back(SE3d(T_world_cam.unit_quaternion(), predicted.translation()));
     hypotheses.push_back(T_world_cam);
   } else {
-    first_converged_wins = false;
+    cold = true;
     for (double d = 0; d <= o.max_step + 1e-9; d += o.cold_step) {
       for (double yaw : {0.0, -o.cold_yaw, o.cold_yaw}) {
         if (d > 0 || yaw != 0) {
@@ -334,7 +334,7 @@ RegistrationResult Tracker::State::Register(const Loaded& cur, const Step& s,
     auto h = RegisterMulti(inputs, cams, hypothesis.inverse() * T_world_first, o.registration);
     ++tried;
     if (h.status == RegistrationStatus::kFailed) continue;
-    if (first_converged_wins && !Implausible(h)) {
+    if (!cold && !Implausible(h)) {
       r = std::move(h);
       chosen = true;
       break;
@@ -351,9 +351,7 @@ RegistrationResult Tracker::State::Register(const Loaded& cur, const Step& s,
   // the prediction (cold: from the best result).
   if (refs.size() > 1 && Implausible(r)) {
     // Cold, the prediction is the previous pose: the best result so far is the better start.
-    const SE3d start = !first_converged_wins && r.status != RegistrationStatus::kFailed
-                           ? r.T_cur_ref
-                           : predicted.inverse() * T_world_first;
+    const SE3d start = cold && r.status != RegistrationStatus::kFailed ? r.T_cur_ref : predicted.inverse() * T_world_first;
     for (size_t k = 0; k < refs.size(); ++k) {
       std::vector<ReferenceInput> one = {inputs[k]};
       if (last_frame) one.push_back(inputs.back());
@@ -363,8 +361,7 @@ RegistrationResult Tracker::State::Register(const Loaded& cur, const Step& s,
       // sphere, MAD 21, must not beat the pair's not-converged pose, MAD 4.3, 8 cm off).
       const bool better = h.status != RegistrationStatus::kFailed &&
                           (r.status == RegistrationStatus::kFailed ||
-                           (!Implausible(h) && (Implausible(r) || h.residual_mad < r.residual_mad)) ||
-                           (Implausible(h) && Implausible(r) && h.residual_mad < r.residual_mad));
+                           (Implausible(h) == Implausible(r) ? h.residual_mad < r.residual_mad : !Implausible(h)));
       if (better) {
         r = std::move(h);
         fr->fallback = "sphere " + std::to_string(refs[k]->header.id) + " alone";
