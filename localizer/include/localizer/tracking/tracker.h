@@ -61,7 +61,7 @@ struct TrackerOptions {
   // Metres: spheres farther than this are not used. Default 20: a lean stream thinned on a link
   // that is late (3 Mbit/s at 20 m/s) can leave the nearest sphere held 15 m behind the camera
   // for a frame or two; it still registers (MAD 3.0 at 14 m), and at 15 m the frame was lost
-  // (the demo city, 1 lost frame in 3 of 7 runs; 20 m: none in 6; docs/PERFORMANCE.md).
+  // (the demo city: lost frames in 2 of 7 runs; 20 m: none in 6; docs/PERFORMANCE.md).
   double max_distance = 20;
   double max_step = 2.0;       // metres the camera may move between frames without a motion prior
   double cold_step = 0.5;      // forward steps tried without a prior (metres)
