@@ -596,8 +596,19 @@ TEST_F(MapServerTest, StreamerSurvivesAPoseJumpAndANanVelocity) {
 // another map; gone once the stream ends; an unknown map is NOT_FOUND.
 TEST_F(MapServerTest, ListStreamsShowsEachVehicleWithItsLastPose) {
   auto c = Client("city");
-  ASSERT_OK_AND_ASSIGN(auto none, c->ListStreams());
-  EXPECT_TRUE(none.empty());
+  // The suite shares one server: an earlier test's stream ends shortly after its streamer is gone.
+  const auto wait_until_none = [&c]() {
+    std::vector<client::RemoteStream> streams;
+    for (int i = 0; i < 100; ++i) {
+      auto listed = c->ListStreams();
+      if (!listed.ok()) return false;
+      streams = *std::move(listed);
+      if (streams.empty()) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return false;
+  };
+  ASSERT_TRUE(wait_until_none());
   const Eigen::Vector3d p = (*Local().GetSphereHeader(5)).pose.translation;
   const Eigen::Vector3d v(3, 4, 0);
   {
@@ -619,13 +630,7 @@ TEST_F(MapServerTest, ListStreamsShowsEachVehicleWithItsLastPose) {
     EXPECT_TRUE(other.empty());
   }
   // The streamer is gone: its stream ends shortly after.
-  std::vector<client::RemoteStream> after;
-  for (int i = 0; i < 100; ++i) {
-    ASSERT_OK_AND_ASSIGN(after, c->ListStreams());
-    if (after.empty()) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  }
-  EXPECT_TRUE(after.empty());
+  EXPECT_TRUE(wait_until_none());
   EXPECT_THAT(Client("nowhere")->ListStreams().status(), StatusIs(StatusCode::kNotFound, "nowhere"));
 }
 
