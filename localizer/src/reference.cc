@@ -747,7 +747,8 @@ Result<std::vector<mapstore::EncodedBlob>> EncodeReference(const PreparedSphere&
   }
   for (const SalientPoints& sp : s.salient) {
     if (sp.size() == 0) continue;
-    SM_ASSIGN_OR_RETURN(std::string b, sp.sectors > 1 ? mapstore::EncodeSalientSectors(sp, sp.sectors, o.salient_inverse_step, 9, sp.tiers)
+    SM_ASSIGN_OR_RETURN(std::string b, sp.sectors > 1 ? mapstore::EncodeSalientSectors(sp, sp.sectors, o.salient_inverse_step, 9,
+                                                                                      sp.tiers, o.salient_gradient_step)
                                                       : mapstore::EncodeSalientPoints(sp, o.salient_inverse_step));
     blobs.push_back({Channel::kSalientPoints, sp.level, std::move(b)});
   }

@@ -95,7 +95,11 @@ TEST(RegistrationReference, SalientLevelPointsAreTheFullLevelsPoints) {
     ro.salient_sectors = sectors;
     const PreparedSphere p = *PrepareReference(r.rgb, r.depth, cam, ro);
     const bool sectored = sectors > 1 && cam.kind == CameraKind::kEquirectangular;
-    ASSERT_OK_AND_ASSIGN(auto blobs, EncodeReference(p));
+    // Gradients stored exactly (the default's steps move the Jacobian by up to half a step: the
+    // pose that gives is Registration.OnTheSalientLevelAloneLikeOnTheFullLevel's).
+    EncodeOptions exact;
+    exact.salient_gradient_step = 1;
+    ASSERT_OK_AND_ASSIGN(auto blobs, EncodeReference(p, exact));
     SphereHeader h;
     h.id = 7;
     h.camera = cam;

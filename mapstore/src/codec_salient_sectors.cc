@@ -4,9 +4,11 @@
 //
 // Payload: u32 level, u8 layout (bits 0-5: azimuth sector count S, 1..32; bits 6-7: tier count
 // T - 1, T = 1..4; S x T <= 32), u32 mask of the frames present, then per present frame in
-// ascending order: u32 points n, u32 frame bytes, u8 index bytes bi, u8 inverse-depth bytes bd,
-// and the zstd frame of the n points' raster-ordered index deltas (bi byte planes), intensities,
-// inverse depths (bd byte planes) and zig-zag doubled gradients u and v (2 byte planes each).
+// ascending order: u32 points n, u32 frame bytes, u8 index bytes bi, u8 depth and gradient code
+// (bits 0-3: inverse-depth bytes bd; bits 4-7: log2 of the gradient step q, 0..4), and the zstd
+// frame of the n points' raster-ordered index deltas (bi byte planes), intensities, inverse depths
+// (bd byte planes) and the zig-zag doubled gradients u and v divided by q and rounded (2 byte
+// planes each when q <= 2, else 1; a blob written before the step has q = 1).
 // Frame f = t S + s holds tier t of azimuth sector s, whose columns are [s W / S, (s + 1) W / S)
 // of the level. (A blob of one tier is the format before tiers: its layout byte is S.)
 
@@ -22,6 +24,12 @@ namespace spheremap::mapstore {
 namespace {
 
 constexpr uint64_t kBytesPerPoint = 13;  // raw size: index 4, intensity 1, depth 4, gradients 4
+
+// Byte planes of a gradient stored in steps of q (round(g / q), zig-zagged).
+int GradientPlanes(int q) { return q <= 2 ? 2 : 1; }
+// The largest |round(g / q)| stored: that of 510, within what the planes hold (one plane: zig-zag
+// codes of -128..127, so 510 is 127 steps of 4). A decoded gradient is clamped to +-510.
+int32_t GradientLimit(int q) { return std::min<int32_t>(GradientPlanes(q) == 1 ? 127 : 65535, (510 + q / 2) / q); }
 
 int SectorOfColumn(uint32_t x, uint32_t width, int sectors) {
   return static_cast<int>(uint64_t(x) * uint64_t(sectors) / width);
@@ -112,7 +120,7 @@ std::string Reassemble(const Parsed& p, uint32_t mask) {
 }  // namespace
 
 Result<std::string> EncodeSalientSectors(const SalientPoints& p, int sectors, double inverse_step, int zstd_level,
-                                         int tiers) {
+                                         int tiers, int gradient_step) {
   const size_t n = p.index.size();
   if (p.intensity.size() != n || p.depth.size() != n || p.width <= 0 || p.height <= 0 || p.level < 0 || p.level > 15) {
     return absl::InvalidArgumentError("EncodeSalientSectors: inconsistent point arrays or size");
@@ -125,6 +133,13 @@ Result<std::string> EncodeSalientSectors(const SalientPoints& p, int sectors, do
     return absl::InvalidArgumentError("EncodeSalientSectors: 1..4 tiers, at most 32 sectors x tiers");
   }
   if (!(inverse_step > 0)) return absl::InvalidArgumentError("EncodeSalientSectors: inverse_step must be > 0");
+  int step_log2 = 0;
+  while (step_log2 < 4 && (1 << step_log2) < gradient_step) ++step_log2;
+  if (gradient_step != (1 << step_log2)) {
+    return absl::InvalidArgumentError("EncodeSalientSectors: the gradient step must be 1, 2, 4, 8 or 16");
+  }
+  const int gplanes = GradientPlanes(gradient_step);
+  const int32_t glimit = GradientLimit(gradient_step);
   const uint64_t npix = uint64_t(p.width) * p.height;
   std::vector<std::vector<uint32_t>> of(static_cast<size_t>(sectors));  // point positions per sector
   {
@@ -186,17 +201,20 @@ Result<std::string> EncodeSalientSectors(const SalientPoints& p, int sectors, do
     raw += tmp;
     for (const std::vector<int16_t>* g : {&p.grad2_u, &p.grad2_v}) {
       for (size_t k = 0; k < m; ++k) {
-        const int32_t x = (*g)[pts[k]];
+        // Rounded half away from zero (a symmetric error), clamped to what the planes hold.
+        const int32_t g0 = (*g)[pts[k]];
+        const int32_t a = std::min(glimit, (std::abs(g0) + gradient_step / 2) / gradient_step);
+        const int32_t x = g0 < 0 ? -a : a;
         v[k] = uint32_t((x << 1) ^ (x >> 31));
       }
-      SplitBytePlanes(v.data(), m, 2, &tmp);
+      SplitBytePlanes(v.data(), m, gplanes, &tmp);
       raw += tmp;
     }
     SM_RETURN_IF_ERROR(ZstdCompress(raw, zstd_level, &packed));
     PutU32(&payload, static_cast<uint32_t>(m));
     PutU32(&payload, static_cast<uint32_t>(packed.size()));
     PutU8(&payload, static_cast<uint8_t>(bi));
-    PutU8(&payload, static_cast<uint8_t>(bd));
+    PutU8(&payload, static_cast<uint8_t>(bd | (step_log2 << 4)));
     payload += packed;
   }
   BlobHeader h;
@@ -266,11 +284,13 @@ Result<SalientPoints> DecodeSalientSectors(std::string_view blob) {
     ByteReader r(f.bytes);
     const uint32_t m = r.U32();
     const uint32_t size = r.U32();
-    const int bi = r.U8(), bd = r.U8();
-    if (!r.ok() || bi < 1 || bi > 4 || bd < 1 || bd > 4 || m == 0) {
+    const int bi = r.U8(), code = r.U8();
+    const int bd = code & 15, step_log2 = code >> 4;
+    if (!r.ok() || bi < 1 || bi > 4 || bd < 1 || bd > 4 || step_log2 > 4 || m == 0) {
       return absl::DataLossError("salient sectors: inconsistent sector " + std::to_string(f.sector));
     }
-    SM_RETURN_IF_ERROR(ZstdDecompress(r.Bytes(size), size_t(m) * size_t(bi + 1 + bd + 4), &raw));
+    const int q = 1 << step_log2, gplanes = GradientPlanes(q);
+    SM_RETURN_IF_ERROR(ZstdDecompress(r.Bytes(size), size_t(m) * size_t(bi + 1 + bd + 2 * gplanes), &raw));
     std::string_view rv(raw);
     v.resize(m);
     JoinBytePlanes(rv.substr(0, size_t(m) * bi), m, bi, v.data());
@@ -291,12 +311,13 @@ Result<SalientPoints> DecodeSalientSectors(std::string_view blob) {
     for (size_t k = 0; k < m; ++k) out.depth.push_back(v[k] == 0 ? 0.f : float(1.0 / (v[k] * p.header.param)));
     size_t at = size_t(m) * (bi + 1 + bd);
     for (std::vector<int16_t>* g : {&out.grad2_u, &out.grad2_v}) {
-      JoinBytePlanes(rv.substr(at, size_t(m) * 2), m, 2, v.data());
-      at += size_t(m) * 2;
+      JoinBytePlanes(rv.substr(at, size_t(m) * gplanes), m, gplanes, v.data());
+      at += size_t(m) * gplanes;
+      const int32_t limit = GradientLimit(q);
       for (size_t k = 0; k < m; ++k) {
         const int32_t x = int32_t(v[k] >> 1) ^ -int32_t(v[k] & 1);
-        if (x < -510 || x > 510) return absl::DataLossError("salient sectors: a gradient outside +-510");
-        g->push_back(static_cast<int16_t>(x));
+        if (x < -limit || x > limit) return absl::DataLossError("salient sectors: a gradient outside +-510");
+        g->push_back(static_cast<int16_t>(std::clamp(x * q, -510, 510)));
       }
     }
   }

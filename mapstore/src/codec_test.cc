@@ -570,6 +570,73 @@ TEST(SalientPoints, TiersSplitEachSectorInSaliencyOrder) {
   EXPECT_THAT(EncodeSalientSectors(p, 8, 5e-5, 9, 0), StatusIs(absl::StatusCode::kInvalidArgument, "tiers"));
 }
 
+// Gradients in steps: each comes back the nearest multiple of the step, clamped to +-510 (so
+// within half a step; 508 for 510 at step 4), everything else exactly; the blob is smaller (the random
+// gradients here are incompressible: each step halving them saves about one bit of each); a step
+// that is not a power of two up to 16 is refused, and a sector claiming a step over 16 is damage.
+TEST(SalientPoints, GradientStepsRoundWithinHalfAStep) {
+  SalientPoints p = RandomSalientPoints(17, 0, 512, 256, 8000);
+  p.grad2_u[0] = 510;
+  p.grad2_u[1] = -510;
+  p.grad2_v[2] = 4;  // a tie: half away from zero at step 8
+  p.grad2_v[3] = -4;
+  auto by_index = [](const SalientPoints& s) {
+    std::map<uint32_t, size_t> m;
+    for (size_t i = 0; i < s.size(); ++i) m[s.index[i]] = i;
+    return m;
+  };
+  ASSERT_OK_AND_ASSIGN(std::string exact, EncodeSalientSectors(p, 8, 5e-5, 9, 2, 1));
+  size_t previous = exact.size();
+  for (int step : {2, 4, 8, 16}) {
+    SCOPED_TRACE(step);
+    ASSERT_OK_AND_ASSIGN(std::string blob, EncodeSalientSectors(p, 8, 5e-5, 9, 2, step));
+    EXPECT_LT(blob.size(), previous);
+    previous = blob.size();
+    ASSERT_OK_AND_ASSIGN(SalientPoints back, DecodeSalientSectors(blob));
+    ASSERT_EQ(back.size(), p.size());
+    const auto at = by_index(back);
+    int worst = 0;
+    for (size_t i = 0; i < p.size(); ++i) {
+      const size_t k = at.at(p.index[i]);
+      EXPECT_EQ(back.intensity[k], p.intensity[i]);
+      for (auto [got, want] : {std::pair{back.grad2_u[k], p.grad2_u[i]}, std::pair{back.grad2_v[k], p.grad2_v[i]}}) {
+        EXPECT_TRUE(got % step == 0 || std::abs(got) == 510) << got;
+        const int err = std::abs(int(got) - int(want));
+        const bool clamped = step == 4 && std::abs(int(want)) > 508;
+        EXPECT_LE(err, clamped ? 2 : step / 2) << want << " -> " << got;
+        worst = std::max(worst, err);
+      }
+    }
+    EXPECT_EQ(worst, step / 2);
+    if (step == 8) {
+      EXPECT_EQ(back.grad2_v[at.at(p.index[2])], 8);
+      EXPECT_EQ(back.grad2_v[at.at(p.index[3])], -8);
+    }
+    EXPECT_EQ(back.grad2_u[at.at(p.index[0])], step == 4 ? 508 : 510);
+    EXPECT_EQ(back.grad2_u[at.at(p.index[1])], step == 4 ? -508 : -510);
+    // Cuts and merges carry the step with each frame.
+    ASSERT_OK_AND_ASSIGN(std::string cut, CutSalientSectors(blob, 0b1100));
+    ASSERT_OK_AND_ASSIGN(std::string rest, CutSalientSectors(blob, ~0b1100u));
+    ASSERT_OK_AND_ASSIGN(std::string merged, MergeSalientSectors(cut, rest));
+    EXPECT_EQ(merged, blob);
+  }
+  EXPECT_LT(previous + p.size() * 2 * 3 / 8, exact.size());  // 16 = 2^4: at least 3 bits of each saved
+  for (int bad : {0, 3, 32, -8}) {
+    EXPECT_THAT(EncodeSalientSectors(p, 8, 5e-5, 9, 2, bad), StatusIs(absl::StatusCode::kInvalidArgument, "gradient step"));
+  }
+  // A sector whose code byte claims step 2^5: the format's limit, refused as damage (the header
+  // re-assembled around the changed payload so that the checksum holds).
+  ASSERT_OK_AND_ASSIGN(std::string blob, EncodeSalientSectors(p, 8, 5e-5, 9, 1, 8));
+  BlobHeader h;
+  std::string_view payload;
+  ASSERT_OK(ParseBlob(blob, &h, &payload));
+  std::string changed(payload);
+  const size_t code_at = 4 + 1 + 4 + 4 + 4 + 1;  // level, layout, mask, n, size, bi
+  ASSERT_EQ(uint8_t(changed[code_at]) >> 4, 3);
+  changed[code_at] = char((uint8_t(changed[code_at]) & 15) | (5 << 4));
+  EXPECT_THAT(DecodeSalientSectors(AssembleBlob(h, changed)), StatusIs(absl::StatusCode::kDataLoss, "inconsistent sector"));
+}
+
 TEST(SalientPoints, SectorMaskFollowsTheViewInTheSpheresFrame) {
   // Sector s of 8 covers longitudes [-pi + s pi/4, -pi + (s + 1) pi/4); +z is longitude 0.
   const Eigen::Quaterniond id = Eigen::Quaterniond::Identity();

@@ -104,6 +104,14 @@ struct EncodeOptions {
   mapstore::ImageCodecOptions image;
   mapstore::DepthCodecOptions depth;
   double salient_inverse_step = 5e-5;
+  // The salient level's gradients in steps of this many grey levels of the doubled gradient
+  // (mapstore EncodeSalientSectors: 1, 2, 4, 8 or 16; sectored levels only). Default 8 (4 grey
+  // levels a pixel): over half of a point's bytes were its two gradients; at 8 they are 0.78
+  // bytes a point instead of 1.61 (2.15 bytes a point in all instead of 2.98), and the lean
+  // drive's ATE on the demo city moved 13.99 -> 13.99 mm (4: 13.99, 16: 14.04;
+  // docs/PERFORMANCE.md, session 26). The reference side of the Jacobian tolerates it: ESM
+  // averages it with the current image's exact gradient.
+  int salient_gradient_step = 8;
 };
 // The prepared sphere stored in a map (the inverse of EncodeReference + PutSphere): intensity,
 // depth and saliency of every level, RGB when stored; the salient-only level is not read.

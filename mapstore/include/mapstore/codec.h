@@ -114,10 +114,13 @@ inline constexpr int kSalientTiers = 2;
 // tier 0 the most salient), so that a client registering with a motion prior takes tier 0 and one
 // that needs more precision all of them. Each (tier, sector) is a frame of its own, frame
 // f = t x sectors + s (the bit of the masks below), its points in raster order (the saliency
-// order is not kept within a frame). Needs gradients. Decoding (DecodeSalientPoints or
-// DecodeSalientSectors) gives the points of the frames present, frame after frame.
+// order is not kept within a frame). Needs gradients, stored in steps of `gradient_step` (1, 2, 4,
+// 8 or 16 of the doubled gradient, rounded half away from zero; 1 = as given): a decoded gradient
+// is the given one's nearest multiple of the step clamped to +-510 (at step 4, whose one byte
+// plane holds 127 steps, +-508 at most). Decoding (DecodeSalientPoints or DecodeSalientSectors)
+// gives the points of the frames present, frame after frame.
 Result<std::string> EncodeSalientSectors(const SalientPoints& points, int sectors, double inverse_step = 5e-5,
-                                         int zstd_level = 9, int tiers = 1);
+                                         int zstd_level = 9, int tiers = 1, int gradient_step = 1);
 Result<SalientPoints> DecodeSalientSectors(std::string_view blob);
 // The blob with only the sectors of `mask` (frames copied, a new header and checksum; no
 // re-compression: what a server sends a camera that sees part of the sphere). The blob itself
