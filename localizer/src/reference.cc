@@ -632,47 +632,19 @@ Result<PreparedSphere> PrepareReference(const ImageU8& image, const ImageF& dept
     sp.width = lv.camera.width;
     sp.height = lv.camera.height;
     if (sectors > 1 && sectors <= lv.camera.width) {
-      // Each sector's columns get `quota` points of the saliency order. Tiers (mapstore
-      // EncodeSalientSectors) are equal parts of each sector's points in the order given: with a
-      // band, the first part (tier 0) is the most salient points within the band of rows around
-      // the horizon and the rest the most salient of the others; without, the saliency order.
+      // The first points of the saliency order in each sector's columns, up to its quota.
       sp.sectors = sectors;
-      sp.tiers = o.salient_tiers;
       const size_t quota = size_t(std::ceil(double(o.SalientPointsAt(int(l))) * o.salient_sector_density / sectors));
-      const bool banded = sp.tiers > 1 && o.salient_tier0_band_deg > 0;
-      const size_t first = banded ? (quota + size_t(sp.tiers) - 1) / size_t(sp.tiers) : 0;
+      std::vector<size_t> taken(size_t(sectors), 0);
       const uint64_t w = uint64_t(lv.camera.width);
-      const double band_rows = std::min(90.0, o.salient_tier0_band_deg) / 180.0 * lv.camera.height;
-      const double mid = 0.5 * lv.camera.height;
-      // Per sector: tier 0's points (all of the quota without a band), the rest, and beyond the
-      // rest's share the next others in saliency order (they fill a band with too few points).
-      const size_t ns = static_cast<size_t>(sectors);
-      std::vector<std::vector<uint32_t>> of(ns), rest(ns), spare(ns);
       for (uint32_t i : lv.saliency) {
         const size_t s = size_t((i % w) * uint64_t(sectors) / w);
-        std::vector<uint32_t>& mine = of[s];
-        if (mine.size() + rest[s].size() >= quota) continue;
-        const double row_centre = double(i / w) + 0.5;
-        const bool in_band = std::abs(row_centre - mid) <= band_rows;
-        if (banded && (!in_band || mine.size() >= first)) {
-          if (rest[s].size() < quota - first) {
-            rest[s].push_back(i);
-          } else if (spare[s].size() < first) {
-            spare[s].push_back(i);
-          }
-          continue;
-        }
-        mine.push_back(i);
+        if (taken[s] >= quota) continue;
+        ++taken[s];
+        sp.index.push_back(i);
       }
-      std::vector<size_t> taken(size_t(sectors), 0);
-      for (int s = 0; s < sectors; ++s) {
-        std::vector<uint32_t>& mine = of[size_t(s)];
-        const size_t short_by = banded && mine.size() < first ? first - mine.size() : 0;
-        mine.insert(mine.end(), rest[size_t(s)].begin(), rest[size_t(s)].end());
-        mine.insert(mine.end(), spare[size_t(s)].begin(), spare[size_t(s)].begin() + long(std::min(short_by, spare[size_t(s)].size())));
-        taken[size_t(s)] = mine.size();
-        sp.index.insert(sp.index.end(), mine.begin(), mine.end());
-      }
+      // Tiers (mapstore EncodeSalientSectors): equal parts of each sector's points in saliency order.
+      sp.tiers = o.salient_tiers;
       for (int s = 0; s < sectors; ++s) {
         for (int t = 0; t < sp.tiers && size_t(t) < taken[size_t(s)]; ++t) sp.sector_mask |= 1u << (t * sectors + s);
       }

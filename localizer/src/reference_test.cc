@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <array>
-#include <set>
 #include <cmath>
 #include <iterator>
 #include <numeric>
@@ -208,16 +207,14 @@ TEST(Saliency, DepthEdgesAreLeftOutOnlyWhenAsked) {
   }
 }
 
-// Spheres store the salient level in azimuth sectors: without a band for tier 0, each sector the
-// most salient points of its own columns up to its quota, every point one of the level's
-// saliency order.
+// Spheres store the salient level in azimuth sectors: each sector the most salient points of its
+// own columns up to its quota, every point one of the level's saliency order.
 TEST(Reference, SphereSalientLevelIsStoredInSectors) {
   const auto world = synth::World::Generate({});
   const CameraModel cam = CameraModel::Equirectangular(256, 128);
   const synth::Rendered r = world->Render(world->VehiclePose(15, 3, 2.2), cam, {});
   ReferenceOptions o;
   o.salient_points = 4000;  // 8 sectors of 4000 x 4 / 8 = 2000 points each at level 0
-  o.salient_tier0_band_deg = 0;
   ASSERT_OK_AND_ASSIGN(PreparedSphere p, PrepareReference(r.rgb, r.depth, cam, o));
   ASSERT_EQ(p.salient.size(), 3u);
   for (size_t l = 0; l < 3; ++l) {
@@ -257,63 +254,6 @@ TEST(Reference, SphereSalientLevelIsStoredInSectors) {
   }
   o.salient_sectors = 0;
   EXPECT_THAT(PrepareReference(r.rgb, r.depth, cam, o), ::spheremap::testing::StatusIs(absl::StatusCode::kInvalidArgument, "salient_sectors"));
-}
-
-// With the band (the default), tier 0 of each sector is its most salient points within 30 degrees
-// of the horizon (the most salient others after them when the band has too few), tier 1 the most
-// salient of everything else, up to the same quota; as the lean stream receives them (a cut of
-// tier 0).
-TEST(Reference, TierZeroHoldsTheMostSalientPointsNearTheHorizon) {
-  const auto world = synth::World::Generate({});
-  const CameraModel cam = CameraModel::Equirectangular(256, 128);
-  const synth::Rendered r = world->Render(world->VehiclePose(15, 3, 2.2), cam, {});
-  ReferenceOptions o;
-  o.salient_points = 4000;
-  ASSERT_EQ(o.salient_tier0_band_deg, 30);
-  ASSERT_OK_AND_ASSIGN(PreparedSphere p, PrepareReference(r.rgb, r.depth, cam, o));
-  ASSERT_OK_AND_ASSIGN(auto blobs, EncodeReference(p));
-  size_t checked = 0, all_in_band = 0;
-  for (const auto& b : blobs) {
-    if (b.channel != Channel::kSalientPoints) continue;
-    const ReferenceLevel& lv = p.levels[size_t(b.level)];
-    const uint32_t w = uint32_t(lv.camera.width), h = uint32_t(lv.camera.height);
-    auto sector = [&](uint32_t i) { return size_t(i % w * 8 / w); };
-    auto in_band = [&](uint32_t i) { return std::abs(double(i / w) + 0.5 - 0.5 * h) <= 30.0 / 180.0 * h; };
-    const size_t quota = size_t(std::ceil((4000 >> b.level) * o.salient_sector_density / 8));
-    const size_t first = (quota + 1) / 2;
-    ASSERT_OK_AND_ASSIGN(std::string tier0_blob, mapstore::CutSalientSectors(b.bytes, 0xffu));
-    ASSERT_OK_AND_ASSIGN(SalientPoints tier0, mapstore::DecodeSalientSectors(tier0_blob));
-    ASSERT_OK_AND_ASSIGN(SalientPoints all, mapstore::DecodeSalientSectors(b.bytes));
-    std::array<std::set<uint32_t>, 8> t0, t1;
-    for (uint32_t i : tier0.index) t0[sector(i)].insert(i);
-    for (uint32_t i : all.index) {
-      if (!t0[sector(i)].count(i)) t1[sector(i)].insert(i);
-    }
-    for (size_t s = 0; s < 8; ++s) {
-      SCOPED_TRACE("level " + std::to_string(b.level) + " sector " + std::to_string(s));
-      // What the rule gives, from the sector's saliency order: the band's first points, the
-      // others' after them up to tier 0's share, then the next of everything up to the quota.
-      std::vector<uint32_t> band, others;
-      for (uint32_t i : lv.saliency) {
-        if (sector(i) != s) continue;
-        (in_band(i) && band.size() < first ? band : others).push_back(i);
-      }
-      if (band.size() + others.size() < quota) continue;  // a sector short of its quota: tiers split what there is
-      std::set<uint32_t> want0(band.begin(), band.end()), want1;
-      const size_t fill = first - band.size();
-      want0.insert(others.begin(), others.begin() + long(fill));
-      want1.insert(others.begin() + long(fill), others.begin() + long(fill + quota - first));
-      EXPECT_EQ(t0[s], want0);
-      EXPECT_EQ(t1[s], want1);
-      checked += t0[s].size();
-      if (band.size() == first) {
-        ++all_in_band;
-        for (uint32_t i : t0[s]) EXPECT_TRUE(in_band(i)) << i;
-      }
-    }
-  }
-  EXPECT_GT(checked, 3000u);
-  EXPECT_GE(all_in_band, 4u);  // sectors whose band filled tier 0 (6 of the 16 of levels 0 and 1 here)
 }
 
 TEST(Reference, PrepareAndEncodeRoundTripThroughTheStore) {

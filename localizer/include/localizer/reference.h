@@ -49,17 +49,6 @@ struct ReferenceOptions {
   // half the bytes, docs/PERFORMANCE.md); a registration from farther off, or one that must match
   // the full level's pose within 2 mm, takes both. Default 2.
   int salient_tiers = mapstore::kSalientTiers;
-  // With tiers: tier 0 of a sector holds its most salient points within this many degrees of
-  // the horizon of the sphere's frame (filled with the most salient others when the band has too
-  // few), the other tiers the most salient of the rest of its quota; 0 = tier 0 the sector's most
-  // salient points wherever they are (a sector keeps its quota either way; with the band, tier 1
-  // is the most salient of what tier 0 left, so the set ends a little lower in saliency order).
-  // A level camera near the sphere sees little of what lies far above or
-  // below the horizon: on the demo city (65 x 51 degree pinhole, the two nearest spheres) 50% of
-  // the points of tier 0 without a band projected into the image, half of the rest lie 60-90
-  // degrees below it (the road under the rig). Default 30 (the camera's 25.6 degrees of half
-  // height plus a margin for pitch and parallax; docs/PERFORMANCE.md, session 26).
-  double salient_tier0_band_deg = 30;
   bool keep_rgb = true;              // store level-0 RGB too (view synthesis, viewers)
   double min_depth = 0.1;            // metres; closer depth is treated as unknown
   // Level-0 pixels on a depth edge (a neighbour unknown, or the second difference of depth
