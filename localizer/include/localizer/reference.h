@@ -38,9 +38,9 @@ struct ReferenceOptions {
   // refer to). A pinhole that sees two of eight sectors then receives
   // salient_sector_density / 4 of salient_points at level 0, all of them in view. 1 = one whole
   // blob per level (pinhole key-frames always). Default 8 sectors, density 4: a 65-degree pinhole
-  // receives two sectors (30,000 points of all levels, 108 KB) and registers within 1.4 mm of the
-  // full level's pose; density 3 gave 2.05 mm from 83 KB, 6 gave 0.41 mm from 155 KB
-  // (registration_test, tuned on that one pair; docs/PERFORMANCE.md).
+  // receives two sectors (30,000 points of all levels, 108 KB; 97 KB with the gradients in steps
+  // of 8) and registers within 1.4 mm of the full level's pose; density 3 gave 2.05 mm from 83 KB,
+  // 6 gave 0.41 mm from 155 KB (registration_test, tuned on that one pair; docs/PERFORMANCE.md).
   int salient_sectors = mapstore::kSalientSectors;
   double salient_sector_density = 4.0;
   // Each sector's points in tiers (1 or mapstore::kSalientTiers): tier 0 the more salient half,
