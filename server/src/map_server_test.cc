@@ -597,18 +597,16 @@ TEST_F(MapServerTest, StreamerSurvivesAPoseJumpAndANanVelocity) {
 TEST_F(MapServerTest, ListStreamsShowsEachVehicleWithItsLastPose) {
   auto c = Client("city");
   // The suite shares one server: an earlier test's stream ends shortly after its streamer is gone.
-  const auto wait_until_none = [&c]() {
-    std::vector<client::RemoteStream> streams;
+  const auto wait_until_none = [&c]() -> absl::Status {
     for (int i = 0; i < 100; ++i) {
       auto listed = c->ListStreams();
-      if (!listed.ok()) return false;
-      streams = *std::move(listed);
-      if (streams.empty()) return true;
+      if (!listed.ok()) return listed.status();
+      if (listed->empty()) return absl::OkStatus();
       std::this_thread::sleep_for(std::chrono::milliseconds(20));
     }
-    return false;
+    return absl::DeadlineExceededError("a stream is still listed after 2 s");
   };
-  ASSERT_TRUE(wait_until_none());
+  ASSERT_OK(wait_until_none());
   const Eigen::Vector3d p = (*Local().GetSphereHeader(5)).pose.translation;
   const Eigen::Vector3d v(3, 4, 0);
   {
@@ -630,7 +628,7 @@ TEST_F(MapServerTest, ListStreamsShowsEachVehicleWithItsLastPose) {
     EXPECT_TRUE(other.empty());
   }
   // The streamer is gone: its stream ends shortly after.
-  EXPECT_TRUE(wait_until_none());
+  EXPECT_OK(wait_until_none());
   EXPECT_THAT(Client("nowhere")->ListStreams().status(), StatusIs(StatusCode::kNotFound, "nowhere"));
 }
 
