@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <cstring>
 #include <limits>
+#include <random>
 #include <tuple>
 
 #include "core/image.h"
@@ -256,6 +257,24 @@ TEST(ViewSignature, IgnoresGainAndBiasTellsViewsApartAndFlatViewsMatchNothing) {
   ComputeSignature(flat, sc, &kc);
   EXPECT_EQ(kc, 0.0f);
   EXPECT_EQ(SignatureDot(sa, ka, sc, kc), 0.0f);
+}
+
+TEST(ViewSignature, DotIsTheExactIntegerSumScaled) {
+  // Random signatures with the int8 extremes (-128 x -128 at every position is the largest sum),
+  // against the sum written out here: the SIMD path (on a CPU with AVX2) gives the same float.
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<int> value(-128, 127);
+  std::vector<int8_t> a(kSignatureSize), b(kSignatureSize);
+  for (int trial = 0; trial < 50; ++trial) {
+    for (int i = 0; i < kSignatureSize; ++i) {
+      a[i] = int8_t(trial == 0 ? -128 : value(rng));
+      b[i] = int8_t(trial == 0 ? -128 : trial == 1 ? 127 : value(rng));
+    }
+    int64_t sum = 0;
+    for (int i = 0; i < kSignatureSize; ++i) sum += int64_t(a[i]) * int64_t(b[i]);
+    const float scale_a = 0.01f * float(trial + 1), scale_b = 0.003f;
+    EXPECT_EQ(SignatureDot(a.data(), scale_a, b.data(), scale_b), float(sum) * scale_a * scale_b) << trial;
+  }
 }
 
 TEST(ViewSignature, AQueryIsCutToTheIndexFieldOfViewAboutItsPrincipalPoint) {

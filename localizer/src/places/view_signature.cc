@@ -5,6 +5,12 @@
 
 #include <opencv2/imgproc.hpp>
 
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
+
+#include "../cpu_features.h"
+
 namespace spheremap::localizer::places {
 
 void ComputeSignature(const ImageU8& view, int8_t* out, float* scale) {
@@ -73,9 +79,43 @@ void ComputeSignature(const ImageU8& view, int8_t* out, float* scale) {
   *scale = inv_norm / q;
 }
 
-float SignatureDot(const int8_t* a, float scale_a, const int8_t* b, float scale_b) {
+namespace {
+
+int32_t DotBaseline(const int8_t* a, const int8_t* b) {
   int32_t acc = 0;
   for (int i = 0; i < kSignatureSize; ++i) acc += int16_t(a[i]) * int16_t(b[i]);
+  return acc;
+}
+
+#if defined(__x86_64__)
+// 16 values a step: sign-extended to 16 bits, multiplied and added in pairs into 32-bit sums
+// (|a b| <= 2^14, a pair <= 2^15: no overflow). The same integer as DotBaseline. The baseline
+// build's auto-vectorised loop widened every product separately (~30 instructions per 16 values,
+// most of a pinhole place query's time: docs/PERFORMANCE.md, session 27).
+static_assert(kSignatureSize % 16 == 0, "whole steps of 16");
+__attribute__((target("avx2"))) int32_t DotAvx2(const int8_t* a, const int8_t* b) {
+  __m256i acc = _mm256_setzero_si256();
+  for (int i = 0; i < kSignatureSize; i += 16) {
+    const __m256i x = _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(a + i)));
+    const __m256i y = _mm256_cvtepi8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(b + i)));
+    acc = _mm256_add_epi32(acc, _mm256_madd_epi16(x, y));
+  }
+  __m128i sum = _mm_add_epi32(_mm256_castsi256_si128(acc), _mm256_extracti128_si256(acc, 1));
+  sum = _mm_add_epi32(sum, _mm_shuffle_epi32(sum, 0x4E));
+  sum = _mm_add_epi32(sum, _mm_shuffle_epi32(sum, 0xB1));
+  return _mm_cvtsi128_si32(sum);
+}
+#endif
+
+}  // namespace
+
+float SignatureDot(const int8_t* a, float scale_a, const int8_t* b, float scale_b) {
+#if defined(__x86_64__)
+  static const bool avx2 = SimdAvailable();
+  const int32_t acc = avx2 ? DotAvx2(a, b) : DotBaseline(a, b);
+#else
+  const int32_t acc = DotBaseline(a, b);
+#endif
   return static_cast<float>(acc) * scale_a * scale_b;
 }
 

@@ -31,7 +31,8 @@ inline constexpr int kSignatureBlock = 4;  // cells per block side
 // out[i] * scale. A flat view (no gradient) has scale 0 (it matches nothing).
 void ComputeSignature(const ImageU8& view, int8_t* out, float* scale);
 
-// The dot product of two stored signatures.
+// The dot product of two stored signatures (an exact integer sum, scaled; AVX2 when the CPU has
+// it and SPHEREMAP_NO_SIMD is unset: the same value either way).
 float SignatureDot(const int8_t* a, float scale_a, const int8_t* b, float scale_b);
 
 // Whether a pinhole camera sees the 4:3 window of horizontal field of view `hfov_deg` about its
