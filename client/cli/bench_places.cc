@@ -195,7 +195,6 @@ int RunBenchPlaces(int argc, char** argv) {
   struct RankedFrame {
     ImageU8 image;
     std::vector<localizer::places::PlaceCandidate> candidates;
-    double rank_ms = 0;
   };
   std::map<size_t, RankedFrame> frame_candidates;
   localizer::places::MapRelocaliser reloc(**store, *rec);
@@ -215,6 +214,9 @@ int RunBenchPlaces(int argc, char** argv) {
   sro.relocalise.signature_yaw_offsets = sequence_yaws;
   sro.frames = sequence;
   localizer::places::SequenceRelocaliser seq_reloc(localizer::places::LocalSequenceMap(**store, *rec), sro);
+  // The same kept frames added unranked, only to time what the library's lazy ranking of them
+  // costs a client (RankKept: rank_threads at once); the figures come from seq_reloc.
+  localizer::places::SequenceRelocaliser lazy_probe(localizer::places::LocalSequenceMap(**store, *rec), sro);
   localizer::places::PlaceScoringOptions scoring;
   scoring.place_m = place_m;
   scoring.success_m = success_m;
@@ -250,14 +252,15 @@ int RunBenchPlaces(int argc, char** argv) {
       ro.query.prior_radius = prior_radius;
     }
     auto c = rec->Query(*rgb, q);
-    const double own_rank_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     // With --sequence, the ranking of the frames before this one: the library's default ranks
     // them lazily, when the client relocalises (SequenceRelocaliseOptions::rank_on_add), so a
-    // client's relocalisation pays for it. The bench ranks each frame once and adds the times.
+    // client's relocalisation pays for it. The bench ranks each frame once for its figures, and
+    // times the library's lazy ranking of the same kept frames (lazy_probe).
     double kept_rank_ms = 0;
     if (c.ok() && sequence > 1) {
       // The frames before this one, then this one ranked with them.
       seq_reloc.Reset();
+      lazy_probe.Reset();
       for (int m = sequence - 1; m >= 1; --m) {
         if (i < size_t(m) * sequence_step) continue;
         const size_t j = i - size_t(m) * sequence_step;
@@ -265,19 +268,22 @@ int RunBenchPlaces(int argc, char** argv) {
         if (it == frame_candidates.end()) {
           auto img = LoadRgb(run->frames[j].rgb);
           if (!img.ok()) return Fail(img.status(), "bench-places: " + run->frames[j].rgb.string());
-          const auto tj = std::chrono::steady_clock::now();
           auto cj = rec->Query(*img, q);
           if (!cj.ok()) return Fail(cj.status(), "bench-places: query");
-          const double rank_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - tj).count();
-          it = frame_candidates.emplace(j, RankedFrame{std::move(*img), std::move(*cj), rank_ms}).first;
+          it = frame_candidates.emplace(j, RankedFrame{std::move(*img), std::move(*cj)}).first;
         }
-        kept_rank_ms += it->second.rank_ms;
         if (Status st = seq_reloc.AddFrame(it->second.image, run->intrinsics.camera, it->second.candidates, odometry[j]);
             !st.ok()) {
           return Fail(st, "bench-places --sequence");
         }
+        if (Status st = lazy_probe.AddFrame(it->second.image, run->intrinsics.camera, odometry[j]); !st.ok()) {
+          return Fail(st, "bench-places --sequence");
+        }
       }
-      frame_candidates[i] = {*rgb, *c, own_rank_ms};
+      const auto t_lazy = std::chrono::steady_clock::now();
+      if (Status st = lazy_probe.RankKept(); !st.ok()) return Fail(st, "bench-places --sequence: lazy ranking");
+      kept_rank_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_lazy).count();
+      frame_candidates[i] = {*rgb, *c};
       t0 = std::chrono::steady_clock::now();
       c = seq_reloc.Rank(*rgb, run->intrinsics.camera, odometry[i]);
       // Earlier frames are not needed again once the queries have passed them.

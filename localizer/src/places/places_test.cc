@@ -1,6 +1,7 @@
 // Learned place recognition: the views, the network, the stored index, training over a map and
 // recognition of query images taken off the mapped path, in other light.
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -840,7 +841,7 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     // the earlier frames 500 m aside: the check refuses what the verifier found.
     // The map read through a SequenceMapAccess that counts the rankings: kept frames are ranked
     // when a relocalisation first needs them, once.
-    int ranked_frames = 0;
+    std::atomic<int> ranked_frames{0};  // kept frames are ranked on two threads
     SequenceMapAccess counting = LocalSequenceMap(*m.store, rec);
     counting.rank = [&, local = counting.rank](FrameView image, const PlaceQueryOptions& q) {
       ++ranked_frames;
@@ -892,7 +893,7 @@ TEST(MapRelocaliser, FindsThePoseOfACameraWithNoPriorAndRefusesBadInput) {
     SequenceRelocaliseOptions checked;
     checked.trusted_mad = 0;
     checked.rank_on_add = true;
-    int strict_ranked = 0;
+    std::atomic<int> strict_ranked{0};
     SequenceMapAccess strict_access = LocalSequenceMap(*m.store, rec);
     strict_access.rank = [&, local = strict_access.rank](FrameView image, const PlaceQueryOptions& q) {
       ++strict_ranked;

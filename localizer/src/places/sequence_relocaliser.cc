@@ -1,9 +1,12 @@
 #include "localizer/places/sequence_relocaliser.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
+#include <exception>
 #include <limits>
+#include <thread>
 #include "core/image_io.h"
 
 namespace spheremap::localizer::places {
@@ -61,18 +64,62 @@ Status SequenceRelocaliser::AddFrame(std::vector<PlaceCandidate> candidates, con
 
 Result<std::vector<SequenceFrame>> SequenceRelocaliser::Frames(FrameView image, const CameraModel& camera,
                                                                const SE3d& T_odom_camera) {
-  SM_ASSIGN_OR_RETURN(std::vector<PlaceCandidate> latest, Query(image, camera, T_odom_camera));
+  // Its own ranking with the kept frames' that are not ranked yet, rank_threads at once.
+  std::vector<PlaceCandidate> latest;
+  SM_RETURN_IF_ERROR(RankWithKept(&image, &camera, T_odom_camera, &latest));
   std::vector<SequenceFrame> frames;
   const SE3d T_latest_odom = T_odom_camera.inverse();
-  for (Kept& k : kept_) {
-    if (!k.ranked) {
-      SM_ASSIGN_OR_RETURN(k.candidates, Query(*k.image, k.camera, k.T_odom_camera));
-      k.ranked = true;
-    }
-    frames.push_back({k.candidates, T_latest_odom * k.T_odom_camera});
-  }
+  for (const Kept& k : kept_) frames.push_back({k.candidates, T_latest_odom * k.T_odom_camera});
   frames.push_back({std::move(latest), SE3d()});
   return frames;
+}
+
+Status SequenceRelocaliser::RankKept() { return RankWithKept(nullptr, nullptr, SE3d(), nullptr); }
+
+Status SequenceRelocaliser::RankWithKept(const FrameView* latest, const CameraModel* camera, const SE3d& T_odom_camera,
+                                         std::vector<PlaceCandidate>* latest_candidates) {
+  // Job i < todo.size(): kept frame todo[i]; the last, with `latest`: the latest frame.
+  std::vector<Kept*> todo;
+  for (Kept& k : kept_) {
+    if (!k.ranked) todo.push_back(&k);
+  }
+  const size_t jobs = todo.size() + (latest ? 1 : 0);
+  if (jobs == 0) return absl::OkStatus();
+  std::vector<Status> status(jobs);
+  std::atomic<size_t> next{0};
+  auto work = [&] {
+    for (size_t i = next++; i < jobs; i = next++) {
+      try {
+        auto c = i < todo.size() ? Query(*todo[i]->image, todo[i]->camera, todo[i]->T_odom_camera)
+                                 : Query(*latest, *camera, T_odom_camera);
+        if (!c.ok()) {
+          status[i] = c.status();
+        } else if (i < todo.size()) {
+          todo[i]->candidates = std::move(*c);
+        } else {
+          *latest_candidates = std::move(*c);
+        }
+      } catch (const std::exception& e) {  // a thread must not end the process
+        status[i] = absl::InternalError(std::string("sequence relocaliser: ranking a frame: ") + e.what());
+      }
+    }
+  };
+  const size_t threads = std::min(jobs, size_t(std::max(1, o_.rank_threads)));
+  std::vector<std::thread> pool;
+  for (size_t t = 1; t < threads; ++t) pool.emplace_back(work);
+  work();
+  for (std::thread& t : pool) t.join();
+  // The latest frame's error first (it is the one asked about), then the kept frames' in order.
+  if (latest && !status.back().ok()) return status.back();
+  Status first = absl::OkStatus();
+  for (size_t i = 0; i < todo.size(); ++i) {
+    if (status[i].ok()) {
+      todo[i]->ranked = true;
+    } else if (first.ok()) {
+      first = status[i];
+    }
+  }
+  return first;
 }
 
 Result<std::vector<PlaceCandidate>> SequenceRelocaliser::Vote(const std::vector<SequenceFrame>& frames) const {

@@ -59,6 +59,10 @@ struct SequenceRelocaliseOptions {
   // it, and one that lost its place pays ~19 ms per kept frame on the 1,022-sphere city, or one
   // server Relocalise call each, when it relocalises).
   bool rank_on_add = false;
+  // Kept frames ranked at once when they are ranked lazily (RankKept): the map's `rank` is then
+  // called from that many threads (the local recogniser's and the map server client's allow it).
+  // Default 2 (this project's 2-core machine; a server's ranking RPCs overlap their round trips).
+  int rank_threads = 2;
   // A verified pose that is not trusted (residual MAD above `trusted_mad`) must be confirmed by
   // the latest kept frame that came with its image: registered from where the pose and the
   // odometry put that frame (against the sphere ahead of it), it must converge within
@@ -81,7 +85,8 @@ struct SequenceRelocaliseOptions {
 // (LocalSequenceMap, map_relocaliser.h), or a map server (client::RemoteSequenceMap,
 // client/remote_relocaliser.h).
 struct SequenceMapAccess {
-  // A frame's place candidates (a place query; `options.camera` is the frame's).
+  // A frame's place candidates (a place query; `options.camera` is the frame's). Called from
+  // several threads at once (SequenceRelocaliseOptions::rank_threads).
   std::function<Result<std::vector<PlaceCandidate>>(FrameView image, const PlaceQueryOptions& options)> rank;
   std::function<Result<SE3d>(SphereId)> sphere_pose;  // T_world_sphere
   NearestSpheres nearest;
@@ -115,6 +120,10 @@ class SequenceRelocaliser {
   // single-frame relocalisation of the place ranking's first candidates.
   Result<MapRelocaliseResult> Relocalise(FrameView image, const CameraModel& camera, const SE3d& T_odom_camera,
                                          double* sequence_support = nullptr);
+  // Ranks the kept frames not ranked yet (Rank and Relocalise do it first), `rank_threads` at
+  // once: a client may call it when it has time before it relocalises. The first error is
+  // returned; the frames that were ranked stay ranked.
+  Status RankKept();
   // The odometry was lost: the kept frames are forgotten.
   void Reset() { kept_.clear(); }
   size_t kept() const { return kept_.size(); }
@@ -136,6 +145,10 @@ class SequenceRelocaliser {
   // One frame's own ranking, `vote.k` deep (InvalidArgument for a non-finite pose).
   Result<std::vector<PlaceCandidate>> Query(FrameView image, const CameraModel& camera,
                                             const SE3d& T_odom_camera) const;
+  // The kept frames not ranked yet and (when `latest` is given) the latest frame ranked,
+  // rank_threads at once: the latest's candidates into *latest_candidates.
+  Status RankWithKept(const FrameView* latest, const CameraModel* camera, const SE3d& T_odom_camera,
+                      std::vector<PlaceCandidate>* latest_candidates);
   // The kept frames (ranked now if not yet) and the latest (its candidates ranked alone) as
   // VoteSequence takes them.
   Result<std::vector<SequenceFrame>> Frames(FrameView image, const CameraModel& camera, const SE3d& T_odom_camera);
