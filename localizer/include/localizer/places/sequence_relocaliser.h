@@ -56,8 +56,11 @@ struct SequenceRelocaliseOptions {
   double trusted_mad = 8.0;
   // AddFrame(image) ranks the frame at once (true) or keeps its image and ranks it when a Rank or
   // Relocalise first needs it (false, the default: a client that stays localised never pays for
-  // it, and one that lost its place pays ~19 ms per kept frame on the 1,022-sphere city, or one
-  // server Relocalise call each, when it relocalises).
+  // it, and one that lost its place pays for their ranking when it relocalises: `rank_threads`
+  // at once, measured ~19 ms per kept frame one at a time on the 1,022-sphere city before the
+  // signatures' AVX2 dot product; on the 253-sphere cities 9 kept frames and the spheres loaded
+  // cost 23-33 ms in all (bench-places --sequence 10: with the defaults minus pre-ranked),
+  // or one server RankPlaces call each, two in flight).
   bool rank_on_add = false;
   // Kept frames ranked at once when they are ranked lazily (RankKept): the map's `rank` is then
   // called from that many threads (the local recogniser's and the map server client's allow it).
