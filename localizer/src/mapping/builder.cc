@@ -380,8 +380,7 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
   };
   if (o_.prior_position_sigma < 0 || o_.prior_tilt_sigma < 0) return absl::InvalidArgumentError("prior sigmas must be >= 0");
   if (!(o_.keysphere_mad >= 0)) return absl::InvalidArgumentError("keysphere_mad must be >= 0 (0 = the camera's default)");
-  lambda_ = o_.keysphere_mad > 0 ? o_.keysphere_mad
-                                 : run_.intrinsics.camera.kind == CameraKind::kPinhole ? 5.0 : 10.0;
+  lambda_ = o_.keysphere_mad > 0 ? o_.keysphere_mad : DefaultKeysphereMad(run_.intrinsics.camera);
   std::optional<FrameData> prev;
   SE3d velocity;  // per-frame motion T_prev^-1 T_cur
   bool have_velocity = false;
@@ -536,6 +535,11 @@ Result<BuildSummary> Builder::Build(mapstore::MapStore& store) {
 }
 
 }  // namespace
+
+double DefaultKeysphereMad(const CameraModel& camera) {
+  if (camera.kind == CameraKind::kPinhole) return 5.0;
+  return camera.width >= 1024 ? 10.0 : 8.0;
+}
 
 Result<BuildSummary> BuildMap(const Run& run, mapstore::MapStore& store, const BuildOptions& options,
                               const Progress& progress) {

@@ -55,10 +55,7 @@ struct BuildOptions {
     return r;
   }();
   // lambda of eq. (12), intensity units: a new key sphere when the frame's residual MAD against
-  // the current key exceeds it. Smaller = denser map. 0 (default) = the camera's default: 10 for
-  // spheres (measured on the synthetic city: MAD ~4-5 at 2 m from a key, ~10 at 4.7 m; 14 halves
-  // the spheres and the map's ATE grows 5x), 5 for pinhole key-frames (livingroom1_micro: 10
-  // key-frames over 211 frames; 10 leaves 3).
+  // the current key exceeds it. Smaller = denser map. 0 (default) = DefaultKeysphereMad(camera).
   double keysphere_mad = 0;
   // A registration that converged with a larger MAD is a wrong minimum: the frame is not tracked.
   // Default 20.
@@ -127,6 +124,16 @@ struct FrameReport {
   Pose pose;                     // estimated T_world_frame (map frame)
   double error_m = -1;           // against ground truth, first key anchored (-1: none)
 };
+
+// The key-sphere threshold (BuildOptions::keysphere_mad) a camera gets by default. Spheres 1024 px
+// wide or more: 10 (the synthetic city at 1024 px: MAD ~4-5 at 2 m from a key, ~10 at 4.7 m; 14
+// halves the spheres and the map's ATE grows 5x). Narrower spheres: 8 — a smaller image is smoother,
+// its MAD grows more slowly with the distance from the key, and 10 left keys 8 m apart on straight
+// streets with a ~10 cm along-track slip between two (the 512-px small city of seed 1: 35 keys,
+// map ATE 12.0 cm; 9: 50 keys, 10.2 cm; 8: 72 keys, 3.0 cm; held out, seeds 2 and 3: 8.8 -> 3.7 cm
+// and 14.2 -> 4.4 cm; docs/PERFORMANCE.md, session 27). Pinhole key-frames: 5 (livingroom1_micro:
+// 10 key-frames over 211 frames; 10 leaves 3).
+double DefaultKeysphereMad(const CameraModel& camera);
 
 struct BuildSummary {
   int frames = 0;                // frames read
