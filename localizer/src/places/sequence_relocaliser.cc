@@ -6,6 +6,7 @@
 #include <cmath>
 #include <exception>
 #include <limits>
+#include <system_error>
 #include <thread>
 #include "core/image_io.h"
 
@@ -106,11 +107,15 @@ Status SequenceRelocaliser::RankWithKept(const FrameView* latest, const CameraMo
   };
   const size_t threads = std::min(jobs, size_t(std::max(1, o_.rank_threads)));
   std::vector<std::thread> pool;
-  for (size_t t = 1; t < threads; ++t) pool.emplace_back(work);
+  for (size_t t = 1; t < threads; ++t) {
+    try {
+      pool.emplace_back(work);
+    } catch (const std::system_error&) {  // no thread to be had: fewer at once
+      break;
+    }
+  }
   work();
   for (std::thread& t : pool) t.join();
-  // The latest frame's error first (it is the one asked about), then the kept frames' in order.
-  if (latest && !status.back().ok()) return status.back();
   Status first = absl::OkStatus();
   for (size_t i = 0; i < todo.size(); ++i) {
     if (status[i].ok()) {
@@ -119,6 +124,8 @@ Status SequenceRelocaliser::RankWithKept(const FrameView* latest, const CameraMo
       first = status[i];
     }
   }
+  // The latest frame's error first (it is the one asked about), then the kept frames' in order.
+  if (latest && !status.back().ok()) return status.back();
   return first;
 }
 

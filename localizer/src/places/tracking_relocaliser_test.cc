@@ -4,6 +4,14 @@
 
 #include "localizer/places/tracking_relocaliser.h"
 
+#include <atomic>
+#include <chrono>
+#include <mutex>
+#include <set>
+#include <thread>
+
+#include "localizer/places/sequence_relocaliser.h"
+
 #include "matchers.h"
 
 namespace spheremap::localizer::places {
@@ -105,6 +113,66 @@ TEST(TrackingRelocaliser, ErrorsBecomeMessages) {
   EXPECT_TRUE(o.relocalise);
   EXPECT_FALSE(o.observe);
   EXPECT_FALSE(o.relocalise(FrameImage{ImageU8(64, 48, 3, 0), ""}, 0, std::nullopt, std::nullopt).ok);
+}
+
+// SequenceRelocaliser::RankKept: the kept frames ranked lazily, on two threads, once each; a frame
+// whose ranking fails stays unranked (and is ranked again next time) while the others stay ranked.
+TEST(SequenceRelocaliserRankKept, RanksEachKeptFrameOnceOnTwoThreadsAndKeepsWhatSucceeded) {
+  std::atomic<int> calls{0}, failing_calls{0};
+  std::mutex mu;
+  std::set<std::thread::id> threads;
+  SequenceMapAccess m = FailingMap();
+  m.rank = [&](FrameView image, const PlaceQueryOptions&) -> Result<std::vector<PlaceCandidate>> {
+    ++calls;
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      threads.insert(std::this_thread::get_id());
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(30));  // long enough for both threads to start
+    if (image.rgb.data[0] == 7) {
+      ++failing_calls;
+      return absl::UnavailableError("this frame's ranking failed");
+    }
+    PlaceCandidate c;
+    c.sphere = image.rgb.data[0];
+    return std::vector<PlaceCandidate>{c};
+  };
+  SequenceRelocaliser seq(m);
+  for (int f = 0; f < 6; ++f) {
+    const ImageU8 img(64, 48, 3, uint8_t(f == 3 ? 7 : 10 + f));  // frame 3 fails
+    ASSERT_OK(seq.AddFrame(img, kCamera, SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(f, 0, 0))));
+  }
+  EXPECT_EQ(calls, 0);  // lazily: nothing ranked yet
+  const Status st = seq.RankKept();
+  EXPECT_EQ(st.code(), absl::StatusCode::kUnavailable) << st;
+  EXPECT_EQ(calls, 6);
+  EXPECT_EQ(threads.size(), 2u);
+  // Again: only the frame that failed is asked again.
+  EXPECT_EQ(seq.RankKept().code(), absl::StatusCode::kUnavailable);
+  EXPECT_EQ(calls, 7);
+  EXPECT_EQ(failing_calls, 2);
+}
+
+TEST(SequenceRelocaliserRankKept, OneThreadAndNothingToRank) {
+  std::atomic<int> calls{0};
+  std::set<std::thread::id> threads;
+  SequenceMapAccess m = FailingMap();
+  m.rank = [&](FrameView, const PlaceQueryOptions&) -> Result<std::vector<PlaceCandidate>> {
+    ++calls;
+    threads.insert(std::this_thread::get_id());  // one thread: no lock needed
+    return std::vector<PlaceCandidate>{};
+  };
+  SequenceRelocaliseOptions o;
+  o.rank_threads = 1;
+  SequenceRelocaliser seq(m, o);
+  EXPECT_OK(seq.RankKept());  // no kept frame
+  for (int f = 0; f < 4; ++f) ASSERT_OK(seq.AddFrame(ImageU8(64, 48, 3, 50), kCamera, SE3d()));
+  EXPECT_OK(seq.RankKept());
+  EXPECT_EQ(calls, 4);
+  EXPECT_EQ(threads.size(), 1u);
+  EXPECT_EQ(*threads.begin(), std::this_thread::get_id());
+  EXPECT_OK(seq.RankKept());  // all ranked: nothing asked
+  EXPECT_EQ(calls, 4);
 }
 
 }  // namespace
