@@ -53,6 +53,11 @@ spheremap_add_test(NAME localizer/stereo_vo_test SRCS src/vo/stereo_vo_test.cc L
 set_tests_properties(localizer/builder_test PROPERTIES PROCESSORS 2)
 spheremap_add_test(NAME localizer/places_test SRCS src/places/places_test.cc LINK spheremap::places)
 set_tests_properties(localizer/places_test PROPERTIES PROCESSORS 2)
+# The signatures' dot product on its baseline path too (its AVX2 one is picked at run time).
+if(SPHEREMAP_BUILD_TESTS)
+  add_test(NAME localizer/places_test_signatures_no_simd COMMAND localizer_places_test --gtest_filter=ViewSignature.*)
+  set_tests_properties(localizer/places_test_signatures_no_simd PROPERTIES ENVIRONMENT "SPHEREMAP_NO_SIMD=1" TIMEOUT 120)
+endif()
 spheremap_add_test(NAME localizer/place_sequence_test SRCS src/places/place_sequence_test.cc LINK spheremap::places_core)
 spheremap_add_test(NAME localizer/place_scoring_test SRCS src/places/place_scoring_test.cc LINK spheremap::places_core)
 spheremap_add_test(NAME localizer/tracking_relocaliser_test SRCS src/places/tracking_relocaliser_test.cc LINK spheremap::places_core)

@@ -191,7 +191,7 @@ int RunBenchPlaces(int argc, char** argv) {
       odometry.push_back(st->T_world_cur);
     }
   }
-  // By frame, for --sequence: its image, candidates and the time its ranking took.
+  // By frame, for --sequence: its image and candidates (ranked once, for the figures).
   struct RankedFrame {
     ImageU8 image;
     std::vector<localizer::places::PlaceCandidate> candidates;
@@ -255,7 +255,9 @@ int RunBenchPlaces(int argc, char** argv) {
     // With --sequence, the ranking of the frames before this one: the library's default ranks
     // them lazily, when the client relocalises (SequenceRelocaliseOptions::rank_on_add), so a
     // client's relocalisation pays for it. The bench ranks each frame once for its figures, and
-    // times the library's lazy ranking of the same kept frames (lazy_probe).
+    // times the library's lazy ranking of the same kept frames (lazy_probe; a client's Relocalise
+    // ranks the latest frame with them, here it is ranked again alone inside the timed Relocalise:
+    // at most one ranking, ~2-6 ms, over what a client pays).
     double kept_rank_ms = 0;
     if (c.ok() && sequence > 1) {
       // The frames before this one, then this one ranked with them.

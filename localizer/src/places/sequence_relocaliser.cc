@@ -79,33 +79,38 @@ Status SequenceRelocaliser::RankKept() { return RankWithKept(nullptr, nullptr, S
 
 Status SequenceRelocaliser::RankWithKept(const FrameView* latest, const CameraModel* camera, const SE3d& T_odom_camera,
                                          std::vector<PlaceCandidate>* latest_candidates) {
-  // Job i < todo.size(): kept frame todo[i]; the last, with `latest`: the latest frame.
-  std::vector<Kept*> todo;
+  // One job per frame to rank: the kept ones not ranked yet, then the latest (when given).
+  struct Job {
+    FrameView image;
+    const CameraModel& camera;
+    const SE3d& T_odom_camera;
+    std::vector<PlaceCandidate>* out;
+    Kept* kept;  // null for the latest frame
+    Status status;
+  };
+  std::vector<Job> jobs;
   for (Kept& k : kept_) {
-    if (!k.ranked) todo.push_back(&k);
+    if (!k.ranked) jobs.push_back({*k.image, k.camera, k.T_odom_camera, &k.candidates, &k, absl::OkStatus()});
   }
-  const size_t jobs = todo.size() + (latest ? 1 : 0);
-  if (jobs == 0) return absl::OkStatus();
-  std::vector<Status> status(jobs);
+  if (latest) jobs.push_back({*latest, *camera, T_odom_camera, latest_candidates, nullptr, absl::OkStatus()});
+  if (jobs.empty()) return absl::OkStatus();
   std::atomic<size_t> next{0};
   auto work = [&] {
-    for (size_t i = next++; i < jobs; i = next++) {
+    for (size_t i = next++; i < jobs.size(); i = next++) {
+      Job& job = jobs[i];
       try {
-        auto c = i < todo.size() ? Query(*todo[i]->image, todo[i]->camera, todo[i]->T_odom_camera)
-                                 : Query(*latest, *camera, T_odom_camera);
-        if (!c.ok()) {
-          status[i] = c.status();
-        } else if (i < todo.size()) {
-          todo[i]->candidates = std::move(*c);
+        auto c = Query(job.image, job.camera, job.T_odom_camera);
+        if (c.ok()) {
+          *job.out = std::move(*c);
         } else {
-          *latest_candidates = std::move(*c);
+          job.status = c.status();
         }
       } catch (const std::exception& e) {  // a thread must not end the process
-        status[i] = absl::InternalError(std::string("sequence relocaliser: ranking a frame: ") + e.what());
+        job.status = absl::InternalError(std::string("sequence relocaliser: ranking a frame: ") + e.what());
       }
     }
   };
-  const size_t threads = std::min(jobs, size_t(std::max(1, o_.rank_threads)));
+  const size_t threads = std::min(jobs.size(), size_t(std::max(1, o_.rank_threads)));
   std::vector<std::thread> pool;
   for (size_t t = 1; t < threads; ++t) {
     try {
@@ -116,16 +121,14 @@ Status SequenceRelocaliser::RankWithKept(const FrameView* latest, const CameraMo
   }
   work();
   for (std::thread& t : pool) t.join();
+  // The kept frames that were ranked stay ranked; the latest frame's error first (it is the one
+  // asked about), then the kept frames' in order.
   Status first = absl::OkStatus();
-  for (size_t i = 0; i < todo.size(); ++i) {
-    if (status[i].ok()) {
-      todo[i]->ranked = true;
-    } else if (first.ok()) {
-      first = status[i];
-    }
+  for (Job& job : jobs) {
+    if (job.kept && job.status.ok()) job.kept->ranked = true;
+    if (job.kept && !job.status.ok() && first.ok()) first = job.status;
   }
-  // The latest frame's error first (it is the one asked about), then the kept frames' in order.
-  if (latest && !status.back().ok()) return status.back();
+  if (latest && !jobs.back().status.ok()) return jobs.back().status;
   return first;
 }
 

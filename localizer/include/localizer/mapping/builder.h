@@ -131,7 +131,8 @@ struct FrameReport {
 // its MAD grows more slowly with the distance from the key, and 10 left keys 8 m apart on straight
 // streets with a ~10 cm along-track slip between two (the 512-px small city of seed 1: 35 keys,
 // map ATE 12.0 cm; 9: 50 keys, 10.2 cm; 8: 72 keys, 3.0 cm; held out, seeds 2 and 3: 8.8 -> 3.7 cm
-// and 14.2 -> 4.4 cm; docs/PERFORMANCE.md, session 27). Pinhole key-frames: 5 (livingroom1_micro:
+// and 14.2 -> 4.4 cm; docs/PERFORMANCE.md, session 27; measured at 512 px only, narrower spheres
+// take 8 unmeasured). Pinhole key-frames: 5 (livingroom1_micro:
 // 10 key-frames over 211 frames; 10 leaves 3).
 double DefaultKeysphereMad(const CameraModel& camera);
 
