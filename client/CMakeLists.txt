@@ -34,7 +34,12 @@ target_link_libraries(spheremap-bench PRIVATE spheremap_cli_support spheremap::p
                       spheremap::proto spheremap::bench_proto spheremap::localizer spheremap::mapstore spheremap::opencv
                       spheremap::link_proxy spheremap::pg_cluster OpenMP::OpenMP_CXX)
 
+# The commands compile in batches of 6 files (CMake's unity build): they share CLI11, json, spdlog
+# and the libraries' headers, whose templates each file instantiated again. 555 -> ~200 s of CPU
+# for a clean build of the three tools (the whole build was ~1,420 s); CI stays under 30 minutes.
+# A command's file-local helpers live in anonymous namespaces under distinct names.
 foreach(tool spheremap spheremap-places spheremap-bench)
+  set_target_properties(${tool} PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 6)
   spheremap_set_warnings(${tool})
   set_target_properties(${tool} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 endforeach()
