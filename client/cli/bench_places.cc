@@ -99,6 +99,10 @@ int RunBenchPlaces(int argc, char** argv) {
   app.add_flag("--no-signatures", no_signatures,
                "rank by the network's embedding even when the index has appearance signatures (the query camera is not given)");
 
+  double depth_weight = localizer::places::MapRelocaliseOptions().depth_weight;
+  app.add_option("--depth-weight", depth_weight,
+                 "frames with depth (RGB-D runs): the depth residual's weight in the refinement (0 = the image alone)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
   bool oracle = false;
   app.add_flag("--oracle", oracle,
                "also verify the true nearest sphere at the true heading alone (what the verifier does when place "
@@ -193,7 +197,7 @@ int RunBenchPlaces(int argc, char** argv) {
   }
   // By frame, for --sequence: its image and candidates (ranked once, for the figures).
   struct RankedFrame {
-    ImageU8 image;
+    FrameImage image;
     std::vector<localizer::places::PlaceCandidate> candidates;
   };
   std::map<size_t, RankedFrame> frame_candidates;
@@ -207,6 +211,7 @@ int RunBenchPlaces(int argc, char** argv) {
   ro.search_candidates = search_candidates;
   ro.min_correlation = min_correlation;
   ro.threads = threads;
+  ro.depth_weight = depth_weight;
   // With --sequence: ranked, verified and checked over the frames before each query
   // (SequenceRelocaliser; its default verification starts a signature candidate at its yaw alone).
   const std::vector<double> sequence_yaws = sro.relocalise.signature_yaw_offsets;
@@ -227,12 +232,24 @@ int RunBenchPlaces(int argc, char** argv) {
   std::normal_distribution<double> prior_noise(0, prior_sigma);
   ProgressBar bar(!flags.quiet);  // on stderr, --json runs too
   const int total = static_cast<int>((run->frames.size() + every - 1) / every);
+  // A frame's image, and its depth when the run has depth and the verification uses it.
+  auto load_frame = [&](const localizer::RunFrame& rf) -> Result<FrameImage> {
+    FrameImage out;
+    SM_ASSIGN_OR_RETURN(out.rgb, LoadRgb(rf.rgb));
+    if (depth_weight > 0 && !rf.depth.empty()) {
+      SM_ASSIGN_OR_RETURN(out.depth, LoadDepth(rf.depth, run->intrinsics.depth_scale));
+    }
+    return out;
+  };
+  size_t with_depth = 0;
   for (size_t i = 0; i < run->frames.size(); i += every) {
     if (limit > 0 && n >= limit) break;
     const auto& f = run->frames[i];
     if (!f.ground_truth) continue;
-    auto rgb = LoadRgb(f.rgb);
-    if (!rgb.ok()) return Fail(rgb.status(), "bench-places: " + f.rgb.string());
+    auto frame = load_frame(f);
+    if (!frame.ok()) return Fail(frame.status(), "bench-places: frame " + std::to_string(i));
+    with_depth += !frame->depth.empty();
+    const ImageU8* rgb = &frame->rgb;
     const Eigen::Vector3d p = f.ground_truth->translation;
     auto nearest = (*store)->Nearest(p, 1);
     if (!nearest.ok() || nearest->empty()) return Fail(nearest.status(), "bench-places: nearest sphere");
@@ -268,9 +285,9 @@ int RunBenchPlaces(int argc, char** argv) {
         const size_t j = i - size_t(m) * sequence_step;
         auto it = frame_candidates.find(j);
         if (it == frame_candidates.end()) {
-          auto img = LoadRgb(run->frames[j].rgb);
-          if (!img.ok()) return Fail(img.status(), "bench-places: " + run->frames[j].rgb.string());
-          auto cj = rec->Query(*img, q);
+          auto img = load_frame(run->frames[j]);
+          if (!img.ok()) return Fail(img.status(), "bench-places: frame " + std::to_string(j));
+          auto cj = rec->Query(img->rgb, q);
           if (!cj.ok()) return Fail(cj.status(), "bench-places: query");
           it = frame_candidates.emplace(j, RankedFrame{std::move(*img), std::move(*cj)}).first;
         }
@@ -285,7 +302,7 @@ int RunBenchPlaces(int argc, char** argv) {
       const auto t_lazy = std::chrono::steady_clock::now();
       if (Status st = lazy_probe.RankKept(); !st.ok()) return Fail(st, "bench-places --sequence: lazy ranking");
       kept_rank_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_lazy).count();
-      frame_candidates[i] = {*rgb, *c};
+      frame_candidates[i] = {*frame, *c};
       t0 = std::chrono::steady_clock::now();
       c = seq_reloc.Rank(*rgb, run->intrinsics.camera, odometry[i]);
       // Earlier frames are not needed again once the queries have passed them.
@@ -303,8 +320,8 @@ int RunBenchPlaces(int argc, char** argv) {
       // With --sequence the sequence's candidates are verified and the pose checked against the
       // frames before it, else the frame's own.
       double sequence_support = -1;
-      auto r = sequence > 1 ? seq_reloc.Relocalise(*rgb, run->intrinsics.camera, odometry[i], &sequence_support)
-                            : reloc.Relocalise(*rgb, run->intrinsics.camera, ro);
+      auto r = sequence > 1 ? seq_reloc.Relocalise(*frame, run->intrinsics.camera, odometry[i], &sequence_support)
+                            : reloc.Relocalise(*frame, run->intrinsics.camera, ro);
       const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       if (!r.ok()) return Fail(r.status(), "bench-places: relocalise");
       // What a client pays with the defaults (the kept frames ranked lazily, spheres loaded as
@@ -320,7 +337,7 @@ int RunBenchPlaces(int argc, char** argv) {
       const SE3d T_world_sphere = SE3d::FromPose((*nearest)[0].header.pose);
       const SE3d T_world_camera = SE3d::FromPose(*f.ground_truth);
       r.candidates = {localizer::places::OracleCandidate(truth, T_world_sphere, T_world_camera)};
-      if (Status st = oracle_verifier.Verify(*rgb, run->intrinsics.camera, ro, &r); !st.ok()) {
+      if (Status st = oracle_verifier.Verify(*frame, run->intrinsics.camera, ro, &r); !st.ok()) {
         return Fail(st, "bench-places: oracle");
       }
       const double start_m = (T_world_sphere.inverse() * T_world_camera).translation().norm();
@@ -336,6 +353,7 @@ int RunBenchPlaces(int argc, char** argv) {
   const localizer::places::PlaceFigures fig = score.figures();
   nlohmann::json j;
   j["queries"] = n;
+  j["queries_with_depth"] = with_depth;  // verified with their depth (--depth-weight)
   j["map_spheres"] = rec->spheres();
   j["place_groups"] = rec->group_names().size();
   j["top1"] = fig.top1;

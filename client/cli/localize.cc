@@ -299,7 +299,7 @@ int RunLocalize(int argc, char** argv) {
     // The binary logs what the library does: each relocalisation, and frames not kept (the
     // attached functions wrapped, not written again).
     lo.relocalise = [relocalise = std::move(lo.relocalise), &t = *relocaliser](
-                        const FrameImage& image, size_t frame, const std::optional<Eigen::Vector3d>& hint,
+                        FrameView image, size_t frame, const std::optional<Eigen::Vector3d>& hint,
                         const std::optional<SE3d>& T_odom) {
       const localizer::RelocaliseAttempt a = relocalise(image, frame, hint, T_odom);
       spdlog::info("localize: frame {} relocalisation{}: {} ({:.0f} ms)", frame,
@@ -308,7 +308,7 @@ int RunLocalize(int argc, char** argv) {
       return a;
     };
     if (lo.observe) {
-      lo.observe = [observe = std::move(lo.observe), &t = *relocaliser](const FrameImage& image, size_t frame,
+      lo.observe = [observe = std::move(lo.observe), &t = *relocaliser](FrameView image, size_t frame,
                                                                        const SE3d& T_odom) {
         observe(image, frame, T_odom);
         if (!t.last_observe_status().ok()) {
@@ -319,6 +319,11 @@ int RunLocalize(int argc, char** argv) {
     if (init_by_relocalisation) {
       auto first = LoadFrameImage(run->frames[0].rgb);
       if (!first.ok()) return Fail(first.status(), "localize: first frame");
+      if (!run->frames[0].depth.empty()) {  // an RGB-D run: the verification registers the depth too
+        auto depth = LoadDepth(run->frames[0].depth, run->intrinsics.depth_scale);
+        if (!depth.ok()) return Fail(depth.status(), "localize: first frame's depth");
+        first->depth = std::move(*depth);
+      }
       const localizer::RelocaliseAttempt a = lo.relocalise(*first, 0, std::nullopt, std::nullopt);
       if (!a.ok) {
         spdlog::error("localize: no initial pose: the first frame did not relocalise ({}); give --init", a.message);

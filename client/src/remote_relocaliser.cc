@@ -89,7 +89,7 @@ Result<localizer::places::MapRelocaliseResult> RemoteRelocaliser::Relocalise(Fra
   SM_ASSIGN_OR_RETURN(res.candidates, map_.rank(image, q));
   res.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   SM_RETURN_IF_ERROR(localizer::places::PutCandidatesAhead(map_.sphere_pose, map_.nearest, options_, &res.candidates));
-  SM_RETURN_IF_ERROR(verifier_.Verify(image.rgb, camera, options_, &res));
+  SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, options_, &res));
   return res;
 }
 

@@ -182,13 +182,13 @@ TEST_F(StreamedTrackingTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
   std::vector<std::pair<size_t, SE3d>> observed;
   std::vector<size_t> forgotten_at;  // observed.size() when forget was called
   std::optional<SE3d> asked_odom;
-  o.observe = [&](const FrameImage& image, size_t frame, const SE3d& T_odom_camera) {
+  o.observe = [&](FrameView image, size_t frame, const SE3d& T_odom_camera) {
     EXPECT_EQ(image.rgb.width, 640);
     EXPECT_FALSE(image.encoded.empty());
     observed.emplace_back(frame, T_odom_camera);
   };
   o.forget = [&] { forgotten_at.push_back(observed.size()); };
-  o.relocalise = [&](const FrameImage& image, size_t frame, const std::optional<Eigen::Vector3d>& hint,
+  o.relocalise = [&](FrameView image, size_t frame, const std::optional<Eigen::Vector3d>& hint,
                      const std::optional<SE3d>& T_odom_camera) {
     asked.push_back(frame);
     if (asked.size() == 1) asked_odom = T_odom_camera;
@@ -246,7 +246,7 @@ TEST_F(StreamedTrackingTest, TrackingLostAtAGapRelocalisesByItselfAndSaysSo) {
   // A relocaliser that finds nothing: the frames are reported lost, the run goes on, it is asked
   // again every lost_after frames.
   asked.clear();
-  o.relocalise = [&](const FrameImage&, size_t frame, const std::optional<Eigen::Vector3d>&, const std::optional<SE3d>&) {
+  o.relocalise = [&](FrameView, size_t frame, const std::optional<Eigen::Vector3d>&, const std::optional<SE3d>&) {
     asked.push_back(frame);
     localizer::RelocaliseAttempt a;
     a.message = "no place";

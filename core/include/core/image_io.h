@@ -22,15 +22,20 @@ Result<ImageU8> LoadRgb(const std::filesystem::path& path);
 struct FrameImage {
   ImageU8 rgb;
   std::string encoded;
+  ImageF depth;  // metres, the image's size; empty for a camera without depth
 };
 Result<FrameImage> LoadFrameImage(const std::filesystem::path& path);
 // A frame's image as a query takes it, owning nothing: the pixels and, when the caller has them,
-// the bytes they were decoded from (empty otherwise: a client that sends the frame encodes it).
+// the bytes they were decoded from (empty otherwise: a client that sends the frame encodes it),
+// and the frame's depth when its camera has one (an RGB-D camera; metres, the image's size).
 struct FrameView {
   FrameView(const ImageU8& pixels) : rgb(pixels) {}  // NOLINT: implicit, pixels alone
-  FrameView(const FrameImage& f) : rgb(f.rgb), encoded(f.encoded) {}  // NOLINT: implicit
+  FrameView(const ImageU8& pixels, const ImageF* depth_m) : rgb(pixels), depth(depth_m) {}
+  FrameView(const FrameImage& f)  // NOLINT: implicit
+      : rgb(f.rgb), encoded(f.encoded), depth(f.depth.empty() ? nullptr : &f.depth) {}
   const ImageU8& rgb;
   std::string_view encoded;
+  const ImageF* depth = nullptr;  // not owned; nullptr: none
 };
 // The same from encoded bytes (PNG, JPEG, ...: a network request); InvalidArgument for bytes that
 // do not decode or an image over `max_side` pixels on a side.

@@ -79,7 +79,7 @@ double IntensityCorrelation(const RegistrationReference& reference, const Curren
   return st.cell_quantile;
 }
 
-Status CheckPinholeQuery(const ImageU8& image, const CameraModel& camera) {
+Status CheckPinholeQuery(const ImageU8& image, const CameraModel& camera, const ImageF* depth) {
   if (!camera.IsValid() || camera.kind != CameraKind::kPinhole) {
     return absl::InvalidArgumentError("relocalise: a valid pinhole camera is needed");
   }
@@ -87,6 +87,11 @@ Status CheckPinholeQuery(const ImageU8& image, const CameraModel& camera) {
     return absl::InvalidArgumentError("relocalise: the image is " + std::to_string(image.width) + "x" +
                                       std::to_string(image.height) + ", the camera " + std::to_string(camera.width) +
                                       "x" + std::to_string(camera.height));
+  }
+  if (depth && (depth->width != image.width || depth->height != image.height || depth->channels != 1)) {
+    return absl::InvalidArgumentError("relocalise: the depth is " + std::to_string(depth->width) + "x" +
+                                      std::to_string(depth->height) + ", the image " + std::to_string(image.width) +
+                                      "x" + std::to_string(image.height));
   }
   return absl::OkStatus();
 }
@@ -159,9 +164,11 @@ Result<const CandidateVerifier::Cached*> CandidateVerifier::Load(SphereId id) {
   return cache_.emplace(id, std::move(c)).first->second.get();
 }
 
-Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera, const MapRelocaliseOptions& o,
+Status CandidateVerifier::Verify(FrameView query, const CameraModel& camera, const MapRelocaliseOptions& o,
                                  MapRelocaliseResult* out) {
-  SM_RETURN_IF_ERROR(CheckPinholeQuery(image, camera));
+  const ImageU8& image = query.rgb;
+  SM_RETURN_IF_ERROR(CheckPinholeQuery(image, camera, query.depth));
+  const ImageF* depth = o.depth_weight > 0 ? query.depth : nullptr;
   if (out->candidates.empty()) {
     out->message = "place recognition found no candidate";
     return absl::OkStatus();
@@ -186,7 +193,7 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
   out->load_ms = MsSince(t0);
   t0 = std::chrono::steady_clock::now();
   const ImageU8 grey = image.channels == 1 ? image : ToGrey(image);
-  SM_ASSIGN_OR_RETURN(CurrentFrame frame, CurrentFrame::Build(grey, camera, levels));
+  SM_ASSIGN_OR_RETURN(CurrentFrame frame, CurrentFrame::Build(grey, camera, levels, depth));
   std::vector<RelocaliseCandidate> candidates;
   for (size_t k = 0; k < refs.size(); ++k) {
     RelocaliseCandidate rc{&refs[k]->reference, refs[k]->T_world_sphere, {}, out->candidates[k].viewpoint.cast<double>()};
@@ -201,6 +208,8 @@ Status CandidateVerifier::Verify(const ImageU8& image, const CameraModel& camera
   ro.local_step = o.local_step_m;
   ro.refine_candidates = o.refine_candidates;
   ro.threads = o.threads;
+  if (depth) ro.fine.geometric_weight = o.depth_weight;
+  out->used_depth = depth != nullptr;
   const RelocaliseResult r = localizer::Relocalise(candidates, frame, ro);
   out->verify_ms = MsSince(t0);
   out->registration = r.registration;

@@ -728,6 +728,62 @@ TEST(MapRelocaliser, ATiltedRegistrationIsRefusedUnlessTheCameraIsAllowedToTilt)
   }
 }
 
+// A query with depth (an RGB-D camera): the refinement registers its depth too (used_depth) and
+// its pose is closer than the image's alone (measured: 0.2 mm against 4.8 cm). With a box 4 m in
+// front of the camera that the map does not have (a quarter of the image) the depth's Huber
+// residuals all pull one way and the refinement fails (measured): refused, never a wrong pose
+// reported; the image alone gets 6.9 cm there. Weight 0 verifies the image alone, exactly as a
+// query without depth; a depth of another size is refused.
+TEST(MapRelocaliser, AQueryWithDepthIsRefinedWithItAndADepthOfAnotherSizeIsRefused) {
+  VerifierScene sc;
+  auto& [m, verifier, pin, h] = sc;
+  const SE3d cam = SE3d::FromPose(m.world->VehiclePose(m.arc[1] + 1.0, 3.0, 1.6, 0.1));  // 1 m on, 0.6 m lower
+  const synth::Rendered clean = m.world->Render(cam.ToPose(), pin, {});
+  synth::Rendered car = clean;  // a dark box in the lower middle of the view, 4 m away
+  for (int y = 110; y < 240; ++y) {
+    for (int x = 90; x < 230; ++x) {
+      for (int c = 0; c < 3; ++c) car.rgb.at(x, y, c) = static_cast<uint8_t>(30 + (x / 20 + y / 20) % 2 * 25);
+      car.depth.at(x, y) = 4.0f;
+    }
+  }
+  MapRelocaliseOptions image_only;
+  image_only.depth_weight = 0;
+  for (const auto& [name, frame] : {std::make_pair("clean", &clean), std::make_pair("a car", static_cast<const synth::Rendered*>(&car))}) {
+    auto verify = [&](const MapRelocaliseOptions& o) {
+      MapRelocaliseResult r;
+      r.candidates = {CandidateOf(h, sc.YawOf(cam), true)};
+      EXPECT_OK(verifier.Verify(FrameView(frame->rgb, &frame->depth), pin, o, &r));
+      return r;
+    };
+    const MapRelocaliseResult with = verify(MapRelocaliseOptions());
+    const MapRelocaliseResult without = verify(image_only);
+    MapRelocaliseResult no_depth;
+    no_depth.candidates = {CandidateOf(h, sc.YawOf(cam), true)};
+    ASSERT_OK(verifier.Verify(frame->rgb, pin, MapRelocaliseOptions(), &no_depth));
+    const double e_with = (cam.inverse() * with.T_world_camera).translation().norm();
+    const double e_without = (cam.inverse() * without.T_world_camera).translation().norm();
+    std::printf("depth test (%s): with depth ok %d %.4f m (%s), image alone ok %d %.4f m (%s)\n", name, with.ok, e_with,
+                (with.message + " " + with.registration.message).c_str(), without.ok, e_without, without.message.c_str());
+    EXPECT_TRUE(with.used_depth);
+    EXPECT_FALSE(without.used_depth);
+    EXPECT_FALSE(no_depth.used_depth);
+    EXPECT_TRUE(!with.ok || e_with < 0.05) << name << ": a wrong pose reported, " << e_with << " m";
+    if (frame == &clean) {
+      EXPECT_TRUE(with.ok) << with.message;
+      EXPECT_LT(e_with, 0.001);  // measured 0.2 mm
+      EXPECT_LT(e_with, e_without);
+    }
+    // Weight 0 is the image alone, exactly as a query without depth.
+    EXPECT_EQ(without.ok, no_depth.ok);
+    EXPECT_LT((without.T_world_camera.translation() - no_depth.T_world_camera.translation()).norm(), 1e-9);
+  }
+  MapRelocaliseResult r;
+  r.candidates = {CandidateOf(h, 0, true)};
+  const ImageF small(10, 10, 1, 5.0f);
+  EXPECT_THAT(verifier.Verify(FrameView(clean.rgb, &small), pin, MapRelocaliseOptions(), &r),
+              StatusIs(absl::StatusCode::kInvalidArgument, "depth"));
+}
+
 // The issue-25 case: a candidate whose heading is turned about (176 deg, as a street that looks
 // alike both ways gives) and a camera 1 m lower than the rig. Its registration may converge with
 // most points inliers (their weights are scaled by the residuals' own MAD), but the view at that

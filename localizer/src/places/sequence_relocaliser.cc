@@ -51,7 +51,7 @@ Status SequenceRelocaliser::AddFrame(FrameView image, const CameraModel& camera,
                                      std::vector<PlaceCandidate> candidates, const SE3d& T_odom_camera) {
   SM_RETURN_IF_ERROR(CheckImage(image.rgb, camera));
   SM_RETURN_IF_ERROR(AddFrame(std::move(candidates), T_odom_camera));
-  kept_.back().image = FrameImage{image.rgb, std::string(image.encoded)};
+  kept_.back().image = FrameImage{image.rgb, std::string(image.encoded), image.depth ? *image.depth : ImageF()};
   kept_.back().camera = camera;
   return absl::OkStatus();
 }
@@ -176,7 +176,7 @@ Result<MapRelocaliseResult> SequenceRelocaliser::Relocalise(FrameView image, con
   MapRelocaliseResult out;
   SM_ASSIGN_OR_RETURN(out.candidates, ToVerify(ranked));
   out.place_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-  SM_RETURN_IF_ERROR(verifier_.Verify(image.rgb, camera, o_.relocalise, &out));
+  SM_RETURN_IF_ERROR(verifier_.Verify(image, camera, o_.relocalise, &out));
   fallback_from_ = nullptr;
   if (!out.ok && o_.fallback_frames > 0) SM_RETURN_IF_ERROR(Fallback(ranked, T_odom_camera, &out));
   if (!out.ok) return out;
@@ -209,7 +209,7 @@ Status SequenceRelocaliser::Fallback(const std::vector<PlaceCandidate>& ranked, 
     if (k.candidates.empty()) continue;
     MapRelocaliseOptions one = o_.relocalise;
     one.yaw_offsets = one.signature_yaw_offsets = {0.0};
-    SM_RETURN_IF_ERROR(verifier_.Verify(it->image->rgb, it->camera, one, &k));
+    SM_RETURN_IF_ERROR(verifier_.Verify(*it->image, it->camera, one, &k));
     if (!k.ok) continue;
     // The kept frame's verified pose, carried to the latest frame by the odometry.
     k.T_world_camera = k.T_world_camera * T_latest_kept.inverse();
@@ -237,7 +237,7 @@ Status SequenceRelocaliser::Confirm(const SE3d& T_odom_camera, MapRelocaliseResu
   one.yaw_offsets = one.signature_yaw_offsets = {0.0};
   one.search_offsets.clear();
   one.refine_candidates = 1;
-  SM_RETURN_IF_ERROR(verifier_.Verify(check->image->rgb, check->camera, one, &c));
+  SM_RETURN_IF_ERROR(verifier_.Verify(*check->image, check->camera, one, &c));
   const SE3d d = T_world_check.inverse() * c.T_world_camera;
   out->confirmation_m = c.best >= 0 ? d.translation().norm() : std::numeric_limits<double>::infinity();
   if (!c.ok || d.translation().norm() > o_.confirm_m || SE3d::LogSO3(d.unit_quaternion()).norm() > o_.confirm_rad) {

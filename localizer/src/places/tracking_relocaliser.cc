@@ -46,10 +46,10 @@ void TrackingRelocaliser::Forget() {
 }
 
 void TrackingRelocaliser::AttachTo(TrackerOptions* o) {
-  o->relocalise = [this](const FrameImage& image, size_t frame, const std::optional<Eigen::Vector3d>& hint,
+  o->relocalise = [this](FrameView image, size_t frame, const std::optional<Eigen::Vector3d>& hint,
                          const std::optional<SE3d>& T_odom) { return Relocalise(image, frame, hint, T_odom); };
   if (sequence_) {
-    o->observe = [this](const FrameImage& image, size_t frame, const SE3d& T) { Observe(image, frame, T); };
+    o->observe = [this](FrameView image, size_t frame, const SE3d& T) { Observe(image, frame, T); };
     o->forget = [this] { Forget(); };
   }
 }

@@ -37,6 +37,13 @@ struct Tracker::State {
     std::optional<CurrentFrame> frame, right;
     double decode_ms = 0;  // image decoding (+ pyramids without VO)
   };
+  // A frame as a relocaliser takes it: its image and encoded bytes, and its depth when loaded
+  // (RGB-D runs: the verification registers the depth too, MapRelocaliseOptions::depth_weight).
+  static FrameView QueryOf(const Loaded& cur) {
+    FrameView v(cur.image);
+    if (!cur.depth.empty()) v.depth = &cur.depth;
+    return v;
+  }
   // The second core's share of a frame, run while the first registers it: preparing the frame as
   // the next frame's odometry reference (pyramid, saliency order, reference Jacobians), then
   // loading the next frame.
@@ -494,7 +501,7 @@ void Tracker::State::Relocalise(const Loaded& cur, Step* s) {
   }
   TrackedFrame& fr = s->fr;
   ++summary.relocalise_attempts;
-  const RelocaliseAttempt attempt = o.relocalise(cur.image, s->i, last_sure, s->vo_pose);
+  const RelocaliseAttempt attempt = o.relocalise(QueryOf(cur), s->i, last_sure, s->vo_pose);
   if (!attempt.ok) {
     fr.relocalisation = attempt.message.empty() ? "no pose" : attempt.message;
     return;
@@ -518,7 +525,7 @@ void Tracker::State::Relocalise(const Loaded& cur, Step* s) {
 void Tracker::State::Observe(const Loaded& cur, const Step& s) const {
   if (!use_vo) return;
   if (!s.fr.vo_ok && o.forget) o.forget();
-  if (s.vo_pose && s.i % o.observe_every == 0 && o.observe) o.observe(cur.image, s.i, *s.vo_pose);
+  if (s.vo_pose && s.i % o.observe_every == 0 && o.observe) o.observe(QueryOf(cur), s.i, *s.vo_pose);
 }
 
 // Advance: this frame becomes the odometry reference of the next one; the velocity, the typical

@@ -13,6 +13,7 @@
 #include <memory>
 #include <vector>
 
+#include "core/image_io.h"
 #include "localizer/places/candidate.h"
 #include "localizer/places/place_sequence.h"
 #include "localizer/registration.h"
@@ -48,8 +49,9 @@ struct CorrelationStats {
 double IntensityCorrelation(const RegistrationReference& reference, const CurrentFrame& current, const SE3d& T_cur_ref,
                             int level, const CorrelationOptions& options = {}, CorrelationStats* stats = nullptr);
 
-// InvalidArgument unless `camera` is a valid pinhole camera of the image's size.
-Status CheckPinholeQuery(const ImageU8& image, const CameraModel& camera);
+// InvalidArgument unless `camera` is a valid pinhole camera of the image's size (and the depth,
+// when there is one, of that size too).
+Status CheckPinholeQuery(const ImageU8& image, const CameraModel& camera, const ImageF* depth = nullptr);
 
 struct MapRelocaliseOptions {
   PlaceQueryOptions query = [] {
@@ -132,6 +134,16 @@ struct MapRelocaliseOptions {
   CorrelationOptions correlation;
   // RelocaliseOptions::threads: candidates registered at once. Default 2.
   int threads = 2;
+  // A query with depth (an RGB-D camera: FrameView::depth) is refined with the depth residual
+  // too, at this weight against the intensity's (RegistrationOptions::geometric_weight; the
+  // coarse registrations stay photometric). 0: the depth is not used. Default 1. Beside a car
+  // the map does not have, the right candidate's photometric refinement slid 2-7 m along the
+  // street on a shrinking set of points; the depth holds it: single frames of the seed-1 city
+  // 87.1% -> 89.7% relocalised (tuning run), held out 78.1-87.1% -> 84.5-91.6% and 3 wrong poses
+  // -> 0 (seeds 2 and 4, seed 1's other query run), sequences 87.1-94.8% -> 91.6-96.1%; a single
+  // frame's verification costs ~1.6-2x the time (90 -> 183 ms; docs/PERFORMANCE.md, session 29).
+  // Tukey instead of Huber for the depth residual was worse (tuning run 88.4%, 1 wrong).
+  double depth_weight = 1.0;
 };
 
 struct MapRelocaliseResult {
@@ -157,6 +169,7 @@ struct MapRelocaliseResult {
   // IntensityCorrelation of the best candidate's registration (MapRelocaliseOptions::
   // min_correlation), and its correlation over the whole image.
   double correlation = 0, correlation_whole = 0;
+  bool used_depth = false;  // the refinement had the query's depth (MapRelocaliseOptions::depth_weight)
 };
 
 // Verifies place candidates by dense registration. Candidate spheres come from `loader` (the
@@ -171,8 +184,8 @@ class CandidateVerifier {
   explicit CandidateVerifier(Loader loader) : loader_(std::move(loader)) {}
 
   // `out->candidates` are verified (in their order); fills the rest of `out`. InvalidArgument
-  // for an image that does not match a valid pinhole camera.
-  Status Verify(const ImageU8& image, const CameraModel& camera, const MapRelocaliseOptions& options,
+  // for an image (or depth) that does not match a valid pinhole camera.
+  Status Verify(FrameView image, const CameraModel& camera, const MapRelocaliseOptions& options,
                 MapRelocaliseResult* out);
 
  private:

@@ -21,9 +21,10 @@ class MapRelocaliser {
   MapRelocaliser(mapstore::MapStore& store, const PlaceRecognizer& places)
       : store_(store), places_(places), verifier_(StoreLoader(store)) {}
 
-  // A pinhole query image (RGB or grey) and its camera. InvalidArgument for an image that does
-  // not match the camera; a query that finds no place is !ok with a message, not an error.
-  Result<MapRelocaliseResult> Relocalise(const ImageU8& image, const CameraModel& camera,
+  // A pinhole query image (RGB or grey, with its depth when the camera has one) and its camera.
+  // InvalidArgument for an image or depth that does not match the camera; a query that finds no
+  // place is !ok with a message, not an error.
+  Result<MapRelocaliseResult> Relocalise(FrameView image, const CameraModel& camera,
                                          const MapRelocaliseOptions& options = {});
 
  private:

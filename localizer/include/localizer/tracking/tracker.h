@@ -50,11 +50,11 @@ struct RelocaliseAttempt {
   SE3d T_world_camera;
   std::string message;
 };
-using FrameRelocaliser = std::function<RelocaliseAttempt(const FrameImage& image, size_t frame,
+using FrameRelocaliser = std::function<RelocaliseAttempt(FrameView image, size_t frame,
                                                          const std::optional<Eigen::Vector3d>& hint,
                                                          const std::optional<SE3d>& T_odom_camera)>;
 // A frame VO tracked, with its VO pose, for a relocaliser that ranks a run of frames.
-using FrameObserver = std::function<void(const FrameImage& image, size_t frame, const SE3d& T_odom_camera)>;
+using FrameObserver = std::function<void(FrameView image, size_t frame, const SE3d& T_odom_camera)>;
 
 struct TrackerOptions {
   int spheres = 2;             // spheres registered at once (1, or 2 for the two-sphere mode)
