@@ -452,6 +452,35 @@ TEST_F(CliTest, BenchPlacesRanksOverASequenceWithTheStereoOdometry) {
   EXPECT_LE(j["top1"].get<double>(), j["top5"].get<double>());
   EXPECT_LE(j["top5"].get<double>(), 1.0);
   EXPECT_EQ(j["ranked_by_signatures"].get<double>(), 1.0);
+  // One frame relocalised with its depth (the query runs are RGB-D; the depth scale from the run's
+  // intrinsics.txt): the refinement registers it. This tiny map may or may not place the frame
+  // (exit 0, or 1 saying why); a depth of another size is a clear error.
+  auto first_file = [&](const fs::path& run, const char* list) {
+    std::ifstream in(run / list);
+    std::string line;
+    while (std::getline(in, line)) {
+      if (!line.empty() && line[0] != '#') return (run / line.substr(line.find(' ') + 1)).string();
+    }
+    return std::string();
+  };
+  const std::string rgb0 = first_file(query, "rgb.txt"), depth0 = first_file(query, "depth.txt");
+  const std::string sphere_depth = first_file(dir_->path() / "world" / "mapping", "depth.txt");  // 2:1, not 4:3
+  ASSERT_FALSE(rgb0.empty());
+  ASSERT_FALSE(depth0.empty());
+  ASSERT_FALSE(sphere_depth.empty());
+  const std::string camera = (fs::path(query) / "intrinsics.txt").string();
+  r = RunCli("relocalise --map " + map.string() + " --image " + rgb0 + " --depth " + depth0 + " --camera " + camera +
+                 " --json",
+             dir_->path());
+  ASSERT_TRUE(r.exit_code == 0 || r.exit_code == 1) << r.err;
+  const auto reloc = nlohmann::json::parse(r.out);
+  EXPECT_TRUE(reloc["used_depth"].get<bool>()) << r.out;
+  EXPECT_EQ(reloc["ok"].get<bool>(), r.exit_code == 0);
+  r = RunCli("relocalise --map " + map.string() + " --image " + rgb0 + " --depth " + sphere_depth + " --camera " +
+                 camera + " -q",
+             dir_->path());
+  EXPECT_EQ(r.exit_code, 2);  // bad input (the README's exit codes)
+  EXPECT_NE(r.err.find("the depth is"), std::string::npos) << r.err;
   // A run without right images cannot give the odometry: a clear error, not a guess.
   r = RunCli("bench-places --map " + map.string() + " --queries " + (dir_->path() / "world" / "mapping").string() +
                  " --sequence 3",

@@ -36,6 +36,15 @@ int RunRelocalise(int argc, char** argv) {
   AddServerFlags(app, &sf, "spheremapd address: place candidates from the server (RankPlaces)");
   app.add_option("--image", image_path, "query image (any format OpenCV reads)")->required()->check(CLI::ExistingFile);
   app.add_option("--camera", camera_str, "'fx fy cx cy width height' or an intrinsics.txt")->required();
+  std::string depth_path;
+  double depth_scale = 5000;
+  app.add_option("--depth", depth_path,
+                 "the image's depth (an RGB-D camera: 16-bit PNG or float EXR, the image's size): the refinement "
+                 "registers it too")
+      ->check(CLI::ExistingFile);
+  auto* scale_opt = app.add_option("--depth-scale", depth_scale,
+                                   "--depth: PNG value per metre (default: the --camera intrinsics.txt's, else TUM's 5000)")
+                        ->check(CLI::PositiveNumber);
   app.add_option("--k", k, "place candidates verified")->capture_default_str()->check(CLI::Range(1, 50));
   double max_tilt_deg = localizer::places::MapRelocaliseOptions().max_tilt_from_level * 180 / M_PI;
   app.add_option("--max-tilt", max_tilt_deg,
@@ -48,6 +57,17 @@ int RunRelocalise(int argc, char** argv) {
   if (!camera.ok()) return Fail(camera.status(), "relocalise");
   auto image = LoadFrameImage(image_path);  // pixels, and the bytes sent to a server
   if (!image.ok()) return Fail(image.status(), "relocalise --image");
+  if (!depth_path.empty()) {
+    std::error_code ec;
+    if (scale_opt->count() == 0 && std::filesystem::is_regular_file(camera_str, ec)) {
+      auto intrinsics = localizer::ReadIntrinsics(camera_str);
+      if (!intrinsics.ok()) return Fail(intrinsics.status(), "relocalise --camera");
+      depth_scale = intrinsics->depth_scale;
+    }
+    auto depth = LoadDepth(depth_path, depth_scale);
+    if (!depth.ok()) return Fail(depth.status(), "relocalise --depth");
+    image->depth = std::move(*depth);
+  }
   localizer::places::MapRelocaliseOptions o;
   o.query.k = k;
   o.max_tilt_from_level = max_tilt_deg * M_PI / 180;
@@ -66,13 +86,14 @@ int RunRelocalise(int argc, char** argv) {
     auto places = localizer::places::PlaceRecognizer::Load(**store);
     if (!places.ok()) return Fail(places.status(), "relocalise");
     localizer::places::MapRelocaliser reloc(**store, *places);
-    r = reloc.Relocalise(image->rgb, *camera, o);
+    r = reloc.Relocalise(*image, *camera, o);
   }
   if (!r.ok()) return Fail(r.status(), "relocalise");
   const Pose p = r->T_world_camera.ToPose();
   nlohmann::json j;
   j["ok"] = r->ok;
   if (!r->ok) j["message"] = r->message;
+  j["used_depth"] = r->used_depth;
   for (const auto& c : r->candidates) {
     j["candidates"].push_back({{"sphere", c.sphere}, {"score", c.score}, {"yaw_deg", c.yaw * 180 / M_PI}, {"group", c.group}});
   }
