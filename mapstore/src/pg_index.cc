@@ -104,6 +104,9 @@ Status PgMapStore::EnsureIndex() {
   Status st = build();
   if (!st.ok()) {
     watcher_.reset();
+    // The map's schema dropped after this store was opened (another replica deleted the map):
+    // what a client asks of it is not found, not an internal error naming the database.
+    if (PgRelationMissing(st)) return absl::NotFoundError("map '" + loc_.map + "' is not in the database (deleted)");
     return Named(st);  // not kept: the next query tries again (the database may be back)
   }
   index_ready_ = true;

@@ -37,11 +37,7 @@ Edge ReadEdge(const PgRows& r, int i) {
 
 // What a standby answers for what it has not replayed yet: no such sphere, or no such table or
 // schema at all (a map created moments ago).
-bool NotReplayedYet(const Status& st) {
-  const std::string m(st.message());
-  return st.code() == absl::StatusCode::kNotFound || m.find("(SQLSTATE 42P01)") != std::string::npos ||
-         m.find("(SQLSTATE 3F000)") != std::string::npos;
-}
+bool NotReplayedYet(const Status& st) { return st.code() == absl::StatusCode::kNotFound || PgRelationMissing(st); }
 
 // An id list as a PostgreSQL array literal, for `= ANY($1::bigint[])`.
 std::string IdArray(const std::vector<SphereHeader>& headers) {

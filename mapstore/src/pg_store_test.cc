@@ -133,6 +133,19 @@ TEST_F(PgStoreTest, TwoStoresOnOneMapServeEachOthersWritesAtOnce) {
   EXPECT_EQ(changed[0].revision, w.revision + 1);
 }
 
+// A store opened on a map that another server then deletes (its schema dropped before this
+// store built its memory index: replicas_test's race): a query is NotFound, not an internal error
+// naming the database's address.
+TEST_F(PgStoreTest, AMapDeletedUnderAnOpenStoreIsNotFound) {
+  Options o;
+  o.memory_index = true;
+  ASSERT_OK_AND_ASSIGN(auto store, MapStore::Open(o, Url("dropped")));
+  ASSERT_OK(DropDatabaseMap(cluster_->url("maps"), "dropped"));
+  auto gone = store->Nearest({0, 0, 0}, 1);
+  EXPECT_THAT(gone, StatusIs(absl::StatusCode::kNotFound, "not in the database"));
+  EXPECT_EQ(std::string(gone.status().message()).find("postgresql://"), std::string::npos) << gone.status();
+}
+
 TEST_F(PgStoreTest, MemoryIndexesOfTwoStoresFollowEachOthersWrites) {
   // Options::memory_index answers Nearest from memory; the map's notifications keep it current
   // when another store (another server) writes: a put, a move to another tile, a delete.

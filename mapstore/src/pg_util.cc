@@ -121,6 +121,11 @@ Status PgStatus(const char* sqlstate, const std::string& message, const char* wh
   return absl::InternalError(msg);
 }
 
+bool PgRelationMissing(const Status& st) {
+  const std::string m(st.message());
+  return m.find("(SQLSTATE 42P01)") != std::string::npos || m.find("(SQLSTATE 3F000)") != std::string::npos;
+}
+
 PgParams& PgParams::Add(unsigned type, std::string bytes) {
   types_.push_back(type);
   owned_at_.push_back(static_cast<int>(owned_.size()));

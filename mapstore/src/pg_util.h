@@ -104,6 +104,9 @@ class PgConn {
 // 23 integrity -> InvalidArgument; 53 resources -> ResourceExhausted; XX000/XX001/XX002 -> DataLoss;
 // else Internal), the message names what was being done. The SQLSTATE is kept in the message.
 Status PgStatus(const char* sqlstate, const std::string& message, const char* what);
+// A PgStatus of a statement on a table or schema that does not exist (SQLSTATE 42P01, 3F000): a
+// map deleted meanwhile, or one a standby has not replayed yet.
+bool PgRelationMissing(const Status& st);
 
 // A quoted identifier ("a""b").
 std::string PgIdent(std::string_view name);
