@@ -249,7 +249,6 @@ int RunBenchPlaces(int argc, char** argv) {
     auto frame = load_frame(f);
     if (!frame.ok()) return Fail(frame.status(), "bench-places: frame " + std::to_string(i));
     with_depth += !frame->depth.empty();
-    const ImageU8* rgb = &frame->rgb;
     const Eigen::Vector3d p = f.ground_truth->translation;
     auto nearest = (*store)->Nearest(p, 1);
     if (!nearest.ok() || nearest->empty()) return Fail(nearest.status(), "bench-places: nearest sphere");
@@ -268,7 +267,7 @@ int RunBenchPlaces(int argc, char** argv) {
       ro.query.prior = q.prior;
       ro.query.prior_radius = prior_radius;
     }
-    auto c = rec->Query(*rgb, q);
+    auto c = rec->Query(frame->rgb, q);
     // With --sequence, the ranking of the frames before this one: the library's default ranks
     // them lazily, when the client relocalises (SequenceRelocaliseOptions::rank_on_add), so a
     // client's relocalisation pays for it. The bench ranks each frame once for its figures, and
@@ -295,7 +294,8 @@ int RunBenchPlaces(int argc, char** argv) {
             !st.ok()) {
           return Fail(st, "bench-places --sequence");
         }
-        if (Status st = lazy_probe.AddFrame(it->second.image, run->intrinsics.camera, odometry[j]); !st.ok()) {
+        // The probe only ranks: the image alone (no copy of the depth).
+        if (Status st = lazy_probe.AddFrame(it->second.image.rgb, run->intrinsics.camera, odometry[j]); !st.ok()) {
           return Fail(st, "bench-places --sequence");
         }
       }
@@ -304,7 +304,7 @@ int RunBenchPlaces(int argc, char** argv) {
       kept_rank_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t_lazy).count();
       frame_candidates[i] = {*frame, *c};
       t0 = std::chrono::steady_clock::now();
-      c = seq_reloc.Rank(*rgb, run->intrinsics.camera, odometry[i]);
+      c = seq_reloc.Rank(frame->rgb, run->intrinsics.camera, odometry[i]);
       // Earlier frames are not needed again once the queries have passed them.
       while (!frame_candidates.empty() && frame_candidates.begin()->first + size_t(sequence) * sequence_step < i) {
         frame_candidates.erase(frame_candidates.begin());

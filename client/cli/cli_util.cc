@@ -170,19 +170,24 @@ Result<std::unique_ptr<mapstore::MapStore>> OpenExistingMap(const std::string& p
 }
 
 Result<CameraModel> ParseCamera(const std::string& text) {
-  if (std::filesystem::is_regular_file(text)) {
-    SM_ASSIGN_OR_RETURN(localizer::RunIntrinsics intr, localizer::ReadIntrinsics(text));
-    return intr.camera;
-  }
+  SM_ASSIGN_OR_RETURN(localizer::RunIntrinsics intr, ParseIntrinsics(text));
+  return intr.camera;
+}
+
+Result<localizer::RunIntrinsics> ParseIntrinsics(const std::string& text) {
+  if (std::filesystem::is_regular_file(text)) return localizer::ReadIntrinsics(text);
   std::istringstream in(text);
   double fx, fy, cx, cy;
   int w, h;
   if (!(in >> fx >> fy >> cx >> cy >> w >> h)) {
     return absl::InvalidArgumentError("--camera: expected 'fx fy cx cy width height' or an intrinsics.txt, got '" + text + "'");
   }
-  const CameraModel c = CameraModel::Pinhole(w, h, fx, fy, cx, cy);
-  if (!c.IsValid() || w > 4096 || h > 4096) return absl::InvalidArgumentError("--camera: not a valid pinhole up to 4096 x 4096");
-  return c;
+  localizer::RunIntrinsics intr;
+  intr.camera = CameraModel::Pinhole(w, h, fx, fy, cx, cy);
+  if (!intr.camera.IsValid() || w > 4096 || h > 4096) {
+    return absl::InvalidArgumentError("--camera: not a valid pinhole up to 4096 x 4096");
+  }
+  return intr;
 }
 
 Result<mapstore::Wgs84> ParseWgs84Arg(const std::string& text, const std::string& flag) {

@@ -54,7 +54,9 @@ class ProgressBar {
 };
 
 // A --camera argument: "fx fy cx cy width height" or a path to an intrinsics.txt (either form of
-// docs/CONVENTIONS.md). InvalidArgument otherwise.
+// docs/CONVENTIONS.md). InvalidArgument otherwise. ParseIntrinsics gives the file's depth scale
+// too (RunIntrinsics' default, TUM's 5000, for the inline form).
+Result<localizer::RunIntrinsics> ParseIntrinsics(const std::string& text);
 Result<CameraModel> ParseCamera(const std::string& text);
 
 // Parses a pose argument 'tx ty tz qx qy qz qw' (TUM order); `flag` names it in errors.

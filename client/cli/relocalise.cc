@@ -37,7 +37,7 @@ int RunRelocalise(int argc, char** argv) {
   app.add_option("--image", image_path, "query image (any format OpenCV reads)")->required()->check(CLI::ExistingFile);
   app.add_option("--camera", camera_str, "'fx fy cx cy width height' or an intrinsics.txt")->required();
   std::string depth_path;
-  double depth_scale = 5000;
+  double depth_scale = 0;
   app.add_option("--depth", depth_path,
                  "the image's depth (an RGB-D camera: 16-bit PNG or float EXR, the image's size): the refinement "
                  "registers it too")
@@ -53,18 +53,13 @@ int RunRelocalise(int argc, char** argv) {
   AddCommonFlags(app, &flags, "print the result as JSON");
   SPHEREMAP_PARSE(app, argc, argv);
   SetupLogging(flags, /*json_quiets=*/true);
-  auto camera = ParseCamera(camera_str);
-  if (!camera.ok()) return Fail(camera.status(), "relocalise");
+  auto intrinsics = ParseIntrinsics(camera_str);
+  if (!intrinsics.ok()) return Fail(intrinsics.status(), "relocalise");
+  const CameraModel& camera = intrinsics->camera;
   auto image = LoadFrameImage(image_path);  // pixels, and the bytes sent to a server
   if (!image.ok()) return Fail(image.status(), "relocalise --image");
   if (!depth_path.empty()) {
-    std::error_code ec;
-    if (scale_opt->count() == 0 && std::filesystem::is_regular_file(camera_str, ec)) {
-      auto intrinsics = localizer::ReadIntrinsics(camera_str);
-      if (!intrinsics.ok()) return Fail(intrinsics.status(), "relocalise --camera");
-      depth_scale = intrinsics->depth_scale;
-    }
-    auto depth = LoadDepth(depth_path, depth_scale);
+    auto depth = LoadDepth(depth_path, scale_opt->count() > 0 ? depth_scale : intrinsics->depth_scale);
     if (!depth.ok()) return Fail(depth.status(), "relocalise --depth");
     image->depth = std::move(*depth);
   }
@@ -79,14 +74,14 @@ int RunRelocalise(int argc, char** argv) {
     auto client = client::MapClient::Connect(co);
     if (!client.ok()) return Fail(client.status(), "relocalise --server");
     client::RemoteRelocaliser remote(**client, o);
-    r = remote.Relocalise(*image, *camera);
+    r = remote.Relocalise(*image, camera);
   } else {
     auto store = OpenExistingMap(map);
     if (!store.ok()) return Fail(store.status(), "relocalise --map");
     auto places = localizer::places::PlaceRecognizer::Load(**store);
     if (!places.ok()) return Fail(places.status(), "relocalise");
     localizer::places::MapRelocaliser reloc(**store, *places);
-    r = reloc.Relocalise(*image, *camera, o);
+    r = reloc.Relocalise(*image, camera, o);
   }
   if (!r.ok()) return Fail(r.status(), "relocalise");
   const Pose p = r->T_world_camera.ToPose();

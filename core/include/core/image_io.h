@@ -22,7 +22,7 @@ Result<ImageU8> LoadRgb(const std::filesystem::path& path);
 struct FrameImage {
   ImageU8 rgb;
   std::string encoded;
-  ImageF depth;  // metres, the image's size; empty for a camera without depth
+  ImageF depth;  // metres, the image's size; empty without one (LoadFrameImage reads the image alone)
 };
 Result<FrameImage> LoadFrameImage(const std::filesystem::path& path);
 // A frame's image as a query takes it, owning nothing: the pixels and, when the caller has them,
