@@ -221,6 +221,8 @@ struct WarpContext {
   float* geo_residual = nullptr;
   float* geo_jac[6] = {};
   uint8_t* geo_valid = nullptr;
+  float occlusion_ratio = 0;  // RegistrationOptions::occlusion_ratio
+  float occlusion_min_m = 0;
 };
 
 // Warps point i into the current image: its residual, Jacobian (ESM or reference-side) and the
@@ -329,7 +331,18 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
           const float b1 = a0 * R(0, 1) + a1 * R(1, 1) + a2 * R(2, 1);
           const float b2 = a0 * R(0, 2) + a1 * R(1, 2) + a2 * R(2, 2);
           const float jg[6] = {b0, b1, b2, Y * b2 - Z * b1, Z * b0 - X * b2, X * b1 - Y * b0};
-          c.geo_residual[i] = d3[0] - pred;
+          const float e = d3[0] - pred;
+          if (c.occlusion_ratio > 0 && -e > std::max(c.occlusion_min_m, c.occlusion_ratio * pred)) {
+            // Something nearer than the point stands in front of it in the current image (a car
+            // the map never saw): neither residual is of the point.
+            c.valid[i] = 0;
+            --m;
+            c.residual[i] = 0.f;
+            c.sample[i] = 0.f;
+            for (int k = 0; k < 6; ++k) c.jac[k][i] = 0.f;
+            continue;
+          }
+          c.geo_residual[i] = e;
           for (int k = 0; k < 6; ++k) c.geo_jac[k][i] = jg[k];
           c.geo_valid[i] = 1;
         }
@@ -929,6 +942,8 @@ RegistrationResult RegisterMulti(const std::vector<ReferenceInput>& references, 
           wc.geometric = true;
           wc.geo_residual = geo_residual.data();
           wc.geo_valid = geo_valid.data();
+          wc.occlusion_ratio = float(o.occlusion_ratio);
+          wc.occlusion_min_m = float(o.occlusion_min_m);
           for (int k = 0; k < 6; ++k) wc.geo_jac[k] = geo_jac[k].data();
         }
         contexts.push_back(wc);

@@ -30,7 +30,7 @@ TEST(Relocalise, FindsTheSphereAndThePoseWithoutAPrior) {
     poses.push_back(world->VehiclePose(20 + 8.0 * k, 3, 2.2));
     refs.push_back(SphereAt(*world, poses.back(), 1024, 5));
   }
-  for (int k = 0; k < 10; ++k) candidates.push_back({&refs[k], SE3d::FromPose(poses[k])});
+  for (int k = 0; k < 10; ++k) candidates.push_back({&refs[k], SE3d::FromPose(poses[k]), {}, Eigen::Vector3d::Zero()});
   // A pinhole near sphere 6, looking 100 degrees to the left of the route's direction.
   const Pose cam_pose = world->VehiclePose(20 + 8.0 * 6 + 0.4, 2.6, 2.0, 100 * M_PI / 180);
   const CameraModel pin = CameraModel::Pinhole(320, 240, 200, 200, 159.5, 119.5);
@@ -183,7 +183,7 @@ TEST(Relocalise, SaysSoWhenNothingMatches) {
   Pose sky = synth::World::CameraPose(p.translation + Eigen::Vector3d(0, 0, 300), 0);
   const CameraModel pin = CameraModel::Pinhole(160, 120, 100, 100, 79.5, 59.5);
   const CurrentFrame cur = *CurrentFrame::Build(world->Render(sky, pin, {}).rgb, pin, 4);
-  const RelocaliseResult r = Relocalise({{&ref, SE3d::FromPose(p)}}, cur);
+  const RelocaliseResult r = Relocalise({{&ref, SE3d::FromPose(p), {}, Eigen::Vector3d::Zero()}}, cur);
   EXPECT_FALSE(r.ok());
 }
 

@@ -78,6 +78,12 @@ struct RegistrationOptions {
   // Weight of the photometric residual in the joint cost (with geometric_weight > 0). Default 1;
   // 0 registers on depth alone (textureless scenes, checks).
   double photometric_weight = 1;
+  // With the geometric residual: a point that warps behind the current depth at its pixel by
+  // more than this fraction of its own depth (and by more than occlusion_min_m) is hidden there
+  // by something the reference does not hold (a vehicle in front of the camera); neither of its
+  // residuals is used. 0 = off (default); the map relocaliser uses 0.3 with a query's depth.
+  double occlusion_ratio = 0;
+  double occlusion_min_m = 0.5;
   // RegisterMulti with several references: a robust scale and (with affine_brightness) a
   // brightness model per reference, each reference's residuals normalised by its own variance.
   // A previous frame (model + odometry, 5.3) shares the camera's light and noise, a map sphere

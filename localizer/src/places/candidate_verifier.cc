@@ -205,10 +205,13 @@ Status CandidateVerifier::Verify(FrameView query, const CameraModel& camera, con
   RelocaliseOptions ro = RelocaliseOptionsForLevels(levels);
   ro.offsets = o.search_offsets;
   ro.offset_candidates = o.search_candidates;
-  ro.local_step = o.local_step_m;
-  ro.refine_candidates = o.refine_candidates;
+  ro.local_step = depth ? o.depth_local_step_m : o.local_step_m;
+  ro.refine_candidates = depth ? o.depth_refine_candidates : o.refine_candidates;
   ro.threads = o.threads;
-  if (depth) ro.fine.geometric_weight = o.depth_weight;
+  if (depth) {
+    ro.fine.geometric_weight = o.depth_weight;
+    ro.fine.occlusion_ratio = o.depth_occlusion_ratio;
+  }
   out->used_depth = depth != nullptr;
   const RelocaliseResult r = localizer::Relocalise(candidates, frame, ro);
   out->verify_ms = MsSince(t0);

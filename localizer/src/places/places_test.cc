@@ -729,11 +729,12 @@ TEST(MapRelocaliser, ATiltedRegistrationIsRefusedUnlessTheCameraIsAllowedToTilt)
 }
 
 // A query with depth (an RGB-D camera): the refinement registers its depth too (used_depth) and
-// its pose is closer than the image's alone (measured: 0.2 mm against 4.8 cm). With a box 4 m in
-// front of the camera that the map does not have (a quarter of the image) the depth's Huber
-// residuals all pull one way and the refinement fails (measured): refused, never a wrong pose
-// reported; the image alone gets 6.9 cm there. Weight 0 verifies the image alone, exactly as a
-// query without depth; a depth of another size is refused.
+// its pose is closer than the image's alone (measured: 0.4 mm against 4.8 cm). With a box 4 m in
+// front of the camera that the map does not have (a quarter of the image) the map points behind
+// it drop out as occluded (depth_occlusion_ratio) and the pose is as good (measured 0.2 mm);
+// without that test the depth's Huber residuals all pull one way and the refinement fails
+// (measured): refused, never a wrong pose reported; the image alone gets 6.9 cm there. Weight 0
+// verifies the image alone, exactly as a query without depth; a depth of another size is refused.
 TEST(MapRelocaliser, AQueryWithDepthIsRefinedWithItAndADepthOfAnotherSizeIsRefused) {
   VerifierScene sc;
   auto& [m, verifier, pin, h] = sc;
@@ -768,10 +769,15 @@ TEST(MapRelocaliser, AQueryWithDepthIsRefinedWithItAndADepthOfAnotherSizeIsRefus
     EXPECT_FALSE(without.used_depth);
     EXPECT_FALSE(no_depth.used_depth);
     EXPECT_TRUE(!with.ok || e_with < 0.05) << name << ": a wrong pose reported, " << e_with << " m";
-    if (frame == &clean) {
-      EXPECT_TRUE(with.ok) << with.message;
-      EXPECT_LT(e_with, 0.001);  // measured 0.2 mm
-      EXPECT_LT(e_with, e_without);
+    EXPECT_TRUE(with.ok) << name << ": " << with.message;
+    EXPECT_LT(e_with, 0.001) << name;  // measured 0.4 mm clean, 0.2 mm with the car
+    EXPECT_LT(e_with, e_without) << name;
+    if (frame != &clean) {
+      MapRelocaliseOptions no_occlusion;
+      no_occlusion.depth_occlusion_ratio = 0;
+      const MapRelocaliseResult r = verify(no_occlusion);
+      EXPECT_FALSE(r.ok) << "the car pulls the depth residuals one way: "
+                         << (cam.inverse() * r.T_world_camera).translation().norm() << " m";
     }
     // Weight 0 is the image alone, exactly as a query without depth.
     EXPECT_EQ(without.ok, no_depth.ok);

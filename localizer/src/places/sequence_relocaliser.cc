@@ -236,7 +236,7 @@ Status SequenceRelocaliser::Confirm(const SE3d& T_odom_camera, MapRelocaliseResu
   MapRelocaliseOptions one = o_.relocalise;
   one.yaw_offsets = one.signature_yaw_offsets = {0.0};
   one.search_offsets.clear();
-  one.refine_candidates = 1;
+  one.refine_candidates = one.depth_refine_candidates = 1;
   SM_RETURN_IF_ERROR(verifier_.Verify(*check->image, check->camera, one, &c));
   const SE3d d = T_world_check.inverse() * c.T_world_camera;
   out->confirmation_m = c.best >= 0 ? d.translation().norm() : std::numeric_limits<double>::infinity();

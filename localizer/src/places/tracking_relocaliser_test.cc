@@ -76,26 +76,26 @@ TEST(TrackingRelocaliser, KeptFramesAndAnOdometryPoseRelocaliseFromTheSequence) 
   t.AttachTo(&o);
   ASSERT_TRUE(o.relocalise && o.observe && o.forget);
   // Nothing kept yet: the frame alone.
-  EXPECT_TRUE(o.relocalise(FrameImage{image, "png bytes"}, 0, std::nullopt, SE3d()).ok);
+  EXPECT_TRUE(o.relocalise(FrameImage{image, "png bytes", {}}, 0, std::nullopt, SE3d()).ok);
   EXPECT_EQ(single.calls, 1);
   // Two frames kept (ranked only when needed): the sequence answers (here: its map's error).
-  o.observe(FrameImage{image, ""}, 3, SE3d());
-  o.observe(FrameImage{image, ""}, 6, SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, 3)));
+  o.observe(FrameImage{image, "", {}}, 3, SE3d());
+  o.observe(FrameImage{image, "", {}}, 6, SE3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, 3)));
   EXPECT_OK(t.last_observe_status());
-  const RelocaliseAttempt a = o.relocalise(FrameImage{image, ""}, 9, std::nullopt, SE3d());
+  const RelocaliseAttempt a = o.relocalise(FrameImage{image, "", {}}, 9, std::nullopt, SE3d());
   EXPECT_FALSE(a.ok);
   EXPECT_NE(a.message.find("the sequence's map was asked"), std::string::npos) << a.message;
   EXPECT_EQ(t.last_frames(), 3);
   EXPECT_EQ(single.calls, 1);
   // Without the frame's odometry pose (VO lost it): the frame alone.
-  EXPECT_TRUE(o.relocalise(FrameImage{image, ""}, 10, std::nullopt, std::nullopt).ok);
+  EXPECT_TRUE(o.relocalise(FrameImage{image, "", {}}, 10, std::nullopt, std::nullopt).ok);
   EXPECT_EQ(single.calls, 2);
   // The odometry was lost: the kept frames are forgotten.
   o.forget();
-  EXPECT_TRUE(o.relocalise(FrameImage{image, ""}, 11, std::nullopt, SE3d()).ok);
+  EXPECT_TRUE(o.relocalise(FrameImage{image, "", {}}, 11, std::nullopt, SE3d()).ok);
   EXPECT_EQ(single.calls, 3);
   // A frame that does not match the camera is not kept, and says why.
-  o.observe(FrameImage{ImageU8(32, 24, 3, 0), ""}, 12, SE3d());
+  o.observe(FrameImage{ImageU8(32, 24, 3, 0), "", {}}, 12, SE3d());
   EXPECT_THAT(t.last_observe_status(), testing::StatusIs(absl::StatusCode::kInvalidArgument, "camera"));
 }
 
@@ -112,7 +112,7 @@ TEST(TrackingRelocaliser, ErrorsBecomeMessages) {
   t.AttachTo(&o);
   EXPECT_TRUE(o.relocalise);
   EXPECT_FALSE(o.observe);
-  EXPECT_FALSE(o.relocalise(FrameImage{ImageU8(64, 48, 3, 0), ""}, 0, std::nullopt, std::nullopt).ok);
+  EXPECT_FALSE(o.relocalise(FrameImage{ImageU8(64, 48, 3, 0), "", {}}, 0, std::nullopt, std::nullopt).ok);
 }
 
 // SequenceRelocaliser::RankKept: the kept frames ranked lazily, on two threads, once each; a frame

@@ -144,6 +144,18 @@ struct MapRelocaliseOptions {
   // frame's verification costs ~1.6-2x the time (90 -> 183 ms; docs/PERFORMANCE.md, session 29).
   // Tukey instead of Huber for the depth residual was worse (tuning run 88.4%, 1 wrong).
   double depth_weight = 1.0;
+  // With the query's depth (depth_weight > 0) these replace local_step_m and refine_candidates:
+  // the depth residual widens the refinement's basin, so the 26 coarse restarts of the local step
+  // (~24 ms a refined candidate) buy nothing, and that time refines more candidates. Defaults 0 m
+  // and 6: seed-1 city tuning run single frames 89.7% -> 91.6%, 170 -> 144 ms (local step 0 and 3
+  // candidates: 89.7%, 130 ms; 10 candidates: 91.6%, 157 ms; docs/PERFORMANCE.md, session 30).
+  double depth_local_step_m = 0.0;
+  int depth_refine_candidates = 6;
+  // RegistrationOptions::occlusion_ratio of the refinement with the query's depth: a map point
+  // behind the query's depth by more than this fraction is hidden by something the map does not
+  // hold (the overtaken car) and drops out of both residuals. Default 0.3 (tuning run 91.6% ->
+  // 92.3%, sequences 96.1% -> 98.1% with the two above). 0: off.
+  double depth_occlusion_ratio = 0.3;
 };
 
 struct MapRelocaliseResult {
