@@ -214,7 +214,7 @@ struct WarpContext {
   float* sample;  // the sampled current intensity of each usable point
   uint8_t* valid;
   float gain = 1, bias = 0;  // affine brightness model: residual = gain * I + bias - I*
-  bool simd = false;         // the AVX2 kernel for pinhole cameras (without geometric residual)
+  bool simd = false;         // the AVX2 kernels for pinhole cameras
   // Geometric residual (when the current frame has depth and it is enabled): written at the same
   // index as the photometric one; geo_valid[i] = 0 where the depth could not be sampled.
   bool geometric = false;
@@ -266,7 +266,7 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
   const CameraModel& cam = c.cur.camera;
   const bool sphere = cam.kind == CameraKind::kEquirectangular;
   const int w = cam.width, h = cam.height;
-  if (c.simd && !sphere && !c.geometric) {
+  if (c.simd && !sphere) {
     kernels::PinholeWarp k;
     k.x = c.pts.x;
     k.y = c.pts.y;
@@ -291,7 +291,31 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
     for (int q = 0; q < 6; ++q) k.jac[q] = c.jac[q];
     k.sample = c.sample;
     k.valid = c.valid;
-    return kernels::WarpPinholeAvx2(k, begin, end);
+    const size_t count = kernels::WarpPinholeAvx2(k, begin, end);
+    if (!c.geometric) return count;
+    kernels::PinholeGeometric g;
+    g.x = c.pts.x;
+    g.y = c.pts.y;
+    g.z = c.pts.z;
+    g.dgg = c.cur.dgg.data();
+    g.width = w;
+    g.height = h;
+    g.fx = k.fx;
+    g.fy = k.fy;
+    g.cx = k.cx;
+    g.cy = k.cy;
+    for (int q = 0; q < 9; ++q) g.R[q] = k.R[q];
+    for (int q = 0; q < 3; ++q) g.t[q] = k.t[q];
+    g.occlusion_ratio = c.occlusion_ratio;
+    g.occlusion_min_m = c.occlusion_min_m;
+    g.valid = c.valid;
+    g.residual = c.residual;
+    for (int q = 0; q < 6; ++q) g.jac[q] = c.jac[q];
+    g.sample = c.sample;
+    g.geo_residual = c.geo_residual;
+    for (int q = 0; q < 6; ++q) g.geo_jac[q] = c.geo_jac[q];
+    g.geo_valid = c.geo_valid;
+    return count - kernels::GeometricPinholeAvx2(g, begin, end);
   }
   const auto& ref = c.pts;
   const Eigen::Matrix3f& R = c.R;

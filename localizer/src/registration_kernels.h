@@ -38,6 +38,32 @@ struct PinholeWarp {
 // Returns the number of valid points.
 size_t WarpPinholeAvx2(const PinholeWarp& w, size_t begin, size_t end);
 
+// The geometric residual of points [begin, end) already warped by WarpPinholeAvx2 (its valid
+// flags in `valid`): e = D(p') - z' with D the bilinear sample of the interleaved (D, dD/du,
+// dD/dv) current depth, usable where all four taps hold depth (> 0), and its Jacobian in the
+// reference's right perturbation (registration.cc's scalar loop). With occlusion_ratio > 0 a point
+// with -e > max(occlusion_min_m, occlusion_ratio z') is hidden in the current image: its
+// photometric outputs (valid, residual, Jacobian, sample) are cleared too. Every index is
+// written. Returns how many photometrically valid points it cleared.
+struct PinholeGeometric {
+  const float *x, *y, *z;
+  const float* dgg;  // interleaved (D, dD/du, dD/dv), row-major, width x height
+  int width, height;
+  float fx, fy, cx, cy;
+  float R[9], t[3];
+  float occlusion_ratio, occlusion_min_m;
+  // In / out: the photometric outputs of WarpPinholeAvx2.
+  uint8_t* valid;
+  float* residual;
+  float* jac[6];
+  float* sample;
+  // Outputs.
+  float* geo_residual;
+  float* geo_jac[6];
+  uint8_t* geo_valid;
+};
+size_t GeometricPinholeAvx2(const PinholeGeometric& g, size_t begin, size_t end);
+
 // Robust normal equations of points [begin, end) with valid[i] != 0: H (upper triangle of the
 // row-major 6x6, the lower left untouched), g, the summed robust cost and the number of points
 // with weight > 0.5. Huber (k = 1.345 sigma) or Tukey (c = 4.685 sigma).

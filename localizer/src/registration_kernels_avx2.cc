@@ -154,6 +154,96 @@ size_t WarpPinholeAvx2(const PinholeWarp& w, size_t begin, size_t end) {
   return count;
 }
 
+size_t GeometricPinholeAvx2(const PinholeGeometric& g, size_t begin, size_t end) {
+  const __m256 r00 = _mm256_set1_ps(g.R[0]), r01 = _mm256_set1_ps(g.R[1]), r02 = _mm256_set1_ps(g.R[2]);
+  const __m256 r10 = _mm256_set1_ps(g.R[3]), r11 = _mm256_set1_ps(g.R[4]), r12 = _mm256_set1_ps(g.R[5]);
+  const __m256 r20 = _mm256_set1_ps(g.R[6]), r21 = _mm256_set1_ps(g.R[7]), r22 = _mm256_set1_ps(g.R[8]);
+  const __m256 t0 = _mm256_set1_ps(g.t[0]), t1 = _mm256_set1_ps(g.t[1]), t2 = _mm256_set1_ps(g.t[2]);
+  const __m256 fx = _mm256_set1_ps(g.fx), fy = _mm256_set1_ps(g.fy), cx = _mm256_set1_ps(g.cx), cy = _mm256_set1_ps(g.cy);
+  const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.f);
+  const __m256 ratio = _mm256_set1_ps(g.occlusion_ratio), min_m = _mm256_set1_ps(g.occlusion_min_m);
+  const bool occlusion = g.occlusion_ratio > 0;
+  const size_t row = size_t(g.width) * 3;
+  size_t cleared = 0;
+  for (size_t i = begin; i < end; i += 8) {
+    const bool full = i + 8 <= end;
+    const size_t n = full ? 8 : end - i;
+    const __m256i lanes = full ? _mm256_set1_epi32(-1) : FirstLanes(n);
+    const __m256 ok = ValidLanes(g.valid + i, n);
+    if (_mm256_movemask_ps(ok) == 0) {
+      for (int k = 0; k < 6; ++k) Store(g.geo_jac[k] + i, zero, lanes, full);
+      Store(g.geo_residual + i, zero, lanes, full);
+      for (size_t k = 0; k < n; ++k) g.geo_valid[i + k] = 0;
+      continue;
+    }
+    const __m256 X = Load(g.x + i, lanes, full), Y = Load(g.y + i, lanes, full), Z = Load(g.z + i, lanes, full);
+    const __m256 px = _mm256_fmadd_ps(r00, X, _mm256_fmadd_ps(r01, Y, _mm256_fmadd_ps(r02, Z, t0)));
+    const __m256 py = _mm256_fmadd_ps(r10, X, _mm256_fmadd_ps(r11, Y, _mm256_fmadd_ps(r12, Z, t1)));
+    const __m256 pz = _mm256_fmadd_ps(r20, X, _mm256_fmadd_ps(r21, Y, _mm256_fmadd_ps(r22, Z, t2)));
+    const __m256 iz = _mm256_div_ps(one, _mm256_blendv_ps(one, pz, ok));
+    const __m256 xz = _mm256_mul_ps(px, iz), yz = _mm256_mul_ps(py, iz);
+    const __m256 u = _mm256_blendv_ps(one, _mm256_fmadd_ps(fx, xz, cx), ok);
+    const __m256 v = _mm256_blendv_ps(one, _mm256_fmadd_ps(fy, yz, cy), ok);
+    const __m256 x0f = _mm256_floor_ps(u), y0f = _mm256_floor_ps(v);
+    const __m256 ax = _mm256_sub_ps(u, x0f), ay = _mm256_sub_ps(v, y0f);
+    alignas(32) int32_t xi[8], yi[8];
+    _mm256_store_si256(reinterpret_cast<__m256i*>(xi), _mm256_cvttps_epi32(x0f));
+    _mm256_store_si256(reinterpret_cast<__m256i*>(yi), _mm256_cvttps_epi32(y0f));
+    // tap[q][j]: value q of lane j; q = 3 * tap + channel, taps (x0, y0), (x0+1, y0), (x0, y0+1),
+    // (x0+1, y0+1). A valid photometric lane is inside the image with a pixel to spare.
+    alignas(32) float tap[12][8];
+    for (int j = 0; j < 8; ++j) {
+      const float* r0 = g.dgg + size_t(yi[j]) * row + size_t(xi[j]) * 3;
+      const float* r1 = r0 + row;
+      for (int q = 0; q < 6; ++q) {
+        tap[q][j] = r0[q];
+        tap[6 + q][j] = r1[q];
+      }
+    }
+    const __m256 w11 = _mm256_mul_ps(ax, ay), w01 = _mm256_sub_ps(ax, w11), w10 = _mm256_sub_ps(ay, w11);
+    const __m256 w00 = _mm256_sub_ps(_mm256_sub_ps(one, ax), w10);
+    __m256 d[3];
+    for (int c = 0; c < 3; ++c) {
+      d[c] = _mm256_fmadd_ps(w00, _mm256_load_ps(tap[c]),
+                             _mm256_fmadd_ps(w01, _mm256_load_ps(tap[3 + c]),
+                                             _mm256_fmadd_ps(w10, _mm256_load_ps(tap[6 + c]), _mm256_mul_ps(w11, _mm256_load_ps(tap[9 + c])))));
+    }
+    __m256 has = ok;
+    for (int q = 0; q < 4; ++q) has = _mm256_and_ps(has, _mm256_cmp_ps(_mm256_load_ps(tap[3 * q]), zero, _CMP_GT_OQ));
+    const __m256 e = _mm256_sub_ps(d[0], pz);
+    if (occlusion) {
+      const __m256 limit = _mm256_max_ps(min_m, _mm256_mul_ps(ratio, pz));
+      const __m256 hidden = _mm256_and_ps(has, _mm256_cmp_ps(_mm256_sub_ps(zero, e), limit, _CMP_GT_OQ));
+      const int hb = _mm256_movemask_ps(hidden);
+      if (hb) {
+        cleared += static_cast<size_t>(__builtin_popcount(hb));
+        const __m256 keep = _mm256_andnot_ps(hidden, _mm256_castsi256_ps(_mm256_set1_epi32(-1)));
+        Store(g.residual + i, _mm256_and_ps(keep, Load(g.residual + i, lanes, full)), lanes, full);
+        Store(g.sample + i, _mm256_and_ps(keep, Load(g.sample + i, lanes, full)), lanes, full);
+        for (int k = 0; k < 6; ++k) Store(g.jac[k] + i, _mm256_and_ps(keep, Load(g.jac[k] + i, lanes, full)), lanes, full);
+        for (size_t k = 0; k < n; ++k) {
+          if ((hb >> k) & 1) g.valid[i + k] = 0;
+        }
+        has = _mm256_andnot_ps(hidden, has);
+      }
+    }
+    // de/dP' = [dD/du dD/dv] d(u,v)/dP' - (0, 0, 1); du/dP' = fx/z (1, 0, -x/z), dv/dP' = fy/z (0, 1, -y/z).
+    const __m256 fgu = _mm256_mul_ps(_mm256_mul_ps(fx, iz), d[1]), fgv = _mm256_mul_ps(_mm256_mul_ps(fy, iz), d[2]);
+    const __m256 a0 = fgu, a1 = fgv;
+    const __m256 a2 = _mm256_sub_ps(_mm256_sub_ps(zero, _mm256_fmadd_ps(fgu, xz, _mm256_mul_ps(fgv, yz))), one);
+    const __m256 b0 = _mm256_fmadd_ps(a0, r00, _mm256_fmadd_ps(a1, r10, _mm256_mul_ps(a2, r20)));
+    const __m256 b1 = _mm256_fmadd_ps(a0, r01, _mm256_fmadd_ps(a1, r11, _mm256_mul_ps(a2, r21)));
+    const __m256 b2 = _mm256_fmadd_ps(a0, r02, _mm256_fmadd_ps(a1, r12, _mm256_mul_ps(a2, r22)));
+    const __m256 jg[6] = {b0, b1, b2, _mm256_fmsub_ps(Y, b2, _mm256_mul_ps(Z, b1)),
+                          _mm256_fmsub_ps(Z, b0, _mm256_mul_ps(X, b2)), _mm256_fmsub_ps(X, b1, _mm256_mul_ps(Y, b0))};
+    Store(g.geo_residual + i, _mm256_and_ps(has, e), lanes, full);
+    for (int k = 0; k < 6; ++k) Store(g.geo_jac[k] + i, _mm256_and_ps(has, jg[k]), lanes, full);
+    const int bits = _mm256_movemask_ps(has);
+    for (size_t k = 0; k < n; ++k) g.geo_valid[i + k] = static_cast<uint8_t>((bits >> k) & 1);
+  }
+  return cleared;
+}
+
 void AccumulateAvx2(const float* residual, const float* const jac[6], const uint8_t* valid, size_t begin, size_t end,
                     float sigma, bool tukey, NormalSums* out) {
   for (double& h : out->H) h = 0;

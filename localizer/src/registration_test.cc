@@ -723,6 +723,41 @@ TEST(RegistrationKernels, SimdAndScalarRegistrationsAgree) {
   }
 }
 
+// The geometric residual's kernel (with the occlusion test) against the scalar loop: an RGB-D
+// pinhole pair with a box in front of the current camera, joint cost.
+TEST(RegistrationKernels, SimdAndScalarGeometricRegistrationsAgree) {
+  if (!SimdAvailable()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
+  const Scene sc;
+  const Pose K = sc.world->VehiclePose(80, 2.5, 1.5), C = sc.world->VehiclePose(80.4, 2.4, 1.55, 0.03);
+  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  const synth::Rendered rk = sc.world->Render(K, pin, {});
+  synth::Rendered rc = sc.world->Render(C, pin, {});
+  for (int y = 60; y < 200; ++y) {
+    for (int x = 40; x < 160; ++x) rc.depth.at(x, y) = 3.0f;
+  }
+  ReferenceOptions ro;
+  ro.levels = Scene::kLevels;
+  ro.salient_points = 0;
+  const RegistrationReference ref = *RegistrationReference::FromPrepared(*PrepareReference(rk.rgb, rk.depth, pin, ro));
+  const CurrentFrame cur = *CurrentFrame::Build(rc.rgb, pin, Scene::kLevels, &rc.depth);
+  const SE3d truth = SE3d::FromPose(C).inverse() * SE3d::FromPose(K);
+  for (double occlusion : {0.0, 0.3}) {
+    RegistrationOptions o;
+    o.iterations = {10, 10, 15, 0};
+    o.geometric_weight = 1;
+    o.occlusion_ratio = occlusion;
+    o.affine_brightness = true;
+    const RegistrationResult a = Register(ref, cur, SE3d(), o);
+    o.simd = false;
+    const RegistrationResult b = Register(ref, cur, SE3d(), o);
+    EXPECT_EQ(a.status, b.status) << occlusion;
+    EXPECT_NEAR(double(a.num_valid), double(b.num_valid), 0.002 * double(b.num_valid)) << occlusion;
+    EXPECT_LT(TransErr(a.T_cur_ref, b.T_cur_ref), 1e-4) << occlusion;
+    EXPECT_LT(RotErrDeg(a.T_cur_ref, b.T_cur_ref), 1e-3) << occlusion;
+    if (occlusion > 0) EXPECT_LT(TransErr(a.T_cur_ref, truth), 2e-3);
+  }
+}
+
 TEST(RegistrationKernels, HistogramMatchesTheScalarBinning) {
   if (!SimdAvailable()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
   std::vector<float> e = {0.f, -0.f, 0.0625f, -0.0625f, 0.07f, -0.07f, 255.9f, 300.f, -1e9f, NAN, 3.3f, -7.1f, 1.f};

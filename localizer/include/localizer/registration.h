@@ -90,8 +90,8 @@ struct RegistrationOptions {
   // does not: with one scale for all, the sphere's larger residuals are weighted as outliers and
   // the estimate drifts with the odometry. Default true; false shares one of each.
   bool per_reference_statistics = true;
-  // The vectorised (AVX2 + FMA) loops when the CPU has them: the warp of pinhole cameras (spheres
-  // and the geometric residual warp in scalar code), the visibility test, the median histogram
+  // The vectorised (AVX2 + FMA) loops when the CPU has them: the warp of pinhole cameras and their
+  // geometric residual (spheres warp in scalar code), the visibility test, the median histogram
   // and the normal equations of every case. Default true; false forces the scalar loops
   // everywhere (checks; the environment variable SPHEREMAP_NO_SIMD=1 does the same for a whole
   // process).
