@@ -140,15 +140,18 @@ struct MapRelocaliseOptions {
   // the map does not have, the right candidate's photometric refinement slid 2-7 m along the
   // street on a shrinking set of points; the depth holds it: single frames of the seed-1 city
   // 87.1% -> 89.7% relocalised (tuning run), held out 78.1-87.1% -> 84.5-91.6% and 3 wrong poses
-  // -> 0 (seeds 2 and 4, seed 1's other query run), sequences 87.1-94.8% -> 91.6-96.1%; a single
-  // frame's verification costs ~1.6-2x the time (90 -> 183 ms; docs/PERFORMANCE.md, session 29).
-  // Tukey instead of Huber for the depth residual was worse (tuning run 88.4%, 1 wrong).
+  // -> 0 (seeds 2 and 4, seed 1's other query run), sequences 87.1-94.8% -> 91.6-96.1%
+  // (docs/PERFORMANCE.md, session 29). Tukey instead of Huber for the depth residual was worse
+  // (tuning run 88.4%, 1 wrong). With the three options below and the depth residual's AVX2
+  // kernel (session 30): held out single frames 85.8-92.9%, sequences 95.5-99.4%, 0 wrong,
+  // 100-163 ms a single frame.
   double depth_weight = 1.0;
   // With the query's depth (depth_weight > 0) these replace local_step_m and refine_candidates:
   // the depth residual widens the refinement's basin, so the 26 coarse restarts of the local step
   // (~24 ms a refined candidate) buy nothing, and that time refines more candidates. Defaults 0 m
   // and 6: seed-1 city tuning run single frames 89.7% -> 91.6%, 170 -> 144 ms (local step 0 and 3
   // candidates: 89.7%, 130 ms; 10 candidates: 91.6%, 157 ms; docs/PERFORMANCE.md, session 30).
+  // search_candidates stays 10 (5: 92.3% -> 91.6% with the occlusion test, 153 -> 111 ms).
   double depth_local_step_m = 0.0;
   int depth_refine_candidates = 6;
   // RegistrationOptions::occlusion_ratio of the refinement with the query's depth: a map point
