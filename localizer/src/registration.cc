@@ -267,6 +267,11 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
   const bool sphere = cam.kind == CameraKind::kEquirectangular;
   const int w = cam.width, h = cam.height;
   if (c.simd && !sphere) {
+    kernels::PinholePose pose{w, h, float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy), {}, {}};
+    for (int r = 0; r < 3; ++r) {
+      for (int q = 0; q < 3; ++q) pose.R[3 * r + q] = c.R(r, q);
+      pose.t[r] = c.t[r];
+    }
     kernels::PinholeWarp k;
     k.x = c.pts.x;
     k.y = c.pts.y;
@@ -274,16 +279,7 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
     k.intensity = c.pts.intensity;
     for (int q = 0; q < 6; ++q) k.jref[q] = c.pts.j[q];
     k.grey = c.cur.grey.data.data();
-    k.width = w;
-    k.height = h;
-    k.fx = float(cam.fx);
-    k.fy = float(cam.fy);
-    k.cx = float(cam.cx);
-    k.cy = float(cam.cy);
-    for (int r = 0; r < 3; ++r) {
-      for (int q = 0; q < 3; ++q) k.R[3 * r + q] = c.R(r, q);
-      k.t[r] = c.t[r];
-    }
+    k.cam = pose;
     k.gain = c.gain;
     k.bias = c.bias;
     k.esm = c.esm;
@@ -293,28 +289,13 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
     k.valid = c.valid;
     const size_t count = kernels::WarpPinholeAvx2(k, begin, end);
     if (!c.geometric) return count;
-    kernels::PinholeGeometric g;
-    g.x = c.pts.x;
-    g.y = c.pts.y;
-    g.z = c.pts.z;
-    g.dgg = c.cur.dgg.data();
-    g.width = w;
-    g.height = h;
-    g.fx = k.fx;
-    g.fy = k.fy;
-    g.cx = k.cx;
-    g.cy = k.cy;
-    for (int q = 0; q < 9; ++q) g.R[q] = k.R[q];
-    for (int q = 0; q < 3; ++q) g.t[q] = k.t[q];
-    g.occlusion_ratio = c.occlusion_ratio;
-    g.occlusion_min_m = c.occlusion_min_m;
-    g.valid = c.valid;
-    g.residual = c.residual;
-    for (int q = 0; q < 6; ++q) g.jac[q] = c.jac[q];
-    g.sample = c.sample;
-    g.geo_residual = c.geo_residual;
-    for (int q = 0; q < 6; ++q) g.geo_jac[q] = c.geo_jac[q];
-    g.geo_valid = c.geo_valid;
+    // The depth residual of the same points, clearing those hidden in the current image.
+    kernels::PinholeGeometric g{c.pts.x, c.pts.y, c.pts.z, c.cur.dgg.data(), pose, c.occlusion_ratio, c.occlusion_min_m,
+                                c.valid, c.residual, {}, c.sample, c.geo_residual, {}, c.geo_valid};
+    for (int q = 0; q < 6; ++q) {
+      g.jac[q] = c.jac[q];
+      g.geo_jac[q] = c.geo_jac[q];
+    }
     return count - kernels::GeometricPinholeAvx2(g, begin, end);
   }
   const auto& ref = c.pts;

@@ -16,17 +16,21 @@ namespace spheremap::localizer::kernels {
 // Points [begin, end) of contiguous structure-of-arrays reference data warped into a pinhole
 // image: every index is written (nothing compacted), valid[i] = 0 where the point falls outside
 // the image or behind the camera, and then residual, Jacobian and sample are 0.
+// A current pinhole image level (size, intrinsics) and the pose reference -> camera (row-major R).
+struct PinholePose {
+  int width, height;
+  float fx, fy, cx, cy;
+  float R[9], t[3];
+};
 struct PinholeWarp {
   // Reference points (reference frame), intensity and reference-side Jacobian.
   const float *x, *y, *z, *intensity;
   const float* jref[6];
-  // Current image level: grey bytes (row-major), width, height, intrinsics. Sampled as
-  // SampleGrey3 in registration.cc does (interior only).
+  // Current image level: grey bytes (row-major), sampled as SampleGrey3 in registration.cc does
+  // (interior only).
   const uint8_t* grey;
-  int width, height;
-  float fx, fy, cx, cy;
-  // Pose reference -> camera (row-major R) and the brightness model gain * I + bias.
-  float R[9], t[3];
+  PinholePose cam;
+  // The brightness model gain * I + bias.
   float gain, bias;
   bool esm;  // ESM mean of both Jacobians, else the reference-side one
   // Outputs.
@@ -47,10 +51,8 @@ size_t WarpPinholeAvx2(const PinholeWarp& w, size_t begin, size_t end);
 // written. Returns how many photometrically valid points it cleared.
 struct PinholeGeometric {
   const float *x, *y, *z;
-  const float* dgg;  // interleaved (D, dD/du, dD/dv), row-major, width x height
-  int width, height;
-  float fx, fy, cx, cy;
-  float R[9], t[3];
+  const float* dgg;  // interleaved (D, dD/du, dD/dv), row-major, cam.width x cam.height
+  PinholePose cam;
   float occlusion_ratio, occlusion_min_m;
   // In / out: the photometric outputs of WarpPinholeAvx2.
   uint8_t* valid;

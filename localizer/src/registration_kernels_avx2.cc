@@ -66,32 +66,58 @@ inline void Load4x4(const uint8_t* img, __m256i base, int stride, __m256i g[4]) 
   for (int r = 0; r < 4; ++r) g[r] = _mm256_setr_epi32(at(0, r), at(1, r), at(2, r), at(3, r), at(4, r), at(5, r), at(6, r), at(7, r));
 }
 
+// A PinholePose in lanes: the transform into the camera, and a row vector times R.
+struct PoseLanes {
+  __m256 r[9], t[3], fx, fy, cx, cy;
+  explicit PoseLanes(const PinholePose& p) {
+    for (int k = 0; k < 9; ++k) r[k] = _mm256_set1_ps(p.R[k]);
+    for (int k = 0; k < 3; ++k) t[k] = _mm256_set1_ps(p.t[k]);
+    fx = _mm256_set1_ps(p.fx);
+    fy = _mm256_set1_ps(p.fy);
+    cx = _mm256_set1_ps(p.cx);
+    cy = _mm256_set1_ps(p.cy);
+  }
+  // P' = R P + t, row q.
+  __m256 Row(int q, __m256 X, __m256 Y, __m256 Z) const {
+    return _mm256_fmadd_ps(r[3 * q], X, _mm256_fmadd_ps(r[3 * q + 1], Y, _mm256_fmadd_ps(r[3 * q + 2], Z, t[q])));
+  }
+  // (a R)_c: a row vector (of d(...)/dP') carried into the reference frame.
+  __m256 TimesR(int c, __m256 a0, __m256 a1, __m256 a2) const {
+    return _mm256_fmadd_ps(a0, r[c], _mm256_fmadd_ps(a1, r[3 + c], _mm256_mul_ps(a2, r[6 + c])));
+  }
+};
+// The right perturbation's Jacobian [b, P x b] of a residual whose derivative in the reference
+// frame is b.
+inline void RightJacobian(__m256 X, __m256 Y, __m256 Z, __m256 b0, __m256 b1, __m256 b2, __m256 j[6]) {
+  j[0] = b0;
+  j[1] = b1;
+  j[2] = b2;
+  j[3] = _mm256_fmsub_ps(Y, b2, _mm256_mul_ps(Z, b1));
+  j[4] = _mm256_fmsub_ps(Z, b0, _mm256_mul_ps(X, b2));
+  j[5] = _mm256_fmsub_ps(X, b1, _mm256_mul_ps(Y, b0));
+}
+
 }  // namespace
 
 size_t WarpPinholeAvx2(const PinholeWarp& w, size_t begin, size_t end) {
-  const __m256 r00 = _mm256_set1_ps(w.R[0]), r01 = _mm256_set1_ps(w.R[1]), r02 = _mm256_set1_ps(w.R[2]);
-  const __m256 r10 = _mm256_set1_ps(w.R[3]), r11 = _mm256_set1_ps(w.R[4]), r12 = _mm256_set1_ps(w.R[5]);
-  const __m256 r20 = _mm256_set1_ps(w.R[6]), r21 = _mm256_set1_ps(w.R[7]), r22 = _mm256_set1_ps(w.R[8]);
-  const __m256 t0 = _mm256_set1_ps(w.t[0]), t1 = _mm256_set1_ps(w.t[1]), t2 = _mm256_set1_ps(w.t[2]);
-  const __m256 fx = _mm256_set1_ps(w.fx), fy = _mm256_set1_ps(w.fy), cx = _mm256_set1_ps(w.cx), cy = _mm256_set1_ps(w.cy);
+  const PoseLanes P(w.cam);
+  const __m256 fx = P.fx, fy = P.fy;
   const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.f), half = _mm256_set1_ps(0.5f);
   const __m256 zmin = _mm256_set1_ps(1e-3f);
   // Interior taps only: 1 <= u < w - 2, 1 <= v < h - 2 (the 4x4 neighbourhood inside the image).
-  const __m256 lo = one, umax = _mm256_set1_ps(float(w.width - 2)), vmax = _mm256_set1_ps(float(w.height - 2));
+  const __m256 lo = one, umax = _mm256_set1_ps(float(w.cam.width - 2)), vmax = _mm256_set1_ps(float(w.cam.height - 2));
   const __m256 gain = _mm256_set1_ps(w.gain), bias = _mm256_set1_ps(w.bias);
-  const __m256i stride = _mm256_set1_epi32(w.width), bytemask = _mm256_set1_epi32(0xFF);
+  const __m256i stride = _mm256_set1_epi32(w.cam.width), bytemask = _mm256_set1_epi32(0xFF);
   const uint8_t* img = w.grey;
   size_t count = 0;
   for (size_t i = begin; i < end; i += 8) {
     const bool full = i + 8 <= end;
     const __m256i lanes = full ? _mm256_set1_epi32(-1) : FirstLanes(end - i);
     const __m256 X = Load(w.x + i, lanes, full), Y = Load(w.y + i, lanes, full), Z = Load(w.z + i, lanes, full);
-    const __m256 px = _mm256_fmadd_ps(r00, X, _mm256_fmadd_ps(r01, Y, _mm256_fmadd_ps(r02, Z, t0)));
-    const __m256 py = _mm256_fmadd_ps(r10, X, _mm256_fmadd_ps(r11, Y, _mm256_fmadd_ps(r12, Z, t1)));
-    const __m256 pz = _mm256_fmadd_ps(r20, X, _mm256_fmadd_ps(r21, Y, _mm256_fmadd_ps(r22, Z, t2)));
+    const __m256 px = P.Row(0, X, Y, Z), py = P.Row(1, X, Y, Z), pz = P.Row(2, X, Y, Z);
     const __m256 iz = _mm256_div_ps(one, pz);
     const __m256 xz = _mm256_mul_ps(px, iz), yz = _mm256_mul_ps(py, iz);
-    const __m256 u = _mm256_fmadd_ps(fx, xz, cx), v = _mm256_fmadd_ps(fy, yz, cy);
+    const __m256 u = _mm256_fmadd_ps(fx, xz, P.cx), v = _mm256_fmadd_ps(fy, yz, P.cy);
     // NaN compares false.
     __m256 in = _mm256_and_ps(_mm256_cmp_ps(pz, zmin, _CMP_GT_OQ), _mm256_castsi256_ps(lanes));
     in = _mm256_and_ps(in, _mm256_and_ps(_mm256_cmp_ps(u, lo, _CMP_GE_OQ), _mm256_cmp_ps(u, umax, _CMP_LT_OQ)));
@@ -103,7 +129,7 @@ size_t WarpPinholeAvx2(const PinholeWarp& w, size_t begin, size_t end) {
     const __m256i base = _mm256_add_epi32(_mm256_mullo_epi32(_mm256_sub_epi32(_mm256_cvttps_epi32(y0f), _mm256_set1_epi32(1)), stride),
                                           _mm256_sub_epi32(_mm256_cvttps_epi32(x0f), _mm256_set1_epi32(1)));
     __m256i g[4];
-    Load4x4(img, base, w.width, g);
+    Load4x4(img, base, w.cam.width, g);
     const __m256i g0 = g[0], g1 = g[1], g2 = g[2], g3 = g[3];
     auto byte = [&](__m256i g, int k) {
       return _mm256_cvtepi32_ps(_mm256_and_si256(k == 0 ? g : _mm256_srli_epi32(g, 8 * k), bytemask));
@@ -134,11 +160,8 @@ size_t WarpPinholeAvx2(const PinholeWarp& w, size_t begin, size_t end) {
       const __m256 a0 = fgu, a1 = fgv;
       const __m256 a2 = _mm256_sub_ps(zero, _mm256_fmadd_ps(fgu, xz, _mm256_mul_ps(fgv, yz)));
       // b = a R (the current-side Jacobian in the reference frame), J_cur = [b, P x b].
-      const __m256 b0 = _mm256_fmadd_ps(a0, r00, _mm256_fmadd_ps(a1, r10, _mm256_mul_ps(a2, r20)));
-      const __m256 b1 = _mm256_fmadd_ps(a0, r01, _mm256_fmadd_ps(a1, r11, _mm256_mul_ps(a2, r21)));
-      const __m256 b2 = _mm256_fmadd_ps(a0, r02, _mm256_fmadd_ps(a1, r12, _mm256_mul_ps(a2, r22)));
-      const __m256 jc[6] = {b0, b1, b2, _mm256_fmsub_ps(Y, b2, _mm256_mul_ps(Z, b1)),
-                            _mm256_fmsub_ps(Z, b0, _mm256_mul_ps(X, b2)), _mm256_fmsub_ps(X, b1, _mm256_mul_ps(Y, b0))};
+      __m256 jc[6];
+      RightJacobian(X, Y, Z, P.TimesR(0, a0, a1, a2), P.TimesR(1, a0, a1, a2), P.TimesR(2, a0, a1, a2), jc);
       for (int k = 0; k < 6; ++k) {
         const __m256 j = _mm256_mul_ps(half, _mm256_add_ps(jc[k], Load(w.jref[k] + i, lanes, full)));
         Store(w.jac[k] + i, _mm256_and_ps(in, j), lanes, full);
@@ -155,15 +178,11 @@ size_t WarpPinholeAvx2(const PinholeWarp& w, size_t begin, size_t end) {
 }
 
 size_t GeometricPinholeAvx2(const PinholeGeometric& g, size_t begin, size_t end) {
-  const __m256 r00 = _mm256_set1_ps(g.R[0]), r01 = _mm256_set1_ps(g.R[1]), r02 = _mm256_set1_ps(g.R[2]);
-  const __m256 r10 = _mm256_set1_ps(g.R[3]), r11 = _mm256_set1_ps(g.R[4]), r12 = _mm256_set1_ps(g.R[5]);
-  const __m256 r20 = _mm256_set1_ps(g.R[6]), r21 = _mm256_set1_ps(g.R[7]), r22 = _mm256_set1_ps(g.R[8]);
-  const __m256 t0 = _mm256_set1_ps(g.t[0]), t1 = _mm256_set1_ps(g.t[1]), t2 = _mm256_set1_ps(g.t[2]);
-  const __m256 fx = _mm256_set1_ps(g.fx), fy = _mm256_set1_ps(g.fy), cx = _mm256_set1_ps(g.cx), cy = _mm256_set1_ps(g.cy);
+  const PoseLanes P(g.cam);
   const __m256 zero = _mm256_setzero_ps(), one = _mm256_set1_ps(1.f);
   const __m256 ratio = _mm256_set1_ps(g.occlusion_ratio), min_m = _mm256_set1_ps(g.occlusion_min_m);
   const bool occlusion = g.occlusion_ratio > 0;
-  const size_t row = size_t(g.width) * 3;
+  const size_t row = size_t(g.cam.width) * 3;
   size_t cleared = 0;
   for (size_t i = begin; i < end; i += 8) {
     const bool full = i + 8 <= end;
@@ -177,13 +196,11 @@ size_t GeometricPinholeAvx2(const PinholeGeometric& g, size_t begin, size_t end)
       continue;
     }
     const __m256 X = Load(g.x + i, lanes, full), Y = Load(g.y + i, lanes, full), Z = Load(g.z + i, lanes, full);
-    const __m256 px = _mm256_fmadd_ps(r00, X, _mm256_fmadd_ps(r01, Y, _mm256_fmadd_ps(r02, Z, t0)));
-    const __m256 py = _mm256_fmadd_ps(r10, X, _mm256_fmadd_ps(r11, Y, _mm256_fmadd_ps(r12, Z, t1)));
-    const __m256 pz = _mm256_fmadd_ps(r20, X, _mm256_fmadd_ps(r21, Y, _mm256_fmadd_ps(r22, Z, t2)));
+    const __m256 px = P.Row(0, X, Y, Z), py = P.Row(1, X, Y, Z), pz = P.Row(2, X, Y, Z);
     const __m256 iz = _mm256_div_ps(one, _mm256_blendv_ps(one, pz, ok));
     const __m256 xz = _mm256_mul_ps(px, iz), yz = _mm256_mul_ps(py, iz);
-    const __m256 u = _mm256_blendv_ps(one, _mm256_fmadd_ps(fx, xz, cx), ok);
-    const __m256 v = _mm256_blendv_ps(one, _mm256_fmadd_ps(fy, yz, cy), ok);
+    const __m256 u = _mm256_blendv_ps(one, _mm256_fmadd_ps(P.fx, xz, P.cx), ok);
+    const __m256 v = _mm256_blendv_ps(one, _mm256_fmadd_ps(P.fy, yz, P.cy), ok);
     const __m256 x0f = _mm256_floor_ps(u), y0f = _mm256_floor_ps(v);
     const __m256 ax = _mm256_sub_ps(u, x0f), ay = _mm256_sub_ps(v, y0f);
     alignas(32) int32_t xi[8], yi[8];
@@ -228,14 +245,11 @@ size_t GeometricPinholeAvx2(const PinholeGeometric& g, size_t begin, size_t end)
       }
     }
     // de/dP' = [dD/du dD/dv] d(u,v)/dP' - (0, 0, 1); du/dP' = fx/z (1, 0, -x/z), dv/dP' = fy/z (0, 1, -y/z).
-    const __m256 fgu = _mm256_mul_ps(_mm256_mul_ps(fx, iz), d[1]), fgv = _mm256_mul_ps(_mm256_mul_ps(fy, iz), d[2]);
+    const __m256 fgu = _mm256_mul_ps(_mm256_mul_ps(P.fx, iz), d[1]), fgv = _mm256_mul_ps(_mm256_mul_ps(P.fy, iz), d[2]);
     const __m256 a0 = fgu, a1 = fgv;
     const __m256 a2 = _mm256_sub_ps(_mm256_sub_ps(zero, _mm256_fmadd_ps(fgu, xz, _mm256_mul_ps(fgv, yz))), one);
-    const __m256 b0 = _mm256_fmadd_ps(a0, r00, _mm256_fmadd_ps(a1, r10, _mm256_mul_ps(a2, r20)));
-    const __m256 b1 = _mm256_fmadd_ps(a0, r01, _mm256_fmadd_ps(a1, r11, _mm256_mul_ps(a2, r21)));
-    const __m256 b2 = _mm256_fmadd_ps(a0, r02, _mm256_fmadd_ps(a1, r12, _mm256_mul_ps(a2, r22)));
-    const __m256 jg[6] = {b0, b1, b2, _mm256_fmsub_ps(Y, b2, _mm256_mul_ps(Z, b1)),
-                          _mm256_fmsub_ps(Z, b0, _mm256_mul_ps(X, b2)), _mm256_fmsub_ps(X, b1, _mm256_mul_ps(Y, b0))};
+    __m256 jg[6];
+    RightJacobian(X, Y, Z, P.TimesR(0, a0, a1, a2), P.TimesR(1, a0, a1, a2), P.TimesR(2, a0, a1, a2), jg);
     Store(g.geo_residual + i, _mm256_and_ps(has, e), lanes, full);
     for (int k = 0; k < 6; ++k) Store(g.geo_jac[k] + i, _mm256_and_ps(has, jg[k]), lanes, full);
     const int bits = _mm256_movemask_ps(has);

@@ -38,6 +38,38 @@ struct Scene {
   }
 };
 
+// An RGB-D pinhole pair on the street, 0.4 m apart (10 cm aside, 5 cm up, 1.7 deg): the key-frame
+// as the reference (every point), the current frame's image and depth, and the true pose.
+struct RgbdPair {
+  CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
+  RegistrationReference ref;
+  synth::Rendered cur;
+  SE3d truth;
+  explicit RgbdPair(const Scene& sc) {
+    const Pose K = sc.world->VehiclePose(80, 2.5, 1.5), C = sc.world->VehiclePose(80.4, 2.4, 1.55, 0.03);
+    const synth::Rendered rk = sc.world->Render(K, pin, {});
+    cur = sc.world->Render(C, pin, {});
+    ReferenceOptions ro;
+    ro.levels = Scene::kLevels;
+    ro.salient_points = 0;
+    ref = *RegistrationReference::FromPrepared(*PrepareReference(rk.rgb, rk.depth, pin, ro));
+    truth = SE3d::FromPose(C).inverse() * SE3d::FromPose(K);
+  }
+  // A box 3 m in front of the current camera over columns 40-159, rows 60-199 (22% of the image):
+  // its depth, and with `texture` a checkerboard in the image too.
+  void AddBox(bool texture) {
+    for (int y = 60; y < 200; ++y) {
+      for (int x = 40; x < 160; ++x) {
+        if (texture) {
+          for (int c = 0; c < 3; ++c) cur.rgb.at(x, y, c) = static_cast<uint8_t>(40 + (x / 12 + y / 12) % 2 * 60);
+        }
+        cur.depth.at(x, y) = 3.0f;
+      }
+    }
+  }
+  CurrentFrame Current() const { return *CurrentFrame::Build(cur.rgb, pin, Scene::kLevels, &cur.depth); }
+};
+
 // FromPrepared's points and reference Jacobians (written out per camera kind for speed) are the
 // camera model's: P = Unproject(pixel, depth), J = [g dpi/dP, P x (g dpi/dP)] with g the central
 // differences of the level's intensity (wrapped on a sphere), on every level of both kinds.
@@ -605,15 +637,9 @@ TEST(Registration, PinholeToPinholeRecoversThePoseExactly) {
 
 TEST(Registration, GeometricResidualAloneAndJointly) {
   const Scene sc;
-  const Pose K = sc.world->VehiclePose(80, 2.5, 1.5), C = sc.world->VehiclePose(80.4, 2.4, 1.55, 0.03);
-  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
-  const synth::Rendered rk = sc.world->Render(K, pin, {}), rc = sc.world->Render(C, pin, {});
-  ReferenceOptions ro;
-  ro.levels = Scene::kLevels;
-  ro.salient_points = 0;
-  const RegistrationReference ref = *RegistrationReference::FromPrepared(*PrepareReference(rk.rgb, rk.depth, pin, ro));
-  const CurrentFrame cur = *CurrentFrame::Build(rc.rgb, pin, Scene::kLevels, &rc.depth);
-  const SE3d truth = SE3d::FromPose(C).inverse() * SE3d::FromPose(K);
+  const RgbdPair pair(sc);
+  const auto& [pin, ref, rc, truth] = pair;
+  const CurrentFrame cur = pair.Current();
   RegistrationOptions o;
   o.iterations = {10, 10, 15, 20};
   o.geometric_weight = 1;
@@ -643,27 +669,15 @@ TEST(Registration, GeometricResidualAloneAndJointly) {
 // and pull the registration away.
 TEST(Registration, PointsHiddenByANearerObjectDropOut) {
   const Scene sc;
-  const Pose K = sc.world->VehiclePose(80, 2.5, 1.5), C = sc.world->VehiclePose(80.4, 2.4, 1.55, 0.03);
-  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
-  const synth::Rendered rk = sc.world->Render(K, pin, {});
-  synth::Rendered rc = sc.world->Render(C, pin, {});
-  ReferenceOptions ro;
-  ro.levels = Scene::kLevels;
-  ro.salient_points = 0;
-  const RegistrationReference ref = *RegistrationReference::FromPrepared(*PrepareReference(rk.rgb, rk.depth, pin, ro));
-  const SE3d truth = SE3d::FromPose(C).inverse() * SE3d::FromPose(K);
+  RgbdPair pair(sc);
+  const SE3d truth = pair.truth;
   RegistrationOptions o;
   o.iterations = {10, 10, 15, 20};
   o.geometric_weight = 1;
-  const CurrentFrame clean = *CurrentFrame::Build(rc.rgb, pin, Scene::kLevels, &rc.depth);
-  const RegistrationResult base = Register(ref, clean, SE3d(), o);
-  for (int y = 60; y < 200; ++y) {
-    for (int x = 40; x < 160; ++x) {
-      for (int c = 0; c < 3; ++c) rc.rgb.at(x, y, c) = static_cast<uint8_t>(40 + (x / 12 + y / 12) % 2 * 60);
-      rc.depth.at(x, y) = 3.0f;
-    }
-  }
-  const CurrentFrame boxed = *CurrentFrame::Build(rc.rgb, pin, Scene::kLevels, &rc.depth);
+  const RegistrationResult base = Register(pair.ref, pair.Current(), SE3d(), o);
+  pair.AddBox(true);
+  const CurrentFrame boxed = pair.Current();
+  const RegistrationReference& ref = pair.ref;
   const RegistrationResult kept = Register(ref, boxed, SE3d(), o);
   o.occlusion_ratio = 0.3;
   const RegistrationResult dropped = Register(ref, boxed, SE3d(), o);
@@ -728,19 +742,11 @@ TEST(RegistrationKernels, SimdAndScalarRegistrationsAgree) {
 TEST(RegistrationKernels, SimdAndScalarGeometricRegistrationsAgree) {
   if (!SimdAvailable()) GTEST_SKIP() << "no AVX2 on this CPU (or SPHEREMAP_NO_SIMD set)";
   const Scene sc;
-  const Pose K = sc.world->VehiclePose(80, 2.5, 1.5), C = sc.world->VehiclePose(80.4, 2.4, 1.55, 0.03);
-  const CameraModel pin = CameraModel::Pinhole(320, 240, 250, 250, 159.5, 119.5);
-  const synth::Rendered rk = sc.world->Render(K, pin, {});
-  synth::Rendered rc = sc.world->Render(C, pin, {});
-  for (int y = 60; y < 200; ++y) {
-    for (int x = 40; x < 160; ++x) rc.depth.at(x, y) = 3.0f;
-  }
-  ReferenceOptions ro;
-  ro.levels = Scene::kLevels;
-  ro.salient_points = 0;
-  const RegistrationReference ref = *RegistrationReference::FromPrepared(*PrepareReference(rk.rgb, rk.depth, pin, ro));
-  const CurrentFrame cur = *CurrentFrame::Build(rc.rgb, pin, Scene::kLevels, &rc.depth);
-  const SE3d truth = SE3d::FromPose(C).inverse() * SE3d::FromPose(K);
+  RgbdPair pair(sc);
+  pair.AddBox(false);
+  const RegistrationReference& ref = pair.ref;
+  const CurrentFrame cur = pair.Current();
+  const SE3d truth = pair.truth;
   for (double occlusion : {0.0, 0.3}) {
     RegistrationOptions o;
     o.iterations = {10, 10, 15, 0};
