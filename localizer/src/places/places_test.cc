@@ -29,6 +29,13 @@
 namespace spheremap::localizer::places {
 namespace {
 
+// The k best candidates, the other options their defaults.
+PlaceQueryOptions TopK(int k) {
+  PlaceQueryOptions o;
+  o.k = k;
+  return o;
+}
+
 using mapstore::EncodedBlob;
 using ::spheremap::testing::StatusIs;
 
@@ -449,7 +456,7 @@ TEST(PlaceRecognition, ATinyModelTrainedOnASmallMapRecognisesViewsOffThePathInOt
       const double yaw = yaw_deg * M_PI / 180;
       const Pose cam = m.world->VehiclePose(m.arc[i] + 2.5, 2.0, 1.5, yaw);
       const ImageU8 img = m.world->Render(cam, pin, ro).rgb;
-      ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> c, rec.Query(img, {5}));
+      ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> c, rec.Query(img, TopK(5)));
       ASSERT_FALSE(c.empty());
       ++queries;
       const SphereId truth = static_cast<SphereId>(i + 1);
@@ -563,7 +570,7 @@ TEST(PlaceTraining, UnchangedGroupsAreKeptAndNewSpheresJoinWithoutRetraining) {
   ViewDirection d;
   d.yaw = 0;
   d.hfov_deg = 60;
-  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> c, rec.Query(RenderSphereView(src, d), {3}));
+  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> c, rec.Query(RenderSphereView(src, d), TopK(3)));
   EXPECT_EQ(c[0].sphere, 5);
   EXPECT_NEAR(c[0].score, 1.0, 1e-3);
   EXPECT_NEAR(c[0].yaw, 0.0, 0.3);
@@ -575,7 +582,7 @@ TEST(PlaceTraining, UnchangedGroupsAreKeptAndNewSpheresJoinWithoutRetraining) {
       for (int ch = 0; ch < 3; ++ch) turned.at((x + 128) % src.width, y, ch) = src.at(x, y, ch);
     }
   }
-  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> pc, rec.QueryPanorama(turned, {3}));
+  ASSERT_OK_AND_ASSIGN(std::vector<PlaceCandidate> pc, rec.QueryPanorama(turned, TopK(3)));
   EXPECT_EQ(pc[0].sphere, 5);
   EXPECT_NEAR(pc[0].score, 1.0, 1e-3);
   EXPECT_NEAR(std::abs(pc[0].yaw), M_PI / 2, 1e-3);
@@ -722,7 +729,9 @@ TEST(MapRelocaliser, ATiltedRegistrationIsRefusedUnlessTheCameraIsAllowedToTilt)
                 err.translation().norm(), r.tilt_from_level * 180 / M_PI);
     EXPECT_LT(err.translation().norm(), 0.1) << name;
     EXPECT_EQ(r.ok, reported) << name << ": " << r.message;
-    if (!reported) EXPECT_THAT(r.message, ::testing::HasSubstr("tilted away")) << name;
+    if (!reported) {
+      EXPECT_THAT(r.message, ::testing::HasSubstr("tilted away")) << name;
+    }
     EXPECT_NEAR(r.tilt_from_level * 180 / M_PI, cam.unit_quaternion().isApprox(level.unit_quaternion()) ? 0 : 8, 1.5)
         << name;
   }
