@@ -328,14 +328,6 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
         if (at(x0, y0) > 0 && at(x0 + 1, y0) > 0 && at(x0, y0 + 1) > 0 && at(x0 + 1, y0 + 1) > 0) {
           const float range = std::sqrt(px * px + py * py + pz * pz);
           const float pred = sphere ? range : pz;
-          const float dd0 = sphere ? px / range : 0.f, dd1 = sphere ? py / range : 0.f, dd2 = sphere ? pz / range : 1.f;
-          const float a0 = d3[1] * p.du[0] + d3[2] * p.dv[0] - dd0;
-          const float a1 = d3[1] * p.du[1] + d3[2] * p.dv[1] - dd1;
-          const float a2 = d3[1] * p.du[2] + d3[2] * p.dv[2] - dd2;
-          const float b0 = a0 * R(0, 0) + a1 * R(1, 0) + a2 * R(2, 0);
-          const float b1 = a0 * R(0, 1) + a1 * R(1, 1) + a2 * R(2, 1);
-          const float b2 = a0 * R(0, 2) + a1 * R(1, 2) + a2 * R(2, 2);
-          const float jg[6] = {b0, b1, b2, Y * b2 - Z * b1, Z * b0 - X * b2, X * b1 - Y * b0};
           const float e = d3[0] - pred;
           if (c.occlusion_ratio > 0 && -e > std::max(c.occlusion_min_m, c.occlusion_ratio * pred)) {
             // Something nearer than the point stands in front of it in the current image (a car
@@ -347,6 +339,14 @@ size_t WarpBlock(const WarpContext& c, size_t begin, size_t end) {
             for (int k = 0; k < 6; ++k) c.jac[k][i] = 0.f;
             continue;
           }
+          const float dd0 = sphere ? px / range : 0.f, dd1 = sphere ? py / range : 0.f, dd2 = sphere ? pz / range : 1.f;
+          const float a0 = d3[1] * p.du[0] + d3[2] * p.dv[0] - dd0;
+          const float a1 = d3[1] * p.du[1] + d3[2] * p.dv[1] - dd1;
+          const float a2 = d3[1] * p.du[2] + d3[2] * p.dv[2] - dd2;
+          const float b0 = a0 * R(0, 0) + a1 * R(1, 0) + a2 * R(2, 0);
+          const float b1 = a0 * R(0, 1) + a1 * R(1, 1) + a2 * R(2, 1);
+          const float b2 = a0 * R(0, 2) + a1 * R(1, 2) + a2 * R(2, 2);
+          const float jg[6] = {b0, b1, b2, Y * b2 - Z * b1, Z * b0 - X * b2, X * b1 - Y * b0};
           c.geo_residual[i] = e;
           for (int k = 0; k < 6; ++k) c.geo_jac[k][i] = jg[k];
           c.geo_valid[i] = 1;

@@ -13,15 +13,16 @@
 
 namespace spheremap::localizer::kernels {
 
-// Points [begin, end) of contiguous structure-of-arrays reference data warped into a pinhole
-// image: every index is written (nothing compacted), valid[i] = 0 where the point falls outside
-// the image or behind the camera, and then residual, Jacobian and sample are 0.
 // A current pinhole image level (size, intrinsics) and the pose reference -> camera (row-major R).
 struct PinholePose {
   int width, height;
   float fx, fy, cx, cy;
   float R[9], t[3];
 };
+
+// Points [begin, end) of contiguous structure-of-arrays reference data warped into a pinhole
+// image: every index is written (nothing compacted), valid[i] = 0 where the point falls outside
+// the image or behind the camera, and then residual, Jacobian and sample are 0.
 struct PinholeWarp {
   // Reference points (reference frame), intensity and reference-side Jacobian.
   const float *x, *y, *z, *intensity;

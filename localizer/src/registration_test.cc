@@ -760,7 +760,9 @@ TEST(RegistrationKernels, SimdAndScalarGeometricRegistrationsAgree) {
     EXPECT_NEAR(double(a.num_valid), double(b.num_valid), 0.002 * double(b.num_valid)) << occlusion;
     EXPECT_LT(TransErr(a.T_cur_ref, b.T_cur_ref), 1e-4) << occlusion;
     EXPECT_LT(RotErrDeg(a.T_cur_ref, b.T_cur_ref), 1e-3) << occlusion;
-    if (occlusion > 0) EXPECT_LT(TransErr(a.T_cur_ref, truth), 2e-3);
+    if (occlusion > 0) {
+      EXPECT_LT(TransErr(a.T_cur_ref, truth), 2e-3);  // the hidden points left out
+    }
   }
 }
 
